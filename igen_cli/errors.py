@@ -1,0 +1,37 @@
+"""Exceptions of igen. Library code raises these; only the CLI edge turns them into messages.
+
+They subclass builtins (as python-control does) so callers can catch either.
+"""
+
+
+class IgenError(Exception):
+    """Base of every error igen reports to a user without a traceback."""
+
+
+class ModelError(IgenError, ValueError):
+    """A rigid-body tree that is not physically meaningful."""
+
+
+class DeviceFileError(IgenError, ValueError):
+    """A device or scenario file that fails validation: ``file:line:col: key.path: reason``."""
+
+    def __init__(self, reason, path="<string>", line=None, column=None, key=""):
+        self.reason, self.path, self.line, self.column, self.key = reason, path, line, column, key
+        where = str(path)
+        if line is not None:
+            where += f":{line}"
+            if column is not None:
+                where += f":{column}"
+        super().__init__(f"{where}: {key + ': ' if key else ''}{reason}")
+
+
+class SingularityError(IgenError, ArithmeticError):
+    """The rendering law's M12 has lost rank: the requested torque cannot be produced (eq. 8)."""
+
+    def __init__(self, message, measure=None, index=None):
+        self.measure, self.index = measure, index
+        super().__init__(message)
+
+
+class PluginError(IgenError, RuntimeError):
+    """A concept plugin that cannot be found or loaded."""

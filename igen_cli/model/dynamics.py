@@ -1,0 +1,207 @@
+"""Generic dynamics of a rigid-body tree in the hand-held frame (paper, eq. 1-6 and section IV-B).
+
+This is the plain-numpy *reference* path. Every function accepts a batch: state arrays carry any
+leading shape ``...`` (``q (..., n)``, ``omega_B (..., 3)``), and results carry the same one.
+``igen_cli.model.fast`` holds a compiled kernel of the rendering law that is tested against it.
+
+Conventions: generalized speeds ``Theta_dot = [Omega_B (3), q_dot (n)]``; ``Omega_B`` is the frame's
+angular velocity in frame coordinates (what an IMU on the frame measures); all vectors are in frame
+coordinates B; the system's centre of mass is fixed (no external force, gravity neglected), so
+translational kinetic energy is taken relative to it (section IV-B).
+
+Two independent routes are used on purpose:
+
+* ``mass_matrix`` builds M from body Jacobians (eq. 2: ``T = 1/2 Theta_dot^T M Theta_dot``);
+* ``inverse_dynamics`` is a Newton-Euler recursion (accelerations of every body, d'Alembert forces
+  projected on the partial velocities, i.e. Kane's equations in the quasi-velocities Omega), which
+  yields eq. (5) in its first three rows and eq. (6) in the others without differentiating M.
+
+Their agreement (``M @ Theta_ddot + bias == inverse_dynamics``) and the energy balance
+``dT/dt = tau_a . Omega + tau_m . q_dot`` are the tests that keep both honest.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .tree import RigidBodyTree
+
+
+class Kinematics(NamedTuple):
+    """Poses at a configuration, frame coordinates: rotations ``R (...,nb,3,3)``, centres of mass
+    ``com (...,nb,3)``, joint axes ``axis (...,nb,3)``, joint origins ``origin (...,nb,3)`` and
+    inertias about the centres of mass ``inertia (...,nb,3,3)``."""
+
+    R: np.ndarray
+    com: np.ndarray
+    axis: np.ndarray
+    origin: np.ndarray
+    inertia: np.ndarray
+
+
+def hat(v):
+    """Skew matrix of ``v (...,3)``: ``hat(v) @ x == cross(v, x)``."""
+    v = np.asarray(v)
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+def axis_rotation(axis, angle):
+    """Rodrigues' formula: rotation by ``angle (...)`` about the unit ``axis (3,)``."""
+    K = hat(np.asarray(axis, dtype=float))
+    s, c = np.sin(angle)[..., None, None], np.cos(angle)[..., None, None]
+    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
+
+
+def _mv(A, v):
+    return np.einsum("...ij,...j->...i", A, v)
+
+
+def joint_angles(tree: RigidBodyTree, q):
+    """Joint angles ``s (..., nb)`` from motor coordinates (zero for the frame)."""
+    return np.asarray(q, dtype=float) @ tree.coupling.T
+
+
+def kinematics(tree: RigidBodyTree, q) -> Kinematics:
+    """Product-of-exponentials poses of every body at motor coordinates ``q``."""
+    s = joint_angles(tree, q)
+    batch = s.shape[:-1]
+    nb = len(tree.bodies)
+    R = np.empty(batch + (nb, 3, 3))
+    t = np.empty(batch + (nb, 3))
+    axis = np.zeros(batch + (nb, 3))
+    origin = np.zeros(batch + (nb, 3))
+    R[..., 0, :, :] = np.eye(3)
+    t[..., 0, :] = 0.0
+    for i in range(1, nb):
+        p = tree.parent[i]
+        a0, o0 = tree.axis0[i], tree.origin0[i]
+        E = axis_rotation(a0, s[..., i])
+        Rp = R[..., p, :, :]
+        R[..., i, :, :] = Rp @ E
+        t[..., i, :] = _mv(Rp, o0 - _mv(E, o0)) + t[..., p, :]
+        axis[..., i, :] = _mv(Rp, a0)
+        origin[..., i, :] = _mv(Rp, o0) + t[..., p, :]
+    com = np.einsum("...bij,bj->...bi", R, tree.com0) + t
+    inertia = np.einsum("...bij,bjk,...blk->...bil", R, tree.inertia0, R)
+    return Kinematics(R, com, axis, origin, inertia)
+
+
+def jacobians(tree: RigidBodyTree, kin: Kinematics):
+    """Body Jacobians w.r.t. ``Theta_dot``: angular ``Jw (...,nb,3,N)`` and the linear velocity of
+    each centre of mass relative to the frame origin ``Jv (...,nb,3,N)``."""
+    batch = kin.com.shape[:-2]
+    nb, n = len(tree.bodies), tree.n_motors
+    Jw = np.zeros(batch + (nb, 3, 3 + n))
+    Jv = np.zeros(batch + (nb, 3, 3 + n))
+    Jw[..., :3] = np.eye(3)
+    Jw[..., 3:] = np.einsum("ij,...jx,jm->...ixm", tree.ancestors, kin.axis, tree.coupling)
+    Jv[..., :3] = -hat(kin.com)
+    lever = kin.com[..., :, None, :] - kin.origin[..., None, :, :]
+    swept = np.cross(kin.axis[..., None, :, :], lever)
+    Jv[..., 3:] = np.einsum("ij,...ijx,jm->...ixm", tree.ancestors, swept, tree.coupling)
+    return Jw, Jv
+
+
+def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None):
+    """Generalized inertia matrix ``M (..., N, N)`` of eq. (2), translational part about the
+    system's centre of mass (section IV-B)."""
+    kin = kinematics(tree, q) if kin is None else kin
+    Jw, Jv = jacobians(tree, kin)
+    rot = np.einsum("...bxi,...bxy,...byj->...ij", Jw, kin.inertia, Jw)
+    trans = np.einsum("b,...bxi,...bxj->...ij", tree.mass, Jv, Jv)
+    P = np.einsum("b,...bxi->...xi", tree.mass, Jv)
+    return rot + trans - np.einsum("...xi,...xj->...ij", P, P) / tree.total_mass
+
+
+def partition(M):
+    """The blocks ``M11, M12, M21, M22`` of eq. (4): frame rows/columns first."""
+    return M[..., :3, :3], M[..., :3, 3:], M[..., 3:, :3], M[..., 3:, 3:]
+
+
+def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, kin=None):
+    """Generalized forces ``[tau_a (3), tau_m (n)]`` for a motion: eq. (5) and eq. (6).
+
+    ``tau_a`` is the torque the user applies to the frame about the system's centre of mass, in frame
+    coordinates; ``tau_m`` the motor torques (friction ``Phi`` neglected). Computed by a Newton-Euler
+    recursion, independently of ``mass_matrix``.
+    """
+    kin = kinematics(tree, q) if kin is None else kin
+    omega_B, domega_B = np.asarray(omega_B, float), np.asarray(domega_B, float)
+    rate = joint_angles(tree, q_dot)
+    accel = joint_angles(tree, q_ddot)
+    nb = len(tree.bodies)
+    batch = kin.com.shape[:-2]
+    w = np.empty(batch + (nb, 3))
+    dw = np.empty(batch + (nb, 3))
+    a_origin = np.empty(batch + (nb, 3))  # acceleration of each joint origin relative to the frame origin
+    a_com = np.empty(batch + (nb, 3))
+    w[..., 0, :] = omega_B
+    dw[..., 0, :] = domega_B
+    a_origin[..., 0, :] = 0.0
+    for i in range(nb):
+        if i > 0:
+            p = tree.parent[i]
+            ax = kin.axis[..., i, :]
+            w[..., i, :] = w[..., p, :] + ax * rate[..., i, None]
+            dw[..., i, :] = (dw[..., p, :] + np.cross(w[..., p, :], ax) * rate[..., i, None]
+                             + ax * accel[..., i, None])
+            r = kin.origin[..., i, :] - kin.origin[..., p, :]
+            a_origin[..., i, :] = (a_origin[..., p, :] + np.cross(dw[..., p, :], r)
+                                   + np.cross(w[..., p, :], np.cross(w[..., p, :], r)))
+        r = kin.com[..., i, :] - kin.origin[..., i, :]
+        a_com[..., i, :] = (a_origin[..., i, :] + np.cross(dw[..., i, :], r)
+                            + np.cross(w[..., i, :], np.cross(w[..., i, :], r)))
+    a_frame_origin = -np.einsum("b,...bx->...x", tree.mass, a_com) / tree.total_mass
+    force = tree.mass[:, None] * (a_com + a_frame_origin[..., None, :])
+    Iw = _mv(kin.inertia, w)
+    moment = _mv(kin.inertia, dw) + np.cross(w, Iw)
+    Jw, Jv = jacobians(tree, kin)
+    return np.einsum("...bxi,...bx->...i", Jw, moment) + np.einsum("...bxi,...bx->...i", Jv, force)
+
+
+def bias(tree: RigidBodyTree, q, omega_B, q_dot, kin=None):
+    """Velocity terms of eq. (5)-(6): ``Omega x h + dM/dt Theta_dot - dT/dq`` (accelerations zero)."""
+    zeros3 = np.zeros(np.shape(omega_B))
+    return inverse_dynamics(tree, q, omega_B, q_dot, zeros3, np.zeros(np.shape(q_dot)), kin)
+
+
+def speeds(omega_B, q_dot):
+    """Stack ``Theta_dot = [Omega_B, q_dot]``."""
+    return np.concatenate([np.asarray(omega_B, float), np.asarray(q_dot, float)], axis=-1)
+
+
+def kinetic_energy(tree: RigidBodyTree, q, omega_B, q_dot):
+    """``T = 1/2 Theta_dot^T M Theta_dot`` (eq. 1-2)."""
+    v = speeds(omega_B, q_dot)
+    return 0.5 * np.einsum("...i,...ij,...j->...", v, mass_matrix(tree, q), v)
+
+
+def angular_momentum(tree: RigidBodyTree, q, omega_B, q_dot):
+    """Total angular momentum about the centre of mass, frame coordinates: ``[M11 M12] Theta_dot``."""
+    v = speeds(omega_B, q_dot)
+    return np.einsum("...ij,...j->...i", mass_matrix(tree, q)[..., :3, :], v)
+
+
+def locked_inertia(tree: RigidBodyTree, q):
+    """The device's own inertia at a configuration with the motors locked: ``M11`` (eq. 4)."""
+    return mass_matrix(tree, q)[..., :3, :3]
+
+
+def forward_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, tau_a, tau_m):
+    """Accelerations ``(domega_B, q_ddot)`` under applied torques: ``M Theta_ddot = tau - bias``."""
+    kin = kinematics(tree, q)
+    M = mass_matrix(tree, q, kin)
+    rhs = np.concatenate([np.asarray(tau_a, float), np.asarray(tau_m, float)], -1)
+    rhs = rhs - bias(tree, q, omega_B, q_dot, kin)
+    acc = np.linalg.solve(M, rhs[..., None])[..., 0]
+    return acc[..., :3], acc[..., 3:]
+
+
+def com_position(tree: RigidBodyTree, q):
+    """System centre of mass relative to the frame origin, frame coordinates."""
+    kin = kinematics(tree, q)
+    return np.einsum("b,...bx->...x", tree.mass, kin.com) / tree.total_mass

@@ -1,0 +1,97 @@
+"""The rendering law (paper, eq. 7-8): motor accelerations that make the user feel inertia I_a.
+
+The user must feel ``tau_des = I_a Omega_dot + Omega x (I_a Omega)`` (eq. 7, with dM_a/dt = 0).
+Equating it with eq. (5) and solving for the motor accelerations gives eq. (8):
+
+    q_ddot = M12^+ [tau_des - M11 Omega_dot - (Omega x h + [dM11 dM12] Theta_dot)]
+
+``M12^+`` is the minimum-norm right inverse ``M12^T (M12 M12^T)^-1``: equal to ``M12^-1`` for three
+motors and the least-squares-smallest motor accelerations for more (the prototype's two flywheel
+halves). It exists while ``M12`` keeps rank 3; ``singularity_measure`` is
+``sigma_min / sigma_max`` of ``M12`` (1 = isotropic, 0 = gimbal lock, the DGG at theta = +-90 deg).
+Inserting ``q_ddot`` into eq. (6) gives the motor torques: the control law.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import SingularityError
+from . import dynamics
+from .tree import RigidBodyTree
+
+DEFAULT_SINGULARITY_THRESHOLD = 1e-2
+"""Below this ``sigma_min/sigma_max`` of M12 the law refuses to render (accelerations ~ 1/measure)."""
+
+
+class Rendering(NamedTuple):
+    """Result of eq. (8) and (6) for a batch of states."""
+
+    q_ddot: np.ndarray        # (..., n) motor accelerations, eq. (8)
+    tau_m: np.ndarray         # (..., n) motor torques, eq. (6)
+    tau_des: np.ndarray       # (..., 3) torque the user must feel, eq. (7)
+    measure: np.ndarray       # (...) sigma_min / sigma_max of M12
+
+
+def desired_torque(inertia_a, omega_B, domega_B):
+    """Eq. (7): torque needed to rotate a rigid body of inertia ``I_a`` along the frame's motion."""
+    Ia = np.asarray(inertia_a, float)
+    omega_B, domega_B = np.asarray(omega_B, float), np.asarray(domega_B, float)
+    return np.einsum("ij,...j->...i", Ia, domega_B) + np.cross(omega_B, np.einsum("ij,...j->...i", Ia, omega_B))
+
+
+def gram_inverse(M12):
+    """``(M12 M12^T)^-1`` and ``sigma_min/sigma_max`` of ``M12`` from one symmetric eigensolve."""
+    G = M12 @ np.swapaxes(M12, -1, -2)
+    lam, V = np.linalg.eigh(G)
+    lam = np.maximum(lam, 0.0)
+    measure = np.sqrt(lam[..., 0] / np.where(lam[..., -1] > 0, lam[..., -1], 1.0))
+    with np.errstate(divide="ignore"):
+        inv_lam = np.where(lam > 0, 1.0 / np.where(lam > 0, lam, 1.0), np.inf)
+    Ginv = np.einsum("...ik,...k,...jk->...ij", V, inv_lam, V)
+    return Ginv, measure
+
+
+def singularity_measure(tree: RigidBodyTree, q):
+    """``sigma_min / sigma_max`` of ``M12`` at configurations ``q``: how far from losing a direction."""
+    return gram_inverse(dynamics.mass_matrix(tree, q)[..., :3, 3:])[1]
+
+
+def check_measure(measure, threshold, q=None):
+    """Raise :class:`SingularityError` where ``measure < threshold``; name the first offending state."""
+    measure = np.asarray(measure)
+    bad = np.flatnonzero(~(measure.reshape(-1) >= threshold))
+    if bad.size:
+        k = int(bad[0])
+        where = ""
+        if q is not None:
+            qk = np.asarray(q).reshape(-1, np.shape(q)[-1])[k]
+            where = " at q = [" + ", ".join(f"{np.degrees(v):.2f}" for v in qk) + "] deg"
+        raise SingularityError(
+            f"near a singular configuration{where}: M12 conditioning sigma_min/sigma_max = "
+            f"{measure.reshape(-1)[k]:.3g} < {threshold:g}; the rendering law (eq. 8) cannot produce "
+            "torque about every axis here (the DGG's gimbal lock is theta = +-90 deg)",
+            measure=float(measure.reshape(-1)[k]), index=k)
+
+
+def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
+           threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD) -> Rendering:
+    """Eq. (7)-(8) then (6) for a batch of states. Raises :class:`SingularityError` below
+    ``threshold`` (pass ``None`` to get the measure and non-finite values instead)."""
+    kin = dynamics.kinematics(tree, q)
+    M = dynamics.mass_matrix(tree, q, kin)
+    b = dynamics.bias(tree, q, omega_B, q_dot, kin)
+    M11, M12, M21, M22 = dynamics.partition(M)
+    domega_B = np.asarray(domega_B, float)
+    tau_des = desired_torque(inertia_a, omega_B, domega_B)
+    rhs = tau_des - np.einsum("...ij,...j->...i", M11, domega_B) - b[..., :3]
+    Ginv, measure = gram_inverse(M12)
+    if threshold is not None:
+        check_measure(measure, threshold, q)
+    with np.errstate(invalid="ignore"):
+        q_ddot = np.einsum("...ji,...jk,...k->...i", M12, Ginv, rhs)
+    tau_m = (np.einsum("...ij,...j->...i", M21, domega_B) + np.einsum("...ij,...j->...i", M22, q_ddot)
+             + b[..., 3:])
+    return Rendering(q_ddot, tau_m, tau_des, measure)
