@@ -29,7 +29,7 @@ def gimbal_chain(frame, gimbal1, gimbal2, wheels, coupled=True):
     for name, motor, p in zip(names, wheel_motors, wheels):
         bodies.append(Body(name, parent="gimbal2", axis=Z, motor=motor, **props(p)))
     motors = GIMBAL_MOTORS + tuple(dict.fromkeys(wheel_motors))
-    return RigidBodyTree(bodies, motors)
+    return RigidBodyTree(bodies, motors, wheels=tuple(dict.fromkeys(wheel_motors)))
 
 
 class DoubleGimbalGyroscope(Concept):

@@ -45,4 +45,5 @@ class ThreeFlywheels(Concept):
                 centre = tuple(sign * r["offset_m"] * a for a in axis)
                 bodies.append(Body(f"ring_{name}{side}", mass=r["mass_kg"], com=centre, inertia=inertia,
                                    parent="frame", axis=axis, origin=centre, motor=f"wheel_{name}"))
-        return RigidBodyTree(bodies, tuple(f"wheel_{n}" for n in AXES))
+        motors = tuple(f"wheel_{n}" for n in AXES)
+        return RigidBodyTree(bodies, motors, wheels=motors)

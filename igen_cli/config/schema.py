@@ -78,6 +78,15 @@ class Number(Field):
         return int(value) if self.integer else float(value) * self.scale
 
 
+class Anything(Field):
+    """Accepted as is: a section that a later stage validates (a device's ``params``)."""
+
+    kind = "mapping"
+
+    def validate(self, value, path):
+        return value
+
+
 class Boolean(Field):
     kind = "boolean"
 

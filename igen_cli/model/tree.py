@@ -46,6 +46,9 @@ class Body:
 class RigidBodyTree:
     """Immutable device model: bodies in topological order (the frame first) and motor names.
 
+    ``wheels`` names the motors that spin continuously (flywheels): their initial speed is the
+    scenario's wheel speed and their washout returns to a nominal speed, not to a home angle.
+
     Array attributes (``nb`` bodies, ``n`` motors), all in frame coordinates at home:
     ``mass (nb,)``, ``com0 (nb,3)``, ``inertia0 (nb,3,3)``, ``axis0 (nb,3)`` (zero for the frame),
     ``origin0 (nb,3)``, ``parent (nb,)`` (-1 for the frame), ``motor_index (nb,)`` (-1 for the frame),
@@ -56,6 +59,7 @@ class RigidBodyTree:
 
     bodies: tuple
     motors: tuple
+    wheels: tuple = ()
     mass: np.ndarray = field(init=False, repr=False)
     com0: np.ndarray = field(init=False, repr=False)
     inertia0: np.ndarray = field(init=False, repr=False)
@@ -72,7 +76,11 @@ class RigidBodyTree:
         motors = tuple(self.motors)
         object.__setattr__(self, "bodies", bodies)
         object.__setattr__(self, "motors", motors)
+        object.__setattr__(self, "wheels", tuple(self.wheels))
         _validate(bodies, motors)
+        unknown = [w for w in self.wheels if w not in motors]
+        if unknown:
+            raise ModelError(f"wheels {unknown} are not motors {list(motors)}")
         index = {b.name: i for i, b in enumerate(bodies)}
         nb, n = len(bodies), len(motors)
         arrays = {

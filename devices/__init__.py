@@ -1,0 +1,1 @@
+"""Built-in device files (YAML), installed as package data."""

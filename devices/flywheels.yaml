@@ -1,0 +1,17 @@
+# Three orthogonal flywheel axes, a pair of thin rings per axis on opposite walls
+# (paper, sections II-B and III). Total mass 0.271 + 6 x 0.102 = 0.883 kg.
+# offset_m is not given by the paper; it is derived so that the own inertia per axis is the
+# paper's I_t = 5.11e-3 kg m^2:
+#   I_t = 1.882e-3 + 2 x 0.285e-3 + 4 x (0.143e-3 + 0.102 d^2)  =>  d = 0.0715 m
+concept: flywheels
+name: flywheels
+description: Three flywheel axes (six rings), section III parameters
+params:
+  frame:
+    mass_kg: 0.271
+    inertia_kg_m2: [1.882e-3, 1.882e-3, 1.882e-3]
+  ring:
+    mass_kg: 0.102
+    axial_inertia_kg_m2: 0.285e-3
+    transverse_inertia_kg_m2: 0.143e-3
+    offset_m: 0.0715

@@ -1,0 +1,38 @@
+# The paper's prototype (section IV): DGG with offset centres of mass and two flywheel halves,
+# each on its own EC 45 flat motor (4 motors).
+#
+# From the paper: total mass 1.392 kg; gimbal 1 0.199 kg; gimbal 2 0.124 kg; flywheels 0.189 kg
+# combined (two identical stainless-steel annuli); body 23.85 x 22.2 x 14.4 cm; motor 1 lumped
+# into the frame, motors 2-4 into the inner gimbal (section IV-B).
+#
+# ESTIMATES (the paper does not give them), marked "estimate" below:
+# - motor masses: RE-max 24 + GP 22 C ~0.100 kg, EC 45 flat 70 W ~0.141 kg (maxon catalogue
+#   order of magnitude); so gimbal 2 = 0.124 + 0.100 + 2 x 0.141 = 0.506 kg and the frame takes
+#   the rest: 1.392 - 0.199 - 0.506 - 0.189 = 0.498 kg (structure, motor 1, IMU, wiring).
+# - inertias: boxes and rings of the stated sizes (frame as a 23.85 x 22.2 x 14.4 cm shell);
+#   flywheel annulus r = 30..45 mm, 8 mm thick, plus the EC 45 flat rotor on the spin axis.
+# - centre-of-mass offsets: a few millimetres, as a 3D-printed assembly has.
+concept: offset_mass
+name: prototype
+description: Section IV prototype, DGG with offset centres of mass, 4 motors (estimates marked)
+params:
+  frame:
+    mass_kg: 0.498                                  # 1.392 minus the other bodies
+    inertia_kg_m2: [4.0e-3, 4.5e-3, 6.0e-3]         # estimate
+    com_m: [0.0, 0.0, -0.006]                       # estimate
+  gimbal1:
+    mass_kg: 0.199                                  # paper
+    inertia_kg_m2: [2.0e-3, 1.2e-3, 1.0e-3]         # estimate
+    com_m: [0.0, 0.0, 0.004]                        # estimate
+  gimbal2:
+    mass_kg: 0.506                                  # paper 0.124 + motors 2-4 (estimate)
+    inertia_kg_m2: [1.2e-3, 1.0e-3, 0.7e-3]         # estimate
+    com_m: [0.002, 0.0, -0.003]                     # estimate
+  flywheels:
+    - mass_kg: 0.0945                               # paper: 0.189 combined
+      inertia_kg_m2: [8.0e-5, 8.0e-5, 1.56e-4]      # estimate
+      com_m: [0.0, 0.0, 0.018]                      # estimate
+    - mass_kg: 0.0945
+      inertia_kg_m2: [8.0e-5, 8.0e-5, 1.56e-4]
+      com_m: [0.0, 0.0, -0.018]
+  coupled: false

@@ -1,0 +1,93 @@
+"""Device files: an envelope (``concept``, ``name``, ``description``, ``params``, ...) around the
+plugin's own parameters, validated in two stages (envelope, then the concept's ``params`` schema),
+with every error located as ``file:line:col: key.path: reason``.
+
+``DEVICE`` on the command line is a built-in name (``dgg``, ``flywheels``, ``prototype``) or a path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .config import loader
+from .config.schema import Anything, Inertia, Mapping, String
+from .errors import DeviceFileError, ModelError
+from .model.dynamics import locked_inertia
+from .model.tree import RigidBodyTree
+from .registry import Registry, default_registry
+
+DEFAULT_DEVICE = "dgg"
+
+ENVELOPE_FIELDS = {
+    "concept": String(doc="the concept plugin that builds the device (igen plugins)"),
+    "name": String(default=None, doc="device name (default: the file name)"),
+    "description": String(default="", doc="one line"),
+    "reference_inertia_kg_m2": Inertia(default=None, doc="basis of --inertia-ratio (default: own inertia at home)"),
+    "params": Anything(default=None, doc="the concept's parameters (igen plugins --schema)"),
+}
+"""Top-level keys of a device file. Later sections (motors, bench, tuning) register here."""
+
+
+@dataclass(frozen=True, eq=False)
+class Device:
+    """A validated device: its tree and the envelope's data, in SI units."""
+
+    name: str
+    concept: str
+    description: str
+    tree: RigidBodyTree
+    params: dict
+    path: str
+    reference_inertia: np.ndarray
+    sections: dict = field(default_factory=dict)
+
+    @property
+    def motors(self):
+        return self.tree.motors
+
+
+def builtin_devices() -> dict:
+    """Built-in device names -> paths."""
+    root = resources.files("igen_devices")
+    return {Path(p.name).stem: Path(str(p)) for p in sorted(root.iterdir(), key=lambda p: p.name)
+            if p.name.endswith(".yaml")}
+
+
+def resolve(spec: str) -> Path:
+    """A built-in name or a path to a YAML file."""
+    builtin = builtin_devices()
+    if spec in builtin:
+        return builtin[spec]
+    path = Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        return path
+    raise DeviceFileError(f"no such device; built-in devices are {', '.join(builtin)}, "
+                          "or give a path to a .yaml file", spec)
+
+
+def load_device(spec: str = DEFAULT_DEVICE, registry: Registry | None = None) -> Device:
+    """Load, validate and build a device (stage 1: envelope; stage 2: the concept's params)."""
+    registry = registry or default_registry()
+    path = resolve(spec)
+    doc = loader.load(path)
+    if not isinstance(doc.data, dict):
+        raise doc.error((), "a device file is a mapping with at least 'concept' and 'params'")
+    head = doc.validate(Mapping(ENVELOPE_FIELDS))
+    try:
+        concept = registry.get(head["concept"])
+    except Exception as exc:
+        raise doc.error(("concept",), str(exc)) from None
+    params = doc.validate(concept.schema, head.pop("params") or {}, ("params",))
+    try:
+        tree = concept.build(params)
+    except ModelError as exc:
+        raise doc.error(("params",), str(exc)) from None
+    ref = head.pop("reference_inertia_kg_m2")
+    ref = np.array(ref) if ref is not None else locked_inertia(tree, np.zeros(tree.n_motors))
+    name, concept_name, description = head.pop("name"), head.pop("concept"), head.pop("description")
+    return Device(name=name or path.stem, concept=concept_name, description=description, tree=tree,
+                  params=params, path=str(path), reference_inertia=ref, sections=head)

@@ -1,0 +1,61 @@
+"""Terminal output shared by the commands: one rich console, JSON for scripts, number formats."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+console = Console(highlight=False)
+err_console = Console(stderr=True, highlight=False)
+
+
+def to_jsonable(obj):
+    """numpy arrays/scalars -> lists/floats, recursively; non-finite floats -> None (valid JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def dumps(obj) -> str:
+    return json.dumps(to_jsonable(obj), indent=2)
+
+
+def print_json(obj):
+    """Plain JSON on stdout (no rich markup, so scripts can parse it)."""
+    print(dumps(obj))
+
+
+def fmt(value, digits=4) -> str:
+    """Compact engineering format for tables."""
+    if value is None:
+        return "-"
+    if isinstance(value, str):
+        return value
+    value = float(value)
+    if not np.isfinite(value):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
+def table(title, columns, rows) -> Table:
+    t = Table(title=title, title_justify="left")
+    rows = list(rows)
+    for k, c in enumerate(columns):
+        numeric = bool(rows) and all(isinstance(r[k], (int, float, np.number)) or r[k] is None for r in rows)
+        t.add_column(c, justify="right" if numeric else "left")
+    for r in rows:
+        t.add_row(*[fmt(v) for v in r])
+    return t

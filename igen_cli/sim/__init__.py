@@ -1,0 +1,1 @@
+"""igen_cli/sim"""

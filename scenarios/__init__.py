@@ -1,0 +1,1 @@
+"""Built-in scenario files (YAML): the paper's experiments."""

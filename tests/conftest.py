@@ -1,0 +1,26 @@
+"""Shared fixtures: the paper's two concepts and a prototype-like offset-mass device (see _trees)."""
+
+import pytest
+
+from _trees import TREES
+
+
+@pytest.fixture(scope="session")
+def paper_dgg():
+    return TREES["dgg"]()
+
+
+@pytest.fixture(scope="session")
+def paper_flywheels():
+    return TREES["flywheels"]()
+
+
+@pytest.fixture(scope="session")
+def prototype_like():
+    return TREES["offset_mass"]()
+
+
+@pytest.fixture(scope="session", params=sorted(TREES))
+def any_tree(request):
+    """Each of the three trees in turn: ``(name, tree)``."""
+    return request.param, TREES[request.param]()
