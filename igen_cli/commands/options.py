@@ -1,0 +1,133 @@
+"""Scenario options shared by ``igen simulate`` and ``igen sweep`` (one definition, one parser)."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..sim.motion import AxisSine, SampledMotion
+from ..sim.scenario import METHODS, Scenario, inertia_matrix, load_scenario
+
+
+def _floats(text, count=None, name="value"):
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v != ""]
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated numbers, got {text!r}") from None
+    if count is not None and len(values) not in count:
+        raise click.BadParameter(f"expected {' or '.join(map(str, count))} numbers, got {len(values)}")
+    if not all(np.isfinite(values)):
+        raise click.BadParameter("values must be finite")
+    return values
+
+
+def _axis(ctx, param, value):
+    if value is None:
+        return None
+    axis = _floats(value, (3,))
+    if not any(axis):
+        raise click.BadParameter("the axis must not be zero")
+    return tuple(axis)
+
+
+def _inertia(ctx, param, value):
+    if value is None:
+        return None
+    vals = _floats(value, (1, 3, 9))
+    try:
+        return inertia_matrix(vals[0] if len(vals) == 1 else vals if len(vals) == 3 else np.reshape(vals, (3, 3)))
+    except Exception as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+def _angles(ctx, param, values):
+    out = {}
+    for item in values:
+        name, sep, angle = item.partition("=")
+        if not sep:
+            raise click.BadParameter(f"expected MOTOR=DEGREES, got {item!r}")
+        try:
+            out[name.strip()] = float(np.radians(float(angle)))
+        except ValueError:
+            raise click.BadParameter(f"expected MOTOR=DEGREES, got {item!r}") from None
+    return out or None
+
+
+def scenario_options(f):
+    """Attach the scenario options to a click command."""
+    opts = [
+        click.option("--scenario", "scenario_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                     help="Scenario YAML (e.g. scenarios/paper-fig3.yaml); options below override it."),
+        click.option("--axis", callback=_axis, metavar="X,Y,Z", help="Rotation axis of eq. (9) [2,1,-2]."),
+        click.option("--amplitude-deg", type=click.FloatRange(0, 3600), help="Amplitude A of eq. (9) [60]."),
+        click.option("--frequency-hz", type=click.FloatRange(0, 100, min_open=True), help="Frequency f of eq. (9) [0.4]."),
+        click.option("--motion-csv", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                     help="Body angular velocities t,wx,wy,wz [rad/s] (e.g. an IMU log), smoothed by a spline."),
+        click.option("--inertia", callback=_inertia, metavar="I|A,B,C",
+                     help="Prescribed inertia I_a in kg m^2: one value, a diagonal A,B,C, or 9 values [6.62e-3]."),
+        click.option("--inertia-ratio", type=click.FloatRange(0, 1000), help="I_a = K x the device's reference inertia."),
+        click.option("--wheel-rpm", type=click.FloatRange(-100000, 100000), help="Initial flywheel speed [500]."),
+        click.option("--initial-deg", multiple=True, callback=_angles, metavar="MOTOR=DEG",
+                     help="Initial angle of a motor (repeatable), e.g. gimbal2=30."),
+        click.option("--duration", type=click.FloatRange(0, 3600, min_open=True), help="Simulated time in s [2.5]."),
+        click.option("--rate", type=click.FloatRange(1, 1e6), help="Output samples per second [1000]."),
+        click.option("--method", type=click.Choice(METHODS), help="scipy integrator [DOP853]."),
+        click.option("--rtol", type=click.FloatRange(1e-14, 1e-2), help="Relative tolerance [1e-10]."),
+        click.option("--atol", type=click.FloatRange(1e-16, 1e-2), help="Absolute tolerance [1e-12]."),
+        click.option("--singularity-threshold", type=click.FloatRange(0, 1),
+                     help="Stop when sigma_min/sigma_max of M12 falls below this [0.01]."),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+SCENARIO_KEYS = ("scenario_file", "axis", "amplitude_deg", "frequency_hz", "motion_csv", "inertia",
+                 "inertia_ratio", "wheel_rpm", "initial_deg", "duration", "rate", "method", "rtol", "atol",
+                 "singularity_threshold")
+
+
+def scenario_from_options(kw) -> Scenario:
+    """Build a :class:`Scenario` from a scenario file (if any) and the options that override it."""
+    base = load_scenario(kw["scenario_file"]) if kw.get("scenario_file") else Scenario()
+    motion = base.motion
+    if kw.get("motion_csv"):
+        if any(kw.get(k) is not None for k in ("axis", "amplitude_deg", "frequency_hz")):
+            raise click.UsageError("--motion-csv replaces the sine motion: drop --axis/--amplitude-deg/--frequency-hz")
+        motion = SampledMotion.from_csv(kw["motion_csv"])
+    elif any(kw.get(k) is not None for k in ("axis", "amplitude_deg", "frequency_hz")):
+        if not isinstance(motion, AxisSine):
+            raise click.UsageError("--axis/--amplitude-deg/--frequency-hz apply to a single-sine motion")
+        motion = AxisSine(axis=kw["axis"] or motion.axis,
+                          amplitude_rad=np.radians(kw["amplitude_deg"]) if kw.get("amplitude_deg") is not None
+                          else motion.amplitude_rad,
+                          frequency_hz=kw["frequency_hz"] or motion.frequency_hz, phase_rad=motion.phase_rad)
+    if kw.get("inertia") is not None and kw.get("inertia_ratio") is not None:
+        raise click.UsageError("give --inertia or --inertia-ratio, not both")
+    inertia_ratio = kw.get("inertia_ratio")
+    if kw.get("inertia") is not None:
+        base = base.with_(inertia_kg_m2=kw["inertia"])
+        base = Scenario(**{**base.__dict__, "inertia_ratio": None})
+    duration = kw.get("duration")
+    if duration is None and kw.get("motion_csv"):
+        duration = motion.duration
+    return base.with_(motion=motion, inertia_ratio=inertia_ratio, wheel_speed_rpm=kw.get("wheel_rpm"),
+                      initial_angles_rad=kw.get("initial_deg"), duration_s=duration, rate_hz=kw.get("rate"),
+                      method=kw.get("method"), rtol=kw.get("rtol"), atol=kw.get("atol"),
+                      singularity_threshold=kw.get("singularity_threshold"))
+
+
+def pop_scenario_options(kw):
+    return {k: kw.pop(k) for k in SCENARIO_KEYS}
+
+
+def with_scenario(f):
+    """Decorator: scenario options in, a ``scenario`` keyword out."""
+    @scenario_options
+    @functools.wraps(f)
+    def wrapper(**kw):
+        return f(scenario=scenario_from_options(pop_scenario_options(kw)), **kw)
+    return wrapper

@@ -1,0 +1,79 @@
+"""``igen simulate``: render a prescribed inertia along a prescribed motion (Fig. 3), with proofs."""
+
+from pathlib import Path
+
+import click
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..device import DEFAULT_DEVICE, load_device
+from ..report.console import console, err_console, fmt, print_json, table
+from ..report.outputs import write_simulation
+from ..sim.simulate import simulate
+from .main import EXIT_SINGULAR, cli
+from .options import with_scenario
+
+EXIT_FAILED_RUN = 3
+
+
+@cli.command("simulate")
+@click.argument("device", default=DEFAULT_DEVICE)
+@with_scenario
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-out"),
+              show_default=True, help="Directory for timeseries.csv, summary.json (and plot.png).")
+@click.option("--plot", is_flag=True, help="Also write plot.png: rendered vs prescribed torque, motor speeds/torques.")
+@click.option("--replay", is_flag=True, help="Adams-style check: apply the torques to the forward dynamics.")
+@click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the table.")
+def simulate_command(device, scenario, out_dir, plot, replay, as_json):
+    """Render a prescribed inertia on DEVICE (built-in name or YAML path; default dgg).
+
+    With no options this is the paper's Fig. 3 scenario: rotation about [2, 1, -2] by
+    60 deg sin(2 pi 0.4 t) for 2.5 s, I_a = 6.62e-3 kg m^2, wheels at 500 rpm.
+
+    \b
+    Examples:
+      igen simulate
+      igen simulate flywheels --plot --replay
+      igen simulate prototype --inertia-ratio 1.5 --wheel-rpm 0 --out out/proto
+      igen simulate --inertia 5e-3,6e-3,7e-3 --axis 0,1,0 --amplitude-deg 30 --json
+      igen simulate --scenario scenarios/paper-fig3.yaml --motion-csv imu.csv
+    """
+    dev = load_device(device)
+    with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("sim", total=scenario.duration_s)
+        result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t))
+    summary = write_simulation(result, out_dir)
+    if plot:
+        from ..report.plots import plot_simulation
+        summary["plot"] = str(plot_simulation(result, out_dir / "plot.png"))
+    if as_json:
+        print_json(summary)
+    else:
+        _print_summary(summary, out_dir)
+    if not result.success:
+        err_console.print(f"[red]error:[/red] {result.message}", soft_wrap=True)
+        raise SystemExit(EXIT_SINGULAR if result.status == "singular" else EXIT_FAILED_RUN)
+
+
+def _print_summary(s, out_dir):
+    sc = s["scenario"]
+    console.print(f"[bold]{s['device']['name']}[/bold] ({s['device']['concept']}), scenario {sc['name']}: "
+                  f"{s['t_end_s']:.3f} s, {s['samples']} samples, status [bold]{s['status']}[/bold]")
+    rows = [(m, p["max_speed_rpm"], p["max_torque_Nm"] * 1e3, p["max_accel_rad_s2"], p["max_power_W"])
+            for m, p in s["peaks"].items()]
+    console.print(table("Motor peaks", ["motor", "|dq| rpm", "|tau_m| mN m", "|ddq| rad/s^2", "|P| W"], rows))
+    r = s["residuals"]
+    checks = [("rendering residual max|tau_a - tau_des|/max|tau_des|", r.get("rendering")),
+              ("energy residual |dT - work| / energy flow", r.get("energy")),
+              ("peak prescribed torque |tau_des| (mN m)", s["max_tau_des_Nm"] * 1e3)]
+    cs = s.get("closest_singularity")
+    if cs:
+        checks.append((f"closest to singular (sigma ratio of M12) at t = {cs['t_s']:.3f} s", cs["measure"]))
+    if s.get("replay"):
+        rp = s["replay"]
+        checks.append(("replay: max|Omega - Omega_prescribed| / max|Omega|", rp["omega_error"]))
+        checks.append(("replay: max|q - q_rendered| (rad)", rp["q_error_rad"]))
+    checks.append(("compute time (s)", s["stats"]["compute_s"]))
+    console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
+    console.print(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
+                  + (f", {s['plot']}" if s.get("plot") else ""))

@@ -1,0 +1,170 @@
+"""A scenario: the frame motion, the inertia to render, initial motor state, and the integrator.
+
+Built from a scenario YAML file (``scenarios/paper-fig3.yaml``) and/or command-line options (options
+win). ``Scenario()`` with no arguments is the paper's Fig. 3 scenario (section III, eq. 9).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..config import loader
+from ..config.schema import Anything, Inertia, ListOf, Mapping, Number, String, Vector
+from ..errors import IgenError
+from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
+from .motion import AxisSine, SampledMotion, SineSum
+
+PAPER_INERTIA = 6.62e-3
+"""Section III: a solid cube of the same size with twice the devices' mass, kg m^2 per axis."""
+
+METHODS = ("DOP853", "RK45", "Radau", "BDF", "LSODA")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a simulation needs besides the device. SI units; angles in radians."""
+
+    name: str = "paper-fig3"
+    motion: object = field(default_factory=AxisSine)
+    inertia_kg_m2: object = PAPER_INERTIA       # number, [a, b, c] or 3x3; ignored if inertia_ratio set
+    inertia_ratio: float | None = None          # times the device's reference inertia
+    wheel_speed_rpm: float = 500.0
+    initial_angles_rad: dict = field(default_factory=dict)   # motor name -> angle
+    duration_s: float = 2.5
+    rate_hz: float = 1000.0
+    method: str = "DOP853"
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    singularity_threshold: float = DEFAULT_SINGULARITY_THRESHOLD
+
+    def with_(self, **changes):
+        """A copy with the given fields replaced (``None`` values are ignored)."""
+        return replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    def inertia(self, device) -> np.ndarray:
+        """The prescribed ``I_a`` (3x3) for a device."""
+        if self.inertia_ratio is not None:
+            return self.inertia_ratio * np.asarray(device.reference_inertia, dtype=float)
+        return inertia_matrix(self.inertia_kg_m2)
+
+    def initial_state(self, tree):
+        """``(q0, q_dot0)``: initial angles by motor name; wheels spin at ``wheel_speed_rpm``."""
+        unknown = sorted(set(self.initial_angles_rad) - set(tree.motors))
+        if unknown:
+            raise IgenError(f"initial angle for unknown motor(s) {unknown}; motors are {list(tree.motors)}")
+        q0 = np.array([self.initial_angles_rad.get(m, 0.0) for m in tree.motors], dtype=float)
+        dq0 = np.array([self.wheel_speed_rpm * np.pi / 30 if m in tree.wheels else 0.0 for m in tree.motors])
+        return q0, dq0
+
+    def describe(self, device=None):
+        out = {"name": self.name, "motion": self.motion.describe(),
+               "wheel_speed_rpm": self.wheel_speed_rpm,
+               "initial_angles_deg": {k: float(np.degrees(v)) for k, v in self.initial_angles_rad.items()},
+               "duration_s": self.duration_s, "rate_hz": self.rate_hz,
+               "integrator": {"method": self.method, "rtol": self.rtol, "atol": self.atol},
+               "singularity_threshold": self.singularity_threshold}
+        if self.inertia_ratio is not None:
+            out["inertia_ratio"] = self.inertia_ratio
+        if device is not None:
+            out["inertia_kg_m2"] = self.inertia(device)
+        return out
+
+
+def inertia_matrix(value) -> np.ndarray:
+    """One value (isotropic), ``[a, b, c]`` (diagonal) or a 3x3; must be symmetric PSD."""
+    I = np.asarray(value, dtype=float)
+    if I.ndim == 0:
+        I = I * np.eye(3)
+    elif I.shape == (3,):
+        I = np.diag(I)
+    if I.shape != (3, 3) or not np.all(np.isfinite(I)):
+        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
+    if not np.allclose(I, I.T, atol=1e-12):
+        raise IgenError("inertia must be symmetric")
+    if np.linalg.eigvalsh(I)[0] < -1e-12:
+        raise IgenError(f"inertia must be positive semi-definite; eigenvalues {np.linalg.eigvalsh(I).tolist()}")
+    return I
+
+
+_SINE = {"axis": Vector(default=None, doc="rotation axis, frame coordinates (any length)"),
+         "amplitude_deg": Number(default=None, minimum=0.0, doc="A of eq. (9)"),
+         "frequency_hz": Number(default=None, positive=True, doc="f of eq. (9)"),
+         "phase_deg": Number(default=0.0, doc="phase of the sine")}
+
+SCENARIO_SCHEMA = Mapping({
+    "name": String(default=None, doc="scenario name (default: the file name)"),
+    "description": String(default="", doc="one line"),
+    "motion": Mapping({
+        "type": String(default="sine", choices=("sine", "sines", "csv"), doc="sine | sines | csv"),
+        **_SINE,
+        "components": ListOf(Mapping(_SINE), default=None, min_length=1, doc="for type sines"),
+        "path": String(default=None, doc="for type csv: t,wx,wy,wz log, relative to this file"),
+    }, default={}, doc="the frame motion (eq. 9 by default)"),
+    "inertia_kg_m2": Anything(default=None, doc="I_a: one value, [a, b, c] or 3x3"),
+    "inertia_ratio": Number(default=None, minimum=0.0, doc="I_a as a multiple of the device's reference inertia"),
+    "wheel_speed_rpm": Number(default=None, doc="initial speed of every flywheel motor"),
+    "initial_angles_deg": Anything(default=None, doc="motor name -> initial angle"),
+    "duration_s": Number(default=None, positive=True, doc="simulated time"),
+    "rate_hz": Number(default=None, positive=True, doc="output samples per second"),
+    "integrator": Mapping({
+        "method": String(default=None, choices=METHODS, doc="scipy solve_ivp method"),
+        "rtol": Number(default=None, positive=True, doc="relative tolerance"),
+        "atol": Number(default=None, positive=True, doc="absolute tolerance"),
+    }, default={}, doc="scipy integrator"),
+    "singularity_threshold": Number(default=None, minimum=0.0, maximum=1.0,
+                                    doc="stop when sigma_min/sigma_max of M12 falls below"),
+})
+
+
+def _sine(spec, base: AxisSine) -> AxisSine:
+    return AxisSine(axis=tuple(spec["axis"]) if spec.get("axis") is not None else base.axis,
+                    amplitude_rad=np.radians(spec["amplitude_deg"]) if spec.get("amplitude_deg") is not None
+                    else base.amplitude_rad,
+                    frequency_hz=spec["frequency_hz"] if spec.get("frequency_hz") is not None else base.frequency_hz,
+                    phase_rad=np.radians(spec.get("phase_deg") or 0.0))
+
+
+def load_scenario(path) -> Scenario:
+    """A scenario YAML file -> :class:`Scenario` (errors located at file:line:col: key)."""
+    path = Path(path)
+    doc = loader.load(path)
+    data = doc.validate(SCENARIO_SCHEMA)
+    m = data["motion"]
+    if m["type"] == "sine":
+        if m["components"] is not None or m["path"] is not None:
+            raise doc.error(("motion",), "type sine takes axis, amplitude_deg, frequency_hz, phase_deg")
+        motion = _sine(m, AxisSine())
+    elif m["type"] == "sines":
+        if not m["components"]:
+            raise doc.error(("motion",), "type sines needs a list of components")
+        motion = SineSum(tuple(_sine(c, AxisSine()) for c in m["components"]))
+    else:
+        if not m["path"]:
+            raise doc.error(("motion",), "type csv needs path")
+        motion = SampledMotion.from_csv((path.parent / m["path"]) if not Path(m["path"]).is_absolute() else m["path"])
+    for key in ("axis",):
+        if m.get(key) is not None and not np.any(m[key]):
+            raise doc.error(("motion", key), "axis is zero")
+    if data["inertia_kg_m2"] is not None and data["inertia_ratio"] is not None:
+        raise doc.error(("inertia_ratio",), "give inertia_kg_m2 or inertia_ratio, not both")
+    inertia = PAPER_INERTIA
+    if data["inertia_kg_m2"] is not None:
+        try:
+            inertia = inertia_matrix(data["inertia_kg_m2"])
+        except IgenError as exc:
+            raise doc.error(("inertia_kg_m2",), str(exc)) from None
+    angles = data["initial_angles_deg"] or {}
+    if not isinstance(angles, dict) or not all(isinstance(v, (int, float)) for v in angles.values()):
+        raise doc.error(("initial_angles_deg",), "expected a mapping of motor name -> angle in degrees")
+    integ = data["integrator"]
+    base = Scenario()
+    return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
+                      inertia_ratio=data["inertia_ratio"], wheel_speed_rpm=data["wheel_speed_rpm"],
+                      initial_angles_rad={k: float(np.radians(v)) for k, v in angles.items()},
+                      duration_s=data["duration_s"] or (motion.duration if isinstance(motion, SampledMotion)
+                                                        else None),
+                      rate_hz=data["rate_hz"], method=integ["method"], rtol=integ["rtol"], atol=integ["atol"],
+                      singularity_threshold=data["singularity_threshold"])

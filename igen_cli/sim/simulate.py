@@ -1,0 +1,245 @@
+"""Render a prescribed inertia along a prescribed motion, and prove it (paper, section III, Fig. 3).
+
+The motor state ``y = [q, q_dot]`` is integrated with a scipy ``OdeSolver`` (DOP853 by default) under
+the rendering law (eq. 8); the solver is stepped here rather than through ``solve_ivp`` so that a
+singular configuration, a solver failure or a non-finite value stops the run *and keeps* what was
+computed up to then. The output is sampled at a fixed rate from the solver's dense output.
+
+Proof, built in (every run):
+
+* rendering residual ``max|tau_a - tau_des| / max|tau_des|``, with ``tau_a`` recomputed from the
+  sampled states by the Newton-Euler route of eq. (5) (not from the mass matrix that eq. 8 used);
+* energy residual: the change of kinetic energy against the work done by the user and the motors,
+  ``max|T(t) - T(0) - int (tau_a . Omega + tau_m . q_dot) dt| / int |P| dt``; it also measures the
+  integration error, since T is evaluated on the integrated states;
+* with ``replay``: the Adams-style check. The computed user torque and motor torques are applied to
+  the full forward dynamics ``M Theta_ddot = tau - bias`` (frame free, Omega integrated) and the
+  recovered frame motion is compared with the prescribed one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import OdeSolution, cumulative_simpson
+from scipy.integrate._ivp.ivp import METHODS as SCIPY_METHODS
+
+from ..errors import SingularityError
+from ..model import dynamics, rendering
+from .scenario import Scenario
+
+
+@dataclass
+class SimResult:
+    """Sampled trajectories (SI, frame coordinates) with status and the built-in proofs."""
+
+    device: object
+    scenario: Scenario
+    inertia_a: np.ndarray
+    t: np.ndarray
+    omega: np.ndarray
+    domega: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    tau_m: np.ndarray
+    tau_a: np.ndarray
+    tau_des: np.ndarray
+    measure: np.ndarray
+    status: str = "ok"                 # ok | singular | solver_failed | non_finite
+    message: str = ""
+    failure: dict = field(default_factory=dict)
+    residuals: dict = field(default_factory=dict)
+    replay: dict | None = None
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    def peaks(self):
+        """Per-motor peaks and the closest approach to a singularity."""
+        motors = self.device.tree.motors
+        out = {"motors": {}, "max_tau_des_Nm": float(np.abs(self.tau_des).max(initial=0.0))}
+        for k, m in enumerate(motors):
+            out["motors"][m] = {
+                "max_speed_rpm": float(np.abs(self.dq[:, k]).max(initial=0.0) * 30 / np.pi),
+                "max_torque_Nm": float(np.abs(self.tau_m[:, k]).max(initial=0.0)),
+                "max_accel_rad_s2": float(np.abs(self.ddq[:, k]).max(initial=0.0)),
+                "max_power_W": float(np.abs(self.tau_m[:, k] * self.dq[:, k]).max(initial=0.0)),
+            }
+        if self.measure.size:
+            k = int(np.argmin(self.measure))
+            out["closest_singularity"] = {"measure": float(self.measure[k]), "t_s": float(self.t[k]),
+                                          "q_deg": dict(zip(motors, np.degrees(self.q[k]).tolist()))}
+        return out
+
+
+class _Stop(Exception):
+    def __init__(self, status, t, y, message, measure=None):
+        super().__init__(message)
+        self.status, self.t, self.y, self.measure = status, t, y, measure
+
+
+def make_renderer(tree, inertia_a, threshold):
+    """A single-state rendering function ``(q, w, qd, dw) -> (q_ddot, measure)``: the compiled
+    kernel when available, else the numpy reference."""
+    try:
+        from ..model.fast import FastRenderer
+    except ImportError:  # pragma: no cover - numba missing
+        FastRenderer = None
+    if FastRenderer is not None:
+        fast = FastRenderer(tree, inertia_a, threshold=None)
+        return lambda q, w, qd, dw: fast.render_one(q, w, qd, dw)[::3]
+    def numpy_render(q, w, qd, dw):
+        r = rendering.render(tree, q, w, qd, dw, inertia_a, threshold=None)
+        return r.q_ddot, float(r.measure)
+    return numpy_render
+
+
+def _solver(method, fun, y0, t_end, rtol, atol):
+    if method not in SCIPY_METHODS:
+        raise ValueError(f"unknown method {method!r}")
+    return SCIPY_METHODS[method](fun, 0.0, y0, t_end, rtol=rtol, atol=atol)
+
+
+def integrate(fun, y0, t_end, method, rtol, atol, progress=None):
+    """Step a scipy solver to ``t_end``; return ``(OdeSolution or None, t_reached, stop or None, nfev)``.
+
+    ``fun`` may raise :class:`_Stop`; the solution up to the last accepted step is kept.
+    """
+    solver = _solver(method, fun, np.asarray(y0, float), t_end, rtol, atol)
+    ts, interpolants, stop = [0.0], [], None
+    while solver.status == "running":
+        try:
+            message = solver.step()
+        except _Stop as exc:
+            stop = exc
+            break
+        if solver.status == "failed":
+            stop = _Stop("solver_failed", solver.t, solver.y, f"integrator {method} failed: {message}")
+            break
+        ts.append(solver.t)
+        interpolants.append(solver.dense_output())
+        if progress:
+            progress(solver.t)
+    sol = OdeSolution(ts, interpolants) if interpolants else None
+    return sol, ts[-1], stop, solver.nfev
+
+
+def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None) -> SimResult:
+    """Integrate the rendering law (eq. 8) along the scenario's motion and check it."""
+    tree = device.tree
+    n = tree.n_motors
+    Ia = scenario.inertia(device)
+    threshold = scenario.singularity_threshold
+    q0, dq0 = scenario.initial_state(tree)
+    motion = scenario.motion
+    render_one = make_renderer(tree, Ia, threshold)
+
+    def rhs(t, y):
+        q, qd = y[:n], y[n:]
+        w, dw = motion(t)
+        qdd, measure = render_one(q, w, qd, dw)
+        if not measure >= threshold:
+            raise _Stop("singular", t, y, "near a singular configuration", measure)
+        if not np.all(np.isfinite(qdd)):
+            raise _Stop("non_finite", t, y, "non-finite motor accelerations")
+        return np.concatenate([qd, qdd])
+
+    start = time.perf_counter()
+    measure0 = float(rendering.singularity_measure(tree, q0))
+    if not measure0 >= threshold:
+        raise SingularityError(f"the initial configuration is singular: M12 conditioning {measure0:.3g} "
+                               f"< threshold {threshold:g}", measure=measure0)
+    sol, t_reached, stop, nfev = integrate(rhs, np.concatenate([q0, dq0]), scenario.duration_s,
+                                           scenario.method, scenario.rtol, scenario.atol, progress)
+    compute_s = time.perf_counter() - start
+    t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
+    t = t[t <= t_reached]
+    y = sol(t).T if sol is not None else np.concatenate([q0, dq0])[None, :]
+    result = _evaluate(device, scenario, Ia, t, y[:, :n], y[:, n:])
+    result.stats = {"compute_s": compute_s, "nfev": nfev, "renderer": render_one.__qualname__}
+    if stop is not None:
+        _describe_stop(result, stop, tree)
+    if replay and result.t.size > 1:
+        result.replay = replay_check(device, scenario, Ia, sol, result.t[-1])
+    return result
+
+
+def _evaluate(device, scenario, Ia, t, q, dq) -> SimResult:
+    """Everything the CSV holds, at the sample times, plus the residuals (batched numpy path)."""
+    tree = device.tree
+    omega, domega = scenario.motion(t)
+    r = rendering.render(tree, q, omega, dq, domega, Ia, threshold=None)
+    tau = dynamics.inverse_dynamics(tree, q, omega, dq, domega, r.q_ddot)
+    res = SimResult(device, scenario, Ia, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
+                    r.tau_des, r.measure)
+    scale = np.abs(r.tau_des).max(initial=0.0)
+    err = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
+    res.residuals["rendering"] = float(err / scale) if scale > 0 else float(err)
+    res.residuals["motor_torque"] = float(np.abs(tau[:, 3:] - r.tau_m).max(initial=0.0)
+                                          / max(np.abs(r.tau_m).max(initial=0.0), 1e-300))
+    if t.size >= 3:
+        T = dynamics.kinetic_energy(tree, q, omega, dq)
+        power = np.einsum("ti,ti->t", tau[:, :3], omega) + np.einsum("ti,ti->t", r.tau_m, dq)
+        work = cumulative_simpson(power, x=t, initial=0.0)
+        flow = cumulative_simpson(np.abs(power), x=t, initial=0.0)[-1]
+        gap = np.abs(T - T[0] - work).max()
+        res.residuals["energy"] = float(gap / flow) if flow > 0 else float(gap)
+    return res
+
+
+def _describe_stop(result, stop, tree):
+    result.status = stop.status
+    q = np.asarray(stop.y)[:tree.n_motors]
+    where = ", ".join(f"{m} = {np.degrees(v):.2f} deg" for m, v in zip(tree.motors, q))
+    result.failure = {"t_s": float(stop.t), "q_deg": dict(zip(tree.motors, np.degrees(q).tolist()))}
+    if stop.status == "singular":
+        result.failure["measure"] = float(stop.measure)
+        result.message = (f"stopped at t = {stop.t:.4f} s: near a singular configuration ({where}); "
+                          f"M12 conditioning sigma_min/sigma_max = {stop.measure:.3g} < "
+                          f"{result.scenario.singularity_threshold:g}. The rendering law (eq. 8) cannot "
+                          "produce torque about every axis there (the DGG's gimbal lock is theta = "
+                          "+-90 deg); try a faster wheel speed, a smaller inertia change or other initial angles.")
+    elif stop.status == "non_finite":
+        result.message = f"stopped at t = {stop.t:.4f} s: non-finite motor accelerations ({where})"
+    else:
+        result.message = f"stopped at t = {stop.t:.4f} s: {stop}"
+
+
+def replay_check(device, scenario, Ia, sol, t_end):
+    """Apply the computed torques to the full forward dynamics and recover the frame motion."""
+    tree = device.tree
+    n = tree.n_motors
+    motion = scenario.motion
+
+    def torques(t):
+        y = sol(t)
+        q, qd = y[:n], y[n:]
+        w, dw = motion(t)
+        r = rendering.render(tree, q, w, qd, dw, Ia, threshold=None)
+        return r.tau_des, r.tau_m
+
+    def rhs(t, x):
+        w, q, qd = x[:3], x[3:3 + n], x[3 + n:]
+        tau_a, tau_m = torques(t)
+        dw, qdd = dynamics.forward_dynamics(tree, q, w, qd, tau_a, tau_m)
+        return np.concatenate([dw, qd, qdd])
+
+    w0, _ = motion(0.0)
+    x0 = np.concatenate([w0, sol(0.0)])
+    start = time.perf_counter()
+    rsol, t_reached, stop, nfev = integrate(rhs, x0, t_end, scenario.method, scenario.rtol, scenario.atol)
+    t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
+    t = t[t <= t_reached]
+    x = rsol(t).T
+    w_ref, _ = motion(t)
+    y_ref = sol(t).T
+    scale = np.abs(w_ref).max()
+    return {"omega_error": float(np.abs(x[:, :3] - w_ref).max() / scale),
+            "q_error_rad": float(np.abs(x[:, 3:3 + n] - y_ref[:, :n]).max()),
+            "t_reached_s": float(t_reached), "status": "ok" if stop is None else stop.status,
+            "compute_s": time.perf_counter() - start, "nfev": nfev}
