@@ -36,3 +36,10 @@ params:
       inertia_kg_m2: [8.0e-5, 8.0e-5, 1.56e-4]
       com_m: [0.0, 0.0, -0.018]
   coupled: false
+# Section IV-A: gimbals on RE-max 24 + GP 22 C 29:1, flywheels on EC 45 flat in direct drive.
+# current_limit_A and range_deg are estimates of the bench's current source and cable travel.
+motors:
+  gimbal1: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0, range_deg: 90}
+  gimbal2: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0, range_deg: 60}
+  flywheel1: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+  flywheel2: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}

@@ -18,6 +18,7 @@ from .config.schema import Anything, Inertia, Mapping, String
 from .errors import DeviceFileError, ModelError
 from .model.dynamics import locked_inertia
 from .model.tree import RigidBodyTree
+from .motors import actuators
 from .registry import Registry, default_registry
 
 DEFAULT_DEVICE = "dgg"
@@ -28,6 +29,9 @@ ENVELOPE_FIELDS = {
     "description": String(default="", doc="one line"),
     "reference_inertia_kg_m2": Inertia(default=None, doc="basis of --inertia-ratio (default: own inertia at home)"),
     "params": Anything(default=None, doc="the concept's parameters (igen plugins --schema)"),
+    "motors": Anything(default=None, doc="motor name -> {motor, gearhead, current_limit_A, range_deg}"),
+    "tuning": Anything(default=None, doc="written by igen tune: gains and washout per motor"),
+    "bench": Anything(default=None, doc="igen run: loop rate and hardware backends"),
 }
 """Top-level keys of a device file. Later sections (motors, bench, tuning) register here."""
 
@@ -43,7 +47,10 @@ class Device:
     params: dict
     path: str
     reference_inertia: np.ndarray
+    actuators: dict = field(default_factory=dict)
     sections: dict = field(default_factory=dict)
+    doc: object = None
+    """The parsed file, so later stages (tuning, bench) can raise errors located in it."""
 
     @property
     def motors(self):
@@ -89,5 +96,7 @@ def load_device(spec: str = DEFAULT_DEVICE, registry: Registry | None = None) ->
     ref = head.pop("reference_inertia_kg_m2")
     ref = np.array(ref) if ref is not None else locked_inertia(tree, np.zeros(tree.n_motors))
     name, concept_name, description = head.pop("name"), head.pop("concept"), head.pop("description")
+    section = head.pop("motors")
+    acts = actuators(section, tree.motors, doc) if section is not None else {}
     return Device(name=name or path.stem, concept=concept_name, description=description, tree=tree,
-                  params=params, path=str(path), reference_inertia=ref, sections=head)
+                  params=params, path=str(path), reference_inertia=ref, actuators=acts, sections=head, doc=doc)

@@ -1,0 +1,1 @@
+"""Bench hardware loop (igen run): lifecycle, estimation, backends."""
