@@ -13,6 +13,8 @@ How to write one (built-ins in ``plugins/`` follow the same rules as a third-par
    first body is the frame, with joints described at the home configuration in frame coordinates.
    Raise :class:`~igen_cli.errors.ModelError` for a combination the schema cannot express.
 4. Expose the class under the entry-point group ``igen.concepts`` (``name = "module:Class"``).
+5. Ship a device file that uses it, or set ``example`` to a ``params`` mapping: the contract test
+   (``tests/test_contract.py``) builds and simulates every registered concept from one of them.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ class Concept:
     name: str = ""
     description: str = ""
     schema: Mapping = Mapping({})
+    example: dict | None = None
 
     def build(self, params: dict) -> RigidBodyTree:  # pragma: no cover - interface
         raise NotImplementedError

@@ -78,9 +78,19 @@ def resolve(spec: str) -> Path:
 
 def load_device(spec: str = DEFAULT_DEVICE, registry: Registry | None = None) -> Device:
     """Load, validate and build a device (stage 1: envelope; stage 2: the concept's params)."""
+    return _build_device(loader.load(resolve(spec)), registry)
+
+
+def load_device_data(data, path, registry: Registry | None = None, marks=None) -> Device:
+    """Build a device from already-parsed device-file ``data`` (e.g. ``device.doc.data`` with a
+    parameter changed by ``igen sweep --param``), through the same two-stage validation as
+    :func:`load_device`. ``marks`` (``doc.marks`` of the original file) keeps errors located."""
+    return _build_device(loader.Document(data, dict(marks or {}), path), registry)
+
+
+def _build_device(doc, registry: Registry | None = None) -> Device:
     registry = registry or default_registry()
-    path = resolve(spec)
-    doc = loader.load(path)
+    path = Path(doc.path)
     if not isinstance(doc.data, dict):
         raise doc.error((), "a device file is a mapping with at least 'concept' and 'params'")
     head = doc.validate(Mapping(ENVELOPE_FIELDS))

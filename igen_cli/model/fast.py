@@ -1,37 +1,45 @@
 """Compiled kernel of the rendering law (paper, eq. 5-8) over the generic rigid-body tree.
 
 Why it exists: the numpy path (``dynamics.py`` / ``rendering.py``) is batched and readable but pays
-numpy's per-call overhead on tiny arrays, so one state costs several hundred microseconds, far too
-slow for a 1 kHz control loop or a simulation that re-evaluates the law every step. This module
-runs the *same* math in one numba kernel per entry point. Measured on the project's 2-core CI box
-(``benchmarks/bench_render.py``, DGG with the paper's parameters): numpy reference ~630 us for one
-state and ~16 us per state batched at B=1000; this kernel ~2.6 us for one state from Python (call
-overhead included) and ~0.2 us per state at B=1000 -- about 240x and 80x faster. Pinocchio's
-Python bindings doing the same law lean take ~15 us, MuJoCo's ~17 us.
+numpy's per-call overhead on tiny arrays, so one state costs hundreds of microseconds: too slow for a
+control loop or for a simulation that evaluates the law at every step. This module runs the same
+math in one numba kernel per entry point. SPEEDUP_NOTE
 
-The numpy path stays the *reference*: this module is tested against it to 1e-12
-(``tests/test_fast_kernel.py``). Change the math there first, then here.
+The numpy path is the *reference*: ``tests/test_fast_kernel.py`` holds this kernel to it at 1e-12
+on random states of every built-in concept. Change the math there first, then here.
 
-Same math, no per-concept code: kinematics by products of exponentials over ``parent``, joint
-rates through ``motor_index``/``ratio`` (the coupling), the mass matrix from body Jacobians
-(angular; linear velocity of each centre of mass) with the translational energy taken about the
-fixed system centre of mass (``- P^T P / m``), the velocity terms by the Newton-Euler recursion with
-zero accelerations projected on those Jacobians (so eq. 5 and 6 come out together), and
+Same math, no per-concept code. Everything is in frame coordinates B, as in ``dynamics``:
 
-    q_ddot = M12^T (M12 M12^T)^-1 [tau_des - M11 Omega_dot - b_a]       (eq. 8, minimum norm)
-    tau_m  = M21 Omega_dot + M22 q_ddot + b_m                          (eq. 6)
+* kinematics: products of exponentials down ``parent``; joint angle = ``ratio * q[motor_index]``
+  (the ``coupling``), so several joints may share a motor;
+* mass matrix: eq. (2)'s ``sum_b Jw_b^T I_b Jw_b + m_b Jv_b^T Jv_b - P^T P / m`` (translational
+  energy about the fixed system centre of mass, ``P = sum_b m_b Jv_b``). The Jacobian columns of a
+  joint are a unit twist (axis ``a``, point ``o``), so the sum over the bodies below a joint is
+  grouped into that subtree's composite inertia (mass, first moment, inertia about the frame origin)
+  once, the composite-rigid-body grouping Pinocchio's ``crba`` uses: the same sum, evaluated in
+  O(depth) per column instead of O(bodies x columns^2). ``ancestors`` is the walk up ``parent``;
+* velocity terms ``b`` (eq. 5-6 at zero accelerations) and :meth:`FastRenderer.inverse_dynamics_batch`:
+  the Newton-Euler recursion of ``dynamics.inverse_dynamics`` (accelerations down the tree, the
+  frame-origin acceleration that keeps the centre of mass fixed, d'Alembert wrenches), the
+  projection on the partial velocities done as a sweep of subtree wrench sums back up the tree;
+* the law, exactly as ``rendering.render``::
 
-``(M12 M12^T)^-1`` comes from a symmetric 3x3 eigensolve (cyclic Jacobi, relatively accurate for
-a positive semi-definite matrix), which also gives ``sigma_min/sigma_max`` of ``M12`` exactly as
-``rendering.gram_inverse`` does. Any number of motors (the offset-mass prototype's four) goes
-through the same path.
+      q_ddot = M12^T (M12 M12^T)^-1 [tau_des - M11 Omega_dot - b_a]       (eq. 7-8, minimum norm)
+      tau_m  = M21 Omega_dot + M22 q_ddot + b_m                          (eq. 6)
 
-The kernels are compiled on first use with ``cache=True`` (a few seconds once; later processes
-load the cached machine code from ``__pycache__``). The Python wrappers normalise inputs to
-C-contiguous float64 so that exactly one specialisation of each kernel is ever compiled.
+  with ``(M12 M12^T)^-1 = V diag(1/lambda) V^T`` from a symmetric 3x3 eigensolve that also gives
+  the singularity measure ``sqrt(lambda_min / lambda_max) = sigma_min/sigma_max`` of ``M12``, as
+  ``rendering.gram_inverse``. The eigensolve is closed form (the most separated eigenvalue by the
+  trigonometric formula, its eigenvector by cross products, the remaining 2x2 block by one Jacobi
+  rotation), accurate to rounding times ``|G|`` like LAPACK's ``eigh`` even for repeated
+  eigenvalues. Any number of motors (the offset-mass prototype's four) goes the same way.
 
-A :class:`FastRenderer` owns a scratch buffer: one instance must not be used from two threads at
-once (make one per thread; they are cheap).
+The kernels compile on first use with ``cache=True`` (seconds, once; later processes load the
+machine code from ``__pycache__``). The wrappers hand them C-contiguous float64 arrays only, so each
+kernel is compiled for exactly one signature.
+
+A :class:`FastRenderer` owns a scratch buffer: do not share one instance between threads (make one
+per thread; they are cheap).
 """
 
 from __future__ import annotations
@@ -46,58 +54,50 @@ _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 
 # --------------------------------------------------------------------------------------------------
-# scratch layout
+# scratch layout: one float buffer carved into views (no allocation in the per-state path)
 
 
 @njit(**_JIT)
 def _scratch_size(nb, N):
-    """Floats in the scratch buffer for ``nb`` bodies and ``N = 3 + n`` generalized speeds."""
-    return nb * (9 + 3 + 3 + 3 + 3 + 9) + 2 * nb * 3 * N + N * N + 2 * 3 * N + 6 * nb * 3 + 2 * N + 4 * 9
+    """Floats of scratch for ``nb`` bodies and ``N = 3 + n`` generalized speeds."""
+    return nb * 69 + nb + N * N + 3 * N + 2 * N + 4 * 9 + 3
 
 
 @njit(**_JIT)
 def _views(buf, nb, N):
-    """Carve the scratch buffer into the per-state work arrays (views, no allocation)."""
     o = 0
     R = buf[o:o + nb * 9].reshape((nb, 3, 3))
     o += nb * 9
-    t = buf[o:o + nb * 3].reshape((nb, 3))
-    o += nb * 3
-    com = buf[o:o + nb * 3].reshape((nb, 3))
-    o += nb * 3
-    axis = buf[o:o + nb * 3].reshape((nb, 3))
-    o += nb * 3
-    origin = buf[o:o + nb * 3].reshape((nb, 3))
-    o += nb * 3
     inertia = buf[o:o + nb * 9].reshape((nb, 3, 3))
     o += nb * 9
-    Jw = buf[o:o + nb * 3 * N].reshape((nb, 3, N))
-    o += nb * 3 * N
-    Jv = buf[o:o + nb * 3 * N].reshape((nb, 3, N))
-    o += nb * 3 * N
+    Js = buf[o:o + nb * 9].reshape((nb, 3, 3))          # composite inertia about the frame origin
+    o += nb * 9
+    v3 = buf[o:o + nb * 42].reshape((14, nb, 3))
+    o += nb * 42
+    ms = buf[o:o + nb]                                  # composite mass
+    o += nb
     M = buf[o:o + N * N].reshape((N, N))
     o += N * N
     P = buf[o:o + 3 * N].reshape((3, N))
     o += 3 * N
-    A = buf[o:o + 3 * N].reshape((3, N))
-    o += 3 * N
-    nev = buf[o:o + 6 * nb * 3].reshape((6, nb, 3))   # w, dw, a_origin, a_com, force, moment
-    o += 6 * nb * 3
     b = buf[o:o + N]
     o += N
-    zero = buf[o:o + N]                               # zero accelerations for the bias
+    zero = buf[o:o + N]
     o += N
-    m33 = buf[o:o + 36].reshape((4, 3, 3))            # G, V (eigensolve), E, RI (kinematics)
-    return R, t, com, axis, origin, inertia, Jw, Jv, M, P, A, nev, b, zero, m33
+    m33 = buf[o:o + 36].reshape((4, 3, 3))             # E, RI (kinematics); G, V (eigensolve)
+    o += 36
+    lam = buf[o:o + 3]
+    return R, inertia, Js, v3, ms, M, P, b, zero, m33, lam
 
 
 # --------------------------------------------------------------------------------------------------
-# model kernels (mirror dynamics.kinematics / jacobians / mass_matrix / inverse_dynamics)
+# model kernels
 
 
 @njit(**_JIT)
-def _kinematics(parent, motor, ratio, com0, inertia0, axis0, origin0, q,
-                R, t, com, axis, origin, inertia, m33):
+def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, q,
+                R, t, com, axis, origin, inertia, E, RI):
+    """``dynamics.kinematics`` for one state."""
     nb = parent.shape[0]
     for a in range(3):
         for c in range(3):
@@ -107,7 +107,6 @@ def _kinematics(parent, motor, ratio, com0, inertia0, axis0, origin0, q,
         axis[0, a] = 0.0
         origin[0, a] = 0.0
         com[0, a] = com0[0, a]
-    E, RI = m33[2], m33[3]
     for i in range(1, nb):
         p = parent[i]
         s = ratio[i] * q[motor[i]]
@@ -115,7 +114,7 @@ def _kinematics(parent, motor, ratio, com0, inertia0, axis0, origin0, q,
         cc = 1.0 - np.cos(s)
         x, y, z = axis0[i, 0], axis0[i, 1], axis0[i, 2]
         n2 = x * x + y * y + z * z
-        # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, K K = a a^T - |a|^2 I
+        # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, with K K = a a^T - |a|^2 I
         E[0, 0] = 1.0 + cc * (x * x - n2)
         E[1, 1] = 1.0 + cc * (y * y - n2)
         E[2, 2] = 1.0 + cc * (z * z - n2)
@@ -138,81 +137,107 @@ def _kinematics(parent, motor, ratio, com0, inertia0, axis0, origin0, q,
             origin[i, a] = Ra0 * o0 + Ra1 * o1 + Ra2 * o2 + t[p, a]
         for a in range(3):
             com[i, a] = R[i, a, 0] * com0[i, 0] + R[i, a, 1] * com0[i, 1] + R[i, a, 2] * com0[i, 2] + t[i, a]
+        if has_inertia[i]:
+            for a in range(3):
+                for c in range(3):
+                    RI[a, c] = (R[i, a, 0] * inertia0[i, 0, c] + R[i, a, 1] * inertia0[i, 1, c]
+                                + R[i, a, 2] * inertia0[i, 2, c])
+            for a in range(3):
+                for c in range(a, 3):
+                    v = RI[a, 0] * R[i, c, 0] + RI[a, 1] * R[i, c, 1] + RI[a, 2] * R[i, c, 2]
+                    inertia[i, a, c] = v
+                    inertia[i, c, a] = v
+        else:
+            for a in range(3):
+                for c in range(3):
+                    inertia[i, a, c] = 0.0
+
+
+@njit(**_JIT)
+def _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                 ms, hs, Js, v0, L, H, P, M):
+    """``dynamics.mass_matrix`` for one state, the Jacobian sum grouped by subtree."""
+    nb, N = parent.shape[0], M.shape[0]
+    # own mass, first moment and inertia about the frame origin of every body ...
+    for i in range(nb):
+        m = mass[i]
+        cx, cy, cz = com[i, 0], com[i, 1], com[i, 2]
+        ms[i] = m
+        hs[i, 0], hs[i, 1], hs[i, 2] = m * cx, m * cy, m * cz
+        c2 = cx * cx + cy * cy + cz * cz
+        Js[i, 0, 0] = inertia[i, 0, 0] + m * (c2 - cx * cx)
+        Js[i, 1, 1] = inertia[i, 1, 1] + m * (c2 - cy * cy)
+        Js[i, 2, 2] = inertia[i, 2, 2] + m * (c2 - cz * cz)
+        Js[i, 0, 1] = Js[i, 1, 0] = inertia[i, 0, 1] - m * cx * cy
+        Js[i, 0, 2] = Js[i, 2, 0] = inertia[i, 0, 2] - m * cx * cz
+        Js[i, 1, 2] = Js[i, 2, 1] = inertia[i, 1, 2] - m * cy * cz
+    # ... summed over subtrees (children come after their parent)
+    for i in range(nb - 1, 0, -1):
+        p = parent[i]
+        ms[p] += ms[i]
+        for a in range(3):
+            hs[p, a] += hs[i, a]
             for c in range(3):
-                RI[a, c] = R[i, a, 0] * inertia0[i, 0, c] + R[i, a, 1] * inertia0[i, 1, c] + R[i, a, 2] * inertia0[i, 2, c]
-        for a in range(3):
-            for c in range(a, 3):
-                v = RI[a, 0] * R[i, c, 0] + RI[a, 1] * R[i, c, 1] + RI[a, 2] * R[i, c, 2]
-                inertia[i, a, c] = v
-                inertia[i, c, a] = v
-
-
-@njit(**_JIT)
-def _jacobians(motor, ratio, anc, com, axis, origin, Jw, Jv):
-    nb, N = Jw.shape[0], Jw.shape[2]
-    for b in range(nb):
-        for a in range(3):
-            for c in range(N):
-                Jw[b, a, c] = 0.0
-                Jv[b, a, c] = 0.0
-            Jw[b, a, a] = 1.0
-        cx, cy, cz = com[b, 0], com[b, 1], com[b, 2]
-        # -hat(com)
-        Jv[b, 0, 1] = cz
-        Jv[b, 0, 2] = -cy
-        Jv[b, 1, 0] = -cz
-        Jv[b, 1, 2] = cx
-        Jv[b, 2, 0] = cy
-        Jv[b, 2, 1] = -cx
-        for j in range(1, nb):
-            if anc[b, j]:
-                col = 3 + motor[j]
-                r = ratio[j]
-                ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
-                lx, ly, lz = cx - origin[j, 0], cy - origin[j, 1], cz - origin[j, 2]
-                Jw[b, 0, col] += r * ax
-                Jw[b, 1, col] += r * ay
-                Jw[b, 2, col] += r * az
-                Jv[b, 0, col] += r * (ay * lz - az * ly)
-                Jv[b, 1, col] += r * (az * lx - ax * lz)
-                Jv[b, 2, col] += r * (ax * ly - ay * lx)
-
-
-@njit(**_JIT)
-def _mass_matrix(mass, mtot, active, inertia, Jw, Jv, P, A, M):
-    nb, N = Jw.shape[0], Jw.shape[2]
+                Js[p, a, c] += Js[i, a, c]
+    # momentum (linear L, angular about the origin H) of each joint's subtree for a unit joint
+    # rate: velocity field v(x) = v0 + a x x, v0 = o x a
+    for j in range(1, nb):
+        ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
+        ox, oy, oz = origin[j, 0], origin[j, 1], origin[j, 2]
+        vx, vy, vz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
+        v0[j, 0], v0[j, 1], v0[j, 2] = vx, vy, vz
+        m = ms[j]
+        hx, hy, hz = hs[j, 0], hs[j, 1], hs[j, 2]
+        L[j, 0] = m * vx + (ay * hz - az * hy)
+        L[j, 1] = m * vy + (az * hx - ax * hz)
+        L[j, 2] = m * vz + (ax * hy - ay * hx)
+        H[j, 0] = Js[j, 0, 0] * ax + Js[j, 0, 1] * ay + Js[j, 0, 2] * az + (hy * vz - hz * vy)
+        H[j, 1] = Js[j, 1, 0] * ax + Js[j, 1, 1] * ay + Js[j, 1, 2] * az + (hz * vx - hx * vz)
+        H[j, 2] = Js[j, 2, 0] * ax + Js[j, 2, 1] * ay + Js[j, 2, 2] * az + (hx * vy - hy * vx)
     for i in range(N):
-        for j in range(N):
-            M[i, j] = 0.0
+        for c in range(N):
+            M[i, c] = 0.0
+    # frame columns: the twists e_k through the origin; their subtree is the whole device
+    hx, hy, hz = hs[0, 0], hs[0, 1], hs[0, 2]
+    for a in range(3):
+        for c in range(3):
+            M[a, c] = Js[0, a, c]
+    P[0, 0], P[1, 0], P[2, 0] = 0.0, -hz, hy       # e_x x h
+    P[0, 1], P[1, 1], P[2, 1] = hz, 0.0, -hx       # e_y x h
+    P[0, 2], P[1, 2], P[2, 2] = -hy, hx, 0.0       # e_z x h
+    for c in range(3, N):
+        P[0, c] = 0.0
+        P[1, c] = 0.0
+        P[2, c] = 0.0
+    # joint columns, mapped onto the motors through the coupling
+    for j in range(1, nb):
+        cj = 3 + motor[j]
+        rj = ratio[j]
         for a in range(3):
-            P[a, i] = 0.0
-    for b in range(nb):
-        if not active[b]:
-            continue
-        m = mass[b]
-        for a in range(3):
-            for c in range(N):
-                A[a, c] = inertia[b, a, 0] * Jw[b, 0, c] + inertia[b, a, 1] * Jw[b, 1, c] + inertia[b, a, 2] * Jw[b, 2, c]
-                P[a, c] += m * Jv[b, a, c]
-        for i in range(N):
-            w0, w1, w2 = Jw[b, 0, i], Jw[b, 1, i], Jw[b, 2, i]
-            v0, v1, v2 = m * Jv[b, 0, i], m * Jv[b, 1, i], m * Jv[b, 2, i]
-            for j in range(i, N):
-                M[i, j] += (w0 * A[0, j] + w1 * A[1, j] + w2 * A[2, j]
-                            + v0 * Jv[b, 0, j] + v1 * Jv[b, 1, j] + v2 * Jv[b, 2, j])
+            M[a, cj] += rj * H[j, a]
+            P[a, cj] += rj * L[j, a]
+        i = j
+        while i > 0:          # the ancestors of j, itself included
+            ci = 3 + motor[i]
+            val = ratio[i] * rj * (axis[i, 0] * H[j, 0] + axis[i, 1] * H[j, 1] + axis[i, 2] * H[j, 2]
+                                   + v0[i, 0] * L[j, 0] + v0[i, 1] * L[j, 1] + v0[i, 2] * L[j, 2])
+            M[ci, cj] += val
+            if i != j:
+                M[cj, ci] += val
+            i = parent[i]
+    # translational energy about the system centre of mass
     for i in range(N):
-        for j in range(i, N):
-            v = M[i, j] - (P[0, i] * P[0, j] + P[1, i] * P[1, j] + P[2, i] * P[2, j]) / mtot
-            M[i, j] = v
-            M[j, i] = v
+        for c in range(i, N):
+            v = M[i, c] - (P[0, i] * P[0, c] + P[1, i] * P[1, c] + P[2, i] * P[2, c]) / mtot
+            M[i, c] = v
+            M[c, i] = v
 
 
 @njit(**_JIT)
-def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia, Jw, Jv,
-                  omega, qdot, domega, qddot, nev, tau):
-    """Newton-Euler recursion and projection on the Jacobians: ``tau = [tau_a, tau_m]``."""
-    nb, N = Jw.shape[0], Jw.shape[2]
-    w, dw, ao, ac, f, mo = nev[0], nev[1], nev[2], nev[3], nev[4], nev[5]
+def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                  omega, qdot, domega, qddot, w, dw, ao, ac, F, Nm, tau):
+    """``dynamics.inverse_dynamics`` for one state: ``tau = [tau_a, tau_m]``."""
+    nb, N = parent.shape[0], tau.shape[0]
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -240,105 +265,154 @@ def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, i
             ao[i, 0] = ao[p, 0] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
             ao[i, 1] = ao[p, 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
             ao[i, 2] = ao[p, 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
-        wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
-        ex, ey, ez = dw[i, 0], dw[i, 1], dw[i, 2]
-        rx, ry, rz = com[i, 0] - origin[i, 0], com[i, 1] - origin[i, 1], com[i, 2] - origin[i, 2]
-        ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-        ac[i, 0] = ao[i, 0] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
-        ac[i, 1] = ao[i, 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
-        ac[i, 2] = ao[i, 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
         m = mass[i]
-        s0 += m * ac[i, 0]
-        s1 += m * ac[i, 1]
-        s2 += m * ac[i, 2]
+        if m != 0.0:
+            wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
+            ex, ey, ez = dw[i, 0], dw[i, 1], dw[i, 2]
+            rx, ry, rz = com[i, 0] - origin[i, 0], com[i, 1] - origin[i, 1], com[i, 2] - origin[i, 2]
+            ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            ac[i, 0] = ao[i, 0] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            ac[i, 1] = ao[i, 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            ac[i, 2] = ao[i, 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+            s0 += m * ac[i, 0]
+            s1 += m * ac[i, 1]
+            s2 += m * ac[i, 2]
     # acceleration of the frame origin that keeps the system centre of mass fixed
     g0, g1, g2 = -s0 / mtot, -s1 / mtot, -s2 / mtot
-    for c in range(N):
-        tau[c] = 0.0
+    # d'Alembert wrench of each body about the frame origin (force F, moment Nm)
     for i in range(nb):
         if not active[i]:
+            for a in range(3):
+                F[i, a] = 0.0
+                Nm[i, a] = 0.0
             continue
         m = mass[i]
-        f0, f1, f2 = m * (ac[i, 0] + g0), m * (ac[i, 1] + g1), m * (ac[i, 2] + g2)
+        f0, f1, f2 = 0.0, 0.0, 0.0
+        if m != 0.0:
+            f0, f1, f2 = m * (ac[i, 0] + g0), m * (ac[i, 1] + g1), m * (ac[i, 2] + g2)
         wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
         h0 = inertia[i, 0, 0] * wx + inertia[i, 0, 1] * wy + inertia[i, 0, 2] * wz
         h1 = inertia[i, 1, 0] * wx + inertia[i, 1, 1] * wy + inertia[i, 1, 2] * wz
         h2 = inertia[i, 2, 0] * wx + inertia[i, 2, 1] * wy + inertia[i, 2, 2] * wz
         ex, ey, ez = dw[i, 0], dw[i, 1], dw[i, 2]
-        m0 = inertia[i, 0, 0] * ex + inertia[i, 0, 1] * ey + inertia[i, 0, 2] * ez + (wy * h2 - wz * h1)
-        m1 = inertia[i, 1, 0] * ex + inertia[i, 1, 1] * ey + inertia[i, 1, 2] * ez + (wz * h0 - wx * h2)
-        m2 = inertia[i, 2, 0] * ex + inertia[i, 2, 1] * ey + inertia[i, 2, 2] * ez + (wx * h1 - wy * h0)
-        for c in range(N):
-            tau[c] += (Jw[i, 0, c] * m0 + Jw[i, 1, c] * m1 + Jw[i, 2, c] * m2
-                       + Jv[i, 0, c] * f0 + Jv[i, 1, c] * f1 + Jv[i, 2, c] * f2)
-
-
-@njit(**_JIT)
-def _eigh3(G, V):
-    """Cyclic Jacobi on the symmetric 3x3 ``G`` (overwritten: eigenvalues on its diagonal);
-    eigenvectors in the columns of ``V``."""
+        cx, cy, cz = com[i, 0], com[i, 1], com[i, 2]
+        F[i, 0], F[i, 1], F[i, 2] = f0, f1, f2
+        Nm[i, 0] = (inertia[i, 0, 0] * ex + inertia[i, 0, 1] * ey + inertia[i, 0, 2] * ez
+                    + (wy * h2 - wz * h1) + (cy * f2 - cz * f1))
+        Nm[i, 1] = (inertia[i, 1, 0] * ex + inertia[i, 1, 1] * ey + inertia[i, 1, 2] * ez
+                    + (wz * h0 - wx * h2) + (cz * f0 - cx * f2))
+        Nm[i, 2] = (inertia[i, 2, 0] * ex + inertia[i, 2, 1] * ey + inertia[i, 2, 2] * ez
+                    + (wx * h1 - wy * h0) + (cx * f1 - cy * f0))
+    # projection on the partial velocities: subtree wrench sums, leaves to root
+    for c in range(3, N):
+        tau[c] = 0.0
+    for i in range(nb - 1, 0, -1):
+        ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+        ox, oy, oz = origin[i, 0], origin[i, 1], origin[i, 2]
+        fx, fy, fz = F[i, 0], F[i, 1], F[i, 2]
+        tau[3 + motor[i]] += ratio[i] * (ax * (Nm[i, 0] - (oy * fz - oz * fy))
+                                         + ay * (Nm[i, 1] - (oz * fx - ox * fz))
+                                         + az * (Nm[i, 2] - (ox * fy - oy * fx)))
+        p = parent[i]
+        for a in range(3):
+            F[p, a] += F[i, a]
+            Nm[p, a] += Nm[i, a]
     for a in range(3):
-        for c in range(3):
-            V[a, c] = 1.0 if a == c else 0.0
-    for _sweep in range(50):
-        if G[0, 1] == 0.0 and G[0, 2] == 0.0 and G[1, 2] == 0.0:
-            break
-        for k in range(3):
-            p = 0 if k < 2 else 1
-            q = 1 if k == 0 else 2
-            r = 3 - p - q
-            apq = G[p, q]
-            if apq == 0.0:
-                continue
-            app, aqq = G[p, p], G[q, q]
-            g = 100.0 * abs(apq)
-            if abs(app) + g == abs(app) and abs(aqq) + g == abs(aqq):
-                G[p, q] = 0.0
-                G[q, p] = 0.0
-                continue
-            h = aqq - app
-            if abs(h) + g == abs(h):
-                tt = apq / h
-            else:
-                theta = 0.5 * h / apq
-                tt = 1.0 / (abs(theta) + np.sqrt(1.0 + theta * theta))
-                if theta < 0.0:
-                    tt = -tt
-            c = 1.0 / np.sqrt(1.0 + tt * tt)
-            s = tt * c
-            tau = s / (1.0 + c)
-            G[p, p] = app - tt * apq
-            G[q, q] = aqq + tt * apq
-            G[p, q] = 0.0
-            G[q, p] = 0.0
-            arp, arq = G[r, p], G[r, q]
-            G[r, p] = arp - s * (arq + tau * arp)
-            G[p, r] = G[r, p]
-            G[r, q] = arq + s * (arp - tau * arq)
-            G[q, r] = G[r, q]
-            for j in range(3):
-                vjp, vjq = V[j, p], V[j, q]
-                V[j, p] = vjp - s * (vjq + tau * vjp)
-                V[j, q] = vjq + s * (vjp - tau * vjq)
+        tau[a] = Nm[0, a]
 
 
 @njit(**_JIT)
-def _law(M, b, Ia, omega, domega, m33, q_ddot, tau_m, tau_des):
+def _eigsym3(G, V, lam):
+    """Eigenvalues ``lam`` and eigenvectors (columns of ``V``) of the symmetric 3x3 ``G``."""
+    a00, a01, a02, a11, a12, a22 = G[0, 0], G[0, 1], G[0, 2], G[1, 1], G[1, 2], G[2, 2]
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)
+    if p2 == 0.0:
+        for a in range(3):
+            lam[a] = q
+            for c in range(3):
+                V[a, c] = 1.0 if a == c else 0.0
+        return
+    p = np.sqrt(p2 / 6.0)
+    ip = 1.0 / p
+    c00, c11, c22, c01, c02, c12 = b00 * ip, b11 * ip, b22 * ip, a01 * ip, a02 * ip, a12 * ip
+    r = 0.5 * (c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) + c02 * (c01 * c12 - c11 * c02))
+    r = min(1.0, max(-1.0, r))
+    phi = np.arccos(r) / 3.0
+    # the eigenvalue farthest from the other two (minus q): the largest when r >= 0, else the smallest
+    if r >= 0.0:
+        l1 = 2.0 * p * np.cos(phi)
+    else:
+        l1 = 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    # its eigenvector: the longest cross product of two rows of G - (q + l1) I (rank 2)
+    d0, d1, d2 = b00 - l1, b11 - l1, b22 - l1
+    x0, x1, x2 = a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01
+    y0, y1, y2 = a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02
+    z0, z1, z2 = d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02
+    nx, ny, nz = x0 * x0 + x1 * x1 + x2 * x2, y0 * y0 + y1 * y1 + y2 * y2, z0 * z0 + z1 * z1 + z2 * z2
+    if nx >= ny and nx >= nz:
+        s = 1.0 / np.sqrt(nx)
+        v0, v1, v2 = x0 * s, x1 * s, x2 * s
+    elif ny >= nz:
+        s = 1.0 / np.sqrt(ny)
+        v0, v1, v2 = y0 * s, y1 * s, y2 * s
+    else:
+        s = 1.0 / np.sqrt(nz)
+        v0, v1, v2 = z0 * s, z1 * s, z2 * s
+    # an orthonormal basis (u, w) of its complement, and G restricted to it (2x2)
+    if abs(v0) > abs(v1):
+        s = 1.0 / np.sqrt(v0 * v0 + v2 * v2)
+        u0, u1, u2 = -v2 * s, 0.0, v0 * s
+    else:
+        s = 1.0 / np.sqrt(v1 * v1 + v2 * v2)
+        u0, u1, u2 = 0.0, v2 * s, -v1 * s
+    w0, w1, w2 = v1 * u2 - v2 * u1, v2 * u0 - v0 * u2, v0 * u1 - v1 * u0
+    gu0 = a00 * u0 + a01 * u1 + a02 * u2
+    gu1 = a01 * u0 + a11 * u1 + a12 * u2
+    gu2 = a02 * u0 + a12 * u1 + a22 * u2
+    gw0 = a00 * w0 + a01 * w1 + a02 * w2
+    gw1 = a01 * w0 + a11 * w1 + a12 * w2
+    gw2 = a02 * w0 + a12 * w1 + a22 * w2
+    s00 = u0 * gu0 + u1 * gu1 + u2 * gu2
+    s01 = w0 * gu0 + w1 * gu1 + w2 * gu2
+    s11 = w0 * gw0 + w1 * gw1 + w2 * gw2
+    # the first eigenvalue as a Rayleigh quotient, the 2x2 block by one Jacobi rotation
+    lam[0] = (v0 * (a00 * v0 + a01 * v1 + a02 * v2) + v1 * (a01 * v0 + a11 * v1 + a12 * v2)
+              + v2 * (a02 * v0 + a12 * v1 + a22 * v2))
+    if s01 == 0.0:
+        c, sn, tt = 1.0, 0.0, 0.0
+    else:
+        theta = 0.5 * (s11 - s00) / s01
+        tt = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+        if theta < 0.0:
+            tt = -tt
+        c = 1.0 / np.sqrt(tt * tt + 1.0)
+        sn = tt * c
+    lam[1] = s00 - tt * s01
+    lam[2] = s11 + tt * s01
+    V[0, 0], V[1, 0], V[2, 0] = v0, v1, v2
+    V[0, 1], V[1, 1], V[2, 1] = c * u0 - sn * w0, c * u1 - sn * w1, c * u2 - sn * w2
+    V[0, 2], V[1, 2], V[2, 2] = sn * u0 + c * w0, sn * u1 + c * w1, sn * u2 + c * w2
+
+
+@njit(**_JIT)
+def _law(M, b, Ia, omega, domega, G, V, lam, q_ddot, tau_m, tau_des):
     """Eq. (7), (8) then (6) from ``M`` and the bias ``b``; returns ``sigma_min/sigma_max`` of M12."""
     N = M.shape[0]
     n = N - 3
-    G, V = m33[0], m33[1]
     wx, wy, wz = omega[0], omega[1], omega[2]
     h0 = Ia[0, 0] * wx + Ia[0, 1] * wy + Ia[0, 2] * wz
     h1 = Ia[1, 0] * wx + Ia[1, 1] * wy + Ia[1, 2] * wz
     h2 = Ia[2, 0] * wx + Ia[2, 1] * wy + Ia[2, 2] * wz
     e0, e1, e2 = domega[0], domega[1], domega[2]
-    tau_des[0] = Ia[0, 0] * e0 + Ia[0, 1] * e1 + Ia[0, 2] * e2 + (wy * h2 - wz * h1)
-    tau_des[1] = Ia[1, 0] * e0 + Ia[1, 1] * e1 + Ia[1, 2] * e2 + (wz * h0 - wx * h2)
-    tau_des[2] = Ia[2, 0] * e0 + Ia[2, 1] * e1 + Ia[2, 2] * e2 + (wx * h1 - wy * h0)
-    rhs0 = tau_des[0] - (M[0, 0] * e0 + M[0, 1] * e1 + M[0, 2] * e2) - b[0]
-    rhs1 = tau_des[1] - (M[1, 0] * e0 + M[1, 1] * e1 + M[1, 2] * e2) - b[1]
-    rhs2 = tau_des[2] - (M[2, 0] * e0 + M[2, 1] * e1 + M[2, 2] * e2) - b[2]
+    t0 = Ia[0, 0] * e0 + Ia[0, 1] * e1 + Ia[0, 2] * e2 + (wy * h2 - wz * h1)
+    t1 = Ia[1, 0] * e0 + Ia[1, 1] * e1 + Ia[1, 2] * e2 + (wz * h0 - wx * h2)
+    t2 = Ia[2, 0] * e0 + Ia[2, 1] * e1 + Ia[2, 2] * e2 + (wx * h1 - wy * h0)
+    tau_des[0], tau_des[1], tau_des[2] = t0, t1, t2
+    rhs0 = t0 - (M[0, 0] * e0 + M[0, 1] * e1 + M[0, 2] * e2) - b[0]
+    rhs1 = t1 - (M[1, 0] * e0 + M[1, 1] * e1 + M[1, 2] * e2) - b[1]
+    rhs2 = t2 - (M[2, 0] * e0 + M[2, 1] * e1 + M[2, 2] * e2) - b[2]
     for a in range(3):
         for c in range(a, 3):
             v = 0.0
@@ -346,23 +420,22 @@ def _law(M, b, Ia, omega, domega, m33, q_ddot, tau_m, tau_des):
                 v += M[a, k] * M[c, k]
             G[a, c] = v
             G[c, a] = v
-    _eigh3(G, V)
+    _eigsym3(G, V, lam)
     lmin = np.inf
     lmax = -np.inf
     for k in range(3):
-        lam = max(G[k, k], 0.0)
-        G[k, k] = lam
-        lmin = min(lmin, lam)
-        lmax = max(lmax, lam)
+        lk = max(lam[k], 0.0)
+        lam[k] = lk
+        lmin = min(lmin, lk)
+        lmax = max(lmax, lk)
     measure = np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
-    # y = V diag(1/lam) V^T rhs  (= (M12 M12^T)^-1 rhs; infinite where a direction is lost)
+    # y = V diag(1/lam) V^T rhs = (M12 M12^T)^-1 rhs, infinite along a lost direction
     y0 = 0.0
     y1 = 0.0
     y2 = 0.0
     for k in range(3):
-        lam = G[k, k]
-        inv = 1.0 / lam if lam > 0.0 else np.inf
-        z = (V[0, k] * rhs0 + V[1, k] * rhs1 + V[2, k] * rhs2) * inv
+        lk = lam[k]
+        z = (V[0, k] * rhs0 + V[1, k] * rhs1 + V[2, k] * rhs2) * (1.0 / lk if lk > 0.0 else np.inf)
         y0 += V[0, k] * z
         y1 += V[1, k] * z
         y2 += V[2, k] * z
@@ -377,68 +450,69 @@ def _law(M, b, Ia, omega, domega, m33, q_ddot, tau_m, tau_des):
 
 
 @njit(**_JIT)
-def _render_state(parent, motor, ratio, mass, mtot, active, com0, inertia0, axis0, origin0, anc, Ia,
-                  q, omega, q_dot, domega, ws, q_ddot, tau_m, tau_des):
-    R, t, com, axis, origin, inertia, Jw, Jv, M, P, A, nev, b, zero, m33 = ws
-    _kinematics(parent, motor, ratio, com0, inertia0, axis0, origin0, q, R, t, com, axis, origin, inertia, m33)
-    _jacobians(motor, ratio, anc, com, axis, origin, Jw, Jv)
-    _mass_matrix(mass, mtot, active, inertia, Jw, Jv, P, A, M)
+def _render_state(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                  origin0, Ia, q, omega, q_dot, domega, ws, q_ddot, tau_m, tau_des):
+    R, inertia, Js, v3, ms, M, P, b, zero, m33, lam = ws
+    t, com, axis, origin, hs, v0, L, H = v3[0], v3[1], v3[2], v3[3], v3[4], v3[5], v3[6], v3[7]
+    w, dw, ao, ac, F, Nm = v3[8], v3[9], v3[10], v3[11], v3[12], v3[13]
+    _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, q,
+                R, t, com, axis, origin, inertia, m33[0], m33[1])
+    _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia, ms, hs, Js, v0, L, H, P, M)
     for k in range(zero.shape[0]):
         zero[k] = 0.0
-    _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia, Jw, Jv,
-                  omega, q_dot, zero, zero, nev, b)
-    return _law(M, b, Ia, omega, domega, m33, q_ddot, tau_m, tau_des)
+    _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                  omega, q_dot, zero, zero, w, dw, ao, ac, F, Nm, b)
+    return _law(M, b, Ia, omega, domega, m33[2], m33[3], lam, q_ddot, tau_m, tau_des)
 
 
 # --------------------------------------------------------------------------------------------------
-# entry points (one compiled specialisation each: all arrays C-contiguous float64 / int64 / bool)
+# entry points
 
 
 @njit(**_JIT)
-def _render_one(parent, motor, ratio, mass, mtot, active, com0, inertia0, axis0, origin0, anc, Ia,
-                q, omega, q_dot, domega, buf):
+def _render_one(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                origin0, Ia, q, omega, q_dot, domega, buf):
     nb, n = parent.shape[0], q.shape[0]
     ws = _views(buf, nb, n + 3)
     q_ddot = np.empty(n)
     tau_m = np.empty(n)
     tau_des = np.empty(3)
-    measure = _render_state(parent, motor, ratio, mass, mtot, active, com0, inertia0, axis0, origin0,
-                            anc, Ia, q, omega, q_dot, domega, ws, q_ddot, tau_m, tau_des)
+    measure = _render_state(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
+                            axis0, origin0, Ia, q, omega, q_dot, domega, ws, q_ddot, tau_m, tau_des)
     return q_ddot, tau_m, tau_des, measure
 
 
 @njit(**_JIT)
-def _render_batch(parent, motor, ratio, mass, mtot, active, com0, inertia0, axis0, origin0, anc, Ia,
-                  Q, OMEGA, QDOT, DOMEGA):
+def _render_batch(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                  origin0, Ia, Q, OMEGA, QDOT, DOMEGA):
     nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    N = n + 3
-    buf = np.empty(_scratch_size(nb, N))
-    ws = _views(buf, nb, N)
+    buf = np.zeros(_scratch_size(nb, n + 3))
+    ws = _views(buf, nb, n + 3)
     q_ddot = np.empty((B, n))
     tau_m = np.empty((B, n))
     tau_des = np.empty((B, 3))
     measure = np.empty(B)
     for k in range(B):
-        measure[k] = _render_state(parent, motor, ratio, mass, mtot, active, com0, inertia0, axis0,
-                                   origin0, anc, Ia, Q[k], OMEGA[k], QDOT[k], DOMEGA[k], ws,
-                                   q_ddot[k], tau_m[k], tau_des[k])
+        measure[k] = _render_state(parent, motor, ratio, mass, mtot, active, has_inertia, com0,
+                                   inertia0, axis0, origin0, Ia, Q[k], OMEGA[k], QDOT[k], DOMEGA[k],
+                                   ws, q_ddot[k], tau_m[k], tau_des[k])
     return q_ddot, tau_m, tau_des, measure
 
 
 @njit(**_JIT)
-def _inverse_dynamics_batch(parent, motor, ratio, mass, mtot, active, com0, inertia0, axis0, origin0,
-                            anc, Q, OMEGA, QDOT, DOMEGA, QDDOT):
+def _inverse_dynamics_batch(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
+                            axis0, origin0, Q, OMEGA, QDOT, DOMEGA, QDDOT):
     nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    N = n + 3
-    buf = np.empty(_scratch_size(nb, N))
-    R, t, com, axis, origin, inertia, Jw, Jv, M, P, A, nev, b, zero, m33 = _views(buf, nb, N)
-    tau = np.empty((B, N))
+    buf = np.zeros(_scratch_size(nb, n + 3))
+    R, inertia, Js, v3, ms, M, P, b, zero, m33, lam = _views(buf, nb, n + 3)
+    t, com, axis, origin, w, dw, ao, ac, F, Nm = (v3[0], v3[1], v3[2], v3[3], v3[4], v3[5], v3[6],
+                                                  v3[7], v3[8], v3[9])
+    tau = np.empty((B, n + 3))
     for k in range(B):
-        _kinematics(parent, motor, ratio, com0, inertia0, axis0, origin0, Q[k],
-                    R, t, com, axis, origin, inertia, m33)
-        _jacobians(motor, ratio, anc, com, axis, origin, Jw, Jv)
-        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia, Jw, Jv,
-                      OMEGA[k], QDOT[k], DOMEGA[k], QDDOT[k], nev, tau[k])
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q[k],
+                    R, t, com, axis, origin, inertia, m33[0], m33[1])
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA[k], QDOT[k], DOMEGA[k], QDDOT[k], w, dw, ao, ac, F, Nm, tau[k])
     return tau
 
 
@@ -451,34 +525,33 @@ class FastRenderer:
 
     ``tree`` is any :class:`RigidBodyTree`; ``inertia_a`` the 3x3 inertia to render (frame
     coordinates); ``threshold`` the singularity threshold on ``sigma_min/sigma_max`` of M12 (``None``
-    disables the check: the measure is returned and the accelerations may be non-finite).
-    Results agree with :func:`igen_cli.model.rendering.render` to rounding.
+    disables the check: the measure is returned and the accelerations may be non-finite). Results
+    agree with :func:`igen_cli.model.rendering.render` to rounding.
     """
 
-    def __init__(self, tree: RigidBodyTree, inertia_a, threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD):
+    def __init__(self, tree: RigidBodyTree, inertia_a,
+                 threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD):
         Ia = np.array(inertia_a, dtype=np.float64)
         if Ia.shape != (3, 3):
             raise ValueError(f"inertia_a: expected a 3x3 matrix, got shape {Ia.shape}")
         self.tree = tree
+        self.inertia_a = Ia
         self.threshold = None if threshold is None else float(threshold)
         self.n = tree.n_motors
         self.nb = len(tree.bodies)
         c = np.ascontiguousarray
-        inertia0 = c(tree.inertia0, dtype=np.float64)
         mass = c(tree.mass, dtype=np.float64)
-        active = c((mass != 0.0) | np.any(inertia0.reshape(self.nb, 9) != 0.0, axis=1), dtype=np.bool_)
-        # joint 0 (the frame) has no motor: index 0 and ratio 0 keep the kernels branch-free
-        motor = c(np.where(tree.motor_index < 0, 0, tree.motor_index), dtype=np.int64)
+        inertia0 = c(tree.inertia0, dtype=np.float64)
+        has_inertia = c(np.any(inertia0.reshape(self.nb, 9) != 0.0, axis=1), dtype=np.bool_)
+        # the frame has no motor (index -1): 0 keeps indexing in range; it is never read
+        motor = c(np.maximum(tree.motor_index, 0), dtype=np.int64)
         self._tree_args = (
             c(tree.parent, dtype=np.int64), motor, c(tree.ratio, dtype=np.float64), mass,
-            float(mass.sum()), active, c(tree.com0, dtype=np.float64), inertia0,
-            c(tree.axis0, dtype=np.float64), c(tree.origin0, dtype=np.float64),
-            c(tree.ancestors, dtype=np.bool_),
+            float(mass.sum()), c((mass != 0.0) | has_inertia, dtype=np.bool_), has_inertia,
+            c(tree.com0, dtype=np.float64), inertia0, c(tree.axis0, dtype=np.float64),
+            c(tree.origin0, dtype=np.float64),
         )
-        self.inertia_a = Ia
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
-
-    # -- one state -------------------------------------------------------------------------------
 
     def render_one(self, q, omega_B, q_dot, domega_B):
         """Eq. (7)-(8), (6) at one state: ``(q_ddot (n,), tau_m (n,), tau_des (3,), measure)``.
@@ -491,29 +564,13 @@ class FastRenderer:
         domega_B = np.ascontiguousarray(domega_B, dtype=f64)
         n = self.n
         if q.shape != (n,) or q_dot.shape != (n,) or omega_B.shape != (3,) or domega_B.shape != (3,):
-            raise ValueError(f"render_one: expected q, q_dot ({n},) and omega_B, domega_B (3,), got "
-                             f"{q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
+            raise ValueError(f"render_one: expected q, q_dot of shape ({n},) and omega_B, domega_B of "
+                             f"shape (3,), got {q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
         out = _render_one(*self._tree_args, self.inertia_a, q, omega_B, q_dot, domega_B, self._buf)
-        thr = self.threshold
-        if thr is not None and not out[3] >= thr:
-            check_measure(out[3], thr, q)
+        threshold = self.threshold
+        if threshold is not None and not out[3] >= threshold:
+            check_measure(out[3], threshold, q)
         return out
-
-    # -- batches ---------------------------------------------------------------------------------
-
-    def _batch(self, name, *arrays_and_tails):
-        arrays = []
-        lead = None
-        for (x, tail, what) in arrays_and_tails:
-            a = np.ascontiguousarray(x, dtype=np.float64)
-            if a.ndim < 1 or a.shape[-1] != tail:
-                raise ValueError(f"{name}: {what} must have shape (..., {tail}), got {a.shape}")
-            if lead is None:
-                lead = a.shape[:-1]
-            elif a.shape[:-1] != lead:
-                raise ValueError(f"{name}: {what} has leading shape {a.shape[:-1]}, expected {lead}")
-            arrays.append(a.reshape(-1, tail))
-        return lead, arrays
 
     def render_batch(self, q, omega_B, q_dot, domega_B):
         """:meth:`render_one` over a batch: ``q (B, n), omega_B (B, 3), q_dot (B, n),
@@ -521,8 +578,8 @@ class FastRenderer:
 
         Raises :class:`~igen_cli.errors.SingularityError` naming the first state below threshold."""
         n = self.n
-        lead, (Q, W, QD, DW) = self._batch("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
-                                           (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
+        lead, (Q, W, QD, DW) = _stack("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
+                                      (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
         q_ddot, tau_m, tau_des, measure = _render_batch(*self._tree_args, self.inertia_a, Q, W, QD, DW)
         if self.threshold is not None:
             check_measure(measure, self.threshold, Q)
@@ -530,10 +587,10 @@ class FastRenderer:
                 measure.reshape(lead))
 
     def inverse_dynamics_batch(self, q, omega_B, q_dot, domega_B, q_ddot):
-        """Eq. (5) and (6) by Newton-Euler for a batch: ``tau (..., 3 + n) = [tau_a, tau_m]``, as
+        """Eq. (5) and (6) for a batch: ``tau (..., 3 + n) = [tau_a, tau_m]``, as
         :func:`igen_cli.model.dynamics.inverse_dynamics` (independent of ``inertia_a``)."""
         n = self.n
-        lead, (Q, W, QD, DW, QDD) = self._batch(
+        lead, (Q, W, QD, DW, QDD) = _stack(
             "inverse_dynamics_batch", (q, n, "q"), (omega_B, 3, "omega_B"), (q_dot, n, "q_dot"),
             (domega_B, 3, "domega_B"), (q_ddot, n, "q_ddot"))
         tau = _inverse_dynamics_batch(*self._tree_args, Q, W, QD, DW, QDD)
@@ -542,11 +599,23 @@ class FastRenderer:
     def warmup(self):
         """Compile (or load from the cache) every kernel now; returns ``self``."""
         z, z3 = np.zeros(self.n), np.zeros(3)
-        thr, self.threshold = self.threshold, None
-        try:
-            self.render_one(z, z3, z, z3)
-            self.render_batch(z[None], z3[None], z[None], z3[None])
-            self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
-        finally:
-            self.threshold = thr
+        _render_one(*self._tree_args, self.inertia_a, z, z3, z, z3, self._buf)
+        _render_batch(*self._tree_args, self.inertia_a, z[None], z3[None], z[None], z3[None])
+        _inverse_dynamics_batch(*self._tree_args, z[None], z3[None], z[None], z3[None], z[None])
         return self
+
+
+def _stack(name, *arrays):
+    """C-contiguous float64 ``(B, k)`` views of ``(..., k)`` arrays sharing one leading shape."""
+    out = []
+    lead = None
+    for x, k, what in arrays:
+        a = np.ascontiguousarray(x, dtype=np.float64)
+        if a.ndim < 1 or a.shape[-1] != k:
+            raise ValueError(f"{name}: {what} must have shape (..., {k}), got {a.shape}")
+        if lead is None:
+            lead = a.shape[:-1]
+        elif a.shape[:-1] != lead:
+            raise ValueError(f"{name}: {what} has leading shape {a.shape[:-1]}, expected {lead}")
+        out.append(a.reshape(-1, k))
+    return lead, out

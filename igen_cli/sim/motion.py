@@ -41,14 +41,16 @@ class AxisSine:
     frequency_hz: float = 0.4
     phase_rad: float = 0.0
 
+    def __post_init__(self):
+        object.__setattr__(self, "_u", unit(self.axis))
+
     def __call__(self, t):
         t = np.asarray(t, dtype=float)
         w = 2 * np.pi * self.frequency_hz
         arg = w * t + self.phase_rad
         rate = self.amplitude_rad * w * np.cos(arg)
         accel = -self.amplitude_rad * w * w * np.sin(arg)
-        u = unit(self.axis)
-        return rate[..., None] * u, accel[..., None] * u
+        return rate[..., None] * self._u, accel[..., None] * self._u
 
     def describe(self):
         return {"type": "sine", "axis": list(self.axis), "amplitude_deg": float(np.degrees(self.amplitude_rad)),

@@ -133,6 +133,9 @@ def load_scenario(path) -> Scenario:
     doc = loader.load(path)
     data = doc.validate(SCENARIO_SCHEMA)
     m = data["motion"]
+    for k, spec in [((), m)] + [(("components", i), c) for i, c in enumerate(m["components"] or [])]:
+        if spec.get("axis") is not None and not any(spec["axis"]):
+            raise doc.error(("motion",) + k + ("axis",), "axis is zero")
     if m["type"] == "sine":
         if m["components"] is not None or m["path"] is not None:
             raise doc.error(("motion",), "type sine takes axis, amplitude_deg, frequency_hz, phase_deg")
@@ -145,9 +148,6 @@ def load_scenario(path) -> Scenario:
         if not m["path"]:
             raise doc.error(("motion",), "type csv needs path")
         motion = SampledMotion.from_csv((path.parent / m["path"]) if not Path(m["path"]).is_absolute() else m["path"])
-    for key in ("axis",):
-        if m.get(key) is not None and not np.any(m[key]):
-            raise doc.error(("motion", key), "axis is zero")
     if data["inertia_kg_m2"] is not None and data["inertia_ratio"] is not None:
         raise doc.error(("inertia_ratio",), "give inertia_kg_m2 or inertia_ratio, not both")
     inertia = PAPER_INERTIA

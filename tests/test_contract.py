@@ -1,0 +1,98 @@
+"""Contract test over every registered concept plugin, and the plugin mechanism's isolation."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from igen_cli.concepts import Concept
+from igen_cli.config.schema import Mapping, Number
+from igen_cli.device import builtin_devices, load_device
+from igen_cli.model import dynamics, rendering
+from igen_cli.model.tree import Body, RigidBodyTree
+from igen_cli.registry import Registry, default_registry
+from igen_cli.sim.scenario import Scenario
+from igen_cli.sim.simulate import simulate
+
+REGISTRY = default_registry()
+
+
+def _device_for(name):
+    for path in builtin_devices().values():
+        d = load_device(str(path))
+        if d.concept == name:
+            return d
+    return None
+
+
+@pytest.mark.parametrize("name", sorted(REGISTRY.concepts))
+def test_concept_contract(name):
+    concept = REGISTRY.concepts[name]
+    assert concept.name == name and concept.description
+    assert isinstance(concept.schema, Mapping)
+    device = _device_for(name)
+    if device is None:
+        assert concept.example is not None, f"concept {name} has neither a device file nor an example"
+        tree = concept.build(concept.schema.validate(concept.example, ("params",)))
+    else:
+        tree = device.tree
+    assert isinstance(tree, RigidBodyTree) and tree.bodies[0].parent is None
+    q = np.zeros(tree.n_motors)
+    M = dynamics.mass_matrix(tree, q)
+    np.testing.assert_allclose(M, M.T, atol=1e-18)
+    assert np.linalg.eigvalsh(M)[0] > 0, "M must be positive definite at home"
+    assert rendering.singularity_measure(tree, q) > rendering.DEFAULT_SINGULARITY_THRESHOLD
+    if device is not None:
+        r = simulate(device, Scenario().with_(duration_s=0.2))
+        assert r.success and r.residuals["rendering"] < 1e-9
+
+
+class _Pendulum(Concept):
+    name = "pendulum"
+    description = "a frame with one wheel (test concept)"
+    schema = Mapping({"mass_kg": Number(positive=True)})
+    example = {"mass_kg": 1.0}
+
+    def build(self, params):
+        return RigidBodyTree([Body("frame", params["mass_kg"], inertia=np.eye(3) * 1e-3),
+                              Body("w", 0.1, inertia=np.eye(3) * 1e-4, parent="frame", axis=(0, 0, 1), motor="m")],
+                             ("m",))
+
+
+class _Broken(Concept):
+    name = "broken"
+    description = "raises"
+
+
+def _raise():
+    raise ImportError("no module named fancy_dependency")
+
+
+def test_registry_reports_broken_plugins_and_keeps_others():
+    from igen_cli.registry import _entry
+    reg = Registry([_entry("pendulum", "test", lambda: _Pendulum), _entry("broken", "test", _raise),
+                    _entry("notaconcept", "test", lambda: object), _entry("wrongname", "test", lambda: _Pendulum)])
+    assert set(reg.concepts) == {"pendulum"}
+    errors = {e.name: e.error for e in reg.errors}
+    assert "fancy_dependency" in errors["broken"]
+    assert "is not an igen_cli.concepts.Concept" in errors["notaconcept"]
+    assert "names a concept called 'pendulum'" in errors["wrongname"]
+    with pytest.raises(Exception, match="failed to load: ImportError"):
+        reg.get("broken")
+
+
+def test_third_party_concept_through_device_file(tmp_path):
+    reg = Registry.from_classes(_Pendulum)
+    path = tmp_path / "p.yaml"
+    path.write_text("concept: pendulum\nparams:\n  mass_kg: 2.0\n")
+    dev = load_device(str(path), registry=reg)
+    assert dev.tree.total_mass == pytest.approx(2.1)
+
+
+def test_model_ring_imports_numpy_only():
+    code = ("import sys, igen_cli.model, igen_cli.model.dynamics, igen_cli.model.rendering; "
+            "bad = [m for m in ('click', 'rich', 'yaml', 'serial', 'can', 'scipy.integrate', 'matplotlib') "
+            "if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
