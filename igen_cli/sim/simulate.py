@@ -54,6 +54,8 @@ class SimResult:
     residuals: dict = field(default_factory=dict)
     replay: dict | None = None
     stats: dict = field(default_factory=dict)
+    washout: dict | None = None        # the washout's per-motor description when on (residuals are then
+                                       # against the washout-modified law), else None
 
     @property
     def success(self) -> bool:
@@ -91,7 +93,7 @@ def make_renderer(tree, inertia_a, threshold):
     except ImportError:  # pragma: no cover - numba missing
         FastRenderer = None
     if FastRenderer is not None:
-        fast = FastRenderer(tree, inertia_a, threshold=None)
+        fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
         return lambda q, w, qd, dw: fast.render_one(q, w, qd, dw)[::3]
     def numpy_render(q, w, qd, dw):
         r = rendering.render(tree, q, w, qd, dw, inertia_a, threshold=None)
@@ -129,8 +131,12 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None):
     return sol, ts[-1], stop, solver.nfev
 
 
-def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None) -> SimResult:
-    """Integrate the rendering law (eq. 8) along the scenario's motion and check it."""
+def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None) -> SimResult:
+    """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
+
+    ``washout`` (a :class:`~igen_cli.sim.washout.Washout`) adds its restoring accelerations to
+    eq. (8)'s; the residuals are then against that modified law, and ``residuals['washout_torque_deviation']``
+    says how far the user's torque moved from eq. (7) because of it."""
     tree = device.tree
     n = tree.n_motors
     Ia = scenario.inertia(device)
@@ -143,6 +149,8 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
         qdd, measure = render_one(q, w, qd, dw)
+        if washout is not None:
+            qdd = qdd + washout.restoring(q, qd, t)
         if not measure >= threshold:
             raise _Stop("singular", t, y, "near a singular configuration", measure)
         if not np.all(np.isfinite(qdd)):
@@ -160,25 +168,41 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
     t = t[t <= t_reached]
     y = sol(t).T if sol is not None else np.concatenate([q0, dq0])[None, :]
-    result = _evaluate(device, scenario, Ia, t, y[:, :n], y[:, n:])
+    result = _evaluate(device, scenario, Ia, t, y[:, :n], y[:, n:], washout)
     result.stats = {"compute_s": compute_s, "nfev": nfev, "renderer": render_one.__qualname__}
     if stop is not None:
         _describe_stop(result, stop, tree)
     if replay and result.t.size > 1:
-        result.replay = replay_check(device, scenario, Ia, sol, result.t[-1])
+        result.replay = replay_check(device, scenario, Ia, sol, result.t[-1], washout)
     return result
 
 
-def _evaluate(device, scenario, Ia, t, q, dq) -> SimResult:
+def _law(tree, q, omega, dq, domega, Ia, t, washout):
+    """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; then
+    the law's own prediction of the user's torque is ``tau_des + M12 restoring`` (eq. 5)."""
+    r = rendering.render(tree, q, omega, dq, domega, Ia, threshold=None)
+    if washout is None:
+        return r, r.tau_des
+    extra = washout.restoring(q, dq, t)
+    M = dynamics.mass_matrix(tree, q)
+    mv = lambda A, v: np.einsum("...ij,...j->...i", A, v)  # noqa: E731
+    r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
+    return r, r.tau_des + mv(M[..., :3, 3:], extra)
+
+
+def _evaluate(device, scenario, Ia, t, q, dq, washout=None) -> SimResult:
     """Everything the CSV holds, at the sample times, plus the residuals (batched numpy path)."""
     tree = device.tree
     omega, domega = scenario.motion(t)
-    r = rendering.render(tree, q, omega, dq, domega, Ia, threshold=None)
+    r, tau_law = _law(tree, q, omega, dq, domega, Ia, t, washout)
     tau = dynamics.inverse_dynamics(tree, q, omega, dq, domega, r.q_ddot)
     res = SimResult(device, scenario, Ia, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
-                    r.tau_des, r.measure)
+                    r.tau_des, r.measure, washout=None if washout is None else washout.describe())
     scale = np.abs(r.tau_des).max(initial=0.0)
-    err = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
+    err = np.abs(tau[:, :3] - tau_law).max(initial=0.0)
+    if washout is not None:
+        dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
+        res.residuals["washout_torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
     res.residuals["rendering"] = float(err / scale) if scale > 0 else float(err)
     res.residuals["motor_torque"] = float(np.abs(tau[:, 3:] - r.tau_m).max(initial=0.0)
                                           / max(np.abs(r.tau_m).max(initial=0.0), 1e-300))
@@ -210,7 +234,7 @@ def _describe_stop(result, stop, tree):
         result.message = f"stopped at t = {stop.t:.4f} s: {stop}"
 
 
-def replay_check(device, scenario, Ia, sol, t_end):
+def replay_check(device, scenario, Ia, sol, t_end, washout=None):
     """Apply the computed torques to the full forward dynamics and recover the frame motion."""
     tree = device.tree
     n = tree.n_motors
@@ -220,8 +244,8 @@ def replay_check(device, scenario, Ia, sol, t_end):
         y = sol(t)
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
-        r = rendering.render(tree, q, w, qd, dw, Ia, threshold=None)
-        return r.tau_des, r.tau_m
+        r, tau_law = _law(tree, q, w, qd, dw, Ia, t, washout)
+        return tau_law, r.tau_m
 
     def rhs(t, x):
         w, q, qd = x[:3], x[3:3 + n], x[3 + n:]
