@@ -19,7 +19,7 @@ from peers import PinocchioRenderer  # noqa: E402
     ("dgg", ["--axis", "1,-2,0.5", "--amplitude-deg", "40", "--frequency-hz", "0.9", "--wheel-rpm", "2000",
              "--inertia", "4e-3,9e-3,6e-3"]),
     ("flywheels", ["--inertia-ratio", "2.5", "--wheel-rpm", "1200"]),
-    ("prototype", ["--inertia-ratio", "0.5", "--wheel-rpm", "0", "--initial-deg", "gimbal2=20"]),
+    ("prototype", ["--inertia-ratio", "1.5", "--wheel-rpm", "800", "--initial-deg", "gimbal2=20"]),
 ])
 def test_csv_torques_agree_with_pinocchio(tmp_path, device, args):
     out = CliRunner().invoke(cli, ["simulate", device, "--out", str(tmp_path), "--duration", "1",
