@@ -39,6 +39,8 @@ class Scenario:
     rtol: float = 1e-10
     atol: float = 1e-12
     singularity_threshold: float = DEFAULT_SINGULARITY_THRESHOLD
+    sweep_ratios: str | None = None            # igen sweep's --ratios, from the file's sweep: section
+    sweep_basis_kg_m2: float | None = None      # igen sweep's --basis
 
     def with_(self, **changes):
         """A copy with the given fields replaced (``None`` values are ignored)."""
@@ -116,6 +118,10 @@ SCENARIO_SCHEMA = Mapping({
     }, default={}, doc="scipy integrator"),
     "singularity_threshold": Number(default=None, minimum=0.0, maximum=1.0,
                                     doc="stop when sigma_min/sigma_max of M12 falls below"),
+    "sweep": Mapping({
+        "ratios": String(default=None, doc="START:STOP:STEP or K1,K2,... (igen sweep --ratios)"),
+        "basis_kg_m2": Number(default=None, positive=True, doc="basis of the ratios (igen sweep --basis)"),
+    }, default={}, doc="defaults for igen sweep"),
 })
 
 
@@ -167,4 +173,5 @@ def load_scenario(path) -> Scenario:
                       duration_s=data["duration_s"] or (motion.duration if isinstance(motion, SampledMotion)
                                                         else None),
                       rate_hz=data["rate_hz"], method=integ["method"], rtol=integ["rtol"], atol=integ["atol"],
-                      singularity_threshold=data["singularity_threshold"])
+                      singularity_threshold=data["singularity_threshold"],
+                      sweep_ratios=data["sweep"]["ratios"], sweep_basis_kg_m2=data["sweep"]["basis_kg_m2"])

@@ -1,0 +1,158 @@
+"""``igen sweep``: motor requirements against the rendered inertia (Fig. 4), and motor selection."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import click
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from ..device import load_device
+from ..errors import IgenError
+from ..report.console import console, err_console, print_json, table
+from ..report.outputs import write_json
+from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
+from .main import cli
+from .options import pop_scenario_options, scenario_from_options, scenario_options
+
+EXIT_POINTS_FAILED = 3
+DEFAULT_RATIOS = "0:10:0.5"
+
+
+def _ratios(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        return parse_values(value)
+    except IgenError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+def _params(ctx, param, values):
+    try:
+        return tuple(parse_param(v) for v in values)
+    except IgenError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+@cli.command("sweep")
+@click.argument("devices", nargs=-1, required=True)
+@scenario_options
+@click.option("--ratios", callback=_ratios, metavar="START:STOP:STEP|K1,K2",
+              help="Inertia ratios k: I_a = k x basis (STOP included) [the scenario file's sweep.ratios, "
+                   "else 0:10:0.5].")
+@click.option("--basis", type=click.FloatRange(0, 10, min_open=True), metavar="KG_M2",
+              help="Basis of the ratios in kg m^2 per axis (the paper: I_t = 5.11e-3). "
+                   "Default: the scenario file's sweep.basis_kg_m2, else each device's reference inertia.")
+@click.option("--param", "params", multiple=True, callback=_params, metavar="KEY=V1,V2|KEY=START:STOP:STEP",
+              help="Also sweep a numeric key of the device file (params.ring.mass_kg, "
+                   "params.flywheel.inertia_kg_m2[2]) or of the scenario (wheel_speed_rpm, ...); "
+                   "repeat for a grid.")
+@click.option("--jobs", "-j", type=click.IntRange(1, 1024), default=None,
+              help=f"Worker processes for --executor local [all cores: {default_jobs()}]; 1 runs in this process.")
+@click.option("--executor", type=click.Choice(EXECUTORS), default="local", show_default=True,
+              help="local: this machine's cores; dask: an existing dask.distributed cluster.")
+@click.option("--scheduler", metavar="ADDRESS", help="Dask scheduler address for --executor dask (tcp://host:8786).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-sweep"),
+              show_default=True, help="Directory for sweep.csv, summary.json (and sweep.png).")
+@click.option("--plot", is_flag=True, help="Also write sweep.png: peak speed and torque against I_a/basis (Fig. 4).")
+@click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the tables.")
+def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out_dir, plot, as_json, **kw):
+    """Peak motor speed, torque, acceleration and power of DEVICE(s) against the rendered inertia.
+
+    Every point is one full `igen simulate` run (same scenario options); one failed point (near a
+    singularity, solver failure) is recorded and the sweep goes on. With a `motors:` section in the
+    device file the margins of each motor and the renderable range of ratios are reported too.
+
+    \b
+    Examples:
+      igen sweep dgg flywheels --scenario scenarios/paper-fig4.yaml --plot     # the paper's Fig. 4
+      igen sweep dgg flywheels --ratios 0:10:0.5 --basis 5.11e-3
+      igen sweep prototype --ratios 0.5:2.5:0.25 --wheel-rpm 0             # margins of the motors
+      igen sweep flywheels --param params.ring.mass_kg=0.08,0.102,0.12 --ratios 1:5:1
+      igen sweep dgg --param wheel_speed_rpm=500:2000:500 --param params.flywheel.inertia_kg_m2[2]=5e-4,7e-4
+      igen sweep dgg --executor dask --scheduler tcp://10.0.0.5:8786 --ratios 0:10:0.1
+    """
+    if kw.get("inertia") is not None or kw.get("inertia_ratio") is not None:
+        raise click.UsageError("the rendered inertia is swept: use --ratios and --basis, not --inertia/--inertia-ratio")
+    if executor == "dask" and not scheduler:
+        raise click.UsageError("--executor dask needs --scheduler ADDRESS")
+    if scheduler and executor != "dask":
+        raise click.UsageError("--scheduler applies to --executor dask")
+    if jobs is not None and executor == "dask":
+        raise click.UsageError("--jobs applies to --executor local (the Dask cluster has its own workers)")
+    scenario = scenario_from_options(pop_scenario_options(kw))
+    if ratios is None:
+        ratios = _ratios(None, None, scenario.sweep_ratios or DEFAULT_RATIOS)
+    if basis is None:
+        basis = scenario.sweep_basis_kg_m2
+    devs = [load_device(d) for d in devices]
+    with Progress(TextColumn("sweeping"), BarColumn(), MofNCompleteColumn(), TextColumn("points"),
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("sweep", total=None)
+        result = sweep(devs, scenario, ratios, basis, params, jobs=jobs, executor=executor, scheduler=scheduler,
+                       progress=lambda done, total: bar.update(task, completed=done, total=total))
+    summary = write_sweep(result, out_dir)
+    if plot:
+        from ..report.sweep_plot import plot_sweep
+        summary["plot"] = str(plot_sweep(result, out_dir / "sweep.png"))
+        write_json(out_dir / "summary.json", summary)
+    if as_json:
+        print_json(summary)
+    else:
+        _print(result, summary, out_dir)
+    if not result.success:
+        err_console.print(f"[yellow]warning:[/yellow] {result.message} (see status in sweep.csv)", soft_wrap=True)
+        raise SystemExit(EXIT_POINTS_FAILED)
+
+
+def write_sweep(result, out_dir) -> dict:
+    """``sweep.csv`` (one row per point) and ``summary.json``; returns the summary."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cols = result.columns()
+    with (out_dir / "sweep.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for row in result.rows():
+            w.writerow(["" if row[c] is None else repr(row[c]) if isinstance(row[c], float) else row[c]
+                        for c in cols])
+    summary = result.summary()
+    write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def _print(result, s, out_dir):
+    st = s["stats"]
+    console.print(f"[bold]{len(result.points)} points[/bold] ({', '.join(f'{v} {k}' for k, v in s['status_counts'].items())})"
+                  f" in {st['wall_s']:.2f} s wall, {st['cpu_s']:.2f} s integrating"
+                  f" ({st['executor']}{', ' + str(st['jobs']) + ' jobs' if st['jobs'] else ''})")
+    rows = []
+    for dev, motors in s["overall_peaks"].items():
+        for m, p in motors.items():
+            get = lambda k, scale=1.0: (None if p[k] is None else p[k]["value"] * scale)  # noqa: E731
+            at = lambda k: None if p[k] is None else p[k]["ratio"]  # noqa: E731
+            rows.append((dev, m, get("max_speed_rpm"), at("max_speed_rpm"), get("max_torque_Nm", 1e3),
+                         at("max_torque_Nm"), get("max_accel_rad_s2"), get("max_power_W")))
+    console.print(table("Overall peaks over the sweep (ok points)",
+                        ["device", "motor", "|dq| rpm", "at k", "|tau_m| mN m", "at k", "|ddq| rad/s^2", "|P| W"],
+                        rows))
+    if s["renderable"]:
+        rrows = []
+        for e in s["renderable"]:
+            lim = e["limiting"] or {}
+            why = (f"{lim['motor']} {lim['margin_kind']} {lim['margin']:.2f}" if "motor" in lim
+                   else lim.get("status", "-"))
+            rrows.append((e["device"], ", ".join(f"{k}={v:g}" for k, v in e["params"].items()) or "-",
+                          e["min_ratio"], e["max_ratio"], why))
+        console.print(table("Declared motors: renderable ratios", ["device", "params", "min k", "max k",
+                                                                    "limited by (margin < 1)"], rrows))
+    if s["failures"]:
+        frows = [(f["device"], f["ratio"], ", ".join(f"{k}={v:g}" for k, v in f["params"].items()) or "-",
+                  f["status"], f["message"][:90]) for f in s["failures"][:20]]
+        console.print(table(f"Points that did not complete ({len(s['failures'])})",
+                            ["device", "k", "params", "status", "message"], frows))
+    console.print(f"wrote {out_dir / 'sweep.csv'}, {out_dir / 'summary.json'}"
+                  + (f", {s['plot']}" if s.get("plot") else ""))
+

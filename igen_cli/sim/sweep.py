@@ -1,0 +1,695 @@
+"""Motor requirements against the rendered inertia (paper, section III, Fig. 4), and motor selection.
+
+The paper sized the motors by rendering ``I_a = k I_t`` for ``k = 0 ... 10`` along the eq. (9) motion
+and plotting every motor's peak speed and peak torque. A sweep here is a grid of *points*:
+
+    devices x inertia ratios k x (optional) parameter values (``--param KEY=...``)
+
+and every point is one full :func:`igen_cli.sim.simulate.simulate` run (eq. 8 integrated, eq. 6 for
+the motor torques, with its singularity and solver-failure detection), so a sweep point and
+``igen simulate`` at the same settings give the same numbers. A failed point (near-singular M12,
+solver failure, bad parameter value) is recorded with its status and never stops the sweep.
+
+Points are independent, so they run in parallel: serially in this process (``jobs=1``), on a local
+process pool (``concurrent.futures.ProcessPoolExecutor``, the default with all cores), or on a Dask
+cluster (``executor="dask"``). Every executor calls the same :func:`run_point` on the same pickled
+inputs, so the results are identical (bit for bit on the same platform). ``benchmarks/bench_sweep.py``
+measured the alternatives on the project's 2-core box; see ``docs/sweep.md``.
+
+Motor selection: when the device file has a ``motors:`` section, each point gets per-motor margins
+at the joint (``igen_cli.motors.Actuator``: through the gearhead's ratio and efficiency):
+
+* speed: ``max_speed_rad_s / max|q_dot|``;
+* peak torque: ``peak_torque_Nm / max|tau_req|`` and continuous torque
+  ``continuous_torque_Nm / rms(tau_req)``, where ``tau_req = tau_m + J_refl q_ddot`` is eq. (6)'s
+  torque plus what it takes to spin the motor's own rotor and gearhead (``J_refl``, reflected
+  through the ratio), which the rigid-body tree does not contain;
+* travel, for a gimbal with ``range_deg``: ``range / max|q - q0|``.
+
+A margin >= 1 is within limits. :meth:`SweepResult.renderable` gives, per device and parameter
+combination, the range of inertia ratios the declared motors can render.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+import math
+import os
+import re
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import IgenError
+from .scenario import Scenario
+
+MOTOR_METRICS = ("max_speed_rpm", "max_torque_Nm", "max_accel_rad_s2", "max_power_W")
+CSV_METRICS = {"max_speed_rpm": "max_speed_rpm", "max_torque_Nm": "max_torque", "max_accel_rad_s2": "max_accel",
+               "max_power_W": "max_power"}
+"""sweep.csv's names for the metrics (the issue's public interface; units in the README and summary)."""
+"""Per-motor peaks of every point (from :meth:`SimResult.peaks`), in CSV order."""
+
+MARGINS = ("speed_margin", "peak_torque_margin", "continuous_torque_margin", "range_margin")
+"""Per-motor margins (limit / requirement; >= 1 is within limits) when the device declares motors."""
+
+SCENARIO_PARAMS = {
+    "wheel_speed_rpm": "initial speed of every flywheel motor, rpm",
+    "amplitude_deg": "amplitude A of eq. (9), deg",
+    "frequency_hz": "frequency f of eq. (9), Hz",
+    "duration_s": "simulated time, s",
+    "rate_hz": "output samples per second",
+    "rtol": "integrator relative tolerance",
+    "atol": "integrator absolute tolerance",
+    "singularity_threshold": "sigma_min/sigma_max of M12 below which a run stops",
+    "initial_deg.<motor>": "initial angle of one motor, deg",
+}
+"""Scenario keys ``--param`` accepts besides the device file's numeric keys."""
+
+
+# --------------------------------------------------------------------------------------------------
+# parsing: ranges, key paths, --param
+
+
+def frange(start: float, stop: float, step: float) -> tuple:
+    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift."""
+    if not all(map(math.isfinite, (start, stop, step))):
+        raise IgenError("range bounds and step must be finite")
+    if step <= 0:
+        raise IgenError(f"range step must be > 0, got {step:g}")
+    if stop < start:
+        raise IgenError(f"range stop {stop:g} is below start {start:g}")
+    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    if n > 100000:
+        raise IgenError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
+    return tuple(float(round(start + k * step, 12)) for k in range(n))
+
+
+def parse_values(text: str) -> tuple:
+    """``V1,V2,...`` or ``START:STOP:STEP`` -> a tuple of floats."""
+    text = text.strip().replace(" ", "")
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            return frange(*parts)
+        values = tuple(float(v) for v in text.split(",") if v != "")
+    except ValueError:
+        raise IgenError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
+    if not values:
+        raise IgenError("no values given")
+    if not all(map(math.isfinite, values)):
+        raise IgenError(f"values must be finite, got {text!r}")
+    return values
+
+
+_TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_-]*)|\[(\d+)\]|(\.)")
+
+
+def parse_key_path(text: str) -> tuple:
+    """``params.flywheel.inertia_kg_m2[2]`` -> ``('params', 'flywheel', 'inertia_kg_m2', 2)``; the
+    syntax of the device-file error messages (``format_path``)."""
+    out, pos, want_name = [], 0, True
+    for m in _TOKEN.finditer(text):
+        if m.start() != pos:
+            break
+        pos = m.end()
+        name, index, dot = m.groups()
+        if name is not None:
+            if not want_name:
+                break
+            out.append(name)
+            want_name = False
+        elif index is not None:
+            if want_name:
+                break
+            out.append(int(index))
+        else:
+            if want_name:
+                break
+            want_name = True
+    if pos != len(text) or want_name or not out:
+        raise IgenError(f"bad key path {text!r}: expected e.g. params.ring.mass_kg or "
+                        "params.flywheel.inertia_kg_m2[2]")
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class ParamAxis:
+    """One ``--param``: a key path and its values. ``target`` is ``device`` (a key of the device
+    file, re-validated for every value) or ``scenario`` (one of :data:`SCENARIO_PARAMS`)."""
+
+    key: str
+    path: tuple
+    target: str
+    values: tuple
+
+
+def parse_param(text: str, device_keys=("params", "reference_inertia_kg_m2", "motors")) -> ParamAxis:
+    """``KEY=V1,V2,...`` or ``KEY=START:STOP:STEP``. Device-file keys start with one of
+    ``device_keys``; anything else must be a scenario key (:data:`SCENARIO_PARAMS`)."""
+    key, sep, values = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise IgenError(f"expected KEY=V1,V2,... or KEY=START:STOP:STEP, got {text!r}")
+    path = parse_key_path(key)
+    vals = parse_values(values)
+    if path[0] in device_keys:
+        return ParamAxis(key, path, "device", vals)
+    if key in SCENARIO_PARAMS or (len(path) == 2 and path[0] == "initial_deg" and isinstance(path[1], str)):
+        return ParamAxis(key, path, "scenario", vals)
+    if key in ("inertia_ratio", "ratio", "inertia_kg_m2"):
+        raise IgenError(f"{key}: the rendered inertia is swept with --ratios and --basis")
+    raise IgenError(f"unknown parameter {key!r}: give a numeric key of the device file "
+                    f"({', '.join(k + '...' for k in device_keys)}) or a scenario key "
+                    f"({', '.join(SCENARIO_PARAMS)})")
+
+
+# --------------------------------------------------------------------------------------------------
+# applying a parameter value
+
+
+def set_key(data, path: tuple, value: float):
+    """A deep copy of parsed YAML ``data`` with the number at ``path`` replaced by ``value``."""
+    out = copy.deepcopy(data)
+    node, where = out, ()
+    for k in path[:-1]:
+        node = _child(node, k, where)
+        where += (k,)
+    last = path[-1]
+    old = _child(node, last, where)
+    if not isinstance(old, (int, float)) or isinstance(old, bool):
+        from ..config.schema import format_path
+        raise IgenError(f"{format_path(path)} is not a number in the device file (it is {type(old).__name__}"
+                        f"{': ' + repr(old)[:40] if not isinstance(old, (dict, list)) else ''}); "
+                        "give the path down to one number, e.g. ...inertia_kg_m2[2]")
+    node[last] = float(value)
+    return out
+
+
+def _child(node, key, where):
+    from ..config.schema import format_path
+    if isinstance(key, int):
+        if not isinstance(node, list) or not 0 <= key < len(node):
+            size = f"a list of {len(node)}" if isinstance(node, list) else f"a {type(node).__name__}"
+            raise IgenError(f"{format_path(where + (key,))}: no such item ({format_path(where) or 'it'} is {size})")
+        return node[key]
+    if not isinstance(node, dict) or key not in node:
+        keys = ", ".join(map(str, node)) if isinstance(node, dict) else f"not a mapping ({type(node).__name__})"
+        raise IgenError(f"{format_path(where + (key,))}: no such key in the device file; "
+                        f"{format_path(where) or 'the top level'} has {keys}")
+    return node[key]
+
+
+def device_with(device, changes: dict, registry=None):
+    """``device`` re-built with device-file numbers changed, ``changes = {path: value}``, through
+    the same two-stage validation as :func:`igen_cli.device.load_device` (errors located in the
+    original file)."""
+    from ..device import load_device_data
+    data = device.doc.data
+    for path, value in changes.items():
+        data = set_key(data, path, value)
+    return load_device_data(data, device.doc.path, registry, marks=device.doc.marks)
+
+
+def scenario_with(scenario: Scenario, path: tuple, value: float) -> Scenario:
+    """``scenario`` with one :data:`SCENARIO_PARAMS` key set."""
+    from .motion import AxisSine
+    key = path[0]
+    if key in ("amplitude_deg", "frequency_hz"):
+        m = scenario.motion
+        if not isinstance(m, AxisSine):
+            raise IgenError(f"{key} applies to a single-sine motion (eq. 9), not to {type(m).__name__}")
+        if key == "amplitude_deg":
+            m = AxisSine(m.axis, math.radians(value), m.frequency_hz, m.phase_rad)
+        else:
+            if value <= 0:
+                raise IgenError(f"frequency_hz must be > 0, got {value:g}")
+            m = AxisSine(m.axis, m.amplitude_rad, value, m.phase_rad)
+        return scenario.with_(motion=m)
+    if key == "initial_deg":
+        return scenario.with_(initial_angles_rad={**scenario.initial_angles_rad, path[1]: math.radians(value)})
+    limits = {"duration_s": (0, False), "rate_hz": (0, False), "rtol": (0, False), "atol": (0, False),
+              "singularity_threshold": (0, True)}
+    if key in limits:
+        low, inclusive = limits[key]
+        if value < low or (value == low and not inclusive):
+            raise IgenError(f"{key} must be {'>=' if inclusive else '>'} {low}, got {value:g}")
+    return scenario.with_(**{key: float(value)})
+
+
+# --------------------------------------------------------------------------------------------------
+# points
+
+
+@dataclass
+class SweepPoint:
+    """One run: a device (already re-built for its parameter values) and a scenario."""
+
+    index: int
+    device_index: int
+    device_name: str
+    ratio: float
+    params: dict                     # key -> value, in --param order
+    device: object = None            # None when the parameter values were rejected
+    scenario: Scenario | None = None
+    error: str = ""                  # why the point could not be set up
+
+
+def make_points(devices, scenario: Scenario, ratios, basis=None, params=(), registry=None) -> list:
+    """The grid ``devices x ratios x params`` (ratios fastest). ``basis`` (kg m^2 per axis) makes
+    ``I_a = k basis 1``; without it ``I_a = k`` times each (re-built) device's reference inertia.
+    A parameter value a device file rejects gives points with status ``invalid``, not an error."""
+    ratios = tuple(float(r) for r in ratios)
+    if not ratios:
+        raise IgenError("no inertia ratios to sweep")
+    if any(r < 0 or not math.isfinite(r) for r in ratios):
+        raise IgenError("inertia ratios must be finite and >= 0")
+    if basis is not None and not (basis > 0 and math.isfinite(basis)):
+        raise IgenError(f"--basis must be a positive inertia in kg m^2, got {basis}")
+    params = tuple(params)
+    combos = list(itertools.product(*[p.values for p in params])) or [()]
+    for dev in devices:          # a key path that is not in the file is a usage error, not a point status
+        for p in params:
+            if p.target == "device":
+                try:
+                    set_key(dev.doc.data, p.path, 0.0)
+                except IgenError as exc:
+                    raise IgenError(f"--param {p.key} on device {dev.name} ({dev.path}): {exc}") from None
+    points = []
+    for di, dev in enumerate(devices):
+        for combo in combos:
+            dev_changes = {p.path: v for p, v in zip(params, combo) if p.target == "device"}
+            values = {p.key: v for p, v in zip(params, combo)}
+            built, error, sc = dev, "", scenario
+            try:
+                if dev_changes:
+                    built = device_with(dev, dev_changes, registry)
+                for p, v in zip(params, combo):
+                    if p.target == "scenario":
+                        sc = scenario_with(sc, p.path, v)
+            except IgenError as exc:
+                built, sc, error = None, None, f"{', '.join(f'{k}={v:g}' for k, v in values.items())}: {exc}"
+            for r in ratios:
+                point_sc = None
+                if sc is not None:
+                    point_sc = (replace(sc, inertia_kg_m2=r * basis, inertia_ratio=None) if basis is not None
+                                else replace(sc, inertia_ratio=r))
+                points.append(SweepPoint(len(points), di, dev.name, r, values, built, point_sc, error))
+    return points
+
+
+# --------------------------------------------------------------------------------------------------
+# one point (runs in a worker)
+
+
+@dataclass
+class PointResult:
+    """What a worker sends back: peaks, status and margins (no time series)."""
+
+    status: str                                   # ok | singular | solver_failed | non_finite | invalid | error
+    message: str = ""
+    failure: dict = field(default_factory=dict)   # t_s, q_deg (and measure) where a run stopped
+    motors: dict = field(default_factory=dict)    # motor -> {max_speed_rpm, ..., rms_torque_Nm, margins}
+    inertia_kg_m2: list | None = None             # the rendered 3x3 I_a
+    max_tau_des_Nm: float = float("nan")
+    closest_singularity: dict | None = None
+    residuals: dict = field(default_factory=dict)
+    t_end_s: float = 0.0
+    compute_s: float = 0.0
+    nfev: int = 0
+
+    @property
+    def within_limits(self):
+        """True/False when the device declares motors (and the run is ok), else None."""
+        if self.status != "ok":
+            return False
+        flags = [m.get("within_limits") for m in self.motors.values()]
+        if not flags or any(f is None for f in flags):
+            return None
+        return all(flags)
+
+
+def run_point(device, scenario) -> PointResult:
+    """One full :func:`simulate` run reduced to its peaks and margins; never raises."""
+    from .simulate import simulate
+    start = time.perf_counter()
+    try:
+        Ia = scenario.inertia(device)
+        res = simulate(device, scenario)
+    except IgenError as exc:
+        from ..errors import SingularityError
+        status = "singular" if isinstance(exc, SingularityError) else "error"
+        failure = {"t_s": 0.0, "measure": exc.measure} if status == "singular" else {}
+        return PointResult(status, str(exc), failure, compute_s=time.perf_counter() - start)
+    except Exception as exc:  # noqa: BLE001 - one bad point never stops the sweep
+        return PointResult("solver_failed", f"{type(exc).__name__}: {exc}", compute_s=time.perf_counter() - start)
+    peaks = res.peaks()
+    motors = {}
+    q0 = res.q[0] if res.q.size else np.zeros(device.tree.n_motors)
+    for k, m in enumerate(device.tree.motors):
+        entry = dict(peaks["motors"][m])
+        tau = res.tau_m[:, k]
+        entry["rms_torque_Nm"] = float(np.sqrt(np.mean(tau ** 2))) if tau.size else 0.0
+        act = device.actuators.get(m)
+        if act is not None:
+            entry.update(_margins(act, res.dq[:, k], res.ddq[:, k], tau, res.q[:, k] - q0[k],
+                                  m not in device.tree.wheels))
+        motors[m] = entry
+    return PointResult(res.status, res.message, res.failure, motors, Ia.tolist(), peaks["max_tau_des_Nm"],
+                       peaks.get("closest_singularity"), dict(res.residuals),
+                       float(res.t[-1]) if res.t.size else 0.0, res.stats.get("compute_s", 0.0),
+                       int(res.stats.get("nfev", 0)))
+
+
+def _margins(act, dq, ddq, tau_m, travel, is_gimbal):
+    """Limit over requirement at the joint; ``tau_req = tau_m + J_refl q_ddot`` (rotor inertia)."""
+    tau_req = tau_m + act.reflected_inertia_kg_m2 * ddq
+    peak = float(np.abs(tau_req).max(initial=0.0))
+    rms = float(np.sqrt(np.mean(tau_req ** 2))) if tau_req.size else 0.0
+    speed = float(np.abs(dq).max(initial=0.0))
+    out = {"required_torque_Nm": peak, "required_rms_torque_Nm": rms,
+           "speed_margin": _ratio(act.max_speed_rad_s, speed),
+           "peak_torque_margin": _ratio(act.peak_torque_Nm, peak),
+           "continuous_torque_margin": _ratio(act.continuous_torque_Nm, rms),
+           "range_margin": (_ratio(act.range_rad, float(np.abs(travel).max(initial=0.0)))
+                            if act.range_rad is not None and is_gimbal else None)}
+    out["within_limits"] = all(v >= 1.0 for k, v in out.items() if k in MARGINS and v is not None)
+    return out
+
+
+def _ratio(limit, need):
+    return float(limit / need) if need > 0 else float("inf")
+
+
+def _run_indexed(args):
+    index, device, scenario = args
+    return index, run_point(device, scenario)
+
+
+# --------------------------------------------------------------------------------------------------
+# executors
+
+
+EXECUTORS = ("local", "dask")
+
+
+def default_jobs() -> int:
+    """All the cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _warm(points):
+    """Load the compiled kernels once in this process so forked workers inherit them."""
+    from .simulate import make_renderer
+    seen = set()
+    for p in points:
+        if p.device is not None and id(p.device.tree) not in seen:
+            seen.add(id(p.device.tree))
+            n = p.device.tree.n_motors
+            try:
+                make_renderer(p.device.tree, np.eye(3), 0.0)(np.zeros(n), np.zeros(3), np.zeros(n), np.zeros(3))
+            except Exception:  # noqa: BLE001 - the points themselves will report what is wrong
+                return
+
+
+def _cost_order(points):
+    """Longest first (a larger inertia change means faster dynamics and more steps), so the last
+    task to finish on a pool is a short one."""
+    return sorted((p for p in points if p.device is not None),
+                  key=lambda p: -abs(math.log((p.ratio + 0.05) / 1.05)))
+
+
+def run_points(points, jobs=None, executor="local", scheduler=None, progress=None) -> list:
+    """Run every point; returns PointResults in point order. ``progress(done, total)`` after each."""
+    total = len(points)
+    results = [None] * total
+    done = 0
+    for p in points:
+        if p.device is None:
+            results[p.index] = PointResult("invalid", p.error)
+            done += 1
+    if progress:
+        progress(done, total)
+    todo = _cost_order(points)
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise IgenError(f"--jobs must be >= 1, got {jobs}")
+    if executor == "dask":
+        for index, res in _run_dask(todo, scheduler):
+            results[index] = res
+            done += 1
+            if progress:
+                progress(done, total)
+    elif executor != "local":
+        raise IgenError(f"unknown executor {executor!r}; choose {' or '.join(EXECUTORS)}")
+    elif jobs == 1 or len(todo) <= 1:
+        for p in todo:
+            results[p.index] = run_point(p.device, p.scenario)
+            done += 1
+            if progress:
+                progress(done, total)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        _warm(todo)
+        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
+            futures = [pool.submit(_run_indexed, (p.index, p.device, p.scenario)) for p in todo]
+            for fut in as_completed(futures):
+                index, res = fut.result()
+                results[index] = res
+                done += 1
+                if progress:
+                    progress(done, total)
+    return results
+
+
+def _run_dask(todo, scheduler):
+    """The same :func:`run_point` on a Dask cluster (``scheduler``: an address or a Client)."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise IgenError("--executor dask needs dask.distributed: pip install 'igen[dask]'") from None
+    if scheduler is None:
+        raise IgenError("--executor dask needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)")
+    own = not isinstance(scheduler, Client)
+    try:
+        client = Client(scheduler, timeout="10s", set_as_default=False) if own else scheduler
+    except Exception as exc:  # noqa: BLE001 - connection problems become a clear message
+        raise IgenError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+    try:
+        futures = client.map(_run_indexed, [(p.index, p.device, p.scenario) for p in todo], pure=False)
+        for fut in as_completed(futures, loop=client.loop):
+            yield fut.result()
+    finally:
+        if own:
+            client.close()
+
+
+# --------------------------------------------------------------------------------------------------
+# the result
+
+
+@dataclass
+class SweepResult:
+    """Points and their results, with the grid's layout. No printing: commands render it."""
+
+    points: list
+    results: list
+    devices: list                       # the devices as given (before --param)
+    params: tuple = ()                  # ParamAxis, in --param order
+    basis: float | None = None
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return all(r.status == "ok" for r in self.results)
+
+    @property
+    def message(self) -> str:
+        bad = [r for r in self.results if r.status != "ok"]
+        return "" if not bad else f"{len(bad)} of {len(self.results)} points did not complete"
+
+    @property
+    def max_motors(self) -> int:
+        return max(d.tree.n_motors for d in self.devices)
+
+    def motors_of(self, device_index) -> tuple:
+        return self.devices[device_index].tree.motors
+
+    def has_actuators(self) -> bool:
+        return any(p.device is not None and p.device.actuators for p in self.points)
+
+    def columns(self) -> list:
+        """CSV columns: ``device, ratio, inertia_kg_m2, <params>``, per motor index i the peaks
+        (and margins), then ``status``, ``t_end_s``, ``min_measure``."""
+        cols = ["device", "ratio", "inertia"] + [p.key for p in self.params]
+        for i in range(1, self.max_motors + 1):
+            cols += [f"{CSV_METRICS[m]}_{i}" for m in MOTOR_METRICS]
+            if self.has_actuators():
+                cols += [f"{m}_{i}" for m in MARGINS]
+        return cols + ["status", "t_end_s", "min_measure"]
+
+    def rows(self) -> list:
+        """One dict per point, keyed by :meth:`columns` (missing values are ``None``)."""
+        out = []
+        for p, r in zip(self.points, self.results):
+            row = {"device": p.device_name, "ratio": p.ratio,
+                   "inertia": float(np.trace(r.inertia_kg_m2)) / 3 if r.inertia_kg_m2 else None}
+            row.update(p.params)
+            for i, m in enumerate(self.motors_of(p.device_index), start=1):
+                vals = r.motors.get(m, {})
+                for key in MOTOR_METRICS + (MARGINS if self.has_actuators() else ()):
+                    row[f"{CSV_METRICS.get(key, key)}_{i}"] = vals.get(key)
+            row["status"] = r.status
+            row["t_end_s"] = r.t_end_s
+            row["min_measure"] = (r.closest_singularity or {}).get("measure")
+            out.append({c: row.get(c) for c in self.columns()})
+        return out
+
+    def series(self, device_index, motor, metric, params=None):
+        """``(ratios, values, statuses)`` of one device and motor, for one parameter combination
+        (``params`` dict; default: the first)."""
+        pts = [(p, r) for p, r in zip(self.points, self.results) if p.device_index == device_index]
+        combos = self.combos(device_index)
+        want = combos[0] if params is None else params
+        pts = [(p, r) for p, r in pts if p.params == want]
+        x = np.array([p.ratio for p, _ in pts])
+        y = np.array([r.motors.get(motor, {}).get(metric, np.nan) for _, r in pts], dtype=float)
+        return x, y, [r.status for _, r in pts]
+
+    def combos(self, device_index) -> list:
+        """Distinct parameter combinations of one device, in grid order."""
+        out = []
+        for p in self.points:
+            if p.device_index == device_index and p.params not in out:
+                out.append(p.params)
+        return out
+
+    def overall_peaks(self) -> dict:
+        """Per device and motor: the largest peak over the ok points of the sweep (the paper's
+        "overall maxima"), with the ratio where it occurs."""
+        out = {}
+        for di, dev in enumerate(self.devices):
+            out[dev.name] = {}
+            for m in dev.tree.motors:
+                entry = {}
+                for metric in MOTOR_METRICS:
+                    best = None
+                    for p, r in zip(self.points, self.results):
+                        if p.device_index == di and r.status == "ok" and m in r.motors:
+                            v = r.motors[m][metric]
+                            if best is None or v > best[0]:
+                                best = (v, p.ratio, p.params)
+                    entry[metric] = None if best is None else {"value": best[0], "ratio": best[1],
+                                                                 "params": best[2]}
+                out[dev.name][m] = entry
+        return out
+
+    def renderable(self) -> list:
+        """Per device and parameter combination with declared motors: the contiguous range of swept
+        ratios, around the least demanding point (largest smallest margin), whose points are ok and
+        within every motor's limits. ``max_ratio`` is the largest inertia ratio the declared motors
+        can render along this scenario (``None`` when even the easiest point is out of limits)."""
+        out = []
+        for di, dev in enumerate(self.devices):
+            for combo in self.combos(di):
+                pts = sorted(((p, r) for p, r in zip(self.points, self.results)
+                              if p.device_index == di and p.params == combo), key=lambda pr: pr[0].ratio)
+                if not pts or not any(p.device is not None and p.device.actuators for p, _ in pts):
+                    continue
+                ok = [r.within_limits is True for _, r in pts]
+                worst = [min((v for m in r.motors.values() for k, v in m.items() if k in MARGINS
+                              and v is not None), default=0.0) if r.status == "ok" else -1.0 for _, r in pts]
+                k0 = int(np.argmax(worst))
+                limiting = _limiting(pts[k0][1])
+                entry = {"device": dev.name, "params": combo, "min_ratio": None, "max_ratio": None,
+                         "easiest_ratio": pts[k0][0].ratio, "limiting": limiting}
+                if ok[k0]:
+                    lo = hi = k0
+                    while lo > 0 and ok[lo - 1]:
+                        lo -= 1
+                    while hi < len(pts) - 1 and ok[hi + 1]:
+                        hi += 1
+                    entry["min_ratio"], entry["max_ratio"] = pts[lo][0].ratio, pts[hi][0].ratio
+                    if hi < len(pts) - 1:
+                        entry["limiting"] = _limiting(pts[hi + 1][1])
+                out.append(entry)
+        return out
+
+    def summary(self) -> dict:
+        """Everything but the per-point table (that is the CSV)."""
+        from .. import __version__
+        counts = {}
+        for r in self.results:
+            counts[r.status] = counts.get(r.status, 0) + 1
+        sc = next((p.scenario for p in self.points if p.scenario is not None), None)
+        failures = [{"device": p.device_name, "ratio": p.ratio, "params": p.params, "status": r.status,
+                     "message": r.message, "failure": r.failure or None}
+                    for p, r in zip(self.points, self.results) if r.status != "ok"]
+        return {
+            "igen_version": __version__,
+            "devices": [{"name": d.name, "concept": d.concept, "path": d.path,
+                         "motors": list(d.tree.motors),
+                         "motor_index": {m: k + 1 for k, m in enumerate(d.tree.motors)},
+                         "reference_inertia_kg_m2": d.reference_inertia,
+                         "actuators": {m: _describe_actuator(a) for m, a in d.actuators.items()}}
+                        for d in self.devices],
+            "scenario": sc.describe() if sc is not None else None,
+            "ratios": sorted({p.ratio for p in self.points}),
+            "basis_kg_m2": self.basis,
+            "params": [{"key": p.key, "target": p.target, "values": list(p.values)} for p in self.params],
+            "points": len(self.points),
+            "status_counts": counts,
+            "overall_peaks": self.overall_peaks(),
+            "renderable": self.renderable(),
+            "failures": failures,
+            "units": {"ratio": "I_a / basis", "inertia": "kg m^2 (mean of diag I_a)",
+                      "max_speed_rpm_i": "rpm", "max_torque_i": "N m", "max_accel_i": "rad/s^2",
+                      "max_power_i": "W", "t_end_s": "s", "min_measure": "sigma_min/sigma_max of M12",
+                      **{m: "limit / requirement" for m in MARGINS}},
+            "stats": self.stats,
+        }
+
+
+def _limiting(result):
+    """The motor and margin that limit a point (smallest margin), or its status."""
+    if result.status != "ok":
+        return {"status": result.status}
+    best = None
+    for m, vals in result.motors.items():
+        for k in MARGINS:
+            v = vals.get(k)
+            if v is not None and (best is None or v < best["margin"]):
+                best = {"motor": m, "margin_kind": k, "margin": v}
+    return best
+
+
+def _describe_actuator(a):
+    return {"motor": a.motor.get("description") or "", "gearhead": (a.gearhead or {}).get("description"),
+            "ratio": a.ratio, "efficiency": a.efficiency, "max_speed_rpm": a.max_speed_rad_s * 30 / math.pi,
+            "continuous_torque_Nm": a.continuous_torque_Nm, "peak_torque_Nm": a.peak_torque_Nm,
+            "reflected_inertia_kg_m2": a.reflected_inertia_kg_m2,
+            "range_deg": None if a.range_rad is None else math.degrees(a.range_rad)}
+
+
+def sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), basis=None, params=(),
+          jobs=None, executor="local", scheduler=None, progress=None, registry=None) -> SweepResult:
+    """Fig. 4 for any devices, scenario and parameters: build the grid, run it, return the result."""
+    start = time.perf_counter()
+    devices = list(devices)
+    if not devices:
+        raise IgenError("no devices to sweep")
+    points = make_points(devices, scenario, ratios, basis, params, registry)
+    results = run_points(points, jobs=jobs, executor=executor, scheduler=scheduler, progress=progress)
+    wall = time.perf_counter() - start
+    jobs_used = default_jobs() if jobs is None else jobs
+    stats = {"wall_s": wall, "executor": executor, "jobs": jobs_used if executor == "local" else None,
+             "cpu_s": float(sum(r.compute_s for r in results)), "nfev": int(sum(r.nfev for r in results))}
+    return SweepResult(points, results, devices, tuple(params), basis, stats)
