@@ -22,8 +22,10 @@ EXIT_FAILED_RUN = 3
               show_default=True, help="Directory for timeseries.csv, summary.json (and plot.png).")
 @click.option("--plot", is_flag=True, help="Also write plot.png: rendered vs prescribed torque, motor speeds/torques.")
 @click.option("--replay", is_flag=True, help="Adams-style check: apply the torques to the forward dynamics.")
+@click.option("--washout", "use_washout", is_flag=True,
+              help="Add the washout of the device's tuning: section (igen tune --write) to the rendering law.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the table.")
-def simulate_command(device, scenario, out_dir, plot, replay, as_json):
+def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_json):
     """Render a prescribed inertia on DEVICE (built-in name or YAML path; default dgg).
 
     With no options this is the paper's Fig. 3 scenario: rotation about [2, 1, -2] by
@@ -38,10 +40,15 @@ def simulate_command(device, scenario, out_dir, plot, replay, as_json):
       igen simulate --scenario scenarios/paper-fig3.yaml --motion-csv imu.csv
     """
     dev = load_device(device)
+    washout = None
+    if use_washout:
+        from ..sim.washout import Washout
+        washout = Washout.from_device(dev)
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("sim", total=scenario.duration_s)
-        result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t))
+        result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t),
+                          washout=washout)
     summary = write_simulation(result, out_dir)
     if plot:
         from ..report.plots import plot_simulation
@@ -63,9 +70,12 @@ def _print_summary(s, out_dir):
             for m, p in s["peaks"].items()]
     console.print(table("Motor peaks", ["motor", "|dq| rpm", "|tau_m| mN m", "|ddq| rad/s^2", "|P| W"], rows))
     r = s["residuals"]
-    checks = [("rendering residual max|tau_a - tau_des|/max|tau_des|", r.get("rendering")),
+    checks = [("rendering residual max|tau_a - tau_des|/max|tau_des|"
+               + (" (washout-modified law)" if s.get("washout") else ""), r.get("rendering")),
               ("energy residual |dT - work| / energy flow", r.get("energy")),
               ("peak prescribed torque |tau_des| (mN m)", s["max_tau_des_Nm"] * 1e3)]
+    if s.get("washout"):
+        checks.append(("washout: max|tau_a - tau_des (eq. 7)| / max|tau_des|", r.get("washout_torque_deviation")))
     cs = s.get("closest_singularity")
     if cs:
         checks.append((f"closest to singular (sigma ratio of M12) at t = {cs['t_s']:.3f} s", cs["measure"]))

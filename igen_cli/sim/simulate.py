@@ -85,20 +85,38 @@ class _Stop(Exception):
         self.status, self.t, self.y, self.measure = status, t, y, measure
 
 
-def make_renderer(tree, inertia_a, threshold):
-    """A single-state rendering function ``(q, w, qd, dw) -> (q_ddot, measure)``: the compiled
-    kernel when available, else the numpy reference."""
-    try:
-        from ..model.fast import FastRenderer
-    except ImportError:  # pragma: no cover - numba missing
-        FastRenderer = None
-    if FastRenderer is not None:
-        fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
-        return lambda q, w, qd, dw: fast.render_one(q, w, qd, dw)[::3]
-    def numpy_render(q, w, qd, dw):
-        r = rendering.render(tree, q, w, qd, dw, inertia_a, threshold=None)
+class RenderingLaw:
+    """Eq. (8), (6) and (5) of one device and one ``I_a``: the compiled kernel when numba is there,
+    the numpy reference otherwise (same results; the kernel is tested against the reference)."""
+
+    def __init__(self, tree, inertia_a):
+        self.tree, self.inertia_a = tree, np.asarray(inertia_a, float)
+        try:
+            from ..model.fast import FastRenderer
+        except ImportError:  # pragma: no cover - numba missing
+            self.fast = None
+        else:
+            self.fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
+        self.backend = "numba" if self.fast is not None else "numpy"
+
+    def one(self, q, w, qd, dw):
+        """``(q_ddot, measure)`` at one state: the integrator's right-hand side."""
+        if self.fast is not None:
+            qdd, _, _, measure = self.fast.render_one(q, w, qd, dw)
+            return qdd, measure
+        r = rendering.render(self.tree, q, w, qd, dw, self.inertia_a, threshold=None)
         return r.q_ddot, float(r.measure)
-    return numpy_render
+
+    def batch(self, q, w, qd, dw) -> rendering.Rendering:
+        if self.fast is not None:
+            return rendering.Rendering(*self.fast.render_batch(q, w, qd, dw))
+        return rendering.render(self.tree, q, w, qd, dw, self.inertia_a, threshold=None)
+
+    def inverse_dynamics(self, q, w, qd, dw, qdd):
+        """Eq. (5)-(6) by Newton-Euler: the independent route the residuals use."""
+        if self.fast is not None:
+            return self.fast.inverse_dynamics_batch(q, w, qd, dw, qdd)
+        return dynamics.inverse_dynamics(self.tree, q, w, qd, dw, qdd)
 
 
 def _solver(method, fun, y0, t_end, rtol, atol):
@@ -143,12 +161,12 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     threshold = scenario.singularity_threshold
     q0, dq0 = scenario.initial_state(tree)
     motion = scenario.motion
-    render_one = make_renderer(tree, Ia, threshold)
+    law = RenderingLaw(tree, Ia)
 
     def rhs(t, y):
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
-        qdd, measure = render_one(q, w, qd, dw)
+        qdd, measure = law.one(q, w, qd, dw)
         if washout is not None:
             qdd = qdd + washout.restoring(q, qd, t)
         if not measure >= threshold:
@@ -168,19 +186,20 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
     t = t[t <= t_reached]
     y = sol(t).T if sol is not None else np.concatenate([q0, dq0])[None, :]
-    result = _evaluate(device, scenario, Ia, t, y[:, :n], y[:, n:], washout)
-    result.stats = {"compute_s": compute_s, "nfev": nfev, "renderer": render_one.__qualname__}
+    result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout)
+    result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend}
     if stop is not None:
         _describe_stop(result, stop, tree)
     if replay and result.t.size > 1:
-        result.replay = replay_check(device, scenario, Ia, sol, result.t[-1], washout)
+        result.replay = replay_check(device, scenario, law, sol, result.t[-1], washout)
     return result
 
 
-def _law(tree, q, omega, dq, domega, Ia, t, washout):
+def _law(law, q, omega, dq, domega, t, washout):
     """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; then
     the law's own prediction of the user's torque is ``tau_des + M12 restoring`` (eq. 5)."""
-    r = rendering.render(tree, q, omega, dq, domega, Ia, threshold=None)
+    tree = law.tree
+    r = law.batch(q, omega, dq, domega)
     if washout is None:
         return r, r.tau_des
     extra = washout.restoring(q, dq, t)
@@ -190,13 +209,13 @@ def _law(tree, q, omega, dq, domega, Ia, t, washout):
     return r, r.tau_des + mv(M[..., :3, 3:], extra)
 
 
-def _evaluate(device, scenario, Ia, t, q, dq, washout=None) -> SimResult:
-    """Everything the CSV holds, at the sample times, plus the residuals (batched numpy path)."""
+def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
+    """Everything the CSV holds, at the sample times, plus the residuals (batched)."""
     tree = device.tree
     omega, domega = scenario.motion(t)
-    r, tau_law = _law(tree, q, omega, dq, domega, Ia, t, washout)
-    tau = dynamics.inverse_dynamics(tree, q, omega, dq, domega, r.q_ddot)
-    res = SimResult(device, scenario, Ia, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout)
+    tau = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
+    res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
     scale = np.abs(r.tau_des).max(initial=0.0)
     err = np.abs(tau[:, :3] - tau_law).max(initial=0.0)
@@ -234,7 +253,7 @@ def _describe_stop(result, stop, tree):
         result.message = f"stopped at t = {stop.t:.4f} s: {stop}"
 
 
-def replay_check(device, scenario, Ia, sol, t_end, washout=None):
+def replay_check(device, scenario, law, sol, t_end, washout=None):
     """Apply the computed torques to the full forward dynamics and recover the frame motion."""
     tree = device.tree
     n = tree.n_motors
@@ -244,7 +263,7 @@ def replay_check(device, scenario, Ia, sol, t_end, washout=None):
         y = sol(t)
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
-        r, tau_law = _law(tree, q, w, qd, dw, Ia, t, washout)
+        r, tau_law = _law(law, q, w, qd, dw, t, washout)
         return tau_law, r.tau_m
 
     def rhs(t, x):

@@ -406,14 +406,13 @@ def default_jobs() -> int:
 
 def _warm(points):
     """Load the compiled kernels once in this process so forked workers inherit them."""
-    from .simulate import make_renderer
+    from .simulate import RenderingLaw
     seen = set()
     for p in points:
         if p.device is not None and id(p.device.tree) not in seen:
             seen.add(id(p.device.tree))
-            n = p.device.tree.n_motors
             try:
-                make_renderer(p.device.tree, np.eye(3), 0.0)(np.zeros(n), np.zeros(3), np.zeros(n), np.zeros(3))
+                RenderingLaw(p.device.tree, np.eye(3))   # compiles (or loads) the kernels
             except Exception:  # noqa: BLE001 - the points themselves will report what is wrong
                 return
 

@@ -1,0 +1,207 @@
+"""``igen tune``: motor position loops and the gimbal/wheel washout (paper IV-C and V)."""
+
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..device import load_device
+from ..report.console import console, err_console, fmt, print_json, table
+from ..sim.tune import replace_section, tune, tuning_section, tuning_yaml
+from ..sim.washout import BUTTERWORTH, Washout
+from .main import cli
+from .options import with_scenario
+
+EXIT_NOT_MET = 2
+
+
+@cli.command("tune")
+@click.argument("device", default="prototype")
+@with_scenario
+@click.option("--check-ratio", "check_ratios", multiple=True, type=click.FloatRange(0, 1000), metavar="K",
+              help="Also keep the limits when rendering K x the reference inertia (repeatable).")
+@click.option("--loop-rate-hz", type=click.FloatRange(10, 1e5), help="Loop rate [bench.loop_rate_hz, 1000].")
+@click.option("--delay-ms", type=click.FloatRange(0, 1000), help="Sensing delay [bench.sensing_delay_ms, 1.0].")
+@click.option("--drive", type=click.Choice(["current", "voltage"]), default="current", show_default=True,
+              help="Drive type: current source (the paper's bench) or voltage.")
+@click.option("--margin", type=click.FloatRange(0, 0.9), default=0.1, show_default=True,
+              help="Washout: keep every motor below (1 - margin) x its range and speed limits.")
+@click.option("--gimbal-order", type=click.IntRange(1, 2), default=2, show_default=True, help="Gimbal washout order.")
+@click.option("--wheel-order", type=click.IntRange(1, 2), default=1, show_default=True, help="Wheel washout order.")
+@click.option("--damping", type=click.FloatRange(0.05, 5), default=BUTTERWORTH, show_default=True,
+              help="Damping ratio of order-2 washouts.")
+@click.option("--min-cutoff-hz", type=click.FloatRange(1e-4, 100, min_open=True), default=0.02, show_default=True,
+              help="Lowest washout cutoff searched (used when no limit binds).")
+@click.option("--max-cutoff-hz", type=click.FloatRange(1e-3, 100, min_open=True), default=5.0, show_default=True,
+              help="Highest washout cutoff searched.")
+@click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
+@click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept).")
+@click.option("--out", "out_file", type=click.Path(dir_okay=False, path_type=Path),
+              help="Write the device file with the new tuning: section here instead.")
+@click.option("--plot", is_flag=True, help="Write bode.png, step.png and inertia.png into --plot-dir.")
+@click.option("--plot-dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-out"),
+              show_default=True, help="Directory for the plots.")
+@click.option("--json", "as_json", is_flag=True, help="Print the full report as JSON.")
+def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, margin, gimbal_order, wheel_order,
+                 damping, min_cutoff_hz, max_cutoff_hz, use_washout, write, out_file, plot, plot_dir, as_json):
+    """Design DEVICE's motor position PIDs and its washout (default device: prototype).
+
+    The scenario options give the motion the washout must keep inside the limits and the
+    reference the loops must follow (default: the paper's Fig. 3 motion and I_a).
+
+    \b
+    Examples:
+      igen tune prototype --inertia-ratio 0.5 --check-ratio 1.5 --check-ratio 2.5 --wheel-rpm 0
+      igen tune prototype --delay-ms 2 --loop-rate-hz 500 --json
+      igen tune prototype --inertia-ratio 1.5 --wheel-rpm 0 --write      # then: igen simulate prototype --washout
+      igen tune my-device.yaml --out tuned.yaml --plot
+    """
+    if write and out_file:
+        raise click.UsageError("give --write or --out, not both")
+    if min_cutoff_hz >= max_cutoff_hz:
+        raise click.UsageError("--min-cutoff-hz must be below --max-cutoff-hz")
+    dev = load_device(device)
+    extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
+    washout = Washout.from_device(dev) if use_washout else None
+    with err_console.status("tuning", spinner="dots") as status:
+        result = tune(dev, scenario, extra, drive=drive, loop_rate_hz=loop_rate_hz,
+                      delay_s=None if delay_ms is None else delay_ms * 1e-3, washout=washout, margin=margin,
+                      min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
+                      wheel_order=wheel_order, damping=damping,
+                      progress=None if as_json else lambda text: status.update(f"tuning: {text}"))
+    summary = result.summary()
+    if write or out_file:
+        summary["written"] = str(_write(dev, result, out_file))
+    if plot:
+        summary["plots"] = [str(p) for p in _plots(result, plot_dir)]
+    if as_json:
+        print_json(summary)
+    else:
+        _print(result, summary)
+    if not result.success:
+        raise SystemExit(EXIT_NOT_MET)
+
+
+def _write(dev, result, out_file):
+    path = Path(dev.path)
+    text = path.read_text(encoding="utf-8")
+    sc = result.scenario
+    header = [f"written by igen tune {result.summary()['igen_version']}: scenario {sc.name}, "
+              f"inertia {'%g x reference' % sc.inertia_ratio if sc.inertia_ratio is not None else 'explicit'}, "
+              f"wheels {sc.wheel_speed_rpm:g} rpm; see docs/tune.md"]
+    new = replace_section(text, "tuning", tuning_yaml(tuning_section(result), header))
+    target = Path(out_file) if out_file else path
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(new, encoding="utf-8")
+    check = load_device(str(target))           # round trip: the file must load and give the same washout
+    Washout.from_device(check)
+    return target
+
+
+def _print(result, s):
+    gains, loops = [], []
+    for m, r in s["motors"].items():
+        c, w, n, t = r["controller"], r["margins"]["worst"], r["margins"]["nominal"], r["tracking"]
+        J = r["plant"]["joint_inertia_kg_m2"]
+        gains.append((m, J["min"] * 1e3, J["max"] * 1e3, c["kp"], c["ki"], c["kd"], c["derivative_filter_s"] * 1e3,
+                      t.get("max_error_deg"), t.get("max_command"), c["output_limit"]))
+        loops.append((m, w["crossover_hz"], w["phase_margin_deg"], w["gain_margin_db"], n["phase_margin_deg"],
+                      n["gain_margin_db"], w["bandwidth_hz"], w["step_overshoot_pct"], w["step_settling_time_s"] * 1e3))
+    unit = next(iter(result.plants.values())).output_unit
+    console.print(f"[bold]{result.device.name}[/bold]: loops at {result.loop_rate_hz:g} Hz, sensing delay "
+                  f"{result.delay_s * 1e3:g} ms, drive {next(iter(result.plants.values())).drive}")
+    console.print(table(f"PID gains (output in {unit}) and tracking of the reference",
+                        ["motor", "J min g m2", "J max", "kp", "ki", "kd", "Tf ms", "err deg", "cmd", "limit"], gains))
+    console.print(table("Margins: worst configuration, nominal (home)",
+                        ["motor", "fc Hz", "PM", "GM dB", "PM nom", "GM nom", "BW Hz", "OS %", "ts ms"], loops))
+    wrows = []
+    for m, f in result.washout.filters.items():
+        wrows.append((m, f.kind, f.order, f.cutoff_hz, f.damping if f.order == 2 else None,
+                      "yes" if s.get("washout_selection", {}).get("binding", {}).get(m) else "no"))
+    console.print(table("Washout", ["motor", "returns", "order", "cutoff Hz", "damping", "limited"], wrows))
+    sel = s.get("washout_selection")
+    if sel:
+        prow = []
+        for p in sel["peaks"]:
+            for m, v in p["motors"].items():
+                prow.append((p["scenario"], m, v["max_excursion_deg"], v["range_deg"], v["max_speed_rpm"],
+                             v["speed_limit_rpm"], v["utilisation"]))
+        console.print(table(f"Peaks with the washout (full nonlinear model, margin {sel['margin']:.0%})",
+                            ["scenario", "motor", "|q| deg", "range deg", "|dq| rpm", "limit rpm", "use"], prow))
+        if sel["message"]:
+            err_console.print(f"[yellow]washout:[/yellow] {sel['message']}")
+    ri = s.get("rendered_inertia")
+    if ri:
+        span = lambda b: f"{b[0]:.3g} .. {b[1]:.3g} Hz" if b else "nowhere"  # noqa: E731
+        for b in ri["scenarios"]:
+            console.print(f"{b['scenario']}: rendered inertia within {ri['tolerance']:.0%} of I_a over "
+                          f"{span(b['band_hz'])} (washout alone: {span(b['washout_only_band_hz'])})")
+        console.print(f"user-torque error caused by loop tracking: {fmt(s['rendered_torque_error'], 3)} of max|tau_des|")
+    for w in s["warnings"]:
+        err_console.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True)
+    if "written" in s:
+        console.print(f"wrote the tuning: section to {s['written']}")
+    for p in s.get("plots", []):
+        console.print(f"wrote {p}")
+
+
+def _plots(result, out_dir):
+    import control
+
+    from ..report.plots import _pyplot
+    from ..sim.tune import loop_transfer_function
+
+    plt = _pyplot()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n = len(result.loops)
+    f = np.geomspace(0.1, 0.5 * result.loop_rate_hz, 800)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    fig_s, ax_s = plt.subplots(1, 1, figsize=(8, 4))
+    for k, (m, lp) in enumerate(result.loops.items()):
+        L = loop_transfer_function(lp.gains, lp.discrete)
+        z = np.exp(2j * np.pi * f * lp.gains.Ts)
+        Lw = L(z)
+        axes[0].semilogx(f, 20 * np.log10(np.abs(Lw)), label=m, color=f"C{k}")
+        axes[1].semilogx(f, np.degrees(np.unwrap(np.angle(Lw))), color=f"C{k}")
+        t = np.arange(0, 0.2, lp.gains.Ts)
+        resp = control.step_response(control.feedback(L, 1), T=t)
+        ax_s.plot(resp.time * 1e3, np.squeeze(resp.outputs), label=m, color=f"C{k}")
+    axes[0].axhline(0, color="k", lw=0.5)
+    axes[1].axhline(-180, color="k", lw=0.5)
+    axes[0].set_ylabel("|L| [dB]")
+    axes[1].set_ylabel("phase L [deg]")
+    axes[1].set_xlabel("f [Hz]")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"{result.device.name}: open loops C P z^-m at home ({n} motors)")
+    for ax in axes:
+        ax.grid(alpha=0.3, which="both")
+    ax_s.set_xlabel("t [ms]")
+    ax_s.set_ylabel("angle / step")
+    ax_s.set_title("closed-loop step responses (nominal configuration)")
+    ax_s.legend(fontsize=8)
+    ax_s.grid(alpha=0.3)
+    paths = [out_dir / "bode.png", out_dir / "step.png"]
+    fig.tight_layout()
+    fig.savefig(paths[0], dpi=110)
+    fig_s.tight_layout()
+    fig_s.savefig(paths[1], dpi=110)
+    plt.close(fig)
+    plt.close(fig_s)
+    ir = result.inertia_response
+    if ir is not None:
+        fig, ax = plt.subplots(1, 1, figsize=(8, 4))
+        ax.loglog(ir.f_hz, np.maximum(ir.error, 1e-6))
+        ax.axhline(ir.tolerance, color="r", ls="--", label=f"{ir.tolerance:.0%}")
+        if ir.band_hz:
+            ax.axvspan(*ir.band_hz, color="g", alpha=0.15, label="within tolerance")
+        ax.set_xlabel("f [Hz]")
+        ax.set_ylabel("||I(jw) - I_a|| / ||I_a||")
+        ax.set_title("rendered inertia: washout x position loops")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which="both")
+        fig.tight_layout()
+        paths.append(out_dir / "inertia.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths

@@ -1,0 +1,221 @@
+"""igen tune: plants, PID discretization and margins, the washout, and the command."""
+
+import json
+import math
+import shutil
+import warnings
+
+import control
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from numpy.testing import assert_allclose
+
+from igen_cli.commands.main import cli
+from igen_cli.device import load_device
+from igen_cli.sim.plant import MotorPlant
+from igen_cli.sim.scenario import Scenario
+from igen_cli.sim.simulate import simulate
+from igen_cli.sim.tune import (DiscretePID, PIDGains, discretize, loop_transfer_function, margins,
+                               replace_section)
+from igen_cli.sim.washout import MotorWashout, Washout, default_washout, rendered_inertia
+
+
+def inertia_plant(J=2e-3, b=0.5, drive="current"):
+    """A pure inertia: joint torque b * u, no load variation."""
+    return MotorPlant("m", drive, b, 1.0, 1e-3, 1.0, 1.0, 0.0, J, J, J, (0.0,), (0.0,), 10.0, 24.0)
+
+
+# ---------------------------------------------------------------------------------------------- plant + PD
+
+
+def test_pure_inertia_under_pd_has_the_analytic_poles():
+    J, b, kp, kd = 2e-3, 0.5, 40.0, 0.3
+    plant = inertia_plant(J, b)
+    pd = PIDGains(kp, 0.0, kd, 1e-9, 1e-3, math.inf)
+    T = control.feedback(pd.continuous() * plant.transfer_function(), 1)
+    wn, zeta = math.sqrt(b * kp / J), b * kd / (2 * math.sqrt(J * b * kp))
+    slow = sorted(T.poles(), key=abs)[:2]                  # the filter pole is far away
+    expected = np.roots([1, 2 * zeta * wn, wn * wn])
+    assert_allclose(sorted(slow, key=lambda p: p.imag), sorted(expected, key=lambda p: p.imag), rtol=1e-5)
+    # and the discrete loop at a fast rate maps them through z = exp(s Ts)
+    Ts = 1e-5
+    pdd = PIDGains(kp, 0.0, kd, 1e-6, Ts, math.inf)
+    Tz = control.feedback(loop_transfer_function(pdd, discretize(plant, J, Ts, 0.0)), 1)
+    s_poles = np.log(Tz.poles().astype(complex)) / Ts
+    near = [p for p in s_poles if 1e-3 * wn < abs(p) < 5 * wn]   # drop the PD's cancelled integrator (z = 1)
+    assert_allclose(sorted(near, key=lambda p: p.imag), sorted(expected, key=lambda p: p.imag), rtol=2e-3)
+
+
+def test_zoh_of_an_inertia_and_the_delay_samples():
+    J, b, Ts = 2e-3, 0.5, 1e-3
+    dp = discretize(inertia_plant(J, b), J, Ts, 2e-3)
+    # ZOH of b/(J s^2) is b Ts^2 (z + 1) / (2 J (z - 1)^2); the 2 ms delay is z^-2
+    z = np.exp(1j * 2 * np.pi * np.array([1.0, 10.0, 100.0]) * Ts)
+    exact = b * Ts ** 2 * (z + 1) / (2 * J * (z - 1) ** 2) * z ** -2
+    assert_allclose(dp.transfer_function()(z), exact, rtol=1e-9)
+
+
+def test_discrete_pid_runs_its_transfer_function_and_clamps():
+    g = PIDGains(3.0, 20.0, 0.05, 2e-3, 1e-3, math.inf)
+    e = np.random.default_rng(1).normal(size=300)
+    pid = DiscretePID(g)
+    u = np.array([pid.step(x) for x in e])
+    ref = control.forced_response(g.transfer_function(), T=np.arange(e.size) * 1e-3, U=e).outputs
+    assert_allclose(u, np.squeeze(ref), atol=1e-9)
+    # saturated: the output never passes the limit and the integrator stops growing (anti-windup)
+    clamp = DiscretePID(PIDGains(3.0, 20.0, 0.05, 2e-3, 1e-3, 1.0))
+    out = [clamp.step(1.0) for _ in range(2000)]
+    assert max(out) == 1.0 and clamp.integral < 1.0
+
+
+# ---------------------------------------------------------------------------------------------- washout
+
+
+@pytest.mark.parametrize("kind,order", [("angle", 1), ("angle", 2), ("speed", 1), ("speed", 2)])
+def test_washout_frequency_response_is_its_transfer_function(kind, order):
+    f = MotorWashout("m", kind, order, 0.3, 0.6)
+    freqs = np.geomspace(0.01, 30, 50)
+    tf = f.transfer_function()
+    assert_allclose(f.response(freqs), tf(2j * np.pi * freqs), rtol=1e-12)
+    # time domain: q_ddot = q_ddot_r + restoring(q, q_dot) filters the rendering motion by H
+    from scipy.integrate import solve_ivp
+    wash = Washout(("m",), {"m": f})
+    fr, A = 0.5, 1.0
+    w = 2 * np.pi * fr
+    if kind == "angle":      # rendering angle A sin(w t): q_ddot_r = -A w^2 sin(w t)
+        rhs = lambda t, y: [y[1], -A * w * w * np.sin(w * t) + wash.restoring(y[0], y[1], t)[0]]  # noqa: E731
+        y0, pick = [0.0, A * w], 0
+    else:                    # rendering speed A sin(w t): q_ddot_r = A w cos(w t)
+        rhs = lambda t, y: [y[1], A * w * np.cos(w * t) + wash.restoring(y[0], y[1], t)[0]]  # noqa: E731
+        y0, pick = [0.0, 0.0], 1
+    t = np.linspace(30, 40, 2001)
+    sol = solve_ivp(rhs, (0, 40), y0, t_eval=t, rtol=1e-10, atol=1e-12)
+    x = sol.y[pick]
+    H = f.response(fr)
+    model = A * np.abs(H) * np.sin(w * t + np.angle(H))
+    assert_allclose(x, model, atol=2e-4 * A)
+
+
+def test_wheel_order_two_with_speed_needs_time():
+    f = MotorWashout("w", "speed", 2, 0.2, nominal_rad_s=10.0)
+    wash = Washout(("w",), {"w": f})
+    with pytest.raises(Exception, match="needs the time"):
+        wash.restoring([0.0], [0.0])
+    assert wash.restoring([2.0], [10.0], t=0.2)[0] == pytest.approx(0.0)
+
+
+def test_rendered_inertia_limits(prototype_like):
+    Ia = 1.5 * np.eye(3) * 7e-3
+    f = np.array([1e-4, 1e4])
+    n = prototype_like.n_motors
+    low = rendered_inertia(prototype_like, Ia, np.zeros((2, n)), f)
+    high = rendered_inertia(prototype_like, Ia, np.ones((2, n)), f)
+    assert_allclose(low.inertia[0].real, low.locked, atol=1e-15)     # own inertia below the cutoff
+    assert_allclose(high.inertia[1].real, Ia, atol=1e-12)            # I_a above it
+
+
+def test_simulate_with_washout_checks_the_modified_law():
+    dev = load_device("prototype")
+    sc = Scenario().with_(inertia_ratio=2.5, wheel_speed_rpm=0.0, duration_s=1.0)
+    bare = simulate(dev, sc)
+    wo = simulate(dev, sc, washout=default_washout(dev, sc, 1.0), replay=True)
+    assert wo.washout is not None and bare.washout is None
+    assert wo.residuals["rendering"] < 1e-9 and wo.replay["omega_error"] < 1e-6
+    assert wo.residuals["washout_torque_deviation"] > 0.05   # it does change what the user feels
+    assert np.abs(wo.q[:, 1]).max() < np.abs(bare.q[:, 1]).max()
+
+
+# ---------------------------------------------------------------------------------------------- command
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    """igen tune on a copy of the prototype: the paper's motion at 0.5, 1.5 and 2.5 I_t, wheels at rest."""
+    tmp = tmp_path_factory.mktemp("tune")
+    src = load_device("prototype").path
+    dev = tmp / "proto.yaml"
+    shutil.copy(src, dev)
+    res = CliRunner().invoke(cli, ["tune", str(dev), "--inertia-ratio", "0.5", "--check-ratio", "1.5",
+                                   "--check-ratio", "2.5", "--wheel-rpm", "0", "--duration", "1.0",
+                                   "--write", "--json"])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout), dev, src
+
+
+def test_reported_margins_are_reproduced_by_python_control(tuned):
+    report, _, _ = tuned
+    delay = report["sensing_delay_ms"] * 1e-3
+    for m, r in report["motors"].items():
+        c, p = r["controller"], r["plant"]
+        assert set(c) >= {"kp", "ki", "kd", "derivative_filter_s", "sample_time_s"}
+        Ts, Tf = c["sample_time_s"], c["derivative_filter_s"]
+        z = control.tf([1, 0], [1], Ts)
+        C = c["kp"] + c["ki"] * Ts * z / (z - 1) + c["kd"] * (z - 1) / ((Tf + Ts) * z - Tf)
+        for which in ("worst", "nominal"):
+            mg = r["margins"][which]
+            J = mg["joint_inertia_kg_m2"]
+            P = control.c2d(control.tf([p["torque_gain_Nm_per_A"]], [J, 0, 0]), Ts, "zoh")
+            L = C * P * z ** -round(delay / Ts)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                gm, pm, _, _, wc, _ = control.stability_margins(L)
+            assert 20 * np.log10(gm) == pytest.approx(mg["gain_margin_db"], rel=1e-4), (m, which)
+            assert pm == pytest.approx(mg["phase_margin_deg"], rel=1e-4), (m, which)
+            assert wc / 2 / np.pi == pytest.approx(mg["crossover_hz"], rel=1e-4), (m, which)
+            assert np.all(np.abs(control.feedback(L, 1).poles()) < 1)
+        worst = r["margins"]["worst"]
+        assert worst["phase_margin_deg"] >= 45 - 1e-6 and abs(worst["gain_margin_db"]) >= 6 - 1e-6
+        assert r["tracking"]["max_command"] <= c["output_limit"]
+    assert report["success"]
+
+
+def test_washout_keeps_the_paper_experiments_inside_the_limits(tuned):
+    report, _, _ = tuned
+    sel = report["washout_selection"]
+    assert sel["feasible"]
+    assert [p["inertia_ratio"] for p in sel["peaks"]] == [0.5, 1.5, 2.5]
+    for p in sel["peaks"]:
+        assert p["status"] == "ok"
+        for m, v in p["motors"].items():
+            assert v["utilisation"] <= 1.0
+            assert v["max_speed_rpm"] <= 0.9 * v["speed_limit_rpm"]
+            if v["range_deg"] is not None:
+                assert v["max_excursion_deg"] <= 0.9 * v["range_deg"] + 1e-9
+    assert {"order", "cutoff_hz"} <= set(report["motors"]["gimbal2"]["washout"])
+    assert "band_hz" in report["rendered_inertia"]
+
+
+def test_write_keeps_the_file_and_simulate_uses_it(tuned, tmp_path):
+    report, dev, src = tuned
+    original, written = open(src).read(), dev.read_text()
+    head = original.rstrip("\n")
+    assert written.startswith(head) and "\ntuning:\n" in written
+    wo = Washout.from_device(load_device(str(dev)))
+    assert wo.filters["gimbal2"].cutoff_hz == pytest.approx(report["motors"]["gimbal2"]["washout"]["cutoff_hz"],
+                                                            rel=1e-6)
+    res = CliRunner().invoke(cli, ["simulate", str(dev), "--washout", "--inertia-ratio", "2.5", "--wheel-rpm", "0",
+                                   "--duration", "0.5", "--out", str(tmp_path / "o"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["washout"]["gimbal2"]["order"] == 2
+
+
+def test_replace_section_touches_only_its_block():
+    text = "a: 1\n# about tuning\ntuning:\n  old: 1\n  # inner\n\n# about bench\nbench:\n  x: 2\n"
+    out = replace_section(text, "tuning", "tuning:\n  new: 2\n")
+    assert out == "a: 1\n# about tuning\ntuning:\n  new: 2\n\n# about bench\nbench:\n  x: 2\n"
+    assert replace_section("a: 1\n", "tuning", "tuning:\n  n: 1\n") == "a: 1\n\ntuning:\n  n: 1\n"
+
+
+def test_errors_are_clear(tmp_path):
+    r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1", "--out", str(tmp_path)])
+    assert r.exit_code == 1 and "no tuning: section" in r.output
+    r = CliRunner().invoke(cli, ["tune", "dgg"])
+    assert r.exit_code == 1 and "no motors: section" in r.output
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(open(load_device("prototype").path).read()
+                   + "tuning:\n  motors:\n    gimbal1:\n      washout: {order: 3, cutoff_hz: 1}\n")
+    r = CliRunner().invoke(cli, ["simulate", str(bad), "--washout", "--out", str(tmp_path)])
+    assert r.exit_code == 1 and "tuning.motors.gimbal1.washout.order: must be <= 2" in r.output
+    r = CliRunner().invoke(cli, ["tune", "prototype", "--delay-ms", "-1"])
+    assert r.exit_code == 2 and "delay-ms" in r.output
