@@ -6,6 +6,9 @@
       loop_rate_hz: 1000          # control loop rate
       sensing_delay_ms: 1.0       # IMU sample -> loop latency (sim bench: serial line + Arduino)
       calibration_s: 0.5          # gyro bias calibration at rest at start-up
+      spinup_s: 0.5               # then the flywheels ramp to their speed
+      omega_filter_hz: 50         # Omega / Omega_dot estimator cut-off (delay 2 zeta / w = 4.5 ms)
+      max_overruns_in_a_row: 10   # overrun storm threshold
       imu:    {backend: serial, url: /dev/ttyACM0, baud: 115200}
       motors: {backend: epos4, interface: socketcan, channel: can0, node_ids: [1, 2, 3, 4]}
       ft:     {backend: netft, host: 192.168.1.1, port: 49152}
@@ -43,6 +46,8 @@ BENCH_SCHEMA = Mapping({
     "sensing_delay_ms": Number(default=1.0, minimum=0.0, maximum=100.0,
                                doc="IMU sample-to-loop latency (sim: serial line and Arduino)"),
     "calibration_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="gyro bias calibration at rest"),
+    "spinup_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="flywheel spin-up after calibration"),
+    "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, doc="more overrun periods in a row -> fault"),
     "imu": Mapping({
         "backend": String(default="sim", choices=IMU_BACKENDS, doc="sim | serial"),

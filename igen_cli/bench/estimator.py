@@ -1,0 +1,291 @@
+"""The loop's update step: gyro bias calibration, Omega / Omega_dot estimation, the rendering law
+integrated into motor references, washout, PIDs, limits (paper, section IV-C; issue 6).
+
+Per tick (``BenchController.update``):
+
+1. **Bias** (start-up, device at rest): the gyro is averaged over ``calibration_s`` and the mean is
+   the bias subtracted from then on (the MPU6050's zero-rate offset is up to +-20 deg/s, far more
+   than the motions' noise floor).
+2. **Omega, Omega_dot**: a second-order state-variable filter per axis, ``x1' = x2``,
+   ``x2' = w^2 (y - x1) - 2 zeta w x2`` (a critically-sampled Butterworth low-pass whose second state
+   is the exact derivative of the first), discretized exactly (``expm``) at the loop rate with the
+   newest gyro sample held. ``Omega_hat = x1``, ``Omega_dot_hat = x2``. Cut-off ``omega_filter_hz``
+   (50 Hz default), ``zeta = 0.707``: it adds a group delay of ``2 zeta / w`` = 4.5 ms at low
+   frequency (plus the sensor's DLPF and the serial line: ``sensing_delay_ms``); the derivative's
+   noise grows as ``w^1.5`` so the cut-off trades delay against torque noise (``x2`` is what enters
+   eq. 7 through ``I_a Omega_dot``).
+3. **Rendering law**: ``q_ddot_ref`` by eq. (8) (``FastRenderer.render_one``, at the *reference*
+   state, which is smooth, not at the encoder readings), plus the washout's restoring
+   acceleration if the device has a ``tuning:`` section (:mod:`igen_cli.sim.washout`); integrated by
+   semi-implicit Euler into ``q_dot_ref``, ``q_ref``.
+4. **PID** per motor on ``q_ref - q`` with a first-order filtered derivative and a clamped
+   integrator, plus the feed-forward ``tau_m`` of eq. (6) and the drive train's reflected inertia
+   times ``q_ddot_ref``. Gains: the ``tuning:`` section's (from ``igen tune``), else the documented
+   default: ``kp = J w^2, kd = 2 zeta J w, ki = kp w / 5``, ``w = 2 pi 10 Hz``, ``zeta = 0.7``,
+   derivative filter ``Tf = 1 / (2 pi 100 Hz)``, with ``J`` the joint's own inertia at home plus its
+   reflected inertia.
+5. **Limits**, before anything is written: ``q_ref`` and the encoder position inside
+   ``Actuator.range_rad``, ``q_dot_ref`` and the measured speed inside ``max_speed_rad_s``, the
+   rendering law away from its singularity -> :class:`LimitHit`. The torque is clipped at the drive's
+   current limit (``peak_torque_Nm``), as the drive would, and the clipped ticks are counted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..errors import SingularityError
+from ..model.dynamics import mass_matrix
+from ..model.fast import FastRenderer
+from .interfaces import LimitHit, MotorCommand
+
+DEFAULT_BANDWIDTH_HZ = 10.0
+DEFAULT_DAMPING = 0.7
+DEFAULT_DERIVATIVE_FILTER_HZ = 100.0
+FILTER_DAMPING = 0.7071
+DEFAULT_MAX_SPEED_RAD_S = 1000.0
+"""Speed limit of a motor without a ``motors:`` entry (about 9500 rpm): the bench still stops a runaway."""
+
+
+class RateFilter:
+    """Omega and Omega_dot from the bias-corrected gyro: 2nd-order state-variable filter (see module)."""
+
+    def __init__(self, cutoff_hz, dt, zeta=FILTER_DAMPING):
+        w = 2 * np.pi * cutoff_hz
+        A = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+        Bc = np.array([[0.0], [w * w]])
+        big = np.zeros((3, 3))
+        big[:2, :2], big[:2, 2:] = A * dt, Bc * dt
+        E = expm(big)
+        self.Ad, self.Bd = E[:2, :2], E[:2, 2]
+        self._a = tuple(float(v) for v in self.Ad.ravel())
+        self._b = tuple(float(v) for v in self.Bd)
+        self.delay_s = 2 * zeta / w
+        self.x1 = np.zeros(3)
+        self.x2 = np.zeros(3)
+
+    def reset(self, y):
+        self.x1 = np.array(y, dtype=float)
+        self.x2 = np.zeros(3)
+
+    def update(self, y):
+        a11, a12, a21, a22 = self._a
+        b1, b2 = self._b
+        x1 = a11 * self.x1 + a12 * self.x2 + b1 * y
+        self.x2 = a21 * self.x1 + a22 * self.x2 + b2 * y
+        self.x1 = x1
+        return self.x1, self.x2
+
+
+class Pid:
+    """Discrete PID per motor: filtered derivative of the error, integrator clamped at ``limit``."""
+
+    def __init__(self, kp, ki, kd, tf, dt, limit):
+        self.kp, self.ki, self.kd, self.tf = (np.asarray(v, float) for v in (kp, ki, kd, tf))
+        self.dt, self.limit = dt, np.asarray(limit, float)
+        self.i = np.zeros_like(self.kp)
+        self.d = np.zeros_like(self.kp)
+        self.e_prev = None
+
+    def __call__(self, e):
+        if self.e_prev is None:
+            self.e_prev = e.copy()
+        a = self.dt / (self.tf + self.dt)
+        self.d += a * ((e - self.e_prev) / self.dt - self.d)
+        self.e_prev = e.copy()
+        self.i = np.clip(self.i + self.ki * e * self.dt, -self.limit, self.limit)
+        return self.kp * e + self.i + self.kd * self.d
+
+
+def _tuning_gains(tuning, name):
+    """Gains of motor ``name`` from an ``igen tune`` section, or None. Accepts ``tuning.motors.NAME``
+    or ``tuning.NAME``, optionally under ``controller``; keys kp, ki, kd and the derivative filter as
+    ``tf_s`` / ``derivative_filter_s`` / ``derivative_filter_hz``."""
+    if not isinstance(tuning, dict):
+        return None
+    entry = (tuning.get("motors") or {}).get(name) if isinstance(tuning.get("motors"), dict) else None
+    entry = entry or tuning.get(name)
+    if not isinstance(entry, dict):
+        return None
+    entry = entry.get("controller", entry)
+    if not all(k in entry for k in ("kp", "kd")):
+        return None
+    tf = entry.get("tf_s", entry.get("derivative_filter_s"))
+    if tf is None and entry.get("derivative_filter_hz"):
+        tf = 1.0 / (2 * np.pi * float(entry["derivative_filter_hz"]))
+    return (float(entry["kp"]), float(entry.get("ki", 0.0)), float(entry["kd"]),
+            float(tf if tf is not None else 1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ)))
+
+
+def _washout(device):
+    """``(washout or None, note)`` from the device's tuning section and igen_cli.sim.washout."""
+    tuning = (device.sections or {}).get("tuning")
+    if not tuning:
+        return None, "no tuning section: no washout"
+    try:
+        from ..sim.washout import Washout
+    except ModuleNotFoundError:
+        return None, "igen_cli.sim.washout is not installed: no washout"
+    try:
+        return Washout.from_tuning(tuning, device.tree), "washout from the tuning section"
+    except Exception as exc:  # a washout the tune step wrote but that cannot be built: say so
+        return None, f"washout not usable ({exc}); running without"
+
+
+class BenchController:
+    """The update step of the loop for one device, rendered inertia and experiment.
+
+    ``mode`` is ``"render"`` (eq. 8 drives the motors) or ``"trajectory"`` (the video's model check:
+    gimbals follow ``trajectory(t) -> (q, q_dot, q_ddot)`` of the gimbal motors, wheels hold speed).
+    ``wheel_speed_rad_s`` is the target flywheel speed reached during the spin-up phase.
+    """
+
+    def __init__(self, device, inertia_a, config, *, wheel_speed_rad_s=0.0, mode="render",
+                 trajectory=None, singularity_threshold=None):
+        from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
+
+        self.device, self.tree, self.cfg = device, device.tree, config
+        tree = self.tree
+        n = self.n = tree.n_motors
+        self.dt = 1.0 / config["loop_rate_hz"]
+        self.mode, self.trajectory = mode, trajectory
+        thr = DEFAULT_SINGULARITY_THRESHOLD if singularity_threshold is None else singularity_threshold
+        self.renderer = FastRenderer(tree, inertia_a, threshold=thr).warmup()
+        self.inertia_a = np.asarray(inertia_a, float)
+        self.wheel = np.array([m in tree.wheels for m in tree.motors])
+        self.gimbals = [k for k, m in enumerate(tree.motors) if m not in tree.wheels]
+        self.wheel_target = np.where(self.wheel, wheel_speed_rad_s, 0.0)
+        acts = [device.actuators.get(m) for m in tree.motors]
+        self.range = np.array([a.range_rad if a and a.range_rad else np.inf for a in acts])
+        self.range[self.wheel] = np.inf
+        self.max_speed = np.array([a.max_speed_rad_s if a else DEFAULT_MAX_SPEED_RAD_S for a in acts])
+        self.peak = np.array([a.peak_torque_Nm if a else np.inf for a in acts])
+        self.refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
+        J = np.diag(mass_matrix(tree, np.zeros(n)))[3:] + self.refl
+        tuning = (device.sections or {}).get("tuning")
+        gains, self.gain_source = [], {}
+        w = 2 * np.pi * DEFAULT_BANDWIDTH_HZ
+        for k, m in enumerate(tree.motors):
+            g = _tuning_gains(tuning, m)
+            self.gain_source[m] = "tuning" if g else "default"
+            gains.append(g or (J[k] * w * w, J[k] * w ** 3 / 5, 2 * DEFAULT_DAMPING * J[k] * w,
+                               1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ)))
+        kp, ki, kd, tf = np.array(gains).T
+        self.gains = {m: dict(kp=kp[k], ki=ki[k], kd=kd[k], tf_s=tf[k]) for k, m in enumerate(tree.motors)}
+        self.pid = Pid(kp, ki, kd, tf, self.dt, np.where(np.isfinite(self.peak), self.peak, 1e9))
+        self.washout, self.washout_note = _washout(device)
+        self.filter = RateFilter(config["omega_filter_hz"], self.dt)
+        self.t_cal = float(config["calibration_s"])
+        self.t_spin = float(config["spinup_s"])
+        self.t_render = self.t_cal + self.t_spin
+        self._bias_sum = np.zeros(3)
+        self._bias_n = 0
+        self.bias = np.zeros(3)
+        self.gyro = np.zeros(3)
+        self.seq = -1
+        self.tau_ft = np.zeros(3)
+        self.force_ft = np.zeros(3)
+        self.q_ref = self.qd_ref = self.q_home = None
+        self.saturated_ticks = 0
+        self.columns, self.units = self._columns()
+
+    # ---------------------------------------------------------------- log layout
+    def _columns(self):
+        n = self.n
+        xyz = "xyz"
+        cols = [("t", "s"), ("phase", "0 calib 1 spin-up 2 run"), ("imu_seq", "1")]
+        cols += [(f"gyro_{a}", "rad/s") for a in xyz] + [(f"w{a}", "rad/s") for a in xyz]
+        cols += [(f"dw{a}", "rad/s^2") for a in xyz]
+        for name, unit in (("q", "rad"), ("dq", "rad/s"), ("i", "A"), ("q_ref", "rad"), ("dq_ref", "rad/s"),
+                           ("ddq_ref", "rad/s^2"), ("tau_ff", "N m"), ("tau_cmd", "N m")):
+            cols += [(f"{name}{k}", unit) for k in range(1, n + 1)]
+        cols += [(f"tau_des_{a}", "N m") for a in xyz] + [(f"tau_model_{a}", "N m") for a in xyz]
+        cols += [(f"tau_ft_{a}", "N m") for a in xyz] + [(f"f_ft_{a}", "N") for a in xyz]
+        cols += [("measure", "1")]
+        return [c for c, _ in cols], dict(cols)
+
+    # ---------------------------------------------------------------- lifecycle
+    def start(self, state):
+        self.q_home = state.position_rad.copy()
+        self.q_ref = state.position_rad.copy()
+        self.qd_ref = np.zeros(self.n)
+
+    def phase(self, t):
+        return 0 if t < self.t_cal else 1 if t < self.t_render else 2
+
+    def update(self, t, imu, state, ft):
+        """One tick: ``(MotorCommand, log row)``; raises :class:`LimitHit`."""
+        n = self.n
+        if imu is not None:
+            self.gyro, self.seq = imu.gyro_rad_s, imu.seq
+        if ft is not None:
+            self.tau_ft, self.force_ft = ft.torque_Nm, ft.force_N
+        phase = self.phase(t)
+        if phase == 0:
+            if imu is not None:
+                self._bias_sum += self.gyro
+                self._bias_n += 1
+                self.bias = self._bias_sum / self._bias_n
+            self.filter.reset(self.gyro - self.bias)
+            om, dom = self.filter.x1, self.filter.x2
+        else:
+            om, dom = self.filter.update(self.gyro - self.bias)
+        measure = np.nan
+        tau_des = np.zeros(3)
+        if phase < 2 or self.mode == "trajectory":
+            if phase < 2:
+                # hold the gimbals at home; ramp the wheels smoothly to speed during the spin-up
+                s = 0.0 if phase == 0 else (t - self.t_cal) / max(self.t_spin, 1e-9)
+                ramp = 0.5 * (1 - np.cos(np.pi * s))
+                dramp = 0.5 * np.pi * np.sin(np.pi * s) / max(self.t_spin, 1e-9) if phase == 1 else 0.0
+                qd_new = self.wheel_target * ramp
+                qdd = self.wheel_target * dramp
+                q_new = np.where(self.wheel, self.q_ref + qd_new * self.dt, self.q_home)
+                qd_new = np.where(self.wheel, qd_new, 0.0)
+            else:
+                qg, qdg, qddg = self.trajectory(t - self.t_render)
+                qdd = np.zeros(n)
+                q_new = self.q_ref + self.wheel_target * self.dt
+                qd_new = self.wheel_target.copy()
+                q_new[self.gimbals], qd_new[self.gimbals], qdd[self.gimbals] = qg, qdg, qddg
+            self.q_ref, self.qd_ref, ddq = q_new, qd_new, qdd
+            tau_ff = self.renderer.inverse_dynamics_batch(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
+        else:
+            try:
+                ddq, tau_ff, tau_des, measure = self.renderer.render_one(self.q_ref, om, self.qd_ref, dom)
+            except SingularityError as exc:
+                raise LimitHit(f"rendering law near its singularity: {exc}") from None
+            if self.washout is not None:
+                ddq = ddq + np.asarray(self.washout.restoring(self.q_ref, self.qd_ref), float)
+            self.qd_ref = self.qd_ref + ddq * self.dt
+            self.q_ref = self.q_ref + self.qd_ref * self.dt
+        self._check_limits(t, state)
+        tau_ff = tau_ff + self.refl * ddq
+        tau = tau_ff + self.pid(self.q_ref - state.position_rad)
+        if not np.isfinite(tau.sum() + self.q_ref.sum()):
+            raise LimitHit(f"non-finite motor reference or torque at t = {t:.3f} s (the rendering diverged)")
+        clipped = np.clip(tau, -self.peak, self.peak)
+        if (clipped != tau).any():
+            self.saturated_ticks += 1
+        tau_model = self.renderer.inverse_dynamics_batch(state.position_rad, om, state.velocity_rad_s,
+                                                         dom, ddq)[:3]
+        row = np.concatenate([[t, phase, self.seq], self.gyro, om, dom, state.position_rad,
+                              state.velocity_rad_s, state.current_A, self.q_ref, self.qd_ref, ddq, tau_ff,
+                              clipped, tau_des, tau_model, self.tau_ft, self.force_ft, [measure]])
+        return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
+
+    def _check_limits(self, t, state):
+        values = (self.q_ref, state.position_rad, self.qd_ref, state.velocity_rad_s)
+        if (np.abs(values[0]) <= self.range).all() and (np.abs(values[1]) <= self.range).all() and \
+                (np.abs(values[2]) <= self.max_speed).all() and (np.abs(values[3]) <= self.max_speed).all():
+            return
+        names = self.tree.motors
+        for label, value, lim in zip(("reference angle", "encoder angle", "reference speed", "measured speed"),
+                                     values, (self.range, self.range, self.max_speed, self.max_speed)):
+            over = np.abs(value) > lim
+            if np.any(over):
+                k = int(np.argmax(over))
+                unit, scale = ("deg", 180 / np.pi) if "angle" in label else ("rpm", 30 / np.pi)
+                raise LimitHit(f"{names[k]}: {label} {value[k] * scale:.1f} {unit} outside +-{lim[k] * scale:.1f} "
+                               f"{unit} at t = {t:.3f} s", motor=names[k])

@@ -1,0 +1,107 @@
+"""A bench log that survives a crash: every loop sample, written in flushed and fsynced chunks.
+
+Layout of a log directory:
+
+* ``columns.json`` - written first: ``{"columns": [...], "units": {...}, "chunk_samples": N}``.
+* ``samples.f64``  - the samples as raw little-endian float64 rows, appended one chunk (``N`` rows)
+  at a time, each chunk followed by ``flush`` and ``os.fsync``.
+
+Why raw rows: appending bytes is the one write that leaves a valid prefix whatever the moment the
+process dies (a CSV line or an ``.npz`` can be cut in the middle of its structure); the reader keeps
+the whole rows and drops a torn tail. Why a writer thread: ``fsync`` can block for milliseconds, which
+a 1 kHz loop cannot wait for; the loop only copies a finished chunk into a queue, the thread does the
+I/O (it releases the GIL while writing). :meth:`BenchLog.close` (called on every exit path, fault or
+not) writes the partial last chunk and waits for the thread.
+
+At a crash (the process killed), what was fsynced is there: every sample up to the last complete
+chunk, i.e. at most ``N`` samples (``N / loop rate`` seconds; 0.1 s by default) are lost.
+:func:`read_log` reads what is there.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import IgenError
+
+SAMPLES = "samples.f64"
+COLUMNS = "columns.json"
+
+
+class BenchLog:
+    """Append-only sample log; ``append(row)`` is cheap (a copy into a preallocated chunk)."""
+
+    def __init__(self, out_dir, columns, units=None, chunk_samples=100, meta=None):
+        self.dir = Path(out_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.columns = list(columns)
+        self.width = len(self.columns)
+        self.chunk = int(chunk_samples)
+        (self.dir / COLUMNS).write_text(json.dumps({"columns": self.columns, "units": units or {},
+                                                    "chunk_samples": self.chunk, **(meta or {})}, indent=1))
+        self._fh = open(self.dir / SAMPLES, "wb")
+        self._buf = np.empty((self.chunk, self.width))
+        self._k = 0
+        self.samples = 0
+        self._q = queue.Queue()
+        self._error = None
+        self._thread = threading.Thread(target=self._writer, name="igen-bench-log", daemon=True)
+        self._thread.start()
+
+    def _writer(self):
+        while True:
+            block = self._q.get()
+            if block is None:
+                return
+            try:
+                self._fh.write(block.astype("<f8", copy=False).tobytes())
+                self._fh.flush()
+                os.fsync(self._fh.fileno())
+            except OSError as exc:  # keep the loop running; close() reports it
+                self._error = exc
+
+    def append(self, row):
+        self._buf[self._k] = row
+        self._k += 1
+        self.samples += 1
+        if self._k == self.chunk:
+            self._q.put(self._buf.copy())
+            self._k = 0
+
+    def close(self):
+        """Write the partial chunk, wait for the writer, close the file. Idempotent."""
+        if self._fh.closed:
+            return
+        if self._k:
+            self._q.put(self._buf[:self._k].copy())
+            self._k = 0
+        self._q.put(None)
+        self._thread.join()
+        self._fh.close()
+        if self._error is not None:
+            raise IgenError(f"bench log {self.dir / SAMPLES}: {self._error}")
+
+
+def read_log(log_dir):
+    """``(columns, data (samples, columns))`` of a log directory, up to the last whole row."""
+    log_dir = Path(log_dir)
+    try:
+        meta = json.loads((log_dir / COLUMNS).read_text())
+        raw = np.fromfile(log_dir / SAMPLES, dtype="<f8")
+    except (OSError, ValueError) as exc:
+        raise IgenError(f"{log_dir}: not a readable bench log ({exc})") from None
+    cols = meta["columns"]
+    rows = raw.size // len(cols)
+    return cols, raw[:rows * len(cols)].reshape(rows, len(cols))
+
+
+def read_log_dict(log_dir) -> dict:
+    """The log as ``{column: array}``."""
+    cols, data = read_log(log_dir)
+    return {c: data[:, k] for k, c in enumerate(cols)}

@@ -1,0 +1,263 @@
+"""The fixed-rate bench loop: read -> update -> write, with the hardware lifecycle and fault handling.
+
+Pacing is deadline based: tick ``k`` is due at ``t0 + k T``. The loop sleeps until the deadline and
+never bursts to catch up: if a tick ends after the next deadline (an overrun), the deadlines it
+missed are *skipped* (counted as overruns; the next tick runs at the next future deadline), and more
+than ``max_overruns_in_a_row`` overrunning ticks in a row is an :class:`OverrunStorm`.
+
+Clocks: :class:`VirtualClock` (the default for the simulated bench) jumps to each deadline, so the
+run goes as fast as the computer allows and is deterministic; :class:`RealClock` (``--realtime``, and
+always with hardware) sleeps on ``time.perf_counter`` with a short spin before the deadline
+(``time.sleep`` alone overshoots by 50-100 us on Linux).
+
+Timing statistics (every tick, in the log and the summary): ``jitter`` = tick start minus its
+deadline, ``compute`` = wall time from tick start to the end of ``write`` (always measured on the
+wall clock, also in virtual time), ``overruns`` = deadlines skipped.
+
+Faults: any :class:`BenchFault` raised by a backend, by the sensor watchdog (IMU/F-T staleness,
+sequence gaps, drive faults) or by the controller (limits), and Ctrl-C (``KeyboardInterrupt`` ->
+:class:`UserAbort`), end the loop at once: the motors are deactivated first (safe state: zero
+torque), within the same tick, i.e. within one period of the detection; then the sensors; then every
+backend is cleaned up and the log is flushed. The result names the fault; ``igen run`` exits with its
+code.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .interfaces import (BenchFault, DriveFault, FtTimeout, ImuSequenceGap, ImuTimeout, OverrunStorm,
+                         UserAbort)
+
+SPIN_S = 300e-6
+TIMING_COLUMNS = [("jitter_us", "us"), ("compute_us", "us"), ("overruns", "1")]
+
+
+class VirtualClock:
+    """Bench time that jumps to each deadline (faster than real time, deterministic)."""
+
+    realtime = False
+
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+    def sleep_until(self, t):
+        if t > self.t:
+            self.t = t
+
+    def advance(self, dt):
+        self.t += dt
+
+
+class RealClock:
+    """Wall-clock bench time from ``time.perf_counter`` (zero at construction)."""
+
+    realtime = True
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+
+    def now(self):
+        return time.perf_counter() - self.t0
+
+    def sleep_until(self, t):
+        while True:
+            left = t - self.now()
+            if left <= 0:
+                return
+            if left > SPIN_S:
+                time.sleep(left - SPIN_S)
+
+
+@dataclass
+class Watchdog:
+    """Sensor health checks shared by every backend: staleness, sequence gaps, drive faults."""
+
+    imu_timeout_s: float
+    max_gap: int
+    ft_timeout_s: float | None
+    sample_rate_hz: float = 1000.0
+    last_imu_t: float = 0.0
+    last_seq: int | None = None
+    last_sample_t: float = 0.0
+    last_ft_t: float = 0.0
+
+    def start(self, t):
+        self.last_imu_t = self.last_ft_t = t
+
+    def imu(self, t, sample):
+        if sample is None:
+            if t - self.last_imu_t > self.imu_timeout_s:
+                raise ImuTimeout(f"IMU: no new sample for {(t - self.last_imu_t) * 1e3:.1f} ms "
+                                 f"(limit {self.imu_timeout_s * 1e3:.0f} ms) at t = {t:.3f} s")
+            return
+        if self.last_seq is not None:
+            # samples lost on the way = the jump in seq beyond what the elapsed time explains (a read
+            # after a late tick legitimately drains several frames and returns the newest)
+            # (measured on the samples' own time stamps, which a preempted loop does not distort)
+            expected = max(1, int(round((sample.t - self.last_sample_t) * self.sample_rate_hz)))
+            gap = sample.seq - self.last_seq - expected
+            if gap > self.max_gap or sample.seq <= self.last_seq:
+                raise ImuSequenceGap(f"IMU: sequence jumped from {self.last_seq} to {sample.seq} "
+                                     f"({gap} samples lost, limit {self.max_gap}) at t = {t:.3f} s")
+        self.last_seq = sample.seq
+        self.last_sample_t = sample.t
+        self.last_imu_t = t
+
+    def motors(self, t, state):
+        if state.faults:
+            raise DriveFault(f"drive fault at t = {t:.3f} s: {'; '.join(state.faults)}")
+
+    def ft(self, t, sample):
+        if self.ft_timeout_s is None:
+            return
+        if sample is None:
+            if t - self.last_ft_t > self.ft_timeout_s:
+                raise FtTimeout(f"F/T: no new sample for {(t - self.last_ft_t) * 1e3:.1f} ms "
+                                f"(limit {self.ft_timeout_s * 1e3:.0f} ms) at t = {t:.3f} s")
+            return
+        self.last_ft_t = t
+
+
+@dataclass
+class LoopResult:
+    """What a loop run did: ticks, timing statistics and how it ended."""
+
+    ticks: int
+    period_s: float
+    status: str = "ok"                  # ok | a fault kind
+    message: str = ""
+    code: int = 0
+    fault_t: float | None = None        # bench time the fault was detected
+    safe_state_s: float | None = None   # wall time from detection to motors deactivated
+    timing: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    bench_s: float = 0.0
+
+    @property
+    def success(self):
+        return self.status == "ok"
+
+
+def timing_stats(jitter_s, compute_s, overruns, period_s):
+    def pct(x, p):
+        return float(np.percentile(x, p)) * 1e6 if x.size else 0.0
+    j = np.abs(np.asarray(jitter_s))
+    c = np.asarray(compute_s)
+    return {"period_us": period_s * 1e6, "jitter_p50_us": pct(j, 50), "jitter_p99_us": pct(j, 99),
+            "jitter_max_us": float(j.max(initial=0.0)) * 1e6, "compute_p50_us": pct(c, 50),
+            "compute_p99_us": pct(c, 99), "compute_max_us": float(c.max(initial=0.0)) * 1e6,
+            "overruns": int(overruns)}
+
+
+def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, watchdog=None,
+             max_overruns_in_a_row=10, on_tick=None) -> LoopResult:
+    """Run ``ticks`` periods of read -> update -> write with the lifecycle around them.
+
+    ``controller`` has ``start(motor_state)`` and ``update(t, imu_sample, motor_state, ft_sample) ->
+    (MotorCommand, row)``; ``log`` (a :class:`~igen_cli.bench.log.BenchLog`) receives ``row`` plus
+    the timing columns every tick; ``on_tick(k, t, row, timing)`` is called (e.g. by a live display)
+    every tick. Never raises a :class:`BenchFault`: the result carries it.
+    """
+    backends = [b for b in (motors, imu, ft) if b is not None]
+    res = LoopResult(ticks=0, period_s=period_s)
+    jit = np.empty(ticks)
+    comp = np.empty(ticks)
+    overruns = 0
+    late_in_a_row = 0
+    wall0 = time.perf_counter()
+    configured = []
+    t = 0.0
+    try:
+        try:
+            for b in backends:
+                b.configure()
+                configured.append(b)
+            for b in backends:
+                b.activate()
+            start = clock.now()
+            controller.start(motors.read())
+            if watchdog is not None:
+                watchdog.start(start)
+            deadline = start
+            k = 0
+            while k < ticks:
+                now = clock.now()
+                if now > deadline:          # the last tick ran past this deadline: skip, never burst
+                    skipped = int((now - deadline) // period_s) + 1
+                    overruns += skipped
+                    deadline += skipped * period_s
+                    late_in_a_row += 1
+                    if late_in_a_row > max_overruns_in_a_row:
+                        raise OverrunStorm(f"{late_in_a_row} ticks in a row overran their period "
+                                           f"({overruns} periods skipped in all) at t = {now - start:.3f} s")
+                else:
+                    late_in_a_row = 0
+                clock.sleep_until(deadline)
+                w0 = time.perf_counter()
+                t = deadline - start
+                jitter = clock.now() - deadline
+                s_imu = imu.read()
+                if watchdog is not None:
+                    watchdog.imu(clock.now(), s_imu)
+                s_mot = motors.read()
+                if watchdog is not None:
+                    watchdog.motors(clock.now(), s_mot)
+                s_ft = ft.read() if ft is not None else None
+                if watchdog is not None:
+                    watchdog.ft(clock.now(), s_ft)
+                cmd, row = controller.update(t, s_imu, s_mot, s_ft)
+                motors.write(cmd)
+                c = time.perf_counter() - w0
+                jit[k], comp[k] = jitter, c
+                timing = (jitter * 1e6, c * 1e6, overruns)
+                if log is not None:
+                    log.append(np.concatenate([row, timing]))
+                if on_tick is not None:
+                    on_tick(k, t, row, timing)
+                k += 1
+                res.ticks = k
+                deadline += period_s
+        except KeyboardInterrupt:
+            raise UserAbort(f"stopped by the user (Ctrl-C) at t = {t:.3f} s") from None
+    except BenchFault as fault:
+        d0 = time.perf_counter()
+        _deactivate_all(motors, backends)
+        res.safe_state_s = time.perf_counter() - d0
+        res.status, res.message, res.code = fault.kind, str(fault), fault.code
+        res.fault_t = t
+    except BaseException:
+        _deactivate_all(motors, backends)   # a bug or an unexpected error: safe state, then re-raise
+        raise
+    else:
+        _deactivate_all(motors, backends)
+    finally:
+        for b in configured:
+            try:
+                b.cleanup()
+            except Exception:  # cleanup must not hide the fault that brought us here
+                pass
+        if log is not None:
+            log.close()
+        n = res.ticks
+        res.timing = timing_stats(jit[:n], comp[:n], overruns, period_s)
+        res.wall_s = time.perf_counter() - wall0
+        res.bench_s = n * period_s
+    return res
+
+
+def _deactivate_all(motors, backends):
+    """Motors first (safe state), then the sensors; every deactivate runs even if one fails."""
+    for b in [motors] + [b for b in backends if b is not motors]:
+        try:
+            b.deactivate()
+        except Exception:
+            pass
+        except KeyboardInterrupt:  # a second Ctrl-C must not skip the safe state of the others
+            pass

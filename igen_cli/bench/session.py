@@ -1,0 +1,202 @@
+"""One ``igen run`` session: backends + controller + log + loop, then the summary (paper, IV-C).
+
+:func:`run_session` is the numerics behind the command (no printing): it builds the bench from the
+device's ``bench:`` section (or ``--bench``), runs :func:`~igen_cli.bench.loop.run_loop`, and turns the
+log into a :class:`RunResult` with the rendered-torque error against the prescribed torque (eq. 7),
+the model check (F/T against eq. 5), motor peaks, timing statistics and how the run ended.
+
+Experiments of the paper (:data:`EXPERIMENTS`):
+
+* ``fig7``: render 0.5, 1, 1.5 and 2.5 times the device's own inertia with the wheels at 0 rpm, one
+  run each (Fig. 7 (a)-(d)), while the (simulated) user moves the device along the scenario motion.
+* ``video``: the video's model check: the gimbals follow sinusoids (outer 50 deg at 1 Hz, inner
+  35 deg at 0.7 Hz), the wheels spin at 750 rpm, the user moves the device; the F/T torque is
+  compared with the model's (eq. 5). No rendering.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..errors import IgenError
+from ..report.outputs import write_csv, write_json
+from ..sim.motion import AxisSine
+from .backends import bench_config, make_backends
+from .estimator import BenchController
+from .log import BenchLog, read_log
+from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
+
+FIG7_RATIOS = (0.5, 1.0, 1.5, 2.5)
+FIG7_MOTION = AxisSine(axis=(0.0, 1.0, 0.0), amplitude_rad=float(np.radians(10.0)), frequency_hz=0.5)
+"""Fig. 7's default hand motion when no motion option is given: about the Y axis (the axis Fig. 7
+shows), 10 deg at 0.5 Hz. The eq. (9) default (60 deg about [2, 1, -2]) drives the prototype's
+inner gimbal past its 60 deg range at 1.5 and 2.5 I_t without a washout, as the paper found
+(section IV-C: "instabilities prevented large amplitude movements")."""
+VIDEO_GIMBALS = ((np.radians(50.0), 1.0), (np.radians(35.0), 0.7))   # (amplitude, frequency) outer, inner
+VIDEO_WHEEL_RPM = 750.0
+EXPERIMENTS = {
+    "fig7": "render 0.5, 1, 1.5, 2.5 x the device's inertia, wheels at 0 rpm (Fig. 7)",
+    "video": "gimbals follow 50 deg @ 1 Hz and 35 deg @ 0.7 Hz, wheels at 750 rpm; F/T vs eq. 5",
+}
+
+
+VIDEO_FADE_IN_S = 0.5
+
+
+def video_trajectory(t):
+    """Gimbal references ``(q, q_dot, q_ddot)`` of the video (outer gimbal first), faded in over
+    ``VIDEO_FADE_IN_S`` by a smoothstep ``s(t)`` so the drives do not start with a velocity step:
+    ``q = s A sin(w t)`` with its exact derivatives."""
+    u = min(max(t / VIDEO_FADE_IN_S, 0.0), 1.0)
+    s = u * u * (3 - 2 * u)
+    ds = 6 * u * (1 - u) / VIDEO_FADE_IN_S if u < 1 else 0.0
+    dds = (6 - 12 * u) / VIDEO_FADE_IN_S ** 2 if u < 1 else 0.0
+    q, qd, qdd = [], [], []
+    for a, f in VIDEO_GIMBALS:
+        w = 2 * np.pi * f
+        x, dx, ddx = a * np.sin(w * t), a * w * np.cos(w * t), -a * w * w * np.sin(w * t)
+        q.append(s * x)
+        qd.append(ds * x + s * dx)
+        qdd.append(dds * x + 2 * ds * dx + s * ddx)
+    return np.array(q), np.array(qd), np.array(qdd)
+
+
+@dataclass
+class RunResult:
+    device: object
+    scenario: object
+    experiment: str | None
+    inertia_a: np.ndarray
+    loop: object
+    out_dir: Path
+    config: dict
+    summary: dict = field(default_factory=dict)
+    clock: str = "virtual"
+
+    @property
+    def success(self):
+        return self.loop.success
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x)))) if np.size(x) else 0.0
+
+
+def _lowpass(x, rate, cutoff_hz=5.0):
+    """Zero-phase 4th-order Butterworth (offline, for the summary): the error at motion frequencies,
+    without the sensors' and the estimator's noise."""
+    from scipy.signal import butter, sosfiltfilt
+    if x.shape[0] < 100:
+        return None
+    return sosfiltfilt(butter(4, cutoff_hz, fs=rate, output="sos"), x, axis=0)
+
+
+def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
+                mode="render", trajectory=None, experiment=None, on_tick=None, config=None) -> RunResult:
+    """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it."""
+    cfg = config or bench_config(device, bench)
+    tree = device.tree
+    out_dir = Path(out_dir)
+    clock = RealClock() if (realtime or cfg["hardware"]) else VirtualClock()
+    rate = cfg["loop_rate_hz"]
+    period = 1.0 / rate
+    t_render = cfg["calibration_s"] + cfg["spinup_s"]
+    ticks = int(round((t_render + scenario.duration_s) * rate))
+    q0, _ = scenario.initial_state(tree)
+    wheel_rad_s = scenario.wheel_speed_rpm * np.pi / 30
+    needs_sim = any(cfg[p]["backend"] == "sim" for p in ("imu", "motors", "ft"))
+    if faults and not needs_sim:
+        raise IgenError("fault injection needs the simulated bench (--bench sim)")
+    sim = None
+    if needs_sim:
+        from .simbench import SimBench
+        sim = SimBench(device, scenario.motion, clock, cfg, q0=q0, motion_start_s=t_render, seed=seed,
+                       faults=faults)
+    imu, motors, ft = make_backends(device, bench, sim_bench=sim, config=cfg)
+    inertia_a = scenario.inertia(device)
+    ctrl = BenchController(device, inertia_a, cfg, wheel_speed_rad_s=wheel_rad_s, mode=mode,
+                           trajectory=trajectory, singularity_threshold=scenario.singularity_threshold)
+    columns = ctrl.columns + [c for c, _ in TIMING_COLUMNS]
+    units = {**ctrl.units, **dict(TIMING_COLUMNS)}
+    log = BenchLog(out_dir / "log", columns, units, chunk_samples=max(1, int(rate / 10)),
+                   meta={"device": device.name, "loop_rate_hz": rate})
+    watchdog = Watchdog(cfg["imu"]["timeout_ms"] * 1e-3, int(cfg["imu"]["max_sequence_gap"]),
+                        cfg["ft"]["timeout_ms"] * 1e-3 if ft is not None else None,
+                        sample_rate_hz=cfg["imu"]["sample_rate_hz"])
+    res = run_loop(imu, motors, ft, ctrl, clock, period, ticks, log, watchdog=watchdog,
+                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]), on_tick=on_tick)
+    result = RunResult(device, scenario, experiment, inertia_a, res, out_dir, cfg,
+                       clock="real" if clock.realtime else "virtual")
+    result.summary = summarize(result, ctrl, sim)
+    cols, data = read_log(out_dir / "log")
+    write_csv(out_dir / "log.csv", cols, data)
+    write_json(out_dir / "summary.json", result.summary)
+    return result
+
+
+def summarize(result, ctrl, sim=None) -> dict:
+    """Summary of a run from its log: errors against the prescribed torque and the model, peaks, timing."""
+    cols, data = read_log(result.out_dir / "log")
+    d = {c: data[:, k] for k, c in enumerate(cols)}
+    dev, loop, cfg = result.device, result.loop, result.config
+    run = d["phase"] == 2 if data.size else np.zeros(0, bool)
+    xyz = "xyz"
+    ft = np.column_stack([d[f"tau_ft_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
+    des = np.column_stack([d[f"tau_des_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
+    mod = np.column_stack([d[f"tau_model_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
+    rendering = None
+    if ctrl.mode == "render" and run.any():
+        rendering = {"rms_error_Nm": _rms(ft - des), "rms_prescribed_Nm": _rms(des),
+                     "relative_rms_error": _rms(ft - des) / max(_rms(des), 1e-12),
+                     "per_axis_rms_error_Nm": [_rms(ft[:, k] - des[:, k]) for k in range(3)],
+                     "max_prescribed_Nm": float(np.abs(des).max())}
+        lp_ft, lp_des = _lowpass(ft, cfg["loop_rate_hz"]), _lowpass(des, cfg["loop_rate_hz"])
+        if lp_ft is not None:
+            rendering["relative_rms_error_5hz"] = _rms(lp_ft - lp_des) / max(_rms(lp_des), 1e-12)
+    model = None
+    if run.any():
+        model = {"rms_error_Nm": _rms(ft - mod), "rms_measured_Nm": _rms(ft),
+                 "relative_rms_error": _rms(ft - mod) / max(_rms(ft), 1e-12)}
+        lp_ft, lp_mod = _lowpass(ft, cfg["loop_rate_hz"]), _lowpass(mod, cfg["loop_rate_hz"])
+        if lp_ft is not None:
+            model["relative_rms_error_5hz"] = _rms(lp_ft - lp_mod) / max(_rms(lp_ft), 1e-12)
+    motors = {}
+    for k, m in enumerate(dev.tree.motors):
+        i = k + 1
+        motors[m] = {"max_angle_deg": float(np.degrees(np.abs(d[f"q{i}"]).max(initial=0.0))) if m not in dev.tree.wheels else None,
+                     "max_speed_rpm": float(np.abs(d[f"dq{i}"]).max(initial=0.0) * 30 / np.pi),
+                     "max_current_A": float(np.abs(d[f"i{i}"]).max(initial=0.0)),
+                     "max_torque_Nm": float(np.abs(d[f"tau_cmd{i}"]).max(initial=0.0)),
+                     "rms_tracking_error_deg": float(np.degrees(_rms(d[f"q_ref{i}"][run] - d[f"q{i}"][run]))),
+                     "gains": ctrl.gains[m], "gains_from": ctrl.gain_source[m]}
+    out = {
+        "igen_version": __version__,
+        "device": {"name": dev.name, "concept": dev.concept, "path": dev.path, "motors": list(dev.tree.motors)},
+        "experiment": result.experiment,
+        "scenario": result.scenario.describe(dev),
+        "inertia_a_kg_m2": result.inertia_a,
+        "bench": {"imu": cfg["imu"]["backend"], "motors": cfg["motors"]["backend"], "ft": cfg["ft"]["backend"],
+                  "clock": result.clock,
+                  "loop_rate_hz": cfg["loop_rate_hz"], "calibration_s": cfg["calibration_s"],
+                  "spinup_s": cfg["spinup_s"], "sensing_delay_ms": cfg["sensing_delay_ms"]},
+        "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
+                      "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
+                      "gyro_bias_rad_s": ctrl.bias},
+        "washout": ctrl.washout_note,
+        "status": loop.status, "message": loop.message, "exit_code": loop.code,
+        "fault_t_s": loop.fault_t, "safe_state_s": loop.safe_state_s,
+        "samples": int(data.shape[0]), "ticks": loop.ticks, "t_end_s": float(d["t"][-1]) if data.size else 0.0,
+        "rendering": rendering, "model_check": model, "motors": motors,
+        "torque_saturated_ticks": ctrl.saturated_ticks,
+        "timing": {**loop.timing, "wall_s": loop.wall_s, "bench_s": loop.bench_s,
+                   "speed_x_realtime": loop.bench_s / loop.wall_s if loop.wall_s > 0 else None},
+        "units": ctrl.units, "log": str(result.out_dir / "log"), "csv": str(result.out_dir / "log.csv"),
+    }
+    if sim is not None:
+        out["sim"] = {"seed_bias_deg_s": np.asarray(sim.gyro_bias), "safe_at_s": sim.safe_at,
+                      "faults_injected": sim.faults}
+    return out

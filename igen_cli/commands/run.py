@@ -1,0 +1,166 @@
+"""``igen run``: the real-time loop on the bench (simulated by default), with the paper's experiments."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ..device import DEFAULT_DEVICE, load_device
+from ..report.console import console, err_console, fmt, print_json, table
+from ..report.outputs import write_json
+from .main import cli
+from .options import with_scenario
+
+EXPERIMENT_DEVICE = "prototype"
+
+
+def _faults(ctx, param, values):
+    from ..bench.simbench import FAULT_KINDS
+    out = {}
+    for item in values:
+        kind, sep, t = item.partition("@")
+        if kind not in FAULT_KINDS or not sep:
+            raise click.BadParameter(f"expected KIND@SECONDS with KIND one of {', '.join(FAULT_KINDS)}; got {item!r}")
+        try:
+            out[kind] = float(t)
+        except ValueError:
+            raise click.BadParameter(f"expected KIND@SECONDS, got {item!r}") from None
+    return out
+
+
+@cli.command("run")
+@click.argument("device", required=False)
+@with_scenario
+@click.option("--bench", type=click.Choice(["sim", "hardware"]), default=None,
+              help="Backends: sim (simulated bench) or hardware (the device file's bench: section). "
+                   "Default: the bench: section, or sim without one.")
+@click.option("--experiment", type=click.Choice(["fig7", "video"]), default=None,
+              help="fig7: render 0.5, 1, 1.5, 2.5 x I_t, wheels 0 rpm (one run each). video: gimbals follow "
+                   "50 deg @ 1 Hz and 35 deg @ 0.7 Hz, wheels 750 rpm, F/T vs eq. 5. Default device: prototype.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-run"),
+              show_default=True, help="Directory for log/, log.csv and summary.json.")
+@click.option("--realtime", is_flag=True, help="Pace the simulated bench on the wall clock (hardware always is).")
+@click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=0, show_default=True,
+              help="Seed of the simulated bench's noise and bias.")
+@click.option("--inject-fault", "faults", multiple=True, callback=_faults, metavar="KIND@SECONDS",
+              help="Simulated bench: inject a fault at a bench time (repeatable), e.g. drive-fault@1.2.")
+@click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
+def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, as_json):
+    """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
+
+    Without hardware this runs the simulated bench (the device's forward dynamics moved by a
+    simulated hand along the scenario motion, MPU6050/encoder/drive/Mini40 models) on a virtual
+    clock, faster than real time. The run is: gyro bias calibration at rest, flywheel spin-up, then
+    --duration seconds of rendering. Exit code 0, or the fault's code (see docs/run.md).
+
+    \b
+    Examples:
+      igen run                                   # default device, simulated bench, eq. 9 motion
+      igen run prototype --inertia-ratio 1.5 --wheel-rpm 0 --out out/run
+      igen run --experiment fig7                 # the paper's Fig. 7 on the prototype
+      igen run --experiment video --realtime
+      igen run prototype --inject-fault drive-fault@1.5   # rehearse the fault path
+      igen run mydevice.yaml --bench hardware    # real IMU, EPOS4 drives, Net F/T
+    """
+    from ..bench.session import FIG7_MOTION, FIG7_RATIOS, VIDEO_WHEEL_RPM, run_session, video_trajectory
+    from ..sim.motion import AxisSine
+
+    dev = load_device(device or (EXPERIMENT_DEVICE if experiment else DEFAULT_DEVICE))
+    runs = []
+    if experiment == "fig7":
+        if scenario.motion == AxisSine():      # no motion option given: Fig. 7's own default
+            scenario = scenario.with_(motion=FIG7_MOTION)
+        runs = [(f"fig7-{r:g}It", scenario.with_(inertia_ratio=r, wheel_speed_rpm=0.0), {}) for r in FIG7_RATIOS]
+    elif experiment == "video":
+        runs = [("video", scenario.with_(wheel_speed_rpm=VIDEO_WHEEL_RPM),
+                 {"mode": "trajectory", "trajectory": video_trajectory})]
+    else:
+        runs = [(None, scenario, {})]
+    live = not as_json and sys.stdout.isatty()
+    summaries, worst = [], None
+    for name, sc, kw in runs:
+        sub = out_dir / name if name else out_dir
+        with _Live(live, dev) as panel:
+            result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
+                                 experiment=experiment, on_tick=panel.on_tick if live else None, **kw)
+        s = result.summary
+        summaries.append(s)
+        if not as_json:
+            _print_summary(s, sub)
+        if not result.success and worst is None:
+            worst = result.loop
+    if experiment:
+        write_json(out_dir / "experiment.json", {"experiment": experiment, "runs": summaries})
+    if as_json:
+        print_json(summaries[0] if len(summaries) == 1 else {"experiment": experiment, "runs": summaries})
+    if worst is not None:
+        err_console.print(f"[red]fault ({worst.status}):[/red] {worst.message}", soft_wrap=True)
+        raise SystemExit(worst.code)
+
+
+class _Live:
+    """A rich Live panel refreshed ~10 times a second: loop rate, jitter, motors, torques."""
+
+    def __init__(self, enabled, device):
+        self.enabled, self.device = enabled, device
+        self.live = None
+        self._last = -1.0
+
+    def __enter__(self):
+        if self.enabled:
+            from rich.live import Live
+            self.live = Live(console=console, refresh_per_second=10, transient=True)
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.live is not None:
+            self.live.__exit__(*exc)
+
+    def on_tick(self, k, t, row, timing):
+        if self.live is None or t - self._last < 0.1:
+            return
+        self._last = t
+        n = self.device.tree.n_motors
+        i = 3 + 9
+        q, dq, cur = row[i:i + n], row[i + n:i + 2 * n], row[i + 2 * n:i + 3 * n]
+        j = i + 8 * n
+        des, model, ft = row[j:j + 3], row[j + 3:j + 6], row[j + 6:j + 9]
+        rows = [(m, float(np.degrees(q[k_])), float(dq[k_] * 30 / np.pi), float(cur[k_]))
+                for k_, m in enumerate(self.device.tree.motors)]
+        grid = table(f"t = {t:.2f} s  phase {int(row[1])}  jitter {timing[0]:.0f} us  compute {timing[1]:.0f} us  "
+                     f"overruns {int(timing[2])}", ["motor", "q deg", "dq rpm", "i A"], rows)
+        torques = table("torque on the frame (mN m)", ["", "x", "y", "z"],
+                        [("prescribed eq. 7", *(des * 1e3)), ("model eq. 5", *(model * 1e3)),
+                         ("measured F/T", *(ft * 1e3))])
+        from rich.console import Group
+        self.live.update(Group(grid, torques))
+
+
+def _print_summary(s, out_dir):
+    console.print(f"[bold]{s['device']['name']}[/bold] on the {s['bench']['motors']} bench "
+                  f"({s['bench']['clock']} clock), {s['t_end_s']:.3f} s, {s['samples']} samples, "
+                  f"status [bold]{s['status']}[/bold]" + (f": {s['message']}" if s["message"] else ""))
+    rows = [(m, p["max_angle_deg"], p["max_speed_rpm"], p["max_current_A"], p["max_torque_Nm"] * 1e3,
+             p["rms_tracking_error_deg"]) for m, p in s["motors"].items()]
+    console.print(table("Motors", ["motor", "|q| deg", "|dq| rpm", "|i| A", "|tau| mN m", "rms err deg"], rows))
+    tm = s["timing"]
+    checks = []
+    if s["rendering"]:
+        r = s["rendering"]
+        checks += [("rendered vs prescribed: rms|tau_ft - tau_des| / rms|tau_des|", r["relative_rms_error"]),
+                   ("  same, both low-passed at 5 Hz", r.get("relative_rms_error_5hz")),
+                   ("rms prescribed torque (mN m)", r["rms_prescribed_Nm"] * 1e3)]
+    if s["model_check"]:
+        checks.append(("model check: rms|tau_ft - tau_eq5| / rms|tau_ft|", s["model_check"]["relative_rms_error"]))
+        checks.append(("  same, both low-passed at 5 Hz", s["model_check"].get("relative_rms_error_5hz")))
+    checks += [("jitter p50 / p99 / max (us)", f"{tm['jitter_p50_us']:.0f} / {tm['jitter_p99_us']:.0f} / "
+                                               f"{tm['jitter_max_us']:.0f}"),
+               ("compute p50 / p99 (us)", f"{tm['compute_p50_us']:.0f} / {tm['compute_p99_us']:.0f}"),
+               ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
+               ("Omega filter delay (ms)", s["estimator"]["delay_ms"]), ("washout", s["washout"])]
+    console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
+    console.print(f"wrote {out_dir / 'log'}, {out_dir / 'log.csv'}, {out_dir / 'summary.json'}")

@@ -1,0 +1,212 @@
+"""igen run: the bench loop on the simulated bench, its log, and a fault-injection test per fault kind."""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from igen_cli.bench import interfaces as itf
+from igen_cli.bench.backends import bench_config, make_backends
+from igen_cli.bench.log import BenchLog, read_log, read_log_dict
+from igen_cli.bench.loop import VirtualClock
+from igen_cli.bench.plant import Plant
+from igen_cli.bench.session import run_session
+from igen_cli.commands.main import cli
+from igen_cli.device import load_device
+from igen_cli.errors import IgenError
+from igen_cli.model import dynamics
+from igen_cli.sim.motion import AxisSine
+from igen_cli.sim.scenario import Scenario
+
+
+@pytest.fixture(scope="module")
+def proto():
+    return load_device("prototype")
+
+
+def short_config(device):
+    cfg = bench_config(device, "sim")
+    cfg["calibration_s"], cfg["spinup_s"] = 0.1, 0.1
+    return cfg
+
+
+GENTLE = Scenario().with_(motion=AxisSine(axis=(0, 1, 0), amplitude_rad=np.radians(20), frequency_hz=0.5),
+                          inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.4)
+
+
+def test_default_run_writes_log_and_summary(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "--out", str(tmp_path), "--json"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output)
+    assert s["status"] == "ok" and s["device"]["name"] == "dgg" and s["bench"]["clock"] == "virtual"
+    rate = s["bench"]["loop_rate_hz"]
+    expected = round((s["bench"]["calibration_s"] + s["bench"]["spinup_s"] + Scenario().duration_s) * rate)
+    assert s["samples"] == s["ticks"] == expected
+    # the rendered torque follows the prescribed one at the motion's frequencies
+    assert s["rendering"]["relative_rms_error_5hz"] < 0.2
+    assert s["rendering"]["rms_prescribed_Nm"] > 1e-3
+    cols, data = read_log(tmp_path / "log")
+    assert data.shape == (expected, len(cols))
+    assert (tmp_path / "log.csv").read_text().splitlines()[0].split(",") == cols
+    assert json.loads((tmp_path / "summary.json").read_text())["samples"] == expected
+
+
+def test_run_is_deterministic(tmp_path, proto):
+    a = run_session(proto, GENTLE, tmp_path / "a", config=short_config(proto), seed=3)
+    b = run_session(proto, GENTLE, tmp_path / "b", config=short_config(proto), seed=3)
+    c = run_session(proto, GENTLE, tmp_path / "c", config=short_config(proto), seed=4)
+    da, db, dc = (read_log(tmp_path / k / "log")[1][:, :-3] for k in "abc")   # timing columns differ
+    np.testing.assert_array_equal(da, db)
+    assert not np.array_equal(da, dc)
+    assert a.success and b.success and c.success
+
+
+def test_bias_is_calibrated(tmp_path, proto):
+    r = run_session(proto, GENTLE, tmp_path, config=short_config(proto), seed=1)
+    bias = np.asarray(r.summary["estimator"]["gyro_bias_rad_s"])
+    true = np.radians(r.summary["sim"]["seed_bias_deg_s"])
+    np.testing.assert_allclose(bias, true, atol=2e-3)
+
+
+FAULTS = [("imu-timeout", itf.ImuTimeout), ("imu-sequence-gap", itf.ImuSequenceGap),
+          ("imu-crc-error", itf.ImuCrcError), ("drive-fault", itf.DriveFault),
+          ("heartbeat-lost", itf.HeartbeatLost), ("ft-timeout", itf.FtTimeout), ("limit-hit", itf.LimitHit),
+          ("overrun-storm", itf.OverrunStorm), ("user-abort", itf.UserAbort)]
+
+
+def test_every_fault_kind_is_tested():
+    assert sorted(k for k, _ in FAULTS) == sorted(f.kind for f in itf.FAULTS)
+    assert len({f.code for f in itf.FAULTS}) == len(itf.FAULTS)
+
+
+@pytest.mark.parametrize("kind,exc", FAULTS)
+def test_fault_brings_safe_state_and_keeps_the_log(tmp_path, proto, kind, exc):
+    t_fault = 0.3
+    r = run_session(proto, GENTLE, tmp_path, config=short_config(proto), faults={kind: t_fault})
+    s, loop = r.summary, r.loop
+    period = 1.0 / s["bench"]["loop_rate_hz"]
+    assert loop.status == kind and loop.code == exc.code and s["exit_code"] == exc.code
+    assert t_fault - period <= loop.fault_t < t_fault + 0.1
+    # safe state (drives disabled, zero current) reached within one period of the detection
+    assert s["sim"]["safe_at_s"] is not None
+    assert s["sim"]["safe_at_s"] - loop.fault_t <= period + 1e-9 + (1.5 * period if kind == "overrun-storm" else 0)
+    # every sample up to the fault is in the log, and nothing after
+    d = read_log_dict(tmp_path / "log")
+    assert d["t"].size == loop.ticks > 0
+    assert d["t"][-1] < loop.fault_t + 1e-9
+    if kind != "overrun-storm":
+        np.testing.assert_allclose(np.diff(d["t"]), period, atol=1e-9)
+        assert d["t"][-1] == pytest.approx(loop.fault_t - period, abs=1e-9)
+
+
+def test_fault_exit_code_through_the_cli(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "prototype", "--duration", "0.3", "--wheel-rpm", "0",
+                                   "--inertia-ratio", "1", "--out", str(tmp_path),
+                                   "--inject-fault", "drive-fault@1.1", "--json"])
+    assert res.exit_code == itf.DriveFault.code
+    assert "drive-fault" in res.output
+
+
+def test_bad_fault_option_is_a_usage_error(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "--inject-fault", "meltdown@1", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "KIND@SECONDS" in res.output
+
+
+def test_hardware_without_bench_section_is_a_clear_error(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "--bench", "hardware", "--out", str(tmp_path)])
+    assert res.exit_code == 1 and "names no hardware backend" in res.output
+
+
+def test_bench_section_errors_are_located(tmp_path):
+    p = tmp_path / "dev.yaml"
+    src = (load_device("dgg").path)
+    p.write_text(open(src).read() + "\nbench:\n  imu: {backend: usb}\n")
+    dev = load_device(str(p))
+    with pytest.raises(IgenError, match=r"dev.yaml:\d+:\d+: bench.imu.backend"):
+        bench_config(dev)
+
+
+def test_missing_real_backend_module_is_a_clear_error(tmp_path, monkeypatch):
+    import igen_cli.bench.backends as bk
+    monkeypatch.setitem(bk.REAL, ("imu", "serial"), ("igen_cli.bench.no_such_module", "X", ""))
+    dev = load_device("dgg")
+    cfg = bench_config(dev)
+    cfg["imu"]["backend"] = "serial"
+    with pytest.raises(IgenError, match="no_such_module is missing"):
+        make_backends(dev, config=cfg)
+
+
+def test_plant_matches_reference_forward_dynamics(proto):
+    rng = np.random.default_rng(0)
+    n = proto.tree.n_motors
+    p = Plant(proto.tree, np.zeros(n), 1.0, 0.1, rng.normal(size=n), rng.normal(size=n))
+    p.y[4:7] = rng.normal(size=3)
+    ta, tm = rng.normal(size=3), rng.normal(size=n)
+    dw, ddq = dynamics.forward_dynamics(proto.tree, p.q, p.omega, p.q_dot, ta, tm)
+    np.testing.assert_allclose(p.accel(ta, tm), np.concatenate([dw, ddq]), rtol=1e-9, atol=1e-9)
+
+
+def test_plant_conserves_energy_without_torques(proto):
+    """Free device (no hand, no motor torque): RK4 at the loop rate keeps T and the angular momentum."""
+    n = proto.tree.n_motors
+    p = Plant(proto.tree, np.zeros(n), 0.0, 0.0, np.array([0.3, -0.2, 0, 0]), np.array([1.0, -0.5, 50, 50]))
+    p.y[4:7] = [0.5, -1.0, 0.8]
+    T0 = dynamics.kinetic_energy(proto.tree, p.q, p.omega, p.q_dot)
+    for _ in range(1000):
+        p.step(np.zeros(n), np.zeros((3, 3)), 1e-3)
+    T1 = dynamics.kinetic_energy(proto.tree, p.q, p.omega, p.q_dot)
+    assert abs(T1 - T0) / T0 < 1e-6
+
+
+def test_log_survives_a_torn_tail(tmp_path):
+    log = BenchLog(tmp_path, ["a", "b"], chunk_samples=4)
+    for k in range(10):
+        log.append([k, 2 * k])
+    log.close()
+    with open(tmp_path / "samples.f64", "ab") as fh:   # a crash in the middle of a row
+        fh.write(b"\x00" * 5)
+    cols, data = read_log(tmp_path)
+    assert cols == ["a", "b"] and data.shape == (10, 2)
+    np.testing.assert_array_equal(data[:, 0], np.arange(10))
+
+
+def test_chunks_are_on_disk_before_close(tmp_path):
+    log = BenchLog(tmp_path, ["a"], chunk_samples=3)
+    for k in range(7):
+        log.append([k])
+    import time
+    for _ in range(200):   # the writer thread fsyncs the two full chunks
+        if read_log(tmp_path)[1].shape[0] == 6:
+            break
+        time.sleep(0.01)
+    assert read_log(tmp_path)[1].shape[0] == 6
+    log.close()
+    assert read_log(tmp_path)[1].shape[0] == 7
+
+
+def test_video_experiment_model_check(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "--experiment", "video", "--duration", "1", "--out", str(tmp_path),
+                                   "--json", "--amplitude-deg", "20", "--axis", "0,0,1"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output)
+    assert s["device"]["name"] == "prototype" and s["status"] == "ok"
+    g1 = s["motors"]["gimbal1"]["max_angle_deg"]
+    assert 45 < g1 < 55
+    assert s["model_check"]["relative_rms_error"] < 0.15
+
+
+def test_plant_fallback_path_agrees_with_the_compiled_one(proto):
+    n = proto.tree.n_motors
+    args = (proto.tree, np.full(n, 1e-4), 50.0, 0.5, np.array([0.2, -0.1, 0, 0]), np.array([0.5, 0.2, 30, 30]))
+    a, b = Plant(*args), Plant(*args)
+    assert a.compiled
+    b.compiled = False
+    from igen_cli.model.fast import FastRenderer
+    b._fr = FastRenderer(proto.tree, np.eye(3), threshold=None)
+    w = np.array([[0.1, 0.2, 0.3]] * 3)
+    for _ in range(20):
+        a.step(np.full(n, 1e-3), w, 1e-3)
+        b.step(np.full(n, 1e-3), w, 1e-3)
+    np.testing.assert_allclose(a.y, b.y, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(a.tau_hand, b.tau_hand, rtol=1e-9, atol=1e-12)
