@@ -7,8 +7,16 @@ their spin axis matters) and the two halves have their own motors (4 motors in a
 
 ``TREES`` maps a concept name to a zero-argument builder of its tree, going through the plugin's
 schema exactly as a device file would.
+
+The built-in concepts are symmetric in ways that hide whole terms of the dynamics: every DGG joint
+passes through the frame origin, and the flywheels' ring pairs cancel each other's centripetal
+torques exactly. ``LOPSIDED`` (in ``EXTRA_TREES``) is a hand-built tree with none of that: joint
+origins off the centre, oblique axes, a body on a body, gear ratios, and one motor driving two joints
+with ratios of opposite signs. It has 2 motors (M12 has rank 2), so it is not a renderer, only a
+multibody test piece.
 """
 
+from igen_cli.model.tree import Body, RigidBodyTree
 from igen_plugins.dgg import DoubleGimbalGyroscope
 from igen_plugins.flywheels import ThreeFlywheels
 from igen_plugins.offset_mass import OffsetMassPrototype
@@ -77,3 +85,30 @@ def prototype_like():
 
 
 TREES = {"dgg": paper_dgg, "flywheels": paper_flywheels, "offset_mass": prototype_like}
+
+
+LOPSIDED_MOTORS = ("m1", "m2")
+LOPSIDED = [
+    {"name": "frame", "mass": 0.5, "com": (0.01, -0.02, 0.015),
+     "inertia": ((2.0e-3, 1.0e-4, -5.0e-5), (1.0e-4, 2.4e-3, 8.0e-5), (-5.0e-5, 8.0e-5, 1.8e-3))},
+    {"name": "arm", "mass": 0.2, "com": (0.05, 0.02, -0.02),
+     "inertia": ((3.0e-4, 2.0e-5, 1.0e-5), (2.0e-5, 4.0e-4, -3.0e-5), (1.0e-5, -3.0e-5, 3.5e-4)),
+     "parent": "frame", "axis": (1 / 3, 2 / 3, 2 / 3), "origin": (0.04, 0.01, -0.03), "motor": "m1",
+     "ratio": 1.0},
+    {"name": "rotor", "mass": 0.1, "com": (0.065, 0.025, -0.005),
+     "inertia": ((1.0e-4, 5.0e-6, 0.0), (5.0e-6, 1.2e-4, 4.0e-6), (0.0, 4.0e-6, 1.5e-4)),
+     "parent": "arm", "axis": (0.0, 0.6, 0.8), "origin": (0.06, 0.03, -0.01), "motor": "m2",
+     "ratio": 2.5},
+    {"name": "side", "mass": 0.08, "com": (-0.035, 0.02, 0.025),
+     "inertia": ((6.0e-5, 0.0, 3.0e-6), (0.0, 5.0e-5, 0.0), (3.0e-6, 0.0, 7.0e-5)),
+     "parent": "frame", "axis": (0.8, 0.0, 0.6), "origin": (-0.03, 0.02, 0.02), "motor": "m2",
+     "ratio": -1.5},
+]
+
+
+def lopsided():
+    return RigidBodyTree([Body(**b) for b in LOPSIDED], LOPSIDED_MOTORS)
+
+
+EXTRA_TREES = {"lopsided": lopsided}
+ALL_TREES = {**TREES, **EXTRA_TREES}
