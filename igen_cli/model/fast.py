@@ -1,12 +1,17 @@
 """Compiled kernel of the rendering law (paper, eq. 5-8) over the generic rigid-body tree.
 
-Why it exists: the numpy path (``dynamics.py`` / ``rendering.py``) is batched and readable but pays
-numpy's per-call overhead on tiny arrays, so one state costs hundreds of microseconds: too slow for a
-control loop or for a simulation that evaluates the law at every step. This module runs the same
-math in one numba kernel per entry point. SPEEDUP_NOTE
+Why it exists: the numpy path (``dynamics.py``, ``rendering.py``) is batched and readable but pays
+numpy's per-call overhead on tiny arrays: one state of the DGG costs ~780 us, ~19 us per state in
+a batch of 1000. That is too slow for a control loop or a simulation that evaluates the law at
+every step. This module evaluates the same law in one numba kernel: ~4.3 us for one state called
+from Python (call overhead included; the arithmetic is ~0.4 us) and ~0.44 us per state in a batch
+of 1000, i.e. ~180x and ~40x faster (``benchmarks/bench_render.py`` on the project's 2-CPU Xeon VM,
+numba 0.68; the offset-mass prototype, 4 motors: ~4.5 us and ~0.58 us). The same law through
+Pinocchio's or MuJoCo's Python bindings, written lean, costs ~21 us a state on that machine.
 
 The numpy path is the *reference*: ``tests/test_fast_kernel.py`` holds this kernel to it at 1e-12
-on random states of every built-in concept. Change the math there first, then here.
+(relative, per state) on random states of every built-in concept. Change the math there first,
+then here.
 
 Same math, no per-concept code. Everything is in frame coordinates B, as in ``dynamics``:
 
@@ -22,21 +27,22 @@ Same math, no per-concept code. Everything is in frame coordinates B, as in ``dy
   the Newton-Euler recursion of ``dynamics.inverse_dynamics`` (accelerations down the tree, the
   frame-origin acceleration that keeps the centre of mass fixed, d'Alembert wrenches), the
   projection on the partial velocities done as a sweep of subtree wrench sums back up the tree;
-* the law, exactly as ``rendering.render``::
+* the law, as ``rendering.render``::
 
       q_ddot = M12^T (M12 M12^T)^-1 [tau_des - M11 Omega_dot - b_a]       (eq. 7-8, minimum norm)
       tau_m  = M21 Omega_dot + M22 q_ddot + b_m                          (eq. 6)
 
-  with ``(M12 M12^T)^-1 = V diag(1/lambda) V^T`` from a symmetric 3x3 eigensolve that also gives
-  the singularity measure ``sqrt(lambda_min / lambda_max) = sigma_min/sigma_max`` of ``M12``, as
-  ``rendering.gram_inverse``. The eigensolve is closed form (the most separated eigenvalue by the
-  trigonometric formula, its eigenvector by cross products, the remaining 2x2 block by one Jacobi
-  rotation), accurate to rounding times ``|G|`` like LAPACK's ``eigh`` even for repeated
-  eigenvalues. Any number of motors (the offset-mass prototype's four) goes the same way.
+  ``(M12 M12^T)^-1 rhs`` by an LDL^T solve (NaN once a pivot is not positive, where the reference's
+  ``V diag(1/lambda) V^T`` gives non-finite values too); the singularity measure
+  ``sqrt(lambda_min / lambda_max) = sigma_min/sigma_max`` of ``M12`` from the eigenvalues of
+  ``M12 M12^T``, as ``rendering.gram_inverse``, by a closed-form symmetric 3x3 eigensolve accurate
+  to rounding times the matrix norm (LAPACK's ``eigh`` guarantee) also for repeated eigenvalues.
+  Any number of motors (the offset-mass prototype's four) goes the same way. The singularity
+  check itself is ``rendering.check_measure``, called by the Python wrappers.
 
-The kernels compile on first use with ``cache=True`` (seconds, once; later processes load the
-machine code from ``__pycache__``). The wrappers hand them C-contiguous float64 arrays only, so each
-kernel is compiled for exactly one signature.
+The kernels compile on first use with ``cache=True``: ~7 s once on that machine, then ~0.3 s to
+load the machine code from ``__pycache__`` in later processes. The wrappers hand them C-contiguous,
+writeable float64 arrays only, so each kernel is compiled for exactly one signature.
 
 A :class:`FastRenderer` owns a scratch buffer: do not share one instance between threads (make one
 per thread; they are cheap).
@@ -50,323 +56,371 @@ from numba import njit
 from .rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from .tree import RigidBodyTree
 
-_JIT = dict(cache=True, error_model="numpy", nogil=True)
+_JIT = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract", "reassoc", "nsz", "arcp"})
+# fastmath without "nnan"/"ninf": non-finite results at a singularity must stay non-finite.
+
+# Layout: per-body quantities live in flat float arrays, body i's 3-vector at [3i:3i+3] and its 3x3
+# matrix row-major at [9i:9i+9]; the N x N mass matrix row-major. Flat indexing keeps the per-state
+# code free of stride arithmetic (about 20% faster than 2-D/3-D views, measured). State arrays are
+# C-contiguous float64 (B, k), one row a state.
 
 
 # --------------------------------------------------------------------------------------------------
-# scratch layout: one float buffer carved into views (no allocation in the per-state path)
+# scratch: one float buffer carved into views (nothing is allocated per state)
 
 
 @njit(**_JIT)
 def _scratch_size(nb, N):
     """Floats of scratch for ``nb`` bodies and ``N = 3 + n`` generalized speeds."""
-    return nb * 69 + nb + N * N + 3 * N + 2 * N + 4 * 9 + 3
+    return 3 * 9 * nb + 14 * 3 * nb + nb + N * N + 3 * N + N
 
 
 @njit(**_JIT)
 def _views(buf, nb, N):
     o = 0
-    R = buf[o:o + nb * 9].reshape((nb, 3, 3))
-    o += nb * 9
-    inertia = buf[o:o + nb * 9].reshape((nb, 3, 3))
-    o += nb * 9
-    Js = buf[o:o + nb * 9].reshape((nb, 3, 3))          # composite inertia about the frame origin
-    o += nb * 9
-    v3 = buf[o:o + nb * 42].reshape((14, nb, 3))
-    o += nb * 42
-    ms = buf[o:o + nb]                                  # composite mass
+    R = buf[o:o + 9 * nb]
+    o += 9 * nb
+    inertia = buf[o:o + 9 * nb]            # about each centre of mass
+    o += 9 * nb
+    Js = buf[o:o + 9 * nb]                 # composite (subtree) inertia about the frame origin
+    o += 9 * nb
+    t = buf[o:o + 3 * nb]
+    o += 3 * nb
+    com = buf[o:o + 3 * nb]
+    o += 3 * nb
+    axis = buf[o:o + 3 * nb]
+    o += 3 * nb
+    origin = buf[o:o + 3 * nb]
+    o += 3 * nb
+    hs = buf[o:o + 3 * nb]                 # composite first moment
+    o += 3 * nb
+    v0 = buf[o:o + 3 * nb]
+    o += 3 * nb
+    L = buf[o:o + 3 * nb]
+    o += 3 * nb
+    H = buf[o:o + 3 * nb]
+    o += 3 * nb
+    w = buf[o:o + 3 * nb]
+    o += 3 * nb
+    dw = buf[o:o + 3 * nb]
+    o += 3 * nb
+    ao = buf[o:o + 3 * nb]
+    o += 3 * nb
+    ac = buf[o:o + 3 * nb]
+    o += 3 * nb
+    F = buf[o:o + 3 * nb]
+    o += 3 * nb
+    Nm = buf[o:o + 3 * nb]
+    o += 3 * nb
+    ms = buf[o:o + nb]                     # composite mass
     o += nb
-    M = buf[o:o + N * N].reshape((N, N))
+    M = buf[o:o + N * N]
     o += N * N
-    P = buf[o:o + 3 * N].reshape((3, N))
+    P = buf[o:o + 3 * N]
     o += 3 * N
-    b = buf[o:o + N]
-    o += N
-    zero = buf[o:o + N]
-    o += N
-    m33 = buf[o:o + 36].reshape((4, 3, 3))             # E, RI (kinematics); G, V (eigensolve)
-    o += 36
-    lam = buf[o:o + 3]
-    return R, inertia, Js, v3, ms, M, P, b, zero, m33, lam
+    b = buf[o:o + N].reshape((1, N))       # velocity terms
+    return R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P, b
 
 
 # --------------------------------------------------------------------------------------------------
-# model kernels
+# model kernels, one state each
 
 
 @njit(**_JIT)
-def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, q,
-                R, t, com, axis, origin, inertia, E, RI):
-    """``dynamics.kinematics`` for one state."""
+def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, row,
+                R, t, com, axis, origin, inertia):
+    """``dynamics.kinematics`` at the state ``Q[row]``."""
     nb = parent.shape[0]
+    for a in range(9):
+        R[a] = 0.0
+        inertia[a] = inertia0[a]
+    R[0] = 1.0
+    R[4] = 1.0
+    R[8] = 1.0
     for a in range(3):
-        for c in range(3):
-            R[0, a, c] = 1.0 if a == c else 0.0
-            inertia[0, a, c] = inertia0[0, a, c]
-        t[0, a] = 0.0
-        axis[0, a] = 0.0
-        origin[0, a] = 0.0
-        com[0, a] = com0[0, a]
+        t[a] = 0.0
+        axis[a] = 0.0
+        origin[a] = 0.0
+        com[a] = com0[a]
     for i in range(1, nb):
         p = parent[i]
-        s = ratio[i] * q[motor[i]]
+        i3, i9, p3, p9 = 3 * i, 9 * i, 3 * p, 9 * p
+        s = ratio[i] * Q[row, motor[i]]
         sn = np.sin(s)
         cc = 1.0 - np.cos(s)
-        x, y, z = axis0[i, 0], axis0[i, 1], axis0[i, 2]
+        x, y, z = axis0[i3], axis0[i3 + 1], axis0[i3 + 2]
         n2 = x * x + y * y + z * z
         # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, with K K = a a^T - |a|^2 I
-        E[0, 0] = 1.0 + cc * (x * x - n2)
-        E[1, 1] = 1.0 + cc * (y * y - n2)
-        E[2, 2] = 1.0 + cc * (z * z - n2)
-        E[0, 1] = -sn * z + cc * x * y
-        E[1, 0] = sn * z + cc * x * y
-        E[0, 2] = sn * y + cc * x * z
-        E[2, 0] = -sn * y + cc * x * z
-        E[1, 2] = -sn * x + cc * y * z
-        E[2, 1] = sn * x + cc * y * z
-        o0, o1, o2 = origin0[i, 0], origin0[i, 1], origin0[i, 2]
-        d0 = o0 - (E[0, 0] * o0 + E[0, 1] * o1 + E[0, 2] * o2)
-        d1 = o1 - (E[1, 0] * o0 + E[1, 1] * o1 + E[1, 2] * o2)
-        d2 = o2 - (E[2, 0] * o0 + E[2, 1] * o1 + E[2, 2] * o2)
+        e00 = 1.0 + cc * (x * x - n2)
+        e11 = 1.0 + cc * (y * y - n2)
+        e22 = 1.0 + cc * (z * z - n2)
+        e01 = -sn * z + cc * x * y
+        e10 = sn * z + cc * x * y
+        e02 = sn * y + cc * x * z
+        e20 = -sn * y + cc * x * z
+        e12 = -sn * x + cc * y * z
+        e21 = sn * x + cc * y * z
+        o0, o1, o2 = origin0[i3], origin0[i3 + 1], origin0[i3 + 2]
+        d0 = o0 - (e00 * o0 + e01 * o1 + e02 * o2)
+        d1 = o1 - (e10 * o0 + e11 * o1 + e12 * o2)
+        d2 = o2 - (e20 * o0 + e21 * o1 + e22 * o2)
         for a in range(3):
-            Ra0, Ra1, Ra2 = R[p, a, 0], R[p, a, 1], R[p, a, 2]
-            for c in range(3):
-                R[i, a, c] = Ra0 * E[0, c] + Ra1 * E[1, c] + Ra2 * E[2, c]
-            t[i, a] = Ra0 * d0 + Ra1 * d1 + Ra2 * d2 + t[p, a]
-            axis[i, a] = Ra0 * x + Ra1 * y + Ra2 * z
-            origin[i, a] = Ra0 * o0 + Ra1 * o1 + Ra2 * o2 + t[p, a]
+            r0, r1, r2 = R[p9 + 3 * a], R[p9 + 3 * a + 1], R[p9 + 3 * a + 2]
+            R[i9 + 3 * a] = r0 * e00 + r1 * e10 + r2 * e20
+            R[i9 + 3 * a + 1] = r0 * e01 + r1 * e11 + r2 * e21
+            R[i9 + 3 * a + 2] = r0 * e02 + r1 * e12 + r2 * e22
+            t[i3 + a] = r0 * d0 + r1 * d1 + r2 * d2 + t[p3 + a]
+            axis[i3 + a] = r0 * x + r1 * y + r2 * z
+            origin[i3 + a] = r0 * o0 + r1 * o1 + r2 * o2 + t[p3 + a]
+        c0, c1, c2 = com0[i3], com0[i3 + 1], com0[i3 + 2]
         for a in range(3):
-            com[i, a] = R[i, a, 0] * com0[i, 0] + R[i, a, 1] * com0[i, 1] + R[i, a, 2] * com0[i, 2] + t[i, a]
+            com[i3 + a] = R[i9 + 3 * a] * c0 + R[i9 + 3 * a + 1] * c1 + R[i9 + 3 * a + 2] * c2 + t[i3 + a]
         if has_inertia[i]:
-            for a in range(3):
-                for c in range(3):
-                    RI[a, c] = (R[i, a, 0] * inertia0[i, 0, c] + R[i, a, 1] * inertia0[i, 1, c]
-                                + R[i, a, 2] * inertia0[i, 2, c])
-            for a in range(3):
+            for a in range(3):       # inertia = R I0 R^T
+                r0, r1, r2 = R[i9 + 3 * a], R[i9 + 3 * a + 1], R[i9 + 3 * a + 2]
+                q0 = r0 * inertia0[i9] + r1 * inertia0[i9 + 3] + r2 * inertia0[i9 + 6]
+                q1 = r0 * inertia0[i9 + 1] + r1 * inertia0[i9 + 4] + r2 * inertia0[i9 + 7]
+                q2 = r0 * inertia0[i9 + 2] + r1 * inertia0[i9 + 5] + r2 * inertia0[i9 + 8]
                 for c in range(a, 3):
-                    v = RI[a, 0] * R[i, c, 0] + RI[a, 1] * R[i, c, 1] + RI[a, 2] * R[i, c, 2]
-                    inertia[i, a, c] = v
-                    inertia[i, c, a] = v
+                    v = q0 * R[i9 + 3 * c] + q1 * R[i9 + 3 * c + 1] + q2 * R[i9 + 3 * c + 2]
+                    inertia[i9 + 3 * a + c] = v
+                    inertia[i9 + 3 * c + a] = v
         else:
-            for a in range(3):
-                for c in range(3):
-                    inertia[i, a, c] = 0.0
+            for a in range(9):
+                inertia[i9 + a] = 0.0
 
 
 @njit(**_JIT)
 def _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
                  ms, hs, Js, v0, L, H, P, M):
-    """``dynamics.mass_matrix`` for one state, the Jacobian sum grouped by subtree."""
-    nb, N = parent.shape[0], M.shape[0]
+    """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree."""
+    nb = parent.shape[0]
+    N = P.shape[0] // 3
     # own mass, first moment and inertia about the frame origin of every body ...
     for i in range(nb):
+        i3, i9 = 3 * i, 9 * i
         m = mass[i]
-        cx, cy, cz = com[i, 0], com[i, 1], com[i, 2]
+        cx, cy, cz = com[i3], com[i3 + 1], com[i3 + 2]
         ms[i] = m
-        hs[i, 0], hs[i, 1], hs[i, 2] = m * cx, m * cy, m * cz
+        hs[i3], hs[i3 + 1], hs[i3 + 2] = m * cx, m * cy, m * cz
         c2 = cx * cx + cy * cy + cz * cz
-        Js[i, 0, 0] = inertia[i, 0, 0] + m * (c2 - cx * cx)
-        Js[i, 1, 1] = inertia[i, 1, 1] + m * (c2 - cy * cy)
-        Js[i, 2, 2] = inertia[i, 2, 2] + m * (c2 - cz * cz)
-        Js[i, 0, 1] = Js[i, 1, 0] = inertia[i, 0, 1] - m * cx * cy
-        Js[i, 0, 2] = Js[i, 2, 0] = inertia[i, 0, 2] - m * cx * cz
-        Js[i, 1, 2] = Js[i, 2, 1] = inertia[i, 1, 2] - m * cy * cz
-    # ... summed over subtrees (children come after their parent)
+        Js[i9] = inertia[i9] + m * (c2 - cx * cx)
+        Js[i9 + 4] = inertia[i9 + 4] + m * (c2 - cy * cy)
+        Js[i9 + 8] = inertia[i9 + 8] + m * (c2 - cz * cz)
+        v = inertia[i9 + 1] - m * cx * cy
+        Js[i9 + 1], Js[i9 + 3] = v, v
+        v = inertia[i9 + 2] - m * cx * cz
+        Js[i9 + 2], Js[i9 + 6] = v, v
+        v = inertia[i9 + 5] - m * cy * cz
+        Js[i9 + 5], Js[i9 + 7] = v, v
+    # ... summed over subtrees (a child comes after its parent)
     for i in range(nb - 1, 0, -1):
         p = parent[i]
         ms[p] += ms[i]
         for a in range(3):
-            hs[p, a] += hs[i, a]
-            for c in range(3):
-                Js[p, a, c] += Js[i, a, c]
-    # momentum (linear L, angular about the origin H) of each joint's subtree for a unit joint
-    # rate: velocity field v(x) = v0 + a x x, v0 = o x a
+            hs[3 * p + a] += hs[3 * i + a]
+        for a in range(9):
+            Js[9 * p + a] += Js[9 * i + a]
+    # momentum of each joint's subtree for a unit joint rate (velocity field v(x) = v0 + a x x,
+    # v0 = o x a): linear L = m v0 + a x h, angular about the origin H = J a + h x v0
     for j in range(1, nb):
-        ax, ay, az = axis[j, 0], axis[j, 1], axis[j, 2]
-        ox, oy, oz = origin[j, 0], origin[j, 1], origin[j, 2]
+        j3, j9 = 3 * j, 9 * j
+        ax, ay, az = axis[j3], axis[j3 + 1], axis[j3 + 2]
+        ox, oy, oz = origin[j3], origin[j3 + 1], origin[j3 + 2]
         vx, vy, vz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
-        v0[j, 0], v0[j, 1], v0[j, 2] = vx, vy, vz
+        v0[j3], v0[j3 + 1], v0[j3 + 2] = vx, vy, vz
         m = ms[j]
-        hx, hy, hz = hs[j, 0], hs[j, 1], hs[j, 2]
-        L[j, 0] = m * vx + (ay * hz - az * hy)
-        L[j, 1] = m * vy + (az * hx - ax * hz)
-        L[j, 2] = m * vz + (ax * hy - ay * hx)
-        H[j, 0] = Js[j, 0, 0] * ax + Js[j, 0, 1] * ay + Js[j, 0, 2] * az + (hy * vz - hz * vy)
-        H[j, 1] = Js[j, 1, 0] * ax + Js[j, 1, 1] * ay + Js[j, 1, 2] * az + (hz * vx - hx * vz)
-        H[j, 2] = Js[j, 2, 0] * ax + Js[j, 2, 1] * ay + Js[j, 2, 2] * az + (hx * vy - hy * vx)
-    for i in range(N):
-        for c in range(N):
-            M[i, c] = 0.0
-    # frame columns: the twists e_k through the origin; their subtree is the whole device
-    hx, hy, hz = hs[0, 0], hs[0, 1], hs[0, 2]
+        hx, hy, hz = hs[j3], hs[j3 + 1], hs[j3 + 2]
+        L[j3] = m * vx + (ay * hz - az * hy)
+        L[j3 + 1] = m * vy + (az * hx - ax * hz)
+        L[j3 + 2] = m * vz + (ax * hy - ay * hx)
+        H[j3] = Js[j9] * ax + Js[j9 + 1] * ay + Js[j9 + 2] * az + (hy * vz - hz * vy)
+        H[j3 + 1] = Js[j9 + 3] * ax + Js[j9 + 4] * ay + Js[j9 + 5] * az + (hz * vx - hx * vz)
+        H[j3 + 2] = Js[j9 + 6] * ax + Js[j9 + 7] * ay + Js[j9 + 8] * az + (hx * vy - hy * vx)
+    for a in range(N * N):
+        M[a] = 0.0
+    # frame columns: the twists e_k through the origin, whose subtree is the whole device;
+    # P (column c at [3c:3c+3]) is each column's linear momentum, e_k x h here
+    hx, hy, hz = hs[0], hs[1], hs[2]
     for a in range(3):
         for c in range(3):
-            M[a, c] = Js[0, a, c]
-    P[0, 0], P[1, 0], P[2, 0] = 0.0, -hz, hy       # e_x x h
-    P[0, 1], P[1, 1], P[2, 1] = hz, 0.0, -hx       # e_y x h
-    P[0, 2], P[1, 2], P[2, 2] = -hy, hx, 0.0       # e_z x h
-    for c in range(3, N):
-        P[0, c] = 0.0
-        P[1, c] = 0.0
-        P[2, c] = 0.0
-    # joint columns, mapped onto the motors through the coupling
+            M[a * N + c] = Js[3 * a + c]
+    P[0], P[1], P[2] = 0.0, -hz, hy
+    P[3], P[4], P[5] = hz, 0.0, -hx
+    P[6], P[7], P[8] = -hy, hx, 0.0
+    for a in range(9, 3 * N):
+        P[a] = 0.0
+    # joint columns, summed onto the motors through the coupling
     for j in range(1, nb):
+        j3 = 3 * j
         cj = 3 + motor[j]
         rj = ratio[j]
-        for a in range(3):
-            M[a, cj] += rj * H[j, a]
-            P[a, cj] += rj * L[j, a]
+        Hx, Hy, Hz, Lx, Ly, Lz = H[j3], H[j3 + 1], H[j3 + 2], L[j3], L[j3 + 1], L[j3 + 2]
+        M[cj] += rj * Hx
+        M[N + cj] += rj * Hy
+        M[2 * N + cj] += rj * Hz
+        P[3 * cj] += rj * Lx
+        P[3 * cj + 1] += rj * Ly
+        P[3 * cj + 2] += rj * Lz
         i = j
-        while i > 0:          # the ancestors of j, itself included
+        while i > 0:              # j's ancestors, j included
+            i3 = 3 * i
             ci = 3 + motor[i]
-            val = ratio[i] * rj * (axis[i, 0] * H[j, 0] + axis[i, 1] * H[j, 1] + axis[i, 2] * H[j, 2]
-                                   + v0[i, 0] * L[j, 0] + v0[i, 1] * L[j, 1] + v0[i, 2] * L[j, 2])
-            M[ci, cj] += val
+            val = ratio[i] * rj * (axis[i3] * Hx + axis[i3 + 1] * Hy + axis[i3 + 2] * Hz
+                                   + v0[i3] * Lx + v0[i3 + 1] * Ly + v0[i3 + 2] * Lz)
+            M[ci * N + cj] += val
             if i != j:
-                M[cj, ci] += val
+                M[cj * N + ci] += val
             i = parent[i]
-    # translational energy about the system centre of mass
+    # translational energy about the system centre of mass: - P^T P / m
     for i in range(N):
+        px, py, pz = P[3 * i], P[3 * i + 1], P[3 * i + 2]
         for c in range(i, N):
-            v = M[i, c] - (P[0, i] * P[0, c] + P[1, i] * P[1, c] + P[2, i] * P[2, c]) / mtot
-            M[i, c] = v
-            M[c, i] = v
+            v = M[i * N + c] - (px * P[3 * c] + py * P[3 * c + 1] + pz * P[3 * c + 2]) / mtot
+            M[i * N + c] = v
+            M[c * N + i] = v
 
 
 @njit(**_JIT)
 def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                  omega, qdot, domega, qddot, w, dw, ao, ac, F, Nm, tau):
-    """``dynamics.inverse_dynamics`` for one state: ``tau = [tau_a, tau_m]``."""
-    nb, N = parent.shape[0], tau.shape[0]
+                  OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, w, dw, ao, ac, F, Nm, TAU, kt):
+    """``dynamics.inverse_dynamics`` at state ``row`` of the arrays, into ``TAU[kt]``; with
+    ``with_acc`` false the accelerations are taken as zero (the velocity terms)."""
+    nb, N = parent.shape[0], TAU.shape[1]
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     for i in range(nb):
+        i3 = 3 * i
         if i == 0:
             for a in range(3):
-                w[0, a] = omega[a]
-                dw[0, a] = domega[a]
-                ao[0, a] = 0.0
+                w[a] = OMEGA[row, a]
+                dw[a] = DOMEGA[row, a] if with_acc else 0.0
+                ao[a] = 0.0
         else:
-            p = parent[i]
-            rate = ratio[i] * qdot[motor[i]]
-            acc = ratio[i] * qddot[motor[i]]
-            ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
-            wx, wy, wz = w[p, 0], w[p, 1], w[p, 2]
-            w[i, 0] = wx + ax * rate
-            w[i, 1] = wy + ay * rate
-            w[i, 2] = wz + az * rate
-            dw[i, 0] = dw[p, 0] + (wy * az - wz * ay) * rate + ax * acc
-            dw[i, 1] = dw[p, 1] + (wz * ax - wx * az) * rate + ay * acc
-            dw[i, 2] = dw[p, 2] + (wx * ay - wy * ax) * rate + az * acc
-            rx, ry, rz = origin[i, 0] - origin[p, 0], origin[i, 1] - origin[p, 1], origin[i, 2] - origin[p, 2]
+            p3 = 3 * parent[i]
+            rate = ratio[i] * QDOT[row, motor[i]]
+            acc = ratio[i] * QDDOT[row, motor[i]] if with_acc else 0.0
+            ax, ay, az = axis[i3], axis[i3 + 1], axis[i3 + 2]
+            wx, wy, wz = w[p3], w[p3 + 1], w[p3 + 2]
+            w[i3] = wx + ax * rate
+            w[i3 + 1] = wy + ay * rate
+            w[i3 + 2] = wz + az * rate
+            ex, ey, ez = dw[p3], dw[p3 + 1], dw[p3 + 2]
+            dw[i3] = ex + (wy * az - wz * ay) * rate + ax * acc
+            dw[i3 + 1] = ey + (wz * ax - wx * az) * rate + ay * acc
+            dw[i3 + 2] = ez + (wx * ay - wy * ax) * rate + az * acc
+            rx, ry, rz = origin[i3] - origin[p3], origin[i3 + 1] - origin[p3 + 1], origin[i3 + 2] - origin[p3 + 2]
             ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-            ex, ey, ez = dw[p, 0], dw[p, 1], dw[p, 2]
-            ao[i, 0] = ao[p, 0] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
-            ao[i, 1] = ao[p, 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
-            ao[i, 2] = ao[p, 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+            ao[i3] = ao[p3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            ao[i3 + 1] = ao[p3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            ao[i3 + 2] = ao[p3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
         m = mass[i]
         if m != 0.0:
-            wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
-            ex, ey, ez = dw[i, 0], dw[i, 1], dw[i, 2]
-            rx, ry, rz = com[i, 0] - origin[i, 0], com[i, 1] - origin[i, 1], com[i, 2] - origin[i, 2]
+            wx, wy, wz = w[i3], w[i3 + 1], w[i3 + 2]
+            ex, ey, ez = dw[i3], dw[i3 + 1], dw[i3 + 2]
+            rx, ry, rz = com[i3] - origin[i3], com[i3 + 1] - origin[i3 + 1], com[i3 + 2] - origin[i3 + 2]
             ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-            ac[i, 0] = ao[i, 0] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
-            ac[i, 1] = ao[i, 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
-            ac[i, 2] = ao[i, 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
-            s0 += m * ac[i, 0]
-            s1 += m * ac[i, 1]
-            s2 += m * ac[i, 2]
+            ac[i3] = ao[i3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            ac[i3 + 1] = ao[i3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            ac[i3 + 2] = ao[i3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+            s0 += m * ac[i3]
+            s1 += m * ac[i3 + 1]
+            s2 += m * ac[i3 + 2]
     # acceleration of the frame origin that keeps the system centre of mass fixed
     g0, g1, g2 = -s0 / mtot, -s1 / mtot, -s2 / mtot
-    # d'Alembert wrench of each body about the frame origin (force F, moment Nm)
+    # d'Alembert wrench of each body about the frame origin: force F, moment Nm
     for i in range(nb):
+        i3, i9 = 3 * i, 9 * i
         if not active[i]:
             for a in range(3):
-                F[i, a] = 0.0
-                Nm[i, a] = 0.0
+                F[i3 + a] = 0.0
+                Nm[i3 + a] = 0.0
             continue
         m = mass[i]
         f0, f1, f2 = 0.0, 0.0, 0.0
         if m != 0.0:
-            f0, f1, f2 = m * (ac[i, 0] + g0), m * (ac[i, 1] + g1), m * (ac[i, 2] + g2)
-        wx, wy, wz = w[i, 0], w[i, 1], w[i, 2]
-        h0 = inertia[i, 0, 0] * wx + inertia[i, 0, 1] * wy + inertia[i, 0, 2] * wz
-        h1 = inertia[i, 1, 0] * wx + inertia[i, 1, 1] * wy + inertia[i, 1, 2] * wz
-        h2 = inertia[i, 2, 0] * wx + inertia[i, 2, 1] * wy + inertia[i, 2, 2] * wz
-        ex, ey, ez = dw[i, 0], dw[i, 1], dw[i, 2]
-        cx, cy, cz = com[i, 0], com[i, 1], com[i, 2]
-        F[i, 0], F[i, 1], F[i, 2] = f0, f1, f2
-        Nm[i, 0] = (inertia[i, 0, 0] * ex + inertia[i, 0, 1] * ey + inertia[i, 0, 2] * ez
-                    + (wy * h2 - wz * h1) + (cy * f2 - cz * f1))
-        Nm[i, 1] = (inertia[i, 1, 0] * ex + inertia[i, 1, 1] * ey + inertia[i, 1, 2] * ez
-                    + (wz * h0 - wx * h2) + (cz * f0 - cx * f2))
-        Nm[i, 2] = (inertia[i, 2, 0] * ex + inertia[i, 2, 1] * ey + inertia[i, 2, 2] * ez
-                    + (wx * h1 - wy * h0) + (cx * f1 - cy * f0))
-    # projection on the partial velocities: subtree wrench sums, leaves to root
+            f0, f1, f2 = m * (ac[i3] + g0), m * (ac[i3 + 1] + g1), m * (ac[i3 + 2] + g2)
+        wx, wy, wz = w[i3], w[i3 + 1], w[i3 + 2]
+        ex, ey, ez = dw[i3], dw[i3 + 1], dw[i3 + 2]
+        I0, I1, I2, I3, I4, I5, I6, I7, I8 = (inertia[i9], inertia[i9 + 1], inertia[i9 + 2], inertia[i9 + 3],
+                                              inertia[i9 + 4], inertia[i9 + 5], inertia[i9 + 6],
+                                              inertia[i9 + 7], inertia[i9 + 8])
+        h0 = I0 * wx + I1 * wy + I2 * wz
+        h1 = I3 * wx + I4 * wy + I5 * wz
+        h2 = I6 * wx + I7 * wy + I8 * wz
+        cx, cy, cz = com[i3], com[i3 + 1], com[i3 + 2]
+        F[i3], F[i3 + 1], F[i3 + 2] = f0, f1, f2
+        Nm[i3] = I0 * ex + I1 * ey + I2 * ez + (wy * h2 - wz * h1) + (cy * f2 - cz * f1)
+        Nm[i3 + 1] = I3 * ex + I4 * ey + I5 * ez + (wz * h0 - wx * h2) + (cz * f0 - cx * f2)
+        Nm[i3 + 2] = I6 * ex + I7 * ey + I8 * ez + (wx * h1 - wy * h0) + (cx * f1 - cy * f0)
+    # projection on the partial velocities: subtree wrench sums, leaves to root; a joint's
+    # generalized force is its axis . (subtree moment about its origin)
     for c in range(3, N):
-        tau[c] = 0.0
+        TAU[kt, c] = 0.0
     for i in range(nb - 1, 0, -1):
-        ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
-        ox, oy, oz = origin[i, 0], origin[i, 1], origin[i, 2]
-        fx, fy, fz = F[i, 0], F[i, 1], F[i, 2]
-        tau[3 + motor[i]] += ratio[i] * (ax * (Nm[i, 0] - (oy * fz - oz * fy))
-                                         + ay * (Nm[i, 1] - (oz * fx - ox * fz))
-                                         + az * (Nm[i, 2] - (ox * fy - oy * fx)))
-        p = parent[i]
-        for a in range(3):
-            F[p, a] += F[i, a]
-            Nm[p, a] += Nm[i, a]
-    for a in range(3):
-        tau[a] = Nm[0, a]
+        i3, p3 = 3 * i, 3 * parent[i]
+        ax, ay, az = axis[i3], axis[i3 + 1], axis[i3 + 2]
+        ox, oy, oz = origin[i3], origin[i3 + 1], origin[i3 + 2]
+        fx, fy, fz = F[i3], F[i3 + 1], F[i3 + 2]
+        nx, ny, nz = Nm[i3], Nm[i3 + 1], Nm[i3 + 2]
+        TAU[kt, 3 + motor[i]] += ratio[i] * (ax * (nx - (oy * fz - oz * fy)) + ay * (ny - (oz * fx - ox * fz))
+                                             + az * (nz - (ox * fy - oy * fx)))
+        F[p3] += fx
+        F[p3 + 1] += fy
+        F[p3 + 2] += fz
+        Nm[p3] += nx
+        Nm[p3 + 1] += ny
+        Nm[p3 + 2] += nz
+    TAU[kt, 0], TAU[kt, 1], TAU[kt, 2] = Nm[0], Nm[1], Nm[2]
 
 
 @njit(**_JIT)
-def _eigsym3(G, V, lam):
-    """Eigenvalues ``lam`` and eigenvectors (columns of ``V``) of the symmetric 3x3 ``G``."""
-    a00, a01, a02, a11, a12, a22 = G[0, 0], G[0, 1], G[0, 2], G[1, 1], G[1, 2], G[2, 2]
+def _measure(a00, a01, a02, a11, a12, a22):
+    """``sqrt(lambda_min / lambda_max)`` of the symmetric positive semi-definite 3x3 matrix
+    ``[[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]`` (negative eigenvalues count as zero),
+    as ``rendering.gram_inverse`` computes it with ``eigh``.
+
+    Closed form, accurate to rounding times the matrix norm (as LAPACK) also for repeated
+    eigenvalues: the eigenvalue farthest from the other two by the trigonometric formula (where
+    that formula is well conditioned), its eigenvector by a cross product of two rows of
+    ``A - lambda I``, then the other two from the 2x2 restriction of ``A`` to its complement."""
     q = (a00 + a11 + a22) / 3.0
     b00, b11, b22 = a00 - q, a11 - q, a22 - q
     p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)
-    if p2 == 0.0:
-        for a in range(3):
-            lam[a] = q
-            for c in range(3):
-                V[a, c] = 1.0 if a == c else 0.0
-        return
+    if p2 == 0.0:                                    # a multiple of the identity
+        return 1.0 if q > 0.0 else 0.0
     p = np.sqrt(p2 / 6.0)
     ip = 1.0 / p
     c00, c11, c22, c01, c02, c12 = b00 * ip, b11 * ip, b22 * ip, a01 * ip, a02 * ip, a12 * ip
     r = 0.5 * (c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) + c02 * (c01 * c12 - c11 * c02))
     r = min(1.0, max(-1.0, r))
     phi = np.arccos(r) / 3.0
-    # the eigenvalue farthest from the other two (minus q): the largest when r >= 0, else the smallest
-    if r >= 0.0:
+    if r >= 0.0:                                     # the largest is the farthest (minus q)
         l1 = 2.0 * p * np.cos(phi)
-    else:
+    else:                                            # the smallest is
         l1 = 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    # its eigenvector: the longest cross product of two rows of G - (q + l1) I (rank 2)
+    # its eigenvector e: the longest cross product of two rows of A - (q + l1) I (rank 2)
     d0, d1, d2 = b00 - l1, b11 - l1, b22 - l1
     x0, x1, x2 = a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01
     y0, y1, y2 = a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02
     z0, z1, z2 = d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02
     nx, ny, nz = x0 * x0 + x1 * x1 + x2 * x2, y0 * y0 + y1 * y1 + y2 * y2, z0 * z0 + z1 * z1 + z2 * z2
     if nx >= ny and nx >= nz:
-        s = 1.0 / np.sqrt(nx)
-        v0, v1, v2 = x0 * s, x1 * s, x2 * s
+        e0, e1, e2, ne = x0, x1, x2, nx
     elif ny >= nz:
-        s = 1.0 / np.sqrt(ny)
-        v0, v1, v2 = y0 * s, y1 * s, y2 * s
+        e0, e1, e2, ne = y0, y1, y2, ny
     else:
-        s = 1.0 / np.sqrt(nz)
-        v0, v1, v2 = z0 * s, z1 * s, z2 * s
-    # an orthonormal basis (u, w) of its complement, and G restricted to it (2x2)
-    if abs(v0) > abs(v1):
-        s = 1.0 / np.sqrt(v0 * v0 + v2 * v2)
-        u0, u1, u2 = -v2 * s, 0.0, v0 * s
+        e0, e1, e2, ne = z0, z1, z2, nz
+    # unit v along e, and an orthonormal basis (u, w) of its complement
+    s = 1.0 / np.sqrt(ne)
+    v0, v1, v2 = e0 * s, e1 * s, e2 * s
+    if abs(e0) > abs(e1):
+        s = 1.0 / np.sqrt(e0 * e0 + e2 * e2)
+        u0, u1, u2 = -e2 * s, 0.0, e0 * s
     else:
-        s = 1.0 / np.sqrt(v1 * v1 + v2 * v2)
-        u0, u1, u2 = 0.0, v2 * s, -v1 * s
+        s = 1.0 / np.sqrt(e1 * e1 + e2 * e2)
+        u0, u1, u2 = 0.0, e2 * s, -e1 * s
     w0, w1, w2 = v1 * u2 - v2 * u1, v2 * u0 - v0 * u2, v0 * u1 - v1 * u0
     gu0 = a00 * u0 + a01 * u1 + a02 * u2
     gu1 = a01 * u0 + a11 * u1 + a12 * u2
@@ -377,147 +431,168 @@ def _eigsym3(G, V, lam):
     s00 = u0 * gu0 + u1 * gu1 + u2 * gu2
     s01 = w0 * gu0 + w1 * gu1 + w2 * gu2
     s11 = w0 * gw0 + w1 * gw1 + w2 * gw2
-    # the first eigenvalue as a Rayleigh quotient, the 2x2 block by one Jacobi rotation
-    lam[0] = (v0 * (a00 * v0 + a01 * v1 + a02 * v2) + v1 * (a01 * v0 + a11 * v1 + a12 * v2)
-              + v2 * (a02 * v0 + a12 * v1 + a22 * v2))
-    if s01 == 0.0:
-        c, sn, tt = 1.0, 0.0, 0.0
+    # the first eigenvalue as a Rayleigh quotient; the 2x2 block's as a Jacobi rotation gives them
+    lv = (v0 * (a00 * v0 + a01 * v1 + a02 * v2) + v1 * (a01 * v0 + a11 * v1 + a12 * v2)
+          + v2 * (a02 * v0 + a12 * v1 + a22 * v2))
+    dlt = 0.5 * (s00 - s11)
+    den = abs(dlt) + np.sqrt(dlt * dlt + s01 * s01)
+    corr = s01 * s01 / den if den > 0.0 else 0.0
+    if dlt >= 0.0:
+        hi, lo = s00 + corr, s11 - corr
     else:
-        theta = 0.5 * (s11 - s00) / s01
-        tt = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
-        if theta < 0.0:
-            tt = -tt
-        c = 1.0 / np.sqrt(tt * tt + 1.0)
-        sn = tt * c
-    lam[1] = s00 - tt * s01
-    lam[2] = s11 + tt * s01
-    V[0, 0], V[1, 0], V[2, 0] = v0, v1, v2
-    V[0, 1], V[1, 1], V[2, 1] = c * u0 - sn * w0, c * u1 - sn * w1, c * u2 - sn * w2
-    V[0, 2], V[1, 2], V[2, 2] = sn * u0 + c * w0, sn * u1 + c * w1, sn * u2 + c * w2
+        hi, lo = s11 + corr, s00 - corr
+    lmax = max(lv, hi, 0.0)
+    lmin = max(min(lv, lo), 0.0)
+    return np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
 
 
 @njit(**_JIT)
-def _law(M, b, Ia, omega, domega, G, V, lam, q_ddot, tau_m, tau_des):
-    """Eq. (7), (8) then (6) from ``M`` and the bias ``b``; returns ``sigma_min/sigma_max`` of M12."""
-    N = M.shape[0]
+def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
+    """Eq. (7), (8) then (6) at state ``row`` from ``M`` and the velocity terms ``b[0]``, into that
+    row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`."""
+    N = b.shape[1]
     n = N - 3
-    wx, wy, wz = omega[0], omega[1], omega[2]
+    wx, wy, wz = OMEGA[row, 0], OMEGA[row, 1], OMEGA[row, 2]
     h0 = Ia[0, 0] * wx + Ia[0, 1] * wy + Ia[0, 2] * wz
     h1 = Ia[1, 0] * wx + Ia[1, 1] * wy + Ia[1, 2] * wz
     h2 = Ia[2, 0] * wx + Ia[2, 1] * wy + Ia[2, 2] * wz
-    e0, e1, e2 = domega[0], domega[1], domega[2]
+    e0, e1, e2 = DOMEGA[row, 0], DOMEGA[row, 1], DOMEGA[row, 2]
     t0 = Ia[0, 0] * e0 + Ia[0, 1] * e1 + Ia[0, 2] * e2 + (wy * h2 - wz * h1)
     t1 = Ia[1, 0] * e0 + Ia[1, 1] * e1 + Ia[1, 2] * e2 + (wz * h0 - wx * h2)
     t2 = Ia[2, 0] * e0 + Ia[2, 1] * e1 + Ia[2, 2] * e2 + (wx * h1 - wy * h0)
-    tau_des[0], tau_des[1], tau_des[2] = t0, t1, t2
-    rhs0 = t0 - (M[0, 0] * e0 + M[0, 1] * e1 + M[0, 2] * e2) - b[0]
-    rhs1 = t1 - (M[1, 0] * e0 + M[1, 1] * e1 + M[1, 2] * e2) - b[1]
-    rhs2 = t2 - (M[2, 0] * e0 + M[2, 1] * e1 + M[2, 2] * e2) - b[2]
-    for a in range(3):
-        for c in range(a, 3):
-            v = 0.0
-            for k in range(3, N):
-                v += M[a, k] * M[c, k]
-            G[a, c] = v
-            G[c, a] = v
-    _eigsym3(G, V, lam)
-    lmin = np.inf
-    lmax = -np.inf
-    for k in range(3):
-        lk = max(lam[k], 0.0)
-        lam[k] = lk
-        lmin = min(lmin, lk)
-        lmax = max(lmax, lk)
-    measure = np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
-    # y = V diag(1/lam) V^T rhs = (M12 M12^T)^-1 rhs, infinite along a lost direction
-    y0 = 0.0
-    y1 = 0.0
-    y2 = 0.0
-    for k in range(3):
-        lk = lam[k]
-        z = (V[0, k] * rhs0 + V[1, k] * rhs1 + V[2, k] * rhs2) * (1.0 / lk if lk > 0.0 else np.inf)
-        y0 += V[0, k] * z
-        y1 += V[1, k] * z
-        y2 += V[2, k] * z
+    TAU_DES[row, 0], TAU_DES[row, 1], TAU_DES[row, 2] = t0, t1, t2
+    rhs0 = t0 - (M[0] * e0 + M[1] * e1 + M[2] * e2) - b[0, 0]
+    rhs1 = t1 - (M[N] * e0 + M[N + 1] * e1 + M[N + 2] * e2) - b[0, 1]
+    rhs2 = t2 - (M[2 * N] * e0 + M[2 * N + 1] * e1 + M[2 * N + 2] * e2) - b[0, 2]
+    g00 = 0.0
+    g01 = 0.0
+    g02 = 0.0
+    g11 = 0.0
+    g12 = 0.0
+    g22 = 0.0
+    for j in range(3, N):
+        m0, m1, m2 = M[j], M[N + j], M[2 * N + j]
+        g00 += m0 * m0
+        g01 += m0 * m1
+        g02 += m0 * m2
+        g11 += m1 * m1
+        g12 += m1 * m2
+        g22 += m2 * m2
+    # y = (M12 M12^T)^-1 rhs by LDL^T (the eigensolve of _measure is only for the measure); NaN
+    # once a direction is lost, where rendering.gram_inverse gives non-finite values too
+    d0 = g00
+    l10, l20 = g01 / d0, g02 / d0
+    d1 = g11 - l10 * g01
+    l21 = (g12 - l20 * g01) / d1
+    d2 = g22 - l20 * g02 - l21 * l21 * d1
+    if d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
+        z1 = rhs1 - l10 * rhs0
+        y2 = (rhs2 - l20 * rhs0 - l21 * z1) / d2
+        y1 = z1 / d1 - l21 * y2
+        y0 = rhs0 / d0 - l10 * y1 - l20 * y2
+    else:
+        y0, y1, y2 = np.nan, np.nan, np.nan
+    # q_ddot = M12^T y (eq. 8), tau_m = M21 Omega_dot + M22 q_ddot + b_m (eq. 6)
     for i in range(n):
-        q_ddot[i] = M[0, 3 + i] * y0 + M[1, 3 + i] * y1 + M[2, 3 + i] * y2
+        Q_DDOT[row, i] = M[3 + i] * y0 + M[N + 3 + i] * y1 + M[2 * N + 3 + i] * y2
     for i in range(n):
-        v = M[3 + i, 0] * e0 + M[3 + i, 1] * e1 + M[3 + i, 2] * e2 + b[3 + i]
-        for k in range(n):
-            v += M[3 + i, 3 + k] * q_ddot[k]
-        tau_m[i] = v
-    return measure
-
-
-@njit(**_JIT)
-def _render_state(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                  origin0, Ia, q, omega, q_dot, domega, ws, q_ddot, tau_m, tau_des):
-    R, inertia, Js, v3, ms, M, P, b, zero, m33, lam = ws
-    t, com, axis, origin, hs, v0, L, H = v3[0], v3[1], v3[2], v3[3], v3[4], v3[5], v3[6], v3[7]
-    w, dw, ao, ac, F, Nm = v3[8], v3[9], v3[10], v3[11], v3[12], v3[13]
-    _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, q,
-                R, t, com, axis, origin, inertia, m33[0], m33[1])
-    _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia, ms, hs, Js, v0, L, H, P, M)
-    for k in range(zero.shape[0]):
-        zero[k] = 0.0
-    _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                  omega, q_dot, zero, zero, w, dw, ao, ac, F, Nm, b)
-    return _law(M, b, Ia, omega, domega, m33[2], m33[3], lam, q_ddot, tau_m, tau_des)
+        r = (3 + i) * N
+        v = M[r] * e0 + M[r + 1] * e1 + M[r + 2] * e2 + b[0, 3 + i]
+        for j in range(n):
+            v += M[r + 3 + j] * Q_DDOT[row, j]
+        TAU_M[row, i] = v
+    GRAM[row, 0], GRAM[row, 1], GRAM[row, 2] = g00, g01, g02
+    GRAM[row, 3], GRAM[row, 4], GRAM[row, 5] = g11, g12, g22
 
 
 # --------------------------------------------------------------------------------------------------
-# entry points
+# row loops and entry points, each compiled for one signature. The tree goes in as 11 arrays
+# ("tree args": parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+# origin0; flat, float64 or int64), all views of one int and one float array (see _pack) so that
+# the one-state entry point can take the two packed arrays instead: each argument of a call from
+# Python costs time. igen_cli.bench.plant calls _inverse_dynamics_rows(*FastRenderer._tree_args,
+# ...) and _scratch_size from its own compiled code: keep those two signatures.
+
+
+def _pack(tree: RigidBodyTree, inertia_a):
+    """The packed tree ``(ti (4, nb) int64, tf float64)`` with ``inertia_a`` and the total mass."""
+    nb = len(tree.bodies)
+    has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
+    ti = np.array([tree.parent, np.maximum(tree.motor_index, 0),   # the frame's -1 is never read
+                   (tree.mass != 0.0) | has_inertia, has_inertia], dtype=np.int64)
+    tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
+                                                     tree.axis0, tree.origin0, inertia_a)]
+                        + [[float(np.sum(tree.mass))]]).astype(np.float64)
+    return ti, tf
 
 
 @njit(**_JIT)
-def _render_one(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                origin0, Ia, q, omega, q_dot, domega, buf):
-    nb, n = parent.shape[0], q.shape[0]
-    ws = _views(buf, nb, n + 3)
-    q_ddot = np.empty(n)
-    tau_m = np.empty(n)
-    tau_des = np.empty(3)
-    measure = _render_state(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
-                            axis0, origin0, Ia, q, omega, q_dot, domega, ws, q_ddot, tau_m, tau_des)
-    return q_ddot, tau_m, tau_des, measure
+def _unpack(ti, tf):
+    """Tree args and the 3x3 ``Ia`` as views of the packed arrays (same layout as :func:`_pack`)."""
+    nb = ti.shape[1]
+    return (ti[0], ti[1], tf[0:nb], tf[nb:2 * nb], tf[20 * nb + 9], ti[2], ti[3], tf[2 * nb:5 * nb],
+            tf[5 * nb:14 * nb], tf[14 * nb:17 * nb], tf[17 * nb:20 * nb],
+            tf[20 * nb:20 * nb + 9].reshape((3, 3)))
 
 
 @njit(**_JIT)
-def _render_batch(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                  origin0, Ia, Q, OMEGA, QDOT, DOMEGA):
+def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                 origin0, Ia, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
+    """The rendering law at every row of the state arrays, into the same rows of the outputs."""
     nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    buf = np.zeros(_scratch_size(nb, n + 3))
-    ws = _views(buf, nb, n + 3)
-    q_ddot = np.empty((B, n))
-    tau_m = np.empty((B, n))
-    tau_des = np.empty((B, 3))
-    measure = np.empty(B)
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, n + 3)
+    GRAM = np.empty((B, 6))
     for k in range(B):
-        measure[k] = _render_state(parent, motor, ratio, mass, mtot, active, has_inertia, com0,
-                                   inertia0, axis0, origin0, Ia, Q[k], OMEGA[k], QDOT[k], DOMEGA[k],
-                                   ws, q_ddot[k], tau_m[k], tau_des[k])
-    return q_ddot, tau_m, tau_des, measure
-
-
-@njit(**_JIT)
-def _inverse_dynamics_batch(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
-                            axis0, origin0, Q, OMEGA, QDOT, DOMEGA, QDDOT):
-    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    buf = np.zeros(_scratch_size(nb, n + 3))
-    R, inertia, Js, v3, ms, M, P, b, zero, m33, lam = _views(buf, nb, n + 3)
-    t, com, axis, origin, w, dw, ao, ac, F, Nm = (v3[0], v3[1], v3[2], v3[3], v3[4], v3[5], v3[6],
-                                                  v3[7], v3[8], v3[9])
-    tau = np.empty((B, n + 3))
-    for k in range(B):
-        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q[k],
-                    R, t, com, axis, origin, inertia, m33[0], m33[1])
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                     ms, hs, Js, v0, L, H, P, M)
         _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                      OMEGA[k], QDOT[k], DOMEGA[k], QDDOT[k], w, dw, ao, ac, F, Nm, tau[k])
-    return tau
+                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
+        _law(M, b, Ia, OMEGA, DOMEGA, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
+    # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
+    # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
+    for k in range(B):
+        MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
+
+
+@njit(**_JIT)
+def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
+                           axis0, origin0, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
+    """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, n + 3)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA, QDOT, DOMEGA, QDDOT, True, k, w, dw, ao, ac, F, Nm, TAU, k)
+
+
+@njit(**_JIT)
+def _render_one(ti, tf, q, omega, q_dot, domega, buf):
+    """One state from the packed tree; returns ``[q_ddot (n), tau_m (n), tau_des (3), measure]`` as
+    one array (one array to box instead of three)."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    n = q.shape[0]
+    out = np.empty(2 * n + 4)
+    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                 origin0, Ia, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                 domega.reshape((1, 3)), buf, out[0:n].reshape((1, n)), out[n:2 * n].reshape((1, n)),
+                 out[2 * n:2 * n + 3].reshape((1, 3)), out[2 * n + 3:2 * n + 4])
+    return out
 
 
 # --------------------------------------------------------------------------------------------------
 # Python API
+
+
+def _f64(x):
+    """``x`` as a C-contiguous, writeable float64 array: the one type the kernels are compiled for."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
 
 
 class FastRenderer:
@@ -525,8 +600,8 @@ class FastRenderer:
 
     ``tree`` is any :class:`RigidBodyTree`; ``inertia_a`` the 3x3 inertia to render (frame
     coordinates); ``threshold`` the singularity threshold on ``sigma_min/sigma_max`` of M12 (``None``
-    disables the check: the measure is returned and the accelerations may be non-finite). Results
-    agree with :func:`igen_cli.model.rendering.render` to rounding.
+    disables the check: the measure is returned and the accelerations may be non-finite).
+    Results agree with :func:`igen_cli.model.rendering.render` to rounding.
     """
 
     def __init__(self, tree: RigidBodyTree, inertia_a,
@@ -535,42 +610,32 @@ class FastRenderer:
         if Ia.shape != (3, 3):
             raise ValueError(f"inertia_a: expected a 3x3 matrix, got shape {Ia.shape}")
         self.tree = tree
-        self.inertia_a = Ia
+        Ia.setflags(write=False)
+        self.inertia_a = Ia                     # baked into the packed tree: fixed per instance
         self.threshold = None if threshold is None else float(threshold)
         self.n = tree.n_motors
         self.nb = len(tree.bodies)
-        c = np.ascontiguousarray
-        mass = c(tree.mass, dtype=np.float64)
-        inertia0 = c(tree.inertia0, dtype=np.float64)
-        has_inertia = c(np.any(inertia0.reshape(self.nb, 9) != 0.0, axis=1), dtype=np.bool_)
-        # the frame has no motor (index -1): 0 keeps indexing in range; it is never read
-        motor = c(np.maximum(tree.motor_index, 0), dtype=np.int64)
-        self._tree_args = (
-            c(tree.parent, dtype=np.int64), motor, c(tree.ratio, dtype=np.float64), mass,
-            float(mass.sum()), c((mass != 0.0) | has_inertia, dtype=np.bool_), has_inertia,
-            c(tree.com0, dtype=np.float64), inertia0, c(tree.axis0, dtype=np.float64),
-            c(tree.origin0, dtype=np.float64),
-        )
+        self._ti, self._tf = _pack(tree, Ia)
+        *self._tree_args, self._Ia = _unpack.py_func(self._ti, self._tf)
+        self._tree_args = tuple(self._tree_args)
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
 
     def render_one(self, q, omega_B, q_dot, domega_B):
         """Eq. (7)-(8), (6) at one state: ``(q_ddot (n,), tau_m (n,), tau_des (3,), measure)``.
 
-        Raises :class:`~igen_cli.errors.SingularityError` when ``measure < threshold``."""
-        f64 = np.float64
-        q = np.ascontiguousarray(q, dtype=f64)
-        omega_B = np.ascontiguousarray(omega_B, dtype=f64)
-        q_dot = np.ascontiguousarray(q_dot, dtype=f64)
-        domega_B = np.ascontiguousarray(domega_B, dtype=f64)
+        Raises :class:`~igen_cli.errors.SingularityError` when ``measure < threshold``. Not
+        re-entrant: the instance's scratch buffer is shared (use one instance per thread)."""
+        q, omega_B, q_dot, domega_B = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B)
         n = self.n
         if q.shape != (n,) or q_dot.shape != (n,) or omega_B.shape != (3,) or domega_B.shape != (3,):
             raise ValueError(f"render_one: expected q, q_dot of shape ({n},) and omega_B, domega_B of "
                              f"shape (3,), got {q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
-        out = _render_one(*self._tree_args, self.inertia_a, q, omega_B, q_dot, domega_B, self._buf)
+        out = _render_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf)
+        measure = out[2 * n + 3]
         threshold = self.threshold
-        if threshold is not None and not out[3] >= threshold:
-            check_measure(out[3], threshold, q)
-        return out
+        if threshold is not None and not measure >= threshold:
+            check_measure(measure, threshold, q)
+        return out[:n], out[n:2 * n], out[2 * n:2 * n + 3], float(measure)
 
     def render_batch(self, q, omega_B, q_dot, domega_B):
         """:meth:`render_one` over a batch: ``q (B, n), omega_B (B, 3), q_dot (B, n),
@@ -580,8 +645,10 @@ class FastRenderer:
         n = self.n
         lead, (Q, W, QD, DW) = _stack("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
                                       (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
-        q_ddot, tau_m, tau_des, measure = _render_batch(*self._tree_args, self.inertia_a, Q, W, QD, DW)
-        if self.threshold is not None:
+        B = Q.shape[0]
+        q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
+        _render_rows(*self._tree_args, self._Ia, Q, W, QD, DW, self._buf, q_ddot, tau_m, tau_des, measure)
+        if self.threshold is not None and not (measure >= self.threshold).all():
             check_measure(measure, self.threshold, Q)
         return (q_ddot.reshape(lead + (n,)), tau_m.reshape(lead + (n,)), tau_des.reshape(lead + (3,)),
                 measure.reshape(lead))
@@ -593,15 +660,20 @@ class FastRenderer:
         lead, (Q, W, QD, DW, QDD) = _stack(
             "inverse_dynamics_batch", (q, n, "q"), (omega_B, 3, "omega_B"), (q_dot, n, "q_dot"),
             (domega_B, 3, "domega_B"), (q_ddot, n, "q_ddot"))
-        tau = _inverse_dynamics_batch(*self._tree_args, Q, W, QD, DW, QDD)
+        tau = np.empty((Q.shape[0], n + 3))
+        _inverse_dynamics_rows(*self._tree_args, Q, W, QD, DW, QDD, self._buf, tau)
         return tau.reshape(lead + (n + 3,))
 
     def warmup(self):
         """Compile (or load from the cache) every kernel now; returns ``self``."""
         z, z3 = np.zeros(self.n), np.zeros(3)
-        _render_one(*self._tree_args, self.inertia_a, z, z3, z, z3, self._buf)
-        _render_batch(*self._tree_args, self.inertia_a, z[None], z3[None], z[None], z3[None])
-        _inverse_dynamics_batch(*self._tree_args, z[None], z3[None], z[None], z3[None], z[None])
+        thr, self.threshold = self.threshold, None
+        try:
+            self.render_one(z, z3, z, z3)
+            self.render_batch(z[None], z3[None], z[None], z3[None])
+            self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
+        finally:
+            self.threshold = thr
         return self
 
 
@@ -610,7 +682,7 @@ def _stack(name, *arrays):
     out = []
     lead = None
     for x, k, what in arrays:
-        a = np.ascontiguousarray(x, dtype=np.float64)
+        a = _f64(x)
         if a.ndim < 1 or a.shape[-1] != k:
             raise ValueError(f"{name}: {what} must have shape (..., {k}), got {a.shape}")
         if lead is None:

@@ -1,0 +1,360 @@
+"""Cost of one evaluation of the rendering law (mass matrix, velocity terms, solve of eq. 8).
+
+    python benchmarks/bench_render.py [--quick]
+
+For the paper's DGG (section II-A parameters, massless gimbals) it times, per state, median of
+repeated ``time.perf_counter`` runs, in microseconds:
+
+* igen's numpy reference (``rendering.render``: M from Jacobians, Newton-Euler bias, eq. 8 and 6),
+  one state and batched;
+* igen's numba kernel (``FastRenderer``): one state from Python (call overhead included) and
+  batches of 1, 100 and 1000 states;
+* the offset-mass prototype (``devices/prototype.yaml``: 4 motors, offset centres of mass, the
+  pseudo-inverse) through the same two paths;
+* peers on this machine, written lean, computing the same q_ddot: Pinocchio's Python bindings
+  (``crba`` + ``nonLinearEffects`` on a free-flyer model with the base linear velocity that holds
+  the centre of mass still, then eq. 8 from the base rows) and MuJoCo's (``mj_crb``/``mj_fullM`` +
+  ``mj_rne`` on an MJCF model built here, same elimination). Skipped with a message when the
+  package is not importable.
+
+Then a correctness cross-check: the peers' q_ddot against igen's on random states, and Pinocchio's
+``rnea`` with the solved accelerations returning the user's pure couple tau_des.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import numba  # noqa: E402
+
+from igen_cli.device import builtin_devices, load_device  # noqa: E402
+from igen_cli.model import rendering  # noqa: E402
+from igen_cli.model.fast import FastRenderer  # noqa: E402
+from igen_plugins.dgg import DoubleGimbalGyroscope  # noqa: E402
+
+DGG_PARAMS = {"frame": {"mass_kg": 0.271, "inertia_kg_m2": [1.882e-3] * 3},
+              "flywheel": {"mass_kg": 0.204, "inertia_kg_m2": [0.286e-3, 0.286e-3, 0.570e-3]}}
+INERTIA_A = np.diag([4.0e-3, 5.0e-3, 6.0e-3])     # the inertia to render
+TARGETS = {"one": 10.0, "batch1000": 0.5}          # us, from the issue
+
+
+# --------------------------------------------------------------------------------------------------
+# timing
+
+
+def timed(fn, per_call_states=1, number=None, repeat=15, budget=0.25):
+    """Median (and min) microseconds per state of ``fn()`` over ``repeat`` runs of ``number`` calls."""
+    fn()
+    if number is None:                      # calibrate: one run takes about budget / repeat
+        t0 = time.perf_counter()
+        k = 0
+        while time.perf_counter() - t0 < 0.02:
+            fn()
+            k += 1
+        per = (time.perf_counter() - t0) / k
+        number = max(1, int(budget / repeat / per))
+    runs = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        runs.append((time.perf_counter() - t0) / number / per_call_states * 1e6)
+    return statistics.median(runs), min(runs)
+
+
+def states(tree, B, seed=0):
+    rng = np.random.default_rng(seed)
+    n = tree.n_motors
+    q = rng.uniform(-1.0, 1.0, (B, n))
+    omega = rng.normal(0.0, 2.0, (B, 3))
+    q_dot = rng.normal(0.0, 5.0, (B, n))
+    q_dot[:, 2:] += 300.0                            # flywheels spinning
+    domega = rng.normal(0.0, 10.0, (B, 3))
+    return q, omega, q_dot, domega
+
+
+def machine():
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cpus = os.cpu_count()
+    load = ", load average %.2f %.2f %.2f" % os.getloadavg() if hasattr(os, "getloadavg") else ""
+    return (f"{platform.platform()}\n  CPU: {cpu}, {cpus} CPUs available{load}\n"
+            f"  Python {platform.python_version()}, numpy {np.__version__}, numba {numba.__version__}")
+
+
+# --------------------------------------------------------------------------------------------------
+# peers: the same law through Pinocchio and MuJoCo, lean
+
+
+def _cross(a, b):
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
+def _eliminate(M, M_aa, nle, mass, Ia, omega, domega, S):
+    """Eq. (8) from an engine's free-flyer rows (``M`` rows 0-5 valid on and above the diagonal,
+    ``M_aa`` the full angular block): the base force must vanish (the centre of mass stays still),
+    the base moment must be tau_des. The base linear acceleration is eliminated from the force
+    rows (``M[:3, :3] = m I``), leaving M11, M12 and the bias about the centre of mass. Lean: no
+    np.cross or np.triu (several microseconds each in numpy 2), one small solve."""
+    M_la = M[0:3, 3:6]
+    k = M_la.T / mass
+    M12 = M[3:6, 6:] - k @ M[0:3, 6:]
+    if S is not None:
+        M12 = M12 @ S
+    Iw = Ia @ omega
+    rhs = Ia @ domega + _cross(omega, Iw) - M_aa @ domega + k @ (M_la @ domega + nle[0:3]) - nle[3:6]
+    if M12.shape[1] == 3:
+        return np.linalg.solve(M12, rhs)
+    return M12.T @ np.linalg.solve(M12 @ M12.T, rhs)
+
+
+class PinocchioLaw:
+    """Pinocchio free-flyer model of any igen tree (one revolute joint per body, coupled joints tied
+    by ``S``); :meth:`__call__` is one lean evaluation of eq. (8)."""
+
+    def __init__(self, tree, Ia):
+        import pinocchio as pin
+
+        self.pin = pin
+        model = pin.Model()
+        model.gravity = pin.Motion.Zero()
+        jid = {0: model.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "frame")}
+        model.appendBodyToJoint(jid[0], pin.Inertia(float(tree.mass[0]), tree.com0[0].copy(),
+                                                    tree.inertia0[0].copy()), pin.SE3.Identity())
+        for i in range(1, len(tree.bodies)):
+            p = int(tree.parent[i])
+            placement = pin.SE3(np.eye(3), tree.origin0[i] - tree.origin0[p])
+            jid[i] = model.addJoint(jid[p], pin.JointModelRevoluteUnaligned(tree.axis0[i].copy()),
+                                    placement, tree.bodies[i].name)
+            model.appendBodyToJoint(jid[i], pin.Inertia(float(tree.mass[i]), tree.com0[i] - tree.origin0[i],
+                                                        tree.inertia0[i].copy()), pin.SE3.Identity())
+        self.model, self.data = model, model.createData()
+        S = np.ascontiguousarray(tree.coupling[1:])            # joint rates = S @ motor rates
+        self.S = None if S.shape[0] == S.shape[1] and np.array_equal(S, np.eye(len(S))) else S
+        self.upper = np.triu(np.ones((3, 3), bool))
+        self.q = pin.neutral(model)
+        self.v = np.zeros(model.nv)
+        self.Ia = np.asarray(Ia, float)
+        self.mass = float(tree.total_mass)
+
+    def _rows(self, q_m, omega, qd_m):
+        pin, S, v = self.pin, self.S, self.v
+        self.q[7:] = q_m if S is None else S @ q_m
+        M = pin.crba(self.model, self.data, self.q)         # upper triangle filled: rows 0-5 are
+        v[3:6] = omega
+        v[6:] = qd_m if S is None else S @ qd_m
+        v[:3] = -(M[0:3, 3:] @ v[3:]) / self.mass           # centre of mass at rest
+        nle = pin.nonLinearEffects(self.model, self.data, self.q, v)
+        return M, nle
+
+    def __call__(self, q_m, omega, qd_m, domega):
+        M, nle = self._rows(q_m, omega, qd_m)
+        A = M[3:6, 3:6]
+        return _eliminate(M, np.where(self.upper, A, A.T), nle, self.mass, self.Ia, omega, domega, self.S)
+
+    def base_wrench(self, q_m, omega, qd_m, domega, qdd_m):
+        """RNEA's base wrench for the motion (the centre of mass held still): [force, moment]."""
+        M, nle = self._rows(q_m, omega, qd_m)
+        a = np.zeros(self.model.nv)
+        a[3:6] = domega
+        a[6:] = qdd_m if self.S is None else self.S @ qdd_m
+        a[:3] = -(M[0:3, 3:] @ a[3:] + nle[0:3]) / self.mass
+        return self.pin.rnea(self.model, self.data, self.q, self.v, a)[:6]
+
+
+def mjcf(tree):
+    """MJCF of an igen tree: a free body (the frame) and nested bodies with hinge joints, body
+    frames at the joint origins, axes as at home. Massless bodies get MuJoCo's minimum (boundmass,
+    boundinertia): 1e-12 kg and 1e-14 kg m^2, which MuJoCo requires of moving bodies."""
+    nb = len(tree.bodies)
+    children = {i: [j for j in range(1, nb) if tree.parent[j] == i] for i in range(nb)}
+
+    def fmt(v):
+        return " ".join(f"{x:.17g}" for x in v)
+
+    def body(i, depth):
+        pad = "  " * depth
+        p = tree.parent[i] if i else 0
+        pos = tree.origin0[i] - (tree.origin0[p] if i else 0.0)
+        joint = "<freejoint/>" if i == 0 else f'<joint type="hinge" pos="0 0 0" axis="{fmt(tree.axis0[i])}"/>'
+        inertial = ""
+        if tree.mass[i] > 0 or np.any(tree.inertia0[i]):
+            I = tree.inertia0[i]
+            inertial = (f'<inertial pos="{fmt(tree.com0[i] - tree.origin0[i])}" mass="{tree.mass[i]:.17g}" '
+                        f'fullinertia="{fmt([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])}"/>')
+        inner = "\n".join(body(j, depth + 1) for j in children[i])
+        return (f'{pad}<body name="{tree.bodies[i].name}" pos="{fmt(pos)}">{joint}{inertial}\n'
+                f"{inner}\n{pad}</body>")
+
+    return ('<mujoco><compiler boundmass="1e-12" boundinertia="1e-14"/><option gravity="0 0 0"/>\n'
+            f"<worldbody>\n{body(0, 1)}\n</worldbody></mujoco>")
+
+
+class MujocoLaw:
+    """MuJoCo model of any igen tree; :meth:`__call__` is one lean evaluation of eq. (8). The free
+    joint's linear velocity is in world axes, its angular velocity in body axes; the frame is held
+    at the identity orientation, where both are frame axes (the law does not depend on it)."""
+
+    def __init__(self, tree, Ia):
+        import mujoco
+
+        self.mj = mujoco
+        self.m = mujoco.MjModel.from_xml_string(mjcf(tree))
+        self.d = mujoco.MjData(self.m)
+        nv = self.m.nv
+        self.M = np.zeros((nv, nv))
+        self.bias = np.zeros(nv)
+        S = np.ascontiguousarray(tree.coupling[1:])
+        self.S = None if S.shape[0] == S.shape[1] and np.array_equal(S, np.eye(len(S))) else S
+        self.Ia = np.asarray(Ia, float)
+        self.mass = float(np.sum(self.m.body_mass))
+
+    def __call__(self, q_m, omega, qd_m, domega):
+        mj, m, d, M, S = self.mj, self.m, self.d, self.M, self.S
+        d.qpos[7:] = q_m if S is None else S @ q_m
+        mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
+        mj.mj_crb(m, d)
+        mj.mj_fullM(m, d, M)
+        qvel = d.qvel
+        qvel[3:6] = omega
+        qvel[6:] = qd_m if S is None else S @ qd_m
+        qvel[:3] = -(M[0:3, 3:] @ qvel[3:]) / self.mass      # centre of mass at rest
+        mj.mj_comVel(m, d)
+        mj.mj_rne(m, d, 0, self.bias)
+        return _eliminate(M, M[3:6, 3:6], self.bias, self.mass, self.Ia, omega, domega, S)
+
+
+def _peer(name, make):
+    try:
+        return make()
+    except ImportError as e:
+        print(f"  {name}: skipped ({e})")
+    return None
+
+
+# --------------------------------------------------------------------------------------------------
+
+
+def row(label, med_min, note=""):
+    med, best = med_min
+    print(f"  {label:<52s} {med:10.3f} us   (min {best:.3f}){'  ' + note if note else ''}")
+
+
+def bench_device(label, tree, quick, targets=False):
+    repeat = 7 if quick else 15
+    q, w, qd, dw = states(tree, 1000)
+    print(f"\n{label}: {len(tree.bodies)} bodies, {tree.n_motors} motors {tree.motors}")
+    print("  per state, median of repeats:")
+    results = {}
+    results["numpy one"] = timed(lambda: rendering.render(tree, q[0], w[0], qd[0], dw[0], INERTIA_A),
+                                 repeat=repeat)
+    row("numpy reference, one state", results["numpy one"])
+    results["numpy batch"] = timed(lambda: rendering.render(tree, q, w, qd, dw, INERTIA_A), 1000,
+                                   repeat=max(3, repeat // 3), budget=1.0)
+    row("numpy reference, batch of 1000", results["numpy batch"])
+
+    t0 = time.perf_counter()
+    fr = FastRenderer(tree, INERTIA_A).warmup()
+    results["first call"] = time.perf_counter() - t0
+    q0, w0, qd0, dw0 = q[0].copy(), w[0].copy(), qd[0].copy(), dw[0].copy()
+    results["numba one"] = timed(lambda: fr.render_one(q0, w0, qd0, dw0), repeat=repeat)
+    row("numba FastRenderer.render_one (from Python)", results["numba one"],
+        f"target <= {TARGETS['one']:g}" if targets else "")
+    for B in (1, 100, 1000):
+        args = (q[:B].copy(), w[:B].copy(), qd[:B].copy(), dw[:B].copy())
+        results[f"numba batch {B}"] = timed(lambda: fr.render_batch(*args), B, repeat=repeat)
+        row(f"numba FastRenderer.render_batch, B = {B}", results[f"numba batch {B}"],
+            f"target <= {TARGETS['batch1000']:g}" if targets and B == 1000 else "")
+    qdd = np.zeros_like(q)
+    results["numba id 1000"] = timed(lambda: fr.inverse_dynamics_batch(q, w, qd, dw, qdd), 1000, repeat=repeat)
+    row("numba FastRenderer.inverse_dynamics_batch, B = 1000", results["numba id 1000"], "(eq. 5-6 only)")
+
+    peers = {}
+    peers["Pinocchio"] = _peer("Pinocchio", lambda: PinocchioLaw(tree, INERTIA_A))
+    peers["MuJoCo"] = _peer("MuJoCo", lambda: MujocoLaw(tree, INERTIA_A))
+    for name, law in peers.items():
+        if law is not None:
+            results[name] = timed(lambda: law(q0, w0, qd0, dw0), repeat=repeat)
+            row(f"{name} lean, one state (q_ddot only)", results[name])
+    if targets:
+        print(f"  numba first call in this process (compile, or load from the on-disk cache): "
+              f"{results['first call']:.2f} s")
+
+    # correctness cross-check on 50 states
+    K = 50
+    ref = fr.render_batch(q[:K], w[:K], qd[:K], dw[:K])
+    scale = np.max(np.abs(ref[0]), axis=1)
+    for name, law in peers.items():
+        if law is None:
+            continue
+        got = np.array([law(q[k], w[k], qd[k], dw[k]) for k in range(K)])
+        err = np.max(np.max(np.abs(got - ref[0]), axis=1) / scale)
+        note = ""
+        if name == "MuJoCo" and np.any(tree.mass == 0):
+            note = " (MuJoCo's minimum mass and inertia on the massless bodies)"
+        print(f"  cross-check {name}: max |q_ddot - igen| / |q_ddot| over {K} states = {err:.2e}{note}")
+        if name == "Pinocchio":
+            res = 0.0
+            for k in range(K):
+                wrench = law.base_wrench(q[k], w[k], qd[k], dw[k], ref[0][k])
+                res = max(res, np.max(np.abs(wrench - np.concatenate([np.zeros(3), ref[2][k]])))
+                          / np.max(np.abs(ref[2][k])))
+            print(f"  cross-check Pinocchio rnea: base wrench with igen's q_ddot = [0, tau_des] to {res:.2e}")
+    return results
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    args = ap.parse_args()
+
+    print("bench_render: one evaluation of the rendering law (M, velocity terms, solve of eq. 8)")
+    print("machine:", machine())
+    for mod in ("pinocchio", "mujoco"):
+        try:
+            print(f"  {mod} {__import__(mod).__version__}")
+        except ImportError:
+            print(f"  {mod}: not installed")
+
+    c = DoubleGimbalGyroscope()
+    dgg = c.build(c.schema.validate(DGG_PARAMS, ()))
+    proto = load_device(builtin_devices()["prototype"]).tree
+    r = bench_device("DGG, paper section II-A parameters (massless gimbals)", dgg, args.quick, targets=True)
+    p = bench_device("offset-mass prototype (devices/prototype.yaml)", proto, args.quick)
+
+    print("\nsummary (median per state):")
+    print(f"  DGG one state:  numpy {r['numpy one'][0]:.1f} us, numba {r['numba one'][0]:.2f} us "
+          f"(x{r['numpy one'][0] / r['numba one'][0]:.0f}); target <= {TARGETS['one']:g} us: "
+          f"{'met' if r['numba one'][0] <= TARGETS['one'] else 'MISSED'}")
+    print(f"  DGG B = 1000:   numpy {r['numpy batch'][0]:.2f} us, numba {r['numba batch 1000'][0]:.3f} us "
+          f"(x{r['numpy batch'][0] / r['numba batch 1000'][0]:.0f}); target <= {TARGETS['batch1000']:g} us: "
+          f"{'met' if r['numba batch 1000'][0] <= TARGETS['batch1000'] else 'MISSED'}")
+    for name in ("Pinocchio", "MuJoCo"):
+        if name in r:
+            print(f"  DGG one state through {name}: {r[name][0]:.1f} us "
+                  f"({r[name][0] / r['numba one'][0]:.1f}x igen's render_one)")
+    print(f"  prototype:      numba one {p['numba one'][0]:.2f} us, B = 1000 {p['numba batch 1000'][0]:.3f} us")
+
+
+if __name__ == "__main__":
+    main()
