@@ -4,7 +4,7 @@
 
 igen: ``simulate()`` (numba kernel in the integrator's right-hand side; compile excluded, it is done
 once and cached). Peer: the same scipy DOP853 integration at the same tolerances, whose right-hand
-side solves eq. (8) through Pinocchio's Python bindings (``peers.PinocchioRenderer``, written lean).
+side solves eq. (8) through Pinocchio's Python bindings (``peers.PinocchioLaw``, written lean).
 Prints compute seconds (median), right-hand-side evaluations, and the ratio.
 """
 
@@ -35,15 +35,15 @@ def machine():
 
 
 def peer_run(device, scenario):
-    from peers import PinocchioRenderer
+    from peers import PinocchioLaw
     tree = device.tree
     n = tree.n_motors
-    pr = PinocchioRenderer(tree, scenario.inertia(device))
+    law = PinocchioLaw(tree, scenario.inertia(device))
     q0, dq0 = scenario.initial_state(tree)
 
     def rhs(t, y):
         w, dw = scenario.motion(t)
-        return np.concatenate([y[n:], pr.render(y[:n], w, y[n:], dw)])
+        return np.concatenate([y[n:], law(y[:n], w, y[n:], dw)])
 
     start = time.perf_counter()
     sol = solve_ivp(rhs, (0, scenario.duration_s), np.concatenate([q0, dq0]), method=scenario.method,

@@ -41,16 +41,16 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 # --- the Pinocchio peer ---------------------------------------------------------------------------
 
 def pinocchio_point(tree, scenario, Ia):
-    """One point through Pinocchio (peers.PinocchioRenderer: crba + nonLinearEffects, eq. 8 solved
+    """One point through Pinocchio (peers.PinocchioLaw: crba + nonLinearEffects, eq. 8 solved
     per rhs call), scipy DOP853 at the scenario's tolerances; returns (peak speeds rpm, nfev)."""
-    from peers import PinocchioRenderer
-    peer = PinocchioRenderer(tree, Ia)
+    from peers import PinocchioLaw
+    peer = PinocchioLaw(tree, Ia)
     n = tree.n_motors
     motion = scenario.motion
 
     def rhs(t, y):
         w, dw = motion(t)
-        return np.concatenate([y[n:], peer.render(y[:n], w, y[n:], dw)])
+        return np.concatenate([y[n:], peer(y[:n], w, y[n:], dw)])
 
     q0, dq0 = scenario.initial_state(tree)
     t_eval = np.arange(0.0, scenario.duration_s + 1e-12, 1.0 / scenario.rate_hz)

@@ -12,7 +12,7 @@ from igen_cli.device import load_device
 
 pytest.importorskip("pinocchio")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from peers import PinocchioRenderer  # noqa: E402
+from peers import PinocchioLaw  # noqa: E402
 
 
 @pytest.mark.parametrize("device,args", [
@@ -36,7 +36,7 @@ def test_csv_torques_agree_with_pinocchio(tmp_path, device, args):
     q, dq, ddq = (cols(*[f"{p}{k}" for k in range(1, n + 1)]) for p in ("q", "dq", "ddq"))
     tau_m = cols(*[f"tau_m{k}" for k in range(1, n + 1)])
     tau_a = cols("tau_a_x", "tau_a_y", "tau_a_z")
-    peer = PinocchioRenderer(dev.tree, np.eye(3))
+    peer = PinocchioLaw(dev.tree, np.eye(3))
     tau = np.array([peer.inverse_dynamics(*row) for row in zip(q, w, dq, dw, ddq)])
     np.testing.assert_allclose(tau[:, :3], tau_a, rtol=0, atol=1e-6 * np.abs(tau_a).max())
     np.testing.assert_allclose(tau[:, 3:], tau_m, rtol=0, atol=1e-6 * np.abs(tau_m).max())
