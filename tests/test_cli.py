@@ -22,7 +22,7 @@ def run():
 def test_help_and_version(run):
     assert run("--help").exit_code == 0
     assert "igen" in run("--version").output
-    for cmd in ("simulate", "devices", "plugins"):
+    for cmd in ("simulate", "sweep", "tune", "run", "devices", "plugins"):
         out = run(cmd, "--help")
         assert out.exit_code == 0 and "Examples" in out.output
 
