@@ -11,7 +11,9 @@ How to write one (built-ins in ``plugins/`` follow the same rules as a third-par
    units other than SI say so in their name (``offset_mm``) and their field carries the scale.
 3. Implement ``build(params)``: ``params`` is already validated and in SI units; return a tree whose
    first body is the frame, with joints described at the home configuration in frame coordinates.
-   Raise :class:`~igen_cli.errors.ModelError` for a combination the schema cannot express.
+   For a combination the schema cannot express, raise
+   :class:`~igen_cli.config.schema.SchemaError` with the key path (``("params", "bodies", 2)``) so
+   the message points at the line, or :class:`~igen_cli.errors.ModelError`.
 4. Expose the class under the entry-point group ``igen.concepts`` (``name = "module:Class"``).
 5. Ship a device file that uses it, or set ``example`` to a ``params`` mapping: the contract test
    (``tests/test_contract.py``) builds and simulates every registered concept from one of them.

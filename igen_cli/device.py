@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import loader
-from .config.schema import Anything, Inertia, Mapping, String
+from .config.schema import Anything, Inertia, Mapping, SchemaError, String
 from .errors import DeviceFileError, ModelError
 from .model.dynamics import locked_inertia
 from .model.tree import RigidBodyTree
@@ -101,6 +101,8 @@ def _build_device(doc, registry: Registry | None = None) -> Device:
     params = doc.validate(concept.schema, head.pop("params") or {}, ("params",))
     try:
         tree = concept.build(params)
+    except SchemaError as exc:   # a plugin that knows which key is wrong says so
+        raise doc.error(exc.path, exc.reason) from None
     except ModelError as exc:
         raise doc.error(("params",), str(exc)) from None
     ref = head.pop("reference_inertia_kg_m2")

@@ -114,3 +114,35 @@ def test_unit_axis_required_in_tree():
         Vector(unit=True).validate([0, 2, 0], ("axis",))
     with pytest.raises(SchemaError, match="axis is zero"):
         Vector(unit=True).validate([0, 0, 0], ("axis",))
+
+
+TREE = """\
+concept: tree
+params:
+  bodies:
+    - {name: frame, mass_kg: 0.3, inertia_kg_m2: [2e-3, 2e-3, 2e-3]}
+    - {name: wheel, parent: frame, axis: [0, 0, 1], motor: m1, mass_kg: 0.1, inertia_kg_m2: [1e-4, 1e-4, 2e-4]}
+    - {name: ring, parent: frame, axis: [1, 0, 0], motor: m2, mass_kg: 0.1, inertia_kg_m2: [2e-4, 1e-4, 1e-4]}
+"""
+
+
+@pytest.mark.parametrize("old,new,expected", [
+    ("axis: [0, 0, 1]", "axis: [0, 0, 2]", "5:36: params.bodies[1].axis: axis must be a unit vector, its norm is 2"),
+    ("axis: [0, 0, 1]", "axis: [0, 0, 0]", "5:36: params.bodies[1].axis: axis is zero"),
+    ("name: ring", "name: wheel", "6:8: params.bodies[2].name: duplicate name 'wheel' (also item 1)"),
+    ("parent: frame, axis: [1", "parent: nowhere, axis: [1",
+     "6:20: params.bodies[2].parent: 'nowhere' is not a body listed before 'ring'"),
+    ("axis: [1, 0, 0], ", "", "6:7: params.bodies[2]: body 'ring' needs parent, axis and motor"),
+    ("mass_kg: 0.3", "mass_kg: -0.3", "4:21: params.bodies[0].mass_kg: must be >= 0.0, got -0.3"),
+    ("ring, parent", "ring, parent", ""),
+])
+def test_tree_concept_errors(tmp_path, old, new, expected):
+    path = tmp_path / "t.yaml"
+    assert old in TREE
+    path.write_text(TREE.replace(old, new, 1))
+    if not expected:   # the unmodified file is valid
+        assert load_device(str(path)).tree.motors == ("m1", "m2")
+        return
+    with pytest.raises(DeviceFileError) as exc:
+        load_device(str(path))
+    assert expected in str(exc.value), str(exc.value)

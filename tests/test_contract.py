@@ -96,3 +96,15 @@ def test_model_ring_imports_numpy_only():
             "if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_general_tree_concept_reproduces_the_dgg_plugin():
+    """The same device through two concepts (dedicated plugin, written-out tree) is the same model."""
+    a, b = load_device("dgg"), load_device("dgg-tree")
+    rng = np.random.default_rng(3)
+    q, qd, qdd = rng.normal(size=(3, 4, 3))
+    w, dw = rng.normal(size=(2, 4, 3))
+    np.testing.assert_allclose(dynamics.mass_matrix(a.tree, q), dynamics.mass_matrix(b.tree, q), rtol=0, atol=1e-18)
+    np.testing.assert_allclose(dynamics.inverse_dynamics(a.tree, q, w, qd, dw, qdd),
+                               dynamics.inverse_dynamics(b.tree, q, w, qd, dw, qdd), rtol=0, atol=1e-16)
+    assert a.tree.wheels == b.tree.wheels
