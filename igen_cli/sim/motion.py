@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -45,9 +46,12 @@ class AxisSine:
         object.__setattr__(self, "_u", unit(self.axis))
 
     def __call__(self, t):
-        t = np.asarray(t, dtype=float)
-        w = 2 * np.pi * self.frequency_hz
-        arg = w * t + self.phase_rad
+        w = 2 * math.pi * self.frequency_hz
+        if isinstance(t, float):   # the integrator's scalar calls: math is 3x cheaper than numpy here
+            arg = w * t + self.phase_rad
+            a = self.amplitude_rad * w
+            return (a * math.cos(arg)) * self._u, (-a * w * math.sin(arg)) * self._u
+        arg = w * np.asarray(t, dtype=float) + self.phase_rad
         rate = self.amplitude_rad * w * np.cos(arg)
         accel = -self.amplitude_rad * w * w * np.sin(arg)
         return rate[..., None] * self._u, accel[..., None] * self._u

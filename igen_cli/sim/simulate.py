@@ -19,6 +19,7 @@ Proof, built in (every run):
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -171,7 +172,7 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
             qdd = qdd + washout.restoring(q, qd, t)
         if not measure >= threshold:
             raise _Stop("singular", t, y, "near a singular configuration", measure)
-        if not np.all(np.isfinite(qdd)):
+        if not math.isfinite(qdd.sum()):   # one scalar test: cheaper than np.isfinite on the hot path
             raise _Stop("non_finite", t, y, "non-finite motor accelerations")
         return np.concatenate([qd, qdd])
 
@@ -254,22 +255,46 @@ def _describe_stop(result, stop, tree):
 
 
 def replay_check(device, scenario, law, sol, t_end, washout=None):
-    """Apply the computed torques to the full forward dynamics and recover the frame motion."""
+    """Apply the computed torques to the full forward dynamics and recover the frame motion.
+
+    One state at a time (the integrator's right-hand side): the torques by the rendering law at the
+    integrated motor state (``law.fast.render_one``; with a washout, eq. 5-6 at the washout-modified
+    accelerations by ``law.fast.inverse_dynamics_one``), then ``M Theta_ddot = tau - bias`` by the
+    compiled :class:`~igen_cli.model.fast.FastDynamics`: ~0.5 s for the paper's DGG scenario
+    (~15000 evaluations). Without numba (``law.fast`` is None) the numpy reference does the same
+    (``_law`` and ``dynamics.forward_dynamics``), ~20x slower."""
     tree = device.tree
     n = tree.n_motors
     motion = scenario.motion
+    fast = law.fast
+    fd = None
+    if fast is not None:
+        from ..model.fast import FastDynamics
+        fd = FastDynamics(tree).warmup()
 
     def torques(t):
+        """``(tau_a, tau_m)`` the law computes at time ``t`` of the rendering run's solution."""
         y = sol(t)
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
-        r, tau_law = _law(law, q, w, qd, dw, t, washout)
-        return tau_law, r.tau_m
+        if fast is None:
+            r, tau_law = _law(law, q, w, qd, dw, t, washout)
+            return tau_law, r.tau_m
+        qdd, tau_m, tau_des, _ = fast.render_one(q, w, qd, dw)
+        if washout is None:
+            return tau_des, tau_m
+        # eq. (5)-(6) at the washout-modified accelerations: tau_a = tau_des + M12 restoring,
+        # tau_m + M22 restoring (as _law, without forming M)
+        tau = fast.inverse_dynamics_one(q, w, qd, dw, qdd + np.asarray(washout.restoring(q, qd, t), float))
+        return tau[:3], tau[3:]
 
     def rhs(t, x):
         w, q, qd = x[:3], x[3:3 + n], x[3 + n:]
         tau_a, tau_m = torques(t)
-        dw, qdd = dynamics.forward_dynamics(tree, q, w, qd, tau_a, tau_m)
+        if fd is None:
+            dw, qdd = dynamics.forward_dynamics(tree, q, w, qd, tau_a, tau_m)
+        else:
+            dw, qdd = fd.forward_one(q, w, qd, tau_a, tau_m)
         return np.concatenate([dw, qd, qdd])
 
     w0, _ = motion(0.0)
