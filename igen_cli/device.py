@@ -8,7 +8,6 @@ with every error located as ``file:line:col: key.path: reason``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -59,9 +58,7 @@ class Device:
 
 def builtin_devices() -> dict:
     """Built-in device names -> paths."""
-    root = resources.files("igen_devices")
-    return {Path(p.name).stem: Path(str(p)) for p in sorted(root.iterdir(), key=lambda p: p.name)
-            if p.name.endswith(".yaml")}
+    return loader.builtin_files("igen_devices")
 
 
 def resolve(spec: str) -> Path:

@@ -106,8 +106,8 @@ def test_simulate_scenario_file(run, tmp_path):
 
 
 @pytest.mark.parametrize("args,message", [
-    (["--rate", "0"], "0<=x<=1000000" if False else "1<=x<=1000000"),
-    (["--duration", "-1"], "0<x<=3600"),
+    (["--rate", "0"], "1.0<=x<=1000000.0"),
+    (["--duration", "-1"], "0.0<x<=3600.0"),
     (["--axis", "0,0,0"], "the axis must not be zero"),
     (["--axis", "1,2"], "expected 3 numbers"),
     (["--inertia", "1,2,3,4"], "expected 1 or 3 or 9 numbers"),
@@ -135,3 +135,67 @@ def test_simulate_singular_exit_code_and_partial_files(run, tmp_path):
 def test_simulate_initially_singular(tmp_path):
     out = CliRunner().invoke(cli, ["simulate", "--out", str(tmp_path), "--initial-deg", "gimbal2=90"])
     assert out.exit_code == 3 and "initial configuration is singular" in out.output
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "singular" and summary["samples"] == 1
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--wheel-rpm", "nan"], "'nan' is not a finite number in the range -100000.0<=x<=100000.0"),
+    (["--duration", "inf"], "inf is not in the range 0.0<x<=3600.0"),
+    (["--initial-deg", "gimbal1=nan"], "finite number of degrees"),
+    (["--singularity-threshold", "nan"], "not a finite number"),
+    (["--scenario", "nope"], "neither a built-in scenario (paper-fig3, paper-fig4) nor a file"),
+])
+def test_non_finite_and_unknown_inputs_are_refused(tmp_path, args, message):
+    out = CliRunner().invoke(cli, ["simulate", "--out", str(tmp_path)] + args)
+    assert out.exit_code == 2 and message in out.output and "Traceback" not in out.output
+
+
+def test_unwritable_output_is_a_message(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    out = CliRunner().invoke(cli, ["simulate", "--out", str(blocker / "sub"), "--duration", "0.05"])
+    assert out.exit_code == 1 and "error:" in out.output and "Traceback" not in out.output
+
+
+def test_builtin_scenario_by_name(tmp_path):
+    out = CliRunner().invoke(cli, ["simulate", "--scenario", "paper-fig3", "--duration", "0.05", "--out",
+                                   str(tmp_path), "--json"])
+    assert out.exit_code == 0 and json.loads(out.output)["scenario"]["name"] == "paper-fig3"
+
+
+@pytest.mark.parametrize("rows,message", [
+    (["t,wx,wy,wz"], "need at least 5 samples"),
+    (["t,wx,wy,wz", "0,0,0,0", "0.1,a,0,0"], "m.csv:3: non-numeric value"),
+    (["t,wx,wy,wz", "0,0,0,0", "0.1,0,0"], "m.csv:3: expected 4 values t,wx,wy,wz, got 3"),
+    (["t,wx,wy,wz", "0,0,0,0", "0.1,nan,0,0"], "m.csv:3: non-finite value"),
+    (["t,wx,wy,wz"] + [f"{k * 0.1},0,0,0" for k in range(6)] + ["0.2,0,0,0"], "m.csv:8: time must increase"),
+    (["time,x,y,z", "0,0,0,0"], "m.csv:1: motion log header must start with t,wx,wy,wz"),
+])
+def test_motion_csv_errors_name_the_line(tmp_path, rows, message):
+    path = tmp_path / "m.csv"
+    path.write_text("\n".join(rows) + "\n")
+    out = CliRunner().invoke(cli, ["simulate", "--motion-csv", str(path), "--out", str(tmp_path)])
+    assert out.exit_code == 1 and message in out.output.replace("\n", ""), out.output
+
+
+def test_motion_csv_is_not_extrapolated(tmp_path):
+    path = tmp_path / "m.csv"
+    t = np.linspace(0, 1, 101)
+    np.savetxt(path, np.column_stack([t, 0.3 * np.sin(t), 0 * t, 0.2 * np.cos(t)]), delimiter=",",
+               header="t,wx,wy,wz", comments="")
+    out = CliRunner().invoke(cli, ["simulate", "--motion-csv", str(path), "--duration", "2", "--out", str(tmp_path)])
+    assert out.exit_code == 1 and "covers 1 s" in out.output
+    out = CliRunner().invoke(cli, ["simulate", "--motion-csv", str(path), "--out", str(tmp_path), "--json"])
+    assert out.exit_code == 0 and json.loads(out.output)["t_end_s"] == pytest.approx(1.0)
+
+
+def test_scenario_file_values_have_the_option_ranges(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text("integrator:\n  rtol: 1\n")
+    out = CliRunner().invoke(cli, ["simulate", "--scenario", str(path), "--out", str(tmp_path)])
+    assert out.exit_code == 1 and "s.yaml:2:3: integrator.rtol: must be <= 0.01, got 1" in out.output
+    path.write_text("initial_angles_deg:\n  gimbal9: 3\n")
+    out = CliRunner().invoke(cli, ["simulate", "--scenario", str(path), "--out", str(tmp_path)])
+    assert out.exit_code == 1 and "s.yaml:2:3: initial_angles_deg.gimbal9: initial angle for unknown motor" in \
+        out.output.replace("\n", "")

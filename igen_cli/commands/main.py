@@ -1,7 +1,10 @@
 """The ``igen`` command group. Commands are thin: parse -> load device -> compute -> render.
 
 Library code raises :class:`~igen_cli.errors.IgenError`; this edge turns it into a one-line message
-and an exit code (1: bad input or failed computation), never a traceback.
+and an exit code, never a traceback: 1 for input igen rejects (a device or scenario file, a value out
+of its physical range, an unwritable path), 2 for command-line usage errors (click's own: unknown
+option, value outside an option's range), 3 for a computation that stopped (singular configuration,
+solver failure). Commands document any further codes (``igen run``'s faults).
 """
 
 from __future__ import annotations
@@ -23,12 +26,19 @@ class IgenGroup(click.Group):
         try:
             return super().invoke(ctx)
         except SingularityError as exc:
-            err_console.print(f"[red]error:[/red] {exc}", markup=True, soft_wrap=True)
+            _report(exc)
             ctx.exit(EXIT_SINGULAR)
         except IgenError as exc:
-            err_console.print(f"[red]error:[/red] {click.style('', reset=False)}{exc}", markup=True,
-                              soft_wrap=True)
+            _report(exc)
             ctx.exit(EXIT_USER_ERROR)
+        except OSError as exc:   # an output path that cannot be written, a full disk: the user's to fix
+            where = f"{exc.filename}: " if exc.filename else ""
+            _report(f"{where}{exc.strerror or exc}")
+            ctx.exit(EXIT_USER_ERROR)
+
+
+def _report(message):
+    err_console.print(f"[red]error:[/red] {message}", markup=True, soft_wrap=True, highlight=False)
 
 
 @click.group(cls=IgenGroup, context_settings={"help_option_names": ["-h", "--help"]})

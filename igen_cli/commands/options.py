@@ -9,7 +9,25 @@ import click
 import numpy as np
 
 from ..sim.motion import AxisSine, SampledMotion
-from ..sim.scenario import METHODS, Scenario, inertia_matrix, load_scenario
+from ..sim.scenario import LIMITS, METHODS, OPEN_BELOW, Scenario, builtin_scenarios, inertia_matrix, load_scenario
+from .types import FiniteRange
+
+
+def _range(key):
+    lo, hi = LIMITS[key]
+    return FiniteRange(lo, hi, min_open=key in OPEN_BELOW)
+
+
+def _scenario(ctx, param, value):
+    if value is None:
+        return None
+    builtin = builtin_scenarios()
+    if value in builtin:
+        return builtin[value]
+    path = Path(value)
+    if not path.is_file():
+        raise click.BadParameter(f"{value!r} is neither a built-in scenario ({', '.join(builtin)}) nor a file")
+    return path
 
 
 def _floats(text, count=None, name="value"):
@@ -50,34 +68,37 @@ def _angles(ctx, param, values):
         if not sep:
             raise click.BadParameter(f"expected MOTOR=DEGREES, got {item!r}")
         try:
-            out[name.strip()] = float(np.radians(float(angle)))
+            value = float(angle)
         except ValueError:
             raise click.BadParameter(f"expected MOTOR=DEGREES, got {item!r}") from None
+        if not np.isfinite(value):
+            raise click.BadParameter(f"the angle must be a finite number of degrees, got {item!r}")
+        out[name.strip()] = float(np.radians(value))
     return out or None
 
 
 def scenario_options(f):
     """Attach the scenario options to a click command."""
     opts = [
-        click.option("--scenario", "scenario_file", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                     help="Scenario YAML (e.g. scenarios/paper-fig3.yaml); options below override it."),
+        click.option("--scenario", "scenario_file", callback=_scenario, metavar="NAME|FILE",
+                     help="Built-in scenario (paper-fig3, paper-fig4) or a scenario YAML; options below override it."),
         click.option("--axis", callback=_axis, metavar="X,Y,Z", help="Rotation axis of eq. (9) [2,1,-2]."),
-        click.option("--amplitude-deg", type=click.FloatRange(0, 3600), help="Amplitude A of eq. (9) [60]."),
-        click.option("--frequency-hz", type=click.FloatRange(0, 100, min_open=True), help="Frequency f of eq. (9) [0.4]."),
+        click.option("--amplitude-deg", type=_range("amplitude_deg"), help="Amplitude A of eq. (9) [60]."),
+        click.option("--frequency-hz", type=_range("frequency_hz"), help="Frequency f of eq. (9) [0.4]."),
         click.option("--motion-csv", type=click.Path(exists=True, dir_okay=False, path_type=Path),
                      help="Body angular velocities t,wx,wy,wz [rad/s] (e.g. an IMU log), smoothed by a spline."),
         click.option("--inertia", callback=_inertia, metavar="I|A,B,C",
                      help="Prescribed inertia I_a in kg m^2: one value, a diagonal A,B,C, or 9 values [6.62e-3]."),
-        click.option("--inertia-ratio", type=click.FloatRange(0, 1000), help="I_a = K x the device's reference inertia."),
-        click.option("--wheel-rpm", type=click.FloatRange(-100000, 100000), help="Initial flywheel speed [500]."),
+        click.option("--inertia-ratio", type=_range("inertia_ratio"), help="I_a = K x the device's reference inertia."),
+        click.option("--wheel-rpm", type=_range("wheel_speed_rpm"), help="Initial flywheel speed [500]."),
         click.option("--initial-deg", multiple=True, callback=_angles, metavar="MOTOR=DEG",
                      help="Initial angle of a motor (repeatable), e.g. gimbal2=30."),
-        click.option("--duration", type=click.FloatRange(0, 3600, min_open=True), help="Simulated time in s [2.5]."),
-        click.option("--rate", type=click.FloatRange(1, 1e6), help="Output samples per second [1000]."),
+        click.option("--duration", type=_range("duration_s"), help="Simulated time in s [2.5]."),
+        click.option("--rate", type=_range("rate_hz"), help="Output samples per second [1000]."),
         click.option("--method", type=click.Choice(METHODS), help="scipy integrator [DOP853]."),
-        click.option("--rtol", type=click.FloatRange(1e-14, 1e-2), help="Relative tolerance [1e-10]."),
-        click.option("--atol", type=click.FloatRange(1e-16, 1e-2), help="Absolute tolerance [1e-12]."),
-        click.option("--singularity-threshold", type=click.FloatRange(0, 1),
+        click.option("--rtol", type=_range("rtol"), help="Relative tolerance [1e-10]."),
+        click.option("--atol", type=_range("atol"), help="Absolute tolerance [1e-12]."),
+        click.option("--singularity-threshold", type=_range("singularity_threshold"),
                      help="Stop when sigma_min/sigma_max of M12 falls below this [0.01]."),
     ]
     for opt in reversed(opts):
@@ -112,9 +133,15 @@ def scenario_from_options(kw) -> Scenario:
         base = base.with_(inertia_kg_m2=kw["inertia"])
         base = Scenario(**{**base.__dict__, "inertia_ratio": None})
     duration = kw.get("duration")
-    if duration is None and kw.get("motion_csv"):
-        duration = motion.duration
-    return base.with_(motion=motion, inertia_ratio=inertia_ratio, wheel_speed_rpm=kw.get("wheel_rpm"),
+    name = None
+    if kw.get("motion_csv"):
+        name = Path(kw["motion_csv"]).stem
+        if duration is None:
+            duration = motion.duration
+    elif motion is not base.motion or any(kw.get(k) is not None for k in ("inertia", "inertia_ratio", "wheel_rpm",
+                                                                             "initial_deg")):
+        name = base.name + " (modified)"
+    return base.with_(name=name, motion=motion, inertia_ratio=inertia_ratio, wheel_speed_rpm=kw.get("wheel_rpm"),
                       initial_angles_rad=kw.get("initial_deg"), duration_s=duration, rate_hz=kw.get("rate"),
                       method=kw.get("method"), rtol=kw.get("rtol"), atol=kw.get("atol"),
                       singularity_threshold=kw.get("singularity_threshold"))

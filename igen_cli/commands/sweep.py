@@ -14,6 +14,7 @@ from ..report.console import console, err_console, print_json, table
 from ..report.outputs import write_json
 from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
 from .main import cli
+from .types import FiniteRange
 from .options import pop_scenario_options, scenario_from_options, scenario_options
 
 EXIT_POINTS_FAILED = 3
@@ -42,7 +43,7 @@ def _params(ctx, param, values):
 @click.option("--ratios", callback=_ratios, metavar="START:STOP:STEP|K1,K2",
               help="Inertia ratios k: I_a = k x basis (STOP included) [the scenario file's sweep.ratios, "
                    "else 0:10:0.5].")
-@click.option("--basis", type=click.FloatRange(0, 10, min_open=True), metavar="KG_M2",
+@click.option("--basis", type=FiniteRange(0, 10, min_open=True), metavar="KG_M2",
               help="Basis of the ratios in kg m^2 per axis (the paper: I_t = 5.11e-3). "
                    "Default: the scenario file's sweep.basis_kg_m2, else each device's reference inertia.")
 @click.option("--param", "params", multiple=True, callback=_params, metavar="KEY=V1,V2|KEY=START:STOP:STEP",

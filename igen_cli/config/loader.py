@@ -9,6 +9,7 @@ error can say ``devices/dgg.yaml:14:5: params.flywheel.inertia_kg_m2: not positi
 from __future__ import annotations
 
 import re
+from importlib import resources
 from pathlib import Path
 
 import yaml
@@ -100,3 +101,10 @@ def load(path) -> Document:
     except UnicodeDecodeError:
         raise DeviceFileError("not a UTF-8 text file", path) from None
     return parse(text, path)
+
+
+def builtin_files(package: str) -> dict:
+    """The YAML files shipped in a data package (``igen_devices``, ``igen_scenarios``): name -> path."""
+    root = resources.files(package)
+    return {Path(p.name).stem: Path(str(p)) for p in sorted(root.iterdir(), key=lambda p: p.name)
+            if p.name.endswith(".yaml")}

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import json
+import os
+import sys
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-console = Console(highlight=False)
-err_console = Console(stderr=True, highlight=False)
+
+def _width(stream):
+    """Rich wraps at 80 columns when output is not a terminal; tables piped to a file or a pager
+    would be truncated, so they get a wide page unless COLUMNS says otherwise."""
+    if stream.isatty() or "COLUMNS" in os.environ:
+        return None
+    return 200
+
+
+console = Console(highlight=False, width=_width(sys.stdout))
+err_console = Console(stderr=True, highlight=False, width=_width(sys.stderr))
 
 
 def to_jsonable(obj):
@@ -44,7 +55,7 @@ def fmt(value, digits=4) -> str:
         return "-"
     if isinstance(value, str):
         return value
-    value = float(value)
+    value = float(value) + 0.0   # + 0.0 turns -0.0 into 0.0
     if not np.isfinite(value):
         return str(value)
     return f"{value:.{digits}g}"

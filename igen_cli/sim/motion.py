@@ -57,8 +57,8 @@ class AxisSine:
         return rate[..., None] * self._u, accel[..., None] * self._u
 
     def describe(self):
-        return {"type": "sine", "axis": list(self.axis), "amplitude_deg": float(np.degrees(self.amplitude_rad)),
-                "frequency_hz": self.frequency_hz, "phase_deg": float(np.degrees(self.phase_rad))}
+        return {"type": "sine", "axis": list(self.axis), "amplitude_deg": round(float(np.degrees(self.amplitude_rad)), 12),
+                "frequency_hz": self.frequency_hz, "phase_deg": round(float(np.degrees(self.phase_rad)), 12)}
 
 
 @dataclass(frozen=True)
@@ -96,19 +96,39 @@ class SampledMotion:
 
     @classmethod
     def from_csv(cls, path):
+        """Read ``t, wx, wy, wz`` (header line, then one sample per line; extra columns ignored)."""
         path = Path(path)
         try:
             with path.open(newline="") as fh:
                 rows = list(csv.reader(fh))
         except OSError as exc:
             raise IgenError(f"{path}: cannot read motion log: {exc.strerror or exc}") from None
+        except UnicodeDecodeError:
+            raise IgenError(f"{path}: not a text (CSV) file") from None
         header = [h.strip() for h in rows[0]] if rows else []
         if header[:4] != ["t", "wx", "wy", "wz"]:
-            raise IgenError(f"{path}:1: motion log header must start with t,wx,wy,wz; got {','.join(header)}")
-        try:
-            data = np.array([[float(x) for x in r[:4]] for r in rows[1:] if r], dtype=float)
-        except ValueError as exc:
-            raise IgenError(f"{path}: motion log has a non-numeric value ({exc})") from None
+            raise IgenError(f"{path}:1: motion log header must start with t,wx,wy,wz; got {','.join(header)!r}")
+        data, lines = [], []
+        for line, row in enumerate(rows[1:], start=2):
+            if not row or not "".join(row).strip():
+                continue
+            if len(row) < 4:
+                raise IgenError(f"{path}:{line}: expected 4 values t,wx,wy,wz, got {len(row)}")
+            try:
+                values = [float(x) for x in row[:4]]
+            except ValueError:
+                raise IgenError(f"{path}:{line}: non-numeric value in {','.join(row[:4])!r}") from None
+            if not all(math.isfinite(v) for v in values):
+                raise IgenError(f"{path}:{line}: non-finite value in {','.join(row[:4])!r}")
+            data.append(values)
+            lines.append(line)
+        if len(data) < 5:
+            raise IgenError(f"{path}: need at least 5 samples of t,wx,wy,wz, got {len(data)}")
+        data = np.array(data)
+        steps = np.diff(data[:, 0])
+        if np.any(steps <= 0):
+            k = int(np.flatnonzero(steps <= 0)[0])
+            raise IgenError(f"{path}:{lines[k + 1]}: time must increase strictly (t = {data[k + 1, 0]:g} after {data[k, 0]:g})")
         return cls(data[:, 0], data[:, 1:4], source=str(path))
 
     @property

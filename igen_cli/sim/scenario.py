@@ -22,6 +22,22 @@ PAPER_INERTIA = 6.62e-3
 
 METHODS = ("DOP853", "RK45", "Radau", "BDF", "LSODA")
 
+LIMITS = {
+    "amplitude_deg": (0.0, 3600.0), "frequency_hz": (0.0, 100.0), "wheel_speed_rpm": (-1e5, 1e5),
+    "duration_s": (0.0, 3600.0), "rate_hz": (1.0, 1e6), "rtol": (1e-14, 1e-2), "atol": (1e-16, 1e-2),
+    "singularity_threshold": (0.0, 1.0), "inertia_ratio": (0.0, 1000.0),
+}
+"""Valid ranges of the scenario values, shared by the scenario file and the command-line options."""
+OPEN_BELOW = ("frequency_hz", "duration_s")
+"""Keys whose lower bound is excluded."""
+
+
+def limited(key, doc):
+    """A scenario-file number field with the shared range of ``key``."""
+    lo, hi = LIMITS[key]
+    return Number(default=None, minimum=None if key in OPEN_BELOW else lo, positive=key in OPEN_BELOW,
+                  maximum=hi, doc=doc)
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -39,6 +55,8 @@ class Scenario:
     rtol: float = 1e-10
     atol: float = 1e-12
     singularity_threshold: float = DEFAULT_SINGULARITY_THRESHOLD
+    locate: object = None                       # Document.error of the scenario file, for located errors
+    file_motors: frozenset = frozenset()        # motor names the file's initial_angles_deg gives
     sweep_ratios: str | None = None            # igen sweep's --ratios, from the file's sweep: section
     sweep_basis_kg_m2: float | None = None      # igen sweep's --basis
 
@@ -56,10 +74,20 @@ class Scenario:
         """``(q0, q_dot0)``: initial angles by motor name; wheels spin at ``wheel_speed_rpm``."""
         unknown = sorted(set(self.initial_angles_rad) - set(tree.motors))
         if unknown:
-            raise IgenError(f"initial angle for unknown motor(s) {unknown}; motors are {list(tree.motors)}")
+            reason = f"initial angle for unknown motor(s) {unknown}; motors are {list(tree.motors)}"
+            if self.locate is not None and unknown[0] in self.file_motors:
+                raise self.locate(("initial_angles_deg", unknown[0]), reason)
+            raise IgenError(reason)
         q0 = np.array([self.initial_angles_rad.get(m, 0.0) for m in tree.motors], dtype=float)
         dq0 = np.array([self.wheel_speed_rpm * np.pi / 30 if m in tree.wheels else 0.0 for m in tree.motors])
         return q0, dq0
+
+    def check(self):
+        """Raise if the scenario asks for more than its motion can give (a log has an end)."""
+        span = getattr(self.motion, "duration", None)
+        if span is not None and self.duration_s > span * (1 + 1e-9):
+            raise IgenError(f"the motion log {self.motion.source} covers {span:g} s; the duration "
+                            f"{self.duration_s:g} s would extrapolate it (use --duration <= {span:g})")
 
     def describe(self, device=None):
         out = {"name": self.name, "motion": self.motion.describe(),
@@ -73,6 +101,11 @@ class Scenario:
         if device is not None:
             out["inertia_kg_m2"] = self.inertia(device)
         return out
+
+
+def builtin_scenarios() -> dict:
+    """Built-in scenario names (``paper-fig3``, ``paper-fig4``) -> paths."""
+    return loader.builtin_files("igen_scenarios")
 
 
 def inertia_matrix(value) -> np.ndarray:
@@ -92,8 +125,8 @@ def inertia_matrix(value) -> np.ndarray:
 
 
 _SINE = {"axis": Vector(default=None, doc="rotation axis, frame coordinates (any length)"),
-         "amplitude_deg": Number(default=None, minimum=0.0, doc="A of eq. (9)"),
-         "frequency_hz": Number(default=None, positive=True, doc="f of eq. (9)"),
+         "amplitude_deg": limited("amplitude_deg", "A of eq. (9)"),
+         "frequency_hz": limited("frequency_hz", "f of eq. (9)"),
          "phase_deg": Number(default=0.0, doc="phase of the sine")}
 
 SCENARIO_SCHEMA = Mapping({
@@ -106,18 +139,17 @@ SCENARIO_SCHEMA = Mapping({
         "path": String(default=None, doc="for type csv: t,wx,wy,wz log, relative to this file"),
     }, default={}, doc="the frame motion (eq. 9 by default)"),
     "inertia_kg_m2": Anything(default=None, doc="I_a: one value, [a, b, c] or 3x3"),
-    "inertia_ratio": Number(default=None, minimum=0.0, doc="I_a as a multiple of the device's reference inertia"),
-    "wheel_speed_rpm": Number(default=None, doc="initial speed of every flywheel motor"),
+    "inertia_ratio": limited("inertia_ratio", "I_a as a multiple of the device's reference inertia"),
+    "wheel_speed_rpm": limited("wheel_speed_rpm", "initial speed of every flywheel motor"),
     "initial_angles_deg": Anything(default=None, doc="motor name -> initial angle"),
-    "duration_s": Number(default=None, positive=True, doc="simulated time"),
-    "rate_hz": Number(default=None, positive=True, doc="output samples per second"),
+    "duration_s": limited("duration_s", "simulated time"),
+    "rate_hz": limited("rate_hz", "output samples per second"),
     "integrator": Mapping({
         "method": String(default=None, choices=METHODS, doc="scipy solve_ivp method"),
-        "rtol": Number(default=None, positive=True, doc="relative tolerance"),
-        "atol": Number(default=None, positive=True, doc="absolute tolerance"),
+        "rtol": limited("rtol", "relative tolerance"),
+        "atol": limited("atol", "absolute tolerance"),
     }, default={}, doc="scipy integrator"),
-    "singularity_threshold": Number(default=None, minimum=0.0, maximum=1.0,
-                                    doc="stop when sigma_min/sigma_max of M12 falls below"),
+    "singularity_threshold": limited("singularity_threshold", "stop when sigma_min/sigma_max of M12 falls below"),
     "sweep": Mapping({
         "ratios": String(default=None, doc="START:STOP:STEP or K1,K2,... (igen sweep --ratios)"),
         "basis_kg_m2": Number(default=None, positive=True, doc="basis of the ratios (igen sweep --basis)"),
@@ -163,8 +195,11 @@ def load_scenario(path) -> Scenario:
         except IgenError as exc:
             raise doc.error(("inertia_kg_m2",), str(exc)) from None
     angles = data["initial_angles_deg"] or {}
-    if not isinstance(angles, dict) or not all(isinstance(v, (int, float)) for v in angles.values()):
+    if not isinstance(angles, dict):
         raise doc.error(("initial_angles_deg",), "expected a mapping of motor name -> angle in degrees")
+    for name, v in angles.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+            raise doc.error(("initial_angles_deg", name), f"expected a finite angle in degrees, got {v!r}")
     integ = data["integrator"]
     base = Scenario()
     return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
@@ -174,4 +209,5 @@ def load_scenario(path) -> Scenario:
                                                         else None),
                       rate_hz=data["rate_hz"], method=integ["method"], rtol=integ["rtol"], atol=integ["atol"],
                       singularity_threshold=data["singularity_threshold"],
-                      sweep_ratios=data["sweep"]["ratios"], sweep_basis_kg_m2=data["sweep"]["basis_kg_m2"])
+                      sweep_ratios=data["sweep"]["ratios"], sweep_basis_kg_m2=data["sweep"]["basis_kg_m2"],
+                      locate=doc.error, file_motors=frozenset(angles))

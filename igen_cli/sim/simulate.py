@@ -27,7 +27,6 @@ import numpy as np
 from scipy.integrate import OdeSolution, cumulative_simpson
 from scipy.integrate._ivp.ivp import METHODS as SCIPY_METHODS
 
-from ..errors import SingularityError
 from ..model import dynamics, rendering
 from .scenario import Scenario
 
@@ -131,7 +130,10 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None):
 
     ``fun`` may raise :class:`_Stop`; the solution up to the last accepted step is kept.
     """
-    solver = _solver(method, fun, np.asarray(y0, float), t_end, rtol, atol)
+    try:
+        solver = _solver(method, fun, np.asarray(y0, float), t_end, rtol, atol)
+    except _Stop as exc:   # the solver evaluates fun while it chooses its first step
+        return None, 0.0, exc, 1
     ts, interpolants, stop = [0.0], [], None
     while solver.status == "running":
         try:
@@ -156,6 +158,7 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     ``washout`` (a :class:`~igen_cli.sim.washout.Washout`) adds its restoring accelerations to
     eq. (8)'s; the residuals are then against that modified law, and ``residuals['washout_torque_deviation']``
     says how far the user's torque moved from eq. (7) because of it."""
+    scenario.check()
     tree = device.tree
     n = tree.n_motors
     Ia = scenario.inertia(device)
@@ -177,16 +180,17 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         return np.concatenate([qd, qdd])
 
     start = time.perf_counter()
+    y0 = np.concatenate([q0, dq0])
     measure0 = float(rendering.singularity_measure(tree, q0))
-    if not measure0 >= threshold:
-        raise SingularityError(f"the initial configuration is singular: M12 conditioning {measure0:.3g} "
-                               f"< threshold {threshold:g}", measure=measure0)
-    sol, t_reached, stop, nfev = integrate(rhs, np.concatenate([q0, dq0]), scenario.duration_s,
-                                           scenario.method, scenario.rtol, scenario.atol, progress)
+    if not measure0 >= threshold:   # nothing to integrate; the one sample at t = 0 is still written
+        sol, t_reached, stop, nfev = None, 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
+    else:
+        sol, t_reached, stop, nfev = integrate(rhs, y0, scenario.duration_s, scenario.method, scenario.rtol,
+                                               scenario.atol, progress)
     compute_s = time.perf_counter() - start
     t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
     t = t[t <= t_reached]
-    y = sol(t).T if sol is not None else np.concatenate([q0, dq0])[None, :]
+    y = sol(t).T if sol is not None else y0[None, :]
     result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout)
     result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend}
     if stop is not None:
@@ -243,8 +247,9 @@ def _describe_stop(result, stop, tree):
     result.failure = {"t_s": float(stop.t), "q_deg": dict(zip(tree.motors, np.degrees(q).tolist()))}
     if stop.status == "singular":
         result.failure["measure"] = float(stop.measure)
-        result.message = (f"stopped at t = {stop.t:.4f} s: near a singular configuration ({where}); "
-                          f"M12 conditioning sigma_min/sigma_max = {stop.measure:.3g} < "
+        when = "the initial configuration is singular" if stop.t == 0 else f"stopped at t = {stop.t:.4f} s"
+        result.message = (f"{when}: near a singular configuration ({where}); "
+                          f"M12 conditioning sigma_min/sigma_max = {stop.measure:.4g} < "
                           f"{result.scenario.singularity_threshold:g}. The rendering law (eq. 8) cannot "
                           "produce torque about every axis there (the DGG's gimbal lock is theta = "
                           "+-90 deg); try a faster wheel speed, a smaller inertia change or other initial angles.")
