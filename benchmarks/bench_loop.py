@@ -2,6 +2,7 @@
 
     python benchmarks/bench_loop.py                 # 60 s real time + the virtual-clock run
     python benchmarks/bench_loop.py --seconds 10 --device prototype
+    python benchmarks/bench_loop.py --seconds 0       # the virtual-clock run only
 
 Prints jitter p50/p99/max, overruns and compute per tick (targets: p99 jitter < 200 us, compute
 < 300 us per tick), and the virtual-clock speed as a multiple of real time (target >= 20x). Compute
@@ -19,19 +20,34 @@ from igen_cli.sim.motion import AxisSine
 from igen_cli.sim.scenario import Scenario
 
 
+def _machine():
+    """CPU model, core count and load average: the figures mean nothing without them."""
+    import os
+    cpu = "?"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), "?")
+    except OSError:
+        pass
+    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
+    return f"{cpu}, {os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in load)}"
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seconds", type=float, default=60.0, help="real-time run length [60]")
+    ap.add_argument("--seconds", type=float, default=60.0, help="real-time run length [60]; 0 skips it")
     ap.add_argument("--device", default="dgg")
     ap.add_argument("--virtual-seconds", type=float, default=10.0, help="virtual-clock run length [10]")
     a = ap.parse_args()
     dev = load_device(a.device)
+    print(_machine())
     cfg = bench_config(dev, "sim")
     motion = AxisSine()   # eq. (9); I_a = the device's own inertia keeps a long run away from divergence
     with tempfile.TemporaryDirectory() as tmp:
         # warm-up (numba kernels from the cache)
         run_session(dev, Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.1), f"{tmp}/w", config=dict(cfg))
-        for name, realtime, seconds in (("real time", True, a.seconds), ("virtual", False, a.virtual_seconds)):
+        runs = [("real time", True, a.seconds)] if a.seconds > 0 else []
+        for name, realtime, seconds in runs + [("virtual", False, a.virtual_seconds)]:
             sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=seconds)
             r = run_session(dev, sc, f"{tmp}/{name[0]}", config=bench_config(dev, "sim"), realtime=realtime)
             t = r.summary["timing"]

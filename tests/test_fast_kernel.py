@@ -16,7 +16,7 @@ import pytest
 
 from igen_cli.errors import SingularityError
 from igen_cli.model import dynamics, rendering
-from igen_cli.model.fast import FastRenderer
+from igen_cli.model.fast import FastDynamics, FastRenderer
 from igen_plugins.dgg import DoubleGimbalGyroscope
 from igen_plugins.flywheels import ThreeFlywheels
 from igen_plugins.offset_mass import OffsetMassPrototype
@@ -204,3 +204,76 @@ def test_threshold_is_configurable():
     FastRenderer(tree, IA, threshold=measure * 0.99).render_one(q, w, qd, dw)
     with pytest.raises(SingularityError):
         FastRenderer(tree, IA, threshold=measure * 1.01).render_one(q, w, qd, dw)
+
+
+# --------------------------------------------------------------------------------------------------
+# forward dynamics (FastDynamics) against dynamics.forward_dynamics
+
+
+def _torques(tree, B, seed):
+    rng = np.random.default_rng(seed)
+    return rng.normal(0.0, 0.05, (B, 3)), rng.normal(0.0, 0.05, (B, tree.n_motors))
+
+
+def test_forward_dynamics_agrees_with_reference(case):
+    """``M Theta_ddot = tau - b`` solved in the kernel (Cholesky) vs numpy's LU solve; the scale per
+    state is that of the terms: |Theta_ddot| and |M^-1 b|, |M^-1 tau| through ``M^-1``'s norm."""
+    name, tree, _ = case
+    q, omega, q_dot, _, _ = _states(tree, 300, seed=5)
+    tau_a, tau_m = _torques(tree, 300, seed=6)
+    fd = FastDynamics(tree)
+    dw, qdd = fd.forward_batch(q, omega, q_dot, tau_a, tau_m)
+    ref_dw, ref_qdd = dynamics.forward_dynamics(tree, q, omega, q_dot, tau_a, tau_m)
+    M = dynamics.mass_matrix(tree, q)
+    b = dynamics.bias(tree, q, omega, q_dot)
+    Minv = np.linalg.inv(M)
+    norm = np.linalg.norm(Minv, 2, axis=(1, 2))
+    rhs = np.concatenate([tau_a, tau_m], axis=1)
+    scale = np.maximum(_per_state_max(ref_dw, ref_qdd),
+                       norm * np.maximum(_per_state_max(b), _per_state_max(rhs)))
+    got, ref = np.concatenate([dw, qdd], 1), np.concatenate([ref_dw, ref_qdd], 1)
+    _assert_close(got, ref, scale, f"{name} forward dynamics")
+    # one state = the batch's row; and a round trip through the inverse dynamics
+    for k in (0, 7):
+        one = fd.forward_one(q[k], omega[k], q_dot[k], tau_a[k], tau_m[k])
+        np.testing.assert_allclose(np.concatenate(one), got[k], rtol=1e-14, atol=1e-14 * np.abs(got[k]).max())
+    fr = FastRenderer(tree, IA, threshold=None)
+    tau = fr.inverse_dynamics_batch(q, omega, q_dot, dw, qdd)
+    _assert_close(tau, rhs, _per_state_max(rhs, b, np.einsum("bij,bj->bi", M, got)), f"{name} round trip")
+
+
+def test_forward_dynamics_with_motor_inertia(case):
+    """The added drive-train inertia goes on the diagonal of M22, nowhere else."""
+    name, tree, _ = case
+    n = tree.n_motors
+    J = np.linspace(1e-4, 3e-4, n)
+    q, omega, q_dot, _, _ = _states(tree, 20, seed=7)
+    tau_a, tau_m = _torques(tree, 20, seed=8)
+    dw, qdd = FastDynamics(tree, motor_inertia=J).forward_batch(q, omega, q_dot, tau_a, tau_m)
+    M = dynamics.mass_matrix(tree, q)
+    M[:, 3:, 3:] += np.diag(J)
+    rhs = np.concatenate([tau_a, tau_m], 1) - dynamics.bias(tree, q, omega, q_dot)
+    ref = np.linalg.solve(M, rhs[..., None])[..., 0]
+    got = np.concatenate([dw, qdd], 1)
+    np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    assert not np.allclose(got, np.concatenate(FastDynamics(tree).forward_batch(q, omega, q_dot, tau_a, tau_m), 1))
+
+
+def test_inverse_dynamics_one_matches_batch(case):
+    _, tree, fr = case
+    q, omega, q_dot, domega, q_ddot = _states(tree, 3, seed=9)
+    batch = fr.inverse_dynamics_batch(q, omega, q_dot, domega, q_ddot)
+    for k in range(3):
+        np.testing.assert_array_equal(fr.inverse_dynamics_one(q[k], omega[k], q_dot[k], domega[k], q_ddot[k]),
+                                      batch[k])
+
+
+def test_forward_dynamics_bad_input_raises():
+    tree = TREES["dgg"]()
+    fd = FastDynamics(tree)
+    with pytest.raises(ValueError, match="forward_one"):
+        fd.forward_one(np.zeros(4), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="motor_inertia"):
+        FastDynamics(tree, motor_inertia=[1.0, -1.0, 0.0])
+    kern = fd.kernel
+    assert kern.function.__name__ == "forward_rows" and len(kern.args) == 3

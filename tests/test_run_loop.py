@@ -210,3 +210,42 @@ def test_plant_fallback_path_agrees_with_the_compiled_one(proto):
         b.step(np.full(n, 1e-3), w, 1e-3)
     np.testing.assert_allclose(a.y, b.y, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(a.tau_hand, b.tau_hand, rtol=1e-9, atol=1e-12)
+
+
+def test_block_drawn_normals_are_the_per_call_sequence():
+    """The sim bench draws its noise in blocks (speed); the numbers and their order are those of one
+    ``rng.normal`` call per sample, so a seed means the same run as before the blocks."""
+    from igen_cli.bench.simbench import NORMAL_BLOCK, _Normals
+    ref = np.random.default_rng(7)
+    blocks = _Normals(np.random.default_rng(7))
+    sizes = [3, 6] * (NORMAL_BLOCK // 5)          # crosses several block boundaries
+    for m in sizes:
+        np.testing.assert_array_equal(0.25 * blocks.take(m), ref.normal(0.0, 0.25, m))
+
+
+def test_compiled_pid_matches_the_textbook_discretization():
+    from igen_cli.bench.estimator import Pid
+    kp, ki, kd, tf, dt, lim = np.array([2.0, 3.0]), np.array([5.0, 0.5]), np.array([0.1, 0.2]), \
+        np.array([1e-3, 2e-3]), 1e-3, np.array([0.01, 1.0])
+    pid = Pid(kp, ki, kd, tf, dt, lim)
+    i, d, e_prev = np.zeros(2), np.zeros(2), None
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        e = rng.normal(size=2)
+        e_prev = e.copy() if e_prev is None else e_prev
+        d += dt / (tf + dt) * ((e - e_prev) / dt - d)
+        e_prev = e.copy()
+        i = np.clip(i + ki * e * dt, -lim, lim)
+        np.testing.assert_array_equal(pid(e), kp * e + i + kd * d)
+    assert np.abs(pid.i[0]) <= lim[0]
+
+
+def test_realclock_spin_margin_adapts_and_stays_bounded():
+    from igen_cli.bench.loop import MAX_SPIN_S, SPIN_S, RealClock
+    c = RealClock()
+    c.spin_s = 10 * MAX_SPIN_S                     # whatever it was, one call brings it into range
+    c.sleep_until(c.now() + 1e-4)
+    assert SPIN_S <= c.spin_s <= MAX_SPIN_S
+    t = c.now() + 2e-3
+    c.sleep_until(t)
+    assert c.now() >= t                            # never returns before the deadline

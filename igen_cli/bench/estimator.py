@@ -28,11 +28,19 @@ Per tick (``BenchController.update``):
    ``Actuator.range_rad``, ``q_dot_ref`` and the measured speed inside ``max_speed_rad_s``, the
    rendering law away from its singularity -> :class:`LimitHit`. The torque is clipped at the drive's
    current limit (``peak_torque_Nm``), as the drive would, and the clipped ticks are counted.
+
+Cost: the filter is one compiled call per tick (:func:`_svf_step`), the integration of step 3 and
+steps 4-5 another (:func:`_feedback`, with the PID's own kernel :func:`_pid_step`), the rendering
+law and the eq. (5) model torque one call each of the compiled kernel (``FastRenderer.render_one``,
+``inverse_dynamics_one``): ~18 us a tick in all, where the same arithmetic on numpy 3-vectors cost
+~65 us (each numpy call on a tiny array is ~1 us). The limits' messages are still built in Python,
+only when one is hit (:meth:`BenchController._check_limits`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 
 from ..errors import SingularityError
@@ -46,6 +54,76 @@ DEFAULT_DERIVATIVE_FILTER_HZ = 100.0
 FILTER_DAMPING = 0.7071
 DEFAULT_MAX_SPEED_RAD_S = 1000.0
 """Speed limit of a motor without a ``motors:`` entry (about 9500 rpm): the bench still stops a runaway."""
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+
+@njit(**_JIT)
+def _svf_step(x1, x2, y, a11, a12, a21, a22, b1, b2):
+    """One exact-discretized step of the state-variable filter (see :class:`RateFilter`), in place."""
+    for a in range(3):
+        u, v = x1[a], x2[a]
+        x1[a] = a11 * u + a12 * v + b1 * y[a]
+        x2[a] = a21 * u + a22 * v + b2 * y[a]
+
+
+@njit(**_JIT)
+def _pid_step(e, params, state, dt, first, out):
+    """:class:`Pid` for one tick, in place on its state: ``out = kp e + i + kd d``.
+
+    ``params (5, n)`` = kp, ki, kd, tf, limit; ``state (3, n)`` = integrator i, filtered
+    derivative d, previous error (packed: each array argument of a compiled call costs time)."""
+    kp, ki, kd, tf, limit = params[0], params[1], params[2], params[3], params[4]
+    i_state, d_state, e_prev = state[0], state[1], state[2]
+    for k in range(e.shape[0]):
+        if first:
+            e_prev[k] = e[k]
+        a = dt / (tf[k] + dt)
+        d_state[k] += a * ((e[k] - e_prev[k]) / dt - d_state[k])
+        e_prev[k] = e[k]
+        i_state[k] = min(max(i_state[k] + ki[k] * e[k] * dt, -limit[k]), limit[k])
+        out[k] = kp[k] * e[k] + i_state[k] + kd[k] * d_state[k]
+
+
+@njit(**_JIT)
+def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, first, integrate, out):
+    """Steps 3 (end) to 5 of the module docstring for one tick. ``ref (2, n)`` = q_ref, q_dot_ref,
+    first integrated in place by semi-implicit Euler over ``ddq`` when ``integrate`` is true;
+    ``limits (4, n)`` = reflected inertia, angle range, speed limit, peak torque. Returns
+    ``(code, saturated)``: code 0 ok, 1 a limit is exceeded or a value is NaN (nothing changed: the
+    caller names it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward
+    ``tau_ff + refl ddq``, ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
+    n = ddq.shape[0]
+    q_ref, qd_ref = ref[0], ref[1]
+    if integrate:
+        for k in range(n):
+            qd_ref[k] = qd_ref[k] + ddq[k] * dt
+            q_ref[k] = q_ref[k] + qd_ref[k] * dt
+    refl, rng, max_speed, peak = limits[0], limits[1], limits[2], limits[3]
+    for k in range(n):
+        if not (abs(q_ref[k]) <= rng[k] and abs(pos[k]) <= rng[k] and abs(qd_ref[k]) <= max_speed[k]
+                and abs(vel[k]) <= max_speed[k]):
+            return 1, False
+    ff, tau = out[0], out[1]
+    e = np.empty(n)
+    for k in range(n):
+        ff[k] = tau_ff[k] + refl[k] * ddq[k]
+        e[k] = q_ref[k] - pos[k]
+    _pid_step(e, pid_params, pid_state, dt, first, tau)
+    total = 0.0
+    for k in range(n):
+        tau[k] += ff[k]                     # tau = feed-forward + PID
+        total += tau[k]
+    for k in range(n):
+        total += q_ref[k]
+    if not np.isfinite(total):
+        return 2, False
+    saturated = False
+    for k in range(n):
+        c = min(max(tau[k], -peak[k]), peak[k])
+        saturated |= c != tau[k]
+        tau[k] = c
+    return 0, saturated
 
 
 class RateFilter:
@@ -70,11 +148,8 @@ class RateFilter:
         self.x2 = np.zeros(3)
 
     def update(self, y):
-        a11, a12, a21, a22 = self._a
-        b1, b2 = self._b
-        x1 = a11 * self.x1 + a12 * self.x2 + b1 * y
-        self.x2 = a21 * self.x1 + a22 * self.x2 + b2 * y
-        self.x1 = x1
+        """One step with the newest sample ``y``; returns ``(x1, x2)`` (updated in place)."""
+        _svf_step(self.x1, self.x2, y, *self._a, *self._b)
         return self.x1, self.x2
 
 
@@ -82,20 +157,18 @@ class Pid:
     """Discrete PID per motor: filtered derivative of the error, integrator clamped at ``limit``."""
 
     def __init__(self, kp, ki, kd, tf, dt, limit):
-        self.kp, self.ki, self.kd, self.tf = (np.asarray(v, float) for v in (kp, ki, kd, tf))
-        self.dt, self.limit = dt, np.asarray(limit, float)
-        self.i = np.zeros_like(self.kp)
-        self.d = np.zeros_like(self.kp)
-        self.e_prev = None
+        self.params = np.array(np.broadcast_arrays(kp, ki, kd, tf, limit), dtype=float)
+        self.kp, self.ki, self.kd, self.tf, self.limit = self.params     # views
+        self.dt = float(dt)
+        self.state = np.zeros((3, self.kp.size))
+        self.i, self.d, self.e_prev = self.state                         # views
+        self.started = False                # the first call takes its error as the previous one
 
     def __call__(self, e):
-        if self.e_prev is None:
-            self.e_prev = e.copy()
-        a = self.dt / (self.tf + self.dt)
-        self.d += a * ((e - self.e_prev) / self.dt - self.d)
-        self.e_prev = e.copy()
-        self.i = np.clip(self.i + self.ki * e * self.dt, -self.limit, self.limit)
-        return self.kp * e + self.i + self.kd * self.d
+        out = np.empty_like(self.kp)
+        _pid_step(np.ascontiguousarray(e, dtype=float), self.params, self.state, self.dt, not self.started, out)
+        self.started = True
+        return out
 
 
 def _tuning_gains(tuning, name):
@@ -174,6 +247,7 @@ class BenchController:
         kp, ki, kd, tf = np.array(gains).T
         self.gains = {m: dict(kp=kp[k], ki=ki[k], kd=kd[k], tf_s=tf[k]) for k, m in enumerate(tree.motors)}
         self.pid = Pid(kp, ki, kd, tf, self.dt, np.where(np.isfinite(self.peak), self.peak, 1e9))
+        self._limits = np.array([self.refl, self.range, self.max_speed, self.peak])
         self.washout, self.washout_note = _washout(device)
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.t_cal = float(config["calibration_s"])
@@ -186,9 +260,18 @@ class BenchController:
         self.seq = -1
         self.tau_ft = np.zeros(3)
         self.force_ft = np.zeros(3)
-        self.q_ref = self.qd_ref = self.q_home = None
+        self.q_ref = self.qd_ref = self.q_home = self.ref = None
         self.saturated_ticks = 0
         self.columns, self.units = self._columns()
+        self._warmup()
+
+    def _warmup(self):
+        """Load the compiled kernels now (numba loads each from its cache on its first call, tens of
+        ms: not in the loop's first ticks); on scratch copies, the state is untouched."""
+        n, z = self.n, np.zeros(self.n)
+        _svf_step(np.zeros(3), np.zeros(3), np.zeros(3), *self.filter._a, *self.filter._b)
+        _feedback(np.zeros((2, n)), z, z, z, z, self._limits, self.pid.params, self.pid.state.copy(), self.dt,
+                  True, True, np.zeros((2, n)))
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -207,9 +290,10 @@ class BenchController:
 
     # ---------------------------------------------------------------- lifecycle
     def start(self, state):
-        self.q_home = state.position_rad.copy()
-        self.q_ref = state.position_rad.copy()
-        self.qd_ref = np.zeros(self.n)
+        self.q_home = np.array(state.position_rad, dtype=float)
+        self.ref = np.zeros((2, self.n))    # [q_ref, q_dot_ref], updated in place
+        self.ref[0] = state.position_rad
+        self.q_ref, self.qd_ref = self.ref   # views
 
     def phase(self, t):
         return 0 if t < self.t_cal else 1 if t < self.t_render else 2
@@ -233,7 +317,8 @@ class BenchController:
             om, dom = self.filter.update(self.gyro - self.bias)
         measure = np.nan
         tau_des = np.zeros(3)
-        if phase < 2 or self.mode == "trajectory":
+        integrating = not (phase < 2 or self.mode == "trajectory")   # the rendering law drives q_ref
+        if not integrating:
             if phase < 2:
                 # hold the gimbals at home; ramp the wheels smoothly to speed during the spin-up
                 s = 0.0 if phase == 0 else (t - self.t_cal) / max(self.t_spin, 1e-9)
@@ -249,8 +334,8 @@ class BenchController:
                 q_new = self.q_ref + self.wheel_target * self.dt
                 qd_new = self.wheel_target.copy()
                 q_new[self.gimbals], qd_new[self.gimbals], qdd[self.gimbals] = qg, qdg, qddg
-            self.q_ref, self.qd_ref, ddq = q_new, qd_new, qdd
-            tau_ff = self.renderer.inverse_dynamics_batch(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
+            self.ref[0], self.ref[1], ddq = q_new, qd_new, qdd
+            tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
         else:
             try:
                 ddq, tau_ff, tau_des, measure = self.renderer.render_one(self.q_ref, om, self.qd_ref, dom)
@@ -258,21 +343,23 @@ class BenchController:
                 raise LimitHit(f"rendering law near its singularity: {exc}") from None
             if self.washout is not None:
                 ddq = ddq + np.asarray(self.washout.restoring(self.q_ref, self.qd_ref), float)
-            self.qd_ref = self.qd_ref + ddq * self.dt
-            self.q_ref = self.q_ref + self.qd_ref * self.dt
-        self._check_limits(t, state)
-        tau_ff = tau_ff + self.refl * ddq
-        tau = tau_ff + self.pid(self.q_ref - state.position_rad)
-        if not np.isfinite(tau.sum() + self.q_ref.sum()):
+        pos = np.ascontiguousarray(state.position_rad, dtype=float)
+        vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
+        out = np.empty((2, n))
+        pid = self.pid
+        code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
+                                    self.dt, not pid.started, integrating, out)
+        if code:
+            if code == 1:
+                self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)
             raise LimitHit(f"non-finite motor reference or torque at t = {t:.3f} s (the rendering diverged)")
-        clipped = np.clip(tau, -self.peak, self.peak)
-        if (clipped != tau).any():
-            self.saturated_ticks += 1
-        tau_model = self.renderer.inverse_dynamics_batch(state.position_rad, om, state.velocity_rad_s,
-                                                         dom, ddq)[:3]
-        row = np.concatenate([[t, phase, self.seq], self.gyro, om, dom, state.position_rad,
-                              state.velocity_rad_s, state.current_A, self.q_ref, self.qd_ref, ddq, tau_ff,
-                              clipped, tau_des, tau_model, self.tau_ft, self.force_ft, [measure]])
+        pid.started = True
+        self.saturated_ticks += saturated
+        tau_ff_total, clipped = out
+        tau_model = self.renderer.inverse_dynamics_one(pos, om, vel, dom, ddq)[:3]
+        row = np.concatenate([(t, phase, self.seq), self.gyro, om, dom, pos, vel, state.current_A, self.q_ref,
+                              self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,
+                              self.force_ft, (measure,)])
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
 
     def _check_limits(self, t, state):

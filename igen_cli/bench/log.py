@@ -66,8 +66,15 @@ class BenchLog:
             except OSError as exc:  # keep the loop running; close() reports it
                 self._error = exc
 
-    def append(self, row):
-        self._buf[self._k] = row
+    def append(self, row, tail=None):
+        """Append one sample: ``row``, followed by ``tail`` when given (the loop's timing columns;
+        two slice copies are cheaper than concatenating them first)."""
+        if tail is None:
+            self._buf[self._k] = row
+        else:
+            w = len(row)
+            self._buf[self._k, :w] = row
+            self._buf[self._k, w:] = tail
         self._k += 1
         self.samples += 1
         if self._k == self.chunk:

@@ -1,14 +1,25 @@
 """The fixed-rate bench loop: read -> update -> write, with the hardware lifecycle and fault handling.
 
-Pacing is deadline based: tick ``k`` is due at ``t0 + k T``. The loop sleeps until the deadline and
+Pacing is deadline based: tick ``k`` is due at ``t0 + k T``. The loop waits for the deadline and
 never bursts to catch up: if a tick ends after the next deadline (an overrun), the deadlines it
 missed are *skipped* (counted as overruns; the next tick runs at the next future deadline), and more
 than ``max_overruns_in_a_row`` overrunning ticks in a row is an :class:`OverrunStorm`.
 
 Clocks: :class:`VirtualClock` (the default for the simulated bench) jumps to each deadline, so the
 run goes as fast as the computer allows and is deterministic; :class:`RealClock` (``--realtime``, and
-always with hardware) sleeps on ``time.perf_counter`` with a short spin before the deadline
-(``time.sleep`` alone overshoots by 50-100 us on Linux).
+always with hardware) waits on ``time.perf_counter`` in two stages: ``time.sleep`` until a spin
+margin (at least ``SPIN_S`` = 150 us) before the deadline, then a busy-wait to the deadline itself.
+Why: ``time.sleep`` alone wakes 50-100 us late on a quiet Linux machine (timer slack, scheduler) and
+up to ~1 ms late in a loaded VM, and that would be the jitter; spinning the whole period would burn
+a core. The sleep is repeated if it wakes early; the margin adapts to the lateness observed (see
+:class:`RealClock`); the spin is a bare loop on the clock (``time.sleep(0)`` is a system call that
+itself can take 50 us). Never a burst: a late tick skips deadlines (above).
+
+During the loop Python's cyclic garbage collector is off (``gc.disable``; a full collection of a
+process with numba and scipy loaded takes milliseconds): the per-tick objects have no reference
+cycles and are freed by reference counting; the collector is restored when the loop ends. The
+backends and the controller load their compiled kernels when they are built, not in the first
+ticks.
 
 Timing statistics (every tick, in the log and the summary): ``jitter`` = tick start minus its
 deadline, ``compute`` = wall time from tick start to the end of ``write`` (always measured on the
@@ -24,6 +35,7 @@ code.
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass, field
 
@@ -32,7 +44,11 @@ import numpy as np
 from .interfaces import (BenchFault, DriveFault, FtTimeout, ImuSequenceGap, ImuTimeout, OverrunStorm,
                          UserAbort)
 
-SPIN_S = 300e-6
+SPIN_S = 150e-6
+"""Busy-wait at least this long before each deadline (after sleeping until then): above
+``time.sleep``'s usual overshoot on a quiet Linux machine, short enough to leave the core idle most
+of the period. :class:`RealClock` raises it on a machine whose sleeps wake later."""
+MAX_SPIN_S = 2e-3
 TIMING_COLUMNS = [("jitter_us", "us"), ("compute_us", "us"), ("overruns", "1")]
 
 
@@ -56,23 +72,41 @@ class VirtualClock:
 
 
 class RealClock:
-    """Wall-clock bench time from ``time.perf_counter`` (zero at construction)."""
+    """Wall-clock bench time from ``time.perf_counter`` (zero at construction).
+
+    :meth:`sleep_until` sleeps until ``spin_s`` before the deadline, then busy-waits to it. The spin
+    margin adapts to the machine: a sleep that wakes later than half the margin raises it to twice
+    that lateness (at most ``MAX_SPIN_S``), and it decays back toward ``SPIN_S`` by 1 us a call, so
+    a machine whose timer wakes 500 us late spins ~1 ms instead of missing its deadlines, and a
+    quiet one spins ~150 us."""
 
     realtime = True
 
-    def __init__(self):
+    def __init__(self, spin_s=SPIN_S):
         self.t0 = time.perf_counter()
+        self.spin_min = float(spin_s)
+        self.spin_s = float(spin_s)
 
     def now(self):
         return time.perf_counter() - self.t0
 
     def sleep_until(self, t):
-        while True:
-            left = t - self.now()
-            if left <= 0:
-                return
-            if left > SPIN_S:
-                time.sleep(left - SPIN_S)
+        """Sleep until ``spin_s`` before ``t``, then spin to ``t`` (see the module docstring)."""
+        deadline = self.t0 + t
+        clock = time.perf_counter
+        margin = self.spin_s
+        wake = deadline - margin
+        left = wake - clock()
+        if left > 0:
+            while left > 0:                 # coarse: the kernel's timer (may wake late, or early)
+                time.sleep(left)
+                left = wake - clock()
+            late = -left
+            if late > 0.5 * margin:
+                margin = min(MAX_SPIN_S, 2.0 * late)
+        self.spin_s = min(MAX_SPIN_S, max(self.spin_min, margin - 1e-6))
+        while clock() < deadline:           # fine: busy-wait (no system call: sleep(0) can take 50 us)
+            pass
 
 
 @dataclass
@@ -171,6 +205,9 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
     comp = np.empty(ticks)
     overruns = 0
     late_in_a_row = 0
+    gc_enabled = gc.isenabled()
+    gc.collect()                            # start clean, then no collector pauses in the loop
+    gc.disable()
     wall0 = time.perf_counter()
     configured = []
     t = 0.0
@@ -218,7 +255,7 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
                 jit[k], comp[k] = jitter, c
                 timing = (jitter * 1e6, c * 1e6, overruns)
                 if log is not None:
-                    log.append(np.concatenate([row, timing]))
+                    log.append(row, timing)
                 if on_tick is not None:
                     on_tick(k, t, row, timing)
                 k += 1
@@ -238,6 +275,8 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
     else:
         _deactivate_all(motors, backends)
     finally:
+        if gc_enabled:
+            gc.enable()
         for b in configured:
             try:
                 b.cleanup()

@@ -2,10 +2,12 @@
 
 State ``y = [quat (4, world <- frame, w first), Omega_B (3), q (n), q_dot (n), quat_ref (4)]``.
 Forward dynamics ``M(q) Theta_ddot = [tau_a, tau_m] - b(q, Omega, q_dot)`` (the inverse of eq. 5-6),
-with ``M`` and ``b`` from the compiled inverse dynamics of :mod:`igen_cli.model.fast` (same math
-as the numpy reference ``dynamics.forward_dynamics``, tested against it), plus the motors' reflected rotor and
-gearhead inertia ``J_rotor ratio^2`` on the diagonal of ``M22`` (the drive train the rendering law
-does not model; the loop's feed-forward adds it back).
+solved by the public compiled kernel :attr:`igen_cli.model.fast.FastDynamics.kernel` (tested
+against the numpy reference ``dynamics.forward_dynamics`` at 1e-12), with the motors' reflected rotor
+and gearhead inertia ``J_rotor ratio^2`` on the diagonal of ``M22`` (the drive train the rendering
+law does not model; the loop's feed-forward adds it back). ``Plant(..., compiled=False)`` runs the
+same step through the numpy reference (``dynamics.mass_matrix`` and ``dynamics.bias``): slow, an
+independent check for the tests.
 
 The hand (the user) is a spring-damper on orientation and angular velocity toward the scenario
 motion: ``tau_a = K e_R + D (Omega_ref - Omega)`` where ``e_R = 2 sign(w) vec(conj(quat) quat_ref)``
@@ -28,74 +30,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-try:  # the compiled kernel behind FastRenderer.inverse_dynamics_batch
-    from ..model.fast import _inverse_dynamics_rows, _scratch_size
-except ImportError:  # pragma: no cover - fast.py reorganised: Plant falls back to the public API
-    _inverse_dynamics_rows = _scratch_size = None
+from ..model import dynamics
+from ..model.fast import FastDynamics, forward_rows
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
-
-
-@njit(**_JIT)
-def _accel(targs, refl, q, omega, qdot, tau, out):
-    """``out = Theta_ddot`` solving ``(M + diag(0, refl)) Theta_ddot = tau - b`` (Cholesky).
-
-    ``M`` and ``b`` come from N + 1 inverse-dynamics evaluations in one batch (the compiled
-    Newton-Euler of eq. 5-6): ``b = ID(0)``, ``M e_j = ID(e_j) - b``. This uses only the kernel
-    behind the public ``FastRenderer.inverse_dynamics_batch``; if fast.py reorganises it, the
-    :class:`Plant` notices (import or typing error) and uses the public method instead (slower); N + 1 passes of an O(bodies)
-    recursion cost about as much as one mass matrix for these small trees.
-    """
-    N = out.shape[0]
-    n = N - 3
-    B = N + 1
-    Q = np.empty((B, n))
-    W = np.empty((B, 3))
-    QD = np.empty((B, n))
-    DW = np.zeros((B, 3))
-    QDD = np.zeros((B, n))
-    for k in range(B):
-        for i in range(n):
-            Q[k, i] = q[i]
-            QD[k, i] = qdot[i]
-        for a in range(3):
-            W[k, a] = omega[a]
-    for j in range(N):
-        if j < 3:
-            DW[j + 1, j] = 1.0
-        else:
-            QDD[j + 1, j - 3] = 1.0
-    T = np.empty((B, N))
-    buf = np.zeros(_scratch_size(targs[0].shape[0], N))
-    _inverse_dynamics_rows(*targs, Q, W, QD, DW, QDD, buf, T)
-    M = np.empty((N, N))
-    for i in range(N):
-        for j in range(N):
-            M[i, j] = T[j + 1, i] - T[0, i]
-    for i in range(n):
-        M[3 + i, 3 + i] += refl[i]
-    # Cholesky in place (lower), then two triangular solves
-    for j in range(N):
-        s = M[j, j]
-        for k in range(j):
-            s -= M[j, k] * M[j, k]
-        d = np.sqrt(s)
-        M[j, j] = d
-        for i in range(j + 1, N):
-            s = M[i, j]
-            for k in range(j):
-                s -= M[i, k] * M[j, k]
-            M[i, j] = s / d
-    for i in range(N):
-        s = tau[i] - T[0, i]
-        for k in range(i):
-            s -= M[i, k] * out[k]
-        out[i] = s / M[i, i]
-    for i in range(N - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, N):
-            s -= M[k, i] * out[k]
-        out[i] = s / M[i, i]
 
 
 @njit(**_JIT)
@@ -123,28 +61,30 @@ def _hand(y, n, wref, K, D, tau):
 
 
 @njit(**_JIT)
-def _deriv(targs, refl, y, tau_m, wref, K, D, tau, acc, dy, tmp4, tmp4b):
+def _deriv(ti, tf, refl, buf, y, tau_m, wref, K, D, Q, W, QD, TAU, ACC, dy, tmp4, tmp4b):
+    """``dy = dy/dt`` at ``y`` under the held ``tau_m`` and the hand toward ``wref``."""
     n = tau_m.shape[0]
-    _hand(y, n, wref, K, D, tau)
+    _hand(y, n, wref, K, D, TAU[0])
     for i in range(n):
-        tau[3 + i] = tau_m[i]
-    q = y[7:7 + n]
-    qd = y[7 + n:7 + 2 * n]
-    om = y[4:7]
-    _accel(targs, refl, q, om, qd, tau, acc)
+        TAU[0, 3 + i] = tau_m[i]
+        Q[0, i] = y[7 + i]
+        QD[0, i] = y[7 + n + i]
+    for a in range(3):
+        W[0, a] = y[4 + a]
+    forward_rows(ti, tf, refl, Q, W, QD, TAU, buf, ACC)
     # quat_dot = 0.5 quat * (0, Omega)
     tmp4[0] = 0.0
-    tmp4[1] = om[0]
-    tmp4[2] = om[1]
-    tmp4[3] = om[2]
+    tmp4[1] = y[4]
+    tmp4[2] = y[5]
+    tmp4[3] = y[6]
     _qmul(y[0:4], tmp4, tmp4b)
     for k in range(4):
         dy[k] = 0.5 * tmp4b[k]
     for k in range(3):
-        dy[4 + k] = acc[k]
+        dy[4 + k] = ACC[0, k]
     for i in range(n):
-        dy[7 + i] = qd[i]
-        dy[7 + n + i] = acc[3 + i]
+        dy[7 + i] = y[7 + n + i]
+        dy[7 + n + i] = ACC[0, 3 + i]
     o = 7 + 2 * n
     tmp4[1] = wref[0]
     tmp4[2] = wref[1]
@@ -155,14 +95,17 @@ def _deriv(targs, refl, y, tau_m, wref, K, D, tau, acc, dy, tmp4, tmp4b):
 
 
 @njit(**_JIT)
-def _rk4(targs, refl, y, tau_m, wrefs, K, D, h, tau_out):
+def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out):
     """One RK4 step of ``y`` in place; ``wrefs (3, 3)``: Omega_ref at t, t + h/2, t + h.
     ``tau_out`` receives the hand torque at the end of the step."""
     L = y.shape[0]
     n = tau_m.shape[0]
     N = n + 3
-    tau = np.empty(N)
-    acc = np.empty(N)
+    Q = np.empty((1, n))
+    W = np.empty((1, 3))
+    QD = np.empty((1, n))
+    TAU = np.empty((1, N))
+    ACC = np.empty((1, N))
     k1 = np.empty(L)
     k2 = np.empty(L)
     k3 = np.empty(L)
@@ -170,16 +113,16 @@ def _rk4(targs, refl, y, tau_m, wrefs, K, D, h, tau_out):
     yt = np.empty(L)
     t4 = np.empty(4)
     t4b = np.empty(4)
-    _deriv(targs, refl, y, tau_m, wrefs[0], K, D, tau, acc, k1, t4, t4b)
+    _deriv(ti, tf, refl, buf, y, tau_m, wrefs[0], K, D, Q, W, QD, TAU, ACC, k1, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + 0.5 * h * k1[i]
-    _deriv(targs, refl, yt, tau_m, wrefs[1], K, D, tau, acc, k2, t4, t4b)
+    _deriv(ti, tf, refl, buf, yt, tau_m, wrefs[1], K, D, Q, W, QD, TAU, ACC, k2, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + 0.5 * h * k2[i]
-    _deriv(targs, refl, yt, tau_m, wrefs[1], K, D, tau, acc, k3, t4, t4b)
+    _deriv(ti, tf, refl, buf, yt, tau_m, wrefs[1], K, D, Q, W, QD, TAU, ACC, k3, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + h * k3[i]
-    _deriv(targs, refl, yt, tau_m, wrefs[2], K, D, tau, acc, k4, t4, t4b)
+    _deriv(ti, tf, refl, buf, yt, tau_m, wrefs[2], K, D, Q, W, QD, TAU, ACC, k4, t4, t4b)
     for i in range(L):
         y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     # renormalise both quaternions
@@ -192,16 +135,18 @@ def _rk4(targs, refl, y, tau_m, wrefs, K, D, h, tau_out):
 
 
 class Plant:
-    """The device held by a stiff hand; :meth:`step` advances by ``h`` under held motor torques."""
+    """The device held by a stiff hand; :meth:`step` advances by ``h`` under held motor torques.
 
-    def __init__(self, tree, reflected_inertia, hand_stiffness, hand_damping, q0, qd0):
-        from ..model.fast import FastRenderer
+    ``compiled=False``: the same RK4 step through the numpy reference dynamics (slow; for tests)."""
 
-        self.n = tree.n_motors
-        self._args = FastRenderer(tree, np.eye(3), threshold=None)._tree_args
+    def __init__(self, tree, reflected_inertia, hand_stiffness, hand_damping, q0, qd0, compiled=True):
+        self.tree = tree
+        self.n = n = tree.n_motors
         self._refl = np.ascontiguousarray(reflected_inertia, dtype=np.float64)
+        self.dynamics = FastDynamics(tree, motor_inertia=self._refl)
+        self._kargs = self.dynamics.kernel.args
+        self._buf = self.dynamics.scratch()
         self.K, self.D = float(hand_stiffness), float(hand_damping)
-        n = self.n
         self.y = np.zeros(11 + 2 * n)
         self.y[0] = 1.0
         self.y[7 + 2 * n] = 1.0
@@ -209,16 +154,11 @@ class Plant:
         self.y[7 + n:7 + 2 * n] = qd0
         self.tau_hand = np.zeros(3)
         self.t = 0.0
-        self._fr = None
-        self.compiled = _inverse_dynamics_rows is not None
-        if self.compiled:
-            try:
-                self.accel(np.zeros(3), np.zeros(n))
-            except Exception:  # noqa: BLE001 - a kernel whose signature changed: use the public API
-                self.compiled = False
-        if not self.compiled:
-            from ..model.fast import FastRenderer
-            self._fr = FastRenderer(tree, np.eye(3), threshold=None)
+        self.compiled = bool(compiled)
+        if self.compiled:       # load the kernel now (not in the loop's first tick): a step on a copy
+            ti, tf, refl = self._kargs
+            _rk4(ti, tf, refl, self._buf, self.y.copy(), np.zeros(n), np.zeros((3, 3)), self.K, self.D, 1e-3,
+                 np.zeros(3))
 
     @property
     def omega(self):
@@ -234,34 +174,27 @@ class Plant:
 
     def accel(self, tau_a, tau_m):
         """``Theta_ddot`` at the current state for given torques (for tests against the reference)."""
-        out = np.empty(self.n + 3)
-        tau = np.ascontiguousarray(np.concatenate([tau_a, tau_m]), dtype=np.float64)
-        if not getattr(self, "compiled", True):
-            return self._accel_py(self.y, tau)
-        _accel(self._args, self._refl, np.ascontiguousarray(self.q), np.ascontiguousarray(self.omega),
-               np.ascontiguousarray(self.q_dot), tau, out)
-        return out
+        if not self.compiled:
+            return self._accel_py(self.y, np.concatenate([tau_a, tau_m]))
+        return np.concatenate(self.dynamics.forward_one(self.q, self.omega, self.q_dot, tau_a, tau_m))
 
     def step(self, tau_m, wrefs, h):
         """One RK4 step of length ``h`` with motor torques ``tau_m`` held; ``wrefs (3, 3)`` the
         hand's Omega_ref at t, t + h/2 and t + h."""
         if not self.compiled:
             return self._step_py(np.asarray(tau_m, float), np.asarray(wrefs, float), float(h))
-        _rk4(self._args, self._refl, self.y, np.ascontiguousarray(tau_m, dtype=np.float64),
+        ti, tf, refl = self._kargs
+        _rk4(ti, tf, refl, self._buf, self.y, np.ascontiguousarray(tau_m, dtype=np.float64),
              np.ascontiguousarray(wrefs, dtype=np.float64), self.K, self.D, float(h), self.tau_hand)
         self.t += h
 
-    # -- fallback through the public FastRenderer API (slower: numpy per RK4 stage) ---------------
+    # -- the numpy reference (compiled=False) ----------------------------------------------------
     def _accel_py(self, y, tau):
-        n, N = self.n, self.n + 3
+        n = self.n
         q, om, qd = y[7:7 + n], y[4:7], y[7 + n:7 + 2 * n]
-        acc = np.zeros((N + 1, N))
-        acc[1:] = np.eye(N)
-        T = self._fr.inverse_dynamics_batch(np.broadcast_to(q, (N + 1, n)), np.broadcast_to(om, (N + 1, 3)),
-                                            np.broadcast_to(qd, (N + 1, n)), acc[:, :3], acc[:, 3:])
-        M = (T[1:] - T[0]).T
+        M = dynamics.mass_matrix(self.tree, q)
         M[3:, 3:] += np.diag(self._refl)
-        return np.linalg.solve(M, tau - T[0])
+        return np.linalg.solve(M, tau - dynamics.bias(self.tree, q, om, qd))
 
     def _hand_py(self, y, wref):
         n = self.n

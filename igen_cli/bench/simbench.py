@@ -23,7 +23,13 @@ loop code with only this leaf swapped (the ros2_control "mock hardware" idea).
   resolution 1/4000 N m and force resolution 1/100 N (ATI Mini40 SI-40-2 counts), Gaussian noise of one
   count, quantized. The measured torque is the hand's, i.e. the user's torque on the frame (eq. 5).
 
-Everything random comes from one ``numpy.random.default_rng(seed)``: a run is deterministic.
+Everything random comes from one ``numpy.random.default_rng(seed)``: a run is deterministic. The
+standard normals are drawn in blocks and consumed in order (:class:`_Normals`): the same numbers in
+the same order as one draw per sample.
+
+Cost: the per-tick arithmetic (plant RK4, DLPF, quantization, encoders, F/T counts) is in small
+numba kernels and the hand's target ``Omega_ref`` is evaluated for blocks of steps at once, so the
+simulated bench costs ~20 us a tick (DGG) instead of ~80 us in numpy on 3-vectors.
 
 Fault injection (``faults={kind: t_s}``, for tests and for rehearsing the fault path): ``imu-timeout``
 (no more samples), ``imu-sequence-gap`` (10 samples lost), ``imu-crc-error`` (every frame fails its
@@ -34,10 +40,12 @@ CRC from then on), ``drive-fault`` (drive 1 reports over-current), ``heartbeat-l
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
 import numpy as np
+from numba import njit
 
 from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, HeartbeatLost, ImuBackend, ImuCrcError,
@@ -55,7 +63,93 @@ HAND_FREQUENCY_HZ = 15.0            # natural frequency of the hand model with t
 HAND_DAMPING = 0.7
 FADE_IN_S = 0.3                     # the hand's motion fades in over this time
 
+WREF_BLOCK = 256                    # plant steps whose Omega_ref is evaluated in one motion call
+NORMAL_BLOCK = 4096                 # standard normals drawn at a time
+
 FAULT_KINDS = tuple(f.kind for f in FAULTS)
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+_DEG = 180.0 / np.pi                # np.degrees / np.radians factors
+_RAD = np.pi / 180.0
+
+
+@njit(**_JIT)
+def _drive_outputs(current, i_max, kt, enabled, out):
+    """Drives in current mode: ``out[0]`` = the currents they apply (clipped at ``i_max``; zero when
+    disabled), ``out[1]`` = the joint torques ``Kt ratio eff * current``."""
+    for k in range(current.shape[0]):
+        c = min(max(current[k], -i_max[k]), i_max[k]) if enabled else 0.0
+        out[0, k] = c
+        out[1, k] = c * kt[k] if enabled else 0.0
+
+
+@njit(**_JIT)
+def _dlpf(y, lp, alpha):
+    """The gyro's first-order DLPF on ``Omega`` (``y[4:7]`` of the plant state), in deg/s, in place."""
+    for a in range(3):
+        lp[a] += alpha * (y[4 + a] * _DEG - lp[a])
+
+
+@njit(**_JIT)
+def _gyro_counts(lp, bias, z, sigma, lsb, out):
+    """One MPU6050 reading into ``out`` (rad/s): DLPF output + bias + white noise ``sigma z``,
+    quantized to int16 counts of ``1/lsb`` deg/s and saturated."""
+    for a in range(3):
+        counts = min(max(np.rint((lp[a] + bias[a] + sigma * z[a]) * lsb), -32768.0), 32767.0)
+        out[a] = (counts / lsb) * _RAD
+
+
+@njit(**_JIT)
+def _encoders(y, n, res, out):
+    """Quantized joint angles: ``round(q / res) * res`` (``q = y[7:7+n]``)."""
+    for i in range(n):
+        out[i] = np.rint(y[7 + i] / res[i]) * res[i]
+
+
+@njit(**_JIT)
+def _velocity_observer(pos, prev, vel, dt, a):
+    """The drive's velocity: difference of quantized positions over ``dt``, low-passed (gain ``a``)."""
+    for i in range(pos.shape[0]):
+        vel[i] += a * ((pos[i] - prev[i]) / dt - vel[i])
+
+
+@njit(**_JIT)
+def _ft_counts(tau_hand, z, c_torque, c_force, torque, force):
+    """The Mini40 pair's summed wrench: one count of Gaussian noise, quantized to counts
+    (torque noise ``z[0:3]``, force noise ``z[3:6]``; no force is applied)."""
+    for a in range(3):
+        torque[a] = np.rint((tau_hand[a] + c_torque * z[a]) / c_torque) * c_torque
+        force[a] = np.rint((c_force * z[3 + a]) / c_force) * c_force
+
+
+def _warmup(n):
+    """Call every kernel of this module once on scratch data: numba loads each from its cache on its
+    first call (tens of ms), which must not happen in the loop's first ticks."""
+    z3, zn, y = np.zeros(3), np.zeros(n), np.zeros(11 + 2 * n)
+    _drive_outputs(zn, np.ones(n), np.ones(n), True, np.zeros((2, n)))
+    _dlpf(y, np.zeros(3), 0.5)
+    _gyro_counts(z3, z3, z3, 1.0, 131.0, np.zeros(3))
+    _encoders(y, n, np.ones(n), np.zeros(n))
+    _velocity_observer(zn, zn, np.zeros(n), 1e-3, 0.5)
+    _ft_counts(z3, np.zeros(6), 1.0, 1.0, np.zeros(3), np.zeros(3))
+
+
+class _Normals:
+    """Standard normals from ``rng`` drawn ``NORMAL_BLOCK`` at a time and handed out in order (the
+    same sequence as drawing them one call at a time)."""
+
+    def __init__(self, rng):
+        self.rng = rng
+        self.z = rng.standard_normal(NORMAL_BLOCK)
+        self.k = 0
+
+    def take(self, m):
+        k = self.k
+        if k + m > self.z.size:
+            self.z = np.concatenate([self.z[k:], self.rng.standard_normal(NORMAL_BLOCK)])
+            k = 0
+        self.k = k + m
+        return self.z[k:k + m]
 
 
 class SimBench:
@@ -93,6 +187,8 @@ class SimBench:
         qd0 = np.zeros(n) if qd0 is None else np.asarray(qd0, float)
         self.plant = Plant(tree, refl, I_ref * w * w, 2 * HAND_DAMPING * I_ref * w, q0, qd0)
         self.current = np.zeros(n)          # drive currents held until the next write
+        self.drive_current = np.zeros(n)    # the currents the drives apply, and
+        self.tau_m = np.zeros(n)            # the joint torques they make (see _drive)
         self.enabled = False
         self.safe_at = None                 # bench time of the last deactivate
         self.t = 0.0                        # plant time
@@ -103,58 +199,77 @@ class SimBench:
         self.dlpf_alpha = 1.0 - np.exp(-2 * np.pi * imu["dlpf_hz"] * self.h)
         self.gyro_sigma = GYRO_NOISE_DENSITY * np.sqrt(self.imu_rate / 2)
         self.gyro_bias = self.rng.normal(0.0, GYRO_BIAS_SIGMA_DEG_S, 3)
+        self.normals = _Normals(self.rng)
         self.gyro_lp = np.zeros(3)
         self.delay = float(config["sensing_delay_ms"]) * 1e-3
         self._imu_next = 0.0
         self._imu_seq = 0
         self._imu_queue = deque()
+        self._steps = 0                     # plant steps taken (plant time self.t, summed step by step)
+        self._wblock = np.zeros((2 * WREF_BLOCK + 1, 3))
+        self._wblock_k0 = None              # first step of the block of Omega_ref
         self._backends = {"imu": SimImu(self), "motors": SimMotors(self), "ft": SimFt(self)}
+        _warmup(n)
+
 
     # ------------------------------------------------------------------ plant
     def backend(self, part):
         return self._backends[part]
 
     def fault_active(self, kind):
+        if not self.faults:
+            return False
         t = self.faults.get(kind)
         return t is not None and self.clock.now() >= t - 1e-12
 
-    def _wref(self, t):
-        """The hand's target angular velocity: the scenario motion, faded in over ``FADE_IN_S`` with a
-        smoothstep (a user does not start at full speed; a velocity step would be a torque impulse)."""
-        tm = t - self.motion_start_s
-        if tm < 0:
-            return np.zeros(3)
-        s = min(tm / FADE_IN_S, 1.0)
-        return (s * s * (3 - 2 * s)) * np.asarray(self.motion(tm)[0], dtype=float)
-
-    def _wrefs(self, t0):
-        """``_wref`` at t0, t0 + h/2, t0 + h in one vectorized call of the motion."""
-        ts = t0 + np.array([0.0, 0.5, 1.0]) * self.h - self.motion_start_s
-        if ts[2] < 0:
-            return np.zeros((3, 3))
+    def _wref_many(self, t):
+        """The hand's target angular velocity at the times ``t (m,)`` (one vectorized call of the
+        motion): the scenario motion, faded in over ``FADE_IN_S`` with a smoothstep (a user does not
+        start at full speed; a velocity step would be a torque impulse)."""
+        ts = t - self.motion_start_s
+        if ts[-1] < 0:
+            return np.zeros((t.size, 3))
         s = np.clip(ts / FADE_IN_S, 0.0, 1.0)
         w = np.asarray(self.motion(np.maximum(ts, 0.0))[0], dtype=float)
         return (s * s * (3 - 2 * s) * (ts >= 0))[:, None] * w
 
+    def _wrefs(self, k):
+        """``Omega_ref`` at the start, middle and end of plant step ``k`` (a (3, 3) view), from a
+        block of ``WREF_BLOCK`` steps evaluated at once on the half-step grid ``j h / 2``."""
+        k0 = self._wblock_k0
+        if k0 is None or not k0 <= k < k0 + WREF_BLOCK:
+            k0 = self._wblock_k0 = k
+            j = np.arange(2 * k, 2 * (k + WREF_BLOCK) + 1)
+            self._wblock = np.ascontiguousarray(self._wref_many(j * (0.5 * self.h)))
+        i = 2 * (k - k0)
+        return self._wblock[i:i + 3]
+
+    def _drive(self):
+        """The drives' currents (clipped) and joint torques for the held current commands
+        (``Kt ratio eff * clip(i, +-i_max)``, zero when disabled): recomputed whenever the commands
+        or the enable state change."""
+        out = np.empty((2, self.n))
+        _drive_outputs(self.current, self.i_max, self.kt, self.enabled, out)
+        self.drive_current, self.tau_m = out
+
     def sync(self):
         """Integrate the plant up to the clock, sampling the gyro on the way."""
-        target = self.clock.now()
-        while self.t + self.h <= target + 1e-12:
-            t0 = self.t
-            wrefs = self._wrefs(t0)
-            tau_m = np.clip(self.current, -self.i_max, self.i_max) * self.kt if self.enabled else np.zeros(self.n)
-            self.plant.step(tau_m, wrefs, self.h)
-            self.t = t0 + self.h
-            self.gyro_lp += self.dlpf_alpha * (np.degrees(self.plant.omega) - self.gyro_lp)
+        target = self.clock.now() + 1e-12
+        plant, h = self.plant, self.h
+        while self.t + h <= target:
+            plant.step(self.tau_m, self._wrefs(self._steps), h)
+            self._steps += 1
+            self.t += h
+            _dlpf(plant.y, self.gyro_lp, self.dlpf_alpha)
             if self.t >= self._imu_next - 1e-12:
                 self._sample_gyro()
                 self._imu_next += 1.0 / self.imu_rate
 
     def _sample_gyro(self):
-        raw = self.gyro_lp + self.gyro_bias + self.rng.normal(0.0, self.gyro_sigma, 3)
-        counts = np.clip(np.round(raw * self.lsb), -32768, 32767)
+        gyro = np.empty(3)
+        _gyro_counts(self.gyro_lp, self.gyro_bias, self.normals.take(3), self.gyro_sigma, self.lsb, gyro)
         self._imu_seq += 1
-        self._imu_queue.append((self._imu_seq, self.t + self.delay, np.radians(counts / self.lsb)))
+        self._imu_queue.append((self._imu_seq, self.t + self.delay, gyro))
 
     def stall(self):
         """Injected overrun: the tick takes 1.5 periods."""
@@ -224,34 +339,36 @@ class SimMotors(MotorBackend):
     def activate(self):
         self.b.enabled = True
         self.b.safe_at = None
+        self.b._drive()
 
     def read(self):
         b = self.b
         if b.fault_active("heartbeat-lost"):
             raise HeartbeatLost("drive 1 (node 1): heartbeat not received within its consumer time")
         b.sync()
-        pos = np.round(b.plant.q / b.enc_res) * b.enc_res
+        pos = np.empty(b.n)
+        _encoders(b.plant.y, b.n, b.enc_res, pos)
         if b.fault_active("limit-hit"):
             k = int(np.argmax(np.isfinite(b.range))) if np.isfinite(b.range).any() else 0
             pos[k] = (b.range[k] if np.isfinite(b.range[k]) else 2 * np.pi) + 0.05
         t = b.t
         if self._prev is not None and t > self._prev[0]:
             dt = t - self._prev[0]
-            raw = (pos - self._prev[1]) / dt
-            a = 1.0 - np.exp(-2 * np.pi * VELOCITY_OBSERVER_HZ * dt)
-            self._vel += a * (raw - self._vel)
+            _velocity_observer(pos, self._prev[1], self._vel, dt,
+                               1.0 - math.exp(-2 * math.pi * VELOCITY_OBSERVER_HZ * dt))
         elif self._prev is None:
             self._vel = b.plant.q_dot.copy()
         self._prev = (t, pos)
-        cur = np.clip(b.current, -b.i_max, b.i_max) if b.enabled else np.zeros(b.n)
         faults = ("drive 1: over-current (injected)",) if b.fault_active("drive-fault") else ()
-        return MotorState(t=t, position_rad=pos, velocity_rad_s=self._vel.copy(), current_A=cur, faults=faults)
+        return MotorState(t=t, position_rad=pos, velocity_rad_s=self._vel.copy(), current_A=b.drive_current.copy(),
+                          faults=faults)
 
     def write(self, cmd: MotorCommand):
         b = self.b
         if not b.enabled or cmd.torque_Nm is None:
             return
         b.current = np.asarray(cmd.torque_Nm, dtype=float) / b.kt
+        b._drive()
 
     def deactivate(self):
         b = self.b
@@ -259,6 +376,7 @@ class SimMotors(MotorBackend):
         if b.enabled or b.safe_at is None:
             b.safe_at = b.clock.now()
         b.enabled = False
+        b._drive()
 
     def cleanup(self):
         pass
@@ -283,10 +401,9 @@ class SimFt(ForceTorqueBackend):
         if b.fault_active("ft-timeout"):
             return None
         self._seq += 1
-        tq = b.plant.tau_hand + b.rng.normal(0.0, MINI40_TORQUE_COUNT, 3)
-        f = b.rng.normal(0.0, MINI40_FORCE_COUNT, 3)
-        return FtSample(t=b.t, force_N=np.round(f / MINI40_FORCE_COUNT) * MINI40_FORCE_COUNT,
-                        torque_Nm=np.round(tq / MINI40_TORQUE_COUNT) * MINI40_TORQUE_COUNT, seq=self._seq)
+        torque, force = np.empty(3), np.empty(3)
+        _ft_counts(b.plant.tau_hand, b.normals.take(6), MINI40_TORQUE_COUNT, MINI40_FORCE_COUNT, torque, force)
+        return FtSample(t=b.t, force_N=force, torque_Nm=torque, seq=self._seq)
 
     def deactivate(self):
         pass

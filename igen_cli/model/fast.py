@@ -50,6 +50,8 @@ per thread; they are cheap).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -509,9 +511,9 @@ def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
 # row loops and entry points, each compiled for one signature. The tree goes in as 11 arrays
 # ("tree args": parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
 # origin0; flat, float64 or int64), all views of one int and one float array (see _pack) so that
-# the one-state entry point can take the two packed arrays instead: each argument of a call from
-# Python costs time. igen_cli.bench.plant calls _inverse_dynamics_rows(*FastRenderer._tree_args,
-# ...) and _scratch_size from its own compiled code: keep those two signatures.
+# the one-state entry points can take the two packed arrays instead: each argument of a call from
+# Python costs time. The one kernel meant for other compiled code is the public forward_rows (see
+# FastDynamics.kernel); everything with a leading underscore is private to this module.
 
 
 def _pack(tree: RigidBodyTree, inertia_a):
@@ -585,6 +587,88 @@ def _render_one(ti, tf, q, omega, q_dot, domega, buf):
     return out
 
 
+@njit(**_JIT)
+def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
+    """Eq. (5)-(6) at one state from the packed tree: ``[tau_a (3), tau_m (n)]``."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    n = q.shape[0]
+    out = np.empty((1, n + 3))
+    _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                           origin0, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                           domega.reshape((1, 3)), q_ddot.reshape((1, n)), buf, out)
+    return out[0]
+
+
+@njit(**_JIT)
+def _cholesky_solve(M, N, TAU, b, row, OUT):
+    """``OUT[row] = M^-1 (TAU[row] - b[0])`` for the symmetric positive definite ``M`` (flat N x N,
+    row-major), by Cholesky ``M = L L^T`` in place (lower triangle; the upper one is left as is).
+    NaN when a pivot is not positive (M is positive definite for any physical tree: it is the
+    kinetic energy's Hessian; a non-positive pivot means a massless, inertia-free subtree)."""
+    for j in range(N):
+        s = M[j * N + j]
+        for c in range(j):
+            s -= M[j * N + c] * M[j * N + c]
+        if not s > 0.0:
+            for i in range(N):
+                OUT[row, i] = np.nan
+            return
+        d = np.sqrt(s)
+        M[j * N + j] = d
+        for i in range(j + 1, N):
+            s = M[i * N + j]
+            for c in range(j):
+                s -= M[i * N + c] * M[j * N + c]
+            M[i * N + j] = s / d
+    for i in range(N):                      # L y = tau - b
+        s = TAU[row, i] - b[0, i]
+        for c in range(i):
+            s -= M[i * N + c] * OUT[row, c]
+        OUT[row, i] = s / M[i * N + i]
+    for i in range(N - 1, -1, -1):          # L^T x = y
+        s = OUT[row, i]
+        for c in range(i + 1, N):
+            s -= M[c * N + i] * OUT[row, c]
+        OUT[row, i] = s / M[i * N + i]
+
+
+@njit(**_JIT)
+def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
+    """Forward dynamics at every row: ``OUT[k] = Theta_ddot = (M + diag(0, motor_inertia))^-1
+    (TAU[k] - b)`` with ``TAU[k] = [tau_a (3), tau_m (n)]`` (the inverse of eq. 5-6).
+
+    The public compiled kernel, for other numba code (see :attr:`FastDynamics.kernel`): ``ti, tf``
+    the packed tree, ``motor_inertia (n,)`` added to the diagonal of ``M22``, ``Q, QDOT (B, n)``,
+    ``OMEGA (B, 3)``, ``TAU, OUT (B, 3 + n)`` C-contiguous float64, ``buf`` the scratch of
+    :meth:`FastDynamics.scratch` (one per thread). Per state: kinematics, the mass matrix by
+    composite inertias, the velocity terms ``b`` by Newton-Euler at zero accelerations (the same
+    kernels as the rendering law), then a Cholesky solve."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    N = n + 3
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, N)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                     ms, hs, Js, v0, L, H, P, M)
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
+        for i in range(n):
+            M[(3 + i) * N + 3 + i] += motor_inertia[i]
+        _cholesky_solve(M, N, TAU, b, k, OUT)
+
+
+@njit(**_JIT)
+def _forward_one(ti, tf, motor_inertia, q, omega, q_dot, tau, buf):
+    n = q.shape[0]
+    out = np.empty((1, n + 3))
+    forward_rows(ti, tf, motor_inertia, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                 tau.reshape((1, n + 3)), buf, out)
+    return out[0]
+
+
 # --------------------------------------------------------------------------------------------------
 # Python API
 
@@ -653,6 +737,18 @@ class FastRenderer:
         return (q_ddot.reshape(lead + (n,)), tau_m.reshape(lead + (n,)), tau_des.reshape(lead + (3,)),
                 measure.reshape(lead))
 
+    def inverse_dynamics_one(self, q, omega_B, q_dot, domega_B, q_ddot):
+        """Eq. (5) and (6) at one state: ``tau (3 + n,) = [tau_a, tau_m]`` (a fresh array), as
+        :meth:`inverse_dynamics_batch` of one row with a quarter of its call overhead (~2 us)."""
+        q, omega_B, q_dot, domega_B, q_ddot = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B), _f64(q_ddot)
+        n = self.n
+        if q.shape != (n,) or q_dot.shape != (n,) or q_ddot.shape != (n,) or omega_B.shape != (3,) \
+                or domega_B.shape != (3,):
+            raise ValueError(f"inverse_dynamics_one: expected q, q_dot, q_ddot of shape ({n},) and omega_B, "
+                             f"domega_B of shape (3,), got {q.shape}, {q_dot.shape}, {q_ddot.shape}, "
+                             f"{omega_B.shape}, {domega_B.shape}")
+        return _inverse_dynamics_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, q_ddot, self._buf)
+
     def inverse_dynamics_batch(self, q, omega_B, q_dot, domega_B, q_ddot):
         """Eq. (5) and (6) for a batch: ``tau (..., 3 + n) = [tau_a, tau_m]``, as
         :func:`igen_cli.model.dynamics.inverse_dynamics` (independent of ``inertia_a``)."""
@@ -672,8 +768,97 @@ class FastRenderer:
             self.render_one(z, z3, z, z3)
             self.render_batch(z[None], z3[None], z[None], z3[None])
             self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
+            self.inverse_dynamics_one(z, z3, z, z3, z)
         finally:
             self.threshold = thr
+        return self
+
+
+
+class ForwardKernel(NamedTuple):
+    """The compiled forward dynamics for use *inside other numba code* (see :attr:`FastDynamics.kernel`).
+
+    Call ``function(*args, Q, OMEGA, QDOT, TAU, scratch, OUT)`` from an ``@njit`` function
+    (``function`` is :func:`forward_rows`, ``args = (ti, tf, motor_inertia)``: the packed tree and
+    the added motor inertia), with ``scratch`` from :meth:`FastDynamics.scratch`. Note for numba's
+    on-disk cache: a cached caller embeds this kernel's machine code, and numba invalidates the
+    caller's cache only when the *caller's* source file changes; after editing this module, touch
+    the caller (or delete its ``__pycache__/*.nbi``)."""
+
+    function: object
+    args: tuple
+
+
+class FastDynamics:
+    """Forward dynamics of a device, compiled: ``M(q) Theta_ddot = [tau_a, tau_m] - b(q, Omega, q_dot)``.
+
+    The inverse of eq. (5)-(6) (the frame free, as in ``dynamics.forward_dynamics``, which is the
+    reference this is tested against at 1e-12): ``M`` of eq. (2) by composite inertias and ``b`` by
+    the Newton-Euler recursion at zero accelerations, the same kernels as :class:`FastRenderer`,
+    then a Cholesky solve (``M`` is symmetric positive definite). ``motor_inertia (n,)``, optional,
+    is added to the diagonal of ``M22``: the drive train's reflected rotor and gearhead inertia
+    ``J_rotor ratio^2``, which the rigid-body tree does not hold (zero: exactly the tree).
+
+    One state costs ~2 us from Python (call overhead included), a batch ~0.5 us a state. Used by
+    :func:`igen_cli.sim.simulate.replay_check` and, through :attr:`kernel`, by the simulated bench's
+    plant (``igen_cli.bench.plant``). Owns a scratch buffer: one instance per thread.
+    """
+
+    def __init__(self, tree: RigidBodyTree, motor_inertia=None):
+        self.tree = tree
+        self.n = tree.n_motors
+        self.nb = len(tree.bodies)
+        mi = np.zeros(self.n) if motor_inertia is None else np.array(motor_inertia, dtype=np.float64)
+        if mi.shape != (self.n,) or not np.all(np.isfinite(mi)) or np.any(mi < 0):
+            raise ValueError(f"motor_inertia: expected {self.n} finite values >= 0, got {mi!r}")
+        mi.setflags(write=False)
+        self.motor_inertia = mi
+        self._ti, self._tf = _pack(tree, np.zeros((3, 3)))
+        self._mi = np.array(mi)                 # writeable copy: the kernels' one signature
+        self._buf = self.scratch()
+
+    def scratch(self):
+        """A fresh scratch buffer for :attr:`kernel` (one per thread or per caller)."""
+        return np.zeros(_scratch_size(self.nb, self.n + 3))
+
+    @property
+    def kernel(self) -> ForwardKernel:
+        """``ForwardKernel(forward_rows, (ti, tf, motor_inertia))`` for compiled callers."""
+        return ForwardKernel(forward_rows, (self._ti, self._tf, self._mi))
+
+    def forward_one(self, q, omega_B, q_dot, tau_a, tau_m):
+        """Accelerations ``(domega_B (3,), q_ddot (n,))`` at one state under the torques ``tau_a``
+        (the user's, on the frame, about the centre of mass) and ``tau_m`` (the motors')."""
+        n = self.n
+        q, omega_B, q_dot = _f64(q), _f64(omega_B), _f64(q_dot)
+        tau_a, tau_m = np.asarray(tau_a, dtype=np.float64), np.asarray(tau_m, dtype=np.float64)
+        if q.shape != (n,) or q_dot.shape != (n,) or tau_m.shape != (n,) or omega_B.shape != (3,) \
+                or tau_a.shape != (3,):
+            raise ValueError(f"forward_one: expected q, q_dot, tau_m of shape ({n},) and omega_B, tau_a of "
+                             f"shape (3,), got {q.shape}, {q_dot.shape}, {tau_m.shape}, {omega_B.shape}, "
+                             f"{tau_a.shape}")
+        tau = np.empty(n + 3)
+        tau[:3] = tau_a
+        tau[3:] = tau_m
+        out = _forward_one(self._ti, self._tf, self._mi, q, omega_B, q_dot, tau, self._buf)
+        return out[:3], out[3:]
+
+    def forward_batch(self, q, omega_B, q_dot, tau_a, tau_m):
+        """:meth:`forward_one` over a batch: ``q, q_dot, tau_m (..., n)``, ``omega_B, tau_a (..., 3)``
+        (one common leading shape) -> ``(domega_B (..., 3), q_ddot (..., n))``."""
+        n = self.n
+        lead, (Q, W, QD, TA, TM) = _stack("forward_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
+                                          (q_dot, n, "q_dot"), (tau_a, 3, "tau_a"), (tau_m, n, "tau_m"))
+        tau = np.concatenate([TA, TM], axis=1)
+        out = np.empty_like(tau)
+        forward_rows(self._ti, self._tf, self._mi, Q, W, QD, tau, self._buf, out)
+        return out[:, :3].reshape(lead + (3,)), out[:, 3:].reshape(lead + (n,))
+
+    def warmup(self):
+        """Compile (or load from the cache) the kernels now; returns ``self``."""
+        z, z3 = np.zeros(self.n), np.zeros(3)
+        self.forward_one(z, z3, z, z3, z)
+        self.forward_batch(z[None], z3[None], z[None], z3[None], z[None])
         return self
 
 
