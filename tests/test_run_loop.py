@@ -72,7 +72,7 @@ def test_bias_is_calibrated(tmp_path, proto):
 FAULTS = [("imu-timeout", itf.ImuTimeout), ("imu-sequence-gap", itf.ImuSequenceGap),
           ("imu-crc-error", itf.ImuCrcError), ("drive-fault", itf.DriveFault),
           ("heartbeat-lost", itf.HeartbeatLost), ("ft-timeout", itf.FtTimeout), ("limit-hit", itf.LimitHit),
-          ("overrun-storm", itf.OverrunStorm), ("user-abort", itf.UserAbort)]
+          ("overrun-storm", itf.OverrunStorm), ("ft-status", itf.FtStatusError), ("user-abort", itf.UserAbort)]
 
 
 def test_every_fault_kind_is_tested():

@@ -219,3 +219,92 @@ def test_errors_are_clear(tmp_path):
     assert r.exit_code == 1 and "tuning.motors.gimbal1.washout.order: must be <= 2" in r.output
     r = CliRunner().invoke(cli, ["tune", "prototype", "--delay-ms", "-1"])
     assert r.exit_code == 2 and "delay-ms" in r.output
+
+
+# ---------------------------------------------------------------------------------------------- loop start
+
+
+def _ramp_reference(speed=50.0, accel=0.0, seconds=0.3, Ts=1e-3):
+    """A one-motor reference already moving: ``q = speed t + accel t^2 / 2``, no load torque."""
+    from igen_cli.sim.tune import Reference
+    t = np.arange(0.0, seconds, Ts)
+    col = lambda x: np.asarray(x, float).reshape(-1, 1) * np.ones((t.size, 1))  # noqa: E731
+    J = 2e-3
+    ddq = col(accel)
+    zero3 = np.zeros((t.size, 3))
+    return Reference(t, col(speed * t + 0.5 * accel * t * t), col(speed + accel * t), ddq, J * ddq,
+                     zero3, zero3, zero3, zero3, None)
+
+
+@pytest.mark.parametrize("accel", [0.0, 300.0])
+def test_loop_starts_in_steady_state_on_a_moving_reference(accel):
+    from igen_cli.sim.tune import simulate_loop
+    plant = inertia_plant(J=2e-3, b=0.5)
+    g = PIDGains(48.0, 320.0, 1.25, 4e-4, 1e-3, 6.0)
+    ref = _ramp_reference(accel=accel)
+    q, dq, ddq, i, unsat = simulate_loop(plant, g, ref, 0, 1e-3)
+    ff = 2e-3 * accel / 0.5                               # the current the motion needs: J a / b
+    # no kick: the command is the feed-forward from the first sample on (an empty delay history
+    # made the first measurement a 50 mrad step whose derivative put ~5 A on the drive)
+    assert np.abs(unsat - ff).max() < 1e-6 + 1e-3 * abs(ff)
+    # in steady state the joint leads the reference by the sensing delay, v * 1 ms
+    assert_allclose(q - ref.q[:, 0], 50.0 * 1e-3 + accel * 1e-3 * ref.t + 0.5 * accel * 1e-6, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def spinning():
+    """tune() with the wheels at 500 rpm (the tester's case), a fixed washout (no cutoff search)."""
+    from igen_cli.sim.tune import tune
+    from igen_cli.sim.washout import default_washout
+    dev = load_device("prototype")
+    sc = Scenario().with_(wheel_speed_rpm=500.0, duration_s=1.0)
+    return tune(dev, sc, washout=default_washout(dev, sc, 1.0))
+
+
+def test_spinning_wheels_keep_the_command_near_the_feedforward(spinning):
+    from igen_cli.sim.tune import design_loop
+    r = spinning
+    for m in ("flywheel1", "flywheel2"):
+        t = r.loops[m].tracking
+        assert t["max_command"] <= 1.1 * t["feedforward_peak"] + 0.02, (m, t)   # was 6 A, the drive's limit
+        assert t["saturated_fraction"] == 0.0
+        # the wheel's load M22 is constant and the gyroscopic terms only enter as a disturbance, so
+        # the crossover is the one the margins alone allow (it dropped to 14 Hz with the kick)
+        alone = design_loop(r.plants[m], 1 / r.loop_rate_hz, r.delay_s)
+        assert r.loops[m].worst.crossover_hz == pytest.approx(alone.worst.crossover_hz, rel=1e-6)
+    assert r.rendered_torque_error < 0.05                 # was ~13 (1300 %)
+    assert r.success and not r.failures
+
+
+def test_success_reflects_the_rendered_torque_error(spinning):
+    import dataclasses
+    strict = dataclasses.replace(spinning, torque_tolerance=0.1 * spinning.rendered_torque_error)
+    assert not strict.success
+    assert any("user torque" in f and "tolerance" in f for f in strict.failures)
+    s = strict.summary()
+    assert s["success"] is False and s["failures"] and set(s["failures"]) <= set(s["warnings"])
+
+
+def test_command_fails_and_warns_above_the_torque_tolerance(tuned):
+    _, dev, _ = tuned                                      # has a tuning: section: reuse its washout
+    r = CliRunner().invoke(cli, ["tune", str(dev), "--use-washout", "--inertia-ratio", "0.5", "--wheel-rpm", "0",
+                                 "--duration", "0.5", "--max-torque-error", "1e-9"])
+    assert r.exit_code == 2, r.output
+    assert "warning" in r.output and "above the 0% tolerance" in r.output
+    assert "% of max|tau_des|" in r.output
+
+
+@pytest.mark.parametrize("option", ["--delay-ms", "--loop-rate-hz", "--margin", "--damping", "--check-ratio",
+                                    "--min-cutoff-hz", "--max-cutoff-hz", "--max-torque-error", "--wheel-rpm"])
+def test_non_finite_options_are_rejected_with_the_range(option):
+    for bad in ("nan", "inf"):
+        r = CliRunner().invoke(cli, ["tune", "prototype", option, bad])
+        assert r.exit_code == 2, (option, bad, r.output)
+        assert option in r.output and "<=" in r.output and "Traceback" not in r.output
+
+
+def test_write_refuses_a_builtin_device_by_name():
+    r = CliRunner().invoke(cli, ["tune", "prototype", "--write"])
+    assert r.exit_code == 2 and "built-in device" in r.output and "--out my-prototype.yaml" in r.output
+    r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1"])
+    assert r.exit_code == 1 and "igen tune prototype --out" in r.output and "--write" not in r.output

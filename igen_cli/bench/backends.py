@@ -9,7 +9,7 @@
       spinup_s: 0.5               # then the flywheels ramp to their speed
       omega_filter_hz: 50         # Omega / Omega_dot estimator cut-off (delay 2 zeta / w = 4.5 ms)
       max_overruns_in_a_row: 10   # overrun storm threshold
-      imu:    {backend: serial, url: /dev/ttyACM0, baud: 115200}
+      imu:    {backend: serial, url: /dev/ttyACM0, baud: 1000000}
       motors: {backend: epos4, interface: socketcan, channel: can0, node_ids: [1, 2, 3, 4]}
       ft:     {backend: netft, host: 192.168.1.1, port: 49152}
 
@@ -30,6 +30,7 @@ import importlib
 
 from ..config.schema import Anything, ListOf, Mapping, Number, String
 from ..errors import IgenError
+from .interfaces import BenchFault
 
 IMU_BACKENDS = ("sim", "serial")
 MOTOR_BACKENDS = ("sim", "epos4")
@@ -52,7 +53,7 @@ BENCH_SCHEMA = Mapping({
     "imu": Mapping({
         "backend": String(default="sim", choices=IMU_BACKENDS, doc="sim | serial"),
         "url": String(default=None, doc="serial port or pyserial URL (e.g. /dev/ttyACM0, loop://)"),
-        "baud": Number(default=115200, positive=True, doc="serial baud rate"),
+        "baud": Number(default=1000000, positive=True, doc="serial baud rate (the firmware's default; 115200 carries at most 677 frames/s)"),
         "sample_rate_hz": Number(default=1000.0, positive=True, maximum=8000.0, doc="gyro output rate"),
         "gyro_range_deg_s": Number(default=250.0, doc="MPU6050 full scale: 250, 500, 1000 or 2000"),
         "dlpf_hz": Number(default=188.0, positive=True, doc="MPU6050 digital low-pass bandwidth"),
@@ -131,7 +132,14 @@ def _real(part, name, config, device):
         klass = getattr(mod, cls)
     except AttributeError:
         raise IgenError(f"bench {part} backend {name!r}: {module} has no class {cls}") from None
-    return klass(config, device)
+    try:
+        return klass(config, device)
+    except BenchFault:
+        raise
+    except IgenError as exc:   # a configuration the backend refuses: say where it is in the device file
+        if getattr(device, "doc", None) is None:
+            raise
+        raise device.doc.error(("bench", part), str(exc)) from None
 
 
 def make_backends(device, bench_option: str | None = None, sim_bench=None, config=None):

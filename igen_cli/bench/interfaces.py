@@ -158,9 +158,15 @@ class UserAbort(BenchFault):
     code, kind = 130, "user-abort"
 
 
+class FtStatusError(BenchFault):
+    """The Net F/T reports a non-zero status word (saturation, broken gauge, ...): its data are invalid."""
+
+    code, kind = 19, "ft-status"
+
+
 FAULTS: tuple[type[BenchFault], ...] = (
     ImuTimeout, ImuSequenceGap, ImuCrcError, DriveFault, HeartbeatLost, FtTimeout, LimitHit,
-    OverrunStorm, UserAbort,
+    OverrunStorm, FtStatusError, UserAbort,
 )
 """Every fault kind, for documentation and tests."""
 

@@ -30,7 +30,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from ..errors import IgenError
-from .interfaces import BenchFault, ForceTorqueBackend, FtSample, FtTimeout
+from .interfaces import ForceTorqueBackend, FtSample, FtStatusError, FtTimeout
 
 RDT_HEADER = 0x1234
 CMD_STOP, CMD_START_REALTIME, CMD_BIAS = 0x0000, 0x0002, 0x0042
@@ -47,12 +47,6 @@ TORQUE_UNIT_NAMES = {"lbf-in": 1, "lbfin": 1, "lbf-ft": 2, "lbfft": 2, "n-m": 3,
 
 DEFAULT_OPTIONS = {"http_port": 80, "xml_url": None, "bias_on_activate": False, "fail_on_status": True,
                    "http_timeout_s": 2.0}
-
-
-class FtStatusError(BenchFault):
-    """The Net F/T reports a non-zero status word (saturation, broken gauge, ...): its data are invalid."""
-
-    code, kind = 19, "ft-status"
 
 
 def encode_request(command: int, sample_count: int = 0) -> bytes:

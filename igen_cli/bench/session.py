@@ -111,6 +111,11 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     needs_sim = any(cfg[p]["backend"] == "sim" for p in ("imu", "motors", "ft"))
     if faults and not needs_sim:
         raise IgenError("fault injection needs the simulated bench (--bench sim)")
+    late = {k: t for k, t in (faults or {}).items() if t >= ticks * period}
+    if late:
+        raise IgenError(f"injected fault(s) {late} would never fire: the run ends at {ticks * period:g} s "
+                        f"(calibration {cfg['calibration_s']:g} s + spin-up {cfg['spinup_s']:g} s + "
+                        f"{scenario.duration_s:g} s)")
     sim = None
     if needs_sim:
         from .simbench import SimBench

@@ -34,7 +34,7 @@ simulated bench costs ~20 us a tick (DGG) instead of ~80 us in numpy on 3-vector
 Fault injection (``faults={kind: t_s}``, for tests and for rehearsing the fault path): ``imu-timeout``
 (no more samples), ``imu-sequence-gap`` (10 samples lost), ``imu-crc-error`` (every frame fails its
 CRC from then on), ``drive-fault`` (drive 1 reports over-current), ``heartbeat-lost``,
-``ft-timeout`` (no more F/T samples), ``limit-hit`` (the first gimbal's encoder reads past its range),
+``ft-timeout`` (no more F/T samples), ``ft-status`` (the F/T reports a saturated gauge), ``limit-hit`` (the first gimbal's encoder reads past its range),
 ``overrun-storm`` (every tick stalls 1.5 periods), ``user-abort`` (a KeyboardInterrupt, as Ctrl-C).
 """
 
@@ -48,8 +48,8 @@ import numpy as np
 from numba import njit
 
 from ..errors import IgenError
-from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, HeartbeatLost, ImuBackend, ImuCrcError,
-                         ImuSample, MotorBackend, MotorCommand, MotorState)
+from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
+                         ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
 from .plant import Plant
 
 GYRO_SENSITIVITY = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
@@ -400,6 +400,8 @@ class SimFt(ForceTorqueBackend):
         b.sync()
         if b.fault_active("ft-timeout"):
             return None
+        if b.fault_active("ft-status"):
+            raise FtStatusError("F/T sensor: status 0x00020000, a gauge saturated (injected)")
         self._seq += 1
         torque, force = np.empty(3), np.empty(3)
         _ft_counts(b.plant.tau_hand, b.normals.take(6), MINI40_TORQUE_COUNT, MINI40_FORCE_COUNT, torque, force)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -28,6 +29,8 @@ def _faults(ctx, param, values):
             out[kind] = float(t)
         except ValueError:
             raise click.BadParameter(f"expected KIND@SECONDS, got {item!r}") from None
+        if not (out[kind] >= 0 and math.isfinite(out[kind])):
+            raise click.BadParameter(f"the bench time must be a finite number of seconds >= 0, got {item!r}")
     return out
 
 

@@ -6,11 +6,12 @@ import click
 import numpy as np
 
 from ..device import load_device
-from ..report.console import console, err_console, fmt, print_json, table
-from ..sim.tune import replace_section, tune, tuning_section, tuning_yaml
-from ..sim.washout import BUTTERWORTH, Washout
+from ..report.console import console, err_console, print_json, table
+from ..sim.tune import TORQUE_ERROR_TOLERANCE, replace_section, tune, tuning_section, tuning_yaml
+from ..sim.washout import BUTTERWORTH, Washout, builtin_name
 from .main import cli
 from .options import with_scenario
+from .types import FiniteRange
 
 EXIT_NOT_MET = 2
 
@@ -18,24 +19,28 @@ EXIT_NOT_MET = 2
 @cli.command("tune")
 @click.argument("device", default="prototype")
 @with_scenario
-@click.option("--check-ratio", "check_ratios", multiple=True, type=click.FloatRange(0, 1000), metavar="K",
+@click.option("--check-ratio", "check_ratios", multiple=True, type=FiniteRange(0, 1000), metavar="K",
               help="Also keep the limits when rendering K x the reference inertia (repeatable).")
-@click.option("--loop-rate-hz", type=click.FloatRange(10, 1e5), help="Loop rate [bench.loop_rate_hz, 1000].")
-@click.option("--delay-ms", type=click.FloatRange(0, 1000), help="Sensing delay [bench.sensing_delay_ms, 1.0].")
+@click.option("--loop-rate-hz", type=FiniteRange(10, 1e5), help="Loop rate [bench.loop_rate_hz, 1000].")
+@click.option("--delay-ms", type=FiniteRange(0, 1000), help="Sensing delay [bench.sensing_delay_ms, 1.0].")
 @click.option("--drive", type=click.Choice(["current", "voltage"]), default="current", show_default=True,
               help="Drive type: current source (the paper's bench) or voltage.")
-@click.option("--margin", type=click.FloatRange(0, 0.9), default=0.1, show_default=True,
+@click.option("--margin", type=FiniteRange(0, 0.9), default=0.1, show_default=True,
               help="Washout: keep every motor below (1 - margin) x its range and speed limits.")
 @click.option("--gimbal-order", type=click.IntRange(1, 2), default=2, show_default=True, help="Gimbal washout order.")
 @click.option("--wheel-order", type=click.IntRange(1, 2), default=1, show_default=True, help="Wheel washout order.")
-@click.option("--damping", type=click.FloatRange(0.05, 5), default=BUTTERWORTH, show_default=True,
+@click.option("--damping", type=FiniteRange(0.05, 5), default=BUTTERWORTH, show_default=True,
               help="Damping ratio of order-2 washouts.")
-@click.option("--min-cutoff-hz", type=click.FloatRange(1e-4, 100, min_open=True), default=0.02, show_default=True,
+@click.option("--min-cutoff-hz", type=FiniteRange(1e-4, 100, min_open=True), default=0.02, show_default=True,
               help="Lowest washout cutoff searched (used when no limit binds).")
-@click.option("--max-cutoff-hz", type=click.FloatRange(1e-3, 100, min_open=True), default=5.0, show_default=True,
+@click.option("--max-cutoff-hz", type=FiniteRange(1e-3, 100, min_open=True), default=5.0, show_default=True,
               help="Highest washout cutoff searched.")
+@click.option("--max-torque-error", type=FiniteRange(0, 100), default=TORQUE_ERROR_TOLERANCE, show_default=True,
+              help="Largest user-torque error the loops' tracking may cause, as a fraction of max|tau_des| "
+                   "(above it, or with a drive command at its limit, the design fails: exit 2).")
 @click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
-@click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept).")
+@click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept; a built-in device only "
+                   "when given by its file path).")
 @click.option("--out", "out_file", type=click.Path(dir_okay=False, path_type=Path),
               help="Write the device file with the new tuning: section here instead.")
 @click.option("--plot", is_flag=True, help="Write bode.png, step.png and inertia.png into --plot-dir.")
@@ -43,17 +48,20 @@ EXIT_NOT_MET = 2
               show_default=True, help="Directory for the plots.")
 @click.option("--json", "as_json", is_flag=True, help="Print the full report as JSON.")
 def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, margin, gimbal_order, wheel_order,
-                 damping, min_cutoff_hz, max_cutoff_hz, use_washout, write, out_file, plot, plot_dir, as_json):
+                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, use_washout, write, out_file, plot, plot_dir, as_json):
     """Design DEVICE's motor position PIDs and its washout (default device: prototype).
 
     The scenario options give the motion the washout must keep inside the limits and the
-    reference the loops must follow (default: the paper's Fig. 3 motion and I_a).
+    reference the loops must follow (default: the paper's Fig. 3 motion and I_a). Exit 2 when a
+    margin, the washout, the drive's limit or --max-torque-error is not met (the warnings say which).
+    --write refuses a built-in device given by name: use --out FILE.
 
     \b
     Examples:
       igen tune prototype --inertia-ratio 0.5 --check-ratio 1.5 --check-ratio 2.5 --wheel-rpm 0
       igen tune prototype --delay-ms 2 --loop-rate-hz 500 --json
-      igen tune prototype --inertia-ratio 1.5 --wheel-rpm 0 --write      # then: igen simulate prototype --washout
+      igen tune prototype --inertia-ratio 1.5 --wheel-rpm 0 --out my-proto.yaml   # then: igen simulate my-proto.yaml --washout
+      igen tune my-proto.yaml --use-washout --write      # re-tune the loops of your own file in place
       igen tune my-device.yaml --out tuned.yaml --plot
     """
     if write and out_file:
@@ -61,13 +69,20 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     if min_cutoff_hz >= max_cutoff_hz:
         raise click.UsageError("--min-cutoff-hz must be below --max-cutoff-hz")
     dev = load_device(device)
+    if write and builtin_name(dev) is not None:
+        if Path(device).suffix not in (".yaml", ".yml"):
+            raise click.UsageError(f"{device} is a built-in device ({dev.path}); --write would change the file "
+                                   f"shipped with igen: write a copy with --out my-{device}.yaml, or give the "
+                                   f"file's path to overwrite it on purpose")
+        err_console.print(f"[yellow]warning:[/yellow] overwriting the tuning: section of the built-in device file "
+                          f"{dev.path}", soft_wrap=True)
     extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     washout = Washout.from_device(dev) if use_washout else None
     with err_console.status("tuning", spinner="dots") as status:
         result = tune(dev, scenario, extra, drive=drive, loop_rate_hz=loop_rate_hz,
                       delay_s=None if delay_ms is None else delay_ms * 1e-3, washout=washout, margin=margin,
                       min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
-                      wheel_order=wheel_order, damping=damping,
+                      wheel_order=wheel_order, damping=damping, torque_tolerance=max_torque_error,
                       progress=None if as_json else lambda text: status.update(f"tuning: {text}"))
     summary = result.summary()
     if write or out_file:
@@ -136,7 +151,11 @@ def _print(result, s):
         for b in ri["scenarios"]:
             console.print(f"{b['scenario']}: rendered inertia within {ri['tolerance']:.0%} of I_a over "
                           f"{span(b['band_hz'])} (washout alone: {span(b['washout_only_band_hz'])})")
-        console.print(f"user-torque error caused by loop tracking: {fmt(s['rendered_torque_error'], 3)} of max|tau_des|")
+    e = s["rendered_torque_error"]
+    if e is not None:
+        times = f" = x{e:.3g}" if e >= 1 else ""
+        console.print(f"user-torque error caused by loop tracking: {e:.1%} of max|tau_des|{times} "
+                      f"(tolerance {s['rendered_torque_error_tolerance']:.0%})")
     for w in s["warnings"]:
         err_console.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True)
     if "written" in s:

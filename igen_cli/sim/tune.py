@@ -46,6 +46,8 @@ DEFAULT_LOOP_RATE_HZ = 1000.0
 DEFAULT_SENSING_DELAY_MS = 1.0
 PHASE_MARGIN_DEG = 45.0
 GAIN_MARGIN_DB = 6.0
+TORQUE_ERROR_TOLERANCE = 0.10
+"""Largest user-torque error the loops' tracking may cause, as a fraction of max|tau_des| (eq. 5)."""
 ALPHAS = (2.0, 3.0, 4.0, 6.0, 9.0)
 BETAS = (4.0, 8.0, 16.0, 32.0)
 
@@ -103,9 +105,12 @@ class PIDGains:
         s = control.tf("s")
         return self.kp + self.ki / s + self.kd * s / (self.Tf * s + 1)
 
-    def describe(self, unit="A") -> dict:
+    def describe(self, unit="A", torque_per_output=None) -> dict:
+        """``torque_per_output``: joint N m per unit of output (``eta N K_t`` for a current drive);
+        a loop that commands torque multiplies kp, ki, kd and the limit by it (docs/tune.md)."""
         return {"kp": self.kp, "ki": self.ki, "kd": self.kd, "derivative_filter_s": self.Tf,
                 "sample_time_s": self.Ts, "output_limit": self.output_limit, "output_unit": unit,
+                "torque_per_output_Nm": torque_per_output,
                 "form": "kp + ki*Ts*z/(z-1) + kd*(z-1)/((Tf+Ts)*z - Tf)  (backward Euler), clamping anti-windup"}
 
 
@@ -277,13 +282,15 @@ def margins(gains: PIDGains, dp: DiscretePlant) -> Margins:
 # sample-by-sample loop simulation
 
 
-def _loop_kernel(Ad, Bd, x0, r, d, m, frac, kp, ki, kd, Tf, Ts, lim, current_drive, out):
+def _loop_kernel(Ad, Bd, x0, hist0, integral0, r, d, m, frac, kp, ki, kd, Tf, Ts, lim, current_drive, out):
     """One motor's loop from state ``x0``: ``out[:, 0..4]`` = angle, rate, applied current,
-    unsaturated command, applied command. The measured angle is ``m + frac`` samples old."""
+    unsaturated command, applied command. The measured angle is ``m + frac`` samples old;
+    ``hist0[j]`` is the angle ``j + 1`` samples before the start, ``integral0`` the integrator's
+    initial value (the error and the derivative filter start at zero: see :func:`initial_state`)."""
     nx = Ad.shape[0]
     x = x0.copy()
-    hist = np.zeros(m + 2)
-    integral = 0.0
+    hist = hist0.copy()
+    integral = integral0
     deriv = 0.0
     last = 0.0
     a = Tf + Ts
@@ -353,6 +360,35 @@ def disturbance(plant: MotorPlant, ref: Reference, k: int):
     return ref.tau_m[:, k] - plant.inertia_nominal_kg_m2 * ref.ddq[:, k]
 
 
+def initial_state(plant: MotorPlant, ref: Reference, k: int, Ts: float, delay_s: float):
+    """The loop's steady state at the start of the reference, so the first samples kick nothing.
+
+    A spinning wheel (``dq0 != 0``) is a ramp reference; the loop (two integrators: the PID's and
+    the plant's) follows a ramp with zero *measured* error, so in steady state the joint leads the
+    reference by the sensing delay: ``x(t) = r(t + delay)`` for ``t <= 0``. Then the delayed
+    measurement equals the reference (error 0, so the derivative filter and ``last`` error are 0),
+    the past measurements ``hist0[j] = dq0 (delay - (j + 1) Ts)`` (relative to ``q0``), and the
+    integrator holds the whole drive command :func:`feedforward_demand` needs at ``t = 0`` (the
+    PID has no separate feed-forward). A voltage drive also starts with that current flowing.
+    Returns ``(x0, hist0, integral0)``.
+
+    Starting instead from an empty history (the angle seen as 0 for ``m`` samples while the wheel
+    turns) makes the first measurement an error step of ``dq0 m Ts`` whose derivative kick,
+    ``kd dq0 Ts / (Tf + Ts)`` per sample, put the wheels' command at the drive's limit."""
+    dq0, a0 = float(ref.dq[0, k]), float(ref.ddq[0, k])
+    m = int(math.floor(delay_s / Ts + 1e-9))
+    x0 = np.zeros(3 if plant.drive == "voltage" else 2)
+    x0[0] = dq0 * delay_s + 0.5 * a0 * delay_s ** 2
+    x0[1] = dq0 + a0 * delay_s
+    tp = delay_s - Ts * np.arange(1, m + 3)
+    hist0 = dq0 * tp + 0.5 * a0 * tp ** 2
+    ff = feedforward_demand(plant, ref, k)
+    integral0 = float(ff[0]) if ff.size else 0.0
+    if plant.drive == "voltage":
+        x0[2] = float((ref.tau_m[0, k] + plant.reflected_inertia_kg_m2 * ref.ddq[0, k]) / plant.torque_gain)
+    return x0, hist0, integral0
+
+
 def simulate_loop(plant: MotorPlant, gains: PIDGains, ref: Reference, k: int, delay_s: float):
     """Track motor ``k``'s reference with the discrete PID on the linear plant (nominal inertia),
     saturation and anti-windup included. Returns ``(angle, rate, accel, current, command_unsat)``."""
@@ -367,11 +403,10 @@ def simulate_loop(plant: MotorPlant, gains: PIDGains, ref: Reference, k: int, de
     d = disturbance(plant, ref, k)
     r = ref.q[:, k] - ref.q[0, k]
     out = np.zeros((r.size, 5))
-    x0 = np.zeros(A.shape[0])
-    x0[1] = ref.dq[0, k]
-    _loop_kernel(np.ascontiguousarray(Ad), np.ascontiguousarray(Bd), x0, np.ascontiguousarray(r), np.ascontiguousarray(d),
-                 m, float(frac), gains.kp, gains.ki, gains.kd, gains.Tf, Ts, gains.output_limit,
-                 plant.drive == "current", out)
+    x0, hist0, integral0 = initial_state(plant, ref, k, Ts, delay_s)
+    _loop_kernel(np.ascontiguousarray(Ad), np.ascontiguousarray(Bd), x0, hist0, float(integral0),
+                 np.ascontiguousarray(r), np.ascontiguousarray(d), m, float(frac), gains.kp, gains.ki, gains.kd,
+                 gains.Tf, Ts, gains.output_limit, plant.drive == "current", out)
     accel = (plant.torque_gain * out[:, 2] - d) / J
     return out[:, 0] + ref.q[0, k], out[:, 1], accel, out[:, 2], out[:, 3]
 
@@ -530,16 +565,36 @@ class TuneResult:
     inertia_bands: list = field(default_factory=list)   # per scenario: band with loops and washout-only
     message: str = ""
     warnings: list = field(default_factory=list)
+    torque_tolerance: float = TORQUE_ERROR_TOLERANCE
+
+    @property
+    def failures(self) -> list:
+        """Why the design is not good enough (empty when it is): margins, washout, the drive command
+        at its limit on the reference, the rendered-torque error above :attr:`torque_tolerance`."""
+        out = [f"{m}: margins not met at every configuration (PM >= {PHASE_MARGIN_DEG:g} deg, "
+               f"|GM| >= {GAIN_MARGIN_DB:g} dB)" for m, lp in self.loops.items() if not lp.meets_margins]
+        if self.selection is not None and not self.selection.feasible:
+            out.append(f"washout: {self.selection.message or 'no cutoff keeps the motors inside their limits'}")
+        for m, lp in self.loops.items():
+            t = lp.tracking
+            if t and not lp.current_ok:
+                out.append(f"{m}: the drive command reaches {t['max_command']:.3g} {t['unit']} > its "
+                           f"{t['command_limit']:.3g} {t['unit']} limit on {t['saturated_fraction']:.1%} of the "
+                           f"reference (saturation allowed on none)")
+        e = self.rendered_torque_error
+        if e is not None and not e <= self.torque_tolerance:
+            out.append(f"the loops' tracking error changes the user torque by {e:.1%} of max|tau_des| "
+                       f"(x{e:.3g}), above the {self.torque_tolerance:.0%} tolerance")
+        return out
 
     @property
     def success(self) -> bool:
-        return all(lp.meets_margins for lp in self.loops.values()) and (
-            self.selection is None or self.selection.feasible)
+        return not self.failures
 
     def motor_report(self, m) -> dict:
         lp = self.loops[m]
         return {"plant": lp.plant.describe(),
-                "controller": lp.gains.describe(lp.plant.output_unit),
+                "controller": lp.gains.describe(lp.plant.output_unit, _torque_per_output(lp.plant)),
                 "design": lp.shape,
                 "margins": {"worst": lp.worst.describe(), "nominal": lp.nominal.describe(),
                             "meets": lp.meets_margins, "required": {"phase_margin_deg": PHASE_MARGIN_DEG,
@@ -554,7 +609,9 @@ class TuneResult:
                "scenario": self.scenario.describe(self.device), "loop_rate_hz": self.loop_rate_hz,
                "sensing_delay_ms": self.delay_s * 1e3, "success": self.success,
                "motors": {m: self.motor_report(m) for m in self.loops},
-               "rendered_torque_error": self.rendered_torque_error, "warnings": self.warnings}
+               "rendered_torque_error": self.rendered_torque_error,
+               "rendered_torque_error_tolerance": self.torque_tolerance,
+               "failures": self.failures, "warnings": self.warnings + self.failures}
         if self.selection is not None:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
                                         "binding": self.selection.binding, "message": self.selection.message,
@@ -566,9 +623,12 @@ class TuneResult:
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
          washout=None, margin=0.1, min_cutoff_hz=0.02, max_cutoff_hz=5.0, gimbal_order=2, wheel_order=1,
-         damping=BUTTERWORTH, washout_iterations=8, progress=None) -> TuneResult:
+         damping=BUTTERWORTH, washout_iterations=8, torque_tolerance=TORQUE_ERROR_TOLERANCE,
+         progress=None) -> TuneResult:
     """Design the washout and the position loops of every motor of ``device`` for ``scenario``
     (the washout also keeps the limits in ``extra_scenarios``); see the module docstring.
+    ``torque_tolerance``: the largest rendered-torque error (fraction of max|tau_des|) that still
+    counts as success.
 
     ``washout``: a ready :class:`Washout` to use instead of selecting the cutoffs."""
     from .simulate import simulate
@@ -617,11 +677,18 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
         bands.append({"scenario": sc.name, "inertia_ratio": sc.inertia_ratio,
                       "band_hz": with_loops.describe()["band_hz"], "washout_only_band_hz": alone.describe()["band_hz"]})
     return TuneResult(device, scenario, rate, delay, ps, loops, washout, selection, ref, response, torque_err,
-                      inertia_bands=bands, warnings=warnings)
+                      inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance)
 
 
 # --------------------------------------------------------------------------------------------------
 # the tuning: section
+
+
+def _torque_per_output(plant: MotorPlant):
+    """Joint torque per unit of controller output: ``eta N K_t`` N m per A for a current drive
+    (the gains are A per rad; a torque-commanding loop multiplies them by this). None for a voltage
+    drive, whose output has no static torque equivalent (back-emf)."""
+    return plant.torque_gain if plant.drive == "current" else None
 
 
 def tuning_section(result: TuneResult) -> dict:
@@ -629,10 +696,12 @@ def tuning_section(result: TuneResult) -> dict:
     motors = {}
     for m, lp in result.loops.items():
         g = lp.gains
+        tpo = _torque_per_output(lp.plant)
         entry = {"drive": lp.plant.drive,
                  "controller": {"kp": g.kp, "ki": g.ki, "kd": g.kd, "derivative_filter_s": g.Tf,
                                 "sample_time_s": g.Ts, "output_limit": g.output_limit,
-                                "output_unit": lp.plant.output_unit},
+                                "output_unit": lp.plant.output_unit,
+                                **({"torque_per_output_Nm": tpo} if tpo is not None else {})},
                  "margins": {"gain_margin_db": lp.worst.gain_margin_db, "phase_margin_deg": lp.worst.phase_margin_deg,
                              "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz}}
         if m in result.washout.filters:

@@ -66,6 +66,9 @@ CONTROLLER_SCHEMA = Mapping({
     "sample_time_s": Number(positive=True, doc="loop sample time"),
     "output_limit": Number(positive=True, doc="clamp of the output (drive's current or voltage limit)"),
     "output_unit": String(choices=("A", "V"), doc="A (current drive) or V (voltage drive)"),
+    "torque_per_output_Nm": Number(default=None, positive=True,
+                                   doc="joint N m per output unit (eta N K_t, current drive): a loop that "
+                                       "commands torque multiplies kp, ki, kd and output_limit by it"),
 })
 MOTOR_TUNING_SCHEMA = Mapping({
     "drive": String(default="current", choices=("current", "voltage"), doc="drive type"),
@@ -146,6 +149,28 @@ class MotorWashout:
         return out
 
 
+def builtin_name(device):
+    """The built-in device name whose shipped file ``device`` was loaded from, else None."""
+    from pathlib import Path
+
+    from ..device import builtin_devices
+    try:
+        here = Path(device.path).resolve()
+    except (TypeError, OSError):
+        return None
+    return next((n for n, p in builtin_devices().items() if Path(p).resolve() == here), None)
+
+
+def tune_hint(device) -> str:
+    """How to get a ``tuning:`` section: a copy for a built-in device (its shipped file stays as
+    it is), ``--write`` for the user's own file."""
+    name = builtin_name(device)
+    if name is not None:
+        return (f"run `igen tune {name} --out my-{name}.yaml` first and use my-{name}.yaml "
+                f"(the built-in device file is not overwritten)")
+    return f"run `igen tune {device.path} --write` (or `--out FILE`) first"
+
+
 @dataclass(frozen=True, eq=False)
 class Washout:
     """The washout of every motor of a device, as accelerations to add to eq. (8).
@@ -217,8 +242,7 @@ class Washout:
         """The washout written by ``igen tune --write`` into the device's ``tuning:`` section."""
         section = device.sections.get("tuning")
         if section is None:
-            raise IgenError(f"device {device.name} ({device.path}) has no tuning: section; "
-                            f"run `igen tune {device.path} --write` first")
+            raise IgenError(f"device {device.name} ({device.path}) has no tuning: section; {tune_hint(device)}")
         return cls.from_tuning(section, device.tree, device.doc)
 
     def restoring(self, q, q_dot, t=None):
