@@ -249,3 +249,22 @@ def test_realclock_spin_margin_adapts_and_stays_bounded():
     t = c.now() + 2e-3
     c.sleep_until(t)
     assert c.now() >= t                            # never returns before the deadline
+
+
+def test_tuned_current_gains_become_torque_gains():
+    """igen tune writes current-drive gains (A/rad); the bench commands torque (N m/rad)."""
+    import pytest as _pytest
+    from igen_cli.bench.estimator import _tuning_gains
+    from igen_cli.device import load_device
+    from igen_cli.errors import IgenError
+    act = load_device("prototype").actuators["gimbal1"]
+    kt_chain = act.motor["torque_constant_Nm_per_A"] * act.ratio * act.efficiency
+    entry = {"kp": 10.0, "ki": 2.0, "kd": 0.5, "derivative_filter_s": 1e-3, "sample_time_s": 1e-3, "output_unit": "A"}
+    kp, ki, kd, tf = _tuning_gains({"motors": {"gimbal1": {"controller": entry}}}, "gimbal1", act, 1e-3)
+    assert (kp, ki, kd, tf) == _pytest.approx((10 * kt_chain, 2 * kt_chain, 0.5 * kt_chain, 1e-3))
+    given = {**entry, "torque_per_output_Nm": 0.25}
+    assert _tuning_gains({"motors": {"gimbal1": given}}, "gimbal1", act, 1e-3)[0] == _pytest.approx(2.5)
+    with _pytest.raises(IgenError, match="designed for a 1000 Hz loop, the bench runs at 500 Hz"):
+        _tuning_gains({"motors": {"gimbal1": entry}}, "gimbal1", act, 2e-3)
+    with _pytest.raises(IgenError, match="gains in 'V' cannot be used"):
+        _tuning_gains({"motors": {"gimbal1": {**entry, "output_unit": "V"}}}, "gimbal1", act, 1e-3)

@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import expm
 
-from ..errors import SingularityError
+from ..errors import IgenError, SingularityError
 from ..model.dynamics import mass_matrix
 from ..model.fast import FastRenderer
 from .interfaces import LimitHit, MotorCommand
@@ -171,10 +171,14 @@ class Pid:
         return out
 
 
-def _tuning_gains(tuning, name):
-    """Gains of motor ``name`` from an ``igen tune`` section, or None. Accepts ``tuning.motors.NAME``
-    or ``tuning.NAME``, optionally under ``controller``; keys kp, ki, kd and the derivative filter as
-    ``tf_s`` / ``derivative_filter_s`` / ``derivative_filter_hz``."""
+def _tuning_gains(tuning, name, actuator, dt):
+    """Gains of motor ``name`` from an ``igen tune`` section, in N m per rad (the bench commands
+    torque), or None. Accepts ``tuning.motors.NAME`` or ``tuning.NAME``, optionally under
+    ``controller``; keys kp, ki, kd and the derivative filter as ``tf_s`` / ``derivative_filter_s`` /
+    ``derivative_filter_hz``. ``igen tune`` designs current-drive loops (``output_unit: A``): their
+    gains are scaled by the drive train's torque per amp (``torque_per_output_Nm``, else
+    Kt x ratio x efficiency of the catalogue motor); a loop designed at another sample time is
+    refused, since its margins hold only at the rate it was designed for."""
     if not isinstance(tuning, dict):
         return None
     entry = (tuning.get("motors") or {}).get(name) if isinstance(tuning.get("motors"), dict) else None
@@ -184,10 +188,27 @@ def _tuning_gains(tuning, name):
     entry = entry.get("controller", entry)
     if not all(k in entry for k in ("kp", "kd")):
         return None
+    unit = entry.get("output_unit", "N m")
+    if unit == "A":
+        scale = entry.get("torque_per_output_Nm")
+        if scale is None:
+            if actuator is None:
+                raise IgenError(f"tuning.motors.{name}: gains in A/rad but the device declares no motor for "
+                                f"{name!r} (motors: section) to convert them to torque")
+            scale = actuator.motor["torque_constant_Nm_per_A"] * actuator.ratio * actuator.efficiency
+    elif unit in ("N m", "Nm"):
+        scale = 1.0
+    else:
+        raise IgenError(f"tuning.motors.{name}: the bench commands torque; gains in {unit!r} cannot be used "
+                        "(re-run igen tune --drive current)")
+    ts = entry.get("sample_time_s")
+    if ts is not None and abs(float(ts) - dt) > 1e-3 * dt:
+        raise IgenError(f"tuning.motors.{name}: designed for a {1 / float(ts):g} Hz loop, the bench runs at "
+                        f"{1 / dt:g} Hz; re-run igen tune for this loop rate")
     tf = entry.get("tf_s", entry.get("derivative_filter_s"))
     if tf is None and entry.get("derivative_filter_hz"):
         tf = 1.0 / (2 * np.pi * float(entry["derivative_filter_hz"]))
-    return (float(entry["kp"]), float(entry.get("ki", 0.0)), float(entry["kd"]),
+    return (float(entry["kp"]) * scale, float(entry.get("ki", 0.0)) * scale, float(entry["kd"]) * scale,
             float(tf if tf is not None else 1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ)))
 
 
@@ -240,7 +261,7 @@ class BenchController:
         gains, self.gain_source = [], {}
         w = 2 * np.pi * DEFAULT_BANDWIDTH_HZ
         for k, m in enumerate(tree.motors):
-            g = _tuning_gains(tuning, m)
+            g = _tuning_gains(tuning, m, acts[k], self.dt)
             self.gain_source[m] = "tuning" if g else "default"
             gains.append(g or (J[k] * w * w, J[k] * w ** 3 / 5, 2 * DEFAULT_DAMPING * J[k] * w,
                                1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ)))
