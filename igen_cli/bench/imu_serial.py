@@ -9,7 +9,7 @@ port with pyserial's ``serial_for_url`` (so ``loop://`` and ``socket://`` URLs w
 * more than ``max_sequence_gap`` frames lost at once      -> :class:`ImuSequenceGap`
 * ``crc_storm_frames`` bad-CRC frames in a row            -> :class:`ImuCrcError`
 
-Config (the validated ``bench.imu`` section, see docs/bench-hardware.md): ``url``, ``baud``,
+Config (the validated ``bench.imu`` section, see README, the real bench): ``url``, ``baud``,
 ``sample_rate_hz``, ``gyro_range_deg_s``, ``dlpf_hz``, ``timeout_ms``, ``max_sequence_gap``,
 ``crc_storm_frames`` and ``options`` (``accel``, ``startup_timeout_s``, ``send_config``,
 ``max_line_load``).

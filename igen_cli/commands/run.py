@@ -57,7 +57,7 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
     simulated hand along the scenario motion, MPU6050/encoder/drive/Mini40 models) on a virtual
     clock, faster than real time. The run is: gyro bias calibration at rest, flywheel spin-up, then
-    --duration seconds of rendering. Exit code 0, or the fault's code (see docs/run.md).
+    --duration seconds of rendering. Exit code 0, or the fault's code (see README, igen run).
 
     \b
     Examples:

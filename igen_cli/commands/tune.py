@@ -103,7 +103,7 @@ def _write(dev, result, out_file):
     sc = result.scenario
     header = [f"written by igen tune {result.summary()['igen_version']}: scenario {sc.name}, "
               f"inertia {'%g x reference' % sc.inertia_ratio if sc.inertia_ratio is not None else 'explicit'}, "
-              f"wheels {sc.wheel_speed_rpm:g} rpm; see docs/tune.md"]
+              f"wheels {sc.wheel_speed_rpm:g} rpm; see README, igen tune"]
     new = replace_section(text, "tuning", tuning_yaml(tuning_section(result), header))
     target = Path(out_file) if out_file else path
     target.parent.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ Points are independent, so they run in parallel: serially in this process (``job
 process pool (``concurrent.futures.ProcessPoolExecutor``, the default with all cores), or on a Dask
 cluster (``executor="dask"``). Every executor calls the same :func:`run_point` on the same pickled
 inputs, so the results are identical (bit for bit on the same platform). ``benchmarks/bench_sweep.py``
-measured the alternatives on the project's 2-core box; see ``docs/sweep.md``.
+measured the alternatives on the project's 2-core box; see ``README, igen sweep``.
 
 Motor selection: when the device file has a ``motors:`` section, each point gets per-motor margins
 at the joint (``igen_cli.motors.Actuator``: through the gearhead's ratio and efficiency):

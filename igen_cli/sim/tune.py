@@ -107,7 +107,7 @@ class PIDGains:
 
     def describe(self, unit="A", torque_per_output=None) -> dict:
         """``torque_per_output``: joint N m per unit of output (``eta N K_t`` for a current drive);
-        a loop that commands torque multiplies kp, ki, kd and the limit by it (docs/tune.md)."""
+        a loop that commands torque multiplies kp, ki, kd and the limit by it (README, igen tune)."""
         return {"kp": self.kp, "ki": self.ki, "kd": self.kd, "derivative_filter_s": self.Tf,
                 "sample_time_s": self.Ts, "output_limit": self.output_limit, "output_unit": unit,
                 "torque_per_output_Nm": torque_per_output,
@@ -692,7 +692,7 @@ def _torque_per_output(plant: MotorPlant):
 
 
 def tuning_section(result: TuneResult) -> dict:
-    """The ``tuning:`` section ``--write`` puts into the device file (file units, see docs/tune.md)."""
+    """The ``tuning:`` section ``--write`` puts into the device file (file units, see README, igen tune)."""
     motors = {}
     for m, lp in result.loops.items():
         g = lp.gains

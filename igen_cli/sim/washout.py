@@ -83,7 +83,7 @@ TUNING_SCHEMA = Mapping({
     "inertia_band_hz": Anything(default=None, doc="informative: band where I(jw) is within 10% of I_a"),
     "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
 })
-"""A device's ``tuning:`` section, as ``igen tune --write`` writes it (docs/tune.md)."""
+"""A device's ``tuning:`` section, as ``igen tune --write`` writes it (README, igen tune)."""
 
 
 @dataclass(frozen=True)
