@@ -12,6 +12,9 @@ pay. Not a test: figures only.
 
 import argparse
 import tempfile
+import time
+
+import numpy as np
 
 from igen_cli.bench.backends import bench_config
 from igen_cli.bench.session import run_session
@@ -33,6 +36,23 @@ def _machine():
     return f"{cpu}, {os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in load)}"
 
 
+def _stall_floor(seconds=3.0):
+    """What the machine itself allows: the longest gaps seen by a bare busy loop reading the clock.
+    A gap here (a preempted or descheduled vCPU) is jitter no loop code can remove."""
+    clock = time.perf_counter
+    gaps = []
+    t_end = clock() + seconds
+    last = clock()
+    while last < t_end:
+        now = clock()
+        if now - last > 50e-6:
+            gaps.append(now - last)
+        last = now
+    gaps = np.array(gaps) if gaps else np.zeros(1)
+    return (f"machine stall floor ({seconds:g} s bare busy loop): {int((gaps > 50e-6).sum())} gaps > 50 us, "
+            f"{int((gaps > 1e-3).sum())} > 1 ms, longest {gaps.max() * 1e6:.0f} us")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="real-time run length [60]; 0 skips it")
@@ -41,6 +61,7 @@ def main():
     a = ap.parse_args()
     dev = load_device(a.device)
     print(_machine())
+    print(_stall_floor())
     cfg = bench_config(dev, "sim")
     motion = AxisSine()   # eq. (9); I_a = the device's own inertia keeps a long run away from divergence
     with tempfile.TemporaryDirectory() as tmp:
@@ -56,7 +77,7 @@ def main():
             if realtime:
                 print(f"  jitter  p50 {t['jitter_p50_us']:7.1f} us  p99 {t['jitter_p99_us']:7.1f} us  "
                       f"max {t['jitter_max_us']:8.1f} us   (target p99 < 200 us)")
-                print(f"  overruns {t['overruns']}")
+                print(f"  overruns {t['overruns']}   scheduler: {t['scheduler']}")
             print(f"  compute p50 {t['compute_p50_us']:7.1f} us  p99 {t['compute_p99_us']:7.1f} us  "
                   f"max {t['compute_max_us']:8.1f} us   (target < 300 us per tick)")
             print(f"  speed {t['speed_x_realtime']:.1f}x real time" + ("   (target >= 20x)" if not realtime else ""))

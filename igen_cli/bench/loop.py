@@ -13,7 +13,9 @@ Why: ``time.sleep`` alone wakes 50-100 us late on a quiet Linux machine (timer s
 up to ~1 ms late in a loaded VM, and that would be the jitter; spinning the whole period would burn
 a core. The sleep is repeated if it wakes early; the margin adapts to the lateness observed (see
 :class:`RealClock`); the spin is a bare loop on the clock (``time.sleep(0)`` is a system call that
-itself can take 50 us). Never a burst: a late tick skips deadlines (above).
+itself can take 50 us). Never a burst: a late tick skips deadlines (above). The real clock also asks
+for ``SCHED_FIFO`` scheduling (:meth:`RealClock.enter_realtime`), so ordinary processes cannot
+preempt the loop; the summary's ``scheduler`` says whether it was granted.
 
 During the loop Python's cyclic garbage collector is off (``gc.disable``; a full collection of a
 process with numba and scipy loaded takes milliseconds): the per-tick objects have no reference
@@ -36,6 +38,7 @@ code.
 from __future__ import annotations
 
 import gc
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -49,6 +52,8 @@ SPIN_S = 150e-6
 ``time.sleep``'s usual overshoot on a quiet Linux machine, short enough to leave the core idle most
 of the period. :class:`RealClock` raises it on a machine whose sleeps wake later."""
 MAX_SPIN_S = 2e-3
+REALTIME_PRIORITY = 50
+"""SCHED_FIFO priority the real clock asks for (1-99; the paper's bench ran on QNX, a real-time OS)."""
 TIMING_COLUMNS = [("jitter_us", "us"), ("compute_us", "us"), ("overruns", "1")]
 
 
@@ -89,6 +94,25 @@ class RealClock:
 
     def now(self):
         return time.perf_counter() - self.t0
+
+    @staticmethod
+    def enter_realtime(priority=REALTIME_PRIORITY):
+        """Ask the kernel for ``SCHED_FIFO`` (needs root or CAP_SYS_NICE): a real-time thread is not
+        preempted by ordinary processes, which cause most of the jitter on a shared machine; the
+        kernel's RT throttling still leaves them 5 % of the CPU. Returns ``(description, restore)``;
+        when refused the loop runs as an ordinary process and the description says why."""
+        try:
+            before = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (AttributeError, OSError) as exc:
+            return f"SCHED_OTHER (SCHED_FIFO refused: {exc})", lambda: None
+
+        def restore():
+            try:
+                os.sched_setscheduler(0, before[0], before[1])
+            except OSError:
+                pass
+        return f"SCHED_FIFO priority {priority}", restore
 
     def sleep_until(self, t):
         """Sleep until ``spin_s`` before ``t``, then spin to ``t`` (see the module docstring)."""
@@ -171,6 +195,7 @@ class LoopResult:
     fault_t: float | None = None        # bench time the fault was detected
     safe_state_s: float | None = None   # wall time from detection to motors deactivated
     timing: dict = field(default_factory=dict)
+    scheduler: str = "virtual clock"
     wall_s: float = 0.0
     bench_s: float = 0.0
 
@@ -208,6 +233,9 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
     gc_enabled = gc.isenabled()
     gc.collect()                            # start clean, then no collector pauses in the loop
     gc.disable()
+    restore_scheduler = lambda: None       # noqa: E731
+    if clock.realtime:
+        res.scheduler, restore_scheduler = clock.enter_realtime()
     wall0 = time.perf_counter()
     configured = []
     t = 0.0
@@ -275,6 +303,7 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
     else:
         _deactivate_all(motors, backends)
     finally:
+        restore_scheduler()
         if gc_enabled:
             gc.enable()
         for b in configured:

@@ -197,7 +197,7 @@ def summarize(result, ctrl, sim=None) -> dict:
         "samples": int(data.shape[0]), "ticks": loop.ticks, "t_end_s": float(d["t"][-1]) if data.size else 0.0,
         "rendering": rendering, "model_check": model, "motors": motors,
         "torque_saturated_ticks": ctrl.saturated_ticks,
-        "timing": {**loop.timing, "wall_s": loop.wall_s, "bench_s": loop.bench_s,
+        "timing": {**loop.timing, "scheduler": loop.scheduler, "wall_s": loop.wall_s, "bench_s": loop.bench_s,
                    "speed_x_realtime": loop.bench_s / loop.wall_s if loop.wall_s > 0 else None},
         "units": ctrl.units, "log": str(result.out_dir / "log"), "csv": str(result.out_dir / "log.csv"),
     }
