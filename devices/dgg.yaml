@@ -11,3 +11,10 @@ params:
   flywheel:                    # same inertia as two rings of the flywheel concept
     mass_kg: 0.204
     inertia_kg_m2: [0.286e-3, 0.286e-3, 0.570e-3]
+# Candidate motors, to size against (igen sweep reports their margins): the prototype's choice
+# (section IV-A) - gimbals on RE-max 24 + GP 22 C 29:1, the flywheel on an EC 45 flat in direct
+# drive. No range_deg: this concept model assumes slip rings (section V), unlimited gimbal travel.
+motors:
+  gimbal1: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0}
+  gimbal2: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0}
+  flywheel: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}

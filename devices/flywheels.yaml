@@ -15,3 +15,9 @@ params:
     axial_inertia_kg_m2: 0.285e-3
     transverse_inertia_kg_m2: 0.143e-3
     offset_m: 0.0715
+# Candidate motors (igen sweep reports their margins): the EC 45 flat 70 W of the prototype's
+# flywheels, in direct drive, one per axis.
+motors:
+  wheel_x: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+  wheel_y: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+  wheel_z: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}

@@ -139,7 +139,7 @@ motors:
 @pytest.fixture(scope="module")
 def dgg_with_motors(tmp_path_factory, dgg):
     path = tmp_path_factory.mktemp("dev") / "dgg-motors.yaml"
-    path.write_text(open(dgg.path).read() + MOTORS)
+    path.write_text(open(dgg.path).read().split("\nmotors:")[0] + MOTORS)   # with gimbal ranges
     return load_device(str(path))
 
 

@@ -210,7 +210,7 @@ def test_replace_section_touches_only_its_block():
 def test_errors_are_clear(tmp_path):
     r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1", "--out", str(tmp_path)])
     assert r.exit_code == 1 and "no tuning: section" in r.output
-    r = CliRunner().invoke(cli, ["tune", "dgg"])
+    r = CliRunner().invoke(cli, ["tune", "dgg-tree"])      # a device without a motors: section
     assert r.exit_code == 1 and "no motors: section" in r.output
     bad = tmp_path / "bad.yaml"
     bad.write_text(open(load_device("prototype").path).read()
