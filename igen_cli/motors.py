@@ -9,6 +9,7 @@ ratio and efficiency), which is what sweeps, tuning and the bench compare agains
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from importlib import resources
 
@@ -71,7 +72,7 @@ class Actuator:
         rpm = self.motor["max_speed_rpm"]
         if self.gearhead:
             rpm = min(rpm, self.gearhead["max_input_speed_rpm"])
-        return rpm / self.ratio * 3.141592653589793 / 30
+        return rpm / self.ratio * math.pi / 30
 
     @property
     def continuous_torque_Nm(self) -> float:
@@ -126,6 +127,6 @@ def actuators(section, motors, doc, catalogue=None) -> dict:
         limit = entry["current_limit_A"] or m["stall_torque_Nm"] / m["torque_constant_Nm_per_A"]
         rng = entry["range_deg"]
         out[name] = Actuator(name, m, catalogue["gearheads"][gear] if gear else None, limit,
-                             None if rng is None else rng * 3.141592653589793 / 180)
+                             None if rng is None else rng * math.pi / 180)
     return out
 

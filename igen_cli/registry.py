@@ -80,8 +80,3 @@ def default_registry() -> Registry:
         _default = Registry.from_entry_points()
     return _default
 
-
-def use_registry(registry: Registry | None):
-    """Replace the process-wide registry (tests isolate themselves from what is installed)."""
-    global _default
-    _default = registry

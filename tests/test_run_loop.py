@@ -268,3 +268,194 @@ def test_tuned_current_gains_become_torque_gains():
         _tuning_gains({"motors": {"gimbal1": entry}}, "gimbal1", act, 2e-3)
     with _pytest.raises(IgenError, match="gains in 'V' cannot be used"):
         _tuning_gains({"motors": {"gimbal1": {**entry, "output_unit": "V"}}}, "gimbal1", act, 1e-3)
+
+
+# ------------------------------------------------------------------------------------ review fixes
+
+def _device_with(tmp_path, extra, name="dev.yaml"):
+    """A copy of the prototype with ``extra`` YAML text appended (a tuning: or bench: section)."""
+    p = tmp_path / name
+    p.write_text(open(load_device("prototype").path).read() + "\n" + extra)
+    return load_device(str(p))
+
+
+CONTROLLER = ("{kp: 10.0, ki: 2.0, kd: 0.5, derivative_filter_s: 0.001, sample_time_s: 0.001, "
+              "output_limit: 1.0, output_unit: A}")
+
+
+def _controller(cfg, device, **kw):
+    from igen_cli.bench.estimator import BenchController
+    return BenchController(device, np.eye(3) * 5e-3, cfg, **kw)
+
+
+@pytest.mark.parametrize("tuning,where", [
+    (f"tuning:\n  motors:\n    gimbal1:\n      controller: {CONTROLLER[:-1].replace('kp: 10.0', 'kp: abc')}}}\n",
+     "tuning.motors.gimbal1.controller.kp: expected a number"),
+    ("tuning:\n  gimbal1: {kp: 1.0, kd: 0.1}\n", "tuning.gimbal1: unknown key"),        # old key form
+    (f"tuning:\n  motors:\n    gimbal1:\n      controller: {CONTROLLER[:-1]}, tf_s: 0.001}}\n",
+     "tuning.motors.gimbal1.controller.tf_s: unknown key"),
+    ("tuning:\n  motors:\n    gimbal1:\n      washout: {order: 3, cutoff_hz: 1}\n",
+     "tuning.motors.gimbal1.washout.order: must be <= 2"),                            # was swallowed
+    ("tuning:\n  motors:\n    gimbal9:\n      washout: {order: 1, cutoff_hz: 1}\n",
+     "tuning.motors.gimbal9: not a motor of this device"),
+])
+def test_bench_refuses_a_bad_tuning_section_with_its_location(tmp_path, tuning, where):
+    dev = _device_with(tmp_path, tuning)
+    with pytest.raises(IgenError, match=r"dev.yaml:\d+:\d+: " + where.replace(".", r"\.")):
+        _controller(short_config(dev), dev)
+    res = CliRunner().invoke(cli, ["run", str(tmp_path / "dev.yaml"), "--out", str(tmp_path / "o"), "--json"])
+    assert res.exit_code == 1 and "Traceback" not in res.output and where.split(":")[0] in res.output
+
+
+def test_bench_uses_the_validated_tuning_gains(tmp_path):
+    dev = _device_with(tmp_path, f"tuning:\n  motors:\n    gimbal1:\n      controller: {CONTROLLER}\n")
+    ctrl = _controller(short_config(dev), dev)
+    act = dev.actuators["gimbal1"]
+    scale = act.motor["torque_constant_Nm_per_A"] * act.ratio * act.efficiency
+    assert ctrl.gain_source == {"gimbal1": "tuning", "gimbal2": "default", "flywheel1": "default",
+                                "flywheel2": "default"}
+    assert ctrl.gains["gimbal1"]["kp"] == pytest.approx(10 * scale)
+    assert ctrl.gains["gimbal1"]["output_limit_Nm"] == pytest.approx(min(1.0 * scale, act.peak_torque_Nm))
+
+
+def test_order_two_wheel_washout_runs_on_the_bench(tmp_path):
+    """The wheel's angle reference moves as home + v_nom (t - t_render): it needs the time (it raised)."""
+    dev = _device_with(tmp_path, "tuning:\n  motors:\n    flywheel1:\n      washout: {order: 2, cutoff_hz: 0.5, "
+                                 "home_deg: 0, nominal_speed_rpm: 300}\n    gimbal2:\n      washout: {order: 2, "
+                                 "cutoff_hz: 0.5}\n")
+    sc = GENTLE.with_(wheel_speed_rpm=300.0)
+    r = run_session(dev, sc, tmp_path / "o", config=short_config(dev))
+    assert r.success, r.loop.message
+    assert r.summary["washout"] == "washout from the tuning section"
+    d = read_log_dict(tmp_path / "o" / "log")
+    run = d["phase"] == 2
+    assert np.abs(d["dq_ref3"][run] - 300 * np.pi / 30).max() < 3.0   # held near its nominal speed
+
+
+def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
+    """The washout folded into the compiled kernel adds exactly Washout.restoring(q_ref, dq_ref, t - t_render)
+    to eq. (8)'s accelerations (checked from the log, re-evaluating the law at the logged references);
+    an order-2 wheel's angle reference starts from the wheel's angle when rendering starts."""
+    from dataclasses import replace
+
+    from igen_cli.model.fast import FastRenderer
+    from igen_cli.sim.washout import Washout
+    dev = _device_with(tmp_path, "tuning:\n  motors:\n    flywheel1:\n      washout: {order: 2, cutoff_hz: 2, "
+                                 "home_deg: 0, nominal_speed_rpm: 300}\n    gimbal1:\n      washout: {order: 2, "
+                                 "cutoff_hz: 1, home_deg: 5}\n    gimbal2:\n      washout: {order: 1, cutoff_hz: 1}\n")
+    wo = Washout.from_device(dev)
+    restoring = Washout.restoring
+
+    def per_tick(*args, **kwargs):
+        raise AssertionError("Washout.restoring called in the loop (numpy per tick)")
+    monkeypatch.setattr(Washout, "restoring", per_tick)
+    cfg = short_config(dev)
+    sc = GENTLE.with_(wheel_speed_rpm=300.0)
+    r = run_session(dev, sc, tmp_path / "o", config=cfg)
+    assert r.success, r.loop.message
+    d = read_log_dict(tmp_path / "o" / "log")
+    fr = FastRenderer(dev.tree, sc.inertia(dev), threshold=None)
+    k0 = int(np.flatnonzero(d["phase"] == 2)[0])
+    n = dev.tree.n_motors
+    col = lambda name, k: np.array([d[f"{name}{i}"][k] for i in range(1, n + 1)])  # noqa: E731
+    t_render = cfg["calibration_s"] + cfg["spinup_s"]
+    start = col("q_ref", k0 - 1)[2]
+    assert abs(start) > 1.0                               # the wheel turned during the spin-up
+    ref = Washout(wo.motors, {**wo.filters, "flywheel1": replace(wo.filters["flywheel1"], home_rad=start)})
+    checked = 0
+    for k in range(k0, k0 + 200, 7):
+        q, qd = col("q_ref", k - 1), col("dq_ref", k - 1)
+        w = np.array([d[f"w{a}"][k] for a in "xyz"])
+        dw = np.array([d[f"dw{a}"][k] for a in "xyz"])
+        law = fr.render_one(q, w, qd, dw)[0]
+        extra = restoring(ref, q, qd, d["t"][k] - t_render)
+        np.testing.assert_allclose(col("ddq_ref", k), law + extra, rtol=1e-9, atol=1e-9)
+        checked += 1
+    assert checked > 20
+
+
+def test_gimbal_range_is_travel_from_home(proto):
+    """range_deg is travel from the home (start) angle, |q - q_home|, as in the README and igen sweep."""
+    cfg = short_config(proto)
+    ctrl = _controller(cfg, proto)
+    n = proto.tree.n_motors
+    start = np.radians([80.0, 50.0, 0.0, 0.0])            # near +-90 / +-60 deg, but that is home
+    ctrl.start(itf.MotorState(0.0, start, np.zeros(n), np.zeros(n)))
+    ctrl.update(0.0, None, itf.MotorState(0.0, start + np.radians([30.0, 0, 0, 0]), np.zeros(n), np.zeros(n)),
+                None)                                     # 110 deg absolute, 30 deg of travel: fine
+    with pytest.raises(itf.LimitHit, match="gimbal2: encoder angle"):
+        ctrl.update(1e-3, None, itf.MotorState(1e-3, start - np.radians([0, 61.0, 0, 0]), np.zeros(n),
+                                               np.zeros(n)), None)
+
+
+def test_compiled_pid_is_tunes_discrete_pid():
+    """The bench's compiled PID is igen tune's DiscretePID sample by sample (anti-windup included),
+    so it is the controller PIDGains.transfer_function describes."""
+    import control
+
+    from igen_cli.bench.estimator import Pid
+    from igen_cli.sim.tune import DiscretePID, PIDGains
+    dt = 1e-3
+    kp, ki, kd, tf, lim = (np.array([2.0, 3.0, 40.0]), np.array([5.0, 0.5, 900.0]), np.array([0.1, 0.2, 0.3]),
+                           np.array([1e-3, 2e-3, 5e-4]), np.array([0.5, 1.0, np.inf]))
+    rng = np.random.default_rng(0)
+    e = np.vstack([np.zeros(3), rng.normal(size=(400, 3)) + np.r_[0.3, -0.2, 0.0]])   # starts at rest
+    pid = Pid(kp, ki, kd, tf, dt, lim)
+    refs = [DiscretePID(PIDGains(kp[k], ki[k], kd[k], tf[k], dt, lim[k])) for k in range(3)]
+    out = np.array([pid(x) for x in e])
+    ref = np.array([[r.step(x[k]) for k, r in enumerate(refs)] for x in e])
+    np.testing.assert_allclose(out, ref, rtol=1e-12, atol=1e-12)
+    assert np.abs(out[:, 0]).max() == pytest.approx(0.5)         # saturated, and held by anti-windup
+    lin = control.forced_response(PIDGains(kp[2], ki[2], kd[2], tf[2], dt, np.inf).transfer_function(),
+                                  T=np.arange(e.shape[0]) * dt, U=e[:, 2]).outputs
+    np.testing.assert_allclose(out[:, 2], np.squeeze(lin), rtol=1e-9, atol=1e-9)
+
+
+def test_fig7_stops_at_a_fault(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "--experiment", "fig7", "--duration", "0.2", "--out", str(tmp_path),
+                                   "--inject-fault", "drive-fault@1.05", "--json"])
+    assert res.exit_code == itf.DriveFault.code
+    runs = json.loads((tmp_path / "experiment.json").read_text())["runs"]
+    assert len(runs) == 1 and runs[0]["status"] == "drive-fault"
+
+
+@pytest.mark.parametrize("hardware,expected_runs", [(False, 4), (True, 1)])
+def test_fig7_carries_on_after_a_limit_hit_only_on_the_sim_bench(tmp_path, monkeypatch, hardware, expected_runs):
+    import types
+
+    import igen_cli.bench.session as session
+    calls = []
+
+    def fake(dev, sc, sub, **kw):
+        calls.append(sc.inertia_ratio)
+        loop = types.SimpleNamespace(status="limit-hit", message="gimbal2 out of range", code=itf.LimitHit.code,
+                                     success=False)
+        return types.SimpleNamespace(summary={"status": "limit-hit"}, success=False, loop=loop,
+                                     config={"hardware": hardware})
+    monkeypatch.setattr(session, "run_session", fake)
+    res = CliRunner().invoke(cli, ["run", "--experiment", "fig7", "--out", str(tmp_path), "--json"])
+    assert res.exit_code == itf.LimitHit.code
+    assert len(calls) == expected_runs
+
+
+@pytest.mark.parametrize("key,section", [
+    ("bench.motors.node_ids[0]", "bench:\n  motors: {node_ids: [1.5, 2, 3, 4]}\n"),
+    ("bench.motors.bitrate", "bench:\n  motors: {bitrate: 1000000.5}\n"),
+    ("bench.motors.encoder_counts_per_rev", "bench:\n  motors: {encoder_counts_per_rev: 2048.5}\n"),
+    ("bench.imu.baud", "bench:\n  imu: {baud: 115200.5}\n"),
+    ("bench.imu.max_sequence_gap", "bench:\n  imu: {max_sequence_gap: 1.5}\n"),
+    ("bench.imu.crc_storm_frames", "bench:\n  imu: {crc_storm_frames: 2.5}\n"),
+    ("bench.max_overruns_in_a_row", "bench:\n  max_overruns_in_a_row: 1.5\n"),
+])
+def test_whole_number_bench_keys_refuse_fractions(tmp_path, key, section):
+    dev = _device_with(tmp_path, section)
+    with pytest.raises(IgenError, match=key.replace(".", r"\.").replace("[", r"\[").replace("]", r"\]")
+                       + ": expected an integer"):
+        bench_config(dev)
+
+
+def test_one_gyro_sensitivity_table():
+    from igen_cli.bench import imu_protocol, simbench
+    assert not hasattr(simbench, "GYRO_SENSITIVITY")
+    sim = simbench.SimBench(load_device("dgg"), AxisSine(), VirtualClock(), bench_config(load_device("dgg"), "sim"))
+    assert sim.lsb == imu_protocol.GYRO_LSB_PER_DPS[imu_protocol.GYRO_RANGES_DPS.index(250)]

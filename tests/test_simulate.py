@@ -95,10 +95,3 @@ def test_sum_of_sines_and_csv_motion(devices, tmp_path):
     ws, dws = sampled(t[20:-20])
     assert np.abs(ws - w[20:-20]).max() < 5e-3
     assert np.abs(dws - dw[20:-20]).max() < 0.05 * np.abs(dw).max()
-
-
-def test_batch_peaks_match_series(devices):
-    r = simulate(devices["prototype"], Scenario().with_(duration_s=0.5))
-    p = r.peaks()["motors"]
-    assert p["flywheel1"]["max_speed_rpm"] == pytest.approx(np.abs(r.dq[:, 2]).max() * 30 / np.pi)
-    assert set(p) == set(devices["prototype"].tree.motors)

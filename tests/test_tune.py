@@ -289,7 +289,7 @@ def test_command_fails_and_warns_above_the_torque_tolerance(tuned):
     _, dev, _ = tuned                                      # has a tuning: section: reuse its washout
     r = CliRunner().invoke(cli, ["tune", str(dev), "--use-washout", "--inertia-ratio", "0.5", "--wheel-rpm", "0",
                                  "--duration", "0.5", "--max-torque-error", "1e-9"])
-    assert r.exit_code == 2, r.output
+    assert r.exit_code == 4, r.output                     # not click's usage-error code 2
     assert "warning" in r.output and "above the 0% tolerance" in r.output
     assert "% of max|tau_des|" in r.output
 
@@ -308,3 +308,60 @@ def test_write_refuses_a_builtin_device_by_name():
     assert r.exit_code == 2 and "built-in device" in r.output and "--out my-prototype.yaml" in r.output
     r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1"])
     assert r.exit_code == 1 and "igen tune prototype --out" in r.output and "--write" not in r.output
+
+
+# ---------------------------------------------------------------------------------------------- review fixes
+
+
+@pytest.mark.parametrize("text", ["2024", "yes", "no", "on", "1e3", "null", "~", "true", ".inf", "0x1f", "-1",
+                                  "a: b", "#x", "", "x\"y", "back\\slash", "tab\there", "ünï"])
+def test_yaml_value_keeps_strings_strings(text):
+    import yaml
+
+    from igen_cli.sim.tune import _yaml_value
+    assert yaml.safe_load(f"k: {_yaml_value(text)}")["k"] == text
+
+
+def _fake_result(scenario_name="fig3"):
+    import types
+    sc = types.SimpleNamespace(name=scenario_name, inertia_ratio=1.0, wheel_speed_rpm=0.0)
+    return types.SimpleNamespace(scenario=sc, summary=lambda: {"igen_version": "test"})
+
+
+def test_write_checks_a_temporary_file_before_replacing_the_target(tmp_path, monkeypatch):
+    import igen_cli.commands.tune as cmd
+    from igen_cli.errors import IgenError
+    dev_file = tmp_path / "proto.yaml"
+    shutil.copy(load_device("prototype").path, dev_file)
+    before = dev_file.read_text()
+    bad = {"motors": {"gimbal1": {"controller": {"kp": 1.0}}}}          # misses required controller keys
+    monkeypatch.setattr(cmd, "tuning_section", lambda result: bad)
+    with pytest.raises(IgenError, match=r"tuning\.motors\.gimbal1\.controller: missing required key"):
+        cmd._write(load_device(str(dev_file)), _fake_result(), None)
+    assert dev_file.read_text() == before                               # untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["proto.yaml"]  # no temporary file left
+    good = {"scenario": "2024", "motors": {"gimbal1": {"washout": {"order": 1, "cutoff_hz": 0.5}}}}
+    monkeypatch.setattr(cmd, "tuning_section", lambda result: good)
+    target = cmd._write(load_device(str(dev_file)), _fake_result(), None)
+    assert target == dev_file and load_device(str(dev_file)).sections["tuning"]["scenario"] == "2024"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["proto.yaml"]
+
+
+def test_tune_reads_loop_rate_and_delay_like_the_bench(tmp_path):
+    from igen_cli.bench.backends import bench_config
+    from igen_cli.errors import IgenError
+    from igen_cli.sim.tune import loop_settings
+    src = open(load_device("prototype").path).read()
+    for key, value in (("loop_rate_hz", 30000), ("sensing_delay_ms", 200), ("loop_rate_hz", 5)):
+        p = tmp_path / "dev.yaml"
+        p.write_text(src + f"\nbench:\n  {key}: {value}\n")
+        dev = load_device(str(p))
+        with pytest.raises(IgenError, match=rf"dev.yaml:\d+:\d+: bench\.{key}: must be"):
+            loop_settings(dev)
+        with pytest.raises(IgenError, match=rf"bench\.{key}: must be"):
+            bench_config(dev)
+    p.write_text(src + "\nbench:\n  loop_rate_hz: 2000\n  sensing_delay_ms: 2.5\n")
+    assert loop_settings(load_device(str(p))) == (2000.0, 2.5e-3)
+    for option, bad in (("--loop-rate-hz", "30000"), ("--loop-rate-hz", "5"), ("--delay-ms", "200")):
+        r = CliRunner().invoke(cli, ["tune", "prototype", option, bad])
+        assert r.exit_code == 2 and option in r.output, (option, r.output)

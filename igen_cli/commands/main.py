@@ -16,7 +16,8 @@ from ..errors import IgenError, SingularityError
 from ..report.console import err_console
 
 EXIT_USER_ERROR = 1
-EXIT_SINGULAR = 3
+EXIT_STOPPED = 3
+"""A computation that stopped: singular configuration, solver failure, non-finite values."""
 
 
 class IgenGroup(click.Group):
@@ -27,7 +28,7 @@ class IgenGroup(click.Group):
             return super().invoke(ctx)
         except SingularityError as exc:
             _report(exc)
-            ctx.exit(EXIT_SINGULAR)
+            ctx.exit(EXIT_STOPPED)
         except IgenError as exc:
             _report(exc)
             ctx.exit(EXIT_USER_ERROR)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -77,8 +78,10 @@ def _angles(ctx, param, values):
     return out or None
 
 
-def scenario_options(f):
-    """Attach the scenario options to a click command."""
+def scenario_options(f=None, *, without=()):
+    """Attach the scenario options to a click command (all but the ``without`` parameter names)."""
+    if f is None:
+        return functools.partial(scenario_options, without=without)
     opts = [
         click.option("--scenario", "scenario_file", callback=_scenario, metavar="NAME|FILE",
                      help="Built-in scenario (paper-fig3, paper-fig4) or a scenario YAML; options below override it."),
@@ -102,7 +105,9 @@ def scenario_options(f):
                      help="Stop when sigma_min/sigma_max of M12 falls below this [0.01]."),
     ]
     for opt in reversed(opts):
-        f = opt(f)
+        probe = opt(lambda: None)                     # the parameter's name, to honour ``without``
+        if probe.__click_params__[0].name not in without:
+            f = opt(f)
     return f
 
 
@@ -130,8 +135,7 @@ def scenario_from_options(kw) -> Scenario:
         raise click.UsageError("give --inertia or --inertia-ratio, not both")
     inertia_ratio = kw.get("inertia_ratio")
     if kw.get("inertia") is not None:
-        base = base.with_(inertia_kg_m2=kw["inertia"])
-        base = Scenario(**{**base.__dict__, "inertia_ratio": None})
+        base = dataclasses.replace(base, inertia_kg_m2=kw["inertia"], inertia_ratio=None)
     duration = kw.get("duration")
     name = None
     if kw.get("motion_csv"):
@@ -148,7 +152,7 @@ def scenario_from_options(kw) -> Scenario:
 
 
 def pop_scenario_options(kw):
-    return {k: kw.pop(k) for k in SCENARIO_KEYS}
+    return {k: kw.pop(k, None) for k in SCENARIO_KEYS}
 
 
 def with_scenario(f):

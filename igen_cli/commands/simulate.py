@@ -9,10 +9,9 @@ from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, err_console, fmt, print_json, table
 from ..report.outputs import write_simulation
 from ..sim.simulate import simulate
-from .main import EXIT_SINGULAR, cli
+from .main import EXIT_STOPPED, cli
 from .options import with_scenario
 
-EXIT_FAILED_RUN = 3
 
 
 @cli.command("simulate")
@@ -59,7 +58,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
         _print_summary(summary, out_dir)
     if not result.success:
         err_console.print(f"[red]error:[/red] {result.message}", soft_wrap=True)
-        raise SystemExit(EXIT_SINGULAR if result.status == "singular" else EXIT_FAILED_RUN)
+        raise SystemExit(EXIT_STOPPED)
 
 
 def _print_summary(s, out_dir):

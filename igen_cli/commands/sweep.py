@@ -39,7 +39,7 @@ def _params(ctx, param, values):
 
 @cli.command("sweep")
 @click.argument("devices", nargs=-1, required=True)
-@scenario_options
+@scenario_options(without=("inertia", "inertia_ratio"))
 @click.option("--ratios", callback=_ratios, metavar="START:STOP:STEP|K1,K2",
               help="Inertia ratios k: I_a = k x basis (STOP included) [the scenario file's sweep.ratios, "
                    "else 0:10:0.5].")
@@ -75,8 +75,6 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
       igen sweep dgg --param wheel_speed_rpm=500:2000:500 --param params.flywheel.inertia_kg_m2[2]=5e-4,7e-4
       igen sweep dgg --executor dask --scheduler tcp://10.0.0.5:8786 --ratios 0:10:0.1
     """
-    if kw.get("inertia") is not None or kw.get("inertia_ratio") is not None:
-        raise click.UsageError("the rendered inertia is swept: use --ratios and --basis, not --inertia/--inertia-ratio")
     if executor == "dask" and not scheduler:
         raise click.UsageError("--executor dask needs --scheduler ADDRESS")
     if scheduler and executor != "dask":
@@ -85,7 +83,7 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
         raise click.UsageError("--jobs applies to --executor local (the Dask cluster has its own workers)")
     scenario = scenario_from_options(pop_scenario_options(kw))
     if ratios is None:
-        ratios = _ratios(None, None, scenario.sweep_ratios or DEFAULT_RATIOS)
+        ratios = scenario.sweep_ratios or _ratios(None, None, DEFAULT_RATIOS)
     if basis is None:
         basis = scenario.sweep_basis_kg_m2
     devs = [load_device(d) for d in devices]

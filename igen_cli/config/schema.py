@@ -65,10 +65,10 @@ class Number(Field):
     def validate(self, value, path):
         if not _is_number(value):
             raise SchemaError(path, f"expected a number, got {type(value).__name__} {value!r}")
-        if self.integer and value != int(value):
-            raise SchemaError(path, f"expected an integer, got {value!r}")
         if not math.isfinite(value):
             raise SchemaError(path, f"expected a finite number, got {value!r}")
+        if self.integer and value != int(value):
+            raise SchemaError(path, f"expected an integer, got {value!r}")
         if self.positive and value <= 0:
             raise SchemaError(path, f"must be positive, got {value!r}")
         if self.minimum is not None and value < self.minimum:

@@ -113,11 +113,6 @@ class RigidBodyTree:
         return len(self.motors)
 
     @property
-    def n_dof(self) -> int:
-        """Generalized speeds: Omega (3) then the motor rates (eq. 2)."""
-        return 3 + len(self.motors)
-
-    @property
     def total_mass(self) -> float:
         return float(self.mass.sum())
 

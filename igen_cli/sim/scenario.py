@@ -6,13 +6,14 @@ win). ``Scenario()`` with no arguments is the paper's Fig. 3 scenario (section I
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from ..config import loader
-from ..config.schema import Anything, Inertia, ListOf, Mapping, Number, String, Vector
+from ..config.schema import Anything, ListOf, Mapping, Number, String, Vector
 from ..errors import IgenError
 from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
 from .motion import AxisSine, SampledMotion, SineSum
@@ -57,7 +58,7 @@ class Scenario:
     singularity_threshold: float = DEFAULT_SINGULARITY_THRESHOLD
     locate: object = None                       # Document.error of the scenario file, for located errors
     file_motors: frozenset = frozenset()        # motor names the file's initial_angles_deg gives
-    sweep_ratios: str | None = None            # igen sweep's --ratios, from the file's sweep: section
+    sweep_ratios: tuple | None = None          # igen sweep's --ratios, from the file's sweep: section
     sweep_basis_kg_m2: float | None = None      # igen sweep's --basis
 
     def with_(self, **changes):
@@ -101,6 +102,39 @@ class Scenario:
         if device is not None:
             out["inertia_kg_m2"] = self.inertia(device)
         return out
+
+
+def frange(start: float, stop: float, step: float) -> tuple:
+    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift."""
+    if not all(map(math.isfinite, (start, stop, step))):
+        raise IgenError("range bounds and step must be finite")
+    if step <= 0:
+        raise IgenError(f"range step must be > 0, got {step:g}")
+    if stop < start:
+        raise IgenError(f"range stop {stop:g} is below start {start:g}")
+    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    if n > 100000:
+        raise IgenError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
+    return tuple(float(round(start + k * step, 12)) for k in range(n))
+
+
+def parse_values(text: str) -> tuple:
+    """``V1,V2,...`` or ``START:STOP:STEP`` -> a tuple of floats."""
+    text = text.strip().replace(" ", "")
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3:
+                raise ValueError
+            return frange(*parts)
+        values = tuple(float(v) for v in text.split(",") if v != "")
+    except ValueError:
+        raise IgenError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
+    if not values:
+        raise IgenError("no values given")
+    if not all(map(math.isfinite, values)):
+        raise IgenError(f"values must be finite, got {text!r}")
+    return values
 
 
 def builtin_scenarios() -> dict:
@@ -201,6 +235,12 @@ def load_scenario(path) -> Scenario:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
             raise doc.error(("initial_angles_deg", name), f"expected a finite angle in degrees, got {v!r}")
     integ = data["integrator"]
+    ratios = None
+    if data["sweep"]["ratios"] is not None:
+        try:
+            ratios = parse_values(data["sweep"]["ratios"])
+        except IgenError as exc:
+            raise doc.error(("sweep", "ratios"), str(exc)) from None
     base = Scenario()
     return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
                       inertia_ratio=data["inertia_ratio"], wheel_speed_rpm=data["wheel_speed_rpm"],
@@ -209,5 +249,5 @@ def load_scenario(path) -> Scenario:
                                                         else None),
                       rate_hz=data["rate_hz"], method=integ["method"], rtol=integ["rtol"], atol=integ["atol"],
                       singularity_threshold=data["singularity_threshold"],
-                      sweep_ratios=data["sweep"]["ratios"], sweep_basis_kg_m2=data["sweep"]["basis_kg_m2"],
+                      sweep_ratios=ratios, sweep_basis_kg_m2=data["sweep"]["basis_kg_m2"],
                       locate=doc.error, file_motors=frozenset(angles))

@@ -306,13 +306,17 @@ def replay_check(device, scenario, law, sol, t_end, washout=None):
     x0 = np.concatenate([w0, sol(0.0)])
     start = time.perf_counter()
     rsol, t_reached, stop, nfev = integrate(rhs, x0, t_end, scenario.method, scenario.rtol, scenario.atol)
+    out = {"t_reached_s": float(t_reached), "status": "ok" if stop is None else stop.status,
+           "compute_s": time.perf_counter() - start, "nfev": nfev, "omega_error": None, "q_error_rad": None}
+    if rsol is None:   # stopped on its first step: nothing to compare
+        return out
     t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
     t = t[t <= t_reached]
     x = rsol(t).T
     w_ref, _ = motion(t)
     y_ref = sol(t).T
-    scale = np.abs(w_ref).max()
-    return {"omega_error": float(np.abs(x[:, :3] - w_ref).max() / scale),
-            "q_error_rad": float(np.abs(x[:, 3:3 + n] - y_ref[:, :n]).max()),
-            "t_reached_s": float(t_reached), "status": "ok" if stop is None else stop.status,
-            "compute_s": time.perf_counter() - start, "nfev": nfev}
+    err = float(np.abs(x[:, :3] - w_ref).max())
+    scale = float(np.abs(w_ref).max())
+    out["omega_error"] = err / scale if scale > 0 else err   # relative; absolute (rad/s) for a frame at rest
+    out["q_error_rad"] = float(np.abs(x[:, 3:3 + n] - y_ref[:, :n]).max())
+    return out

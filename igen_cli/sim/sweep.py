@@ -43,12 +43,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import IgenError
-from .scenario import Scenario
+from .scenario import LIMITS, OPEN_BELOW, Scenario, frange, parse_values  # noqa: F401 (re-exported)
 
 MOTOR_METRICS = ("max_speed_rpm", "max_torque_Nm", "max_accel_rad_s2", "max_power_W")
+# sweep.csv's names for the metrics (the public interface; units in the README and summary.json)
 CSV_METRICS = {"max_speed_rpm": "max_speed_rpm", "max_torque_Nm": "max_torque", "max_accel_rad_s2": "max_accel",
                "max_power_W": "max_power"}
-"""sweep.csv's names for the metrics (the issue's public interface; units in the README and summary)."""
 """Per-motor peaks of every point (from :meth:`SimResult.peaks`), in CSV order."""
 
 MARGINS = ("speed_margin", "peak_torque_margin", "continuous_torque_margin", "range_margin")
@@ -70,39 +70,6 @@ SCENARIO_PARAMS = {
 
 # --------------------------------------------------------------------------------------------------
 # parsing: ranges, key paths, --param
-
-
-def frange(start: float, stop: float, step: float) -> tuple:
-    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift."""
-    if not all(map(math.isfinite, (start, stop, step))):
-        raise IgenError("range bounds and step must be finite")
-    if step <= 0:
-        raise IgenError(f"range step must be > 0, got {step:g}")
-    if stop < start:
-        raise IgenError(f"range stop {stop:g} is below start {start:g}")
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    if n > 100000:
-        raise IgenError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
-    return tuple(float(round(start + k * step, 12)) for k in range(n))
-
-
-def parse_values(text: str) -> tuple:
-    """``V1,V2,...`` or ``START:STOP:STEP`` -> a tuple of floats."""
-    text = text.strip().replace(" ", "")
-    try:
-        if ":" in text:
-            parts = [float(p) for p in text.split(":")]
-            if len(parts) != 3:
-                raise ValueError
-            return frange(*parts)
-        values = tuple(float(v) for v in text.split(",") if v != "")
-    except ValueError:
-        raise IgenError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
-    if not values:
-        raise IgenError("no values given")
-    if not all(map(math.isfinite, values)):
-        raise IgenError(f"values must be finite, got {text!r}")
-    return values
 
 
 _TOKEN = re.compile(r"([A-Za-z_][A-Za-z0-9_-]*)|\[(\d+)\]|(\.)")
@@ -222,22 +189,28 @@ def scenario_with(scenario: Scenario, path: tuple, value: float) -> Scenario:
         m = scenario.motion
         if not isinstance(m, AxisSine):
             raise IgenError(f"{key} applies to a single-sine motion (eq. 9), not to {type(m).__name__}")
+        _check_limit(key, value)
         if key == "amplitude_deg":
             m = AxisSine(m.axis, math.radians(value), m.frequency_hz, m.phase_rad)
         else:
-            if value <= 0:
-                raise IgenError(f"frequency_hz must be > 0, got {value:g}")
             m = AxisSine(m.axis, m.amplitude_rad, value, m.phase_rad)
         return scenario.with_(motion=m)
     if key == "initial_deg":
+        if not math.isfinite(value):
+            raise IgenError(f"initial_deg.{path[1]} must be finite, got {value:g}")
         return scenario.with_(initial_angles_rad={**scenario.initial_angles_rad, path[1]: math.radians(value)})
-    limits = {"duration_s": (0, False), "rate_hz": (0, False), "rtol": (0, False), "atol": (0, False),
-              "singularity_threshold": (0, True)}
-    if key in limits:
-        low, inclusive = limits[key]
-        if value < low or (value == low and not inclusive):
-            raise IgenError(f"{key} must be {'>=' if inclusive else '>'} {low}, got {value:g}")
+    _check_limit(key, value)
     return scenario.with_(**{key: float(value)})
+
+
+def _check_limit(key, value):
+    """The scenario's shared ranges (:data:`~igen_cli.sim.scenario.LIMITS`), as the options apply them."""
+    if key not in LIMITS:
+        return
+    lo, hi = LIMITS[key]
+    low_ok = value > lo if key in OPEN_BELOW else value >= lo
+    if not (math.isfinite(value) and low_ok and value <= hi):
+        raise IgenError(f"{key} must be in {lo:g}{'<' if key in OPEN_BELOW else '<='}x<={hi:g}, got {value:g}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -326,10 +299,8 @@ class PointResult:
         """True/False when the device declares motors (and the run is ok), else None."""
         if self.status != "ok":
             return False
-        flags = [m.get("within_limits") for m in self.motors.values()]
-        if not flags or any(f is None for f in flags):
-            return None
-        return all(flags)
+        flags = [m["within_limits"] for m in self.motors.values() if m.get("within_limits") is not None]
+        return all(flags) if flags else None   # motors without a catalogue entry are not judged
 
 
 def run_point(device, scenario) -> PointResult:
@@ -344,8 +315,10 @@ def run_point(device, scenario) -> PointResult:
         status = "singular" if isinstance(exc, SingularityError) else "error"
         failure = {"t_s": 0.0, "measure": exc.measure} if status == "singular" else {}
         return PointResult(status, str(exc), failure, compute_s=time.perf_counter() - start)
-    except Exception as exc:  # noqa: BLE001 - one bad point never stops the sweep
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # the integrator gave up
         return PointResult("solver_failed", f"{type(exc).__name__}: {exc}", compute_s=time.perf_counter() - start)
+    except Exception as exc:  # noqa: BLE001 - a bug: recorded as such, and the sweep goes on
+        return PointResult("error", f"unexpected {type(exc).__name__}: {exc}", compute_s=time.perf_counter() - start)
     peaks = res.peaks()
     motors = {}
     q0 = res.q[0] if res.q.size else np.zeros(device.tree.n_motors)
@@ -505,6 +478,7 @@ class SweepResult:
     params: tuple = ()                  # ParamAxis, in --param order
     basis: float | None = None
     stats: dict = field(default_factory=dict)
+    _has_actuators: bool | None = field(default=None, repr=False, compare=False)
 
     @property
     def success(self) -> bool:
@@ -523,7 +497,9 @@ class SweepResult:
         return self.devices[device_index].tree.motors
 
     def has_actuators(self) -> bool:
-        return any(p.device is not None and p.device.actuators for p in self.points)
+        if self._has_actuators is None:   # asked once per CSV cell: computed once
+            self._has_actuators = any(p.device is not None and p.device.actuators for p in self.points)
+        return self._has_actuators
 
     def columns(self) -> list:
         """CSV columns: ``device, ratio, inertia_kg_m2, <params>``, per motor index i the peaks
@@ -538,18 +514,20 @@ class SweepResult:
     def rows(self) -> list:
         """One dict per point, keyed by :meth:`columns` (missing values are ``None``)."""
         out = []
+        cols = self.columns()
+        metrics = MOTOR_METRICS + (MARGINS if self.has_actuators() else ())
         for p, r in zip(self.points, self.results):
             row = {"device": p.device_name, "ratio": p.ratio,
                    "inertia": float(np.trace(r.inertia_kg_m2)) / 3 if r.inertia_kg_m2 else None}
             row.update(p.params)
             for i, m in enumerate(self.motors_of(p.device_index), start=1):
                 vals = r.motors.get(m, {})
-                for key in MOTOR_METRICS + (MARGINS if self.has_actuators() else ()):
+                for key in metrics:
                     row[f"{CSV_METRICS.get(key, key)}_{i}"] = vals.get(key)
             row["status"] = r.status
             row["t_end_s"] = r.t_end_s
             row["min_measure"] = (r.closest_singularity or {}).get("measure")
-            out.append({c: row.get(c) for c in self.columns()})
+            out.append({c: row.get(c) for c in cols})
         return out
 
     def series(self, device_index, motor, metric, params=None):
@@ -617,8 +595,8 @@ class SweepResult:
                     while hi < len(pts) - 1 and ok[hi + 1]:
                         hi += 1
                     entry["min_ratio"], entry["max_ratio"] = pts[lo][0].ratio, pts[hi][0].ratio
-                    if hi < len(pts) - 1:
-                        entry["limiting"] = _limiting(pts[hi + 1][1])
+                    # what stops the range from growing; nothing when it reaches the last swept ratio
+                    entry["limiting"] = _limiting(pts[hi + 1][1]) if hi < len(pts) - 1 else None
                 out.append(entry)
         return out
 
