@@ -223,23 +223,6 @@ def test_block_drawn_normals_are_the_per_call_sequence():
         np.testing.assert_array_equal(0.25 * blocks.take(m), ref.normal(0.0, 0.25, m))
 
 
-def test_compiled_pid_matches_the_textbook_discretization():
-    from igen_cli.bench.estimator import Pid
-    kp, ki, kd, tf, dt, lim = np.array([2.0, 3.0]), np.array([5.0, 0.5]), np.array([0.1, 0.2]), \
-        np.array([1e-3, 2e-3]), 1e-3, np.array([0.01, 1.0])
-    pid = Pid(kp, ki, kd, tf, dt, lim)
-    i, d, e_prev = np.zeros(2), np.zeros(2), None
-    rng = np.random.default_rng(0)
-    for _ in range(50):
-        e = rng.normal(size=2)
-        e_prev = e.copy() if e_prev is None else e_prev
-        d += dt / (tf + dt) * ((e - e_prev) / dt - d)
-        e_prev = e.copy()
-        i = np.clip(i + ki * e * dt, -lim, lim)
-        np.testing.assert_array_equal(pid(e), kp * e + i + kd * d)
-    assert np.abs(pid.i[0]) <= lim[0]
-
-
 def test_realclock_spin_margin_adapts_and_stays_bounded():
     from igen_cli.bench.loop import MAX_SPIN_S, SPIN_S, RealClock
     c = RealClock()
@@ -253,21 +236,22 @@ def test_realclock_spin_margin_adapts_and_stays_bounded():
 
 def test_tuned_current_gains_become_torque_gains():
     """igen tune writes current-drive gains (A/rad); the bench commands torque (N m/rad)."""
-    import pytest as _pytest
     from igen_cli.bench.estimator import _tuning_gains
-    from igen_cli.device import load_device
-    from igen_cli.errors import IgenError
+    from igen_cli.sim.washout import CONTROLLER_SCHEMA
     act = load_device("prototype").actuators["gimbal1"]
     kt_chain = act.motor["torque_constant_Nm_per_A"] * act.ratio * act.efficiency
-    entry = {"kp": 10.0, "ki": 2.0, "kd": 0.5, "derivative_filter_s": 1e-3, "sample_time_s": 1e-3, "output_unit": "A"}
-    kp, ki, kd, tf = _tuning_gains({"motors": {"gimbal1": {"controller": entry}}}, "gimbal1", act, 1e-3)
-    assert (kp, ki, kd, tf) == _pytest.approx((10 * kt_chain, 2 * kt_chain, 0.5 * kt_chain, 1e-3))
-    given = {**entry, "torque_per_output_Nm": 0.25}
-    assert _tuning_gains({"motors": {"gimbal1": given}}, "gimbal1", act, 1e-3)[0] == _pytest.approx(2.5)
-    with _pytest.raises(IgenError, match="designed for a 1000 Hz loop, the bench runs at 500 Hz"):
-        _tuning_gains({"motors": {"gimbal1": entry}}, "gimbal1", act, 2e-3)
-    with _pytest.raises(IgenError, match="gains in 'V' cannot be used"):
-        _tuning_gains({"motors": {"gimbal1": {**entry, "output_unit": "V"}}}, "gimbal1", act, 1e-3)
+    raw = {"kp": 10.0, "ki": 2.0, "kd": 0.5, "derivative_filter_s": 1e-3, "sample_time_s": 1e-3,
+           "output_limit": 0.8, "output_unit": "A"}
+    entry = CONTROLLER_SCHEMA.validate(raw, ("c",))
+    assert _tuning_gains(entry, "gimbal1", act, 1e-3) == pytest.approx(
+        (10 * kt_chain, 2 * kt_chain, 0.5 * kt_chain, 1e-3, 0.8 * kt_chain))
+    given = CONTROLLER_SCHEMA.validate({**raw, "torque_per_output_Nm": 0.25}, ("c",))
+    assert _tuning_gains(given, "gimbal1", act, 1e-3)[0] == pytest.approx(2.5)
+    with pytest.raises(IgenError, match="designed for a 1000 Hz loop, the bench runs at 500 Hz"):
+        _tuning_gains(entry, "gimbal1", act, 2e-3)
+    with pytest.raises(IgenError, match="gains in 'V' cannot be used"):
+        _tuning_gains({**entry, "output_unit": "V"}, "gimbal1", act, 1e-3)
+    assert _tuning_gains(None, "gimbal1", act, 1e-3) is None
 
 
 # ------------------------------------------------------------------------------------ review fixes

@@ -18,6 +18,7 @@ from igen_cli.sim.scenario import Scenario
 from igen_cli.sim.simulate import simulate
 from igen_cli.sim.tune import (DiscretePID, PIDGains, discretize, loop_transfer_function, margins,
                                replace_section)
+from igen_cli.sim.washout import BUTTERWORTH as BUTTER
 from igen_cli.sim.washout import MotorWashout, Washout, default_washout, rendered_inertia
 
 
@@ -316,10 +317,9 @@ def test_write_refuses_a_builtin_device_by_name():
 @pytest.mark.parametrize("text", ["2024", "yes", "no", "on", "1e3", "null", "~", "true", ".inf", "0x1f", "-1",
                                   "a: b", "#x", "", "x\"y", "back\\slash", "tab\there", "ünï"])
 def test_yaml_value_keeps_strings_strings(text):
-    import yaml
-
+    from igen_cli.config.loader import parse
     from igen_cli.sim.tune import _yaml_value
-    assert yaml.safe_load(f"k: {_yaml_value(text)}")["k"] == text
+    assert parse(f"k: {_yaml_value(text)}").data["k"] == text     # igen's own loader reads 1e3 as a number
 
 
 def _fake_result(scenario_name="fig3"):
@@ -365,3 +365,23 @@ def test_tune_reads_loop_rate_and_delay_like_the_bench(tmp_path):
     for option, bad in (("--loop-rate-hz", "30000"), ("--loop-rate-hz", "5"), ("--delay-ms", "200")):
         r = CliRunner().invoke(cli, ["tune", "prototype", option, bad])
         assert r.exit_code == 2 and option in r.output, (option, r.output)
+
+
+def test_order_two_wheel_washout_starts_from_the_initial_angle():
+    """--initial-deg on a wheel: its order-2 angle reference is q0 + v_nom t, not 0 + v_nom t."""
+    dev = load_device("prototype")
+    sc = Scenario().with_(initial_angles_rad={"flywheel1": 2.0, "gimbal1": 0.3}, wheel_speed_rpm=300.0)
+    wo = default_washout(dev, sc, 0.5, wheel_order=2)
+    q0, dq0 = sc.initial_state(dev.tree)
+    assert wo.filters["flywheel1"].home_rad == pytest.approx(2.0)
+    assert wo.filters["gimbal1"].home_rad == pytest.approx(0.3)
+    assert_allclose(wo.restoring(q0, dq0, 0.0), 0.0, atol=1e-12)         # at rest where it starts
+    assert_allclose(wo.restoring(q0 + dq0 * 0.7, dq0, 0.7), 0.0, atol=1e-9)
+
+
+def test_washout_ramp_flag_is_computed_once():
+    ramp = Washout(("w",), {"w": MotorWashout("w", "speed", 2, 0.2, nominal_rad_s=10.0)})
+    flat = Washout(("w",), {"w": MotorWashout("w", "speed", 1, 0.2, nominal_rad_s=10.0)})
+    assert ramp._has_ramp is True and flat._has_ramp is False
+    assert flat.restoring([0.0], [10.0])[0] == 0.0                        # order 1: no time needed
+    assert_allclose(ramp.gains, [[(2 * np.pi * 0.2) ** 2], [2 * BUTTER * 2 * np.pi * 0.2], [0.0], [10.0], [10.0]])

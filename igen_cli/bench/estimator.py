@@ -16,25 +16,30 @@ Per tick (``BenchController.update``):
    eq. 7 through ``I_a Omega_dot``).
 3. **Rendering law**: ``q_ddot_ref`` by eq. (8) (``FastRenderer.render_one``, at the *reference*
    state, which is smooth, not at the encoder readings), plus the washout's restoring
-   acceleration if the device has a ``tuning:`` section (:mod:`igen_cli.sim.washout`); integrated by
-   semi-implicit Euler into ``q_dot_ref``, ``q_ref``.
-4. **PID** per motor on ``q_ref - q`` with a first-order filtered derivative and a clamped
-   integrator, plus the feed-forward ``tau_m`` of eq. (6) and the drive train's reflected inertia
-   times ``q_ddot_ref``. Gains: the ``tuning:`` section's (from ``igen tune``), else the documented
-   default: ``kp = J w^2, kd = 2 zeta J w, ki = kp w / 5``, ``w = 2 pi 10 Hz``, ``zeta = 0.7``,
-   derivative filter ``Tf = 1 / (2 pi 100 Hz)``, with ``J`` the joint's own inertia at home plus its
-   reflected inertia.
-5. **Limits**, before anything is written: ``q_ref`` and the encoder position inside
-   ``Actuator.range_rad``, ``q_dot_ref`` and the measured speed inside ``max_speed_rad_s``, the
+   acceleration if the device's ``tuning:`` section has one (:mod:`igen_cli.sim.washout`, evaluated at
+   ``t - t_render``; an order-2 wheel's angle reference starts at the wheel's angle when rendering
+   starts); integrated by semi-implicit Euler into ``q_dot_ref``, ``q_ref``.
+4. **PID** per motor on ``q_ref - q``: igen tune's :class:`~igen_cli.sim.tune.DiscretePID` (backward
+   Euler, filtered derivative, output clamped with conditional-integration anti-windup), plus the
+   feed-forward ``tau_m`` of eq. (6) and the drive train's reflected inertia times ``q_ddot_ref``.
+   Gains: the ``tuning:`` section's ``motors.NAME.controller`` (from ``igen tune``; validated when the
+   controller is built, errors located in the file; A/rad gains times the torque per amp, output
+   limit likewise, capped at the peak torque), else the documented default:
+   ``kp = J w^2, kd = 2 zeta J w, ki = kp w / 5``, ``w = 2 pi 10 Hz``, ``zeta = 0.7``, derivative
+   filter ``Tf = 1 / (2 pi 100 Hz)``, output limit the peak torque, with ``J`` the joint's own
+   inertia at home plus its reflected inertia.
+5. **Limits**, before anything is written: ``q_ref`` and the encoder position within
+   ``Actuator.range_rad`` of the home angle (the gimbal's angle at start-up: range is travel from
+   home, as in ``igen sweep``), ``q_dot_ref`` and the measured speed inside ``max_speed_rad_s``, the
    rendering law away from its singularity -> :class:`LimitHit`. The torque is clipped at the drive's
    current limit (``peak_torque_Nm``), as the drive would, and the clipped ticks are counted.
 
-Cost: the filter is one compiled call per tick (:func:`_svf_step`), the integration of step 3 and
-steps 4-5 another (:func:`_feedback`, with the PID's own kernel :func:`_pid_step`), the rendering
-law and the eq. (5) model torque one call each of the compiled kernel (``FastRenderer.render_one``,
-``inverse_dynamics_one``): ~18 us a tick in all, where the same arithmetic on numpy 3-vectors cost
-~65 us (each numpy call on a tiny array is ~1 us). The limits' messages are still built in Python,
-only when one is hit (:meth:`BenchController._check_limits`).
+Cost: the filter is one compiled call per tick (:func:`_svf_step`), the washout, the integration of
+step 3 and steps 4-5 another (:func:`_feedback`, with the PID's own kernel :func:`_pid_step`), the
+rendering law and the eq. (5) model torque one call each of the compiled kernel
+(``FastRenderer.render_one``, ``inverse_dynamics_one``): ~18 us a tick in all, where the same
+arithmetic on numpy 3-vectors cost ~65 us (each numpy call on a tiny array is ~1 us). The limits'
+messages are still built in Python, only when one is hit (:meth:`BenchController._check_limits`).
 """
 
 from __future__ import annotations
@@ -69,40 +74,54 @@ def _svf_step(x1, x2, y, a11, a12, a21, a22, b1, b2):
 
 @njit(**_JIT)
 def _pid_step(e, params, state, dt, first, out):
-    """:class:`Pid` for one tick, in place on its state: ``out = kp e + i + kd d``.
+    """igen tune's :class:`~igen_cli.sim.tune.DiscretePID` for one tick and every motor, in place on
+    its state: ``C(z) = kp + ki Ts z/(z-1) + kd (z-1)/((Tf+Ts) z - Tf)`` (backward Euler), the output
+    clamped at ``limit`` with conditional integration (while the output is saturated and the error
+    pushes further into the limit, the integrator holds). The same arithmetic in the same order as
+    ``DiscretePID.step``, so the loop the bench runs is the one ``igen tune`` designed and whose
+    margins it reports. The first call takes its error as the previous one (no derivative kick).
 
-    ``params (5, n)`` = kp, ki, kd, tf, limit; ``state (3, n)`` = integrator i, filtered
-    derivative d, previous error (packed: each array argument of a compiled call costs time)."""
+    ``params (5, n)`` = kp, ki, kd, Tf, limit; ``state (3, n)`` = integrator, derivative term
+    (``kd`` included), previous error (packed: each array argument of a compiled call costs time)."""
     kp, ki, kd, tf, limit = params[0], params[1], params[2], params[3], params[4]
     i_state, d_state, e_prev = state[0], state[1], state[2]
     for k in range(e.shape[0]):
         if first:
             e_prev[k] = e[k]
-        a = dt / (tf[k] + dt)
-        d_state[k] += a * ((e[k] - e_prev[k]) / dt - d_state[k])
-        e_prev[k] = e[k]
-        i_state[k] = min(max(i_state[k] + ki[k] * e[k] * dt, -limit[k]), limit[k])
-        out[k] = kp[k] * e[k] + i_state[k] + kd[k] * d_state[k]
+        d = (tf[k] * d_state[k] + kd[k] * (e[k] - e_prev[k])) / (tf[k] + dt)
+        integral = i_state[k] + ki[k] * dt * e[k]
+        u = kp[k] * e[k] + integral + d
+        if abs(u) > limit[k] and u * e[k] > 0:
+            integral = i_state[k]
+            u = kp[k] * e[k] + integral + d
+        i_state[k], d_state[k], e_prev[k] = integral, d, e[k]
+        out[k] = min(max(u, -limit[k]), limit[k])
 
 
 @njit(**_JIT)
-def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, first, integrate, out):
+def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, wash, t_wash, dt, first, integrate, out):
     """Steps 3 (end) to 5 of the module docstring for one tick. ``ref (2, n)`` = q_ref, q_dot_ref,
-    first integrated in place by semi-implicit Euler over ``ddq`` when ``integrate`` is true;
-    ``limits (4, n)`` = reflected inertia, angle range, speed limit, peak torque. Returns
-    ``(code, saturated)``: code 0 ok, 1 a limit is exceeded or a value is NaN (nothing changed: the
-    caller names it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward
-    ``tau_ff + refl ddq``, ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
+    first integrated in place by semi-implicit Euler over ``ddq`` when ``integrate`` is true, after
+    adding (in place) the washout's restoring acceleration ``-kq (q_ref - q0 - ramp t_wash) -
+    kv (q_dot_ref - v0)`` with ``wash (5, n)`` = kq, kv, q0, v0, ramp (:attr:`Washout.gains`; zeros: no
+    washout) -- :meth:`Washout.restoring` compiled. ``limits (5, n)`` = reflected inertia, angle range
+    (travel from home), speed limit, peak torque, home angle. Returns ``(code, saturated)``: code 0 ok,
+    1 a limit is exceeded or a value is NaN (nothing changed but the washout term: the caller names
+    it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward ``tau_ff + refl ddq``,
+    ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
     n = ddq.shape[0]
     q_ref, qd_ref = ref[0], ref[1]
     if integrate:
+        kq, kv, q0, v0, ramp = wash[0], wash[1], wash[2], wash[3], wash[4]
+        for k in range(n):
+            ddq[k] += -kq[k] * (q_ref[k] - (q0[k] + ramp[k] * t_wash)) - kv[k] * (qd_ref[k] - v0[k])
         for k in range(n):
             qd_ref[k] = qd_ref[k] + ddq[k] * dt
             q_ref[k] = q_ref[k] + qd_ref[k] * dt
-    refl, rng, max_speed, peak = limits[0], limits[1], limits[2], limits[3]
+    refl, rng, max_speed, peak, home = limits[0], limits[1], limits[2], limits[3], limits[4]
     for k in range(n):
-        if not (abs(q_ref[k]) <= rng[k] and abs(pos[k]) <= rng[k] and abs(qd_ref[k]) <= max_speed[k]
-                and abs(vel[k]) <= max_speed[k]):
+        if not (abs(q_ref[k] - home[k]) <= rng[k] and abs(pos[k] - home[k]) <= rng[k]
+                and abs(qd_ref[k]) <= max_speed[k] and abs(vel[k]) <= max_speed[k]):
             return 1, False
     ff, tau = out[0], out[1]
     e = np.empty(n)
@@ -154,7 +173,8 @@ class RateFilter:
 
 
 class Pid:
-    """Discrete PID per motor: filtered derivative of the error, integrator clamped at ``limit``."""
+    """Discrete PID per motor, igen tune's :class:`~igen_cli.sim.tune.DiscretePID` (see :func:`_pid_step`):
+    filtered derivative, output clamped at ``limit`` with conditional-integration anti-windup."""
 
     def __init__(self, kp, ki, kd, tf, dt, limit):
         self.params = np.array(np.broadcast_arrays(kp, ki, kd, tf, limit), dtype=float)
@@ -171,60 +191,36 @@ class Pid:
         return out
 
 
-def _tuning_gains(tuning, name, actuator, dt):
-    """Gains of motor ``name`` from an ``igen tune`` section, in N m per rad (the bench commands
-    torque), or None. Accepts ``tuning.motors.NAME`` or ``tuning.NAME``, optionally under
-    ``controller``; keys kp, ki, kd and the derivative filter as ``tf_s`` / ``derivative_filter_s`` /
-    ``derivative_filter_hz``. ``igen tune`` designs current-drive loops (``output_unit: A``): their
-    gains are scaled by the drive train's torque per amp (``torque_per_output_Nm``, else
-    Kt x ratio x efficiency of the catalogue motor); a loop designed at another sample time is
-    refused, since its margins hold only at the rate it was designed for."""
-    if not isinstance(tuning, dict):
+def _tuning_gains(controller, name, actuator, dt, error=None):
+    """``(kp, ki, kd, Tf, limit)`` of motor ``name`` in N m per rad (the bench commands torque) from its
+    validated ``tuning.motors.NAME.controller`` entry (:data:`~igen_cli.sim.washout.CONTROLLER_SCHEMA`,
+    as ``igen tune --write`` writes it), or None without one. ``igen tune`` designs current-drive
+    loops (``output_unit: A``): kp, ki, kd and ``output_limit`` are scaled by the drive train's torque
+    per amp (``torque_per_output_Nm``, else Kt x ratio x efficiency of the catalogue motor); a
+    voltage-drive loop (``V``) has no torque equivalent and is refused, and so is a loop designed at
+    another sample time, since its margins hold only at the rate it was designed for.
+    ``error(key, reason)`` makes the exception (located in the device file); default an IgenError."""
+    if controller is None:
         return None
-    entry = (tuning.get("motors") or {}).get(name) if isinstance(tuning.get("motors"), dict) else None
-    entry = entry or tuning.get(name)
-    if not isinstance(entry, dict):
-        return None
-    entry = entry.get("controller", entry)
-    if not all(k in entry for k in ("kp", "kd")):
-        return None
-    unit = entry.get("output_unit", "N m")
-    if unit == "A":
-        scale = entry.get("torque_per_output_Nm")
-        if scale is None:
-            if actuator is None:
-                raise IgenError(f"tuning.motors.{name}: gains in A/rad but the device declares no motor for "
-                                f"{name!r} (motors: section) to convert them to torque")
-            scale = actuator.motor["torque_constant_Nm_per_A"] * actuator.ratio * actuator.efficiency
-    elif unit in ("N m", "Nm"):
-        scale = 1.0
-    else:
-        raise IgenError(f"tuning.motors.{name}: the bench commands torque; gains in {unit!r} cannot be used "
-                        "(re-run igen tune --drive current)")
-    ts = entry.get("sample_time_s")
-    if ts is not None and abs(float(ts) - dt) > 1e-3 * dt:
-        raise IgenError(f"tuning.motors.{name}: designed for a {1 / float(ts):g} Hz loop, the bench runs at "
-                        f"{1 / dt:g} Hz; re-run igen tune for this loop rate")
-    tf = entry.get("tf_s", entry.get("derivative_filter_s"))
-    if tf is None and entry.get("derivative_filter_hz"):
-        tf = 1.0 / (2 * np.pi * float(entry["derivative_filter_hz"]))
-    return (float(entry["kp"]) * scale, float(entry.get("ki", 0.0)) * scale, float(entry["kd"]) * scale,
-            float(tf if tf is not None else 1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ)))
-
-
-def _washout(device):
-    """``(washout or None, note)`` from the device's tuning section and igen_cli.sim.washout."""
-    tuning = (device.sections or {}).get("tuning")
-    if not tuning:
-        return None, "no tuning section: no washout"
-    try:
-        from ..sim.washout import Washout
-    except ModuleNotFoundError:
-        return None, "igen_cli.sim.washout is not installed: no washout"
-    try:
-        return Washout.from_tuning(tuning, device.tree), "washout from the tuning section"
-    except Exception as exc:  # a washout the tune step wrote but that cannot be built: say so
-        return None, f"washout not usable ({exc}); running without"
+    if error is None:
+        def error(key, reason):
+            return IgenError(f"tuning.motors.{name}.controller.{key}: {reason}")
+    unit = controller["output_unit"]
+    if unit != "A":
+        raise error("output_unit", f"the bench commands torque; gains in {unit!r} cannot be used "
+                                   "(re-run igen tune --drive current)")
+    scale = controller.get("torque_per_output_Nm")
+    if scale is None:
+        if actuator is None:
+            raise error("output_unit", f"gains in A/rad but the device declares no motor for {name!r} "
+                                       "(motors: section) to convert them to torque")
+        scale = actuator.motor["torque_constant_Nm_per_A"] * actuator.ratio * actuator.efficiency
+    ts = controller["sample_time_s"]
+    if abs(ts - dt) > 1e-3 * dt:
+        raise error("sample_time_s", f"designed for a {1 / ts:g} Hz loop, the bench runs at {1 / dt:g} Hz; "
+                                     "re-run igen tune for this loop rate")
+    return (controller["kp"] * scale, controller["ki"] * scale, controller["kd"] * scale,
+            controller["derivative_filter_s"], controller["output_limit"] * scale)
 
 
 class BenchController:
@@ -257,19 +253,40 @@ class BenchController:
         self.peak = np.array([a.peak_torque_Nm if a else np.inf for a in acts])
         self.refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
         J = np.diag(mass_matrix(tree, np.zeros(n)))[3:] + self.refl
-        tuning = (device.sections or {}).get("tuning")
+        # the tuning: section, validated once here (errors located in the file: a bench must not run
+        # with a misspelt gain or without the washout it was given)
+        from ..sim.washout import Washout, validate_tuning
+        tuning = validate_tuning(device)
+        entries = tuning["motors"] if tuning else {}
+        doc = getattr(device, "doc", None)
         gains, self.gain_source = [], {}
         w = 2 * np.pi * DEFAULT_BANDWIDTH_HZ
         for k, m in enumerate(tree.motors):
-            g = _tuning_gains(tuning, m, acts[k], self.dt)
+            located = None
+            if doc is not None:
+                def located(key, reason, m=m):
+                    return doc.error(("tuning", "motors", m, "controller", key), reason)
+            g = _tuning_gains((entries.get(m) or {}).get("controller"), m, acts[k], self.dt, located)
             self.gain_source[m] = "tuning" if g else "default"
+            if g is not None:
+                g = g[:4] + (min(g[4], self.peak[k]),)
             gains.append(g or (J[k] * w * w, J[k] * w ** 3 / 5, 2 * DEFAULT_DAMPING * J[k] * w,
-                               1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ)))
-        kp, ki, kd, tf = np.array(gains).T
-        self.gains = {m: dict(kp=kp[k], ki=ki[k], kd=kd[k], tf_s=tf[k]) for k, m in enumerate(tree.motors)}
-        self.pid = Pid(kp, ki, kd, tf, self.dt, np.where(np.isfinite(self.peak), self.peak, 1e9))
-        self._limits = np.array([self.refl, self.range, self.max_speed, self.peak])
-        self.washout, self.washout_note = _washout(device)
+                               1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ), self.peak[k]))
+        kp, ki, kd, tf, lim = np.array(gains).T
+        self.gains = {m: dict(kp=kp[k], ki=ki[k], kd=kd[k], tf_s=tf[k], output_limit_Nm=lim[k])
+                      for k, m in enumerate(tree.motors)}
+        self.pid = Pid(kp, ki, kd, tf, self.dt, lim)
+        self._limits = np.array([self.refl, self.range, self.max_speed, self.peak, np.zeros(n)])
+        self.washout = Washout.from_entries(entries, tree) if tuning else None
+        if self.washout is not None and not self.washout.active:
+            self.washout = None
+        self.washout_note = ("washout from the tuning section" if self.washout is not None else
+                             "no washout in the tuning section" if tuning else "no tuning section: no washout")
+        self._wash = self.washout.gains if self.washout is not None else np.zeros((5, n))
+        # an order-2 wheel's angle reference starts at the wheel's angle when rendering starts (it
+        # turned during the spin-up): q0 is set then (update)
+        self._wheel_anchor = self.wheel & (self._wash[0] != 0)
+        self._anchored = False
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.t_cal = float(config["calibration_s"])
         self.t_spin = float(config["spinup_s"])
@@ -291,8 +308,8 @@ class BenchController:
         ms: not in the loop's first ticks); on scratch copies, the state is untouched."""
         n, z = self.n, np.zeros(self.n)
         _svf_step(np.zeros(3), np.zeros(3), np.zeros(3), *self.filter._a, *self.filter._b)
-        _feedback(np.zeros((2, n)), z, z, z, z, self._limits, self.pid.params, self.pid.state.copy(), self.dt,
-                  True, True, np.zeros((2, n)))
+        _feedback(np.zeros((2, n)), z.copy(), z, z, z, self._limits, self.pid.params, self.pid.state.copy(),
+                  self._wash.copy(), 0.0, self.dt, True, True, np.zeros((2, n)))
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -312,6 +329,7 @@ class BenchController:
     # ---------------------------------------------------------------- lifecycle
     def start(self, state):
         self.q_home = np.array(state.position_rad, dtype=float)
+        self._limits[4] = np.where(self.wheel, 0.0, self.q_home)    # gimbal range: travel from home
         self.ref = np.zeros((2, self.n))    # [q_ref, q_dot_ref], updated in place
         self.ref[0] = state.position_rad
         self.q_ref, self.qd_ref = self.ref   # views
@@ -362,14 +380,16 @@ class BenchController:
                 ddq, tau_ff, tau_des, measure = self.renderer.render_one(self.q_ref, om, self.qd_ref, dom)
             except SingularityError as exc:
                 raise LimitHit(f"rendering law near its singularity: {exc}") from None
-            if self.washout is not None:
-                ddq = ddq + np.asarray(self.washout.restoring(self.q_ref, self.qd_ref), float)
+            if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
+                self._wash[2] = np.where(self._wheel_anchor, self.q_ref, self._wash[2])
+                self._anchored = True
+            ddq = np.array(ddq)             # the washout term is added in place by _feedback
         pos = np.ascontiguousarray(state.position_rad, dtype=float)
         vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
         out = np.empty((2, n))
         pid = self.pid
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
-                                    self.dt, not pid.started, integrating, out)
+                                    self._wash, t - self.t_render, self.dt, not pid.started, integrating, out)
         if code:
             if code == 1:
                 self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)
@@ -384,16 +404,18 @@ class BenchController:
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
 
     def _check_limits(self, t, state):
-        values = (self.q_ref, state.position_rad, self.qd_ref, state.velocity_rad_s)
-        if (np.abs(values[0]) <= self.range).all() and (np.abs(values[1]) <= self.range).all() and \
-                (np.abs(values[2]) <= self.max_speed).all() and (np.abs(values[3]) <= self.max_speed).all():
-            return
+        """Name the motor and the limit :func:`_feedback` found exceeded (angles: travel from home)."""
+        home = self._limits[4]
+        values = (self.q_ref - home, state.position_rad - home, self.qd_ref, state.velocity_rad_s)
         names = self.tree.motors
         for label, value, lim in zip(("reference angle", "encoder angle", "reference speed", "measured speed"),
                                      values, (self.range, self.range, self.max_speed, self.max_speed)):
             over = np.abs(value) > lim
             if np.any(over):
                 k = int(np.argmax(over))
-                unit, scale = ("deg", 180 / np.pi) if "angle" in label else ("rpm", 30 / np.pi)
-                raise LimitHit(f"{names[k]}: {label} {value[k] * scale:.1f} {unit} outside +-{lim[k] * scale:.1f} "
-                               f"{unit} at t = {t:.3f} s", motor=names[k])
+                if "angle" in label:
+                    raise LimitHit(f"{names[k]}: {label} {np.degrees(value[k] + home[k]):.1f} deg is "
+                                   f"{np.degrees(value[k]):+.1f} deg from home ({np.degrees(home[k]):.1f} deg), "
+                                   f"outside +-{np.degrees(lim[k]):.1f} deg at t = {t:.3f} s", motor=names[k])
+                raise LimitHit(f"{names[k]}: {label} {value[k] * 30 / np.pi:.1f} rpm outside "
+                               f"+-{lim[k] * 30 / np.pi:.1f} rpm at t = {t:.3f} s", motor=names[k])

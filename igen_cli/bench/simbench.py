@@ -50,9 +50,9 @@ from numba import njit
 from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
+from .imu_protocol import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
 from .plant import Plant
 
-GYRO_SENSITIVITY = {250: 131.0, 500: 65.5, 1000: 32.8, 2000: 16.4}
 """MPU6050 gyro sensitivity, LSB per deg/s, by full-scale range in deg/s (datasheet table 6.1)."""
 GYRO_NOISE_DENSITY = 0.005          # deg/s/sqrt(Hz), MPU6050 datasheet
 GYRO_BIAS_SIGMA_DEG_S = 1.0
@@ -194,7 +194,7 @@ class SimBench:
         self.t = 0.0                        # plant time
         imu = config["imu"]
         self.gyro_range = float(imu["gyro_range_deg_s"])
-        self.lsb = GYRO_SENSITIVITY[int(self.gyro_range)]
+        self.lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(self.gyro_range))]
         self.imu_rate = float(imu["sample_rate_hz"])
         self.dlpf_alpha = 1.0 - np.exp(-2 * np.pi * imu["dlpf_hz"] * self.h)
         self.gyro_sigma = GYRO_NOISE_DENSITY * np.sqrt(self.imu_rate / 2)

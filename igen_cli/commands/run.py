@@ -41,7 +41,8 @@ def _faults(ctx, param, values):
               help="Backends: sim (simulated bench) or hardware (the device file's bench: section). "
                    "Default: the bench: section, or sim without one.")
 @click.option("--experiment", type=click.Choice(["fig7", "video"]), default=None,
-              help="fig7: render 0.5, 1, 1.5, 2.5 x I_t, wheels 0 rpm (one run each). video: gimbals follow "
+              help="fig7: render 0.5, 1, 1.5, 2.5 x I_t, wheels 0 rpm (one run each; a fault stops the "
+                   "experiment, except a limit-hit on the simulated bench). video: gimbals follow "
                    "50 deg @ 1 Hz and 35 deg @ 0.7 Hz, wheels 750 rpm, F/T vs eq. 5. Default device: prototype.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-run"),
               show_default=True, help="Directory for log/, log.csv and summary.json.")
@@ -95,6 +96,8 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
             _print_summary(s, sub)
         if not result.success and worst is None:
             worst = result.loop
+        if not result.success and (result.config["hardware"] or result.loop.status != "limit-hit"):
+            break       # a fault other than a limit (or any fault on hardware): no further run
     if experiment:
         write_json(out_dir / "experiment.json", {"experiment": experiment, "runs": summaries})
     if as_json:

@@ -1,11 +1,15 @@
 """``igen tune``: motor position loops and the gimbal/wheel washout (paper IV-C and V)."""
 
+import os
+import tempfile
 from pathlib import Path
 
 import click
 import numpy as np
 
+from ..bench.backends import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
 from ..device import load_device
+from ..errors import DeviceFileError
 from ..report.console import console, err_console, print_json, table
 from ..sim.tune import TORQUE_ERROR_TOLERANCE, replace_section, tune, tuning_section, tuning_yaml
 from ..sim.washout import BUTTERWORTH, Washout, builtin_name
@@ -13,7 +17,8 @@ from .main import cli
 from .options import with_scenario
 from .types import FiniteRange
 
-EXIT_NOT_MET = 2
+EXIT_NOT_MET = 4
+"""Exit code of a design that does not meet its targets (2 is click's usage error, 1 an IgenError)."""
 
 
 @cli.command("tune")
@@ -21,8 +26,10 @@ EXIT_NOT_MET = 2
 @with_scenario
 @click.option("--check-ratio", "check_ratios", multiple=True, type=FiniteRange(0, 1000), metavar="K",
               help="Also keep the limits when rendering K x the reference inertia (repeatable).")
-@click.option("--loop-rate-hz", type=FiniteRange(10, 1e5), help="Loop rate [bench.loop_rate_hz, 1000].")
-@click.option("--delay-ms", type=FiniteRange(0, 1000), help="Sensing delay [bench.sensing_delay_ms, 1.0].")
+@click.option("--loop-rate-hz", type=FiniteRange(*LOOP_RATE_RANGE_HZ),
+              help="Loop rate, the bench's range [bench.loop_rate_hz, 1000].")
+@click.option("--delay-ms", type=FiniteRange(*SENSING_DELAY_RANGE_MS),
+              help="Sensing delay, the bench's range [bench.sensing_delay_ms, 1.0].")
 @click.option("--drive", type=click.Choice(["current", "voltage"]), default="current", show_default=True,
               help="Drive type: current source (the paper's bench) or voltage.")
 @click.option("--margin", type=FiniteRange(0, 0.9), default=0.1, show_default=True,
@@ -37,7 +44,7 @@ EXIT_NOT_MET = 2
               help="Highest washout cutoff searched.")
 @click.option("--max-torque-error", type=FiniteRange(0, 100), default=TORQUE_ERROR_TOLERANCE, show_default=True,
               help="Largest user-torque error the loops' tracking may cause, as a fraction of max|tau_des| "
-                   "(above it, or with a drive command at its limit, the design fails: exit 2).")
+                   "(above it, or with a drive command at its limit, the design fails: exit 4).")
 @click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
 @click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept; a built-in device only "
                    "when given by its file path).")
@@ -52,8 +59,9 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     """Design DEVICE's motor position PIDs and its washout (default device: prototype).
 
     The scenario options give the motion the washout must keep inside the limits and the
-    reference the loops must follow (default: the paper's Fig. 3 motion and I_a). Exit 2 when a
-    margin, the washout, the drive's limit or --max-torque-error is not met (the warnings say which).
+    reference the loops must follow (default: the paper's Fig. 3 motion and I_a). Exit 4 when a
+    margin, the washout, the drive's limit or --max-torque-error is not met (the warnings say which);
+    1 for a bad device file, 2 for bad options.
     --write refuses a built-in device given by name: use --out FILE.
 
     \b
@@ -98,6 +106,12 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
 
 
 def _write(dev, result, out_file):
+    """Write the device file with the new ``tuning:`` section, atomically: the text goes to a temporary
+    file next to the target, which must load (``load_device``) and validate (the washout and the
+    controllers, as ``igen simulate --washout`` and ``igen run`` read them) before it replaces the
+    target (``os.replace``). A failed check leaves the target as it was."""
+    from ..sim.washout import validate_tuning
+
     path = Path(dev.path)
     text = path.read_text(encoding="utf-8")
     sc = result.scenario
@@ -107,9 +121,22 @@ def _write(dev, result, out_file):
     new = replace_section(text, "tuning", tuning_yaml(tuning_section(result), header))
     target = Path(out_file) if out_file else path
     target.parent.mkdir(parents=True, exist_ok=True)
-    target.write_text(new, encoding="utf-8")
-    check = load_device(str(target))           # round trip: the file must load and give the same washout
-    Washout.from_device(check)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".yaml.tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(new)
+        try:                               # round trip: the file must load and validate
+            check = load_device(tmp)
+            validate_tuning(check)
+        except DeviceFileError as exc:     # say where, in the text that was not written
+            raise DeviceFileError(f"{exc.reason} (in the tuning: section igen tune would write; {target} is "
+                                  "unchanged)", str(target), exc.line, exc.column, exc.key) from None
+        if target.exists():
+            os.chmod(tmp, target.stat().st_mode & 0o777)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return target
 
 

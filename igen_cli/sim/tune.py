@@ -31,19 +31,17 @@ one loop per motor and the washout, and says why they are good:
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config.schema import Number
 from ..errors import IgenError
 from ..model import dynamics
 from .plant import MotorPlant, plants
 from .washout import BUTTERWORTH, CutoffSelection, Washout, rendered_inertia, select_cutoffs
 
-DEFAULT_LOOP_RATE_HZ = 1000.0
-DEFAULT_SENSING_DELAY_MS = 1.0
 PHASE_MARGIN_DEG = 45.0
 GAIN_MARGIN_DB = 6.0
 TORQUE_ERROR_TOLERANCE = 0.10
@@ -53,19 +51,14 @@ BETAS = (4.0, 8.0, 16.0, 32.0)
 
 
 def loop_settings(device):
-    """``(loop_rate_hz, sensing_delay_s)`` from the device's ``bench:`` section keys
-    ``loop_rate_hz`` (default 1000) and ``sensing_delay_ms`` (default 1.0); errors located."""
-    bench = device.sections.get("bench") or {}
-    if not isinstance(bench, dict):
-        raise device.doc.error(("bench",), "expected a mapping")
-    rate = DEFAULT_LOOP_RATE_HZ
-    delay = DEFAULT_SENSING_DELAY_MS
-    if "loop_rate_hz" in bench:
-        rate = device.doc.validate(Number(positive=True, maximum=1e6), bench["loop_rate_hz"], ("bench", "loop_rate_hz"))
-    if "sensing_delay_ms" in bench:
-        delay = device.doc.validate(Number(minimum=0.0, maximum=1000.0), bench["sensing_delay_ms"],
-                                    ("bench", "sensing_delay_ms"))
-    return float(rate), float(delay) * 1e-3
+    """``(loop_rate_hz, sensing_delay_s)`` from the device's ``bench:`` section, read and validated
+    by :func:`igen_cli.bench.backends.bench_config` (one schema for tune and run: 10-20000 Hz,
+    0-100 ms, defaults 1000 Hz and 1 ms; errors located in the file). The gains are designed for
+    the rate the bench will run at."""
+    from ..bench.backends import bench_config
+
+    cfg = bench_config(device)
+    return float(cfg["loop_rate_hz"]), float(cfg["sensing_delay_ms"]) * 1e-3
 
 
 # --------------------------------------------------------------------------------------------------
@@ -728,8 +721,9 @@ def _yaml_value(v):
         return repr(float(f"{v:.10g}"))
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_yaml_value(x) for x in v) + "]"
-    text = str(v)
-    return text if text.replace("-", "").replace("_", "").isalnum() else '"' + text.replace('"', '\\"') + '"'
+    # every string double-quoted: a bare 2024, yes, 1e3 or null would read back as a number, a bool
+    # or None. A JSON string is a valid YAML double-quoted scalar (same escapes).
+    return json.dumps(str(v), ensure_ascii=False)
 
 
 def tuning_yaml(section: dict, header=None, indent=2) -> str:

@@ -33,8 +33,10 @@ its limits (gimbal ``range_deg``, joint speed) with a stated margin, for given s
 simulating the full nonlinear model with the washout on (bisection on a common cutoff, then on each
 motor's own cutoff with the others fixed).
 
-Public API for the bench loop: :class:`Washout` (``from_tuning``, ``from_device``, the per-motor
-constructor) and :meth:`Washout.restoring`.
+Public API: :func:`tuning_entries` / :func:`validate_tuning` (the one reader of a device's
+``tuning:`` section, located errors), :class:`Washout` (``from_entries``, ``from_tuning``,
+``from_device``, the per-motor constructor), :meth:`Washout.restoring` (simulate) and
+:attr:`Washout.gains` (the same term as the bench's compiled kernel applies it).
 """
 
 from __future__ import annotations
@@ -199,6 +201,14 @@ class Washout:
         for name, value in dict(kq=kq, kv=kv, q0=q0, v0=v0, ramp=ramp).items():
             value.setflags(write=False)
             object.__setattr__(self, "_" + name, value)
+        # once here, not per call: simulate() calls restoring() in its right-hand side
+        object.__setattr__(self, "_has_ramp", bool(np.any(ramp)))
+
+    @property
+    def gains(self) -> np.ndarray:
+        """``(5, n)`` rows ``k_q, k_v, q_ref0, v_ref, ramp`` of the restoring term
+        ``-k_q (q - q_ref0 - ramp t) - k_v (q_dot - v_ref)`` (what the bench's compiled kernel applies)."""
+        return np.array([self._kq, self._kv, self._q0, self._v0, self._ramp])
 
     @classmethod
     def build(cls, tree, spec: dict):
@@ -217,21 +227,16 @@ class Washout:
     def from_tuning(cls, tuning_section, tree, doc=None, prefix=("tuning",)):
         """From a device's raw ``tuning:`` section (``device.sections['tuning']``): each
         ``motors.<name>.washout`` entry. With ``doc`` (``device.doc``) errors are located in the file."""
+        return cls.from_entries(tuning_entries(tuning_section, tree, doc, prefix)["motors"], tree)
+
+    @classmethod
+    def from_entries(cls, motors, tree):
+        """From the validated ``motors`` of :func:`tuning_entries` (motor -> entry with ``washout``)."""
         spec = {}
-        section = _validate(doc, TUNING_SCHEMA, tuning_section, prefix)
-        motors = section["motors"]
-        if not isinstance(motors, dict):
-            _raise(doc, prefix + ("motors",), "expected a mapping of motor name -> {controller, washout}")
         for name, entry in motors.items():
-            path = prefix + ("motors", name)
-            if name not in tree.motors:
-                _raise(doc, path, f"not a motor of this device; motors are {', '.join(tree.motors)}")
-            raw = _validate(doc, MOTOR_TUNING_SCHEMA, entry, path)["washout"]
-            if raw is None:
+            w = entry["washout"]
+            if w is None:
                 continue
-            w = _validate(doc, WASHOUT_SCHEMA, raw, path + ("washout",))
-            if name not in tree.wheels and w["nominal_speed_rpm"] is not None:
-                _raise(doc, path + ("washout", "nominal_speed_rpm"), "a gimbal returns to home_deg, not to a speed")
             spec[name] = dict(order=w["order"], cutoff_hz=w["cutoff_hz"], damping=w["damping"],
                               home_rad=math.radians(w["home_deg"]),
                               nominal_rad_s=(w["nominal_speed_rpm"] or 0.0) * math.pi / 30)
@@ -240,10 +245,10 @@ class Washout:
     @classmethod
     def from_device(cls, device):
         """The washout written by ``igen tune --write`` into the device's ``tuning:`` section."""
-        section = device.sections.get("tuning")
-        if section is None:
+        tuning = validate_tuning(device)
+        if tuning is None:
             raise IgenError(f"device {device.name} ({device.path}) has no tuning: section; {tune_hint(device)}")
-        return cls.from_tuning(section, device.tree, device.doc)
+        return cls.from_entries(tuning["motors"], device.tree)
 
     def restoring(self, q, q_dot, t=None):
         """Accelerations ``(..., n)`` to ADD to eq. (8)'s motor accelerations at state ``(q, q_dot)``.
@@ -252,7 +257,7 @@ class Washout:
         (its angle reference moves as ``home + v_nom t``)."""
         q, q_dot = np.asarray(q, float), np.asarray(q_dot, float)
         ref = self._q0
-        if np.any(self._ramp):
+        if self._has_ramp:
             if t is None:
                 raise IgenError("an order-2 wheel washout with a non-zero nominal speed needs the time t")
             ref = self._q0 + self._ramp * np.asarray(t, float)[..., None]
@@ -281,6 +286,40 @@ class Washout:
         return {m: f.describe() for m, f in self.filters.items()}
 
 
+def tuning_entries(tuning_section, tree, doc=None, prefix=("tuning",)) -> dict:
+    """A device's raw ``tuning:`` section validated, errors located with ``doc``: the section by
+    :data:`TUNING_SCHEMA`, each ``motors.<name>`` (a motor of ``tree``) by :data:`MOTOR_TUNING_SCHEMA`
+    (its ``controller`` by :data:`CONTROLLER_SCHEMA`), each ``washout`` by :data:`WASHOUT_SCHEMA`.
+    This is the one reader of the section: ``igen simulate --washout``, ``igen run`` and the round
+    trip of ``igen tune --write`` all go through it."""
+    section = _validate(doc, TUNING_SCHEMA, tuning_section, prefix)
+    motors = section["motors"]
+    if not isinstance(motors, dict):
+        _raise(doc, prefix + ("motors",), "expected a mapping of motor name -> {drive, controller, margins, washout}")
+    out = {}
+    for name, entry in motors.items():
+        path = prefix + ("motors", name)
+        if name not in tree.motors:
+            _raise(doc, path, f"not a motor of this device; motors are {', '.join(tree.motors)}")
+        e = _validate(doc, MOTOR_TUNING_SCHEMA, entry, path)
+        if e["washout"] is not None:
+            w = _validate(doc, WASHOUT_SCHEMA, e["washout"], path + ("washout",))
+            if name not in tree.wheels and w["nominal_speed_rpm"] is not None:
+                _raise(doc, path + ("washout", "nominal_speed_rpm"), "a gimbal returns to home_deg, not to a speed")
+            e["washout"] = w
+        out[name] = e
+    return {**section, "motors": out}
+
+
+def validate_tuning(device):
+    """The device's ``tuning:`` section validated by :func:`tuning_entries` (errors located in the
+    file), or None when it has none."""
+    section = (device.sections or {}).get("tuning")
+    if section is None:
+        return None
+    return tuning_entries(section, device.tree, getattr(device, "doc", None))
+
+
 def _raise(doc, path, reason):
     if doc is not None:
         raise doc.error(path, reason)
@@ -298,13 +337,13 @@ def _validate(doc, schema, data, path):
 
 def default_washout(device, scenario, cutoff_hz=0.1, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH):
     """A washout on every motor: gimbals back to the scenario's initial angles, wheels to its
-    wheel speed."""
+    wheel speed (an order-2 wheel's angle reference starts at its initial angle: ``q0 + v_nom t``)."""
     q0, dq0 = scenario.initial_state(device.tree)
     spec = {}
     for k, m in enumerate(device.tree.motors):
         wheel = m in device.tree.wheels
         spec[m] = dict(order=wheel_order if wheel else gimbal_order, cutoff_hz=cutoff_hz, damping=damping,
-                       home_rad=0.0 if wheel else q0[k], nominal_rad_s=dq0[k] if wheel else 0.0)
+                       home_rad=q0[k], nominal_rad_s=dq0[k] if wheel else 0.0)
     return Washout.build(device.tree, spec)
 
 
