@@ -1,14 +1,12 @@
 """Time the paper's Fig. 4 sweep (21 ratios x 2 devices: dgg, flywheels) and compare with a peer.
 
-    /tmp/dev/bin/python benchmarks/bench_sweep.py [--quick] [--peer-points N]
+    python benchmarks/bench_sweep.py [--quick] [--peer-points N]
 
 Prints, for the Fig. 4 grid (scenarios/paper-fig4.yaml, ratios 0:10:0.5, basis 5.11e-3):
 
 1. igen sweep serial (jobs=1) and on a local process pool (jobs=2, 'all cores' here);
-2. a *batched* alternative: all ratios of one device in one vectorized DOP853 integration (the
-   rendering law is affine in k for I_a = k R, so two FastRenderer.render_batch calls per rhs give
-   every point; tolerances divided by sqrt(B) so each point meets its own tolerance), to show what
-   batching buys against one simulate() per point;
+2. the path igen sweep used before batching: one simulate() per point, serial (igen sweep now
+   integrates up to 8 ratios of a device together, igen_cli.sim.simulate.simulate_batch);
 3. the "established multibody engine" peer: the same points one by one through Pinocchio (crba and
    nonLinearEffects on a free-flyer model, eq. 8 solved per rhs call, scipy DOP853 at the same
    tolerances), for a few points, extrapolated to the 42 (said so in the output).
@@ -29,7 +27,6 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from igen_cli.device import load_device
-from igen_cli.model.fast import FastRenderer
 from igen_cli.sim.scenario import load_scenario
 from igen_cli.sim.sweep import frange, sweep
 
@@ -59,34 +56,6 @@ def pinocchio_point(tree, scenario, Ia):
     return np.abs(sol.y[n:]).max(axis=1) * 30 / math.pi, sol.nfev
 
 
-# --- batched alternative --------------------------------------------------------------------------
-
-def batched_device(device, scenario, ratios, R):
-    """All ratios of one device in one DOP853 run; returns (peak speed rpm (B, n), nfev)."""
-    tree = device.tree
-    n, B = tree.n_motors, len(ratios)
-    k = np.asarray(ratios, float)[:, None]
-    zero, unit = FastRenderer(tree, 0 * R, threshold=None), FastRenderer(tree, R, threshold=None)
-    motion = scenario.motion
-
-    def rhs(t, y):
-        Y = y.reshape(B, 2 * n)
-        w, dw = motion(t)
-        W, DW = np.broadcast_to(w, (B, 3)), np.broadcast_to(dw, (B, 3))
-        a0 = zero.render_batch(Y[:, :n], W, Y[:, n:], DW)[0]
-        a1 = unit.render_batch(Y[:, :n], W, Y[:, n:], DW)[0]
-        return np.concatenate([Y[:, n:], a0 + k * (a1 - a0)], axis=1).ravel()
-
-    q0, dq0 = scenario.initial_state(tree)
-    y0 = np.tile(np.concatenate([q0, dq0]), B)
-    t_eval = np.arange(0.0, scenario.duration_s + 1e-12, 1.0 / scenario.rate_hz)
-    s = math.sqrt(B)
-    sol = solve_ivp(rhs, (0, scenario.duration_s), y0, method=scenario.method, rtol=scenario.rtol / s,
-                    atol=scenario.atol / s, t_eval=t_eval)
-    Y = sol.y.reshape(B, 2 * n, -1)
-    return np.abs(Y[:, n:]).max(axis=2) * 30 / math.pi, sol.nfev
-
-
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="ratios 0:10:2.5 instead of 0:10:0.5")
@@ -110,17 +79,17 @@ def main():
               f"{res.stats['nfev']} rhs calls, {res.message or 'all ok'})")
     assert results[1].rows() == results[2].rows()
 
+    from igen_cli.sim.sweep import make_points, run_point
     t0 = time.perf_counter()
-    worst, nfev = 0.0, 0
-    for di, dev in enumerate(devices):
-        peaks, nf = batched_device(dev, scenario, ratios, BASIS * np.eye(3))
-        nfev += nf
-        for j, r in enumerate(ratios):
-            ref = [results[1].series(di, m, "max_speed_rpm")[1][j] for m in dev.tree.motors]
-            worst = max(worst, float(np.max(np.abs(peaks[j] - ref) / np.maximum(np.abs(ref), 1e-9))))
-    wall_b = time.perf_counter() - t0
-    print(f"batched (one vectorized run per device, 1 core): {wall_b:7.2f} s wall ({nfev} rhs calls); "
-          f"peak speeds agree with the per-point runs to {worst:.1e} relative")
+    worst = 0.0
+    for p in make_points(devices, scenario, ratios, basis=BASIS):
+        ref = results[1].results[p.index]
+        one = run_point(p.device, p.scenario)
+        for m, v in one.motors.items():
+            worst = max(worst, abs(v["max_speed_rpm"] - ref.motors[m]["max_speed_rpm"]) / max(v["max_speed_rpm"], 1e-9))
+    wall_p = time.perf_counter() - t0
+    print(f"one simulate() per point, serial (the path before batching): {wall_p:7.2f} s wall; "
+          f"peak speeds agree with the batched sweep to {worst:.1e} relative")
 
     try:
         import pinocchio  # noqa: F401
@@ -144,7 +113,7 @@ def main():
               f"{[ratios[j] for j in picks]})")
     print(f"pinocchio peer, all {npts} points one by one: ~{total_pin:.1f} s (EXTRAPOLATED from the "
           f"measured points per device); peak speeds agree with igen to {worst:.1e} relative")
-    best = min(min(s.stats["wall_s"] for s in results.values()), wall_b)
+    best = min(s.stats["wall_s"] for s in results.values())
     print(f"ratio peer / igen sweep (default pool): {total_pin / results[2].stats['wall_s']:.1f}x; "
           f"peer / fastest measured igen path: {total_pin / best:.1f}x")
 

@@ -62,8 +62,9 @@ def _params(ctx, param, values):
 def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out_dir, plot, as_json, **kw):
     """Peak motor speed, torque, acceleration and power of DEVICE(s) against the rendered inertia.
 
-    Every point is one full `igen simulate` run (same scenario options); one failed point (near a
-    singularity, solver failure) is recorded and the sweep goes on. With a `motors:` section in the
+    Every point is an `igen simulate` run (same scenario options; ratios of one device are
+    integrated together in batches); one failed point (near a singularity, solver failure) is
+    recorded and the sweep goes on. With a `motors:` section in the
     device file the margins of each motor and the renderable range of ratios are reported too.
 
     \b

@@ -19,6 +19,7 @@ Proof, built in (every run):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -118,6 +119,16 @@ class RenderingLaw:
             return self.fast.inverse_dynamics_batch(q, w, qd, dw, qdd)
         return dynamics.inverse_dynamics(self.tree, q, w, qd, dw, qdd)
 
+    def kinetic_energy(self, q, w, qd):
+        """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2). Compiled, ``M Theta_dot`` is the part of the
+        Newton-Euler forces linear in the accelerations, evaluated at accelerations = speeds: two
+        batch calls instead of the numpy mass matrix (60 ms for 2500 samples of the flywheels)."""
+        if self.fast is None:
+            return dynamics.kinetic_energy(self.tree, q, w, qd)
+        zw, zq = np.zeros_like(w), np.zeros_like(qd)
+        p = self.inverse_dynamics(q, w, qd, w, qd) - self.inverse_dynamics(q, w, qd, zw, zq)
+        return 0.5 * (np.einsum("ti,ti->t", p[:, :3], w) + np.einsum("ti,ti->t", p[:, 3:], qd))
+
 
 def _solver(method, fun, y0, t_end, rtol, atol):
     if method not in SCIPY_METHODS:
@@ -200,6 +211,65 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     return result
 
 
+def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
+    """Render ``I_a = k R`` for every ``k`` in ``ratios`` along one scenario, in ONE vectorized
+    integration; a list of :class:`SimResult` (one per ratio), or ``None`` when any point stops
+    (singular, non-finite, solver failure): run those one by one to get each one's exact status.
+
+    Why it is exact and cheap: eq. (7) is linear in I_a, so eq. (8)'s motor accelerations are affine
+    in k, ``q_ddot(k) = q_ddot(0) + k (q_ddot(R) - q_ddot(0))``: two compiled batch calls per
+    right-hand side give every point. The integrator's error norm is the RMS over all points, so the
+    tolerances are divided by sqrt(B): each point then meets the tolerance it would meet alone, and its
+    peaks agree with :func:`simulate` to that tolerance (tested), not bit for bit.
+    """
+    tree = device.tree
+    n = tree.n_motors
+    k = np.asarray(ratios, float)
+    B = k.size
+    R = np.asarray(basis_inertia, float)
+    threshold = scenario.singularity_threshold
+    scenario.check()
+    q0, dq0 = scenario.initial_state(tree)
+    if not float(rendering.singularity_measure(tree, q0)) >= threshold:
+        return None
+    zero, unit = RenderingLaw(tree, np.zeros((3, 3))), RenderingLaw(tree, R)
+    if zero.fast is None:
+        return None                       # no compiled kernel: the per-point path is as fast
+    motion = scenario.motion
+    kk = k[:, None]
+    W, DW = np.empty((B, 3)), np.empty((B, 3))          # one frame motion for every point
+
+    def rhs(t, y):
+        Y = y.reshape(B, 2 * n)
+        Q, QD = np.ascontiguousarray(Y[:, :n]), np.ascontiguousarray(Y[:, n:])
+        W[:], DW[:] = motion(t)
+        a0, _, _, measure = zero.fast.render_batch(Q, W, QD, DW)
+        a1 = unit.fast.render_batch(Q, W, QD, DW)[0]
+        qdd = a0 + kk * (a1 - a0)
+        if not (measure.min() >= threshold and math.isfinite(qdd.sum())):
+            raise _Stop("singular", t, y, "a point of the batch stopped")
+        return np.concatenate([Y[:, n:], qdd], axis=1).ravel()
+
+    start = time.perf_counter()
+    scale = math.sqrt(B)
+    sol, t_reached, stop, nfev = integrate(rhs, np.tile(np.concatenate([q0, dq0]), B), scenario.duration_s,
+                                           scenario.method, scenario.rtol / scale, scenario.atol / scale)
+    if stop is not None or sol is None:
+        return None
+    compute_s = time.perf_counter() - start
+    t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
+    t = t[t <= t_reached]
+    Y = sol(t).T.reshape(t.size, B, 2 * n)
+    out = []
+    for i, ki in enumerate(k):
+        sc = dataclasses.replace(scenario, inertia_kg_m2=ki * R, inertia_ratio=None)
+        res = _evaluate(device, sc, RenderingLaw(tree, ki * R), t, Y[:, i, :n], Y[:, i, n:])
+        res.stats = {"compute_s": compute_s / B, "nfev": nfev // B, "kernel": "numba, batched",
+                     "batch": {"points": B, "nfev": nfev, "compute_s": compute_s}}
+        out.append(res)
+    return out
+
+
 def _law(law, q, omega, dq, domega, t, washout):
     """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; then
     the law's own prediction of the user's torque is ``tau_des + M12 restoring`` (eq. 5)."""
@@ -231,7 +301,7 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
     res.residuals["motor_torque"] = float(np.abs(tau[:, 3:] - r.tau_m).max(initial=0.0)
                                           / max(np.abs(r.tau_m).max(initial=0.0), 1e-300))
     if t.size >= 3:
-        T = dynamics.kinetic_energy(tree, q, omega, dq)
+        T = law.kinetic_energy(q, omega, dq)
         power = np.einsum("ti,ti->t", tau[:, :3], omega) + np.einsum("ti,ti->t", r.tau_m, dq)
         work = cumulative_simpson(power, x=t, initial=0.0)
         flow = cumulative_simpson(np.abs(power), x=t, initial=0.0)[-1]

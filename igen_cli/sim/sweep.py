@@ -5,16 +5,17 @@ and plotting every motor's peak speed and peak torque. A sweep here is a grid of
 
     devices x inertia ratios k x (optional) parameter values (``--param KEY=...``)
 
-and every point is one full :func:`igen_cli.sim.simulate.simulate` run (eq. 8 integrated, eq. 6 for
-the motor torques, with its singularity and solver-failure detection), so a sweep point and
-``igen simulate`` at the same settings give the same numbers. A failed point (near-singular M12,
-solver failure, bad parameter value) is recorded with its status and never stops the sweep.
+Points that differ only in their ratio are integrated together in batches of :data:`BATCH_POINTS`
+(:func:`igen_cli.sim.simulate.simulate_batch`: eq. 8 is affine in ``I_a = k R``) and evaluated as
+:func:`~igen_cli.sim.simulate.simulate` evaluates a run, so a sweep point and ``igen simulate`` at
+the same settings agree to the integration tolerance. A batch in which a point stops (near-singular
+M12, solver failure) is re-run point by point (:func:`run_point`) for exact statuses; a bad parameter
+value is an ``invalid`` point. Nothing stops the sweep.
 
-Points are independent, so they run in parallel: serially in this process (``jobs=1``), on a local
-process pool (``concurrent.futures.ProcessPoolExecutor``, the default with all cores), or on a Dask
-cluster (``executor="dask"``). Every executor calls the same :func:`run_point` on the same pickled
-inputs, so the results are identical (bit for bit on the same platform). ``benchmarks/bench_sweep.py``
-measured the alternatives on the project's 2-core box; see ``README, igen sweep``.
+The batches are the tasks: serially in this process (``jobs=1``), on a local process pool (the
+default, all cores) or on a Dask cluster (``executor="dask"``). Every executor calls the same
+:func:`run_batch` on the same batches, so the results are identical. ``benchmarks/bench_sweep.py``
+measured batching against one point per task (batches won, 2x per core).
 
 Motor selection: when the device file has a ``motors:`` section, each point gets per-motor margins
 at the joint (``igen_cli.motors.Actuator``: through the gearhead's ratio and efficiency):
@@ -229,6 +230,8 @@ class SweepPoint:
     device: object = None            # None when the parameter values were rejected
     scenario: Scenario | None = None
     error: str = ""                  # why the point could not be set up
+    group: int = 0                   # points of one group differ only in their ratio: one batch
+    basis_inertia: object = None     # I_a = ratio x basis_inertia (3x3)
 
 
 def make_points(devices, scenario: Scenario, ratios, basis=None, params=(), registry=None) -> list:
@@ -252,6 +255,7 @@ def make_points(devices, scenario: Scenario, ratios, basis=None, params=(), regi
                 except IgenError as exc:
                     raise IgenError(f"--param {p.key} on device {dev.name} ({dev.path}): {exc}") from None
     points = []
+    group = 0
     for di, dev in enumerate(devices):
         for combo in combos:
             dev_changes = {p.path: v for p, v in zip(params, combo) if p.target == "device"}
@@ -265,12 +269,15 @@ def make_points(devices, scenario: Scenario, ratios, basis=None, params=(), regi
                         sc = scenario_with(sc, p.path, v)
             except IgenError as exc:
                 built, sc, error = None, None, f"{', '.join(f'{k}={v:g}' for k, v in values.items())}: {exc}"
+            group += 1
+            R = None if built is None else (basis * np.eye(3) if basis is not None
+                                            else np.asarray(built.reference_inertia, float))
             for r in ratios:
                 point_sc = None
                 if sc is not None:
                     point_sc = (replace(sc, inertia_kg_m2=r * basis, inertia_ratio=None) if basis is not None
                                 else replace(sc, inertia_ratio=r))
-                points.append(SweepPoint(len(points), di, dev.name, r, values, built, point_sc, error))
+                points.append(SweepPoint(len(points), di, dev.name, r, values, built, point_sc, error, group, R))
     return points
 
 
@@ -319,6 +326,11 @@ def run_point(device, scenario) -> PointResult:
         return PointResult("solver_failed", f"{type(exc).__name__}: {exc}", compute_s=time.perf_counter() - start)
     except Exception as exc:  # noqa: BLE001 - a bug: recorded as such, and the sweep goes on
         return PointResult("error", f"unexpected {type(exc).__name__}: {exc}", compute_s=time.perf_counter() - start)
+    return point_result(device, res, Ia)
+
+
+def point_result(device, res, Ia) -> PointResult:
+    """A :class:`SimResult` reduced to peaks, margins and status (what a worker sends back)."""
     peaks = res.peaks()
     motors = {}
     q0 = res.q[0] if res.q.size else np.zeros(device.tree.n_motors)
@@ -331,7 +343,8 @@ def run_point(device, scenario) -> PointResult:
             entry.update(_margins(act, res.dq[:, k], res.ddq[:, k], tau, res.q[:, k] - q0[k],
                                   m not in device.tree.wheels))
         motors[m] = entry
-    return PointResult(res.status, res.message, res.failure, motors, Ia.tolist(), peaks["max_tau_des_Nm"],
+    return PointResult(res.status, res.message, res.failure, motors, np.asarray(Ia).tolist(),
+                       peaks["max_tau_des_Nm"],
                        peaks.get("closest_singularity"), dict(res.residuals),
                        float(res.t[-1]) if res.t.size else 0.0, res.stats.get("compute_s", 0.0),
                        int(res.stats.get("nfev", 0)))
@@ -357,9 +370,46 @@ def _ratio(limit, need):
     return float(limit / need) if need > 0 else float("inf")
 
 
-def _run_indexed(args):
-    index, device, scenario = args
-    return index, run_point(device, scenario)
+BATCH_POINTS = 8
+"""Ratios integrated together (:func:`~igen_cli.sim.simulate.simulate_batch`). Fixed, not derived
+from ``--jobs``, so that every executor computes exactly the same batches and the same numbers."""
+
+
+def run_batch(points) -> list:
+    """Points of one group (same device and scenario, different ratios) in one vectorized
+    integration; if any of them stops, each is run alone so that its status is exact. Returns
+    ``[(index, PointResult)]``; never raises."""
+    from .simulate import simulate_batch
+    first = points[0]
+    start = time.perf_counter()
+    runs = None
+    if len(points) > 1:
+        try:
+            runs = simulate_batch(first.device, first.scenario, [p.ratio for p in points], first.basis_inertia)
+        except Exception:  # noqa: BLE001 - the point-by-point path reports each point's own error
+            runs = None
+    if runs is None:
+        return [(p.index, run_point(p.device, p.scenario)) for p in points]
+    out = []
+    for p, res in zip(points, runs):
+        r = point_result(p.device, res, p.ratio * first.basis_inertia)
+        r.compute_s = (time.perf_counter() - start) / len(points)
+        out.append((p.index, r))
+    return out
+
+
+def batches(points) -> list:
+    """Runnable points grouped for :func:`run_batch`, longest first (large ratios mean fast dynamics
+    and many steps), so the last task to finish on a pool is a short one."""
+    groups = {}
+    for p in points:
+        if p.device is not None:
+            groups.setdefault(p.group, []).append(p)
+    out = []
+    for pts in groups.values():
+        pts = sorted(pts, key=lambda p: p.ratio)
+        out += [pts[i:i + BATCH_POINTS] for i in range(0, len(pts), BATCH_POINTS)]
+    return sorted(out, key=lambda b: -max(abs(math.log((p.ratio + 0.05) / 1.05)) for p in b))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -390,15 +440,10 @@ def _warm(points):
                 return
 
 
-def _cost_order(points):
-    """Longest first (a larger inertia change means faster dynamics and more steps), so the last
-    task to finish on a pool is a short one."""
-    return sorted((p for p in points if p.device is not None),
-                  key=lambda p: -abs(math.log((p.ratio + 0.05) / 1.05)))
-
-
 def run_points(points, jobs=None, executor="local", scheduler=None, progress=None) -> list:
-    """Run every point; returns PointResults in point order. ``progress(done, total)`` after each."""
+    """Run every point; returns PointResults in point order. ``progress(done, total)`` after each
+    batch. The batches (:func:`batches`) are the tasks of every executor, so serial, the process
+    pool and Dask compute the same numbers."""
     total = len(points)
     results = [None] * total
     done = 0
@@ -408,42 +453,40 @@ def run_points(points, jobs=None, executor="local", scheduler=None, progress=Non
             done += 1
     if progress:
         progress(done, total)
-    todo = _cost_order(points)
+    todo = batches(points)
     jobs = default_jobs() if jobs is None else int(jobs)
     if jobs < 1:
         raise IgenError(f"--jobs must be >= 1, got {jobs}")
     if executor == "dask":
-        for index, res in _run_dask(todo, scheduler):
-            results[index] = res
-            done += 1
-            if progress:
-                progress(done, total)
+        finished = _run_dask(todo, scheduler)
     elif executor != "local":
         raise IgenError(f"unknown executor {executor!r}; choose {' or '.join(EXECUTORS)}")
     elif jobs == 1 or len(todo) <= 1:
-        for p in todo:
-            results[p.index] = run_point(p.device, p.scenario)
-            done += 1
-            if progress:
-                progress(done, total)
+        finished = (run_batch(b) for b in todo)
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        _warm(todo)
-        ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-            futures = [pool.submit(_run_indexed, (p.index, p.device, p.scenario)) for p in todo]
-            for fut in as_completed(futures):
-                index, res = fut.result()
-                results[index] = res
-                done += 1
-                if progress:
-                    progress(done, total)
+        finished = _run_pool(todo, jobs)
+    for batch in finished:
+        for index, res in batch:
+            results[index] = res
+        done += len(batch)
+        if progress:
+            progress(done, total)
     return results
 
 
+def _run_pool(todo, jobs):
+    """:func:`run_batch` on a local process pool (forked, so the compiled kernels are inherited)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    _warm([p for b in todo for p in b])
+    ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+    with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
+        for fut in as_completed([pool.submit(run_batch, b) for b in todo]):
+            yield fut.result()
+
+
 def _run_dask(todo, scheduler):
-    """The same :func:`run_point` on a Dask cluster (``scheduler``: an address or a Client)."""
+    """The same :func:`run_batch` on a Dask cluster (``scheduler``: an address or a Client)."""
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -456,7 +499,7 @@ def _run_dask(todo, scheduler):
     except Exception as exc:  # noqa: BLE001 - connection problems become a clear message
         raise IgenError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
     try:
-        futures = client.map(_run_indexed, [(p.index, p.device, p.scenario) for p in todo], pure=False)
+        futures = client.map(run_batch, todo, pure=False)
         for fut in as_completed(futures, loop=client.loop):
             yield fut.result()
     finally:
