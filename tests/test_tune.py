@@ -16,7 +16,7 @@ from igen_cli.device import load_device
 from igen_cli.sim.plant import MotorPlant
 from igen_cli.sim.scenario import Scenario
 from igen_cli.sim.simulate import simulate
-from igen_cli.sim.tune import (DiscretePID, PIDGains, discretize, loop_transfer_function, margins,
+from igen_cli.sim.tune import (DiscretePID, PIDGains, discretize, loop_transfer_function,
                                replace_section)
 from igen_cli.sim.washout import BUTTERWORTH as BUTTER
 from igen_cli.sim.washout import MotorWashout, Washout, default_washout, rendered_inertia

@@ -262,10 +262,8 @@ class BenchController:
         gains, self.gain_source = [], {}
         w = 2 * np.pi * DEFAULT_BANDWIDTH_HZ
         for k, m in enumerate(tree.motors):
-            located = None
-            if doc is not None:
-                def located(key, reason, m=m):
-                    return doc.error(("tuning", "motors", m, "controller", key), reason)
+            located = None if doc is None else (
+                lambda key, reason, m=m: doc.error(("tuning", "motors", m, "controller", key), reason))
             g = _tuning_gains((entries.get(m) or {}).get("controller"), m, acts[k], self.dt, located)
             self.gain_source[m] = "tuning" if g else "default"
             if g is not None:

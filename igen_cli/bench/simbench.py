@@ -280,18 +280,32 @@ class SimBench:
             time.sleep(dt)
 
 
-class SimImu(ImuBackend):
-    name = "sim-mpu6050"
+class _SimPart:
+    """A leaf of the simulated bench: nothing to open, enable or close (the lifecycle's no-ops);
+    every leaf reads the one shared plant ``bench``."""
 
     def __init__(self, bench):
         self.b = bench
-        self._bad = 0
 
     def configure(self):
         pass
 
     def activate(self):
         pass
+
+    def deactivate(self):
+        pass
+
+    def cleanup(self):
+        pass
+
+
+class SimImu(_SimPart, ImuBackend):
+    name = "sim-mpu6050"
+
+    def __init__(self, bench):
+        super().__init__(bench)
+        self._bad = 0
 
     def read(self):
         b = self.b
@@ -318,23 +332,14 @@ class SimImu(ImuBackend):
             out = ImuSample(seq=seq, t=t, gyro_rad_s=gyro)
         return out
 
-    def deactivate(self):
-        pass
 
-    def cleanup(self):
-        pass
-
-
-class SimMotors(MotorBackend):
+class SimMotors(_SimPart, MotorBackend):
     name = "sim-drives"
 
     def __init__(self, bench):
-        self.b = bench
+        super().__init__(bench)
         self._vel = np.zeros(bench.n)
         self._prev = None
-
-    def configure(self):
-        pass
 
     def activate(self):
         self.b.enabled = True
@@ -378,22 +383,13 @@ class SimMotors(MotorBackend):
         b.enabled = False
         b._drive()
 
-    def cleanup(self):
-        pass
 
-
-class SimFt(ForceTorqueBackend):
+class SimFt(_SimPart, ForceTorqueBackend):
     name = "sim-mini40"
 
     def __init__(self, bench):
-        self.b = bench
+        super().__init__(bench)
         self._seq = 0
-
-    def configure(self):
-        pass
-
-    def activate(self):
-        pass
 
     def read(self):
         b = self.b
@@ -406,9 +402,3 @@ class SimFt(ForceTorqueBackend):
         torque, force = np.empty(3), np.empty(3)
         _ft_counts(b.plant.tau_hand, b.normals.take(6), MINI40_TORQUE_COUNT, MINI40_FORCE_COUNT, torque, force)
         return FtSample(t=b.t, force_N=force, torque_Nm=torque, seq=self._seq)
-
-    def deactivate(self):
-        pass
-
-    def cleanup(self):
-        pass

@@ -286,7 +286,6 @@ def _law(law, q, omega, dq, domega, t, washout):
 
 def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
     """Everything the CSV holds, at the sample times, plus the residuals (batched)."""
-    tree = device.tree
     omega, domega = scenario.motion(t)
     r, tau_law = _law(law, q, omega, dq, domega, t, washout)
     tau = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
