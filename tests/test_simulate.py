@@ -76,6 +76,11 @@ def test_singularity_stops_and_keeps_samples(devices):
     assert r.status == "singular"
     assert 0.5 < r.failure["t_s"] < 2.5
     assert r.t.size > 100 and r.t[-1] <= r.failure["t_s"]
+    # the stop is located where the threshold is crossed, not at a trial point of an overshooting step:
+    # the samples reach it and the closest approach is the threshold itself
+    assert r.failure["t_s"] - r.t[-1] < 1.0 / r.scenario.rate_hz
+    assert r.failure["measure"] == pytest.approx(r.scenario.singularity_threshold, rel=1e-6)
+    assert r.measure.min() == pytest.approx(r.scenario.singularity_threshold, rel=0.1)
     assert "gimbal2 = 8" in r.message and "sigma_min/sigma_max" in r.message
     assert np.all(np.isfinite(r.tau_m))
 

@@ -238,6 +238,7 @@ class BenchController:
         self.device, self.tree, self.cfg = device, device.tree, config
         tree = self.tree
         n = self.n = tree.n_motors
+        self._t_last = None
         self.dt = 1.0 / config["loop_rate_hz"]
         self.mode, self.trajectory = mode, trajectory
         thr = DEFAULT_SINGULARITY_THRESHOLD if singularity_threshold is None else singularity_threshold
@@ -336,8 +337,14 @@ class BenchController:
         return 0 if t < self.t_cal else 1 if t < self.t_render else 2
 
     def update(self, t, imu, state, ft):
-        """One tick: ``(MotorCommand, log row)``; raises :class:`LimitHit`."""
+        """One tick: ``(MotorCommand, log row)``; raises :class:`LimitHit`.
+
+        The references advance by the bench time since the last tick, a whole number of periods:
+        after skipped deadlines (an overrun) they stay in step with the device instead of lagging."""
         n = self.n
+        periods = 1 if self._t_last is None else max(1, int(round((t - self._t_last) / self.dt)))
+        self._t_last = t
+        dt = periods * self.dt
         if imu is not None:
             self.gyro, self.seq = imu.gyro_rad_s, imu.seq
         if ft is not None:
@@ -363,12 +370,12 @@ class BenchController:
                 dramp = 0.5 * np.pi * np.sin(np.pi * s) / max(self.t_spin, 1e-9) if phase == 1 else 0.0
                 qd_new = self.wheel_target * ramp
                 qdd = self.wheel_target * dramp
-                q_new = np.where(self.wheel, self.q_ref + qd_new * self.dt, self.q_home)
+                q_new = np.where(self.wheel, self.q_ref + qd_new * dt, self.q_home)
                 qd_new = np.where(self.wheel, qd_new, 0.0)
             else:
                 qg, qdg, qddg = self.trajectory(t - self.t_render)
                 qdd = np.zeros(n)
-                q_new = self.q_ref + self.wheel_target * self.dt
+                q_new = self.q_ref + self.wheel_target * dt
                 qd_new = self.wheel_target.copy()
                 q_new[self.gimbals], qd_new[self.gimbals], qdd[self.gimbals] = qg, qdg, qddg
             self.ref[0], self.ref[1], ddq = q_new, qd_new, qdd
@@ -387,7 +394,7 @@ class BenchController:
         out = np.empty((2, n))
         pid = self.pid
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
-                                    self._wash, t - self.t_render, self.dt, not pid.started, integrating, out)
+                                    self._wash, t - self.t_render, dt, not pid.started, integrating, out)
         if code:
             if code == 1:
                 self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)

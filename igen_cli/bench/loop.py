@@ -101,18 +101,23 @@ class RealClock:
         preempted by ordinary processes, which cause most of the jitter on a shared machine; the
         kernel's RT throttling still leaves them 5 % of the CPU. Returns ``(description, restore)``;
         when refused the loop runs as an ordinary process and the description says why."""
+        # Every thread of the process, not only this one: the log writer takes the GIL to hand a
+        # chunk to the OS, and preempted while it holds it (an ordinary thread on a busy core) it
+        # would stall the loop for a scheduler quantum (the priority inversion seen as 2-30 ms
+        # overruns every 0.1 s, at each chunk).
         try:
-            before = os.sched_getscheduler(0), os.sched_getparam(0)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        except OSError:
+            tids = [0]
+        before = []
+        try:
+            for tid in tids:
+                before.append((tid, os.sched_getscheduler(tid), os.sched_getparam(tid)))
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
         except (AttributeError, OSError) as exc:
+            _restore(before)
             return f"SCHED_OTHER (SCHED_FIFO refused: {exc})", lambda: None
-
-        def restore():
-            try:
-                os.sched_setscheduler(0, before[0], before[1])
-            except OSError:
-                pass
-        return f"SCHED_FIFO priority {priority}", restore
+        return f"SCHED_FIFO priority {priority} ({len(tids)} threads)", lambda: _restore(before)
 
     def sleep_until(self, t):
         """Sleep until ``spin_s`` before ``t``, then spin to ``t`` (see the module docstring)."""
@@ -130,6 +135,14 @@ class RealClock:
                 margin = min(MAX_SPIN_S, 2.0 * late)
         self.spin_s = min(MAX_SPIN_S, max(self.spin_min, margin - 1e-6))
         while clock() < deadline:           # fine: busy-wait (no system call: sleep(0) can take 50 us)
+            pass
+
+
+def _restore(saved):
+    for tid, policy, param in saved:
+        try:
+            os.sched_setscheduler(tid, policy, param)
+        except OSError:   # the thread has ended
             pass
 
 

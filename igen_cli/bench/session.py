@@ -98,6 +98,7 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
                 mode="render", trajectory=None, experiment=None, on_tick=None, config=None) -> RunResult:
     """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it."""
+    scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
     out_dir = Path(out_dir)
@@ -111,9 +112,10 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     needs_sim = any(cfg[p]["backend"] == "sim" for p in ("imu", "motors", "ft"))
     if faults and not needs_sim:
         raise IgenError("fault injection needs the simulated bench (--bench sim)")
-    late = {k: t for k, t in (faults or {}).items() if t >= ticks * period}
+    last_tick = (ticks - 1) * period
+    late = {k: t for k, t in (faults or {}).items() if t > last_tick}
     if late:
-        raise IgenError(f"injected fault(s) {late} would never fire: the run ends at {ticks * period:g} s "
+        raise IgenError(f"injected fault(s) {late} would never fire: the last tick is at {last_tick:g} s "
                         f"(calibration {cfg['calibration_s']:g} s + spin-up {cfg['spinup_s']:g} s + "
                         f"{scenario.duration_s:g} s)")
     sim = None

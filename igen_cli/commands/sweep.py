@@ -25,9 +25,12 @@ def _ratios(ctx, param, value):
     if value is None:
         return None
     try:
-        return parse_values(value)
+        ratios = parse_values(value)
     except IgenError as exc:
         raise click.BadParameter(str(exc)) from None
+    if min(ratios) < 0:
+        raise click.BadParameter(f"inertia ratios must be >= 0 (I_a = k x basis), got {min(ratios):g}")
+    return ratios
 
 
 def _params(ctx, param, values):

@@ -119,7 +119,7 @@ def _write(dev, result, out_file):
               f"inertia {'%g x reference' % sc.inertia_ratio if sc.inertia_ratio is not None else 'explicit'}, "
               f"wheels {sc.wheel_speed_rpm:g} rpm; see README, igen tune"]
     new = replace_section(text, "tuning", tuning_yaml(tuning_section(result), header))
-    target = Path(out_file) if out_file else path
+    target = (Path(out_file) if out_file else path).resolve()   # through a symlink: update its target
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".yaml.tmp", dir=target.parent)
     try:
@@ -132,7 +132,12 @@ def _write(dev, result, out_file):
             raise DeviceFileError(f"{exc.reason} (in the tuning: section igen tune would write; {target} is "
                                   "unchanged)", str(target), exc.line, exc.column, exc.key) from None
         if target.exists():
-            os.chmod(tmp, target.stat().st_mode & 0o777)
+            mode = target.stat().st_mode & 0o777
+        else:                              # a new file gets the mode the umask gives (mkstemp's is 0600)
+            umask = os.umask(0)
+            os.umask(umask)
+            mode = 0o666 & ~umask
+        os.chmod(tmp, mode)
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

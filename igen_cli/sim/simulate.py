@@ -136,10 +136,14 @@ def _solver(method, fun, y0, t_end, rtol, atol):
     return SCIPY_METHODS[method](fun, 0.0, y0, t_end, rtol=rtol, atol=atol)
 
 
-def integrate(fun, y0, t_end, method, rtol, atol, progress=None):
+def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
     """Step a scipy solver to ``t_end``; return ``(OdeSolution or None, t_reached, stop or None, nfev)``.
 
     ``fun`` may raise :class:`_Stop`; the solution up to the last accepted step is kept.
+    ``event(t, y) -> (value, status, measure)`` is checked after every accepted step; where its value
+    turns negative the run stops at the crossing, located by bisection on the step's dense output
+    (so a singular configuration is reported where it is reached, not at a trial point of the step
+    that overshot it).
     """
     try:
         solver = _solver(method, fun, np.asarray(y0, float), t_end, rtol, atol)
@@ -155,8 +159,21 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None):
         if solver.status == "failed":
             stop = _Stop("solver_failed", solver.t, solver.y, f"integrator {method} failed: {message}")
             break
+        interp = solver.dense_output()
+        interpolants.append(interp)
+        if event is not None and event(solver.t, solver.y)[0] < 0:
+            lo, hi = ts[-1], solver.t          # event >= 0 at lo (checked at the previous step), < 0 at hi
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                if event(mid, interp(mid))[0] < 0:
+                    hi = mid
+                else:
+                    lo = mid
+            _, status, measure = event(hi, interp(hi))
+            ts.append(hi)
+            stop = _Stop(status, hi, interp(hi), "near a singular configuration", measure)
+            break
         ts.append(solver.t)
-        interpolants.append(solver.dense_output())
         if progress:
             progress(solver.t)
     sol = OdeSolution(ts, interpolants) if interpolants else None
@@ -184,11 +201,17 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         qdd, measure = law.one(q, w, qd, dw)
         if washout is not None:
             qdd = qdd + washout.restoring(q, qd, t)
-        if not measure >= threshold:
-            raise _Stop("singular", t, y, "near a singular configuration", measure)
         if not math.isfinite(qdd.sum()):   # one scalar test: cheaper than np.isfinite on the hot path
-            raise _Stop("non_finite", t, y, "non-finite motor accelerations")
+            raise _Stop("singular" if not measure >= threshold else "non_finite", t, y,
+                        "non-finite motor accelerations", measure)
         return np.concatenate([qd, qdd])
+
+    zeros3, zeros_n = np.zeros(3), np.zeros(n)
+
+    def singular(t, y):
+        """M12's conditioning above the threshold (>= 0) or not: checked after every accepted step."""
+        measure = law.one(y[:n], zeros3, zeros_n, zeros3)[1]
+        return measure - threshold, "singular", measure
 
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
@@ -197,7 +220,7 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         sol, t_reached, stop, nfev = None, 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
     else:
         sol, t_reached, stop, nfev = integrate(rhs, y0, scenario.duration_s, scenario.method, scenario.rtol,
-                                               scenario.atol, progress)
+                                               scenario.atol, progress, event=singular)
     compute_s = time.perf_counter() - start
     t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
     t = t[t <= t_reached]

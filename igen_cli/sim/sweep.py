@@ -703,6 +703,7 @@ def sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), b
           jobs=None, executor="local", scheduler=None, progress=None, registry=None) -> SweepResult:
     """Fig. 4 for any devices, scenario and parameters: build the grid, run it, return the result."""
     start = time.perf_counter()
+    scenario.check()                 # a motion log shorter than the duration: refuse once, not per point
     devices = list(devices)
     if not devices:
         raise IgenError("no devices to sweep")
