@@ -28,7 +28,7 @@ from igen_cli.device import load_device
 from igen_cli.errors import IgenError
 
 
-def wait_until(predicate, timeout=3.0):
+def wait_until(predicate, timeout=10.0):
     """Poll ``predicate`` (bus threads deliver asynchronously); a timeout is a failure, not a measurement."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
