@@ -88,12 +88,6 @@ def encode_frame(seq: int, t_us: int, gyro_counts, accel_counts=None, gyro_fs_se
     return body + struct.pack("<H", crc16_ccitt(body[2:]))
 
 
-def gyro_counts_from_rad_s(omega_rad_s, gyro_fs_sel: int = 0) -> np.ndarray:
-    """Quantize an angular velocity to the MPU6050's int16 counts (saturating), for simulators."""
-    counts = np.round(np.degrees(np.asarray(omega_rad_s, float)) * GYRO_LSB_PER_DPS[gyro_fs_sel])
-    return np.clip(counts, -32768, 32767).astype(np.int16)
-
-
 def encode_command(opcode: int, value: int) -> bytes:
     """A 4-byte host-to-device command (the firmware ignores it unless the check byte matches)."""
     if not (0 <= value <= 255):

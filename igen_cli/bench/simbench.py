@@ -53,7 +53,6 @@ from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, He
 from .imu_protocol import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
 from .plant import Plant
 
-"""MPU6050 gyro sensitivity, LSB per deg/s, by full-scale range in deg/s (datasheet table 6.1)."""
 GYRO_NOISE_DENSITY = 0.005          # deg/s/sqrt(Hz), MPU6050 datasheet
 GYRO_BIAS_SIGMA_DEG_S = 1.0
 MINI40_TORQUE_COUNT = 1.0 / 4000    # N m

@@ -545,6 +545,8 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
     (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
      b) = _views(buf, nb, n + 3)
     GRAM = np.empty((B, 6))
+    # kinematics -> M -> bias, as in forward_rows: kept inline on purpose; one shared helper taking
+    # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
     for k in range(B):
         _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
                     R, t, com, axis, origin, inertia)

@@ -59,7 +59,7 @@ def simulation_summary(result) -> dict:
         "closest_singularity": peaks.get("closest_singularity"),
         "residuals": result.residuals,
         "replay": result.replay,
-        "washout": getattr(result, "washout", None),
+        "washout": result.washout,
         "stats": result.stats,
     }
 
