@@ -35,3 +35,12 @@ class SingularityError(IgenError, ArithmeticError):
 
 class PluginError(IgenError, RuntimeError):
     """A concept plugin that cannot be found or loaded."""
+
+
+class MissingTuningError(IgenError, LookupError):
+    """A device asked for its ``tuning:`` section (the washout, the gains) has none. ``device`` is
+    the device; the CLI edge adds how to get one (``igen tune``)."""
+
+    def __init__(self, device):
+        self.device = device
+        super().__init__(f"device {device.name} ({device.path}) has no tuning: section")

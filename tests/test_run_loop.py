@@ -236,8 +236,8 @@ def test_realclock_spin_margin_adapts_and_stays_bounded():
 
 def test_tuned_current_gains_become_torque_gains():
     """igen tune writes current-drive gains (A/rad); the bench commands torque (N m/rad)."""
-    from igen_cli.bench.estimator import _tuning_gains
-    from igen_cli.sim.washout import CONTROLLER_SCHEMA
+    from igen_cli.bench.controller import _tuning_gains
+    from igen_cli.control.tuning import CONTROLLER_SCHEMA
     act = load_device("prototype").actuators["gimbal1"]
     kt_chain = act.motor["torque_constant_Nm_per_A"] * act.ratio * act.efficiency
     raw = {"kp": 10.0, "ki": 2.0, "kd": 0.5, "derivative_filter_s": 1e-3, "sample_time_s": 1e-3,
@@ -268,7 +268,7 @@ CONTROLLER = ("{kp: 10.0, ki: 2.0, kd: 0.5, derivative_filter_s: 0.001, sample_t
 
 
 def _controller(cfg, device, **kw):
-    from igen_cli.bench.estimator import BenchController
+    from igen_cli.bench.controller import BenchController
     return BenchController(device, np.eye(3) * 5e-3, cfg, **kw)
 
 
@@ -323,7 +323,7 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     from dataclasses import replace
 
     from igen_cli.model.fast import FastRenderer
-    from igen_cli.sim.washout import Washout
+    from igen_cli.control.washout import Washout
     dev = _device_with(tmp_path, "tuning:\n  motors:\n    flywheel1:\n      washout: {order: 2, cutoff_hz: 2, "
                                  "home_deg: 0, nominal_speed_rpm: 300}\n    gimbal1:\n      washout: {order: 2, "
                                  "cutoff_hz: 1, home_deg: 5}\n    gimbal2:\n      washout: {order: 1, cutoff_hz: 1}\n")
@@ -377,8 +377,7 @@ def test_compiled_pid_is_tunes_discrete_pid():
     so it is the controller PIDGains.transfer_function describes."""
     import control
 
-    from igen_cli.bench.estimator import Pid
-    from igen_cli.sim.tune import DiscretePID, PIDGains
+    from igen_cli.control.pid import DiscretePID, Pid, PIDGains
     dt = 1e-3
     kp, ki, kd, tf, lim = (np.array([2.0, 3.0, 40.0]), np.array([5.0, 0.5, 900.0]), np.array([0.1, 0.2, 0.3]),
                            np.array([1e-3, 2e-3, 5e-4]), np.array([0.5, 1.0, np.inf]))

@@ -13,13 +13,15 @@ from numpy.testing import assert_allclose
 
 from igen_cli.commands.main import cli
 from igen_cli.device import load_device
-from igen_cli.sim.plant import MotorPlant
+from igen_cli.control.plant import MotorPlant
 from igen_cli.sim.scenario import Scenario
 from igen_cli.sim.simulate import simulate
-from igen_cli.sim.tune import (DiscretePID, PIDGains, discretize, loop_transfer_function,
-                               replace_section)
-from igen_cli.sim.washout import BUTTERWORTH as BUTTER
-from igen_cli.sim.washout import MotorWashout, Washout, default_washout, rendered_inertia
+from igen_cli.control.loop_design import discretize, loop_transfer_function
+from igen_cli.control.pid import DiscretePID, PIDGains
+from igen_cli.control.washout import BUTTERWORTH as BUTTER
+from igen_cli.control.washout import MotorWashout, Washout, default_washout
+from igen_cli.control.washout_design import rendered_inertia
+from igen_cli.report.tuning_yaml import write_section
 
 
 def inertia_plant(J=2e-3, b=0.5, drive="current"):
@@ -201,11 +203,15 @@ def test_write_keeps_the_file_and_simulate_uses_it(tuned, tmp_path):
     assert json.loads(res.stdout)["washout"]["gimbal2"]["order"] == 2
 
 
-def test_replace_section_touches_only_its_block():
-    text = "a: 1\n# about tuning\ntuning:\n  old: 1\n  # inner\n\n# about bench\nbench:\n  x: 2\n"
-    out = replace_section(text, "tuning", "tuning:\n  new: 2\n")
-    assert out == "a: 1\n# about tuning\ntuning:\n  new: 2\n\n# about bench\nbench:\n  x: 2\n"
-    assert replace_section("a: 1\n", "tuning", "tuning:\n  n: 1\n") == "a: 1\n\ntuning:\n  n: 1\n"
+def test_write_section_touches_only_its_block():
+    """ruamel.yaml's round trip: the comments around the section, the other keys and their order stay."""
+    text = "a: 1  # one\n# about tuning\ntuning:\n  # old header\n  old: 1\n\n# about bench\nbench:\n  x: [2, 3]\n"
+    out = write_section(text, "tuning", {"new": 2.5, "m": {"k": [1.0, None]}}, ["new header"])
+    assert out == ("a: 1  # one\n# about tuning\ntuning:\n  # new header\n  new: 2.5\n  m:\n    k: [1.0, null]\n"
+                   "\n# about bench\nbench:\n  x: [2, 3]\n")
+    assert write_section("a: 1\n", "tuning", {"n": 1}) == "a: 1\n\ntuning:\n  n: 1\n"
+    again = write_section(out, "tuning", {"n": 1})                 # a re-write replaces, never appends
+    assert again.count("tuning:") == 1 and "old" not in again and "# about bench" in again
 
 
 def test_errors_are_clear(tmp_path):
@@ -227,7 +233,7 @@ def test_errors_are_clear(tmp_path):
 
 def _ramp_reference(speed=50.0, accel=0.0, seconds=0.3, Ts=1e-3):
     """A one-motor reference already moving: ``q = speed t + accel t^2 / 2``, no load torque."""
-    from igen_cli.sim.tune import Reference
+    from igen_cli.control.loop_design import Reference
     t = np.arange(0.0, seconds, Ts)
     col = lambda x: np.asarray(x, float).reshape(-1, 1) * np.ones((t.size, 1))  # noqa: E731
     J = 2e-3
@@ -239,7 +245,7 @@ def _ramp_reference(speed=50.0, accel=0.0, seconds=0.3, Ts=1e-3):
 
 @pytest.mark.parametrize("accel", [0.0, 300.0])
 def test_loop_starts_in_steady_state_on_a_moving_reference(accel):
-    from igen_cli.sim.tune import simulate_loop
+    from igen_cli.control.loop_design import simulate_loop
     plant = inertia_plant(J=2e-3, b=0.5)
     g = PIDGains(48.0, 320.0, 1.25, 4e-4, 1e-3, 6.0)
     ref = _ramp_reference(accel=accel)
@@ -256,14 +262,13 @@ def test_loop_starts_in_steady_state_on_a_moving_reference(accel):
 def spinning():
     """tune() with the wheels at 500 rpm (the tester's case), a fixed washout (no cutoff search)."""
     from igen_cli.sim.tune import tune
-    from igen_cli.sim.washout import default_washout
     dev = load_device("prototype")
     sc = Scenario().with_(wheel_speed_rpm=500.0, duration_s=1.0)
     return tune(dev, sc, washout=default_washout(dev, sc, 1.0))
 
 
 def test_spinning_wheels_keep_the_command_near_the_feedforward(spinning):
-    from igen_cli.sim.tune import design_loop
+    from igen_cli.control.loop_design import design_loop
     r = spinning
     for m in ("flywheel1", "flywheel2"):
         t = r.loops[m].tracking
@@ -316,10 +321,11 @@ def test_write_refuses_a_builtin_device_by_name():
 
 @pytest.mark.parametrize("text", ["2024", "yes", "no", "on", "1e3", "null", "~", "true", ".inf", "0x1f", "-1",
                                   "a: b", "#x", "", "x\"y", "back\\slash", "tab\there", "ünï"])
-def test_yaml_value_keeps_strings_strings(text):
+def test_written_values_read_back_as_written(text):
     from igen_cli.config.loader import parse
-    from igen_cli.sim.tune import _yaml_value
-    assert parse(f"k: {_yaml_value(text)}").data["k"] == text     # igen's own loader reads 1e3 as a number
+    values = {"s": text, "small": 1e-05, "big": 1.5e12, "inf": math.inf, "none": None, "n": 3, "l": [0.1, 2e-7]}
+    back = parse(write_section("", "tuning", values)).data["tuning"]   # igen's own loader reads 1e3 as a number
+    assert back == values
 
 
 def _fake_result(scenario_name="fig3"):
@@ -348,7 +354,7 @@ def test_write_checks_a_temporary_file_before_replacing_the_target(tmp_path, mon
 
 
 def test_tune_reads_loop_rate_and_delay_like_the_bench(tmp_path):
-    from igen_cli.bench.backends import bench_config
+    from igen_cli.config.bench import bench_config
     from igen_cli.errors import IgenError
     from igen_cli.sim.tune import loop_settings
     src = open(load_device("prototype").path).read()

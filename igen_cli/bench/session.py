@@ -23,10 +23,10 @@ import numpy as np
 
 from .. import __version__
 from ..errors import IgenError
-from ..report.outputs import write_csv, write_json
+from ..serialize import write_csv, write_json
 from ..sim.motion import AxisSine
 from .backends import bench_config, make_backends
-from .estimator import BenchController
+from .controller import BenchController
 from .log import BenchLog, read_log
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
 

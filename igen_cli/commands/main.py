@@ -14,6 +14,7 @@ import click
 from .. import __version__
 from ..errors import IgenError, SingularityError
 from ..report.console import err_console
+from .hints import with_hint
 
 EXIT_USER_ERROR = 1
 EXIT_STOPPED = 3
@@ -30,7 +31,7 @@ class IgenGroup(click.Group):
             _report(exc)
             ctx.exit(EXIT_STOPPED)
         except IgenError as exc:
-            _report(exc)
+            _report(with_hint(exc))
             ctx.exit(EXIT_USER_ERROR)
         except OSError as exc:   # an output path that cannot be written, a full disk: the user's to fix
             where = f"{exc.filename}: " if exc.filename else ""

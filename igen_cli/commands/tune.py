@@ -5,14 +5,16 @@ import tempfile
 from pathlib import Path
 
 import click
-import numpy as np
 
-from ..bench.backends import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
+from ..config.bench import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
+from ..control.tuning import validate_tuning
+from ..control.washout import BUTTERWORTH, Washout
 from ..device import load_device
 from ..errors import DeviceFileError
 from ..report.console import console, err_console, print_json, table
-from ..sim.tune import TORQUE_ERROR_TOLERANCE, replace_section, tune, tuning_section, tuning_yaml
-from ..sim.washout import BUTTERWORTH, Washout, builtin_name
+from ..report.tuning_yaml import write_section
+from ..sim.tune import TORQUE_ERROR_TOLERANCE, tune, tuning_section
+from .hints import builtin_name
 from .main import cli
 from .options import with_scenario
 from .types import FiniteRange
@@ -96,7 +98,8 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))
     if plot:
-        summary["plots"] = [str(p) for p in _plots(result, plot_dir)]
+        from ..report.tune_plots import plot_tuning   # matplotlib and python-control: only when plotting
+        summary["plots"] = [str(p) for p in plot_tuning(result, plot_dir)]
     if as_json:
         print_json(summary)
     else:
@@ -110,15 +113,13 @@ def _write(dev, result, out_file):
     file next to the target, which must load (``load_device``) and validate (the washout and the
     controllers, as ``igen simulate --washout`` and ``igen run`` read them) before it replaces the
     target (``os.replace``). A failed check leaves the target as it was."""
-    from ..sim.washout import validate_tuning
-
     path = Path(dev.path)
     text = path.read_text(encoding="utf-8")
     sc = result.scenario
     header = [f"written by igen tune {result.summary()['igen_version']}: scenario {sc.name}, "
               f"inertia {'%g x reference' % sc.inertia_ratio if sc.inertia_ratio is not None else 'explicit'}, "
               f"wheels {sc.wheel_speed_rpm:g} rpm; see README, igen tune"]
-    new = replace_section(text, "tuning", tuning_yaml(tuning_section(result), header))
+    new = write_section(text, "tuning", tuning_section(result), header)
     target = (Path(out_file) if out_file else path).resolve()   # through a symlink: update its target
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=".yaml.tmp", dir=target.parent)
@@ -194,65 +195,3 @@ def _print(result, s):
         console.print(f"wrote the tuning: section to {s['written']}")
     for p in s.get("plots", []):
         console.print(f"wrote {p}")
-
-
-def _plots(result, out_dir):
-    import control
-
-    from ..report.plots import _pyplot
-    from ..sim.tune import loop_transfer_function
-
-    plt = _pyplot()
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    n = len(result.loops)
-    f = np.geomspace(0.1, 0.5 * result.loop_rate_hz, 800)
-    fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-    fig_s, ax_s = plt.subplots(1, 1, figsize=(8, 4))
-    for k, (m, lp) in enumerate(result.loops.items()):
-        L = loop_transfer_function(lp.gains, lp.discrete)
-        z = np.exp(2j * np.pi * f * lp.gains.Ts)
-        Lw = L(z)
-        axes[0].semilogx(f, 20 * np.log10(np.abs(Lw)), label=m, color=f"C{k}")
-        axes[1].semilogx(f, np.degrees(np.unwrap(np.angle(Lw))), color=f"C{k}")
-        t = np.arange(0, 0.2, lp.gains.Ts)
-        resp = control.step_response(control.feedback(L, 1), T=t)
-        ax_s.plot(resp.time * 1e3, np.squeeze(resp.outputs), label=m, color=f"C{k}")
-    axes[0].axhline(0, color="k", lw=0.5)
-    axes[1].axhline(-180, color="k", lw=0.5)
-    axes[0].set_ylabel("|L| [dB]")
-    axes[1].set_ylabel("phase L [deg]")
-    axes[1].set_xlabel("f [Hz]")
-    axes[0].legend(fontsize=8)
-    axes[0].set_title(f"{result.device.name}: open loops C P z^-m at home ({n} motors)")
-    for ax in axes:
-        ax.grid(alpha=0.3, which="both")
-    ax_s.set_xlabel("t [ms]")
-    ax_s.set_ylabel("angle / step")
-    ax_s.set_title("closed-loop step responses (nominal configuration)")
-    ax_s.legend(fontsize=8)
-    ax_s.grid(alpha=0.3)
-    paths = [out_dir / "bode.png", out_dir / "step.png"]
-    fig.tight_layout()
-    fig.savefig(paths[0], dpi=110)
-    fig_s.tight_layout()
-    fig_s.savefig(paths[1], dpi=110)
-    plt.close(fig)
-    plt.close(fig_s)
-    ir = result.inertia_response
-    if ir is not None:
-        fig, ax = plt.subplots(1, 1, figsize=(8, 4))
-        ax.loglog(ir.f_hz, np.maximum(ir.error, 1e-6))
-        ax.axhline(ir.tolerance, color="r", ls="--", label=f"{ir.tolerance:.0%}")
-        if ir.band_hz:
-            ax.axvspan(*ir.band_hz, color="g", alpha=0.15, label="within tolerance")
-        ax.set_xlabel("f [Hz]")
-        ax.set_ylabel("||I(jw) - I_a|| / ||I_a||")
-        ax.set_title("rendered inertia: washout x position loops")
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3, which="both")
-        fig.tight_layout()
-        paths.append(out_dir / "inertia.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
-    return paths

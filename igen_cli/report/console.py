@@ -10,6 +10,8 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from ..serialize import to_jsonable  # noqa: F401 (re-exported)
+
 
 def _width(stream):
     """Rich wraps at 80 columns when output is not a terminal; tables piped to a file or a pager
@@ -21,23 +23,6 @@ def _width(stream):
 
 console = Console(highlight=False, width=_width(sys.stdout))
 err_console = Console(stderr=True, highlight=False, width=_width(sys.stderr))
-
-
-def to_jsonable(obj):
-    """numpy arrays/scalars -> lists/floats, recursively; non-finite floats -> None (valid JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
 
 
 def dumps(obj) -> str:

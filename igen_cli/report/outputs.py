@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
-from .console import to_jsonable
+from ..serialize import to_jsonable, write_csv, write_json  # noqa: F401 (re-exported)
 
 
 def timeseries_columns(n: int):
@@ -23,19 +22,6 @@ def timeseries_columns(n: int):
 def timeseries_matrix(result) -> np.ndarray:
     return np.column_stack([result.t, result.omega, result.domega, result.q, result.dq, result.ddq,
                             result.tau_m, result.tau_a, result.tau_des])
-
-
-def write_csv(path, columns, matrix):
-    """Header of column names, one row per sample, full precision (repr-exact floats)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, matrix, delimiter=",", header=",".join(columns), comments="", fmt="%.17g")
-
-
-def write_json(path, data):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_jsonable(data), indent=2) + "\n")
 
 
 def simulation_summary(result) -> dict:

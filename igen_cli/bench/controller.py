@@ -1,0 +1,349 @@
+"""The bench's controller: the loop's update step composed from the control pieces -- gyro bias
+calibration and Omega / Omega_dot estimation (:mod:`igen_cli.control.estimator`), the rendering law
+integrated into motor references, the washout (:mod:`igen_cli.control.washout`), the PIDs
+(:mod:`igen_cli.control.pid`), limits (paper, section IV-C; issue 6).
+
+Per tick (``BenchController.update``):
+
+1. **Bias** (start-up, device at rest): the gyro is averaged over ``calibration_s`` and the mean is
+   the bias subtracted from then on (the MPU6050's zero-rate offset is up to +-20 deg/s, far more
+   than the motions' noise floor).
+2. **Omega, Omega_dot**: an :class:`~igen_cli.control.estimator.OmegaEstimator`, today the
+   second-order state-variable filter :class:`~igen_cli.control.estimator.RateFilter` (cut-off
+   ``omega_filter_hz``, 50 Hz default: 4.5 ms group delay; see its module).
+3. **Rendering law**: ``q_ddot_ref`` by eq. (8) (``FastRenderer.render_one``, at the *reference*
+   state, which is smooth, not at the encoder readings), plus the washout's restoring
+   acceleration if the device's ``tuning:`` section has one (:func:`igen_cli.control.washout.restoring_term`,
+   evaluated at ``t - t_render``; an order-2 wheel's angle reference starts at the wheel's angle when
+   rendering starts); integrated into ``q_dot_ref``, ``q_ref`` by :func:`integrate_reference`
+   (semi-implicit Euler, one tick; the one place to swap the reference integration, issue 9).
+4. **PID** per motor on ``q_ref - q``: igen tune's PID, :func:`igen_cli.control.pid.pid_step` (backward
+   Euler, filtered derivative, output clamped with conditional-integration anti-windup), plus the
+   feed-forward ``tau_m`` of eq. (6) and the drive train's reflected inertia times ``q_ddot_ref``.
+   Gains: the ``tuning:`` section's ``motors.NAME.controller`` (from ``igen tune``; validated when the
+   controller is built, errors located in the file; A/rad gains times the torque per amp, output
+   limit likewise, capped at the peak torque), else the documented default:
+   ``kp = J w^2, kd = 2 zeta J w, ki = kp w / 5``, ``w = 2 pi 10 Hz``, ``zeta = 0.7``, derivative
+   filter ``Tf = 1 / (2 pi 100 Hz)``, output limit the peak torque, with ``J`` the joint's own
+   inertia at home plus its reflected inertia.
+5. **Limits**, before anything is written: ``q_ref`` and the encoder position within
+   ``Actuator.range_rad`` of the home angle (the gimbal's angle at start-up: range is travel from
+   home, as in ``igen sweep``), ``q_dot_ref`` and the measured speed inside ``max_speed_rad_s``, the
+   rendering law away from its singularity -> :class:`LimitHit`. The torque is clipped at the drive's
+   current limit (``peak_torque_Nm``), as the drive would, and the clipped ticks are counted.
+
+Cost: the filter is one compiled call per tick (:func:`~igen_cli.control.estimator.svf_step`), the
+washout, the integration of step 3 and steps 4-5 another (:func:`_feedback`, calling the PID's
+:func:`~igen_cli.control.pid.pid_step` and the washout's :func:`~igen_cli.control.washout.restoring_term`), the
+rendering law and the eq. (5) model torque one call each of the compiled kernel
+(``FastRenderer.render_one``, ``inverse_dynamics_one``): ~18 us a tick in all, where the same
+arithmetic on numpy 3-vectors cost ~65 us (each numpy call on a tiny array is ~1 us). The limits'
+messages are still built in Python, only when one is hit (:meth:`BenchController._check_limits`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter  # noqa: F401 (re-exported)
+from ..control.pid import Pid, pid_step
+from ..control.tuning import validate_tuning
+from ..control.washout import Washout, restoring_term
+from ..errors import IgenError, SingularityError
+from ..model.dynamics import mass_matrix
+from ..model.fast import FastRenderer
+from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
+from .interfaces import LimitHit, MotorCommand
+
+DEFAULT_BANDWIDTH_HZ = 10.0
+DEFAULT_DAMPING = 0.7
+DEFAULT_DERIVATIVE_FILTER_HZ = 100.0
+DEFAULT_MAX_SPEED_RAD_S = 1000.0
+"""Speed limit of a motor without a ``motors:`` entry (about 9500 rpm): the bench still stops a runaway."""
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+
+@njit(**_JIT)
+def integrate_reference(q_ref, qd_ref, ddq, dt):
+    """Advance the motor references one tick over the accelerations ``ddq``, in place: semi-implicit
+    (symplectic) Euler, ``q_dot_ref += ddq dt``, then ``q_ref += q_dot_ref dt``. The bench's
+    integration of eq. (8); swapped here when the reference dynamics change (issue 9)."""
+    for k in range(ddq.shape[0]):
+        qd_ref[k] = qd_ref[k] + ddq[k] * dt
+        q_ref[k] = q_ref[k] + qd_ref[k] * dt
+
+
+@njit(**_JIT)
+def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, wash, t_wash, dt, first, integrate, out):
+    """Steps 3 (end) to 5 of the module docstring for one tick. ``ref (2, n)`` = q_ref, q_dot_ref,
+    first integrated in place by :func:`integrate_reference` over ``ddq`` when ``integrate`` is true,
+    after adding (in place) the washout's restoring acceleration
+    (:func:`~igen_cli.control.washout.restoring_term`) with ``wash (5, n)`` = kq, kv, q0, v0, ramp
+    (:attr:`Washout.gains`; zeros: no washout). ``limits (5, n)`` = reflected inertia, angle range
+    (travel from home), speed limit, peak torque, home angle. Returns ``(code, saturated)``: code 0 ok,
+    1 a limit is exceeded or a value is NaN (nothing changed but the washout term: the caller names
+    it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward ``tau_ff + refl ddq``,
+    ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
+    n = ddq.shape[0]
+    q_ref, qd_ref = ref[0], ref[1]
+    if integrate:
+        kq, kv, q0, v0, ramp = wash[0], wash[1], wash[2], wash[3], wash[4]
+        for k in range(n):
+            ddq[k] += restoring_term(q_ref[k], qd_ref[k], t_wash, kq[k], kv[k], q0[k], v0[k], ramp[k])
+        integrate_reference(q_ref, qd_ref, ddq, dt)
+    refl, rng, max_speed, peak, home = limits[0], limits[1], limits[2], limits[3], limits[4]
+    for k in range(n):
+        if not (abs(q_ref[k] - home[k]) <= rng[k] and abs(pos[k] - home[k]) <= rng[k]
+                and abs(qd_ref[k]) <= max_speed[k] and abs(vel[k]) <= max_speed[k]):
+            return 1, False
+    ff, tau = out[0], out[1]
+    e = np.empty(n)
+    for k in range(n):
+        ff[k] = tau_ff[k] + refl[k] * ddq[k]
+        e[k] = q_ref[k] - pos[k]
+    pid_step(e, pid_params, pid_state, dt, first, tau)
+    total = 0.0
+    for k in range(n):
+        tau[k] += ff[k]                     # tau = feed-forward + PID
+        total += tau[k]
+    for k in range(n):
+        total += q_ref[k]
+    if not np.isfinite(total):
+        return 2, False
+    saturated = False
+    for k in range(n):
+        c = min(max(tau[k], -peak[k]), peak[k])
+        saturated |= c != tau[k]
+        tau[k] = c
+    return 0, saturated
+
+
+def _tuning_gains(controller, name, actuator, dt, error=None):
+    """``(kp, ki, kd, Tf, limit)`` of motor ``name`` in N m per rad (the bench commands torque) from its
+    validated ``tuning.motors.NAME.controller`` entry (:data:`~igen_cli.control.tuning.CONTROLLER_SCHEMA`,
+    as ``igen tune --write`` writes it), or None without one. ``igen tune`` designs current-drive
+    loops (``output_unit: A``): kp, ki, kd and ``output_limit`` are scaled by the drive train's torque
+    per amp (``torque_per_output_Nm``, else Kt x ratio x efficiency of the catalogue motor); a
+    voltage-drive loop (``V``) has no torque equivalent and is refused, and so is a loop designed at
+    another sample time, since its margins hold only at the rate it was designed for.
+    ``error(key, reason)`` makes the exception (located in the device file); default an IgenError."""
+    if controller is None:
+        return None
+    if error is None:
+        def error(key, reason):
+            return IgenError(f"tuning.motors.{name}.controller.{key}: {reason}")
+    unit = controller["output_unit"]
+    if unit != "A":
+        raise error("output_unit", f"the bench commands torque; gains in {unit!r} cannot be used "
+                                   "(re-run igen tune --drive current)")
+    scale = controller.get("torque_per_output_Nm")
+    if scale is None:
+        if actuator is None:
+            raise error("output_unit", f"gains in A/rad but the device declares no motor for {name!r} "
+                                       "(motors: section) to convert them to torque")
+        scale = actuator.motor["torque_constant_Nm_per_A"] * actuator.ratio * actuator.efficiency
+    ts = controller["sample_time_s"]
+    if abs(ts - dt) > 1e-3 * dt:
+        raise error("sample_time_s", f"designed for a {1 / ts:g} Hz loop, the bench runs at {1 / dt:g} Hz; "
+                                     "re-run igen tune for this loop rate")
+    return (controller["kp"] * scale, controller["ki"] * scale, controller["kd"] * scale,
+            controller["derivative_filter_s"], controller["output_limit"] * scale)
+
+
+class BenchController:
+    """The update step of the loop for one device, rendered inertia and experiment.
+
+    ``mode`` is ``"render"`` (eq. 8 drives the motors) or ``"trajectory"`` (the video's model check:
+    gimbals follow ``trajectory(t) -> (q, q_dot, q_ddot)`` of the gimbal motors, wheels hold speed).
+    ``wheel_speed_rad_s`` is the target flywheel speed reached during the spin-up phase.
+    """
+
+    def __init__(self, device, inertia_a, config, *, wheel_speed_rad_s=0.0, mode="render",
+                 trajectory=None, singularity_threshold=None):
+        self.device, self.tree, self.cfg = device, device.tree, config
+        tree = self.tree
+        n = self.n = tree.n_motors
+        self._t_last = None
+        self.dt = 1.0 / config["loop_rate_hz"]
+        self.mode, self.trajectory = mode, trajectory
+        thr = DEFAULT_SINGULARITY_THRESHOLD if singularity_threshold is None else singularity_threshold
+        self.renderer = FastRenderer(tree, inertia_a, threshold=thr).warmup()
+        self.inertia_a = np.asarray(inertia_a, float)
+        self.wheel = np.array([m in tree.wheels for m in tree.motors])
+        self.gimbals = [k for k, m in enumerate(tree.motors) if m not in tree.wheels]
+        self.wheel_target = np.where(self.wheel, wheel_speed_rad_s, 0.0)
+        acts = [device.actuators.get(m) for m in tree.motors]
+        self.range = np.array([a.range_rad if a and a.range_rad else np.inf for a in acts])
+        self.range[self.wheel] = np.inf
+        self.max_speed = np.array([a.max_speed_rad_s if a else DEFAULT_MAX_SPEED_RAD_S for a in acts])
+        self.peak = np.array([a.peak_torque_Nm if a else np.inf for a in acts])
+        self.refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
+        J = np.diag(mass_matrix(tree, np.zeros(n)))[3:] + self.refl
+        # the tuning: section, validated once here (errors located in the file: a bench must not run
+        # with a misspelt gain or without the washout it was given)
+        tuning = validate_tuning(device)
+        entries = tuning["motors"] if tuning else {}
+        doc = getattr(device, "doc", None)
+        gains, self.gain_source = [], {}
+        w = 2 * np.pi * DEFAULT_BANDWIDTH_HZ
+        for k, m in enumerate(tree.motors):
+            located = None if doc is None else (
+                lambda key, reason, m=m: doc.error(("tuning", "motors", m, "controller", key), reason))
+            g = _tuning_gains((entries.get(m) or {}).get("controller"), m, acts[k], self.dt, located)
+            self.gain_source[m] = "tuning" if g else "default"
+            if g is not None:
+                g = g[:4] + (min(g[4], self.peak[k]),)
+            gains.append(g or (J[k] * w * w, J[k] * w ** 3 / 5, 2 * DEFAULT_DAMPING * J[k] * w,
+                               1.0 / (2 * np.pi * DEFAULT_DERIVATIVE_FILTER_HZ), self.peak[k]))
+        kp, ki, kd, tf, lim = np.array(gains).T
+        self.gains = {m: dict(kp=kp[k], ki=ki[k], kd=kd[k], tf_s=tf[k], output_limit_Nm=lim[k])
+                      for k, m in enumerate(tree.motors)}
+        self.pid = Pid(kp, ki, kd, tf, self.dt, lim)
+        self._limits = np.array([self.refl, self.range, self.max_speed, self.peak, np.zeros(n)])
+        self.washout = Washout.from_entries(entries, tree) if tuning else None
+        if self.washout is not None and not self.washout.active:
+            self.washout = None
+        self.washout_note = ("washout from the tuning section" if self.washout is not None else
+                             "no washout in the tuning section" if tuning else "no tuning section: no washout")
+        self._wash = self.washout.gains if self.washout is not None else np.zeros((5, n))
+        # an order-2 wheel's angle reference starts at the wheel's angle when rendering starts (it
+        # turned during the spin-up): q0 is set then (update)
+        self._wheel_anchor = self.wheel & (self._wash[0] != 0)
+        self._anchored = False
+        self.filter = RateFilter(config["omega_filter_hz"], self.dt)
+        self.t_cal = float(config["calibration_s"])
+        self.t_spin = float(config["spinup_s"])
+        self.t_render = self.t_cal + self.t_spin
+        self._bias = GyroBias()
+        self.bias = self._bias.bias
+        self.gyro = np.zeros(3)
+        self.seq = -1
+        self.tau_ft = np.zeros(3)
+        self.force_ft = np.zeros(3)
+        self.q_ref = self.qd_ref = self.q_home = self.ref = None
+        self.saturated_ticks = 0
+        self.columns, self.units = self._columns()
+        self._warmup()
+
+    def _warmup(self):
+        """Load the compiled kernels now (numba loads each from its cache on its first call, tens of
+        ms: not in the loop's first ticks); on scratch copies, the state is untouched."""
+        n, z = self.n, np.zeros(self.n)
+        self.filter.warmup()
+        _feedback(np.zeros((2, n)), z.copy(), z, z, z, self._limits, self.pid.params, self.pid.state.copy(),
+                  self._wash.copy(), 0.0, self.dt, True, True, np.zeros((2, n)))
+
+    # ---------------------------------------------------------------- log layout
+    def _columns(self):
+        n = self.n
+        xyz = "xyz"
+        cols = [("t", "s"), ("phase", "0 calib 1 spin-up 2 run"), ("imu_seq", "1")]
+        cols += [(f"gyro_{a}", "rad/s") for a in xyz] + [(f"w{a}", "rad/s") for a in xyz]
+        cols += [(f"dw{a}", "rad/s^2") for a in xyz]
+        for name, unit in (("q", "rad"), ("dq", "rad/s"), ("i", "A"), ("q_ref", "rad"), ("dq_ref", "rad/s"),
+                           ("ddq_ref", "rad/s^2"), ("tau_ff", "N m"), ("tau_cmd", "N m")):
+            cols += [(f"{name}{k}", unit) for k in range(1, n + 1)]
+        cols += [(f"tau_des_{a}", "N m") for a in xyz] + [(f"tau_model_{a}", "N m") for a in xyz]
+        cols += [(f"tau_ft_{a}", "N m") for a in xyz] + [(f"f_ft_{a}", "N") for a in xyz]
+        cols += [("measure", "1")]
+        return [c for c, _ in cols], dict(cols)
+
+    # ---------------------------------------------------------------- lifecycle
+    def start(self, state):
+        self.q_home = np.array(state.position_rad, dtype=float)
+        self._limits[4] = np.where(self.wheel, 0.0, self.q_home)    # gimbal range: travel from home
+        self.ref = np.zeros((2, self.n))    # [q_ref, q_dot_ref], updated in place
+        self.ref[0] = state.position_rad
+        self.q_ref, self.qd_ref = self.ref   # views
+
+    def phase(self, t):
+        return 0 if t < self.t_cal else 1 if t < self.t_render else 2
+
+    def update(self, t, imu, state, ft):
+        """One tick: ``(MotorCommand, log row)``; raises :class:`LimitHit`.
+
+        The references advance by the bench time since the last tick, a whole number of periods:
+        after skipped deadlines (an overrun) they stay in step with the device instead of lagging."""
+        n = self.n
+        periods = 1 if self._t_last is None else max(1, int(round((t - self._t_last) / self.dt)))
+        self._t_last = t
+        dt = periods * self.dt
+        if imu is not None:
+            self.gyro, self.seq = imu.gyro_rad_s, imu.seq
+        if ft is not None:
+            self.tau_ft, self.force_ft = ft.torque_Nm, ft.force_N
+        phase = self.phase(t)
+        if phase == 0:
+            if imu is not None:
+                self.bias = self._bias.add(self.gyro)
+            self.filter.reset(self.gyro - self.bias)
+            om, dom = self.filter.omega, self.filter.omega_dot
+        else:
+            om, dom = self.filter.update(self.gyro - self.bias)
+        measure = np.nan
+        tau_des = np.zeros(3)
+        integrating = not (phase < 2 or self.mode == "trajectory")   # the rendering law drives q_ref
+        if not integrating:
+            if phase < 2:
+                # hold the gimbals at home; ramp the wheels smoothly to speed during the spin-up
+                s = 0.0 if phase == 0 else (t - self.t_cal) / max(self.t_spin, 1e-9)
+                ramp = 0.5 * (1 - np.cos(np.pi * s))
+                dramp = 0.5 * np.pi * np.sin(np.pi * s) / max(self.t_spin, 1e-9) if phase == 1 else 0.0
+                qd_new = self.wheel_target * ramp
+                qdd = self.wheel_target * dramp
+                q_new = np.where(self.wheel, self.q_ref + qd_new * dt, self.q_home)
+                qd_new = np.where(self.wheel, qd_new, 0.0)
+            else:
+                qg, qdg, qddg = self.trajectory(t - self.t_render)
+                qdd = np.zeros(n)
+                q_new = self.q_ref + self.wheel_target * dt
+                qd_new = self.wheel_target.copy()
+                q_new[self.gimbals], qd_new[self.gimbals], qdd[self.gimbals] = qg, qdg, qddg
+            self.ref[0], self.ref[1], ddq = q_new, qd_new, qdd
+            tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
+        else:
+            try:
+                ddq, tau_ff, tau_des, measure = self.renderer.render_one(self.q_ref, om, self.qd_ref, dom)
+            except SingularityError as exc:
+                raise LimitHit(f"rendering law near its singularity: {exc}") from None
+            if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
+                self._wash[2] = np.where(self._wheel_anchor, self.q_ref, self._wash[2])
+                self._anchored = True
+            ddq = np.array(ddq)             # the washout term is added in place by _feedback
+        pos = np.ascontiguousarray(state.position_rad, dtype=float)
+        vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
+        out = np.empty((2, n))
+        pid = self.pid
+        code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
+                                    self._wash, t - self.t_render, dt, not pid.started, integrating, out)
+        if code:
+            if code == 1:
+                self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)
+            raise LimitHit(f"non-finite motor reference or torque at t = {t:.3f} s (the rendering diverged)")
+        pid.started = True
+        self.saturated_ticks += saturated
+        tau_ff_total, clipped = out
+        tau_model = self.renderer.inverse_dynamics_one(pos, om, vel, dom, ddq)[:3]
+        row = np.concatenate([(t, phase, self.seq), self.gyro, om, dom, pos, vel, state.current_A, self.q_ref,
+                              self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,
+                              self.force_ft, (measure,)])
+        return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
+
+    def _check_limits(self, t, state):
+        """Name the motor and the limit :func:`_feedback` found exceeded (angles: travel from home)."""
+        home = self._limits[4]
+        values = (self.q_ref - home, state.position_rad - home, self.qd_ref, state.velocity_rad_s)
+        names = self.tree.motors
+        for label, value, lim in zip(("reference angle", "encoder angle", "reference speed", "measured speed"),
+                                     values, (self.range, self.range, self.max_speed, self.max_speed)):
+            over = np.abs(value) > lim
+            if np.any(over):
+                k = int(np.argmax(over))
+                if "angle" in label:
+                    raise LimitHit(f"{names[k]}: {label} {np.degrees(value[k] + home[k]):.1f} deg is "
+                                   f"{np.degrees(value[k]):+.1f} deg from home ({np.degrees(home[k]):.1f} deg), "
+                                   f"outside +-{np.degrees(lim[k]):.1f} deg at t = {t:.3f} s", motor=names[k])
+                raise LimitHit(f"{names[k]}: {label} {value[k] * 30 / np.pi:.1f} rpm outside "
+                               f"+-{lim[k] * 30 / np.pi:.1f} rpm at t = {t:.3f} s", motor=names[k])

@@ -1,0 +1,112 @@
+"""Omega and dOmega/dt of the frame from the gyro (paper, section IV-C; issue 6).
+
+* :class:`GyroBias` -- the zero-rate offset, averaged at start-up with the device at rest (the
+  MPU6050's offset is up to +-20 deg/s, far more than the motions' noise floor) and subtracted from
+  then on.
+* :class:`OmegaEstimator` -- the interface of an estimator the bench's controller runs each tick:
+  ``reset(gyro)`` (hold at a measured rate, derivative zero), ``update(gyro, **inputs) -> (omega,
+  omega_dot)``, ``delay_s`` (low-frequency group delay). A model-based estimator (a Kalman filter
+  over the frame's dynamics fusing encoders and commanded torques, issue 9) implements the same
+  interface and takes its further measurements as keyword inputs.
+* :class:`RateFilter` -- today's estimator: a second-order state-variable filter per axis,
+  ``x1' = x2``, ``x2' = w^2 (y - x1) - 2 zeta w x2`` (a critically-sampled Butterworth low-pass whose
+  second state is the exact derivative of the first), discretized exactly (zero-order hold,
+  ``scipy.signal.cont2discrete``) at the loop rate with the newest gyro sample held.
+  ``Omega_hat = x1``, ``Omega_dot_hat = x2``. Cut-off ``omega_filter_hz`` (50 Hz default),
+  ``zeta = 0.707``: it adds a group delay of ``2 zeta / w`` = 4.5 ms at low frequency (plus the
+  sensor's DLPF and the serial line: ``sensing_delay_ms``); the derivative's noise grows as
+  ``w^1.5`` so the cut-off trades delay against torque noise (``x2`` is what enters eq. 7 through
+  ``I_a Omega_dot``). One compiled call per tick (:func:`svf_step`).
+"""
+
+from __future__ import annotations
+
+import abc
+
+import numpy as np
+from numba import njit
+from scipy.signal import cont2discrete
+
+FILTER_DAMPING = 0.7071
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+
+@njit(**_JIT)
+def svf_step(x1, x2, y, a11, a12, a21, a22, b1, b2):
+    """One exact-discretized step of the state-variable filter (see :class:`RateFilter`), in place."""
+    for a in range(3):
+        u, v = x1[a], x2[a]
+        x1[a] = a11 * u + a12 * v + b1 * y[a]
+        x2[a] = a21 * u + a22 * v + b2 * y[a]
+
+
+class GyroBias:
+    """The gyro's zero-rate offset: the running mean of the samples given to :meth:`add`."""
+
+    def __init__(self):
+        self._sum = np.zeros(3)
+        self._n = 0
+        self.bias = np.zeros(3)
+
+    def add(self, gyro):
+        """One more sample taken at rest; returns the updated bias."""
+        self._sum += gyro
+        self._n += 1
+        self.bias = self._sum / self._n
+        return self.bias
+
+
+class OmegaEstimator(abc.ABC):
+    """What the bench's controller asks of an Omega / dOmega/dt estimator (see the module docstring).
+    ``omega`` and ``omega_dot`` are the current estimates (3-vectors, rad/s and rad/s^2)."""
+
+    delay_s: float = 0.0
+    omega: np.ndarray
+    omega_dot: np.ndarray
+
+    @abc.abstractmethod
+    def reset(self, gyro):
+        """Restart at the bias-corrected rate ``gyro``, derivative zero."""
+
+    @abc.abstractmethod
+    def update(self, gyro, **inputs):
+        """One tick with the newest bias-corrected gyro sample; returns ``(omega, omega_dot)``."""
+
+
+class RateFilter(OmegaEstimator):
+    """Omega and Omega_dot from the bias-corrected gyro: 2nd-order state-variable filter (see module)."""
+
+    def __init__(self, cutoff_hz, dt, zeta=FILTER_DAMPING):
+        w = 2 * np.pi * cutoff_hz
+        A = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
+        Bc = np.array([[0.0], [w * w]])
+        Ad, Bd, *_ = cont2discrete((A, Bc, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
+        self.Ad, self.Bd = Ad, Bd[:, 0]
+        self._a = tuple(float(v) for v in self.Ad.ravel())
+        self._b = tuple(float(v) for v in self.Bd)
+        self.delay_s = 2 * zeta / w
+        self.x1 = np.zeros(3)
+        self.x2 = np.zeros(3)
+
+    @property
+    def omega(self):
+        return self.x1
+
+    @property
+    def omega_dot(self):
+        return self.x2
+
+    def reset(self, gyro):
+        self.x1 = np.array(gyro, dtype=float)
+        self.x2 = np.zeros(3)
+
+    def update(self, gyro, **inputs):
+        """One step with the newest sample ``gyro``; returns ``(x1, x2)`` (updated in place)."""
+        svf_step(self.x1, self.x2, gyro, *self._a, *self._b)
+        return self.x1, self.x2
+
+    def warmup(self):
+        """Load the compiled step now (numba loads it from its cache on the first call), on scratch copies."""
+        svf_step(np.zeros(3), np.zeros(3), np.zeros(3), *self._a, *self._b)
+        return self

@@ -1,0 +1,419 @@
+"""Position-loop design (paper, section IV-C): plant discretization, margins, the sample-by-sample
+loop simulation and the optimiser that ``igen tune`` (:mod:`igen_cli.sim.tune`) runs per motor.
+
+* **PID** (:mod:`igen_cli.control.pid`): ``C(z) = kp + ki Ts z/(z-1) + kd (z-1)/((Tf+Ts) z - Tf)``,
+  the backward-Euler form of ``kp + ki/s + kd s/(Tf s + 1)``, with clamping anti-windup at the
+  drive's limit; the loop simulation steps the same compiled :func:`~igen_cli.control.pid.pid_update`
+  the bench runs.
+* **Loop**: ``L(z) = C(z) P_zoh(z) z^-m`` with the plant (:mod:`igen_cli.control.plant`) discretized
+  by ``control.c2d(..., 'zoh')`` at the loop rate and the sensing delay as ``m`` whole samples (a
+  fractional rest by a 2nd-order Pade before the ZOH).
+* **Optimiser** (:func:`design_loop`): the PID's shape is set by a crossover ``wc``: derivative zero at
+  ``wc/alpha``, filter pole ``1/Tf = alpha wc``, integral zero at ``wc/beta``, gain so ``|L(wc)| = 1``
+  at the home configuration. It searches ``(alpha, beta)`` on a grid and bisects ``wc`` for the
+  widest closed-loop bandwidth (the smallest over the configurations) that keeps, at *every*
+  sampled load inertia, a stable loop with phase margin >= 45 deg and gain margin >= 6 dB (both
+  the upper and, for this conditionally stable loop, the lower gain margin), and keeps the drive
+  command within its limit when following the reference trajectory.
+* **Report**: margins (``control.stability_margins``), closed-loop bandwidth, step overshoot and
+  settling (``control.step_info``), the tracking error on the reference from :func:`simulate_loop`
+  (saturation, anti-windup, delay, and the coupling torques of eq. 6 as a disturbance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..errors import IgenError
+from .pid import PIDGains, pid_update, shaped_gains
+from .plant import MotorPlant
+
+PHASE_MARGIN_DEG = 45.0
+GAIN_MARGIN_DB = 6.0
+ALPHAS = (2.0, 3.0, 4.0, 6.0, 9.0)
+BETAS = (4.0, 8.0, 16.0, 32.0)
+
+
+
+@dataclass(frozen=True)
+class DiscretePlant:
+    """ZOH discretization of a plant at one joint inertia, with the sensing delay."""
+
+    J: float
+    Ts: float
+    delay_s: float
+    num: np.ndarray          # P_zoh(z) z^-m (pade rest included), descending powers of z
+    den: np.ndarray
+
+    def transfer_function(self):
+        import control
+        return control.tf(self.num, self.den, self.Ts)
+
+
+def discretize(plant: MotorPlant, J, Ts, delay_s) -> DiscretePlant:
+    """``P(s)`` at inertia ``J``, ZOH at ``Ts``, sensing delay as whole samples (+ Pade rest)."""
+    import control
+
+    P = plant.transfer_function(J)
+    m = int(math.floor(delay_s / Ts + 1e-9))
+    rest = delay_s - m * Ts
+    if rest > 1e-12:
+        P = P * control.tf(*control.pade(rest, 2))
+    Pd = control.c2d(P, Ts, "zoh")
+    num, den = np.atleast_1d(Pd.num[0][0]), np.atleast_1d(Pd.den[0][0])
+    den = np.polymul(den, np.r_[1.0, np.zeros(m)])
+    return DiscretePlant(float(J), Ts, delay_s, num, den)
+
+
+def loop_polynomials(gains: PIDGains, dp: DiscretePlant):
+    cn, cd = gains.polynomials()
+    return np.polymul(cn, dp.num), np.polymul(cd, dp.den)
+
+
+def loop_transfer_function(gains: PIDGains, dp: DiscretePlant):
+    """``L(z) = C(z) P_zoh(z) z^-m`` (python-control)."""
+    import control
+    num, den = loop_polynomials(gains, dp)
+    return control.tf(num, den, gains.Ts)
+
+
+def _grid(Ts, points=1500):
+    return np.geomspace(2 * np.pi * 1e-2, np.pi / Ts * 0.999, points)
+
+
+def quick_margins(num, den, Ts, w):
+    """Fast margins on a frequency grid (for the optimizer): ``(stable, pm_deg, gm_db_min_abs,
+    wc, bandwidth_rad_s)``. ``gm_db_min_abs`` is the smaller of the upper and lower gain margins in
+    |dB| (this loop is conditionally stable: the phase is below -180 deg at low frequency)."""
+    char = np.polyadd(den, num)
+    stable = bool(np.all(np.abs(np.roots(char)) < 1.0))
+    z = np.exp(1j * w * Ts)
+    L = np.polyval(num, z) / np.polyval(den, z)
+    mag = np.abs(L)
+    lm = np.log(mag)
+    ic = np.flatnonzero(np.diff(np.sign(lm)) != 0)
+    pm, wc = math.inf, math.nan
+    for i in ic:
+        f = lm[i] / (lm[i] - lm[i + 1])
+        wx = w[i] * (w[i + 1] / w[i]) ** f
+        Lx = np.polyval(num, np.exp(1j * wx * Ts)) / np.polyval(den, np.exp(1j * wx * Ts))
+        p = np.remainder(np.degrees(np.angle(Lx)), 360.0) - 180.0
+        if abs(p) < abs(pm):
+            pm, wc = p, wx
+    im = L.imag
+    ig = np.flatnonzero((np.diff(np.sign(im)) != 0) & (L.real[:-1] < 0))
+    gm = math.inf
+    for i in ig:
+        f = im[i] / (im[i] - im[i + 1])
+        g = -20 * np.log10(mag[i] + f * (mag[i + 1] - mag[i]))
+        gm = min(gm, abs(g))
+    T = np.abs(L / (1 + L))
+    below = np.flatnonzero(T < 1 / math.sqrt(2))
+    bw = float(w[below[0]]) if below.size else float(w[-1])
+    return stable, float(pm), float(gm), float(wc), bw
+
+
+@dataclass
+class Margins:
+    """Margins of one loop at one joint inertia (python-control's ``stability_margins``)."""
+
+    J: float
+    gain_margin_db: float
+    phase_margin_deg: float
+    crossover_hz: float
+    phase_crossover_hz: float
+    stability_margin: float
+    bandwidth_hz: float
+    stable: bool
+    overshoot_pct: float
+    settling_time_s: float
+
+    def describe(self):
+        return {"joint_inertia_kg_m2": self.J, "gain_margin_db": self.gain_margin_db,
+                "phase_margin_deg": self.phase_margin_deg, "crossover_hz": self.crossover_hz,
+                "phase_crossover_hz": self.phase_crossover_hz, "stability_margin": self.stability_margin,
+                "bandwidth_hz": self.bandwidth_hz, "stable": self.stable,
+                "step_overshoot_pct": self.overshoot_pct, "step_settling_time_s": self.settling_time_s}
+
+
+def margins(gains: PIDGains, dp: DiscretePlant) -> Margins:
+    """Margins, closed-loop bandwidth and step response of ``L = C P z^-m`` with python-control."""
+    import warnings
+
+    import control
+
+    L = loop_transfer_function(gains, dp)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gm, pm, sm, wpc, wc, _ = control.stability_margins(L)
+    T = control.feedback(L, 1)
+    stable = bool(np.all(np.abs(T.poles()) < 1.0))
+    w = _grid(gains.Ts, 3000)
+    Tw = np.abs(T(np.exp(1j * w * gains.Ts)))
+    below = np.flatnonzero(Tw < 1 / math.sqrt(2))
+    bw = float(w[below[0]]) if below.size else float(w[-1])
+    info = control.step_info(T, T=np.arange(0, 2.0, gains.Ts)) if stable else {}
+    return Margins(dp.J, float(20 * np.log10(gm)) if np.isfinite(gm) else math.inf, float(pm),
+                   float(wc / 2 / np.pi), float(wpc / 2 / np.pi), float(sm), bw / 2 / np.pi, stable,
+                   float(info.get("Overshoot", math.nan)), float(info.get("SettlingTime", math.nan)))
+
+
+# --------------------------------------------------------------------------------------------------
+# sample-by-sample loop simulation
+
+
+@njit(cache=True, nogil=True)
+def _loop_kernel(Ad, Bd, x0, hist0, integral0, r, d, m, frac, kp, ki, kd, Tf, Ts, lim, current_drive, out):
+    """One motor's loop from state ``x0``: ``out[:, 0..4]`` = angle, rate, applied current,
+    unsaturated command, applied command. The measured angle is ``m + frac`` samples old;
+    ``hist0[j]`` is the angle ``j + 1`` samples before the start, ``integral0`` the integrator's
+    initial value (the error and the derivative filter start at zero: see :func:`initial_state`)."""
+    nx = Ad.shape[0]
+    x = x0.copy()
+    hist = hist0.copy()
+    integral = integral0
+    deriv = 0.0
+    last = 0.0
+    for k in range(r.shape[0]):
+        for j in range(m + 1, 0, -1):
+            hist[j] = hist[j - 1]
+        hist[0] = x[0]
+        y = (1.0 - frac) * hist[m] + frac * hist[m + 1]
+        e = r[k] - y
+        ua, u, integral, deriv = pid_update(e, last, integral, deriv, kp, ki, kd, Tf, Ts, lim)
+        last = e
+        out[k, 0] = x[0]
+        out[k, 1] = x[1]
+        out[k, 2] = ua if current_drive else x[2]
+        out[k, 3] = u
+        out[k, 4] = ua
+        xn = np.zeros(nx)
+        for i in range(nx):
+            s = Bd[i, 0] * ua + Bd[i, 1] * d[k]
+            for j in range(nx):
+                s += Ad[i, j] * x[j]
+            xn[i] = s
+        x = xn
+    return out
+
+
+
+@dataclass
+class Reference:
+    """The loops' reference: the washed-out trajectory of ``simulate()`` at the loop rate."""
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    tau_m: np.ndarray
+    omega: np.ndarray
+    domega: np.ndarray
+    tau_a: np.ndarray
+    tau_des: np.ndarray
+    sim: object
+
+
+def reference(sim, Ts) -> Reference:
+    t = np.arange(0.0, sim.t[-1] + 1e-12, Ts)
+    interp = lambda X: np.stack([np.interp(t, sim.t, X[:, k]) for k in range(X.shape[1])], -1)  # noqa: E731
+    omega, domega = sim.scenario.motion(t)
+    return Reference(t, interp(sim.q), interp(sim.dq), interp(sim.ddq), interp(sim.tau_m), omega, domega,
+                     interp(sim.tau_a), interp(sim.tau_des), sim)
+
+
+def disturbance(plant: MotorPlant, ref: Reference, k: int):
+    """Joint torque the loop must supply beyond ``J_nominal q_ddot``: the rest of eq. (6)
+    (coupling and velocity terms), so that perfect tracking needs exactly ``tau_m + J_rotor q_ddot``."""
+    return ref.tau_m[:, k] - plant.inertia_nominal_kg_m2 * ref.ddq[:, k]
+
+
+def initial_state(plant: MotorPlant, ref: Reference, k: int, Ts: float, delay_s: float):
+    """The loop's steady state at the start of the reference, so the first samples kick nothing.
+
+    A spinning wheel (``dq0 != 0``) is a ramp reference; the loop (two integrators: the PID's and
+    the plant's) follows a ramp with zero *measured* error, so in steady state the joint leads the
+    reference by the sensing delay: ``x(t) = r(t + delay)`` for ``t <= 0``. Then the delayed
+    measurement equals the reference (error 0, so the derivative filter and ``last`` error are 0),
+    the past measurements ``hist0[j] = dq0 (delay - (j + 1) Ts)`` (relative to ``q0``), and the
+    integrator holds the whole drive command :func:`feedforward_demand` needs at ``t = 0`` (the
+    PID has no separate feed-forward). A voltage drive also starts with that current flowing.
+    Returns ``(x0, hist0, integral0)``.
+
+    Starting instead from an empty history (the angle seen as 0 for ``m`` samples while the wheel
+    turns) makes the first measurement an error step of ``dq0 m Ts`` whose derivative kick,
+    ``kd dq0 Ts / (Tf + Ts)`` per sample, put the wheels' command at the drive's limit."""
+    dq0, a0 = float(ref.dq[0, k]), float(ref.ddq[0, k])
+    m = int(math.floor(delay_s / Ts + 1e-9))
+    x0 = np.zeros(3 if plant.drive == "voltage" else 2)
+    x0[0] = dq0 * delay_s + 0.5 * a0 * delay_s ** 2
+    x0[1] = dq0 + a0 * delay_s
+    tp = delay_s - Ts * np.arange(1, m + 3)
+    hist0 = dq0 * tp + 0.5 * a0 * tp ** 2
+    ff = feedforward_demand(plant, ref, k)
+    integral0 = float(ff[0]) if ff.size else 0.0
+    if plant.drive == "voltage":
+        x0[2] = float((ref.tau_m[0, k] + plant.reflected_inertia_kg_m2 * ref.ddq[0, k]) / plant.torque_gain)
+    return x0, hist0, integral0
+
+
+def simulate_loop(plant: MotorPlant, gains: PIDGains, ref: Reference, k: int, delay_s: float):
+    """Track motor ``k``'s reference with the discrete PID on the linear plant (nominal inertia),
+    saturation and anti-windup included. Returns ``(angle, rate, accel, current, command_unsat)``."""
+    from scipy.signal import cont2discrete
+
+    Ts = gains.Ts
+    J = plant.joint_inertia()
+    A, B, C, D = plant.state_space(J)
+    Ad, Bd, *_ = cont2discrete((A, B, C, D), Ts, method="zoh")
+    m = int(math.floor(delay_s / Ts + 1e-9))
+    frac = delay_s / Ts - m
+    d = disturbance(plant, ref, k)
+    r = ref.q[:, k] - ref.q[0, k]
+    out = np.zeros((r.size, 5))
+    x0, hist0, integral0 = initial_state(plant, ref, k, Ts, delay_s)
+    _loop_kernel(np.ascontiguousarray(Ad), np.ascontiguousarray(Bd), x0, hist0, float(integral0),
+                 np.ascontiguousarray(r), np.ascontiguousarray(d), m, float(frac), gains.kp, gains.ki, gains.kd,
+                 gains.Tf, Ts, gains.output_limit, plant.drive == "current", out)
+    accel = (plant.torque_gain * out[:, 2] - d) / J
+    return out[:, 0] + ref.q[0, k], out[:, 1], accel, out[:, 2], out[:, 3]
+
+
+def feedforward_demand(plant: MotorPlant, ref: Reference, k: int) -> np.ndarray:
+    """Drive command perfect tracking needs: current ``(tau_m + J_rotor q_ddot) / (eta N K_t)`` (and,
+    for a voltage drive, ``R i + L di/dt + K_t N q_dot``)."""
+    i = (ref.tau_m[:, k] + plant.reflected_inertia_kg_m2 * ref.ddq[:, k]) / plant.torque_gain
+    if plant.drive == "current":
+        return i
+    didt = np.gradient(i, ref.t) if i.size > 1 else 0 * i
+    return plant.resistance_ohm * i + plant.inductance_H * didt + plant.torque_constant_Nm_per_A * plant.ratio * ref.dq[:, k]
+
+
+# --------------------------------------------------------------------------------------------------
+# design
+
+
+@dataclass
+class LoopDesign:
+    """One motor's designed loop and everything reported about it."""
+
+    motor: str
+    plant: MotorPlant
+    gains: PIDGains
+    shape: dict                        # wc_hz, alpha, beta
+    nominal: Margins
+    worst: Margins
+    samples: list                      # Margins at every sampled inertia
+    tracking: dict
+    meets_margins: bool
+    current_ok: bool
+    discrete: DiscretePlant            # at the nominal inertia
+    message: str = ""
+
+    def closed_loop_response(self, f_hz):
+        """``T(e^{j w Ts})`` at the nominal inertia."""
+        num, den = loop_polynomials(self.gains, self.discrete)
+        z = np.exp(2j * np.pi * np.asarray(f_hz) * self.gains.Ts)
+        L = np.polyval(num, z) / np.polyval(den, z)
+        return L / (1 + L)
+
+
+def _feasible_margins(gains, dps, w, pm_min, gm_min):
+    bws = []
+    for dp in dps:
+        num, den = loop_polynomials(gains, dp)
+        stable, pm, gm, wc, bw = quick_margins(num, den, gains.Ts, w)
+        if not (stable and pm >= pm_min and gm >= gm_min):
+            return None
+        bws.append(bw)
+    return min(bws)
+
+
+def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k: int = 0,
+                pm_min=PHASE_MARGIN_DEG, gm_min=GAIN_MARGIN_DB, alphas=ALPHAS, betas=BETAS, iterations=30):
+    """Widest-bandwidth PID for one motor (see the module docstring); returns :class:`LoopDesign`."""
+    Js = plant.inertia_samples()
+    dps = [discretize(plant, J, Ts, delay_s) for J in Js]
+    dnom = discretize(plant, plant.joint_inertia(), Ts, delay_s)
+    w = _grid(Ts)
+    limit = plant.output_limit
+    ff_peak = float(np.abs(feedforward_demand(plant, ref, k)).max(initial=0.0)) if ref is not None else 0.0
+    allowed = max(limit, 1.25 * ff_peak)
+
+    def gains_at(wc, alpha, beta):
+        g1 = shaped_gains(wc, alpha, beta, 1.0, Ts, limit)
+        num, den = loop_polynomials(g1, dnom)
+        z = np.exp(1j * wc * Ts)
+        K = 1.0 / abs(np.polyval(num, z) / np.polyval(den, z))
+        return shaped_gains(wc, alpha, beta, K, Ts, limit)
+
+    def current_ok(g):
+        if ref is None:
+            return True
+        unsat = simulate_loop(plant, PIDGains(g.kp, g.ki, g.kd, g.Tf, g.Ts, math.inf), ref, k, delay_s)[4]
+        return float(np.abs(unsat).max(initial=0.0)) <= allowed
+
+    best = None
+    w_lo, w_hi = 2 * np.pi * 0.2, 0.5 * np.pi / Ts
+    for alpha in alphas:
+        for beta in betas:
+            lo, hi = w_lo, w_hi
+            if _feasible_margins(gains_at(lo, alpha, beta), dps, w, pm_min, gm_min) is None:
+                continue
+            for _ in range(iterations):
+                mid = math.sqrt(lo * hi)
+                ok = _feasible_margins(gains_at(mid, alpha, beta), dps, w, pm_min, gm_min) is not None
+                lo, hi = (mid, hi) if ok else (lo, mid)
+                if hi / lo < 1.005:
+                    break
+            wc = lo
+            g = gains_at(wc, alpha, beta)
+            if not current_ok(g):
+                lo, hi = w_lo, wc
+                if not current_ok(gains_at(lo, alpha, beta)):
+                    wc = lo
+                else:
+                    for _ in range(iterations):
+                        mid = math.sqrt(lo * hi)
+                        lo, hi = (mid, hi) if current_ok(gains_at(mid, alpha, beta)) else (lo, mid)
+                        if hi / lo < 1.01:
+                            break
+                    wc = lo
+                g = gains_at(wc, alpha, beta)
+            bw = _feasible_margins(g, dps, w, pm_min, gm_min)
+            score = bw if bw is not None else -1.0
+            if best is None or score > best[0]:
+                best = (score, g, dict(crossover_design_hz=wc / 2 / np.pi, alpha=alpha, beta=beta))
+    if best is None:
+        raise IgenError(f"motor {plant.motor}: no PID of the searched family meets PM >= {pm_min} deg and "
+                        f"GM >= {gm_min} dB at every configuration with a {delay_s * 1e3:g} ms delay at "
+                        f"{1 / Ts:g} Hz; lower the delay or raise the loop rate")
+    _, g, shape = best
+    samples = [margins(g, dp) for dp in dps]
+    nominal = margins(g, dnom)
+    worst = min(samples, key=lambda s: (s.stable, min(s.phase_margin_deg - pm_min,
+                                                      abs(s.gain_margin_db) - gm_min)))
+    meets = all(s.stable and s.phase_margin_deg >= pm_min - 1e-6 and abs(s.gain_margin_db) >= gm_min - 1e-6
+                for s in samples)
+    tracking = {}
+    cur_ok = True
+    msg = ""
+    if ref is not None:
+        q, dq, ddq, i, unsat = simulate_loop(plant, g, ref, k, delay_s)
+        err = q - ref.q[:, k]
+        tracking = {"max_error_deg": float(np.degrees(np.abs(err).max(initial=0.0))),
+                    "rms_error_deg": float(np.degrees(np.sqrt(np.mean(err ** 2)))) if err.size else 0.0,
+                    "max_command": float(np.abs(unsat).max(initial=0.0)), "command_limit": limit,
+                    "feedforward_peak": ff_peak, "saturated_fraction": float(np.mean(np.abs(unsat) > limit)),
+                    "unit": plant.output_unit}
+        cur_ok = tracking["max_command"] <= limit
+        if ff_peak > limit:
+            msg = (f"the reference needs {ff_peak:.3g} {plant.output_unit} > the drive's {limit:.3g} "
+                   f"{plant.output_unit} even with perfect tracking: no gains can follow it; the loop "
+                   f"was allowed {allowed:.3g} {plant.output_unit} (1.25 x that demand)")
+        tracking["_trajectory"] = (q, dq, ddq)
+    return LoopDesign(plant.motor, plant, g, shape, nominal, worst, samples, tracking, meets, cur_ok, dnom, msg)

@@ -1,0 +1,118 @@
+"""The ``tuning:`` section of a device file: its schema and its one reader (``igen tune --write``
+writes it, :mod:`igen_cli.report.tuning_yaml`; ``igen simulate --washout``, ``igen run`` and the round
+trip of ``igen tune --write`` read it here).
+
+Errors are located in the device file when the device has a ``doc``; a device without a section
+asked for its washout raises :class:`~igen_cli.errors.MissingTuningError` (the CLI adds how to get one).
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..config.schema import Anything, Mapping, Number, SchemaError, String, format_path
+from ..errors import IgenError
+
+BUTTERWORTH = 1 / math.sqrt(2)
+
+WASHOUT_SCHEMA = Mapping({
+    "order": Number(integer=True, minimum=1, maximum=2, doc="1 or 2: order of the high-pass"),
+    "cutoff_hz": Number(positive=True, doc="cutoff frequency of the high-pass"),
+    "damping": Number(default=BUTTERWORTH, positive=True, doc="damping ratio (order 2)"),
+    "home_deg": Number(default=0.0, doc="angle a gimbal returns to (wheels, order 2: reference angle at t = 0)"),
+    "nominal_speed_rpm": Number(default=None, doc="speed a wheel returns to (wheels only; default 0)"),
+})
+"""A motor's ``washout:`` entry in a device's ``tuning:`` section."""
+
+CONTROLLER_SCHEMA = Mapping({
+    "kp": Number(doc="proportional gain, output unit per rad"),
+    "ki": Number(default=0.0, doc="integral gain, output unit per (rad s)"),
+    "kd": Number(default=0.0, doc="derivative gain, output unit s per rad"),
+    "derivative_filter_s": Number(minimum=0.0, doc="time constant Tf of the derivative filter"),
+    "sample_time_s": Number(positive=True, doc="loop sample time"),
+    "output_limit": Number(positive=True, doc="clamp of the output (drive's current or voltage limit)"),
+    "output_unit": String(choices=("A", "V"), doc="A (current drive) or V (voltage drive)"),
+    "torque_per_output_Nm": Number(default=None, positive=True,
+                                   doc="joint N m per output unit (eta N K_t, current drive): a loop that "
+                                       "commands torque multiplies kp, ki, kd and output_limit by it"),
+})
+MOTOR_TUNING_SCHEMA = Mapping({
+    "drive": String(default="current", choices=("current", "voltage"), doc="drive type"),
+    "controller": Mapping(CONTROLLER_SCHEMA.fields, default=None, doc="the position PID"),
+    "margins": Anything(default=None, doc="informative: worst-configuration margins at design time"),
+    "washout": Anything(default=None, doc="the washout (order, cutoff_hz, damping, home_deg | nominal_speed_rpm)"),
+})
+TUNING_SCHEMA = Mapping({
+    "loop_rate_hz": Number(default=None, positive=True, doc="rate the gains were designed for"),
+    "sensing_delay_ms": Number(default=None, minimum=0.0, doc="delay the gains were designed for"),
+    "scenario": String(default=None, doc="informative: the scenario of the design"),
+    "inertia_band_hz": Anything(default=None, doc="informative: band where I(jw) is within 10% of I_a"),
+    "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
+})
+"""A device's ``tuning:`` section, as ``igen tune --write`` writes it (README, igen tune)."""
+
+
+def tuning_entries(tuning_section, tree, doc=None, prefix=("tuning",)) -> dict:
+    """A device's raw ``tuning:`` section validated, errors located with ``doc``: the section by
+    :data:`TUNING_SCHEMA`, each ``motors.<name>`` (a motor of ``tree``) by :data:`MOTOR_TUNING_SCHEMA`
+    (its ``controller`` by :data:`CONTROLLER_SCHEMA`), each ``washout`` by :data:`WASHOUT_SCHEMA`.
+    This is the one reader of the section: ``igen simulate --washout``, ``igen run`` and the round
+    trip of ``igen tune --write`` all go through it."""
+    section = _validate(doc, TUNING_SCHEMA, tuning_section, prefix)
+    motors = section["motors"]
+    if not isinstance(motors, dict):
+        _raise(doc, prefix + ("motors",), "expected a mapping of motor name -> {drive, controller, margins, washout}")
+    out = {}
+    for name, entry in motors.items():
+        path = prefix + ("motors", name)
+        if name not in tree.motors:
+            _raise(doc, path, f"not a motor of this device; motors are {', '.join(tree.motors)}")
+        e = _validate(doc, MOTOR_TUNING_SCHEMA, entry, path)
+        if e["washout"] is not None:
+            w = _validate(doc, WASHOUT_SCHEMA, e["washout"], path + ("washout",))
+            if name not in tree.wheels and w["nominal_speed_rpm"] is not None:
+                _raise(doc, path + ("washout", "nominal_speed_rpm"), "a gimbal returns to home_deg, not to a speed")
+            e["washout"] = w
+        out[name] = e
+    return {**section, "motors": out}
+
+
+def validate_tuning(device):
+    """The device's ``tuning:`` section validated by :func:`tuning_entries` (errors located in the
+    file), or None when it has none."""
+    section = (device.sections or {}).get("tuning")
+    if section is None:
+        return None
+    return tuning_entries(section, device.tree, getattr(device, "doc", None))
+
+
+def _raise(doc, path, reason):
+    if doc is not None:
+        raise doc.error(path, reason)
+    raise IgenError(f"{format_path(path)}: {reason}")
+
+
+def _validate(doc, schema, data, path):
+    if doc is not None:
+        return doc.validate(schema, data, path)
+    try:
+        return schema.validate(data, path)
+    except SchemaError as exc:
+        raise IgenError(str(exc)) from None
+
+
+
+
+def _raise(doc, path, reason):
+    if doc is not None:
+        raise doc.error(path, reason)
+    raise IgenError(f"{format_path(path)}: {reason}")
+
+
+def _validate(doc, schema, data, path):
+    if doc is not None:
+        return doc.validate(schema, data, path)
+    try:
+        return schema.validate(data, path)
+    except SchemaError as exc:
+        raise IgenError(str(exc)) from None

@@ -1,0 +1,205 @@
+"""Washout design (paper, section V): the cutoff search and the rendered inertia's frequency response.
+
+**Cost of a washout.** Linearized about a configuration (velocity terms neglected, e.g. wheels at
+rest), the user's torque is ``tau_a = M11 dOmega + M12 q_ddot`` and eq. (8) gives
+``q_ddot_r = M12^+ (I_a - M11) dOmega``, so with the washout ``H_k`` the user feels
+
+    I(s) = M11 + M12 diag(H_k(s)) M12^+ (I_a - M11)
+
+the device's own (locked) inertia ``M11`` below the cutoffs and ``I_a`` above them
+(:func:`rendered_inertia`). The motor position loops multiply each ``H_k`` by their closed-loop
+``T_k``, which bounds the band from above (:mod:`igen_cli.control.loop_design`).
+
+**Cutoff choice** (:func:`select_cutoffs`): the lowest cutoff per motor that keeps every motor inside
+its limits (gimbal ``range_deg``, joint speed) with a stated margin, for given scenarios, found by
+simulating the full nonlinear model with the washout on (bisection on a common cutoff, then on each
+motor's own cutoff with the others fixed). The simulation is passed in (``simulate_fn``, normally
+:func:`igen_cli.sim.simulate.simulate`): control sits below sim in the rings (docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import IgenError
+from ..model import dynamics
+from .washout import BUTTERWORTH, Washout, default_washout
+
+
+def limits(device):
+    """Per motor ``(range_rad or None, max_speed_rad_s)`` from the device's ``motors:`` section."""
+    if not device.actuators:
+        raise IgenError(f"device {device.name} has no motors: section (catalogue motors and limits); "
+                        "see devices/prototype.yaml")
+    out = {}
+    for m in device.tree.motors:
+        a = device.actuators.get(m)
+        if a is None:
+            raise IgenError(f"device {device.name}: motor {m} is missing from the motors: section")
+        out[m] = (None if m in device.tree.wheels else a.range_rad, a.max_speed_rad_s)
+    return out
+
+
+def utilisation(result, lim, home, margin):
+    """Per motor: peak excursion / allowed excursion (<= 1 is inside the limits with the margin).
+
+    Gimbals: ``max(|q - home| / range, |q_dot| / max_speed)``; wheels: ``|q_dot| / max_speed``; the
+    allowed value is ``(1 - margin)`` times the limit. A run that stopped early (singular) counts as
+    infinitely over.
+    """
+    out = {}
+    for k, m in enumerate(result.device.tree.motors):
+        rng, vmax = lim[m]
+        u = float(np.abs(result.dq[:, k]).max(initial=0.0)) / vmax
+        if rng is not None:
+            u = max(u, float(np.abs(result.q[:, k] - home[k]).max(initial=0.0)) / rng)
+        out[m] = u / (1.0 - margin) if result.success else math.inf
+    return out
+
+
+@dataclass
+class CutoffSelection:
+    """What :func:`select_cutoffs` found; ``peaks`` per scenario, per motor, with the washout on."""
+
+    washout: Washout
+    margin: float
+    feasible: bool
+    binding: dict                     # motor -> True if its limit set the cutoff
+    peaks: list                       # [{scenario, inertia_ratio, status, motors: {m: {...}}}]
+    message: str = ""
+    simulations: int = 0
+
+
+def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, gimbal_order=2, wheel_order=1,
+                   damping=BUTTERWORTH, iterations=8, simulate_fn=None) -> CutoffSelection:
+    """The lowest washout cutoff per motor that keeps every motor inside its limits with ``margin``
+    in every scenario, by simulating the full nonlinear model (eq. 8 plus the washout).
+
+    1. bisection (log scale, ``iterations`` steps) on a cutoff shared by every motor in
+       ``[f_min_hz, f_max_hz]``;
+    2. for each motor in turn, bisection of its own cutoff below the shared one, the others fixed.
+
+    Feasibility is assumed monotonic in each cutoff (a faster washout moves less); the result is
+    checked by a final simulation of every scenario. If even ``f_max_hz`` is not enough, the
+    selection is returned with ``feasible=False`` and the peaks at ``f_max_hz``.
+    """
+    if simulate_fn is None:
+        raise IgenError("select_cutoffs needs simulate_fn (igen_cli.sim.simulate.simulate)")
+    lim = limits(device)
+    base = default_washout(device, scenarios[0], f_max_hz, gimbal_order, wheel_order, damping)
+    homes = [sc.initial_state(device.tree)[0] for sc in scenarios]
+    count = [0]
+
+    def run(wo):
+        results = []
+        for sc, home in zip(scenarios, homes):
+            count[0] += 1
+            r = simulate_fn(device, sc, washout=wo)
+            results.append((r, utilisation(r, lim, home, margin)))
+        return results
+
+    def ok(wo):
+        return all(max(u.values()) <= 1.0 for _, u in run(wo))
+
+    def lowest(make, lo, hi):
+        """Smallest f in [lo, hi] with ok(make(f)), assuming ok(make(hi))."""
+        if ok(make(lo)):
+            return lo
+        for _ in range(iterations):
+            mid = math.sqrt(lo * hi)
+            lo, hi = (lo, mid) if ok(make(mid)) else (mid, hi)
+        return hi
+
+    motors = device.tree.motors
+    if not ok(base):
+        final = run(base)
+        return CutoffSelection(base, margin, False, {m: True for m in motors}, _peaks(final, scenarios, lim, homes),
+                               f"even a {f_max_hz:g} Hz washout leaves a motor outside its limits "
+                               f"(margin {margin:.0%}); the motion is too large for this device",
+                               count[0])
+    f_common = lowest(lambda f: base.with_cutoffs({m: f for m in motors}), f_min_hz, f_max_hz)
+    cut = {m: f_common for m in motors}
+    binding = {}
+    for m in motors:
+        f = lowest(lambda f: base.with_cutoffs({**cut, m: f}), f_min_hz, cut[m])
+        binding[m] = f > f_min_hz
+        cut[m] = f
+    wo = base.with_cutoffs(cut)
+    final = run(wo)
+    feasible = all(max(u.values()) <= 1.0 for _, u in final)
+    msg = "" if feasible else "the per-motor refinement broke a limit (feasibility not monotonic); " \
+                              "use the shared cutoff"
+    if not feasible:
+        wo = base.with_cutoffs({m: f_common for m in motors})
+        final = run(wo)
+        feasible = all(max(u.values()) <= 1.0 for _, u in final)
+    return CutoffSelection(wo, margin, feasible, binding, _peaks(final, scenarios, lim, homes), msg, count[0])
+
+
+def _peaks(results, scenarios, lim, homes):
+    out = []
+    for (r, u), sc, home in zip(results, scenarios, homes):
+        motors = {}
+        for k, m in enumerate(r.device.tree.motors):
+            rng, vmax = lim[m]
+            motors[m] = {"max_excursion_deg": float(np.degrees(np.abs(r.q[:, k] - home[k]).max(initial=0.0))),
+                         "range_deg": None if rng is None else float(np.degrees(rng)),
+                         "max_speed_rpm": float(np.abs(r.dq[:, k]).max(initial=0.0) * 30 / np.pi),
+                         "speed_limit_rpm": float(vmax * 30 / np.pi),
+                         "utilisation": u[m]}
+        out.append({"scenario": sc.name, "inertia_ratio": sc.inertia_ratio, "status": r.status,
+                    "message": r.message, "t_end_s": float(r.t[-1]) if r.t.size else 0.0,
+                    "rendering_deviation": r.residuals.get("washout_torque_deviation"), "motors": motors})
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# rendered inertia
+
+
+@dataclass
+class InertiaResponse:
+    """Rendered inertia ``I(j w)`` (3x3 per frequency) against ``I_a``; ``band_hz`` is where the
+    relative error ``||I - I_a||_2 / ||I_a||_2`` stays within ``tolerance``."""
+
+    f_hz: np.ndarray
+    inertia: np.ndarray          # (nf, 3, 3) complex
+    error: np.ndarray            # (nf,) relative error
+    tolerance: float
+    band_hz: tuple | None        # (low, high) contiguous band containing the highest within-tolerance point
+    locked: np.ndarray
+    inertia_a: np.ndarray
+
+    def describe(self):
+        return {"tolerance": self.tolerance,
+                "band_hz": None if self.band_hz is None else [float(self.band_hz[0]), float(self.band_hz[1])],
+                "error_at_1hz": float(np.interp(1.0, self.f_hz, self.error)),
+                "min_error": float(self.error.min())}
+
+
+def rendered_inertia(tree, inertia_a, motor_response, f_hz, q=None, tolerance=0.1) -> InertiaResponse:
+    """``I(j w) = M11 + M12 diag(G_k(j w)) M12^+ (I_a - M11)`` at configuration ``q`` (home by
+    default), with ``G_k`` the per-motor response ``motor_response (nf, n)``: the washout's
+    ``H_k`` times the position loop's closed loop ``T_k``. Linearization with velocity terms
+    neglected (exact for small motions with the wheels at rest)."""
+    q = np.zeros(tree.n_motors) if q is None else np.asarray(q, float)
+    M = dynamics.mass_matrix(tree, q)
+    M11, M12 = M[:3, :3], M[:3, 3:]
+    pinv = M12.T @ np.linalg.inv(M12 @ M12.T)
+    Ia = np.asarray(inertia_a, float)
+    G = np.asarray(motor_response)
+    I = M11[None] + np.einsum("ik,fk,kj->fij", M12, G, pinv @ (Ia - M11))
+    scale = np.linalg.norm(Ia, 2) if np.any(Ia) else 1.0
+    err = np.linalg.norm(I - Ia[None], ord=2, axis=(1, 2)) / scale
+    inside = err <= tolerance
+    band = None
+    if inside.any():
+        idx = np.flatnonzero(inside)
+        # the band is the contiguous run containing the highest-error-free stretch: take the longest run
+        runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+        run = max(runs, key=lambda r: np.log(f_hz[r[-1]] / f_hz[r[0]]) if r.size > 1 else 0.0)
+        band = (float(f_hz[run[0]]), float(f_hz[run[-1]]))
+    return InertiaResponse(np.asarray(f_hz, float), I, err, tolerance, band, M11, Ia)

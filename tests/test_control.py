@@ -1,0 +1,149 @@
+"""The control ring's one copy of each algorithm against a straightforward reference (issue 12).
+
+Each compiled piece (numba) is compared with a plain-Python or numpy transcription of its equation,
+tick for tick, so the bench and ``igen tune`` run exactly what the readable form says."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from igen_cli.bench.controller import _feedback, integrate_reference
+from igen_cli.control.estimator import GyroBias, OmegaEstimator, RateFilter
+from igen_cli.control.loop_design import simulate_loop
+from igen_cli.control.pid import DiscretePID, Pid, PIDGains, pid_update
+from igen_cli.control.plant import MotorPlant
+from igen_cli.control.washout import MotorWashout, Washout, restoring_term
+
+
+def test_compiled_pid_update_is_the_reference_pid_exactly():
+    rng = np.random.default_rng(1)
+    for g in (PIDGains(3.0, 20.0, 0.05, 2e-3, 1e-3, 1.0), PIDGains(40.0, 900.0, 0.3, 5e-4, 5e-4, math.inf)):
+        ref = DiscretePID(g)
+        e_prev = integral = deriv = 0.0
+        for e in rng.normal(0.2, 1.0, 500):
+            u, _, integral, deriv = pid_update(e, e_prev, integral, deriv, g.kp, g.ki, g.kd, g.Tf, g.Ts,
+                                               g.output_limit)
+            e_prev = e
+            assert u == ref.step(e)                                  # bit for bit, saturation included
+
+
+def test_bench_pid_takes_its_first_error_as_the_previous_one():
+    g = PIDGains(2.0, 5.0, 0.1, 1e-3, 1e-3, 10.0)
+    pid, ref = Pid.from_gains(g), DiscretePID(g)
+    ref.last_error = 0.7                          # no derivative kick on the first tick
+    assert pid(np.array([0.7]))[0] == ref.step(0.7)
+    for e in (0.1, -0.4, 2.0):
+        assert pid(np.array([e]))[0] == ref.step(e)
+
+
+def _loop_reference(plant, gains, ref, k, delay_s):
+    """simulate_loop written out in plain Python with the reference PID (same discretization)."""
+    from scipy.signal import cont2discrete
+
+    from igen_cli.control.loop_design import disturbance, initial_state
+    Ts = gains.Ts
+    Ad, Bd, *_ = cont2discrete(plant.state_space(plant.joint_inertia()), Ts, method="zoh")
+    m = int(math.floor(delay_s / Ts + 1e-9))
+    frac = delay_s / Ts - m
+    d = disturbance(plant, ref, k)
+    r = ref.q[:, k] - ref.q[0, k]
+    x, hist, integral0 = initial_state(plant, ref, k, Ts, delay_s)
+    hist = list(hist)
+    pid = DiscretePID(gains)
+    pid.integral = integral0
+    angle = []
+    for j in range(r.size):
+        hist = [x[0]] + hist[:-1]
+        y = (1 - frac) * hist[m] + frac * hist[m + 1]
+        u = pid.step(r[j] - y)
+        angle.append(x[0])
+        x = Ad @ x + Bd @ np.array([u, d[j]])
+    return np.array(angle) + ref.q[0, k]
+
+
+def test_loop_simulation_runs_the_reference_pid():
+    from types import SimpleNamespace
+    plant = MotorPlant("m", "current", 0.03, 1.0, 1e-4, 10.0, 0.8, 1e-5, 2e-4, 1e-4, 3e-4, (), (), 1.0, 24.0)
+    t = np.arange(0, 0.3, 1e-3)
+    q = np.c_[0.2 * np.sin(2 * np.pi * 3 * t)]
+    ref = SimpleNamespace(t=t, q=q, dq=np.gradient(q, t, axis=0), ddq=np.gradient(np.gradient(q, t, axis=0), t, axis=0),
+                          tau_m=1e-3 * np.cos(t)[:, None])
+    g = PIDGains(30.0, 300.0, 0.4, 1e-3, 1e-3, 0.5)
+    for delay in (0.0, 1.5e-3):
+        angle = simulate_loop(plant, g, ref, 0, delay)[0]
+        np.testing.assert_allclose(angle, _loop_reference(plant, g, ref, 0, delay), rtol=1e-12, atol=1e-12)
+
+
+def _washout():
+    return Washout(("g", "w1", "w2"), {
+        "g": MotorWashout("g", "angle", 2, 0.3, 0.6, home_rad=0.2),
+        "w1": MotorWashout("w1", "speed", 1, 0.1, nominal_rad_s=50.0),
+        "w2": MotorWashout("w2", "speed", 2, 0.05, 0.8, home_rad=-0.1, nominal_rad_s=-30.0)})
+
+
+def test_washout_restoring_term_is_the_section_v_law():
+    """-k_q (q - q_home - v_nom t) - k_v (q_dot - v_nom) with (k_q, k_v) = (w^2, 2 z w) or (0, w)."""
+    wo = _washout()
+    rng = np.random.default_rng(2)
+    q, qd, t = rng.normal(size=(7, 3)), rng.normal(size=(7, 3)) * 40, rng.uniform(0, 5, 7)
+    w = 2 * np.pi * np.array([0.3, 0.1, 0.05])
+    kq, kv = np.array([w[0] ** 2, 0.0, w[2] ** 2]), np.array([2 * 0.6 * w[0], w[1], 2 * 0.8 * w[2]])
+    qref = np.array([0.2, 0.0, -0.1]) + np.array([0.0, 0.0, -30.0]) * t[:, None]
+    expected = -kq * (q - qref) - kv * (qd - np.array([0.0, 50.0, -30.0]))
+    np.testing.assert_allclose(wo.restoring(q, qd, t), expected, rtol=1e-13, atol=1e-12)
+    G = wo.gains
+    for i in range(7):                     # the scalar compiled for the bench's kernel: the same numbers
+        got = [restoring_term(q[i, k], qd[i, k], t[i], *G[:, k]) for k in range(3)]
+        assert got == list(wo.restoring(q[i], qd[i], t[i]))
+
+
+def test_bench_kernel_adds_the_washout_and_integrates_by_semi_implicit_euler():
+    wo, n, dt, t = _washout(), 3, 1e-3, 0.37
+    rng = np.random.default_rng(3)
+    ref = rng.normal(size=(2, n))
+    ddq = rng.normal(size=n)
+    limits = np.array([np.zeros(n), np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
+    pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), dt, np.full(n, np.inf))
+    expected_ddq = ddq + wo.restoring(ref[0], ref[1], t)
+    qd = ref[1] + expected_ddq * dt
+    q = ref[0] + qd * dt
+    work = ref.copy()
+    code, _ = _feedback(work, ddq.copy(), np.zeros(n), np.zeros(n), np.zeros(n), limits, pid.params,
+                        pid.state, wo.gains, t, dt, True, True, np.zeros((2, n)))
+    assert code == 0
+    np.testing.assert_array_equal(work[1], qd)
+    np.testing.assert_array_equal(work[0], q)
+    q2, qd2 = ref[0].copy(), ref[1].copy()
+    integrate_reference(q2, qd2, expected_ddq, dt)
+    np.testing.assert_array_equal(q2, q)
+
+
+@pytest.mark.parametrize("hz, dt", [(50.0, 1e-3), (20.0, 5e-4), (200.0, 1e-4)])
+def test_rate_filter_is_the_exact_zoh_discretization(hz, dt):
+    w, z = 2 * np.pi * hz, 0.7071
+    big = np.zeros((3, 3))
+    big[:2, :2] = [[0.0, 1.0], [-w * w, -2 * z * w]]
+    big[1, 2] = w * w
+    E = expm(big * dt)
+    f = RateFilter(hz, dt)
+    np.testing.assert_allclose(f.Ad, E[:2, :2], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(f.Bd, E[:2, 2], rtol=1e-12, atol=1e-12)
+    assert isinstance(f, OmegaEstimator) and f.delay_s == pytest.approx(2 * z / w)
+    f.reset(np.array([0.1, 0.2, 0.3]))
+    y = np.array([1.0, -1.0, 0.5])
+    x1, x2 = np.array([0.1, 0.2, 0.3]), np.zeros(3)
+    for _ in range(5):
+        x1, x2 = E[0, 0] * x1 + E[0, 1] * x2 + E[0, 2] * y, E[1, 0] * x1 + E[1, 1] * x2 + E[1, 2] * y
+        om, dom = f.update(y)
+    np.testing.assert_allclose(om, x1, rtol=1e-12)
+    np.testing.assert_allclose(dom, x2, rtol=1e-12)
+
+
+def test_gyro_bias_is_the_mean_at_rest():
+    b = GyroBias()
+    samples = np.random.default_rng(4).normal(size=(50, 3))
+    for s in samples:
+        bias = b.add(s)
+    np.testing.assert_allclose(bias, samples.mean(0), rtol=1e-12)
