@@ -141,9 +141,17 @@ def tuned(tmp_path_factory):
     shutil.copy(src, dev)
     res = CliRunner().invoke(cli, ["tune", str(dev), "--inertia-ratio", "0.5", "--check-ratio", "1.5",
                                    "--check-ratio", "2.5", "--wheel-rpm", "0", "--duration", "1.0",
-                                   "--write", "--json"])
+                                   "--write", "--json", "--plot", "--plot-dir", str(tmp / "plots")])
     assert res.exit_code == 0, res.output
     return json.loads(res.stdout), dev, src
+
+
+def test_plots_are_written(tuned):
+    report, _, _ = tuned
+    from pathlib import Path
+    names = sorted(Path(p).name for p in report["plots"])
+    assert names == ["bode.png", "inertia.png", "step.png"]
+    assert all(Path(p).stat().st_size > 10_000 for p in report["plots"])
 
 
 def test_reported_margins_are_reproduced_by_python_control(tuned):

@@ -1,24 +1,19 @@
-"""PNG plots (matplotlib, headless Agg backend)."""
+"""PNG plots (matplotlib's object API: a ``Figure`` renders with the Agg canvas by itself, so no
+global backend switch and no pyplot state)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+from matplotlib.figure import Figure
 
 
 def plot_simulation(result, path):
     """Like the paper's Fig. 3: rendered (eq. 5) against prescribed (eq. 7) torque per axis, plus
     motor speeds and torques."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    fig = Figure(figsize=(8, 9))
+    axes = fig.subplots(3, 1, sharex=True)
     t = result.t
     for k, (axis, color) in enumerate(zip("xyz", ("C0", "C1", "C2"))):
         axes[0].plot(t, result.tau_a[:, k] * 1e3, color=color, label=f"rendered {axis} (eq. 5)")
@@ -44,5 +39,4 @@ def plot_simulation(result, path):
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return Path(path)

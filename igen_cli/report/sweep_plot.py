@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from .plots import _pyplot
+from matplotlib.figure import Figure
 
 _MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
 
@@ -16,8 +15,8 @@ def plot_sweep(result, path):
     device and motor (and per --param combination). Points that did not complete (singular, solver
     failure, invalid) are drawn as red crosses at their partial peak (or on the axis); points whose
     M12 came within 5x the singularity threshold get a hollow red circle."""
-    plt = _pyplot()
-    fig, (ax_w, ax_t) = plt.subplots(2, 1, figsize=(8, 8.5), sharex=True)
+    fig = Figure(figsize=(8, 8.5))
+    ax_w, ax_t = fig.subplots(2, 1, sharex=True)
     color = 0
     flagged = False
     thresholds = {id(p.scenario): p.scenario.singularity_threshold for p in result.points if p.scenario}
@@ -58,7 +57,6 @@ def plot_sweep(result, path):
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return Path(path)
 
 
