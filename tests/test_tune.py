@@ -222,6 +222,24 @@ def test_write_section_touches_only_its_block():
     assert again.count("tuning:") == 1 and "old" not in again and "# about bench" in again
 
 
+@pytest.mark.parametrize("name", ["prototype", "dgg", "flywheels", "dgg-tree"])
+def test_write_section_keeps_a_device_file_and_is_idempotent(name):
+    from igen_cli.device import builtin_devices
+    text = builtin_devices()[name].read_text()
+    section = {"loop_rate_hz": 1000.0, "scenario": "paper-fig3", "inertia_band_hz": [0.0377, 17.66],
+               "motors": {"m": {"drive": "current", "controller": {"kp": 78.72, "derivative_filter_s": 4.46e-4}}}}
+    once = write_section(text, "tuning", section, ["header"])
+    assert once.startswith(text + "\ntuning:\n  # header\n  loop_rate_hz: 1000.0\n")
+    assert write_section(once, "tuning", section, ["header"]) == once          # a re-write changes nothing
+
+
+def test_write_section_keeps_the_files_indentation():
+    text = "device:\n    name: x\n    list:\n      - 1\n      - 2\n"
+    out = write_section(text, "tuning", {"a": {"b": 1}})
+    assert out == text + "\ntuning:\n    a:\n        b: 1\n"
+    assert write_section(out, "tuning", {"a": {"b": 2}}) == text + "\ntuning:\n    a:\n        b: 2\n"
+
+
 def test_errors_are_clear(tmp_path):
     r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1", "--out", str(tmp_path)])
     assert r.exit_code == 1 and "no tuning: section" in r.output

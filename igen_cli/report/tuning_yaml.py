@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import math
+import re
 
 import numpy as np
 from ruamel.yaml import YAML
@@ -91,13 +92,19 @@ def _set_last_post_comment(node, tok):
     node.ca.items.setdefault(list(node)[-1], [None, None, None, None])[2] = tok
 
 
+def _mapping_indent(text: str) -> int:
+    """The file's mapping indentation: the smallest indent of a nested ``key:`` line (2 if none)."""
+    widths = [len(m.group(1)) for m in re.finditer(r"^( +)[^\s#\-][^#\n]*?:(\s|$)", text, re.M)]
+    return min(widths, default=2)
+
+
 def write_section(text: str, key: str, section: dict, header=()) -> str:
     """``text`` (a device file) with its top-level ``key:`` value replaced by ``section`` (appended
     at the end if absent), ``header`` lines as comments at the top of the section. Everything else
     in the file is kept as written."""
-    _, ind, bsi = load_yaml_guess_indent(text) if text.strip() else (None, 2, 0)
-    ind = ind or 2
-    y = _yaml(ind, ind + (bsi or 0), bsi or 0)
+    ind = _mapping_indent(text)
+    seq, bsi = (load_yaml_guess_indent(text)[1:] if text.strip() else (None, None))
+    y = _yaml(ind, seq if bsi is not None else ind + 2, bsi if bsi is not None else 2)
     new = _node(section)
     if header and len(new):
         new.yaml_set_start_comment("\n".join(header), indent=ind)
@@ -115,4 +122,17 @@ def write_section(text: str, key: str, section: dict, header=()) -> str:
     if tok is not None and len(new):
         _set_last_post_comment(new, tok)       # the comments before the next key stay before it
     y.dump(data, out)
-    return out.getvalue()
+    return _keep_blank_line_before(text, out.getvalue(), key)
+
+
+def _keep_blank_line_before(before: str, after: str, key: str) -> str:
+    """ruamel.yaml drops the blank line that follows a flow-style mapping (``{...}``) when it is the
+    last value before ``key:``; put it back where the user's file had one."""
+    def blank_before(text):
+        m = re.search(rf"^{re.escape(key)}:", text, re.M)
+        return m is not None and text[:m.start()].endswith("\n\n"), m
+    had, _ = blank_before(before)
+    has, m = blank_before(after)
+    if had and not has and m is not None and m.start() > 0:
+        return after[:m.start()] + "\n" + after[m.start():]
+    return after
