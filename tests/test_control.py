@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from igen_cli.bench.controller import _feedback, integrate_reference
+from igen_cli.bench.controller import _feedback
 from igen_cli.control.estimator import GyroBias, OmegaEstimator, RateFilter
 from igen_cli.control.loop_design import simulate_loop
 from igen_cli.control.pid import DiscretePID, Pid, PIDGains, pid_update
@@ -99,25 +99,20 @@ def test_washout_restoring_term_is_the_section_v_law():
         assert got == list(wo.restoring(q[i], qd[i], t[i]))
 
 
-def test_bench_kernel_adds_the_washout_and_integrates_by_semi_implicit_euler():
-    wo, n, dt, t = _washout(), 3, 1e-3, 0.37
+def test_bench_kernel_leaves_the_references_and_adds_the_feed_forward():
+    n, dt = 3, 1e-3
     rng = np.random.default_rng(3)
     ref = rng.normal(size=(2, n))
-    ddq = rng.normal(size=n)
-    limits = np.array([np.zeros(n), np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
+    ddq, tau_ff, pos = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+    refl = np.array([0.1, 0.2, 0.3])
+    limits = np.array([refl, np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
     pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), dt, np.full(n, np.inf))
-    expected_ddq = ddq + wo.restoring(ref[0], ref[1], t)
-    qd = ref[1] + expected_ddq * dt
-    q = ref[0] + qd * dt
-    work = ref.copy()
-    code, _ = _feedback(work, ddq.copy(), np.zeros(n), np.zeros(n), np.zeros(n), limits, pid.params,
-                        pid.state, wo.gains, t, dt, True, True, np.zeros((2, n)))
+    work, out = ref.copy(), np.zeros((2, n))
+    code, _ = _feedback(work, ddq, tau_ff, pos, np.zeros(n), limits, pid.params, pid.state, dt, True, out)
     assert code == 0
-    np.testing.assert_array_equal(work[1], qd)
-    np.testing.assert_array_equal(work[0], q)
-    q2, qd2 = ref[0].copy(), ref[1].copy()
-    integrate_reference(q2, qd2, expected_ddq, dt)
-    np.testing.assert_array_equal(q2, q)
+    np.testing.assert_array_equal(work, ref)
+    np.testing.assert_allclose(out[0], tau_ff + refl * ddq, rtol=1e-15)
+    np.testing.assert_allclose(out[1], out[0] + (ref[0] - pos), rtol=1e-14)   # kp = 1, no ki/kd
 
 
 @pytest.mark.parametrize("hz, dt", [(50.0, 1e-3), (20.0, 5e-4), (200.0, 1e-4)])

@@ -324,6 +324,7 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
 
     from igen_cli.model.fast import FastRenderer
     from igen_cli.control.washout import Washout
+    from _rk4 import textbook_rk4
     dev = _device_with(tmp_path, "tuning:\n  motors:\n    flywheel1:\n      washout: {order: 2, cutoff_hz: 2, "
                                  "home_deg: 0, nominal_speed_rpm: 300}\n    gimbal1:\n      washout: {order: 2, "
                                  "cutoff_hz: 1, home_deg: 5}\n    gimbal2:\n      washout: {order: 1, cutoff_hz: 1}\n")
@@ -337,12 +338,14 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     sc = GENTLE.with_(wheel_speed_rpm=300.0)
     r = run_session(dev, sc, tmp_path / "o", config=cfg)
     assert r.success, r.loop.message
+    monkeypatch.setattr(Washout, "restoring", restoring)      # the oracle below is the interpreted term
     d = read_log_dict(tmp_path / "o" / "log")
     fr = FastRenderer(dev.tree, sc.inertia(dev), threshold=None)
     k0 = int(np.flatnonzero(d["phase"] == 2)[0])
     n = dev.tree.n_motors
     col = lambda name, k: np.array([d[f"{name}{i}"][k] for i in range(1, n + 1)])  # noqa: E731
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
+    cfg_dt = 1.0 / cfg["loop_rate_hz"]
     start = col("q_ref", k0 - 1)[2]
     assert abs(start) > 1.0                               # the wheel turned during the spin-up
     ref = Washout(wo.motors, {**wo.filters, "flywheel1": replace(wo.filters["flywheel1"], home_rad=start)})
@@ -351,9 +354,9 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
         q, qd = col("q_ref", k - 1), col("dq_ref", k - 1)
         w = np.array([d[f"w{a}"][k] for a in "xyz"])
         dw = np.array([d[f"dw{a}"][k] for a in "xyz"])
-        law = fr.render_one(q, w, qd, dw)[0]
-        extra = restoring(ref, q, qd, d["t"][k] - t_render)
-        np.testing.assert_allclose(col("ddq_ref", k), law + extra, rtol=1e-9, atol=1e-9)
+        (q1, qd1), mean_acc = textbook_rk4(fr, ref, np.array([q, qd]), w, dw, d["t"][k] - t_render, cfg_dt)
+        np.testing.assert_allclose(col("ddq_ref", k), mean_acc, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(col("q_ref", k), q1, rtol=1e-12, atol=1e-12)
         checked += 1
     assert checked > 20
 

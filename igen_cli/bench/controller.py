@@ -11,12 +11,13 @@ Per tick (``BenchController.update``):
 2. **Omega, Omega_dot**: an :class:`~igen_cli.control.estimator.OmegaEstimator`, today the
    second-order state-variable filter :class:`~igen_cli.control.estimator.RateFilter` (cut-off
    ``omega_filter_hz``, 50 Hz default: 4.5 ms group delay; see its module).
-3. **Rendering law**: ``q_ddot_ref`` by eq. (8) (``FastRenderer.render_one``, at the *reference*
-   state, which is smooth, not at the encoder readings), plus the washout's restoring
-   acceleration if the device's ``tuning:`` section has one (:func:`igen_cli.control.washout.restoring_term`,
-   evaluated at ``t - t_render``; an order-2 wheel's angle reference starts at the wheel's angle when
-   rendering starts); integrated into ``q_dot_ref``, ``q_ref`` by :func:`integrate_reference`
-   (semi-implicit Euler, one tick; the one place to swap the reference integration, issue 9).
+3. **Rendering law**: ``q_ddot_ref`` by eq. (8) at the *reference* state (smooth, not the encoder
+   readings) plus the washout's restoring acceleration if the device's ``tuning:`` section has one
+   (:func:`igen_cli.control.washout.restoring_term`, evaluated at ``t - t_render``; an order-2
+   wheel's angle reference starts at the wheel's angle when rendering starts), advanced over the
+   tick by RK4 into ``q_dot_ref``, ``q_ref`` (:func:`igen_cli.control.reference.advance_reference`:
+   the semi-implicit Euler step used before amplified the spinning device's nutation mode until the
+   gimbals ran away within seconds; see that module).
 4. **PID** per motor on ``q_ref - q``: igen tune's PID, :func:`igen_cli.control.pid.pid_step` (backward
    Euler, filtered derivative, output clamped with conditional-integration anti-windup), plus the
    feed-forward ``tau_m`` of eq. (6) and the drive train's reflected inertia times ``q_ddot_ref``.
@@ -33,12 +34,11 @@ Per tick (``BenchController.update``):
    current limit (``peak_torque_Nm``), as the drive would, and the clipped ticks are counted.
 
 Cost: the filter is one compiled call per tick (:func:`~igen_cli.control.estimator.svf_step`), the
-washout, the integration of step 3 and steps 4-5 another (:func:`_feedback`, calling the PID's
-:func:`~igen_cli.control.pid.pid_step` and the washout's :func:`~igen_cli.control.washout.restoring_term`), the
-rendering law and the eq. (5) model torque one call each of the compiled kernel
-(``FastRenderer.render_one``, ``inverse_dynamics_one``): ~18 us a tick in all, where the same
-arithmetic on numpy 3-vectors cost ~65 us (each numpy call on a tiny array is ~1 us). The limits'
-messages are still built in Python, only when one is hit (:meth:`BenchController._check_limits`).
+reference step another (four stages of the compiled rendering law), steps 4-5 a third
+(:func:`_feedback`, calling the PID's :func:`~igen_cli.control.pid.pid_step`), the eq. (5) model
+torque a fourth (``inverse_dynamics_one``); the same arithmetic on numpy 3-vectors cost several
+times more (each numpy call on a tiny array is ~1 us). The limits' messages are built in Python,
+only when one is hit (:meth:`BenchController._check_limits`).
 """
 
 from __future__ import annotations
@@ -49,11 +49,12 @@ from numba import njit
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter  # noqa: F401 (re-exported)
 from ..control.pid import Pid, pid_step
 from ..control.tuning import validate_tuning
-from ..control.washout import Washout, restoring_term
+from ..control.reference import advance_reference
+from ..control.washout import Washout
 from ..errors import IgenError, SingularityError
 from ..model.dynamics import mass_matrix
 from ..model.fast import FastRenderer
-from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
+from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from .interfaces import LimitHit, MotorCommand
 
 DEFAULT_BANDWIDTH_HZ = 10.0
@@ -66,33 +67,15 @@ _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 
 @njit(**_JIT)
-def integrate_reference(q_ref, qd_ref, ddq, dt):
-    """Advance the motor references one tick over the accelerations ``ddq``, in place: semi-implicit
-    (symplectic) Euler, ``q_dot_ref += ddq dt``, then ``q_ref += q_dot_ref dt``. The bench's
-    integration of eq. (8); swapped here when the reference dynamics change (issue 9)."""
-    for k in range(ddq.shape[0]):
-        qd_ref[k] = qd_ref[k] + ddq[k] * dt
-        q_ref[k] = q_ref[k] + qd_ref[k] * dt
-
-
-@njit(**_JIT)
-def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, wash, t_wash, dt, first, integrate, out):
-    """Steps 3 (end) to 5 of the module docstring for one tick. ``ref (2, n)`` = q_ref, q_dot_ref,
-    first integrated in place by :func:`integrate_reference` over ``ddq`` when ``integrate`` is true,
-    after adding (in place) the washout's restoring acceleration
-    (:func:`~igen_cli.control.washout.restoring_term`) with ``wash (5, n)`` = kq, kv, q0, v0, ramp
-    (:attr:`Washout.gains`; zeros: no washout). ``limits (5, n)`` = reflected inertia, angle range
+def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, first, out):
+    """Steps 4 and 5 of the module docstring for one tick, on the references ``ref (2, n)`` = q_ref,
+    q_dot_ref already advanced (:func:`~igen_cli.control.reference.advance_reference`) and their
+    acceleration ``ddq``. ``limits (5, n)`` = reflected inertia, angle range
     (travel from home), speed limit, peak torque, home angle. Returns ``(code, saturated)``: code 0 ok,
-    1 a limit is exceeded or a value is NaN (nothing changed but the washout term: the caller names
-    it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward ``tau_ff + refl ddq``,
+    1 a limit is exceeded or a value is NaN (the caller names it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward ``tau_ff + refl ddq``,
     ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
     n = ddq.shape[0]
     q_ref, qd_ref = ref[0], ref[1]
-    if integrate:
-        kq, kv, q0, v0, ramp = wash[0], wash[1], wash[2], wash[3], wash[4]
-        for k in range(n):
-            ddq[k] += restoring_term(q_ref[k], qd_ref[k], t_wash, kq[k], kv[k], q0[k], v0[k], ramp[k])
-        integrate_reference(q_ref, qd_ref, ddq, dt)
     refl, rng, max_speed, peak, home = limits[0], limits[1], limits[2], limits[3], limits[4]
     for k in range(n):
         if not (abs(q_ref[k] - home[k]) <= rng[k] and abs(pos[k] - home[k]) <= rng[k]
@@ -212,6 +195,7 @@ class BenchController:
         # turned during the spin-up): q0 is set then (update)
         self._wheel_anchor = self.wheel & (self._wash[0] != 0)
         self._anchored = False
+        self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.t_cal = float(config["calibration_s"])
         self.t_spin = float(config["spinup_s"])
@@ -233,7 +217,10 @@ class BenchController:
         n, z = self.n, np.zeros(self.n)
         self.filter.warmup()
         _feedback(np.zeros((2, n)), z.copy(), z, z, z, self._limits, self.pid.params, self.pid.state.copy(),
-                  self._wash.copy(), 0.0, self.dt, True, True, np.zeros((2, n)))
+                  self.dt, True, np.zeros((2, n)))
+        r = self.renderer
+        advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
+                          np.zeros_like(r._buf), np.empty(2 * n + 4))
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -304,20 +291,23 @@ class BenchController:
             self.ref[0], self.ref[1], ddq = q_new, qd_new, qdd
             tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
         else:
-            try:
-                ddq, tau_ff, tau_des, measure = self.renderer.render_one(self.q_ref, om, self.qd_ref, dom)
-            except SingularityError as exc:
-                raise LimitHit(f"rendering law near its singularity: {exc}") from None
             if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
                 self._wash[2] = np.where(self._wheel_anchor, self.q_ref, self._wash[2])
                 self._anchored = True
-            ddq = np.array(ddq)             # the washout term is added in place by _feedback
+            r, law = self.renderer, self._law
+            advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law)
+            ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
+            if r.threshold is not None and not measure >= r.threshold:
+                try:
+                    check_measure(measure, r.threshold, self.q_ref)
+                except SingularityError as exc:
+                    raise LimitHit(f"rendering law near its singularity: {exc}") from None
         pos = np.ascontiguousarray(state.position_rad, dtype=float)
         vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
         out = np.empty((2, n))
         pid = self.pid
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
-                                    self._wash, t - self.t_render, dt, not pid.started, integrating, out)
+                                    dt, not pid.started, out)
         if code:
             if code == 1:
                 self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)

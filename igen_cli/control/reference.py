@@ -1,0 +1,95 @@
+"""The motor references: eq. (8) integrated over one loop tick (paper, section V; issue 9).
+
+Eq. (8) fixes the torque on the frame and leaves the motors free inside that constraint. Those free
+dynamics have an undamped *nutation* mode (a gimbal rate times the wheel momentum is a torque about
+the other gimbal, which eq. 8 answers with an acceleration of that gimbal): linearised, about 5 Hz
+for the prototype at 2000 rpm and 33 Hz for the DGG at 1000 rpm. Its eigenvalues lie on the
+imaginary axis, so the integrator alone decides whether it grows:
+
+* semi-implicit (symplectic) Euler, which the bench used until issue 9, is not symplectic for
+  velocity-dependent accelerations: it amplifies the mode at about ``w^2 h / 2`` per second
+  (+0.51/s predicted, +0.58/s measured for the prototype at 2000 rpm and 1 kHz). The prescribed
+  motion alone, no bench at all, then fails after 8.3 s (DGG: 0.36 s). This is the paper's
+  "divergences happen through the numerical integration of (8)".
+* classical RK4 over the tick (:func:`advance_reference`) damps it at ``w^6 h^5 / 144`` per second,
+  about zero: along the same motion the gimbals' nutation amplitude stays constant
+  (``tests/test_reference.py``). Its stability limit ``w h < 2.83`` is
+  far above the mode at every built-in device and speed (``w h = 0.21`` for the DGG at 1000 rpm and
+  1 kHz).
+
+Within the tick the frame's rate is extrapolated with the estimated acceleration,
+``Omega(t + s) = Omega + s Omega_dot``, the washout's restoring term
+(:func:`igen_cli.control.washout.restoring_term`) is added at every stage, and the four stages are
+four calls of the compiled rendering law, inside one compiled call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ..model.fast import _render_one
+from .washout import restoring_term
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+
+@njit(**_JIT)
+def _stage(ti, tf, q, v, omega, domega, s, wash, t_wash, buf, acc):
+    """Eq. (8) plus the washout at ``(q, v)`` and ``Omega + s Omega_dot``: the accelerations into
+    ``acc``; returns the render output ``[q_ddot, tau_m, tau_des, measure]``."""
+    n = q.shape[0]
+    w = omega + s * domega
+    out = _render_one(ti, tf, q, w, v, domega, buf)
+    for k in range(n):
+        acc[k] = out[k] + restoring_term(q[k], v[k], t_wash + s, wash[0, k], wash[1, k], wash[2, k],
+                                         wash[3, k], wash[4, k])
+    return out
+
+
+@njit(**_JIT)
+def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out):
+    """Advance ``ref (2, n) = [q_ref, q_dot_ref]`` in place by one classical RK4 step of eq. (8)
+    plus the washout's restoring term (see the module docstring).
+
+    ``ti, tf``: the packed tree of :class:`~igen_cli.model.fast.FastRenderer`; ``wash (5, n)``: the
+    washout gains (:attr:`~igen_cli.control.washout.Washout.gains`, zeros for none), evaluated at
+    ``t_wash`` (time since rendering started). ``out (2 n + 4,)`` receives ``[q_ddot (n), tau_m (n),
+    tau_des (3), measure]``: the step's mean acceleration ``(k1 + 2 k2 + 2 k3 + k4) / 6`` (the one that
+    moves ``q_dot_ref`` over the tick, the feed-forward's), eq. (6)'s motor torques and eq. (7)'s
+    torque at the tick's start, and the smallest singularity measure of the four stages (the
+    caller checks it against the threshold). ``buf`` is the renderer's scratch buffer."""
+    n = ref.shape[1]
+    q0 = ref[0].copy()
+    v0 = ref[1].copy()
+    a1, a2, a3, a4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    q, v = np.empty(n), np.empty(n)
+    v2, v3 = np.empty(n), np.empty(n)
+    first = _stage(ti, tf, q0, v0, omega, domega, 0.0, wash, t_wash, buf, a1)
+    for k in range(2 * n + 3):
+        out[k] = first[k]
+    measure = first[2 * n + 3]
+    h = 0.5 * dt
+    for k in range(n):
+        q[k] = q0[k] + h * v0[k]
+        v[k] = v0[k] + h * a1[k]
+        v2[k] = v[k]
+    m = _stage(ti, tf, q, v, omega, domega, h, wash, t_wash, buf, a2)[2 * n + 3]
+    measure = min(measure, m)
+    for k in range(n):
+        q[k] = q0[k] + h * v2[k]
+        v[k] = v0[k] + h * a2[k]
+        v3[k] = v[k]
+    m = _stage(ti, tf, q, v, omega, domega, h, wash, t_wash, buf, a3)[2 * n + 3]
+    measure = min(measure, m)
+    for k in range(n):
+        q[k] = q0[k] + dt * v3[k]
+        v[k] = v0[k] + dt * a3[k]
+    m = _stage(ti, tf, q, v, omega, domega, dt, wash, t_wash, buf, a4)[2 * n + 3]
+    measure = min(measure, m)
+    for k in range(n):
+        mean_acc = (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) / 6.0
+        ref[0, k] = q0[k] + dt * (v0[k] + 2.0 * v2[k] + 2.0 * v3[k] + v[k]) / 6.0
+        ref[1, k] = v0[k] + dt * mean_acc
+        out[k] = mean_acc
+    out[2 * n + 3] = measure
