@@ -13,6 +13,18 @@
       motors: {backend: epos4, interface: socketcan, channel: can0, node_ids: [1, 2, 3, 4]}
       ft:     {backend: netft, host: 192.168.1.1, port: 49152}
 
+What the device's sensors and drive train really are (identified by ``igen validate --identify``;
+the simulated bench's plant uses them when the file is ``igen run --plant``'s TRUE_DEVICE, and
+``igen validate`` corrects a log with them when the file is the model)::
+
+    bench:
+      sensing_delay_ms: 3.0                 # the true IMU sample -> loop latency
+      imu: {alignment_deg: [0.0, 2.0, 0.0]} # IMU axes = Exp(alignment) applied to frame axes (rotation vector)
+      ft:  {offset_Nm: [1e-3, 0, 0], scale: 1.02}   # reading = scale * true torque + offset
+      motors:
+        friction:                           # joint torque lost to friction, per motor
+          gimbal1: {coulomb_Nm: 0.003, viscous_Nm_s_per_rad: 2.0e-4}
+
 Names: imu ``sim | serial``; motors ``sim | epos4``; ft ``sim | netft | none``.
 
 Real backends live in modules imported lazily (so the sim bench needs neither pyserial nor
@@ -28,8 +40,9 @@ from __future__ import annotations
 
 import importlib
 
-from ..config.schema import Anything, ListOf, Mapping, Number, String
+from ..config.schema import Anything, Field, ListOf, Mapping, Number, SchemaError, String, Vector
 from ..errors import IgenError
+from ..sim.imperfections import FRICTION_VELOCITY_RAD_S  # noqa: F401  (documented with the key)
 from .interfaces import BenchFault
 
 IMU_BACKENDS = ("sim", "serial")
@@ -46,6 +59,30 @@ LOOP_RATE_RANGE_HZ = (10.0, 20000.0)
 """Loop rates the bench (``bench.loop_rate_hz``) and ``igen tune --loop-rate-hz`` accept."""
 SENSING_DELAY_RANGE_MS = (0.0, 100.0)
 """Sensing delays the bench (``bench.sensing_delay_ms``) and ``igen tune --delay-ms`` accept."""
+
+FRICTION = Mapping({
+    "coulomb_Nm": Number(default=0.0, minimum=0.0, doc="Coulomb friction torque at the joint"),
+    "viscous_Nm_s_per_rad": Number(default=0.0, minimum=0.0, doc="viscous friction at the joint"),
+})
+
+
+class _PerMotor(Field):
+    """A mapping motor name -> ``item`` (the names are checked against the device's motors by
+    :func:`bench_config`, where the tree is known)."""
+
+    kind = "mapping"
+
+    def __init__(self, item, default={}, doc=""):  # noqa: B006  (validated into a fresh dict)
+        super().__init__(default, doc)
+        self.item = item
+
+    def validate(self, value, path):
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise SchemaError(path, f"expected a mapping motor name -> entry, got {type(value).__name__} {value!r}")
+        return {str(k): self.item.validate(v, tuple(path) + (k,)) for k, v in value.items()}
+
 
 BENCH_SCHEMA = Mapping({
     "loop_rate_hz": Number(default=1000.0, minimum=LOOP_RATE_RANGE_HZ[0], maximum=LOOP_RATE_RANGE_HZ[1],
@@ -66,6 +103,7 @@ BENCH_SCHEMA = Mapping({
         "timeout_ms": Number(default=20.0, positive=True, doc="no new sample for this long -> ImuTimeout"),
         "max_sequence_gap": Number(default=5, minimum=1, integer=True, doc="lost samples tolerated -> ImuSequenceGap"),
         "crc_storm_frames": Number(default=20, minimum=1, integer=True, doc="bad frames in a row -> ImuCrcError"),
+        "alignment_deg": Vector(default=[0.0, 0.0, 0.0], doc="IMU axes relative to the frame's, rotation vector (deg)"),
         "options": Anything(default=None, doc="backend-specific extras"),
     }, default={}, doc="gyro"),
     "motors": Mapping({
@@ -78,6 +116,7 @@ BENCH_SCHEMA = Mapping({
         "heartbeat_ms": Number(default=50.0, positive=True, doc="heartbeat consumer time"),
         "encoder_counts_per_rev": Number(default=2048, positive=True, integer=True,
                                          doc="encoder counts per motor revolution (quadrature)"),
+        "friction": _PerMotor(FRICTION, doc="per motor: coulomb_Nm, viscous_Nm_s_per_rad (joint side)"),
         "options": Anything(default=None, doc="backend-specific extras"),
     }, default={}, doc="drives"),
     "ft": Mapping({
@@ -85,6 +124,8 @@ BENCH_SCHEMA = Mapping({
         "host": String(default=None, doc="Net F/T address"),
         "port": Number(default=49152, minimum=1, maximum=65535, integer=True, doc="RDT UDP port"),
         "timeout_ms": Number(default=50.0, positive=True, doc="no new sample for this long -> FtTimeout"),
+        "offset_Nm": Vector(default=[0.0, 0.0, 0.0], doc="torque reading at zero torque"),
+        "scale": Number(default=1.0, positive=True, doc="torque reading / true torque"),
         "options": Anything(default=None, doc="backend-specific extras"),
     }, default={}, doc="force/torque sensor"),
 })
@@ -109,6 +150,12 @@ def bench_config(device, bench_option: str | None = None) -> dict:
         msg = "MPU6050 full scale must be 250, 500, 1000 or 2000 deg/s"
         if device.doc is not None:
             raise device.doc.error(("bench", "imu", "gyro_range_deg_s"), msg)
+        raise IgenError(msg)
+    unknown = sorted(set(cfg["motors"]["friction"]) - set(device.tree.motors))
+    if unknown:
+        msg = f"friction for {unknown}: not motors of this device ({', '.join(device.tree.motors)})"
+        if device.doc is not None:
+            raise device.doc.error(("bench", "motors", "friction", unknown[0]), msg)
         raise IgenError(msg)
     if bench_option == "sim":
         for part in ("imu", "motors", "ft"):

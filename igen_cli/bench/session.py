@@ -96,8 +96,13 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
-                mode="render", trajectory=None, experiment=None, on_tick=None, config=None) -> RunResult:
-    """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it."""
+                mode="render", trajectory=None, experiment=None, on_tick=None, config=None,
+                plant=None) -> RunResult:
+    """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
+
+    ``plant``: another :class:`~igen_cli.device.Device` the simulated bench is built from (its
+    tree, actuators, sensor settings and ``bench:`` imperfections) while the controller keeps
+    ``device``: model error rehearsed (``igen run --plant``); see :func:`plant_config`."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
@@ -121,7 +126,8 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     sim = None
     if needs_sim:
         from .simbench import SimBench
-        sim = SimBench(device, scenario.motion, clock, cfg, q0=q0, motion_start_s=t_render, seed=seed,
+        sim_dev, sim_cfg = (device, cfg) if plant is None else (plant, plant_config(device, cfg, plant))
+        sim = SimBench(sim_dev, scenario.motion, clock, sim_cfg, q0=q0, motion_start_s=t_render, seed=seed,
                        faults=faults)
     imu, motors, ft = make_backends(device, bench, sim_bench=sim, config=cfg)
     inertia_a = scenario.inertia(device)
@@ -143,6 +149,22 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     write_csv(out_dir / "log.csv", cols, data)
     write_json(out_dir / "summary.json", result.summary)
     return result
+
+
+def plant_config(device, cfg, plant) -> dict:
+    """The simulated bench's configuration for a plant that is not the model: ``plant``'s own
+    ``bench:`` section (its sensors, delay, friction, misalignment, F/T offset and scale) at the
+    controller's loop rate. The plant must have the controller's motors, in the same order."""
+    if plant is None:
+        return cfg
+    if tuple(plant.tree.motors) != tuple(device.tree.motors):
+        raise IgenError(f"--plant {plant.path}: its motors {list(plant.tree.motors)} are not the device's "
+                        f"{list(device.tree.motors)} (same names, same order)")
+    if cfg["hardware"]:
+        raise IgenError("--plant needs the simulated bench (--bench sim)")
+    pcfg = bench_config(plant, "sim")
+    pcfg["loop_rate_hz"] = cfg["loop_rate_hz"]
+    return pcfg
 
 
 def summarize(result, ctrl, sim=None) -> dict:
@@ -205,5 +227,6 @@ def summarize(result, ctrl, sim=None) -> dict:
     }
     if sim is not None:
         out["sim"] = {"seed_bias_deg_s": np.asarray(sim.gyro_bias), "safe_at_s": sim.safe_at,
-                      "faults_injected": sim.faults}
+                      "faults_injected": sim.faults,
+                      "plant": sim.device.path if sim.device is not dev else None}
     return out

@@ -23,6 +23,12 @@ loop code with only this leaf swapped (the ros2_control "mock hardware" idea).
   resolution 1/4000 N m and force resolution 1/100 N (ATI Mini40 SI-40-2 counts), Gaussian noise of one
   count, quantized. The measured torque is the hand's, i.e. the user's torque on the frame (eq. 5).
 
+A plant that is not the model (``igen run DEVICE --plant TRUE_DEVICE``, issue 13): the bench is
+built from TRUE_DEVICE (its tree, actuators and ``bench:`` sensor settings) while the controller keeps
+DEVICE, and TRUE_DEVICE's ``bench:`` imperfections are applied (:mod:`igen_cli.sim.imperfections`):
+joint friction subtracted from the drives' torques at every plant step, the gyro reading
+``R_imu Omega`` (misaligned IMU), the F/T reading ``scale tau + offset``, its ``sensing_delay_ms``.
+
 Everything random comes from one ``numpy.random.default_rng(seed)``: a run is deterministic. The
 standard normals are drawn in blocks and consumed in order (:class:`_Normals`): the same numbers in
 the same order as one draw per sample.
@@ -50,6 +56,7 @@ from numba import njit
 from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
+from ..sim.imperfections import Imperfections
 from .imu_protocol import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
 from .plant import Plant
 
@@ -201,6 +208,11 @@ class SimBench:
         self.normals = _Normals(self.rng)
         self.gyro_lp = np.zeros(3)
         self.delay = float(config["sensing_delay_ms"]) * 1e-3
+        self.imperfect = Imperfections.from_config(config, tree.motors)
+        self._friction = self.imperfect.has_friction
+        R = self.imperfect.R_imu
+        self._R_imu = None if np.array_equal(R, np.eye(3)) else R
+        self._ft_exact = self.imperfect.ft_scale == 1.0 and not np.any(self.imperfect.ft_offset_Nm)
         self._imu_next = 0.0
         self._imu_seq = 0
         self._imu_queue = deque()
@@ -256,7 +268,8 @@ class SimBench:
         target = self.clock.now() + 1e-12
         plant, h = self.plant, self.h
         while self.t + h <= target:
-            plant.step(self.tau_m, self._wrefs(self._steps), h)
+            tau = self.tau_m - self.imperfect.friction(plant.q_dot) if self._friction else self.tau_m
+            plant.step(tau, self._wrefs(self._steps), h)
             self._steps += 1
             self.t += h
             _dlpf(plant.y, self.gyro_lp, self.dlpf_alpha)
@@ -266,7 +279,8 @@ class SimBench:
 
     def _sample_gyro(self):
         gyro = np.empty(3)
-        _gyro_counts(self.gyro_lp, self.gyro_bias, self.normals.take(3), self.gyro_sigma, self.lsb, gyro)
+        lp = self.gyro_lp if self._R_imu is None else self._R_imu @ self.gyro_lp
+        _gyro_counts(lp, self.gyro_bias, self.normals.take(3), self.gyro_sigma, self.lsb, gyro)
         self._imu_seq += 1
         self._imu_queue.append((self._imu_seq, self.t + self.delay, gyro))
 
@@ -399,5 +413,8 @@ class SimFt(_SimPart, ForceTorqueBackend):
             raise FtStatusError("F/T sensor: status 0x00020000, a gauge saturated (injected)")
         self._seq += 1
         torque, force = np.empty(3), np.empty(3)
-        _ft_counts(b.plant.tau_hand, b.normals.take(6), MINI40_TORQUE_COUNT, MINI40_FORCE_COUNT, torque, force)
+        tau = b.plant.tau_hand
+        if not b._ft_exact:
+            tau = b.imperfect.ft_scale * tau + b.imperfect.ft_offset_Nm
+        _ft_counts(tau, b.normals.take(6), MINI40_TORQUE_COUNT, MINI40_FORCE_COUNT, torque, force)
         return FtSample(t=b.t, force_N=force, torque_Nm=torque, seq=self._seq)

@@ -51,8 +51,12 @@ def _faults(ctx, param, values):
               help="Seed of the simulated bench's noise and bias.")
 @click.option("--inject-fault", "faults", multiple=True, callback=_faults, metavar="KIND@SECONDS",
               help="Simulated bench: inject a fault at a bench time (repeatable), e.g. drive-fault@1.2.")
+@click.option("--plant", "plant", default=None, metavar="TRUE_DEVICE",
+              help="Simulated bench: build the plant from this device file (mass properties, friction, "
+                   "IMU alignment, F/T offset/scale, sensing delay of its bench: section) while the "
+                   "controller keeps DEVICE: model error rehearsed.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, as_json):
+def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, plant, as_json):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -68,11 +72,13 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
       igen run --experiment video --realtime
       igen run prototype --inject-fault drive-fault@1.5   # rehearse the fault path
       igen run mydevice.yaml --bench hardware    # real IMU, EPOS4 drives, Net F/T
+      igen run prototype --experiment video --plant true.yaml   # a plant that is not the model
     """
     from ..bench.session import FIG7_MOTION, FIG7_RATIOS, VIDEO_WHEEL_RPM, run_session, video_trajectory
     from ..sim.motion import AxisSine
 
     dev = load_device(device or (EXPERIMENT_DEVICE if experiment else DEFAULT_DEVICE))
+    plant_dev = load_device(plant) if plant else None
     runs = []
     if experiment == "fig7":
         if scenario.motion == AxisSine():      # no motion option given: Fig. 7's own default
@@ -89,7 +95,8 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
         sub = out_dir / name if name else out_dir
         with _Live(live, dev) as panel:
             result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
-                                 experiment=experiment, on_tick=panel.on_tick if live else None, **kw)
+                                 experiment=experiment, on_tick=panel.on_tick if live else None,
+                                 plant=plant_dev, **kw)
         s = result.summary
         summaries.append(s)
         if not as_json:
