@@ -57,7 +57,7 @@ def cli():
 
 def _register():
     from . import devices, plugins  # noqa: F401  (commands attach themselves to cli)
-    for module in ("simulate", "sweep", "tune", "run"):
+    for module in ("simulate", "sweep", "tune", "run", "validate"):
         try:
             __import__(f"{__package__}.{module}")
         except ModuleNotFoundError as exc:

@@ -336,3 +336,57 @@ def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4,
     cond_k = float(s[0] / s[keep - 1]) if keep else float("inf")
     return Identification(device, ps, values, estimates, s, keep, cond, cond_k, combos, cost_before, cost_after,
                           search, advice, it + 1)
+
+
+def identified_device_data(device, ident: Identification, dlpf_delay_s) -> dict:
+    """The device file (a mapping for YAML) with the identified values: the tree written out body by
+    body (concept ``tree``, so any concept's identified bodies can be expressed), the original's
+    ``motors:``, ``tuning:`` and ``reference_inertia_kg_m2`` kept, and the identified friction, IMU
+    alignment, F/T offset and scale and sensing delay in ``bench:``."""
+    import copy
+    tree = ident.tree
+    raw = copy.deepcopy(device.doc.data) if device.doc is not None else {}
+    bodies = []
+    for b in tree.bodies:
+        entry = {"name": b.name, "mass_kg": float(b.mass), "com_m": [float(c) for c in b.com],
+                 "inertia_kg_m2": [[float(x) for x in row] for row in np.asarray(b.inertia, float)]}
+        if b.parent is not None:
+            entry.update(parent=b.parent, axis=[float(a) for a in b.axis], origin_m=[float(o) for o in b.origin],
+                         motor=b.motor, ratio=float(b.ratio))
+        bodies.append(entry)
+    imp = ident.imperfections(dlpf_delay_s)
+    bench = raw.get("bench") or {}
+    bench["sensing_delay_ms"] = float(imp.sensing_delay_s * 1e3)
+    bench.setdefault("imu", {})["alignment_deg"] = [float(a) for a in np.degrees(imp.imu_alignment_rad)]
+    ft = bench.setdefault("ft", {})
+    ft["offset_Nm"] = [float(o) for o in imp.ft_offset_Nm]
+    ft["scale"] = float(imp.ft_scale)
+    bench.setdefault("motors", {})["friction"] = {
+        m: {"coulomb_Nm": float(imp.coulomb_Nm[k]), "viscous_Nm_s_per_rad": float(imp.viscous_Nm_s_per_rad[k])}
+        for k, m in enumerate(tree.motors)}
+    out = {"concept": "tree", "name": f"{device.name}-identified",
+           "description": f"{device.name} identified by igen validate --identify"}
+    if raw.get("reference_inertia_kg_m2") is not None:
+        out["reference_inertia_kg_m2"] = raw["reference_inertia_kg_m2"]
+    out["params"] = {"bodies": bodies, "wheels": list(tree.wheels)}
+    for key in ("motors", "tuning"):
+        if raw.get(key) is not None:
+            out[key] = raw[key]
+    out["bench"] = bench
+    return out
+
+
+def report(ident: Identification) -> dict:
+    """The identification as JSON-able data."""
+    return {
+        "iterations": ident.iterations,
+        "parameters": [{"name": e.name, "prior": e.prior, "estimate": e.value, "ci95": e.ci95,
+                        "identifiable": e.identifiable, "span": e.span} for e in ident.estimates],
+        "condition_number": ident.condition_number,
+        "condition_number_identifiable": ident.condition_number_kept,
+        "identifiable_directions": ident.kept, "parameters_total": len(ident.params),
+        "combinations": ident.combinations,
+        "delay_search": ident.delay_search,
+        "not_identifiable_advice": ident.advice,
+        "resolution": {k: float(v) for k, v in RESOLUTION.items()},
+    }
