@@ -291,30 +291,40 @@ def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4,
     cost_before = float(np.mean(prob.residual(values) ** 2))
     values[k_delay], search = _search_delay(prob, values, k_delay)
     n_eff_factor = min(1.0, 2 * m.cutoff_hz / m.rate_hz * 2)     # stride 2: rows are 2 samples apart
-    s = np.zeros(len(ps))
-    keep = 0
-    Vt = np.zeros((0, len(ps)))
-    for it in range(iterations):
-        prob.reweight(values)
-        r, J = prob.jacobian(values)
-        Js = J * scales
-        U, s, Vt = np.linalg.svd(Js, full_matrices=False)
-        n_eff = max(r.size * n_eff_factor, 1.0)
-        sigma = np.sqrt(np.sum(r ** 2) / max(r.size - len(ps), 1))
-        # the std of a unit-relative direction is sigma / s * sqrt(N / N_eff)
-        infl = sigma * np.sqrt(r.size / n_eff)
-        keep = int(np.sum(infl / np.maximum(s, 1e-300) < STEP_RESOLUTIONS))
-        Uk, sk, Vk = U[:, :keep], s[:keep], Vt[:keep]
-        step = -(Vk.T @ ((Uk.T @ r) / sk)) * scales
-        values = values + step
-        if np.all(np.abs(step) <= 1e-6 * scales):
-            break
-    prob.reweight(values)
+
+    def gauss_newton(values, threshold, reweight):
+        it = 0
+        for it in range(iterations):
+            if reweight:
+                prob.reweight(values)
+            r, J = prob.jacobian(values)
+            U, s, Vt = np.linalg.svd(J * scales, full_matrices=False)
+            sigma = np.sqrt(np.sum(r ** 2) / max(r.size - len(ps), 1))
+            # the std of a unit (one resolution) step along a direction: sigma / s, inflated by
+            # sqrt(N / N_eff) for the residual's correlation
+            infl = sigma * np.sqrt(1.0 / n_eff_factor)
+            keep = int(np.sum(infl / np.maximum(s, 1e-300) < threshold))
+            step = -(Vt[:keep].T @ ((U[:, :keep].T @ r) / s[:keep])) * scales
+            values = values + step
+            if np.all(np.abs(step) <= 1e-3 * scales):
+                break
+        return values, it + 1
+
+    # phase A: a lenient step (STEP_RESOLUTIONS) so the large unmodelled effects get modelled and
+    # the residual's weights come to reflect the noise, not the model error; phase B: from the
+    # prior again, with those weights, along the directions determined to one resolution unit
+    # only (the others stay at the device file's values instead of wandering with the noise)
+    values_a, it_a = gauss_newton(values.copy(), STEP_RESOLUTIONS, True)
+    prob.reweight(values_a)
+    start = np.array([p.value for p in ps])
+    start[k_delay] = values[k_delay]
+    values, it_b = gauss_newton(start, 1.0, False)
+    it = it_a + it_b - 1
     r, J = prob.jacobian(values)
     cost_after = float(np.mean(r ** 2))
     U, s, Vt = np.linalg.svd(J * scales, full_matrices=False)
     sigma = np.sqrt(np.sum(r ** 2) / max(r.size - len(ps), 1))
-    infl = sigma * np.sqrt(r.size / max(r.size * n_eff_factor, 1.0))
+    infl = sigma * np.sqrt(1.0 / n_eff_factor)
     keep = int(np.sum(infl / np.maximum(s, 1e-300) < 1.0))
     # covariance on the kept subspace (scaled parameters), at the estimate
     Vk, sk = Vt[:keep], s[:keep]

@@ -13,8 +13,10 @@ known, so the states are reconstructed *without phase lag*:
   (:data:`STATE_CUTOFF_HZ` = 80 Hz: well above the motions and the hand's 15 Hz resonance;
   ``scipy.signal.sosfiltfilt``, so no delay), then Savitzky-Golay derivatives (cubic, a
   :data:`SAVGOL_WINDOW_S` = 21 ms window) give ``dOmega/dt``, ``q_dot`` and ``q_ddot``;
-* the model torque and the F/T torque (corrected as ``(tau_ft - offset) / scale``) are then both
-  low-passed at ``cutoff_hz`` (:data:`CUTOFF_HZ` = 20 Hz, the same zero-phase filter on both
+* the F/T torque (corrected as ``(tau_ft - offset) / scale``) and the drives' torques go through the
+  states' two filters too (so a term linear in the states sees exactly the filter the measurement
+  does: the Savitzky-Golay window alone attenuates 15 Hz by ~1 %), and the model torque and the
+  measured ones are then all low-passed at ``cutoff_hz`` (:data:`CUTOFF_HZ` = 20 Hz, the same zero-phase filter on both
   sides): eq. (5) is nonlinear in the states, so filtering the states hard (at 20 Hz) and comparing
   with the F/T filtered once is not the same filter on both sides (measured on a simulated video
   run: 3.8 % relative error from that mismatch alone; states at 80 Hz and both torques at 20 Hz:
@@ -163,13 +165,13 @@ def reconstruct(cols: dict, device, *, cutoff_hz=CUTOFF_HZ, state_cutoff_hz=STAT
     ft = np.column_stack([cols[f"tau_ft_{a}"] for a in "xyz"]).astype(float)
     if imp is not None:
         ft = (ft - imp.ft_offset_Nm) / imp.ft_scale
-    ft_f = _lowpass(ft, rate, cutoff_hz)            # the comparison filter
+    ft_f = _lowpass(smooth(ft)[0], rate, cutoff_hz)     # the states' filters, then the comparison filter
     des = (np.column_stack([cols[f"tau_des_{a}"] for a in "xyz"]).astype(float)
            if all(f"tau_des_{a}" in cols for a in "xyz") else np.zeros_like(ft))
     tau_drive = None
     if all(f"i{k}" in cols for k in range(1, n + 1)):
         cur = np.column_stack([cols[f"i{k}"] for k in range(1, n + 1)]).astype(float)
-        tau_drive = _lowpass(cur * drive_torque_constants(device), rate, cutoff_hz)
+        tau_drive = _lowpass(smooth(cur * drive_torque_constants(device))[0], rate, cutoff_hz)
     keep = run & (t <= t[-1] - EDGE_S)
     return Measured(t, phase, rate, g, dg, q, dq, ddq, ft_f, des, tau_drive, bias, cutoff_hz, state_cutoff_hz,
                     window, keep)
