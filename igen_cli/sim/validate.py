@@ -25,7 +25,9 @@ known, so the states are reconstructed *without phase lag*:
 Eq. (5) is then the model's own inverse dynamics (``FastRenderer.inverse_dynamics_batch``, the
 compiled twin of ``dynamics.inverse_dynamics``) at the reconstructed states; its motor rows (eq. 6,
 plus the drive train's reflected inertia and the friction of the device file) are compared with the
-drives' torque ``Kt ratio eff * current``. Errors are reported over the run phase (phase 2), per axis
+drives' torque ``Kt ratio eff * current`` (the logged current advanced by half a loop period: a row
+logs the current the drive held since the previous tick's command; left as is, that 0.5 ms lag
+reads as ~0.5 mN m of spurious friction on the prototype's gimbals). Errors are reported over the run phase (phase 2), per axis
 and overall, as rms and relative rms, at the full reconstruction band (``raw``) and in the motion band
 0.5-5 Hz (``band``, a zero-phase band-pass of both sides), with the prescribed eq. (7) torque beside.
 """
@@ -171,6 +173,9 @@ def reconstruct(cols: dict, device, *, cutoff_hz=CUTOFF_HZ, state_cutoff_hz=STAT
     tau_drive = None
     if all(f"i{k}" in cols for k in range(1, n + 1)):
         cur = np.column_stack([cols[f"i{k}"] for k in range(1, n + 1)]).astype(float)
+        # the current a row logs is the one the drive held over the period before it (the command
+        # of the previous tick): centred half a period earlier than the row's encoders
+        cur = _shift(t, cur, 0.5 / rate)
         tau_drive = _lowpass(smooth(cur * drive_torque_constants(device))[0], rate, cutoff_hz)
     keep = run & (t <= t[-1] - EDGE_S)
     return Measured(t, phase, rate, g, dg, q, dq, ddq, ft_f, des, tau_drive, bias, cutoff_hz, state_cutoff_hz,
