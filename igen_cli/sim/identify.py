@@ -21,16 +21,23 @@ therefore the Jacobian ``dr/dp``, assembled numerically from the model's own inv
 inertias, which enter linearly; first-order for masses and centres of mass), and the problem is
 solved by Gauss-Newton (a few iterations: the nonlinearity is weak).
 
-Identifiability: the Jacobian's columns are scaled by each parameter's typical size
-(:func:`_scales`), so a singular value ``s`` says how many residual standard deviations a unit
-*relative* change along its direction moves. Directions with ``1 / s > REL_RESOLUTION`` (the data
-resolve them worse than 1 % of their size) are left at the prior (the device file's value): the
-update is the truncated-SVD minimum-norm step. The kept directions are the identifiable (base)
-parameter combinations; a physical parameter is *identifiable on its own* when its unit vector lies
-in their span (projection >= :data:`SPAN_TOL`), else only in combination (it is reported with the
-combination it belongs to) or not at all. Confidence intervals: 95 %, from ``sigma^2 (J^T J)^-1`` on the
-kept subspace, with the residual's autocorrelation accounted for by an effective sample count
-(``N 2 f_c / f_s``: samples low-passed at ``f_c`` are correlated over ``f_s / (2 f_c)`` samples).
+Identifiability: the Jacobian's columns are scaled by each parameter's *resolution* (:data:`RESOLUTION`:
+1 % of a body's mass or inertia, 0.5 mm, 0.1 deg, 0.1 ms, ...), so the standard deviation along a
+right singular direction is ``sigma / s`` resolution units (``sigma`` the weighted residual's rms,
+inflated by ``sqrt(N / N_eff)`` for its autocorrelation: samples low-passed at ``f_c`` are
+correlated over ``f_s / (2 f_c)`` samples). Directions resolved to better than one unit are the
+identifiable (base) combinations; the others are left at the prior (the device file's value): the
+update is a truncated-SVD minimum-norm Gauss-Newton step, in two phases (:data:`STEP_RESOLUTIONS`).
+A physical parameter is *identifiable on its own* when its unit vector lies in the identifiable
+span (projection >= :data:`SPAN_TOL`), *in combination* when partly (the combinations are
+reported), else *not identifiable*, with the motion that would excite it. Confidence intervals: 95 %,
+from ``sigma^2 (J^T J)^-1`` on the identifiable span, for the parameters identifiable on their own.
+
+Measured on the simulated bench (``tests/test_validate.py``): masses and centres of mass are not
+identifiable from the video experiment at their resolution. They enter eq. (5) only through
+``m |c_b - c_system|^2``, ~0.02 % of the torque for the prototype's frame mass +10 % and a 4 mm
+offset, far below the log's noise floor (~0.3 % rms: gyro noise through the derivative, wheel encoder
+quantization through ``q_ddot``).
 """
 
 from __future__ import annotations
@@ -269,10 +276,12 @@ _ADVICE = {
                "changes (a wheel spin-up ramp, gimbal sines of two amplitudes)",
     "viscous": "Coulomb and viscous friction separate only if the motor's speed varies: include speed "
                "changes (a wheel spin-up ramp, gimbal sines of two amplitudes)",
-    "alignment": "the IMU alignment needs rotation about more than one axis",
+    "alignment": "the IMU alignment acts only on the Omega-dependent torque (M11 dOmega/dt and the "
+                 "gyroscopic terms), which the gimbals' and wheels' torque dwarfs in the video experiment: "
+                 "faster hand rotations about several axes with the gimbals still",
     "ft_kappa": "the F/T scale is fixed against the drives' currents: log the motor currents (i1..)",
     "ft_offset": "the F/T offset needs a log with a rest phase or a zero-mean motion",
-    "delay": "the delay needs motion at several hertz",
+    "delay": "the delay needs hand motion at several hertz (it acts on the Omega-dependent torque only)",
 }
 
 
@@ -342,6 +351,8 @@ def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4,
             combos.append({"singular_value": float(sk[i]),
                            "combination": {ps[j].name: float(v[j]) for j in big if abs(v[j]) > 0.1}})
     advice = sorted({f"{e.name}: {_ADVICE[e.kind]}" for e in estimates if e.identifiable == "no"})
+    advice += sorted({f"{e.name} (only in combination with others, see combinations): {_ADVICE[e.kind]}"
+                      for e in estimates if e.identifiable == "combination"})
     cond = float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
     cond_k = float(s[0] / s[keep - 1]) if keep else float("inf")
     return Identification(device, ps, values, estimates, s, keep, cond, cond_k, combos, cost_before, cost_after,
