@@ -26,6 +26,7 @@ TRUE_ALIGNMENT_DEG = (0.0, 2.0, 0.0)
 TRUE_COULOMB, TRUE_VISCOUS = 3e-3, 2e-4  # on gimbal1
 FRAME_MASS = 0.498 * 1.1                 # +10 %
 GIMBAL2_COM = [0.002, 0.004, -0.003]     # 4 mm offset in y
+FT_OFFSET, FT_SCALE = [2e-3, -1e-3, 0.5e-3], 1.02
 
 
 def _truth(path):
@@ -35,6 +36,7 @@ def _truth(path):
     d["params"]["frame"]["mass_kg"] = FRAME_MASS
     d["params"]["gimbal2"]["com_m"] = GIMBAL2_COM
     d["bench"] = {"sensing_delay_ms": TRUE_DELAY_MS, "imu": {"alignment_deg": list(TRUE_ALIGNMENT_DEG)},
+                  "ft": {"offset_Nm": FT_OFFSET, "scale": FT_SCALE},
                   "motors": {"friction": {"gimbal1": {"coulomb_Nm": TRUE_COULOMB,
                                                       "viscous_Nm_s_per_rad": TRUE_VISCOUS}}}}
     path.write_text(yaml.safe_dump(d, sort_keys=False))
@@ -117,8 +119,11 @@ def test_identify_recovers_what_the_motion_identifies(identified):
     speeds = np.array([0.2, 0.5, 1.0])
     np.testing.assert_allclose(friction_torque(speeds, c, v), friction_torque(speeds, TRUE_COULOMB, TRUE_VISCOUS),
                                rtol=0.15)
-    # the F/T scale is fixed against the drives' currents
-    assert abs(_param(r, "ft.kappa (1/scale)")["estimate"] - 1.0) < 0.005
+    # the F/T scale (fixed against the drives' currents) and offset
+    kappa = _param(r, "ft.kappa (1/scale)")
+    assert abs(1 / kappa["estimate"] - FT_SCALE) < 0.002 and kappa["identifiable"] == "yes"
+    for k, a in enumerate("xyz"):
+        assert abs(_param(r, f"ft.offset_{a} / scale (N m)")["estimate"] / kappa["estimate"] - FT_OFFSET[k]) < 1e-4
     # identifiable inertias within 2 %
     for e in ident["parameters"]:
         if e["identifiable"] == "yes" and e["name"].endswith(("Ixx_kg_m2", "Iyy_kg_m2", "Izz_kg_m2")):
@@ -144,12 +149,14 @@ def test_identified_file_loads_and_the_error_drops(identified):
     before = r["validation"]["frame"]["raw"]["relative_rms_error"]
     after = r["validation_after"]["frame"]["raw"]["relative_rms_error"]
     assert after < before / 3
+    assert r["validation_after"]["frame"]["band"]["relative_rms_error"] < r["validation"]["frame"]["band"]["relative_rms_error"] / 5
     res = CliRunner().invoke(cli, ["devices", "show", str(out), "--json"])
     assert res.exit_code == 0, res.output
     dev = load_device(str(out))
     assert dev.concept == "tree" and dev.tree.motors == load_device("prototype").tree.motors
     imp = Imperfections.from_config(bench_config(dev, "sim"), dev.tree.motors)
     assert imp.coulomb_Nm[0] > 1e-3 and abs(np.degrees(imp.imu_alignment_rad[1]) - 2.0) < 0.4
+    assert abs(imp.ft_scale - FT_SCALE) < 0.002 and np.allclose(imp.ft_offset_Nm, FT_OFFSET, atol=1e-4)
 
 
 def test_plot_and_csv_input(runs, tmp_path):

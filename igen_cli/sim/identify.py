@@ -301,14 +301,14 @@ def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4,
     values[k_delay], search = _search_delay(prob, values, k_delay)
     n_eff_factor = min(1.0, 2 * m.cutoff_hz / m.rate_hz * 2)     # stride 2: rows are 2 samples apart
 
-    def gauss_newton(values, threshold, reweight):
+    def gauss_newton(values, threshold, reweight, sigma_fixed=None):
         it = 0
         for it in range(iterations):
             if reweight:
                 prob.reweight(values)
             r, J = prob.jacobian(values)
             U, s, Vt = np.linalg.svd(J * scales, full_matrices=False)
-            sigma = np.sqrt(np.sum(r ** 2) / max(r.size - len(ps), 1))
+            sigma = sigma_fixed or np.sqrt(np.sum(r ** 2) / max(r.size - len(ps), 1))
             # the std of a unit (one resolution) step along a direction: sigma / s, inflated by
             # sqrt(N / N_eff) for the residual's correlation
             infl = sigma * np.sqrt(1.0 / n_eff_factor)
@@ -320,14 +320,17 @@ def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4,
         return values, it + 1
 
     # phase A: a lenient step (STEP_RESOLUTIONS) so the large unmodelled effects get modelled and
-    # the residual's weights come to reflect the noise, not the model error; phase B: from the
-    # prior again, with those weights, along the directions determined to one resolution unit
-    # only (the others stay at the device file's values instead of wandering with the noise)
+    # the residual's weights and rms come to reflect the noise, not the model error; phase B: from
+    # the prior again, with those weights and that noise level, along the directions determined to
+    # one resolution unit only (the others stay at the device file's values instead of wandering
+    # with the noise)
     values_a, it_a = gauss_newton(values.copy(), STEP_RESOLUTIONS, True)
     prob.reweight(values_a)
+    r_a = prob.residual(values_a)
+    sigma_a = np.sqrt(np.sum(r_a ** 2) / max(r_a.size - len(ps), 1))     # the noise, the effects modelled
     start = np.array([p.value for p in ps])
     start[k_delay] = values[k_delay]
-    values, it_b = gauss_newton(start, 1.0, False)
+    values, it_b = gauss_newton(start, 1.0, False, sigma_a)
     it = it_a + it_b - 1
     r, J = prob.jacobian(values)
     cost_after = float(np.mean(r ** 2))
