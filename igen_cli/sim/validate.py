@@ -41,7 +41,6 @@ from scipy.signal import butter, savgol_filter, sosfiltfilt, welch
 
 from ..errors import IgenError
 from ..model.fast import FastRenderer
-from .imperfections import Imperfections  # noqa: F401  (the type of imperfections)
 
 CUTOFF_HZ = 20.0
 STATE_CUTOFF_HZ = 80.0
