@@ -13,6 +13,18 @@
       motors: {backend: epos4, interface: socketcan, channel: can0, node_ids: [1, 2, 3, 4]}
       ft:     {backend: netft, host: 192.168.1.1, port: 49152}
 
+What the device's sensors and drive train really are (identified by ``igen validate --identify``;
+the simulated bench's plant uses them when the file is ``igen run --plant``'s TRUE_DEVICE, and
+``igen validate`` corrects a log with them when the file is the model)::
+
+    bench:
+      sensing_delay_ms: 3.0                 # the true IMU sample -> loop latency
+      imu: {alignment_deg: [0.0, 2.0, 0.0]} # IMU axes = Exp(alignment) applied to frame axes (rotation vector)
+      ft:  {offset_Nm: [1e-3, 0, 0], scale: 1.02}   # reading = scale * true torque + offset
+      motors:
+        friction:                           # joint torque lost to friction, per motor
+          gimbal1: {coulomb_Nm: 0.003, viscous_Nm_s_per_rad: 2.0e-4}
+
 Names: imu ``sim | serial``; motors ``sim | epos4``; ft ``sim | netft | none``.
 
 Real backends live in modules imported lazily (so the sim bench needs neither pyserial nor

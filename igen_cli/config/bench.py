@@ -5,7 +5,7 @@ designed for); base ring, so both may read it (docs/architecture.md)."""
 from __future__ import annotations
 
 from ..errors import IgenError
-from .schema import Anything, ListOf, Mapping, Number, SchemaError, String
+from .schema import Anything, Field, ListOf, Mapping, Number, SchemaError, String, Vector
 
 IMU_BACKENDS = ("sim", "serial")
 MOTOR_BACKENDS = ("sim", "epos4")
@@ -15,6 +15,30 @@ LOOP_RATE_RANGE_HZ = (10.0, 20000.0)
 """Loop rates the bench (``bench.loop_rate_hz``) and ``igen tune --loop-rate-hz`` accept."""
 SENSING_DELAY_RANGE_MS = (0.0, 100.0)
 """Sensing delays the bench (``bench.sensing_delay_ms``) and ``igen tune --delay-ms`` accept."""
+
+FRICTION = Mapping({
+    "coulomb_Nm": Number(default=0.0, minimum=0.0, doc="Coulomb friction torque at the joint"),
+    "viscous_Nm_s_per_rad": Number(default=0.0, minimum=0.0, doc="viscous friction at the joint"),
+})
+
+
+class _PerMotor(Field):
+    """A mapping motor name -> ``item`` (the names are checked against the device's motors by
+    :func:`bench_config`, where the tree is known)."""
+
+    kind = "mapping"
+
+    def __init__(self, item, default={}, doc=""):  # noqa: B006  (validated into a fresh dict)
+        super().__init__(default, doc)
+        self.item = item
+
+    def validate(self, value, path):
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise SchemaError(path, f"expected a mapping motor name -> entry, got {type(value).__name__} {value!r}")
+        return {str(k): self.item.validate(v, tuple(path) + (k,)) for k, v in value.items()}
+
 
 BENCH_SCHEMA = Mapping({
     "loop_rate_hz": Number(default=1000.0, minimum=LOOP_RATE_RANGE_HZ[0], maximum=LOOP_RATE_RANGE_HZ[1],
@@ -35,6 +59,7 @@ BENCH_SCHEMA = Mapping({
         "timeout_ms": Number(default=20.0, positive=True, doc="no new sample for this long -> ImuTimeout"),
         "max_sequence_gap": Number(default=5, minimum=1, integer=True, doc="lost samples tolerated -> ImuSequenceGap"),
         "crc_storm_frames": Number(default=20, minimum=1, integer=True, doc="bad frames in a row -> ImuCrcError"),
+        "alignment_deg": Vector(default=[0.0, 0.0, 0.0], doc="IMU axes relative to the frame's, rotation vector (deg)"),
         "options": Anything(default=None, doc="backend-specific extras"),
     }, default={}, doc="gyro"),
     "motors": Mapping({
@@ -47,6 +72,7 @@ BENCH_SCHEMA = Mapping({
         "heartbeat_ms": Number(default=50.0, positive=True, doc="heartbeat consumer time"),
         "encoder_counts_per_rev": Number(default=2048, positive=True, integer=True,
                                          doc="encoder counts per motor revolution (quadrature)"),
+        "friction": _PerMotor(FRICTION, doc="per motor: coulomb_Nm, viscous_Nm_s_per_rad (joint side)"),
         "options": Anything(default=None, doc="backend-specific extras"),
     }, default={}, doc="drives"),
     "ft": Mapping({
@@ -54,6 +80,8 @@ BENCH_SCHEMA = Mapping({
         "host": String(default=None, doc="Net F/T address"),
         "port": Number(default=49152, minimum=1, maximum=65535, integer=True, doc="RDT UDP port"),
         "timeout_ms": Number(default=50.0, positive=True, doc="no new sample for this long -> FtTimeout"),
+        "offset_Nm": Vector(default=[0.0, 0.0, 0.0], doc="torque reading at zero torque"),
+        "scale": Number(default=1.0, positive=True, doc="torque reading / true torque"),
         "options": Anything(default=None, doc="backend-specific extras"),
     }, default={}, doc="force/torque sensor"),
 })
@@ -77,6 +105,12 @@ def bench_config(device, bench_option: str | None = None) -> dict:
         msg = "MPU6050 full scale must be 250, 500, 1000 or 2000 deg/s"
         if device.doc is not None:
             raise device.doc.error(("bench", "imu", "gyro_range_deg_s"), msg)
+        raise IgenError(msg)
+    unknown = sorted(set(cfg["motors"]["friction"]) - set(device.tree.motors))
+    if unknown:
+        msg = f"friction for {unknown}: not motors of this device ({', '.join(device.tree.motors)})"
+        if device.doc is not None:
+            raise device.doc.error(("bench", "motors", "friction", unknown[0]), msg)
         raise IgenError(msg)
     if bench_option == "sim":
         for part in ("imu", "motors", "ft"):
