@@ -5,20 +5,17 @@
   ``Omega_B = u a'(t)`` and ``dOmega_B/dt = u a''(t)`` exactly.
 * :class:`SineSum` superposes such terms in the body angular velocity,
   ``Omega_B = sum_k u_k a_k'(t)`` (a velocity-level sum: what a gyro on the frame would read).
-* :class:`SampledMotion` reads a log of body angular velocities (e.g. an IMU) and fits a cubic
-  smoothing spline per axis (``scipy.interpolate.make_smoothing_spline``, penalty chosen by
-  generalized cross-validation). ``Omega`` is the spline and ``dOmega/dt`` its exact derivative, so
-  the pair is consistent. The spline is a low-pass whose cut-off GCV sets from the data: white gyro
-  noise is attenuated above it, and the derivative is not the noise amplifier a finite difference is;
-  the price is a smoothed (but zero-lag, non-causal) signal, fine offline and not for the bench.
+* :class:`SampledMotion` turns a gyroscope log (read by :mod:`igen_cli.sim.motion_io`, bad samples
+  caught by :mod:`igen_cli.sim.motion_checks`) into a smooth motion: resampled on a uniform grid at
+  the log's median period, low-passed by a zero-phase Butterworth filter at ``cutoff_hz`` (default
+  15 Hz), then interpolated by a quintic spline; ``Omega`` is the spline and ``dOmega/dt`` its exact
+  derivative, so the pair is consistent (see the class for why this shape and what it costs).
 """
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -75,72 +72,154 @@ class SineSum:
         return {"type": "sines", "components": [t.describe() for t in self.terms]}
 
 
-class SampledMotion:
-    """A measured ``Omega_B`` log (columns ``t, wx, wy, wz``; rad/s) turned into a smooth motion."""
+DEFAULT_CUTOFF_HZ = 15.0
+"""Low-pass cut-off of a sampled motion (Hz): above the 0.5-5 Hz band a hand-held device renders and
+the 8-12 Hz of physiological tremor's bulk, below the band where MEMS gyro noise dominates."""
+FILTER_ORDER = 4
+"""Butterworth order; applied forward and backward (zero phase), so the magnitude is
+``1 / (1 + (f / f_c)^8)``: 0.99985 at f_c / 3, 0.96 at 2 f_c / 3, 0.5 at f_c."""
+SPLINE_DEGREE = 5
 
-    def __init__(self, t, omega, source="<array>", lam=None):
-        from scipy.interpolate import make_smoothing_spline
+
+def band_kept_hz(cutoff_hz, gain=0.99):
+    """The frequency below which the zero-phase filter keeps at least ``gain`` of the amplitude."""
+    return cutoff_hz * (1.0 / gain - 1.0) ** (1.0 / (2 * FILTER_ORDER))
+
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba missing: scipy's PPoly evaluates instead
+    njit = None
+
+if njit is not None:
+    @njit(cache=True, nogil=True)
+    def _pp_eval(x, breaks, c, dc):
+        """Omega and dOmega/dt at one time: Horner on the segment's polynomial (the integrator's
+        scalar calls; ~1 us, against ~20 us for six scipy spline calls)."""
+        i = np.searchsorted(breaks, x, side="right") - 1
+        if i < 0:
+            i = 0
+        elif i > breaks.size - 2:
+            i = breaks.size - 2
+        dx = x - breaks[i]
+        w = np.empty(3)
+        dw = np.empty(3)
+        for a in range(3):
+            v = 0.0
+            for k in range(c.shape[0]):
+                v = v * dx + c[k, i, a]
+            w[a] = v
+            v = 0.0
+            for k in range(dc.shape[0]):
+                v = v * dx + dc[k, i, a]
+            dw[a] = v
+        return w, dw
+
+
+class SampledMotion:
+    """A measured ``Omega_B`` (rad/s, frame axes) turned into a smooth motion with its derivative.
+
+    Why this shape (measured, README "Motion logs"): the integrator takes steps no longer than the
+    motion's smoothness allows. A smoothing spline fitted to raw gyro samples (the former route, GCV
+    penalty) keeps part of the noise and has a derivative with a kink at every sample, so DOP853 at
+    rtol 1e-10 crawled (0.8-2x real time) and the GCV fit alone cost ~1 s for 10 s of log. Here:
+
+    1. resample on a uniform grid at the log's median period (cubic interpolation; bridges the samples
+       the checks dropped and evens out clock jitter);
+    2. zero-phase low-pass: Butterworth of order 4 run forward and backward (``sosfiltfilt``) at
+       ``cutoff_hz`` (default 15 Hz, at most 0.3 x the sample rate). No lag; gain >= 0.999 below
+       0.42 f_c and >= 0.99 below 0.56 f_c (6.3 Hz and 8.4 Hz at 15 Hz), 0.5 at f_c: the content
+       above f_c (sensor noise, impacts) is removed, the hand's motion is kept;
+    3. interpolating quintic spline through the filtered samples (C4: the motor accelerations of
+       eq. 8 and their next three derivatives are continuous, so the order-8 integrator is not
+       forced to small steps at every knot, and the curvature is bounded by the filtered data's).
+
+    ``t`` and ``omega`` must already be checked (strictly increasing, no bad samples):
+    :meth:`from_csv` does that. ``info`` holds what the reader found (format, issues, rotation)."""
+
+    def __init__(self, t, omega, source="<array>", cutoff_hz=None, info=None):
+        from scipy.interpolate import PPoly, make_interp_spline
+        from scipy.signal import butter, sosfiltfilt
 
         t = np.asarray(t, dtype=float)
         omega = np.asarray(omega, dtype=float)
-        if t.ndim != 1 or omega.shape != (t.size, 3) or t.size < 5:
-            raise IgenError(f"{source}: need at least 5 samples of t, wx, wy, wz")
+        if t.ndim != 1 or omega.shape != (t.size, 3) or t.size < 8:
+            raise IgenError(f"{source}: need at least 8 samples of t, wx, wy, wz")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(omega))):
             raise IgenError(f"{source}: non-finite values in the motion log")
         if np.any(np.diff(t) <= 0):
             k = int(np.flatnonzero(np.diff(t) <= 0)[0])
-            raise IgenError(f"{source}: time must increase strictly (row {k + 2}: t = {t[k + 1]})")
+            raise IgenError(f"{source}: time must increase strictly (sample {k + 1}: t = {t[k + 1]})")
         self.source, self.t0, self.t1 = source, float(t[0]), float(t[-1])
-        self.splines = [make_smoothing_spline(t, omega[:, k], lam=lam) for k in range(3)]
-        self.derivatives = [s.derivative() for s in self.splines]
+        self.info = dict(info or {})
+        period = float(np.median(np.diff(t)))
+        count = int(round((self.t1 - self.t0) / period)) + 1
+        grid = np.linspace(self.t0, self.t1, count)
+        h = grid[1] - grid[0]
+        rate = 1.0 / h
+        if np.array_equal(grid, t):
+            uniform = omega
+        else:
+            uniform = make_interp_spline(t, omega, k=3)(grid)
+        fc = DEFAULT_CUTOFF_HZ if cutoff_hz is None else float(cutoff_hz)
+        if not (fc > 0 and math.isfinite(fc)):
+            raise IgenError(f"{source}: the motion's cut-off must be a positive frequency, got {cutoff_hz!r}")
+        self.requested_cutoff_hz = fc
+        self.cutoff_hz = min(fc, 0.3 * rate)
+        sos = butter(FILTER_ORDER, self.cutoff_hz, fs=rate, output="sos")
+        filtered = sosfiltfilt(sos, uniform, axis=0, padlen=min(3 * (2 * len(sos) + 1), count - 1))
+        spline = make_interp_spline(grid, filtered, k=min(SPLINE_DEGREE, count - 1))
+        pp = PPoly.from_spline(spline)
+        self._pp, self._dpp = pp, pp.derivative()
+        self._breaks = np.ascontiguousarray(pp.x)
+        self._c = np.ascontiguousarray(pp.c)
+        self._dc = np.ascontiguousarray(self._dpp.c)
+        self.grid_rate_hz = rate
+        self.samples = int(t.size)
 
     @classmethod
-    def from_csv(cls, path):
-        """Read ``t, wx, wy, wz`` (header line, then one sample per line; extra columns ignored)."""
-        path = Path(path)
-        try:
-            with path.open(newline="") as fh:
-                rows = list(csv.reader(fh))
-        except OSError as exc:
-            raise IgenError(f"{path}: cannot read motion log: {exc.strerror or exc}") from None
-        except UnicodeDecodeError:
-            raise IgenError(f"{path}: not a text (CSV) file") from None
-        header = [h.strip() for h in rows[0]] if rows else []
-        if header[:4] != ["t", "wx", "wy", "wz"]:
-            raise IgenError(f"{path}:1: motion log header must start with t,wx,wy,wz; got {','.join(header)!r}")
-        data, lines = [], []
-        for line, row in enumerate(rows[1:], start=2):
-            if not row or not "".join(row).strip():
-                continue
-            if len(row) < 4:
-                raise IgenError(f"{path}:{line}: expected 4 values t,wx,wy,wz, got {len(row)}")
-            try:
-                values = [float(x) for x in row[:4]]
-            except ValueError:
-                raise IgenError(f"{path}:{line}: non-numeric value in {','.join(row[:4])!r}") from None
-            if not all(math.isfinite(v) for v in values):
-                raise IgenError(f"{path}:{line}: non-finite value in {','.join(row[:4])!r}")
-            data.append(values)
-            lines.append(line)
-        if len(data) < 5:
-            raise IgenError(f"{path}: need at least 5 samples of t,wx,wy,wz, got {len(data)}")
-        data = np.array(data)
-        steps = np.diff(data[:, 0])
-        if np.any(steps <= 0):
-            k = int(np.flatnonzero(steps <= 0)[0])
-            raise IgenError(f"{path}:{lines[k + 1]}: time must increase strictly (t = {data[k + 1, 0]:g} after {data[k, 0]:g})")
-        return cls(data[:, 0], data[:, 1:4], source=str(path))
+    def from_csv(cls, path, columns=None, rotation=None, cutoff_hz=None, range_rad_s=None, max_gap_s=None,
+                 strict=False):
+        """Read a gyroscope log in any layout :mod:`~igen_cli.sim.motion_io` knows, check its samples
+        (:func:`~igen_cli.sim.motion_checks.check_samples`: dropped, bridged, warned or refused), rotate
+        the sensor's axes to the frame's (``Omega_B = R omega_S``) and smooth it."""
+        from .motion_checks import MAX_GAP_S, check_samples
+        from .motion_io import read_log, sensor_rotation
+
+        R = None if rotation is None else sensor_rotation(rotation)
+        log = read_log(path, columns=columns)
+        limit = range_rad_s if range_rad_s is not None else log.layout.range_rad_s
+        t, omega, issues = check_samples(log.t, log.omega, log.lines, log.source, range_rad_s=limit,
+                                         max_gap_s=MAX_GAP_S if max_gap_s is None else max_gap_s, strict=strict)
+        if R is not None:
+            omega = omega @ R.T
+        info = {**log.layout.describe(), "sensor_range_rad_s": limit, "samples_read": int(log.t.size),
+                "rotation": None if R is None else R.tolist(), "issues": issues}
+        return cls(t, omega, source=log.source, cutoff_hz=cutoff_hz, info=info)
 
     @property
     def duration(self):
         return self.t1 - self.t0
 
+    @property
+    def issues(self):
+        return self.info.get("issues", [])
+
     def __call__(self, t):
+        if isinstance(t, float) and njit is not None:
+            return _pp_eval(t + self.t0, self._breaks, self._c, self._dc)
         t = np.asarray(t, dtype=float) + self.t0
-        omega = np.stack([s(t) for s in self.splines], -1)
-        domega = np.stack([d(t) for d in self.derivatives], -1)
-        return omega, domega
+        return self._pp(t), self._dpp(t)
 
     def describe(self):
-        return {"type": "csv", "path": self.source, "samples_from_s": self.t0, "samples_to_s": self.t1,
-                "smoothing": "cubic smoothing spline per axis, penalty by generalized cross-validation"}
+        out = {"type": "csv", "path": self.source, "format": self.info.get("format", "array"),
+               "samples_from_s": self.t0, "samples_to_s": self.t1, "samples": self.samples,
+               "rate_hz": self.grid_rate_hz}
+        out.update({k: v for k, v in self.info.items() if k not in ("issues", "format")})
+        out["smoothing"] = {
+            "method": f"uniform grid at {self.grid_rate_hz:.6g} Hz, zero-phase Butterworth low-pass "
+                      f"(order {FILTER_ORDER}, forward-backward), interpolating quintic spline",
+            "cutoff_hz": self.cutoff_hz, "band_kept_99pct_hz": band_kept_hz(self.cutoff_hz, 0.99),
+            "band_kept_999pct_hz": band_kept_hz(self.cutoff_hz, 0.999)}
+        out["issues"] = list(self.issues)
+        return out

@@ -1,0 +1,239 @@
+"""Bad samples in a gyroscope log: found, reported with their time and size, never used silently.
+
+:func:`check_samples` returns the samples to use and a list of issues (``{kind, t_s, ...}``, the
+``motion.issues`` of ``summary.json``). What each kind is and what igen does with it by default:
+
+``duplicate_time``  a time stamp equal to the previous one: the repeated sample is dropped.
+``non_monotonic``   a time stamp before the previous one (a clock step, a merged file): dropped.
+``outlier``         a rate beyond the sensor's full scale (when known), or a Hampel-type test: a block
+                    of 1-3 samples each of which departs from the line joining its two neighbours (a)
+                    by more than 10 robust deviations of the rate's second difference (1.4826 x the
+                    median |x_i - (x_i-1 + x_i+1)/2| over the 11 samples around, or over the whole log
+                    if larger: the local scale of motion + noise, so a burst of real vibration sets
+                    its own scale), (b) by more than that line rises or falls (a spike goes and comes
+                    back; a hand stopping dead is a step, not an outlier) and (c) by more than 0.1 rad/s.
+                    Dropped; the smooth interpolant bridges it.
+``gap``             two samples further apart than 3 median sample periods. Bridged (with a warning)
+                    up to ``max_gap_s`` (default 0.05 s: shorter than half the period of the 5 Hz top of
+                    the hand-motion band); a longer gap refuses the log, since bridging it would invent
+                    the motion.
+``clipped``         3 or more consecutive samples of one axis stuck at that axis's extreme value (or at
+                    the sensor's full scale): a saturated sensor. Kept (nothing better is known), warned.
+
+Dropped samples are refused in bulk: more than ``max_drop_fraction`` (1 %) of the samples dropped
+means the log, not a few samples, is bad. ``strict=True`` refuses a log with any issue.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .motion_io import MotionLogError
+
+GAP_PERIODS = 3.0
+"""A step longer than this many median sample periods is a gap."""
+MAX_GAP_S = 0.05
+"""Default longest gap bridged (with a warning); a longer one refuses the log."""
+HAMPEL_K = 10.0
+"""Robust deviations (of the local second difference) beyond which a sample is an outlier."""
+HAMPEL_FLOOR_RAD_S = 0.1
+"""Departures below this are never outliers (harmless after the low-pass; avoids flagging a quiet,
+quantized log whose robust scale is ~0)."""
+SCALE_WINDOW = 5
+"""Half-width (samples) of the running robust scale: short, so that a burst of real vibration (a
+knock on the device) sets its own scale; long enough that a 3-sample spike cannot move its median."""
+CLIP_RUN = 3
+"""Consecutive equal samples at an axis's extreme that make a clipped stretch."""
+MAX_DROP_FRACTION = 0.01
+
+
+def _where(source, line):
+    return f"{source}:{int(line)}"
+
+
+def _robust_scale(x, half):
+    """1.4826 x the running median of |x| over ``2 half + 1`` samples (edges: nearest)."""
+    from scipy.ndimage import median_filter
+    return 1.4826 * median_filter(np.abs(x), size=(2 * half + 1,) + (1,) * (np.ndim(x) - 1), mode="nearest")
+
+
+def _block_scores(x, scale):
+    """For blocks of 1 to 3 consecutive samples: how far *every* sample of the block departs (same
+    sign) from the straight line joining the samples on either side, in robust deviations, when it
+    departs more than that line rises or falls (a spike goes and comes back; a step, such as a hand
+    stopping dead, does not). Returns ``(score, departure)`` per sample and axis (the largest over
+    the blocks holding it)."""
+    n = x.shape[0]
+    score = np.zeros_like(x)
+    dep = np.zeros_like(x)
+    for m in (1, 2, 3):
+        if n < m + 2:
+            continue
+        before, after = x[:n - m - 1], x[m + 1:]
+        rise = np.abs(after - before)
+        r = [x[1 + j:n - m + j] - (before + (after - before) * (j + 1) / (m + 1)) for j in range(m)]
+        same = np.all([np.sign(rj) == np.sign(r[0]) for rj in r], axis=0)
+        least = np.min(np.abs(r), axis=0)
+        s = scale[1:n - m]
+        z = np.where(same & (least > rise) & (least > HAMPEL_FLOOR_RAD_S), least / s, 0.0)
+        for j in range(m):
+            sl = slice(1 + j, n - m + j)
+            take = z > score[sl]
+            score[sl] = np.where(take, z, score[sl])
+            dep[sl] = np.where(take, r[j], dep[sl])
+    return score, dep
+
+
+def find_outliers(t, omega, range_rad_s=None):
+    """``(mask, issues)``: samples beyond the sensor's range or failing the Hampel test (module doc)."""
+    n = t.size
+    bad = np.zeros(n, bool)
+    issues = []
+    if range_rad_s is not None:
+        over = np.abs(omega) > range_rad_s * (1 + 1e-9)
+        for i in np.flatnonzero(over.any(1)):
+            k = int(np.argmax(np.abs(omega[i])))
+            issues.append({"kind": "outlier", "test": "range", "t_s": float(t[i]), "index": int(i),
+                           "axis": "xyz"[k], "value_rad_s": float(omega[i, k]), "limit_rad_s": float(range_rad_s)})
+        bad |= over.any(1)
+    if n >= 2 * SCALE_WINDOW + 1:
+        x = omega.copy()
+        if bad.any():        # out-of-range samples: replaced by their neighbours before the robust test
+            good = np.flatnonzero(~bad)
+            for k in range(3):
+                x[bad, k] = np.interp(t[bad], t[good], omega[good, k])
+        d2 = np.zeros_like(x)
+        d2[1:-1] = x[1:-1] - 0.5 * (x[:-2] + x[2:])
+        scale = np.maximum(_robust_scale(d2, SCALE_WINDOW), 1.4826 * np.median(np.abs(d2), axis=0))
+        scale = np.maximum(scale, 1e-12)
+        score, dep = _block_scores(x, scale)
+        hit = score > HAMPEL_K
+        for i in np.flatnonzero(hit.any(1) & ~bad):
+            k = int(np.argmax(score[i]))
+            issues.append({"kind": "outlier", "test": "hampel", "t_s": float(t[i]), "index": int(i),
+                           "axis": "xyz"[k], "value_rad_s": float(omega[i, k]),
+                           "expected_rad_s": float(omega[i, k] - dep[i, k]), "deviations": float(score[i, k])})
+        bad |= hit.any(1)
+    return bad, issues
+
+
+def find_clipping(t, omega, range_rad_s=None):
+    """Stretches of >= CLIP_RUN samples stuck at an axis's extreme (or at the sensor's full scale)."""
+    issues = []
+    for k in range(3):
+        x = omega[:, k]
+        peak = float(np.abs(x).max(initial=0.0))
+        if peak == 0.0:
+            continue
+        level = peak if range_rad_s is None else min(peak, range_rad_s)
+        at = np.abs(x) >= level * (1 - 1e-6)
+        if range_rad_s is None:
+            same = np.zeros_like(at)
+            same[1:] = np.abs(np.diff(x)) <= 1e-12 * peak
+            same[:-1] |= same[1:]
+            at &= same
+        i = 0
+        while i < x.size:
+            if not at[i]:
+                i += 1
+                continue
+            j = i
+            while j + 1 < x.size and at[j + 1] and np.sign(x[j + 1]) == np.sign(x[i]):
+                j += 1
+            if j - i + 1 >= CLIP_RUN:
+                issues.append({"kind": "clipped", "t_s": float(t[i]), "index": int(i), "axis": "xyz"[k],
+                               "value_rad_s": float(x[i]), "samples": int(j - i + 1),
+                               "duration_s": float(t[j] - t[i])})
+            i = j + 1
+    return issues
+
+
+def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_gap_s=MAX_GAP_S,
+                  strict=False, max_drop_fraction=MAX_DROP_FRACTION):
+    """``(t, omega, issues)``: the samples to use (bad ones dropped) and every issue found.
+
+    Raises :class:`MotionLogError` for a gap longer than ``max_gap_s``, too many dropped samples,
+    or (``strict``) any issue at all. Issues carry the file ``line`` when ``lines`` is given."""
+    t = np.asarray(t, float)
+    omega = np.asarray(omega, float)
+    n = t.size
+    lines = np.arange(2, n + 2) if lines is None else np.asarray(lines)
+    issues = []
+    # 1. time stamps: keep a strictly increasing sequence, drop repeats and steps back
+    keep = np.ones(n, bool)
+    last = -np.inf
+    for i in range(n):
+        if t[i] > last:
+            last = t[i]
+            continue
+        keep[i] = False
+        if t[i] == last:
+            issues.append({"kind": "duplicate_time", "t_s": float(t[i]), "index": i})
+        else:
+            issues.append({"kind": "non_monotonic", "t_s": float(t[i]), "index": i, "back_s": float(last - t[i])})
+    idx = np.flatnonzero(keep)
+    # 2. outliers (on the ordered samples)
+    bad, found = find_outliers(t[idx], omega[idx], range_rad_s)
+    for item in found:
+        item["index"] = int(idx[item["index"]])
+    issues += found
+    clipped = find_clipping(t[idx], omega[idx], range_rad_s)
+    for item in clipped:
+        item["index"] = int(idx[item["index"]])
+    issues += clipped
+    gaps = []
+    if idx.size >= 2:            # 3. gaps between the samples the log has (a dropped outlier is bridged, not a gap)
+        ts = t[idx]
+        steps = np.diff(ts)
+        period = float(np.median(steps))
+        gaps = [{"kind": "gap", "t_s": float(ts[i]), "index": int(idx[i]), "duration_s": float(steps[i]),
+                 "periods": float(steps[i] / period)} for i in np.flatnonzero(steps > GAP_PERIODS * period)]
+    idx = idx[~bad]
+    issues += gaps
+    for item in issues:
+        item["line"] = int(lines[item["index"]])
+    issues.sort(key=lambda it: (it["t_s"], it["kind"]))
+    dropped = n - idx.size
+    if strict and issues:
+        first = issues[0]
+        raise MotionLogError(f"{_where(source, first['line'])}: {len(issues)} bad-sample issue(s) and --strict; "
+                             f"first: {describe_issue(first)}")
+    too_long = [g for g in gaps if g["duration_s"] > max_gap_s]
+    if too_long:
+        g = too_long[0]
+        raise MotionLogError(f"{_where(source, g['line'])}: gap of {g['duration_s']:.4g} s after t = {g['t_s']:.4g} s "
+                             f"({g['periods']:.0f} sample periods); igen bridges gaps up to {max_gap_s:g} s and "
+                             "will not invent the motion of a longer one: cut the log there, or raise "
+                             "--motion-max-gap (scenario key motion.max_gap_s)")
+    if dropped > max_drop_fraction * n:
+        first = next(it for it in issues if it["kind"] in ("outlier", "duplicate_time", "non_monotonic"))
+        if first["kind"] == "non_monotonic":
+            what = f"time must increase strictly (t = {first['t_s']:g} s after {first['t_s'] + first['back_s']:g} s)"
+        else:
+            what = describe_issue(first)
+        raise MotionLogError(f"{_where(source, first['line'])}: {what}; {dropped} of {n} samples are bad "
+                             f"(more than {100 * max_drop_fraction:g} %): the log is refused, fix or cut it")
+    if idx.size < 8:
+        raise MotionLogError(f"{source}: need at least 8 usable samples of the rates, got {idx.size}")
+    return t[idx], omega[idx], issues
+
+
+def describe_issue(item) -> str:
+    """One line for the terminal table."""
+    k = item["kind"]
+    if k == "outlier":
+        if item.get("test") == "range":
+            return (f"outlier at t = {item['t_s']:.4f} s: {item['axis']} = {item['value_rad_s']:.4g} rad/s beyond "
+                    f"the sensor's range {item['limit_rad_s']:.4g} rad/s (dropped)")
+        return (f"outlier at t = {item['t_s']:.4f} s: {item['axis']} = {item['value_rad_s']:.4g} rad/s, neighbours "
+                f"~{item['expected_rad_s']:.4g} ({item['deviations']:.0f} robust deviations; dropped)")
+    if k == "gap":
+        return f"gap at t = {item['t_s']:.4f} s: {item['duration_s']:.4g} s ({item['periods']:.1f} periods; bridged)"
+    if k == "duplicate_time":
+        return f"duplicate time t = {item['t_s']:.6g} s (sample dropped)"
+    if k == "non_monotonic":
+        return f"time steps back at t = {item['t_s']:.6g} s by {item['back_s']:.4g} s (sample dropped)"
+    if k == "clipped":
+        return (f"clipped at t = {item['t_s']:.4f} s: {item['axis']} stuck at {item['value_rad_s']:.4g} rad/s "
+                f"for {item['samples']} samples (kept)")
+    return str(item)
