@@ -10,6 +10,7 @@ solver failure). Commands document any further codes (``igen run``'s faults).
 from __future__ import annotations
 
 import click
+from rich.markup import escape
 
 from .. import __version__
 from ..errors import IgenError, SingularityError
@@ -39,7 +40,7 @@ class IgenGroup(click.Group):
 
 
 def _report(message):
-    err_console.print(f"[red]error:[/red] {message}", markup=True, soft_wrap=True, highlight=False)
+    err_console.print(f"[red]error:[/red] {escape(str(message))}", markup=True, soft_wrap=True, highlight=False)
 
 
 @click.group(cls=IgenGroup, context_settings={"help_option_names": ["-h", "--help"]})

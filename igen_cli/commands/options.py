@@ -89,7 +89,21 @@ def scenario_options(f=None, *, without=()):
         click.option("--amplitude-deg", type=_range("amplitude_deg"), help="Amplitude A of eq. (9) [60]."),
         click.option("--frequency-hz", type=_range("frequency_hz"), help="Frequency f of eq. (9) [0.4]."),
         click.option("--motion-csv", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-                     help="Body angular velocities t,wx,wy,wz [rad/s] (e.g. an IMU log), smoothed by a spline."),
+                     help="A gyroscope log: igen t,wx,wy,wz, Sensor Logger, phyphox or EuRoC (detected from "
+                          "the header), or any CSV with --motion-columns. Checked, low-passed, interpolated."),
+        click.option("--motion-columns", metavar="t=COL,x=COL,y=COL,z=COL[,t_unit=ms][,unit=deg/s]",
+                     help="Map a log's columns (time units s|ms|us|ns [s], rates rad/s|deg/s [rad/s])."),
+        click.option("--motion-rotation", metavar="-y,x,z|9 VALUES|W,X,Y,Z",
+                     help="Sensor-to-frame rotation: signed permutation (x=-y,y=x,z=z or -y,x,z), a "
+                          "row-major 3x3 matrix or a unit quaternion w,x,y,z."),
+        click.option("--motion-cutoff", "motion_cutoff_hz", type=FiniteRange(0.0, 1e4, min_open=True),
+                     metavar="HZ", help="Low-pass cut-off of the log [15, at most 0.3 x its sample rate]."),
+        click.option("--motion-range-dps", type=FiniteRange(0.0, 1e6, min_open=True), metavar="DEG/S",
+                     help="The gyro's full scale: samples beyond it are outliers [known for EuRoC]."),
+        click.option("--motion-max-gap", "motion_max_gap_s", type=FiniteRange(0.0, 3600.0), metavar="S",
+                     help="Longest gap in the log bridged with a warning; a longer one refuses it [0.05]."),
+        click.option("--strict", "motion_strict", is_flag=True, default=None,
+                     help="Refuse a motion log with any bad sample (outlier, gap, time step, clipping)."),
         click.option("--inertia", callback=_inertia, metavar="I|A,B,C",
                      help="Prescribed inertia I_a in kg m^2: one value, a diagonal A,B,C, or 9 values [6.62e-3]."),
         click.option("--inertia-ratio", type=_range("inertia_ratio"), help="I_a = K x the device's reference inertia."),
@@ -111,7 +125,9 @@ def scenario_options(f=None, *, without=()):
     return f
 
 
-SCENARIO_KEYS = ("scenario_file", "axis", "amplitude_deg", "frequency_hz", "motion_csv", "inertia",
+MOTION_LOG_KEYS = ("motion_columns", "motion_rotation", "motion_cutoff_hz", "motion_range_dps",
+                   "motion_max_gap_s", "motion_strict")
+SCENARIO_KEYS = MOTION_LOG_KEYS + ("scenario_file", "axis", "amplitude_deg", "frequency_hz", "motion_csv", "inertia",
                  "inertia_ratio", "wheel_rpm", "initial_deg", "duration", "rate", "method", "rtol", "atol",
                  "singularity_threshold")
 
@@ -123,7 +139,16 @@ def scenario_from_options(kw) -> Scenario:
     if kw.get("motion_csv"):
         if any(kw.get(k) is not None for k in ("axis", "amplitude_deg", "frequency_hz")):
             raise click.UsageError("--motion-csv replaces the sine motion: drop --axis/--amplitude-deg/--frequency-hz")
-        motion = SampledMotion.from_csv(kw["motion_csv"])
+        motion = SampledMotion.from_csv(kw["motion_csv"], columns=kw.get("motion_columns"),
+                                        rotation=kw.get("motion_rotation"), cutoff_hz=kw.get("motion_cutoff_hz"),
+                                        range_rad_s=None if kw.get("motion_range_dps") is None
+                                        else np.radians(kw["motion_range_dps"]),
+                                        max_gap_s=kw.get("motion_max_gap_s"), strict=bool(kw.get("motion_strict")))
+    elif any(kw.get(k) for k in MOTION_LOG_KEYS):
+        if isinstance(motion, SampledMotion):
+            raise click.UsageError("the --motion-* log options need --motion-csv here (the scenario file's "
+                                   "motion: section has the same keys)")
+        raise click.UsageError("the --motion-* log options and --strict apply to --motion-csv")
     elif any(kw.get(k) is not None for k in ("axis", "amplitude_deg", "frequency_hz")):
         if not isinstance(motion, AxisSine):
             raise click.UsageError("--axis/--amplitude-deg/--frequency-hz apply to a single-sine motion")

@@ -61,6 +61,26 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
         raise SystemExit(EXIT_STOPPED)
 
 
+def _print_motion(m):
+    """A motion log's layout and every bad sample found (warnings; summary.json motion.issues)."""
+    if m.get("type") != "csv":
+        return
+    from rich.markup import escape
+
+    from ..sim.motion_checks import describe_issue
+    sm = m.get("smoothing", {})
+    console.print(escape(f"motion log {m['path']}: format {m.get('format')}, {m.get('samples')} samples at "
+                         f"{m.get('rate_hz', 0):.4g} Hz, low-pass {sm.get('cutoff_hz', 0):.3g} Hz (band kept to "
+                         f"{sm.get('band_kept_99pct_hz', 0):.3g} Hz at 99 %)"), soft_wrap=True)
+    issues = m.get("issues") or []
+    if issues:
+        shown = issues[:20]
+        rows = [(f"{it['t_s']:.4f}", it["kind"], escape(describe_issue(it))) for it in shown]
+        if len(issues) > len(shown):
+            rows.append(("...", "", f"{len(issues) - len(shown)} more in summary.json motion.issues"))
+        console.print(table("[yellow]Motion log warnings[/yellow]", ["t (s)", "kind", "what"], rows))
+
+
 def _print_summary(s, out_dir):
     sc = s["scenario"]
     console.print(f"[bold]{s['device']['name']}[/bold] ({s['device']['concept']}), scenario {sc['name']}: "
@@ -68,6 +88,7 @@ def _print_summary(s, out_dir):
     rows = [(m, p["max_speed_rpm"], p["max_torque_Nm"] * 1e3, p["max_accel_rad_s2"], p["max_power_W"])
             for m, p in s["peaks"].items()]
     console.print(table("Motor peaks", ["motor", "|dq| rpm", "|tau_m| mN m", "|ddq| rad/s^2", "|P| W"], rows))
+    _print_motion(s.get("motion") or {})
     r = s["residuals"]
     checks = [("rendering residual max|tau_a - tau_des|/max|tau_des|"
                + (" (washout-modified law)" if s.get("washout") else ""), r.get("rendering")),

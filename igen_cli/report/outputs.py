@@ -47,6 +47,7 @@ def simulation_summary(result) -> dict:
         "igen_version": __version__,
         "device": {"name": dev.name, "concept": dev.concept, "path": dev.path, "motors": list(dev.tree.motors)},
         "scenario": result.scenario.describe(dev),
+        "motion": result.scenario.motion.describe(),
         "status": result.status,
         "message": result.message,
         "failure": result.failure or None,

@@ -169,7 +169,8 @@ class SampledMotion:
         sos = butter(FILTER_ORDER, self.cutoff_hz, fs=rate, output="sos")
         filtered = sosfiltfilt(sos, uniform, axis=0, padlen=min(3 * (2 * len(sos) + 1), count - 1))
         spline = make_interp_spline(grid, filtered, k=min(SPLINE_DEGREE, count - 1))
-        pp = PPoly.from_spline(spline)
+        axes = [PPoly.from_spline((spline.t, spline.c[:, a], spline.k)) for a in range(3)]
+        pp = PPoly(np.stack([p.c for p in axes], -1), axes[0].x)
         self._pp, self._dpp = pp, pp.derivative()
         self._breaks = np.ascontiguousarray(pp.x)
         self._c = np.ascontiguousarray(pp.c)

@@ -17,6 +17,7 @@ from ..config.schema import Anything, ListOf, Mapping, Number, String, Vector
 from ..errors import IgenError
 from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
 from .motion import AxisSine, SampledMotion, SineSum
+from .motion_io import parse_columns, sensor_rotation
 
 PAPER_INERTIA = 6.62e-3
 """Section III: a solid cube of the same size with twice the devices' mass, kg m^2 per axis."""
@@ -170,7 +171,15 @@ SCENARIO_SCHEMA = Mapping({
         "type": String(default="sine", choices=("sine", "sines", "csv"), doc="sine | sines | csv"),
         **_SINE,
         "components": ListOf(Mapping(_SINE), default=None, min_length=1, doc="for type sines"),
-        "path": String(default=None, doc="for type csv: t,wx,wy,wz log, relative to this file"),
+        "path": String(default=None, doc="for type csv: a gyroscope log (README: Motion logs), relative to this file"),
+        "columns": Anything(default=None, doc="for type csv: t=COL,x=COL,y=COL,z=COL[,t_unit=..][,unit=..] "
+                                              "or a mapping with those keys"),
+        "rotation": Anything(default=None, doc="for type csv: sensor-to-frame rotation (-y,x,z; 3x3; "
+                                               "quaternion w,x,y,z)"),
+        "cutoff_hz": Number(default=None, positive=True, maximum=1e4, doc="for type csv: low-pass cut-off [15]"),
+        "range_deg_s": Number(default=None, positive=True, doc="for type csv: the gyro's full scale"),
+        "max_gap_s": Number(default=None, minimum=0.0, maximum=3600.0, doc="for type csv: longest gap bridged [0.05]"),
+        "strict": Anything(default=None, doc="for type csv: true refuses a log with any bad sample"),
     }, default={}, doc="the frame motion (eq. 9 by default)"),
     "inertia_kg_m2": Anything(default=None, doc="I_a: one value, [a, b, c] or 3x3"),
     "inertia_ratio": limited("inertia_ratio", "I_a as a multiple of the device's reference inertia"),
@@ -208,6 +217,11 @@ def load_scenario(path) -> Scenario:
     for k, spec in [((), m)] + [(("components", i), c) for i, c in enumerate(m["components"] or [])]:
         if spec.get("axis") is not None and not any(spec["axis"]):
             raise doc.error(("motion",) + k + ("axis",), "axis is zero")
+    log_keys = ("columns", "rotation", "cutoff_hz", "range_deg_s", "max_gap_s", "strict")
+    if m["type"] != "csv":
+        extra = [k for k in log_keys if m.get(k) is not None]
+        if extra:
+            raise doc.error(("motion", extra[0]), f"{extra[0]} applies to type csv only")
     if m["type"] == "sine":
         if m["components"] is not None or m["path"] is not None:
             raise doc.error(("motion",), "type sine takes axis, amplitude_deg, frequency_hz, phase_deg")
@@ -219,7 +233,22 @@ def load_scenario(path) -> Scenario:
     else:
         if not m["path"]:
             raise doc.error(("motion",), "type csv needs path")
-        motion = SampledMotion.from_csv((path.parent / m["path"]) if not Path(m["path"]).is_absolute() else m["path"])
+        if m.get("strict") is not None and not isinstance(m["strict"], bool):
+            raise doc.error(("motion", "strict"), "expected true or false")
+        log = (path.parent / m["path"]) if not Path(m["path"]).is_absolute() else Path(m["path"])
+        if not log.is_file():
+            raise doc.error(("motion", "path"), f"no such file: {log}")
+        for key in ("columns", "rotation"):
+            if m.get(key) is not None:
+                try:
+                    (parse_columns if key == "columns" else sensor_rotation)(m[key])
+                except IgenError as exc:
+                    raise doc.error(("motion", key), str(exc)) from None
+        motion = SampledMotion.from_csv(log, columns=m.get("columns"), rotation=m.get("rotation"),
+                                        cutoff_hz=m.get("cutoff_hz"),
+                                        range_rad_s=None if m.get("range_deg_s") is None
+                                        else math.radians(m["range_deg_s"]),
+                                        max_gap_s=m.get("max_gap_s"), strict=bool(m.get("strict")))
     if data["inertia_kg_m2"] is not None and data["inertia_ratio"] is not None:
         raise doc.error(("inertia_ratio",), "give inertia_kg_m2 or inertia_ratio, not both")
     inertia = PAPER_INERTIA
