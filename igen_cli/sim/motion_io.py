@@ -196,8 +196,8 @@ def read_log(path, columns=None) -> MotionLog:
         if not row or not "".join(row).strip():
             continue
         if len(row) < need:
-            raise MotionLogError(f"{path}:{line}: expected at least {need} values "
-                                 f"({','.join((layout.time,) + layout.axes)}), got {len(row)}")
+            raise MotionLogError(f"{path}:{line}: expected {need} values "
+                                 f"{','.join(h.strip() for h in header[:need])}, got {len(row)}")
         cells = [row[i].strip().strip('"') for i in idx]
         if decimal_comma:
             cells = [c.replace(",", ".") for c in cells]
@@ -212,7 +212,7 @@ def read_log(path, columns=None) -> MotionLog:
         rates.append(values)
         where.append(line)
     if not times:
-        raise MotionLogError(f"{path}: the motion log has a header and no samples")
+        raise MotionLogError(f"{path}: need at least 8 samples of the rates, got 0")
     first = times[0]
     if all(isinstance(s, int) for s in times):
         rel = np.array([s - first for s in times], dtype=float)   # exact integer differences

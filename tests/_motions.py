@@ -1,0 +1,29 @@
+"""Synthetic hand motions for the motion-log tests and benchmarks (never a constant tuned to a file)."""
+
+import numpy as np
+
+
+def vigorous_hand(duration_s=60.0, rate_hz=200.0, seed=0, rms_rad_s=1.5, noise_rad_s=0.003, bias_rad_s=0.01):
+    """``(t, omega)``: a vigorous hand-held motion as a MEMS gyro logs it.
+
+    A sum of 40 random sines per axis, 0.2-6 Hz with a 1/f amplitude roll-off, scaled to
+    ``rms_rad_s`` per axis (peaks come out at 4-7 rad/s), plus white noise (a MEMS gyro's
+    ~0.01 deg/s/sqrt(Hz) density over a 100 Hz band is ~0.002 rad/s rms), a constant bias and the
+    16-bit quantization of a +-2000 deg/s sensor."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    omega = np.zeros((t.size, 3))
+    for k in range(3):
+        f = rng.uniform(0.2, 6.0, 40)
+        a = 1.0 / f * rng.uniform(0.5, 1.5, 40)
+        phase = rng.uniform(0, 2 * np.pi, 40)
+        x = (a[:, None] * np.sin(2 * np.pi * f[:, None] * t + phase[:, None])).sum(0)
+        omega[:, k] = x * rms_rad_s / np.sqrt(np.mean(x * x))
+    omega += rng.normal(scale=noise_rad_s, size=omega.shape) + bias_rad_s
+    lsb = np.radians(4000.0) / 65536
+    return t, np.round(omega / lsb) * lsb
+
+
+def write_igen_csv(path, t, omega):
+    np.savetxt(path, np.column_stack([t, omega]), delimiter=",", header="t,wx,wy,wz", comments="", fmt="%.17g")
+    return path
