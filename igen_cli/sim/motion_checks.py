@@ -17,8 +17,9 @@
                     up to ``max_gap_s`` (default 0.05 s: shorter than half the period of the 5 Hz top of
                     the hand-motion band); a longer gap refuses the log, since bridging it would invent
                     the motion.
-``clipped``         3 or more consecutive samples of one axis stuck at that axis's extreme value (or at
-                    the sensor's full scale): a saturated sensor. Kept (nothing better is known), warned.
+``clipped``         3 or more consecutive samples of one axis stuck at that axis's largest or smallest
+                    value, beyond 2 rad/s (or at the sensor's full scale when known): a saturated
+                    sensor. Kept (nothing better is known), warned.
 
 Dropped samples are refused in bulk: more than ``max_drop_fraction`` (1 %) of the samples dropped
 means the log, not a few samples, is bad. ``strict=True`` refuses a log with any issue.
@@ -44,6 +45,8 @@ SCALE_WINDOW = 5
 knock on the device) sets its own scale; long enough that a 3-sample spike cannot move its median."""
 CLIP_RUN = 3
 """Consecutive equal samples at an axis's extreme that make a clipped stretch."""
+CLIP_MIN_RAD_S = 2.0
+"""Without a known full scale, a plateau below this is not taken for saturation."""
 MAX_DROP_FRACTION = 0.01
 
 
@@ -118,20 +121,21 @@ def find_outliers(t, omega, range_rad_s=None):
 
 
 def find_clipping(t, omega, range_rad_s=None):
-    """Stretches of >= CLIP_RUN samples stuck at an axis's extreme (or at the sensor's full scale)."""
+    """Stretches of >= CLIP_RUN samples stuck at an axis's largest or smallest value (or beyond 0.999
+    of the sensor's full scale when known). Without a known range, only plateaus at |rate| >=
+    CLIP_MIN_RAD_S count (the smallest MEMS full scale, 125 deg/s: a quiet axis's repeated
+    quantized maximum is not saturation)."""
     issues = []
     for k in range(3):
         x = omega[:, k]
-        peak = float(np.abs(x).max(initial=0.0))
-        if peak == 0.0:
+        if x.size == 0:
             continue
-        level = peak if range_rad_s is None else min(peak, range_rad_s)
-        at = np.abs(x) >= level * (1 - 1e-6)
-        if range_rad_s is None:
-            same = np.zeros_like(at)
-            same[1:] = np.abs(np.diff(x)) <= 1e-12 * peak
-            same[:-1] |= same[1:]
-            at &= same
+        if range_rad_s is not None:
+            at = np.abs(x) >= 0.999 * range_rad_s
+        else:
+            hi, lo = float(x.max()), float(x.min())
+            tol = 1e-9 * max(abs(hi), abs(lo), 1e-300)
+            at = ((np.abs(x - hi) <= tol) & (hi >= CLIP_MIN_RAD_S)) | ((np.abs(x - lo) <= tol) & (lo <= -CLIP_MIN_RAD_S))
         i = 0
         while i < x.size:
             if not at[i]:
@@ -177,9 +181,10 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
     for item in found:
         item["index"] = int(idx[item["index"]])
     issues += found
-    clipped = find_clipping(t[idx], omega[idx], range_rad_s)
+    used = idx[~bad]                 # clipping among the samples kept (a dropped block is not a plateau)
+    clipped = find_clipping(t[used], omega[used], range_rad_s)
     for item in clipped:
-        item["index"] = int(idx[item["index"]])
+        item["index"] = int(used[item["index"]])
     issues += clipped
     gaps = []
     if idx.size >= 2:            # 3. gaps between the samples the log has (a dropped outlier is bridged, not a gap)

@@ -1,0 +1,120 @@
+"""Bad samples in a motion log: each kind detected with its time, the default action, --strict."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from _motions import vigorous_hand, write_igen_csv
+from igen_cli.commands.main import cli
+from igen_cli.sim.motion_checks import check_samples
+from igen_cli.sim.motion_io import MotionLogError, read_log
+
+SHARED = Path("/work/shared/motions/iphone-hand-10s-sensorlogger.csv")
+DATA = Path(__file__).parent / "data" / "motions"
+
+
+def _clean(duration=20.0, rate=200.0, seed=1):
+    return vigorous_hand(duration, rate, seed=seed)
+
+
+def _kinds(issues):
+    return [(it["kind"], round(it["t_s"], 6)) for it in issues]
+
+
+def test_clean_motions_raise_no_issue():
+    for seed in range(3):
+        t, w = _clean(seed=seed)
+        assert 4 < np.abs(w).max() < 8 and 1.3 < np.sqrt(np.mean(w * w)) < 1.7   # the helper's promise
+        assert check_samples(t, w)[2] == []
+    if SHARED.is_file():                                    # a real hand with real knocks and stops
+        log = read_log(SHARED)
+        assert check_samples(log.t, log.omega, log.lines, log.source)[2] == []
+
+
+@pytest.mark.parametrize("size", [1e6, 5.0, -2.0])
+def test_a_spike_is_dropped_with_its_time(size):
+    t, w = _clean()
+    w = w.copy()
+    w[1234, 1] += size
+    t2, w2, issues = check_samples(t, w)
+    assert _kinds(issues) == [("outlier", round(t[1234], 6))]
+    assert issues[0]["axis"] == "y" and issues[0]["value_rad_s"] == pytest.approx(w[1234, 1])
+    assert t2.size == t.size - 1 and t[1234] not in t2
+
+
+def test_a_three_sample_block_and_the_sensor_range():
+    t, w = _clean()
+    w = w.copy()
+    w[2000:2003, 0] = 40.0
+    issues = check_samples(t, w)[2]
+    assert _kinds(issues) == [("outlier", round(t[k], 6)) for k in (2000, 2001, 2002)]
+    issues = check_samples(t, w, range_rad_s=np.radians(2000))[2]
+    assert {it["test"] for it in issues} == {"range"}
+
+
+def test_gaps_bridged_short_and_refused_long():
+    t, w = _clean()
+    keep = np.ones(t.size, bool)
+    keep[1000:1006] = False                                 # 35 ms: bridged with a warning
+    issues = check_samples(t[keep], w[keep])[2]
+    assert _kinds(issues) == [("gap", round(t[999], 6))] and issues[0]["duration_s"] == pytest.approx(0.035)
+    keep[2000:3000] = False                                 # 5 s: refused, located
+    with pytest.raises(MotionLogError, match=r"gap of 5\.005 s after t = 9.995 s"):
+        check_samples(t[keep], w[keep], source="log.csv")
+
+
+def test_duplicate_and_backward_times():
+    t, w = _clean()
+    t = t.copy()
+    t[500] = t[499]
+    t[800] = t[790]
+    t2, _, issues = check_samples(t, w)
+    assert _kinds(issues) == [("duplicate_time", round(t[499], 6)), ("non_monotonic", round(t[790], 6))]
+    assert issues[1]["back_s"] == pytest.approx(t[799] - t[790]) and np.all(np.diff(t2) > 0)
+
+
+def test_clipped_stretch():
+    t, w = _clean()
+    w = w.copy()
+    k = int(np.argmax(w[:, 2]))
+    w[k - 3:k + 4, 2] = w[k, 2]          # saturated at its peak for 7 samples
+    issues = check_samples(t, w)[2]
+    assert _kinds(issues) == [("clipped", round(t[k - 3], 6))] and issues[0]["samples"] == 7
+
+
+def test_too_many_outliers_refuse_the_log():
+    t, w = _clean()
+    w = w.copy()
+    w[100::50, 0] += 20.0                # 2 % of the samples
+    with pytest.raises(MotionLogError, match=r"more than 1 %"):
+        check_samples(t, w, source="log.csv")
+
+
+def test_cli_warns_refuses_strict_and_never_renders_garbage(tmp_path):
+    t, w = vigorous_hand(4.0, 100.0)
+    w = w.copy()
+    w[150, 2] = 1e6
+    path = write_igen_csv(tmp_path / "spike.csv", t, w)
+    out = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(path), "--out", str(tmp_path)])
+    assert out.exit_code == 0 and "Motion log warnings" in out.output and "1e+06" in out.output
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["motion"]["issues"][0]["kind"] == "outlier" and s["motion"]["issues"][0]["line"] == 152
+    assert s["peaks"]["wheel_x"]["max_speed_rpm"] < 5000          # the spike was not rendered
+    out = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(path), "--strict",
+                                   "--out", str(tmp_path)])
+    assert out.exit_code == 1 and "spike.csv:152:" in out.output and "--strict" in out.output
+    keep = (t < 1.0) | (t > 3.0)
+    path = write_igen_csv(tmp_path / "gap.csv", t[keep], w[keep])
+    out = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(path), "--out", str(tmp_path)])
+    assert out.exit_code == 1 and "gap of 2.02 s after t = 0.99 s" in out.output
+    out = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(path), "--motion-max-gap", "3",
+                                   "--duration", "0.5", "--json", "--out", str(tmp_path)])
+    assert out.exit_code == 0 and json.loads(out.output)["motion"]["issues"][-1]["kind"] == "gap"
+
+
+def test_log_options_need_a_log(tmp_path):
+    out = CliRunner().invoke(cli, ["simulate", "--strict", "--out", str(tmp_path)])
+    assert out.exit_code == 2 and "apply to --motion-csv" in out.output
