@@ -6,8 +6,9 @@ import numpy as np
 def vigorous_hand(duration_s=60.0, rate_hz=200.0, seed=0, rms_rad_s=1.5, noise_rad_s=0.003, bias_rad_s=0.01):
     """``(t, omega)``: a vigorous hand-held motion as a MEMS gyro logs it.
 
-    A sum of 40 random sines per axis, 0.2-6 Hz with a 1/f amplitude roll-off, scaled to
-    ``rms_rad_s`` per axis (peaks come out at 4-7 rad/s), plus white noise (a MEMS gyro's
+    A sum of 40 random sines per axis, 0.2-6 Hz with a 1/f amplitude roll-off, plus a quick flick
+    (a 40-80 ms Gaussian pulse of 2.5-4 rad/s about a random axis) every 1-3 s, scaled to
+    ``rms_rad_s`` per axis (peaks come out at 5-7 rad/s), plus white noise (a MEMS gyro's
     ~0.01 deg/s/sqrt(Hz) density over a 100 Hz band is ~0.002 rad/s rms), a constant bias and the
     16-bit quantization of a +-2000 deg/s sensor."""
     rng = np.random.default_rng(seed)
@@ -18,7 +19,13 @@ def vigorous_hand(duration_s=60.0, rate_hz=200.0, seed=0, rms_rad_s=1.5, noise_r
         a = 1.0 / f * rng.uniform(0.5, 1.5, 40)
         phase = rng.uniform(0, 2 * np.pi, 40)
         x = (a[:, None] * np.sin(2 * np.pi * f[:, None] * t + phase[:, None])).sum(0)
-        omega[:, k] = x * rms_rad_s / np.sqrt(np.mean(x * x))
+        omega[:, k] = x / np.sqrt(np.mean(x * x))
+    t_flick = np.cumsum(rng.uniform(1.0, 3.0, int(duration_s) + 1))
+    for tc in t_flick[t_flick < duration_s - 0.5]:
+        axis = rng.normal(size=3)
+        pulse = rng.uniform(2.5, 4.0) * np.exp(-0.5 * ((t - tc) / rng.uniform(0.04, 0.08)) ** 2)
+        omega += pulse[:, None] * axis / np.linalg.norm(axis)
+    omega *= rms_rad_s / np.sqrt(np.mean(omega * omega, axis=0))
     omega += rng.normal(scale=noise_rad_s, size=omega.shape) + bias_rad_s
     lsb = np.radians(4000.0) / 65536
     return t, np.round(omega / lsb) * lsb

@@ -27,7 +27,7 @@ def _kinds(issues):
 def test_clean_motions_raise_no_issue():
     for seed in range(3):
         t, w = _clean(seed=seed)
-        assert 4 < np.abs(w).max() < 8 and 1.3 < np.sqrt(np.mean(w * w)) < 1.7   # the helper's promise
+        assert 4.5 < np.abs(w).max() < 9 and 1.3 < np.sqrt(np.mean(w * w)) < 1.7   # the helper's promise
         assert check_samples(t, w)[2] == []
     if SHARED.is_file():                                    # a real hand with real knocks and stops
         log = read_log(SHARED)
