@@ -191,10 +191,42 @@ def read_log(path, columns=None) -> MotionLog:
                                  + "; ".join(KNOWN_LAYOUTS) + f". Otherwise {COLUMNS_HELP}.")
         idx = [_find(n, header, path) for n in (layout.time,) + layout.axes]
     need = max(idx) + 1
+    body = [(line, row) for line, row in enumerate(rows[1:], start=2) if row and "".join(row).strip()]
+    fast = None if decimal_comma else _fast_columns(body, idx, need)
+    if fast is not None:
+        rel, rates, where = fast
+    else:                    # the row-by-row path: locates the first bad row (and reads decimal commas)
+        rel, rates, where = _slow_columns(body, idx, need, header, decimal_comma, path)
+    t = rel * TIME_UNITS[layout.time_unit]
+    omega = np.asarray(rates, dtype=float) * RATE_UNITS[layout.rate_unit]
+    return MotionLog(t, omega, np.asarray(where), layout, str(path))
+
+
+def _fast_columns(body, idx, need):
+    """numpy's C conversion of whole columns (~3x faster than row by row, for logs of minutes);
+    None when anything is unusual (a short row, a quoted or non-numeric cell, a non-finite value),
+    and the row-by-row path then finds and locates it."""
+    if not body or any(len(row) < need for _, row in body):
+        return None
+    try:
+        stamps = [row[idx[0]] for _, row in body]
+        try:
+            ints = np.array(stamps, dtype=np.int64)
+            rel = (ints - ints[0]).astype(float)          # exact integer differences (ns since the epoch)
+        except (ValueError, OverflowError):
+            ts = np.array(stamps, dtype=float)
+            rel = ts - ts[0]
+        rates = np.column_stack([np.array([row[i] for _, row in body], dtype=float) for i in idx[1:]])
+    except ValueError:
+        return None
+    if not (np.all(np.isfinite(rel)) and np.all(np.isfinite(rates))):
+        return None
+    return rel, rates, [line for line, _ in body]
+
+
+def _slow_columns(body, idx, need, header, decimal_comma, path):
     times, rates, where = [], [], []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row or not "".join(row).strip():
-            continue
+    for line, row in body:
         if len(row) < need:
             raise MotionLogError(f"{path}:{line}: expected {need} values "
                                  f"{','.join(h.strip() for h in header[:need])}, got {len(row)}")
@@ -218,9 +250,7 @@ def read_log(path, columns=None) -> MotionLog:
         rel = np.array([s - first for s in times], dtype=float)   # exact integer differences
     else:
         rel = np.asarray(times, dtype=float) - float(first)
-    t = rel * TIME_UNITS[layout.time_unit]
-    omega = np.asarray(rates, dtype=float) * RATE_UNITS[layout.rate_unit]
-    return MotionLog(t, omega, np.asarray(where), layout, str(path))
+    return rel, rates, where
 
 
 # --- sensor axes -> frame axes ------------------------------------------------------------------
