@@ -176,6 +176,10 @@ class SampledMotion:
         self._c = np.ascontiguousarray(pp.c)
         self._dc = np.ascontiguousarray(self._dpp.c)
         self.grid_rate_hz = rate
+        # white noise gives var(x_i - (x_i-1 + x_i+1)/2) = 1.5 sigma^2; the motion's own curvature adds
+        # to it, so this is an upper bound on the sensor's noise (rad/s rms per axis)
+        d2 = uniform[1:-1] - 0.5 * (uniform[:-2] + uniform[2:])
+        self.noise_rad_s = (1.4826 * np.median(np.abs(d2), axis=0) / math.sqrt(1.5)).tolist()
         self.samples = int(t.size)
 
     @classmethod
@@ -221,6 +225,7 @@ class SampledMotion:
             "method": f"uniform grid at {self.grid_rate_hz:.6g} Hz, zero-phase Butterworth low-pass "
                       f"(order {FILTER_ORDER}, forward-backward), interpolating quintic spline",
             "cutoff_hz": self.cutoff_hz, "band_kept_99pct_hz": band_kept_hz(self.cutoff_hz, 0.99),
-            "band_kept_999pct_hz": band_kept_hz(self.cutoff_hz, 0.999)}
+            "band_kept_999pct_hz": band_kept_hz(self.cutoff_hz, 0.999),
+            "noise_upper_bound_rad_s": self.noise_rad_s}
         out["issues"] = list(self.issues)
         return out
