@@ -83,6 +83,12 @@ def test_clipped_stretch():
     w[k - 3:k + 4, 2] = w[k, 2]          # saturated at its peak for 7 samples
     issues = check_samples(t, w)[2]
     assert _kinds(issues) == [("clipped", round(t[k - 3], 6))] and issues[0]["samples"] == 7
+    j = int(np.argmin(w[:, 0]))
+    w[j - 2:j + 2, 0] = -8.0             # a sensor of full scale 8 rad/s saturating on the negative side
+    j -= 2
+    issues = check_samples(t, w, range_rad_s=8.0)[2]
+    assert ("clipped", round(t[j], 6)) in _kinds(issues)
+    assert next(it for it in issues if it["t_s"] == t[j])["samples"] == 4
 
 
 def test_too_many_outliers_refuse_the_log():

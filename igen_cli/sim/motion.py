@@ -224,7 +224,7 @@ class SampledMotion:
         out["smoothing"] = {
             "method": f"uniform grid at {self.grid_rate_hz:.6g} Hz, zero-phase Butterworth low-pass "
                       f"(order {FILTER_ORDER}, forward-backward), interpolating quintic spline",
-            "cutoff_hz": self.cutoff_hz, "band_kept_99pct_hz": band_kept_hz(self.cutoff_hz, 0.99),
+            "cutoff_hz": self.cutoff_hz, "requested_cutoff_hz": self.requested_cutoff_hz, "band_kept_99pct_hz": band_kept_hz(self.cutoff_hz, 0.99),
             "band_kept_999pct_hz": band_kept_hz(self.cutoff_hz, 0.999),
             "noise_upper_bound_rad_s": self.noise_rad_s}
         out["issues"] = list(self.issues)

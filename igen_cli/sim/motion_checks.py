@@ -136,19 +136,14 @@ def find_clipping(t, omega, range_rad_s=None):
             hi, lo = float(x.max()), float(x.min())
             tol = 1e-9 * max(abs(hi), abs(lo), 1e-300)
             at = ((np.abs(x - hi) <= tol) & (hi >= CLIP_MIN_RAD_S)) | ((np.abs(x - lo) <= tol) & (lo <= -CLIP_MIN_RAD_S))
-        i = 0
-        while i < x.size:
-            if not at[i]:
-                i += 1
-                continue
-            j = i
-            while j + 1 < x.size and at[j + 1] and np.sign(x[j + 1]) == np.sign(x[i]):
-                j += 1
-            if j - i + 1 >= CLIP_RUN:
-                issues.append({"kind": "clipped", "t_s": float(t[i]), "index": int(i), "axis": "xyz"[k],
-                               "value_rad_s": float(x[i]), "samples": int(j - i + 1),
-                               "duration_s": float(t[j] - t[i])})
-            i = j + 1
+        for sign in (1.0, -1.0):          # runs of consecutive flagged samples of one sign
+            mask = np.concatenate([[False], at & (np.sign(x) == sign), [False]])
+            edges = np.flatnonzero(np.diff(mask.astype(np.int8)))
+            for i, j in zip(edges[::2], edges[1::2] - 1):
+                if j - i + 1 >= CLIP_RUN:
+                    issues.append({"kind": "clipped", "t_s": float(t[i]), "index": int(i), "axis": "xyz"[k],
+                                   "value_rad_s": float(x[i]), "samples": int(j - i + 1),
+                                   "duration_s": float(t[j] - t[i])})
     return issues
 
 
