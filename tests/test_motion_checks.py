@@ -53,6 +53,9 @@ def test_a_three_sample_block_and_the_sensor_range():
     assert _kinds(issues) == [("outlier", round(t[k], 6)) for k in (2000, 2001, 2002)]
     issues = check_samples(t, w, range_rad_s=np.radians(2000))[2]
     assert {it["test"] for it in issues} == {"range"}
+    w[3000:3010, 1] = 1e6                # a long corrupt block: beyond any hand-held gyro, known or not
+    issues = check_samples(t, w)[2]
+    assert [it["t_s"] for it in issues if it.get("test") == "range"] == [t[k] for k in range(3000, 3010)]
 
 
 def test_gaps_bridged_short_and_refused_long():

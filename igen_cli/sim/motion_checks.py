@@ -5,7 +5,7 @@
 
 ``duplicate_time``  a time stamp equal to the previous one: the repeated sample is dropped.
 ``non_monotonic``   a time stamp before the previous one (a clock step, a merged file): dropped.
-``outlier``         a rate beyond the sensor's full scale (when known), or a Hampel-type test: a block
+``outlier``         a rate beyond the sensor's full scale (when known; else beyond 4000 deg/s), or a Hampel-type test: a block
                     of 1-3 samples each of which departs from the line joining its two neighbours (a)
                     by more than 10 robust deviations of the rate's second difference (1.4826 x the
                     median |x_i - (x_i-1 + x_i+1)/2| over the 11 samples around, or over the whole log
@@ -45,6 +45,10 @@ SCALE_WINDOW = 5
 knock on the device) sets its own scale; long enough that a 3-sample spike cannot move its median."""
 CLIP_RUN = 3
 """Consecutive equal samples at an axis's extreme that make a clipped stretch."""
+PLAUSIBLE_RAD_S = float(np.radians(4000.0))
+"""Without a known full scale, the outlier limit: no hand-held MEMS gyro reads beyond 4000 deg/s
+(consumer parts stop at 2000), so a longer corrupt block that the 1-3-sample test cannot see is
+still caught (``--motion-range-dps`` sets a real sensor's full scale)."""
 CLIP_MIN_RAD_S = 2.0
 """Without a known full scale, a plateau below this is not taken for saturation."""
 MAX_DROP_FRACTION = 0.01
@@ -172,7 +176,7 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
             issues.append({"kind": "non_monotonic", "t_s": float(t[i]), "index": i, "back_s": float(last - t[i])})
     idx = np.flatnonzero(keep)
     # 2. outliers (on the ordered samples)
-    bad, found = find_outliers(t[idx], omega[idx], range_rad_s)
+    bad, found = find_outliers(t[idx], omega[idx], PLAUSIBLE_RAD_S if range_rad_s is None else range_rad_s)
     for item in found:
         item["index"] = int(idx[item["index"]])
     issues += found
