@@ -47,6 +47,8 @@ def main():
     if a.synthetic_s > 0:
         logs.append(str(write_igen_csv(Path(tmp) / f"vigorous-{a.synthetic_s:g}s.csv", *vigorous_hand(a.synthetic_s))))
     SampledMotion.from_csv(logs[0])             # imports, numba cache
+    for name in a.devices.split(","):           # the rendering kernels' compile / cache load, once per process
+        simulate(load_device(name), Scenario().with_(duration_s=0.01))
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for path in logs:
         t0 = time.perf_counter()

@@ -176,8 +176,7 @@ def read_log(path, columns=None) -> MotionLog:
         raise MotionLogError(f"{path}: empty motion log (need a header line, then samples)")
     delim = _delimiter(lines[0])
     decimal_comma = delim == ";"          # phyphox's "semicolon, decimal comma" export
-    rows = list(csv.reader(lines, delimiter=delim))
-    header = rows[0]
+    header = next(csv.reader(lines[:1], delimiter=delim))
     if columns is not None:
         spec = parse_columns(columns)
         idx = [_find(spec[k], header, path) for k in "txyz"]
@@ -191,37 +190,41 @@ def read_log(path, columns=None) -> MotionLog:
                                  + "; ".join(KNOWN_LAYOUTS) + f". Otherwise {COLUMNS_HELP}.")
         idx = [_find(n, header, path) for n in (layout.time,) + layout.axes]
     need = max(idx) + 1
-    body = [(line, row) for line, row in enumerate(rows[1:], start=2) if row and "".join(row).strip()]
-    fast = None if decimal_comma else _fast_columns(body, idx, need)
+    fast = None if decimal_comma else _fast_columns(lines, delim, idx)
     if fast is not None:
         rel, rates, where = fast
     else:                    # the row-by-row path: locates the first bad row (and reads decimal commas)
+        body = [(line, row) for line, row in enumerate(csv.reader(lines[1:], delimiter=delim), start=2)
+                if row and "".join(row).strip()]
         rel, rates, where = _slow_columns(body, idx, need, header, decimal_comma, path)
     t = rel * TIME_UNITS[layout.time_unit]
     omega = np.asarray(rates, dtype=float) * RATE_UNITS[layout.rate_unit]
     return MotionLog(t, omega, np.asarray(where), layout, str(path))
 
 
-def _fast_columns(body, idx, need):
-    """numpy's C conversion of whole columns (~3x faster than row by row, for logs of minutes);
-    None when anything is unusual (a short row, a quoted or non-numeric cell, a non-finite value),
-    and the row-by-row path then finds and locates it."""
-    if not body or any(len(row) < need for _, row in body):
+def _fast_columns(lines, delim, idx):
+    """numpy's C parser on the whole file (~5x faster than row by row, for logs of minutes); None
+    when anything is unusual (a short row, a non-numeric cell, a non-finite value): the row-by-row
+    path then finds and locates it."""
+    where = [k for k, line in enumerate(lines[1:], start=2) if line.strip()]
+    if not where:
         return None
+    opts = dict(delimiter=delim, comments=None, quotechar='"', ndmin=1)
     try:
-        stamps = [row[idx[0]] for _, row in body]
         try:
-            ints = np.array(stamps, dtype=np.int64)
+            ints = np.loadtxt(lines[1:], usecols=idx[0], dtype=np.int64, **opts)
             rel = (ints - ints[0]).astype(float)          # exact integer differences (ns since the epoch)
         except (ValueError, OverflowError):
-            ts = np.array(stamps, dtype=float)
+            ts = np.loadtxt(lines[1:], usecols=idx[0], dtype=float, **opts)
             rel = ts - ts[0]
-        rates = np.column_stack([np.array([row[i] for _, row in body], dtype=float) for i in idx[1:]])
-    except ValueError:
+        rates = np.loadtxt(lines[1:], usecols=idx[1:], dtype=float, **opts).reshape(-1, 3)
+    except (ValueError, IndexError):
+        return None
+    if rel.size != len(where) or rates.shape[0] != len(where):
         return None
     if not (np.all(np.isfinite(rel)) and np.all(np.isfinite(rates))):
         return None
-    return rel, rates, [line for line, _ in body]
+    return rel, rates, where
 
 
 def _slow_columns(body, idx, need, header, decimal_comma, path):
