@@ -37,6 +37,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
       igen simulate prototype --inertia-ratio 1.5 --wheel-rpm 0 --out out/proto
       igen simulate --inertia 5e-3,6e-3,7e-3 --axis 0,1,0 --amplitude-deg 30 --json
       igen simulate --scenario scenarios/paper-fig3.yaml --motion-csv imu.csv
+      igen simulate flywheels --motion-csv Gyroscope.csv --motion-rotation -y,x,z --strict
+      igen simulate --motion-csv log.csv --motion-columns t=ms,x=gx,y=gy,z=gz,t_unit=ms,unit=deg/s
     """
     dev = load_device(device)
     washout = None
