@@ -14,11 +14,11 @@ import numpy as np
 
 from .config import loader
 from .config.schema import Anything, Inertia, Mapping, SchemaError, String
-from .errors import DeviceFileError, ModelError
+from .errors import DeviceFileError, IgenError, ModelError, PluginError
 from .model.dynamics import locked_inertia
 from .model.tree import RigidBodyTree
 from .motors import actuators
-from .registry import Registry, default_registry
+from .registry import Registry, call, default_registry
 
 DEFAULT_DEVICE = "dgg"
 
@@ -93,14 +93,19 @@ def _build_device(doc, registry: Registry | None = None) -> Device:
     head = doc.validate(Mapping(ENVELOPE_FIELDS))
     try:
         concept = registry.get(head["concept"])
-    except Exception as exc:
+    except IgenError as exc:
         raise doc.error(("concept",), str(exc)) from None
-    params = doc.validate(concept.schema, head.pop("params") or {}, ("params",))
+    # the concept's schema and build are plugin code: registry.call contains whatever they raise
     try:
-        tree = concept.build(params)
+        params = call(concept, "validating params", doc.validate, concept.schema, head.pop("params") or {},
+                      ("params",))
+        tree = call(concept, "build", concept.build, params)
+        if not isinstance(tree, RigidBodyTree):
+            raise PluginError(f"concept {head['concept']!r}: build returned {type(tree).__name__}, "
+                              "not a RigidBodyTree")
     except SchemaError as exc:   # a plugin that knows which key is wrong says so
         raise doc.error(exc.path, exc.reason) from None
-    except ModelError as exc:
+    except (ModelError, PluginError) as exc:
         raise doc.error(("params",), str(exc)) from None
     ref = head.pop("reference_inertia_kg_m2")
     ref = np.array(ref) if ref is not None else locked_inertia(tree, np.zeros(tree.n_motors))

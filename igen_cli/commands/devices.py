@@ -8,7 +8,7 @@ import numpy as np
 from ..device import builtin_devices, load_device
 from ..errors import IgenError
 from ..model import dynamics, rendering
-from ..report.console import console, fmt, print_json, table
+from ..report.console import console, escape, fmt, print_json, table
 from .main import cli
 
 
@@ -37,6 +37,8 @@ def devices_group(ctx, directory):
             rows.append((d.name, d.concept, ", ".join(d.motors), d.tree.total_mass, d.description))
         except IgenError as exc:
             rows.append((Path(spec).stem, "-", "-", None, f"INVALID: {exc}"))
+        except Exception as exc:  # noqa: BLE001 - one file must never take the listing down
+            rows.append((Path(spec).stem, "-", "-", None, f"INVALID (internal error): {type(exc).__name__}: {exc}"))
     console.print(table("Devices", ["name", "concept", "motors", "mass kg", "description"], rows))
 
 
@@ -78,7 +80,8 @@ def show_command(device, as_json):
     if as_json:
         print_json(s)
         return
-    console.print(f"[bold]{s['name']}[/bold] ({s['concept']}): {s['description']}\n{s['path']}")
+    console.print(f"[bold]{escape(s['name'])}[/bold] ({escape(s['concept'])}): {escape(s['description'])}\n"
+                  f"{escape(s['path'])}")
     rows = [(b["name"], b["parent"] or "-", b["motor"] or "-",
              "-" if b["axis"] is None else "[" + ", ".join(fmt(a, 3) for a in b["axis"]) + "]",
              b["mass_kg"], "[" + ", ".join(fmt(c, 3) for c in b["com_m"]) + "]") for b in s["bodies"]]
@@ -89,4 +92,4 @@ def show_command(device, as_json):
     console.print("own inertia (home) " + "  ".join("[" + ", ".join(f"{v:.4g}" for v in row) + "]"
                                                      for row in I) + " kg m^2")
     console.print(f"M12 conditioning  {s['singularity_measure']:.3g}  (sigma_min/sigma_max; 0 = singular)")
-    console.print(f"motors            {', '.join(s['motors'])}")
+    console.print(f"motors            {escape(', '.join(s['motors']))}")

@@ -13,7 +13,7 @@ import click
 
 from .. import __version__
 from ..errors import IgenError, SingularityError
-from ..report.console import err_console
+from ..report.console import message
 
 EXIT_USER_ERROR = 1
 EXIT_STOPPED = 3
@@ -38,8 +38,8 @@ class IgenGroup(click.Group):
             ctx.exit(EXIT_USER_ERROR)
 
 
-def _report(message):
-    err_console.print(f"[red]error:[/red] {message}", markup=True, soft_wrap=True, highlight=False)
+def _report(text):
+    message(text)
 
 
 @click.group(cls=IgenGroup, context_settings={"help_option_names": ["-h", "--help"]})

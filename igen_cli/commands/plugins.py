@@ -4,7 +4,7 @@ import click
 
 from ..config.schema import describe
 from ..registry import default_registry
-from ..report.console import console, print_json, table
+from ..report.console import console, escape, print_json, table
 from .main import cli
 
 
@@ -14,6 +14,9 @@ from .main import cli
 def plugins_command(show_schema, as_json):
     """List device-concept plugins (entry-point group igen.concepts) and any that failed to load.
 
+    A third-party concept named like a built-in is listed as a CONFLICT: the built-in keeps the
+    name; a device file selects the plugin with concept: DISTRIBUTION:NAME.
+
     \b
     Examples:
       igen plugins
@@ -21,15 +24,15 @@ def plugins_command(show_schema, as_json):
     """
     reg = default_registry()
     if as_json:
-        print_json([{"name": e.name, "source": e.source, "loaded": e.concept is not None,
-                     "description": e.concept.description if e.concept else None, "error": e.error}
+        print_json([{"name": e.name, "qualified_name": e.qualified, "source": e.source, "builtin": e.builtin,
+                     "loaded": e.concept is not None, "description": e.description if e.concept else None,
+                     "error": e.error, "conflict": e.conflict}
                     for e in reg.entries])
         return
-    rows = [(e.name, e.concept.description if e.concept else "-", e.source,
-             "ok" if e.concept else f"FAILED: {e.error}") for e in reg.entries]
+    rows = [(e.name, e.description if e.concept else "-", e.source, e.status) for e in reg.entries]
     console.print(table("Device concepts", ["name", "description", "source", "status"], rows))
     if show_schema:
         for name, concept in reg.concepts.items():
-            console.print(f"\n[bold]{name}[/bold] params:")
+            console.print(f"\n[bold]{escape(name)}[/bold] params:")
             for line in describe(concept.schema, "  "):
                 console.print(line, markup=False)

@@ -10,7 +10,7 @@ import click
 import numpy as np
 
 from ..device import DEFAULT_DEVICE, load_device
-from ..report.console import console, err_console, fmt, print_json, table
+from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
 from .main import cli
 from .options import with_scenario
@@ -103,7 +103,7 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
     if as_json:
         print_json(summaries[0] if len(summaries) == 1 else {"experiment": experiment, "runs": summaries})
     if worst is not None:
-        err_console.print(f"[red]fault ({worst.status}):[/red] {worst.message}", soft_wrap=True)
+        message(worst.message, label=f"fault ({worst.status})")
         raise SystemExit(worst.code)
 
 
@@ -147,9 +147,9 @@ class _Live:
 
 
 def _print_summary(s, out_dir):
-    console.print(f"[bold]{s['device']['name']}[/bold] on the {s['bench']['motors']} bench "
-                  f"({s['bench']['clock']} clock), {s['t_end_s']:.3f} s, {s['samples']} samples, "
-                  f"status [bold]{s['status']}[/bold]" + (f": {s['message']}" if s["message"] else ""))
+    console.print(f"[bold]{escape(s['device']['name'])}[/bold] on the {escape(s['bench']['motors'])} bench "
+                  f"({escape(s['bench']['clock'])} clock), {s['t_end_s']:.3f} s, {s['samples']} samples, "
+                  f"status [bold]{escape(s['status'])}[/bold]" + (f": {escape(s['message'])}" if s["message"] else ""))
     rows = [(m, p["max_angle_deg"], p["max_speed_rpm"], p["max_current_A"], p["max_torque_Nm"] * 1e3,
              p["rms_tracking_error_deg"]) for m, p in s["motors"].items()]
     console.print(table("Motors", ["motor", "|q| deg", "|dq| rpm", "|i| A", "|tau| mN m", "rms err deg"], rows))
@@ -169,4 +169,4 @@ def _print_summary(s, out_dir):
                ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
                ("Omega filter delay (ms)", s["estimator"]["delay_ms"]), ("washout", s["washout"])]
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
-    console.print(f"wrote {out_dir / 'log'}, {out_dir / 'log.csv'}, {out_dir / 'summary.json'}")
+    console.print(escape(f"wrote {out_dir / 'log'}, {out_dir / 'log.csv'}, {out_dir / 'summary.json'}"))

@@ -6,7 +6,7 @@ import click
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..device import DEFAULT_DEVICE, load_device
-from ..report.console import console, err_console, fmt, print_json, table
+from ..report.console import console, err_console, escape, fmt, message, print_json, table
 from ..report.outputs import write_simulation
 from ..sim.simulate import simulate
 from .main import EXIT_STOPPED, cli
@@ -57,13 +57,14 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
     else:
         _print_summary(summary, out_dir)
     if not result.success:
-        err_console.print(f"[red]error:[/red] {result.message}", soft_wrap=True)
+        message(result.message)
         raise SystemExit(EXIT_STOPPED)
 
 
 def _print_summary(s, out_dir):
     sc = s["scenario"]
-    console.print(f"[bold]{s['device']['name']}[/bold] ({s['device']['concept']}), scenario {sc['name']}: "
+    console.print(f"[bold]{escape(s['device']['name'])}[/bold] ({escape(s['device']['concept'])}), "
+                  f"scenario {escape(sc['name'])}: "
                   f"{s['t_end_s']:.3f} s, {s['samples']} samples, status [bold]{s['status']}[/bold]")
     rows = [(m, p["max_speed_rpm"], p["max_torque_Nm"] * 1e3, p["max_accel_rad_s2"], p["max_power_W"])
             for m, p in s["peaks"].items()]
@@ -84,5 +85,5 @@ def _print_summary(s, out_dir):
         checks.append(("replay: max|q - q_rendered| (rad)", rp["q_error_rad"]))
     checks.append(("compute time (s)", s["stats"]["compute_s"]))
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
-    console.print(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
-                  + (f", {s['plot']}" if s.get("plot") else ""))
+    console.print(escape(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
+                         + (f", {s['plot']}" if s.get("plot") else "")))

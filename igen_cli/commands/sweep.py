@@ -10,7 +10,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from ..device import load_device
 from ..errors import IgenError
-from ..report.console import console, err_console, print_json, table
+from ..report.console import console, err_console, escape, message, print_json, table
 from ..report.outputs import write_json
 from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
 from .main import cli
@@ -106,7 +106,7 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
     else:
         _print(result, summary, out_dir)
     if not result.success:
-        err_console.print(f"[yellow]warning:[/yellow] {result.message} (see status in sweep.csv)", soft_wrap=True)
+        message(f"{result.message} (see status in sweep.csv)", label="warning", style="yellow")
         raise SystemExit(EXIT_POINTS_FAILED)
 
 
@@ -156,6 +156,6 @@ def _print(result, s, out_dir):
                   f["status"], f["message"][:90]) for f in s["failures"][:20]]
         console.print(table(f"Points that did not complete ({len(s['failures'])})",
                             ["device", "k", "params", "status", "message"], frows))
-    console.print(f"wrote {out_dir / 'sweep.csv'}, {out_dir / 'summary.json'}"
-                  + (f", {s['plot']}" if s.get("plot") else ""))
+    console.print(escape(f"wrote {out_dir / 'sweep.csv'}, {out_dir / 'summary.json'}"
+                         + (f", {s['plot']}" if s.get("plot") else "")))
 

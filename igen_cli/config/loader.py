@@ -15,6 +15,7 @@ from pathlib import Path
 import yaml
 
 from ..errors import DeviceFileError
+from . import limits
 from .schema import SchemaError, format_path
 
 # YAML 1.1 (PyYAML) reads "1e-3" as a string; people write it, so accept it as the number it means.
@@ -44,8 +45,74 @@ class Document:
             raise self.error(exc.path, exc.reason) from None
 
 
+def _where(mark):
+    return (mark.line + 1, mark.column + 1) if mark is not None else (None, None)
+
+
+def _prescan(text, path):
+    """Walk the event stream (iterative, cheap) and refuse a document nested deeper than
+    ``yaml_depth`` or using more than ``yaml_aliases`` aliases, before PyYAML's recursive composer
+    and our :func:`_build` could hit a ``RecursionError`` or expand aliases without end."""
+    max_depth, max_aliases = limits.limit("yaml_depth"), limits.limit("yaml_aliases")
+    depth = aliases = 0
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        if isinstance(event, yaml.CollectionStartEvent):
+            depth += 1
+            if depth > max_depth:
+                raise DeviceFileError(f"nested deeper than {max_depth} levels (limit yaml_depth)", path,
+                                      *_where(event.start_mark))
+        elif isinstance(event, yaml.CollectionEndEvent):
+            depth -= 1
+        elif isinstance(event, yaml.AliasEvent):
+            aliases += 1
+            if aliases > max_aliases:
+                raise DeviceFileError(f"more than {max_aliases} YAML aliases (limit yaml_aliases)", path,
+                                      *_where(event.start_mark))
+
+
+def _expanded_size(node, path, doc_path, sizes, open_, cap):
+    """Values in ``node`` once its aliases are expanded, memoized per shared node (so a "billion
+    laughs" file costs its unique nodes, not its expansion); a node met inside itself is a recursive
+    alias. Both are refused before :func:`_build` expands anything."""
+    key = id(node)
+    if key in sizes:
+        return sizes[key]
+    if key in open_:
+        raise DeviceFileError("recursive YAML alias (a value that contains itself)", doc_path,
+                              *_where(node.start_mark), format_path(path))
+    n = 1
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        open_.add(key)
+        items = node.value if isinstance(node, yaml.SequenceNode) else [v for _, v in node.value]
+        names = range(len(items)) if isinstance(node, yaml.SequenceNode) else \
+            [getattr(k, "value", "?") for k, _ in node.value]
+        for name, item in zip(names, items):
+            n += 1 + _expanded_size(item, path + (name,), doc_path, sizes, open_, cap)
+            if n > cap:
+                raise DeviceFileError(f"expands to more than {cap} values once its YAML aliases are expanded "
+                                      "(limit yaml_nodes)", doc_path, *_where(node.start_mark), format_path(path))
+        open_.discard(key)
+    sizes[key] = n
+    return n
+
+
 def _build(node, path, marks, doc_path):
     marks[path] = (node.start_mark.line + 1, node.start_mark.column + 1)
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        return _build_collection(node, path, marks, doc_path)
+    if node.style:  # quoted or block scalar: a string, whatever it looks like
+        return node.value
+    try:
+        value = _SCALAR_LOADER.construct_object(node, deep=True)
+    except Exception as exc:  # noqa: BLE001 - PyYAML's constructors raise ValueError, OverflowError, ...
+        raise DeviceFileError(f"cannot read the value {node.value[:40]!r}: {exc}", doc_path,
+                              *_where(node.start_mark), format_path(path)) from None
+    if isinstance(value, str) and _FLOAT.match(value):
+        return float(value)
+    return value
+
+
+def _build_collection(node, path, marks, doc_path):
     if isinstance(node, yaml.MappingNode):
         out = {}
         for key_node, value_node in node.value:
@@ -63,22 +130,23 @@ def _build(node, path, marks, doc_path):
             out[key] = _build(value_node, path + (key,), marks, doc_path)
             marks[path + (key,)] = (key_node.start_mark.line + 1, key_node.start_mark.column + 1)
         return out
-    if isinstance(node, yaml.SequenceNode):
-        return [_build(item, path + (k,), marks, doc_path) for k, item in enumerate(node.value)]
-    if node.style:  # quoted or block scalar: a string, whatever it looks like
-        return node.value
-    value = _SCALAR_LOADER.construct_object(node, deep=True)
-    if isinstance(value, str) and _FLOAT.match(value):
-        return float(value)
-    return value
+    return [_build(item, path + (k,), marks, doc_path) for k, item in enumerate(node.value)]
 
 
 _SCALAR_LOADER = yaml.SafeLoader("")
 
 
 def parse(text: str, path="<string>") -> Document:
-    """Parse YAML text into a :class:`Document`; syntax errors become :class:`DeviceFileError`."""
+    """Parse YAML text into a :class:`Document`; syntax errors become :class:`DeviceFileError`.
+
+    Bounded: a document larger than ``yaml_bytes``, nested deeper than ``yaml_depth``, with more
+    than ``yaml_aliases`` aliases or more than ``yaml_nodes`` values once aliases are expanded is
+    refused with its location (:mod:`igen_cli.config.limits`)."""
+    cap = limits.limit("yaml_bytes")
+    if len(text) > cap:
+        raise DeviceFileError(f"larger than {cap} characters (limit yaml_bytes)", path)
     try:
+        _prescan(text, path)
         node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
@@ -87,6 +155,8 @@ def parse(text: str, path="<string>") -> Document:
     except yaml.YAMLError as exc:
         raise DeviceFileError(f"invalid YAML: {exc}", path) from None
     marks = {}
+    if node is not None:
+        _expanded_size(node, (), path, {}, set(), limits.limit("yaml_nodes"))
     data = {} if node is None else _build(node, (), marks, path)
     return Document(data, marks, path)
 
@@ -94,8 +164,14 @@ def parse(text: str, path="<string>") -> Document:
 def load(path) -> Document:
     """Read and parse a YAML file."""
     path = Path(path)
+    cap = limits.limit("yaml_bytes")
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as fh:
+            raw = fh.read(cap + 1)      # never more than the cap: a YAML file named by mistake can be huge
+        if len(raw) > cap:
+            raise DeviceFileError(f"larger than {cap} bytes (limit yaml_bytes; IGEN_LIMIT_YAML_BYTES raises it)",
+                                  path)
+        text = raw.decode("utf-8")
     except OSError as exc:
         raise DeviceFileError(f"cannot read: {exc.strerror or exc}", path) from None
     except UnicodeDecodeError:

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 from rich.console import Console
+from rich.markup import escape as _rich_escape
 from rich.table import Table
 
 
@@ -21,6 +22,18 @@ def _width(stream):
 
 console = Console(highlight=False, width=_width(sys.stdout))
 err_console = Console(stderr=True, highlight=False, width=_width(sys.stderr))
+
+
+def escape(value) -> str:
+    """``value`` as text that rich prints literally: every user-supplied string (a file name such as
+    ``neg[bold]mass.yaml``, a CSV header ``[ns]``, an error message quoting either) goes through
+    here or through :func:`table` / :func:`message`, which call it, so no bracket is taken for markup."""
+    return _rich_escape(str(value))
+
+
+def message(text, label="error", style="red"):
+    """A one-line ``label: text`` on stderr (errors, warnings, faults); ``text`` is escaped."""
+    err_console.print(f"[{style}]{label}:[/{style}] {escape(text)}", soft_wrap=True, highlight=False)
 
 
 def to_jsonable(obj):
@@ -62,11 +75,13 @@ def fmt(value, digits=4) -> str:
 
 
 def table(title, columns, rows) -> Table:
-    t = Table(title=title, title_justify="left")
+    """A rich table; the title, the column names and every cell are escaped (they hold file names,
+    motor names, error messages)."""
+    t = Table(title=escape(title), title_justify="left")
     rows = list(rows)
     for k, c in enumerate(columns):
         numeric = bool(rows) and all(isinstance(r[k], (int, float, np.number)) or r[k] is None for r in rows)
-        t.add_column(c, justify="right" if numeric else "left")
+        t.add_column(escape(c), justify="right" if numeric else "left")
     for r in rows:
-        t.add_row(*[fmt(v) for v in r])
+        t.add_row(*[escape(fmt(v)) for v in r])
     return t

@@ -1,0 +1,65 @@
+"""Resource limits on everything a user controls the size of, in one table.
+
+A hostile or mistaken input (a "billion laughs" YAML file, ``--rate 1e6 --duration 20``, a 10 GB
+log named as a motion file) must end in a clear message in milliseconds, never in minutes of swapping
+or a ``MemoryError`` traceback. Each limit is generous for real use and can be raised where a user
+may really need more: environment variable ``IGEN_LIMIT_<NAME>`` (e.g. ``IGEN_LIMIT_SAMPLES=5e7``).
+The README's "Limits" section lists them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+from ..errors import IgenError
+
+DEFAULTS = {
+    "yaml_bytes": 1_000_000,
+    # device, scenario files: a device file is a few kB; read no more than this
+    "yaml_depth": 64,
+    # nesting of mappings/sequences (a device's tree is < 10 deep)
+    "yaml_aliases": 1_000,
+    # alias uses (*name) in one document
+    "yaml_nodes": 200_000,
+    # nodes once aliases are expanded (the billion-laughs bound)
+    "motion_bytes": 200_000_000,
+    # a motion log (CSV): 1 h of a 1 kHz IMU is ~ 100 MB
+    "samples": 20_000_000,
+    # values (samples x columns) of one simulate output / one bench log
+    "grid_points": 100_000,
+    # points of one sweep (devices x ratios x params)
+}
+
+_HINTS = {
+    "samples": "lower --rate or --duration",
+    "grid_points": "use fewer --ratios/--param values",
+}
+
+
+class LimitError(IgenError, ValueError):
+    """A size above one of the limits above; says the limit, the env var and a hint."""
+
+
+def limit(name: str) -> int:
+    """The limit ``name``, overridden by ``IGEN_LIMIT_<NAME>`` (a positive number) if set."""
+    env = f"IGEN_LIMIT_{name.upper()}"
+    text = os.environ.get(env)
+    if text is None:
+        return DEFAULTS[name]
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise LimitError(f"{env}={text!r}: expected a positive number")
+    return int(value)
+
+
+def check(name: str, value, what: str):
+    """Raise :class:`LimitError` if ``value`` exceeds the limit ``name``."""
+    cap = limit(name)
+    if value > cap:
+        hint = _HINTS.get(name)
+        raise LimitError(f"{what} is {value:.4g}, above the limit of {cap:.4g}"
+                         f" ({hint + ', or ' if hint else ''}raise it with IGEN_LIMIT_{name.upper()})")
