@@ -35,3 +35,13 @@ class SingularityError(IgenError, ArithmeticError):
 
 class PluginError(IgenError, RuntimeError):
     """A concept plugin that cannot be found or loaded."""
+
+
+def format_below(value: float, bound: float, digits: int = 4) -> str:
+    """``"value < bound"`` with as many significant digits as it takes for the printed numbers to
+    show the comparison (a stop located at a threshold crossing read "0.01 < 0.01" at 4 digits)."""
+    for d in range(digits, 18):
+        a, b = f"{value:.{d}g}", f"{bound:.{d}g}"
+        if a != b and float(a) < float(b):
+            return f"{a} < {b}"
+    return f"{value!r} < {bound!r}"

@@ -33,12 +33,26 @@ sequence gaps, drive faults) or by the controller (limits), and Ctrl-C (``Keyboa
 torque), within the same tick, i.e. within one period of the detection; then the sensors; then every
 backend is cleaned up and the log is flushed. The result names the fault; ``igen run`` exits with its
 code.
+
+A second Ctrl-C during that shutdown must not cut it short (it used to leave no ``summary.json``):
+:class:`CtrlCGuard` replaces Python's SIGINT handler for the run. The first Ctrl-C raises
+``KeyboardInterrupt`` as usual (-> :class:`UserAbort`) and switches the guard to *shielded*; from
+then on, and from the moment the loop ends for any reason until the guard is left, a Ctrl-C is
+logged ("securing the safe state and the log first") and counted, never raised. ``igen run`` holds
+the guard around the whole session, so the summary is written too, and exits 130.
+
+Nothing here is silent: a backend whose ``deactivate`` or ``cleanup`` fails is logged (logger
+``igen.bench``, which ``igen run`` sends to ``run.log`` in the run's directory and, at warning level,
+to the terminal) and the others still run.
 """
 
 from __future__ import annotations
 
 import gc
+import logging
 import os
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -55,6 +69,52 @@ MAX_SPIN_S = 2e-3
 REALTIME_PRIORITY = 50
 """SCHED_FIFO priority the real clock asks for (1-99; the paper's bench ran on QNX, a real-time OS)."""
 TIMING_COLUMNS = [("jitter_us", "us"), ("compute_us", "us"), ("overruns", "1")]
+
+logger = logging.getLogger("igen.bench")
+
+
+class CtrlCGuard:
+    """SIGINT handling for a bench run (see the module docstring). Re-entrant: an inner ``with``
+    (``run_loop``'s own) reuses the outer guard. Outside the main thread (where Python cannot set
+    signal handlers) it does nothing and Ctrl-C keeps its default behaviour."""
+
+    _active = None
+
+    def __init__(self):
+        self.shielded = False
+        self.presses = 0
+        self._old = None
+        self._owner = False
+
+    def __enter__(self):
+        outer = CtrlCGuard._active
+        if outer is not None:
+            return outer
+        if threading.current_thread() is not threading.main_thread():
+            return self
+        self._old = signal.signal(signal.SIGINT, self._handler)
+        self._owner = True
+        CtrlCGuard._active = self
+        return self
+
+    def __exit__(self, *exc):
+        if self._owner:
+            signal.signal(signal.SIGINT, self._old if self._old is not None else signal.default_int_handler)
+            CtrlCGuard._active = None
+            self._owner = False
+        return False
+
+    def _handler(self, signum, frame):
+        self.presses += 1
+        if not self.shielded:
+            self.shielded = True          # the shutdown this Ctrl-C starts must not be cut by the next
+            raise KeyboardInterrupt
+        logger.warning("Ctrl-C again: securing the safe state and the log first (the run is stopping)")
+
+
+def active_guard():
+    """The guard of the run in progress, or a fresh unshielded one (``run_loop`` outside ``igen run``)."""
+    return CtrlCGuard._active or CtrlCGuard()
 
 
 class VirtualClock:
@@ -237,6 +297,18 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
     the timing columns every tick; ``on_tick(k, t, row, timing)`` is called (e.g. by a live display)
     every tick. Never raises a :class:`BenchFault`: the result carries it.
     """
+    with CtrlCGuard() as guard:
+        guard.shielded = False            # a new loop (an experiment's next run): Ctrl-C stops it
+        try:
+            return _run_loop(imu, motors, ft, controller, clock, period_s, ticks, log, watchdog,
+                             max_overruns_in_a_row, on_tick, guard)
+        finally:
+            guard.shielded = True         # the loop is over: the caller secures the log and summary
+
+
+def _run_loop(imu, motors, ft, controller, clock, period_s, ticks, log, watchdog, max_overruns_in_a_row,
+              on_tick, guard):
+    bench_log = log
     backends = [b for b in (motors, imu, ft) if b is not None]
     res = LoopResult(ticks=0, period_s=period_s)
     jit = np.empty(ticks)
@@ -295,8 +367,8 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
                 c = time.perf_counter() - w0
                 jit[k], comp[k] = jitter, c
                 timing = (jitter * 1e6, c * 1e6, overruns)
-                if log is not None:
-                    log.append(row, timing)
+                if bench_log is not None:
+                    bench_log.append(row, timing)
                 if on_tick is not None:
                     on_tick(k, t, row, timing)
                 k += 1
@@ -305,27 +377,34 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
         except KeyboardInterrupt:
             raise UserAbort(f"stopped by the user (Ctrl-C) at t = {t:.3f} s") from None
     except BenchFault as fault:
+        guard.shielded = True
         d0 = time.perf_counter()
         _deactivate_all(motors, backends)
         res.safe_state_s = time.perf_counter() - d0
         res.status, res.message, res.code = fault.kind, str(fault), fault.code
         res.fault_t = t
+        logger.info("fault (%s) at t = %.3f s: %s; motors deactivated in %.3g ms", fault.kind, t, fault,
+                    res.safe_state_s * 1e3)
     except BaseException:
+        guard.shielded = True
+        logger.exception("unexpected error in the bench loop at t = %.3f s: safe state, then re-raise", t)
         _deactivate_all(motors, backends)   # a bug or an unexpected error: safe state, then re-raise
         raise
     else:
+        guard.shielded = True
         _deactivate_all(motors, backends)
     finally:
+        guard.shielded = True
         restore_scheduler()
         if gc_enabled:
             gc.enable()
         for b in configured:
             try:
                 b.cleanup()
-            except Exception:  # cleanup must not hide the fault that brought us here
-                pass
-        if log is not None:
-            log.close()
+            except Exception:  # noqa: BLE001 - cleanup must not hide the fault that brought us here
+                logger.warning("cleanup of %s failed", type(b).__name__, exc_info=True)
+        if bench_log is not None:
+            bench_log.close()
         n = res.ticks
         res.timing = timing_stats(jit[:n], comp[:n], overruns, period_s)
         res.wall_s = time.perf_counter() - wall0
@@ -338,7 +417,9 @@ def _deactivate_all(motors, backends):
     for b in [motors] + [b for b in backends if b is not motors]:
         try:
             b.deactivate()
-        except Exception:
-            pass
-        except KeyboardInterrupt:  # a second Ctrl-C must not skip the safe state of the others
-            pass
+        except Exception:  # noqa: BLE001 - every backend still gets its deactivate
+            logger.error("deactivate of %s failed (the others are still deactivated)", type(b).__name__,
+                      exc_info=True)
+        except KeyboardInterrupt:  # outside igen run's guard: a second Ctrl-C must not skip the others
+            logger.warning("Ctrl-C during the safe state of %s: ignored until every backend is deactivated",
+                        type(b).__name__)

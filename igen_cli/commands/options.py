@@ -43,12 +43,19 @@ def _floats(text, count=None, name="value"):
     return values
 
 
+AXIS_MAX = 1e6
+"""--axis: a direction; components beyond this are a typo, not an axis."""
+
+
 def _axis(ctx, param, value):
     if value is None:
         return None
     axis = _floats(value, (3,))
     if not any(axis):
         raise click.BadParameter("the axis must not be zero")
+    if max(map(abs, axis)) > AXIS_MAX:
+        raise click.BadParameter(f"axis components must be within +-{AXIS_MAX:g} (only the direction matters), "
+                                 f"got {value!r}")
     return tuple(axis)
 
 

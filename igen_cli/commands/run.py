@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 from pathlib import Path
@@ -9,13 +10,20 @@ from pathlib import Path
 import click
 import numpy as np
 
+from ..config import limits
 from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
 from .main import cli
-from .options import with_scenario
+from .types import OutDir
+from .options import pop_scenario_options, scenario_from_options, scenario_options
 
 EXPERIMENT_DEVICE = "prototype"
+NOT_FOR_RUN = ("rate", "method", "rtol", "atol")
+"""Scenario options ``igen run`` does not offer: the bench has its own loop rate and fixed-step plant."""
+EXPERIMENT_SETS = {"fig7": ("inertia", "inertia_ratio", "wheel_rpm"), "video": ("wheel_rpm",)}
+"""Options an experiment sets itself, so giving them would be silently overridden: refused."""
+EXIT_USER_ABORT = 130
 
 
 def _faults(ctx, param, values):
@@ -36,7 +44,7 @@ def _faults(ctx, param, values):
 
 @cli.command("run")
 @click.argument("device", required=False)
-@with_scenario
+@scenario_options(without=NOT_FOR_RUN)
 @click.option("--bench", type=click.Choice(["sim", "hardware"]), default=None,
               help="Backends: sim (simulated bench) or hardware (the device file's bench: section). "
                    "Default: the bench: section, or sim without one.")
@@ -44,7 +52,7 @@ def _faults(ctx, param, values):
               help="fig7: render 0.5, 1, 1.5, 2.5 x I_t, wheels 0 rpm (one run each; a fault stops the "
                    "experiment, except a limit-hit on the simulated bench). video: gimbals follow "
                    "50 deg @ 1 Hz and 35 deg @ 0.7 Hz, wheels 750 rpm, F/T vs eq. 5. Default device: prototype.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-run"),
+@click.option("--out", "out_dir", type=OutDir(), default=Path("igen-run"),
               show_default=True, help="Directory for log/, log.csv and summary.json.")
 @click.option("--realtime", is_flag=True, help="Pace the simulated bench on the wall clock (hardware always is).")
 @click.option("--seed", type=click.IntRange(0, 2**32 - 1), default=0, show_default=True,
@@ -52,7 +60,7 @@ def _faults(ctx, param, values):
 @click.option("--inject-fault", "faults", multiple=True, callback=_faults, metavar="KIND@SECONDS",
               help="Simulated bench: inject a fault at a bench time (repeatable), e.g. drive-fault@1.2.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, as_json):
+def run_command(device, bench, experiment, out_dir, realtime, seed, faults, as_json, **kw):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -69,9 +77,17 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
       igen run prototype --inject-fault drive-fault@1.5   # rehearse the fault path
       igen run mydevice.yaml --bench hardware    # real IMU, EPOS4 drives, Net F/T
     """
+    from ..bench.backends import bench_config
+    from ..bench.loop import CtrlCGuard
     from ..bench.session import FIG7_MOTION, FIG7_RATIOS, VIDEO_WHEEL_RPM, run_session, video_trajectory
     from ..sim.motion import AxisSine
 
+    options = pop_scenario_options(kw)
+    clash = [k for k in EXPERIMENT_SETS.get(experiment, ()) if options.get(k) is not None]
+    if clash:
+        names = ", ".join("--" + k.replace("_", "-") for k in clash)
+        raise click.UsageError(f"--experiment {experiment} sets {names} itself; drop {names}")
+    scenario = scenario_from_options(options)
     dev = load_device(device or (EXPERIMENT_DEVICE if experiment else DEFAULT_DEVICE))
     runs = []
     if experiment == "fig7":
@@ -83,28 +99,78 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
                  {"mode": "trajectory", "trajectory": video_trajectory})]
     else:
         runs = [(None, scenario, {})]
+    cfg = bench_config(dev, bench)
+    for _, sc, _ in runs:            # the log's size, up front: rows = loop rate x bench time
+        limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + cfg["spinup_s"] + sc.duration_s),
+                     "the bench log's length in samples (loop rate x (calibration + spin-up + --duration))",
+                     hint="lower --duration or bench.loop_rate_hz")
     live = not as_json and sys.stdout.isatty()
     summaries, worst = [], None
-    for name, sc, kw in runs:
-        sub = out_dir / name if name else out_dir
-        with _Live(live, dev) as panel:
-            result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
-                                 experiment=experiment, on_tick=panel.on_tick if live else None, **kw)
-        s = result.summary
-        summaries.append(s)
-        if not as_json:
-            _print_summary(s, sub)
-        if not result.success and worst is None:
-            worst = result.loop
-        if not result.success and (result.config["hardware"] or result.loop.status != "limit-hit"):
-            break       # a fault other than a limit (or any fault on hardware): no further run
-    if experiment:
-        write_json(out_dir / "experiment.json", {"experiment": experiment, "runs": summaries})
+    with CtrlCGuard() as guard:      # a second Ctrl-C cannot cut the safe state, the log or the summary
+        for name, sc, extra in runs:
+            sub = out_dir / name if name else out_dir
+            with _run_log(sub), _Live(live, dev) as panel:
+                result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
+                                     experiment=experiment, on_tick=panel.on_tick if live else None, **extra)
+            s = result.summary
+            summaries.append(s)
+            if not as_json:
+                _print_summary(s, sub)
+            if not result.success and worst is None:
+                worst = result.loop
+            if not result.success and (result.config["hardware"] or result.loop.status != "limit-hit"):
+                break       # a fault other than a limit (or any fault on hardware): no further run
+            if guard.presses:
+                break       # Ctrl-C while this run's summary was secured: no further run
+        if experiment:
+            write_json(out_dir / "experiment.json", {"experiment": experiment, "runs": summaries})
     if as_json:
         print_json(summaries[0] if len(summaries) == 1 else {"experiment": experiment, "runs": summaries})
     if worst is not None:
         message(worst.message, label=f"fault ({worst.status})")
         raise SystemExit(worst.code)
+    if guard.presses:
+        message("stopped by the user (Ctrl-C) after the run; its summary is complete", label="user-abort")
+        raise SystemExit(EXIT_USER_ABORT)
+
+
+class _run_log:
+    """Bench diagnostics (logger ``igen.bench``: faults, failed deactivate/cleanup, a second Ctrl-C)
+    to ``run.log`` in the run's directory, and at warning level to the terminal (escaped)."""
+
+    def __init__(self, out_dir):
+        self.out_dir = Path(out_dir)
+        self.handlers = []
+
+    def __enter__(self):
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        logger = logging.getLogger("igen.bench")
+        logger.setLevel(logging.DEBUG)
+        fh = logging.FileHandler(self.out_dir / "run.log", encoding="utf-8")
+        fh.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        term = _TerminalHandler(logging.WARNING)
+        self.handlers = [fh, term]
+        for h in self.handlers:
+            logger.addHandler(h)
+        return self
+
+    def __exit__(self, *exc):
+        logger = logging.getLogger("igen.bench")
+        for h in self.handlers:
+            logger.removeHandler(h)
+            h.close()
+        return False
+
+
+class _TerminalHandler(logging.Handler):
+    def emit(self, record):
+        try:
+            text = record.getMessage()
+            if record.exc_info and record.exc_info[1] is not None:
+                text += f" ({type(record.exc_info[1]).__name__}: {record.exc_info[1]})"
+            message(text, label=record.levelname.lower(), style="yellow" if record.levelno < logging.ERROR else "red")
+        except Exception:  # noqa: BLE001 - logging must never raise into the loop's shutdown
+            self.handleError(record)
 
 
 class _Live:

@@ -5,11 +5,13 @@ from pathlib import Path
 import click
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..config import limits
 from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, err_console, escape, fmt, message, print_json, table
 from ..report.outputs import write_simulation
 from ..sim.simulate import simulate
 from .main import EXIT_STOPPED, cli
+from .types import OutDir
 from .options import with_scenario
 
 
@@ -17,7 +19,7 @@ from .options import with_scenario
 @cli.command("simulate")
 @click.argument("device", default=DEFAULT_DEVICE)
 @with_scenario
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-out"),
+@click.option("--out", "out_dir", type=OutDir(), default=Path("igen-out"),
               show_default=True, help="Directory for timeseries.csv, summary.json (and plot.png).")
 @click.option("--plot", is_flag=True, help="Also write plot.png: rendered vs prescribed torque, motor speeds/torques.")
 @click.option("--replay", is_flag=True, help="Adams-style check: apply the torques to the forward dynamics.")
@@ -38,6 +40,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
       igen simulate --inertia 5e-3,6e-3,7e-3 --axis 0,1,0 --amplitude-deg 30 --json
       igen simulate --scenario scenarios/paper-fig3.yaml --motion-csv imu.csv
     """
+    limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
+                 "the output's length in samples (--rate x --duration)")
     dev = load_device(device)
     washout = None
     if use_washout:

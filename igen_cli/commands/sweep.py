@@ -8,13 +8,14 @@ from pathlib import Path
 import click
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..config import limits
 from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, err_console, escape, message, print_json, table
 from ..report.outputs import write_json
 from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
 from .main import cli
-from .types import FiniteRange
+from .types import FiniteRange, OutDir
 from .options import pop_scenario_options, scenario_from_options, scenario_options
 
 EXIT_POINTS_FAILED = 3
@@ -58,7 +59,7 @@ def _params(ctx, param, values):
 @click.option("--executor", type=click.Choice(EXECUTORS), default="local", show_default=True,
               help="local: this machine's cores; dask: an existing dask.distributed cluster.")
 @click.option("--scheduler", metavar="ADDRESS", help="Dask scheduler address for --executor dask (tcp://host:8786).")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-sweep"),
+@click.option("--out", "out_dir", type=OutDir(), default=Path("igen-sweep"),
               show_default=True, help="Directory for sweep.csv, summary.json (and sweep.png).")
 @click.option("--plot", is_flag=True, help="Also write sweep.png: peak speed and torque against I_a/basis (Fig. 4).")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the tables.")
@@ -90,6 +91,12 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
         ratios = scenario.sweep_ratios or _ratios(None, None, DEFAULT_RATIOS)
     if basis is None:
         basis = scenario.sweep_basis_kg_m2
+    limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
+                 "each point's length in samples (--rate x --duration)")
+    grid = len(devices) * len(ratios)
+    for axis in params:
+        grid *= len(axis.values)
+    limits.check("grid_points", grid, "the sweep's grid (devices x ratios x --param values)")
     devs = [load_device(d) for d in devices]
     with Progress(TextColumn("sweeping"), BarColumn(), MofNCompleteColumn(), TextColumn("points"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:

@@ -1,6 +1,7 @@
 """Click parameter types shared by the commands."""
 
 import math
+from pathlib import Path
 
 import click
 
@@ -14,3 +15,26 @@ class FiniteRange(click.FloatRange):
         if not math.isfinite(rv):
             self.fail(f"{value!r} is not a finite number in the range {self._describe_range()}.", param, ctx)
         return rv
+
+
+class OutDir(click.Path):
+    """An output directory, checked when the command line is parsed, before any work: ``""`` is
+    refused (it would silently mean the current directory), and the directory is created and
+    probed with a temporary file, so a read-only place or a file in the way fails in milliseconds
+    rather than after the computation."""
+
+    def __init__(self):
+        super().__init__(file_okay=False, path_type=Path)
+
+    def convert(self, value, param, ctx):
+        import tempfile
+        if isinstance(value, str) and not value.strip():
+            self.fail("an empty path is not an output directory (give e.g. --out .)", param, ctx)
+        path = super().convert(value, param, ctx)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=path):
+                pass
+        except OSError as exc:
+            self.fail(f"{str(value)!r} cannot be written: {exc.strerror or exc}", param, ctx)
+        return path

@@ -25,14 +25,15 @@ DEFAULTS = {
     # nodes once aliases are expanded (the billion-laughs bound)
     "motion_bytes": 200_000_000,
     # a motion log (CSV): 1 h of a 1 kHz IMU is ~ 100 MB
-    "samples": 20_000_000,
-    # values (samples x columns) of one simulate output / one bench log
+    "samples": 1_000_000,
+    # time samples of one simulate output, sweep point or bench log (~0.6 kB of memory and of CSV each)
     "grid_points": 100_000,
     # points of one sweep (devices x ratios x params)
 }
 
 _HINTS = {
     "samples": "lower --rate or --duration",
+    "motion_bytes": "cut the log to the part you need",
     "grid_points": "use fewer --ratios/--param values",
 }
 
@@ -56,10 +57,10 @@ def limit(name: str) -> int:
     return int(value)
 
 
-def check(name: str, value, what: str):
-    """Raise :class:`LimitError` if ``value`` exceeds the limit ``name``."""
+def check(name: str, value, what: str, hint: str | None = None):
+    """Raise :class:`LimitError` if ``value`` exceeds the limit ``name`` (before any work is done)."""
     cap = limit(name)
     if value > cap:
-        hint = _HINTS.get(name)
+        hint = hint or _HINTS.get(name)
         raise LimitError(f"{what} is {value:.4g}, above the limit of {cap:.4g}"
                          f" ({hint + ', or ' if hint else ''}raise it with IGEN_LIMIT_{name.upper()})")

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..errors import SingularityError
+from ..errors import SingularityError, format_below
 from . import dynamics
 from .tree import RigidBodyTree
 
@@ -71,7 +71,7 @@ def check_measure(measure, threshold, q=None):
             where = " at q = [" + ", ".join(f"{np.degrees(v):.2f}" for v in qk) + "] deg"
         raise SingularityError(
             f"near a singular configuration{where}: M12 conditioning sigma_min/sigma_max = "
-            f"{measure.reshape(-1)[k]:.3g} < {threshold:g}; the rendering law (eq. 8) cannot produce "
+            f"{format_below(float(measure.reshape(-1)[k]), threshold, 3)}; the rendering law (eq. 8) cannot produce "
             "torque about every axis here (the DGG's gimbal lock is theta = +-90 deg)",
             measure=float(measure.reshape(-1)[k]), index=k)
 

@@ -27,10 +27,11 @@ from ..errors import IgenError
 
 def unit(axis) -> np.ndarray:
     axis = np.asarray(axis, dtype=float)
-    norm = np.linalg.norm(axis)
-    if axis.shape != (3,) or not np.isfinite(norm) or norm == 0:
+    big = float(np.max(np.abs(axis))) if axis.shape == (3,) else math.nan
+    if not (math.isfinite(big) and big > 0):
         raise IgenError(f"rotation axis must be a non-zero 3-vector, got {axis.tolist()}")
-    return axis / norm
+    u = axis / big                  # scaled first: the norm of [1e300, 1e300, 0] overflows
+    return u / np.linalg.norm(u)
 
 
 @dataclass(frozen=True)

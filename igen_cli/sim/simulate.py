@@ -28,6 +28,7 @@ import numpy as np
 from scipy.integrate import OdeSolution, cumulative_simpson
 from scipy.integrate._ivp.ivp import METHODS as SCIPY_METHODS
 
+from ..errors import format_below
 from ..model import dynamics, rendering
 from .scenario import Scenario
 
@@ -341,8 +342,9 @@ def _describe_stop(result, stop, tree):
         result.failure["measure"] = float(stop.measure)
         when = "the initial configuration is singular" if stop.t == 0 else f"stopped at t = {stop.t:.4f} s"
         result.message = (f"{when}: near a singular configuration ({where}); "
-                          f"M12 conditioning sigma_min/sigma_max = {stop.measure:.4g} < "
-                          f"{result.scenario.singularity_threshold:g}. The rendering law (eq. 8) cannot "
+                          "M12 conditioning sigma_min/sigma_max = "
+                          f"{format_below(stop.measure, result.scenario.singularity_threshold)}. "
+                          "The rendering law (eq. 8) cannot "
                           "produce torque about every axis there (the DGG's gimbal lock is theta = "
                           "+-90 deg); try a faster wheel speed, a smaller inertia change or other initial angles.")
     elif stop.status == "non_finite":
