@@ -34,6 +34,7 @@ about 0.9 Mbit/s for SYNC, RPDO1 and TPDO1 alone, so TPDO2 (velocity, current) i
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -43,6 +44,10 @@ import numpy as np
 
 from ..errors import IgenError
 from .interfaces import DriveFault, HeartbeatLost, MotorBackend, MotorCommand, MotorState
+
+logger = logging.getLogger("igen.bench.epos4")
+"""Failures on the shutdown path (each logged, the next step still runs; ``igen run`` writes them to
+``run.log`` and shows warnings on the terminal)."""
 
 # --------------------------------------------------------------------------- CiA 402
 
@@ -557,14 +562,16 @@ class Epos4Motors(MotorBackend):
                     else:
                         r.map[1].raw = 0
                     r.transmit()
-            except Exception:
-                pass
+            except Exception as exc:  # noqa: BLE001 - the next step (SDO quick stop) still runs
+                logger.error("motor %s (node %d): quick-stop RPDO failed: %s: %s; trying the SDO next",
+                             ax.name, ax.node_id, type(exc).__name__, exc)
         for node in self.nodes:
             try:
                 node.sdo.RESPONSE_TIMEOUT = 0.05
                 node.sdo[0x6040].raw = CW_QUICK_STOP if was_active else CW_DISABLE_VOLTAGE
-            except Exception:
-                pass
+            except Exception as exc:  # noqa: BLE001 - every drive gets its quick stop
+                logger.error("node %s: quick stop by SDO 0x6040 failed: %s: %s", getattr(node, "id", "?"),
+                             type(exc).__name__, exc)
 
     def cleanup(self) -> None:
         """Disable voltage, stop SYNC (after one last SYNC so pending RPDOs apply) and heartbeats,
@@ -573,29 +580,30 @@ class Epos4Motors(MotorBackend):
         if net is None:
             return
         self._active = False
-        for step in (lambda: net.sync.stop(), lambda: net.sync.transmit()):
+        for what, step in (("stop SYNC", lambda: net.sync.stop()), ("last SYNC", lambda: net.sync.transmit())):
             try:
                 step()
-            except Exception:
-                pass
+            except Exception as exc:  # noqa: BLE001 - cleanup goes on
+                logger.warning("EPOS4 cleanup: %s failed: %s: %s", what, type(exc).__name__, exc)
         for node in self.nodes:
-            for action in (lambda: setattr(node.sdo, "RESPONSE_TIMEOUT", 0.05),
-                           lambda: node.sdo[0x6040].__setattr__("raw", CW_DISABLE_VOLTAGE),
-                           lambda: node.sdo[0x1016][1].__setattr__("raw", 0),
-                           lambda: setattr(node.nmt, "state", "PRE-OPERATIONAL")):
+            for what, action in (("SDO timeout", lambda: setattr(node.sdo, "RESPONSE_TIMEOUT", 0.05)),
+                                 ("disable voltage", lambda: node.sdo[0x6040].__setattr__("raw", CW_DISABLE_VOLTAGE)),
+                                 ("stop heartbeat consumer", lambda: node.sdo[0x1016][1].__setattr__("raw", 0)),
+                                 ("NMT pre-operational", lambda: setattr(node.nmt, "state", "PRE-OPERATIONAL"))):
                 try:
                     action()
-                except Exception:
-                    pass
+                except Exception as exc:  # noqa: BLE001 - the other steps and nodes still run
+                    logger.warning("EPOS4 cleanup, node %s: %s failed: %s: %s", getattr(node, "id", "?"), what,
+                                   type(exc).__name__, exc)
         try:
             if self._master_hb is not None:
                 self._master_hb.stop()
-        except Exception:
-            pass
+        except Exception as exc:  # noqa: BLE001
+            logger.warning("EPOS4 cleanup: stopping the master heartbeat failed: %s: %s", type(exc).__name__, exc)
         try:
             net.disconnect()
-        except Exception:
-            pass
+        except Exception as exc:  # noqa: BLE001
+            logger.warning("EPOS4 cleanup: closing the CAN bus failed: %s: %s", type(exc).__name__, exc)
         self.nodes = []
 
     @property
@@ -612,6 +620,7 @@ def _int32(counts: int) -> int:
 def _error_code(sdo) -> str:
     try:
         code = sdo[0x603F].raw
-    except Exception:
+    except Exception as exc:  # noqa: BLE001 - only decorates a message that is already an error
+        logger.debug("reading the error code 0x603F failed: %s: %s", type(exc).__name__, exc)
         return ""
     return f" (error code 0x{code:04X})" if code else ""

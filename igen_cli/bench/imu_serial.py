@@ -17,11 +17,14 @@ Config (the validated ``bench.imu`` section, see README, the real bench): ``url`
 
 from __future__ import annotations
 
+import logging
 import time
 
 from ..errors import IgenError
 from . import imu_protocol as proto
 from .interfaces import ImuBackend, ImuCrcError, ImuSample, ImuSequenceGap, ImuTimeout
+
+logger = logging.getLogger("igen.bench.imu")
 
 DEFAULT_OPTIONS = {"accel": False, "startup_timeout_s": 3.0, "send_config": True, "max_line_load": 0.9}
 
@@ -128,16 +131,16 @@ class SerialImu(ImuBackend):
         try:
             if self.port is not None and self.port.is_open:
                 self.port.write(proto.encode_command(proto.CMD_STREAM, 0))
-        except Exception:  # a fault path: the port may be gone
-            pass
+        except Exception as exc:  # noqa: BLE001 - a fault path: the port may be gone
+            logger.warning("IMU on %s: stop-streaming command failed: %s: %s", self.url, type(exc).__name__, exc)
 
     def cleanup(self) -> None:
         port, self.port = self.port, None
         if port is not None:
             try:
                 port.close()
-            except Exception:
-                pass
+            except Exception as exc:  # noqa: BLE001
+                logger.warning("IMU on %s: closing the port failed: %s: %s", self.url, type(exc).__name__, exc)
 
     # ------------------------------------------------------------------ cyclic
     def _poll(self) -> list:

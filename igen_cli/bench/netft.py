@@ -27,7 +27,9 @@ import urllib.error
 import urllib.request
 import xml.etree.ElementTree as ET
 
+import defusedxml.ElementTree as SafeET
 import numpy as np
+from defusedxml import DefusedXmlException
 
 from ..errors import IgenError
 from .interfaces import ForceTorqueBackend, FtSample, FtStatusError, FtTimeout
@@ -44,6 +46,9 @@ TORQUE_UNIT_NM = {1: 0.1129848290276167, 2: 1.3558179483314004, 3: 1.0, 4: 1e-3,
 FORCE_UNIT_NAMES = {"lbf": 1, "n": 2, "klbf": 3, "kn": 4, "kgf": 5, "gf": 6}
 TORQUE_UNIT_NAMES = {"lbf-in": 1, "lbfin": 1, "lbf-ft": 2, "lbfft": 2, "n-m": 3, "nm": 3, "n-mm": 4,
                      "nmm": 4, "kgf-cm": 5, "kgfcm": 5, "kn-m": 6, "knm": 6}
+
+XML_MAX_BYTES = 1_000_000
+"""netftapi2.xml is a few kB; read no more than this."""
 
 DEFAULT_OPTIONS = {"http_port": 80, "xml_url": None, "bias_on_activate": False, "fail_on_status": True,
                    "http_timeout_s": 2.0}
@@ -64,7 +69,7 @@ def parse_calibration(xml_text: bytes | str) -> dict:
     ``cfgcpf`` counts per force unit, ``cfgcpt`` counts per torque unit; the unit is the code
     ``cfgfu``/``cfgtu`` or the name ``scfgfu``/``scfgtu``. Raises ValueError naming what is missing.
     """
-    root = ET.fromstring(xml_text)
+    root = SafeET.fromstring(xml_text)   # defusedxml: no entity expansion, no external entities
     values = {}
     for elem in root.iter():
         tag = elem.tag.rsplit("}", 1)[-1].lower()
@@ -128,12 +133,14 @@ class NetFt(ForceTorqueBackend):
         """Read the calibration (counts per unit) from netftapi2.xml and open the UDP socket."""
         try:
             with urllib.request.urlopen(self.xml_url, timeout=self.http_timeout_s) as resp:
-                text = resp.read()
+                text = resp.read(XML_MAX_BYTES + 1)
+            if len(text) > XML_MAX_BYTES:
+                raise IgenError(f"bench.ft: {self.xml_url} is larger than {XML_MAX_BYTES} bytes: not a netftapi2.xml")
         except (urllib.error.URLError, OSError) as exc:
             raise IgenError(f"bench.ft: cannot read the Net F/T configuration {self.xml_url}: {exc}") from None
         try:
             self.calibration = parse_calibration(text)
-        except (ValueError, ET.ParseError) as exc:
+        except (ValueError, ET.ParseError, DefusedXmlException) as exc:
             raise IgenError(f"bench.ft: {self.xml_url}: {exc}") from None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)

@@ -5,6 +5,8 @@ from pathlib import Path
 
 import click
 
+from ..errors import IgenError
+
 
 class FiniteRange(click.FloatRange):
     """``click.FloatRange`` that also refuses NaN and infinities (FloatRange lets NaN through,
@@ -21,7 +23,7 @@ class OutDir(click.Path):
     """An output directory, checked when the command line is parsed, before any work: ``""`` is
     refused (it would silently mean the current directory), and the directory is created and
     probed with a temporary file, so a read-only place or a file in the way fails in milliseconds
-    rather than after the computation."""
+    rather than after the computation (exit 1, the documented code for an unwritable path)."""
 
     def __init__(self):
         super().__init__(file_okay=False, path_type=Path)
@@ -35,6 +37,6 @@ class OutDir(click.Path):
             path.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryFile(dir=path):
                 pass
-        except OSError as exc:
-            self.fail(f"{str(value)!r} cannot be written: {exc.strerror or exc}", param, ctx)
+        except OSError as exc:      # an unwritable path is input igen rejects: exit 1, like any I/O error
+            raise IgenError(f"--out {value}: cannot write there: {exc.strerror or exc}") from None
         return path

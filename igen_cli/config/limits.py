@@ -23,8 +23,8 @@ DEFAULTS = {
     # alias uses (*name) in one document
     "yaml_nodes": 200_000,
     # nodes once aliases are expanded (the billion-laughs bound)
-    "motion_bytes": 200_000_000,
-    # a motion log (CSV): 1 h of a 1 kHz IMU is ~ 100 MB
+    "motion_bytes": 50_000_000,
+    # a motion log (CSV): ~ 1.2 M rows, 20 min of a 1 kHz IMU; read into memory as a whole
     "samples": 1_000_000,
     # time samples of one simulate output, sweep point or bench log (~0.6 kB of memory and of CSV each)
     "grid_points": 100_000,
@@ -63,4 +63,18 @@ def check(name: str, value, what: str, hint: str | None = None):
     if value > cap:
         hint = hint or _HINTS.get(name)
         raise LimitError(f"{what} is {value:.4g}, above the limit of {cap:.4g}"
+                         f" ({hint + ', or ' if hint else ''}raise it with IGEN_LIMIT_{name.upper()})")
+
+
+def check_file(path, name: str, what: str):
+    """Refuse a file larger than the limit ``name`` before reading it (a log or YAML file named
+    by mistake can be gigabytes). A file that cannot be stat-ed is left to the reader's own error."""
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        return
+    cap = limit(name)
+    if size > cap:
+        hint = _HINTS.get(name)
+        raise LimitError(f"{path}: {what} is {size} bytes, above the limit of {cap} bytes"
                          f" ({hint + ', or ' if hint else ''}raise it with IGEN_LIMIT_{name.upper()})")

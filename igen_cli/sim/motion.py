@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import limits
 from ..errors import IgenError
 
 
@@ -99,6 +100,7 @@ class SampledMotion:
     def from_csv(cls, path):
         """Read ``t, wx, wy, wz`` (header line, then one sample per line; extra columns ignored)."""
         path = Path(path)
+        limits.check_file(path, "motion_bytes", "the motion log")
         try:
             with path.open(newline="") as fh:
                 rows = list(csv.reader(fh))

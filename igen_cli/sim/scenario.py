@@ -241,6 +241,8 @@ def load_scenario(path) -> Scenario:
             ratios = parse_values(data["sweep"]["ratios"])
         except IgenError as exc:
             raise doc.error(("sweep", "ratios"), str(exc)) from None
+        if min(ratios) < 0:
+            raise doc.error(("sweep", "ratios"), f"inertia ratios must be >= 0 (I_a = k x basis), got {min(ratios):g}")
     base = Scenario()
     return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
                       inertia_ratio=data["inertia_ratio"], wheel_speed_rpm=data["wheel_speed_rpm"],
