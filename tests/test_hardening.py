@@ -326,18 +326,16 @@ def test_failing_deactivate_is_logged_and_the_others_still_run(caplog):
 
 
 def test_bench_logs_to_run_log_and_warns_on_the_terminal(tmp_path, monkeypatch):
-    from igen_cli.bench import simbench
-    cls = next(c for c in vars(simbench).values() if isinstance(c, type) and hasattr(c, "cleanup")
-               and c.__module__ == simbench.__name__)
+    from igen_cli.bench.simbench import SimImu
 
     def cleanup(self):
         raise RuntimeError("port vanished")
-    monkeypatch.setattr(cls, "cleanup", cleanup)
+    monkeypatch.setattr(SimImu, "cleanup", cleanup)
     out = invoke("run", "--duration", "0.2", "--out", tmp_path, "--json")
     assert out.exit_code == 0, out.output
     log = (tmp_path / "run.log").read_text()
-    assert "cleanup of" in log and "port vanished" in log
-    assert "warning: cleanup of" in out.stderr if hasattr(out, "stderr") and out.stderr_bytes else True
+    assert "cleanup of SimImu failed" in log and "port vanished" in log
+    assert "warning: cleanup of SimImu failed (RuntimeError: port vanished)" in out.stderr
 
 
 def test_netft_xml_is_parsed_by_defusedxml():

@@ -23,8 +23,10 @@ DEFAULTS = {
     # alias uses (*name) in one document
     "yaml_nodes": 200_000,
     # nodes once aliases are expanded (the billion-laughs bound)
-    "motion_bytes": 50_000_000,
-    # a motion log (CSV): ~ 1.2 M rows, 20 min of a 1 kHz IMU; read into memory as a whole
+    "motion_bytes": 20_000_000,
+    # a motion log (CSV), before reading it: ~ 500 k rows; read into memory as a whole
+    "motion_samples": 100_000,
+    # rows of a motion log: the smoothing-spline fit (GCV) costs ~ 1-4 ms per row on our machine
     "samples": 1_000_000,
     # time samples of one simulate output, sweep point or bench log (~0.6 kB of memory and of CSV each)
     "grid_points": 100_000,
@@ -34,6 +36,7 @@ DEFAULTS = {
 _HINTS = {
     "samples": "lower --rate or --duration",
     "motion_bytes": "cut the log to the part you need",
+    "motion_samples": "cut or decimate the log",
     "grid_points": "use fewer --ratios/--param values",
 }
 

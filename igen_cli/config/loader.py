@@ -12,6 +12,7 @@ import re
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from ..errors import DeviceFileError
@@ -49,11 +50,48 @@ def _where(mark):
     return (mark.line + 1, mark.column + 1) if mark is not None else (None, None)
 
 
+def _flow_too_deep(text, cap):
+    """Offset where flow brackets (``[``/``{``) nest deeper than ``cap``, or None. PyYAML's scanner
+    looks ahead through every open flow collection before it emits the first event, with quadratic
+    cost (1000 ``[`` take half a second), so this runs on the raw text first: a vectorized bracket
+    count, then, only if that exceeds ``cap``, a scan that skips quoted strings and comments."""
+    raw = np.frombuffer(text.encode("utf-8", "surrogatepass"), dtype=np.uint8)
+    step = np.isin(raw, _OPEN).astype(np.int32) - np.isin(raw, _CLOSE).astype(np.int32)
+    if not raw.size or np.cumsum(step).max() <= cap:
+        return None
+    depth, quote, comment, prev = 0, None, False, "\n"
+    for k, c in enumerate(text):
+        if comment:
+            comment = c != "\n"
+        elif quote:
+            if c == quote:
+                quote = None
+        elif c in "'\"" and prev in " \t\n[{,:-":
+            quote = c
+        elif c == "#" and prev in " \t\n":
+            comment = True
+        elif c in "[{":
+            depth += 1
+            if depth > cap:
+                return k
+        elif c in "]}":
+            depth = max(depth - 1, 0)
+        prev = c
+    return None
+
+
+_OPEN, _CLOSE = np.frombuffer(b"[{", dtype=np.uint8), np.frombuffer(b"]}", dtype=np.uint8)
+
+
 def _prescan(text, path):
     """Walk the event stream (iterative, cheap) and refuse a document nested deeper than
     ``yaml_depth`` or using more than ``yaml_aliases`` aliases, before PyYAML's recursive composer
     and our :func:`_build` could hit a ``RecursionError`` or expand aliases without end."""
     max_depth, max_aliases = limits.limit("yaml_depth"), limits.limit("yaml_aliases")
+    deep = _flow_too_deep(text, max_depth)
+    if deep is not None:
+        line, col = text.count("\n", 0, deep) + 1, deep - (text.rfind("\n", 0, deep) + 1) + 1
+        raise DeviceFileError(f"nested deeper than {max_depth} levels (limit yaml_depth)", path, line, col)
     depth = aliases = 0
     for event in yaml.parse(text, Loader=yaml.SafeLoader):
         if isinstance(event, yaml.CollectionStartEvent):
@@ -152,8 +190,13 @@ def parse(text: str, path="<string>") -> Document:
         mark = exc.problem_mark
         raise DeviceFileError(f"invalid YAML: {exc.problem}", path,
                               mark.line + 1 if mark else None, mark.column + 1 if mark else None) from None
+    except yaml.reader.ReaderError as exc:   # a control character, invalid text: locate its position
+        pos = exc.position
+        line, col = text.count("\n", 0, pos) + 1, pos - (text.rfind("\n", 0, pos) + 1) + 1
+        char = f" {chr(exc.character)!r}" if isinstance(exc.character, int) else ""
+        raise DeviceFileError(f"invalid YAML: {exc.reason}{char}", path, line, col) from None
     except yaml.YAMLError as exc:
-        raise DeviceFileError(f"invalid YAML: {exc}", path) from None
+        raise DeviceFileError(f"invalid YAML: {' '.join(str(exc).split())}", path) from None
     marks = {}
     if node is not None:
         _expanded_size(node, (), path, {}, set(), limits.limit("yaml_nodes"))

@@ -127,6 +127,7 @@ class SampledMotion:
             lines.append(line)
         if len(data) < 5:
             raise IgenError(f"{path}: need at least 5 samples of t,wx,wy,wz, got {len(data)}")
+        limits.check("motion_samples", len(data), f"{path}: the motion log's length in rows")
         data = np.array(data)
         steps = np.diff(data[:, 0])
         if np.any(steps <= 0):
