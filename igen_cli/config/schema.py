@@ -10,6 +10,7 @@ conversion" in a few lines, so this is ours.
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -25,10 +26,20 @@ class SchemaError(ValueError):
 
 
 def format_path(path) -> str:
+    """``params.bodies[2].mass_kg``; a key that is not a plain name (spaces, newlines, brackets, a
+    number) is quoted, ``params['a b']``, so a message stays one unambiguous line."""
     out = ""
     for p in path:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+        if isinstance(p, int) and not isinstance(p, bool):
+            out += f"[{p}]"
+        elif isinstance(p, str) and _PLAIN_KEY.match(p):
+            out += f".{p}" if out else p
+        else:
+            out += f"[{p!r}]"
     return out
+
+
+_PLAIN_KEY = re.compile(r"^[A-Za-z_][\w\-]*$")
 
 
 def _is_number(v):

@@ -144,7 +144,10 @@ def builtin_scenarios() -> dict:
 
 def inertia_matrix(value) -> np.ndarray:
     """One value (isotropic), ``[a, b, c]`` (diagonal) or a 3x3; must be symmetric PSD."""
-    I = np.asarray(value, dtype=float)
+    try:
+        I = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):      # a mapping, a ragged list, a word: a message, not a traceback
+        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
     if I.ndim == 0:
         I = I * np.eye(3)
     elif I.shape == (3,):
