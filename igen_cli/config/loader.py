@@ -143,7 +143,8 @@ def _build(node, path, marks, doc_path):
     try:
         value = _SCALAR_LOADER.construct_object(node, deep=True)
     except Exception as exc:  # noqa: BLE001 - PyYAML's constructors raise ValueError, OverflowError, ...
-        raise DeviceFileError(f"cannot read the value {node.value[:40]!r}: {exc}", doc_path,
+        reason = getattr(exc, "problem", None) or str(exc)     # a MarkedYAMLError's str spans lines
+        raise DeviceFileError(f"cannot read the value {node.value[:40]!r}: {' '.join(reason.split())}", doc_path,
                               *_where(node.start_mark), format_path(path)) from None
     if isinstance(value, str) and _FLOAT.match(value):
         return float(value)
