@@ -10,11 +10,10 @@ solver failure). Commands document any further codes (``igen run``'s faults).
 from __future__ import annotations
 
 import click
-from rich.markup import escape
 
 from .. import __version__
 from ..errors import IgenError, SingularityError
-from ..report.console import err_console
+from ..report.console import message
 from .hints import with_hint
 
 EXIT_USER_ERROR = 1
@@ -40,8 +39,8 @@ class IgenGroup(click.Group):
             ctx.exit(EXIT_USER_ERROR)
 
 
-def _report(message):
-    err_console.print(f"[red]error:[/red] {escape(str(message))}", markup=True, soft_wrap=True, highlight=False)
+def _report(text):
+    message(text)
 
 
 @click.group(cls=IgenGroup, context_settings={"help_option_names": ["-h", "--help"]})

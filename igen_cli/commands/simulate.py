@@ -5,11 +5,13 @@ from pathlib import Path
 import click
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+from ..config import limits
 from ..device import DEFAULT_DEVICE, load_device
-from ..report.console import console, err_console, fmt, print_json, table
+from ..report.console import console, err_console, escape, fmt, message, print_json, table
 from ..report.outputs import write_simulation
 from ..sim.simulate import simulate
 from .main import EXIT_STOPPED, cli
+from .types import OutDir
 from .options import with_scenario
 
 
@@ -17,7 +19,7 @@ from .options import with_scenario
 @cli.command("simulate")
 @click.argument("device", default=DEFAULT_DEVICE)
 @with_scenario
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-out"),
+@click.option("--out", "out_dir", type=OutDir(), default=Path("igen-out"),
               show_default=True, help="Directory for timeseries.csv, summary.json (and plot.png).")
 @click.option("--plot", is_flag=True, help="Also write plot.png: rendered vs prescribed torque, motor speeds/torques.")
 @click.option("--replay", is_flag=True, help="Adams-style check: apply the torques to the forward dynamics.")
@@ -40,6 +42,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
       igen simulate flywheels --motion-csv Gyroscope.csv --motion-rotation -y,x,z --strict
       igen simulate --motion-csv log.csv --motion-columns t=ms,x=gx,y=gy,z=gz,t_unit=ms,unit=deg/s
     """
+    limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
+                 "the output's length in samples (--rate x --duration)")
     dev = load_device(device)
     washout = None
     if use_washout:
@@ -59,7 +63,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
     else:
         _print_summary(summary, out_dir)
     if not result.success:
-        err_console.print(f"[red]error:[/red] {result.message}", soft_wrap=True)
+        message(result.message)
         raise SystemExit(EXIT_STOPPED)
 
 
@@ -85,7 +89,8 @@ def _print_motion(m):
 
 def _print_summary(s, out_dir):
     sc = s["scenario"]
-    console.print(f"[bold]{s['device']['name']}[/bold] ({s['device']['concept']}), scenario {sc['name']}: "
+    console.print(f"[bold]{escape(s['device']['name'])}[/bold] ({escape(s['device']['concept'])}), "
+                  f"scenario {escape(sc['name'])}: "
                   f"{s['t_end_s']:.3f} s, {s['samples']} samples, status [bold]{s['status']}[/bold]")
     rows = [(m, p["max_speed_rpm"], p["max_torque_Nm"] * 1e3, p["max_accel_rad_s2"], p["max_power_W"])
             for m, p in s["peaks"].items()]
@@ -107,5 +112,5 @@ def _print_summary(s, out_dir):
         checks.append(("replay: max|q - q_rendered| (rad)", rp["q_error_rad"]))
     checks.append(("compute time (s)", s["stats"]["compute_s"]))
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
-    console.print(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
-                  + (f", {s['plot']}" if s.get("plot") else ""))
+    console.print(escape(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
+                         + (f", {s['plot']}" if s.get("plot") else "")))

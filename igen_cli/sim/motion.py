@@ -16,18 +16,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from ..config import limits
 from ..errors import IgenError
 
 
 def unit(axis) -> np.ndarray:
     axis = np.asarray(axis, dtype=float)
-    norm = np.linalg.norm(axis)
-    if axis.shape != (3,) or not np.isfinite(norm) or norm == 0:
+    big = float(np.max(np.abs(axis))) if axis.shape == (3,) else math.nan
+    if not (math.isfinite(big) and big > 0):
         raise IgenError(f"rotation axis must be a non-zero 3-vector, got {axis.tolist()}")
-    return axis / norm
+    u = axis / big                  # scaled first: the norm of [1e300, 1e300, 0] overflows
+    return u / np.linalg.norm(u)
 
 
 @dataclass(frozen=True)
@@ -192,7 +195,9 @@ class SampledMotion:
         from .motion_io import read_log, sensor_rotation
 
         R = None if rotation is None else sensor_rotation(rotation)
+        limits.check_file(Path(path), "motion_bytes", "the motion log")
         log = read_log(path, columns=columns)
+        limits.check("motion_samples", int(log.t.size), f"{path}: the motion log's length in rows")
         limit = range_rad_s if range_rad_s is not None else log.layout.range_rad_s
         t, omega, issues = check_samples(log.t, log.omega, log.lines, log.source, range_rad_s=limit,
                                          max_gap_s=MAX_GAP_S if max_gap_s is None else max_gap_s, strict=strict)

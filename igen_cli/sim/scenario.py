@@ -145,7 +145,10 @@ def builtin_scenarios() -> dict:
 
 def inertia_matrix(value) -> np.ndarray:
     """One value (isotropic), ``[a, b, c]`` (diagonal) or a 3x3; must be symmetric PSD."""
-    I = np.asarray(value, dtype=float)
+    try:
+        I = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):      # a mapping, a ragged list, a word: a message, not a traceback
+        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
     if I.ndim == 0:
         I = I * np.eye(3)
     elif I.shape == (3,):
@@ -270,6 +273,8 @@ def load_scenario(path) -> Scenario:
             ratios = parse_values(data["sweep"]["ratios"])
         except IgenError as exc:
             raise doc.error(("sweep", "ratios"), str(exc)) from None
+        if min(ratios) < 0:
+            raise doc.error(("sweep", "ratios"), f"inertia ratios must be >= 0 (I_a = k x basis), got {min(ratios):g}")
     base = Scenario()
     return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
                       inertia_ratio=data["inertia_ratio"], wheel_speed_rpm=data["wheel_speed_rpm"],
