@@ -9,6 +9,7 @@
       spinup_s: 0.5               # then the flywheels ramp to their speed
       omega_filter_hz: 50         # Omega / Omega_dot estimator cut-off (delay 2 zeta / w = 4.5 ms)
       max_overruns_in_a_row: 10   # overrun storm threshold
+      verdict: {in_band_error_pct: 10, full_band_error_pct: 25, in_band_hz: 5, window_s: 2}
       imu:    {backend: serial, url: /dev/ttyACM0, baud: 1000000}
       motors: {backend: epos4, interface: socketcan, channel: can0, node_ids: [1, 2, 3, 4]}
       ft:     {backend: netft, host: 192.168.1.1, port: 49152}
@@ -30,6 +31,7 @@ import importlib
 
 from ..config.schema import Anything, ListOf, Mapping, Number, String
 from ..errors import IgenError
+from ..sim.verdict import VERDICT_SCHEMA
 from .interfaces import BenchFault
 
 IMU_BACKENDS = ("sim", "serial")
@@ -56,6 +58,7 @@ BENCH_SCHEMA = Mapping({
     "spinup_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="flywheel spin-up after calibration"),
     "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
+    "verdict": VERDICT_SCHEMA,
     "imu": Mapping({
         "backend": String(default="sim", choices=IMU_BACKENDS, doc="sim | serial"),
         "url": String(default=None, doc="serial port or pyserial URL (e.g. /dev/ttyACM0, loop://)"),

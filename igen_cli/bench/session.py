@@ -29,6 +29,14 @@ from .backends import bench_config, make_backends
 from .estimator import BenchController
 from .log import BenchLog, read_log
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
+from .monitor import DivergenceMonitor
+from ..sim.verdict import MEASURED_MOTION_CUTOFF_HZ as MEASURED_CUTOFF_HZ, eq7_along, judge, tolerance_from
+
+RENDERING_ERROR = "rendering-error"
+RENDERING_ERROR_CODE = 21
+"""Status and exit code of a run that completed but rendered outside its tolerance (the verdict)."""
+TRUTH_COLUMNS = [(f"tau_true_{a}", "N m") for a in "xyz"] + [(f"w_true_{a}", "rad/s") for a in "xyz"]
+"""Simulated bench only: the plant's true hand-on-frame torque and frame rate, appended to each row."""
 
 FIG7_RATIOS = (0.5, 1.0, 1.5, 2.5)
 FIG7_MOTION = AxisSine(axis=(0.0, 1.0, 0.0), amplitude_rad=float(np.radians(10.0)), frequency_hz=0.5)
@@ -78,8 +86,55 @@ class RunResult:
     clock: str = "virtual"
 
     @property
+    def status(self):
+        """The loop's fault kind, else the verdict's (``ok`` or ``rendering-error``)."""
+        return self.summary.get("status", self.loop.status)
+
+    @property
+    def code(self):
+        return self.summary.get("exit_code", self.loop.code)
+
+    @property
+    def message(self):
+        return self.summary.get("message", self.loop.message)
+
+    @property
     def success(self):
-        return self.loop.success
+        return self.status == "ok"
+
+
+class _WithTruth:
+    """The controller, with the simulated plant's truth appended to each log row
+    (:data:`TRUTH_COLUMNS`): the verdict judges the torque the hand really felt, so a loop closed on
+    the simulated F/T cannot flatter itself. Everything else is the controller's."""
+
+    def __init__(self, ctrl, sim):
+        self.ctrl, self.plant = ctrl, sim.plant
+        self.columns = ctrl.columns + [c for c, _ in TRUTH_COLUMNS]
+        self.units = {**ctrl.units, **dict(TRUTH_COLUMNS)}
+
+    def start(self, state):
+        self.ctrl.start(state)
+
+    def update(self, t, imu, state, ft):
+        cmd, row = self.ctrl.update(t, imu, state, ft)
+        return cmd, np.concatenate([row, self.plant.tau_hand, self.plant.omega])
+
+    def __getattr__(self, name):
+        return getattr(self.ctrl, name)
+
+
+def _chain(*callbacks):
+    calls = [c for c in callbacks if c is not None]
+    if not calls:
+        return None
+    if len(calls) == 1:
+        return calls[0]
+
+    def on_tick(k, t, row, timing):
+        for c in calls:
+            c(k, t, row, timing)
+    return on_tick
 
 
 def _rms(x):
@@ -96,8 +151,12 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
-                mode="render", trajectory=None, experiment=None, on_tick=None, config=None) -> RunResult:
-    """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it."""
+                mode="render", trajectory=None, experiment=None, on_tick=None, config=None, tolerance=None,
+                monitor=True) -> RunResult:
+    """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
+
+    ``tolerance``: the verdict's (:func:`igen_cli.sim.verdict.tolerance_from`; default the device's
+    ``bench.verdict:``). ``monitor``: stop a diverging rendering online (:mod:`.monitor`)."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
@@ -127,26 +186,36 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     inertia_a = scenario.inertia(device)
     ctrl = BenchController(device, inertia_a, cfg, wheel_speed_rad_s=wheel_rad_s, mode=mode,
                            trajectory=trajectory, singularity_threshold=scenario.singularity_threshold)
-    columns = ctrl.columns + [c for c, _ in TIMING_COLUMNS]
-    units = {**ctrl.units, **dict(TIMING_COLUMNS)}
+    looped = ctrl if sim is None else _WithTruth(ctrl, sim)
+    columns = looped.columns + [c for c, _ in TIMING_COLUMNS]
+    units = {**looped.units, **dict(TIMING_COLUMNS)}
     log = BenchLog(out_dir / "log", columns, units, chunk_samples=max(1, int(rate / 10)),
                    meta={"device": device.name, "loop_rate_hz": rate})
     watchdog = Watchdog(cfg["imu"]["timeout_ms"] * 1e-3, int(cfg["imu"]["max_sequence_gap"]),
                         cfg["ft"]["timeout_ms"] * 1e-3 if ft is not None else None,
                         sample_rate_hz=cfg["imu"]["sample_rate_hz"])
-    res = run_loop(imu, motors, ft, ctrl, clock, period, ticks, log, watchdog=watchdog,
-                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]), on_tick=on_tick)
+    watch = None
+    if monitor:
+        watch = DivergenceMonitor(columns, rate, ctrl.gimbals, [k for k in range(ctrl.n) if ctrl.wheel[k]],
+                                  ctrl.wheel_target, ctrl.max_speed, tree.motors,
+                                  "tau_true_" if sim is not None else "tau_ft_" if ft is not None else None)
+    res = run_loop(imu, motors, ft, looped, clock, period, ticks, log, watchdog=watchdog,
+                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]),
+                   on_tick=_chain(watch.on_tick if watch else None, on_tick))
     result = RunResult(device, scenario, experiment, inertia_a, res, out_dir, cfg,
                        clock="real" if clock.realtime else "virtual")
-    result.summary = summarize(result, ctrl, sim)
+    result.summary = summarize(result, ctrl, sim, tolerance=tolerance or tolerance_from(cfg["verdict"]))
+    if watch is not None and watch.fired:
+        result.summary["divergence"] = watch.fired
     cols, data = read_log(out_dir / "log")
     write_csv(out_dir / "log.csv", cols, data)
     write_json(out_dir / "summary.json", result.summary)
     return result
 
 
-def summarize(result, ctrl, sim=None) -> dict:
-    """Summary of a run from its log: errors against the prescribed torque and the model, peaks, timing."""
+def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
+    """Summary of a run from its log: errors against the prescribed torque and the model, the
+    rendering verdict (:func:`verdict`), peaks, timing."""
     cols, data = read_log(result.out_dir / "log")
     d = {c: data[:, k] for k, c in enumerate(cols)}
     dev, loop, cfg = result.device, result.loop, result.config
@@ -171,6 +240,21 @@ def summarize(result, ctrl, sim=None) -> dict:
         lp_ft, lp_mod = _lowpass(ft, cfg["loop_rate_hz"]), _lowpass(mod, cfg["loop_rate_hz"])
         if lp_ft is not None:
             model["relative_rms_error_5hz"] = _rms(lp_ft - lp_mod) / max(_rms(lp_ft), 1e-12)
+    judged = verdict(d, run, ctrl, cfg, result.inertia_a, tolerance, ft_present=ft_present(cfg))
+    limits = limit_use(d, run, ctrl, loop.ticks)
+    status, message, code = loop.status, loop.message, loop.code
+    if judged is not None:
+        judged["limits"] = limits
+        if ctrl.mode == "render":
+            rendering = {**(rendering or {}), **judged}
+        else:
+            model = {**(model or {}), **judged}
+        if status == "ok" and not judged["ok"]:
+            status, code = RENDERING_ERROR, RENDERING_ERROR_CODE
+            what = "rendered torque" if ctrl.mode == "render" else "model check (F/T vs eq. 5)"
+            message = (f"{what} outside its tolerance, judged on {' and '.join(judged['judged_on'])}: "
+                       + "; ".join(f"{j}: {', '.join(v['failed'])}" for j, v in judged["judges"].items()
+                                   if v["failed"]))
     motors = {}
     for k, m in enumerate(dev.tree.motors):
         i = k + 1
@@ -194,11 +278,11 @@ def summarize(result, ctrl, sim=None) -> dict:
                       "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
                       "gyro_bias_rad_s": ctrl.bias},
         "washout": ctrl.washout_note,
-        "status": loop.status, "message": loop.message, "exit_code": loop.code,
+        "status": status, "message": message, "exit_code": code, "loop_status": loop.status,
         "fault_t_s": loop.fault_t, "safe_state_s": loop.safe_state_s,
         "samples": int(data.shape[0]), "ticks": loop.ticks, "t_end_s": float(d["t"][-1]) if data.size else 0.0,
         "rendering": rendering, "model_check": model, "motors": motors,
-        "torque_saturated_ticks": ctrl.saturated_ticks,
+        "torque_saturated_ticks": ctrl.saturated_ticks, "limits": limits,
         "timing": {**loop.timing, "scheduler": loop.scheduler, "wall_s": loop.wall_s, "bench_s": loop.bench_s,
                    "speed_x_realtime": loop.bench_s / loop.wall_s if loop.wall_s > 0 else None},
         "units": ctrl.units, "log": str(result.out_dir / "log"), "csv": str(result.out_dir / "log.csv"),
@@ -206,4 +290,68 @@ def summarize(result, ctrl, sim=None) -> dict:
     if sim is not None:
         out["sim"] = {"seed_bias_deg_s": np.asarray(sim.gyro_bias), "safe_at_s": sim.safe_at,
                       "faults_injected": sim.faults}
+    return out
+
+
+def ft_present(cfg):
+    return cfg["ft"]["backend"] != "none"
+
+
+def verdict(d, run, ctrl, cfg, inertia_a, tolerance, ft_present=True):
+    """The rendering verdict of a logged run (:func:`igen_cli.sim.verdict.judge`), or None when
+    there is nothing to judge (no rendering phase, or no torque measured).
+
+    Render mode: the torque the hand feels against eq. (7) along the motion the frame made.
+    On the simulated bench two judges, both must pass: ``true_torque`` (the plant's hand-on-frame
+    torque against eq. 7 at the plant's true rate, differentiated exactly) and ``ft`` (the
+    simulated F/T against eq. 7 at the *measured* motion: bias-corrected gyro, zero-phase
+    low-passed at 30 Hz and shifted by the sensing delay plus the DLPF's group delay). On hardware
+    ``ft`` alone. Trajectory mode (the video's model check): the same judges against the model's
+    torque (eq. 5, ``tau_model``) instead of eq. 7, since nothing is rendered."""
+    if not run.any():
+        return None
+    t = d["t"][run]
+    xyz = "xyz"
+    col = lambda name: np.column_stack([d[f"{name}{a}"][run] for a in xyz])  # noqa: E731
+    judges = {}
+    render = ctrl.mode == "render"
+    if "tau_true_x" in d:
+        ref = (eq7_along(inertia_a, t, col("w_true_"), cutoff_hz=MEASURED_CUTOFF_HZ) if render
+               else col("tau_model_"))
+        judges["true_torque"] = judge(t, col("tau_true_"), ref, tolerance)
+    if ft_present:
+        if render:
+            delay = cfg["sensing_delay_ms"] * 1e-3 + 1.0 / (2 * np.pi * cfg["imu"]["dlpf_hz"])
+            gyro = col("gyro_") - np.asarray(ctrl.bias)
+            ref = eq7_along(inertia_a, t, gyro, cutoff_hz=MEASURED_CUTOFF_HZ, delay_s=delay)
+        else:
+            ref = col("tau_model_")
+        judges["ft"] = judge(t, col("tau_ft_"), ref, tolerance)
+    if not judges:
+        return None
+    first = next(iter(judges.values()))
+    return {"ok": all(j["ok"] for j in judges.values()), "judged_on": list(judges),
+            "reference": "eq. 7 along the frame's motion" if render else "eq. 5 (the model's torque)",
+            "in_band_error": max(j.get("in_band_error", np.inf) for j in judges.values()),
+            "full_band_error": max(j.get("full_band_error", np.inf) for j in judges.values()),
+            "vibration_rms_Nm": max(j.get("vibration_rms_Nm", 0.0) for j in judges.values()),
+            "tolerance": first["tolerance"], "judges": judges}
+
+
+def limit_use(d, run, ctrl, ticks):
+    """How close the run came to its limits: saturated ticks, gimbal travel over range, wheel speed
+    over limit (peaks over the whole run), the closest singularity (min sigma ratio of M12)."""
+    out = {"saturated_ticks_fraction": ctrl.saturated_ticks / max(1, ticks), "gimbal_travel_over_range": {},
+           "wheel_speed_over_limit": {}, "min_singularity_measure": None}
+    if not d["t"].size:
+        return out
+    for k, m in enumerate(ctrl.tree.motors):
+        q, dq = d[f"q{k + 1}"], d[f"dq{k + 1}"]
+        if ctrl.wheel[k]:
+            out["wheel_speed_over_limit"][m] = float(np.abs(dq).max() / ctrl.max_speed[k])
+        elif np.isfinite(ctrl.range[k]):
+            out["gimbal_travel_over_range"][m] = float(np.abs(q - q[0]).max() / ctrl.range[k])
+    meas = d["measure"][run] if run.any() else np.zeros(0)
+    meas = meas[np.isfinite(meas)]
+    out["min_singularity_measure"] = float(meas.min()) if meas.size else None
     return out

@@ -95,15 +95,16 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
         if not as_json:
             _print_summary(s, sub)
         if not result.success and worst is None:
-            worst = result.loop
-        if not result.success and (result.config["hardware"] or result.loop.status != "limit-hit"):
+            worst = result
+        if result.loop.status != "ok" and (result.config["hardware"] or result.loop.status != "limit-hit"):
             break       # a fault other than a limit (or any fault on hardware): no further run
     if experiment:
         write_json(out_dir / "experiment.json", {"experiment": experiment, "runs": summaries})
     if as_json:
         print_json(summaries[0] if len(summaries) == 1 else {"experiment": experiment, "runs": summaries})
     if worst is not None:
-        err_console.print(f"[red]fault ({worst.status}):[/red] {worst.message}", soft_wrap=True)
+        what = "not rendered" if worst.loop.status == "ok" else "fault"
+        err_console.print(f"[red]{what} ({worst.status}):[/red] {worst.message}", soft_wrap=True)
         raise SystemExit(worst.code)
 
 

@@ -1,0 +1,164 @@
+"""Divergence detected online: a rendering growing without bound stops the bench like any fault.
+
+The paper's open problem (section V) and issue 9: at flywheel speed the closed loop's free motor
+dynamics (the nutation mode) can grow until a gimbal hits its speed or range limit. A limit is the
+last line of defence; this monitor stops the run earlier, when the growth itself shows.
+
+:class:`DivergenceMonitor` is fed every tick through the loop's ``on_tick`` callback (the log row
+is written before ``on_tick`` runs, so every sample up to the detection is kept) and raises
+:class:`RenderingDiverged`, a :class:`~igen_cli.bench.interfaces.BenchFault`: the loop brings the
+motors to the safe state in the same tick, as for any other fault.
+
+What it watches, from the start of rendering (phase 2), in blocks of ``block_s`` (0.25 s):
+
+* **torque error** ``|tau_meas - tau_des|`` (rms over the block; ``tau_meas`` = the plant's true
+  interaction torque on the simulated bench, else the F/T; skipped without either), and
+* **gimbal rates** ``|q_dot|`` of the gimbals (rms over the block).
+
+  Each fires when, over the last ``window_s`` (3 s), ``log(rms)`` rises along a straight line
+  (least squares) faster than ``growth_per_s`` (0.3/s: the nutation mode grew at +0.5/s in the
+  issue's measurements; a periodic motion's modulation has no trend) with a fit ``R^2 >= r2_min``
+  (0.6), and, for the error, the block's rms is above ``error_factor`` (0.5) times the prescribed
+  torque's rms so far (small errors may grow harmlessly from nothing).
+
+* **wheel speed** ``|q_dot - target|`` of the flywheels: fires when it has grown block after block
+  over ``window_s`` and, extrapolated linearly, would reach the speed limit within another
+  ``window_s`` (a wheel drifting monotonically toward its limit).
+
+A large but steady error (drives saturated: the motors cannot render the inertia) is not a
+divergence: the run goes on and the verdict calls it a ``rendering-error`` at the end.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .interfaces import BenchFault
+
+
+class RenderingDiverged(BenchFault):
+    """The rendering grows without bound (torque error, gimbal rates or a wheel's speed)."""
+
+    code, kind = 20, "rendering-diverged"
+
+
+@dataclass(frozen=True)
+class MonitorSettings:
+    block_s: float = 0.25
+    window_s: float = 3.0
+    growth_per_s: float = 0.3
+    r2_min: float = 0.6
+    error_factor: float = 0.5
+    min_prescribed_Nm: float = 1e-3
+
+
+def _trend(y, dt):
+    """Least-squares slope (per second) and R^2 of ``y`` sampled every ``dt``."""
+    y = np.asarray(y, float)
+    x = np.arange(y.size) * dt
+    x = x - x.mean()
+    yc = y - y.mean()
+    sxx = float(x @ x)
+    syy = float(yc @ yc)
+    if sxx <= 0 or syy <= 0:
+        return 0.0, 0.0
+    slope = float(x @ yc) / sxx
+    return slope, slope * slope * sxx / syy
+
+
+class DivergenceMonitor:
+    """Online divergence detector (see the module docstring); ``on_tick`` is the loop's callback.
+
+    ``columns``: the log's column names (rows are looked up by name once); ``rate_hz`` the loop
+    rate; ``gimbals`` / ``wheels`` motor indices (0-based); ``wheel_target`` (n,) rad/s;
+    ``max_speed`` (n,) rad/s; ``measured`` the column prefix of the measured torque (``tau_true_``
+    on the simulated bench, ``tau_ft_`` with an F/T, None without one); ``names`` the motor names."""
+
+    def __init__(self, columns, rate_hz, gimbals, wheels, wheel_target, max_speed, names, measured,
+                 settings=MonitorSettings()):
+        self.s = settings
+        idx = {c: k for k, c in enumerate(columns)}
+        self.i_phase = idx["phase"]
+        self.i_des = [idx[f"tau_des_{a}"] for a in "xyz"]
+        self.i_meas = [idx[f"{measured}{a}"] for a in "xyz"] if measured else None
+        self.i_gim = [idx[f"dq{k + 1}"] for k in gimbals]
+        self.i_whl = [idx[f"dq{k + 1}"] for k in wheels]
+        self.wheel_target = np.asarray([wheel_target[k] for k in wheels], float)
+        self.wheel_limit = np.asarray([max_speed[k] for k in wheels], float)
+        self.wheel_names = [names[k] for k in wheels]
+        self.block_n = max(1, int(round(settings.block_s * rate_hz)))
+        self.block_dt = self.block_n / rate_hz
+        n_blocks = max(3, int(round(settings.window_s / self.block_dt)))
+        self.err = deque(maxlen=n_blocks)
+        self.gim = deque(maxlen=n_blocks)
+        self.whl = deque(maxlen=n_blocks)
+        self._k = 0
+        self._e2 = self._g2 = 0.0
+        self._des2_total = 0.0
+        self._n_total = 0
+        self._wdev = np.zeros(len(wheels))
+        self.fired = None
+
+    def on_tick(self, k, t, row, timing):
+        if row[self.i_phase] < 2:
+            return
+        des = row[self.i_des]
+        self._des2_total += float(des @ des)
+        self._n_total += 1
+        if self.i_meas is not None:
+            e = row[self.i_meas] - des
+            self._e2 += float(e @ e)
+        if self.i_gim:
+            g = row[self.i_gim]
+            self._g2 += float(g @ g)
+        self._k += 1
+        if self._k < self.block_n:
+            return
+        n = self._k
+        self._k = 0
+        if self.i_whl:
+            self.whl.append(np.abs(row[self.i_whl] - self.wheel_target))
+        self.err.append(np.sqrt(self._e2 / (3 * n)))
+        self.gim.append(np.sqrt(self._g2 / (max(1, len(self.i_gim)) * n)))
+        self._e2 = self._g2 = 0.0
+        self._check(t)
+
+    def _growth(self, values):
+        if len(values) < values.maxlen:
+            return None
+        slope, r2 = _trend(np.log(np.maximum(np.asarray(values), 1e-12)), self.block_dt)
+        return slope if (slope > self.s.growth_per_s and r2 >= self.s.r2_min) else None
+
+    def _check(self, t):
+        s = self.s
+        w = len(self.err) * self.block_dt
+        des_rms = max(np.sqrt(self._des2_total / (3 * max(1, self._n_total))), s.min_prescribed_Nm)
+        if self.i_meas is not None:
+            g = self._growth(self.err)
+            if g is not None and self.err[-1] > s.error_factor * des_rms:
+                self._fire(f"rendering diverged: the torque error grew at {g:+.2f}/s over {w:g} s to "
+                           f"{self.err[-1] * 1e3:.1f} mN m rms ({self.err[-1] / des_rms:.1f} x the prescribed "
+                           f"{des_rms * 1e3:.1f} mN m) at t = {t:.3f} s", "torque_error", g)
+        if self.i_gim:
+            g = self._growth(self.gim)
+            if g is not None:
+                self._fire(f"rendering diverged: the gimbal rates grew at {g:+.2f}/s over {w:g} s to "
+                           f"{self.gim[-1] * 30 / np.pi:.0f} rpm rms at t = {t:.3f} s", "gimbal_rates", g)
+        if self.i_whl and len(self.whl) == self.whl.maxlen:
+            dev = np.array(self.whl)                           # (blocks, wheels)
+            rising = np.all(np.diff(dev, axis=0) > 0, axis=0)
+            rate = (dev[-1] - dev[0]) / max(w - self.block_dt, 1e-9)
+            room = self.wheel_limit - np.abs(self.wheel_target) - dev[-1]
+            hits = rising & (rate > 0) & (room < rate * w)
+            if np.any(hits):
+                j = int(np.argmax(hits))
+                self._fire(f"rendering diverged: {self.wheel_names[j]} drifts from its target speed at "
+                           f"{rate[j] * 30 / np.pi:.0f} rpm/s ({dev[-1, j] * 30 / np.pi:.0f} rpm off) and would reach its "
+                           f"limit within {w:g} s, at t = {t:.3f} s", "wheel_drift", float(rate[j]))
+
+    def _fire(self, message, what, rate):
+        self.fired = {"what": what, "rate_per_s": rate, "message": message}
+        raise RenderingDiverged(message, what=what)

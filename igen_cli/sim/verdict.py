@@ -1,0 +1,149 @@
+"""The rendering verdict: does the torque the hand feels stay within a declared tolerance of eq. 7?
+
+A run (bench or simulation) renders the inertia ``I_a`` when the torque between the hand and the
+frame equals eq. (7) *for the motion the frame actually made*: ``tau_7 = I_a Omega_dot + Omega x
+(I_a Omega)`` (:func:`igen_cli.model.rendering.desired_torque`, the one copy of eq. 7). The verdict
+compares a rendered torque with that reference (:func:`judge`) and says ``ok`` only when
+
+* **in band**: ``rms(LP(e)) / rms(LP(tau_7)) <= in_band_error`` with ``LP`` a zero-phase 4th-order
+  Butterworth low-pass at ``in_band_hz`` (5 Hz: the motions a hand makes and feels as inertia; the
+  paper's eq. 9 is at 0.4 Hz, so there is no lower band edge), ``e = tau_rendered - tau_7``;
+* **full band**: ``rms(e) / rms(tau_7) <= full_band_error`` (everything, vibration included);
+* **in every window**: the same two ratios over every ``window_s`` window (sliding by a quarter
+  window), each window's error rms divided by the *whole run's* reference rms, so a run that renders
+  well for 50 s and badly for 10 s is not ``ok`` (a window's own reference rms would flatter a window
+  where the hand is nearly still).
+
+The reference rms is floored at ``min_prescribed_Nm`` (1 mN m), so a nearly-still hand or ``I_a = 0``
+is judged on an absolute error instead of an undefined ratio.
+
+Why these defaults (10 % in band, 25 % full band): the just-noticeable difference of a hand-held
+object's moment of inertia is ~10-20 % (Weber fractions for inertia and mass discrimination), so an
+in-band error under 10 % is below what the user can tell apart from the prescribed inertia. The full
+band adds the vibration and the transients the hand feels as texture rather than as inertia; 25 %
+leaves room for the sensors' noise and the closed loop's residual ringing, no more (the issue's
+control target is 20 %).
+
+Also reported, not judged: the rms of the error above ``VIBRATION_HZ`` (10 Hz: what the hand feels as
+vibration), in N m and relative to the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config.schema import Mapping, Number
+
+VIBRATION_HZ = 10.0
+MEASURED_MOTION_CUTOFF_HZ = 30.0
+"""Zero-phase low-pass of the gyro before eq. 7 is evaluated on the measured motion (the hand's
+motions are below 10 Hz; the derivative of unfiltered gyro noise would dominate the reference)."""
+
+VERDICT_SCHEMA = Mapping({
+    "in_band_error_pct": Number(default=10.0, positive=True, maximum=1e4,
+                                doc="tolerated in-band relative rms error, percent"),
+    "full_band_error_pct": Number(default=25.0, positive=True, maximum=1e4,
+                                  doc="tolerated full-band relative rms error, percent"),
+    "in_band_hz": Number(default=5.0, positive=True, maximum=100.0, doc="upper edge of the band felt as inertia"),
+    "window_s": Number(default=2.0, positive=True, maximum=3600.0, doc="length of the sliding windows judged"),
+    "min_prescribed_Nm": Number(default=1e-3, positive=True, doc="floor of the reference rms"),
+}, default={}, doc="the rendering verdict's tolerance")
+"""``bench.verdict:`` of a device file (and the keys ``--tolerance`` sets)."""
+
+
+def default_tolerance() -> dict:
+    """The tolerance with every default (fractions, not percent): see :func:`tolerance_from`."""
+    return tolerance_from(VERDICT_SCHEMA.validate({}, ("verdict",)))
+
+
+def tolerance_from(section: dict, in_band_pct=None, full_band_pct=None) -> dict:
+    """A validated ``verdict:`` section (percent) as the tolerance :func:`judge` takes (fractions),
+    with the ``--tolerance`` percentages overriding it."""
+    return {"in_band_error": (section["in_band_error_pct"] if in_band_pct is None else in_band_pct) / 100.0,
+            "full_band_error": (section["full_band_error_pct"] if full_band_pct is None else full_band_pct) / 100.0,
+            "in_band_hz": float(section["in_band_hz"]), "window_s": float(section["window_s"]),
+            "min_prescribed_Nm": float(section["min_prescribed_Nm"])}
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x)))) if np.size(x) else 0.0
+
+
+def _filter(x, rate_hz, cutoff_hz, kind="low"):
+    """Zero-phase 4th-order Butterworth along axis 0 (None when too short to filter)."""
+    from scipy.signal import butter, sosfiltfilt
+    if x.shape[0] < 30 or not 0 < cutoff_hz < rate_hz / 2:
+        return None
+    return sosfiltfilt(butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos"), x, axis=0)
+
+
+def eq7_along(inertia_a, t, omega_B, cutoff_hz=None, delay_s=0.0):
+    """Eq. (7) along a sampled motion ``omega_B (N, 3)`` at times ``t (N,)``: ``Omega_dot`` by
+    central differences (:func:`numpy.gradient`). ``cutoff_hz``: zero-phase low-pass the rates
+    first (a measured, noisy motion). ``delay_s``: the samples lag the motion by this much (sensor
+    filter and line), so the motion at ``t`` is the sample at ``t + delay_s`` (interpolated)."""
+    from ..model.rendering import desired_torque
+    t = np.asarray(t, float)
+    om = np.asarray(omega_B, float)
+    if t.size < 3:
+        return np.zeros((t.size, 3))
+    rate = (t.size - 1) / max(t[-1] - t[0], 1e-12)
+    if cutoff_hz is not None:
+        lp = _filter(om, rate, cutoff_hz)
+        om = om if lp is None else lp
+    if delay_s:
+        om = np.column_stack([np.interp(t + delay_s, t, om[:, a]) for a in range(3)])
+    dom = np.gradient(om, t, axis=0)
+    return desired_torque(inertia_a, om, dom)
+
+
+def judge(t, rendered, prescribed, tolerance=None) -> dict:
+    """The verdict on ``rendered (N, 3)`` against ``prescribed (N, 3)`` (eq. 7), sampled at ``t``.
+
+    Returns a dict: ``ok``, the four judged ratios (``in_band_error``, ``full_band_error``,
+    ``worst_window_in_band_error``, ``worst_window_full_band_error`` with ``worst_window_t_s``), the
+    tolerance, ``vibration_rms_Nm`` / ``vibration_relative`` (error above 10 Hz), ``rms_error_Nm``,
+    ``rms_prescribed_Nm``, and ``failed`` (which checks failed)."""
+    tol = default_tolerance() if tolerance is None else tolerance
+    t = np.asarray(t, float)
+    r, p = np.asarray(rendered, float), np.asarray(prescribed, float)
+    e = r - p
+    out = {"tolerance": {k: tol[k] for k in ("in_band_error", "full_band_error", "in_band_hz", "window_s")},
+           "samples": int(t.size)}
+    if t.size < 2:
+        out.update(ok=False, failed=["no samples to judge"])
+        return out
+    rate = (t.size - 1) / max(t[-1] - t[0], 1e-12)
+    floor = tol["min_prescribed_Nm"]
+    ref = max(_rms(p), floor)
+    lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
+    if lp_e is None:        # too short to separate the band: judge everything as in band
+        lp_e, lp_p = e, p
+    ref_band = max(_rms(lp_p), floor)
+    hp = _filter(e, rate, VIBRATION_HZ, "high")
+    vib = _rms(hp) if hp is not None else 0.0
+    out.update(rms_error_Nm=_rms(e), rms_prescribed_Nm=_rms(p), in_band_error=_rms(lp_e) / ref_band,
+               full_band_error=_rms(e) / ref, vibration_rms_Nm=vib, vibration_relative=vib / ref)
+    w = max(2, int(round(tol["window_s"] * rate)))
+    step = max(1, w // 4)
+    worst_in, worst_full, worst_t = out["in_band_error"], out["full_band_error"], float(t[0])
+    if t.size > w:
+        s_in, s_full = np.cumsum(np.sum(lp_e ** 2, axis=1)), np.cumsum(np.sum(e ** 2, axis=1))
+        s_in, s_full = np.concatenate([[0.0], s_in]), np.concatenate([[0.0], s_full])
+        starts = np.arange(0, t.size - w + 1, step)
+        win_in = np.sqrt((s_in[starts + w] - s_in[starts]) / (3 * w)) / ref_band
+        win_full = np.sqrt((s_full[starts + w] - s_full[starts]) / (3 * w)) / ref
+        k = int(np.argmax(np.maximum(win_in / tol["in_band_error"], win_full / tol["full_band_error"])))
+        worst_in, worst_full, worst_t = float(win_in.max()), float(win_full.max()), float(t[starts[k]])
+    out.update(worst_window_in_band_error=worst_in, worst_window_full_band_error=worst_full,
+               worst_window_t_s=worst_t)
+    failed = []
+    for name, value, limit in (("in_band_error", out["in_band_error"], tol["in_band_error"]),
+                               ("full_band_error", out["full_band_error"], tol["full_band_error"]),
+                               ("worst_window_in_band_error", worst_in, tol["in_band_error"]),
+                               ("worst_window_full_band_error", worst_full, tol["full_band_error"])):
+        if not value <= limit:
+            failed.append(f"{name} {value:.1%} > {limit:.0%}")
+    out["ok"] = not failed
+    out["failed"] = failed
+    return out
