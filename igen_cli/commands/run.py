@@ -34,6 +34,19 @@ def _faults(ctx, param, values):
     return out
 
 
+def _tolerance(ctx, param, value):
+    if value is None:
+        return None
+    parts = [p.strip() for p in value.split(",")]
+    try:
+        pct = [float(p) for p in parts]
+    except ValueError:
+        raise click.BadParameter(f"expected IN_BAND_PCT[,FULL_BAND_PCT], got {value!r}") from None
+    if len(pct) not in (1, 2) or not all(math.isfinite(p) and 0 < p <= 1e4 for p in pct):
+        raise click.BadParameter(f"expected one or two percentages in (0, 10000], got {value!r}")
+    return (pct[0], pct[1] if len(pct) == 2 else None)
+
+
 @cli.command("run")
 @click.argument("device", required=False)
 @with_scenario
@@ -51,8 +64,14 @@ def _faults(ctx, param, values):
               help="Seed of the simulated bench's noise and bias.")
 @click.option("--inject-fault", "faults", multiple=True, callback=_faults, metavar="KIND@SECONDS",
               help="Simulated bench: inject a fault at a bench time (repeatable), e.g. drive-fault@1.2.")
+@click.option("--tolerance", callback=_tolerance, metavar="IN_PCT[,FULL_PCT]",
+              help="The verdict's tolerated relative rms error of the rendered torque against eq. 7, in "
+                   "percent: in band (< 5 Hz) and full band [bench.verdict: of the device file, else 10,25].")
+@click.option("--force", is_flag=True,
+              help="Run even when the pre-check finds a declared motor short (a margin < 1 along the "
+                   "bench's motion); the warning is still printed.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, as_json):
+def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, tolerance, force, as_json):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -83,14 +102,34 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
                  {"mode": "trajectory", "trajectory": video_trajectory})]
     else:
         runs = [(None, scenario, {})]
+    from ..bench.backends import bench_config
+    from ..sim.precheck import REFUSED_CODE, precheck
+    from ..sim.verdict import tolerance_from
+    tol = tolerance_from(bench_config(dev, bench)["verdict"], *(tolerance or (None, None)))
+    checks = {}
+    for name, sc, kw in runs:
+        if kw.get("mode", "render") != "render":
+            continue
+        chk = checks[name] = precheck(dev, sc)
+        if not chk["ok"]:
+            label = f" ({name})" if name else ""
+            err_console.print(f"[yellow]warning{label}:[/yellow] the declared motors cannot do this run along the "
+                              f"bench's motion: {chk['message']}", soft_wrap=True)
+    if any(not c["ok"] for c in checks.values()) and not force:
+        err_console.print("[red]refused:[/red] a margin < 1 (see above); --force runs it anyway", soft_wrap=True)
+        raise SystemExit(REFUSED_CODE)
     live = not as_json and sys.stdout.isatty()
     summaries, worst = [], None
     for name, sc, kw in runs:
         sub = out_dir / name if name else out_dir
         with _Live(live, dev) as panel:
             result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
-                                 experiment=experiment, on_tick=panel.on_tick if live else None, **kw)
+                                 experiment=experiment, on_tick=panel.on_tick if live else None,
+                                 tolerance=tol, **kw)
         s = result.summary
+        if name in checks:
+            s["precheck"] = {**checks[name], "forced": bool(force and not checks[name]["ok"])}
+            write_json(sub / "summary.json", s)
         summaries.append(s)
         if not as_json:
             _print_summary(s, sub)
@@ -161,6 +200,27 @@ def _print_summary(s, out_dir):
         checks += [("rendered vs prescribed: rms|tau_ft - tau_des| / rms|tau_des|", r["relative_rms_error"]),
                    ("  same, both low-passed at 5 Hz", r.get("relative_rms_error_5hz")),
                    ("rms prescribed torque (mN m)", r["rms_prescribed_Nm"] * 1e3)]
+    judged = (s["rendering"] or {}) if (s["rendering"] or {}).get("judges") else (s["model_check"] or {})
+    if judged.get("judges"):
+        tol = judged["tolerance"]
+        checks.append((f"verdict (judged on {' and '.join(judged['judged_on'])}, vs {judged['reference']})",
+                       "ok" if judged["ok"] else "OUTSIDE TOLERANCE"))
+        for j, v in judged["judges"].items():
+            checks.append((f"  {j}: in band < {tol['in_band_hz']:g} Hz / full band (tol {tol['in_band_error']:.0%} / "
+                           f"{tol['full_band_error']:.0%})", f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}"))
+            checks.append((f"  {j}: worst {tol['window_s']:g}-s window, in band / full band",
+                           f"{v['worst_window_in_band_error']:.1%} / {v['worst_window_full_band_error']:.1%}"))
+        checks.append(("  error above 10 Hz, rms (mN m)", judged["vibration_rms_Nm"] * 1e3))
+        lim = judged["limits"]
+        checks.append(("  saturated ticks", f"{lim['saturated_ticks_fraction']:.1%}"))
+        use = {**lim["gimbal_travel_over_range"], **lim["wheel_speed_over_limit"]}
+        if use:
+            checks.append(("  peak travel / range, speed / limit", ", ".join(f"{m} {v:.2f}" for m, v in use.items())))
+        checks.append(("  closest singularity (sigma_min/sigma_max)", lim["min_singularity_measure"]))
+    if s.get("precheck", {}).get("checked"):
+        pc = s["precheck"]
+        checks.append(("pre-check along the bench's motion", "ok" if pc["ok"] else
+                       ("FORCED: " if pc["forced"] else "") + pc["message"]))
     if s["model_check"]:
         checks.append(("model check: rms|tau_ft - tau_eq5| / rms|tau_ft|", s["model_check"]["relative_rms_error"]))
         checks.append(("  same, both low-passed at 5 Hz", s["model_check"].get("relative_rms_error_5hz")))
