@@ -309,7 +309,7 @@ def test_order_two_wheel_washout_runs_on_the_bench(tmp_path):
                                  "cutoff_hz: 0.5}\n")
     sc = GENTLE.with_(wheel_speed_rpm=300.0)
     r = run_session(dev, sc, tmp_path / "o", config=short_config(dev))
-    assert r.success, r.loop.message
+    assert r.loop.success, r.loop.message       # the loop ran (a 0.4-s run's verdict is not the subject)
     assert r.summary["washout"] == "washout from the tuning section"
     d = read_log_dict(tmp_path / "o" / "log")
     run = d["phase"] == 2
@@ -336,7 +336,7 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     cfg = short_config(dev)
     sc = GENTLE.with_(wheel_speed_rpm=300.0)
     r = run_session(dev, sc, tmp_path / "o", config=cfg)
-    assert r.success, r.loop.message
+    assert r.loop.success, r.loop.message
     d = read_log_dict(tmp_path / "o" / "log")
     fr = FastRenderer(dev.tree, sc.inertia(dev), threshold=None)
     k0 = int(np.flatnonzero(d["phase"] == 2)[0])
@@ -415,9 +415,10 @@ def test_fig7_carries_on_after_a_limit_hit_only_on_the_sim_bench(tmp_path, monke
         loop = types.SimpleNamespace(status="limit-hit", message="gimbal2 out of range", code=itf.LimitHit.code,
                                      success=False)
         return types.SimpleNamespace(summary={"status": "limit-hit"}, success=False, loop=loop,
+                                     status=loop.status, message=loop.message, code=loop.code,
                                      config={"hardware": hardware})
     monkeypatch.setattr(session, "run_session", fake)
-    res = CliRunner().invoke(cli, ["run", "--experiment", "fig7", "--out", str(tmp_path), "--json"])
+    res = CliRunner().invoke(cli, ["run", "--experiment", "fig7", "--out", str(tmp_path), "--json", "--force"])
     assert res.exit_code == itf.LimitHit.code
     assert len(calls) == expected_runs
 
