@@ -1,0 +1,165 @@
+"""The rendering verdict (issue 9 part 1), the online divergence monitor and the pre-run check."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from igen_cli.bench.log import read_log
+from igen_cli.bench.monitor import RenderingDiverged
+from igen_cli.bench.session import RENDERING_ERROR_CODE, run_session
+from igen_cli.commands.main import cli
+from igen_cli.device import load_device
+from igen_cli.sim.precheck import REFUSED_CODE, FadedMotion, precheck
+from igen_cli.sim.scenario import Scenario
+from igen_cli.sim.verdict import default_tolerance, judge
+
+
+def _run(args, tmp_path):
+    res = CliRunner().invoke(cli, ["run", *args, "--out", str(tmp_path), "--json"])
+    summary = json.loads((tmp_path / "summary.json").read_text()) if (tmp_path / "summary.json").exists() else None
+    return res, summary
+
+
+# ------------------------------------------------------------------ judge (numerics)
+
+def _signal(T=60.0, rate=200.0):
+    t = np.arange(0.0, T, 1.0 / rate)
+    ref = np.column_stack([np.sin(2 * np.pi * 0.4 * t), np.cos(2 * np.pi * 0.4 * t), 0.5 * np.sin(2 * np.pi * 1.1 * t)]) * 0.02
+    return t, ref
+
+
+def test_judge_accepts_a_small_error_and_refuses_a_gain_error():
+    t, ref = _signal()
+    good = judge(t, 1.03 * ref, ref)
+    assert good["ok"] and good["in_band_error"] == pytest.approx(0.03, rel=1e-2)
+    bad = judge(t, 1.3 * ref, ref)
+    assert not bad["ok"] and any("in_band_error" in f for f in bad["failed"])
+
+
+def test_judge_windows_catch_ten_bad_seconds_in_sixty():
+    """50 s rendered within 2 %, 10 s 40 % off: the whole-run ratios stay under a 20 % tolerance,
+    the 2-s windows over the bad seconds do not."""
+    t, ref = _signal()
+    rendered = ref * 1.02
+    bad = (t > 30) & (t < 40)
+    rendered[bad] = ref[bad] * 1.4
+    tol = {**default_tolerance(), "in_band_error": 0.2, "full_band_error": 0.2}
+    out = judge(t, rendered, ref, tol)
+    assert out["in_band_error"] < 0.2 and out["full_band_error"] < 0.2
+    assert not out["ok"] and out["worst_window_in_band_error"] > 0.3
+    assert 28.0 <= out["worst_window_t_s"] <= 40.0
+
+
+def test_judge_reports_vibration_above_10_hz():
+    t, ref = _signal()
+    buzz = 0.004 * np.sin(2 * np.pi * 40 * t)[:, None] * np.ones(3)
+    out = judge(t, ref + buzz, ref)
+    assert out["vibration_rms_Nm"] == pytest.approx(0.004 / np.sqrt(2), rel=0.05)
+    assert out["in_band_error"] < 0.01          # 40 Hz is out of band
+
+
+def test_faded_motion_starts_at_rest_with_exact_derivative():
+    from igen_cli.sim.motion import AxisSine
+    m = FadedMotion(AxisSine())
+    t = np.linspace(0, 1.0, 2001)
+    w, dw = m(t)
+    assert np.allclose(w[0], 0) and np.allclose(dw[0], 0)
+    np.testing.assert_allclose(np.gradient(w, t, axis=0)[5:-5], dw[5:-5], atol=2e-2)
+    np.testing.assert_allclose(w[t >= 0.3], AxisSine()(t[t >= 0.3])[0])
+
+
+# ------------------------------------------------------------------ bench runs (seconds each)
+
+def test_flywheels_at_2000_rpm_and_2_5_It_is_not_ok(tmp_path):
+    """The issue's worst defect: drives saturated, six times the wrong torque, reported ok. Now the
+    pre-check refuses it, and forced it ends as a rendering-error judged on the true torque."""
+    args = ["flywheels", "--wheel-rpm", "2000", "--inertia-ratio", "2.5", "--duration", "3"]
+    res, _ = _run(args, tmp_path / "refused")
+    assert res.exit_code == REFUSED_CODE, res.output
+    assert "peak_torque_margin" in res.output
+    res, s = _run(args + ["--force"], tmp_path / "forced")
+    assert res.exit_code == RENDERING_ERROR_CODE, res.output
+    assert s["status"] == "rendering-error" and s["loop_status"] == "ok"
+    r = s["rendering"]
+    assert r["judged_on"] == ["true_torque", "ft"] and not r["ok"]
+    assert r["judges"]["true_torque"]["in_band_error"] > 1.0
+    assert r["limits"]["saturated_ticks_fraction"] > 0.5
+    assert s["precheck"]["forced"] and not s["precheck"]["ok"]
+
+
+def test_a_good_run_stays_ok(tmp_path):
+    res, s = _run(["flywheels", "--wheel-rpm", "500", "--inertia-ratio", "1.5", "--duration", "5"], tmp_path)
+    assert res.exit_code == 0, res.output
+    r = s["rendering"]
+    assert s["status"] == "ok" and r["ok"] and s["precheck"]["ok"]
+    for j in r["judges"].values():
+        assert j["in_band_error"] < 0.1 and j["full_band_error"] < 0.25
+    assert r["limits"]["saturated_ticks_fraction"] == 0.0
+
+
+def test_tolerance_from_the_device_file_and_the_option(tmp_path):
+    text = open(load_device("flywheels").path).read()
+    dev = tmp_path / "fw.yaml"
+    dev.write_text(text + "\nbench:\n  verdict: {in_band_error_pct: 0.5}\n")
+    args = [str(dev), "--wheel-rpm", "500", "--inertia-ratio", "1.5", "--duration", "3"]
+    res, s = _run(args, tmp_path / "strict")
+    assert res.exit_code == RENDERING_ERROR_CODE and s["rendering"]["tolerance"]["in_band_error"] == 0.005
+    res, s = _run(args + ["--tolerance", "20,40"], tmp_path / "loose")
+    assert res.exit_code == 0, res.output
+    assert s["rendering"]["tolerance"]["full_band_error"] == 0.4
+
+
+def test_a_bad_verdict_key_is_located(tmp_path):
+    text = open(load_device("flywheels").path).read()
+    dev = tmp_path / "fw.yaml"
+    dev.write_text(text + "\nbench:\n  verdict: {in_band_error_pct: -3}\n")
+    res = CliRunner().invoke(cli, ["run", str(dev), "--duration", "0.5", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 1
+    assert "fw.yaml:" in res.output and "bench.verdict.in_band_error_pct" in res.output
+    res = CliRunner().invoke(cli, ["run", "flywheels", "--tolerance", "abc"])
+    assert res.exit_code == 2 and "IN_BAND_PCT" in res.output
+
+
+def _destabilised(tmp_path):
+    """The flywheel concept with absurd wheel PIDs (kp 0.01 A/rad, ki 5 A/(rad s)): the wheels'
+    loops oscillate with a growing amplitude."""
+    ctrl = ("{kp: 0.01, ki: 5, kd: 0.0, derivative_filter_s: 0.0005, sample_time_s: 0.001, "
+            "output_limit: 6.0, output_unit: A}")
+    text = open(load_device("flywheels").path).read() + "\ntuning:\n  motors:\n" + "".join(
+        f"    {m}:\n      controller: {ctrl}\n" for m in ("wheel_x", "wheel_y", "wheel_z"))
+    path = tmp_path / "fw-bad.yaml"
+    path.write_text(text)
+    return load_device(str(path))
+
+
+def test_divergence_is_detected_online_and_the_log_keeps_every_sample(tmp_path):
+    dev = _destabilised(tmp_path)
+    sc = Scenario().with_(wheel_speed_rpm=500.0, inertia_ratio=1.5, duration_s=10.0)
+    r = run_session(dev, sc, tmp_path / "o")
+    assert r.status == RenderingDiverged.kind and r.code == RenderingDiverged.code == 20
+    assert r.loop.safe_state_s is not None and r.summary["sim"]["safe_at_s"] is not None
+    assert r.summary["divergence"]["what"] == "torque_error"
+    assert r.loop.fault_t < 1.0 + 10.0 - 1.0          # well before the end of the run
+    cols, data = read_log(tmp_path / "o" / "log")
+    assert data.shape[0] == r.loop.ticks + 1           # every tick, the detecting one included
+    assert data[-1, cols.index("t")] == pytest.approx(r.loop.fault_t)
+
+
+def test_the_monitor_leaves_a_good_run_alone(tmp_path):
+    dev = load_device("prototype")
+    sc = Scenario().with_(wheel_speed_rpm=0.0, inertia_ratio=1.0, duration_s=8.0)
+    r = run_session(dev, sc, tmp_path / "o")
+    assert r.loop.status == "ok" and "divergence" not in r.summary
+
+
+def test_precheck_uses_the_bench_motion():
+    """Along the faded-in motion the prototype at 1000 rpm, 2.0 I_t cannot stay in gimbal2's range."""
+    dev = load_device("prototype")
+    sc = Scenario().with_(wheel_speed_rpm=1000.0, inertia_ratio=2.0, duration_s=3.0)
+    out = precheck(dev, sc)
+    assert out["checked"] and not out["ok"]
+    assert any(s["motor"] == "gimbal2" and s["margin_kind"] == "range_margin" for s in out["shortfalls"])
