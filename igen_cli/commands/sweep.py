@@ -19,6 +19,34 @@ from .options import pop_scenario_options, scenario_from_options, scenario_optio
 
 EXIT_POINTS_FAILED = 3
 DEFAULT_RATIOS = "0:10:0.5"
+DEFAULT_BENCH_RATIOS = "0.5,1,1.5,2,2.5"
+
+
+def _wheel_rpm(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        values = parse_values(value)
+    except IgenError as exc:
+        raise click.BadParameter(str(exc)) from None
+    from ..sim.scenario import LIMITS
+    lo, hi = LIMITS["wheel_speed_rpm"]
+    bad = [v for v in values if not lo <= v <= hi]
+    if bad:
+        raise click.BadParameter(f"wheel speeds must be in {lo:g}..{hi:g} rpm, got {bad[0]:g}")
+    return values
+
+
+def _seeds(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        seeds = tuple(int(v) for v in value.replace(" ", "").split(",") if v != "")
+    except ValueError:
+        raise click.BadParameter(f"expected comma-separated integers, got {value!r}") from None
+    if not seeds or any(s < 0 or s >= 2 ** 32 for s in seeds):
+        raise click.BadParameter("seeds must be integers in 0..2^32-1")
+    return seeds
 
 
 def _ratios(ctx, param, value):
@@ -42,7 +70,9 @@ def _params(ctx, param, values):
 
 @cli.command("sweep")
 @click.argument("devices", nargs=-1, required=True)
-@scenario_options(without=("inertia", "inertia_ratio"))
+@scenario_options(without=("inertia", "inertia_ratio", "wheel_rpm"))
+@click.option("--wheel-rpm", "wheel_rpm", callback=_wheel_rpm, metavar="RPM|R1,R2|START:STOP:STEP",
+              help="Initial flywheel speed [500]; several values sweep it (as --param wheel_speed_rpm=...).")
 @click.option("--ratios", callback=_ratios, metavar="START:STOP:STEP|K1,K2",
               help="Inertia ratios k: I_a = k x basis (STOP included) [the scenario file's sweep.ratios, "
                    "else 0:10:0.5].")
@@ -61,8 +91,14 @@ def _params(ctx, param, values):
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-sweep"),
               show_default=True, help="Directory for sweep.csv, summary.json (and sweep.png).")
 @click.option("--plot", is_flag=True, help="Also write sweep.png: peak speed and torque against I_a/basis (Fig. 4).")
+@click.option("--bench", is_flag=True,
+              help="The stability map: one simulated-bench run (igen run, judged by its verdict) per point and "
+                   "seed, with the motor margins along the bench's motion; writes stability.csv and "
+                   "stability-DEVICE.png.")
+@click.option("--seeds", callback=_seeds, metavar="S1,S2", help="--bench: seeds of the simulated bench [0].")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the tables.")
-def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out_dir, plot, as_json, **kw):
+def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out_dir, plot, bench, seeds, as_json,
+                  wheel_rpm, **kw):
     """Peak motor speed, torque, acceleration and power of DEVICE(s) against the rendered inertia.
 
     Every point is an `igen simulate` run (same scenario options; ratios of one device are
@@ -78,6 +114,7 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
       igen sweep flywheels --param params.ring.mass_kg=0.08,0.102,0.12 --ratios 1:5:1
       igen sweep dgg --param wheel_speed_rpm=500:2000:500 --param params.flywheel.inertia_kg_m2[2]=5e-4,7e-4
       igen sweep dgg --executor dask --scheduler tcp://10.0.0.5:8786 --ratios 0:10:0.1
+      igen sweep flywheels --bench --wheel-rpm 0,500,1000,2000 --ratios 0.5,1,1.5,2,2.5 --duration 20 --seeds 0,1,2
     """
     if executor == "dask" and not scheduler:
         raise click.UsageError("--executor dask needs --scheduler ADDRESS")
@@ -86,6 +123,22 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
     if jobs is not None and executor == "dask":
         raise click.UsageError("--jobs applies to --executor local (the Dask cluster has its own workers)")
     scenario = scenario_from_options(pop_scenario_options(kw))
+    if wheel_rpm is not None:
+        if any(p.key == "wheel_speed_rpm" for p in params):
+            raise click.UsageError("give the wheel speeds with --wheel-rpm or --param wheel_speed_rpm, not both")
+        if len(wheel_rpm) == 1:
+            scenario = scenario.with_(wheel_speed_rpm=wheel_rpm[0])
+        else:
+            params = tuple(params) + (parse_param("wheel_speed_rpm=" + ",".join(repr(v) for v in wheel_rpm)),)
+    if seeds is not None and not bench:
+        raise click.UsageError("--seeds applies to --bench (the simulated bench's noise)")
+    if bench:
+        if basis is not None:
+            raise click.UsageError("--bench renders k x each device's reference inertia: drop --basis")
+        if ratios is None:
+            ratios = scenario.sweep_ratios or _ratios(None, None, DEFAULT_BENCH_RATIOS)
+        return _bench_map(devices, scenario, ratios, params, seeds or (0,), jobs, executor, scheduler, out_dir,
+                          as_json)
     if ratios is None:
         ratios = scenario.sweep_ratios or _ratios(None, None, DEFAULT_RATIOS)
     if basis is None:
@@ -159,3 +212,65 @@ def _print(result, s, out_dir):
     console.print(f"wrote {out_dir / 'sweep.csv'}, {out_dir / 'summary.json'}"
                   + (f", {s['plot']}" if s.get("plot") else ""))
 
+
+
+def _bench_map(devices, scenario, ratios, params, seeds, jobs, executor, scheduler, out_dir, as_json):
+    """``igen sweep --bench``: the stability map (:mod:`igen_cli.bench.stability`)."""
+    from ..bench.stability import stability_map
+    from ..report.stability_plot import plot_stability
+    devs = [load_device(d) for d in devices]
+    with Progress(TextColumn("bench map"), BarColumn(), MofNCompleteColumn(), TextColumn("runs"),
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("map", total=None)
+        smap = stability_map(devs, scenario, ratios, params, seeds, jobs=jobs, executor=executor,
+                             scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done,
+                                                                                          total=total))
+    summary = write_stability(smap, out_dir)
+    summary["plots"] = [str(p) for p in plot_stability(smap, out_dir)]
+    write_json(Path(out_dir) / "summary.json", summary)
+    if as_json:
+        print_json(summary)
+    else:
+        print_stability(smap, summary, out_dir)
+    if not smap.success:
+        err_console.print("[yellow]warning:[/yellow] some runs could not be made (status error/invalid in "
+                          "stability.csv)", soft_wrap=True)
+        raise SystemExit(EXIT_POINTS_FAILED)
+
+
+def write_stability(smap, out_dir) -> dict:
+    """``stability.csv`` (one row per point and seed) and ``summary.json``; returns the summary."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cols = smap.columns()
+    with (out_dir / "stability.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for row in smap.table():
+            w.writerow(["" if row[c] is None else repr(row[c]) if isinstance(row[c], float) else row[c]
+                        for c in cols])
+    summary = smap.summary()
+    write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def print_stability(smap, s, out_dir):
+    def pct(v):
+        return "-" if v is None else f"{100 * v:.1f}"
+
+    rows = [(r["device"], r["ratio"], ", ".join(f"{v:g}" for v in (r.get("params") or {}).values()) or "-",
+             r["seed"], r["status"], None if r.get("survived_s") is None else round(r["survived_s"], 2),
+             pct(r.get("in_band_error")), pct(r.get("full_band_error")),
+             None if r.get("vibration_rms_Nm") is None else r["vibration_rms_Nm"] * 1e3,
+             pct(r.get("saturated_fraction")), r.get("gimbal_travel_over_range"), r.get("wheel_speed_over_limit"),
+             r.get("min_singularity_measure"), r.get("min_margin"), r.get("motors_sufficient"))
+            for r in smap.rows]
+    console.print(table("Stability map (simulated bench)",
+                        ["device", "k", ", ".join(p.key for p in smap.params) or "params", "seed", "status",
+                         "survived s", "in-band %", "full %", ">10 Hz mN m", "sat %", "travel/range",
+                         "wheel/limit", "min sigma", "min margin", "motors ok"], rows))
+    console.print(f"{len(smap.rows)} runs in {s['stats']['wall_s']:.1f} s wall: "
+                  + ", ".join(f"{v} {k}" for k, v in s["status_counts"].items())
+                  + f"; motors vs verdict: {s['motors_vs_verdict']}")
+    console.print(f"wrote {Path(out_dir) / 'stability.csv'}, {Path(out_dir) / 'summary.json'}, "
+                  + ", ".join(s["plots"]))

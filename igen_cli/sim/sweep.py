@@ -451,42 +451,54 @@ def run_points(points, jobs=None, executor="local", scheduler=None, progress=Non
         if p.device is None:
             results[p.index] = PointResult("invalid", p.error)
             done += 1
+    todo = batches(points)
+    for index, res in run_tasks(todo, run_batch, jobs=jobs, executor=executor, scheduler=scheduler,
+                                progress=progress, done=done, total=total, warm=points):
+        results[index] = res
+    return results
+
+
+def run_tasks(todo, worker, jobs=None, executor="local", scheduler=None, progress=None, done=0, total=None,
+              warm=()):
+    """The executors, for any task: ``worker(task) -> [(index, result)]`` on each of ``todo``
+    serially (``jobs=1``), on a local process pool, or on a Dask cluster. Yields the ``(index,
+    result)`` pairs as tasks finish; ``progress(done, total)`` after each (``done`` counts the
+    results, starting from ``done``). ``warm``: sweep points whose compiled kernels to load before
+    forking. ``worker`` must be a module-level function (it is pickled for the pool and Dask)."""
+    total = done + sum(len(t) if isinstance(t, list) else 1 for t in todo) if total is None else total
     if progress:
         progress(done, total)
-    todo = batches(points)
     jobs = default_jobs() if jobs is None else int(jobs)
     if jobs < 1:
         raise IgenError(f"--jobs must be >= 1, got {jobs}")
     if executor == "dask":
-        finished = _run_dask(todo, scheduler)
+        finished = _run_dask(todo, scheduler, worker)
     elif executor != "local":
         raise IgenError(f"unknown executor {executor!r}; choose {' or '.join(EXECUTORS)}")
     elif jobs == 1 or len(todo) <= 1:
-        finished = (run_batch(b) for b in todo)
+        finished = (worker(b) for b in todo)
     else:
-        finished = _run_pool(todo, jobs)
+        finished = _run_pool(todo, jobs, worker, warm)
     for batch in finished:
-        for index, res in batch:
-            results[index] = res
+        yield from batch
         done += len(batch)
         if progress:
             progress(done, total)
-    return results
 
 
-def _run_pool(todo, jobs):
-    """:func:`run_batch` on a local process pool (forked, so the compiled kernels are inherited)."""
+def _run_pool(todo, jobs, worker=run_batch, warm=()):
+    """``worker`` on a local process pool (forked, so the compiled kernels are inherited)."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
-    _warm([p for b in todo for p in b])
+    _warm(warm)
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
     with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
-        for fut in as_completed([pool.submit(run_batch, b) for b in todo]):
+        for fut in as_completed([pool.submit(worker, b) for b in todo]):
             yield fut.result()
 
 
-def _run_dask(todo, scheduler):
-    """The same :func:`run_batch` on a Dask cluster (``scheduler``: an address or a Client)."""
+def _run_dask(todo, scheduler, worker=run_batch):
+    """The same ``worker`` on a Dask cluster (``scheduler``: an address or a Client)."""
     try:
         from distributed import Client, as_completed
     except ImportError:
@@ -499,7 +511,7 @@ def _run_dask(todo, scheduler):
     except Exception as exc:  # noqa: BLE001 - connection problems become a clear message
         raise IgenError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
     try:
-        futures = client.map(run_batch, todo, pure=False)
+        futures = client.map(worker, todo, pure=False)
         for fut in as_completed(futures, loop=client.loop):
             yield fut.result()
     finally:
