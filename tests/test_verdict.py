@@ -163,3 +163,22 @@ def test_precheck_uses_the_bench_motion():
     out = precheck(dev, sc)
     assert out["checked"] and not out["ok"]
     assert any(s["motor"] == "gimbal2" and s["margin_kind"] == "range_margin" for s in out["shortfalls"])
+
+
+def test_simulate_judges_the_washout_modified_torque(tmp_path):
+    """Without a washout the law renders eq. 7 exactly (ok); a stiff 3 Hz washout moves the user's
+    torque ~30 % away from it: a rendering-error (exit 21), said in the summary."""
+    text = open(load_device("prototype").path).read() + (
+        "\ntuning:\n  motors:\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 3}\n"
+        "    gimbal2:\n      washout: {order: 2, cutoff_hz: 3}\n")
+    dev = tmp_path / "proto.yaml"
+    dev.write_text(text)
+    args = ["simulate", str(dev), "--wheel-rpm", "0", "--inertia-ratio", "1.5", "--json"]
+    res = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "plain")])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output)
+    assert s["verdict"]["ok"] and s["verdict"]["in_band_error"] < 1e-6
+    res = CliRunner().invoke(cli, args + ["--washout", "--out", str(tmp_path / "wash")])
+    assert res.exit_code == RENDERING_ERROR_CODE
+    s = json.loads((tmp_path / "wash" / "summary.json").read_text())
+    assert s["status"] == "rendering-error" and s["verdict"]["in_band_error"] > 0.1

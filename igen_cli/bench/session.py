@@ -30,11 +30,11 @@ from .estimator import BenchController
 from .log import BenchLog, read_log
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
 from .monitor import DivergenceMonitor
-from ..sim.verdict import MEASURED_MOTION_CUTOFF_HZ as MEASURED_CUTOFF_HZ, eq7_along, judge, tolerance_from
+from ..sim.verdict import MEASURED_MOTION_CUTOFF_HZ as MEASURED_CUTOFF_HZ, RENDERING_ERROR_CODE, eq7_along, judge, tolerance_from
 
 RENDERING_ERROR = "rendering-error"
-RENDERING_ERROR_CODE = 21
-"""Status and exit code of a run that completed but rendered outside its tolerance (the verdict)."""
+"""Status of a run that completed but rendered outside its tolerance (the verdict); exit code
+:data:`~igen_cli.sim.verdict.RENDERING_ERROR_CODE` (21)."""
 TRUTH_COLUMNS = [(f"tau_true_{a}", "N m") for a in "xyz"] + [(f"w_true_{a}", "rad/s") for a in "xyz"]
 """Simulated bench only: the plant's true hand-on-frame torque and frame rate, appended to each row."""
 

@@ -7,7 +7,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, err_console, fmt, print_json, table
-from ..report.outputs import write_simulation
+from ..report.outputs import write_json, write_simulation
 from ..sim.simulate import simulate
 from .main import EXIT_STOPPED, cli
 from .options import with_scenario
@@ -49,6 +49,14 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
         result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t),
                           washout=washout)
     summary = write_simulation(result, out_dir)
+    from ..sim.verdict import RENDERING_ERROR_CODE, device_tolerance, judge_simulation
+    verdict = judge_simulation(result, device_tolerance(dev)) if result.t.size >= 2 else None
+    if verdict is not None:
+        summary["verdict"] = verdict
+        if result.success and not verdict["ok"]:
+            summary["status"] = "rendering-error"
+            summary["message"] = "rendered torque outside its tolerance: " + ", ".join(verdict["failed"])
+        write_json(out_dir / "summary.json", summary)
     if plot:
         from ..report.plots import plot_simulation
         summary["plot"] = str(plot_simulation(result, out_dir / "plot.png"))
@@ -59,6 +67,9 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
     if not result.success:
         err_console.print(f"[red]error:[/red] {result.message}", soft_wrap=True)
         raise SystemExit(EXIT_STOPPED)
+    if summary.get("status") == "rendering-error":
+        err_console.print(f"[red]not rendered:[/red] {summary['message']}", soft_wrap=True)
+        raise SystemExit(RENDERING_ERROR_CODE)
 
 
 def _print_summary(s, out_dir):
@@ -73,6 +84,11 @@ def _print_summary(s, out_dir):
                + (" (washout-modified law)" if s.get("washout") else ""), r.get("rendering")),
               ("energy residual |dT - work| / energy flow", r.get("energy")),
               ("peak prescribed torque |tau_des| (mN m)", s["max_tau_des_Nm"] * 1e3)]
+    v = s.get("verdict")
+    if v:
+        checks.append((f"verdict: tau_a vs eq. 7, in band < {v['tolerance']['in_band_hz']:g} Hz / full band "
+                       f"(tol {v['tolerance']['in_band_error']:.0%} / {v['tolerance']['full_band_error']:.0%})",
+                       f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}" + ("" if v["ok"] else " OUTSIDE")))
     if s.get("washout"):
         checks.append(("washout: max|tau_a - tau_des (eq. 7)| / max|tau_des|", r.get("washout_torque_deviation")))
     cs = s.get("closest_singularity")

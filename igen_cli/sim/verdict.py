@@ -147,3 +147,30 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     out["ok"] = not failed
     out["failed"] = failed
     return out
+
+
+RENDERING_ERROR_CODE = 21
+"""Exit code of a run (``igen run``, ``igen simulate``) that completed outside its tolerance."""
+
+
+def device_tolerance(device, in_band_pct=None, full_band_pct=None) -> dict:
+    """The tolerance of ``device``'s ``bench.verdict:`` section (validated, errors located in the
+    file; defaults without one), with the percentages of ``--tolerance`` overriding it."""
+    raw = ((device.sections or {}).get("bench") or {})
+    raw = raw.get("verdict") if isinstance(raw, dict) else None
+    if getattr(device, "doc", None) is not None:
+        section = device.doc.validate(VERDICT_SCHEMA, raw or {}, ("bench", "verdict"))
+    else:
+        section = VERDICT_SCHEMA.validate(raw or {}, ("bench", "verdict"))
+    return tolerance_from(section, in_band_pct, full_band_pct)
+
+
+def judge_simulation(result, tolerance) -> dict:
+    """The verdict on a :class:`~igen_cli.sim.simulate.SimResult`: the user's torque the law
+    produces (``tau_a``, eq. 5; with a washout, the washout-modified law's) against eq. 7
+    (``tau_des``) along the prescribed motion. Without a washout it is met by construction (up to
+    the integration residual); with one it says what the washout costs in rendering."""
+    out = judge(result.t, result.tau_a, result.tau_des, tolerance)
+    out["judged_on"] = ["model"]
+    out["reference"] = "eq. 7 along the prescribed motion"
+    return out
