@@ -182,3 +182,17 @@ def test_simulate_judges_the_washout_modified_torque(tmp_path):
     assert res.exit_code == RENDERING_ERROR_CODE
     s = json.loads((tmp_path / "wash" / "summary.json").read_text())
     assert s["status"] == "rendering-error" and s["verdict"]["in_band_error"] > 0.1
+
+
+def test_the_precheck_motion_is_the_simulated_hands_motion():
+    """The pre-check's faded-in motion is the one the simulated bench's hand follows (same fade)."""
+    from igen_cli.bench import simbench
+    from igen_cli.bench.backends import bench_config
+    from igen_cli.bench.loop import VirtualClock
+    from igen_cli.sim.motion import AxisSine
+    from igen_cli.sim.precheck import FADE_IN_S
+    assert simbench.FADE_IN_S == FADE_IN_S
+    dev = load_device("flywheels")
+    bench = simbench.SimBench(dev, AxisSine(), VirtualClock(), bench_config(dev, "sim"), motion_start_s=1.0)
+    t = np.linspace(1.0, 2.0, 101)
+    np.testing.assert_allclose(bench._wref_many(t), FadedMotion(AxisSine())(t - 1.0)[0], atol=1e-12)
