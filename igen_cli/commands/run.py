@@ -77,13 +77,16 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
     simulated hand along the scenario motion, MPU6050/encoder/drive/Mini40 models) on a virtual
     clock, faster than real time. The run is: gyro bias calibration at rest, flywheel spin-up, then
-    --duration seconds of rendering. Exit code 0, or the fault's code (see README, igen run).
+    --duration seconds of rendering. Before it, a pre-check along the bench's own motion refuses a
+    run the declared motors cannot do (exit 22, unless --force); after it, the verdict: exit 0 only
+    when the rendered torque stayed within --tolerance of eq. 7 (else rendering-error, exit 21). A
+    fault ends the run in the safe state with its code (a divergence seen online: 20; see README).
 
     \b
     Examples:
       igen run                                   # default device, simulated bench, eq. 9 motion
       igen run prototype --inertia-ratio 1.5 --wheel-rpm 0 --out out/run
-      igen run --experiment fig7                 # the paper's Fig. 7 on the prototype
+      igen run --experiment fig7 --force         # Fig. 7 on the prototype (2.5 I_t is short of range)
       igen run --experiment video --realtime
       igen run prototype --inject-fault drive-fault@1.5   # rehearse the fault path
       igen run mydevice.yaml --bench hardware    # real IMU, EPOS4 drives, Net F/T
