@@ -13,7 +13,10 @@ What it watches, from the start of rendering (phase 2), in blocks of ``block_s``
 
 * **torque error** ``|tau_meas - tau_des|`` (rms over the block; ``tau_meas`` = the plant's true
   interaction torque on the simulated bench, else the F/T; skipped without either), and
-* **gimbal rates** ``|q_dot|`` of the gimbals (rms over the block).
+* **gimbal rates** ``|q_dot|`` of the gimbals (rms over the block) *relative to the frame's rate*
+  ``|Omega_hat|`` (rms over the block, floored at ``min_rate_rad_s``): a hand that moves more
+  vigorously needs faster gimbals, which is no divergence; gimbals speeding up while the hand does
+  not is.
 
   Each fires when, over the last ``window_s`` (3 s), ``log(rms)`` rises along a straight line
   (least squares) faster than ``growth_per_s`` (0.3/s: the nutation mode grew at +0.5/s in the
@@ -53,6 +56,7 @@ class MonitorSettings:
     r2_min: float = 0.6
     error_factor: float = 0.5
     min_prescribed_Nm: float = 1e-3
+    min_rate_rad_s: float = 0.05
 
 
 def _trend(y, dt):
@@ -85,6 +89,7 @@ class DivergenceMonitor:
         self.i_des = [idx[f"tau_des_{a}"] for a in "xyz"]
         self.i_meas = [idx[f"{measured}{a}"] for a in "xyz"] if measured else None
         self.i_gim = [idx[f"dq{k + 1}"] for k in gimbals]
+        self.i_w = [idx[f"w{a}"] for a in "xyz"]
         self.i_whl = [idx[f"dq{k + 1}"] for k in wheels]
         self.wheel_target = np.asarray([wheel_target[k] for k in wheels], float)
         self.wheel_limit = np.asarray([max_speed[k] for k in wheels], float)
@@ -96,7 +101,7 @@ class DivergenceMonitor:
         self.gim = deque(maxlen=n_blocks)
         self.whl = deque(maxlen=n_blocks)
         self._k = 0
-        self._e2 = self._g2 = 0.0
+        self._e2 = self._g2 = self._w2 = 0.0
         self._des2_total = 0.0
         self._n_total = 0
         self._wdev = np.zeros(len(wheels))
@@ -114,6 +119,8 @@ class DivergenceMonitor:
         if self.i_gim:
             g = row[self.i_gim]
             self._g2 += float(g @ g)
+            w = row[self.i_w]
+            self._w2 += float(w @ w)
         self._k += 1
         if self._k < self.block_n:
             return
@@ -122,8 +129,10 @@ class DivergenceMonitor:
         if self.i_whl:
             self.whl.append(np.abs(row[self.i_whl] - self.wheel_target))
         self.err.append(np.sqrt(self._e2 / (3 * n)))
-        self.gim.append(np.sqrt(self._g2 / (max(1, len(self.i_gim)) * n)))
-        self._e2 = self._g2 = 0.0
+        g_rms = np.sqrt(self._g2 / (max(1, len(self.i_gim)) * n))
+        self.gim.append(g_rms / max(np.sqrt(self._w2 / (3 * n)), self.s.min_rate_rad_s))
+        self.gim_rms = g_rms
+        self._e2 = self._g2 = self._w2 = 0.0
         self._check(t)
 
     def _growth(self, values):
@@ -145,8 +154,9 @@ class DivergenceMonitor:
         if self.i_gim:
             g = self._growth(self.gim)
             if g is not None:
-                self._fire(f"rendering diverged: the gimbal rates grew at {g:+.2f}/s over {w:g} s to "
-                           f"{self.gim[-1] * 30 / np.pi:.0f} rpm rms at t = {t:.3f} s", "gimbal_rates", g)
+                self._fire(f"rendering diverged: the gimbal rates grew at {g:+.2f}/s relative to the hand's "
+                           f"rate over {w:g} s, to {self.gim_rms * 30 / np.pi:.0f} rpm rms at t = {t:.3f} s",
+                           "gimbal_rates", g)
         if self.i_whl and len(self.whl) == self.whl.maxlen:
             dev = np.array(self.whl)                           # (blocks, wheels)
             rising = np.all(np.diff(dev, axis=0) > 0, axis=0)
