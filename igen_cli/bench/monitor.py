@@ -16,7 +16,9 @@ What it watches, from the start of rendering (phase 2), in blocks of ``block_s``
 * **gimbal rates** ``|q_dot|`` of the gimbals (rms over the block) *relative to the frame's rate*
   ``|Omega_hat|`` (rms over the block, floored at ``min_rate_rad_s``): a hand that moves more
   vigorously needs faster gimbals, which is no divergence; gimbals speeding up while the hand does
-  not is.
+  not is. It fires only once the gimbals' rms rate is above ``gimbal_speed_fraction`` (0.3) of
+  their speed limit: on a real motion (a phone log whose vigour rises over the first seconds) the
+  ratio also rises, harmlessly, at a few tens of rpm.
 
   Each fires when, over the last ``window_s`` (3 s), ``log(rms)`` rises along a straight line
   (least squares) faster than ``growth_per_s`` (0.3/s: the nutation mode grew at +0.5/s in the
@@ -57,6 +59,7 @@ class MonitorSettings:
     error_factor: float = 0.5
     min_prescribed_Nm: float = 1e-3
     min_rate_rad_s: float = 0.05
+    gimbal_speed_fraction: float = 0.3
 
 
 def _trend(y, dt):
@@ -94,6 +97,7 @@ class DivergenceMonitor:
         self.wheel_target = np.asarray([wheel_target[k] for k in wheels], float)
         self.wheel_limit = np.asarray([max_speed[k] for k in wheels], float)
         self.wheel_names = [names[k] for k in wheels]
+        self.gimbal_limit = min((float(max_speed[k]) for k in gimbals), default=np.inf)
         self.block_n = max(1, int(round(settings.block_s * rate_hz)))
         self.block_dt = self.block_n / rate_hz
         n_blocks = max(3, int(round(settings.window_s / self.block_dt)))
@@ -153,7 +157,7 @@ class DivergenceMonitor:
                            f"{des_rms * 1e3:.1f} mN m) at t = {t:.3f} s", "torque_error", g)
         if self.i_gim:
             g = self._growth(self.gim)
-            if g is not None:
+            if g is not None and self.gim_rms > s.gimbal_speed_fraction * self.gimbal_limit:
                 self._fire(f"rendering diverged: the gimbal rates grew at {g:+.2f}/s relative to the hand's "
                            f"rate over {w:g} s, to {self.gim_rms * 30 / np.pi:.0f} rpm rms at t = {t:.3f} s",
                            "gimbal_rates", g)
