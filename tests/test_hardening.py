@@ -213,7 +213,7 @@ def test_readme_says_what_the_fig7_example_shows():
     import pathlib
     readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
     line = next(ln for ln in readme.splitlines() if ln.startswith("igen run --experiment fig7 "))
-    assert "exit 17" in line and "limit-hit" in line
+    assert "exit 21" in line and "rendering-error" in line and "limit-hit" in line
 
 
 # --- numbers in messages ---------------------------------------------------------------------------

@@ -9,6 +9,7 @@
       spinup_s: 0.5               # then the flywheels ramp to their speed
       omega_filter_hz: 50         # Omega / Omega_dot estimator cut-off (delay 2 zeta / w = 4.5 ms)
       max_overruns_in_a_row: 10   # overrun storm threshold
+      verdict: {in_band_error_pct: 10, full_band_error_pct: 25, in_band_hz: 5, window_s: 2}
       imu:    {backend: serial, url: /dev/ttyACM0, baud: 1000000}
       motors: {backend: epos4, interface: socketcan, channel: can0, node_ids: [1, 2, 3, 4]}
       ft:     {backend: netft, host: 192.168.1.1, port: 49152}

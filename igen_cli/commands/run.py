@@ -42,6 +42,19 @@ def _faults(ctx, param, values):
     return out
 
 
+def _tolerance(ctx, param, value):
+    if value is None:
+        return None
+    parts = [p.strip() for p in value.split(",")]
+    try:
+        pct = [float(p) for p in parts]
+    except ValueError:
+        raise click.BadParameter(f"expected IN_BAND_PCT[,FULL_BAND_PCT], got {value!r}") from None
+    if len(pct) not in (1, 2) or not all(math.isfinite(p) and 0 < p <= 1e4 for p in pct):
+        raise click.BadParameter(f"expected one or two percentages in (0, 10000], got {value!r}")
+    return (pct[0], pct[1] if len(pct) == 2 else None)
+
+
 @cli.command("run")
 @click.argument("device", required=False)
 @scenario_options(without=NOT_FOR_RUN)
@@ -63,20 +76,29 @@ def _faults(ctx, param, values):
               help="Simulated bench: build the plant from this device file (mass properties, friction, "
                    "IMU alignment, F/T offset/scale, sensing delay of its bench: section) while the "
                    "controller keeps DEVICE: model error rehearsed.")
+@click.option("--tolerance", callback=_tolerance, metavar="IN_PCT[,FULL_PCT]",
+              help="The verdict's tolerated relative rms error of the rendered torque against eq. 7, in "
+                   "percent: in band (< 5 Hz) and full band [bench.verdict: of the device file, else 10,25].")
+@click.option("--force", is_flag=True,
+              help="Run even when the pre-check finds a declared motor short (a margin < 1 along the "
+                   "bench's motion); the warning is still printed.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, as_json, **kw):
+def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, as_json, **kw):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
     simulated hand along the scenario motion, MPU6050/encoder/drive/Mini40 models) on a virtual
     clock, faster than real time. The run is: gyro bias calibration at rest, flywheel spin-up, then
-    --duration seconds of rendering. Exit code 0, or the fault's code (see README, igen run).
+    --duration seconds of rendering. Before it, a pre-check along the bench's own motion refuses a
+    run the declared motors cannot do (exit 22, unless --force); after it, the verdict: exit 0 only
+    when the rendered torque stayed within --tolerance of eq. 7 (else rendering-error, exit 21). A
+    fault ends the run in the safe state with its code (a divergence seen online: 20; see README).
 
     \b
     Examples:
       igen run                                   # default device, simulated bench, eq. 9 motion
       igen run prototype --inertia-ratio 1.5 --wheel-rpm 0 --out out/run
-      igen run --experiment fig7                 # the paper's Fig. 7 on the prototype
+      igen run --experiment fig7 --force         # Fig. 7 on the prototype (2.5 I_t is short of range)
       igen run --experiment video --realtime
       igen run prototype --inject-fault drive-fault@1.5   # rehearse the fault path
       igen run mydevice.yaml --bench hardware    # real IMU, EPOS4 drives, Net F/T
@@ -86,6 +108,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     from ..bench.loop import CtrlCGuard
     from ..bench.session import FIG7_MOTION, FIG7_RATIOS, VIDEO_WHEEL_RPM, run_session, video_trajectory
     from ..sim.motion import AxisSine
+    from ..sim.precheck import REFUSED_CODE, precheck
+    from ..sim.verdict import tolerance_from
 
     options = pop_scenario_options(kw)
     clash = [k for k in EXPERIMENT_SETS.get(experiment, ()) if options.get(k) is not None]
@@ -110,6 +134,19 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
         limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + cfg["spinup_s"] + sc.duration_s),
                      "the bench log's length in samples (loop rate x (calibration + spin-up + --duration))",
                      hint="lower --duration or bench.loop_rate_hz")
+    tol = tolerance_from(cfg["verdict"], *(tolerance or (None, None)))
+    checks = {}
+    for name, sc, extra in runs:
+        if extra.get("mode", "render") != "render":
+            continue
+        chk = checks[name] = precheck(dev, sc)
+        if not chk["ok"]:
+            label = f" ({name})" if name else ""
+            message(f"the declared motors cannot do this run along the bench's motion: {chk['message']}",
+                    label=f"warning{label}", style="yellow")
+    if any(not c["ok"] for c in checks.values()) and not force:
+        message("a margin < 1 (see above); --force runs it anyway", label="refused")
+        raise SystemExit(REFUSED_CODE)
     live = not as_json and sys.stdout.isatty()
     summaries, worst = [], None
     with CtrlCGuard() as guard:      # a second Ctrl-C cannot cut the safe state, the log or the summary
@@ -118,14 +155,17 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
             with _run_log(sub), _Live(live, dev) as panel:
                 result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
                                      experiment=experiment, on_tick=panel.on_tick if live else None,
-                                     plant=plant_dev, **extra)
+                                     plant=plant_dev, tolerance=tol, **extra)
             s = result.summary
+            if name in checks:
+                s["precheck"] = {**checks[name], "forced": bool(force and not checks[name]["ok"])}
+                write_json(sub / "summary.json", s)
             summaries.append(s)
             if not as_json:
                 _print_summary(s, sub)
             if not result.success and worst is None:
-                worst = result.loop
-            if not result.success and (result.config["hardware"] or result.loop.status != "limit-hit"):
+                worst = result
+            if result.loop.status != "ok" and (result.config["hardware"] or result.loop.status != "limit-hit"):
                 break       # a fault other than a limit (or any fault on hardware): no further run
             if guard.presses:
                 break       # Ctrl-C while this run's summary was secured: no further run
@@ -134,7 +174,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     if as_json:
         print_json(summaries[0] if len(summaries) == 1 else {"experiment": experiment, "runs": summaries})
     if worst is not None:
-        message(worst.message, label=f"fault ({worst.status})")
+        what = "not rendered" if worst.loop.status == "ok" else "fault"
+        message(worst.message, label=f"{what} ({worst.status})")
         raise SystemExit(worst.code)
     if guard.presses:
         message("stopped by the user (Ctrl-C) after the run; its summary is complete", label="user-abort")
@@ -233,6 +274,27 @@ def _print_summary(s, out_dir):
         checks += [("rendered vs prescribed: rms|tau_ft - tau_des| / rms|tau_des|", r["relative_rms_error"]),
                    ("  same, both low-passed at 5 Hz", r.get("relative_rms_error_5hz")),
                    ("rms prescribed torque (mN m)", r["rms_prescribed_Nm"] * 1e3)]
+    judged = (s["rendering"] or {}) if (s["rendering"] or {}).get("judges") else (s["model_check"] or {})
+    if judged.get("judges"):
+        tol = judged["tolerance"]
+        checks.append((f"verdict (judged on {' and '.join(judged['judged_on'])}, vs {judged['reference']})",
+                       "ok" if judged["ok"] else "OUTSIDE TOLERANCE"))
+        for j, v in judged["judges"].items():
+            checks.append((f"  {j}: in band < {tol['in_band_hz']:g} Hz / full band (tol {tol['in_band_error']:.0%} / "
+                           f"{tol['full_band_error']:.0%})", f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}"))
+            checks.append((f"  {j}: worst {tol['window_s']:g}-s window, in band / full band",
+                           f"{v['worst_window_in_band_error']:.1%} / {v['worst_window_full_band_error']:.1%}"))
+        checks.append(("  error above 10 Hz, rms (mN m)", judged["vibration_rms_Nm"] * 1e3))
+        lim = judged["limits"]
+        checks.append(("  saturated ticks", f"{lim['saturated_ticks_fraction']:.1%}"))
+        use = {**lim["gimbal_travel_over_range"], **lim["wheel_speed_over_limit"]}
+        if use:
+            checks.append(("  peak travel / range, speed / limit", ", ".join(f"{m} {v:.2f}" for m, v in use.items())))
+        checks.append(("  closest singularity (sigma_min/sigma_max)", lim["min_singularity_measure"]))
+    if s.get("precheck", {}).get("checked"):
+        pc = s["precheck"]
+        checks.append(("pre-check along the bench's motion", "ok" if pc["ok"] else
+                       ("FORCED: " if pc["forced"] else "") + pc["message"]))
     if s["model_check"]:
         checks.append(("model check: rms|tau_ft - tau_eq5| / rms|tau_ft|", s["model_check"]["relative_rms_error"]))
         checks.append(("  same, both low-passed at 5 Hz", s["model_check"].get("relative_rms_error_5hz")))

@@ -40,6 +40,18 @@ class _PerMotor(Field):
         return {str(k): self.item.validate(v, tuple(path) + (k,)) for k, v in value.items()}
 
 
+VERDICT_SCHEMA = Mapping({
+    "in_band_error_pct": Number(default=10.0, positive=True, maximum=1e4,
+                                doc="tolerated in-band relative rms error, percent"),
+    "full_band_error_pct": Number(default=25.0, positive=True, maximum=1e4,
+                                  doc="tolerated full-band relative rms error, percent"),
+    "in_band_hz": Number(default=5.0, positive=True, maximum=100.0, doc="upper edge of the band felt as inertia"),
+    "window_s": Number(default=2.0, positive=True, maximum=3600.0, doc="length of the sliding windows judged"),
+    "min_prescribed_Nm": Number(default=1e-3, positive=True, doc="floor of the reference rms"),
+}, default={}, doc="the rendering verdict's tolerance")
+"""``bench.verdict:`` of a device file (and the keys ``--tolerance`` sets)."""
+
+
 BENCH_SCHEMA = Mapping({
     "loop_rate_hz": Number(default=1000.0, minimum=LOOP_RATE_RANGE_HZ[0], maximum=LOOP_RATE_RANGE_HZ[1],
                            doc="control loop rate"),
@@ -49,6 +61,7 @@ BENCH_SCHEMA = Mapping({
     "spinup_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="flywheel spin-up after calibration"),
     "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
+    "verdict": VERDICT_SCHEMA,
     "imu": Mapping({
         "backend": String(default="sim", choices=IMU_BACKENDS, doc="sim | serial"),
         "url": String(default=None, doc="serial port or pyserial URL (e.g. /dev/ttyACM0, loop://)"),
