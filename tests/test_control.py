@@ -10,6 +10,7 @@ import pytest
 from scipy.linalg import expm
 
 from igen_cli.bench.controller import _feedback
+from igen_cli.control import joint_observer
 from igen_cli.control.estimator import GyroBias, OmegaEstimator, RateFilter
 from igen_cli.control.loop_design import simulate_loop
 from igen_cli.control.pid import DiscretePID, Pid, PIDGains, pid_update
@@ -108,7 +109,9 @@ def test_bench_kernel_leaves_the_references_and_adds_the_feed_forward():
     limits = np.array([refl, np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
     pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), dt, np.full(n, np.inf))
     work, out = ref.copy(), np.zeros((2, n))
-    code, _ = _feedback(work, ddq, tau_ff, pos, np.zeros(n), limits, pid.params, pid.state, dt, True, out)
+    obs = joint_observer.state(np.zeros(n, bool), np.ones(n))             # nothing observed: the readings
+    code, _ = _feedback(work, ddq, tau_ff, pos, np.zeros(n), obs, joint_observer.gains(4.0, dt), limits,
+                        pid.params, pid.state, dt, True, out)
     assert code == 0
     np.testing.assert_array_equal(work, ref)
     np.testing.assert_allclose(out[0], tau_ff + refl * ddq, rtol=1e-15)
@@ -142,3 +145,37 @@ def test_gyro_bias_is_the_mean_at_rest():
     for s in samples:
         bias = b.add(s)
     np.testing.assert_allclose(bias, samples.mean(0), rtol=1e-12)
+
+
+def test_joint_observer_is_the_textbook_predictor_corrector_with_a_double_pole_at_its_cutoff():
+    dt, fc, n = 1e-3, 4.0, 2
+    g = joint_observer.gains(fc, dt)
+    p = np.exp(-2 * np.pi * fc * dt)
+    # the error dynamics' matrix [[1 - l1, (1 - l1) dt], [-l2, 1 - l2 dt]] has the double eigenvalue p
+    A = np.array([[1 - g[0], (1 - g[0]) * dt], [-g[1], 1 - g[1] * dt]])
+    np.testing.assert_allclose(np.linalg.eigvals(A), [p, p], rtol=1e-6)
+    obs = joint_observer.state([True, False], [2.0, 3.0])
+    rng = np.random.default_rng(0)
+    q_hat = v_hat = a = None
+    for k in range(50):
+        pos, vel = rng.normal(size=n), rng.normal(size=n)
+        seen, seen_vel = np.empty(n), np.empty(n)
+        joint_observer.observe(obs, g, pos, vel, dt, k == 0, seen, seen_vel)
+        if k == 0:
+            q_hat, v_hat = pos[0], vel[0]
+        else:
+            qp, vp = q_hat + dt * v_hat + 0.5 * dt * dt * a, v_hat + dt * a
+            q_hat, v_hat = qp + g[0] * (pos[0] - qp), vp + g[1] * (pos[0] - qp)
+        assert seen[0] == pytest.approx(q_hat, rel=1e-13) and seen_vel[0] == pytest.approx(v_hat, rel=1e-13)
+        assert seen[1] == pos[1] and seen_vel[1] == vel[1]            # not observed: the reading itself
+        ddq, ff, tau = rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+        joint_observer.predict_input(obs, ddq, ff, tau)
+        a = ddq[0] + 2.0 * (tau[0] - ff[0])
+
+
+def test_free_inverse_inertia_is_the_diagonal_of_the_inverse_with_the_drives():
+    M = np.diag([1.0, 1.0, 1.0, 2.0, 4.0])
+    M[0, 3] = M[3, 0] = 0.5
+    got = joint_observer.free_inverse_inertia(M, [0.0, 1.0])
+    M[4, 4] += 1.0
+    np.testing.assert_allclose(got, np.diag(np.linalg.inv(M))[3:])

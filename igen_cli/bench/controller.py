@@ -18,7 +18,9 @@ Per tick (``BenchController.update``):
    tick by RK4 into ``q_dot_ref``, ``q_ref`` (:func:`igen_cli.control.reference.advance_reference`:
    the semi-implicit Euler step used before amplified the spinning device's nutation mode until the
    gimbals ran away within seconds; see that module).
-4. **PID** per motor on ``q_ref - q``: igen tune's PID, :func:`igen_cli.control.pid.pid_step` (backward
+4. **PID** per motor on ``q_ref - q_hat``, ``q_hat`` the encoder observer's position of a flywheel
+   (:mod:`igen_cli.control.joint_observer`: its encoder's quantization through the derivative term
+   was most of the torque the hand felt above 20 Hz), the encoder reading for a gimbal: igen tune's PID, :func:`igen_cli.control.pid.pid_step` (backward
    Euler, filtered derivative, output clamped with conditional-integration anti-windup), plus the
    feed-forward ``tau_m`` of eq. (6) and the drive train's reflected inertia times ``q_ddot_ref``.
    Gains: the ``tuning:`` section's ``motors.NAME.controller`` (from ``igen tune``; validated when the
@@ -46,7 +48,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ..control import joint_observer
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter  # noqa: F401 (re-exported)
+from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
 from ..control.tuning import validate_tuning
 from ..control.reference import advance_reference
@@ -67,10 +71,12 @@ _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 
 @njit(**_JIT)
-def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, first, out):
+def _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid_state, dt, first, out):
     """Steps 4 and 5 of the module docstring for one tick, on the references ``ref (2, n)`` = q_ref,
     q_dot_ref already advanced (:func:`~igen_cli.control.reference.advance_reference`) and their
-    acceleration ``ddq``. ``limits (5, n)`` = reflected inertia, angle range
+    acceleration ``ddq``. The PIDs see the encoder observer's positions
+    (:mod:`igen_cli.control.joint_observer`, state ``obs``, gains ``obs_gain``; the limits are checked on
+    the readings ``pos``, ``vel``). ``limits (5, n)`` = reflected inertia, angle range
     (travel from home), speed limit, peak torque, home angle. Returns ``(code, saturated)``: code 0 ok,
     1 a limit is exceeded or a value is NaN (the caller names it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward ``tau_ff + refl ddq``,
     ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
@@ -82,10 +88,12 @@ def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, fir
                 and abs(qd_ref[k]) <= max_speed[k] and abs(vel[k]) <= max_speed[k]):
             return 1, False
     ff, tau = out[0], out[1]
+    seen, seen_vel = np.empty(n), np.empty(n)
+    observe(obs, obs_gain, pos, vel, dt, first, seen, seen_vel)
     e = np.empty(n)
     for k in range(n):
         ff[k] = tau_ff[k] + refl[k] * ddq[k]
-        e[k] = q_ref[k] - pos[k]
+        e[k] = q_ref[k] - seen[k]
     pid_step(e, pid_params, pid_state, dt, first, tau)
     total = 0.0
     for k in range(n):
@@ -100,6 +108,7 @@ def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, fir
         c = min(max(tau[k], -peak[k]), peak[k])
         saturated |= c != tau[k]
         tau[k] = c
+    predict_input(obs, ddq, ff, tau)
     return 0, saturated
 
 
@@ -185,6 +194,11 @@ class BenchController:
                       for k, m in enumerate(tree.motors)}
         self.pid = Pid(kp, ki, kd, tf, self.dt, lim)
         self._limits = np.array([self.refl, self.range, self.max_speed, self.peak, np.zeros(n)])
+        obs_cfg = config["encoder_observer"]
+        observed = {"wheels": self.wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[obs_cfg["motors"]]
+        self.observer = joint_observer.state(observed, joint_observer.free_inverse_inertia(
+            mass_matrix(tree, np.zeros(n)), self.refl))
+        self.observer_gain = joint_observer.gains(obs_cfg["cutoff_hz"], self.dt)
         self.washout = Washout.from_entries(entries, tree) if tuning else None
         if self.washout is not None and not self.washout.active:
             self.washout = None
@@ -216,8 +230,8 @@ class BenchController:
         ms: not in the loop's first ticks); on scratch copies, the state is untouched."""
         n, z = self.n, np.zeros(self.n)
         self.filter.warmup()
-        _feedback(np.zeros((2, n)), z.copy(), z, z, z, self._limits, self.pid.params, self.pid.state.copy(),
-                  self.dt, True, np.zeros((2, n)))
+        _feedback(np.zeros((2, n)), z.copy(), z, z, z, self.observer.copy(), self.observer_gain, self._limits,
+                  self.pid.params, self.pid.state.copy(), self.dt, True, np.zeros((2, n)))
         r = self.renderer
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
                           np.zeros_like(r._buf), np.empty(2 * n + 4))
@@ -306,8 +320,8 @@ class BenchController:
         vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
         out = np.empty((2, n))
         pid = self.pid
-        code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
-                                    dt, not pid.started, out)
+        code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self.observer, self.observer_gain,
+                                    self._limits, pid.params, pid.state, dt, not pid.started, out)
         if code:
             if code == 1:
                 self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)

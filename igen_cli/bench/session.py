@@ -296,7 +296,9 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "spinup_s": cfg["spinup_s"], "sensing_delay_ms": cfg["sensing_delay_ms"]},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
                       "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
-                      "gyro_bias_rad_s": ctrl.bias},
+                      "gyro_bias_rad_s": ctrl.bias,
+                      "encoder_observer": {**cfg["encoder_observer"], "observed": [
+                          m for m, on in zip(dev.tree.motors, ctrl.observer[3]) if on]}},
         "washout": ctrl.washout_note,
         "status": status, "message": message, "exit_code": code, "loop_status": loop.status,
         "fault_t_s": loop.fault_t, "safe_state_s": loop.safe_state_s,

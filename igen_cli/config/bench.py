@@ -11,6 +11,9 @@ IMU_BACKENDS = ("sim", "serial")
 MOTOR_BACKENDS = ("sim", "epos4")
 FT_BACKENDS = ("sim", "netft", "none")
 
+ENCODER_OBSERVER_MOTORS = ("wheels", "all", "none")
+"""Which motors ``bench.encoder_observer.motors`` observes (:mod:`igen_cli.control.joint_observer`)."""
+
 LOOP_RATE_RANGE_HZ = (10.0, 20000.0)
 """Loop rates the bench (``bench.loop_rate_hz``) and ``igen tune --loop-rate-hz`` accept."""
 SENSING_DELAY_RANGE_MS = (0.0, 100.0)
@@ -60,6 +63,12 @@ BENCH_SCHEMA = Mapping({
     "calibration_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="gyro bias calibration at rest"),
     "spinup_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="flywheel spin-up after calibration"),
     "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
+    "encoder_observer": Mapping({
+        "motors": String(default="wheels", choices=ENCODER_OBSERVER_MOTORS,
+                         doc="motors whose PID sees the observer's position instead of the encoder's"),
+        "cutoff_hz": Number(default=4.0, positive=True, maximum=1000.0,
+                            doc="bandwidth of the estimation error (both poles)"),
+    }, default={}, doc="encoder observer (igen_cli.control.joint_observer)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,
     "imu": Mapping({
