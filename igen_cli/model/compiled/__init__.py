@@ -1,0 +1,61 @@
+"""The compiled backend: the rendering law (paper, eq. 5-8) and the dynamics, in numba.
+
+Why it exists: the numpy path (``dynamics.py``, ``rendering.py``) is batched and readable but pays
+numpy's per-call overhead on tiny arrays: one state of the DGG costs ~780 us, ~19 us per state in
+a batch of 1000. That is too slow for a control loop or a simulation that evaluates the law at
+every step. This module evaluates the same law in one numba kernel: ~4.3 us for one state called
+from Python (call overhead included; the arithmetic is ~0.4 us) and ~0.44 us per state in a batch
+of 1000, i.e. ~180x and ~40x faster (``benchmarks/bench_render.py`` on the project's 2-CPU Xeon VM,
+numba 0.68; the offset-mass prototype, 4 motors: ~4.5 us and ~0.58 us). The same law through
+Pinocchio's or MuJoCo's Python bindings, written lean, costs ~21 us a state on that machine.
+
+The numpy path is the *reference*: ``tests/test_fast_kernel.py`` holds this kernel to it at 1e-12
+(relative, per state) on random states of every tree, and every physics oracle (sympy derivation,
+Pinocchio, energy and momentum laws, rendering law, singularity) runs on both backends through
+:mod:`igen_cli.model.backend`. Change the math there first, then here.
+
+Modules, one concern each: :mod:`.layout` (packing the tree, shaping the state rows),
+:mod:`.kernels` (every compiled function, in one file for numba's cache), :mod:`.renderer`
+(:class:`FastRenderer`) and :mod:`.forward` (:class:`FastDynamics`, :class:`ForwardKernel`).
+``igen_cli.model.fast`` re-exports the public names.
+
+Same math, no per-concept code. Everything is in frame coordinates B, as in ``dynamics``:
+
+* kinematics: products of exponentials down ``parent``; joint angle = ``ratio * q[motor_index]``
+  (the ``coupling``), so several joints may share a motor;
+* mass matrix: eq. (2)'s ``sum_b Jw_b^T I_b Jw_b + m_b Jv_b^T Jv_b - P^T P / m`` (translational
+  energy about the fixed system centre of mass, ``P = sum_b m_b Jv_b``). The Jacobian columns of a
+  joint are a unit twist (axis ``a``, point ``o``), so the sum over the bodies below a joint is
+  grouped into that subtree's composite inertia (mass, first moment, inertia about the frame origin)
+  once, the composite-rigid-body grouping Pinocchio's ``crba`` uses: the same sum, evaluated in
+  O(depth) per column instead of O(bodies x columns^2). ``ancestors`` is the walk up ``parent``;
+* velocity terms ``b`` (eq. 5-6 at zero accelerations) and :meth:`FastRenderer.inverse_dynamics_batch`:
+  the Newton-Euler recursion of ``dynamics.inverse_dynamics`` (accelerations down the tree, the
+  frame-origin acceleration that keeps the centre of mass fixed, d'Alembert wrenches), the
+  projection on the partial velocities done as a sweep of subtree wrench sums back up the tree;
+* the law, as ``rendering.render``::
+
+      q_ddot = M12^T (M12 M12^T)^-1 [tau_des - M11 Omega_dot - b_a]       (eq. 7-8, minimum norm)
+      tau_m  = M21 Omega_dot + M22 q_ddot + b_m                          (eq. 6)
+
+  ``(M12 M12^T)^-1 rhs`` by an LDL^T solve (NaN once a pivot is not positive, where the reference's
+  ``V diag(1/lambda) V^T`` gives non-finite values too); the singularity measure
+  ``sqrt(lambda_min / lambda_max) = sigma_min/sigma_max`` of ``M12`` from the eigenvalues of
+  ``M12 M12^T``, as ``rendering.gram_inverse``, by a closed-form symmetric 3x3 eigensolve accurate
+  to rounding times the matrix norm (LAPACK's ``eigh`` guarantee) also for repeated eigenvalues.
+  Any number of motors (the offset-mass prototype's four) goes the same way. The singularity
+  check itself is ``rendering.check_measure``, called by the Python wrappers.
+
+The kernels compile on first use with ``cache=True``: ~7 s once on that machine, then ~0.3 s to
+load the machine code from ``__pycache__`` in later processes. The wrappers hand them C-contiguous,
+writeable float64 arrays only, so each kernel is compiled for exactly one signature.
+
+A :class:`FastRenderer` owns a scratch buffer: do not share one instance between threads (make one
+per thread; they are cheap).
+"""
+
+from .forward import FastDynamics, ForwardKernel
+from .kernels import forward_rows
+from .renderer import FastRenderer
+
+__all__ = ["FastRenderer", "FastDynamics", "ForwardKernel", "forward_rows"]

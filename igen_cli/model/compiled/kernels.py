@@ -1,0 +1,652 @@
+"""The compiled kernels: every ``@njit`` function of the compiled backend, in one module.
+
+Per-state kernels (:func:`_kinematics`, :func:`_mass_matrix` by composite inertias,
+:func:`_newton_euler`, the rendering law :func:`_law` with its :func:`_measure`, the
+:func:`_cholesky_solve`), the row loops over a batch and the one-state entry points. The math is
+described in :mod:`igen_cli.model.compiled`; the numpy reference it is held to is
+:mod:`igen_cli.model.dynamics` and :mod:`igen_cli.model.rendering`.
+
+Why one module: numba's on-disk cache (``cache=True``) is invalidated only when the *defining*
+file changes, and a cached caller embeds its callees' machine code. With the row loops in one file
+and the per-state kernels in another, an edit to a kernel would leave the row loops' stale machine
+code in use. Every compiled function therefore lives here; the Python-side packing is
+:mod:`.layout`, the classes :mod:`.renderer` and :mod:`.forward`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract", "reassoc", "nsz", "arcp"})
+# fastmath without "nnan"/"ninf": non-finite results at a singularity must stay non-finite.
+
+# Layout: per-body quantities live in flat float arrays, body i's 3-vector at [3i:3i+3] and its 3x3
+# matrix row-major at [9i:9i+9]; the N x N mass matrix row-major. Flat indexing keeps the per-state
+# code free of stride arithmetic (about 20% faster than 2-D/3-D views, measured). State arrays are
+# C-contiguous float64 (B, k), one row a state.
+
+
+# --------------------------------------------------------------------------------------------------
+# scratch: one float buffer carved into views (nothing is allocated per state)
+
+
+@njit(**_JIT)
+def _scratch_size(nb, N):
+    """Floats of scratch for ``nb`` bodies and ``N = 3 + n`` generalized speeds."""
+    return 3 * 9 * nb + 14 * 3 * nb + nb + N * N + 3 * N + N
+
+
+@njit(**_JIT)
+def _views(buf, nb, N):
+    o = 0
+    R = buf[o:o + 9 * nb]
+    o += 9 * nb
+    inertia = buf[o:o + 9 * nb]            # about each centre of mass
+    o += 9 * nb
+    Js = buf[o:o + 9 * nb]                 # composite (subtree) inertia about the frame origin
+    o += 9 * nb
+    t = buf[o:o + 3 * nb]
+    o += 3 * nb
+    com = buf[o:o + 3 * nb]
+    o += 3 * nb
+    axis = buf[o:o + 3 * nb]
+    o += 3 * nb
+    origin = buf[o:o + 3 * nb]
+    o += 3 * nb
+    hs = buf[o:o + 3 * nb]                 # composite first moment
+    o += 3 * nb
+    v0 = buf[o:o + 3 * nb]
+    o += 3 * nb
+    L = buf[o:o + 3 * nb]
+    o += 3 * nb
+    H = buf[o:o + 3 * nb]
+    o += 3 * nb
+    w = buf[o:o + 3 * nb]
+    o += 3 * nb
+    dw = buf[o:o + 3 * nb]
+    o += 3 * nb
+    ao = buf[o:o + 3 * nb]
+    o += 3 * nb
+    ac = buf[o:o + 3 * nb]
+    o += 3 * nb
+    F = buf[o:o + 3 * nb]
+    o += 3 * nb
+    Nm = buf[o:o + 3 * nb]
+    o += 3 * nb
+    ms = buf[o:o + nb]                     # composite mass
+    o += nb
+    M = buf[o:o + N * N]
+    o += N * N
+    P = buf[o:o + 3 * N]
+    o += 3 * N
+    b = buf[o:o + N].reshape((1, N))       # velocity terms
+    return R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P, b
+
+
+# --------------------------------------------------------------------------------------------------
+# model kernels, one state each
+
+
+@njit(**_JIT)
+def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, row,
+                R, t, com, axis, origin, inertia):
+    """``dynamics.kinematics`` at the state ``Q[row]``."""
+    nb = parent.shape[0]
+    for a in range(9):
+        R[a] = 0.0
+        inertia[a] = inertia0[a]
+    R[0] = 1.0
+    R[4] = 1.0
+    R[8] = 1.0
+    for a in range(3):
+        t[a] = 0.0
+        axis[a] = 0.0
+        origin[a] = 0.0
+        com[a] = com0[a]
+    for i in range(1, nb):
+        p = parent[i]
+        i3, i9, p3, p9 = 3 * i, 9 * i, 3 * p, 9 * p
+        s = ratio[i] * Q[row, motor[i]]
+        sn = np.sin(s)
+        cc = 1.0 - np.cos(s)
+        x, y, z = axis0[i3], axis0[i3 + 1], axis0[i3 + 2]
+        n2 = x * x + y * y + z * z
+        # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, with K K = a a^T - |a|^2 I
+        e00 = 1.0 + cc * (x * x - n2)
+        e11 = 1.0 + cc * (y * y - n2)
+        e22 = 1.0 + cc * (z * z - n2)
+        e01 = -sn * z + cc * x * y
+        e10 = sn * z + cc * x * y
+        e02 = sn * y + cc * x * z
+        e20 = -sn * y + cc * x * z
+        e12 = -sn * x + cc * y * z
+        e21 = sn * x + cc * y * z
+        o0, o1, o2 = origin0[i3], origin0[i3 + 1], origin0[i3 + 2]
+        d0 = o0 - (e00 * o0 + e01 * o1 + e02 * o2)
+        d1 = o1 - (e10 * o0 + e11 * o1 + e12 * o2)
+        d2 = o2 - (e20 * o0 + e21 * o1 + e22 * o2)
+        for a in range(3):
+            r0, r1, r2 = R[p9 + 3 * a], R[p9 + 3 * a + 1], R[p9 + 3 * a + 2]
+            R[i9 + 3 * a] = r0 * e00 + r1 * e10 + r2 * e20
+            R[i9 + 3 * a + 1] = r0 * e01 + r1 * e11 + r2 * e21
+            R[i9 + 3 * a + 2] = r0 * e02 + r1 * e12 + r2 * e22
+            t[i3 + a] = r0 * d0 + r1 * d1 + r2 * d2 + t[p3 + a]
+            axis[i3 + a] = r0 * x + r1 * y + r2 * z
+            origin[i3 + a] = r0 * o0 + r1 * o1 + r2 * o2 + t[p3 + a]
+        c0, c1, c2 = com0[i3], com0[i3 + 1], com0[i3 + 2]
+        for a in range(3):
+            com[i3 + a] = R[i9 + 3 * a] * c0 + R[i9 + 3 * a + 1] * c1 + R[i9 + 3 * a + 2] * c2 + t[i3 + a]
+        if has_inertia[i]:
+            for a in range(3):       # inertia = R I0 R^T
+                r0, r1, r2 = R[i9 + 3 * a], R[i9 + 3 * a + 1], R[i9 + 3 * a + 2]
+                q0 = r0 * inertia0[i9] + r1 * inertia0[i9 + 3] + r2 * inertia0[i9 + 6]
+                q1 = r0 * inertia0[i9 + 1] + r1 * inertia0[i9 + 4] + r2 * inertia0[i9 + 7]
+                q2 = r0 * inertia0[i9 + 2] + r1 * inertia0[i9 + 5] + r2 * inertia0[i9 + 8]
+                for c in range(a, 3):
+                    v = q0 * R[i9 + 3 * c] + q1 * R[i9 + 3 * c + 1] + q2 * R[i9 + 3 * c + 2]
+                    inertia[i9 + 3 * a + c] = v
+                    inertia[i9 + 3 * c + a] = v
+        else:
+            for a in range(9):
+                inertia[i9 + a] = 0.0
+
+
+@njit(**_JIT)
+def _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                 ms, hs, Js, v0, L, H, P, M):
+    """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree."""
+    nb = parent.shape[0]
+    N = P.shape[0] // 3
+    # own mass, first moment and inertia about the frame origin of every body ...
+    for i in range(nb):
+        i3, i9 = 3 * i, 9 * i
+        m = mass[i]
+        cx, cy, cz = com[i3], com[i3 + 1], com[i3 + 2]
+        ms[i] = m
+        hs[i3], hs[i3 + 1], hs[i3 + 2] = m * cx, m * cy, m * cz
+        c2 = cx * cx + cy * cy + cz * cz
+        Js[i9] = inertia[i9] + m * (c2 - cx * cx)
+        Js[i9 + 4] = inertia[i9 + 4] + m * (c2 - cy * cy)
+        Js[i9 + 8] = inertia[i9 + 8] + m * (c2 - cz * cz)
+        v = inertia[i9 + 1] - m * cx * cy
+        Js[i9 + 1], Js[i9 + 3] = v, v
+        v = inertia[i9 + 2] - m * cx * cz
+        Js[i9 + 2], Js[i9 + 6] = v, v
+        v = inertia[i9 + 5] - m * cy * cz
+        Js[i9 + 5], Js[i9 + 7] = v, v
+    # ... summed over subtrees (a child comes after its parent)
+    for i in range(nb - 1, 0, -1):
+        p = parent[i]
+        ms[p] += ms[i]
+        for a in range(3):
+            hs[3 * p + a] += hs[3 * i + a]
+        for a in range(9):
+            Js[9 * p + a] += Js[9 * i + a]
+    # momentum of each joint's subtree for a unit joint rate (velocity field v(x) = v0 + a x x,
+    # v0 = o x a): linear L = m v0 + a x h, angular about the origin H = J a + h x v0
+    for j in range(1, nb):
+        j3, j9 = 3 * j, 9 * j
+        ax, ay, az = axis[j3], axis[j3 + 1], axis[j3 + 2]
+        ox, oy, oz = origin[j3], origin[j3 + 1], origin[j3 + 2]
+        vx, vy, vz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
+        v0[j3], v0[j3 + 1], v0[j3 + 2] = vx, vy, vz
+        m = ms[j]
+        hx, hy, hz = hs[j3], hs[j3 + 1], hs[j3 + 2]
+        L[j3] = m * vx + (ay * hz - az * hy)
+        L[j3 + 1] = m * vy + (az * hx - ax * hz)
+        L[j3 + 2] = m * vz + (ax * hy - ay * hx)
+        H[j3] = Js[j9] * ax + Js[j9 + 1] * ay + Js[j9 + 2] * az + (hy * vz - hz * vy)
+        H[j3 + 1] = Js[j9 + 3] * ax + Js[j9 + 4] * ay + Js[j9 + 5] * az + (hz * vx - hx * vz)
+        H[j3 + 2] = Js[j9 + 6] * ax + Js[j9 + 7] * ay + Js[j9 + 8] * az + (hx * vy - hy * vx)
+    for a in range(N * N):
+        M[a] = 0.0
+    # frame columns: the twists e_k through the origin, whose subtree is the whole device;
+    # P (column c at [3c:3c+3]) is each column's linear momentum, e_k x h here
+    hx, hy, hz = hs[0], hs[1], hs[2]
+    for a in range(3):
+        for c in range(3):
+            M[a * N + c] = Js[3 * a + c]
+    P[0], P[1], P[2] = 0.0, -hz, hy
+    P[3], P[4], P[5] = hz, 0.0, -hx
+    P[6], P[7], P[8] = -hy, hx, 0.0
+    for a in range(9, 3 * N):
+        P[a] = 0.0
+    # joint columns, summed onto the motors through the coupling
+    for j in range(1, nb):
+        j3 = 3 * j
+        cj = 3 + motor[j]
+        rj = ratio[j]
+        Hx, Hy, Hz, Lx, Ly, Lz = H[j3], H[j3 + 1], H[j3 + 2], L[j3], L[j3 + 1], L[j3 + 2]
+        M[cj] += rj * Hx
+        M[N + cj] += rj * Hy
+        M[2 * N + cj] += rj * Hz
+        P[3 * cj] += rj * Lx
+        P[3 * cj + 1] += rj * Ly
+        P[3 * cj + 2] += rj * Lz
+        i = j
+        while i > 0:              # j's ancestors, j included
+            i3 = 3 * i
+            ci = 3 + motor[i]
+            val = ratio[i] * rj * (axis[i3] * Hx + axis[i3 + 1] * Hy + axis[i3 + 2] * Hz
+                                   + v0[i3] * Lx + v0[i3 + 1] * Ly + v0[i3 + 2] * Lz)
+            M[ci * N + cj] += val
+            if i != j:
+                M[cj * N + ci] += val
+            i = parent[i]
+    # translational energy about the system centre of mass: - P^T P / m
+    for i in range(N):
+        px, py, pz = P[3 * i], P[3 * i + 1], P[3 * i + 2]
+        for c in range(i, N):
+            v = M[i * N + c] - (px * P[3 * c] + py * P[3 * c + 1] + pz * P[3 * c + 2]) / mtot
+            M[i * N + c] = v
+            M[c * N + i] = v
+
+
+@njit(**_JIT)
+def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                  OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, w, dw, ao, ac, F, Nm, TAU, kt):
+    """``dynamics.inverse_dynamics`` at state ``row`` of the arrays, into ``TAU[kt]``; with
+    ``with_acc`` false the accelerations are taken as zero (the velocity terms)."""
+    nb, N = parent.shape[0], TAU.shape[1]
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(nb):
+        i3 = 3 * i
+        if i == 0:
+            for a in range(3):
+                w[a] = OMEGA[row, a]
+                dw[a] = DOMEGA[row, a] if with_acc else 0.0
+                ao[a] = 0.0
+        else:
+            p3 = 3 * parent[i]
+            rate = ratio[i] * QDOT[row, motor[i]]
+            acc = ratio[i] * QDDOT[row, motor[i]] if with_acc else 0.0
+            ax, ay, az = axis[i3], axis[i3 + 1], axis[i3 + 2]
+            wx, wy, wz = w[p3], w[p3 + 1], w[p3 + 2]
+            w[i3] = wx + ax * rate
+            w[i3 + 1] = wy + ay * rate
+            w[i3 + 2] = wz + az * rate
+            ex, ey, ez = dw[p3], dw[p3 + 1], dw[p3 + 2]
+            dw[i3] = ex + (wy * az - wz * ay) * rate + ax * acc
+            dw[i3 + 1] = ey + (wz * ax - wx * az) * rate + ay * acc
+            dw[i3 + 2] = ez + (wx * ay - wy * ax) * rate + az * acc
+            rx, ry, rz = origin[i3] - origin[p3], origin[i3 + 1] - origin[p3 + 1], origin[i3 + 2] - origin[p3 + 2]
+            ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            ao[i3] = ao[p3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            ao[i3 + 1] = ao[p3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            ao[i3 + 2] = ao[p3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+        m = mass[i]
+        if m != 0.0:
+            wx, wy, wz = w[i3], w[i3 + 1], w[i3 + 2]
+            ex, ey, ez = dw[i3], dw[i3 + 1], dw[i3 + 2]
+            rx, ry, rz = com[i3] - origin[i3], com[i3 + 1] - origin[i3 + 1], com[i3 + 2] - origin[i3 + 2]
+            ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
+            ac[i3] = ao[i3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            ac[i3 + 1] = ao[i3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            ac[i3 + 2] = ao[i3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+            s0 += m * ac[i3]
+            s1 += m * ac[i3 + 1]
+            s2 += m * ac[i3 + 2]
+    # acceleration of the frame origin that keeps the system centre of mass fixed
+    g0, g1, g2 = -s0 / mtot, -s1 / mtot, -s2 / mtot
+    # d'Alembert wrench of each body about the frame origin: force F, moment Nm
+    for i in range(nb):
+        i3, i9 = 3 * i, 9 * i
+        if not active[i]:
+            for a in range(3):
+                F[i3 + a] = 0.0
+                Nm[i3 + a] = 0.0
+            continue
+        m = mass[i]
+        f0, f1, f2 = 0.0, 0.0, 0.0
+        if m != 0.0:
+            f0, f1, f2 = m * (ac[i3] + g0), m * (ac[i3 + 1] + g1), m * (ac[i3 + 2] + g2)
+        wx, wy, wz = w[i3], w[i3 + 1], w[i3 + 2]
+        ex, ey, ez = dw[i3], dw[i3 + 1], dw[i3 + 2]
+        I0, I1, I2, I3, I4, I5, I6, I7, I8 = (inertia[i9], inertia[i9 + 1], inertia[i9 + 2], inertia[i9 + 3],
+                                              inertia[i9 + 4], inertia[i9 + 5], inertia[i9 + 6],
+                                              inertia[i9 + 7], inertia[i9 + 8])
+        h0 = I0 * wx + I1 * wy + I2 * wz
+        h1 = I3 * wx + I4 * wy + I5 * wz
+        h2 = I6 * wx + I7 * wy + I8 * wz
+        cx, cy, cz = com[i3], com[i3 + 1], com[i3 + 2]
+        F[i3], F[i3 + 1], F[i3 + 2] = f0, f1, f2
+        Nm[i3] = I0 * ex + I1 * ey + I2 * ez + (wy * h2 - wz * h1) + (cy * f2 - cz * f1)
+        Nm[i3 + 1] = I3 * ex + I4 * ey + I5 * ez + (wz * h0 - wx * h2) + (cz * f0 - cx * f2)
+        Nm[i3 + 2] = I6 * ex + I7 * ey + I8 * ez + (wx * h1 - wy * h0) + (cx * f1 - cy * f0)
+    # projection on the partial velocities: subtree wrench sums, leaves to root; a joint's
+    # generalized force is its axis . (subtree moment about its origin)
+    for c in range(3, N):
+        TAU[kt, c] = 0.0
+    for i in range(nb - 1, 0, -1):
+        i3, p3 = 3 * i, 3 * parent[i]
+        ax, ay, az = axis[i3], axis[i3 + 1], axis[i3 + 2]
+        ox, oy, oz = origin[i3], origin[i3 + 1], origin[i3 + 2]
+        fx, fy, fz = F[i3], F[i3 + 1], F[i3 + 2]
+        nx, ny, nz = Nm[i3], Nm[i3 + 1], Nm[i3 + 2]
+        TAU[kt, 3 + motor[i]] += ratio[i] * (ax * (nx - (oy * fz - oz * fy)) + ay * (ny - (oz * fx - ox * fz))
+                                             + az * (nz - (ox * fy - oy * fx)))
+        F[p3] += fx
+        F[p3 + 1] += fy
+        F[p3 + 2] += fz
+        Nm[p3] += nx
+        Nm[p3 + 1] += ny
+        Nm[p3 + 2] += nz
+    TAU[kt, 0], TAU[kt, 1], TAU[kt, 2] = Nm[0], Nm[1], Nm[2]
+
+
+@njit(**_JIT)
+def _measure(a00, a01, a02, a11, a12, a22):
+    """``sqrt(lambda_min / lambda_max)`` of the symmetric positive semi-definite 3x3 matrix
+    ``[[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]`` (negative eigenvalues count as zero),
+    as ``rendering.gram_inverse`` computes it with ``eigh``.
+
+    Closed form, accurate to rounding times the matrix norm (as LAPACK) also for repeated
+    eigenvalues: the eigenvalue farthest from the other two by the trigonometric formula (where
+    that formula is well conditioned), its eigenvector by a cross product of two rows of
+    ``A - lambda I``, then the other two from the 2x2 restriction of ``A`` to its complement."""
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p2 = b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)
+    if p2 == 0.0:                                    # a multiple of the identity
+        return 1.0 if q > 0.0 else 0.0
+    p = np.sqrt(p2 / 6.0)
+    ip = 1.0 / p
+    c00, c11, c22, c01, c02, c12 = b00 * ip, b11 * ip, b22 * ip, a01 * ip, a02 * ip, a12 * ip
+    r = 0.5 * (c00 * (c11 * c22 - c12 * c12) - c01 * (c01 * c22 - c12 * c02) + c02 * (c01 * c12 - c11 * c02))
+    r = min(1.0, max(-1.0, r))
+    phi = np.arccos(r) / 3.0
+    if r >= 0.0:                                     # the largest is the farthest (minus q)
+        l1 = 2.0 * p * np.cos(phi)
+    else:                                            # the smallest is
+        l1 = 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    # its eigenvector e: the longest cross product of two rows of A - (q + l1) I (rank 2)
+    d0, d1, d2 = b00 - l1, b11 - l1, b22 - l1
+    x0, x1, x2 = a01 * a12 - a02 * d1, a02 * a01 - d0 * a12, d0 * d1 - a01 * a01
+    y0, y1, y2 = a01 * d2 - a02 * a12, a02 * a02 - d0 * d2, d0 * a12 - a01 * a02
+    z0, z1, z2 = d1 * d2 - a12 * a12, a12 * a02 - a01 * d2, a01 * a12 - d1 * a02
+    nx, ny, nz = x0 * x0 + x1 * x1 + x2 * x2, y0 * y0 + y1 * y1 + y2 * y2, z0 * z0 + z1 * z1 + z2 * z2
+    if nx >= ny and nx >= nz:
+        e0, e1, e2, ne = x0, x1, x2, nx
+    elif ny >= nz:
+        e0, e1, e2, ne = y0, y1, y2, ny
+    else:
+        e0, e1, e2, ne = z0, z1, z2, nz
+    # unit v along e, and an orthonormal basis (u, w) of its complement
+    s = 1.0 / np.sqrt(ne)
+    v0, v1, v2 = e0 * s, e1 * s, e2 * s
+    if abs(e0) > abs(e1):
+        s = 1.0 / np.sqrt(e0 * e0 + e2 * e2)
+        u0, u1, u2 = -e2 * s, 0.0, e0 * s
+    else:
+        s = 1.0 / np.sqrt(e1 * e1 + e2 * e2)
+        u0, u1, u2 = 0.0, e2 * s, -e1 * s
+    w0, w1, w2 = v1 * u2 - v2 * u1, v2 * u0 - v0 * u2, v0 * u1 - v1 * u0
+    gu0 = a00 * u0 + a01 * u1 + a02 * u2
+    gu1 = a01 * u0 + a11 * u1 + a12 * u2
+    gu2 = a02 * u0 + a12 * u1 + a22 * u2
+    gw0 = a00 * w0 + a01 * w1 + a02 * w2
+    gw1 = a01 * w0 + a11 * w1 + a12 * w2
+    gw2 = a02 * w0 + a12 * w1 + a22 * w2
+    s00 = u0 * gu0 + u1 * gu1 + u2 * gu2
+    s01 = w0 * gu0 + w1 * gu1 + w2 * gu2
+    s11 = w0 * gw0 + w1 * gw1 + w2 * gw2
+    # the first eigenvalue as a Rayleigh quotient; the 2x2 block's as a Jacobi rotation gives them
+    lv = (v0 * (a00 * v0 + a01 * v1 + a02 * v2) + v1 * (a01 * v0 + a11 * v1 + a12 * v2)
+          + v2 * (a02 * v0 + a12 * v1 + a22 * v2))
+    dlt = 0.5 * (s00 - s11)
+    den = abs(dlt) + np.sqrt(dlt * dlt + s01 * s01)
+    corr = s01 * s01 / den if den > 0.0 else 0.0
+    if dlt >= 0.0:
+        hi, lo = s00 + corr, s11 - corr
+    else:
+        hi, lo = s11 + corr, s00 - corr
+    lmax = max(lv, hi, 0.0)
+    lmin = max(min(lv, lo), 0.0)
+    return np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
+
+
+@njit(**_JIT)
+def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
+    """Eq. (7), (8) then (6) at state ``row`` from ``M`` and the velocity terms ``b[0]``, into that
+    row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`."""
+    N = b.shape[1]
+    n = N - 3
+    wx, wy, wz = OMEGA[row, 0], OMEGA[row, 1], OMEGA[row, 2]
+    h0 = Ia[0, 0] * wx + Ia[0, 1] * wy + Ia[0, 2] * wz
+    h1 = Ia[1, 0] * wx + Ia[1, 1] * wy + Ia[1, 2] * wz
+    h2 = Ia[2, 0] * wx + Ia[2, 1] * wy + Ia[2, 2] * wz
+    e0, e1, e2 = DOMEGA[row, 0], DOMEGA[row, 1], DOMEGA[row, 2]
+    t0 = Ia[0, 0] * e0 + Ia[0, 1] * e1 + Ia[0, 2] * e2 + (wy * h2 - wz * h1)
+    t1 = Ia[1, 0] * e0 + Ia[1, 1] * e1 + Ia[1, 2] * e2 + (wz * h0 - wx * h2)
+    t2 = Ia[2, 0] * e0 + Ia[2, 1] * e1 + Ia[2, 2] * e2 + (wx * h1 - wy * h0)
+    TAU_DES[row, 0], TAU_DES[row, 1], TAU_DES[row, 2] = t0, t1, t2
+    rhs0 = t0 - (M[0] * e0 + M[1] * e1 + M[2] * e2) - b[0, 0]
+    rhs1 = t1 - (M[N] * e0 + M[N + 1] * e1 + M[N + 2] * e2) - b[0, 1]
+    rhs2 = t2 - (M[2 * N] * e0 + M[2 * N + 1] * e1 + M[2 * N + 2] * e2) - b[0, 2]
+    g00 = 0.0
+    g01 = 0.0
+    g02 = 0.0
+    g11 = 0.0
+    g12 = 0.0
+    g22 = 0.0
+    for j in range(3, N):
+        m0, m1, m2 = M[j], M[N + j], M[2 * N + j]
+        g00 += m0 * m0
+        g01 += m0 * m1
+        g02 += m0 * m2
+        g11 += m1 * m1
+        g12 += m1 * m2
+        g22 += m2 * m2
+    # y = (M12 M12^T)^-1 rhs by LDL^T (the eigensolve of _measure is only for the measure); NaN
+    # once a direction is lost, where rendering.gram_inverse gives non-finite values too
+    d0 = g00
+    l10, l20 = g01 / d0, g02 / d0
+    d1 = g11 - l10 * g01
+    l21 = (g12 - l20 * g01) / d1
+    d2 = g22 - l20 * g02 - l21 * l21 * d1
+    if d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
+        z1 = rhs1 - l10 * rhs0
+        y2 = (rhs2 - l20 * rhs0 - l21 * z1) / d2
+        y1 = z1 / d1 - l21 * y2
+        y0 = rhs0 / d0 - l10 * y1 - l20 * y2
+    else:
+        y0, y1, y2 = np.nan, np.nan, np.nan
+    # q_ddot = M12^T y (eq. 8), tau_m = M21 Omega_dot + M22 q_ddot + b_m (eq. 6)
+    for i in range(n):
+        Q_DDOT[row, i] = M[3 + i] * y0 + M[N + 3 + i] * y1 + M[2 * N + 3 + i] * y2
+    for i in range(n):
+        r = (3 + i) * N
+        v = M[r] * e0 + M[r + 1] * e1 + M[r + 2] * e2 + b[0, 3 + i]
+        for j in range(n):
+            v += M[r + 3 + j] * Q_DDOT[row, j]
+        TAU_M[row, i] = v
+    GRAM[row, 0], GRAM[row, 1], GRAM[row, 2] = g00, g01, g02
+    GRAM[row, 3], GRAM[row, 4], GRAM[row, 5] = g11, g12, g22
+
+
+# --------------------------------------------------------------------------------------------------
+# row loops and entry points, each compiled for one signature. The tree goes in as 11 arrays
+# ("tree args": parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+# origin0; flat, float64 or int64), all views of one int and one float array (see layout.pack) so that
+# the one-state entry points can take the two packed arrays instead: each argument of a call from
+# Python costs time. The one kernel meant for other compiled code is the public forward_rows (see
+# FastDynamics.kernel); everything with a leading underscore is private to the compiled package.
+
+@njit(**_JIT)
+def _unpack(ti, tf):
+    """Tree args and the 3x3 ``Ia`` as views of the packed arrays (the layout of
+    :func:`igen_cli.model.compiled.layout.pack`; change both together)."""
+    nb = ti.shape[1]
+    return (ti[0], ti[1], tf[0:nb], tf[nb:2 * nb], tf[20 * nb + 9], ti[2], ti[3], tf[2 * nb:5 * nb],
+            tf[5 * nb:14 * nb], tf[14 * nb:17 * nb], tf[17 * nb:20 * nb],
+            tf[20 * nb:20 * nb + 9].reshape((3, 3)))
+
+
+@njit(**_JIT)
+def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                 origin0, Ia, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
+    """The rendering law at every row of the state arrays, into the same rows of the outputs."""
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, n + 3)
+    GRAM = np.empty((B, 6))
+    # kinematics -> M -> bias, as in forward_rows: kept inline on purpose; one shared helper taking
+    # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                     ms, hs, Js, v0, L, H, P, M)
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
+        _law(M, b, Ia, OMEGA, DOMEGA, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
+    # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
+    # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
+    for k in range(B):
+        MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
+
+
+@njit(**_JIT)
+def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
+                           axis0, origin0, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
+    """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, n + 3)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA, QDOT, DOMEGA, QDDOT, True, k, w, dw, ao, ac, F, Nm, TAU, k)
+
+
+@njit(**_JIT)
+def _render_one(ti, tf, q, omega, q_dot, domega, buf):
+    """One state from the packed tree; returns ``[q_ddot (n), tau_m (n), tau_des (3), measure]`` as
+    one array (one array to box instead of three)."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    n = q.shape[0]
+    out = np.empty(2 * n + 4)
+    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                 origin0, Ia, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                 domega.reshape((1, 3)), buf, out[0:n].reshape((1, n)), out[n:2 * n].reshape((1, n)),
+                 out[2 * n:2 * n + 3].reshape((1, 3)), out[2 * n + 3:2 * n + 4])
+    return out
+
+
+@njit(**_JIT)
+def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
+    """Eq. (5)-(6) at one state from the packed tree: ``[tau_a (3), tau_m (n)]``."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    n = q.shape[0]
+    out = np.empty((1, n + 3))
+    _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                           origin0, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                           domega.reshape((1, 3)), q_ddot.reshape((1, n)), buf, out)
+    return out[0]
+
+
+@njit(**_JIT)
+def _cholesky_solve(M, N, TAU, b, row, OUT):
+    """``OUT[row] = M^-1 (TAU[row] - b[0])`` for the symmetric positive definite ``M`` (flat N x N,
+    row-major), by Cholesky ``M = L L^T`` in place (lower triangle; the upper one is left as is).
+    NaN when a pivot is not positive (M is positive definite for any physical tree: it is the
+    kinetic energy's Hessian; a non-positive pivot means a massless, inertia-free subtree)."""
+    for j in range(N):
+        s = M[j * N + j]
+        for c in range(j):
+            s -= M[j * N + c] * M[j * N + c]
+        if not s > 0.0:
+            for i in range(N):
+                OUT[row, i] = np.nan
+            return
+        d = np.sqrt(s)
+        M[j * N + j] = d
+        for i in range(j + 1, N):
+            s = M[i * N + j]
+            for c in range(j):
+                s -= M[i * N + c] * M[j * N + c]
+            M[i * N + j] = s / d
+    for i in range(N):                      # L y = tau - b
+        s = TAU[row, i] - b[0, i]
+        for c in range(i):
+            s -= M[i * N + c] * OUT[row, c]
+        OUT[row, i] = s / M[i * N + i]
+    for i in range(N - 1, -1, -1):          # L^T x = y
+        s = OUT[row, i]
+        for c in range(i + 1, N):
+            s -= M[c * N + i] * OUT[row, c]
+        OUT[row, i] = s / M[i * N + i]
+
+
+@njit(**_JIT)
+def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
+    """Forward dynamics at every row: ``OUT[k] = Theta_ddot = (M + diag(0, motor_inertia))^-1
+    (TAU[k] - b)`` with ``TAU[k] = [tau_a (3), tau_m (n)]`` (the inverse of eq. 5-6).
+
+    The public compiled kernel, for other numba code (see :attr:`FastDynamics.kernel`): ``ti, tf``
+    the packed tree, ``motor_inertia (n,)`` added to the diagonal of ``M22``, ``Q, QDOT (B, n)``,
+    ``OMEGA (B, 3)``, ``TAU, OUT (B, 3 + n)`` C-contiguous float64, ``buf`` the scratch of
+    :meth:`FastDynamics.scratch` (one per thread). Per state: kinematics, the mass matrix by
+    composite inertias, the velocity terms ``b`` by Newton-Euler at zero accelerations (the same
+    kernels as the rendering law), then a Cholesky solve."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    N = n + 3
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, N)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                     ms, hs, Js, v0, L, H, P, M)
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
+        for i in range(n):
+            M[(3 + i) * N + 3 + i] += motor_inertia[i]
+        _cholesky_solve(M, N, TAU, b, k, OUT)
+
+
+@njit(**_JIT)
+def _forward_one(ti, tf, motor_inertia, q, omega, q_dot, tau, buf):
+    n = q.shape[0]
+    out = np.empty((1, n + 3))
+    forward_rows(ti, tf, motor_inertia, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                 tau.reshape((1, n + 3)), buf, out)
+    return out[0]
+
+
+@njit(**_JIT)
+def _mass_matrix_rows(ti, tf, Q, buf, OUT):
+    """Eq. (2)'s ``M`` at every row of ``Q (B, n)`` into ``OUT (B, N * N)`` (row-major): kinematics
+    then :func:`_mass_matrix`, the matrix the rendering law and :func:`forward_rows` use."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    N = n + 3
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, N)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                     ms, hs, Js, v0, L, H, P, M)
+        for a in range(N * N):
+            OUT[k, a] = M[a]
+
+
+@njit(**_JIT)
+def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
+    """The velocity terms ``b`` of eq. (5)-(6) at every row into ``OUT (B, N)``: Newton-Euler at
+    zero accelerations, exactly the ``b`` the rendering law and :func:`forward_rows` use."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
+     b) = _views(buf, nb, n + 3)
+    for k in range(B):
+        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                    R, t, com, axis, origin, inertia)
+        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
+                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, OUT, k)

@@ -1,0 +1,91 @@
+"""Python side of the compiled backend's data layout: the packed tree and the state arrays.
+
+The kernels (:mod:`.kernels`) are compiled for exactly one signature each, so everything they get
+goes through here first:
+
+* :func:`pack` flattens a :class:`~igen_cli.model.tree.RigidBodyTree` (and a rendered inertia
+  ``I_a``) into one int64 and one float64 array; ``kernels._unpack`` reads the same layout back as
+  views (change both together);
+* :func:`as_f64` and :func:`stack_rows` turn the caller's state arrays into C-contiguous, writeable
+  float64 ``(B, k)`` rows and check their shapes.
+
+Per-body quantities live in flat float arrays, body i's 3-vector at ``[3i:3i+3]`` and its 3x3
+matrix row-major at ``[9i:9i+9]``; the N x N mass matrix row-major. Flat indexing keeps the
+per-state code free of stride arithmetic (about 20 % faster than 2-D/3-D views, measured).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..tree import RigidBodyTree
+
+
+def pack(tree: RigidBodyTree, inertia_a):
+    """The packed tree ``(ti (4, nb) int64, tf float64)`` with ``inertia_a`` and the total mass.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    inertia_a : array_like, shape (3, 3)
+        The inertia to render (eq. 7), baked in; zeros when only the dynamics are wanted.
+
+    Returns
+    -------
+    ti : ndarray, shape (4, nb), int64
+        ``parent``, ``motor_index`` (the frame's -1 as 0, never read), ``active`` (mass or inertia),
+        ``has_inertia``.
+    tf : ndarray, float64
+        ``ratio, mass, com0, inertia0, axis0, origin0, inertia_a`` flattened, then the total mass.
+    """
+    nb = len(tree.bodies)
+    has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
+    ti = np.array([tree.parent, np.maximum(tree.motor_index, 0),   # the frame's -1 is never read
+                   (tree.mass != 0.0) | has_inertia, has_inertia], dtype=np.int64)
+    tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
+                                                     tree.axis0, tree.origin0, inertia_a)]
+                        + [[float(np.sum(tree.mass))]]).astype(np.float64)
+    return ti, tf
+
+
+def as_f64(x):
+    """``x`` as a C-contiguous, writeable float64 array: the one type the kernels are compiled for."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
+
+
+def stack_rows(name, *arrays):
+    """C-contiguous float64 ``(B, k)`` views of ``(..., k)`` arrays sharing one leading shape.
+
+    Parameters
+    ----------
+    name : str
+        The caller's name, for the error message.
+    *arrays : tuple of (array_like, int, str)
+        Each array with its last dimension ``k`` and its name.
+
+    Returns
+    -------
+    lead : tuple
+        The common leading shape.
+    rows : list of ndarray
+        Each array reshaped to ``(B, k)``, ``B = prod(lead)``.
+
+    Raises
+    ------
+    ValueError
+        On a wrong last dimension or leading shapes that differ.
+    """
+    out = []
+    lead = None
+    for x, k, what in arrays:
+        a = as_f64(x)
+        if a.ndim < 1 or a.shape[-1] != k:
+            raise ValueError(f"{name}: {what} must have shape (..., {k}), got {a.shape}")
+        if lead is None:
+            lead = a.shape[:-1]
+        elif a.shape[:-1] != lead:
+            raise ValueError(f"{name}: {what} has leading shape {a.shape[:-1]}, expected {lead}")
+        out.append(a.reshape(-1, k))
+    return lead, out

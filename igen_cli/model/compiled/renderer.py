@@ -1,0 +1,112 @@
+"""The compiled rendering law of one device and one rendered inertia: :class:`FastRenderer`.
+
+Eq. (7)-(8) then (6) (and eq. 5-6 alone) from Python, one state or a batch, over the kernels of
+:mod:`.kernels`; held to :func:`igen_cli.model.rendering.render` and
+:func:`igen_cli.model.dynamics.inverse_dynamics` by the physics tests (every backend, every tree).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
+from ..tree import RigidBodyTree
+from .kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows, _scratch_size, _unpack
+from .layout import as_f64 as _f64
+from .layout import pack as _pack
+from .layout import stack_rows as _stack
+
+
+class FastRenderer:
+    """The rendering law (eq. 7-8, then 6) of one device and one rendered inertia, compiled.
+
+    ``tree`` is any :class:`RigidBodyTree`; ``inertia_a`` the 3x3 inertia to render (frame
+    coordinates); ``threshold`` the singularity threshold on ``sigma_min/sigma_max`` of M12 (``None``
+    disables the check: the measure is returned and the accelerations may be non-finite).
+    Results agree with :func:`igen_cli.model.rendering.render` to rounding.
+    """
+
+    def __init__(self, tree: RigidBodyTree, inertia_a,
+                 threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD):
+        Ia = np.array(inertia_a, dtype=np.float64)
+        if Ia.shape != (3, 3):
+            raise ValueError(f"inertia_a: expected a 3x3 matrix, got shape {Ia.shape}")
+        self.tree = tree
+        Ia.setflags(write=False)
+        self.inertia_a = Ia                     # baked into the packed tree: fixed per instance
+        self.threshold = None if threshold is None else float(threshold)
+        self.n = tree.n_motors
+        self.nb = len(tree.bodies)
+        self._ti, self._tf = _pack(tree, Ia)
+        *self._tree_args, self._Ia = _unpack.py_func(self._ti, self._tf)
+        self._tree_args = tuple(self._tree_args)
+        self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
+
+    def render_one(self, q, omega_B, q_dot, domega_B):
+        """Eq. (7)-(8), (6) at one state: ``(q_ddot (n,), tau_m (n,), tau_des (3,), measure)``.
+
+        Raises :class:`~igen_cli.errors.SingularityError` when ``measure < threshold``. Not
+        re-entrant: the instance's scratch buffer is shared (use one instance per thread)."""
+        q, omega_B, q_dot, domega_B = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B)
+        n = self.n
+        if q.shape != (n,) or q_dot.shape != (n,) or omega_B.shape != (3,) or domega_B.shape != (3,):
+            raise ValueError(f"render_one: expected q, q_dot of shape ({n},) and omega_B, domega_B of "
+                             f"shape (3,), got {q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
+        out = _render_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf)
+        measure = out[2 * n + 3]
+        threshold = self.threshold
+        if threshold is not None and not measure >= threshold:
+            check_measure(measure, threshold, q)
+        return out[:n], out[n:2 * n], out[2 * n:2 * n + 3], float(measure)
+
+    def render_batch(self, q, omega_B, q_dot, domega_B):
+        """:meth:`render_one` over a batch: ``q (B, n), omega_B (B, 3), q_dot (B, n),
+        domega_B (B, 3)`` (any common leading shape) -> results with that leading shape.
+
+        Raises :class:`~igen_cli.errors.SingularityError` naming the first state below threshold."""
+        n = self.n
+        lead, (Q, W, QD, DW) = _stack("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
+                                      (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
+        B = Q.shape[0]
+        q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
+        _render_rows(*self._tree_args, self._Ia, Q, W, QD, DW, self._buf, q_ddot, tau_m, tau_des, measure)
+        if self.threshold is not None and not (measure >= self.threshold).all():
+            check_measure(measure, self.threshold, Q)
+        return (q_ddot.reshape(lead + (n,)), tau_m.reshape(lead + (n,)), tau_des.reshape(lead + (3,)),
+                measure.reshape(lead))
+
+    def inverse_dynamics_one(self, q, omega_B, q_dot, domega_B, q_ddot):
+        """Eq. (5) and (6) at one state: ``tau (3 + n,) = [tau_a, tau_m]`` (a fresh array), as
+        :meth:`inverse_dynamics_batch` of one row with a quarter of its call overhead (~2 us)."""
+        q, omega_B, q_dot, domega_B, q_ddot = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B), _f64(q_ddot)
+        n = self.n
+        if q.shape != (n,) or q_dot.shape != (n,) or q_ddot.shape != (n,) or omega_B.shape != (3,) \
+                or domega_B.shape != (3,):
+            raise ValueError(f"inverse_dynamics_one: expected q, q_dot, q_ddot of shape ({n},) and omega_B, "
+                             f"domega_B of shape (3,), got {q.shape}, {q_dot.shape}, {q_ddot.shape}, "
+                             f"{omega_B.shape}, {domega_B.shape}")
+        return _inverse_dynamics_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, q_ddot, self._buf)
+
+    def inverse_dynamics_batch(self, q, omega_B, q_dot, domega_B, q_ddot):
+        """Eq. (5) and (6) for a batch: ``tau (..., 3 + n) = [tau_a, tau_m]``, as
+        :func:`igen_cli.model.dynamics.inverse_dynamics` (independent of ``inertia_a``)."""
+        n = self.n
+        lead, (Q, W, QD, DW, QDD) = _stack(
+            "inverse_dynamics_batch", (q, n, "q"), (omega_B, 3, "omega_B"), (q_dot, n, "q_dot"),
+            (domega_B, 3, "domega_B"), (q_ddot, n, "q_ddot"))
+        tau = np.empty((Q.shape[0], n + 3))
+        _inverse_dynamics_rows(*self._tree_args, Q, W, QD, DW, QDD, self._buf, tau)
+        return tau.reshape(lead + (n + 3,))
+
+    def warmup(self):
+        """Compile (or load from the cache) every kernel now; returns ``self``."""
+        z, z3 = np.zeros(self.n), np.zeros(3)
+        thr, self.threshold = self.threshold, None
+        try:
+            self.render_one(z, z3, z, z3)
+            self.render_batch(z[None], z3[None], z[None], z3[None])
+            self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
+            self.inverse_dynamics_one(z, z3, z, z3, z)
+        finally:
+            self.threshold = thr
+        return self
