@@ -13,8 +13,17 @@ passes through the frame origin, and the flywheels' ring pairs cancel each other
 torques exactly. ``LOPSIDED`` (in ``EXTRA_TREES``) is a hand-built tree with none of that: joint
 origins off the centre, oblique axes, a body on a body, gear ratios, and one motor driving two joints
 with ratios of opposite signs. It has 2 motors (M12 has rank 2), so it is not a renderer, only a
-multibody test piece.
+multibody test piece. ``GEARED`` is its renderer twin: a DGG-like serial chain of three motors
+through gear ratios 2, -0.8 and 3 (one negative), joints off the centre, offset centres of mass and
+non-diagonal inertias, and a counterweight on the outer gimbal driven by the wheel motor (a motor
+with two joints on different bodies); M12 keeps rank 3 away from the inner gimbal's lock.
+
+``DEVICE_TREES`` are the shipped device files (``devices/*.yaml``, ``dgg-tree`` included) through
+the loader. ``ALL_TREES`` is every tree, ``RENDERERS`` those with rank-3 M12 (all but LOPSIDED):
+the physics oracles run over them on every backend (``conftest.backend``).
 """
+
+from functools import lru_cache
 
 from igen_cli.model.tree import Body, RigidBodyTree
 from igen_plugins.dgg import DoubleGimbalGyroscope
@@ -110,5 +119,50 @@ def lopsided():
     return RigidBodyTree([Body(**b) for b in LOPSIDED], LOPSIDED_MOTORS)
 
 
-EXTRA_TREES = {"lopsided": lopsided}
-ALL_TREES = {**TREES, **EXTRA_TREES}
+GEARED_MOTORS = ("outer", "inner", "wheel")
+GEARED = [
+    {"name": "frame", "mass": 0.3, "com": (0.004, -0.006, 0.003),
+     "inertia": ((1.9e-3, 6.0e-5, -4.0e-5), (6.0e-5, 2.2e-3, 3.0e-5), (-4.0e-5, 3.0e-5, 1.7e-3))},
+    {"name": "outer", "mass": 0.06, "com": (0.012, 0.004, -0.003),
+     "inertia": ((2.0e-4, 1.0e-5, 0.0), (1.0e-5, 1.6e-4, -6.0e-6), (0.0, -6.0e-6, 1.8e-4)),
+     "parent": "frame", "axis": (1.0, 0.0, 0.0), "origin": (0.01, 0.005, -0.004), "motor": "outer",
+     "ratio": 2.0},
+    {"name": "inner", "mass": 0.05, "com": (-0.002, 0.015, 0.004),
+     "inertia": ((1.2e-4, -4.0e-6, 3.0e-6), (-4.0e-6, 1.4e-4, 0.0), (3.0e-6, 0.0, 1.1e-4)),
+     "parent": "outer", "axis": (0.0, 1.0, 0.0), "origin": (0.012, 0.0, 0.006), "motor": "inner",
+     "ratio": -0.8},
+    {"name": "wheel", "mass": 0.2, "com": (0.001, -0.0015, 0.018),
+     "inertia": ((2.9e-4, 3.0e-6, -2.0e-6), (3.0e-6, 3.1e-4, 4.0e-6), (-2.0e-6, 4.0e-6, 5.7e-4)),
+     "parent": "inner", "axis": (0.0, 0.0, 1.0), "origin": (0.003, 0.014, 0.0), "motor": "wheel",
+     "ratio": 3.0},
+    {"name": "counterweight", "mass": 0.04, "com": (-0.02, 0.01, 0.0),
+     "inertia": ((3.0e-5, 0.0, 2.0e-6), (0.0, 2.5e-5, 0.0), (2.0e-6, 0.0, 3.5e-5)),
+     "parent": "outer", "axis": (0.6, 0.0, 0.8), "origin": (-0.015, 0.0, 0.01), "motor": "wheel",
+     "ratio": -1.25},
+]
+
+
+def geared():
+    return RigidBodyTree([Body(**b) for b in GEARED], GEARED_MOTORS, wheels=("wheel",))
+
+
+DEVICES = ("dgg", "dgg-tree", "flywheels", "prototype")
+
+
+def _device(name):
+    from igen_cli.device import load_device
+    return lambda: load_device(name).tree
+
+
+EXTRA_TREES = {"lopsided": lopsided, "geared": geared}
+DEVICE_TREES = {f"device-{d}": _device(d) for d in DEVICES}
+ALL_TREES = {name: lru_cache(maxsize=None)(make)
+             for name, make in {**TREES, **EXTRA_TREES, **DEVICE_TREES}.items()}
+RENDERERS = sorted(name for name in ALL_TREES if name != "lopsided")
+TREE_BODIES = {"lopsided": (LOPSIDED, LOPSIDED_MOTORS), "geared": (GEARED, GEARED_MOTORS)}
+
+
+def bodies_of(tree):
+    """The literal body dicts of any tree (``Body`` fields), for the engines built body by body."""
+    import dataclasses
+    return [dataclasses.asdict(b) for b in tree.bodies]

@@ -24,3 +24,12 @@ def prototype_like():
 def any_tree(request):
     """Each of the three trees in turn: ``(name, tree)``."""
     return request.param, TREES[request.param]()
+
+
+@pytest.fixture(scope="session", params=["numpy", "compiled"])
+def backend(request):
+    """Each model backend in turn (``igen_cli.model.backend``): every physics oracle runs on the
+    numpy reference and on the compiled production path."""
+    from igen_cli.model.backend import BACKENDS, get_backend
+    assert request.param in BACKENDS
+    return get_backend(request.param)

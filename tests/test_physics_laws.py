@@ -11,6 +11,9 @@
 (g) the DGG's gimbal lock at theta = 90 deg;
 (h) with no torque at all, the angular momentum in inertial coordinates and the kinetic energy are
     conserved along forward_dynamics (the frame's orientation integrated with dR/dt = R hat(Omega)).
+
+Every law runs on both backends (the ``backend`` fixture: numpy reference, compiled production)
+over every tree of ``_trees`` (renderers for the rendering law, every tree for the others).
 """
 
 import numpy as np
@@ -18,13 +21,9 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from _trees import ALL_TREES, TREES
+from _trees import ALL_TREES, RENDERERS
 from igen_cli.errors import SingularityError
-from igen_cli.model import (angular_momentum, bias, desired_torque, forward_dynamics,
-                            inverse_dynamics, kinetic_energy, locked_inertia, mass_matrix, render,
-                            singularity_measure)
-
-NAMES = sorted(TREES)
+from igen_cli.model import desired_torque
 
 
 def skew(v):
@@ -64,15 +63,15 @@ def close(actual, expected, rtol=1e-9):
     assert_allclose(actual, expected, rtol=rtol, atol=rtol * np.max(np.abs(expected)))
 
 
-@pytest.fixture(scope="module", params=NAMES)
+@pytest.fixture(scope="module", params=RENDERERS)
 def tree(request):
-    """The three devices (renderers)."""
-    return TREES[request.param]()
+    """Every renderer (M12 of rank 3): the concepts, the geared tree and the shipped devices."""
+    return ALL_TREES[request.param]()
 
 
 @pytest.fixture(scope="module", params=sorted(ALL_TREES))
 def multibody(request):
-    """The three devices and the lopsided test tree (off-centre joints, ratios, a shared motor)."""
+    """Every tree, the lopsided one (off-centre joints, ratios, a shared motor) included."""
     return ALL_TREES[request.param]()
 
 
@@ -101,7 +100,7 @@ def trajectory(n, seed):
     return at
 
 
-def test_energy_balance(multibody):
+def test_energy_balance(multibody, backend):
     """dT/dt equals the power of the user's torque and of the motors (no friction, eq. 3)."""
     tree = multibody
     at = trajectory(tree.n_motors, 21)
@@ -109,10 +108,10 @@ def test_energy_balance(multibody):
     h = 1e-3
     stencil = t[:, None] + h * np.arange(-4, 5)
     q, om, qd, _, _ = at(stencil)
-    T = kinetic_energy(tree, q, om, qd)
+    T = backend.kinetic_energy(tree, q, om, qd)
     dT = T @ FD8 / h
     q, om, qd, dom, qdd = at(t)
-    tau = inverse_dynamics(tree, q, om, qd, dom, qdd)
+    tau = backend.inverse_dynamics(tree, q, om, qd, dom, qdd)
     power = np.einsum("ki,ki->k", tau, np.concatenate([om, qd], -1))
     assert np.max(np.abs(power)) > 1e-2  # a motion that actually exchanges energy
     assert_allclose(dT, power, rtol=0, atol=1e-7 * np.max(np.abs(power)))
@@ -120,71 +119,71 @@ def test_energy_balance(multibody):
 
 # --- (b) forward and inverse dynamics --------------------------------------------------------------
 
-def test_forward_dynamics_inverts_inverse_dynamics(multibody):
+def test_forward_dynamics_inverts_inverse_dynamics(multibody, backend):
     tree = multibody
     n = tree.n_motors
     q, om, qd, dom, qdd = random_states(n, 22)
-    tau = inverse_dynamics(tree, q, om, qd, dom, qdd)
-    dom2, qdd2 = forward_dynamics(tree, q, om, qd, tau[:, :3], tau[:, 3:])
+    tau = backend.inverse_dynamics(tree, q, om, qd, dom, qdd)
+    dom2, qdd2 = backend.forward_dynamics(tree, q, om, qd, tau[:, :3], tau[:, 3:])
     close(dom2, dom)
     close(qdd2, qdd)
     rng = np.random.default_rng(23)
     tau_a, tau_m = rng.normal(0, 0.1, (20, 3)), rng.normal(0, 0.05, (20, n))
-    dom3, qdd3 = forward_dynamics(tree, q, om, qd, tau_a, tau_m)
-    back = inverse_dynamics(tree, q, om, qd, dom3, qdd3)
+    dom3, qdd3 = backend.forward_dynamics(tree, q, om, qd, tau_a, tau_m)
+    back = backend.inverse_dynamics(tree, q, om, qd, dom3, qdd3)
     close(back[:, :3], tau_a)
     close(back[:, 3:], tau_m)
 
 
 # --- (c), (d) the rendering law ---------------------------------------------------------------------
 
-def test_render_produces_eq7_torque(tree):
+def test_render_produces_eq7_torque(tree, backend):
     n = tree.n_motors
     q, om, qd, dom, _ = random_states(n, 24)
     rng = np.random.default_rng(25)
     for k, Ia in enumerate(random_spd(rng, len(q))):
-        r = render(tree, q[k], om[k], qd[k], dom[k], Ia)
+        r = backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)
         want = tau_eq7(Ia, om[k], dom[k])
         close(r.tau_des, want)
         close(desired_torque(Ia, om[k], dom[k]), want)
-        tau = inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot)
+        tau = backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot)
         close(tau[:3], want)          # the user feels I_a
         close(tau[3:], r.tau_m)       # the control law's torques are the ones that move the motors
 
 
-def test_render_with_redundant_motors_is_minimum_norm(prototype_like):
+def test_render_with_redundant_motors_is_minimum_norm(prototype_like, backend):
     """4 motors: q_ddot has no component in the null space of M12 (any other solution would)."""
     tree = prototype_like
     assert tree.n_motors == 4
     q, om, qd, dom, _ = random_states(4, 26)
     rng = np.random.default_rng(27)
     for k, Ia in enumerate(random_spd(rng, len(q))):
-        r = render(tree, q[k], om[k], qd[k], dom[k], Ia)
-        M12 = mass_matrix(tree, q[k])[:3, 3:]
+        r = backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)
+        M12 = backend.mass_matrix(tree, q[k])[:3, 3:]
         _, s, Vt = np.linalg.svd(M12)
         null = Vt[3]
         assert s[2] > 1e-3 * s[0]
         assert abs(null @ r.q_ddot) < 1e-9 * np.linalg.norm(r.q_ddot)
         # and adding a null-space motion changes the motor effort, not the user's torque
-        tau = inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot + 10.0 * null)
+        tau = backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot + 10.0 * null)
         close(tau[:3], tau_eq7(Ia, om[k], dom[k]))
 
 
-def test_rendering_own_inertia_at_rest_needs_no_motor_motion(tree):
+def test_rendering_own_inertia_at_rest_needs_no_motor_motion(tree, backend):
     n = tree.n_motors
     q, om, _, dom, _ = random_states(n, 28)
     for k in range(len(q)):
-        Ia = locked_inertia(tree, q[k])
-        r = render(tree, q[k], om[k], np.zeros(n), dom[k], Ia)
+        Ia = backend.locked_inertia(tree, q[k])
+        r = backend.render(tree, q[k], om[k], np.zeros(n), dom[k], Ia)
         assert np.max(np.abs(r.q_ddot)) < 1e-9
     # the check can fail: another inertia needs motor accelerations
-    r = render(tree, q[0], om[0], np.zeros(n), dom[0], 1.5 * locked_inertia(tree, q[0]))
+    r = backend.render(tree, q[0], om[0], np.zeros(n), dom[0], 1.5 * backend.locked_inertia(tree, q[0]))
     assert np.max(np.abs(r.q_ddot)) > 1e-3
 
 
 # --- (e) batches ------------------------------------------------------------------------------------
 
-def test_batch_equals_single(multibody):
+def test_batch_equals_single(multibody, backend):
     tree = multibody
     n = tree.n_motors
     q, om, qd, dom, qdd = random_states(n, 29, 12)
@@ -197,32 +196,32 @@ def test_batch_equals_single(multibody):
         return x.reshape(shape + x.shape[1:])
 
     batched = {
-        "M": mass_matrix(tree, b(q)),
-        "tau": inverse_dynamics(tree, b(q), b(om), b(qd), b(dom), b(qdd)),
-        "bias": bias(tree, b(q), b(om), b(qd)),
-        "T": kinetic_energy(tree, b(q), b(om), b(qd)),
-        "h": angular_momentum(tree, b(q), b(om), b(qd)),
-        "I": locked_inertia(tree, b(q)),
-        "fd": np.concatenate(forward_dynamics(tree, b(q), b(om), b(qd), b(tau_a), b(tau_m)), -1),
-        "measure": singularity_measure(tree, b(q)),
+        "M": backend.mass_matrix(tree, b(q)),
+        "tau": backend.inverse_dynamics(tree, b(q), b(om), b(qd), b(dom), b(qdd)),
+        "bias": backend.bias(tree, b(q), b(om), b(qd)),
+        "T": backend.kinetic_energy(tree, b(q), b(om), b(qd)),
+        "h": backend.angular_momentum(tree, b(q), b(om), b(qd)),
+        "I": backend.locked_inertia(tree, b(q)),
+        "fd": np.concatenate(backend.forward_dynamics(tree, b(q), b(om), b(qd), b(tau_a), b(tau_m)), -1),
+        "measure": backend.singularity_measure(tree, b(q)),
     }
     renders = tree.n_motors >= 3
     if renders:
-        batched["render"] = np.concatenate(render(tree, b(q), b(om), b(qd), b(dom), Ia)[:3], -1)
+        batched["render"] = np.concatenate(backend.render(tree, b(q), b(om), b(qd), b(dom), Ia)[:3], -1)
     for k in range(12):
         i, j = np.unravel_index(k, shape)
         single = {
-            "M": mass_matrix(tree, q[k]),
-            "tau": inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], qdd[k]),
-            "bias": bias(tree, q[k], om[k], qd[k]),
-            "T": kinetic_energy(tree, q[k], om[k], qd[k]),
-            "h": angular_momentum(tree, q[k], om[k], qd[k]),
-            "I": locked_inertia(tree, q[k]),
-            "fd": np.concatenate(forward_dynamics(tree, q[k], om[k], qd[k], tau_a[k], tau_m[k]), -1),
-            "measure": singularity_measure(tree, q[k]),
+            "M": backend.mass_matrix(tree, q[k]),
+            "tau": backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], qdd[k]),
+            "bias": backend.bias(tree, q[k], om[k], qd[k]),
+            "T": backend.kinetic_energy(tree, q[k], om[k], qd[k]),
+            "h": backend.angular_momentum(tree, q[k], om[k], qd[k]),
+            "I": backend.locked_inertia(tree, q[k]),
+            "fd": np.concatenate(backend.forward_dynamics(tree, q[k], om[k], qd[k], tau_a[k], tau_m[k]), -1),
+            "measure": backend.singularity_measure(tree, q[k]),
         }
         if renders:
-            single["render"] = np.concatenate(render(tree, q[k], om[k], qd[k], dom[k], Ia)[:3], -1)
+            single["render"] = np.concatenate(backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)[:3], -1)
         for key, value in single.items():
             assert np.shape(value) == np.shape(batched[key][i, j]), key
             assert_allclose(batched[key][i, j], value, rtol=1e-15,
@@ -231,10 +230,10 @@ def test_batch_equals_single(multibody):
 
 # --- (f) the paper's numbers --------------------------------------------------------------------------
 
-def test_paper_flywheels_mass_and_total_inertia(paper_flywheels):
+def test_paper_flywheels_mass_and_total_inertia(paper_flywheels, backend):
     assert paper_flywheels.total_mass == pytest.approx(0.883, rel=1e-12)
     q = np.random.default_rng(31).uniform(-np.pi, np.pi, (10, 3))
-    I = locked_inertia(paper_flywheels, q)
+    I = backend.locked_inertia(paper_flywheels, q)
     # section III: I_t = 5.11e-3 kg m^2 about each axis, whatever the wheels' angles
     assert_allclose(np.diagonal(I, axis1=-2, axis2=-1), 5.11e-3, rtol=1e-3)
     assert_allclose(I - np.diagonal(I, axis1=-2, axis2=-1)[..., None] * np.eye(3), 0, atol=1e-15)
@@ -248,39 +247,39 @@ def test_paper_dgg_mass(paper_dgg, paper_flywheels):
 
 # --- (g) the DGG's gimbal lock ---------------------------------------------------------------------------
 
-def test_dgg_singularity_raises(paper_dgg):
+def test_dgg_singularity_raises(paper_dgg, backend):
     om, qd, dom, Ia = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.2, 52.0]), np.ones(3), 6.62e-3 * np.eye(3)
-    render(paper_dgg, np.array([0.4, np.radians(45), 0.7]), om, qd, dom, Ia)  # fine away from it
+    backend.render(paper_dgg, np.array([0.4, np.radians(45), 0.7]), om, qd, dom, Ia)  # fine away from it
     with pytest.raises(SingularityError):
-        render(paper_dgg, np.array([0.4, np.pi / 2 - 1e-6, 0.7]), om, qd, dom, Ia)
+        backend.render(paper_dgg, np.array([0.4, np.pi / 2 - 1e-6, 0.7]), om, qd, dom, Ia)
     with pytest.raises(SingularityError):
-        render(paper_dgg, np.array([-1.0, -np.pi / 2 + 1e-6, 2.0]), om, qd, dom, Ia)
+        backend.render(paper_dgg, np.array([-1.0, -np.pi / 2 + 1e-6, 2.0]), om, qd, dom, Ia)
 
 
-def test_dgg_singularity_measure_falls_to_zero(paper_dgg):
+def test_dgg_singularity_measure_falls_to_zero(paper_dgg, backend):
     rng = np.random.default_rng(32)
     theta = np.linspace(0.0, np.pi / 2 - 1e-6, 60)
     for _ in range(3):
         phi, psi = rng.uniform(-np.pi, np.pi, 2)
         q = np.stack([np.full_like(theta, phi), theta, np.full_like(theta, psi)], -1)
-        m = singularity_measure(paper_dgg, q)
+        m = backend.singularity_measure(paper_dgg, q)
         assert np.all(np.diff(m) < 0)
         assert m[0] > 0.4
         assert m[-1] < 1e-5
         # the same on the way to -90 deg
         q[:, 1] = -theta
-        assert np.all(np.diff(singularity_measure(paper_dgg, q)) < 0)
+        assert np.all(np.diff(backend.singularity_measure(paper_dgg, q)) < 0)
 
 
 # --- (h) conservation with no torque --------------------------------------------------------------------
 
-def free_motion(tree, q0, om0, qd0, duration):
+def free_motion(backend, tree, q0, om0, qd0, duration):
     n = tree.n_motors
 
     def rhs(t, y):
         R = y[:9].reshape(3, 3)
         q, om, qd = y[9:9 + n], y[9 + n:12 + n], y[12 + n:]
-        dom, qdd = forward_dynamics(tree, q, om, qd, np.zeros(3), np.zeros(n))
+        dom, qdd = backend.forward_dynamics(tree, q, om, qd, np.zeros(3), np.zeros(n))
         return np.concatenate([(R @ skew(om)).ravel(), qd, dom, qdd])
 
     y0 = np.concatenate([np.eye(3).ravel(), q0, om0, qd0])
@@ -293,7 +292,7 @@ def free_motion(tree, q0, om0, qd0, duration):
 
 
 @pytest.mark.parametrize("name", sorted(ALL_TREES))
-def test_free_motion_conserves_momentum_and_energy(name):
+def test_free_motion_conserves_momentum_and_energy(name, backend):
     tree = ALL_TREES[name]()
     n = tree.n_motors
     rng = np.random.default_rng(33)
@@ -301,18 +300,18 @@ def test_free_motion_conserves_momentum_and_energy(name):
     om0 = rng.normal(0, 2.0, 3)
     qd0 = rng.normal(0, 2.0, n)
     qd0[-1] = 50.0
-    R, q, om, qd = free_motion(tree, q0, om0, qd0, 0.4)
-    if name in ("dgg", "offset_mass"):
+    R, q, om, qd = free_motion(backend, tree, q0, om0, qd0, 0.4)
+    if name in ("dgg", "offset_mass", "device-dgg", "device-dgg-tree", "device-prototype"):
         assert np.max(np.abs(q[:, 1])) < np.radians(80)  # stayed away from gimbal lock
-    if name == "dgg":
+    if name in ("dgg", "device-dgg", "device-dgg-tree"):
         # the paper's DGG: massless gimbals with free motors transmit no torque at all (a spherical
         # joint), so the isotropic frame keeps its rate while the wheel precesses inside it
         assert_allclose(om, np.broadcast_to(om0, om.shape), rtol=0, atol=1e-9)
         assert np.max(np.abs(qd[:, :2] - qd0[:2])) > 1e-2
     else:
         assert np.max(np.abs(om - om0)) > 1e-2  # the frame's rate does change: momentum is exchanged
-    L = np.einsum("kij,kj->ki", R, angular_momentum(tree, q, om, qd))
-    T = kinetic_energy(tree, q, om, qd)
+    L = np.einsum("kij,kj->ki", R, backend.angular_momentum(tree, q, om, qd))
+    T = backend.kinetic_energy(tree, q, om, qd)
     assert_allclose(L, np.broadcast_to(L[0], L.shape), rtol=0, atol=1e-8 * np.linalg.norm(L[0]))
     assert_allclose(T, T[0], rtol=1e-8)
     # the orientation stayed a rotation (the integration itself is trustworthy)

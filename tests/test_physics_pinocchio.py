@@ -5,7 +5,8 @@ tree): a free-flyer root (the hand-held frame, at a random pose in the world) wi
 joints. The flywheels concept's two rings per axis get their own Pinocchio joints; the test gives
 them equal rates and sums their torques (the shared motor). ``_trees.LOPSIDED``, a hand-built tree
 with off-centre joints, oblique axes, gear ratios and a motor shared by two joints, is converted body
-by body. Gravity is zero.
+by body, and so are the other trees (``GEARED``, the shipped device files), from their bodies.
+Gravity is zero. Every comparison runs on both model backends (the ``backend`` fixture).
 
 Conventions: Pinocchio's free-flyer velocity is the frame's twist in its LOCAL coordinates, linear
 velocity of the frame origin then angular velocity, the latter being igen's Omega_B. igen's model
@@ -21,8 +22,7 @@ import pinocchio as pin
 import pytest
 from numpy.testing import assert_allclose
 
-from _trees import ALL_TREES, LOPSIDED, LOPSIDED_MOTORS, PARAMS
-from igen_cli.model import inverse_dynamics, kinetic_energy, mass_matrix
+from _trees import ALL_TREES, PARAMS, TREE_BODIES, bodies_of
 
 N_STATES = 20
 
@@ -123,10 +123,17 @@ def pin_bodies(bodies, motors):
     return model, G
 
 
+def _from_tree(name):
+    """A tree without literal concept parameters, converted body by body."""
+    if name in TREE_BODIES:
+        return lambda: pin_bodies(*TREE_BODIES[name])
+    return lambda: pin_bodies(bodies_of(ALL_TREES[name]()), ALL_TREES[name]().motors)
+
+
 PIN_MODELS = {"dgg": lambda: pin_dgg(PARAMS["dgg"]),
               "flywheels": lambda: pin_flywheels(PARAMS["flywheels"]),
               "offset_mass": lambda: pin_offset_mass(PARAMS["offset_mass"]),
-              "lopsided": lambda: pin_bodies(LOPSIDED, LOPSIDED_MOTORS)}
+              **{name: _from_tree(name) for name in ALL_TREES if name not in PARAMS}}
 
 
 class PinDevice:
@@ -201,10 +208,10 @@ def test_pinocchio_model_has_the_same_mass(device):
     assert dev.G.shape[1] == tree.n_motors
 
 
-def test_inverse_dynamics_matches_rnea_with_com_held(device):
+def test_inverse_dynamics_matches_rnea_with_com_held(device, backend):
     name, tree, dev = device
     poses, q, omega, qd, domega, qdd = random_states(tree.n_motors, 11)
-    ours = inverse_dynamics(tree, q, omega, qd, domega, qdd)
+    ours = backend.inverse_dynamics(tree, q, omega, qd, domega, qdd)
     for k in range(len(q)):
         qpin = dev.configuration(poses[k], q[k])
         v = dev.velocity(qpin, omega[k], qd[k])
@@ -215,11 +222,12 @@ def test_inverse_dynamics_matches_rnea_with_com_held(device):
         close(ours[k, 3:], tau_m)
 
 
-def test_velocity_terms_match_rnea(device):
+def test_velocity_terms_match_rnea(device, backend):
     """Zero Omega_dot and q_ddot (the base still accelerates linearly to hold the COM)."""
     name, tree, dev = device
     poses, q, omega, qd, domega, qdd = random_states(tree.n_motors, 12)
-    ours = inverse_dynamics(tree, q, omega, qd, 0 * domega, 0 * qdd)
+    ours = backend.bias(tree, q, omega, qd)
+    close(backend.inverse_dynamics(tree, q, omega, qd, 0 * domega, 0 * qdd), ours, 1e-12)
     for k in range(len(q)):
         qpin = dev.configuration(poses[k], q[k])
         v = dev.velocity(qpin, omega[k], qd[k])
@@ -228,10 +236,10 @@ def test_velocity_terms_match_rnea(device):
         close(ours[k], np.concatenate([tau_a, tau_m]))
 
 
-def test_kinetic_energy_matches_pinocchio(device):
+def test_kinetic_energy_matches_pinocchio(device, backend):
     name, tree, dev = device
     poses, q, omega, qd, _, _ = random_states(tree.n_motors, 13)
-    ours = kinetic_energy(tree, q, omega, qd)
+    ours = backend.kinetic_energy(tree, q, omega, qd)
     for k in range(len(q)):
         qpin = dev.configuration(poses[k], q[k])
         v = dev.velocity(qpin, omega[k], qd[k])
@@ -241,12 +249,12 @@ def test_kinetic_energy_matches_pinocchio(device):
         close(ours[k], T_pin)
 
 
-def test_mass_matrix_is_crba_with_zero_linear_momentum(device):
+def test_mass_matrix_is_crba_with_zero_linear_momentum(device, backend):
     """igen's M is Pinocchio's CRBA matrix with the base linear velocity eliminated by zero linear
     momentum (COM at rest): v_pin = P Theta_dot, M = P^T M_pin P."""
     name, tree, dev = device
     poses, q, *_ = random_states(tree.n_motors, 14)
-    ours = mass_matrix(tree, q)
+    ours = backend.mass_matrix(tree, q)
     n = tree.n_motors
     for k in range(len(q)):
         qpin = dev.configuration(poses[k], q[k])
