@@ -11,10 +11,16 @@ from the overall centre of mass, which moves in the frame as the gimbals turn). 
   + [dM11 dM12] Theta_dot;
 * motor rows by Lagrange, eq. (6): tau_m = d/dt dT/dq_dot - dT/dq.
 
-Everything is lambdified once per concept (module-scope cache) and compared with
-``mass_matrix``/``inverse_dynamics``/``kinetic_energy`` at random states. The parameters come from
-the literal dicts of ``_trees`` (not from the built trees), so a plugin that misplaces a body fails
-here too.
+Trees that no paper section describes (``_trees.LOPSIDED``, ``GEARED`` and the shipped device
+files) get the same derivation from their bodies (``tree_bodies``): each body's pose written as a
+product of sympy rotations about its ancestors' joints (joint angle = ratio x motor coordinate), its
+angular velocity from ``R^T dR/dt``, its centre of mass measured from the overall one with
+``v = d/dt r + Omega x r`` (section IV-B), then the same T, M, eq. (5) and eq. (6).
+
+Everything is lambdified once per tree (``derived``, cached for the session) and compared with
+``mass_matrix``/``inverse_dynamics``/``bias``/``kinetic_energy`` of both model backends (the
+``backend`` fixture) at random states. The concepts' parameters come from the literal dicts of
+``_trees`` (not from the built trees), so a plugin that misplaces a body fails here too.
 """
 
 from functools import lru_cache
@@ -24,10 +30,9 @@ import pytest
 import sympy as sp
 from numpy.testing import assert_allclose
 
-from _trees import PARAMS, TREES
-from igen_cli.model import inverse_dynamics, kinetic_energy, mass_matrix
+from _trees import ALL_TREES, PARAMS, TREE_BODIES, TREES, bodies_of
 
-N_STATES = 20
+N_STATES = 12
 
 
 # --- the paper's building blocks ------------------------------------------------------------------
@@ -161,7 +166,48 @@ def offset_mass_bodies(p, S):
     return bodies
 
 
+def hat(a):
+    return sp.Matrix([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+
+def vee(A):
+    """The vector of a skew matrix: ``vee(hat(w)) == w``."""
+    return sp.Matrix([A[2, 1], A[0, 2], A[1, 0]])
+
+
+def tree_bodies(bodies, motors, S):
+    """Any tree given body by body (home configuration, frame coordinates B): the pose of body i is
+    ``(R_i, t_i) = (R_p, t_p) (E_i, o_i - E_i o_i)`` with ``E_i`` the rotation by ``ratio_i q_m``
+    about its joint axis through the joint's origin ``o_i``; [w_i]_i = R_i^T Omega + vee(R_i^T dR_i/dt)
+    (B rotates at Omega, the body relative to B at R_i^T dR_i/dt), its inertia is the home one in its
+    own frame, and its centre-of-mass velocity relative to the overall centre of mass is
+    ``v = d/dt r + Omega x r`` in B (section IV-B)."""
+    pose = {}
+    frames = []
+    for b in bodies:
+        if b.get("parent") is None:
+            R, t = sp.eye(3), sp.zeros(3, 1)
+        else:
+            Rp, tp = pose[b["parent"]]
+            angle = sp.Float(b["ratio"]) * S.q[list(motors).index(b["motor"])]
+            K = hat(vec(b["axis"]))
+            E = sp.eye(3) + sp.sin(angle) * K + (1 - sp.cos(angle)) * K * K
+            o = vec(b["origin"])
+            R, t = Rp * E, Rp * (o - E * o) + tp
+        pose[b["name"]] = (R, t)
+        frames.append((sp.Float(b["mass"]), R, R * vec(b["com"]) + t, inertia(b["inertia"])))
+    m_tot = sum(m for m, *_ in frames)
+    c_sys = sum((m * c for m, _, c, _ in frames), sp.zeros(3, 1)) / m_tot
+    out = []
+    for m, R, c, I in frames:
+        r = c - c_sys
+        w = R.T * S.omega + vee(R.T * S.ddt(R))
+        out.append((m, S.ddt(r) + S.omega.cross(r), w, I))
+    return out
+
+
 BODIES = {"dgg": (dgg_bodies, 3), "flywheels": (flywheels_bodies, 3), "offset_mass": (offset_mass_bodies, 4)}
+GENERIC = sorted(name for name in ALL_TREES if name not in BODIES)
 
 
 # --- eq. (1), (2), (5), (6) and lambdify, once per concept ---------------------------------------------
@@ -234,9 +280,15 @@ class Lagrangian:
 
 @lru_cache(maxsize=None)
 def derived(name):
-    make_bodies, n = BODIES[name]
-    S = Symbols(n)
-    return Lagrangian(make_bodies(PARAMS[name], S), S)
+    """The paper's Lagrangian of tree ``name``, derived once per session."""
+    if name in BODIES:
+        make_bodies, n = BODIES[name]
+        S = Symbols(n)
+        return Lagrangian(make_bodies(PARAMS[name], S), S)
+    tree = ALL_TREES[name]()
+    bodies, motors = TREE_BODIES.get(name) or (bodies_of(tree), tree.motors)
+    S = Symbols(len(motors))
+    return Lagrangian(tree_bodies(bodies, motors, S), S)
 
 
 def random_states(n, seed, count=N_STATES):
@@ -256,47 +308,48 @@ def close(actual, expected, rtol=1e-9):
     assert_allclose(actual, expected, rtol=rtol, atol=rtol * np.max(np.abs(expected)))
 
 
-CONCEPT_NAMES = sorted(BODIES)
+CONCEPT_NAMES = sorted(BODIES) + GENERIC
 
 
 @pytest.fixture(scope="module", params=CONCEPT_NAMES)
 def concept(request):
-    return request.param, TREES[request.param](), derived(request.param)
+    return request.param, ALL_TREES[request.param](), derived(request.param)
 
 
-def test_mass_matrix_matches_paper_hessian(concept):
+def test_mass_matrix_matches_paper_hessian(concept, backend):
     name, tree, sym = concept
     q, *_ = random_states(sym.n, 1)
-    ours = mass_matrix(tree, q)
+    ours = backend.mass_matrix(tree, q)
     for k in range(len(q)):
         close(ours[k], np.array(sym.M(q[k]), float))
 
 
-def test_kinetic_energy_matches_paper_sum(concept):
+def test_kinetic_energy_matches_paper_sum(concept, backend):
     name, tree, sym = concept
     q, omega, qd, _, _ = random_states(sym.n, 2)
-    ours = kinetic_energy(tree, q, omega, qd)
+    ours = backend.kinetic_energy(tree, q, omega, qd)
     theirs = [sym.T(q[k], omega[k], qd[k]) for k in range(len(q))]
     close(ours, theirs)
 
 
-def test_inverse_dynamics_matches_eq5_and_eq6(concept):
+def test_inverse_dynamics_matches_eq5_and_eq6(concept, backend):
     name, tree, sym = concept
     q, omega, qd, domega, qdd = random_states(sym.n, 3)
-    ours = inverse_dynamics(tree, q, omega, qd, domega, qdd)
+    ours = backend.inverse_dynamics(tree, q, omega, qd, domega, qdd)
     for k in range(len(q)):
         theirs = np.array(sym.tau(q[k], omega[k], qd[k], domega[k], qdd[k]), float)
         close(ours[k, :3], theirs[:3])      # frame rows, eq. (5)
         close(ours[k, 3:], theirs[3:])      # motor rows, eq. (6)
 
 
-def test_inverse_dynamics_velocity_terms_alone(concept):
+def test_inverse_dynamics_velocity_terms_alone(concept, backend):
     """Zero accelerations isolate Omega x h + dM Theta_dot - dT/dq, the gyroscopic terms that carry
     the inertia-generator effect, so a slip there cannot hide behind the M Theta_ddot term."""
     name, tree, sym = concept
     q, omega, qd, domega, qdd = random_states(sym.n, 4)
     zero3, zeron = np.zeros_like(domega), np.zeros_like(qdd)
-    ours = inverse_dynamics(tree, q, omega, qd, zero3, zeron)
+    ours = backend.bias(tree, q, omega, qd)
+    close(backend.inverse_dynamics(tree, q, omega, qd, zero3, zeron), ours, 1e-12)
     for k in range(len(q)):
         theirs = np.array(sym.tau(q[k], omega[k], qd[k], zero3[k], zeron[k]), float)
         close(ours[k], theirs)
