@@ -1,10 +1,11 @@
 """The compiled kernel (igen_cli.model.fast) agrees with the numpy reference (dynamics, rendering).
 
-Trees are built here from literal parameters through the concept plugins (the paper's DGG, the
-section III flywheels, an offset-mass prototype with four motors and one with its two flywheel halves
-on one motor), so the kernel is checked on every code path of the generic tree: massless bodies,
-offset centres of mass, joints off the origin, the pseudo-inverse with n > 3, a motor driving two
-joints.
+Trees: every tree of ``_trees`` (the concepts from literal parameters, LOPSIDED and GEARED with
+their gear ratios, the shipped device files) and two offset-mass prototypes of this file (four
+motors, and the two flywheel halves on one motor), so the kernel is checked on every code path of
+the generic tree: massless bodies, offset centres of mass, joints off the origin, gear ratios of
+either sign, the pseudo-inverse with n > 3, a motor driving two joints. The rendering law needs a
+rank-3 M12, so LOPSIDED (2 motors) is checked on the dynamics only.
 
 Tolerance: 1e-12 relative, per state, against the size of the terms the quantity is made of (a
 motor torque is a difference of O(|M22 q_ddot|, |b_m|) terms; comparing it to its own size would
@@ -14,11 +15,10 @@ measure the cancellation, not the kernel).
 import numpy as np
 import pytest
 
+from _trees import ALL_TREES
 from igen_cli.errors import SingularityError
 from igen_cli.model import dynamics, rendering
 from igen_cli.model.fast import FastDynamics, FastRenderer
-from igen_plugins.dgg import DoubleGimbalGyroscope
-from igen_plugins.flywheels import ThreeFlywheels
 from igen_plugins.offset_mass import OffsetMassPrototype
 
 RTOL = 1e-12
@@ -40,14 +40,8 @@ _PROTO = {
 }
 
 TREES = {
-    "dgg": lambda: _build(DoubleGimbalGyroscope, {
-        "frame": {"mass_kg": 0.271, "inertia_kg_m2": [1.882e-3] * 3},
-        "flywheel": {"mass_kg": 0.204, "inertia_kg_m2": [0.286e-3, 0.286e-3, 0.570e-3]}}),
-    "flywheels": lambda: _build(ThreeFlywheels, {
-        "frame": {"mass_kg": 0.271, "inertia_kg_m2": [1.882e-3] * 3},
-        "ring": {"mass_kg": 0.102, "axial_inertia_kg_m2": 0.285e-3, "transverse_inertia_kg_m2": 0.143e-3,
-                 "offset_m": 0.0715}}),
-    "offset_mass": lambda: _build(OffsetMassPrototype, _PROTO),
+    **ALL_TREES,
+    "offset_mass_even": lambda: _build(OffsetMassPrototype, _PROTO),
     "offset_mass_coupled": lambda: _build(OffsetMassPrototype, dict(_PROTO, coupled=True)),
 }
 
@@ -86,6 +80,8 @@ def _assert_close(got, ref, scale, what):
 
 def test_render_agrees_with_reference(case):
     name, tree, fr = case
+    if tree.n_motors < 3:
+        pytest.skip("M12 has rank < 3: not a renderer")
     q, omega, q_dot, domega, _ = _states(tree, 300, seed=1)
     ref = rendering.render(tree, q, omega, q_dot, domega, IA, threshold=None)
     got = fr.render_batch(q, omega, q_dot, domega)
@@ -115,6 +111,8 @@ def test_inverse_dynamics_agrees_with_reference(case):
 
 def test_one_state_and_batch_agree(case):
     name, tree, fr = case
+    if tree.n_motors < 3:
+        pytest.skip("M12 has rank < 3: not a renderer")
     q, omega, q_dot, domega, _ = _states(tree, 8, seed=3)
     batch = fr.render_batch(q, omega, q_dot, domega)
     for k in range(len(q)):
@@ -257,6 +255,9 @@ def test_forward_dynamics_with_motor_inertia(case):
     got = np.concatenate([dw, qdd], 1)
     np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
     assert not np.allclose(got, np.concatenate(FastDynamics(tree).forward_batch(q, omega, q_dot, tau_a, tau_m), 1))
+    # the matrix it solves with is the one mass_matrix_batch returns
+    got_M = FastDynamics(tree, motor_inertia=J).mass_matrix_batch(q)
+    np.testing.assert_allclose(got_M, M, rtol=0, atol=1e-12 * np.abs(M).max())
 
 
 def test_inverse_dynamics_one_matches_batch(case):
