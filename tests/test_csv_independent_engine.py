@@ -40,3 +40,30 @@ def test_csv_torques_agree_with_pinocchio(tmp_path, device, args):
     tau = np.array([peer.inverse_dynamics(*row) for row in zip(q, w, dq, dw, ddq)])
     np.testing.assert_allclose(tau[:, :3], tau_a, rtol=0, atol=1e-6 * np.abs(tau_a).max())
     np.testing.assert_allclose(tau[:, 3:], tau_m, rtol=0, atol=1e-6 * np.abs(tau_m).max())
+
+
+def test_builtin_residual_is_independent_of_the_kernel():
+    """``simulate``'s rendering residual recomputes the user's torque by the numpy reference, so a
+    kernel that is a consistent model of the *wrong* device (here the wheel's gear ratio doubled in
+    its packed tree) is caught, although it agrees with itself exactly."""
+    from igen_cli.sim.scenario import Scenario
+    from igen_cli.sim.simulate import RenderingLaw, _evaluate
+
+    dev = load_device("dgg")
+    scenario = Scenario().with_(duration_s=0.2)
+    Ia = scenario.inertia(dev)
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 0.2, 21)
+    q = rng.uniform(-1.0, 1.0, (t.size, 3))
+    dq = rng.normal(0.0, 2.0, (t.size, 3)) + [0.0, 0.0, 200.0]
+    good = _evaluate(dev, scenario, RenderingLaw(dev.tree, Ia), t, q, dq)
+    assert good.residuals["rendering"] < 1e-9
+    law = RenderingLaw(dev.tree, Ia)
+    law.fast._tf[3] = 2.0                   # the wheel's ratio in the kernel's packed tree (tf[:nb])
+    bad = _evaluate(dev, scenario, law, t, q, dq)
+    assert bad.residuals["rendering"] > 1e-2
+    # the kernel against itself would not have seen it
+    omega, domega = scenario.motion(t)
+    r = law.batch(q, omega, dq, domega)
+    own = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
+    assert np.abs(own[:, :3] - r.tau_des).max() < 1e-9 * np.abs(r.tau_des).max()

@@ -8,7 +8,8 @@ computed up to then. The output is sampled at a fixed rate from the solver's den
 Proof, built in (every run):
 
 * rendering residual ``max|tau_a - tau_des| / max|tau_des|``, with ``tau_a`` recomputed from the
-  sampled states by the Newton-Euler route of eq. (5) (not from the mass matrix that eq. 8 used);
+  sampled states by the numpy reference's Newton-Euler route of eq. (5) (``dynamics``), not by the
+  compiled kernel whose mass matrix and velocity terms eq. 8 used;
 * energy residual: the change of kinetic energy against the work done by the user and the motors,
   ``max|T(t) - T(0) - int (tau_a . Omega + tau_m . q_dot) dt| / int |P| dt``; it also measures the
   integration error, since T is evaluated on the integrated states;
@@ -29,6 +30,7 @@ from scipy.integrate import OdeSolution, cumulative_simpson
 from scipy.integrate._ivp.ivp import METHODS as SCIPY_METHODS
 
 from ..model import dynamics, rendering
+from ..model.fast import FastDynamics, FastRenderer
 from .scenario import Scenario
 
 
@@ -87,46 +89,36 @@ class _Stop(Exception):
 
 
 class RenderingLaw:
-    """Eq. (8), (6) and (5) of one device and one ``I_a``: the compiled kernel when numba is there,
-    the numpy reference otherwise (same results; the kernel is tested against the reference)."""
+    """Eq. (8) and (6) of one device and one ``I_a`` by the compiled kernel (production), and eq.
+    (5)-(6) by the numpy reference's Newton-Euler recursion for the residuals: the built-in proof
+    compares the kernel with an independent route, never with itself."""
 
     def __init__(self, tree, inertia_a):
         self.tree, self.inertia_a = tree, np.asarray(inertia_a, float)
-        try:
-            from ..model.fast import FastRenderer
-        except ImportError:  # pragma: no cover - numba missing
-            self.fast = None
-        else:
-            self.fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
-        self.backend = "numba" if self.fast is not None else "numpy"
+        self.fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
+        self.backend = "numba"
 
     def one(self, q, w, qd, dw):
         """``(q_ddot, measure)`` at one state: the integrator's right-hand side."""
-        if self.fast is not None:
-            qdd, _, _, measure = self.fast.render_one(q, w, qd, dw)
-            return qdd, measure
-        r = rendering.render(self.tree, q, w, qd, dw, self.inertia_a, threshold=None)
-        return r.q_ddot, float(r.measure)
+        qdd, _, _, measure = self.fast.render_one(q, w, qd, dw)
+        return qdd, measure
 
     def batch(self, q, w, qd, dw) -> rendering.Rendering:
-        if self.fast is not None:
-            return rendering.Rendering(*self.fast.render_batch(q, w, qd, dw))
-        return rendering.render(self.tree, q, w, qd, dw, self.inertia_a, threshold=None)
+        return rendering.Rendering(*self.fast.render_batch(q, w, qd, dw))
 
     def inverse_dynamics(self, q, w, qd, dw, qdd):
-        """Eq. (5)-(6) by Newton-Euler: the independent route the residuals use."""
-        if self.fast is not None:
-            return self.fast.inverse_dynamics_batch(q, w, qd, dw, qdd)
+        """Eq. (5)-(6) by the numpy reference's Newton-Euler recursion (``dynamics.inverse_dynamics``):
+        the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
         return dynamics.inverse_dynamics(self.tree, q, w, qd, dw, qdd)
 
     def kinetic_energy(self, q, w, qd):
-        """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2). Compiled, ``M Theta_dot`` is the part of the
-        Newton-Euler forces linear in the accelerations, evaluated at accelerations = speeds: two
-        batch calls instead of the numpy mass matrix (60 ms for 2500 samples of the flywheels)."""
-        if self.fast is None:
-            return dynamics.kinetic_energy(self.tree, q, w, qd)
+        """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2) by the compiled kernel: ``M Theta_dot`` is the
+        part of its Newton-Euler forces linear in the accelerations, evaluated at accelerations =
+        speeds (two batch calls instead of the numpy mass matrix, 60 ms for 2500 samples of the
+        flywheels). Against the reference's torques in the energy residual, a cross-check too."""
         zw, zq = np.zeros_like(w), np.zeros_like(qd)
-        p = self.inverse_dynamics(q, w, qd, w, qd) - self.inverse_dynamics(q, w, qd, zw, zq)
+        p = (self.fast.inverse_dynamics_batch(q, w, qd, w, qd)
+             - self.fast.inverse_dynamics_batch(q, w, qd, zw, zq))
         return 0.5 * (np.einsum("ti,ti->t", p[:, :3], w) + np.einsum("ti,ti->t", p[:, 3:], qd))
 
 
@@ -256,8 +248,6 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     if not float(rendering.singularity_measure(tree, q0)) >= threshold:
         return None
     zero, unit = RenderingLaw(tree, np.zeros((3, 3))), RenderingLaw(tree, R)
-    if zero.fast is None:
-        return None                       # no compiled kernel: the per-point path is as fast
     motion = scenario.motion
     kk = k[:, None]
     W, DW = np.empty((B, 3)), np.empty((B, 3))          # one frame motion for every point
@@ -358,25 +348,18 @@ def replay_check(device, scenario, law, sol, t_end, washout=None):
     integrated motor state (``law.fast.render_one``; with a washout, eq. 5-6 at the washout-modified
     accelerations by ``law.fast.inverse_dynamics_one``), then ``M Theta_ddot = tau - bias`` by the
     compiled :class:`~igen_cli.model.fast.FastDynamics`: ~0.5 s for the paper's DGG scenario
-    (~15000 evaluations). Without numba (``law.fast`` is None) the numpy reference does the same
-    (``_law`` and ``dynamics.forward_dynamics``), ~20x slower."""
+    (~15000 evaluations)."""
     tree = device.tree
     n = tree.n_motors
     motion = scenario.motion
     fast = law.fast
-    fd = None
-    if fast is not None:
-        from ..model.fast import FastDynamics
-        fd = FastDynamics(tree).warmup()
+    fd = FastDynamics(tree).warmup()
 
     def torques(t):
         """``(tau_a, tau_m)`` the law computes at time ``t`` of the rendering run's solution."""
         y = sol(t)
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
-        if fast is None:
-            r, tau_law = _law(law, q, w, qd, dw, t, washout)
-            return tau_law, r.tau_m
         qdd, tau_m, tau_des, _ = fast.render_one(q, w, qd, dw)
         if washout is None:
             return tau_des, tau_m
@@ -388,10 +371,7 @@ def replay_check(device, scenario, law, sol, t_end, washout=None):
     def rhs(t, x):
         w, q, qd = x[:3], x[3:3 + n], x[3 + n:]
         tau_a, tau_m = torques(t)
-        if fd is None:
-            dw, qdd = dynamics.forward_dynamics(tree, q, w, qd, tau_a, tau_m)
-        else:
-            dw, qdd = fd.forward_one(q, w, qd, tau_a, tau_m)
+        dw, qdd = fd.forward_one(q, w, qd, tau_a, tau_m)
         return np.concatenate([dw, qd, qdd])
 
     w0, _ = motion(0.0)
