@@ -11,6 +11,11 @@ file changes, and a cached caller embeds its callees' machine code. With the row
 and the per-state kernels in another, an edit to a kernel would leave the row loops' stale machine
 code in use. Every compiled function therefore lives here; the Python-side packing is
 :mod:`.layout`, the classes :mod:`.renderer` and :mod:`.forward`.
+
+The functions are written undecorated and compiled at the end of the module
+(``name = njit(**_JIT)(name)``): the same machine code as with ``@njit``, but a mutation tool that
+skips decorated functions (mutmut) can then mutate them, running them as Python under
+``NUMBA_DISABLE_JIT=1`` (``benchmarks/mutation_model.sh``).
 """
 
 from __future__ import annotations
@@ -31,13 +36,11 @@ _JIT = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract", "
 # scratch: one float buffer carved into views (nothing is allocated per state)
 
 
-@njit(**_JIT)
 def _scratch_size(nb, N):
     """Floats of scratch for ``nb`` bodies and ``N = 3 + n`` generalized speeds."""
     return 3 * 9 * nb + 14 * 3 * nb + nb + N * N + 3 * N + N
 
 
-@njit(**_JIT)
 def _views(buf, nb, N):
     o = 0
     R = buf[o:o + 9 * nb]
@@ -88,7 +91,6 @@ def _views(buf, nb, N):
 # model kernels, one state each
 
 
-@njit(**_JIT)
 def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, row,
                 R, t, com, axis, origin, inertia):
     """``dynamics.kinematics`` at the state ``Q[row]``."""
@@ -152,7 +154,6 @@ def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin
                 inertia[i9 + a] = 0.0
 
 
-@njit(**_JIT)
 def _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
                  ms, hs, Js, v0, L, H, P, M):
     """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree."""
@@ -243,7 +244,6 @@ def _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
             M[c * N + i] = v
 
 
-@njit(**_JIT)
 def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
                   OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, w, dw, ao, ac, F, Nm, TAU, kt):
     """``dynamics.inverse_dynamics`` at state ``row`` of the arrays, into ``TAU[kt]``; with
@@ -337,7 +337,6 @@ def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, i
     TAU[kt, 0], TAU[kt, 1], TAU[kt, 2] = Nm[0], Nm[1], Nm[2]
 
 
-@njit(**_JIT)
 def _measure(a00, a01, a02, a11, a12, a22):
     """``sqrt(lambda_min / lambda_max)`` of the symmetric positive semi-definite 3x3 matrix
     ``[[a00, a01, a02], [a01, a11, a12], [a02, a12, a22]]`` (negative eigenvalues count as zero),
@@ -408,7 +407,6 @@ def _measure(a00, a01, a02, a11, a12, a22):
     return np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
 
 
-@njit(**_JIT)
 def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
     """Eq. (7), (8) then (6) at state ``row`` from ``M`` and the velocity terms ``b[0]``, into that
     row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`."""
@@ -475,7 +473,6 @@ def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
 # Python costs time. The one kernel meant for other compiled code is the public forward_rows (see
 # FastDynamics.kernel); everything with a leading underscore is private to the compiled package.
 
-@njit(**_JIT)
 def _unpack(ti, tf):
     """Tree args and the 3x3 ``Ia`` as views of the packed arrays (the layout of
     :func:`igen_cli.model.compiled.layout.pack`; change both together)."""
@@ -485,7 +482,6 @@ def _unpack(ti, tf):
             tf[20 * nb:20 * nb + 9].reshape((3, 3)))
 
 
-@njit(**_JIT)
 def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
                  origin0, Ia, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
     """The rendering law at every row of the state arrays, into the same rows of the outputs."""
@@ -509,7 +505,6 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
         MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
 
 
-@njit(**_JIT)
 def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
                            axis0, origin0, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
     """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
@@ -523,7 +518,6 @@ def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia
                       OMEGA, QDOT, DOMEGA, QDDOT, True, k, w, dw, ao, ac, F, Nm, TAU, k)
 
 
-@njit(**_JIT)
 def _render_one(ti, tf, q, omega, q_dot, domega, buf):
     """One state from the packed tree; returns ``[q_ddot (n), tau_m (n), tau_des (3), measure]`` as
     one array (one array to box instead of three)."""
@@ -537,7 +531,6 @@ def _render_one(ti, tf, q, omega, q_dot, domega, buf):
     return out
 
 
-@njit(**_JIT)
 def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     """Eq. (5)-(6) at one state from the packed tree: ``[tau_a (3), tau_m (n)]``."""
     parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
@@ -549,7 +542,6 @@ def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     return out[0]
 
 
-@njit(**_JIT)
 def _cholesky_solve(M, N, TAU, b, row, OUT):
     """``OUT[row] = M^-1 (TAU[row] - b[0])`` for the symmetric positive definite ``M`` (flat N x N,
     row-major), by Cholesky ``M = L L^T`` in place (lower triangle; the upper one is left as is).
@@ -582,7 +574,6 @@ def _cholesky_solve(M, N, TAU, b, row, OUT):
         OUT[row, i] = s / M[i * N + i]
 
 
-@njit(**_JIT)
 def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
     """Forward dynamics at every row: ``OUT[k] = Theta_ddot = (M + diag(0, motor_inertia))^-1
     (TAU[k] - b)`` with ``TAU[k] = [tau_a (3), tau_m (n)]`` (the inverse of eq. 5-6).
@@ -610,7 +601,6 @@ def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
         _cholesky_solve(M, N, TAU, b, k, OUT)
 
 
-@njit(**_JIT)
 def _forward_one(ti, tf, motor_inertia, q, omega, q_dot, tau, buf):
     n = q.shape[0]
     out = np.empty((1, n + 3))
@@ -619,7 +609,6 @@ def _forward_one(ti, tf, motor_inertia, q, omega, q_dot, tau, buf):
     return out[0]
 
 
-@njit(**_JIT)
 def _mass_matrix_rows(ti, tf, Q, buf, OUT):
     """Eq. (2)'s ``M`` at every row of ``Q (B, n)`` into ``OUT (B, N * N)`` (row-major): kinematics
     then :func:`_mass_matrix`, the matrix the rendering law and :func:`forward_rows` use."""
@@ -637,7 +626,6 @@ def _mass_matrix_rows(ti, tf, Q, buf, OUT):
             OUT[k, a] = M[a]
 
 
-@njit(**_JIT)
 def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
     """The velocity terms ``b`` of eq. (5)-(6) at every row into ``OUT (B, N)``: Newton-Euler at
     zero accelerations, exactly the ``b`` the rendering law and :func:`forward_rows` use."""
@@ -650,3 +638,23 @@ def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
                     R, t, com, axis, origin, inertia)
         _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
                       OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, OUT, k)
+
+
+# compile every kernel (see the module docstring for why not by decorators)
+_scratch_size = njit(**_JIT)(_scratch_size)
+_views = njit(**_JIT)(_views)
+_kinematics = njit(**_JIT)(_kinematics)
+_mass_matrix = njit(**_JIT)(_mass_matrix)
+_newton_euler = njit(**_JIT)(_newton_euler)
+_measure = njit(**_JIT)(_measure)
+_law = njit(**_JIT)(_law)
+_unpack = njit(**_JIT)(_unpack)
+_render_rows = njit(**_JIT)(_render_rows)
+_inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
+_render_one = njit(**_JIT)(_render_one)
+_inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
+_cholesky_solve = njit(**_JIT)(_cholesky_solve)
+forward_rows = njit(**_JIT)(forward_rows)
+_forward_one = njit(**_JIT)(_forward_one)
+_mass_matrix_rows = njit(**_JIT)(_mass_matrix_rows)
+_bias_rows = njit(**_JIT)(_bias_rows)

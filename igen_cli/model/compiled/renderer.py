@@ -38,7 +38,7 @@ class FastRenderer:
         self.n = tree.n_motors
         self.nb = len(tree.bodies)
         self._ti, self._tf = _pack(tree, Ia)
-        *self._tree_args, self._Ia = _unpack.py_func(self._ti, self._tf)
+        *self._tree_args, self._Ia = getattr(_unpack, "py_func", _unpack)(self._ti, self._tf)  # a plain function under NUMBA_DISABLE_JIT
         self._tree_args = tuple(self._tree_args)
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
 
