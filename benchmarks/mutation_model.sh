@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# Mutation testing of the model ring (igen_cli/model/**) with mutmut. Not part of CI.
+#
+# Why and how: a physics test is only worth something if breaking the physics turns it red. mutmut
+# rewrites igen_cli/model one small change at a time (an operator, a constant, an index) and runs the
+# physics tests against each "mutant"; a mutant that leaves them green "survives" and names a
+# missing check (or is equivalent: the change cannot alter a result).
+#
+# * The run happens in a scratch copy of the tracked files (MUTATION_DIR, default
+#   /tmp/igen-mutation), so the worktree gets no mutants/ directory and no config of mutmut's.
+# * The compiled kernels (igen_cli/model/compiled/kernels.py) are plain functions compiled at the
+#   end of their module, so mutmut (which skips decorated functions) mutates them too; they run as
+#   Python under NUMBA_DISABLE_JIT=1 (the physics tests then take ~40 s instead of ~25 s: no JIT).
+# * Tests: the physics oracles and the kernel-vs-reference tests (TESTS below), fail-fast.
+# * nice -n 19 and JOBS=1 worker by default: the machine is shared.
+#
+# Usage:  benchmarks/mutation_model.sh [mutant-glob ...]    (e.g. 'igen_cli.model.dynamics*')
+#         JOBS=2 MUTATION_DIR=/tmp/m benchmarks/mutation_model.sh
+# Output: mutmut's summary, then every surviving mutant's diff in $MUTATION_DIR/survivors.txt.
+set -euo pipefail
+
+repo=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
+work=${MUTATION_DIR:-/tmp/igen-mutation}
+jobs=${JOBS:-1}
+python=${PYTHON:-$repo/.venv/bin/python}
+TESTS=${TESTS:-"tests/test_physics_laws.py tests/test_physics_pinocchio.py tests/test_physics_symbolic.py tests/test_fast_kernel.py"}
+
+rm -rf "$work"
+mkdir -p "$work"
+(cd "$repo" && git ls-files -z | xargs -0 tar -cf -) | tar -xf - -C "$work"
+
+{
+    echo "[mutmut]"
+    echo "source_paths = igen_cli"
+    echo "only_mutate = igen_cli/model/*"
+    echo "also_copy ="
+    for p in plugins devices scenarios benchmarks; do echo "    $p"; done
+    echo "pytest_add_cli_args ="
+    for a in -x -q -p no:cacheprovider; do echo "    $a"; done
+    echo "pytest_add_cli_args_test_selection ="
+    for t in $TESTS; do echo "    $t"; done
+} > "$work/setup.cfg"
+# mutmut reads [tool.mutmut] from pyproject.toml first: make sure it finds only setup.cfg's
+sed -i '/^\[tool.mutmut\]/,/^\[/d' "$work/pyproject.toml"
+
+cd "$work"
+export NUMBA_DISABLE_JIT=1 PYTHONDONTWRITEBYTECODE=1
+start=$(date +%s)
+nice -n 19 "$python" -m mutmut run --max-children "$jobs" "$@" || true
+echo "wall time: $(( $(date +%s) - start )) s"
+"$python" -m mutmut results --all true > results.txt 2>&1 || "$python" -m mutmut results > results.txt 2>&1 || true
+"$python" - <<'PY'
+import collections, re
+counts = collections.Counter()
+for line in open("results.txt"):
+    m = re.match(r"\s*(\S+): (.+)$", line)
+    if m:
+        counts[m.group(2).strip()] += 1
+killed = counts.get("killed", 0)
+total = sum(counts.values())
+print(dict(counts))
+print(f"mutation score: {killed}/{total} killed = {killed / max(total, 1):.1%}")
+PY
+: > survivors.txt
+for m in $(grep -E ": survived$" results.txt | sed 's/: survived$//'); do
+    "$python" -m mutmut show "$m" >> survivors.txt 2>&1 || true
+done
+echo "survivors' diffs: $work/survivors.txt"
