@@ -2,7 +2,7 @@
 
 This is the plain-numpy *reference* path. Every function accepts a batch: state arrays carry any
 leading shape ``...`` (``q (..., n)``, ``omega_B (..., 3)``), and results carry the same one.
-``igen_cli.model.fast`` holds a compiled kernel of the rendering law that is tested against it.
+``igen_cli.model.compiled`` is the compiled backend held to it (both behind ``igen_cli.model.backend``).
 
 Conventions: generalized speeds ``Theta_dot = [Omega_B (3), q_dot (n)]``; ``Omega_B`` is the frame's
 angular velocity in frame coordinates (what an IMU on the frame measures); all vectors are in frame
@@ -66,7 +66,20 @@ def joint_angles(tree: RigidBodyTree, q):
 
 
 def kinematics(tree: RigidBodyTree, q) -> Kinematics:
-    """Product-of-exponentials poses of every body at motor coordinates ``q``."""
+    """Product-of-exponentials poses of every body at motor coordinates ``q``.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q : array_like, shape (..., n)
+        Motor coordinates, rad.
+
+    Returns
+    -------
+    Kinematics
+        Rotations, centres of mass, joint axes and origins, inertias about the centres of mass.
+    """
     s = joint_angles(tree, q)
     batch = s.shape[:-1]
     nb = len(tree.bodies)
@@ -107,8 +120,23 @@ def jacobians(tree: RigidBodyTree, kin: Kinematics):
 
 
 def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None):
-    """Generalized inertia matrix ``M (..., N, N)`` of eq. (2), translational part about the
-    system's centre of mass (section IV-B)."""
+    """Generalized inertia matrix of eq. (2), translational part about the system's centre of mass
+    (section IV-B), from the body Jacobians.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q : array_like, shape (..., n)
+        Motor coordinates, rad.
+    kin : Kinematics, optional
+        ``kinematics(tree, q)`` when already computed.
+
+    Returns
+    -------
+    ndarray, shape (..., 3 + n, 3 + n)
+        ``M``, symmetric positive definite, kg m^2: ``T = 1/2 Theta_dot^T M Theta_dot``.
+    """
     kin = kinematics(tree, q) if kin is None else kin
     Jw, Jv = jacobians(tree, kin)
     rot = np.einsum("...bxi,...bxy,...byj->...ij", Jw, kin.inertia, Jw)
@@ -123,11 +151,26 @@ def partition(M):
 
 
 def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, kin=None):
-    """Generalized forces ``[tau_a (3), tau_m (n)]`` for a motion: eq. (5) and eq. (6).
+    """Generalized forces of a motion: eq. (5) and eq. (6), by a Newton-Euler recursion,
+    independently of ``mass_matrix``.
 
-    ``tau_a`` is the torque the user applies to the frame about the system's centre of mass, in frame
-    coordinates; ``tau_m`` the motor torques (friction ``Phi`` neglected). Computed by a Newton-Euler
-    recursion, independently of ``mass_matrix``.
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q, q_dot, q_ddot : array_like, shape (..., n)
+        Motor coordinates, rates and accelerations (rad, rad/s, rad/s^2).
+    omega_B, domega_B : array_like, shape (..., 3)
+        The frame's angular velocity and acceleration, frame coordinates (rad/s, rad/s^2).
+    kin : Kinematics, optional
+        ``kinematics(tree, q)`` when already computed.
+
+    Returns
+    -------
+    ndarray, shape (..., 3 + n)
+        ``[tau_a, tau_m]``, N m: ``tau_a`` the torque the user applies to the frame about the
+        system's centre of mass, frame coordinates; ``tau_m`` the motor torques (friction ``Phi``
+        neglected).
     """
     kin = kinematics(tree, q) if kin is None else kin
     omega_B, domega_B = np.asarray(omega_B, float), np.asarray(domega_B, float)
@@ -164,7 +207,24 @@ def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, k
 
 
 def bias(tree: RigidBodyTree, q, omega_B, q_dot, kin=None):
-    """Velocity terms of eq. (5)-(6): ``Omega x h + dM/dt Theta_dot - dT/dq`` (accelerations zero)."""
+    """Velocity terms of eq. (5)-(6): ``Omega x h + dM/dt Theta_dot - dT/dq`` (accelerations zero).
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q, q_dot : array_like, shape (..., n)
+        Motor coordinates (rad) and rates (rad/s).
+    omega_B : array_like, shape (..., 3)
+        The frame's angular velocity, frame coordinates, rad/s.
+    kin : Kinematics, optional
+        ``kinematics(tree, q)`` when already computed.
+
+    Returns
+    -------
+    ndarray, shape (..., 3 + n)
+        ``b``, N m.
+    """
     zeros3 = np.zeros(np.shape(omega_B))
     return inverse_dynamics(tree, q, omega_B, q_dot, zeros3, np.zeros(np.shape(q_dot)), kin)
 
@@ -175,24 +235,88 @@ def speeds(omega_B, q_dot):
 
 
 def kinetic_energy(tree: RigidBodyTree, q, omega_B, q_dot):
-    """``T = 1/2 Theta_dot^T M Theta_dot`` (eq. 1-2)."""
+    """Kinetic energy ``T = 1/2 Theta_dot^T M Theta_dot`` (eq. 1-2).
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q, q_dot : array_like, shape (..., n)
+        Motor coordinates (rad) and rates (rad/s).
+    omega_B : array_like, shape (..., 3)
+        The frame's angular velocity, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``T``, J.
+    """
     v = speeds(omega_B, q_dot)
     return 0.5 * np.einsum("...i,...ij,...j->...", v, mass_matrix(tree, q), v)
 
 
 def angular_momentum(tree: RigidBodyTree, q, omega_B, q_dot):
-    """Total angular momentum about the centre of mass, frame coordinates: ``[M11 M12] Theta_dot``."""
+    """Total angular momentum about the centre of mass: ``h = [M11 M12] Theta_dot`` (eq. 4).
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q, q_dot : array_like, shape (..., n)
+        Motor coordinates (rad) and rates (rad/s).
+    omega_B : array_like, shape (..., 3)
+        The frame's angular velocity, rad/s.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``h``, frame coordinates, N m s.
+    """
     v = speeds(omega_B, q_dot)
     return np.einsum("...ij,...j->...i", mass_matrix(tree, q)[..., :3, :], v)
 
 
 def locked_inertia(tree: RigidBodyTree, q):
-    """The device's own inertia at a configuration with the motors locked: ``M11`` (eq. 4)."""
+    """The device's own inertia at a configuration with the motors locked: ``M11`` (eq. 4).
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q : array_like, shape (..., n)
+        Motor coordinates, rad.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        kg m^2, frame coordinates.
+    """
     return mass_matrix(tree, q)[..., :3, :3]
 
 
 def forward_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, tau_a, tau_m):
-    """Accelerations ``(domega_B, q_ddot)`` under applied torques: ``M Theta_ddot = tau - bias``."""
+    """Accelerations under applied torques, the inverse of eq. (5)-(6): ``M Theta_ddot = tau - bias``.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q, q_dot : array_like, shape (..., n)
+        Motor coordinates (rad) and rates (rad/s).
+    omega_B : array_like, shape (..., 3)
+        The frame's angular velocity, rad/s.
+    tau_a : array_like, shape (..., 3)
+        The user's torque on the frame about the centre of mass, frame coordinates, N m.
+    tau_m : array_like, shape (..., n)
+        The motor torques, N m.
+
+    Returns
+    -------
+    domega_B : ndarray, shape (..., 3)
+        The frame's angular acceleration, rad/s^2.
+    q_ddot : ndarray, shape (..., n)
+        The motor accelerations, rad/s^2.
+    """
     kin = kinematics(tree, q)
     M = mass_matrix(tree, q, kin)
     rhs = np.concatenate([np.asarray(tau_a, float), np.asarray(tau_m, float)], -1)

@@ -36,7 +36,20 @@ class Rendering(NamedTuple):
 
 
 def desired_torque(inertia_a, omega_B, domega_B):
-    """Eq. (7): torque needed to rotate a rigid body of inertia ``I_a`` along the frame's motion."""
+    """Eq. (7): torque needed to rotate a rigid body of inertia ``I_a`` along the frame's motion.
+
+    Parameters
+    ----------
+    inertia_a : array_like, shape (3, 3)
+        The inertia to render, frame coordinates, kg m^2.
+    omega_B, domega_B : array_like, shape (..., 3)
+        The frame's angular velocity and acceleration, frame coordinates.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        ``tau_des = I_a Omega_dot + Omega x (I_a Omega)``, N m.
+    """
     Ia = np.asarray(inertia_a, float)
     omega_B, domega_B = np.asarray(omega_B, float), np.asarray(domega_B, float)
     return np.einsum("ij,...j->...i", Ia, domega_B) + np.cross(omega_B, np.einsum("ij,...j->...i", Ia, omega_B))
@@ -55,7 +68,20 @@ def gram_inverse(M12):
 
 
 def singularity_measure(tree: RigidBodyTree, q):
-    """``sigma_min / sigma_max`` of ``M12`` at configurations ``q``: how far from losing a direction."""
+    """``sigma_min / sigma_max`` of ``M12`` at configurations ``q``: how far from losing a direction.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q : array_like, shape (..., n)
+        Motor coordinates, rad.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        1 isotropic, 0 singular (eq. 8 impossible; the DGG at theta = +-90 deg).
+    """
     return gram_inverse(dynamics.mass_matrix(tree, q)[..., :3, 3:])[1]
 
 
@@ -78,8 +104,33 @@ def check_measure(measure, threshold, q=None):
 
 def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
            threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD) -> Rendering:
-    """Eq. (7)-(8) then (6) for a batch of states. Raises :class:`SingularityError` below
-    ``threshold`` (pass ``None`` to get the measure and non-finite values instead)."""
+    """Eq. (7)-(8) then (6) for a batch of states.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device (M12 of rank 3).
+    q, q_dot : array_like, shape (..., n)
+        Motor coordinates (rad) and rates (rad/s).
+    omega_B, domega_B : array_like, shape (..., 3)
+        The frame's prescribed angular velocity and acceleration, frame coordinates.
+    inertia_a : array_like, shape (3, 3)
+        The inertia the user must feel, kg m^2.
+    threshold : float or None
+        Singularity threshold on ``sigma_min / sigma_max`` of ``M12``; ``None`` returns the measure
+        and possibly non-finite values instead of raising.
+
+    Returns
+    -------
+    Rendering
+        ``q_ddot (..., n)`` (eq. 8), ``tau_m (..., n)`` (eq. 6), ``tau_des (..., 3)`` (eq. 7),
+        ``measure (...)``.
+
+    Raises
+    ------
+    SingularityError
+        Where ``measure < threshold``, naming the first such state.
+    """
     kin = dynamics.kinematics(tree, q)
     M = dynamics.mass_matrix(tree, q, kin)
     b = dynamics.bias(tree, q, omega_B, q_dot, kin)
