@@ -15,7 +15,11 @@
 # * nice -n 19 and JOBS=1 worker by default: the machine is shared.
 #
 # Usage:  benchmarks/mutation_model.sh [mutant-glob ...]    (e.g. 'igen_cli.model.dynamics*')
+#         SAMPLE=400 benchmarks/mutation_model.sh              (a seeded random sample of the mutants)
 #         JOBS=2 MUTATION_DIR=/tmp/m benchmarks/mutation_model.sh
+# The whole model is ~3500 mutants (2200 of them in the dense kernels): ~3-4 h on 2 shared cores.
+# SAMPLE=N runs N of them drawn at random (seed SEED, default 12) and gives an unbiased estimate of
+# the score with its 95 % interval; a glob runs every mutant of the functions it names.
 # Output: mutmut's summary, then every surviving mutant's diff in $MUTATION_DIR/survivors.txt.
 set -euo pipefail
 
@@ -46,20 +50,33 @@ sed -i '/^\[tool.mutmut\]/,/^\[/d' "$work/pyproject.toml"
 cd "$work"
 export NUMBA_DISABLE_JIT=1 PYTHONDONTWRITEBYTECODE=1
 start=$(date +%s)
-nice -n 19 "$python" -m mutmut run --max-children "$jobs" "$@" || true
+names=("$@")
+if [[ -n "${SAMPLE:-}" ]]; then
+    # generate the mutants (and the stats) without running any, then draw the sample
+    nice -n 19 "$python" -m mutmut run --max-children "$jobs" 'no-such-mutant' > /dev/null 2>&1 || true
+    mapfile -t names < <("$python" -m mutmut results --all true 2>/dev/null | sed -n 's/^ *\([^ :]*__mutmut_[0-9]*\): .*/\1/p' \
+        | "$python" -c "import random, sys; n = [l.strip() for l in sys.stdin if l.strip()]; \
+random.Random(int('${SEED:-12}')).shuffle(n); print('\n'.join(sorted(n[:int('$SAMPLE')])))")
+    echo "sample: ${#names[@]} mutants"
+    printf '%s\n' "${names[@]}" > sample.txt
+fi
+nice -n 19 "$python" -m mutmut run --max-children "$jobs" "${names[@]}" || true
 echo "wall time: $(( $(date +%s) - start )) s"
-"$python" -m mutmut results --all true > results.txt 2>&1 || "$python" -m mutmut results > results.txt 2>&1 || true
+"$python" -m mutmut results --all true > results.txt 2>&1 || true
 "$python" - <<'PY'
-import collections, re
+import collections, math, os, re
+wanted = set(open("sample.txt").read().split()) if os.path.exists("sample.txt") else None
 counts = collections.Counter()
 for line in open("results.txt"):
-    m = re.match(r"\s*(\S+): (.+)$", line)
-    if m:
+    m = re.match(r"\s*(\S+__mutmut_\d+): (.+)$", line)
+    if m and (wanted is None or m.group(1) in wanted) and m.group(2).strip() != "not checked":
         counts[m.group(2).strip()] += 1
 killed = counts.get("killed", 0)
 total = sum(counts.values())
 print(dict(counts))
-print(f"mutation score: {killed}/{total} killed = {killed / max(total, 1):.1%}")
+p = killed / max(total, 1)
+half = 1.96 * math.sqrt(p * (1 - p) / max(total, 1))
+print(f"mutation score: {killed}/{total} killed = {p:.1%} (+- {half:.1%}, 95 %, if a random sample)")
 PY
 : > survivors.txt
 for m in $(grep -E ": survived$" results.txt | sed 's/: survived$//'); do
