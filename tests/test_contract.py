@@ -133,6 +133,7 @@ def test_model_facade_names_its_backends():
     assert BACKENDS == ("numpy", "compiled")
     for name in BACKENDS:
         assert get_backend(name).name == name
+    assert get_backend() is get_backend("compiled")
     from igen_cli.errors import IgenError
     with pytest.raises(IgenError, match="unknown model backend 'numba'"):
         get_backend("numba")

@@ -23,6 +23,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from _trees import ALL_TREES, PARAMS, TREE_BODIES, bodies_of
+from igen_cli.model.dynamics import com_position
 
 N_STATES = 20
 
@@ -265,3 +266,15 @@ def test_mass_matrix_is_crba_with_zero_linear_momentum(device, backend):
         rest[3:, 3:] = dev.G
         P = np.vstack([-Mp[:3, 3:] @ rest / dev.mass, rest])
         close(ours[k], P.T @ Mp @ P)
+
+
+def test_centre_of_mass_matches_pinocchio(device):
+    """``com_position``: the system centre of mass in frame coordinates moves as the bodies turn."""
+    name, tree, dev = device
+    poses, q, *_ = random_states(tree.n_motors, 15)
+    ours = com_position(tree, q)
+    for k in range(len(q)):
+        qpin = dev.configuration(poses[k], q[k])
+        c_world = pin.centerOfMass(dev.model, dev.data, qpin)
+        theirs = poses[k].rotation.T @ (c_world - poses[k].translation)
+        assert_allclose(ours[k], theirs, rtol=0, atol=1e-12)

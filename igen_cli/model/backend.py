@@ -186,19 +186,19 @@ class Backend:
         raise NotImplementedError
 
     def kinetic_energy(self, tree: RigidBodyTree, q, omega_B, q_dot):
-        """Eq. (1)-(2): ``T = 1/2 Theta_dot^T M Theta_dot``, J, shape ``(...)``, from this backend's M."""
-        v = dynamics.speeds(omega_B, q_dot)
-        return 0.5 * np.einsum("...i,...ij,...j->...", v, self.mass_matrix(tree, q), v)
+        """Eq. (1)-(2): ``T = 1/2 Theta_dot^T M Theta_dot``, J, shape ``(...)``, with this backend's
+        M (:func:`igen_cli.model.dynamics.kinetic_energy`)."""
+        return dynamics.kinetic_energy(tree, q, omega_B, q_dot, M=self.mass_matrix(tree, q))
 
     def angular_momentum(self, tree: RigidBodyTree, q, omega_B, q_dot):
         """``h = [M11 M12] Theta_dot`` (eq. 4): the angular momentum about the centre of mass, frame
-        coordinates, N m s, shape ``(..., 3)``."""
-        v = dynamics.speeds(omega_B, q_dot)
-        return np.einsum("...ij,...j->...i", self.mass_matrix(tree, q)[..., :3, :], v)
+        coordinates, N m s, shape ``(..., 3)``, with this backend's M."""
+        return dynamics.angular_momentum(tree, q, omega_B, q_dot, M=self.mass_matrix(tree, q))
 
     def locked_inertia(self, tree: RigidBodyTree, q):
-        """``M11`` (eq. 4): the device's inertia with the motors locked, kg m^2, shape ``(..., 3, 3)``."""
-        return self.mass_matrix(tree, q)[..., :3, :3]
+        """``M11`` (eq. 4): the device's inertia with the motors locked, kg m^2, shape ``(..., 3, 3)``,
+        from this backend's M."""
+        return dynamics.locked_inertia(tree, q, M=self.mass_matrix(tree, q))
 
 
 class NumpyBackend(Backend):
@@ -223,6 +223,15 @@ class NumpyBackend(Backend):
 
     def singularity_measure(self, tree, q):
         return rendering.singularity_measure(tree, q)
+
+    def kinetic_energy(self, tree, q, omega_B, q_dot):
+        return dynamics.kinetic_energy(tree, q, omega_B, q_dot)
+
+    def angular_momentum(self, tree, q, omega_B, q_dot):
+        return dynamics.angular_momentum(tree, q, omega_B, q_dot)
+
+    def locked_inertia(self, tree, q):
+        return dynamics.locked_inertia(tree, q)
 
 
 class CompiledBackend(Backend):

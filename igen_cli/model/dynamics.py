@@ -234,7 +234,7 @@ def speeds(omega_B, q_dot):
     return np.concatenate([np.asarray(omega_B, float), np.asarray(q_dot, float)], axis=-1)
 
 
-def kinetic_energy(tree: RigidBodyTree, q, omega_B, q_dot):
+def kinetic_energy(tree: RigidBodyTree, q, omega_B, q_dot, M=None):
     """Kinetic energy ``T = 1/2 Theta_dot^T M Theta_dot`` (eq. 1-2).
 
     Parameters
@@ -245,6 +245,9 @@ def kinetic_energy(tree: RigidBodyTree, q, omega_B, q_dot):
         Motor coordinates (rad) and rates (rad/s).
     omega_B : array_like, shape (..., 3)
         The frame's angular velocity, rad/s.
+    M : array_like, shape (..., 3 + n, 3 + n), optional
+        The mass matrix at ``q`` when already computed (another backend's, in
+        :mod:`igen_cli.model.backend`); by default :func:`mass_matrix`.
 
     Returns
     -------
@@ -252,10 +255,11 @@ def kinetic_energy(tree: RigidBodyTree, q, omega_B, q_dot):
         ``T``, J.
     """
     v = speeds(omega_B, q_dot)
-    return 0.5 * np.einsum("...i,...ij,...j->...", v, mass_matrix(tree, q), v)
+    M = mass_matrix(tree, q) if M is None else M
+    return 0.5 * np.einsum("...i,...ij,...j->...", v, M, v)
 
 
-def angular_momentum(tree: RigidBodyTree, q, omega_B, q_dot):
+def angular_momentum(tree: RigidBodyTree, q, omega_B, q_dot, M=None):
     """Total angular momentum about the centre of mass: ``h = [M11 M12] Theta_dot`` (eq. 4).
 
     Parameters
@@ -266,6 +270,8 @@ def angular_momentum(tree: RigidBodyTree, q, omega_B, q_dot):
         Motor coordinates (rad) and rates (rad/s).
     omega_B : array_like, shape (..., 3)
         The frame's angular velocity, rad/s.
+    M : array_like, shape (..., 3 + n, 3 + n), optional
+        The mass matrix at ``q`` when already computed; by default :func:`mass_matrix`.
 
     Returns
     -------
@@ -273,10 +279,11 @@ def angular_momentum(tree: RigidBodyTree, q, omega_B, q_dot):
         ``h``, frame coordinates, N m s.
     """
     v = speeds(omega_B, q_dot)
-    return np.einsum("...ij,...j->...i", mass_matrix(tree, q)[..., :3, :], v)
+    M = mass_matrix(tree, q) if M is None else M
+    return np.einsum("...ij,...j->...i", M[..., :3, :], v)
 
 
-def locked_inertia(tree: RigidBodyTree, q):
+def locked_inertia(tree: RigidBodyTree, q, M=None):
     """The device's own inertia at a configuration with the motors locked: ``M11`` (eq. 4).
 
     Parameters
@@ -285,13 +292,16 @@ def locked_inertia(tree: RigidBodyTree, q):
         The device.
     q : array_like, shape (..., n)
         Motor coordinates, rad.
+    M : array_like, shape (..., 3 + n, 3 + n), optional
+        The mass matrix at ``q`` when already computed; by default :func:`mass_matrix`.
 
     Returns
     -------
     ndarray, shape (..., 3, 3)
         kg m^2, frame coordinates.
     """
-    return mass_matrix(tree, q)[..., :3, :3]
+    M = mass_matrix(tree, q) if M is None else M
+    return np.asarray(M)[..., :3, :3]
 
 
 def forward_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, tau_a, tau_m):
@@ -326,6 +336,19 @@ def forward_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, tau_a, tau_m):
 
 
 def com_position(tree: RigidBodyTree, q):
-    """System centre of mass relative to the frame origin, frame coordinates."""
+    """System centre of mass relative to the frame origin, frame coordinates.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        The device.
+    q : array_like, shape (..., n)
+        Motor coordinates, rad.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        m, frame coordinates (it moves in the frame as the bodies turn: section IV-B).
+    """
     kin = kinematics(tree, q)
     return np.einsum("b,...bx->...x", tree.mass, kin.com) / tree.total_mass
