@@ -27,7 +27,7 @@ repo=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
 work=${MUTATION_DIR:-/tmp/igen-mutation}
 jobs=${JOBS:-1}
 python=${PYTHON:-$repo/.venv/bin/python}
-TESTS=${TESTS:-"tests/test_physics_laws.py tests/test_physics_pinocchio.py tests/test_physics_symbolic.py tests/test_fast_kernel.py tests/test_contract.py::test_model_facade_names_its_backends"}
+TESTS=${TESTS:-"tests/test_physics_laws.py tests/test_physics_pinocchio.py tests/test_physics_symbolic.py tests/test_fast_kernel.py tests/test_model_tree.py tests/test_contract.py::test_model_facade_names_its_backends"}
 
 rm -rf "$work"
 mkdir -p "$work"

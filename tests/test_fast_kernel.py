@@ -148,6 +148,16 @@ def test_wrong_shapes_raise():
     fr = FastRenderer(tree, IA)
     with pytest.raises(ValueError):
         fr.render_one(np.zeros(4), np.zeros(3), np.zeros(3), np.zeros(3))
+    # each argument alone (the compiled kernels do not check shapes: the wrapper must)
+    good = [np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)]
+    for k in range(5):
+        bad = list(good)
+        bad[k] = np.zeros(4)
+        if k < 4:
+            with pytest.raises(ValueError, match="render_one: expected"):
+                fr.render_one(*bad[:4])
+        with pytest.raises(ValueError, match="inverse_dynamics_one: expected"):
+            fr.inverse_dynamics_one(*bad)
     with pytest.raises(ValueError):
         fr.render_batch(np.zeros((5, 3)), np.zeros((4, 3)), np.zeros((5, 3)), np.zeros((5, 3)))
     with pytest.raises(ValueError):
@@ -200,6 +210,7 @@ def test_threshold_is_configurable():
     q, w, qd, dw = _dgg_state(np.pi / 2 - 0.3)
     measure = FastRenderer(tree, IA, threshold=None).render_one(q, w, qd, dw)[3]
     FastRenderer(tree, IA, threshold=measure * 0.99).render_one(q, w, qd, dw)
+    FastRenderer(tree, IA, threshold=measure).render_one(q, w, qd, dw)      # at the threshold: renders
     with pytest.raises(SingularityError):
         FastRenderer(tree, IA, threshold=measure * 1.01).render_one(q, w, qd, dw)
 
