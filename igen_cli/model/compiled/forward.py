@@ -70,8 +70,26 @@ class FastDynamics:
         return ForwardKernel(forward_rows, (self._ti, self._tf, self._mi))
 
     def forward_one(self, q, omega_B, q_dot, tau_a, tau_m):
-        """Accelerations ``(domega_B (3,), q_ddot (n,))`` at one state under the torques ``tau_a``
-        (the user's, on the frame, about the centre of mass) and ``tau_m`` (the motors')."""
+        """Accelerations at one state under applied torques: ``M Theta_ddot = tau - b``.
+
+        Parameters
+        ----------
+        q, q_dot : array_like, shape (n,)
+            Motor coordinates (rad) and rates (rad/s).
+        omega_B : array_like, shape (3,)
+            The frame's angular velocity, rad/s.
+        tau_a : array_like, shape (3,)
+            The user's torque on the frame about the centre of mass, frame coordinates, N m.
+        tau_m : array_like, shape (n,)
+            The motor torques, N m.
+
+        Returns
+        -------
+        domega_B : ndarray, shape (3,)
+            The frame's angular acceleration, rad/s^2.
+        q_ddot : ndarray, shape (n,)
+            The motor accelerations, rad/s^2.
+        """
         n = self.n
         q, omega_B, q_dot = _f64(q), _f64(omega_B), _f64(q_dot)
         tau_a, tau_m = np.asarray(tau_a, dtype=np.float64), np.asarray(tau_m, dtype=np.float64)

@@ -20,10 +20,22 @@ from .layout import stack_rows as _stack
 class FastRenderer:
     """The rendering law (eq. 7-8, then 6) of one device and one rendered inertia, compiled.
 
-    ``tree`` is any :class:`RigidBodyTree`; ``inertia_a`` the 3x3 inertia to render (frame
-    coordinates); ``threshold`` the singularity threshold on ``sigma_min/sigma_max`` of M12 (``None``
-    disables the check: the measure is returned and the accelerations may be non-finite).
     Results agree with :func:`igen_cli.model.rendering.render` to rounding.
+
+    Parameters
+    ----------
+    tree : RigidBodyTree
+        Any device.
+    inertia_a : array_like, shape (3, 3)
+        The inertia to render, frame coordinates, kg m^2 (fixed per instance).
+    threshold : float or None
+        The singularity threshold on ``sigma_min / sigma_max`` of M12; ``None`` disables the check
+        (the measure is returned and the accelerations may be non-finite).
+
+    Raises
+    ------
+    ValueError
+        When ``inertia_a`` is not 3x3.
     """
 
     def __init__(self, tree: RigidBodyTree, inertia_a,
@@ -43,7 +55,26 @@ class FastRenderer:
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
 
     def render_one(self, q, omega_B, q_dot, domega_B):
-        """Eq. (7)-(8), (6) at one state: ``(q_ddot (n,), tau_m (n,), tau_des (3,), measure)``.
+        """Eq. (7)-(8), (6) at one state.
+
+        Parameters
+        ----------
+        q, q_dot : array_like, shape (n,)
+            Motor coordinates (rad) and rates (rad/s).
+        omega_B, domega_B : array_like, shape (3,)
+            The frame's angular velocity and acceleration, frame coordinates.
+
+        Returns
+        -------
+        q_ddot : ndarray, shape (n,)
+            Motor accelerations, eq. (8), rad/s^2.
+        tau_m : ndarray, shape (n,)
+            Motor torques, eq. (6), N m.
+        tau_des : ndarray, shape (3,)
+            The torque the user must feel, eq. (7), N m.
+        measure : float
+            ``sigma_min / sigma_max`` of M12.
+
 
         Raises :class:`~igen_cli.errors.SingularityError` when ``measure < threshold``. Not
         re-entrant: the instance's scratch buffer is shared (use one instance per thread)."""
@@ -88,8 +119,21 @@ class FastRenderer:
         return _inverse_dynamics_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, q_ddot, self._buf)
 
     def inverse_dynamics_batch(self, q, omega_B, q_dot, domega_B, q_ddot):
-        """Eq. (5) and (6) for a batch: ``tau (..., 3 + n) = [tau_a, tau_m]``, as
-        :func:`igen_cli.model.dynamics.inverse_dynamics` (independent of ``inertia_a``)."""
+        """Eq. (5) and (6) for a batch, as :func:`igen_cli.model.dynamics.inverse_dynamics`
+        (independent of ``inertia_a``).
+
+        Parameters
+        ----------
+        q, q_dot, q_ddot : array_like, shape (..., n)
+            Motor coordinates, rates and accelerations.
+        omega_B, domega_B : array_like, shape (..., 3)
+            The frame's angular velocity and acceleration, frame coordinates.
+
+        Returns
+        -------
+        ndarray, shape (..., 3 + n)
+            ``[tau_a, tau_m]``, N m.
+        """
         n = self.n
         lead, (Q, W, QD, DW, QDD) = _stack(
             "inverse_dynamics_batch", (q, n, "q"), (omega_B, 3, "omega_B"), (q_dot, n, "q_dot"),
