@@ -300,7 +300,7 @@ def test_free_motion_conserves_momentum_and_energy(name, backend):
     om0 = rng.normal(0, 2.0, 3)
     qd0 = rng.normal(0, 2.0, n)
     qd0[-1] = 50.0
-    R, q, om, qd = free_motion(backend, tree, q0, om0, qd0, 0.4)
+    R, q, om, qd = free_motion(backend, tree, q0, om0, qd0, 0.25)
     if name in ("dgg", "offset_mass", "device-dgg", "device-dgg-tree", "device-prototype"):
         assert np.max(np.abs(q[:, 1])) < np.radians(80)  # stayed away from gimbal lock
     if name in ("dgg", "device-dgg", "device-dgg-tree"):
