@@ -289,3 +289,15 @@ def test_forward_dynamics_bad_input_raises():
         FastDynamics(tree, motor_inertia=[1.0, -1.0, 0.0])
     kern = fd.kernel
     assert kern.function.__name__ == "forward_rows" and len(kern.args) == 3
+
+
+@pytest.mark.parametrize("name", ["dgg", "offset_mass", "lopsided"])
+def test_warmup_returns_the_instance_and_keeps_the_threshold(name):
+    """``warmup`` runs every entry point once (compiling or loading it) on a zero state, with the
+    singularity check off (a zero state may be singular) and the caller's threshold restored."""
+    tree = TREES[name]()
+    fr = FastRenderer(tree, IA, threshold=0.5)
+    assert fr.warmup() is fr and fr.threshold == 0.5
+    fd = FastDynamics(tree, motor_inertia=np.full(tree.n_motors, 1e-5))
+    assert fd.warmup() is fd
+    np.testing.assert_array_equal(fd.motor_inertia, 1e-5)
