@@ -12,15 +12,17 @@
 #   end of their module, so mutmut (which skips decorated functions) mutates them too; they run as
 #   Python under NUMBA_DISABLE_JIT=1 (the physics tests then take ~40 s instead of ~25 s: no JIT).
 # * Tests: the physics oracles and the kernel-vs-reference tests (TESTS below), fail-fast.
-# * nice -n 19 and JOBS=1 worker by default: the machine is shared.
+# * nice -n 19 (NICE) and JOBS=1 worker by default: the machine is shared.
 #
-# Usage:  benchmarks/mutation_model.sh [mutant-glob ...]    (e.g. 'igen_cli.model.dynamics*')
-#         SAMPLE=400 benchmarks/mutation_model.sh              (a seeded random sample of the mutants)
+# Usage:  benchmarks/mutation_model.sh                       every mutant (~4900; hours on 2 shared cores)
+#         benchmarks/mutation_model.sh 'igen_cli.model.dynamics*'   the mutants of some functions
+#         KEEP=1 NAMES_FILE=names.txt benchmarks/mutation_model.sh  reuse $MUTATION_DIR (mutants,
+#             stats, results so far) and run the mutants listed in the file, e.g. a random sample
+#             drawn from `python -m mutmut results --all true` there
 #         JOBS=2 MUTATION_DIR=/tmp/m benchmarks/mutation_model.sh
-# The whole model is ~3500 mutants (2200 of them in the dense kernels): ~3-4 h on 2 shared cores.
-# SAMPLE=N runs N of them drawn at random (seed SEED, default 12) and gives an unbiased estimate of
-# the score with its 95 % interval; a glob runs every mutant of the functions it names.
-# Output: mutmut's summary, then every surviving mutant's diff in $MUTATION_DIR/survivors.txt.
+# Output: the counts and the score over the mutants checked, and every survivor's diff in
+# $MUTATION_DIR/survivors.txt. mutmut runs the mutants whose tests are fastest first, so the score of
+# a run stopped early is biased toward those: give a random sample instead (NAMES_FILE).
 set -euo pipefail
 
 repo=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
@@ -29,6 +31,7 @@ jobs=${JOBS:-1}
 python=${PYTHON:-$repo/.venv/bin/python}
 TESTS=${TESTS:-"tests/test_physics_laws.py tests/test_physics_pinocchio.py tests/test_physics_symbolic.py tests/test_fast_kernel.py tests/test_model_tree.py tests/test_contract.py::test_model_facade_names_its_backends"}
 
+if [[ -z "${KEEP:-}" ]]; then
 rm -rf "$work"
 mkdir -p "$work"
 (cd "$repo" && git ls-files -z | xargs -0 tar -cf -) | tar -xf - -C "$work"
@@ -46,21 +49,18 @@ mkdir -p "$work"
 } > "$work/setup.cfg"
 # mutmut reads [tool.mutmut] from pyproject.toml first: make sure it finds only setup.cfg's
 sed -i '/^\[tool.mutmut\]/,/^\[/d' "$work/pyproject.toml"
+fi
 
 cd "$work"
 export NUMBA_DISABLE_JIT=1 PYTHONDONTWRITEBYTECODE=1
 start=$(date +%s)
 names=("$@")
-if [[ -n "${SAMPLE:-}" ]]; then
-    # generate the mutants (and the stats) without running any, then draw the sample
-    nice -n 19 "$python" -m mutmut run --max-children "$jobs" 'no-such-mutant' > /dev/null 2>&1 || true
-    mapfile -t names < <("$python" -m mutmut results --all true 2>/dev/null | sed -n 's/^ *\([^ :]*__mutmut_[0-9]*\): .*/\1/p' \
-        | "$python" -c "import random, sys; n = [l.strip() for l in sys.stdin if l.strip()]; \
-random.Random(int('${SEED:-12}')).shuffle(n); print('\n'.join(sorted(n[:int('$SAMPLE')])))")
-    echo "sample: ${#names[@]} mutants"
+rm -f sample.txt
+if [[ -n "${NAMES_FILE:-}" ]]; then
+    mapfile -t names < "$NAMES_FILE"
     printf '%s\n' "${names[@]}" > sample.txt
 fi
-nice -n 19 "$python" -m mutmut run --max-children "$jobs" "${names[@]}" || true
+nice -n "${NICE:-19}" "$python" -m mutmut run --max-children "$jobs" "${names[@]}" || true
 echo "wall time: $(( $(date +%s) - start )) s"
 "$python" -m mutmut results --all true > results.txt 2>&1 || true
 "$python" - <<'PY'
