@@ -29,6 +29,7 @@ def test_lists_become_tuples_and_integer_parameters_floats():
     tree = RigidBodyTree(bodies, ["m"], wheels=["m"])
     assert tree.bodies == tuple(bodies) and tree.motors == ("m",) and tree.wheels == ("m",)
     assert tree.mass.dtype == tree.com0.dtype == tree.inertia0.dtype == tree.origin0.dtype == np.float64
+    assert tree.axis0.dtype == tree.ratio.dtype == np.float64
     assert tree.coupling.tolist() == [[0.0], [2.0]]
 
 
