@@ -254,6 +254,15 @@ def test_dgg_singularity_raises(paper_dgg, backend):
         backend.render(paper_dgg, np.array([0.4, np.pi / 2 - 1e-6, 0.7]), om, qd, dom, Ia)
     with pytest.raises(SingularityError):
         backend.render(paper_dgg, np.array([-1.0, -np.pi / 2 + 1e-6, 2.0]), om, qd, dom, Ia)
+    # the threshold is inclusive: a state exactly at it renders, just above it does not
+    q = np.array([[0.4, 1.2, 0.7], [0.1, 0.3, 0.2]])
+    m = backend.singularity_measure(paper_dgg, q)
+    backend.render(paper_dgg, q, np.tile(om, (2, 1)), np.tile(qd, (2, 1)), np.tile(dom, (2, 1)), Ia,
+                   threshold=float(m.min()))
+    with pytest.raises(SingularityError) as info:
+        backend.render(paper_dgg, q, np.tile(om, (2, 1)), np.tile(qd, (2, 1)), np.tile(dom, (2, 1)), Ia,
+                       threshold=float(m.min()) * (1 + 1e-9))
+    assert info.value.index == int(np.argmin(m))
 
 
 def test_dgg_singularity_measure_falls_to_zero(paper_dgg, backend):

@@ -88,7 +88,7 @@ def singularity_measure(tree: RigidBodyTree, q):
 def check_measure(measure, threshold, q=None):
     """Raise :class:`SingularityError` where ``measure < threshold``; name the first offending state."""
     measure = np.asarray(measure)
-    bad = np.flatnonzero(~(measure.reshape(-1) >= threshold))
+    bad = np.flatnonzero(~(measure >= threshold))        # NaN counts as below
     if bad.size:
         k = int(bad[0])
         where = ""
