@@ -325,3 +325,16 @@ def test_free_motion_conserves_momentum_and_energy(name, backend):
     assert_allclose(T, T[0], rtol=1e-8)
     # the orientation stayed a rotation (the integration itself is trustworthy)
     assert_allclose(np.einsum("kji,kjl->kil", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+
+
+def test_check_measure_names_the_first_state_below_threshold():
+    from igen_cli.model.rendering import check_measure
+    check_measure(np.array([0.5, 0.01]), 0.01)                      # inclusive: nothing raised
+    with pytest.raises(SingularityError) as info:
+        check_measure(np.array([[0.5, 0.004], [np.nan, 0.002]]), 0.01)
+    assert info.value.index == 1 and info.value.measure == 0.004
+    assert str(info.value).startswith("near a singular configuration: M12 conditioning "
+                                      "sigma_min/sigma_max = 0.004 < 0.01;")
+    with pytest.raises(SingularityError) as info:                   # NaN is below any threshold
+        check_measure(np.array([np.nan]), 0.01, q=np.array([[np.pi / 2, 0.0, 1.0]]))
+    assert "at q = [90.00, 0.00, 57.30] deg" in str(info.value)
