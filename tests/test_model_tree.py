@@ -25,7 +25,8 @@ def test_tree_is_immutable_and_float(name):
 
 def test_lists_become_tuples_and_integer_parameters_floats():
     bodies = [Body("frame", 1, com=(0, 0, 0), inertia=((1, 0, 0), (0, 1, 0), (0, 0, 1))),
-              Body("w", 1, parent="frame", axis=(0, 0, 1), motor="m", ratio=2)]
+              Body("w", 1, com=(0, 0, 1), inertia=((1, 0, 0), (0, 1, 0), (0, 0, 2)), parent="frame",
+                   axis=(0, 0, 1), origin=(0, 1, 0), motor="m", ratio=2)]
     tree = RigidBodyTree(bodies, ["m"], wheels=["m"])
     assert tree.bodies == tuple(bodies) and tree.motors == ("m",) and tree.wheels == ("m",)
     assert tree.mass.dtype == tree.com0.dtype == tree.inertia0.dtype == tree.origin0.dtype == np.float64
