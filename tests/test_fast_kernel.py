@@ -15,10 +15,11 @@ measure the cancellation, not the kernel).
 import numpy as np
 import pytest
 
-from _trees import ALL_TREES
+from _trees import ALL_TREES, LOPSIDED, LOPSIDED_MOTORS
 from igen_cli.errors import SingularityError
 from igen_cli.model import dynamics, rendering
 from igen_cli.model.fast import FastDynamics, FastRenderer
+from igen_cli.model.tree import Body, RigidBodyTree
 from igen_plugins.offset_mass import OffsetMassPrototype
 
 RTOL = 1e-12
@@ -43,6 +44,9 @@ TREES = {
     **ALL_TREES,
     "offset_mass_even": lambda: _build(OffsetMassPrototype, _PROTO),
     "offset_mass_coupled": lambda: _build(OffsetMassPrototype, dict(_PROTO, coupled=True)),
+    # a body with inertia but no mass (the kernel's Newton-Euler skips its force, not its moment)
+    "lopsided_massless_rotor": lambda: RigidBodyTree(
+        [Body(**dict(b, mass=0.0) if b["name"] == "rotor" else b) for b in LOPSIDED], LOPSIDED_MOTORS),
 }
 
 IA = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
@@ -301,3 +305,12 @@ def test_warmup_returns_the_instance_and_keeps_the_threshold(name):
     fd = FastDynamics(tree, motor_inertia=np.full(tree.n_motors, 1e-5))
     assert fd.warmup() is fd
     np.testing.assert_array_equal(fd.motor_inertia, 1e-5)
+
+
+def test_singular_mass_matrix_gives_nan_not_garbage():
+    """A motor that moves nothing (massless, inertia-free body) makes M singular: the Cholesky
+    solve meets a zero pivot and the forward dynamics are NaN, every component."""
+    tree = RigidBodyTree([Body("frame", 1.0, inertia=np.eye(3) * 1e-3),
+                          Body("ghost", 0.0, parent="frame", axis=(0.0, 0.0, 1.0), motor="m")], ("m",))
+    dw, qdd = FastDynamics(tree).forward_one(np.zeros(1), np.ones(3), np.ones(1), np.ones(3), np.ones(1))
+    assert np.isnan(dw).all() and np.isnan(qdd).all()
