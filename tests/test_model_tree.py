@@ -70,6 +70,7 @@ _W = dict(name="w", mass=0.1, parent="frame", axis=(0.0, 0.0, 1.0), motor="m")
     ([_F, dict(_W, parent="ghost")], ("m",), "body 'w': parent 'ghost' must be a body listed before it"),
     ([_F, dict(_W, parent=None)], ("m",), "body 'w': parent None must be a body listed before it"),
     ([_F, dict(_W, axis=(0.0, 0.0, 1.001))], ("m",), "body 'w': joint axis must be a unit 3-vector"),
+    ([_F, dict(_W, axis=None)], ("m",), "body 'w': joint axis must be a unit 3-vector, got None"),
     ([_F, dict(_W, motor="z")], ("m",), r"body 'w': motor 'z' is not one of \['m'\]"),
     ([_F, dict(_W, ratio=0.0)], ("m",), "body 'w': ratio must be finite and non-zero"),
     ([_F, _W], ("m", "idle"), r"motors \['idle'\] drive no joint"),
