@@ -47,6 +47,10 @@ TREES = {
     # a body with inertia but no mass (the kernel's Newton-Euler skips its force, not its moment)
     "lopsided_massless_rotor": lambda: RigidBodyTree(
         [Body(**dict(b, mass=0.0) if b["name"] == "rotor" else b) for b in LOPSIDED], LOPSIDED_MOTORS),
+    # the last body a point mass of exactly 1 kg (no inertia: the kernel's other branch)
+    "lopsided_point_mass": lambda: RigidBodyTree(
+        [Body(**dict(b, mass=1.0, inertia=((0.0,) * 3,) * 3) if b["name"] == "side" else b) for b in LOPSIDED],
+        LOPSIDED_MOTORS),
 }
 
 IA = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
