@@ -1,10 +1,11 @@
 """The compiled kernel (igen_cli.model.fast) agrees with the numpy reference (dynamics, rendering).
 
-Trees are built here from literal parameters through the concept plugins (the paper's DGG, the
-section III flywheels, an offset-mass prototype with four motors and one with its two flywheel halves
-on one motor), so the kernel is checked on every code path of the generic tree: massless bodies,
-offset centres of mass, joints off the origin, the pseudo-inverse with n > 3, a motor driving two
-joints.
+Trees: every tree of ``_trees`` (the concepts from literal parameters, LOPSIDED and GEARED with
+their gear ratios, the shipped device files) and two offset-mass prototypes of this file (four
+motors, and the two flywheel halves on one motor), so the kernel is checked on every code path of
+the generic tree: massless bodies, offset centres of mass, joints off the origin, gear ratios of
+either sign, the pseudo-inverse with n > 3, a motor driving two joints. The rendering law needs a
+rank-3 M12, so LOPSIDED (2 motors) is checked on the dynamics only.
 
 Tolerance: 1e-12 relative, per state, against the size of the terms the quantity is made of (a
 motor torque is a difference of O(|M22 q_ddot|, |b_m|) terms; comparing it to its own size would
@@ -14,11 +15,11 @@ measure the cancellation, not the kernel).
 import numpy as np
 import pytest
 
+from _trees import ALL_TREES, LOPSIDED, LOPSIDED_MOTORS
 from igen_cli.errors import SingularityError
 from igen_cli.model import dynamics, rendering
 from igen_cli.model.fast import FastDynamics, FastRenderer
-from igen_plugins.dgg import DoubleGimbalGyroscope
-from igen_plugins.flywheels import ThreeFlywheels
+from igen_cli.model.tree import Body, RigidBodyTree
 from igen_plugins.offset_mass import OffsetMassPrototype
 
 RTOL = 1e-12
@@ -40,15 +41,16 @@ _PROTO = {
 }
 
 TREES = {
-    "dgg": lambda: _build(DoubleGimbalGyroscope, {
-        "frame": {"mass_kg": 0.271, "inertia_kg_m2": [1.882e-3] * 3},
-        "flywheel": {"mass_kg": 0.204, "inertia_kg_m2": [0.286e-3, 0.286e-3, 0.570e-3]}}),
-    "flywheels": lambda: _build(ThreeFlywheels, {
-        "frame": {"mass_kg": 0.271, "inertia_kg_m2": [1.882e-3] * 3},
-        "ring": {"mass_kg": 0.102, "axial_inertia_kg_m2": 0.285e-3, "transverse_inertia_kg_m2": 0.143e-3,
-                 "offset_m": 0.0715}}),
-    "offset_mass": lambda: _build(OffsetMassPrototype, _PROTO),
+    **ALL_TREES,
+    "offset_mass_even": lambda: _build(OffsetMassPrototype, _PROTO),
     "offset_mass_coupled": lambda: _build(OffsetMassPrototype, dict(_PROTO, coupled=True)),
+    # a body with inertia but no mass (the kernel's Newton-Euler skips its force, not its moment)
+    "lopsided_massless_rotor": lambda: RigidBodyTree(
+        [Body(**dict(b, mass=0.0) if b["name"] == "rotor" else b) for b in LOPSIDED], LOPSIDED_MOTORS),
+    # the last body a point mass of exactly 1 kg (no inertia: the kernel's other branch)
+    "lopsided_point_mass": lambda: RigidBodyTree(
+        [Body(**dict(b, mass=1.0, inertia=((0.0,) * 3,) * 3) if b["name"] == "side" else b) for b in LOPSIDED],
+        LOPSIDED_MOTORS),
 }
 
 IA = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
@@ -86,6 +88,8 @@ def _assert_close(got, ref, scale, what):
 
 def test_render_agrees_with_reference(case):
     name, tree, fr = case
+    if tree.n_motors < 3:
+        pytest.skip("M12 has rank < 3: not a renderer")
     q, omega, q_dot, domega, _ = _states(tree, 300, seed=1)
     ref = rendering.render(tree, q, omega, q_dot, domega, IA, threshold=None)
     got = fr.render_batch(q, omega, q_dot, domega)
@@ -115,6 +119,8 @@ def test_inverse_dynamics_agrees_with_reference(case):
 
 def test_one_state_and_batch_agree(case):
     name, tree, fr = case
+    if tree.n_motors < 3:
+        pytest.skip("M12 has rank < 3: not a renderer")
     q, omega, q_dot, domega, _ = _states(tree, 8, seed=3)
     batch = fr.render_batch(q, omega, q_dot, domega)
     for k in range(len(q)):
@@ -150,6 +156,16 @@ def test_wrong_shapes_raise():
     fr = FastRenderer(tree, IA)
     with pytest.raises(ValueError):
         fr.render_one(np.zeros(4), np.zeros(3), np.zeros(3), np.zeros(3))
+    # each argument alone (the compiled kernels do not check shapes: the wrapper must)
+    good = [np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)]
+    for k in range(5):
+        bad = list(good)
+        bad[k] = np.zeros(4)
+        if k < 4:
+            with pytest.raises(ValueError, match="render_one: expected"):
+                fr.render_one(*bad[:4])
+        with pytest.raises(ValueError, match="inverse_dynamics_one: expected"):
+            fr.inverse_dynamics_one(*bad)
     with pytest.raises(ValueError):
         fr.render_batch(np.zeros((5, 3)), np.zeros((4, 3)), np.zeros((5, 3)), np.zeros((5, 3)))
     with pytest.raises(ValueError):
@@ -202,6 +218,7 @@ def test_threshold_is_configurable():
     q, w, qd, dw = _dgg_state(np.pi / 2 - 0.3)
     measure = FastRenderer(tree, IA, threshold=None).render_one(q, w, qd, dw)[3]
     FastRenderer(tree, IA, threshold=measure * 0.99).render_one(q, w, qd, dw)
+    FastRenderer(tree, IA, threshold=measure).render_one(q, w, qd, dw)      # at the threshold: renders
     with pytest.raises(SingularityError):
         FastRenderer(tree, IA, threshold=measure * 1.01).render_one(q, w, qd, dw)
 
@@ -257,6 +274,9 @@ def test_forward_dynamics_with_motor_inertia(case):
     got = np.concatenate([dw, qdd], 1)
     np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
     assert not np.allclose(got, np.concatenate(FastDynamics(tree).forward_batch(q, omega, q_dot, tau_a, tau_m), 1))
+    # the matrix it solves with is the one mass_matrix_batch returns
+    got_M = FastDynamics(tree, motor_inertia=J).mass_matrix_batch(q)
+    np.testing.assert_allclose(got_M, M, rtol=0, atol=1e-12 * np.abs(M).max())
 
 
 def test_inverse_dynamics_one_matches_batch(case):
@@ -277,3 +297,24 @@ def test_forward_dynamics_bad_input_raises():
         FastDynamics(tree, motor_inertia=[1.0, -1.0, 0.0])
     kern = fd.kernel
     assert kern.function.__name__ == "forward_rows" and len(kern.args) == 3
+
+
+@pytest.mark.parametrize("name", ["dgg", "offset_mass", "lopsided"])
+def test_warmup_returns_the_instance_and_keeps_the_threshold(name):
+    """``warmup`` runs every entry point once (compiling or loading it) on a zero state, with the
+    singularity check off (a zero state may be singular) and the caller's threshold restored."""
+    tree = TREES[name]()
+    fr = FastRenderer(tree, IA, threshold=0.5)
+    assert fr.warmup() is fr and fr.threshold == 0.5
+    fd = FastDynamics(tree, motor_inertia=np.full(tree.n_motors, 1e-5))
+    assert fd.warmup() is fd
+    np.testing.assert_array_equal(fd.motor_inertia, 1e-5)
+
+
+def test_singular_mass_matrix_gives_nan_not_garbage():
+    """A motor that moves nothing (massless, inertia-free body) makes M singular: the Cholesky
+    solve meets a zero pivot and the forward dynamics are NaN, every component."""
+    tree = RigidBodyTree([Body("frame", 1.0, inertia=np.eye(3) * 1e-3),
+                          Body("ghost", 0.0, parent="frame", axis=(0.0, 0.0, 1.0), motor="m")], ("m",))
+    dw, qdd = FastDynamics(tree).forward_one(np.zeros(1), np.ones(3), np.ones(1), np.ones(3), np.ones(1))
+    assert np.isnan(dw).all() and np.isnan(qdd).all()

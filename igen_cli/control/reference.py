@@ -20,7 +20,8 @@ imaginary axis, so the integrator alone decides whether it grows:
 Within the tick the frame's rate is extrapolated with the estimated acceleration,
 ``Omega(t + s) = Omega + s Omega_dot``, the washout's restoring term
 (:func:`igen_cli.control.washout.restoring_term`) is added at every stage, and the four stages are
-four calls of the compiled rendering law, inside one compiled call.
+four calls of the compiled rendering law, inside one compiled call. Numba's cache keys a kernel on
+its own file only: after editing ``model/compiled/kernels.py``, touch this file (as ``bench/plant.py``).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..model.fast import _render_one
+from ..model.compiled.kernels import _render_one
 from .washout import restoring_term
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
