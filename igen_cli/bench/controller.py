@@ -43,6 +43,8 @@ only when one is hit (:meth:`BenchController._check_limits`).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -103,6 +105,44 @@ def _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt, fir
     return 0, saturated
 
 
+@njit(**_JIT)
+def spinup_reference(t, t_cal, t_spin, phase, wheel, wheel_target, q_home, ref, dt, qdd):
+    """References before rendering (phases 0 and 1), in place on ``ref (2, n)``: the gimbals held
+    at home, the wheels ramped smoothly to ``wheel_target`` during the spin-up,
+    ``q_dot = target (1 - cos(pi s)) / 2``, ``s = (t - t_cal) / t_spin`` (0 during the calibration);
+    the wheel angle advances by ``q_dot dt``. ``qdd`` gets the ramp's acceleration. One kernel for
+    the Python controller and the compiled loop (:mod:`igen_cli.bench.fastloop`)."""
+    T = max(t_spin, 1e-9)
+    s = 0.0 if phase == 0 else (t - t_cal) / T
+    ramp = 0.5 * (1 - math.cos(math.pi * s))
+    dramp = 0.5 * math.pi * math.sin(math.pi * s) / T if phase == 1 else 0.0
+    for k in range(ref.shape[1]):
+        qd = wheel_target[k] * ramp
+        qdd[k] = wheel_target[k] * dramp
+        if wheel[k]:
+            ref[0, k] = ref[0, k] + qd * dt
+            ref[1, k] = qd
+        else:
+            ref[0, k] = q_home[k]
+            ref[1, k] = 0.0
+
+
+@njit(**_JIT)
+def trajectory_reference(qg, qdg, qddg, gimbals, wheel_target, ref, dt, qdd):
+    """References of the ``trajectory`` mode while rendering (phase 2), in place on ``ref``: the
+    gimbals ``gimbals`` take ``(qg, qdg, qddg)``, the wheels hold ``wheel_target`` (angle advanced
+    by ``target dt``); ``qdd`` the accelerations (zero for the wheels)."""
+    for k in range(ref.shape[1]):
+        ref[0, k] = ref[0, k] + wheel_target[k] * dt
+        ref[1, k] = wheel_target[k]
+        qdd[k] = 0.0
+    for j in range(gimbals.shape[0]):
+        k = gimbals[j]
+        ref[0, k] = qg[j]
+        ref[1, k] = qdg[j]
+        qdd[k] = qddg[j]
+
+
 def _tuning_gains(controller, name, actuator, dt, error=None):
     """``(kp, ki, kd, Tf, limit)`` of motor ``name`` in N m per rad (the bench commands torque) from its
     validated ``tuning.motors.NAME.controller`` entry (:data:`~igen_cli.control.tuning.CONTROLLER_SCHEMA`,
@@ -155,7 +195,7 @@ class BenchController:
         self.renderer = FastRenderer(tree, inertia_a, threshold=thr).warmup()
         self.inertia_a = np.asarray(inertia_a, float)
         self.wheel = np.array([m in tree.wheels for m in tree.motors])
-        self.gimbals = [k for k, m in enumerate(tree.motors) if m not in tree.wheels]
+        self.gimbals = np.array([k for k, m in enumerate(tree.motors) if m not in tree.wheels], dtype=np.int64)
         self.wheel_target = np.where(self.wheel, wheel_speed_rad_s, 0.0)
         acts = [device.actuators.get(m) for m in tree.motors]
         self.range = np.array([a.range_rad if a and a.range_rad else np.inf for a in acts])
@@ -218,6 +258,9 @@ class BenchController:
         self.filter.warmup()
         _feedback(np.zeros((2, n)), z.copy(), z, z, z, self._limits, self.pid.params, self.pid.state.copy(),
                   self.dt, True, np.zeros((2, n)))
+        spinup_reference(0.0, 1.0, 1.0, 1, self.wheel, z, z, np.zeros((2, n)), self.dt, np.zeros(n))
+        trajectory_reference(np.zeros(self.gimbals.size), np.zeros(self.gimbals.size), np.zeros(self.gimbals.size),
+                             self.gimbals, z, np.zeros((2, n)), self.dt, np.zeros(n))
         r = self.renderer
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
                           np.zeros_like(r._buf), np.empty(2 * n + 4))
@@ -273,22 +316,16 @@ class BenchController:
         tau_des = np.zeros(3)
         integrating = not (phase < 2 or self.mode == "trajectory")   # the rendering law drives q_ref
         if not integrating:
+            ddq = np.empty(n)
             if phase < 2:
                 # hold the gimbals at home; ramp the wheels smoothly to speed during the spin-up
-                s = 0.0 if phase == 0 else (t - self.t_cal) / max(self.t_spin, 1e-9)
-                ramp = 0.5 * (1 - np.cos(np.pi * s))
-                dramp = 0.5 * np.pi * np.sin(np.pi * s) / max(self.t_spin, 1e-9) if phase == 1 else 0.0
-                qd_new = self.wheel_target * ramp
-                qdd = self.wheel_target * dramp
-                q_new = np.where(self.wheel, self.q_ref + qd_new * dt, self.q_home)
-                qd_new = np.where(self.wheel, qd_new, 0.0)
+                spinup_reference(t, self.t_cal, self.t_spin, phase, self.wheel, self.wheel_target, self.q_home,
+                                 self.ref, dt, ddq)
             else:
                 qg, qdg, qddg = self.trajectory(t - self.t_render)
-                qdd = np.zeros(n)
-                q_new = self.q_ref + self.wheel_target * dt
-                qd_new = self.wheel_target.copy()
-                q_new[self.gimbals], qd_new[self.gimbals], qdd[self.gimbals] = qg, qdg, qddg
-            self.ref[0], self.ref[1], ddq = q_new, qd_new, qdd
+                trajectory_reference(np.ascontiguousarray(qg, dtype=float), np.ascontiguousarray(qdg, dtype=float),
+                                     np.ascontiguousarray(qddg, dtype=float), self.gimbals, self.wheel_target,
+                                     self.ref, dt, ddq)
             tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
         else:
             if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
@@ -298,10 +335,7 @@ class BenchController:
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law)
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             if r.threshold is not None and not measure >= r.threshold:
-                try:
-                    check_measure(measure, r.threshold, self.q_ref)
-                except SingularityError as exc:
-                    raise LimitHit(f"rendering law near its singularity: {exc}") from None
+                self._raise_singular(measure)
         pos = np.ascontiguousarray(state.position_rad, dtype=float)
         vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
         out = np.empty((2, n))
@@ -309,9 +343,7 @@ class BenchController:
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self._limits, pid.params, pid.state,
                                     dt, not pid.started, out)
         if code:
-            if code == 1:
-                self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)
-            raise LimitHit(f"non-finite motor reference or torque at t = {t:.3f} s (the rendering diverged)")
+            self._raise_feedback(code, t, state)
         pid.started = True
         self.saturated_ticks += saturated
         tau_ff_total, clipped = out
@@ -320,6 +352,20 @@ class BenchController:
                               self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,
                               self.force_ft, (measure,)])
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
+
+    def _raise_singular(self, measure):
+        """The :class:`LimitHit` of a rendering law below its singularity threshold (``measure``)."""
+        try:
+            check_measure(measure, self.renderer.threshold, self.q_ref)
+        except SingularityError as exc:
+            raise LimitHit(f"rendering law near its singularity: {exc}") from None
+        raise LimitHit(f"rendering law near its singularity: measure {measure:g}")
+
+    def _raise_feedback(self, code, t, state):
+        """The :class:`LimitHit` of :func:`_feedback`'s non-zero ``code`` at tick time ``t``."""
+        if code == 1:
+            self._check_limits(t, state)    # raises LimitHit naming the motor and the limit (not for NaN)
+        raise LimitHit(f"non-finite motor reference or torque at t = {t:.3f} s (the rendering diverged)")
 
     def _check_limits(self, t, state):
         """Name the motor and the limit :func:`_feedback` found exceeded (angles: travel from home)."""

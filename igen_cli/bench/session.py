@@ -28,6 +28,7 @@ from ..sim.motion import AxisSine
 from .backends import bench_config, make_backends
 from .controller import BenchController
 from .log import BenchLog, read_log
+from .trajectory import SineTrajectory
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
 
 FIG7_RATIOS = (0.5, 1.0, 1.5, 2.5)
@@ -47,22 +48,11 @@ EXPERIMENTS = {
 VIDEO_FADE_IN_S = 0.5
 
 
-def video_trajectory(t):
-    """Gimbal references ``(q, q_dot, q_ddot)`` of the video (outer gimbal first), faded in over
-    ``VIDEO_FADE_IN_S`` by a smoothstep ``s(t)`` so the drives do not start with a velocity step:
-    ``q = s A sin(w t)`` with its exact derivatives."""
-    u = min(max(t / VIDEO_FADE_IN_S, 0.0), 1.0)
-    s = u * u * (3 - 2 * u)
-    ds = 6 * u * (1 - u) / VIDEO_FADE_IN_S if u < 1 else 0.0
-    dds = (6 - 12 * u) / VIDEO_FADE_IN_S ** 2 if u < 1 else 0.0
-    q, qd, qdd = [], [], []
-    for a, f in VIDEO_GIMBALS:
-        w = 2 * np.pi * f
-        x, dx, ddx = a * np.sin(w * t), a * w * np.cos(w * t), -a * w * w * np.sin(w * t)
-        q.append(s * x)
-        qd.append(ds * x + s * dx)
-        qdd.append(dds * x + 2 * ds * dx + s * ddx)
-    return np.array(q), np.array(qd), np.array(qdd)
+video_trajectory = SineTrajectory(VIDEO_GIMBALS, VIDEO_FADE_IN_S)
+"""Gimbal references ``(q, q_dot, q_ddot)`` of the video (outer gimbal first), faded in over
+``VIDEO_FADE_IN_S`` by a smoothstep ``s(t)`` so the drives do not start with a velocity step:
+``q = s A sin(w t)`` with its exact derivatives (one compiled kernel,
+:func:`igen_cli.bench.trajectory.sine_trajectory`, that the compiled loop calls too)."""
 
 
 @dataclass
