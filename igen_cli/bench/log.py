@@ -81,6 +81,21 @@ class BenchLog:
             self._q.put(self._buf.copy())
             self._k = 0
 
+    def extend(self, rows):
+        """Append a block of samples ``rows (m, width)`` (the compiled loop's log block): slice
+        copies into the chunk buffer, each full chunk handed to the writer as :meth:`append` does."""
+        rows = np.asarray(rows)
+        i, m = 0, rows.shape[0]
+        while i < m:
+            take = min(self.chunk - self._k, m - i)
+            self._buf[self._k:self._k + take] = rows[i:i + take]
+            self._k += take
+            i += take
+            self.samples += take
+            if self._k == self.chunk:
+                self._q.put(self._buf.copy())
+                self._k = 0
+
     def close(self):
         """Write the partial chunk, wait for the writer, close the file. Idempotent."""
         if self._fh.closed:

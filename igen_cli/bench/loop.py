@@ -229,13 +229,17 @@ def timing_stats(jitter_s, compute_s, overruns, period_s):
 
 
 def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, watchdog=None,
-             max_overruns_in_a_row=10, on_tick=None) -> LoopResult:
+             max_overruns_in_a_row=10, on_tick=None, fast=None) -> LoopResult:
     """Run ``ticks`` periods of read -> update -> write with the lifecycle around them.
 
     ``controller`` has ``start(motor_state)`` and ``update(t, imu_sample, motor_state, ft_sample) ->
     (MotorCommand, row)``; ``log`` (a :class:`~igen_cli.bench.log.BenchLog`) receives ``row`` plus
     the timing columns every tick; ``on_tick(k, t, row, timing)`` is called (e.g. by a live display)
     every tick. Never raises a :class:`BenchFault`: the result carries it.
+
+    ``fast`` (a :class:`~igen_cli.bench.fastloop.FastBench`, virtual clock and simulated backends
+    only) runs as many ticks as it can in compiled code at the top of each tick (the same tick
+    sequence, see that module); the lifecycle, faults and timing stay here.
     """
     backends = [b for b in (motors, imu, ft) if b is not None]
     res = LoopResult(ticks=0, period_s=period_s)
@@ -266,6 +270,17 @@ def run_loop(imu, motors, ft, controller, clock, period_s, ticks, log=None, *, w
             deadline = start
             k = 0
             while k < ticks:
+                if fast is not None:        # compiled ticks (virtual clock): a block at a time
+                    done, deadline, t_fast, fault = fast.advance(k, ticks, deadline, start, period_s, clock, log,
+                                                                 jit, comp, overruns, on_tick)
+                    k += done
+                    res.ticks = k
+                    if t_fast is not None:
+                        t = t_fast
+                    if fault is not None:
+                        raise fault
+                    if done:
+                        continue
                 now = clock.now()
                 if now > deadline:          # the last tick ran past this deadline: skip, never burst
                     skipped = int((now - deadline) // period_s) + 1

@@ -87,12 +87,17 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
                 mode="render", trajectory=None, experiment=None, on_tick=None, config=None,
-                plant=None) -> RunResult:
+                plant=None, loop=None) -> RunResult:
     """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
 
     ``plant``: another :class:`~igen_cli.device.Device` the simulated bench is built from (its
     tree, actuators, sensor settings and ``bench:`` imperfections) while the controller keeps
-    ``device``: model error rehearsed (``igen run --plant``); see :func:`plant_config`."""
+    ``device``: model error rehearsed (``igen run --plant``); see :func:`plant_config`.
+
+    ``loop``: ``"auto"`` (default; env ``IGEN_BENCH_LOOP``), ``"compiled"`` or ``"python"``: on the
+    virtual clock with the simulated bench, ``auto`` runs the ticks in compiled blocks
+    (:mod:`igen_cli.bench.fastloop`, the same tick as the Python loop); ``compiled`` refuses a
+    session it cannot run that way; the summary's ``timing.loop`` says which ran."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
@@ -130,15 +135,39 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     watchdog = Watchdog(cfg["imu"]["timeout_ms"] * 1e-3, int(cfg["imu"]["max_sequence_gap"]),
                         cfg["ft"]["timeout_ms"] * 1e-3 if ft is not None else None,
                         sample_rate_hz=cfg["imu"]["sample_rate_hz"])
+    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog)
     res = run_loop(imu, motors, ft, ctrl, clock, period, ticks, log, watchdog=watchdog,
-                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]), on_tick=on_tick)
+                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]), on_tick=on_tick, fast=fast)
     result = RunResult(device, scenario, experiment, inertia_a, res, out_dir, cfg,
                        clock="real" if clock.realtime else "virtual")
     result.summary = summarize(result, ctrl, sim)
+    result.summary["timing"]["loop"] = "compiled" if fast is not None else "python"
+    result.summary["timing"]["loop_note"] = loop_note
     cols, data = read_log(out_dir / "log")
     write_csv(out_dir / "log.csv", cols, data)
     write_json(out_dir / "summary.json", result.summary)
     return result
+
+
+LOOPS = ("auto", "compiled", "python")
+
+
+def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog):
+    """``(FastBench or None, note)``: the compiled loop when ``loop`` allows it and the session
+    can run on it (:func:`~igen_cli.bench.fastloop.fast_loop_unsupported`), else why not."""
+    import os
+    from .fastloop import LOOP_ENV, FastBench, fast_loop_unsupported
+    choice = (loop or os.environ.get(LOOP_ENV) or "auto").strip().lower()
+    if choice not in LOOPS:
+        raise IgenError(f"bench loop {choice!r} (option --loop or {LOOP_ENV}): expected one of {', '.join(LOOPS)}")
+    if choice == "python":
+        return None, "python loop requested"
+    why = fast_loop_unsupported(clock, sim, motors, imu, ft, ctrl)
+    if why is not None:
+        if choice == "compiled":
+            raise IgenError(f"the compiled bench loop cannot run this session: {why} (use --loop auto or python)")
+        return None, f"python loop: {why}"
+    return FastBench(sim, imu, motors, ft, ctrl, watchdog), "compiled blocks of ticks (virtual clock, sim bench)"
 
 
 def plant_config(device, cfg, plant) -> dict:

@@ -55,8 +55,13 @@ def _faults(ctx, param, values):
               help="Simulated bench: build the plant from this device file (mass properties, friction, "
                    "IMU alignment, F/T offset/scale, sensing delay of its bench: section) while the "
                    "controller keeps DEVICE: model error rehearsed.")
+@click.option("--loop", "loop", type=click.Choice(["auto", "compiled", "python"]), default=None,
+              help="Virtual clock, simulated bench: auto (default; env IGEN_BENCH_LOOP) runs the ticks in "
+                   "compiled blocks when it can (same ticks as the Python loop, ~10x faster), python forces "
+                   "the Python loop, compiled refuses a run it cannot compile. The summary's timing.loop "
+                   "says which ran.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, plant, as_json):
+def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, faults, plant, loop, as_json):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -96,7 +101,7 @@ def run_command(device, scenario, bench, experiment, out_dir, realtime, seed, fa
         with _Live(live, dev) as panel:
             result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
                                  experiment=experiment, on_tick=panel.on_tick if live else None,
-                                 plant=plant_dev, **kw)
+                                 plant=plant_dev, loop=loop, **kw)
         s = result.summary
         summaries.append(s)
         if not as_json:

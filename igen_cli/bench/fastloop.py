@@ -1,0 +1,625 @@
+"""The compiled virtual-clock bench: many ticks of the whole loop per compiled call (issue 14, part 1).
+
+On the virtual clock with the simulated backends nothing waits for hardware, so the tick sequence of
+:func:`igen_cli.bench.loop.run_loop` (simulated sensors -> watchdog -> estimator -> reference step ->
+PID/limits -> log row -> drive write -> plant step at the next read) runs in one compiled call,
+:func:`_run_block`, over a block of up to :data:`BLOCK_TICKS` ticks written into a preallocated log
+block; Python takes over only at block ends, at a limit or watchdog event, and from the tick an
+injected fault becomes active.
+
+One definition of the loop's behaviour: :func:`_run_block` calls the same compiled kernels as the
+Python path (the plant's ``_rk4``, the sim bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``,
+``_velocity_observer``, ``_ft_counts``, ``_drive_outputs``; the estimator's ``svf_step``; the
+controller's ``spinup_reference``, ``trajectory_reference``, :func:`~igen_cli.control.reference.
+advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one``; the
+video trajectory's ``sine_trajectory``). Only the *order of the calls in a tick* exists twice (here
+and in ``run_loop`` + the backends + ``BenchController.update``); ``tests/test_fastloop.py`` runs both
+on the same seed and compares every logged column bit for bit.
+
+How it plugs into the loop: ``run_loop(..., fast=FastBench(...))`` asks :meth:`FastBench.advance`
+at the top of every tick to run as many ticks as it can; the lifecycle (configure, activate, start,
+safe state, cleanup), the fault handling and the timing statistics stay ``run_loop``'s. The state
+lives in the Python objects (plant, sensor models, watchdog, controller); :meth:`FastBench.advance`
+packs it into arrays before a block and writes it back after, so the Python tick can continue from
+any tick boundary, exactly where the compiled one stopped. Events:
+
+* an injected fault (``faults={kind: t}``): the compiled block stops before the first tick whose
+  bench time reaches ``t``; from there the Python ticks run, so the fault fires at the same tick;
+* a limit, the singularity threshold, a non-finite reference (``_feedback``'s codes) or a watchdog
+  check failing: the block stops at that tick, the state is written back and the same Python method
+  that names the fault raises it (``BenchController._raise_feedback``, ``_raise_singular``,
+  ``Watchdog.imu``/``ft``); the failing tick's row is not logged, as in the Python loop.
+
+Timing columns of compiled ticks: ``jitter_us`` 0 (virtual clock), ``compute_us`` the block's wall
+time divided by its ticks. ``on_tick`` callbacks (a live panel) are replayed at the block's end for
+its rows; a per-tick check (the divergence monitor) plugs in as ``on_block(k0, rows)`` evaluated at
+block ends over the block's rows, naming the exact tick (see :meth:`FastBench.advance`).
+
+Supported (:func:`fast_loop_unsupported` says why not, and ``igen run`` then uses the Python loop):
+the virtual clock; every part ``sim`` (or ``ft: none``); render mode or a trajectory with a compiled
+kernel (:class:`~igen_cli.bench.trajectory.SineTrajectory`, the video's); no joint friction and an
+aligned IMU in the plant's ``bench:`` section (their numpy arithmetic is not a shared kernel yet).
+``IGEN_BENCH_LOOP=python`` (or ``igen run --loop python``) forces the Python loop.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+
+import numpy as np
+from numba import njit
+
+from ..control.estimator import svf_step
+from ..control.reference import advance_reference
+from ..model.fast import _inverse_dynamics_one
+from .controller import _feedback, spinup_reference, trajectory_reference
+from .interfaces import ImuSample, MotorState
+from .plant import _rk4
+from .simbench import (MINI40_FORCE_COUNT, MINI40_TORQUE_COUNT, NORMAL_BLOCK, VELOCITY_OBSERVER_HZ, WREF_BLOCK,
+                       _dlpf, _drive_outputs, _encoders, _ft_counts, _gyro_counts, _velocity_observer)
+from .trajectory import SineTrajectory, sine_trajectory
+
+BLOCK_TICKS = 1000
+"""Ticks per compiled call (1 s at 1 kHz): the log block handed to the writer, and how often Python
+(the live panel, a block-end monitor) sees the run."""
+LOOP_ENV = "IGEN_BENCH_LOOP"
+
+_JIT = dict(cache=True, error_model="numpy", nogil=True)
+
+# event codes of _run_block (0: the block ran to its end or to the stop time)
+EV_LIMIT, EV_NONFINITE, EV_SINGULAR, EV_IMU_TIMEOUT, EV_IMU_GAP, EV_FT_TIMEOUT, EV_OVERFLOW = 1, 2, 3, 4, 5, 6, 7
+
+# indices of the packed scalar state
+# sf (float64): sim time, plant time, next gyro sample time, motors' previous read time,
+#               watchdog last imu t, last sample t, last ft t, controller t_last, deadline
+#               the last tick's deadline
+SF_T, SF_PT, SF_IMU_NEXT, SF_PREV_T, SF_WD_IMU, SF_WD_SAMPLE, SF_WD_FT, SF_T_LAST, SF_DEADLINE, SF_LAST = range(10)
+# si (int64): plant steps, imu seq, ft seq, normals index, motors has prev, queue head, queue count,
+#             watchdog has last seq, watchdog last seq, controller has t_last, ctrl seq, bias n,
+#             anchored, pid started, saturated ticks
+(SI_STEPS, SI_IMU_SEQ, SI_FT_SEQ, SI_NORM_K, SI_HAS_PREV, SI_QHEAD, SI_QCOUNT, SI_WD_HAS_SEQ, SI_WD_SEQ,
+ SI_HAS_T_LAST, SI_SEQ, SI_BIAS_N, SI_ANCHORED, SI_PID_STARTED, SI_SATURATED) = range(15)
+# pf (float64 parameters)
+(PF_PERIOD, PF_START, PF_H, PF_K, PF_D, PF_DLPF, PF_SIGMA, PF_LSB, PF_IMU_RATE, PF_DELAY, PF_FT_SCALE,
+ PF_IMU_TIMEOUT, PF_SAMPLE_RATE, PF_FT_TIMEOUT, PF_DT, PF_T_CAL, PF_T_SPIN, PF_T_RENDER, PF_THRESHOLD,
+ PF_STOP_T, PF_FADE) = range(21)
+# pi (int64 parameters): ft on, ft exact, watchdog on, ft watchdog on, max gap, threshold on, mode
+PI_FT, PI_FT_EXACT, PI_WD, PI_WD_FT, PI_MAX_GAP, PI_THR, PI_TRAJ = range(7)
+
+
+@njit(**_JIT)
+def _estimate(x, y, coef):
+    """The Omega / dOmega/dt estimator, one kernel on its state array ``x (2, 3)`` = [Omega,
+    dOmega/dt]: today the state-variable filter (:func:`~igen_cli.control.estimator.svf_step`). A new
+    estimator is this one call (and its state array)."""
+    svf_step(x[0], x[1], y, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
+
+
+@njit(**_JIT)
+def _sync(y, tau_hand, ti, tf, refl, buf, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
+          sf, si, pf, target, gyro_tmp, lp_tmp):
+    """``SimBench.sync``: plant RK4 steps up to ``target`` (the clock), DLPF every step, a gyro
+    sample into the delay queue at the IMU's rate. Returns False when the queue is full."""
+    h = pf[PF_H]
+    while sf[SF_T] + h <= target:
+        k = si[SI_STEPS]
+        i = k - kb0
+        b = i // WREF_BLOCK
+        r = 2 * (i - b * WREF_BLOCK)
+        _rk4(ti, tf, refl, buf, y, tau_m, wb[b, r:r + 3], pf[PF_K], pf[PF_D], h, tau_hand)
+        sf[SF_PT] += h
+        si[SI_STEPS] = k + 1
+        sf[SF_T] += h
+        _dlpf(y, gyro_lp, pf[PF_DLPF])
+        if sf[SF_T] >= sf[SF_IMU_NEXT] - 1e-12:
+            nk = si[SI_NORM_K]
+            if use_R:
+                for a in range(3):
+                    lp_tmp[a] = R[a, 0] * gyro_lp[0] + R[a, 1] * gyro_lp[1] + R[a, 2] * gyro_lp[2]
+                _gyro_counts(lp_tmp, gyro_bias, normals[nk:nk + 3], pf[PF_SIGMA], pf[PF_LSB], gyro_tmp)
+            else:
+                _gyro_counts(gyro_lp, gyro_bias, normals[nk:nk + 3], pf[PF_SIGMA], pf[PF_LSB], gyro_tmp)
+            si[SI_NORM_K] = nk + 3
+            si[SI_IMU_SEQ] += 1
+            j = si[SI_QHEAD] + si[SI_QCOUNT]
+            if j >= qseq.shape[0]:
+                return False
+            qseq[j] = si[SI_IMU_SEQ]
+            qt[j] = sf[SF_T] + pf[PF_DELAY]
+            for a in range(3):
+                qg[j, a] = gyro_tmp[a]
+            si[SI_QCOUNT] += 1
+            sf[SF_IMU_NEXT] += 1.0 / pf[PF_IMU_RATE]
+    return True
+
+
+@njit(**_JIT)
+def _run_block(nt, rows, ev,
+               # plant and sim bench
+               y, tau_hand, p_ti, p_tf, p_refl, p_buf, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
+               qseq, qt, qg, enc_res, vel, prev_pos, kt, i_max, current, drive_current, tau_m, ft_offset,
+               # controller
+               r_ti, r_tf, r_buf, law, ref, wash, wheel_anchor, wheel, wheel_target, q_home, gimbals,
+               traj_amp, traj_freq, pid_params, pid_state, limits, est, est_coef, c_gyro, c_bias, c_bsum,
+               c_tau_ft, c_force_ft,
+               # scalars
+               sf, si, pf, pi, pos, fb_out):
+    """Up to ``nt`` ticks of the loop (see the module docstring) into ``rows (nt, width)`` (every
+    column but the timing ones). Returns ``(ticks done, event code)``; at an event ``ev`` holds
+    ``[t, now, has sample, seq, sample t, measure]`` of the failing tick, ``pos``/``vel`` its motor
+    state. The deadline advances as in ``run_loop`` (``deadline += period``)."""
+    n = ref.shape[1]
+    period, start = pf[PF_PERIOD], pf[PF_START]
+    gyro_tmp = np.empty(3)
+    lp_tmp = np.empty(3)
+    ycorr = np.empty(3)
+    s_gyro = np.empty(3)
+    torque = np.empty(3)
+    force = np.empty(3)
+    tau_src = np.empty(3)
+    ddq = np.empty(n)
+    zeros3 = np.zeros(3)
+    m = gimbals.shape[0]
+    qg_t, qdg_t, qddg_t = np.empty(m), np.empty(m), np.empty(m)
+    for i in range(nt):
+        deadline = sf[SF_DEADLINE]
+        if deadline >= pf[PF_STOP_T]:
+            return i, 0
+        t = deadline - start
+        now = deadline
+        # ---- imu.read (SimImu): sync, then the newest delivered sample
+        if not _sync(y, tau_hand, p_ti, p_tf, p_refl, p_buf, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R,
+                     use_R, qseq, qt, qg, sf, si, pf, now + 1e-12, gyro_tmp, lp_tmp):
+            return i, EV_OVERFLOW
+        has_s = False
+        s_seq = 0
+        s_t = 0.0
+        while si[SI_QCOUNT] > 0 and qt[si[SI_QHEAD]] <= now + 1e-12:
+            j = si[SI_QHEAD]
+            has_s = True
+            s_seq = qseq[j]
+            s_t = qt[j]
+            for a in range(3):
+                s_gyro[a] = qg[j, a]
+            si[SI_QHEAD] = j + 1
+            si[SI_QCOUNT] -= 1
+        # ---- watchdog.imu
+        if pi[PI_WD]:
+            if not has_s:
+                if now - sf[SF_WD_IMU] > pf[PF_IMU_TIMEOUT]:
+                    ev[0], ev[1], ev[2] = t, now, 0.0
+                    return i, EV_IMU_TIMEOUT
+            else:
+                if si[SI_WD_HAS_SEQ]:
+                    expected = max(1, int(np.rint((s_t - sf[SF_WD_SAMPLE]) * pf[PF_SAMPLE_RATE])))
+                    gap = s_seq - si[SI_WD_SEQ] - expected
+                    if gap > pi[PI_MAX_GAP] or s_seq <= si[SI_WD_SEQ]:
+                        ev[0], ev[1], ev[2], ev[3], ev[4] = t, now, 1.0, s_seq, s_t
+                        return i, EV_IMU_GAP
+                si[SI_WD_HAS_SEQ] = 1
+                si[SI_WD_SEQ] = s_seq
+                sf[SF_WD_SAMPLE] = s_t
+                sf[SF_WD_IMU] = now
+        # ---- motors.read (SimMotors): encoders, velocity observer (sync is a no-op: same clock)
+        _encoders(y, n, enc_res, pos)
+        tm = sf[SF_T]
+        if si[SI_HAS_PREV] and tm > sf[SF_PREV_T]:
+            dtm = tm - sf[SF_PREV_T]
+            _velocity_observer(pos, prev_pos, vel, dtm, 1.0 - math.exp(-2 * math.pi * VELOCITY_OBSERVER_HZ * dtm))
+        elif not si[SI_HAS_PREV]:
+            for k in range(n):
+                vel[k] = y[7 + n + k]
+        si[SI_HAS_PREV] = 1
+        sf[SF_PREV_T] = tm
+        for k in range(n):
+            prev_pos[k] = pos[k]
+        # the state's current is the drives' at the read, before this tick's write
+        # ---- ft.read (SimFt)
+        if pi[PI_FT]:
+            si[SI_FT_SEQ] += 1
+            if pi[PI_FT_EXACT]:
+                for a in range(3):
+                    tau_src[a] = tau_hand[a]
+            else:
+                for a in range(3):
+                    tau_src[a] = pf[PF_FT_SCALE] * tau_hand[a] + ft_offset[a]
+            nk = si[SI_NORM_K]
+            _ft_counts(tau_src, normals[nk:nk + 6], MINI40_TORQUE_COUNT, MINI40_FORCE_COUNT, torque, force)
+            si[SI_NORM_K] = nk + 6
+            if pi[PI_WD] and pi[PI_WD_FT]:
+                sf[SF_WD_FT] = now
+        elif pi[PI_WD] and pi[PI_WD_FT]:
+            if now - sf[SF_WD_FT] > pf[PF_FT_TIMEOUT]:
+                ev[0], ev[1] = t, now
+                return i, EV_FT_TIMEOUT
+        # ---- controller.update
+        dt0 = pf[PF_DT]
+        periods = 1
+        if si[SI_HAS_T_LAST]:
+            periods = max(1, int(np.rint((t - sf[SF_T_LAST]) / dt0)))
+        si[SI_HAS_T_LAST] = 1
+        sf[SF_T_LAST] = t
+        dt = periods * dt0
+        if has_s:
+            for a in range(3):
+                c_gyro[a] = s_gyro[a]
+            si[SI_SEQ] = s_seq
+        if pi[PI_FT]:
+            for a in range(3):
+                c_tau_ft[a] = torque[a]
+                c_force_ft[a] = force[a]
+        phase = 0 if t < pf[PF_T_CAL] else 1 if t < pf[PF_T_RENDER] else 2
+        if phase == 0:
+            if has_s:
+                si[SI_BIAS_N] += 1
+                for a in range(3):
+                    c_bsum[a] += c_gyro[a]
+                    c_bias[a] = c_bsum[a] / si[SI_BIAS_N]
+            for a in range(3):
+                est[0, a] = c_gyro[a] - c_bias[a]
+                est[1, a] = 0.0
+        else:
+            for a in range(3):
+                ycorr[a] = c_gyro[a] - c_bias[a]
+            _estimate(est, ycorr, est_coef)
+        om, dom = est[0], est[1]
+        measure = np.nan
+        tau_des = zeros3
+        integrating = not (phase < 2 or pi[PI_TRAJ])
+        if not integrating:
+            if phase < 2:
+                spinup_reference(t, pf[PF_T_CAL], pf[PF_T_SPIN], phase, wheel, wheel_target, q_home, ref, dt, ddq)
+            else:
+                sine_trajectory(t - pf[PF_T_RENDER], traj_amp, traj_freq, pf[PF_FADE], qg_t, qdg_t, qddg_t)
+                trajectory_reference(qg_t, qdg_t, qddg_t, gimbals, wheel_target, ref, dt, ddq)
+            tau_ff = _inverse_dynamics_one(r_ti, r_tf, ref[0], om, ref[1], dom, ddq, r_buf)[3:]
+        else:
+            if not si[SI_ANCHORED]:
+                for k in range(n):
+                    if wheel_anchor[k]:
+                        wash[2, k] = ref[0, k]
+                si[SI_ANCHORED] = 1
+            advance_reference(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law)
+            for k in range(n):
+                ddq[k] = law[k]
+            tau_ff = law[n:2 * n]
+            tau_des = law[2 * n:2 * n + 3]
+            measure = law[2 * n + 3]
+            if pi[PI_THR] and not measure >= pf[PF_THRESHOLD]:
+                ev[0], ev[5] = t, measure
+                return i, EV_SINGULAR
+        code, saturated = _feedback(ref, ddq, tau_ff, pos, vel, limits, pid_params, pid_state, dt,
+                                    not si[SI_PID_STARTED], fb_out)
+        if code:
+            ev[0] = t
+            return i, code
+        si[SI_PID_STARTED] = 1
+        if saturated:
+            si[SI_SATURATED] += 1
+        tau_model = _inverse_dynamics_one(r_ti, r_tf, pos, om, vel, dom, ddq, r_buf)
+        # ---- the log row (BenchController.columns)
+        row = rows[i]
+        row[0], row[1], row[2] = t, phase, si[SI_SEQ]
+        c = 3
+        for a in range(3):
+            row[c + a] = c_gyro[a]
+            row[c + 3 + a] = om[a]
+            row[c + 6 + a] = dom[a]
+        c += 9
+        for k in range(n):
+            row[c + k] = pos[k]
+            row[c + n + k] = vel[k]
+            row[c + 2 * n + k] = drive_current[k]
+            row[c + 3 * n + k] = ref[0, k]
+            row[c + 4 * n + k] = ref[1, k]
+            row[c + 5 * n + k] = ddq[k]
+            row[c + 6 * n + k] = fb_out[0, k]
+            row[c + 7 * n + k] = fb_out[1, k]
+        c += 8 * n
+        for a in range(3):
+            row[c + a] = tau_des[a]
+            row[c + 3 + a] = tau_model[a]
+            row[c + 6 + a] = c_tau_ft[a]
+            row[c + 9 + a] = c_force_ft[a]
+        row[c + 12] = measure
+        # ---- motors.write (SimMotors): currents held until the next write
+        for k in range(n):
+            current[k] = fb_out[1, k] / kt[k]
+        out2 = np.empty((2, n))
+        _drive_outputs(current, i_max, kt, True, out2)
+        for k in range(n):
+            drive_current[k] = out2[0, k]
+            tau_m[k] = out2[1, k]
+        sf[SF_LAST] = deadline
+        sf[SF_DEADLINE] = deadline + period
+    return nt, 0
+
+
+def fast_loop_unsupported(clock, sim, motors, imu, ft, ctrl, plant_imperfect=None):
+    """Why the compiled loop cannot run this session (a sentence), or None when it can."""
+    if clock.realtime:
+        return "the real-time clock"
+    if sim is None or motors is not sim.backend("motors") or imu is not sim.backend("imu") or \
+            (ft is not None and ft is not sim.backend("ft")):
+        return "a hardware backend"
+    if abs(sim.h * sim.rate - 1.0) > 1e-9:
+        return "plant sub-steps"
+    if sim._friction:
+        return "joint friction in the plant's bench: section"
+    if sim._R_imu is not None:
+        return "a misaligned IMU in the plant's bench: section"
+    if ctrl.mode == "trajectory" and not isinstance(ctrl.trajectory, SineTrajectory):
+        return "a trajectory without a compiled kernel"
+    return None
+
+
+class FastBench:
+    """Runs blocks of ticks of the simulated bench in :func:`_run_block` for ``run_loop``; see the
+    module docstring. ``on_block(k0, rows)`` (optional) is called after every block with its first
+    tick and its logged rows (every column, timing included); raising a
+    :class:`~igen_cli.bench.interfaces.BenchFault` from it ends the run like any fault."""
+
+    def __init__(self, sim, imu, motors, ft, controller, watchdog, *, block=BLOCK_TICKS, on_block=None):
+        self.sim, self.imu, self.motors, self.ft, self.ctrl, self.wd = sim, imu, motors, ft, controller, watchdog
+        self.block = int(block)
+        self.on_block = on_block
+        c, b = controller, sim
+        n = self.n = c.n
+        self.width = len(c.columns)
+        self.rows = np.empty((self.block, self.width + 3))
+        self.ev = np.zeros(6)
+        self.pos = np.zeros(n)
+        self.fb_out = np.zeros((2, n))
+        self.compiled_ticks = 0
+        self.blocks = 0
+        self.compiled_wall_s = 0.0
+        traj = c.trajectory if c.mode == "trajectory" else None
+        self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
+        self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
+        f = c.filter
+        self.est_coef = np.array(f._a + f._b, dtype=float)
+        im = b.imperfect
+        self.ft_offset = np.ascontiguousarray(im.ft_offset_Nm, dtype=float)
+        self.R = np.eye(3) if b._R_imu is None else np.ascontiguousarray(b._R_imu, dtype=float)
+        self.pf = np.zeros(21)
+        self.pi = np.zeros(7, dtype=np.int64)
+        self._warm()
+
+    def _warm(self):
+        """Compile (first run in a checkout, ~1 min) or load the block kernel now, on a zero-tick call."""
+        self._call(0)
+
+    # ------------------------------------------------------------------ pack / unpack
+    def _pack(self, k, deadline, start, period, nt):
+        self._nt = nt
+        b, c, wd, mot = self.sim, self.ctrl, self.wd, self.motors
+        sf = np.zeros(10)
+        si = np.zeros(15, dtype=np.int64)
+        sf[SF_T], sf[SF_PT], sf[SF_IMU_NEXT] = b.t, b.plant.t, b._imu_next
+        if mot._prev is not None:
+            sf[SF_PREV_T] = mot._prev[0]
+            si[SI_HAS_PREV] = 1
+            self.prev_pos = np.array(mot._prev[1], dtype=float)
+        else:
+            self.prev_pos = np.zeros(self.n)
+        self.vel = np.array(mot._vel, dtype=float)
+        if wd is not None:
+            sf[SF_WD_IMU], sf[SF_WD_SAMPLE], sf[SF_WD_FT] = wd.last_imu_t, wd.last_sample_t, wd.last_ft_t
+            if wd.last_seq is not None:
+                si[SI_WD_HAS_SEQ], si[SI_WD_SEQ] = 1, wd.last_seq
+        if c._t_last is not None:
+            sf[SF_T_LAST] = c._t_last
+            si[SI_HAS_T_LAST] = 1
+        sf[SF_DEADLINE] = deadline
+        si[SI_STEPS], si[SI_IMU_SEQ] = b._steps, b._imu_seq
+        si[SI_FT_SEQ] = self.ft._seq if self.ft is not None else 0
+        si[SI_SEQ], si[SI_BIAS_N] = c.seq, c._bias._n
+        si[SI_ANCHORED], si[SI_PID_STARTED], si[SI_SATURATED] = c._anchored, c.pid.started, c.saturated_ticks
+        self.sf, self.si = sf, si
+        # the delay queue as arrays (room for one sample per plant step of the block)
+        qlen = len(b._imu_queue)
+        cap = qlen + self._nt + 4
+        self.qseq = np.zeros(cap, dtype=np.int64)
+        self.qt = np.zeros(cap)
+        self.qg = np.zeros((cap, 3))
+        for j, (seq, t, g) in enumerate(b._imu_queue):
+            self.qseq[j], self.qt[j], self.qg[j] = seq, t, g
+        si[SI_QHEAD], si[SI_QCOUNT] = 0, qlen
+        # standard normals: at most 3 (gyro) + 6 (F/T) a tick, drawn as _Normals.take would
+        nm = b.normals
+        need = 9 * (self._nt + 2)
+        while nm.z.size - nm.k < need:
+            nm.z = np.concatenate([nm.z[nm.k:], nm.rng.standard_normal(NORMAL_BLOCK)])
+            nm.k = 0
+        si[SI_NORM_K] = nm.k
+        # the hand's Omega_ref blocks, exactly as SimBench._wrefs would evaluate them
+        self.wb, self.kb0 = self._wref_blocks(b._steps, self._nt + 2)
+        # controller arrays (copies where the Python object may reassign its attribute)
+        self.c_gyro = np.array(c.gyro, dtype=float)
+        self.c_bias = np.array(c.bias, dtype=float)
+        self.c_bsum = np.array(c._bias._sum, dtype=float)
+        self.c_tau_ft = np.array(c.tau_ft, dtype=float)
+        self.c_force_ft = np.array(c.force_ft, dtype=float)
+        self.est = np.array([c.filter.x1, c.filter.x2], dtype=float)
+        self.current = np.array(b.current, dtype=float)
+        self.drive_current = np.array(b.drive_current, dtype=float)
+        self.tau_m = np.array(b.tau_m, dtype=float)
+        pf, pi, cfg = self.pf, self.pi, b.cfg
+        pf[PF_PERIOD], pf[PF_START], pf[PF_H] = period, start, b.h
+        pf[PF_K], pf[PF_D], pf[PF_DLPF] = b.plant.K, b.plant.D, b.dlpf_alpha
+        pf[PF_SIGMA], pf[PF_LSB], pf[PF_IMU_RATE], pf[PF_DELAY] = b.gyro_sigma, b.lsb, b.imu_rate, b.delay
+        pf[PF_FT_SCALE] = b.imperfect.ft_scale
+        pf[PF_DT], pf[PF_T_CAL], pf[PF_T_SPIN], pf[PF_T_RENDER] = c.dt, c.t_cal, c.t_spin, c.t_render
+        thr = c.renderer.threshold
+        pf[PF_THRESHOLD] = 0.0 if thr is None else thr
+        pf[PF_FADE] = c.trajectory.fade_s if c.mode == "trajectory" else 1.0
+        pf[PF_STOP_T] = self._stop_t()
+        pi[PI_FT], pi[PI_FT_EXACT] = self.ft is not None, b._ft_exact
+        pi[PI_WD] = wd is not None
+        pi[PI_WD_FT] = wd is not None and wd.ft_timeout_s is not None
+        if wd is not None:
+            pf[PF_IMU_TIMEOUT], pf[PF_SAMPLE_RATE], pi[PI_MAX_GAP] = wd.imu_timeout_s, wd.sample_rate_hz, wd.max_gap
+            pf[PF_FT_TIMEOUT] = wd.ft_timeout_s if wd.ft_timeout_s is not None else np.inf
+        pi[PI_THR], pi[PI_TRAJ] = thr is not None, c.mode == "trajectory"
+
+    def _unpack(self):
+        b, c, wd, mot, sf, si = self.sim, self.ctrl, self.wd, self.motors, self.sf, self.si
+        b.t, b.plant.t, b._imu_next = float(sf[SF_T]), float(sf[SF_PT]), float(sf[SF_IMU_NEXT])
+        b._steps, b._imu_seq = int(si[SI_STEPS]), int(si[SI_IMU_SEQ])
+        h, cnt = int(si[SI_QHEAD]), int(si[SI_QCOUNT])
+        b._imu_queue = deque((int(self.qseq[j]), float(self.qt[j]), self.qg[j].copy()) for j in range(h, h + cnt))
+        b.normals.k = int(si[SI_NORM_K])
+        b.current, b.drive_current, b.tau_m = self.current, self.drive_current, self.tau_m
+        if si[SI_HAS_PREV]:
+            mot._prev = (float(sf[SF_PREV_T]), self.prev_pos.copy())
+        mot._vel = self.vel
+        if self.ft is not None:
+            self.ft._seq = int(si[SI_FT_SEQ])
+        if wd is not None:
+            wd.last_imu_t, wd.last_sample_t, wd.last_ft_t = (float(sf[SF_WD_IMU]), float(sf[SF_WD_SAMPLE]),
+                                                             float(sf[SF_WD_FT]))
+            wd.last_seq = int(si[SI_WD_SEQ]) if si[SI_WD_HAS_SEQ] else None
+        c._t_last = float(sf[SF_T_LAST]) if si[SI_HAS_T_LAST] else None
+        c.gyro, c.seq = self.c_gyro, int(si[SI_SEQ])
+        c._bias._sum, c._bias._n = self.c_bsum, int(si[SI_BIAS_N])
+        if c._bias._n:
+            c._bias.bias = self.c_bias
+        c.bias = self.c_bias
+        c.tau_ft, c.force_ft = self.c_tau_ft, self.c_force_ft
+        c.filter.x1, c.filter.x2 = self.est[0].copy(), self.est[1].copy()
+        c._anchored, c.pid.started = bool(si[SI_ANCHORED]), bool(si[SI_PID_STARTED])
+        c.saturated_ticks = int(si[SI_SATURATED])
+
+    def _stop_t(self):
+        """The bench time from which the Python ticks take over: the first injected fault's."""
+        faults = self.sim.faults
+        return min(faults.values()) - 1e-12 if faults else np.inf
+
+    def _wref_blocks(self, k, steps):
+        """``(wb (m, 2 WREF_BLOCK + 1, 3), kb0)``: the blocks of Omega_ref covering plant steps
+        ``k .. k + steps``, evaluated as ``SimBench._wrefs`` does (same block starts, same calls:
+        the same numbers); :meth:`_keep_wref_cache` leaves the sim bench's cache as the steps taken
+        would have."""
+        b = self.sim
+        blocks = []
+        k0 = b._wblock_k0
+        if k0 is None or not k0 <= k < k0 + WREF_BLOCK:
+            k0 = k
+            blk = None
+        else:
+            blk = b._wblock
+        kb0 = k0
+        while k0 < k + steps:
+            if blk is None:
+                j = np.arange(2 * k0, 2 * (k0 + WREF_BLOCK) + 1)
+                blk = np.ascontiguousarray(b._wref_many(j * (0.5 * b.h)))
+            blocks.append(blk)
+            k0 += WREF_BLOCK
+            blk = None
+        return np.ascontiguousarray(np.stack(blocks)), kb0
+
+    def _keep_wref_cache(self):
+        """The sim bench's Omega_ref cache after the block: the block holding the last plant step
+        taken (the Python ticks that may follow then evaluate the same blocks)."""
+        b, last = self.sim, int(self.si[SI_STEPS]) - 1
+        if last >= self.kb0 and last >= 0:
+            i = (last - self.kb0) // WREF_BLOCK
+            if not (b._wblock_k0 is not None and b._wblock_k0 == self.kb0 + i * WREF_BLOCK):
+                b._wblock_k0, b._wblock = self.kb0 + i * WREF_BLOCK, self.wb[i].copy()
+
+    def _call(self, nt):
+        b, c = self.sim, self.ctrl
+        if nt == 0:       # warm-up: pack a consistent zero-tick state
+            self._pack(0, np.inf, 0.0, 1.0 / b.rate, 0)
+        r, pl = c.renderer, b.plant
+        ti, tf, refl = pl._kargs
+        return _run_block(nt, self.rows[:, :self.width], self.ev,
+                          pl.y, pl.tau_hand, ti, tf, refl, pl._buf, self.wb, self.kb0, b.gyro_lp, b.gyro_bias,
+                          b.normals.z, self.R, b._R_imu is not None, self.qseq, self.qt, self.qg, b.enc_res,
+                          self.vel, self.prev_pos, b.kt, b.i_max, self.current, self.drive_current, self.tau_m,
+                          self.ft_offset,
+                          r._ti, r._tf, r._buf, c._law, c.ref if c.ref is not None else np.zeros((2, self.n)),
+                          c._wash, c._wheel_anchor, c.wheel, c.wheel_target,
+                          c.q_home if c.q_home is not None else np.zeros(self.n), c.gimbals,
+                          self.traj_amp, self.traj_freq, c.pid.params, c.pid.state, c._limits, self.est,
+                          self.est_coef, self.c_gyro, self.c_bias, self.c_bsum, self.c_tau_ft, self.c_force_ft,
+                          self.sf, self.si, self.pf, self.pi, self.pos, self.fb_out)
+
+    # ------------------------------------------------------------------ the loop's hook
+    def advance(self, k, ticks, deadline, start, period, clock, log, jit, comp, overruns, on_tick=None):
+        """Run ticks ``k ..`` compiled, at most a block and never into an injected fault's time.
+        Returns ``(ticks done, deadline, t or None, fault or None)``: ``run_loop`` adds the ticks,
+        continues from the deadline, and raises the fault (a limit or a watchdog check at the tick
+        after the last one done, whose time ``t`` then is, and whose row is not logged; else ``t``
+        is the last tick's)."""
+        if not self.sim.enabled:
+            return 0, deadline, None, None
+        nt = min(self.block, ticks - k)
+        if nt <= 0 or deadline >= self._stop_t():
+            return 0, deadline, None, None
+        w0 = time.perf_counter()
+        self._pack(k, deadline, start, period, nt)
+        done, code = self._call(nt)
+        self._unpack()
+        done = int(done)
+        new_deadline = float(self.sf[SF_DEADLINE])
+        self._keep_wref_cache()
+        if done:
+            clock.sleep_until(float(self.sf[SF_LAST]))    # the clock at the last tick done
+        wall = time.perf_counter() - w0
+        self.compiled_ticks += done
+        self.blocks += 1
+        self.compiled_wall_s += wall
+        rows = self.rows[:done]
+        c_us = wall / max(done, 1) * 1e6
+        rows[:, self.width] = 0.0
+        rows[:, self.width + 1] = c_us
+        rows[:, self.width + 2] = overruns
+        jit[k:k + done] = 0.0
+        comp[k:k + done] = wall / max(done, 1)
+        if log is not None and done:
+            log.extend(rows)
+        t_last = float(rows[done - 1, 0]) if done else None
+        if on_tick is not None:
+            w = self.width
+            for i in range(done):
+                on_tick(k + i, float(rows[i, 0]), rows[i, :w], (0.0, c_us, overruns))
+        fault = None
+        if code:
+            clock.sleep_until(new_deadline)
+            fault = self._event(code)
+            t_last = float(self.ev[0])              # the failing tick's time (run_loop's fault_t)
+        elif self.on_block is not None and done:
+            try:
+                self.on_block(k, rows)
+            except Exception as exc:           # noqa: BLE001 -- a BenchFault is the loop's to handle
+                fault = exc
+        return done, new_deadline, t_last, fault
+
+    def _event(self, code):
+        """The fault of an event at the tick after the last one done, raised by the Python code
+        that names it in the Python loop (so the message is the same)."""
+        from .interfaces import LimitHit
+        ev, c = self.ev, self.ctrl
+        t = float(ev[0])
+        try:
+            if code in (EV_LIMIT, EV_NONFINITE):
+                state = MotorState(t=self.sim.t, position_rad=self.pos.copy(), velocity_rad_s=self.vel.copy(),
+                                   current_A=self.drive_current.copy())
+                c._raise_feedback(code, t, state)
+            elif code == EV_SINGULAR:
+                c._raise_singular(float(ev[5]))
+            elif code == EV_IMU_TIMEOUT:
+                self.wd.imu(float(ev[1]), None)
+            elif code == EV_IMU_GAP:
+                self.wd.imu(float(ev[1]), ImuSample(seq=int(ev[3]), t=float(ev[4]), gyro_rad_s=np.zeros(3)))
+            elif code == EV_FT_TIMEOUT:
+                self.wd.ft(float(ev[1]), None)
+            return RuntimeError(f"compiled bench loop: event {code} at t = {t:.3f} s not confirmed by the "
+                                "Python check (a bug: the two loops disagree)")
+        except LimitHit as exc:
+            return exc
+        except Exception as exc:               # noqa: BLE001 -- the watchdog's own fault
+            return exc

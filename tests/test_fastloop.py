@@ -1,0 +1,148 @@
+"""The compiled virtual-clock bench (igen_cli/bench/fastloop.py) against the Python loop, tick for tick.
+
+Both loops run on the same seed and every logged column but the wall-clock ``compute_us`` must be
+equal bit for bit (NaN equal to NaN): for each built-in device, render mode and the video's
+trajectory mode, with and without a washout in ``tuning:``; a limit the loop runs into by itself,
+the watchdog, and every injected fault kind fire at the same tick with the same message.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from igen_cli.bench import interfaces as itf
+from igen_cli.bench.backends import bench_config
+from igen_cli.bench.log import read_log
+from igen_cli.bench.session import VIDEO_WHEEL_RPM, run_session, video_trajectory
+from igen_cli.commands.main import cli
+from igen_cli.device import load_device
+from igen_cli.errors import IgenError
+from igen_cli.sim.scenario import Scenario
+
+SHORT = Scenario().with_(duration_s=0.6)          # eq. 9 motion, 500 rpm: 1.6 s of bench in all
+WASHOUT = ("tuning:\n  motors:\n    flywheel1:\n      washout: {order: 2, cutoff_hz: 2, home_deg: 0, "
+           "nominal_speed_rpm: 300}\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 1, home_deg: 5}\n"
+           "    gimbal2:\n      washout: {order: 1, cutoff_hz: 1}\n")
+
+
+def _both(tmp_path, device, scenario, **kw):
+    """Run the Python and the compiled loop; returns their results and logs."""
+    out = {}
+    for loop in ("python", "compiled"):
+        r = run_session(device, scenario, tmp_path / loop, loop=loop, **kw)
+        cols, data = read_log(tmp_path / loop / "log")
+        out[loop] = (r, cols, data)
+    return out
+
+
+def _assert_same(out):
+    (rp, cols, dp), (rc, _, dc) = out["python"], out["compiled"]
+    assert rp.summary["timing"]["loop"] == "python" and rc.summary["timing"]["loop"] == "compiled"
+    keep = [k for k, c in enumerate(cols) if c != "compute_us"]
+    assert dp.shape == dc.shape and dp.shape[0] > 0
+    for k in keep:      # column by column, to name the first that differs
+        np.testing.assert_array_equal(dc[:, k], dp[:, k], err_msg=f"column {cols[k]}")
+    a, b = rp.loop, rc.loop
+    assert (a.status, a.message, a.code, a.ticks, a.fault_t) == (b.status, b.message, b.code, b.ticks, b.fault_t)
+    sp, sc = rp.summary, rc.summary
+    for key in ("torque_saturated_ticks", "samples", "t_end_s", "status", "rendering", "model_check"):
+        assert sp[key] == sc[key], key
+    assert sp["sim"]["safe_at_s"] == sc["sim"]["safe_at_s"]
+    np.testing.assert_array_equal(sp["estimator"]["gyro_bias_rad_s"], sc["estimator"]["gyro_bias_rad_s"])
+
+
+@pytest.mark.parametrize("name", ["dgg", "prototype", "flywheels"])
+def test_render_mode_agrees_tick_for_tick(tmp_path, name):
+    out = _both(tmp_path, load_device(name), SHORT, seed=2)
+    _assert_same(out)
+    assert out["compiled"][0].success
+
+
+@pytest.mark.parametrize("name", ["dgg", "prototype", "flywheels"])
+def test_video_trajectory_mode_agrees_tick_for_tick(tmp_path, name):
+    sc = SHORT.with_(wheel_speed_rpm=VIDEO_WHEEL_RPM)
+    _assert_same(_both(tmp_path, load_device(name), sc, mode="trajectory", trajectory=video_trajectory))
+
+
+def _with_washout(tmp_path):
+    p = tmp_path / "washed.yaml"
+    p.write_text(open(load_device("prototype").path).read() + "\n" + WASHOUT)
+    return load_device(str(p))
+
+
+def test_washout_agrees_tick_for_tick(tmp_path):
+    dev = _with_washout(tmp_path)
+    out = _both(tmp_path, dev, SHORT.with_(inertia_ratio=1.5), seed=1)
+    _assert_same(out)
+    assert "washout from the tuning section" in out["compiled"][0].summary["washout"]
+
+
+def test_a_limit_the_loop_runs_into_fires_at_the_same_tick(tmp_path):
+    # the prototype with gimbal 2's range cut to 3 deg: the rendering law drives it there
+    p = tmp_path / "narrow.yaml"
+    p.write_text(open(load_device("prototype").path).read().replace("range_deg: 60", "range_deg: 3"))
+    out = _both(tmp_path, load_device(str(p)), SHORT.with_(duration_s=3.0))
+    _assert_same(out)
+    r = out["compiled"][0]
+    assert r.loop.status == "limit-hit" and "gimbal2" in r.loop.message and r.loop.fault_t > 1.0
+
+
+def test_the_watchdog_fires_at_the_same_tick(tmp_path):
+    dev = load_device("prototype")
+    cfg = bench_config(dev, "sim")
+    cfg["imu"]["sample_rate_hz"] = 250.0      # a sample every 4 ticks, a 2.5 ms staleness limit
+    cfg["imu"]["timeout_ms"] = 2.5
+    out = _both(tmp_path, dev, SHORT, config=cfg)
+    _assert_same(out)
+    assert out["compiled"][0].loop.status == "imu-timeout"
+
+
+FAULT_KINDS = [f.kind for f in itf.FAULTS]
+
+
+@pytest.mark.parametrize("kind", FAULT_KINDS)
+@pytest.mark.parametrize("t_fault", [0.2503, 1.2])     # calibration; rendering, after a compiled block
+def test_injected_faults_fire_at_the_same_tick(tmp_path, kind, t_fault):
+    out = _both(tmp_path, load_device("prototype"), SHORT, faults={kind: t_fault})
+    _assert_same(out)
+    r = out["compiled"][0]
+    assert r.loop.status == kind
+    assert t_fault - 1e-3 <= r.loop.fault_t < t_fault + 0.1
+
+
+def test_the_compiled_loop_ran_in_blocks(tmp_path):
+    dev = load_device("dgg")
+    r = run_session(dev, SHORT, tmp_path, loop="compiled")
+    assert r.summary["timing"]["loop"] == "compiled"
+    cols, data = read_log(tmp_path / "log")
+    assert data.shape[0] == r.loop.ticks == 1600
+    assert np.all(data[:, cols.index("jitter_us")] == 0)
+
+
+def test_loop_choice_from_the_environment_and_refusals(tmp_path, monkeypatch):
+    dev = load_device("dgg")
+    monkeypatch.setenv("IGEN_BENCH_LOOP", "python")
+    assert run_session(dev, SHORT.with_(duration_s=0.05), tmp_path / "a").summary["timing"]["loop"] == "python"
+    monkeypatch.setenv("IGEN_BENCH_LOOP", "fast")
+    with pytest.raises(IgenError, match="expected one of auto, compiled, python"):
+        run_session(dev, SHORT.with_(duration_s=0.05), tmp_path / "b")
+    monkeypatch.delenv("IGEN_BENCH_LOOP")
+    with pytest.raises(IgenError, match="trajectory without a compiled kernel"):
+        run_session(dev, SHORT.with_(duration_s=0.05), tmp_path / "c", loop="compiled", mode="trajectory",
+                    trajectory=lambda t: video_trajectory(t))
+    r = run_session(dev, SHORT.with_(duration_s=0.05), tmp_path / "d", mode="trajectory",
+                    trajectory=lambda t: video_trajectory(t))
+    assert r.summary["timing"]["loop"] == "python" and "trajectory" in r.summary["timing"]["loop_note"]
+
+
+def test_cli_loop_option(tmp_path):
+    res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "0.1", "--loop", "python", "--out", str(tmp_path),
+                                   "--json"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output)
+    assert s["timing"]["loop"] == "python"
+    res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "0.1", "--out", str(tmp_path), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.output)["timing"]["loop"] == "compiled"
