@@ -112,6 +112,53 @@ def test_injected_faults_fire_at_the_same_tick(tmp_path, kind, t_fault):
     assert t_fault - 1e-3 <= r.loop.fault_t < t_fault + 0.1
 
 
+def _speed_guard(limit_rad_s=0.05):
+    """A stand-in for the divergence monitor: stop when gimbal 1's reference speed exceeds a
+    limit. ``on_tick`` form (per tick, raises) and ``on_block`` form (over a block, returns the row)."""
+    def over(rows, cols):
+        return np.abs(rows[:, cols.index("dq_ref1")]) > limit_rad_s
+
+    def fault(t):
+        return itf.LimitHit(f"guard: gimbal 1 reference speed over {limit_rad_s} rad/s at t = {t:.3f} s")
+    return over, fault
+
+
+def test_a_per_tick_callback_fault_stops_at_the_same_tick(tmp_path):
+    dev = load_device("prototype")
+    cols = run_session(dev, SHORT.with_(duration_s=0.01), tmp_path / "c", loop="python").summary["units"]
+    cols = list(cols)
+    over, fault = _speed_guard()
+
+    def on_tick(k, t, row, timing):
+        if over(row[None], cols)[0]:
+            raise fault(t)
+    out = _both(tmp_path, dev, SHORT, on_tick=on_tick)
+    _assert_same(out)
+    r = out["compiled"][0]
+    assert r.loop.status == "limit-hit" and "guard" in r.loop.message and 1.0 < r.loop.fault_t < 1.6
+
+
+def test_a_block_check_stops_at_the_exact_tick(tmp_path):
+    dev = load_device("prototype")
+    cols = list(run_session(dev, SHORT.with_(duration_s=0.01), tmp_path / "c", loop="python").summary["units"])
+    over, fault = _speed_guard()
+    calls = {"python": 0, "compiled": 0}
+
+    def checker(loop):
+        def on_block(k0, rows):
+            calls[loop] += 1
+            hit = np.flatnonzero(over(rows, cols))
+            return None if hit.size == 0 else (int(hit[0]), fault(rows[hit[0], 0]))
+        return on_block
+    out = {}
+    for loop in ("python", "compiled"):
+        r = run_session(dev, SHORT, tmp_path / loop, loop=loop, on_block=checker(loop))
+        out[loop] = (r, *read_log(tmp_path / loop / "log"))
+    _assert_same(out)
+    assert calls["compiled"] <= 2 < calls["python"]          # block ends vs every tick
+    assert out["compiled"][0].loop.status == "limit-hit"
+
+
 def test_the_compiled_loop_ran_in_blocks(tmp_path):
     dev = load_device("dgg")
     r = run_session(dev, SHORT, tmp_path, loop="compiled")

@@ -98,7 +98,7 @@ def _estimate(x, y, coef):
 
 
 @njit(**_JIT)
-def _sync(y, tau_hand, ti, tf, refl, buf, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
+def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
           sf, si, pf, target, gyro_tmp, lp_tmp):
     """``SimBench.sync``: plant RK4 steps up to ``target`` (the clock), DLPF every step, a gyro
     sample into the delay queue at the IMU's rate. Returns False when the queue is full."""
@@ -108,7 +108,7 @@ def _sync(y, tau_hand, ti, tf, refl, buf, tau_m, wb, kb0, gyro_lp, gyro_bias, no
         i = k - kb0
         b = i // WREF_BLOCK
         r = 2 * (i - b * WREF_BLOCK)
-        _rk4(ti, tf, refl, buf, y, tau_m, wb[b, r:r + 3], pf[PF_K], pf[PF_D], h, tau_hand)
+        _rk4(ti, tf, refl, buf, y, tau_m, wb[b, r:r + 3], pf[PF_K], pf[PF_D], h, tau_hand, rk_work)
         sf[SF_PT] += h
         si[SI_STEPS] = k + 1
         sf[SF_T] += h
@@ -138,7 +138,7 @@ def _sync(y, tau_hand, ti, tf, refl, buf, tau_m, wb, kb0, gyro_lp, gyro_bias, no
 @njit(**_JIT)
 def _run_block(nt, rows, ev,
                # plant and sim bench
-               y, tau_hand, p_ti, p_tf, p_refl, p_buf, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
+               y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
                qseq, qt, qg, enc_res, vel, prev_pos, kt, i_max, current, drive_current, tau_m, ft_offset,
                # controller
                r_ti, r_tf, r_buf, law, ref, wash, wheel_anchor, wheel, wheel_target, q_home, gimbals,
@@ -163,6 +163,7 @@ def _run_block(nt, rows, ev,
     zeros3 = np.zeros(3)
     m = gimbals.shape[0]
     qg_t, qdg_t, qddg_t = np.empty(m), np.empty(m), np.empty(m)
+    out2 = np.empty((2, n))
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -170,7 +171,7 @@ def _run_block(nt, rows, ev,
         t = deadline - start
         now = deadline
         # ---- imu.read (SimImu): sync, then the newest delivered sample
-        if not _sync(y, tau_hand, p_ti, p_tf, p_refl, p_buf, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R,
+        if not _sync(y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R,
                      use_R, qseq, qt, qg, sf, si, pf, now + 1e-12, gyro_tmp, lp_tmp):
             return i, EV_OVERFLOW
         has_s = False
@@ -327,7 +328,6 @@ def _run_block(nt, rows, ev,
         # ---- motors.write (SimMotors): currents held until the next write
         for k in range(n):
             current[k] = fb_out[1, k] / kt[k]
-        out2 = np.empty((2, n))
         _drive_outputs(current, i_max, kt, True, out2)
         for k in range(n):
             drive_current[k] = out2[0, k]
@@ -335,6 +335,19 @@ def _run_block(nt, rows, ev,
         sf[SF_LAST] = deadline
         sf[SF_DEADLINE] = deadline + period
     return nt, 0
+
+
+def block_check_as_tick(on_block, on_tick=None):
+    """An ``on_tick`` for the Python loop that runs the block check ``on_block(k0, rows)`` on each
+    tick's row (with its timing columns): the same check, tick by tick, where no compiled blocks
+    run (a fault ``(i, fault)`` it returns is raised at that tick)."""
+    def tick(k, t, row, timing):
+        if on_tick is not None:
+            on_tick(k, t, row, timing)
+        hit = on_block(k, np.concatenate([row, timing])[None])
+        if hit is not None:
+            raise hit[1]
+    return tick
 
 
 def fast_loop_unsupported(clock, sim, motors, imu, ft, ctrl, plant_imperfect=None):
@@ -536,7 +549,7 @@ class FastBench:
         r, pl = c.renderer, b.plant
         ti, tf, refl = pl._kargs
         return _run_block(nt, self.rows[:, :self.width], self.ev,
-                          pl.y, pl.tau_hand, ti, tf, refl, pl._buf, self.wb, self.kb0, b.gyro_lp, b.gyro_bias,
+                          pl.y, pl.tau_hand, ti, tf, refl, pl._buf, pl.work, self.wb, self.kb0, b.gyro_lp, b.gyro_bias,
                           b.normals.z, self.R, b._R_imu is not None, self.qseq, self.qt, self.qg, b.enc_res,
                           self.vel, self.prev_pos, b.kt, b.i_max, self.current, self.drive_current, self.tau_m,
                           self.ft_offset,
@@ -550,53 +563,102 @@ class FastBench:
     # ------------------------------------------------------------------ the loop's hook
     def advance(self, k, ticks, deadline, start, period, clock, log, jit, comp, overruns, on_tick=None):
         """Run ticks ``k ..`` compiled, at most a block and never into an injected fault's time.
-        Returns ``(ticks done, deadline, t or None, fault or None)``: ``run_loop`` adds the ticks,
-        continues from the deadline, and raises the fault (a limit or a watchdog check at the tick
-        after the last one done, whose time ``t`` then is, and whose row is not logged; else ``t``
-        is the last tick's)."""
+        Returns ``(ticks counted, deadline, t or None, fault or None)``: ``run_loop`` adds the ticks,
+        continues from the deadline, and raises the fault, exactly as its own tick would have:
+
+        * a limit or a watchdog check at the tick after the last one done: ``t`` is that tick's,
+          its row is not logged;
+        * ``on_tick`` (replayed on the block's rows) or ``on_block`` stopping at row ``i``: the
+          block is run again from its start for ``i + 1`` ticks (deterministic: the same rows), so
+          the bench stops exactly after tick ``i``, whose row is logged and whose ``t`` is the
+          fault's; ``i`` ticks are counted, as ``run_loop`` counts a tick whose callback raised.
+        Else ``t`` is the last tick's."""
         if not self.sim.enabled:
             return 0, deadline, None, None
         nt = min(self.block, ticks - k)
         if nt <= 0 or deadline >= self._stop_t():
             return 0, deadline, None, None
         w0 = time.perf_counter()
+        snap = self._snapshot() if (on_tick is not None or self.on_block is not None) else None
         self._pack(k, deadline, start, period, nt)
         done, code = self._call(nt)
-        self._unpack()
         done = int(done)
-        new_deadline = float(self.sf[SF_DEADLINE])
+        wall = time.perf_counter() - w0
+        c_us = wall / max(done, 1) * 1e6
+        rows = self._timing(done, c_us, overruns)
+        stop = self._callbacks(k, rows, on_tick, c_us, overruns) if done else None
+        if stop is not None:                    # stop exactly after tick i: the same ticks again
+            i, fault = stop
+            self._restore(snap)
+            self._pack(k, deadline, start, period, i + 1)
+            done, code = self._call(i + 1)
+            if int(done) != i + 1 or code:
+                raise RuntimeError("compiled bench loop: a re-run of a block differs (a bug)")
+            done = i + 1
+            rows = self._timing(done, c_us, overruns)
+        self._unpack()
         self._keep_wref_cache()
+        new_deadline = float(self.sf[SF_DEADLINE])
         if done:
             clock.sleep_until(float(self.sf[SF_LAST]))    # the clock at the last tick done
-        wall = time.perf_counter() - w0
         self.compiled_ticks += done
         self.blocks += 1
-        self.compiled_wall_s += wall
-        rows = self.rows[:done]
-        c_us = wall / max(done, 1) * 1e6
-        rows[:, self.width] = 0.0
-        rows[:, self.width + 1] = c_us
-        rows[:, self.width + 2] = overruns
+        self.compiled_wall_s += time.perf_counter() - w0
         jit[k:k + done] = 0.0
-        comp[k:k + done] = wall / max(done, 1)
+        comp[k:k + done] = c_us * 1e-6
         if log is not None and done:
             log.extend(rows)
         t_last = float(rows[done - 1, 0]) if done else None
-        if on_tick is not None:
-            w = self.width
-            for i in range(done):
-                on_tick(k + i, float(rows[i, 0]), rows[i, :w], (0.0, c_us, overruns))
         fault = None
+        if stop is not None:
+            fault = stop[1]
+            return done - 1, float(self.sf[SF_LAST]), t_last, fault
         if code:
             clock.sleep_until(new_deadline)
             fault = self._event(code)
             t_last = float(self.ev[0])              # the failing tick's time (run_loop's fault_t)
-        elif self.on_block is not None and done:
-            try:
-                self.on_block(k, rows)
-            except Exception as exc:           # noqa: BLE001 -- a BenchFault is the loop's to handle
-                fault = exc
         return done, new_deadline, t_last, fault
+
+    def _timing(self, done, c_us, overruns):
+        """The block's rows with their timing columns (jitter 0 on the virtual clock, compute the
+        block's wall time per tick, the loop's overrun count)."""
+        rows = self.rows[:done]
+        rows[:, self.width] = 0.0
+        rows[:, self.width + 1] = c_us
+        rows[:, self.width + 2] = overruns
+        return rows
+
+    def _callbacks(self, k, rows, on_tick, c_us, overruns):
+        """``on_tick`` replayed on the rows, then ``on_block(k, rows)``: ``(i, fault)`` of the first
+        row that stops the run, or None. ``on_block`` returns None or ``(i, fault)`` (a check over
+        the block's rows, e.g. the divergence monitor, naming the exact tick), or raises (row 0...:
+        the block's last row is taken)."""
+        if on_tick is not None:
+            w = self.width
+            for i in range(rows.shape[0]):
+                try:
+                    on_tick(k + i, float(rows[i, 0]), rows[i, :w], (0.0, c_us, overruns))
+                except Exception as exc:       # noqa: BLE001 -- run_loop handles it as at its own tick
+                    return i, exc
+        if self.on_block is not None:
+            try:
+                hit = self.on_block(k, rows)
+            except Exception as exc:           # noqa: BLE001
+                return rows.shape[0] - 1, exc
+            if hit is not None:
+                return int(hit[0]), hit[1]
+        return None
+
+    def _snapshot(self):
+        """Copies of the arrays the compiled block changes in place (the rest is packed anew)."""
+        b, c = self.sim, self.ctrl
+        arrays = (b.plant.y, b.plant.tau_hand, b.gyro_lp, c.ref, c._wash, c.pid.state, c._law)
+        return [(a, a.copy()) for a in arrays]
+
+    @staticmethod
+    def _restore(snap):
+        for a, copy in snap:
+            a[...] = copy
 
     def _event(self, code):
         """The fault of an event at the tick after the last one done, raised by the Python code

@@ -94,25 +94,44 @@ def _deriv(ti, tf, refl, buf, y, tau_m, wref, K, D, Q, W, QD, TAU, ACC, dy, tmp4
         dy[o + k] = 0.5 * tmp4b[k]
 
 
+def rk4_work_size(n):
+    """Floats of scratch :func:`_rk4` needs for ``n`` motors (see :meth:`Plant.step`)."""
+    L, N = 11 + 2 * n, n + 3
+    return 2 * n + 3 + 2 * N + 5 * L + 8
+
+
 @njit(**_JIT)
-def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out):
+def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out, work):
     """One RK4 step of ``y`` in place; ``wrefs (3, 3)``: Omega_ref at t, t + h/2, t + h.
-    ``tau_out`` receives the hand torque at the end of the step."""
+    ``tau_out`` receives the hand torque at the end of the step. ``work``: scratch of
+    :func:`rk4_work_size` floats, carved into the stages' arrays (no allocation per step: the
+    compiled bench loop calls this every tick)."""
     L = y.shape[0]
     n = tau_m.shape[0]
     N = n + 3
-    Q = np.empty((1, n))
-    W = np.empty((1, 3))
-    QD = np.empty((1, n))
-    TAU = np.empty((1, N))
-    ACC = np.empty((1, N))
-    k1 = np.empty(L)
-    k2 = np.empty(L)
-    k3 = np.empty(L)
-    k4 = np.empty(L)
-    yt = np.empty(L)
-    t4 = np.empty(4)
-    t4b = np.empty(4)
+    o = 0
+    Q = work[o:o + n].reshape((1, n))
+    o += n
+    W = work[o:o + 3].reshape((1, 3))
+    o += 3
+    QD = work[o:o + n].reshape((1, n))
+    o += n
+    TAU = work[o:o + N].reshape((1, N))
+    o += N
+    ACC = work[o:o + N].reshape((1, N))
+    o += N
+    k1 = work[o:o + L]
+    o += L
+    k2 = work[o:o + L]
+    o += L
+    k3 = work[o:o + L]
+    o += L
+    k4 = work[o:o + L]
+    o += L
+    yt = work[o:o + L]
+    o += L
+    t4 = work[o:o + 4]
+    t4b = work[o + 4:o + 8]
     _deriv(ti, tf, refl, buf, y, tau_m, wrefs[0], K, D, Q, W, QD, TAU, ACC, k1, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + 0.5 * h * k1[i]
@@ -153,12 +172,13 @@ class Plant:
         self.y[7:7 + n] = q0
         self.y[7 + n:7 + 2 * n] = qd0
         self.tau_hand = np.zeros(3)
+        self.work = np.zeros(rk4_work_size(n))
         self.t = 0.0
         self.compiled = bool(compiled)
         if self.compiled:       # load the kernel now (not in the loop's first tick): a step on a copy
             ti, tf, refl = self._kargs
             _rk4(ti, tf, refl, self._buf, self.y.copy(), np.zeros(n), np.zeros((3, 3)), self.K, self.D, 1e-3,
-                 np.zeros(3))
+                 np.zeros(3), self.work)
 
     @property
     def omega(self):
@@ -185,7 +205,7 @@ class Plant:
             return self._step_py(np.asarray(tau_m, float), np.asarray(wrefs, float), float(h))
         ti, tf, refl = self._kargs
         _rk4(ti, tf, refl, self._buf, self.y, np.ascontiguousarray(tau_m, dtype=np.float64),
-             np.ascontiguousarray(wrefs, dtype=np.float64), self.K, self.D, float(h), self.tau_hand)
+             np.ascontiguousarray(wrefs, dtype=np.float64), self.K, self.D, float(h), self.tau_hand, self.work)
         self.t += h
 
     # -- the numpy reference (compiled=False) ----------------------------------------------------

@@ -87,7 +87,7 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
                 mode="render", trajectory=None, experiment=None, on_tick=None, config=None,
-                plant=None, loop=None) -> RunResult:
+                plant=None, loop=None, on_block=None) -> RunResult:
     """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
 
     ``plant``: another :class:`~igen_cli.device.Device` the simulated bench is built from (its
@@ -97,7 +97,10 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     ``loop``: ``"auto"`` (default; env ``IGEN_BENCH_LOOP``), ``"compiled"`` or ``"python"``: on the
     virtual clock with the simulated bench, ``auto`` runs the ticks in compiled blocks
     (:mod:`igen_cli.bench.fastloop`, the same tick as the Python loop); ``compiled`` refuses a
-    session it cannot run that way; the summary's ``timing.loop`` says which ran."""
+    session it cannot run that way; the summary's ``timing.loop`` says which ran. ``on_block(k0,
+    rows)``: a check over blocks of logged rows (every column, timing included) returning None or
+    ``(row index, BenchFault)``, e.g. an online monitor: called at the compiled loop's block ends,
+    and tick by tick (one-row blocks) by the Python loop; the run stops after that row's tick."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
@@ -135,7 +138,10 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     watchdog = Watchdog(cfg["imu"]["timeout_ms"] * 1e-3, int(cfg["imu"]["max_sequence_gap"]),
                         cfg["ft"]["timeout_ms"] * 1e-3 if ft is not None else None,
                         sample_rate_hz=cfg["imu"]["sample_rate_hz"])
-    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog)
+    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog, on_block)
+    if on_block is not None and fast is None:
+        from .fastloop import block_check_as_tick
+        on_tick = block_check_as_tick(on_block, on_tick)
     res = run_loop(imu, motors, ft, ctrl, clock, period, ticks, log, watchdog=watchdog,
                    max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]), on_tick=on_tick, fast=fast)
     result = RunResult(device, scenario, experiment, inertia_a, res, out_dir, cfg,
@@ -152,7 +158,7 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
 LOOPS = ("auto", "compiled", "python")
 
 
-def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog):
+def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog, on_block=None):
     """``(FastBench or None, note)``: the compiled loop when ``loop`` allows it and the session
     can run on it (:func:`~igen_cli.bench.fastloop.fast_loop_unsupported`), else why not."""
     import os
@@ -167,7 +173,7 @@ def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog):
         if choice == "compiled":
             raise IgenError(f"the compiled bench loop cannot run this session: {why} (use --loop auto or python)")
         return None, f"python loop: {why}"
-    return FastBench(sim, imu, motors, ft, ctrl, watchdog), "compiled blocks of ticks (virtual clock, sim bench)"
+    return FastBench(sim, imu, motors, ft, ctrl, watchdog, on_block=on_block), "compiled blocks of ticks (virtual clock, sim bench)"
 
 
 def plant_config(device, cfg, plant) -> dict:

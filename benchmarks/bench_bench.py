@@ -1,0 +1,87 @@
+"""The simulated bench on the virtual clock: x real time per device, Python loop vs compiled loop.
+
+    python benchmarks/bench_bench.py                      # dgg, prototype, flywheels, 60 s each
+    python benchmarks/bench_bench.py --seconds 20 --devices dgg
+    taskset -c 1 python benchmarks/bench_bench.py         # one core (a shared machine: see the load)
+
+For each device and loop (``igen run DEVICE --duration S --loop python|compiled``, eq. 9 motion,
+500 rpm, the device's default rendered inertia): the summary's ``timing.speed_x_realtime`` (bench
+time over the loop's wall time), the loop's CPU time per tick (``time.process_time`` around the
+session's loop, so a busy machine's waiting is left out) and the x real time that CPU time would
+give on an idle core. Target (issue 14): >= 100x real time on one core. Prints the machine and its
+load average: on a shared machine the wall-clock figures mean little without it. Not a test.
+"""
+
+import argparse
+import os
+import tempfile
+import time
+
+from igen_cli.bench import loop as loop_mod
+from igen_cli.bench.session import run_session
+from igen_cli.device import load_device
+from igen_cli.sim.scenario import Scenario
+
+
+def _machine():
+    cpu = "?"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), "?")
+    except OSError:
+        pass
+    aff = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
+    return f"{cpu}, {os.cpu_count()} CPUs ({aff} allowed to this process)"
+
+
+def _load():
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _timed_run_loop():
+    """Wrap ``run_loop`` to add the loop's CPU time to its result (``cpu_s``)."""
+    inner = loop_mod.run_loop
+
+    def run_loop(*a, **kw):
+        c0 = time.process_time()
+        res = inner(*a, **kw)
+        res.cpu_s = time.process_time() - c0
+        return res
+    return run_loop
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=60.0, help="rendering time per run [60]")
+    ap.add_argument("--devices", default="dgg,prototype,flywheels")
+    a = ap.parse_args()
+    import igen_cli.bench.session as session
+    session.run_loop = _timed_run_loop()
+    print(_machine())
+    print(f"load average before: {_load()}")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in a.devices.split(","):
+            dev = load_device(name)
+            for loop in ("python", "compiled"):      # warm-up: kernels from the cache (or compiled)
+                run_session(dev, Scenario().with_(duration_s=0.05), f"{tmp}/w", loop=loop)
+            for loop in ("python", "compiled"):
+                r = run_session(dev, Scenario().with_(duration_s=a.seconds), f"{tmp}/{name}-{loop}", loop=loop)
+                t = r.summary["timing"]
+                cpu_tick = r.loop.cpu_s / max(r.loop.ticks, 1)
+                rows.append((name, loop, t["loop"], r.loop.status, r.loop.ticks, t["speed_x_realtime"],
+                             r.loop.wall_s, cpu_tick * 1e6, r.loop.period_s / cpu_tick, _load()))
+    print(f"\n{'device':10} {'loop':9} {'ran':9} {'status':10} {'ticks':>7} {'x real time':>12} {'wall s':>8} "
+          f"{'cpu us/tick':>12} {'x rt on cpu':>12}  load average")
+    for name, loop, ran, status, ticks, speed, wall, cpu_us, cpu_x, load in rows:
+        print(f"{name:10} {loop:9} {ran:9} {status:10} {ticks:7d} {speed:12.1f} {wall:8.2f} {cpu_us:12.1f} "
+              f"{cpu_x:12.1f}  {load}")
+    by = {(r[0], r[1]): r for r in rows}
+    for name in a.devices.split(","):
+        p, c = by[(name, "python")], by[(name, "compiled")]
+        print(f"{name}: compiled / python = {c[5] / p[5]:.1f}x on the wall clock, {p[7] / c[7]:.1f}x in CPU time"
+              f"   (target >= 100x real time: {'met' if c[5] >= 100 else 'not met'} on the wall clock here)")
+
+
+if __name__ == "__main__":
+    main()
