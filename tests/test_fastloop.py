@@ -168,6 +168,11 @@ def test_the_compiled_loop_ran_in_blocks(tmp_path):
     assert np.all(data[:, cols.index("jitter_us")] == 0)
 
 
+def test_no_csv_on_request(tmp_path):
+    r = run_session(load_device("dgg"), SHORT.with_(duration_s=0.05), tmp_path, csv=False)
+    assert r.success and (tmp_path / "log" / "samples.f64").exists() and not (tmp_path / "log.csv").exists()
+
+
 def test_loop_choice_from_the_environment_and_refusals(tmp_path, monkeypatch):
     dev = load_device("dgg")
     monkeypatch.setenv("IGEN_BENCH_LOOP", "python")

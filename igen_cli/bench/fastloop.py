@@ -401,7 +401,8 @@ class FastBench:
         self._warm()
 
     def _warm(self):
-        """Compile (first run in a checkout, ~1 min) or load the block kernel now, on a zero-tick call."""
+        """Compile (first run in a checkout: ~6 s once the kernels it calls are compiled) or load the
+        block kernel now, on a zero-tick call: not in the loop."""
         self._call(0)
 
     # ------------------------------------------------------------------ pack / unpack

@@ -87,7 +87,7 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
                 mode="render", trajectory=None, experiment=None, on_tick=None, config=None,
-                plant=None, loop=None, on_block=None) -> RunResult:
+                plant=None, loop=None, on_block=None, csv=True) -> RunResult:
     """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
 
     ``plant``: another :class:`~igen_cli.device.Device` the simulated bench is built from (its
@@ -100,7 +100,9 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     session it cannot run that way; the summary's ``timing.loop`` says which ran. ``on_block(k0,
     rows)``: a check over blocks of logged rows (every column, timing included) returning None or
     ``(row index, BenchFault)``, e.g. an online monitor: called at the compiled loop's block ends,
-    and tick by tick (one-row blocks) by the Python loop; the run stops after that row's tick."""
+    and tick by tick (one-row blocks) by the Python loop; the run stops after that row's tick.
+    ``csv=False`` skips ``log.csv`` (the binary log has the same rows): for long runs in sweeps,
+    where writing the CSV (``numpy.savetxt``, ~55 us a row) costs twice the compiled loop."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
@@ -149,8 +151,9 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     result.summary = summarize(result, ctrl, sim)
     result.summary["timing"]["loop"] = "compiled" if fast is not None else "python"
     result.summary["timing"]["loop_note"] = loop_note
-    cols, data = read_log(out_dir / "log")
-    write_csv(out_dir / "log.csv", cols, data)
+    if csv:
+        cols, data = read_log(out_dir / "log")
+        write_csv(out_dir / "log.csv", cols, data)
     write_json(out_dir / "summary.json", result.summary)
     return result
 
