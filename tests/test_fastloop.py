@@ -89,6 +89,16 @@ def test_a_limit_the_loop_runs_into_fires_at_the_same_tick(tmp_path):
     assert r.loop.status == "limit-hit" and "gimbal2" in r.loop.message and r.loop.fault_t > 1.0
 
 
+@pytest.mark.parametrize("angle_deg", [89.9, 90.0])
+def test_the_singularity_stop_fires_at_the_same_tick(tmp_path, angle_deg):
+    # the DGG started at its gimbal lock (inner gimbal at 90 deg): the law's measure is below threshold
+    sc = SHORT.with_(initial_angles_rad={"gimbal2": np.radians(angle_deg)})
+    out = _both(tmp_path, load_device("dgg"), sc)
+    _assert_same(out)
+    r = out["compiled"][0]
+    assert r.loop.status == "limit-hit" and "singularity" in r.loop.message
+
+
 def test_the_watchdog_fires_at_the_same_tick(tmp_path):
     dev = load_device("prototype")
     cfg = bench_config(dev, "sim")
