@@ -291,6 +291,7 @@ def test_second_ctrl_c_during_shutdown_secures_everything(tmp_path, monkeypatch)
         ctrl_c()
         return write_csv(*a, **k)
 
+    monkeypatch.setenv("IGEN_BENCH_LOOP", "python")       # the patched update is the Python loop's tick
     monkeypatch.setattr(BenchController, "update", update_)
     monkeypatch.setattr(BenchLog, "close", close_)
     monkeypatch.setattr(session, "write_csv", write_csv_)

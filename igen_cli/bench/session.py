@@ -28,6 +28,7 @@ from ..sim.motion import AxisSine
 from .backends import bench_config, make_backends
 from .controller import BenchController
 from .log import BenchLog, read_log
+from .trajectory import SineTrajectory
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
 from .monitor import DivergenceMonitor
 from ..sim.verdict import MEASURED_MOTION_CUTOFF_HZ as MEASURED_CUTOFF_HZ, RENDERING_ERROR_CODE, eq7_along, judge, tolerance_from
@@ -55,22 +56,11 @@ EXPERIMENTS = {
 VIDEO_FADE_IN_S = 0.5
 
 
-def video_trajectory(t):
-    """Gimbal references ``(q, q_dot, q_ddot)`` of the video (outer gimbal first), faded in over
-    ``VIDEO_FADE_IN_S`` by a smoothstep ``s(t)`` so the drives do not start with a velocity step:
-    ``q = s A sin(w t)`` with its exact derivatives."""
-    u = min(max(t / VIDEO_FADE_IN_S, 0.0), 1.0)
-    s = u * u * (3 - 2 * u)
-    ds = 6 * u * (1 - u) / VIDEO_FADE_IN_S if u < 1 else 0.0
-    dds = (6 - 12 * u) / VIDEO_FADE_IN_S ** 2 if u < 1 else 0.0
-    q, qd, qdd = [], [], []
-    for a, f in VIDEO_GIMBALS:
-        w = 2 * np.pi * f
-        x, dx, ddx = a * np.sin(w * t), a * w * np.cos(w * t), -a * w * w * np.sin(w * t)
-        q.append(s * x)
-        qd.append(ds * x + s * dx)
-        qdd.append(dds * x + 2 * ds * dx + s * ddx)
-    return np.array(q), np.array(qd), np.array(qdd)
+video_trajectory = SineTrajectory(VIDEO_GIMBALS, VIDEO_FADE_IN_S)
+"""Gimbal references ``(q, q_dot, q_ddot)`` of the video (outer gimbal first), faded in over
+``VIDEO_FADE_IN_S`` by a smoothstep ``s(t)`` so the drives do not start with a velocity step:
+``q = s A sin(w t)`` with its exact derivatives (one compiled kernel,
+:func:`igen_cli.bench.trajectory.sine_trajectory`, that the compiled loop calls too)."""
 
 
 @dataclass
@@ -152,14 +142,24 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
                 mode="render", trajectory=None, experiment=None, on_tick=None, config=None,
-                plant=None, tolerance=None, monitor=True) -> RunResult:
+                plant=None, tolerance=None, monitor=True, loop=None, on_block=None, csv=True) -> RunResult:
     """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
 
     ``plant``: another :class:`~igen_cli.device.Device` the simulated bench is built from (its
     tree, actuators, sensor settings and ``bench:`` imperfections) while the controller keeps
     ``device``: model error rehearsed (``igen run --plant``); see :func:`plant_config`.
     ``tolerance``: the verdict's (:func:`igen_cli.sim.verdict.tolerance_from`; default the device's
-    ``bench.verdict:``). ``monitor``: stop a diverging rendering online (:mod:`.monitor`)."""
+    ``bench.verdict:``). ``monitor``: stop a diverging rendering online (:mod:`.monitor`).
+
+    ``loop``: ``"auto"`` (default; env ``IGEN_BENCH_LOOP``), ``"compiled"`` or ``"python"``: on the
+    virtual clock with the simulated bench, ``auto`` runs the ticks in compiled blocks
+    (:mod:`igen_cli.bench.fastloop`, the same tick as the Python loop); ``compiled`` refuses a
+    session it cannot run that way; the summary's ``timing.loop`` says which ran. ``on_block(k0,
+    rows)``: a check over blocks of logged rows (every column, timing included) returning None or
+    ``(row index, BenchFault)``, e.g. an online monitor: called at the compiled loop's block ends,
+    and tick by tick (one-row blocks) by the Python loop; the run stops after that row's tick.
+    ``csv=False`` skips ``log.csv`` (the binary log has the same rows): for long runs in sweeps,
+    where writing the CSV (``numpy.savetxt``, ~55 us a row) costs twice the compiled loop."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = config or bench_config(device, bench)
     tree = device.tree
@@ -203,18 +203,46 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
         watch = DivergenceMonitor(columns, rate, ctrl.gimbals, [k for k in range(ctrl.n) if ctrl.wheel[k]],
                                   ctrl.wheel_target, ctrl.max_speed, tree.motors,
                                   "tau_true_" if sim is not None else "tau_ft_" if ft is not None else None)
+    on_tick = _chain(watch.on_tick if watch else None, on_tick)
+    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block)
+    if on_block is not None and fast is None:
+        from .fastloop import block_check_as_tick
+        on_tick = block_check_as_tick(on_block, on_tick)
     res = run_loop(imu, motors, ft, looped, clock, period, ticks, log, watchdog=watchdog,
-                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]),
-                   on_tick=_chain(watch.on_tick if watch else None, on_tick))
+                   max_overruns_in_a_row=int(cfg["max_overruns_in_a_row"]), on_tick=on_tick, fast=fast)
     result = RunResult(device, scenario, experiment, inertia_a, res, out_dir, cfg,
                        clock="real" if clock.realtime else "virtual")
     result.summary = summarize(result, ctrl, sim, tolerance=tolerance or tolerance_from(cfg["verdict"]))
+    result.summary["timing"]["loop"] = "compiled" if fast is not None else "python"
+    result.summary["timing"]["loop_note"] = loop_note
     if watch is not None and watch.fired:
         result.summary["divergence"] = watch.fired
-    cols, data = read_log(out_dir / "log")
-    write_csv(out_dir / "log.csv", cols, data)
+    if csv:
+        cols, data = read_log(out_dir / "log")
+        write_csv(out_dir / "log.csv", cols, data)
     write_json(out_dir / "summary.json", result.summary)
     return result
+
+
+LOOPS = ("auto", "compiled", "python")
+
+
+def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog, on_block=None):
+    """``(FastBench or None, note)``: the compiled loop when ``loop`` allows it and the session
+    can run on it (:func:`~igen_cli.bench.fastloop.fast_loop_unsupported`), else why not."""
+    import os
+    from .fastloop import LOOP_ENV, FastBench, fast_loop_unsupported
+    choice = (loop or os.environ.get(LOOP_ENV) or "auto").strip().lower()
+    if choice not in LOOPS:
+        raise IgenError(f"bench loop {choice!r} (option --loop or {LOOP_ENV}): expected one of {', '.join(LOOPS)}")
+    if choice == "python":
+        return None, "python loop requested"
+    why = fast_loop_unsupported(clock, sim, motors, imu, ft, ctrl)
+    if why is not None:
+        if choice == "compiled":
+            raise IgenError(f"the compiled bench loop cannot run this session: {why} (use --loop auto or python)")
+        return None, f"python loop: {why}"
+    return FastBench(sim, imu, motors, ft, ctrl, watchdog, on_block=on_block), "compiled blocks of ticks (virtual clock, sim bench)"
 
 
 def plant_config(device, cfg, plant) -> dict:

@@ -82,8 +82,14 @@ def _tolerance(ctx, param, value):
 @click.option("--force", is_flag=True,
               help="Run even when the pre-check finds a declared motor short (a margin < 1 along the "
                    "bench's motion); the warning is still printed.")
+@click.option("--loop", "loop", type=click.Choice(["auto", "compiled", "python"]), default=None,
+              help="Virtual clock, simulated bench: auto (default; env IGEN_BENCH_LOOP) runs the ticks in "
+                   "compiled blocks when it can (the same ticks as the Python loop, faster), python forces "
+                   "the Python loop, compiled refuses a run it cannot compile. The summary's timing.loop "
+                   "says which ran.")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, as_json, **kw):
+def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, loop, as_json,
+                **kw):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -155,7 +161,7 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
             with _run_log(sub), _Live(live, dev) as panel:
                 result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
                                      experiment=experiment, on_tick=panel.on_tick if live else None,
-                                     plant=plant_dev, tolerance=tol, **extra)
+                                     plant=plant_dev, tolerance=tol, loop=loop, **extra)
             s = result.summary
             if name in checks:
                 s["precheck"] = {**checks[name], "forced": bool(force and not checks[name]["ok"])}
