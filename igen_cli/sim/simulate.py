@@ -25,8 +25,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import OdeSolution, cumulative_simpson
-from scipy.integrate._ivp.ivp import METHODS as SCIPY_METHODS
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau, cumulative_simpson
 
 from ..errors import format_below
 from ..model import dynamics, rendering
@@ -129,6 +128,10 @@ class RenderingLaw:
         zw, zq = np.zeros_like(w), np.zeros_like(qd)
         p = self.inverse_dynamics(q, w, qd, w, qd) - self.inverse_dynamics(q, w, qd, zw, zq)
         return 0.5 * (np.einsum("ti,ti->t", p[:, :3], w) + np.einsum("ti,ti->t", p[:, 3:], qd))
+
+
+# solve_ivp's method names -> scipy's public solver classes (the same table as solve_ivp's own).
+SCIPY_METHODS = {"RK23": RK23, "RK45": RK45, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 
 
 def _solver(method, fun, y0, t_end, rtol, atol):
