@@ -18,7 +18,6 @@ other work: compare figures from the same run only.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from igen_cli.config.units import rad_s_to_rpm
 from igen_cli.device import load_device
 from igen_cli.sim.scenario import load_scenario
 from igen_cli.sim.sweep import frange, sweep
@@ -53,7 +53,7 @@ def pinocchio_point(tree, scenario, Ia):
     t_eval = np.arange(0.0, scenario.duration_s + 1e-12, 1.0 / scenario.rate_hz)
     sol = solve_ivp(rhs, (0, scenario.duration_s), np.concatenate([q0, dq0]), method=scenario.method,
                     rtol=scenario.rtol, atol=scenario.atol, t_eval=t_eval)
-    return np.abs(sol.y[n:]).max(axis=1) * 30 / math.pi, sol.nfev
+    return rad_s_to_rpm(np.abs(sol.y[n:]).max(axis=1)), sol.nfev
 
 
 def main():

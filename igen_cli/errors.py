@@ -1,6 +1,21 @@
 """Exceptions of igen. Library code raises these; only the CLI edge turns them into messages.
 
-They subclass builtins (as python-control does) so callers can catch either.
+They subclass builtins (as python-control does, ``ControlArgument(TypeError)``) so callers can
+catch either: a bad value is an :class:`IgenValueError`, i.e. both an :class:`IgenError` (the CLI
+prints it without a traceback) and a :class:`ValueError` (what a library caller expects).
+
+The tree (what each one says):
+
+* :class:`IgenError`: anything igen reports to a user without a traceback.
+
+  * :class:`IgenValueError` (``ValueError``): a value that is not acceptable (an option, a
+    parameter, a number in a file). :class:`~igen_cli.config.schema.SchemaError` (a value that
+    breaks a schema, with its key path), :class:`DeviceFileError` (the same, located as
+    ``file:line:col: key.path: reason``) and :class:`ModelError` (a tree that is not physical)
+    are value errors.
+  * :class:`SingularityError` (``ArithmeticError``): eq. (8) has no solution there.
+  * :class:`PluginError` (``RuntimeError``): a plugin that cannot be found or loaded.
+  * :class:`MissingTuningError` (``LookupError``): a device without its ``tuning:`` section.
 """
 
 
@@ -8,11 +23,16 @@ class IgenError(Exception):
     """Base of every error igen reports to a user without a traceback."""
 
 
-class ModelError(IgenError, ValueError):
+class IgenValueError(IgenError, ValueError):
+    """A value igen cannot accept: the cause is the value, not the machine (an option, a key in a
+    file, a protocol parameter). Catchable as ``ValueError`` by library callers."""
+
+
+class ModelError(IgenValueError):
     """A rigid-body tree that is not physically meaningful."""
 
 
-class DeviceFileError(IgenError, ValueError):
+class DeviceFileError(IgenValueError):
     """A device or scenario file that fails validation: ``file:line:col: key.path: reason``."""
 
     def __init__(self, reason, path="<string>", line=None, column=None, key=""):

@@ -9,12 +9,12 @@ ratio and efficiency), which is what sweeps, tuning and the bench compare agains
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from importlib import resources
 
 from .config import loader
 from .config.schema import Anything, ListOf, Mapping, Number, String
+from .config.units import rpm_to_rad_s
 
 _MOTOR = Mapping({
     "description": String(default=""), "source": String(default=""),
@@ -44,7 +44,8 @@ MOTORS_SECTION_ENTRY = Mapping({
     "motor": String(doc="catalogue motor name (igen motors)"),
     "gearhead": String(default=None, doc="catalogue gearhead name, none for direct drive"),
     "current_limit_A": Number(default=None, positive=True, doc="drive's current limit (default: motor's stall current)"),
-    "range_deg": Number(default=None, positive=True, doc="+- travel of a gimbal from home (cables)"),
+    "range_deg": Number(default=None, positive=True, scale="deg",   # validated in rad
+                        doc="+- travel of a gimbal from home (cables)"),
 })
 
 
@@ -72,7 +73,7 @@ class Actuator:
         rpm = self.motor["max_speed_rpm"]
         if self.gearhead:
             rpm = min(rpm, self.gearhead["max_input_speed_rpm"])
-        return rpm / self.ratio * math.pi / 30
+        return rpm_to_rad_s(rpm / self.ratio)
 
     @property
     def continuous_torque_Nm(self) -> float:
@@ -125,8 +126,7 @@ def actuators(section, motors, doc, catalogue=None) -> dict:
                                                           f"{', '.join(catalogue['gearheads'])}")
         m = catalogue["motors"][entry["motor"]]
         limit = entry["current_limit_A"] or m["stall_torque_Nm"] / m["torque_constant_Nm_per_A"]
-        rng = entry["range_deg"]
         out[name] = Actuator(name, m, catalogue["gearheads"][gear] if gear else None, limit,
-                             None if rng is None else rng * math.pi / 180)
+                             entry["range_deg"])   # rad (the schema's scale="deg")
     return out
 

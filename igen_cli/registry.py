@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from importlib import metadata
 
 from .concepts import ENTRY_POINT_GROUP, Concept
-from .config.schema import Mapping, SchemaError
+from .config.schema import Mapping
 from .errors import IgenError, PluginError
 
 BUILTIN_DIST = "igen"
@@ -122,7 +122,7 @@ def call(concept, what, fn, *args):
     naming the concept and the cause (a plugin that exits must not end igen silently)."""
     try:
         return fn(*args)
-    except (IgenError, SchemaError):
+    except IgenError:   # SchemaError is one
         raise
     except BaseException as exc:  # noqa: BLE001 - the plugin boundary (see the module docstring)
         raise PluginError(f"concept {getattr(concept, 'name', '?')!r} failed in {what}: "

@@ -51,6 +51,7 @@ from ..control.pid import Pid, pid_step
 from ..control.tuning import validate_tuning
 from ..control.reference import advance_reference
 from ..control.washout import Washout
+from ..config.units import rad_s_to_rpm
 from ..errors import IgenError, SingularityError
 from ..model.dynamics import mass_matrix
 from ..model.fast import FastRenderer
@@ -335,5 +336,5 @@ class BenchController:
                     raise LimitHit(f"{names[k]}: {label} {np.degrees(value[k] + home[k]):.1f} deg is "
                                    f"{np.degrees(value[k]):+.1f} deg from home ({np.degrees(home[k]):.1f} deg), "
                                    f"outside +-{np.degrees(lim[k]):.1f} deg at t = {t:.3f} s", motor=names[k])
-                raise LimitHit(f"{names[k]}: {label} {value[k] * 30 / np.pi:.1f} rpm outside "
-                               f"+-{lim[k] * 30 / np.pi:.1f} rpm at t = {t:.3f} s", motor=names[k])
+                raise LimitHit(f"{names[k]}: {label} {rad_s_to_rpm(value[k]):.1f} rpm outside "
+                               f"+-{rad_s_to_rpm(lim[k]):.1f} rpm at t = {t:.3f} s", motor=names[k])

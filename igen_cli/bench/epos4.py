@@ -42,7 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import IgenError
+from ..config.units import rpm_to_rad_s
+from ..errors import IgenError, IgenValueError
 from .interfaces import DriveFault, HeartbeatLost, MotorBackend, MotorCommand, MotorState
 
 logger = logging.getLogger("igen.bench.epos4")
@@ -150,7 +151,7 @@ def epos4_object_dictionary():
 def velocity_unit_rpm(si_unit: int) -> float:
     """rpm per velocity unit from 0x60A9 (byte 3: power-of-ten prefix as int8; bytes 2-1: rev/min)."""
     if si_unit & 0x00FFFFFF != 0x00B44700:
-        raise ValueError(f"0x60A9 = 0x{si_unit:08X} is not a revolutions-per-minute unit")
+        raise IgenValueError(f"0x60A9 = 0x{si_unit:08X} is not a revolutions-per-minute unit")
     prefix = (si_unit >> 24) & 0xFF
     prefix = prefix - 256 if prefix > 127 else prefix
     return 10.0 ** prefix
@@ -225,7 +226,7 @@ def _per_motor(value, motors, what, cast):
     if isinstance(value, dict):
         unknown = set(value) - set(motors)
         if unknown:
-            raise IgenError(f"bench.motors.options.{what}: not motors of this device: {sorted(unknown)}; "
+            raise IgenValueError(f"bench.motors.options.{what}: not motors of this device: {sorted(unknown)}; "
                             f"motors are {', '.join(motors)}")
         return {m: (cast(value[m]) if m in value else None) for m in motors}
     return {m: cast(value) for m in motors}
@@ -240,19 +241,19 @@ class Epos4Motors(MotorBackend):
         opts = {**DEFAULT_OPTIONS, **(config.get("options") or {})}
         unknown = set(opts) - set(DEFAULT_OPTIONS)
         if unknown:
-            raise IgenError(f"bench.motors.options: unknown keys {sorted(unknown)}; valid are {sorted(DEFAULT_OPTIONS)}")
+            raise IgenValueError(f"bench.motors.options: unknown keys {sorted(unknown)}; valid are {sorted(DEFAULT_OPTIONS)}")
         motors = list(device.motors)
         if not device.actuators or set(device.actuators) != set(motors):
-            raise IgenError(f"bench.motors: the epos4 backend needs every motor of {device.name} in the device "
+            raise IgenValueError(f"bench.motors: the epos4 backend needs every motor of {device.name} in the device "
                             "file's motors: section (gear ratio, torque constant, current limit)")
         node_ids = config.get("node_ids")
         if not node_ids or len(node_ids) != len(motors):
-            raise IgenError(f"bench.motors.node_ids: give one CANopen node id per motor ({', '.join(motors)})")
+            raise IgenValueError(f"bench.motors.node_ids: give one CANopen node id per motor ({', '.join(motors)})")
         if len(set(int(n) for n in node_ids)) != len(node_ids) or int(opts["master_node_id"]) in node_ids:
-            raise IgenError("bench.motors.node_ids: node ids must be distinct and differ from "
+            raise IgenValueError("bench.motors.node_ids: node ids must be distinct and differ from "
                             f"options.master_node_id ({opts['master_node_id']})")
         if opts["current_object"] not in CURRENT_OBJECTS:
-            raise IgenError(f"bench.motors.options.current_object: one of {', '.join(CURRENT_OBJECTS)}")
+            raise IgenValueError(f"bench.motors.options.current_object: one of {', '.join(CURRENT_OBJECTS)}")
         cpr = _per_motor(opts["counts_per_rev"], motors, "counts_per_rev", float)
         mode = _per_motor(opts["mode"], motors, "mode", str)
         rated = _per_motor(opts["rated_torque_Nm"], motors, "rated_torque_Nm", float)
@@ -261,10 +262,10 @@ class Epos4Motors(MotorBackend):
             act = device.actuators[m]
             md = mode[m] or config.get("mode", "cst")
             if md not in MODES:
-                raise IgenError(f"bench.motors: mode of {m} must be csp or cst, got {md!r}")
+                raise IgenValueError(f"bench.motors: mode of {m} must be csp or cst, got {md!r}")
             counts = cpr[m] or float(config.get("encoder_counts_per_rev", 0))
             if counts <= 0:
-                raise IgenError(f"bench.motors: encoder counts per revolution of {m} must be positive")
+                raise IgenValueError(f"bench.motors: encoder counts per revolution of {m} must be positive")
             i_n, kt = act.motor["nominal_current_A"], act.motor["torque_constant_Nm_per_A"]
             self.axes.append(Axis(m, int(nid), md, counts, act.ratio, act.efficiency, kt, i_n,
                                   rated[m] or i_n * kt, act.current_limit_A))
@@ -282,13 +283,13 @@ class Epos4Motors(MotorBackend):
                                                             self.heartbeat_ms) <= opts["max_bus_load"]), None)
             if fe is None:
                 base = bus_load(modes, self.rate_hz, self.bitrate, 10 ** 9, self.current_bits, self.heartbeat_ms)
-                raise IgenError(f"bench.motors: {len(modes)} EPOS4 nodes at {self.rate_hz:g} Hz need "
+                raise IgenValueError(f"bench.motors: {len(modes)} EPOS4 nodes at {self.rate_hz:g} Hz need "
                                 f"{base:.0%} of {self.bitrate / 1e6:g} Mbit/s for SYNC, commands and positions "
                                 f"alone (worst-case stuffing; limit options.max_bus_load = {opts['max_bus_load']:g}); "
                                 "lower bench.loop_rate_hz or split the drives over two buses")
         self.feedback_every = int(fe)
         if not 1 <= self.feedback_every <= 240:
-            raise IgenError("bench.motors.options.feedback_every: auto or 1..240 SYNC periods")
+            raise IgenValueError("bench.motors.options.feedback_every: auto or 1..240 SYNC periods")
         self.bus_load = bus_load(modes, self.rate_hz, self.bitrate, self.feedback_every, self.current_bits,
                                  self.heartbeat_ms)
         n = len(self.axes)
@@ -369,11 +370,11 @@ class Epos4Motors(MotorBackend):
             try:
                 self._vel_rpm[i] = velocity_unit_rpm(sdo[0x60A9].raw)
             except ValueError as exc:
-                raise IgenError(f"bench.motors: node {ax.node_id}: {exc}; set options.velocity_unit_rpm") from None
+                raise IgenValueError(f"bench.motors: node {ax.node_id}: {exc}; set options.velocity_unit_rpm") from None
         sdo[0x6060].raw = MODES[ax.mode]
         period_ms = 1e3 / self.rate_hz
         if abs(period_ms - round(period_ms)) > 1e-9 or not 1 <= round(period_ms) <= 255:
-            raise IgenError(f"bench.motors: the EPOS4 interpolation period is whole milliseconds; "
+            raise IgenValueError(f"bench.motors: the EPOS4 interpolation period is whole milliseconds; "
                             f"bench.loop_rate_hz {self.rate_hz:g} gives {period_ms:g} ms")
         sdo[0x60C2][1].raw = int(round(period_ms))
         sdo[0x60C2][2].raw = -3
@@ -511,7 +512,7 @@ class Epos4Motors(MotorBackend):
         if faults and self._active:
             raise DriveFault("; ".join(faults), faults=tuple(faults))
         position = np.array([p / ax.counts_per_rad for p, ax in zip(pos, self.axes)])
-        velocity = np.array([v * self._vel_rpm[i] * math.pi / 30 / ax.ratio
+        velocity = np.array([rpm_to_rad_s(v * self._vel_rpm[i]) / ax.ratio
                              for i, (v, ax) in enumerate(zip(vel, self.axes))])
         current = np.array([self._current_A(c, ax) for c, ax in zip(cur, self.axes)])
         return MotorState(t=now, position_rad=position, velocity_rad_s=velocity, current_A=current,

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import IgenValueError
+
 SYNC = b"\xa5\x5a"
 HEADER = struct.Struct("<2sHIB")  # sync, seq, t_us, cfg
 GYRO_ONLY_LEN = HEADER.size + 6 + 2  # 17
@@ -73,7 +75,7 @@ def frame_length(cfg: int) -> int:
 def make_cfg(gyro_fs_sel: int = 0, accel_fs_sel: int = 0, dlpf_cfg: int = 1, accel: bool = False) -> int:
     """The ``cfg`` byte of a frame."""
     if not (0 <= gyro_fs_sel <= 3 and 0 <= accel_fs_sel <= 3 and 0 <= dlpf_cfg <= 6):
-        raise ValueError("FS_SEL and AFS_SEL are 0..3, DLPF_CFG 0..6")
+        raise IgenValueError("FS_SEL and AFS_SEL are 0..3, DLPF_CFG 0..6")
     return gyro_fs_sel | accel_fs_sel << 2 | dlpf_cfg << 4 | (0x80 if accel else 0)
 
 
@@ -91,7 +93,7 @@ def encode_frame(seq: int, t_us: int, gyro_counts, accel_counts=None, gyro_fs_se
 def encode_command(opcode: int, value: int) -> bytes:
     """A 4-byte host-to-device command (the firmware ignores it unless the check byte matches)."""
     if not (0 <= value <= 255):
-        raise ValueError("command value is one byte")
+        raise IgenValueError("command value is one byte")
     return bytes((COMMAND_START, opcode, value, opcode ^ value ^ 0xFF))
 
 
@@ -100,7 +102,7 @@ def gyro_fs_sel_for(range_dps: float) -> int:
     try:
         return GYRO_RANGES_DPS.index(int(range_dps))
     except ValueError:
-        raise ValueError(f"MPU6050 gyro full scale must be one of {GYRO_RANGES_DPS} deg/s, "
+        raise IgenValueError(f"MPU6050 gyro full scale must be one of {GYRO_RANGES_DPS} deg/s, "
                          f"got {range_dps}") from None
 
 
@@ -115,7 +117,7 @@ def rate_divider_for(sample_rate_hz: float, dlpf_cfg: int) -> int:
     base = 8000.0 if dlpf_cfg == 0 else 1000.0
     div = round(base / sample_rate_hz) - 1
     if not (0 <= div <= 255) or abs(base / (1 + div) - sample_rate_hz) > 1e-6 * sample_rate_hz:
-        raise ValueError(f"the MPU6050 samples at {base:g}/(1+div) Hz (div 0..255) with this DLPF "
+        raise IgenValueError(f"the MPU6050 samples at {base:g}/(1+div) Hz (div 0..255) with this DLPF "
                          f"setting; {sample_rate_hz:g} Hz is not one of those rates")
     return div
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import time
 
-from ..errors import IgenError
+from ..errors import IgenError, IgenValueError
 from . import imu_protocol as proto
 from .interfaces import ImuBackend, ImuCrcError, ImuSample, ImuSequenceGap, ImuTimeout
 
@@ -56,7 +56,7 @@ class SerialImu(ImuBackend):
             self.dlpf_cfg = proto.dlpf_cfg_for(float(cfg.get("dlpf_hz", 188.0)))
             self.rate_div = proto.rate_divider_for(self.sample_rate_hz, self.dlpf_cfg)
         except ValueError as exc:
-            raise IgenError(f"bench.imu: {exc}") from None
+            raise IgenValueError(f"bench.imu: {exc}") from None
         self.accel = bool(opts["accel"])
         self.frame_len = proto.WITH_ACCEL_LEN if self.accel else proto.GYRO_ONLY_LEN
         line_max = proto.max_frame_rate_hz(self.baud, self.frame_len)

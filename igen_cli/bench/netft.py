@@ -31,7 +31,7 @@ import defusedxml.ElementTree as SafeET
 import numpy as np
 from defusedxml import DefusedXmlException
 
-from ..errors import IgenError
+from ..errors import IgenError, IgenValueError
 from .interfaces import ForceTorqueBackend, FtSample, FtStatusError, FtTimeout
 
 RDT_HEADER = 0x1234
@@ -77,10 +77,10 @@ def parse_calibration(xml_text: bytes | str) -> dict:
             values.setdefault(tag, elem.text.strip())
     missing = [k for k in ("cfgcpf", "cfgcpt") if k not in values]
     if missing:
-        raise ValueError(f"netftapi2.xml has no {' or '.join(missing)} (counts per force/torque)")
+        raise IgenValueError(f"netftapi2.xml has no {' or '.join(missing)} (counts per force/torque)")
     cpf, cpt = float(values["cfgcpf"]), float(values["cfgcpt"])
     if cpf <= 0 or cpt <= 0:
-        raise ValueError(f"netftapi2.xml: counts per force/torque must be positive, got {cpf:g}, {cpt:g}")
+        raise IgenValueError(f"netftapi2.xml: counts per force/torque must be positive, got {cpf:g}, {cpt:g}")
 
     def unit(code_key, name_key, names, table, what):
         if code_key in values:
@@ -88,9 +88,9 @@ def parse_calibration(xml_text: bytes | str) -> dict:
         elif name_key in values:
             code = names.get(values[name_key].lower().replace(" ", "").replace("·", "-"), -1)
         else:
-            raise ValueError(f"netftapi2.xml names no {what} unit ({code_key} or {name_key})")
+            raise IgenValueError(f"netftapi2.xml names no {what} unit ({code_key} or {name_key})")
         if code not in table:
-            raise ValueError(f"netftapi2.xml: unknown {what} unit {values.get(code_key, values.get(name_key))!r}")
+            raise IgenValueError(f"netftapi2.xml: unknown {what} unit {values.get(code_key, values.get(name_key))!r}")
         return code
 
     fu = unit("cfgfu", "scfgfu", FORCE_UNIT_NAMES, FORCE_UNIT_N, "force")
@@ -110,7 +110,7 @@ class NetFt(ForceTorqueBackend):
         opts = {**DEFAULT_OPTIONS, **(config.get("options") or {})}
         unknown = set(opts) - set(DEFAULT_OPTIONS)
         if unknown:
-            raise IgenError(f"bench.ft.options: unknown keys {sorted(unknown)}; valid are {sorted(DEFAULT_OPTIONS)}")
+            raise IgenValueError(f"bench.ft.options: unknown keys {sorted(unknown)}; valid are {sorted(DEFAULT_OPTIONS)}")
         if not config.get("host"):
             raise IgenError("bench.ft.host: the netft backend needs the sensor's address, e.g. 192.168.1.1")
         self.host = config["host"]
@@ -141,7 +141,7 @@ class NetFt(ForceTorqueBackend):
         try:
             self.calibration = parse_calibration(text)
         except (ValueError, ET.ParseError, DefusedXmlException) as exc:
-            raise IgenError(f"bench.ft: {self.xml_url}: {exc}") from None
+            raise IgenValueError(f"bench.ft: {self.xml_url}: {exc}") from None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sock.connect((self.host, self.port))  # also filters datagrams from other senders

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError
 from ..serialize import write_csv, write_json
 from ..sim.motion import AxisSine
@@ -113,7 +114,7 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
     ticks = int(round((t_render + scenario.duration_s) * rate))
     q0, _ = scenario.initial_state(tree)
-    wheel_rad_s = scenario.wheel_speed_rpm * np.pi / 30
+    wheel_rad_s = rpm_to_rad_s(scenario.wheel_speed_rpm)
     needs_sim = any(cfg[p]["backend"] == "sim" for p in ("imu", "motors", "ft"))
     if faults and not needs_sim:
         raise IgenError("fault injection needs the simulated bench (--bench sim)")
@@ -197,7 +198,7 @@ def summarize(result, ctrl, sim=None) -> dict:
     for k, m in enumerate(dev.tree.motors):
         i = k + 1
         motors[m] = {"max_angle_deg": float(np.degrees(np.abs(d[f"q{i}"]).max(initial=0.0))) if m not in dev.tree.wheels else None,
-                     "max_speed_rpm": float(np.abs(d[f"dq{i}"]).max(initial=0.0) * 30 / np.pi),
+                     "max_speed_rpm": float(rad_s_to_rpm(np.abs(d[f"dq{i}"]).max(initial=0.0))),
                      "max_current_A": float(np.abs(d[f"i{i}"]).max(initial=0.0)),
                      "max_torque_Nm": float(np.abs(d[f"tau_cmd{i}"]).max(initial=0.0)),
                      "rms_tracking_error_deg": float(np.degrees(_rms(d[f"q_ref{i}"][run] - d[f"q{i}"][run]))),

@@ -11,6 +11,7 @@ import click
 import numpy as np
 
 from ..config import limits
+from ..config.units import rad_s_to_rpm
 from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
@@ -208,7 +209,7 @@ class _Live:
         q, dq, cur = row[i:i + n], row[i + n:i + 2 * n], row[i + 2 * n:i + 3 * n]
         j = i + 8 * n
         des, model, ft = row[j:j + 3], row[j + 3:j + 6], row[j + 6:j + 9]
-        rows = [(m, float(np.degrees(q[k_])), float(dq[k_] * 30 / np.pi), float(cur[k_]))
+        rows = [(m, float(np.degrees(q[k_])), float(rad_s_to_rpm(dq[k_])), float(cur[k_]))
                 for k_, m in enumerate(self.device.tree.motors)]
         grid = table(f"t = {t:.2f} s  phase {int(row[1])}  jitter {timing[0]:.0f} us  compute {timing[1]:.0f} us  "
                      f"overruns {int(timing[2])}", ["motor", "q deg", "dq rpm", "i A"], rows)

@@ -4,7 +4,7 @@ designed for); base ring, so both may read it (docs/architecture.md)."""
 
 from __future__ import annotations
 
-from ..errors import IgenError
+from ..errors import IgenError, IgenValueError
 from .schema import Anything, Field, ListOf, Mapping, Number, SchemaError, String, Vector
 
 IMU_BACKENDS = ("sim", "serial")
@@ -100,18 +100,18 @@ def bench_config(device, bench_option: str | None = None) -> dict:
         try:
             cfg = BENCH_SCHEMA.validate(raw or {}, ("bench",))
         except SchemaError as exc:
-            raise IgenError(str(exc)) from None
+            raise IgenValueError(str(exc)) from None
     if cfg["imu"]["gyro_range_deg_s"] not in (250, 500, 1000, 2000):
         msg = "MPU6050 full scale must be 250, 500, 1000 or 2000 deg/s"
         if device.doc is not None:
             raise device.doc.error(("bench", "imu", "gyro_range_deg_s"), msg)
-        raise IgenError(msg)
+        raise IgenValueError(msg)
     unknown = sorted(set(cfg["motors"]["friction"]) - set(device.tree.motors))
     if unknown:
         msg = f"friction for {unknown}: not motors of this device ({', '.join(device.tree.motors)})"
         if device.doc is not None:
             raise device.doc.error(("bench", "motors", "friction", unknown[0]), msg)
-        raise IgenError(msg)
+        raise IgenValueError(msg)
     if bench_option == "sim":
         for part in ("imu", "motors", "ft"):
             if cfg[part]["backend"] != "none":
@@ -121,6 +121,6 @@ def bench_config(device, bench_option: str | None = None) -> dict:
             raise IgenError(f"--bench hardware: the bench: section of {device.path} names no hardware "
                             "backend (imu: serial, motors: epos4, ft: netft)")
     elif bench_option is not None:
-        raise IgenError(f"--bench must be sim or hardware, got {bench_option!r}")
+        raise IgenValueError(f"--bench must be sim or hardware, got {bench_option!r}")
     cfg["hardware"] = any(cfg[p]["backend"] not in ("sim", "none") for p in ("imu", "motors", "ft"))
     return cfg

@@ -2,7 +2,8 @@
 
 Plugins declare their parameters with these fields; validation returns plain Python values in SI
 units (a key in another unit says so in its name, e.g. ``speed_rpm``, and its field carries the
-``scale`` to SI) and raises :class:`SchemaError` with the key path, which the loader turns into
+``scale`` to SI: a unit name of :data:`igen_cli.config.units.TO_SI`, ``Number(scale="rpm")``,
+converted by :func:`igen_cli.config.units.to_si`, the one place for unit conversions) and raises :class:`SchemaError` with the key path, which the loader turns into
 ``file:line:col: key.path: reason``. No library does "line-numbered errors over YAML with unit
 conversion" in a few lines, so this is ours.
 """
@@ -14,11 +15,19 @@ import re
 
 import numpy as np
 
+from ..errors import IgenValueError
+from .units import TO_SI, to_si
+
 REQUIRED = object()
 
 
-class SchemaError(ValueError):
-    """A value that breaks the schema; ``path`` is the tuple of keys/indices leading to it."""
+class SchemaError(IgenValueError):
+    """A value that breaks the schema; ``path`` is the tuple of keys/indices leading to it.
+
+    An :class:`~igen_cli.errors.IgenValueError` (so also a ``ValueError``). The loader
+    (:mod:`igen_cli.config.loader`) catches it where it knows the file and turns ``path`` into
+    ``file:line:col: key.path: reason`` (:class:`~igen_cli.errors.DeviceFileError`); one that
+    escapes unlocated still prints as ``key.path: reason``, never as a traceback."""
 
     def __init__(self, path, reason):
         self.path, self.reason = tuple(path), reason
@@ -42,6 +51,17 @@ def format_path(path) -> str:
 _PLAIN_KEY = re.compile(r"^[A-Za-z_][\w\-]*$")
 
 
+def _unit(scale):
+    """A field's ``scale``: a known unit name or a positive finite factor (a typo in a schema is a
+    programming error, caught when the schema is built, not when a file is read)."""
+    if isinstance(scale, str):
+        if scale not in TO_SI:
+            raise IgenValueError(f"unknown unit {scale!r}; known are {', '.join(TO_SI)}")
+    elif not (_is_number(scale) and math.isfinite(scale) and scale > 0):
+        raise IgenValueError(f"scale must be a unit name or a positive factor, got {scale!r}")
+    return scale
+
+
 def _is_number(v):
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
@@ -63,7 +83,8 @@ class Field:
 
 
 class Number(Field):
-    """A real number; ``scale`` converts the file's unit to SI."""
+    """A real number; ``scale`` is the file's unit (a name of :data:`~igen_cli.config.units.TO_SI`,
+    e.g. ``"deg"``, or a factor); the validated value is SI. Bounds are in the file's unit."""
 
     kind = "number"
 
@@ -71,7 +92,7 @@ class Number(Field):
                  scale=1.0, integer=False):
         super().__init__(default, doc)
         self.minimum, self.maximum, self.positive = minimum, maximum, positive
-        self.scale, self.integer = scale, integer
+        self.scale, self.integer = _unit(scale), integer
 
     def validate(self, value, path):
         if not _is_number(value):
@@ -86,7 +107,7 @@ class Number(Field):
             raise SchemaError(path, f"must be >= {self.minimum}, got {value!r}")
         if self.maximum is not None and value > self.maximum:
             raise SchemaError(path, f"must be <= {self.maximum}, got {value!r}")
-        return int(value) if self.integer else float(value) * self.scale
+        return int(value) if self.integer else float(to_si(float(value), self.scale))
 
 
 class Anything(Field):
@@ -130,7 +151,7 @@ class Vector(Field):
 
     def __init__(self, default=REQUIRED, doc="", length=3, unit=False, scale=1.0):
         super().__init__(default, doc)
-        self.length, self.unit, self.scale = length, unit, scale
+        self.length, self.unit, self.scale = length, unit, _unit(scale)
 
     def validate(self, value, path):
         if not isinstance(value, (list, tuple)) or len(value) != self.length:
@@ -145,7 +166,7 @@ class Vector(Field):
                 raise SchemaError(path, "axis is zero")
             if abs(norm - 1.0) > 1e-6:
                 raise SchemaError(path, f"axis must be a unit vector, its norm is {norm:.6g}")
-        return tuple(vec * self.scale)
+        return tuple(to_si(vec, self.scale))
 
 
 class Inertia(Field):

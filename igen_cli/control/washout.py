@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit, vectorize
 
+from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError, MissingTuningError
 from .tuning import BUTTERWORTH, tuning_entries, validate_tuning
 
@@ -122,7 +123,7 @@ class MotorWashout:
         if self.kind == "angle" or self.order == 2:
             out["home_deg"] = float(np.degrees(self.home_rad))
         if self.kind == "speed":
-            out["nominal_speed_rpm"] = float(self.nominal_rad_s * 30 / np.pi)
+            out["nominal_speed_rpm"] = float(rad_s_to_rpm(self.nominal_rad_s))
         return out
 
 
@@ -192,7 +193,7 @@ class Washout:
                 continue
             spec[name] = dict(order=w["order"], cutoff_hz=w["cutoff_hz"], damping=w["damping"],
                               home_rad=math.radians(w["home_deg"]),
-                              nominal_rad_s=(w["nominal_speed_rpm"] or 0.0) * math.pi / 30)
+                              nominal_rad_s=rpm_to_rad_s(w["nominal_speed_rpm"] or 0.0))
         return cls.build(tree, spec)
 
     @classmethod

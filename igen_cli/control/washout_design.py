@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config.units import rad_s_to_rpm
 from ..errors import IgenError
 from ..model import dynamics
 from .washout import BUTTERWORTH, Washout, default_washout
@@ -147,8 +148,8 @@ def _peaks(results, scenarios, lim, homes):
             rng, vmax = lim[m]
             motors[m] = {"max_excursion_deg": float(np.degrees(np.abs(r.q[:, k] - home[k]).max(initial=0.0))),
                          "range_deg": None if rng is None else float(np.degrees(rng)),
-                         "max_speed_rpm": float(np.abs(r.dq[:, k]).max(initial=0.0) * 30 / np.pi),
-                         "speed_limit_rpm": float(vmax * 30 / np.pi),
+                         "max_speed_rpm": float(rad_s_to_rpm(np.abs(r.dq[:, k]).max(initial=0.0))),
+                         "speed_limit_rpm": float(rad_s_to_rpm(vmax)),
                          "utilisation": u[m]}
         out.append({"scenario": sc.name, "inertia_ratio": sc.inertia_ratio, "status": r.status,
                     "message": r.message, "t_end_s": float(r.t[-1]) if r.t.size else 0.0,

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..config.units import rad_s_to_rpm
+
 
 def plot_simulation(result, path):
     """Like the paper's Fig. 3: rendered (eq. 5) against prescribed (eq. 7) torque per axis, plus
@@ -23,7 +25,7 @@ def plot_simulation(result, path):
     axes[0].legend(fontsize=8, ncol=2)
     axes[0].set_title(f"{result.device.name}: rendering {np.diag(result.inertia_a).round(6).tolist()} kg m^2")
     for k, m in enumerate(result.device.tree.motors):
-        axes[1].plot(t, result.dq[:, k] * 30 / np.pi, label=m)
+        axes[1].plot(t, rad_s_to_rpm(result.dq[:, k]), label=m)
         axes[2].plot(t, result.tau_m[:, k] * 1e3, label=m)
     axes[1].set_ylabel("motor speed [rpm]")
     axes[2].set_ylabel("motor torque [mN m]")

@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from ..config import limits
-from ..errors import IgenError
+from ..errors import IgenValueError
 
 
 def unit(axis) -> np.ndarray:
     axis = np.asarray(axis, dtype=float)
     big = float(np.max(np.abs(axis))) if axis.shape == (3,) else math.nan
     if not (math.isfinite(big) and big > 0):
-        raise IgenError(f"rotation axis must be a non-zero 3-vector, got {axis.tolist()}")
+        raise IgenValueError(f"rotation axis must be a non-zero 3-vector, got {axis.tolist()}")
     u = axis / big                  # scaled first: the norm of [1e300, 1e300, 0] overflows
     return u / np.linalg.norm(u)
 
@@ -147,12 +147,12 @@ class SampledMotion:
         t = np.asarray(t, dtype=float)
         omega = np.asarray(omega, dtype=float)
         if t.ndim != 1 or omega.shape != (t.size, 3) or t.size < 8:
-            raise IgenError(f"{source}: need at least 8 samples of t, wx, wy, wz")
+            raise IgenValueError(f"{source}: need at least 8 samples of t, wx, wy, wz")
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(omega))):
-            raise IgenError(f"{source}: non-finite values in the motion log")
+            raise IgenValueError(f"{source}: non-finite values in the motion log")
         if np.any(np.diff(t) <= 0):
             k = int(np.flatnonzero(np.diff(t) <= 0)[0])
-            raise IgenError(f"{source}: time must increase strictly (sample {k + 1}: t = {t[k + 1]})")
+            raise IgenValueError(f"{source}: time must increase strictly (sample {k + 1}: t = {t[k + 1]})")
         self.source, self.t0, self.t1 = source, float(t[0]), float(t[-1])
         self.info = dict(info or {})
         period = float(np.median(np.diff(t)))
@@ -166,7 +166,7 @@ class SampledMotion:
             uniform = make_interp_spline(t, omega, k=3)(grid)
         fc = DEFAULT_CUTOFF_HZ if cutoff_hz is None else float(cutoff_hz)
         if not (fc > 0 and math.isfinite(fc)):
-            raise IgenError(f"{source}: the motion's cut-off must be a positive frequency, got {cutoff_hz!r}")
+            raise IgenValueError(f"{source}: the motion's cut-off must be a positive frequency, got {cutoff_hz!r}")
         self.requested_cutoff_hz = fc
         self.cutoff_hz = min(fc, 0.3 * rate)
         sos = butter(FILTER_ORDER, self.cutoff_hz, fs=rate, output="sos")

@@ -33,10 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.units import RAD_PER_DEG
 from ..errors import IgenError
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
-RATE_UNITS = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
+RATE_UNITS = {"rad/s": 1.0, "deg/s": RAD_PER_DEG}
 
 KNOWN_LAYOUTS = (
     "igen: t,wx,wy,wz (s, rad/s)",

@@ -14,7 +14,8 @@ import numpy as np
 
 from ..config import loader
 from ..config.schema import Anything, ListOf, Mapping, Number, String, Vector
-from ..errors import IgenError
+from ..config.units import rpm_to_rad_s
+from ..errors import IgenError, IgenValueError
 from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
 from .motion import AxisSine, SampledMotion, SineSum
 from .motion_io import parse_columns, sensor_rotation
@@ -79,9 +80,9 @@ class Scenario:
             reason = f"initial angle for unknown motor(s) {unknown}; motors are {list(tree.motors)}"
             if self.locate is not None and unknown[0] in self.file_motors:
                 raise self.locate(("initial_angles_deg", unknown[0]), reason)
-            raise IgenError(reason)
+            raise IgenValueError(reason)
         q0 = np.array([self.initial_angles_rad.get(m, 0.0) for m in tree.motors], dtype=float)
-        dq0 = np.array([self.wheel_speed_rpm * np.pi / 30 if m in tree.wheels else 0.0 for m in tree.motors])
+        dq0 = np.array([rpm_to_rad_s(self.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
         return q0, dq0
 
     def check(self):
@@ -108,14 +109,14 @@ class Scenario:
 def frange(start: float, stop: float, step: float) -> tuple:
     """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift."""
     if not all(map(math.isfinite, (start, stop, step))):
-        raise IgenError("range bounds and step must be finite")
+        raise IgenValueError("range bounds and step must be finite")
     if step <= 0:
-        raise IgenError(f"range step must be > 0, got {step:g}")
+        raise IgenValueError(f"range step must be > 0, got {step:g}")
     if stop < start:
-        raise IgenError(f"range stop {stop:g} is below start {start:g}")
+        raise IgenValueError(f"range stop {stop:g} is below start {start:g}")
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
     if n > 100000:
-        raise IgenError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
+        raise IgenValueError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
     return tuple(float(round(start + k * step, 12)) for k in range(n))
 
 
@@ -130,11 +131,11 @@ def parse_values(text: str) -> tuple:
             return frange(*parts)
         values = tuple(float(v) for v in text.split(",") if v != "")
     except ValueError:
-        raise IgenError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
+        raise IgenValueError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
     if not values:
-        raise IgenError("no values given")
+        raise IgenValueError("no values given")
     if not all(map(math.isfinite, values)):
-        raise IgenError(f"values must be finite, got {text!r}")
+        raise IgenValueError(f"values must be finite, got {text!r}")
     return values
 
 
@@ -148,17 +149,17 @@ def inertia_matrix(value) -> np.ndarray:
     try:
         I = np.asarray(value, dtype=float)
     except (TypeError, ValueError):      # a mapping, a ragged list, a word: a message, not a traceback
-        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
+        raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
     if I.ndim == 0:
         I = I * np.eye(3)
     elif I.shape == (3,):
         I = np.diag(I)
     if I.shape != (3, 3) or not np.all(np.isfinite(I)):
-        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
+        raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
     if not np.allclose(I, I.T, atol=1e-12):
-        raise IgenError("inertia must be symmetric")
+        raise IgenValueError("inertia must be symmetric")
     if np.linalg.eigvalsh(I)[0] < -1e-12:
-        raise IgenError(f"inertia must be positive semi-definite; eigenvalues {np.linalg.eigvalsh(I).tolist()}")
+        raise IgenValueError(f"inertia must be positive semi-definite; eigenvalues {np.linalg.eigvalsh(I).tolist()}")
     return I
 
 

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau, cumulative_simpson
 
+from ..config.units import rad_s_to_rpm
 from ..errors import format_below
 from ..model import dynamics, rendering
 from .scenario import Scenario
@@ -68,7 +69,7 @@ class SimResult:
         out = {"motors": {}, "max_tau_des_Nm": float(np.abs(self.tau_des).max(initial=0.0))}
         for k, m in enumerate(motors):
             out["motors"][m] = {
-                "max_speed_rpm": float(np.abs(self.dq[:, k]).max(initial=0.0) * 30 / np.pi),
+                "max_speed_rpm": float(rad_s_to_rpm(np.abs(self.dq[:, k]).max(initial=0.0))),
                 "max_torque_Nm": float(np.abs(self.tau_m[:, k]).max(initial=0.0)),
                 "max_accel_rad_s2": float(np.abs(self.ddq[:, k]).max(initial=0.0)),
                 "max_power_W": float(np.abs(self.tau_m[:, k] * self.dq[:, k]).max(initial=0.0)),

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import butter, savgol_filter, sosfiltfilt, welch
 
-from ..errors import IgenError
+from ..errors import IgenValueError
 from ..model.fast import FastRenderer
 
 CUTOFF_HZ = 20.0
@@ -131,22 +131,22 @@ def reconstruct(cols: dict, device, *, cutoff_hz=CUTOFF_HZ, state_cutoff_hz=STAT
     n = device.tree.n_motors
     missing += [f"q{k}" for k in range(1, n + 1) if f"q{k}" not in cols]
     if missing:
-        raise IgenError(f"the log lacks the column(s) {', '.join(missing)} (igen run's log names; "
+        raise IgenValueError(f"the log lacks the column(s) {', '.join(missing)} (igen run's log names; "
                         f"device {device.name} has {n} motors)")
     t = np.asarray(cols["t"], float)
     if t.size < 200:
-        raise IgenError(f"the log has {t.size} samples: too short to validate (at least 200)")
+        raise IgenValueError(f"the log has {t.size} samples: too short to validate (at least 200)")
     dt = np.diff(t)
     if not (np.all(np.isfinite(t)) and np.all(dt > 0)):
-        raise IgenError("the log's time column is not strictly increasing")
+        raise IgenValueError("the log's time column is not strictly increasing")
     rate = 1.0 / float(np.median(dt))
     state_cutoff_hz = min(state_cutoff_hz, 0.4 * rate)
     if not 0 < cutoff_hz < 0.4 * rate:
-        raise IgenError(f"cut-off {cutoff_hz:g} Hz: must be positive and below 0.4 x the log's rate ({rate:g} Hz)")
+        raise IgenValueError(f"cut-off {cutoff_hz:g} Hz: must be positive and below 0.4 x the log's rate ({rate:g} Hz)")
     phase = np.asarray(cols["phase"], float)
     run = phase == 2
     if run.sum() < 100:
-        raise IgenError("the log has fewer than 100 samples in the run phase (phase 2)")
+        raise IgenValueError("the log has fewer than 100 samples in the run phase (phase 2)")
     imp = imperfections
     gyro = np.column_stack([cols[f"gyro_{a}"] for a in "xyz"]).astype(float)
     calib = phase == 0
