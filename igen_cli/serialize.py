@@ -7,6 +7,7 @@ one CSV and JSON writer: the bench's session writes ``log.csv`` and ``summary.js
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -30,11 +31,35 @@ def to_jsonable(obj):
     return obj
 
 
-def write_csv(path, columns, matrix):
-    """Header of column names, one row per sample, full precision (repr-exact floats)."""
+def write_csv(path, columns, rows):
+    """The one CSV writer of igen (``timeseries.csv``, ``log.csv``, ``sweep.csv``).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file; its folder is made if missing.
+    columns : sequence of str
+        The header: column names, in order (public interface: README).
+    rows : numpy.ndarray or iterable of sequences
+        A 2-D numeric array (one row per sample; a 1-D array is one column) or rows of cells.
+        A cell is a number, a string (quoted if it holds a comma, a quote or a newline) or
+        ``None`` (an empty cell).
+
+    Notes
+    -----
+    Floats are written with ``repr``: the shortest text that reads back to the same float64
+    (round-trip exact), ``nan`` and ``inf`` as such. Lines end in ``\n``. One writer, one format:
+    the timeseries and the bench log were ``%.17g`` and the sweep ``repr`` before they shared
+    this one; the values read back are bit-identical either way.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, matrix, delimiter=",", header=",".join(columns), comments="", fmt="%.17g")
+    if isinstance(rows, np.ndarray):
+        rows = (rows.reshape(-1, 1) if rows.ndim == 1 else rows).tolist()
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        out = csv.writer(fh, lineterminator="\n")
+        out.writerow(columns)
+        out.writerows(rows)
 
 
 def write_json(path, data):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import click
@@ -12,7 +11,7 @@ from ..config import limits
 from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, err_console, escape, message, print_json, table
-from ..report.outputs import write_json
+from ..report.outputs import write_json, write_sweep
 from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
 from .main import cli
 from .types import FiniteRange, OutDir
@@ -115,22 +114,6 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
     if not result.success:
         message(f"{result.message} (see status in sweep.csv)", label="warning", style="yellow")
         raise SystemExit(EXIT_POINTS_FAILED)
-
-
-def write_sweep(result, out_dir) -> dict:
-    """``sweep.csv`` (one row per point) and ``summary.json``; returns the summary."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    cols = result.columns()
-    with (out_dir / "sweep.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for row in result.rows():
-            w.writerow(["" if row[c] is None else repr(row[c]) if isinstance(row[c], float) else row[c]
-                        for c in cols])
-    summary = result.summary()
-    write_json(out_dir / "summary.json", summary)
-    return summary
 
 
 def _print(result, s, out_dir):

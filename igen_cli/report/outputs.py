@@ -1,4 +1,6 @@
-"""Files a simulation writes: ``timeseries.csv`` and ``summary.json`` (public interface: README)."""
+"""Files the commands write: a simulation's ``timeseries.csv`` and ``summary.json``, a sweep's
+``sweep.csv`` and ``summary.json`` (public interface: README), all through the one writer of
+:mod:`igen_cli.serialize`."""
 
 from __future__ import annotations
 
@@ -56,5 +58,16 @@ def write_simulation(result, out_dir) -> dict:
     cols = timeseries_columns(result.device.tree.n_motors)
     write_csv(out_dir / "timeseries.csv", [c for c, _ in cols], timeseries_matrix(result))
     summary = simulation_summary(result)
+    write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def write_sweep(result, out_dir) -> dict:
+    """``sweep.csv`` (one row per point, the columns of ``result.columns()``) and ``summary.json``;
+    returns the summary."""
+    out_dir = Path(out_dir)
+    cols = result.columns()
+    write_csv(out_dir / "sweep.csv", cols, ([row[c] for c in cols] for row in result.rows()))
+    summary = result.summary()
     write_json(out_dir / "summary.json", summary)
     return summary
