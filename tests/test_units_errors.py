@@ -66,3 +66,15 @@ def test_protocol_value_errors_are_igen_value_errors():
     from igen_cli.bench import imu_protocol
     with pytest.raises(IgenValueError, match="gyro full scale"):
         imu_protocol.gyro_fs_sel_for(300)
+
+
+def test_package_is_typed():
+    """PEP 561: py.typed in the package and in its package-data (so a wheel ships it)."""
+    import tomllib
+    from pathlib import Path
+
+    import igen_cli
+    assert (Path(igen_cli.__file__).parent / "py.typed").is_file()
+    root = Path(igen_cli.__file__).parents[1]
+    data = tomllib.loads((root / "pyproject.toml").read_text())
+    assert "py.typed" in data["tool"]["setuptools"]["package-data"]["igen_cli"]
