@@ -355,9 +355,37 @@ def test_cia402_statusword_decoding():
     assert epos4.velocity_unit_rpm(0xFDB44700) == pytest.approx(1e-3)
 
 
+def test_cia402_table_is_canopens():
+    """The statusword decoding and the enable path come from canopen's CiA 402 profile: every
+    16-bit statusword decodes as BaseNode402.state would, and each state's next controlword is the
+    transition table's step towards OPERATION ENABLED."""
+    from canopen.profiles.p402 import State402
+
+    def canopen_state(sw):
+        return next((n for n, (m, v) in State402.SW_MASK.items() if sw & m == v), None)
+
+    for sw in range(1 << 16):
+        ours = epos4.cia402_state(sw)
+        assert ours == (canopen_state(sw) or f"UNKNOWN (0x{sw:04X})")
+    steps = {"SWITCH ON DISABLED": 0x06, "READY TO SWITCH ON": 0x07, "SWITCHED ON": 0x0F,
+             "QUICK STOP ACTIVE": 0x00, "FAULT": 0x80, "OPERATION ENABLED": None,
+             "NOT READY TO SWITCH ON": None, "FAULT REACTION ACTIVE": None}
+    assert {st: epos4.next_controlword(st) for st in steps} == steps
+    # walking the table from power-on reaches OPERATION ENABLED in three steps (transitions 2, 3, 4)
+    state, path = "SWITCH ON DISABLED", []
+    while (cw := epos4.next_controlword(state)) is not None:
+        path.append(cw)
+        state = State402.next_state_indirect(state)
+    assert path == [0x06, 0x07, 0x0F] and state == "OPERATION ENABLED"
+    assert (epos4.MODE_CSP, epos4.MODE_CST) == (8, 10)
+
+
 def test_epos4_state_machine_csp_and_cst_targets(can_bench):
+    import canopen
+
     motors, sims, dev = can_bench
     motors.configure()
+    assert all(isinstance(n, canopen.BaseNode402) for n in motors.nodes)
     assert [s.get(0x6060, 0, "<b") for s in sims] == [8, 8, 10, 10]
     assert sims[0].get(0x60C2, 1, "<B") == 10  # 100 Hz loop -> 10 ms interpolation period
     assert sims[0].get(0x1016, 1, "<I") == (127 << 16) | 40  # the drive watches the host's heartbeat
@@ -384,6 +412,25 @@ def test_epos4_state_machine_csp_and_cst_targets(can_bench):
     motors.deactivate()
     wait_until(lambda: all(s.state in ("QUICK STOP ACTIVE", "SWITCH ON DISABLED") for s in sims))
     motors.deactivate()  # idempotent
+
+
+def test_epos4_activation_resets_a_fault_and_reports_a_stuck_drive(can_bench):
+    """A drive found in FAULT is reset (0x80) and enabled through canopen's table; one that stays in
+    FAULT is a DriveFault naming the state and the error code within enable_timeout_s, with a
+    falling edge (0x00) between two resets (the reset acts on a rising edge of bit 7)."""
+    motors, sims, _ = can_bench
+    sims[0].state, sims[0].error_code = "FAULT", 0x2310
+    stuck = sims[1]
+    stuck.state, stuck.error_code = "FAULT", 0x7320
+    stuck.controlword = lambda cw: stuck.cw_log.append(cw)      # this one never leaves FAULT
+    motors.opts["enable_timeout_s"] = 0.3
+    motors.configure()
+    with pytest.raises(DriveFault, match=r"node 2 \(gimbal2\) did not reach OPERATION ENABLED within 0.3 s: "
+                                         r"stuck in FAULT") as exc:
+        motors.activate()
+    assert exc.value.code == 14 and "error code 0x7320" in str(exc.value)
+    assert sims[0].state == "OPERATION ENABLED" and sims[0].cw_log[:4] == [0x80, 0x06, 0x07, 0x0F]
+    assert stuck.cw_log[:3] == [0x80, 0x00, 0x80]
 
 
 def test_epos4_fault_and_emcy_raise_drive_fault(can_bench):

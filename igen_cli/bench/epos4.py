@@ -9,8 +9,10 @@ configure()  NMT pre-operational; check the device type (CiA 402); SDO-write the
              interpolation period 0x60C2, the max torque 0x6072 (from the drive current limit),
              heartbeat producer 0x1017 and consumer 0x1016 (the drive watches the host, so a dead
              host stops the drive), the PDO mapping; NMT operational; SYNC producer at the loop rate.
-activate()   CiA 402 state machine through controlword 0x6040 / statusword 0x6041: fault reset ->
-             Shutdown -> Switch on -> Enable operation, with the CSP target set to the actual position
+activate()   CiA 402 state machine (canopen's ``State402`` table, nodes are ``BaseNode402``; see
+             "CiA 402" below for why we step it ourselves) through controlword 0x6040 / statusword
+             0x6041: fault reset -> Shutdown -> Switch on -> Enable operation, with the CSP target set
+             to the actual position
              first so nothing jumps; the joint angle is zero at activation (incremental encoders:
              start the device at home).
 read()       the newest TPDOs: statusword + actual position 0x6064 (TPDO1, every SYNC), actual
@@ -40,7 +42,9 @@ import threading
 import time
 from dataclasses import dataclass
 
+import canopen  # python-canopen; this module is imported only when the epos4 backend is chosen
 import numpy as np
+from canopen.profiles import p402 as _p402
 
 from ..config.units import rpm_to_rad_s
 from ..errors import IgenError, IgenValueError
@@ -51,38 +55,56 @@ logger = logging.getLogger("igen.bench.epos4")
 ``run.log`` and shows warnings on the terminal)."""
 
 # --------------------------------------------------------------------------- CiA 402
+#
+# The CiA 402 state table is canopen's (``canopen.profiles.p402``: ``State402.SW_MASK`` decodes the
+# statusword, ``State402.TRANSITIONTABLE`` + ``next_state_indirect`` give the controlword of each
+# step towards OPERATION ENABLED, ``OperationMode`` the mode codes), and the nodes are canopen's
+# ``BaseNode402``. What we do not use is ``BaseNode402.state = "OPERATION ENABLED"`` (and
+# ``reset_from_fault``), for reasons of timing and safety rather than taste:
+#
+# * it blocks: each step polls the statusword until a deadline (class constants, 0.4 s per step,
+#   0.8 s in all, on ``time.monotonic``) and a statusword check waits for a TPDO for up to 0.2 s.
+#   Nothing in the 1 kHz loop may wait (``read()`` decodes the statusword the TPDO callback
+#   cached), and activation must honour ``options.enable_timeout_s`` on the backend's clock;
+# * a step that times out is a bare ``RuntimeError``; we raise :class:`DriveFault` with the state
+#   the drive is stuck in and its error code 0x603F, which the loop turns into exit code 14;
+# * the CSP target (0x607A) must be set to the actual position between SWITCHED ON and ENABLE
+#   OPERATION, or the gimbal jumps to the last target: ``state =`` has no hook between steps;
+# * the fault reset acts on a rising edge of bit 7: a second reset needs a falling edge first,
+#   which ``state =`` does not send (``reset_from_fault`` carries a FIXME on this);
+# * with 0x6040 mapped, its ``controlword`` setter transmits RPDO1, which also carries our
+#   targets: we send controlwords by SDO during activation and in RPDO1 with the targets after.
+#
+# So :func:`_enable` steps through canopen's table itself, by SDO, one controlword at a time.
 
-CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION = 0x0006, 0x0007, 0x000F
-CW_DISABLE_VOLTAGE, CW_QUICK_STOP, CW_FAULT_RESET = 0x0000, 0x0002, 0x0080
-SW_FAULT = 0x0008
-MODE_CSP, MODE_CST = 8, 10
+State402 = _p402.State402
+CW_SHUTDOWN, CW_SWITCH_ON = State402.CW_SHUTDOWN, State402.CW_SWITCH_ON
+CW_ENABLE_OPERATION = State402.CW_OPERATION_ENABLED
+CW_DISABLE_VOLTAGE, CW_QUICK_STOP = State402.CW_DISABLE_VOLTAGE, State402.CW_QUICK_STOP
+CW_FAULT_RESET = State402.CW_SWITCH_ON_DISABLED   # 0x0080: transition 15, FAULT -> SWITCH ON DISABLED
+SW_FAULT = State402.SW_MASK["FAULT"][1]           # bit 3
+MODE_CSP = _p402.OperationMode.CYCLIC_SYNCHRONOUS_POSITION   # 8
+MODE_CST = _p402.OperationMode.CYCLIC_SYNCHRONOUS_TORQUE     # 10
 MODES = {"csp": MODE_CSP, "cst": MODE_CST}
 
-_STATES = (  # (mask, value, name), CiA 402 statusword decoding, first match wins
-    (0x4F, 0x00, "NOT READY TO SWITCH ON"),
-    (0x4F, 0x40, "SWITCH ON DISABLED"),
-    (0x6F, 0x21, "READY TO SWITCH ON"),
-    (0x6F, 0x23, "SWITCHED ON"),
-    (0x6F, 0x27, "OPERATION ENABLED"),
-    (0x6F, 0x07, "QUICK STOP ACTIVE"),
-    (0x4F, 0x0F, "FAULT REACTION ACTIVE"),
-    (0x4F, 0x08, "FAULT"),
-)
+_AUTOMATIC = ("NOT READY TO SWITCH ON", "FAULT REACTION ACTIVE")   # the drive leaves these by itself
 
 
 def cia402_state(statusword: int) -> str:
-    """The CiA 402 state a statusword encodes (bits 0-3, 5, 6)."""
-    for mask, value, name in _STATES:
+    """The CiA 402 state a statusword encodes (bits 0-3, 5, 6), by canopen's ``State402.SW_MASK``."""
+    for name, (mask, value) in State402.SW_MASK.items():
         if statusword & mask == value:
             return name
     return f"UNKNOWN (0x{statusword:04X})"
 
 
 def next_controlword(state: str) -> int | None:
-    """The controlword that moves one step towards OPERATION ENABLED (None: wait or done)."""
-    return {"SWITCH ON DISABLED": CW_SHUTDOWN, "READY TO SWITCH ON": CW_SWITCH_ON,
-            "SWITCHED ON": CW_ENABLE_OPERATION, "QUICK STOP ACTIVE": CW_DISABLE_VOLTAGE,
-            "FAULT": CW_FAULT_RESET}.get(state)
+    """The controlword of the next step from ``state`` towards OPERATION ENABLED, from canopen's
+    transition table (None: done, or a state the drive leaves by itself)."""
+    if state in _AUTOMATIC:
+        return None
+    target = State402.next_state_indirect(state)
+    return None if target is None else State402.TRANSITIONTABLE.get((state, target))
 
 
 # --------------------------------------------------------------------------- object dictionary
@@ -320,8 +342,6 @@ class Epos4Motors(MotorBackend):
             raise
 
     def _configure(self) -> None:
-        import canopen  # python-canopen, imported here so the simulated bench does not need it
-
         net = canopen.Network()
         try:
             net.connect(interface=self.interface, channel=self.channel, bitrate=self.bitrate)
@@ -330,7 +350,7 @@ class Epos4Motors(MotorBackend):
         self.network = net
         od = self.opts["eds"] or epos4_object_dictionary()
         for i, ax in enumerate(self.axes):
-            node = canopen.RemoteNode(ax.node_id, od)
+            node = canopen.BaseNode402(ax.node_id, od)   # a RemoteNode with the CiA 402 profile
             node.sdo.RESPONSE_TIMEOUT = float(self.opts["sdo_timeout_s"])
             net.add_node(node)
             node.nmt.add_heartbeat_callback(lambda state, i=i: self._on_heartbeat(i, state))
