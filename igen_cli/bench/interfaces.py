@@ -39,10 +39,22 @@ from igen_cli.errors import IgenError
 class ImuSample:
     """One gyro (and optionally accelerometer) sample, already in SI units, sensor frame = body frame.
 
-    ``seq`` is the sender's sequence counter *unwrapped* by the backend into a monotonic int (the
-    firmware's counter wraps; the backend knows its width). The loop checks the gaps between
-    consecutive ``seq`` and raises :class:`ImuSequenceGap` past ``bench.imu.max_sequence_gap``; a
-    backend may also raise it itself. ``t`` is the bench time of reception [s].
+    The gyro measures the frame's angular velocity Omega in frame coordinates B (section II of the
+    paper), the input of the rendering law (eq. 7-8) after the estimator's filter.
+
+    Attributes
+    ----------
+    seq : int
+        The sender's sequence counter *unwrapped* by the backend into a monotonic int (the
+        firmware's counter wraps; the backend knows its width). The loop checks the gaps between
+        consecutive ``seq`` and raises :class:`ImuSequenceGap` past
+        ``bench.imu.max_sequence_gap``; a backend may also raise it itself.
+    t : float
+        Bench time of reception [s].
+    gyro_rad_s : numpy.ndarray, shape (3,)
+        Angular velocity [rad/s].
+    accel_m_s2 : numpy.ndarray, shape (3,), or None
+        Specific force [m/s^2], when the sensor streams it.
     """
 
     seq: int
@@ -55,8 +67,19 @@ class ImuSample:
 class MotorState:
     """The state of all n motors at bench time ``t`` [s], at the joint (after the gearhead).
 
-    ``faults`` holds one string per active drive fault (empty tuple = all fine); a backend that sees
-    a drive fault may either return it here (the loop raises :class:`DriveFault`) or raise itself.
+    Attributes
+    ----------
+    t : float
+        Bench time [s].
+    position_rad : numpy.ndarray, shape (n,)
+        Joint angles q [rad], zero at activation (home), in the device's motor order.
+    velocity_rad_s : numpy.ndarray, shape (n,)
+        Joint speeds q_dot [rad/s] (the drive's units converted by the backend).
+    current_A : numpy.ndarray, shape (n,)
+        Motor currents [A].
+    faults : tuple of str
+        One string per active drive fault (empty tuple = all fine); a backend that sees a drive
+        fault may either return it here (the loop raises :class:`DriveFault`) or raise itself.
     """
 
     t: float
@@ -70,10 +93,17 @@ class MotorState:
 class MotorCommand:
     """One command for all n motors, at the joint. Either field may be None (= not commanded).
 
-    ``position_rad`` for cyclic synchronous position (CSP), ``torque_Nm`` for cyclic synchronous
-    torque (CST, joint torque: the backend divides by ratio * efficiency * Kt for the current).
     When both are given the backend uses the mode it was configured for; torque then acts as a
     feed-forward if the drive supports it.
+
+    Attributes
+    ----------
+    position_rad : numpy.ndarray, shape (n,), or None
+        Joint angle targets [rad] for cyclic synchronous position (CSP).
+    torque_Nm : numpy.ndarray, shape (n,), or None
+        Joint torques [N m] for cyclic synchronous torque (CST): the motor torques of eq. (6) plus
+        the position loops' output; the backend divides by ratio * efficiency (and Kt for a
+        current).
     """
 
     position_rad: np.ndarray | None = None  # (n,)
@@ -82,7 +112,21 @@ class MotorCommand:
 
 @dataclass
 class FtSample:
-    """One force/torque sample in the sensor frame, SI units, at bench time ``t`` [s]."""
+    """One force/torque sample in the sensor frame, SI units.
+
+    The measured torque is the one the user's hand applies, checked against eq. (5).
+
+    Attributes
+    ----------
+    t : float
+        Bench time [s].
+    force_N : numpy.ndarray, shape (3,)
+        Force [N].
+    torque_Nm : numpy.ndarray, shape (3,)
+        Torque [N m].
+    seq : int
+        The sensor's sequence number (0 if it has none).
+    """
 
     t: float
     force_N: np.ndarray  # (3,)
@@ -94,7 +138,24 @@ class FtSample:
 
 
 class BenchFault(IgenError, RuntimeError):
-    """A fault on the bench. ``code`` is the exit status of ``igen run``, ``kind`` a stable name."""
+    """A fault on the bench.
+
+    Parameters
+    ----------
+    message : str
+        What happened (defaults to ``kind``).
+    **details
+        Machine-readable details (``node=``, ``motor=``, ``state=``, ...), kept in ``details``.
+
+    Attributes
+    ----------
+    code : int
+        The exit status of ``igen run`` for this fault.
+    kind : str
+        A short stable name (log, JSON summary, tests).
+    details : dict
+        The keyword arguments given.
+    """
 
     code: int = 10
     kind: str = "bench-fault"
@@ -181,19 +242,37 @@ class _Lifecycle(abc.ABC):
 
     @abc.abstractmethod
     def configure(self) -> None:
-        """Open ports; no motion, no streaming."""
+        """Open ports; no motion, no streaming.
+
+        Raises
+        ------
+        igen_cli.errors.IgenError
+            The port, bus or device cannot be opened or refuses the setup (a message that names
+            the ``bench:`` key to fix). A backend closes what it opened before raising.
+        """
 
     @abc.abstractmethod
     def activate(self) -> None:
-        """Enable drives / start streaming."""
+        """Enable drives / start streaming.
+
+        Raises
+        ------
+        BenchFault
+            The device did not come up (e.g. :class:`DriveFault`: a drive stuck outside
+            "operation enabled").
+        """
 
     @abc.abstractmethod
     def deactivate(self) -> None:
-        """Safe state (zero torque / quick stop, stop streaming). Idempotent, never raises for 'off'."""
+        """Safe state (zero torque / quick stop, stop streaming).
+
+        Idempotent and safe on every fault path (after a partial configure, after an exception,
+        twice in a row); it never raises for "already off" and logs what fails.
+        """
 
     @abc.abstractmethod
     def cleanup(self) -> None:
-        """Close ports. Idempotent."""
+        """Close ports. Idempotent; never raises (logs what fails)."""
 
 
 class ImuBackend(_Lifecycle):
@@ -201,7 +280,18 @@ class ImuBackend(_Lifecycle):
 
     @abc.abstractmethod
     def read(self) -> ImuSample | None:
-        ...
+        """The newest sample, without blocking (one call per loop tick).
+
+        Returns
+        -------
+        ImuSample or None
+            The newest sample, or None if none arrived since the last call.
+
+        Raises
+        ------
+        ImuTimeout, ImuSequenceGap, ImuCrcError
+            Stale data, lost samples, a CRC storm.
+        """
 
 
 class MotorBackend(_Lifecycle):
@@ -209,11 +299,33 @@ class MotorBackend(_Lifecycle):
 
     @abc.abstractmethod
     def read(self) -> MotorState:
-        ...
+        """The newest state of every motor, without blocking (one call per loop tick).
+
+        Returns
+        -------
+        MotorState
+            Joint angles, speeds and currents in the device's motor order.
+
+        Raises
+        ------
+        DriveFault, HeartbeatLost
+            A drive in fault or silent.
+        """
 
     @abc.abstractmethod
     def write(self, cmd: MotorCommand) -> None:
-        ...
+        """Send one command to every motor (applied at the next cycle); a no-op when not active.
+
+        Parameters
+        ----------
+        cmd : MotorCommand
+            Joint-side targets in the device's motor order.
+
+        Raises
+        ------
+        DriveFault
+            The command cannot be applied (e.g. a CSP drive given no position).
+        """
 
 
 class ForceTorqueBackend(_Lifecycle):
@@ -221,4 +333,15 @@ class ForceTorqueBackend(_Lifecycle):
 
     @abc.abstractmethod
     def read(self) -> FtSample | None:
-        ...
+        """The newest sample, without blocking (one call per loop tick).
+
+        Returns
+        -------
+        FtSample or None
+            The newest sample, or None if none arrived since the last call.
+
+        Raises
+        ------
+        FtTimeout, FtStatusError
+            Stale data, or the sensor flags its data invalid.
+        """
