@@ -25,7 +25,18 @@ FRICTION_VELOCITY_RAD_S = 0.05
 
 
 def rotation(rotvec):
-    """``Exp(hat(rotvec))`` by Rodrigues' formula (radians)."""
+    """``Exp(hat(rotvec))`` by Rodrigues' formula.
+
+    Parameters
+    ----------
+    rotvec : array_like, shape (3,)
+        Rotation vector [rad] (axis times angle).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        The rotation matrix.
+    """
     v = np.asarray(rotvec, float)
     th = float(np.linalg.norm(v))
     if th < 1e-15:
@@ -36,25 +47,78 @@ def rotation(rotvec):
 
 
 def friction_basis(q_dot):
-    """The two friction regressors per motor: ``(tanh(q_dot / v0), q_dot)`` (each ``(..., n)``)."""
+    """The two friction regressors per motor (linear in the Coulomb and viscous coefficients, which
+    is what identification fits).
+
+    Parameters
+    ----------
+    q_dot : array_like, shape (..., n)
+        Joint speeds [rad/s].
+
+    Returns
+    -------
+    coulomb, viscous : numpy.ndarray, shape (..., n)
+        ``tanh(q_dot / v0)`` (a smooth sign, ``v0 = FRICTION_VELOCITY_RAD_S``) and ``q_dot``.
+    """
     q_dot = np.asarray(q_dot, float)
     return np.tanh(q_dot / FRICTION_VELOCITY_RAD_S), q_dot
 
 
 def friction_torque(q_dot, coulomb, viscous):
-    """Friction torque at the joints ``(..., n)``."""
+    """Friction torque at the joints, opposing the motion (subtracted from eq. 6's motor torque
+    by the plant).
+
+    Parameters
+    ----------
+    q_dot : array_like, shape (..., n)
+        Joint speeds [rad/s].
+    coulomb : array_like, shape (n,)
+        Coulomb friction [N m].
+    viscous : array_like, shape (n,)
+        Viscous friction [N m s/rad].
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., n)
+        ``coulomb tanh(q_dot / v0) + viscous q_dot`` [N m].
+    """
     c, v = friction_basis(q_dot)
     return coulomb * c + viscous * v
 
 
 def dlpf_delay_s(dlpf_hz):
-    """Group delay at low frequency of the MPU6050's DLPF, modelled as a first-order low-pass."""
+    """Group delay at low frequency of the MPU6050's DLPF, modelled as a first-order low-pass.
+
+    Parameters
+    ----------
+    dlpf_hz : float
+        The DLPF bandwidth [Hz].
+
+    Returns
+    -------
+    float
+        ``1 / (2 pi f)`` [s].
+    """
     return 1.0 / (2 * np.pi * float(dlpf_hz))
 
 
 @dataclass(frozen=True)
 class Imperfections:
-    """The ``bench:`` keys of one device file, SI units, motor order of its tree."""
+    """The ``bench:`` keys of one device file, SI units, motor order of its tree.
+
+    Attributes
+    ----------
+    coulomb_Nm, viscous_Nm_s_per_rad : numpy.ndarray, shape (n,)
+        Joint friction (see :func:`friction_torque`).
+    imu_alignment_rad : numpy.ndarray, shape (3,)
+        The IMU's misalignment as a rotation vector [rad] (:attr:`R_imu`).
+    ft_offset_Nm : numpy.ndarray, shape (3,)
+        The F/T sensor's torque offset [N m].
+    ft_scale : float
+        Its scale factor.
+    sensing_delay_s, dlpf_delay_s : float
+        The bench's sensing delay and the IMU filter's delay [s].
+    """
 
     coulomb_Nm: np.ndarray
     viscous_Nm_s_per_rad: np.ndarray

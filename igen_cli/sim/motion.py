@@ -25,6 +25,22 @@ from ..errors import IgenValueError
 
 
 def unit(axis) -> np.ndarray:
+    """The unit vector along a rotation axis.
+
+    Parameters
+    ----------
+    axis : array_like, shape (3,)
+        Any non-zero finite 3-vector (huge components are fine: scaled before the norm).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,)
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        A zero, non-finite or wrongly shaped axis.
+    """
     axis = np.asarray(axis, dtype=float)
     big = float(np.max(np.abs(axis))) if axis.shape == (3,) else math.nan
     if not (math.isfinite(big) and big > 0):
@@ -35,7 +51,22 @@ def unit(axis) -> np.ndarray:
 
 @dataclass(frozen=True)
 class AxisSine:
-    """Eq. (9): rotation about ``axis`` by ``amplitude_rad * sin(2 pi frequency_hz t + phase_rad)``."""
+    """Eq. (9): rotation about ``axis`` by ``amplitude_rad * sin(2 pi frequency_hz t + phase_rad)``.
+
+    Calling it gives the motion: ``omega_B, domega_B = motion(t)``, each ``(3,)`` for a float
+    ``t`` or ``(..., 3)`` for an array, in rad/s and rad/s^2 (frame B).
+
+    Parameters
+    ----------
+    axis : tuple of 3 floats
+        Rotation axis u in frame B (normalized; the paper's ``(2, 1, -2)``).
+    amplitude_rad : float
+        A [rad] (the paper's 60 deg).
+    frequency_hz : float
+        f [Hz] (the paper's 0.4 Hz).
+    phase_rad : float
+        Phase [rad].
+    """
 
     axis: tuple = (2.0, 1.0, -2.0)
     amplitude_rad: float = np.radians(60.0)
@@ -63,7 +94,13 @@ class AxisSine:
 
 @dataclass(frozen=True)
 class SineSum:
-    """Several :class:`AxisSine` terms summed at the angular-velocity level."""
+    """Several :class:`AxisSine` terms summed at the angular-velocity level.
+
+    Parameters
+    ----------
+    terms : tuple of AxisSine
+        ``Omega_B = sum_k u_k a_k'(t)``; called like :class:`AxisSine`.
+    """
 
     terms: tuple
 
@@ -85,7 +122,20 @@ SPLINE_DEGREE = 5
 
 
 def band_kept_hz(cutoff_hz, gain=0.99):
-    """The frequency below which the zero-phase filter keeps at least ``gain`` of the amplitude."""
+    """The frequency below which the zero-phase filter keeps at least ``gain`` of the amplitude.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        The Butterworth cut-off [Hz].
+    gain : float, optional
+        Amplitude kept, in (0, 1).
+
+    Returns
+    -------
+    float
+        ``f_c (1/gain - 1)^(1/8)`` [Hz] for the order-4 forward-backward filter.
+    """
     return cutoff_hz * (1.0 / gain - 1.0) ** (1.0 / (2 * FILTER_ORDER))
 
 
@@ -190,7 +240,36 @@ class SampledMotion:
                  strict=False):
         """Read a gyroscope log in any layout :mod:`~igen_cli.sim.motion_io` knows, check its samples
         (:func:`~igen_cli.sim.motion_checks.check_samples`: dropped, bridged, warned or refused), rotate
-        the sensor's axes to the frame's (``Omega_B = R omega_S``) and smooth it."""
+        the sensor's axes to the frame's (``Omega_B = R omega_S``) and smooth it.
+
+        Parameters
+        ----------
+        path : str or pathlib.Path
+            The CSV log.
+        columns : str, optional
+            Which columns are t, wx, wy, wz (``--motion-columns``); detected from the header if
+            None.
+        rotation : optional
+            The sensor's orientation in the frame (see
+            :func:`~igen_cli.sim.motion_io.sensor_rotation`).
+        cutoff_hz : float, optional
+            Low-pass cut-off [Hz] (default :data:`DEFAULT_CUTOFF_HZ`).
+        range_rad_s : float, optional
+            The sensor's full scale [rad/s], for clipping detection.
+        max_gap_s : float, optional
+            The longest gap bridged [s].
+        strict : bool, optional
+            Refuse any issue instead of repairing it.
+
+        Returns
+        -------
+        SampledMotion
+
+        Raises
+        ------
+        igen_cli.errors.IgenError
+            An unreadable or unusable log, located by line.
+        """
         from .motion_checks import MAX_GAP_S, check_samples
         from .motion_io import read_log, sensor_rotation
 

@@ -44,7 +44,36 @@ def limited(key, doc):
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything a simulation needs besides the device. SI units; angles in radians."""
+    """Everything a simulation needs besides the device. SI units; angles in radians.
+
+    Immutable; :meth:`with_` makes a changed copy. ``Scenario()`` is the paper's Fig. 3 run.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name (its file's stem).
+    motion : AxisSine, SineSum or SampledMotion
+        The prescribed frame motion Omega(t) (frame B).
+    inertia_kg_m2 : float, sequence or array_like
+        I_a (eq. 7): one value (isotropic), ``[a, b, c]`` or 3x3 [kg m^2]; ignored when
+        ``inertia_ratio`` is set.
+    inertia_ratio : float or None
+        I_a as this multiple of the device's reference inertia.
+    wheel_speed_rpm : float
+        Initial speed of every wheel [rpm] (the YAML key's unit; converted by :meth:`initial_state`).
+    initial_angles_rad : dict of str to float
+        Initial motor angles by motor name [rad] (others start at 0).
+    duration_s, rate_hz : float
+        Simulated time [s] and output sample rate [Hz].
+    method : str
+        scipy solver (one of :data:`METHODS`).
+    rtol, atol : float
+        Solver tolerances.
+    singularity_threshold : float
+        The run stops where sigma_min / sigma_max of M12 falls below it (eq. 8).
+    locate, file_motors, sweep_ratios, sweep_basis_kg_m2
+        Where the values came from (for located errors) and ``igen sweep``'s defaults.
+    """
 
     name: str = "paper-fig3"
     motion: object = field(default_factory=AxisSine)
@@ -68,13 +97,42 @@ class Scenario:
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
 
     def inertia(self, device) -> np.ndarray:
-        """The prescribed ``I_a`` (3x3) for a device."""
+        """The prescribed I_a (eq. 7) for a device.
+
+        Parameters
+        ----------
+        device : igen_cli.device.Device
+            Gives the reference inertia when ``inertia_ratio`` is set.
+
+        Returns
+        -------
+        numpy.ndarray, shape (3, 3)
+            I_a [kg m^2].
+        """
         if self.inertia_ratio is not None:
             return self.inertia_ratio * np.asarray(device.reference_inertia, dtype=float)
         return inertia_matrix(self.inertia_kg_m2)
 
     def initial_state(self, tree):
-        """``(q0, q_dot0)``: initial angles by motor name; wheels spin at ``wheel_speed_rpm``."""
+        """The initial motor state.
+
+        Parameters
+        ----------
+        tree : igen_cli.model.tree.RigidBodyTree
+            Gives the motor names and which motors are wheels.
+
+        Returns
+        -------
+        q0, q_dot0 : numpy.ndarray, shape (n,)
+            Angles [rad] from ``initial_angles_rad``; speeds [rad/s]: wheels at
+            ``wheel_speed_rpm``, the others at rest.
+
+        Raises
+        ------
+        igen_cli.errors.IgenValueError
+            An initial angle for a motor the tree does not have (located in the scenario file
+            when it came from one).
+        """
         unknown = sorted(set(self.initial_angles_rad) - set(tree.motors))
         if unknown:
             reason = f"initial angle for unknown motor(s) {unknown}; motors are {list(tree.motors)}"
@@ -107,7 +165,23 @@ class Scenario:
 
 
 def frange(start: float, stop: float, step: float) -> tuple:
-    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift."""
+    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift.
+
+    Parameters
+    ----------
+    start, stop, step : float
+        Finite bounds, ``stop >= start``, ``step > 0``.
+
+    Returns
+    -------
+    tuple of float
+        At most 100000 values, each rounded to 12 decimals.
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        Non-finite bounds, a step <= 0, ``stop < start`` or too many values.
+    """
     if not all(map(math.isfinite, (start, stop, step))):
         raise IgenValueError("range bounds and step must be finite")
     if step <= 0:
@@ -121,7 +195,23 @@ def frange(start: float, stop: float, step: float) -> tuple:
 
 
 def parse_values(text: str) -> tuple:
-    """``V1,V2,...`` or ``START:STOP:STEP`` -> a tuple of floats."""
+    """Parse a list of values as the CLI and scenario files write it.
+
+    Parameters
+    ----------
+    text : str
+        ``V1,V2,...`` or ``START:STOP:STEP`` (see :func:`frange`).
+
+    Returns
+    -------
+    tuple of float
+        The finite values.
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        Text that is neither form, no values, or a non-finite value.
+    """
     text = text.strip().replace(" ", "")
     try:
         if ":" in text:
@@ -145,7 +235,23 @@ def builtin_scenarios() -> dict:
 
 
 def inertia_matrix(value) -> np.ndarray:
-    """One value (isotropic), ``[a, b, c]`` (diagonal) or a 3x3; must be symmetric PSD."""
+    """An inertia I_a as a 3x3 matrix.
+
+    Parameters
+    ----------
+    value : float, sequence of 3 floats or array_like, shape (3, 3)
+        One value (isotropic), ``[a, b, c]`` (diagonal) or a full 3x3 [kg m^2].
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        Another shape, a non-finite entry, or a matrix that is not symmetric positive
+        semi-definite.
+    """
     try:
         I = np.asarray(value, dtype=float)
     except (TypeError, ValueError):      # a mapping, a ragged list, a word: a message, not a traceback
@@ -213,7 +319,22 @@ def _sine(spec, base: AxisSine) -> AxisSine:
 
 
 def load_scenario(path) -> Scenario:
-    """A scenario YAML file -> :class:`Scenario` (errors located at file:line:col: key)."""
+    """Load a scenario YAML file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file (``scenarios/paper-fig3.yaml`` is an example).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    igen_cli.errors.DeviceFileError
+        A value that breaks the schema, located as ``file:line:col: key.path: reason``.
+    """
     path = Path(path)
     doc = loader.load(path)
     data = doc.validate(SCENARIO_SCHEMA)

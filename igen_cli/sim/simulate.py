@@ -35,7 +35,38 @@ from .scenario import Scenario
 
 @dataclass
 class SimResult:
-    """Sampled trajectories (SI, frame coordinates) with status and the built-in proofs."""
+    """Sampled trajectories (SI, frame coordinates) with status and the built-in proofs.
+
+    Arrays have one row per output sample (``T`` samples, ``n`` motors). Names follow the
+    ``timeseries.csv`` columns (README); ``dq`` is the paper's q_dot, ``ddq`` its q_ddot.
+
+    Attributes
+    ----------
+    device : igen_cli.device.Device
+        The device simulated.
+    scenario : Scenario
+        The scenario run.
+    inertia_a : numpy.ndarray, shape (3, 3)
+        The prescribed inertia I_a [kg m^2] (eq. 7).
+    t : numpy.ndarray, shape (T,)
+        Sample times [s].
+    omega, domega : numpy.ndarray, shape (T, 3)
+        The prescribed frame motion Omega [rad/s] and its derivative [rad/s^2], frame B.
+    q, dq, ddq : numpy.ndarray, shape (T, n)
+        Motor angles [rad], speeds q_dot [rad/s], accelerations q_ddot [rad/s^2] (eq. 8).
+    tau_m : numpy.ndarray, shape (T, n)
+        Motor torques [N m] (eq. 6).
+    tau_a, tau_des : numpy.ndarray, shape (T, 3)
+        The user's torque recomputed by Newton-Euler (eq. 5) and the prescribed one (eq. 7) [N m].
+    measure : numpy.ndarray, shape (T,)
+        Singularity measure sigma_min / sigma_max of M12.
+    status : str
+        ``ok`` (the run reached the end and the residuals are what ``residuals`` says),
+        ``singular``, ``solver_failed`` or ``non_finite``.
+    message, failure, residuals, replay, stats, washout
+        The human-readable outcome, where it stopped, the built-in proofs (module docstring),
+        the replay check, solver statistics, the washout's description (None when off).
+    """
 
     device: object
     scenario: Scenario
@@ -188,9 +219,32 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
 def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None) -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
-    ``washout`` (a :class:`~igen_cli.sim.washout.Washout`) adds its restoring accelerations to
-    eq. (8)'s; the residuals are then against that modified law, and ``residuals['washout_torque_deviation']``
-    says how far the user's torque moved from eq. (7) because of it."""
+    Parameters
+    ----------
+    device : igen_cli.device.Device
+        The device (its rigid-body tree).
+    scenario : Scenario, optional
+        Motion, I_a, initial state, duration, output rate, integrator and tolerances (default:
+        the paper's Fig. 3 run).
+    replay : bool, optional
+        Also run the Adams-style replay (forward dynamics under the computed torques).
+    progress : callable, optional
+        ``progress(t)`` after each accepted solver step.
+    washout : igen_cli.control.washout.Washout, optional
+        Adds its restoring accelerations to eq. (8)'s; the residuals are then against that modified
+        law, and ``residuals['washout_torque_deviation']`` says how far the user's torque moved
+        from eq. (7) because of it.
+
+    Returns
+    -------
+    SimResult
+        The sampled run up to where it stopped; ``status`` says whether it is complete.
+
+    Raises
+    ------
+    igen_cli.errors.IgenError
+        A scenario that cannot run (e.g. a motion log shorter than the duration).
+    """
     scenario.check()
     tree = device.tree
     n = tree.n_motors
@@ -241,9 +295,27 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
 
 def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     """Render ``I_a = k R`` for every ``k`` in ``ratios`` along one scenario, in ONE vectorized
-    integration; a list of :class:`SimResult` (one per ratio), or ``None`` when any point stops
-    (singular, non-finite, solver failure): run those one by one to get each one's exact status.
+    integration.
 
+    Parameters
+    ----------
+    device : igen_cli.device.Device
+        The device.
+    scenario : Scenario
+        The scenario (its own inertia is replaced by ``k R``).
+    ratios : array_like, shape (B,)
+        The ratios k.
+    basis_inertia : array_like, shape (3, 3)
+        R [kg m^2].
+
+    Returns
+    -------
+    list of SimResult or None
+        One result per ratio, or None when any point stops (singular, non-finite, solver
+        failure): run those one by one with :func:`simulate` to get each one's exact status.
+
+    Notes
+    -----
     Why it is exact and cheap: eq. (7) is linear in I_a, so eq. (8)'s motor accelerations are affine
     in k, ``q_ddot(k) = q_ddot(0) + k (q_ddot(R) - q_ddot(0))``: two compiled batch calls per
     right-hand side give every point. The integrator's error norm is the RMS over all points, so the
