@@ -287,7 +287,32 @@ _ADVICE = {
 
 def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4, use_motors=True
              ) -> Identification:
-    """Gauss-Newton with truncated SVD from the device file's values (see the module doc)."""
+    """Gauss-Newton with truncated SVD from the device file's values (see the module doc).
+
+    Parameters
+    ----------
+    device : igen_cli.device.Device
+        The model whose values start the search.
+    m : Measured
+        A log's states (:func:`igen_cli.sim.validate.reconstruct`).
+    imperfections : Imperfections
+        The ``bench:`` values that start the search.
+    iterations : int, optional
+        Gauss-Newton iterations.
+    use_motors : bool, optional
+        Fit the motor rows (eq. 6) too, not only the frame rows (eq. 5).
+
+    Returns
+    -------
+    Identification
+        The estimates, the singular values kept, the condition numbers, the cost before and
+        after, the delay search and advice.
+
+    Raises
+    ------
+    igen_cli.errors.IgenError
+        A log with too few usable rows.
+    """
     imp = imperfections
     ps = _params(device.tree, imp, imp.sensing_delay_s + imp.dlpf_delay_s)
     values = np.array([p.value for p in ps])
@@ -401,7 +426,18 @@ def identified_device_data(device, ident: Identification, dlpf_delay_s) -> dict:
 
 
 def report(ident: Identification) -> dict:
-    """The identification as JSON-able data."""
+    """The identification as JSON-able data.
+
+    Parameters
+    ----------
+    ident : Identification
+        From :func:`identify`.
+
+    Returns
+    -------
+    dict
+        The ``identification`` section of ``igen validate --identify --json`` (README).
+    """
     return {
         "iterations": ident.iterations,
         "parameters": [{"name": e.name, "prior": e.prior, "estimate": e.value, "ci95": e.ci95,

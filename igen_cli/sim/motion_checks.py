@@ -153,10 +153,39 @@ def find_clipping(t, omega, range_rad_s=None):
 
 def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_gap_s=MAX_GAP_S,
                   strict=False, max_drop_fraction=MAX_DROP_FRACTION):
-    """``(t, omega, issues)``: the samples to use (bad ones dropped) and every issue found.
+    """Check a gyroscope log's samples: time stamps, outliers, clipping, gaps (module doc).
 
-    Raises :class:`MotionLogError` for a gap longer than ``max_gap_s``, too many dropped samples,
-    or (``strict``) any issue at all. Issues carry the file ``line`` when ``lines`` is given."""
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times [s].
+    omega : array_like, shape (N, 3)
+        Angular rates [rad/s].
+    lines : array_like of int, optional
+        The file line of every sample (issues then carry a ``line``).
+    source : str, optional
+        The log's name in messages.
+    range_rad_s : float, optional
+        The sensor's full scale [rad/s] (clipping and out-of-range samples).
+    max_gap_s : float, optional
+        The longest gap bridged [s].
+    strict : bool, optional
+        Any issue at all is an error.
+    max_drop_fraction : float, optional
+        The largest fraction of samples that may be dropped.
+
+    Returns
+    -------
+    t, omega : numpy.ndarray
+        The samples to use (bad ones dropped).
+    issues : list of dict
+        Every issue found (``kind``, ``line``, ...; :func:`describe_issue` prints one).
+
+    Raises
+    ------
+    igen_cli.sim.motion_io.MotionLogError
+        A gap longer than ``max_gap_s``, too many dropped samples, or (``strict``) any issue.
+    """
     t = np.asarray(t, float)
     omega = np.asarray(omega, float)
     n = t.size

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config.units import RAD_PER_DEG
-from ..errors import IgenError
+from ..errors import IgenValueError
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 RATE_UNITS = {"rad/s": 1.0, "deg/s": RAD_PER_DEG}
@@ -49,7 +49,7 @@ COLUMNS_HELP = ("map the columns of any other layout with --motion-columns t=COL
                 "[,t_unit=s|ms|us|ns][,unit=rad/s|deg/s] (scenario key motion.columns)")
 
 
-class MotionLogError(IgenError, ValueError):
+class MotionLogError(IgenValueError):
     """A motion log that cannot be read or used as it is."""
 
 
@@ -119,10 +119,25 @@ def detect_layout(header) -> Layout | None:
 
 
 def parse_columns(text) -> dict:
-    """``t=COL,x=COL,y=COL,z=COL[,t_unit=ms][,unit=deg/s]`` (a string or a mapping) -> a dict.
+    """Parse a motion log's column specification.
 
-    COL is a header name (matched exactly, then ignoring case and spaces). Units default to s and
-    rad/s. A column name holding a comma or '=' cannot be given this way (rename it)."""
+    Parameters
+    ----------
+    text : str or dict
+        ``t=COL,x=COL,y=COL,z=COL[,t_unit=ms][,unit=deg/s]`` or the same as a mapping. COL is a
+        header name (matched exactly, then ignoring case and spaces). Units default to s and
+        rad/s. A column name holding a comma or '=' cannot be given this way (rename it).
+
+    Returns
+    -------
+    dict
+        The columns and units.
+
+    Raises
+    ------
+    MotionLogError
+        A malformed item, an unknown key or unit.
+    """
     if isinstance(text, dict):
         items = {str(k).strip(): str(v).strip() for k, v in text.items()}
     else:
@@ -164,7 +179,26 @@ def _delimiter(line: str) -> str:
 
 
 def read_log(path, columns=None) -> MotionLog:
-    """Read a gyroscope log; the layout from the header, or from ``columns`` (:func:`parse_columns`)."""
+    """Read a gyroscope log as it is (no sample dropped yet).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The CSV file.
+    columns : str or dict, optional
+        Which columns are t, wx, wy, wz and their units (:func:`parse_columns`); from the header
+        (:func:`detect_layout`) if None.
+
+    Returns
+    -------
+    MotionLog
+        Times [s] from the first sample, rates [rad/s] in the sensor's axes, file lines.
+
+    Raises
+    ------
+    MotionLogError
+        An unreadable file, an unknown layout, a malformed or non-numeric cell (with its line).
+    """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -270,7 +304,21 @@ def sensor_rotation(value) -> np.ndarray:
     * 9 numbers (row-major) or a 3x3 nested list: the matrix itself;
     * 4 numbers: a unit quaternion ``w, x, y, z`` (scalar first) of the sensor-to-frame rotation.
 
-    Raises :class:`MotionLogError` unless ``R`` is a proper rotation (orthonormal to 1e-6, det +1)."""
+    Parameters
+    ----------
+    value : str or sequence
+        One of the forms above.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        R, a proper rotation.
+
+    Raises
+    ------
+    MotionLogError
+        Unless ``R`` is a proper rotation (orthonormal to 1e-6, det +1).
+    """
     if isinstance(value, str):
         text = value.replace(" ", "")
         parts = [p for p in text.split(",") if p != ""]

@@ -126,7 +126,32 @@ def _bandpass(x, rate, band=BAND_HZ):
 
 def reconstruct(cols: dict, device, *, cutoff_hz=CUTOFF_HZ, state_cutoff_hz=STATE_CUTOFF_HZ,
                 imperfections=None) -> Measured:
-    """Zero-phase states of a log ``{column: array}`` (igen's log names) for ``device``."""
+    """Zero-phase states of a bench log for ``device``.
+
+    Parameters
+    ----------
+    cols : dict of str to numpy.ndarray
+        The log by column (``igen run``'s names: ``t``, ``phase``, ``gyro_x``..., ``tau_ft_x``...,
+        ``q1``...).
+    device : igen_cli.device.Device
+        The model the log is compared with.
+    cutoff_hz, state_cutoff_hz : float, optional
+        Low-pass cut-offs [Hz] of the compared torques and of the states.
+    imperfections : Imperfections, optional
+        The ``bench:`` section's F/T offset and scale, removed from the measured torque.
+
+    Returns
+    -------
+    Measured
+        The bias-free gyro and its derivative, q, q_dot (``dq``), q_ddot (``ddq``) and the F/T
+        torque, low-passed without phase lag.
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        A log without the needed columns, too short, not increasing in time, or a cut-off above
+        0.4 x its rate.
+    """
     missing = [c for c in REQUIRED_COLUMNS if c not in cols]
     n = device.tree.n_motors
     missing += [f"q{k}" for k in range(1, n + 1) if f"q{k}" not in cols]
@@ -182,8 +207,26 @@ def reconstruct(cols: dict, device, *, cutoff_hz=CUTOFF_HZ, state_cutoff_hz=STAT
 
 
 def model_torque(tree, m: Measured, delay_s, R_imu=None, filtered=True):
-    """Eq. (5)-(6) at the reconstructed states over the whole log: ``tau (N, 3 + n)``, low-passed
-    at the comparison cut-off (``filtered``) as the measured torques are."""
+    """Eq. (5)-(6) at the reconstructed states over the whole log.
+
+    Parameters
+    ----------
+    tree : igen_cli.model.tree.RigidBodyTree
+        The model.
+    m : Measured
+        States from :func:`reconstruct`.
+    delay_s : float
+        The sensing delay to remove [s].
+    R_imu : numpy.ndarray, shape (3, 3), optional
+        The IMU's alignment.
+    filtered : bool, optional
+        Low-pass at the comparison cut-off, as the measured torques are.
+
+    Returns
+    -------
+    numpy.ndarray, shape (N, 3 + n)
+        The user's torque (eq. 5) then the motor torques (eq. 6) [N m].
+    """
     w, dw = m.omega(delay_s, R_imu)
     fr = FastRenderer(tree, np.eye(3), threshold=None)
     tau = fr.inverse_dynamics_batch(m.q, w, m.dq, dw, m.ddq)
@@ -225,9 +268,29 @@ class Validation:
 def validate(cols: dict, device, imperfections, *, cutoff_hz=CUTOFF_HZ) -> Validation:
     """Eq. (5) from the log's measured states against the log's F/T torque (see the module doc).
 
-    ``imperfections`` (:class:`Imperfections` of the device file's ``bench:`` keys, built by the
-    caller from ``bench_config``) correct the log: sensing delay plus the DLPF's, IMU alignment, F/T
-    offset and scale, friction in the motor rows."""
+    Parameters
+    ----------
+    cols : dict of str to numpy.ndarray
+        The log by column (``igen run``'s names).
+    device : igen_cli.device.Device
+        The model.
+    imperfections : Imperfections
+        Of the device file's ``bench:`` keys (built by the caller from ``bench_config``); they
+        correct the log: sensing delay plus the DLPF's, IMU alignment, F/T offset and scale,
+        friction in the motor rows.
+    cutoff_hz : float, optional
+        Low-pass cut-off of the compared torques [Hz].
+
+    Returns
+    -------
+    Validation
+        Model and measured torques over the run phase and their relative error.
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        A log that cannot be validated (see :func:`reconstruct`).
+    """
     imp = imperfections
     m = reconstruct(cols, device, cutoff_hz=cutoff_hz, imperfections=imp)
     delay = imp.sensing_delay_s + imp.dlpf_delay_s
