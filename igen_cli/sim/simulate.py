@@ -132,34 +132,36 @@ class RenderingLaw:
             self.fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
         self.backend = "numba" if self.fast is not None else "numpy"
 
-    def one(self, q, w, qd, dw):
+    def one(self, q, omega_B, q_dot, domega_B):
         """``(q_ddot, measure)`` at one state: the integrator's right-hand side."""
         if self.fast is not None:
-            qdd, _, _, measure = self.fast.render_one(q, w, qd, dw)
-            return qdd, measure
-        r = rendering.render(self.tree, q, w, qd, dw, self.inertia_a, threshold=None)
+            q_ddot, _, _, measure = self.fast.render_one(q, omega_B, q_dot, domega_B)
+            return q_ddot, measure
+        r = rendering.render(self.tree, q, omega_B, q_dot, domega_B, self.inertia_a, threshold=None)
         return r.q_ddot, float(r.measure)
 
-    def batch(self, q, w, qd, dw) -> rendering.Rendering:
+    def batch(self, q, omega_B, q_dot, domega_B) -> rendering.Rendering:
+        """Eq. (8), (6), (5) at many states (rows): a :class:`~igen_cli.model.rendering.Rendering`."""
         if self.fast is not None:
-            return rendering.Rendering(*self.fast.render_batch(q, w, qd, dw))
-        return rendering.render(self.tree, q, w, qd, dw, self.inertia_a, threshold=None)
+            return rendering.Rendering(*self.fast.render_batch(q, omega_B, q_dot, domega_B))
+        return rendering.render(self.tree, q, omega_B, q_dot, domega_B, self.inertia_a, threshold=None)
 
-    def inverse_dynamics(self, q, w, qd, dw, qdd):
+    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot):
         """Eq. (5)-(6) by Newton-Euler: the independent route the residuals use."""
         if self.fast is not None:
-            return self.fast.inverse_dynamics_batch(q, w, qd, dw, qdd)
-        return dynamics.inverse_dynamics(self.tree, q, w, qd, dw, qdd)
+            return self.fast.inverse_dynamics_batch(q, omega_B, q_dot, domega_B, q_ddot)
+        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot)
 
-    def kinetic_energy(self, q, w, qd):
+    def kinetic_energy(self, q, omega_B, q_dot):
         """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2). Compiled, ``M Theta_dot`` is the part of the
         Newton-Euler forces linear in the accelerations, evaluated at accelerations = speeds: two
         batch calls instead of the numpy mass matrix (60 ms for 2500 samples of the flywheels)."""
         if self.fast is None:
-            return dynamics.kinetic_energy(self.tree, q, w, qd)
-        zw, zq = np.zeros_like(w), np.zeros_like(qd)
-        p = self.inverse_dynamics(q, w, qd, w, qd) - self.inverse_dynamics(q, w, qd, zw, zq)
-        return 0.5 * (np.einsum("ti,ti->t", p[:, :3], w) + np.einsum("ti,ti->t", p[:, 3:], qd))
+            return dynamics.kinetic_energy(self.tree, q, omega_B, q_dot)
+        zw, zq = np.zeros_like(omega_B), np.zeros_like(q_dot)
+        p = (self.inverse_dynamics(q, omega_B, q_dot, omega_B, q_dot)
+             - self.inverse_dynamics(q, omega_B, q_dot, zw, zq))
+        return 0.5 * (np.einsum("ti,ti->t", p[:, :3], omega_B) + np.einsum("ti,ti->t", p[:, 3:], q_dot))
 
 
 # solve_ivp's method names -> scipy's public solver classes (the same table as solve_ivp's own).
