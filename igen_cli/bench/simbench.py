@@ -53,6 +53,7 @@ from collections import deque
 import numpy as np
 from numba import njit
 
+from ..config.units import deg_to_rad, rad_to_deg
 from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
@@ -75,8 +76,8 @@ NORMAL_BLOCK = 4096                 # standard normals drawn at a time
 FAULT_KINDS = tuple(f.kind for f in FAULTS)
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
-_DEG = 180.0 / np.pi                # np.degrees / np.radians factors
-_RAD = np.pi / 180.0
+_DEG = rad_to_deg(1.0)              # np.degrees / np.radians factors (config/units.py)
+_RAD = deg_to_rad(1.0)
 
 
 @njit(**_JIT)
