@@ -56,8 +56,10 @@ def test_error_classes_say_what_they_are():
     with pytest.raises(SchemaError) as e:
         Number(positive=True).validate(-1, ("params", "mass_kg"))
     assert isinstance(e.value, IgenError) and str(e.value) == "params.mass_kg: must be positive, got -1"
-    with pytest.raises(IgenValueError):          # a bad value is a value error, and an IgenError
+    with pytest.raises(IgenValueError, match="range stop 0 is below start 1"):   # its own message
         parse_values("1:0:1")
+    with pytest.raises(IgenValueError, match="range step must be > 0"):
+        parse_values("0:1:0")
     with pytest.raises(ValueError):
         parse_values("a,b")
 

@@ -218,10 +218,12 @@ def parse_values(text: str) -> tuple:
             parts = [float(p) for p in text.split(":")]
             if len(parts) != 3:
                 raise ValueError
-            return frange(*parts)
-        values = tuple(float(v) for v in text.split(",") if v != "")
+        else:
+            values = tuple(float(v) for v in text.split(",") if v != "")
     except ValueError:
         raise IgenValueError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
+    if ":" in text:
+        return frange(*parts)     # outside the try: its own messages (a ValueError too) stay
     if not values:
         raise IgenValueError("no values given")
     if not all(map(math.isfinite, values)):
