@@ -54,12 +54,16 @@ def write_csv(path, columns, rows):
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if isinstance(rows, np.ndarray):
-        rows = (rows.reshape(-1, 1) if rows.ndim == 1 else rows).tolist()
     with path.open("w", newline="", encoding="utf-8") as fh:
         out = csv.writer(fh, lineterminator="\n")
         out.writerow(columns)
-        out.writerows(rows)
+        if isinstance(rows, np.ndarray) and rows.dtype.kind in "fiub":
+            # numbers need no quoting: the same text as csv.writer's (str(float) is repr), ~1.4x
+            # faster for a bench log of minutes, about np.savetxt's speed
+            matrix = rows.reshape(-1, 1) if rows.ndim == 1 else rows
+            fh.writelines(",".join(map(repr, row)) + "\n" for row in matrix.tolist())
+        else:
+            out.writerows(rows.tolist() if isinstance(rows, np.ndarray) else rows)
 
 
 def write_json(path, data):

@@ -33,3 +33,11 @@ def test_one_column_and_empty(tmp_path):
     assert (tmp_path / "c.csv").read_text() == "t\n0.0\n0.5\n"
     write_csv(tmp_path / "e.csv", ["a", "b"], np.zeros((0, 2)))
     assert (tmp_path / "e.csv").read_text() == "a,b\n"
+
+
+def test_matrix_fast_path_writes_what_csv_writer_writes(tmp_path):
+    m = np.array([[0.1, -2.0, np.nan], [1e-300, np.inf, 3.0]])
+    write_csv(tmp_path / "a.csv", ["a", "b", "c"], m)
+    write_csv(tmp_path / "b.csv", ["a", "b", "c"], m.tolist())          # the generic path
+    assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+    assert (tmp_path / "a.csv").read_text() == "a,b,c\n0.1,-2.0,nan\n1e-300,inf,3.0\n"
