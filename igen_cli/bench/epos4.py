@@ -9,8 +9,10 @@ configure()  NMT pre-operational; check the device type (CiA 402); SDO-write the
              interpolation period 0x60C2, the max torque 0x6072 (from the drive current limit),
              heartbeat producer 0x1017 and consumer 0x1016 (the drive watches the host, so a dead
              host stops the drive), the PDO mapping; NMT operational; SYNC producer at the loop rate.
-activate()   CiA 402 state machine through controlword 0x6040 / statusword 0x6041: fault reset ->
-             Shutdown -> Switch on -> Enable operation, with the CSP target set to the actual position
+activate()   CiA 402 state machine (canopen's ``State402`` table, nodes are ``BaseNode402``; see
+             "CiA 402" below for why we step it ourselves) through controlword 0x6040 / statusword
+             0x6041: fault reset -> Shutdown -> Switch on -> Enable operation, with the CSP target set
+             to the actual position
              first so nothing jumps; the joint angle is zero at activation (incremental encoders:
              start the device at home).
 read()       the newest TPDOs: statusword + actual position 0x6064 (TPDO1, every SYNC), actual
@@ -40,9 +42,12 @@ import threading
 import time
 from dataclasses import dataclass
 
+import canopen  # python-canopen; this module is imported only when the epos4 backend is chosen
 import numpy as np
+from canopen.profiles import p402 as _p402
 
-from ..errors import IgenError
+from ..config.units import rpm_to_rad_s
+from ..errors import IgenError, IgenValueError
 from .interfaces import DriveFault, HeartbeatLost, MotorBackend, MotorCommand, MotorState
 
 logger = logging.getLogger("igen.bench.epos4")
@@ -50,38 +55,56 @@ logger = logging.getLogger("igen.bench.epos4")
 ``run.log`` and shows warnings on the terminal)."""
 
 # --------------------------------------------------------------------------- CiA 402
+#
+# The CiA 402 state table is canopen's (``canopen.profiles.p402``: ``State402.SW_MASK`` decodes the
+# statusword, ``State402.TRANSITIONTABLE`` + ``next_state_indirect`` give the controlword of each
+# step towards OPERATION ENABLED, ``OperationMode`` the mode codes), and the nodes are canopen's
+# ``BaseNode402``. What we do not use is ``BaseNode402.state = "OPERATION ENABLED"`` (and
+# ``reset_from_fault``), for reasons of timing and safety rather than taste:
+#
+# * it blocks: each step polls the statusword until a deadline (class constants, 0.4 s per step,
+#   0.8 s in all, on ``time.monotonic``) and a statusword check waits for a TPDO for up to 0.2 s.
+#   Nothing in the 1 kHz loop may wait (``read()`` decodes the statusword the TPDO callback
+#   cached), and activation must honour ``options.enable_timeout_s`` on the backend's clock;
+# * a step that times out is a bare ``RuntimeError``; we raise :class:`DriveFault` with the state
+#   the drive is stuck in and its error code 0x603F, which the loop turns into exit code 14;
+# * the CSP target (0x607A) must be set to the actual position between SWITCHED ON and ENABLE
+#   OPERATION, or the gimbal jumps to the last target: ``state =`` has no hook between steps;
+# * the fault reset acts on a rising edge of bit 7: a second reset needs a falling edge first,
+#   which ``state =`` does not send (``reset_from_fault`` carries a FIXME on this);
+# * with 0x6040 mapped, its ``controlword`` setter transmits RPDO1, which also carries our
+#   targets: we send controlwords by SDO during activation and in RPDO1 with the targets after.
+#
+# So :func:`_enable` steps through canopen's table itself, by SDO, one controlword at a time.
 
-CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE_OPERATION = 0x0006, 0x0007, 0x000F
-CW_DISABLE_VOLTAGE, CW_QUICK_STOP, CW_FAULT_RESET = 0x0000, 0x0002, 0x0080
-SW_FAULT = 0x0008
-MODE_CSP, MODE_CST = 8, 10
+State402 = _p402.State402
+CW_SHUTDOWN, CW_SWITCH_ON = State402.CW_SHUTDOWN, State402.CW_SWITCH_ON
+CW_ENABLE_OPERATION = State402.CW_OPERATION_ENABLED
+CW_DISABLE_VOLTAGE, CW_QUICK_STOP = State402.CW_DISABLE_VOLTAGE, State402.CW_QUICK_STOP
+CW_FAULT_RESET = State402.CW_SWITCH_ON_DISABLED   # 0x0080: transition 15, FAULT -> SWITCH ON DISABLED
+SW_FAULT = State402.SW_MASK["FAULT"][1]           # bit 3
+MODE_CSP = _p402.OperationMode.CYCLIC_SYNCHRONOUS_POSITION   # 8
+MODE_CST = _p402.OperationMode.CYCLIC_SYNCHRONOUS_TORQUE     # 10
 MODES = {"csp": MODE_CSP, "cst": MODE_CST}
 
-_STATES = (  # (mask, value, name), CiA 402 statusword decoding, first match wins
-    (0x4F, 0x00, "NOT READY TO SWITCH ON"),
-    (0x4F, 0x40, "SWITCH ON DISABLED"),
-    (0x6F, 0x21, "READY TO SWITCH ON"),
-    (0x6F, 0x23, "SWITCHED ON"),
-    (0x6F, 0x27, "OPERATION ENABLED"),
-    (0x6F, 0x07, "QUICK STOP ACTIVE"),
-    (0x4F, 0x0F, "FAULT REACTION ACTIVE"),
-    (0x4F, 0x08, "FAULT"),
-)
+_AUTOMATIC = ("NOT READY TO SWITCH ON", "FAULT REACTION ACTIVE")   # the drive leaves these by itself
 
 
 def cia402_state(statusword: int) -> str:
-    """The CiA 402 state a statusword encodes (bits 0-3, 5, 6)."""
-    for mask, value, name in _STATES:
+    """The CiA 402 state a statusword encodes (bits 0-3, 5, 6), by canopen's ``State402.SW_MASK``."""
+    for name, (mask, value) in State402.SW_MASK.items():
         if statusword & mask == value:
             return name
     return f"UNKNOWN (0x{statusword:04X})"
 
 
 def next_controlword(state: str) -> int | None:
-    """The controlword that moves one step towards OPERATION ENABLED (None: wait or done)."""
-    return {"SWITCH ON DISABLED": CW_SHUTDOWN, "READY TO SWITCH ON": CW_SWITCH_ON,
-            "SWITCHED ON": CW_ENABLE_OPERATION, "QUICK STOP ACTIVE": CW_DISABLE_VOLTAGE,
-            "FAULT": CW_FAULT_RESET}.get(state)
+    """The controlword of the next step from ``state`` towards OPERATION ENABLED, from canopen's
+    transition table (None: done, or a state the drive leaves by itself)."""
+    if state in _AUTOMATIC:
+        return None
+    target = State402.next_state_indirect(state)
+    return None if target is None else State402.TRANSITIONTABLE.get((state, target))
 
 
 # --------------------------------------------------------------------------- object dictionary
@@ -150,7 +173,7 @@ def epos4_object_dictionary():
 def velocity_unit_rpm(si_unit: int) -> float:
     """rpm per velocity unit from 0x60A9 (byte 3: power-of-ten prefix as int8; bytes 2-1: rev/min)."""
     if si_unit & 0x00FFFFFF != 0x00B44700:
-        raise ValueError(f"0x60A9 = 0x{si_unit:08X} is not a revolutions-per-minute unit")
+        raise IgenValueError(f"0x60A9 = 0x{si_unit:08X} is not a revolutions-per-minute unit")
     prefix = (si_unit >> 24) & 0xFF
     prefix = prefix - 256 if prefix > 127 else prefix
     return 10.0 ** prefix
@@ -225,7 +248,7 @@ def _per_motor(value, motors, what, cast):
     if isinstance(value, dict):
         unknown = set(value) - set(motors)
         if unknown:
-            raise IgenError(f"bench.motors.options.{what}: not motors of this device: {sorted(unknown)}; "
+            raise IgenValueError(f"bench.motors.options.{what}: not motors of this device: {sorted(unknown)}; "
                             f"motors are {', '.join(motors)}")
         return {m: (cast(value[m]) if m in value else None) for m in motors}
     return {m: cast(value) for m in motors}
@@ -240,19 +263,19 @@ class Epos4Motors(MotorBackend):
         opts = {**DEFAULT_OPTIONS, **(config.get("options") or {})}
         unknown = set(opts) - set(DEFAULT_OPTIONS)
         if unknown:
-            raise IgenError(f"bench.motors.options: unknown keys {sorted(unknown)}; valid are {sorted(DEFAULT_OPTIONS)}")
+            raise IgenValueError(f"bench.motors.options: unknown keys {sorted(unknown)}; valid are {sorted(DEFAULT_OPTIONS)}")
         motors = list(device.motors)
         if not device.actuators or set(device.actuators) != set(motors):
-            raise IgenError(f"bench.motors: the epos4 backend needs every motor of {device.name} in the device "
+            raise IgenValueError(f"bench.motors: the epos4 backend needs every motor of {device.name} in the device "
                             "file's motors: section (gear ratio, torque constant, current limit)")
         node_ids = config.get("node_ids")
         if not node_ids or len(node_ids) != len(motors):
-            raise IgenError(f"bench.motors.node_ids: give one CANopen node id per motor ({', '.join(motors)})")
+            raise IgenValueError(f"bench.motors.node_ids: give one CANopen node id per motor ({', '.join(motors)})")
         if len(set(int(n) for n in node_ids)) != len(node_ids) or int(opts["master_node_id"]) in node_ids:
-            raise IgenError("bench.motors.node_ids: node ids must be distinct and differ from "
+            raise IgenValueError("bench.motors.node_ids: node ids must be distinct and differ from "
                             f"options.master_node_id ({opts['master_node_id']})")
         if opts["current_object"] not in CURRENT_OBJECTS:
-            raise IgenError(f"bench.motors.options.current_object: one of {', '.join(CURRENT_OBJECTS)}")
+            raise IgenValueError(f"bench.motors.options.current_object: one of {', '.join(CURRENT_OBJECTS)}")
         cpr = _per_motor(opts["counts_per_rev"], motors, "counts_per_rev", float)
         mode = _per_motor(opts["mode"], motors, "mode", str)
         rated = _per_motor(opts["rated_torque_Nm"], motors, "rated_torque_Nm", float)
@@ -261,10 +284,10 @@ class Epos4Motors(MotorBackend):
             act = device.actuators[m]
             md = mode[m] or config.get("mode", "cst")
             if md not in MODES:
-                raise IgenError(f"bench.motors: mode of {m} must be csp or cst, got {md!r}")
+                raise IgenValueError(f"bench.motors: mode of {m} must be csp or cst, got {md!r}")
             counts = cpr[m] or float(config.get("encoder_counts_per_rev", 0))
             if counts <= 0:
-                raise IgenError(f"bench.motors: encoder counts per revolution of {m} must be positive")
+                raise IgenValueError(f"bench.motors: encoder counts per revolution of {m} must be positive")
             i_n, kt = act.motor["nominal_current_A"], act.motor["torque_constant_Nm_per_A"]
             self.axes.append(Axis(m, int(nid), md, counts, act.ratio, act.efficiency, kt, i_n,
                                   rated[m] or i_n * kt, act.current_limit_A))
@@ -282,13 +305,13 @@ class Epos4Motors(MotorBackend):
                                                             self.heartbeat_ms) <= opts["max_bus_load"]), None)
             if fe is None:
                 base = bus_load(modes, self.rate_hz, self.bitrate, 10 ** 9, self.current_bits, self.heartbeat_ms)
-                raise IgenError(f"bench.motors: {len(modes)} EPOS4 nodes at {self.rate_hz:g} Hz need "
+                raise IgenValueError(f"bench.motors: {len(modes)} EPOS4 nodes at {self.rate_hz:g} Hz need "
                                 f"{base:.0%} of {self.bitrate / 1e6:g} Mbit/s for SYNC, commands and positions "
                                 f"alone (worst-case stuffing; limit options.max_bus_load = {opts['max_bus_load']:g}); "
                                 "lower bench.loop_rate_hz or split the drives over two buses")
         self.feedback_every = int(fe)
         if not 1 <= self.feedback_every <= 240:
-            raise IgenError("bench.motors.options.feedback_every: auto or 1..240 SYNC periods")
+            raise IgenValueError("bench.motors.options.feedback_every: auto or 1..240 SYNC periods")
         self.bus_load = bus_load(modes, self.rate_hz, self.bitrate, self.feedback_every, self.current_bits,
                                  self.heartbeat_ms)
         n = len(self.axes)
@@ -319,8 +342,6 @@ class Epos4Motors(MotorBackend):
             raise
 
     def _configure(self) -> None:
-        import canopen  # python-canopen, imported here so the simulated bench does not need it
-
         net = canopen.Network()
         try:
             net.connect(interface=self.interface, channel=self.channel, bitrate=self.bitrate)
@@ -329,7 +350,7 @@ class Epos4Motors(MotorBackend):
         self.network = net
         od = self.opts["eds"] or epos4_object_dictionary()
         for i, ax in enumerate(self.axes):
-            node = canopen.RemoteNode(ax.node_id, od)
+            node = canopen.BaseNode402(ax.node_id, od)   # a RemoteNode with the CiA 402 profile
             node.sdo.RESPONSE_TIMEOUT = float(self.opts["sdo_timeout_s"])
             net.add_node(node)
             node.nmt.add_heartbeat_callback(lambda state, i=i: self._on_heartbeat(i, state))
@@ -369,11 +390,11 @@ class Epos4Motors(MotorBackend):
             try:
                 self._vel_rpm[i] = velocity_unit_rpm(sdo[0x60A9].raw)
             except ValueError as exc:
-                raise IgenError(f"bench.motors: node {ax.node_id}: {exc}; set options.velocity_unit_rpm") from None
+                raise IgenValueError(f"bench.motors: node {ax.node_id}: {exc}; set options.velocity_unit_rpm") from None
         sdo[0x6060].raw = MODES[ax.mode]
         period_ms = 1e3 / self.rate_hz
         if abs(period_ms - round(period_ms)) > 1e-9 or not 1 <= round(period_ms) <= 255:
-            raise IgenError(f"bench.motors: the EPOS4 interpolation period is whole milliseconds; "
+            raise IgenValueError(f"bench.motors: the EPOS4 interpolation period is whole milliseconds; "
                             f"bench.loop_rate_hz {self.rate_hz:g} gives {period_ms:g} ms")
         sdo[0x60C2][1].raw = int(round(period_ms))
         sdo[0x60C2][2].raw = -3
@@ -511,7 +532,7 @@ class Epos4Motors(MotorBackend):
         if faults and self._active:
             raise DriveFault("; ".join(faults), faults=tuple(faults))
         position = np.array([p / ax.counts_per_rad for p, ax in zip(pos, self.axes)])
-        velocity = np.array([v * self._vel_rpm[i] * math.pi / 30 / ax.ratio
+        velocity = np.array([rpm_to_rad_s(v * self._vel_rpm[i]) / ax.ratio
                              for i, (v, ax) in enumerate(zip(vel, self.axes))])
         current = np.array([self._current_A(c, ax) for c, ax in zip(cur, self.axes)])
         return MotorState(t=now, position_rad=position, velocity_rad_s=velocity, current_A=current,

@@ -14,7 +14,8 @@ import numpy as np
 
 from ..config import loader
 from ..config.schema import Anything, ListOf, Mapping, Number, String, Vector
-from ..errors import IgenError
+from ..config.units import rpm_to_rad_s
+from ..errors import IgenError, IgenValueError
 from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD
 from .motion import AxisSine, SampledMotion, SineSum
 from .motion_io import parse_columns, sensor_rotation
@@ -43,7 +44,36 @@ def limited(key, doc):
 
 @dataclass(frozen=True)
 class Scenario:
-    """Everything a simulation needs besides the device. SI units; angles in radians."""
+    """Everything a simulation needs besides the device. SI units; angles in radians.
+
+    Immutable; :meth:`with_` makes a changed copy. ``Scenario()`` is the paper's Fig. 3 run.
+
+    Attributes
+    ----------
+    name : str
+        The scenario's name (its file's stem).
+    motion : AxisSine, SineSum or SampledMotion
+        The prescribed frame motion Omega(t) (frame B).
+    inertia_kg_m2 : float, sequence or array_like
+        I_a (eq. 7): one value (isotropic), ``[a, b, c]`` or 3x3 [kg m^2]; ignored when
+        ``inertia_ratio`` is set.
+    inertia_ratio : float or None
+        I_a as this multiple of the device's reference inertia.
+    wheel_speed_rpm : float
+        Initial speed of every wheel [rpm] (the YAML key's unit; converted by :meth:`initial_state`).
+    initial_angles_rad : dict of str to float
+        Initial motor angles by motor name [rad] (others start at 0).
+    duration_s, rate_hz : float
+        Simulated time [s] and output sample rate [Hz].
+    method : str
+        scipy solver (one of :data:`METHODS`).
+    rtol, atol : float
+        Solver tolerances.
+    singularity_threshold : float
+        The run stops where sigma_min / sigma_max of M12 falls below it (eq. 8).
+    locate, file_motors, sweep_ratios, sweep_basis_kg_m2
+        Where the values came from (for located errors) and ``igen sweep``'s defaults.
+    """
 
     name: str = "paper-fig3"
     motion: object = field(default_factory=AxisSine)
@@ -67,21 +97,50 @@ class Scenario:
         return replace(self, **{k: v for k, v in changes.items() if v is not None})
 
     def inertia(self, device) -> np.ndarray:
-        """The prescribed ``I_a`` (3x3) for a device."""
+        """The prescribed I_a (eq. 7) for a device.
+
+        Parameters
+        ----------
+        device : igen_cli.device.Device
+            Gives the reference inertia when ``inertia_ratio`` is set.
+
+        Returns
+        -------
+        numpy.ndarray, shape (3, 3)
+            I_a [kg m^2].
+        """
         if self.inertia_ratio is not None:
             return self.inertia_ratio * np.asarray(device.reference_inertia, dtype=float)
         return inertia_matrix(self.inertia_kg_m2)
 
     def initial_state(self, tree):
-        """``(q0, q_dot0)``: initial angles by motor name; wheels spin at ``wheel_speed_rpm``."""
+        """The initial motor state.
+
+        Parameters
+        ----------
+        tree : igen_cli.model.tree.RigidBodyTree
+            Gives the motor names and which motors are wheels.
+
+        Returns
+        -------
+        q0, q_dot0 : numpy.ndarray, shape (n,)
+            Angles [rad] from ``initial_angles_rad``; speeds [rad/s]: wheels at
+            ``wheel_speed_rpm``, the others at rest.
+
+        Raises
+        ------
+        igen_cli.errors.IgenValueError
+            An initial angle for a motor the tree does not have (located in the scenario file
+            when it came from one).
+        """
         unknown = sorted(set(self.initial_angles_rad) - set(tree.motors))
         if unknown:
             reason = f"initial angle for unknown motor(s) {unknown}; motors are {list(tree.motors)}"
             if self.locate is not None and unknown[0] in self.file_motors:
                 raise self.locate(("initial_angles_deg", unknown[0]), reason)
-            raise IgenError(reason)
+            raise IgenValueError(reason)
         q0 = np.array([self.initial_angles_rad.get(m, 0.0) for m in tree.motors], dtype=float)
-        dq0 = np.array([self.wheel_speed_rpm * np.pi / 30 if m in tree.wheels else 0.0 for m in tree.motors])
+        dq0 = np.array([rpm_to_rad_s(self.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
         return q0, dq0
 
     def check(self):
@@ -106,35 +165,69 @@ class Scenario:
 
 
 def frange(start: float, stop: float, step: float) -> tuple:
-    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift."""
+    """``START:STOP:STEP`` with STOP included (``0:10:0.5`` -> 21 values), free of float drift.
+
+    Parameters
+    ----------
+    start, stop, step : float
+        Finite bounds, ``stop >= start``, ``step > 0``.
+
+    Returns
+    -------
+    tuple of float
+        At most 100000 values, each rounded to 12 decimals.
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        Non-finite bounds, a step <= 0, ``stop < start`` or too many values.
+    """
     if not all(map(math.isfinite, (start, stop, step))):
-        raise IgenError("range bounds and step must be finite")
+        raise IgenValueError("range bounds and step must be finite")
     if step <= 0:
-        raise IgenError(f"range step must be > 0, got {step:g}")
+        raise IgenValueError(f"range step must be > 0, got {step:g}")
     if stop < start:
-        raise IgenError(f"range stop {stop:g} is below start {start:g}")
+        raise IgenValueError(f"range stop {stop:g} is below start {start:g}")
     n = int(math.floor((stop - start) / step + 1e-9)) + 1
     if n > 100000:
-        raise IgenError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
+        raise IgenValueError(f"range {start:g}:{stop:g}:{step:g} has {n} values (at most 100000)")
     return tuple(float(round(start + k * step, 12)) for k in range(n))
 
 
 def parse_values(text: str) -> tuple:
-    """``V1,V2,...`` or ``START:STOP:STEP`` -> a tuple of floats."""
+    """Parse a list of values as the CLI and scenario files write it.
+
+    Parameters
+    ----------
+    text : str
+        ``V1,V2,...`` or ``START:STOP:STEP`` (see :func:`frange`).
+
+    Returns
+    -------
+    tuple of float
+        The finite values.
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        Text that is neither form, no values, or a non-finite value.
+    """
     text = text.strip().replace(" ", "")
     try:
         if ":" in text:
             parts = [float(p) for p in text.split(":")]
             if len(parts) != 3:
                 raise ValueError
-            return frange(*parts)
-        values = tuple(float(v) for v in text.split(",") if v != "")
+        else:
+            values = tuple(float(v) for v in text.split(",") if v != "")
     except ValueError:
-        raise IgenError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
+        raise IgenValueError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
+    if ":" in text:
+        return frange(*parts)     # outside the try: its own messages (a ValueError too) stay
     if not values:
-        raise IgenError("no values given")
+        raise IgenValueError("no values given")
     if not all(map(math.isfinite, values)):
-        raise IgenError(f"values must be finite, got {text!r}")
+        raise IgenValueError(f"values must be finite, got {text!r}")
     return values
 
 
@@ -144,21 +237,37 @@ def builtin_scenarios() -> dict:
 
 
 def inertia_matrix(value) -> np.ndarray:
-    """One value (isotropic), ``[a, b, c]`` (diagonal) or a 3x3; must be symmetric PSD."""
+    """An inertia I_a as a 3x3 matrix.
+
+    Parameters
+    ----------
+    value : float, sequence of 3 floats or array_like, shape (3, 3)
+        One value (isotropic), ``[a, b, c]`` (diagonal) or a full 3x3 [kg m^2].
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+
+    Raises
+    ------
+    igen_cli.errors.IgenValueError
+        Another shape, a non-finite entry, or a matrix that is not symmetric positive
+        semi-definite.
+    """
     try:
         I = np.asarray(value, dtype=float)
     except (TypeError, ValueError):      # a mapping, a ragged list, a word: a message, not a traceback
-        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
+        raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
     if I.ndim == 0:
         I = I * np.eye(3)
     elif I.shape == (3,):
         I = np.diag(I)
     if I.shape != (3, 3) or not np.all(np.isfinite(I)):
-        raise IgenError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
+        raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
     if not np.allclose(I, I.T, atol=1e-12):
-        raise IgenError("inertia must be symmetric")
+        raise IgenValueError("inertia must be symmetric")
     if np.linalg.eigvalsh(I)[0] < -1e-12:
-        raise IgenError(f"inertia must be positive semi-definite; eigenvalues {np.linalg.eigvalsh(I).tolist()}")
+        raise IgenValueError(f"inertia must be positive semi-definite; eigenvalues {np.linalg.eigvalsh(I).tolist()}")
     return I
 
 
@@ -212,7 +321,22 @@ def _sine(spec, base: AxisSine) -> AxisSine:
 
 
 def load_scenario(path) -> Scenario:
-    """A scenario YAML file -> :class:`Scenario` (errors located at file:line:col: key)."""
+    """Load a scenario YAML file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file (``scenarios/paper-fig3.yaml`` is an example).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    igen_cli.errors.DeviceFileError
+        A value that breaks the schema, located as ``file:line:col: key.path: reason``.
+    """
     path = Path(path)
     doc = loader.load(path)
     data = doc.validate(SCENARIO_SCHEMA)

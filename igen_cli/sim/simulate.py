@@ -26,9 +26,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import OdeSolution, cumulative_simpson
-from scipy.integrate._ivp.ivp import METHODS as SCIPY_METHODS
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau, cumulative_simpson
 
+from ..config.units import rad_s_to_rpm
 from ..errors import format_below
 from ..model import dynamics, rendering
 from ..model.fast import FastDynamics, FastRenderer
@@ -37,7 +37,38 @@ from .scenario import Scenario
 
 @dataclass
 class SimResult:
-    """Sampled trajectories (SI, frame coordinates) with status and the built-in proofs."""
+    """Sampled trajectories (SI, frame coordinates) with status and the built-in proofs.
+
+    Arrays have one row per output sample (``T`` samples, ``n`` motors). Names follow the
+    ``timeseries.csv`` columns (README); ``dq`` is the paper's q_dot, ``ddq`` its q_ddot.
+
+    Attributes
+    ----------
+    device : igen_cli.device.Device
+        The device simulated.
+    scenario : Scenario
+        The scenario run.
+    inertia_a : numpy.ndarray, shape (3, 3)
+        The prescribed inertia I_a [kg m^2] (eq. 7).
+    t : numpy.ndarray, shape (T,)
+        Sample times [s].
+    omega, domega : numpy.ndarray, shape (T, 3)
+        The prescribed frame motion Omega [rad/s] and its derivative [rad/s^2], frame B.
+    q, dq, ddq : numpy.ndarray, shape (T, n)
+        Motor angles [rad], speeds q_dot [rad/s], accelerations q_ddot [rad/s^2] (eq. 8).
+    tau_m : numpy.ndarray, shape (T, n)
+        Motor torques [N m] (eq. 6).
+    tau_a, tau_des : numpy.ndarray, shape (T, 3)
+        The user's torque recomputed by Newton-Euler (eq. 5) and the prescribed one (eq. 7) [N m].
+    measure : numpy.ndarray, shape (T,)
+        Singularity measure sigma_min / sigma_max of M12.
+    status : str
+        ``ok`` (the run reached the end and the residuals are what ``residuals`` says),
+        ``singular``, ``solver_failed`` or ``non_finite``.
+    message, failure, residuals, replay, stats, washout
+        The human-readable outcome, where it stopped, the built-in proofs (module docstring),
+        the replay check, solver statistics, the washout's description (None when off).
+    """
 
     device: object
     scenario: Scenario
@@ -71,7 +102,7 @@ class SimResult:
         out = {"motors": {}, "max_tau_des_Nm": float(np.abs(self.tau_des).max(initial=0.0))}
         for k, m in enumerate(motors):
             out["motors"][m] = {
-                "max_speed_rpm": float(np.abs(self.dq[:, k]).max(initial=0.0) * 30 / np.pi),
+                "max_speed_rpm": float(rad_s_to_rpm(np.abs(self.dq[:, k]).max(initial=0.0))),
                 "max_torque_Nm": float(np.abs(self.tau_m[:, k]).max(initial=0.0)),
                 "max_accel_rad_s2": float(np.abs(self.ddq[:, k]).max(initial=0.0)),
                 "max_power_W": float(np.abs(self.tau_m[:, k] * self.dq[:, k]).max(initial=0.0)),
@@ -99,28 +130,33 @@ class RenderingLaw:
         self.fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
         self.backend = "numba"
 
-    def one(self, q, w, qd, dw):
+    def one(self, q, omega_B, q_dot, domega_B):
         """``(q_ddot, measure)`` at one state: the integrator's right-hand side."""
-        qdd, _, _, measure = self.fast.render_one(q, w, qd, dw)
-        return qdd, measure
+        q_ddot, _, _, measure = self.fast.render_one(q, omega_B, q_dot, domega_B)
+        return q_ddot, measure
 
-    def batch(self, q, w, qd, dw) -> rendering.Rendering:
-        return rendering.Rendering(*self.fast.render_batch(q, w, qd, dw))
+    def batch(self, q, omega_B, q_dot, domega_B) -> rendering.Rendering:
+        """Eq. (8), (6), (5) at many states (rows): a :class:`~igen_cli.model.rendering.Rendering`."""
+        return rendering.Rendering(*self.fast.render_batch(q, omega_B, q_dot, domega_B))
 
-    def inverse_dynamics(self, q, w, qd, dw, qdd):
+    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot):
         """Eq. (5)-(6) by the numpy reference's Newton-Euler recursion (``dynamics.inverse_dynamics``):
         the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
-        return dynamics.inverse_dynamics(self.tree, q, w, qd, dw, qdd)
+        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot)
 
-    def kinetic_energy(self, q, w, qd):
+    def kinetic_energy(self, q, omega_B, q_dot):
         """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2) by the compiled kernel: ``M Theta_dot`` is the
         part of its Newton-Euler forces linear in the accelerations, evaluated at accelerations =
         speeds (two batch calls instead of the numpy mass matrix, 60 ms for 2500 samples of the
         flywheels). Against the reference's torques in the energy residual, a cross-check too."""
-        zw, zq = np.zeros_like(w), np.zeros_like(qd)
-        p = (self.fast.inverse_dynamics_batch(q, w, qd, w, qd)
-             - self.fast.inverse_dynamics_batch(q, w, qd, zw, zq))
-        return 0.5 * (np.einsum("ti,ti->t", p[:, :3], w) + np.einsum("ti,ti->t", p[:, 3:], qd))
+        zw, zq = np.zeros_like(omega_B), np.zeros_like(q_dot)
+        p = (self.fast.inverse_dynamics_batch(q, omega_B, q_dot, omega_B, q_dot)
+             - self.fast.inverse_dynamics_batch(q, omega_B, q_dot, zw, zq))
+        return 0.5 * (np.einsum("ti,ti->t", p[:, :3], omega_B) + np.einsum("ti,ti->t", p[:, 3:], q_dot))
+
+
+# solve_ivp's method names -> scipy's public solver classes (the same table as solve_ivp's own).
+SCIPY_METHODS = {"RK23": RK23, "RK45": RK45, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 
 
 def _solver(method, fun, y0, t_end, rtol, atol):
@@ -176,9 +212,32 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
 def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None) -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
-    ``washout`` (a :class:`~igen_cli.sim.washout.Washout`) adds its restoring accelerations to
-    eq. (8)'s; the residuals are then against that modified law, and ``residuals['washout_torque_deviation']``
-    says how far the user's torque moved from eq. (7) because of it."""
+    Parameters
+    ----------
+    device : igen_cli.device.Device
+        The device (its rigid-body tree).
+    scenario : Scenario, optional
+        Motion, I_a, initial state, duration, output rate, integrator and tolerances (default:
+        the paper's Fig. 3 run).
+    replay : bool, optional
+        Also run the Adams-style replay (forward dynamics under the computed torques).
+    progress : callable, optional
+        ``progress(t)`` after each accepted solver step.
+    washout : igen_cli.control.washout.Washout, optional
+        Adds its restoring accelerations to eq. (8)'s; the residuals are then against that modified
+        law, and ``residuals['washout_torque_deviation']`` says how far the user's torque moved
+        from eq. (7) because of it.
+
+    Returns
+    -------
+    SimResult
+        The sampled run up to where it stopped; ``status`` says whether it is complete.
+
+    Raises
+    ------
+    igen_cli.errors.IgenError
+        A scenario that cannot run (e.g. a motion log shorter than the duration).
+    """
     scenario.check()
     tree = device.tree
     n = tree.n_motors
@@ -229,9 +288,27 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
 
 def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     """Render ``I_a = k R`` for every ``k`` in ``ratios`` along one scenario, in ONE vectorized
-    integration; a list of :class:`SimResult` (one per ratio), or ``None`` when any point stops
-    (singular, non-finite, solver failure): run those one by one to get each one's exact status.
+    integration.
 
+    Parameters
+    ----------
+    device : igen_cli.device.Device
+        The device.
+    scenario : Scenario
+        The scenario (its own inertia is replaced by ``k R``).
+    ratios : array_like, shape (B,)
+        The ratios k.
+    basis_inertia : array_like, shape (3, 3)
+        R [kg m^2].
+
+    Returns
+    -------
+    list of SimResult or None
+        One result per ratio, or None when any point stops (singular, non-finite, solver
+        failure): run those one by one with :func:`simulate` to get each one's exact status.
+
+    Notes
+    -----
     Why it is exact and cheap: eq. (7) is linear in I_a, so eq. (8)'s motor accelerations are affine
     in k, ``q_ddot(k) = q_ddot(0) + k (q_ddot(R) - q_ddot(0))``: two compiled batch calls per
     right-hand side give every point. The integrator's error norm is the RMS over all points, so the
