@@ -38,7 +38,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
 
     from igen_cli.bench.stability import stability_map
-    from igen_cli.commands.sweep import write_stability
+    from igen_cli.report.outputs import write_stability
     from igen_cli.device import load_device
     from igen_cli.report.stability_plot import plot_stability
     from igen_cli.sim.motion import SampledMotion

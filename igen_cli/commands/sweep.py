@@ -11,7 +11,7 @@ from ..config import limits
 from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, err_console, escape, message, print_json, table
-from ..report.outputs import write_json, write_sweep
+from ..report.outputs import write_json, write_stability, write_sweep
 from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
 from .main import cli
 from .types import FiniteRange, OutDir
@@ -226,22 +226,6 @@ def _bench_map(devices, scenario, ratios, params, seeds, jobs, executor, schedul
         err_console.print("[yellow]warning:[/yellow] some runs could not be made (status error/invalid in "
                           "stability.csv)", soft_wrap=True)
         raise SystemExit(EXIT_POINTS_FAILED)
-
-
-def write_stability(smap, out_dir) -> dict:
-    """``stability.csv`` (one row per point and seed) and ``summary.json``; returns the summary."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    cols = smap.columns()
-    with (out_dir / "stability.csv").open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for row in smap.table():
-            w.writerow(["" if row[c] is None else repr(row[c]) if isinstance(row[c], float) else row[c]
-                        for c in cols])
-    summary = smap.summary()
-    write_json(out_dir / "summary.json", summary)
-    return summary
 
 
 def print_stability(smap, s, out_dir):

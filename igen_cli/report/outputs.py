@@ -71,3 +71,14 @@ def write_sweep(result, out_dir) -> dict:
     summary = result.summary()
     write_json(out_dir / "summary.json", summary)
     return summary
+
+
+def write_stability(smap, out_dir) -> dict:
+    """``stability.csv`` (one row per point and seed, the columns of ``smap.columns()``; README) and
+    ``summary.json`` of a stability map (``igen sweep --bench``); returns the summary."""
+    out_dir = Path(out_dir)
+    cols = smap.columns()
+    write_csv(out_dir / "stability.csv", cols, ([row[c] for c in cols] for row in smap.table()))
+    summary = smap.summary()
+    write_json(out_dir / "summary.json", summary)
+    return summary
