@@ -8,6 +8,7 @@ Sources, so a page cannot drift from what igen validates or writes:
 * device files: ``igen_cli.device.ENVELOPE_FIELDS``, every registered concept's ``schema``,
   ``igen_cli.motors.MOTORS_SECTION_ENTRY``, ``igen_cli.control.tuning.TUNING_SCHEMA``,
   ``igen_cli.config.bench.BENCH_SCHEMA``; scenario files: ``igen_cli.sim.scenario.SCENARIO_SCHEMA``;
+* the firmware page: ``firmware/README.md``;
 * outputs: ``igen_cli.report.outputs.timeseries_columns``, the bench controller's log layout
   (``igen_cli.bench.controller.BenchController._columns``, ``session.TRUTH_COLUMNS``,
   ``loop.TIMING_COLUMNS``), ``igen_cli.bench.stability.COLUMNS`` and the fault classes' codes.
@@ -69,7 +70,8 @@ def _default(f) -> str:
 
 
 def _esc(text: str) -> str:
-    return text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+    return (text.replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+            .replace("[", "\\[").replace("]", "\\]"))
 
 
 def _rows(field, prefix: str):
@@ -200,7 +202,15 @@ def _subclasses(cls):
         yield from _subclasses(sub)
 
 
-PAGES = {"docs/reference/files.md": files_page, "docs/reference/outputs.md": outputs_page}
+def firmware_page() -> str:
+    """``firmware/README.md`` as a site page (the firmware's own README stays the source)."""
+    return (HEADER.replace("from the code", "from firmware/README.md")
+            + (ROOT / "firmware" / "README.md").read_text()
+            + "\nThe host side and the `bench.imu` keys: [Connect the real bench](real-bench.md).\n")
+
+
+PAGES = {"docs/reference/files.md": files_page, "docs/reference/outputs.md": outputs_page,
+         "docs/how-to/firmware.md": firmware_page}
 
 
 def main(argv=None) -> int:

@@ -3,7 +3,9 @@
 The wheels' axes are tilted by ``tilt_deg`` from the frame's Z axis and spaced 120 deg apart in
 azimuth; each wheel sits ``offset_m`` from the centre along its own axis. With ``tilt_deg`` at
 54.7356 deg (``acos(1/sqrt(3))``) the axes are mutually orthogonal: the paper's three-flywheel
-concept (section II-B) turned onto its corner. Smaller tilts trade Z authority against X/Y.
+concept (section II-B) turned onto its corner, and with ``offset_m: 0`` the locked inertia is
+isotropic; the offset moves the centre of mass up Z, which lowers the X and Y inertia about it by
+``m |c|^2`` (section IV-B). Smaller tilts trade Z authority against X/Y.
 
 It follows the plugin rules of :mod:`igen_cli.concepts`: a ``schema`` for the ``params:`` section
 (units in the key names; ``tilt_deg`` carries its ``scale`` to radians, so ``build`` sees SI), a
