@@ -209,10 +209,11 @@ def test_experiment_refuses_options_it_sets(tmp_path, experiment, args):
     assert out.exit_code == 2 and f"--experiment {experiment} sets {args[0]}" in out.output
 
 
-def test_readme_says_what_the_fig7_example_shows():
+@pytest.mark.parametrize("doc", ["README.md", "docs/guide/run.md"])
+def test_docs_say_what_the_fig7_example_shows(doc):
     import pathlib
-    readme = (pathlib.Path(__file__).parents[1] / "README.md").read_text()
-    line = next(ln for ln in readme.splitlines() if ln.startswith("igen run --experiment fig7 "))
+    text = (pathlib.Path(__file__).parents[1] / doc).read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("igen run --experiment fig7 "))
     assert "exit 21" in line and "rendering-error" in line and "limit-hit" in line
 
 
