@@ -37,20 +37,25 @@ def _constraints(f) -> str:
             out.append(f">= {f.minimum:g}")
         if f.maximum is not None:
             out.append(f"<= {f.maximum:g}")
-        if f.scale != 1.0:
-            out.append(f"x {f.scale:.6g} to SI")
+        out += _scale(f.scale)
     elif isinstance(f, s.String) and f.choices:
         out.append(" \\| ".join(f"`{c}`" for c in f.choices))
     elif isinstance(f, s.Vector):
         out.append(f"{f.length} numbers" + (", unit vector" if f.unit else ""))
-        if f.scale != 1.0:
-            out.append(f"x {f.scale:.6g} to SI")
+        out += _scale(f.scale)
     elif isinstance(f, s.Inertia):
         out.append("`[Ixx, Iyy, Izz]` or 3x3; symmetric, PSD, triangle inequality")
     elif isinstance(f, s.ListOf):
         span = f"{f.min_length}..{f.max_length}" if f.max_length is not None else f">= {f.min_length}"
         out.append(f"{span} items" + (f", `{f.unique}` unique" if f.unique else ""))
     return "; ".join(out)
+
+
+def _scale(scale) -> list:
+    """A field's file unit: a unit name (``scale="deg"``) or a factor to SI (``scale=pi/180``)."""
+    if isinstance(scale, str):
+        return [f"in {scale}, read as SI"]
+    return [] if scale == 1.0 else [f"x {scale:.6g} to SI"]
 
 
 def _default(f) -> str:
