@@ -120,6 +120,9 @@ def files_page() -> str:
             continue
         out += [f"### concept `{entry.name}`\n", f"{_esc(entry.description)}\n" if entry.description else "",
                 schema_table(entry.concept.schema, "params")]
+    if not any(e.builtin and e.concept is not None for e in reg.entries):
+        raise SystemExit("no built-in concept is registered: install igen first (pip install -e .), "
+                         "the concepts are found through its entry points")
     out += ["## `motors:` (one entry per motor name)\n", schema_table(MOTORS_SECTION_ENTRY, "motors.NAME"),
             "## `tuning:` (written by `igen tune`)\n",
             "The per-motor entries under `tuning.motors.NAME` are validated by "
