@@ -49,6 +49,14 @@ def _stage(ti, tf, q, v, omega, domega, s, wash, t_wash, buf, acc):
 
 
 @njit(**_JIT)
+def _euler(q0, v0, rate, acc, h, q, v):
+    """One RK4 stage's state: ``q = q0 + h rate``, ``v = v0 + h acc``."""
+    for k in range(q0.shape[0]):
+        q[k] = q0[k] + h * rate[k]
+        v[k] = v0[k] + h * acc[k]
+
+
+@njit(**_JIT)
 def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out):
     """Advance ``ref (2, n) = [q_ref, q_dot_ref]`` in place by one classical RK4 step of eq. (8)
     plus the washout's restoring term (see the module docstring).
@@ -71,23 +79,12 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out):
         out[k] = first[k]
     measure = first[2 * n + 3]
     h = 0.5 * dt
-    for k in range(n):
-        q[k] = q0[k] + h * v0[k]
-        v[k] = v0[k] + h * a1[k]
-        v2[k] = v[k]
-    m = _stage(ti, tf, q, v, omega, domega, h, wash, t_wash, buf, a2)[2 * n + 3]
-    measure = min(measure, m)
-    for k in range(n):
-        q[k] = q0[k] + h * v2[k]
-        v[k] = v0[k] + h * a2[k]
-        v3[k] = v[k]
-    m = _stage(ti, tf, q, v, omega, domega, h, wash, t_wash, buf, a3)[2 * n + 3]
-    measure = min(measure, m)
-    for k in range(n):
-        q[k] = q0[k] + dt * v3[k]
-        v[k] = v0[k] + dt * a3[k]
-    m = _stage(ti, tf, q, v, omega, domega, dt, wash, t_wash, buf, a4)[2 * n + 3]
-    measure = min(measure, m)
+    _euler(q0, v0, v0, a1, h, q, v2)             # stage 2 at q0 + h k1q, v0 + h k1v (k1q = v0)
+    measure = min(measure, _stage(ti, tf, q, v2, omega, domega, h, wash, t_wash, buf, a2)[2 * n + 3])
+    _euler(q0, v0, v2, a2, h, q, v3)             # stage 3: k2q = v2
+    measure = min(measure, _stage(ti, tf, q, v3, omega, domega, h, wash, t_wash, buf, a3)[2 * n + 3])
+    _euler(q0, v0, v3, a3, dt, q, v)             # stage 4: k3q = v3
+    measure = min(measure, _stage(ti, tf, q, v, omega, domega, dt, wash, t_wash, buf, a4)[2 * n + 3])
     for k in range(n):
         mean_acc = (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) / 6.0
         ref[0, k] = q0[k] + dt * (v0[k] + 2.0 * v2[k] + 2.0 * v3[k] + v[k]) / 6.0
