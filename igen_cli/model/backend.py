@@ -140,7 +140,8 @@ class Backend:
         raise NotImplementedError
 
     def render(self, tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
-               threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD) -> Rendering:
+               threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
+               sr_damping: float = 0.0) -> Rendering:
         """The rendering law: eq. (7), eq. (8) (minimum-norm ``M12^+``), then eq. (6).
 
         Parameters
@@ -218,8 +219,9 @@ class NumpyBackend(Backend):
     def forward_dynamics(self, tree, q, omega_B, q_dot, tau_a, tau_m):
         return dynamics.forward_dynamics(tree, q, omega_B, q_dot, tau_a, tau_m)
 
-    def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD):
-        return rendering.render(tree, q, omega_B, q_dot, domega_B, inertia_a, threshold)
+    def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD,
+               sr_threshold=0.0, sr_damping=0.0):
+        return rendering.render(tree, q, omega_B, q_dot, domega_B, inertia_a, threshold, sr_threshold, sr_damping)
 
     def singularity_measure(self, tree, q):
         return rendering.singularity_measure(tree, q)
@@ -252,8 +254,10 @@ class CompiledBackend(Backend):
     def forward_dynamics(self, tree, q, omega_B, q_dot, tau_a, tau_m):
         return FastDynamics(tree).forward_batch(q, omega_B, q_dot, tau_a, tau_m)
 
-    def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD):
-        return Rendering(*FastRenderer(tree, inertia_a, threshold).render_batch(q, omega_B, q_dot, domega_B))
+    def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD,
+               sr_threshold=0.0, sr_damping=0.0):
+        return Rendering(*FastRenderer(tree, inertia_a, threshold, sr_threshold, sr_damping)
+                         .render_batch(q, omega_B, q_dot, domega_B))
 
     def singularity_measure(self, tree, q):
         q = np.asarray(q, dtype=float)

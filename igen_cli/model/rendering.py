@@ -10,6 +10,20 @@ motors and the least-squares-smallest motor accelerations for more (the prototyp
 halves). It exists while ``M12`` keeps rank 3; ``singularity_measure`` is
 ``sigma_min / sigma_max`` of ``M12`` (1 = isotropic, 0 = gimbal lock, the DGG at theta = +-90 deg).
 Inserting ``q_ddot`` into eq. (6) gives the motor torques: the control law.
+
+**Singularity-robust inverse** (steering, issue 10): near a singular ``M12`` the exact inverse asks
+for accelerations ~ 1/measure. With ``sr_threshold = m0 > 0`` the law becomes damped least squares,
+
+    q_ddot = M12^T (M12 M12^T + lambda^2 I)^-1 rhs,
+    lambda^2 = sr_damping^2 tr(M12 M12^T) (1 - measure / m0)^2   where measure < m0, else 0,
+
+so it is *exactly* eq. (8) wherever ``measure >= m0`` and bounded at the singularity
+(``|q_ddot| <= |rhs| / (2 lambda)``). The torque it does not render is
+``rhs - M12 q_ddot = lambda^2 (M12 M12^T + lambda^2 I)^-1 rhs`` (eq. 5), which the simulation
+reports against eq. (7). ``sr_damping`` is relative to ``sqrt(tr(M12 M12^T))`` (between
+``sigma_max`` and ``sqrt(3) sigma_max``; cheaper than ``sigma_max`` in the kernel) so it is independent
+of the device's scale. The same law is compiled in ``compiled/kernels.py::_law`` (parameters packed at the
+end of the renderer's ``tf`` array, so the bench's reference step gets it through the same kernel).
 """
 
 from __future__ import annotations
@@ -24,6 +38,23 @@ from .tree import RigidBodyTree
 
 DEFAULT_SINGULARITY_THRESHOLD = 1e-2
 """Below this ``sigma_min/sigma_max`` of M12 the law refuses to render (accelerations ~ 1/measure)."""
+
+DEFAULT_SR_THRESHOLD = 0.15
+"""Steering's default ``m0``: below this measure the singularity-robust inverse starts damping."""
+DEFAULT_SR_DAMPING = 0.1
+"""Steering's default ``sr_damping``: ``lambda = 0.1 sqrt(tr(M12 M12^T))`` at the singularity itself."""
+
+
+def sr_damping_squared(measure, trace, sr_threshold, sr_damping):
+    """``lambda^2`` of the singularity-robust inverse (module docstring): zero where
+    ``measure >= sr_threshold`` (or ``sr_threshold <= 0``: the exact law), rising quadratically in
+    ``1 - measure / sr_threshold`` to ``sr_damping^2 trace`` at the singularity (``trace`` of
+    ``M12 M12^T``)."""
+    measure = np.asarray(measure, float)
+    if not sr_threshold > 0:
+        return np.zeros_like(measure)
+    x = np.clip(1.0 - measure / sr_threshold, 0.0, 1.0)
+    return sr_damping * sr_damping * np.asarray(trace, float) * x * x
 
 
 class Rendering(NamedTuple):
@@ -55,12 +86,15 @@ def desired_torque(inertia_a, omega_B, domega_B):
     return np.einsum("ij,...j->...i", Ia, domega_B) + np.cross(omega_B, np.einsum("ij,...j->...i", Ia, omega_B))
 
 
-def gram_inverse(M12):
-    """``(M12 M12^T)^-1`` and ``sigma_min/sigma_max`` of ``M12`` from one symmetric eigensolve."""
+def gram_inverse(M12, sr_threshold=0.0, sr_damping=0.0):
+    """``(M12 M12^T + lambda^2 I)^-1`` and ``sigma_min/sigma_max`` of ``M12`` from one symmetric
+    eigensolve; ``lambda = 0`` (the exact inverse) unless the singularity-robust inverse is on
+    (:func:`sr_damping_squared`)."""
     G = M12 @ np.swapaxes(M12, -1, -2)
     lam, V = np.linalg.eigh(G)
     lam = np.maximum(lam, 0.0)
     measure = np.sqrt(lam[..., 0] / np.where(lam[..., -1] > 0, lam[..., -1], 1.0))
+    lam = lam + sr_damping_squared(measure, np.trace(G, axis1=-2, axis2=-1), sr_threshold, sr_damping)[..., None]
     with np.errstate(divide="ignore"):
         inv_lam = np.where(lam > 0, 1.0 / np.where(lam > 0, lam, 1.0), np.inf)
     Ginv = np.einsum("...ik,...k,...jk->...ij", V, inv_lam, V)
@@ -103,7 +137,8 @@ def check_measure(measure, threshold, q=None):
 
 
 def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
-           threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD) -> Rendering:
+           threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
+           sr_damping: float = 0.0) -> Rendering:
     """Eq. (7)-(8) then (6) for a batch of states.
 
     Parameters
@@ -119,6 +154,9 @@ def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
     threshold : float or None
         Singularity threshold on ``sigma_min / sigma_max`` of ``M12``; ``None`` returns the measure
         and possibly non-finite values instead of raising.
+    sr_threshold, sr_damping : float
+        The singularity-robust inverse (module docstring); ``sr_threshold = 0`` (default) is the
+        exact eq. (8).
 
     Returns
     -------
@@ -138,7 +176,7 @@ def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
     domega_B = np.asarray(domega_B, float)
     tau_des = desired_torque(inertia_a, omega_B, domega_B)
     rhs = tau_des - np.einsum("...ij,...j->...i", M11, domega_B) - b[..., :3]
-    Ginv, measure = gram_inverse(M12)
+    Ginv, measure = gram_inverse(M12, sr_threshold, sr_damping)
     if threshold is not None:
         check_measure(measure, threshold, q)
     with np.errstate(invalid="ignore"):

@@ -407,9 +407,13 @@ def _measure(a00, a01, a02, a11, a12, a22):
     return np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
 
 
-def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
+def _law(M, b, Ia, sr, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
     """Eq. (7), (8) then (6) at state ``row`` from ``M`` and the velocity terms ``b[0]``, into that
-    row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`."""
+    row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`.
+
+    ``sr = [sr_threshold, sr_damping]``: the singularity-robust inverse of
+    :mod:`igen_cli.model.rendering` (``lambda^2`` added to the Gram matrix's diagonal below the
+    threshold; ``sr_threshold = 0`` is the exact eq. 8 and costs one comparison)."""
     N = b.shape[1]
     n = N - 3
     wx, wy, wz = OMEGA[row, 0], OMEGA[row, 1], OMEGA[row, 2]
@@ -438,7 +442,18 @@ def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
         g11 += m1 * m1
         g12 += m1 * m2
         g22 += m2 * m2
-    # y = (M12 M12^T)^-1 rhs by LDL^T (the eigensolve of _measure is only for the measure); NaN
+    GRAM[row, 0], GRAM[row, 1], GRAM[row, 2] = g00, g01, g02
+    GRAM[row, 3], GRAM[row, 4], GRAM[row, 5] = g11, g12, g22
+    m0 = sr[0]
+    if m0 > 0.0:
+        x = 1.0 - _measure(g00, g01, g02, g11, g12, g22) / m0
+        if x > 0.0:
+            x = min(x, 1.0)
+            lam2 = sr[1] * sr[1] * (g00 + g11 + g22) * x * x
+            g00 += lam2
+            g11 += lam2
+            g22 += lam2
+    # y = (M12 M12^T + lambda^2 I)^-1 rhs by LDL^T (the eigensolve of _measure is only for the measure); NaN
     # once a direction is lost, where rendering.gram_inverse gives non-finite values too
     d0 = g00
     l10, l20 = g01 / d0, g02 / d0
@@ -461,8 +476,6 @@ def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
         for j in range(n):
             v += M[r + 3 + j] * Q_DDOT[row, j]
         TAU_M[row, i] = v
-    GRAM[row, 0], GRAM[row, 1], GRAM[row, 2] = g00, g01, g02
-    GRAM[row, 3], GRAM[row, 4], GRAM[row, 5] = g11, g12, g22
 
 
 # --------------------------------------------------------------------------------------------------
@@ -472,6 +485,13 @@ def _law(M, b, Ia, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
 # the one-state entry points can take the two packed arrays instead: each argument of a call from
 # Python costs time. The one kernel meant for other compiled code is the public forward_rows (see
 # FastDynamics.kernel); everything with a leading underscore is private to the compiled package.
+
+def _sr(ti, tf):
+    """The singularity-robust inverse's ``[sr_threshold, sr_damping]``: the two floats after the
+    total mass at the end of the packed ``tf`` (:func:`igen_cli.model.compiled.layout.pack`)."""
+    nb = ti.shape[1]
+    return tf[20 * nb + 10:20 * nb + 12]
+
 
 def _unpack(ti, tf):
     """Tree args and the 3x3 ``Ia`` as views of the packed arrays (the layout of
@@ -483,7 +503,7 @@ def _unpack(ti, tf):
 
 
 def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                 origin0, Ia, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
+                 origin0, Ia, sr, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
     """The rendering law at every row of the state arrays, into the same rows of the outputs."""
     nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
     (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
@@ -498,7 +518,7 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
                      ms, hs, Js, v0, L, H, P, M)
         _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
                       OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
-        _law(M, b, Ia, OMEGA, DOMEGA, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
+        _law(M, b, Ia, sr, OMEGA, DOMEGA, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
     # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
     # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
     for k in range(B):
@@ -525,7 +545,7 @@ def _render_one(ti, tf, q, omega, q_dot, domega, buf):
     n = q.shape[0]
     out = np.empty(2 * n + 4)
     _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                 origin0, Ia, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
+                 origin0, Ia, _sr(ti, tf), q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
                  domega.reshape((1, 3)), buf, out[0:n].reshape((1, n)), out[n:2 * n].reshape((1, n)),
                  out[2 * n:2 * n + 3].reshape((1, 3)), out[2 * n + 3:2 * n + 4])
     return out
@@ -648,6 +668,7 @@ _mass_matrix = njit(**_JIT)(_mass_matrix)
 _newton_euler = njit(**_JIT)(_newton_euler)
 _measure = njit(**_JIT)(_measure)
 _law = njit(**_JIT)(_law)
+_sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
 _render_rows = njit(**_JIT)(_render_rows)
 _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
-from .kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows, _scratch_size, _unpack
+from .kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows, _scratch_size, _sr, _unpack
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
 from .layout import stack_rows as _stack
@@ -31,6 +31,10 @@ class FastRenderer:
     threshold : float or None
         The singularity threshold on ``sigma_min / sigma_max`` of M12; ``None`` disables the check
         (the measure is returned and the accelerations may be non-finite).
+    sr_threshold, sr_damping : float
+        The singularity-robust inverse (:mod:`igen_cli.model.rendering`), packed at the end of
+        ``tf`` so that every kernel taking the packed tree (the bench's reference step) uses it;
+        ``0`` (default): the exact eq. (8).
 
     Raises
     ------
@@ -39,7 +43,8 @@ class FastRenderer:
     """
 
     def __init__(self, tree: RigidBodyTree, inertia_a,
-                 threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD):
+                 threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
+                 sr_damping: float = 0.0):
         Ia = np.array(inertia_a, dtype=np.float64)
         if Ia.shape != (3, 3):
             raise ValueError(f"inertia_a: expected a 3x3 matrix, got shape {Ia.shape}")
@@ -49,8 +54,12 @@ class FastRenderer:
         self.threshold = None if threshold is None else float(threshold)
         self.n = tree.n_motors
         self.nb = len(tree.bodies)
-        self._ti, self._tf = _pack(tree, Ia)
+        if not (sr_threshold >= 0 and sr_damping >= 0):
+            raise ValueError(f"sr_threshold and sr_damping must be >= 0, got {sr_threshold!r}, {sr_damping!r}")
+        self.sr = (float(sr_threshold), float(sr_damping))
+        self._ti, self._tf = _pack(tree, Ia, self.sr)
         *self._tree_args, self._Ia = getattr(_unpack, "py_func", _unpack)(self._ti, self._tf)  # a plain function under NUMBA_DISABLE_JIT
+        self._sr = getattr(_sr, "py_func", _sr)(self._ti, self._tf)
         self._tree_args = tuple(self._tree_args)
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
 
@@ -100,7 +109,7 @@ class FastRenderer:
                                       (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
         B = Q.shape[0]
         q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
-        _render_rows(*self._tree_args, self._Ia, Q, W, QD, DW, self._buf, q_ddot, tau_m, tau_des, measure)
+        _render_rows(*self._tree_args, self._Ia, self._sr, Q, W, QD, DW, self._buf, q_ddot, tau_m, tau_des, measure)
         if self.threshold is not None and not (measure >= self.threshold).all():
             check_measure(measure, self.threshold, Q)
         return (q_ddot.reshape(lead + (n,)), tau_m.reshape(lead + (n,)), tau_des.reshape(lead + (3,)),
