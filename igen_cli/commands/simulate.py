@@ -23,10 +23,15 @@ from .options import with_scenario
               show_default=True, help="Directory for timeseries.csv, summary.json (and plot.png).")
 @click.option("--plot", is_flag=True, help="Also write plot.png: rendered vs prescribed torque, motor speeds/torques.")
 @click.option("--replay", is_flag=True, help="Adams-style check: apply the torques to the forward dynamics.")
-@click.option("--washout", "use_washout", is_flag=True,
-              help="Add the washout of the device's tuning: section (igen tune --write) to the rendering law.")
+@click.option("--washout", "use_washout", is_flag=False, flag_value="tuning", default=None,
+              type=click.Choice(["tuning", "auto"]), metavar="[auto]",
+              help="Add a washout to the rendering law: alone, the device's tuning: section (igen tune --write); "
+                   "'--washout auto' designs one for this device and motion first (seconds) and renders with the "
+                   "singularity-robust inverse on (docs/real-motions.md).")
+@click.option("--steering/--no-steering", "use_steering", default=None,
+              help="The singularity-robust inverse near gimbal lock (default: on with --washout auto, else off).")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the table.")
-def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_json):
+def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_steering, as_json):
     """Render a prescribed inertia on DEVICE (built-in name or YAML path; default dgg).
 
     With no options this is the paper's Fig. 3 scenario: rotation about [2, 1, -2] by
@@ -41,28 +46,49 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, as_js
       igen simulate --scenario scenarios/paper-fig3.yaml --motion-csv imu.csv
       igen simulate flywheels --motion-csv Gyroscope.csv --motion-rotation -y,x,z --strict
       igen simulate --motion-csv log.csv --motion-columns t=ms,x=gx,y=gy,z=gz,t_unit=ms,unit=deg/s
+      igen simulate dgg --motion-csv Gyroscope.csv --inertia-ratio 1.5 --washout auto
     """
     limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
                  "the output's length in samples (--rate x --duration)")
     dev = load_device(device)
-    washout = None
-    if use_washout:
+    washout, design, steering = None, None, None
+    if use_steering or (use_steering is None and use_washout == "auto"):
+        from ..control.steering import Steering
+        steering = Steering()
+    if use_washout == "tuning":
         from ..sim.washout import Washout
         washout = Washout.from_device(dev)
+    elif use_washout == "auto":
+        from ..sim.washout import design_for_motion
+        with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+            task = bar.add_task("design", total=1)
+            design = design_for_motion(dev, scenario, steering,
+                                       progress=lambda done, total: bar.update(task, completed=done, total=total))
+        washout = design.washout
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("sim", total=scenario.duration_s)
         result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t),
-                          washout=washout)
+                          washout=washout, steering=steering)
     summary = write_simulation(result, out_dir)
+    if steering is not None:
+        summary["steering"] = result.steering
+    if design is not None:
+        summary["washout_design"] = design.describe()
     from ..sim.verdict import RENDERING_ERROR_CODE, device_tolerance, judge_simulation
     verdict = judge_simulation(result, device_tolerance(dev)) if result.t.size >= 2 else None
     if verdict is not None:
+        from ..sim.verdict import band_error
+        verdict["band_0p5_5hz_error"] = band_error(result.t, result.tau_a, result.tau_des)
         summary["verdict"] = verdict
         if result.success and not verdict["ok"]:
             summary["status"] = "rendering-error"
             summary["message"] = "rendered torque outside its tolerance: " + ", ".join(verdict["failed"])
-        write_json(out_dir / "summary.json", summary)
+    if design is not None and not design.feasible and result.success:
+        summary["status"] = "rendering-error"
+        summary["message"] = "washout auto: " + design.message
+    write_json(out_dir / "summary.json", summary)
     if plot:
         from ..report.plots import plot_simulation
         summary["plot"] = str(plot_simulation(result, out_dir / "plot.png"))
@@ -117,8 +143,19 @@ def _print_summary(s, out_dir):
         checks.append((f"verdict: tau_a vs eq. 7, in band < {v['tolerance']['in_band_hz']:g} Hz / full band "
                        f"(tol {v['tolerance']['in_band_error']:.0%} / {v['tolerance']['full_band_error']:.0%})",
                        f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}" + ("" if v["ok"] else " OUTSIDE")))
-    if s.get("washout"):
-        checks.append(("washout: max|tau_a - tau_des (eq. 7)| / max|tau_des|", r.get("washout_torque_deviation")))
+    if v and v.get("band_0p5_5hz_error") is not None:
+        checks.append(("user's torque vs eq. 7, rms error in 0.5-5 Hz", f"{v['band_0p5_5hz_error']:.1%}"))
+    if s.get("washout") or s.get("steering"):
+        checks.append(("washout/steering: max|tau_a - tau_des (eq. 7)| / max|tau_des|", r.get("torque_deviation")))
+    wd = s.get("washout_design")
+    if wd:
+        cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items())
+        checks.append((f"washout auto ({len(wd['candidates'])} candidates, {wd['compute_s']:.1f} s): cutoffs",
+                       cut + ("" if wd["feasible"] else " (NOT feasible)")))
+    if s.get("steering"):
+        sr = s["steering"]["singularity_robust_inverse"]
+        checks.append(("steering: singularity-robust inverse below sigma ratio / damping",
+                       f"{sr['sr_threshold']:g} / {sr['sr_damping']:g}"))
     cs = s.get("closest_singularity")
     if cs:
         checks.append((f"closest to singular (sigma ratio of M12) at t = {cs['t_s']:.3f} s", cs["measure"]))

@@ -203,3 +203,69 @@ def rendered_inertia(tree, inertia_a, motor_response, f_hz, q=None, tolerance=0.
         run = max(runs, key=lambda r: np.log(f_hz[r[-1]] / f_hz[r[0]]) if r.size > 1 else 0.0)
         band = (float(f_hz[run[0]]), float(f_hz[run[-1]]))
     return InertiaResponse(np.asarray(f_hz, float), I, err, tolerance, band, M11, Ia)
+
+
+# --------------------------------------------------------------------------------------------------
+# design for one motion (igen simulate --washout auto)
+
+AUTO_CUTOFFS_HZ = (0.02, 0.035, 0.06, 0.1, 0.17, 0.3, 0.5, 0.8, 1.3)
+"""The common cutoffs :func:`design_for_motion` tries (log-spaced, below the 0.5-5 Hz band it protects
+and up to where a second-order high-pass costs the band's lower edge too much)."""
+
+
+@dataclass
+class MotionDesign:
+    """What :func:`design_for_motion` chose, and every candidate it simulated."""
+
+    washout: Washout
+    feasible: bool
+    band_error: float
+    candidates: list                  # [{cutoff_hz, status, utilisation, band_error, feasible}]
+    message: str = ""
+    compute_s: float = 0.0
+
+    def describe(self) -> dict:
+        return {"cutoffs_hz": {m: f.cutoff_hz for m, f in self.washout.filters.items()},
+                "feasible": self.feasible, "band_error": self.band_error, "message": self.message,
+                "candidates": self.candidates, "compute_s": self.compute_s}
+
+
+def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
+                      gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
+                      search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> MotionDesign:
+    """The washout for one motion: the common cutoff, among ``cutoffs_hz``, whose full nonlinear
+    simulation stays inside every motor's limits (with ``margin``) and renders eq. (7) best in the
+    band ``score_fn(result)`` measures (the 0.5-5 Hz error of the user's torque).
+
+    Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
+    inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
+    there, so the lowest feasible cutoff is not the best one; and the band error is not monotonic in
+    the cutoff. Why fast (seconds): the candidates are simulated at loose tolerances
+    (``search_rtol``) on a coarse output grid (``search_rate_hz``); the caller renders the chosen one
+    at the scenario's own tolerances. ``progress(done, total)`` after each candidate."""
+    import time
+
+    start = time.perf_counter()
+    lim = limits(device)
+    home = scenario.initial_state(device.tree)[0]
+    search = scenario.with_(rtol=max(scenario.rtol, search_rtol), atol=max(scenario.atol, search_atol),
+                            rate_hz=min(scenario.rate_hz, search_rate_hz))
+    candidates, best = [], None
+    for i, f in enumerate(cutoffs_hz):
+        wo = default_washout(device, scenario, f, gimbal_order, wheel_order, damping)
+        r = simulate_fn(device, search, washout=wo)
+        u = utilisation(r, lim, home, margin)
+        err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+        ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+        candidates.append({"cutoff_hz": f, "status": r.status, "utilisation": u, "band_error": err, "feasible": ok})
+        if ok and (best is None or err < best[1]):
+            best = (wo, err)
+        if progress:
+            progress(i + 1, len(cutoffs_hz))
+    if best is None:
+        wo = default_washout(device, scenario, cutoffs_hz[-1], gimbal_order, wheel_order, damping)
+        return MotionDesign(wo, False, math.inf, candidates,
+                            f"no washout cutoff in {cutoffs_hz[0]:g}-{cutoffs_hz[-1]:g} Hz keeps every motor inside "
+                            f"its limits along this motion (margin {margin:.0%}); the motion is too large for this "
+                            f"device at this inertia and wheel speed", time.perf_counter() - start)
+    return MotionDesign(best[0], True, best[1], candidates, "", time.perf_counter() - start)

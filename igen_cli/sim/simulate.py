@@ -60,6 +60,7 @@ class SimResult:
     stats: dict = field(default_factory=dict)
     washout: dict | None = None        # the washout's per-motor description when on (residuals are then
                                        # against the washout-modified law), else None
+    steering: dict | None = None       # the singularity-robust inverse's parameters when on, else None
 
     @property
     def success(self) -> bool:
@@ -94,9 +95,11 @@ class RenderingLaw:
     (5)-(6) by the numpy reference's Newton-Euler recursion for the residuals: the built-in proof
     compares the kernel with an independent route, never with itself."""
 
-    def __init__(self, tree, inertia_a):
+    def __init__(self, tree, inertia_a, steering=None):
         self.tree, self.inertia_a = tree, np.asarray(inertia_a, float)
-        self.fast = FastRenderer(tree, inertia_a, threshold=None).warmup()  # compile before timing
+        self.steering = steering if steering is not None and steering.active else None
+        sr = self.steering.renderer_args() if self.steering is not None else {}
+        self.fast = FastRenderer(tree, inertia_a, threshold=None, **sr).warmup()  # compile before timing
         self.backend = "numba"
 
     def one(self, q, w, qd, dw):
@@ -173,12 +176,18 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
     return sol, ts[-1], stop, solver.nfev
 
 
-def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None) -> SimResult:
+def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None,
+             steering=None) -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
     ``washout`` (a :class:`~igen_cli.sim.washout.Washout`) adds its restoring accelerations to
     eq. (8)'s; the residuals are then against that modified law, and ``residuals['washout_torque_deviation']``
-    says how far the user's torque moved from eq. (7) because of it."""
+    says how far the user's torque moved from eq. (7) because of it.
+
+    ``steering`` (a :class:`~igen_cli.control.steering.Steering`) switches the law to its
+    singularity-robust inverse: a singular configuration then no longer stops the run (the law stays
+    finite), the residuals are against the damped law and ``residuals['torque_deviation']`` (also
+    with a washout) is how far the user's torque moved from eq. (7)."""
     scenario.check()
     tree = device.tree
     n = tree.n_motors
@@ -186,7 +195,8 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     threshold = scenario.singularity_threshold
     q0, dq0 = scenario.initial_state(tree)
     motion = scenario.motion
-    law = RenderingLaw(tree, Ia)
+    law = RenderingLaw(tree, Ia, steering)
+    robust = law.steering is not None
 
     def rhs(t, y):
         q, qd = y[:n], y[n:]
@@ -209,17 +219,19 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
     measure0 = float(rendering.singularity_measure(tree, q0))
-    if not measure0 >= threshold:   # nothing to integrate; the one sample at t = 0 is still written
+    if not measure0 >= threshold and not robust:   # nothing to integrate; the one sample at t = 0 is written
         sol, t_reached, stop, nfev = None, 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
     else:
         sol, t_reached, stop, nfev = integrate(rhs, y0, scenario.duration_s, scenario.method, scenario.rtol,
-                                               scenario.atol, progress, event=singular)
+                                               scenario.atol, progress, event=None if robust else singular)
     compute_s = time.perf_counter() - start
     t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
     t = t[t <= t_reached]
     y = sol(t).T if sol is not None else y0[None, :]
     result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout)
     result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend}
+    if robust:
+        result.steering = law.steering.describe()
     if stop is not None:
         _describe_stop(result, stop, tree)
     if replay and result.t.size > 1:
@@ -289,13 +301,19 @@ def _law(law, q, omega, dq, domega, t, washout):
     the law's own prediction of the user's torque is ``tau_des + M12 restoring`` (eq. 5)."""
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
-    if washout is None:
+    if washout is None and law.steering is None:
         return r, r.tau_des
-    extra = washout.restoring(q, dq, t)
     M = dynamics.mass_matrix(tree, q)
     mv = lambda A, v: np.einsum("...ij,...j->...i", A, v)  # noqa: E731
-    r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
-    return r, r.tau_des + mv(M[..., :3, 3:], extra)
+    if washout is not None:
+        extra = washout.restoring(q, dq, t)
+        r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
+    if law.steering is None:
+        return r, r.tau_des + mv(M[..., :3, 3:], extra)
+    # the damped law leaves part of eq. 7 unrendered: its own prediction is eq. 5 with the
+    # reference's M and velocity terms (the residual compares it with Newton-Euler)
+    b = dynamics.bias(tree, q, omega, dq)
+    return r, mv(M[..., :3, :3], domega) + mv(M[..., :3, 3:], r.q_ddot) + b[..., :3]
 
 
 def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
@@ -307,9 +325,11 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
     scale = np.abs(r.tau_des).max(initial=0.0)
     err = np.abs(tau[:, :3] - tau_law).max(initial=0.0)
-    if washout is not None:
+    if washout is not None or law.steering is not None:
         dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
-        res.residuals["washout_torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
+        res.residuals["torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
+    if washout is not None:
+        res.residuals["washout_torque_deviation"] = res.residuals["torque_deviation"]
     res.residuals["rendering"] = float(err / scale) if scale > 0 else float(err)
     res.residuals["motor_torque"] = float(np.abs(tau[:, 3:] - r.tau_m).max(initial=0.0)
                                           / max(np.abs(r.tau_m).max(initial=0.0), 1e-300))
@@ -363,11 +383,13 @@ def replay_check(device, scenario, law, sol, t_end, washout=None):
         q, qd = y[:n], y[n:]
         w, dw = motion(t)
         qdd, tau_m, tau_des, _ = fast.render_one(q, w, qd, dw)
-        if washout is None:
+        if washout is None and law.steering is None:
             return tau_des, tau_m
-        # eq. (5)-(6) at the washout-modified accelerations: tau_a = tau_des + M12 restoring,
+        # eq. (5)-(6) at the washout-modified (or damped) accelerations: tau_a = tau_des + M12 restoring,
         # tau_m + M22 restoring (as _law, without forming M)
-        tau = fast.inverse_dynamics_one(q, w, qd, dw, qdd + np.asarray(washout.restoring(q, qd, t), float))
+        if washout is not None:
+            qdd = qdd + np.asarray(washout.restoring(q, qd, t), float)
+        tau = fast.inverse_dynamics_one(q, w, qd, dw, qdd)
         return tau[:3], tau[3:]
 
     def rhs(t, x):

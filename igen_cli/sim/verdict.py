@@ -98,7 +98,8 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     t = np.asarray(t, float)
     r, p = np.asarray(rendered, float), np.asarray(prescribed, float)
     e = r - p
-    out = {"tolerance": {k: tol[k] for k in ("in_band_error", "full_band_error", "in_band_hz", "window_s")},
+    out = {"tolerance": {k: tol[k] for k in ("in_band_error", "full_band_error", "in_band_hz", "window_s",
+                                             "in_band_low_hz") if k in tol},
            "samples": int(t.size)}
     if t.size < 2:
         out.update(ok=False, failed=["no samples to judge"])
@@ -106,7 +107,13 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     rate = (t.size - 1) / max(t[-1] - t[0], 1e-12)
     floor = tol["min_prescribed_Nm"]
     ref = max(_rms(p), floor)
-    lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
+    low = tol.get("in_band_low_hz")
+    if low:     # a washout's run: judged over [low, in_band_hz] (it removes what is below, by design)
+        lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
+        if lp_e is not None:
+            lp_e, lp_p = _filter(lp_e, rate, low, "high"), _filter(lp_p, rate, low, "high")
+    else:
+        lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
     if lp_e is None:        # too short to separate the band: judge everything as in band
         lp_e, lp_p = e, p
     ref_band = max(_rms(lp_p), floor)
@@ -139,6 +146,26 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     return out
 
 
+WASHOUT_BAND_HZ = (0.5, 5.0)
+"""The band a washout protects (issue 10): it removes, by design, what lies below its cutoffs."""
+
+
+def band_error(t, rendered, prescribed, band_hz=WASHOUT_BAND_HZ, floor_Nm=1e-3):
+    """``rms(BP(e)) / rms(BP(tau_7))`` with ``BP`` a zero-phase 4th-order Butterworth band-pass over
+    ``band_hz``: the rendering error where the hand feels inertia and a washout does not reach
+    (NaN when the run is too short to filter)."""
+    from scipy.signal import butter, sosfiltfilt
+    t = np.asarray(t, float)
+    if t.size < 30:
+        return float("nan")
+    rate = (t.size - 1) / max(t[-1] - t[0], 1e-12)
+    lo, hi = band_hz[0], min(band_hz[1], 0.45 * rate)
+    sos = butter(4, [lo, hi], btype="band", fs=rate, output="sos")
+    p = np.asarray(prescribed, float)
+    e = sosfiltfilt(sos, np.asarray(rendered, float) - p, axis=0)
+    return _rms(e) / max(_rms(sosfiltfilt(sos, p, axis=0)), floor_Nm)
+
+
 RENDERING_ERROR_CODE = 21
 """Exit code of a run (``igen run``, ``igen simulate``) that completed outside its tolerance."""
 
@@ -159,7 +186,12 @@ def judge_simulation(result, tolerance) -> dict:
     """The verdict on a :class:`~igen_cli.sim.simulate.SimResult`: the user's torque the law
     produces (``tau_a``, eq. 5; with a washout, the washout-modified law's) against eq. 7
     (``tau_des``) along the prescribed motion. Without a washout it is met by construction (up to
-    the integration residual); with one it says what the washout costs in rendering."""
+    the integration residual); with one it says what the washout costs in rendering, in band over
+    :data:`WASHOUT_BAND_HZ` (0.5-5 Hz: the washout removes what lies below its cutoffs by design,
+    the trade it is chosen for) and over the full band."""
+    if result.washout is not None:
+        tolerance = {**(default_tolerance() if tolerance is None else tolerance),
+                     "in_band_low_hz": WASHOUT_BAND_HZ[0]}
     out = judge(result.t, result.tau_a, result.tau_des, tolerance)
     out["judged_on"] = ["model"]
     out["reference"] = "eq. 7 along the prescribed motion"
