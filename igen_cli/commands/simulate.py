@@ -140,7 +140,9 @@ def _print_summary(s, out_dir):
               ("peak prescribed torque |tau_des| (mN m)", s["max_tau_des_Nm"] * 1e3)]
     v = s.get("verdict")
     if v:
-        checks.append((f"verdict: tau_a vs eq. 7, in band < {v['tolerance']['in_band_hz']:g} Hz / full band "
+        lo = v["tolerance"].get("in_band_low_hz")
+        band = f"{lo:g}-{v['tolerance']['in_band_hz']:g} Hz" if lo else f"< {v['tolerance']['in_band_hz']:g} Hz"
+        checks.append((f"verdict: tau_a vs eq. 7, in band {band} / full band "
                        f"(tol {v['tolerance']['in_band_error']:.0%} / {v['tolerance']['full_band_error']:.0%})",
                        f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}" + ("" if v["ok"] else " OUTSIDE")))
     if v and v.get("band_0p5_5hz_error") is not None:

@@ -88,12 +88,19 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
                           f"{dev.path}", soft_wrap=True)
     extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     washout = Washout.from_device(dev) if use_washout else None
-    with err_console.status("tuning", spinner="dots") as status:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    with Progress(TextColumn("tuning: {task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task("start", total=None)
+
+        def progress(text, done=None, total=None):
+            bar.update(task, description=text, **({} if done is None else {"completed": done, "total": total}))
+
         result = tune(dev, scenario, extra, drive=drive, loop_rate_hz=loop_rate_hz,
                       delay_s=None if delay_ms is None else delay_ms * 1e-3, washout=washout, margin=margin,
                       min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
                       wheel_order=wheel_order, damping=damping, torque_tolerance=max_torque_error,
-                      progress=None if as_json else lambda text: status.update(f"tuning: {text}"))
+                      progress=None if as_json else progress)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))

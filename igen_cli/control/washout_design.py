@@ -74,7 +74,7 @@ class CutoffSelection:
 
 
 def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, gimbal_order=2, wheel_order=1,
-                   damping=BUTTERWORTH, iterations=8, simulate_fn=None) -> CutoffSelection:
+                   damping=BUTTERWORTH, iterations=8, simulate_fn=None, progress=None) -> CutoffSelection:
     """The lowest washout cutoff per motor that keeps every motor inside its limits with ``margin``
     in every scenario, by simulating the full nonlinear model (eq. 8 plus the washout).
 
@@ -85,6 +85,9 @@ def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, g
     Feasibility is assumed monotonic in each cutoff (a faster washout moves less); the result is
     checked by a final simulation of every scenario. If even ``f_max_hz`` is not enough, the
     selection is returned with ``feasible=False`` and the peaks at ``f_max_hz``.
+
+    ``progress(done, expected)`` after every simulation (``expected`` is the usual count,
+    ``(2 + iterations) (1 + n_motors) + 1`` per scenario; an early exit needs fewer).
     """
     if simulate_fn is None:
         raise IgenError("select_cutoffs needs simulate_fn (igen_cli.sim.simulate.simulate)")
@@ -92,12 +95,15 @@ def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, g
     base = default_washout(device, scenarios[0], f_max_hz, gimbal_order, wheel_order, damping)
     homes = [sc.initial_state(device.tree)[0] for sc in scenarios]
     count = [0]
+    expected = ((2 + iterations) * (1 + device.tree.n_motors) + 2) * len(scenarios)
 
     def run(wo):
         results = []
         for sc, home in zip(scenarios, homes):
             count[0] += 1
             r = simulate_fn(device, sc, washout=wo)
+            if progress:
+                progress(count[0], expected)
             results.append((r, utilisation(r, lim, home, margin)))
         return results
 
@@ -261,7 +267,24 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         if ok and (best is None or err < best[1]):
             best = (wo, err)
         if progress:
-            progress(i + 1, len(cutoffs_hz))
+            progress(i + 1, 2 * len(cutoffs_hz))
+    wheels = [m for m in device.tree.motors if m in device.tree.wheels]
+    if best is not None and wheels and len(wheels) < len(device.tree.motors):
+        # then the wheels' own cutoff, the gimbals' fixed (a wheel's speed washout and a gimbal's
+        # angle washout cost the band differently)
+        common = best[0]
+        for f in cutoffs_hz:
+            wo = common.with_cutoffs({m: f for m in wheels})
+            r = simulate_fn(device, search, washout=wo)
+            u = utilisation(r, lim, home, margin)
+            err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+            ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+            candidates.append({"cutoff_hz": f, "motors": wheels, "status": r.status, "utilisation": u,
+                               "band_error": err, "feasible": ok})
+            if ok and err < best[1]:
+                best = (wo, err)
+            if progress:
+                progress(len(candidates), 2 * len(cutoffs_hz))
     if best is None:
         wo = default_washout(device, scenario, cutoffs_hz[-1], gimbal_order, wheel_order, damping)
         return MotionDesign(wo, False, math.inf, candidates,

@@ -141,24 +141,34 @@ class TuneResult:
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
          washout=None, margin=0.1, min_cutoff_hz=0.02, max_cutoff_hz=5.0, gimbal_order=2, wheel_order=1,
          damping=BUTTERWORTH, washout_iterations=8, torque_tolerance=TORQUE_ERROR_TOLERANCE,
-         progress=None) -> TuneResult:
+         progress=None, search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> TuneResult:
     """Design the washout and the position loops of every motor of ``device`` for ``scenario``
     (the washout also keeps the limits in ``extra_scenarios``); see the module docstring.
     ``torque_tolerance``: the largest rendered-torque error (fraction of max|tau_des|) that still
     counts as success.
 
-    ``washout``: a ready :class:`Washout` to use instead of selecting the cutoffs."""
+    ``washout``: a ready :class:`Washout` to use instead of selecting the cutoffs.
+
+    ``progress(text, done=None, total=None)``: called at each stage and after each simulation of
+    the washout search. The search's simulations run at ``search_rtol``/``search_atol`` (or the
+    scenario's, if looser) on a ``search_rate_hz`` output grid: the limits they check are peaks, which
+    a 1e-6 tolerance gives to far better than the margin, at a fraction of the cost (a 20 s log: minutes to seconds); the
+    reference the loops are designed on uses the scenario's own tolerances."""
     rate, delay = loop_settings(device)
     rate = loop_rate_hz or rate
     delay = delay if delay_s is None else delay_s
     Ts = 1.0 / rate
-    say = progress or (lambda text: None)
+    say = progress or (lambda text, done=None, total=None: None)
     ps = plants(device, drive)
     selection = None
     if washout is None:
         say("washout: selecting cutoffs (nonlinear simulations)")
-        selection = select_cutoffs(device, [scenario, *extra_scenarios], margin, min_cutoff_hz, max_cutoff_hz,
-                                   gimbal_order, wheel_order, damping, washout_iterations, simulate_fn=simulate)
+        loose = [sc.with_(rtol=max(sc.rtol, search_rtol), atol=max(sc.atol, search_atol),
+                          rate_hz=min(sc.rate_hz, search_rate_hz))
+                 for sc in [scenario, *extra_scenarios]]
+        selection = select_cutoffs(device, loose, margin, min_cutoff_hz, max_cutoff_hz,
+                                   gimbal_order, wheel_order, damping, washout_iterations, simulate_fn=simulate,
+                                   progress=lambda done, total: say("washout: simulations", done, total))
         washout = selection.washout
     say("reference trajectory")
     sim = simulate(device, scenario, washout=washout)

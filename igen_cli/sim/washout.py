@@ -27,12 +27,21 @@ def select_cutoffs(device, scenarios, *args, simulate_fn=None, **kwargs) -> Cuto
 
 def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) -> MotionDesign:
     """:func:`igen_cli.control.washout_design.design_for_motion` with the full nonlinear simulation
-    (with ``steering``, the singularity-robust inverse) and the 0.5-5 Hz band error of the user's
-    torque against eq. (7) (:func:`igen_cli.sim.verdict.band_error`) as its score."""
-    from .verdict import band_error
+    (with ``steering``, the singularity-robust inverse) and the rendering verdict as its score: the
+    worst of the verdict's ratios (in band 0.5-5 Hz, full band, worst windows) to their tolerances
+    (:func:`igen_cli.sim.verdict.judge_simulation`; <= 1 is ``ok``)."""
+    from .verdict import device_tolerance, judge_simulation
 
     def sim(dev, sc, washout):
         return simulate(dev, sc, washout=washout, steering=steering)
 
-    return _design_for_motion(device, scenario, sim, lambda r: band_error(r.t, r.tau_a, r.tau_des),
-                              progress=progress, **kwargs)
+    tol = device_tolerance(device)
+
+    def score(r):
+        """The verdict's worst ratio to its tolerance (<= 1: ok), in band over 0.5-5 Hz."""
+        v = judge_simulation(r, tol)
+        ti, tf = v["tolerance"]["in_band_error"], v["tolerance"]["full_band_error"]
+        return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
+                   v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
+
+    return _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
