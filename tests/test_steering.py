@@ -144,13 +144,38 @@ def test_washout_auto_keeps_gimbals_in_range_with_net_rotation(tmp_path):
     assert "band_0p5_5hz_error" in s["verdict"]
 
 
-def test_washout_flag_alone_keeps_its_meaning(tmp_path):
-    res = CliRunner().invoke(cli, ["simulate", "dgg", "--washout", "--duration", "0.2", "--out", str(tmp_path),
-                                   "--json"])
-    assert "tuning" in res.output or res.exit_code in (0, 21), res.output   # the device's tuning: section
-    if res.exit_code == 0 or res.exit_code == 21:
-        s = json.loads(res.stdout)
-        assert "washout_design" not in s and "steering" not in s
+def _tuned_dgg(tmp_path, steering=None):
+    from pathlib import Path
+    text = Path(load_device("dgg").path).read_text()
+    text += ("tuning:\n  motors:\n    gimbal1: {washout: {order: 2, cutoff_hz: 0.5}}\n"
+             "    gimbal2: {washout: {order: 2, cutoff_hz: 0.5}}\n")
+    if steering:
+        text += "  steering: " + steering + "\n"
+    path = tmp_path / "dgg-tuned.yaml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("steering, expected", [(None, None), ("{sr_threshold: 0.2}", 0.2)])
+def test_washout_flag_alone_keeps_its_meaning(tmp_path, steering, expected):
+    """``--washout`` alone: the tuning: section's washout (no design), and its steering entry if any."""
+    dev = _tuned_dgg(tmp_path, steering)
+    res = CliRunner().invoke(cli, ["simulate", dev, "--washout", "--duration", "0.3", "--rate", "200",
+                                   "--out", str(tmp_path / "out"), "--json"])
+    assert res.exit_code in (0, 21), res.output
+    s = json.loads(res.stdout)
+    assert "washout_design" not in s
+    assert s["washout"]["gimbal1"]["cutoff_hz"] == 0.5
+    if expected is None:
+        assert "steering" not in s
+    else:
+        assert s["steering"]["singularity_robust_inverse"]["sr_threshold"] == expected
+
+
+def test_steering_entry_is_validated(tmp_path):
+    res = CliRunner().invoke(cli, ["simulate", _tuned_dgg(tmp_path, "{sr_threshold: 2}"), "--washout",
+                                   "--duration", "0.3", "--out", str(tmp_path / "out")])
+    assert res.exit_code == 1 and "tuning.steering.sr_threshold" in res.output, res.output
 
 
 def test_tune_reports_progress_per_simulation():

@@ -29,7 +29,8 @@ from .options import with_scenario
                    "'--washout auto' designs one for this device and motion first (seconds) and renders with the "
                    "singularity-robust inverse on (docs/real-motions.md).")
 @click.option("--steering/--no-steering", "use_steering", default=None,
-              help="The singularity-robust inverse near gimbal lock (default: on with --washout auto, else off).")
+              help="The singularity-robust inverse near gimbal lock (default: on with --washout auto; with --washout, "
+                   "the tuning: section's steering entry; else off).")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the table.")
 def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_steering, as_json):
     """Render a prescribed inertia on DEVICE (built-in name or YAML path; default dgg).
@@ -58,6 +59,9 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if use_washout == "tuning":
         from ..sim.washout import Washout
         washout = Washout.from_device(dev)
+        if use_steering is None:            # the tuning: section's steering entry, if it has one
+            from ..control.steering import Steering
+            steering = Steering.from_device(dev)
     elif use_washout == "auto":
         from ..sim.washout import design_for_motion
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),

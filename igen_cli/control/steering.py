@@ -52,6 +52,14 @@ class Steering:
                 "null_space": None}
 
     @classmethod
+    def from_device(cls, device):
+        """The device's ``tuning.steering`` entry (validated, errors located in the file), or None."""
+        from .tuning import validate_tuning
+        tuning = validate_tuning(device)
+        entry = None if tuning is None else tuning.get("steering")
+        return None if entry is None else cls(float(entry["sr_threshold"]), float(entry["sr_damping"]))
+
+    @classmethod
     def from_section(cls, section):
         """From a ``steering:`` mapping ``{sr_threshold, sr_damping}`` (a ``tuning:``/``bench:`` key)."""
         if section is None:

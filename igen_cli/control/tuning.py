@@ -42,12 +42,22 @@ MOTOR_TUNING_SCHEMA = Mapping({
     "margins": Anything(default=None, doc="informative: worst-configuration margins at design time"),
     "washout": Anything(default=None, doc="the washout (order, cutoff_hz, damping, home_deg | nominal_speed_rpm)"),
 })
+STEERING_SCHEMA = Mapping({
+    "sr_threshold": Number(default=0.15, minimum=0.0, maximum=0.99,
+                           doc="sigma_min/sigma_max of M12 below which the singularity-robust inverse damps (0: off)"),
+    "sr_damping": Number(default=0.1, minimum=0.0, maximum=10.0,
+                         doc="damping at the singularity, relative to sqrt(tr(M12 M12^T))"),
+})
+"""The ``tuning.steering`` entry: the rendering law's singularity-robust inverse (docs/real-motions.md)."""
+
 TUNING_SCHEMA = Mapping({
     "loop_rate_hz": Number(default=None, positive=True, doc="rate the gains were designed for"),
     "sensing_delay_ms": Number(default=None, minimum=0.0, doc="delay the gains were designed for"),
     "scenario": String(default=None, doc="informative: the scenario of the design"),
     "inertia_band_hz": Anything(default=None, doc="informative: band where I(jw) is within 10% of I_a"),
     "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
+    "steering": Mapping(STEERING_SCHEMA.fields, default=None,
+                        doc="the singularity-robust inverse {sr_threshold, sr_damping} (simulate and the bench)"),
 })
 """A device's ``tuning:`` section, as ``igen tune --write`` writes it (README, igen tune)."""
 
