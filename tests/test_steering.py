@@ -105,7 +105,7 @@ def test_steering_lets_simulate_cross_gimbal_lock():
     assert steered.measure.min() < 0.01                     # it went through gimbal lock
     assert steered.residuals["rendering"] < 1e-8
     assert steered.residuals["torque_deviation"] > 0.1     # and says what that cost against eq. 7
-    assert steered.steering["singularity_robust_inverse"]["sr_threshold"] == SR["sr_threshold"]
+    assert steered.steering["singularity_robust_inverse"]["sr_threshold"] == rendering.DEFAULT_SR_THRESHOLD
 
 
 def _net_rotation_log(path, duration_s=6.0, rate_hz=200.0):

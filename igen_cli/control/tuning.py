@@ -43,9 +43,9 @@ MOTOR_TUNING_SCHEMA = Mapping({
     "washout": Anything(default=None, doc="the washout (order, cutoff_hz, damping, home_deg | nominal_speed_rpm)"),
 })
 STEERING_SCHEMA = Mapping({
-    "sr_threshold": Number(default=0.15, minimum=0.0, maximum=0.99,
+    "sr_threshold": Number(default=0.05, minimum=0.0, maximum=0.99,
                            doc="sigma_min/sigma_max of M12 below which the singularity-robust inverse damps (0: off)"),
-    "sr_damping": Number(default=0.1, minimum=0.0, maximum=10.0,
+    "sr_damping": Number(default=0.03, minimum=0.0, maximum=10.0,
                          doc="damping at the singularity, relative to sqrt(tr(M12 M12^T))"),
 })
 """The ``tuning.steering`` entry: the rendering law's singularity-robust inverse (docs/real-motions.md)."""

@@ -39,10 +39,10 @@ from .tree import RigidBodyTree
 DEFAULT_SINGULARITY_THRESHOLD = 1e-2
 """Below this ``sigma_min/sigma_max`` of M12 the law refuses to render (accelerations ~ 1/measure)."""
 
-DEFAULT_SR_THRESHOLD = 0.15
+DEFAULT_SR_THRESHOLD = 0.05
 """Steering's default ``m0``: below this measure the singularity-robust inverse starts damping."""
-DEFAULT_SR_DAMPING = 0.1
-"""Steering's default ``sr_damping``: ``lambda = 0.1 sqrt(tr(M12 M12^T))`` at the singularity itself."""
+DEFAULT_SR_DAMPING = 0.03
+"""Steering's default ``sr_damping``: ``lambda = 0.03 sqrt(tr(M12 M12^T))`` at the singularity itself."""
 
 
 def sr_damping_squared(measure, trace, sr_threshold, sr_damping):
