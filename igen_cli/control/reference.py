@@ -22,6 +22,10 @@ Within the tick the frame's rate is extrapolated with the estimated acceleration
 (:func:`igen_cli.control.washout.restoring_term`) is added at every stage, and the four stages are
 four calls of the compiled rendering law, inside one compiled call. Numba's cache keys a kernel on
 its own file only: after editing ``model/compiled/kernels.py``, touch this file (as ``bench/plant.py``).
+
+The law is the renderer's: with the singularity-robust inverse packed into ``tf``
+(``FastRenderer(..., sr_threshold=, sr_damping=)``, issue 10, docs/real-motions.md) every stage
+uses it (last edited with the kernels' ``_sr`` parameters: this file's cache must not predate them).
 """
 
 from __future__ import annotations
