@@ -188,3 +188,24 @@ def test_tune_reports_progress_per_simulation():
     assert counted and [c[1] for c in counted] == list(range(1, len(counted) + 1))
     assert all(c[2] >= 1 for c in counted)
     assert any(c[0].startswith("loop") for c in calls)
+
+
+def test_bench_reference_step_gets_the_robust_inverse_through_the_packed_tree():
+    """``advance_reference`` (the bench's RK4 tick) takes the renderer's ``ti, tf``: the robust
+    inverse packed there bounds its step at gimbal lock, where the exact law's step blows up."""
+    from igen_cli.control.reference import advance_reference
+    dev = load_device("dgg")
+    tree = dev.tree
+    n = tree.n_motors
+    Ia = 1.5 * np.asarray(dev.reference_inertia)
+    w, dw = np.array([1.0, -2.0, 0.5]), np.array([3.0, 1.0, -4.0])
+    steps = {}
+    for name, sr in (("exact", {}), ("robust", SR)):
+        fr = FastRenderer(tree, Ia, threshold=None, **sr)
+        ref = np.array([[0.3, np.pi / 2, 0.0], [0.5, 0.2, 52.0]])
+        out = np.empty(2 * n + 4)
+        advance_reference(fr._ti, fr._tf, ref, w, dw, np.zeros((5, n)), 0.0, 1e-3, fr._buf, out)
+        steps[name] = out[:n]
+    assert np.isfinite(steps["robust"]).all()
+    assert np.abs(steps["robust"]).max() < 1e6
+    assert not (np.isfinite(steps["exact"]).all() and np.abs(steps["exact"]).max() < 1e6)
