@@ -257,6 +257,9 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     search = scenario.with_(rtol=max(scenario.rtol, search_rtol), atol=max(scenario.atol, search_atol),
                             rate_hz=min(scenario.rate_hz, search_rate_hz))
     candidates, best = [], None
+    n_gimbals = sum(m not in device.tree.wheels for m in device.tree.motors)
+    n_wheel_scan = 1 if 0 < n_gimbals < device.tree.n_motors else 0
+    expected = len(cutoffs_hz) * (1 + n_wheel_scan) + (n_gimbals * (len(cutoffs_hz) - 1) if n_gimbals > 1 else 0)
     for i, f in enumerate(cutoffs_hz):
         wo = default_washout(device, scenario, f, gimbal_order, wheel_order, damping)
         r = simulate_fn(device, search, washout=wo)
@@ -267,7 +270,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         if ok and (best is None or err < best[1]):
             best = (wo, err)
         if progress:
-            progress(i + 1, 2 * len(cutoffs_hz))
+            progress(i + 1, expected)
     wheels = [m for m in device.tree.motors if m in device.tree.wheels]
     if best is not None and wheels and len(wheels) < len(device.tree.motors):
         # then the wheels' own cutoff, the gimbals' fixed (a wheel's speed washout and a gimbal's
@@ -284,7 +287,26 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
             if ok and err < best[1]:
                 best = (wo, err)
             if progress:
-                progress(len(candidates), 2 * len(cutoffs_hz))
+                progress(len(candidates), expected)
+    gimbals = [m for m in device.tree.motors if m not in device.tree.wheels]
+    if best is not None and len(gimbals) > 1:
+        # then each gimbal's own cutoff, the others fixed (one gimbal's range binds, the other's need not)
+        for m in gimbals:
+            chosen = best[0]
+            for f in cutoffs_hz:
+                if f == chosen.filters[m].cutoff_hz:
+                    continue
+                wo = chosen.with_cutoffs({m: f})
+                r = simulate_fn(device, search, washout=wo)
+                u = utilisation(r, lim, home, margin)
+                err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+                ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+                candidates.append({"cutoff_hz": f, "motors": [m], "status": r.status, "utilisation": u,
+                                   "band_error": err, "feasible": ok})
+                if ok and err < best[1]:
+                    best = (wo, err)
+                if progress:
+                    progress(len(candidates), expected)
     if best is None:
         wo = default_washout(device, scenario, cutoffs_hz[-1], gimbal_order, wheel_order, damping)
         return MotionDesign(wo, False, math.inf, candidates,
