@@ -225,15 +225,20 @@ class MotionDesign:
 
     washout: Washout
     feasible: bool
-    band_error: float
-    candidates: list                  # [{cutoff_hz, status, utilisation, band_error, feasible}]
+    score: float                      # score_fn of the chosen candidate (the verdict's worst ratio: <= 1 is ok)
+    candidates: list                  # [{cutoff_hz, motors?, status, utilisation, score, feasible}]
     message: str = ""
     compute_s: float = 0.0
 
     def describe(self) -> dict:
+        """JSON-ready (an infinite score, a run that stopped, is None)."""
+        fin = lambda x: x if math.isfinite(x) else None  # noqa: E731
         return {"cutoffs_hz": {m: f.cutoff_hz for m, f in self.washout.filters.items()},
-                "feasible": self.feasible, "band_error": self.band_error, "message": self.message,
-                "candidates": self.candidates, "compute_s": self.compute_s}
+                "feasible": self.feasible, "score": fin(self.score), "message": self.message,
+                "candidates": [{**c, "score": fin(c["score"]),
+                                "utilisation": {m: fin(u) for m, u in c["utilisation"].items()}}
+                               for c in self.candidates],
+                "compute_s": self.compute_s}
 
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
@@ -241,7 +246,8 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
                       search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> MotionDesign:
     """The washout for one motion: the common cutoff, among ``cutoffs_hz``, whose full nonlinear
     simulation stays inside every motor's limits (with ``margin``) and renders eq. (7) best in the
-    band ``score_fn(result)`` measures (the 0.5-5 Hz error of the user's torque).
+    best by ``score_fn(result)`` (lower is better; :func:`igen_cli.sim.washout.design_for_motion`
+    passes the rendering verdict's worst ratio to its tolerance, in band over 0.5-5 Hz).
 
     Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
     inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
@@ -266,7 +272,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         u = utilisation(r, lim, home, margin)
         err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
         ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
-        candidates.append({"cutoff_hz": f, "status": r.status, "utilisation": u, "band_error": err, "feasible": ok})
+        candidates.append({"cutoff_hz": f, "status": r.status, "utilisation": u, "score": err, "feasible": ok})
         if ok and (best is None or err < best[1]):
             best = (wo, err)
         if progress:
@@ -283,7 +289,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
             err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
             ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
             candidates.append({"cutoff_hz": f, "motors": wheels, "status": r.status, "utilisation": u,
-                               "band_error": err, "feasible": ok})
+                               "score": err, "feasible": ok})
             if ok and err < best[1]:
                 best = (wo, err)
             if progress:
@@ -302,7 +308,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
                 err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
                 ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
                 candidates.append({"cutoff_hz": f, "motors": [m], "status": r.status, "utilisation": u,
-                                   "band_error": err, "feasible": ok})
+                                   "score": err, "feasible": ok})
                 if ok and err < best[1]:
                     best = (wo, err)
                 if progress:
