@@ -57,6 +57,7 @@ nav:
       - Connect the real bench: how-to/real-bench.md
       - The IMU firmware: how-to/firmware.md
       - Validate and identify: how-to/validate.md
+      - Render real hand motions: real-motions.md
   - Commands in depth:
       - igen simulate: guide/simulate.md
       - igen devices, plugins: guide/devices.md

@@ -75,7 +75,7 @@ class CutoffSelection:
 
 
 def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, gimbal_order=2, wheel_order=1,
-                   damping=BUTTERWORTH, iterations=8, simulate_fn=None) -> CutoffSelection:
+                   damping=BUTTERWORTH, iterations=8, simulate_fn=None, progress=None) -> CutoffSelection:
     """The lowest washout cutoff per motor that keeps every motor inside its limits with ``margin``
     in every scenario, by simulating the full nonlinear model (eq. 8 plus the washout).
 
@@ -86,6 +86,9 @@ def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, g
     Feasibility is assumed monotonic in each cutoff (a faster washout moves less); the result is
     checked by a final simulation of every scenario. If even ``f_max_hz`` is not enough, the
     selection is returned with ``feasible=False`` and the peaks at ``f_max_hz``.
+
+    ``progress(done, expected)`` after every simulation (``expected`` is the usual count,
+    ``(2 + iterations) (1 + n_motors) + 1`` per scenario; an early exit needs fewer).
     """
     if simulate_fn is None:
         raise IgenError("select_cutoffs needs simulate_fn (igen_cli.sim.simulate.simulate)")
@@ -93,12 +96,15 @@ def select_cutoffs(device, scenarios, margin=0.1, f_min_hz=0.02, f_max_hz=5.0, g
     base = default_washout(device, scenarios[0], f_max_hz, gimbal_order, wheel_order, damping)
     homes = [sc.initial_state(device.tree)[0] for sc in scenarios]
     count = [0]
+    expected = ((2 + iterations) * (1 + device.tree.n_motors) + 2) * len(scenarios)
 
     def run(wo):
         results = []
         for sc, home in zip(scenarios, homes):
             count[0] += 1
             r = simulate_fn(device, sc, washout=wo)
+            if progress:
+                progress(count[0], expected)
             results.append((r, utilisation(r, lim, home, margin)))
         return results
 
@@ -204,3 +210,114 @@ def rendered_inertia(tree, inertia_a, motor_response, f_hz, q=None, tolerance=0.
         run = max(runs, key=lambda r: np.log(f_hz[r[-1]] / f_hz[r[0]]) if r.size > 1 else 0.0)
         band = (float(f_hz[run[0]]), float(f_hz[run[-1]]))
     return InertiaResponse(np.asarray(f_hz, float), I, err, tolerance, band, M11, Ia)
+
+
+# --------------------------------------------------------------------------------------------------
+# design for one motion (igen simulate --washout auto)
+
+AUTO_CUTOFFS_HZ = (0.02, 0.035, 0.06, 0.1, 0.17, 0.3, 0.5, 0.8, 1.3)
+"""The common cutoffs :func:`design_for_motion` tries (log-spaced, below the 0.5-5 Hz band it protects
+and up to where a second-order high-pass costs the band's lower edge too much)."""
+
+
+@dataclass
+class MotionDesign:
+    """What :func:`design_for_motion` chose, and every candidate it simulated."""
+
+    washout: Washout
+    feasible: bool
+    score: float                      # score_fn of the chosen candidate (the verdict's worst ratio: <= 1 is ok)
+    candidates: list                  # [{cutoff_hz, motors?, status, utilisation, score, feasible}]
+    message: str = ""
+    compute_s: float = 0.0
+
+    def describe(self) -> dict:
+        """JSON-ready (an infinite score, a run that stopped, is None)."""
+        fin = lambda x: x if math.isfinite(x) else None  # noqa: E731
+        return {"cutoffs_hz": {m: f.cutoff_hz for m, f in self.washout.filters.items()},
+                "feasible": self.feasible, "score": fin(self.score), "message": self.message,
+                "candidates": [{**c, "score": fin(c["score"]),
+                                "utilisation": {m: fin(u) for m, u in c["utilisation"].items()}}
+                               for c in self.candidates],
+                "compute_s": self.compute_s}
+
+
+def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
+                      gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
+                      search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> MotionDesign:
+    """The washout for one motion: the common cutoff, among ``cutoffs_hz``, whose full nonlinear
+    simulation stays inside every motor's limits (with ``margin``) and renders eq. (7) best in the
+    best by ``score_fn(result)`` (lower is better; :func:`igen_cli.sim.washout.design_for_motion`
+    passes the rendering verdict's worst ratio to its tolerance, in band over 0.5-5 Hz).
+
+    Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
+    inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
+    there, so the lowest feasible cutoff is not the best one; and the band error is not monotonic in
+    the cutoff. Why fast (seconds): the candidates are simulated at loose tolerances
+    (``search_rtol``) on a coarse output grid (``search_rate_hz``); the caller renders the chosen one
+    at the scenario's own tolerances. ``progress(done, total)`` after each candidate."""
+    import time
+
+    start = time.perf_counter()
+    lim = limits(device)
+    home = scenario.initial_state(device.tree)[0]
+    search = scenario.with_(rtol=max(scenario.rtol, search_rtol), atol=max(scenario.atol, search_atol),
+                            rate_hz=min(scenario.rate_hz, search_rate_hz))
+    candidates, best = [], None
+    n_gimbals = sum(m not in device.tree.wheels for m in device.tree.motors)
+    n_wheel_scan = 1 if 0 < n_gimbals < device.tree.n_motors else 0
+    expected = len(cutoffs_hz) * (1 + n_wheel_scan) + (n_gimbals * (len(cutoffs_hz) - 1) if n_gimbals > 1 else 0)
+    for i, f in enumerate(cutoffs_hz):
+        wo = default_washout(device, scenario, f, gimbal_order, wheel_order, damping)
+        r = simulate_fn(device, search, washout=wo)
+        u = utilisation(r, lim, home, margin)
+        err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+        ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+        candidates.append({"cutoff_hz": f, "status": r.status, "utilisation": u, "score": err, "feasible": ok})
+        if ok and (best is None or err < best[1]):
+            best = (wo, err)
+        if progress:
+            progress(i + 1, expected)
+    wheels = [m for m in device.tree.motors if m in device.tree.wheels]
+    if best is not None and wheels and len(wheels) < len(device.tree.motors):
+        # then the wheels' own cutoff, the gimbals' fixed (a wheel's speed washout and a gimbal's
+        # angle washout cost the band differently)
+        common = best[0]
+        for f in cutoffs_hz:
+            wo = common.with_cutoffs({m: f for m in wheels})
+            r = simulate_fn(device, search, washout=wo)
+            u = utilisation(r, lim, home, margin)
+            err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+            ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+            candidates.append({"cutoff_hz": f, "motors": wheels, "status": r.status, "utilisation": u,
+                               "score": err, "feasible": ok})
+            if ok and err < best[1]:
+                best = (wo, err)
+            if progress:
+                progress(len(candidates), expected)
+    gimbals = [m for m in device.tree.motors if m not in device.tree.wheels]
+    if best is not None and len(gimbals) > 1:
+        # then each gimbal's own cutoff, the others fixed (one gimbal's range binds, the other's need not)
+        for m in gimbals:
+            chosen = best[0]
+            for f in cutoffs_hz:
+                if f == chosen.filters[m].cutoff_hz:
+                    continue
+                wo = chosen.with_cutoffs({m: f})
+                r = simulate_fn(device, search, washout=wo)
+                u = utilisation(r, lim, home, margin)
+                err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+                ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+                candidates.append({"cutoff_hz": f, "motors": [m], "status": r.status, "utilisation": u,
+                                   "score": err, "feasible": ok})
+                if ok and err < best[1]:
+                    best = (wo, err)
+                if progress:
+                    progress(len(candidates), expected)
+    if best is None:
+        wo = default_washout(device, scenario, cutoffs_hz[-1], gimbal_order, wheel_order, damping)
+        return MotionDesign(wo, False, math.inf, candidates,
+                            f"no washout cutoff in {cutoffs_hz[0]:g}-{cutoffs_hz[-1]:g} Hz keeps every motor inside "
+                            f"its limits along this motion (margin {margin:.0%}); the motion is too large for this "
+                            f"device at this inertia and wheel speed", time.perf_counter() - start)
+    return MotionDesign(best[0], True, best[1], candidates, "", time.perf_counter() - start)
