@@ -229,3 +229,20 @@ def test_cli_loop_option(tmp_path):
                                    "--out", str(tmp_path)])
     assert res.exit_code == 1 and "cannot run this session: the real-time clock" in res.output
     assert "Traceback" not in res.output
+
+
+def test_steering_in_the_bench_renders_through_gimbal_lock_where_the_exact_law_stops(tmp_path):
+    """tuning.steering switches the bench's law to the singularity-robust inverse (through the packed
+    tree, so both loops get it): started at gimbal lock the run goes on, the two loops agree, and
+    the summary says the inverse was on; without it the same start stops on the singularity."""
+    p = tmp_path / "dgg-steered.yaml"
+    p.write_text(open(load_device("dgg").path).read()
+                 + "\ntuning:\n  motors: {}\n  steering: {sr_threshold: 0.05, sr_damping: 0.03}\n")
+    sc = SHORT.with_(initial_angles_rad={"gimbal2": np.radians(90.0)})
+    out = _both(tmp_path, load_device(str(p)), sc)
+    _assert_same(out)
+    r = out["compiled"][0]
+    assert r.loop.status != "limit-hit" or "singularity" not in r.loop.message
+    assert r.summary["steering"]["singularity_robust_inverse"]["sr_threshold"] == 0.05
+    plain = run_session(load_device("dgg"), sc, tmp_path / "plain")
+    assert plain.loop.status == "limit-hit" and "singularity" in plain.loop.message

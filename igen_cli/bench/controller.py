@@ -56,6 +56,7 @@ from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
 from ..control.tuning import validate_tuning
 from ..control.reference import advance_reference
+from ..control.steering import Steering
 from ..control.washout import Washout
 from ..config.units import rad_s_to_rpm
 from ..errors import IgenError, SingularityError
@@ -202,7 +203,12 @@ class BenchController:
         self.dt = 1.0 / config["loop_rate_hz"]
         self.mode, self.trajectory = mode, trajectory
         thr = DEFAULT_SINGULARITY_THRESHOLD if singularity_threshold is None else singularity_threshold
-        self.renderer = FastRenderer(tree, inertia_a, threshold=thr).warmup()
+        # tuning.steering: the singularity-robust inverse near gimbal lock (igen_cli.control.steering);
+        # the law then stays finite at a singular configuration, and the verdict judges what it renders
+        self.steering = Steering.from_device(device)
+        st = self.steering if self.steering is not None and self.steering.active else None
+        self.renderer = FastRenderer(tree, inertia_a, threshold=None if st else thr,
+                                     **(st.renderer_args() if st else {})).warmup()
         self.inertia_a = np.asarray(inertia_a, float)
         self.wheel = np.array([m in tree.wheels for m in tree.motors])
         self.gimbals = np.array([k for k, m in enumerate(tree.motors) if m not in tree.wheels], dtype=np.int64)

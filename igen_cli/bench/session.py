@@ -329,6 +329,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                       "encoder_observer": {**cfg["encoder_observer"], "observed": [
                           m for m, on in zip(dev.tree.motors, ctrl.observer[3]) if on]}},
         "washout": ctrl.washout_note,
+        "steering": ctrl.steering.describe() if ctrl.steering is not None else None,
         "status": status, "message": message, "exit_code": code, "loop_status": loop.status,
         "fault_t_s": loop.fault_t, "safe_state_s": loop.safe_state_s,
         "samples": int(data.shape[0]), "ticks": loop.ticks, "t_end_s": float(d["t"][-1]) if data.size else 0.0,
