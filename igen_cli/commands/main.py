@@ -22,7 +22,19 @@ EXIT_STOPPED = 3
 
 
 class IgenGroup(click.Group):
-    """A click group that reports igen errors cleanly."""
+    """A click group that reports igen errors cleanly and imports a command's module on first use
+    (:data:`LAZY_COMMANDS`)."""
+
+    def get_command(self, ctx, cmd_name):
+        if cmd_name not in self.commands:
+            _load(cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+    def list_commands(self, ctx):
+        for name in LAZY_COMMANDS:
+            if name not in self.commands:
+                _load(name)
+        return super().list_commands(ctx)
 
     def invoke(self, ctx):
         try:
@@ -56,14 +68,25 @@ def cli():
     """
 
 
+LAZY_COMMANDS = {"simulate": "simulate", "sweep": "sweep", "tune": "tune", "run": "run", "validate": "validate"}
+"""Command name -> module of this package. A module is imported when its command is asked for
+(``igen simulate`` does not import ``tune``'s or ``run``'s libraries; issue 14's cold start);
+``igen --help`` imports them all to list them."""
+
+
+def _load(name):
+    module = LAZY_COMMANDS.get(name)
+    if module is None:
+        return
+    try:
+        __import__(f"{__package__}.{module}")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__package__}.{module}":
+            raise
+
+
 def _register():
     from . import devices, plugins  # noqa: F401  (commands attach themselves to cli)
-    for module in ("simulate", "sweep", "tune", "run", "validate"):
-        try:
-            __import__(f"{__package__}.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.{module}":
-                raise
 
 
 _register()

@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..tree import RigidBodyTree
+from .jitcache import compiling
 from .kernels import _bias_rows, _forward_one, _mass_matrix_rows, _scratch_size, forward_rows
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
@@ -163,8 +164,9 @@ class FastDynamics:
     def warmup(self):
         """Compile (or load from the cache) the kernels now; returns ``self``."""
         z, z3 = np.zeros(self.n), np.zeros(3)
-        self.forward_one(z, z3, z, z3, z)
-        self.forward_batch(z[None], z3[None], z[None], z3[None], z[None])
-        self.mass_matrix_batch(z[None])
-        self.bias_batch(z[None], z3[None], z[None])
+        with compiling((_forward_one, forward_rows, _mass_matrix_rows, _bias_rows), "forward"):
+            self.forward_one(z, z3, z, z3, z)
+            self.forward_batch(z[None], z3[None], z[None], z3[None], z[None])
+            self.mass_matrix_batch(z[None])
+            self.bias_batch(z[None], z3[None], z[None])
         return self

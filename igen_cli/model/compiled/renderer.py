@@ -11,6 +11,7 @@ import numpy as np
 
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
+from .jitcache import compiling
 from .kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows, _scratch_size, _unpack
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
@@ -147,10 +148,11 @@ class FastRenderer:
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
-            self.render_one(z, z3, z, z3)
-            self.render_batch(z[None], z3[None], z[None], z3[None])
-            self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
-            self.inverse_dynamics_one(z, z3, z, z3, z)
+            with compiling((_render_one, _render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
+                self.render_one(z, z3, z, z3)
+                self.render_batch(z[None], z3[None], z[None], z3[None])
+                self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
+                self.inverse_dynamics_one(z, z3, z, z3, z)
         finally:
             self.threshold = thr
         return self

@@ -1,0 +1,76 @@
+"""No silent first run (issue 14, part 2): the one-time compile message and lazy command imports."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from igen_cli.model.compiled import jitcache
+from igen_cli.model.compiled.kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows
+from igen_cli.model.fast import FastRenderer
+from igen_cli.device import load_device
+
+RENDER = (_render_one, _render_rows, _inverse_dynamics_rows, _inverse_dynamics_one)
+
+
+def test_loaded_kernels_need_no_compile():
+    FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3, threshold=None).warmup()
+    assert not jitcache.needs_compile(RENDER)
+
+
+def test_an_empty_cache_needs_compile(tmp_path):
+    """A fresh process with an empty numba cache directory: the index is missing, so numba will
+    compile (checked without compiling: cheap)."""
+    code = ("from igen_cli.model.compiled import jitcache, kernels as k; "
+            "print(jitcache.needs_compile((k._render_one, k._render_rows)))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)))
+    assert out.stdout.strip() == "True"
+
+
+@pytest.fixture
+def fresh(monkeypatch):
+    monkeypatch.setattr(jitcache, "_announced", set())
+    monkeypatch.delenv("IGEN_QUIET_COMPILE", raising=False)
+
+
+def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    for _ in range(3):
+        with jitcache.compiling(RENDER, "render"):
+            pass
+    out = capsys.readouterr()
+    assert out.out == ""
+    assert out.err.count("compiling igen's kernels, once: ~10 s") == 1
+    assert "done in" in out.err
+
+
+def test_no_message_when_cached_or_quiet(fresh, monkeypatch, capsys):
+    with jitcache.compiling(RENDER, "render"):      # loaded above: nothing to compile
+        FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3).warmup()
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    monkeypatch.setenv("IGEN_QUIET_COMPILE", "1")
+    with jitcache.compiling(RENDER, "forward"):
+        pass
+    assert capsys.readouterr().err == ""
+
+
+def test_simulate_does_not_import_other_commands():
+    code = ("import sys; from igen_cli.commands.main import cli; "
+            "cli.get_command(None, 'simulate'); "
+            "print(sorted(m for m in sys.modules if m.startswith('igen_cli.commands.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "igen_cli.commands.simulate" in out.stdout
+    for other in ("tune", "run", "validate", "sweep"):
+        assert f"igen_cli.commands.{other}'" not in out.stdout
+
+
+def test_help_lists_every_command():
+    from click.testing import CliRunner
+    from igen_cli.commands.main import LAZY_COMMANDS, cli
+    res = CliRunner().invoke(cli, ["--help"])
+    assert res.exit_code == 0
+    for name in LAZY_COMMANDS:
+        assert name in res.output
