@@ -6,14 +6,15 @@ import csv
 from pathlib import Path
 
 import click
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from ..config import limits
 from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, err_console, escape, message, print_json, table
 from ..report.outputs import write_json
-from ..sim.sweep import EXECUTORS, default_jobs, parse_param, parse_values, sweep
+from ..sim.sweep import (EXECUTORS, csv_cell, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
+                         run_sweep)
 from .main import cli
 from .types import FiniteRange, OutDir
 from .options import pop_scenario_options, scenario_from_options, scenario_options
@@ -97,9 +98,12 @@ def _params(ctx, param, values):
                    "seed, with the motor margins along the bench's motion; writes stability.csv and "
                    "stability-DEVICE.png.")
 @click.option("--seeds", callback=_seeds, metavar="S1,S2", help="--bench: seeds of the simulated bench [0].")
+@click.option("--resume", is_flag=True,
+              help="Continue a sweep that was stopped: the points already in OUT/sweep.csv are kept, not run again "
+                   "(same devices, grid and options).")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout instead of the tables.")
 def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out_dir, plot, bench, seeds, as_json,
-                  wheel_rpm, **kw):
+                  wheel_rpm, resume, **kw):
     """Peak motor speed, torque, acceleration and power of DEVICE(s) against the rendered inertia.
 
     Every point is an `igen simulate` run (same scenario options; ratios of one device are
@@ -134,6 +138,8 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
     if seeds is not None and not bench:
         raise click.UsageError("--seeds applies to --bench (the simulated bench's noise)")
     if bench:
+        if resume:
+            raise click.UsageError("--resume applies to the design sweep, not yet to --bench")
         if basis is not None:
             raise click.UsageError("--bench renders k x each device's reference inertia: drop --basis")
         if ratios is None:
@@ -151,11 +157,16 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
         grid *= len(axis.values)
     limits.check("grid_points", grid, "the sweep's grid (devices x ratios x --param values)")
     devs = [load_device(d) for d in devices]
+    plan = prepare_sweep(devs, scenario, ratios, basis, params)
+    out_dir = Path(out_dir)
+    done = _resume(plan, out_dir / "sweep.csv") if resume else {}
     with Progress(TextColumn("sweeping"), BarColumn(), MofNCompleteColumn(), TextColumn("points"),
-                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+                  TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), console=err_console,
+                  transient=True, disable=as_json) as bar, \
+            _CsvStream(out_dir / "sweep.csv", plan, append=bool(resume)) as stream:
         task = bar.add_task("sweep", total=None)
-        result = sweep(devs, scenario, ratios, basis, params, jobs=jobs, executor=executor, scheduler=scheduler,
-                       progress=lambda done, total: bar.update(task, completed=done, total=total))
+        result = run_sweep(plan, jobs=jobs, executor=executor, scheduler=scheduler, on_result=stream.write,
+                           progress=lambda done, total: bar.update(task, completed=done, total=total), done=done)
     summary = write_sweep(result, out_dir)
     if plot:
         from ..report.sweep_plot import plot_sweep
@@ -171,19 +182,71 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
 
 
 def write_sweep(result, out_dir) -> dict:
-    """``sweep.csv`` (one row per point) and ``summary.json``; returns the summary."""
+    """``sweep.csv`` (one row per point, in grid order) and ``summary.json``; returns the summary.
+    The CSV is written to a temporary file and renamed over the streamed one, so a crash here
+    leaves the streamed rows."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cols = result.columns()
-    with (out_dir / "sweep.csv").open("w", newline="") as fh:
+    tmp = out_dir / "sweep.csv.tmp"
+    with tmp.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for row in result.rows():
-            w.writerow(["" if row[c] is None else repr(row[c]) if isinstance(row[c], float) else row[c]
-                        for c in cols])
+            w.writerow([csv_cell(row[c]) for c in cols])
+    tmp.replace(out_dir / "sweep.csv")
     summary = result.summary()
     write_json(out_dir / "summary.json", summary)
     return summary
+
+
+class _CsvStream:
+    """sweep.csv written one row as each point finishes (flushed), so a killed sweep keeps what it
+    computed and ``--resume`` can continue. ``append``: after the rows of a resumed CSV."""
+
+    def __init__(self, path, plan, append=False):
+        self.path, self.plan, self.append = Path(path), plan, append
+        self.cols = plan.columns()
+
+    def __enter__(self):
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fresh = not (self.append and self.path.exists())
+        self.fh = self.path.open("w" if fresh else "a", newline="")
+        self.w = csv.writer(self.fh)
+        if fresh:
+            self.w.writerow(self.cols)
+            self.fh.flush()
+        return self
+
+    def write(self, point, result):
+        row = self.plan.row(point, result, self.cols)
+        self.w.writerow([csv_cell(row[c]) for c in self.cols])
+        self.fh.flush()
+
+    def __exit__(self, *exc):
+        self.fh.close()
+        return False
+
+
+def _resume(plan, path) -> dict:
+    """The points of ``plan`` already in ``path`` (``--resume``); none when there is no such file.
+    A row cut short by a kill (fewer cells) is dropped and its point run again; the file is
+    rewritten with the complete rows so that new rows append cleanly."""
+    if not path.exists():
+        return {}
+    with path.open(newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader, [])
+        rows = [r for r in reader if len(r) == len(header) and r and r[header.index("status")]
+                if "status" in header]
+    done = resume_results(plan, [dict(zip(header, r)) for r in rows], header)
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+    tmp.replace(path)
+    return done
 
 
 def _print(result, s, out_dir):

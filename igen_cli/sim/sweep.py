@@ -300,6 +300,7 @@ class PointResult:
     t_end_s: float = 0.0
     compute_s: float = 0.0
     nfev: int = 0
+    inertia_mean_kg_m2: float | None = None     # read back from sweep.csv (--resume): the exact cell
 
     @property
     def within_limits(self):
@@ -440,21 +441,31 @@ def _warm(points):
                 return
 
 
-def run_points(points, jobs=None, executor="local", scheduler=None, progress=None) -> list:
+def run_points(points, jobs=None, executor="local", scheduler=None, progress=None, on_result=None,
+               done=None) -> list:
     """Run every point; returns PointResults in point order. ``progress(done, total)`` after each
-    batch. The batches (:func:`batches`) are the tasks of every executor, so serial, the process
+    batch; ``on_result(point, result)`` as each point finishes (in completion order: what streams a
+    sweep to its CSV). ``done``: ``{index: PointResult}`` already computed (``--resume``), not run
+    again. The batches (:func:`batches`) are the tasks of every executor, so serial, the process
     pool and Dask compute the same numbers."""
     total = len(points)
     results = [None] * total
-    done = 0
-    for p in points:
-        if p.device is None:
-            results[p.index] = PointResult("invalid", p.error)
-            done += 1
-    todo = batches(points)
-    for index, res in run_tasks(todo, run_batch, jobs=jobs, executor=executor, scheduler=scheduler,
-                                progress=progress, done=done, total=total, warm=points):
+    done = dict(done or {})
+    for index, res in done.items():
         results[index] = res
+    finished = len(done)
+    for p in points:
+        if p.device is None and p.index not in done:
+            results[p.index] = PointResult("invalid", p.error)
+            finished += 1
+            if on_result:
+                on_result(p, results[p.index])
+    todo = batches([p for p in points if p.index not in done])
+    for index, res in run_tasks(todo, run_batch, jobs=jobs, executor=executor, scheduler=scheduler,
+                                progress=progress, done=finished, total=total, warm=points):
+        results[index] = res
+        if on_result:
+            on_result(points[index], res)
     return results
 
 
@@ -568,22 +579,25 @@ class SweepResult:
 
     def rows(self) -> list:
         """One dict per point, keyed by :meth:`columns` (missing values are ``None``)."""
-        out = []
         cols = self.columns()
+        return [self.row(p, r, cols) for p, r in zip(self.points, self.results)]
+
+    def row(self, p, r, cols=None) -> dict:
+        """The CSV row of one point ``p`` and its result ``r`` (streamed as points finish)."""
+        cols = self.columns() if cols is None else cols
         metrics = MOTOR_METRICS + (MARGINS if self.has_actuators() else ())
-        for p, r in zip(self.points, self.results):
-            row = {"device": p.device_name, "ratio": p.ratio,
-                   "inertia": float(np.trace(r.inertia_kg_m2)) / 3 if r.inertia_kg_m2 else None}
-            row.update(p.params)
-            for i, m in enumerate(self.motors_of(p.device_index), start=1):
-                vals = r.motors.get(m, {})
-                for key in metrics:
-                    row[f"{CSV_METRICS.get(key, key)}_{i}"] = vals.get(key)
-            row["status"] = r.status
-            row["t_end_s"] = r.t_end_s
-            row["min_measure"] = (r.closest_singularity or {}).get("measure")
-            out.append({c: row.get(c) for c in cols})
-        return out
+        inertia = (r.inertia_mean_kg_m2 if r.inertia_mean_kg_m2 is not None
+                   else float(np.trace(r.inertia_kg_m2)) / 3 if r.inertia_kg_m2 else None)
+        row = {"device": p.device_name, "ratio": p.ratio, "inertia": inertia}
+        row.update(p.params)
+        for i, m in enumerate(self.motors_of(p.device_index), start=1):
+            vals = r.motors.get(m, {})
+            for key in metrics:
+                row[f"{CSV_METRICS.get(key, key)}_{i}"] = vals.get(key)
+        row["status"] = r.status
+        row["t_end_s"] = r.t_end_s
+        row["min_measure"] = (r.closest_singularity or {}).get("measure")
+        return {c: row.get(c) for c in cols}
 
     def series(self, device_index, motor, metric, params=None):
         """``(ratios, values, statuses)`` of one device and motor, for one parameter combination
@@ -711,18 +725,98 @@ def _describe_actuator(a):
             "range_deg": None if a.range_rad is None else math.degrees(a.range_rad)}
 
 
-def sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), basis=None, params=(),
-          jobs=None, executor="local", scheduler=None, progress=None, registry=None) -> SweepResult:
-    """Fig. 4 for any devices, scenario and parameters: build the grid, run it, return the result."""
-    start = time.perf_counter()
+def prepare_sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), basis=None, params=(),
+                  registry=None) -> SweepResult:
+    """The grid of a sweep, not yet run (``results`` all ``None``): its :meth:`SweepResult.columns`
+    are known before the first point finishes, so the CSV can be streamed."""
     scenario.check()                 # a motion log shorter than the duration: refuse once, not per point
     devices = list(devices)
     if not devices:
         raise IgenError("no devices to sweep")
     points = make_points(devices, scenario, ratios, basis, params, registry)
-    results = run_points(points, jobs=jobs, executor=executor, scheduler=scheduler, progress=progress)
+    return SweepResult(points, [None] * len(points), devices, tuple(params), basis)
+
+
+def run_sweep(plan: SweepResult, jobs=None, executor="local", scheduler=None, progress=None, on_result=None,
+              done=None) -> SweepResult:
+    """Run a :func:`prepare_sweep` grid (in place; returns it). ``on_result`` and ``done`` as
+    :func:`run_points`: streaming and resuming."""
+    start = time.perf_counter()
+    done = dict(done or {})
+    plan.results = run_points(plan.points, jobs=jobs, executor=executor, scheduler=scheduler, progress=progress,
+                              on_result=on_result, done=done)
     wall = time.perf_counter() - start
     jobs_used = default_jobs() if jobs is None else jobs
-    stats = {"wall_s": wall, "executor": executor, "jobs": jobs_used if executor == "local" else None,
-             "cpu_s": float(sum(r.compute_s for r in results)), "nfev": int(sum(r.nfev for r in results))}
-    return SweepResult(points, results, devices, tuple(params), basis, stats)
+    run = [r for i, r in enumerate(plan.results) if i not in done]
+    plan.stats = {"wall_s": wall, "executor": executor, "jobs": jobs_used if executor == "local" else None,
+                  "cpu_s": float(sum(r.compute_s for r in run)), "nfev": int(sum(r.nfev for r in run)),
+                  "resumed_points": len(done)}
+    return plan
+
+
+def sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), basis=None, params=(),
+          jobs=None, executor="local", scheduler=None, progress=None, registry=None, on_result=None,
+          done=None) -> SweepResult:
+    """Fig. 4 for any devices, scenario and parameters: build the grid, run it, return the result."""
+    plan = prepare_sweep(devices, scenario, ratios, basis, params, registry)
+    return run_sweep(plan, jobs=jobs, executor=executor, scheduler=scheduler, progress=progress,
+                     on_result=on_result, done=done)
+
+
+# --------------------------------------------------------------------------------------------------
+# the CSV, streamed, and --resume
+
+
+def csv_cell(value):
+    """One CSV cell as sweep.csv writes it: floats by ``repr`` (round-trip exact), ``None`` empty."""
+    return "" if value is None else repr(value) if isinstance(value, float) else value
+
+
+def _key(device_name, ratio, params: dict):
+    """What identifies a point in sweep.csv: device, ratio and the --param values (floats compared
+    after a round trip through the CSV's ``repr``)."""
+    return (str(device_name), repr(float(ratio)), tuple((k, repr(float(v))) for k, v in params.items()))
+
+
+def resume_results(plan: SweepResult, rows, columns) -> dict:
+    """``{index: PointResult}`` of the points of ``plan`` that ``rows`` (dicts read back from a
+    previous sweep.csv with header ``columns``) already hold. Raises :class:`IgenError` when the
+    CSV belongs to another sweep (other columns, a row that is no point of this grid).
+
+    What a row cannot carry comes back empty: a failed point's message (its status stays), the
+    failure location, residuals; the rendered inertia as ``mean(diag) 1``. ``summary.json``'s
+    overall peaks, renderable ranges and status counts are exact."""
+    want = plan.columns()
+    if list(columns) != want:
+        raise IgenError("the CSV to resume was written by another sweep (its columns differ: devices, "
+                        "--param keys or motors); drop --resume or choose another --out")
+    by_key = {_key(p.device_name, p.ratio, p.params): p for p in plan.points}
+    out = {}
+    metrics = MOTOR_METRICS + (MARGINS if plan.has_actuators() else ())
+    for n, row in enumerate(rows, start=2):
+        try:
+            params = {a.key: float(row[a.key]) for a in plan.params}
+            p = by_key.get(_key(row["device"], float(row["ratio"]), params))
+        except (KeyError, TypeError, ValueError):
+            p = None
+        if p is None:
+            raise IgenError(f"the CSV to resume, line {n}: not a point of this sweep's grid "
+                            f"(device {row.get('device')!r}, ratio {row.get('ratio')!r}); drop --resume or "
+                            "choose another --out")
+        num = lambda v: None if v in ("", None) else float(v)  # noqa: E731
+        motors = {}
+        for i, m in enumerate(plan.motors_of(p.device_index), start=1):
+            vals = {key: num(row.get(f"{CSV_METRICS.get(key, key)}_{i}")) for key in metrics}
+            if any(v is not None for v in vals.values()):
+                margins = [vals[k] for k in MARGINS if vals.get(k) is not None]
+                if p.device is not None and m in p.device.actuators:
+                    vals["within_limits"] = all(v >= 1.0 for v in margins)
+                motors[m] = vals
+        inertia = num(row.get("inertia"))
+        measure = num(row.get("min_measure"))
+        out[p.index] = PointResult(
+            row["status"], "resumed from the CSV" if row["status"] != "ok" else "",
+            motors=motors, inertia_kg_m2=None if inertia is None else (inertia * np.eye(3)).tolist(),
+            closest_singularity=None if measure is None else {"measure": measure},
+            t_end_s=num(row.get("t_end_s")) or 0.0, inertia_mean_kg_m2=inertia)
+    return out
