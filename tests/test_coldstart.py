@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from igen_cli.model.compiled import jitcache
-from igen_cli.model.compiled.kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows
+from igen_cli.model.compiled.kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows, _render_one
 from igen_cli.model.fast import FastRenderer
 from igen_cli.device import load_device
 
-RENDER = (_render_one, _render_rows, _inverse_dynamics_rows, _inverse_dynamics_one)
+RENDER = (_render_one, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one)
 
 
 def test_loaded_kernels_need_no_compile():

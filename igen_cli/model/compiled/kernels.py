@@ -542,6 +542,17 @@ def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     return out[0]
 
 
+def _packed_render_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf):
+    """:func:`_render_rows` from the packed tree, allocating its outputs: 7 arguments to unbox
+    from Python instead of 21 (each costs ~0.3 us; FastRenderer.render_batch's call path)."""
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    B, n = Q.shape[0], Q.shape[1]
+    q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
+    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                 origin0, Ia, Q, OMEGA, QDOT, DOMEGA, buf, q_ddot, tau_m, tau_des, measure)
+    return q_ddot, tau_m, tau_des, measure
+
+
 def _cholesky_solve(M, N, TAU, b, row, OUT):
     """``OUT[row] = M^-1 (TAU[row] - b[0])`` for the symmetric positive definite ``M`` (flat N x N,
     row-major), by Cholesky ``M = L L^T`` in place (lower triangle; the upper one is left as is).
@@ -653,6 +664,7 @@ _render_rows = njit(**_JIT)(_render_rows)
 _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
 _render_one = njit(**_JIT)(_render_one)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
+_packed_render_rows = njit(**_JIT)(_packed_render_rows)
 _cholesky_solve = njit(**_JIT)(_cholesky_solve)
 forward_rows = njit(**_JIT)(forward_rows)
 _forward_one = njit(**_JIT)(_forward_one)

@@ -89,3 +89,21 @@ def stack_rows(name, *arrays):
             raise ValueError(f"{name}: {what} has leading shape {a.shape[:-1]}, expected {lead}")
         out.append(a.reshape(-1, k))
     return lead, out
+
+
+_F64 = np.dtype(np.float64)
+
+
+def ready_rows(B, *arrays):
+    """True when every ``(array, k)`` of ``arrays`` is already what the kernels take: a
+    C-contiguous, writeable float64 ``ndarray`` of shape ``(B, k)`` (``B`` from the first). The
+    fast path of the batch calls (a right-hand side of ``simulate_batch`` calls ``render_batch``
+    twice per step with such arrays): :func:`stack_rows`'s conversions and reshapes cost ~12 us a
+    call, more than the kernel for a batch of 8 states."""
+    for a, k in arrays:
+        if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != (B, k):
+            return False
+        f = a.flags
+        if not (f.c_contiguous and f.writeable):
+            return False
+    return True

@@ -12,9 +12,11 @@ import numpy as np
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
 from .jitcache import compiling
-from .kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_rows, _scratch_size, _unpack
+from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows, _render_one,
+                      _scratch_size, _unpack)
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
+from .layout import ready_rows as _ready
 from .layout import stack_rows as _stack
 
 
@@ -97,13 +99,18 @@ class FastRenderer:
 
         Raises :class:`~igen_cli.errors.SingularityError` naming the first state below threshold."""
         n = self.n
-        lead, (Q, W, QD, DW) = _stack("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
-                                      (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
-        B = Q.shape[0]
-        q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
-        _render_rows(*self._tree_args, self._Ia, Q, W, QD, DW, self._buf, q_ddot, tau_m, tau_des, measure)
+        B = q.shape[0] if type(q) is np.ndarray and q.ndim == 2 else -1
+        if B >= 1 and _ready(B, (q, n), (omega_B, 3), (q_dot, n), (domega_B, 3)):   # rows already: no copies
+            lead, Q, W, QD, DW = None, q, omega_B, q_dot, domega_B
+        else:
+            lead, (Q, W, QD, DW) = _stack("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
+                                          (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
+            B = Q.shape[0]
+        q_ddot, tau_m, tau_des, measure = _packed_render_rows(self._ti, self._tf, Q, W, QD, DW, self._buf)
         if self.threshold is not None and not (measure >= self.threshold).all():
             check_measure(measure, self.threshold, Q)
+        if lead is None:
+            return q_ddot, tau_m, tau_des, measure
         return (q_ddot.reshape(lead + (n,)), tau_m.reshape(lead + (n,)), tau_des.reshape(lead + (3,)),
                 measure.reshape(lead))
 
@@ -148,7 +155,7 @@ class FastRenderer:
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
-            with compiling((_render_one, _render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
+            with compiling((_render_one, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
                 self.render_one(z, z3, z, z3)
                 self.render_batch(z[None], z3[None], z[None], z3[None])
                 self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
