@@ -1,0 +1,87 @@
+"""Issue 14's figures in one run, with the peers (Pinocchio, MuJoCo) where the issue compares them.
+
+    python benchmarks/issue14.py [--skip-sweep] [--skip-coldstart]
+
+Runs, one after the other on this machine (each in its own process, so one's compiled kernels or
+imports do not flatter the next):
+
+* ``bench_render.py --quick``: ``FastRenderer.render_one`` (DGG) and ``render_batch`` B=1000 per
+  state, with Pinocchio's and MuJoCo's lean one-state cost (skipped with a message when not installed);
+* ``bench_coldstart.py``: imports, each kernel group's first call cold and warm, ``igen simulate``
+  cold and warm;
+* ``bench_sweep_scale.py --no-dask``: a 100-point ``--param`` grid serial and on 2 workers
+  (``--full`` of that script is the issue's 1000 points);
+* the compiled virtual-clock bench (``bench/fastloop.py``, another part of the issue), when present.
+
+Then the issue's table: figure, today, target, ratio to the peer. Times depend on the machine and
+its load (printed); nothing is asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def run(script, *args):
+    p = subprocess.run([sys.executable, str(HERE / script), *args], capture_output=True, text=True)
+    return p.stdout + p.stderr
+
+
+def grab(text, pattern, default=None):
+    m = re.search(pattern, text)
+    return float(m.group(1)) if m else default
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--skip-sweep", action="store_true")
+    ap.add_argument("--skip-coldstart", action="store_true")
+    args = ap.parse_args(argv)
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+          f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.1f}")
+    rows = []
+    render = run("bench_render.py", "--quick")
+    one = grab(render, r"DGG one state:.*numba ([\d.]+) us")
+    batch = grab(render, r"DGG B = 1000:.*numba ([\d.]+) us")
+    pin = grab(render, r"DGG one state through Pinocchio: ([\d.]+) us")
+    mj = grab(render, r"DGG one state through MuJoCo: ([\d.]+) us")
+    peer = lambda v: "" if v is None or one is None else f"{v / one:.1f}x faster than the peer"  # noqa: E731
+    rows.append(("render_one, DGG, from Python", f"{one} us", "<= 2 us",
+                 "; ".join(x for x in (f"Pinocchio {pin} us: " + peer(pin) if pin else "",
+                                       f"MuJoCo {mj} us: " + peer(mj) if mj else "") if x)))
+    rows.append(("render_batch B=1000, per state", f"{batch} us", "<= 0.1 us", ""))
+    if not args.skip_coldstart:
+        cold = run("bench_coldstart.py")
+        t_cold = grab(cold, r"simulate \S+, cold cache: ([\d.]+) s")
+        t_warm = grab(cold, r"simulate \S+, warm cache: ([\d.]+) s")
+        rows.append(("first igen simulate (cold numba cache)", f"{t_cold} s", "<= 3 s or a message",
+                     "message: " + ("yes" if "compiling igen's kernels, once" in cold else "NO")))
+        rows.append(("igen simulate, warm cache", f"{t_warm} s", "", ""))
+    if not args.skip_sweep:
+        sweep = run("bench_sweep_scale.py", "--no-dask")
+        s1 = grab(sweep, r"serial\s+[\d.]+ s wall\s+([\d.]+) ms/point")
+        s2 = grab(sweep, r"local, 2 workers\s+[\d.]+ s wall\s+([\d.]+) ms/point")
+        rows.append(("design sweep, per point (1 / 2 workers)", f"{s1} / {s2} ms",
+                     "1000 points < 10 s on 2 cores (10 ms/point)",
+                     f"1000 points ~{(s2 or 0):.0f} s; speed-up {s1 / s2:.2f}x" if s1 and s2 else ""))
+    fast = HERE.parent / "igen_cli" / "bench" / "fastloop.py"
+    if fast.exists():
+        rows.append(("compiled virtual-clock bench", "see bench/fastloop.py's own benchmark", ">= 100x real time", ""))
+    print()
+    w = max(len(r[0]) for r in rows)
+    for name, today, target, note in rows:
+        print(f"{name:{w}s}  {today:>14s}  target {target:30s}  {note}")
+    print("\nraw output of bench_render.py (summary):")
+    print(render[render.find("summary"):] if "summary" in render else render[-1500:])
+
+
+if __name__ == "__main__":
+    main()
