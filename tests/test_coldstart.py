@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from igen_cli.model.compiled import jitcache
+from igen_cli.commands import main
+from igen_cli.model import jitcache
 from igen_cli.model.compiled.kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows, _render_one
 from igen_cli.model.fast import FastRenderer
 from igen_cli.device import load_device
@@ -23,7 +24,7 @@ def test_loaded_kernels_need_no_compile():
 def test_an_empty_cache_needs_compile(tmp_path):
     """A fresh process with an empty numba cache directory: the index is missing, so numba will
     compile (checked without compiling: cheap)."""
-    code = ("from igen_cli.model.compiled import jitcache, kernels as k; "
+    code = ("from igen_cli.model import jitcache; from igen_cli.model.compiled import kernels as k; "
             "print(jitcache.needs_compile((k._render_one, k._render_rows)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path)))
@@ -33,7 +34,21 @@ def test_an_empty_cache_needs_compile(tmp_path):
 @pytest.fixture
 def fresh(monkeypatch):
     monkeypatch.setattr(jitcache, "_announced", set())
+    monkeypatch.setattr(jitcache, "_reporter", main._compile_notice)   # what the CLI installs
     monkeypatch.delenv("IGEN_QUIET_COMPILE", raising=False)
+
+
+def test_the_cli_installs_the_message():
+    assert jitcache._reporter is main._compile_notice
+
+
+def test_no_reporter_no_message(monkeypatch, capsys):
+    monkeypatch.setattr(jitcache, "_announced", set())
+    monkeypatch.setattr(jitcache, "_reporter", None)
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    with jitcache.compiling(RENDER, "render"):
+        pass
+    assert capsys.readouterr().err == ""
 
 
 def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):

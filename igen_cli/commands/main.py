@@ -9,10 +9,16 @@ solver failure). Commands document any further codes (``igen run``'s faults).
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import time
+
 import click
 
 from .. import __version__
 from ..errors import IgenError, SingularityError
+from ..model import jitcache
 from ..report.console import message
 from .hints import with_hint
 
@@ -85,8 +91,33 @@ def _load(name):
             raise
 
 
+@contextlib.contextmanager
+def _compile_notice(group, estimate_s):
+    """The one-time message while numba compiles igen's kernels (:mod:`igen_cli.model.jitcache`):
+    on stderr, also when piped (stdout and ``--json`` stay clean); ``IGEN_QUIET_COMPILE=1``
+    silences it."""
+    if os.environ.get("IGEN_QUIET_COMPILE"):
+        yield
+        return
+    _stderr(f"compiling igen's kernels, once: ~{estimate_s:g} s (later runs load them from the cache)...")
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        _stderr(f" done in {time.perf_counter() - start:.1f} s\n")
+
+
+def _stderr(text):
+    try:
+        sys.stderr.write(text)
+        sys.stderr.flush()
+    except (OSError, ValueError):   # a closed stderr must not stop the run
+        pass
+
+
 def _register():
     from . import devices, plugins  # noqa: F401  (commands attach themselves to cli)
+    jitcache.set_reporter(_compile_notice)
 
 
 _register()

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..tree import RigidBodyTree
-from .jitcache import compiling
+from ..jitcache import compiling
 from .kernels import _bias_rows, _forward_one, _mass_matrix_rows, _scratch_size, forward_rows
 from .layout import as_f64 as _f64
 from .layout import pack as _pack

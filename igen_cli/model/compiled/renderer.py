@@ -11,7 +11,7 @@ import numpy as np
 
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
-from .jitcache import compiling
+from ..jitcache import compiling
 from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows, _render_one,
                       _scratch_size, _unpack)
 from .layout import as_f64 as _f64

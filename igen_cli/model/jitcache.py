@@ -1,24 +1,23 @@
-"""Say so, once, when igen's numba kernels are about to be compiled (issue 14, part 2).
+"""Know, before numba compiles igen's kernels, that it is about to (issue 14, part 2).
 
 Why: the kernels are compiled with ``cache=True``; the first process after ``pip install .`` (or
 after ``kernels.py`` changed) compiles them, which took 15-25 s on the project's 2-vCPU VM with
 nothing printed: a terminal's progress bar sat at 0.00 s. Later processes load the machine code
-from ``__pycache__`` in ~0.3 s. :func:`compiling` wraps a warm-up: when a dispatcher has neither a
-compiled overload in this process nor an entry in numba's cache index (or the index is stale), it
-writes ``compiling igen's kernels, once: ~N s`` to stderr (also when stderr is piped) before, and
-the time it took after. Once per process and group of kernels. ``N`` is :data:`COMPILE_ESTIMATE_S`, measured (see
-``docs/performance.md``), not guessed per call.
+from ``__pycache__`` in ~0.3 s. The warm-ups (``FastRenderer.warmup``, ``FastDynamics.warmup``)
+run inside :func:`compiling`: when a dispatcher has neither a compiled overload in this process nor
+an entry in numba's cache index (or the index is stale), the *reporter* the edge installed
+(:func:`set_reporter`; ``igen``'s CLI writes ``compiling igen's kernels, once: ~N s`` to stderr) is
+entered around the compilation. Once per process and group of kernels. ``N`` is
+:data:`COMPILE_ESTIMATE_S`, measured (``docs/performance.md``), not guessed per call.
 
-Library code does not print; this is the one exception the issue asks for, and it goes to stderr
-only, so ``--json`` on stdout stays clean. ``IGEN_QUIET_COMPILE=1`` silences it.
+The model ring does no I/O and reads no clock: it only decides *whether* and says *what*; the
+message and its timing belong to the edge. Without a reporter (the library used from Python)
+nothing is said.
 """
 
 from __future__ import annotations
 
-import os
-import sys
-import time
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 
 COMPILE_ESTIMATE_S = {"render": 10, "forward": 3}
 """Seconds to compile each group of kernels from a cold cache, measured with
@@ -26,6 +25,15 @@ COMPILE_ESTIMATE_S = {"render": 10, "forward": 3}
 10.3 s inside a cold ``igen simulate``; the forward group 3.1 s. Two to three times that under load."""
 
 _announced = set()
+_reporter = None
+
+
+def set_reporter(reporter):
+    """``reporter(group, estimate_s)`` -> a context manager entered around a compilation (``None``:
+    say nothing). Returns the previous one."""
+    global _reporter
+    old, _reporter = _reporter, reporter
+    return old
 
 
 def needs_compile(dispatchers) -> bool:
@@ -49,23 +57,10 @@ def needs_compile(dispatchers) -> bool:
 
 @contextmanager
 def compiling(dispatchers, group: str):
-    """Around a warm-up of ``dispatchers``: the one-time message on stderr when they compile."""
-    if group in _announced or os.environ.get("IGEN_QUIET_COMPILE") or not needs_compile(dispatchers):
+    """Around a warm-up of ``dispatchers``: the reporter, once per group, when they will compile."""
+    if _reporter is None or group in _announced or not needs_compile(dispatchers):
         yield
         return
     _announced.add(group)
-    est = COMPILE_ESTIMATE_S.get(group, 8)
-    _write(f"compiling igen's kernels, once: ~{est} s (later runs load them from the cache)...")
-    start = time.perf_counter()
-    try:
+    with _reporter(group, COMPILE_ESTIMATE_S.get(group, 10)) or nullcontext():
         yield
-    finally:
-        _write(f" done in {time.perf_counter() - start:.1f} s\n")
-
-
-def _write(text):
-    try:
-        sys.stderr.write(text)
-        sys.stderr.flush()
-    except (OSError, ValueError):   # a closed stderr must not stop the run
-        pass
