@@ -99,7 +99,8 @@ def _compile_notice(group, estimate_s):
     if os.environ.get("IGEN_QUIET_COMPILE"):
         yield
         return
-    _stderr(f"compiling igen's kernels, once: ~{estimate_s:g} s (later runs load them from the cache)...")
+    _stderr(f"compiling igen's kernels, once: ~{estimate_s:g} s (more on a busy machine; later runs load them "
+            "from the cache)...")
     start = time.perf_counter()
     try:
         yield
