@@ -503,9 +503,19 @@ def _run_pool(todo, jobs, worker=run_batch, warm=()):
     from concurrent.futures import ProcessPoolExecutor, as_completed
     _warm(warm)
     ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-    with ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=ctx)
+    try:
         for fut in as_completed([pool.submit(worker, b) for b in todo]):
             yield fut.result()
+    except BaseException:
+        # Ctrl-C, a kill, or the caller stopped reading: stop now. A plain shutdown(wait=True)
+        # would first run every queued batch (minutes), and workers survive a SIGINT. What has
+        # finished is already streamed (--resume continues from it).
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_dask(todo, scheduler, worker=run_batch):
