@@ -58,6 +58,7 @@ nav:
       - The IMU firmware: how-to/firmware.md
       - Validate and identify: how-to/validate.md
       - Render real hand motions: real-motions.md
+      - Performance and first run: performance.md
   - Commands in depth:
       - igen simulate: guide/simulate.md
       - igen devices, plugins: guide/devices.md

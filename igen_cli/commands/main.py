@@ -9,10 +9,16 @@ solver failure). Commands document any further codes (``igen run``'s faults).
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+import time
+
 import click
 
 from .. import __version__
 from ..errors import IgenError, SingularityError
+from ..model import jitcache
 from ..report.console import message
 from .hints import with_hint
 
@@ -22,7 +28,19 @@ EXIT_STOPPED = 3
 
 
 class IgenGroup(click.Group):
-    """A click group that reports igen errors cleanly."""
+    """A click group that reports igen errors cleanly and imports a command's module on first use
+    (:data:`LAZY_COMMANDS`)."""
+
+    def get_command(self, ctx, cmd_name):
+        if cmd_name not in self.commands:
+            _load(cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+    def list_commands(self, ctx):
+        for name in LAZY_COMMANDS:
+            if name not in self.commands:
+                _load(name)
+        return super().list_commands(ctx)
 
     def invoke(self, ctx):
         try:
@@ -56,14 +74,51 @@ def cli():
     """
 
 
+LAZY_COMMANDS = {"simulate": "simulate", "sweep": "sweep", "tune": "tune", "run": "run", "validate": "validate"}
+"""Command name -> module of this package. A module is imported when its command is asked for
+(``igen simulate`` does not import ``tune``'s or ``run``'s libraries; issue 14's cold start);
+``igen --help`` imports them all to list them."""
+
+
+def _load(name):
+    module = LAZY_COMMANDS.get(name)
+    if module is None:
+        return
+    try:
+        __import__(f"{__package__}.{module}")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__package__}.{module}":
+            raise
+
+
+@contextlib.contextmanager
+def _compile_notice(group, estimate_s):
+    """The one-time message while numba compiles igen's kernels (:mod:`igen_cli.model.jitcache`):
+    on stderr, also when piped (stdout and ``--json`` stay clean); ``IGEN_QUIET_COMPILE=1``
+    silences it."""
+    if os.environ.get("IGEN_QUIET_COMPILE"):
+        yield
+        return
+    _stderr(f"compiling igen's kernels, once: ~{estimate_s:g} s (more on a busy machine; later runs load them "
+            "from the cache)...")
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        _stderr(f" done in {time.perf_counter() - start:.1f} s\n")
+
+
+def _stderr(text):
+    try:
+        sys.stderr.write(text)
+        sys.stderr.flush()
+    except (OSError, ValueError):   # a closed stderr must not stop the run
+        pass
+
+
 def _register():
     from . import devices, plugins  # noqa: F401  (commands attach themselves to cli)
-    for module in ("simulate", "sweep", "tune", "run", "validate"):
-        try:
-            __import__(f"{__package__}.{module}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.{module}":
-                raise
+    jitcache.set_reporter(_compile_notice)
 
 
 _register()

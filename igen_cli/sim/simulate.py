@@ -68,6 +68,8 @@ class SimResult:
     message, failure, residuals, replay, stats, washout
         The human-readable outcome, where it stopped, the built-in proofs (module docstring),
         the replay check, solver statistics, the washout's description (None when off).
+    steering : dict or None
+        The singularity-robust inverse's parameters when it was on (``--steering``), else None.
     """
 
     device: object
