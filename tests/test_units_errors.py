@@ -77,6 +77,6 @@ def test_package_is_typed():
 
     import igen_cli
     assert (Path(igen_cli.__file__).parent / "py.typed").is_file()
-    root = Path(igen_cli.__file__).parents[1]
+    root = Path(__file__).parents[1]          # the checkout (igen_cli may be installed, not editable)
     data = tomllib.loads((root / "pyproject.toml").read_text())
     assert "py.typed" in data["tool"]["setuptools"]["package-data"]["igen_cli"]
