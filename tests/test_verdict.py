@@ -196,3 +196,13 @@ def test_the_precheck_motion_is_the_simulated_hands_motion():
     bench = simbench.SimBench(dev, AxisSine(), VirtualClock(), bench_config(dev, "sim"), motion_start_s=1.0)
     t = np.linspace(1.0, 2.0, 101)
     np.testing.assert_allclose(bench._wref_many(t), FadedMotion(AxisSine())(t - 1.0)[0], atol=1e-12)
+
+
+def test_the_monitor_judges_the_video_model_check_against_eq5_not_a_zero_prescription(tmp_path):
+    """The video experiment prescribes no torque (tau_des = 0): judged against eq. 7 the monitor saw
+    the whole hand torque as an error growing past its floor and stopped every run longer than
+    ~3.5 s as 'diverged'; against the model's eq. 5 (what the verdict judges) a 10 s run is ok."""
+    res = CliRunner().invoke(cli, ["run", "--experiment", "video", "--duration", "10", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    s = json.loads((tmp_path / "video" / "summary.json").read_text())
+    assert s["status"] == "ok" and "divergence" not in s

@@ -82,14 +82,16 @@ class DivergenceMonitor:
     ``columns``: the log's column names (rows are looked up by name once); ``rate_hz`` the loop
     rate; ``gimbals`` / ``wheels`` motor indices (0-based); ``wheel_target`` (n,) rad/s;
     ``max_speed`` (n,) rad/s; ``measured`` the column prefix of the measured torque (``tau_true_``
-    on the simulated bench, ``tau_ft_`` with an F/T, None without one); ``names`` the motor names."""
+    on the simulated bench, ``tau_ft_`` with an F/T, None without one); ``names`` the motor names;
+    ``reference`` the columns it is judged against: eq. 7's ``tau_des_`` when rendering, the model's
+    eq. 5 ``tau_model_`` in a model check (the video experiment prescribes no torque)."""
 
     def __init__(self, columns, rate_hz, gimbals, wheels, wheel_target, max_speed, names, measured,
-                 settings=MonitorSettings()):
+                 settings=MonitorSettings(), reference="tau_des_"):
         self.s = settings
         idx = {c: k for k, c in enumerate(columns)}
         self.i_phase = idx["phase"]
-        self.i_des = [idx[f"tau_des_{a}"] for a in "xyz"]
+        self.i_des = [idx[f"{reference}{a}"] for a in "xyz"]     # eq. 7, or eq. 5 for a model check
         self.i_meas = [idx[f"{measured}{a}"] for a in "xyz"] if measured else None
         self.i_gim = [idx[f"dq{k + 1}"] for k in gimbals]
         self.i_w = [idx[f"w{a}"] for a in "xyz"]

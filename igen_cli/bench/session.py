@@ -203,7 +203,8 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     if monitor:
         watch = DivergenceMonitor(columns, rate, ctrl.gimbals, [k for k in range(ctrl.n) if ctrl.wheel[k]],
                                   ctrl.wheel_target, ctrl.max_speed, tree.motors,
-                                  "tau_true_" if sim is not None else "tau_ft_" if ft is not None else None)
+                                  "tau_true_" if sim is not None else "tau_ft_" if ft is not None else None,
+                                  reference="tau_des_" if mode == "render" else "tau_model_")
     on_tick = _chain(watch.on_tick if watch else None, on_tick)
     fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block)
     if on_block is not None and fast is None:
