@@ -206,3 +206,17 @@ def test_the_monitor_judges_the_video_model_check_against_eq5_not_a_zero_prescri
     assert res.exit_code == 0, res.output
     s = json.loads((tmp_path / "video" / "summary.json").read_text())
     assert s["status"] == "ok" and "divergence" not in s
+
+
+def test_precheck_applies_the_devices_washout_as_the_bench_does(tmp_path):
+    """The bench adds the tuning: section's washout to eq. 8; the pre-check predicted the travel
+    without it and refused tuned runs that stay in range. With a washout on the gimbals the predicted
+    range margin of the same run must rise (the washout pulls them home)."""
+    dev = load_device("prototype")
+    p = tmp_path / "washed.yaml"
+    p.write_text(open(dev.path).read() + "\ntuning:\n  motors:\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 0.5}\n"
+                 "    gimbal2:\n      washout: {order: 2, cutoff_hz: 0.5}\n")
+    sc = Scenario().with_(wheel_speed_rpm=1000.0, inertia_ratio=2.0, duration_s=3.0)
+    plain = precheck(dev, sc)["motors"]["gimbal2"]["range_margin"]
+    washed = precheck(load_device(str(p)), sc)["motors"]["gimbal2"]["range_margin"]
+    assert plain < 1.0 < washed

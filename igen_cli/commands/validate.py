@@ -28,7 +28,7 @@ def _device_for(run, summary, spec):
     return load_device(path)
 
 
-@cli.command("validate")
+@cli.command("validate", short_help="Compare the model (eq. 5) with a measured bench log; identify the device.")
 @click.argument("log", type=click.Path(path_type=Path))
 @click.option("--device", "device_spec", default=None, metavar="DEVICE",
               help="The model to check (default: the device summary.json names).")

@@ -78,13 +78,19 @@ its requirement repeats. A motion log is checked over the whole run."""
 
 
 def requirement(device, scenario):
-    """The sweep's :class:`~igen_cli.sim.sweep.PointResult` for ``scenario`` along the bench's motion."""
+    """The sweep's :class:`~igen_cli.sim.sweep.PointResult` for ``scenario`` along the bench's motion,
+    with the washout the bench applies (the device's ``tuning:`` section, as the bench controller
+    reads it): without it a tuned device's gimbal travel would be predicted unwashed."""
+    from ..control.tuning import validate_tuning
+    from ..control.washout import Washout
     from .motion import AxisSine, SineSum
     from .sweep import run_point
     sc = bench_scenario(scenario)
     if isinstance(scenario.motion, (AxisSine, SineSum)) and sc.duration_s > PERIODIC_CHECK_S:
         sc = sc.with_(duration_s=PERIODIC_CHECK_S)
-    return run_point(device, sc)
+    tuning = validate_tuning(device)
+    washout = Washout.from_entries(tuning["motors"], device.tree) if tuning else None
+    return run_point(device, sc, washout=washout if washout is not None and washout.active else None)
 
 
 REFUSING = ("peak_torque_margin", "speed_margin", "range_margin")

@@ -311,13 +311,14 @@ class PointResult:
         return all(flags) if flags else None   # motors without a catalogue entry are not judged
 
 
-def run_point(device, scenario) -> PointResult:
-    """One full :func:`simulate` run reduced to its peaks and margins; never raises."""
+def run_point(device, scenario, washout=None) -> PointResult:
+    """One full :func:`simulate` run reduced to its peaks and margins; never raises. ``washout``: the
+    restoring term the run adds to eq. (8) (the bench's, for the pre-run check)."""
     from .simulate import simulate
     start = time.perf_counter()
     try:
         Ia = scenario.inertia(device)
-        res = simulate(device, scenario)
+        res = simulate(device, scenario, washout=washout)
     except IgenError as exc:
         from ..errors import SingularityError
         status = "singular" if isinstance(exc, SingularityError) else "error"
