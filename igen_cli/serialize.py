@@ -48,13 +48,15 @@ def write_csv(path, columns, rows):
     Notes
     -----
     Floats are written with ``repr``: the shortest text that reads back to the same float64
-    (round-trip exact), ``nan`` and ``inf`` as such. Lines end in ``\n``. One writer, one format:
+    (round-trip exact), ``nan`` and ``inf`` as such. Lines end in ``\n``. The file is written beside
+    the target and renamed over it, so an interrupted write never leaves half a file. One writer, one format:
     the timeseries and the bench log were ``%.17g`` and the sweep ``repr`` before they shared
     this one; the values read back are bit-identical either way.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    tmp = path.with_name(path.name + ".tmp")     # written aside, then renamed: a crash leaves the old file
+    with tmp.open("w", newline="", encoding="utf-8") as fh:
         out = csv.writer(fh, lineterminator="\n")
         out.writerow(columns)
         if isinstance(rows, np.ndarray) and rows.dtype.kind in "fiub":
@@ -64,6 +66,7 @@ def write_csv(path, columns, rows):
             fh.writelines(",".join(map(repr, row)) + "\n" for row in matrix.tolist())
         else:
             out.writerows(rows.tolist() if isinstance(rows, np.ndarray) else rows)
+    tmp.replace(path)
 
 
 def write_json(path, data):

@@ -59,6 +59,7 @@ from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, He
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
 from ..sim.imperfections import Imperfections
 from .imu_protocol import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
+from ..sim.precheck import FADE_IN_S  # the hand's fade-in: the pre-check integrates the same motion
 from .plant import Plant
 
 GYRO_NOISE_DENSITY = 0.005          # deg/s/sqrt(Hz), MPU6050 datasheet
@@ -68,7 +69,6 @@ MINI40_FORCE_COUNT = 1.0 / 100      # N
 VELOCITY_OBSERVER_HZ = 200.0
 HAND_FREQUENCY_HZ = 15.0            # natural frequency of the hand model with the device's inertia
 HAND_DAMPING = 0.7
-FADE_IN_S = 0.3                     # the hand's motion fades in over this time
 
 WREF_BLOCK = 256                    # plant steps whose Omega_ref is evaluated in one motion call
 NORMAL_BLOCK = 4096                 # standard normals drawn at a time

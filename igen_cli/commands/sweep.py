@@ -12,8 +12,8 @@ from ..config import limits
 from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, err_console, escape, message, print_json, table
-from ..report.outputs import write_json, write_stability
-from ..sim.sweep import (EXECUTORS, csv_cell, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
+from ..report.outputs import write_csv, write_json, write_stability, write_sweep
+from ..sim.sweep import (EXECUTORS, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
                          run_sweep)
 from .main import cli
 from .types import FiniteRange, OutDir
@@ -181,25 +181,6 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
         raise SystemExit(EXIT_POINTS_FAILED)
 
 
-def write_sweep(result, out_dir) -> dict:
-    """``sweep.csv`` (one row per point, in grid order) and ``summary.json``; returns the summary.
-    The CSV is written to a temporary file and renamed over the streamed one, so a crash here
-    leaves the streamed rows."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    cols = result.columns()
-    tmp = out_dir / "sweep.csv.tmp"
-    with tmp.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for row in result.rows():
-            w.writerow([csv_cell(row[c]) for c in cols])
-    tmp.replace(out_dir / "sweep.csv")
-    summary = result.summary()
-    write_json(out_dir / "summary.json", summary)
-    return summary
-
-
 class _CsvStream:
     """sweep.csv written one row as each point finishes (flushed), so a killed sweep keeps what it
     computed and ``--resume`` can continue. ``append``: after the rows of a resumed CSV."""
@@ -212,7 +193,7 @@ class _CsvStream:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fresh = not (self.append and self.path.exists())
         self.fh = self.path.open("w" if fresh else "a", newline="")
-        self.w = csv.writer(self.fh)
+        self.w = csv.writer(self.fh, lineterminator="\n")     # serialize.write_csv's format, row by row
         if fresh:
             self.w.writerow(self.cols)
             self.fh.flush()
@@ -220,7 +201,7 @@ class _CsvStream:
 
     def write(self, point, result):
         row = self.plan.row(point, result, self.cols)
-        self.w.writerow([csv_cell(row[c]) for c in self.cols])
+        self.w.writerow([row[c] for c in self.cols])
         self.fh.flush()
 
     def __exit__(self, *exc):
@@ -240,12 +221,7 @@ def _resume(plan, path) -> dict:
         rows = [r for r in reader if len(r) == len(header) and r and r[header.index("status")]
                 if "status" in header]
     done = resume_results(plan, [dict(zip(header, r)) for r in rows], header)
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-    tmp.replace(path)
+    write_csv(path, header, rows)
     return done
 
 

@@ -109,20 +109,3 @@ def _validate(doc, schema, data, path):
         return schema.validate(data, path)
     except SchemaError as exc:
         raise IgenError(str(exc)) from None
-
-
-
-
-def _raise(doc, path, reason):
-    if doc is not None:
-        raise doc.error(path, reason)
-    raise IgenError(f"{format_path(path)}: {reason}")
-
-
-def _validate(doc, schema, data, path):
-    if doc is not None:
-        return doc.validate(schema, data, path)
-    try:
-        return schema.validate(data, path)
-    except SchemaError as exc:
-        raise IgenError(str(exc)) from None

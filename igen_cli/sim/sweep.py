@@ -778,11 +778,6 @@ def sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), b
 # the CSV, streamed, and --resume
 
 
-def csv_cell(value):
-    """One CSV cell as sweep.csv writes it: floats by ``repr`` (round-trip exact), ``None`` empty."""
-    return "" if value is None else repr(value) if isinstance(value, float) else value
-
-
 def _key(device_name, ratio, params: dict):
     """What identifies a point in sweep.csv: device, ratio and the --param values (floats compared
     after a round trip through the CSV's ``repr``)."""
