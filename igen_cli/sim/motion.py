@@ -144,29 +144,74 @@ try:
 except ImportError:  # pragma: no cover - numba missing: scipy's PPoly evaluates instead
     njit = None
 
-if njit is not None:
-    @njit(cache=True, nogil=True)
-    def _pp_eval(x, breaks, c, dc):
-        """Omega and dOmega/dt at one time: Horner on the segment's polynomial (the integrator's
-        scalar calls; ~1 us, against ~20 us for six scipy spline calls)."""
-        i = np.searchsorted(breaks, x, side="right") - 1
-        if i < 0:
-            i = 0
-        elif i > breaks.size - 2:
-            i = breaks.size - 2
-        dx = x - breaks[i]
-        w = np.empty(3)
-        dw = np.empty(3)
+def _pp_into(x, breaks, c, dc, w, dw):
+    """Omega and dOmega/dt of a sampled motion at one time into ``w, dw``: Horner on the segment's
+    polynomial (``c (k+1, m, 3)`` the quintic spline's piecewise-polynomial coefficients, ``dc`` its
+    derivative's; scipy's ``PPoly`` layout, extrapolating with the end segments as it does). The
+    compiled twin of :meth:`SampledMotion.__call__` used by the integrator's right-hand side
+    (:mod:`igen_cli.sim.compiled_ode`) and by :func:`_pp_eval`."""
+    i = np.searchsorted(breaks, x, side="right") - 1
+    if i < 0:
+        i = 0
+    elif i > breaks.size - 2:
+        i = breaks.size - 2
+    dx = x - breaks[i]
+    for a in range(3):
+        v = 0.0
+        for k in range(c.shape[0]):
+            v = v * dx + c[k, i, a]
+        w[a] = v
+        v = 0.0
+        for k in range(dc.shape[0]):
+            v = v * dx + dc[k, i, a]
+        dw[a] = v
+
+
+def _pp_eval(x, breaks, c, dc):
+    """Omega and dOmega/dt at one time (:func:`_pp_into` into fresh arrays; scipy's ``simulate``
+    path's scalar calls: ~1 us, against ~20 us for six scipy spline calls)."""
+    w = np.empty(3)
+    dw = np.empty(3)
+    _pp_into(x, breaks, c, dc, w, dw)
+    return w, dw
+
+
+def _sines_into(t, U, amp, freq, phase, w, dw):
+    """Eq. (9) summed over terms at one time into ``w, dw``: ``Omega = sum_k u_k A_k w_k cos(w_k t +
+    phi_k)`` and its derivative, ``w_k = 2 pi f_k``; ``U (K, 3)`` the unit axes. The compiled twin of
+    :meth:`AxisSine.__call__` (``K = 1``) and :meth:`SineSum.__call__` for the integrator
+    (:mod:`igen_cli.sim.compiled_ode`; held to them by ``tests/test_compiled_ode.py``)."""
+    for a in range(3):
+        w[a] = 0.0
+        dw[a] = 0.0
+    for k in range(U.shape[0]):
+        om = 2 * math.pi * freq[k]
+        arg = om * t + phase[k]
+        ra = amp[k] * om
+        r = ra * math.cos(arg)
+        d = -ra * om * math.sin(arg)
         for a in range(3):
-            v = 0.0
-            for k in range(c.shape[0]):
-                v = v * dx + c[k, i, a]
-            w[a] = v
-            v = 0.0
-            for k in range(dc.shape[0]):
-                v = v * dx + dc[k, i, a]
-            dw[a] = v
-        return w, dw
+            w[a] += r * U[k, a]
+            dw[a] += d * U[k, a]
+
+
+if njit is not None:
+    _pp_into = njit(cache=True, nogil=True)(_pp_into)
+    _pp_eval = njit(cache=True, nogil=True)(_pp_eval)
+    _sines_into = njit(cache=True, nogil=True)(_sines_into)
+
+
+def sine_terms(motion):
+    """``(U (K, 3), amp (K,), freq (K,), phase (K,))`` of an :class:`AxisSine` or a :class:`SineSum`
+    of them (the arrays :func:`_sines_into` takes), or None for any other motion."""
+    terms = (motion,) if isinstance(motion, AxisSine) else (
+        motion.terms if isinstance(motion, SineSum) and all(isinstance(m, AxisSine) for m in motion.terms) else None)
+    if not terms:
+        return None
+    return (np.array([m._u for m in terms], dtype=np.float64),
+            np.array([m.amplitude_rad for m in terms], dtype=np.float64),
+            np.array([m.frequency_hz for m in terms], dtype=np.float64),
+            np.array([m.phase_rad for m in terms], dtype=np.float64))
 
 
 class SampledMotion:

@@ -1,9 +1,12 @@
 """Render a prescribed inertia along a prescribed motion, and prove it (paper, section III, Fig. 3).
 
-The motor state ``y = [q, q_dot]`` is integrated with a scipy ``OdeSolver`` (DOP853 by default) under
-the rendering law (eq. 8); the solver is stepped here rather than through ``solve_ivp`` so that a
-singular configuration, a solver failure or a non-finite value stops the run *and keeps* what was
-computed up to then. The output is sampled at a fixed rate from the solver's dense output.
+The motor state ``y = [q, q_dot]`` is integrated under the rendering law (eq. 8) by DOP853 (the
+default method), compiled with its whole right-hand side (:mod:`igen_cli.sim.compiled_ode`: scipy's
+algorithm and tolerances, ~10x faster), or by a scipy ``OdeSolver`` stepped from Python
+(:func:`integrate`: every other method, any motion, and the reference the compiled path is tested
+against; ``engine="scipy"``). Either way a singular configuration, a solver failure or a non-finite
+value stops the run *and keeps* what was computed up to then, and the output is sampled at a fixed
+rate from the solver's dense output.
 
 Proof, built in (every run):
 
@@ -29,9 +32,10 @@ import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau, cumulative_simpson
 
 from ..config.units import rad_s_to_rpm
-from ..errors import format_below
+from ..errors import IgenValueError, format_below
 from ..model import dynamics, rendering
 from ..model.fast import FastDynamics, FastRenderer
+from . import compiled_ode
 from .scenario import Scenario
 
 
@@ -215,7 +219,7 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
 
 
 def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None,
-             steering=None) -> SimResult:
+             steering=None, engine="auto") -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
     Parameters
@@ -238,6 +242,9 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         stops the run (the law stays finite), the residuals are against the damped law and
         ``residuals['torque_deviation']`` (also with a washout) is how far the user's torque moved
         from eq. (7).
+    engine : str, optional
+        ``auto`` (default), ``compiled`` or ``scipy``: see :data:`ENGINES`. Both integrate with the
+        same algorithm and tolerances; ``stats['integrator']`` says which ran.
 
     Returns
     -------
@@ -280,17 +287,26 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
     measure0 = float(rendering.singularity_measure(tree, q0))
+    grid = output_grid(scenario.duration_s, scenario.rate_hz)
+    packed = _compiled_motion(scenario, engine)
+    integrator = "compiled DOP853" if packed is not None else f"scipy {scenario.method}"
+    sol = None
     if not measure0 >= threshold and not robust:   # nothing to integrate; the one sample at t = 0 is written
-        sol, t_reached, stop, nfev = None, 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
+        t_reached, stop, nfev = 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
+        t, y = grid[:1], y0[None, :]
+    elif packed is not None:
+        run = compiled_ode.integrate(law.fast, packed, washout, y0, scenario.duration_s, scenario.rtol,
+                                     scenario.atol, threshold, not robust, grid, progress, keep_dense=replay)
+        t_reached, nfev, sol, stop = run.t_reached, run.nfev, run.sol, _compiled_stop(run)
+        t, y = (grid[:run.rows], run.Y[:run.rows]) if run.rows else (grid[:1], y0[None, :])
     else:
         sol, t_reached, stop, nfev = integrate(rhs, y0, scenario.duration_s, scenario.method, scenario.rtol,
                                                scenario.atol, progress, event=None if robust else singular)
+        t = grid[grid <= t_reached]
+        y = sol(t).T if sol is not None else y0[None, :]
     compute_s = time.perf_counter() - start
-    t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
-    t = t[t <= t_reached]
-    y = sol(t).T if sol is not None else y0[None, :]
     result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout)
-    result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend}
+    result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend, "integrator": integrator}
     if robust:
         result.steering = law.steering.describe()
     if stop is not None:
@@ -298,6 +314,44 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     if replay and result.t.size > 1:
         result.replay = replay_check(device, scenario, law, sol, result.t[-1], washout)
     return result
+
+
+ENGINES = ("auto", "compiled", "scipy")
+"""``simulate``'s integrators: ``compiled`` (:mod:`igen_cli.sim.compiled_ode`, DOP853 with the
+whole right-hand side compiled), ``scipy`` (a scipy ``OdeSolver`` stepped from Python: every
+method, any motion; the reference the compiled one is tested against), ``auto`` (compiled where it
+applies: method DOP853 and a motion with a compiled twin)."""
+
+
+def output_grid(duration_s, rate_hz):
+    """The output times ``0, 1/rate, ...`` up to ``duration_s`` (the rows of ``timeseries.csv``)."""
+    t = np.arange(0.0, duration_s + 1e-12, 1.0 / rate_hz)
+    return t[t <= duration_s]
+
+
+def _compiled_motion(scenario, engine):
+    """The motion packed for the compiled integrator, or None where scipy's path runs."""
+    if engine not in ENGINES:
+        raise IgenValueError(f"unknown integrator engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "scipy":
+        return None
+    packed = compiled_ode.pack_motion(scenario.motion) if scenario.method == "DOP853" else None
+    if packed is None and engine == "compiled":
+        raise IgenValueError(f"the compiled integrator runs method DOP853 along a sine, sines or csv motion, "
+                             f"not {scenario.method} along {type(scenario.motion).__name__}")
+    return packed
+
+
+def _compiled_stop(run):
+    """The compiled run's stop as ``integrate``'s :class:`_Stop` (same statuses and messages)."""
+    if run.status == "ok":
+        return None
+    if run.crossed:
+        return _Stop("singular", run.t_stop, run.y_stop, "near a singular configuration", run.measure)
+    if run.status == "solver_failed":
+        return _Stop("solver_failed", run.t_stop, run.y_stop,
+                     "integrator DOP853 failed: Required step size is less than spacing between numbers.")
+    return _Stop(run.status, run.t_stop, run.y_stop, "non-finite motor accelerations", run.measure)
 
 
 def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):

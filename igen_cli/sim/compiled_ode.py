@@ -1,0 +1,535 @@
+"""The compiled integrator of eq. (8): scipy's DOP853, step for step, in numba around the kernels.
+
+What :func:`igen_cli.sim.simulate.integrate` does with scipy's :class:`~scipy.integrate.DOP853`
+stepped from Python, done here in one compiled loop: the motor state ``y = [q, q_dot]`` of eq. (8)
+integrated under
+
+    q_ddot = eq. (8) at (q, Omega(t), q_dot, dOmega/dt(t))   [+ the washout's restoring accelerations]
+
+with every piece of the right-hand side compiled: the rendering law by the compiled kernel's own
+entry point (``kernels._render_one`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
+so the singularity-robust inverse packed there applies too), the frame motion by the compiled twins
+in :mod:`igen_cli.sim.motion` (eq. 9 and sums of it analytic, a sampled log from its quintic
+spline's piecewise-polynomial coefficients), the washout by
+:func:`igen_cli.control.washout.restoring_term` (the one definition of the restoring term).
+
+**The same algorithm as scipy's, not a look-alike.** The Butcher tableau, the error estimator (the
+5th- and 3rd-order estimates of Hairer's DOP853), the step-size control (safety 0.9, factors 0.2-10,
+no growth right after a rejection, the ``10 ulp`` minimum step), the initial step (Hairer's
+``select_initial_step``) and the 7th-order dense output are scipy's, read from the public
+:class:`scipy.integrate.DOP853` class attributes (one copy of the coefficients). ``rtol``/``atol`` mean
+what they mean there, so a run agrees with the scipy path to the integration tolerance (tested:
+``tests/test_compiled_ode.py``), not bit for bit (the sums are in another order).
+
+Two things differ from the Python loop, neither in the solution:
+
+* the output is sampled on the scenario's grid inside the loop: the dense output of a step is
+  built (3 more right-hand sides) only for steps that contain grid points, an event or, with
+  ``keep_dense`` (``--replay`` needs the continuous solution), every step; ``nfev`` is therefore
+  smaller than scipy's, which builds it for every step;
+* the singularity event (``sigma_min/sigma_max`` of M12 below the threshold) reads the measure of
+  the step's last stage, the right-hand side at ``(t_new, y_new)`` that DOP853 evaluates anyway
+  (the measure depends on ``q`` alone); the crossing is then located by 60 bisections on the step's
+  dense output, as ``integrate`` does.
+
+The loop runs in chunks of at most ``max_steps`` accepted steps and returns to Python between
+them, so a progress bar moves and Ctrl-C is seen.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from scipy.integrate import DOP853
+
+from ..control.washout import restoring_term
+from ..model.compiled.kernels import _render_rows, _sr, _unpack
+from .motion import _pp_into, _sines_into
+
+# scipy's DOP853 tableau (public class attributes): n_stages = 12, 16 with the dense output's stages
+_A = np.ascontiguousarray(DOP853.A, dtype=np.float64)              # (12, 12)
+_B = np.ascontiguousarray(DOP853.B, dtype=np.float64)              # (12,)
+_C = np.ascontiguousarray(DOP853.C, dtype=np.float64)              # (12,)
+_E3 = np.ascontiguousarray(DOP853.E3, dtype=np.float64)            # (13,)
+_E5 = np.ascontiguousarray(DOP853.E5, dtype=np.float64)            # (13,)
+_D = np.ascontiguousarray(DOP853.D, dtype=np.float64)              # (4, 16)
+_A_EXTRA = np.ascontiguousarray(DOP853.A_EXTRA, dtype=np.float64)  # (3, 16)
+_C_EXTRA = np.ascontiguousarray(DOP853.C_EXTRA, dtype=np.float64)  # (3,)
+N_STAGES = 12
+ERROR_EXPONENT = -1.0 / (DOP853.error_estimator_order + 1)
+INITIAL_EXPONENT = 1.0 / (DOP853.error_estimator_order + 1)
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0                    # scipy.integrate._ivp.rk's
+
+# status codes (the ``status`` of SimResult, by index)
+RUNNING, FINISHED, SINGULAR, NON_FINITE, SOLVER_FAILED, CROSSED = 0, 1, 2, 3, 4, 5
+STATUS = {SINGULAR: "singular", NON_FINITE: "non_finite", SOLVER_FAILED: "solver_failed", CROSSED: "singular"}
+"""SINGULAR / NON_FINITE: a right-hand side was not finite; CROSSED: the event (the conditioning
+crossed the threshold between two accepted steps)."""
+
+# motion kinds: the compiled twins of igen_cli.sim.motion
+SINES, PPOLY = 0, 1
+
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+def _motion_at(t, motion, w, dw):
+    """``Omega_B(t), dOmega_B/dt(t)`` into ``w, dw`` for the packed motion (see :func:`pack_motion`)."""
+    kind, U, amp, freq, phase, breaks, c, dc, t0 = motion
+    if kind == SINES:
+        _sines_into(t, U, amp, freq, phase, w, dw)
+    else:
+        _pp_into(t + t0, breaks, c, dc, w, dw)
+
+
+def _law_rows(law, rows):
+    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop (``kernels._render_rows``
+    on the tree unpacked once per run: ~1.1 us a call against ~1.65 us through ``_render_one``,
+    which unpacks and allocates per call; measured in a compiled loop, DGG, load 6.7)."""
+    tree, sr, buf = law
+    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = tree
+    Q, W, QD, DW, QDD, TM, TD, ME = rows
+    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia, sr,
+                 Q, W, QD, DW, buf, QDD, TM, TD, ME)
+
+
+def _rhs(t, y, law, rows, motion, wash, threshold, f):
+    """Eq. (8) (+ the washout) at ``(t, y)`` into ``f = [q_dot, q_ddot]``; returns the status
+    (RUNNING, or SINGULAR / NON_FINITE where ``integrate``'s right-hand side raises ``_Stop``) and
+    the measure ``sigma_min/sigma_max`` of M12 at ``q``."""
+    has_wash, gains = wash
+    Q, W, QD, DW, QDD, TM, TD, ME = rows
+    n = y.shape[0] // 2
+    _motion_at(t, motion, W[0], DW[0])
+    for i in range(n):
+        Q[0, i] = y[i]
+        QD[0, i] = y[n + i]
+    _law_rows(law, rows)
+    measure = ME[0]
+    s = 0.0
+    for i in range(n):
+        a = QDD[0, i]
+        if has_wash:
+            a += restoring_term(y[i], y[n + i], t, gains[0, i], gains[1, i], gains[2, i], gains[3, i], gains[4, i])
+        f[i] = y[n + i]
+        f[n + i] = a
+        s += a
+    if not math.isfinite(s):
+        return (NON_FINITE if measure >= threshold else SINGULAR), measure
+    return RUNNING, measure
+
+
+def _measure_at(y, law, rows):
+    """M12's conditioning at the motor angles of ``y`` alone (the event function: frame at rest,
+    motors at rest, as ``simulate``'s ``singular``)."""
+    Q, W, QD, DW, QDD, TM, TD, ME = rows
+    n = y.shape[0] // 2
+    for i in range(3):
+        W[0, i] = 0.0
+        DW[0, i] = 0.0
+    for i in range(n):
+        Q[0, i] = y[i]
+        QD[0, i] = 0.0
+    _law_rows(law, rows)
+    return ME[0]
+
+
+def _rms(x, scale):
+    s = 0.0
+    for i in range(x.shape[0]):
+        v = x[i] / scale[i]
+        s += v * v
+    return math.sqrt(s / x.shape[0])
+
+
+def _dense(K, h, y_old, y_new, f_new, t_old, law, rows, motion, wash, threshold, ytmp, F):
+    """The dense output of the accepted step ``t_old -> t_old + h`` (scipy's ``_dense_output_impl``):
+    three more stages into ``K[13:16]``, then ``F (7, m)``. Returns ``(status, t, measure)`` of a
+    stage that stopped (status RUNNING when none did)."""
+    m = y_old.shape[0]
+    for s in range(N_STAGES + 1, N_STAGES + 4):
+        a = _A_EXTRA[s - N_STAGES - 1]
+        for i in range(m):
+            acc = 0.0
+            for j in range(s):
+                acc += K[j, i] * a[j]
+            ytmp[i] = y_old[i] + acc * h
+        ts = t_old + _C_EXTRA[s - N_STAGES - 1] * h
+        st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s])
+        if st != RUNNING:
+            return st, ts, meas
+    for i in range(m):
+        dy = y_new[i] - y_old[i]
+        F[0, i] = dy
+        F[1, i] = h * K[0, i] - dy
+        F[2, i] = 2.0 * dy - h * (f_new[i] + K[0, i])
+        for r in range(4):
+            acc = 0.0
+            for j in range(N_STAGES + 4):
+                acc += _D[r, j] * K[j, i]
+            F[3 + r, i] = h * acc
+    return RUNNING, t_old, 0.0
+
+
+def _dense_eval(t, t_old, h, y_old, F, out):
+    """scipy's ``Dop853DenseOutput`` at one time into ``out``."""
+    x = (t - t_old) / h
+    m = y_old.shape[0]
+    for i in range(m):
+        v = 0.0
+        for r in range(6, -1, -1):
+            v += F[r, i]
+            if (6 - r) % 2 == 0:
+                v *= x
+            else:
+                v *= 1.0 - x
+        out[i] = v + y_old[i]
+
+
+def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs, ist):
+    """``f = fun(0, y)`` and scipy's ``select_initial_step`` (order 7, no max step); 2 evaluations."""
+    m = y.shape[0]
+    st, meas = _rhs(0.0, y, law, rows, motion, wash, threshold, f)
+    ist[0] += 1
+    if st != RUNNING:
+        return st, meas
+    scale = np.empty(m)
+    for i in range(m):
+        scale[i] = atol + abs(y[i]) * rtol
+    d0 = _rms(y, scale)
+    d1 = _rms(f, scale)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, t_end)
+    for i in range(m):
+        ytmp[i] = y[i] + h0 * f[i]
+    f1 = np.empty(m)
+    st, meas = _rhs(h0, ytmp, law, rows, motion, wash, threshold, f1)
+    ist[0] += 1
+    if st != RUNNING:
+        fs[0] = h0       # where it stopped (t of the trial), y in ytmp
+        return st, meas
+    for i in range(m):
+        f1[i] = f1[i] - f[i]
+    d2 = _rms(f1, scale) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** INITIAL_EXPONENT
+    fs[1] = min(100.0 * h0, h1, t_end)
+    return RUNNING, 0.0
+
+
+def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, grid, Y, max_steps,
+        keep_dense, dense_t, dense_F, dense_y, y_stop):
+    """Advance DOP853 by up to ``max_steps`` accepted steps (one chunk); the state lives in the
+    caller's arrays so that the next call continues where this one stopped.
+
+    ``y, f (m,)``: the state and its derivative at ``fs[0]``; ``fs = [t, h_abs, t_stop, measure]``;
+    ``ist = [nfev, next grid row, status, accepted, rejected, started]``; ``law = (ti, tf, buf)`` the
+    packed tree; ``motion`` from :func:`pack_motion`; ``wash = (active, gains (5, n))``;
+    ``event``: stop where M12's conditioning crosses ``threshold``; ``grid (T,)`` output times and
+    ``Y (T, m)`` the rows sampled so far; with ``keep_dense`` the chunk's steps' ``t_old, h`` into
+    ``dense_t (max_steps, 2)``, ``F`` and ``y_old`` into ``dense_F (max_steps, 7, m)`` and
+    ``dense_y (max_steps, m)``. On a stop, ``y_stop`` is the state where it stopped. Returns the
+    number of steps written to the dense buffers."""
+    m = y.shape[0]
+    n = m // 2
+    ti, tf, buf = law
+    law = (_unpack(ti, tf), _sr(ti, tf), buf)
+    rows = (np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)),
+            np.empty((1, n)), np.empty((1, 3)), np.empty(1))
+    ytmp = np.empty(m)
+    K = np.empty((N_STAGES + 4, m))
+    F = np.empty((7, m))
+    y_new = np.empty(m)
+    f_new = np.empty(m)
+    scale = np.empty(m)
+    T = grid.shape[0]
+    if ist[5] == 0:                                   # the solver's construction
+        ist[5] = 1
+        st, meas = _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs, ist)
+        if st != RUNNING:
+            ist[2] = st
+            fs[3] = meas
+            if ist[0] == 1:
+                fs[2] = 0.0
+                y_stop[:] = y
+            else:
+                fs[2] = fs[0]
+                y_stop[:] = ytmp
+            fs[0] = 0.0
+            return 0
+        if t_end == 0.0:
+            ist[2] = FINISHED
+    kept = 0
+    steps = 0
+    while ist[2] == RUNNING and steps < max_steps:
+        t = fs[0]
+        if t == t_end:
+            ist[2] = FINISHED
+            break
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        h_abs = fs[1]
+        if h_abs < min_step:
+            h_abs = min_step
+        rejected = False
+        h = 0.0
+        t_new = t
+        meas_new = 1.0
+        while True:
+            if h_abs < min_step:
+                ist[2] = SOLVER_FAILED
+                fs[2] = t
+                y_stop[:] = y
+                return kept
+            t_new = t + h_abs
+            if t_new - t_end > 0.0:
+                t_new = t_end
+            h = t_new - t
+            h_abs = abs(h)
+            # rk_step: K[0] = f, 11 stages, the 8th-order solution, then f_new (stage 13)
+            for i in range(m):
+                K[0, i] = f[i]
+            for s in range(1, N_STAGES):
+                a = _A[s]
+                for i in range(m):
+                    acc = 0.0
+                    for j in range(s):
+                        acc += K[j, i] * a[j]
+                    ytmp[i] = y[i] + acc * h
+                ts = t + _C[s] * h
+                st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s])
+                ist[0] += 1
+                if st != RUNNING:
+                    ist[2] = st
+                    fs[2], fs[3] = ts, meas
+                    y_stop[:] = ytmp
+                    return kept
+            for i in range(m):
+                acc = 0.0
+                for j in range(N_STAGES):
+                    acc += K[j, i] * _B[j]
+                y_new[i] = y[i] + h * acc
+            st, meas_new = _rhs(t + h, y_new, law, rows, motion, wash, threshold, f_new)
+            ist[0] += 1
+            if st != RUNNING:
+                ist[2] = st
+                fs[2], fs[3] = t + h, meas_new
+                y_stop[:] = y_new
+                return kept
+            for i in range(m):
+                K[N_STAGES, i] = f_new[i]
+                scale[i] = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+            # DOP853's error norm (scipy's _estimate_error_norm)
+            e5 = 0.0
+            e3 = 0.0
+            for i in range(m):
+                a5 = 0.0
+                a3 = 0.0
+                for j in range(N_STAGES + 1):
+                    a5 += K[j, i] * _E5[j]
+                    a3 += K[j, i] * _E3[j]
+                a5 /= scale[i]
+                a3 /= scale[i]
+                e5 += a5 * a5
+                e3 += a3 * a3
+            if e5 == 0.0 and e3 == 0.0:
+                err = 0.0
+            else:
+                err = h_abs * e5 / math.sqrt((e5 + 0.01 * e3) * m)
+            if err < 1.0:
+                if err == 0.0:
+                    factor = MAX_FACTOR
+                else:
+                    factor = min(MAX_FACTOR, SAFETY * err ** ERROR_EXPONENT)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                break
+            h_abs *= max(MIN_FACTOR, SAFETY * err ** ERROR_EXPONENT)
+            rejected = True
+            ist[4] += 1
+        # accepted: t -> t_new
+        ist[3] += 1
+        steps += 1
+        t_old = t
+        hit = event and not (meas_new - threshold >= 0.0)
+        need = keep_dense or hit or (ist[1] < T and grid[ist[1]] <= t_new)
+        if need:
+            st, ts, meas = _dense(K, h, y, y_new, f_new, t_old, law, rows, motion, wash, threshold, ytmp, F)
+            ist[0] += 3
+            if st != RUNNING:
+                ist[2] = st
+                fs[2], fs[3] = ts, meas
+                y_stop[:] = ytmp
+                return kept
+            if keep_dense:
+                dense_t[kept, 0], dense_t[kept, 1] = t_old, h
+                dense_F[kept] = F
+                dense_y[kept] = y
+                kept += 1
+        t_last = t_new
+        if hit:                                       # locate the crossing: event >= 0 at t_old, < 0 at t_new
+            lo, hi = t_old, t_new
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                _dense_eval(mid, t_old, h, y, F, ytmp)
+                if not (_measure_at(ytmp, law, rows) - threshold >= 0.0):
+                    hi = mid
+                else:
+                    lo = mid
+            _dense_eval(hi, t_old, h, y, F, y_stop)
+            fs[2], fs[3] = hi, _measure_at(y_stop, law, rows)
+            ist[2] = CROSSED
+            t_last = hi
+        while ist[1] < T and grid[ist[1]] <= t_last:
+            _dense_eval(grid[ist[1]], t_old, h, y, F, Y[ist[1]])
+            ist[1] += 1
+        if hit:
+            return kept
+        for i in range(m):
+            y[i] = y_new[i]
+            f[i] = f_new[i]
+        fs[0] = t_new
+        fs[1] = h_abs
+        if t_new - t_end >= 0.0:
+            ist[2] = FINISHED
+    return kept
+
+
+_motion_at = njit(**_JIT)(_motion_at)
+_law_rows = njit(**_JIT)(_law_rows)
+_rhs = njit(**_JIT)(_rhs)
+_measure_at = njit(**_JIT)(_measure_at)
+_rms = njit(**_JIT)(_rms)
+_dense = njit(**_JIT)(_dense)
+_dense_eval = njit(**_JIT)(_dense_eval)
+_first = njit(**_JIT)(_first)
+run = njit(**_JIT)(run)
+
+
+# --------------------------------------------------------------------------------------------------
+# the Python side: packing the motion and the washout, the chunked driver, the dense solution
+
+
+def pack_motion(motion):
+    """The tuple :func:`run` takes for ``motion``, or None when the motion has no compiled twin
+    (then ``simulate`` uses scipy's stepper): an :class:`~igen_cli.sim.motion.AxisSine` (eq. 9), a
+    :class:`~igen_cli.sim.motion.SineSum` of them, a :class:`~igen_cli.sim.motion.SampledMotion`."""
+    from .motion import SampledMotion, sine_terms
+
+    none1, none2, none3 = np.zeros(1), np.zeros((1, 3)), np.zeros((1, 1, 3))
+    terms = sine_terms(motion)
+    if terms is not None:
+        U, amp, freq, phase = terms
+        return (SINES, U, amp, freq, phase, np.zeros(2), none3, none3, 0.0)
+    if isinstance(motion, SampledMotion):
+        return (PPOLY, none2, none1, none1, none1, np.ascontiguousarray(motion._breaks, dtype=np.float64),
+                np.ascontiguousarray(motion._c, dtype=np.float64), np.ascontiguousarray(motion._dc, dtype=np.float64),
+                float(motion.t0))
+    return None
+
+
+def pack_washout(washout, n):
+    """``(active, gains (5, n))`` for :func:`run` (the rows of :attr:`Washout.gains`)."""
+    if washout is None:
+        return (False, np.zeros((5, n)))
+    return (True, np.ascontiguousarray(washout.gains, dtype=np.float64))
+
+
+class DenseSolution:
+    """The continuous solution of a compiled run (``keep_dense``): scipy's ``OdeSolution`` of its
+    ``Dop853DenseOutput`` steps, called the same way (``sol(t)`` -> ``(m,)`` for a float, ``(m, T)``
+    for an array; at a step boundary the earlier step, as scipy)."""
+
+    def __init__(self, steps, F, y_old):
+        self.t_old, self.h = steps[:, 0].copy(), steps[:, 1].copy()
+        self.ts = np.append(self.t_old, self.t_old[-1] + self.h[-1])
+        self.F, self.y_old = F, y_old
+
+    def __call__(self, t):
+        scalar = np.ndim(t) == 0
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.clip(np.searchsorted(self.ts, tt, side="left") - 1, 0, self.h.size - 1)
+        x = ((tt - self.t_old[k]) / self.h[k])[:, None]
+        F = self.F[k]
+        y = np.zeros((tt.size, self.y_old.shape[1]))
+        for i in range(7):
+            y += F[:, 6 - i]
+            y *= x if i % 2 == 0 else 1.0 - x
+        y += self.y_old[k]
+        return y[0] if scalar else y.T
+
+
+class CompiledRun:
+    """What :func:`integrate` returns: ``Y`` the output rows sampled (``rows`` of them, on the
+    grid's first times), ``t_reached``, ``status`` (``ok`` or a :data:`STATUS` value), ``crossed``
+    (stopped by the singularity event, not by a non-finite right-hand side), where it stopped
+    (``t_stop``, ``y_stop``, ``measure``), ``nfev``, accepted ``steps``, ``rejected`` steps and,
+    with ``keep_dense``, ``sol``."""
+
+    def __init__(self, Y, rows, t_reached, status, crossed, t_stop, y_stop, measure, nfev, steps, rejected, sol):
+        self.Y, self.rows, self.t_reached, self.status, self.crossed = Y, rows, t_reached, status, crossed
+        self.t_stop, self.y_stop, self.measure = t_stop, y_stop, measure
+        self.nfev, self.steps, self.rejected, self.sol = nfev, steps, rejected, sol
+
+
+def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, progress=None,
+              keep_dense=False, chunk=4096) -> CompiledRun:
+    """Integrate eq. (8) from ``y0`` at ``t = 0`` to ``t_end`` with the compiled DOP853 (:func:`run`).
+
+    Parameters
+    ----------
+    fast : igen_cli.model.fast.FastRenderer
+        The device and ``I_a`` (its packed tree: the law, with the singularity-robust inverse when
+        it was built with one).
+    motion : tuple
+        :func:`pack_motion`'s.
+    washout : igen_cli.control.washout.Washout or None
+        Its restoring accelerations are added to eq. (8)'s.
+    y0 : array_like, shape (2 n,)
+        ``[q, q_dot]`` at t = 0.
+    t_end, rtol, atol : float
+        As scipy's ``t_bound``, ``rtol``, ``atol``.
+    threshold : float
+        M12's conditioning below which a non-finite right-hand side is reported ``singular``.
+    event : bool
+        Stop where the conditioning crosses ``threshold`` (off with the singularity-robust inverse).
+    grid : numpy.ndarray, shape (T,)
+        The output times (increasing, from 0).
+    progress : callable, optional
+        ``progress(t)`` after each chunk of ``chunk`` steps.
+    keep_dense : bool
+        Keep every step's dense output (``CompiledRun.sol``).
+    """
+    y = np.array(y0, dtype=np.float64)
+    m = y.size
+    f = np.empty(m)
+    fs = np.array([0.0, 0.0, 0.0, np.nan])
+    ist = np.zeros(6, dtype=np.int64)
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    Y = np.empty((grid.size, m))
+    y_stop = np.empty(m)
+    law = (fast._ti, fast._tf, np.zeros_like(fast._buf))
+    wash = pack_washout(washout, m // 2)
+    cap = chunk if keep_dense else 1
+    dt, dF, dy = np.empty((cap, 2)), np.empty((cap, 7, m)), np.empty((cap, m))
+    parts = []
+    while True:
+        kept = run(y, f, fs, ist, law, motion, wash, float(threshold), bool(event), float(t_end), float(rtol),
+                   float(atol), grid, Y, chunk, bool(keep_dense), dt, dF, dy, y_stop)
+        if keep_dense and kept:
+            parts.append((dt[:kept].copy(), dF[:kept].copy(), dy[:kept].copy()))
+        if progress is not None and ist[3]:
+            progress(float(fs[0]))
+        if ist[2] != RUNNING:
+            break
+    status = "ok" if ist[2] == FINISHED else STATUS[int(ist[2])]
+    crossed = ist[2] == CROSSED
+    t_reached = float(fs[2]) if crossed else float(fs[0])
+    sol = None
+    if keep_dense and parts:
+        sol = DenseSolution(*(np.concatenate(p) for p in zip(*parts)))
+    return CompiledRun(Y, int(ist[1]), t_reached, status, crossed, float(fs[2]), y_stop.copy(), float(fs[3]),
+                       int(ist[0]), int(ist[3]), int(ist[4]), sol)
