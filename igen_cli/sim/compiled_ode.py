@@ -475,6 +475,21 @@ class CompiledRun:
         self.nfev, self.steps, self.rejected, self.sol = nfev, steps, rejected, sol
 
 
+def warmup(fast):
+    """Compile (or load from numba's cache) the integrator now, inside
+    :func:`igen_cli.model.jitcache.compiling` (the CLI's "compiling igen's kernels, once" notice):
+    a run of zero length compiles every path of :func:`run`. Returns ``fast``."""
+    from ..model.jitcache import compiling
+    from .motion import AxisSine
+
+    if not getattr(run, "signatures", None):
+        with compiling((run,), "integrator"):
+            n = fast.n
+            integrate(fast, pack_motion(AxisSine()), None, np.zeros(2 * n), 0.0, 1e-6, 1e-9, 0.0, True,
+                      np.zeros(1))
+    return fast
+
+
 def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, progress=None,
               keep_dense=False, chunk=4096) -> CompiledRun:
     """Integrate eq. (8) from ``y0`` at ``t = 0`` to ``t_end`` with the compiled DOP853 (:func:`run`).

@@ -219,7 +219,7 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
 
 
 def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None,
-             steering=None, engine="auto") -> SimResult:
+             steering=None, engine="auto", reference_samples=None) -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
     Parameters
@@ -245,6 +245,11 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     engine : str, optional
         ``auto`` (default), ``compiled`` or ``scipy``: see :data:`ENGINES`. Both integrate with the
         same algorithm and tolerances; ``stats['integrator']`` says which ran.
+    reference_samples : int, optional
+        Check the rendering and motor-torque residuals against the numpy reference at that many
+        evenly spaced output samples instead of all (``stats['reference_samples']``); ``tau_a``
+        and the energy residual then come from the compiled Newton-Euler recursion. A sweep's
+        points use it (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`); None (default): every sample.
 
     Returns
     -------
@@ -284,11 +289,13 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         measure = law.one(y[:n], zeros3, zeros_n, zeros3)[1]
         return measure - threshold, "singular", measure
 
+    packed = _compiled_motion(scenario, engine)
+    if packed is not None:
+        compiled_ode.warmup(law.fast)                # compile (or load) before timing
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
     measure0 = float(rendering.singularity_measure(tree, q0))
     grid = output_grid(scenario.duration_s, scenario.rate_hz)
-    packed = _compiled_motion(scenario, engine)
     integrator = "compiled DOP853" if packed is not None else f"scipy {scenario.method}"
     sol = None
     if not measure0 >= threshold and not robust:   # nothing to integrate; the one sample at t = 0 is written
@@ -305,8 +312,8 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         t = grid[grid <= t_reached]
         y = sol(t).T if sol is not None else y0[None, :]
     compute_s = time.perf_counter() - start
-    result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout)
-    result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend, "integrator": integrator}
+    result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout, reference_samples)
+    result.stats.update(compute_s=compute_s, nfev=nfev, kernel=law.backend, integrator=integrator)
     if robust:
         result.steering = law.steering.describe()
     if stop is not None:
@@ -327,6 +334,11 @@ def output_grid(duration_s, rate_hz):
     """The output times ``0, 1/rate, ...`` up to ``duration_s`` (the rows of ``timeseries.csv``)."""
     t = np.arange(0.0, duration_s + 1e-12, 1.0 / rate_hz)
     return t[t <= duration_s]
+
+
+def compiled_applies(scenario, engine="auto") -> bool:
+    """True when ``simulate(..., engine=engine)`` integrates ``scenario`` with the compiled DOP853."""
+    return _compiled_motion(scenario, engine) is not None
 
 
 def _compiled_motion(scenario, engine):
@@ -449,23 +461,40 @@ def _law(law, q, omega, dq, domega, t, washout):
     return r, mv(M[..., :3, :3], domega) + mv(M[..., :3, 3:], r.q_ddot) + b[..., :3]
 
 
-def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
-    """Everything the CSV holds, at the sample times, plus the residuals (batched)."""
+def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=None) -> SimResult:
+    """Everything the CSV holds, at the sample times, plus the residuals (batched).
+
+    ``reference_samples`` (None: every sample) evaluates the numpy reference's Newton-Euler (the
+    rendering and motor-torque residuals' independent route) at that many evenly spaced samples
+    only, and the user's torque ``tau_a`` and the energy balance from the compiled Newton-Euler
+    recursion (``FastRenderer.inverse_dynamics_batch``: its own route, not the law's composite
+    mass matrix) at every sample. What a sweep point uses: the reference costs ~25 ms for 2500
+    samples of the DGG, 10x the compiled integration of a point (docs/performance.md)."""
     omega, domega = scenario.motion(t)
     r, tau_law = _law(law, q, omega, dq, domega, t, washout)
-    tau = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
+    spot = reference_samples is not None and t.size > reference_samples
+    if spot:
+        idx = np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
+        tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
+        ref = law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
+        ref_law, ref_tau_m = tau_law[idx], r.tau_m[idx]
+    else:
+        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
+        ref_law, ref_tau_m = tau_law, r.tau_m
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
+    if spot:
+        res.stats["reference_samples"] = int(idx.size)
     scale = np.abs(r.tau_des).max(initial=0.0)
-    err = np.abs(tau[:, :3] - tau_law).max(initial=0.0)
+    err = np.abs(ref[:, :3] - ref_law).max(initial=0.0)
     if washout is not None or law.steering is not None:
         dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
         res.residuals["torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
     if washout is not None:
         res.residuals["washout_torque_deviation"] = res.residuals["torque_deviation"]
     res.residuals["rendering"] = float(err / scale) if scale > 0 else float(err)
-    res.residuals["motor_torque"] = float(np.abs(tau[:, 3:] - r.tau_m).max(initial=0.0)
-                                          / max(np.abs(r.tau_m).max(initial=0.0), 1e-300))
+    res.residuals["motor_torque"] = float(np.abs(ref[:, 3:] - ref_tau_m).max(initial=0.0)
+                                          / max(np.abs(ref_tau_m).max(initial=0.0), 1e-300))
     if t.size >= 3:
         T = law.kinetic_energy(q, omega, dq)
         power = np.einsum("ti,ti->t", tau[:, :3], omega) + np.einsum("ti,ti->t", r.tau_m, dq)

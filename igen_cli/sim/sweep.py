@@ -311,14 +311,21 @@ class PointResult:
         return all(flags) if flags else None   # motors without a catalogue entry are not judged
 
 
-def run_point(device, scenario, washout=None) -> PointResult:
+REFERENCE_SAMPLES = 100
+"""Output samples of a sweep point at which the rendering residual is checked against the numpy
+reference (``simulate(..., reference_samples=)``): at all 2500 samples of a Fig. 4 point the check
+cost ~25 ms, 10x the point's compiled integration; the peaks come from every sample."""
+
+
+def run_point(device, scenario, washout=None, reference_samples=REFERENCE_SAMPLES) -> PointResult:
     """One full :func:`simulate` run reduced to its peaks and margins; never raises. ``washout``: the
-    restoring term the run adds to eq. (8) (the bench's, for the pre-run check)."""
+    restoring term the run adds to eq. (8) (the bench's, for the pre-run check);
+    ``reference_samples``: see :data:`REFERENCE_SAMPLES` (None: every sample)."""
     from .simulate import simulate
     start = time.perf_counter()
     try:
         Ia = scenario.inertia(device)
-        res = simulate(device, scenario, washout=washout)
+        res = simulate(device, scenario, washout=washout, reference_samples=reference_samples)
     except IgenError as exc:
         from ..errors import SingularityError
         status = "singular" if isinstance(exc, SingularityError) else "error"
@@ -381,10 +388,12 @@ def run_batch(points) -> list:
     """Points of one group (same device and scenario, different ratios) in one vectorized
     integration; if any of them stops, each is run alone so that its status is exact. Returns
     ``[(index, PointResult)]``; never raises."""
-    from .simulate import simulate_batch
+    from .simulate import compiled_applies, simulate_batch
     first = points[0]
     start = time.perf_counter()
     runs = None
+    if compiled_applies(first.scenario):     # each point alone, compiled, at the scenario's tolerance
+        return [(p.index, run_point(p.device, p.scenario)) for p in points]
     if len(points) > 1:
         try:
             runs = simulate_batch(first.device, first.scenario, [p.ratio for p in points], first.basis_inertia)
@@ -430,14 +439,16 @@ def default_jobs() -> int:
 
 
 def _warm(points):
-    """Load the compiled kernels once in this process so forked workers inherit them."""
+    """Load the compiled kernels (and the compiled integrator) once in this process so forked
+    workers inherit them."""
+    from .compiled_ode import warmup
     from .simulate import RenderingLaw
     seen = set()
     for p in points:
         if p.device is not None and id(p.device.tree) not in seen:
             seen.add(id(p.device.tree))
             try:
-                RenderingLaw(p.device.tree, np.eye(3))   # compiles (or loads) the kernels
+                warmup(RenderingLaw(p.device.tree, np.eye(3)).fast)   # compiles (or loads) the kernels
             except Exception:  # noqa: BLE001 - the points themselves will report what is wrong
                 return
 
