@@ -1,5 +1,6 @@
 """``igen simulate``: render a prescribed inertia along a prescribed motion (Fig. 3), with proofs."""
 
+import time
 from pathlib import Path
 
 import click
@@ -51,6 +52,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     """
     limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
                  "the output's length in samples (--rate x --duration)")
+    start = time.perf_counter()
     dev = load_device(device)
     washout, design, steering = None, None, None
     if use_steering or (use_steering is None and use_washout == "auto"):
@@ -70,11 +72,13 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             design = design_for_motion(dev, scenario, steering,
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
         washout = design.washout
+    designed = time.perf_counter()
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("sim", total=scenario.duration_s)
         result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t),
                           washout=washout, steering=steering)
+    simulated = time.perf_counter()
     summary = write_simulation(result, out_dir)
     if steering is not None:
         summary["steering"] = result.steering
@@ -92,6 +96,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if design is not None and not design.feasible and result.success:
         summary["status"] = "rendering-error"
         summary["message"] = "washout auto: " + design.message
+    summary["timing"] = _timing(result, start, designed, simulated, design is not None)
     write_json(out_dir / "summary.json", summary)
     if plot:
         from ..report.plots import plot_simulation
@@ -106,6 +111,24 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if summary.get("status") == "rendering-error":
         err_console.print(f"[red]not rendered:[/red] {summary['message']}", soft_wrap=True)
         raise SystemExit(RENDERING_ERROR_CODE)
+
+
+def _timing(result, start, designed, simulated, with_design):
+    """``summary.timing``: where the command's wall time went and the speed in x real time (the
+    device load and washout design, the integration, the evaluation of the output grid with its
+    proofs, the verdict and the files; reading the motion log comes before, with the options)."""
+    end = time.perf_counter()
+    integrate_s = float(result.stats.get("compute_s", 0.0))
+    replay_s = float((result.replay or {}).get("compute_s", 0.0))
+    total = end - start
+    simulated_s = float(result.t[-1]) if result.t.size else 0.0
+    return {"simulated_s": simulated_s, "total_s": total,
+            "washout_design_s": (designed - start) if with_design else 0.0,
+            "integrate_s": integrate_s, "integrator": result.stats.get("integrator"),
+            "evaluate_s": max(simulated - designed - integrate_s - replay_s, 0.0), "replay_s": replay_s,
+            "verdict_and_output_s": end - simulated,
+            "x_realtime": simulated_s / total if total > 0 else None,
+            "x_realtime_integration": simulated_s / integrate_s if integrate_s > 0 else None}
 
 
 def _print_motion(m):
@@ -170,6 +193,8 @@ def _print_summary(s, out_dir):
         checks.append(("replay: max|Omega - Omega_prescribed| / max|Omega|", rp["omega_error"]))
         checks.append(("replay: max|q - q_rendered| (rad)", rp["q_error_rad"]))
     checks.append(("compute time (s)", s["stats"]["compute_s"]))
+    if s.get("timing", {}).get("x_realtime"):
+        checks.append(("speed (x real time, whole command)", s["timing"]["x_realtime"]))
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
     console.print(escape(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
                          + (f", {s['plot']}" if s.get("plot") else "")))

@@ -153,6 +153,16 @@ class RenderingLaw:
         the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
         return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot)
 
+    def mass_matrix(self, q):
+        """Eq. (2)'s ``M (T, N, N)`` at many states by the compiled kernel (``kernels._mass_matrix_rows``,
+        the matrix the law uses): the washout's share of the motor torques, ``M22 restoring``."""
+        from ..model.compiled.kernels import _mass_matrix_rows
+        Q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.tree.n_motors)
+        N = self.tree.n_motors + 3
+        out = np.empty((Q.shape[0], N * N))
+        _mass_matrix_rows(self.fast._ti, self.fast._tf, Q, self.fast._buf, out)
+        return out.reshape(np.shape(q)[:-1] + (N, N))
+
     def kinetic_energy(self, q, omega_B, q_dot):
         """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2) by the compiled kernel: ``M Theta_dot`` is the
         part of its Newton-Euler forces linear in the accelerations, evaluated at accelerations =
@@ -162,6 +172,13 @@ class RenderingLaw:
         p = (self.fast.inverse_dynamics_batch(q, omega_B, q_dot, omega_B, q_dot)
              - self.fast.inverse_dynamics_batch(q, omega_B, q_dot, zw, zq))
         return 0.5 * (np.einsum("ti,ti->t", p[:, :3], omega_B) + np.einsum("ti,ti->t", p[:, 3:], q_dot))
+
+
+REFERENCE_SAMPLES = 2500
+"""Output samples at which ``simulate`` checks the rendering law against the numpy reference by
+default: every sample of the paper's 2.5 s runs at 1 kHz; evenly spaced ones of a longer run (the
+reference costs ~10 ms per 1000 samples of the DGG, ~100 ms with a washout: for a 10 s log it was
+3-6x the compiled integration)."""
 
 
 # solve_ivp's method names -> scipy's public solver classes (the same table as solve_ivp's own).
@@ -219,7 +236,7 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
 
 
 def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None,
-             steering=None, engine="auto", reference_samples=None) -> SimResult:
+             steering=None, engine="auto", reference_samples=REFERENCE_SAMPLES) -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
     Parameters
@@ -245,11 +262,12 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     engine : str, optional
         ``auto`` (default), ``compiled`` or ``scipy``: see :data:`ENGINES`. Both integrate with the
         same algorithm and tolerances; ``stats['integrator']`` says which ran.
-    reference_samples : int, optional
-        Check the rendering and motor-torque residuals against the numpy reference at that many
-        evenly spaced output samples instead of all (``stats['reference_samples']``); ``tau_a``
-        and the energy residual then come from the compiled Newton-Euler recursion. A sweep's
-        points use it (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`); None (default): every sample.
+    reference_samples : int or None, optional
+        Check the rendering and motor-torque residuals against the numpy reference at at most
+        that many evenly spaced output samples (default :data:`REFERENCE_SAMPLES`: all of a 2.5 s
+        run at 1 kHz; ``stats['reference_samples']`` when fewer than all); ``tau_a`` and the
+        energy residual then come from the compiled Newton-Euler recursion. None: every sample. A
+        sweep's points use 100 (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`).
 
     Returns
     -------
@@ -441,52 +459,58 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     return out
 
 
-def _law(law, q, omega, dq, domega, t, washout):
-    """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; then
-    the law's own prediction of the user's torque is ``tau_des + M12 restoring`` (eq. 5)."""
+def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
+    """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; and
+    the law's own prediction of the user's torque at the samples ``idx``: ``tau_des + M12
+    restoring`` (eq. 5), with the damped law ``M11 Omega_dot + M12 q_ddot + b`` (what it renders).
+
+    The outputs at every sample come from the compiled kernels (``tau_m``'s washout part through
+    the kernel's mass matrix, ``kernels._mass_matrix_rows``); the prediction at ``idx`` uses the
+    numpy reference's M and velocity terms, so the residual (reference Newton-Euler against the
+    prediction) compares the kernel's law with an independent route."""
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
     if washout is None and law.steering is None:
-        return r, r.tau_des
-    M = dynamics.mass_matrix(tree, q)
+        return r, r.tau_des[idx]
     mv = lambda A, v: np.einsum("...ij,...j->...i", A, v)  # noqa: E731
     if washout is not None:
         extra = washout.restoring(q, dq, t)
+        M = law.mass_matrix(q)
         r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
+    Mr = dynamics.mass_matrix(tree, q[idx])
     if law.steering is None:
-        return r, r.tau_des + mv(M[..., :3, 3:], extra)
+        return r, r.tau_des[idx] + mv(Mr[..., :3, 3:], extra[idx])
     # the damped law leaves part of eq. 7 unrendered: its own prediction is eq. 5 with the
     # reference's M and velocity terms (the residual compares it with Newton-Euler)
-    b = dynamics.bias(tree, q, omega, dq)
-    return r, mv(M[..., :3, :3], domega) + mv(M[..., :3, 3:], r.q_ddot) + b[..., :3]
+    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx])
+    return r, mv(Mr[..., :3, :3], domega[idx]) + mv(Mr[..., :3, 3:], r.q_ddot[idx]) + b[..., :3]
 
 
-def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=None) -> SimResult:
+def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=REFERENCE_SAMPLES) -> SimResult:
     """Everything the CSV holds, at the sample times, plus the residuals (batched).
 
     ``reference_samples`` (None: every sample) evaluates the numpy reference's Newton-Euler (the
     rendering and motor-torque residuals' independent route) at that many evenly spaced samples
-    only, and the user's torque ``tau_a`` and the energy balance from the compiled Newton-Euler
-    recursion (``FastRenderer.inverse_dynamics_batch``: its own route, not the law's composite
-    mass matrix) at every sample. What a sweep point uses: the reference costs ~25 ms for 2500
-    samples of the DGG, 10x the compiled integration of a point (docs/performance.md)."""
+    when the run has more, and the user's torque ``tau_a`` and the energy balance then come from
+    the compiled Newton-Euler recursion (``FastRenderer.inverse_dynamics_batch``: its own route,
+    not the law's composite mass matrix) at every sample; ``stats['reference_samples']`` says so."""
     omega, domega = scenario.motion(t)
-    r, tau_law = _law(law, q, omega, dq, domega, t, washout)
-    spot = reference_samples is not None and t.size > reference_samples
+    spot = reference_samples is not None and t.size > max(int(reference_samples), 2)
+    idx = (np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
+           if spot else slice(None))
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout, idx)
     if spot:
-        idx = np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
         ref = law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
-        ref_law, ref_tau_m = tau_law[idx], r.tau_m[idx]
     else:
         tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
-        ref_law, ref_tau_m = tau_law, r.tau_m
+    ref_tau_m = r.tau_m[idx]
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
     if spot:
         res.stats["reference_samples"] = int(idx.size)
     scale = np.abs(r.tau_des).max(initial=0.0)
-    err = np.abs(ref[:, :3] - ref_law).max(initial=0.0)
+    err = np.abs(ref[:, :3] - tau_law).max(initial=0.0)
     if washout is not None or law.steering is not None:
         dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
         res.residuals["torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
