@@ -8,20 +8,42 @@ DOP853 1e-8/1e-10), 20 ratios (0:9.5:0.5, basis 5.11e-3) x ``N`` wheel speeds fr
 1000 points (run on the process pool only). Times, in one run: serial (``jobs=1``), the local
 process pool with 2 workers, and Dask (``distributed.LocalCluster`` with 1 and 2 single-threaded
 worker processes). Every executor must give the same rows (checked). Nothing is asserted on time.
+CPU time is this process's and its joined children's (a busy machine inflates wall time, not CPU
+time as much); "integrating" is the points' integration time (``compute_s``), the rest is each
+point's evaluation of its output grid (peaks, residuals), setup and the executor.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import time
 from pathlib import Path
 
 from igen_cli.device import load_device
+from igen_cli.sim import compiled_ode
+from igen_cli.sim.compiled_ode import integrate
 from igen_cli.sim.scenario import load_scenario
 from igen_cli.sim.sweep import frange, parse_param, sweep
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _timed(fn, spent):
+    def timed(*a, **k):
+        c = time.process_time()
+        try:
+            return fn(*a, **k)
+        finally:
+            spent[0] += time.process_time() - c
+    return timed
+
+
+def cpu():
+    """CPU seconds of this process and its finished children (the pool's workers, once joined)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def grid(wheels):
@@ -44,12 +66,21 @@ def main(argv=None):
                                                                     ("local, 2 workers", dict(jobs=2))]
     rows = {}
     for name, kw in runs:
-        t = time.perf_counter()
-        res = sweep([dev], sc, ratios, 5.11e-3, params, **kw)
-        wall = time.perf_counter() - t
+        spent = [0.0]
+        if kw.get("jobs") == 1:       # in this process: the integrator's own CPU time, for the shares
+            compiled_ode.integrate = _timed(integrate, spent)
+        t, c = time.perf_counter(), cpu()
+        try:
+            res = sweep([dev], sc, ratios, 5.11e-3, params, **kw)
+        finally:
+            compiled_ode.integrate = integrate
+        wall, cpu_s = time.perf_counter() - t, cpu() - c
         rows[name] = res.rows()
-        print(f"  {name:22s} {wall:7.1f} s wall  {1e3 * wall / n:6.1f} ms/point  "
-              f"({res.stats['cpu_s']:.1f} s integrating; {sum(r.status == 'ok' for r in res.results)} ok)", flush=True)
+        share = (f"; integrating {spent[0]:.1f} s CPU ({spent[0] / cpu_s:.0%}), evaluating the output grid and the "
+                 f"rest {cpu_s - spent[0]:.1f} s ({(cpu_s - spent[0]) / cpu_s:.0%})") if spent[0] else ""
+        print(f"  {name:22s} {wall:7.1f} s wall  {1e3 * wall / n:6.1f} ms/point  (CPU {cpu_s:.1f} s = "
+              f"{1e3 * cpu_s / n:.1f} ms/point{share}; {res.stats['nfev'] / n:.0f} evaluations/point; "
+              f"{sum(r.status == 'ok' for r in res.results)} ok)", flush=True)
     if not args.no_dask and not args.full:
         try:
             import distributed

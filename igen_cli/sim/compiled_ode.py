@@ -398,10 +398,13 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
     return kept
 
 
-_motion_at = njit(**_JIT)(_motion_at)
-_law_rows = njit(**_JIT)(_law_rows)
-_rhs = njit(**_JIT)(_rhs)
-_measure_at = njit(**_JIT)(_measure_at)
+# the right-hand side's helpers inlined at numba's IR level: a call boundary passes ~30 arrays
+# (the tree, the rows, the motion) with their reference counts, ~0.5 us a call (measured: 2.0 ->
+# 1.5 us a right-hand side, DGG)
+_motion_at = njit(inline="always", **_JIT)(_motion_at)
+_law_rows = njit(inline="always", **_JIT)(_law_rows)
+_rhs = njit(inline="always", **_JIT)(_rhs)
+_measure_at = njit(inline="always", **_JIT)(_measure_at)
 _rms = njit(**_JIT)(_rms)
 _dense = njit(**_JIT)(_dense)
 _dense_eval = njit(**_JIT)(_dense_eval)
