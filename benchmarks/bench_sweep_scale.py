@@ -1,6 +1,6 @@
 """A design sweep that scales (issue 14, part 4): wall time of a ``--param`` grid against workers.
 
-    python benchmarks/bench_sweep_scale.py [--wheels N] [--full] [--no-dask]
+    python benchmarks/bench_sweep_scale.py [--wheels N] [--full] [--no-dask] [--engine auto|scipy]
 
 The grid: DGG, the paper's Fig. 4 scenario (``scenarios/paper-fig4.yaml``: eq. 9 motion, 2.5 s,
 DOP853 1e-8/1e-10), 20 ratios (0:9.5:0.5, basis 5.11e-3) x ``N`` wheel speeds from 300 rpm in
@@ -55,12 +55,19 @@ def main(argv=None):
     ap.add_argument("--wheels", type=int, default=5)
     ap.add_argument("--full", action="store_true", help="50 wheel speeds: 1000 points, 2 local workers only")
     ap.add_argument("--no-dask", action="store_true")
+    ap.add_argument("--engine", choices=("auto", "scipy"), default="auto",
+                    help="scipy: the former path (scipy's DOP853 on batches of 8 ratios at sqrt(8)-scaled "
+                         "tolerances) for an A/B on the same machine and load")
     args = ap.parse_args(argv)
+    if args.engine == "scipy":
+        from igen_cli.sim import simulate as simulate_module
+        simulate_module.compiled_applies = lambda scenario, engine="auto": False
     dev = load_device("dgg")
     sc = load_scenario(str(ROOT / "scenarios" / "paper-fig4.yaml"))
     ratios, params = grid(50 if args.full else args.wheels)
     n = len(ratios) * len(params[0].values)
-    print(f"sweep of {n} points (dgg, paper-fig4, 20 ratios x {len(params[0].values)} wheel speeds); "
+    print(f"sweep of {n} points (dgg, paper-fig4, 20 ratios x {len(params[0].values)} wheel speeds, "
+          f"{'scipy batches' if args.engine == 'scipy' else 'compiled DOP853, each point alone'}); "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     runs = [("local, 2 workers", dict(jobs=2))] if args.full else [("serial", dict(jobs=1)),
                                                                     ("local, 2 workers", dict(jobs=2))]

@@ -69,9 +69,12 @@ def main(argv=None):
         sweep = run("bench_sweep_scale.py", "--no-dask")
         s1 = grab(sweep, r"serial\s+[\d.]+ s wall\s+([\d.]+) ms/point")
         s2 = grab(sweep, r"local, 2 workers\s+[\d.]+ s wall\s+([\d.]+) ms/point")
+        c1 = grab(sweep, r"serial.*?CPU [\d.]+ s = ([\d.]+) ms/point")
+        share = grab(sweep, r"serial.*?integrating [\d.]+ s CPU \((\d+)%\)")
         rows.append(("design sweep, per point (1 / 2 workers)", f"{s1} / {s2} ms",
                      "1000 points < 10 s on 2 cores (10 ms/point)",
-                     f"1000 points ~{(s2 or 0):.0f} s; speed-up {s1 / s2:.2f}x" if s1 and s2 else ""))
+                     (f"1000 points ~{(s2 or 0):.0f} s; speed-up {s1 / s2:.2f}x" if s1 and s2 else "")
+                     + (f"; CPU {c1} ms/point ({share:.0f} % integrating, compiled DOP853)" if c1 else "")))
     fast = HERE.parent / "igen_cli" / "bench" / "fastloop.py"
     if fast.exists():
         rows.append(("compiled virtual-clock bench", "see bench/fastloop.py's own benchmark", ">= 100x real time", ""))

@@ -5,12 +5,19 @@ and plotting every motor's peak speed and peak torque. A sweep here is a grid of
 
     devices x inertia ratios k x (optional) parameter values (``--param KEY=...``)
 
-Points that differ only in their ratio are integrated together in batches of :data:`BATCH_POINTS`
-(:func:`igen_cli.sim.simulate.simulate_batch`: eq. 8 is affine in ``I_a = k R``) and evaluated as
-:func:`~igen_cli.sim.simulate.simulate` evaluates a run, so a sweep point and ``igen simulate`` at
-the same settings agree to the integration tolerance. A batch in which a point stops (near-singular
-M12, solver failure) is re-run point by point (:func:`run_point`) for exact statuses; a bad parameter
-value is an ``invalid`` point. Nothing stops the sweep.
+Each point is a :func:`~igen_cli.sim.simulate.simulate` run with the compiled DOP853
+(:mod:`igen_cli.sim.compiled_ode`) at the scenario's own tolerances, so a sweep point *is* the
+``igen simulate`` run at the same settings (same steps, same peaks, its own exact status); only its
+check against the numpy reference is at :data:`REFERENCE_SAMPLES` samples. Measured on the issue's
+grid (``benchmarks/bench_sweep_scale.py``, docs/performance.md): alone and compiled, a point costs
+~2.5x fewer state evaluations than in a batch at sqrt(B)-scaled tolerances with two kernel calls per
+state, and the compiled loop costs ~2 us a right-hand side against ~20 us for scipy's stepping from
+Python (one DGG point, 19970 evaluations: 42 ms against 0.41 s in the same process). Methods the
+compiled integrator lacks (``method: Radau``, ...) keep the former path: points that differ only in
+their ratio integrated together by scipy in batches of :data:`BATCH_POINTS`
+(:func:`igen_cli.sim.simulate.simulate_batch`: eq. 8 is affine in ``I_a = k R``), a batch in which a
+point stops re-run point by point (:func:`run_point`) for exact statuses. A bad parameter value is an
+``invalid`` point. Nothing stops the sweep.
 
 The batches are the tasks: serially in this process (``jobs=1``), on a local process pool (the
 default, all cores) or on a Dask cluster (``executor="dask"``). Every executor calls the same
@@ -380,14 +387,16 @@ def _ratio(limit, need):
 
 
 BATCH_POINTS = 8
-"""Ratios integrated together (:func:`~igen_cli.sim.simulate.simulate_batch`). Fixed, not derived
-from ``--jobs``, so that every executor computes exactly the same batches and the same numbers."""
+"""Ratios per task (and integrated together by :func:`~igen_cli.sim.simulate.simulate_batch` on the
+scipy path). Fixed, not derived from ``--jobs``, so that every executor computes exactly the same
+batches and the same numbers."""
 
 
 def run_batch(points) -> list:
-    """Points of one group (same device and scenario, different ratios) in one vectorized
-    integration; if any of them stops, each is run alone so that its status is exact. Returns
-    ``[(index, PointResult)]``; never raises."""
+    """Points of one group (same device and scenario, different ratios): each alone with the
+    compiled integrator when it applies, else in one vectorized scipy integration (if any of them
+    stops, each is run alone so that its status is exact). Returns ``[(index, PointResult)]``;
+    never raises."""
     from .simulate import compiled_applies, simulate_batch
     first = points[0]
     start = time.perf_counter()
