@@ -212,3 +212,26 @@ def test_spot_reference_residuals(devices):
     np.testing.assert_allclose(spot.tau_a, full.tau_a, rtol=0, atol=1e-9 * np.abs(full.tau_a).max())
     assert spot.residuals["rendering"] < 1e-9 and spot.residuals["energy"] == pytest.approx(
         full.residuals["energy"], rel=1e-3, abs=1e-12)
+
+
+def test_cli_summary_says_which_integrator_ran_and_where_the_time_went(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from igen_cli.commands.main import cli
+    out = CliRunner().invoke(cli, ["simulate", "flywheels", "--out", str(tmp_path), "--json", "--duration", "0.5"],
+                             catch_exceptions=False)
+    assert out.exit_code == 0
+    s = json.loads(out.output)
+    assert s["stats"]["integrator"] == "compiled DOP853"
+    t = s["timing"]
+    assert t["simulated_s"] == pytest.approx(0.5) and t["integrator"] == "compiled DOP853"
+    parts = t["washout_design_s"] + t["integrate_s"] + t["evaluate_s"] + t["replay_s"] + t["verdict_and_output_s"]
+    assert 0 < parts <= t["total_s"] * (1 + 1e-9)
+    assert t["x_realtime"] == pytest.approx(t["simulated_s"] / t["total_s"])
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["timing"] == t
+    radau = CliRunner().invoke(cli, ["simulate", "flywheels", "--out", str(tmp_path), "--json", "--duration", "0.2",
+                                     "--method", "Radau"], catch_exceptions=False)
+    assert json.loads(radau.output)["stats"]["integrator"] == "scipy Radau"
