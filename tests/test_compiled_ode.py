@@ -235,3 +235,13 @@ def test_cli_summary_says_which_integrator_ran_and_where_the_time_went(tmp_path)
     radau = CliRunner().invoke(cli, ["simulate", "flywheels", "--out", str(tmp_path), "--json", "--duration", "0.2",
                                      "--method", "Radau"], catch_exceptions=False)
     assert json.loads(radau.output)["stats"]["integrator"] == "scipy Radau"
+
+
+def test_washout_and_steering_together_along_a_log(devices):
+    """What --washout auto runs: the damped law plus a washout along a hand motion."""
+    t, w = vigorous_hand(duration_s=3.5, seed=5)
+    sc = Scenario().with_(motion=SampledMotion(t, w, source="hand"), duration_s=3.0, inertia_ratio=1.5)
+    dev = devices["dgg"]
+    a, b = both(dev, sc, washout=default_washout(dev, sc, cutoff_hz=0.5), steering=Steering())
+    assert b.success and b.stats["reference_samples"] == 2500
+    agree(a, b, rel=1e-5)
