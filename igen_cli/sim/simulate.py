@@ -249,7 +249,8 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     replay : bool, optional
         Also run the Adams-style replay (forward dynamics under the computed torques).
     progress : callable, optional
-        ``progress(t)`` after each accepted solver step.
+        ``progress(t)`` after each accepted solver step (scipy's path) or each chunk of 4096
+        steps and at the end (the compiled one).
     washout : igen_cli.control.washout.Washout, optional
         Adds its restoring accelerations to eq. (8)'s; the residuals are then against that modified
         law, and ``residuals['washout_torque_deviation']`` says how far the user's torque moved
