@@ -1,9 +1,12 @@
 """Render a prescribed inertia along a prescribed motion, and prove it (paper, section III, Fig. 3).
 
-The motor state ``y = [q, q_dot]`` is integrated with a scipy ``OdeSolver`` (DOP853 by default) under
-the rendering law (eq. 8); the solver is stepped here rather than through ``solve_ivp`` so that a
-singular configuration, a solver failure or a non-finite value stops the run *and keeps* what was
-computed up to then. The output is sampled at a fixed rate from the solver's dense output.
+The motor state ``y = [q, q_dot]`` is integrated under the rendering law (eq. 8) by DOP853 (the
+default method), compiled with its whole right-hand side (:mod:`igen_cli.sim.compiled_ode`: scipy's
+algorithm and tolerances, ~10x faster), or by a scipy ``OdeSolver`` stepped from Python
+(:func:`integrate`: every other method, any motion, and the reference the compiled path is tested
+against; ``engine="scipy"``). Either way a singular configuration, a solver failure or a non-finite
+value stops the run *and keeps* what was computed up to then, and the output is sampled at a fixed
+rate from the solver's dense output.
 
 Proof, built in (every run):
 
@@ -29,9 +32,10 @@ import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolution, Radau, cumulative_simpson
 
 from ..config.units import rad_s_to_rpm
-from ..errors import format_below
+from ..errors import IgenValueError, format_below
 from ..model import dynamics, rendering
 from ..model.fast import FastDynamics, FastRenderer
+from . import compiled_ode
 from .scenario import Scenario
 
 
@@ -149,6 +153,16 @@ class RenderingLaw:
         the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
         return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot)
 
+    def mass_matrix(self, q):
+        """Eq. (2)'s ``M (T, N, N)`` at many states by the compiled kernel (``kernels._mass_matrix_rows``,
+        the matrix the law uses): the washout's share of the motor torques, ``M22 restoring``."""
+        from ..model.compiled.kernels import _mass_matrix_rows
+        Q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.tree.n_motors)
+        N = self.tree.n_motors + 3
+        out = np.empty((Q.shape[0], N * N))
+        _mass_matrix_rows(self.fast._ti, self.fast._tf, Q, self.fast._buf, out)
+        return out.reshape(np.shape(q)[:-1] + (N, N))
+
     def kinetic_energy(self, q, omega_B, q_dot):
         """``T = 1/2 Theta_dot . M Theta_dot`` (eq. 2) by the compiled kernel: ``M Theta_dot`` is the
         part of its Newton-Euler forces linear in the accelerations, evaluated at accelerations =
@@ -158,6 +172,13 @@ class RenderingLaw:
         p = (self.fast.inverse_dynamics_batch(q, omega_B, q_dot, omega_B, q_dot)
              - self.fast.inverse_dynamics_batch(q, omega_B, q_dot, zw, zq))
         return 0.5 * (np.einsum("ti,ti->t", p[:, :3], omega_B) + np.einsum("ti,ti->t", p[:, 3:], q_dot))
+
+
+REFERENCE_SAMPLES = 2500
+"""Output samples at which ``simulate`` checks the rendering law against the numpy reference by
+default: every sample of the paper's 2.5 s runs at 1 kHz; evenly spaced ones of a longer run (the
+reference costs ~10 ms per 1000 samples of the DGG, ~100 ms with a washout: for a 10 s log it was
+3-6x the compiled integration)."""
 
 
 # solve_ivp's method names -> scipy's public solver classes (the same table as solve_ivp's own).
@@ -215,7 +236,7 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
 
 
 def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=None, washout=None,
-             steering=None) -> SimResult:
+             steering=None, engine="auto", reference_samples=REFERENCE_SAMPLES) -> SimResult:
     """Integrate the rendering law (eq. 8) along the scenario's motion and check it.
 
     Parameters
@@ -228,7 +249,8 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     replay : bool, optional
         Also run the Adams-style replay (forward dynamics under the computed torques).
     progress : callable, optional
-        ``progress(t)`` after each accepted solver step.
+        ``progress(t)`` after each accepted solver step (scipy's path) or each chunk of 4096
+        steps and at the end (the compiled one).
     washout : igen_cli.control.washout.Washout, optional
         Adds its restoring accelerations to eq. (8)'s; the residuals are then against that modified
         law, and ``residuals['washout_torque_deviation']`` says how far the user's torque moved
@@ -238,6 +260,15 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         stops the run (the law stays finite), the residuals are against the damped law and
         ``residuals['torque_deviation']`` (also with a washout) is how far the user's torque moved
         from eq. (7).
+    engine : str, optional
+        ``auto`` (default), ``compiled`` or ``scipy``: see :data:`ENGINES`. Both integrate with the
+        same algorithm and tolerances; ``stats['integrator']`` says which ran.
+    reference_samples : int or None, optional
+        Check the rendering and motor-torque residuals against the numpy reference at at most
+        that many evenly spaced output samples (default :data:`REFERENCE_SAMPLES`: all of a 2.5 s
+        run at 1 kHz; ``stats['reference_samples']`` when fewer than all); ``tau_a`` and the
+        energy residual then come from the compiled Newton-Euler recursion. None: every sample. A
+        sweep's points use 100 (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`).
 
     Returns
     -------
@@ -277,20 +308,31 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         measure = law.one(y[:n], zeros3, zeros_n, zeros3)[1]
         return measure - threshold, "singular", measure
 
+    packed = _compiled_motion(scenario, engine)
+    if packed is not None:
+        compiled_ode.warmup(law.fast)                # compile (or load) before timing
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
     measure0 = float(rendering.singularity_measure(tree, q0))
+    grid = output_grid(scenario.duration_s, scenario.rate_hz)
+    integrator = "compiled DOP853" if packed is not None else f"scipy {scenario.method}"
+    sol = None
     if not measure0 >= threshold and not robust:   # nothing to integrate; the one sample at t = 0 is written
-        sol, t_reached, stop, nfev = None, 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
+        t_reached, stop, nfev = 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
+        t, y = grid[:1], y0[None, :]
+    elif packed is not None:
+        run = compiled_ode.integrate(law.fast, packed, washout, y0, scenario.duration_s, scenario.rtol,
+                                     scenario.atol, threshold, not robust, grid, progress, keep_dense=replay)
+        t_reached, nfev, sol, stop = run.t_reached, run.nfev, run.sol, _compiled_stop(run)
+        t, y = (grid[:run.rows], run.Y[:run.rows]) if run.rows else (grid[:1], y0[None, :])
     else:
         sol, t_reached, stop, nfev = integrate(rhs, y0, scenario.duration_s, scenario.method, scenario.rtol,
                                                scenario.atol, progress, event=None if robust else singular)
+        t = grid[grid <= t_reached]
+        y = sol(t).T if sol is not None else y0[None, :]
     compute_s = time.perf_counter() - start
-    t = np.arange(0.0, t_reached + 1e-12, 1.0 / scenario.rate_hz)
-    t = t[t <= t_reached]
-    y = sol(t).T if sol is not None else y0[None, :]
-    result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout)
-    result.stats = {"compute_s": compute_s, "nfev": nfev, "kernel": law.backend}
+    result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout, reference_samples)
+    result.stats.update(compute_s=compute_s, nfev=nfev, kernel=law.backend, integrator=integrator)
     if robust:
         result.steering = law.steering.describe()
     if stop is not None:
@@ -298,6 +340,49 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     if replay and result.t.size > 1:
         result.replay = replay_check(device, scenario, law, sol, result.t[-1], washout)
     return result
+
+
+ENGINES = ("auto", "compiled", "scipy")
+"""``simulate``'s integrators: ``compiled`` (:mod:`igen_cli.sim.compiled_ode`, DOP853 with the
+whole right-hand side compiled), ``scipy`` (a scipy ``OdeSolver`` stepped from Python: every
+method, any motion; the reference the compiled one is tested against), ``auto`` (compiled where it
+applies: method DOP853 and a motion with a compiled twin)."""
+
+
+def output_grid(duration_s, rate_hz):
+    """The output times ``0, 1/rate, ...`` up to ``duration_s`` (the rows of ``timeseries.csv``)."""
+    t = np.arange(0.0, duration_s + 1e-12, 1.0 / rate_hz)
+    return t[t <= duration_s]
+
+
+def compiled_applies(scenario, engine="auto") -> bool:
+    """True when ``simulate(..., engine=engine)`` integrates ``scenario`` with the compiled DOP853."""
+    return _compiled_motion(scenario, engine) is not None
+
+
+def _compiled_motion(scenario, engine):
+    """The motion packed for the compiled integrator, or None where scipy's path runs."""
+    if engine not in ENGINES:
+        raise IgenValueError(f"unknown integrator engine {engine!r}; expected one of {', '.join(ENGINES)}")
+    if engine == "scipy":
+        return None
+    packed = compiled_ode.pack_motion(scenario.motion) if scenario.method == "DOP853" else None
+    if packed is None and engine == "compiled":
+        raise IgenValueError(f"the compiled integrator runs method DOP853 along a sine, sines or csv motion, "
+                             f"not {scenario.method} along {type(scenario.motion).__name__}")
+    return packed
+
+
+def _compiled_stop(run):
+    """The compiled run's stop as ``integrate``'s :class:`_Stop` (same statuses and messages)."""
+    if run.status == "ok":
+        return None
+    if run.crossed:
+        return _Stop("singular", run.t_stop, run.y_stop, "near a singular configuration", run.measure)
+    if run.status == "solver_failed":
+        return _Stop("solver_failed", run.t_stop, run.y_stop,
+                     "integrator DOP853 failed: Required step size is less than spacing between numbers.")
+    return _Stop(run.status, run.t_stop, run.y_stop, "non-finite motor accelerations", run.measure)
 
 
 def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
@@ -375,43 +460,66 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     return out
 
 
-def _law(law, q, omega, dq, domega, t, washout):
-    """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; then
-    the law's own prediction of the user's torque is ``tau_des + M12 restoring`` (eq. 5)."""
+def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
+    """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; and
+    the law's own prediction of the user's torque at the samples ``idx``: ``tau_des + M12
+    restoring`` (eq. 5), with the damped law ``M11 Omega_dot + M12 q_ddot + b`` (what it renders).
+
+    The outputs at every sample come from the compiled kernels (``tau_m``'s washout part through
+    the kernel's mass matrix, ``kernels._mass_matrix_rows``); the prediction at ``idx`` uses the
+    numpy reference's M and velocity terms, so the residual (reference Newton-Euler against the
+    prediction) compares the kernel's law with an independent route."""
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
     if washout is None and law.steering is None:
-        return r, r.tau_des
-    M = dynamics.mass_matrix(tree, q)
+        return r, r.tau_des[idx]
     mv = lambda A, v: np.einsum("...ij,...j->...i", A, v)  # noqa: E731
     if washout is not None:
         extra = washout.restoring(q, dq, t)
+        M = law.mass_matrix(q)
         r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
+    Mr = dynamics.mass_matrix(tree, q[idx])
     if law.steering is None:
-        return r, r.tau_des + mv(M[..., :3, 3:], extra)
+        return r, r.tau_des[idx] + mv(Mr[..., :3, 3:], extra[idx])
     # the damped law leaves part of eq. 7 unrendered: its own prediction is eq. 5 with the
     # reference's M and velocity terms (the residual compares it with Newton-Euler)
-    b = dynamics.bias(tree, q, omega, dq)
-    return r, mv(M[..., :3, :3], domega) + mv(M[..., :3, 3:], r.q_ddot) + b[..., :3]
+    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx])
+    return r, mv(Mr[..., :3, :3], domega[idx]) + mv(Mr[..., :3, 3:], r.q_ddot[idx]) + b[..., :3]
 
 
-def _evaluate(device, scenario, law, t, q, dq, washout=None) -> SimResult:
-    """Everything the CSV holds, at the sample times, plus the residuals (batched)."""
+def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=REFERENCE_SAMPLES) -> SimResult:
+    """Everything the CSV holds, at the sample times, plus the residuals (batched).
+
+    ``reference_samples`` (None: every sample) evaluates the numpy reference's Newton-Euler (the
+    rendering and motor-torque residuals' independent route) at that many evenly spaced samples
+    when the run has more, and the user's torque ``tau_a`` and the energy balance then come from
+    the compiled Newton-Euler recursion (``FastRenderer.inverse_dynamics_batch``: its own route,
+    not the law's composite mass matrix) at every sample; ``stats['reference_samples']`` says so."""
     omega, domega = scenario.motion(t)
-    r, tau_law = _law(law, q, omega, dq, domega, t, washout)
-    tau = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
+    spot = reference_samples is not None and t.size > max(int(reference_samples), 2)
+    idx = (np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
+           if spot else slice(None))
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout, idx)
+    if spot:
+        tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
+        ref = law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
+    else:
+        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
+    ref_tau_m = r.tau_m[idx]
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
+    if spot:
+        res.stats["reference_samples"] = int(idx.size)
     scale = np.abs(r.tau_des).max(initial=0.0)
-    err = np.abs(tau[:, :3] - tau_law).max(initial=0.0)
+    err = np.abs(ref[:, :3] - tau_law).max(initial=0.0)
     if washout is not None or law.steering is not None:
         dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
         res.residuals["torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
     if washout is not None:
         res.residuals["washout_torque_deviation"] = res.residuals["torque_deviation"]
     res.residuals["rendering"] = float(err / scale) if scale > 0 else float(err)
-    res.residuals["motor_torque"] = float(np.abs(tau[:, 3:] - r.tau_m).max(initial=0.0)
-                                          / max(np.abs(r.tau_m).max(initial=0.0), 1e-300))
+    res.residuals["motor_torque"] = float(np.abs(ref[:, 3:] - ref_tau_m).max(initial=0.0)
+                                          / max(np.abs(ref_tau_m).max(initial=0.0), 1e-300))
     if t.size >= 3:
         T = law.kinetic_energy(q, omega, dq)
         power = np.einsum("ti,ti->t", tau[:, :3], omega) + np.einsum("ti,ti->t", r.tau_m, dq)

@@ -5,12 +5,19 @@ and plotting every motor's peak speed and peak torque. A sweep here is a grid of
 
     devices x inertia ratios k x (optional) parameter values (``--param KEY=...``)
 
-Points that differ only in their ratio are integrated together in batches of :data:`BATCH_POINTS`
-(:func:`igen_cli.sim.simulate.simulate_batch`: eq. 8 is affine in ``I_a = k R``) and evaluated as
-:func:`~igen_cli.sim.simulate.simulate` evaluates a run, so a sweep point and ``igen simulate`` at
-the same settings agree to the integration tolerance. A batch in which a point stops (near-singular
-M12, solver failure) is re-run point by point (:func:`run_point`) for exact statuses; a bad parameter
-value is an ``invalid`` point. Nothing stops the sweep.
+Each point is a :func:`~igen_cli.sim.simulate.simulate` run with the compiled DOP853
+(:mod:`igen_cli.sim.compiled_ode`) at the scenario's own tolerances, so a sweep point *is* the
+``igen simulate`` run at the same settings (same steps, same peaks, its own exact status); only its
+check against the numpy reference is at :data:`REFERENCE_SAMPLES` samples. Measured on the issue's
+grid (``benchmarks/bench_sweep_scale.py``, docs/performance.md): alone and compiled, a point costs
+~2.5x fewer state evaluations than in a batch at sqrt(B)-scaled tolerances with two kernel calls per
+state, and the compiled loop costs ~2 us a right-hand side against ~20 us for scipy's stepping from
+Python (one DGG point, 19970 evaluations: 42 ms against 0.41 s in the same process). Methods the
+compiled integrator lacks (``method: Radau``, ...) keep the former path: points that differ only in
+their ratio integrated together by scipy in batches of :data:`BATCH_POINTS`
+(:func:`igen_cli.sim.simulate.simulate_batch`: eq. 8 is affine in ``I_a = k R``), a batch in which a
+point stops re-run point by point (:func:`run_point`) for exact statuses. A bad parameter value is an
+``invalid`` point. Nothing stops the sweep.
 
 The batches are the tasks: serially in this process (``jobs=1``), on a local process pool (the
 default, all cores) or on a Dask cluster (``executor="dask"``). Every executor calls the same
@@ -311,14 +318,21 @@ class PointResult:
         return all(flags) if flags else None   # motors without a catalogue entry are not judged
 
 
-def run_point(device, scenario, washout=None) -> PointResult:
+REFERENCE_SAMPLES = 100
+"""Output samples of a sweep point at which the rendering residual is checked against the numpy
+reference (``simulate(..., reference_samples=)``): at all 2500 samples of a Fig. 4 point the check
+cost ~25 ms, 10x the point's compiled integration; the peaks come from every sample."""
+
+
+def run_point(device, scenario, washout=None, reference_samples=REFERENCE_SAMPLES) -> PointResult:
     """One full :func:`simulate` run reduced to its peaks and margins; never raises. ``washout``: the
-    restoring term the run adds to eq. (8) (the bench's, for the pre-run check)."""
+    restoring term the run adds to eq. (8) (the bench's, for the pre-run check);
+    ``reference_samples``: see :data:`REFERENCE_SAMPLES` (None: every sample)."""
     from .simulate import simulate
     start = time.perf_counter()
     try:
         Ia = scenario.inertia(device)
-        res = simulate(device, scenario, washout=washout)
+        res = simulate(device, scenario, washout=washout, reference_samples=reference_samples)
     except IgenError as exc:
         from ..errors import SingularityError
         status = "singular" if isinstance(exc, SingularityError) else "error"
@@ -373,18 +387,22 @@ def _ratio(limit, need):
 
 
 BATCH_POINTS = 8
-"""Ratios integrated together (:func:`~igen_cli.sim.simulate.simulate_batch`). Fixed, not derived
-from ``--jobs``, so that every executor computes exactly the same batches and the same numbers."""
+"""Ratios per task (and integrated together by :func:`~igen_cli.sim.simulate.simulate_batch` on the
+scipy path). Fixed, not derived from ``--jobs``, so that every executor computes exactly the same
+batches and the same numbers."""
 
 
 def run_batch(points) -> list:
-    """Points of one group (same device and scenario, different ratios) in one vectorized
-    integration; if any of them stops, each is run alone so that its status is exact. Returns
-    ``[(index, PointResult)]``; never raises."""
-    from .simulate import simulate_batch
+    """Points of one group (same device and scenario, different ratios): each alone with the
+    compiled integrator when it applies, else in one vectorized scipy integration (if any of them
+    stops, each is run alone so that its status is exact). Returns ``[(index, PointResult)]``;
+    never raises."""
+    from .simulate import compiled_applies, simulate_batch
     first = points[0]
     start = time.perf_counter()
     runs = None
+    if compiled_applies(first.scenario):     # each point alone, compiled, at the scenario's tolerance
+        return [(p.index, run_point(p.device, p.scenario)) for p in points]
     if len(points) > 1:
         try:
             runs = simulate_batch(first.device, first.scenario, [p.ratio for p in points], first.basis_inertia)
@@ -430,14 +448,16 @@ def default_jobs() -> int:
 
 
 def _warm(points):
-    """Load the compiled kernels once in this process so forked workers inherit them."""
+    """Load the compiled kernels (and the compiled integrator) once in this process so forked
+    workers inherit them."""
+    from .compiled_ode import warmup
     from .simulate import RenderingLaw
     seen = set()
     for p in points:
         if p.device is not None and id(p.device.tree) not in seen:
             seen.add(id(p.device.tree))
             try:
-                RenderingLaw(p.device.tree, np.eye(3))   # compiles (or loads) the kernels
+                warmup(RenderingLaw(p.device.tree, np.eye(3)).fast)   # compiles (or loads) the kernels
             except Exception:  # noqa: BLE001 - the points themselves will report what is wrong
                 return
 
