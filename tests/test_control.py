@@ -40,10 +40,11 @@ def test_bench_pid_takes_its_first_error_as_the_previous_one():
 
 
 def _loop_reference(plant, gains, ref, k, delay_s):
-    """simulate_loop written out in plain Python with the reference PID (same discretization)."""
+    """simulate_loop written out in plain Python with the reference PID (same discretization), the
+    drive getting the bench's feed-forward (short by FEEDFORWARD_SHORTFALL) plus the PID, clipped."""
     from scipy.signal import cont2discrete
 
-    from igen_cli.control.loop_design import disturbance, initial_state
+    from igen_cli.control.loop_design import FEEDFORWARD_SHORTFALL, disturbance, feedforward_demand, initial_state
     Ts = gains.Ts
     Ad, Bd, *_ = cont2discrete(plant.state_space(plant.joint_inertia()), Ts, method="zoh")
     m = int(math.floor(delay_s / Ts + 1e-9))
@@ -54,11 +55,12 @@ def _loop_reference(plant, gains, ref, k, delay_s):
     hist = list(hist)
     pid = DiscretePID(gains)
     pid.integral = integral0
+    ff = (1 - FEEDFORWARD_SHORTFALL) * feedforward_demand(plant, ref, k)
     angle = []
     for j in range(r.size):
         hist = [x[0]] + hist[:-1]
         y = (1 - frac) * hist[m] + frac * hist[m + 1]
-        u = pid.step(r[j] - y)
+        u = min(max(pid.step(r[j] - y) + ff[j], -gains.output_limit), gains.output_limit)
         angle.append(x[0])
         x = Ad @ x + Bd @ np.array([u, d[j]])
     return np.array(angle) + ref.q[0, k]

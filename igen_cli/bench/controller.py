@@ -249,6 +249,8 @@ class BenchController:
         self.washout = Washout.from_entries(entries, tree) if tuning else None
         if self.washout is not None and not self.washout.active:
             self.washout = None
+        if self.washout is not None:       # the wheels return to this run's speed, not the design speed
+            self.washout = self.washout.at_wheel_speeds(self.wheel_target)
         self.washout_note = ("washout from the tuning section" if self.washout is not None else
                              "no washout in the tuning section" if tuning else "no tuning section: no washout")
         self._wash = self.washout.gains if self.washout is not None else np.zeros((5, n))

@@ -54,6 +54,7 @@ import numpy as np
 from numba import njit
 
 from ..config.units import deg_to_rad, rad_to_deg
+from ..control.hand import HAND_DAMPING, HAND_FREQUENCY_HZ   # the one hand: the loops are designed for it
 from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
@@ -67,8 +68,6 @@ GYRO_BIAS_SIGMA_DEG_S = 1.0
 MINI40_TORQUE_COUNT = 1.0 / 4000    # N m
 MINI40_FORCE_COUNT = 1.0 / 100      # N
 VELOCITY_OBSERVER_HZ = 200.0
-HAND_FREQUENCY_HZ = 15.0            # natural frequency of the hand model with the device's inertia
-HAND_DAMPING = 0.7
 
 WREF_BLOCK = 256                    # plant steps whose Omega_ref is evaluated in one motion call
 NORMAL_BLOCK = 4096                 # standard normals drawn at a time

@@ -58,7 +58,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
         steering = Steering()
     if use_washout == "tuning":
         from ..sim.washout import Washout
-        washout = Washout.from_device(dev)
+        # wheels held at the run's wheel speed, not the tuning's design speed (as the bench does)
+        washout = Washout.from_device(dev).at_wheel_speeds(scenario.initial_state(dev.tree)[1])
         if use_steering is None:            # the tuning: section's steering entry, if it has one
             from ..control.steering import Steering
             steering = Steering.from_device(dev)

@@ -47,6 +47,8 @@ EXIT_NOT_MET = 4
 @click.option("--max-torque-error", type=FiniteRange(0, 100), default=TORQUE_ERROR_TOLERANCE, show_default=True,
               help="Largest user-torque error the loops' tracking may cause, as a fraction of max|tau_des| "
                    "(above it, or with a drive command at its limit, the design fails: exit 4).")
+@click.option("--max-crossover-hz", type=FiniteRange(0.5, 10000), default=None,
+              help="Highest loop crossover searched [none: the widest the margins allow].")
 @click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
 @click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept; a built-in device only "
                    "when given by its file path).")
@@ -57,7 +59,7 @@ EXIT_NOT_MET = 4
               show_default=True, help="Directory for the plots.")
 @click.option("--json", "as_json", is_flag=True, help="Print the full report as JSON.")
 def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, margin, gimbal_order, wheel_order,
-                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, use_washout, write, out_file, plot, plot_dir, as_json):
+                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, use_washout, write, out_file, plot, plot_dir, as_json):
     """Design DEVICE's motor position PIDs and its washout (default device: prototype).
 
     The scenario options give the motion the washout must keep inside the limits and the
@@ -100,7 +102,7 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
                       delay_s=None if delay_ms is None else delay_ms * 1e-3, washout=washout, margin=margin,
                       min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
                       wheel_order=wheel_order, damping=damping, torque_tolerance=max_torque_error,
-                      progress=None if as_json else progress)
+                      max_crossover_hz=max_crossover_hz, progress=None if as_json else progress)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))

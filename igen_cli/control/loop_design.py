@@ -36,6 +36,10 @@ PHASE_MARGIN_DEG = 45.0
 GAIN_MARGIN_DB = 6.0
 ALPHAS = (2.0, 3.0, 4.0, 6.0, 9.0)
 BETAS = (4.0, 8.0, 16.0, 32.0)
+FEEDFORWARD_SHORTFALL = 0.1
+"""Fraction of the modelled drive command the bench's feed-forward (eq. 6's ``tau_m + J_rotor
+q_ddot``) is taken to miss when the loops are designed: a motor's torque constant and a gearhead's
+efficiency are known to about 10 %, and that error is what the PID must correct."""
 
 
 
@@ -65,13 +69,13 @@ def discretize(plant: MotorPlant, J, Ts, delay_s) -> DiscretePlant:
         P = P * control.tf(*control.pade(rest, 2))
     Pd = control.c2d(P, Ts, "zoh")
     num, den = np.atleast_1d(Pd.num[0][0]), np.atleast_1d(Pd.den[0][0])
-    den = np.polymul(den, np.r_[1.0, np.zeros(m)])
+    den = np.r_[den, np.zeros(m)]                       # times z^m
     return DiscretePlant(float(J), Ts, delay_s, num, den)
 
 
 def loop_polynomials(gains: PIDGains, dp: DiscretePlant):
     cn, cd = gains.polynomials()
-    return np.polymul(cn, dp.num), np.polymul(cd, dp.den)
+    return np.convolve(cn, dp.num), np.convolve(cd, dp.den)   # polymul without its poly1d overhead
 
 
 def loop_transfer_function(gains: PIDGains, dp: DiscretePlant):
@@ -162,14 +166,44 @@ def margins(gains: PIDGains, dp: DiscretePlant) -> Margins:
                    float(info.get("Overshoot", math.nan)), float(info.get("SettlingTime", math.nan)))
 
 
+def encoder_noise_torque(gains: PIDGains, dp: DiscretePlant, resolution_rad: float, torque_per_output: float,
+                         points=4000) -> float:
+    """RMS torque the hand feels from the encoder's quantization through this loop [N m].
+
+    Quantization by ``resolution_rad`` is white noise of variance ``q^2 / 12`` per sample (one-sided
+    PSD ``2 sigma^2 Ts``); the loop turns it into drive command through ``C S = C / (1 + L)``, the
+    command into joint torque by ``torque_per_output``, and that torque reacts on the frame and
+    reaches the hand through :func:`igen_cli.control.hand.transmission`:
+
+        sigma_tau^2 = int_0^{fs/2} |k C S|^2 |T_hand|^2 2 sigma^2 Ts df.
+
+    This is the price of bandwidth: the derivative term's gain on a one-count step grows with the
+    crossover (issue 9: a 43 Hz gimbal loop rendered 10.5 % full-band error with 2048-count encoders
+    and 3.2 % with ideal ones, the in-band error unchanged at 2.9 %).
+    """
+    from .hand import transmission
+
+    Ts = gains.Ts
+    f = np.linspace(0.5 / Ts / points, 0.5 / Ts, points)      # z = 1 (the integrators) left out: C S -> 0
+    z = np.exp(2j * np.pi * f * Ts)
+    cn, cd = gains.polynomials()
+    ln, ld = loop_polynomials(gains, dp)
+    C = np.polyval(cn, z) / np.polyval(cd, z)
+    L = np.polyval(ln, z) / np.polyval(ld, z)
+    psd = 2.0 * (resolution_rad ** 2 / 12.0) * Ts
+    integrand = np.abs(torque_per_output * C / (1.0 + L)) ** 2 * transmission(f) ** 2 * psd
+    return float(np.sqrt(np.sum(integrand) * (f[1] - f[0])))
+
+
 # --------------------------------------------------------------------------------------------------
 # sample-by-sample loop simulation
 
 
 @njit(cache=True, nogil=True)
-def _loop_kernel(Ad, Bd, x0, hist0, integral0, r, d, m, frac, kp, ki, kd, Tf, Ts, lim, current_drive, out):
+def _loop_kernel(Ad, Bd, x0, hist0, integral0, r, d, ff, m, frac, kp, ki, kd, Tf, Ts, lim, current_drive, out):
     """One motor's loop from state ``x0``: ``out[:, 0..4]`` = angle, rate, applied current,
-    unsaturated command, applied command. The measured angle is ``m + frac`` samples old;
+    unsaturated command, applied command. The drive gets feed-forward ``ff`` plus the PID, clipped at
+    ``lim`` (the bench's order: :func:`igen_cli.bench.controller._feedback`). The measured angle is ``m + frac`` samples old;
     ``hist0[j]`` is the angle ``j + 1`` samples before the start, ``integral0`` the integrator's
     initial value (the error and the derivative filter start at zero: see :func:`initial_state`)."""
     nx = Ad.shape[0]
@@ -186,6 +220,8 @@ def _loop_kernel(Ad, Bd, x0, hist0, integral0, r, d, m, frac, kp, ki, kd, Tf, Ts
         e = r[k] - y
         ua, u, integral, deriv = pid_update(e, last, integral, deriv, kp, ki, kd, Tf, Ts, lim)
         last = e
+        u = u + ff[k]
+        ua = min(max(ua + ff[k], -lim), lim)
         out[k, 0] = x[0]
         out[k, 1] = x[1]
         out[k, 2] = ua if current_drive else x[2]
@@ -240,8 +276,9 @@ def initial_state(plant: MotorPlant, ref: Reference, k: int, Ts: float, delay_s:
     reference by the sensing delay: ``x(t) = r(t + delay)`` for ``t <= 0``. Then the delayed
     measurement equals the reference (error 0, so the derivative filter and ``last`` error are 0),
     the past measurements ``hist0[j] = dq0 (delay - (j + 1) Ts)`` (relative to ``q0``), and the
-    integrator holds the whole drive command :func:`feedforward_demand` needs at ``t = 0`` (the
-    PID has no separate feed-forward). A voltage drive also starts with that current flowing.
+    integrator holds the part of the drive command :func:`feedforward_demand` needs at ``t = 0``
+    that the feed-forward misses (:data:`FEEDFORWARD_SHORTFALL`). A voltage drive also starts with
+    that current flowing.
     Returns ``(x0, hist0, integral0)``.
 
     Starting instead from an empty history (the angle seen as 0 for ``m`` samples while the wheel
@@ -255,15 +292,17 @@ def initial_state(plant: MotorPlant, ref: Reference, k: int, Ts: float, delay_s:
     tp = delay_s - Ts * np.arange(1, m + 3)
     hist0 = dq0 * tp + 0.5 * a0 * tp ** 2
     ff = feedforward_demand(plant, ref, k)
-    integral0 = float(ff[0]) if ff.size else 0.0
+    integral0 = FEEDFORWARD_SHORTFALL * float(ff[0]) if ff.size else 0.0
     if plant.drive == "voltage":
         x0[2] = float((ref.tau_m[0, k] + plant.reflected_inertia_kg_m2 * ref.ddq[0, k]) / plant.torque_gain)
     return x0, hist0, integral0
 
 
 def simulate_loop(plant: MotorPlant, gains: PIDGains, ref: Reference, k: int, delay_s: float):
-    """Track motor ``k``'s reference with the discrete PID on the linear plant (nominal inertia),
-    saturation and anti-windup included. Returns ``(angle, rate, accel, current, command_unsat)``."""
+    """Track motor ``k``'s reference as the bench does, feed-forward plus the discrete PID, on the
+    linear plant (nominal inertia), saturation and anti-windup included. The feed-forward is the
+    model's demand short by :data:`FEEDFORWARD_SHORTFALL`, so the PID is designed for the model error
+    a real drive leaves it. Returns ``(angle, rate, accel, current, command_unsat)``."""
     from scipy.signal import cont2discrete
 
     Ts = gains.Ts
@@ -276,8 +315,9 @@ def simulate_loop(plant: MotorPlant, gains: PIDGains, ref: Reference, k: int, de
     r = ref.q[:, k] - ref.q[0, k]
     out = np.zeros((r.size, 5))
     x0, hist0, integral0 = initial_state(plant, ref, k, Ts, delay_s)
+    ff = (1.0 - FEEDFORWARD_SHORTFALL) * feedforward_demand(plant, ref, k)
     _loop_kernel(np.ascontiguousarray(Ad), np.ascontiguousarray(Bd), x0, hist0, float(integral0),
-                 np.ascontiguousarray(r), np.ascontiguousarray(d), m, float(frac), gains.kp, gains.ki, gains.kd,
+                 np.ascontiguousarray(r), np.ascontiguousarray(d), np.ascontiguousarray(ff), m, float(frac), gains.kp, gains.ki, gains.kd,
                  gains.Tf, Ts, gains.output_limit, plant.drive == "current", out)
     accel = (plant.torque_gain * out[:, 2] - d) / J
     return out[:, 0] + ref.q[0, k], out[:, 1], accel, out[:, 2], out[:, 3]
@@ -313,6 +353,7 @@ class LoopDesign:
     current_ok: bool
     discrete: DiscretePlant            # at the nominal inertia
     message: str = ""
+    sampled: list = None               # DiscretePlant at every sampled inertia (the margins' plants)
 
     def closed_loop_response(self, f_hz):
         """``T(e^{j w Ts})`` at the nominal inertia."""
@@ -333,9 +374,20 @@ def _feasible_margins(gains, dps, w, pm_min, gm_min):
     return min(bws)
 
 
+def _gains_at(wc, alpha, beta, Ts, limit, dnom):
+    """The PID of shape ``(alpha, beta)`` with crossover ``wc`` [rad/s]: ``|L(wc)| = 1`` on ``dnom``."""
+    g1 = shaped_gains(wc, alpha, beta, 1.0, Ts, limit)
+    num, den = loop_polynomials(g1, dnom)
+    z = np.exp(1j * wc * Ts)
+    K = 1.0 / abs(np.polyval(num, z) / np.polyval(den, z))
+    return shaped_gains(wc, alpha, beta, K, Ts, limit)
+
+
 def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k: int = 0,
-                pm_min=PHASE_MARGIN_DEG, gm_min=GAIN_MARGIN_DB, alphas=ALPHAS, betas=BETAS, iterations=30):
-    """Widest-bandwidth PID for one motor (see the module docstring); returns :class:`LoopDesign`."""
+                pm_min=PHASE_MARGIN_DEG, gm_min=GAIN_MARGIN_DB, alphas=ALPHAS, betas=BETAS, iterations=30,
+                max_crossover_hz=None):
+    """Widest-bandwidth PID for one motor (see the module docstring) with its crossover at most
+    ``max_crossover_hz``; returns :class:`LoopDesign`."""
     Js = plant.inertia_samples()
     dps = [discretize(plant, J, Ts, delay_s) for J in Js]
     dnom = discretize(plant, plant.joint_inertia(), Ts, delay_s)
@@ -345,11 +397,7 @@ def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k:
     allowed = max(limit, 1.25 * ff_peak)
 
     def gains_at(wc, alpha, beta):
-        g1 = shaped_gains(wc, alpha, beta, 1.0, Ts, limit)
-        num, den = loop_polynomials(g1, dnom)
-        z = np.exp(1j * wc * Ts)
-        K = 1.0 / abs(np.polyval(num, z) / np.polyval(den, z))
-        return shaped_gains(wc, alpha, beta, K, Ts, limit)
+        return _gains_at(wc, alpha, beta, Ts, limit, dnom)
 
     def current_ok(g):
         if ref is None:
@@ -359,6 +407,8 @@ def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k:
 
     best = None
     w_lo, w_hi = 2 * np.pi * 0.2, 0.5 * np.pi / Ts
+    if max_crossover_hz is not None:
+        w_hi = max(min(w_hi, 2 * np.pi * max_crossover_hz), 1.01 * w_lo)
     for alpha in alphas:
         for beta in betas:
             lo, hi = w_lo, w_hi
@@ -393,6 +443,30 @@ def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k:
                         f"GM >= {gm_min} dB at every configuration with a {delay_s * 1e3:g} ms delay at "
                         f"{1 / Ts:g} Hz; lower the delay or raise the loop rate")
     _, g, shape = best
+    return _finish(plant, g, shape, dps, dnom, ref, k, delay_s, pm_min, gm_min)
+
+
+def at_crossover(design: LoopDesign, crossover_hz, ref: Reference | None, k: int, delay_s,
+                 pm_min=PHASE_MARGIN_DEG, gm_min=GAIN_MARGIN_DB, report=True):
+    """``design``'s PID shape moved down to ``crossover_hz`` (never up: its crossover is the widest
+    the margins allow). ``report=False``: a quick candidate for a search, ``(gains, meets_margins,
+    tracked (q, dq, ddq) or None)``, margins checked on the frequency grid only; else the full
+    :class:`LoopDesign` (python-control's margins and step response)."""
+    plant, Ts = design.plant, design.gains.Ts
+    wc = 2 * np.pi * min(crossover_hz, design.shape["crossover_design_hz"])
+    shape = dict(design.shape, crossover_design_hz=wc / 2 / np.pi)
+    g = _gains_at(wc, shape["alpha"], shape["beta"], Ts, plant.output_limit, design.discrete)
+    if report:
+        return _finish(plant, g, shape, design.sampled, design.discrete, ref, k, delay_s, pm_min, gm_min)
+    meets = _feasible_margins(g, design.sampled, _grid(Ts), pm_min, gm_min) is not None
+    return g, meets, simulate_loop(plant, g, ref, k, delay_s)[:3] if ref is not None else None
+
+
+def _finish(plant, g, shape, dps, dnom, ref, k, delay_s, pm_min, gm_min) -> LoopDesign:
+    """Margins (python-control), step response and tracking of the chosen gains ``g``."""
+    limit = plant.output_limit
+    ff_peak = float(np.abs(feedforward_demand(plant, ref, k)).max(initial=0.0)) if ref is not None else 0.0
+    allowed = max(limit, 1.25 * ff_peak)
     samples = [margins(g, dp) for dp in dps]
     nominal = margins(g, dnom)
     worst = min(samples, key=lambda s: (s.stable, min(s.phase_margin_deg - pm_min,
@@ -416,4 +490,5 @@ def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k:
                    f"{plant.output_unit} even with perfect tracking: no gains can follow it; the loop "
                    f"was allowed {allowed:.3g} {plant.output_unit} (1.25 x that demand)")
         tracking["_trajectory"] = (q, dq, ddq)
-    return LoopDesign(plant.motor, plant, g, shape, nominal, worst, samples, tracking, meets, cur_ok, dnom, msg)
+    return LoopDesign(plant.motor, plant, g, shape, nominal, worst, samples, tracking, meets, cur_ok, dnom, msg,
+                      sampled=dps)

@@ -40,10 +40,9 @@ class PIDGains:
 
     def polynomials(self):
         """``C(z) = num/den`` (descending powers of z)."""
-        a = self.Tf + self.Ts
-        num = (self.kp * np.polymul([1.0, -1.0], [a, -self.Tf]) + self.ki * self.Ts * np.array([a, -self.Tf, 0.0])
-               + self.kd * np.polymul([1.0, -1.0], [1.0, -1.0]))
-        den = np.polymul([1.0, -1.0], [a, -self.Tf])
+        a, tf = self.Tf + self.Ts, self.Tf
+        den = np.array([a, -a - tf, tf])                 # (z - 1)(a z - Tf)
+        num = self.kp * den + self.ki * self.Ts * np.array([a, -tf, 0.0]) + self.kd * np.array([1.0, -2.0, 1.0])
         return num, den
 
     def transfer_function(self):

@@ -20,7 +20,7 @@ WASHOUT_SCHEMA = Mapping({
     "cutoff_hz": Number(positive=True, doc="cutoff frequency of the high-pass"),
     "damping": Number(default=BUTTERWORTH, positive=True, doc="damping ratio (order 2)"),
     "home_deg": Number(default=0.0, doc="angle a gimbal returns to (wheels, order 2: reference angle at t = 0)"),
-    "nominal_speed_rpm": Number(default=None, doc="speed a wheel returns to (wheels only; default 0)"),
+    "nominal_speed_rpm": Number(default=None, doc="speed a wheel returns to (wheels only; default 0); a run at a given wheel speed (--wheel-rpm) returns to that one"),
 })
 """A motor's ``washout:`` entry in a device's ``tuning:`` section."""
 

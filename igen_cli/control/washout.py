@@ -237,6 +237,18 @@ class Washout:
         return Washout(self.motors, {m: replace(f, cutoff_hz=float(cutoffs.get(m, f.cutoff_hz)))
                                      for m, f in self.filters.items()})
 
+    def at_wheel_speeds(self, speeds_rad_s):
+        """A copy whose wheels return to ``speeds_rad_s`` (per motor, the run's wheel speeds).
+
+        A tuning's ``nominal_speed_rpm`` is the speed it was designed at; a run at another
+        ``--wheel-rpm`` keeps its wheels at the speed it spun them to (a washout still pulling them
+        to the design speed would spin a 0-rpm run's wheels up, and brake a 1000-rpm run's to 500).
+        """
+        from dataclasses import replace
+        speeds = np.asarray(speeds_rad_s, float)
+        return Washout(self.motors, {m: replace(f, nominal_rad_s=float(speeds[self.motors.index(m)]))
+                                     if f.kind == "speed" else f for m, f in self.filters.items()})
+
     def describe(self) -> dict:
         return {m: f.describe() for m, f in self.filters.items()}
 

@@ -90,6 +90,8 @@ def requirement(device, scenario):
         sc = sc.with_(duration_s=PERIODIC_CHECK_S)
     tuning = validate_tuning(device)
     washout = Washout.from_entries(tuning["motors"], device.tree) if tuning else None
+    if washout is not None and washout.active:      # wheels held at the run's speed, as the bench does
+        washout = washout.at_wheel_speeds(sc.initial_state(device.tree)[1])
     return run_point(device, sc, washout=washout if washout is not None and washout.active else None)
 
 

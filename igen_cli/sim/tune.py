@@ -41,7 +41,8 @@ import numpy as np
 
 from ..config.bench import bench_config
 from ..control.loop_design import (ALPHAS, BETAS, GAIN_MARGIN_DB, PHASE_MARGIN_DEG,  # noqa: F401 (re-exported)
-                                   DiscretePlant, LoopDesign, Margins, Reference, design_loop, discretize,
+                                   DiscretePlant, LoopDesign, Margins, Reference, at_crossover, design_loop,
+                                   discretize, encoder_noise_torque,
                                    disturbance, feedforward_demand, initial_state, loop_polynomials,
                                    loop_transfer_function, margins, quick_margins, reference, simulate_loop)
 from ..control.pid import DiscretePID, PIDGains, shaped_gains  # noqa: F401 (re-exported)
@@ -83,6 +84,7 @@ class TuneResult:
     message: str = ""
     warnings: list = field(default_factory=list)
     torque_tolerance: float = TORQUE_ERROR_TOLERANCE
+    crossover_choice: dict | None = None   # choose_crossover's report: the cap and the predicted errors
 
     @property
     def failures(self) -> list:
@@ -129,6 +131,8 @@ class TuneResult:
                "rendered_torque_error": self.rendered_torque_error,
                "rendered_torque_error_tolerance": self.torque_tolerance,
                "failures": self.failures, "warnings": self.warnings + self.failures}
+        if self.crossover_choice is not None:
+            out["crossover_choice"] = self.crossover_choice
         if self.selection is not None:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
                                         "binding": self.selection.binding, "message": self.selection.message,
@@ -141,7 +145,8 @@ class TuneResult:
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
          washout=None, margin=0.1, min_cutoff_hz=0.02, max_cutoff_hz=5.0, gimbal_order=2, wheel_order=1,
          damping=BUTTERWORTH, washout_iterations=8, torque_tolerance=TORQUE_ERROR_TOLERANCE,
-         progress=None, search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> TuneResult:
+         progress=None, search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0,
+         max_crossover_hz=None) -> TuneResult:
     """Design the washout and the position loops of every motor of ``device`` for ``scenario``
     (the washout also keeps the limits in ``extra_scenarios``); see the module docstring.
     ``torque_tolerance``: the largest rendered-torque error (fraction of max|tau_des|) that still
@@ -171,7 +176,11 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                                    progress=lambda done, total: say("washout: simulations", done, total))
         washout = selection.washout
     say("reference trajectory")
-    sim = simulate(device, scenario, washout=washout)
+    # the loops follow what the bench asks of them: the motion faded in from rest, as the bench's
+    # hand moves (sim.precheck); the analysed motion's step start rings the gimbals' nutation mode
+    # (DGG, paper motion: 600 rad/s^2 of gimbal acceleration against 32 rad/s^2 faded in)
+    from .precheck import bench_scenario
+    sim = simulate(device, bench_scenario(scenario), washout=washout)
     warnings = []
     if not sim.success:
         warnings.append(f"reference simulation stopped early: {sim.message}")
@@ -179,18 +188,17 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     loops = {}
     for k, m in enumerate(device.tree.motors):
         say(f"loop {m}")
-        loops[m] = design_loop(ps[m], Ts, delay, ref, k)
-        if loops[m].message:
-            warnings.append(f"{m}: {loops[m].message}")
+        loops[m] = design_loop(ps[m], Ts, delay, ref, k, max_crossover_hz=max_crossover_hz)
+    choice = None
+    if ref is not None:
+        say("loops: crossover (tracking against encoder noise)")
+        loops, choice = choose_crossover(device, loops, ref, delay)
+    for m, lp in loops.items():
+        if lp.message:
+            warnings.append(f"{m}: {lp.message}")
     torque_err = None
     if ref is not None:
-        tr = [loops[m].tracking["_trajectory"] for m in device.tree.motors]
-        q = np.stack([t[0] for t in tr], -1)
-        dq = np.stack([t[1] for t in tr], -1)
-        ddq = np.stack([t[2] for t in tr], -1)
-        tau = dynamics.inverse_dynamics(device.tree, q, ref.omega, dq, ref.domega, ddq)[:, :3]
-        scale = max(float(np.abs(ref.tau_des).max(initial=0.0)), 1e-300)
-        torque_err = float(np.abs(tau - ref.tau_a).max(initial=0.0) / scale)
+        torque_err = felt_errors(device, ref, [loops[m].tracking["_trajectory"] for m in device.tree.motors])[1]
     f = np.geomspace(1e-3, 0.45 * rate, 600)
     G = washout.response(f) * np.stack([loops[m].closed_loop_response(f) for m in device.tree.motors], -1)
     q0 = scenario.initial_state(device.tree)[0]
@@ -202,7 +210,81 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
         bands.append({"scenario": sc.name, "inertia_ratio": sc.inertia_ratio,
                       "band_hz": with_loops.describe()["band_hz"], "washout_only_band_hz": alone.describe()["band_hz"]})
     return TuneResult(device, scenario, rate, delay, ps, loops, washout, selection, ref, response, torque_err,
-                      inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance)
+                      inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance,
+                      crossover_choice=choice)
+
+
+MIN_CROSSOVER_HZ = 1.0
+"""Lowest common loop crossover :func:`choose_crossover` considers."""
+
+
+def encoder_noise_sources(device, plants_by_motor) -> dict:
+    """Motor -> angle resolution [rad] of the encoder its PID sees, for the motors whose PID sees it raw
+    (the ``bench.encoder_observer`` filters the others' counts: their quantization is not fed back).
+    The resolution is ``2 pi / (encoder_counts_per_rev N)`` on the joint side, as the bench reads it."""
+    cfg = bench_config(device)
+    cpr = float(cfg["motors"]["encoder_counts_per_rev"])
+    observed = cfg["encoder_observer"]["motors"]
+    wheels = device.tree.wheels
+    return {m: 2 * np.pi / (cpr * p.ratio) for m, p in plants_by_motor.items()
+            if observed == "none" or (observed == "wheels" and m not in wheels)}
+
+
+def felt_errors(device, ref, trajectories, noise_Nm=()):
+    """The loops' predicted error in the user's torque: ``(tracking_rms, tracking_max, noise_rms)``.
+
+    ``trajectories``: per motor the tracked ``(q, dq, ddq)`` (:func:`simulate_loop`); eq. (5)
+    re-evaluated on them against the washed-out law's ``tau_a``. ``tracking_rms`` and ``noise_rms``
+    are relative to rms(tau_des), as the bench's verdict judges; ``tracking_max`` to max|tau_des|.
+    ``noise_Nm``: per motor the rms torque noise the hand feels (independent, added in power)."""
+    q = np.stack([t[0] for t in trajectories], -1)
+    dq = np.stack([t[1] for t in trajectories], -1)
+    ddq = np.stack([t[2] for t in trajectories], -1)
+    tau = dynamics.inverse_dynamics(device.tree, q, ref.omega, dq, ref.domega, ddq)[:, :3]
+    e = tau - ref.tau_a
+    rms_des = max(float(np.sqrt(np.mean(np.sum(ref.tau_des ** 2, axis=1)))), 1e-300)
+    max_des = max(float(np.abs(ref.tau_des).max(initial=0.0)), 1e-300)
+    noise = float(np.sqrt(np.sum(np.square(noise_Nm)))) if len(noise_Nm) else 0.0
+    return (float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))) / rms_des, float(np.abs(e).max(initial=0.0)) / max_des,
+            noise / rms_des)
+
+
+def choose_crossover(device, loops, ref, delay_s, points=24):
+    """Lower the loops' common crossover to where the hand feels the least error (issue 9).
+
+    The widest loops the margins allow track best but feed the encoders' quantization back as torque
+    (:func:`~igen_cli.control.loop_design.encoder_noise_torque`); narrow ones leave the feed-forward's
+    model error (:data:`~igen_cli.control.loop_design.FEEDFORWARD_SHORTFALL`) uncorrected. Every
+    crossover cap on a log grid from :data:`MIN_CROSSOVER_HZ` to the widest design is tried with each
+    motor's PID shape kept; the cap minimizing ``hypot(tracking_rms, noise_rms)``
+    (:func:`felt_errors`) among those meeting every margin wins. Returns ``(loops, report)``."""
+    motors = device.tree.motors
+    sources = encoder_noise_sources(device, {m: lp.plant for m, lp in loops.items()})
+
+    def noise_of(m, g, lp):
+        tpo = _torque_per_output(lp.plant)
+        if m not in sources or tpo is None:
+            return 0.0
+        return encoder_noise_torque(g, lp.discrete, sources[m], tpo)
+
+    def evaluate(cap):
+        cands = [at_crossover(loops[m], cap, ref, k, delay_s, report=False) for k, m in enumerate(motors)]
+        if not all(c[1] for c in cands):
+            return None
+        noise = [noise_of(m, c[0], loops[m]) for m, c in zip(motors, cands)]
+        tr_rms, tr_max, nz = felt_errors(device, ref, [c[2] for c in cands], noise)
+        return {"crossover_cap_hz": float(cap), "tracking_rms_error": tr_rms, "tracking_max_error": tr_max,
+                "encoder_noise_rms_error": nz, "predicted_rms_error": float(np.hypot(tr_rms, nz))}
+
+    widest = max(lp.shape["crossover_design_hz"] for lp in loops.values())
+    base = evaluate(widest)
+    tried = [r for r in (evaluate(c) for c in np.geomspace(min(MIN_CROSSOVER_HZ, widest), widest, points)) if r]
+    best = min(tried + ([base] if base else []), key=lambda r: r["predicted_rms_error"])
+    report = {**best, "widest": base, "encoder_resolution_rad": sources}
+    if base is not None and best is base:
+        return loops, report
+    chosen = {m: at_crossover(loops[m], best["crossover_cap_hz"], ref, k, delay_s) for k, m in enumerate(motors)}
+    return chosen, report
 
 
 # --------------------------------------------------------------------------------------------------
