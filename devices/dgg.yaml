@@ -18,3 +18,73 @@ motors:
   gimbal1: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0}
   gimbal2: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0}
   flywheel: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+
+tuning:
+  # written by igen tune 0.1.0: scenario paper-fig3, inertia explicit, wheels 500 rpm; see README, igen tune
+  loop_rate_hz: 1000.0
+  sensing_delay_ms: 1.0
+  scenario: "paper-fig3"
+  inertia_band_hz: [0.1922806611, 450.0]
+  motors:
+    gimbal1:
+      drive: "current"
+      controller:
+        kp: 2.338311932
+        ki: 5.770331501
+        kd: 0.1606498684
+        derivative_filter_s: 0.001101168713
+        sample_time_s: 0.001
+        output_limit: 1.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.429461
+      margins:
+        gain_margin_db: 17.02171863
+        phase_margin_deg: 64.05741838
+        crossover_hz: 16.05919452
+        bandwidth_hz: 26.8848675
+      washout:
+        order: 2
+        cutoff_hz: 0.02
+        damping: 0.7071067812
+        home_deg: 0.0
+    gimbal2:
+      drive: "current"
+      controller:
+        kp: 2.338311932
+        ki: 5.770331501
+        kd: 0.1606498684
+        derivative_filter_s: 0.001101168713
+        sample_time_s: 0.001
+        output_limit: 1.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.429461
+      margins:
+        gain_margin_db: 17.02171863
+        phase_margin_deg: 64.05741838
+        crossover_hz: 16.05919452
+        bandwidth_hz: 26.8848675
+      washout:
+        order: 2
+        cutoff_hz: 0.02
+        damping: 0.7071067812
+        home_deg: 0.0
+    flywheel:
+      drive: "current"
+      controller:
+        kp: 23.00975638
+        ki: 56.78195466
+        kd: 1.580847398
+        derivative_filter_s: 0.001101168713
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 17.02171863
+        phase_margin_deg: 64.05741838
+        crossover_hz: 16.05919452
+        bandwidth_hz: 26.8848675
+      washout:
+        order: 1
+        cutoff_hz: 0.02
+        nominal_speed_rpm: 500.0

@@ -21,3 +21,71 @@ motors:
   wheel_x: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
   wheel_y: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
   wheel_z: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+
+tuning:
+  # written by igen tune 0.1.0: scenario paper-fig3, inertia explicit, wheels 500 rpm; see README, igen tune
+  loop_rate_hz: 1000.0
+  sensing_delay_ms: 1.0
+  scenario: "paper-fig3"
+  inertia_band_hz: [0.04110127793, 450.0]
+  motors:
+    wheel_x:
+      drive: "current"
+      controller:
+        kp: 163.7095276
+        ki: 1076.271488
+        kd: 4.221845361
+        derivative_filter_s: 0.0004133370174
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 8.631640152
+        phase_margin_deg: 45.04033791
+        crossover_hz: 42.78320552
+        bandwidth_hz: 93.32965332
+      washout:
+        order: 1
+        cutoff_hz: 0.02
+        nominal_speed_rpm: 500.0
+    wheel_y:
+      drive: "current"
+      controller:
+        kp: 163.7095276
+        ki: 1076.271488
+        kd: 4.221845361
+        derivative_filter_s: 0.0004133370174
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 8.631640152
+        phase_margin_deg: 45.04033791
+        crossover_hz: 42.78320552
+        bandwidth_hz: 93.32965332
+      washout:
+        order: 1
+        cutoff_hz: 0.02
+        nominal_speed_rpm: 500.0
+    wheel_z:
+      drive: "current"
+      controller:
+        kp: 163.7095276
+        ki: 1076.271488
+        kd: 4.221845361
+        derivative_filter_s: 0.0004133370174
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 8.631640152
+        phase_margin_deg: 45.04033791
+        crossover_hz: 42.78320552
+        bandwidth_hz: 93.32965332
+      washout:
+        order: 1
+        cutoff_hz: 0.02
+        nominal_speed_rpm: 500.0

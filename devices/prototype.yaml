@@ -43,3 +43,93 @@ motors:
   gimbal2: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0, range_deg: 60}
   flywheel1: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
   flywheel2: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+
+tuning:
+  # written by igen tune 0.1.0: scenario paper-fig3, inertia explicit, wheels 500 rpm; see README, igen tune
+  loop_rate_hz: 1000.0
+  sensing_delay_ms: 1.0
+  scenario: "paper-fig3"
+  inertia_band_hz: [0.03767942993, 450.0]
+  motors:
+    gimbal1:
+      drive: "current"
+      controller:
+        kp: 1.818459464
+        ki: 1.684427723
+        kd: 0.3328366291
+        derivative_filter_s: 0.002933617078
+        sample_time_s: 0.001
+        output_limit: 1.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.429461
+      margins:
+        gain_margin_db: 24.4753506
+        phase_margin_deg: 70.95027933
+        crossover_hz: 6.544598719
+        bandwidth_hz: 9.275368757
+      washout:
+        order: 2
+        cutoff_hz: 0.02
+        damping: 0.7071067812
+        home_deg: 0.0
+    gimbal2:
+      drive: "current"
+      controller:
+        kp: 0.7746310048
+        ki: 0.7175358952
+        kd: 0.1417824139
+        derivative_filter_s: 0.002933617078
+        sample_time_s: 0.001
+        output_limit: 1.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.429461
+      margins:
+        gain_margin_db: 25.21097895
+        phase_margin_deg: 71.21946659
+        crossover_hz: 6.028013231
+        bandwidth_hz: 8.444947727
+      washout:
+        order: 2
+        cutoff_hz: 0.02
+        damping: 0.7071067812
+        home_deg: 0.0
+    flywheel1:
+      drive: "current"
+      controller:
+        kp: 0.9600104233
+        ki: 0.8892517007
+        kd: 0.1757128159
+        derivative_filter_s: 0.002933617078
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 25.21097895
+        phase_margin_deg: 71.21946659
+        crossover_hz: 6.028013231
+        bandwidth_hz: 8.444947727
+      washout:
+        order: 1
+        cutoff_hz: 0.02
+        nominal_speed_rpm: 500.0
+    flywheel2:
+      drive: "current"
+      controller:
+        kp: 0.9600104233
+        ki: 0.8892517007
+        kd: 0.1757128159
+        derivative_filter_s: 0.002933617078
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 25.21097895
+        phase_margin_deg: 71.21946659
+        crossover_hz: 6.028013231
+        bandwidth_hz: 8.444947727
+      washout:
+        order: 1
+        cutoff_hz: 0.02
+        nominal_speed_rpm: 500.0

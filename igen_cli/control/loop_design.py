@@ -355,12 +355,17 @@ class LoopDesign:
     message: str = ""
     sampled: list = None               # DiscretePlant at every sampled inertia (the margins' plants)
 
-    def closed_loop_response(self, f_hz):
-        """``T(e^{j w Ts})`` at the nominal inertia."""
+    def tracking_response(self, f_hz):
+        """``q / q_ref`` at the nominal inertia as the bench runs the loop, feed-forward plus PID:
+        ``(1 - eps + C P) / (1 + L)`` with ``L = C P z^-m`` (the delayed measurement) and the
+        feed-forward's shortfall ``eps`` (:data:`FEEDFORWARD_SHORTFALL`). Without a delay it is
+        ``1 - eps S``: the PID only corrects what the model misses; with one, the PID also pushes the
+        joint ahead of the reference by about the delay (it sees the joint late)."""
         num, den = loop_polynomials(self.gains, self.discrete)
         z = np.exp(2j * np.pi * np.asarray(f_hz) * self.gains.Ts)
         L = np.polyval(num, z) / np.polyval(den, z)
-        return L / (1 + L)
+        m = int(math.floor(self.discrete.delay_s / self.gains.Ts + 1e-9))
+        return (1.0 - FEEDFORWARD_SHORTFALL + L * z ** m) / (1 + L)
 
 
 def _feasible_margins(gains, dps, w, pm_min, gm_min):

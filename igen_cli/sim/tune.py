@@ -20,13 +20,17 @@ one loop per motor and the washout, and says why they are good:
    widest closed-loop bandwidth (the smallest over the configurations) that keeps, at *every*
    sampled load inertia, a stable loop with phase margin >= 45 deg and gain margin >= 6 dB (both
    the upper and, for this conditionally stable loop, the lower gain margin), and keeps the drive
-   command within its limit when following the reference trajectory.
+   command within its limit when following the reference trajectory. The loop is the bench's:
+   feed-forward (short by :data:`~igen_cli.control.loop_design.FEEDFORWARD_SHORTFALL`) plus PID.
+   Then :func:`choose_crossover` lowers the common crossover to where the user's torque error,
+   tracking plus encoder quantization felt through the hand, is least.
 4. **Report**: per motor plant, gains, crossover, margins (worst and nominal; computed by
    ``control.stability_margins`` from the same ``L``), closed-loop bandwidth, step overshoot and
    settling (``control.step_info``), the tracking error on the reference from a sample-by-sample
    simulation of the loop (saturation, anti-windup, delay, and the coupling torques of eq. 6 as a
    disturbance), and the user-torque error it causes (eq. 5 re-evaluated on the tracked motion).
-   The rendered inertia's frequency response combines the washout ``H_k`` and the loops' ``T_k``.
+   The rendered inertia's frequency response combines the washout ``H_k`` and the loops' tracking
+   ``1 - eps S_k``. The reference is the motion faded in from rest, as the bench's hand makes it.
 
 This module is the orchestration only (:func:`tune`, :class:`TuneResult`, :func:`tuning_section`);
 the algorithms live in :mod:`igen_cli.control`, the ``tuning:`` YAML writer in
@@ -200,7 +204,7 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     if ref is not None:
         torque_err = felt_errors(device, ref, [loops[m].tracking["_trajectory"] for m in device.tree.motors])[1]
     f = np.geomspace(1e-3, 0.45 * rate, 600)
-    G = washout.response(f) * np.stack([loops[m].closed_loop_response(f) for m in device.tree.motors], -1)
+    G = washout.response(f) * np.stack([loops[m].tracking_response(f) for m in device.tree.motors], -1)
     q0 = scenario.initial_state(device.tree)[0]
     response = rendered_inertia(device.tree, scenario.inertia(device), G, f, q=q0)
     bands = []
