@@ -24,67 +24,53 @@ tuning:
   loop_rate_hz: 1000.0
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
-  inertia_band_hz: [0.1922806611, 450.0]
+  inertia_band_hz: [0.001, 450.0]
   motors:
     gimbal1:
       drive: "current"
       controller:
-        kp: 2.338311932
-        ki: 5.770331501
-        kd: 0.1606498684
-        derivative_filter_s: 0.001101168713
+        kp: 1.21680055
+        ki: 2.166046928
+        kd: 0.1158903247
+        derivative_filter_s: 0.001526524283
         sample_time_s: 0.001
         output_limit: 1.0
         output_unit: "A"
         torque_per_output_Nm: 0.429461
       margins:
-        gain_margin_db: 17.02171863
-        phase_margin_deg: 64.05741838
-        crossover_hz: 16.05919452
-        bandwidth_hz: 26.8848675
-      washout:
-        order: 2
-        cutoff_hz: 0.02
-        damping: 0.7071067812
-        home_deg: 0.0
+        gain_margin_db: 19.75291295
+        phase_margin_deg: 67.25069208
+        crossover_hz: 11.58440959
+        bandwidth_hz: 17.88424941
     gimbal2:
       drive: "current"
       controller:
-        kp: 2.338311932
-        ki: 5.770331501
-        kd: 0.1606498684
-        derivative_filter_s: 0.001101168713
+        kp: 1.21680055
+        ki: 2.166046928
+        kd: 0.1158903247
+        derivative_filter_s: 0.001526524283
         sample_time_s: 0.001
         output_limit: 1.0
         output_unit: "A"
         torque_per_output_Nm: 0.429461
       margins:
-        gain_margin_db: 17.02171863
-        phase_margin_deg: 64.05741838
-        crossover_hz: 16.05919452
-        bandwidth_hz: 26.8848675
-      washout:
-        order: 2
-        cutoff_hz: 0.02
-        damping: 0.7071067812
-        home_deg: 0.0
+        gain_margin_db: 19.75291295
+        phase_margin_deg: 67.25069208
+        crossover_hz: 11.58440959
+        bandwidth_hz: 17.88424941
     flywheel:
       drive: "current"
       controller:
-        kp: 23.00975638
-        ki: 56.78195466
-        kd: 1.580847398
-        derivative_filter_s: 0.001101168713
+        kp: 11.97371653
+        ki: 21.31461225
+        kd: 1.140398808
+        derivative_filter_s: 0.001526524283
         sample_time_s: 0.001
         output_limit: 6.0
         output_unit: "A"
         torque_per_output_Nm: 0.0369
       margins:
-        gain_margin_db: 17.02171863
-        phase_margin_deg: 64.05741838
-        crossover_hz: 16.05919452
-        bandwidth_hz: 26.8848675
-      washout:
-        order: 1
-        cutoff_hz: 0.02
-        nominal_speed_rpm: 500.0
+        gain_margin_db: 19.75291295
+        phase_margin_deg: 67.25069208
+        crossover_hz: 11.58440959
+        bandwidth_hz: 17.88424941

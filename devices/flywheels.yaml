@@ -27,65 +27,53 @@ tuning:
   loop_rate_hz: 1000.0
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
-  inertia_band_hz: [0.04110127793, 450.0]
+  inertia_band_hz: [0.001, 450.0]
   motors:
     wheel_x:
       drive: "current"
       controller:
-        kp: 163.7095276
-        ki: 1076.271488
-        kd: 4.221845361
-        derivative_filter_s: 0.0004133370174
+        kp: 2.339391477
+        ki: 1.840461481
+        kd: 0.5041448333
+        derivative_filter_s: 0.00345404787
         sample_time_s: 0.001
         output_limit: 6.0
         output_unit: "A"
         torque_per_output_Nm: 0.0369
       margins:
-        gain_margin_db: 8.631640152
-        phase_margin_deg: 45.04033791
-        crossover_hz: 42.78320552
-        bandwidth_hz: 93.32965332
-      washout:
-        order: 1
-        cutoff_hz: 0.02
-        nominal_speed_rpm: 500.0
+        gain_margin_db: 26.5810865
+        phase_margin_deg: 71.86859472
+        crossover_hz: 5.119756074
+        bandwidth_hz: 7.051182075
     wheel_y:
       drive: "current"
       controller:
-        kp: 163.7095276
-        ki: 1076.271488
-        kd: 4.221845361
-        derivative_filter_s: 0.0004133370174
+        kp: 2.339391477
+        ki: 1.840461481
+        kd: 0.5041448333
+        derivative_filter_s: 0.00345404787
         sample_time_s: 0.001
         output_limit: 6.0
         output_unit: "A"
         torque_per_output_Nm: 0.0369
       margins:
-        gain_margin_db: 8.631640152
-        phase_margin_deg: 45.04033791
-        crossover_hz: 42.78320552
-        bandwidth_hz: 93.32965332
-      washout:
-        order: 1
-        cutoff_hz: 0.02
-        nominal_speed_rpm: 500.0
+        gain_margin_db: 26.5810865
+        phase_margin_deg: 71.86859472
+        crossover_hz: 5.119756074
+        bandwidth_hz: 7.051182075
     wheel_z:
       drive: "current"
       controller:
-        kp: 163.7095276
-        ki: 1076.271488
-        kd: 4.221845361
-        derivative_filter_s: 0.0004133370174
+        kp: 2.339391477
+        ki: 1.840461481
+        kd: 0.5041448333
+        derivative_filter_s: 0.00345404787
         sample_time_s: 0.001
         output_limit: 6.0
         output_unit: "A"
         torque_per_output_Nm: 0.0369
       margins:
-        gain_margin_db: 8.631640152
-        phase_margin_deg: 45.04033791
-        crossover_hz: 42.78320552
-        bandwidth_hz: 93.32965332
-      washout:
-        order: 1
-        cutoff_hz: 0.02
-        nominal_speed_rpm: 500.0
+        gain_margin_db: 26.5810865
+        phase_margin_deg: 71.86859472
+        crossover_hz: 5.119756074
+        bandwidth_hz: 7.051182075

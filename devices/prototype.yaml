@@ -49,7 +49,7 @@ tuning:
   loop_rate_hz: 1000.0
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
-  inertia_band_hz: [0.03767942993, 450.0]
+  inertia_band_hz: [0.001, 450.0]
   motors:
     gimbal1:
       drive: "current"
@@ -67,11 +67,6 @@ tuning:
         phase_margin_deg: 70.95027933
         crossover_hz: 6.544598719
         bandwidth_hz: 9.275368757
-      washout:
-        order: 2
-        cutoff_hz: 0.02
-        damping: 0.7071067812
-        home_deg: 0.0
     gimbal2:
       drive: "current"
       controller:
@@ -88,11 +83,6 @@ tuning:
         phase_margin_deg: 71.21946659
         crossover_hz: 6.028013231
         bandwidth_hz: 8.444947727
-      washout:
-        order: 2
-        cutoff_hz: 0.02
-        damping: 0.7071067812
-        home_deg: 0.0
     flywheel1:
       drive: "current"
       controller:
@@ -109,10 +99,6 @@ tuning:
         phase_margin_deg: 71.21946659
         crossover_hz: 6.028013231
         bandwidth_hz: 8.444947727
-      washout:
-        order: 1
-        cutoff_hz: 0.02
-        nominal_speed_rpm: 500.0
     flywheel2:
       drive: "current"
       controller:
@@ -129,7 +115,3 @@ tuning:
         phase_margin_deg: 71.21946659
         crossover_hz: 6.028013231
         bandwidth_hz: 8.444947727
-      washout:
-        order: 1
-        cutoff_hz: 0.02
-        nominal_speed_rpm: 500.0

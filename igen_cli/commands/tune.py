@@ -49,6 +49,9 @@ EXIT_NOT_MET = 4
                    "(above it, or with a drive command at its limit, the design fails: exit 4).")
 @click.option("--max-crossover-hz", type=FiniteRange(0.5, 10000), default=None,
               help="Highest loop crossover searched [none: the widest the margins allow].")
+@click.option("--washout-on", type=click.Choice(["limited", "all"]), default="limited", show_default=True,
+              help="Motors that get a washout: those whose limits set a cutoff (a washout no limit asks for "
+                   "only costs rendering), or all (at --min-cutoff-hz where no limit binds).")
 @click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
 @click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept; a built-in device only "
                    "when given by its file path).")
@@ -59,7 +62,7 @@ EXIT_NOT_MET = 4
               show_default=True, help="Directory for the plots.")
 @click.option("--json", "as_json", is_flag=True, help="Print the full report as JSON.")
 def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, margin, gimbal_order, wheel_order,
-                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, use_washout, write, out_file, plot, plot_dir, as_json):
+                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, washout_on, use_washout, write, out_file, plot, plot_dir, as_json):
     """Design DEVICE's motor position PIDs and its washout (default device: prototype).
 
     The scenario options give the motion the washout must keep inside the limits and the
@@ -102,7 +105,8 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
                       delay_s=None if delay_ms is None else delay_ms * 1e-3, washout=washout, margin=margin,
                       min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
                       wheel_order=wheel_order, damping=damping, torque_tolerance=max_torque_error,
-                      max_crossover_hz=max_crossover_hz, progress=None if as_json else progress)
+                      max_crossover_hz=max_crossover_hz, washout_on=washout_on,
+                      progress=None if as_json else progress)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))
@@ -175,7 +179,18 @@ def _print(result, s):
     for m, f in result.washout.filters.items():
         wrows.append((m, f.kind, f.order, f.cutoff_hz, f.damping if f.order == 2 else None,
                       "yes" if s.get("washout_selection", {}).get("binding", {}).get(m) else "no"))
-    console.print(table("Washout", ["motor", "returns", "order", "cutoff Hz", "damping", "limited"], wrows))
+    if wrows:
+        console.print(table("Washout", ["motor", "returns", "order", "cutoff Hz", "damping", "limited"], wrows))
+    else:
+        console.print("washout: none needed (no motor's limit binds on this motion; --washout-on all adds one at "
+                      "--min-cutoff-hz)")
+    c = s.get("crossover_choice")
+    if c:
+        wide = c.get("widest") or {}
+        console.print(f"loops: crossover at most {c['crossover_cap_hz']:.3g} Hz (widest the margins allow "
+                      f"{wide.get('crossover_cap_hz', float('nan')):.3g} Hz): predicted user-torque error "
+                      f"{c['predicted_rms_error']:.1%} rms (tracking {c['tracking_rms_error']:.1%} and encoder noise "
+                      f"{c['encoder_noise_rms_error']:.1%} added in power; widest: {wide.get('predicted_rms_error', float('nan')):.1%})")
     sel = s.get("washout_selection")
     if sel:
         prow = []

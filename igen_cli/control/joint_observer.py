@@ -63,6 +63,22 @@ def free_inverse_inertia(mass_matrix_home, reflected_inertia) -> np.ndarray:
     return np.diag(np.linalg.inv(M))[3:].copy()
 
 
+def noise_response(cutoff_hz: float, dt: float, f_hz) -> np.ndarray:
+    """``E(e^{j w dt}) / N``: the estimate's error per unit of encoder error (quantization) at ``f_hz``.
+
+    With the model exact the estimation error obeys ``x_k = A x_{k-1} + b n_k`` whatever the input
+    (``x = [q_hat - q, v_hat - v]``, ``A = [[1 - l1, (1 - l1) dt], [-l2, 1 - l2 dt]]``,
+    ``b = [l1, l2]``): a low-pass at ``cutoff_hz`` on the counts' error, which is all the PIDs of
+    observed motors see of it (:func:`igen_cli.control.loop_design.encoder_noise_torque`)."""
+    l1, l2 = gains(cutoff_hz, dt)
+    A = np.array([[1.0 - l1, (1.0 - l1) * dt], [-l2, 1.0 - l2 * dt]])
+    b = np.array([l1, l2])
+    zi = np.exp(-2j * np.pi * np.asarray(f_hz, float) * dt)          # z^-1
+    # e_q = [1, 0] (I - A z^-1)^-1 b, the 2 x 2 inverse written out
+    a11, a12, a21, a22 = 1 - A[0, 0] * zi, -A[0, 1] * zi, -A[1, 0] * zi, 1 - A[1, 1] * zi
+    return (a22 * b[0] - a12 * b[1]) / (a11 * a22 - a12 * a21)
+
+
 @njit(**_JIT)
 def observe(obs, gain, pos, vel, dt, first, pos_out, vel_out):
     """One tick of the observer (module docstring) in place on ``obs (ROWS, n)``; ``pos_out``,

@@ -167,7 +167,7 @@ def margins(gains: PIDGains, dp: DiscretePlant) -> Margins:
 
 
 def encoder_noise_torque(gains: PIDGains, dp: DiscretePlant, resolution_rad: float, torque_per_output: float,
-                         points=4000) -> float:
+                         observer_hz=None, points=4000) -> float:
     """RMS torque the hand feels from the encoder's quantization through this loop [N m].
 
     Quantization by ``resolution_rad`` is white noise of variance ``q^2 / 12`` per sample (one-sided
@@ -179,9 +179,12 @@ def encoder_noise_torque(gains: PIDGains, dp: DiscretePlant, resolution_rad: flo
 
     This is the price of bandwidth: the derivative term's gain on a one-count step grows with the
     crossover (issue 9: a 43 Hz gimbal loop rendered 10.5 % full-band error with 2048-count encoders
-    and 3.2 % with ideal ones, the in-band error unchanged at 2.9 %).
+    and 3.2 % with ideal ones, the in-band error unchanged at 2.9 %). ``observer_hz``: the PID sees
+    the encoder observer's estimate (:mod:`igen_cli.control.joint_observer`), which passes the
+    quantization through its low-pass (:func:`~igen_cli.control.joint_observer.noise_response`).
     """
     from .hand import transmission
+    from .joint_observer import noise_response
 
     Ts = gains.Ts
     f = np.linspace(0.5 / Ts / points, 0.5 / Ts, points)      # z = 1 (the integrators) left out: C S -> 0
@@ -191,7 +194,8 @@ def encoder_noise_torque(gains: PIDGains, dp: DiscretePlant, resolution_rad: flo
     C = np.polyval(cn, z) / np.polyval(cd, z)
     L = np.polyval(ln, z) / np.polyval(ld, z)
     psd = 2.0 * (resolution_rad ** 2 / 12.0) * Ts
-    integrand = np.abs(torque_per_output * C / (1.0 + L)) ** 2 * transmission(f) ** 2 * psd
+    seen = 1.0 if observer_hz is None else np.abs(noise_response(observer_hz, Ts, f)) ** 2
+    integrand = np.abs(torque_per_output * C / (1.0 + L)) ** 2 * transmission(f) ** 2 * psd * seen
     return float(np.sqrt(np.sum(integrand) * (f[1] - f[0])))
 
 

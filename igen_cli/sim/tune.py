@@ -150,13 +150,17 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
          washout=None, margin=0.1, min_cutoff_hz=0.02, max_cutoff_hz=5.0, gimbal_order=2, wheel_order=1,
          damping=BUTTERWORTH, washout_iterations=8, torque_tolerance=TORQUE_ERROR_TOLERANCE,
          progress=None, search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0,
-         max_crossover_hz=None) -> TuneResult:
+         max_crossover_hz=None, washout_on="limited") -> TuneResult:
     """Design the washout and the position loops of every motor of ``device`` for ``scenario``
     (the washout also keeps the limits in ``extra_scenarios``); see the module docstring.
     ``torque_tolerance``: the largest rendered-torque error (fraction of max|tau_des|) that still
     counts as success.
 
     ``washout``: a ready :class:`Washout` to use instead of selecting the cutoffs.
+    ``washout_on``: ``"limited"`` keeps the selected washout only on the motors whose limits set
+    their cutoff (a washout no limit asks for only costs rendering: on the simulated bench the
+    flywheel concept at 500 rpm and I_t rendered 15.5 % in band with 0.02 Hz wheel washouts and
+    4.3 % without); ``"all"`` keeps it on every motor (at ``min_cutoff_hz`` where no limit binds).
 
     ``progress(text, done=None, total=None)``: called at each stage and after each simulation of
     the washout search. The search's simulations run at ``search_rtol``/``search_atol`` (or the
@@ -179,12 +183,14 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                                    gimbal_order, wheel_order, damping, washout_iterations, simulate_fn=simulate,
                                    progress=lambda done, total: say("washout: simulations", done, total))
         washout = selection.washout
+        if washout_on == "limited":
+            washout = Washout(washout.motors, {m: f for m, f in washout.filters.items() if selection.binding.get(m)})
     say("reference trajectory")
     # the loops follow what the bench asks of them: the motion faded in from rest, as the bench's
     # hand moves (sim.precheck); the analysed motion's step start rings the gimbals' nutation mode
     # (DGG, paper motion: 600 rad/s^2 of gimbal acceleration against 32 rad/s^2 faded in)
     from .precheck import bench_scenario
-    sim = simulate(device, bench_scenario(scenario), washout=washout)
+    sim = simulate(device, bench_scenario(scenario), washout=washout if washout.active else None)
     warnings = []
     if not sim.success:
         warnings.append(f"reference simulation stopped early: {sim.message}")
@@ -223,15 +229,16 @@ MIN_CROSSOVER_HZ = 1.0
 
 
 def encoder_noise_sources(device, plants_by_motor) -> dict:
-    """Motor -> angle resolution [rad] of the encoder its PID sees, for the motors whose PID sees it raw
-    (the ``bench.encoder_observer`` filters the others' counts: their quantization is not fed back).
-    The resolution is ``2 pi / (encoder_counts_per_rev N)`` on the joint side, as the bench reads it."""
+    """Motor -> ``(resolution_rad, observer_hz or None)``: the angle resolution of its encoder,
+    ``2 pi / (encoder_counts_per_rev N)`` on the joint side as the bench reads it, and the cut-off of
+    the ``bench.encoder_observer`` its PID sees the counts through (None: the raw counts)."""
     cfg = bench_config(device)
     cpr = float(cfg["motors"]["encoder_counts_per_rev"])
-    observed = cfg["encoder_observer"]["motors"]
+    obs = cfg["encoder_observer"]
     wheels = device.tree.wheels
-    return {m: 2 * np.pi / (cpr * p.ratio) for m, p in plants_by_motor.items()
-            if observed == "none" or (observed == "wheels" and m not in wheels)}
+    observed = {m: obs["motors"] == "all" or (obs["motors"] == "wheels" and m in wheels) for m in plants_by_motor}
+    return {m: (2 * np.pi / (cpr * p.ratio), float(obs["cutoff_hz"]) if observed[m] else None)
+            for m, p in plants_by_motor.items()}
 
 
 def felt_errors(device, ref, trajectories, noise_Nm=()):
@@ -257,7 +264,8 @@ def choose_crossover(device, loops, ref, delay_s, points=24):
     """Lower the loops' common crossover to where the hand feels the least error (issue 9).
 
     The widest loops the margins allow track best but feed the encoders' quantization back as torque
-    (:func:`~igen_cli.control.loop_design.encoder_noise_torque`); narrow ones leave the feed-forward's
+    (:func:`~igen_cli.control.loop_design.encoder_noise_torque`, through the encoder observer where
+    the bench has one); narrow ones leave the feed-forward's
     model error (:data:`~igen_cli.control.loop_design.FEEDFORWARD_SHORTFALL`) uncorrected. Every
     crossover cap on a log grid from :data:`MIN_CROSSOVER_HZ` to the widest design is tried with each
     motor's PID shape kept; the cap minimizing ``hypot(tracking_rms, noise_rms)``
@@ -267,9 +275,9 @@ def choose_crossover(device, loops, ref, delay_s, points=24):
 
     def noise_of(m, g, lp):
         tpo = _torque_per_output(lp.plant)
-        if m not in sources or tpo is None:
+        if tpo is None:                  # a voltage drive: no static torque per volt to weigh it with
             return 0.0
-        return encoder_noise_torque(g, lp.discrete, sources[m], tpo)
+        return encoder_noise_torque(g, lp.discrete, *sources[m][:1], tpo, observer_hz=sources[m][1])
 
     def evaluate(cap):
         cands = [at_crossover(loops[m], cap, ref, k, delay_s, report=False) for k, m in enumerate(motors)]
@@ -284,7 +292,8 @@ def choose_crossover(device, loops, ref, delay_s, points=24):
     base = evaluate(widest)
     tried = [r for r in (evaluate(c) for c in np.geomspace(min(MIN_CROSSOVER_HZ, widest), widest, points)) if r]
     best = min(tried + ([base] if base else []), key=lambda r: r["predicted_rms_error"])
-    report = {**best, "widest": base, "encoder_resolution_rad": sources}
+    report = {**best, "widest": base,
+              "encoders": {m: {"resolution_rad": r, "observer_hz": o} for m, (r, o) in sources.items()}}
     if base is not None and best is base:
         return loops, report
     chosen = {m: at_crossover(loops[m], best["crossover_cap_hz"], ref, k, delay_s) for k, m in enumerate(motors)}
