@@ -11,7 +11,7 @@ def untuned_text(name: str) -> str:
     """The built-in device ``name``'s file text without the ``tuning:`` section it ships (igen tune's
     design), for tests that append their own ``tuning:`` or want the untuned loop."""
     text = open(load_device(name).path).read()
-    return re.sub(r"(?ms)^tuning:.*?(?=^[^\s#]|\Z)", "", text)
+    return re.sub(r"(?ms)^tuning:.*?(?=^[^\s#]|\Z)", "", text).rstrip("\n") + "\n"
 
 
 def untuned_device(tmp_path, name: str, extra: str = ""):

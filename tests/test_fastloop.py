@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from _devices import untuned_text
 from igen_cli.bench import interfaces as itf
 from igen_cli.bench.backends import bench_config
 from igen_cli.bench.log import read_log
@@ -85,7 +86,7 @@ def test_video_trajectory_mode_agrees_tick_for_tick(tmp_path, name):
 
 def _with_washout(tmp_path):
     p = tmp_path / "washed.yaml"
-    p.write_text(open(load_device("prototype").path).read() + "\n" + WASHOUT)
+    p.write_text(untuned_text("prototype") + "\n" + WASHOUT)
     return load_device(str(p))
 
 
@@ -236,7 +237,7 @@ def test_steering_in_the_bench_renders_through_gimbal_lock_where_the_exact_law_s
     tree, so both loops get it): started at gimbal lock the run goes on, the two loops agree, and
     the summary says the inverse was on; without it the same start stops on the singularity."""
     p = tmp_path / "dgg-steered.yaml"
-    p.write_text(open(load_device("dgg").path).read()
+    p.write_text(untuned_text("dgg")
                  + "\ntuning:\n  motors: {}\n  steering: {sr_threshold: 0.05, sr_damping: 0.03}\n")
     sc = SHORT.with_(initial_angles_rad={"gimbal2": np.radians(90.0)})
     out = _both(tmp_path, load_device(str(p)), sc)

@@ -126,24 +126,38 @@ def test_tracking_response_is_what_the_loop_simulation_does():
     assert abs(1 - predicted) > 0.2 * FEEDFORWARD_SHORTFALL      # the shortfall shows at 6 Hz
 
 
-def test_washout_wheels_return_to_the_runs_speed_not_the_design_speed():
+def test_washout_wheels_return_to_the_runs_speed_not_the_design_speed(tmp_path):
+    """A tuning designed at 500 rpm on a run at 1000 rpm: the bench holds the wheels at 1000 (it pulled
+    them to 500), and the pre-check predicts with the same washout."""
+    from _devices import untuned_device
+
     from igen_cli.bench.controller import BenchController
     from igen_cli.config.bench import bench_config
-    dev = load_device("prototype")
-    assert dev.sections.get("tuning"), "the built-in prototype ships its tuning"
-    ctrl = BenchController(dev, 6.62e-3 * np.eye(3), bench_config(dev), wheel_speed_rad_s=104.7)
-    wheels = [k for k, m in enumerate(dev.tree.motors) if m in dev.tree.wheels]
-    assert np.allclose(ctrl._wash[3][wheels], 104.7)
+    dev = untuned_device(tmp_path, "prototype", "tuning:\n  motors:\n    flywheel1:\n      washout: {order: 1, "
+                         "cutoff_hz: 0.5, nominal_speed_rpm: 500}\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 0.5}\n")
+    ctrl = BenchController(dev, 6.62e-3 * np.eye(3), bench_config(dev), wheel_speed_rad_s=104.72)
+    k = dev.tree.motors.index("flywheel1")
+    assert ctrl._wash[3][k] == pytest.approx(104.72)
+    assert ctrl._wash[3][dev.tree.motors.index("gimbal1")] == 0.0
     w = ctrl.washout.at_wheel_speeds(np.full(len(dev.tree.motors), 5.0))
     assert all(f.nominal_rad_s == (5.0 if f.kind == "speed" else 0.0) for f in w.filters.values())
 
 
 @pytest.mark.parametrize("name", ["prototype", "dgg", "flywheels"])
-def test_built_in_devices_ship_igen_tunes_design(name):
-    """devices/*.yaml carry the tuning igen tune designs (re-run: `igen tune devices/NAME.yaml --write`)."""
+def test_built_in_devices_ship_igen_tunes_design(name, tmp_path):
+    """devices/*.yaml carry the tuning igen tune designs for them today (stale gains fail here:
+    re-run `igen tune devices/NAME.yaml --write`)."""
+    from _devices import untuned_device
+
     from igen_cli.control.tuning import validate_tuning
+    from igen_cli.sim.scenario import Scenario
+    from igen_cli.sim.tune import tune
     dev = load_device(name)
-    t = validate_tuning(dev)
-    assert t is not None and set(t["motors"]) == set(dev.tree.motors)
-    for m, entry in t["motors"].items():
-        assert entry["controller"] is not None and entry["washout"] is not None, m
+    shipped = validate_tuning(dev)["motors"]
+    fresh = tune(untuned_device(tmp_path, name), Scenario())
+    assert fresh.success, fresh.failures
+    assert set(shipped) == set(dev.tree.motors)
+    for m, lp in fresh.loops.items():
+        c = shipped[m]["controller"]
+        assert (c["kp"], c["ki"], c["kd"]) == pytest.approx((lp.gains.kp, lp.gains.ki, lp.gains.kd), rel=1e-6), m
+        assert (shipped[m]["washout"] is None) == (m not in fresh.washout.filters), m

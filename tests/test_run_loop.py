@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from _devices import untuned_text
 from igen_cli.bench import interfaces as itf
 from igen_cli.bench.backends import bench_config, make_backends
 from igen_cli.bench.log import BenchLog, read_log, read_log_dict
@@ -259,7 +260,7 @@ def test_tuned_current_gains_become_torque_gains():
 def _device_with(tmp_path, extra, name="dev.yaml"):
     """A copy of the prototype with ``extra`` YAML text appended (a tuning: or bench: section)."""
     p = tmp_path / name
-    p.write_text(open(load_device("prototype").path).read() + "\n" + extra)
+    p.write_text(untuned_text("prototype") + "\n" + extra)
     return load_device(str(p))
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from _devices import untuned_text
 from igen_cli.commands.main import cli
 from igen_cli.control.steering import Steering
 from igen_cli.device import load_device
@@ -146,7 +147,7 @@ def test_washout_auto_keeps_gimbals_in_range_with_net_rotation(tmp_path):
 
 def _tuned_dgg(tmp_path, steering=None):
     from pathlib import Path
-    text = Path(load_device("dgg").path).read_text()
+    text = untuned_text("dgg")
     text += ("tuning:\n  motors:\n    gimbal1: {washout: {order: 2, cutoff_hz: 0.5}}\n"
              "    gimbal2: {washout: {order: 2, cutoff_hz: 0.5}}\n")
     if steering:

@@ -11,6 +11,7 @@ import pytest
 from click.testing import CliRunner
 from numpy.testing import assert_allclose
 
+from _devices import untuned_text
 from igen_cli.commands.main import cli
 from igen_cli.device import load_device
 from igen_cli.control.plant import MotorPlant
@@ -136,7 +137,8 @@ def test_simulate_with_washout_checks_the_modified_law():
 def tuned(tmp_path_factory):
     """igen tune on a copy of the prototype: the paper's motion at 0.5, 1.5 and 2.5 I_t, wheels at rest."""
     tmp = tmp_path_factory.mktemp("tune")
-    src = load_device("prototype").path
+    src = tmp / "proto-untuned.yaml"                       # the built-in without the tuning it ships
+    src.write_text(untuned_text("prototype"))
     dev = tmp / "proto.yaml"
     shutil.copy(src, dev)
     res = CliRunner().invoke(cli, ["tune", str(dev), "--inertia-ratio", "0.5", "--check-ratio", "1.5",
@@ -226,7 +228,7 @@ def test_write_section_touches_only_its_block():
 @pytest.mark.parametrize("name", ["prototype", "dgg", "flywheels", "dgg-tree"])
 def test_write_section_keeps_a_device_file_and_is_idempotent(name):
     from igen_cli.device import builtin_devices
-    text = builtin_devices()[name].read_text()
+    text = untuned_text(name) if name != "dgg-tree" else builtin_devices()[name].read_text()
     section = {"loop_rate_hz": 1000.0, "scenario": "paper-fig3", "inertia_band_hz": [0.0377, 17.66],
                "motors": {"m": {"drive": "current", "controller": {"kp": 78.72, "derivative_filter_s": 4.46e-4}}}}
     once = write_section(text, "tuning", section, ["header"])
@@ -242,12 +244,14 @@ def test_write_section_keeps_the_files_indentation():
 
 
 def test_errors_are_clear(tmp_path):
-    r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1", "--out", str(tmp_path)])
+    untuned = tmp_path / "untuned.yaml"
+    untuned.write_text(untuned_text("prototype"))
+    r = CliRunner().invoke(cli, ["simulate", str(untuned), "--washout", "--duration", "0.1", "--out", str(tmp_path)])
     assert r.exit_code == 1 and "no tuning: section" in r.output
     r = CliRunner().invoke(cli, ["tune", "dgg-tree"])      # a device without a motors: section
     assert r.exit_code == 1 and "no motors: section" in r.output
     bad = tmp_path / "bad.yaml"
-    bad.write_text(open(load_device("prototype").path).read()
+    bad.write_text(untuned_text("prototype")
                    + "tuning:\n  motors:\n    gimbal1:\n      washout: {order: 3, cutoff_hz: 1}\n")
     r = CliRunner().invoke(cli, ["simulate", str(bad), "--washout", "--out", str(tmp_path)])
     assert r.exit_code == 1 and "tuning.motors.gimbal1.washout.order: must be <= 2" in r.output
@@ -304,7 +308,8 @@ def test_spinning_wheels_keep_the_command_near_the_feedforward(spinning):
         # the wheel's load M22 is constant and the gyroscopic terms only enter as a disturbance, so
         # the crossover is the one the margins alone allow (it dropped to 14 Hz with the kick)
         alone = design_loop(r.plants[m], 1 / r.loop_rate_hz, r.delay_s)
-        assert r.loops[m].worst.crossover_hz == pytest.approx(alone.worst.crossover_hz, rel=1e-6)
+        assert r.loops[m].shape["crossover_design_hz"] == pytest.approx(
+            min(alone.shape["crossover_design_hz"], r.crossover_choice["crossover_cap_hz"]), rel=1e-6)
     assert r.rendered_torque_error < 0.05                 # was ~13 (1300 %)
     assert r.success and not r.failures
 
@@ -340,7 +345,7 @@ def test_write_refuses_a_builtin_device_by_name():
     r = CliRunner().invoke(cli, ["tune", "prototype", "--write"])
     assert r.exit_code == 2 and "built-in device" in r.output and "--out my-prototype.yaml" in r.output
     r = CliRunner().invoke(cli, ["simulate", "prototype", "--washout", "--duration", "0.1"])
-    assert r.exit_code == 1 and "igen tune prototype --out" in r.output and "--write" not in r.output
+    assert r.exit_code == 0 and "has no washout" in r.output and "--washout auto" in r.output
 
 
 # ---------------------------------------------------------------------------------------------- review fixes

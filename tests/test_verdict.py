@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from _devices import untuned_text
 from igen_cli.bench.log import read_log
 from igen_cli.bench.monitor import RenderingDiverged
 from igen_cli.bench.session import RENDERING_ERROR_CODE, run_session
@@ -129,7 +130,7 @@ def _destabilised(tmp_path):
     loops oscillate with a growing amplitude."""
     ctrl = ("{kp: 0.01, ki: 5, kd: 0.0, derivative_filter_s: 0.0005, sample_time_s: 0.001, "
             "output_limit: 6.0, output_unit: A}")
-    text = open(load_device("flywheels").path).read() + "\ntuning:\n  motors:\n" + "".join(
+    text = untuned_text("flywheels") + "\ntuning:\n  motors:\n" + "".join(
         f"    {m}:\n      controller: {ctrl}\n" for m in ("wheel_x", "wheel_y", "wheel_z"))
     path = tmp_path / "fw-bad.yaml"
     path.write_text(text)
@@ -168,7 +169,7 @@ def test_precheck_uses_the_bench_motion():
 def test_simulate_judges_the_washout_modified_torque(tmp_path):
     """Without a washout the law renders eq. 7 exactly (ok); a stiff 3 Hz washout moves the user's
     torque ~30 % away from it: a rendering-error (exit 21), said in the summary."""
-    text = open(load_device("prototype").path).read() + (
+    text = untuned_text("prototype") + (
         "\ntuning:\n  motors:\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 3}\n"
         "    gimbal2:\n      washout: {order: 2, cutoff_hz: 3}\n")
     dev = tmp_path / "proto.yaml"
@@ -214,7 +215,7 @@ def test_precheck_applies_the_devices_washout_as_the_bench_does(tmp_path):
     range margin of the same run must rise (the washout pulls them home)."""
     dev = load_device("prototype")
     p = tmp_path / "washed.yaml"
-    p.write_text(open(dev.path).read() + "\ntuning:\n  motors:\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 0.5}\n"
+    p.write_text(untuned_text(dev.name) + "\ntuning:\n  motors:\n    gimbal1:\n      washout: {order: 2, cutoff_hz: 0.5}\n"
                  "    gimbal2:\n      washout: {order: 2, cutoff_hz: 0.5}\n")
     sc = Scenario().with_(wheel_speed_rpm=1000.0, inertia_ratio=2.0, duration_s=3.0)
     plain = precheck(dev, sc)["motors"]["gimbal2"]["range_margin"]

@@ -60,6 +60,11 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
         from ..sim.washout import Washout
         # wheels held at the run's wheel speed, not the tuning's design speed (as the bench does)
         washout = Washout.from_device(dev).at_wheel_speeds(scenario.initial_state(dev.tree)[1])
+        if not washout.active:
+            err_console.print(f"[yellow]warning:[/yellow] {dev.name}'s tuning: section has no washout (igen tune "
+                              f"found no limit that needs one on its motion): simulating without; design one for "
+                              f"this motion with --washout auto", soft_wrap=True)
+            washout = None
         if use_steering is None:            # the tuning: section's steering entry, if it has one
             from ..control.steering import Steering
             steering = Steering.from_device(dev)
