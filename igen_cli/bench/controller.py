@@ -74,6 +74,13 @@ DEFAULT_MAX_SPEED_RAD_S = 1000.0
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
 
+def omega_lag_s(rate_filter, config) -> float:
+    """How old the bench's Omega estimate is at low frequency: the rate filter's group delay, the
+    sensing delay (line, sampling) and the IMU's DLPF's (``1 / (2 pi f_dlpf)``, the verdict's figure)."""
+    return (rate_filter.delay_s + config["sensing_delay_ms"] * 1e-3
+            + 1.0 / (2 * np.pi * config["imu"]["dlpf_hz"]))
+
+
 @njit(**_JIT)
 def _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid_state, dt, first, out):
     """Steps 4 and 5 of the module docstring for one tick, on the references ``ref (2, n)`` = q_ref,
@@ -260,6 +267,8 @@ class BenchController:
         self._anchored = False
         self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
+        lead = config.get("omega_lead_ms")
+        self.omega_lead_s = (omega_lag_s(self.filter, config) if lead is None else lead * 1e-3)
         self.t_cal = float(config["calibration_s"])
         self.t_spin = float(config["spinup_s"])
         self.t_render = self.t_cal + self.t_spin
@@ -355,7 +364,8 @@ class BenchController:
                 self._wash[2] = np.where(self._wheel_anchor, self.q_ref, self._wash[2])
                 self._anchored = True
             r, law = self.renderer, self._law
-            advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law)
+            advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
+                              self.omega_lead_s)
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             if r.threshold is not None and not measure >= r.threshold:
                 self._raise_singular(measure)

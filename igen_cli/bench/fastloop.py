@@ -84,7 +84,7 @@ SF_T, SF_PT, SF_IMU_NEXT, SF_PREV_T, SF_WD_IMU, SF_WD_SAMPLE, SF_WD_FT, SF_T_LAS
 # pf (float64 parameters)
 (PF_PERIOD, PF_START, PF_H, PF_K, PF_D, PF_DLPF, PF_SIGMA, PF_LSB, PF_IMU_RATE, PF_DELAY, PF_FT_SCALE,
  PF_IMU_TIMEOUT, PF_SAMPLE_RATE, PF_FT_TIMEOUT, PF_DT, PF_T_CAL, PF_T_SPIN, PF_T_RENDER, PF_THRESHOLD,
- PF_STOP_T, PF_FADE) = range(21)
+ PF_STOP_T, PF_FADE, PF_LEAD) = range(22)
 # pi (int64 parameters): ft on, ft exact, watchdog on, ft watchdog on, max gap, threshold on, mode
 PI_FT, PI_FT_EXACT, PI_WD, PI_WD_FT, PI_MAX_GAP, PI_THR, PI_TRAJ = range(7)
 
@@ -282,7 +282,7 @@ def _run_block(nt, rows, ev,
                     if wheel_anchor[k]:
                         wash[2, k] = ref[0, k]
                 si[SI_ANCHORED] = 1
-            advance_reference(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law)
+            advance_reference(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law, pf[PF_LEAD])
             for k in range(n):
                 ddq[k] = law[k]
             tau_ff = law[n:2 * n]
@@ -404,7 +404,7 @@ class FastBench:
         im = b.imperfect
         self.ft_offset = np.ascontiguousarray(im.ft_offset_Nm, dtype=float)
         self.R = np.eye(3) if b._R_imu is None else np.ascontiguousarray(b._R_imu, dtype=float)
-        self.pf = np.zeros(21)
+        self.pf = np.zeros(22)
         self.pi = np.zeros(7, dtype=np.int64)
         self._warm()
 
@@ -478,6 +478,7 @@ class FastBench:
         pf[PF_THRESHOLD] = 0.0 if thr is None else thr
         pf[PF_FADE] = c.trajectory.fade_s if c.mode == "trajectory" else 1.0
         pf[PF_STOP_T] = self._stop_t()
+        pf[PF_LEAD] = c.omega_lead_s
         pi[PI_FT], pi[PI_FT_EXACT] = self.ft is not None, b._ft_exact
         pi[PI_WD] = wd is not None
         pi[PI_WD_FT] = wd is not None and wd.ft_timeout_s is not None

@@ -63,6 +63,10 @@ BENCH_SCHEMA = Mapping({
     "calibration_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="gyro bias calibration at rest"),
     "spinup_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="flywheel spin-up after calibration"),
     "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
+    "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
+                            doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
+                                "(default: the estimate's lag, the filter's group delay + sensing_delay_ms + the "
+                                "IMU low-pass's; 0: off)"),
     "encoder_observer": Mapping({
         "motors": String(default="wheels", choices=ENCODER_OBSERVER_MOTORS,
                          doc="motors whose PID sees the observer's position instead of the encoder's"),

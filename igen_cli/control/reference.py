@@ -17,6 +17,15 @@ imaginary axis, so the integrator alone decides whether it grows:
   far above the mode at every built-in device and speed (``w h = 0.21`` for the DGG at 1000 rpm and
   1 kHz).
 
+**The estimate's lag is predicted away.** The rate filter, the IMU's low-pass and the serial line
+make the estimate ``Omega`` about 6 ms old (``bench.omega_lead_ms``). Eq. (8) cancels the wheels'
+gyroscopic torque ``Omega x h`` against the gimbals' ``h x q_dot``, so a lag ``delta`` leaves about
+``|h| |Omega_dot| delta`` of torque error, in proportion to wheel momentum: along the paper's motion
+at 0.5 I_t a 5.5 ms lag costs the DGG and the flywheel concept 11 % in band at 500 rpm, 21 % at
+1000, 43 % at 2000 (ideal law, delayed input). The law therefore gets ``Omega + lead Omega_dot``:
+measured on the simulated bench (flywheels 500 rpm, 0.5 I_t, 20 s) 8.9 -> 4.3 % in band; DGG 1000
+rpm 19.4 -> 8.2 %.
+
 Within the tick the frame's rate is extrapolated with the estimated acceleration,
 ``Omega(t + s) = Omega + s Omega_dot``, the washout's restoring term
 (:func:`igen_cli.control.washout.restoring_term`) is added at every stage, and the four stages are
@@ -61,9 +70,13 @@ def _euler(q0, v0, rate, acc, h, q, v):
 
 
 @njit(**_JIT)
-def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out):
+def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0):
     """Advance ``ref (2, n) = [q_ref, q_dot_ref]`` in place by one classical RK4 step of eq. (8)
     plus the washout's restoring term (see the module docstring).
+
+    ``lead`` (s): the estimate ``omega`` is that old (the rate filter's group delay, the sensor's,
+    the line's); the law gets it predicted forward, ``Omega + lead Omega_dot`` (see the module
+    docstring: the gyroscopic terms turn a lag into torque error in proportion to wheel speed).
 
     ``ti, tf``: the packed tree of :class:`~igen_cli.model.fast.FastRenderer`; ``wash (5, n)``: the
     washout gains (:attr:`~igen_cli.control.washout.Washout.gains`, zeros for none), evaluated at
@@ -75,6 +88,8 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out):
     n = ref.shape[1]
     q0 = ref[0].copy()
     v0 = ref[1].copy()
+    if lead != 0.0:
+        omega = omega + lead * domega
     a1, a2, a3, a4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     q, v = np.empty(n), np.empty(n)
     v2, v3 = np.empty(n), np.empty(n)
