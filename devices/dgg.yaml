@@ -18,3 +18,59 @@ motors:
   gimbal1: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0}
   gimbal2: {motor: maxon-remax24-11w-24v, gearhead: maxon-gp22c-29, current_limit_A: 1.0}
   flywheel: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+
+tuning:
+  # written by igen tune 0.1.0: scenario paper-fig3, inertia explicit, wheels 500 rpm; see README, igen tune
+  loop_rate_hz: 1000.0
+  sensing_delay_ms: 1.0
+  scenario: "paper-fig3"
+  inertia_band_hz: [0.001, 450.0]
+  motors:
+    gimbal1:
+      drive: "current"
+      controller:
+        kp: 1.21680055
+        ki: 2.166046928
+        kd: 0.1158903247
+        derivative_filter_s: 0.001526524283
+        sample_time_s: 0.001
+        output_limit: 1.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.429461
+      margins:
+        gain_margin_db: 19.75291295
+        phase_margin_deg: 67.25069208
+        crossover_hz: 11.58440959
+        bandwidth_hz: 17.88424941
+    gimbal2:
+      drive: "current"
+      controller:
+        kp: 1.21680055
+        ki: 2.166046928
+        kd: 0.1158903247
+        derivative_filter_s: 0.001526524283
+        sample_time_s: 0.001
+        output_limit: 1.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.429461
+      margins:
+        gain_margin_db: 19.75291295
+        phase_margin_deg: 67.25069208
+        crossover_hz: 11.58440959
+        bandwidth_hz: 17.88424941
+    flywheel:
+      drive: "current"
+      controller:
+        kp: 11.97371653
+        ki: 21.31461225
+        kd: 1.140398808
+        derivative_filter_s: 0.001526524283
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 19.75291295
+        phase_margin_deg: 67.25069208
+        crossover_hz: 11.58440959
+        bandwidth_hz: 17.88424941

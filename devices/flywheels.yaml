@@ -21,3 +21,59 @@ motors:
   wheel_x: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
   wheel_y: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
   wheel_z: {motor: maxon-ec45flat-70w-24v, current_limit_A: 6.0}
+
+tuning:
+  # written by igen tune 0.1.0: scenario paper-fig3, inertia explicit, wheels 500 rpm; see README, igen tune
+  loop_rate_hz: 1000.0
+  sensing_delay_ms: 1.0
+  scenario: "paper-fig3"
+  inertia_band_hz: [0.001, 450.0]
+  motors:
+    wheel_x:
+      drive: "current"
+      controller:
+        kp: 2.339391477
+        ki: 1.840461481
+        kd: 0.5041448333
+        derivative_filter_s: 0.00345404787
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 26.5810865
+        phase_margin_deg: 71.86859472
+        crossover_hz: 5.119756074
+        bandwidth_hz: 7.051182075
+    wheel_y:
+      drive: "current"
+      controller:
+        kp: 2.339391477
+        ki: 1.840461481
+        kd: 0.5041448333
+        derivative_filter_s: 0.00345404787
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 26.5810865
+        phase_margin_deg: 71.86859472
+        crossover_hz: 5.119756074
+        bandwidth_hz: 7.051182075
+    wheel_z:
+      drive: "current"
+      controller:
+        kp: 2.339391477
+        ki: 1.840461481
+        kd: 0.5041448333
+        derivative_filter_s: 0.00345404787
+        sample_time_s: 0.001
+        output_limit: 6.0
+        output_unit: "A"
+        torque_per_output_Nm: 0.0369
+      margins:
+        gain_margin_db: 26.5810865
+        phase_margin_deg: 71.86859472
+        crossover_hz: 5.119756074
+        bandwidth_hz: 7.051182075
