@@ -347,14 +347,17 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     col = lambda name, k: np.array([d[f"{name}{i}"][k] for i in range(1, n + 1)])  # noqa: E731
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
     cfg_dt = 1.0 / cfg["loop_rate_hz"]
+    from igen_cli.bench.controller import omega_lag_s
+    from igen_cli.control.estimator import RateFilter
+    lead = omega_lag_s(RateFilter(cfg["omega_filter_hz"], cfg_dt), cfg)
     start = col("q_ref", k0 - 1)[2]
     assert abs(start) > 1.0                               # the wheel turned during the spin-up
     ref = Washout(wo.motors, {**wo.filters, "flywheel1": replace(wo.filters["flywheel1"], home_rad=start)})
     checked = 0
     for k in range(k0, k0 + 200, 7):
         q, qd = col("q_ref", k - 1), col("dq_ref", k - 1)
-        w = np.array([d[f"w{a}"][k] for a in "xyz"])
         dw = np.array([d[f"dw{a}"][k] for a in "xyz"])
+        w = np.array([d[f"w{a}"][k] for a in "xyz"]) + lead * dw       # the law's Omega: predicted forward
         (q1, qd1), mean_acc = textbook_rk4(fr, ref, np.array([q, qd]), w, dw, d["t"][k] - t_render, cfg_dt)
         np.testing.assert_allclose(col("ddq_ref", k), mean_acc, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(col("q_ref", k), q1, rtol=1e-12, atol=1e-12)
