@@ -237,6 +237,12 @@ class Washout:
         return Washout(self.motors, {m: replace(f, cutoff_hz=float(cutoffs.get(m, f.cutoff_hz)))
                                      for m, f in self.filters.items()})
 
+    def with_dampings(self, dampings: dict):
+        """A copy with some motors' damping ratios replaced (order-2 filters; order 1 has none)."""
+        from dataclasses import replace
+        return Washout(self.motors, {m: replace(f, damping=float(dampings[m])) if m in dampings and f.order == 2
+                                     else f for m, f in self.filters.items()})
+
     def describe(self) -> dict:
         return {m: f.describe() for m, f in self.filters.items()}
 

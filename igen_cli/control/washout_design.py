@@ -216,8 +216,15 @@ def rendered_inertia(tree, inertia_a, motor_response, f_hz, q=None, tolerance=0.
 # design for one motion (igen simulate --washout auto)
 
 AUTO_CUTOFFS_HZ = (0.02, 0.035, 0.06, 0.1, 0.17, 0.3, 0.5, 0.8, 1.3)
-"""The common cutoffs :func:`design_for_motion` tries (log-spaced, below the 0.5-5 Hz band it protects
+"""The cutoffs :func:`design_for_motion` tries (log-spaced, below the 0.5-5 Hz band it protects
 and up to where a second-order high-pass costs the band's lower edge too much)."""
+
+AUTO_DAMPINGS = (BUTTERWORTH, 0.5, 0.35)
+"""The gimbals' damping ratios :func:`design_for_motion` tries at the chosen cutoffs. Why: well
+above its cutoff a second-order washout's torque cost is ``|1 - H(j w)| ~ 2 zeta w_c / w`` (its
+velocity term ``2 zeta w_c q_dot``), so a lower damping ratio halves the in-band cost at the same
+cutoff, at the price of a resonant peak ``1 / (2 zeta)`` near the cutoff (where a hand's motion has
+little content) that the candidate's simulation checks against the range."""
 
 
 @dataclass
@@ -227,7 +234,7 @@ class MotionDesign:
     washout: Washout
     feasible: bool
     score: float                      # score_fn of the chosen candidate (the verdict's worst ratio: <= 1 is ok)
-    candidates: list                  # [{cutoff_hz, motors?, status, utilisation, score, feasible}]
+    candidates: list                  # [{stage, cutoff_hz, motors?, damping?, status, utilisation, score, feasible}]
     message: str = ""
     compute_s: float = 0.0
 
@@ -235,27 +242,42 @@ class MotionDesign:
         """JSON-ready (an infinite score, a run that stopped, is None)."""
         fin = lambda x: x if math.isfinite(x) else None  # noqa: E731
         return {"cutoffs_hz": {m: f.cutoff_hz for m, f in self.washout.filters.items()},
+                "damping": {m: f.damping for m, f in self.washout.filters.items() if f.order == 2},
                 "feasible": self.feasible, "score": fin(self.score), "message": self.message,
                 "candidates": [{**c, "score": fin(c["score"]),
                                 "utilisation": {m: fin(u) for m, u in c["utilisation"].items()}}
                                for c in self.candidates],
-                "compute_s": self.compute_s}
+                "simulations": len(self.candidates), "compute_s": self.compute_s}
 
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
-                      gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
+                      dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
                       search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> MotionDesign:
-    """The washout for one motion: the common cutoff, among ``cutoffs_hz``, whose full nonlinear
-    simulation stays inside every motor's limits (with ``margin``) and renders eq. (7) best in the
-    best by ``score_fn(result)`` (lower is better; :func:`igen_cli.sim.washout.design_for_motion`
-    passes the rendering verdict's worst ratio to its tolerance, in band over 0.5-5 Hz).
+    """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
+    along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
+    candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
+    :func:`igen_cli.sim.washout.design_for_motion` passes the rendering verdict's worst ratio to its
+    tolerance, in band over 0.5-5 Hz).
+
+    The search, each stage starting from the best candidate so far:
+
+    1. a cutoff shared by every motor, from the highest of ``cutoffs_hz`` down, stopping at the
+       first that breaks a limit (a lower cutoff lets every motor move more: the candidates below
+       it break it too and are the slowest to simulate, near gimbal lock); none feasible: the motion
+       is too large for the device, said after one simulation;
+    2. the gimbals' damping ratio among ``dampings`` (:data:`AUTO_DAMPINGS`: the in-band cost of
+       the washout scales with it), once refined between the last feasible ratio and the first not;
+    3. the wheels' own cutoff (a wheel's speed washout and a gimbal's angle washout cost the band
+       differently), then each gimbal's own cutoff, the others fixed: down from the current one
+       while feasible, up while the score improves.
 
     Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
     inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
-    there, so the lowest feasible cutoff is not the best one; and the band error is not monotonic in
-    the cutoff. Why fast (seconds): the candidates are simulated at loose tolerances
-    (``search_rtol``) on a coarse output grid (``search_rate_hz``); the caller renders the chosen one
-    at the scenario's own tolerances. ``progress(done, total)`` after each candidate."""
+    there, and the band error is not monotonic in the cutoff. Why fast: the candidates are simulated
+    at loose tolerances (``search_rtol``) on a coarse output grid (``search_rate_hz``), and the
+    stages stop early; the caller renders the chosen one at the scenario's own tolerances.
+    ``progress(done, expected)`` after each candidate (``expected`` is an upper bound, lowered as
+    stages end early; equal to ``done`` at the end)."""
     import time
 
     start = time.perf_counter()
@@ -263,61 +285,98 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     home = scenario.initial_state(device.tree)[0]
     search = scenario.with_(rtol=max(scenario.rtol, search_rtol), atol=max(scenario.atol, search_atol),
                             rate_hz=min(scenario.rate_hz, search_rate_hz))
-    candidates, best = [], None
-    n_gimbals = sum(m not in device.tree.wheels for m in device.tree.motors)
-    n_wheel_scan = 1 if 0 < n_gimbals < device.tree.n_motors else 0
-    expected = len(cutoffs_hz) * (1 + n_wheel_scan) + (n_gimbals * (len(cutoffs_hz) - 1) if n_gimbals > 1 else 0)
-    for i, f in enumerate(cutoffs_hz):
-        wo = default_washout(device, scenario, f, gimbal_order, wheel_order, damping)
+    motors = device.tree.motors
+    wheels = [m for m in motors if m in device.tree.wheels]
+    gimbals = [m for m in motors if m not in device.tree.wheels]
+    cutoffs = sorted(float(f) for f in cutoffs_hz)
+    nf = len(cutoffs)
+    bound = {"common": nf, "damping": len(dampings) if gimbals and gimbal_order == 2 else 0,
+             "wheels": nf if wheels and gimbals else 0, "gimbals": nf * len(gimbals) if len(gimbals) > 1 else 0}
+    candidates, cache = [], {}
+
+    def report(stage_left=0):
+        if progress:
+            progress(len(candidates), len(candidates) + stage_left)
+
+    def remaining(*stages):
+        return sum(bound[s] for s in stages)
+
+    def evaluate(wo, stage, left, **label):
+        key = tuple((m, round(f.cutoff_hz, 12), round(f.damping, 12)) for m, f in sorted(wo.filters.items()))
+        if key in cache:
+            return cache[key]
         r = simulate_fn(device, search, washout=wo)
         u = utilisation(r, lim, home, margin)
         err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
         ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
-        candidates.append({"cutoff_hz": f, "status": r.status, "utilisation": u, "score": err, "feasible": ok})
-        if ok and (best is None or err < best[1]):
-            best = (wo, err)
-        if progress:
-            progress(i + 1, expected)
-    wheels = [m for m in device.tree.motors if m in device.tree.wheels]
-    if best is not None and wheels and len(wheels) < len(device.tree.motors):
-        # then the wheels' own cutoff, the gimbals' fixed (a wheel's speed washout and a gimbal's
-        # angle washout cost the band differently)
-        common = best[0]
-        for f in cutoffs_hz:
-            wo = common.with_cutoffs({m: f for m in wheels})
-            r = simulate_fn(device, search, washout=wo)
-            u = utilisation(r, lim, home, margin)
-            err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
-            ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
-            candidates.append({"cutoff_hz": f, "motors": wheels, "status": r.status, "utilisation": u,
-                               "score": err, "feasible": ok})
-            if ok and err < best[1]:
-                best = (wo, err)
-            if progress:
-                progress(len(candidates), expected)
-    gimbals = [m for m in device.tree.motors if m not in device.tree.wheels]
-    if best is not None and len(gimbals) > 1:
-        # then each gimbal's own cutoff, the others fixed (one gimbal's range binds, the other's need not)
-        for m in gimbals:
-            chosen = best[0]
-            for f in cutoffs_hz:
-                if f == chosen.filters[m].cutoff_hz:
-                    continue
-                wo = chosen.with_cutoffs({m: f})
-                r = simulate_fn(device, search, washout=wo)
-                u = utilisation(r, lim, home, margin)
-                err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
-                ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
-                candidates.append({"cutoff_hz": f, "motors": [m], "status": r.status, "utilisation": u,
-                                   "score": err, "feasible": ok})
-                if ok and err < best[1]:
-                    best = (wo, err)
-                if progress:
-                    progress(len(candidates), expected)
+        c = {"stage": stage, **label, "status": r.status, "utilisation": u, "score": err, "feasible": ok}
+        candidates.append(c)
+        cache[key] = (wo, c)
+        report(left)
+        return cache[key]
+
+    best = None
+
+    def consider(wo, c):
+        nonlocal best
+        if c["feasible"] and (best is None or c["score"] < best[1]["score"]):
+            best = (wo, c)
+
+    # 1. the common cutoff, from the top down
+    for i, f in enumerate(reversed(cutoffs)):
+        wo, c = evaluate(default_washout(device, scenario, f, gimbal_order, wheel_order, damping), "common",
+                         nf - 1 - i + remaining("damping", "wheels", "gimbals"), cutoff_hz=f)
+        consider(wo, c)
+        if not c["feasible"]:
+            break
     if best is None:
-        wo = default_washout(device, scenario, cutoffs_hz[-1], gimbal_order, wheel_order, damping)
+        wo = default_washout(device, scenario, cutoffs[-1], gimbal_order, wheel_order, damping)
+        worst = max(candidates[0]["utilisation"].items(), key=lambda kv: kv[1]) if candidates else (None, 0)
+        report()
         return MotionDesign(wo, False, math.inf, candidates,
-                            f"no washout cutoff in {cutoffs_hz[0]:g}-{cutoffs_hz[-1]:g} Hz keeps every motor inside "
-                            f"its limits along this motion (margin {margin:.0%}); the motion is too large for this "
-                            f"device at this inertia and wheel speed", time.perf_counter() - start)
-    return MotionDesign(best[0], True, best[1], candidates, "", time.perf_counter() - start)
+                            f"no washout cutoff in {cutoffs[0]:g}-{cutoffs[-1]:g} Hz keeps every motor inside its "
+                            f"limits along this motion (margin {margin:.0%}; at {cutoffs[-1]:g} Hz {worst[0]} uses "
+                            f"{worst[1]:.2g} x its limit); the motion is too large for this device at this inertia "
+                            f"and wheel speed", time.perf_counter() - start)
+    # 2. the gimbals' damping ratio at the chosen cutoffs
+    if bound["damping"]:
+        chosen = best[0]
+        last_ok = damping
+        for j, z in enumerate(d for d in dampings if abs(d - damping) > 1e-12):
+            wo, c = evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
+                             bound["damping"] - j + remaining("wheels", "gimbals"), damping=z, motors=gimbals)
+            consider(wo, c)
+            if not c["feasible"]:       # once between the last feasible ratio and this one
+                z = math.sqrt(last_ok * z)
+                consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
+                                   remaining("wheels", "gimbals"), damping=z, motors=gimbals))
+                break
+            last_ok = z
+    # 3. the wheels' own cutoff, then each gimbal's own
+    groups = ([("wheels", wheels)] if bound["wheels"] else []) + \
+             ([("gimbals", [m]) for m in gimbals] if bound["gimbals"] else [])
+    for k, (stage, group) in enumerate(groups):
+        later = nf * (len(groups) - k - 1)
+        chosen = best[0]
+        f0 = chosen.filters[group[0]].cutoff_hz
+        i0 = min(range(nf), key=lambda i: abs(math.log(cutoffs[i] / f0)))
+        done = 0
+        for direction in (-1, +1):        # down while feasible, then up while better
+            i = i0 + direction
+            last = best[1]["score"]
+            while 0 <= i < nf:
+                wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
+                done += 1
+                wo, c = evaluate(wo, stage, max(nf - done, 0) + later, cutoff_hz=cutoffs[i], motors=group)
+                consider(wo, c)
+                if not c["feasible"] and direction < 0:     # once between the last feasible cutoff and this one
+                    f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
+                    done += 1
+                    consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
+                                       max(nf - done, 0) + later, cutoff_hz=f, motors=group))
+                if not c["feasible"] or (direction > 0 and c["score"] >= last):
+                    break
+                last = c["score"]
+                i += direction
+    report()
+    return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start)

@@ -59,12 +59,21 @@ def _rms(x):
     return float(np.sqrt(np.mean(np.square(x)))) if np.size(x) else 0.0
 
 
+def _padlen(n, rate_hz, cutoff_hz):
+    """Samples of edge padding for a zero-phase filter at ``cutoff_hz``: three of its time scales
+    (``3 / cutoff_hz`` seconds), not scipy's default of a few *samples*, so that the filter's edge
+    transient, and with it the verdict, does not depend on the sampling rate (with the default, a
+    0.5 Hz high-pass judged the same run 8.4 % at 1 kHz and 5.9 % at 200 Hz)."""
+    return int(min(n - 1, round(3.0 * rate_hz / cutoff_hz)))
+
+
 def _filter(x, rate_hz, cutoff_hz, kind="low"):
     """Zero-phase 4th-order Butterworth along axis 0 (None when too short to filter)."""
     from scipy.signal import butter, sosfiltfilt
     if x.shape[0] < 30 or not 0 < cutoff_hz < rate_hz / 2:
         return None
-    return sosfiltfilt(butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos"), x, axis=0)
+    return sosfiltfilt(butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos"), x, axis=0,
+                       padlen=_padlen(x.shape[0], rate_hz, cutoff_hz))
 
 
 def eq7_along(inertia_a, t, omega_B, cutoff_hz=None, delay_s=0.0):
@@ -162,8 +171,9 @@ def band_error(t, rendered, prescribed, band_hz=WASHOUT_BAND_HZ, floor_Nm=1e-3):
     lo, hi = band_hz[0], min(band_hz[1], 0.45 * rate)
     sos = butter(4, [lo, hi], btype="band", fs=rate, output="sos")
     p = np.asarray(prescribed, float)
-    e = sosfiltfilt(sos, np.asarray(rendered, float) - p, axis=0)
-    return _rms(e) / max(_rms(sosfiltfilt(sos, p, axis=0)), floor_Nm)
+    pad = _padlen(t.size, rate, lo)
+    e = sosfiltfilt(sos, np.asarray(rendered, float) - p, axis=0, padlen=pad)
+    return _rms(e) / max(_rms(sosfiltfilt(sos, p, axis=0, padlen=pad)), floor_Nm)
 
 
 RENDERING_ERROR_CODE = 21
