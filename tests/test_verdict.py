@@ -220,3 +220,17 @@ def test_precheck_applies_the_devices_washout_as_the_bench_does(tmp_path):
     plain = precheck(dev, sc)["motors"]["gimbal2"]["range_margin"]
     washed = precheck(load_device(str(p)), sc)["motors"]["gimbal2"]["range_margin"]
     assert plain < 1.0 < washed
+
+
+def test_verdict_does_not_depend_on_the_sampling_rate():
+    """The zero-phase filters pad by seconds, not samples: the same error judged at 1 kHz and at
+    200 Hz gives the same in-band ratio (scipy's default padding gave 8.4 % and 5.9 % on a washout run)."""
+    from igen_cli.sim.verdict import band_error, default_tolerance, judge
+    t = np.arange(0.0, 10.0, 1e-3)
+    ref = np.column_stack([np.sin(2 * np.pi * f * t + k) for k, f in enumerate((0.7, 1.3, 2.9))]) * 0.1
+    err = np.column_stack([0.5 * np.cos(2 * np.pi * 0.2 * t), 0.3 * t / 10, np.sin(2 * np.pi * 0.9 * t)]) * 0.01
+    tol = {**default_tolerance(), "in_band_low_hz": 0.5}
+    fine, coarse = judge(t, ref + err, ref, tol), judge(t[::5], (ref + err)[::5], ref[::5], tol)
+    for key in ("in_band_error", "worst_window_in_band_error"):
+        assert coarse[key] == pytest.approx(fine[key], rel=0.01), key
+    assert band_error(t[::5], (ref + err)[::5], ref[::5]) == pytest.approx(band_error(t, ref + err, ref), rel=0.01)

@@ -55,7 +55,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     washout, design, steering = None, None, None
     if use_steering or (use_steering is None and use_washout == "auto"):
         from ..control.steering import Steering
-        steering = Steering()
+        steering = Steering.designed(dev)       # the robust inverse, and null-space motion if redundant
     if use_washout == "tuning":
         from ..sim.washout import Washout
         washout = Washout.from_device(dev)
@@ -63,7 +63,10 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             from ..control.steering import Steering
             steering = Steering.from_device(dev)
     elif use_washout == "auto":
+        from ..control.washout_design import matched_start
         from ..sim.washout import design_for_motion
+        # the motors start with the momentum of the rendered body already moving (a log starts mid-motion)
+        scenario = scenario.with_(initial_rates_rad_s=matched_start(dev, scenario))
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
             task = bar.add_task("design", total=1)
@@ -162,6 +165,10 @@ def _print_summary(s, out_dir):
         sr = s["steering"]["singularity_robust_inverse"]
         checks.append(("steering: singularity-robust inverse below sigma ratio / damping",
                        f"{sr['sr_threshold']:g} / {sr['sr_damping']:g}"))
+        ns = s["steering"].get("null_space")
+        if ns:
+            checks.append(("steering: null-space motion gain (rad^2/s^2) / damping (1/s)",
+                           f"{ns['ns_gain']:.3g} / {ns['ns_damping']:.3g}"))
     cs = s.get("closest_singularity")
     if cs:
         checks.append((f"closest to singular (sigma ratio of M12) at t = {cs['t_s']:.3f} s", cs["measure"]))

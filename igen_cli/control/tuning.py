@@ -47,6 +47,9 @@ STEERING_SCHEMA = Mapping({
                            doc="sigma_min/sigma_max of M12 below which the singularity-robust inverse damps (0: off)"),
     "sr_damping": Number(default=0.03, minimum=0.0, maximum=10.0,
                          doc="damping at the singularity, relative to sqrt(tr(M12 M12^T))"),
+    "ns_gain": Number(default=0.0, minimum=0.0,
+                      doc="null-space motion (redundant devices): rad^2/s^2 per unit gradient of sigma_min/sigma_max"),
+    "ns_damping": Number(default=0.0, minimum=0.0, doc="null-space motion: damping of the free motor motion, 1/s"),
 })
 """The ``tuning.steering`` entry: the rendering law's singularity-robust inverse (docs/real-motions.md)."""
 
@@ -57,7 +60,8 @@ TUNING_SCHEMA = Mapping({
     "inertia_band_hz": Anything(default=None, doc="informative: band where I(jw) is within 10% of I_a"),
     "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
     "steering": Mapping(STEERING_SCHEMA.fields, default=None,
-                        doc="the singularity-robust inverse {sr_threshold, sr_damping} (simulate and the bench)"),
+                        doc="the singularity-robust inverse {sr_threshold, sr_damping} and the null-space "
+                            "motion {ns_gain, ns_damping} (simulate and the bench)"),
 })
 """A device's ``tuning:`` section, as ``igen tune --write`` writes it (README, igen tune)."""
 

@@ -249,8 +249,9 @@ class Washout:
 
 def default_washout(device, scenario, cutoff_hz=0.1, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH):
     """A washout on every motor: gimbals back to the scenario's initial angles, wheels to its
-    wheel speed (an order-2 wheel's angle reference starts at its initial angle: ``q0 + v_nom t``)."""
-    q0, dq0 = scenario.initial_state(device.tree)
+    wheel speed (an order-2 wheel's angle reference starts at its initial angle: ``q0 + v_nom t``;
+    the scenario's ``initial_rates_rad_s``, a momentum-matched start, are not part of the nominal)."""
+    q0, dq0 = scenario.with_(initial_rates_rad_s={}).initial_state(device.tree)
     spec = {}
     for k, m in enumerate(device.tree.motors):
         wheel = m in device.tree.wheels

@@ -215,6 +215,27 @@ def rendered_inertia(tree, inertia_a, motor_response, f_hz, q=None, tolerance=0.
 # --------------------------------------------------------------------------------------------------
 # design for one motion (igen simulate --washout auto)
 
+
+def matched_start(device, scenario) -> dict:
+    """Initial motor rates (motor -> rad/s, added to the wheels' speed) that give the device at
+    ``t = 0`` the angular momentum of the rendered body already moving with the log's first rate:
+    ``M12 dq = (I_a - M11) Omega(0)`` (minimum norm, at the initial angles).
+
+    Why: eq. (8) matches the torques, ``d/dt h_device = d/dt (I_a Omega)`` (eq. 5 = eq. 7), so any
+    momentum offset at the start stays constant in inertial space, and in the hand's frame the motors
+    must carry it, rotating with the hand: a drift of the gimbals by ``M12^+ (I_a - M11) Omega(0)``
+    in rate, which the washout then spends its range and the band's torque on. A log starts
+    mid-motion (the hand was moving before the recording began); starting the motors at rest adds
+    exactly that offset (on the prototype with a 0.3 rad/s hand: ~46 deg of gimbal 2 washed out over
+    the first seconds). A motion starting at rest gets zeros."""
+    tree = device.tree
+    q0, _ = scenario.with_(initial_rates_rad_s={}).initial_state(tree)
+    w0 = np.asarray(scenario.motion(0.0)[0], float)
+    M = dynamics.mass_matrix(tree, q0)
+    M11, M12 = M[:3, :3], M[:3, 3:]
+    dq = np.linalg.pinv(M12) @ ((np.asarray(scenario.inertia(device), float) - M11) @ w0)
+    return {m: float(v) for m, v in zip(tree.motors, dq)}
+
 AUTO_CUTOFFS_HZ = (0.02, 0.035, 0.06, 0.1, 0.17, 0.3, 0.5, 0.8, 1.3)
 """The cutoffs :func:`design_for_motion` tries (log-spaced, below the 0.5-5 Hz band it protects
 and up to where a second-order high-pass costs the band's lower edge too much)."""
@@ -252,7 +273,7 @@ class MotionDesign:
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
                       dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
-                      search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> MotionDesign:
+                      search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0) -> MotionDesign:
     """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
     along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
     candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
@@ -274,8 +295,10 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
     inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
     there, and the band error is not monotonic in the cutoff. Why fast: the candidates are simulated
-    at loose tolerances (``search_rtol``) on a coarse output grid (``search_rate_hz``), and the
-    stages stop early; the caller renders the chosen one at the scenario's own tolerances.
+    at loose tolerances (``search_rtol = 1e-3``: on a 120 s hand motion the prototype's in-band error,
+    worst window and peak utilisation agree with rtol 1e-6 to 1e-4 relative, at 0.37 of the time;
+    the step is limited by the motion's spline, not the tolerance, below that) on a coarse output
+    grid (``search_rate_hz``), and the stages stop early; the caller renders the chosen one at the scenario's own tolerances.
     ``progress(done, expected)`` after each candidate (``expected`` is an upper bound, lowered as
     stages end early; equal to ``done`` at the end)."""
     import time

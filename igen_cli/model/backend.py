@@ -141,7 +141,7 @@ class Backend:
 
     def render(self, tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
                threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
-               sr_damping: float = 0.0) -> Rendering:
+               sr_damping: float = 0.0, ns_gain: float = 0.0, ns_damping: float = 0.0) -> Rendering:
         """The rendering law: eq. (7), eq. (8) (minimum-norm ``M12^+``), then eq. (6).
 
         Parameters
@@ -220,8 +220,9 @@ class NumpyBackend(Backend):
         return dynamics.forward_dynamics(tree, q, omega_B, q_dot, tau_a, tau_m)
 
     def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD,
-               sr_threshold=0.0, sr_damping=0.0):
-        return rendering.render(tree, q, omega_B, q_dot, domega_B, inertia_a, threshold, sr_threshold, sr_damping)
+               sr_threshold=0.0, sr_damping=0.0, ns_gain=0.0, ns_damping=0.0):
+        return rendering.render(tree, q, omega_B, q_dot, domega_B, inertia_a, threshold, sr_threshold, sr_damping,
+                                ns_gain, ns_damping)
 
     def singularity_measure(self, tree, q):
         return rendering.singularity_measure(tree, q)
@@ -255,8 +256,8 @@ class CompiledBackend(Backend):
         return FastDynamics(tree).forward_batch(q, omega_B, q_dot, tau_a, tau_m)
 
     def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD,
-               sr_threshold=0.0, sr_damping=0.0):
-        return Rendering(*FastRenderer(tree, inertia_a, threshold, sr_threshold, sr_damping)
+               sr_threshold=0.0, sr_damping=0.0, ns_gain=0.0, ns_damping=0.0):
+        return Rendering(*FastRenderer(tree, inertia_a, threshold, sr_threshold, sr_damping, ns_gain, ns_damping)
                          .render_batch(q, omega_B, q_dot, domega_B))
 
     def singularity_measure(self, tree, q):

@@ -24,6 +24,21 @@ reports against eq. (7). ``sr_damping`` is relative to ``sqrt(tr(M12 M12^T))`` (
 ``sigma_max`` and ``sqrt(3) sigma_max``; cheaper than ``sigma_max`` in the kernel) so it is independent
 of the device's scale. The same law is compiled in ``compiled/kernels.py::_law`` (parameters packed at the
 end of the renderer's ``tf`` array, so the bench's reference step gets it through the same kernel).
+
+**Null-space motion** (steering, issue 10) of a redundant device (``n > 3`` motors): the motor
+accelerations that leave the user's torque unchanged, ``M12 x = 0``, are free; the law adds
+
+    q_ddot += (I - M12^+ M12) z,    z = ns_gain grad_q(sigma_min/sigma_max) - ns_damping q_dot
+
+(``M12^+`` the exact pseudo-inverse, so ``M12 (I - M12^+ M12) = 0``: eq. 5's torque is unchanged
+to rounding, with or without the robust inverse). The gradient ascends the singularity measure (steers
+away from gimbal lock) and the damping term brings the free motion to rest; the gradient is a forward
+difference of step :data:`NS_GRADIENT_STEP` in each motor coordinate (the same formula in the kernel).
+What it can do depends on the device's null space: for the prototype, whose only redundancy is its two
+coaxial flywheel halves, ``I - M12^+ M12`` has zero gimbal rows (the free motion is the halves'
+counter-rotation), so the gradient term is zero and only the damping acts (it equalizes the halves'
+speeds); a device with a redundant gimbal gets the steering. ``ns_gain = ns_damping = 0``
+(default): off, bit for bit the law without it.
 """
 
 from __future__ import annotations
@@ -43,6 +58,8 @@ DEFAULT_SR_THRESHOLD = 0.05
 """Steering's default ``m0``: below this measure the singularity-robust inverse starts damping."""
 DEFAULT_SR_DAMPING = 0.03
 """Steering's default ``sr_damping``: ``lambda = 0.03 sqrt(tr(M12 M12^T))`` at the singularity itself."""
+NS_GRADIENT_STEP = 1e-6
+"""Step (rad) of the forward difference of ``sigma_min/sigma_max`` in each motor coordinate (null space)."""
 
 
 def sr_damping_squared(measure, trace, sr_threshold, sr_damping):
@@ -136,9 +153,36 @@ def check_measure(measure, threshold, q=None):
             measure=float(measure.reshape(-1)[k]), index=k)
 
 
+def measure_gradient(tree: RigidBodyTree, q, step=NS_GRADIENT_STEP):
+    """``d(sigma_min/sigma_max)/dq`` of ``M12`` at ``q (..., n)`` by forward differences (the kernel's
+    formula): ``(measure(q + step e_k) - measure(q)) / step``, shape ``(..., n)``."""
+    q = np.asarray(q, float)
+    m0 = singularity_measure(tree, q)
+    out = np.empty(q.shape)
+    for k in range(q.shape[-1]):
+        qk = q.copy()
+        qk[..., k] += step
+        out[..., k] = (singularity_measure(tree, qk) - m0) / step
+    return out
+
+
+def null_space_term(tree: RigidBodyTree, q, q_dot, M12, ns_gain, ns_damping):
+    """``(I - M12^+ M12) z`` with ``z = ns_gain grad(measure) - ns_damping q_dot`` (module
+    docstring), zero for a device without redundancy (3 motors) or with both gains zero."""
+    q_dot = np.asarray(q_dot, float)
+    if M12.shape[-1] <= 3 or not (ns_gain > 0 or ns_damping > 0):
+        return np.zeros_like(q_dot)
+    z = -ns_damping * q_dot
+    if ns_gain > 0:
+        z = z + ns_gain * measure_gradient(tree, q)
+    Ginv, _ = gram_inverse(M12)
+    u = np.einsum("...ij,...j->...i", M12, z)
+    return z - np.einsum("...ji,...jk,...k->...i", M12, Ginv, u)
+
+
 def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
            threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
-           sr_damping: float = 0.0) -> Rendering:
+           sr_damping: float = 0.0, ns_gain: float = 0.0, ns_damping: float = 0.0) -> Rendering:
     """Eq. (7)-(8) then (6) for a batch of states.
 
     Parameters
@@ -157,6 +201,9 @@ def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
     sr_threshold, sr_damping : float
         The singularity-robust inverse (module docstring); ``sr_threshold = 0`` (default) is the
         exact eq. (8).
+    ns_gain, ns_damping : float
+        The null-space motion (module docstring; ``rad^2/s^2`` per unit gradient of the measure, and
+        ``1/s``); zero (default): off.
 
     Returns
     -------
@@ -181,6 +228,8 @@ def render(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, inertia_a,
         check_measure(measure, threshold, q)
     with np.errstate(invalid="ignore"):
         q_ddot = np.einsum("...ji,...jk,...k->...i", M12, Ginv, rhs)
+        if ns_gain > 0 or ns_damping > 0:
+            q_ddot = q_ddot + null_space_term(tree, q, q_dot, M12, ns_gain, ns_damping)
     tau_m = (np.einsum("...ij,...j->...i", M21, domega_B) + np.einsum("...ij,...j->...i", M22, q_ddot)
              + b[..., 3:])
     return Rendering(q_ddot, tau_m, tau_des, measure)

@@ -63,6 +63,10 @@ class Scenario:
         Initial speed of every wheel [rpm] (the YAML key's unit; converted by :meth:`initial_state`).
     initial_angles_rad : dict of str to float
         Initial motor angles by motor name [rad] (others start at 0).
+    initial_rates_rad_s : dict of str to float
+        Initial motor rates by motor name [rad/s], added to the wheels' speed (others at rest);
+        ``--washout auto`` sets them to the momentum-matched start
+        (:func:`igen_cli.control.washout_design.matched_start`).
     duration_s, rate_hz : float
         Simulated time [s] and output sample rate [Hz].
     method : str
@@ -81,6 +85,7 @@ class Scenario:
     inertia_ratio: float | None = None          # times the device's reference inertia
     wheel_speed_rpm: float = 500.0
     initial_angles_rad: dict = field(default_factory=dict)   # motor name -> angle
+    initial_rates_rad_s: dict = field(default_factory=dict)  # motor name -> rate added at t = 0
     duration_s: float = 2.5
     rate_hz: float = 1000.0
     method: str = "DOP853"
@@ -140,7 +145,8 @@ class Scenario:
                 raise self.locate(("initial_angles_deg", unknown[0]), reason)
             raise IgenValueError(reason)
         q0 = np.array([self.initial_angles_rad.get(m, 0.0) for m in tree.motors], dtype=float)
-        dq0 = np.array([rpm_to_rad_s(self.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
+        dq0 = np.array([(rpm_to_rad_s(self.wheel_speed_rpm) if m in tree.wheels else 0.0)
+                        + self.initial_rates_rad_s.get(m, 0.0) for m in tree.motors])
         return q0, dq0
 
     def check(self):
@@ -154,6 +160,8 @@ class Scenario:
         out = {"name": self.name, "motion": self.motion.describe(),
                "wheel_speed_rpm": self.wheel_speed_rpm,
                "initial_angles_deg": {k: float(np.degrees(v)) for k, v in self.initial_angles_rad.items()},
+               **({"initial_rates_rpm": {k: float(v * 30.0 / np.pi) for k, v in self.initial_rates_rad_s.items()}}
+                  if self.initial_rates_rad_s else {}),
                "duration_s": self.duration_s, "rate_hz": self.rate_hz,
                "integrator": {"method": self.method, "rtol": self.rtol, "atol": self.atol},
                "singularity_threshold": self.singularity_threshold}

@@ -407,13 +407,51 @@ def _measure(a00, a01, a02, a11, a12, a22):
     return np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
 
 
-def _law(M, b, Ia, sr, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
+def _measure_of(M, N):
+    """``sigma_min / sigma_max`` of the ``M12`` block of the flat ``N x N`` mass matrix ``M``."""
+    g00 = 0.0
+    g01 = 0.0
+    g02 = 0.0
+    g11 = 0.0
+    g12 = 0.0
+    g22 = 0.0
+    for j in range(3, N):
+        m0, m1, m2 = M[j], M[N + j], M[2 * N + j]
+        g00 += m0 * m0
+        g01 += m0 * m1
+        g02 += m0 * m2
+        g11 += m1 * m1
+        g12 += m1 * m2
+        g22 += m2 * m2
+    return _measure(g00, g01, g02, g11, g12, g22)
+
+
+def _ldl3_solve(g00, g01, g02, g11, g12, g22, r0, r1, r2):
+    """``G^-1 r`` for the symmetric 3x3 ``G`` (upper triangle) by LDL^T; NaN when not positive definite."""
+    d0 = g00
+    l10, l20 = g01 / d0, g02 / d0
+    d1 = g11 - l10 * g01
+    l21 = (g12 - l20 * g01) / d1
+    d2 = g22 - l20 * g02 - l21 * l21 * d1
+    if d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
+        z1 = r1 - l10 * r0
+        y2 = (r2 - l20 * r0 - l21 * z1) / d2
+        y1 = z1 / d1 - l21 * y2
+        y0 = r0 / d0 - l10 * y1 - l20 * y2
+        return y0, y1, y2
+    return np.nan, np.nan, np.nan
+
+
+def _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
     """Eq. (7), (8) then (6) at state ``row`` from ``M`` and the velocity terms ``b[0]``, into that
     row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`.
 
-    ``sr = [sr_threshold, sr_damping]``: the singularity-robust inverse of
+    ``sr = [sr_threshold, sr_damping, ns_gain, ns_damping]``: the singularity-robust inverse of
     :mod:`igen_cli.model.rendering` (``lambda^2`` added to the Gram matrix's diagonal below the
-    threshold; ``sr_threshold = 0`` is the exact eq. 8 and costs one comparison)."""
+    threshold; ``sr_threshold = 0`` is the exact eq. 8 and costs one comparison), then the null-space
+    motion ``(I - M12^+ M12) (ns_gain GRAD - ns_damping QDOT[row])`` of a redundant device (``GRAD``
+    the measure's gradient, :func:`_render_rows`; overwritten with ``z``), with the exact
+    (undamped) pseudo-inverse so that eq. 5's torque is unchanged."""
     N = b.shape[1]
     n = N - 3
     wx, wy, wz = OMEGA[row, 0], OMEGA[row, 1], OMEGA[row, 2]
@@ -470,6 +508,23 @@ def _law(M, b, Ia, sr, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
     # q_ddot = M12^T y (eq. 8), tau_m = M21 Omega_dot + M22 q_ddot + b_m (eq. 6)
     for i in range(n):
         Q_DDOT[row, i] = M[3 + i] * y0 + M[N + 3 + i] * y1 + M[2 * N + 3 + i] * y2
+    ns_k, ns_d = sr[2], sr[3]
+    if n > 3 and (ns_k > 0.0 or ns_d > 0.0):
+        u0 = 0.0
+        u1 = 0.0
+        u2 = 0.0
+        for i in range(n):
+            z = -ns_d * QDOT[row, i]
+            if ns_k > 0.0:
+                z += ns_k * GRAD[i]
+            GRAD[i] = z
+            u0 += M[3 + i] * z
+            u1 += M[N + 3 + i] * z
+            u2 += M[2 * N + 3 + i] * z
+        p0, p1, p2 = _ldl3_solve(GRAM[row, 0], GRAM[row, 1], GRAM[row, 2], GRAM[row, 3], GRAM[row, 4],
+                                 GRAM[row, 5], u0, u1, u2)
+        for i in range(n):
+            Q_DDOT[row, i] += GRAD[i] - (M[3 + i] * p0 + M[N + 3 + i] * p1 + M[2 * N + 3 + i] * p2)
     for i in range(n):
         r = (3 + i) * N
         v = M[r] * e0 + M[r + 1] * e1 + M[r + 2] * e2 + b[0, 3 + i]
@@ -487,10 +542,10 @@ def _law(M, b, Ia, sr, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
 # FastDynamics.kernel); everything with a leading underscore is private to the compiled package.
 
 def _sr(ti, tf):
-    """The singularity-robust inverse's ``[sr_threshold, sr_damping]``: the two floats after the
+    """The steering's ``[sr_threshold, sr_damping, ns_gain, ns_damping]``: the four floats after the
     total mass at the end of the packed ``tf`` (:func:`igen_cli.model.compiled.layout.pack`)."""
     nb = ti.shape[1]
-    return tf[20 * nb + 10:20 * nb + 12]
+    return tf[20 * nb + 10:20 * nb + 14]
 
 
 def _unpack(ti, tf):
@@ -509,16 +564,34 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
     (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
      b) = _views(buf, nb, n + 3)
     GRAM = np.empty((B, 6))
+    GRAD = np.zeros(n)
+    N = n + 3
+    gradient = n > 3 and sr[2] > 0.0
     # kinematics -> M -> bias, as in forward_rows: kept inline on purpose; one shared helper taking
     # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
     for k in range(B):
+        if gradient:    # the measure's forward difference (rendering.measure_gradient), null-space steering
+            _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                        R, t, com, axis, origin, inertia)
+            _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                         ms, hs, Js, v0, L, H, P, M)
+            m_0 = _measure_of(M, N)
+            for j in range(n):
+                qj = Q[k, j]
+                Q[k, j] = qj + 1e-6            # rendering.NS_GRADIENT_STEP
+                _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
+                            R, t, com, axis, origin, inertia)
+                _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
+                             ms, hs, Js, v0, L, H, P, M)
+                Q[k, j] = qj
+                GRAD[j] = (_measure_of(M, N) - m_0) / 1e-6
         _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
                     R, t, com, axis, origin, inertia)
         _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
                      ms, hs, Js, v0, L, H, P, M)
         _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
                       OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
-        _law(M, b, Ia, sr, OMEGA, DOMEGA, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
+        _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
     # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
     # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
     for k in range(B):
@@ -678,6 +751,8 @@ _kinematics = njit(**_JIT)(_kinematics)
 _mass_matrix = njit(**_JIT)(_mass_matrix)
 _newton_euler = njit(**_JIT)(_newton_euler)
 _measure = njit(**_JIT)(_measure)
+_measure_of = njit(**_JIT)(_measure_of)
+_ldl3_solve = njit(**_JIT)(_ldl3_solve)
 _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)

@@ -21,9 +21,9 @@ import numpy as np
 from ..tree import RigidBodyTree
 
 
-def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0)):
+def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
     """The packed tree ``(ti (4, nb) int64, tf float64)`` with ``inertia_a``, the total mass and the
-    singularity-robust inverse's ``sr = (sr_threshold, sr_damping)`` (zeros: the exact eq. 8).
+    steering's ``sr = (sr_threshold, sr_damping[, ns_gain, ns_damping])`` (zeros: the exact eq. 8).
 
     Parameters
     ----------
@@ -39,7 +39,7 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0)):
         ``has_inertia``.
     tf : ndarray, float64
         ``ratio, mass, com0, inertia0, axis0, origin0, inertia_a`` flattened, then the total mass,
-        then ``sr_threshold, sr_damping`` (``kernels._sr``).
+        then ``sr_threshold, sr_damping, ns_gain, ns_damping`` (``kernels._sr``).
     """
     nb = len(tree.bodies)
     has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
@@ -47,7 +47,8 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0)):
                    (tree.mass != 0.0) | has_inertia, has_inertia], dtype=np.int64)
     tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
                                                      tree.axis0, tree.origin0, inertia_a)]
-                        + [[float(np.sum(tree.mass))], [float(sr[0]), float(sr[1])]]).astype(np.float64)
+                        + [[float(np.sum(tree.mass))], [float(x) for x in (tuple(sr) + (0.0, 0.0))[:4]]]
+                        ).astype(np.float64)
     return ti, tf
 
 

@@ -38,6 +38,9 @@ class FastRenderer:
         The singularity-robust inverse (:mod:`igen_cli.model.rendering`), packed at the end of
         ``tf`` so that every kernel taking the packed tree (the bench's reference step) uses it;
         ``0`` (default): the exact eq. (8).
+    ns_gain, ns_damping : float
+        The null-space motion of a redundant device (:mod:`igen_cli.model.rendering`), packed after
+        them; ``0`` (default): off.
 
     Raises
     ------
@@ -47,7 +50,7 @@ class FastRenderer:
 
     def __init__(self, tree: RigidBodyTree, inertia_a,
                  threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
-                 sr_damping: float = 0.0):
+                 sr_damping: float = 0.0, ns_gain: float = 0.0, ns_damping: float = 0.0):
         Ia = np.array(inertia_a, dtype=np.float64)
         if Ia.shape != (3, 3):
             raise ValueError(f"inertia_a: expected a 3x3 matrix, got shape {Ia.shape}")
@@ -59,7 +62,9 @@ class FastRenderer:
         self.nb = len(tree.bodies)
         if not (sr_threshold >= 0 and sr_damping >= 0):
             raise ValueError(f"sr_threshold and sr_damping must be >= 0, got {sr_threshold!r}, {sr_damping!r}")
-        self.sr = (float(sr_threshold), float(sr_damping))
+        if not (ns_gain >= 0 and ns_damping >= 0):
+            raise ValueError(f"ns_gain and ns_damping must be >= 0, got {ns_gain!r}, {ns_damping!r}")
+        self.sr = (float(sr_threshold), float(sr_damping), float(ns_gain), float(ns_damping))
         self._ti, self._tf = _pack(tree, Ia, self.sr)
         *self._tree_args, self._Ia = getattr(_unpack, "py_func", _unpack)(self._ti, self._tf)  # a plain function under NUMBA_DISABLE_JIT
         self._sr = getattr(_sr, "py_func", _sr)(self._ti, self._tf)
