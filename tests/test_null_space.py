@@ -96,12 +96,12 @@ def test_null_space_gains_are_designed_from_the_devices_curvature():
     assert c > 0 and gain == pytest.approx((2 * np.pi * 0.5) ** 2 / c) and damping == pytest.approx(2 * np.pi)
     assert design_null_space(load_device("dgg").tree) == (0.0, 0.0, 0.0)          # 3 motors: no null space
     st = Steering.designed(load_device("prototype"))
-    assert st.null_space and st.describe()["null_space"]["ns_damping"] == pytest.approx(2 * np.pi)
+    assert st.null_space and st.describe()["null_space"]["ns_damping_per_s"] == pytest.approx(2 * np.pi)
     assert Steering.designed(load_device("flywheels")).describe()["null_space"] is None
 
 
 def test_null_space_keys_are_read_and_checked(tmp_path):
-    st = Steering.from_section({"sr_threshold": 0.05, "ns_gain": 10, "ns_damping": 3})
+    st = Steering.from_section({"sr_threshold": 0.05, "ns_gain_rad2_per_s2": 10, "ns_damping_per_s": 3})
     assert st.renderer_args() == {"sr_threshold": 0.05, "sr_damping": rendering.DEFAULT_SR_DAMPING,
                                   "ns_gain": 10.0, "ns_damping": 3.0}
     with pytest.raises(IgenError, match="ns_damping"):
@@ -111,18 +111,18 @@ def test_null_space_keys_are_read_and_checked(tmp_path):
     from pathlib import Path
     text = Path(load_device("prototype").path).read_text()
     text += ("tuning:\n  motors:\n    gimbal1: {washout: {order: 2, cutoff_hz: 0.5}}\n"
-             "  steering: {sr_threshold: 0.05, ns_damping: -2}\n")
+             "  steering: {sr_threshold: 0.05, ns_damping_per_s: -2}\n")
     path = tmp_path / "proto.yaml"
     path.write_text(text)
     res = CliRunner().invoke(cli, ["simulate", str(path), "--washout", "--duration", "0.2", "--out",
                                    str(tmp_path / "out")])
-    assert res.exit_code == 1 and "tuning.steering.ns_damping" in res.output, res.output
-    ok = path.read_text().replace("ns_damping: -2", "ns_damping: 4")
+    assert res.exit_code == 1 and "tuning.steering.ns_damping_per_s" in res.output, res.output
+    ok = path.read_text().replace("ns_damping_per_s: -2", "ns_damping_per_s: 4")
     path.write_text(ok)
     res = CliRunner().invoke(cli, ["simulate", str(path), "--washout", "--duration", "0.2", "--rate", "200",
                                    "--out", str(tmp_path / "out"), "--json"])
     assert res.exit_code in (0, 21), res.output
-    assert json.loads(res.stdout)["steering"]["null_space"] == {"ns_gain": 0.0, "ns_damping": 4.0}
+    assert json.loads(res.stdout)["steering"]["null_space"] == {"ns_gain_rad2_per_s2": 0.0, "ns_damping_per_s": 4.0}
 
 
 @pytest.mark.parametrize("device", ["flywheels", "dgg", "prototype"])

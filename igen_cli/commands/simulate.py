@@ -63,16 +63,14 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             from ..control.steering import Steering
             steering = Steering.from_device(dev)
     elif use_washout == "auto":
-        from ..control.washout_design import matched_start
         from ..sim.washout import design_for_motion
-        # the motors start with the momentum of the rendered body already moving (a log starts mid-motion)
-        scenario = scenario.with_(initial_rates_rad_s=matched_start(dev, scenario))
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
             task = bar.add_task("design", total=1)
             design = design_for_motion(dev, scenario, steering,
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
         washout = design.washout
+        scenario = design.scenario(scenario)    # at rest, or the momentum-matched start if it rendered better
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("sim", total=scenario.duration_s)
@@ -168,7 +166,7 @@ def _print_summary(s, out_dir):
         ns = s["steering"].get("null_space")
         if ns:
             checks.append(("steering: null-space motion gain (rad^2/s^2) / damping (1/s)",
-                           f"{ns['ns_gain']:.3g} / {ns['ns_damping']:.3g}"))
+                           f"{ns['ns_gain_rad2_per_s2']:.3g} / {ns['ns_damping_per_s']:.3g}"))
     cs = s.get("closest_singularity")
     if cs:
         checks.append((f"closest to singular (sigma ratio of M12) at t = {cs['t_s']:.3f} s", cs["measure"]))

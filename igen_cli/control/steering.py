@@ -40,7 +40,8 @@ NULL_SPACE_HZ = 0.5
 """Natural frequency of the designed null-space motion (:func:`design_null_space`)."""
 NULL_SPACE_ZETA = 1.0
 """Its damping ratio (critically damped: the free motion settles without overshoot)."""
-KEYS = ("sr_threshold", "sr_damping", "ns_gain", "ns_damping")
+KEYS = ("sr_threshold", "sr_damping", "ns_gain_rad2_per_s2", "ns_damping_per_s")
+"""The ``tuning.steering`` keys, in the order of :class:`Steering`'s fields."""
 
 
 def design_null_space(tree, f_hz=NULL_SPACE_HZ, zeta=NULL_SPACE_ZETA, q=None, step=1e-3):
@@ -113,7 +114,8 @@ class Steering:
 
     def describe(self) -> dict:
         return {"singularity_robust_inverse": {"sr_threshold": self.sr_threshold, "sr_damping": self.sr_damping},
-                "null_space": {"ns_gain": self.ns_gain, "ns_damping": self.ns_damping} if self.null_space else None}
+                "null_space": {"ns_gain_rad2_per_s2": self.ns_gain, "ns_damping_per_s": self.ns_damping}
+                if self.null_space else None}
 
     @classmethod
     def from_device(cls, device):
@@ -125,8 +127,8 @@ class Steering:
 
     @classmethod
     def from_section(cls, section):
-        """From a ``steering:`` mapping ``{sr_threshold, sr_damping, ns_gain, ns_damping}`` (a
-        ``tuning:``/``bench:`` key)."""
+        """From a ``steering:`` mapping ``{sr_threshold, sr_damping, ns_gain_rad2_per_s2,
+        ns_damping_per_s}`` (a ``tuning:``/``bench:`` key)."""
         if section is None:
             return None
         if not isinstance(section, dict):
@@ -136,4 +138,4 @@ class Steering:
             raise IgenError(f"steering: unknown key(s) {unknown}; keys are {', '.join(KEYS)}")
         return cls(float(section.get("sr_threshold", DEFAULT_SR_THRESHOLD)),
                    float(section.get("sr_damping", DEFAULT_SR_DAMPING)),
-                   float(section.get("ns_gain", 0.0)), float(section.get("ns_damping", 0.0)))
+                   float(section.get("ns_gain_rad2_per_s2", 0.0)), float(section.get("ns_damping_per_s", 0.0)))

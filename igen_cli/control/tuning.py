@@ -47,9 +47,9 @@ STEERING_SCHEMA = Mapping({
                            doc="sigma_min/sigma_max of M12 below which the singularity-robust inverse damps (0: off)"),
     "sr_damping": Number(default=0.03, minimum=0.0, maximum=10.0,
                          doc="damping at the singularity, relative to sqrt(tr(M12 M12^T))"),
-    "ns_gain": Number(default=0.0, minimum=0.0,
-                      doc="null-space motion (redundant devices): rad^2/s^2 per unit gradient of sigma_min/sigma_max"),
-    "ns_damping": Number(default=0.0, minimum=0.0, doc="null-space motion: damping of the free motor motion, 1/s"),
+    "ns_gain_rad2_per_s2": Number(default=0.0, minimum=0.0,
+                      doc="null-space motion (redundant devices): gain on the gradient of sigma_min/sigma_max"),
+    "ns_damping_per_s": Number(default=0.0, minimum=0.0, doc="null-space motion: damping of the free motor motion"),
 })
 """The ``tuning.steering`` entry: the rendering law's singularity-robust inverse (docs/real-motions.md)."""
 
@@ -61,7 +61,7 @@ TUNING_SCHEMA = Mapping({
     "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
     "steering": Mapping(STEERING_SCHEMA.fields, default=None,
                         doc="the singularity-robust inverse {sr_threshold, sr_damping} and the null-space "
-                            "motion {ns_gain, ns_damping} (simulate and the bench)"),
+                            "motion {ns_gain_rad2_per_s2, ns_damping_per_s} (simulate and the bench)"),
 })
 """A device's ``tuning:`` section, as ``igen tune --write`` writes it (README, igen tune)."""
 

@@ -258,11 +258,18 @@ class MotionDesign:
     candidates: list                  # [{stage, cutoff_hz, motors?, damping?, status, utilisation, score, feasible}]
     message: str = ""
     compute_s: float = 0.0
+    initial_rates_rad_s: dict = None  # the momentum-matched start when it rendered better, else {} (at rest)
+
+    def scenario(self, scenario):
+        """``scenario`` with the start the design chose (the caller's final render)."""
+        return scenario.with_(initial_rates_rad_s=dict(self.initial_rates_rad_s or {}))
 
     def describe(self) -> dict:
         """JSON-ready (an infinite score, a run that stopped, is None)."""
         fin = lambda x: x if math.isfinite(x) else None  # noqa: E731
         return {"cutoffs_hz": {m: f.cutoff_hz for m, f in self.washout.filters.items()},
+                "matched_start": bool(self.initial_rates_rad_s),
+                "initial_rates_rpm": {m: v * 30.0 / math.pi for m, v in (self.initial_rates_rad_s or {}).items()},
                 "damping": {m: f.damping for m, f in self.washout.filters.items() if f.order == 2},
                 "feasible": self.feasible, "score": fin(self.score), "message": self.message,
                 "candidates": [{**c, "score": fin(c["score"]),
@@ -401,5 +408,17 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
                     break
                 last = c["score"]
                 i += direction
+    # 4. the momentum-matched start (matched_start) with the chosen washout: kept if it renders better
+    rates = {}
+    matched = matched_start(device, scenario)
+    if any(abs(v) > 0 for v in matched.values()):
+        r = simulate_fn(device, search.with_(initial_rates_rad_s=matched), washout=best[0])
+        u = utilisation(r, lim, home, margin)
+        err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
+        ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+        candidates.append({"stage": "matched_start", "status": r.status, "utilisation": u, "score": err,
+                           "feasible": ok})
+        if ok and err < best[1]["score"]:
+            best, rates = (best[0], candidates[-1]), matched
     report()
-    return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start)
+    return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start, rates)
