@@ -141,7 +141,7 @@ class TuneResult:
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
          washout=None, margin=0.1, min_cutoff_hz=0.02, max_cutoff_hz=5.0, gimbal_order=2, wheel_order=1,
          damping=BUTTERWORTH, washout_iterations=8, torque_tolerance=TORQUE_ERROR_TOLERANCE,
-         progress=None, search_rtol=1e-6, search_atol=1e-8, search_rate_hz=200.0) -> TuneResult:
+         progress=None, search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0) -> TuneResult:
     """Design the washout and the position loops of every motor of ``device`` for ``scenario``
     (the washout also keeps the limits in ``extra_scenarios``); see the module docstring.
     ``torque_tolerance``: the largest rendered-torque error (fraction of max|tau_des|) that still
@@ -152,8 +152,9 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     ``progress(text, done=None, total=None)``: called at each stage and after each simulation of
     the washout search. The search's simulations run at ``search_rtol``/``search_atol`` (or the
     scenario's, if looser) on a ``search_rate_hz`` output grid: the limits they check are peaks, which
-    a 1e-6 tolerance gives to far better than the margin, at a fraction of the cost (a 20 s log: minutes to seconds); the
-    reference the loops are designed on uses the scenario's own tolerances."""
+    a 1e-3 tolerance gives to ~1e-4 relative, far better than the margin (on a 120 s hand motion, at
+    0.37 of the time of 1e-6; below that the step is set by the motion's spline, not the
+    tolerance); the reference the loops are designed on uses the scenario's own tolerances."""
     rate, delay = loop_settings(device)
     rate = loop_rate_hz or rate
     delay = delay if delay_s is None else delay_s

@@ -61,19 +61,20 @@ def _rms(x):
 
 def _padlen(n, rate_hz, cutoff_hz):
     """Samples of edge padding for a zero-phase filter at ``cutoff_hz``: three of its time scales
-    (``3 / cutoff_hz`` seconds), not scipy's default of a few *samples*, so that the filter's edge
-    transient, and with it the verdict, does not depend on the sampling rate (with the default, a
-    0.5 Hz high-pass judged the same run 8.4 % at 1 kHz and 5.9 % at 200 Hz)."""
+    (``3 / cutoff_hz`` seconds), not scipy's default of a few *samples*, so that its edge transient,
+    and with it the verdict, does not depend on the sampling rate (with the default, a washout run's
+    0.5-5 Hz band judged the same run 8.4 % at 1 kHz and 5.9 % at 200 Hz; now 6.4 % at both)."""
     return int(min(n - 1, round(3.0 * rate_hz / cutoff_hz)))
 
 
-def _filter(x, rate_hz, cutoff_hz, kind="low"):
-    """Zero-phase 4th-order Butterworth along axis 0 (None when too short to filter)."""
+def _filter(x, rate_hz, cutoff_hz, kind="low", timed_pad=False):
+    """Zero-phase 4th-order Butterworth along axis 0 (None when too short to filter); ``timed_pad``:
+    pad by :func:`_padlen` (a washout run's band; the bench's verdict keeps scipy's default)."""
     from scipy.signal import butter, sosfiltfilt
     if x.shape[0] < 30 or not 0 < cutoff_hz < rate_hz / 2:
         return None
-    return sosfiltfilt(butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos"), x, axis=0,
-                       padlen=_padlen(x.shape[0], rate_hz, cutoff_hz))
+    pad = {"padlen": _padlen(x.shape[0], rate_hz, cutoff_hz)} if timed_pad else {}
+    return sosfiltfilt(butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos"), x, axis=0, **pad)
 
 
 def eq7_along(inertia_a, t, omega_B, cutoff_hz=None, delay_s=0.0):
@@ -118,9 +119,9 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     ref = max(_rms(p), floor)
     low = tol.get("in_band_low_hz")
     if low:     # a washout's run: judged over [low, in_band_hz] (it removes what is below, by design)
-        lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
+        lp_e, lp_p = (_filter(x, rate, tol["in_band_hz"], timed_pad=True) for x in (e, p))
         if lp_e is not None:
-            lp_e, lp_p = _filter(lp_e, rate, low, "high"), _filter(lp_p, rate, low, "high")
+            lp_e, lp_p = (_filter(x, rate, low, "high", timed_pad=True) for x in (lp_e, lp_p))
     else:
         lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
     if lp_e is None:        # too short to separate the band: judge everything as in band
