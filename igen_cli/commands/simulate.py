@@ -57,7 +57,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     washout, design, steering = None, None, None
     if use_steering or (use_steering is None and use_washout == "auto"):
         from ..control.steering import Steering
-        steering = Steering()
+        steering = Steering.designed(dev)       # the robust inverse, and null-space motion if redundant
     if use_washout == "tuning":
         from ..sim.washout import Washout
         # wheels held at the run's wheel speed, not the tuning's design speed (as the bench does)
@@ -78,6 +78,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             design = design_for_motion(dev, scenario, steering,
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
         washout = design.washout
+        scenario = design.scenario(scenario)    # at rest, or the momentum-matched start if it rendered better
     designed = time.perf_counter()
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
@@ -191,6 +192,10 @@ def _print_summary(s, out_dir):
         sr = s["steering"]["singularity_robust_inverse"]
         checks.append(("steering: singularity-robust inverse below sigma ratio / damping",
                        f"{sr['sr_threshold']:g} / {sr['sr_damping']:g}"))
+        ns = s["steering"].get("null_space")
+        if ns:
+            checks.append(("steering: null-space motion gain (rad^2/s^2) / damping (1/s)",
+                           f"{ns['ns_gain_rad2_per_s2']:.3g} / {ns['ns_damping_per_s']:.3g}"))
     cs = s.get("closest_singularity")
     if cs:
         checks.append((f"closest to singular (sigma ratio of M12) at t = {cs['t_s']:.3f} s", cs["measure"]))
