@@ -11,6 +11,7 @@ from click.testing import CliRunner
 
 from _motions import vigorous_hand, write_igen_csv
 from _trees import ALL_TREES
+from _devices import untuned_text
 from igen_cli.commands.main import cli
 from igen_cli.control.steering import Steering, design_null_space
 from igen_cli.device import load_device
@@ -108,8 +109,7 @@ def test_null_space_keys_are_read_and_checked(tmp_path):
         Steering(ns_damping=-1.0)
     with pytest.raises(IgenError, match="unknown"):
         Steering.from_section({"ns_gian": 1.0})
-    from pathlib import Path
-    text = Path(load_device("prototype").path).read_text()
+    text = untuned_text("prototype")
     text += ("tuning:\n  motors:\n    gimbal1: {washout: {order: 2, cutoff_hz: 0.5}}\n"
              "  steering: {sr_threshold: 0.05, ns_damping_per_s: -2}\n")
     path = tmp_path / "proto.yaml"
