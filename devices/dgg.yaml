@@ -24,7 +24,7 @@ tuning:
   loop_rate_hz: 1000.0
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
-  inertia_band_hz: [0.001, 450.0]
+  inertia_band_hz: [0.001, 12.47336673]
   motors:
     gimbal1:
       drive: "current"

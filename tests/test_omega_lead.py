@@ -6,10 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from igen_cli.bench.controller import omega_lag_s
 from igen_cli.bench.session import run_session
 from igen_cli.config.bench import bench_config
-from igen_cli.control.estimator import RateFilter
+from igen_cli.control.estimator import RateFilter, estimate_lag_s
 from igen_cli.control.reference import advance_reference
 from igen_cli.device import load_device
 from igen_cli.model.fast import FastRenderer
@@ -34,7 +33,7 @@ def test_default_lead_is_the_estimates_lag():
     dev = load_device("flywheels")
     cfg = bench_config(dev, "sim")
     f = RateFilter(cfg["omega_filter_hz"], 1e-3)
-    lag = omega_lag_s(f, cfg)
+    lag = estimate_lag_s(f, cfg)
     assert lag == pytest.approx(2 * 0.7071 / (2 * np.pi * 50) + 1e-3 + 1 / (2 * np.pi * 188), rel=1e-3)
 
 

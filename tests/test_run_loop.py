@@ -347,9 +347,8 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     col = lambda name, k: np.array([d[f"{name}{i}"][k] for i in range(1, n + 1)])  # noqa: E731
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
     cfg_dt = 1.0 / cfg["loop_rate_hz"]
-    from igen_cli.bench.controller import omega_lag_s
-    from igen_cli.control.estimator import RateFilter
-    lead = omega_lag_s(RateFilter(cfg["omega_filter_hz"], cfg_dt), cfg)
+    from igen_cli.control.estimator import RateFilter, omega_lead_s
+    lead = omega_lead_s(RateFilter(cfg["omega_filter_hz"], cfg_dt), cfg)
     start = col("q_ref", k0 - 1)[2]
     assert abs(start) > 1.0                               # the wheel turned during the spin-up
     ref = Washout(wo.motors, {**wo.filters, "flywheel1": replace(wo.filters["flywheel1"], home_rad=start)})

@@ -51,7 +51,7 @@ import numpy as np
 from numba import njit
 
 from ..control import joint_observer
-from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter  # noqa: F401 (re-exported)
+from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
 from ..control.tuning import validate_tuning
@@ -72,13 +72,6 @@ DEFAULT_MAX_SPEED_RAD_S = 1000.0
 """Speed limit of a motor without a ``motors:`` entry (about 9500 rpm): the bench still stops a runaway."""
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
-
-
-def omega_lag_s(rate_filter, config) -> float:
-    """How old the bench's Omega estimate is at low frequency: the rate filter's group delay, the
-    sensing delay (line, sampling) and the IMU's DLPF's (``1 / (2 pi f_dlpf)``, the verdict's figure)."""
-    return (rate_filter.delay_s + config["sensing_delay_ms"] * 1e-3
-            + 1.0 / (2 * np.pi * config["imu"]["dlpf_hz"]))
 
 
 @njit(**_JIT)
@@ -267,8 +260,7 @@ class BenchController:
         self._anchored = False
         self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
-        lead = config.get("omega_lead_ms")
-        self.omega_lead_s = (omega_lag_s(self.filter, config) if lead is None else lead * 1e-3)
+        self.omega_lead_s = omega_lead_s(self.filter, config)
         self.t_cal = float(config["calibration_s"])
         self.t_spin = float(config["spinup_s"])
         self.t_render = self.t_cal + self.t_spin

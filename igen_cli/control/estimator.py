@@ -41,6 +41,33 @@ def svf_step(x1, x2, y, a11, a12, a21, a22, b1, b2):
         x2[a] = a21 * u + a22 * v + b2 * y[a]
 
 
+def estimate_lag_s(rate_filter, config) -> float:
+    """How old the bench's Omega estimate is at low frequency: the rate filter's group delay, the
+    sensing delay (line, sampling) and the IMU's DLPF's (``1 / (2 pi f_dlpf)``, the verdict's figure).
+    The bench predicts Omega forward by this (``bench.omega_lead_ms``, :mod:`igen_cli.control.reference`)."""
+    return (rate_filter.delay_s + config["sensing_delay_ms"] * 1e-3
+            + 1.0 / (2 * np.pi * config["imu"]["dlpf_hz"]))
+
+
+def omega_lead_s(rate_filter, config) -> float:
+    """The lead the bench's law uses: ``bench.omega_lead_ms``, or :func:`estimate_lag_s` when unset."""
+    lead = config.get("omega_lead_ms")
+    return estimate_lag_s(rate_filter, config) if lead is None else lead * 1e-3
+
+
+def sensing_response(config, dt, f_hz) -> np.ndarray:
+    """``Omega_used / Omega`` at ``f_hz`` as the bench's law sees the frame's rate: the IMU's DLPF
+    (first order at ``dlpf_hz``), the sensing delay, the rate filter (:class:`RateFilter`), and the
+    lead :func:`omega_lead_s` (``1 + s lead``): what bounds the rendered inertia from above besides
+    the loops (``igen tune``'s band)."""
+    s = 2j * np.pi * np.asarray(f_hz, float)
+    f = RateFilter(config["omega_filter_hz"], dt)
+    w = 2 * np.pi * config["omega_filter_hz"]
+    svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w)
+    dlpf = 1.0 / (1.0 + s / (2 * np.pi * config["imu"]["dlpf_hz"]))
+    return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config))
+
+
 class GyroBias:
     """The gyro's zero-rate offset: the running mean of the samples given to :meth:`add`."""
 

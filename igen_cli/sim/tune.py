@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config.bench import bench_config
+from ..control.estimator import sensing_response
 from ..control.loop_design import (ALPHAS, BETAS, GAIN_MARGIN_DB, PHASE_MARGIN_DEG,  # noqa: F401 (re-exported)
                                    DiscretePlant, LoopDesign, Margins, Reference, at_crossover, design_loop,
                                    discretize, encoder_noise_torque,
@@ -211,7 +212,9 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     if ref is not None:
         torque_err = felt_errors(device, ref, [loops[m].tracking["_trajectory"] for m in device.tree.motors])[1]
     f = np.geomspace(1e-3, 0.45 * rate, 600)
-    G = washout.response(f) * np.stack([loops[m].tracking_response(f) for m in device.tree.motors], -1)
+    # the law's input as the bench estimates it (filter, delays, the lead), the washout, the loops
+    sensed = sensing_response(bench_config(device), Ts, f)[:, None]
+    G = sensed * washout.response(f) * np.stack([loops[m].tracking_response(f) for m in device.tree.motors], -1)
     q0 = scenario.initial_state(device.tree)[0]
     response = rendered_inertia(device.tree, scenario.inertia(device), G, f, q=q0)
     bands = []
