@@ -246,3 +246,53 @@ def test_steering_in_the_bench_renders_through_gimbal_lock_where_the_exact_law_s
     assert r.summary["steering"]["singularity_robust_inverse"]["sr_threshold"] == 0.05
     plain = run_session(load_device("dgg"), sc, tmp_path / "plain")
     assert plain.loop.status == "limit-hit" and "singularity" in plain.loop.message
+
+
+def test_the_divergence_monitor_fires_at_the_same_tick_in_both_loops(tmp_path):
+    """The monitor runs tick by tick in the Python loop and over each block's rows in the compiled
+    one (DivergenceMonitor.on_block): a diverging run (the flywheel concept with absurd wheel PIDs)
+    stops at the same tick with the same message and the same logs."""
+    ctrl = ("{kp: 0.01, ki: 5, kd: 0.0, derivative_filter_s: 0.0005, sample_time_s: 0.001, "
+            "output_limit: 6.0, output_unit: A}")
+    p = tmp_path / "fw-bad.yaml"
+    p.write_text(open(load_device("flywheels").path).read() + "\ntuning:\n  motors:\n" + "".join(
+        f"    {m}:\n      controller: {ctrl}\n" for m in ("wheel_x", "wheel_y", "wheel_z")))
+    out = _both(tmp_path, load_device(str(p)), Scenario().with_(wheel_speed_rpm=500.0, inertia_ratio=1.5,
+                                                                duration_s=10.0))
+    _assert_same(out)
+    r = out["compiled"][0]
+    assert r.loop.status == "rendering-diverged" and r.summary["divergence"] == out["python"][0].summary["divergence"]
+
+
+def test_the_monitor_is_the_same_over_any_blocks():
+    """DivergenceMonitor.on_block over blocks of any length gives the per-tick check's sums and
+    fires at the same row with the same message (the compiled loop's blocks vs the Python ticks)."""
+    from igen_cli.bench.monitor import DivergenceMonitor
+    cols = ["t", "phase", "dq1", "dq2", "dq3", "wx", "wy", "wz", "tau_des_x", "tau_des_y", "tau_des_z",
+            "tau_true_x", "tau_true_y", "tau_true_z"]
+    rng = np.random.default_rng(3)
+    m = 9000
+    rows = rng.normal(size=(m, len(cols)))
+    rows[:, 0] = np.arange(m) * 1e-3
+    rows[:, 1] = np.where(np.arange(m) < 700, 1, 2)
+    rows[:, 11:14] *= np.exp(0.8 * rows[:, :1])       # a torque error growing at +0.8/s
+
+    def monitor():
+        return DivergenceMonitor(cols, 1000.0, [0, 1], [2], np.zeros(3), np.full(3, 50.0), ["a", "b", "c"], "tau_true_")
+
+    def run(sizes):
+        mon, k = monitor(), 0
+        for n in sizes:
+            hit = mon.on_block(k, rows[k:k + n])
+            if hit is not None:
+                return k + hit[0], str(hit[1]), (mon._des2_total, mon._e2, mon._g2)
+            k += n
+        return None
+    ref = run([1] * m)
+    assert ref is not None and ref[0] > 3000
+    assert run([1000] * 9) == ref
+    assert run(list(rng.integers(1, 700, size=200))) == ref
+    mon = monitor()
+    with pytest.raises(Exception, match="rendering diverged"):
+        for k in range(m):
+            mon.on_tick(k, rows[k, 0], rows[k], (0.0, 0.0, 0))

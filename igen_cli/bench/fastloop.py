@@ -65,6 +65,7 @@ BLOCK_TICKS = 1000
 """Ticks per compiled call (1 s at 1 kHz): the log block handed to the writer, and how often Python
 (the live panel, a block-end monitor) sees the run."""
 LOOP_ENV = "IGEN_BENCH_LOOP"
+_LOOP_ON_TICK = object()      # FastBench(replay=): the loop's own on_tick
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
@@ -376,15 +377,22 @@ class FastBench:
     """Runs blocks of ticks of the simulated bench in :func:`_run_block` for ``run_loop``; see the
     module docstring. ``on_block(k0, rows)`` (optional) is called after every block with its first
     tick and its logged rows (every column, timing included); raising a
-    :class:`~igen_cli.bench.interfaces.BenchFault` from it ends the run like any fault."""
+    :class:`~igen_cli.bench.interfaces.BenchFault` from it ends the run like any fault. ``monitor``
+    (optional, the same form: :meth:`~igen_cli.bench.monitor.DivergenceMonitor.on_block`) is the
+    check the Python loop runs first in every tick (see :meth:`_callbacks`): the loop's ``on_tick``
+    then holds it too, for the Python ticks, and ``replay`` is the ``on_tick`` replayed on the
+    compiled rows instead (the loop's without the monitor; default: the loop's)."""
 
-    def __init__(self, sim, imu, motors, ft, controller, watchdog, *, block=BLOCK_TICKS, on_block=None):
+    def __init__(self, sim, imu, motors, ft, controller, watchdog, *, block=BLOCK_TICKS, on_block=None,
+                 monitor=None, replay=_LOOP_ON_TICK):
         # ``controller`` may be session._WithTruth (the plant's truth appended to each row): the state
         # lives in the controller it wraps, the row width is the wrapper's
         inner = getattr(controller, "ctrl", controller)
         self.sim, self.imu, self.motors, self.ft, self.ctrl, self.wd = sim, imu, motors, ft, inner, watchdog
         self.block = int(block)
         self.on_block = on_block
+        self.monitor = monitor
+        self.replay = replay
         c, b = inner, sim
         n = self.n = c.n
         self.width = len(controller.columns)
@@ -585,11 +593,14 @@ class FastBench:
         Else ``t`` is the last tick's."""
         if not self.sim.enabled:
             return 0, deadline, None, None
+        if self.replay is not _LOOP_ON_TICK:
+            on_tick = self.replay
         nt = min(self.block, ticks - k)
         if nt <= 0 or deadline >= self._stop_t():
             return 0, deadline, None, None
         w0 = time.perf_counter()
-        snap = self._snapshot() if (on_tick is not None or self.on_block is not None) else None
+        checks = on_tick is not None or self.on_block is not None or self.monitor is not None
+        snap = self._snapshot() if checks else None
         self._pack(k, deadline, start, period, nt)
         done, code = self._call(nt)
         done = int(done)
@@ -639,25 +650,35 @@ class FastBench:
         return rows
 
     def _callbacks(self, k, rows, on_tick, c_us, overruns):
-        """``on_tick`` replayed on the rows, then ``on_block(k, rows)``: ``(i, fault)`` of the first
-        row that stops the run, or None. ``on_block`` returns None or ``(i, fault)`` (a check over
-        the block's rows, e.g. the divergence monitor, naming the exact tick), or raises (row 0...:
-        the block's last row is taken)."""
+        """The block's checks, in the Python loop's order within a tick (the monitor, then
+        ``on_tick``, then ``on_block``): ``(i, fault)`` of the first row that stops the run, or
+        None. ``on_tick`` is replayed row by row; ``on_block(k, rows)`` returns None or ``(i,
+        fault)`` (a check over the block's rows naming the exact tick), or raises (the block's
+        last row is taken); the monitor (``monitor(k, rows)``, the same form) sees the rows up to
+        the other checks' stop and wins a tie (it runs first in the Python tick)."""
+        stop = None
         if on_tick is not None:
             w = self.width
             for i in range(rows.shape[0]):
                 try:
                     on_tick(k + i, float(rows[i, 0]), rows[i, :w], (0.0, c_us, overruns))
                 except Exception as exc:       # noqa: BLE001 -- run_loop handles it as at its own tick
-                    return i, exc
+                    stop = (i, exc)
+                    break
         if self.on_block is not None:
-            try:
-                hit = self.on_block(k, rows)
-            except Exception as exc:           # noqa: BLE001
-                return rows.shape[0] - 1, exc
+            seen = rows if stop is None else rows[:stop[0]]      # on_tick's stop row comes first
+            if seen.shape[0]:
+                try:
+                    hit = self.on_block(k, seen)
+                except Exception as exc:           # noqa: BLE001
+                    hit = (seen.shape[0] - 1, exc)
+                if hit is not None:
+                    stop = (int(hit[0]), hit[1])
+        if self.monitor is not None:
+            hit = self.monitor(k, rows if stop is None else rows[:stop[0] + 1])
             if hit is not None:
-                return int(hit[0]), hit[1]
-        return None
+                stop = (int(hit[0]), hit[1])
+        return stop
 
     def _snapshot(self):
         """Copies of the arrays the compiled block changes in place (the rest is packed anew)."""

@@ -4,8 +4,9 @@ The paper's open problem (section V) and issue 9: at flywheel speed the closed l
 dynamics (the nutation mode) can grow until a gimbal hits its speed or range limit. A limit is the
 last line of defence; this monitor stops the run earlier, when the growth itself shows.
 
-:class:`DivergenceMonitor` is fed every tick through the loop's ``on_tick`` callback (the log row
-is written before ``on_tick`` runs, so every sample up to the detection is kept) and raises
+:class:`DivergenceMonitor` is fed every tick through the loop's ``on_tick`` callback, or at the end of
+each block of the compiled loop through ``on_block`` (the same check, naming the same tick; the log
+row is written before it runs, so every sample up to the detection is kept) and raises
 :class:`RenderingDiverged`, a :class:`~igen_cli.bench.interfaces.BenchFault`: the loop brings the
 motors to the safe state in the same tick, as for any other fault.
 
@@ -62,6 +63,22 @@ class MonitorSettings:
     gimbal_speed_fraction: float = 0.3
 
 
+def _sq(X):
+    """Per row, the sum of squares of ``X (m, k)`` added in column order (elementwise: the same
+    numbers whatever the number of rows)."""
+    s = X[:, 0] * X[:, 0]
+    for c in range(1, X.shape[1]):
+        s = s + X[:, c] * X[:, c]
+    return s
+
+
+def _acc(start, values, a, b):
+    """``start + values[a] + ... + values[b - 1]``, added one after the other (as a per-tick sum)."""
+    for v in values[a:b].tolist():
+        start += v
+    return start
+
+
 def _trend(y, dt):
     """Least-squares slope (per second) and R^2 of ``y`` sampled every ``dt``."""
     y = np.asarray(y, float)
@@ -114,32 +131,59 @@ class DivergenceMonitor:
         self.fired = None
 
     def on_tick(self, k, t, row, timing):
-        if row[self.i_phase] < 2:
-            return
-        des = row[self.i_des]
-        self._des2_total += float(des @ des)
-        self._n_total += 1
-        if self.i_meas is not None:
-            e = row[self.i_meas] - des
-            self._e2 += float(e @ e)
-        if self.i_gim:
-            g = row[self.i_gim]
-            self._g2 += float(g @ g)
-            w = row[self.i_w]
-            self._w2 += float(w @ w)
-        self._k += 1
-        if self._k < self.block_n:
-            return
-        n = self._k
-        self._k = 0
-        if self.i_whl:
-            self.whl.append(np.abs(row[self.i_whl] - self.wheel_target))
-        self.err.append(np.sqrt(self._e2 / (3 * n)))
-        g_rms = np.sqrt(self._g2 / (max(1, len(self.i_gim)) * n))
-        self.gim.append(g_rms / max(np.sqrt(self._w2 / (3 * n)), self.s.min_rate_rad_s))
-        self.gim_rms = g_rms
-        self._e2 = self._g2 = self._w2 = 0.0
-        self._check(t)
+        """The Python loop's per-tick callback: :meth:`on_block` of one row (one definition of the
+        check; raises the fault)."""
+        hit = self.on_block(k, row[None])
+        if hit is not None:
+            raise hit[1]
+
+    def on_block(self, k0, rows):
+        """The check over a block of logged rows ``rows (m, columns)`` (the compiled bench loop's
+        block end; ticks ``k0 ..``): ``(row index, RenderingDiverged)`` of the first tick it fires
+        at, or None. The same sums as tick by tick, for any partition into blocks: the per-row
+        squares are elementwise (``x0 x0 + x1 x1 + ...`` in column order) and the running sums
+        are added row after row (Python floats), so the compiled loop's 1000-row
+        blocks and the Python loop's one-row blocks fire at the same tick with the same message.
+        Costs ~0.3 us a row (12 us a row as a Python call per tick)."""
+        live = np.flatnonzero(rows[:, self.i_phase] >= 2)
+        if live.size == 0:
+            return None
+        R = rows[live]
+        des = R[:, self.i_des]
+        des2 = _sq(des)
+        e2 = _sq(R[:, self.i_meas] - des) if self.i_meas is not None else None
+        g2 = _sq(R[:, self.i_gim]) if self.i_gim else None
+        w2 = _sq(R[:, self.i_w]) if self.i_gim else None
+        m = live.size
+        a = 0
+        while a < m:
+            b = min(m, a + self.block_n - self._k)          # the rows up to the next block end
+            self._des2_total = _acc(self._des2_total, des2, a, b)
+            self._n_total += b - a
+            if e2 is not None:
+                self._e2 = _acc(self._e2, e2, a, b)
+            if g2 is not None:
+                self._g2 = _acc(self._g2, g2, a, b)
+                self._w2 = _acc(self._w2, w2, a, b)
+            self._k += b - a
+            if self._k < self.block_n:
+                return None
+            row = R[b - 1]
+            n = self._k
+            self._k = 0
+            if self.i_whl:
+                self.whl.append(np.abs(row[self.i_whl] - self.wheel_target))
+            self.err.append(np.sqrt(self._e2 / (3 * n)))
+            g_rms = np.sqrt(self._g2 / (max(1, len(self.i_gim)) * n))
+            self.gim.append(g_rms / max(np.sqrt(self._w2 / (3 * n)), self.s.min_rate_rad_s))
+            self.gim_rms = g_rms
+            self._e2 = self._g2 = self._w2 = 0.0
+            try:
+                self._check(float(row[0]))
+            except RenderingDiverged as exc:
+                return int(live[b - 1]), exc
+            a = b
+        return None
 
     def _growth(self, values):
         if len(values) < values.maxlen:

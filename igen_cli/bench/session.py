@@ -205,8 +205,10 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
                                   ctrl.wheel_target, ctrl.max_speed, tree.motors,
                                   "tau_true_" if sim is not None else "tau_ft_" if ft is not None else None,
                                   reference="tau_des_" if mode == "render" else "tau_model_")
+    # the monitor first in every Python tick; the compiled blocks run it at their ends (on_block)
+    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block,
+                                  watch.on_block if watch else None, on_tick)
     on_tick = _chain(watch.on_tick if watch else None, on_tick)
-    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block)
     if on_block is not None and fast is None:
         from .fastloop import block_check_as_tick
         on_tick = block_check_as_tick(on_block, on_tick)
@@ -229,7 +231,7 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
 LOOPS = ("auto", "compiled", "python")
 
 
-def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog, on_block=None):
+def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog, on_block=None, monitor=None, replay=None):
     """``(FastBench or None, note)``: the compiled loop when ``loop`` allows it and the session
     can run on it (:func:`~igen_cli.bench.fastloop.fast_loop_unsupported`), else why not."""
     import os
@@ -244,7 +246,9 @@ def _fast_bench(loop, clock, sim, imu, motors, ft, ctrl, watchdog, on_block=None
         if choice == "compiled":
             raise IgenError(f"the compiled bench loop cannot run this session: {why} (use --loop auto or python)")
         return None, f"python loop: {why}"
-    return FastBench(sim, imu, motors, ft, ctrl, watchdog, on_block=on_block), "compiled blocks of ticks (virtual clock, sim bench)"
+    kw = {} if monitor is None else {"monitor": monitor, "replay": replay}
+    return (FastBench(sim, imu, motors, ft, ctrl, watchdog, on_block=on_block, **kw),
+            "compiled blocks of ticks (virtual clock, sim bench)")
 
 
 def plant_config(device, cfg, plant) -> dict:
