@@ -91,28 +91,35 @@ def _views(buf, nb, N):
 # model kernels, one state each
 
 
-def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, row,
-                R, t, com, axis, origin, inertia):
-    """``dynamics.kinematics`` at the state ``Q[row]``."""
-    nb = parent.shape[0]
+def _kinematics(ti, tf, Q, row, buf):
+    """``dynamics.kinematics`` at the state ``Q[row]``.
+
+    From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
+    ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
+    costs an NRT reference-count pair (~15 ns) per call."""
+    nb = ti.shape[1]
+    tC0, tI0, tA0, tO0 = 2 * nb, 5 * nb, 14 * nb, 17 * nb     # the packed tree's blocks (layout.pack)
+    oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
+    oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
+    oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
     for a in range(9):
-        R[a] = 0.0
-        inertia[a] = inertia0[a]
-    R[0] = 1.0
-    R[4] = 1.0
-    R[8] = 1.0
+        buf[oR + a] = 0.0
+        buf[oIn + a] = tf[tI0 + a]
+    buf[oR] = 1.0
+    buf[oR + 4] = 1.0
+    buf[oR + 8] = 1.0
     for a in range(3):
-        t[a] = 0.0
-        axis[a] = 0.0
-        origin[a] = 0.0
-        com[a] = com0[a]
+        buf[oT + a] = 0.0
+        buf[oA + a] = 0.0
+        buf[oO + a] = 0.0
+        buf[oC + a] = tf[tC0 + a]
     for i in range(1, nb):
-        p = parent[i]
+        p = ti[0, i]
         i3, i9, p3, p9 = 3 * i, 9 * i, 3 * p, 9 * p
-        s = ratio[i] * Q[row, motor[i]]
+        s = tf[i] * Q[row, ti[1, i]]
         sn = np.sin(s)
         cc = 1.0 - np.cos(s)
-        x, y, z = axis0[i3], axis0[i3 + 1], axis0[i3 + 2]
+        x, y, z = tf[tA0 + i3], tf[tA0 + i3 + 1], tf[tA0 + i3 + 2]
         n2 = x * x + y * y + z * z
         # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, with K K = a a^T - |a|^2 I
         e00 = 1.0 + cc * (x * x - n2)
@@ -124,131 +131,143 @@ def _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin
         e20 = -sn * y + cc * x * z
         e12 = -sn * x + cc * y * z
         e21 = sn * x + cc * y * z
-        o0, o1, o2 = origin0[i3], origin0[i3 + 1], origin0[i3 + 2]
+        o0, o1, o2 = tf[tO0 + i3], tf[tO0 + i3 + 1], tf[tO0 + i3 + 2]
         d0 = o0 - (e00 * o0 + e01 * o1 + e02 * o2)
         d1 = o1 - (e10 * o0 + e11 * o1 + e12 * o2)
         d2 = o2 - (e20 * o0 + e21 * o1 + e22 * o2)
         for a in range(3):
-            r0, r1, r2 = R[p9 + 3 * a], R[p9 + 3 * a + 1], R[p9 + 3 * a + 2]
-            R[i9 + 3 * a] = r0 * e00 + r1 * e10 + r2 * e20
-            R[i9 + 3 * a + 1] = r0 * e01 + r1 * e11 + r2 * e21
-            R[i9 + 3 * a + 2] = r0 * e02 + r1 * e12 + r2 * e22
-            t[i3 + a] = r0 * d0 + r1 * d1 + r2 * d2 + t[p3 + a]
-            axis[i3 + a] = r0 * x + r1 * y + r2 * z
-            origin[i3 + a] = r0 * o0 + r1 * o1 + r2 * o2 + t[p3 + a]
-        c0, c1, c2 = com0[i3], com0[i3 + 1], com0[i3 + 2]
+            r0, r1, r2 = buf[oR + p9 + 3 * a], buf[oR + p9 + 3 * a + 1], buf[oR + p9 + 3 * a + 2]
+            buf[oR + i9 + 3 * a] = r0 * e00 + r1 * e10 + r2 * e20
+            buf[oR + i9 + 3 * a + 1] = r0 * e01 + r1 * e11 + r2 * e21
+            buf[oR + i9 + 3 * a + 2] = r0 * e02 + r1 * e12 + r2 * e22
+            buf[oT + i3 + a] = r0 * d0 + r1 * d1 + r2 * d2 + buf[oT + p3 + a]
+            buf[oA + i3 + a] = r0 * x + r1 * y + r2 * z
+            buf[oO + i3 + a] = r0 * o0 + r1 * o1 + r2 * o2 + buf[oT + p3 + a]
+        c0, c1, c2 = tf[tC0 + i3], tf[tC0 + i3 + 1], tf[tC0 + i3 + 2]
         for a in range(3):
-            com[i3 + a] = R[i9 + 3 * a] * c0 + R[i9 + 3 * a + 1] * c1 + R[i9 + 3 * a + 2] * c2 + t[i3 + a]
-        if has_inertia[i]:
+            buf[oC + i3 + a] = buf[oR + i9 + 3 * a] * c0 + buf[oR + i9 + 3 * a + 1] * c1 + buf[oR + i9 + 3 * a + 2] * c2 + buf[oT + i3 + a]
+        if ti[3, i]:
             for a in range(3):       # inertia = R I0 R^T
-                r0, r1, r2 = R[i9 + 3 * a], R[i9 + 3 * a + 1], R[i9 + 3 * a + 2]
-                q0 = r0 * inertia0[i9] + r1 * inertia0[i9 + 3] + r2 * inertia0[i9 + 6]
-                q1 = r0 * inertia0[i9 + 1] + r1 * inertia0[i9 + 4] + r2 * inertia0[i9 + 7]
-                q2 = r0 * inertia0[i9 + 2] + r1 * inertia0[i9 + 5] + r2 * inertia0[i9 + 8]
+                r0, r1, r2 = buf[oR + i9 + 3 * a], buf[oR + i9 + 3 * a + 1], buf[oR + i9 + 3 * a + 2]
+                q0 = r0 * tf[tI0 + i9] + r1 * tf[tI0 + i9 + 3] + r2 * tf[tI0 + i9 + 6]
+                q1 = r0 * tf[tI0 + i9 + 1] + r1 * tf[tI0 + i9 + 4] + r2 * tf[tI0 + i9 + 7]
+                q2 = r0 * tf[tI0 + i9 + 2] + r1 * tf[tI0 + i9 + 5] + r2 * tf[tI0 + i9 + 8]
                 for c in range(a, 3):
-                    v = q0 * R[i9 + 3 * c] + q1 * R[i9 + 3 * c + 1] + q2 * R[i9 + 3 * c + 2]
-                    inertia[i9 + 3 * a + c] = v
-                    inertia[i9 + 3 * c + a] = v
+                    v = q0 * buf[oR + i9 + 3 * c] + q1 * buf[oR + i9 + 3 * c + 1] + q2 * buf[oR + i9 + 3 * c + 2]
+                    buf[oIn + i9 + 3 * a + c] = v
+                    buf[oIn + i9 + 3 * c + a] = v
         else:
             for a in range(9):
-                inertia[i9 + a] = 0.0
+                buf[oIn + i9 + a] = 0.0
 
 
-def _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
-                 ms, hs, Js, v0, L, H, P, M):
-    """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree."""
-    nb = parent.shape[0]
-    N = P.shape[0] // 3
+def _mass_matrix(ti, tf, buf, N):
+    """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree.
+
+    From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
+    ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
+    costs an NRT reference-count pair (~15 ns) per call."""
+    nb = ti.shape[1]
+    oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
+    oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
+    oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
+    oP = oM + N * N
     # own mass, first moment and inertia about the frame origin of every body ...
     for i in range(nb):
         i3, i9 = 3 * i, 9 * i
-        m = mass[i]
-        cx, cy, cz = com[i3], com[i3 + 1], com[i3 + 2]
-        ms[i] = m
-        hs[i3], hs[i3 + 1], hs[i3 + 2] = m * cx, m * cy, m * cz
+        m = tf[nb + i]
+        cx, cy, cz = buf[oC + i3], buf[oC + i3 + 1], buf[oC + i3 + 2]
+        buf[oMs + i] = m
+        buf[oHs + i3], buf[oHs + i3 + 1], buf[oHs + i3 + 2] = m * cx, m * cy, m * cz
         c2 = cx * cx + cy * cy + cz * cz
-        Js[i9] = inertia[i9] + m * (c2 - cx * cx)
-        Js[i9 + 4] = inertia[i9 + 4] + m * (c2 - cy * cy)
-        Js[i9 + 8] = inertia[i9 + 8] + m * (c2 - cz * cz)
-        v = inertia[i9 + 1] - m * cx * cy
-        Js[i9 + 1], Js[i9 + 3] = v, v
-        v = inertia[i9 + 2] - m * cx * cz
-        Js[i9 + 2], Js[i9 + 6] = v, v
-        v = inertia[i9 + 5] - m * cy * cz
-        Js[i9 + 5], Js[i9 + 7] = v, v
+        buf[oJs + i9] = buf[oIn + i9] + m * (c2 - cx * cx)
+        buf[oJs + i9 + 4] = buf[oIn + i9 + 4] + m * (c2 - cy * cy)
+        buf[oJs + i9 + 8] = buf[oIn + i9 + 8] + m * (c2 - cz * cz)
+        v = buf[oIn + i9 + 1] - m * cx * cy
+        buf[oJs + i9 + 1], buf[oJs + i9 + 3] = v, v
+        v = buf[oIn + i9 + 2] - m * cx * cz
+        buf[oJs + i9 + 2], buf[oJs + i9 + 6] = v, v
+        v = buf[oIn + i9 + 5] - m * cy * cz
+        buf[oJs + i9 + 5], buf[oJs + i9 + 7] = v, v
     # ... summed over subtrees (a child comes after its parent)
     for i in range(nb - 1, 0, -1):
-        p = parent[i]
-        ms[p] += ms[i]
+        p = ti[0, i]
+        buf[oMs + p] += buf[oMs + i]
         for a in range(3):
-            hs[3 * p + a] += hs[3 * i + a]
+            buf[oHs + 3 * p + a] += buf[oHs + 3 * i + a]
         for a in range(9):
-            Js[9 * p + a] += Js[9 * i + a]
+            buf[oJs + 9 * p + a] += buf[oJs + 9 * i + a]
     # momentum of each joint's subtree for a unit joint rate (velocity field v(x) = v0 + a x x,
     # v0 = o x a): linear L = m v0 + a x h, angular about the origin H = J a + h x v0
     for j in range(1, nb):
         j3, j9 = 3 * j, 9 * j
-        ax, ay, az = axis[j3], axis[j3 + 1], axis[j3 + 2]
-        ox, oy, oz = origin[j3], origin[j3 + 1], origin[j3 + 2]
+        ax, ay, az = buf[oA + j3], buf[oA + j3 + 1], buf[oA + j3 + 2]
+        ox, oy, oz = buf[oO + j3], buf[oO + j3 + 1], buf[oO + j3 + 2]
         vx, vy, vz = oy * az - oz * ay, oz * ax - ox * az, ox * ay - oy * ax
-        v0[j3], v0[j3 + 1], v0[j3 + 2] = vx, vy, vz
-        m = ms[j]
-        hx, hy, hz = hs[j3], hs[j3 + 1], hs[j3 + 2]
-        L[j3] = m * vx + (ay * hz - az * hy)
-        L[j3 + 1] = m * vy + (az * hx - ax * hz)
-        L[j3 + 2] = m * vz + (ax * hy - ay * hx)
-        H[j3] = Js[j9] * ax + Js[j9 + 1] * ay + Js[j9 + 2] * az + (hy * vz - hz * vy)
-        H[j3 + 1] = Js[j9 + 3] * ax + Js[j9 + 4] * ay + Js[j9 + 5] * az + (hz * vx - hx * vz)
-        H[j3 + 2] = Js[j9 + 6] * ax + Js[j9 + 7] * ay + Js[j9 + 8] * az + (hx * vy - hy * vx)
+        buf[oV0 + j3], buf[oV0 + j3 + 1], buf[oV0 + j3 + 2] = vx, vy, vz
+        m = buf[oMs + j]
+        hx, hy, hz = buf[oHs + j3], buf[oHs + j3 + 1], buf[oHs + j3 + 2]
+        buf[oL + j3] = m * vx + (ay * hz - az * hy)
+        buf[oL + j3 + 1] = m * vy + (az * hx - ax * hz)
+        buf[oL + j3 + 2] = m * vz + (ax * hy - ay * hx)
+        buf[oH + j3] = buf[oJs + j9] * ax + buf[oJs + j9 + 1] * ay + buf[oJs + j9 + 2] * az + (hy * vz - hz * vy)
+        buf[oH + j3 + 1] = buf[oJs + j9 + 3] * ax + buf[oJs + j9 + 4] * ay + buf[oJs + j9 + 5] * az + (hz * vx - hx * vz)
+        buf[oH + j3 + 2] = buf[oJs + j9 + 6] * ax + buf[oJs + j9 + 7] * ay + buf[oJs + j9 + 8] * az + (hx * vy - hy * vx)
     for a in range(N * N):
-        M[a] = 0.0
+        buf[oM + a] = 0.0
     # frame columns: the twists e_k through the origin, whose subtree is the whole device;
     # P (column c at [3c:3c+3]) is each column's linear momentum, e_k x h here
-    hx, hy, hz = hs[0], hs[1], hs[2]
+    hx, hy, hz = buf[oHs + 0], buf[oHs + 1], buf[oHs + 2]
     for a in range(3):
         for c in range(3):
-            M[a * N + c] = Js[3 * a + c]
-    P[0], P[1], P[2] = 0.0, -hz, hy
-    P[3], P[4], P[5] = hz, 0.0, -hx
-    P[6], P[7], P[8] = -hy, hx, 0.0
+            buf[oM + a * N + c] = buf[oJs + 3 * a + c]
+    buf[oP + 0], buf[oP + 1], buf[oP + 2] = 0.0, -hz, hy
+    buf[oP + 3], buf[oP + 4], buf[oP + 5] = hz, 0.0, -hx
+    buf[oP + 6], buf[oP + 7], buf[oP + 8] = -hy, hx, 0.0
     for a in range(9, 3 * N):
-        P[a] = 0.0
+        buf[oP + a] = 0.0
     # joint columns, summed onto the motors through the coupling
     for j in range(1, nb):
         j3 = 3 * j
-        cj = 3 + motor[j]
-        rj = ratio[j]
-        Hx, Hy, Hz, Lx, Ly, Lz = H[j3], H[j3 + 1], H[j3 + 2], L[j3], L[j3 + 1], L[j3 + 2]
-        M[cj] += rj * Hx
-        M[N + cj] += rj * Hy
-        M[2 * N + cj] += rj * Hz
-        P[3 * cj] += rj * Lx
-        P[3 * cj + 1] += rj * Ly
-        P[3 * cj + 2] += rj * Lz
+        cj = 3 + ti[1, j]
+        rj = tf[j]
+        Hx, Hy, Hz, Lx, Ly, Lz = buf[oH + j3], buf[oH + j3 + 1], buf[oH + j3 + 2], buf[oL + j3], buf[oL + j3 + 1], buf[oL + j3 + 2]
+        buf[oM + cj] += rj * Hx
+        buf[oM + N + cj] += rj * Hy
+        buf[oM + 2 * N + cj] += rj * Hz
+        buf[oP + 3 * cj] += rj * Lx
+        buf[oP + 3 * cj + 1] += rj * Ly
+        buf[oP + 3 * cj + 2] += rj * Lz
         i = j
         while i > 0:              # j's ancestors, j included
             i3 = 3 * i
-            ci = 3 + motor[i]
-            val = ratio[i] * rj * (axis[i3] * Hx + axis[i3 + 1] * Hy + axis[i3 + 2] * Hz
-                                   + v0[i3] * Lx + v0[i3 + 1] * Ly + v0[i3 + 2] * Lz)
-            M[ci * N + cj] += val
+            ci = 3 + ti[1, i]
+            val = tf[i] * rj * (buf[oA + i3] * Hx + buf[oA + i3 + 1] * Hy + buf[oA + i3 + 2] * Hz
+                                   + buf[oV0 + i3] * Lx + buf[oV0 + i3 + 1] * Ly + buf[oV0 + i3 + 2] * Lz)
+            buf[oM + ci * N + cj] += val
             if i != j:
-                M[cj * N + ci] += val
-            i = parent[i]
+                buf[oM + cj * N + ci] += val
+            i = ti[0, i]
     # translational energy about the system centre of mass: - P^T P / m
     for i in range(N):
-        px, py, pz = P[3 * i], P[3 * i + 1], P[3 * i + 2]
+        px, py, pz = buf[oP + 3 * i], buf[oP + 3 * i + 1], buf[oP + 3 * i + 2]
         for c in range(i, N):
-            v = M[i * N + c] - (px * P[3 * c] + py * P[3 * c + 1] + pz * P[3 * c + 2]) / mtot
-            M[i * N + c] = v
-            M[c * N + i] = v
+            v = buf[oM + i * N + c] - (px * buf[oP + 3 * c] + py * buf[oP + 3 * c + 1] + pz * buf[oP + 3 * c + 2]) / tf[20 * nb + 9]
+            buf[oM + i * N + c] = v
+            buf[oM + c * N + i] = v
 
 
-def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                  OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, w, dw, ao, ac, F, Nm, TAU, kt):
+def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, kt):
     """``dynamics.inverse_dynamics`` at state ``row`` of the arrays, into ``TAU[kt]``; with
-    ``with_acc`` false the accelerations are taken as zero (the velocity terms)."""
-    nb, N = parent.shape[0], TAU.shape[1]
+    ``with_acc`` false the accelerations are taken as zero (the velocity terms).
+
+    From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
+    ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
+    costs an NRT reference-count pair (~15 ns) per call."""
+    nb, N = ti.shape[1], TAU.shape[1]
+    oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
+    oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
+    oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -256,85 +275,86 @@ def _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, i
         i3 = 3 * i
         if i == 0:
             for a in range(3):
-                w[a] = OMEGA[row, a]
-                dw[a] = DOMEGA[row, a] if with_acc else 0.0
-                ao[a] = 0.0
+                buf[oW + a] = OMEGA[row, a]
+                buf[oDw + a] = DOMEGA[row, a] if with_acc else 0.0
+                buf[oAo + a] = 0.0
         else:
-            p3 = 3 * parent[i]
-            rate = ratio[i] * QDOT[row, motor[i]]
-            acc = ratio[i] * QDDOT[row, motor[i]] if with_acc else 0.0
-            ax, ay, az = axis[i3], axis[i3 + 1], axis[i3 + 2]
-            wx, wy, wz = w[p3], w[p3 + 1], w[p3 + 2]
-            w[i3] = wx + ax * rate
-            w[i3 + 1] = wy + ay * rate
-            w[i3 + 2] = wz + az * rate
-            ex, ey, ez = dw[p3], dw[p3 + 1], dw[p3 + 2]
-            dw[i3] = ex + (wy * az - wz * ay) * rate + ax * acc
-            dw[i3 + 1] = ey + (wz * ax - wx * az) * rate + ay * acc
-            dw[i3 + 2] = ez + (wx * ay - wy * ax) * rate + az * acc
-            rx, ry, rz = origin[i3] - origin[p3], origin[i3 + 1] - origin[p3 + 1], origin[i3 + 2] - origin[p3 + 2]
+            p3 = 3 * ti[0, i]
+            rate = tf[i] * QDOT[row, ti[1, i]]
+            acc = tf[i] * QDDOT[row, ti[1, i]] if with_acc else 0.0
+            ax, ay, az = buf[oA + i3], buf[oA + i3 + 1], buf[oA + i3 + 2]
+            wx, wy, wz = buf[oW + p3], buf[oW + p3 + 1], buf[oW + p3 + 2]
+            buf[oW + i3] = wx + ax * rate
+            buf[oW + i3 + 1] = wy + ay * rate
+            buf[oW + i3 + 2] = wz + az * rate
+            ex, ey, ez = buf[oDw + p3], buf[oDw + p3 + 1], buf[oDw + p3 + 2]
+            buf[oDw + i3] = ex + (wy * az - wz * ay) * rate + ax * acc
+            buf[oDw + i3 + 1] = ey + (wz * ax - wx * az) * rate + ay * acc
+            buf[oDw + i3 + 2] = ez + (wx * ay - wy * ax) * rate + az * acc
+            rx, ry, rz = buf[oO + i3] - buf[oO + p3], buf[oO + i3 + 1] - buf[oO + p3 + 1], buf[oO + i3 + 2] - buf[oO + p3 + 2]
             ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-            ao[i3] = ao[p3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
-            ao[i3 + 1] = ao[p3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
-            ao[i3 + 2] = ao[p3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
-        m = mass[i]
+            buf[oAo + i3] = buf[oAo + p3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            buf[oAo + i3 + 1] = buf[oAo + p3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            buf[oAo + i3 + 2] = buf[oAo + p3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+        m = tf[nb + i]
         if m != 0.0:
-            wx, wy, wz = w[i3], w[i3 + 1], w[i3 + 2]
-            ex, ey, ez = dw[i3], dw[i3 + 1], dw[i3 + 2]
-            rx, ry, rz = com[i3] - origin[i3], com[i3 + 1] - origin[i3 + 1], com[i3 + 2] - origin[i3 + 2]
+            wx, wy, wz = buf[oW + i3], buf[oW + i3 + 1], buf[oW + i3 + 2]
+            ex, ey, ez = buf[oDw + i3], buf[oDw + i3 + 1], buf[oDw + i3 + 2]
+            rx, ry, rz = buf[oC + i3] - buf[oO + i3], buf[oC + i3 + 1] - buf[oO + i3 + 1], buf[oC + i3 + 2] - buf[oO + i3 + 2]
             ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
-            ac[i3] = ao[i3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
-            ac[i3 + 1] = ao[i3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
-            ac[i3 + 2] = ao[i3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
-            s0 += m * ac[i3]
-            s1 += m * ac[i3 + 1]
-            s2 += m * ac[i3 + 2]
+            buf[oAc + i3] = buf[oAo + i3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
+            buf[oAc + i3 + 1] = buf[oAo + i3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
+            buf[oAc + i3 + 2] = buf[oAo + i3 + 2] + (ex * ry - ey * rx) + (wx * uy - wy * ux)
+            s0 += m * buf[oAc + i3]
+            s1 += m * buf[oAc + i3 + 1]
+            s2 += m * buf[oAc + i3 + 2]
     # acceleration of the frame origin that keeps the system centre of mass fixed
+    mtot = tf[20 * nb + 9]
     g0, g1, g2 = -s0 / mtot, -s1 / mtot, -s2 / mtot
     # d'Alembert wrench of each body about the frame origin: force F, moment Nm
     for i in range(nb):
         i3, i9 = 3 * i, 9 * i
-        if not active[i]:
+        if not ti[2, i]:
             for a in range(3):
-                F[i3 + a] = 0.0
-                Nm[i3 + a] = 0.0
+                buf[oF + i3 + a] = 0.0
+                buf[oNm + i3 + a] = 0.0
             continue
-        m = mass[i]
+        m = tf[nb + i]
         f0, f1, f2 = 0.0, 0.0, 0.0
         if m != 0.0:
-            f0, f1, f2 = m * (ac[i3] + g0), m * (ac[i3 + 1] + g1), m * (ac[i3 + 2] + g2)
-        wx, wy, wz = w[i3], w[i3 + 1], w[i3 + 2]
-        ex, ey, ez = dw[i3], dw[i3 + 1], dw[i3 + 2]
-        I0, I1, I2, I3, I4, I5, I6, I7, I8 = (inertia[i9], inertia[i9 + 1], inertia[i9 + 2], inertia[i9 + 3],
-                                              inertia[i9 + 4], inertia[i9 + 5], inertia[i9 + 6],
-                                              inertia[i9 + 7], inertia[i9 + 8])
+            f0, f1, f2 = m * (buf[oAc + i3] + g0), m * (buf[oAc + i3 + 1] + g1), m * (buf[oAc + i3 + 2] + g2)
+        wx, wy, wz = buf[oW + i3], buf[oW + i3 + 1], buf[oW + i3 + 2]
+        ex, ey, ez = buf[oDw + i3], buf[oDw + i3 + 1], buf[oDw + i3 + 2]
+        I0, I1, I2, I3, I4, I5, I6, I7, I8 = (buf[oIn + i9], buf[oIn + i9 + 1], buf[oIn + i9 + 2], buf[oIn + i9 + 3],
+                                              buf[oIn + i9 + 4], buf[oIn + i9 + 5], buf[oIn + i9 + 6],
+                                              buf[oIn + i9 + 7], buf[oIn + i9 + 8])
         h0 = I0 * wx + I1 * wy + I2 * wz
         h1 = I3 * wx + I4 * wy + I5 * wz
         h2 = I6 * wx + I7 * wy + I8 * wz
-        cx, cy, cz = com[i3], com[i3 + 1], com[i3 + 2]
-        F[i3], F[i3 + 1], F[i3 + 2] = f0, f1, f2
-        Nm[i3] = I0 * ex + I1 * ey + I2 * ez + (wy * h2 - wz * h1) + (cy * f2 - cz * f1)
-        Nm[i3 + 1] = I3 * ex + I4 * ey + I5 * ez + (wz * h0 - wx * h2) + (cz * f0 - cx * f2)
-        Nm[i3 + 2] = I6 * ex + I7 * ey + I8 * ez + (wx * h1 - wy * h0) + (cx * f1 - cy * f0)
+        cx, cy, cz = buf[oC + i3], buf[oC + i3 + 1], buf[oC + i3 + 2]
+        buf[oF + i3], buf[oF + i3 + 1], buf[oF + i3 + 2] = f0, f1, f2
+        buf[oNm + i3] = I0 * ex + I1 * ey + I2 * ez + (wy * h2 - wz * h1) + (cy * f2 - cz * f1)
+        buf[oNm + i3 + 1] = I3 * ex + I4 * ey + I5 * ez + (wz * h0 - wx * h2) + (cz * f0 - cx * f2)
+        buf[oNm + i3 + 2] = I6 * ex + I7 * ey + I8 * ez + (wx * h1 - wy * h0) + (cx * f1 - cy * f0)
     # projection on the partial velocities: subtree wrench sums, leaves to root; a joint's
     # generalized force is its axis . (subtree moment about its origin)
     for c in range(3, N):
         TAU[kt, c] = 0.0
     for i in range(nb - 1, 0, -1):
-        i3, p3 = 3 * i, 3 * parent[i]
-        ax, ay, az = axis[i3], axis[i3 + 1], axis[i3 + 2]
-        ox, oy, oz = origin[i3], origin[i3 + 1], origin[i3 + 2]
-        fx, fy, fz = F[i3], F[i3 + 1], F[i3 + 2]
-        nx, ny, nz = Nm[i3], Nm[i3 + 1], Nm[i3 + 2]
-        TAU[kt, 3 + motor[i]] += ratio[i] * (ax * (nx - (oy * fz - oz * fy)) + ay * (ny - (oz * fx - ox * fz))
+        i3, p3 = 3 * i, 3 * ti[0, i]
+        ax, ay, az = buf[oA + i3], buf[oA + i3 + 1], buf[oA + i3 + 2]
+        ox, oy, oz = buf[oO + i3], buf[oO + i3 + 1], buf[oO + i3 + 2]
+        fx, fy, fz = buf[oF + i3], buf[oF + i3 + 1], buf[oF + i3 + 2]
+        nx, ny, nz = buf[oNm + i3], buf[oNm + i3 + 1], buf[oNm + i3 + 2]
+        TAU[kt, 3 + ti[1, i]] += tf[i] * (ax * (nx - (oy * fz - oz * fy)) + ay * (ny - (oz * fx - ox * fz))
                                              + az * (nz - (ox * fy - oy * fx)))
-        F[p3] += fx
-        F[p3 + 1] += fy
-        F[p3 + 2] += fz
-        Nm[p3] += nx
-        Nm[p3 + 1] += ny
-        Nm[p3 + 2] += nz
-    TAU[kt, 0], TAU[kt, 1], TAU[kt, 2] = Nm[0], Nm[1], Nm[2]
+        buf[oF + p3] += fx
+        buf[oF + p3 + 1] += fy
+        buf[oF + p3 + 2] += fz
+        buf[oNm + p3] += nx
+        buf[oNm + p3 + 1] += ny
+        buf[oNm + p3 + 2] += nz
+    TAU[kt, 0], TAU[kt, 1], TAU[kt, 2] = buf[oNm + 0], buf[oNm + 1], buf[oNm + 2]
 
 
 def _measure(a00, a01, a02, a11, a12, a22):
@@ -479,12 +499,14 @@ def _law(M, b, Ia, sr, OMEGA, DOMEGA, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
 
 
 # --------------------------------------------------------------------------------------------------
-# row loops and entry points, each compiled for one signature. The tree goes in as 11 arrays
-# ("tree args": parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-# origin0; flat, float64 or int64), all views of one int and one float array (see layout.pack) so that
-# the one-state entry points can take the two packed arrays instead: each argument of a call from
-# Python costs time. The one kernel meant for other compiled code is the public forward_rows (see
-# FastDynamics.kernel); everything with a leading underscore is private to the compiled package.
+# row loops and entry points, each compiled for one signature. The per-state kernels read the packed
+# tree ``ti, tf`` (layout.pack) and the scratch ``buf`` by offsets; the row loops and the one-state
+# entry points take the two packed arrays (each argument of a call from Python costs time, each array
+# view made inside a compiled call an NRT reference-count pair). The older entry points taking the 11
+# "tree args" (parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0,
+# views of the packed arrays; :func:`_unpack`) still work: they pack them again (:func:`_repack`).
+# The one kernel meant for other compiled code is the public forward_rows (see FastDynamics.kernel);
+# everything with a leading underscore is private to the compiled package.
 
 def _sr(ti, tf):
     """The singularity-robust inverse's ``[sr_threshold, sr_damping]``: the two floats after the
@@ -502,22 +524,42 @@ def _unpack(ti, tf):
             tf[20 * nb:20 * nb + 9].reshape((3, 3)))
 
 
-def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                 origin0, Ia, sr, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
+def _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia, sr):
+    """The packed ``(ti, tf)`` of tree args (the inverse of :func:`_unpack`, with ``sr``): what the
+    entry points taking tree args hand to the kernels."""
+    nb = parent.shape[0]
+    ti = np.empty((4, nb), dtype=np.int64)
+    tf = np.empty(20 * nb + 12)
+    for i in range(nb):
+        ti[0, i], ti[1, i], ti[2, i], ti[3, i] = parent[i], motor[i], active[i], has_inertia[i]
+        tf[i], tf[nb + i] = ratio[i], mass[i]
+    for a in range(3 * nb):
+        tf[2 * nb + a], tf[14 * nb + a], tf[17 * nb + a] = com0[a], axis0[a], origin0[a]
+    for a in range(9 * nb):
+        tf[5 * nb + a] = inertia0[a]
+    for a in range(3):
+        for c in range(3):
+            tf[20 * nb + 3 * a + c] = Ia[a, c]
+    tf[20 * nb + 9], tf[20 * nb + 10], tf[20 * nb + 11] = mtot, sr[0], sr[1]
+    return ti, tf
+
+
+def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
     """The rendering law at every row of the state arrays, into the same rows of the outputs."""
-    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
-     b) = _views(buf, nb, n + 3)
+    nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
+    N = n + 3
+    oM = 70 * nb                               # M and the velocity terms b in the scratch (_views)
+    M = buf[oM:oM + N * N]
+    b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
+    Ia = tf[20 * nb:20 * nb + 9].reshape((3, 3))
+    sr = tf[20 * nb + 10:20 * nb + 12]
     GRAM = np.empty((B, 6))
     # kinematics -> M -> bias, as in forward_rows: kept inline on purpose; one shared helper taking
     # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
     for k in range(B):
-        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
-                    R, t, com, axis, origin, inertia)
-        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
-                     ms, hs, Js, v0, L, H, P, M)
-        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
+        _kinematics(ti, tf, Q, k, buf)
+        _mass_matrix(ti, tf, buf, N)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
         _law(M, b, Ia, sr, OMEGA, DOMEGA, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
     # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
     # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
@@ -525,51 +567,54 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
         MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
 
 
+def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
+                 origin0, Ia, sr, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
+    """:func:`_packed_rows` from tree args (the older entry point)."""
+    ti, tf = _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia, sr)
+    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE)
+
+
+def _packed_inverse_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
+    """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
+    for k in range(Q.shape[0]):
+        _kinematics(ti, tf, Q, k, buf)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, True, k, TAU, k)
+
+
 def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
                            axis0, origin0, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
-    """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
-    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
-     b) = _views(buf, nb, n + 3)
-    for k in range(B):
-        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
-                    R, t, com, axis, origin, inertia)
-        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                      OMEGA, QDOT, DOMEGA, QDDOT, True, k, w, dw, ao, ac, F, Nm, TAU, k)
+    """:func:`_packed_inverse_rows` from tree args (the older entry point)."""
+    ti, tf = _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0,
+                     np.zeros((3, 3)), np.zeros(2))
+    _packed_inverse_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU)
 
 
 def _render_one(ti, tf, q, omega, q_dot, domega, buf):
     """One state from the packed tree; returns ``[q_ddot (n), tau_m (n), tau_des (3), measure]`` as
-    one array (one array to box instead of three)."""
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    one array (one array to box instead of three). ``x[None, :]`` rather than ``reshape`` for the
+    one-row views: a reshape calls a C helper (~25 ns each)."""
     n = q.shape[0]
     out = np.empty(2 * n + 4)
-    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                 origin0, Ia, _sr(ti, tf), q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
-                 domega.reshape((1, 3)), buf, out[0:n].reshape((1, n)), out[n:2 * n].reshape((1, n)),
-                 out[2 * n:2 * n + 3].reshape((1, 3)), out[2 * n + 3:2 * n + 4])
+    _packed_rows(ti, tf, q[None, :], omega[None, :], q_dot[None, :], domega[None, :], buf,
+                 out[0:n][None, :], out[n:2 * n][None, :], out[2 * n:2 * n + 3][None, :], out[2 * n + 3:2 * n + 4])
     return out
 
 
 def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     """Eq. (5)-(6) at one state from the packed tree: ``[tau_a (3), tau_m (n)]``."""
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
     n = q.shape[0]
     out = np.empty((1, n + 3))
-    _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                           origin0, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
-                           domega.reshape((1, 3)), q_ddot.reshape((1, n)), buf, out)
+    _packed_inverse_rows(ti, tf, q[None, :], omega[None, :], q_dot[None, :], domega[None, :], q_ddot[None, :], buf,
+                         out)
     return out[0]
 
 
 def _packed_render_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf):
-    """:func:`_render_rows` from the packed tree, allocating its outputs: 7 arguments to unbox
-    from Python instead of 21 (each costs ~0.3 us; FastRenderer.render_batch's call path)."""
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
+    """:func:`_packed_rows`, allocating its outputs: 7 arguments to unbox from Python instead of 21
+    (each costs ~0.3 us; FastRenderer.render_batch's call path)."""
     B, n = Q.shape[0], Q.shape[1]
     q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
-    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
-                 origin0, Ia, _sr(ti, tf), Q, OMEGA, QDOT, DOMEGA, buf, q_ddot, tau_m, tau_des, measure)
+    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, q_ddot, tau_m, tau_des, measure)
     return q_ddot, tau_m, tau_des, measure
 
 
@@ -615,18 +660,15 @@ def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
     :meth:`FastDynamics.scratch` (one per thread). Per state: kinematics, the mass matrix by
     composite inertias, the velocity terms ``b`` by Newton-Euler at zero accelerations (the same
     kernels as the rendering law), then a Cholesky solve."""
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
-    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
     N = n + 3
-    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
-     b) = _views(buf, nb, N)
+    oM = 70 * nb
+    M = buf[oM:oM + N * N]
+    b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
     for k in range(B):
-        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
-                    R, t, com, axis, origin, inertia)
-        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
-                     ms, hs, Js, v0, L, H, P, M)
-        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, b, 0)
+        _kinematics(ti, tf, Q, k, buf)
+        _mass_matrix(ti, tf, buf, N)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
         for i in range(n):
             M[(3 + i) * N + 3 + i] += motor_inertia[i]
         _cholesky_solve(M, N, TAU, b, k, OUT)
@@ -635,40 +677,29 @@ def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
 def _forward_one(ti, tf, motor_inertia, q, omega, q_dot, tau, buf):
     n = q.shape[0]
     out = np.empty((1, n + 3))
-    forward_rows(ti, tf, motor_inertia, q.reshape((1, n)), omega.reshape((1, 3)), q_dot.reshape((1, n)),
-                 tau.reshape((1, n + 3)), buf, out)
+    forward_rows(ti, tf, motor_inertia, q[None, :], omega[None, :], q_dot[None, :], tau[None, :], buf, out)
     return out[0]
 
 
 def _mass_matrix_rows(ti, tf, Q, buf, OUT):
     """Eq. (2)'s ``M`` at every row of ``Q (B, n)`` into ``OUT (B, N * N)`` (row-major): kinematics
     then :func:`_mass_matrix`, the matrix the rendering law and :func:`forward_rows` use."""
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
-    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
+    nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
     N = n + 3
-    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
-     b) = _views(buf, nb, N)
+    oM = 70 * nb
     for k in range(B):
-        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
-                    R, t, com, axis, origin, inertia)
-        _mass_matrix(parent, motor, ratio, mass, mtot, com, axis, origin, inertia,
-                     ms, hs, Js, v0, L, H, P, M)
+        _kinematics(ti, tf, Q, k, buf)
+        _mass_matrix(ti, tf, buf, N)
         for a in range(N * N):
-            OUT[k, a] = M[a]
+            OUT[k, a] = buf[oM + a]
 
 
 def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
     """The velocity terms ``b`` of eq. (5)-(6) at every row into ``OUT (B, N)``: Newton-Euler at
     zero accelerations, exactly the ``b`` the rendering law and :func:`forward_rows` use."""
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = _unpack(ti, tf)
-    nb, B, n = parent.shape[0], Q.shape[0], Q.shape[1]
-    (R, inertia, Js, t, com, axis, origin, hs, v0, L, H, w, dw, ao, ac, F, Nm, ms, M, P,
-     b) = _views(buf, nb, n + 3)
-    for k in range(B):
-        _kinematics(parent, motor, ratio, has_inertia, com0, inertia0, axis0, origin0, Q, k,
-                    R, t, com, axis, origin, inertia)
-        _newton_euler(parent, motor, ratio, mass, mtot, active, com, axis, origin, inertia,
-                      OMEGA, QDOT, OMEGA, QDOT, False, k, w, dw, ao, ac, F, Nm, OUT, k)
+    for k in range(Q.shape[0]):
+        _kinematics(ti, tf, Q, k, buf)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, OUT, k)
 
 
 # compile every kernel (see the module docstring for why not by decorators)
@@ -681,6 +712,9 @@ _measure = njit(**_JIT)(_measure)
 _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
+_repack = njit(**_JIT)(_repack)
+_packed_rows = njit(**_JIT)(_packed_rows)
+_packed_inverse_rows = njit(**_JIT)(_packed_inverse_rows)
 _render_rows = njit(**_JIT)(_render_rows)
 _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
 _render_one = njit(**_JIT)(_render_one)
