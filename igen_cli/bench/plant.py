@@ -105,20 +105,21 @@ def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out, work):
     """One RK4 step of ``y`` in place; ``wrefs (3, 3)``: Omega_ref at t, t + h/2, t + h.
     ``tau_out`` receives the hand torque at the end of the step. ``work``: scratch of
     :func:`rk4_work_size` floats, carved into the stages' arrays (no allocation per step: the
-    compiled bench loop calls this every tick)."""
+    compiled bench loop calls this every tick; one-row views by ``x[None, :]``: a reshape
+    calls a C helper)."""
     L = y.shape[0]
     n = tau_m.shape[0]
     N = n + 3
     o = 0
-    Q = work[o:o + n].reshape((1, n))
+    Q = work[o:o + n][None, :]
     o += n
-    W = work[o:o + 3].reshape((1, 3))
+    W = work[o:o + 3][None, :]
     o += 3
-    QD = work[o:o + n].reshape((1, n))
+    QD = work[o:o + n][None, :]
     o += n
-    TAU = work[o:o + N].reshape((1, N))
+    TAU = work[o:o + N][None, :]
     o += N
-    ACC = work[o:o + N].reshape((1, N))
+    ACC = work[o:o + N][None, :]
     o += N
     k1 = work[o:o + L]
     o += L

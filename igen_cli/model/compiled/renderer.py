@@ -20,6 +20,19 @@ from .layout import ready_rows as _ready
 from .layout import stack_rows as _stack
 
 
+_F64 = np.dtype(np.float64)
+_S3 = (3,)
+
+
+def _one_ready(a, shape):
+    """True when ``a`` is already what the one-state kernel takes: a C-contiguous, writeable float64
+    ``ndarray`` of ``shape`` (no conversion, no copy)."""
+    if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
+        return False
+    f = a.flags
+    return f.c_contiguous and f.writeable
+
+
 class FastRenderer:
     """The rendering law (eq. 7-8, then 6) of one device and one rendered inertia, compiled.
 
@@ -65,6 +78,7 @@ class FastRenderer:
         self._sr = getattr(_sr, "py_func", _sr)(self._ti, self._tf)
         self._tree_args = tuple(self._tree_args)
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
+        self._sn = (self.n,)
 
     def render_one(self, q, omega_B, q_dot, domega_B):
         """Eq. (7)-(8), (6) at one state.
@@ -90,11 +104,13 @@ class FastRenderer:
 
         Raises :class:`~igen_cli.errors.SingularityError` when ``measure < threshold``. Not
         re-entrant: the instance's scratch buffer is shared (use one instance per thread)."""
-        q, omega_B, q_dot, domega_B = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B)
         n = self.n
-        if q.shape != (n,) or q_dot.shape != (n,) or omega_B.shape != (3,) or domega_B.shape != (3,):
-            raise ValueError(f"render_one: expected q, q_dot of shape ({n},) and omega_B, domega_B of "
-                             f"shape (3,), got {q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
+        if not (_one_ready(q, self._sn) and _one_ready(omega_B, _S3) and _one_ready(q_dot, self._sn)
+                and _one_ready(domega_B, _S3)):     # else convert (fast path: ~0.4 us less a call)
+            q, omega_B, q_dot, domega_B = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B)
+            if q.shape != (n,) or q_dot.shape != (n,) or omega_B.shape != (3,) or domega_B.shape != (3,):
+                raise ValueError(f"render_one: expected q, q_dot of shape ({n},) and omega_B, domega_B of "
+                                 f"shape (3,), got {q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
         out = _render_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf)
         measure = out[2 * n + 3]
         threshold = self.threshold
