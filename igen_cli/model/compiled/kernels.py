@@ -249,10 +249,11 @@ def _mass_matrix(ti, tf, buf, N):
                 buf[oM + cj * N + ci] += val
             i = ti[0, i]
     # translational energy about the system centre of mass: - P^T P / m
+    mtot = tf[20 * nb + 9]        # a local: a store into buf may alias tf for the compiler (a reload each time)
     for i in range(N):
         px, py, pz = buf[oP + 3 * i], buf[oP + 3 * i + 1], buf[oP + 3 * i + 2]
         for c in range(i, N):
-            v = buf[oM + i * N + c] - (px * buf[oP + 3 * c] + py * buf[oP + 3 * c + 1] + pz * buf[oP + 3 * c + 2]) / tf[20 * nb + 9]
+            v = buf[oM + i * N + c] - (px * buf[oP + 3 * c] + py * buf[oP + 3 * c + 1] + pz * buf[oP + 3 * c + 2]) / mtot
             buf[oM + i * N + c] = v
             buf[oM + c * N + i] = v
 
