@@ -8,7 +8,9 @@ For each device and loop (``igen run DEVICE --duration S --loop python|compiled`
 500 rpm, the device's default rendered inertia): the summary's ``timing.speed_x_realtime`` (bench
 time over the loop's wall time), the loop's CPU time per tick (``time.process_time`` around the
 session's loop, so a busy machine's waiting is left out) and the x real time that CPU time would
-give on an idle core. Target (issue 14): >= 100x real time on one core. Prints the machine and its
+give on an idle core, and the compiled block kernel's own CPU time per tick (``block us/tick``:
+the compiled loop without Python's work at block ends). Target (issue 14): >= 100x real time on
+one core. Prints the machine and its
 load average: on a shared machine the wall-clock figures mean little without it. Not a test.
 """
 
@@ -50,6 +52,23 @@ def _timed_run_loop():
     return run_loop
 
 
+def _timed_blocks():
+    """Wrap the compiled block kernel to add up its CPU time (this thread) and ticks: the tick's
+    compiled part, without Python's work at block ends (packing, the log, the monitor)."""
+    from igen_cli.bench import fastloop
+    inner = fastloop._run_block
+    acc = {"cpu": 0.0, "ticks": 0}
+
+    def run_block(nt, *a):
+        c0 = time.thread_time()
+        r = inner(nt, *a)
+        acc["cpu"] += time.thread_time() - c0
+        acc["ticks"] += int(r[0])
+        return r
+    fastloop._run_block = run_block
+    return acc
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="rendering time per run [60]")
@@ -57,6 +76,7 @@ def main():
     a = ap.parse_args()
     import igen_cli.bench.session as session
     session.run_loop = _timed_run_loop()
+    blocks = _timed_blocks()
     print(_machine())
     print(f"load average before: {_load()}")
     rows = []
@@ -66,16 +86,18 @@ def main():
             for loop in ("python", "compiled"):      # warm-up: kernels from the cache (or compiled)
                 run_session(dev, Scenario().with_(duration_s=0.05), f"{tmp}/w", loop=loop)
             for loop in ("python", "compiled"):
+                blocks.update(cpu=0.0, ticks=0)
                 r = run_session(dev, Scenario().with_(duration_s=a.seconds), f"{tmp}/{name}-{loop}", loop=loop)
                 t = r.summary["timing"]
                 cpu_tick = r.loop.cpu_s / max(r.loop.ticks, 1)
+                blk = blocks["cpu"] / blocks["ticks"] * 1e6 if blocks["ticks"] else float("nan")
                 rows.append((name, loop, t["loop"], r.loop.status, r.loop.ticks, t["speed_x_realtime"],
-                             r.loop.wall_s, cpu_tick * 1e6, r.loop.period_s / cpu_tick, _load()))
+                             r.loop.wall_s, cpu_tick * 1e6, r.loop.period_s / cpu_tick, blk, _load()))
     print(f"\n{'device':10} {'loop':9} {'ran':9} {'status':10} {'ticks':>7} {'x real time':>12} {'wall s':>8} "
-          f"{'cpu us/tick':>12} {'x rt on cpu':>12}  load average")
-    for name, loop, ran, status, ticks, speed, wall, cpu_us, cpu_x, load in rows:
+          f"{'cpu us/tick':>12} {'x rt on cpu':>12} {'block us/tick':>14}  load average")
+    for name, loop, ran, status, ticks, speed, wall, cpu_us, cpu_x, blk, load in rows:
         print(f"{name:10} {loop:9} {ran:9} {status:10} {ticks:7d} {speed:12.1f} {wall:8.2f} {cpu_us:12.1f} "
-              f"{cpu_x:12.1f}  {load}")
+              f"{cpu_x:12.1f} {blk:14.1f}  {load}")
     by = {(r[0], r[1]): r for r in rows}
     for name in a.devices.split(","):
         p, c = by[(name, "python")], by[(name, "compiled")]

@@ -1,6 +1,6 @@
 """Issue 14's figures in one run, with the peers (Pinocchio, MuJoCo) where the issue compares them.
 
-    python benchmarks/issue14.py [--skip-sweep] [--skip-coldstart]
+    python benchmarks/issue14.py [--skip-sweep] [--skip-coldstart] [--skip-bench] [--bench-seconds S]
 
 Runs, one after the other on this machine (each in its own process, so one's compiled kernels or
 imports do not flatter the next):
@@ -11,7 +11,9 @@ imports do not flatter the next):
   cold and warm;
 * ``bench_sweep_scale.py --no-dask``: a 100-point ``--param`` grid serial and on 2 workers
   (``--full`` of that script is the issue's 1000 points);
-* the compiled virtual-clock bench (``bench/fastloop.py``, another part of the issue), when present.
+* ``bench_bench.py --seconds 20``: the simulated bench on the virtual clock, Python loop and compiled
+  loop, x real time on the wall clock and on the CPU (per device; run it under ``taskset -c 1``
+  for the issue's one core).
 
 Then the issue's table: figure, today, target, ratio to the peer. Times depend on the machine and
 its load (printed); nothing is asserted.
@@ -44,6 +46,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--skip-sweep", action="store_true")
     ap.add_argument("--skip-coldstart", action="store_true")
+    ap.add_argument("--skip-bench", action="store_true", help="skip the simulated bench (bench_bench.py)")
+    ap.add_argument("--bench-seconds", type=float, default=20.0, help="rendering time per bench run [20]")
     args = ap.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"Python {platform.python_version()}, load average {os.getloadavg()[0]:.1f}")
@@ -72,9 +76,16 @@ def main(argv=None):
         rows.append(("design sweep, per point (1 / 2 workers)", f"{s1} / {s2} ms",
                      "1000 points < 10 s on 2 cores (10 ms/point)",
                      f"1000 points ~{(s2 or 0):.0f} s; speed-up {s1 / s2:.2f}x" if s1 and s2 else ""))
-    fast = HERE.parent / "igen_cli" / "bench" / "fastloop.py"
-    if fast.exists():
-        rows.append(("compiled virtual-clock bench", "see bench/fastloop.py's own benchmark", ">= 100x real time", ""))
+    if not args.skip_bench:
+        bench = run("bench_bench.py", "--seconds", str(args.bench_seconds))
+        for name in ("dgg", "prototype", "flywheels"):
+            m = re.search(rf"^{name}\s+compiled\s+compiled\s+\S+\s+\d+\s+([\d.]+)\s+[\d.]+\s+([\d.]+)\s+([\d.]+)",
+                          bench, re.M)
+            p = re.search(rf"^{name}\s+python\s+python\s+\S+\s+\d+\s+([\d.]+)", bench, re.M)
+            if m:
+                rows.append((f"simulated bench {name}, x real time (wall / CPU)",
+                             f"{float(m.group(1)):.0f} / {float(m.group(3)):.0f}x", ">= 100x on one core",
+                             f"{float(m.group(2)):.1f} us CPU a tick" + (f"; Python loop {p.group(1)}x" if p else "")))
     print()
     w = max(len(r[0]) for r in rows)
     for name, today, target, note in rows:

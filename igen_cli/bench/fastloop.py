@@ -68,6 +68,7 @@ LOOP_ENV = "IGEN_BENCH_LOOP"
 _LOOP_ON_TICK = object()      # FastBench(replay=): the loop's own on_tick
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
+_JIT_NO_NRT = dict(_JIT, _nrt=False)     # kernels that allocate nothing (see model/compiled/kernels.py)
 
 # event codes of _run_block (0: the block ran to its end or to the stop time)
 EV_LIMIT, EV_NONFINITE, EV_SINGULAR, EV_IMU_TIMEOUT, EV_IMU_GAP, EV_FT_TIMEOUT, EV_OVERFLOW = 1, 2, 3, 4, 5, 6, 7
@@ -98,7 +99,7 @@ def _estimate(x, y, coef):
     svf_step(x[0], x[1], y, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
           sf, si, pf, target, gyro_tmp, lp_tmp):
     """``SimBench.sync``: plant RK4 steps up to ``target`` (the clock), DLPF every step, a gyro

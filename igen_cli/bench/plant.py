@@ -34,9 +34,11 @@ from ..model import dynamics
 from ..model.fast import FastDynamics, forward_rows
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
+_JIT_NO_NRT = dict(_JIT, _nrt=False)
+# the RK4 step allocates nothing: compiled without NRT reference counts (see model/compiled/kernels.py)
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _qmul(a, b, out):
     out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
     out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
@@ -44,7 +46,7 @@ def _qmul(a, b, out):
     out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _hand(y, n, wref, K, D, tau):
     """Hand torque on the frame (first 3 entries of ``tau``)."""
     qa = y[0:4]
@@ -60,7 +62,7 @@ def _hand(y, n, wref, K, D, tau):
     tau[2] = K * sg * ez + D * (wref[2] - y[6])
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _deriv(ti, tf, refl, buf, y, tau_m, wref, K, D, Q, W, QD, TAU, ACC, dy, tmp4, tmp4b):
     """``dy = dy/dt`` at ``y`` under the held ``tau_m`` and the hand toward ``wref``."""
     n = tau_m.shape[0]
@@ -100,7 +102,7 @@ def rk4_work_size(n):
     return 2 * n + 3 + 2 * N + 5 * L + 8
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out, work):
     """One RK4 step of ``y`` in place; ``wrefs (3, 3)``: Omega_ref at t, t + h/2, t + h.
     ``tau_out`` receives the hand torque at the end of the step. ``work``: scratch of

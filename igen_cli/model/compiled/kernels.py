@@ -25,6 +25,12 @@ from numba import njit
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract", "reassoc", "nsz", "arcp"})
 # fastmath without "nnan"/"ninf": non-finite results at a singularity must stay non-finite.
+_JIT_NO_NRT = dict(_JIT, _nrt=False)
+# Kernels that allocate nothing and return no array are compiled without numba's reference-counted
+# memory (NRT): a compiled function that calls others increfs and decrefs every array argument and
+# every view it makes (an atomic NRT call each, ~5-10 ns), and a profile of the compiled bench tick
+# found those calls at about half of its time. Such a kernel may call NRT kernels (they keep their
+# counts balanced) but must never receive an array from one (it would never be released).
 
 # Layout: per-body quantities live in flat float arrays, body i's 3-vector at [3i:3i+3] and its 3x3
 # matrix row-major at [9i:9i+9]; the N x N mass matrix row-major. Flat indexing keeps the per-state
@@ -545,8 +551,10 @@ def _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia
     return ti, tf
 
 
-def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
-    """The rendering law at every row of the state arrays, into the same rows of the outputs."""
+def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, GRAM):
+    """The rendering law at every row of the state arrays, into the same rows of the outputs;
+    ``GRAM (B, 6)`` scratch (the caller allocates: this kernel is compiled without NRT, see
+    ``_JIT_NO_NRT``)."""
     nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
     N = n + 3
     oM = 70 * nb                               # M and the velocity terms b in the scratch (_views)
@@ -554,7 +562,6 @@ def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, ME
     b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
     Ia = tf[20 * nb:20 * nb + 9].reshape((3, 3))
     sr = tf[20 * nb + 10:20 * nb + 12]
-    GRAM = np.empty((B, 6))
     # kinematics -> M -> bias, as in forward_rows: kept inline on purpose; one shared helper taking
     # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
     for k in range(B):
@@ -572,7 +579,7 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
                  origin0, Ia, sr, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE):
     """:func:`_packed_rows` from tree args (the older entry point)."""
     ti, tf = _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia, sr)
-    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE)
+    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, np.empty((Q.shape[0], 6)))
 
 
 def _packed_inverse_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
@@ -595,10 +602,18 @@ def _render_one(ti, tf, q, omega, q_dot, domega, buf):
     one array (one array to box instead of three). ``x[None, :]`` rather than ``reshape`` for the
     one-row views: a reshape calls a C helper (~25 ns each)."""
     n = q.shape[0]
-    out = np.empty(2 * n + 4)
+    out = np.empty(2 * n + 10)          # the result, then the law's 6 Gram entries (one allocation)
+    _render_one_into(ti, tf, q, omega, q_dot, domega, buf, out)
+    return out[:2 * n + 4]
+
+
+def _render_one_into(ti, tf, q, omega, q_dot, domega, buf, out):
+    """:func:`_render_one` into ``out (2 n + 10,)`` (``[q_ddot, tau_m, tau_des, measure]`` then 6
+    floats of scratch): no allocation, compiled without NRT (the views made here cost nothing)."""
+    n = q.shape[0]
     _packed_rows(ti, tf, q[None, :], omega[None, :], q_dot[None, :], domega[None, :], buf,
-                 out[0:n][None, :], out[n:2 * n][None, :], out[2 * n:2 * n + 3][None, :], out[2 * n + 3:2 * n + 4])
-    return out
+                 out[0:n][None, :], out[n:2 * n][None, :], out[2 * n:2 * n + 3][None, :], out[2 * n + 3:2 * n + 4],
+                 out[2 * n + 4:2 * n + 10][None, :])
 
 
 def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
@@ -615,7 +630,7 @@ def _packed_render_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf):
     (each costs ~0.3 us; FastRenderer.render_batch's call path)."""
     B, n = Q.shape[0], Q.shape[1]
     q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
-    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, q_ddot, tau_m, tau_des, measure)
+    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, q_ddot, tau_m, tau_des, measure, np.empty((B, 6)))
     return q_ddot, tau_m, tau_des, measure
 
 
@@ -706,23 +721,24 @@ def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
 # compile every kernel (see the module docstring for why not by decorators)
 _scratch_size = njit(**_JIT)(_scratch_size)
 _views = njit(**_JIT)(_views)
-_kinematics = njit(**_JIT)(_kinematics)
-_mass_matrix = njit(**_JIT)(_mass_matrix)
-_newton_euler = njit(**_JIT)(_newton_euler)
+_kinematics = njit(**_JIT_NO_NRT)(_kinematics)
+_mass_matrix = njit(**_JIT_NO_NRT)(_mass_matrix)
+_newton_euler = njit(**_JIT_NO_NRT)(_newton_euler)
 _measure = njit(**_JIT)(_measure)
 _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
 _repack = njit(**_JIT)(_repack)
-_packed_rows = njit(**_JIT)(_packed_rows)
-_packed_inverse_rows = njit(**_JIT)(_packed_inverse_rows)
+_packed_rows = njit(**_JIT_NO_NRT)(_packed_rows)
+_packed_inverse_rows = njit(**_JIT_NO_NRT)(_packed_inverse_rows)
 _render_rows = njit(**_JIT)(_render_rows)
 _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
+_render_one_into = njit(**_JIT_NO_NRT)(_render_one_into)
 _render_one = njit(**_JIT)(_render_one)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
 _packed_render_rows = njit(**_JIT)(_packed_render_rows)
-_cholesky_solve = njit(**_JIT)(_cholesky_solve)
-forward_rows = njit(**_JIT)(forward_rows)
+_cholesky_solve = njit(**_JIT_NO_NRT)(_cholesky_solve)
+forward_rows = njit(**_JIT_NO_NRT)(forward_rows)
 _forward_one = njit(**_JIT)(_forward_one)
-_mass_matrix_rows = njit(**_JIT)(_mass_matrix_rows)
-_bias_rows = njit(**_JIT)(_bias_rows)
+_mass_matrix_rows = njit(**_JIT_NO_NRT)(_mass_matrix_rows)
+_bias_rows = njit(**_JIT_NO_NRT)(_bias_rows)
