@@ -10,7 +10,7 @@ Why raw rows: appending bytes is the one write that leaves a valid prefix whatev
 process dies (a CSV line or an ``.npz`` can be cut in the middle of its structure); the reader keeps
 the whole rows and drops a torn tail. Why a writer thread: ``fsync`` can block for milliseconds, which
 a 1 kHz loop cannot wait for; the loop only copies a finished chunk into a queue, the thread does the
-I/O (it releases the GIL while writing). :meth:`BenchLog.close` (called on every exit path, fault or
+I/O (it releases the GIL while writing), the chunks waiting in the queue at one fsync. :meth:`BenchLog.close` (called on every exit path, fault or
 not) writes the partial last chunk and waits for the thread.
 
 At a crash (the process killed), what was fsynced is there: every sample up to the last complete
@@ -55,16 +55,30 @@ class BenchLog:
         self._thread.start()
 
     def _writer(self):
+        """Write and fsync the chunks handed over, every chunk waiting in the queue at one fsync:
+        the compiled virtual-clock loop hands over chunks far faster than a disk fsyncs (60 x real
+        time: 600 a second; one fsync each made the run wait ~1.6 ms a chunk at close), while a
+        real-time loop's chunks (10 a second) still get one fsync each."""
         while True:
-            block = self._q.get()
-            if block is None:
+            blocks = [self._q.get()]
+            while blocks[-1] is not None:
+                try:
+                    blocks.append(self._q.get_nowait())
+                except queue.Empty:
+                    break
+            stop = blocks[-1] is None
+            if stop:
+                blocks.pop()
+            if blocks:
+                try:
+                    for block in blocks:
+                        self._fh.write(block.astype("<f8", copy=False).tobytes())
+                    self._fh.flush()
+                    os.fsync(self._fh.fileno())
+                except OSError as exc:  # keep the loop running; close() reports it
+                    self._error = exc
+            if stop:
                 return
-            try:
-                self._fh.write(block.astype("<f8", copy=False).tobytes())
-                self._fh.flush()
-                os.fsync(self._fh.fileno())
-            except OSError as exc:  # keep the loop running; close() reports it
-                self._error = exc
 
     def append(self, row, tail=None):
         """Append one sample: ``row``, followed by ``tail`` when given (the loop's timing columns;

@@ -20,7 +20,8 @@ imaginary axis, so the integrator alone decides whether it grows:
 Within the tick the frame's rate is extrapolated with the estimated acceleration,
 ``Omega(t + s) = Omega + s Omega_dot``, the washout's restoring term
 (:func:`igen_cli.control.washout.restoring_term`) is added at every stage, and the four stages are
-four calls of the compiled rendering law, inside one compiled call. Numba's cache keys a kernel on
+four calls of the compiled rendering law, inside one compiled call (compiled without numba's
+reference counting, which cost as much as the four laws: issue 14). Numba's cache keys a kernel on
 its own file only: after editing ``model/compiled/kernels.py``, touch this file (as ``bench/plant.py``).
 
 The law is the renderer's: with the singularity-robust inverse packed into ``tf``
@@ -33,26 +34,30 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..model.compiled.kernels import _render_one
+from ..model.compiled.kernels import _render_one_into
 from .washout import restoring_term
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
+_JIT_NO_NRT = dict(_JIT, _nrt=False)
+# the stages allocate nothing (one work array per call, from advance_reference): compiled without
+# NRT reference counts, which cost about as much as the four rendering laws (see model/compiled/kernels.py)
 
 
-@njit(**_JIT)
-def _stage(ti, tf, q, v, omega, domega, s, wash, t_wash, buf, acc):
+@njit(**_JIT_NO_NRT)
+def _stage(ti, tf, q, v, omega, domega, s, wash, t_wash, buf, acc, w, out):
     """Eq. (8) plus the washout at ``(q, v)`` and ``Omega + s Omega_dot``: the accelerations into
-    ``acc``; returns the render output ``[q_ddot, tau_m, tau_des, measure]``."""
+    ``acc``; the render output ``[q_ddot, tau_m, tau_des, measure]`` (and 6 floats of scratch) into
+    ``out (2 n + 10,)``; ``w (3,)`` scratch."""
     n = q.shape[0]
-    w = omega + s * domega
-    out = _render_one(ti, tf, q, w, v, domega, buf)
+    for a in range(3):
+        w[a] = omega[a] + s * domega[a]
+    _render_one_into(ti, tf, q, w, v, domega, buf, out)
     for k in range(n):
         acc[k] = out[k] + restoring_term(q[k], v[k], t_wash + s, wash[0, k], wash[1, k], wash[2, k],
                                          wash[3, k], wash[4, k])
-    return out
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _euler(q0, v0, rate, acc, h, q, v):
     """One RK4 stage's state: ``q = q0 + h rate``, ``v = v0 + h acc``."""
     for k in range(q0.shape[0]):
@@ -73,22 +78,35 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out):
     torque at the tick's start, and the smallest singularity measure of the four stages (the
     caller checks it against the threshold). ``buf`` is the renderer's scratch buffer."""
     n = ref.shape[1]
-    q0 = ref[0].copy()
-    v0 = ref[1].copy()
-    a1, a2, a3, a4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    q, v = np.empty(n), np.empty(n)
-    v2, v3 = np.empty(n), np.empty(n)
-    first = _stage(ti, tf, q0, v0, omega, domega, 0.0, wash, t_wash, buf, a1)
+    _advance(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, np.empty(12 * n + 13))
+
+
+@njit(**_JIT_NO_NRT)
+def _advance(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work):
+    """:func:`advance_reference` with its arrays carved from ``work (12 n + 13,)``."""
+    n = ref.shape[1]
+    q0, v0 = work[0:n], work[n:2 * n]
+    a1, a2, a3, a4 = work[2 * n:3 * n], work[3 * n:4 * n], work[4 * n:5 * n], work[5 * n:6 * n]
+    q, v = work[6 * n:7 * n], work[7 * n:8 * n]
+    v2, v3 = work[8 * n:9 * n], work[9 * n:10 * n]
+    w, stage = work[10 * n:10 * n + 3], work[10 * n + 3:12 * n + 13]
+    for k in range(n):
+        q0[k] = ref[0, k]
+        v0[k] = ref[1, k]
+    _stage(ti, tf, q0, v0, omega, domega, 0.0, wash, t_wash, buf, a1, w, stage)
     for k in range(2 * n + 3):
-        out[k] = first[k]
-    measure = first[2 * n + 3]
+        out[k] = stage[k]
+    measure = stage[2 * n + 3]
     h = 0.5 * dt
     _euler(q0, v0, v0, a1, h, q, v2)             # stage 2 at q0 + h k1q, v0 + h k1v (k1q = v0)
-    measure = min(measure, _stage(ti, tf, q, v2, omega, domega, h, wash, t_wash, buf, a2)[2 * n + 3])
+    _stage(ti, tf, q, v2, omega, domega, h, wash, t_wash, buf, a2, w, stage)
+    measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v2, a2, h, q, v3)             # stage 3: k2q = v2
-    measure = min(measure, _stage(ti, tf, q, v3, omega, domega, h, wash, t_wash, buf, a3)[2 * n + 3])
+    _stage(ti, tf, q, v3, omega, domega, h, wash, t_wash, buf, a3, w, stage)
+    measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v3, a3, dt, q, v)             # stage 4: k3q = v3
-    measure = min(measure, _stage(ti, tf, q, v, omega, domega, dt, wash, t_wash, buf, a4)[2 * n + 3])
+    _stage(ti, tf, q, v, omega, domega, dt, wash, t_wash, buf, a4, w, stage)
+    measure = min(measure, stage[2 * n + 3])
     for k in range(n):
         mean_acc = (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) / 6.0
         ref[0, k] = q0[k] + dt * (v0[k] + 2.0 * v2[k] + 2.0 * v3[k] + v[k]) / 6.0
