@@ -11,7 +11,7 @@ One definition of the loop's behaviour: :func:`_run_block` calls the same compil
 Python path (the plant's ``_rk4``, the sim bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``,
 ``_velocity_observer``, ``_ft_counts``, ``_drive_outputs``; the estimator's ``svf_step``; the
 controller's ``spinup_reference``, ``trajectory_reference``, :func:`~igen_cli.control.reference.
-advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one``; the
+advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one`` (its kernel ``_packed_inverse_rows``, into a block array); the
 video trajectory's ``sine_trajectory``). Only the *order of the calls in a tick* exists twice (here
 and in ``run_loop`` + the backends + ``BenchController.update``); ``tests/test_fastloop.py`` runs both
 on the same seed and compares every logged column bit for bit.
@@ -53,7 +53,7 @@ from numba import njit
 
 from ..control.estimator import svf_step
 from ..control.reference import advance_reference
-from ..model.compiled.kernels import _inverse_dynamics_one
+from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import ImuSample, MotorState
 from .plant import _rk4
@@ -137,7 +137,7 @@ def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro
     return True
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _run_block(nt, rows, ev,
                # plant and sim bench
                y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
@@ -147,25 +147,25 @@ def _run_block(nt, rows, ev,
                traj_amp, traj_freq, pid_params, pid_state, limits, obs, obs_gain, est, est_coef, c_gyro, c_bias,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
-               sf, si, pf, pi, pos, fb_out):
+               sf, si, pf, pi, pos, fb_out,
+               # scratch (block_work_size floats; (2, n); (2, n + 3))
+               work, out2, tau2):
     """Up to ``nt`` ticks of the loop (see the module docstring) into ``rows (nt, width)`` (every
     column but the timing ones). Returns ``(ticks done, event code)``; at an event ``ev`` holds
     ``[t, now, has sample, seq, sample t, measure]`` of the failing tick, ``pos``/``vel`` its motor
-    state. The deadline advances as in ``run_loop`` (``deadline += period``)."""
+    state. The deadline advances as in ``run_loop`` (``deadline += period``). Compiled without NRT
+    reference counts (every array it uses is an argument or a view of one: nothing is allocated;
+    the NRT kernels it calls return no array)."""
     n = ref.shape[1]
-    period, start = pf[PF_PERIOD], pf[PF_START]
-    gyro_tmp = np.empty(3)
-    lp_tmp = np.empty(3)
-    ycorr = np.empty(3)
-    s_gyro = np.empty(3)
-    torque = np.empty(3)
-    force = np.empty(3)
-    tau_src = np.empty(3)
-    ddq = np.empty(n)
-    zeros3 = np.zeros(3)
     m = gimbals.shape[0]
-    qg_t, qdg_t, qddg_t = np.empty(m), np.empty(m), np.empty(m)
-    out2 = np.empty((2, n))
+    period, start = pf[PF_PERIOD], pf[PF_START]
+    gyro_tmp, lp_tmp, ycorr, s_gyro = work[0:3], work[3:6], work[6:9], work[9:12]
+    torque, force, tau_src, zeros3 = work[12:15], work[15:18], work[18:21], work[21:24]
+    for a in range(3):
+        zeros3[a] = 0.0
+    ddq = work[24:24 + n]
+    m = max(m, traj_amp.shape[0])          # sine_trajectory writes one entry per amplitude
+    qg_t, qdg_t, qddg_t = work[24 + n:24 + n + m], work[24 + n + m:24 + n + 2 * m], work[24 + n + 2 * m:24 + n + 3 * m]
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -277,7 +277,9 @@ def _run_block(nt, rows, ev,
             else:
                 sine_trajectory(t - pf[PF_T_RENDER], traj_amp, traj_freq, pf[PF_FADE], qg_t, qdg_t, qddg_t)
                 trajectory_reference(qg_t, qdg_t, qddg_t, gimbals, wheel_target, ref, dt, ddq)
-            tau_ff = _inverse_dynamics_one(r_ti, r_tf, ref[0], om, ref[1], dom, ddq, r_buf)[3:]
+            _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], om[None, :], ref[1][None, :], dom[None, :],
+                                 ddq[None, :], r_buf, tau2[0:1])     # _inverse_dynamics_one, into tau2[0]
+            tau_ff = tau2[0, 3:]
         else:
             if not si[SI_ANCHORED]:
                 for k in range(n):
@@ -301,7 +303,9 @@ def _run_block(nt, rows, ev,
         si[SI_PID_STARTED] = 1
         if saturated:
             si[SI_SATURATED] += 1
-        tau_model = _inverse_dynamics_one(r_ti, r_tf, pos, om, vel, dom, ddq, r_buf)
+        _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
+                             tau2[1:2])
+        tau_model = tau2[1]
         # ---- the log row (BenchController.columns)
         row = rows[i]
         row[0], row[1], row[2] = t, phase, si[SI_SEQ]
@@ -402,12 +406,16 @@ class FastBench:
         self.ev = np.zeros(6)
         self.pos = np.zeros(n)
         self.fb_out = np.zeros((2, n))
+        self.work = None                                       # _run_block's scratch (below)
+        self.out2 = np.zeros((2, n))
+        self.tau2 = np.zeros((2, n + 3))
         self.compiled_ticks = 0
         self.blocks = 0
         self.compiled_wall_s = 0.0
         traj = c.trajectory if c.mode == "trajectory" else None
         self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
         self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
+        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size))
         f = c.filter
         self.est_coef = np.array(f._a + f._b, dtype=float)
         im = b.imperfect
@@ -577,7 +585,7 @@ class FastBench:
                           self.traj_amp, self.traj_freq, c.pid.params, c.pid.state, c._limits, c.observer,
                           c.observer_gain, self.est, self.est_coef, self.c_gyro, self.c_bias, self.c_bsum,
                           self.c_tau_ft, self.c_force_ft, self.truth,
-                          self.sf, self.si, self.pf, self.pi, self.pos, self.fb_out)
+                          self.sf, self.si, self.pf, self.pi, self.pos, self.fb_out, self.work, self.out2, self.tau2)
 
     # ------------------------------------------------------------------ the loop's hook
     def advance(self, k, ticks, deadline, start, period, clock, log, jit, comp, overruns, on_tick=None):
