@@ -148,12 +148,12 @@ class DivergenceMonitor:
         live = np.flatnonzero(rows[:, self.i_phase] >= 2)
         if live.size == 0:
             return None
-        R = rows[live]
-        des = R[:, self.i_des]
+        at = live[:, None]                                     # the live rows' needed columns only
+        des = rows[at, self.i_des]
         des2 = _sq(des)
-        e2 = _sq(R[:, self.i_meas] - des) if self.i_meas is not None else None
-        g2 = _sq(R[:, self.i_gim]) if self.i_gim else None
-        w2 = _sq(R[:, self.i_w]) if self.i_gim else None
+        e2 = _sq(rows[at, self.i_meas] - des) if self.i_meas is not None else None
+        g2 = _sq(rows[at, self.i_gim]) if self.i_gim else None
+        w2 = _sq(rows[at, self.i_w]) if self.i_gim else None
         m = live.size
         a = 0
         while a < m:
@@ -168,7 +168,7 @@ class DivergenceMonitor:
             self._k += b - a
             if self._k < self.block_n:
                 return None
-            row = R[b - 1]
+            row = rows[live[b - 1]]
             n = self._k
             self._k = 0
             if self.i_whl:
