@@ -296,3 +296,17 @@ def test_the_monitor_is_the_same_over_any_blocks():
     with pytest.raises(Exception, match="rendering diverged"):
         for k in range(m):
             mon.on_tick(k, rows[k, 0], rows[k], (0.0, 0.0, 0))
+
+
+def test_the_log_writer_keeps_every_chunk_when_it_batches_fsyncs(tmp_path):
+    """The compiled loop hands the log writer chunks faster than a disk fsyncs; the writer writes
+    every chunk waiting in its queue at one fsync: every row, in order, whatever the batching."""
+    from igen_cli.bench.log import BenchLog
+    rows = np.random.default_rng(0).normal(size=(10_007, 5))
+    log = BenchLog(tmp_path / "log", list("abcde"), chunk_samples=10)
+    for k in range(0, rows.shape[0], 997):
+        log.extend(rows[k:k + 997])
+    log.close()
+    cols, data = read_log(tmp_path / "log")
+    assert cols == list("abcde")
+    np.testing.assert_array_equal(data, rows)

@@ -12,7 +12,7 @@ import numpy as np
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
 from ..jitcache import compiling
-from .kernels import (_inverse_dynamics_one, _packed_inverse_rows, _packed_render_rows,
+from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows,
                       _render_one, _scratch_size, _sr, _unpack)
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
@@ -172,7 +172,7 @@ class FastRenderer:
             "inverse_dynamics_batch", (q, n, "q"), (omega_B, 3, "omega_B"), (q_dot, n, "q_dot"),
             (domega_B, 3, "domega_B"), (q_ddot, n, "q_ddot"))
         tau = np.empty((Q.shape[0], n + 3))
-        _packed_inverse_rows(self._ti, self._tf, Q, W, QD, DW, QDD, self._buf, tau)
+        _inverse_dynamics_rows(*self._tree_args, Q, W, QD, DW, QDD, self._buf, tau)
         return tau.reshape(lead + (n + 3,))
 
     def warmup(self):
@@ -180,7 +180,7 @@ class FastRenderer:
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
-            with compiling((_render_one, _packed_render_rows, _packed_inverse_rows, _inverse_dynamics_one), "render"):
+            with compiling((_render_one, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
                 self.render_one(z, z3, z, z3)
                 self.render_batch(z[None], z3[None], z[None], z3[None])
                 self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
