@@ -11,10 +11,11 @@ One definition of the loop's behaviour: :func:`_run_block` calls the same compil
 Python path (the plant's ``_rk4``, the sim bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``,
 ``_velocity_observer``, ``_ft_counts``, ``_drive_outputs``; the estimator's ``svf_step``; the
 controller's ``spinup_reference``, ``trajectory_reference``, :func:`~igen_cli.control.reference.
-advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one`` (its kernel ``_packed_inverse_rows``, into a block array); the
-video trajectory's ``sine_trajectory``). Only the *order of the calls in a tick* exists twice (here
-and in ``run_loop`` + the backends + ``BenchController.update``); ``tests/test_fastloop.py`` runs both
-on the same seed and compares every logged column bit for bit.
+advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one`` (its
+kernel ``_packed_inverse_rows``, into a block array); the video trajectory's ``sine_trajectory``).
+Only the *order of the calls in a tick* exists twice (here and in ``run_loop`` + the backends +
+``BenchController.update``); ``tests/test_fastloop.py`` runs both on the same seed and compares
+every logged column bit for bit.
 
 How it plugs into the loop: ``run_loop(..., fast=FastBench(...))`` asks :meth:`FastBench.advance`
 at the top of every tick to run as many ticks as it can; the lifecycle (configure, activate, start,

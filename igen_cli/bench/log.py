@@ -10,8 +10,9 @@ Why raw rows: appending bytes is the one write that leaves a valid prefix whatev
 process dies (a CSV line or an ``.npz`` can be cut in the middle of its structure); the reader keeps
 the whole rows and drops a torn tail. Why a writer thread: ``fsync`` can block for milliseconds, which
 a 1 kHz loop cannot wait for; the loop only copies a finished chunk into a queue, the thread does the
-I/O (it releases the GIL while writing), the chunks waiting in the queue at one fsync. :meth:`BenchLog.close` (called on every exit path, fault or
-not) writes the partial last chunk and waits for the thread.
+I/O (it releases the GIL while writing), the chunks waiting in the queue at one fsync.
+:meth:`BenchLog.close` (called on every exit path, fault or not) writes the partial last chunk and
+waits for the thread.
 
 At a crash (the process killed), what was fsynced is there: every sample up to the last complete
 chunk, i.e. at most ``N`` samples (``N / loop rate`` seconds; 0.1 s by default) are lost.

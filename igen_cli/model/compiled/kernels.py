@@ -151,7 +151,8 @@ def _kinematics(ti, tf, Q, row, buf):
             buf[oO + i3 + a] = r0 * o0 + r1 * o1 + r2 * o2 + buf[oT + p3 + a]
         c0, c1, c2 = tf[tC0 + i3], tf[tC0 + i3 + 1], tf[tC0 + i3 + 2]
         for a in range(3):
-            buf[oC + i3 + a] = buf[oR + i9 + 3 * a] * c0 + buf[oR + i9 + 3 * a + 1] * c1 + buf[oR + i9 + 3 * a + 2] * c2 + buf[oT + i3 + a]
+            buf[oC + i3 + a] = (buf[oR + i9 + 3 * a] * c0 + buf[oR + i9 + 3 * a + 1] * c1
+                                + buf[oR + i9 + 3 * a + 2] * c2 + buf[oT + i3 + a])
         if ti[3, i]:
             for a in range(3):       # inertia = R I0 R^T
                 r0, r1, r2 = buf[oR + i9 + 3 * a], buf[oR + i9 + 3 * a + 1], buf[oR + i9 + 3 * a + 2]
@@ -217,8 +218,10 @@ def _mass_matrix(ti, tf, buf, N):
         buf[oL + j3 + 1] = m * vy + (az * hx - ax * hz)
         buf[oL + j3 + 2] = m * vz + (ax * hy - ay * hx)
         buf[oH + j3] = buf[oJs + j9] * ax + buf[oJs + j9 + 1] * ay + buf[oJs + j9 + 2] * az + (hy * vz - hz * vy)
-        buf[oH + j3 + 1] = buf[oJs + j9 + 3] * ax + buf[oJs + j9 + 4] * ay + buf[oJs + j9 + 5] * az + (hz * vx - hx * vz)
-        buf[oH + j3 + 2] = buf[oJs + j9 + 6] * ax + buf[oJs + j9 + 7] * ay + buf[oJs + j9 + 8] * az + (hx * vy - hy * vx)
+        buf[oH + j3 + 1] = (buf[oJs + j9 + 3] * ax + buf[oJs + j9 + 4] * ay + buf[oJs + j9 + 5] * az
+                            + (hz * vx - hx * vz))
+        buf[oH + j3 + 2] = (buf[oJs + j9 + 6] * ax + buf[oJs + j9 + 7] * ay + buf[oJs + j9 + 8] * az
+                            + (hx * vy - hy * vx))
     for a in range(N * N):
         buf[oM + a] = 0.0
     # frame columns: the twists e_k through the origin, whose subtree is the whole device;
@@ -237,7 +240,8 @@ def _mass_matrix(ti, tf, buf, N):
         j3 = 3 * j
         cj = 3 + ti[1, j]
         rj = tf[j]
-        Hx, Hy, Hz, Lx, Ly, Lz = buf[oH + j3], buf[oH + j3 + 1], buf[oH + j3 + 2], buf[oL + j3], buf[oL + j3 + 1], buf[oL + j3 + 2]
+        Hx, Hy, Hz = buf[oH + j3], buf[oH + j3 + 1], buf[oH + j3 + 2]
+        Lx, Ly, Lz = buf[oL + j3], buf[oL + j3 + 1], buf[oL + j3 + 2]
         buf[oM + cj] += rj * Hx
         buf[oM + N + cj] += rj * Hy
         buf[oM + 2 * N + cj] += rj * Hz
@@ -259,7 +263,8 @@ def _mass_matrix(ti, tf, buf, N):
     for i in range(N):
         px, py, pz = buf[oP + 3 * i], buf[oP + 3 * i + 1], buf[oP + 3 * i + 2]
         for c in range(i, N):
-            v = buf[oM + i * N + c] - (px * buf[oP + 3 * c] + py * buf[oP + 3 * c + 1] + pz * buf[oP + 3 * c + 2]) / mtot
+            v = (buf[oM + i * N + c]
+                 - (px * buf[oP + 3 * c] + py * buf[oP + 3 * c + 1] + pz * buf[oP + 3 * c + 2]) / mtot)
             buf[oM + i * N + c] = v
             buf[oM + c * N + i] = v
 
@@ -298,7 +303,9 @@ def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, k
             buf[oDw + i3] = ex + (wy * az - wz * ay) * rate + ax * acc
             buf[oDw + i3 + 1] = ey + (wz * ax - wx * az) * rate + ay * acc
             buf[oDw + i3 + 2] = ez + (wx * ay - wy * ax) * rate + az * acc
-            rx, ry, rz = buf[oO + i3] - buf[oO + p3], buf[oO + i3 + 1] - buf[oO + p3 + 1], buf[oO + i3 + 2] - buf[oO + p3 + 2]
+            rx = buf[oO + i3] - buf[oO + p3]
+            ry = buf[oO + i3 + 1] - buf[oO + p3 + 1]
+            rz = buf[oO + i3 + 2] - buf[oO + p3 + 2]
             ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
             buf[oAo + i3] = buf[oAo + p3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
             buf[oAo + i3 + 1] = buf[oAo + p3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
@@ -307,7 +314,9 @@ def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, k
         if m != 0.0:
             wx, wy, wz = buf[oW + i3], buf[oW + i3 + 1], buf[oW + i3 + 2]
             ex, ey, ez = buf[oDw + i3], buf[oDw + i3 + 1], buf[oDw + i3 + 2]
-            rx, ry, rz = buf[oC + i3] - buf[oO + i3], buf[oC + i3 + 1] - buf[oO + i3 + 1], buf[oC + i3 + 2] - buf[oO + i3 + 2]
+            rx = buf[oC + i3] - buf[oO + i3]
+            ry = buf[oC + i3 + 1] - buf[oO + i3 + 1]
+            rz = buf[oC + i3 + 2] - buf[oO + i3 + 2]
             ux, uy, uz = wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx
             buf[oAc + i3] = buf[oAo + i3] + (ey * rz - ez * ry) + (wy * uz - wz * uy)
             buf[oAc + i3 + 1] = buf[oAo + i3 + 1] + (ez * rx - ex * rz) + (wz * ux - wx * uz)
