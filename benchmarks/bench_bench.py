@@ -8,7 +8,8 @@ For each device and loop (``igen run DEVICE --duration S --loop python|compiled`
 500 rpm, the device's default rendered inertia): the summary's ``timing.speed_x_realtime`` (bench
 time over the loop's wall time), the loop's CPU time per tick (``time.process_time`` around the
 session's loop, so a busy machine's waiting is left out) and the x real time that CPU time would
-give on an idle core, and the compiled block kernel's own CPU time per tick (``block us/tick``:
+give on an idle core (without the garbage collection ``run_loop`` runs before its first tick, as
+its wall time), and the compiled block kernel's own CPU time per tick (``block us/tick``:
 the compiled loop without Python's work at block ends). Target (issue 14): >= 100x real time on
 one core. Prints the machine and its
 load average: on a shared machine the wall-clock figures mean little without it. Not a test.
@@ -40,14 +41,35 @@ def _load():
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+class _TimedGC:
+    """``gc`` for ``loop.py``, timing its ``collect()``: ``run_loop`` collects once before its first
+    tick (outside its wall time); the CPU figure leaves it out too (0.06-0.14 s, i.e. several us a
+    tick of a 20 s run)."""
+
+    def __init__(self, gc):
+        self._gc, self.cpu_s = gc, 0.0
+
+    def collect(self, *a):
+        c0 = time.process_time()
+        try:
+            return self._gc.collect(*a)
+        finally:
+            self.cpu_s += time.process_time() - c0
+
+    def __getattr__(self, name):
+        return getattr(self._gc, name)
+
+
 def _timed_run_loop():
-    """Wrap ``run_loop`` to add the loop's CPU time to its result (``cpu_s``)."""
+    """Wrap ``run_loop`` to add the loop's CPU time (without the collection before its first tick)
+    to its result (``cpu_s``)."""
     inner = loop_mod.run_loop
+    timed_gc = loop_mod.gc = _TimedGC(loop_mod.gc)
 
     def run_loop(*a, **kw):
-        c0 = time.process_time()
+        c0, g0 = time.process_time(), timed_gc.cpu_s
         res = inner(*a, **kw)
-        res.cpu_s = time.process_time() - c0
+        res.cpu_s = time.process_time() - c0 - (timed_gc.cpu_s - g0)
         return res
     return run_loop
 
