@@ -11,10 +11,11 @@ One definition of the loop's behaviour: :func:`_run_block` calls the same compil
 Python path (the plant's ``_rk4``, the sim bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``,
 ``_velocity_observer``, ``_ft_counts``, ``_drive_outputs``; the estimator's ``svf_step``; the
 controller's ``spinup_reference``, ``trajectory_reference``, :func:`~igen_cli.control.reference.
-advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one``; the
-video trajectory's ``sine_trajectory``). Only the *order of the calls in a tick* exists twice (here
-and in ``run_loop`` + the backends + ``BenchController.update``); ``tests/test_fastloop.py`` runs both
-on the same seed and compares every logged column bit for bit.
+advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one`` (its
+kernel ``_packed_inverse_rows``, into a block array); the video trajectory's ``sine_trajectory``).
+Only the *order of the calls in a tick* exists twice (here and in ``run_loop`` + the backends +
+``BenchController.update``); ``tests/test_fastloop.py`` runs both on the same seed and compares
+every logged column bit for bit.
 
 How it plugs into the loop: ``run_loop(..., fast=FastBench(...))`` asks :meth:`FastBench.advance`
 at the top of every tick to run as many ticks as it can; the lifecycle (configure, activate, start,
@@ -53,7 +54,7 @@ from numba import njit
 
 from ..control.estimator import svf_step
 from ..control.reference import advance_reference
-from ..model.compiled.kernels import _inverse_dynamics_one
+from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import ImuSample, MotorState
 from .plant import _rk4
@@ -65,8 +66,10 @@ BLOCK_TICKS = 1000
 """Ticks per compiled call (1 s at 1 kHz): the log block handed to the writer, and how often Python
 (the live panel, a block-end monitor) sees the run."""
 LOOP_ENV = "IGEN_BENCH_LOOP"
+_LOOP_ON_TICK = object()      # FastBench(replay=): the loop's own on_tick
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
+_JIT_NO_NRT = dict(_JIT, _nrt=False)     # kernels that allocate nothing (see model/compiled/kernels.py)
 
 # event codes of _run_block (0: the block ran to its end or to the stop time)
 EV_LIMIT, EV_NONFINITE, EV_SINGULAR, EV_IMU_TIMEOUT, EV_IMU_GAP, EV_FT_TIMEOUT, EV_OVERFLOW = 1, 2, 3, 4, 5, 6, 7
@@ -97,7 +100,7 @@ def _estimate(x, y, coef):
     svf_step(x[0], x[1], y, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
           sf, si, pf, target, gyro_tmp, lp_tmp):
     """``SimBench.sync``: plant RK4 steps up to ``target`` (the clock), DLPF every step, a gyro
@@ -135,7 +138,7 @@ def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro
     return True
 
 
-@njit(**_JIT)
+@njit(**_JIT_NO_NRT)
 def _run_block(nt, rows, ev,
                # plant and sim bench
                y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
@@ -145,25 +148,25 @@ def _run_block(nt, rows, ev,
                traj_amp, traj_freq, pid_params, pid_state, limits, obs, obs_gain, est, est_coef, c_gyro, c_bias,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
-               sf, si, pf, pi, pos, fb_out):
+               sf, si, pf, pi, pos, fb_out,
+               # scratch (block_work_size floats; (2, n); (2, n + 3))
+               work, out2, tau2):
     """Up to ``nt`` ticks of the loop (see the module docstring) into ``rows (nt, width)`` (every
     column but the timing ones). Returns ``(ticks done, event code)``; at an event ``ev`` holds
     ``[t, now, has sample, seq, sample t, measure]`` of the failing tick, ``pos``/``vel`` its motor
-    state. The deadline advances as in ``run_loop`` (``deadline += period``)."""
+    state. The deadline advances as in ``run_loop`` (``deadline += period``). Compiled without NRT
+    reference counts (every array it uses is an argument or a view of one: nothing is allocated;
+    the NRT kernels it calls return no array)."""
     n = ref.shape[1]
-    period, start = pf[PF_PERIOD], pf[PF_START]
-    gyro_tmp = np.empty(3)
-    lp_tmp = np.empty(3)
-    ycorr = np.empty(3)
-    s_gyro = np.empty(3)
-    torque = np.empty(3)
-    force = np.empty(3)
-    tau_src = np.empty(3)
-    ddq = np.empty(n)
-    zeros3 = np.zeros(3)
     m = gimbals.shape[0]
-    qg_t, qdg_t, qddg_t = np.empty(m), np.empty(m), np.empty(m)
-    out2 = np.empty((2, n))
+    period, start = pf[PF_PERIOD], pf[PF_START]
+    gyro_tmp, lp_tmp, ycorr, s_gyro = work[0:3], work[3:6], work[6:9], work[9:12]
+    torque, force, tau_src, zeros3 = work[12:15], work[15:18], work[18:21], work[21:24]
+    for a in range(3):
+        zeros3[a] = 0.0
+    ddq = work[24:24 + n]
+    m = max(m, traj_amp.shape[0])          # sine_trajectory writes one entry per amplitude
+    qg_t, qdg_t, qddg_t = work[24 + n:24 + n + m], work[24 + n + m:24 + n + 2 * m], work[24 + n + 2 * m:24 + n + 3 * m]
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -275,7 +278,9 @@ def _run_block(nt, rows, ev,
             else:
                 sine_trajectory(t - pf[PF_T_RENDER], traj_amp, traj_freq, pf[PF_FADE], qg_t, qdg_t, qddg_t)
                 trajectory_reference(qg_t, qdg_t, qddg_t, gimbals, wheel_target, ref, dt, ddq)
-            tau_ff = _inverse_dynamics_one(r_ti, r_tf, ref[0], om, ref[1], dom, ddq, r_buf)[3:]
+            _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], om[None, :], ref[1][None, :], dom[None, :],
+                                 ddq[None, :], r_buf, tau2[0:1])     # _inverse_dynamics_one, into tau2[0]
+            tau_ff = tau2[0, 3:]
         else:
             if not si[SI_ANCHORED]:
                 for k in range(n):
@@ -299,7 +304,9 @@ def _run_block(nt, rows, ev,
         si[SI_PID_STARTED] = 1
         if saturated:
             si[SI_SATURATED] += 1
-        tau_model = _inverse_dynamics_one(r_ti, r_tf, pos, om, vel, dom, ddq, r_buf)
+        _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
+                             tau2[1:2])
+        tau_model = tau2[1]
         # ---- the log row (BenchController.columns)
         row = rows[i]
         row[0], row[1], row[2] = t, phase, si[SI_SEQ]
@@ -376,15 +383,22 @@ class FastBench:
     """Runs blocks of ticks of the simulated bench in :func:`_run_block` for ``run_loop``; see the
     module docstring. ``on_block(k0, rows)`` (optional) is called after every block with its first
     tick and its logged rows (every column, timing included); raising a
-    :class:`~igen_cli.bench.interfaces.BenchFault` from it ends the run like any fault."""
+    :class:`~igen_cli.bench.interfaces.BenchFault` from it ends the run like any fault. ``monitor``
+    (optional, the same form: :meth:`~igen_cli.bench.monitor.DivergenceMonitor.on_block`) is the
+    check the Python loop runs first in every tick (see :meth:`_callbacks`): the loop's ``on_tick``
+    then holds it too, for the Python ticks, and ``replay`` is the ``on_tick`` replayed on the
+    compiled rows instead (the loop's without the monitor; default: the loop's)."""
 
-    def __init__(self, sim, imu, motors, ft, controller, watchdog, *, block=BLOCK_TICKS, on_block=None):
+    def __init__(self, sim, imu, motors, ft, controller, watchdog, *, block=BLOCK_TICKS, on_block=None,
+                 monitor=None, replay=_LOOP_ON_TICK):
         # ``controller`` may be session._WithTruth (the plant's truth appended to each row): the state
         # lives in the controller it wraps, the row width is the wrapper's
         inner = getattr(controller, "ctrl", controller)
         self.sim, self.imu, self.motors, self.ft, self.ctrl, self.wd = sim, imu, motors, ft, inner, watchdog
         self.block = int(block)
         self.on_block = on_block
+        self.monitor = monitor
+        self.replay = replay
         c, b = inner, sim
         n = self.n = c.n
         self.width = len(controller.columns)
@@ -393,12 +407,16 @@ class FastBench:
         self.ev = np.zeros(6)
         self.pos = np.zeros(n)
         self.fb_out = np.zeros((2, n))
+        self.work = None                                       # _run_block's scratch (below)
+        self.out2 = np.zeros((2, n))
+        self.tau2 = np.zeros((2, n + 3))
         self.compiled_ticks = 0
         self.blocks = 0
         self.compiled_wall_s = 0.0
         traj = c.trajectory if c.mode == "trajectory" else None
         self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
         self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
+        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size))
         f = c.filter
         self.est_coef = np.array(f._a + f._b, dtype=float)
         im = b.imperfect
@@ -569,7 +587,7 @@ class FastBench:
                           self.traj_amp, self.traj_freq, c.pid.params, c.pid.state, c._limits, c.observer,
                           c.observer_gain, self.est, self.est_coef, self.c_gyro, self.c_bias, self.c_bsum,
                           self.c_tau_ft, self.c_force_ft, self.truth,
-                          self.sf, self.si, self.pf, self.pi, self.pos, self.fb_out)
+                          self.sf, self.si, self.pf, self.pi, self.pos, self.fb_out, self.work, self.out2, self.tau2)
 
     # ------------------------------------------------------------------ the loop's hook
     def advance(self, k, ticks, deadline, start, period, clock, log, jit, comp, overruns, on_tick=None):
@@ -586,11 +604,14 @@ class FastBench:
         Else ``t`` is the last tick's."""
         if not self.sim.enabled:
             return 0, deadline, None, None
+        if self.replay is not _LOOP_ON_TICK:
+            on_tick = self.replay
         nt = min(self.block, ticks - k)
         if nt <= 0 or deadline >= self._stop_t():
             return 0, deadline, None, None
         w0 = time.perf_counter()
-        snap = self._snapshot() if (on_tick is not None or self.on_block is not None) else None
+        checks = on_tick is not None or self.on_block is not None or self.monitor is not None
+        snap = self._snapshot() if checks else None
         self._pack(k, deadline, start, period, nt)
         done, code = self._call(nt)
         done = int(done)
@@ -640,25 +661,35 @@ class FastBench:
         return rows
 
     def _callbacks(self, k, rows, on_tick, c_us, overruns):
-        """``on_tick`` replayed on the rows, then ``on_block(k, rows)``: ``(i, fault)`` of the first
-        row that stops the run, or None. ``on_block`` returns None or ``(i, fault)`` (a check over
-        the block's rows, e.g. the divergence monitor, naming the exact tick), or raises (row 0...:
-        the block's last row is taken)."""
+        """The block's checks, in the Python loop's order within a tick (the monitor, then
+        ``on_tick``, then ``on_block``): ``(i, fault)`` of the first row that stops the run, or
+        None. ``on_tick`` is replayed row by row; ``on_block(k, rows)`` returns None or ``(i,
+        fault)`` (a check over the block's rows naming the exact tick), or raises (the block's
+        last row is taken); the monitor (``monitor(k, rows)``, the same form) sees the rows up to
+        the other checks' stop and wins a tie (it runs first in the Python tick)."""
+        stop = None
         if on_tick is not None:
             w = self.width
             for i in range(rows.shape[0]):
                 try:
                     on_tick(k + i, float(rows[i, 0]), rows[i, :w], (0.0, c_us, overruns))
                 except Exception as exc:       # noqa: BLE001 -- run_loop handles it as at its own tick
-                    return i, exc
+                    stop = (i, exc)
+                    break
         if self.on_block is not None:
-            try:
-                hit = self.on_block(k, rows)
-            except Exception as exc:           # noqa: BLE001
-                return rows.shape[0] - 1, exc
+            seen = rows if stop is None else rows[:stop[0]]      # on_tick's stop row comes first
+            if seen.shape[0]:
+                try:
+                    hit = self.on_block(k, seen)
+                except Exception as exc:           # noqa: BLE001
+                    hit = (seen.shape[0] - 1, exc)
+                if hit is not None:
+                    stop = (int(hit[0]), hit[1])
+        if self.monitor is not None:
+            hit = self.monitor(k, rows if stop is None else rows[:stop[0] + 1])
             if hit is not None:
-                return int(hit[0]), hit[1]
-        return None
+                stop = (int(hit[0]), hit[1])
+        return stop
 
     def _snapshot(self):
         """Copies of the arrays the compiled block changes in place (the rest is packed anew)."""

@@ -45,7 +45,7 @@ from numba import njit
 from scipy.integrate import DOP853
 
 from ..control.washout import restoring_term
-from ..model.compiled.kernels import _render_rows, _sr, _unpack
+from ..model.compiled.kernels import _packed_rows
 from .motion import _pp_into, _sines_into
 
 # scipy's DOP853 tableau (public class attributes): n_stages = 12, 16 with the dense output's stages
@@ -84,14 +84,12 @@ def _motion_at(t, motion, w, dw):
 
 
 def _law_rows(law, rows):
-    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop (``kernels._render_rows``
-    on the tree unpacked once per run: ~1.1 us a call against ~1.65 us through ``_render_one``,
-    which unpacks and allocates per call; measured in a compiled loop, DGG, load 6.7)."""
-    tree, sr, buf = law
-    parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia = tree
+    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop (``kernels._packed_rows``
+    on the packed tree, its scratch ``GRAM``, ``GRAD`` allocated once per run: nothing is allocated
+    per call)."""
+    ti, tf, buf, gram, grad = law
     Q, W, QD, DW, QDD, TM, TD, ME = rows
-    _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0, origin0, Ia, sr,
-                 Q, W, QD, DW, buf, QDD, TM, TD, ME)
+    _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
 
 
 def _rhs(t, y, law, rows, motion, wash, threshold, f):
@@ -236,7 +234,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
     m = y.shape[0]
     n = m // 2
     ti, tf, buf = law
-    law = (_unpack(ti, tf), _sr(ti, tf), buf)
+    law = (ti, tf, buf, np.empty((1, 6)), np.empty(n))
     rows = (np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)),
             np.empty((1, n)), np.empty((1, 3)), np.empty(1))
     ytmp = np.empty(m)
@@ -417,7 +415,7 @@ run = njit(**_JIT)(run)
 def _flush_stale_cache(dispatchers, sources):
     """Drop the on-disk machine code of ``dispatchers`` when a file they call into changed after it
     was cached. numba keys a cache on the defining file only, but :func:`run` embeds the machine
-    code of the kernels it calls (``kernels._render_rows``, the motion's twins, the washout's
+    code of the kernels it calls (``kernels._packed_rows``, the motion's twins, the washout's
     ``restoring_term``): after an edit of one of those, a stale ``run`` would keep the old kernels
     (or crash on a changed signature). Cheap (a few ``stat`` calls at import)."""
     import os
