@@ -53,7 +53,7 @@ import numpy as np
 from numba import njit
 
 from ..control.estimator import svf_step
-from ..control.reference import advance_reference
+from ..control.reference import advance_reference_into
 from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import ImuSample, MotorState
@@ -167,6 +167,7 @@ def _run_block(nt, rows, ev,
     ddq = work[24:24 + n]
     m = max(m, traj_amp.shape[0])          # sine_trajectory writes one entry per amplitude
     qg_t, qdg_t, qddg_t = work[24 + n:24 + n + m], work[24 + n + m:24 + n + 2 * m], work[24 + n + 2 * m:24 + n + 3 * m]
+    ref_work = work[24 + n + 3 * m:24 + n + 3 * m + 13 * n + 13]      # advance_reference's scratch
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -287,7 +288,8 @@ def _run_block(nt, rows, ev,
                     if wheel_anchor[k]:
                         wash[2, k] = ref[0, k]
                 si[SI_ANCHORED] = 1
-            advance_reference(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law, pf[PF_LEAD])
+            advance_reference_into(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law, ref_work,
+                                   pf[PF_LEAD])
             for k in range(n):
                 ddq[k] = law[k]
             tau_ff = law[n:2 * n]
@@ -416,7 +418,7 @@ class FastBench:
         traj = c.trajectory if c.mode == "trajectory" else None
         self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
         self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
-        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size))
+        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size) + 13 * n + 13)
         f = c.filter
         self.est_coef = np.array(f._a + f._b, dtype=float)
         im = b.imperfect

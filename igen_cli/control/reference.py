@@ -53,13 +53,13 @@ _JIT_NO_NRT = dict(_JIT, _nrt=False)
 
 
 @njit(**_JIT_NO_NRT)
-def _stage(ti, tf, q, v, omega, domega, s, wash, t_wash, buf, acc, w, out):
-    """Eq. (8) plus the washout at ``(q, v)`` and ``Omega + s Omega_dot``: the accelerations into
+def _stage(ti, tf, q, v, omega, domega, s, lead, wash, t_wash, buf, acc, w, out):
+    """Eq. (8) plus the washout at ``(q, v)`` and ``(Omega + lead Omega_dot) + s Omega_dot``: the accelerations into
     ``acc``; the render output ``[q_ddot, tau_m, tau_des, measure]`` (and 6 floats of scratch) into
     ``out (3 n + 10,)``; ``w (3,)`` scratch."""
     n = q.shape[0]
     for a in range(3):
-        w[a] = omega[a] + s * domega[a]
+        w[a] = (omega[a] + lead * domega[a]) + s * domega[a]
     _render_one_into(ti, tf, q, w, v, domega, buf, out)
     for k in range(n):
         acc[k] = out[k] + restoring_term(q[k], v[k], t_wash + s, wash[0, k], wash[1, k], wash[2, k],
@@ -91,14 +91,13 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, le
     torque at the tick's start, and the smallest singularity measure of the four stages (the
     caller checks it against the threshold). ``buf`` is the renderer's scratch buffer."""
     n = ref.shape[1]
-    if lead != 0.0:
-        omega = omega + lead * domega
-    _advance(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, np.empty(13 * n + 13))
+    advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, np.empty(13 * n + 13), lead)
 
 
 @njit(**_JIT_NO_NRT)
-def _advance(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work):
-    """:func:`advance_reference` with its arrays carved from ``work (13 n + 13,)``."""
+def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead):
+    """:func:`advance_reference` with its arrays carved from ``work (13 n + 13,)``: no allocation
+    (what the compiled bench's block, itself compiled without NRT, calls)."""
     n = ref.shape[1]
     q0, v0 = work[0:n], work[n:2 * n]
     a1, a2, a3, a4 = work[2 * n:3 * n], work[3 * n:4 * n], work[4 * n:5 * n], work[5 * n:6 * n]
@@ -108,19 +107,19 @@ def _advance(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work):
     for k in range(n):
         q0[k] = ref[0, k]
         v0[k] = ref[1, k]
-    _stage(ti, tf, q0, v0, omega, domega, 0.0, wash, t_wash, buf, a1, w, stage)
+    _stage(ti, tf, q0, v0, omega, domega, 0.0, lead, wash, t_wash, buf, a1, w, stage)
     for k in range(2 * n + 3):
         out[k] = stage[k]
     measure = stage[2 * n + 3]
     h = 0.5 * dt
     _euler(q0, v0, v0, a1, h, q, v2)             # stage 2 at q0 + h k1q, v0 + h k1v (k1q = v0)
-    _stage(ti, tf, q, v2, omega, domega, h, wash, t_wash, buf, a2, w, stage)
+    _stage(ti, tf, q, v2, omega, domega, h, lead, wash, t_wash, buf, a2, w, stage)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v2, a2, h, q, v3)             # stage 3: k2q = v2
-    _stage(ti, tf, q, v3, omega, domega, h, wash, t_wash, buf, a3, w, stage)
+    _stage(ti, tf, q, v3, omega, domega, h, lead, wash, t_wash, buf, a3, w, stage)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v3, a3, dt, q, v)             # stage 4: k3q = v3
-    _stage(ti, tf, q, v, omega, domega, dt, wash, t_wash, buf, a4, w, stage)
+    _stage(ti, tf, q, v, omega, domega, dt, lead, wash, t_wash, buf, a4, w, stage)
     measure = min(measure, stage[2 * n + 3])
     for k in range(n):
         mean_acc = (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) / 6.0
