@@ -110,7 +110,7 @@ def test_bench_kernel_leaves_the_references_and_adds_the_feed_forward():
     refl = np.array([0.1, 0.2, 0.3])
     limits = np.array([refl, np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
     pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), dt, np.full(n, np.inf))
-    work, out = ref.copy(), np.zeros((2, n))
+    work, out = ref.copy(), np.zeros((5, n))
     obs = joint_observer.state(np.zeros(n, bool), np.ones(n))             # nothing observed: the readings
     code, _ = _feedback(work, ddq, tau_ff, pos, np.zeros(n), obs, joint_observer.gains(4.0, dt), limits,
                         pid.params, pid.state, dt, True, out)

@@ -221,11 +221,11 @@ def test_cli_loop_option(tmp_path):
     res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "3", "--loop", "python", "--out", str(tmp_path),
                                    "--json"])
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["timing"]["loop"] == "python"
     res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "3", "--out", str(tmp_path), "--json"])
     assert res.exit_code == 0, res.output
-    assert json.loads(res.output)["timing"]["loop"] == "compiled"
+    assert json.loads(res.stdout)["timing"]["loop"] == "compiled"
     res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "0.1", "--loop", "compiled", "--realtime",
                                    "--out", str(tmp_path)])
     assert res.exit_code == 1 and "cannot run this session: the real-time clock" in res.output

@@ -53,3 +53,29 @@ def test_the_lead_halves_the_in_band_error_of_a_spinning_device(tmp_path):
     without = _in_band(dev, cfg, tmp_path, "none")
     assert with_lead < 0.7 * without
     assert with_lead < 0.06
+
+
+def test_the_bench_blocks_callees_allocate_nothing():
+    """The compiled bench's block is compiled without NRT, and numba compiles a callee it has not
+    cached for those types in the caller's mode: a callee that allocates then fails to compile, in a
+    fresh process only (every point of a 600-s map errored so once). Compiled here without NRT,
+    fresh (no cache), the two loop kernels must type."""
+    from numba import njit
+
+    from igen_cli.bench.controller import _feedback
+    from igen_cli.control import joint_observer
+    from igen_cli.control.pid import Pid
+    from igen_cli.control.reference import advance_reference_into
+    dev = load_device("prototype")
+    r = FastRenderer(dev.tree, 6.62e-3 * np.eye(3)).warmup()
+    n = dev.tree.n_motors
+    adv = njit(_nrt=False, cache=False)(advance_reference_into.py_func)
+    adv(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), np.zeros((5, n)), 0.0, 1e-3,
+        np.zeros_like(r._buf), np.empty(2 * n + 4), np.empty(13 * n + 13), 6e-3)
+    fb = njit(_nrt=False, cache=False)(_feedback.py_func)
+    pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), 1e-3, np.full(n, np.inf))
+    limits = np.array([np.zeros(n), np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
+    obs = joint_observer.state(np.zeros(n, bool), np.ones(n))
+    code, _ = fb(np.zeros((2, n)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), obs,
+                 joint_observer.gains(4.0, 1e-3), limits, pid.params, pid.state, 1e-3, True, np.zeros((5, n)))
+    assert code == 0

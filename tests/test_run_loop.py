@@ -39,7 +39,7 @@ GENTLE = Scenario().with_(motion=AxisSine(axis=(0, 1, 0), amplitude_rad=np.radia
 def test_default_run_writes_log_and_summary(tmp_path):
     res = CliRunner().invoke(cli, ["run", "--out", str(tmp_path), "--json"])
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["status"] == "ok" and s["device"]["name"] == "dgg" and s["bench"]["clock"] == "virtual"
     rate = s["bench"]["loop_rate_hz"]
     expected = round((s["bench"]["calibration_s"] + s["bench"]["spinup_s"] + Scenario().duration_s) * rate)
@@ -190,7 +190,7 @@ def test_video_experiment_model_check(tmp_path):
     res = CliRunner().invoke(cli, ["run", "--experiment", "video", "--duration", "1", "--out", str(tmp_path),
                                    "--json", "--amplitude-deg", "20", "--axis", "0,0,1"])
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["device"]["name"] == "prototype" and s["status"] == "ok"
     g1 = s["motors"]["gimbal1"]["max_angle_deg"]
     assert 45 < g1 < 55

@@ -61,7 +61,7 @@ def runs(tmp_path_factory):
 def _validate(*args):
     res = CliRunner().invoke(cli, ["validate", *map(str, args), "--json"])
     assert res.exit_code == 0, res.output
-    return json.loads(res.output)
+    return json.loads(res.stdout)
 
 
 def test_nominal_model_is_at_the_noise_floor(runs):

@@ -177,7 +177,7 @@ def test_simulate_judges_the_washout_modified_torque(tmp_path):
     args = ["simulate", str(dev), "--wheel-rpm", "0", "--inertia-ratio", "1.5", "--json"]
     res = CliRunner().invoke(cli, args + ["--out", str(tmp_path / "plain")])
     assert res.exit_code == 0, res.output
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
     assert s["verdict"]["ok"] and s["verdict"]["in_band_error"] < 1e-6
     res = CliRunner().invoke(cli, args + ["--washout", "--out", str(tmp_path / "wash")])
     assert res.exit_code == RENDERING_ERROR_CODE

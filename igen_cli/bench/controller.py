@@ -83,7 +83,9 @@ def _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid
     the readings ``pos``, ``vel``). ``limits (5, n)`` = reflected inertia, angle range
     (travel from home), speed limit, peak torque, home angle. Returns ``(code, saturated)``: code 0 ok,
     1 a limit is exceeded or a value is NaN (the caller names it), 2 a non-finite reference or torque. ``out[0]`` gets the feed-forward ``tau_ff + refl ddq``,
-    ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak)."""
+    ``out[1]`` the torque to write (feed-forward + PID, clipped at the peak); ``out (5, n)``: rows 2-4
+    are scratch. Nothing is allocated: the compiled bench's block (compiled without NRT) calls this,
+    and numba compiles a callee it has not cached in its caller's mode."""
     n = ddq.shape[0]
     q_ref, qd_ref = ref[0], ref[1]
     refl, rng, max_speed, peak, home = limits[0], limits[1], limits[2], limits[3], limits[4]
@@ -92,9 +94,9 @@ def _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid
                 and abs(qd_ref[k]) <= max_speed[k] and abs(vel[k]) <= max_speed[k]):
             return 1, False
     ff, tau = out[0], out[1]
-    seen, seen_vel = np.empty(n), np.empty(n)
+    seen, seen_vel = out[2], out[3]
     observe(obs, obs_gain, pos, vel, dt, first, seen, seen_vel)
-    e = np.empty(n)
+    e = out[4]
     for k in range(n):
         ff[k] = tau_ff[k] + refl[k] * ddq[k]
         e[k] = q_ref[k] - seen[k]
@@ -281,13 +283,13 @@ class BenchController:
         n, z = self.n, np.zeros(self.n)
         self.filter.warmup()
         _feedback(np.zeros((2, n)), z.copy(), z, z, z, self.observer.copy(), self.observer_gain, self._limits,
-                  self.pid.params, self.pid.state.copy(), self.dt, True, np.zeros((2, n)))
+                  self.pid.params, self.pid.state.copy(), self.dt, True, np.zeros((5, n)))
         spinup_reference(0.0, 1.0, 1.0, 1, self.wheel, z, z, np.zeros((2, n)), self.dt, np.zeros(n))
         trajectory_reference(np.zeros(self.gimbals.size), np.zeros(self.gimbals.size), np.zeros(self.gimbals.size),
                              self.gimbals, z, np.zeros((2, n)), self.dt, np.zeros(n))
         r = self.renderer
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
-                          np.zeros_like(r._buf), np.empty(2 * n + 4))
+                          np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s)   # the tick's signature
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -363,7 +365,7 @@ class BenchController:
                 self._raise_singular(measure)
         pos = np.ascontiguousarray(state.position_rad, dtype=float)
         vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
-        out = np.empty((2, n))
+        out = np.empty((5, n))
         pid = self.pid
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self.observer, self.observer_gain,
                                     self._limits, pid.params, pid.state, dt, not pid.started, out)
@@ -371,7 +373,7 @@ class BenchController:
             self._raise_feedback(code, t, state)
         pid.started = True
         self.saturated_ticks += saturated
-        tau_ff_total, clipped = out
+        tau_ff_total, clipped = out[0], out[1]
         tau_model = self.renderer.inverse_dynamics_one(pos, om, vel, dom, ddq)[:3]
         row = np.concatenate([(t, phase, self.seq), self.gyro, om, dom, pos, vel, state.current_A, self.q_ref,
                               self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,

@@ -408,7 +408,7 @@ class FastBench:
         self.rows = np.empty((self.block, self.width + 3))
         self.ev = np.zeros(6)
         self.pos = np.zeros(n)
-        self.fb_out = np.zeros((2, n))
+        self.fb_out = np.zeros((5, n))                         # _feedback's outputs and scratch
         self.work = None                                       # _run_block's scratch (below)
         self.out2 = np.zeros((2, n))
         self.tau2 = np.zeros((2, n + 3))
