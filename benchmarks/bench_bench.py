@@ -20,21 +20,11 @@ import os
 import tempfile
 import time
 
+from machine import describe
 from igen_cli.bench import loop as loop_mod
 from igen_cli.bench.session import run_session
 from igen_cli.device import load_device
 from igen_cli.sim.scenario import Scenario
-
-
-def _machine():
-    cpu = "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), "?")
-    except OSError:
-        pass
-    aff = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else "?"
-    return f"{cpu}, {os.cpu_count()} CPUs ({aff} allowed to this process)"
 
 
 def _load():
@@ -99,7 +89,7 @@ def main():
     import igen_cli.bench.session as session
     session.run_loop = _timed_run_loop()
     blocks = _timed_blocks()
-    print(_machine())
+    print(describe())
     print(f"load average before: {_load()}")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

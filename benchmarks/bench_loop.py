@@ -16,24 +16,12 @@ import time
 
 import numpy as np
 
+from machine import describe
 from igen_cli.bench.backends import bench_config
 from igen_cli.bench.session import run_session
 from igen_cli.device import load_device
 from igen_cli.sim.motion import AxisSine
 from igen_cli.sim.scenario import Scenario
-
-
-def _machine():
-    """CPU model, core count and load average: the figures mean nothing without them."""
-    import os
-    cpu = "?"
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), "?")
-    except OSError:
-        pass
-    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
-    return f"{cpu}, {os.cpu_count()} CPUs, load average {' '.join(f'{x:.2f}' for x in load)}"
 
 
 def _stall_floor(seconds=3.0):
@@ -60,7 +48,7 @@ def main():
     ap.add_argument("--virtual-seconds", type=float, default=10.0, help="virtual-clock run length [10]")
     a = ap.parse_args()
     dev = load_device(a.device)
-    print(_machine())
+    print(describe())
     print(_stall_floor())
     cfg = bench_config(dev, "sim")
     motion = AxisSine()   # eq. (9); I_a = the device's own inertia keeps a long run away from divergence

@@ -443,8 +443,9 @@ def _measure(a00, a01, a02, a11, a12, a22):
     return np.sqrt(lmin / (lmax if lmax > 0.0 else 1.0))
 
 
-def _measure_of(M, N):
-    """``sigma_min / sigma_max`` of the ``M12`` block of the flat ``N x N`` mass matrix ``M``."""
+def _gram(M, N):
+    """The upper triangle ``g00, g01, g02, g11, g12, g22`` of ``M12 M12^T`` from the flat ``N x N``
+    mass matrix ``M`` (the law's Gram matrix, and the measure's)."""
     g00 = 0.0
     g01 = 0.0
     g02 = 0.0
@@ -459,6 +460,12 @@ def _measure_of(M, N):
         g11 += m1 * m1
         g12 += m1 * m2
         g22 += m2 * m2
+    return g00, g01, g02, g11, g12, g22
+
+
+def _measure_of(M, N):
+    """``sigma_min / sigma_max`` of the ``M12`` block of the flat ``N x N`` mass matrix ``M``."""
+    g00, g01, g02, g11, g12, g22 = _gram(M, N)
     return _measure(g00, g01, g02, g11, g12, g22)
 
 
@@ -502,20 +509,7 @@ def _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, row, Q_DDOT, TAU_M, TAU_DES, G
     rhs0 = t0 - (M[0] * e0 + M[1] * e1 + M[2] * e2) - b[0, 0]
     rhs1 = t1 - (M[N] * e0 + M[N + 1] * e1 + M[N + 2] * e2) - b[0, 1]
     rhs2 = t2 - (M[2 * N] * e0 + M[2 * N + 1] * e1 + M[2 * N + 2] * e2) - b[0, 2]
-    g00 = 0.0
-    g01 = 0.0
-    g02 = 0.0
-    g11 = 0.0
-    g12 = 0.0
-    g22 = 0.0
-    for j in range(3, N):
-        m0, m1, m2 = M[j], M[N + j], M[2 * N + j]
-        g00 += m0 * m0
-        g01 += m0 * m1
-        g02 += m0 * m2
-        g11 += m1 * m1
-        g12 += m1 * m2
-        g22 += m2 * m2
+    g00, g01, g02, g11, g12, g22 = _gram(M, N)
     GRAM[row, 0], GRAM[row, 1], GRAM[row, 2] = g00, g01, g02
     GRAM[row, 3], GRAM[row, 4], GRAM[row, 5] = g11, g12, g22
     m0 = sr[0]
@@ -529,18 +523,7 @@ def _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, row, Q_DDOT, TAU_M, TAU_DES, G
             g22 += lam2
     # y = (M12 M12^T + lambda^2 I)^-1 rhs by LDL^T (the eigensolve of _measure is only for the measure); NaN
     # once a direction is lost, where rendering.gram_inverse gives non-finite values too
-    d0 = g00
-    l10, l20 = g01 / d0, g02 / d0
-    d1 = g11 - l10 * g01
-    l21 = (g12 - l20 * g01) / d1
-    d2 = g22 - l20 * g02 - l21 * l21 * d1
-    if d0 > 0.0 and d1 > 0.0 and d2 > 0.0:
-        z1 = rhs1 - l10 * rhs0
-        y2 = (rhs2 - l20 * rhs0 - l21 * z1) / d2
-        y1 = z1 / d1 - l21 * y2
-        y0 = rhs0 / d0 - l10 * y1 - l20 * y2
-    else:
-        y0, y1, y2 = np.nan, np.nan, np.nan
+    y0, y1, y2 = _ldl3_solve(g00, g01, g02, g11, g12, g22, rhs0, rhs1, rhs2)
     # q_ddot = M12^T y (eq. 8), tau_m = M21 Omega_dot + M22 q_ddot + b_m (eq. 6)
     for i in range(n):
         Q_DDOT[row, i] = M[3 + i] * y0 + M[N + 3 + i] * y1 + M[2 * N + 3 + i] * y2
@@ -804,6 +787,7 @@ _kinematics = njit(**_JIT_NO_NRT)(_kinematics)
 _mass_matrix = njit(**_JIT_NO_NRT)(_mass_matrix)
 _newton_euler = njit(**_JIT_NO_NRT)(_newton_euler)
 _measure = njit(**_JIT)(_measure)
+_gram = njit(**_JIT)(_gram)
 _measure_of = njit(**_JIT)(_measure_of)
 _ldl3_solve = njit(**_JIT)(_ldl3_solve)
 _law = njit(**_JIT)(_law)
