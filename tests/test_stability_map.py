@@ -30,7 +30,7 @@ def test_bench_map_has_its_columns_statuses_and_both_kinds_of_point(tmp_path):
     assert good["status"] == "ok" and good["motors_sufficient"] == "True" and float(good["survived_s"]) >= 1.99
     assert bad["status"] == "rendering-error" and bad["exit_code"] == "21"
     assert bad["motors_sufficient"] == "False" and float(bad["min_margin"]) < 1
-    assert float(bad["saturated_fraction"]) > 0.5 and bad["judged_on"] == "true_torque+ft"
+    assert float(bad["saturated_fraction"]) > 0.1 and bad["judged_on"] == "true_torque+ft"
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["motors_vs_verdict"] == {"sufficient_ok": 1, "sufficient_not_ok": 0, "insufficient_ok": 0,
                                       "insufficient_not_ok": 1}

@@ -50,6 +50,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .spinup import spinup_seconds
 from ..control import joint_observer
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
@@ -264,7 +265,7 @@ class BenchController:
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.omega_lead_s = omega_lead_s(self.filter, config)
         self.t_cal = float(config["calibration_s"])
-        self.t_spin = float(config["spinup_s"])
+        self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin
         self._bias = GyroBias()
         self.bias = self._bias.bias

@@ -32,6 +32,7 @@ from .log import BenchLog, read_log
 from .trajectory import SineTrajectory
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
 from .monitor import DivergenceMonitor
+from .spinup import spinup_seconds
 from ..sim.verdict import MEASURED_MOTION_CUTOFF_HZ as MEASURED_CUTOFF_HZ, RENDERING_ERROR_CODE, eq7_along, judge, tolerance_from
 
 RENDERING_ERROR = "rendering-error"
@@ -162,7 +163,9 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     ``csv=False`` skips ``log.csv`` (the binary log has the same rows): for long runs in sweeps,
     where writing the CSV (``numpy.savetxt``, ~55 us a row) costs twice the compiled loop."""
     scenario.check()                 # a motion log is never extrapolated
-    cfg = config or bench_config(device, bench)
+    cfg = dict(config or bench_config(device, bench))
+    wheel_rad_s = rpm_to_rad_s(scenario.wheel_speed_rpm)
+    cfg["spinup_s"], cfg["spinup_note"] = spinup_seconds(device, wheel_rad_s, cfg.get("spinup_s"))
     tree = device.tree
     out_dir = Path(out_dir)
     clock = RealClock() if (realtime or cfg["hardware"]) else VirtualClock()
@@ -171,7 +174,6 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
     ticks = int(round((t_render + scenario.duration_s) * rate))
     q0, _ = scenario.initial_state(tree)
-    wheel_rad_s = rpm_to_rad_s(scenario.wheel_speed_rpm)
     needs_sim = any(cfg[p]["backend"] == "sim" for p in ("imu", "motors", "ft"))
     if faults and not needs_sim:
         raise IgenError("fault injection needs the simulated bench (--bench sim)")
@@ -327,7 +329,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
         "bench": {"imu": cfg["imu"]["backend"], "motors": cfg["motors"]["backend"], "ft": cfg["ft"]["backend"],
                   "clock": result.clock,
                   "loop_rate_hz": cfg["loop_rate_hz"], "calibration_s": cfg["calibration_s"],
-                  "spinup_s": cfg["spinup_s"], "sensing_delay_ms": cfg["sensing_delay_ms"]},
+                  "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"]},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
                       "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
                       "gyro_bias_rad_s": ctrl.bias,

@@ -11,7 +11,7 @@ import click
 import numpy as np
 
 from ..config import limits
-from ..config.units import rad_s_to_rpm
+from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
@@ -113,6 +113,7 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     """
     from ..bench.backends import bench_config
     from ..bench.loop import CtrlCGuard
+    from ..bench.spinup import spinup_seconds
     from ..bench.session import FIG7_MOTION, FIG7_RATIOS, VIDEO_WHEEL_RPM, run_session, video_trajectory
     from ..sim.motion import AxisSine
     from ..sim.precheck import REFUSED_CODE, precheck
@@ -138,7 +139,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
         runs = [(None, scenario, {})]
     cfg = bench_config(dev, bench)
     for _, sc, _ in runs:            # the log's size, up front: rows = loop rate x bench time
-        limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + cfg["spinup_s"] + sc.duration_s),
+        spin, _ = spinup_seconds(dev, rpm_to_rad_s(sc.wheel_speed_rpm), cfg["spinup_s"])
+        limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + spin + sc.duration_s),
                      "the bench log's length in samples (loop rate x (calibration + spin-up + --duration))",
                      hint="lower --duration or bench.loop_rate_hz")
     tol = tolerance_from(cfg["verdict"], *(tolerance or (None, None)))

@@ -61,7 +61,9 @@ BENCH_SCHEMA = Mapping({
     "sensing_delay_ms": Number(default=1.0, minimum=SENSING_DELAY_RANGE_MS[0], maximum=SENSING_DELAY_RANGE_MS[1],
                                doc="IMU sample-to-loop latency (sim: serial line and Arduino)"),
     "calibration_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="gyro bias calibration at rest"),
-    "spinup_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="flywheel spin-up after calibration"),
+    "spinup_s": Number(default=None, minimum=0.0, maximum=60.0,
+                       doc="flywheel spin-up after calibration (default: the shortest in which the wheel motors "
+                           "reach the run's speed on half their peak torque, at least 0.5 s; igen_cli.bench.spinup)"),
     "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
     "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
                             doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
