@@ -25,6 +25,7 @@ tuning:
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
   inertia_band_hz: [0.001, 12.47336673]
+  wheel_speed_rpm: 500.0
   motors:
     gimbal1:
       drive: "current"
@@ -74,3 +75,53 @@ tuning:
         phase_margin_deg: 67.25069208
         crossover_hz: 11.58440959
         bandwidth_hz: 17.88424941
+  schedule:
+    '2000':
+      gimbal1:
+        drive: "current"
+        controller:
+          kp: 4.494398655
+          ki: 15.37516425
+          kd: 0.2227407442
+          derivative_filter_s: 0.0007943355678
+          sample_time_s: 0.001
+          output_limit: 1.0
+          output_unit: "A"
+          torque_per_output_Nm: 0.429461
+        margins:
+          gain_margin_db: 14.27099528
+          phase_margin_deg: 59.63495866
+          crossover_hz: 22.2624834
+          bandwidth_hz: 41.59859752
+      gimbal2:
+        drive: "current"
+        controller:
+          kp: 4.494398655
+          ki: 15.37516425
+          kd: 0.2227407442
+          derivative_filter_s: 0.0007943355678
+          sample_time_s: 0.001
+          output_limit: 1.0
+          output_unit: "A"
+          torque_per_output_Nm: 0.429461
+        margins:
+          gain_margin_db: 14.27099528
+          phase_margin_deg: 59.63495866
+          crossover_hz: 22.2624834
+          bandwidth_hz: 41.59859752
+      flywheel:
+        drive: "current"
+        controller:
+          kp: 44.22635695
+          ki: 151.2966593
+          kd: 2.191841982
+          derivative_filter_s: 0.0007943355678
+          sample_time_s: 0.001
+          output_limit: 6.0
+          output_unit: "A"
+          torque_per_output_Nm: 0.0369
+        margins:
+          gain_margin_db: 14.27099528
+          phase_margin_deg: 59.63495866
+          crossover_hz: 22.2624834
+          bandwidth_hz: 41.59859752

@@ -28,6 +28,7 @@ tuning:
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
   inertia_band_hz: [0.001, 25.55226811]
+  wheel_speed_rpm: 500.0
   motors:
     wheel_x:
       drive: "current"

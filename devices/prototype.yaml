@@ -50,6 +50,7 @@ tuning:
   sensing_delay_ms: 1.0
   scenario: "paper-fig3"
   inertia_band_hz: [0.001, 26.11362758]
+  wheel_speed_rpm: 500.0
   motors:
     gimbal1:
       drive: "current"

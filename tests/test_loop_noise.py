@@ -151,13 +151,20 @@ def test_built_in_devices_ship_igen_tunes_design(name, tmp_path):
 
     from igen_cli.control.tuning import validate_tuning
     from igen_cli.sim.scenario import Scenario
-    from igen_cli.sim.tune import tune
+    from igen_cli.sim.tune import schedule, tune
     dev = load_device(name)
-    shipped = validate_tuning(dev)["motors"]
+    section = validate_tuning(dev)
+    shipped = section["motors"]
     fresh = tune(untuned_device(tmp_path, name), Scenario())
+    schedule(fresh, section["schedule"])          # the DGG's 2000-rpm design (igen tune --schedule-rpm 2000)
     assert fresh.success, fresh.failures
     assert set(shipped) == set(dev.tree.motors)
-    for m, lp in fresh.loops.items():
-        c = shipped[m]["controller"]
-        assert (c["kp"], c["ki"], c["kd"]) == pytest.approx((lp.gains.kp, lp.gains.ki, lp.gains.kd), rel=1e-6), m
+    assert section["wheel_speed_rpm"] == Scenario().wheel_speed_rpm
+    designs = [(shipped, fresh)] + [(section["schedule"][rpm], fresh.schedule[rpm]) for rpm in section["schedule"]]
+    for entries, result in designs:
+        for m, lp in result.loops.items():
+            c = entries[m]["controller"]
+            assert (c["kp"], c["ki"], c["kd"]) == pytest.approx((lp.gains.kp, lp.gains.ki, lp.gains.kd), rel=1e-6), m
+    for m in fresh.loops:
         assert (shipped[m]["washout"] is None) == (m not in fresh.washout.filters), m
+    assert bool(section["schedule"]) == (name == "dgg")

@@ -55,7 +55,7 @@ from ..control import joint_observer
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.tuning import validate_tuning
+from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
 from ..control.washout import Washout
@@ -226,15 +226,20 @@ class BenchController:
         # the tuning: section, validated once here (errors located in the file: a bench must not run
         # with a misspelt gain or without the washout it was given)
         tuning = validate_tuning(device)
-        entries = tuning["motors"] if tuning else {}
+        entries, self.tuning_rpm = (loops_at_wheel_speed(tuning, rad_s_to_rpm(wheel_speed_rad_s)) if tuning
+                                    else ({}, None))
         doc = getattr(device, "doc", None)
         gains, self.gain_source = [], {}
         w = 2 * np.pi * DEFAULT_BANDWIDTH_HZ
         for k, m in enumerate(tree.motors):
+            where = ("tuning", "motors", m)
+            if tuning and self.tuning_rpm in tuning["schedule_keys"] and m in tuning["schedule"][self.tuning_rpm]:
+                where = ("tuning", "schedule", tuning["schedule_keys"][self.tuning_rpm], m)
             located = None if doc is None else (
-                lambda key, reason, m=m: doc.error(("tuning", "motors", m, "controller", key), reason))
+                lambda key, reason, where=where: doc.error(where + ("controller", key), reason))
             g = _tuning_gains((entries.get(m) or {}).get("controller"), m, acts[k], self.dt, located)
-            self.gain_source[m] = "tuning" if g else "default"
+            self.gain_source[m] = ("default" if not g else "tuning" if self.tuning_rpm is None
+                                   else f"tuning ({self.tuning_rpm:g} rpm design)")
             if g is not None:
                 g = g[:4] + (min(g[4], self.peak[k]),)
             gains.append(g or (J[k] * w * w, J[k] * w ** 3 / 5, 2 * DEFAULT_DAMPING * J[k] * w,

@@ -13,10 +13,10 @@ from ..device import load_device
 from ..errors import DeviceFileError
 from ..report.console import console, err_console, print_json, table
 from ..report.tuning_yaml import write_section
-from ..sim.tune import TORQUE_ERROR_TOLERANCE, tune, tuning_section
+from ..sim.tune import TORQUE_ERROR_TOLERANCE, schedule, tune, tuning_section
 from .hints import builtin_name
 from .main import cli
-from .options import with_scenario
+from .options import _floats, with_scenario
 from .types import FiniteRange
 
 EXIT_NOT_MET = 4
@@ -52,6 +52,9 @@ EXIT_NOT_MET = 4
 @click.option("--washout-on", type=click.Choice(["limited", "all"]), default="limited", show_default=True,
               help="Motors that get a washout: those whose limits set a cutoff (a washout no limit asks for "
                    "only costs rendering), or all (at --min-cutoff-hz where no limit binds).")
+@click.option("--schedule-rpm", default=None, metavar="RPM,...",
+              help="Also design the loops at these wheel speeds (written as tuning.schedule; the bench runs the "
+                   "design nearest its --wheel-rpm): the wheels' momentum couples the gimbal loops.")
 @click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
 @click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept; a built-in device only "
                    "when given by its file path).")
@@ -62,7 +65,7 @@ EXIT_NOT_MET = 4
               show_default=True, help="Directory for the plots.")
 @click.option("--json", "as_json", is_flag=True, help="Print the full report as JSON.")
 def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, margin, gimbal_order, wheel_order,
-                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, washout_on, use_washout, write, out_file, plot, plot_dir, as_json):
+                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, washout_on, schedule_rpm, use_washout, write, out_file, plot, plot_dir, as_json):
     """Design DEVICE's motor position PIDs and its washout (default device: prototype).
 
     The scenario options give the motion the washout must keep inside the limits and the
@@ -83,6 +86,9 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         raise click.UsageError("give --write or --out, not both")
     if min_cutoff_hz >= max_cutoff_hz:
         raise click.UsageError("--min-cutoff-hz must be below --max-cutoff-hz")
+    speeds = _floats(schedule_rpm, name="--schedule-rpm") if schedule_rpm else []
+    if any(not (0 <= r <= 1e5) for r in speeds):
+        raise click.BadParameter(f"wheel speeds must lie in 0..100000 rpm, got {schedule_rpm}", param_hint="--schedule-rpm")
     dev = load_device(device)
     if write and builtin_name(dev) is not None:
         if Path(device).suffix not in (".yaml", ".yml"):
@@ -101,12 +107,14 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         def progress(text, done=None, total=None):
             bar.update(task, description=text, **({} if done is None else {"completed": done, "total": total}))
 
-        result = tune(dev, scenario, extra, drive=drive, loop_rate_hz=loop_rate_hz,
-                      delay_s=None if delay_ms is None else delay_ms * 1e-3, washout=washout, margin=margin,
+        loop_options = dict(drive=drive, loop_rate_hz=loop_rate_hz, delay_s=None if delay_ms is None else delay_ms * 1e-3,
+                            torque_tolerance=max_torque_error, max_crossover_hz=max_crossover_hz)
+        result = tune(dev, scenario, extra, washout=washout, margin=margin,
                       min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
-                      wheel_order=wheel_order, damping=damping, torque_tolerance=max_torque_error,
-                      max_crossover_hz=max_crossover_hz, washout_on=washout_on,
-                      progress=None if as_json else progress)
+                      wheel_order=wheel_order, damping=damping, washout_on=washout_on,
+                      progress=None if as_json else progress, **loop_options)
+        if speeds:
+            schedule(result, speeds, progress=None if as_json else progress, **loop_options)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))
@@ -191,6 +199,10 @@ def _print(result, s):
                       f"{wide.get('crossover_cap_hz', float('nan')):.3g} Hz): predicted user-torque error "
                       f"{c['predicted_rms_error']:.1%} rms (tracking {c['tracking_rms_error']:.1%} and encoder noise "
                       f"{c['encoder_noise_rms_error']:.1%} added in power; widest: {wide.get('predicted_rms_error', float('nan')):.1%})")
+    for rpm, r in (s.get("schedule") or {}).items():
+        c = r.get("crossover_choice") or {}
+        console.print(f"schedule: loops at {rpm} rpm: crossover at most {c.get('crossover_cap_hz', float('nan')):.3g} Hz, "
+                      f"predicted user-torque error {c.get('predicted_rms_error', float('nan')):.1%} rms")
     sel = s.get("washout_selection")
     if sel:
         prow = []

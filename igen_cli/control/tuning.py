@@ -59,6 +59,11 @@ TUNING_SCHEMA = Mapping({
     "scenario": String(default=None, doc="informative: the scenario of the design"),
     "inertia_band_hz": Anything(default=None, doc="informative: band where I(jw) is within 10% of I_a"),
     "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
+    "wheel_speed_rpm": Number(default=None, minimum=0.0,
+                              doc="wheel speed the motors' loops were designed at (igen tune's --wheel-rpm)"),
+    "schedule": Anything(default=None,
+                         doc="loops designed at other wheel speeds (igen tune --schedule-rpm): {rpm: {motor: "
+                             "{controller, margins}}}; the bench runs the design nearest its wheel speed"),
     "steering": Mapping(STEERING_SCHEMA.fields, default=None,
                         doc="the singularity-robust inverse {sr_threshold, sr_damping} and the null-space "
                             "motion {ns_gain_rad2_per_s2, ns_damping_per_s} (simulate and the bench)"),
@@ -88,7 +93,53 @@ def tuning_entries(tuning_section, tree, doc=None, prefix=("tuning",)) -> dict:
                 _raise(doc, path + ("washout", "nominal_speed_rpm"), "a gimbal returns to home_deg, not to a speed")
             e["washout"] = w
         out[name] = e
-    return {**section, "motors": out}
+    schedule, keys = {}, {}
+    for key, loops in (section["schedule"] or {}).items():
+        path = prefix + ("schedule", key)
+        try:
+            rpm = float(key)
+        except (TypeError, ValueError):
+            rpm = math.nan
+        if not (math.isfinite(rpm) and rpm >= 0):
+            _raise(doc, path, f"expected a wheel speed in rpm (a number >= 0) as the key, got {key!r}")
+        if not isinstance(loops, dict):
+            _raise(doc, path, "expected a mapping of motor name -> {controller, margins}")
+        entries = {}
+        for name, entry in loops.items():
+            if name not in tree.motors:
+                _raise(doc, path + (name,), f"not a motor of this device; motors are {', '.join(tree.motors)}")
+            e = _validate(doc, MOTOR_TUNING_SCHEMA, entry, path + (name,))
+            if e["controller"] is None or e["washout"] is not None:
+                _raise(doc, path + (name,), "a scheduled design gives a controller (and margins), no washout")
+            entries[name] = e
+        schedule[rpm] = entries
+        keys[rpm] = key
+    return {**section, "motors": out, "schedule": schedule, "schedule_keys": keys}
+
+
+SCHEDULE_NOTE = "the design nearest the run's wheel speed (a tie: the faster one)"
+
+
+def loops_at_wheel_speed(tuning: dict, wheel_speed_rpm: float) -> tuple[dict, float | None]:
+    """``(motor entries, design speed in rpm)``: the validated section's ``motors`` with the
+    controllers of the design nearest ``|wheel_speed_rpm|`` (:data:`SCHEDULE_NOTE`).
+
+    Why a schedule: a spinning wheel couples the gimbal loops gyroscopically (a torque about one gimbal
+    turns the other at ``tau / h``), so a loop designed at one wheel momentum does not hold at four
+    times it (the DGG's 500-rpm loops at 2000 rpm: 16-41 % in-band error on the simulated bench; its
+    2000-rpm design: 7.4 %). The washout stays the main section's. A section without
+    ``wheel_speed_rpm`` (written before the schedule) is one design at an unknown speed."""
+    main = tuning["motors"]
+    if tuning.get("wheel_speed_rpm") is None or not tuning.get("schedule"):
+        return main, tuning.get("wheel_speed_rpm")
+    designs = {float(tuning["wheel_speed_rpm"]): {}, **tuning["schedule"]}
+    w = abs(float(wheel_speed_rpm))
+    rpm = min(designs, key=lambda s: (abs(s - w), -s))
+    chosen = {m: dict(e) for m, e in main.items()}
+    for m, e in designs[rpm].items():
+        chosen[m] = {**chosen.get(m, {"drive": e["drive"], "washout": None}), "controller": e["controller"],
+                     "margins": e["margins"]}
+    return chosen, rpm
 
 
 def validate_tuning(device):

@@ -90,6 +90,7 @@ class TuneResult:
     warnings: list = field(default_factory=list)
     torque_tolerance: float = TORQUE_ERROR_TOLERANCE
     crossover_choice: dict | None = None   # choose_crossover's report: the cap and the predicted errors
+    schedule: dict = field(default_factory=dict)   # wheel speed (rpm) -> TuneResult of the loops at it
 
     @property
     def failures(self) -> list:
@@ -97,6 +98,8 @@ class TuneResult:
         at its limit on the reference, the rendered-torque error above :attr:`torque_tolerance`."""
         out = [f"{m}: margins not met at every configuration (PM >= {PHASE_MARGIN_DEG:g} deg, "
                f"|GM| >= {GAIN_MARGIN_DB:g} dB)" for m, lp in self.loops.items() if not lp.meets_margins]
+        for rpm, r in self.schedule.items():
+            out += [f"at {rpm:g} rpm: {f}" for f in r.failures]
         if self.selection is not None and not self.selection.feasible:
             out.append(f"washout: {self.selection.message or 'no cutoff keeps the motors inside their limits'}")
         for m, lp in self.loops.items():
@@ -138,6 +141,11 @@ class TuneResult:
                "failures": self.failures, "warnings": self.warnings + self.failures}
         if self.crossover_choice is not None:
             out["crossover_choice"] = self.crossover_choice
+        if self.schedule:
+            out["schedule"] = {f"{rpm:g}": {"motors": {m: r.motor_report(m) for m in r.loops},
+                                            "crossover_choice": r.crossover_choice,
+                                            "rendered_torque_error": r.rendered_torque_error,
+                                            "failures": r.failures} for rpm, r in self.schedule.items()}
         if self.selection is not None:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
                                         "binding": self.selection.binding, "message": self.selection.message,
@@ -232,6 +240,21 @@ MIN_CROSSOVER_HZ = 1.0
 """Lowest common loop crossover :func:`choose_crossover` considers."""
 
 
+def schedule(result: TuneResult, speeds_rpm, progress=None, **options) -> TuneResult:
+    """``result`` with its loops re-designed at each wheel speed of ``speeds_rpm`` (its own skipped):
+    the same scenario at that speed, ``result``'s washout kept, the other ``options`` of :func:`tune`.
+    The bench runs the design nearest its wheel speed
+    (:func:`igen_cli.control.tuning.loops_at_wheel_speed`): the wheels' momentum couples the gimbal
+    loops gyroscopically, so one design does not hold from rest to 2000 rpm."""
+    say = progress or (lambda text, done=None, total=None: None)
+    own = float(result.scenario.wheel_speed_rpm)
+    for rpm in sorted({float(r) for r in speeds_rpm} - {own}):
+        say(f"schedule: loops at {rpm:g} rpm")
+        result.schedule[rpm] = tune(result.device, result.scenario.with_(wheel_speed_rpm=rpm),
+                                    washout=result.washout, **options)
+    return result
+
+
 def encoder_noise_sources(device, plants_by_motor) -> dict:
     """Motor -> ``(resolution_rad, observer_hz or None)``: the angle resolution of its encoder,
     ``2 pi / (encoder_counts_per_rev N)`` on the joint side as the bench reads it, and the cut-off of
@@ -319,20 +342,29 @@ def tuning_section(result: TuneResult) -> dict:
     """The ``tuning:`` section ``--write`` puts into the device file (file units, see README, igen tune)."""
     motors = {}
     for m, lp in result.loops.items():
-        g = lp.gains
-        tpo = _torque_per_output(lp.plant)
-        entry = {"drive": lp.plant.drive,
-                 "controller": {"kp": g.kp, "ki": g.ki, "kd": g.kd, "derivative_filter_s": g.Tf,
-                                "sample_time_s": g.Ts, "output_limit": g.output_limit,
-                                "output_unit": lp.plant.output_unit,
-                                **({"torque_per_output_Nm": tpo} if tpo is not None else {})},
-                 "margins": {"gain_margin_db": lp.worst.gain_margin_db, "phase_margin_deg": lp.worst.phase_margin_deg,
-                             "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz}}
+        entry = {"drive": lp.plant.drive, **_loop_entry(lp)}
         if m in result.washout.filters:
             entry["washout"] = result.washout.filters[m].describe()
         motors[m] = entry
     band = result.inertia_response.band_hz if result.inertia_response is not None else None
-    return {"loop_rate_hz": result.loop_rate_hz, "sensing_delay_ms": result.delay_s * 1e3,
-            "scenario": result.scenario.name,
-            "inertia_band_hz": None if band is None else [band[0], band[1]],
-            "motors": motors}
+    out = {"loop_rate_hz": result.loop_rate_hz, "sensing_delay_ms": result.delay_s * 1e3,
+           "scenario": result.scenario.name,
+           "inertia_band_hz": None if band is None else [band[0], band[1]],
+           "wheel_speed_rpm": float(result.scenario.wheel_speed_rpm),
+           "motors": motors}
+    if result.schedule:
+        out["schedule"] = {f"{rpm:g}": {m: {"drive": lp.plant.drive, **_loop_entry(lp)} for m, lp in r.loops.items()}
+                           for rpm, r in result.schedule.items()}
+    return out
+
+
+def _loop_entry(lp) -> dict:
+    """A motor's ``controller`` and ``margins`` entries (file units) of loop design ``lp``."""
+    g = lp.gains
+    tpo = _torque_per_output(lp.plant)
+    return {"controller": {"kp": g.kp, "ki": g.ki, "kd": g.kd, "derivative_filter_s": g.Tf,
+                           "sample_time_s": g.Ts, "output_limit": g.output_limit,
+                           "output_unit": lp.plant.output_unit,
+                           **({"torque_per_output_Nm": tpo} if tpo is not None else {})},
+            "margins": {"gain_margin_db": lp.worst.gain_margin_db, "phase_margin_deg": lp.worst.phase_margin_deg,
+                        "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz}}
