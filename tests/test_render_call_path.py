@@ -53,3 +53,98 @@ def test_wrong_shapes_are_refused_not_read_past(fr):
         fr.render_batch(Q, W[:4], QD, DW)
     with pytest.raises(ValueError):
         fr.render_batch(Q[:, :2], W, QD[:, :2], DW)
+
+
+# --------------------------------------------------------------------------------------------------
+# render_one's call path (issue 14, part 3): numba's dispatcher checks the types, the caller's fresh
+# outputs are written by kernels._render_one_out, which runs the same _packed_rows as _render_one
+
+
+from _trees import ALL_TREES  # noqa: E402
+from igen_cli.errors import SingularityError  # noqa: E402
+from igen_cli.model.compiled import kernels  # noqa: E402
+from igen_cli.model.compiled import renderer as renderer_module  # noqa: E402
+
+
+@pytest.mark.parametrize("name", sorted(ALL_TREES))
+def test_render_one_equals_the_shared_kernel_bit_for_bit(name):
+    """The Python-facing entry and the entry the compiled bench and the ODE use (``_render_one``,
+    through ``_render_one_into``) give the same bits: one copy of the maths."""
+    tree = ALL_TREES[name]()
+    if tree.n_motors < 3:
+        pytest.skip("the rendering law needs a rank-3 M12")
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None, sr_threshold=0.05, sr_damping=0.1)
+    Q, W, QD, DW = _states(tree.n_motors, B=4, seed=11)
+    for k in range(len(Q)):
+        got = fr.render_one(Q[k], W[k], QD[k], DW[k])
+        ref = kernels._render_one(fr._ti, fr._tf, Q[k].copy(), W[k].copy(), QD[k].copy(), DW[k].copy(),
+                                  np.zeros_like(fr._buf))
+        n = tree.n_motors
+        np.testing.assert_array_equal(np.concatenate(got[:3]), ref[:2 * n + 3])
+        assert got[3] == ref[2 * n + 3] and type(got[3]) is float
+
+
+def test_render_one_every_input_type_gives_the_same_result(fr):
+    Q, W, QD, DW = _states(fr.n, B=1)
+    q, w, qd, dw = Q[0], W[0], QD[0], DW[0]
+    ref = fr.render_one(q, w, qd, dw)
+    ro = q.copy()
+    ro.setflags(write=False)
+    strided = np.repeat(q, 2)[::2]
+    variants = [(list(q), tuple(w), list(qd), list(dw)), (ro, w, qd, dw), (strided, w, qd, dw),
+                (q, w.astype(np.float32), qd, dw),
+                (q, w, qd, np.array(dw, dtype=object))]
+    for k, args in enumerate(variants):
+        got = fr.render_one(*args)
+        tol = 1e-6 if k == 3 else 0.0          # float32 omega: rounded on the way in
+        for r, g in zip(ref[:3], got[:3]):
+            np.testing.assert_allclose(g, r, rtol=tol, atol=0)
+    # a float32 or int array reaches the kernel converted, never reinterpreted
+    z = np.zeros(fr.n, dtype=np.int64)
+    np.testing.assert_array_equal(fr.render_one(z, np.zeros(3, int), z, np.zeros(3, int))[0],
+                                  fr.render_one(np.zeros(fr.n), np.zeros(3), np.zeros(fr.n), np.zeros(3))[0])
+    # the dispatcher holds exactly one signature: no input type compiled another
+    if not hasattr(kernels._render_one_out, "signatures"):
+        return                                          # NUMBA_DISABLE_JIT: plain Python
+    assert len(kernels._render_one_out.signatures) == 1
+    assert renderer_module._ONE[0] is kernels._render_one_out
+
+
+def test_render_one_returns_fresh_arrays(fr):
+    Q, W, QD, DW = _states(fr.n, B=2)
+    a = fr.render_one(Q[0], W[0], QD[0], DW[0])
+    keep = [x.copy() for x in a[:3]]
+    b = fr.render_one(Q[1], W[1], QD[1], DW[1])
+    for x, y, z in zip(a[:3], keep, b[:3]):
+        np.testing.assert_array_equal(x, y)             # the second call did not overwrite the first
+        assert not np.shares_memory(x, z)
+    assert not np.shares_memory(a[0], a[1]) and not np.shares_memory(a[1], a[2])
+
+
+@pytest.mark.parametrize("bad", [0, 1, 2, 3])
+def test_render_one_wrong_shapes_are_refused(fr, bad):
+    good = [np.zeros(fr.n), np.zeros(3), np.zeros(fr.n), np.zeros(3)]
+    for shape in ((fr.n + 1,), (2,), (1, 3), (3, 1), ()):
+        args = list(good)
+        args[bad] = np.zeros(shape)
+        with pytest.raises(ValueError, match="render_one: expected"):
+            fr.render_one(*args)
+
+
+def test_render_one_threshold_set_later_applies():
+    tree = load_device("dgg").tree
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
+    state = (np.array([0.3, 1.5, 0.7]), np.array([0.5, -1.0, 2.0]), np.array([1.0, 2.0, 300.0]),
+             np.array([3.0, 1.0, -2.0]))
+    measure = fr.render_one(*state)[3]
+    fr.threshold = measure * 1.01
+    with pytest.raises(SingularityError):
+        fr.render_one(*state)
+    fr.threshold = measure
+    assert fr.render_one(*state)[3] == measure
+    fr.threshold = None
+    nan_state = (state[0], np.array([np.nan, 0.0, 0.0]), state[2], state[3])
+    assert fr.render_one(*nan_state) is not None                      # no check without a threshold
+    fr.threshold = 1e-6
+    with pytest.raises(SingularityError):                             # NaN fails the check
+        fr.render_one(state[0] * np.nan, *state[1:])

@@ -678,6 +678,22 @@ def _render_one_into(ti, tf, q, omega, q_dot, domega, buf, out):
                  out[2 * n + 4:2 * n + 10][None, :], out[2 * n + 10:3 * n + 10])
 
 
+def _render_one_out(ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, tau_des):
+    """:func:`_render_one_into` for ``FastRenderer.render_one``'s call from Python: the results into
+    the caller's ``q_ddot (n,)``, ``tau_m (n,)``, ``tau_des (3,)``, the law's scratch in ``lane
+    (7 + n,)``; returns the measure, or ``-1.0`` (nothing read or written) when a shape is not the
+    tree's (``n`` from ``lane``). Compiled without NRT, returns a float: no array to box, no
+    allocation (the fresh outputs come from the caller, 3 ``np.empty`` being cheaper from Python
+    than one array returned by numba), 11 arguments being cheaper to unbox than the NRT path's 7."""
+    n = lane.shape[0] - 7
+    if (q.shape[0] != n or q_dot.shape[0] != n or q_ddot.shape[0] != n or tau_m.shape[0] != n
+            or omega.shape[0] != 3 or domega.shape[0] != 3 or tau_des.shape[0] != 3):
+        return -1.0
+    _packed_rows(ti, tf, q[None, :], omega[None, :], q_dot[None, :], domega[None, :], buf,
+                 q_ddot[None, :], tau_m[None, :], tau_des[None, :], lane[0:1], lane[1:7][None, :], lane[7:7 + n])
+    return float(lane[0])      # a float also as Python (NUMBA_DISABLE_JIT)
+
+
 def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     """Eq. (5)-(6) at one state from the packed tree: ``[tau_a (3), tau_m (n)]``."""
     n = q.shape[0]
@@ -800,6 +816,7 @@ _render_rows = njit(**_JIT)(_render_rows)
 _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
 _render_one_into = njit(**_JIT_NO_NRT)(_render_one_into)
 _render_one = njit(**_JIT)(_render_one)
+_render_one_out = njit(**_JIT_NO_NRT)(_render_one_out)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
 _packed_render_rows = njit(**_JIT)(_packed_render_rows)
 _cholesky_solve = njit(**_JIT_NO_NRT)(_cholesky_solve)

@@ -7,13 +7,14 @@ Eq. (7)-(8) then (6) (and eq. 5-6 alone) from Python, one state or a batch, over
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
 from ..jitcache import compiling
 from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows,
-                      _render_one, _scratch_size, _sr, _unpack)
+                      _render_one, _render_one_out, _scratch_size, _sr, _unpack)
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
 from .layout import ready_rows as _ready
@@ -21,16 +22,38 @@ from .layout import stack_rows as _stack
 
 
 _F64 = np.dtype(np.float64)
-_S3 = (3,)
+_empty = np.empty
 
 
-def _one_ready(a, shape):
-    """True when ``a`` is already what the one-state kernel takes: a C-contiguous, writeable float64
-    ``ndarray`` of ``shape`` (no conversion, no copy)."""
-    if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != shape:
+def _f64_row(a):
+    """True when ``a`` is what :func:`.kernels._render_one_out` is compiled for: a C-contiguous,
+    writeable float64 1-D ``ndarray`` (any length: the kernel checks the lengths)."""
+    if type(a) is not np.ndarray or a.dtype is not _F64 or a.ndim != 1:
         return False
     f = a.flags
     return f.c_contiguous and f.writeable
+
+
+def _checked_one(ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, tau_des):
+    """:func:`.kernels._render_one_out` behind the checks numba's dispatcher makes (``TypeError``
+    for other types): the first call (which then compiles, or loads, exactly one signature and
+    disables any other) and the kernel run as Python (``NUMBA_DISABLE_JIT``)."""
+    if not (_f64_row(q) and _f64_row(omega) and _f64_row(q_dot) and _f64_row(domega)):
+        raise TypeError("render_one's kernel takes C-contiguous writeable float64 1-D arrays")
+    args = (ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, tau_des)
+    d = _render_one_out
+    if hasattr(d, "disable_compile"):
+        with compiling((d,), "render"):
+            d.compile(tuple(numba.typeof(a) for a in args))
+        d.disable_compile()     # from now on the dispatcher refuses other types: FastRenderer converts
+        _ONE[0] = d
+    return d(*args)
+
+
+_ONE = [_checked_one]
+"""The one-state kernel :meth:`FastRenderer.render_one` calls: :func:`_checked_one` until the first
+call has compiled :func:`.kernels._render_one_out` for its one signature, then the dispatcher itself
+(its type check, in C, is ~1 us cheaper than four checks in Python)."""
 
 
 class FastRenderer:
@@ -83,7 +106,17 @@ class FastRenderer:
         self._sr = getattr(_sr, "py_func", _sr)(self._ti, self._tf)
         self._tree_args = tuple(self._tree_args)
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
-        self._sn = (self.n,)
+        self._lane = np.zeros(7 + self.n)      # render_one's measure, Gram entries and gradient
+
+    @property
+    def threshold(self):
+        """The singularity threshold on ``sigma_min / sigma_max`` of M12 (``None``: no check)."""
+        return self._threshold
+
+    @threshold.setter
+    def threshold(self, value):
+        self._threshold = None if value is None else float(value)
+        self._thr = -0.5 if value is None else self._threshold     # render_one: one comparison (NaN fails it)
 
     def render_one(self, q, omega_B, q_dot, domega_B):
         """Eq. (7)-(8), (6) at one state.
@@ -109,19 +142,23 @@ class FastRenderer:
 
         Raises :class:`~igen_cli.errors.SingularityError` when ``measure < threshold``. Not
         re-entrant: the instance's scratch buffer is shared (use one instance per thread)."""
-        n = self.n
-        if not (_one_ready(q, self._sn) and _one_ready(omega_B, _S3) and _one_ready(q_dot, self._sn)
-                and _one_ready(domega_B, _S3)):     # else convert (fast path: ~0.4 us less a call)
+        try:        # the fast path: numba's dispatcher checks the types (no other signature compiles)
+            q_ddot, tau_m, tau_des = _empty(self.n), _empty(self.n), _empty(3)
+            measure = _ONE[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, self._lane,
+                              q_ddot, tau_m, tau_des)
+        except TypeError:   # not C-contiguous writeable float64 1-D arrays: convert, then the same kernel
             q, omega_B, q_dot, domega_B = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B)
-            if q.shape != (n,) or q_dot.shape != (n,) or omega_B.shape != (3,) or domega_B.shape != (3,):
+            measure = _ONE[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, self._lane,
+                              q_ddot, tau_m, tau_des) if q.ndim == q_dot.ndim == omega_B.ndim == domega_B.ndim == 1 else -1.0
+        if not measure >= self._thr:        # one comparison on the common path
+            if measure == -1.0:
+                n = self.n
                 raise ValueError(f"render_one: expected q, q_dot of shape ({n},) and omega_B, domega_B of "
-                                 f"shape (3,), got {q.shape}, {q_dot.shape}, {omega_B.shape}, {domega_B.shape}")
-        out = _render_one(self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf)
-        measure = out[2 * n + 3]
-        threshold = self.threshold
-        if threshold is not None and not measure >= threshold:
-            check_measure(measure, threshold, q)
-        return out[:n], out[n:2 * n], out[2 * n:2 * n + 3], float(measure)
+                                 f"shape (3,), got {np.shape(q)}, {np.shape(omega_B)}, {np.shape(q_dot)}, "
+                                 f"{np.shape(domega_B)}")
+            if self.threshold is not None:
+                check_measure(measure, self.threshold, q)
+        return q_ddot, tau_m, tau_des, measure
 
     def render_batch(self, q, omega_B, q_dot, domega_B):
         """:meth:`render_one` over a batch: ``q (B, n), omega_B (B, 3), q_dot (B, n),
@@ -185,7 +222,7 @@ class FastRenderer:
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
-            with compiling((_render_one, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
+            with compiling((_render_one, _render_one_out, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
                 self.render_one(z, z3, z, z3)
                 self.render_batch(z[None], z3[None], z[None], z3[None])
                 self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
