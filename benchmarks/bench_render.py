@@ -41,13 +41,14 @@ from peers import MujocoLaw, PinocchioLaw  # noqa: E402
 
 from igen_cli.device import builtin_devices, load_device  # noqa: E402
 from igen_cli.model import rendering  # noqa: E402
+from igen_cli.model.compiled.kernels import _render_one  # noqa: E402
 from igen_cli.model.fast import FastRenderer  # noqa: E402
 from igen_plugins.dgg import DoubleGimbalGyroscope  # noqa: E402
 
 DGG_PARAMS = {"frame": {"mass_kg": 0.271, "inertia_kg_m2": [1.882e-3] * 3},
               "flywheel": {"mass_kg": 0.204, "inertia_kg_m2": [0.286e-3, 0.286e-3, 0.570e-3]}}
 INERTIA_A = np.diag([4.0e-3, 5.0e-3, 6.0e-3])     # the inertia to render
-TARGETS = {"one": 10.0, "batch1000": 0.5}          # us, from the issue
+TARGETS = {"one": 2.0, "batch1000": 0.1}           # us, issue 14 (part 3)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -55,7 +56,9 @@ TARGETS = {"one": 10.0, "batch1000": 0.5}          # us, from the issue
 
 
 def timed(fn, per_call_states=1, number=None, repeat=15, budget=0.25):
-    """Median (and min) microseconds per state of ``fn()`` over ``repeat`` runs of ``number`` calls."""
+    """``(median, min, CPU median)`` microseconds per state of ``fn()`` over ``repeat`` runs of
+    ``number`` calls: wall clock (``perf_counter``) and this thread's CPU time (``thread_time``,
+    which a shared machine's preemption does not inflate; its cache and memory contention it does)."""
     fn()
     if number is None:                      # calibrate: one run takes about budget / repeat
         t0 = time.perf_counter()
@@ -65,13 +68,16 @@ def timed(fn, per_call_states=1, number=None, repeat=15, budget=0.25):
             k += 1
         per = (time.perf_counter() - t0) / k
         number = max(1, int(budget / repeat / per))
-    runs = []
+    runs, cpu = [], []
     for _ in range(repeat):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         for _ in range(number):
             fn()
-        runs.append((time.perf_counter() - t0) / number / per_call_states * 1e6)
-    return statistics.median(runs), min(runs)
+        t1 = time.perf_counter()
+        cpu.append((time.thread_time() - c0) / number / per_call_states * 1e6)
+        runs.append((t1 - t0) / number / per_call_states * 1e6)
+    return statistics.median(runs), min(runs), statistics.median(cpu)
 
 
 def states(tree, B, seed=0):
@@ -113,8 +119,8 @@ def _peer(name, make):
 
 
 def row(label, med_min, note=""):
-    med, best = med_min
-    print(f"  {label:<52s} {med:10.3f} us   (min {best:.3f}){'  ' + note if note else ''}")
+    med, best, cpu = med_min
+    print(f"  {label:<52s} {med:10.3f} us   (min {best:.3f}, CPU {cpu:.3f}){'  ' + note if note else ''}")
 
 
 def bench_device(label, tree, quick, targets=False):
@@ -137,6 +143,10 @@ def bench_device(label, tree, quick, targets=False):
     results["numba one"] = timed(lambda: fr.render_one(q0, w0, qd0, dw0), repeat=repeat)
     row("numba FastRenderer.render_one (from Python)", results["numba one"],
         f"target <= {TARGETS['one']:g}" if targets else "")
+    ti, tf, buf = fr._ti, fr._tf, fr._buf
+    results["numba one, shared kernel"] = timed(lambda: _render_one(ti, tf, q0, w0, qd0, dw0, buf), repeat=repeat)
+    row("  kernels._render_one alone (the shared NRT entry)", results["numba one, shared kernel"],
+        "(returns one array: render_one's path before, less its Python checks)")
     for B in (1, 100, 1000):
         args = (q[:B].copy(), w[:B].copy(), qd[:B].copy(), dw[:B].copy())
         results[f"numba batch {B}"] = timed(lambda: fr.render_batch(*args), B, repeat=repeat)
@@ -199,18 +209,22 @@ def main():
     r = bench_device("DGG, paper section II-A parameters (massless gimbals)", dgg, args.quick, targets=True)
     p = bench_device("offset-mass prototype (devices/prototype.yaml)", proto, args.quick)
 
-    print("\nsummary (median per state):")
+    print("\nsummary (median per state; CPU: this thread's CPU time, robust to the machine's load):")
     print(f"  DGG one state:  numpy {r['numpy one'][0]:.1f} us, numba {r['numba one'][0]:.2f} us "
-          f"(x{r['numpy one'][0] / r['numba one'][0]:.0f}); target <= {TARGETS['one']:g} us: "
-          f"{'met' if r['numba one'][0] <= TARGETS['one'] else 'MISSED'}")
+          f"(x{r['numpy one'][0] / r['numba one'][0]:.0f}; CPU {r['numba one'][2]:.2f} us); target <= {TARGETS['one']:g} us: "
+          f"{'met' if r['numba one'][2] <= TARGETS['one'] else 'MISSED'} (CPU)")
     print(f"  DGG B = 1000:   numpy {r['numpy batch'][0]:.2f} us, numba {r['numba batch 1000'][0]:.3f} us "
-          f"(x{r['numpy batch'][0] / r['numba batch 1000'][0]:.0f}); target <= {TARGETS['batch1000']:g} us: "
-          f"{'met' if r['numba batch 1000'][0] <= TARGETS['batch1000'] else 'MISSED'}")
+          f"(x{r['numpy batch'][0] / r['numba batch 1000'][0]:.0f}; CPU {r['numba batch 1000'][2]:.3f} us); "
+          f"target <= {TARGETS['batch1000']:g} us: "
+          f"{'met' if r['numba batch 1000'][2] <= TARGETS['batch1000'] else 'MISSED'} (CPU)")
     for name in ("Pinocchio", "MuJoCo"):
         if name in r:
             print(f"  DGG one state through {name}: {r[name][0]:.1f} us "
-                  f"({r[name][0] / r['numba one'][0]:.1f}x igen's render_one)")
-    print(f"  prototype:      numba one {p['numba one'][0]:.2f} us, B = 1000 {p['numba batch 1000'][0]:.3f} us")
+                  f"({r[name][0] / r['numba one'][0]:.1f}x igen's render_one; CPU {r[name][2]:.1f} us, "
+                  f"{r[name][2] / r['numba one'][2]:.1f}x)")
+    print(f"  prototype:      numba one {p['numba one'][0]:.2f} us, B = 1000 {p['numba batch 1000'][0]:.3f} us "
+          f"(CPU {p['numba one'][2]:.2f}, {p['numba batch 1000'][2]:.3f} us)")
+    print("  " + machine().splitlines()[1].strip())
 
 
 if __name__ == "__main__":

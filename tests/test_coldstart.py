@@ -9,11 +9,11 @@ import pytest
 
 from igen_cli.commands import main
 from igen_cli.model import jitcache
-from igen_cli.model.compiled.kernels import _inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows, _render_one
+from igen_cli.model.compiled.renderer import _RENDER_KERNELS
 from igen_cli.model.fast import FastRenderer
 from igen_cli.device import load_device
 
-RENDER = (_render_one, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one)
+RENDER = _RENDER_KERNELS
 
 
 def test_loaded_kernels_need_no_compile():

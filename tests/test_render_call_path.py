@@ -148,3 +148,46 @@ def test_render_one_threshold_set_later_applies():
     fr.threshold = 1e-6
     with pytest.raises(SingularityError):                             # NaN fails the check
         fr.render_one(state[0] * np.nan, *state[1:])
+
+
+def test_render_batch_fast_path_refuses_other_types_without_compiling(fr):
+    """Lists, 1-D rows, mismatched row counts and read-only rows take the checked path (or its
+    ValueError); the batch kernel keeps its one signature."""
+    Q, W, QD, DW = _states(fr.n)
+    ref = fr.render_batch(Q, W, QD, DW)
+    for args in [(Q.tolist(), W.tolist(), QD.tolist(), DW.tolist()), (Q[0], W[0], QD[0], DW[0])]:
+        got = fr.render_batch(*args)
+        np.testing.assert_array_equal(np.reshape(got[0], (-1, fr.n)), ref[0][:len(np.reshape(got[0], (-1, fr.n)))])
+    with pytest.raises(ValueError):
+        fr.render_batch(Q, W[:4].copy(), QD, DW)
+    with pytest.raises(ValueError):
+        fr.render_batch(Q, W, QD, np.zeros((5, 4)))
+    empty = fr.render_batch(np.zeros((0, fr.n)), np.zeros((0, 3)), np.zeros((0, fr.n)), np.zeros((0, 3)))
+    assert empty[0].shape == (0, fr.n) and empty[3].shape == (0,)
+    if hasattr(kernels._render_rows_out, "signatures"):
+        assert len(kernels._render_rows_out.signatures) == 1
+        assert renderer_module._ROWS[0] is kernels._render_rows_out
+
+
+def test_render_batch_names_the_first_state_below_the_threshold():
+    tree = load_device("dgg").tree
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
+    B = 6
+    Q = np.tile([0.3, 0.2, 0.7], (B, 1))
+    Q[[2, 4], 1] = 1.5                                  # near gimbal lock: the measure drops
+    W, QD, DW = np.tile([0.5, -1.0, 2.0], (B, 1)), np.tile([1.0, 2.0, 300.0], (B, 1)), np.ones((B, 3))
+    measure = fr.render_batch(Q, W, QD, DW)[3]
+    fr.threshold = 0.5 * (measure[0] + measure[2])
+    with pytest.raises(SingularityError) as e:
+        fr.render_batch(Q, W, QD, DW)
+    assert e.value.index == 2
+    Q[2, 1] = 0.2
+    with pytest.raises(SingularityError) as e:
+        fr.render_batch(Q, W, QD, DW)
+    assert e.value.index == 4
+    Q[4, 1] = 0.2
+    fr.render_batch(Q, W, QD, DW)                       # none below: renders
+    Q[5, 0] = np.nan
+    with pytest.raises(SingularityError) as e:          # NaN counts as below
+        fr.render_batch(Q, W, QD, DW)
+    assert e.value.index == 5

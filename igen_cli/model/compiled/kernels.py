@@ -694,6 +694,27 @@ def _render_one_out(ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, t
     return float(lane[0])      # a float also as Python (NUMBA_DISABLE_JIT)
 
 
+def _render_rows_out(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, GRAD, GRAM, Q_DDOT, TAU_M, TAU_DES, MEASURE,
+                     threshold):
+    """:func:`_packed_rows` for ``FastRenderer.render_batch``'s call from Python, into the caller's
+    fresh outputs (``GRAM (B, 6)``, ``GRAD (n,)`` scratch; ``n`` from ``GRAD``); returns the first
+    row whose measure is not ``>= threshold`` (NaN counts as below), ``-1`` when none is, ``-2``
+    (nothing read or written) when a shape is not the tree's or the rows differ in number. Compiled
+    without NRT, returns an int: no array to box (four were, ~0.3 us each) and no ``(measure >=
+    threshold).all()`` in numpy afterwards."""
+    B, n = Q.shape[0], GRAD.shape[0]
+    if (Q.shape[1] != n or QDOT.shape[1] != n or Q_DDOT.shape[1] != n or TAU_M.shape[1] != n
+            or OMEGA.shape[1] != 3 or DOMEGA.shape[1] != 3 or TAU_DES.shape[1] != 3 or GRAM.shape[1] != 6
+            or OMEGA.shape[0] != B or QDOT.shape[0] != B or DOMEGA.shape[0] != B or Q_DDOT.shape[0] != B
+            or TAU_M.shape[0] != B or TAU_DES.shape[0] != B or GRAM.shape[0] != B or MEASURE.shape[0] != B):
+        return -2
+    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, GRAM, GRAD)
+    for k in range(B):
+        if not MEASURE[k] >= threshold:
+            return k
+    return -1
+
+
 def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     """Eq. (5)-(6) at one state from the packed tree: ``[tau_a (3), tau_m (n)]``."""
     n = q.shape[0]
@@ -817,6 +838,7 @@ _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
 _render_one_into = njit(**_JIT_NO_NRT)(_render_one_into)
 _render_one = njit(**_JIT)(_render_one)
 _render_one_out = njit(**_JIT_NO_NRT)(_render_one_out)
+_render_rows_out = njit(**_JIT_NO_NRT)(_render_rows_out)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
 _packed_render_rows = njit(**_JIT)(_packed_render_rows)
 _cholesky_solve = njit(**_JIT_NO_NRT)(_cholesky_solve)

@@ -13,11 +13,10 @@ import numpy as np
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
 from ..jitcache import compiling
-from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _packed_render_rows,
-                      _render_one, _render_one_out, _scratch_size, _sr, _unpack)
+from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_one_out, _render_rows_out,
+                      _scratch_size, _sr, _unpack)
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
-from .layout import ready_rows as _ready
 from .layout import stack_rows as _stack
 
 
@@ -25,35 +24,38 @@ _F64 = np.dtype(np.float64)
 _empty = np.empty
 
 
-def _f64_row(a):
-    """True when ``a`` is what :func:`.kernels._render_one_out` is compiled for: a C-contiguous,
-    writeable float64 1-D ``ndarray`` (any length: the kernel checks the lengths)."""
-    if type(a) is not np.ndarray or a.dtype is not _F64 or a.ndim != 1:
+def _f64_c(a, ndim):
+    """True when ``a`` is what the Python-facing kernels are compiled for: a C-contiguous,
+    writeable float64 ``ndarray`` of ``ndim`` dimensions (any lengths: the kernels check them)."""
+    if type(a) is not np.ndarray or a.dtype is not _F64 or a.ndim != ndim:
         return False
     f = a.flags
     return f.c_contiguous and f.writeable
 
 
-def _checked_one(ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, tau_des):
-    """:func:`.kernels._render_one_out` behind the checks numba's dispatcher makes (``TypeError``
-    for other types): the first call (which then compiles, or loads, exactly one signature and
-    disables any other) and the kernel run as Python (``NUMBA_DISABLE_JIT``)."""
-    if not (_f64_row(q) and _f64_row(omega) and _f64_row(q_dot) and _f64_row(domega)):
-        raise TypeError("render_one's kernel takes C-contiguous writeable float64 1-D arrays")
-    args = (ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, tau_des)
-    d = _render_one_out
-    if hasattr(d, "disable_compile"):
-        with compiling((d,), "render"):
-            d.compile(tuple(numba.typeof(a) for a in args))
-        d.disable_compile()     # from now on the dispatcher refuses other types: FastRenderer converts
-        _ONE[0] = d
-    return d(*args)
+def _strict(slot, kernel, args, ndim):
+    """Call ``kernel(*args)`` behind the checks numba's dispatcher makes (``TypeError`` unless the
+    four state arrays ``args[2:6]`` pass :func:`_f64_c`): the first call, which then compiles (or
+    loads from the cache) exactly this one signature, disables any other and puts the dispatcher
+    itself in ``slot`` (its type check, in C, is ~1 us cheaper than four checks in Python); and the
+    kernel run as Python (``NUMBA_DISABLE_JIT``), where ``slot`` keeps this checked call."""
+    if not all(_f64_c(a, ndim) for a in args[2:6]):
+        raise TypeError(f"{getattr(kernel, '__name__', 'kernel')}: C-contiguous writeable float64 arrays only")
+    if hasattr(kernel, "disable_compile"):
+        with compiling((kernel,), "render"):
+            kernel.compile(tuple(numba.typeof(a) for a in args))
+        kernel.disable_compile()    # from now on the dispatcher refuses other types: FastRenderer converts
+        slot[0] = kernel
+    return kernel(*args)
 
 
-_ONE = [_checked_one]
-"""The one-state kernel :meth:`FastRenderer.render_one` calls: :func:`_checked_one` until the first
-call has compiled :func:`.kernels._render_one_out` for its one signature, then the dispatcher itself
-(its type check, in C, is ~1 us cheaper than four checks in Python)."""
+_RENDER_KERNELS = (_render_one, _render_one_out, _render_rows_out, _inverse_dynamics_rows, _inverse_dynamics_one)
+"""The kernels :meth:`FastRenderer.warmup` compiles (or loads): the compile notice's "render" group."""
+
+_ONE = [lambda *args: _strict(_ONE, _render_one_out, args, 1)]
+"""The kernel :meth:`FastRenderer.render_one` calls: :func:`.kernels._render_one_out` (see :func:`_strict`)."""
+_ROWS = [lambda *args: _strict(_ROWS, _render_rows_out, args, 2)]
+"""The kernel :meth:`FastRenderer.render_batch` calls: :func:`.kernels._render_rows_out` (see :func:`_strict`)."""
 
 
 class FastRenderer:
@@ -166,16 +168,23 @@ class FastRenderer:
 
         Raises :class:`~igen_cli.errors.SingularityError` naming the first state below threshold."""
         n = self.n
-        B = q.shape[0] if type(q) is np.ndarray and q.ndim == 2 else -1
-        if B >= 1 and _ready(B, (q, n), (omega_B, 3), (q_dot, n), (domega_B, 3)):   # rows already: no copies
-            lead, Q, W, QD, DW = None, q, omega_B, q_dot, domega_B
-        else:
+        lead = None
+        try:        # the fast path: rows already (C-contiguous writeable float64 (B, k)), numba's type check
+            B = q.shape[0]
+            outs = (_empty(n), _empty((B, 6)), _empty((B, n)), _empty((B, n)), _empty((B, 3)), _empty(B))
+            Q, W, QD, DW = q, omega_B, q_dot, domega_B
+            bad = _ROWS[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, *outs, self._thr)
+        except (TypeError, AttributeError, IndexError):
+            bad = -2
+        if bad == -2:   # any other layout or leading shape: checked, converted to rows (copies), the same kernel
             lead, (Q, W, QD, DW) = _stack("render_batch", (q, n, "q"), (omega_B, 3, "omega_B"),
                                           (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
             B = Q.shape[0]
-        q_ddot, tau_m, tau_des, measure = _packed_render_rows(self._ti, self._tf, Q, W, QD, DW, self._buf)
-        if self.threshold is not None and not (measure >= self.threshold).all():
-            check_measure(measure, self.threshold, Q)
+            outs = (_empty(n), _empty((B, 6)), _empty((B, n)), _empty((B, n)), _empty((B, 3)), _empty(B))
+            bad = _ROWS[0](self._ti, self._tf, Q, W, QD, DW, self._buf, *outs, self._thr) if B else -1
+        q_ddot, tau_m, tau_des, measure = outs[2:]
+        if bad >= 0 and self.threshold is not None:
+            check_measure(measure, self.threshold, Q)      # names the first state below it (row bad)
         if lead is None:
             return q_ddot, tau_m, tau_des, measure
         return (q_ddot.reshape(lead + (n,)), tau_m.reshape(lead + (n,)), tau_des.reshape(lead + (3,)),
@@ -222,11 +231,12 @@ class FastRenderer:
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
-            with compiling((_render_one, _render_one_out, _packed_render_rows, _inverse_dynamics_rows, _inverse_dynamics_one), "render"):
+            with compiling(_RENDER_KERNELS, "render"):
                 self.render_one(z, z3, z, z3)
                 self.render_batch(z[None], z3[None], z[None], z3[None])
                 self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
                 self.inverse_dynamics_one(z, z3, z, z3, z)
+                _render_one(self._ti, self._tf, z, z3, z.copy(), z3.copy(), self._buf)   # the ODE's, the tests'
         finally:
             self.threshold = thr
         return self
