@@ -3,11 +3,12 @@
 Why it exists: the numpy path (``dynamics.py``, ``rendering.py``) is batched and readable but pays
 numpy's per-call overhead on tiny arrays: one state of the DGG costs ~780 us, ~19 us per state in
 a batch of 1000. That is too slow for a control loop or a simulation that evaluates the law at
-every step. This module evaluates the same law in one numba kernel: ~4.3 us for one state called
-from Python (call overhead included; the arithmetic is ~0.4 us) and ~0.44 us per state in a batch
-of 1000, i.e. ~180x and ~40x faster (``benchmarks/bench_render.py`` on the project's 2-CPU Xeon VM,
-numba 0.68; the offset-mass prototype, 4 motors: ~4.5 us and ~0.58 us). The same law through
-Pinocchio's or MuJoCo's Python bindings, written lean, costs ~21 us a state on that machine.
+every step. This module evaluates the same law in one numba kernel: ~1.5 us of CPU for one state
+called from Python (call overhead included: numba's own type check, three fresh outputs; the
+arithmetic is ~0.5 us) and ~0.6 us per state in a batch of 1000 (``benchmarks/bench_render.py``
+on the project's 2-CPU Xeon VM, numba 0.68, ``docs/performance.md``; the offset-mass prototype,
+4 motors: ~1.8 us and ~0.8 us). The same law through
+Pinocchio's or MuJoCo's Python bindings, written lean, costs ~21-25 us a state on that machine.
 
 The numpy path is the *reference*: ``tests/test_fast_kernel.py`` holds this kernel to it at 1e-12
 (relative, per state) on random states of every tree, and every physics oracle (sympy derivation,
@@ -48,7 +49,9 @@ Same math, no per-concept code. Everything is in frame coordinates B, as in ``dy
 
 The kernels compile on first use with ``cache=True``: ~7 s once on that machine, then ~0.3 s to
 load the machine code from ``__pycache__`` in later processes. The wrappers hand them C-contiguous,
-writeable float64 arrays only, so each kernel is compiled for exactly one signature.
+writeable float64 arrays only, so each kernel is compiled for exactly one signature; the two that
+:class:`FastRenderer` calls with the caller's arrays (``_render_one_out``, ``_render_rows_out``)
+then refuse any other (``renderer._strict``), and the wrapper converts on that ``TypeError``.
 
 A :class:`FastRenderer` owns a scratch buffer: do not share one instance between threads (make one
 per thread; they are cheap).

@@ -99,10 +99,10 @@ _F64 = np.dtype(np.float64)
 
 def ready_rows(B, *arrays):
     """True when every ``(array, k)`` of ``arrays`` is already what the kernels take: a
-    C-contiguous, writeable float64 ``ndarray`` of shape ``(B, k)`` (``B`` from the first). The
-    fast path of the batch calls (a right-hand side of ``simulate_batch`` calls ``render_batch``
-    twice per step with such arrays): :func:`stack_rows`'s conversions and reshapes cost ~12 us a
-    call, more than the kernel for a batch of 8 states."""
+    C-contiguous, writeable float64 ``ndarray`` of shape ``(B, k)`` (``B`` from the first): rows
+    that :func:`stack_rows` would pass through uncopied (its conversions and reshapes cost ~12 us a
+    call, more than the kernel for a batch of 8 states). ``FastRenderer.render_batch`` no longer
+    asks: numba's dispatcher makes the same check in C (``renderer._strict``)."""
     for a, k in arrays:
         if type(a) is not np.ndarray or a.dtype is not _F64 or a.shape != (B, k):
             return False
