@@ -191,3 +191,33 @@ def test_render_batch_names_the_first_state_below_the_threshold():
     with pytest.raises(SingularityError) as e:          # NaN counts as below
         fr.render_batch(Q, W, QD, DW)
     assert e.value.index == 5
+
+
+def test_the_python_facing_kernels_refuse_shapes_not_the_trees(fr):
+    """Checked in the kernels themselves (compiled, an index past the end is not caught): every
+    array of the wrong length or row count gives the sentinel, and nothing is written."""
+    n, B = fr.n, 3
+    good = [np.zeros((B, n)), np.zeros((B, 3)), np.zeros((B, n)), np.zeros((B, 3))]
+    outs = [np.zeros(n), np.zeros((B, 6)), np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, 3)), np.zeros(B)]
+    args = [fr._ti, fr._tf, *good, fr._buf, *outs, 0.0]
+    assert kernels._render_rows_out(*[a.copy() if isinstance(a, np.ndarray) else a for a in args]) == -1
+    for k in list(range(2, 6)) + list(range(7, 13)):
+        a = args[k]
+        for bad in ([a.shape[0] + 1] + list(a.shape[1:]), [a.shape[0]] + [s + 1 for s in a.shape[1:]]):
+            if bad == list(a.shape):
+                continue
+            trial = list(args)
+            trial[k] = np.full(bad, 7.0)
+            trial[7:13] = [np.full(o.shape, 7.0) if j != k else trial[k] for j, o in zip(range(7, 13), trial[7:13])]
+            assert kernels._render_rows_out(*trial) == -2, (k, bad)
+            assert all(np.all(o == 7.0) for o in trial[9:13])          # nothing written
+    one = [np.zeros(n), np.zeros(3), np.zeros(n), np.zeros(3)]
+    outs1 = [np.zeros(n), np.zeros(n), np.zeros(3)]
+    for k in range(4):
+        trial = list(one)
+        trial[k] = np.zeros(trial[k].shape[0] + 1)
+        assert kernels._render_one_out(fr._ti, fr._tf, *trial, fr._buf, np.zeros(7 + n), *outs1) == -1.0
+    for k in range(3):
+        o = list(outs1)
+        o[k] = np.zeros(o[k].shape[0] + 1)
+        assert kernels._render_one_out(fr._ti, fr._tf, *one, fr._buf, np.zeros(7 + n), *o) == -1.0
