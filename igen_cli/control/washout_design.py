@@ -297,7 +297,8 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
        the washout scales with it), once refined between the last feasible ratio and the first not;
     3. the wheels' own cutoff (a wheel's speed washout and a gimbal's angle washout cost the band
        differently), then each gimbal's own cutoff, the others fixed: down from the current one
-       while feasible, up while the score improves.
+       while feasible and the score improves, then up while it improves (the DGG on the shared log
+       scanned its wheel's cutoff down to 0.02 Hz, six candidates each worse than the last).
 
     Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
     inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
@@ -404,7 +405,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
                     done += 1
                     consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
                                        max(nf - done, 0) + later, cutoff_hz=f, motors=group))
-                if not c["feasible"] or (direction > 0 and c["score"] >= last):
+                if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
                     break
                 last = c["score"]
                 i += direction

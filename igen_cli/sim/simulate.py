@@ -268,7 +268,8 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         that many evenly spaced output samples (default :data:`REFERENCE_SAMPLES`: all of a 2.5 s
         run at 1 kHz; ``stats['reference_samples']`` when fewer than all); ``tau_a`` and the
         energy residual then come from the compiled Newton-Euler recursion. None: every sample. A
-        sweep's points use 100 (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`).
+        sweep's points use 100 (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`). 0: no reference check
+        and no energy balance at all (a search's trial run, :func:`_evaluate_trial`).
 
     Returns
     -------
@@ -496,6 +497,8 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
     the compiled Newton-Euler recursion (``FastRenderer.inverse_dynamics_batch``: its own route,
     not the law's composite mass matrix) at every sample; ``stats['reference_samples']`` says so."""
     omega, domega = scenario.motion(t)
+    if reference_samples == 0:
+        return _evaluate_trial(device, scenario, law, t, q, dq, omega, domega, washout)
     spot = reference_samples is not None and t.size > max(int(reference_samples), 2)
     idx = (np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
            if spot else slice(None))
@@ -527,6 +530,30 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
         flow = cumulative_simpson(np.abs(power), x=t, initial=0.0)[-1]
         gap = np.abs(T - T[0] - work).max()
         res.residuals["energy"] = float(gap / flow) if flow > 0 else float(gap)
+    return res
+
+
+def _evaluate_trial(device, scenario, law, t, q, dq, omega, domega, washout):
+    """``reference_samples=0``: a search's trial run (``design_for_motion``' candidates), judged on
+    its motor excursions and its user's torque only. ``tau_a`` by the compiled Newton-Euler
+    recursion (eq. 5 at the law's accelerations, washout included) as in a spot-checked run; no
+    numpy reference, no energy balance (``residuals`` holds ``torque_deviation`` alone and
+    ``stats['reference_samples'] = 0`` says so): on a 10 s log at 200 Hz the checks were 2/3 of a
+    trial's evaluation. The candidate the search keeps is rendered again with every proof."""
+    r = law.batch(q, omega, dq, domega)
+    if washout is not None:
+        extra = washout.restoring(q, dq, t)
+        M22 = law.mass_matrix(q)[..., 3:, 3:]
+        r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + np.einsum("...ij,...j->...i", M22, extra))
+    tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
+    res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
+                    r.tau_des, r.measure, washout=None if washout is None else washout.describe())
+    res.stats["reference_samples"] = 0
+    scale = np.abs(r.tau_des).max(initial=0.0)
+    dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
+    res.residuals["torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
+    if washout is not None:
+        res.residuals["washout_torque_deviation"] = res.residuals["torque_deviation"]
     return res
 
 

@@ -33,9 +33,9 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
     from .verdict import device_tolerance, judge_simulation
 
     def sim(dev, sc, washout):
-        # the candidates are scored on the user's torque; the rendering law's check against the
-        # numpy reference at 100 samples (the chosen washout's own run checks it at the default)
-        return simulate(dev, sc, washout=washout, steering=steering, reference_samples=100)
+        # the candidates are scored on the user's torque and the motors' excursions alone (no
+        # reference check: reference_samples=0); the chosen washout's own run checks it all
+        return simulate(dev, sc, washout=washout, steering=steering, reference_samples=0)
 
     tol = device_tolerance(device)
 
