@@ -294,7 +294,8 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
        it break it too and are the slowest to simulate, near gimbal lock); none feasible: the motion
        is too large for the device, said after one simulation;
     2. the gimbals' damping ratio among ``dampings`` (:data:`AUTO_DAMPINGS`: the in-band cost of
-       the washout scales with it), once refined between the last feasible ratio and the first not;
+       the washout scales with it), once refined between the last feasible ratio and the first not
+       (when the motors' utilisations interpolated halfway predict a feasible midpoint);
     3. the wheels' own cutoff (a wheel's speed washout and a gimbal's angle washout cost the band
        differently), then each gimbal's own cutoff, the others fixed: down from the current one
        while feasible and the score improves, then up while it improves (the DGG on the shared log
@@ -369,20 +370,28 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
                             f"limits along this motion (margin {margin:.0%}; at {cutoffs[-1]:g} Hz {worst[0]} uses "
                             f"{worst[1]:.2g} x its limit); the motion is too large for this device at this inertia "
                             f"and wheel speed", time.perf_counter() - start)
+    def worth_refining(c_ok, c_bad):
+        """The midpoint between a feasible and an infeasible neighbour, predicted by each motor's
+        utilisation interpolated halfway (linear in the log of the cutoff or damping), can be feasible.
+        Why: a refinement is a full simulation; on the shared log the DGG's three refinements all
+        predicted 1.02-1.2 x a limit and all came out infeasible (1.02-1.41)."""
+        return max(0.5 * (c_ok["utilisation"][m] + u) for m, u in c_bad["utilisation"].items()) <= 1.0
+
     # 2. the gimbals' damping ratio at the chosen cutoffs
     if bound["damping"]:
         chosen = best[0]
-        last_ok = damping
+        last_ok, last_c = damping, best[1]
         for j, z in enumerate(d for d in dampings if abs(d - damping) > 1e-12):
             wo, c = evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
                              bound["damping"] - j + remaining("wheels", "gimbals"), damping=z, motors=gimbals)
             consider(wo, c)
             if not c["feasible"]:       # once between the last feasible ratio and this one
-                z = math.sqrt(last_ok * z)
-                consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                                   remaining("wheels", "gimbals"), damping=z, motors=gimbals))
+                if worth_refining(last_c, c):
+                    z = math.sqrt(last_ok * z)
+                    consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
+                                       remaining("wheels", "gimbals"), damping=z, motors=gimbals))
                 break
-            last_ok = z
+            last_ok, last_c = z, c
     # 3. the wheels' own cutoff, then each gimbal's own
     groups = ([("wheels", wheels)] if bound["wheels"] else []) + \
              ([("gimbals", [m]) for m in gimbals] if bound["gimbals"] else [])
@@ -394,20 +403,21 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         done = 0
         for direction in (-1, +1):        # down while feasible, then up while better
             i = i0 + direction
-            last = best[1]["score"]
+            last, last_c = best[1]["score"], best[1]
             while 0 <= i < nf:
                 wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
                 done += 1
                 wo, c = evaluate(wo, stage, max(nf - done, 0) + later, cutoff_hz=cutoffs[i], motors=group)
                 consider(wo, c)
-                if not c["feasible"] and direction < 0:     # once between the last feasible cutoff and this one
+                if not c["feasible"] and direction < 0 and worth_refining(last_c, c):
+                    # once between the last feasible cutoff and this one
                     f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
                     done += 1
                     consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
                                        max(nf - done, 0) + later, cutoff_hz=f, motors=group))
                 if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
                     break
-                last = c["score"]
+                last, last_c = c["score"], c
                 i += direction
     # 4. the momentum-matched start (matched_start) with the chosen washout: kept if it renders better
     rates = {}
