@@ -100,6 +100,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
         if result.success and not verdict["ok"]:
             summary["status"] = "rendering-error"
             summary["message"] = "rendered torque outside its tolerance: " + ", ".join(verdict["failed"])
+            if design is not None and design.message:    # why: what the band alone asks beyond a limit
+                summary["message"] += "; washout auto: " + design.message
     if design is not None and not design.feasible and result.success:
         summary["status"] = "rendering-error"
         summary["message"] = "washout auto: " + design.message
