@@ -145,3 +145,34 @@ def test_a_motion_beyond_gimbal_lock_in_band_is_said_so():
     need = in_band_need(dev, sc)
     assert need["gimbal2"]["peak_angle_deg"] > 90 or need["gimbal1"]["peak_angle_deg"] > 90
     assert "gimbal lock" in _need_beyond(need) or "rpm (limit" in _need_beyond(need)
+
+
+def test_ok_needs_the_final_render_inside_the_motor_limits(tmp_path, monkeypatch):
+    """The design judges its trials on a 200 Hz grid at loose tolerances; the final render's own peaks
+    are checked too (``washout_design.final_utilisation``): a motor beyond its limit there is
+    ``rendering-error`` (exit 21) naming it, never ``ok``."""
+    import json
+
+    from click.testing import CliRunner
+
+    import igen_cli.control.washout_design as wd
+    from _motions import write_igen_csv
+    from igen_cli.commands.main import cli
+    t, w = vigorous_hand(4.0, seed=6, rms_rad_s=0.2)
+    log = write_igen_csv(tmp_path / "hand.csv", t, w)
+    args = ["simulate", "flywheels", "--motion-csv", str(log), "--inertia-ratio", "1.5", "--washout", "auto",
+            "--out", str(tmp_path / "out"), "--json"]
+    res = CliRunner().invoke(cli, args)
+    s = json.loads(res.stdout)
+    assert res.exit_code == 0 and s["status"] == "ok"
+    assert 0 < max(s["washout_design"]["final_utilisation"].values()) <= 1.0
+    real = wd.utilisation
+
+    def final_over(result, lim, home, margin):          # the trials (200 Hz) as they are; the final 1.2 x
+        u = real(result, lim, home, margin)
+        return {m: 1.2 for m in u} if result.scenario.rate_hz > 200 else u
+    monkeypatch.setattr(wd, "utilisation", final_over)
+    res = CliRunner().invoke(cli, args)
+    s = json.loads(res.stdout)
+    assert res.exit_code == 21 and s["status"] == "rendering-error"
+    assert "wheel_x to 1.2 x its limit" in s["message"]

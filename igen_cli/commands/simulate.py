@@ -105,6 +105,18 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if design is not None and not design.feasible and result.success:
         summary["status"] = "rendering-error"
         summary["message"] = "washout auto: " + design.message
+    elif design is not None and result.success:
+        # the design judged its candidates on a 200 Hz grid at loose tolerances: the final render's own
+        # motor peaks are checked against the limits too (ok means inside them along this run)
+        from ..control.washout_design import limits as motor_limits, utilisation
+        used = utilisation(result, motor_limits(dev), scenario.initial_state(dev.tree)[0], 0.0)
+        summary["washout_design"]["final_utilisation"] = used
+        over = {m: u for m, u in used.items() if u > 1.0}
+        if over:
+            said = summary["message"] + "; " if summary.get("status") == "rendering-error" else ""
+            summary["status"] = "rendering-error"
+            summary["message"] = said + "washout auto: the final render takes " + \
+                ", ".join(f"{m} to {u:.3g} x its limit" for m, u in over.items())
     summary["timing"] = _timing(result, start, designed, simulated, design is not None)
     write_json(out_dir / "summary.json", summary)
     if plot:
