@@ -52,7 +52,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     """
     limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
                  "the output's length in samples (--rate x --duration)")
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     dev = load_device(device)
     washout, design, steering = None, None, None
     if use_steering or (use_steering is None and use_washout == "auto"):
@@ -117,7 +117,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             summary["status"] = "rendering-error"
             summary["message"] = said + "washout auto: the final render takes " + \
                 ", ".join(f"{m} to {u:.3g} x its limit" for m, u in over.items())
-    summary["timing"] = _timing(result, start, designed, simulated, design is not None)
+    summary["timing"] = _timing(result, start, designed, simulated, design is not None, start_cpu)
     write_json(out_dir / "summary.json", summary)
     if plot:
         from ..report.plots import plot_simulation
@@ -134,11 +134,12 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
         raise SystemExit(RENDERING_ERROR_CODE)
 
 
-def _timing(result, start, designed, simulated, with_design):
+def _timing(result, start, designed, simulated, with_design, start_cpu=None):
     """``summary.timing``: where the command's wall time went and the speed in x real time (the
     device load and washout design, the integration, the evaluation of the output grid with its
     proofs, the verdict and the files; reading the motion log comes before, with the options)."""
     end = time.perf_counter()
+    cpu = None if start_cpu is None else time.process_time() - start_cpu
     integrate_s = float(result.stats.get("compute_s", 0.0))
     replay_s = float((result.replay or {}).get("compute_s", 0.0))
     total = end - start
@@ -149,7 +150,10 @@ def _timing(result, start, designed, simulated, with_design):
             "evaluate_s": max(simulated - designed - integrate_s - replay_s, 0.0), "replay_s": replay_s,
             "verdict_and_output_s": end - simulated,
             "x_realtime": simulated_s / total if total > 0 else None,
-            "x_realtime_integration": simulated_s / integrate_s if integrate_s > 0 else None}
+            "x_realtime_integration": simulated_s / integrate_s if integrate_s > 0 else None,
+            # the process's CPU over the same span: the speed on a machine it has to itself (on a
+            # shared one the wall figures above include waiting for a core)
+            **({} if cpu is None else {"cpu_s": cpu, "x_realtime_cpu": simulated_s / cpu if cpu > 0 else None})}
 
 
 def _print_motion(m):
