@@ -299,19 +299,31 @@ def in_band_need(device, scenario, band_hz=IN_BAND_HZ, rate_hz=200.0) -> dict:
     return out
 
 
-def _singular_at(tree, q0, k, step_deg=0.5, threshold=1e-2):
+def _singular_at(tree, q0, k, step_deg=5.0, threshold=1e-2, tol_deg=0.25):
     """The smallest excursion (deg, either way, up to 180) of motor ``k`` alone from ``q0`` where
     ``sigma_min/sigma_max`` of ``M12`` falls below ``threshold`` (gimbal lock: the DGG's gimbal 2 at
-    90 deg), or None."""
+    90 deg), or None: a scan every ``step_deg`` (one batched evaluation per direction), then
+    bisection to ``tol_deg`` (the measure falls monotonically towards a lock; a dip narrower than the
+    step would be missed, which only makes the in-band need's message say less)."""
     from ..model.rendering import singularity_measure
-    steps = np.radians(np.arange(step_deg, 180.0 + 1e-9, step_deg))
+
+    def singular(d):
+        q = np.array(q0, float)
+        q[k] += np.radians(d)
+        return not float(singularity_measure(tree, q)) >= threshold
+
+    steps = np.arange(step_deg, 180.0 + 1e-9, step_deg)
     found = []
     for sign in (1.0, -1.0):
         Q = np.repeat(np.asarray(q0, float)[None], steps.size, 0)
-        Q[:, k] += sign * steps
+        Q[:, k] += sign * np.radians(steps)
         bad = np.flatnonzero(~(singularity_measure(tree, Q) >= threshold))
         if bad.size:
-            found.append(float(np.degrees(steps[bad[0]])))
+            lo, hi = (steps[bad[0] - 1] if bad[0] else 0.0), steps[bad[0]]
+            while hi - lo > tol_deg:
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if singular(sign * mid) else (mid, hi)
+            found.append(float(hi))
     return min(found) if found else None
 
 
