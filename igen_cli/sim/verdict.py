@@ -30,6 +30,8 @@ vibration), in N m and relative to the reference.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..config.bench import VERDICT_SCHEMA  # noqa: F401 (re-exported: the bench: section's verdict keys)
@@ -67,14 +69,28 @@ def _padlen(n, rate_hz, cutoff_hz):
     return int(min(n - 1, round(3.0 * rate_hz / cutoff_hz)))
 
 
+@functools.lru_cache(maxsize=64)
+def _sos_design(cutoff_hz, kind, rate_hz):
+    from scipy.signal import butter
+    return butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos")
+
+
+def _sos(cutoff_hz, kind, rate_hz):
+    """The 4th-order Butterworth's second-order sections (``cutoff_hz`` a float, or a tuple for a
+    band), designed once per (cutoff, kind, rate): scipy's design costs ~1.4 ms, and ``--washout
+    auto`` judges every trial with five filters at the same rate (0.1 s of its 0.3 s on a 10 s log).
+    A copy of the cached design (scipy's filter needs a writable array)."""
+    return _sos_design(cutoff_hz, kind, rate_hz).copy()
+
+
 def _filter(x, rate_hz, cutoff_hz, kind="low", timed_pad=False):
     """Zero-phase 4th-order Butterworth along axis 0 (None when too short to filter); ``timed_pad``:
     pad by :func:`_padlen` (a washout run's band; the bench's verdict keeps scipy's default)."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
     if x.shape[0] < 30 or not 0 < cutoff_hz < rate_hz / 2:
         return None
     pad = {"padlen": _padlen(x.shape[0], rate_hz, cutoff_hz)} if timed_pad else {}
-    return sosfiltfilt(butter(4, cutoff_hz, btype=kind, fs=rate_hz, output="sos"), x, axis=0, **pad)
+    return sosfiltfilt(_sos(float(cutoff_hz), kind, float(rate_hz)), x, axis=0, **pad)
 
 
 def eq7_along(inertia_a, t, omega_B, cutoff_hz=None, delay_s=0.0):
@@ -164,13 +180,13 @@ def band_error(t, rendered, prescribed, band_hz=WASHOUT_BAND_HZ, floor_Nm=1e-3):
     """``rms(BP(e)) / rms(BP(tau_7))`` with ``BP`` a zero-phase 4th-order Butterworth band-pass over
     ``band_hz``: the rendering error where the hand feels inertia and a washout does not reach
     (NaN when the run is too short to filter)."""
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
     t = np.asarray(t, float)
     if t.size < 30:
         return float("nan")
     rate = (t.size - 1) / max(t[-1] - t[0], 1e-12)
     lo, hi = band_hz[0], min(band_hz[1], 0.45 * rate)
-    sos = butter(4, [lo, hi], btype="band", fs=rate, output="sos")
+    sos = _sos((float(lo), float(hi)), "band", float(rate))
     p = np.asarray(prescribed, float)
     pad = _padlen(t.size, rate, lo)
     e = sosfiltfilt(sos, np.asarray(rendered, float) - p, axis=0, padlen=pad)
