@@ -165,7 +165,8 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     scenario.check()                 # a motion log is never extrapolated
     cfg = dict(config or bench_config(device, bench))
     wheel_rad_s = rpm_to_rad_s(scenario.wheel_speed_rpm)
-    cfg["spinup_s"], cfg["spinup_note"] = spinup_seconds(device, wheel_rad_s, cfg.get("spinup_s"))
+    spin, note = spinup_seconds(device, wheel_rad_s, cfg.get("spinup_s"))
+    cfg["spinup_s"], cfg["spinup_note"] = spin, cfg.get("spinup_note") or note    # a resolved config keeps its note
     tree = device.tree
     out_dir = Path(out_dir)
     clock = RealClock() if (realtime or cfg["hardware"]) else VirtualClock()
