@@ -72,6 +72,9 @@ crossed the threshold between two accepted steps)."""
 SINES, PPOLY = 0, 1
 
 _JIT = dict(cache=True, nogil=True, error_model="numpy")
+_JIT_NO_NRT = dict(_JIT, _nrt=False)
+# the loop and its helpers allocate nothing (the caller's :func:`scratch`): compiled without NRT,
+# as the kernels (``kernels._JIT_NO_NRT``: no reference-count pair per array view or argument)
 
 
 def _motion_at(t, motion, w, dw):
@@ -133,6 +136,12 @@ def _measure_at(y, law, rows):
     return ME[0]
 
 
+def _copy(src, dst):
+    """``dst[:] = src`` as a loop (a slice assignment may allocate a temporary: no NRT here)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
 def _rms(x, scale):
     s = 0.0
     for i in range(x.shape[0]):
@@ -185,14 +194,14 @@ def _dense_eval(t, t_old, h, y_old, F, out):
         out[i] = v + y_old[i]
 
 
-def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs, ist):
-    """``f = fun(0, y)`` and scipy's ``select_initial_step`` (order 7, no max step); 2 evaluations."""
+def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs, ist, scale, f1):
+    """``f = fun(0, y)`` and scipy's ``select_initial_step`` (order 7, no max step); 2 evaluations.
+    ``scale, f1 (m,)``: scratch."""
     m = y.shape[0]
     st, meas = _rhs(0.0, y, law, rows, motion, wash, threshold, f)
     ist[0] += 1
     if st != RUNNING:
         return st, meas
-    scale = np.empty(m)
     for i in range(m):
         scale[i] = atol + abs(y[i]) * rtol
     d0 = _rms(y, scale)
@@ -201,7 +210,6 @@ def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs
     h0 = min(h0, t_end)
     for i in range(m):
         ytmp[i] = y[i] + h0 * f[i]
-    f1 = np.empty(m)
     st, meas = _rhs(h0, ytmp, law, rows, motion, wash, threshold, f1)
     ist[0] += 1
     if st != RUNNING:
@@ -219,43 +227,38 @@ def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs
 
 
 def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, grid, Y, max_steps,
-        keep_dense, dense_t, dense_F, dense_y, y_stop):
+        keep_dense, dense_t, dense_F, dense_y, y_stop, work):
     """Advance DOP853 by up to ``max_steps`` accepted steps (one chunk); the state lives in the
     caller's arrays so that the next call continues where this one stopped.
 
     ``y, f (m,)``: the state and its derivative at ``fs[0]``; ``fs = [t, h_abs, t_stop, measure]``;
-    ``ist = [nfev, next grid row, status, accepted, rejected, started]``; ``law = (ti, tf, buf)`` the
-    packed tree; ``motion`` from :func:`pack_motion`; ``wash = (active, gains (5, n))``;
-    ``event``: stop where M12's conditioning crosses ``threshold``; ``grid (T,)`` output times and
-    ``Y (T, m)`` the rows sampled so far; with ``keep_dense`` the chunk's steps' ``t_old, h`` into
-    ``dense_t (max_steps, 2)``, ``F`` and ``y_old`` into ``dense_F (max_steps, 7, m)`` and
-    ``dense_y (max_steps, m)``. On a stop, ``y_stop`` is the state where it stopped. Returns the
-    number of steps written to the dense buffers."""
+    ``ist = [nfev, next grid row, status, accepted, rejected, started]``; ``law = (ti, tf, buf, gram,
+    grad)`` the packed tree and the kernel's scratch; ``motion`` from :func:`pack_motion`; ``wash =
+    (active, gains (5, n))``; ``event``: stop where M12's conditioning crosses ``threshold``; ``grid
+    (T,)`` output times and ``Y (T, m)`` the rows sampled so far; with ``keep_dense`` the chunk's
+    steps' ``t_old, h`` into ``dense_t (max_steps, 2)``, ``F`` and ``y_old`` into ``dense_F
+    (max_steps, 7, m)`` and ``dense_y (max_steps, m)``. On a stop, ``y_stop`` is the state where it
+    stopped. ``work`` is the loop's scratch (:func:`scratch`). Returns the number of steps written to
+    the dense buffers.
+
+    Compiled without numba's reference counting (NRT), like the kernels it calls: every array comes
+    from the caller (:func:`scratch`), so nothing is allocated and no view the loop makes (``K[s]``,
+    the rows) costs an atomic reference-count pair; measured 1.0 -> 0.xx us a right-hand side (DGG)."""
     m = y.shape[0]
-    n = m // 2
-    ti, tf, buf = law
-    law = (ti, tf, buf, np.empty((1, 6)), np.empty(n))
-    rows = (np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)),
-            np.empty((1, n)), np.empty((1, 3)), np.empty(1))
-    ytmp = np.empty(m)
-    K = np.empty((N_STAGES + 4, m))
-    F = np.empty((7, m))
-    y_new = np.empty(m)
-    f_new = np.empty(m)
-    scale = np.empty(m)
+    rows, ytmp, K, F, y_new, f_new, scale, f1 = work
     T = grid.shape[0]
     if ist[5] == 0:                                   # the solver's construction
         ist[5] = 1
-        st, meas = _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs, ist)
+        st, meas = _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs, ist, scale, f1)
         if st != RUNNING:
             ist[2] = st
             fs[3] = meas
             if ist[0] == 1:
                 fs[2] = 0.0
-                y_stop[:] = y
+                _copy(y, y_stop)
             else:
                 fs[2] = fs[0]
-                y_stop[:] = ytmp
+                _copy(ytmp, y_stop)
             fs[0] = 0.0
             return 0
         if t_end == 0.0:
@@ -279,7 +282,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
             if h_abs < min_step:
                 ist[2] = SOLVER_FAILED
                 fs[2] = t
-                y_stop[:] = y
+                _copy(y, y_stop)
                 return kept
             t_new = t + h_abs
             if t_new - t_end > 0.0:
@@ -302,7 +305,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
                 if st != RUNNING:
                     ist[2] = st
                     fs[2], fs[3] = ts, meas
-                    y_stop[:] = ytmp
+                    _copy(ytmp, y_stop)
                     return kept
             for i in range(m):
                 acc = 0.0
@@ -314,7 +317,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
             if st != RUNNING:
                 ist[2] = st
                 fs[2], fs[3] = t + h, meas_new
-                y_stop[:] = y_new
+                _copy(y_new, y_stop)
                 return kept
             for i in range(m):
                 K[N_STAGES, i] = f_new[i]
@@ -360,12 +363,13 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
             if st != RUNNING:
                 ist[2] = st
                 fs[2], fs[3] = ts, meas
-                y_stop[:] = ytmp
+                _copy(ytmp, y_stop)
                 return kept
             if keep_dense:
                 dense_t[kept, 0], dense_t[kept, 1] = t_old, h
-                dense_F[kept] = F
-                dense_y[kept] = y
+                for r in range(7):
+                    _copy(F[r], dense_F[kept, r])
+                _copy(y, dense_y[kept])
                 kept += 1
         t_last = t_new
         if hit:                                       # locate the crossing: event >= 0 at t_old, < 0 at t_new
@@ -401,15 +405,16 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 # 1.5 us a right-hand side, DGG). The cold compile (~24 s at load 5.7, the renderer group's 18 s in
 # the same run) is not shortened by inlining more (_first, _dense too: 36 s at load 8) nor by not
 # inlining _rhs (22 s): it is LLVM optimizing run with the kernels' code linked in.
-_motion_at = njit(inline="always", **_JIT)(_motion_at)
-_law_rows = njit(inline="always", **_JIT)(_law_rows)
-_rhs = njit(inline="always", **_JIT)(_rhs)
-_measure_at = njit(inline="always", **_JIT)(_measure_at)
-_rms = njit(**_JIT)(_rms)
-_dense = njit(**_JIT)(_dense)
-_dense_eval = njit(**_JIT)(_dense_eval)
-_first = njit(**_JIT)(_first)
-run = njit(**_JIT)(run)
+_motion_at = njit(inline="always", **_JIT_NO_NRT)(_motion_at)
+_law_rows = njit(inline="always", **_JIT_NO_NRT)(_law_rows)
+_rhs = njit(inline="always", **_JIT_NO_NRT)(_rhs)
+_measure_at = njit(inline="always", **_JIT_NO_NRT)(_measure_at)
+_copy = njit(inline="always", **_JIT_NO_NRT)(_copy)
+_rms = njit(**_JIT_NO_NRT)(_rms)
+_dense = njit(**_JIT_NO_NRT)(_dense)
+_dense_eval = njit(**_JIT_NO_NRT)(_dense_eval)
+_first = njit(**_JIT_NO_NRT)(_first)
+run = njit(**_JIT_NO_NRT)(run)
 
 
 def _flush_stale_cache(dispatchers, sources):
@@ -440,7 +445,7 @@ def _sources():
     return [kernels.__file__, motion.__file__, washout.__file__]
 
 
-_flush_stale_cache((_motion_at, _law_rows, _rhs, _measure_at, _rms, _dense, _dense_eval, _first, run), _sources())
+_flush_stale_cache((_motion_at, _law_rows, _rhs, _measure_at, _copy, _rms, _dense, _dense_eval, _first, run), _sources())
 
 
 # --------------------------------------------------------------------------------------------------
@@ -470,6 +475,17 @@ def pack_washout(washout, n):
     if washout is None:
         return (False, np.zeros((5, n)))
     return (True, np.ascontiguousarray(washout.gains, dtype=np.float64))
+
+
+def scratch(m):
+    """The scratch of :func:`run` for a state of ``m = 2 n`` floats: the kernel's state rows ``(Q,
+    OMEGA, QDOT, DOMEGA, Q_DDOT, TAU_M, TAU_DES, MEASURE)`` (one row each), ``ytmp``, the stages
+    ``K (16, m)``, the dense output ``F (7, m)``, ``y_new``, ``f_new``, ``scale``, ``f1``."""
+    n = m // 2
+    rows = (np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)),
+            np.empty((1, n)), np.empty((1, 3)), np.empty(1))
+    return (rows, np.empty(m), np.empty((N_STAGES + 4, m)), np.empty((7, m)), np.empty(m), np.empty(m),
+            np.empty(m), np.empty(m))
 
 
 class DenseSolution:
@@ -560,14 +576,15 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     Y = np.empty((grid.size, m))
     y_stop = np.empty(m)
-    law = (fast._ti, fast._tf, np.zeros_like(fast._buf))
+    law = (fast._ti, fast._tf, np.zeros_like(fast._buf), np.empty((1, 6)), np.empty(m // 2))
+    work = scratch(m)
     wash = pack_washout(washout, m // 2)
     cap = chunk if keep_dense else 1
     dt, dF, dy = np.empty((cap, 2)), np.empty((cap, 7, m)), np.empty((cap, m))
     parts = []
     while True:
         kept = run(y, f, fs, ist, law, motion, wash, float(threshold), bool(event), float(t_end), float(rtol),
-                   float(atol), grid, Y, chunk, bool(keep_dense), dt, dF, dy, y_stop)
+                   float(atol), grid, Y, chunk, bool(keep_dense), dt, dF, dy, y_stop, work)
         if keep_dense and kept:
             parts.append((dt[:kept].copy(), dF[:kept].copy(), dy[:kept].copy()))
         if progress is not None and ist[3]:
