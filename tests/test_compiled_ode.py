@@ -190,7 +190,8 @@ def test_motion_twins_match_the_python_motions():
 
 
 def test_sweep_point_is_the_simulate_run(devices):
-    """A sweep point integrates alone with the compiled DOP853: its peaks are simulate's, exactly."""
+    """A sweep point integrates alone with the compiled DOP853: its peaks are simulate's, exactly;
+    the first point of the batch carries the proofs (the others none), in the sweep's stats."""
     from igen_cli.sim.sweep import frange, sweep
     dev = devices["dgg"]
     sc = Scenario().with_(duration_s=0.5)
@@ -198,8 +199,32 @@ def test_sweep_point_is_the_simulate_run(devices):
     assert res.success
     for p, r in zip(res.points, res.results):
         run = simulate(dev, dataclasses.replace(sc, inertia_kg_m2=p.ratio * 5.11e-3, inertia_ratio=None))
-        assert r.motors["gimbal1"]["max_speed_rpm"] == run.peaks()["motors"]["gimbal1"]["max_speed_rpm"]
-        assert r.residuals["rendering"] < 1e-9
+        for m, entry in run.peaks()["motors"].items():
+            for k, v in entry.items():
+                assert r.motors[m][k] == v, (p.ratio, m, k)
+    checked = [r for r in res.results if r.residuals]
+    assert len(checked) == res.stats["checked_points"] == 1
+    assert checked[0].residuals["rendering"] < 1e-9 and checked[0].residuals["energy"] < 1e-6
+    assert res.stats["max_residuals"] == checked[0].residuals
+
+
+def test_no_reference_samples_same_outputs_no_proofs(devices):
+    """reference_samples=0 (a sweep's unchecked point): the same outputs, no residuals claimed;
+    with a washout its torque deviation (an output, not a proof) stays."""
+    dev = devices["dgg"]
+    sc = Scenario().with_(duration_s=0.5, wheel_speed_rpm=800.0)
+    for w in (None, default_washout(dev, sc, cutoff_hz=0.3, wheel_order=2)):
+        full = simulate(dev, sc, washout=w)
+        bare = simulate(dev, sc, washout=w, reference_samples=0)
+        for name in ("t", "q", "dq", "ddq", "tau_m", "tau_des", "measure"):
+            np.testing.assert_array_equal(getattr(bare, name), getattr(full, name), err_msg=name)
+        np.testing.assert_allclose(bare.tau_a, full.tau_a, rtol=0, atol=1e-9 * np.abs(full.tau_a).max())
+        assert bare.peaks() == full.peaks() and bare.stats["reference_samples"] == 0
+        if w is None:
+            assert bare.residuals == {} and "rendering" in full.residuals
+        else:
+            assert set(bare.residuals) == {"torque_deviation", "washout_torque_deviation"}
+            assert bare.residuals["torque_deviation"] == pytest.approx(full.residuals["torque_deviation"], rel=1e-6)
 
 
 def test_spot_reference_residuals(devices):

@@ -93,6 +93,23 @@ def test_points_equal_simulate_point_by_point(dgg, flywheels):
     assert y[2] > y[1]
 
 
+def test_checked_and_unchecked_points_give_the_plain_rows(dgg, flywheels, monkeypatch):
+    """The sweep's path (batches of BATCH_POINTS, the proofs on the first point of each, none on the
+    others) writes the CSV rows of the plain path: every point a full simulate run with every
+    proof (reference at every sample), one point per task."""
+    params = (sw.parse_param("wheel_speed_rpm=400,700"),)
+    fast = sw.sweep([dgg, flywheels], SHORT, (0.0, 1.0, 2.5), basis=5.11e-3, params=params, jobs=1)
+    assert fast.stats["checked_points"] == 4            # one batch per device and wheel speed
+    assert 0 < fast.stats["max_residuals"]["rendering"] < 1e-9
+    plain = sw.prepare_sweep([dgg, flywheels], SHORT, (0.0, 1.0, 2.5), basis=5.11e-3, params=params)
+    plain.results = [sw.run_point(p.device, p.scenario, reference_samples=None) for p in plain.points]
+    assert all(r.residuals["rendering"] < 1e-9 for r in plain.results)
+    assert fast.rows() == plain.rows()
+    monkeypatch.setattr(sw, "BATCH_POINTS", 1)          # one point a task: every point checked
+    single = sw.sweep([dgg, flywheels], SHORT, (0.0, 1.0, 2.5), basis=5.11e-3, params=params, jobs=2)
+    assert single.stats["checked_points"] == 12 and single.rows() == fast.rows()
+
+
 def test_failed_point_never_stops_the_sweep(dgg):
     params = (sw.parse_param("initial_deg.gimbal2=0,90"),)
     res = sw.sweep([dgg], SHORT, (1.0, 2.0), basis=5.11e-3, params=params, jobs=1)

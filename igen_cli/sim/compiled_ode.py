@@ -243,7 +243,8 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 
     Compiled without numba's reference counting (NRT), like the kernels it calls: every array comes
     from the caller (:func:`scratch`), so nothing is allocated and no view the loop makes (``K[s]``,
-    the rows) costs an atomic reference-count pair; measured 1.0 -> 0.xx us a right-hand side (DGG)."""
+    the rows) costs an atomic reference-count pair: 1.06 -> 0.73 us a right-hand side (DGG, A/B in one
+    process, the same samples bit for bit)."""
     m = y.shape[0]
     rows, ytmp, K, F, y_new, f_new, scale, f1 = work
     T = grid.shape[0]

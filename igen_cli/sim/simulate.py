@@ -267,8 +267,9 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         Check the rendering and motor-torque residuals against the numpy reference at at most
         that many evenly spaced output samples (default :data:`REFERENCE_SAMPLES`: all of a 2.5 s
         run at 1 kHz; ``stats['reference_samples']`` when fewer than all); ``tau_a`` and the
-        energy residual then come from the compiled Newton-Euler recursion. None: every sample. A
-        sweep's points use 100 (:data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`).
+        energy residual then come from the compiled Newton-Euler recursion. None: every sample; 0:
+        no residuals at all (``residuals`` holds only the deviations of a washout or steering), the
+        outputs alone (most of a sweep's points, :data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`).
 
     Returns
     -------
@@ -496,27 +497,31 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
     the compiled Newton-Euler recursion (``FastRenderer.inverse_dynamics_batch``: its own route,
     not the law's composite mass matrix) at every sample; ``stats['reference_samples']`` says so."""
     omega, domega = scenario.motion(t)
-    spot = reference_samples is not None and t.size > max(int(reference_samples), 2)
-    idx = (np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
+    unchecked = reference_samples == 0     # no proofs (a sweep's point: the CSV holds none), the outputs alone
+    spot = unchecked or (reference_samples is not None and t.size > max(int(reference_samples), 2))
+    idx = (slice(0, 1) if unchecked else
+           np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
            if spot else slice(None))
     r, tau_law = _law(law, q, omega, dq, domega, t, washout, idx)
     if spot:
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
-        ref = law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
+        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
     else:
         tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
     ref_tau_m = r.tau_m[idx]
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
     if spot:
-        res.stats["reference_samples"] = int(idx.size)
+        res.stats["reference_samples"] = 0 if unchecked else int(idx.size)
     scale = np.abs(r.tau_des).max(initial=0.0)
-    err = np.abs(ref[:, :3] - tau_law).max(initial=0.0)
     if washout is not None or law.steering is not None:
         dev = np.abs(tau[:, :3] - r.tau_des).max(initial=0.0)
         res.residuals["torque_deviation"] = float(dev / scale) if scale > 0 else float(dev)
     if washout is not None:
         res.residuals["washout_torque_deviation"] = res.residuals["torque_deviation"]
+    if unchecked:
+        return res
+    err = np.abs(ref[:, :3] - tau_law).max(initial=0.0)
     res.residuals["rendering"] = float(err / scale) if scale > 0 else float(err)
     res.residuals["motor_torque"] = float(np.abs(ref[:, 3:] - ref_tau_m).max(initial=0.0)
                                           / max(np.abs(ref_tau_m).max(initial=0.0), 1e-300))

@@ -7,8 +7,9 @@ and plotting every motor's peak speed and peak torque. A sweep here is a grid of
 
 Each point is a :func:`~igen_cli.sim.simulate.simulate` run with the compiled DOP853
 (:mod:`igen_cli.sim.compiled_ode`) at the scenario's own tolerances, so a sweep point *is* the
-``igen simulate`` run at the same settings (same steps, same peaks, its own exact status); only its
-check against the numpy reference is at :data:`REFERENCE_SAMPLES` samples. Measured on the issue's
+``igen simulate`` run at the same settings (same steps, same peaks, its own exact status); only the
+built-in proofs differ (the check against the numpy reference, the energy balance): at
+:data:`REFERENCE_SAMPLES` samples of the first point of each batch, none on the others. Measured on the issue's
 grid (``benchmarks/bench_sweep_scale.py``, docs/performance.md): alone and compiled, a point costs
 ~2.5x fewer state evaluations than in a batch at sqrt(B)-scaled tolerances with two kernel calls per
 state, and the compiled loop costs ~2 us a right-hand side against ~20 us for scipy's stepping from
@@ -319,9 +320,15 @@ class PointResult:
 
 
 REFERENCE_SAMPLES = 100
-"""Output samples of a sweep point at which the rendering residual is checked against the numpy
-reference (``simulate(..., reference_samples=)``): at all 2500 samples of a Fig. 4 point the check
-cost ~25 ms, 10x the point's compiled integration; the peaks come from every sample."""
+"""Output samples of a checked sweep point at which the rendering residual is checked against the
+numpy reference (``simulate(..., reference_samples=)``): at all 2500 samples of a Fig. 4 point the
+check cost ~25 ms, 10x the point's compiled integration; the peaks come from every sample.
+
+Only the first point of each batch (:data:`BATCH_POINTS`) is checked; the others run with
+``reference_samples=0`` (no residuals): sweep.csv holds none, and the proofs (the numpy reference
+at 100 samples, the kinetic energy at every sample, the energy balance) were ~5 ms of a point's
+~30 ms (measured, ``benchmarks/bench_sweep_scale.py``). ``summary.json``'s ``stats.checked_points``
+and ``stats.max_residuals`` report them."""
 
 
 def run_point(device, scenario, washout=None, reference_samples=REFERENCE_SAMPLES) -> PointResult:
@@ -402,7 +409,8 @@ def run_batch(points) -> list:
     start = time.perf_counter()
     runs = None
     if compiled_applies(first.scenario):     # each point alone, compiled, at the scenario's tolerance
-        return [(p.index, run_point(p.device, p.scenario)) for p in points]
+        return [(p.index, run_point(p.device, p.scenario, reference_samples=REFERENCE_SAMPLES if k == 0 else 0))
+                for k, p in enumerate(points)]
     if len(points) > 1:
         try:
             runs = simulate_batch(first.device, first.scenario, [p.ratio for p in points], first.basis_inertia)
@@ -779,9 +787,14 @@ def run_sweep(plan: SweepResult, jobs=None, executor="local", scheduler=None, pr
     wall = time.perf_counter() - start
     jobs_used = default_jobs() if jobs is None else jobs
     run = [r for i, r in enumerate(plan.results) if i not in done]
+    checked = [r for r in run if r.residuals.get("rendering") is not None]
+    worst = {}
+    for r in checked:
+        for k, v in r.residuals.items():
+            worst[k] = max(worst.get(k, v), v)
     plan.stats = {"wall_s": wall, "executor": executor, "jobs": jobs_used if executor == "local" else None,
                   "cpu_s": float(sum(r.compute_s for r in run)), "nfev": int(sum(r.nfev for r in run)),
-                  "resumed_points": len(done)}
+                  "resumed_points": len(done), "checked_points": len(checked), "max_residuals": worst}
     return plan
 
 
