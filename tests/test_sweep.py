@@ -86,8 +86,8 @@ def test_points_equal_simulate_point_by_point(dgg, flywheels):
         assert r.motors.keys() == ref.keys()
         for m in ref:
             for k in sw.MOTOR_METRICS:
-                # batched with the tolerance scaled so each point meets its own: equal to the integration tolerance
-                assert r.motors[m][k] == pytest.approx(ref[m][k], rel=1e-6, abs=1e-9), (p.device_name, p.ratio, m, k)
+                # each point alone through the compiled integrator: simulate's run, exactly
+                assert r.motors[m][k] == ref[m][k], (p.device_name, p.ratio, m, k)
     # requirements grow with the inertia change; the flywheel concept's own inertia is the basis
     x, y, _ = res.series(1, "wheel_x", "max_torque_Nm")
     assert y[2] > y[1]
