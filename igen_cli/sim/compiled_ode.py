@@ -405,7 +405,9 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 # (the tree, the rows, the motion) with their reference counts, ~0.5 us a call (measured: 2.0 ->
 # 1.5 us a right-hand side, DGG). The cold compile (~24 s at load 5.7, the renderer group's 18 s in
 # the same run) is not shortened by inlining more (_first, _dense too: 36 s at load 8) nor by not
-# inlining _rhs (22 s): it is LLVM optimizing run with the kernels' code linked in.
+# inlining _rhs (22 s): it is LLVM optimizing run with the kernels' code linked in. Without NRT
+# (no reference-count calls to optimize away) it is shorter: 11.8 -> 6.8 s CPU (28.4 -> 14.8 s wall
+# at load 5.5, one after the other).
 _motion_at = njit(inline="always", **_JIT_NO_NRT)(_motion_at)
 _law_rows = njit(inline="always", **_JIT_NO_NRT)(_law_rows)
 _rhs = njit(inline="always", **_JIT_NO_NRT)(_rhs)
