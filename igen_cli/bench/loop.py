@@ -12,16 +12,31 @@ margin (at least ``SPIN_S`` = 150 us) before the deadline, then a busy-wait to t
 Why: ``time.sleep`` alone wakes 50-100 us late on a quiet Linux machine (timer slack, scheduler) and
 up to ~1 ms late in a loaded VM, and that would be the jitter; spinning the whole period would burn
 a core. The sleep is repeated if it wakes early; the margin adapts to the lateness observed (see
-:class:`RealClock`); the spin is a bare loop on the clock (``time.sleep(0)`` is a system call that
-itself can take 50 us). Never a burst: a late tick skips deadlines (above). The real clock also asks
-for ``SCHED_FIFO`` scheduling (:meth:`RealClock.enter_realtime`), so ordinary processes cannot
-preempt the loop; the summary's ``scheduler`` says whether it was granted.
+:class:`RealClock`) but never beyond ``MAX_SPIN_FRACTION`` (30 %) of the period; the spin is a bare
+loop on the clock (``time.sleep(0)`` is a system call that itself can take 50 us). Never a burst: a
+late tick skips deadlines (above). The real clock also asks for ``SCHED_FIFO`` scheduling
+(:meth:`RealClock.enter_realtime`), so ordinary processes cannot preempt the loop; the summary's
+``scheduler`` says whether it was granted.
+
+Why the spin is bounded (issue 14, measured): the margin used to adapt up to 2 ms, more than the
+1 ms period, after one late wake-up; the loop then spun the whole period (11 208 of 21 000 ticks
+never slept; 16.2 s of CPU in 21.7 s) and, as a ``SCHED_FIFO`` thread, ran into the kernel's
+real-time throttling (``sched_rt_runtime_us`` = 950 ms per 1 s: ``dmesg`` "sched: RT throttling
+activated"), which stops every real-time thread of the CPU for the rest of the second: the
+40-50 ms stalls (compute max 50 ms, jitter max 52 ms, 540 overruns in 21 s). A late wake-up of
+several ms (the VM's vCPU descheduled: the bare paced loop of ``benchmarks/bench_loop.py`` sees them
+too) is not absorbed by any margin shorter than the period, so the margin is capped instead:
+the loop's CPU stays near 30 % and the throttling never triggers.
 
 During the loop Python's cyclic garbage collector is off (``gc.disable``; a full collection of a
-process with numba and scipy loaded takes milliseconds): the per-tick objects have no reference
-cycles and are freed by reference counting; the collector is restored when the loop ends. The
-backends and the controller load their compiled kernels when they are built, not in the first
-ticks.
+process with numba and scipy loaded takes 170 ms, measured): the per-tick objects have no reference
+cycles (a test checks that a run leaves nothing for the collector) and are freed by reference
+counting; one full collection runs before the loop, and the collector is restored when it ends. The backends
+and the controller load their compiled kernels when they are built, not in the first ticks. On the
+real clock the interpreter's thread switch interval is lowered to ``SWITCH_INTERVAL_S`` (100 us)
+for the loop: a thread holding the GIL when the loop wakes (the log writer, a live panel's refresh)
+is made to hand it over within that time instead of CPython's default 5 ms, i.e. within the spin
+margin, not past the deadline.
 
 Timing statistics (every tick, in the log and the summary): ``jitter`` = tick start minus its
 deadline, ``compute`` = wall time from tick start to the end of ``write`` (always measured on the
@@ -52,6 +67,7 @@ import gc
 import logging
 import os
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -66,6 +82,11 @@ SPIN_S = 150e-6
 ``time.sleep``'s usual overshoot on a quiet Linux machine, short enough to leave the core idle most
 of the period. :class:`RealClock` raises it on a machine whose sleeps wake later."""
 MAX_SPIN_S = 2e-3
+MAX_SPIN_FRACTION = 0.3
+"""The spin margin never exceeds this fraction of the period (see the module docstring: a longer
+spin drove the loop into the kernel's real-time throttling, 40-50 ms stalls)."""
+SWITCH_INTERVAL_S = 100e-6
+"""``sys.setswitchinterval`` during a real-time loop (CPython's default is 5 ms)."""
 REALTIME_PRIORITY = 50
 """SCHED_FIFO priority the real clock asks for (1-99; the paper's bench ran on QNX, a real-time OS)."""
 TIMING_COLUMNS = [("jitter_us", "us"), ("compute_us", "us"), ("overruns", "1")]
@@ -141,16 +162,27 @@ class RealClock:
 
     :meth:`sleep_until` sleeps until ``spin_s`` before the deadline, then busy-waits to it. The spin
     margin adapts to the machine: a sleep that wakes later than half the margin raises it to twice
-    that lateness (at most ``MAX_SPIN_S``), and it decays back toward ``SPIN_S`` by 1 us a call, so
-    a machine whose timer wakes 500 us late spins ~1 ms instead of missing its deadlines, and a
-    quiet one spins ~150 us."""
+    that lateness, and it decays back toward ``SPIN_S`` by 1 us a call, so a machine whose timer
+    wakes 100 us late spins ~200 us instead of missing its deadlines, and a quiet one spins
+    ~150 us. It never exceeds ``spin_max``: ``MAX_SPIN_FRACTION`` of ``period_s`` (at most
+    ``MAX_SPIN_S``), so the loop sleeps every period (see the module docstring: spinning a whole
+    period ran into the kernel's real-time throttling)."""
 
     realtime = True
 
-    def __init__(self, spin_s=SPIN_S):
+    def __init__(self, spin_s=SPIN_S, period_s=None):
         self.t0 = time.perf_counter()
         self.spin_min = float(spin_s)
         self.spin_s = float(spin_s)
+        self.spin_max = MAX_SPIN_S
+        if period_s is not None:
+            self.cap_spin(period_s)
+
+    def cap_spin(self, period_s):
+        """Bound the spin margin to ``MAX_SPIN_FRACTION`` of ``period_s`` (``run_loop`` calls this
+        with its period)."""
+        self.spin_max = max(self.spin_min, min(MAX_SPIN_S, MAX_SPIN_FRACTION * float(period_s)))
+        self.spin_s = min(self.spin_s, self.spin_max)
 
     def now(self):
         return time.perf_counter() - self.t0
@@ -192,8 +224,8 @@ class RealClock:
                 left = wake - clock()
             late = -left
             if late > 0.5 * margin:
-                margin = min(MAX_SPIN_S, 2.0 * late)
-        self.spin_s = min(MAX_SPIN_S, max(self.spin_min, margin - 1e-6))
+                margin = 2.0 * late
+        self.spin_s = min(self.spin_max, max(self.spin_min, margin - 1e-6))
         while clock() < deadline:           # fine: busy-wait (no system call: sleep(0) can take 50 us)
             pass
 
@@ -323,8 +355,12 @@ def _run_loop(imu, motors, ft, controller, clock, period_s, ticks, log, watchdog
     gc.collect()                            # start clean, then no collector pauses in the loop
     gc.disable()
     restore_scheduler = lambda: None       # noqa: E731
+    switch_interval = sys.getswitchinterval()
     if clock.realtime:
+        if hasattr(clock, "cap_spin"):
+            clock.cap_spin(period_s)
         res.scheduler, restore_scheduler = clock.enter_realtime()
+        sys.setswitchinterval(min(switch_interval, SWITCH_INTERVAL_S))
     wall0 = time.perf_counter()
     configured = []
     t = 0.0
@@ -411,6 +447,7 @@ def _run_loop(imu, motors, ft, controller, clock, period_s, ticks, log, watchdog
     finally:
         guard.shielded = True
         restore_scheduler()
+        sys.setswitchinterval(switch_interval)
         if gc_enabled:
             gc.enable()
         for b in configured:
