@@ -1,16 +1,24 @@
-"""Bench loop timing: 1 kHz in real time on the simulated bench, and the virtual clock's speed.
+"""Bench loop timing: 1 kHz in real time on the simulated bench, beside a bare paced loop, and the
+virtual clock's speed.
 
-    python benchmarks/bench_loop.py                 # 60 s real time + the virtual-clock run
-    python benchmarks/bench_loop.py --seconds 10 --device prototype
+    python benchmarks/bench_loop.py                 # 60 s real time (+ 60 s bare) + the virtual-clock run
+    python benchmarks/bench_loop.py --seconds 20 --device prototype
+    python benchmarks/bench_loop.py --seconds 20 --panel    # with igen run's live panel (off-screen terminal)
     python benchmarks/bench_loop.py --seconds 0       # the virtual-clock run only
 
-Prints jitter p50/p99/max, overruns and compute per tick (targets: p99 jitter < 200 us, compute
-< 300 us per tick), and the virtual-clock speed as a multiple of real time (target >= 20x). Compute
+Prints, for the real-time run and for a **bare paced loop** of the same length run just before it
+(the same ``run_loop``, clock, pacing, scheduler and garbage-collector handling, with a tick that
+does nothing: what the machine itself allows), compute per tick p50/p99/max, jitter p99/max,
+overruns, and stall events (ticks that started more than 1 ms late), with the load average before
+and after. Targets (issue 14): compute p99 <= 150 us, 0 overruns in 60 s on an idle machine. The
+overruns the bare loop shows too are the machine's (a descheduled vCPU), not the loop's. Compute
 per tick includes the simulated bench (plant RK4 and sensor models), which a hardware run does not
 pay. Not a test: figures only.
 """
 
 import argparse
+import io
+import os
 import tempfile
 import time
 
@@ -18,6 +26,9 @@ import numpy as np
 
 from machine import describe
 from igen_cli.bench.backends import bench_config
+from igen_cli.bench.interfaces import MotorState
+from igen_cli.bench.log import read_log_dict
+from igen_cli.bench.loop import RealClock, run_loop
 from igen_cli.bench.session import run_session
 from igen_cli.device import load_device
 from igen_cli.sim.motion import AxisSine
@@ -25,8 +36,8 @@ from igen_cli.sim.scenario import Scenario
 
 
 def _stall_floor(seconds=3.0):
-    """What the machine itself allows: the longest gaps seen by a bare busy loop reading the clock.
-    A gap here (a preempted or descheduled vCPU) is jitter no loop code can remove."""
+    """What the machine itself allows an ordinary process: the longest gaps seen by a bare busy loop
+    reading the clock (no real-time scheduling)."""
     clock = time.perf_counter
     gaps = []
     t_end = clock() + seconds
@@ -37,38 +48,126 @@ def _stall_floor(seconds=3.0):
             gaps.append(now - last)
         last = now
     gaps = np.array(gaps) if gaps else np.zeros(1)
-    return (f"machine stall floor ({seconds:g} s bare busy loop): {int((gaps > 50e-6).sum())} gaps > 50 us, "
-            f"{int((gaps > 1e-3).sum())} > 1 ms, longest {gaps.max() * 1e6:.0f} us")
+    return (f"machine stall floor ({seconds:g} s bare busy loop, ordinary scheduling): {int((gaps > 50e-6).sum())} "
+            f"gaps > 50 us, {int((gaps > 1e-3).sum())} > 1 ms, longest {gaps.max() * 1e6:.0f} us")
+
+
+class _Nothing:
+    """A backend and controller that do nothing: the bare paced loop's tick."""
+
+    _state = MotorState(t=0.0, position_rad=np.zeros(1), velocity_rad_s=np.zeros(1), current_A=np.zeros(1))
+    _row = np.zeros(1)
+
+    def configure(self):
+        pass
+
+    activate = deactivate = cleanup = configure
+
+    def read(self):
+        return self._state
+
+    def write(self, cmd):
+        pass
+
+    def start(self, state):
+        pass
+
+    def update(self, t, imu, state, ft):
+        return None, self._row
+
+
+def bare_paced_loop(seconds, rate_hz):
+    """``(LoopResult, stall events)`` of ``run_loop`` at ``rate_hz`` for ``seconds`` on the real
+    clock with an empty tick; stall events = ticks that started more than 1 ms late."""
+    nothing = _Nothing()
+    late = [0]
+
+    def on_tick(k, t, row, timing):
+        if timing[0] > 1000.0:
+            late[0] += 1
+    res = run_loop(nothing, nothing, None, nothing, RealClock(), 1.0 / rate_hz, int(round(seconds * rate_hz)),
+                   on_tick=on_tick)
+    return res, late[0]
+
+
+def _load():
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _row(name, timing, ticks, events, load0, load1, scheduler=None):
+    t = timing
+    return (f"  {name:<18} {ticks:6d} ticks  compute p50 {t['compute_p50_us']:6.1f} p99 {t['compute_p99_us']:6.1f} "
+            f"max {t['compute_max_us']:8.1f} us | jitter p99 {t['jitter_p99_us']:7.1f} max {t['jitter_max_us']:8.1f} us"
+            f" | overruns {t['overruns']:4d}, stalls > 1 ms {events:3d} | load {load0} -> {load1}"
+            + (f" | {scheduler}" if scheduler else ""))
+
+
+class _Panel:
+    """``igen run``'s live panel on an off-screen terminal (``--panel``): its refresh thread and
+    the per-tick callback, as on a TTY."""
+
+    def __init__(self, dev):
+        import igen_cli.commands.run as run_cmd
+        from rich.console import Console
+        self._mod = run_cmd
+        self._saved = run_cmd.console
+        run_cmd.console = Console(file=io.StringIO(), force_terminal=True, width=120)
+        self.panel = run_cmd._Live(True, dev)
+
+    def __enter__(self):
+        self.panel.__enter__()
+        return self.panel
+
+    def __exit__(self, *exc):
+        self.panel.__exit__(*exc)
+        self._mod.console = self._saved
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="real-time run length [60]; 0 skips it")
+    ap.add_argument("--bare-seconds", type=float, default=None,
+                    help="bare paced loop length [the real-time run's]; 0 skips it")
     ap.add_argument("--device", default="dgg")
     ap.add_argument("--virtual-seconds", type=float, default=10.0, help="virtual-clock run length [10]")
+    ap.add_argument("--panel", action="store_true", help="run the real-time session with igen run's live panel")
     a = ap.parse_args()
     dev = load_device(a.device)
     print(describe())
     print(_stall_floor())
     cfg = bench_config(dev, "sim")
+    rate = cfg["loop_rate_hz"]
     motion = AxisSine()   # eq. (9); I_a = the device's own inertia keeps a long run away from divergence
     with tempfile.TemporaryDirectory() as tmp:
         # warm-up (numba kernels from the cache)
-        run_session(dev, Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.1), f"{tmp}/w", config=dict(cfg))
-        runs = [("real time", True, a.seconds)] if a.seconds > 0 else []
-        for name, realtime, seconds in runs + [("virtual", False, a.virtual_seconds)]:
-            sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=seconds)
-            r = run_session(dev, sc, f"{tmp}/{name[0]}", config=bench_config(dev, "sim"), realtime=realtime)
-            t = r.summary["timing"]
-            print(f"{dev.name}, {name} clock, {r.loop.ticks} ticks at {cfg['loop_rate_hz']:.0f} Hz, "
-                  f"status {r.loop.status} {r.loop.message}")
-            if realtime:
-                print(f"  jitter  p50 {t['jitter_p50_us']:7.1f} us  p99 {t['jitter_p99_us']:7.1f} us  "
-                      f"max {t['jitter_max_us']:8.1f} us   (target p99 < 200 us)")
-                print(f"  overruns {t['overruns']}   scheduler: {t['scheduler']}")
-            print(f"  compute p50 {t['compute_p50_us']:7.1f} us  p99 {t['compute_p99_us']:7.1f} us  "
-                  f"max {t['compute_max_us']:8.1f} us   (target < 300 us per tick)")
-            print(f"  speed {t['speed_x_realtime']:.1f}x real time" + ("   (target >= 20x)" if not realtime else ""))
+        run_session(dev, Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.1),
+                    f"{tmp}/w", config=dict(cfg))
+        if a.seconds > 0:
+            bare_s = a.seconds if a.bare_seconds is None else a.bare_seconds
+            print(f"real time at {rate:.0f} Hz ({dev.name}{', live panel' if a.panel else ''}); "
+                  "stalls = ticks starting > 1 ms late")
+            if bare_s > 0:
+                l0 = _load()
+                b, events = bare_paced_loop(bare_s, rate)
+                print(_row("bare paced loop", b.timing, b.ticks, events, l0, _load(), b.scheduler))
+            sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=a.seconds)
+            l0 = _load()
+            if a.panel:
+                with _Panel(dev) as panel:
+                    r = run_session(dev, sc, f"{tmp}/r", config=bench_config(dev, "sim"), realtime=True,
+                                    csv=False, on_tick=panel.on_tick)
+            else:
+                r = run_session(dev, sc, f"{tmp}/r", config=bench_config(dev, "sim"), realtime=True, csv=False)
+            l1 = _load()
+            d = read_log_dict(r.out_dir / "log")
+            events = int((d["jitter_us"] > 1000).sum())
+            print(_row("bench loop", r.summary["timing"], r.loop.ticks, events, l0, l1, r.loop.scheduler)
+                  + f" | status {r.loop.status} {r.loop.message}")
+        sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=a.virtual_seconds)
+        r = run_session(dev, sc, f"{tmp}/v", config=bench_config(dev, "sim"), csv=False)
+        t = r.summary["timing"]
+        print(f"{dev.name}, virtual clock ({t['loop']} loop), {r.loop.ticks} ticks, status {r.loop.status}: "
+              f"compute p50 {t['compute_p50_us']:.1f} us, speed {t['speed_x_realtime']:.1f}x real time")
 
 
 if __name__ == "__main__":

@@ -8,11 +8,16 @@ Layout of a log directory:
 
 Why raw rows: appending bytes is the one write that leaves a valid prefix whatever the moment the
 process dies (a CSV line or an ``.npz`` can be cut in the middle of its structure); the reader keeps
-the whole rows and drops a torn tail. Why a writer thread: ``fsync`` can block for milliseconds, which
-a 1 kHz loop cannot wait for; the loop only copies a finished chunk into a queue, the thread does the
-I/O (it releases the GIL while writing), the chunks waiting in the queue at one fsync.
-:meth:`BenchLog.close` (called on every exit path, fault or not) writes the partial last chunk and
-waits for the thread.
+the whole rows and drops a torn tail. Why a writer thread: ``fsync`` can block for milliseconds
+(measured on a shared VM: median 0.9 ms, p99 85 ms, max 463 ms), which a 1 kHz loop cannot wait
+for; the loop only hands a finished chunk buffer to a queue, the thread does the I/O, the chunks
+waiting in the queue at one fsync. Nothing is allocated or copied per chunk: the chunk buffers
+come from a small pool (``spare_chunks``), the writer hands each one back once its bytes are in the
+file, and it writes the buffer's memory as it is (no ``tobytes`` copy), so the thread holds the GIL
+for microseconds (the write and the fsync release it). A disk slower than the loop for longer than
+the pool lasts gets a new buffer rather than a lost sample. :meth:`BenchLog.close` (called on
+every exit path, fault or not) writes the partial last chunk and waits for the thread: every
+sample appended before a fault is in the file.
 
 At a crash (the process killed), what was fsynced is there: every sample up to the last complete
 chunk, i.e. at most ``N`` samples (``N / loop rate`` seconds; 0.1 s by default) are lost.
@@ -35,10 +40,18 @@ SAMPLES = "samples.f64"
 COLUMNS = "columns.json"
 
 
-class BenchLog:
-    """Append-only sample log; ``append(row)`` is cheap (a copy into a preallocated chunk)."""
+_LITTLE_F8 = np.dtype("<f8") == np.dtype(float)
 
-    def __init__(self, out_dir, columns, units=None, chunk_samples=100, meta=None):
+
+class BenchLog:
+    """Append-only sample log; ``append(row)`` is cheap (a copy into a preallocated chunk).
+
+    ``spare_chunks``: chunk buffers allocated up front besides the one being filled (each of
+    ``chunk_samples`` rows): the chunks the writer may lag behind without a buffer being allocated
+    in the loop. ``allocated_chunks`` counts the buffers made after the start (0 unless the disk fell
+    that far behind)."""
+
+    def __init__(self, out_dir, columns, units=None, chunk_samples=100, meta=None, spare_chunks=4):
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)
@@ -47,19 +60,27 @@ class BenchLog:
         (self.dir / COLUMNS).write_text(json.dumps({"columns": self.columns, "units": units or {},
                                                     "chunk_samples": self.chunk, **(meta or {})}, indent=1))
         self._fh = open(self.dir / SAMPLES, "wb")
-        self._buf = np.empty((self.chunk, self.width))
+        self._free = queue.SimpleQueue()        # chunk buffers the writer has handed back
+        for _ in range(max(0, int(spare_chunks))):
+            self._free.put(self._new_chunk())
+        self.allocated_chunks = 0
+        self._buf = self._new_chunk()
         self._k = 0
         self.samples = 0
-        self._q = queue.Queue()
+        self._q = queue.SimpleQueue()           # (buffer, rows) to write; None = stop
         self._error = None
         self._thread = threading.Thread(target=self._writer, name="igen-bench-log", daemon=True)
         self._thread.start()
+
+    def _new_chunk(self):
+        return np.empty((self.chunk, self.width))
 
     def _writer(self):
         """Write and fsync the chunks handed over, every chunk waiting in the queue at one fsync:
         the compiled virtual-clock loop hands over chunks far faster than a disk fsyncs (60 x real
         time: 600 a second; one fsync each made the run wait ~1.6 ms a chunk at close), while a
-        real-time loop's chunks (10 a second) still get one fsync each."""
+        real-time loop's chunks (10 a second) still get one fsync each. Each buffer goes back to
+        the pool once written."""
         while True:
             blocks = [self._q.get()]
             while blocks[-1] is not None:
@@ -72,14 +93,27 @@ class BenchLog:
                 blocks.pop()
             if blocks:
                 try:
-                    for block in blocks:
-                        self._fh.write(block.astype("<f8", copy=False).tobytes())
+                    for buf, rows in blocks:
+                        block = buf[:rows]
+                        self._fh.write(memoryview(block).cast("B") if _LITTLE_F8 else
+                                       block.astype("<f8").tobytes())
+                        self._free.put(buf)
                     self._fh.flush()
                     os.fsync(self._fh.fileno())
                 except OSError as exc:  # keep the loop running; close() reports it
                     self._error = exc
             if stop:
                 return
+
+    def _hand_over(self, rows):
+        """Queue the current chunk buffer (its first ``rows`` rows) and take a free one."""
+        self._q.put((self._buf, rows))
+        try:
+            self._buf = self._free.get_nowait()
+        except queue.Empty:                     # the disk is behind by the whole pool
+            self._buf = self._new_chunk()
+            self.allocated_chunks += 1
+        self._k = 0
 
     def append(self, row, tail=None):
         """Append one sample: ``row``, followed by ``tail`` when given (the loop's timing columns;
@@ -93,8 +127,7 @@ class BenchLog:
         self._k += 1
         self.samples += 1
         if self._k == self.chunk:
-            self._q.put(self._buf.copy())
-            self._k = 0
+            self._hand_over(self.chunk)
 
     def extend(self, rows):
         """Append a block of samples ``rows (m, width)`` (the compiled loop's log block): slice
@@ -108,16 +141,14 @@ class BenchLog:
             i += take
             self.samples += take
             if self._k == self.chunk:
-                self._q.put(self._buf.copy())
-                self._k = 0
+                self._hand_over(self.chunk)
 
     def close(self):
         """Write the partial chunk, wait for the writer, close the file. Idempotent."""
         if self._fh.closed:
             return
         if self._k:
-            self._q.put(self._buf[:self._k].copy())
-            self._k = 0
+            self._hand_over(self._k)
         self._q.put(None)
         self._thread.join()
         self._fh.close()

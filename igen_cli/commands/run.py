@@ -229,7 +229,15 @@ class _TerminalHandler(logging.Handler):
 
 
 class _Live:
-    """A rich Live panel refreshed ~10 times a second: loop rate, jitter, motors, torques."""
+    """The live panel: loop rate, jitter, motors, torques, as plain text refreshed 4 times a second
+    from the loop's own callback, after the tick's work (its slack).
+
+    Why not rich's auto-refresh thread and tables (as before): that thread renders holding the GIL
+    (two rich tables: 5.3 ms a refresh, measured), so the loop, waking for its deadline, waited for
+    the GIL: compute p99 450 us, overruns with the panel on (``benchmarks/bench_loop.py --panel``).
+    Plain text through ``Live`` costs ~0.4 ms, once every 250 ticks, in the tick's slack."""
+
+    REFRESH_S = 0.25
 
     def __init__(self, enabled, device):
         self.enabled, self.device = enabled, device
@@ -239,7 +247,7 @@ class _Live:
     def __enter__(self):
         if self.enabled:
             from rich.live import Live
-            self.live = Live(console=console, refresh_per_second=10, transient=True)
+            self.live = Live(console=console, auto_refresh=False, transient=True)
             self.live.__enter__()
         return self
 
@@ -248,23 +256,24 @@ class _Live:
             self.live.__exit__(*exc)
 
     def on_tick(self, k, t, row, timing):
-        if self.live is None or t - self._last < 0.1:
+        if self.live is None or t - self._last < self.REFRESH_S:
             return
         self._last = t
+        from rich.text import Text
         n = self.device.tree.n_motors
         i = 3 + 9
         q, dq, cur = row[i:i + n], row[i + n:i + 2 * n], row[i + 2 * n:i + 3 * n]
         j = i + 8 * n
-        des, model, ft = row[j:j + 3], row[j + 3:j + 6], row[j + 6:j + 9]
-        rows = [(m, float(np.degrees(q[k_])), float(rad_s_to_rpm(dq[k_])), float(cur[k_]))
-                for k_, m in enumerate(self.device.tree.motors)]
-        grid = table(f"t = {t:.2f} s  phase {int(row[1])}  jitter {timing[0]:.0f} us  compute {timing[1]:.0f} us  "
-                     f"overruns {int(timing[2])}", ["motor", "q deg", "dq rpm", "i A"], rows)
-        torques = table("torque on the frame (mN m)", ["", "x", "y", "z"],
-                        [("prescribed eq. 7", *(des * 1e3)), ("model eq. 5", *(model * 1e3)),
-                         ("measured F/T", *(ft * 1e3))])
-        from rich.console import Group
-        self.live.update(Group(grid, torques))
+        des, model, ft = row[j:j + 3] * 1e3, row[j + 3:j + 6] * 1e3, row[j + 6:j + 9] * 1e3
+        lines = [f"t = {t:.2f} s  phase {int(row[1])}  jitter {timing[0]:.0f} us  compute {timing[1]:.0f} us  "
+                 f"overruns {int(timing[2])}",
+                 f"{'motor':<12} {'q deg':>9} {'dq rpm':>10} {'i A':>8}"]
+        for k_, m in enumerate(self.device.tree.motors):
+            lines.append(f"{m[:12]:<12} {math.degrees(q[k_]):9.2f} {rad_s_to_rpm(dq[k_]):10.1f} {cur[k_]:8.3f}")
+        lines.append(f"{'torque on the frame (mN m)':<28} {'x':>8} {'y':>8} {'z':>8}")
+        for label, v in (("prescribed eq. 7", des), ("model eq. 5", model), ("measured F/T", ft)):
+            lines.append(f"{label:<28} {v[0]:8.2f} {v[1]:8.2f} {v[2]:8.2f}")
+        self.live.update(Text("\n".join(lines)), refresh=True)
 
 
 def _print_summary(s, out_dir):
