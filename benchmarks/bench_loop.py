@@ -127,7 +127,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0, help="real-time run length [60]; 0 skips it")
     ap.add_argument("--bare-seconds", type=float, default=None,
-                    help="bare paced loop length [the real-time run's]; 0 skips it")
+                    help="bare paced loop length [the real-time run's, calibration and spin-up included]; 0 skips it")
     ap.add_argument("--device", default="dgg")
     ap.add_argument("--virtual-seconds", type=float, default=10.0, help="virtual-clock run length [10]")
     ap.add_argument("--panel", action="store_true", help="run the real-time session with igen run's live panel")
@@ -143,7 +143,8 @@ def main():
         run_session(dev, Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.1),
                     f"{tmp}/w", config=dict(cfg))
         if a.seconds > 0:
-            bare_s = a.seconds if a.bare_seconds is None else a.bare_seconds
+            run_s = cfg["calibration_s"] + cfg["spinup_s"] + a.seconds    # the session's ticks
+            bare_s = run_s if a.bare_seconds is None else a.bare_seconds
             print(f"real time at {rate:.0f} Hz ({dev.name}{', live panel' if a.panel else ''}); "
                   "stalls = ticks starting > 1 ms late")
             if bare_s > 0:
