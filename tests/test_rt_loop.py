@@ -199,6 +199,7 @@ def test_python_loop_fault_mid_chunk_keeps_every_sample(tmp_path, proto, realtim
                     faults={"drive-fault": t_fault}, csv=False)
     assert r.loop.status == "drive-fault"
     assert r.loop.ticks % 100 not in (0, 1)               # the fault is mid-chunk
+    assert r.loop.fault_t == pytest.approx(t_fault, abs=0.1 if realtime else 1e-3)   # bench time from the loop's start
     d = read_log_dict(tmp_path / "log")
     assert d["t"].size == r.loop.ticks
     if not realtime:

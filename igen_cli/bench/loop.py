@@ -16,7 +16,8 @@ a core. The sleep is repeated if it wakes early; the margin adapts to the latene
 loop on the clock (``time.sleep(0)`` is a system call that itself can take 50 us). Never a burst: a
 late tick skips deadlines (above). The real clock also asks for ``SCHED_FIFO`` scheduling
 (:meth:`RealClock.enter_realtime`), so ordinary processes cannot preempt the loop; the summary's
-``scheduler`` says whether it was granted.
+``scheduler`` says whether it was granted. The real clock's zero is the loop's start
+(:meth:`RealClock.restart`), not the moment the bench was built.
 
 Why the spin is bounded (issue 14, measured): the margin used to adapt up to 2 ms, more than the
 1 ms period, after one late wake-up; the loop then spun the whole period (11 208 of 21 000 ticks
@@ -177,6 +178,12 @@ class RealClock:
         self.spin_max = MAX_SPIN_S
         if period_s is not None:
             self.cap_spin(period_s)
+
+    def restart(self):
+        """Bench time zero = now (``run_loop`` calls this as the loop starts: the seconds spent
+        building the bench, 0.2-0.6 s, are not bench time; on the simulated bench the plant would
+        integrate them in the first tick, and an injected fault could fire before it)."""
+        self.t0 = time.perf_counter()
 
     def cap_spin(self, period_s):
         """Bound the spin margin to ``MAX_SPIN_FRACTION`` of ``period_s`` (``run_loop`` calls this
@@ -361,6 +368,8 @@ def _run_loop(imu, motors, ft, controller, clock, period_s, ticks, log, watchdog
             clock.cap_spin(period_s)
         res.scheduler, restore_scheduler = clock.enter_realtime()
         sys.setswitchinterval(min(switch_interval, SWITCH_INTERVAL_S))
+        if hasattr(clock, "restart"):
+            clock.restart()
     wall0 = time.perf_counter()
     configured = []
     t = 0.0
