@@ -142,8 +142,11 @@ def test_log_chunk_buffers_come_from_the_pool(tmp_path):
     for k in range(400):
         log.append([k, -k])
         seen.add(id(log._buf))
-        if k % 10 == 9:
-            time.sleep(0.002)                             # the writer keeps up
+        if k % 10 == 9:                                   # let the writer keep up: every buffer back
+            for _ in range(1000):
+                if log._free.qsize() >= 3:
+                    break
+                time.sleep(0.01)
     log.close()
     assert log.allocated_chunks == 0
     assert len(seen) <= 4                                 # the same few buffers, over and over
@@ -152,18 +155,26 @@ def test_log_chunk_buffers_come_from_the_pool(tmp_path):
     np.testing.assert_array_equal(d[:, 1], -np.arange(400))
 
 
+def _written(log, spare=4):
+    """Wait until the writer has handed every buffer back (no timing assumed)."""
+    for _ in range(1000):
+        if log._free.qsize() >= spare:
+            return
+        time.sleep(0.01)
+
+
 def test_log_append_allocates_nothing(tmp_path):
     log = BenchLog(tmp_path, [f"c{i}" for i in range(90)], chunk_samples=100)
     row, tail = np.arange(87.0), (1.0, 2.0, 3)
     for _ in range(250):                                  # warm: every pooled buffer handed over once
         log.append(row, tail)
-    time.sleep(0.05)
+    _written(log)
     tracemalloc.start()
     try:
         base = tracemalloc.get_traced_memory()[0]
         for _ in range(300):                              # three chunks handed to the writer
             log.append(row, tail)
-        time.sleep(0.05)                                  # ... and written
+        _written(log)                                     # ... and written
         peak = tracemalloc.get_traced_memory()[1] - base
     finally:
         tracemalloc.stop()
