@@ -155,7 +155,7 @@ def test_log_chunk_buffers_come_from_the_pool(tmp_path):
     np.testing.assert_array_equal(d[:, 1], -np.arange(400))
 
 
-def _written(log, spare=4):
+def _written(log, spare=8):
     """Wait until the writer has handed every buffer back (no timing assumed)."""
     for _ in range(1000):
         if log._free.qsize() >= spare:

@@ -51,7 +51,7 @@ class BenchLog:
     in the loop. ``allocated_chunks`` counts the buffers made after the start (0 unless the disk fell
     that far behind)."""
 
-    def __init__(self, out_dir, columns, units=None, chunk_samples=100, meta=None, spare_chunks=4):
+    def __init__(self, out_dir, columns, units=None, chunk_samples=100, meta=None, spare_chunks=8):
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)

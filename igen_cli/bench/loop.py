@@ -24,7 +24,12 @@ Why the spin is bounded (issue 14, measured): the margin used to adapt up to 2 m
 never slept; 16.2 s of CPU in 21.7 s) and, as a ``SCHED_FIFO`` thread, ran into the kernel's
 real-time throttling (``sched_rt_runtime_us`` = 950 ms per 1 s: ``dmesg`` "sched: RT throttling
 activated"), which stops every real-time thread of the CPU for the rest of the second: the
-40-50 ms stalls (compute max 50 ms, jitter max 52 ms, 540 overruns in 21 s). A late wake-up of
+40-50 ms stalls (compute max 50 ms, jitter max 52 ms, 540 overruns in 21 s). They came at the log's
+chunk hand-overs (``benchmarks/trace_loop.py``: 5 of the 8 ticks over 1 ms, 38-52 ms each, began
+0.1-0.3 ms before the writer's ``fsync``, at ticks 2201, 5500, 6500, 8402, 10300): the writer,
+waiting for the GIL that a spinning loop never released, forced a switch after CPython's 5 ms
+interval, and the loop, waiting for the GIL back on a CPU whose real-time budget its spinning had
+spent, waited out the throttle. No garbage collection ran in the loop. A late wake-up of
 several ms (the VM's vCPU descheduled: the bare paced loop of ``benchmarks/bench_loop.py`` sees them
 too) is not absorbed by any margin shorter than the period, so the margin is capped instead:
 the loop's CPU stays near 30 % and the throttling never triggers.
