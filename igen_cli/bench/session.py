@@ -115,6 +115,32 @@ class _WithTruth:
         return getattr(self.ctrl, name)
 
 
+class _MonitorBlocks:
+    """The divergence monitor's ``on_tick`` for the Python loop, a block at a time: each rendering
+    tick's row is copied into a preallocated block, and :meth:`DivergenceMonitor.on_block` runs once
+    the monitor's block (0.25 s) is complete, in that tick. The monitor checks only at its block
+    ends and its sums do not depend on how the rows are grouped (see ``on_block``), so it fires at
+    the same tick with the same message as row by row, and the loop pays ~1 us a tick instead of
+    ~30 us (``benchmarks/trace_loop.py``: the callbacks' p50)."""
+
+    def __init__(self, watch, width):
+        self.watch = watch
+        self.rows = np.empty((watch.block_n, width))
+        self.m = 0
+
+    def on_tick(self, k, t, row, timing):
+        w = self.watch
+        if row[w.i_phase] < 2:          # not rendering: on_block skips these rows
+            return
+        self.rows[self.m] = row
+        self.m += 1
+        if self.m >= w.block_n - w._k:  # the monitor's block is complete at this tick
+            m, self.m = self.m, 0
+            hit = w.on_block(k - m + 1, self.rows[:m])
+            if hit is not None:
+                raise hit[1]
+
+
 def _chain(*callbacks):
     calls = [c for c in callbacks if c is not None]
     if not calls:
@@ -208,7 +234,10 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     # the monitor first in every Python tick; the compiled blocks run it at their ends (on_block)
     fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block,
                                   watch.on_block if watch else None, on_tick)
-    on_tick = _chain(watch.on_tick if watch else None, on_tick)
+    watch_tick = None
+    if watch is not None:       # the Python loop feeds it a block at a time: the same sums, the same tick
+        watch_tick = watch.on_tick if fast is not None else _MonitorBlocks(watch, len(looped.columns)).on_tick
+    on_tick = _chain(watch_tick, on_tick)
     if on_block is not None and fast is None:
         from .fastloop import block_check_as_tick
         on_tick = block_check_as_tick(on_block, on_tick)
