@@ -25,6 +25,7 @@ import time
 import numpy as np
 
 from machine import describe
+from igen_cli.bench.spinup import spinup_seconds  # noqa: E402
 from igen_cli.bench.backends import bench_config
 from igen_cli.bench.interfaces import MotorState
 from igen_cli.bench.log import read_log_dict
@@ -143,7 +144,7 @@ def main():
         run_session(dev, Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.1),
                     f"{tmp}/w", config=dict(cfg))
         if a.seconds > 0:
-            run_s = cfg["calibration_s"] + cfg["spinup_s"] + a.seconds    # the session's ticks
+            run_s = cfg["calibration_s"] + spinup_seconds(dev, 0.0, cfg["spinup_s"])[0] + a.seconds    # the session's ticks
             bare_s = run_s if a.bare_seconds is None else a.bare_seconds
             print(f"real time at {rate:.0f} Hz ({dev.name}{', live panel' if a.panel else ''}); "
                   "stalls = ticks starting > 1 ms late")

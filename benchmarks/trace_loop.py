@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 import igen_cli.bench.session as session
+from igen_cli.bench.spinup import spinup_seconds  # noqa: E402
 from igen_cli.bench.backends import bench_config
 from igen_cli.device import load_device
 from igen_cli.sim.motion import AxisSine
@@ -36,7 +37,7 @@ def main():
     a = ap.parse_args()
     dev = load_device(a.device)
     cfg = bench_config(dev, "sim")
-    n_max = int((cfg["calibration_s"] + cfg["spinup_s"] + a.seconds) * cfg["loop_rate_hz"]) + 10
+    n_max = int((cfg["calibration_s"] + spinup_seconds(dev, 0.0, cfg["spinup_s"])[0] + a.seconds) * cfg["loop_rate_hz"]) + 10
     T = np.zeros((n_max, 9))           # tick start, 7 stage ends, sleeps before the tick
     k_now = [0]
     events = []

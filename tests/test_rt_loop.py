@@ -19,6 +19,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from _devices import short_config
 from igen_cli.bench import loop as loop_mod
 from igen_cli.bench.backends import bench_config
 from igen_cli.bench.interfaces import MotorState
@@ -63,10 +64,6 @@ def proto():
     return load_device("prototype")
 
 
-def _short(device):
-    cfg = bench_config(device, "sim")
-    cfg["calibration_s"], cfg["spinup_s"] = 0.1, 0.1
-    return cfg
 
 
 def _late_sleeps(monkeypatch, every, late_s):
@@ -99,7 +96,7 @@ def test_run_loop_sleeps_every_period_after_a_stall(monkeypatch):
     res = run_loop(nothing, nothing, None, nothing, clock, 1e-3, ticks, max_overruns_in_a_row=1000)
     assert res.status == "ok" and res.ticks == ticks
     assert clock.spin_max <= MAX_SPIN_FRACTION * 1e-3 + 1e-12
-    assert calls[0] >= 0.8 * ticks
+    assert calls[0] >= 0.5 * ticks      # before the cap: ~0 (it spun); the margin keeps load out of the figure
 
 
 def test_no_garbage_collection_inside_the_loop_and_nothing_left_for_it(tmp_path, proto):
@@ -119,7 +116,7 @@ def test_no_garbage_collection_inside_the_loop_and_nothing_left_for_it(tmp_path,
         if k == ticks - 1:
             found["end"] = gc.collect()
             in_loop[0] = False
-    cfg = _short(proto)
+    cfg = short_config(proto)
     ticks = int(round((cfg["calibration_s"] + cfg["spinup_s"] + GENTLE.duration_s) * cfg["loop_rate_hz"]))
     thresholds = gc.get_threshold()
     gc.set_threshold(1)                                   # an enabled collector would run every few objects
@@ -204,17 +201,22 @@ def test_a_slow_disk_gets_new_buffers_never_loses_samples(tmp_path, monkeypatch)
 def test_python_loop_fault_mid_chunk_keeps_every_sample(tmp_path, proto, realtime):
     """A fault between two chunk ends (chunks of 100 rows at 1 kHz): every tick's row up to the
     fault is in the log, on the virtual and on the real clock."""
-    cfg = _short(proto)
+    cfg = short_config(proto)
     t_fault = 0.2537
     r = run_session(proto, GENTLE, tmp_path, config=cfg, loop="python", realtime=realtime,
                     faults={"drive-fault": t_fault}, csv=False)
     assert r.loop.status == "drive-fault"
-    assert r.loop.ticks % 100 not in (0, 1)               # the fault is mid-chunk
-    assert r.loop.fault_t == pytest.approx(t_fault, abs=0.1 if realtime else 1e-3)   # bench time from the loop's start
     d = read_log_dict(tmp_path / "log")
     assert d["t"].size == r.loop.ticks
+    # bench time from the loop's start: the fault fires at the first tick at or after its time, and
+    # the log ends with the tick before it (a stall on the real clock may skip ticks, never samples)
+    assert r.loop.fault_t >= t_fault - 1e-9 and d["t"][-1] < r.loop.fault_t
     if not realtime:
+        assert r.loop.ticks % 100 not in (0, 1)           # the fault is mid-chunk
+        assert r.loop.fault_t == pytest.approx(t_fault, abs=1e-3)
         np.testing.assert_allclose(d["t"], np.arange(r.loop.ticks) * 1e-3, atol=1e-9)
+    else:
+        assert d["t"][0] < 0.05                           # the clock started with the loop, not with the bench
 
 
 def test_live_panel_has_no_refresh_thread_and_refreshes_at_its_rate(monkeypatch, proto):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from _devices import untuned_text
+from _devices import short_config, untuned_text
 from igen_cli.bench import interfaces as itf
 from igen_cli.bench.backends import bench_config, make_backends
 from igen_cli.bench.log import BenchLog, read_log, read_log_dict
@@ -26,10 +26,6 @@ def proto():
     return load_device("prototype")
 
 
-def short_config(device):
-    cfg = bench_config(device, "sim")
-    cfg["calibration_s"], cfg["spinup_s"] = 0.1, 0.1
-    return cfg
 
 
 GENTLE = Scenario().with_(motion=AxisSine(axis=(0, 1, 0), amplitude_rad=np.radians(20), frequency_hz=0.5),

@@ -57,3 +57,17 @@ def test_the_dgg_at_2000_rpm_renders_within_tolerance_on_its_2000_rpm_loops(tmp_
     assert judge["in_band_error"] < 0.10 and judge["full_band_error"] < 0.20
     slow = run_session(dev, Scenario().with_(duration_s=0.2), tmp_path / "slow").summary
     assert slow["motors"]["gimbal1"]["gains_from"] == "tuning (500 rpm design)"
+
+
+@pytest.mark.parametrize("edit, reason", [
+    (lambda t: t.replace("  wheel_speed_rpm: 500.0\n", ""), "a schedule needs tuning.wheel_speed_rpm"),
+    (lambda t: t[:t.index("  schedule:")] + "  schedule: [2000]\n", "expected a mapping of wheel speed"),
+    (lambda t: t.replace("  schedule:\n    '2000':", "  schedule:\n    '500':"), "a second design at 500 rpm"),
+])
+def test_a_schedule_that_cannot_be_read_as_meant_is_refused(tmp_path, edit, reason):
+    """A schedule without the main design's speed would be ignored, and two designs at one speed
+    would keep the last: both refused, located in the file, never a traceback."""
+    p = tmp_path / "dgg.yaml"
+    p.write_text(edit(open(load_device("dgg").path).read()))
+    with pytest.raises(DeviceFileError, match=reason):
+        validate_tuning(load_device(str(p)))

@@ -53,6 +53,13 @@ def test_a_spinup_the_motor_cannot_drive_is_refused_with_the_figure(tmp_path):
     with pytest.raises(IgenError, match=r"asks 0\.3\d+ N m of its 0\.22\d* N m peak; give at least 0\.8\d* s"):
         spinup_seconds(dev, W2000, 0.5)
     assert spinup_seconds(dev, W2000, 1.0) == (1.0, "set in bench.spinup_s")     # feasible: kept as asked
+    with pytest.raises(IgenError) as exc:
+        spinup_seconds(dev, W2000, 0.5)
+    given = float(str(exc.value).split("give at least ")[1].split(" s")[0])
+    assert spinup_seconds(dev, W2000, given)[0] == given          # the time the refusal gives is accepted
+    with pytest.raises(IgenError, match="give at least"):
+        spinup_seconds(dev, W2000, 0.0)                              # no ramp at all to 2000 rpm: refused
+    assert spinup_seconds(dev, 0.0, 0.0)[0] == 0.0                   # wheels at rest: nothing to spin up
     p = tmp_path / "dgg-fast-spinup.yaml"
     p.write_text(untuned_text("dgg") + "bench:\n  spinup_s: 0.5\n")
     res = CliRunner().invoke(cli, ["run", str(p), "--wheel-rpm", "2000", "--duration", "0.5", "--out",

@@ -72,7 +72,6 @@ def test_per_motor_stages_stop_where_a_cutoff_no_longer_helps(monkeypatch):
     monkeypatch.setattr(wd, "default_washout", lambda device, scenario, f, *a: _FakeWashout({m: f for m in
                                                                                              device.tree.motors}))
     monkeypatch.setattr(wd, "matched_start", lambda device, scenario: {m: 0.0 for m in device.tree.motors})
-    monkeypatch.setattr(wd, "in_band_need", lambda device, scenario: {})
     best = {"g1": 0.8, "g2": 0.8, "w": 0.3}
 
     def sim(device, scenario, washout):
@@ -100,51 +99,6 @@ class _FakeWashout:
 
     def with_dampings(self, d):
         return self
-
-
-def test_in_band_need_is_eq8_linearized_along_the_band():
-    """A rotation in band (2 Hz) asks each motor ``A e`` times the hand's angle and rate, ``A = M12^+
-    (I_a - M11)`` at home; one below the band (0.1 Hz, the washout's to remove) asks almost nothing."""
-    from igen_cli.control.washout_design import in_band_need
-    from igen_cli.model import dynamics
-    from igen_cli.sim.motion import AxisSine
-    dev = load_device("prototype")
-    e = np.array([0.0, 0.6, 0.8])
-    M = dynamics.mass_matrix(dev.tree, np.zeros(dev.tree.n_motors))
-    sc = Scenario().with_(motion=AxisSine(axis=tuple(e), amplitude_rad=0.2, frequency_hz=2.0), duration_s=20.0,
-                          inertia_ratio=1.5)
-    A = np.linalg.pinv(M[:3, 3:]) @ (sc.inertia(dev) - M[:3, :3])
-    need = in_band_need(dev, sc)
-    big = np.abs(A @ e) > 0.05 * np.abs(A @ e).max()
-    assert big.sum() >= 3
-    for k, m in enumerate(dev.tree.motors):
-        if not big[k]:
-            continue
-        assert need[m]["peak_rate_rpm"] == pytest.approx(abs(A[k] @ e) * 0.2 * 4 * np.pi * 30 / np.pi, rel=0.02)
-        if m.startswith("gimbal"):
-            assert need[m]["peak_angle_deg"] == pytest.approx(np.degrees(abs(A[k] @ e) * 0.2), rel=0.02)
-    slow = in_band_need(dev, sc.with_(motion=AxisSine(axis=tuple(e), amplitude_rad=0.2, frequency_hz=0.1)))
-    assert slow["gimbal2"]["peak_angle_deg"] < 0.01 * need["gimbal2"]["peak_angle_deg"]
-
-
-def test_gimbal_lock_is_found_where_the_dggs_gimbal2_reaches_90_deg():
-    from igen_cli.control.washout_design import _singular_at
-    tree = load_device("dgg").tree
-    assert _singular_at(tree, np.zeros(3), 1) == pytest.approx(90.0, abs=3.0)
-    assert _singular_at(tree, np.zeros(3), 0) is None
-
-
-def test_a_motion_beyond_gimbal_lock_in_band_is_said_so():
-    """The DGG along a 1.5 rad, 1 Hz rotation about the axis that turns its gimbal 2: the in-band
-    need alone crosses gimbal lock, and the design's message says it."""
-    from igen_cli.control.washout_design import _need_beyond, in_band_need
-    from igen_cli.sim.motion import AxisSine
-    dev = load_device("dgg")
-    sc = Scenario().with_(motion=AxisSine(axis=(0.0, 1.0, 0.0), amplitude_rad=1.5, frequency_hz=1.0),
-                          duration_s=10.0, inertia_ratio=1.5)
-    need = in_band_need(dev, sc)
-    assert need["gimbal2"]["peak_angle_deg"] > 90 or need["gimbal1"]["peak_angle_deg"] > 90
-    assert "gimbal lock" in _need_beyond(need) or "rpm (limit" in _need_beyond(need)
 
 
 def test_ok_needs_the_final_render_inside_the_motor_limits(tmp_path, monkeypatch):

@@ -86,7 +86,12 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         raise click.UsageError("give --write or --out, not both")
     if min_cutoff_hz >= max_cutoff_hz:
         raise click.UsageError("--min-cutoff-hz must be below --max-cutoff-hz")
-    speeds = _floats(schedule_rpm, name="--schedule-rpm") if schedule_rpm else []
+    try:
+        speeds = _floats(schedule_rpm) if schedule_rpm is not None else []
+    except click.BadParameter as exc:
+        raise click.BadParameter(exc.message, param_hint="--schedule-rpm") from None
+    if schedule_rpm is not None and not speeds:
+        raise click.BadParameter("give at least one wheel speed in rpm", param_hint="--schedule-rpm")
     if any(not (0 <= r <= 1e5) for r in speeds):
         raise click.BadParameter(f"wheel speeds must lie in 0..100000 rpm, got {schedule_rpm}", param_hint="--schedule-rpm")
     dev = load_device(device)

@@ -94,6 +94,12 @@ def tuning_entries(tuning_section, tree, doc=None, prefix=("tuning",)) -> dict:
             e["washout"] = w
         out[name] = e
     schedule, keys = {}, {}
+    if section["schedule"] is not None:
+        if not isinstance(section["schedule"], dict):
+            _raise(doc, prefix + ("schedule",), "expected a mapping of wheel speed (rpm) -> {motor: {controller, margins}}")
+        if section["wheel_speed_rpm"] is None:
+            _raise(doc, prefix + ("schedule",), "a schedule needs tuning.wheel_speed_rpm, the speed the main loops "
+                                                "were designed at (igen tune writes both)")
     for key, loops in (section["schedule"] or {}).items():
         path = prefix + ("schedule", key)
         try:
@@ -112,6 +118,8 @@ def tuning_entries(tuning_section, tree, doc=None, prefix=("tuning",)) -> dict:
             if e["controller"] is None or e["washout"] is not None:
                 _raise(doc, path + (name,), "a scheduled design gives a controller (and margins), no washout")
             entries[name] = e
+        if rpm in schedule or rpm == section["wheel_speed_rpm"]:
+            _raise(doc, path, f"a second design at {rpm:g} rpm (each wheel speed has one)")
         schedule[rpm] = entries
         keys[rpm] = key
     return {**section, "motors": out, "schedule": schedule, "schedule_keys": keys}
@@ -128,7 +136,8 @@ def loops_at_wheel_speed(tuning: dict, wheel_speed_rpm: float) -> tuple[dict, fl
     turns the other at ``tau / h``), so a loop designed at one wheel momentum does not hold at four
     times it (the DGG's 500-rpm loops at 2000 rpm: 16-41 % in-band error on the simulated bench; its
     2000-rpm design: 7.4 %). The washout stays the main section's. A section without
-    ``wheel_speed_rpm`` (written before the schedule) is one design at an unknown speed."""
+    ``wheel_speed_rpm`` (written before the schedule) is one design at an unknown speed (a schedule
+    without it is refused by :func:`tuning_entries`)."""
     main = tuning["motors"]
     if tuning.get("wheel_speed_rpm") is None or not tuning.get("schedule"):
         return main, tuning.get("wheel_speed_rpm")

@@ -248,99 +248,6 @@ cutoff, at the price of a resonant peak ``1 / (2 zeta)`` near the cutoff (where 
 little content) that the candidate's simulation checks against the range."""
 
 
-IN_BAND_HZ = (0.5, 5.0)
-"""The band the hand feels as inertia, which a washout must not remove (the verdict's band with one)."""
-
-
-def in_band_need(device, scenario, band_hz=IN_BAND_HZ, rate_hz=200.0) -> dict:
-    """What the hand's motion *in the band* alone asks of each motor, linearized at the initial angles
-    with the velocity terms left out: ``q_dot = A BP(Omega)``, ``A = M12^+ (I_a - M11)`` (eq. 8 at
-    small motions), ``BP`` a zero-phase 4th-order Butterworth band-pass over ``band_hz``; the angle
-    is its integral, high-passed at the band's lower edge (what lies below is the washout's to remove).
-    Peaks over the motion less ``2 / band_hz[0]`` (at most a quarter) at each end (the filters' edge transients): an
-    underestimate, so a need beyond a limit is one.
-
-    Why: a washout removes only what lies below its cutoffs, so a motor whose in-band need alone
-    exceeds its speed limit or range (or, for the DGG's gimbal 2, reaches gimbal lock at 90 deg)
-    cannot render this motion within the band's tolerance whatever the washout; this says so in the
-    units of the device's limits, in milliseconds, next to the design's verdict. Returns
-    ``{motor: {peak_rate_rpm, speed_limit_rpm, peak_angle_deg?, range_deg?}}`` (angles for gimbals)."""
-    from scipy.signal import butter, sosfiltfilt
-    tree = device.tree
-    lim = limits(device)
-    t = np.arange(0.0, scenario.duration_s, 1.0 / rate_hz)
-    if t.size < 30:
-        return {}
-    omega = np.asarray(scenario.motion(t)[0], float).reshape(t.size, 3)
-    q0, _ = scenario.with_(initial_rates_rad_s={}).initial_state(tree)
-    M = dynamics.mass_matrix(tree, q0)
-    A = np.linalg.pinv(M[:3, 3:]) @ (np.asarray(scenario.inertia(device), float) - M[:3, :3])
-    pad = int(min(t.size - 1, round(3.0 * rate_hz / band_hz[0])))
-    hi = min(band_hz[1], 0.45 * rate_hz)
-    rate = sosfiltfilt(butter(4, [band_hz[0], hi], btype="band", fs=rate_hz, output="sos"), omega, axis=0,
-                       padlen=pad) @ A.T
-    angle = np.cumsum(rate, axis=0) / rate_hz
-    angle -= sosfiltfilt(butter(2, band_hz[0], fs=rate_hz, output="sos"), angle, axis=0, padlen=pad)
-    # the filters' edge transients (up to +50 % on a sine, 4 % left after 1 / f_low) are theirs, not
-    # the hand's: the peaks over the interior only
-    edge = int(round(min(2.0 / band_hz[0], scenario.duration_s / 4.0) * rate_hz))
-    if edge > 0:
-        rate, angle = rate[edge:-edge], angle[edge:-edge]
-    out = {}
-    for k, m in enumerate(tree.motors):
-        rng, vmax = lim[m]
-        entry = {"peak_rate_rpm": float(rad_s_to_rpm(np.abs(rate[:, k]).max())),
-                 "speed_limit_rpm": float(rad_s_to_rpm(vmax))}
-        if m not in tree.wheels:
-            entry["peak_angle_deg"] = float(np.degrees(np.abs(angle[:, k]).max()))
-            entry["range_deg"] = None if rng is None else float(np.degrees(rng))
-            entry["singular_at_deg"] = _singular_at(tree, q0, k)
-        out[m] = entry
-    return out
-
-
-def _singular_at(tree, q0, k, step_deg=5.0, threshold=1e-2, tol_deg=0.25):
-    """The smallest excursion (deg, either way, up to 180) of motor ``k`` alone from ``q0`` where
-    ``sigma_min/sigma_max`` of ``M12`` falls below ``threshold`` (gimbal lock: the DGG's gimbal 2 at
-    90 deg), or None: a scan every ``step_deg`` (one batched evaluation per direction), then
-    bisection to ``tol_deg`` (the measure falls monotonically towards a lock; a dip narrower than the
-    step would be missed, which only makes the in-band need's message say less)."""
-    from ..model.rendering import singularity_measure
-
-    def singular(d):
-        q = np.array(q0, float)
-        q[k] += np.radians(d)
-        return not float(singularity_measure(tree, q)) >= threshold
-
-    steps = np.arange(step_deg, 180.0 + 1e-9, step_deg)
-    found = []
-    for sign in (1.0, -1.0):
-        Q = np.repeat(np.asarray(q0, float)[None], steps.size, 0)
-        Q[:, k] += sign * np.radians(steps)
-        bad = np.flatnonzero(~(singularity_measure(tree, Q) >= threshold))
-        if bad.size:
-            lo, hi = (steps[bad[0] - 1] if bad[0] else 0.0), steps[bad[0]]
-            while hi - lo > tol_deg:
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if singular(sign * mid) else (mid, hi)
-            found.append(float(hi))
-    return min(found) if found else None
-
-
-def _need_beyond(need) -> str:
-    """The in-band needs beyond a limit, as a clause of a message ("" when none is)."""
-    over = []
-    for m, e in need.items():
-        if e["peak_rate_rpm"] > e["speed_limit_rpm"]:
-            over.append(f"{m} {e['peak_rate_rpm']:.0f} rpm (limit {e['speed_limit_rpm']:.0f})")
-        if e.get("range_deg") is not None and e["peak_angle_deg"] > e["range_deg"]:
-            over.append(f"{m} {e['peak_angle_deg']:.0f} deg (range {e['range_deg']:.0f})")
-        elif e.get("singular_at_deg") is not None and e["peak_angle_deg"] > e["singular_at_deg"]:
-            over.append(f"{m} {e['peak_angle_deg']:.0f} deg (gimbal lock at {e['singular_at_deg']:.0f})")
-    return ("; the hand's 0.5-5 Hz motion alone asks " + ", ".join(over) +
-            " (linearized): no washout can remove it without costing the band") if over else ""
-
-
 @dataclass
 class MotionDesign:
     """What :func:`design_for_motion` chose, and every candidate it simulated."""
@@ -352,7 +259,6 @@ class MotionDesign:
     message: str = ""
     compute_s: float = 0.0
     initial_rates_rad_s: dict = None  # the momentum-matched start when it rendered better, else {} (at rest)
-    in_band_need: dict = None         # in_band_need(): what the band alone asks of each motor
 
     def scenario(self, scenario):
         """``scenario`` with the start the design chose (the caller's final render)."""
@@ -369,8 +275,7 @@ class MotionDesign:
                 "candidates": [{**c, "score": fin(c["score"]),
                                 "utilisation": {m: fin(u) for m, u in c["utilisation"].items()}}
                                for c in self.candidates],
-                "simulations": len(self.candidates), "compute_s": self.compute_s,
-                "in_band_need": self.in_band_need}
+                "simulations": len(self.candidates), "compute_s": self.compute_s}
 
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
@@ -405,8 +310,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     grid (``search_rate_hz``), without the reference checks (``simulate_fn`` is expected to run
     trials that way: :func:`igen_cli.sim.washout.design_for_motion` passes ``reference_samples=0``),
     and the stages stop early; the caller renders the chosen one at the scenario's own tolerances
-    with every check. The result carries :func:`in_band_need` (and, when the best candidate misses
-    the tolerance or none is feasible, its message says which motor's in-band need is beyond a limit).
+    with every check.
     ``progress(done, expected)`` after each candidate (``expected`` is an upper bound, lowered as
     stages end early; equal to ``done`` at the end)."""
     import time
@@ -464,12 +368,11 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         wo = default_washout(device, scenario, cutoffs[-1], gimbal_order, wheel_order, damping)
         worst = max(candidates[0]["utilisation"].items(), key=lambda kv: kv[1]) if candidates else (None, 0)
         report()
-        need = in_band_need(device, scenario)
         return MotionDesign(wo, False, math.inf, candidates,
                             f"no washout cutoff in {cutoffs[0]:g}-{cutoffs[-1]:g} Hz keeps every motor inside its "
                             f"limits along this motion (margin {margin:.0%}; at {cutoffs[-1]:g} Hz {worst[0]} uses "
                             f"{worst[1]:.2g} x its limit); the motion is too large for this device at this inertia "
-                            f"and wheel speed{_need_beyond(need)}", time.perf_counter() - start, {}, need)
+                            f"and wheel speed", time.perf_counter() - start, {})
     def worth_refining(c_ok, c_bad):
         """The midpoint between a feasible and an infeasible neighbour, predicted by each motor's
         utilisation interpolated halfway (linear in the log of the cutoff or damping), can be feasible.
@@ -532,6 +435,4 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         if ok and err < best[1]["score"]:
             best, rates = (best[0], candidates[-1]), matched
     report()
-    need = in_band_need(device, scenario)
-    msg = _need_beyond(need)[2:] if best[1]["score"] > 1.0 else ""
-    return MotionDesign(best[0], True, best[1]["score"], candidates, msg, time.perf_counter() - start, rates, need)
+    return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start, rates)

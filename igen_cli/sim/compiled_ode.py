@@ -7,7 +7,7 @@ integrated under
     q_ddot = eq. (8) at (q, Omega(t), q_dot, dOmega/dt(t))   [+ the washout's restoring accelerations]
 
 with every piece of the right-hand side compiled: the rendering law by the compiled kernel's own
-entry point (``kernels._render_one`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
+entry point (``kernels._packed_rows`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
 so the singularity-robust inverse packed there applies too), the frame motion by the compiled twins
 in :mod:`igen_cli.sim.motion` (eq. 9 and sums of it analytic, a sampled log from its quintic
 spline's piecewise-polynomial coefficients), the washout by

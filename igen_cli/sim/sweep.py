@@ -9,7 +9,7 @@ Each point is a :func:`~igen_cli.sim.simulate.simulate` run with the compiled DO
 (:mod:`igen_cli.sim.compiled_ode`) at the scenario's own tolerances, so a sweep point *is* the
 ``igen simulate`` run at the same settings (same steps, same peaks, its own exact status); only the
 built-in proofs differ (the check against the numpy reference, the energy balance): at
-:data:`REFERENCE_SAMPLES` samples of the first point of each batch, none on the others. Measured on the issue's
+:data:`REFERENCE_SAMPLES` samples of the largest-ratio point of each batch (the fastest dynamics), none on the others. Measured on the issue's
 grid (``benchmarks/bench_sweep_scale.py``, docs/performance.md): alone and compiled, a point costs
 ~2.5x fewer state evaluations than in a batch at sqrt(B)-scaled tolerances with two kernel calls per
 state, and the compiled loop costs ~2 us a right-hand side against ~20 us for scipy's stepping from
@@ -324,7 +324,7 @@ REFERENCE_SAMPLES = 100
 numpy reference (``simulate(..., reference_samples=)``): at all 2500 samples of a Fig. 4 point the
 check cost ~25 ms, 10x the point's compiled integration; the peaks come from every sample.
 
-Only the first point of each batch (:data:`BATCH_POINTS`) is checked; the others run with
+Only the largest-ratio point of each batch (:data:`BATCH_POINTS`; the fastest dynamics) is checked; the others run with
 ``reference_samples=0`` (no residuals): sweep.csv holds none, and the proofs (the numpy reference
 at 100 samples, the kinetic energy at every sample, the energy balance) were ~5 ms of a point's
 ~30 ms (measured, ``benchmarks/bench_sweep_scale.py``). ``summary.json``'s ``stats.checked_points``
@@ -409,7 +409,8 @@ def run_batch(points) -> list:
     start = time.perf_counter()
     runs = None
     if compiled_applies(first.scenario):     # each point alone, compiled, at the scenario's tolerance
-        return [(p.index, run_point(p.device, p.scenario, reference_samples=REFERENCE_SAMPLES if k == 0 else 0))
+        proven = max(range(len(points)), key=lambda k: points[k].ratio)    # the fastest dynamics: the hardest
+        return [(p.index, run_point(p.device, p.scenario, reference_samples=REFERENCE_SAMPLES if k == proven else 0))
                 for k, p in enumerate(points)]
     if len(points) > 1:
         try:

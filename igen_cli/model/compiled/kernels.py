@@ -724,15 +724,6 @@ def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     return out[0]
 
 
-def _packed_render_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf):
-    """:func:`_packed_rows`, allocating its outputs: 7 arguments to unbox from Python instead of 21
-    (each costs ~0.3 us; FastRenderer.render_batch's call path)."""
-    B, n = Q.shape[0], Q.shape[1]
-    q_ddot, tau_m, tau_des, measure = np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)), np.empty(B)
-    _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, q_ddot, tau_m, tau_des, measure, np.empty((B, 6)), np.empty(n))
-    return q_ddot, tau_m, tau_des, measure
-
-
 def _cholesky_solve(M, N, TAU, b, row, OUT):
     """``OUT[row] = M^-1 (TAU[row] - b[0])`` for the symmetric positive definite ``M`` (flat N x N,
     row-major), by Cholesky ``M = L L^T`` in place (lower triangle; the upper one is left as is).
@@ -840,7 +831,6 @@ _render_one = njit(**_JIT)(_render_one)
 _render_one_out = njit(**_JIT_NO_NRT)(_render_one_out)
 _render_rows_out = njit(**_JIT_NO_NRT)(_render_rows_out)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
-_packed_render_rows = njit(**_JIT)(_packed_render_rows)
 _cholesky_solve = njit(**_JIT_NO_NRT)(_cholesky_solve)
 forward_rows = njit(**_JIT_NO_NRT)(forward_rows)
 _forward_one = njit(**_JIT)(_forward_one)
