@@ -138,7 +138,29 @@ def test_rate_filter_is_the_exact_zoh_discretization(hz, dt):
         x1, x2 = E[0, 0] * x1 + E[0, 1] * x2 + E[0, 2] * y, E[1, 0] * x1 + E[1, 1] * x2 + E[1, 2] * y
         om, dom = f.update(y)
     np.testing.assert_allclose(om, x1, rtol=1e-12)
-    np.testing.assert_allclose(dom, x2, rtol=1e-12)
+    np.testing.assert_allclose(dom, x2 / f.derivative_gain, rtol=1e-12)   # read at unit gain
+
+
+@pytest.mark.parametrize("hz, dt", [(50.0, 1e-3), (20.0, 5e-4), (200.0, 1e-4)])
+def test_rate_filter_derivative_has_unit_gain(hz, dt):
+    """The sampled derivative of the held-input filter reads a ramp (1 - (w dt)^2 / 12) low; the
+    filter corrects it: a ramp's slope and a slow sine's derivative come out at gain 1 (issue 9:
+    0.82 % low at 50 Hz / 1 kHz slid the prototype's gimbals out of range at 0 rpm)."""
+    f = RateFilter(hz, dt)
+    assert f.derivative_gain == pytest.approx(1 - (2 * np.pi * hz * dt) ** 2 / 12, rel=5e-5)
+    f.reset(np.zeros(3))
+    for k in range(int(0.5 / dt)):
+        om, dom = f.update(np.array([1.0, -2.0, 0.5]) * k * dt)
+    np.testing.assert_allclose(dom, [1.0, -2.0, 0.5], rtol=1e-9)
+    f0, n = 0.4, int(8 / dt)                     # 2 periods of eq. 9 at 0.4 Hz after 3 s of settling
+    t = np.arange(n) * dt
+    f.reset(np.zeros(3))
+    d = np.empty(n)
+    for k in range(n):
+        d[k] = f.update(np.full(3, np.sin(2 * np.pi * f0 * t[k])))[1][0]
+    m = t >= 3.0
+    amp = 2 * abs(np.sum(d[m] * np.exp(-2j * np.pi * f0 * t[m]))) / m.sum()
+    assert amp / (2 * np.pi * f0) == pytest.approx(1.0, abs=2e-4)
 
 
 def test_gyro_bias_is_the_mean_at_rest():

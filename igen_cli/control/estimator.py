@@ -12,7 +12,7 @@
   ``x1' = x2``, ``x2' = w^2 (y - x1) - 2 zeta w x2`` (a critically-sampled Butterworth low-pass whose
   second state is the exact derivative of the first), discretized exactly (zero-order hold,
   ``scipy.signal.cont2discrete``) at the loop rate with the newest gyro sample held.
-  ``Omega_hat = x1``, ``Omega_dot_hat = x2``. Cut-off ``omega_filter_hz`` (50 Hz default),
+  ``Omega_hat = x1``, ``Omega_dot_hat = x2`` read at unit gain (:func:`ramp_derivative_gain`). Cut-off ``omega_filter_hz`` (50 Hz default),
   ``zeta = 0.707``: it adds a group delay of ``2 zeta / w`` = 4.5 ms at low frequency (plus the
   sensor's DLPF and the serial line: ``sensing_delay_ms``); the derivative's noise grows as
   ``w^1.5`` so the cut-off trades delay against torque noise (``x2`` is what enters eq. 7 through
@@ -101,8 +101,30 @@ class OmegaEstimator(abc.ABC):
         """One tick with the newest bias-corrected gyro sample; returns ``(omega, omega_dot)``."""
 
 
+def ramp_derivative_gain(Ad, Bd, dt) -> float:
+    """``x2`` of the discretized state-variable filter ``x_{k+1} = Ad x_k + Bd y_k`` in steady state
+    under a unit ramp ``y_k = k dt``: the gain of its sampled derivative at low frequency.
+
+    It is not 1: ``x2`` is the exact derivative of ``x1`` under the *held* input, and it is sampled at
+    the end of each hold, where the ripple the staircase puts on the derivative is below its mean:
+    ``g = 1 - (w dt)^2 / 12 + ...`` (0.99179 at 50 Hz and 1 kHz: Omega_dot read 0.82 % low at every
+    frequency the hand moves at). The steady state ``x_k = a + b k`` gives ``b = (I - Ad)^-1 Bd dt``
+    (``= [dt, 0]``: x1 follows the ramp) and ``a = (Ad - I)^-1 b``; ``g = a[1]``."""
+    eye = np.eye(2)
+    b = np.linalg.solve(eye - Ad, Bd) * dt
+    return float(np.linalg.solve(Ad - eye, b)[1])
+
+
 class RateFilter(OmegaEstimator):
-    """Omega and Omega_dot from the bias-corrected gyro: 2nd-order state-variable filter (see module)."""
+    """Omega and Omega_dot from the bias-corrected gyro: 2nd-order state-variable filter (see module).
+
+    ``Ad, Bd`` are the exact (zero-order hold) discretization of the filter; the state stepped is
+    ``(x1, x2 / g)``, ``g`` = :func:`ramp_derivative_gain` (``derivative_gain``), so that
+    ``omega_dot`` has unit gain at low frequency. Without that, Omega_dot enters eq. (8) 0.82 % low
+    (50 Hz, 1 kHz), and along the paper's motion the prototype at 0 rpm and 0.5 I_t, whose gimbals
+    follow a neutrally stable periodic path (no wheel momentum holds them), slid along it by 3 deg
+    a period (2.5 s) until gimbal 2 left its 60 deg range at 16.7 s (issue 9; with unit gain the same
+    replayed inputs move it 0.2 deg a period)."""
 
     def __init__(self, cutoff_hz, dt, zeta=FILTER_DAMPING):
         w = 2 * np.pi * cutoff_hz
@@ -110,8 +132,12 @@ class RateFilter(OmegaEstimator):
         Bc = np.array([[0.0], [w * w]])
         Ad, Bd, *_ = cont2discrete((A, Bc, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
         self.Ad, self.Bd = Ad, Bd[:, 0]
-        self._a = tuple(float(v) for v in self.Ad.ravel())
-        self._b = tuple(float(v) for v in self.Bd)
+        self.derivative_gain = ramp_derivative_gain(self.Ad, self.Bd, dt)
+        g = self.derivative_gain
+        # the state stepped is (x1, x2 / g): the same filter, its derivative read at unit gain
+        S, Si = np.diag([1.0, 1.0 / g]), np.diag([1.0, g])
+        self._a = tuple(float(v) for v in (S @ self.Ad @ Si).ravel())
+        self._b = tuple(float(v) for v in S @ self.Bd)
         self.delay_s = 2 * zeta / w
         self.x1 = np.zeros(3)
         self.x2 = np.zeros(3)
