@@ -130,7 +130,7 @@ def test_rate_filter_is_the_exact_zoh_discretization(hz, dt):
     f = RateFilter(hz, dt)
     np.testing.assert_allclose(f.Ad, E[:2, :2], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(f.Bd, E[:2, 2], rtol=1e-12, atol=1e-12)
-    assert isinstance(f, OmegaEstimator) and f.delay_s == pytest.approx(2 * z / w)
+    assert isinstance(f, OmegaEstimator) and f.delay_s == pytest.approx(2 * z / w - dt / 2, rel=2e-3)
     f.reset(np.array([0.1, 0.2, 0.3]))
     y = np.array([1.0, -1.0, 0.5])
     x1, x2 = np.array([0.1, 0.2, 0.3]), np.zeros(3)
@@ -152,6 +152,8 @@ def test_rate_filter_derivative_has_unit_gain(hz, dt):
     for k in range(int(0.5 / dt)):
         om, dom = f.update(np.array([1.0, -2.0, 0.5]) * k * dt)
     np.testing.assert_allclose(dom, [1.0, -2.0, 0.5], rtol=1e-9)
+    # and Omega trails the newest sample by delay_s (2 zeta / w - dt / 2: the held sample's half period less)
+    np.testing.assert_allclose(om, np.array([1.0, -2.0, 0.5]) * ((k * dt) - f.delay_s), rtol=1e-9, atol=1e-12)
     f0, n = 0.4, int(8 / dt)                     # 2 periods of eq. 9 at 0.4 Hz after 3 s of settling
     t = np.arange(n) * dt
     f.reset(np.zeros(3))

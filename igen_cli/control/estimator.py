@@ -12,9 +12,10 @@
   ``x1' = x2``, ``x2' = w^2 (y - x1) - 2 zeta w x2`` (a critically-sampled Butterworth low-pass whose
   second state is the exact derivative of the first), discretized exactly (zero-order hold,
   ``scipy.signal.cont2discrete``) at the loop rate with the newest gyro sample held.
-  ``Omega_hat = x1``, ``Omega_dot_hat = x2`` read at unit gain (:func:`ramp_derivative_gain`). Cut-off ``omega_filter_hz`` (50 Hz default),
-  ``zeta = 0.707``: it adds a group delay of ``2 zeta / w`` = 4.5 ms at low frequency (plus the
-  sensor's DLPF and the serial line: ``sensing_delay_ms``); the derivative's noise grows as
+  ``Omega_hat = x1``, ``Omega_dot_hat = x2`` read at unit gain (:func:`ramp_steady_state`). Cut-off
+  ``omega_filter_hz`` (50 Hz default), ``zeta = 0.707``: it adds a delay of ``2 zeta / w - dt / 2``
+  = 4.0 ms at low frequency (:func:`ramp_steady_state`; plus the sensor's DLPF and the serial line:
+  ``sensing_delay_ms``); the derivative's noise grows as
   ``w^1.5`` so the cut-off trades delay against torque noise (``x2`` is what enters eq. 7 through
   ``I_a Omega_dot``). One compiled call per tick (:func:`svf_step`).
 """
@@ -63,7 +64,8 @@ def sensing_response(config, dt, f_hz) -> np.ndarray:
     s = 2j * np.pi * np.asarray(f_hz, float)
     f = RateFilter(config["omega_filter_hz"], dt)
     w = 2 * np.pi * config["omega_filter_hz"]
-    svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w)
+    # the discrete filter trails its newest (held) sample by 2 zeta / w - dt / 2 (RateFilter.delay_s)
+    svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w) * np.exp(s * (2 * FILTER_DAMPING / w - f.delay_s))
     dlpf = 1.0 / (1.0 + s / (2 * np.pi * config["imu"]["dlpf_hz"]))
     return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config))
 
@@ -101,18 +103,29 @@ class OmegaEstimator(abc.ABC):
         """One tick with the newest bias-corrected gyro sample; returns ``(omega, omega_dot)``."""
 
 
-def ramp_derivative_gain(Ad, Bd, dt) -> float:
-    """``x2`` of the discretized state-variable filter ``x_{k+1} = Ad x_k + Bd y_k`` in steady state
-    under a unit ramp ``y_k = k dt``: the gain of its sampled derivative at low frequency.
+def ramp_steady_state(Ad, Bd, dt) -> tuple:
+    """``(lag_s, derivative_gain)`` of the discretized state-variable filter ``x_{k+1} = Ad x_k + Bd y_k``
+    in steady state under a unit ramp ``y_k = k dt``: how far ``x1`` (after the step that took
+    ``y_k``) trails its newest sample, and the gain of ``x2`` at low frequency.
 
-    It is not 1: ``x2`` is the exact derivative of ``x1`` under the *held* input, and it is sampled at
-    the end of each hold, where the ripple the staircase puts on the derivative is below its mean:
+    Neither is the continuous filter's: the step advances the state a whole period under the
+    *held* newest sample, so ``x1`` trails that sample by ``2 zeta / w - dt / 2`` (4.0 ms at 50 Hz and
+    1 kHz, not 4.5 ms: measured on the simulated bench's log, Omega_hat trails the bias-corrected gyro
+    by 4.002 ms at 0.4 Hz); and ``x2``, the exact derivative of ``x1`` under the held input, is sampled
+    at the end of each hold, where the ripple the staircase puts on it is below its mean:
     ``g = 1 - (w dt)^2 / 12 + ...`` (0.99179 at 50 Hz and 1 kHz: Omega_dot read 0.82 % low at every
     frequency the hand moves at). The steady state ``x_k = a + b k`` gives ``b = (I - Ad)^-1 Bd dt``
-    (``= [dt, 0]``: x1 follows the ramp) and ``a = (Ad - I)^-1 b``; ``g = a[1]``."""
+    (``= [dt, 0]``: x1 follows the ramp) and ``a = (Ad - I)^-1 b``; after the step that took
+    ``y_k = k dt``, ``x1 = (k + 1) dt + a[0]``: lag ``-a[0] - dt``; ``g = a[1]``."""
     eye = np.eye(2)
     b = np.linalg.solve(eye - Ad, Bd) * dt
-    return float(np.linalg.solve(Ad - eye, b)[1])
+    a = np.linalg.solve(Ad - eye, b)
+    return float(-a[0] - dt), float(a[1])
+
+
+def ramp_derivative_gain(Ad, Bd, dt) -> float:
+    """The low-frequency gain of the filter's sampled derivative (:func:`ramp_steady_state`)."""
+    return ramp_steady_state(Ad, Bd, dt)[1]
 
 
 class RateFilter(OmegaEstimator):
@@ -124,7 +137,10 @@ class RateFilter(OmegaEstimator):
     (50 Hz, 1 kHz), and along the paper's motion the prototype at 0 rpm and 0.5 I_t, whose gimbals
     follow a neutrally stable periodic path (no wheel momentum holds them), slid along it by 3 deg
     a period (2.5 s) until gimbal 2 left its 60 deg range at 16.7 s (issue 9; with unit gain the same
-    replayed inputs move it 0.2 deg a period)."""
+    replayed inputs move it 0.2 deg a period). ``delay_s`` is the lag :func:`ramp_steady_state`
+    finds, ``2 zeta / w - dt / 2`` (4.0 ms at 50 Hz, 1 kHz; it was taken as ``2 zeta / w``, 4.5 ms,
+    and the default Omega lead led by 0.5 ms too much: DGG at 2000 rpm, 60 s, in band 15 -> 11 %
+    at 0.5 I_t, 7.6 -> 5.7 % at 1 I_t)."""
 
     def __init__(self, cutoff_hz, dt, zeta=FILTER_DAMPING):
         w = 2 * np.pi * cutoff_hz
@@ -132,13 +148,12 @@ class RateFilter(OmegaEstimator):
         Bc = np.array([[0.0], [w * w]])
         Ad, Bd, *_ = cont2discrete((A, Bc, np.eye(2), np.zeros((2, 1))), dt, method="zoh")
         self.Ad, self.Bd = Ad, Bd[:, 0]
-        self.derivative_gain = ramp_derivative_gain(self.Ad, self.Bd, dt)
+        self.delay_s, self.derivative_gain = ramp_steady_state(self.Ad, self.Bd, dt)
         g = self.derivative_gain
         # the state stepped is (x1, x2 / g): the same filter, its derivative read at unit gain
         S, Si = np.diag([1.0, 1.0 / g]), np.diag([1.0, g])
         self._a = tuple(float(v) for v in (S @ self.Ad @ Si).ravel())
         self._b = tuple(float(v) for v in S @ self.Bd)
-        self.delay_s = 2 * zeta / w
         self.x1 = np.zeros(3)
         self.x2 = np.zeros(3)
 
