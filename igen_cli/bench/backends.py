@@ -7,7 +7,7 @@
       sensing_delay_ms: 1.0       # IMU sample -> loop latency (sim bench: serial line + Arduino)
       calibration_s: 0.5          # gyro bias calibration at rest at start-up
       spinup_s: 0.5               # then the flywheels ramp to their speed
-      omega_filter_hz: 50         # Omega / Omega_dot estimator cut-off (delay 2 zeta / w = 4.5 ms)
+      omega_filter_hz: 50         # Omega / Omega_dot estimator cut-off (delay 2 zeta / w - dt / 2 = 4.0 ms)
       max_overruns_in_a_row: 10   # overrun storm threshold
       verdict: {in_band_error_pct: 10, full_band_error_pct: 25, in_band_hz: 5, window_s: 2}
       imu:    {backend: serial, url: /dev/ttyACM0, baud: 1000000}

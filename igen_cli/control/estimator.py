@@ -140,7 +140,7 @@ class RateFilter(OmegaEstimator):
     replayed inputs move it 0.2 deg a period). ``delay_s`` is the lag :func:`ramp_steady_state`
     finds, ``2 zeta / w - dt / 2`` (4.0 ms at 50 Hz, 1 kHz; it was taken as ``2 zeta / w``, 4.5 ms,
     and the default Omega lead led by 0.5 ms too much: DGG at 2000 rpm, 60 s, in band 15 -> 11 %
-    at 0.5 I_t, 7.6 -> 5.7 % at 1 I_t)."""
+    at 0.5 I_t, 7.6 -> 5.6 % at 1 I_t)."""
 
     def __init__(self, cutoff_hz, dt, zeta=FILTER_DAMPING):
         w = 2 * np.pi * cutoff_hz
