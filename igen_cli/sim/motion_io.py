@@ -251,7 +251,8 @@ def _fast_columns(lines, delim, idx):
             rel = (ints - ints[0]).astype(float)          # exact integer differences (ns since the epoch)
         except (ValueError, OverflowError):
             ts = np.loadtxt(lines[1:], usecols=idx[0], dtype=float, **opts)
-            rel = ts - ts[0]
+            with np.errstate(invalid="ignore", over="ignore"):    # inf/nan times: refused just below
+                rel = ts - ts[0]
         rates = np.loadtxt(lines[1:], usecols=idx[1:], dtype=float, **opts).reshape(-1, 3)
     except (ValueError, IndexError):
         return None
