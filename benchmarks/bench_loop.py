@@ -19,15 +19,18 @@ pay. Not a test: figures only.
 import argparse
 import io
 import os
+import sys
 import tempfile
 import time
 
 import numpy as np
 
 from machine import describe
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+from _loops import NullBench  # noqa: E402
 from igen_cli.bench.spinup import spinup_seconds  # noqa: E402
 from igen_cli.bench.backends import bench_config
-from igen_cli.bench.interfaces import MotorState
 from igen_cli.bench.log import read_log_dict
 from igen_cli.bench.loop import RealClock, run_loop
 from igen_cli.bench.session import run_session
@@ -53,34 +56,10 @@ def _stall_floor(seconds=3.0):
             f"gaps > 50 us, {int((gaps > 1e-3).sum())} > 1 ms, longest {gaps.max() * 1e6:.0f} us")
 
 
-class _Nothing:
-    """A backend and controller that do nothing: the bare paced loop's tick."""
-
-    _state = MotorState(t=0.0, position_rad=np.zeros(1), velocity_rad_s=np.zeros(1), current_A=np.zeros(1))
-    _row = np.zeros(1)
-
-    def configure(self):
-        pass
-
-    activate = deactivate = cleanup = configure
-
-    def read(self):
-        return self._state
-
-    def write(self, cmd):
-        pass
-
-    def start(self, state):
-        pass
-
-    def update(self, t, imu, state, ft):
-        return None, self._row
-
-
 def bare_paced_loop(seconds, rate_hz):
     """``(LoopResult, stall events)`` of ``run_loop`` at ``rate_hz`` for ``seconds`` on the real
     clock with an empty tick; stall events = ticks that started more than 1 ms late."""
-    nothing = _Nothing()
+    nothing = NullBench()
     late = [0]
 
     def on_tick(k, t, row, timing):

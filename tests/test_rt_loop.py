@@ -20,9 +20,8 @@ import numpy as np
 import pytest
 
 from _devices import short_config
+from _loops import NullBench
 from igen_cli.bench import loop as loop_mod
-from igen_cli.bench.backends import bench_config
-from igen_cli.bench.interfaces import MotorState
 from igen_cli.bench.log import BenchLog, read_log, read_log_dict
 from igen_cli.bench.loop import MAX_SPIN_FRACTION, SPIN_S, RealClock, VirtualClock, run_loop
 from igen_cli.bench.session import run_session
@@ -32,31 +31,6 @@ from igen_cli.sim.scenario import Scenario
 
 GENTLE = Scenario().with_(motion=AxisSine(axis=(0, 1, 0), amplitude_rad=np.radians(20), frequency_hz=0.5),
                           inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=0.3)
-
-
-class _Nothing:
-    """Backends and a controller that do nothing (the loop's own behaviour only)."""
-
-    def __init__(self):
-        self.state = MotorState(t=0.0, position_rad=np.zeros(1), velocity_rad_s=np.zeros(1), current_A=np.zeros(1))
-        self.row = np.zeros(2)
-
-    def configure(self):
-        pass
-
-    activate = deactivate = cleanup = configure
-
-    def read(self):
-        return self.state
-
-    def write(self, cmd):
-        pass
-
-    def start(self, state):
-        pass
-
-    def update(self, t, imu, state, ft):
-        return None, self.row
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +63,7 @@ def test_a_late_wake_up_cannot_raise_the_spin_past_a_fraction_of_the_period(monk
 def test_run_loop_sleeps_every_period_after_a_stall(monkeypatch):
     """One sleep in 40 wakes 3 ms late: the loop still sleeps (nearly) every period. Before the cap,
     one such wake-up set a 2 ms margin and the loop spun every period for the next second."""
-    nothing = _Nothing()
+    nothing = NullBench()
     clock = RealClock()                                   # no period given: run_loop caps it
     calls = _late_sleeps(monkeypatch, every=40, late_s=3e-3)
     ticks = 300

@@ -52,18 +52,15 @@ def spinup_seconds(device, wheel_speed_rad_s: float, requested: float | None) ->
     peaks = {m: a.peak_torque_Nm for m, a in device.actuators.items() if a is not None}
     asked = ramp_torques(device, wheel_speed_rad_s, 1.0)        # N m x s: the ramp's torque for T = 1 s
     if requested is not None:
-        if requested <= 0:
-            if not any(asked.values()):
-                return 0.0, "set in bench.spinup_s (no wheel to spin up)"
-            requested = 0.0
-        over = {m: asked[m] / max(requested, 1e-300) for m in asked
-                if m in peaks and asked[m] > peaks[m] * requested}
-        if over:
-            m = max(over, key=lambda k: over[k] / peaks[k])
-            need = math.ceil(asked[m] / peaks[m] * 100) / 100        # rounded up: the figure given must do
+        # each motor's shortest drivable ramp, for the motors the requested one asks too much of
+        short = {m: asked[m] / peaks[m] for m in asked if m in peaks and asked[m] > peaks[m] * requested}
+        if short:
+            m = max(short, key=short.get)
+            need = math.ceil(short[m] * 100) / 100        # rounded up: the figure given must do
+            asks = f"asks {asked[m] / requested:.3g} N m of" if requested > 0 else "is a step beyond"
             msg = (f"{requested:g} s: ramping {m} to {rad_s_to_rpm(abs(wheel_speed_rad_s)):.0f} rpm that fast "
-                f"asks {over[m]:.3g} N m of its {peaks[m]:.3g} N m peak; give at least {need:g} s, or leave "
-                f"spinup_s unset for the automatic time ({TORQUE_SHARE:.0%} of the peak)")
+                   f"{asks} its {peaks[m]:.3g} N m peak; give at least {need:g} s, or leave "
+                   f"spinup_s unset for the automatic time ({TORQUE_SHARE:.0%} of the peak)")
             doc = getattr(device, "doc", None)
             if doc is not None and "spinup_s" in ((device.sections or {}).get("bench") or {}):
                 raise doc.error(("bench", "spinup_s"), msg)

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import click
-import numpy as np
 
 from ..config import limits
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
