@@ -134,3 +134,138 @@ def precheck(device, scenario) -> dict:
                                            "range_margin") if k in v} for m, v in res.motors.items()}
     return {"checked": True, "ok": ok, "shortfalls": short, "status": res.status, "message": msg,
             "motors": margins}
+
+
+# --------------------------------------------------------------------------------------------------
+# band capacity (igen simulate --washout auto): can ANY washout render this motion within tolerance?
+
+BAND_WINDOW_S = 2.0
+"""The stretches the band's need is measured over (the verdict's own ``window_s``, so a stretch
+the motors cannot render is one the worst-window check judges)."""
+BAND_LEAD_S = 1.0
+"""Each stretch is rendered from rest at home, its band content faded in over this lead-in (the
+smoothstep of :class:`FadedMotion`): a start mid-motion excites the wheels' gyroscopic (nutation)
+modes, which a device rendering continuously is not riding (DGG, 2 s stretches started at the
+momentum-matched rate: gimbal 1 rang to 90 rpm in 20 ms, 25 rpm along the whole run)."""
+BAND_SCALE = 0.9
+"""The band is rendered at ``(1 - in-band tolerance) I_a`` = 0.9 I_a by default: the 10 % the
+tolerance allows spent as a uniform scale-down of the rendered inertia, the cheapest way to
+leave 10 % of the band's torque unrendered when the motors' share scales with it."""
+
+
+def band_motion(scenario, rate_hz=200.0, band_hz=None):
+    """``(t, Omega_band)``: the scenario's motion sampled at ``rate_hz`` and band-passed to the
+    washout's band (0.5-5 Hz) by the verdict's own zero-phase filter
+    (:func:`igen_cli.sim.verdict.band_content`): the part of the hand's motion a washout must leave
+    to the motors if the run is to render within tolerance in band."""
+    from .simulate import output_grid
+    from .verdict import WASHOUT_BAND_HZ, band_content
+    t = output_grid(scenario.duration_s, rate_hz)
+    w = np.asarray(scenario.motion(t)[0], float)
+    return t, band_content(w, rate_hz, band_hz or WASHOUT_BAND_HZ)
+
+
+def band_capacity(device, scenario, steering=None, tolerance=None, window_s=BAND_WINDOW_S, scale=None,
+                  rate_hz=200.0, rtol=1e-6, atol=1e-8, simulate_fn=None, progress=None) -> dict:
+    """What the motors need to render ``scale x I_a`` along the motion's 0.5-5 Hz content alone, by
+    the full nonlinear law (eq. 8, gyroscopic coupling of the wheels included; the robust inverse
+    when ``steering`` is given), with NO washout: the least any washout could leave to them.
+
+    Why windows: eq. 8 from a given start has exactly one motor trajectory that renders a torque
+    (``M12`` has full row rank; the prototype's only redundancy, the coaxial halves'
+    counter-rotation, moves no gimbal), but along minutes of motion the exact law also drifts
+    (nonlinear rectification, the wheels' neutral gyroscopic modes): that drift is what a washout
+    removes at no in-band cost, so it is not capacity. Each :data:`BAND_WINDOW_S` stretch (half
+    overlapping) is rendered from rest at home, its band content faded in over the
+    :data:`BAND_LEAD_S` before it; the need is the worst stretch's peak
+    gimbal travel, joint speed and torque, and its closest approach to a singular ``M12``.
+
+    ``scale`` defaults to ``1 - tolerance['in_band_error']`` (:data:`BAND_SCALE` for 10 %). A need
+    beyond a limit at that scale is a **capacity** verdict: the band alone is beyond the motor,
+    whatever the washout (what it cannot say: a need inside every limit does not promise that a
+    washout renders within tolerance; the washout's own cost and the motion below the band still
+    count, and the design judges them).
+
+    Returns ``{"scale", "window_s", "windows", "shortfalls": [{motor, kind, need, limit, unit, t_s}],
+    "motors": {m: {travel_deg, range_deg, speed_rpm, speed_limit_rpm, torque_Nm, torque_limit_Nm}},
+    "min_measure", "min_measure_t_s", "compute_s"}``."""
+    import time
+
+    from ..control.washout_design import limits
+    from .motion import SampledMotion
+    if simulate_fn is None:
+        from .simulate import simulate as simulate_fn
+    start = time.perf_counter()
+    if scale is None:
+        scale = 1.0 - (tolerance or {}).get("in_band_error", 1.0 - BAND_SCALE)
+    tree = device.tree
+    lim = limits(device)
+    Ia = np.asarray(scenario.inertia(device), float) * scale
+    t, wb = band_motion(scenario, rate_hz)
+    n_win = max(1, int(round(window_s * rate_hz)))
+    starts = list(range(0, max(t.size - n_win, 0) + 1, max(1, n_win // 2)))
+    import dataclasses
+    base = dataclasses.replace(scenario.with_(rate_hz=rate_hz, rtol=rtol, atol=atol), inertia_kg_m2=Ia,
+                               inertia_ratio=None, initial_rates_rad_s={})
+    q0, dq0 = base.initial_state(tree)
+    motors = tree.motors
+    worst = {m: {"travel": (0.0, 0.0), "speed": (0.0, 0.0), "torque": (0.0, 0.0)} for m in motors}
+    mu_min, mu_t = math.inf, 0.0
+    n_lead = max(1, int(round(BAND_LEAD_S * rate_hz)))
+    u = np.arange(n_lead) / n_lead
+    fade = np.concatenate([u * u * (3 - 2 * u), np.ones(t.size)])     # smoothstep from rest (FadedMotion's)
+    for i, s in enumerate(starts):
+        seg = slice(max(0, s - n_lead), min(s + n_win + 1, t.size))
+        tw = t[seg] - t[seg.start]
+        if tw.size < 8:
+            continue
+        motion = SampledMotion(tw, wb[seg] * fade[:tw.size, None], source="band")
+        r = simulate_fn(device, base.with_(motion=motion, duration_s=float(tw[-1])), steering=steering,
+                        reference_samples=0)
+        for k, m in enumerate(motors):
+            for kind, x in (("travel", np.abs(r.q[:, k] - q0[k])), ("speed", np.abs(r.dq[:, k])),
+                            ("torque", np.abs(r.tau_m[:, k]))):
+                j = int(np.argmax(x))
+                if x[j] > worst[m][kind][0]:
+                    worst[m][kind] = (float(x[j]), float(t[seg.start] + r.t[j]))
+        j = int(np.argmin(r.measure))
+        if r.measure[j] < mu_min:
+            mu_min, mu_t = float(r.measure[j]), float(t[seg.start] + r.t[j])
+        if not r.success:               # the exact law cannot go on: its stop is the need's verdict
+            mu_min, mu_t = 0.0, float(t[seg.start] + r.t[-1])
+        if progress:
+            progress(i + 1, len(starts))
+    out_m, short = {}, []
+    for m in motors:
+        rng, vmax = lim[m]
+        act = device.actuators.get(m)
+        tmax = act.peak_torque_Nm if act is not None else None
+        w = worst[m]
+        entry = {"speed_rpm": w["speed"][0] * 30 / math.pi, "speed_limit_rpm": vmax * 30 / math.pi,
+                 "torque_Nm": w["torque"][0], "torque_limit_Nm": tmax}
+        checks = [("speed", w["speed"], vmax, 30 / math.pi, "rpm"), ("torque", w["torque"], tmax, 1.0, "N m")]
+        if m not in tree.wheels:
+            entry.update(travel_deg=math.degrees(w["travel"][0]), range_deg=None if rng is None else math.degrees(rng))
+            checks.insert(0, ("travel", w["travel"], rng, 180 / math.pi, "deg"))
+        out_m[m] = entry
+        for kind, (need, at), limit, unit_scale, unit in checks:
+            if limit is not None and need > limit:
+                short.append({"motor": m, "kind": kind, "need": need * unit_scale, "limit": limit * unit_scale,
+                              "unit": unit, "t_s": at})
+    return {"scale": float(scale), "window_s": float(window_s), "windows": len(starts),
+            "band_hz": list(_band()), "shortfalls": short, "motors": out_m, "min_measure": mu_min,
+            "min_measure_t_s": mu_t, "compute_s": time.perf_counter() - start}
+
+
+def _band():
+    from .verdict import WASHOUT_BAND_HZ
+    return WASHOUT_BAND_HZ
+
+
+def describe_shortfall(s, scale) -> str:
+    """One line: ``gimbal2 needs 84 deg of travel ... ; its range is 60 deg``."""
+    what = {"travel": ("of travel", "its range is"), "speed": ("of speed", "its limit is"),
+            "torque": ("of torque", "its peak torque is")}[s["kind"]]
+    fmt = (lambda v: f"{v:.3g}") if s["unit"] == "N m" else (lambda v: f"{v:.0f}")
+    return (f"{s['motor']} needs {fmt(s['need'])} {s['unit']} {what[0]} (at t = {s['t_s']:.1f} s) to render "
+            f"{scale:.2g} x I_a along this motion's 0.5-5 Hz content alone; {what[1]} {fmt(s['limit'])} {s['unit']}")

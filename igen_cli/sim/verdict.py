@@ -93,6 +93,15 @@ def _filter(x, rate_hz, cutoff_hz, kind="low", timed_pad=False):
     return sosfiltfilt(_sos(float(cutoff_hz), kind, float(rate_hz)), x, axis=0, **pad)
 
 
+def band_content(x, rate_hz, band_hz):
+    """``x`` (along axis 0) kept over ``band_hz = (low, high)``: the zero-phase 4th-order Butterworth
+    low-pass at ``high`` then high-pass at ``low``, each padded by three of its time scales (what a
+    washout's run is judged on; None when too short to filter). Also the motion's band content that
+    :func:`igen_cli.sim.precheck.band_capacity` renders."""
+    lp = _filter(np.asarray(x, float), rate_hz, band_hz[1], timed_pad=True)
+    return None if lp is None else _filter(lp, rate_hz, band_hz[0], "high", timed_pad=True)
+
+
 def eq7_along(inertia_a, t, omega_B, cutoff_hz=None, delay_s=0.0):
     """Eq. (7) along a sampled motion ``omega_B (N, 3)`` at times ``t (N,)``: ``Omega_dot`` by
     central differences (:func:`numpy.gradient`). ``cutoff_hz``: zero-phase low-pass the rates
@@ -135,9 +144,7 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     ref = max(_rms(p), floor)
     low = tol.get("in_band_low_hz")
     if low:     # a washout's run: judged over [low, in_band_hz] (it removes what is below, by design)
-        lp_e, lp_p = (_filter(x, rate, tol["in_band_hz"], timed_pad=True) for x in (e, p))
-        if lp_e is not None:
-            lp_e, lp_p = (_filter(x, rate, low, "high", timed_pad=True) for x in (lp_e, lp_p))
+        lp_e, lp_p = (band_content(x, rate, (low, tol["in_band_hz"])) for x in (e, p))
     else:
         lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
     if lp_e is None:        # too short to separate the band: judge everything as in band
