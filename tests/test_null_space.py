@@ -182,5 +182,9 @@ def test_washout_auto_says_a_motion_too_large_for_the_device_after_one_simulatio
     sc = Scenario().with_(motion=motion, duration_s=motion.duration, inertia_ratio=1.5, rate_hz=200)
     calls = []
     d = design_for_motion(dev, sc, Steering(), progress=lambda done, total: calls.append((done, total)))
-    assert not d.feasible and len(d.candidates) == 1 and "too large" in d.message
+    assert not d.feasible and len(d.candidates) == 1 and "keeps every motor inside its limits" in d.message
     assert calls[-1] == (1, 1)
+    # and why: what the motion's band alone asks of the motors (the full model, no washout)
+    assert d.band_need is not None and d.band_need["windows"] >= 3
+    assert ("asks beyond the motors" in d.message) == bool([s for s in d.band_need["shortfalls"]
+                                                            if s["kind"] in ("travel", "speed")])

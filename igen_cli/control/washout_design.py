@@ -259,6 +259,8 @@ class MotionDesign:
     message: str = ""
     compute_s: float = 0.0
     initial_rates_rad_s: dict = None  # the momentum-matched start when it rendered better, else {} (at rest)
+    band_need: dict = None            # igen_cli.sim.precheck.band_capacity, when the design did not render within
+                                      # tolerance (what the motion's band alone asks of the motors), else None
 
     def scenario(self, scenario):
         """``scenario`` with the start the design chose (the caller's final render)."""
@@ -275,7 +277,8 @@ class MotionDesign:
                 "candidates": [{**c, "score": fin(c["score"]),
                                 "utilisation": {m: fin(u) for m, u in c["utilisation"].items()}}
                                for c in self.candidates],
-                "simulations": len(self.candidates), "compute_s": self.compute_s}
+                "simulations": len(self.candidates), "compute_s": self.compute_s,
+                "band_need": self.band_need}
 
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
@@ -291,8 +294,9 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
 
     1. a cutoff shared by every motor, from the highest of ``cutoffs_hz`` down, stopping at the
        first that breaks a limit (a lower cutoff lets every motor move more: the candidates below
-       it break it too and are the slowest to simulate, near gimbal lock); none feasible: the motion
-       is too large for the device, said after one simulation;
+       it break it too and are the slowest to simulate, near gimbal lock); none feasible: said
+       after one simulation (:func:`igen_cli.sim.washout.design_for_motion` then says whether the
+       motion's band alone is beyond the motors);
     2. the gimbals' damping ratio among ``dampings`` (:data:`AUTO_DAMPINGS`: the in-band cost of
        the washout scales with it), once refined between the last feasible ratio and the first not
        (when the motors' utilisations interpolated halfway predict a feasible midpoint);
@@ -371,8 +375,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         return MotionDesign(wo, False, math.inf, candidates,
                             f"no washout cutoff in {cutoffs[0]:g}-{cutoffs[-1]:g} Hz keeps every motor inside its "
                             f"limits along this motion (margin {margin:.0%}; at {cutoffs[-1]:g} Hz {worst[0]} uses "
-                            f"{worst[1]:.2g} x its limit); the motion is too large for this device at this inertia "
-                            f"and wheel speed", time.perf_counter() - start, {})
+                            f"{worst[1]:.2g} x its limit)", time.perf_counter() - start, {})
     def worth_refining(c_ok, c_bad):
         """The midpoint between a feasible and an infeasible neighbour, predicted by each motor's
         utilisation interpolated halfway (linear in the log of the cutoff or damping), can be feasible.

@@ -147,70 +147,96 @@ BAND_LEAD_S = 1.0
 smoothstep of :class:`FadedMotion`): a start mid-motion excites the wheels' gyroscopic (nutation)
 modes, which a device rendering continuously is not riding (DGG, 2 s stretches started at the
 momentum-matched rate: gimbal 1 rang to 90 rpm in 20 ms, 25 rpm along the whole run)."""
-BAND_SCALE = 0.9
-"""The band is rendered at ``(1 - in-band tolerance) I_a`` = 0.9 I_a by default: the 10 % the
-tolerance allows spent as a uniform scale-down of the rendered inertia, the cheapest way to
-leave 10 % of the band's torque unrendered when the motors' share scales with it."""
 
 
-def band_motion(scenario, rate_hz=200.0, band_hz=None):
-    """``(t, Omega_band)``: the scenario's motion sampled at ``rate_hz`` and band-passed to the
-    washout's band (0.5-5 Hz) by the verdict's own zero-phase filter
-    (:func:`igen_cli.sim.verdict.band_content`): the part of the hand's motion a washout must leave
-    to the motors if the run is to render within tolerance in band."""
+def tolerated_low_edge(device, scenario, tolerance=0.1, rate_hz=200.0, band_hz=None, steps=40):
+    """The highest lower band edge ``f_lo`` (Hz) such that leaving the motion's ``[0.5, f_lo]`` content
+    to the locked device (the motors not moving for it) costs at most ``tolerance`` of the band's
+    torque: ``rms((I_a - M11) BP_[0.5, f_lo](Omega_dot)) <= tolerance rms(I_a BP_[0.5, 5](Omega_dot))``
+    (``M11`` at the initial angles; eq. 7's ``Omega x I_a Omega`` left out of this accounting).
+
+    Why the low end: a motor's travel weighs a frequency's content by ``1/f``, the torque error by
+    ``f``, so of all the ways to spend the tolerance the low end of the band buys the most travel (a
+    uniform 0.9 x I_a scale-down, tried first, said the prototype's gimbal 2 needs 62 deg along the
+    shared phone log, which the washout design renders within 5 % inside its 60 deg). Only this split
+    uses the linear torque share; the need itself is the full model's (:func:`band_capacity`)."""
+    from ..model import dynamics
     from .simulate import output_grid
     from .verdict import WASHOUT_BAND_HZ, band_content
+    lo, hi = band_hz or WASHOUT_BAND_HZ
     t = output_grid(scenario.duration_s, rate_hz)
-    w = np.asarray(scenario.motion(t)[0], float)
-    return t, band_content(w, rate_hz, band_hz or WASHOUT_BAND_HZ)
+    dw = np.asarray(scenario.motion(t)[1], float)
+    M11 = dynamics.mass_matrix(device.tree, scenario.initial_state(device.tree)[0])[:3, :3]
+    Ia = np.asarray(scenario.inertia(device), float)
+    band = band_content(dw, rate_hz, (lo, hi))
+    if band is None:
+        return lo
+    ref = float(np.sqrt(np.mean(np.square(band @ Ia.T))))
+    share = Ia - M11
+    best = lo
+    for f in np.geomspace(lo, hi, steps)[1:]:
+        cut = band_content(dw, rate_hz, (lo, float(f)))
+        if cut is None or float(np.sqrt(np.mean(np.square(cut @ share.T)))) > tolerance * ref:
+            break
+        best = float(f)
+    return best
 
 
-def band_capacity(device, scenario, steering=None, tolerance=None, window_s=BAND_WINDOW_S, scale=None,
-                  rate_hz=200.0, rtol=1e-6, atol=1e-8, simulate_fn=None, progress=None) -> dict:
-    """What the motors need to render ``scale x I_a`` along the motion's 0.5-5 Hz content alone, by
-    the full nonlinear law (eq. 8, gyroscopic coupling of the wheels included; the robust inverse
-    when ``steering`` is given), with NO washout: the least any washout could leave to them.
+def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_hz=None,
+                  rate_hz=200.0, rtol=1e-4, atol=1e-6, simulate_fn=None, progress=None) -> dict:
+    """What the motors need to render ``I_a`` along the motion's in-band content alone, by the full
+    nonlinear law (eq. 8 exactly, the wheels' gyroscopic coupling included; no robust inverse: a
+    stretch that reaches a singular configuration stops there and is reported as such), with NO
+    washout: what the washout must leave to them.
 
-    Why windows: eq. 8 from a given start has exactly one motor trajectory that renders a torque
+    The content is ``[f_lo, 5] Hz`` (the verdict's zero-phase filter,
+    :func:`igen_cli.sim.verdict.band_content`), ``f_lo`` = ``low_hz`` or
+    :func:`tolerated_low_edge`: the in-band tolerance (``tolerance['in_band_error']``, 10 %) spent on
+    the band's low end, where it buys the most travel. A need beyond a gimbal's range or a motor's
+    speed there is a **capacity** verdict: no washout renders the motion within tolerance (a
+    prediction from the full model, checked against the design on 12 synthetic motions, docs/real-
+    motions.md; what it cannot say: a need inside every limit does not promise that a washout
+    renders within tolerance, the washout's own cost and the motion below the band count too).
+    A torque beyond a motor's catalogue peak is reported too (the simulation's motors are ideal:
+    it does not change the run's status).
+
+    Why stretches: eq. 8 from a given start has exactly one motor trajectory that renders a torque
     (``M12`` has full row rank; the prototype's only redundancy, the coaxial halves'
     counter-rotation, moves no gimbal), but along minutes of motion the exact law also drifts
-    (nonlinear rectification, the wheels' neutral gyroscopic modes): that drift is what a washout
-    removes at no in-band cost, so it is not capacity. Each :data:`BAND_WINDOW_S` stretch (half
-    overlapping) is rendered from rest at home, its band content faded in over the
-    :data:`BAND_LEAD_S` before it; the need is the worst stretch's peak
-    gimbal travel, joint speed and torque, and its closest approach to a singular ``M12``.
+    (nonlinear rectification): drift is what a washout removes at no in-band cost, so it is not
+    capacity. Each :data:`BAND_WINDOW_S` stretch (half overlapping) is rendered from rest at home,
+    its content faded in over the :data:`BAND_LEAD_S` before it; the need is the worst stretch's
+    peak gimbal travel, joint speed and torque, and its closest approach to a singular ``M12``.
 
-    ``scale`` defaults to ``1 - tolerance['in_band_error']`` (:data:`BAND_SCALE` for 10 %). A need
-    beyond a limit at that scale is a **capacity** verdict: the band alone is beyond the motor,
-    whatever the washout (what it cannot say: a need inside every limit does not promise that a
-    washout renders within tolerance; the washout's own cost and the motion below the band still
-    count, and the design judges them).
-
-    Returns ``{"scale", "window_s", "windows", "shortfalls": [{motor, kind, need, limit, unit, t_s}],
-    "motors": {m: {travel_deg, range_deg, speed_rpm, speed_limit_rpm, torque_Nm, torque_limit_Nm}},
-    "min_measure", "min_measure_t_s", "compute_s"}``."""
+    Returns ``{"band_hz", "window_s", "windows", "shortfalls": [{motor, kind, need, limit, unit,
+    t_s}] (kind travel, speed, torque, or singular with motor None), "motors": {m: {travel_deg, range_deg, speed_rpm, speed_limit_rpm, torque_Nm,
+    torque_limit_Nm}}, "min_measure", "min_measure_t_s", "compute_s"}``."""
+    import dataclasses
     import time
 
     from ..control.washout_design import limits
     from .motion import SampledMotion
+    from .verdict import WASHOUT_BAND_HZ, band_content
     if simulate_fn is None:
         from .simulate import simulate as simulate_fn
     start = time.perf_counter()
-    if scale is None:
-        scale = 1.0 - (tolerance or {}).get("in_band_error", 1.0 - BAND_SCALE)
+    tol = (tolerance or {}).get("in_band_error", 0.1)
+    f_lo = tolerated_low_edge(device, scenario, tol, rate_hz) if low_hz is None else float(low_hz)
+    band = (f_lo, WASHOUT_BAND_HZ[1])
     tree = device.tree
     lim = limits(device)
-    Ia = np.asarray(scenario.inertia(device), float) * scale
-    t, wb = band_motion(scenario, rate_hz)
+    from .simulate import output_grid
+    t = output_grid(scenario.duration_s, rate_hz)
+    wb = band_content(np.asarray(scenario.motion(t)[0], float), rate_hz, band)
+    if wb is None:
+        wb = np.zeros((t.size, 3))
     n_win = max(1, int(round(window_s * rate_hz)))
-    starts = list(range(0, max(t.size - n_win, 0) + 1, max(1, n_win // 2)))
-    import dataclasses
-    base = dataclasses.replace(scenario.with_(rate_hz=rate_hz, rtol=rtol, atol=atol), inertia_kg_m2=Ia,
-                               inertia_ratio=None, initial_rates_rad_s={})
-    q0, dq0 = base.initial_state(tree)
+    starts = list(range(0, max(t.size - n_win, 0) + 1, n_win))
+    base = dataclasses.replace(scenario.with_(rate_hz=rate_hz, rtol=rtol, atol=atol), initial_rates_rad_s={})
+    q0, _ = base.initial_state(tree)
     motors = tree.motors
     worst = {m: {"travel": (0.0, 0.0), "speed": (0.0, 0.0), "torque": (0.0, 0.0)} for m in motors}
-    mu_min, mu_t = math.inf, 0.0
+    mu_min, mu_t, stops = math.inf, 0.0, None
     n_lead = max(1, int(round(BAND_LEAD_S * rate_hz)))
     u = np.arange(n_lead) / n_lead
     fade = np.concatenate([u * u * (3 - 2 * u), np.ones(t.size)])     # smoothstep from rest (FadedMotion's)
@@ -220,8 +246,7 @@ def band_capacity(device, scenario, steering=None, tolerance=None, window_s=BAND
         if tw.size < 8:
             continue
         motion = SampledMotion(tw, wb[seg] * fade[:tw.size, None], source="band")
-        r = simulate_fn(device, base.with_(motion=motion, duration_s=float(tw[-1])), steering=steering,
-                        reference_samples=0)
+        r = simulate_fn(device, base.with_(motion=motion, duration_s=float(tw[-1])), reference_samples=0)
         for k, m in enumerate(motors):
             for kind, x in (("travel", np.abs(r.q[:, k] - q0[k])), ("speed", np.abs(r.dq[:, k])),
                             ("torque", np.abs(r.tau_m[:, k]))):
@@ -231,8 +256,9 @@ def band_capacity(device, scenario, steering=None, tolerance=None, window_s=BAND
         j = int(np.argmin(r.measure))
         if r.measure[j] < mu_min:
             mu_min, mu_t = float(r.measure[j]), float(t[seg.start] + r.t[j])
-        if not r.success:               # the exact law cannot go on: its stop is the need's verdict
+        if not r.success:               # the exact law cannot go on (no steering): singular
             mu_min, mu_t = 0.0, float(t[seg.start] + r.t[-1])
+            stops = stops if stops is not None else (r.status, mu_t)
         if progress:
             progress(i + 1, len(starts))
     out_m, short = {}, []
@@ -252,20 +278,29 @@ def band_capacity(device, scenario, steering=None, tolerance=None, window_s=BAND
             if limit is not None and need > limit:
                 short.append({"motor": m, "kind": kind, "need": need * unit_scale, "limit": limit * unit_scale,
                               "unit": unit, "t_s": at})
-    return {"scale": float(scale), "window_s": float(window_s), "windows": len(starts),
-            "band_hz": list(_band()), "shortfalls": short, "motors": out_m, "min_measure": mu_min,
-            "min_measure_t_s": mu_t, "compute_s": time.perf_counter() - start}
+    if stops is not None:
+        short.append({"motor": None, "kind": "singular" if stops[0] == "singular" else stops[0], "need": None,
+                      "limit": None, "unit": "", "t_s": stops[1]})
+    return {"band_hz": [float(band[0]), float(band[1])], "window_s": float(window_s), "windows": len(starts),
+            "shortfalls": short, "motors": out_m, "min_measure": mu_min, "min_measure_t_s": mu_t,
+            "compute_s": time.perf_counter() - start}
 
 
-def _band():
-    from .verdict import WASHOUT_BAND_HZ
-    return WASHOUT_BAND_HZ
+def limiting(capacity) -> list:
+    """The shortfalls of :func:`band_capacity` that make a washout's run infeasible (gimbal travel
+    and joint speed: the limits ``--washout auto`` keeps; torque is reported, not judged)."""
+    return [s for s in capacity["shortfalls"] if s["kind"] != "torque"]
 
 
-def describe_shortfall(s, scale) -> str:
-    """One line: ``gimbal2 needs 84 deg of travel ... ; its range is 60 deg``."""
-    what = {"travel": ("of travel", "its range is"), "speed": ("of speed", "its limit is"),
-            "torque": ("of torque", "its peak torque is")}[s["kind"]]
+def describe_shortfall(s, band_hz) -> str:
+    """One line: ``gimbal2 needs 84 deg of travel in the 0.62-5 Hz band (at t = 12.0 s); range 60 deg``."""
+    if s["kind"] == "singular":
+        return (f"the exact law reaches a singular configuration (sigma ratio of M12 below the run's threshold) "
+                f"in the {band_hz[0]:.2g}-{band_hz[1]:g} Hz band (at t = {s['t_s']:.1f} s)")
+    if s["motor"] is None:
+        return f"the exact law stops ({s['kind']}) in the {band_hz[0]:.2g}-{band_hz[1]:g} Hz band (at t = {s['t_s']:.1f} s)"
+    what = {"travel": ("of travel", "range"), "speed": ("of speed", "limit"),
+            "torque": ("of torque", "peak torque")}[s["kind"]]
     fmt = (lambda v: f"{v:.3g}") if s["unit"] == "N m" else (lambda v: f"{v:.0f}")
-    return (f"{s['motor']} needs {fmt(s['need'])} {s['unit']} {what[0]} (at t = {s['t_s']:.1f} s) to render "
-            f"{scale:.2g} x I_a along this motion's 0.5-5 Hz content alone; {what[1]} {fmt(s['limit'])} {s['unit']}")
+    return (f"{s['motor']} needs {fmt(s['need'])} {s['unit']} {what[0]} in the {band_hz[0]:.2g}-{band_hz[1]:g} Hz "
+            f"band (at t = {s['t_s']:.1f} s); {what[1]} {fmt(s['limit'])} {s['unit']}")

@@ -46,4 +46,41 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
         return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
                    v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
 
-    return _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
+    design = _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
+    if not design.feasible or design.score > 1.0:
+        explain_with_band_need(design, device, scenario, steering, tol)
+    return design
+
+
+def explain_with_band_need(design, device, scenario, steering, tolerance):
+    """A design that did not find a washout rendering within tolerance, explained by what the full
+    model needs along the motion's in-band content alone (:func:`igen_cli.sim.precheck.band_capacity`,
+    no washout): ``design.band_need`` set, and ``design.message`` saying whether the motors' limits
+    are beyond that need (then the washout, not the device's size, is what fails: the DGG on vigorous
+    synthetic hand motions needs <= 69 rpm of its gimbals' 207 in band, where a 1.3 Hz washout
+    still let gimbal 1 spin to 2-4.6 x its limit near gimbal lock) or not (naming the motor, the
+    figure and its limit). Only travel and speed are judged (the limits the design keeps); a torque
+    beyond a motor's catalogue peak is named as such. Not a verdict that no washout can do it: the
+    prototype's exact law along the shared phone log's band takes gimbal 2 to 71 deg of its 60,
+    and a washout renders that log within 5 % (module docs/real-motions.md, "Capacity or control")."""
+    from .precheck import band_capacity, describe_shortfall, limiting
+    need = band_capacity(device, scenario, tolerance)
+    design.band_need = need
+    short = limiting(need)
+    band = need["band_hz"]
+    if short:
+        said = ("the motion's in-band content alone, rendered exactly (full model, no washout), asks beyond the "
+                "motors: " + "; ".join(describe_shortfall(s, band) for s in short))
+    else:
+        worst = max(((m, e.get("travel_deg"), e["speed_rpm"], e["speed_limit_rpm"], e.get("range_deg"))
+                     for m, e in need["motors"].items() if m not in device.tree.wheels),
+                    key=lambda x: x[2] / x[3], default=None)
+        said = (f"the motion's {band[0]:.2g}-{band[1]:g} Hz content alone fits the motors (full model, no washout: "
+                + (f"{worst[0]} at most {worst[2]:.0f} of {worst[3]:.0f} rpm" if worst else "every motor inside")
+                + f", closest sigma ratio {need['min_measure']:.2g}): the washout, not the device's size, is what "
+                  "fails to render it (the motion below the band drives the gimbals)")
+    torque = [s for s in need["shortfalls"] if s["kind"] == "torque"]
+    if torque:
+        said += "; beyond the catalogue peak torque: " + "; ".join(describe_shortfall(s, band) for s in torque)
+    design.message = (design.message + "; " if design.message else "") + said
+    return design
