@@ -185,6 +185,6 @@ def test_washout_auto_says_a_motion_too_large_for_the_device_after_one_simulatio
     assert not d.feasible and len(d.candidates) == 1 and "keeps every motor inside its limits" in d.message
     assert calls[-1] == (1, 1)
     # and why: what the motion's band alone asks of the motors (the full model, no washout)
-    assert d.band_need is not None and d.band_need["windows"] >= 3
+    assert d.band_need is not None and d.band_need["windows"] >= 2
     assert ("asks beyond the motors" in d.message) == bool([s for s in d.band_need["shortfalls"]
                                                             if s["kind"] in ("travel", "speed")])

@@ -206,7 +206,10 @@ def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_
     (nonlinear rectification): drift is what a washout removes at no in-band cost, so it is not
     capacity. Each :data:`BAND_WINDOW_S` stretch (half overlapping) is rendered from rest at home,
     its content faded in over the :data:`BAND_LEAD_S` before it; the need is the worst stretch's
-    peak gimbal travel, joint speed and torque, and its closest approach to a singular ``M12``.
+    peak gimbal travel, joint speed and torque, and its closest approach to a singular ``M12``. A
+    stretch where the exact law reaches a singular configuration is counted (a shortfall of kind
+    ``singular``, ``need`` = how many stretches of ``limit``), not measured: its rates run away
+    into the stop.
 
     Returns ``{"band_hz", "window_s", "windows", "shortfalls": [{motor, kind, need, limit, unit,
     t_s}] (kind travel, speed, torque, or singular with motor None), "motors": {m: {travel_deg, range_deg, speed_rpm, speed_limit_rpm, torque_Nm,
@@ -236,7 +239,7 @@ def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_
     q0, _ = base.initial_state(tree)
     motors = tree.motors
     worst = {m: {"travel": (0.0, 0.0), "speed": (0.0, 0.0), "torque": (0.0, 0.0)} for m in motors}
-    mu_min, mu_t, stops = math.inf, 0.0, None
+    mu_min, mu_t, stopped = math.inf, 0.0, []
     n_lead = max(1, int(round(BAND_LEAD_S * rate_hz)))
     u = np.arange(n_lead) / n_lead
     fade = np.concatenate([u * u * (3 - 2 * u), np.ones(t.size)])     # smoothstep from rest (FadedMotion's)
@@ -247,20 +250,21 @@ def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_
             continue
         motion = SampledMotion(tw, wb[seg] * fade[:tw.size, None], source="band")
         r = simulate_fn(device, base.with_(motion=motion, duration_s=float(tw[-1])), reference_samples=0)
+        if progress:
+            progress(i + 1, len(starts))
+        j = int(np.argmin(r.measure))
+        if r.measure[j] < mu_min:
+            mu_min, mu_t = float(r.measure[j]), float(t[seg.start] + r.t[j])
+        if not r.success:               # the exact law cannot go on (no steering): singular
+            mu_min, mu_t = 0.0, float(t[seg.start] + r.t[-1])
+            stopped.append((r.status, float(t[seg.start] + r.t[-1])))
+            continue                    # its rates run away into the stop: not a need
         for k, m in enumerate(motors):
             for kind, x in (("travel", np.abs(r.q[:, k] - q0[k])), ("speed", np.abs(r.dq[:, k])),
                             ("torque", np.abs(r.tau_m[:, k]))):
                 j = int(np.argmax(x))
                 if x[j] > worst[m][kind][0]:
                     worst[m][kind] = (float(x[j]), float(t[seg.start] + r.t[j]))
-        j = int(np.argmin(r.measure))
-        if r.measure[j] < mu_min:
-            mu_min, mu_t = float(r.measure[j]), float(t[seg.start] + r.t[j])
-        if not r.success:               # the exact law cannot go on (no steering): singular
-            mu_min, mu_t = 0.0, float(t[seg.start] + r.t[-1])
-            stops = stops if stops is not None else (r.status, mu_t)
-        if progress:
-            progress(i + 1, len(starts))
     out_m, short = {}, []
     for m in motors:
         rng, vmax = lim[m]
@@ -278,9 +282,9 @@ def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_
             if limit is not None and need > limit:
                 short.append({"motor": m, "kind": kind, "need": need * unit_scale, "limit": limit * unit_scale,
                               "unit": unit, "t_s": at})
-    if stops is not None:
-        short.append({"motor": None, "kind": "singular" if stops[0] == "singular" else stops[0], "need": None,
-                      "limit": None, "unit": "", "t_s": stops[1]})
+    if stopped:
+        short.insert(0, {"motor": None, "kind": "singular" if stopped[0][0] == "singular" else stopped[0][0],
+                         "need": len(stopped), "limit": len(starts), "unit": "stretches", "t_s": stopped[0][1]})
     return {"band_hz": [float(band[0]), float(band[1])], "window_s": float(window_s), "windows": len(starts),
             "shortfalls": short, "motors": out_m, "min_measure": mu_min, "min_measure_t_s": mu_t,
             "compute_s": time.perf_counter() - start}
@@ -294,11 +298,11 @@ def limiting(capacity) -> list:
 
 def describe_shortfall(s, band_hz) -> str:
     """One line: ``gimbal2 needs 84 deg of travel in the 0.62-5 Hz band (at t = 12.0 s); range 60 deg``."""
-    if s["kind"] == "singular":
-        return (f"the exact law reaches a singular configuration (sigma ratio of M12 below the run's threshold) "
-                f"in the {band_hz[0]:.2g}-{band_hz[1]:g} Hz band (at t = {s['t_s']:.1f} s)")
     if s["motor"] is None:
-        return f"the exact law stops ({s['kind']}) in the {band_hz[0]:.2g}-{band_hz[1]:g} Hz band (at t = {s['t_s']:.1f} s)"
+        what = "reaches a singular configuration" if s["kind"] == "singular" else f"stops ({s['kind']})"
+        return (f"the exact law {what} in {s['need']} of the {s['limit']} stretches of the "
+                f"{band_hz[0]:.2g}-{band_hz[1]:g} Hz band (first at t = {s['t_s']:.1f} s; the peaks are those "
+                f"of the others)")
     what = {"travel": ("of travel", "range"), "speed": ("of speed", "limit"),
             "torque": ("of torque", "peak torque")}[s["kind"]]
     fmt = (lambda v: f"{v:.3g}") if s["unit"] == "N m" else (lambda v: f"{v:.0f}")

@@ -1,0 +1,86 @@
+"""The band need (issue 10, s5): what the full model asks of the motors along a motion's in-band
+content alone, the figure --washout auto explains a failed design with (igen_cli.sim.precheck)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from _motions import vigorous_hand
+from igen_cli.device import load_device
+from igen_cli.sim import precheck
+from igen_cli.sim.motion import SampledMotion
+from igen_cli.sim.scenario import Scenario
+from igen_cli.sim.simulate import simulate
+
+
+def _scenario(seconds=6.0, seed=4, rms=0.7, wheel=500.0):
+    t, w = vigorous_hand(seconds, seed=seed, rms_rad_s=rms)
+    m = SampledMotion(t, w)
+    return Scenario(name="hand", motion=m, inertia_ratio=1.5, duration_s=m.duration, wheel_speed_rpm=wheel)
+
+
+def test_the_band_need_is_the_full_models_own_peaks_checked_by_a_second_route():
+    """The need is the peak of the full law's runs along the stretches (no washout), and the worst
+    stretch, integrated again by scipy's stepped DOP853 with every reference check, gives the same
+    peaks and renders eq. 7 of that content (the numpy Newton-Euler route): the figure is the model's."""
+    dev = load_device("dgg")
+    runs = []
+
+    def sim(d, sc, **kw):
+        r = simulate(d, sc, **kw)
+        runs.append((sc, r))
+        return r
+
+    need = precheck.band_capacity(dev, _scenario(), simulate_fn=sim)
+    assert need["windows"] == len(runs) >= 3
+    k = dev.tree.motors.index("gimbal1")
+    peaks = [float(np.abs(r.dq[:, k]).max()) for _, r in runs]
+    assert need["motors"]["gimbal1"]["speed_rpm"] == pytest.approx(max(peaks) * 30 / math.pi, rel=1e-12)
+    sc, r = runs[int(np.argmax(peaks))]
+    check = simulate(dev, sc.with_(rtol=1e-9, atol=1e-11), engine="scipy", reference_samples=None)
+    assert check.success and check.residuals["rendering"] < 1e-6
+    assert float(np.abs(check.dq[:, k]).max()) == pytest.approx(max(peaks), rel=2e-3)
+    # nothing of the DGG's is near a limit along a moderate hand's band (the doc's table)
+    assert not need["shortfalls"] and need["min_measure"] > 0.2
+
+
+def test_a_need_beyond_a_limit_names_the_motor_the_figure_and_the_limit():
+    """The prototype at 500 rpm: its exact law along a moderate hand's band takes gimbal 2 past its
+    60 deg range (measured: to gimbal lock), said with the figure from the full model."""
+    dev = load_device("prototype")
+    need = precheck.band_capacity(dev, _scenario(8.0, seed=1))
+    travel = [s for s in need["shortfalls"] if s["kind"] == "travel" and s["motor"] == "gimbal2"]
+    assert travel and travel[0]["need"] > 60.0 and travel[0]["limit"] == pytest.approx(60.0)
+    assert travel[0]["need"] == pytest.approx(need["motors"]["gimbal2"]["travel_deg"])
+    text = precheck.describe_shortfall(travel[0], need["band_hz"])
+    assert text.startswith("gimbal2 needs ") and "deg of travel in the " in text and text.endswith("range 60 deg")
+    assert precheck.limiting(need)                   # travel counts; torque alone would not
+    assert all(s["kind"] != "torque" for s in precheck.limiting(need))
+
+
+def test_the_tolerance_is_spent_on_the_bands_low_end():
+    """No tolerance: the whole 0.5-5 Hz band; more tolerance: a higher low edge, never past 5 Hz."""
+    dev = load_device("dgg")
+    sc = _scenario()
+    edges = [precheck.tolerated_low_edge(dev, sc, tol) for tol in (0.0, 0.05, 0.1, 0.3)]
+    assert edges[0] == pytest.approx(0.5)
+    assert all(a <= b for a, b in zip(edges, edges[1:])) and edges[2] > 0.5 and edges[-1] <= 5.0
+
+
+def test_washout_auto_explains_only_a_design_that_fails(monkeypatch):
+    """A design within tolerance costs no band-need run; one outside it carries the need and says
+    whether the motors' limits or the washout fail (the DGG: the washout)."""
+    from igen_cli.control.steering import Steering
+    from igen_cli.sim import washout
+    dev = load_device("dgg")
+    calls = []
+    real = precheck.band_capacity
+    monkeypatch.setattr(precheck, "band_capacity", lambda *a, **k: calls.append(1) or real(*a, **k))
+    gentle = _scenario(4.0, seed=2, rms=0.15).with_(rate_hz=200.0)
+    d = washout.design_for_motion(dev, gentle, Steering())
+    assert d.score <= 1.0 and d.band_need is None and not calls and d.describe()["band_need"] is None
+    hard = _scenario(6.0, seed=1, rms=1.5).with_(rate_hz=200.0)
+    d = washout.design_for_motion(dev, hard, Steering())
+    assert d.score > 1.0 and calls and d.band_need is not None
+    assert "fits the motors" in d.message and "the washout, not the device's size" in d.message
