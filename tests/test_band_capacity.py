@@ -84,3 +84,30 @@ def test_washout_auto_explains_only_a_design_that_fails(monkeypatch):
     d = washout.design_for_motion(dev, hard, Steering())
     assert d.score > 1.0 and calls and d.band_need is not None
     assert "fits the motors" in d.message and "the washout, not the device's size" in d.message
+
+
+def test_washout_auto_renders_without_a_washout_where_eq8_alone_stays_inside_the_limits(tmp_path):
+    """The design's first trial is eq. 8 with no washout: the flywheels (no range, wheels far below
+    their speed limit) keep it and render eq. 7 exactly after one simulation; the DGG along a
+    vigorous hand drifts into gimbal lock without one (the trial stops there) and the scan goes on."""
+    import json
+
+    from click.testing import CliRunner
+
+    from _motions import write_igen_csv
+    from igen_cli.commands.main import cli
+    from igen_cli.control.steering import Steering
+    from igen_cli.sim import washout
+    t, w = vigorous_hand(6.0, seed=3, rms_rad_s=0.7)
+    log = write_igen_csv(tmp_path / "hand.csv", t, w)
+    res = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(log), "--inertia-ratio", "1.5",
+                                   "--washout", "auto", "--out", str(tmp_path / "out"), "--json"])
+    s = json.loads(res.stdout)
+    assert res.exit_code == 0 and s["status"] == "ok", s.get("message")
+    wd = s["washout_design"]
+    assert wd["cutoffs_hz"] == {} and [c["stage"] for c in wd["candidates"]] == ["none"] and s["washout"] is None
+    assert s["verdict"]["band_0p5_5hz_error"] < 1e-6 and max(wd["final_utilisation"].values()) < 1.0
+    d = washout.design_for_motion(load_device("dgg"), _scenario(6.0, seed=1, rms=1.5).with_(rate_hz=200.0),
+                                  Steering())
+    assert d.candidates[0]["stage"] == "none" and d.candidates[0]["status"] == "singular"
+    assert not d.candidates[0]["feasible"] and len(d.candidates) > 1

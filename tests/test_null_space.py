@@ -139,7 +139,10 @@ def test_a_short_synthetic_hand_motion_renders_ok(device, tmp_path):
     assert res.exit_code == 0, (s["status"], s.get("message"), s.get("verdict"))
     assert s["status"] == "ok" and s["t_end_s"] == pytest.approx(t[-1], abs=0.01)
     assert s["verdict"]["band_0p5_5hz_error"] < 0.10
-    assert s["washout_design"]["feasible"] and s["washout_design"]["simulations"] >= 2
+    assert s["washout_design"]["feasible"] and s["washout_design"]["simulations"] >= 1
+    # no washout when eq. 8 alone stays inside the limits (the flywheels: no range, wheels far from
+    # their speed limit), else the scan
+    assert (s["washout_design"]["cutoffs_hz"] == {}) == (s["washout_design"]["candidates"][0]["feasible"])
 
 
 def test_matched_start_gives_the_rendered_bodys_momentum():
@@ -169,7 +172,8 @@ def test_matched_start_gives_the_rendered_bodys_momentum():
 
 
 def test_washout_auto_says_a_motion_too_large_for_the_device_after_one_simulation():
-    """The scan runs from the highest cutoff down: when even that one breaks a limit, no other is tried."""
+    """The scan runs from the highest cutoff down: when even that one breaks a limit, no other is tried
+    (after the no-washout trial, which drifts into gimbal lock here)."""
     from igen_cli.sim.washout import design_for_motion
     from igen_cli.sim.motion import SampledMotion
     from igen_cli.sim.scenario import Scenario
@@ -182,8 +186,9 @@ def test_washout_auto_says_a_motion_too_large_for_the_device_after_one_simulatio
     sc = Scenario().with_(motion=motion, duration_s=motion.duration, inertia_ratio=1.5, rate_hz=200)
     calls = []
     d = design_for_motion(dev, sc, Steering(), progress=lambda done, total: calls.append((done, total)))
-    assert not d.feasible and len(d.candidates) == 1 and "keeps every motor inside its limits" in d.message
-    assert calls[-1] == (1, 1)
+    assert not d.feasible and [c["stage"] for c in d.candidates] == ["none", "common"]
+    assert "keeps every motor inside its limits" in d.message
+    assert calls[-1] == (2, 2)
     # and why: what the motion's band alone asks of the motors (the full model, no washout)
     assert d.band_need is not None and d.band_need["windows"] >= 2
     assert ("asks beyond the motors" in d.message) == bool([s for s in d.band_need["shortfalls"]

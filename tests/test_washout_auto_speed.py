@@ -81,7 +81,7 @@ def test_per_motor_stages_stop_where_a_cutoff_no_longer_helps(monkeypatch):
     def score(r):
         return sum(abs(math.log(r.cut[m] / best[m])) for m in best)
 
-    d = design_for_motion(dev, _FakeScenario(), sim, score, dampings=(wd.BUTTERWORTH,))
+    d = design_for_motion(dev, _FakeScenario(), sim, score, dampings=(wd.BUTTERWORTH,), try_none=False)
     assert d.feasible and {m: round(f.cutoff_hz, 3) for m, f in d.washout.filters.items()} == best
     per_motor = [c for c in d.candidates if c["stage"] in ("wheels", "gimbals")]
     # wheel: 0.5 (start) -> 0.3 better -> 0.17 worse: stop down; up from 0.5: 0.8 worse. Gimbals:

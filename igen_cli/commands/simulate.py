@@ -77,7 +77,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             task = bar.add_task("design", total=1)
             design = design_for_motion(dev, scenario, steering,
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
-        washout = design.washout
+        washout = design.washout if design.washout.active else None    # none needed along this motion
         scenario = design.scenario(scenario)    # at rest, or the momentum-matched start if it rendered better
     designed = time.perf_counter()
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
@@ -203,7 +203,7 @@ def _print_summary(s, out_dir):
         checks.append(("washout/steering: max|tau_a - tau_des (eq. 7)| / max|tau_des|", r.get("torque_deviation")))
     wd = s.get("washout_design")
     if wd:
-        cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items())
+        cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items()) or "none needed (eq. 8 exactly)"
         checks.append((f"washout auto ({len(wd['candidates'])} candidates, {wd['compute_s']:.1f} s): cutoffs",
                        cut + ("" if wd["feasible"] else " (NOT feasible)")))
     if s.get("steering"):

@@ -283,7 +283,7 @@ class MotionDesign:
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
                       dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
-                      search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0) -> MotionDesign:
+                      search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0, try_none=True) -> MotionDesign:
     """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
     along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
     candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
@@ -292,6 +292,9 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
 
     The search, each stage starting from the best candidate so far:
 
+    0. no washout (``try_none``; ``simulate_fn`` gets an inactive :class:`Washout`): chosen, and
+       the search ends, when eq. 8 alone keeps every motor inside its limits along the whole motion
+       (it renders eq. 7 exactly: no washout can do better);
     1. a cutoff shared by every motor, from the highest of ``cutoffs_hz`` down, stopping at the
        first that breaks a limit (a lower cutoff lets every motor move more: the candidates below
        it break it too and are the slowest to simulate, near gimbal lock); none feasible: said
@@ -329,7 +332,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     gimbals = [m for m in motors if m not in device.tree.wheels]
     cutoffs = sorted(float(f) for f in cutoffs_hz)
     nf = len(cutoffs)
-    bound = {"common": nf, "damping": len(dampings) if gimbals and gimbal_order == 2 else 0,
+    bound = {"none": 1 if try_none else 0, "common": nf, "damping": len(dampings) if gimbals and gimbal_order == 2 else 0,
              "wheels": nf if wheels and gimbals else 0, "gimbals": nf * len(gimbals) if len(gimbals) > 1 else 0}
     candidates, cache = [], {}
 
@@ -361,6 +364,16 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         if c["feasible"] and (best is None or c["score"] < best[1]["score"]):
             best = (wo, c)
 
+    # 0. no washout at all: eq. 8 exactly, if it keeps every motor inside its limits along the whole
+    #    motion nothing renders better (the flywheels along every hand motion measured, the DGG along
+    #    one of six synthetic ones; a motion that drifts into a singular configuration stops there,
+    #    so the trial is cheap when it fails)
+    if try_none:
+        wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals"))
+        if c["feasible"]:
+            report()
+            return MotionDesign(wo, True, c["score"], candidates, "no washout needed: eq. 8 exactly keeps every "
+                                "motor inside its limits along this motion", time.perf_counter() - start, {})
     # 1. the common cutoff, from the top down
     for i, f in enumerate(reversed(cutoffs)):
         wo, c = evaluate(default_washout(device, scenario, f, gimbal_order, wheel_order, damping), "common",

@@ -34,7 +34,13 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
 
     def sim(dev, sc, washout):
         # the candidates are scored on the user's torque and the motors' excursions alone (no
-        # reference check: reference_samples=0); the chosen washout's own run checks it all
+        # reference check: reference_samples=0); the chosen washout's own run checks it all. The
+        # no-washout candidate runs the exact law (no robust inverse): it stops where it would need
+        # one, cheaply (a drift into gimbal lock with the robust inverse on crawls: 31 s of CPU for
+        # 30 s of the DGG), and where it completes the robust inverse is bit for bit the same law
+        # above its threshold (the final render, with steering, is judged again)
+        if not washout.active:
+            return simulate(dev, sc, reference_samples=0)
         return simulate(dev, sc, washout=washout, steering=steering, reference_samples=0)
 
     tol = device_tolerance(device)
