@@ -89,7 +89,8 @@ def test_washout_auto_explains_only_a_design_that_fails(monkeypatch):
 def test_washout_auto_renders_without_a_washout_where_eq8_alone_stays_inside_the_limits(tmp_path):
     """The design's first trial is eq. 8 with no washout: the flywheels (no range, wheels far below
     their speed limit) keep it and render eq. 7 exactly after one simulation; the DGG along a
-    vigorous hand drifts into gimbal lock without one (the trial stops there) and the scan goes on."""
+    vigorous hand leaves its limits without one (its gimbals past their speed, or into gimbal lock where
+    the exact law's trial stops) and the scan goes on."""
     import json
 
     from click.testing import CliRunner
@@ -109,5 +110,5 @@ def test_washout_auto_renders_without_a_washout_where_eq8_alone_stays_inside_the
     assert s["verdict"]["band_0p5_5hz_error"] < 1e-6 and max(wd["final_utilisation"].values()) < 1.0
     d = washout.design_for_motion(load_device("dgg"), _scenario(6.0, seed=1, rms=1.5).with_(rate_hz=200.0),
                                   Steering())
-    assert d.candidates[0]["stage"] == "none" and d.candidates[0]["status"] == "singular"
-    assert not d.candidates[0]["feasible"] and len(d.candidates) > 1
+    assert d.candidates[0]["stage"] == "none" and not d.candidates[0]["feasible"] and len(d.candidates) > 1
+    assert d.candidates[0]["status"] == "singular" or max(d.candidates[0]["utilisation"].values()) > 1.0
