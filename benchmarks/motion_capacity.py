@@ -1,4 +1,6 @@
-"""Capacity or control? What the full model needs along synthetic hand motions (issue 10, s5).
+"""Capacity or control? The exploratory study behind docs/real-motions.md "Capacity or control"
+(issue 10, s5); the figure igen reports is igen_cli.sim.precheck.band_capacity (2 s stretches from
+rest, the exact law, the tolerance spent on the band's low end), not these routes.
 
 For each device x motion (tests/_motions.py::vigorous_hand, 120 s, seeds 1-3; never the shared log):
 
@@ -8,12 +10,16 @@ For each device x motion (tests/_motions.py::vigorous_hand, 120 s, seeds 1-3; ne
   band-pass), momentum-matched start, no washout: what rendering the band exactly needs, the
   figure an ideal band-pass washout could not go below;
 * ``band90``: the same at 0.9 x I_a (the band rendered 10 % short, the tolerance spent as a uniform
-  scale-down);
+  scale-down); ``band@F`` / ``band90@F``: with a washout at F Hz on every motor (the prototype's exact
+  law runs away along the band at 500 rpm, with a 0.05-0.1 Hz washout too);
+* :func:`shaped`: the law along a causally high-passed motion, the user's torque at the real one
+  (the "band-pass before the law" structure);
 
 Each reports per motor the peak travel (and the travel after a 0.1 Hz zero-phase high-pass of q, the
 drift an ideal washout would remove), peak speed, peak torque, and the closest sigma_min/sigma_max.
 
     python benchmarks/motion_capacity.py [--devices dgg,prototype] [--seeds 1,2,3] [--duration 120]
+        [--routes raw,band,band90,band@0.1]
 """
 
 import argparse

@@ -112,3 +112,18 @@ def test_washout_auto_renders_without_a_washout_where_eq8_alone_stays_inside_the
                                   Steering())
     assert d.candidates[0]["stage"] == "none" and not d.candidates[0]["feasible"] and len(d.candidates) > 1
     assert d.candidates[0]["status"] == "singular" or max(d.candidates[0]["utilisation"].values()) > 1.0
+
+
+def test_the_need_leaves_out_what_lies_below_the_band():
+    """A slow hand rotation (0.1 Hz, 60 deg) is the washout's to remove: its band need is nil, while
+    the same law along the unfiltered motion turns the prototype's gimbals by tens of degrees."""
+    from igen_cli.sim.motion import AxisSine
+    dev = load_device("prototype")
+    sc = Scenario(name="slow", motion=AxisSine(axis=(1.0, 1.0, 1.0), amplitude_rad=math.radians(60.0),
+                                               frequency_hz=0.1), inertia_ratio=1.5, duration_s=6.0,
+                  wheel_speed_rpm=0.0)
+    need = precheck.band_capacity(dev, sc)
+    assert need["band_hz"][0] >= 0.5 and not need["shortfalls"]
+    assert max(e["travel_deg"] for m, e in need["motors"].items() if "travel_deg" in e) < 1.0
+    raw = simulate(dev, sc.with_(rate_hz=200.0), reference_samples=0)
+    assert np.degrees(np.abs(raw.q[:, :2]).max()) > 10.0

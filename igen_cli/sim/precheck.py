@@ -137,7 +137,7 @@ def precheck(device, scenario) -> dict:
 
 
 # --------------------------------------------------------------------------------------------------
-# band capacity (igen simulate --washout auto): can ANY washout render this motion within tolerance?
+# band need (igen simulate --washout auto, when the design fails): what the motion's band alone asks
 
 BAND_WINDOW_S = 2.0
 """The stretches the band's need is measured over (the verdict's own ``window_s``, so a stretch
@@ -157,9 +157,8 @@ def tolerated_low_edge(device, scenario, tolerance=0.1, rate_hz=200.0, band_hz=N
 
     Why the low end: a motor's travel weighs a frequency's content by ``1/f``, the torque error by
     ``f``, so of all the ways to spend the tolerance the low end of the band buys the most travel (a
-    uniform 0.9 x I_a scale-down, tried first, said the prototype's gimbal 2 needs 62 deg along the
-    shared phone log, which the washout design renders within 5 % inside its 60 deg). Only this split
-    uses the linear torque share; the need itself is the full model's (:func:`band_capacity`)."""
+    uniform 0.9 x I_a scale-down, tried first, spends it where travel is cheap). Only this split uses
+    the linear torque share; the need itself is the full model's (:func:`band_capacity`)."""
     from ..model import dynamics
     from .simulate import output_grid
     from .verdict import WASHOUT_BAND_HZ, band_content

@@ -54,18 +54,18 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
 
     design = _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
     if not design.feasible or design.score > 1.0:
-        explain_with_band_need(design, device, scenario, steering, tol)
+        explain_with_band_need(design, device, scenario, tol)
     return design
 
 
-def explain_with_band_need(design, device, scenario, steering, tolerance):
+def explain_with_band_need(design, device, scenario, tolerance):
     """A design that did not find a washout rendering within tolerance, explained by what the full
     model needs along the motion's in-band content alone (:func:`igen_cli.sim.precheck.band_capacity`,
-    no washout): ``design.band_need`` set, and ``design.message`` saying whether the motors' limits
-    are beyond that need (then the washout, not the device's size, is what fails: the DGG on vigorous
-    synthetic hand motions needs <= 69 rpm of its gimbals' 207 in band, where a 1.3 Hz washout
-    still let gimbal 1 spin to 2-4.6 x its limit near gimbal lock) or not (naming the motor, the
-    figure and its limit). Only travel and speed are judged (the limits the design keeps); a torque
+    eq. 8 exactly, no washout): ``design.band_need`` set, and ``design.message`` saying whether that
+    need fits the motors' limits (then the washout, not the device's size, is what fails: the DGG on
+    vigorous synthetic hand motions needs <= 50 rpm of its gimbals' 207 in band, where a 1.3 Hz
+    washout still let gimbal 1 spin to 2-4.6 x its limit near gimbal lock) or not (naming the motor,
+    the figure and its limit). Only travel and speed are judged (the limits the design keeps); a torque
     beyond a motor's catalogue peak is named as such. Not a verdict that no washout can do it: the
     prototype's exact law along the shared phone log's band takes gimbal 2 to 71 deg of its 60,
     and a washout renders that log within 5 % (module docs/real-motions.md, "Capacity or control")."""
