@@ -127,3 +127,21 @@ def test_the_need_leaves_out_what_lies_below_the_band():
     assert max(e["travel_deg"] for m, e in need["motors"].items() if "travel_deg" in e) < 1.0
     raw = simulate(dev, sc.with_(rate_hz=200.0), reference_samples=0)
     assert np.degrees(np.abs(raw.q[:, :2]).max()) > 10.0
+
+
+def test_a_band_beyond_a_spinning_devices_gimbals_is_tried_with_the_wheels_at_rest():
+    """The prototype's wheels at 500 rpm couple its gimbals gyroscopically: along a moderate hand's
+    band its exact law leaves gimbal 2's range; with the wheels at rest the same content fits, and
+    the explanation says so (a hint the user can act on: --wheel-rpm 0)."""
+    from igen_cli.control.washout_design import MotionDesign
+    from igen_cli.sim import washout
+    from igen_cli.sim.verdict import device_tolerance
+    dev = load_device("prototype")
+    sc = _scenario(8.0, seed=1)
+    d = MotionDesign(None, False, math.inf, [], "")
+    washout.explain_with_band_need(d, dev, sc, device_tolerance(dev))
+    assert precheck.limiting(d.band_need) and "asks beyond the motors" in d.message
+    rest = d.band_need["wheels_at_rest"]
+    assert not precheck.limiting(rest) and rest["motors"]["gimbal2"]["travel_deg"] < 60.0
+    assert "with the wheels at rest (--wheel-rpm 0) the same content fits the motors" in d.message
+    assert f"gimbal2 at most {rest['motors']['gimbal2']['travel_deg']:.0f} of 60 deg" in d.message

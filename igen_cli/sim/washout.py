@@ -65,7 +65,9 @@ def explain_with_band_need(design, device, scenario, tolerance):
     need fits the motors' limits (then the washout, not the device's size, is what fails: the DGG on
     vigorous synthetic hand motions needs <= 50 rpm of its gimbals' 207 in band, where a 1.3 Hz
     washout still let gimbal 1 spin to 2-4.6 x its limit near gimbal lock) or not (naming the motor,
-    the figure and its limit). Only travel and speed are judged (the limits the design keeps); a torque
+    the figure and its limit, and, when the wheels spin, whether the same content fits with them at
+    rest: ``band_need['wheels_at_rest']``; the prototype at 500 rpm is beyond its gimbals in band on
+    every synthetic hand motion measured, at 0 rpm its moderate ones fit). Only travel and speed are judged (the limits the design keeps); a torque
     beyond a motor's catalogue peak is named as such. Not a verdict that no washout can do it: the
     prototype's exact law along the shared phone log's band takes gimbal 2 to 71 deg of its 60,
     and a washout renders that log within 5 % (module docs/real-motions.md, "Capacity or control")."""
@@ -77,6 +79,16 @@ def explain_with_band_need(design, device, scenario, tolerance):
     if short:
         said = ("the motion's in-band content alone, rendered exactly (full model, no washout), asks beyond the "
                 "motors: " + "; ".join(describe_shortfall(s, band) for s in short))
+        spinning = device.tree.wheels and any(abs(v) > 0 for m, v in zip(
+            device.tree.motors, scenario.initial_state(device.tree)[1]) if m in device.tree.wheels)
+        if spinning:    # the wheels' momentum couples the gimbals gyroscopically: the same band at rest
+            rest = band_capacity(device, scenario.with_(wheel_speed_rpm=0.0, initial_rates_rad_s={}), tolerance)
+            need["wheels_at_rest"] = rest
+            if not limiting(rest):
+                g = [(m, e["travel_deg"], e["range_deg"]) for m, e in rest["motors"].items()
+                     if e.get("range_deg") is not None]
+                said += ("; with the wheels at rest (--wheel-rpm 0) the same content fits the motors"
+                         + (": " + ", ".join(f"{m} at most {tr:.0f} of {r:.0f} deg" for m, tr, r in g) if g else ""))
     else:
         worst = max(((m, e.get("travel_deg"), e["speed_rpm"], e["speed_limit_rpm"], e.get("range_deg"))
                      for m, e in need["motors"].items() if m not in device.tree.wheels),
