@@ -134,3 +134,176 @@ def precheck(device, scenario) -> dict:
                                            "range_margin") if k in v} for m, v in res.motors.items()}
     return {"checked": True, "ok": ok, "shortfalls": short, "status": res.status, "message": msg,
             "motors": margins}
+
+
+# --------------------------------------------------------------------------------------------------
+# band need (igen simulate --washout auto, when the design fails): what the motion's band alone asks
+
+BAND_WINDOW_S = 2.0
+"""The stretches the band's need is measured over (the verdict's own ``window_s``, so a stretch
+the motors cannot render is one the worst-window check judges)."""
+BAND_LEAD_S = 1.0
+"""Each stretch is rendered from rest at home, its band content faded in over this lead-in (the
+smoothstep of :class:`FadedMotion`): a start mid-motion excites the wheels' gyroscopic (nutation)
+modes, which a device rendering continuously is not riding (DGG, 2 s stretches started at the
+momentum-matched rate: gimbal 1 rang to 90 rpm in 20 ms, 25 rpm along the whole run)."""
+
+
+def tolerated_low_edge(device, scenario, tolerance=0.1, rate_hz=200.0, band_hz=None, steps=40):
+    """The highest lower band edge ``f_lo`` (Hz) such that leaving the motion's ``[0.5, f_lo]`` content
+    to the locked device (the motors not moving for it) costs at most ``tolerance`` of the band's
+    torque: ``rms((I_a - M11) BP_[0.5, f_lo](Omega_dot)) <= tolerance rms(I_a BP_[0.5, 5](Omega_dot))``
+    (``M11`` at the initial angles; eq. 7's ``Omega x I_a Omega`` left out of this accounting).
+
+    Why the low end: a motor's travel weighs a frequency's content by ``1/f``, the torque error by
+    ``f``, so of all the ways to spend the tolerance the low end of the band buys the most travel (a
+    uniform 0.9 x I_a scale-down, tried first, spends it where travel is cheap). Only this split uses
+    the linear torque share; the need itself is the full model's (:func:`band_capacity`)."""
+    from ..model import dynamics
+    from .simulate import output_grid
+    from .verdict import WASHOUT_BAND_HZ, band_content
+    lo, hi = band_hz or WASHOUT_BAND_HZ
+    t = output_grid(scenario.duration_s, rate_hz)
+    dw = np.asarray(scenario.motion(t)[1], float)
+    M11 = dynamics.mass_matrix(device.tree, scenario.initial_state(device.tree)[0])[:3, :3]
+    Ia = np.asarray(scenario.inertia(device), float)
+    band = band_content(dw, rate_hz, (lo, hi))
+    if band is None:
+        return lo
+    ref = float(np.sqrt(np.mean(np.square(band @ Ia.T))))
+    share = Ia - M11
+    best = lo
+    for f in np.geomspace(lo, hi, steps)[1:]:
+        cut = band_content(dw, rate_hz, (lo, float(f)))
+        if cut is None or float(np.sqrt(np.mean(np.square(cut @ share.T)))) > tolerance * ref:
+            break
+        best = float(f)
+    return best
+
+
+def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_hz=None,
+                  rate_hz=200.0, rtol=1e-4, atol=1e-6, simulate_fn=None, progress=None) -> dict:
+    """What the motors need to render ``I_a`` along the motion's in-band content alone, by the full
+    nonlinear law (eq. 8 exactly, the wheels' gyroscopic coupling included; no robust inverse: a
+    stretch that reaches a singular configuration stops there and is reported as such), with NO
+    washout: what the washout must leave to them.
+
+    The content is ``[f_lo, 5] Hz`` (the verdict's zero-phase filter,
+    :func:`igen_cli.sim.verdict.band_content`), ``f_lo`` = ``low_hz`` or
+    :func:`tolerated_low_edge`: the in-band tolerance (``tolerance['in_band_error']``, 10 %) spent on
+    the band's low end, where it buys the most travel. A need beyond a gimbal's range or a motor's
+    speed there is a **capacity** verdict: no washout renders the motion within tolerance (a
+    prediction from the full model, checked against the design on 12 synthetic motions, docs/real-
+    motions.md; what it cannot say: a need inside every limit does not promise that a washout
+    renders within tolerance, the washout's own cost and the motion below the band count too).
+    A torque beyond a motor's catalogue peak is reported too (the simulation's motors are ideal:
+    it does not change the run's status).
+
+    Why stretches: eq. 8 from a given start has exactly one motor trajectory that renders a torque
+    (``M12`` has full row rank; the prototype's only redundancy, the coaxial halves'
+    counter-rotation, moves no gimbal), but along minutes of motion the exact law also drifts
+    (nonlinear rectification): drift is what a washout removes at no in-band cost, so it is not
+    capacity. Each :data:`BAND_WINDOW_S` stretch (half overlapping) is rendered from rest at home,
+    its content faded in over the :data:`BAND_LEAD_S` before it; the need is the worst stretch's
+    peak gimbal travel, joint speed and torque, and its closest approach to a singular ``M12``. A
+    stretch where the exact law reaches a singular configuration is counted (a shortfall of kind
+    ``singular``, ``need`` = how many stretches of ``limit``), not measured: its rates run away
+    into the stop.
+
+    Returns ``{"band_hz", "window_s", "windows", "shortfalls": [{motor, kind, need, limit, unit,
+    t_s}] (kind travel, speed, torque, or singular with motor None), "motors": {m: {travel_deg, range_deg, speed_rpm, speed_limit_rpm, torque_Nm,
+    torque_limit_Nm}}, "min_measure", "min_measure_t_s", "compute_s"}``."""
+    import dataclasses
+    import time
+
+    from ..control.washout_design import limits
+    from .motion import SampledMotion
+    from .verdict import WASHOUT_BAND_HZ, band_content
+    if simulate_fn is None:
+        from .simulate import simulate as simulate_fn
+    start = time.perf_counter()
+    tol = (tolerance or {}).get("in_band_error", 0.1)
+    f_lo = tolerated_low_edge(device, scenario, tol, rate_hz) if low_hz is None else float(low_hz)
+    band = (f_lo, WASHOUT_BAND_HZ[1])
+    tree = device.tree
+    lim = limits(device)
+    from .simulate import output_grid
+    t = output_grid(scenario.duration_s, rate_hz)
+    wb = band_content(np.asarray(scenario.motion(t)[0], float), rate_hz, band)
+    if wb is None:
+        wb = np.zeros((t.size, 3))
+    n_win = max(1, int(round(window_s * rate_hz)))
+    starts = list(range(0, max(t.size - n_win, 0) + 1, n_win))
+    base = dataclasses.replace(scenario.with_(rate_hz=rate_hz, rtol=rtol, atol=atol), initial_rates_rad_s={})
+    q0, _ = base.initial_state(tree)
+    motors = tree.motors
+    worst = {m: {"travel": (0.0, 0.0), "speed": (0.0, 0.0), "torque": (0.0, 0.0)} for m in motors}
+    mu_min, mu_t, stopped = math.inf, 0.0, []
+    n_lead = max(1, int(round(BAND_LEAD_S * rate_hz)))
+    u = np.arange(n_lead) / n_lead
+    fade = np.concatenate([u * u * (3 - 2 * u), np.ones(t.size)])     # smoothstep from rest (FadedMotion's)
+    for i, s in enumerate(starts):
+        seg = slice(max(0, s - n_lead), min(s + n_win + 1, t.size))
+        tw = t[seg] - t[seg.start]
+        if tw.size < 8:
+            continue
+        motion = SampledMotion(tw, wb[seg] * fade[:tw.size, None], source="band")
+        r = simulate_fn(device, base.with_(motion=motion, duration_s=float(tw[-1])), reference_samples=0)
+        if progress:
+            progress(i + 1, len(starts))
+        j = int(np.argmin(r.measure))
+        if r.measure[j] < mu_min:
+            mu_min, mu_t = float(r.measure[j]), float(t[seg.start] + r.t[j])
+        if not r.success:               # the exact law cannot go on (no steering): singular
+            mu_min, mu_t = 0.0, float(t[seg.start] + r.t[-1])
+            stopped.append((r.status, float(t[seg.start] + r.t[-1])))
+            continue                    # its rates run away into the stop: not a need
+        for k, m in enumerate(motors):
+            for kind, x in (("travel", np.abs(r.q[:, k] - q0[k])), ("speed", np.abs(r.dq[:, k])),
+                            ("torque", np.abs(r.tau_m[:, k]))):
+                j = int(np.argmax(x))
+                if x[j] > worst[m][kind][0]:
+                    worst[m][kind] = (float(x[j]), float(t[seg.start] + r.t[j]))
+    out_m, short = {}, []
+    for m in motors:
+        rng, vmax = lim[m]
+        act = device.actuators.get(m)
+        tmax = act.peak_torque_Nm if act is not None else None
+        w = worst[m]
+        entry = {"speed_rpm": w["speed"][0] * 30 / math.pi, "speed_limit_rpm": vmax * 30 / math.pi,
+                 "torque_Nm": w["torque"][0], "torque_limit_Nm": tmax}
+        checks = [("speed", w["speed"], vmax, 30 / math.pi, "rpm"), ("torque", w["torque"], tmax, 1.0, "N m")]
+        if m not in tree.wheels:
+            entry.update(travel_deg=math.degrees(w["travel"][0]), range_deg=None if rng is None else math.degrees(rng))
+            checks.insert(0, ("travel", w["travel"], rng, 180 / math.pi, "deg"))
+        out_m[m] = entry
+        for kind, (need, at), limit, unit_scale, unit in checks:
+            if limit is not None and need > limit:
+                short.append({"motor": m, "kind": kind, "need": need * unit_scale, "limit": limit * unit_scale,
+                              "unit": unit, "t_s": at})
+    if stopped:
+        short.insert(0, {"motor": None, "kind": "singular" if stopped[0][0] == "singular" else stopped[0][0],
+                         "need": len(stopped), "limit": len(starts), "unit": "stretches", "t_s": stopped[0][1]})
+    return {"band_hz": [float(band[0]), float(band[1])], "window_s": float(window_s), "windows": len(starts),
+            "shortfalls": short, "motors": out_m, "min_measure": mu_min, "min_measure_t_s": mu_t,
+            "compute_s": time.perf_counter() - start}
+
+
+def limiting(capacity) -> list:
+    """The shortfalls of :func:`band_capacity` that make a washout's run infeasible (gimbal travel
+    and joint speed: the limits ``--washout auto`` keeps; torque is reported, not judged)."""
+    return [s for s in capacity["shortfalls"] if s["kind"] != "torque"]
+
+
+def describe_shortfall(s, band_hz) -> str:
+    """One line: ``gimbal2 needs 84 deg of travel in the 0.62-5 Hz band (at t = 12.0 s); range 60 deg``."""
+    if s["motor"] is None:
+        what = "reaches a singular configuration" if s["kind"] == "singular" else f"stops ({s['kind']})"
+        return (f"the exact law {what} in {s['need']} of the {s['limit']} stretches of the "
+                f"{band_hz[0]:.2g}-{band_hz[1]:g} Hz band (first at t = {s['t_s']:.1f} s; the peaks are those "
+                f"of the others)")
+    what = {"travel": ("of travel", "range"), "speed": ("of speed", "limit"),
+            "torque": ("of torque", "peak torque")}[s["kind"]]
+    fmt = (lambda v: f"{v:.3g}") if s["unit"] == "N m" else (lambda v: f"{v:.0f}")
+    return (f"{s['motor']} needs {fmt(s['need'])} {s['unit']} {what[0]} in the {band_hz[0]:.2g}-{band_hz[1]:g} Hz "
+            f"band (at t = {s['t_s']:.1f} s); {what[1]} {fmt(s['limit'])} {s['unit']}")

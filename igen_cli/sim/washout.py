@@ -34,7 +34,13 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
 
     def sim(dev, sc, washout):
         # the candidates are scored on the user's torque and the motors' excursions alone (no
-        # reference check: reference_samples=0); the chosen washout's own run checks it all
+        # reference check: reference_samples=0); the chosen washout's own run checks it all. The
+        # no-washout candidate runs the exact law (no robust inverse): it stops where it would need
+        # one, cheaply (a drift into gimbal lock with the robust inverse on crawls: 31 s of CPU for
+        # 30 s of the DGG), and where it completes the robust inverse is bit for bit the same law
+        # above its threshold (the final render, with steering, is judged again)
+        if not washout.active:
+            return simulate(dev, sc, reference_samples=0)
         return simulate(dev, sc, washout=washout, steering=steering, reference_samples=0)
 
     tol = device_tolerance(device)
@@ -46,4 +52,53 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
         return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
                    v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
 
-    return _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
+    design = _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
+    if not design.feasible or design.score > 1.0:
+        explain_with_band_need(design, device, scenario, tol)
+    return design
+
+
+def explain_with_band_need(design, device, scenario, tolerance):
+    """A design that did not find a washout rendering within tolerance, explained by what the full
+    model needs along the motion's in-band content alone (:func:`igen_cli.sim.precheck.band_capacity`,
+    eq. 8 exactly, no washout): ``design.band_need`` set, and ``design.message`` saying whether that
+    need fits the motors' limits (then the washout, not the device's size, is what fails: the DGG on
+    vigorous synthetic hand motions needs <= 50 rpm of its gimbals' 207 in band, where a 1.3 Hz
+    washout still let gimbal 1 spin to 2-4.6 x its limit near gimbal lock) or not (naming the motor,
+    the figure and its limit, and, when the wheels spin, whether the same content fits with them at
+    rest: ``band_need['wheels_at_rest']``; the prototype at 500 rpm is beyond its gimbals in band on
+    every synthetic hand motion measured, at 0 rpm its moderate ones fit). Only travel and speed are judged (the limits the design keeps); a torque
+    beyond a motor's catalogue peak is named as such. Not a verdict that no washout can do it: the
+    prototype's exact law along the shared phone log's band takes gimbal 2 to 71 deg of its 60,
+    and a washout renders that log within 5 % (module docs/real-motions.md, "Capacity or control")."""
+    from .precheck import band_capacity, describe_shortfall, limiting
+    need = band_capacity(device, scenario, tolerance)
+    design.band_need = need
+    short = limiting(need)
+    band = need["band_hz"]
+    if short:
+        said = ("the motion's in-band content alone, rendered exactly (full model, no washout), asks beyond the "
+                "motors: " + "; ".join(describe_shortfall(s, band) for s in short))
+        spinning = device.tree.wheels and any(abs(v) > 0 for m, v in zip(
+            device.tree.motors, scenario.initial_state(device.tree)[1]) if m in device.tree.wheels)
+        if spinning:    # the wheels' momentum couples the gimbals gyroscopically: the same band at rest
+            rest = band_capacity(device, scenario.with_(wheel_speed_rpm=0.0, initial_rates_rad_s={}), tolerance)
+            need["wheels_at_rest"] = rest
+            if not limiting(rest):
+                g = [(m, e["travel_deg"], e["range_deg"]) for m, e in rest["motors"].items()
+                     if e.get("range_deg") is not None]
+                said += ("; with the wheels at rest (--wheel-rpm 0) the same content fits the motors"
+                         + (": " + ", ".join(f"{m} at most {tr:.0f} of {r:.0f} deg" for m, tr, r in g) if g else ""))
+    else:
+        worst = max(((m, e.get("travel_deg"), e["speed_rpm"], e["speed_limit_rpm"], e.get("range_deg"))
+                     for m, e in need["motors"].items() if m not in device.tree.wheels),
+                    key=lambda x: x[2] / x[3], default=None)
+        said = (f"the motion's {band[0]:.2g}-{band[1]:g} Hz content alone fits the motors (full model, no washout: "
+                + (f"{worst[0]} at most {worst[2]:.0f} of {worst[3]:.0f} rpm" if worst else "every motor inside")
+                + f", closest sigma ratio {need['min_measure']:.2g}): the washout, not the device's size, is what "
+                  "fails to render it (the motion below the band drives the gimbals)")
+    torque = [s for s in need["shortfalls"] if s["kind"] == "torque"]
+    if torque:
+        said += "; beyond the catalogue peak torque: " + "; ".join(describe_shortfall(s, band) for s in torque)
+    design.message = (design.message + "; " if design.message else "") + said
+    return design
