@@ -28,6 +28,7 @@ from ..serialize import write_csv, write_json
 from ..sim.motion import AxisSine
 from .backends import bench_config, make_backends
 from .controller import BenchController
+from .ctrlstep import CompiledStep
 from .log import BenchLog, read_log
 from .trajectory import SineTrajectory
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
@@ -95,22 +96,49 @@ class RunResult:
         return self.status == "ok"
 
 
-class _WithTruth:
-    """The controller, with the simulated plant's truth appended to each log row
-    (:data:`TRUTH_COLUMNS`): the verdict judges the torque the hand really felt, so a loop closed on
-    the simulated F/T cannot flatter itself. Everything else is the controller's."""
+COMPILED_STEP = True
+"""The loop's controller tick: one compiled call (:class:`~igen_cli.bench.ctrlstep.CompiledStep`);
+False runs :meth:`BenchController.update`, the reference it is tested against, instead."""
 
-    def __init__(self, ctrl, sim):
-        self.ctrl, self.plant = ctrl, sim.plant
-        self.columns = ctrl.columns + [c for c, _ in TRUTH_COLUMNS]
-        self.units = {**ctrl.units, **dict(TRUTH_COLUMNS)}
+
+class _Looped:
+    """The controller as the loop calls it: its tick as one compiled call
+    (:class:`~igen_cli.bench.ctrlstep.CompiledStep`, the same tick as ``BenchController.update``),
+    and on the simulated bench the plant's truth appended to each row (:data:`TRUTH_COLUMNS`): the
+    verdict judges the torque the hand really felt, so a loop closed on the simulated F/T cannot
+    flatter itself. ``ctrl`` is the :class:`BenchController` (whose state the compiled
+    virtual-clock loop packs); everything else is the controller's. The row is a reused buffer
+    (the loop's log and callbacks copy what they keep)."""
+
+    def __init__(self, ctrl, sim=None, compiled=None):
+        self.ctrl = ctrl
+        self.plant = sim.plant if sim is not None else None
+        truth = TRUTH_COLUMNS if sim is not None else []
+        self.columns = ctrl.columns + [c for c, _ in truth]
+        self.units = {**ctrl.units, **dict(truth)}
+        self._w = len(ctrl.columns)
+        compiled = COMPILED_STEP if compiled is None else compiled
+        self._step = CompiledStep(ctrl, len(self.columns)) if compiled else None
+        self._row = np.zeros(len(self.columns))
 
     def start(self, state):
         self.ctrl.start(state)
 
     def update(self, t, imu, state, ft):
-        cmd, row = self.ctrl.update(t, imu, state, ft)
-        return cmd, np.concatenate([row, self.plant.tau_hand, self.plant.omega])
+        if self._step is None:
+            cmd, row = self.ctrl.update(t, imu, state, ft)
+            if self.plant is None:
+                return cmd, row
+            self._row[:self._w] = row
+        else:
+            cmd, _ = self._step.update(t, imu, state, ft)
+            if self.plant is None:
+                return cmd, self._step.buffer
+            self._row = self._step.buffer
+        w, row, plant = self._w, self._row, self.plant
+        row[w:w + 3] = plant.tau_hand
+        row[w + 3:w + 6] = plant.omega
+        return cmd, row
 
     def __getattr__(self, name):
         return getattr(self.ctrl, name)
@@ -220,7 +248,7 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     inertia_a = scenario.inertia(device)
     ctrl = BenchController(device, inertia_a, cfg, wheel_speed_rad_s=wheel_rad_s, mode=mode,
                            trajectory=trajectory, singularity_threshold=scenario.singularity_threshold)
-    looped = ctrl if sim is None else _WithTruth(ctrl, sim)
+    looped = _Looped(ctrl, sim)
     columns = looped.columns + [c for c, _ in TIMING_COLUMNS]
     units = {**looped.units, **dict(TIMING_COLUMNS)}
     log = BenchLog(out_dir / "log", columns, units, chunk_samples=max(1, int(rate / 10)),
