@@ -61,7 +61,7 @@ from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, He
 from ..sim.imperfections import Imperfections
 from .imu_protocol import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
 from ..sim.precheck import FADE_IN_S  # the hand's fade-in: the pre-check integrates the same motion
-from .plant import Plant
+from .plant import Plant, _rk4
 
 GYRO_NOISE_DENSITY = 0.005          # deg/s/sqrt(Hz), MPU6050 datasheet
 GYRO_BIAS_SIGMA_DEG_S = 1.0
@@ -75,6 +75,7 @@ NORMAL_BLOCK = 4096                 # standard normals drawn at a time
 FAULT_KINDS = tuple(f.kind for f in FAULTS)
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
+_JIT_NO_NRT = dict(_JIT, _nrt=False)
 _DEG = rad_to_deg(1.0)              # np.degrees / np.radians factors (config/units.py)
 _RAD = deg_to_rad(1.0)
 
@@ -128,6 +129,43 @@ def _ft_counts(tau_hand, z, c_torque, c_force, torque, force):
         force[a] = np.rint((c_force * z[3 + a]) / c_force) * c_force
 
 
+SYNC_STEPS = 16
+"""Plant steps at most per :func:`_sync_steps` call (its gyro-sample buffers' length)."""
+
+
+@njit(**_JIT_NO_NRT)
+def _sync_steps(ti, tf, refl, buf, y, tau_m, wblock, i0, max_steps, t, pt, target, h, K, D, tau_hand, work,
+                gyro_lp, alpha, imu_next, imu_dt, R, use_R, bias, normals, nk, sigma, lsb, delay, lp_tmp,
+                out_t, out_g):
+    """``SimBench.sync``'s steps in one call: up to ``max_steps`` plant RK4 steps while ``t + h <=
+    target`` (``wblock[2 i : 2 i + 3]`` the hand's Omega_ref of the ``i``-th, ``i`` from ``i0``),
+    the DLPF after each, a gyro reading (``R`` applied when ``use_R``, the normals from ``nk``) into
+    ``out_t`` (delivery time) / ``out_g`` whenever the sample time ``imu_next`` is reached. Returns
+    ``(steps, t, plant t, imu_next, samples, nk)``. The same kernels, in the same order, as the
+    compiled bench loop's ``fastloop._sync``."""
+    steps = 0
+    m = 0
+    while steps < max_steps and t + h <= target:
+        i = 2 * (i0 + steps)
+        _rk4(ti, tf, refl, buf, y, tau_m, wblock[i:i + 3], K, D, h, tau_hand, work)
+        pt += h
+        t += h
+        steps += 1
+        _dlpf(y, gyro_lp, alpha)
+        if t >= imu_next - 1e-12:
+            if use_R:
+                for a in range(3):
+                    lp_tmp[a] = R[a, 0] * gyro_lp[0] + R[a, 1] * gyro_lp[1] + R[a, 2] * gyro_lp[2]
+                _gyro_counts(lp_tmp, bias, normals[nk:nk + 3], sigma, lsb, out_g[m])
+            else:
+                _gyro_counts(gyro_lp, bias, normals[nk:nk + 3], sigma, lsb, out_g[m])
+            nk += 3
+            out_t[m] = t + delay
+            m += 1
+            imu_next += imu_dt
+    return steps, t, pt, imu_next, m, nk
+
+
 def _warmup(n):
     """Call every kernel of this module once on scratch data: numba loads each from its cache on its
     first call (tens of ms), which must not happen in the loop's first ticks."""
@@ -148,6 +186,14 @@ class _Normals:
         self.rng = rng
         self.z = rng.standard_normal(NORMAL_BLOCK)
         self.k = 0
+
+    def reserve(self, m):
+        """``(z, k)``: at least ``m`` normals from ``z[k]`` on (drawn as :meth:`take` would: the
+        same sequence); the caller advances :attr:`k` by what it used."""
+        if self.k + m > self.z.size:
+            self.z = np.concatenate([self.z[self.k:], self.rng.standard_normal(NORMAL_BLOCK)])
+            self.k = 0
+        return self.z, self.k
 
     def take(self, m):
         k = self.k
@@ -220,7 +266,24 @@ class SimBench:
         self._wblock = np.zeros((2 * WREF_BLOCK + 1, 3))
         self._wblock_k0 = None              # first step of the block of Omega_ref
         self._backends = {"imu": SimImu(self), "motors": SimMotors(self), "ft": SimFt(self)}
+        # _sync_steps's constants and buffers
+        self._imu_dt = 1.0 / self.imu_rate
+        self._eye = np.eye(3)
+        self._R = None if self._R_imu is None else np.ascontiguousarray(self._R_imu, dtype=float)
+        self._lp_tmp = np.zeros(3)
+        self._out_t = np.zeros(SYNC_STEPS)
+        self._out_g = np.zeros((SYNC_STEPS, 3))
         _warmup(n)
+        self._warm_sync()
+
+    def _warm_sync(self):
+        """Load :func:`_sync_steps` from numba's cache now (one step on copies: the state is untouched)."""
+        p = self.plant
+        ti, tf, refl = p._kargs
+        _sync_steps(ti, tf, refl, p._buf.copy(), p.y.copy(), np.zeros(self.n), np.zeros((3, 3)), 0, 1, 0.0, 0.0,
+                    1.0, 1e-3, p.K, p.D, np.zeros(3), np.zeros_like(p.work), np.zeros(3), 0.5, 0.0, 1e-3,
+                    self._eye, False, np.zeros(3), np.zeros(3), 0, 1.0, 131.0, 0.0, np.zeros(3),
+                    np.zeros(SYNC_STEPS), np.zeros((SYNC_STEPS, 3)))
 
 
     # ------------------------------------------------------------------ plant
@@ -264,25 +327,35 @@ class SimBench:
         self.drive_current, self.tau_m = out
 
     def sync(self):
-        """Integrate the plant up to the clock, sampling the gyro on the way."""
+        """Integrate the plant up to the clock, sampling the gyro on the way: the steps in compiled
+        calls (:func:`_sync_steps`, up to the end of the current block of Omega_ref; one step a
+        call with joint friction, whose torque is numpy arithmetic on the speeds of that step)."""
         target = self.clock.now() + 1e-12
-        plant, h = self.plant, self.h
+        h = self.h
+        if self.t + h > target:
+            return
+        plant = self.plant
+        ti, tf, refl = plant._kargs
+        R = self._R_imu
         while self.t + h <= target:
-            tau = self.tau_m - self.imperfect.friction(plant.q_dot) if self._friction else self.tau_m
-            plant.step(tau, self._wrefs(self._steps), h)
-            self._steps += 1
-            self.t += h
-            _dlpf(plant.y, self.gyro_lp, self.dlpf_alpha)
-            if self.t >= self._imu_next - 1e-12:
-                self._sample_gyro()
-                self._imu_next += 1.0 / self.imu_rate
-
-    def _sample_gyro(self):
-        gyro = np.empty(3)
-        lp = self.gyro_lp if self._R_imu is None else self._R_imu @ self.gyro_lp
-        _gyro_counts(lp, self.gyro_bias, self.normals.take(3), self.gyro_sigma, self.lsb, gyro)
-        self._imu_seq += 1
-        self._imu_queue.append((self._imu_seq, self.t + self.delay, gyro))
+            k = self._steps
+            self._wrefs(k)
+            left = min(SYNC_STEPS, self._wblock_k0 + WREF_BLOCK - k)
+            if self._friction:
+                left = 1
+                tau = np.ascontiguousarray(self.tau_m - self.imperfect.friction(plant.q_dot))
+            else:
+                tau = self.tau_m
+            z, nk = self.normals.reserve(3 * left)
+            steps, self.t, plant.t, self._imu_next, m, self.normals.k = _sync_steps(
+                ti, tf, refl, plant._buf, plant.y, tau, self._wblock, k - self._wblock_k0, left, self.t,
+                plant.t, target, h, plant.K, plant.D, plant.tau_hand, plant.work, self.gyro_lp, self.dlpf_alpha,
+                self._imu_next, self._imu_dt, self._R if R is not None else self._eye, R is not None,
+                self.gyro_bias, z, nk, self.gyro_sigma, self.lsb, self.delay, self._lp_tmp, self._out_t, self._out_g)
+            self._steps = k + steps
+            for j in range(m):
+                self._imu_seq += 1
+                self._imu_queue.append((self._imu_seq, float(self._out_t[j]), self._out_g[j].copy()))
 
     def stall(self):
         """Injected overrun: the tick takes 1.5 periods."""
