@@ -395,26 +395,32 @@ class SimImu(_SimPart, ImuBackend):
 
     def read(self):
         b = self.b
-        if b.fault_active("user-abort"):
-            raise KeyboardInterrupt
-        if b.fault_active("overrun-storm"):
-            b.stall()
+        faulty = bool(b.faults)             # no injected fault: none of the checks (the real-time tick)
+        if faulty:
+            if b.fault_active("user-abort"):
+                raise KeyboardInterrupt
+            if b.fault_active("overrun-storm"):
+                b.stall()
         b.sync()
+        queue = b._imu_queue
+        if not queue:
+            return None
         now = b.clock.now()
         out = None
-        while b._imu_queue and b._imu_queue[0][1] <= now + 1e-12:
-            seq, t, gyro = b._imu_queue.popleft()
-            if b.fault_active("imu-crc-error"):
+        while queue and queue[0][1] <= now + 1e-12:
+            seq, t, gyro = queue.popleft()
+            if faulty and b.fault_active("imu-crc-error"):
                 self._bad += 1          # a frame that fails its CRC is dropped by the parser
                 if self._bad >= b.cfg["imu"]["crc_storm_frames"]:
                     raise ImuCrcError(f"IMU: {self._bad} frames in a row failed their CRC")
                 continue
             self._bad = 0
-            if b.fault_active("imu-timeout"):
-                continue
-            if b.fault_active("imu-sequence-gap"):
-                b._imu_seq += 10
-                b.faults.pop("imu-sequence-gap")
+            if faulty:
+                if b.fault_active("imu-timeout"):
+                    continue
+                if b.fault_active("imu-sequence-gap"):
+                    b._imu_seq += 10
+                    b.faults.pop("imu-sequence-gap")
             out = ImuSample(seq=seq, t=t, gyro_rad_s=gyro)
         return out
 
@@ -434,12 +440,13 @@ class SimMotors(_SimPart, MotorBackend):
 
     def read(self):
         b = self.b
-        if b.fault_active("heartbeat-lost"):
+        faulty = bool(b.faults)
+        if faulty and b.fault_active("heartbeat-lost"):
             raise HeartbeatLost("drive 1 (node 1): heartbeat not received within its consumer time")
         b.sync()
         pos = np.empty(b.n)
         _encoders(b.plant.y, b.n, b.enc_res, pos)
-        if b.fault_active("limit-hit"):
+        if faulty and b.fault_active("limit-hit"):
             k = int(np.argmax(np.isfinite(b.range))) if np.isfinite(b.range).any() else 0
             pos[k] = (b.range[k] if np.isfinite(b.range[k]) else 2 * np.pi) + 0.05
         t = b.t
@@ -450,7 +457,7 @@ class SimMotors(_SimPart, MotorBackend):
         elif self._prev is None:
             self._vel = b.plant.q_dot.copy()
         self._prev = (t, pos)
-        faults = ("drive 1: over-current (injected)",) if b.fault_active("drive-fault") else ()
+        faults = ("drive 1: over-current (injected)",) if faulty and b.fault_active("drive-fault") else ()
         return MotorState(t=t, position_rad=pos, velocity_rad_s=self._vel.copy(), current_A=b.drive_current.copy(),
                           faults=faults)
 
@@ -480,9 +487,9 @@ class SimFt(_SimPart, ForceTorqueBackend):
     def read(self):
         b = self.b
         b.sync()
-        if b.fault_active("ft-timeout"):
+        if b.faults and b.fault_active("ft-timeout"):
             return None
-        if b.fault_active("ft-status"):
+        if b.faults and b.fault_active("ft-status"):
             raise FtStatusError("F/T sensor: status 0x00020000, a gauge saturated (injected)")
         self._seq += 1
         torque, force = np.empty(3), np.empty(3)
