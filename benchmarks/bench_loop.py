@@ -13,7 +13,13 @@ overruns, and stall events (ticks that started more than 1 ms late), with the lo
 and after. Targets (issue 14): compute p99 <= 150 us, 0 overruns in 60 s on an idle machine. The
 overruns the bare loop shows too are the machine's (a descheduled vCPU), not the loop's. Compute
 per tick includes the simulated bench (plant RK4 and sensor models), which a hardware run does not
-pay. Not a test: figures only.
+pay: the ``controller`` line splits it into the controller's ``update`` (what a hardware run pays,
+besides its backends' I/O) and the rest (the simulated backends' reads and write, the watchdog),
+timed per tick by a probe around ``update`` (~0.2 us, counted in the controller's part).
+
+The ``cpu`` line is load-proof(er): the same session's Python loop on the virtual clock (no sleep,
+no spin), ``--cpu-seconds`` of bench time, the loop thread's CPU time per tick
+(``time.thread_time``), and the controller's part of it. Not a test: figures only.
 """
 
 import argparse
@@ -70,6 +76,44 @@ def bare_paced_loop(seconds, rate_hz):
     return res, late[0]
 
 
+class _ControllerProbe:
+    """Times ``update`` of the loop's controller every tick (``run_session``'s ``_Looped``):
+    wall (``perf_counter``) and thread CPU (``thread_time``) per call, in order."""
+
+    def __init__(self):
+        import igen_cli.bench.session as session
+        self.cls = getattr(session, "_Looped", None) or session._WithTruth     # main before the compiled step
+        self.wall, self.cpu = [], []
+
+    def __enter__(self):
+        inner = self.cls.update
+        wall, cpu, pc, tt = self.wall, self.cpu, time.perf_counter, time.thread_time
+
+        def update(obj, t, imu, state, ft):
+            c0, w0 = tt(), pc()
+            r = inner(obj, t, imu, state, ft)
+            w1, c1 = pc(), tt()
+            wall.append(w1 - w0)
+            cpu.append(c1 - c0)
+            return r
+        self._inner = inner
+        self.cls.update = update
+        return self
+
+    def __exit__(self, *exc):
+        self.cls.update = self._inner
+
+
+def _split(compute_us, ctrl_s):
+    """``controller p50/p99 | sim bench p50/p99`` (us) of a run's ticks."""
+    n = min(compute_us.size, ctrl_s.size)
+    ctrl = ctrl_s[-n:] * 1e6            # the probe also saw the warm-up's none: the run's last n calls
+    rest = compute_us[-n:] - ctrl
+    p = np.percentile
+    return (f"controller update p50 {p(ctrl, 50):6.1f} p99 {p(ctrl, 99):6.1f} us | simulated backends + watchdog "
+            f"p50 {p(rest, 50):6.1f} p99 {p(rest, 99):6.1f} us")
+
+
 def _load():
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
@@ -111,6 +155,8 @@ def main():
     ap.add_argument("--device", default="dgg")
     ap.add_argument("--virtual-seconds", type=float, default=10.0, help="virtual-clock run length [10]")
     ap.add_argument("--panel", action="store_true", help="run the real-time session with igen run's live panel")
+    ap.add_argument("--cpu-seconds", type=float, default=10.0,
+                    help="bench seconds of the Python loop on the virtual clock for the CPU-time figure [10]; 0 skips it")
     a = ap.parse_args()
     dev = load_device(a.device)
     print(describe())
@@ -133,17 +179,42 @@ def main():
                 print(_row("bare paced loop", b.timing, b.ticks, events, l0, _load(), b.scheduler))
             sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=a.seconds)
             l0 = _load()
-            if a.panel:
-                with _Panel(dev) as panel:
-                    r = run_session(dev, sc, f"{tmp}/r", config=bench_config(dev, "sim"), realtime=True,
-                                    csv=False, on_tick=panel.on_tick)
-            else:
-                r = run_session(dev, sc, f"{tmp}/r", config=bench_config(dev, "sim"), realtime=True, csv=False)
+            with _ControllerProbe() as probe:
+                if a.panel:
+                    with _Panel(dev) as panel:
+                        r = run_session(dev, sc, f"{tmp}/r", config=bench_config(dev, "sim"), realtime=True,
+                                        csv=False, on_tick=panel.on_tick)
+                else:
+                    r = run_session(dev, sc, f"{tmp}/r", config=bench_config(dev, "sim"), realtime=True, csv=False)
             l1 = _load()
             d = read_log_dict(r.out_dir / "log")
             events = int((d["jitter_us"] > 1000).sum())
             print(_row("bench loop", r.summary["timing"], r.loop.ticks, events, l0, l1, r.loop.scheduler)
                   + f" | status {r.loop.status} {r.loop.message}")
+            print("    of which " + _split(d["compute_us"], np.array(probe.wall)))
+        if a.cpu_seconds > 0:
+            sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=a.cpu_seconds)
+            l0 = _load()
+            import igen_cli.bench.session as session
+            inner, spent = session.run_loop, []
+
+            def timed_loop(*args, **kw):            # the loop's thread CPU, not the bench's build or summary
+                c0 = time.thread_time()
+                try:
+                    return inner(*args, **kw)
+                finally:
+                    spent.append(time.thread_time() - c0)
+            session.run_loop = timed_loop
+            try:
+                with _ControllerProbe() as probe:
+                    r = run_session(dev, sc, f"{tmp}/c", config=bench_config(dev, "sim"), loop="python", csv=False)
+            finally:
+                session.run_loop = inner
+            n = r.loop.ticks
+            ctrl = np.array(probe.cpu[-n:])
+            print(f"  cpu (Python loop, virtual clock, {n} ticks): loop thread CPU {spent[0] / n * 1e6:.1f} us a tick, "
+                  f"of which controller update {ctrl.mean() * 1e6:.1f} (p50 {np.percentile(ctrl, 50) * 1e6:.1f}), "
+                  f"simulated bench + loop {(spent[0] / n - ctrl.mean()) * 1e6:.1f} | load {l0} -> {_load()}")
         sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=a.virtual_seconds)
         r = run_session(dev, sc, f"{tmp}/v", config=bench_config(dev, "sim"), csv=False)
         t = r.summary["timing"]
