@@ -91,6 +91,15 @@ def _drive_outputs(current, i_max, kt, enabled, out):
 
 
 @njit(**_JIT)
+def _write_drive(torque, kt, i_max, enabled, current, out):
+    """``SimMotors.write``: the held current commands ``current = torque / (Kt ratio eff)``, in
+    place, then :func:`_drive_outputs` into ``out``."""
+    for k in range(torque.shape[0]):
+        current[k] = torque[k] / kt[k]
+    _drive_outputs(current, i_max, kt, enabled, out)
+
+
+@njit(**_JIT)
 def _dlpf(y, lp, alpha):
     """The gyro's first-order DLPF on ``Omega`` (``y[4:7]`` of the plant state), in deg/s, in place."""
     for a in range(3):
@@ -171,6 +180,7 @@ def _warmup(n):
     first call (tens of ms), which must not happen in the loop's first ticks."""
     z3, zn, y = np.zeros(3), np.zeros(n), np.zeros(11 + 2 * n)
     _drive_outputs(zn, np.ones(n), np.ones(n), True, np.zeros((2, n)))
+    _write_drive(zn, np.ones(n), np.ones(n), True, np.zeros(n), np.zeros((2, n)))
     _dlpf(y, np.zeros(3), 0.5)
     _gyro_counts(z3, z3, z3, 1.0, 131.0, np.zeros(3))
     _encoders(y, n, np.ones(n), np.zeros(n))
@@ -465,8 +475,9 @@ class SimMotors(_SimPart, MotorBackend):
         b = self.b
         if not b.enabled or cmd.torque_Nm is None:
             return
-        b.current = np.asarray(cmd.torque_Nm, dtype=float) / b.kt
-        b._drive()
+        out = np.empty((2, b.n))
+        _write_drive(np.ascontiguousarray(cmd.torque_Nm, dtype=float), b.kt, b.i_max, b.enabled, b.current, out)
+        b.drive_current, b.tau_m = out
 
     def deactivate(self):
         b = self.b
