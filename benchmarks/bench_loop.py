@@ -212,9 +212,13 @@ def main():
                 session.run_loop = inner
             n = r.loop.ticks
             ctrl = np.array(probe.cpu[-n:])
+            d = read_log_dict(r.out_dir / "log")
             print(f"  cpu (Python loop, virtual clock, {n} ticks): loop thread CPU {spent[0] / n * 1e6:.1f} us a tick, "
                   f"of which controller update {ctrl.mean() * 1e6:.1f} (p50 {np.percentile(ctrl, 50) * 1e6:.1f}), "
                   f"simulated bench + loop {(spent[0] / n - ctrl.mean()) * 1e6:.1f} | load {l0} -> {_load()}")
+            print("    wall, the same ticks: compute p50 {:.1f} p99 {:.1f} us, of which {}".format(
+                np.percentile(d["compute_us"], 50), np.percentile(d["compute_us"], 99),
+                _split(d["compute_us"], np.array(probe.wall))))
         sc = Scenario().with_(motion=motion, inertia_ratio=1.0, wheel_speed_rpm=0.0, duration_s=a.virtual_seconds)
         r = run_session(dev, sc, f"{tmp}/v", config=bench_config(dev, "sim"), csv=False)
         t = r.summary["timing"]
