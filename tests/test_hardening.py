@@ -270,9 +270,9 @@ def test_second_ctrl_c_during_shutdown_secures_everything(tmp_path, monkeypatch)
     """First Ctrl-C at t = 0.7 s; a second one while the log is closed and a third while log.csv is
     written: the safe state is reached, log.csv and summary.json are written, exit 130."""
     import igen_cli.bench.session as session
-    from igen_cli.bench.estimator import BenchController
+    from igen_cli.bench.ctrlstep import CompiledStep
     from igen_cli.bench.log import BenchLog
-    update, close, write_csv = BenchController.update, BenchLog.close, session.write_csv
+    update, close, write_csv = CompiledStep.update, BenchLog.close, session.write_csv
     pressed = []
 
     def ctrl_c():
@@ -293,7 +293,7 @@ def test_second_ctrl_c_during_shutdown_secures_everything(tmp_path, monkeypatch)
         return write_csv(*a, **k)
 
     monkeypatch.setenv("IGEN_BENCH_LOOP", "python")       # the patched update is the Python loop's tick
-    monkeypatch.setattr(BenchController, "update", update_)
+    monkeypatch.setattr(CompiledStep, "update", update_)  # (the controller's, as one compiled call)
     monkeypatch.setattr(BenchLog, "close", close_)
     monkeypatch.setattr(session, "write_csv", write_csv_)
     out = invoke("run", "--duration", "0.5", "--out", tmp_path)
