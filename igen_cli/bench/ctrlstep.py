@@ -7,7 +7,9 @@ trajectory references, PIDs and limits, eq. 5's model torque, the log row). In P
 each numpy call on a 3-vector costs ~1 us, each compiled call 2-5 us of argument unboxing).
 :class:`CompiledStep` runs the same tick as **one** compiled call, :func:`controller_step`, on
 arrays bound once (the controller's own state arrays, updated in place) and writes the log row
-into one reused row buffer: ~10 us a tick, of which ~7 us is numba unboxing the ~50 array arguments.
+into one reused row buffer: ~10 us a tick warm (p50 9.4-9.8 us on the virtual clock, the VM at load
+9-10; 22 us p50 in real time, where each tick starts with cold caches), of which ~8 us is numba
+unboxing the ~50 arguments (0.16 us an array argument, measured).
 
 The same kernels as the Python tick and the compiled virtual-clock loop
 (:mod:`igen_cli.bench.fastloop`): ``svf_step``, ``spinup_reference``, ``trajectory_reference``,
