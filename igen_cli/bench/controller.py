@@ -268,7 +268,8 @@ class BenchController:
         self._anchored = False
         self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
-        self.omega_lead_s = omega_lead_s(self.filter, config)
+        # no automatic lead without wheel momentum: it would only slide the gimbals' orbit (omega_lead_s)
+        self.omega_lead_s = omega_lead_s(self.filter, config, spinning=bool(np.any(self.wheel_target)))
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin

@@ -362,6 +362,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"]},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
                       "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
+                      "omega_lead_ms": ctrl.omega_lead_s * 1e3,
                       "gyro_bias_rad_s": ctrl.bias,
                       "encoder_observer": {**cfg["encoder_observer"], "observed": [
                           m for m, on in zip(dev.tree.motors, ctrl.observer[3]) if on]}},

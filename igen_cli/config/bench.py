@@ -68,7 +68,8 @@ BENCH_SCHEMA = Mapping({
     "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
                             doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
                                 "(default: the estimate's lag, the filter's group delay + sensing_delay_ms + the "
-                                "IMU low-pass's; 0: off)"),
+                                "IMU low-pass's, for a run that spins its flywheels; 0 for one that does not; "
+                                "0: off)"),
     "encoder_observer": Mapping({
         "motors": String(default="wheels", choices=ENCODER_OBSERVER_MOTORS,
                          doc="motors whose PID sees the observer's position instead of the encoder's"),

@@ -1,0 +1,86 @@
+"""The gimbal orbit of a run without wheel momentum must not be slid by the Omega lead (issue 9,
+docs/drift.md).
+
+Eq. (8) leaves a 0-rpm device's gimbals on a neutrally stable orbit: whatever perturbs the reference
+integration moves the orbit and nothing brings it back. The bench's lead (``Omega + lead Omega_dot``
+with the un-led ``Omega_dot``) is such a perturbation, every tick, and it buys nothing without wheel
+momentum (it exists for the gyroscopic terms). A reduced model shows it in seconds: the prototype's
+reference integrated along eq. (9) from rest, fed the exact motion delayed as the estimate is (a
+consistent late input), with the lead the bench would use.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from igen_cli.bench.session import run_session
+from igen_cli.config.bench import bench_config
+from igen_cli.control.estimator import RateFilter, estimate_lag_s, omega_lead_s
+from igen_cli.control.reference import advance_reference
+from igen_cli.device import load_device
+from igen_cli.model.fast import FastRenderer
+from igen_cli.sim.motion import AxisSine
+from igen_cli.sim.scenario import Scenario
+
+PERIOD_TICKS = 2500          # eq. (9) at 0.4 Hz, 1 kHz loop
+PERIODS = 10
+
+
+def _orbit_growth_deg_per_period(lead_s, lag_s=5.85e-3):
+    """Growth of the two gimbals' orbit extents (max - min per period, summed) in deg per period,
+    fitted over periods 2..10 of the prototype at 0 rpm, 0.5 I_t, eq. (9) from rest; the law is fed
+    the motion ``lag_s`` late and predicted forward by ``lead_s``."""
+    dev = load_device("prototype")
+    n = dev.tree.n_motors
+    r = FastRenderer(dev.tree, Scenario().with_(inertia_ratio=0.5).inertia(dev), threshold=None).warmup()
+    motion = AxisSine(phase_rad=np.pi / 2)            # at rest at t = 0: the reference starts consistent
+    dt = 1e-3
+    t = np.arange(PERIOD_TICKS * PERIODS) * dt
+    w, dw = motion(np.maximum(t - lag_s, 0.0))
+    w[t < lag_s], dw[t < lag_s] = 0.0, 0.0
+    ref, out, wash = np.zeros((2, n)), np.empty(2 * n + 4), np.zeros((5, n))
+    q = np.empty((t.size, 2))
+    for k in range(t.size):
+        advance_reference(r._ti, r._tf, ref, w[k], dw[k], wash, t[k], dt, r._buf, out, lead_s)
+        q[k] = ref[0, :2]
+    x = np.degrees(q).reshape(PERIODS, PERIOD_TICKS, 2)
+    extent = (x.max(axis=1) - x.min(axis=1)).sum(axis=1)
+    return float(np.polyfit(np.arange(1, PERIODS), extent[1:], 1)[0])
+
+
+def test_the_lead_slides_a_neutral_orbit_and_a_consistent_late_input_does_not():
+    """The mechanism (measured: 2.4 deg a period with the 5.85 ms lead, 0.37 without)."""
+    led = _orbit_growth_deg_per_period(5.85e-3)
+    late = _orbit_growth_deg_per_period(0.0)
+    assert led > 1.5
+    assert abs(late) < 0.25 * led
+
+
+def _cfg(device):
+    cfg = bench_config(device, "sim")
+    cfg["calibration_s"], cfg["spinup_s"] = 0.1, 0.3
+    return cfg
+
+
+def test_a_run_without_wheel_momentum_gets_no_automatic_lead():
+    """What the bench uses at 0 rpm keeps the orbit's growth at the consistent input's."""
+    dev = load_device("prototype")
+    cfg = _cfg(dev)
+    f = RateFilter(cfg["omega_filter_hz"], 1.0 / cfg["loop_rate_hz"])
+    lead = omega_lead_s(f, cfg, spinning=False)
+    assert lead == 0.0
+    assert abs(_orbit_growth_deg_per_period(lead)) < 0.6
+    assert omega_lead_s(f, cfg, spinning=True) == estimate_lag_s(f, cfg)       # spinning: unchanged
+    cfg["omega_lead_ms"] = 3.0                                                  # an explicit lead wins
+    assert omega_lead_s(f, cfg, spinning=False) == pytest.approx(3e-3)
+
+
+@pytest.mark.parametrize("rpm, lead_ms", [(0.0, 0.0), (500.0, None)])
+def test_the_bench_reports_the_lead_it_used(tmp_path, rpm, lead_ms):
+    dev = load_device("prototype")
+    cfg = _cfg(dev)
+    sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=0.5, duration_s=0.2)
+    s = run_session(dev, sc, tmp_path / "r", config=cfg, csv=False).summary
+    expect = estimate_lag_s(RateFilter(cfg["omega_filter_hz"], 1e-3), cfg) * 1e3 if lead_ms is None else lead_ms
+    assert s["estimator"]["omega_lead_ms"] == pytest.approx(expect)
