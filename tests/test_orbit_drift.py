@@ -1,5 +1,5 @@
 """The gimbal orbit of a run without wheel momentum must not be slid by the Omega lead (issue 9,
-docs/drift.md).
+docs/explanation/estimation.md).
 
 Eq. (8) leaves a 0-rpm device's gimbals on a neutrally stable orbit: whatever perturbs the reference
 integration moves the orbit and nothing brings it back. The bench's lead (``Omega + lead Omega_dot``

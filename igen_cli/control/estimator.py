@@ -54,16 +54,17 @@ def omega_lead_s(rate_filter, config, spinning=True) -> float:
     """The lead the bench's law uses: ``bench.omega_lead_ms``; when unset, :func:`estimate_lag_s` for a
     run that spins its flywheels (``spinning``) and 0 for one that does not.
 
-    Why not lead a run without wheel momentum (issue 9, the 0-rpm gimbal drift): the lead exists for the
-    gyroscopic terms, whose cancellation turns the estimate's lag into a torque error ``|h| |Omega_dot|
-    lag`` (:mod:`igen_cli.control.reference`); with the wheels at rest there is no ``h`` and the lead buys
-    nothing (prototype 0 rpm x0.5, 60 s: 1.46 % in band with it, 1.38 % without). What it costs there:
-    ``Omega + lead Omega_dot`` is no longer the integral of the ``Omega_dot`` the law also gets, and eq.
-    (8)'s gimbal orbit is only neutrally stable, so that inconsistency slides it by a fixed amount
-    every period (prototype 0 rpm x0.5: gimbal 2 at its 60 deg range after 52.8 s with the lead,
-    420 s without; docs/drift.md). A filtered estimate without lead is consistent (the rate filter's
-    second state is the exact derivative of its first), merely late, and a consistent late input
-    moves the orbit along itself, not across.
+    Why not lead a run without wheel momentum (issue 9, the 0-rpm gimbal drift): the lead exists for
+    the gyroscopic terms, whose cancellation turns the estimate's lag into a torque error ``|h|
+    |Omega_dot| lag`` (:mod:`igen_cli.control.reference`); with the wheels at rest there is no ``h``
+    and the lead buys nothing (prototype 0 rpm x0.5, 60 s: 1.46 % in band with it, 1.42 % without).
+    What it costs there: ``Omega + lead Omega_dot`` is no longer the integral of the ``Omega_dot``
+    the law also gets, and eq. (8)'s gimbal orbit is only neutrally stable, so the inconsistency
+    slides it every period (reduced model, ``tests/test_orbit_drift.py``: 2.4 deg a period with the
+    lead, 0.37 without; the prototype at 0 rpm x0.5, 600 s, seed 0: gimbal 2 at its range at 52.8 s
+    with the lead, 420 s without; docs/explanation/estimation.md). The filtered estimate without
+    lead is consistent (the rate filter's second state is the exact derivative of its first),
+    merely late, and a consistent late input moves the orbit along itself, not across.
     """
     lead = config.get("omega_lead_ms")
     if lead is not None:
