@@ -72,18 +72,19 @@ def omega_lead_s(rate_filter, config, spinning=True) -> float:
     return estimate_lag_s(rate_filter, config) if spinning else 0.0
 
 
-def sensing_response(config, dt, f_hz) -> np.ndarray:
+def sensing_response(config, dt, f_hz, spinning=True) -> np.ndarray:
     """``Omega_used / Omega`` at ``f_hz`` as the bench's law sees the frame's rate: the IMU's DLPF
     (first order at ``dlpf_hz``), the sensing delay, the rate filter (:class:`RateFilter`), and the
     lead :func:`omega_lead_s` (``1 + s lead``): what bounds the rendered inertia from above besides
-    the loops (``igen tune``'s band)."""
+    the loops (``igen tune``'s band). ``spinning``: the run spins its flywheels (the lead's default
+    depends on it, :func:`omega_lead_s`)."""
     s = 2j * np.pi * np.asarray(f_hz, float)
     f = RateFilter(config["omega_filter_hz"], dt)
     w = 2 * np.pi * config["omega_filter_hz"]
     # the discrete filter trails its newest (held) sample by 2 zeta / w - dt / 2 (RateFilter.delay_s)
     svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w) * np.exp(s * (2 * FILTER_DAMPING / w - f.delay_s))
     dlpf = 1.0 / (1.0 + s / (2 * np.pi * config["imu"]["dlpf_hz"]))
-    return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config))
+    return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config, spinning))
 
 
 class GyroBias:

@@ -221,7 +221,7 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
         torque_err = felt_errors(device, ref, [loops[m].tracking["_trajectory"] for m in device.tree.motors])[1]
     f = np.geomspace(1e-3, 0.45 * rate, 600)
     # the law's input as the bench estimates it (filter, delays, the lead), the washout, the loops
-    sensed = sensing_response(bench_config(device), Ts, f)[:, None]
+    sensed = sensing_response(bench_config(device), Ts, f, spinning=bool(scenario.wheel_speed_rpm))[:, None]
     G = sensed * washout.response(f) * np.stack([loops[m].tracking_response(f) for m in device.tree.motors], -1)
     q0 = scenario.initial_state(device.tree)[0]
     response = rendered_inertia(device.tree, scenario.inertia(device), G, f, q=q0)
