@@ -50,24 +50,41 @@ def estimate_lag_s(rate_filter, config) -> float:
             + 1.0 / (2 * np.pi * config["imu"]["dlpf_hz"]))
 
 
-def omega_lead_s(rate_filter, config) -> float:
-    """The lead the bench's law uses: ``bench.omega_lead_ms``, or :func:`estimate_lag_s` when unset."""
+def omega_lead_s(rate_filter, config, spinning=True) -> float:
+    """The lead the bench's law uses: ``bench.omega_lead_ms``; when unset, :func:`estimate_lag_s` for a
+    run that spins its flywheels (``spinning``) and 0 for one that does not.
+
+    Why not lead a run without wheel momentum (issue 9, the 0-rpm gimbal drift): the lead exists for
+    the gyroscopic terms, whose cancellation turns the estimate's lag into a torque error ``|h|
+    |Omega_dot| lag`` (:mod:`igen_cli.control.reference`); with the wheels at rest there is no ``h``
+    and the lead buys nothing (prototype 0 rpm x0.5, 60 s: 1.46 % in band with it, 1.42 % without).
+    What it costs there: ``Omega + lead Omega_dot`` is no longer the integral of the ``Omega_dot``
+    the law also gets, and eq. (8)'s gimbal orbit is only neutrally stable, so the inconsistency
+    slides it every period (reduced model, ``tests/test_orbit_drift.py``: 2.4 deg a period with the
+    lead, 0.37 without; the prototype at 0 rpm x0.5, 600 s, seed 0: gimbal 2 at its range at 52.8 s
+    with the lead, 420 s without; docs/explanation/estimation.md). The filtered estimate without
+    lead is consistent (the rate filter's second state is the exact derivative of its first),
+    merely late, and a consistent late input moves the orbit along itself, not across.
+    """
     lead = config.get("omega_lead_ms")
-    return estimate_lag_s(rate_filter, config) if lead is None else lead * 1e-3
+    if lead is not None:
+        return lead * 1e-3
+    return estimate_lag_s(rate_filter, config) if spinning else 0.0
 
 
-def sensing_response(config, dt, f_hz) -> np.ndarray:
+def sensing_response(config, dt, f_hz, spinning=True) -> np.ndarray:
     """``Omega_used / Omega`` at ``f_hz`` as the bench's law sees the frame's rate: the IMU's DLPF
     (first order at ``dlpf_hz``), the sensing delay, the rate filter (:class:`RateFilter`), and the
     lead :func:`omega_lead_s` (``1 + s lead``): what bounds the rendered inertia from above besides
-    the loops (``igen tune``'s band)."""
+    the loops (``igen tune``'s band). ``spinning``: the run spins its flywheels (the lead's default
+    depends on it, :func:`omega_lead_s`)."""
     s = 2j * np.pi * np.asarray(f_hz, float)
     f = RateFilter(config["omega_filter_hz"], dt)
     w = 2 * np.pi * config["omega_filter_hz"]
     # the discrete filter trails its newest (held) sample by 2 zeta / w - dt / 2 (RateFilter.delay_s)
     svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w) * np.exp(s * (2 * FILTER_DAMPING / w - f.delay_s))
     dlpf = 1.0 / (1.0 + s / (2 * np.pi * config["imu"]["dlpf_hz"]))
-    return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config))
+    return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config, spinning))
 
 
 class GyroBias:
