@@ -51,7 +51,7 @@ import numpy as np
 from numba import njit
 
 from .spinup import spinup_seconds
-from ..control import joint_observer
+from ..control import joint_observer, nutation
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
@@ -267,6 +267,8 @@ class BenchController:
         self._wheel_anchor = self.wheel & (self._wash[0] != 0)
         self._anchored = False
         self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
+        self.nutation = nutation.for_bench(self.renderer, wheel_speed_rad_s, config)   # the references' damper
+        self._nut = self.nutation.fresh()    # its parameters and high-pass state, advanced with ref
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.omega_lead_s = omega_lead_s(self.filter, config)
         self.t_cal = float(config["calibration_s"])
@@ -295,7 +297,7 @@ class BenchController:
                              self.gimbals, z, np.zeros((2, n)), self.dt, np.zeros(n))
         r = self.renderer
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
-                          np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s)   # the tick's signature
+                          np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy())   # the tick's signature
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -365,7 +367,7 @@ class BenchController:
                 self._anchored = True
             r, law = self.renderer, self._law
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
-                              self.omega_lead_s)
+                              self.omega_lead_s, self._nut)
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             if r.threshold is not None and not measure >= r.threshold:
                 self._raise_singular(measure)

@@ -53,7 +53,7 @@ import numpy as np
 from numba import njit
 
 from ..control.estimator import svf_step
-from ..control.reference import advance_reference_into
+from ..control.reference import advance_reference_into, reference_work_size
 from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import ImuSample, MotorState
@@ -144,7 +144,7 @@ def _run_block(nt, rows, ev,
                y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
                qseq, qt, qg, enc_res, vel, prev_pos, kt, i_max, current, drive_current, tau_m, ft_offset,
                # controller
-               r_ti, r_tf, r_buf, law, ref, wash, wheel_anchor, wheel, wheel_target, q_home, gimbals,
+               r_ti, r_tf, r_buf, law, ref, wash, nut, wheel_anchor, wheel, wheel_target, q_home, gimbals,
                traj_amp, traj_freq, pid_params, pid_state, limits, obs, obs_gain, est, est_coef, c_gyro, c_bias,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
@@ -167,7 +167,7 @@ def _run_block(nt, rows, ev,
     ddq = work[24:24 + n]
     m = max(m, traj_amp.shape[0])          # sine_trajectory writes one entry per amplitude
     qg_t, qdg_t, qddg_t = work[24 + n:24 + n + m], work[24 + n + m:24 + n + 2 * m], work[24 + n + 2 * m:24 + n + 3 * m]
-    ref_work = work[24 + n + 3 * m:24 + n + 3 * m + 13 * n + 13]      # advance_reference's scratch
+    ref_work = work[24 + n + 3 * m:24 + n + 3 * m + reference_work_size(n)]      # advance_reference's scratch
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -289,7 +289,7 @@ def _run_block(nt, rows, ev,
                         wash[2, k] = ref[0, k]
                 si[SI_ANCHORED] = 1
             advance_reference_into(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law, ref_work,
-                                   pf[PF_LEAD])
+                                   pf[PF_LEAD], nut)
             for k in range(n):
                 ddq[k] = law[k]
             tau_ff = law[n:2 * n]
@@ -418,7 +418,7 @@ class FastBench:
         traj = c.trajectory if c.mode == "trajectory" else None
         self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
         self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
-        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size) + 13 * n + 13)
+        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size) + reference_work_size(n))
         f = c.filter
         self.est_coef = np.array(f._a + f._b, dtype=float)
         im = b.imperfect
@@ -584,7 +584,7 @@ class FastBench:
                           self.vel, self.prev_pos, b.kt, b.i_max, self.current, self.drive_current, self.tau_m,
                           self.ft_offset,
                           r._ti, r._tf, r._buf, c._law, c.ref if c.ref is not None else np.zeros((2, self.n)),
-                          c._wash, c._wheel_anchor, c.wheel, c.wheel_target,
+                          c._wash, c._nut, c._wheel_anchor, c.wheel, c.wheel_target,
                           c.q_home if c.q_home is not None else np.zeros(self.n), c.gimbals,
                           self.traj_amp, self.traj_freq, c.pid.params, c.pid.state, c._limits, c.observer,
                           c.observer_gain, self.est, self.est_coef, self.c_gyro, self.c_bias, self.c_bsum,

@@ -43,6 +43,38 @@ class _PerMotor(Field):
         return {str(k): self.item.validate(v, tuple(path) + (k,)) for k, v in value.items()}
 
 
+NUTATION_MODES = ("auto", "off")
+
+
+class _NutationDamping(Field):
+    """``bench.nutation_damping``: ``auto`` (default: designed from the model per wheel speed,
+    :mod:`igen_cli.control.nutation`), ``off`` (YAML's bare ``off``/``false`` too), or a mapping
+    ``{zeta: .., corner_ratio: ..}`` (auto with those parameters). Validated into
+    ``{"mode": "auto" | "off", "zeta": .., "corner_ratio": ..}``."""
+
+    kind = "auto | off | mapping"
+    FIELDS = Mapping({
+        "zeta": Number(default=0.02, positive=True, maximum=0.5,
+                       doc="damping ratio of the nutation pole (linearised at home)"),
+        "corner_ratio": Number(default=3.0, minimum=1.5, maximum=100.0,
+                               doc="nutation frequency / the damper's high-pass corner"),
+    }, default={})
+
+    def validate(self, value, path):
+        if value is None or value is True:
+            value = "auto"
+        if value is False:
+            value = "off"
+        if isinstance(value, str):
+            if value not in NUTATION_MODES:
+                raise SchemaError(path, f"must be auto, off or a mapping {{zeta, corner_ratio}}; got {value!r}")
+            return {"mode": value, **self.FIELDS.validate({}, path)}
+        if isinstance(value, dict):
+            return {"mode": "auto", **self.FIELDS.validate(value, path)}
+        raise SchemaError(path, f"must be auto, off or a mapping {{zeta, corner_ratio}}; got "
+                                f"{type(value).__name__} {value!r}")
+
+
 VERDICT_SCHEMA = Mapping({
     "in_band_error_pct": Number(default=10.0, positive=True, maximum=1e4,
                                 doc="tolerated in-band relative rms error, percent"),
@@ -75,6 +107,8 @@ BENCH_SCHEMA = Mapping({
         "cutoff_hz": Number(default=4.0, positive=True, maximum=1000.0,
                             doc="bandwidth of the estimation error (both poles)"),
     }, default={}, doc="encoder observer (igen_cli.control.joint_observer)"),
+    "nutation_damping": _NutationDamping(default="auto", doc="damper of the references' nutation mode: auto | off "
+                                                            "| {zeta, corner_ratio} (igen_cli.control.nutation)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,
     "imu": Mapping({

@@ -74,14 +74,42 @@ def _euler(q0, v0, rate, acc, h, q, v):
         v[k] = v0[k] + h * acc[k]
 
 
+@njit(**_JIT_NO_NRT)
+def reference_work_size(n):
+    """Floats of :func:`advance_reference_into`'s scratch for ``n`` motors."""
+    return 25 * n + 13
+
+
+@njit(**_JIT_NO_NRT)
+def _damp(nut, v, x1, x2, k1, k2, acc):
+    """The nutation damper at one RK4 stage (:mod:`igen_cli.control.nutation`): for each damped
+    motor (``nut[0, k] = c != 0``) the high-pass ``HP2`` of the stage's rate ``v`` from its state
+    ``(x1, x2)``, ``y = v - w_c^2 x1 - 2 zeta_f w_c x2``; the state's rates into ``k1 = x2, k2 = y``
+    and ``-c y`` added to ``acc``."""
+    for k in range(v.shape[0]):
+        c = nut[0, k]
+        if c != 0.0:
+            y = v[k] - nut[1, k] * x1[k] - nut[2, k] * x2[k]
+            k1[k] = x2[k]
+            k2[k] = y
+            acc[k] -= c * y
+        else:
+            k1[k] = 0.0
+            k2[k] = 0.0
+
+
 @njit(**_JIT)
-def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0):
+def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0, nut=None):
     """Advance ``ref (2, n) = [q_ref, q_dot_ref]`` in place by one classical RK4 step of eq. (8)
-    plus the washout's restoring term (see the module docstring).
+    plus the washout's restoring term (see the module docstring) and the nutation damper.
 
     ``lead`` (s): the estimate ``omega`` is that old (the rate filter's group delay, the sensor's,
     the line's); the law gets it predicted forward, ``Omega + lead Omega_dot`` (see the module
     docstring: the gyroscopic terms turn a lag into torque error in proportion to wheel speed).
+
+    ``nut (5, n)``: the nutation damper (:func:`igen_cli.control.nutation.params`), its high-pass
+    state (rows 3-4) integrated in the same RK4 step and updated in place; None or zeros: off (eq. 8
+    bit for bit).
 
     ``ti, tf``: the packed tree of :class:`~igen_cli.model.fast.FastRenderer`; ``wash (5, n)``: the
     washout gains (:attr:`~igen_cli.control.washout.Washout.gains`, zeros for none), evaluated at
@@ -91,39 +119,69 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, le
     torque at the tick's start, and the smallest singularity measure of the four stages (the
     caller checks it against the threshold). ``buf`` is the renderer's scratch buffer."""
     n = ref.shape[1]
-    advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, np.empty(13 * n + 13), lead)
+    if nut is None:
+        d = np.zeros((5, n))
+    else:
+        d = nut
+    advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out,
+                           np.empty(reference_work_size(n)), lead, d)
 
 
 @njit(**_JIT_NO_NRT)
-def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead):
-    """:func:`advance_reference` with its arrays carved from ``work (13 n + 13,)``: no allocation
-    (what the compiled bench's block, itself compiled without NRT, calls)."""
+def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead, nut):
+    """:func:`advance_reference` with its arrays carved from ``work`` (:func:`reference_work_size`
+    floats): no allocation (what the compiled bench's block, itself compiled without NRT, calls).
+
+    The nutation damper ``nut`` (:func:`_damp`) is part of the RK4 state: ``(q, q_dot, x1, x2)``,
+    ``x = (x1, x2)`` the high-pass state of each damped motor, driven by that stage's ``q_dot``."""
     n = ref.shape[1]
     q0, v0 = work[0:n], work[n:2 * n]
     a1, a2, a3, a4 = work[2 * n:3 * n], work[3 * n:4 * n], work[4 * n:5 * n], work[5 * n:6 * n]
     q, v = work[6 * n:7 * n], work[7 * n:8 * n]
     v2, v3 = work[8 * n:9 * n], work[9 * n:10 * n]
     w, stage = work[10 * n:10 * n + 3], work[10 * n + 3:13 * n + 13]
+    o = 13 * n + 13                              # the damper's: state at the tick's start, stage, rates
+    x10, x20, x1, x2 = work[o:o + n], work[o + n:o + 2 * n], work[o + 2 * n:o + 3 * n], work[o + 3 * n:o + 4 * n]
+    o += 4 * n
+    kx = work[o:o + 8 * n]
+    damped = False
     for k in range(n):
         q0[k] = ref[0, k]
         v0[k] = ref[1, k]
+        x10[k] = nut[3, k]
+        x20[k] = nut[4, k]
+        damped = damped or nut[0, k] != 0.0
     _stage(ti, tf, q0, v0, omega, domega, 0.0, lead, wash, t_wash, buf, a1, w, stage)
+    if damped:
+        _damp(nut, v0, x10, x20, kx[0:n], kx[n:2 * n], a1)
     for k in range(2 * n + 3):
         out[k] = stage[k]
     measure = stage[2 * n + 3]
     h = 0.5 * dt
     _euler(q0, v0, v0, a1, h, q, v2)             # stage 2 at q0 + h k1q, v0 + h k1v (k1q = v0)
     _stage(ti, tf, q, v2, omega, domega, h, lead, wash, t_wash, buf, a2, w, stage)
+    if damped:
+        _euler(x10, x20, kx[0:n], kx[n:2 * n], h, x1, x2)
+        _damp(nut, v2, x1, x2, kx[2 * n:3 * n], kx[3 * n:4 * n], a2)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v2, a2, h, q, v3)             # stage 3: k2q = v2
     _stage(ti, tf, q, v3, omega, domega, h, lead, wash, t_wash, buf, a3, w, stage)
+    if damped:
+        _euler(x10, x20, kx[2 * n:3 * n], kx[3 * n:4 * n], h, x1, x2)
+        _damp(nut, v3, x1, x2, kx[4 * n:5 * n], kx[5 * n:6 * n], a3)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v3, a3, dt, q, v)             # stage 4: k3q = v3
     _stage(ti, tf, q, v, omega, domega, dt, lead, wash, t_wash, buf, a4, w, stage)
+    if damped:
+        _euler(x10, x20, kx[4 * n:5 * n], kx[5 * n:6 * n], dt, x1, x2)
+        _damp(nut, v, x1, x2, kx[6 * n:7 * n], kx[7 * n:8 * n], a4)
     measure = min(measure, stage[2 * n + 3])
     for k in range(n):
         mean_acc = (a1[k] + 2.0 * a2[k] + 2.0 * a3[k] + a4[k]) / 6.0
         ref[0, k] = q0[k] + dt * (v0[k] + 2.0 * v2[k] + 2.0 * v3[k] + v[k]) / 6.0
         ref[1, k] = v0[k] + dt * mean_acc
         out[k] = mean_acc
+        if damped:
+            nut[3, k] = x10[k] + dt * (kx[k] + 2.0 * kx[2 * n + k] + 2.0 * kx[4 * n + k] + kx[6 * n + k]) / 6.0
+            nut[4, k] = x20[k] + dt * (kx[n + k] + 2.0 * kx[3 * n + k] + 2.0 * kx[5 * n + k] + kx[7 * n + k]) / 6.0
     out[2 * n + 3] = measure
