@@ -66,13 +66,15 @@ def test_the_bench_blocks_callees_allocate_nothing():
     from igen_cli.bench.controller import _feedback
     from igen_cli.control import joint_observer
     from igen_cli.control.pid import Pid
-    from igen_cli.control.reference import advance_reference_into
+    from igen_cli.control import nutation
+    from igen_cli.control.reference import advance_reference_into, reference_work_size
     dev = load_device("prototype")
     r = FastRenderer(dev.tree, 6.62e-3 * np.eye(3)).warmup()
     n = dev.tree.n_motors
     adv = njit(_nrt=False, cache=False)(advance_reference_into.py_func)
     adv(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), np.zeros((5, n)), 0.0, 1e-3,
-        np.zeros_like(r._buf), np.empty(2 * n + 4), np.empty(13 * n + 13), 6e-3)
+        np.zeros_like(r._buf), np.empty(2 * n + 4), np.empty(reference_work_size(n)), 6e-3,
+        nutation.params(dev.tree, 5.0, 12.0))          # the nutation damper on
     fb = njit(_nrt=False, cache=False)(_feedback.py_func)
     pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), 1e-3, np.full(n, np.inf))
     limits = np.array([np.zeros(n), np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])
