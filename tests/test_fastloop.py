@@ -97,6 +97,14 @@ def test_washout_agrees_tick_for_tick(tmp_path):
     assert "washout from the tuning section" in out["compiled"][0].summary["washout"]
 
 
+def test_the_nutation_damper_agrees_tick_for_tick(tmp_path):
+    """The damper's high-pass state advances with the references in both loops (DGG, 1000 rpm: on)."""
+    out = _both(tmp_path, load_device("dgg"), SHORT.with_(wheel_speed_rpm=1000.0, inertia_ratio=0.5), seed=3)
+    _assert_same(out)
+    for loop in ("python", "compiled"):
+        assert out[loop][0].summary["bench"]["nutation"]["damping"] == "on"
+
+
 def test_a_limit_the_loop_runs_into_fires_at_the_same_tick(tmp_path):
     # the prototype with gimbal 2's range cut to 3 deg: the rendering law drives it there
     p = tmp_path / "narrow.yaml"

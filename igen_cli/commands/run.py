@@ -319,6 +319,17 @@ def _print_summary(s, out_dir):
                                                f"{tm['jitter_max_us']:.0f}"),
                ("compute p50 / p99 (us)", f"{tm['compute_p50_us']:.0f} / {tm['compute_p99_us']:.0f}"),
                ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
-               ("Omega filter delay (ms)", s["estimator"]["delay_ms"]), ("washout", s["washout"])]
+               ("Omega filter delay (ms)", s["estimator"]["delay_ms"]), ("washout", s["washout"]),
+               ("nutation damper", _nutation_line(s["bench"].get("nutation")))]
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
     console.print(escape(f"wrote {out_dir / 'log'}, {out_dir / 'log.csv'}, {out_dir / 'summary.json'}"))
+
+
+def _nutation_line(note):
+    """The summary's ``bench.nutation`` in one line of the checks table."""
+    if not note:
+        return "-"
+    if note["damping"] == "on":
+        return (f"on: mode {note['frequency_hz']:.3g} Hz, high-pass {note['corner_hz']:.3g} Hz, "
+                f"c {note['c_per_s']:.3g}/s, zeta {note['zeta']:g}")
+    return f"off: {note['reason']}"

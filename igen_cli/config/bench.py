@@ -52,7 +52,7 @@ class _NutationDamping(Field):
     ``{zeta: .., corner_ratio: ..}`` (auto with those parameters). Validated into
     ``{"mode": "auto" | "off", "zeta": .., "corner_ratio": ..}``."""
 
-    kind = "auto | off | mapping"
+    kind = "string or mapping"
     FIELDS = Mapping({
         "zeta": Number(default=0.02, positive=True, maximum=0.5,
                        doc="damping ratio of the nutation pole (linearised at home)"),
@@ -107,8 +107,10 @@ BENCH_SCHEMA = Mapping({
         "cutoff_hz": Number(default=4.0, positive=True, maximum=1000.0,
                             doc="bandwidth of the estimation error (both poles)"),
     }, default={}, doc="encoder observer (igen_cli.control.joint_observer)"),
-    "nutation_damping": _NutationDamping(default="auto", doc="damper of the references' nutation mode: auto | off "
-                                                            "| {zeta, corner_ratio} (igen_cli.control.nutation)"),
+    "nutation_damping": _NutationDamping(
+        default="auto", doc="damper of the references' nutation mode (igen_cli.control.nutation): auto (designed from "
+                            "the model at the run's wheel speed), off, or {zeta: damping ratio, default 0.02, "
+                            "corner_ratio: mode / high-pass corner, default 3} (auto with those)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,
     "imu": Mapping({

@@ -17,6 +17,15 @@ imaginary axis, so the integrator alone decides whether it grows:
   far above the mode at every built-in device and speed (``w h = 0.21`` for the DGG at 1000 rpm and
   1 kHz).
 
+**A neutral step is not yet a damped mode.** RK4 keeps the mode from growing by itself, but what
+excites it (gyro noise, the hand, the estimate's lag) leaves the gimbals ringing at its frequency,
+and through the bench it grew (DGG 1000 rpm x0.5: +0.19/s, diverged at 43-46 s). The nutation
+damper (:mod:`igen_cli.control.nutation`, designed from the model per wheel speed) adds ``-c
+HP2(q_dot_ref)`` to the damped motors' accelerations at every stage; the high-pass's state ``(x1,
+x2)`` is part of the RK4 state (``nut`` rows 3-4, driven by the stage's ``q_dot``), so both bench
+loops advance it in the same call. ``nut`` zero (off, every device where the mode would sit in the
+rendering band): eq. (8) bit for bit.
+
 **The estimate's lag is predicted away.** The rate filter, the IMU's low-pass and the serial line
 make the estimate ``Omega`` about 6 ms old (``bench.omega_lead_ms``). Eq. (8) cancels the wheels'
 gyroscopic torque ``Omega x h`` against the gimbals' ``h x q_dot``, so a lag ``delta`` leaves about
