@@ -146,8 +146,8 @@ def damping_ratio(renderer, wheel_speed_rad_s, nut) -> float:
 
 def params(tree, c_per_s, corner_hz):
     """The damper's ``nut (5, n)`` array (:data:`NUT_ROWS`): ``c`` on the gimbals, the high-pass at
-    ``corner_hz``, state zero; ``c_per_s = 0``: all zeros (off: the reference step is eq. (8) bit
-    for bit)."""
+    ``corner_hz``, state zero; ``c_per_s = 0``: all zeros (off: the reference step skips the
+    damper's arithmetic)."""
     n = tree.n_motors
     nut = np.zeros((NUT_ROWS, n))
     if c_per_s > 0:

@@ -24,7 +24,7 @@ damper (:mod:`igen_cli.control.nutation`, designed from the model per wheel spee
 HP2(q_dot_ref)`` to the damped motors' accelerations at every stage; the high-pass's state ``(x1,
 x2)`` is part of the RK4 state (``nut`` rows 3-4, driven by the stage's ``q_dot``), so both bench
 loops advance it in the same call. ``nut`` zero (off, every device where the mode would sit in the
-rendering band): eq. (8) bit for bit.
+rendering band): its arithmetic is skipped, eq. (8) exactly.
 
 **The estimate's lag is predicted away.** The rate filter, the IMU's low-pass and the serial line
 make the estimate ``Omega`` about 6 ms old (``bench.omega_lead_ms``). Eq. (8) cancels the wheels'
@@ -117,8 +117,8 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, le
     docstring: the gyroscopic terms turn a lag into torque error in proportion to wheel speed).
 
     ``nut (5, n)``: the nutation damper (:func:`igen_cli.control.nutation.params`), its high-pass
-    state (rows 3-4) integrated in the same RK4 step and updated in place; None or zeros: off (eq. 8
-    bit for bit).
+    state (rows 3-4) integrated in the same RK4 step and updated in place; None or zeros: off (its
+    arithmetic skipped: eq. 8 alone; the same bits with zeros as with None).
 
     ``ti, tf``: the packed tree of :class:`~igen_cli.model.fast.FastRenderer`; ``wash (5, n)``: the
     washout gains (:attr:`~igen_cli.control.washout.Washout.gains`, zeros for none), evaluated at
