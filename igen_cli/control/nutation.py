@@ -48,10 +48,6 @@ import numpy as np
 
 from ..model.dynamics import mass_matrix
 
-DEFAULT_ZETA = 0.02
-"""The nutation pole's damping ratio the damper is designed for (linearised, at home)."""
-DEFAULT_CORNER_RATIO = 3.0
-"""``f_n / f_c``: the high-pass corner sits this far below the mode."""
 NUT_ROWS = 5
 """Rows of the damper's array: ``[c (1/s), w_c^2 (1/s^2), 2 zeta_f w_c (1/s), x1, x2]`` per motor
 (``c = 0``: not damped; ``x1, x2`` the high-pass's state, driven by the motor's reference rate)."""
