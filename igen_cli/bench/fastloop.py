@@ -87,7 +87,7 @@ SF_T, SF_PT, SF_IMU_NEXT, SF_PREV_T, SF_WD_IMU, SF_WD_SAMPLE, SF_WD_FT, SF_T_LAS
 # pf (float64 parameters)
 (PF_PERIOD, PF_START, PF_H, PF_K, PF_D, PF_DLPF, PF_SIGMA, PF_LSB, PF_IMU_RATE, PF_DELAY, PF_FT_SCALE,
  PF_IMU_TIMEOUT, PF_SAMPLE_RATE, PF_FT_TIMEOUT, PF_DT, PF_T_CAL, PF_T_SPIN, PF_T_RENDER, PF_THRESHOLD,
- PF_STOP_T, PF_FADE, PF_LEAD) = range(22)
+ PF_STOP_T, PF_FADE, PF_LEAD, PF_DLPF_RAMP, PF_DLPF_M, PF_DLPF_FRAC) = range(25)
 # pi (int64 parameters): ft on, ft exact, watchdog on, ft watchdog on, max gap, threshold on, mode
 PI_FT, PI_FT_EXACT, PI_WD, PI_WD_FT, PI_MAX_GAP, PI_THR, PI_TRAJ = range(7)
 
@@ -115,7 +115,7 @@ def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro
         sf[SF_PT] += h
         si[SI_STEPS] = k + 1
         sf[SF_T] += h
-        _dlpf(y, gyro_lp, pf[PF_DLPF])
+        _dlpf(y, gyro_lp, pf[PF_DLPF], pf[PF_DLPF_RAMP], pf[PF_DLPF_M], pf[PF_DLPF_FRAC])
         if sf[SF_T] >= sf[SF_IMU_NEXT] - 1e-12:
             nk = si[SI_NORM_K]
             if use_R:
@@ -424,7 +424,7 @@ class FastBench:
         im = b.imperfect
         self.ft_offset = np.ascontiguousarray(im.ft_offset_Nm, dtype=float)
         self.R = np.eye(3) if b._R_imu is None else np.ascontiguousarray(b._R_imu, dtype=float)
-        self.pf = np.zeros(22)
+        self.pf = np.zeros(25)
         self.pi = np.zeros(7, dtype=np.int64)
         self._warm()
 
@@ -490,7 +490,8 @@ class FastBench:
         self.tau_m = np.array(b.tau_m, dtype=float)
         pf, pi, cfg = self.pf, self.pi, b.cfg
         pf[PF_PERIOD], pf[PF_START], pf[PF_H] = period, start, b.h
-        pf[PF_K], pf[PF_D], pf[PF_DLPF] = b.plant.K, b.plant.D, b.dlpf_alpha
+        pf[PF_K], pf[PF_D], pf[PF_DLPF], pf[PF_DLPF_RAMP] = b.plant.K, b.plant.D, b.dlpf_alpha, b.dlpf_ramp
+        pf[PF_DLPF_M], pf[PF_DLPF_FRAC] = b.dlpf_m, b.dlpf_frac
         pf[PF_SIGMA], pf[PF_LSB], pf[PF_IMU_RATE], pf[PF_DELAY] = b.gyro_sigma, b.lsb, b.imu_rate, b.delay
         pf[PF_FT_SCALE] = b.imperfect.ft_scale
         pf[PF_DT], pf[PF_T_CAL], pf[PF_T_SPIN], pf[PF_T_RENDER] = c.dt, c.t_cal, c.t_spin, c.t_render

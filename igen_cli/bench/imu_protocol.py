@@ -23,7 +23,6 @@ Host-to-device commands are 4 bytes: ``0xC5, opcode, value, opcode ^ value ^ 0xF
 from __future__ import annotations
 
 import binascii
-import math
 import struct
 from dataclasses import dataclass
 
@@ -43,10 +42,6 @@ GYRO_RANGES_DPS = (250, 500, 1000, 2000)
 ACCEL_LSB_PER_G = (16384.0, 8192.0, 4096.0, 2048.0)
 """MPU6050 accelerometer sensitivity for AFS_SEL 0..3 (+-2, 4, 8, 16 g), datasheet table 6.2."""
 STANDARD_GRAVITY = 9.80665
-DLPF_GYRO_BANDWIDTH_HZ = (256.0, 188.0, 98.0, 42.0, 20.0, 10.0, 5.0)
-"""Gyro bandwidth of DLPF_CFG 0..6 (register map, CONFIG 0x1A)."""
-DLPF_GYRO_DELAY_S = (0.98e-3, 1.9e-3, 2.8e-3, 4.8e-3, 8.3e-3, 13.4e-3, 18.6e-3)
-"""Gyro group delay of DLPF_CFG 0..6 (register map, CONFIG 0x1A)."""
 
 COMMAND_START = 0xC5
 CMD_GYRO_RANGE, CMD_ACCEL_RANGE, CMD_DLPF, CMD_RATE_DIV, CMD_ACCEL_ON, CMD_STREAM = (
@@ -104,11 +99,6 @@ def gyro_fs_sel_for(range_dps: float) -> int:
     except ValueError:
         raise IgenValueError(f"MPU6050 gyro full scale must be one of {GYRO_RANGES_DPS} deg/s, "
                          f"got {range_dps}") from None
-
-
-def dlpf_cfg_for(bandwidth_hz: float) -> int:
-    """The DLPF_CFG whose gyro bandwidth is nearest to ``bandwidth_hz`` (on a log scale)."""
-    return min(range(7), key=lambda i: abs(math.log(DLPF_GYRO_BANDWIDTH_HZ[i] / bandwidth_hz)))
 
 
 def rate_divider_for(sample_rate_hz: float, dlpf_cfg: int) -> int:

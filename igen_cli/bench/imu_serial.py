@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import time
 
+from ..control.gyro_dlpf import dlpf_cfg_for
 from ..errors import IgenError, IgenValueError
 from . import imu_protocol as proto
 from .interfaces import ImuBackend, ImuCrcError, ImuSample, ImuSequenceGap, ImuTimeout
@@ -53,7 +54,7 @@ class SerialImu(ImuBackend):
         self.sample_rate_hz = float(cfg.get("sample_rate_hz", 1000.0))
         try:
             self.gyro_fs_sel = proto.gyro_fs_sel_for(cfg.get("gyro_range_deg_s", 250))
-            self.dlpf_cfg = proto.dlpf_cfg_for(float(cfg.get("dlpf_hz", 188.0)))
+            self.dlpf_cfg = dlpf_cfg_for(float(cfg.get("dlpf_hz", 188.0)))
             self.rate_div = proto.rate_divider_for(self.sample_rate_hz, self.dlpf_cfg)
         except ValueError as exc:
             raise IgenValueError(f"bench.imu: {exc}") from None

@@ -25,6 +25,7 @@ from .. import __version__
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError
 from ..serialize import write_csv, write_json
+from ..sim.imperfections import dlpf_delay_s
 from ..sim.motion import AxisSine
 from .backends import bench_config, make_backends
 from .controller import BenchController
@@ -411,7 +412,7 @@ def verdict(d, run, ctrl, cfg, inertia_a, tolerance, ft_present=True):
         judges["true_torque"] = judge(t, col("tau_true_"), ref, tolerance)
     if ft_present:
         if render:
-            delay = cfg["sensing_delay_ms"] * 1e-3 + 1.0 / (2 * np.pi * cfg["imu"]["dlpf_hz"])
+            delay = cfg["sensing_delay_ms"] * 1e-3 + dlpf_delay_s(cfg["imu"]["dlpf_hz"])
             gyro = col("gyro_") - np.asarray(ctrl.bias)
             ref = eq7_along(inertia_a, t, gyro, cutoff_hz=MEASURED_CUTOFF_HZ, delay_s=delay)
         else:

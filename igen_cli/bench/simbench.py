@@ -10,9 +10,10 @@ loop code with only this leaf swapped (the ros2_control "mock hardware" idea).
 * **MPU6050** gyro: full scale +-250/500/1000/2000 deg/s with 131/65.5/32.8/16.4 LSB/(deg/s),
   white noise of density 0.005 deg/s/sqrt(Hz) (datasheet), a constant seeded bias (zero-rate offset,
   sigma 1 deg/s here; the datasheet allows +-20), int16 quantization and saturation, the digital
-  low-pass filter as a first-order low-pass at ``dlpf_hz`` (group delay ``1/(2 pi f)``: 0.85 ms at
-  188 Hz), output at ``sample_rate_hz``, delivered ``sensing_delay_ms`` later (the Arduino and the
-  serial line), with an unwrapped sequence number.
+  low-pass filter with the register map's delay for the setting nearest ``dlpf_hz`` (1.9 ms at 188
+  Hz: a first-order low-pass at the bandwidth, 0.85 ms, then 1.05 ms of dead time;
+  :mod:`igen_cli.control.gyro_dlpf`), output at ``sample_rate_hz``, delivered ``sensing_delay_ms``
+  later (the Arduino and the serial line), with an unwrapped sequence number.
 * **Encoders**: ``encoder_counts_per_rev`` counts per motor revolution, so ``2 pi / (cpr ratio)`` rad
   at the joint; the drive's velocity is the difference of quantized positions over the period,
   low-passed at 200 Hz (a drive's velocity observer).
@@ -54,6 +55,7 @@ import numpy as np
 from numba import njit
 
 from ..config.units import deg_to_rad, rad_to_deg
+from ..control.gyro_dlpf import dlpf_setting
 from ..control.hand import HAND_DAMPING, HAND_FREQUENCY_HZ   # the one hand: the loops are designed for it
 from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
@@ -89,11 +91,40 @@ def _drive_outputs(current, i_max, kt, enabled, out):
         out[1, k] = c * kt[k] if enabled else 0.0
 
 
+def dlpf_coefficients(dlpf_hz, h):
+    """``(alpha, ramp, m, frac, size)`` of :func:`_dlpf` for the MPU6050 setting nearest ``dlpf_hz``
+    (:func:`~igen_cli.control.gyro_dlpf.dlpf_setting`) stepped every ``h`` s; ``size``: the length
+    of its state array."""
+    st = dlpf_setting(dlpf_hz)
+    tau, dead = st.tau_s, st.dead_time_s / h
+    alpha = 1.0 - np.exp(-h / tau)
+    m = int(np.floor(dead + 1e-9))
+    return alpha, 1.0 - tau * alpha / h, float(m), max(dead - m, 0.0), 6 + 3 * (m + 2)
+
+
 @njit(**_JIT)
-def _dlpf(y, lp, alpha):
-    """The gyro's first-order DLPF on ``Omega`` (``y[4:7]`` of the plant state), in deg/s, in place."""
+def _dlpf(y, lp, alpha, ramp, m, frac):
+    """The gyro's DLPF on ``Omega`` (``y[4:7]`` of the plant state), in deg/s, in place: a first-order
+    low-pass then a pure delay of ``(m + frac)`` steps (control/gyro_dlpf.py: the register map's
+    delay). ``lp = [output (3), the last step's input (3), the low-pass's state now, 1, ... m + 1
+    steps ago (3 each)]``.
+
+    The low-pass is exact for an input linear over the step (first-order hold: ``alpha = 1 -
+    exp(-h / tau)``, ``ramp = 1 - tau alpha / h``), so it lags a ramp by its continuous ``tau``; the
+    delay interpolates linearly between the stored steps. The former update ``lp += alpha (x_new -
+    lp)`` with ``tau`` = 0.85 ms and no dead time lagged 0.44 ms at 1 kHz where the sensor's register
+    map gives 1.9 ms: the simulated gyro was 1.5 ms fresher than a real MPU6050."""
+    k = int(m)
+    for j in range(k + 1, 0, -1):               # age the history one step
+        for a in range(3):
+            lp[6 + 3 * j + a] = lp[6 + 3 * (j - 1) + a]
     for a in range(3):
-        lp[a] += alpha * (y[4 + a] * _DEG - lp[a])
+        x = y[4 + a] * _DEG
+        x0 = lp[3 + a]
+        z = lp[6 + a]
+        lp[6 + a] = z + alpha * (x0 - z) + ramp * (x - x0)
+        lp[3 + a] = x
+        lp[a] = (1.0 - frac) * lp[6 + 3 * k + a] + frac * lp[6 + 3 * (k + 1) + a]
 
 
 @njit(**_JIT)
@@ -133,7 +164,7 @@ def _warmup(n):
     first call (tens of ms), which must not happen in the loop's first ticks."""
     z3, zn, y = np.zeros(3), np.zeros(n), np.zeros(11 + 2 * n)
     _drive_outputs(zn, np.ones(n), np.ones(n), True, np.zeros((2, n)))
-    _dlpf(y, np.zeros(3), 0.5)
+    _dlpf(y, np.zeros(12), 0.5, 0.5, 0.0, 0.5)
     _gyro_counts(z3, z3, z3, 1.0, 131.0, np.zeros(3))
     _encoders(y, n, np.ones(n), np.zeros(n))
     _velocity_observer(zn, zn, np.zeros(n), 1e-3, 0.5)
@@ -202,11 +233,11 @@ class SimBench:
         self.gyro_range = float(imu["gyro_range_deg_s"])
         self.lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(self.gyro_range))]
         self.imu_rate = float(imu["sample_rate_hz"])
-        self.dlpf_alpha = 1.0 - np.exp(-2 * np.pi * imu["dlpf_hz"] * self.h)
+        self.dlpf_alpha, self.dlpf_ramp, self.dlpf_m, self.dlpf_frac, size = dlpf_coefficients(imu["dlpf_hz"], self.h)
         self.gyro_sigma = GYRO_NOISE_DENSITY * np.sqrt(self.imu_rate / 2)
         self.gyro_bias = self.rng.normal(0.0, GYRO_BIAS_SIGMA_DEG_S, 3)
         self.normals = _Normals(self.rng)
-        self.gyro_lp = np.zeros(3)
+        self.gyro_lp = np.zeros(size)         # DLPF output, last input, history (_dlpf)
         self.delay = float(config["sensing_delay_ms"]) * 1e-3
         self.imperfect = Imperfections.from_config(config, tree.motors)
         self._friction = self.imperfect.has_friction
@@ -272,14 +303,14 @@ class SimBench:
             plant.step(tau, self._wrefs(self._steps), h)
             self._steps += 1
             self.t += h
-            _dlpf(plant.y, self.gyro_lp, self.dlpf_alpha)
+            _dlpf(plant.y, self.gyro_lp, self.dlpf_alpha, self.dlpf_ramp, self.dlpf_m, self.dlpf_frac)
             if self.t >= self._imu_next - 1e-12:
                 self._sample_gyro()
                 self._imu_next += 1.0 / self.imu_rate
 
     def _sample_gyro(self):
         gyro = np.empty(3)
-        lp = self.gyro_lp if self._R_imu is None else self._R_imu @ self.gyro_lp
+        lp = self.gyro_lp if self._R_imu is None else self._R_imu @ self.gyro_lp[:3]
         _gyro_counts(lp, self.gyro_bias, self.normals.take(3), self.gyro_sigma, self.lsb, gyro)
         self._imu_seq += 1
         self._imu_queue.append((self._imu_seq, self.t + self.delay, gyro))

@@ -83,7 +83,7 @@ BENCH_SCHEMA = Mapping({
         "baud": Number(default=1000000, positive=True, integer=True, doc="serial baud rate (the firmware's default; 115200 carries at most 677 frames/s)"),
         "sample_rate_hz": Number(default=1000.0, positive=True, maximum=8000.0, doc="gyro output rate"),
         "gyro_range_deg_s": Number(default=250.0, doc="MPU6050 full scale: 250, 500, 1000 or 2000"),
-        "dlpf_hz": Number(default=188.0, positive=True, doc="MPU6050 digital low-pass bandwidth"),
+        "dlpf_hz": Number(default=188.0, positive=True, doc="MPU6050 digital low-pass bandwidth (the nearest DLPF_CFG; its register-map delay, 1.9 ms at 188 Hz, is modelled)"),
         "timeout_ms": Number(default=20.0, positive=True, doc="no new sample for this long -> ImuTimeout"),
         "max_sequence_gap": Number(default=5, minimum=1, integer=True, doc="lost samples tolerated -> ImuSequenceGap"),
         "crc_storm_frames": Number(default=20, minimum=1, integer=True, doc="bad frames in a row -> ImuCrcError"),

@@ -28,6 +28,8 @@ import numpy as np
 from numba import njit
 from scipy.signal import cont2discrete
 
+from .gyro_dlpf import dlpf_setting
+
 FILTER_DAMPING = 0.7071
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
@@ -44,10 +46,11 @@ def svf_step(x1, x2, y, a11, a12, a21, a22, b1, b2):
 
 def estimate_lag_s(rate_filter, config) -> float:
     """How old the bench's Omega estimate is at low frequency: the rate filter's group delay, the
-    sensing delay (line, sampling) and the IMU's DLPF's (``1 / (2 pi f_dlpf)``, the verdict's figure).
-    The bench predicts Omega forward by this (``bench.omega_lead_ms``, :mod:`igen_cli.control.reference`)."""
+    sensing delay (line, sampling) and the IMU's DLPF's (the register map's: 1.9 ms at 188 Hz,
+    :mod:`igen_cli.control.gyro_dlpf`). The bench predicts Omega forward by this
+    (``bench.omega_lead_ms``, :mod:`igen_cli.control.reference`)."""
     return (rate_filter.delay_s + config["sensing_delay_ms"] * 1e-3
-            + 1.0 / (2 * np.pi * config["imu"]["dlpf_hz"]))
+            + dlpf_setting(config["imu"]["dlpf_hz"]).delay_s)
 
 
 def omega_lead_s(rate_filter, config) -> float:
@@ -58,7 +61,7 @@ def omega_lead_s(rate_filter, config) -> float:
 
 def sensing_response(config, dt, f_hz) -> np.ndarray:
     """``Omega_used / Omega`` at ``f_hz`` as the bench's law sees the frame's rate: the IMU's DLPF
-    (first order at ``dlpf_hz``), the sensing delay, the rate filter (:class:`RateFilter`), and the
+    (:mod:`igen_cli.control.gyro_dlpf`: first order, then its dead time), the sensing delay, the rate filter (:class:`RateFilter`), and the
     lead :func:`omega_lead_s` (``1 + s lead``): what bounds the rendered inertia from above besides
     the loops (``igen tune``'s band)."""
     s = 2j * np.pi * np.asarray(f_hz, float)
@@ -66,7 +69,8 @@ def sensing_response(config, dt, f_hz) -> np.ndarray:
     w = 2 * np.pi * config["omega_filter_hz"]
     # the discrete filter trails its newest (held) sample by 2 zeta / w - dt / 2 (RateFilter.delay_s)
     svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w) * np.exp(s * (2 * FILTER_DAMPING / w - f.delay_s))
-    dlpf = 1.0 / (1.0 + s / (2 * np.pi * config["imu"]["dlpf_hz"]))
+    st = dlpf_setting(config["imu"]["dlpf_hz"])
+    dlpf = np.exp(-s * st.dead_time_s) / (1.0 + s * st.tau_s)
     return dlpf * np.exp(-s * config["sensing_delay_ms"] * 1e-3) * svf * (1.0 + s * omega_lead_s(f, config))
 
 

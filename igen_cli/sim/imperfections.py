@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..control.gyro_dlpf import dlpf_setting
+
 FRICTION_VELOCITY_RAD_S = 0.05
 """Coulomb friction is ``coulomb tanh(q_dot / FRICTION_VELOCITY_RAD_S)``: smooth through zero speed
 (a sign function would chatter in a fixed-step plant and has no derivative for the identification)."""
@@ -87,7 +89,8 @@ def friction_torque(q_dot, coulomb, viscous):
 
 
 def dlpf_delay_s(dlpf_hz):
-    """Group delay at low frequency of the MPU6050's DLPF, modelled as a first-order low-pass.
+    """The MPU6050 DLPF's delay for the setting nearest ``dlpf_hz`` (register map: 1.9 ms at 188 Hz;
+    :mod:`igen_cli.control.gyro_dlpf`).
 
     Parameters
     ----------
@@ -97,9 +100,9 @@ def dlpf_delay_s(dlpf_hz):
     Returns
     -------
     float
-        ``1 / (2 pi f)`` [s].
+        The delay [s].
     """
-    return 1.0 / (2 * np.pi * float(dlpf_hz))
+    return dlpf_setting(float(dlpf_hz)).delay_s
 
 
 @dataclass(frozen=True)
