@@ -34,8 +34,9 @@ def test_default_lead_is_the_estimates_lag():
     cfg = bench_config(dev, "sim")
     f = RateFilter(cfg["omega_filter_hz"], 1e-3)
     lag = estimate_lag_s(f, cfg)
-    # the filter's delay is the discrete one, 2 zeta / w - dt / 2 (the lag it shows on a ramp)
-    assert lag == pytest.approx(2 * 0.7071 / (2 * np.pi * 50) - 0.5e-3 + 1e-3 + 1 / (2 * np.pi * 188), rel=1e-3)
+    # the filter's delay is the discrete one, 2 zeta / w - dt / 2 (the lag it shows on a ramp); the
+    # MPU6050's DLPF at 188 Hz delays 1.9 ms (register map; tests/test_sim_dlpf.py: the simulated gyro too)
+    assert lag == pytest.approx(2 * 0.7071 / (2 * np.pi * 50) - 0.5e-3 + 1e-3 + 1.9e-3, rel=1e-3)
 
 
 def _in_band(dev, cfg, tmp_path, tag):

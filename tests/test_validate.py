@@ -18,6 +18,7 @@ from igen_cli.bench.backends import bench_config
 from igen_cli.commands.main import cli
 from igen_cli.device import load_device
 from igen_cli.errors import IgenError
+from igen_cli.control.gyro_dlpf import dlpf_setting
 from igen_cli.sim.imperfections import Imperfections, friction_torque, rotation
 
 DURATION = "2.5"
@@ -107,9 +108,8 @@ def _param(r, name):
 def test_identify_recovers_what_the_motion_identifies(identified):
     r, out = identified
     ident = r["identification"]
-    # the sensing delay: the truth is 3 ms plus the simulated DLPF's one-pole delay at the 1 kHz step
-    alpha = 1 - np.exp(-2 * np.pi * 188.0 * 1e-3)
-    true_delay = TRUE_DELAY_MS * 1e-3 + 1e-3 * (1 - alpha) / alpha
+    # the sensing delay: the truth is 3 ms plus the simulated DLPF's, the register map's 1.9 ms at 188 Hz
+    true_delay = TRUE_DELAY_MS * 1e-3 + dlpf_setting(188.0).delay_s
     assert abs(_param(r, "sensing delay total (s)")["estimate"] - true_delay) < 0.4e-3
     # the 2 deg IMU misalignment about y
     al = [np.degrees(_param(r, f"imu.alignment_{a}_rad")["estimate"]) for a in "xyz"]
