@@ -1,0 +1,288 @@
+"""The loop through the gyro, linearised: frame and hand, motors, the rendering law, the sensor chain
+(issue 9; brief s5 ratefilter).
+
+The bench closes a loop that no PID design sees: the gyro measures the frame's rate, the rate filter
+(:class:`~igen_cli.control.estimator.RateFilter`) makes ``Omega`` and ``Omega_dot`` of it, eq. (8)
+turns them into motor references (:func:`~igen_cli.control.reference.advance_reference`: the wheels'
+gyroscopic cancellation ``Omega x h``, the rendered ``Delta I Omega_dot``, the lead), the PIDs and the
+feed-forward into motor torques, whose reaction moves the frame in the hand, which the gyro measures
+``1.9 + 1`` ms later (the DLPF's register-map delay and the line). :func:`closed_loop` builds that
+loop as one discrete state space at the loop rate, from the same pieces the bench runs:
+
+* the **plant**: the device's forward dynamics (:class:`~igen_cli.model.compiled.forward.FastDynamics`,
+  the drives' reflected inertia on ``M22``), held by the hand of :mod:`igen_cli.control.hand` (a
+  spring-damper of the simulated bench's: ``K = I_ref w^2``, ``D = 2 zeta I_ref w``), linearised by
+  central differences at the device at rest with its wheels at speed, and the DLPF's first-order
+  part; discretised with the zero-order hold of the drives (python-control ``c2d``);
+* the **sensor chain**: the DLPF's dead time and the serial line as whole ticks plus the linear
+  interpolation the simulated gyro makes (:mod:`igen_cli.control.gyro_dlpf`), the drives' velocity
+  observer (200 Hz);
+* the **controller**: one tick of the bench's own kernels -- :func:`~igen_cli.control.estimator.svf_step`,
+  :func:`~igen_cli.control.reference.advance_reference` (RK4 of eq. 8 over the tick, with the lead),
+  :func:`~igen_cli.control.joint_observer.observe`, :func:`~igen_cli.control.pid.pid_step` --
+  linearised by central differences around the same rest state.
+
+The closed loop's eigenvalues give each mode's growth rate and frequency (:func:`dominant_mode`).
+``paths`` cuts the law's inputs one at a time (``"omega"``: the gyroscopic cancellation and the
+``Omega x I_a Omega`` terms; ``"omega_dot"``: ``Delta I Omega_dot``; ``"lead"``: the lead's
+``lead Omega_dot``), which is how :func:`loop_paths` names the loop that goes unstable.
+
+Not in the model: the washout (cut-offs below 5 Hz, nothing at the loop's tens of Hz), noise and
+quantization, the drives' current limit, the motion itself (the linearisation is at rest; along the
+paper's motion the gimbals turn a few tens of degrees).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from . import joint_observer
+from .estimator import RateFilter, omega_lead_s
+from .gyro_dlpf import dlpf_setting
+from .hand import HAND_DAMPING, HAND_FREQUENCY_HZ
+from .pid import pid_step
+from .reference import advance_reference
+from ..model.compiled.forward import FastDynamics
+from ..model.compiled.renderer import FastRenderer
+from ..model.dynamics import mass_matrix
+
+VELOCITY_OBSERVER_HZ = 200.0
+"""The drives' velocity observer (the simulated bench's, :mod:`igen_cli.bench.simbench`)."""
+PATHS = ("omega", "omega_dot", "lead")
+
+
+class Mode(NamedTuple):
+    """A closed-loop mode: growth rate (1/s, > 0 grows), frequency (Hz), eigenvalue ``z``."""
+
+    growth_per_s: float
+    frequency_hz: float
+    z: complex
+
+
+class LoopModel(NamedTuple):
+    """The linearised loop's pieces (discrete, period ``dt``): ``plant`` (python-control ``ss``
+    from motor torques to ``[gyro used (3), encoder angles (n), drive speeds (n)]``), ``controller``
+    (``ss`` from those measurements to motor torques), and the closed loop's ``A``."""
+
+    plant: object
+    controller: object
+    A: np.ndarray
+    dt: float
+
+
+def _jacobian(f, x0, eps):
+    y0 = f(x0)
+    J = np.empty((y0.size, x0.size))
+    for i in range(x0.size):
+        d = np.zeros_like(x0)
+        d[i] = eps[i]
+        J[:, i] = (f(x0 + d) - f(x0 - d)) / (2 * eps[i])
+    return J
+
+
+def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, tau_m0):
+    """Continuous ``[theta, Omega, q, q_dot, lp]`` linearised (see module) at the frame's rate
+    ``omega0``, the hand's torque ``tau_a0`` and the motors' ``tau_m0``, discretised by ZOH."""
+    import control
+
+    tree = device.tree
+    n = tree.n_motors
+    dyn = FastDynamics(tree, motor_inertia=refl)
+    w = 2 * np.pi * HAND_FREQUENCY_HZ
+    K, D = hand_inertia * w * w, 2 * HAND_DAMPING * hand_inertia * w
+
+    def f(x):
+        th, om, q, qd, lp, tau = x[0:3], x[3:6], x[6:6 + n], x[6 + n:6 + 2 * n], x[6 + 2 * n:9 + 2 * n], x[9 + 2 * n:]
+        dom, dqd = dyn.forward_one(q, om, qd, tau_a0 - K * th - D * (om - omega0), tau)
+        return np.concatenate([om, dom, qd, dqd, (om - lp) / dlpf_tau])
+
+    x0 = np.concatenate([np.zeros(3), omega0, q0, qd0, omega0, tau_m0])
+    scale = np.concatenate([np.full(6, 1e-6), np.full(2 * n, 1e-6), np.full(3, 1e-6), np.full(n, 1e-6)])
+    J = _jacobian(f, x0, scale)
+    nx = 9 + 2 * n
+    A, B = J[:, :nx], J[:, nx:]
+    sysd = control.c2d(control.ss(A, B, np.eye(nx), np.zeros((nx, n))), dt, method="zoh")
+    return np.asarray(sysd.A), np.asarray(sysd.B)
+
+
+def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths):
+    """The bench's controller tick as a function of ``[state, inputs] -> [state', torque]`` (state:
+    filter ``x1, x2``, references ``q_ref, q_dot_ref``, PID ``i, d, e_prev``, observer ``q, v, a``)."""
+    tree = device.tree
+    n = tree.n_motors
+    r = FastRenderer(tree, inertia_a, threshold=None)
+    wash = np.zeros((5, n))
+    a, b = filt._a, filt._b
+    use_om, use_dom, use_lead = (p in paths for p in PATHS)
+
+    def tick(x):
+        x1, x2 = x[0:3].copy(), x[3:6].copy()
+        ref = np.array([x[6:6 + n], x[6 + n:6 + 2 * n]])
+        pid = np.array([x[6 + 2 * n:6 + 3 * n], x[6 + 3 * n:6 + 4 * n], x[6 + 4 * n:6 + 5 * n]])
+        obs = joint_observer.state(observed, inv_inertia)
+        obs[0:3] = x[6 + 5 * n:6 + 8 * n].reshape(3, n)
+        o = 6 + 8 * n
+        gyro, pos, vel = x[o:o + 3], x[o + 3:o + 3 + n], x[o + 3 + n:o + 3 + 2 * n]
+        # the estimator, as RateFilter.update (svf_step on the same coefficients)
+        x1n = a[0] * x1 + a[1] * x2 + b[0] * gyro
+        x2n = a[2] * x1 + a[3] * x2 + b[1] * gyro
+        om = x1n if use_om else np.zeros(3)
+        dom = x2n if use_dom else np.zeros(3)
+        # the lead enters as Omega + lead Omega_dot: cut separately from the other Omega_dot terms
+        om = om + (lead * x2n if use_lead else 0.0)
+        law = np.empty(2 * n + 4)
+        advance_reference(r._ti, r._tf, ref, om, dom, wash, 0.0, dt, np.zeros_like(r._buf), law, 0.0)
+        ddq, tau_ff = law[:n], law[n:2 * n]
+        seen, seen_v = np.empty(n), np.empty(n)
+        joint_observer.observe(obs, obs_gain, pos, vel, dt, False, seen, seen_v)
+        ff = tau_ff + refl * ddq
+        tau = np.empty(n)
+        pid_step(ref[0] - seen, params, pid, dt, False, tau)
+        tau = tau + ff
+        joint_observer.predict_input(obs, ddq, ff, tau)
+        return np.concatenate([x1n, x2n, ref[0], ref[1], pid.ravel(), obs[0:3].ravel(), tau])
+
+    return tick
+
+
+def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, cutoff_hz=None,
+                lead_s=None, paths=PATHS, observed=None, motion=None) -> LoopModel:
+    """The linearised loop (module docstring) of ``device`` rendering ``inertia_a`` with the
+    bench's ``config`` (``loop_rate_hz``, ``sensing_delay_ms``, ``imu.dlpf_hz``, the encoder
+    observer, ``omega_filter_hz`` unless ``cutoff_hz`` is given, the lead unless ``lead_s`` is),
+    motor speeds ``wheel_speeds_rad_s (n,)`` (zero for a gimbal), PID ``params (5, n)`` in N m (kp,
+    ki, kd, Tf, limit: the controller's ``pid.params``), gimbal angles ``q0`` (default home).
+
+    ``motion``: ``(q_dot, Omega, Omega_dot)`` of a point of the motion (frozen time: the loop's
+    tens of Hz against the hand's 0.4 Hz), with ``q0`` its angles and ``wheel_speeds_rad_s``
+    ignored; default rest, the wheels at speed."""
+    import control
+
+    tree = device.tree
+    n = tree.n_motors
+    dt = 1.0 / float(config["loop_rate_hz"])
+    acts = [device.actuators.get(m) for m in tree.motors]
+    refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
+    q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
+    qd0 = np.asarray(wheel_speeds_rad_s, float)
+    omega0, domega0 = np.zeros(3), np.zeros(3)
+    if motion is not None:
+        qd0, omega0, domega0 = (np.asarray(v, float) for v in motion)
+    wheel = np.array([m in tree.wheels for m in tree.motors])
+    if observed is None:
+        sel = config["encoder_observer"]["motors"]
+        observed = {"wheels": wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[sel]
+    inv_inertia = joint_observer.free_inverse_inertia(mass_matrix(tree, np.zeros(n)), refl)
+    obs_gain = joint_observer.gains(config["encoder_observer"]["cutoff_hz"], dt)
+    filt = RateFilter(config["omega_filter_hz"] if cutoff_hz is None else cutoff_hz, dt)
+    cfg = dict(config)
+    if cutoff_hz is not None:
+        cfg["omega_filter_hz"] = cutoff_hz
+    lead = omega_lead_s(filt, cfg) if lead_s is None else float(lead_s)
+    st = dlpf_setting(config["imu"]["dlpf_hz"])
+    hand_inertia = float(np.trace(device.reference_inertia)) / 3
+    # the nominal torques: eq. (6)-(7) at the point (the law renders I_a along it)
+    r = FastRenderer(tree, inertia_a, threshold=None)
+    lead_om = omega0 + lead * domega0 if "lead" in paths else omega0
+    ddq0, tau_m0, tau_a0 = (np.asarray(v, float) for v in r.render_one(q0, lead_om, qd0, domega0)[:3])
+    Ap, Bp = _plant(device, refl, q0, qd0, dt, st.tau_s, hand_inertia, omega0, tau_a0, tau_m0 + refl * ddq0)
+    npz = Ap.shape[0]
+    # the sensor chain: DLPF dead time (m whole steps + frac, interpolated as the simulated gyro does),
+    # then the line: the newest sample at tick k was taken ceil(delay / dt) ticks before
+    dead = st.dead_time_s / dt
+    m = int(math.floor(dead + 1e-9))
+    frac = max(dead - m, 0.0)
+    line = int(math.ceil(float(config["sensing_delay_ms"]) * 1e-3 / dt - 1e-9))
+    L = line + m + 1                                   # lp[k-1] .. lp[k-L] kept
+    lp = slice(6 + 2 * n, 9 + 2 * n)
+    nx = npz + 3 * L + 2 * n                           # plant, lp delay line, prev_pos, vel
+    A = np.zeros((nx, nx))
+    B = np.zeros((nx, n))
+    A[:npz, :npz], B[:npz] = Ap, Bp
+    A[npz:npz + 3, lp] = np.eye(3)                     # the delay line shifts
+    for j in range(1, L):
+        A[npz + 3 * j:npz + 3 * j + 3, npz + 3 * (j - 1):npz + 3 * j] = np.eye(3)
+
+    def lp_rows(age):      # the rows of lp[k - age] in the state
+        C = np.zeros((3, nx))
+        if age == 0:
+            C[:, lp] = np.eye(3)
+        else:
+            C[:, npz + 3 * (age - 1):npz + 3 * age] = np.eye(3)
+        return C
+
+    Cg = (1 - frac) * lp_rows(line + m) + frac * lp_rows(line + m + 1)
+    Cq = np.zeros((n, nx))
+    Cq[:, 6:6 + n] = np.eye(n)
+    ip, iv = npz + 3 * L, npz + 3 * L + n
+    a_v = 1.0 - math.exp(-2 * np.pi * VELOCITY_OBSERVER_HZ * dt)
+    Cv = np.zeros((n, nx))                              # this tick's drive speed (velocity observer)
+    Cv[:, iv:iv + n] = (1 - a_v) * np.eye(n)
+    Cv += a_v / dt * (Cq - np.eye(n, nx, ip))
+    A[ip:ip + n] = Cq                                   # prev_pos <- q
+    A[iv:iv + n] = Cv                                   # vel <- this tick's
+    Cm = np.vstack([Cg, Cq, Cv])
+    plant = control.ss(A, B, Cm, np.zeros((Cm.shape[0], n)), dt)
+    # the controller, linearised around rest (wheels at speed, observer on them)
+    tick = _controller_tick(device, inertia_a, np.asarray(params, float), observed, inv_inertia, obs_gain, refl,
+                            filt, lead, dt, paths)
+    xc0 = np.concatenate([omega0, domega0, q0, qd0, np.zeros(3 * n), q0, qd0, ddq0])
+    u0 = np.concatenate([omega0, q0, qd0])
+    ncx = xc0.size
+    J = _jacobian(tick, np.concatenate([xc0, u0]), np.full(ncx + u0.size, 1e-6))
+    Ac, Bc, Cc, Dc = J[:ncx, :ncx], J[:ncx, ncx:], J[ncx:, :ncx], J[ncx:, ncx:]
+    ctrl = control.ss(Ac, Bc, Cc, Dc, dt)
+    loop = control.feedback(plant, ctrl, sign=+1)       # tau = C(meas), meas = P(tau)
+    return LoopModel(plant, ctrl, np.asarray(loop.A), dt)
+
+
+def modes(model: LoopModel) -> list:
+    """Every closed-loop mode of ``model`` (:class:`Mode`), the fastest-growing first."""
+    z = np.linalg.eigvals(model.A)
+    out = [Mode(float(np.log(max(abs(v), 1e-300)) / model.dt), float(abs(np.angle(v)) / (2 * np.pi * model.dt)),
+                complex(v)) for v in z]
+    return sorted(out, key=lambda m: -m.growth_per_s)
+
+
+def dominant_mode(model: LoopModel, min_hz=1.0) -> Mode:
+    """The fastest-growing (least damped) mode at ``min_hz`` or above: the rigid-body modes at rest
+    (the wheel's angle, integrators of the PIDs) sit at DC."""
+    return next(m for m in modes(model) if m.frequency_hz >= min_hz)
+
+
+def loop_modes(model: LoopModel, min_hz=20.0, tol=1e-3) -> list:
+    """The closed loop's modes at ``min_hz`` or above that the loop makes: those that are not (to
+    ``tol`` in ``z``) an eigenvalue of the controller alone. Excluded so is the law's own nutation
+    mode (:mod:`igen_cli.control.reference`: undamped by construction, 60-70 Hz for the DGG at 2000
+    rpm), which the reference carries whether or not the gyro closes a loop."""
+    zc = np.linalg.eigvals(np.asarray(model.controller.A))
+    return [m for m in modes(model) if m.frequency_hz >= min_hz and m.z.imag >= 0
+            and np.min(np.abs(zc - m.z)) > tol]
+
+
+DECAY_MARGIN_PER_S = 40.0
+"""The decay rate the rate filter's cut-off must leave the loop's least damped mode (1/s, at rest).
+The model at rest is optimistic by about 20/s against the simulated bench (DGG, 2000 rpm, 2.5 I_t:
+the model's boundary is at 62 Hz, the bench's at 50-55 Hz at rest and 40-50 Hz along the paper's
+motion); 40/s covers that with as much again."""
+CUTOFF_CHOICES_HZ = (50.0, 47.5, 45.0, 42.5, 40.0, 37.5, 35.0, 32.5, 30.0, 27.5, 25.0)
+"""The cut-offs :func:`choose_cutoff` tries, the default's (50 Hz: the least lag) first."""
+
+
+def choose_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, margin=DECAY_MARGIN_PER_S,
+                  choices=CUTOFF_CHOICES_HZ) -> tuple:
+    """``(cutoff_hz, report)``: the highest of ``choices`` whose linearised loop (:func:`closed_loop`
+    at rest) decays at ``margin`` per second or faster; the most damped one when none does (the
+    report says so). ``report``: per cut-off the least damped loop mode's growth (1/s) and frequency."""
+    tried = []
+    for c in choices:
+        ms = loop_modes(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c))
+        m = ms[0] if ms else Mode(-np.inf, 0.0, 0j)
+        tried.append({"cutoff_hz": c, "growth_per_s": m.growth_per_s, "frequency_hz": m.frequency_hz})
+        if m.growth_per_s <= -margin:
+            return c, {"margin_per_s": margin, "met": True, "tried": tried}
+    best = min(tried, key=lambda r: r["growth_per_s"])
+    return best["cutoff_hz"], {"margin_per_s": margin, "met": False, "tried": tried}
