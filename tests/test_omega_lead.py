@@ -32,7 +32,7 @@ def test_lead_is_the_law_at_the_predicted_rate():
 def test_default_lead_is_the_estimates_lag():
     dev = load_device("flywheels")
     cfg = bench_config(dev, "sim")
-    f = RateFilter(cfg["omega_filter_hz"], 1e-3)
+    f = RateFilter(50.0, 1e-3)                 # the default when a run does not choose
     lag = estimate_lag_s(f, cfg)
     # the filter's delay is the discrete one, 2 zeta / w - dt / 2 (the lag it shows on a ramp); the
     # MPU6050's DLPF at 188 Hz delays 1.9 ms (register map; tests/test_sim_dlpf.py: the simulated gyro too)

@@ -344,7 +344,8 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
     cfg_dt = 1.0 / cfg["loop_rate_hz"]
     from igen_cli.control.estimator import RateFilter, omega_lead_s
-    lead = omega_lead_s(RateFilter(cfg["omega_filter_hz"], cfg_dt), cfg)
+    cut = r.summary["estimator"]["cutoff_hz"]                 # the run's (chosen: bench.omega_filter_hz unset)
+    lead = omega_lead_s(RateFilter(cut, cfg_dt), {**cfg, "omega_filter_hz": cut})
     start = col("q_ref", k0 - 1)[2]
     assert abs(start) > 1.0                               # the wheel turned during the spin-up
     ref = Washout(wo.motors, {**wo.filters, "flywheel1": replace(wo.filters["flywheel1"], home_rad=start)})

@@ -55,6 +55,7 @@ from ..control import joint_observer
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
+from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -267,6 +268,15 @@ class BenchController:
         self._wheel_anchor = self.wheel & (self._wash[0] != 0)
         self._anchored = False
         self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
+        # the rate filter's cut-off: bench.omega_filter_hz, else chosen for this run's wheel speed,
+        # inertia and loops from the linearised loop through the gyro (igen_cli.control.rate_loop)
+        if config.get("omega_filter_hz") is None:
+            cutoff, self.rate_filter_choice = choose_cutoff(device, inertia_a, config, self.wheel_target,
+                                                            self.pid.params)
+            config = {**config, "omega_filter_hz": cutoff}
+            self.cfg = config
+        else:
+            self.rate_filter_choice = None
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.omega_lead_s = omega_lead_s(self.filter, config)
         self.t_cal = float(config["calibration_s"])

@@ -362,7 +362,10 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "loop_rate_hz": cfg["loop_rate_hz"], "calibration_s": cfg["calibration_s"],
                   "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"]},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
-                      "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
+                      "cutoff_hz": ctrl.filter.cutoff_hz,
+                      "cutoff": ("set in bench.omega_filter_hz" if ctrl.rate_filter_choice is None
+                                 else {"chosen by": "igen_cli.control.rate_loop.choose_cutoff",
+                                       **ctrl.rate_filter_choice}), "delay_ms": ctrl.filter.delay_s * 1e3,
                       "gyro_bias_rad_s": ctrl.bias,
                       "encoder_observer": {**cfg["encoder_observer"], "observed": [
                           m for m, on in zip(dev.tree.motors, ctrl.observer[3]) if on]}},

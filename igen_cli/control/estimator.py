@@ -31,6 +31,15 @@ from scipy.signal import cont2discrete
 from .gyro_dlpf import dlpf_setting
 
 FILTER_DAMPING = 0.7071
+DEFAULT_CUTOFF_HZ = 50.0
+"""The rate filter's cut-off where nothing chooses one (``bench.omega_filter_hz`` unset outside a
+run: ``igen tune``'s sensing response); a run chooses its own (:mod:`igen_cli.control.rate_loop`)."""
+
+
+def cutoff_hz(config) -> float:
+    """``bench.omega_filter_hz``, or :data:`DEFAULT_CUTOFF_HZ` when unset."""
+    c = config.get("omega_filter_hz")
+    return DEFAULT_CUTOFF_HZ if c is None else float(c)
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
@@ -65,8 +74,8 @@ def sensing_response(config, dt, f_hz) -> np.ndarray:
     lead :func:`omega_lead_s` (``1 + s lead``): what bounds the rendered inertia from above besides
     the loops (``igen tune``'s band)."""
     s = 2j * np.pi * np.asarray(f_hz, float)
-    f = RateFilter(config["omega_filter_hz"], dt)
-    w = 2 * np.pi * config["omega_filter_hz"]
+    f = RateFilter(cutoff_hz(config), dt)
+    w = 2 * np.pi * cutoff_hz(config)
     # the discrete filter trails its newest (held) sample by 2 zeta / w - dt / 2 (RateFilter.delay_s)
     svf = w * w / (s * s + 2 * FILTER_DAMPING * w * s + w * w) * np.exp(s * (2 * FILTER_DAMPING / w - f.delay_s))
     st = dlpf_setting(config["imu"]["dlpf_hz"])
@@ -147,6 +156,7 @@ class RateFilter(OmegaEstimator):
     at 0.5 I_t, 7.6 -> 5.6 % at 1 I_t)."""
 
     def __init__(self, cutoff_hz, dt, zeta=FILTER_DAMPING):
+        self.cutoff_hz = float(cutoff_hz)
         w = 2 * np.pi * cutoff_hz
         A = np.array([[0.0, 1.0], [-w * w, -2 * zeta * w]])
         Bc = np.array([[0.0], [w * w]])

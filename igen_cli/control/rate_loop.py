@@ -41,6 +41,7 @@ import numpy as np
 
 from . import joint_observer
 from .estimator import RateFilter, omega_lead_s
+from .estimator import cutoff_hz as default_cutoff
 from .gyro_dlpf import dlpf_setting
 from .hand import HAND_DAMPING, HAND_FREQUENCY_HZ
 from .pid import pid_step
@@ -177,7 +178,7 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
         observed = {"wheels": wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[sel]
     inv_inertia = joint_observer.free_inverse_inertia(mass_matrix(tree, np.zeros(n)), refl)
     obs_gain = joint_observer.gains(config["encoder_observer"]["cutoff_hz"], dt)
-    filt = RateFilter(config["omega_filter_hz"] if cutoff_hz is None else cutoff_hz, dt)
+    filt = RateFilter(default_cutoff(config) if cutoff_hz is None else cutoff_hz, dt)
     cfg = dict(config)
     if cutoff_hz is not None:
         cfg["omega_filter_hz"] = cutoff_hz
