@@ -1,0 +1,72 @@
+"""The loop through the gyro (igen_cli/control/rate_loop.py): the linearised model against the
+simulated bench, and the cut-off the bench chooses from it.
+
+Measured on the simulated bench (DGG, 2.5 I_t, the hand still, 3 s; brief s5 ratefilter): at 2000
+rpm the loop holds at 50 Hz and oscillates at 78.7 Hz from 52.5-55 Hz up; at 500 rpm it holds at
+55 Hz and grows from 60 Hz. Along the paper's motion at 2000 rpm it oscillates at 72 Hz at 50 Hz
+and holds at 40 Hz.
+"""
+
+import numpy as np
+import pytest
+
+from igen_cli.bench.backends import bench_config
+from igen_cli.bench.controller import BenchController
+from igen_cli.bench.session import run_session
+from igen_cli.control.rate_loop import DECAY_MARGIN_PER_S, choose_cutoff, closed_loop, loop_modes
+from igen_cli.device import load_device
+from igen_cli.sim.scenario import Scenario
+
+
+def _loop(rpm, ratio=2.5, **kw):
+    dev = load_device("dgg")
+    cfg = bench_config(dev, "sim")
+    sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio)
+    ctrl = BenchController(dev, sc.inertia(dev), {**cfg, "spinup_s": None, "omega_filter_hz": 50.0},
+                           wheel_speed_rad_s=rpm * np.pi / 30)
+    return dev, cfg, sc, ctrl
+
+
+def _least_damped(rpm, cutoff, **kw):
+    dev, cfg, sc, ctrl = _loop(rpm)
+    return loop_modes(closed_loop(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params,
+                                  cutoff_hz=cutoff, **kw))[0]
+
+
+def test_the_model_puts_the_loop_at_the_benchs_frequency_and_its_boundary_at_500_rpm():
+    # 500 rpm: the bench holds at 55 Hz and grows at 60 Hz; the model's boundary lies between
+    assert _least_damped(500, 55.0).growth_per_s < 0 < _least_damped(500, 60.0).growth_per_s
+    # 2000 rpm at 60 Hz: the bench oscillates at 78.7 Hz; the model's mode within 5 %
+    assert _least_damped(2000, 60.0).frequency_hz == pytest.approx(78.7, rel=0.05)
+    # at 50 Hz along the motion the bench rings at 72 Hz; the model's mode at rest within 5 %
+    assert _least_damped(2000, 50.0).frequency_hz == pytest.approx(72.0, rel=0.05)
+    # unstable at 70 Hz (the bench too), stable at 40 Hz (the bench too)
+    assert _least_damped(2000, 70.0).growth_per_s > 0 > _least_damped(2000, 40.0).growth_per_s
+
+
+def test_the_loop_is_the_rendered_delta_i_omega_dot():
+    """Cutting the law's Omega_dot input (Delta I Omega_dot, the lead kept) removes the unstable
+    mode; cutting Omega (the gyroscopic cancellation) or the lead does not."""
+    grows = lambda paths: _least_damped(2000, 70.0, paths=paths).growth_per_s > 0   # noqa: E731
+    assert grows(("omega", "omega_dot", "lead"))
+    assert not grows(("omega", "lead"))
+    assert grows(("omega_dot", "lead"))
+    assert grows(("omega", "omega_dot"))
+
+
+def test_the_chosen_cutoff_leaves_the_margin():
+    dev, cfg, sc, ctrl = _loop(2000)
+    c, rep = choose_cutoff(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params)
+    assert rep["met"] and c < 50.0           # the default 50 Hz does not leave 40/s at 2000 rpm, 2.5 I_t
+    assert _least_damped(2000, c).growth_per_s <= -DECAY_MARGIN_PER_S
+    assert _least_damped(2000, 50.0).growth_per_s > -DECAY_MARGIN_PER_S
+
+
+def test_the_dgg_at_2000_rpm_and_a_high_ratio_renders_with_the_chosen_cutoff(tmp_path):
+    dev = load_device("dgg")
+    sc = Scenario().with_(wheel_speed_rpm=2000.0, inertia_ratio=2.5, duration_s=3.0)
+    r = run_session(dev, sc, tmp_path / "run", csv=False)
+    s = r.summary
+    assert s["estimator"]["cutoff_hz"] < 50.0 and s["estimator"]["cutoff"]["met"]
+    assert s["status"] == "ok", s["message"]
+    assert s["rendering"]["in_band_error"] < 0.10
