@@ -204,6 +204,13 @@ def _print(result, s):
                       f"{wide.get('crossover_cap_hz', float('nan')):.3g} Hz): predicted user-torque error "
                       f"{c['predicted_rms_error']:.1%} rms (tracking {c['tracking_rms_error']:.1%} and encoder noise "
                       f"{c['encoder_noise_rms_error']:.1%} added in power; widest: {wide.get('predicted_rms_error', float('nan')):.1%})")
+    for label, rf in [("", s.get("rate_filter"))] + [(f" at {rpm} rpm", r.get("rate_filter"))
+                                                      for rpm, r in (s.get("schedule") or {}).items()]:
+        if rf:
+            worst = next(t for t in rf["tried"] if t["cutoff_hz"] == rf["cutoff_hz"])
+            console.print(f"rate filter{label}: {rf['cutoff_hz']:g} Hz, the loop through the gyro decays at "
+                          f"{-worst['growth_per_s']:.3g}/s ({worst['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
+                          f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
     for rpm, r in (s.get("schedule") or {}).items():
         c = r.get("crossover_choice") or {}
         console.print(f"schedule: loops at {rpm} rpm: crossover at most {c.get('crossover_cap_hz', float('nan')):.3g} Hz, "

@@ -91,6 +91,7 @@ class TuneResult:
     torque_tolerance: float = TORQUE_ERROR_TOLERANCE
     crossover_choice: dict | None = None   # choose_crossover's report: the cap and the predicted errors
     schedule: dict = field(default_factory=dict)   # wheel speed (rpm) -> TuneResult of the loops at it
+    rate_filter: dict | None = None     # the rate filter's cut-off for these loops (rate_filter_for)
 
     @property
     def failures(self) -> list:
@@ -141,10 +142,13 @@ class TuneResult:
                "failures": self.failures, "warnings": self.warnings + self.failures}
         if self.crossover_choice is not None:
             out["crossover_choice"] = self.crossover_choice
+        if self.rate_filter is not None:
+            out["rate_filter"] = self.rate_filter
         if self.schedule:
             out["schedule"] = {f"{rpm:g}": {"motors": {m: r.motor_report(m) for m in r.loops},
                                             "crossover_choice": r.crossover_choice,
                                             "rendered_torque_error": r.rendered_torque_error,
+                                            "rate_filter": r.rate_filter,
                                             "failures": r.failures} for rpm, r in self.schedule.items()}
         if self.selection is not None:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
@@ -153,6 +157,25 @@ class TuneResult:
         if self.inertia_response is not None:
             out["rendered_inertia"] = {**self.inertia_response.describe(), "scenarios": self.inertia_bands}
         return out
+
+
+def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
+    """``(bench config, report)``: the device's ``bench:`` section at the design's loop rate and
+    delay, with ``omega_filter_hz`` the cut-off a run of ``scenario`` with these ``loops`` would
+    take (:func:`igen_cli.control.rate_loop.choose_cutoff`: the same rule as the bench's), unless
+    the section sets one. Current-drive loops only (their gains have a torque equivalent); else the
+    default cut-off. ``report``: None when not chosen here, else the choice."""
+    cfg = {**bench_config(device), "loop_rate_hz": rate_hz, "sensing_delay_ms": delay_s * 1e3}
+    if cfg.get("omega_filter_hz") is not None or any(lp.plant.drive != "current" for lp in loops.values()):
+        return cfg, None
+    from ..config.units import rpm_to_rad_s
+    from ..control.rate_loop import choose_cutoff
+    tree = device.tree
+    params = np.array([[lp.gains.kp * g, lp.gains.ki * g, lp.gains.kd * g, lp.gains.Tf, lp.gains.output_limit * g]
+                       for lp in (loops[m] for m in tree.motors) for g in [lp.plant.torque_gain]]).T
+    speeds = np.array([rpm_to_rad_s(scenario.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
+    cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params)
+    return {**cfg, "omega_filter_hz": cut}, {"cutoff_hz": cut, **choice}
 
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
@@ -220,8 +243,10 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     if ref is not None:
         torque_err = felt_errors(device, ref, [loops[m].tracking["_trajectory"] for m in device.tree.motors])[1]
     f = np.geomspace(1e-3, 0.45 * rate, 600)
-    # the law's input as the bench estimates it (filter, delays, the lead), the washout, the loops
-    sensed = sensing_response(bench_config(device), Ts, f)[:, None]
+    # the law's input as the bench estimates it (filter, delays, the lead), the washout, the loops;
+    # the rate filter's cut-off the bench would choose for these loops (igen_cli.control.rate_loop)
+    cfg, rate_filter = rate_filter_for(device, scenario, loops, rate, delay)
+    sensed = sensing_response(cfg, Ts, f)[:, None]
     G = sensed * washout.response(f) * np.stack([loops[m].tracking_response(f) for m in device.tree.motors], -1)
     q0 = scenario.initial_state(device.tree)[0]
     response = rendered_inertia(device.tree, scenario.inertia(device), G, f, q=q0)
@@ -233,7 +258,7 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                       "band_hz": with_loops.describe()["band_hz"], "washout_only_band_hz": alone.describe()["band_hz"]})
     return TuneResult(device, scenario, rate, delay, ps, loops, washout, selection, ref, response, torque_err,
                       inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance,
-                      crossover_choice=choice)
+                      crossover_choice=choice, rate_filter=rate_filter)
 
 
 MIN_CROSSOVER_HZ = 1.0
