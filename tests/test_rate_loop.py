@@ -2,9 +2,10 @@
 simulated bench, and the cut-off the bench chooses from it.
 
 Measured on the simulated bench (DGG, 2.5 I_t, the hand still, 3 s; brief s5 ratefilter): at 2000
-rpm the loop holds at 50 Hz and oscillates at 78.7 Hz from 52.5-55 Hz up; at 500 rpm it holds at
-55 Hz and grows from 60 Hz. Along the paper's motion at 2000 rpm it oscillates at 72 Hz at 50 Hz
-and holds at 40 Hz.
+rpm the loop holds at 50 Hz, grows at 52.5 Hz (+1/s) and 57.5 Hz (+9/s), oscillating at 78.7 Hz at
+60 Hz; with the 500-rpm loops (at 500 rpm, or at 2000 rpm without the schedule) it holds at 55-57.5
+Hz and grows from 60-62.5 Hz. Along the paper's motion at 2000 rpm it rings at 72 Hz at 50 Hz and
+holds at 45 and 40 Hz.
 """
 
 import numpy as np
@@ -33,9 +34,12 @@ def _least_damped(rpm, cutoff, **kw):
                                   cutoff_hz=cutoff, **kw))[0]
 
 
-def test_the_model_puts_the_loop_at_the_benchs_frequency_and_its_boundary_at_500_rpm():
+def test_the_model_puts_the_loop_at_the_benchs_frequency_and_its_boundary():
     # 500 rpm: the bench holds at 55 Hz and grows at 60 Hz; the model's boundary lies between
     assert _least_damped(500, 55.0).growth_per_s < 0 < _least_damped(500, 60.0).growth_per_s
+    # 2000 rpm (the scheduled loops): the bench holds at 50 Hz and grows at 52.5 (+1/s) and 57.5 Hz (+9/s)
+    assert _least_damped(2000, 50.0).growth_per_s < 0 < _least_damped(2000, 55.0).growth_per_s
+    assert _least_damped(2000, 57.5).growth_per_s == pytest.approx(9.0, abs=3.0)
     # 2000 rpm at 60 Hz: the bench oscillates at 78.7 Hz; the model's mode within 5 %
     assert _least_damped(2000, 60.0).frequency_hz == pytest.approx(78.7, rel=0.05)
     # at 50 Hz along the motion the bench rings at 72 Hz; the model's mode at rest within 5 %

@@ -67,7 +67,7 @@ BENCH_SCHEMA = Mapping({
     "omega_filter_hz": Number(default=None, positive=True,
                               doc="cut-off of the Omega / Omega_dot filter (default: chosen per run from the linearised "
                                   "loop through the gyro, igen_cli.control.rate_loop.choose_cutoff: the highest of "
-                                  "50 .. 25 Hz whose loop decays at 40/s or faster)"),
+                                  "50 .. 25 Hz whose loop decays at 20/s or faster)"),
     "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
                             doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
                                 "(default: the estimate's lag, the filter's group delay + sensing_delay_ms + the "

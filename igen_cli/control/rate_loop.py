@@ -230,7 +230,11 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     # the controller, linearised around rest (wheels at speed, observer on them)
     tick = _controller_tick(device, inertia_a, np.asarray(params, float), observed, inv_inertia, obs_gain, refl,
                             filt, lead, dt, paths)
-    xc0 = np.concatenate([omega0, domega0, q0, qd0, np.zeros(3 * n), q0, qd0, ddq0])
+    # a consistent nominal: the references and the observer one tick behind, so that after the
+    # tick's step both are at the encoders' q0 (PID error zero; else the wheel's PID sits at its
+    # clamp, w dt = 0.21 rad off at 2000 rpm, and its Jacobian is the clamp's)
+    back = q0 - qd0 * dt
+    xc0 = np.concatenate([omega0, domega0, back, qd0, np.zeros(3 * n), back, qd0, ddq0])
     u0 = np.concatenate([omega0, q0, qd0])
     ncx = xc0.size
     J = _jacobian(tick, np.concatenate([xc0, u0]), np.full(ncx + u0.size, 1e-6))
@@ -264,11 +268,13 @@ def loop_modes(model: LoopModel, min_hz=20.0, tol=1e-3) -> list:
             and np.min(np.abs(zc - m.z)) > tol]
 
 
-DECAY_MARGIN_PER_S = 40.0
+DECAY_MARGIN_PER_S = 20.0
 """The decay rate the rate filter's cut-off must leave the loop's least damped mode (1/s, at rest).
-The model at rest is optimistic by about 20/s against the simulated bench (DGG, 2000 rpm, 2.5 I_t:
-the model's boundary is at 62 Hz, the bench's at 50-55 Hz at rest and 40-50 Hz along the paper's
-motion); 40/s covers that with as much again."""
+At rest the model agrees with the simulated bench within ~2/s (DGG, 2.5 I_t, hand still: at 2000
+rpm the model's boundary is 52.4 Hz, the bench holds at 50 and grows at 52.5 Hz at +1/s, at 57.5 Hz
+at +9/s against the model's +10/s; at 500 rpm 57.8 Hz against the bench's 55-60). The paper's
+motion costs the bench 10-15/s more (DGG 2000 rpm 2.5 I_t, 20 s: 45 Hz, -15/s at rest, ``ok``;
+47.5 Hz, -10/s, 27 % full-band error; 50 Hz, -4.6/s, rings at 72 Hz); 20/s covers that."""
 CUTOFF_CHOICES_HZ = (50.0, 47.5, 45.0, 42.5, 40.0, 37.5, 35.0, 32.5, 30.0, 27.5, 25.0)
 """The cut-offs :func:`choose_cutoff` tries, the default's (50 Hz: the least lag) first."""
 
