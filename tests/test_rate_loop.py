@@ -74,3 +74,35 @@ def test_the_dgg_at_2000_rpm_and_a_high_ratio_renders_with_the_chosen_cutoff(tmp
     assert s["estimator"]["cutoff_hz"] < 50.0 and s["estimator"]["cutoff"]["met"]
     assert s["status"] == "ok", s["message"]
     assert s["rendering"]["in_band_error"] < 0.10
+
+
+def test_the_models_controller_tick_is_the_benchs():
+    """The linearised controller is the bench's tick (BenchController.update) on the same state."""
+    from types import SimpleNamespace as NS
+
+    from igen_cli.control import joint_observer, rate_loop
+    from igen_cli.model.dynamics import mass_matrix
+    dev, cfg, sc, ctrl = _loop(2000)
+    n = dev.tree.n_motors
+    inv = joint_observer.free_inverse_inertia(mass_matrix(dev.tree, np.zeros(n)), ctrl.refl)
+    tick = rate_loop._controller_tick(dev, sc.inertia(dev), ctrl.pid.params, ctrl.wheel, inv, ctrl.observer_gain,
+                                      ctrl.refl, ctrl.filter, ctrl.omega_lead_s, ctrl.dt, rate_loop.PATHS)
+    w = 2000 * np.pi / 30
+    ctrl.t_cal = ctrl.t_render = 0.0
+    ctrl.start(NS(position_rad=np.zeros(n)))
+    rng = np.random.default_rng(1)
+    x1, x2 = rng.normal(0, 1e-2, 3), rng.normal(0, 0.3, 3)
+    ctrl.ref[0], ctrl.ref[1] = [0.01, -0.02, 0.3], [0.1, 0.2, w]
+    ctrl.filter.x1, ctrl.filter.x2 = x1.copy(), x2.copy()
+    ctrl.pid.started = True
+    ctrl.pid.state[:] = rng.normal(0, 1e-4, (3, n))
+    ctrl.observer[0:3] = [[0, 0, 0.3], [0, 0, w + 0.01], [0, 0, 0.5]]       # predicts 0.3 + w dt
+    x = np.concatenate([x1, x2, ctrl.ref[0], ctrl.ref[1], ctrl.pid.state.ravel(), ctrl.observer[0:3].ravel()])
+    ctrl._t_last = -ctrl.dt
+    gyro, pos, vel = np.array([0.011, -0.003, 0.02]), np.array([0.0101, -0.0198, 0.5094]), np.array([0.1, 0.2, w])
+    cmd, _ = ctrl.update(1e-9, NS(gyro_rad_s=gyro + ctrl.bias, seq=1),
+                         NS(position_rad=pos, velocity_rad_s=vel, current_A=np.zeros(n)), None)
+    y = tick(np.concatenate([x, gyro, pos, vel]))
+    assert np.all(np.abs(cmd.torque_Nm) < ctrl.peak)             # not clipped: the model has no clamp
+    np.testing.assert_allclose(y[-n:], cmd.torque_Nm, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(y[6:6 + 2 * n], ctrl.ref.ravel(), rtol=1e-12)
