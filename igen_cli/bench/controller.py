@@ -10,7 +10,7 @@ Per tick (``BenchController.update``):
    than the motions' noise floor).
 2. **Omega, Omega_dot**: an :class:`~igen_cli.control.estimator.OmegaEstimator`, today the
    second-order state-variable filter :class:`~igen_cli.control.estimator.RateFilter` (cut-off
-   ``omega_filter_hz``, 50 Hz default: 4.0 ms delay at 1 kHz; see its module).
+   ``omega_filter_hz``; unset, chosen per run by :func:`~igen_cli.control.rate_loop.choose_cutoff`; 4.0 ms delay at 50 Hz and 1 kHz).
 3. **Rendering law**: ``q_ddot_ref`` by eq. (8) at the *reference* state (smooth, not the encoder
    readings) plus the washout's restoring acceleration if the device's ``tuning:`` section has one
    (:func:`igen_cli.control.washout.restoring_term`, evaluated at ``t - t_render``; an order-2
