@@ -10,7 +10,7 @@ Per tick (``BenchController.update``):
    than the motions' noise floor).
 2. **Omega, Omega_dot**: an :class:`~igen_cli.control.estimator.OmegaEstimator`, today the
    second-order state-variable filter :class:`~igen_cli.control.estimator.RateFilter` (cut-off
-   ``omega_filter_hz``, 50 Hz default: 4.0 ms delay at 1 kHz; see its module).
+   ``omega_filter_hz``; unset, chosen per run by :func:`~igen_cli.control.rate_loop.choose_cutoff`; 4.0 ms delay at 50 Hz and 1 kHz).
 3. **Rendering law**: ``q_ddot_ref`` by eq. (8) at the *reference* state (smooth, not the encoder
    readings) plus the washout's restoring acceleration if the device's ``tuning:`` section has one
    (:func:`igen_cli.control.washout.restoring_term`, evaluated at ``t - t_render``; an order-2
@@ -55,6 +55,7 @@ from ..control import joint_observer, nutation
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
+from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -269,6 +270,15 @@ class BenchController:
         self._law = np.empty(2 * n + 4)      # advance_reference's output, reused every tick
         self.nutation = nutation.for_bench(self.renderer, wheel_speed_rad_s, config)   # the references' damper
         self._nut = self.nutation.fresh()    # its parameters and high-pass state, advanced with ref
+        # the rate filter's cut-off: bench.omega_filter_hz, else chosen for this run's wheel speed,
+        # inertia and loops from the linearised loop through the gyro (igen_cli.control.rate_loop)
+        if config.get("omega_filter_hz") is None:
+            cutoff, self.rate_filter_choice = choose_cutoff(device, inertia_a, config, self.wheel_target,
+                                                            self.pid.params)
+            config = {**config, "omega_filter_hz": cutoff}
+            self.cfg = config
+        else:
+            self.rate_filter_choice = None
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         # no automatic lead without wheel momentum: it would only slide the gimbals' orbit (omega_lead_s)
         self.omega_lead_s = omega_lead_s(self.filter, config, spinning=bool(np.any(self.wheel_target)))

@@ -25,6 +25,7 @@ from .. import __version__
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError
 from ..serialize import write_csv, write_json
+from ..sim.imperfections import dlpf_delay_s
 from ..sim.motion import AxisSine
 from .backends import bench_config, make_backends
 from .controller import BenchController
@@ -390,7 +391,10 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"],
                   "nutation": ctrl.nutation.note()},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
-                      "cutoff_hz": cfg["omega_filter_hz"], "delay_ms": ctrl.filter.delay_s * 1e3,
+                      "cutoff_hz": ctrl.filter.cutoff_hz,
+                      "cutoff": ("set in bench.omega_filter_hz" if ctrl.rate_filter_choice is None
+                                 else {"chosen by": "igen_cli.control.rate_loop.choose_cutoff",
+                                       **ctrl.rate_filter_choice}), "delay_ms": ctrl.filter.delay_s * 1e3,
                       "omega_lead_ms": ctrl.omega_lead_s * 1e3,
                       "gyro_bias_rad_s": ctrl.bias,
                       "encoder_observer": {**cfg["encoder_observer"], "observed": [
@@ -441,7 +445,7 @@ def verdict(d, run, ctrl, cfg, inertia_a, tolerance, ft_present=True):
         judges["true_torque"] = judge(t, col("tau_true_"), ref, tolerance)
     if ft_present:
         if render:
-            delay = cfg["sensing_delay_ms"] * 1e-3 + 1.0 / (2 * np.pi * cfg["imu"]["dlpf_hz"])
+            delay = cfg["sensing_delay_ms"] * 1e-3 + dlpf_delay_s(cfg["imu"]["dlpf_hz"])
             gyro = col("gyro_") - np.asarray(ctrl.bias)
             ref = eq7_along(inertia_a, t, gyro, cutoff_hz=MEASURED_CUTOFF_HZ, delay_s=delay)
         else:

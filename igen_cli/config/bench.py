@@ -96,7 +96,10 @@ BENCH_SCHEMA = Mapping({
     "spinup_s": Number(default=None, minimum=0.0, maximum=60.0,
                        doc="flywheel spin-up after calibration (default: the shortest in which the wheel motors "
                            "reach the run's speed on half their peak torque, at least 0.5 s; igen_cli.bench.spinup)"),
-    "omega_filter_hz": Number(default=50.0, positive=True, doc="cut-off of the Omega / Omega_dot filter"),
+    "omega_filter_hz": Number(default=None, positive=True,
+                              doc="cut-off of the Omega / Omega_dot filter (default: chosen per run from the linearised "
+                                  "loop through the gyro, igen_cli.control.rate_loop.choose_cutoff: the highest of "
+                                  "50 .. 25 Hz whose loop decays at 20/s or faster)"),
     "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
                             doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
                                 "(default: the estimate's lag, the filter's group delay + sensing_delay_ms + the "
@@ -120,7 +123,7 @@ BENCH_SCHEMA = Mapping({
         "baud": Number(default=1000000, positive=True, integer=True, doc="serial baud rate (the firmware's default; 115200 carries at most 677 frames/s)"),
         "sample_rate_hz": Number(default=1000.0, positive=True, maximum=8000.0, doc="gyro output rate"),
         "gyro_range_deg_s": Number(default=250.0, doc="MPU6050 full scale: 250, 500, 1000 or 2000"),
-        "dlpf_hz": Number(default=188.0, positive=True, doc="MPU6050 digital low-pass bandwidth"),
+        "dlpf_hz": Number(default=188.0, positive=True, doc="MPU6050 digital low-pass bandwidth (the nearest DLPF_CFG; its register-map delay, 1.9 ms at 188 Hz, is modelled)"),
         "timeout_ms": Number(default=20.0, positive=True, doc="no new sample for this long -> ImuTimeout"),
         "max_sequence_gap": Number(default=5, minimum=1, integer=True, doc="lost samples tolerated -> ImuSequenceGap"),
         "crc_storm_frames": Number(default=20, minimum=1, integer=True, doc="bad frames in a row -> ImuCrcError"),
