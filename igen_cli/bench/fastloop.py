@@ -52,10 +52,7 @@ from collections import deque
 import numpy as np
 from numba import njit
 
-from ..control.estimator import svf_step
-from ..control.reference import advance_reference_into
-from ..model.compiled.kernels import _packed_inverse_rows
-from .controller import _feedback, spinup_reference, trajectory_reference
+from .ctrlstep import controller_step
 from .interfaces import ImuSample, MotorState
 from .plant import _rk4
 from .simbench import (MINI40_FORCE_COUNT, MINI40_TORQUE_COUNT, NORMAL_BLOCK, VELOCITY_OBSERVER_HZ, WREF_BLOCK,
@@ -90,14 +87,6 @@ SF_T, SF_PT, SF_IMU_NEXT, SF_PREV_T, SF_WD_IMU, SF_WD_SAMPLE, SF_WD_FT, SF_T_LAS
  PF_STOP_T, PF_FADE, PF_LEAD) = range(22)
 # pi (int64 parameters): ft on, ft exact, watchdog on, ft watchdog on, max gap, threshold on, mode
 PI_FT, PI_FT_EXACT, PI_WD, PI_WD_FT, PI_MAX_GAP, PI_THR, PI_TRAJ = range(7)
-
-
-@njit(**_JIT)
-def _estimate(x, y, coef):
-    """The Omega / dOmega/dt estimator, one kernel on its state array ``x (2, 3)`` = [Omega,
-    dOmega/dt]: today the state-variable filter (:func:`~igen_cli.control.estimator.svf_step`). A new
-    estimator is this one call (and its state array)."""
-    svf_step(x[0], x[1], y, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
 
 
 @njit(**_JIT_NO_NRT)
@@ -149,7 +138,7 @@ def _run_block(nt, rows, ev,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
                sf, si, pf, pi, pos, fb_out,
-               # scratch (block_work_size floats; (2, n); (2, n + 3))
+               # scratch (37 + 3 m + 14 n floats, m = max(gimbals, trajectory amplitudes); (2, n); (2, n + 3))
                work, out2, tau2):
     """Up to ``nt`` ticks of the loop (see the module docstring) into ``rows (nt, width)`` (every
     column but the timing ones). Returns ``(ticks done, event code)``; at an event ``ev`` holds
@@ -160,14 +149,11 @@ def _run_block(nt, rows, ev,
     n = ref.shape[1]
     m = gimbals.shape[0]
     period, start = pf[PF_PERIOD], pf[PF_START]
-    gyro_tmp, lp_tmp, ycorr, s_gyro = work[0:3], work[3:6], work[6:9], work[9:12]
-    torque, force, tau_src, zeros3 = work[12:15], work[15:18], work[18:21], work[21:24]
-    for a in range(3):
-        zeros3[a] = 0.0
-    ddq = work[24:24 + n]
+    gyro_tmp, lp_tmp, s_gyro = work[0:3], work[3:6], work[6:9]
+    torque, force, tau_src = work[9:12], work[12:15], work[15:18]
     m = max(m, traj_amp.shape[0])          # sine_trajectory writes one entry per amplitude
-    qg_t, qdg_t, qddg_t = work[24 + n:24 + n + m], work[24 + n + m:24 + n + 2 * m], work[24 + n + 2 * m:24 + n + 3 * m]
-    ref_work = work[24 + n + 3 * m:24 + n + 3 * m + 13 * n + 13]      # advance_reference's scratch
+    qg_t, qdg_t, qddg_t = work[18:18 + m], work[18 + m:18 + 2 * m], work[18 + 2 * m:18 + 3 * m]
+    c_work = work[18 + 3 * m:37 + 3 * m + 14 * n]      # controller_step's scratch (14 n + 19)
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -239,7 +225,8 @@ def _run_block(nt, rows, ev,
             if now - sf[SF_WD_FT] > pf[PF_FT_TIMEOUT]:
                 ev[0], ev[1] = t, now
                 return i, EV_FT_TIMEOUT
-        # ---- controller.update
+        # ---- controller.update: the scalar bookkeeping CompiledStep.update does in Python, then
+        # the tick itself, ctrlstep.controller_step (its one compiled definition)
         dt0 = pf[PF_DT]
         periods = 1
         if si[SI_HAS_T_LAST]:
@@ -248,96 +235,38 @@ def _run_block(nt, rows, ev,
         sf[SF_T_LAST] = t
         dt = periods * dt0
         if has_s:
-            for a in range(3):
-                c_gyro[a] = s_gyro[a]
             si[SI_SEQ] = s_seq
-        if pi[PI_FT]:
-            for a in range(3):
-                c_tau_ft[a] = torque[a]
-                c_force_ft[a] = force[a]
         phase = 0 if t < pf[PF_T_CAL] else 1 if t < pf[PF_T_RENDER] else 2
-        if phase == 0:
-            if has_s:
-                si[SI_BIAS_N] += 1
-                for a in range(3):
-                    c_bsum[a] += c_gyro[a]
-                    c_bias[a] = c_bsum[a] / si[SI_BIAS_N]
-            for a in range(3):
-                est[0, a] = c_gyro[a] - c_bias[a]
-                est[1, a] = 0.0
-        else:
-            for a in range(3):
-                ycorr[a] = c_gyro[a] - c_bias[a]
-            _estimate(est, ycorr, est_coef)
-        om, dom = est[0], est[1]
-        measure = np.nan
-        tau_des = zeros3
-        integrating = not (phase < 2 or pi[PI_TRAJ])
-        if not integrating:
-            if phase < 2:
-                spinup_reference(t, pf[PF_T_CAL], pf[PF_T_SPIN], phase, wheel, wheel_target, q_home, ref, dt, ddq)
-            else:
+        if phase == 0 and has_s:
+            si[SI_BIAS_N] += 1
+        traj = pi[PI_TRAJ] != 0
+        if phase == 2:
+            if traj:
                 sine_trajectory(t - pf[PF_T_RENDER], traj_amp, traj_freq, pf[PF_FADE], qg_t, qdg_t, qddg_t)
-                trajectory_reference(qg_t, qdg_t, qddg_t, gimbals, wheel_target, ref, dt, ddq)
-            _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], om[None, :], ref[1][None, :], dom[None, :],
-                                 ddq[None, :], r_buf, tau2[0:1])     # _inverse_dynamics_one, into tau2[0]
-            tau_ff = tau2[0, 3:]
-        else:
-            if not si[SI_ANCHORED]:
+            elif not si[SI_ANCHORED]:       # first rendering tick: anchor order-2 wheel angle references
                 for k in range(n):
                     if wheel_anchor[k]:
                         wash[2, k] = ref[0, k]
                 si[SI_ANCHORED] = 1
-            advance_reference_into(r_ti, r_tf, ref, om, dom, wash, t - pf[PF_T_RENDER], dt, r_buf, law, ref_work,
-                                   pf[PF_LEAD])
-            for k in range(n):
-                ddq[k] = law[k]
-            tau_ff = law[n:2 * n]
-            tau_des = law[2 * n:2 * n + 3]
-            measure = law[2 * n + 3]
-            if pi[PI_THR] and not measure >= pf[PF_THRESHOLD]:
-                ev[0], ev[5] = t, measure
-                return i, EV_SINGULAR
-        code, saturated = _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid_state, dt,
-                                    not si[SI_PID_STARTED], fb_out)
+        row = rows[i]
+        code, saturated, measure = controller_step(
+            t, dt, phase, has_s, s_gyro, pi[PI_FT] != 0, torque, force, pos, vel, drive_current,
+            c_gyro, c_bias, c_bsum, si[SI_BIAS_N], c_tau_ft, c_force_ft, est[0], est[1], est_coef,
+            traj, qg_t, qdg_t, qddg_t, pf[PF_T_CAL], pf[PF_T_SPIN], pf[PF_T_RENDER], wheel, wheel_target, q_home,
+            gimbals, r_ti, r_tf, r_buf, law, ref, wash, pf[PF_LEAD], pi[PI_THR] != 0, pf[PF_THRESHOLD],
+            pid_params, pid_state, not si[SI_PID_STARTED], limits, obs, obs_gain,
+            fb_out, tau2, c_work, si[SI_SEQ], row)
         if code:
-            ev[0] = t
+            ev[0], ev[5] = t, measure
             return i, code
         si[SI_PID_STARTED] = 1
         if saturated:
             si[SI_SATURATED] += 1
-        _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
-                             tau2[1:2])
-        tau_model = tau2[1]
-        # ---- the log row (BenchController.columns)
-        row = rows[i]
-        row[0], row[1], row[2] = t, phase, si[SI_SEQ]
-        c = 3
-        for a in range(3):
-            row[c + a] = c_gyro[a]
-            row[c + 3 + a] = om[a]
-            row[c + 6 + a] = dom[a]
-        c += 9
-        for k in range(n):
-            row[c + k] = pos[k]
-            row[c + n + k] = vel[k]
-            row[c + 2 * n + k] = drive_current[k]
-            row[c + 3 * n + k] = ref[0, k]
-            row[c + 4 * n + k] = ref[1, k]
-            row[c + 5 * n + k] = ddq[k]
-            row[c + 6 * n + k] = fb_out[0, k]
-            row[c + 7 * n + k] = fb_out[1, k]
-        c += 8 * n
-        for a in range(3):
-            row[c + a] = tau_des[a]
-            row[c + 3 + a] = tau_model[a]
-            row[c + 6 + a] = c_tau_ft[a]
-            row[c + 9 + a] = c_force_ft[a]
-        row[c + 12] = measure
+        c = 25 + 8 * n                  # after the controller's columns (BenchController.columns)
         if truth:              # session._WithTruth's columns: the plant's hand torque and frame rate
             for a in range(3):
-                row[c + 13 + a] = tau_hand[a]
-                row[c + 16 + a] = y[4 + a]
+                row[c + a] = tau_hand[a]
+                row[c + 3 + a] = y[4 + a]
         # ---- motors.write (SimMotors): currents held until the next write
         for k in range(n):
             current[k] = fb_out[1, k] / kt[k]
@@ -418,7 +347,7 @@ class FastBench:
         traj = c.trajectory if c.mode == "trajectory" else None
         self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
         self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
-        self.work = np.zeros(24 + n + 3 * max(len(c.gimbals), self.traj_amp.size) + 13 * n + 13)
+        self.work = np.zeros(37 + 3 * max(len(c.gimbals), self.traj_amp.size) + 14 * n)
         f = c.filter
         self.est_coef = np.array(f._a + f._b, dtype=float)
         im = b.imperfect
