@@ -196,6 +196,21 @@ def test_the_compiled_loop_ran_in_blocks(tmp_path):
     assert np.all(data[:, cols.index("jitter_us")] == 0)
 
 
+def test_the_blocks_controller_tick_is_the_one_compiled_definition():
+    """One copy of the controller's tick in compiled code: the block calls
+    ``ctrlstep.controller_step`` (the real-time loop's) and none of the tick's own kernels (the
+    estimator, the reference steps, the PIDs and limits, eq. 5's model torque)."""
+    import inspect
+
+    from igen_cli.bench import ctrlstep, fastloop
+    src = inspect.getsource(fastloop._run_block.py_func)
+    assert src.count("controller_step(") == 1
+    assert fastloop.controller_step is ctrlstep.controller_step
+    for kernel in ("svf_step", "spinup_reference", "trajectory_reference", "advance_reference", "_feedback",
+                   "pid_step", "_packed_inverse_rows", "_inverse_dynamics"):
+        assert kernel not in src, kernel
+
+
 def test_no_csv_on_request(tmp_path):
     r = run_session(load_device("dgg"), SHORT.with_(duration_s=0.05), tmp_path, csv=False)
     assert r.loop.success and (tmp_path / "log" / "samples.f64").exists() and not (tmp_path / "log.csv").exists()

@@ -41,6 +41,14 @@ reference step another (four stages of the compiled rendering law), steps 4-5 a 
 torque a fourth (``inverse_dynamics_one``); the same arithmetic on numpy 3-vectors cost several
 times more (each numpy call on a tiny array is ~1 us). The limits' messages are built in Python,
 only when one is hit (:meth:`BenchController._check_limits`).
+
+``BenchController.update`` is the Python *reference* of a tick. Its one compiled definition is
+:func:`igen_cli.bench.ctrlstep.controller_step` (the same kernels, in the same order, as one
+call without NRT): the real-time loop runs it through :class:`~igen_cli.bench.ctrlstep.CompiledStep`
+(~10 us a tick instead of ~75), and the compiled virtual-clock loop
+(:func:`igen_cli.bench.fastloop._run_block`) calls it for the controller's part of every tick. Two
+copies of the tick, then: this reference and ``controller_step``; ``tests/test_ctrlstep.py`` and
+``tests/test_fastloop.py`` compare them, and the loops, column for column, bit for bit.
 """
 
 from __future__ import annotations

@@ -11,16 +11,20 @@ into one reused row buffer: ~10 us a tick warm (p50 9.4-9.8 us on the virtual cl
 9-10; 22 us p50 in real time, where each tick starts with cold caches), of which ~8 us is numba
 unboxing the ~50 arguments (0.16 us an array argument, measured).
 
-The same kernels as the Python tick and the compiled virtual-clock loop
-(:mod:`igen_cli.bench.fastloop`): ``svf_step``, ``spinup_reference``, ``trajectory_reference``,
+:func:`controller_step` is the tick's one compiled definition: the compiled virtual-clock loop
+(:func:`igen_cli.bench.fastloop._run_block`) calls it too, for the controller's part of each of its
+ticks, so the two loops run the same machine code for it (and a change to the tick, e.g. a new
+argument of ``advance_reference_into``, is made here once, plus in the Python reference). It calls
+the same kernels as the Python tick: ``svf_step``, ``spinup_reference``, ``trajectory_reference``,
 ``advance_reference_into``, ``_feedback`` (hence ``pid_step`` and the encoder observer), eq. (5)-(6)
 by ``_packed_inverse_rows``. What stays in Python, per tick: the scalar bookkeeping (phase, the
 periods since the last tick, the sequence number, the bias sample count, the PID's first-call
 flag), a trajectory given as a Python callable (the video's sine is evaluated there and handed
 over), and the limit and singularity messages (built only when one is hit, by the controller's own
 ``_raise_feedback`` / ``_raise_singular``). ``tests/test_ctrlstep.py`` runs both steps on the same
-inputs and compares every logged column bit for bit; ``tests/test_fastloop.py`` compares this step
-(the Python loop's, in ``run_session``) with the compiled loop's block.
+inputs and compares every logged column bit for bit; ``tests/test_fastloop.py`` compares the
+Python loop (this class, in ``run_session``) with the compiled loop's block, i.e. the bookkeeping
+around :func:`controller_step`, which each does its own way (Python here, compiled there).
 
 The row buffer is reused: a ``run_loop`` consumer (the log, ``on_tick``) copies what it keeps, as
 it already must for the compiled loop's replayed rows (views of its block). The state lives in the

@@ -8,14 +8,22 @@ block; Python takes over only at block ends, at a limit or watchdog event, and f
 injected fault becomes active.
 
 One definition of the loop's behaviour: :func:`_run_block` calls the same compiled kernels as the
-Python path (the plant's ``_rk4``, the sim bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``,
-``_velocity_observer``, ``_ft_counts``, ``_drive_outputs``; the estimator's ``svf_step``; the
-controller's ``spinup_reference``, ``trajectory_reference``, :func:`~igen_cli.control.reference.
-advance_reference`, ``_feedback`` (hence ``pid_step``); the model's ``_inverse_dynamics_one`` (its
-kernel ``_packed_inverse_rows``, into a block array); the video trajectory's ``sine_trajectory``).
-Only the *order of the calls in a tick* exists twice (here and in ``run_loop`` + the backends +
-``BenchController.update``); ``tests/test_fastloop.py`` runs both on the same seed and compares
-every logged column bit for bit.
+Python path. The controller's tick (bias, Omega / Omega_dot estimate, reference step, PIDs and
+limits, eq. 5's model torque, the log row) is **one** compiled function,
+:func:`~igen_cli.bench.ctrlstep.controller_step`, which both the real-time Python loop
+(:class:`~igen_cli.bench.ctrlstep.CompiledStep`) and this block call; the block adds only what
+``CompiledStep.update`` does in Python (the periods since the last tick, the phase, the sequence
+number and bias count, the video trajectory's ``sine_trajectory``, the first rendering tick's wheel
+anchor). The simulated bench's parts are the backends' kernels (the plant's ``_rk4``, the sim
+bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``, ``_velocity_observer``, ``_ft_counts``,
+``_drive_outputs``). What exists twice is the *order of the calls in a tick* (here and in
+``run_loop`` + the backends + ``CompiledStep.update``) and the scalar bookkeeping around
+``controller_step``; :meth:`BenchController.update <igen_cli.bench.controller.BenchController.update>`
+stays the Python reference both are tested against: ``tests/test_fastloop.py`` runs the loops on
+the same seed and compares every logged column bit for bit, ``tests/test_ctrlstep.py`` the
+reference against ``controller_step``. (Numba caches ``_run_block`` keyed on this file only: after
+editing ``ctrlstep.py`` or a kernel it calls, touch this file or delete the ``.nbi`` / ``.nbc``
+caches.)
 
 How it plugs into the loop: ``run_loop(..., fast=FastBench(...))`` asks :meth:`FastBench.advance`
 at the top of every tick to run as many ticks as it can; the lifecycle (configure, activate, start,
