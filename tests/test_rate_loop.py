@@ -23,7 +23,9 @@ def _loop(rpm, ratio=2.5, **kw):
     dev = load_device("dgg")
     cfg = bench_config(dev, "sim")
     sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio)
-    ctrl = BenchController(dev, sc.inertia(dev), {**cfg, "spinup_s": None, "omega_filter_hz": 50.0},
+    # the model leaves out the references' nutation damper (rate_loop's docstring): the bench's tick without it
+    ctrl = BenchController(dev, sc.inertia(dev), {**cfg, "spinup_s": None, "omega_filter_hz": 50.0,
+                                                  "nutation_damping": {**cfg["nutation_damping"], "mode": "off"}},
                            wheel_speed_rad_s=rpm * np.pi / 30)
     return dev, cfg, sc, ctrl
 

@@ -27,7 +27,10 @@ The closed loop's eigenvalues give each mode's growth rate and frequency (:func:
 ``Omega x I_a Omega`` terms; ``"omega_dot"``: ``Delta I Omega_dot``; ``"lead"``: the lead's
 ``lead Omega_dot``), which is how :func:`loop_paths` names the loop that goes unstable.
 
-Not in the model: the washout (cut-offs below 5 Hz, nothing at the loop's tens of Hz), noise and
+Not in the model: the nutation damper of the references (:mod:`igen_cli.control.nutation`: a
+high-pass at a third of the references' nutation mode, 22 Hz for the DGG at 2000 rpm, and a rate
+gain of about 9/s: small beside this loop's 20/s decay margin; the model's nutation mode is neutral
+without it, +-0.1/s), the washout (cut-offs below 5 Hz, nothing at the loop's tens of Hz), noise and
 quantization, the drives' current limit, the motion itself (the linearisation is at rest; along the
 paper's motion the gimbals turn a few tens of degrees).
 """
