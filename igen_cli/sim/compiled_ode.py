@@ -45,7 +45,7 @@ from numba import njit
 from scipy.integrate import DOP853
 
 from ..control.washout import restoring_term
-from ..model.compiled.kernels import _packed_rows
+from ..model.compiled.kernels import _measure, _packed_law_rows
 from .motion import _pp_into, _sines_into
 
 # scipy's DOP853 tableau (public class attributes): n_stages = 12, 16 with the dense output's stages
@@ -87,18 +87,28 @@ def _motion_at(t, motion, w, dw):
 
 
 def _law_rows(law, rows):
-    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop (``kernels._packed_rows``
-    on the packed tree, its scratch ``GRAM``, ``GRAD`` allocated once per run: nothing is allocated
-    per call)."""
+    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop without the measure
+    (``kernels._packed_law_rows`` on the packed tree, its scratch ``GRAM``, ``GRAD`` allocated once
+    per run: nothing is allocated per call); :func:`_law_measure` gives the measure afterwards."""
     ti, tf, buf, gram, grad = law
     Q, W, QD, DW, QDD, TM, TD, ME = rows
-    _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+    _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad)
 
 
-def _rhs(t, y, law, rows, motion, wash, threshold, f):
+def _law_measure(law):
+    """M12's conditioning ``sigma_min / sigma_max`` at the state of the last :func:`_law_rows`
+    (``kernels._packed_measures`` of its Gram row): ``kernels._packed_rows``' ``MEASURE``."""
+    gram = law[3]
+    return _measure(gram[0, 0], gram[0, 1], gram[0, 2], gram[0, 3], gram[0, 4], gram[0, 5])
+
+
+def _rhs(t, y, law, rows, motion, wash, threshold, f, want):
     """Eq. (8) (+ the washout) at ``(t, y)`` into ``f = [q_dot, q_ddot]``; returns the status
     (RUNNING, or SINGULAR / NON_FINITE where ``integrate``'s right-hand side raises ``_Stop``) and
-    the measure ``sigma_min/sigma_max`` of M12 at ``q``."""
+    the measure ``sigma_min/sigma_max`` of M12 at ``q``: computed when ``want`` or when the status
+    is not RUNNING (it decides SINGULAR against NON_FINITE), else NaN. The measure's eigensolve is
+    ~25 % of an evaluation and the loop reads it at one stage of the 12-15 of a step (the last, for
+    the singularity event), so the others skip it: the same steps, the same samples."""
     has_wash, gains = wash
     Q, W, QD, DW, QDD, TM, TD, ME = rows
     n = y.shape[0] // 2
@@ -107,7 +117,7 @@ def _rhs(t, y, law, rows, motion, wash, threshold, f):
         Q[0, i] = y[i]
         QD[0, i] = y[n + i]
     _law_rows(law, rows)
-    measure = ME[0]
+    measure = _law_measure(law) if want else np.nan
     s = 0.0
     for i in range(n):
         a = QDD[0, i]
@@ -117,6 +127,8 @@ def _rhs(t, y, law, rows, motion, wash, threshold, f):
         f[n + i] = a
         s += a
     if not math.isfinite(s):
+        if not want:
+            measure = _law_measure(law)
         return (NON_FINITE if measure >= threshold else SINGULAR), measure
     return RUNNING, measure
 
@@ -133,7 +145,7 @@ def _measure_at(y, law, rows):
         Q[0, i] = y[i]
         QD[0, i] = 0.0
     _law_rows(law, rows)
-    return ME[0]
+    return _law_measure(law)
 
 
 def _copy(src, dst):
@@ -163,7 +175,7 @@ def _dense(K, h, y_old, y_new, f_new, t_old, law, rows, motion, wash, threshold,
                 acc += K[j, i] * a[j]
             ytmp[i] = y_old[i] + acc * h
         ts = t_old + _C_EXTRA[s - N_STAGES - 1] * h
-        st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s])
+        st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s], False)
         if st != RUNNING:
             return st, ts, meas
     for i in range(m):
@@ -198,7 +210,7 @@ def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs
     """``f = fun(0, y)`` and scipy's ``select_initial_step`` (order 7, no max step); 2 evaluations.
     ``scale, f1 (m,)``: scratch."""
     m = y.shape[0]
-    st, meas = _rhs(0.0, y, law, rows, motion, wash, threshold, f)
+    st, meas = _rhs(0.0, y, law, rows, motion, wash, threshold, f, False)
     ist[0] += 1
     if st != RUNNING:
         return st, meas
@@ -210,7 +222,7 @@ def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs
     h0 = min(h0, t_end)
     for i in range(m):
         ytmp[i] = y[i] + h0 * f[i]
-    st, meas = _rhs(h0, ytmp, law, rows, motion, wash, threshold, f1)
+    st, meas = _rhs(h0, ytmp, law, rows, motion, wash, threshold, f1, False)
     ist[0] += 1
     if st != RUNNING:
         fs[0] = h0       # where it stopped (t of the trial), y in ytmp
@@ -301,7 +313,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
                         acc += K[j, i] * a[j]
                     ytmp[i] = y[i] + acc * h
                 ts = t + _C[s] * h
-                st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s])
+                st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s], False)
                 ist[0] += 1
                 if st != RUNNING:
                     ist[2] = st
@@ -313,7 +325,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
                 for j in range(N_STAGES):
                     acc += K[j, i] * _B[j]
                 y_new[i] = y[i] + h * acc
-            st, meas_new = _rhs(t + h, y_new, law, rows, motion, wash, threshold, f_new)
+            st, meas_new = _rhs(t + h, y_new, law, rows, motion, wash, threshold, f_new, True)
             ist[0] += 1
             if st != RUNNING:
                 ist[2] = st
@@ -410,6 +422,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 # at load 5.5, one after the other).
 _motion_at = njit(inline="always", **_JIT_NO_NRT)(_motion_at)
 _law_rows = njit(inline="always", **_JIT_NO_NRT)(_law_rows)
+_law_measure = njit(inline="always", **_JIT_NO_NRT)(_law_measure)
 _rhs = njit(inline="always", **_JIT_NO_NRT)(_rhs)
 _measure_at = njit(inline="always", **_JIT_NO_NRT)(_measure_at)
 _copy = njit(inline="always", **_JIT_NO_NRT)(_copy)
@@ -448,7 +461,7 @@ def _sources():
     return [kernels.__file__, motion.__file__, washout.__file__]
 
 
-_flush_stale_cache((_motion_at, _law_rows, _rhs, _measure_at, _copy, _rms, _dense, _dense_eval, _first, run), _sources())
+_flush_stale_cache((_motion_at, _law_rows, _law_measure, _rhs, _measure_at, _copy, _rms, _dense, _dense_eval, _first, run), _sources())
 
 
 # --------------------------------------------------------------------------------------------------

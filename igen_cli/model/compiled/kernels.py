@@ -603,7 +603,28 @@ def _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia
 def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, GRAM, GRAD):
     """The rendering law at every row of the state arrays, into the same rows of the outputs;
     ``GRAM (B, 6)`` and ``GRAD (n,)`` scratch (the caller allocates: this kernel is compiled without
-    NRT, see ``_JIT_NO_NRT``)."""
+    NRT, see ``_JIT_NO_NRT``). :func:`_packed_law_rows`, then :func:`_packed_measures`."""
+    _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD)
+    _packed_measures(GRAM, MEASURE)
+
+
+def _packed_measures(GRAM, MEASURE):
+    """``MEASURE[k] = sigma_min / sigma_max`` of M12 from the Gram rows ``GRAM[k]`` that
+    :func:`_law` left (the eigensolve of :func:`_measure`).
+
+    A pass of its own: the states are independent, so the long dependency chain of each eigensolve
+    overlaps with the next (about 60 ns a state saved against calling it inside the law loop). And
+    apart from the law because it is the dearest part of one state (~0.15-0.2 us of ~0.65, DGG) and
+    the law does not need it: the compiled integrator asks for it only at the one stage a step
+    whose measure it reads (the singularity event) and where a right-hand side is not finite."""
+    for k in range(GRAM.shape[0]):
+        MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
+
+
+def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD):
+    """:func:`_packed_rows` without the measure: eq. (7), (8), (6) at every row into ``Q_DDOT,
+    TAU_M, TAU_DES`` and the law's Gram rows into ``GRAM (B, 6)`` (from which
+    :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT."""
     nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
     N = n + 3
     oM = 70 * nb                               # M and the velocity terms b in the scratch (_views)
@@ -630,10 +651,6 @@ def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, ME
         _mass_matrix(ti, tf, buf, N)
         _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
         _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
-    # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
-    # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
-    for k in range(B):
-        MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
 
 
 def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
@@ -822,6 +839,8 @@ _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
 _repack = njit(**_JIT)(_repack)
+_packed_law_rows = njit(**_JIT_NO_NRT)(_packed_law_rows)
+_packed_measures = njit(**_JIT_NO_NRT)(_packed_measures)
 _packed_rows = njit(**_JIT_NO_NRT)(_packed_rows)
 _packed_inverse_rows = njit(**_JIT_NO_NRT)(_packed_inverse_rows)
 _render_rows = njit(**_JIT)(_render_rows)
