@@ -625,8 +625,20 @@ def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES
     """:func:`_packed_rows` without the measure: eq. (7), (8), (6) at every row into ``Q_DDOT,
     TAU_M, TAU_DES`` and the law's Gram rows into ``GRAM (B, 6)`` (from which
     :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT."""
-    nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
-    N = n + 3
+    N = Q.shape[1] + 3
+    if N == 6:      # the sizes of the built-in trees as compile-time constants (see _law_loop)
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6)
+    elif N == 7:
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 7)
+    else:
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N)
+
+
+def _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N):
+    """The loop of :func:`_packed_law_rows` for ``N = n + 3`` generalized speeds: inlined there
+    once per size of the built-in trees with ``N`` a constant, so that LLVM unrolls the loops
+    over ``N`` in the mass matrix and the law."""
+    nb, B, n = ti.shape[1], Q.shape[0], N - 3
     oM = 70 * nb                               # M and the velocity terms b in the scratch (_views)
     M = buf[oM:oM + N * N]
     b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
@@ -839,6 +851,7 @@ _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
 _repack = njit(**_JIT)(_repack)
+_law_loop = njit(inline="always", **_JIT_NO_NRT)(_law_loop)
 _packed_law_rows = njit(**_JIT_NO_NRT)(_packed_law_rows)
 _packed_measures = njit(**_JIT_NO_NRT)(_packed_measures)
 _packed_rows = njit(**_JIT_NO_NRT)(_packed_rows)
