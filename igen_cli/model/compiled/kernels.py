@@ -97,13 +97,12 @@ def _views(buf, nb, N):
 # model kernels, one state each
 
 
-def _kinematics(ti, tf, Q, row, buf):
+def _kinematics(ti, tf, Q, row, buf, nb):
     """``dynamics.kinematics`` at the state ``Q[row]``.
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
-    nb = ti.shape[1]
     tC0, tI0, tA0, tO0 = 2 * nb, 5 * nb, 14 * nb, 17 * nb     # the packed tree's blocks (layout.pack)
     oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
@@ -168,13 +167,12 @@ def _kinematics(ti, tf, Q, row, buf):
                 buf[oIn + i9 + a] = 0.0
 
 
-def _mass_matrix(ti, tf, buf, N):
+def _mass_matrix(ti, tf, buf, N, nb):
     """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree.
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
-    nb = ti.shape[1]
     oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
     oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
@@ -269,14 +267,14 @@ def _mass_matrix(ti, tf, buf, N):
             buf[oM + c * N + i] = v
 
 
-def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, kt):
+def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, kt, nb):
     """``dynamics.inverse_dynamics`` at state ``row`` of the arrays, into ``TAU[kt]``; with
     ``with_acc`` false the accelerations are taken as zero (the velocity terms).
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
-    nb, N = ti.shape[1], TAU.shape[1]
+    N = TAU.shape[1]
     oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
     oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
@@ -625,20 +623,24 @@ def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES
     """:func:`_packed_rows` without the measure: eq. (7), (8), (6) at every row into ``Q_DDOT,
     TAU_M, TAU_DES`` and the law's Gram rows into ``GRAM (B, 6)`` (from which
     :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT."""
-    N = Q.shape[1] + 3
-    if N == 6:      # the sizes of the built-in trees as compile-time constants (see _law_loop)
-        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6)
-    elif N == 7:
-        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 7)
+    N, nb = Q.shape[1] + 3, ti.shape[1]
+    # the sizes of the built-in trees as compile-time constants (see _law_loop)
+    if N == 6 and nb == 4:        # dgg
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6, 4)
+    elif N == 6 and nb == 7:      # flywheels
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6, 7)
+    elif N == 7 and nb == 5:      # prototype
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 7, 5)
     else:
-        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N)
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N, nb)
 
 
-def _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N):
-    """The loop of :func:`_packed_law_rows` for ``N = n + 3`` generalized speeds: inlined there
-    once per size of the built-in trees with ``N`` a constant, so that LLVM unrolls the loops
-    over ``N`` in the mass matrix and the law."""
-    nb, B, n = ti.shape[1], Q.shape[0], N - 3
+def _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N, nb):
+    """The loop of :func:`_packed_law_rows` for ``N = n + 3`` generalized speeds and ``nb`` bodies:
+    inlined there once per size of the built-in trees with ``N`` and ``nb`` constants, so that
+    LLVM unrolls the loops over them and folds the scratch's offsets in the kinematics, the mass
+    matrix, Newton-Euler and the law."""
+    B, n = Q.shape[0], N - 3
     oM = 70 * nb                               # M and the velocity terms b in the scratch (_views)
     M = buf[oM:oM + N * N]
     b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
@@ -649,19 +651,19 @@ def _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM,
     # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
     for k in range(B):
         if gradient:    # the measure's forward difference (rendering.measure_gradient), null-space steering
-            _kinematics(ti, tf, Q, k, buf)
-            _mass_matrix(ti, tf, buf, N)
+            _kinematics(ti, tf, Q, k, buf, nb)
+            _mass_matrix(ti, tf, buf, N, nb)
             m_0 = _measure_of(M, N)
             for j in range(n):
                 qj = Q[k, j]
                 Q[k, j] = qj + 1e-6            # rendering.NS_GRADIENT_STEP
-                _kinematics(ti, tf, Q, k, buf)
-                _mass_matrix(ti, tf, buf, N)
+                _kinematics(ti, tf, Q, k, buf, nb)
+                _mass_matrix(ti, tf, buf, N, nb)
                 Q[k, j] = qj
                 GRAD[j] = (_measure_of(M, N) - m_0) / 1e-6
-        _kinematics(ti, tf, Q, k, buf)
-        _mass_matrix(ti, tf, buf, N)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _mass_matrix(ti, tf, buf, N, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0, nb)
         _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
 
 
@@ -675,9 +677,10 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
 
 def _packed_inverse_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
     """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
+    nb = ti.shape[1]
     for k in range(Q.shape[0]):
-        _kinematics(ti, tf, Q, k, buf)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, True, k, TAU, k)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, True, k, TAU, k, nb)
 
 
 def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
@@ -801,9 +804,9 @@ def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
     M = buf[oM:oM + N * N]
     b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
     for k in range(B):
-        _kinematics(ti, tf, Q, k, buf)
-        _mass_matrix(ti, tf, buf, N)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _mass_matrix(ti, tf, buf, N, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0, nb)
         for i in range(n):
             M[(3 + i) * N + 3 + i] += motor_inertia[i]
         _cholesky_solve(M, N, TAU, b, k, OUT)
@@ -823,8 +826,8 @@ def _mass_matrix_rows(ti, tf, Q, buf, OUT):
     N = n + 3
     oM = 70 * nb
     for k in range(B):
-        _kinematics(ti, tf, Q, k, buf)
-        _mass_matrix(ti, tf, buf, N)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _mass_matrix(ti, tf, buf, N, nb)
         for a in range(N * N):
             OUT[k, a] = buf[oM + a]
 
@@ -832,9 +835,10 @@ def _mass_matrix_rows(ti, tf, Q, buf, OUT):
 def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
     """The velocity terms ``b`` of eq. (5)-(6) at every row into ``OUT (B, N)``: Newton-Euler at
     zero accelerations, exactly the ``b`` the rendering law and :func:`forward_rows` use."""
+    nb = ti.shape[1]
     for k in range(Q.shape[0]):
-        _kinematics(ti, tf, Q, k, buf)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, OUT, k)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, OUT, k, nb)
 
 
 # compile every kernel (see the module docstring for why not by decorators)
