@@ -619,10 +619,24 @@ def _packed_measures(GRAM, MEASURE):
         MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
 
 
+SPECIALISED_SIZES = ((6, 4), (6, 7), (7, 5))
+"""``(N = n + 3, nb)`` of the built-in trees (dgg and dgg-tree, flywheels, prototype): the sizes for
+which :func:`_packed_law_rows` runs its loop with both as compile-time constants (its branches;
+``tests/test_kernel_sizes.py`` holds every built-in device to this list)."""
+
+
 def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD):
     """:func:`_packed_rows` without the measure: eq. (7), (8), (6) at every row into ``Q_DDOT,
     TAU_M, TAU_DES`` and the law's Gram rows into ``GRAM (B, 6)`` (from which
-    :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT."""
+    :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT.
+
+    Specialised by size, not by tree: for the sizes of :data:`SPECIALISED_SIZES` the one loop
+    :func:`_law_loop` is inlined with ``N`` and ``nb`` as constants, so LLVM unrolls the loops
+    over bodies and speeds and folds every scratch offset (``70 nb``, ``oM + N * N``, ...): DGG,
+    one state in a compiled loop, 540 -> 323 ns (N alone as a constant: 480 ns). The joint
+    structure (parents, motors, flags) and every number stay data, so one compiled kernel serves
+    every tree of those sizes (a ``--param`` sweep's devices too) and nothing is generated or
+    compiled per device; any other size runs the same loop with run-time sizes."""
     N, nb = Q.shape[1] + 3, ti.shape[1]
     # the sizes of the built-in trees as compile-time constants (see _law_loop)
     if N == 6 and nb == 4:        # dgg

@@ -1,0 +1,76 @@
+"""The kernels specialised by size (issue 14, part 3) against the generic loop they are inlined from.
+
+``kernels._packed_law_rows`` runs its row loop ``_law_loop`` with the sizes ``N = n + 3`` and ``nb``
+of the built-in trees as compile-time constants (LLVM unrolls and folds the offsets), any other
+tree through the same loop with the sizes at run time. Both are the same source, so they must agree
+to rounding (fastmath may reassociate the unrolled sums differently) on every tree; the numpy
+reference checks of the kernels (``test_fast_kernel.py``) hold for both through this.
+"""
+
+import numpy as np
+import pytest
+from _trees import ALL_TREES, RENDERERS
+
+from igen_cli.device import builtin_devices, load_device
+from igen_cli.model.compiled import kernels
+from igen_cli.model.fast import FastRenderer
+
+
+def _rows(n, B=6, seed=11):
+    rng = np.random.default_rng(seed)
+    Q = rng.uniform(-1.2, 1.2, (B, n))
+    return Q, rng.normal(size=(B, 3)), 3.0 * rng.normal(size=(B, n)), rng.normal(size=(B, 3))
+
+
+def _outputs(B, n):
+    return np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, 3)), np.zeros((B, 6))
+
+
+@pytest.mark.parametrize("name", RENDERERS)
+def test_specialised_sizes_equal_the_generic_loop(name):
+    tree = ALL_TREES[name]()      # every tree that can render (lopsided has 2 motors: M12 of rank 2)
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
+    ti, tf, n, nb = fr._ti, fr._tf, tree.n_motors, len(tree.bodies)
+    Q, W, QD, DW = _rows(n)
+    B = Q.shape[0]
+    fast = _outputs(B, n)
+    kernels._packed_law_rows(ti, tf, Q, W, QD, DW, np.zeros_like(fr._buf), *fast[:3], fast[3], np.zeros(n))
+    generic = _outputs(B, n)
+    # the loop itself, called from Python: N and nb are run-time arguments (the generic path)
+    kernels._law_loop(ti, tf, Q, W, QD, DW, np.zeros_like(fr._buf), *generic[:3], generic[3], np.zeros(n),
+                      n + 3, nb)
+    for a, b in zip(fast, generic):
+        assert np.all(np.isfinite(a))
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
+
+
+@pytest.mark.parametrize("name", RENDERERS)
+def test_packed_rows_is_the_law_then_the_measures(name):
+    """``_packed_rows`` = ``_packed_law_rows`` + ``_packed_measures`` (what the compiled integrator
+    calls apart, asking for the measure at the steps' last stages only)."""
+    tree = ALL_TREES[name]()      # every tree that can render (lopsided has 2 motors: M12 of rank 2)
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
+    n = tree.n_motors
+    Q, W, QD, DW = _rows(n)
+    B = Q.shape[0]
+    whole = _outputs(B, n)
+    measure = np.zeros(B)
+    kernels._packed_rows(fr._ti, fr._tf, Q, W, QD, DW, np.zeros_like(fr._buf), *whole[:3], measure, whole[3],
+                         np.zeros(n))
+    apart = _outputs(B, n)
+    kernels._packed_law_rows(fr._ti, fr._tf, Q, W, QD, DW, np.zeros_like(fr._buf), *apart[:3], apart[3],
+                             np.zeros(n))
+    measure2 = np.full(B, np.nan)
+    kernels._packed_measures(apart[3], measure2)
+    for a, b in zip(whole, apart):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(measure, measure2)
+    assert np.all((measure > 0) & (measure <= 1))
+
+
+def test_every_built_in_device_gets_a_specialised_size():
+    """A device shipped with igen whose sizes are not among the specialised ones would silently run
+    the generic loop (~1.5x slower a state): add its branch to ``_packed_law_rows``."""
+    for name in builtin_devices():
+        tree = load_device(name).tree
+        assert (tree.n_motors + 3, len(tree.bodies)) in kernels.SPECIALISED_SIZES, name
