@@ -139,28 +139,35 @@ def profile(dev, sc):
         print(f"  {name:62s} {s:7.3f} {1e3 * s / n:9.2f} {s / whole:6.0%}")
     print(f"  {'sweep loop outside the points (executor, streaming)':62s} {total - spent['point']:7.3f} "
           f"{1e3 * (total - spent['point']) / n:9.2f} {(total - spent['point']) / whole:6.0%}")
-    us = kernel_us(dev, plan.points[len(plan.points) // 2].scenario)
-    print(f"  of an evaluation's {1e6 * spent['integration'] / evals:.3f} us: the kernel (kernels._packed_rows, one "
-          f"state) {us:.3f} us ({us / (1e6 * spent['integration'] / evals):.0%}), the integrator's own work the rest")
+    us, full = kernel_us(dev, plan.points[len(plan.points) // 2].scenario)
+    per = 1e6 * spent['integration'] / evals
+    print(f"  of an evaluation's {per:.3f} us: the kernel (kernels._packed_law_rows, one state) {us:.3f} us "
+          f"({us / per:.0%}), the integrator's own work and the measure once a step the rest "
+          f"(kernels._packed_rows, the kernel with the measure: {full:.3f} us)")
     if spent.get("evaluate, checked n") and spent.get("evaluate, unchecked n"):
         print(f"  evaluation a point: checked {1e3 * ev['evaluate, checked'] / spent['evaluate, checked n']:.2f} ms, "
               f"unchecked {1e3 * ev['evaluate, unchecked'] / spent['evaluate, unchecked n']:.2f} ms")
 
 
 def kernel_us(dev, sc, calls=200_000):
-    """CPU microseconds of one call of the rendering law's kernel on one state (what the
-    integrator's right-hand side calls), in a compiled loop: the floor of an evaluation."""
+    """CPU microseconds of one call of the rendering law's kernel on one state, in a compiled loop:
+    ``(law, full)``, ``law`` what the integrator's right-hand side calls (``kernels._packed_law_rows``,
+    no measure: the floor of an evaluation), ``full`` the kernel with the measure
+    (``kernels._packed_rows``, what the integrator calls once a step and ``render_batch`` per state)."""
     import numpy as np
     from numba import njit
 
-    from igen_cli.model.compiled.kernels import _packed_rows
+    from igen_cli.model.compiled.kernels import _packed_law_rows, _packed_rows
 
     @njit(cache=True, _nrt=False)
-    def loop(ti, tf, buf, N, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
+    def loop(full, ti, tf, buf, N, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
         s = 0.0
         for i in range(N):
             Q[0, 0] += 1e-9
-            _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+            if full:
+                _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+            else:
+                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad)
             s += QDD[0, 0]
         return s
 
@@ -171,13 +178,16 @@ def kernel_us(dev, sc, calls=200_000):
     args = (fast._ti, fast._tf, np.zeros_like(fast._buf))
     rows = (q0[None, :].copy(), w.reshape(1, 3).copy(), dq0[None, :].copy(), dw.reshape(1, 3).copy(),
             np.empty((1, n)), np.empty((1, n)), np.empty((1, 3)), np.empty(1), np.empty((1, 6)), np.empty(n))
-    loop(*args, 10, *rows)
-    best = float("inf")
-    for _ in range(5):
-        c = time.process_time()
-        loop(*args, calls, *rows)
-        best = min(best, time.process_time() - c)
-    return 1e6 * best / calls
+    out = []
+    for full in (False, True):
+        loop(full, *args, 10, *rows)
+        best = float("inf")
+        for _ in range(5):
+            c = time.process_time()
+            loop(full, *args, calls, *rows)
+            best = min(best, time.process_time() - c)
+        out.append(1e6 * best / calls)
+    return tuple(out)
 
 
 def main(argv=None):

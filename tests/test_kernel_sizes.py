@@ -1,8 +1,9 @@
 """The kernels specialised by size (issue 14, part 3) against the generic loop they are inlined from.
 
-``kernels._packed_law_rows`` runs its row loop ``_law_loop`` with the sizes ``N = n + 3`` and ``nb``
-of the built-in trees as compile-time constants (LLVM unrolls and folds the offsets), any other
-tree through the same loop with the sizes at run time. Both are the same source, so they must agree
+``kernels._packed_law_rows`` (the compiled integrator's law) runs its row loop ``_law_loop`` with the
+sizes ``N = n + 3`` and ``nb`` of ``kernels.SPECIALISED_SIZES`` (the DGG's) as compile-time constants
+(LLVM unrolls and folds the offsets), any other tree through the same loop with the sizes at run
+time. Both are the same source, so they must agree
 to rounding (fastmath may reassociate the unrolled sums differently) on every tree; the numpy
 reference checks of the kernels (``test_fast_kernel.py``) hold for both through this.
 """
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 from _trees import ALL_TREES, RENDERERS
 
-from igen_cli.device import builtin_devices, load_device
+from igen_cli.device import load_device
 from igen_cli.model.compiled import kernels
 from igen_cli.model.fast import FastRenderer
 
@@ -46,8 +47,9 @@ def test_specialised_sizes_equal_the_generic_loop(name):
 
 @pytest.mark.parametrize("name", RENDERERS)
 def test_packed_rows_is_the_law_then_the_measures(name):
-    """``_packed_rows`` = ``_packed_law_rows`` + ``_packed_measures`` (what the compiled integrator
-    calls apart, asking for the measure at the steps' last stages only)."""
+    """``_packed_rows`` (``render_one``'s, ``render_batch``'s and the compiled bench's entry) = the
+    generic loop + ``_packed_measures``, bit for bit (the compiled integrator calls them apart, the
+    loop specialised by size, and asks for the measure at the steps' last stages only)."""
     tree = ALL_TREES[name]()      # every tree that can render (lopsided has 2 motors: M12 of rank 2)
     fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
     n = tree.n_motors
@@ -58,8 +60,8 @@ def test_packed_rows_is_the_law_then_the_measures(name):
     kernels._packed_rows(fr._ti, fr._tf, Q, W, QD, DW, np.zeros_like(fr._buf), *whole[:3], measure, whole[3],
                          np.zeros(n))
     apart = _outputs(B, n)
-    kernels._packed_law_rows(fr._ti, fr._tf, Q, W, QD, DW, np.zeros_like(fr._buf), *apart[:3], apart[3],
-                             np.zeros(n))
+    kernels._law_loop(fr._ti, fr._tf, Q, W, QD, DW, np.zeros_like(fr._buf), *apart[:3], apart[3], np.zeros(n),
+                      n + 3, len(tree.bodies))
     measure2 = np.full(B, np.nan)
     kernels._packed_measures(apart[3], measure2)
     for a, b in zip(whole, apart):
@@ -68,9 +70,9 @@ def test_packed_rows_is_the_law_then_the_measures(name):
     assert np.all((measure > 0) & (measure <= 1))
 
 
-def test_every_built_in_device_gets_a_specialised_size():
-    """A device shipped with igen whose sizes are not among the specialised ones would silently run
-    the generic loop (~1.5x slower a state): add its branch to ``_packed_law_rows``."""
-    for name in builtin_devices():
+def test_the_sweep_device_gets_a_specialised_size():
+    """The DGG (the issue's sweep device) runs the loop with constant sizes; a change of its tree's
+    size (or of the list) would silently put it on the generic loop (~1.5x slower a state)."""
+    for name in ("dgg", "dgg-tree"):
         tree = load_device(name).tree
         assert (tree.n_motors + 3, len(tree.bodies)) in kernels.SPECIALISED_SIZES, name

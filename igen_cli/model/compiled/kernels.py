@@ -601,8 +601,15 @@ def _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia
 def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, GRAM, GRAD):
     """The rendering law at every row of the state arrays, into the same rows of the outputs;
     ``GRAM (B, 6)`` and ``GRAD (n,)`` scratch (the caller allocates: this kernel is compiled without
-    NRT, see ``_JIT_NO_NRT``). :func:`_packed_law_rows`, then :func:`_packed_measures`."""
-    _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD)
+    NRT, see ``_JIT_NO_NRT``): the row loop :func:`_law_loop` with the sizes at run time, then
+    :func:`_packed_measures`.
+
+    The entry of ``render_one``, ``render_batch`` and the compiled bench, all on the generic loop
+    so that they agree bit for bit. The compiled integrator calls :func:`_packed_law_rows` (the
+    same loop, specialised by size) instead: specialising these entries too (every one inlines the
+    loop) made ``render_batch`` B = 1000 ~0.55 -> 0.38 us a DGG state but the renderer group's cold
+    compile 12.1 -> 15.4 s CPU (``docs/performance.md``), against the issue's cold-start target."""
+    _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, Q.shape[1] + 3, ti.shape[1])
     _packed_measures(GRAM, MEASURE)
 
 
@@ -619,10 +626,13 @@ def _packed_measures(GRAM, MEASURE):
         MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
 
 
-SPECIALISED_SIZES = ((6, 4), (6, 7), (7, 5))
-"""``(N = n + 3, nb)`` of the built-in trees (dgg and dgg-tree, flywheels, prototype): the sizes for
-which :func:`_packed_law_rows` runs its loop with both as compile-time constants (its branches;
-``tests/test_kernel_sizes.py`` holds every built-in device to this list)."""
+SPECIALISED_SIZES = ((6, 4),)
+"""``(N = n + 3, nb)`` for which :func:`_packed_law_rows` runs its loop with both as compile-time
+constants (its branches): the DGG's (``dgg``, ``dgg-tree``; the issue's sweep device). Each size
+costs compile time in every entry point that inlines the loop (LLVM re-optimises the unrolled copy
+there): with the flywheels' (6, 7) and the prototype's (7, 5) too, and in the renderer's entries,
+the renderer group's cold compile went from 12.1 to 30.0 s CPU; so only the DGG's, and only in the
+integrator (``docs/performance.md``)."""
 
 
 def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD):
@@ -636,15 +646,12 @@ def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES
     one state in a compiled loop, 540 -> 323 ns (N alone as a constant: 480 ns). The joint
     structure (parents, motors, flags) and every number stay data, so one compiled kernel serves
     every tree of those sizes (a ``--param`` sweep's devices too) and nothing is generated or
-    compiled per device; any other size runs the same loop with run-time sizes."""
+    compiled per device; any other size runs the same loop with run-time sizes (the flywheels, the
+    prototype: see :data:`SPECIALISED_SIZES` for why not theirs too)."""
     N, nb = Q.shape[1] + 3, ti.shape[1]
-    # the sizes of the built-in trees as compile-time constants (see _law_loop)
+    # the sizes of SPECIALISED_SIZES as compile-time constants (see _law_loop)
     if N == 6 and nb == 4:        # dgg
         _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6, 4)
-    elif N == 6 and nb == 7:      # flywheels
-        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6, 7)
-    elif N == 7 and nb == 5:      # prototype
-        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 7, 5)
     else:
         _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N, nb)
 

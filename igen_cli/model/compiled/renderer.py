@@ -13,7 +13,7 @@ import numpy as np
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
 from ..jitcache import compiling
-from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _render_one, _render_one_out, _render_rows_out,
+from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _render_one_out, _render_rows_out,
                       _scratch_size, _sr, _unpack)
 from .layout import as_f64 as _f64
 from .layout import pack as _pack
@@ -49,8 +49,11 @@ def _strict(slot, kernel, args, ndim):
     return kernel(*args)
 
 
-_RENDER_KERNELS = (_render_one, _render_one_out, _render_rows_out, _inverse_dynamics_rows, _inverse_dynamics_one)
-"""The kernels :meth:`FastRenderer.warmup` compiles (or loads): the compile notice's "render" group."""
+_RENDER_KERNELS = (_render_one_out, _render_rows_out, _inverse_dynamics_rows, _inverse_dynamics_one)
+"""The kernels :meth:`FastRenderer.warmup` compiles (or loads): the compile notice's "render" group.
+Not ``kernels._render_one`` (the NRT entry returning one array): no command calls it (the ODE calls
+``_packed_law_rows``, the compiled bench ``_render_one_into``), and each entry point inlining the law
+loop costs cold compile time: ~3 s CPU of the group's 12 s went to ``_render_one``."""
 
 _ONE = [lambda *args: _strict(_ONE, _render_one_out, args, 1)]
 """The kernel :meth:`FastRenderer.render_one` calls: :func:`.kernels._render_one_out` (see :func:`_strict`)."""
@@ -236,7 +239,6 @@ class FastRenderer:
                 self.render_batch(z[None], z3[None], z[None], z3[None])
                 self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
                 self.inverse_dynamics_one(z, z3, z, z3, z)
-                _render_one(self._ti, self._tf, z, z3, z.copy(), z3.copy(), self._buf)   # the ODE's, the tests'
         finally:
             self.threshold = thr
         return self
