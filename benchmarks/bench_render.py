@@ -82,18 +82,19 @@ def timed(fn, per_call_states=1, number=None, repeat=15, budget=0.25):
 
 def kernel_loop_ns(fr, q, w, qd, dw, reps=20):
     """CPU microseconds a state of the row kernel on the 1000 states in a compiled loop (no call from
-    Python): ``kernels._packed_rows`` (for the built-in sizes, the loop with ``N`` and ``nb`` as
-    constants) and the same loop with the sizes at run time (``kernels._law_loop`` called with them
-    as variables, then ``_packed_measures``): the effect of the specialisation by size."""
+    Python): ``kernels._packed_rows`` (``render_batch``'s: the loop with the sizes at run time) and
+    ``kernels._packed_law_rows`` + ``_packed_measures`` (the compiled integrator's law, the same loop
+    with the sizes of ``kernels.SPECIALISED_SIZES`` as constants, plus the measure): what the
+    specialisation by size gives, and would give ``render_batch``."""
     from numba import njit
 
-    from igen_cli.model.compiled.kernels import _law_loop, _packed_measures, _packed_rows
+    from igen_cli.model.compiled.kernels import _packed_law_rows, _packed_measures, _packed_rows
 
     @njit(_nrt=False)
-    def loop(generic, ti, tf, buf, reps, N, nb, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
+    def loop(special, ti, tf, buf, reps, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
         for _ in range(reps):
-            if generic:
-                _law_loop(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad, N, nb)
+            if special:
+                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad)
                 _packed_measures(gram, ME)
             else:
                 _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
@@ -103,13 +104,13 @@ def kernel_loop_ns(fr, q, w, qd, dw, reps=20):
     rows = (q.copy(), w.copy(), qd.copy(), dw.copy(), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
             np.empty(B), np.empty((B, 6)), np.empty(n))
     out = []
-    for generic in (False, True):
-        args = (generic, fr._ti, fr._tf, np.zeros_like(fr._buf))
-        loop(*args, 1, n + 3, fr._ti.shape[1], *rows)
+    for special in (False, True):
+        args = (special, fr._ti, fr._tf, np.zeros_like(fr._buf))
+        loop(*args, 1, *rows)
         best = float("inf")
         for _ in range(5):
             c = time.thread_time()
-            loop(*args, reps, n + 3, fr._ti.shape[1], *rows)
+            loop(*args, reps, *rows)
             best = min(best, time.thread_time() - c)
         out.append(1e6 * best / (reps * B))
     return tuple(out)
@@ -187,11 +188,11 @@ def bench_device(label, tree, quick, targets=False):
         results[f"numba batch {B}"] = timed(lambda: fr.render_batch(*args), B, repeat=repeat)
         row(f"numba FastRenderer.render_batch, B = {B}", results[f"numba batch {B}"],
             f"target <= {TARGETS['batch1000']:g}" if targets and B == 1000 else "")
-    results["kernel loop"], results["kernel loop generic"] = kernel_loop_ns(fr, q, w, qd, dw)
-    row("  kernels._packed_rows alone, B = 1000, in a compiled loop", (results["kernel loop"],) * 2 + (
-        results["kernel loop"],), "(CPU; the batch's floor, sizes as constants)")
-    row("  the same loop with the sizes at run time (generic)", (results["kernel loop generic"],) * 3,
-        "(CPU; what a tree of another size runs)")
+    results["kernel loop"], results["kernel loop sized"] = kernel_loop_ns(fr, q, w, qd, dw)
+    row("  kernels._packed_rows alone, B = 1000, in a compiled loop", (results["kernel loop"],) * 3,
+        "(CPU: render_batch's floor, the generic loop)")
+    row("  the same loop specialised by size (+ the measure)", (results["kernel loop sized"],) * 3,
+        "(CPU: the integrator's _packed_law_rows; for kernels.SPECIALISED_SIZES only)")
     qdd = np.zeros_like(q)
     results["numba id 1000"] = timed(lambda: fr.inverse_dynamics_batch(q, w, qd, dw, qdd), 1000, repeat=repeat)
     row("numba FastRenderer.inverse_dynamics_batch, B = 1000", results["numba id 1000"], "(eq. 5-6 only)")
@@ -263,7 +264,7 @@ def main():
                   f"({r[name][0] / r['numba one'][0]:.1f}x igen's render_one; CPU {r[name][2]:.1f} us, "
                   f"{r[name][2] / r['numba one'][2]:.1f}x)")
     print(f"  DGG B = 1000, the row kernel alone in a compiled loop (CPU): {r['kernel loop']:.3f} us a state "
-          f"(sizes as constants), {r['kernel loop generic']:.3f} us (generic sizes)")
+          f"(render_batch's generic loop), {r['kernel loop sized']:.3f} us (specialised by size, the integrator's)")
     print(f"  prototype:      numba one {p['numba one'][0]:.2f} us, B = 1000 {p['numba batch 1000'][0]:.3f} us "
           f"(CPU {p['numba one'][2]:.2f}, {p['numba batch 1000'][2]:.3f} us)")
     print("  " + machine().splitlines()[1].strip())

@@ -223,7 +223,7 @@ def main(argv=None):
           f"each run {args.repeat}x (best / median wall); "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     sweep([dev], sc, ratios[:1], 5.11e-3, (parse_param("wheel_speed_rpm=300"),), jobs=1)   # load the kernels
-    rows, best = {}, {}
+    rows, best, cpu_point = {}, {}, []
     for key in runs:
         name = NAMES[key]
         cluster = None
@@ -259,6 +259,8 @@ def main(argv=None):
         wall, med = min(walls), statistics.median(walls)
         best[key] = wall
         cpu_s = cpus[walls.index(wall)] if not key.startswith("dask") else None
+        if cpu_s is not None:
+            cpu_point.append(1e3 * cpu_s / n)
         # the first repeat's shares (the integrator's CPU time is measured in this process only)
         shares = (f"; integrating {share:.1f} s CPU ({share / cpus[0]:.0%}), setup, evaluating the output grid "
                   f"and the rest {cpus[0] - share:.1f} s ({(cpus[0] - share) / cpus[0]:.0%})") if share else ""
@@ -271,6 +273,13 @@ def main(argv=None):
     if rows:
         first_rows = next(iter(rows.values()))
         print("  same rows on every executor:", all(r == first_rows for r in rows.values()))
+    if n == 1000 and ("local2" in best or cpu_point):
+        # the target; on a shared machine the wall time says more about the load than the
+        # sweep, so also the CPU a point over two cores (what two idle cores would take, + the pool)
+        wall2 = f"{best['local2']:.1f} s wall ({'met' if best['local2'] < 10 else 'not met'} at this load)" \
+            if "local2" in best else "not run"
+        est = f"; CPU {min(cpu_point):.1f} ms a point -> ~{min(cpu_point) / 2:.1f} s on two idle cores" if cpu_point else ""
+        print(f"  target: 1000 points < 10 s on 2 cores: local, 2 workers {wall2}{est}")
     print(f"  load average at the end: {os.getloadavg()[0]:.1f}")
     print(f"machine at the end: {describe()}")
 
