@@ -6,9 +6,10 @@ integrated under
 
     q_ddot = eq. (8) at (q, Omega(t), q_dot, dOmega/dt(t))   [+ the washout's restoring accelerations]
 
-with every piece of the right-hand side compiled: the rendering law by the compiled kernel's own
-entry point (``kernels._packed_rows`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
-so the singularity-robust inverse packed there applies too), the frame motion by the compiled twins
+with every piece of the right-hand side compiled: the rendering law by the compiled kernel's row
+loop (``kernels._packed_law_rows`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
+so the singularity-robust inverse packed there applies too; ``kernels._packed_rows`` without the
+measure, which is computed only where the loop reads it, and specialised by size for the DGG), the frame motion by the compiled twins
 in :mod:`igen_cli.sim.motion` (eq. 9 and sums of it analytic, a sampled log from its quintic
 spline's piecewise-polynomial coefficients), the washout by
 :func:`igen_cli.control.washout.restoring_term` (the one definition of the restoring term).
