@@ -88,13 +88,13 @@ def kernel_loop_ns(fr, q, w, qd, dw, reps=20):
     specialisation by size gives, and would give ``render_batch``."""
     from numba import njit
 
-    from igen_cli.model.compiled.kernels import _packed_law_rows, _packed_measures, _packed_rows
+    from igen_cli.model.compiled.kernels import _packed_law_rows, _packed_measures, _packed_rows, sized_for
 
     @njit(_nrt=False)
-    def loop(special, ti, tf, buf, reps, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
+    def loop(special, sized, ti, tf, buf, reps, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
         for _ in range(reps):
             if special:
-                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad)
+                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad, sized)
                 _packed_measures(gram, ME)
             else:
                 _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
@@ -105,7 +105,7 @@ def kernel_loop_ns(fr, q, w, qd, dw, reps=20):
             np.empty(B), np.empty((B, 6)), np.empty(n))
     out = []
     for special in (False, True):
-        args = (special, fr._ti, fr._tf, np.zeros_like(fr._buf))
+        args = (special, sized_for(fr._ti, n), fr._ti, fr._tf, np.zeros_like(fr._buf))
         loop(*args, 1, *rows)
         best = float("inf")
         for _ in range(5):

@@ -150,9 +150,9 @@ def profile(dev, sc):
 
 
 def kernel_us(dev, sc, calls=200_000):
-    """CPU microseconds of one call of the rendering law's kernel on one state, in a compiled loop:
-    ``(law, full)``, ``law`` what the integrator's right-hand side calls (``kernels._packed_law_rows``,
-    no measure: the floor of an evaluation), ``full`` the kernel with the measure
+    """CPU microseconds of one call of the rendering law's kernel on one state (DGG), in a compiled
+    loop: ``(law, full)``, ``law`` what the integrator's right-hand side calls (``kernels._packed_law_rows``
+    with the DGG's sizes, no measure: the floor of an evaluation), ``full`` the kernel with the measure
     (``kernels._packed_rows``, what the integrator calls once a step and ``render_batch`` per state)."""
     import numpy as np
     from numba import njit
@@ -167,7 +167,7 @@ def kernel_us(dev, sc, calls=200_000):
             if full:
                 _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
             else:
-                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad)
+                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad, 1)
             s += QDD[0, 0]
         return s
 

@@ -35,7 +35,8 @@ def test_specialised_sizes_equal_the_generic_loop(name):
     Q, W, QD, DW = _rows(n)
     B = Q.shape[0]
     fast = _outputs(B, n)
-    kernels._packed_law_rows(ti, tf, Q, W, QD, DW, np.zeros_like(fr._buf), *fast[:3], fast[3], np.zeros(n))
+    kernels._packed_law_rows(ti, tf, Q, W, QD, DW, np.zeros_like(fr._buf), *fast[:3], fast[3], np.zeros(n),
+                             kernels.sized_for(ti, n))
     generic = _outputs(B, n)
     # the loop itself, called from Python: N and nb are run-time arguments (the generic path)
     kernels._law_loop(ti, tf, Q, W, QD, DW, np.zeros_like(fr._buf), *generic[:3], generic[3], np.zeros(n),
@@ -76,3 +77,17 @@ def test_the_sweep_device_gets_a_specialised_size():
     for name in ("dgg", "dgg-tree"):
         tree = load_device(name).tree
         assert (tree.n_motors + 3, len(tree.bodies)) in kernels.SPECIALISED_SIZES, name
+
+
+def test_the_specialised_version_refuses_other_sizes():
+    """Asked for the DGG's sizes with another tree, the kernel writes NaN rather than reading past
+    the scratch (``sized_for`` never asks so)."""
+    tree = ALL_TREES["device-prototype"]()
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
+    n = tree.n_motors
+    assert kernels.sized_for(fr._ti, n) is None
+    assert kernels.sized_for(FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3)._ti, 3) == 1
+    Q, W, QD, DW = _rows(n)
+    out = _outputs(Q.shape[0], n)
+    kernels._packed_law_rows(fr._ti, fr._tf, Q, W, QD, DW, np.zeros_like(fr._buf), *out[:3], out[3], np.zeros(n), 1)
+    assert np.isnan(out[0]).all() and np.isnan(out[3]).all()

@@ -46,7 +46,7 @@ from numba import njit
 from scipy.integrate import DOP853
 
 from ..control.washout import restoring_term
-from ..model.compiled.kernels import _measure, _packed_law_rows
+from ..model.compiled.kernels import _measure, _packed_law_rows, sized_for
 from .motion import _pp_into, _sines_into
 
 # scipy's DOP853 tableau (public class attributes): n_stages = 12, 16 with the dense output's stages
@@ -91,9 +91,9 @@ def _law_rows(law, rows):
     """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop without the measure
     (``kernels._packed_law_rows`` on the packed tree, its scratch ``GRAM``, ``GRAD`` allocated once
     per run: nothing is allocated per call); :func:`_law_measure` gives the measure afterwards."""
-    ti, tf, buf, gram, grad = law
+    ti, tf, buf, gram, grad, sized = law
     Q, W, QD, DW, QDD, TM, TD, ME = rows
-    _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad)
+    _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad, sized)
 
 
 def _law_measure(law):
@@ -246,8 +246,8 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 
     ``y, f (m,)``: the state and its derivative at ``fs[0]``; ``fs = [t, h_abs, t_stop, measure]``;
     ``ist = [nfev, next grid row, status, accepted, rejected, started]``; ``law = (ti, tf, buf, gram,
-    grad)`` the packed tree and the kernel's scratch; ``motion`` from :func:`pack_motion`; ``wash =
-    (active, gains (5, n))``; ``event``: stop where M12's conditioning crosses ``threshold``; ``grid
+    grad, sized)`` the packed tree, the kernel's scratch and ``kernels.sized_for``'s; ``motion``
+    from :func:`pack_motion`; ``wash = (active, gains (5, n))``; ``event``: stop where M12's conditioning crosses ``threshold``; ``grid
     (T,)`` output times and ``Y (T, m)`` the rows sampled so far; with ``keep_dense`` the chunk's
     steps' ``t_old, h`` into ``dense_t (max_steps, 2)``, ``F`` and ``y_old`` into ``dense_F
     (max_steps, 7, m)`` and ``dense_y (max_steps, m)``. On a stop, ``y_stop`` is the state where it
@@ -593,7 +593,8 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     Y = np.empty((grid.size, m))
     y_stop = np.empty(m)
-    law = (fast._ti, fast._tf, np.zeros_like(fast._buf), np.empty((1, 6)), np.empty(m // 2))
+    law = (fast._ti, fast._tf, np.zeros_like(fast._buf), np.empty((1, 6)), np.empty(m // 2),
+           sized_for(fast._ti, m // 2))      # the DGG's sizes as constants (one compiled version of run each)
     work = scratch(m)
     wash = pack_washout(washout, m // 2)
     cap = chunk if keep_dense else 1

@@ -606,9 +606,9 @@ def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, ME
 
     The entry of ``render_one``, ``render_batch`` and the compiled bench, all on the generic loop
     so that they agree bit for bit. The compiled integrator calls :func:`_packed_law_rows` (the
-    same loop, specialised by size) instead: specialising these entries too (every one inlines the
-    loop) made ``render_batch`` B = 1000 ~0.55 -> 0.38 us a DGG state but the renderer group's cold
-    compile 12.1 -> 15.4 s CPU (``docs/performance.md``), against the issue's cold-start target."""
+    same loop, specialised by size for the DGG) instead: specialising these entries too (each one
+    inlines the loop, twice then) made ``render_batch`` B = 1000 0.59 -> 0.36 us a DGG state but the
+    renderer group's cold compile 12.1 -> 15.4 s CPU (``docs/performance.md``)."""
     _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, Q.shape[1] + 3, ti.shape[1])
     _packed_measures(GRAM, MEASURE)
 
@@ -628,32 +628,44 @@ def _packed_measures(GRAM, MEASURE):
 
 SPECIALISED_SIZES = ((6, 4),)
 """``(N = n + 3, nb)`` for which :func:`_packed_law_rows` runs its loop with both as compile-time
-constants (its branches): the DGG's (``dgg``, ``dgg-tree``; the issue's sweep device). Each size
-costs compile time in every entry point that inlines the loop (LLVM re-optimises the unrolled copy
-there): with the flywheels' (6, 7) and the prototype's (7, 5) too, and in the renderer's entries,
-the renderer group's cold compile went from 12.1 to 30.0 s CPU; so only the DGG's, and only in the
-integrator (``docs/performance.md``)."""
+constants: the DGG's (``dgg``, ``dgg-tree``; the issue's sweep device). Each size is one more
+branch of that kernel's specialised version (with the flywheels' (6, 7) and the prototype's (7, 5)
+too, and in the renderer's entries, the renderer group's cold compile went from 12.1 to 30.0 s CPU),
+so only the DGG's, and only in the integrator (``docs/performance.md``)."""
 
 
-def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD):
+def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, sized):
     """:func:`_packed_rows` without the measure: eq. (7), (8), (6) at every row into ``Q_DDOT,
     TAU_M, TAU_DES`` and the law's Gram rows into ``GRAM (B, 6)`` (from which
     :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT.
 
-    Specialised by size, not by tree: for the sizes of :data:`SPECIALISED_SIZES` the one loop
-    :func:`_law_loop` is inlined with ``N`` and ``nb`` as constants, so LLVM unrolls the loops
-    over bodies and speeds and folds every scratch offset (``70 nb``, ``oM + N * N``, ...): DGG,
-    one state in a compiled loop, 540 -> 323 ns (N alone as a constant: 480 ns). The joint
-    structure (parents, motors, flags) and every number stay data, so one compiled kernel serves
-    every tree of those sizes (a ``--param`` sweep's devices too) and nothing is generated or
-    compiled per device; any other size runs the same loop with run-time sizes (the flywheels, the
-    prototype: see :data:`SPECIALISED_SIZES` for why not theirs too)."""
-    N, nb = Q.shape[1] + 3, ti.shape[1]
-    # the sizes of SPECIALISED_SIZES as compile-time constants (see _law_loop)
-    if N == 6 and nb == 4:        # dgg
+    ``sized`` None: the loop :func:`_law_loop` with the sizes at run time (any tree). Otherwise
+    (an int, :func:`sized_for`) the same loop with the DGG's sizes (:data:`SPECIALISED_SIZES`) as
+    compile-time constants, so that LLVM unrolls the loops over bodies and speeds and folds every
+    scratch offset (``70 nb``, ``oM + N * N``, ...): DGG, one state in a compiled loop, 540 -> 323 ns
+    (N alone as a constant: 480 ns); NaN rows when the tree is not of those sizes. numba compiles
+    one version per type of ``sized`` and prunes the other branch (``is None`` on an argument), so
+    a caller compiled for one tree carries one copy of the loop: the cold compile does not grow.
+    The joint structure and every number stay data: nothing is generated per device, and one kernel
+    serves every tree of those sizes (a ``--param`` sweep's devices too)."""
+    if sized is None:
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, Q.shape[1] + 3,
+                  ti.shape[1])
+    elif Q.shape[1] + 3 == 6 and ti.shape[1] == 4:    # SPECIALISED_SIZES: dgg
         _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6, 4)
-    else:
-        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N, nb)
+    else:                                              # sized_for would not have asked for it
+        for k in range(Q.shape[0]):
+            for i in range(Q.shape[1]):
+                Q_DDOT[k, i] = np.nan
+                TAU_M[k, i] = np.nan
+            for i in range(6):
+                GRAM[k, i] = np.nan
+
+
+def sized_for(ti, n):
+    """The ``sized`` argument of :func:`_packed_law_rows` for a packed tree ``ti`` with ``n``
+    motors: 1 when its sizes are in :data:`SPECIALISED_SIZES`, else None (the generic loop)."""
+    return 1 if (n + 3, ti.shape[1]) in SPECIALISED_SIZES else None    # SPECIALISED_SIZES = () turns it off
 
 
 def _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N, nb):
@@ -877,7 +889,7 @@ _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
 _repack = njit(**_JIT)(_repack)
 _law_loop = njit(inline="always", **_JIT_NO_NRT)(_law_loop)
-_packed_law_rows = njit(**_JIT_NO_NRT)(_packed_law_rows)
+_packed_law_rows = njit(**_JIT_NO_NRT)(_packed_law_rows)     # one version per type of ``sized``
 _packed_measures = njit(**_JIT_NO_NRT)(_packed_measures)
 _packed_rows = njit(**_JIT_NO_NRT)(_packed_rows)
 _packed_inverse_rows = njit(**_JIT_NO_NRT)(_packed_inverse_rows)
