@@ -139,28 +139,35 @@ def profile(dev, sc):
         print(f"  {name:62s} {s:7.3f} {1e3 * s / n:9.2f} {s / whole:6.0%}")
     print(f"  {'sweep loop outside the points (executor, streaming)':62s} {total - spent['point']:7.3f} "
           f"{1e3 * (total - spent['point']) / n:9.2f} {(total - spent['point']) / whole:6.0%}")
-    us = kernel_us(dev, plan.points[len(plan.points) // 2].scenario)
-    print(f"  of an evaluation's {1e6 * spent['integration'] / evals:.3f} us: the kernel (kernels._packed_rows, one "
-          f"state) {us:.3f} us ({us / (1e6 * spent['integration'] / evals):.0%}), the integrator's own work the rest")
+    us, full = kernel_us(dev, plan.points[len(plan.points) // 2].scenario)
+    per = 1e6 * spent['integration'] / evals
+    print(f"  of an evaluation's {per:.3f} us: the kernel (kernels._packed_law_rows, one state) {us:.3f} us "
+          f"({us / per:.0%}), the integrator's own work and the measure once a step the rest "
+          f"(kernels._packed_rows, the kernel with the measure: {full:.3f} us)")
     if spent.get("evaluate, checked n") and spent.get("evaluate, unchecked n"):
         print(f"  evaluation a point: checked {1e3 * ev['evaluate, checked'] / spent['evaluate, checked n']:.2f} ms, "
               f"unchecked {1e3 * ev['evaluate, unchecked'] / spent['evaluate, unchecked n']:.2f} ms")
 
 
 def kernel_us(dev, sc, calls=200_000):
-    """CPU microseconds of one call of the rendering law's kernel on one state (what the
-    integrator's right-hand side calls), in a compiled loop: the floor of an evaluation."""
+    """CPU microseconds of one call of the rendering law's kernel on one state (DGG), in a compiled
+    loop: ``(law, full)``, ``law`` what the integrator's right-hand side calls (``kernels._packed_law_rows``
+    with the DGG's sizes, no measure: the floor of an evaluation), ``full`` the kernel with the measure
+    (``kernels._packed_rows``, what the integrator calls once a step and ``render_batch`` per state)."""
     import numpy as np
     from numba import njit
 
-    from igen_cli.model.compiled.kernels import _packed_rows
+    from igen_cli.model.compiled.kernels import _packed_law_rows, _packed_rows
 
     @njit(cache=True, _nrt=False)
-    def loop(ti, tf, buf, N, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
+    def loop(full, ti, tf, buf, N, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
         s = 0.0
         for i in range(N):
             Q[0, 0] += 1e-9
-            _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+            if full:
+                _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+            else:
+                _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad, 1)
             s += QDD[0, 0]
         return s
 
@@ -171,13 +178,16 @@ def kernel_us(dev, sc, calls=200_000):
     args = (fast._ti, fast._tf, np.zeros_like(fast._buf))
     rows = (q0[None, :].copy(), w.reshape(1, 3).copy(), dq0[None, :].copy(), dw.reshape(1, 3).copy(),
             np.empty((1, n)), np.empty((1, n)), np.empty((1, 3)), np.empty(1), np.empty((1, 6)), np.empty(n))
-    loop(*args, 10, *rows)
-    best = float("inf")
-    for _ in range(5):
-        c = time.process_time()
-        loop(*args, calls, *rows)
-        best = min(best, time.process_time() - c)
-    return 1e6 * best / calls
+    out = []
+    for full in (False, True):
+        loop(full, *args, 10, *rows)
+        best = float("inf")
+        for _ in range(5):
+            c = time.process_time()
+            loop(full, *args, calls, *rows)
+            best = min(best, time.process_time() - c)
+        out.append(1e6 * best / calls)
+    return tuple(out)
 
 
 def main(argv=None):
@@ -213,7 +223,7 @@ def main(argv=None):
           f"each run {args.repeat}x (best / median wall); "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     sweep([dev], sc, ratios[:1], 5.11e-3, (parse_param("wheel_speed_rpm=300"),), jobs=1)   # load the kernels
-    rows, best = {}, {}
+    rows, best, cpu_point = {}, {}, []
     for key in runs:
         name = NAMES[key]
         cluster = None
@@ -249,6 +259,8 @@ def main(argv=None):
         wall, med = min(walls), statistics.median(walls)
         best[key] = wall
         cpu_s = cpus[walls.index(wall)] if not key.startswith("dask") else None
+        if cpu_s is not None:
+            cpu_point.append(1e3 * cpu_s / n)
         # the first repeat's shares (the integrator's CPU time is measured in this process only)
         shares = (f"; integrating {share:.1f} s CPU ({share / cpus[0]:.0%}), setup, evaluating the output grid "
                   f"and the rest {cpus[0] - share:.1f} s ({(cpus[0] - share) / cpus[0]:.0%})") if share else ""
@@ -261,6 +273,13 @@ def main(argv=None):
     if rows:
         first_rows = next(iter(rows.values()))
         print("  same rows on every executor:", all(r == first_rows for r in rows.values()))
+    if n == 1000 and ("local2" in best or cpu_point):
+        # the issue's target; on a shared machine the wall time says more about the load than the
+        # sweep, so also the CPU a point over two cores (what two idle cores would take, + the pool)
+        wall2 = f"{best['local2']:.1f} s wall ({'met' if best['local2'] < 10 else 'not met'} at this load)" \
+            if "local2" in best else "not run"
+        est = f"; CPU {min(cpu_point):.1f} ms a point -> ~{min(cpu_point) / 2:.1f} s on two idle cores" if cpu_point else ""
+        print(f"  target: 1000 points < 10 s on 2 cores: local, 2 workers {wall2}{est}")
     print(f"  load average at the end: {os.getloadavg()[0]:.1f}")
     print(f"machine at the end: {describe()}")
 

@@ -6,9 +6,10 @@ integrated under
 
     q_ddot = eq. (8) at (q, Omega(t), q_dot, dOmega/dt(t))   [+ the washout's restoring accelerations]
 
-with every piece of the right-hand side compiled: the rendering law by the compiled kernel's own
-entry point (``kernels._packed_rows`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
-so the singularity-robust inverse packed there applies too), the frame motion by the compiled twins
+with every piece of the right-hand side compiled: the rendering law by the compiled kernel's row
+loop (``kernels._packed_law_rows`` on the packed tree of :class:`~igen_cli.model.fast.FastRenderer`,
+so the singularity-robust inverse packed there applies too; ``kernels._packed_rows`` without the
+measure, which is computed only where the loop reads it, and specialised by size for the DGG), the frame motion by the compiled twins
 in :mod:`igen_cli.sim.motion` (eq. 9 and sums of it analytic, a sampled log from its quintic
 spline's piecewise-polynomial coefficients), the washout by
 :func:`igen_cli.control.washout.restoring_term` (the one definition of the restoring term).
@@ -45,7 +46,7 @@ from numba import njit
 from scipy.integrate import DOP853
 
 from ..control.washout import restoring_term
-from ..model.compiled.kernels import _packed_rows
+from ..model.compiled.kernels import _measure, _packed_law_rows, sized_for
 from .motion import _pp_into, _sines_into
 
 # scipy's DOP853 tableau (public class attributes): n_stages = 12, 16 with the dense output's stages
@@ -87,18 +88,28 @@ def _motion_at(t, motion, w, dw):
 
 
 def _law_rows(law, rows):
-    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop (``kernels._packed_rows``
-    on the packed tree, its scratch ``GRAM``, ``GRAD`` allocated once per run: nothing is allocated
-    per call)."""
-    ti, tf, buf, gram, grad = law
+    """Eq. (7)-(8), (6) at the one state in ``rows`` by the kernel's row loop without the measure
+    (``kernels._packed_law_rows`` on the packed tree, its scratch ``GRAM``, ``GRAD`` allocated once
+    per run: nothing is allocated per call); :func:`_law_measure` gives the measure afterwards."""
+    ti, tf, buf, gram, grad, sized = law
     Q, W, QD, DW, QDD, TM, TD, ME = rows
-    _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+    _packed_law_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, gram, grad, sized)
 
 
-def _rhs(t, y, law, rows, motion, wash, threshold, f):
+def _law_measure(law):
+    """M12's conditioning ``sigma_min / sigma_max`` at the state of the last :func:`_law_rows`
+    (``kernels._packed_measures`` of its Gram row): ``kernels._packed_rows``' ``MEASURE``."""
+    gram = law[3]
+    return _measure(gram[0, 0], gram[0, 1], gram[0, 2], gram[0, 3], gram[0, 4], gram[0, 5])
+
+
+def _rhs(t, y, law, rows, motion, wash, threshold, f, want):
     """Eq. (8) (+ the washout) at ``(t, y)`` into ``f = [q_dot, q_ddot]``; returns the status
     (RUNNING, or SINGULAR / NON_FINITE where ``integrate``'s right-hand side raises ``_Stop``) and
-    the measure ``sigma_min/sigma_max`` of M12 at ``q``."""
+    the measure ``sigma_min/sigma_max`` of M12 at ``q``: computed when ``want`` or when the status
+    is not RUNNING (it decides SINGULAR against NON_FINITE), else NaN. The measure's eigensolve is
+    ~25 % of an evaluation and the loop reads it at one stage of the 12-15 of a step (the last, for
+    the singularity event), so the others skip it: the same steps, the same samples."""
     has_wash, gains = wash
     Q, W, QD, DW, QDD, TM, TD, ME = rows
     n = y.shape[0] // 2
@@ -107,7 +118,7 @@ def _rhs(t, y, law, rows, motion, wash, threshold, f):
         Q[0, i] = y[i]
         QD[0, i] = y[n + i]
     _law_rows(law, rows)
-    measure = ME[0]
+    measure = _law_measure(law) if want else np.nan
     s = 0.0
     for i in range(n):
         a = QDD[0, i]
@@ -117,6 +128,8 @@ def _rhs(t, y, law, rows, motion, wash, threshold, f):
         f[n + i] = a
         s += a
     if not math.isfinite(s):
+        if not want:
+            measure = _law_measure(law)
         return (NON_FINITE if measure >= threshold else SINGULAR), measure
     return RUNNING, measure
 
@@ -133,7 +146,7 @@ def _measure_at(y, law, rows):
         Q[0, i] = y[i]
         QD[0, i] = 0.0
     _law_rows(law, rows)
-    return ME[0]
+    return _law_measure(law)
 
 
 def _copy(src, dst):
@@ -163,7 +176,7 @@ def _dense(K, h, y_old, y_new, f_new, t_old, law, rows, motion, wash, threshold,
                 acc += K[j, i] * a[j]
             ytmp[i] = y_old[i] + acc * h
         ts = t_old + _C_EXTRA[s - N_STAGES - 1] * h
-        st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s])
+        st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s], False)
         if st != RUNNING:
             return st, ts, meas
     for i in range(m):
@@ -198,7 +211,7 @@ def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs
     """``f = fun(0, y)`` and scipy's ``select_initial_step`` (order 7, no max step); 2 evaluations.
     ``scale, f1 (m,)``: scratch."""
     m = y.shape[0]
-    st, meas = _rhs(0.0, y, law, rows, motion, wash, threshold, f)
+    st, meas = _rhs(0.0, y, law, rows, motion, wash, threshold, f, False)
     ist[0] += 1
     if st != RUNNING:
         return st, meas
@@ -210,7 +223,7 @@ def _first(y, law, rows, motion, wash, threshold, t_end, rtol, atol, f, ytmp, fs
     h0 = min(h0, t_end)
     for i in range(m):
         ytmp[i] = y[i] + h0 * f[i]
-    st, meas = _rhs(h0, ytmp, law, rows, motion, wash, threshold, f1)
+    st, meas = _rhs(h0, ytmp, law, rows, motion, wash, threshold, f1, False)
     ist[0] += 1
     if st != RUNNING:
         fs[0] = h0       # where it stopped (t of the trial), y in ytmp
@@ -233,8 +246,8 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 
     ``y, f (m,)``: the state and its derivative at ``fs[0]``; ``fs = [t, h_abs, t_stop, measure]``;
     ``ist = [nfev, next grid row, status, accepted, rejected, started]``; ``law = (ti, tf, buf, gram,
-    grad)`` the packed tree and the kernel's scratch; ``motion`` from :func:`pack_motion`; ``wash =
-    (active, gains (5, n))``; ``event``: stop where M12's conditioning crosses ``threshold``; ``grid
+    grad, sized)`` the packed tree, the kernel's scratch and ``kernels.sized_for``'s; ``motion``
+    from :func:`pack_motion`; ``wash = (active, gains (5, n))``; ``event``: stop where M12's conditioning crosses ``threshold``; ``grid
     (T,)`` output times and ``Y (T, m)`` the rows sampled so far; with ``keep_dense`` the chunk's
     steps' ``t_old, h`` into ``dense_t (max_steps, 2)``, ``F`` and ``y_old`` into ``dense_F
     (max_steps, 7, m)`` and ``dense_y (max_steps, m)``. On a stop, ``y_stop`` is the state where it
@@ -301,7 +314,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
                         acc += K[j, i] * a[j]
                     ytmp[i] = y[i] + acc * h
                 ts = t + _C[s] * h
-                st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s])
+                st, meas = _rhs(ts, ytmp, law, rows, motion, wash, threshold, K[s], False)
                 ist[0] += 1
                 if st != RUNNING:
                     ist[2] = st
@@ -313,7 +326,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
                 for j in range(N_STAGES):
                     acc += K[j, i] * _B[j]
                 y_new[i] = y[i] + h * acc
-            st, meas_new = _rhs(t + h, y_new, law, rows, motion, wash, threshold, f_new)
+            st, meas_new = _rhs(t + h, y_new, law, rows, motion, wash, threshold, f_new, True)
             ist[0] += 1
             if st != RUNNING:
                 ist[2] = st
@@ -410,6 +423,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
 # at load 5.5, one after the other).
 _motion_at = njit(inline="always", **_JIT_NO_NRT)(_motion_at)
 _law_rows = njit(inline="always", **_JIT_NO_NRT)(_law_rows)
+_law_measure = njit(inline="always", **_JIT_NO_NRT)(_law_measure)
 _rhs = njit(inline="always", **_JIT_NO_NRT)(_rhs)
 _measure_at = njit(inline="always", **_JIT_NO_NRT)(_measure_at)
 _copy = njit(inline="always", **_JIT_NO_NRT)(_copy)
@@ -448,7 +462,7 @@ def _sources():
     return [kernels.__file__, motion.__file__, washout.__file__]
 
 
-_flush_stale_cache((_motion_at, _law_rows, _rhs, _measure_at, _copy, _rms, _dense, _dense_eval, _first, run), _sources())
+_flush_stale_cache((_motion_at, _law_rows, _law_measure, _rhs, _measure_at, _copy, _rms, _dense, _dense_eval, _first, run), _sources())
 
 
 # --------------------------------------------------------------------------------------------------
@@ -579,7 +593,8 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     Y = np.empty((grid.size, m))
     y_stop = np.empty(m)
-    law = (fast._ti, fast._tf, np.zeros_like(fast._buf), np.empty((1, 6)), np.empty(m // 2))
+    law = (fast._ti, fast._tf, np.zeros_like(fast._buf), np.empty((1, 6)), np.empty(m // 2),
+           sized_for(fast._ti, m // 2))      # the DGG's sizes as constants (one compiled version of run each)
     work = scratch(m)
     wash = pack_washout(washout, m // 2)
     cap = chunk if keep_dense else 1

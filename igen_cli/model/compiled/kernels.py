@@ -97,13 +97,12 @@ def _views(buf, nb, N):
 # model kernels, one state each
 
 
-def _kinematics(ti, tf, Q, row, buf):
+def _kinematics(ti, tf, Q, row, buf, nb):
     """``dynamics.kinematics`` at the state ``Q[row]``.
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
-    nb = ti.shape[1]
     tC0, tI0, tA0, tO0 = 2 * nb, 5 * nb, 14 * nb, 17 * nb     # the packed tree's blocks (layout.pack)
     oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
@@ -168,13 +167,12 @@ def _kinematics(ti, tf, Q, row, buf):
                 buf[oIn + i9 + a] = 0.0
 
 
-def _mass_matrix(ti, tf, buf, N):
+def _mass_matrix(ti, tf, buf, N, nb):
     """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree.
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
-    nb = ti.shape[1]
     oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
     oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
@@ -269,14 +267,14 @@ def _mass_matrix(ti, tf, buf, N):
             buf[oM + c * N + i] = v
 
 
-def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, kt):
+def _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, with_acc, row, TAU, kt, nb):
     """``dynamics.inverse_dynamics`` at state ``row`` of the arrays, into ``TAU[kt]``; with
     ``with_acc`` false the accelerations are taken as zero (the velocity terms).
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
-    nb, N = ti.shape[1], TAU.shape[1]
+    N = TAU.shape[1]
     oR, oIn, oJs, oT, oC, oA, oO = 0, 9 * nb, 18 * nb, 27 * nb, 30 * nb, 33 * nb, 36 * nb   # _views' layout
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
     oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
@@ -603,9 +601,79 @@ def _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia
 def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, GRAM, GRAD):
     """The rendering law at every row of the state arrays, into the same rows of the outputs;
     ``GRAM (B, 6)`` and ``GRAD (n,)`` scratch (the caller allocates: this kernel is compiled without
-    NRT, see ``_JIT_NO_NRT``)."""
-    nb, B, n = ti.shape[1], Q.shape[0], Q.shape[1]
-    N = n + 3
+    NRT, see ``_JIT_NO_NRT``): the row loop :func:`_law_loop` with the sizes at run time, then
+    :func:`_packed_measures`.
+
+    The entry of ``render_one``, ``render_batch`` and the compiled bench, all on the generic loop
+    so that they agree bit for bit. The compiled integrator calls :func:`_packed_law_rows` (the
+    same loop, specialised by size for the DGG) instead: specialising these entries too (each one
+    inlines the loop, twice then) made ``render_batch`` B = 1000 0.59 -> 0.36 us a DGG state but the
+    renderer group's cold compile 12.1 -> 15.4 s CPU (``docs/performance.md``)."""
+    _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, Q.shape[1] + 3, ti.shape[1])
+    _packed_measures(GRAM, MEASURE)
+
+
+def _packed_measures(GRAM, MEASURE):
+    """``MEASURE[k] = sigma_min / sigma_max`` of M12 from the Gram rows ``GRAM[k]`` that
+    :func:`_law` left (the eigensolve of :func:`_measure`).
+
+    A pass of its own: the states are independent, so the long dependency chain of each eigensolve
+    overlaps with the next (about 60 ns a state saved against calling it inside the law loop). And
+    apart from the law because it is the dearest part of one state (~0.15-0.2 us of ~0.65, DGG) and
+    the law does not need it: the compiled integrator asks for it only at the one stage a step
+    whose measure it reads (the singularity event) and where a right-hand side is not finite."""
+    for k in range(GRAM.shape[0]):
+        MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
+
+
+SPECIALISED_SIZES = ((6, 4),)
+"""``(N = n + 3, nb)`` for which :func:`_packed_law_rows` runs its loop with both as compile-time
+constants: the DGG's (``dgg``, ``dgg-tree``; the issue's sweep device). Each size is one more
+branch of that kernel's specialised version (with the flywheels' (6, 7) and the prototype's (7, 5)
+too, and in the renderer's entries, the renderer group's cold compile went from 12.1 to 30.0 s CPU),
+so only the DGG's, and only in the integrator (``docs/performance.md``)."""
+
+
+def _packed_law_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, sized):
+    """:func:`_packed_rows` without the measure: eq. (7), (8), (6) at every row into ``Q_DDOT,
+    TAU_M, TAU_DES`` and the law's Gram rows into ``GRAM (B, 6)`` (from which
+    :func:`_packed_measures` gives the measure); ``GRAD (n,)`` scratch. Compiled without NRT.
+
+    ``sized`` None: the loop :func:`_law_loop` with the sizes at run time (any tree). Otherwise
+    (an int, :func:`sized_for`) the same loop with the DGG's sizes (:data:`SPECIALISED_SIZES`) as
+    compile-time constants, so that LLVM unrolls the loops over bodies and speeds and folds every
+    scratch offset (``70 nb``, ``oM + N * N``, ...): DGG, one state in a compiled loop, 540 -> 323 ns
+    (N alone as a constant: 480 ns); NaN rows when the tree is not of those sizes. numba compiles
+    one version per type of ``sized`` and prunes the other branch (``is None`` on an argument), so
+    a caller compiled for one tree carries one copy of the loop: the cold compile does not grow.
+    The joint structure and every number stay data: nothing is generated per device, and one kernel
+    serves every tree of those sizes (a ``--param`` sweep's devices too)."""
+    if sized is None:
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, Q.shape[1] + 3,
+                  ti.shape[1])
+    elif Q.shape[1] + 3 == 6 and ti.shape[1] == 4:    # SPECIALISED_SIZES: dgg
+        _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, 6, 4)
+    else:                                              # sized_for would not have asked for it
+        for k in range(Q.shape[0]):
+            for i in range(Q.shape[1]):
+                Q_DDOT[k, i] = np.nan
+                TAU_M[k, i] = np.nan
+            for i in range(6):
+                GRAM[k, i] = np.nan
+
+
+def sized_for(ti, n):
+    """The ``sized`` argument of :func:`_packed_law_rows` for a packed tree ``ti`` with ``n``
+    motors: 1 when its sizes are in :data:`SPECIALISED_SIZES`, else None (the generic loop)."""
+    return 1 if (n + 3, ti.shape[1]) in SPECIALISED_SIZES else None    # SPECIALISED_SIZES = () turns it off
+
+
+def _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, N, nb):
+    """The loop of :func:`_packed_law_rows` for ``N = n + 3`` generalized speeds and ``nb`` bodies:
+    inlined there once per size of the built-in trees with ``N`` and ``nb`` constants, so that
+    LLVM unrolls the loops over them and folds the scratch's offsets in the kinematics, the mass
+    matrix, Newton-Euler and the law."""
+    B, n = Q.shape[0], N - 3
     oM = 70 * nb                               # M and the velocity terms b in the scratch (_views)
     M = buf[oM:oM + N * N]
     b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
@@ -616,24 +684,20 @@ def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, ME
     # the scratch views as a tuple was measured at twice the cost per state (0.95 vs 0.44 us)
     for k in range(B):
         if gradient:    # the measure's forward difference (rendering.measure_gradient), null-space steering
-            _kinematics(ti, tf, Q, k, buf)
-            _mass_matrix(ti, tf, buf, N)
+            _kinematics(ti, tf, Q, k, buf, nb)
+            _mass_matrix(ti, tf, buf, N, nb)
             m_0 = _measure_of(M, N)
             for j in range(n):
                 qj = Q[k, j]
                 Q[k, j] = qj + 1e-6            # rendering.NS_GRADIENT_STEP
-                _kinematics(ti, tf, Q, k, buf)
-                _mass_matrix(ti, tf, buf, N)
+                _kinematics(ti, tf, Q, k, buf, nb)
+                _mass_matrix(ti, tf, buf, N, nb)
                 Q[k, j] = qj
                 GRAD[j] = (_measure_of(M, N) - m_0) / 1e-6
-        _kinematics(ti, tf, Q, k, buf)
-        _mass_matrix(ti, tf, buf, N)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _mass_matrix(ti, tf, buf, N, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0, nb)
         _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, k, Q_DDOT, TAU_M, TAU_DES, GRAM)
-    # sigma_min / sigma_max of M12 in a second pass: independent from state to state, the long
-    # dependency chain of each eigensolve overlaps with the next (about 60 ns a state saved)
-    for k in range(B):
-        MEASURE[k] = _measure(GRAM[k, 0], GRAM[k, 1], GRAM[k, 2], GRAM[k, 3], GRAM[k, 4], GRAM[k, 5])
 
 
 def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0, axis0,
@@ -646,9 +710,10 @@ def _render_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, in
 
 def _packed_inverse_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, QDDOT, buf, TAU):
     """Eq. (5)-(6) by Newton-Euler at every row, into the same rows of ``TAU``."""
+    nb = ti.shape[1]
     for k in range(Q.shape[0]):
-        _kinematics(ti, tf, Q, k, buf)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, True, k, TAU, k)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, DOMEGA, QDDOT, True, k, TAU, k, nb)
 
 
 def _inverse_dynamics_rows(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia0,
@@ -772,9 +837,9 @@ def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
     M = buf[oM:oM + N * N]
     b = buf[oM + N * N + 3 * N:oM + N * N + 4 * N][None, :]
     for k in range(B):
-        _kinematics(ti, tf, Q, k, buf)
-        _mass_matrix(ti, tf, buf, N)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _mass_matrix(ti, tf, buf, N, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, b, 0, nb)
         for i in range(n):
             M[(3 + i) * N + 3 + i] += motor_inertia[i]
         _cholesky_solve(M, N, TAU, b, k, OUT)
@@ -794,8 +859,8 @@ def _mass_matrix_rows(ti, tf, Q, buf, OUT):
     N = n + 3
     oM = 70 * nb
     for k in range(B):
-        _kinematics(ti, tf, Q, k, buf)
-        _mass_matrix(ti, tf, buf, N)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _mass_matrix(ti, tf, buf, N, nb)
         for a in range(N * N):
             OUT[k, a] = buf[oM + a]
 
@@ -803,9 +868,10 @@ def _mass_matrix_rows(ti, tf, Q, buf, OUT):
 def _bias_rows(ti, tf, Q, OMEGA, QDOT, buf, OUT):
     """The velocity terms ``b`` of eq. (5)-(6) at every row into ``OUT (B, N)``: Newton-Euler at
     zero accelerations, exactly the ``b`` the rendering law and :func:`forward_rows` use."""
+    nb = ti.shape[1]
     for k in range(Q.shape[0]):
-        _kinematics(ti, tf, Q, k, buf)
-        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, OUT, k)
+        _kinematics(ti, tf, Q, k, buf, nb)
+        _newton_euler(ti, tf, buf, OMEGA, QDOT, OMEGA, QDOT, False, k, OUT, k, nb)
 
 
 # compile every kernel (see the module docstring for why not by decorators)
@@ -822,6 +888,9 @@ _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
 _repack = njit(**_JIT)(_repack)
+_law_loop = njit(inline="always", **_JIT_NO_NRT)(_law_loop)
+_packed_law_rows = njit(**_JIT_NO_NRT)(_packed_law_rows)     # one version per type of ``sized``
+_packed_measures = njit(**_JIT_NO_NRT)(_packed_measures)
 _packed_rows = njit(**_JIT_NO_NRT)(_packed_rows)
 _packed_inverse_rows = njit(**_JIT_NO_NRT)(_packed_inverse_rows)
 _render_rows = njit(**_JIT)(_render_rows)
