@@ -214,7 +214,7 @@ def test_docs_say_what_the_fig7_example_shows(doc):
     import pathlib
     text = (pathlib.Path(__file__).parents[1] / doc).read_text()
     line = next(ln for ln in text.splitlines() if ln.startswith("igen run --experiment fig7 "))
-    assert "exit 21" in line and "rendering-error" in line and "limit-hit" in line
+    assert "exit 17" in line and "limit-hit" in line      # igen run --experiment fig7 --force: 2.5 I_t hits its range
 
 
 # --- numbers in messages ---------------------------------------------------------------------------

@@ -16,7 +16,7 @@ import pytest
 
 from igen_cli.bench.session import run_session
 from igen_cli.config.bench import bench_config
-from igen_cli.control.estimator import RateFilter, estimate_lag_s, omega_lead_s
+from igen_cli.control.estimator import RateFilter, cutoff_hz, estimate_lag_s, omega_lead_s
 from igen_cli.control.reference import advance_reference
 from igen_cli.device import load_device
 from igen_cli.model.fast import FastRenderer
@@ -67,7 +67,7 @@ def test_a_run_without_wheel_momentum_gets_no_automatic_lead():
     """What the bench uses at 0 rpm keeps the orbit's growth at the consistent input's."""
     dev = load_device("prototype")
     cfg = _cfg(dev)
-    f = RateFilter(cfg["omega_filter_hz"], 1.0 / cfg["loop_rate_hz"])
+    f = RateFilter(cutoff_hz(cfg), 1.0 / cfg["loop_rate_hz"])
     lead = omega_lead_s(f, cfg, spinning=False)
     assert lead == 0.0
     assert abs(_orbit_growth_deg_per_period(lead)) < 0.6
@@ -82,5 +82,7 @@ def test_the_bench_reports_the_lead_it_used(tmp_path, rpm, lead_ms):
     cfg = _cfg(dev)
     sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=0.5, duration_s=0.2)
     s = run_session(dev, sc, tmp_path / "r", config=cfg, csv=False).summary
-    expect = estimate_lag_s(RateFilter(cfg["omega_filter_hz"], 1e-3), cfg) * 1e3 if lead_ms is None else lead_ms
+    # the rate filter the run chose (bench.omega_filter_hz unset: control/rate_loop.py)
+    expect = (estimate_lag_s(RateFilter(s["estimator"]["cutoff_hz"], 1e-3), cfg) * 1e3 if lead_ms is None
+              else lead_ms)
     assert s["estimator"]["omega_lead_ms"] == pytest.approx(expect)
