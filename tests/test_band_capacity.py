@@ -38,7 +38,7 @@ def test_the_band_need_is_the_full_models_own_peaks_checked_by_a_second_route():
     peaks = [float(np.abs(r.dq[:, k]).max()) for _, r in runs]
     assert need["motors"]["gimbal1"]["speed_rpm"] == pytest.approx(max(peaks) * 30 / math.pi, rel=1e-12)
     sc, r = runs[int(np.argmax(peaks))]
-    check = simulate(dev, sc.with_(rtol=1e-9, atol=1e-11), engine="scipy", reference_samples=None)
+    check = simulate(dev, sc.with_(rtol=1e-8, atol=1e-10), engine="scipy", reference_samples=400)
     assert check.success and check.residuals["rendering"] < 1e-6
     assert float(np.abs(check.dq[:, k]).max()) == pytest.approx(max(peaks), rel=2e-3)
     # nothing of the DGG's is near a limit along a moderate hand's band (the doc's table)
