@@ -19,6 +19,7 @@ from igen_cli.device import load_device
 from igen_cli.errors import DeviceFileError
 from igen_cli.model.fast import FastRenderer
 from igen_cli.sim.motion import AxisSine
+from igen_cli.sim.precheck import FadedMotion
 from igen_cli.sim.scenario import Scenario
 from _devices import untuned_text
 
@@ -146,16 +147,14 @@ def _kicked_nutation(nut, seconds=2.0, rate=1000.0, kick_rad_s=0.5):
     wheel = np.array([m in tree.wheels for m in tree.motors])
     ref = np.array([np.zeros(n), np.where(wheel, 1000 * np.pi / 30, 0.0)])
     nut = nut.copy()
-    motion, steps, wash, out = AxisSine(), int(seconds * rate), np.zeros((5, n)), np.empty(2 * n + 4)
+    motion, steps, wash, out = FadedMotion(AxisSine(), 0.3), int(seconds * rate), np.zeros((5, n)), np.empty(2 * n + 4)
     rates = np.empty((steps, int((~wheel).sum())))
     for k in range(steps):
         t = k * dt
-        s = min(t / 0.3, 1.0)
         w, dw = motion(float(t))
-        fade, dfade = s * s * (3 - 2 * s), (6 * s - 6 * s * s) / 0.3 if t < 0.3 else 0.0
         if k == int(0.5 * rate):
             ref[1, 0] += kick_rad_s
-        advance_reference(r._ti, r._tf, ref, fade * w, fade * dw + dfade * w, wash, t, dt, r._buf, out, 0.0, nut)
+        advance_reference(r._ti, r._tf, ref, w, dw, wash, t, dt, r._buf, out, 0.0, nut)
         rates[k] = ref[1][~wheel]
     band = sosfiltfilt(butter(4, [25.0, 45.0], "band", fs=rate, output="sos"), rates, axis=0)
     m, k0 = int(0.25 * rate), int(0.55 * rate)

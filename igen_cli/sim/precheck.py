@@ -38,6 +38,12 @@ class MotorsInsufficient(IgenError):
         super().__init__(message)
 
 
+def fade_in(t, fade_s):
+    """The smoothstep ``s = u^2 (3 - 2u)``, ``u = t / fade_s`` clipped to [0, 1], and ``ds/dt``."""
+    u = np.clip(np.asarray(t, float) / fade_s, 0.0, 1.0) if fade_s > 0 else np.ones_like(t, float)
+    return u * u * (3 - 2 * u), np.where(u < 1, 6 * u * (1 - u) / max(fade_s, 1e-12), 0.0)
+
+
 class FadedMotion:
     """``motion`` faded in from rest: ``s(t) Omega(t)`` with the smoothstep ``s = u^2 (3 - 2u)``,
     ``u = t / fade_s`` clipped to [0, 1]; its derivative ``s' Omega + s Omega_dot`` is exact."""
@@ -50,16 +56,10 @@ class FadedMotion:
             raise AttributeError(name)
         return getattr(self.motion, name)
 
-    def _s(self, t):
-        u = np.clip(np.asarray(t, float) / self.fade_s, 0.0, 1.0) if self.fade_s > 0 else np.ones_like(t, float)
-        s = u * u * (3 - 2 * u)
-        ds = np.where(u < 1, 6 * u * (1 - u) / max(self.fade_s, 1e-12), 0.0)
-        return s, ds
-
     def __call__(self, t):
         w, dw = self.motion(t)
         w, dw = np.asarray(w, float), np.asarray(dw, float)
-        s, ds = self._s(t)
+        s, ds = fade_in(t, self.fade_s)
         s, ds = np.asarray(s)[..., None], np.asarray(ds)[..., None]
         return s * w, ds * w + s * dw
 
@@ -240,8 +240,7 @@ def band_capacity(device, scenario, tolerance=None, window_s=BAND_WINDOW_S, low_
     worst = {m: {"travel": (0.0, 0.0), "speed": (0.0, 0.0), "torque": (0.0, 0.0)} for m in motors}
     mu_min, mu_t, stopped = math.inf, 0.0, []
     n_lead = max(1, int(round(BAND_LEAD_S * rate_hz)))
-    u = np.arange(n_lead) / n_lead
-    fade = np.concatenate([u * u * (3 - 2 * u), np.ones(t.size)])     # smoothstep from rest (FadedMotion's)
+    fade = np.concatenate([fade_in(np.arange(n_lead), n_lead)[0], np.ones(t.size)])   # from rest, as FadedMotion
     for i, s in enumerate(starts):
         seg = slice(max(0, s - n_lead), min(s + n_win + 1, t.size))
         tw = t[seg] - t[seg.start]
