@@ -273,6 +273,7 @@ def test_second_ctrl_c_during_shutdown_secures_everything(tmp_path, monkeypatch)
     from igen_cli.bench.ctrlstep import CompiledStep
     from igen_cli.bench.log import BenchLog
     update, close, write_csv = CompiledStep.update, BenchLog.close, session.write_csv
+    before = signal.getsignal(signal.SIGINT)    # default_int_handler, or SIG_IGN in a background job
     pressed = []
 
     def ctrl_c():
@@ -303,7 +304,7 @@ def test_second_ctrl_c_during_shutdown_secures_everything(tmp_path, monkeypatch)
     assert s["status"] == "user-abort" and s["exit_code"] == 130 and s["safe_state_s"] is not None
     assert (tmp_path / "log.csv").read_text().count("\n") == s["samples"] + 1
     assert "Ctrl-C again" in (tmp_path / "run.log").read_text()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler    # restored
+    assert signal.getsignal(signal.SIGINT) is before    # restored
 
 
 def test_failing_deactivate_is_logged_and_the_others_still_run(caplog):

@@ -67,9 +67,9 @@ from igen_cli.model.compiled import renderer as renderer_module  # noqa: E402
 
 
 @pytest.mark.parametrize("name", sorted(ALL_TREES))
-def test_render_one_equals_the_shared_kernel_bit_for_bit(name):
+def test_render_one_equals_the_shared_kernel_to_the_last_bits(name):
     """The Python-facing entry and the entry the compiled bench and the ODE use (``_render_one``,
-    through ``_render_one_into``) give the same bits: one copy of the maths."""
+    through ``_render_one_into``) agree to a few ulp: one copy of the maths."""
     tree = ALL_TREES[name]()
     if tree.n_motors < 3:
         pytest.skip("the rendering law needs a rank-3 M12")
@@ -80,8 +80,10 @@ def test_render_one_equals_the_shared_kernel_bit_for_bit(name):
         ref = kernels._render_one(fr._ti, fr._tf, Q[k].copy(), W[k].copy(), QD[k].copy(), DW[k].copy(),
                                   np.zeros_like(fr._buf))
         n = tree.n_motors
-        np.testing.assert_array_equal(np.concatenate(got[:3]), ref[:2 * n + 3])
-        assert got[3] == ref[2 * n + 3] and type(got[3]) is float
+        # the same maths compiled into two callers: LLVM may contract a multiply-add differently at
+        # each (seen: 1 ulp on one CPU), so equal to a few ulp, not bit for bit
+        np.testing.assert_allclose(np.concatenate(got[:3]), ref[:2 * n + 3], rtol=1e-14, atol=1e-300)
+        assert got[3] == pytest.approx(ref[2 * n + 3], rel=1e-14) and type(got[3]) is float
 
 
 def test_render_one_every_input_type_gives_the_same_result(fr):
