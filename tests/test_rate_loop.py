@@ -14,8 +14,11 @@ import pytest
 from igen_cli.bench.backends import bench_config
 from igen_cli.bench.controller import BenchController
 from igen_cli.bench.session import run_session
-from igen_cli.control.rate_loop import DECAY_MARGIN_PER_S, choose_cutoff, closed_loop, loop_modes
+from igen_cli.control.estimator import RateFilter, estimate_lag_s
+from igen_cli.control.rate_loop import (DECAY_MARGIN_PER_S, choose_cutoff, closed_loop, design_lead, loop_modes,
+                                        rendering_error)
 from igen_cli.device import load_device
+from igen_cli.sim.motion import AxisSine
 from igen_cli.sim.scenario import Scenario
 
 
@@ -64,7 +67,7 @@ def test_the_chosen_cutoff_leaves_the_margin():
     dev, cfg, sc, ctrl = _loop(2000)
     c, rep = choose_cutoff(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params)
     assert rep["met"] and c < 50.0           # the default 50 Hz does not leave 40/s at 2000 rpm, 2.5 I_t
-    assert _least_damped(2000, c).growth_per_s <= -DECAY_MARGIN_PER_S
+    assert _least_damped(2000, c, lead_s=rep["lead_s"]).growth_per_s <= -DECAY_MARGIN_PER_S
     assert _least_damped(2000, 50.0).growth_per_s > -DECAY_MARGIN_PER_S
 
 
@@ -108,3 +111,59 @@ def test_the_models_controller_tick_is_the_benchs():
     assert np.all(np.abs(cmd.torque_Nm) < ctrl.peak)             # not clipped: the model has no clamp
     np.testing.assert_allclose(y[-n:], cmd.torque_Nm, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(y[6:6 + 2 * n], ctrl.ref.ravel(), rtol=1e-12)
+
+
+# --- the rendering error and the lead designed on it --------------------------------------------
+
+AXIS = (2.0, 1.0, -2.0)
+
+
+def _bench_in_band(tmp_path, lead_ms, rpm=2000.0, ratio=1.0):
+    """The simulated bench's in-band error against the true torque: DGG, a 10 deg 1 Hz eq. 9 motion."""
+    dev = load_device("dgg")
+    cfg = {**bench_config(dev, "sim"), "omega_lead_ms": lead_ms}
+    sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio, duration_s=4.0,
+                          motion=AxisSine(axis=AXIS, amplitude_rad=np.radians(10.0), frequency_hz=1.0))
+    s = run_session(dev, sc, tmp_path / f"lead{lead_ms:g}", config=cfg, csv=False).summary
+    assert s["status"] == "ok", s["message"]
+    return s["rendering"]["judges"]["true_torque"]["in_band_error"]
+
+
+def test_the_models_rendering_error_is_the_benchs(tmp_path):
+    """Second route for :func:`rendering_error`: the bench's in-band error on a 1 Hz motion, at
+    leads on both sides of the best, within 0.4 points (the bench's noise and its 4 s transient)."""
+    dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
+    for lead_ms in (5.0, 6.0, 6.9, 7.5):
+        model = closed_loop(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, cutoff_hz=50.0,
+                            lead_s=lead_ms * 1e-3)
+        predicted = rendering_error(model, sc.inertia(dev), [1.0], axis=AXIS)[0]
+        assert _bench_in_band(tmp_path, lead_ms) == pytest.approx(predicted, abs=0.004), lead_ms
+
+
+def test_the_designed_lead_is_the_benchs_best_and_not_the_estimates_lag(tmp_path):
+    """DGG at 2000 rpm and I_t: the estimate is 6.9 ms old, the loop's timing takes ~0.9 ms of
+    it back (design_lead's docstring); the bench renders best at the designed lead."""
+    dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
+    lead, why = design_lead(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, 50.0)
+    lag = estimate_lag_s(RateFilter(50.0, 1e-3), cfg)
+    assert why["lead"].startswith("designed") and why["estimate_lag_ms"] == pytest.approx(lag * 1e3)
+    assert 0.5e-3 < lag - lead < 1.3e-3
+    best = _bench_in_band(tmp_path, lead * 1e3)
+    assert best < 0.5 * _bench_in_band(tmp_path, lag * 1e3)
+    assert best < _bench_in_band(tmp_path, lead * 1e3 - 0.5) and best < _bench_in_band(tmp_path, lead * 1e3 + 0.5)
+
+
+def test_the_lead_follows_the_rules_where_there_is_nothing_to_design():
+    dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
+    args = (dev, sc.inertia(dev))
+    # set in the device file: taken as it is
+    assert design_lead(*args, {**cfg, "omega_lead_ms": 4.2}, ctrl.wheel_target, ctrl.pid.params, 50.0)[0] == pytest.approx(4.2e-3)
+    # no wheel momentum: no lead (the orbit drift, estimator.omega_lead_s)
+    assert design_lead(*args, cfg, 0 * ctrl.wheel_target, ctrl.pid.params, 50.0)[0] == 0.0
+    # where the model's minimum is flat (the prototype at rest), the estimate's lag
+    pdev = load_device("prototype")
+    psc = Scenario().with_(wheel_speed_rpm=2000.0, inertia_ratio=1.0)
+    pcfg = bench_config(pdev, "sim")
+    pctrl = BenchController(pdev, psc.inertia(pdev), {**pcfg, "omega_filter_hz": 50.0}, wheel_speed_rad_s=2000 * np.pi / 30)
+    lead, why = design_lead(pdev, psc.inertia(pdev), pcfg, pctrl.wheel_target, pctrl.pid.params, 50.0)
+    assert lead == pytest.approx(estimate_lag_s(RateFilter(50.0, 1e-3), pcfg)) and why["lead"].startswith("the estimate")

@@ -63,7 +63,7 @@ from ..control import joint_observer, nutation
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.rate_loop import choose_cutoff
+from ..control.rate_loop import choose_cutoff, design_lead
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -280,16 +280,19 @@ class BenchController:
         self._nut = self.nutation.fresh()    # its parameters and high-pass state, advanced with ref
         # the rate filter's cut-off: bench.omega_filter_hz, else chosen for this run's wheel speed,
         # inertia and loops from the linearised loop through the gyro (igen_cli.control.rate_loop)
+        # and the Omega lead: bench.omega_lead_ms, none without wheel momentum (it would only slide
+        # the gimbals' orbit: omega_lead_s), else designed on the same model (rate_loop.design_lead)
         if config.get("omega_filter_hz") is None:
-            cutoff, self.rate_filter_choice = choose_cutoff(device, inertia_a, config, self.wheel_target,
-                                                            self.pid.params)
+            cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params)
+            self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
+            self.rate_filter_choice = choice
             config = {**config, "omega_filter_hz": cutoff}
             self.cfg = config
         else:
             self.rate_filter_choice = None
+            self.omega_lead_s, self.lead_design = design_lead(device, inertia_a, config, self.wheel_target,
+                                                              self.pid.params, float(config["omega_filter_hz"]))
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
-        # no automatic lead without wheel momentum: it would only slide the gimbals' orbit (omega_lead_s)
-        self.omega_lead_s = omega_lead_s(self.filter, config, spinning=bool(np.any(self.wheel_target)))
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin

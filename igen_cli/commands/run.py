@@ -319,10 +319,20 @@ def _print_summary(s, out_dir):
                                                f"{tm['jitter_max_us']:.0f}"),
                ("compute p50 / p99 (us)", f"{tm['compute_p50_us']:.0f} / {tm['compute_p99_us']:.0f}"),
                ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
-               ("Omega filter delay (ms)", s["estimator"]["delay_ms"]), ("washout", s["washout"]),
+               ("Omega filter cut-off (Hz) / delay (ms)", f"{s['estimator']['cutoff_hz']:g} / {s['estimator']['delay_ms']:.3g}"),
+               ("Omega lead (ms)", _lead_line(s["estimator"])), ("washout", s["washout"]),
                ("nutation damper", _nutation_line(s["bench"].get("nutation")))]
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
     console.print(escape(f"wrote {out_dir / 'log'}, {out_dir / 'log.csv'}, {out_dir / 'summary.json'}"))
+
+
+def _lead_line(est):
+    """The lead and where it came from (``estimator.lead``: :func:`~igen_cli.control.rate_loop.design_lead`)."""
+    why = (est.get("lead") or {}).get("lead", "")
+    lead = f"{est['omega_lead_ms']:.2f}"
+    if why.startswith("designed"):
+        return f"{lead}, designed (the estimate's lag {est['lead']['estimate_lag_ms']:.2f})"
+    return f"{lead}, {why}" if why else lead
 
 
 def _nutation_line(note):

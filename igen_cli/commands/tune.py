@@ -207,9 +207,9 @@ def _print(result, s):
     for label, rf in [("", s.get("rate_filter"))] + [(f" at {rpm} rpm", r.get("rate_filter"))
                                                       for rpm, r in (s.get("schedule") or {}).items()]:
         if rf:
-            worst = next(t for t in rf["tried"] if t["cutoff_hz"] == rf["cutoff_hz"])
-            console.print(f"rate filter{label}: {rf['cutoff_hz']:g} Hz, the loop through the gyro decays at "
-                          f"{-worst['growth_per_s']:.3g}/s ({worst['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
+            console.print(f"rate filter{label}: {rf['cutoff_hz']:g} Hz, Omega lead {rf['omega_lead_ms']:.2f} ms "
+                          f"({rf['lead']['lead']}); the loop through the gyro decays at "
+                          f"{-rf['growth_per_s']:.3g}/s ({rf['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
                           f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
     for rpm, r in (s.get("schedule") or {}).items():
         c = r.get("crossover_choice") or {}

@@ -99,12 +99,12 @@ BENCH_SCHEMA = Mapping({
     "omega_filter_hz": Number(default=None, positive=True,
                               doc="cut-off of the Omega / Omega_dot filter (default: chosen per run from the linearised "
                                   "loop through the gyro, igen_cli.control.rate_loop.choose_cutoff: the highest of "
-                                  "50 .. 25 Hz whose loop decays at 20/s or faster)"),
+                                  "50 .. 25 Hz whose loop decays at 20/s or faster with its lead)"),
     "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
                             doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
-                                "(default: the estimate's lag, the filter's group delay + sensing_delay_ms + the "
-                                "IMU low-pass's, for a run that spins its flywheels; 0 for one that does not; "
-                                "0: off)"),
+                                "(default, for a run that spins its flywheels: designed per run on the linearised "
+                                "loop, igen_cli.control.rate_loop.design_lead, about 0.9 ms short of the estimate's "
+                                "lag at 1 kHz; 0 for one that does not; 0: off)"),
     "encoder_observer": Mapping({
         "motors": String(default="wheels", choices=ENCODER_OBSERVER_MOTORS,
                          doc="motors whose PID sees the observer's position instead of the encoder's"),

@@ -25,7 +25,14 @@ loop as one discrete state space at the loop rate, from the same pieces the benc
 The closed loop's eigenvalues give each mode's growth rate and frequency (:func:`dominant_mode`).
 ``paths`` cuts the law's inputs one at a time (``"omega"``: the gyroscopic cancellation and the
 ``Omega x I_a Omega`` terms; ``"omega_dot"``: ``Delta I Omega_dot``; ``"lead"``: the lead's
-``lead Omega_dot``), which is how :func:`loop_paths` names the loop that goes unstable.
+``lead Omega_dot``), which is how ``tests/test_rate_loop.py`` names the loop that goes unstable.
+
+The same loop driven by the hand (its spring-damper pulling the frame to a held attitude) gives
+the rendering error per frequency (:func:`rendering_error`: the torque the hand feels against eq.
+(7) along the frame's true motion, as the bench's judge measures it): on the simulated bench, DGG
+at 2000 rpm and I_t, a 10 deg 1 Hz eq. 9 motion, leads of 5.0 / 6.0 / 6.9 / 7.5 ms: model 4.6 /
+1.0 / 4.7 / 7.5 %, bench 4.7 / 1.0 / 4.7 / 7.6 % in band. :func:`design_lead` designs the Omega
+lead on it, :func:`choose_cutoff` the rate filter's cut-off (with that lead).
 
 Not in the model: the nutation damper of the references (:mod:`igen_cli.control.nutation`: a
 high-pass at a third of the references' nutation mode, 22 Hz for the DGG at 2000 rpm, and a rate
@@ -43,7 +50,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import joint_observer
-from .estimator import RateFilter, omega_lead_s
+from .estimator import RateFilter, estimate_lag_s, omega_lead_s
 from .estimator import cutoff_hz as default_cutoff
 from .gyro_dlpf import dlpf_setting
 from .hand import HAND_DAMPING, HAND_FREQUENCY_HZ
@@ -69,12 +76,18 @@ class Mode(NamedTuple):
 class LoopModel(NamedTuple):
     """The linearised loop's pieces (discrete, period ``dt``): ``plant`` (python-control ``ss``
     from motor torques to ``[gyro used (3), encoder angles (n), drive speeds (n)]``), ``controller``
-    (``ss`` from those measurements to motor torques), and the closed loop's ``A``."""
+    (``ss`` from those measurements to motor torques), and the closed loop's ``A``; its input
+    ``B`` is the hand's ``[theta_p, Omega_p]`` (the attitude and rate it holds the frame to), its
+    outputs ``C x + D u`` are ``[tau_hand, Omega_dot, Omega]`` (3 each: what the hand feels, and the
+    frame's true motion), for :func:`rendering_error`."""
 
     plant: object
     controller: object
     A: np.ndarray
     dt: float
+    B: np.ndarray = None
+    C: np.ndarray = None
+    D: np.ndarray = None
 
 
 def _jacobian(f, x0, eps):
@@ -89,7 +102,12 @@ def _jacobian(f, x0, eps):
 
 def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, tau_m0):
     """Continuous ``[theta, Omega, q, q_dot, lp]`` linearised (see module) at the frame's rate
-    ``omega0``, the hand's torque ``tau_a0`` and the motors' ``tau_m0``, discretised by ZOH."""
+    ``omega0``, the hand's torque ``tau_a0`` and the motors' ``tau_m0``, discretised by ZOH.
+
+    Inputs ``[tau_m (n), theta_p (3), Omega_p (3)]``: the motor torques and the hand's own
+    (prescribed) attitude and rate, which its spring-damper pulls the frame to. Returns ``(A, B,
+    C_hand)``: ``C_hand`` gives ``[tau_hand (3), Omega_dot (3)]`` from ``[x, u]`` (the torque the
+    hand feels and the frame's acceleration, for the rendering error of :func:`rendering_error`)."""
     import control
 
     tree = device.tree
@@ -97,19 +115,23 @@ def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, ta
     dyn = FastDynamics(tree, motor_inertia=refl)
     w = 2 * np.pi * HAND_FREQUENCY_HZ
     K, D = hand_inertia * w * w, 2 * HAND_DAMPING * hand_inertia * w
+    nx = 9 + 2 * n
+
+    def hand(x):
+        th, om, thp, omp = x[0:3], x[3:6], x[nx + n:nx + n + 3], x[nx + n + 3:nx + n + 6]
+        return tau_a0 + K * (thp - th) + D * (omp - (om - omega0))
 
     def f(x):
-        th, om, q, qd, lp, tau = x[0:3], x[3:6], x[6:6 + n], x[6 + n:6 + 2 * n], x[6 + 2 * n:9 + 2 * n], x[9 + 2 * n:]
-        dom, dqd = dyn.forward_one(q, om, qd, tau_a0 - K * th - D * (om - omega0), tau)
+        om, q, qd, lp, tau = x[3:6], x[6:6 + n], x[6 + n:6 + 2 * n], x[6 + 2 * n:nx], x[nx:nx + n]
+        dom, dqd = dyn.forward_one(q, om, qd, hand(x), tau)
         return np.concatenate([om, dom, qd, dqd, (om - lp) / dlpf_tau])
 
-    x0 = np.concatenate([np.zeros(3), omega0, q0, qd0, omega0, tau_m0])
-    scale = np.concatenate([np.full(6, 1e-6), np.full(2 * n, 1e-6), np.full(3, 1e-6), np.full(n, 1e-6)])
-    J = _jacobian(f, x0, scale)
-    nx = 9 + 2 * n
+    x0 = np.concatenate([np.zeros(3), omega0, q0, qd0, omega0, tau_m0, np.zeros(6)])
+    J = _jacobian(f, x0, np.full(x0.size, 1e-6))
     A, B = J[:, :nx], J[:, nx:]
-    sysd = control.c2d(control.ss(A, B, np.eye(nx), np.zeros((nx, n))), dt, method="zoh")
-    return np.asarray(sysd.A), np.asarray(sysd.B)
+    C_hand = np.vstack([_jacobian(hand, x0, np.full(x0.size, 1e-6)), J[3:6]])
+    sysd = control.c2d(control.ss(A, B, np.eye(nx), np.zeros((nx, n + 6))), dt, method="zoh")
+    return np.asarray(sysd.A), np.asarray(sysd.B), C_hand
 
 
 def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths):
@@ -193,7 +215,8 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     r = FastRenderer(tree, inertia_a, threshold=None)
     lead_om = omega0 + lead * domega0 if "lead" in paths else omega0
     ddq0, tau_m0, tau_a0 = (np.asarray(v, float) for v in r.render_one(q0, lead_om, qd0, domega0)[:3])
-    Ap, Bp = _plant(device, refl, q0, qd0, dt, st.tau_s, hand_inertia, omega0, tau_a0, tau_m0 + refl * ddq0)
+    Ap, Bpw, C_hand = _plant(device, refl, q0, qd0, dt, st.tau_s, hand_inertia, omega0, tau_a0, tau_m0 + refl * ddq0)
+    Bp = Bpw[:, :n]
     npz = Ap.shape[0]
     # the sensor chain: DLPF dead time (m whole steps + frac, interpolated as the simulated gyro does),
     # then the line: the newest sample at tick k was taken ceil(delay / dt) ticks before
@@ -244,8 +267,45 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     J = _jacobian(tick, np.concatenate([xc0, u0]), np.full(ncx + u0.size, 1e-6))
     Ac, Bc, Cc, Dc = J[:ncx, :ncx], J[:ncx, ncx:], J[ncx:, :ncx], J[ncx:, ncx:]
     ctrl = control.ss(Ac, Bc, Cc, Dc, dt)
-    loop = control.feedback(plant, ctrl, sign=+1)       # tau = C(meas), meas = P(tau)
-    return LoopModel(plant, ctrl, np.asarray(loop.A), dt)
+    # closed: tau = Cc xc + Dc meas, meas = Cm x; the hand's input enters the plant's rows
+    ncx = Ac.shape[0]
+    Acl = np.block([[A + B @ Dc @ Cm, B @ Cc], [Bc @ Cm, Ac]])
+    Bcl = np.zeros((nx + ncx, 6))
+    Bcl[:npz] = Bpw[:, n:]
+    sel = np.eye(npz, nx + ncx)                          # the plant's own state
+    tau_rows = np.hstack([Dc @ Cm, Cc])                 # tau from the closed loop's state
+    Ccl = np.vstack([C_hand[:, :npz] @ sel + C_hand[:, npz:npz + n] @ tau_rows, sel[3:6]])
+    Dcl = np.vstack([C_hand[:, npz + n:], np.zeros((3, 6))])
+    return LoopModel(plant, ctrl, Acl, dt, Bcl, Ccl, Dcl)
+
+
+def rendering_error(model: LoopModel, inertia_a, f_hz, axis=None) -> np.ndarray:
+    """The relative rendering error of the linearised loop at each of ``f_hz``: ``R = E T^-1``,
+    ``E`` the hand's torque less eq. (7)'s ``I_a Omega_dot``, ``T`` eq. (7)'s, both per unit of the
+    hand's rate ``Omega_p`` at ``f`` (attitude ``Omega_p / (j 2 pi f)``), as the bench's judge
+    weighs it (against the frame's true motion). ``axis`` None: ``R``'s largest singular value (the
+    worst direction); a 3-vector: ``|E u| / |T u|`` for the hand turning about ``u`` (an eq. 9
+    motion). At rest eq. (7) is ``I_a Omega_dot`` (``Omega x I_a Omega`` is second order)."""
+    Ia = np.asarray(inertia_a, float)
+    n = model.A.shape[0]
+    out = []
+    for f in np.atleast_1d(np.asarray(f_hz, float)):
+        s = 2j * np.pi * f
+        z = np.exp(s * model.dt)
+        W = np.vstack([np.eye(3) / s, np.eye(3)])            # theta_p, Omega_p per unit Omega_p
+        # the state is driven by the hand's input held over each tick, i.e. by the input averaged
+        # over the hold, (1 - z^-1) / (s dt); the hand's torque sees it too (its feed-through), else
+        # the stiff hand's K (theta_p - theta) reads the hold's half-tick lag as a torque
+        hold = (1 - 1 / z) / (s * model.dt)
+        Y = model.C @ np.linalg.solve(z * np.eye(n) - model.A, model.B @ W) + model.D @ W * hold
+        T = Ia @ Y[3:6]
+        E = Y[0:3] - T
+        if axis is None:
+            out.append(np.linalg.svd(E @ np.linalg.inv(T), compute_uv=False)[0])
+        else:
+            u = np.asarray(axis, float) / np.linalg.norm(axis)
+            out.append(np.linalg.norm(E @ u) / np.linalg.norm(T @ u))
+    return np.array(out)
 
 
 def modes(model: LoopModel) -> list:
@@ -279,21 +339,100 @@ rpm the model's boundary is 52.4 Hz, the bench holds at 50 and grows at 52.5 Hz 
 at +9/s against the model's +10/s; at 500 rpm 57.8 Hz against the bench's 55-60). The paper's
 motion costs the bench 10-15/s more (DGG 2000 rpm 2.5 I_t, 20 s: 45 Hz, -15/s at rest, ``ok``;
 47.5 Hz, -10/s, 27 % full-band error; 50 Hz, -4.6/s, rings at 72 Hz); 20/s covers that."""
+LEAD_BAND_HZ = (0.2, 5.0)
+"""The band :func:`design_lead` weighs: the hand's motions, up to the judge's in-band 5 Hz."""
+LEAD_POINTS = 12
+LEAD_MIN_GAIN = 0.10
+"""The designed lead replaces the estimate's lag only where the model's in-band error falls by this
+fraction or more: where the lead barely matters to the model (the prototype at rest, whose in-band
+error is its nutation mode near 5 Hz) its flat minimum says nothing."""
 CUTOFF_CHOICES_HZ = (50.0, 47.5, 45.0, 42.5, 40.0, 37.5, 35.0, 32.5, 30.0, 27.5, 25.0)
 """The cut-offs :func:`choose_cutoff` tries, the default's (50 Hz: the least lag) first."""
+
+
+def in_band_error(model: LoopModel, inertia_a, band_hz=LEAD_BAND_HZ, points=LEAD_POINTS) -> float:
+    """The rms over ``points`` log-spaced frequencies of ``band_hz`` (each octave weighed alike) of
+    :func:`rendering_error`: one figure for the in-band rendering error of the linearised loop."""
+    f = np.geomspace(band_hz[0], band_hz[1], points)
+    return float(np.sqrt(np.mean(rendering_error(model, inertia_a, f) ** 2)))
+
+
+def design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, cutoff_hz, *, q0=None) -> tuple:
+    """``(lead_s, report)``: the Omega lead of a run at rate-filter cut-off ``cutoff_hz``.
+
+    ``bench.omega_lead_ms`` when set, and none without wheel momentum
+    (:func:`~igen_cli.control.estimator.omega_lead_s`). Else the lead that minimises the linearised
+    loop's in-band rendering error (:func:`in_band_error`), searched over ``[0, 2 lag]`` around the
+    estimate's lag (:func:`~igen_cli.control.estimator.estimate_lag_s`), and kept only where it
+    lowers that error by :data:`LEAD_MIN_GAIN` or more (else the lag).
+
+    Why not the lag itself: the lag says how old the estimate is, but the loop does not turn the
+    law's output into torque on the frame at the tick's own instant. The gyroscopic cancellation is
+    ``|h| / I_a`` times as sensitive to the lead's error as the rendering to its size (DGG at 2000
+    rpm and 0.5 I_t: 1 ms of lead error is ~6 % of the rendered torque), and the loop's own timing
+    (the references advanced over the tick, the drives' hold, the PIDs and observers) shifts the
+    best lead by about 0.9 ms at 1 kHz: measured on the simulated bench (DGG 2000 rpm 0.5 I_t, 20 s
+    of the paper's motion: 8.4 % in band at the 6.9 ms lag, 3.0 % at 6.0 ms; DGG 1000 rpm 0.5 and
+    2000 rpm 1 I_t: best at 6.0 ms as well) and by this model (best 5.99, 5.94 and 6.00 ms) alike,
+    whatever the line delay, the DLPF or the cut-off (0.88-0.92 ms); it changes with the loop
+    rate (0.42 ms at 2 kHz), so it is designed, not a constant."""
+    from scipy.optimize import minimize_scalar
+
+    dt = 1.0 / float(config["loop_rate_hz"])
+    filt = RateFilter(cutoff_hz, dt)
+    cfg = {**config, "omega_filter_hz": cutoff_hz}
+    wheel = np.array([m in device.tree.wheels for m in device.tree.motors])
+    spinning = bool(np.any(np.asarray(wheel_speeds_rad_s)[wheel] != 0.0))
+    if config.get("omega_lead_ms") is not None:
+        return omega_lead_s(filt, cfg, spinning), {"lead": "set in bench.omega_lead_ms"}
+    if not spinning:
+        return 0.0, {"lead": "none: the wheels do not spin (igen_cli.control.estimator.omega_lead_s)"}
+    lag = estimate_lag_s(filt, cfg)
+
+    def err(lead):
+        return in_band_error(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0,
+                                         cutoff_hz=cutoff_hz, lead_s=lead), inertia_a)
+
+    best = minimize_scalar(err, bounds=(0.0, 2 * lag), method="bounded", options={"xatol": 1e-5})
+    at_lag = err(lag)
+    take = best.fun <= (1 - LEAD_MIN_GAIN) * at_lag
+    lead = float(best.x) if take else lag
+    return lead, {"lead": "designed: least in-band error of the linearised loop" if take else
+                  f"the estimate's lag: the model's best lead lowers its in-band error by less than "
+                  f"{LEAD_MIN_GAIN:.0%}", "estimate_lag_ms": lag * 1e3, "model_best_lead_ms": float(best.x) * 1e3,
+                  "model_in_band_error_at_lag": at_lag, "model_in_band_error_at_best": float(best.fun),
+                  "band_hz": list(LEAD_BAND_HZ)}
 
 
 def choose_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, margin=DECAY_MARGIN_PER_S,
                   choices=CUTOFF_CHOICES_HZ) -> tuple:
     """``(cutoff_hz, report)``: the highest of ``choices`` whose linearised loop (:func:`closed_loop`
-    at rest) decays at ``margin`` per second or faster; the most damped one when none does (the
-    report says so). ``report``: per cut-off the least damped loop mode's growth (1/s) and frequency."""
+    at rest, with the lead :func:`design_lead` gives it) decays at ``margin`` per second or faster;
+    the most damped one when none does (the report says so). ``report``: per cut-off the least
+    damped loop mode's growth (1/s), frequency and lead; ``lead_s`` and ``lead`` (the design's
+    report) of the chosen one. Where the designed lead costs the margin the estimate's lag would
+    keep, the lag is taken."""
     tried = []
     for c in choices:
-        ms = loop_modes(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c))
-        m = ms[0] if ms else Mode(-np.inf, 0.0, 0j)
-        tried.append({"cutoff_hz": c, "growth_per_s": m.growth_per_s, "frequency_hz": m.frequency_hz})
-        if m.growth_per_s <= -margin:
-            return c, {"margin_per_s": margin, "met": True, "tried": tried}
-    best = min(tried, key=lambda r: r["growth_per_s"])
-    return best["cutoff_hz"], {"margin_per_s": margin, "met": False, "tried": tried}
+        lead, why = design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, c, q0=q0)
+        leads = [(lead, why)]
+        if "estimate_lag_ms" in why and lead != why["estimate_lag_ms"] * 1e-3:
+            leads.append((why["estimate_lag_ms"] * 1e-3, {**why, "lead": "the estimate's lag: the designed lead "
+                                                          "left the loop short of its decay margin"}))
+        for lead, why in leads:
+            ms = loop_modes(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c,
+                                        lead_s=lead))
+            m = ms[0] if ms else Mode(-np.inf, 0.0, 0j)
+            tried.append({"cutoff_hz": c, "lead_ms": lead * 1e3, "growth_per_s": m.growth_per_s,
+                          "frequency_hz": m.frequency_hz, "_lead": (lead, why)})
+            if m.growth_per_s <= -margin:
+                return c, _report(margin, True, tried, tried[-1])
+    return min(tried, key=lambda r: r["growth_per_s"])["cutoff_hz"], _report(
+        margin, False, tried, min(tried, key=lambda r: r["growth_per_s"]))
+
+
+def _report(margin, met, tried, chosen):
+    lead, why = chosen["_lead"]
+    return {"margin_per_s": margin, "met": met, "growth_per_s": chosen["growth_per_s"],
+            "frequency_hz": chosen["frequency_hz"], "lead_s": lead, "lead": why,
+            "tried": [{k: v for k, v in r.items() if k != "_lead"} for r in tried]}
