@@ -29,10 +29,10 @@ def test_lead_is_the_law_at_the_predicted_rate():
     assert np.array_equal(a, b) and np.array_equal(out_a, out_b)
 
 
-def test_default_lead_is_the_estimates_lag():
+def test_the_estimates_lag_counts_the_filter_the_line_and_the_dlpf():
     dev = load_device("flywheels")
     cfg = bench_config(dev, "sim")
-    f = RateFilter(50.0, 1e-3)                 # the default when a run does not choose
+    f = RateFilter(50.0, 1e-3)                 # the default cut-off when a run does not choose
     lag = estimate_lag_s(f, cfg)
     # the filter's delay is the discrete one, 2 zeta / w - dt / 2 (the lag it shows on a ramp); the
     # MPU6050's DLPF at 188 Hz delays 1.9 ms (register map; tests/test_sim_dlpf.py: the simulated gyro too)
@@ -83,3 +83,42 @@ def test_the_bench_blocks_callees_allocate_nothing():
     code, _ = fb(np.zeros((2, n)), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), obs,
                  joint_observer.gains(4.0, 1e-3), limits, pid.params, pid.state, 1e-3, True, np.zeros((5, n)))
     assert code == 0
+
+
+def test_the_estimate_is_the_benchs_true_rate_that_lag_late(tmp_path):
+    """The estimator against the simulated bench's true state (with the MPU6050's noise): Omega_hat
+    is the true Omega delayed by estimate_lag_s (the best shift found by a search within 0.05 ms
+    of it), and Omega_dot_hat the true derivative delayed alike, both to a few percent rms."""
+    dev = load_device("dgg")
+    cfg = {**bench_config(dev, "sim"), "omega_filter_hz": 50.0}
+    sc = Scenario().with_(wheel_speed_rpm=500.0, inertia_ratio=1.0, duration_s=3.0)
+    r = run_session(dev, sc, tmp_path / "run", config=cfg, csv=False)
+    from igen_cli.bench.log import read_log
+    cols, data = read_log(tmp_path / "run" / "log")
+    d = {c: data[:, k] for k, c in enumerate(cols)}
+    run = d["phase"] == 2
+    t = d["t"][run]
+    est = np.column_stack([d[f"w{a}"][run] for a in "xyz"])
+    dest = np.column_stack([d[f"dw{a}"][run] for a in "xyz"])
+    true = np.column_stack([d[f"w_true_{a}"] for a in "xyz"])
+    tt = d["t"]
+
+    def delayed(y, lag):
+        return np.column_stack([np.interp(t - lag, tt, y[:, k]) for k in range(3)])
+
+    def rel(a, b):
+        return np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b ** 2))
+
+    lag = estimate_lag_s(RateFilter(50.0, 1e-3), cfg)
+    shifts = np.arange(4.0, 10.0, 0.01) * 1e-3
+    best = shifts[np.argmin([rel(est, delayed(true, s)) for s in shifts])]
+    assert best == pytest.approx(lag, abs=5e-5)
+    assert rel(est, delayed(true, lag)) < 0.01
+    # the derivative carries the differentiated noise (~10 % rms of this motion's Omega_dot at 50 Hz);
+    # in the band the law renders (both low-passed at 5 Hz, zero phase) it is the true one, late
+    from scipy.signal import butter, sosfiltfilt
+    sos = butter(4, 5.0, fs=1000.0, output="sos")
+    dtrue = delayed(np.gradient(true, tt, axis=0), lag)
+    assert rel(dest, dtrue) < 0.15
+    assert rel(sosfiltfilt(sos, dest, axis=0), sosfiltfilt(sos, dtrue, axis=0)) < 0.01
+    assert r.summary["estimator"]["delay_ms"] == pytest.approx(RateFilter(50.0, 1e-3).delay_s * 1e3)
