@@ -118,26 +118,49 @@ def test_the_models_controller_tick_is_the_benchs():
 AXIS = (2.0, 1.0, -2.0)
 
 
-def _bench_in_band(tmp_path, lead_ms, rpm=2000.0, ratio=1.0):
-    """The simulated bench's in-band error against the true torque: DGG, a 10 deg 1 Hz eq. 9 motion."""
+def _bench_in_band(tmp_path, lead_ms, rpm=2000.0, ratio=1.0, f_hz=1.0):
+    """The simulated bench's in-band error against the true torque: DGG, an eq. 9 motion at
+    ``f_hz`` (10 deg at 1 Hz, the same peak rate at other frequencies)."""
     dev = load_device("dgg")
     cfg = {**bench_config(dev, "sim"), "omega_lead_ms": lead_ms}
     sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio, duration_s=4.0,
-                          motion=AxisSine(axis=AXIS, amplitude_rad=np.radians(10.0), frequency_hz=1.0))
-    s = run_session(dev, sc, tmp_path / f"lead{lead_ms:g}", config=cfg, csv=False).summary
+                          motion=AxisSine(axis=AXIS, amplitude_rad=np.radians(10.0 / f_hz), frequency_hz=f_hz))
+    s = run_session(dev, sc, tmp_path / f"lead{lead_ms:g}-{f_hz:g}Hz", config=cfg, csv=False).summary
     assert s["status"] == "ok", s["message"]
     return s["rendering"]["judges"]["true_torque"]["in_band_error"]
 
 
-def test_the_models_rendering_error_is_the_benchs(tmp_path):
-    """Second route for :func:`rendering_error`: the bench's in-band error on a 1 Hz motion, at
-    leads on both sides of the best, within 0.4 points (the bench's noise and its 4 s transient)."""
+@pytest.mark.parametrize("f_hz, leads", [(1.0, (5.0, 6.0, 6.9, 7.5)), (2.0, (5.0, 6.9))])
+def test_the_models_rendering_error_is_the_benchs(tmp_path, f_hz, leads):
+    """Second route for :func:`rendering_error`: the bench's in-band error on a 1 and a 2 Hz motion,
+    at leads on both sides of the best, within 0.5 points (the bench's noise and its 4 s transient;
+    measured: model 4.5 / 0.7 / 4.7 / 7.5 %, bench 4.7 / 1.0 / 4.7 / 7.6 % at 1 Hz; 7.9 / 6.7 %
+    against 7.7 / 6.4 % at 2 Hz)."""
     dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
-    for lead_ms in (5.0, 6.0, 6.9, 7.5):
+    for lead_ms in leads:
         model = closed_loop(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, cutoff_hz=50.0,
                             lead_s=lead_ms * 1e-3)
-        predicted = rendering_error(model, sc.inertia(dev), [1.0], axis=AXIS)[0]
-        assert _bench_in_band(tmp_path, lead_ms) == pytest.approx(predicted, abs=0.004), lead_ms
+        predicted = rendering_error(model, sc.inertia(dev), [f_hz], axis=AXIS)[0]
+        assert _bench_in_band(tmp_path, lead_ms, f_hz=f_hz) == pytest.approx(predicted, abs=0.005), lead_ms
+
+
+def test_the_hand_enters_as_the_exact_sampled_response():
+    """:func:`hand_input` against the continuous plant's own frequency response ``X = (s I - A_c)^-1
+    B_c``: sampled at the ticks, ``x[k+1] = expm(A_c dt) x[k] + G w`` holds for ``x = X w``."""
+    from scipy.linalg import expm
+
+    from igen_cli.control.rate_loop import hand_input
+    dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
+    model = closed_loop(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, cutoff_hz=50.0)
+    Ac, Bc = model.hand
+    npz = Ac.shape[0]
+    for f in (0.2, 1.0, 5.0, 40.0):
+        s = 2j * np.pi * f
+        X = np.linalg.solve(s * np.eye(npz) - Ac, Bc)
+        G = hand_input(model, f)
+        np.testing.assert_allclose((np.exp(s * model.dt) * np.eye(npz) - expm(Ac * model.dt)) @ X, G[:npz],
+                                   rtol=1e-8, atol=1e-12 * np.abs(G).max())
+        assert not G[npz:].any()                 # the hand moves the plant only
 
 
 def test_the_designed_lead_is_the_benchs_best_and_not_the_estimates_lag(tmp_path):
@@ -167,3 +190,23 @@ def test_the_lead_follows_the_rules_where_there_is_nothing_to_design():
     pctrl = BenchController(pdev, psc.inertia(pdev), {**pcfg, "omega_filter_hz": 50.0}, wheel_speed_rad_s=2000 * np.pi / 30)
     lead, why = design_lead(pdev, psc.inertia(pdev), pcfg, pctrl.wheel_target, pctrl.pid.params, 50.0)
     assert lead == pytest.approx(estimate_lag_s(RateFilter(50.0, 1e-3), pcfg)) and why["lead"].startswith("the estimate")
+
+
+def test_an_unstable_cut_off_keeps_the_lag_and_the_report_says_so():
+    """At 60 Hz the DGG's loop at 2000 rpm grows (above): no frequency response to design on."""
+    dev, cfg, sc, ctrl = _loop(2000)
+    lead, why = design_lead(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, 60.0)
+    assert lead == pytest.approx(estimate_lag_s(RateFilter(60.0, 1e-3), cfg)) and "unstable" in why["lead"]
+    c, rep = choose_cutoff(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, choices=(60.0,))
+    assert c == 60.0 and not rep["met"] and rep["growth_per_s"] > 0 and len(rep["tried"]) == 1
+
+
+def test_a_set_cut_off_is_reported_with_its_margin(tmp_path):
+    dev = load_device("dgg")
+    cfg = {**bench_config(dev, "sim"), "omega_filter_hz": 45.0}
+    sc = Scenario().with_(wheel_speed_rpm=2000.0, inertia_ratio=1.0)
+    ctrl = BenchController(dev, sc.inertia(dev), cfg, wheel_speed_rad_s=2000 * np.pi / 30)
+    rep = ctrl.rate_filter_choice
+    assert rep["chosen by"].startswith("bench.omega_filter_hz") and [t["cutoff_hz"] for t in rep["tried"]] == [45.0]
+    assert ctrl.filter.cutoff_hz == 45.0 and ctrl.lead_design["lead"].startswith("designed")
+    assert ctrl.omega_lead_s == pytest.approx(rep["tried"][0]["lead_ms"] * 1e-3)

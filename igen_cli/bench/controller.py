@@ -63,7 +63,7 @@ from ..control import joint_observer, nutation
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.rate_loop import choose_cutoff, design_lead
+from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -282,16 +282,15 @@ class BenchController:
         # inertia and loops from the linearised loop through the gyro (igen_cli.control.rate_loop)
         # and the Omega lead: bench.omega_lead_ms, none without wheel momentum (it would only slide
         # the gimbals' orbit: omega_lead_s), else designed on the same model (rate_loop.design_lead)
-        if config.get("omega_filter_hz") is None:
-            cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params)
-            self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
-            self.rate_filter_choice = choice
-            config = {**config, "omega_filter_hz": cutoff}
-            self.cfg = config
-        else:
-            self.rate_filter_choice = None
-            self.omega_lead_s, self.lead_design = design_lead(device, inertia_a, config, self.wheel_target,
-                                                              self.pid.params, float(config["omega_filter_hz"]))
+        # (a cut-off set in bench.omega_filter_hz is the one choice: its margin is reported the same way)
+        fixed = config.get("omega_filter_hz")
+        cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params,
+                                       **({} if fixed is None else {"choices": (float(fixed),)}))
+        self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
+        self.rate_filter_choice = {"chosen by": "igen_cli.control.rate_loop.choose_cutoff" if fixed is None
+                                   else "bench.omega_filter_hz (its margin checked)", **choice}
+        config = {**config, "omega_filter_hz": cutoff}
+        self.cfg = config
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic

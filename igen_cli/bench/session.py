@@ -392,9 +392,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "nutation": ctrl.nutation.note()},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
                       "cutoff_hz": ctrl.filter.cutoff_hz,
-                      "cutoff": ("set in bench.omega_filter_hz" if ctrl.rate_filter_choice is None
-                                 else {"chosen by": "igen_cli.control.rate_loop.choose_cutoff",
-                                       **ctrl.rate_filter_choice}), "delay_ms": ctrl.filter.delay_s * 1e3,
+                      "cutoff": ctrl.rate_filter_choice, "delay_ms": ctrl.filter.delay_s * 1e3,
                       "omega_lead_ms": ctrl.omega_lead_s * 1e3, "lead": ctrl.lead_design,
                       "gyro_bias_rad_s": ctrl.bias,
                       "encoder_observer": {**cfg["encoder_observer"], "observed": [

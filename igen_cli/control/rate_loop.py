@@ -30,8 +30,8 @@ The closed loop's eigenvalues give each mode's growth rate and frequency (:func:
 The same loop driven by the hand (its spring-damper pulling the frame to a held attitude) gives
 the rendering error per frequency (:func:`rendering_error`: the torque the hand feels against eq.
 (7) along the frame's true motion, as the bench's judge measures it): on the simulated bench, DGG
-at 2000 rpm and I_t, a 10 deg 1 Hz eq. 9 motion, leads of 5.0 / 6.0 / 6.9 / 7.5 ms: model 4.6 /
-1.0 / 4.7 / 7.5 %, bench 4.7 / 1.0 / 4.7 / 7.6 % in band. :func:`design_lead` designs the Omega
+at 2000 rpm and I_t, a 10 deg 1 Hz eq. 9 motion, leads of 5.0 / 6.0 / 6.9 / 7.5 ms: model 4.5 /
+0.7 / 4.7 / 7.5 %, bench 4.7 / 1.0 / 4.7 / 7.6 % in band. :func:`design_lead` designs the Omega
 lead on it, :func:`choose_cutoff` the rate filter's cut-off (with that lead).
 
 Not in the model: the nutation damper of the references (:mod:`igen_cli.control.nutation`: a
@@ -77,15 +77,17 @@ class LoopModel(NamedTuple):
     """The linearised loop's pieces (discrete, period ``dt``): ``plant`` (python-control ``ss``
     from motor torques to ``[gyro used (3), encoder angles (n), drive speeds (n)]``), ``controller``
     (``ss`` from those measurements to motor torques), and the closed loop's ``A``; its input
-    ``B`` is the hand's ``[theta_p, Omega_p]`` (the attitude and rate it holds the frame to), its
-    outputs ``C x + D u`` are ``[tau_hand, Omega_dot, Omega]`` (3 each: what the hand feels, and the
-    frame's true motion), for :func:`rendering_error`."""
+    input is the hand's ``[theta_p, Omega_p]`` (the attitude and rate it holds the frame to), a
+    continuous signal entering the plant's first rows through ``hand = (A_c, B_c)`` (the plant's
+    continuous dynamics and hand columns: :func:`hand_input` samples it exactly); its outputs ``C x
+    + D u`` are ``[tau_hand, Omega_dot, Omega]`` (3 each: what the hand feels, and the frame's true
+    motion), for :func:`rendering_error`."""
 
     plant: object
     controller: object
     A: np.ndarray
     dt: float
-    B: np.ndarray = None
+    hand: tuple = None
     C: np.ndarray = None
     D: np.ndarray = None
 
@@ -130,8 +132,8 @@ def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, ta
     J = _jacobian(f, x0, np.full(x0.size, 1e-6))
     A, B = J[:, :nx], J[:, nx:]
     C_hand = np.vstack([_jacobian(hand, x0, np.full(x0.size, 1e-6)), J[3:6]])
-    sysd = control.c2d(control.ss(A, B, np.eye(nx), np.zeros((nx, n + 6))), dt, method="zoh")
-    return np.asarray(sysd.A), np.asarray(sysd.B), C_hand
+    sysd = control.c2d(control.ss(A, B[:, :n], np.eye(nx), np.zeros((nx, n))), dt, method="zoh")
+    return np.asarray(sysd.A), np.asarray(sysd.B), (A, B[:, n:]), C_hand
 
 
 def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths):
@@ -215,8 +217,7 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     r = FastRenderer(tree, inertia_a, threshold=None)
     lead_om = omega0 + lead * domega0 if "lead" in paths else omega0
     ddq0, tau_m0, tau_a0 = (np.asarray(v, float) for v in r.render_one(q0, lead_om, qd0, domega0)[:3])
-    Ap, Bpw, C_hand = _plant(device, refl, q0, qd0, dt, st.tau_s, hand_inertia, omega0, tau_a0, tau_m0 + refl * ddq0)
-    Bp = Bpw[:, :n]
+    Ap, Bp, hand, C_hand = _plant(device, refl, q0, qd0, dt, st.tau_s, hand_inertia, omega0, tau_a0, tau_m0 + refl * ddq0)
     npz = Ap.shape[0]
     # the sensor chain: DLPF dead time (m whole steps + frac, interpolated as the simulated gyro does),
     # then the line: the newest sample at tick k was taken ceil(delay / dt) ticks before
@@ -270,13 +271,29 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     # closed: tau = Cc xc + Dc meas, meas = Cm x; the hand's input enters the plant's rows
     ncx = Ac.shape[0]
     Acl = np.block([[A + B @ Dc @ Cm, B @ Cc], [Bc @ Cm, Ac]])
-    Bcl = np.zeros((nx + ncx, 6))
-    Bcl[:npz] = Bpw[:, n:]
     sel = np.eye(npz, nx + ncx)                          # the plant's own state
     tau_rows = np.hstack([Dc @ Cm, Cc])                 # tau from the closed loop's state
     Ccl = np.vstack([C_hand[:, :npz] @ sel + C_hand[:, npz:npz + n] @ tau_rows, sel[3:6]])
     Dcl = np.vstack([C_hand[:, npz + n:], np.zeros((3, 6))])
-    return LoopModel(plant, ctrl, Acl, dt, Bcl, Ccl, Dcl)
+    return LoopModel(plant, ctrl, Acl, dt, hand, Ccl, Dcl)
+
+
+def hand_input(model: LoopModel, f_hz) -> np.ndarray:
+    """The closed loop's input matrix for the hand moving as ``exp(s t)``, ``s = j 2 pi f``:
+    ``x[k+1] = A x[k] + G w exp(s t_k)``, ``G``'s plant rows ``int_0^dt exp(A_c (dt - r)) B_c exp(s
+    r) dr`` (exact: the top right of ``expm([[A_c, B_c], [0, s I]] dt)``). The hand is not a
+    held signal: sampled as one (its input times the hold's ``(1 - z^-1) / s dt``), the stiff hand's
+    ``K (theta_p - theta)`` reads the hold's lag as a torque, 9 % of it at 0.2 Hz."""
+    from scipy.linalg import expm
+
+    Ac, Bc = model.hand
+    npz, m = Bc.shape
+    s = 2j * np.pi * float(f_hz)
+    M = np.zeros((npz + m, npz + m), complex)
+    M[:npz, :npz], M[:npz, npz:], M[npz:, npz:] = Ac, Bc, s * np.eye(m)
+    G = np.zeros((model.A.shape[0], m), complex)
+    G[:npz] = expm(M * model.dt)[:npz, npz:]
+    return G
 
 
 def rendering_error(model: LoopModel, inertia_a, f_hz, axis=None) -> np.ndarray:
@@ -293,11 +310,7 @@ def rendering_error(model: LoopModel, inertia_a, f_hz, axis=None) -> np.ndarray:
         s = 2j * np.pi * f
         z = np.exp(s * model.dt)
         W = np.vstack([np.eye(3) / s, np.eye(3)])            # theta_p, Omega_p per unit Omega_p
-        # the state is driven by the hand's input held over each tick, i.e. by the input averaged
-        # over the hold, (1 - z^-1) / (s dt); the hand's torque sees it too (its feed-through), else
-        # the stiff hand's K (theta_p - theta) reads the hold's half-tick lag as a torque
-        hold = (1 - 1 / z) / (s * model.dt)
-        Y = model.C @ np.linalg.solve(z * np.eye(n) - model.A, model.B @ W) + model.D @ W * hold
+        Y = model.C @ np.linalg.solve(z * np.eye(n) - model.A, hand_input(model, f) @ W) + model.D @ W
         T = Ia @ Y[3:6]
         E = Y[0:3] - T
         if axis is None:
@@ -363,19 +376,20 @@ def design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, cutoff_hz
     ``bench.omega_lead_ms`` when set, and none without wheel momentum
     (:func:`~igen_cli.control.estimator.omega_lead_s`). Else the lead that minimises the linearised
     loop's in-band rendering error (:func:`in_band_error`), searched over ``[0, 2 lag]`` around the
-    estimate's lag (:func:`~igen_cli.control.estimator.estimate_lag_s`), and kept only where it
-    lowers that error by :data:`LEAD_MIN_GAIN` or more (else the lag).
+    estimate's lag (:func:`~igen_cli.control.estimator.estimate_lag_s`), kept only where it lowers
+    that error by :data:`LEAD_MIN_GAIN` or more and the loop is stable (a frequency response of an
+    unstable loop means nothing); else the lag, and the report says why.
 
     Why not the lag itself: the lag says how old the estimate is, but the loop does not turn the
     law's output into torque on the frame at the tick's own instant. The gyroscopic cancellation is
     ``|h| / I_a`` times as sensitive to the lead's error as the rendering to its size (DGG at 2000
     rpm and 0.5 I_t: 1 ms of lead error is ~6 % of the rendered torque), and the loop's own timing
     (the references advanced over the tick, the drives' hold, the PIDs and observers) shifts the
-    best lead by about 0.9 ms at 1 kHz: measured on the simulated bench (DGG 2000 rpm 0.5 I_t, 20 s
-    of the paper's motion: 8.4 % in band at the 6.9 ms lag, 3.0 % at 6.0 ms; DGG 1000 rpm 0.5 and
-    2000 rpm 1 I_t: best at 6.0 ms as well) and by this model (best 5.99, 5.94 and 6.00 ms) alike,
-    whatever the line delay, the DLPF or the cut-off (0.88-0.92 ms); it changes with the loop
-    rate (0.42 ms at 2 kHz), so it is designed, not a constant."""
+    best lead by 0.8-0.95 ms at 1 kHz: on the simulated bench (DGG 2000 rpm 0.5 I_t, 20 s of the
+    paper's motion: 8.4 % in band at the 6.9 ms lag, 3.0 % at 6.0 ms; DGG 1000 rpm 0.5 and 2000 rpm
+    1 I_t: best near 6.0 ms as well) and in this model (best 6.05, 6.10 and 5.98 ms), whatever the
+    line delay, the DLPF or the cut-off; it changes with the loop rate (0.41 ms at 2 kHz), so it
+    is designed, not a constant (docs/explanation/estimation.md)."""
     from scipy.optimize import minimize_scalar
 
     dt = 1.0 / float(config["loop_rate_hz"])
@@ -389,46 +403,52 @@ def design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, cutoff_hz
         return 0.0, {"lead": "none: the wheels do not spin (igen_cli.control.estimator.omega_lead_s)"}
     lag = estimate_lag_s(filt, cfg)
 
-    def err(lead):
-        return in_band_error(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0,
-                                         cutoff_hz=cutoff_hz, lead_s=lead), inertia_a)
+    def model(lead):
+        return closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=cutoff_hz,
+                           lead_s=lead)
 
-    best = minimize_scalar(err, bounds=(0.0, 2 * lag), method="bounded", options={"xatol": 1e-5})
-    at_lag = err(lag)
-    take = best.fun <= (1 - LEAD_MIN_GAIN) * at_lag
-    lead = float(best.x) if take else lag
-    return lead, {"lead": "designed: least in-band error of the linearised loop" if take else
-                  f"the estimate's lag: the model's best lead lowers its in-band error by less than "
-                  f"{LEAD_MIN_GAIN:.0%}", "estimate_lag_ms": lag * 1e3, "model_best_lead_ms": float(best.x) * 1e3,
-                  "model_in_band_error_at_lag": at_lag, "model_in_band_error_at_best": float(best.fun),
-                  "band_hz": list(LEAD_BAND_HZ)}
+    report = {"estimate_lag_ms": lag * 1e3, "band_hz": list(LEAD_BAND_HZ)}
+    if _growth(model(lag)) >= 0.0:
+        return lag, {**report, "lead": "the estimate's lag: the loop is unstable at this cut-off, no design"}
+    best = minimize_scalar(lambda lead: in_band_error(model(lead), inertia_a), bounds=(0.0, max(2 * lag, 1e-3)),
+                           method="bounded", options={"xatol": 1e-5})
+    at_lag = in_band_error(model(lag), inertia_a)
+    report.update(model_best_lead_ms=float(best.x) * 1e3, model_in_band_error_at_lag=at_lag,
+                  model_in_band_error_at_best=float(best.fun))
+    if best.fun > (1 - LEAD_MIN_GAIN) * at_lag:
+        return lag, {**report, "lead": f"the estimate's lag: the model's best lead lowers its in-band error by "
+                                       f"less than {LEAD_MIN_GAIN:.0%}"}
+    if _growth(model(float(best.x))) >= 0.0:
+        return lag, {**report, "lead": "the estimate's lag: the model's best lead leaves the loop unstable"}
+    return float(best.x), {**report, "lead": "designed: least in-band error of the linearised loop"}
+
+
+def _growth(model) -> float:
+    """The least damped loop mode's growth rate (1/s; -inf without one)."""
+    ms = loop_modes(model)
+    return ms[0].growth_per_s if ms else -np.inf
 
 
 def choose_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, margin=DECAY_MARGIN_PER_S,
                   choices=CUTOFF_CHOICES_HZ) -> tuple:
     """``(cutoff_hz, report)``: the highest of ``choices`` whose linearised loop (:func:`closed_loop`
     at rest, with the lead :func:`design_lead` gives it) decays at ``margin`` per second or faster;
-    the most damped one when none does (the report says so). ``report``: per cut-off the least
-    damped loop mode's growth (1/s), frequency and lead; ``lead_s`` and ``lead`` (the design's
-    report) of the chosen one. Where the designed lead costs the margin the estimate's lag would
-    keep, the lag is taken."""
+    the most damped one when none does (the report says so; ties go to the higher cut-off).
+    ``report``: per cut-off tried its lead and the least damped loop mode's growth (1/s) and
+    frequency; the chosen one's, with ``lead_s`` and ``lead`` (the design's report). One choice
+    (``bench.omega_filter_hz`` set) reports its margin the same way."""
     tried = []
     for c in choices:
         lead, why = design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, c, q0=q0)
-        leads = [(lead, why)]
-        if "estimate_lag_ms" in why and lead != why["estimate_lag_ms"] * 1e-3:
-            leads.append((why["estimate_lag_ms"] * 1e-3, {**why, "lead": "the estimate's lag: the designed lead "
-                                                          "left the loop short of its decay margin"}))
-        for lead, why in leads:
-            ms = loop_modes(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c,
-                                        lead_s=lead))
-            m = ms[0] if ms else Mode(-np.inf, 0.0, 0j)
-            tried.append({"cutoff_hz": c, "lead_ms": lead * 1e3, "growth_per_s": m.growth_per_s,
-                          "frequency_hz": m.frequency_hz, "_lead": (lead, why)})
-            if m.growth_per_s <= -margin:
-                return c, _report(margin, True, tried, tried[-1])
-    return min(tried, key=lambda r: r["growth_per_s"])["cutoff_hz"], _report(
-        margin, False, tried, min(tried, key=lambda r: r["growth_per_s"]))
+        ms = loop_modes(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c,
+                                    lead_s=lead))
+        m = ms[0] if ms else Mode(-np.inf, 0.0, 0j)
+        tried.append({"cutoff_hz": c, "lead_ms": lead * 1e3, "growth_per_s": m.growth_per_s,
+                      "frequency_hz": m.frequency_hz, "_lead": (lead, why)})
+        if m.growth_per_s <= -margin:
+            return c, _report(margin, True, tried, tried[-1])
+    best = min(tried, key=lambda r: round(r["growth_per_s"], 6))      # ties (to 1e-6/s): the first, higher
+    return best["cutoff_hz"], _report(margin, False, tried, best)
 
 
 def _report(margin, met, tried, chosen):

@@ -163,10 +163,11 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     """``(bench config, report)``: the device's ``bench:`` section at the design's loop rate and
     delay, with ``omega_filter_hz`` and ``omega_lead_ms`` the cut-off and Omega lead a run of
     ``scenario`` with these ``loops`` would take (:func:`igen_cli.control.rate_loop.choose_cutoff`:
-    the same rule as the bench's), unless the section sets the cut-off. Current-drive loops only (their gains have a torque equivalent); else the
-    default cut-off. ``report``: None when not chosen here, else the choice."""
+    the same rule as the bench's; a cut-off the section sets is the one choice). Current-drive
+    loops only (their gains have a torque equivalent); else the section's settings. ``report``:
+    None when not chosen here, else the choice."""
     cfg = {**bench_config(device), "loop_rate_hz": rate_hz, "sensing_delay_ms": delay_s * 1e3}
-    if cfg.get("omega_filter_hz") is not None or any(lp.plant.drive != "current" for lp in loops.values()):
+    if any(lp.plant.drive != "current" for lp in loops.values()):
         return cfg, None
     from ..config.units import rpm_to_rad_s
     from ..control.rate_loop import choose_cutoff
@@ -174,7 +175,9 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     params = np.array([[lp.gains.kp * g, lp.gains.ki * g, lp.gains.kd * g, lp.gains.Tf, lp.gains.output_limit * g]
                        for lp in (loops[m] for m in tree.motors) for g in [lp.plant.torque_gain]]).T
     speeds = np.array([rpm_to_rad_s(scenario.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
-    cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params)
+    fixed = cfg.get("omega_filter_hz")            # set in the device file: the one choice, its margin checked
+    cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params,
+                                **({} if fixed is None else {"choices": (float(fixed),)}))
     lead = choice.pop("lead_s")
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
             {"cutoff_hz": cut, "omega_lead_ms": lead * 1e3, **choice})
