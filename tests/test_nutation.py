@@ -2,7 +2,8 @@
 
 Its frequency by two routes (closed form and the eigenvalues of eq. 8's linearised free reference
 dynamics) per device and wheel speed; the design (on where the mode lies above the band, the damping
-ratio it was designed for, off and why elsewhere); the compiled step against a textbook RK4 of the
+ratio it was designed for; weak, its in-band cost bounded, where the corner lies in the band; off and
+why where there is no mode); the compiled step against a textbook RK4 of the
 damped reference dynamics; a kicked reference that rings forever without the damper and decays with
 it; a bench run at 1000 rpm where the mode grows without it; the device-file key's validation."""
 
@@ -76,17 +77,33 @@ def test_the_design_reaches_its_damping_ratio_above_the_band(rpm):
 
 
 @pytest.mark.parametrize("name, rpm, why", [
-    ("prototype", 2000.0, "rendering band"),     # 5.08 Hz: a corner at 1.7 Hz would change the felt inertia
-    ("prototype", 1000.0, "rendering band"),
-    ("dgg", 250.0, "rendering band"),            # 8.3 Hz: corner 2.8 Hz
     ("dgg", 0.0, "wheels at rest"),
     ("flywheels", 2000.0, "fewer than two gimbals"),
 ])
-def test_the_damper_is_off_where_it_would_touch_the_band_or_there_is_no_mode(name, rpm, why):
+def test_the_damper_is_off_where_there_is_no_mode(name, rpm, why):
     dev, r = _renderer(name)
     d = nutation.design(r, rpm * np.pi / 30, AUTO, 5.0)
     assert not d.on and why in d.reason and d.note()["damping"] == "off"
     assert not np.any(d.nut)
+
+
+@pytest.mark.parametrize("name, rpm", [("prototype", 2000.0), ("prototype", 1000.0), ("dgg", 250.0)])
+def test_inside_the_band_the_damper_is_weak_its_cost_bounded(name, rpm):
+    """Corner inside the band (prototype 5.08 / 2.54 Hz -> 1.69 / 0.85 Hz; DGG 250 rpm 8.3 -> 2.8 Hz):
+    ``c`` capped so that ``c |HP2(f)| / (2 pi f)`` stays at or below 1 % over the band: checked on a
+    dense grid with scipy's Butterworth high-pass (the second route to the cap's closed form)."""
+    from scipy.signal import freqs
+    dev, r = _renderer(name)
+    w = rpm * np.pi / 30
+    d = nutation.design(r, w, AUTO, 5.0)
+    assert d.on and d.corner_hz < 5.0 and "rendering band" in d.reason and "weak" in d.reason
+    f = np.geomspace(1e-3, 5.0, 20001)
+    b, a = butter(2, 2 * np.pi * d.corner_hz, "high", analog=True)
+    hp = np.abs(freqs(b, a, 2 * np.pi * f)[1])
+    cost = d.c_per_s * hp / (2 * np.pi * f)
+    assert cost.max() == pytest.approx(nutation.IN_BAND_COST, rel=1e-4)
+    assert 0.002 < d.damping_ratio < 0.02                  # weak, but a decay: about 0.004
+    assert nutation.damping_ratio(r, w, d.nut) == pytest.approx(d.damping_ratio)
 
 
 def test_off_in_the_device_file_is_off():
@@ -138,14 +155,15 @@ def test_the_compiled_step_is_textbook_rk4_of_the_damped_references():
     np.testing.assert_array_equal(a, b)
 
 
-def _kicked_nutation(nut, seconds=2.0, rate=1000.0, kick_rad_s=0.5):
+def _kicked_nutation(nut, seconds=2.0, rate=1000.0, kick_rad_s=0.5, name="dgg", ratio=0.5, rpm=1000.0,
+                     band_hz=(25.0, 45.0)):
     """The DGG at 1000 rpm, references alone along eq. (9) (true Omega, 0.3 s fade-in, no bench),
     gimbal 1's reference rate kicked by ``kick_rad_s`` at 0.5 s: the 25-45 Hz rms of the gimbals'
-    rates in the last 0.25 s over the 0.25 s after the kick."""
-    dev, r = _renderer("dgg", 0.5)
+    rates in the last 0.25 s over the 0.25 s after the kick (or another device, speed and band)."""
+    dev, r = _renderer(name, ratio)
     tree, n, dt = dev.tree, dev.tree.n_motors, 1.0 / rate
     wheel = np.array([m in tree.wheels for m in tree.motors])
-    ref = np.array([np.zeros(n), np.where(wheel, 1000 * np.pi / 30, 0.0)])
+    ref = np.array([np.zeros(n), np.where(wheel, rpm * np.pi / 30, 0.0)])
     nut = nut.copy()
     motion, steps, wash, out = FadedMotion(AxisSine(), 0.3), int(seconds * rate), np.zeros((5, n)), np.empty(2 * n + 4)
     rates = np.empty((steps, int((~wheel).sum())))
@@ -156,7 +174,7 @@ def _kicked_nutation(nut, seconds=2.0, rate=1000.0, kick_rad_s=0.5):
             ref[1, 0] += kick_rad_s
         advance_reference(r._ti, r._tf, ref, w, dw, wash, t, dt, r._buf, out, 0.0, nut)
         rates[k] = ref[1][~wheel]
-    band = sosfiltfilt(butter(4, [25.0, 45.0], "band", fs=rate, output="sos"), rates, axis=0)
+    band = sosfiltfilt(butter(4, list(band_hz), "band", fs=rate, output="sos"), rates, axis=0)
     m, k0 = int(0.25 * rate), int(0.55 * rate)
     return float(np.sqrt(np.mean(band[-m:] ** 2)) / np.sqrt(np.mean(band[k0:k0 + m] ** 2)))
 
@@ -167,6 +185,17 @@ def test_a_kicked_reference_rings_without_the_damper_and_decays_with_it():
     assert _kicked_nutation(np.zeros_like(d.nut)) > 0.8          # undamped: 1.2 s later, as rung
     # damped at zeta w_n = 4.2/s: exp(-4.2 x 1.2) = 0.006 (and the check can tell: 0.8 above)
     assert _kicked_nutation(d.nut) < 0.02
+
+
+def test_the_weak_damper_still_takes_the_prototypes_mode_down():
+    """Prototype at 2000 rpm, 2.5 I_t (its 600-s map point that rang at 7 Hz from 250 s): kicked, the
+    mode (5-7 Hz along the motion) rings on undamped; with the weak damper (zeta ~0.004, 0.13/s) it
+    has fallen to exp(-0.13 x 20) ~ 7 % 20 s later."""
+    dev, r = _renderer("prototype", 2.5)
+    d = nutation.design(r, 2000 * np.pi / 30, AUTO, 5.0)
+    kw = dict(seconds=21.0, name="prototype", ratio=2.5, rpm=2000.0, band_hz=(3.5, 9.0))
+    assert _kicked_nutation(np.zeros_like(d.nut), **kw) > 0.6
+    assert _kicked_nutation(d.nut, **kw) < 0.2
 
 
 def _bench_nutation(mode, seconds=4.0):

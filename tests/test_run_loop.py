@@ -332,6 +332,9 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
         raise AssertionError("Washout.restoring called in the loop (numpy per tick)")
     monkeypatch.setattr(Washout, "restoring", per_tick)
     cfg = short_config(dev)
+    # the oracle is eq. (8) plus the washout: the nutation damper (weak on this prototype at 300 rpm)
+    # has its own textbook-RK4 test (tests/test_nutation.py)
+    cfg["nutation_damping"] = dict(cfg["nutation_damping"], mode="off")
     sc = GENTLE.with_(wheel_speed_rpm=300.0)
     r = run_session(dev, sc, tmp_path / "o", config=cfg)
     assert r.loop.success, r.loop.message
@@ -343,9 +346,7 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     col = lambda name, k: np.array([d[f"{name}{i}"][k] for i in range(1, n + 1)])  # noqa: E731
     t_render = cfg["calibration_s"] + cfg["spinup_s"]
     cfg_dt = 1.0 / cfg["loop_rate_hz"]
-    from igen_cli.control.estimator import RateFilter, omega_lead_s
-    cut = r.summary["estimator"]["cutoff_hz"]                 # the run's (chosen: bench.omega_filter_hz unset)
-    lead = omega_lead_s(RateFilter(cut, cfg_dt), {**cfg, "omega_filter_hz": cut})
+    lead = r.summary["estimator"]["omega_lead_ms"] * 1e-3     # the run's (designed or the lag: rate_loop.design_lead)
     start = col("q_ref", k0 - 1)[2]
     assert abs(start) > 1.0                               # the wheel turned during the spin-up
     ref = Washout(wo.motors, {**wo.filters, "flywheel1": replace(wo.filters["flywheel1"], home_rad=start)})

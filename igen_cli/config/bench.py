@@ -113,7 +113,8 @@ BENCH_SCHEMA = Mapping({
     }, default={}, doc="encoder observer (igen_cli.control.joint_observer)"),
     "nutation_damping": _NutationDamping(
         default="auto", doc="damper of the references' nutation mode (igen_cli.control.nutation): auto (designed from "
-                            "the model at the run's wheel speed), off, or {zeta: damping ratio, default 0.02, "
+                            "the model at the run's wheel speed; weak, its in-band cost capped at 1 %, where its "
+                            "corner lies in the rendering band), off, or {zeta: damping ratio, default 0.02, "
                             "corner_ratio: mode / high-pass corner, default 3} (auto with those)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,

@@ -30,10 +30,18 @@ Jacobian, with the filter's states) have the nutation pole at damping ratio ``ze
 a decay time of ``1 / (zeta w_n)``, 0.24 s for the DGG at 1000 rpm); :func:`design` computes it,
 one correction of ``c = zeta w_n`` by the achieved ratio.
 
+**Weak inside the band.** Where ``f_c`` falls inside the rendering band (``bench.verdict.in_band_hz``:
+the prototype, whose mode is 2.5-5 Hz at 1000-2000 rpm; the DGG below ~450 rpm) a full damper
+would change the felt inertia (``zeta`` 0.02 at ``f_n / 1.5``: the prototype's in-band error
+doubled on richer motions), so ``c`` is capped (:func:`in_band_cap_per_s`): at no frequency of
+the band does the damper change a gimbal's acceleration by more than :data:`IN_BAND_COST` (1 %).
+That leaves a damping ratio of about 0.004, enough against the slow growth the bench gives the mode
+there (the prototype at 2000 rpm x2.5, seed 1: a 7 Hz vibration growing from 250 s to a 66 %
+full-band window at 599 s; at 1000 rpm x1.5 the gimbals rang at 2.7 Hz into their range at 180 s;
+both ``ok`` for 600 s with it, and at a lower in-band error).
+
 **Off** (the summary's ``bench.nutation`` says why) where there is no mode (wheels at rest, no
-gimbal: the flywheel concept), where ``f_c`` would fall inside the rendering band
-(``bench.verdict.in_band_hz``: a damper there would change the felt inertia; the prototype, whose
-mode is 2.5-5 Hz at 1000-2000 rpm), or when ``bench.nutation_damping: off``.
+gimbal: the flywheel concept) or when ``bench.nutation_damping: off``.
 
 The filter's state lives with the reference (:func:`params`, the ``nut (5, n)`` array that
 :func:`igen_cli.control.reference.advance_reference_into` integrates inside its RK4 step): one
@@ -207,18 +215,39 @@ def design(renderer, wheel_speed_rad_s, setting, in_band_hz) -> NutationDamper:
     if f_lin <= 0:
         return NutationDamper(off, False, "no oscillatory mode in the linearised reference dynamics", **base)
     corner = f_lin / ratio
-    if corner <= in_band_hz:
-        return NutationDamper(off, False, f"mode at {f_lin:.3g} Hz: its high-pass corner f_n / {ratio:g} = "
-                                          f"{corner:.3g} Hz would fall in the rendering band (< {in_band_hz:g} Hz)",
-                              **base)
     w = 2 * np.pi * f_lin
     c = zeta * w
     achieved = damping_ratio(renderer, wheel_speed_rad_s, params(tree, c, corner))
     if achieved > 0:          # one correction: the high-pass's lead and gain at f_n
         c *= zeta / achieved
         achieved = damping_ratio(renderer, wheel_speed_rad_s, params(tree, c, corner))
-    return NutationDamper(params(tree, c, corner), True, f"designed at {f_lin:.3g} Hz (linearised at home)",
+    why = f"designed at {f_lin:.3g} Hz (linearised at home)"
+    cap = in_band_cap_per_s(corner, in_band_hz) if corner <= in_band_hz else np.inf
+    if c > cap:               # the corner inside the band: a weak damper, its cost there bounded
+        c = cap
+        achieved = damping_ratio(renderer, wheel_speed_rad_s, params(tree, c, corner))
+        why += (f"; its high-pass corner {corner:.3g} Hz lies in the rendering band (< {in_band_hz:g} Hz): "
+                f"weak, c capped at {cap:.3g}/s so that it changes no gimbal's acceleration by more than "
+                f"{IN_BAND_COST:.0%} there")
+    return NutationDamper(params(tree, c, corner), True, why,
                           corner_hz=corner, c_per_s=c, zeta=zeta, damping_ratio=achieved, **base)
+
+
+IN_BAND_COST = 0.01
+"""The largest relative change of a gimbal's acceleration the damper may make at any frequency of
+the rendering band (:func:`in_band_cap_per_s`)."""
+
+
+def in_band_cap_per_s(corner_hz, in_band_hz) -> float:
+    """The largest ``c`` (1/s) whose ``-c HP2(q_dot)`` changes a sinusoidal gimbal motion's
+    acceleration by at most :data:`IN_BAND_COST` at every frequency up to ``in_band_hz``: the
+    change is ``c |HP2(f)| / (2 pi f)``, largest at the corner (``1 / (sqrt 2 2 pi f_c)``) when it
+    lies in the band, else at the band's edge. (:func:`design` caps only a corner inside the band:
+    above it the full damper was measured, DGG 500-2000 rpm.)"""
+    f = min(corner_hz, in_band_hz)
+    x = (f / corner_hz) ** 2
+    gain = x / np.sqrt(1.0 + x * x) / (2 * np.pi * f)
+    return IN_BAND_COST / gain if gain > 0 else np.inf
 
 
 def for_bench(renderer, wheel_speed_rad_s, config) -> NutationDamper:
