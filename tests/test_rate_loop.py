@@ -145,21 +145,23 @@ def test_the_models_rendering_error_is_the_benchs(tmp_path, f_hz, leads):
 
 
 def test_the_hand_enters_as_the_exact_sampled_response():
-    """:func:`hand_input` against the continuous plant's own frequency response ``X = (s I - A_c)^-1
-    B_c``: sampled at the ticks, ``x[k+1] = expm(A_c dt) x[k] + G w`` holds for ``x = X w``."""
+    """:func:`hand_input` against its definition, ``int_0^dt expm(A_c (dt - r)) B_c exp(s r) dr``,
+    integrated by 16-point Gauss-Legendre (a matrix exponential per node: the second route to the
+    closed form ``(z I - A_d) (s I - A_c)^-1 B_c``)."""
     from scipy.linalg import expm
 
     from igen_cli.control.rate_loop import hand_input
     dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
     model = closed_loop(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, cutoff_hz=50.0)
-    Ac, Bc = model.hand
-    npz = Ac.shape[0]
+    Ac, Bc, _ = model.hand
+    npz, dt = Ac.shape[0], model.dt
+    x, wts = np.polynomial.legendre.leggauss(16)
+    r, wts = (x + 1) * dt / 2, wts * dt / 2
     for f in (0.2, 1.0, 5.0, 40.0):
         s = 2j * np.pi * f
-        X = np.linalg.solve(s * np.eye(npz) - Ac, Bc)
+        quad = sum(w * expm(Ac * (dt - ri)) @ Bc * np.exp(s * ri) for ri, w in zip(r, wts))
         G = hand_input(model, f)
-        np.testing.assert_allclose((np.exp(s * model.dt) * np.eye(npz) - expm(Ac * model.dt)) @ X, G[:npz],
-                                   rtol=1e-8, atol=1e-12 * np.abs(G).max())
+        np.testing.assert_allclose(G[:npz], quad, rtol=1e-7, atol=1e-10 * np.abs(quad).max())
         assert not G[npz:].any()                 # the hand moves the plant only
 
 

@@ -78,8 +78,9 @@ class LoopModel(NamedTuple):
     from motor torques to ``[gyro used (3), encoder angles (n), drive speeds (n)]``), ``controller``
     (``ss`` from those measurements to motor torques), and the closed loop's ``A``; its input
     input is the hand's ``[theta_p, Omega_p]`` (the attitude and rate it holds the frame to), a
-    continuous signal entering the plant's first rows through ``hand = (A_c, B_c)`` (the plant's
-    continuous dynamics and hand columns: :func:`hand_input` samples it exactly); its outputs ``C x
+    continuous signal entering the plant's first rows through ``hand = (A_c, B_c, A_d)`` (the
+    plant's continuous dynamics, hand columns and ``exp(A_c dt)``: :func:`hand_input` samples it
+    exactly); its outputs ``C x
     + D u`` are ``[tau_hand, Omega_dot, Omega]`` (3 each: what the hand feels, and the frame's true
     motion), for :func:`rendering_error`."""
 
@@ -133,7 +134,8 @@ def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, ta
     A, B = J[:, :nx], J[:, nx:]
     C_hand = np.vstack([_jacobian(hand, x0, np.full(x0.size, 1e-6)), J[3:6]])
     sysd = control.c2d(control.ss(A, B[:, :n], np.eye(nx), np.zeros((nx, n))), dt, method="zoh")
-    return np.asarray(sysd.A), np.asarray(sysd.B), (A, B[:, n:]), C_hand
+    Ad = np.asarray(sysd.A)
+    return Ad, np.asarray(sysd.B), (A, B[:, n:], Ad), C_hand
 
 
 def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths):
@@ -281,18 +283,15 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
 def hand_input(model: LoopModel, f_hz) -> np.ndarray:
     """The closed loop's input matrix for the hand moving as ``exp(s t)``, ``s = j 2 pi f``:
     ``x[k+1] = A x[k] + G w exp(s t_k)``, ``G``'s plant rows ``int_0^dt exp(A_c (dt - r)) B_c exp(s
-    r) dr`` (exact: the top right of ``expm([[A_c, B_c], [0, s I]] dt)``). The hand is not a
-    held signal: sampled as one (its input times the hold's ``(1 - z^-1) / s dt``), the stiff hand's
-    ``K (theta_p - theta)`` reads the hold's lag as a torque, 9 % of it at 0.2 Hz."""
-    from scipy.linalg import expm
-
-    Ac, Bc = model.hand
+    r) dr = (exp(s dt) I - A_d) (s I - A_c)^-1 B_c`` (exact, ``A_d = exp(A_c dt)`` the plant's own
+    discretisation). The hand is not a held signal: sampled as one (its input times the hold's
+    ``(1 - z^-1) / s dt``), the stiff hand's ``K (theta_p - theta)`` reads the hold's lag as a torque,
+    9 % of it at 0.2 Hz."""
+    Ac, Bc, Ad = model.hand
     npz, m = Bc.shape
     s = 2j * np.pi * float(f_hz)
-    M = np.zeros((npz + m, npz + m), complex)
-    M[:npz, :npz], M[:npz, npz:], M[npz:, npz:] = Ac, Bc, s * np.eye(m)
     G = np.zeros((model.A.shape[0], m), complex)
-    G[:npz] = expm(M * model.dt)[:npz, npz:]
+    G[:npz] = (np.exp(s * model.dt) * np.eye(npz) - Ad) @ np.linalg.solve(s * np.eye(npz) - Ac, Bc)
     return G
 
 
