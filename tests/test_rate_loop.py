@@ -212,3 +212,18 @@ def test_a_set_cut_off_is_reported_with_its_margin(tmp_path):
     assert rep["chosen by"].startswith("bench.omega_filter_hz") and [t["cutoff_hz"] for t in rep["tried"]] == [45.0]
     assert ctrl.filter.cutoff_hz == 45.0 and ctrl.lead_design["lead"].startswith("designed")
     assert ctrl.omega_lead_s == pytest.approx(rep["tried"][0]["lead_ms"] * 1e-3)
+
+
+def test_igen_run_says_which_lead_and_why(tmp_path):
+    from click.testing import CliRunner
+
+    from igen_cli.commands.main import cli
+    out = CliRunner().invoke(cli, ["run", "dgg", "--wheel-rpm", "2000", "--inertia-ratio", "1", "--duration", "1",
+                                   "--out", str(tmp_path / "r")])
+    assert out.exit_code == 0, out.output
+    line = next(ln for ln in out.output.splitlines() if "Omega lead (ms)" in ln)
+    assert "designed (the estimate's lag 6.90)" in line and " 5.98" in line
+    import json
+    est = json.loads((tmp_path / "r" / "summary.json").read_text())["estimator"]
+    assert est["lead"]["lead"].startswith("designed") and est["omega_lead_ms"] == pytest.approx(5.98, abs=0.01)
+    assert est["cutoff"]["chosen by"] == "igen_cli.control.rate_loop.choose_cutoff" and est["cutoff"]["met"]
