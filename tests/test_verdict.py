@@ -153,6 +153,34 @@ def test_divergence_is_detected_online_and_the_log_keeps_every_sample(tmp_path):
     assert data[-1, cols.index("t")] == pytest.approx(r.loop.fault_t)
 
 
+def _monitor_rows(err_growth, des_growth, m=9000, seed=3):
+    cols = ["t", "phase", "dq1", "dq2", "dq3", "wx", "wy", "wz", "tau_des_x", "tau_des_y", "tau_des_z",
+            "tau_true_x", "tau_true_y", "tau_true_z"]
+    rng = np.random.default_rng(seed)
+    rows = rng.normal(scale=0.1, size=(m, len(cols)))
+    rows[:, 0] = np.arange(m) * 1e-3
+    rows[:, 1] = 2
+    des = 0.05 * rng.normal(size=(m, 3)) * np.exp(des_growth * rows[:, :1])
+    rows[:, 8:11] = des
+    rows[:, 11:14] = des + 0.6 * 0.05 * rng.normal(size=(m, 3)) * np.exp(err_growth * rows[:, :1])
+    return cols, rows
+
+
+def _fires(cols, rows):
+    from igen_cli.bench.monitor import DivergenceMonitor
+    mon = DivergenceMonitor(cols, 1000.0, [0, 1], [2], np.zeros(3), np.full(3, 1e3), ["a", "b", "c"], "tau_true_")
+    return mon.on_block(0, rows)
+
+
+def test_the_monitor_takes_an_error_that_grows_with_the_motion_for_no_divergence():
+    """A hand moving ever more vigorously (the prescribed torque and the error both growing at
+    +0.8/s, the error 0.6 of it: a phone log's last seconds, where eq. 7 at the estimated motion
+    trails the true one) is no divergence; the same error under a steady prescribed torque is."""
+    assert _fires(*_monitor_rows(0.8, 0.8)) is None
+    hit = _fires(*_monitor_rows(0.8, 0.0))
+    assert hit is not None and "relative to the prescribed torque" in str(hit[1])
+
+
 def test_the_monitor_leaves_a_good_run_alone(tmp_path):
     dev = load_device("prototype")
     sc = Scenario().with_(wheel_speed_rpm=0.0, inertia_ratio=1.0, duration_s=8.0)

@@ -13,7 +13,13 @@ motors to the safe state in the same tick, as for any other fault.
 What it watches, from the start of rendering (phase 2), in blocks of ``block_s`` (0.25 s):
 
 * **torque error** ``|tau_meas - tau_des|`` (rms over the block; ``tau_meas`` = the plant's true
-  interaction torque on the simulated bench, else the F/T; skipped without either), and
+  interaction torque on the simulated bench, else the F/T; skipped without either) *relative to
+  the prescribed torque* ``|tau_des|`` (rms over the block, floored at ``rel_floor`` (0.1) of its
+  rms so far): ``tau_des`` is eq. 7 at the *estimated* motion, so a hand that moves more
+  vigorously raises the error with it (a phone log's last seconds: error and prescribed torque
+  both rising at +0.9/s, the relative error flat at 0.3; judged on the true motion the run was
+  2.1 % in band), which is no divergence; an error growing while the prescribed torque does not
+  is (a hand at rest included: the floor), and
 * **gimbal rates** ``|q_dot|`` of the gimbals (rms over the block) *relative to the frame's rate*
   ``|Omega_hat|`` (rms over the block, floored at ``min_rate_rad_s``): a hand that moves more
   vigorously needs faster gimbals, which is no divergence; gimbals speeding up while the hand does
@@ -61,6 +67,7 @@ class MonitorSettings:
     min_prescribed_Nm: float = 1e-3
     min_rate_rad_s: float = 0.05
     gimbal_speed_fraction: float = 0.3
+    rel_floor: float = 0.1
 
 
 def _sq(X):
@@ -121,10 +128,11 @@ class DivergenceMonitor:
         self.block_dt = self.block_n / rate_hz
         n_blocks = max(3, int(round(settings.window_s / self.block_dt)))
         self.err = deque(maxlen=n_blocks)
+        self.rel = deque(maxlen=n_blocks)          # the error over the block's prescribed torque
         self.gim = deque(maxlen=n_blocks)
         self.whl = deque(maxlen=n_blocks)
         self._k = 0
-        self._e2 = self._g2 = self._w2 = 0.0
+        self._e2 = self._g2 = self._w2 = self._d2 = 0.0
         self._des2_total = 0.0
         self._n_total = 0
         self._wdev = np.zeros(len(wheels))
@@ -159,6 +167,7 @@ class DivergenceMonitor:
         while a < m:
             b = min(m, a + self.block_n - self._k)          # the rows up to the next block end
             self._des2_total = _acc(self._des2_total, des2, a, b)
+            self._d2 = _acc(self._d2, des2, a, b)
             self._n_total += b - a
             if e2 is not None:
                 self._e2 = _acc(self._e2, e2, a, b)
@@ -174,10 +183,13 @@ class DivergenceMonitor:
             if self.i_whl:
                 self.whl.append(np.abs(row[self.i_whl] - self.wheel_target))
             self.err.append(np.sqrt(self._e2 / (3 * n)))
+            des_total = np.sqrt(self._des2_total / (3 * max(1, self._n_total)))
+            self.rel.append(self.err[-1] / max(np.sqrt(self._d2 / (3 * n)), self.s.rel_floor * des_total,
+                                               self.s.min_prescribed_Nm))
             g_rms = np.sqrt(self._g2 / (max(1, len(self.i_gim)) * n))
             self.gim.append(g_rms / max(np.sqrt(self._w2 / (3 * n)), self.s.min_rate_rad_s))
             self.gim_rms = g_rms
-            self._e2 = self._g2 = self._w2 = 0.0
+            self._e2 = self._g2 = self._w2 = self._d2 = 0.0
             try:
                 self._check(float(row[0]))
             except RenderingDiverged as exc:
@@ -196,11 +208,11 @@ class DivergenceMonitor:
         w = len(self.err) * self.block_dt
         des_rms = max(np.sqrt(self._des2_total / (3 * max(1, self._n_total))), s.min_prescribed_Nm)
         if self.i_meas is not None:
-            g = self._growth(self.err)
+            g = self._growth(self.rel)
             if g is not None and self.err[-1] > s.error_factor * des_rms:
-                self._fire(f"rendering diverged: the torque error grew at {g:+.2f}/s over {w:g} s to "
-                           f"{self.err[-1] * 1e3:.1f} mN m rms ({self.err[-1] / des_rms:.1f} x the prescribed "
-                           f"{des_rms * 1e3:.1f} mN m) at t = {t:.3f} s", "torque_error", g)
+                self._fire(f"rendering diverged: the torque error grew at {g:+.2f}/s relative to the prescribed "
+                           f"torque over {w:g} s, to {self.err[-1] * 1e3:.1f} mN m rms ({self.err[-1] / des_rms:.1f} x "
+                           f"the prescribed {des_rms * 1e3:.1f} mN m) at t = {t:.3f} s", "torque_error", g)
         if self.i_gim:
             g = self._growth(self.gim)
             if g is not None and self.gim_rms > s.gimbal_speed_fraction * self.gimbal_limit:
