@@ -309,7 +309,8 @@ def test_the_monitor_is_the_same_over_any_blocks():
         for n in sizes:
             hit = mon.on_block(k, rows[k:k + n])
             if hit is not None:
-                return k + hit[0], str(hit[1]), (mon._des2_total, mon._e2, mon._g2)
+                return k + hit[0], str(hit[1]), (mon._des2_total, mon._n_total, list(mon.err), list(mon.rel),
+                                                 list(mon.gim))
             k += n
         return None
     ref = run([1] * m)

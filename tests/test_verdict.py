@@ -153,7 +153,7 @@ def test_divergence_is_detected_online_and_the_log_keeps_every_sample(tmp_path):
     assert data[-1, cols.index("t")] == pytest.approx(r.loop.fault_t)
 
 
-def _monitor_rows(err_growth, des_growth, m=9000, seed=3):
+def _monitor_rows(err_growth, des_growth, m=9000, seed=3, offset=0.0):
     cols = ["t", "phase", "dq1", "dq2", "dq3", "wx", "wy", "wz", "tau_des_x", "tau_des_y", "tau_des_z",
             "tau_true_x", "tau_true_y", "tau_true_z"]
     rng = np.random.default_rng(seed)
@@ -162,7 +162,7 @@ def _monitor_rows(err_growth, des_growth, m=9000, seed=3):
     rows[:, 1] = 2
     des = 0.05 * rng.normal(size=(m, 3)) * np.exp(des_growth * rows[:, :1])
     rows[:, 8:11] = des
-    rows[:, 11:14] = des + 0.6 * 0.05 * rng.normal(size=(m, 3)) * np.exp(err_growth * rows[:, :1])
+    rows[:, 11:14] = des + 0.6 * 0.05 * rng.normal(size=(m, 3)) * np.exp(err_growth * rows[:, :1]) + offset
     return cols, rows
 
 
@@ -179,6 +179,22 @@ def test_the_monitor_takes_an_error_that_grows_with_the_motion_for_no_divergence
     assert _fires(*_monitor_rows(0.8, 0.8)) is None
     hit = _fires(*_monitor_rows(0.8, 0.0))
     assert hit is not None and "relative to the prescribed torque" in str(hit[1])
+
+
+def test_the_monitor_takes_a_steady_error_under_a_slowing_hand_for_no_divergence():
+    """A steady error (an F/T offset of 30 mN m) while the hand slows down (the prescribed torque
+    decaying at 1/s): the relative error rises tenfold, the error does not: no divergence."""
+    assert _fires(*_monitor_rows(0.0, -1.0, offset=0.03)) is None
+
+
+def test_the_monitor_catches_a_slow_growth_that_drags_the_prescribed_torque_along():
+    """An instability seen in the estimated motion raises eq. 7's torque with the error (both at
+    +0.5/s, the error 0.3 of it): flat relative to the prescribed, but no hand speeds up for 12 s
+    on end: the long window fires, before the 20 s are out."""
+    cols, rows = _monitor_rows(0.5, 0.5, m=20000)
+    rows[:, 11:14] = rows[:, 8:11] * 1.3             # the error 0.3 of the prescribed torque, both growing
+    hit = _fires(cols, rows)
+    assert hit is not None and "over 12 s" in str(hit[1]) and hit[0] < 20000
 
 
 def test_the_monitor_leaves_a_good_run_alone(tmp_path):

@@ -19,7 +19,11 @@ What it watches, from the start of rendering (phase 2), in blocks of ``block_s``
   vigorously raises the error with it (a phone log's last seconds: error and prescribed torque
   both rising at +0.9/s, the relative error flat at 0.3; judged on the true motion the run was
   2.1 % in band), which is no divergence; an error growing while the prescribed torque does not
-  is (a hand at rest included: the floor), and
+  is (a hand at rest included: the floor), provided the error itself grows too (at
+  ``abs_growth_per_s``, 0.1/s: a steady error under a hand that slows down is no divergence).
+  Backstop: the error itself growing over ``long_windows`` (4) windows, 12 s (no hand speeds up
+  36-fold), catches an instability that feeds the estimated motion and so raises ``tau_des``
+  with it; and
 * **gimbal rates** ``|q_dot|`` of the gimbals (rms over the block) *relative to the frame's rate*
   ``|Omega_hat|`` (rms over the block, floored at ``min_rate_rad_s``): a hand that moves more
   vigorously needs faster gimbals, which is no divergence; gimbals speeding up while the hand does
@@ -68,6 +72,8 @@ class MonitorSettings:
     min_rate_rad_s: float = 0.05
     gimbal_speed_fraction: float = 0.3
     rel_floor: float = 0.1
+    abs_growth_per_s: float = 0.1
+    long_windows: int = 4
 
 
 def _sq(X):
@@ -129,6 +135,7 @@ class DivergenceMonitor:
         n_blocks = max(3, int(round(settings.window_s / self.block_dt)))
         self.err = deque(maxlen=n_blocks)
         self.rel = deque(maxlen=n_blocks)          # the error over the block's prescribed torque
+        self.err_long = deque(maxlen=settings.long_windows * n_blocks)
         self.gim = deque(maxlen=n_blocks)
         self.whl = deque(maxlen=n_blocks)
         self._k = 0
@@ -183,6 +190,7 @@ class DivergenceMonitor:
             if self.i_whl:
                 self.whl.append(np.abs(row[self.i_whl] - self.wheel_target))
             self.err.append(np.sqrt(self._e2 / (3 * n)))
+            self.err_long.append(self.err[-1])
             des_total = np.sqrt(self._des2_total / (3 * max(1, self._n_total)))
             self.rel.append(self.err[-1] / max(np.sqrt(self._d2 / (3 * n)), self.s.rel_floor * des_total,
                                                self.s.min_prescribed_Nm))
@@ -203,16 +211,27 @@ class DivergenceMonitor:
         slope, r2 = _trend(np.log(np.maximum(np.asarray(values), 1e-12)), self.block_dt)
         return slope if (slope > self.s.growth_per_s and r2 >= self.s.r2_min) else None
 
+    def _slope(self, values):
+        """The least-squares slope of ``log(values)`` per second (0 until the window is full)."""
+        if len(values) < values.maxlen:
+            return 0.0
+        return _trend(np.log(np.maximum(np.asarray(values), 1e-12)), self.block_dt)[0]
+
     def _check(self, t):
         s = self.s
         w = len(self.err) * self.block_dt
         des_rms = max(np.sqrt(self._des2_total / (3 * max(1, self._n_total))), s.min_prescribed_Nm)
-        if self.i_meas is not None:
+        if self.i_meas is not None and self.err[-1] > s.error_factor * des_rms:
+            size = (f"{self.err[-1] * 1e3:.1f} mN m rms ({self.err[-1] / des_rms:.1f} x the prescribed "
+                    f"{des_rms * 1e3:.1f} mN m) at t = {t:.3f} s")
             g = self._growth(self.rel)
-            if g is not None and self.err[-1] > s.error_factor * des_rms:
+            if g is not None and self._slope(self.err) > s.abs_growth_per_s:
                 self._fire(f"rendering diverged: the torque error grew at {g:+.2f}/s relative to the prescribed "
-                           f"torque over {w:g} s, to {self.err[-1] * 1e3:.1f} mN m rms ({self.err[-1] / des_rms:.1f} x "
-                           f"the prescribed {des_rms * 1e3:.1f} mN m) at t = {t:.3f} s", "torque_error", g)
+                           f"torque over {w:g} s, to {size}", "torque_error", g)
+            g = self._growth(self.err_long)
+            if g is not None:
+                self._fire(f"rendering diverged: the torque error grew at {g:+.2f}/s over "
+                           f"{len(self.err_long) * self.block_dt:g} s, to {size}", "torque_error", g)
         if self.i_gim:
             g = self._growth(self.gim)
             if g is not None and self.gim_rms > s.gimbal_speed_fraction * self.gimbal_limit:

@@ -39,6 +39,9 @@ That leaves a damping ratio of about 0.004, enough against the slow growth the b
 there (the prototype at 2000 rpm x2.5, seed 1: a 7 Hz vibration growing from 250 s to a 66 %
 full-band window at 599 s; at 1000 rpm x1.5 the gimbals rang at 2.7 Hz into their range at 180 s;
 both ``ok`` for 600 s with it, and at a lower in-band error).
+(Above the band the full damper stands, as measured on the DGG at 500-2000 rpm, and is not
+capped: where the corner crosses the band's edge ``c`` steps up about 5x, DGG 445 -> 455 rpm:
+0.44 -> 2.1/s, the latter changing a 5 Hz gimbal motion's acceleration by 4.8 %.)
 
 **Off** (the summary's ``bench.nutation`` says why) where there is no mode (wheels at rest, no
 gimbal: the flywheel concept) or when ``bench.nutation_damping: off``.
@@ -226,7 +229,7 @@ def design(renderer, wheel_speed_rad_s, setting, in_band_hz) -> NutationDamper:
     if c > cap:               # the corner inside the band: a weak damper, its cost there bounded
         c = cap
         achieved = damping_ratio(renderer, wheel_speed_rad_s, params(tree, c, corner))
-        why += (f"; its high-pass corner {corner:.3g} Hz lies in the rendering band (< {in_band_hz:g} Hz): "
+        why += (f"; its high-pass corner {corner:.3g} Hz lies in the rendering band (<= {in_band_hz:g} Hz): "
                 f"weak, c capped at {cap:.3g}/s so that it changes no gimbal's acceleration by more than "
                 f"{IN_BAND_COST:.0%} there")
     return NutationDamper(params(tree, c, corner), True, why,
