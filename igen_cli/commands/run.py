@@ -340,6 +340,7 @@ def _nutation_line(note):
     if not note:
         return "-"
     if note["damping"] == "on":
-        return (f"on: mode {note['frequency_hz']:.3g} Hz, high-pass {note['corner_hz']:.3g} Hz, "
-                f"c {note['c_per_s']:.3g}/s, zeta {note['zeta']:g}")
+        weak = "weak (corner in the band, c capped), " if "weak" in note["reason"] else ""
+        return (f"on: {weak}mode {note['frequency_hz']:.3g} Hz, high-pass {note['corner_hz']:.3g} Hz, "
+                f"c {note['c_per_s']:.3g}/s, damping ratio {note['damping_ratio_linearised']:.2g}")
     return f"off: {note['reason']}"
