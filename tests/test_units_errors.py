@@ -80,3 +80,17 @@ def test_package_is_typed():
     root = Path(__file__).parents[1]          # the checkout (igen_cli may be installed, not editable)
     data = tomllib.loads((root / "pyproject.toml").read_text())
     assert "py.typed" in data["tool"]["setuptools"]["package-data"]["igen_cli"]
+
+
+@pytest.mark.parametrize("value", [float("inf"), float("-inf"), [1.0, float("nan"), 2.0]])
+def test_a_non_finite_inertia_is_refused_before_any_arithmetic(value):
+    """The fuzzer's .inf: refused with the message, and without numpy's 'invalid value' warning
+    (inf times the identity's zeros was computed first)."""
+    import warnings
+
+    from igen_cli.errors import IgenValueError
+    from igen_cli.sim.scenario import inertia_matrix
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(IgenValueError, match="inertia must be"):
+            inertia_matrix(value)

@@ -266,11 +266,13 @@ def inertia_matrix(value) -> np.ndarray:
         I = np.asarray(value, dtype=float)
     except (TypeError, ValueError):      # a mapping, a ragged list, a word: a message, not a traceback
         raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {value!r:.80}") from None
+    if not np.all(np.isfinite(I)):        # before expanding: inf x the identity's zeros is nan (and a warning)
+        raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
     if I.ndim == 0:
         I = I * np.eye(3)
     elif I.shape == (3,):
         I = np.diag(I)
-    if I.shape != (3, 3) or not np.all(np.isfinite(I)):
+    if I.shape != (3, 3):
         raise IgenValueError(f"inertia must be one value, a,b,c or a 3x3 matrix; got {np.asarray(value).tolist()}")
     if not np.allclose(I, I.T, atol=1e-12):
         raise IgenValueError("inertia must be symmetric")
