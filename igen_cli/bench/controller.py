@@ -283,12 +283,9 @@ class BenchController:
         # and the Omega lead: bench.omega_lead_ms, none without wheel momentum (it would only slide
         # the gimbals' orbit: omega_lead_s), else designed on the same model (rate_loop.design_lead)
         # (a cut-off set in bench.omega_filter_hz is the one choice: its margin is reported the same way)
-        fixed = config.get("omega_filter_hz")
-        cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params,
-                                       **({} if fixed is None else {"choices": (float(fixed),)}))
+        cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params)
         self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
-        self.rate_filter_choice = {"chosen by": "igen_cli.control.rate_loop.choose_cutoff" if fixed is None
-                                   else "bench.omega_filter_hz (its margin checked)", **choice}
+        self.rate_filter_choice = choice
         config = {**config, "omega_filter_hz": cutoff}
         self.cfg = config
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)

@@ -205,17 +205,15 @@ class DivergenceMonitor:
             a = b
         return None
 
-    def _growth(self, values):
+    def _log_trend(self, values):
+        """``(slope per second, R^2)`` of ``log(values)``; ``(0, 0)`` until the window is full."""
         if len(values) < values.maxlen:
-            return None
-        slope, r2 = _trend(np.log(np.maximum(np.asarray(values), 1e-12)), self.block_dt)
-        return slope if (slope > self.s.growth_per_s and r2 >= self.s.r2_min) else None
+            return 0.0, 0.0
+        return _trend(np.log(np.maximum(np.asarray(values), 1e-12)), self.block_dt)
 
-    def _slope(self, values):
-        """The least-squares slope of ``log(values)`` per second (0 until the window is full)."""
-        if len(values) < values.maxlen:
-            return 0.0
-        return _trend(np.log(np.maximum(np.asarray(values), 1e-12)), self.block_dt)[0]
+    def _growth(self, values):
+        slope, r2 = self._log_trend(values)
+        return slope if (slope > self.s.growth_per_s and r2 >= self.s.r2_min) else None
 
     def _check(self, t):
         s = self.s
@@ -225,7 +223,7 @@ class DivergenceMonitor:
             size = (f"{self.err[-1] * 1e3:.1f} mN m rms ({self.err[-1] / des_rms:.1f} x the prescribed "
                     f"{des_rms * 1e3:.1f} mN m) at t = {t:.3f} s")
             g = self._growth(self.rel)
-            if g is not None and self._slope(self.err) > s.abs_growth_per_s:
+            if g is not None and self._log_trend(self.err)[0] > s.abs_growth_per_s:
                 self._fire(f"rendering diverged: the torque error grew at {g:+.2f}/s relative to the prescribed "
                            f"torque over {w:g} s, to {size}", "torque_error", g)
             g = self._growth(self.err_long)

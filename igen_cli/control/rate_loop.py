@@ -407,51 +407,57 @@ def design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, cutoff_hz
                            lead_s=lead)
 
     report = {"estimate_lag_ms": lag * 1e3, "band_hz": list(LEAD_BAND_HZ)}
-    if _growth(model(lag)) >= 0.0:
+    at_lag_model = model(lag)
+    if least_damped(at_lag_model).growth_per_s >= 0.0:
         return lag, {**report, "lead": "the estimate's lag: the loop is unstable at this cut-off, no design"}
     best = minimize_scalar(lambda lead: in_band_error(model(lead), inertia_a), bounds=(0.0, max(2 * lag, 1e-3)),
                            method="bounded", options={"xatol": 1e-5})
-    at_lag = in_band_error(model(lag), inertia_a)
+    at_lag = in_band_error(at_lag_model, inertia_a)
     report.update(model_best_lead_ms=float(best.x) * 1e3, model_in_band_error_at_lag=at_lag,
                   model_in_band_error_at_best=float(best.fun))
     if best.fun > (1 - LEAD_MIN_GAIN) * at_lag:
         return lag, {**report, "lead": f"the estimate's lag: the model's best lead lowers its in-band error by "
                                        f"less than {LEAD_MIN_GAIN:.0%}"}
-    if _growth(model(float(best.x))) >= 0.0:
+    if least_damped(model(float(best.x))).growth_per_s >= 0.0:
         return lag, {**report, "lead": "the estimate's lag: the model's best lead leaves the loop unstable"}
     return float(best.x), {**report, "lead": "designed: least in-band error of the linearised loop"}
 
 
-def _growth(model) -> float:
-    """The least damped loop mode's growth rate (1/s; -inf without one)."""
+def least_damped(model: LoopModel) -> Mode:
+    """The least damped of :func:`loop_modes` (growth ``-inf`` where the loop makes none)."""
     ms = loop_modes(model)
-    return ms[0].growth_per_s if ms else -np.inf
+    return ms[0] if ms else Mode(-np.inf, 0.0, 0j)
 
 
 def choose_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, margin=DECAY_MARGIN_PER_S,
-                  choices=CUTOFF_CHOICES_HZ) -> tuple:
+                  choices=None) -> tuple:
     """``(cutoff_hz, report)``: the highest of ``choices`` whose linearised loop (:func:`closed_loop`
     at rest, with the lead :func:`design_lead` gives it) decays at ``margin`` per second or faster;
     the most damped one when none does (the report says so; ties go to the higher cut-off).
-    ``report``: per cut-off tried its lead and the least damped loop mode's growth (1/s) and
-    frequency; the chosen one's, with ``lead_s`` and ``lead`` (the design's report). One choice
-    (``bench.omega_filter_hz`` set) reports its margin the same way."""
+    ``choices`` default: the one set in ``bench.omega_filter_hz`` (its margin reported the same
+    way), else :data:`CUTOFF_CHOICES_HZ`. ``report``: who chose (``chosen by``), per cut-off tried
+    its lead and the least damped loop mode's growth (1/s) and frequency; the chosen one's, with
+    ``lead_s`` and ``lead`` (the design's report)."""
+    fixed = config.get("omega_filter_hz")
+    by = "igen_cli.control.rate_loop.choose_cutoff"
+    if choices is None:
+        choices, by = ((CUTOFF_CHOICES_HZ, by) if fixed is None
+                       else ((float(fixed),), "bench.omega_filter_hz (its margin checked)"))
     tried = []
     for c in choices:
         lead, why = design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, c, q0=q0)
-        ms = loop_modes(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c,
-                                    lead_s=lead))
-        m = ms[0] if ms else Mode(-np.inf, 0.0, 0j)
+        m = least_damped(closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, q0=q0, cutoff_hz=c,
+                                     lead_s=lead))
         tried.append({"cutoff_hz": c, "lead_ms": lead * 1e3, "growth_per_s": m.growth_per_s,
                       "frequency_hz": m.frequency_hz, "_lead": (lead, why)})
         if m.growth_per_s <= -margin:
-            return c, _report(margin, True, tried, tried[-1])
+            return c, _report(by, margin, True, tried, tried[-1])
     best = min(tried, key=lambda r: round(r["growth_per_s"], 6))      # ties (to 1e-6/s): the first, higher
-    return best["cutoff_hz"], _report(margin, False, tried, best)
+    return best["cutoff_hz"], _report(by, margin, False, tried, best)
 
 
-def _report(margin, met, tried, chosen):
+def _report(by, margin, met, tried, chosen):
     lead, why = chosen["_lead"]
-    return {"margin_per_s": margin, "met": met, "growth_per_s": chosen["growth_per_s"],
+    return {"chosen by": by, "margin_per_s": margin, "met": met, "growth_per_s": chosen["growth_per_s"],
             "frequency_hz": chosen["frequency_hz"], "lead_s": lead, "lead": why,
             "tried": [{k: v for k, v in r.items() if k != "_lead"} for r in tried]}

@@ -175,9 +175,7 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     params = np.array([[lp.gains.kp * g, lp.gains.ki * g, lp.gains.kd * g, lp.gains.Tf, lp.gains.output_limit * g]
                        for lp in (loops[m] for m in tree.motors) for g in [lp.plant.torque_gain]]).T
     speeds = np.array([rpm_to_rad_s(scenario.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
-    fixed = cfg.get("omega_filter_hz")            # set in the device file: the one choice, its margin checked
-    cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params,
-                                **({} if fixed is None else {"choices": (float(fixed),)}))
+    cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params)
     lead = choice.pop("lead_s")
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
             {"cutoff_hz": cut, "omega_lead_ms": lead * 1e3, **choice})
