@@ -105,12 +105,16 @@ def test_the_models_controller_tick_is_the_benchs():
     x = np.concatenate([x1, x2, ctrl.ref[0], ctrl.ref[1], ctrl.pid.state.ravel(), ctrl.observer[0:3].ravel()])
     ctrl._t_last = -ctrl.dt
     gyro, pos, vel = np.array([0.011, -0.003, 0.02]), np.array([0.0101, -0.0198, 0.5094]), np.array([0.1, 0.2, w])
-    cmd, _ = ctrl.update(1e-9, NS(gyro_rad_s=gyro + ctrl.bias, seq=1),
-                         NS(position_rad=pos, velocity_rad_s=vel, current_A=np.zeros(n)), None)
-    y = tick(np.concatenate([x, gyro, pos, vel]))
+    u = np.array([3e-3, -2e-3, 1e-3])          # the torque loop's correction, asked of the law on top of eq. 7
+    ctrl._tl[2:5] = u
+    cmd, row = ctrl.update(1e-9, NS(gyro_rad_s=gyro + ctrl.bias, seq=1),
+                           NS(position_rad=pos, velocity_rad_s=vel, current_A=np.zeros(n)), None)
+    y = tick(np.concatenate([x, gyro, pos, vel, u]))
     assert np.all(np.abs(cmd.torque_Nm) < ctrl.peak)             # not clipped: the model has no clamp
-    np.testing.assert_allclose(y[-n:], cmd.torque_Nm, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(y[-n - 3:-3], cmd.torque_Nm, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(y[6:6 + 2 * n], ctrl.ref.ravel(), rtol=1e-12)
+    tau_des = row[[ctrl.columns.index(f"tau_des_{a}") for a in "xyz"]]
+    np.testing.assert_allclose(y[-3:], tau_des, rtol=1e-12)
 
 
 # --- the rendering error and the lead designed on it --------------------------------------------

@@ -59,14 +59,15 @@ import numpy as np
 from numba import njit
 
 from .spinup import spinup_seconds
-from ..control import joint_observer, nutation
+from ..control import joint_observer, nutation, torque_loop
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.rate_loop import choose_cutoff
+from ..control.rate_loop import choose_cutoff, closed_loop
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
+from ..control.torque_loop import torque_loop_step
 from ..control.washout import Washout
 from ..config.units import rad_s_to_rpm
 from ..errors import IgenError, SingularityError
@@ -289,6 +290,29 @@ class BenchController:
         config = {**config, "omega_filter_hz": cutoff}
         self.cfg = config
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
+        # the F/T torque loop (bench.torque_loop; off unless its crossover is set): k_i designed on the
+        # same linearised loop, with this run's cut-off and lead; a design without margins is refused
+        self.torque_loop = None
+        self._tl = torque_loop.fresh()
+        tl_cfg = config["torque_loop"]
+        if tl_cfg["crossover_hz"] is not None and mode == "render":
+            model = closed_loop(device, inertia_a, config, self.wheel_target, self.pid.params, lead_s=self.omega_lead_s)
+            # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
+            # estimate's lag old: the reading as late, so that the error is the rendering's
+            delay = int(round(estimate_lag_s(self.filter, config) / self.dt))
+            nut = self.nutation
+            decay = 2 * np.pi * nut.frequency_hz * nut.damping_ratio if nut.on else 0.0
+            design = torque_loop.design(model, tl_cfg["crossover_hz"], tl_cfg["limit_Nm"], delay, decay)
+            if not design.meets:
+                raise IgenError(
+                    f"bench.torque_loop.crossover_hz: {design.crossover_hz:g} Hz leaves the F/T torque loop "
+                    f"{min(design.phase_margin_deg):.1f} deg of phase margin and {min(design.gain_margin_db):.1f} dB "
+                    f"of gain margin (needs {torque_loop.MIN_PHASE_MARGIN_DEG:g} deg and "
+                    f"{torque_loop.MIN_GAIN_MARGIN_DB:g} dB; closed, its fastest mode grows at "
+                    f"{design.growth_per_s:+.3g}/s, the references' at {design.neutral_growth_per_s:+.3g}/s "
+                    f"against the nutation damper's {decay:.3g}/s): lower it")
+            self.torque_loop = design
+            self._tl = torque_loop.fresh(design.ki_per_s, design.limit_Nm, design.delay_ticks)
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin
@@ -315,7 +339,9 @@ class BenchController:
                              self.gimbals, z, np.zeros((2, n)), self.dt, np.zeros(n))
         r = self.renderer
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
-                          np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy())   # the tick's signature
+                          np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy(),
+                          self._tl[2:5].copy())   # the tick's signature
+        torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3), self.dt)
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -329,7 +355,7 @@ class BenchController:
             cols += [(f"{name}{k}", unit) for k in range(1, n + 1)]
         cols += [(f"tau_des_{a}", "N m") for a in xyz] + [(f"tau_model_{a}", "N m") for a in xyz]
         cols += [(f"tau_ft_{a}", "N m") for a in xyz] + [(f"f_ft_{a}", "N") for a in xyz]
-        cols += [("measure", "1")]
+        cols += [("measure", "1")] + [(f"tau_loop_{a}", "N m") for a in xyz]
         return [c for c, _ in cols], dict(cols)
 
     # ---------------------------------------------------------------- lifecycle
@@ -379,14 +405,16 @@ class BenchController:
                                      np.ascontiguousarray(qddg, dtype=float), self.gimbals, self.wheel_target,
                                      self.ref, dt, ddq)
             tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
+            torque_loop_step(self._tl, min(phase, 1), ft is not None, self.tau_ft, tau_des, dt)   # tare, delay line
         else:
             if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
                 self._wash[2] = np.where(self._wheel_anchor, self.q_ref, self._wash[2])
                 self._anchored = True
             r, law = self.renderer, self._law
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
-                              self.omega_lead_s, self._nut)
+                              self.omega_lead_s, self._nut, self._tl[2:5])
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
+            torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des, dt)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:
                 self._raise_singular(measure)
         pos = np.ascontiguousarray(state.position_rad, dtype=float)
@@ -403,7 +431,7 @@ class BenchController:
         tau_model = self.renderer.inverse_dynamics_one(pos, om, vel, dom, ddq)[:3]
         row = np.concatenate([(t, phase, self.seq), self.gyro, om, dom, pos, vel, state.current_A, self.q_ref,
                               self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,
-                              self.force_ft, (measure,)])
+                              self.force_ft, (measure,), self._tl[2:5]])
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
 
     def _raise_singular(self, measure):

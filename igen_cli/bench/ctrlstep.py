@@ -40,6 +40,7 @@ from numba import njit
 
 from ..control.estimator import svf_step
 from ..control.reference import advance_reference_into, reference_work_size
+from ..control.torque_loop import torque_loop_step
 from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import MotorCommand
@@ -54,7 +55,7 @@ OK, LIMIT, NONFINITE, SINGULAR = 0, 1, 2, 3
 def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, vel, cur,
                     gyro, bias, bsum, bias_n, tau_ft, force_ft, x1, x2, coef,
                     traj, qg, qdg, qddg, t_cal, t_spin, t_render, wheel, wheel_target, q_home, gimbals,
-                    r_ti, r_tf, r_buf, law, ref, wash, nut, lead, thr_on, threshold,
+                    r_ti, r_tf, r_buf, law, ref, wash, nut, tl, lead, thr_on, threshold,
                     pid_params, pid_state, pid_first, limits, obs, obs_gain,
                     fb_out, tau2, work, seq, row):
     """One tick of :meth:`BenchController.update` (module docstring), in place on the state arrays.
@@ -67,7 +68,8 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     Returns ``(code, saturated, measure)``: code :data:`OK`, ``_feedback``'s :data:`LIMIT` /
     :data:`NONFINITE` (state as ``_feedback`` leaves it), or :data:`SINGULAR` (before the
     feedback). ``work``: scratch of ``6 + n + reference_work_size(n)`` floats; ``nut``: the nutation
-    damper's parameters and state (:mod:`igen_cli.control.nutation`). Compiled without NRT: nothing allocated."""
+    damper's parameters and state (:mod:`igen_cli.control.nutation`); ``tl``: the torque loop's
+    (:mod:`igen_cli.control.torque_loop`). Compiled without NRT: nothing allocated."""
     n = ref.shape[1]
     ycorr, zeros3 = work[0:3], work[3:6]
     ddq = work[6:6 + n]
@@ -103,13 +105,16 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], x1[None, :], ref[1][None, :], x2[None, :],
                              ddq[None, :], r_buf, tau2[0:1])
         tau_ff = tau2[0, 3:]
+        torque_loop_step(tl, min(phase, 1), has_ft, tau_ft, zeros3, dt)     # the F/T's tare, its delay line
     else:
-        advance_reference_into(r_ti, r_tf, ref, x1, x2, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut)
+        advance_reference_into(r_ti, r_tf, ref, x1, x2, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
+                               tl[2:5])
         for k in range(n):
             ddq[k] = law[k]
         tau_ff = law[n:2 * n]
         tau_des = law[2 * n:2 * n + 3]
         measure = law[2 * n + 3]
+        torque_loop_step(tl, 2, has_ft, tau_ft, tau_des, dt)    # u for the next tick
         if thr_on and not measure >= threshold:
             return SINGULAR, False, measure
     code, saturated = _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid_state, dt,
@@ -141,6 +146,8 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         row[c + 6 + a] = tau_ft[a]
         row[c + 9 + a] = force_ft[a]
     row[c + 12] = measure
+    for a in range(3):
+        row[c + 13 + a] = tl[2 + a]             # the torque loop's correction, for the next tick
     return OK, saturated, measure
 
 
@@ -182,7 +189,8 @@ class CompiledStep:
         controller_step(0.0, c.dt, 2, True, z3, True, z3, z3, zn, zn, zn, z3.copy(), z3.copy(), z3.copy(), 1,
                         z3.copy(), z3.copy(), z3.copy(), z3.copy(), self._coef, False, *self._traj,
                         1.0, 1.0, 2.0, c.wheel, zn, zn, c.gimbals, r._ti, r._tf, r._buf.copy(),
-                        np.zeros_like(c._law), np.zeros((2, n)), c._wash.copy(), c._nut.copy(), c.omega_lead_s, False, 0.0,
+                        np.zeros_like(c._law), np.zeros((2, n)), c._wash.copy(), c._nut.copy(), c._tl.copy(),
+                        c.omega_lead_s, False, 0.0,
                         c.pid.params, c.pid.state.copy(), True, c._limits.copy(), c.observer.copy(),
                         c.observer_gain, np.zeros((5, n)), np.zeros((2, n + 3)), np.zeros_like(self._work), 0,
                         np.zeros_like(self.buffer))
@@ -223,7 +231,7 @@ class CompiledStep:
             t, dt, phase, imu is not None, s_gyro, ft is not None, s_tau, s_force, pos, vel, cur,
             c.gyro, c.bias, bias._sum, bias._n, c.tau_ft, c.force_ft, f.x1, f.x2, self._coef,
             traj, qg, qdg, qddg, c.t_cal, c.t_spin, c.t_render, c.wheel, c.wheel_target, c.q_home, c.gimbals,
-            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c.omega_lead_s, self._thr_on, self._thr,
+            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c.omega_lead_s, self._thr_on, self._thr,
             pid.params, pid.state, not pid.started, c._limits, c.observer, c.observer_gain,
             self._fb, self._tau2, self._work, c.seq, self.buffer)
         if phase == 0 and imu is not None:

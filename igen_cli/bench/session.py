@@ -339,6 +339,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
     ft = np.column_stack([d[f"tau_ft_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
     des = np.column_stack([d[f"tau_des_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
     mod = np.column_stack([d[f"tau_model_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
+    corr = np.column_stack([d[f"tau_loop_{a}"][run] for a in xyz]) if run.any() else np.zeros((0, 3))
     rendering = None
     if ctrl.mode == "render" and run.any():
         rendering = {"rms_error_Nm": _rms(ft - des), "rms_prescribed_Nm": _rms(des),
@@ -389,7 +390,12 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "clock": result.clock,
                   "loop_rate_hz": cfg["loop_rate_hz"], "calibration_s": cfg["calibration_s"],
                   "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"],
-                  "nutation": ctrl.nutation.note()},
+                  "nutation": ctrl.nutation.note(),
+                  "torque_loop": ({"on": False} if ctrl.torque_loop is None else
+                                  {"on": True, **ctrl.torque_loop.describe(),
+                                   "correction_rms_Nm": _rms(corr), "correction_max_Nm": float(np.abs(corr).max(initial=0)),
+                                   "correction_rms_of_prescribed": _rms(corr) / max(_rms(des), 1e-12),
+                                   "final_correction_Nm": ctrl._tl[2:5].tolist(), "ft_tare_Nm": ctrl._tl[5:8].tolist()})},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
                       "cutoff_hz": ctrl.filter.cutoff_hz,
                       "cutoff": ctrl.rate_filter_choice, "delay_ms": ctrl.filter.delay_s * 1e3,

@@ -15,7 +15,7 @@ from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
 from .main import cli
-from .types import OutDir
+from .types import FiniteRange, OutDir
 from .options import pop_scenario_options, scenario_from_options, scenario_options
 
 EXPERIMENT_DEVICE = "prototype"
@@ -87,9 +87,12 @@ def _tolerance(ctx, param, value):
                    "compiled blocks when it can (the same ticks as the Python loop, faster), python forces "
                    "the Python loop, compiled refuses a run it cannot compile. The summary's timing.loop "
                    "says which ran.")
+@click.option("--torque-loop-hz", type=FiniteRange(0.0, 500.0, min_open=True), default=None, metavar="HZ",
+              help="Close the F/T torque loop at this crossover (bench.torque_loop.crossover_hz; refused "
+                   "without 45 deg / 6 dB margins on the linearised loop) [the device file's, else off].")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
-def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, loop, as_json,
-                **kw):
+def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, loop,
+                torque_loop_hz, as_json, **kw):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -137,6 +140,11 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     else:
         runs = [(None, scenario, {})]
     cfg = bench_config(dev, bench)
+    if torque_loop_hz is not None:
+        if cfg["ft"]["backend"] == "none":
+            raise click.BadParameter("the torque loop closes on the F/T sensors, and the device's bench.ft.backend "
+                                     "is none", param_hint="--torque-loop-hz")
+        cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": torque_loop_hz}
     for _, sc, _ in runs:            # the log's size, up front: rows = loop rate x bench time
         spin, _ = spinup_seconds(dev, rpm_to_rad_s(sc.wheel_speed_rpm), cfg["spinup_s"])
         limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + spin + sc.duration_s),
@@ -163,7 +171,7 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
             with _run_log(sub), _Live(live, dev) as panel:
                 result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
                                      experiment=experiment, on_tick=panel.on_tick if live else None,
-                                     plant=plant_dev, tolerance=tol, loop=loop, **extra)
+                                     plant=plant_dev, tolerance=tol, loop=loop, config=cfg, **extra)
             s = result.summary
             if name in checks:
                 s["precheck"] = {**checks[name], "forced": bool(force and not checks[name]["ok"])}
@@ -321,7 +329,8 @@ def _print_summary(s, out_dir):
                ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
                ("Omega filter cut-off (Hz) / delay (ms)", f"{s['estimator']['cutoff_hz']:g} / {s['estimator']['delay_ms']:.3g}"),
                ("Omega lead (ms)", _lead_line(s["estimator"])), ("washout", s["washout"]),
-               ("nutation damper", _nutation_line(s["bench"].get("nutation")))]
+               ("nutation damper", _nutation_line(s["bench"].get("nutation"))),
+               ("F/T torque loop", _torque_loop_line(s["bench"].get("torque_loop")))]
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
     console.print(escape(f"wrote {out_dir / 'log'}, {out_dir / 'log.csv'}, {out_dir / 'summary.json'}"))
 
@@ -333,6 +342,16 @@ def _lead_line(est):
     if why.startswith("designed"):
         return f"{lead}, designed (the estimate's lag {est['lead']['estimate_lag_ms']:.2f})"
     return f"{lead}, {why}" if why else lead
+
+
+def _torque_loop_line(note):
+    """The summary's ``bench.torque_loop`` in one line of the checks table."""
+    if not note or not note.get("on"):
+        return "off"
+    return (f"crossover {note['crossover_hz']:g} Hz, k_i {note['ki_per_s']:.3g}/s, PM {min(note['phase_margin_deg']):.0f} "
+            f"deg, GM {min(note['gain_margin_db']):.1f} dB, F/T {note['ft_delay_ticks']} ticks late; correction rms "
+            f"{note['correction_rms_Nm'] * 1e3:.3g} mN m ({note['correction_rms_of_prescribed']:.1%} of eq. 7's), "
+            f"max {note['correction_max_Nm'] * 1e3:.3g} mN m (limit {note['limit_Nm'] * 1e3:.3g})")
 
 
 def _nutation_line(note):

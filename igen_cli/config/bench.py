@@ -116,6 +116,14 @@ BENCH_SCHEMA = Mapping({
                             "the model at the run's wheel speed; weak, its in-band cost capped at 1 %, where its "
                             "corner lies in the rendering band), off, or {zeta: damping ratio, default 0.02, "
                             "corner_ratio: mode / high-pass corner, default 3} (auto with those)"),
+    "torque_loop": Mapping({
+        "crossover_hz": Number(default=None, positive=True,
+                               doc="crossover of the F/T torque loop (igen_cli.control.torque_loop: the measured "
+                                   "user torque's error against eq. 7 integrated and asked of the law on top of it; "
+                                   "k_i designed on the linearised loop, refused without 45 deg / 6 dB margins); "
+                                   "unset: off"),
+        "limit_Nm": Number(default=0.05, positive=True, doc="largest correction per axis (the integrator's clamp)"),
+    }, default={}, doc="F/T torque loop (igen_cli.control.torque_loop)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,
     "imu": Mapping({
@@ -180,6 +188,11 @@ def bench_config(device, bench_option: str | None = None) -> dict:
         msg = f"friction for {unknown}: not motors of this device ({', '.join(device.tree.motors)})"
         if device.doc is not None:
             raise device.doc.error(("bench", "motors", "friction", unknown[0]), msg)
+        raise IgenValueError(msg)
+    if cfg["torque_loop"]["crossover_hz"] is not None and cfg["ft"]["backend"] == "none":
+        msg = "the torque loop closes on the F/T sensors, and bench.ft.backend is none"
+        if device.doc is not None:
+            raise device.doc.error(("bench", "torque_loop", "crossover_hz"), msg)
         raise IgenValueError(msg)
     if bench_option == "sim":
         for part in ("imu", "motors", "ft"):

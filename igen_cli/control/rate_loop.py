@@ -82,7 +82,10 @@ class LoopModel(NamedTuple):
     plant's continuous dynamics, hand columns and ``exp(A_c dt)``: :func:`hand_input` samples it
     exactly); its outputs ``C x
     + D u`` are ``[tau_hand, Omega_dot, Omega]`` (3 each: what the hand feels, and the frame's true
-    motion), for :func:`rendering_error`."""
+    motion), for :func:`rendering_error`. ``torque_in (nx, 3)``: the closed loop's input matrix of
+    the torque loop's correction ``u`` (:mod:`igen_cli.control.torque_loop`, asked of the law on
+    top of eq. 7); ``torque_des``, ``torque_hand (3, nx)``: the tick's eq. (7) torque and the hand's
+    (what an ideal F/T reads) from the closed loop's state, whose difference that loop integrates."""
 
     plant: object
     controller: object
@@ -91,6 +94,9 @@ class LoopModel(NamedTuple):
     hand: tuple = None
     C: np.ndarray = None
     D: np.ndarray = None
+    torque_in: np.ndarray = None
+    torque_des: np.ndarray = None
+    torque_hand: np.ndarray = None
 
 
 def _jacobian(f, x0, eps):
@@ -139,8 +145,9 @@ def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, ta
 
 
 def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths):
-    """The bench's controller tick as a function of ``[state, inputs] -> [state', torque]`` (state:
-    filter ``x1, x2``, references ``q_ref, q_dot_ref``, PID ``i, d, e_prev``, observer ``q, v, a``)."""
+    """The bench's controller tick as a function of ``[state, inputs] -> [state', torque, tau_des]``
+    (state: filter ``x1, x2``, references ``q_ref, q_dot_ref``, PID ``i, d, e_prev``, observer ``q, v,
+    a``; inputs: gyro, encoders, drive speeds, the torque loop's correction ``u``)."""
     tree = device.tree
     n = tree.n_motors
     r = FastRenderer(tree, inertia_a, threshold=None)
@@ -156,6 +163,7 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
         obs[0:3] = x[6 + 5 * n:6 + 8 * n].reshape(3, n)
         o = 6 + 8 * n
         gyro, pos, vel = x[o:o + 3], x[o + 3:o + 3 + n], x[o + 3 + n:o + 3 + 2 * n]
+        u = x[o + 3 + 2 * n:o + 6 + 2 * n].copy()
         # the estimator, as RateFilter.update (svf_step on the same coefficients)
         x1n = a[0] * x1 + a[1] * x2 + b[0] * gyro
         x2n = a[2] * x1 + a[3] * x2 + b[1] * gyro
@@ -164,7 +172,7 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
         # the lead enters as Omega + lead Omega_dot: cut separately from the other Omega_dot terms
         om = om + (lead * x2n if use_lead else 0.0)
         law = np.empty(2 * n + 4)
-        advance_reference(r._ti, r._tf, ref, om, dom, wash, 0.0, dt, np.zeros_like(r._buf), law, 0.0)
+        advance_reference(r._ti, r._tf, ref, om, dom, wash, 0.0, dt, np.zeros_like(r._buf), law, 0.0, None, u)
         ddq, tau_ff = law[:n], law[n:2 * n]
         seen, seen_v = np.empty(n), np.empty(n)
         joint_observer.observe(obs, obs_gain, pos, vel, dt, False, seen, seen_v)
@@ -173,7 +181,7 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
         pid_step(ref[0] - seen, params, pid, dt, False, tau)
         tau = tau + ff
         joint_observer.predict_input(obs, ddq, ff, tau)
-        return np.concatenate([x1n, x2n, ref[0], ref[1], pid.ravel(), obs[0:3].ravel(), tau])
+        return np.concatenate([x1n, x2n, ref[0], ref[1], pid.ravel(), obs[0:3].ravel(), tau, law[2 * n:2 * n + 3]])
 
     return tick
 
@@ -265,10 +273,13 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     # clamp, w dt = 0.21 rad off at 2000 rpm, and its Jacobian is the clamp's)
     back = q0 - qd0 * dt
     xc0 = np.concatenate([omega0, domega0, back, qd0, np.zeros(3 * n), back, qd0, ddq0])
-    u0 = np.concatenate([omega0, q0, qd0])
+    u0 = np.concatenate([omega0, q0, qd0, np.zeros(3)])       # measurements, then the torque loop's u
     ncx = xc0.size
     J = _jacobian(tick, np.concatenate([xc0, u0]), np.full(ncx + u0.size, 1e-6))
-    Ac, Bc, Cc, Dc = J[:ncx, :ncx], J[:ncx, ncx:], J[ncx:, :ncx], J[ncx:, ncx:]
+    nm = u0.size - 3
+    J, Jd = J[:ncx + n], J[ncx + n:]                         # tau_des's rows apart
+    Ac, Bc, Cc, Dc = J[:ncx, :ncx], J[:ncx, ncx:ncx + nm], J[ncx:, :ncx], J[ncx:, ncx:ncx + nm]
+    Bu, Du = J[:ncx, ncx + nm:], J[ncx:, ncx + nm:]
     ctrl = control.ss(Ac, Bc, Cc, Dc, dt)
     # closed: tau = Cc xc + Dc meas, meas = Cm x; the hand's input enters the plant's rows
     ncx = Ac.shape[0]
@@ -277,7 +288,11 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     tau_rows = np.hstack([Dc @ Cm, Cc])                 # tau from the closed loop's state
     Ccl = np.vstack([C_hand[:, :npz] @ sel + C_hand[:, npz:npz + n] @ tau_rows, sel[3:6]])
     Dcl = np.vstack([C_hand[:, npz + n:], np.zeros((3, 6))])
-    return LoopModel(plant, ctrl, Acl, dt, hand, Ccl, Dcl)
+    # the torque loop's correction u enters the tick (the references, the torque); its error
+    # tau_des - tau_hand is read from the tick's tau_des rows and the hand's torque
+    torque_in = np.vstack([B @ Du, Bu])
+    torque_des = np.hstack([Jd[:, ncx:ncx + nm] @ Cm, Jd[:, :ncx]])
+    return LoopModel(plant, ctrl, Acl, dt, hand, Ccl, Dcl, torque_in, torque_des, Ccl[0:3])
 
 
 def hand_input(model: LoopModel, f_hz) -> np.ndarray:

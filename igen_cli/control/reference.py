@@ -52,7 +52,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..model.compiled.kernels import _render_one_into
+from ..model.compiled.kernels import _add_frame_torque, _render_one_into
 from .washout import restoring_term
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
@@ -62,14 +62,17 @@ _JIT_NO_NRT = dict(_JIT, _nrt=False)
 
 
 @njit(**_JIT_NO_NRT)
-def _stage(ti, tf, q, v, omega, domega, s, lead, wash, t_wash, buf, acc, w, out):
+def _stage(ti, tf, q, v, omega, domega, s, lead, wash, t_wash, buf, acc, w, out, tau_x, extra):
     """Eq. (8) plus the washout at ``(q, v)`` and ``(Omega + lead Omega_dot) + s Omega_dot``: the accelerations into
     ``acc``; the render output ``[q_ddot, tau_m, tau_des, measure]`` (and 6 floats of scratch) into
-    ``out (3 n + 10,)``; ``w (3,)`` scratch."""
+    ``out (3 n + 10,)``; ``w (3,)`` scratch. ``extra``: the law also asks for ``tau_x`` more torque on
+    the frame (the torque loop's correction, :func:`~igen_cli.model.compiled.kernels._add_frame_torque`)."""
     n = q.shape[0]
     for a in range(3):
         w[a] = (omega[a] + lead * domega[a]) + s * domega[a]
     _render_one_into(ti, tf, q, w, v, domega, buf, out)
+    if extra:
+        _add_frame_torque(ti, tf, buf, tau_x, out)
     for k in range(n):
         acc[k] = out[k] + restoring_term(q[k], v[k], t_wash + s, wash[0, k], wash[1, k], wash[2, k],
                                          wash[3, k], wash[4, k])
@@ -108,7 +111,7 @@ def _damp(nut, v, x1, x2, k1, k2, acc):
 
 
 @njit(**_JIT)
-def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0, nut=None):
+def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0, nut=None, tau_x=None):
     """Advance ``ref (2, n) = [q_ref, q_dot_ref]`` in place by one classical RK4 step of eq. (8)
     plus the washout's restoring term (see the module docstring) and the nutation damper.
 
@@ -132,17 +135,23 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, le
         d = np.zeros((5, n))
     else:
         d = nut
+    if tau_x is None:
+        x = np.zeros(3)
+    else:
+        x = tau_x
     advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out,
-                           np.empty(reference_work_size(n)), lead, d)
+                           np.empty(reference_work_size(n)), lead, d, x)
 
 
 @njit(**_JIT_NO_NRT)
-def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead, nut):
+def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead, nut, tau_x):
     """:func:`advance_reference` with its arrays carved from ``work`` (:func:`reference_work_size`
     floats): no allocation (what the compiled bench's block, itself compiled without NRT, calls).
 
     The nutation damper ``nut`` (:func:`_damp`) is part of the RK4 state: ``(q, q_dot, x1, x2)``,
-    ``x = (x1, x2)`` the high-pass state of each damped motor, driven by that stage's ``q_dot``."""
+    ``x = (x1, x2)`` the high-pass state of each damped motor, driven by that stage's ``q_dot``.
+    ``tau_x (3,)``: torque asked of the frame beyond eq. (7)'s at every stage (the torque loop's
+    correction, :mod:`igen_cli.control.torque_loop`); zeros: skipped, eq. (8) exactly."""
     n = ref.shape[1]
     q0, v0 = work[0:n], work[n:2 * n]
     a1, a2, a3, a4 = work[2 * n:3 * n], work[3 * n:4 * n], work[4 * n:5 * n], work[5 * n:6 * n]
@@ -154,13 +163,14 @@ def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, ou
     o += 4 * n
     kx = work[o:o + 8 * n]
     damped = False
+    extra = tau_x[0] != 0.0 or tau_x[1] != 0.0 or tau_x[2] != 0.0
     for k in range(n):
         q0[k] = ref[0, k]
         v0[k] = ref[1, k]
         x10[k] = nut[3, k]
         x20[k] = nut[4, k]
         damped = damped or nut[0, k] != 0.0
-    _stage(ti, tf, q0, v0, omega, domega, 0.0, lead, wash, t_wash, buf, a1, w, stage)
+    _stage(ti, tf, q0, v0, omega, domega, 0.0, lead, wash, t_wash, buf, a1, w, stage, tau_x, extra)
     if damped:
         _damp(nut, v0, x10, x20, kx[0:n], kx[n:2 * n], a1)
     for k in range(2 * n + 3):
@@ -168,19 +178,19 @@ def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, ou
     measure = stage[2 * n + 3]
     h = 0.5 * dt
     _euler(q0, v0, v0, a1, h, q, v2)             # stage 2 at q0 + h k1q, v0 + h k1v (k1q = v0)
-    _stage(ti, tf, q, v2, omega, domega, h, lead, wash, t_wash, buf, a2, w, stage)
+    _stage(ti, tf, q, v2, omega, domega, h, lead, wash, t_wash, buf, a2, w, stage, tau_x, extra)
     if damped:
         _euler(x10, x20, kx[0:n], kx[n:2 * n], h, x1, x2)
         _damp(nut, v2, x1, x2, kx[2 * n:3 * n], kx[3 * n:4 * n], a2)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v2, a2, h, q, v3)             # stage 3: k2q = v2
-    _stage(ti, tf, q, v3, omega, domega, h, lead, wash, t_wash, buf, a3, w, stage)
+    _stage(ti, tf, q, v3, omega, domega, h, lead, wash, t_wash, buf, a3, w, stage, tau_x, extra)
     if damped:
         _euler(x10, x20, kx[2 * n:3 * n], kx[3 * n:4 * n], h, x1, x2)
         _damp(nut, v3, x1, x2, kx[4 * n:5 * n], kx[5 * n:6 * n], a3)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v3, a3, dt, q, v)             # stage 4: k3q = v3
-    _stage(ti, tf, q, v, omega, domega, dt, lead, wash, t_wash, buf, a4, w, stage)
+    _stage(ti, tf, q, v, omega, domega, dt, lead, wash, t_wash, buf, a4, w, stage, tau_x, extra)
     if damped:
         _euler(x10, x20, kx[4 * n:5 * n], kx[5 * n:6 * n], dt, x1, x2)
         _damp(nut, v, x1, x2, kx[6 * n:7 * n], kx[7 * n:8 * n], a4)

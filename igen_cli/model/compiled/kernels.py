@@ -743,6 +743,43 @@ def _render_one_into(ti, tf, q, omega, q_dot, domega, buf, out):
                  out[2 * n + 4:2 * n + 10][None, :], out[2 * n + 10:3 * n + 10])
 
 
+def _add_frame_torque(ti, tf, buf, tau_x, out):
+    """Eq. (8) asked for ``tau_x`` more torque on the frame, on a :func:`_render_one_into` result
+    ``out`` whose state's mass matrix ``buf`` still holds: ``dq = M12^T (M12 M12^T + lambda^2 I)^-1
+    tau_x`` is added to its ``q_ddot`` and eq. (6)'s ``M22 dq`` to its ``tau_m``, so that eq. (5)'s
+    user torque becomes eq. (7)'s plus ``tau_x`` (``M12 dq = tau_x`` where M12 has full rank). The
+    torque loop's correction (:mod:`igen_cli.control.torque_loop`); ``lambda`` as the law's below the
+    steering's threshold (:func:`_law`). ``out``'s last ``n`` floats (the law's gradient scratch) are
+    overwritten with ``dq``."""
+    nb = ti.shape[1]
+    n = (out.shape[0] - 10) // 3
+    N = n + 3
+    oM = 70 * nb
+    M = buf[oM:oM + N * N]
+    o = 2 * n + 4
+    g00, g01, g02, g11, g12, g22 = out[o], out[o + 1], out[o + 2], out[o + 3], out[o + 4], out[o + 5]
+    sr = tf[20 * nb + 10:20 * nb + 14]
+    if sr[0] > 0.0:
+        x = 1.0 - out[2 * n + 3] / sr[0]
+        if x > 0.0:
+            x = min(x, 1.0)
+            lam2 = sr[1] * sr[1] * (g00 + g11 + g22) * x * x
+            g00 += lam2
+            g11 += lam2
+            g22 += lam2
+    y0, y1, y2 = _ldl3_solve(g00, g01, g02, g11, g12, g22, tau_x[0], tau_x[1], tau_x[2])
+    dq = out[2 * n + 10:3 * n + 10]
+    for i in range(n):
+        dq[i] = M[3 + i] * y0 + M[N + 3 + i] * y1 + M[2 * N + 3 + i] * y2
+        out[i] += dq[i]
+    for i in range(n):
+        r = (3 + i) * N + 3
+        v = 0.0
+        for j in range(n):
+            v += M[r + j] * dq[j]
+        out[n + i] += v
+
+
 def _render_one_out(ti, tf, q, omega, q_dot, domega, buf, lane, q_ddot, tau_m, tau_des):
     """:func:`_render_one_into` for ``FastRenderer.render_one``'s call from Python: the results into
     the caller's ``q_ddot (n,)``, ``tau_m (n,)``, ``tau_des (3,)``, the law's scratch in ``lane
@@ -898,6 +935,7 @@ _inverse_dynamics_rows = njit(**_JIT)(_inverse_dynamics_rows)
 _render_one_into = njit(**_JIT_NO_NRT)(_render_one_into)
 _render_one = njit(**_JIT)(_render_one)
 _render_one_out = njit(**_JIT_NO_NRT)(_render_one_out)
+_add_frame_torque = njit(**_JIT_NO_NRT)(_add_frame_torque)
 _render_rows_out = njit(**_JIT_NO_NRT)(_render_rows_out)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
 _cholesky_solve = njit(**_JIT_NO_NRT)(_cholesky_solve)

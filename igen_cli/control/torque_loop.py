@@ -1,0 +1,194 @@
+"""The torque loop: the F/T sensors' measured user torque fed back through the rendering law (issue 9).
+
+Eq. (8) renders eq. (7)'s torque from the model: where the model is wrong (a frame heavier than its
+file says, centres of mass offset, friction the feed-forward does not know) the hand feels the
+difference, and the paper's two Mini40 on the handles measure it. The loop integrates the error
+between eq. (7)'s torque and the measured one and asks the law for that much more torque on the
+frame (:func:`~igen_cli.model.compiled.kernels._add_frame_torque`: ``q_ddot += M12^+ u``):
+
+    u[k+1] = clip(u[k] + k_i dt (tau_des[k] - (tau_ft[k] - tau_0)), -limit, limit)
+
+``tau_0`` is the F/T reading averaged over the calibration at rest (its offset, and the handles'
+static load, which eq. 7 does not have); ``u[k]`` enters the tick's four RK4 stages of eq. (8)
+(:func:`~igen_cli.control.reference.advance_reference`), the error of the tick updates it for the
+next. An integral loop, so the correction is for what the model gets wrong slowly: its gain falls
+as ``k_i / w`` above the crossover, where the estimate's lag and the sensors' noise would make a
+faster loop feed back more error than it removes.
+
+``k_i`` is designed on the linearised loop (:func:`design`, python-control): the loop broken at
+``u``, its transfer to the measured error taken from :func:`~igen_cli.control.rate_loop.closed_loop`
+(the rate loop through the gyro closed, the hand's spring-damper holding the frame) and the
+crossover placed at ``bench.torque_loop.crossover_hz``; the gain and phase margins per axis and the
+closed loop's eigenvalues are checked, and a design without the margins is refused. Off by default
+(``crossover_hz`` unset): on the simulated bench with an exact model the loop has nothing slow to
+correct (docs/explanation/estimation.md has the figures).
+
+State, one float array ``tl`` (:data:`TL_SIZE`; both bench loops advance it with
+:func:`torque_loop_step`, the one compiled definition): ``[k_i (1/s, 0 = off), limit (N m), u (3),
+tau_0 (3), tare samples, D, head, the tared readings' delay line (3 MAX_DELAY_TICKS)]``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..errors import IgenError
+
+_JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
+
+MAX_DELAY_TICKS = 64
+TL_SIZE = 11 + 3 * MAX_DELAY_TICKS
+MIN_PHASE_MARGIN_DEG = 45.0
+MIN_GAIN_MARGIN_DB = 6.0
+DEFAULT_LIMIT_NM = 0.05
+GROWTH_TOLERANCE_PER_S = 0.01
+"""Closing the loop may make the references' own modes grow by this much more than the nutation
+damper's decay (1/s)."""
+
+
+@njit(**_JIT_NO_NRT)
+def torque_loop_step(tl, phase, has_ft, tau_ft, tau_des, dt):
+    """One tick of the loop (module docstring) on ``tl`` in place, every tick of every phase: at
+    calibration (``phase`` 0) a new F/T sample (``has_ft``) joins the mean ``tau_0``; the tared
+    reading joins the delay line; while rendering (``phase`` 2) with ``k_i > 0`` the error of this
+    tick's ``tau_des`` against the reading of ``D`` ticks ago is integrated into ``u``, clipped at
+    ``+-limit`` per axis (the anti-windup). ``phase`` 1 (spin-up, or a trajectory run): the line only."""
+    if phase == 0 and has_ft:
+        tl[8] += 1.0
+        for a in range(3):
+            tl[5 + a] += (tau_ft[a] - tl[5 + a]) / tl[8]
+    size = MAX_DELAY_TICKS
+    head = int(tl[10])
+    old = (head - int(tl[9])) % size        # D ticks ago (D = 0: this tick's)
+    for a in range(3):
+        tl[11 + 3 * head + a] = tau_ft[a] - tl[5 + a]
+    tl[10] = (head + 1) % size
+    ki = tl[0]
+    if phase == 2 and ki > 0.0:
+        lim = tl[1]
+        for a in range(3):
+            u = tl[2 + a] + ki * dt * (tau_des[a] - tl[11 + 3 * old + a])
+            tl[2 + a] = min(max(u, -lim), lim)
+
+
+def fresh(ki_per_s=0.0, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0) -> np.ndarray:
+    """A loop's state array: gain, limit, no correction yet, no tare, the F/T reading compared
+    ``delay_ticks`` late (``< MAX_DELAY_TICKS``)."""
+    tl = np.zeros(TL_SIZE)
+    tl[0], tl[1], tl[9] = float(ki_per_s), float(limit_Nm), float(min(max(int(delay_ticks), 0), MAX_DELAY_TICKS - 1))
+    return tl
+
+
+class Design(NamedTuple):
+    """A torque loop's design: integral gain, the margins per axis (python-control's
+    ``stability_margins`` of ``L = C P``, ``C = k_i dt / (z - 1)``), the crossover found, and the
+    largest closed-loop eigenvalue modulus (< 1: stable) with the loop closed on every axis."""
+
+    crossover_hz: float
+    ki_per_s: float
+    limit_Nm: float
+    delay_ticks: int
+    gain_margin_db: tuple
+    phase_margin_deg: tuple
+    crossover_found_hz: tuple
+    growth_per_s: float
+    neutral_growth_per_s: float
+    neutral_decay_per_s: float
+
+    @property
+    def stable(self) -> bool:
+        return (self.growth_per_s < 0.0 and
+                self.neutral_growth_per_s <= self.neutral_decay_per_s + GROWTH_TOLERANCE_PER_S)
+
+    @property
+    def meets(self) -> bool:
+        return (self.stable and min(self.phase_margin_deg) >= MIN_PHASE_MARGIN_DEG
+                and min(self.gain_margin_db) >= MIN_GAIN_MARGIN_DB)
+
+    def describe(self) -> dict:
+        return {"crossover_hz": self.crossover_hz, "ki_per_s": self.ki_per_s, "limit_Nm": self.limit_Nm,
+                "ft_delay_ticks": self.delay_ticks,
+                "gain_margin_db": list(self.gain_margin_db), "phase_margin_deg": list(self.phase_margin_deg),
+                "crossover_found_hz": list(self.crossover_found_hz), "growth_per_s": self.growth_per_s,
+                "references_growth_per_s": self.neutral_growth_per_s,
+                "nutation_damper_decay_per_s": self.neutral_decay_per_s, "stable": self.stable, "meets_margins": self.meets,
+                "minimum_margins": {"gain_margin_db": MIN_GAIN_MARGIN_DB, "phase_margin_deg": MIN_PHASE_MARGIN_DEG}}
+
+
+def open_loop(model, axis, delay_ticks=0, w=None):
+    """The frequency response at ``w`` (rad/s) of ``P``, the transfer from the correction ``u`` on
+    ``axis`` to minus the error the loop integrates on that axis, ``-(tau_des - z^-D tau_hand)``,
+    the rate loop closed (``model``: a :class:`~igen_cli.control.rate_loop.LoopModel`), by
+    python-control's ``frequency_response`` of the two parts."""
+    import control
+
+    B = model.torque_in[:, axis:axis + 1]
+    des, hand = (control.ss(model.A, B, C[axis:axis + 1], np.zeros((1, 1)), model.dt)
+                 for C in (model.torque_des, model.torque_hand))
+    r_des, r_hand = (np.squeeze(control.frequency_response(sys, w).complex) for sys in (des, hand))
+    return -(r_des - np.exp(-1j * w * model.dt * delay_ticks) * r_hand)
+
+
+def closed_modes(model, ki, delay_ticks=0, tol=1e-3) -> tuple:
+    """The rate loop with the torque loop closed on all three axes (states ``[x, u, the F/T line's
+    D readings]``, ``u' = u + k_i dt (C_des x - line[D])``): ``(growth, neutral growth)`` (1/s) of
+    its fastest mode and of its fastest among the controller's own (within ``tol`` in ``z`` of an
+    eigenvalue of the controller alone: the references' nutation, undamped by eq. 8 and damped on
+    the bench by :mod:`igen_cli.control.nutation`, which the model leaves out, and their neutral
+    double integrators; as :func:`igen_cli.control.rate_loop.loop_modes`)."""
+    A, Bu, Cd, Ch, dt = model.A, model.torque_in, model.torque_des, model.torque_hand, model.dt
+    nx, D = A.shape[0], int(delay_ticks)
+    N = nx + 3 + 3 * D
+    Acl = np.zeros((N, N))
+    Acl[:nx, :nx], Acl[:nx, nx:nx + 3] = A, Bu
+    Acl[nx:nx + 3, :nx] = ki * dt * Cd
+    Acl[nx:nx + 3, nx:nx + 3] = np.eye(3)
+    if D == 0:
+        Acl[nx:nx + 3, :nx] -= ki * dt * Ch
+    else:
+        o = nx + 3
+        Acl[o:o + 3, :nx] = Ch                                   # line[1] <- this tick's reading
+        for j in range(1, D):
+            Acl[o + 3 * j:o + 3 * j + 3, o + 3 * (j - 1):o + 3 * j] = np.eye(3)
+        Acl[nx:nx + 3, o + 3 * (D - 1):o + 3 * D] = -ki * dt * np.eye(3)
+    z = np.linalg.eigvals(Acl)
+    zc = np.linalg.eigvals(np.asarray(model.controller.A))
+    own = np.array([np.min(np.abs(zc - v)) <= tol for v in z])
+    growth = np.log(np.maximum(np.abs(z), 1e-300)) / dt
+    return (float(growth[~own].max(initial=-np.inf)), float(growth[own].max(initial=-np.inf)))
+
+
+def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,
+           points=2000) -> Design:
+    """``k_i`` placing the most responsive axis's crossover at ``crossover_hz`` (``|L| = 1`` there,
+    ``L = k_i dt / (z - 1) P``, :func:`open_loop`), each axis's margins by python-control
+    (``stability_margins`` of ``L``'s frequency response on ``points`` log-spaced frequencies up to
+    Nyquist: the polynomial method is unreliable on a loop of ~100 states), and the loop closed on
+    all three axes at once (:func:`closed_modes`: the MIMO check of the per-axis view; the
+    references' own modes, neutral in the model, may grow by ``neutral_decay_per_s``: the decay the
+    bench's nutation damper gives them, ``zeta 2 pi f_n``)."""
+    import control
+
+    dt = model.dt
+    f = float(crossover_hz)
+    if not (0.0 < f < 0.5 / dt):
+        raise IgenError(f"bench.torque_loop.crossover_hz: {f:g} Hz is outside (0, {0.5 / dt:g}) Hz "
+                        f"(the loop rate's Nyquist frequency)")
+    w = 2 * np.pi * np.unique(np.append(np.geomspace(1e-3, 0.499 / dt, points), f))
+    integ = dt / (np.exp(1j * w * dt) - 1.0)
+    resp = [open_loop(model, a, delay_ticks, w) for a in range(3)]
+    at = int(np.searchsorted(w, 2 * np.pi * f))
+    ki = min(1.0 / abs(integ[at] * r[at]) for r in resp if abs(r[at]) > 0.0)
+    gm, pm, wc = [], [], []
+    for r in resp:
+        g, ph, _, _, wgc = control.stability_margins(control.frd(ki * integ * r, w))[:5]
+        gm.append(float(20 * math.log10(g)) if np.isfinite(g) and g > 0 else math.inf)
+        pm.append(float(ph) if np.isfinite(ph) else math.inf)
+        wc.append(float(wgc) / (2 * np.pi) if np.isfinite(wgc) else math.nan)
+    growth, neutral = closed_modes(model, ki, delay_ticks)
+    return Design(f, float(ki), float(limit_Nm), int(delay_ticks), tuple(gm), tuple(pm), tuple(wc), growth, neutral,
+                  float(neutral_decay_per_s))
