@@ -16,6 +16,7 @@ import pytest
 
 from _devices import short_config, untuned_text
 from igen_cli.bench import session
+from igen_cli.bench.backends import bench_config
 from igen_cli.bench.controller import BenchController
 from igen_cli.bench.ctrlstep import CompiledStep
 from igen_cli.bench.interfaces import FtSample, ImuSample, MotorState
@@ -50,6 +51,18 @@ def _assert_same(out):
     assert (a.status, a.message, a.code, a.ticks, a.fault_t) == (b.status, b.message, b.code, b.ticks, b.fault_t)
     assert rp.summary["torque_saturated_ticks"] == rc.summary["torque_saturated_ticks"]
     np.testing.assert_array_equal(rp.summary["estimator"]["gyro_bias_rad_s"], rc.summary["estimator"]["gyro_bias_rad_s"])
+
+
+@pytest.mark.parametrize("name", ["dgg", "prototype", "flywheels"])
+def test_the_torque_loop_step_equals_the_python_update(tmp_path, monkeypatch, name):
+    """The F/T torque loop on (tare, delay line, integrator, the law's extra frame torque)."""
+    dev = load_device(name)
+    cfg = bench_config(dev, "sim")
+    cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": 2.0}
+    out = _both(tmp_path, monkeypatch, dev, SHORT, seed=5, config=cfg)
+    _assert_same(out)
+    col = out["compiled"][1].index("tau_loop_x")
+    assert np.any(out["compiled"][2][:, col] != 0.0)
 
 
 @pytest.mark.parametrize("name", ["dgg", "prototype", "flywheels"])

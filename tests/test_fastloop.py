@@ -7,6 +7,7 @@ the watchdog, and every injected fault kind fire at the same tick with the same 
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,6 +104,24 @@ def test_the_nutation_damper_agrees_tick_for_tick(tmp_path):
     _assert_same(out)
     for loop in ("python", "compiled"):
         assert out[loop][0].summary["bench"]["nutation"]["damping"] == "on"
+
+
+def test_the_torque_loop_agrees_tick_for_tick(tmp_path):
+    """The F/T torque loop's tare, delay line and integrator advance alike in both loops, on a plant
+    that is not the model (a frame 20 % heavier: the loop has something to correct)."""
+    dev = load_device("dgg")
+    cfg = bench_config(dev, "sim")
+    cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": 3.0}
+    heavy = tmp_path / "heavy.yaml"
+    heavy.write_text(Path(dev.path).read_text().replace("inertia_kg_m2: [1.882e-3, 1.882e-3, 1.882e-3]",
+                                                  "inertia_kg_m2: [2.26e-3, 2.26e-3, 2.26e-3]"))
+    out = _both(tmp_path, dev, SHORT.with_(inertia_ratio=1.5), seed=4, config=cfg, plant=load_device(str(heavy)))
+    _assert_same(out)
+    for loop in ("python", "compiled"):
+        s = out[loop][0].summary["bench"]["torque_loop"]
+        assert s["on"] and s["correction_rms_Nm"] > 0
+    assert out["python"][0].summary["bench"]["torque_loop"]["final_correction_Nm"] == \
+        out["compiled"][0].summary["bench"]["torque_loop"]["final_correction_Nm"]
 
 
 def test_a_limit_the_loop_runs_into_fires_at_the_same_tick(tmp_path):

@@ -95,6 +95,7 @@ class Design(NamedTuple):
     gain_margin_db: tuple
     phase_margin_deg: tuple
     crossover_found_hz: tuple
+    phase_crossover_hz: tuple
     growth_per_s: float
     neutral_growth_per_s: float
     neutral_decay_per_s: float
@@ -113,7 +114,8 @@ class Design(NamedTuple):
         return {"crossover_hz": self.crossover_hz, "ki_per_s": self.ki_per_s, "limit_Nm": self.limit_Nm,
                 "ft_delay_ticks": self.delay_ticks,
                 "gain_margin_db": list(self.gain_margin_db), "phase_margin_deg": list(self.phase_margin_deg),
-                "crossover_found_hz": list(self.crossover_found_hz), "growth_per_s": self.growth_per_s,
+                "crossover_found_hz": list(self.crossover_found_hz),
+                "phase_crossover_hz": list(self.phase_crossover_hz), "growth_per_s": self.growth_per_s,
                 "references_growth_per_s": self.neutral_growth_per_s,
                 "nutation_damper_decay_per_s": self.neutral_decay_per_s, "stable": self.stable, "meets_margins": self.meets,
                 "minimum_margins": {"gain_margin_db": MIN_GAIN_MARGIN_DB, "phase_margin_deg": MIN_PHASE_MARGIN_DEG}}
@@ -183,12 +185,14 @@ def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutra
     resp = [open_loop(model, a, delay_ticks, w) for a in range(3)]
     at = int(np.searchsorted(w, 2 * np.pi * f))
     ki = min(1.0 / abs(integ[at] * r[at]) for r in resp if abs(r[at]) > 0.0)
-    gm, pm, wc = [], [], []
+    gm, pm, wc, wp = [], [], [], []
     for r in resp:
-        g, ph, _, _, wgc = control.stability_margins(control.frd(ki * integ * r, w))[:5]
+        g, ph, _, wpc, wgc = control.stability_margins(control.frd(ki * integ * r, w))[:5]
         gm.append(float(20 * math.log10(g)) if np.isfinite(g) and g > 0 else math.inf)
         pm.append(float(ph) if np.isfinite(ph) else math.inf)
         wc.append(float(wgc) / (2 * np.pi) if np.isfinite(wgc) else math.nan)
+        wp.append(float(wpc) / (2 * np.pi) if np.isfinite(wpc) else math.nan)
     growth, neutral = closed_modes(model, ki, delay_ticks)
-    return Design(f, float(ki), float(limit_Nm), int(delay_ticks), tuple(gm), tuple(pm), tuple(wc), growth, neutral,
+    return Design(f, float(ki), float(limit_Nm), int(delay_ticks), tuple(gm), tuple(pm), tuple(wc), tuple(wp),
+                  growth, neutral,
                   float(neutral_decay_per_s))
