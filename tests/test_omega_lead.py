@@ -61,7 +61,7 @@ def test_the_bench_blocks_callees_allocate_nothing():
     """The compiled bench's block is compiled without NRT, and numba compiles a callee it has not
     cached for those types in the caller's mode: a callee that allocates then fails to compile, in a
     fresh process only (every point of a 600-s map errored so once). Compiled here without NRT,
-    fresh (no cache), the two loop kernels must type."""
+    fresh (no cache), the three loop kernels must type."""
     from numba import njit
 
     from igen_cli.bench.controller import _feedback
@@ -75,7 +75,12 @@ def test_the_bench_blocks_callees_allocate_nothing():
     adv = njit(_nrt=False, cache=False)(advance_reference_into.py_func)
     adv(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), np.zeros((5, n)), 0.0, 1e-3,
         np.zeros_like(r._buf), np.empty(2 * n + 4), np.empty(reference_work_size(n)), 6e-3,
-        nutation.params(dev.tree, 5.0, 12.0))          # the nutation damper on
+        nutation.params(dev.tree, 5.0, 12.0), np.array([1e-3, 0.0, 0.0]))   # the damper on, an extra frame torque
+    from igen_cli.control import torque_loop
+    step = njit(_nrt=False, cache=False)(torque_loop.torque_loop_step.py_func)
+    tl = torque_loop.fresh(10.0, 0.05, 3, 2.0, 1e-3)
+    step(tl, 2, True, np.zeros(3), np.ones(3), 1e-3)
+    assert tl[torque_loop.TL_U] > 0
     fb = njit(_nrt=False, cache=False)(_feedback.py_func)
     pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), 1e-3, np.full(n, np.inf))
     limits = np.array([np.zeros(n), np.full(n, np.inf), np.full(n, np.inf), np.full(n, np.inf), np.zeros(n)])

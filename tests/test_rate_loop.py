@@ -126,7 +126,10 @@ def _bench_in_band(tmp_path, lead_ms, rpm=2000.0, ratio=1.0, f_hz=1.0):
     """The simulated bench's in-band error against the true torque: DGG, an eq. 9 motion at
     ``f_hz`` (10 deg at 1 Hz, the same peak rate at other frequencies)."""
     dev = load_device("dgg")
-    cfg = {**bench_config(dev, "sim"), "omega_lead_ms": lead_ms}
+    cfg = bench_config(dev, "sim")
+    # the loop through the gyro alone: the F/T torque loop (igen_cli.control.torque_loop) would correct
+    # the very error this model predicts
+    cfg = {**cfg, "omega_lead_ms": lead_ms, "torque_loop": {**cfg["torque_loop"], "crossover_hz": None}}
     sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio, duration_s=4.0,
                           motion=AxisSine(axis=AXIS, amplitude_rad=np.radians(10.0 / f_hz), frequency_hz=f_hz))
     s = run_session(dev, sc, tmp_path / f"lead{lead_ms:g}-{f_hz:g}Hz", config=cfg, csv=False).summary

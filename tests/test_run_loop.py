@@ -335,6 +335,7 @@ def test_compiled_washout_is_washout_restoring(tmp_path, monkeypatch):
     # the oracle is eq. (8) plus the washout: the nutation damper (weak on this prototype at 300 rpm)
     # has its own textbook-RK4 test (tests/test_nutation.py)
     cfg["nutation_damping"] = dict(cfg["nutation_damping"], mode="off")
+    cfg["torque_loop"] = dict(cfg["torque_loop"], crossover_hz=None)      # and so has the F/T loop (test_torque_loop.py)
     sc = GENTLE.with_(wheel_speed_rpm=300.0)
     r = run_session(dev, sc, tmp_path / "o", config=cfg)
     assert r.loop.success, r.loop.message

@@ -81,7 +81,7 @@ def _model(name="dgg", rpm=500.0, ratio=1.5):
     return model, int(round(estimate_lag_s(c.filter, c.cfg) / c.dt)), decay
 
 
-@pytest.mark.parametrize("crossover", [3.0, 10.0])
+@pytest.mark.parametrize("crossover", [1.0, 3.0])
 def test_the_gain_margin_is_the_gain_at_which_the_closed_loop_goes_unstable(crossover):
     """A second route to python-control's margins: the gain margin (``stability_margins`` of each
     axis's frequency response) is the factor on ``k_i`` at which the loop closed on all three axes
@@ -94,10 +94,13 @@ def test_the_gain_margin_is_the_gain_at_which_the_closed_loop_goes_unstable(cros
     assert d.meets and d.growth_per_s < 0
 
     def growth(gain_db):
-        return torque_loop.closed_modes(model, d.ki_per_s * 10 ** (gain_db / 20), D)[0]
+        return torque_loop.closed_modes(model, d.ki_per_s * 10 ** (gain_db / 20), D, crossover)[0]
 
     critical_db = brentq(growth, 0.0, 40.0, xtol=1e-3)
-    assert critical_db == pytest.approx(min(d.gain_margin_db), abs=0.05)
+    # within 0.4 dB, and below: the per-axis view leaves out the axes' coupling, which costs the loop
+    # closed on all three 0.12 dB (1 Hz) and 0.27 dB (3 Hz) of its margin
+    assert critical_db == pytest.approx(min(d.gain_margin_db), abs=0.4)
+    assert critical_db <= min(d.gain_margin_db) + 0.02
     assert torque_loop.design(model, crossover, delay_ticks=D, neutral_decay_per_s=decay, points=8000).gain_margin_db == \
         pytest.approx(d.gain_margin_db, abs=0.02)                   # the grid is fine enough
 
@@ -132,7 +135,7 @@ def test_the_loop_corrects_a_plant_heavier_than_its_model(tmp_path):
     assert on["rendering"]["judges"]["true_torque"]["in_band_error"] < 0.03
     tl = on["bench"]["torque_loop"]
     assert tl["on"] and tl["meets_margins"] and 0.07 < tl["correction_rms_of_prescribed"] < 0.15
-    assert off["bench"]["torque_loop"] == {"on": False}
+    assert off["bench"]["torque_loop"] == {"on": False, "chosen_by": "off"}
 
 
 def test_a_loop_the_model_calls_marginal_rings_on_the_bench_at_its_phase_crossover(tmp_path, monkeypatch):

@@ -67,7 +67,7 @@ from ..control.rate_loop import choose_cutoff, closed_loop
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
-from ..control.torque_loop import torque_loop_step
+from ..control.torque_loop import TL_U, torque_loop_step
 from ..control.washout import Washout
 from ..config.units import rad_s_to_rpm
 from ..errors import IgenError, SingularityError
@@ -292,27 +292,37 @@ class BenchController:
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
         # the F/T torque loop (bench.torque_loop; off unless its crossover is set): k_i designed on the
         # same linearised loop, with this run's cut-off and lead; a design without margins is refused
-        self.torque_loop = None
+        self.torque_loop, self.torque_loop_note = None, "off"
         self._tl = torque_loop.fresh()
         tl_cfg = config["torque_loop"]
-        if tl_cfg["crossover_hz"] is not None and mode == "render":
+        if tl_cfg["crossover_hz"] == "auto" and config["ft"]["backend"] == "none":
+            self.torque_loop_note = "auto: off (no F/T sensor: bench.ft.backend is none)"
+        elif tl_cfg["crossover_hz"] is not None and mode == "render":
             model = closed_loop(device, inertia_a, config, self.wheel_target, self.pid.params, lead_s=self.omega_lead_s)
             # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
             # estimate's lag old: the reading as late, so that the error is the rendering's
             delay = int(round(estimate_lag_s(self.filter, config) / self.dt))
             nut = self.nutation
             decay = 2 * np.pi * nut.frequency_hz * nut.damping_ratio if nut.on else 0.0
-            design = torque_loop.design(model, tl_cfg["crossover_hz"], tl_cfg["limit_Nm"], delay, decay)
-            if not design.meets:
-                raise IgenError(
-                    f"bench.torque_loop.crossover_hz: {design.crossover_hz:g} Hz leaves the F/T torque loop "
-                    f"{min(design.phase_margin_deg):.1f} deg of phase margin and {min(design.gain_margin_db):.1f} dB "
-                    f"of gain margin (needs {torque_loop.MIN_PHASE_MARGIN_DEG:g} deg and "
-                    f"{torque_loop.MIN_GAIN_MARGIN_DB:g} dB; closed, its fastest mode grows at "
-                    f"{design.growth_per_s:+.3g}/s, the references' at {design.neutral_growth_per_s:+.3g}/s "
-                    f"against the nutation damper's {decay:.3g}/s): lower it")
+            weak = nut.frequency_hz if nut.on and nut.damping_ratio < 0.5 * nut.zeta else None
+            design, self.torque_loop_note = torque_loop.choose(model, tl_cfg["crossover_hz"], tl_cfg["limit_Nm"],
+                                                               delay, decay, weak)
+            if design is not None and not design.meets:
+                reason = (f"{design.crossover_hz:g} Hz leaves the F/T torque loop {min(design.phase_margin_deg):.1f} deg "
+                          f"of phase margin and {min(design.gain_margin_db):.1f} dB of gain margin (needs "
+                          f"{torque_loop.MIN_PHASE_MARGIN_DEG:g} deg and {torque_loop.MIN_GAIN_MARGIN_DB:g} dB; closed, "
+                          f"its fastest mode grows at {design.growth_per_s:+.3g}/s, the references' at "
+                          f"{design.neutral_growth_per_s:+.3g}/s against the nutation damper's {decay:.3g}/s): lower it")
+                doc = getattr(device, "doc", None)
+                raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("torque_loop") or {}
+                if doc is not None and "crossover_hz" in raw:
+                    raise doc.error(("bench", "torque_loop", "crossover_hz"), reason)
+                raise IgenError(f"bench.torque_loop.crossover_hz: {reason}")
             self.torque_loop = design
-            self._tl = torque_loop.fresh(design.ki_per_s, design.limit_Nm, design.delay_ticks)
+        if self.torque_loop is not None:
+            design = self.torque_loop
+            self._tl = torque_loop.fresh(design.ki_per_s, design.limit_Nm, design.delay_ticks, design.crossover_hz,
+                                         self.dt)
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin
@@ -327,6 +337,16 @@ class BenchController:
         self.columns, self.units = self._columns()
         self._warmup()
 
+    @property
+    def torque_correction(self):
+        """The F/T torque loop's correction ``u`` (N m, frame axes) the next tick's law asks for."""
+        return self._tl[TL_U:TL_U + 3]
+
+    @property
+    def ft_tare(self):
+        """The F/T reading at rest the torque loop subtracts (N m; the calibration's mean)."""
+        return self._tl[torque_loop.TL_TARE:torque_loop.TL_TARE + 3]
+
     def _warmup(self):
         """Load the compiled kernels now (numba loads each from its cache on its first call, tens of
         ms: not in the loop's first ticks); on scratch copies, the state is untouched."""
@@ -340,7 +360,7 @@ class BenchController:
         r = self.renderer
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
                           np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy(),
-                          self._tl[2:5].copy())   # the tick's signature
+                          self._tl[TL_U:TL_U + 3].copy())   # the tick's signature
         torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3), self.dt)
 
     # ---------------------------------------------------------------- log layout
@@ -412,7 +432,7 @@ class BenchController:
                 self._anchored = True
             r, law = self.renderer, self._law
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
-                              self.omega_lead_s, self._nut, self._tl[2:5])
+                              self.omega_lead_s, self._nut, self._tl[TL_U:TL_U + 3])
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des, dt)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:
@@ -431,7 +451,7 @@ class BenchController:
         tau_model = self.renderer.inverse_dynamics_one(pos, om, vel, dom, ddq)[:3]
         row = np.concatenate([(t, phase, self.seq), self.gyro, om, dom, pos, vel, state.current_A, self.q_ref,
                               self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,
-                              self.force_ft, (measure,), self._tl[2:5]])
+                              self.force_ft, (measure,), self._tl[TL_U:TL_U + 3]])
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
 
     def _raise_singular(self, measure):

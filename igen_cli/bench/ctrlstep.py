@@ -40,7 +40,7 @@ from numba import njit
 
 from ..control.estimator import svf_step
 from ..control.reference import advance_reference_into, reference_work_size
-from ..control.torque_loop import torque_loop_step
+from ..control.torque_loop import TL_U, torque_loop_step
 from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import MotorCommand
@@ -108,7 +108,7 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         torque_loop_step(tl, min(phase, 1), has_ft, tau_ft, zeros3, dt)     # the F/T's tare, its delay line
     else:
         advance_reference_into(r_ti, r_tf, ref, x1, x2, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
-                               tl[2:5])
+                               tl[TL_U:TL_U + 3])
         for k in range(n):
             ddq[k] = law[k]
         tau_ff = law[n:2 * n]
@@ -147,7 +147,7 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         row[c + 9 + a] = force_ft[a]
     row[c + 12] = measure
     for a in range(3):
-        row[c + 13 + a] = tl[2 + a]             # the torque loop's correction, for the next tick
+        row[c + 13 + a] = tl[TL_U + a]             # the torque loop's correction, for the next tick
     return OK, saturated, measure
 
 

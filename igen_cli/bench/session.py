@@ -391,11 +391,11 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "loop_rate_hz": cfg["loop_rate_hz"], "calibration_s": cfg["calibration_s"],
                   "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"],
                   "nutation": ctrl.nutation.note(),
-                  "torque_loop": ({"on": False} if ctrl.torque_loop is None else
-                                  {"on": True, **ctrl.torque_loop.describe(),
+                  "torque_loop": ({"on": False, "chosen_by": ctrl.torque_loop_note} if ctrl.torque_loop is None else
+                                  {"on": True, "chosen_by": ctrl.torque_loop_note, **ctrl.torque_loop.describe(),
                                    "correction_rms_Nm": _rms(corr), "correction_max_Nm": float(np.abs(corr).max(initial=0)),
                                    "correction_rms_of_prescribed": _rms(corr) / max(_rms(des), 1e-12),
-                                   "final_correction_Nm": ctrl._tl[2:5].tolist(), "ft_tare_Nm": ctrl._tl[5:8].tolist()})},
+                                   "final_correction_Nm": ctrl.torque_correction.tolist(), "ft_tare_Nm": ctrl.ft_tare.tolist()})},
         "estimator": {"filter": "2nd-order state-variable filter (Butterworth, zeta 0.707) with derivative",
                       "cutoff_hz": ctrl.filter.cutoff_hz,
                       "cutoff": ctrl.rate_filter_choice, "delay_ms": ctrl.filter.delay_s * 1e3,

@@ -15,7 +15,7 @@ from ..device import DEFAULT_DEVICE, load_device
 from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
 from .main import cli
-from .types import FiniteRange, OutDir
+from .types import OutDir
 from .options import pop_scenario_options, scenario_from_options, scenario_options
 
 EXPERIMENT_DEVICE = "prototype"
@@ -87,9 +87,10 @@ def _tolerance(ctx, param, value):
                    "compiled blocks when it can (the same ticks as the Python loop, faster), python forces "
                    "the Python loop, compiled refuses a run it cannot compile. The summary's timing.loop "
                    "says which ran.")
-@click.option("--torque-loop-hz", type=FiniteRange(0.0, 500.0, min_open=True), default=None, metavar="HZ",
-              help="Close the F/T torque loop at this crossover (bench.torque_loop.crossover_hz; refused "
-                   "without 45 deg / 6 dB margins on the linearised loop) [the device file's, else off].")
+@click.option("--torque-loop-hz", "torque_loop_hz", default=None, metavar="HZ|auto|off",
+              help="The F/T torque loop's crossover (bench.torque_loop.crossover_hz): a number > 0 (refused "
+                   "without 45 deg / 6 dB margins on the linearised loop), auto (the fastest of 3, 2, 1, "
+                   "0.5 Hz with them) or off [the device file's, else off].")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
 def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, loop,
                 torque_loop_hz, as_json, **kw):
@@ -141,10 +142,11 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
         runs = [(None, scenario, {})]
     cfg = bench_config(dev, bench)
     if torque_loop_hz is not None:
-        if cfg["ft"]["backend"] == "none":
+        setting = _torque_loop_setting(torque_loop_hz)
+        if isinstance(setting, float) and cfg["ft"]["backend"] == "none":
             raise click.BadParameter("the torque loop closes on the F/T sensors, and the device's bench.ft.backend "
                                      "is none", param_hint="--torque-loop-hz")
-        cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": torque_loop_hz}
+        cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": setting}
     for _, sc, _ in runs:            # the log's size, up front: rows = loop rate x bench time
         spin, _ = spinup_seconds(dev, rpm_to_rad_s(sc.wheel_speed_rpm), cfg["spinup_s"])
         limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + spin + sc.duration_s),
@@ -344,10 +346,24 @@ def _lead_line(est):
     return f"{lead}, {why}" if why else lead
 
 
+def _torque_loop_setting(text):
+    """``--torque-loop-hz``: a crossover in (0, 500] Hz, ``auto`` or ``off`` (None)."""
+    t = text.strip().lower()
+    if t in ("auto", "off"):
+        return None if t == "off" else "auto"
+    try:
+        f = float(t)
+    except ValueError:
+        f = math.nan
+    if not 0.0 < f <= 500.0:
+        raise click.BadParameter(f"{text!r} is not a crossover in (0, 500] Hz, auto or off", param_hint="--torque-loop-hz")
+    return f
+
+
 def _torque_loop_line(note):
     """The summary's ``bench.torque_loop`` in one line of the checks table."""
     if not note or not note.get("on"):
-        return "off"
+        return (note or {}).get("chosen_by", "off")
     return (f"crossover {note['crossover_hz']:g} Hz, k_i {note['ki_per_s']:.3g}/s, PM {min(note['phase_margin_deg']):.0f} "
             f"deg, GM {min(note['gain_margin_db']):.1f} dB, F/T {note['ft_delay_ticks']} ticks late; correction rms "
             f"{note['correction_rms_Nm'] * 1e3:.3g} mN m ({note['correction_rms_of_prescribed']:.1%} of eq. 7's), "

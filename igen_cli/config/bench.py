@@ -75,6 +75,25 @@ class _NutationDamping(Field):
                                 f"{type(value).__name__} {value!r}")
 
 
+class _TorqueLoopCrossover(Field):
+    """``bench.torque_loop.crossover_hz``: a crossover in Hz (> 0), ``auto`` (the highest of
+    :data:`igen_cli.control.torque_loop.CROSSOVER_CHOICES_HZ` whose design meets the margins, else
+    off) or ``off`` (YAML's ``off``/``false`` too). Validated into a float, ``"auto"`` or None (off)."""
+
+    kind = "number, auto or off"
+
+    def validate(self, value, path):
+        if value is None or value is False or value == "off":
+            return None
+        if value == "auto" or value is True:
+            return "auto"
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not (value > 0 and value < float("inf")):
+                raise SchemaError(path, f"must be a crossover > 0 Hz, auto or off; got {value!r}")
+            return float(value)
+        raise SchemaError(path, f"must be a crossover > 0 Hz, auto or off; got {type(value).__name__} {value!r}")
+
+
 VERDICT_SCHEMA = Mapping({
     "in_band_error_pct": Number(default=10.0, positive=True, maximum=1e4,
                                 doc="tolerated in-band relative rms error, percent"),
@@ -117,11 +136,11 @@ BENCH_SCHEMA = Mapping({
                             "corner lies in the rendering band), off, or {zeta: damping ratio, default 0.02, "
                             "corner_ratio: mode / high-pass corner, default 3} (auto with those)"),
     "torque_loop": Mapping({
-        "crossover_hz": Number(default=None, positive=True,
-                               doc="crossover of the F/T torque loop (igen_cli.control.torque_loop: the measured "
-                                   "user torque's error against eq. 7 integrated and asked of the law on top of it; "
-                                   "k_i designed on the linearised loop, refused without 45 deg / 6 dB margins); "
-                                   "unset: off"),
+        "crossover_hz": _TorqueLoopCrossover(
+            default="auto", doc="crossover of the F/T torque loop (igen_cli.control.torque_loop: the measured user "
+                               "torque's error against eq. 7 integrated and asked of the law on top of it; k_i "
+                               "designed on the linearised loop, refused without 45 deg / 6 dB margins): Hz, auto "
+                               "(the highest of 3, 2, 1, 0.5 Hz that meets them, else off) or off"),
         "limit_Nm": Number(default=0.05, positive=True, doc="largest correction per axis (the integrator's clamp)"),
     }, default={}, doc="F/T torque loop (igen_cli.control.torque_loop)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
@@ -189,7 +208,7 @@ def bench_config(device, bench_option: str | None = None) -> dict:
         if device.doc is not None:
             raise device.doc.error(("bench", "motors", "friction", unknown[0]), msg)
         raise IgenValueError(msg)
-    if cfg["torque_loop"]["crossover_hz"] is not None and cfg["ft"]["backend"] == "none":
+    if isinstance(cfg["torque_loop"]["crossover_hz"], float) and cfg["ft"]["backend"] == "none":
         msg = "the torque loop closes on the F/T sensors, and bench.ft.backend is none"
         if device.doc is not None:
             raise device.doc.error(("bench", "torque_loop", "crossover_hz"), msg)

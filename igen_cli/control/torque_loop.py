@@ -37,11 +37,24 @@ import numpy as np
 from numba import njit
 
 from ..errors import IgenError
+from .estimator import RateFilter, svf_step
 
 _JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
 MAX_DELAY_TICKS = 64
-TL_SIZE = 11 + 3 * MAX_DELAY_TICKS
+TL_KI, TL_LIMIT, TL_U, TL_TARE, TL_NTARE, TL_DELAY, TL_HEAD = 0, 1, 2, 5, 8, 9, 10
+TL_COEF, TL_X1, TL_X2, TL_E, TL_LINE = 11, 17, 20, 23, 26
+TL_SIZE = TL_LINE + 3 * MAX_DELAY_TICKS
+CROSSOVER_CHOICES_HZ = (3.0, 2.0, 1.0, 0.5)
+"""The crossovers ``auto`` tries, the fastest first."""
+LOW_PASS_RATIO = 4.0
+"""The error's low-pass corner over the crossover: above the crossover the integrator alone would
+pass what the F/T line's delay turns toward -180 deg (the encoders' 26-30 Hz vibration, the
+differentiated gyro noise in eq. 7's torque) with a sensitivity above one."""
+WEAK_MODE_RATIO = 3.0
+"""``auto`` keeps the crossover below the weakly damped nutation mode by this factor (the damper's
+own corner ratio): on the simulated bench the prototype at 1000 rpm (mode 2.54 Hz, damping ratio
+0.004) rendered 1.34 % in band at 1.5 I_t without the loop, 2.53 % with it at 3 Hz, 1.65 % at 1 Hz."""
 MIN_PHASE_MARGIN_DEG = 45.0
 MIN_GAIN_MARGIN_DB = 6.0
 DEFAULT_LIMIT_NM = 0.05
@@ -55,32 +68,59 @@ def torque_loop_step(tl, phase, has_ft, tau_ft, tau_des, dt):
     """One tick of the loop (module docstring) on ``tl`` in place, every tick of every phase: at
     calibration (``phase`` 0) a new F/T sample (``has_ft``) joins the mean ``tau_0``; the tared
     reading joins the delay line; while rendering (``phase`` 2) with ``k_i > 0`` the error of this
-    tick's ``tau_des`` against the reading of ``D`` ticks ago is integrated into ``u``, clipped at
-    ``+-limit`` per axis (the anti-windup). ``phase`` 1 (spin-up, or a trajectory run): the line only."""
+    tick's ``tau_des`` against the reading of ``D`` ticks ago is low-passed (the rate filter's
+    :func:`~igen_cli.control.estimator.svf_step` at :data:`LOW_PASS_RATIO` x the crossover) and
+    integrated into ``u``, clipped at ``+-limit`` per axis (the anti-windup). ``phase`` 1 (spin-up,
+    or a trajectory run): the line only."""
     if phase == 0 and has_ft:
-        tl[8] += 1.0
+        tl[TL_NTARE] += 1.0
         for a in range(3):
-            tl[5 + a] += (tau_ft[a] - tl[5 + a]) / tl[8]
+            tl[TL_TARE + a] += (tau_ft[a] - tl[TL_TARE + a]) / tl[TL_NTARE]
     size = MAX_DELAY_TICKS
-    head = int(tl[10])
-    old = (head - int(tl[9])) % size        # D ticks ago (D = 0: this tick's)
+    head = int(tl[TL_HEAD])
+    old = (head - int(tl[TL_DELAY])) % size     # D ticks ago (D = 0: this tick's)
     for a in range(3):
-        tl[11 + 3 * head + a] = tau_ft[a] - tl[5 + a]
-    tl[10] = (head + 1) % size
-    ki = tl[0]
+        tl[TL_LINE + 3 * head + a] = tau_ft[a] - tl[TL_TARE + a]
+    tl[TL_HEAD] = (head + 1) % size
+    ki = tl[TL_KI]
     if phase == 2 and ki > 0.0:
-        lim = tl[1]
+        e, x1, x2, c = tl[TL_E:TL_E + 3], tl[TL_X1:TL_X1 + 3], tl[TL_X2:TL_X2 + 3], tl[TL_COEF:TL_COEF + 6]
         for a in range(3):
-            u = tl[2 + a] + ki * dt * (tau_des[a] - tl[11 + 3 * old + a])
-            tl[2 + a] = min(max(u, -lim), lim)
+            e[a] = tau_des[a] - tl[TL_LINE + 3 * old + a]
+        svf_step(x1, x2, e, c[0], c[1], c[2], c[3], c[4], c[5])
+        lim = tl[TL_LIMIT]
+        for a in range(3):
+            u = tl[TL_U + a] + ki * dt * x1[a]
+            tl[TL_U + a] = min(max(u, -lim), lim)
 
 
-def fresh(ki_per_s=0.0, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0) -> np.ndarray:
+def low_pass(crossover_hz, dt) -> RateFilter:
+    """The error's low-pass for a loop crossing at ``crossover_hz``: the rate filter's state-variable
+    filter (its ``Omega`` output, unit gain at DC) at :data:`LOW_PASS_RATIO` x that, below Nyquist."""
+    return RateFilter(min(LOW_PASS_RATIO * crossover_hz, 0.45 / dt), dt)
+
+
+def fresh(ki_per_s=0.0, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, crossover_hz=None, dt=None) -> np.ndarray:
     """A loop's state array: gain, limit, no correction yet, no tare, the F/T reading compared
-    ``delay_ticks`` late (``< MAX_DELAY_TICKS``)."""
+    ``delay_ticks`` late (``< MAX_DELAY_TICKS``), the error's low-pass for ``crossover_hz``."""
     tl = np.zeros(TL_SIZE)
-    tl[0], tl[1], tl[9] = float(ki_per_s), float(limit_Nm), float(min(max(int(delay_ticks), 0), MAX_DELAY_TICKS - 1))
+    tl[TL_KI], tl[TL_LIMIT] = float(ki_per_s), float(limit_Nm)
+    tl[TL_DELAY] = float(min(max(int(delay_ticks), 0), MAX_DELAY_TICKS - 1))
+    if crossover_hz is not None:
+        f = low_pass(crossover_hz, dt)
+        tl[TL_COEF:TL_COEF + 6] = f._a + f._b
+    else:                                     # no low-pass: x1 = e
+        tl[TL_COEF:TL_COEF + 6] = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     return tl
+
+
+def _low_pass_response(crossover_hz, dt, w):
+    """The low-pass's frequency response at ``w`` as :func:`torque_loop_step` uses it (the state
+    after the tick's update): ``z C (z I - A)^-1 B``, ``C = [1, 0]``."""
+    a11, a12, a21, a22, b1, b2 = fresh(crossover_hz=crossover_hz, dt=dt)[TL_COEF:TL_COEF + 6]
+    z = np.exp(1j * w * dt)
+    det = (z - a11) * (z - a22) - a12 * a21
+    return z * ((z - a22) * b1 + a12 * b2) / det
 
 
 class Design(NamedTuple):
@@ -135,33 +175,77 @@ def open_loop(model, axis, delay_ticks=0, w=None):
     return -(r_des - np.exp(-1j * w * model.dt * delay_ticks) * r_hand)
 
 
-def closed_modes(model, ki, delay_ticks=0, tol=1e-3) -> tuple:
-    """The rate loop with the torque loop closed on all three axes (states ``[x, u, the F/T line's
-    D readings]``, ``u' = u + k_i dt (C_des x - line[D])``): ``(growth, neutral growth)`` (1/s) of
-    its fastest mode and of its fastest among the controller's own (within ``tol`` in ``z`` of an
-    eigenvalue of the controller alone: the references' nutation, undamped by eq. 8 and damped on
-    the bench by :mod:`igen_cli.control.nutation`, which the model leaves out, and their neutral
-    double integrators; as :func:`igen_cli.control.rate_loop.loop_modes`)."""
+def closed_modes(model, ki, delay_ticks=0, crossover_hz=None, tol=1e-3) -> tuple:
+    """The rate loop with the torque loop closed on all three axes (states ``[x, u, the F/T line's D
+    readings, the low-pass's (x1, x2) per axis]``: ``e = C_des x - line[D]``, ``s' = A_f s + B_f e``,
+    ``u' = u + k_i dt [1 0] s'``): ``(growth, neutral growth)`` (1/s) of its fastest mode and of its
+    fastest among the controller's own (within ``tol`` in ``z`` of an eigenvalue of the controller
+    alone: the references' nutation, undamped by eq. 8 and damped on the bench by
+    :mod:`igen_cli.control.nutation`, which the model leaves out, and their neutral double
+    integrators; as :func:`igen_cli.control.rate_loop.loop_modes`). ``crossover_hz`` None: no low-pass."""
     A, Bu, Cd, Ch, dt = model.A, model.torque_in, model.torque_des, model.torque_hand, model.dt
     nx, D = A.shape[0], int(delay_ticks)
-    N = nx + 3 + 3 * D
-    Acl = np.zeros((N, N))
-    Acl[:nx, :nx], Acl[:nx, nx:nx + 3] = A, Bu
-    Acl[nx:nx + 3, :nx] = ki * dt * Cd
-    Acl[nx:nx + 3, nx:nx + 3] = np.eye(3)
+    o_u, o_l = nx, nx + 3
+    o_f = o_l + 3 * D
+    N = o_f + 6
+    E = np.zeros((3, N))                      # the error e from the state
+    E[:, :nx] = Cd
     if D == 0:
-        Acl[nx:nx + 3, :nx] -= ki * dt * Ch
+        E[:, :nx] -= Ch
     else:
-        o = nx + 3
-        Acl[o:o + 3, :nx] = Ch                                   # line[1] <- this tick's reading
+        E[:, o_l + 3 * (D - 1):o_l + 3 * D] = -np.eye(3)
+    if crossover_hz is None:
+        Af, Bf = np.zeros((2, 2)), np.array([1.0, 0.0])      # x1' = e: the error itself
+    else:
+        a11, a12, a21, a22, b1, b2 = fresh(crossover_hz=crossover_hz, dt=dt)[TL_COEF:TL_COEF + 6]
+        Af, Bf = np.array([[a11, a12], [a21, a22]]), np.array([b1, b2])
+    Acl = np.zeros((N, N))
+    Acl[:nx, :nx], Acl[:nx, o_u:o_u + 3] = A, Bu
+    if D:
+        Acl[o_l:o_l + 3, :nx] = Ch                            # line[1] <- this tick's reading
         for j in range(1, D):
-            Acl[o + 3 * j:o + 3 * j + 3, o + 3 * (j - 1):o + 3 * j] = np.eye(3)
-        Acl[nx:nx + 3, o + 3 * (D - 1):o + 3 * D] = -ki * dt * np.eye(3)
+            Acl[o_l + 3 * j:o_l + 3 * j + 3, o_l + 3 * (j - 1):o_l + 3 * j] = np.eye(3)
+    for a in range(3):                                        # the low-pass, axis by axis
+        r1, r2 = o_f + a, o_f + 3 + a
+        Acl[r1, r1], Acl[r1, r2], Acl[r2, r1], Acl[r2, r2] = Af[0, 0], Af[0, 1], Af[1, 0], Af[1, 1]
+        Acl[r1] += Bf[0] * E[a]
+        Acl[r2] += Bf[1] * E[a]
+        Acl[o_u + a] = ki * dt * Acl[r1]                      # u' = u + k_i dt x1'
+        Acl[o_u + a, o_u + a] += 1.0
     z = np.linalg.eigvals(Acl)
     zc = np.linalg.eigvals(np.asarray(model.controller.A))
     own = np.array([np.min(np.abs(zc - v)) <= tol for v in z])
     growth = np.log(np.maximum(np.abs(z), 1e-300)) / dt
     return (float(growth[~own].max(initial=-np.inf)), float(growth[own].max(initial=-np.inf)))
+
+
+def choose(model, setting, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,
+           weak_mode_hz=None) -> tuple:
+    """``(design or None, how chosen)`` for ``bench.torque_loop.crossover_hz`` = ``setting``: a number
+    is designed as it is (the caller refuses it without margins); ``"auto"`` tries
+    :data:`CROSSOVER_CHOICES_HZ` fastest first and keeps the first that meets the margins, else none,
+    and none above ``weak_mode_hz / WEAK_MODE_RATIO``: the references' nutation mode where its damper is
+    weak (:mod:`igen_cli.control.nutation`: in the band), which the linearised model at rest does not
+    couple to the loop but the bench along the motion does."""
+    if setting != "auto":
+        return design(model, setting, limit_Nm, delay_ticks, neutral_decay_per_s), "set in bench.torque_loop"
+    choices = CROSSOVER_CHOICES_HZ
+    cap = ""
+    if weak_mode_hz:
+        top = weak_mode_hz / WEAK_MODE_RATIO
+        choices = tuple(f for f in CROSSOVER_CHOICES_HZ if f <= top)
+        cap = f" at most {top:.3g} Hz (a third of the weakly damped nutation mode's {weak_mode_hz:.3g} Hz)"
+        if not choices:
+            return None, f"auto: off; the crossover would have to stay below {top:.3g} Hz, a third of the " \
+                         f"weakly damped nutation mode's {weak_mode_hz:.3g} Hz"
+    tried = []
+    for f in choices:
+        d = design(model, f, limit_Nm, delay_ticks, neutral_decay_per_s)
+        if d.meets:
+            return d, "auto: the fastest of " + ", ".join(f"{c:g}" for c in CROSSOVER_CHOICES_HZ) + \
+                f" Hz{cap} that meets the margins" + (f" ({', '.join(tried)} did not)" if tried else "")
+        tried.append(f"{f:g} Hz: PM {min(d.phase_margin_deg):.0f} deg, GM {min(d.gain_margin_db):.1f} dB")
+    return None, "auto: none of " + "; ".join(tried) + " meets the margins: off"
 
 
 def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,
@@ -181,7 +265,7 @@ def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutra
         raise IgenError(f"bench.torque_loop.crossover_hz: {f:g} Hz is outside (0, {0.5 / dt:g}) Hz "
                         f"(the loop rate's Nyquist frequency)")
     w = 2 * np.pi * np.unique(np.append(np.geomspace(1e-3, 0.499 / dt, points), f))
-    integ = dt / (np.exp(1j * w * dt) - 1.0)
+    integ = dt / (np.exp(1j * w * dt) - 1.0) * _low_pass_response(f, dt, w)     # the integrator after the low-pass
     resp = [open_loop(model, a, delay_ticks, w) for a in range(3)]
     at = int(np.searchsorted(w, 2 * np.pi * f))
     ki = min(1.0 / abs(integ[at] * r[at]) for r in resp if abs(r[at]) > 0.0)
@@ -192,7 +276,7 @@ def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutra
         pm.append(float(ph) if np.isfinite(ph) else math.inf)
         wc.append(float(wgc) / (2 * np.pi) if np.isfinite(wgc) else math.nan)
         wp.append(float(wpc) / (2 * np.pi) if np.isfinite(wpc) else math.nan)
-    growth, neutral = closed_modes(model, ki, delay_ticks)
+    growth, neutral = closed_modes(model, ki, delay_ticks, f)
     return Design(f, float(ki), float(limit_Nm), int(delay_ticks), tuple(gm), tuple(pm), tuple(wc), tuple(wp),
                   growth, neutral,
                   float(neutral_decay_per_s))
