@@ -181,3 +181,14 @@ def test_igen_run_reports_the_loop(tmp_path):
                                    "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
     assert "F/T torque loop" in res.output and "crossover 3 Hz" in res.output
+
+
+def test_igen_tune_designs_the_loop_a_run_takes(tmp_path):
+    """igen tune reports the torque loop by the bench's own rule (control.torque_loop.for_run): the DGG's
+    at 3 Hz with its margins; the prototype at 500 rpm none, its nutation mode weakly damped at 1.27 Hz."""
+    res = CliRunner().invoke(cli, ["tune", "dgg", "--use-washout", "--out", str(tmp_path / "d.yaml")])
+    assert res.exit_code == 0, res.output
+    assert "F/T torque loop: crossover 3 Hz" in res.output
+    dev = load_device("prototype")
+    c = BenchController(dev, dev.reference_inertia, bench_config(dev, "sim"), wheel_speed_rad_s=500 * np.pi / 30)
+    assert c.torque_loop is None and "weakly damped nutation mode's 1.27 Hz" in c.torque_loop_note

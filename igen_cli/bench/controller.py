@@ -63,7 +63,7 @@ from ..control import joint_observer, nutation, torque_loop
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.rate_loop import choose_cutoff, closed_loop
+from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -290,35 +290,12 @@ class BenchController:
         config = {**config, "omega_filter_hz": cutoff}
         self.cfg = config
         self.filter = RateFilter(config["omega_filter_hz"], self.dt)
-        # the F/T torque loop (bench.torque_loop; off unless its crossover is set): k_i designed on the
-        # same linearised loop, with this run's cut-off and lead; a design without margins is refused
-        self.torque_loop, self.torque_loop_note = None, "off"
+        # the F/T torque loop (bench.torque_loop, default auto): designed on the same linearised loop,
+        # with this run's cut-off and lead (igen_cli.control.torque_loop.for_run)
+        self.torque_loop, self.torque_loop_note = (torque_loop.for_run(
+            device, inertia_a, config, self.wheel_target, self.pid.params, self.omega_lead_s, self.nutation)
+            if mode == "render" else (None, "off (not rendering)"))
         self._tl = torque_loop.fresh()
-        tl_cfg = config["torque_loop"]
-        if tl_cfg["crossover_hz"] == "auto" and config["ft"]["backend"] == "none":
-            self.torque_loop_note = "auto: off (no F/T sensor: bench.ft.backend is none)"
-        elif tl_cfg["crossover_hz"] is not None and mode == "render":
-            model = closed_loop(device, inertia_a, config, self.wheel_target, self.pid.params, lead_s=self.omega_lead_s)
-            # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
-            # estimate's lag old: the reading as late, so that the error is the rendering's
-            delay = int(round(estimate_lag_s(self.filter, config) / self.dt))
-            nut = self.nutation
-            decay = 2 * np.pi * nut.frequency_hz * nut.damping_ratio if nut.on else 0.0
-            weak = nut.frequency_hz if nut.on and nut.damping_ratio < 0.5 * nut.zeta else None
-            design, self.torque_loop_note = torque_loop.choose(model, tl_cfg["crossover_hz"], tl_cfg["limit_Nm"],
-                                                               delay, decay, weak)
-            if design is not None and not design.meets:
-                reason = (f"{design.crossover_hz:g} Hz leaves the F/T torque loop {min(design.phase_margin_deg):.1f} deg "
-                          f"of phase margin and {min(design.gain_margin_db):.1f} dB of gain margin (needs "
-                          f"{torque_loop.MIN_PHASE_MARGIN_DEG:g} deg and {torque_loop.MIN_GAIN_MARGIN_DB:g} dB; closed, "
-                          f"its fastest mode grows at {design.growth_per_s:+.3g}/s, the references' at "
-                          f"{design.neutral_growth_per_s:+.3g}/s against the nutation damper's {decay:.3g}/s): lower it")
-                doc = getattr(device, "doc", None)
-                raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("torque_loop") or {}
-                if doc is not None and "crossover_hz" in raw:
-                    raise doc.error(("bench", "torque_loop", "crossover_hz"), reason)
-                raise IgenError(f"bench.torque_loop.crossover_hz: {reason}")
-            self.torque_loop = design
         if self.torque_loop is not None:
             design = self.torque_loop
             self._tl = torque_loop.fresh(design.ki_per_s, design.limit_Nm, design.delay_ticks, design.crossover_hz,

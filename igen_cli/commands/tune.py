@@ -211,6 +211,13 @@ def _print(result, s):
                           f"({rf['lead']['lead']}); the loop through the gyro decays at "
                           f"{-rf['growth_per_s']:.3g}/s ({rf['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
                           f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
+            tl = rf.get("torque_loop") or {}
+            if tl.get("on"):
+                console.print(f"F/T torque loop{label}: crossover {tl['crossover_hz']:g} Hz, k_i {tl['ki_per_s']:.3g}/s, "
+                              f"PM {min(tl['phase_margin_deg']):.0f} deg, GM {min(tl['gain_margin_db']):.1f} dB "
+                              f"({tl['chosen_by']})", soft_wrap=True)
+            elif tl:
+                console.print(f"F/T torque loop{label}: {tl['chosen_by']}", soft_wrap=True)
     for rpm, r in (s.get("schedule") or {}).items():
         c = r.get("crossover_choice") or {}
         console.print(f"schedule: loops at {rpm} rpm: crossover at most {c.get('crossover_cap_hz', float('nan')):.3g} Hz, "

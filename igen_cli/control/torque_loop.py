@@ -219,6 +219,52 @@ def closed_modes(model, ki, delay_ticks=0, crossover_hz=None, tol=1e-3) -> tuple
     return (float(growth[~own].max(initial=-np.inf)), float(growth[own].max(initial=-np.inf)))
 
 
+def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, damper=None) -> tuple:
+    """``(design or None, how chosen)``: the torque loop a bench run of ``device`` rendering
+    ``inertia_a`` takes with ``config`` (its ``bench:`` section with the run's ``omega_filter_hz``),
+    motor speeds ``wheel_speeds_rad_s``, PID ``params`` (N m) and Omega lead ``lead_s``: designed on
+    the linearised loop (:func:`igen_cli.control.rate_loop.closed_loop`), the F/T compared the
+    estimate's lag late, the references' modes allowed the nutation damper's decay (``damper``:
+    the run's :class:`~igen_cli.control.nutation.NutationDamper`, else designed here). One rule for
+    the bench's controller and ``igen tune``. A crossover set in the file without the margins is an
+    error located there."""
+    from .estimator import estimate_lag_s
+    from .nutation import for_bench
+    from .rate_loop import closed_loop
+    from ..model.compiled.renderer import FastRenderer
+
+    setting = config["torque_loop"]["crossover_hz"]
+    if setting is None:
+        return None, "off"
+    if setting == "auto" and config["ft"]["backend"] == "none":
+        return None, "auto: off (no F/T sensor: bench.ft.backend is none)"
+    dt = 1.0 / float(config["loop_rate_hz"])
+    if damper is None:
+        damper = for_bench(FastRenderer(device.tree, inertia_a, threshold=None),
+                           float(np.max(np.abs(wheel_speeds_rad_s), initial=0.0)), config)
+    decay = 2 * np.pi * damper.frequency_hz * damper.damping_ratio if damper.on else 0.0
+    weak = damper.frequency_hz if damper.on and damper.damping_ratio < 0.5 * damper.zeta else None
+    if setting == "auto" and weak and not any(f <= weak / WEAK_MODE_RATIO for f in CROSSOVER_CHOICES_HZ):
+        return choose(None, setting, weak_mode_hz=weak)      # off, said why: no model needed
+    model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
+    # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
+    # estimate's lag old: the reading as late, so that the error is the rendering's
+    delay = int(round(estimate_lag_s(RateFilter(config["omega_filter_hz"], dt), config) / dt))
+    d, note = choose(model, setting, config["torque_loop"]["limit_Nm"], delay, decay, weak)
+    if d is not None and not d.meets:
+        reason = (f"{d.crossover_hz:g} Hz leaves the F/T torque loop {min(d.phase_margin_deg):.1f} deg of phase "
+                  f"margin and {min(d.gain_margin_db):.1f} dB of gain margin (needs {MIN_PHASE_MARGIN_DEG:g} deg "
+                  f"and {MIN_GAIN_MARGIN_DB:g} dB; closed, its fastest mode grows at {d.growth_per_s:+.3g}/s, the "
+                  f"references' at {d.neutral_growth_per_s:+.3g}/s against the nutation damper's {decay:.3g}/s): "
+                  f"lower it")
+        doc = getattr(device, "doc", None)
+        raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("torque_loop") or {}
+        if doc is not None and "crossover_hz" in raw:
+            raise doc.error(("bench", "torque_loop", "crossover_hz"), reason)
+        raise IgenError(f"bench.torque_loop.crossover_hz: {reason}")
+    return d, note
+
+
 def choose(model, setting, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,
            weak_mode_hz=None) -> tuple:
     """``(design or None, how chosen)`` for ``bench.torque_loop.crossover_hz`` = ``setting``: a number

@@ -177,8 +177,12 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     speeds = np.array([rpm_to_rad_s(scenario.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
     cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params)
     lead = choice.pop("lead_s")
+    # and the F/T torque loop such a run designs (the same rule: igen_cli.control.torque_loop.for_run)
+    from ..control.torque_loop import for_run
+    design, how = for_run(device, scenario.inertia(device), {**cfg, "omega_filter_hz": cut}, speeds, params, lead)
+    torque = {"on": design is not None, "chosen_by": how, **(design.describe() if design is not None else {})}
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
-            {"cutoff_hz": cut, "omega_lead_ms": lead * 1e3, **choice})
+            {"cutoff_hz": cut, "omega_lead_ms": lead * 1e3, **choice, "torque_loop": torque})
 
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
