@@ -79,7 +79,8 @@ def test_the_bench_blocks_callees_allocate_nothing():
     from igen_cli.control import torque_loop
     step = njit(_nrt=False, cache=False)(torque_loop.torque_loop_step.py_func)
     tl = torque_loop.fresh(10.0, 0.05, 3, 2.0, 1e-3)
-    step(tl, 2, True, np.zeros(3), np.ones(3), 1e-3)
+    step(tl, 0, True, np.zeros(3), np.zeros(3))
+    step(tl, 2, True, np.zeros(3), np.ones(3))
     assert tl[torque_loop.TL_U] > 0
     fb = njit(_nrt=False, cache=False)(_feedback.py_func)
     pid = Pid(np.ones(n), np.zeros(n), np.zeros(n), np.full(n, 1e-3), 1e-3, np.full(n, np.inf))

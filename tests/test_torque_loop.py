@@ -26,14 +26,18 @@ from igen_cli.model.fast import FastRenderer
 from igen_cli.sim.scenario import Scenario
 
 
-@pytest.mark.parametrize("name", ["dgg", "prototype", "flywheels"])
-def test_the_extra_frame_torque_is_what_eq5_gives_on_the_reference_model(name):
+@pytest.mark.parametrize("name, steered", [("dgg", False), ("prototype", False), ("prototype", True),
+                                            ("flywheels", False)])
+def test_the_extra_frame_torque_is_what_eq5_gives_on_the_reference_model(name, steered):
     """q_ddot + M12^+ u: the numpy reference's inverse dynamics (eq. 5, 6) of the corrected
-    accelerations give eq. (7)'s torque plus u on the frame and the kernel's motor torques."""
+    accelerations give eq. (7)'s torque plus u on the frame and the kernel's motor torques (with the
+    prototype's steering too: its null-space motion leaves the frame's torque alone)."""
+    from igen_cli.control.steering import Steering
+
     dev = load_device(name)
     tree, n = dev.tree, dev.tree.n_motors
     Ia = 1.5 * dev.reference_inertia
-    r = FastRenderer(tree, Ia, threshold=None)
+    r = FastRenderer(tree, Ia, threshold=None, **(Steering.designed(dev).renderer_args() if steered else {}))
     rng = np.random.default_rng(7)
     for _ in range(5):
         q, qd = rng.uniform(-0.6, 0.6, n), rng.normal(0, 3, n)
@@ -48,10 +52,10 @@ def test_the_extra_frame_torque_is_what_eq5_gives_on_the_reference_model(name):
 
 
 def test_the_tick_tares_delays_integrates_and_clamps():
-    tl = torque_loop.fresh(ki_per_s=10.0, limit_Nm=0.05, delay_ticks=2)
     dt = 1e-3
+    tl = torque_loop.fresh(ki_per_s=10.0, limit_Nm=0.05, delay_ticks=2, dt=dt)      # no low-pass: LP(e) = e
     for x in (0.1, 0.3):                                   # calibration: the tare is their mean
-        torque_loop.torque_loop_step(tl, 0, True, np.array([x, 0.0, 0.0]), np.zeros(3), dt)
+        torque_loop.torque_loop_step(tl, 0, True, np.array([x, 0.0, 0.0]), np.zeros(3))
     np.testing.assert_allclose(tl[5:8], [0.2, 0, 0])
     assert np.all(tl[2:5] == 0.0)
     # the line holds every tick's tared reading: the calibration's (tared as the mean stood then:
@@ -60,16 +64,22 @@ def test_the_tick_tares_delays_integrates_and_clamps():
     u = 0.0
     for k in range(5):
         x = 0.2 + 0.01 * k
-        torque_loop.torque_loop_step(tl, 2, True, np.array([x, 0.0, 0.0]), np.array([0.05, 0.0, 0.0]), dt)
+        torque_loop.torque_loop_step(tl, 2, True, np.array([x, 0.0, 0.0]), np.array([0.05, 0.0, 0.0]))
         line.append(x - 0.2)
         u += 10.0 * dt * (0.05 - line[-3])                 # the reading two ticks before this one
         assert tl[2] == pytest.approx(u, rel=1e-12)
     tl[2] = 0.049
-    torque_loop.torque_loop_step(tl, 2, True, np.zeros(3) + 0.2, np.array([10.0, -10.0, 0.0]), dt)
+    torque_loop.torque_loop_step(tl, 2, True, np.zeros(3) + 0.2, np.array([10.0, -10.0, 0.0]))
     assert tl[2] == 0.05 and tl[3] == -0.05                # clamped at the limit
     off = torque_loop.fresh()
-    torque_loop.torque_loop_step(off, 2, True, np.ones(3), np.ones(3), dt)
+    torque_loop.torque_loop_step(off, 0, True, np.ones(3), np.ones(3))
+    torque_loop.torque_loop_step(off, 2, True, np.ones(3), np.ones(3))
     assert np.all(off[2:5] == 0.0)                         # k_i = 0: off
+    untared = torque_loop.fresh(ki_per_s=10.0)
+    torque_loop.torque_loop_step(untared, 2, True, np.ones(3), np.zeros(3))
+    assert np.all(untared[2:5] == 0.0)                     # no F/T sample at rest: idle, never its offset
+    with pytest.raises(IgenError, match="does not fit"):
+        torque_loop.fresh(delay_ticks=torque_loop.MAX_DELAY_TICKS)
 
 
 def _model(name="dgg", rpm=500.0, ratio=1.5):
@@ -166,14 +176,27 @@ def test_a_design_without_margins_is_refused_with_its_figures():
         BenchController(dev, 1.5 * dev.reference_inertia, cfg, wheel_speed_rad_s=500 * np.pi / 30)
 
 
-def test_the_loop_needs_the_ft_sensor(tmp_path):
+def test_the_loop_needs_the_ft_sensor_and_says_where(tmp_path):
+    dev = load_device("dgg")
     p = tmp_path / "noft.yaml"
-    p.write_text(Path(load_device("dgg").path).read_text() + "\nbench:\n  ft: {backend: none}\n"
-                 "  torque_loop: {crossover_hz: 2}\n")
+    p.write_text(Path(dev.path).read_text() + "\nbench:\n  ft: {backend: none}\n  torque_loop: {crossover_hz: 2}\n")
+    noft = load_device(str(p))
     with pytest.raises(IgenError, match=r"noft.yaml:\d+:\d+: bench.torque_loop.crossover_hz: .*F/T"):
-        bench_config(load_device(str(p)))
-    res = CliRunner().invoke(cli, ["run", "dgg", "--torque-loop-hz", "0", "--duration", "1"])
-    assert res.exit_code == 2 and "--torque-loop-hz" in res.output
+        BenchController(noft, dev.reference_inertia, bench_config(noft), wheel_speed_rad_s=50.0)
+    cfg = bench_config(noft)
+    cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": "auto"}
+    c = BenchController(noft, dev.reference_inertia, cfg, wheel_speed_rad_s=50.0)
+    assert c.torque_loop is None and "no F/T" in c.torque_loop_note
+    hw = bench_config(dev)
+    hw["ft"] = {**hw["ft"], "backend": "netft"}
+    c = BenchController(dev, dev.reference_inertia, hw, wheel_speed_rad_s=50.0)
+    assert c.torque_loop is None and "real F/T" in c.torque_loop_note     # auto: never on an uncalibrated frame
+    run = CliRunner()
+    for bad in ("0", "500", "-1", "nan", "fast"):
+        res = run.invoke(cli, ["run", "dgg", "--torque-loop-hz", bad, "--duration", "1"])
+        assert res.exit_code == 2 and "--torque-loop-hz" in res.output and "(0, 500) Hz" in res.output, bad
+    res = run.invoke(cli, ["run", "dgg", "--torque-loop-hz", "60", "--duration", "1", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 1 and "--torque-loop-hz: 60 Hz leaves the F/T torque loop" in res.output
 
 
 def test_igen_run_reports_the_loop(tmp_path):

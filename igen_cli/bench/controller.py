@@ -338,7 +338,7 @@ class BenchController:
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
                           np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy(),
                           self._tl[TL_U:TL_U + 3].copy())   # the tick's signature
-        torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3), self.dt)
+        torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3))
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -402,7 +402,7 @@ class BenchController:
                                      np.ascontiguousarray(qddg, dtype=float), self.gimbals, self.wheel_target,
                                      self.ref, dt, ddq)
             tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
-            torque_loop_step(self._tl, min(phase, 1), ft is not None, self.tau_ft, tau_des, dt)   # tare, delay line
+            torque_loop_step(self._tl, min(phase, 1), ft is not None, self.tau_ft, tau_des)   # tare, delay line
         else:
             if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
                 self._wash[2] = np.where(self._wheel_anchor, self.q_ref, self._wash[2])
@@ -411,7 +411,7 @@ class BenchController:
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
                               self.omega_lead_s, self._nut, self._tl[TL_U:TL_U + 3])
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
-            torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des, dt)    # u for the next tick
+            torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:
                 self._raise_singular(measure)
         pos = np.ascontiguousarray(state.position_rad, dtype=float)

@@ -105,7 +105,7 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], x1[None, :], ref[1][None, :], x2[None, :],
                              ddq[None, :], r_buf, tau2[0:1])
         tau_ff = tau2[0, 3:]
-        torque_loop_step(tl, min(phase, 1), has_ft, tau_ft, zeros3, dt)     # the F/T's tare, its delay line
+        torque_loop_step(tl, min(phase, 1), has_ft, tau_ft, zeros3)     # the F/T's tare, its delay line
     else:
         advance_reference_into(r_ti, r_tf, ref, x1, x2, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
                                tl[TL_U:TL_U + 3])
@@ -114,7 +114,7 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         tau_ff = law[n:2 * n]
         tau_des = law[2 * n:2 * n + 3]
         measure = law[2 * n + 3]
-        torque_loop_step(tl, 2, has_ft, tau_ft, tau_des, dt)    # u for the next tick
+        torque_loop_step(tl, 2, has_ft, tau_ft, tau_des)    # u for the next tick
         if thr_on and not measure >= threshold:
             return SINGULAR, False, measure
     code, saturated = _feedback(ref, ddq, tau_ff, pos, vel, obs, obs_gain, limits, pid_params, pid_state, dt,

@@ -90,7 +90,7 @@ def _tolerance(ctx, param, value):
 @click.option("--torque-loop-hz", "torque_loop_hz", default=None, metavar="HZ|auto|off",
               help="The F/T torque loop's crossover (bench.torque_loop.crossover_hz): a number > 0 (refused "
                    "without 45 deg / 6 dB margins on the linearised loop), auto (the fastest of 3, 2, 1, "
-                   "0.5 Hz with them) or off [the device file's, else off].")
+                   "0.5 Hz with them; off on a real F/T) or off [the device file's, else auto].")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
 def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, loop,
                 torque_loop_hz, as_json, **kw):
@@ -142,11 +142,11 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
         runs = [(None, scenario, {})]
     cfg = bench_config(dev, bench)
     if torque_loop_hz is not None:
-        setting = _torque_loop_setting(torque_loop_hz)
+        setting = _torque_loop_setting(torque_loop_hz, 0.5 * cfg["loop_rate_hz"])
         if isinstance(setting, float) and cfg["ft"]["backend"] == "none":
             raise click.BadParameter("the torque loop closes on the F/T sensors, and the device's bench.ft.backend "
                                      "is none", param_hint="--torque-loop-hz")
-        cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": setting}
+        cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": setting, "set_by": "--torque-loop-hz"}
     for _, sc, _ in runs:            # the log's size, up front: rows = loop rate x bench time
         spin, _ = spinup_seconds(dev, rpm_to_rad_s(sc.wheel_speed_rpm), cfg["spinup_s"])
         limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + spin + sc.duration_s),
@@ -346,8 +346,8 @@ def _lead_line(est):
     return f"{lead}, {why}" if why else lead
 
 
-def _torque_loop_setting(text):
-    """``--torque-loop-hz``: a crossover in (0, 500] Hz, ``auto`` or ``off`` (None)."""
+def _torque_loop_setting(text, nyquist_hz):
+    """``--torque-loop-hz``: a crossover in (0, ``nyquist_hz``) Hz, ``auto`` or ``off`` (None)."""
     t = text.strip().lower()
     if t in ("auto", "off"):
         return None if t == "off" else "auto"
@@ -355,8 +355,9 @@ def _torque_loop_setting(text):
         f = float(t)
     except ValueError:
         f = math.nan
-    if not 0.0 < f <= 500.0:
-        raise click.BadParameter(f"{text!r} is not a crossover in (0, 500] Hz, auto or off", param_hint="--torque-loop-hz")
+    if not 0.0 < f < nyquist_hz:
+        raise click.BadParameter(f"{text!r} is not a crossover in (0, {nyquist_hz:g}) Hz (below the loop rate's "
+                                 f"Nyquist frequency), auto or off", param_hint="--torque-loop-hz")
     return f
 
 

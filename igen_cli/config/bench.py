@@ -139,8 +139,9 @@ BENCH_SCHEMA = Mapping({
         "crossover_hz": _TorqueLoopCrossover(
             default="auto", doc="crossover of the F/T torque loop (igen_cli.control.torque_loop: the measured user "
                                "torque's error against eq. 7 integrated and asked of the law on top of it; k_i "
-                               "designed on the linearised loop, refused without 45 deg / 6 dB margins): Hz, auto "
-                               "(the highest of 3, 2, 1, 0.5 Hz that meets them, else off) or off"),
+                               "designed on the linearised loop, refused without 45 deg / 6 dB margins): Hz (below "
+                               "Nyquist), auto (the highest of 3, 2, 1, 0.5 Hz that meets them and lies below a third "
+                               "of a weakly damped nutation mode; off without an F/T and on a real one) or off"),
         "limit_Nm": Number(default=0.05, positive=True, doc="largest correction per axis (the integrator's clamp)"),
     }, default={}, doc="F/T torque loop (igen_cli.control.torque_loop)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
@@ -207,11 +208,6 @@ def bench_config(device, bench_option: str | None = None) -> dict:
         msg = f"friction for {unknown}: not motors of this device ({', '.join(device.tree.motors)})"
         if device.doc is not None:
             raise device.doc.error(("bench", "motors", "friction", unknown[0]), msg)
-        raise IgenValueError(msg)
-    if isinstance(cfg["torque_loop"]["crossover_hz"], float) and cfg["ft"]["backend"] == "none":
-        msg = "the torque loop closes on the F/T sensors, and bench.ft.backend is none"
-        if device.doc is not None:
-            raise device.doc.error(("bench", "torque_loop", "crossover_hz"), msg)
         raise IgenValueError(msg)
     if bench_option == "sim":
         for part in ("imu", "motors", "ft"):

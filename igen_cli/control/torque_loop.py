@@ -6,10 +6,14 @@ difference, and the paper's two Mini40 on the handles measure it. The loop integ
 between eq. (7)'s torque and the measured one and asks the law for that much more torque on the
 frame (:func:`~igen_cli.model.compiled.kernels._add_frame_torque`: ``q_ddot += M12^+ u``):
 
-    u[k+1] = clip(u[k] + k_i dt (tau_des[k] - (tau_ft[k] - tau_0)), -limit, limit)
+    e[k] = tau_des[k] - (tau_ft[k - D] - tau_0)
+    u[k+1] = clip(u[k] + k_i T LP(e)[k], -limit, limit)
 
 ``tau_0`` is the F/T reading averaged over the calibration at rest (its offset, and the handles'
-static load, which eq. 7 does not have); ``u[k]`` enters the tick's four RK4 stages of eq. (8)
+static load, which eq. 7 does not have; without a sample there the loop stays idle); ``D`` ticks of
+the estimate's lag, since ``tau_des`` is eq. (7) at the *estimated* motion; ``LP`` the rate filter's
+state-variable low-pass at :data:`LOW_PASS_RATIO` x the crossover; ``T`` the loop's period.
+``u[k]`` enters the tick's four RK4 stages of eq. (8)
 (:func:`~igen_cli.control.reference.advance_reference`), the error of the tick updates it for the
 next. An integral loop, so the correction is for what the model gets wrong slowly: its gain falls
 as ``k_i / w`` above the crossover, where the estimate's lag and the sensors' noise would make a
@@ -19,13 +23,16 @@ faster loop feed back more error than it removes.
 ``u``, its transfer to the measured error taken from :func:`~igen_cli.control.rate_loop.closed_loop`
 (the rate loop through the gyro closed, the hand's spring-damper holding the frame) and the
 crossover placed at ``bench.torque_loop.crossover_hz``; the gain and phase margins per axis and the
-closed loop's eigenvalues are checked, and a design without the margins is refused. Off by default
-(``crossover_hz`` unset): on the simulated bench with an exact model the loop has nothing slow to
-correct (docs/explanation/estimation.md has the figures).
+closed loop's eigenvalues are checked, and a design without the margins is refused. ``auto`` (the
+default, :func:`choose`) takes the fastest of :data:`CROSSOVER_CHOICES_HZ` that meets them, below a
+third of a weakly damped nutation mode; it is off without an F/T and on a real one (whose frame the
+``bench:`` section does not calibrate into the frame's axes: a sign wrong there would be positive
+feedback; a crossover set in the file closes it). docs/explanation/estimation.md has the figures.
 
 State, one float array ``tl`` (:data:`TL_SIZE`; both bench loops advance it with
 :func:`torque_loop_step`, the one compiled definition): ``[k_i (1/s, 0 = off), limit (N m), u (3),
-tau_0 (3), tare samples, D, head, the tared readings' delay line (3 MAX_DELAY_TICKS)]``.
+tau_0 (3), tare samples, D, head, the low-pass's coefficients (6) and state (3 + 3), scratch (3),
+the period T, the tared readings' delay line (3 MAX_DELAY_TICKS)]``.
 """
 
 from __future__ import annotations
@@ -41,9 +48,10 @@ from .estimator import RateFilter, svf_step
 
 _JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
-MAX_DELAY_TICKS = 64
+MAX_DELAY_TICKS = 256
+"""The delay line's length: 7-8 ticks at 1 kHz, 140 at 20 kHz; a run whose lag is longer has no loop."""
 TL_KI, TL_LIMIT, TL_U, TL_TARE, TL_NTARE, TL_DELAY, TL_HEAD = 0, 1, 2, 5, 8, 9, 10
-TL_COEF, TL_X1, TL_X2, TL_E, TL_LINE = 11, 17, 20, 23, 26
+TL_COEF, TL_X1, TL_X2, TL_E, TL_PERIOD, TL_LINE = 11, 17, 20, 23, 26, 27
 TL_SIZE = TL_LINE + 3 * MAX_DELAY_TICKS
 CROSSOVER_CHOICES_HZ = (3.0, 2.0, 1.0, 0.5)
 """The crossovers ``auto`` tries, the fastest first."""
@@ -64,14 +72,15 @@ damper's decay (1/s)."""
 
 
 @njit(**_JIT_NO_NRT)
-def torque_loop_step(tl, phase, has_ft, tau_ft, tau_des, dt):
+def torque_loop_step(tl, phase, has_ft, tau_ft, tau_des):
     """One tick of the loop (module docstring) on ``tl`` in place, every tick of every phase: at
     calibration (``phase`` 0) a new F/T sample (``has_ft``) joins the mean ``tau_0``; the tared
-    reading joins the delay line; while rendering (``phase`` 2) with ``k_i > 0`` the error of this
-    tick's ``tau_des`` against the reading of ``D`` ticks ago is low-passed (the rate filter's
+    reading joins the delay line; while rendering (``phase`` 2) with ``k_i > 0`` and a tare the error
+    of this tick's ``tau_des`` against the reading of ``D`` ticks ago is low-passed (the rate filter's
     :func:`~igen_cli.control.estimator.svf_step` at :data:`LOW_PASS_RATIO` x the crossover) and
-    integrated into ``u``, clipped at ``+-limit`` per axis (the anti-windup). ``phase`` 1 (spin-up,
-    or a trajectory run): the line only."""
+    integrated into ``u`` over one period (after an overrun too: the line and the low-pass advance a
+    tick per call, as designed), clipped at ``+-limit`` per axis (the anti-windup). ``phase`` 1
+    (spin-up, or a trajectory run): the line only."""
     if phase == 0 and has_ft:
         tl[TL_NTARE] += 1.0
         for a in range(3):
@@ -83,14 +92,15 @@ def torque_loop_step(tl, phase, has_ft, tau_ft, tau_des, dt):
         tl[TL_LINE + 3 * head + a] = tau_ft[a] - tl[TL_TARE + a]
     tl[TL_HEAD] = (head + 1) % size
     ki = tl[TL_KI]
-    if phase == 2 and ki > 0.0:
+    if phase == 2 and ki > 0.0 and tl[TL_NTARE] > 0.0:
         e, x1, x2, c = tl[TL_E:TL_E + 3], tl[TL_X1:TL_X1 + 3], tl[TL_X2:TL_X2 + 3], tl[TL_COEF:TL_COEF + 6]
         for a in range(3):
             e[a] = tau_des[a] - tl[TL_LINE + 3 * old + a]
         svf_step(x1, x2, e, c[0], c[1], c[2], c[3], c[4], c[5])
         lim = tl[TL_LIMIT]
+        step = ki * tl[TL_PERIOD]
         for a in range(3):
-            u = tl[TL_U + a] + ki * dt * x1[a]
+            u = tl[TL_U + a] + step * x1[a]
             tl[TL_U + a] = min(max(u, -lim), lim)
 
 
@@ -100,12 +110,14 @@ def low_pass(crossover_hz, dt) -> RateFilter:
     return RateFilter(min(LOW_PASS_RATIO * crossover_hz, 0.45 / dt), dt)
 
 
-def fresh(ki_per_s=0.0, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, crossover_hz=None, dt=None) -> np.ndarray:
+def fresh(ki_per_s=0.0, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, crossover_hz=None, dt=1e-3) -> np.ndarray:
     """A loop's state array: gain, limit, no correction yet, no tare, the F/T reading compared
-    ``delay_ticks`` late (``< MAX_DELAY_TICKS``), the error's low-pass for ``crossover_hz``."""
+    ``delay_ticks`` late (``< MAX_DELAY_TICKS``), the error's low-pass for ``crossover_hz``, period ``dt``."""
+    if not 0 <= int(delay_ticks) < MAX_DELAY_TICKS:
+        raise IgenError(f"torque loop: a delay of {int(delay_ticks)} ticks does not fit its {MAX_DELAY_TICKS}-tick line")
     tl = np.zeros(TL_SIZE)
-    tl[TL_KI], tl[TL_LIMIT] = float(ki_per_s), float(limit_Nm)
-    tl[TL_DELAY] = float(min(max(int(delay_ticks), 0), MAX_DELAY_TICKS - 1))
+    tl[TL_KI], tl[TL_LIMIT], tl[TL_PERIOD] = float(ki_per_s), float(limit_Nm), float(dt)
+    tl[TL_DELAY] = float(int(delay_ticks))
     if crossover_hz is not None:
         f = low_pass(crossover_hz, dt)
         tl[TL_COEF:TL_COEF + 6] = f._a + f._b
@@ -234,11 +246,20 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
     from ..model.compiled.renderer import FastRenderer
 
     setting = config["torque_loop"]["crossover_hz"]
+    where = config["torque_loop"].get("set_by") or "bench.torque_loop.crossover_hz"
     if setting is None:
         return None, "off"
     if setting == "auto" and config["ft"]["backend"] == "none":
         return None, "auto: off (no F/T sensor: bench.ft.backend is none)"
+    if setting == "auto" and config["ft"]["backend"] != "sim":
+        return None, ("auto: off on a real F/T (the bench: section does not calibrate its frame into the "
+                      "frame's axes, where a wrong sign would be positive feedback): set a crossover to close it")
+    if config["ft"]["backend"] == "none":
+        raise _located(device, where, "the torque loop closes on the F/T sensors, and bench.ft.backend is none")
     dt = 1.0 / float(config["loop_rate_hz"])
+    if setting != "auto" and not setting < 0.5 / dt:
+        raise _located(device, where, f"{setting:g} Hz is not below the loop rate's Nyquist frequency, "
+                                      f"{0.5 / dt:g} Hz")
     if damper is None:
         damper = for_bench(FastRenderer(device.tree, inertia_a, threshold=None),
                            float(np.max(np.abs(wheel_speeds_rad_s), initial=0.0)), config)
@@ -250,6 +271,12 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
     # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
     # estimate's lag old: the reading as late, so that the error is the rendering's
     delay = int(round(estimate_lag_s(RateFilter(config["omega_filter_hz"], dt), config) / dt))
+    if delay >= MAX_DELAY_TICKS:
+        msg = (f"the F/T would have to be compared {delay} ticks late (the estimate's lag), longer than the "
+               f"loop's {MAX_DELAY_TICKS}-tick line")
+        if setting == "auto":
+            return None, "auto: off; " + msg
+        raise _located(device, where, msg)
     d, note = choose(model, setting, config["torque_loop"]["limit_Nm"], delay, decay, weak)
     if d is not None and not d.meets:
         reason = (f"{d.crossover_hz:g} Hz leaves the F/T torque loop {min(d.phase_margin_deg):.1f} deg of phase "
@@ -257,12 +284,22 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
                   f"and {MIN_GAIN_MARGIN_DB:g} dB; closed, its fastest mode grows at {d.growth_per_s:+.3g}/s, the "
                   f"references' at {d.neutral_growth_per_s:+.3g}/s against the nutation damper's {decay:.3g}/s): "
                   f"lower it")
-        doc = getattr(device, "doc", None)
-        raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("torque_loop") or {}
-        if doc is not None and "crossover_hz" in raw:
-            raise doc.error(("bench", "torque_loop", "crossover_hz"), reason)
-        raise IgenError(f"bench.torque_loop.crossover_hz: {reason}")
+        raise _located(device, where, reason)
     return d, note
+
+
+def _located(device, where, reason):
+    """The error of a crossover the user set: at its option (``where``, e.g. ``--torque-loop-hz``) or
+    at its key in the device file (file:line:col), else at the key."""
+    from ..errors import IgenValueError
+
+    if where.startswith("--"):
+        return IgenValueError(f"{where}: {reason}")
+    doc = getattr(device, "doc", None)
+    raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("torque_loop") or {}
+    if doc is not None and "crossover_hz" in raw:
+        return doc.error(("bench", "torque_loop", "crossover_hz"), reason)
+    return IgenError(f"{where}: {reason}")
 
 
 def choose(model, setting, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,

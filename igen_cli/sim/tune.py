@@ -54,6 +54,7 @@ from ..control.pid import DiscretePID, PIDGains, shaped_gains  # noqa: F401 (re-
 from ..control.plant import MotorPlant, plants
 from ..control.washout import BUTTERWORTH, Washout
 from ..control.washout_design import CutoffSelection, rendered_inertia, select_cutoffs
+from ..errors import IgenError
 from ..model import dynamics
 from .simulate import simulate
 
@@ -179,7 +180,10 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     lead = choice.pop("lead_s")
     # and the F/T torque loop such a run designs (the same rule: igen_cli.control.torque_loop.for_run)
     from ..control.torque_loop import for_run
-    design, how = for_run(device, scenario.inertia(device), {**cfg, "omega_filter_hz": cut}, speeds, params, lead)
+    try:
+        design, how = for_run(device, scenario.inertia(device), {**cfg, "omega_filter_hz": cut}, speeds, params, lead)
+    except IgenError as exc:          # a crossover the file sets that these loops leave without margins
+        design, how = None, f"NOT met with these loops: {exc}"
     torque = {"on": design is not None, "chosen_by": how, **(design.describe() if design is not None else {})}
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
             {"cutoff_hz": cut, "omega_lead_ms": lead * 1e3, **choice, "torque_loop": torque})
