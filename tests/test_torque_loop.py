@@ -208,10 +208,27 @@ def test_igen_run_reports_the_loop(tmp_path):
 
 def test_igen_tune_designs_the_loop_a_run_takes(tmp_path):
     """igen tune reports the torque loop by the bench's own rule (control.torque_loop.for_run): the DGG's
-    at 3 Hz with its margins; the prototype at 500 rpm none, its nutation mode weakly damped at 1.27 Hz."""
+    at 3 Hz with its margins; the prototype at 500 rpm none (its nutation mode at 1.27 Hz weakly damped: the
+    correction would walk the gimbals' orbit)."""
     res = CliRunner().invoke(cli, ["tune", "dgg", "--use-washout", "--out", str(tmp_path / "d.yaml")])
     assert res.exit_code == 0, res.output
     assert "F/T torque loop: crossover 3 Hz" in res.output
     dev = load_device("prototype")
     c = BenchController(dev, dev.reference_inertia, bench_config(dev, "sim"), wheel_speed_rad_s=500 * np.pi / 30)
-    assert c.torque_loop is None and "weakly damped nutation mode's 1.27 Hz" in c.torque_loop_note
+    assert c.torque_loop is None and "1.27 Hz is only weakly damped" in c.torque_loop_note
+
+
+@pytest.mark.parametrize("name, rpm, on, why", [
+    ("prototype", 0.0, False, "nothing to hold it"),       # no wheel momentum: the neutral orbit
+    ("prototype", 1000.0, False, "only weakly damped"),     # the damper capped inside the band
+    ("dgg", 0.0, False, "nothing to hold it"),
+    ("dgg", 1000.0, True, "meets the margins"),             # a damper at full strength holds the orbit
+    ("flywheels", 0.0, True, "meets the margins"),          # no gimbals, no orbit
+])
+def test_auto_stays_off_where_the_gimbals_orbit_has_nothing_to_hold_it(name, rpm, on, why):
+    """The 600-s map with the loop on everywhere: the prototype at 0 rpm reached gimbal 2's range
+    after 9-158 s, at 1000 rpm after 236-560 s, the DGG at 0 rpm its gimbal speed limit after
+    17-40 s; where auto keeps it (the DGG spinning, the flywheel concept) every point held."""
+    dev = load_device(name)
+    c = BenchController(dev, dev.reference_inertia, bench_config(dev, "sim"), wheel_speed_rad_s=rpm * np.pi / 30)
+    assert (c.torque_loop is not None) == on and why in c.torque_loop_note

@@ -24,10 +24,14 @@ faster loop feed back more error than it removes.
 (the rate loop through the gyro closed, the hand's spring-damper holding the frame) and the
 crossover placed at ``bench.torque_loop.crossover_hz``; the gain and phase margins per axis and the
 closed loop's eigenvalues are checked, and a design without the margins is refused. ``auto`` (the
-default, :func:`choose`) takes the fastest of :data:`CROSSOVER_CHOICES_HZ` that meets them, below a
-third of a weakly damped nutation mode; it is off without an F/T and on a real one (whose frame the
-``bench:`` section does not calibrate into the frame's axes: a sign wrong there would be positive
-feedback; a crossover set in the file closes it). docs/explanation/estimation.md has the figures.
+default, :func:`choose`) takes the fastest of :data:`CROSSOVER_CHOICES_HZ` that meets them. It is
+off where the gimbals' references have nothing to hold their orbit (:func:`orbit_held`): the
+correction moves the gimbals outside eq. (8)'s momentum relation, and without wheel momentum, or
+with only a weakly damped nutation mode, that walks the orbit out of range within minutes (the
+600-s stability map: the prototype at 0 rpm, gimbal 2 at its range after 9-158 s). It is off
+without an F/T and on a real one (whose frame the ``bench:`` section does not calibrate into the
+frame's axes: a sign wrong there would be positive feedback; a crossover set in the file closes
+it). docs/explanation/estimation.md has the figures.
 
 State, one float array ``tl`` (:data:`TL_SIZE`; both bench loops advance it with
 :func:`torque_loop_step`, the one compiled definition): ``[k_i (1/s, 0 = off), limit (N m), u (3),
@@ -59,10 +63,6 @@ LOW_PASS_RATIO = 4.0
 """The error's low-pass corner over the crossover: above the crossover the integrator alone would
 pass what the F/T line's delay turns toward -180 deg (the encoders' 26-30 Hz vibration, the
 differentiated gyro noise in eq. 7's torque) with a sensitivity above one."""
-WEAK_MODE_RATIO = 3.0
-"""``auto`` keeps the crossover below the weakly damped nutation mode by this factor (the damper's
-own corner ratio): on the simulated bench the prototype at 1000 rpm (mode 2.54 Hz, damping ratio
-0.004) rendered 1.34 % in band at 1.5 I_t without the loop, 2.53 % with it at 3 Hz, 1.65 % at 1 Hz."""
 MIN_PHASE_MARGIN_DEG = 45.0
 MIN_GAIN_MARGIN_DB = 6.0
 DEFAULT_LIMIT_NM = 0.05
@@ -264,9 +264,9 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
         damper = for_bench(FastRenderer(device.tree, inertia_a, threshold=None),
                            float(np.max(np.abs(wheel_speeds_rad_s), initial=0.0)), config)
     decay = 2 * np.pi * damper.frequency_hz * damper.damping_ratio if damper.on else 0.0
-    weak = damper.frequency_hz if damper.on and damper.damping_ratio < 0.5 * damper.zeta else None
-    if setting == "auto" and weak and not any(f <= weak / WEAK_MODE_RATIO for f in CROSSOVER_CHOICES_HZ):
-        return choose(None, setting, weak_mode_hz=weak)      # off, said why: no model needed
+    held, why = orbit_held(device, damper)
+    if setting == "auto" and not held:
+        return None, f"auto: off; {why}"
     model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
     # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
     # estimate's lag old: the reading as late, so that the error is the rendering's
@@ -277,7 +277,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
         if setting == "auto":
             return None, "auto: off; " + msg
         raise _located(device, where, msg)
-    d, note = choose(model, setting, config["torque_loop"]["limit_Nm"], delay, decay, weak)
+    d, note = choose(model, setting, config["torque_loop"]["limit_Nm"], delay, decay)
     if d is not None and not d.meets:
         reason = (f"{d.crossover_hz:g} Hz leaves the F/T torque loop {min(d.phase_margin_deg):.1f} deg of phase "
                   f"margin and {min(d.gain_margin_db):.1f} dB of gain margin (needs {MIN_PHASE_MARGIN_DEG:g} deg "
@@ -302,31 +302,39 @@ def _located(device, where, reason):
     return IgenError(f"{where}: {reason}")
 
 
-def choose(model, setting, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,
-           weak_mode_hz=None) -> tuple:
+def orbit_held(device, damper) -> tuple:
+    """``(held, why not)``: whether the gimbals' references have something that holds their orbit
+    against the loop's correction, which moves them outside eq. (8)'s momentum relation. A device
+    without gimbals (the flywheel concept) has no orbit; with gimbals it takes the wheels' momentum
+    and a nutation damper at full strength (:mod:`igen_cli.control.nutation`, not the weak one
+    capped inside the band). On the simulated bench over 600 s with the loop: the prototype at 0
+    rpm x0.5 and x1 reached gimbal 2's range after 9-158 s (without it: 208-267 s on two seeds, ok
+    on the third; ok), at 1000 rpm (weak damper) x0.5, x1, x1.5 after 236-560 s (ok without); the
+    DGG at 0 rpm x1 its gimbal speed limit after 17-40 s (ok); the DGG at 500-2000 rpm and the
+    flywheel concept held on every point and seed."""
+    tree = device.tree
+    if all(m in tree.wheels for m in tree.motors):
+        return True, ""
+    if not damper.on:
+        return False, f"the gimbals' orbit has nothing to hold it ({damper.reason}): the loop's correction would walk it"
+    if damper.damping_ratio < 0.5 * damper.zeta:
+        return False, (f"the nutation mode at {damper.frequency_hz:.3g} Hz is only weakly damped (ratio "
+                       f"{damper.damping_ratio:.2g}): the loop's correction would walk the gimbals' orbit")
+    return True, ""
+
+
+def choose(model, setting, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0) -> tuple:
     """``(design or None, how chosen)`` for ``bench.torque_loop.crossover_hz`` = ``setting``: a number
     is designed as it is (the caller refuses it without margins); ``"auto"`` tries
-    :data:`CROSSOVER_CHOICES_HZ` fastest first and keeps the first that meets the margins, else none,
-    and none above ``weak_mode_hz / WEAK_MODE_RATIO``: the references' nutation mode where its damper is
-    weak (:mod:`igen_cli.control.nutation`: in the band), which the linearised model at rest does not
-    couple to the loop but the bench along the motion does."""
+    :data:`CROSSOVER_CHOICES_HZ` fastest first and keeps the first that meets the margins, else none."""
     if setting != "auto":
         return design(model, setting, limit_Nm, delay_ticks, neutral_decay_per_s), "set in bench.torque_loop"
-    choices = CROSSOVER_CHOICES_HZ
-    cap = ""
-    if weak_mode_hz:
-        top = weak_mode_hz / WEAK_MODE_RATIO
-        choices = tuple(f for f in CROSSOVER_CHOICES_HZ if f <= top)
-        cap = f" at most {top:.3g} Hz (a third of the weakly damped nutation mode's {weak_mode_hz:.3g} Hz)"
-        if not choices:
-            return None, f"auto: off; the crossover would have to stay below {top:.3g} Hz, a third of the " \
-                         f"weakly damped nutation mode's {weak_mode_hz:.3g} Hz"
     tried = []
-    for f in choices:
+    for f in CROSSOVER_CHOICES_HZ:
         d = design(model, f, limit_Nm, delay_ticks, neutral_decay_per_s)
         if d.meets:
             return d, "auto: the fastest of " + ", ".join(f"{c:g}" for c in CROSSOVER_CHOICES_HZ) + \
-                f" Hz{cap} that meets the margins" + (f" ({', '.join(tried)} did not)" if tried else "")
+                " Hz that meets the margins" + (f" ({', '.join(tried)} did not)" if tried else "")
         tried.append(f"{f:g} Hz: PM {min(d.phase_margin_deg):.0f} deg, GM {min(d.gain_margin_db):.1f} dB")
     return None, "auto: none of " + "; ".join(tried) + " meets the margins: off"
 
