@@ -77,8 +77,9 @@ class _NutationDamping(Field):
 
 class _TorqueLoopCrossover(Field):
     """``bench.torque_loop.crossover_hz``: a crossover in Hz (> 0), ``auto`` (the highest of
-    :data:`igen_cli.control.torque_loop.CROSSOVER_CHOICES_HZ` whose design meets the margins, else
-    off) or ``off`` (YAML's ``off``/``false`` too). Validated into a float, ``"auto"`` or None (off)."""
+    :data:`igen_cli.control.torque_loop.CROSSOVER_CHOICES_HZ` whose design meets the margins, where
+    :func:`igen_cli.control.torque_loop.orbit_held`; else off) or ``off`` (YAML's ``off``/``false``
+    too). Validated into a float, ``"auto"`` or None (off)."""
 
     kind = "number, auto or off"
 
@@ -140,8 +141,9 @@ BENCH_SCHEMA = Mapping({
             default="auto", doc="crossover of the F/T torque loop (igen_cli.control.torque_loop: the measured user "
                                "torque's error against eq. 7 integrated and asked of the law on top of it; k_i "
                                "designed on the linearised loop, refused without 45 deg / 6 dB margins): Hz (below "
-                               "Nyquist), auto (the highest of 3, 2, 1, 0.5 Hz that meets them and lies below a third "
-                               "of a weakly damped nutation mode; off without an F/T and on a real one) or off"),
+                               "Nyquist), auto (the highest of 3, 2, 1, 0.5 Hz that meets them; off where the gimbals' "
+                               "orbit has nothing to hold it: no wheel momentum or a weak nutation damper; off without "
+                               "an F/T and on a real one) or off"),
         "limit_Nm": Number(default=0.05, positive=True, doc="largest correction per axis (the integrator's clamp)"),
     }, default={}, doc="F/T torque loop (igen_cli.control.torque_loop)"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
