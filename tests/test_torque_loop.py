@@ -115,6 +115,22 @@ def test_the_gain_margin_is_the_gain_at_which_the_closed_loop_goes_unstable(cros
         pytest.approx(d.gain_margin_db, abs=0.02)                   # the grid is fine enough
 
 
+def test_the_open_loop_response_is_python_controls():
+    """One solve a frequency for the three axes and both outputs (torque_loop.open_loop) against
+    python-control's frequency_response of each part, the F/T line as z^-D."""
+    import control
+
+    model, D, _ = _model()
+    w = 2 * np.pi * np.geomspace(0.01, 450.0, 40)
+    r = torque_loop.open_loop(model, D, w)
+    for axis in range(3):
+        B = model.torque_in[:, axis:axis + 1]
+        part = [np.squeeze(control.frequency_response(control.ss(model.A, B, C[axis:axis + 1], 0.0, model.dt), w).complex)
+                for C in (model.torque_des, model.torque_hand)]
+        ref = -(part[0] - np.exp(-1j * w * model.dt * D) * part[1])
+        np.testing.assert_allclose(r[axis], ref, rtol=1e-9)
+
+
 def _heavy(tmp_path):
     dev = load_device("dgg")
     p = tmp_path / "heavy.yaml"

@@ -173,18 +173,21 @@ class Design(NamedTuple):
                 "minimum_margins": {"gain_margin_db": MIN_GAIN_MARGIN_DB, "phase_margin_deg": MIN_PHASE_MARGIN_DEG}}
 
 
-def open_loop(model, axis, delay_ticks=0, w=None):
-    """The frequency response at ``w`` (rad/s) of ``P``, the transfer from the correction ``u`` on
-    ``axis`` to minus the error the loop integrates on that axis, ``-(tau_des - z^-D tau_hand)``,
-    the rate loop closed (``model``: a :class:`~igen_cli.control.rate_loop.LoopModel`), by
-    python-control's ``frequency_response`` of the two parts."""
-    import control
-
-    B = model.torque_in[:, axis:axis + 1]
-    des, hand = (control.ss(model.A, B, C[axis:axis + 1], np.zeros((1, 1)), model.dt)
-                 for C in (model.torque_des, model.torque_hand))
-    r_des, r_hand = (np.squeeze(control.frequency_response(sys, w).complex) for sys in (des, hand))
-    return -(r_des - np.exp(-1j * w * model.dt * delay_ticks) * r_hand)
+def open_loop(model, delay_ticks, w) -> np.ndarray:
+    """The frequency response at ``w`` (rad/s) of ``P``, per axis (rows), the transfer from the
+    correction ``u`` on that axis to minus the error the loop integrates on it, ``-(tau_des - z^-D
+    tau_hand)``, the rate loop closed (``model``: a :class:`~igen_cli.control.rate_loop.LoopModel`):
+    ``C (z I - A)^-1 B`` with one solve a frequency for the three inputs and both outputs
+    (python-control's ``frequency_response`` solves once per input and output, six times the work).
+    Checked against python-control's in ``tests/test_torque_loop.py``."""
+    A, B, Cd, Ch, dt = model.A, model.torque_in, model.torque_des, model.torque_hand, model.dt
+    out = np.empty((3, w.size), complex)
+    eye = np.eye(A.shape[0])
+    for i, z in enumerate(np.exp(1j * w * dt)):
+        X = np.linalg.solve(z * eye - A, B)
+        d, h = Cd @ X, Ch @ X
+        out[:, i] = -(np.diag(d) - z ** -delay_ticks * np.diag(h))
+    return out
 
 
 def closed_modes(model, ki, delay_ticks=0, crossover_hz=None, tol=1e-3) -> tuple:
@@ -340,7 +343,7 @@ def choose(model, setting, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_dec
 
 
 def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutral_decay_per_s=0.0,
-           points=2000) -> Design:
+           points=500) -> Design:
     """``k_i`` placing the most responsive axis's crossover at ``crossover_hz`` (``|L| = 1`` there,
     ``L = k_i dt / (z - 1) P``, :func:`open_loop`), each axis's margins by python-control
     (``stability_margins`` of ``L``'s frequency response on ``points`` log-spaced frequencies up to
@@ -357,7 +360,7 @@ def design(model, crossover_hz, limit_Nm=DEFAULT_LIMIT_NM, delay_ticks=0, neutra
                         f"(the loop rate's Nyquist frequency)")
     w = 2 * np.pi * np.unique(np.append(np.geomspace(1e-3, 0.499 / dt, points), f))
     integ = dt / (np.exp(1j * w * dt) - 1.0) * _low_pass_response(f, dt, w)     # the integrator after the low-pass
-    resp = [open_loop(model, a, delay_ticks, w) for a in range(3)]
+    resp = open_loop(model, delay_ticks, w)
     at = int(np.searchsorted(w, 2 * np.pi * f))
     ki = min(1.0 / abs(integ[at] * r[at]) for r in resp if abs(r[at]) > 0.0)
     gm, pm, wc, wp = [], [], [], []
