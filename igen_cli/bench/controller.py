@@ -295,11 +295,9 @@ class BenchController:
         self.torque_loop, self.torque_loop_note = (torque_loop.for_run(
             device, inertia_a, config, self.wheel_target, self.pid.params, self.omega_lead_s, self.nutation)
             if mode == "render" else (None, "off (not rendering)"))
-        self._tl = torque_loop.fresh()
-        if self.torque_loop is not None:
-            design = self.torque_loop
-            self._tl = torque_loop.fresh(design.ki_per_s, design.limit_Nm, design.delay_ticks, design.crossover_hz,
-                                         self.dt)
+        d = self.torque_loop
+        self._tl = (torque_loop.fresh() if d is None else
+                    torque_loop.fresh(d.ki_per_s, d.limit_Nm, d.delay_ticks, d.crossover_hz, self.dt))
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin

@@ -483,6 +483,17 @@ def _ldl3_solve(g00, g01, g02, g11, g12, g22, r0, r1, r2):
     return np.nan, np.nan, np.nan
 
 
+def _sr_lambda2(sr, measure, trace):
+    """``lambda^2`` of the singularity-robust inverse (``sr`` as :func:`_law`'s) at a state of this
+    ``measure`` (sigma_min / sigma_max of M12) and Gram trace: ``(damping (1 - measure / threshold))^2
+    trace`` below the threshold, else 0. One rule for the law and :func:`_add_frame_torque`."""
+    x = 1.0 - measure / sr[0]
+    if x > 0.0:
+        x = min(x, 1.0)
+        return sr[1] * sr[1] * trace * x * x
+    return 0.0
+
+
 def _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, row, Q_DDOT, TAU_M, TAU_DES, GRAM):
     """Eq. (7), (8) then (6) at state ``row`` from ``M`` and the velocity terms ``b[0]``, into that
     row of the outputs; ``GRAM[row]`` gets the upper triangle of ``M12 M12^T`` for :func:`_measure`.
@@ -510,15 +521,11 @@ def _law(M, b, Ia, sr, OMEGA, DOMEGA, QDOT, GRAD, row, Q_DDOT, TAU_M, TAU_DES, G
     g00, g01, g02, g11, g12, g22 = _gram(M, N)
     GRAM[row, 0], GRAM[row, 1], GRAM[row, 2] = g00, g01, g02
     GRAM[row, 3], GRAM[row, 4], GRAM[row, 5] = g11, g12, g22
-    m0 = sr[0]
-    if m0 > 0.0:
-        x = 1.0 - _measure(g00, g01, g02, g11, g12, g22) / m0
-        if x > 0.0:
-            x = min(x, 1.0)
-            lam2 = sr[1] * sr[1] * (g00 + g11 + g22) * x * x
-            g00 += lam2
-            g11 += lam2
-            g22 += lam2
+    if sr[0] > 0.0:
+        lam2 = _sr_lambda2(sr, _measure(g00, g01, g02, g11, g12, g22), g00 + g11 + g22)
+        g00 += lam2
+        g11 += lam2
+        g22 += lam2
     # y = (M12 M12^T + lambda^2 I)^-1 rhs by LDL^T (the eigensolve of _measure is only for the measure); NaN
     # once a direction is lost, where rendering.gram_inverse gives non-finite values too
     y0, y1, y2 = _ldl3_solve(g00, g01, g02, g11, g12, g22, rhs0, rhs1, rhs2)
@@ -760,13 +767,10 @@ def _add_frame_torque(ti, tf, buf, tau_x, out):
     g00, g01, g02, g11, g12, g22 = out[o], out[o + 1], out[o + 2], out[o + 3], out[o + 4], out[o + 5]
     sr = tf[20 * nb + 10:20 * nb + 14]
     if sr[0] > 0.0:
-        x = 1.0 - out[2 * n + 3] / sr[0]
-        if x > 0.0:
-            x = min(x, 1.0)
-            lam2 = sr[1] * sr[1] * (g00 + g11 + g22) * x * x
-            g00 += lam2
-            g11 += lam2
-            g22 += lam2
+        lam2 = _sr_lambda2(sr, out[2 * n + 3], g00 + g11 + g22)
+        g00 += lam2
+        g11 += lam2
+        g22 += lam2
     y0, y1, y2 = _ldl3_solve(g00, g01, g02, g11, g12, g22, tau_x[0], tau_x[1], tau_x[2])
     dq = out[2 * n + 10:3 * n + 10]
     for i in range(n):
@@ -921,6 +925,7 @@ _measure = njit(**_JIT)(_measure)
 _gram = njit(**_JIT)(_gram)
 _measure_of = njit(**_JIT)(_measure_of)
 _ldl3_solve = njit(**_JIT)(_ldl3_solve)
+_sr_lambda2 = njit(**_JIT)(_sr_lambda2)
 _law = njit(**_JIT)(_law)
 _sr = njit(**_JIT)(_sr)
 _unpack = njit(**_JIT)(_unpack)
