@@ -65,6 +65,18 @@ def test_the_torque_loop_step_equals_the_python_update(tmp_path, monkeypatch, na
     assert np.any(out["compiled"][2][:, col] != 0.0)
 
 
+@pytest.mark.parametrize("name, rpm", [("dgg", 0.0), ("prototype", 0.0), ("flywheels", 500.0)])
+@pytest.mark.parametrize("kind", ["model", "rate-filter"])
+def test_the_estimators_step_equals_the_python_update(tmp_path, monkeypatch, name, rpm, kind):
+    """The model observer (igen_cli.control.model_observer) on, and the rate filter alone."""
+    dev = load_device(name)
+    cfg = bench_config(dev, "sim")
+    cfg["estimator"] = {"kind": kind, "bandwidth_hz": 10.0, "low_pass_hz": 100.0}
+    out = _both(tmp_path, monkeypatch, dev, SHORT.with_(wheel_speed_rpm=rpm, inertia_ratio=0.5), seed=6, config=cfg)
+    _assert_same(out)
+    assert out["compiled"][0].summary["estimator"]["kind"] == kind
+
+
 @pytest.mark.parametrize("name", ["dgg", "prototype", "flywheels"])
 def test_render_mode_step_equals_the_python_update(tmp_path, monkeypatch, name):
     out = _both(tmp_path, monkeypatch, load_device(name), SHORT, seed=3)

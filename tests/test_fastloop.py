@@ -106,6 +106,25 @@ def test_the_nutation_damper_agrees_tick_for_tick(tmp_path):
         assert out[loop][0].summary["bench"]["nutation"]["damping"] == "on"
 
 
+@pytest.mark.parametrize("name, rpm", [("dgg", 0.0), ("prototype", 0.0), ("flywheels", 500.0)])
+def test_the_model_observer_agrees_tick_for_tick(tmp_path, name, rpm):
+    """The model observer's state (estimate, beta, the gyro's delay line) advances alike in both
+    loops, on a plant that is not the model (the frame's inertia 10 % off): the observer's beta
+    has something to absorb."""
+    dev = load_device(name)
+    cfg = bench_config(dev, "sim")
+    cfg["estimator"] = {"kind": "model", "bandwidth_hz": 10.0, "low_pass_hz": 100.0}
+    text = Path(dev.path).read_text()
+    heavy = tmp_path / "heavy.yaml"
+    heavy.write_text(text.replace("mass_kg: 0.498", "mass_kg: 0.55") if name == "prototype" else
+                     text.replace("inertia_kg_m2: [1.882e-3, 1.882e-3, 1.882e-3]", "inertia_kg_m2: [2.07e-3, 2.07e-3, 2.07e-3]"))
+    out = _both(tmp_path, dev, SHORT.with_(wheel_speed_rpm=rpm, inertia_ratio=0.5), seed=8, config=cfg,
+                plant=load_device(str(heavy)))
+    _assert_same(out)
+    for loop in ("python", "compiled"):
+        assert out[loop][0].summary["estimator"]["kind"] == "model"
+
+
 def test_the_torque_loop_agrees_tick_for_tick(tmp_path):
     """The F/T torque loop's tare, delay line and integrator advance alike in both loops, on a plant
     that is not the model (a frame 20 % heavier: the loop has something to correct)."""

@@ -50,6 +50,7 @@ def test_the_lead_halves_the_in_band_error_of_a_spinning_device(tmp_path):
     dev = load_device("flywheels")
     cfg = bench_config(dev, "sim")
     cfg["calibration_s"], cfg["spinup_s"] = 0.3, 0.3
+    cfg["estimator"] = {"kind": "rate-filter"}      # the lead is the rate filter's (the observer needs none)
     with_lead = _in_band(dev, cfg, tmp_path, "lead")
     cfg["omega_lead_ms"] = 0.0
     without = _in_band(dev, cfg, tmp_path, "none")
@@ -96,7 +97,7 @@ def test_the_estimate_is_the_benchs_true_rate_that_lag_late(tmp_path):
     is the true Omega delayed by estimate_lag_s (the best shift found by a search within 0.05 ms
     of it), and Omega_dot_hat the true derivative delayed alike, both to a few percent rms."""
     dev = load_device("dgg")
-    cfg = {**bench_config(dev, "sim"), "omega_filter_hz": 50.0}
+    cfg = {**bench_config(dev, "sim"), "omega_filter_hz": 50.0, "estimator": {"kind": "rate-filter"}}
     sc = Scenario().with_(wheel_speed_rpm=500.0, inertia_ratio=1.0, duration_s=3.0)
     r = run_session(dev, sc, tmp_path / "run", config=cfg, csv=False)
     from igen_cli.bench.log import read_log

@@ -60,6 +60,7 @@ def test_the_lead_slides_a_neutral_orbit_and_a_consistent_late_input_does_not():
 def _cfg(device):
     cfg = bench_config(device, "sim")
     cfg["calibration_s"], cfg["spinup_s"] = 0.1, 0.3
+    cfg["estimator"] = {"kind": "rate-filter"}      # the rate filter's lead (the model observer takes none)
     return cfg
 
 

@@ -129,7 +129,8 @@ def _bench_in_band(tmp_path, lead_ms, rpm=2000.0, ratio=1.0, f_hz=1.0):
     cfg = bench_config(dev, "sim")
     # the loop through the gyro alone: the F/T torque loop (igen_cli.control.torque_loop) would correct
     # the very error this model predicts
-    cfg = {**cfg, "omega_lead_ms": lead_ms, "torque_loop": {**cfg["torque_loop"], "crossover_hz": None}}
+    cfg = {**cfg, "omega_lead_ms": lead_ms, "torque_loop": {**cfg["torque_loop"], "crossover_hz": None},
+           "estimator": {"kind": "rate-filter"}}
     sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio, duration_s=4.0,
                           motion=AxisSine(axis=AXIS, amplitude_rad=np.radians(10.0 / f_hz), frequency_hz=f_hz))
     s = run_session(dev, sc, tmp_path / f"lead{lead_ms:g}-{f_hz:g}Hz", config=cfg, csv=False).summary
@@ -160,7 +161,7 @@ def test_the_hand_enters_as_the_exact_sampled_response():
     from igen_cli.control.rate_loop import hand_input
     dev, cfg, sc, ctrl = _loop(2000, ratio=1.0)
     model = closed_loop(dev, sc.inertia(dev), cfg, ctrl.wheel_target, ctrl.pid.params, cutoff_hz=50.0)
-    Ac, Bc, _ = model.hand
+    Ac, Bc, _ = model.hand[:3]
     npz, dt = Ac.shape[0], model.dt
     x, wts = np.polynomial.legendre.leggauss(16)
     r, wts = (x + 1) * dt / 2, wts * dt / 2

@@ -82,23 +82,30 @@ def test_the_tick_tares_delays_integrates_and_clamps():
         torque_loop.fresh(delay_ticks=torque_loop.MAX_DELAY_TICKS)
 
 
-def _model(name="dgg", rpm=500.0, ratio=1.5):
+def _model(name="dgg", rpm=500.0, ratio=1.5, kind="rate-filter"):
+    """The loop the torque loop is designed on, with the rate filter's estimate or the model
+    observer's (igen_cli.control.model_observer: current, the F/T compared without delay)."""
     dev = load_device(name)
     Ia = ratio * dev.reference_inertia
-    c = BenchController(dev, Ia, bench_config(dev, "sim"), wheel_speed_rad_s=rpm * np.pi / 30)
-    model = closed_loop(dev, Ia, c.cfg, c.wheel_target, c.pid.params, lead_s=c.omega_lead_s)
+    cfg = bench_config(dev, "sim")
+    cfg["estimator"] = {"kind": kind}
+    c = BenchController(dev, Ia, cfg, wheel_speed_rad_s=rpm * np.pi / 30)
+    mo = c._mo if c.model_observer_on else None
+    assert (mo is not None) == (kind == "model")
+    model = closed_loop(dev, Ia, c.cfg, c.wheel_target, c.pid.params, lead_s=c.omega_lead_s, mo=mo)
     decay = 2 * np.pi * c.nutation.frequency_hz * c.nutation.damping_ratio if c.nutation.on else 0.0
-    return model, int(round(estimate_lag_s(c.filter, c.cfg) / c.dt)), decay
+    return model, 0 if mo is not None else int(round(estimate_lag_s(c.filter, c.cfg) / c.dt)), decay
 
 
+@pytest.mark.parametrize("kind", ["rate-filter", "model"])
 @pytest.mark.parametrize("crossover", [1.0, 3.0])
-def test_the_gain_margin_is_the_gain_at_which_the_closed_loop_goes_unstable(crossover):
+def test_the_gain_margin_is_the_gain_at_which_the_closed_loop_goes_unstable(crossover, kind):
     """A second route to python-control's margins: the gain margin (``stability_margins`` of each
     axis's frequency response) is the factor on ``k_i`` at which the loop closed on all three axes
     (its eigenvalues, :func:`closed_modes`) first grows; the crossover lies where it was asked."""
     from scipy.optimize import brentq
 
-    model, D, decay = _model()
+    model, D, decay = _model(kind=kind)
     d = torque_loop.design(model, crossover, delay_ticks=D, neutral_decay_per_s=decay)
     assert max(d.crossover_found_hz) == pytest.approx(crossover, rel=0.01)
     assert d.meets and d.growth_per_s < 0
@@ -139,10 +146,11 @@ def _heavy(tmp_path):
     return load_device(str(p))
 
 
-def _run(tmp_path, name, crossover, duration=10.0, plant=None, seed=0):
+def _run(tmp_path, name, crossover, duration=10.0, plant=None, seed=0, kind="rate-filter"):
     dev = load_device("dgg")
     cfg = bench_config(dev, "sim")
     cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": crossover}
+    cfg["estimator"] = {"kind": kind}
     r = run_session(dev, Scenario().with_(duration_s=duration, inertia_ratio=1.5), tmp_path / name, seed=seed,
                     config=cfg, csv=False, plant=plant)
     return r

@@ -59,7 +59,7 @@ import numpy as np
 from numba import njit
 
 from .spinup import spinup_seconds
-from ..control import joint_observer, nutation, torque_loop
+from ..control import joint_observer, model_observer, nutation, torque_loop
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
@@ -67,7 +67,8 @@ from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
-from ..control.torque_loop import TL_U, torque_loop_step
+from ..control.model_observer import MO_ON, observer_step
+from ..control.torque_loop import TL_TARE, TL_U, torque_loop_step
 from ..control.washout import Washout
 from ..config.units import rad_s_to_rpm
 from ..errors import IgenError, SingularityError
@@ -286,6 +287,15 @@ class BenchController:
         # (a cut-off set in bench.omega_filter_hz is the one choice: its margin is reported the same way)
         cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params)
         self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
+        # the model observer (bench.estimator, igen_cli.control.model_observer): where it is on, its
+        # estimate is current, and the law takes no lead
+        self._mo, self.estimator_note, self.observer_design = model_observer.for_run(
+            device, inertia_a, {**config, "omega_filter_hz": cutoff}, self.wheel_target, self.pid.params,
+            self.omega_lead_s, mode)
+        self.model_observer_on = bool(self._mo[MO_ON])
+        if self.model_observer_on:
+            self.omega_lead_s, self.lead_design = 0.0, {"lead": "none: the model observer's estimate is current"}
+        self._om, self._dom = np.zeros(3), np.zeros(3)
         self.rate_filter_choice = choice
         config = {**config, "omega_filter_hz": cutoff}
         self.cfg = config
@@ -293,7 +303,8 @@ class BenchController:
         # the F/T torque loop (bench.torque_loop, default auto): designed on the same linearised loop,
         # with this run's cut-off and lead (igen_cli.control.torque_loop.for_run)
         self.torque_loop, self.torque_loop_note = (torque_loop.for_run(
-            device, inertia_a, config, self.wheel_target, self.pid.params, self.omega_lead_s, self.nutation)
+            device, inertia_a, config, self.wheel_target, self.pid.params, self.omega_lead_s, self.nutation,
+            self._mo if self.model_observer_on else None)
             if mode == "render" else (None, "off (not rendering)"))
         d = self.torque_loop
         self._tl = (torque_loop.fresh() if d is None else
@@ -337,6 +348,8 @@ class BenchController:
                           np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy(),
                           self._tl[TL_U:TL_U + 3].copy())   # the tick's signature
         torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3))
+        observer_step(self._mo.copy(), r._ti, r._tf, self.refl, np.zeros_like(r._buf), 1, np.zeros(3), z, z, z,
+                      np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -385,6 +398,14 @@ class BenchController:
             om, dom = self.filter.omega, self.filter.omega_dot
         else:
             om, dom = self.filter.update(self.gyro - self.bias)
+        pos = np.ascontiguousarray(state.position_rad, dtype=float)
+        vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
+        if self.model_observer_on:
+            r = self.renderer
+            observer_step(self._mo, r._ti, r._tf, self.refl, r._buf, phase, self.gyro - self.bias, pos, vel,
+                          np.ascontiguousarray(state.current_A, dtype=float), self.tau_ft,
+                          self._tl[TL_TARE:TL_TARE + 3], self._om, self._dom)
+            om, dom = self._om, self._dom
         measure = np.nan
         tau_des = np.zeros(3)
         integrating = not (phase < 2 or self.mode == "trajectory")   # the rendering law drives q_ref
@@ -412,8 +433,6 @@ class BenchController:
             torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:
                 self._raise_singular(measure)
-        pos = np.ascontiguousarray(state.position_rad, dtype=float)
-        vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
         out = np.empty((5, n))
         pid = self.pid
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self.observer, self.observer_gain,

@@ -40,7 +40,8 @@ from numba import njit
 
 from ..control.estimator import svf_step
 from ..control.reference import advance_reference_into, reference_work_size
-from ..control.torque_loop import TL_U, torque_loop_step
+from ..control.model_observer import MO_ON, observer_step
+from ..control.torque_loop import TL_TARE, TL_U, torque_loop_step
 from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import MotorCommand
@@ -55,7 +56,7 @@ OK, LIMIT, NONFINITE, SINGULAR = 0, 1, 2, 3
 def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, vel, cur,
                     gyro, bias, bsum, bias_n, tau_ft, force_ft, x1, x2, coef,
                     traj, qg, qdg, qddg, t_cal, t_spin, t_render, wheel, wheel_target, q_home, gimbals,
-                    r_ti, r_tf, r_buf, law, ref, wash, nut, tl, lead, thr_on, threshold,
+                    r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, lead, thr_on, threshold,
                     pid_params, pid_state, pid_first, limits, obs, obs_gain,
                     fb_out, tau2, work, seq, row):
     """One tick of :meth:`BenchController.update` (module docstring), in place on the state arrays.
@@ -67,13 +68,16 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     ``row`` gets the log row (:meth:`BenchController._columns`), ``fb_out[1]`` the torque to write.
     Returns ``(code, saturated, measure)``: code :data:`OK`, ``_feedback``'s :data:`LIMIT` /
     :data:`NONFINITE` (state as ``_feedback`` leaves it), or :data:`SINGULAR` (before the
-    feedback). ``work``: scratch of ``6 + n + reference_work_size(n)`` floats; ``nut``: the nutation
+    feedback). ``work``: scratch of ``12 + n + reference_work_size(n)`` floats; ``nut``: the nutation
     damper's parameters and state (:mod:`igen_cli.control.nutation`); ``tl``: the torque loop's
-    (:mod:`igen_cli.control.torque_loop`). Compiled without NRT: nothing allocated."""
+    (:mod:`igen_cli.control.torque_loop`); ``mo``: the model observer's
+    (:mod:`igen_cli.control.model_observer`; when on, its estimate replaces the rate filter's).
+    Compiled without NRT: nothing allocated."""
     n = ref.shape[1]
     ycorr, zeros3 = work[0:3], work[3:6]
-    ddq = work[6:6 + n]
-    ref_work = work[6 + n:]                     # advance_reference_into's reference_work_size(n)
+    om, dom = work[6:9], work[9:12]             # the estimate the tick uses: the filter's or the observer's
+    ddq = work[12:12 + n]
+    ref_work = work[12 + n:]                    # advance_reference_into's reference_work_size(n)
     for a in range(3):
         zeros3[a] = 0.0
     if has_imu:
@@ -95,6 +99,15 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         for a in range(3):
             ycorr[a] = gyro[a] - bias[a]
         svf_step(x1, x2, ycorr, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
+    if mo[MO_ON] != 0.0:                        # ModelObserver.update
+        for a in range(3):
+            ycorr[a] = gyro[a] - bias[a]
+        observer_step(mo, r_ti, r_tf, limits[0], r_buf, phase, ycorr, pos, vel, cur, tau_ft,
+                      tl[TL_TARE:TL_TARE + 3], om, dom)
+    else:
+        for a in range(3):
+            om[a] = x1[a]
+            dom[a] = x2[a]
     measure = np.nan
     tau_des = zeros3
     if phase < 2 or traj:
@@ -102,12 +115,12 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
             spinup_reference(t, t_cal, t_spin, phase, wheel, wheel_target, q_home, ref, dt, ddq)
         else:
             trajectory_reference(qg, qdg, qddg, gimbals, wheel_target, ref, dt, ddq)
-        _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], x1[None, :], ref[1][None, :], x2[None, :],
+        _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], om[None, :], ref[1][None, :], dom[None, :],
                              ddq[None, :], r_buf, tau2[0:1])
         tau_ff = tau2[0, 3:]
         torque_loop_step(tl, min(phase, 1), has_ft, tau_ft, zeros3)     # the F/T's tare, its delay line
     else:
-        advance_reference_into(r_ti, r_tf, ref, x1, x2, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
+        advance_reference_into(r_ti, r_tf, ref, om, dom, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
                                tl[TL_U:TL_U + 3])
         for k in range(n):
             ddq[k] = law[k]
@@ -121,14 +134,14 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
                                 pid_first, fb_out)
     if code:
         return code, False, measure
-    _packed_inverse_rows(r_ti, r_tf, pos[None, :], x1[None, :], vel[None, :], x2[None, :], ddq[None, :], r_buf,
+    _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
                          tau2[1:2])
     row[0], row[1], row[2] = t, phase, seq
     c = 3
     for a in range(3):
         row[c + a] = gyro[a]
-        row[c + 3 + a] = x1[a]
-        row[c + 6 + a] = x2[a]
+        row[c + 3 + a] = om[a]
+        row[c + 6 + a] = dom[a]
     c += 9
     for k in range(n):
         row[c + k] = pos[k]
@@ -171,7 +184,7 @@ class CompiledStep:
         self.row = self.buffer[:len(c.columns)]
         self._fb = np.zeros((5, n))
         self._tau2 = np.zeros((2, n + 3))
-        self._work = np.zeros(6 + n + reference_work_size(n))
+        self._work = np.zeros(12 + n + reference_work_size(n))
         self._none3 = np.zeros(3)
         self._coef = np.array(c.filter._a + c.filter._b, dtype=float)
         m = max(1, c.gimbals.size)
@@ -189,7 +202,7 @@ class CompiledStep:
         controller_step(0.0, c.dt, 2, True, z3, True, z3, z3, zn, zn, zn, z3.copy(), z3.copy(), z3.copy(), 1,
                         z3.copy(), z3.copy(), z3.copy(), z3.copy(), self._coef, False, *self._traj,
                         1.0, 1.0, 2.0, c.wheel, zn, zn, c.gimbals, r._ti, r._tf, r._buf.copy(),
-                        np.zeros_like(c._law), np.zeros((2, n)), c._wash.copy(), c._nut.copy(), c._tl.copy(),
+                        np.zeros_like(c._law), np.zeros((2, n)), c._wash.copy(), c._nut.copy(), c._tl.copy(), c._mo.copy(),
                         c.omega_lead_s, False, 0.0,
                         c.pid.params, c.pid.state.copy(), True, c._limits.copy(), c.observer.copy(),
                         c.observer_gain, np.zeros((5, n)), np.zeros((2, n + 3)), np.zeros_like(self._work), 0,
@@ -231,7 +244,7 @@ class CompiledStep:
             t, dt, phase, imu is not None, s_gyro, ft is not None, s_tau, s_force, pos, vel, cur,
             c.gyro, c.bias, bias._sum, bias._n, c.tau_ft, c.force_ft, f.x1, f.x2, self._coef,
             traj, qg, qdg, qddg, c.t_cal, c.t_spin, c.t_render, c.wheel, c.wheel_target, c.q_home, c.gimbals,
-            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c.omega_lead_s, self._thr_on, self._thr,
+            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c._mo, c.omega_lead_s, self._thr_on, self._thr,
             pid.params, pid.state, not pid.started, c._limits, c.observer, c.observer_gain,
             self._fb, self._tau2, self._work, c.seq, self.buffer)
         if phase == 0 and imu is not None:

@@ -329,6 +329,7 @@ def _print_summary(s, out_dir):
                                                f"{tm['jitter_max_us']:.0f}"),
                ("compute p50 / p99 (us)", f"{tm['compute_p50_us']:.0f} / {tm['compute_p99_us']:.0f}"),
                ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
+               ("estimator", s["estimator"].get("chosen_by", "rate filter")),
                ("Omega filter cut-off (Hz) / delay (ms)", f"{s['estimator']['cutoff_hz']:g} / {s['estimator']['delay_ms']:.3g}"),
                ("Omega lead (ms)", _lead_line(s["estimator"])), ("washout", s["washout"]),
                ("nutation damper", _nutation_line(s["bench"].get("nutation"))),

@@ -211,6 +211,9 @@ def _print(result, s):
                           f"({rf['lead']['lead']}); the loop through the gyro decays at "
                           f"{-rf['growth_per_s']:.3g}/s ({rf['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
                           f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
+            est = rf.get("estimator") or {}
+            if est:
+                console.print(f"estimator{label}: {est['chosen_by']}", soft_wrap=True)
             tl = rf.get("torque_loop") or {}
             if tl.get("on"):
                 console.print(f"F/T torque loop{label}: crossover {tl['crossover_hz']:g} Hz, k_i {tl['ki_per_s']:.3g}/s, "

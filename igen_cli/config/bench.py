@@ -146,6 +146,18 @@ BENCH_SCHEMA = Mapping({
                                "an F/T and on a real one) or off"),
         "limit_Nm": Number(default=0.05, positive=True, doc="largest correction per axis (the integrator's clamp)"),
     }, default={}, doc="F/T torque loop (igen_cli.control.torque_loop)"),
+    "estimator": Mapping({
+        "kind": String(default="auto", choices=("auto", "model", "rate-filter"),
+                       doc="Omega and Omega_dot from: model (the device's forward dynamics driven by the F/T and the "
+                           "drives' currents, the gyro correcting it; igen_cli.control.model_observer), rate-filter "
+                           "(the differentiated gyro alone), or auto (model on the simulated F/T; the rate filter "
+                           "without an F/T and on a real one, whose frame the bench: section does not calibrate)"),
+        "bandwidth_hz": Number(default=None, positive=True, maximum=100.0,
+                               doc="the model observer's bandwidth, below which the gyro corrects the model "
+                                   "(default: designed, the best of 20, 10, 5, 2 Hz on the linearised loop)"),
+        "low_pass_hz": Number(default=None, positive=True, maximum=10000.0,
+                              doc="its Omega_dot's low-pass (default: designed, none or 200 Hz)"),
+    }, default={}, doc="the Omega / Omega_dot estimator"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,
     "imu": Mapping({

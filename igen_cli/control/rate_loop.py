@@ -49,7 +49,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import joint_observer
+from . import joint_observer, model_observer
 from .estimator import RateFilter, estimate_lag_s, omega_lead_s
 from .estimator import cutoff_hz as default_cutoff
 from .gyro_dlpf import dlpf_setting
@@ -144,16 +144,28 @@ def _plant(device, refl, q0, qd0, dt, dlpf_tau, hand_inertia, omega0, tau_a0, ta
     return Ad, np.asarray(sysd.B), (A, B[:, n:], Ad), C_hand
 
 
-def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths):
+def _observer_size(mo):
+    """The model observer's states in the linearised tick: ``Omega_hat, Omega_dot_hat, beta``, the
+    ``D`` past ``Omega_hat`` its gyro is compared with, the drives' torques of the last tick."""
+    return 0 if mo is None else 9 + 3 * int(mo[model_observer.MO_DELAY])
+
+
+def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain, refl, filt, lead, dt, paths,
+                     mo=None):
     """The bench's controller tick as a function of ``[state, inputs] -> [state', torque, tau_des]``
     (state: filter ``x1, x2``, references ``q_ref, q_dot_ref``, PID ``i, d, e_prev``, observer ``q, v,
-    a``; inputs: gyro, encoders, drive speeds, the torque loop's correction ``u``)."""
+    a``, then the model observer's (``mo`` its state array, None: the rate filter's estimate;
+    :func:`_observer_size`) and the torques; inputs: gyro, encoders, drive speeds, with ``mo`` the
+    F/T's reading, the torque loop's correction ``u``)."""
     tree = device.tree
     n = tree.n_motors
     r = FastRenderer(tree, inertia_a, threshold=None)
     wash = np.zeros((5, n))
     a, b = filt._a, filt._b
     use_om, use_dom, use_lead = (p in paths for p in PATHS)
+    no = _observer_size(mo)
+    D = 0 if mo is None else int(mo[model_observer.MO_DELAY])
+    kt = None if mo is None else mo[model_observer.MO_FWD + 2 * (3 + n):model_observer.MO_FWD + 2 * (3 + n) + n]
 
     def tick(x):
         x1, x2 = x[0:3].copy(), x[3:6].copy()
@@ -162,11 +174,30 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
         obs = joint_observer.state(observed, inv_inertia)
         obs[0:3] = x[6 + 5 * n:6 + 8 * n].reshape(3, n)
         o = 6 + 8 * n
+        xo, tau_prev = x[o:o + no], x[o + no:o + no + (n if no else 0)]
+        o += no + (n if no else 0)
         gyro, pos, vel = x[o:o + 3], x[o + 3:o + 3 + n], x[o + 3 + n:o + 3 + 2 * n]
-        u = x[o + 3 + 2 * n:o + 6 + 2 * n].copy()
+        o += 3 + 2 * n
+        tau_ft = x[o:o + 3] if no else None
+        o += 3 if no else 0
+        u = x[o:o + 3].copy()
         # the estimator, as RateFilter.update (svf_step on the same coefficients)
         x1n = a[0] * x1 + a[1] * x2 + b[0] * gyro
         x2n = a[2] * x1 + a[3] * x2 + b[1] * gyro
+        if no:      # the model observer, as the bench's tick (observer_step), its line holding the D past
+            m = mo.copy()
+            M = model_observer
+            m[M.MO_HEAD] = 0.0
+            m[M.MO_OM:M.MO_OM + 3], m[M.MO_DOM:M.MO_DOM + 3], m[M.MO_BETA:M.MO_BETA + 3] = xo[0:3], xo[3:6], xo[6:9]
+            for j in range(1, D + 1):
+                i = (-j) % M.MAX_DELAY_TICKS
+                m[M.MO_LINE + 3 * i:M.MO_LINE + 3 * i + 3] = xo[9 + 3 * (j - 1):12 + 3 * (j - 1)]
+            x1n, x2n = np.empty(3), np.empty(3)
+            M.observer_step(m, r._ti, r._tf, refl, np.zeros_like(r._buf), 2, gyro.copy(), pos.copy(), vel.copy(),
+                            tau_prev / kt, tau_ft.copy(), np.zeros(3), x1n, x2n)
+            hist = [xo[0:3]] + [xo[9 + 3 * (j - 1):12 + 3 * (j - 1)] for j in range(1, D)]
+            xo_new = np.concatenate([m[M.MO_OM:M.MO_OM + 3], m[M.MO_DOM:M.MO_DOM + 3], m[M.MO_BETA:M.MO_BETA + 3],
+                                     *hist])
         om = x1n if use_om else np.zeros(3)
         dom = x2n if use_dom else np.zeros(3)
         # the lead enters as Omega + lead Omega_dot: cut separately from the other Omega_dot terms
@@ -181,13 +212,17 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
         pid_step(ref[0] - seen, params, pid, dt, False, tau)
         tau = tau + ff
         joint_observer.predict_input(obs, ddq, ff, tau)
+        if no:
+            x1n, x2n = (a[0] * x1 + a[1] * x2 + b[0] * gyro, a[2] * x1 + a[3] * x2 + b[1] * gyro)  # the filter runs on
+            return np.concatenate([x1n, x2n, ref[0], ref[1], pid.ravel(), obs[0:3].ravel(), xo_new, tau, tau,
+                                   law[2 * n:2 * n + 3]])
         return np.concatenate([x1n, x2n, ref[0], ref[1], pid.ravel(), obs[0:3].ravel(), tau, law[2 * n:2 * n + 3]])
 
     return tick
 
 
 def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, cutoff_hz=None,
-                lead_s=None, paths=PATHS, observed=None, motion=None) -> LoopModel:
+                lead_s=None, paths=PATHS, observed=None, motion=None, mo=None) -> LoopModel:
     """The linearised loop (module docstring) of ``device`` rendering ``inertia_a`` with the
     bench's ``config`` (``loop_rate_hz``, ``sensing_delay_ms``, ``imu.dlpf_hz``, the encoder
     observer, ``omega_filter_hz`` unless ``cutoff_hz`` is given, the lead unless ``lead_s`` is),
@@ -196,7 +231,12 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
 
     ``motion``: ``(q_dot, Omega, Omega_dot)`` of a point of the motion (frozen time: the loop's
     tens of Hz against the hand's 0.4 Hz), with ``q0`` its angles and ``wheel_speeds_rad_s``
-    ignored; default rest, the wheels at speed."""
+    ignored; default rest, the wheels at speed.
+
+    ``mo``: the model observer's state array (:func:`igen_cli.control.model_observer.fresh`): its
+    estimate replaces the rate filter's in the law, and the F/T's reading (the hand's torque,
+    sampled at the tick) joins the measurements, so that the hand's motion reaches the controller
+    directly too (``LoopModel.hand``'s sampled part)."""
     import control
 
     tree = device.tree
@@ -264,16 +304,25 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     A[ip:ip + n] = Cq                                   # prev_pos <- q
     A[iv:iv + n] = Cv                                   # vel <- this tick's
     Cm = np.vstack([Cg, Cq, Cv])
+    Dw = np.zeros((Cm.shape[0], 6))                     # the measurements' direct part of the hand's input
+    if mo is not None:                                  # the F/T: the hand's torque at the tick
+        Cft = np.zeros((3, nx))
+        Cft[:, :npz] = C_hand[0:3, :npz]
+        Cm = np.vstack([Cm, Cft])
+        Dw = np.vstack([Dw, C_hand[0:3, npz + n:]])
     plant = control.ss(A, B, Cm, np.zeros((Cm.shape[0], n)), dt)
     # the controller, linearised around rest (wheels at speed, observer on them)
     tick = _controller_tick(device, inertia_a, np.asarray(params, float), observed, inv_inertia, obs_gain, refl,
-                            filt, lead, dt, paths)
+                            filt, lead, dt, paths, mo)
     # a consistent nominal: the references and the observer one tick behind, so that after the
     # tick's step both are at the encoders' q0 (PID error zero; else the wheel's PID sits at its
     # clamp, w dt = 0.21 rad off at 2000 rpm, and its Jacobian is the clamp's)
     back = q0 - qd0 * dt
-    xc0 = np.concatenate([omega0, domega0, back, qd0, np.zeros(3 * n), back, qd0, ddq0])
-    u0 = np.concatenate([omega0, q0, qd0, np.zeros(3)])       # measurements, then the torque loop's u
+    tau0 = tau_m0 + refl * ddq0
+    xo0 = ([] if mo is None else [omega0, domega0, np.zeros(3)]
+           + [omega0] * int(mo[model_observer.MO_DELAY]) + [tau0])
+    xc0 = np.concatenate([omega0, domega0, back, qd0, np.zeros(3 * n), back, qd0, ddq0, *xo0])
+    u0 = np.concatenate([omega0, q0, qd0, *([] if mo is None else [tau_a0]), np.zeros(3)])   # measurements, u
     ncx = xc0.size
     J = _jacobian(tick, np.concatenate([xc0, u0]), np.full(ncx + u0.size, 1e-6))
     nm = u0.size - 3
@@ -287,12 +336,13 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     sel = np.eye(npz, nx + ncx)                          # the plant's own state
     tau_rows = np.hstack([Dc @ Cm, Cc])                 # tau from the closed loop's state
     Ccl = np.vstack([C_hand[:, :npz] @ sel + C_hand[:, npz:npz + n] @ tau_rows, sel[3:6]])
-    Dcl = np.vstack([C_hand[:, npz + n:], np.zeros((3, 6))])
+    Dcl = np.vstack([C_hand[:, npz + n:] + C_hand[:, npz:npz + n] @ Dc @ Dw, np.zeros((3, 6))])
+    sampled = np.vstack([B @ Dc @ Dw, Bc @ Dw])         # the hand's input through the sampled F/T
     # the torque loop's correction u enters the tick (the references, the torque); its error
     # tau_des - tau_hand is read from the tick's tau_des rows and the hand's torque
     torque_in = np.vstack([B @ Du, Bu])
     torque_des = np.hstack([Jd[:, ncx:ncx + nm] @ Cm, Jd[:, :ncx]])
-    return LoopModel(plant, ctrl, Acl, dt, hand, Ccl, Dcl, torque_in, torque_des, Ccl[0:3])
+    return LoopModel(plant, ctrl, Acl, dt, hand + (sampled,), Ccl, Dcl, torque_in, torque_des, Ccl[0:3])
 
 
 def hand_input(model: LoopModel, f_hz) -> np.ndarray:
@@ -302,11 +352,13 @@ def hand_input(model: LoopModel, f_hz) -> np.ndarray:
     discretisation). The hand is not a held signal: sampled as one (its input times the hold's
     ``(1 - z^-1) / s dt``), the stiff hand's ``K (theta_p - theta)`` reads the hold's lag as a torque,
     9 % of it at 0.2 Hz."""
-    Ac, Bc, Ad = model.hand
+    Ac, Bc, Ad = model.hand[:3]
     npz, m = Bc.shape
     s = 2j * np.pi * float(f_hz)
     G = np.zeros((model.A.shape[0], m), complex)
     G[:npz] = (np.exp(s * model.dt) * np.eye(npz) - Ad) @ np.linalg.solve(s * np.eye(npz) - Ac, Bc)
+    if len(model.hand) > 3:        # the sampled F/T's reading of the hand's torque (the model observer)
+        G += model.hand[3]
     return G
 
 

@@ -234,13 +234,15 @@ def closed_modes(model, ki, delay_ticks=0, crossover_hz=None, tol=1e-3) -> tuple
     return (float(growth[~own].max(initial=-np.inf)), float(growth[own].max(initial=-np.inf)))
 
 
-def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, damper=None) -> tuple:
+def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, damper=None, mo=None) -> tuple:
     """``(design or None, how chosen)``: the torque loop a bench run of ``device`` rendering
     ``inertia_a`` takes with ``config`` (its ``bench:`` section with the run's ``omega_filter_hz``),
     motor speeds ``wheel_speeds_rad_s``, PID ``params`` (N m) and Omega lead ``lead_s``: designed on
     the linearised loop (:func:`igen_cli.control.rate_loop.closed_loop`), the F/T compared the
     estimate's lag late, the references' modes allowed the nutation damper's decay (``damper``:
-    the run's :class:`~igen_cli.control.nutation.NutationDamper`, else designed here). One rule for
+    the run's :class:`~igen_cli.control.nutation.NutationDamper`, else designed here), the estimate the
+    model observer's where ``mo`` (its state array) is given: current, the F/T compared without
+    delay (:mod:`igen_cli.control.model_observer`). One rule for
     the bench's controller and ``igen tune``. A crossover set in the file without the margins is an
     error located there."""
     from .estimator import estimate_lag_s
@@ -270,10 +272,10 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
     held, why = orbit_held(device, damper)
     if setting == "auto" and not held:
         return None, f"auto: off; {why}"
-    model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
+    model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s, mo=mo)
     # the F/T reading is compared with eq. 7's torque at the estimated motion, which is the
     # estimate's lag old: the reading as late, so that the error is the rendering's
-    delay = int(round(estimate_lag_s(RateFilter(config["omega_filter_hz"], dt), config) / dt))
+    delay = 0 if mo is not None else int(round(estimate_lag_s(RateFilter(config["omega_filter_hz"], dt), config) / dt))
     if delay >= MAX_DELAY_TICKS:
         msg = (f"the F/T would have to be compared {delay} ticks late (the estimate's lag), longer than the "
                f"loop's {MAX_DELAY_TICKS}-tick line")

@@ -178,15 +178,29 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     speeds = np.array([rpm_to_rad_s(scenario.wheel_speed_rpm) if m in tree.wheels else 0.0 for m in tree.motors])
     cut, choice = choose_cutoff(device, scenario.inertia(device), cfg, speeds, params)
     lead = choice.pop("lead_s")
-    # and the F/T torque loop such a run designs (the same rule: igen_cli.control.torque_loop.for_run)
+    # the estimator and the F/T torque loop such a run designs (the same rules:
+    # igen_cli.control.model_observer.for_run, igen_cli.control.torque_loop.for_run)
+    from ..control import model_observer
     from ..control.torque_loop import for_run
+    run_cfg = {**cfg, "omega_filter_hz": cut}
     try:
-        design, how = for_run(device, scenario.inertia(device), {**cfg, "omega_filter_hz": cut}, speeds, params, lead)
+        mo, est_how, est = model_observer.for_run(device, scenario.inertia(device), run_cfg, speeds, params, lead)
+    except IgenError as exc:          # kind: model that these loops leave without an observer
+        mo, est_how, est = None, f"NOT met with these loops: {exc}", None
+    observer = mo is not None and bool(mo[model_observer.MO_ON])
+    estimator = {"kind": "model" if observer else "rate-filter", "chosen_by": est_how,
+                 **(est.describe() if est is not None else {})}
+    run_lead = 0.0 if observer else lead        # the observer's estimate is current: the run takes no lead
+    try:
+        design, how = for_run(device, scenario.inertia(device), run_cfg, speeds, params, run_lead,
+                              mo=mo if observer else None)
     except IgenError as exc:          # a crossover the file sets that these loops leave without margins
         design, how = None, f"NOT met with these loops: {exc}"
     torque = {"on": design is not None, "chosen_by": how, **(design.describe() if design is not None else {})}
+    # the returned section keeps the rate filter's lead: the band's sensing response
+    # (estimator.sensing_response) models the rate filter, the observer's estimate has less lag
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
-            {"cutoff_hz": cut, "omega_lead_ms": lead * 1e3, **choice, "torque_loop": torque})
+            {"cutoff_hz": cut, "omega_lead_ms": run_lead * 1e3, **choice, "estimator": estimator, "torque_loop": torque})
 
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,

@@ -1,0 +1,281 @@
+"""Omega and Omega_dot from the device's own model: the frame's acceleration by forward dynamics (issue 9).
+
+The rate filter (:class:`~igen_cli.control.estimator.RateFilter`) differentiates the gyro, and
+its estimate trails the frame by the filter's, the DLPF's and the line's delays (7-8 ms at 1 kHz).
+On a slow motion the lead makes up for it; on a hand's jerky motion eq. (7)'s ``I_a Omega_dot``
+comes late by that much, and the torque the hand feels is wrong by ``|1 - exp(-j w lag)|``: 13 % at
+3 Hz (the phone log's flywheels at 500 rpm x0.5: 14.9 % in band; the estimate's Omega_dot is 45 %
+off the true one over the whole band, 2 % once shifted 7 ticks).
+
+The bench knows more than the gyro. The two F/T sensors measure the torque the hand puts on the
+frame, the drives the currents they apply, the encoders the motors' state: eq. (5)-(6) solved for
+the accelerations (the forward dynamics, :func:`~igen_cli.model.compiled.kernels.forward_rows`,
+with the drive trains' reflected inertia),
+
+    [Omega_dot_m; q_ddot_m] = (M(q) + diag(0, J_refl))^-1 ([tau_ft - tau_0; K_t i] - b(q, q_dot, Omega_hat)),
+
+give the frame's acceleration *now*, from measurements without a derivative, with the F/T's count
+(1/4000 N m over the frame's ~5e-3 kg m^2: 0.05 rad/s^2) as its noise. Its error is the model's
+(a frame heavier than its file, friction the currents do not see). The gyro corrects it, compared
+``D`` ticks late (its DLPF and line, the :func:`~igen_cli.control.estimator.estimate_lag_s` terms
+that are not the rate filter's), through a second-order observer of bandwidth ``w``::
+
+    e[k] = gyro[k] - Omega_hat[k - D]
+    Omega_dot_hat[k] = Omega_dot_m[k] + beta[k] + 2 zeta w e[k]
+    Omega_hat[k + 1] = Omega_hat[k] + T Omega_dot_hat[k]
+    beta[k + 1] = beta[k] + T w^2 e[k]
+
+``beta`` absorbs a steady error of the model's acceleration, so the estimate is unbiased; the
+estimate's ``Omega_dot_hat`` is exactly the difference of its ``Omega_hat`` (the consistency the
+gimbals' neutral orbit needs, :func:`~igen_cli.control.estimator.omega_lead_s`). ``tau_0`` is the
+F/T's tare at rest (the torque loop's, :mod:`igen_cli.control.torque_loop`). With the estimate
+current, the law takes no lead, and the torque loop compares the F/T without delay.
+
+It needs an F/T on the frame: ``bench.estimator: {kind: auto}`` (the default) uses it on the
+simulated bench's Mini40 pair and not on a real one (``netft``: the ``bench:`` section does not
+calibrate the sensors' frame into the frame's axes), nor without one; ``kind: model`` asks for it,
+``kind: rate-filter`` keeps the gyro alone.
+
+State, one float array ``mo`` (:func:`fresh`; both bench loops advance it with
+:func:`observer_step`, the one compiled definition): ``[on, 2 zeta w, w^2, D, head, T, Omega_hat (3),
+Omega_dot_hat (3), beta (3), e (3), the delay line of Omega_hat (3 MAX_DELAY_TICKS), the forward
+dynamics' torques and accelerations (2 (3 + n)), K_t (n)]``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..errors import IgenError
+from ..model.compiled.kernels import forward_rows
+
+_JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
+
+MAX_DELAY_TICKS = 64
+MO_ON, MO_L1, MO_L2, MO_DELAY, MO_HEAD, MO_PERIOD, MO_ALPHA = 0, 1, 2, 3, 4, 5, 6
+MO_OM, MO_DOM, MO_BETA, MO_E, MO_LINE = 7, 10, 13, 16, 19
+MO_FWD = MO_LINE + 3 * MAX_DELAY_TICKS
+DEFAULT_BANDWIDTH_HZ = 5.0
+"""The observer's bandwidth ``w / 2 pi``: below it the gyro corrects the model, above it the model's
+acceleration is the estimate (the F/T's count, not the differentiated gyro's noise)."""
+DAMPING = 0.7071
+KINDS = ("auto", "model", "rate-filter")
+
+
+def size(n) -> int:
+    """The state array's length for ``n`` motors."""
+    return MO_FWD + 2 * (3 + n) + n
+
+
+@njit(**_JIT_NO_NRT)
+def observer_step(mo, ti, tf, refl, buf, phase, y, pos, vel, cur, tau_ft, tare, om, dom):
+    """One tick of the observer (module docstring) on ``mo`` in place; ``om``, ``dom`` get this
+    tick's ``Omega_hat``, ``Omega_dot_hat``. ``y`` the bias-corrected gyro, ``pos``, ``vel`` the
+    motors' state, ``cur`` the drives' currents (held since the last tick), ``tau_ft`` the F/T's
+    reading and ``tare`` its tare; ``ti, tf, buf`` the renderer's packed tree and scratch (the law's
+    model), ``refl`` the drive trains' reflected inertia. ``phase`` 0 (calibration at rest): held at
+    the gyro, ``Omega_dot_hat = 0``, the line filled. Compiled without NRT: nothing allocated."""
+    n = pos.shape[0]
+    N = 3 + n
+    size_ = MAX_DELAY_TICKS
+    head = int(mo[MO_HEAD])
+    if phase == 0:
+        for a in range(3):
+            mo[MO_OM + a] = y[a]
+            mo[MO_DOM + a] = 0.0
+            mo[MO_BETA + a] = 0.0
+            mo[MO_E + a] = 0.0
+            for j in range(size_):
+                mo[MO_LINE + 3 * j + a] = y[a]
+            om[a] = y[a]
+            dom[a] = 0.0
+        return
+    tau = mo[MO_FWD:MO_FWD + N]
+    acc = mo[MO_FWD + N:MO_FWD + 2 * N]
+    kt = mo[MO_FWD + 2 * N:MO_FWD + 2 * N + n]
+    w_hat = mo[MO_OM:MO_OM + 3]
+    for a in range(3):
+        tau[a] = tau_ft[a] - tare[a]
+    for k in range(n):
+        tau[3 + k] = kt[k] * cur[k]
+    forward_rows(ti, tf, refl, pos[None, :], w_hat[None, :], vel[None, :], tau[None, :], buf, acc[None, :])
+    old = (head - int(mo[MO_DELAY])) % size_
+    l1, l2, T = mo[MO_L1], mo[MO_L2], mo[MO_PERIOD]
+    for a in range(3):
+        mo[MO_LINE + 3 * head + a] = mo[MO_OM + a]
+    for a in range(3):
+        e = y[a] - mo[MO_LINE + 3 * old + a]
+        mo[MO_E + a] = e
+        d = mo[MO_DOM + a] + mo[MO_ALPHA] * (acc[a] + mo[MO_BETA + a] + l1 * e - mo[MO_DOM + a])
+        om[a] = mo[MO_OM + a]
+        dom[a] = d
+        mo[MO_DOM + a] = d
+        mo[MO_OM + a] += T * d
+        mo[MO_BETA + a] += T * l2 * e
+    mo[MO_HEAD] = (head + 1) % size_
+
+
+def fresh(n, kt=None, bandwidth_hz=None, delay_ticks=0, dt=1e-3, low_pass_hz=None) -> np.ndarray:
+    """An observer's state array for ``n`` motors, off when ``bandwidth_hz`` is None: torque per amp
+    ``kt (n,)`` (N m/A at the joint), the gyro compared ``delay_ticks`` late, period ``dt``."""
+    mo = np.zeros(size(n))
+    mo[MO_PERIOD] = float(dt)
+    if bandwidth_hz is None:
+        return mo
+    if not 0 <= int(delay_ticks) < MAX_DELAY_TICKS:
+        raise IgenError(f"model observer: a gyro delay of {int(delay_ticks)} ticks does not fit its "
+                        f"{MAX_DELAY_TICKS}-tick line")
+    w = 2 * math.pi * float(bandwidth_hz)
+    mo[MO_ON], mo[MO_L1], mo[MO_L2], mo[MO_DELAY] = 1.0, 2 * DAMPING * w, w * w, float(int(delay_ticks))
+    mo[MO_ALPHA] = 1.0 if low_pass_hz is None else 1.0 - math.exp(-2 * math.pi * float(low_pass_hz) * dt)
+    N = 3 + n
+    mo[MO_FWD + 2 * N:MO_FWD + 2 * N + n] = np.ones(n) if kt is None else np.asarray(kt, float)
+    return mo
+
+
+def gyro_delay_s(config) -> float:
+    """How late the gyro's sample is when the loop reads it: the sensing delay (line, sampling) and
+    the DLPF's (:func:`~igen_cli.control.estimator.estimate_lag_s` less the rate filter's)."""
+    from .gyro_dlpf import dlpf_setting
+    return config["sensing_delay_ms"] * 1e-3 + dlpf_setting(config["imu"]["dlpf_hz"]).delay_s
+
+
+def torque_per_amp(device) -> np.ndarray:
+    """Each motor's joint torque per drive amp, ``K_t ratio efficiency`` (1 without a ``motors:`` entry,
+    as the simulated drive takes it)."""
+    acts = [device.actuators.get(m) for m in device.tree.motors]
+    return np.array([a.motor["torque_constant_Nm_per_A"] * a.ratio * a.efficiency if a else 1.0 for a in acts])
+
+
+BANDWIDTH_CHOICES_HZ = (5.0, 10.0, 20.0)
+"""The observer bandwidths :func:`design` tries, the most filtering first."""
+LOW_PASS_CHOICES_HZ = (50.0, 100.0, None)
+"""The low-passes it tries on ``Omega_dot_hat`` (None: none), the most filtering first. One is
+needed where the drives' torque reaches the model's acceleration within the tick with a gain above
+one: the law's torque of the tick is the next tick's input, and the loop alternates at Nyquist
+(the prototype at 2000 rpm and 1.5 I_t: +282/s at 500 Hz without it, stable at 200 Hz); and the
+model's acceleration carries the F/T's count and the currents' ripple, which the linearised loop
+does not (:data:`NOISE_TOLERANCE`)."""
+NOISE_TOLERANCE = 1.25
+""":func:`design` takes the most filtering candidate whose modelled in-band error is within this
+factor of the best one's: the model has no noise, and the bench's full band pays for the least
+filtered (the prototype at 0 rpm x0.5, 30 s: 7.5 % full band without a low-pass, 3.2 % at 100 Hz,
+in band 0.45 / 0.50 %; the flywheels at 500 rpm x0.5: 8.9 / 4.8 %)."""
+GROWTH_TOLERANCE_PER_S = 0.01
+"""An observer may leave the loop's least damped mode this much less damped than the rate filter
+leaves it (1/s): its nutation-frequency mode, which the nutation damper (not in the model) holds."""
+
+
+class Design(NamedTuple):
+    """An observer's design on the linearised loop: bandwidth and low-pass (Hz, None: none), the
+    gyro's delay (ticks), the loop's least damped mode (growth 1/s, frequency Hz) and in-band error
+    (:func:`~igen_cli.control.rate_loop.in_band_error`), and the rate filter's, against which it
+    was chosen."""
+
+    bandwidth_hz: float
+    low_pass_hz: float | None
+    delay_ticks: int
+    growth_per_s: float
+    mode_hz: float
+    in_band_error: float
+    filter_growth_per_s: float
+    filter_in_band_error: float
+
+    def describe(self) -> dict:
+        return {"bandwidth_hz": self.bandwidth_hz, "low_pass_hz": self.low_pass_hz,
+                "gyro_delay_ticks": self.delay_ticks,
+                "least_damped_mode": {"growth_per_s": self.growth_per_s, "frequency_hz": self.mode_hz},
+                "model_in_band_error": self.in_band_error,
+                "rate_filter": {"least_damped_growth_per_s": self.filter_growth_per_s,
+                                "model_in_band_error": self.filter_in_band_error}}
+
+
+def _least_damped(model, min_hz=0.5):
+    from .rate_loop import modes
+    return next((m for m in modes(model) if m.frequency_hz >= min_hz), None)
+
+
+def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths=BANDWIDTH_CHOICES_HZ,
+           low_passes=LOW_PASS_CHOICES_HZ) -> tuple:
+    """``(best Design or None, every Design tried)``: the observer for a run, on the linearised loop
+    (:func:`~igen_cli.control.rate_loop.closed_loop` with the observer in the tick and the F/T among
+    the measurements). A candidate qualifies when its least damped mode (0.5 Hz and up) grows no
+    faster than the rate filter's (with its ``lead_s``) plus :data:`GROWTH_TOLERANCE_PER_S`; the best
+    is the qualifying one of lowest in-band rendering error, and None unless that error is below the
+    rate filter's: the estimate is the one the model says renders better, never one it says grows."""
+    from .rate_loop import closed_loop, in_band_error
+
+    n = device.tree.n_motors
+    dt = 1.0 / float(config["loop_rate_hz"])
+    delay = int(round(gyro_delay_s(config) / dt))
+    kt = torque_per_amp(device)
+    ref = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
+    m_ref = _least_damped(ref)
+    g_ref = m_ref.growth_per_s if m_ref is not None else -math.inf
+    e_ref = in_band_error(ref, inertia_a)
+    tried = []
+    for bw in bandwidths:
+        for lp in low_passes:
+            model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=0.0,
+                                mo=fresh(n, kt, bw, delay, dt, lp))
+            m = _least_damped(model)
+            tried.append(Design(float(bw), lp, delay, m.growth_per_s if m else -math.inf, m.frequency_hz if m else 0.0,
+                                in_band_error(model, inertia_a), g_ref, e_ref))
+    ok = [d for d in tried if d.growth_per_s <= max(g_ref, 0.0) + GROWTH_TOLERANCE_PER_S]
+    best = min(ok, key=lambda d: d.in_band_error, default=None)
+    if best is None or not best.in_band_error < e_ref:
+        return None, tried
+    # the most filtering within NOISE_TOLERANCE of the best (lowest low-pass, then bandwidth)
+    rank = {lp: i for i, lp in enumerate(low_passes)}
+    near = [d for d in ok if d.in_band_error <= NOISE_TOLERANCE * best.in_band_error and d.in_band_error < e_ref]
+    return min(near, key=lambda d: (rank[d.low_pass_hz], d.bandwidth_hz)), tried
+
+
+def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode="render") -> tuple:
+    """``(state array, how chosen, Design or None)`` of the estimate a bench run of ``device`` with
+    ``config`` (its ``bench:`` section, the run's rate-filter cut-off) takes: ``bench.estimator.kind``
+    ``model`` or ``auto`` on the simulated F/T: the observer :func:`design` finds (for ``auto``, the
+    rate filter where it finds none; for ``model``, an error); a ``bandwidth_hz`` or
+    ``low_pass_hz`` set in the file narrows its search to that value. The rate filter with
+    ``rate-filter``, without an F/T, with ``auto`` on a real one (whose frame the ``bench:`` section
+    does not calibrate into the frame's axes), and outside rendering (the video's model check
+    compares the F/T with eq. 5 at the estimated motion, which must not come from the F/T)."""
+    n = device.tree.n_motors
+    dt = 1.0 / float(config["loop_rate_hz"])
+    est = config.get("estimator") or {}
+    kind = est.get("kind", "auto")
+    ft = config["ft"]["backend"]
+    off = fresh(n, dt=dt)
+    if mode != "render":
+        return off, "rate filter (not rendering: the model check must not estimate from the F/T)", None
+    if kind == "rate-filter":
+        return off, "rate filter (bench.estimator.kind: rate-filter)", None
+    if ft == "none":
+        if kind == "model":
+            raise IgenError("bench.estimator.kind: model needs the F/T sensors, and bench.ft.backend is none")
+        return off, "rate filter (auto: no F/T sensor)", None
+    if kind == "auto" and ft != "sim":
+        return off, ("rate filter (auto: a real F/T's frame is not calibrated into the frame's axes by the "
+                     "bench: section; kind: model uses it)"), None
+    bws = BANDWIDTH_CHOICES_HZ if est.get("bandwidth_hz") is None else (float(est["bandwidth_hz"]),)
+    lps = LOW_PASS_CHOICES_HZ if est.get("low_pass_hz") is None else (float(est["low_pass_hz"]),)
+    d, tried = design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bws, lps)
+    if d is None:
+        worst = min(tried, key=lambda t: t.growth_per_s)
+        why = (f"no observer the linearised loop holds as well as the rate filter and renders better with "
+               f"(the best of {len(tried)}: {worst.bandwidth_hz:g} Hz, its least damped mode "
+               f"{worst.growth_per_s:+.2f}/s at {worst.mode_hz:.1f} Hz against the filter's "
+               f"{worst.filter_growth_per_s:+.2f}/s; in-band error {worst.in_band_error:.1%} against "
+               f"{worst.filter_in_band_error:.1%})")
+        if kind == "model":
+            raise IgenError(f"bench.estimator.kind: model: {why}")
+        return off, f"rate filter (auto: {why})", None
+    return (fresh(n, torque_per_amp(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),
+            f"model observer ({kind}): forward dynamics from the F/T and the drives' currents, the gyro "
+            f"{d.delay_ticks} ticks late correcting it at {d.bandwidth_hz:g} Hz"
+            + (f", Omega_dot low-passed at {d.low_pass_hz:g} Hz" if d.low_pass_hz else "")
+            + f"; the linearised loop's in-band error {d.in_band_error:.1%} (rate filter {d.filter_in_band_error:.1%})", d)
