@@ -15,7 +15,7 @@ from igen_cli.bench.controller import BenchController
 from igen_cli.bench.log import read_log
 from igen_cli.bench.session import run_session
 from igen_cli.control import model_observer as mo_mod
-from igen_cli.control.model_observer import (MO_BETA, MO_DOM, MO_FWD, MO_LINE, MO_OM, fresh, gyro_delay_s,
+from igen_cli.control.model_observer import (MO_BETA, MO_DOM, MO_FWD, MO_LINE, MO_OM, fresh, gyro_delay_ticks,
                                              observer_step, torque_per_amp)
 from igen_cli.control.rate_loop import closed_loop, modes, rendering_error
 from igen_cli.device import load_device
@@ -130,7 +130,7 @@ def test_the_models_nyquist_mode_is_the_benchs(tmp_path, monkeypatch):
     dev, sc, ctrl = _point("prototype", 2000.0, 1.5)
     n = dev.tree.n_motors
     dt = ctrl.dt
-    D = int(round(gyro_delay_s(ctrl.cfg) / dt))
+    D = gyro_delay_ticks(ctrl.cfg)
     worst = {}
     for lp in (None, 200.0):
         model = closed_loop(dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, lead_s=0.0,
@@ -140,7 +140,7 @@ def test_the_models_nyquist_mode_is_the_benchs(tmp_path, monkeypatch):
     assert worst[200.0].growth_per_s < 0.05
     run = Scenario().with_(wheel_speed_rpm=2000.0, inertia_ratio=1.5, duration_s=4.0)
     with monkeypatch.context() as m:       # the design would refuse it: forced, as a user's file could not
-        m.setattr(mo_mod, "design", lambda *a, **k: (mo_mod.Design(10.0, None, D, 0, 0, 0, 0, 0), []))
+        m.setattr(mo_mod, "design", lambda *a, **k: (mo_mod.Design(10.0, None, D, 0, 0, 0, 0, 0, 0, 0), []))
         bad = run_session(dev, run, tmp_path / "none", config=_cfg(dev, "model"), csv=False).summary
     good = run_session(dev, run, tmp_path / "lp", config=_cfg(dev, "model", bw=10.0, lp=200.0), csv=False).summary
     assert bad["status"] != "ok"
@@ -155,7 +155,7 @@ def test_the_models_rendering_error_with_the_observer_is_the_benchs(tmp_path, f_
     an eq. 9 motion at 1 and 2 Hz, the torque loop off), within 0.5 points."""
     dev, sc, ctrl = _point("prototype", 1000.0, 1.0)
     n = dev.tree.n_motors
-    D = int(round(gyro_delay_s(ctrl.cfg) / ctrl.dt))
+    D = gyro_delay_ticks(ctrl.cfg)
     axis = (2.0, 1.0, -2.0)
     model = closed_loop(dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, lead_s=0.0,
                         mo=fresh(n, torque_per_amp(dev), 10.0, D, ctrl.dt, 100.0))
@@ -173,7 +173,7 @@ def test_auto_keeps_the_rate_filter_where_the_model_says_the_observer_grows():
     dev, sc, ctrl = _point("dgg", 1000.0, 1.5)
     cfg = _cfg(dev, "auto")
     c = BenchController(dev, sc.inertia(dev), cfg, wheel_speed_rad_s=1000 * np.pi / 30)
-    assert not c.model_observer_on and "holds as well as the rate filter" in c.estimator_note
+    assert not c.model_observer_on and "as damped as the rate filter" in c.estimator_note
     with pytest.raises(IgenError, match="kind: model"):
         BenchController(dev, sc.inertia(dev), _cfg(dev, "model"), wheel_speed_rad_s=1000 * np.pi / 30)
 
@@ -204,3 +204,33 @@ def test_where_there_is_no_observer():
         mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0)
     with pytest.raises(IgenError, match="does not fit"):
         fresh(4, None, 5.0, mo_mod.MAX_DELAY_TICKS, 1e-3)
+
+
+def test_the_linearised_tick_holds_the_gyros_delay_for_any_length():
+    """The observer's past estimates in the linearised tick: as many as the gyro's delay, none at 0
+    (one more would shift every later state: a spurious mode, six rows of eq. 7's torque)."""
+    dev, sc, ctrl = _point("prototype", 1000.0, 1.0)
+    n = dev.tree.n_motors
+    base = closed_loop(dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, lead_s=0.0)
+    for D in (0, 1, 3):
+        model = closed_loop(dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, lead_s=0.0,
+                            mo=fresh(n, torque_per_amp(dev), 10.0, D, ctrl.dt, 100.0))
+        assert model.torque_des.shape[0] == 3
+        assert model.A.shape[0] == base.A.shape[0] + 9 + 3 * D + n      # Omega_hat, its derivative, beta, D past, torques
+        assert modes(model)[0].growth_per_s < 0.05
+
+
+def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_set(tmp_path):
+    dev = load_device("prototype")
+    Ia = Scenario().with_(inertia_ratio=0.5).inertia(dev)
+    cfg = _cfg(dev, "auto")
+    cfg["sensing_delay_ms"] = 300.0
+    state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0)
+    assert state[0] == 0.0 and design is None and "ticks late" in note
+    p = tmp_path / "late.yaml"
+    from pathlib import Path
+    p.write_text(Path(dev.path).read_text() + "\nbench:\n  sensing_delay_ms: 100\n  loop_rate_hz: 4000\n"
+                                              "  estimator: {kind: model}\n")
+    late = load_device(str(p))
+    with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: .*ticks late"):
+        mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0)

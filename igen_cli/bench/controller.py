@@ -293,7 +293,7 @@ class BenchController:
             device, inertia_a, {**config, "omega_filter_hz": cutoff}, self.wheel_target, self.pid.params,
             self.omega_lead_s, mode)
         self.model_observer_on = bool(self._mo[MO_ON])
-        if self.model_observer_on:
+        if self.model_observer_on and config.get("omega_lead_ms") is None:
             self.omega_lead_s, self.lead_design = 0.0, {"lead": "none: the model observer's estimate is current"}
         self._om, self._dom = np.zeros(3), np.zeros(3)
         self.rate_filter_choice = choice

@@ -99,7 +99,7 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
         for a in range(3):
             ycorr[a] = gyro[a] - bias[a]
         svf_step(x1, x2, ycorr, coef[0], coef[1], coef[2], coef[3], coef[4], coef[5])
-    if mo[MO_ON] != 0.0:                        # ModelObserver.update
+    if mo[MO_ON] != 0.0:                        # the model observer (as BenchController.update)
         for a in range(3):
             ycorr[a] = gyro[a] - bias[a]
         observer_step(mo, r_ti, r_tf, limits[0], r_buf, phase, ycorr, pos, vel, cur, tau_ft,

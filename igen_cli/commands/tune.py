@@ -207,13 +207,17 @@ def _print(result, s):
     for label, rf in [("", s.get("rate_filter"))] + [(f" at {rpm} rpm", r.get("rate_filter"))
                                                       for rpm, r in (s.get("schedule") or {}).items()]:
         if rf:
+            est = rf.get("estimator") or {}
+            lead_why = ("none: the model observer's estimate is current" if est.get("kind") == "model"
+                        and rf["omega_lead_ms"] == 0.0 else rf["lead"]["lead"])
             console.print(f"rate filter{label}: {rf['cutoff_hz']:g} Hz, Omega lead {rf['omega_lead_ms']:.2f} ms "
-                          f"({rf['lead']['lead']}); the loop through the gyro decays at "
+                          f"({lead_why}); the loop through the gyro decays at "
                           f"{-rf['growth_per_s']:.3g}/s ({rf['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
                           f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
-            est = rf.get("estimator") or {}
             if est:
-                console.print(f"estimator{label}: {est['chosen_by']}", soft_wrap=True)
+                console.print(f"estimator{label}: {est['chosen_by']}"
+                              + ("; igen tune's band models the rate filter's lag" if est.get("kind") == "model" else ""),
+                              soft_wrap=True)
             tl = rf.get("torque_loop") or {}
             if tl.get("on"):
                 console.print(f"F/T torque loop{label}: crossover {tl['crossover_hz']:g} Hz, k_i {tl['ki_per_s']:.3g}/s, "

@@ -154,9 +154,9 @@ BENCH_SCHEMA = Mapping({
                            "without an F/T and on a real one, whose frame the bench: section does not calibrate)"),
         "bandwidth_hz": Number(default=None, positive=True, maximum=100.0,
                                doc="the model observer's bandwidth, below which the gyro corrects the model "
-                                   "(default: designed, the best of 20, 10, 5, 2 Hz on the linearised loop)"),
+                                   "(default: designed on the linearised loop, one of 5, 10, 20 Hz)"),
         "low_pass_hz": Number(default=None, positive=True, maximum=10000.0,
-                              doc="its Omega_dot's low-pass (default: designed, none or 200 Hz)"),
+                              doc="its Omega_dot's first-order low-pass (default: designed, 50 Hz, 100 Hz or none)"),
     }, default={}, doc="the Omega / Omega_dot estimator"),
     "max_overruns_in_a_row": Number(default=10, minimum=1, integer=True, doc="more overrun periods in a row -> fault"),
     "verdict": VERDICT_SCHEMA,

@@ -55,7 +55,8 @@ from ..model.compiled.kernels import forward_rows
 
 _JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
-MAX_DELAY_TICKS = 64
+MAX_DELAY_TICKS = 256
+"""The gyro's delay line: 3 ticks at 1 kHz; a run whose gyro is later keeps the rate filter."""
 MO_ON, MO_L1, MO_L2, MO_DELAY, MO_HEAD, MO_PERIOD, MO_ALPHA = 0, 1, 2, 3, 4, 5, 6
 MO_OM, MO_DOM, MO_BETA, MO_E, MO_LINE = 7, 10, 13, 16, 19
 MO_FWD = MO_LINE + 3 * MAX_DELAY_TICKS
@@ -137,11 +138,14 @@ def fresh(n, kt=None, bandwidth_hz=None, delay_ticks=0, dt=1e-3, low_pass_hz=Non
     return mo
 
 
-def gyro_delay_s(config) -> float:
-    """How late the gyro's sample is when the loop reads it: the sensing delay (line, sampling) and
-    the DLPF's (:func:`~igen_cli.control.estimator.estimate_lag_s` less the rate filter's)."""
+def gyro_delay_ticks(config) -> int:
+    """How many ticks late the gyro's sample is when the loop reads it: the sensing delay (line,
+    sampling) in whole ticks, as the loop sees it (``rate_loop.closed_loop``'s line), and the DLPF's
+    (:func:`~igen_cli.control.estimator.estimate_lag_s` less the rate filter's)."""
     from .gyro_dlpf import dlpf_setting
-    return config["sensing_delay_ms"] * 1e-3 + dlpf_setting(config["imu"]["dlpf_hz"]).delay_s
+    dt = 1.0 / float(config["loop_rate_hz"])
+    line = math.ceil(float(config["sensing_delay_ms"]) * 1e-3 / dt - 1e-9)
+    return int(line + round(dlpf_setting(config["imu"]["dlpf_hz"]).delay_s / dt))
 
 
 def torque_per_amp(device) -> np.ndarray:
@@ -166,8 +170,11 @@ factor of the best one's: the model has no noise, and the bench's full band pays
 filtered (the prototype at 0 rpm x0.5, 30 s: 7.5 % full band without a low-pass, 3.2 % at 100 Hz,
 in band 0.45 / 0.50 %; the flywheels at 500 rpm x0.5: 8.9 / 4.8 %)."""
 GROWTH_TOLERANCE_PER_S = 0.01
-"""An observer may leave the loop's least damped mode this much less damped than the rate filter
-leaves it (1/s): its nutation-frequency mode, which the nutation damper (not in the model) holds."""
+"""An observer may leave the loop's least damped modes (above and below :data:`SLOW_HZ`) this much
+less damped than the rate filter leaves them (1/s)."""
+SLOW_HZ = 0.5
+"""Modes below this are compared apart: the rigid-body ones at DC (the wheels' angles, the PIDs'
+integrators) are there with either estimate, the observer's own integrators join them."""
 
 
 class Design(NamedTuple):
@@ -181,57 +188,73 @@ class Design(NamedTuple):
     delay_ticks: int
     growth_per_s: float
     mode_hz: float
+    slow_growth_per_s: float
     in_band_error: float
     filter_growth_per_s: float
+    filter_slow_growth_per_s: float
     filter_in_band_error: float
+
+    @property
+    def holds(self) -> bool:
+        """Its loop's least damped modes grow no faster than the rate filter's (plus the tolerance)."""
+        return (self.growth_per_s <= self.filter_growth_per_s + GROWTH_TOLERANCE_PER_S
+                and self.slow_growth_per_s <= self.filter_slow_growth_per_s + GROWTH_TOLERANCE_PER_S)
 
     def describe(self) -> dict:
         return {"bandwidth_hz": self.bandwidth_hz, "low_pass_hz": self.low_pass_hz,
                 "gyro_delay_ticks": self.delay_ticks,
                 "least_damped_mode": {"growth_per_s": self.growth_per_s, "frequency_hz": self.mode_hz},
+                "slow_modes_growth_per_s": self.slow_growth_per_s,
                 "model_in_band_error": self.in_band_error,
                 "rate_filter": {"least_damped_growth_per_s": self.filter_growth_per_s,
+                                "slow_modes_growth_per_s": self.filter_slow_growth_per_s,
                                 "model_in_band_error": self.filter_in_band_error}}
 
 
-def _least_damped(model, min_hz=0.5):
+def _growths(model):
+    """``(growth, frequency)`` of the least damped mode at :data:`SLOW_HZ` and up, and the growth of
+    the least damped one below."""
     from .rate_loop import modes
-    return next((m for m in modes(model) if m.frequency_hz >= min_hz), None)
+    ms = modes(model)
+    fast = next((m for m in ms if m.frequency_hz >= SLOW_HZ), None)
+    slow = next((m for m in ms if m.frequency_hz < SLOW_HZ), None)
+    return (fast.growth_per_s if fast else -math.inf, fast.frequency_hz if fast else 0.0,
+            slow.growth_per_s if slow else -math.inf)
 
 
 def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths=BANDWIDTH_CHOICES_HZ,
            low_passes=LOW_PASS_CHOICES_HZ) -> tuple:
     """``(best Design or None, every Design tried)``: the observer for a run, on the linearised loop
     (:func:`~igen_cli.control.rate_loop.closed_loop` with the observer in the tick and the F/T among
-    the measurements). A candidate qualifies when its least damped mode (0.5 Hz and up) grows no
-    faster than the rate filter's (with its ``lead_s``) plus :data:`GROWTH_TOLERANCE_PER_S`; the best
-    is the qualifying one of lowest in-band rendering error, and None unless that error is below the
-    rate filter's: the estimate is the one the model says renders better, never one it says grows."""
+    the measurements). A candidate qualifies when its least damped modes (0.5 Hz and up, and
+    below) grow no faster than the rate filter's (with its ``lead_s``) plus
+    :data:`GROWTH_TOLERANCE_PER_S` (:attr:`Design.holds`); of those whose in-band rendering error is
+    below the rate filter's, the one taken is the most filtering within :data:`NOISE_TOLERANCE` of the
+    lowest; None if there is none: the estimate is one the model says renders better, never one it
+    says grows."""
     from .rate_loop import closed_loop, in_band_error
 
     n = device.tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
-    delay = int(round(gyro_delay_s(config) / dt))
+    delay = gyro_delay_ticks(config)
     kt = torque_per_amp(device)
     ref = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
-    m_ref = _least_damped(ref)
-    g_ref = m_ref.growth_per_s if m_ref is not None else -math.inf
+    g_ref, _, s_ref = _growths(ref)
     e_ref = in_band_error(ref, inertia_a)
     tried = []
     for bw in bandwidths:
         for lp in low_passes:
             model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=0.0,
                                 mo=fresh(n, kt, bw, delay, dt, lp))
-            m = _least_damped(model)
-            tried.append(Design(float(bw), lp, delay, m.growth_per_s if m else -math.inf, m.frequency_hz if m else 0.0,
-                                in_band_error(model, inertia_a), g_ref, e_ref))
-    ok = [d for d in tried if d.growth_per_s <= max(g_ref, 0.0) + GROWTH_TOLERANCE_PER_S]
-    best = min(ok, key=lambda d: d.in_band_error, default=None)
-    if best is None or not best.in_band_error < e_ref:
+            g, f, slow = _growths(model)
+            tried.append(Design(float(bw), lp, delay, g, f, slow, in_band_error(model, inertia_a), g_ref, s_ref, e_ref))
+    ok = [d for d in tried if d.holds and d.in_band_error < e_ref]
+    if not ok:
         return None, tried
     # the most filtering within NOISE_TOLERANCE of the best (lowest low-pass, then bandwidth)
+    best = min(d.in_band_error for d in ok)
     rank = {lp: i for i, lp in enumerate(low_passes)}
-    near = [d for d in ok if d.in_band_error <= NOISE_TOLERANCE * best.in_band_error and d.in_band_error < e_ref]
+    near = [d for d in ok if d.in_band_error <= NOISE_TOLERANCE * best]
     return min(near, key=lambda d: (rank[d.low_pass_hz], d.bandwidth_hz)), tried
 
 
@@ -256,26 +279,48 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
         return off, "rate filter (bench.estimator.kind: rate-filter)", None
     if ft == "none":
         if kind == "model":
-            raise IgenError("bench.estimator.kind: model needs the F/T sensors, and bench.ft.backend is none")
+            raise _located(device, "bench.estimator.kind", "model needs the F/T sensors, and bench.ft.backend is none")
         return off, "rate filter (auto: no F/T sensor)", None
     if kind == "auto" and ft != "sim":
         return off, ("rate filter (auto: a real F/T's frame is not calibrated into the frame's axes by the "
                      "bench: section; kind: model uses it)"), None
+    delay = gyro_delay_ticks(config)
+    if delay >= MAX_DELAY_TICKS:
+        why = f"the gyro is {delay} ticks late, longer than the observer's {MAX_DELAY_TICKS}-tick line"
+        if kind == "model":
+            raise _located(device, "bench.estimator.kind", f"model: {why}")
+        return off, f"rate filter (auto: {why})", None
     bws = BANDWIDTH_CHOICES_HZ if est.get("bandwidth_hz") is None else (float(est["bandwidth_hz"]),)
     lps = LOW_PASS_CHOICES_HZ if est.get("low_pass_hz") is None else (float(est["low_pass_hz"]),)
     d, tried = design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bws, lps)
     if d is None:
-        worst = min(tried, key=lambda t: t.growth_per_s)
-        why = (f"no observer the linearised loop holds as well as the rate filter and renders better with "
-               f"(the best of {len(tried)}: {worst.bandwidth_hz:g} Hz, its least damped mode "
-               f"{worst.growth_per_s:+.2f}/s at {worst.mode_hz:.1f} Hz against the filter's "
-               f"{worst.filter_growth_per_s:+.2f}/s; in-band error {worst.in_band_error:.1%} against "
-               f"{worst.filter_in_band_error:.1%})")
+        held = [t for t in tried if t.holds]
+        if held:
+            c = min(held, key=lambda t: t.in_band_error)
+            why = (f"the {len(held)} of {len(tried)} observers its linearised loop holds render no better than the rate "
+                   f"filter (in band {c.in_band_error:.1%} at best, {c.bandwidth_hz:g} Hz, against "
+                   f"{c.filter_in_band_error:.1%})")
+        else:
+            c = min(tried, key=lambda t: t.growth_per_s)
+            why = (f"none of {len(tried)} observers leaves its linearised loop as damped as the rate filter (the least "
+                   f"growing, {c.bandwidth_hz:g} Hz: {c.growth_per_s:+.2f}/s at {c.mode_hz:.1f} Hz, slow modes "
+                   f"{c.slow_growth_per_s:+.2f}/s, against the filter's {c.filter_growth_per_s:+.2f}/s and "
+                   f"{c.filter_slow_growth_per_s:+.2f}/s)")
         if kind == "model":
-            raise IgenError(f"bench.estimator.kind: model: {why}")
+            raise _located(device, "bench.estimator.kind", f"model: {why}")
         return off, f"rate filter (auto: {why})", None
     return (fresh(n, torque_per_amp(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),
             f"model observer ({kind}): forward dynamics from the F/T and the drives' currents, the gyro "
             f"{d.delay_ticks} ticks late correcting it at {d.bandwidth_hz:g} Hz"
             + (f", Omega_dot low-passed at {d.low_pass_hz:g} Hz" if d.low_pass_hz else "")
             + f"; the linearised loop's in-band error {d.in_band_error:.1%} (rate filter {d.filter_in_band_error:.1%})", d)
+
+
+def _located(device, key, reason):
+    """The error of ``bench.estimator.kind`` (``key``): at the key in the device file
+    (file:line:col) when the file sets it, else named by the key."""
+    doc = getattr(device, "doc", None)
+    raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("estimator") or {}
+    if doc is not None and isinstance(raw, dict) and "kind" in raw:
+        return doc.error(("bench", "estimator", "kind"), reason)
+    return IgenError(f"{key}: {reason}")

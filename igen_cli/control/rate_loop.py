@@ -195,7 +195,7 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
             x1n, x2n = np.empty(3), np.empty(3)
             M.observer_step(m, r._ti, r._tf, refl, np.zeros_like(r._buf), 2, gyro.copy(), pos.copy(), vel.copy(),
                             tau_prev / kt, tau_ft.copy(), np.zeros(3), x1n, x2n)
-            hist = [xo[0:3]] + [xo[9 + 3 * (j - 1):12 + 3 * (j - 1)] for j in range(1, D)]
+            hist = ([xo[0:3]] + [xo[9 + 3 * (j - 1):12 + 3 * (j - 1)] for j in range(1, D)])[:D]
             xo_new = np.concatenate([m[M.MO_OM:M.MO_OM + 3], m[M.MO_DOM:M.MO_DOM + 3], m[M.MO_BETA:M.MO_BETA + 3],
                                      *hist])
         om = x1n if use_om else np.zeros(3)

@@ -189,8 +189,9 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
         mo, est_how, est = None, f"NOT met with these loops: {exc}", None
     observer = mo is not None and bool(mo[model_observer.MO_ON])
     estimator = {"kind": "model" if observer else "rate-filter", "chosen_by": est_how,
-                 **(est.describe() if est is not None else {})}
-    run_lead = 0.0 if observer else lead        # the observer's estimate is current: the run takes no lead
+                 "model_observer": est.describe() if est is not None else None}
+    # the observer's estimate is current: the run takes no lead unless the section sets one
+    run_lead = 0.0 if observer and cfg.get("omega_lead_ms") is None else lead
     try:
         design, how = for_run(device, scenario.inertia(device), run_cfg, speeds, params, run_lead,
                               mo=mo if observer else None)
