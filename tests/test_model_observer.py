@@ -234,3 +234,16 @@ def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_se
     late = load_device(str(p))
     with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: .*ticks late"):
         mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0)
+
+
+def test_a_design_is_cached_by_everything_it_reads():
+    dev, sc, ctrl = _point("prototype", 0.0, 0.5)
+    args = (dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, 0.0)
+    mo_mod._DESIGNS.clear()
+    first, tried = mo_mod.design(*args)
+    assert len(mo_mod._DESIGNS) == 1
+    again, _ = mo_mod.design(*args)
+    assert again == first == mo_mod._design(*args, mo_mod.BANDWIDTH_CHOICES_HZ, mo_mod.LOW_PASS_CHOICES_HZ)[0]
+    mo_mod.design(dev, sc.inertia(dev) * 1.01, *args[2:])                       # another point: designed anew
+    mo_mod.design(*args[:2], {**ctrl.cfg, "sensing_delay_ms": 2.0}, *args[3:])  # another sensor chain
+    assert len(mo_mod._DESIGNS) == 3

@@ -222,6 +222,26 @@ def _growths(model):
             slow.growth_per_s if slow else -math.inf)
 
 
+_DESIGNS: dict = {}
+""":func:`design`'s results by their inputs, so that a process's runs of one point design once (a
+design is ten linearised loops, ~0.3 s; the test suite's bench runs repeat a few points many times)."""
+
+
+def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes):
+    """Everything :func:`design` reads, as bytes: the device's tree, drive trains and hand (its
+    reference inertia), the run's point and gains, and the ``bench:`` keys the loop model takes."""
+    from ..model.compiled.layout import pack
+    ti, tf = pack(device.tree, np.asarray(inertia_a, float))
+    acts = [device.actuators.get(m) for m in device.tree.motors]
+    refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
+    arrays = (ti, tf, refl, torque_per_amp(device), np.asarray(device.reference_inertia, float),
+              np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float))
+    keys = (config["loop_rate_hz"], config["sensing_delay_ms"], config["imu"]["dlpf_hz"],
+            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())))
+    return b"".join(np.ascontiguousarray(a).tobytes() + bytes(str(a.shape), "ascii") for a in arrays) + \
+        repr((keys, float(lead_s), tuple(bandwidths), tuple(low_passes))).encode()
+
+
 def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths=BANDWIDTH_CHOICES_HZ,
            low_passes=LOW_PASS_CHOICES_HZ) -> tuple:
     """``(best Design or None, every Design tried)``: the observer for a run, on the linearised loop
@@ -232,6 +252,17 @@ def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwi
     below the rate filter's, the one taken is the most filtering within :data:`NOISE_TOLERANCE` of the
     lowest; None if there is none: the estimate is one the model says renders better, never one it
     says grows."""
+    key = _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes)
+    if key not in _DESIGNS:
+        if len(_DESIGNS) >= 256:
+            _DESIGNS.clear()
+        _DESIGNS[key] = _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes)
+    best, tried = _DESIGNS[key]
+    return best, list(tried)
+
+
+def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes) -> tuple:
+    """:func:`design` itself (uncached)."""
     from .rate_loop import closed_loop, in_band_error
 
     n = device.tree.n_motors
