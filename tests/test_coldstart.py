@@ -89,3 +89,19 @@ def test_help_lists_every_command():
     assert res.exit_code == 0
     for name in LAZY_COMMANDS:
         assert name in res.output
+
+
+def test_a_bench_run_says_when_its_kernels_compile(tmp_path):
+    """The bench's kernels (simulated bench, controller, compiled tick and loop) are the notice's
+    "bench" group: with an empty numba cache they need compiling (a cold ``igen run`` sat ~30 s
+    silent before), once a run has loaded them they do not."""
+    from igen_cli.bench.session import _bench_kernels, run_session
+    from igen_cli.sim.scenario import Scenario
+    code = ("from igen_cli.model import jitcache; from igen_cli.bench.session import _bench_kernels; "
+            "print(jitcache.needs_compile(_bench_kernels()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache")))
+    assert out.stdout.strip() == "True"
+    assert "bench" in jitcache.COMPILE_ESTIMATE_S
+    run_session(load_device("dgg"), Scenario().with_(duration_s=0.2), tmp_path / "run", csv=False)
+    assert not jitcache.needs_compile(_bench_kernels())

@@ -24,6 +24,7 @@ import numpy as np
 from .. import __version__
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError
+from ..model.jitcache import compiling
 from ..serialize import write_csv, write_json
 from ..sim.imperfections import dlpf_delay_s
 from ..sim.motion import AxisSine
@@ -239,17 +240,20 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
         raise IgenError(f"injected fault(s) {late} would never fire: the last tick is at {last_tick:g} s "
                         f"(calibration {cfg['calibration_s']:g} s + spin-up {cfg['spinup_s']:g} s + "
                         f"{scenario.duration_s:g} s)")
-    sim = None
-    if needs_sim:
-        from .simbench import SimBench
-        sim_dev, sim_cfg = (device, cfg) if plant is None else (plant, plant_config(device, cfg, plant))
-        sim = SimBench(sim_dev, scenario.motion, clock, sim_cfg, q0=q0, motion_start_s=t_render, seed=seed,
-                       faults=faults)
-    imu, motors, ft = make_backends(device, bench, sim_bench=sim, config=cfg)
-    inertia_a = scenario.inertia(device)
-    ctrl = BenchController(device, inertia_a, cfg, wheel_speed_rad_s=wheel_rad_s, mode=mode,
-                           trajectory=trajectory, singularity_threshold=scenario.singularity_threshold)
-    looped = _Looped(ctrl, sim)
+    # the bench's kernels load from numba's cache in the warm-ups below (the sim bench's, the
+    # controller's, the compiled tick's and loop's); on a cold cache they compile, and the CLI says so
+    with compiling(_bench_kernels(), "bench"):
+        sim = None
+        if needs_sim:
+            from .simbench import SimBench
+            sim_dev, sim_cfg = (device, cfg) if plant is None else (plant, plant_config(device, cfg, plant))
+            sim = SimBench(sim_dev, scenario.motion, clock, sim_cfg, q0=q0, motion_start_s=t_render, seed=seed,
+                           faults=faults)
+        imu, motors, ft = make_backends(device, bench, sim_bench=sim, config=cfg)
+        inertia_a = scenario.inertia(device)
+        ctrl = BenchController(device, inertia_a, cfg, wheel_speed_rad_s=wheel_rad_s, mode=mode,
+                               trajectory=trajectory, singularity_threshold=scenario.singularity_threshold)
+        looped = _Looped(ctrl, sim)
     columns = looped.columns + [c for c, _ in TIMING_COLUMNS]
     units = {**looped.units, **dict(TIMING_COLUMNS)}
     log = BenchLog(out_dir / "log", columns, units, chunk_samples=max(1, int(rate / 10)),
@@ -264,8 +268,9 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
                                   "tau_true_" if sim is not None else "tau_ft_" if ft is not None else None,
                                   reference="tau_des_" if mode == "render" else "tau_model_")
     # the monitor first in every Python tick; the compiled blocks run it at their ends (on_block)
-    fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block,
-                                  watch.on_block if watch else None, on_tick)
+    with compiling(_bench_kernels(), "bench"):
+        fast, loop_note = _fast_bench(loop, clock, sim, imu, motors, ft, looped, watchdog, on_block,
+                                      watch.on_block if watch else None, on_tick)
     watch_tick = None
     if watch is not None:       # the Python loop feeds it a block at a time: the same sums, the same tick
         watch_tick = watch.on_tick if fast is not None else _MonitorBlocks(watch, len(looped.columns)).on_tick
@@ -287,6 +292,18 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
         write_csv(out_dir / "log.csv", cols, data)
     write_json(out_dir / "summary.json", result.summary)
     return result
+
+
+def _bench_kernels():
+    """The compiled kernels a bench run loads (or compiles) in its warm-ups: the compile notice's
+    "bench" group (:mod:`igen_cli.model.jitcache`)."""
+    from ..control.model_observer import observer_step
+    from ..control.torque_loop import torque_loop_step
+    from .controller import _feedback
+    from .ctrlstep import controller_step
+    from .fastloop import _run_block
+    from .simbench import _sync_steps
+    return (_sync_steps, _feedback, torque_loop_step, observer_step, controller_step, _run_block)
 
 
 LOOPS = ("auto", "compiled", "python")

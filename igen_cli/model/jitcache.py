@@ -19,12 +19,13 @@ from __future__ import annotations
 
 from contextlib import contextmanager, nullcontext
 
-COMPILE_ESTIMATE_S = {"render": 10, "forward": 3, "integrator": 14}
+COMPILE_ESTIMATE_S = {"render": 10, "forward": 3, "integrator": 14, "bench": 25}
 """Seconds to compile each group of kernels from a cold cache, measured with
 ``benchmarks/bench_coldstart.py`` on the project's 2-vCPU VM, idle: the renderer's group 8.1 s alone,
 10.3 s inside a cold ``igen simulate``; the forward group 3.1 s; the sweep's and simulate's compiled
-integrator 14 s CPU since its law is specialised to the DGG's sizes (7.4 s before; docs/performance.md).
-Two to three times that under load."""
+integrator 14 s CPU since its law is specialised to the DGG's sizes (7.4 s before; docs/performance.md);
+the bench's (the simulated bench, the controller's kernels, the compiled tick and loop) 28 s in a
+cold ``igen run`` after a cold ``igen simulate``. Two to three times that under load."""
 
 _announced = set()
 _reporter = None
