@@ -247,3 +247,23 @@ def test_a_design_is_cached_by_everything_it_reads():
     mo_mod.design(dev, sc.inertia(dev) * 1.01, *args[2:])                       # another point: designed anew
     mo_mod.design(*args[:2], {**ctrl.cfg, "sensing_delay_ms": 2.0}, *args[3:])  # another sensor chain
     assert len(mo_mod._DESIGNS) == 3
+
+
+def test_the_estimator_option(tmp_path):
+    """``igen run --estimator``: the kind the summary reports; ``model`` where the design finds no
+    observer is refused at the option (exit 1, the figures), never a traceback."""
+    import json
+
+    from click.testing import CliRunner
+
+    from igen_cli.commands.main import cli
+    run = CliRunner()
+    res = run.invoke(cli, ["run", "prototype", "--wheel-rpm", "0", "--inertia-ratio", "0.5", "--duration", "0.5",
+                           "--estimator", "rate-filter", "--json", "--out", str(tmp_path / "rf")])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["estimator"]["kind"] == "rate-filter"
+    res = run.invoke(cli, ["run", "dgg", "--wheel-rpm", "1000", "--inertia-ratio", "1.5", "--duration", "0.5",
+                           "--estimator", "model", "--out", str(tmp_path / "m")])
+    assert res.exit_code == 1 and "--estimator: model: none of" in res.output and "Traceback" not in res.output
+    res = run.invoke(cli, ["run", "dgg", "--estimator", "kalman", "--duration", "0.5"])
+    assert res.exit_code == 2 and "--estimator" in res.output

@@ -91,9 +91,14 @@ def _tolerance(ctx, param, value):
               help="The F/T torque loop's crossover (bench.torque_loop.crossover_hz): a number > 0 (refused "
                    "without 45 deg / 6 dB margins on the linearised loop), auto (the fastest of 3, 2, 1, "
                    "0.5 Hz with them; off on a real F/T) or off [the device file's, else auto].")
+@click.option("--estimator", "estimator", type=click.Choice(["auto", "model", "rate-filter"]), default=None,
+              help="Omega / Omega_dot from (bench.estimator.kind): model (the device's forward dynamics from "
+                   "the F/T and the drives' currents, the gyro correcting it; refused where its design on the "
+                   "linearised loop finds none), rate-filter (the differentiated gyro), auto (model where it "
+                   "renders better and holds; the rate filter on a real F/T) [the device file's, else auto].")
 @click.option("--json", "as_json", is_flag=True, help="Print summary.json to stdout (no live panel).")
 def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plant, tolerance, force, loop,
-                torque_loop_hz, as_json, **kw):
+                torque_loop_hz, estimator, as_json, **kw):
     """Run the real-time loop on DEVICE: IMU -> estimate -> rendering law -> PIDs -> motors.
 
     Without hardware this runs the simulated bench (the device's forward dynamics moved by a
@@ -147,6 +152,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
             raise click.BadParameter("the torque loop closes on the F/T sensors, and the device's bench.ft.backend "
                                      "is none", param_hint="--torque-loop-hz")
         cfg["torque_loop"] = {**cfg["torque_loop"], "crossover_hz": setting, "set_by": "--torque-loop-hz"}
+    if estimator is not None:
+        cfg["estimator"] = {**cfg["estimator"], "kind": estimator, "set_by": "--estimator"}
     for _, sc, _ in runs:            # the log's size, up front: rows = loop rate x bench time
         spin, _ = spinup_seconds(dev, rpm_to_rad_s(sc.wheel_speed_rpm), cfg["spinup_s"])
         limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + spin + sc.duration_s),

@@ -302,6 +302,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
     dt = 1.0 / float(config["loop_rate_hz"])
     est = config.get("estimator") or {}
     kind = est.get("kind", "auto")
+    where = est.get("set_by") or "bench.estimator.kind"
     ft = config["ft"]["backend"]
     off = fresh(n, dt=dt)
     if mode != "render":
@@ -310,7 +311,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
         return off, "rate filter (bench.estimator.kind: rate-filter)", None
     if ft == "none":
         if kind == "model":
-            raise _located(device, "bench.estimator.kind", "model needs the F/T sensors, and bench.ft.backend is none")
+            raise _located(device, where, "model needs the F/T sensors, and bench.ft.backend is none")
         return off, "rate filter (auto: no F/T sensor)", None
     if kind == "auto" and ft != "sim":
         return off, ("rate filter (auto: a real F/T's frame is not calibrated into the frame's axes by the "
@@ -319,7 +320,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
     if delay >= MAX_DELAY_TICKS:
         why = f"the gyro is {delay} ticks late, longer than the observer's {MAX_DELAY_TICKS}-tick line"
         if kind == "model":
-            raise _located(device, "bench.estimator.kind", f"model: {why}")
+            raise _located(device, where, f"model: {why}")
         return off, f"rate filter (auto: {why})", None
     bws = BANDWIDTH_CHOICES_HZ if est.get("bandwidth_hz") is None else (float(est["bandwidth_hz"]),)
     lps = LOW_PASS_CHOICES_HZ if est.get("low_pass_hz") is None else (float(est["low_pass_hz"]),)
@@ -338,7 +339,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
                    f"{c.slow_growth_per_s:+.2f}/s, against the filter's {c.filter_growth_per_s:+.2f}/s and "
                    f"{c.filter_slow_growth_per_s:+.2f}/s)")
         if kind == "model":
-            raise _located(device, "bench.estimator.kind", f"model: {why}")
+            raise _located(device, where, f"model: {why}")
         return off, f"rate filter (auto: {why})", None
     return (fresh(n, torque_per_amp(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),
             f"model observer ({kind}): forward dynamics from the F/T and the drives' currents, the gyro "
@@ -348,8 +349,13 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
 
 
 def _located(device, key, reason):
-    """The error of ``bench.estimator.kind`` (``key``): at the key in the device file
-    (file:line:col) when the file sets it, else named by the key."""
+    """The error of ``bench.estimator.kind`` (``key``; an option such as ``--estimator`` when it set
+    the kind): at the key in the device file (file:line:col) when the file sets it, else named by
+    the key."""
+    from ..errors import IgenValueError
+
+    if key.startswith("--"):
+        return IgenValueError(f"{key}: {reason}")
     doc = getattr(device, "doc", None)
     raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("estimator") or {}
     if doc is not None and isinstance(raw, dict) and "kind" in raw:
