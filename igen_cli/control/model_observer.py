@@ -39,7 +39,10 @@ calibrate the sensors' frame into the frame's axes), nor without one; ``kind: mo
 State, one float array ``mo`` (:func:`fresh`; both bench loops advance it with
 :func:`observer_step`, the one compiled definition): ``[on, 2 zeta w, w^2, D, head, T, Omega_hat (3),
 Omega_dot_hat (3), beta (3), e (3), the delay line of Omega_hat (3 MAX_DELAY_TICKS), the forward
-dynamics' torques and accelerations (2 (3 + n)), K_t (n)]``.
+dynamics' torques and accelerations (2 (3 + n)), K_t (n)]``. The offsets and
+:data:`MAX_DELAY_TICKS` are compiled into the ticks that call :func:`observer_step`
+(``bench/ctrlstep.py``, ``bench/fastloop.py``), whose numba cache is keyed on their own files: a
+change here must touch those too, or their cached machine code reads the old layout.
 """
 
 from __future__ import annotations
