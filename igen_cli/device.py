@@ -56,6 +56,19 @@ class Device:
         return self.tree.motors
 
 
+def drive_torque_constants(device) -> np.ndarray:
+    """``Kt ratio efficiency`` per motor (N m of joint torque per A): the simulated bench's drives
+    (``simbench.SimBench``) and a real drive's current mode alike; 1 N m/A without a ``motors:`` entry."""
+    acts = [device.actuators.get(m) for m in device.tree.motors]
+    return np.array([a.motor["torque_constant_Nm_per_A"] * a.ratio * a.efficiency if a else 1.0 for a in acts])
+
+
+def reflected_inertia(device) -> np.ndarray:
+    """The drive trains' reflected inertia ``J_rotor ratio^2`` per motor (kg m^2; 0 without an entry)."""
+    acts = [device.actuators.get(m) for m in device.tree.motors]
+    return np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
+
+
 def builtin_devices() -> dict:
     """Built-in device names -> paths."""
     return loader.builtin_files("igen_devices")

@@ -16,7 +16,8 @@ from igen_cli.bench.log import read_log
 from igen_cli.bench.session import run_session
 from igen_cli.control import model_observer as mo_mod
 from igen_cli.control.model_observer import (MO_BETA, MO_DOM, MO_FWD, MO_LINE, MO_OM, fresh, gyro_delay_ticks,
-                                             observer_step, torque_per_amp)
+                                             observer_step)
+from igen_cli.device import drive_torque_constants as torque_per_amp
 from igen_cli.control.rate_loop import closed_loop, modes, rendering_error
 from igen_cli.device import load_device
 from igen_cli.errors import IgenError

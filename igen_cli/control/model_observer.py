@@ -53,8 +53,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ..device import drive_torque_constants, reflected_inertia
 from ..errors import IgenError
 from ..model.compiled.kernels import forward_rows
+from .torque_loop import located
 
 _JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
 
@@ -63,11 +65,8 @@ MAX_DELAY_TICKS = 256
 MO_ON, MO_L1, MO_L2, MO_DELAY, MO_HEAD, MO_PERIOD, MO_ALPHA = 0, 1, 2, 3, 4, 5, 6
 MO_OM, MO_DOM, MO_BETA, MO_E, MO_LINE = 7, 10, 13, 16, 19
 MO_FWD = MO_LINE + 3 * MAX_DELAY_TICKS
-DEFAULT_BANDWIDTH_HZ = 5.0
-"""The observer's bandwidth ``w / 2 pi``: below it the gyro corrects the model, above it the model's
-acceleration is the estimate (the F/T's count, not the differentiated gyro's noise)."""
 DAMPING = 0.7071
-KINDS = ("auto", "model", "rate-filter")
+ESTIMATOR_KEY = ("bench", "estimator", "kind")
 
 
 def size(n) -> int:
@@ -151,13 +150,6 @@ def gyro_delay_ticks(config) -> int:
     return int(line + round(dlpf_setting(config["imu"]["dlpf_hz"]).delay_s / dt))
 
 
-def torque_per_amp(device) -> np.ndarray:
-    """Each motor's joint torque per drive amp, ``K_t ratio efficiency`` (1 without a ``motors:`` entry,
-    as the simulated drive takes it)."""
-    acts = [device.actuators.get(m) for m in device.tree.motors]
-    return np.array([a.motor["torque_constant_Nm_per_A"] * a.ratio * a.efficiency if a else 1.0 for a in acts])
-
-
 BANDWIDTH_CHOICES_HZ = (5.0, 10.0, 20.0)
 """The observer bandwidths :func:`design` tries, the most filtering first."""
 LOW_PASS_CHOICES_HZ = (50.0, 100.0, None)
@@ -235,9 +227,7 @@ def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, b
     reference inertia), the run's point and gains, and the ``bench:`` keys the loop model takes."""
     from ..model.compiled.layout import pack
     ti, tf = pack(device.tree, np.asarray(inertia_a, float))
-    acts = [device.actuators.get(m) for m in device.tree.motors]
-    refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
-    arrays = (ti, tf, refl, torque_per_amp(device), np.asarray(device.reference_inertia, float),
+    arrays = (ti, tf, reflected_inertia(device), drive_torque_constants(device), np.asarray(device.reference_inertia, float),
               np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float))
     keys = (config["loop_rate_hz"], config["sensing_delay_ms"], config["imu"]["dlpf_hz"],
             config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())))
@@ -271,7 +261,7 @@ def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandw
     n = device.tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
     delay = gyro_delay_ticks(config)
-    kt = torque_per_amp(device)
+    kt = drive_torque_constants(device)
     ref = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
     g_ref, _, s_ref = _growths(ref)
     e_ref = in_band_error(ref, inertia_a)
@@ -305,7 +295,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
     dt = 1.0 / float(config["loop_rate_hz"])
     est = config.get("estimator") or {}
     kind = est.get("kind", "auto")
-    where = est.get("set_by") or "bench.estimator.kind"
+    where = est.get("set_by") or ".".join(ESTIMATOR_KEY)
     ft = config["ft"]["backend"]
     off = fresh(n, dt=dt)
     if mode != "render":
@@ -314,7 +304,8 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
         return off, "rate filter (bench.estimator.kind: rate-filter)", None
     if ft == "none":
         if kind == "model":
-            raise _located(device, where, "model needs the F/T sensors, and bench.ft.backend is none")
+            raise located(device, where, ESTIMATOR_KEY,
+                          "model needs the F/T sensors, and bench.ft.backend is none")
         return off, "rate filter (auto: no F/T sensor)", None
     if kind == "auto" and ft != "sim":
         return off, ("rate filter (auto: a real F/T's frame is not calibrated into the frame's axes by the "
@@ -323,7 +314,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
     if delay >= MAX_DELAY_TICKS:
         why = f"the gyro is {delay} ticks late, longer than the observer's {MAX_DELAY_TICKS}-tick line"
         if kind == "model":
-            raise _located(device, where, f"model: {why}")
+            raise located(device, where, ESTIMATOR_KEY, f"model: {why}")
         return off, f"rate filter (auto: {why})", None
     bws = BANDWIDTH_CHOICES_HZ if est.get("bandwidth_hz") is None else (float(est["bandwidth_hz"]),)
     lps = LOW_PASS_CHOICES_HZ if est.get("low_pass_hz") is None else (float(est["low_pass_hz"]),)
@@ -342,25 +333,10 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
                    f"{c.slow_growth_per_s:+.2f}/s, against the filter's {c.filter_growth_per_s:+.2f}/s and "
                    f"{c.filter_slow_growth_per_s:+.2f}/s)")
         if kind == "model":
-            raise _located(device, where, f"model: {why}")
+            raise located(device, where, ESTIMATOR_KEY, f"model: {why}")
         return off, f"rate filter (auto: {why})", None
-    return (fresh(n, torque_per_amp(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),
+    return (fresh(n, drive_torque_constants(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),
             f"model observer ({kind}): forward dynamics from the F/T and the drives' currents, the gyro "
             f"{d.delay_ticks} ticks late correcting it at {d.bandwidth_hz:g} Hz"
             + (f", Omega_dot low-passed at {d.low_pass_hz:g} Hz" if d.low_pass_hz else "")
             + f"; the linearised loop's in-band error {d.in_band_error:.1%} (rate filter {d.filter_in_band_error:.1%})", d)
-
-
-def _located(device, key, reason):
-    """The error of ``bench.estimator.kind`` (``key``; an option such as ``--estimator`` when it set
-    the kind): at the key in the device file (file:line:col) when the file sets it, else named by
-    the key."""
-    from ..errors import IgenValueError
-
-    if key.startswith("--"):
-        return IgenValueError(f"{key}: {reason}")
-    doc = getattr(device, "doc", None)
-    raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("estimator") or {}
-    if doc is not None and isinstance(raw, dict) and "kind" in raw:
-        return doc.error(("bench", "estimator", "kind"), reason)
-    return IgenError(f"{key}: {reason}")

@@ -57,6 +57,7 @@ MAX_DELAY_TICKS = 256
 TL_KI, TL_LIMIT, TL_U, TL_TARE, TL_NTARE, TL_DELAY, TL_HEAD = 0, 1, 2, 5, 8, 9, 10
 TL_COEF, TL_X1, TL_X2, TL_E, TL_PERIOD, TL_LINE = 11, 17, 20, 23, 26, 27
 TL_SIZE = TL_LINE + 3 * MAX_DELAY_TICKS
+CROSSOVER_KEY = ("bench", "torque_loop", "crossover_hz")
 CROSSOVER_CHOICES_HZ = (3.0, 2.0, 1.0, 0.5)
 """The crossovers ``auto`` tries, the fastest first."""
 LOW_PASS_RATIO = 4.0
@@ -260,10 +261,11 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
         return None, ("auto: off on a real F/T (the bench: section does not calibrate its frame into the "
                       "frame's axes, where a wrong sign would be positive feedback): set a crossover to close it")
     if config["ft"]["backend"] == "none":
-        raise _located(device, where, "the torque loop closes on the F/T sensors, and bench.ft.backend is none")
+        raise located(device, where, CROSSOVER_KEY,
+                      "the torque loop closes on the F/T sensors, and bench.ft.backend is none")
     dt = 1.0 / float(config["loop_rate_hz"])
     if setting != "auto" and not setting < 0.5 / dt:
-        raise _located(device, where, f"{setting:g} Hz is not below the loop rate's Nyquist frequency, "
+        raise located(device, where, CROSSOVER_KEY, f"{setting:g} Hz is not below the loop rate's Nyquist frequency, "
                                       f"{0.5 / dt:g} Hz")
     if damper is None:
         damper = for_bench(FastRenderer(device.tree, inertia_a, threshold=None),
@@ -281,7 +283,7 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
                f"loop's {MAX_DELAY_TICKS}-tick line")
         if setting == "auto":
             return None, "auto: off; " + msg
-        raise _located(device, where, msg)
+        raise located(device, where, CROSSOVER_KEY, msg)
     d, note = choose(model, setting, config["torque_loop"]["limit_Nm"], delay, decay)
     if d is not None and not d.meets:
         reason = (f"{d.crossover_hz:g} Hz leaves the F/T torque loop {min(d.phase_margin_deg):.1f} deg of phase "
@@ -289,21 +291,24 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, dampe
                   f"and {MIN_GAIN_MARGIN_DB:g} dB; closed, its fastest mode grows at {d.growth_per_s:+.3g}/s, the "
                   f"references' at {d.neutral_growth_per_s:+.3g}/s against the nutation damper's {decay:.3g}/s): "
                   f"lower it")
-        raise _located(device, where, reason)
+        raise located(device, where, CROSSOVER_KEY, reason)
     return d, note
 
 
-def _located(device, where, reason):
-    """The error of a crossover the user set: at its option (``where``, e.g. ``--torque-loop-hz``) or
-    at its key in the device file (file:line:col), else at the key."""
+def located(device, where, key, reason):
+    """The error of a setting the user made: at its option (``where``, e.g. ``--torque-loop-hz``)
+    or, where the device file sets the ``key`` (a path such as ``("bench", "torque_loop",
+    "crossover_hz")``), at it there (file:line:col), else named by ``where``."""
     from ..errors import IgenValueError
 
     if where.startswith("--"):
         return IgenValueError(f"{where}: {reason}")
     doc = getattr(device, "doc", None)
-    raw = ((getattr(device, "sections", None) or {}).get("bench") or {}).get("torque_loop") or {}
-    if doc is not None and "crossover_hz" in raw:
-        return doc.error(("bench", "torque_loop", "crossover_hz"), reason)
+    raw = getattr(device, "sections", None) or {}
+    for part in key[:-1]:
+        raw = raw.get(part) if isinstance(raw, dict) else None
+    if doc is not None and isinstance(raw, dict) and key[-1] in raw:
+        return doc.error(tuple(key), reason)
     return IgenError(f"{where}: {reason}")
 
 

@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import butter, savgol_filter, sosfiltfilt, welch
 
+from ..device import drive_torque_constants, reflected_inertia  # noqa: F401 (identify takes them from here)
 from ..errors import IgenValueError
 from ..model.fast import FastRenderer
 
@@ -55,18 +56,6 @@ REQUIRED_COLUMNS = ("t", "phase", "gyro_x", "gyro_y", "gyro_z", "tau_ft_x", "tau
 def _rms(x, axis=None):
     x = np.asarray(x, float)
     return np.sqrt(np.mean(np.square(x), axis=axis)) if x.size else np.nan
-
-
-def drive_torque_constants(device):
-    """``Kt ratio efficiency`` per motor (N m of joint torque per A): the simulated bench's drives
-    (``simbench.SimBench``) and a real drive's current mode alike; 1 N m/A without a ``motors:`` entry."""
-    acts = [device.actuators.get(m) for m in device.tree.motors]
-    return np.array([a.motor["torque_constant_Nm_per_A"] * a.ratio * a.efficiency if a else 1.0 for a in acts])
-
-
-def reflected_inertia(device):
-    acts = [device.actuators.get(m) for m in device.tree.motors]
-    return np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
 
 
 @dataclass
