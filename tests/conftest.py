@@ -1,6 +1,12 @@
 """Shared fixtures: the paper's two concepts and a prototype-like offset-mass device (see _trees)."""
 
+import os
+
 import pytest
+
+# The tests read tables as a wide page shows them. pytest-xdist's workers (the suite runs on every
+# core) set COLUMNS=80, which rich would wrap at; igen's consoles read it when first imported.
+os.environ["COLUMNS"] = "200"
 
 from _trees import TREES
 

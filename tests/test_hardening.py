@@ -4,6 +4,7 @@ main 9b61096."""
 
 import json
 import logging
+import re
 import signal
 import subprocess
 import sys
@@ -58,11 +59,12 @@ def test_billion_laughs_in_devices_dir_marks_it_and_lists_the_others(tmp_path):
     (tmp_path / "broken.yaml").write_text("concept: [\n")
     out = invoke("devices", "--dir", tmp_path)
     assert out.exit_code == 0, out.output
-    text = " ".join(out.output.split())
+    # the description is the last column: its wrapped lines, box and blanks taken out, read on
+    text = re.sub(r"[\s│]", "", out.output)
     for name in ("laughs", "rec", "broken"):
         assert name in text
-    assert "INVALID" in text and "limit yaml_nodes" in text and "recursive YAML alias" in text
-    assert "Three flywheel axes" in text       # the good file is listed with its description
+    assert "INVALID" in text and "limityaml_nodes" in text and "recursiveYAMLalias" in text
+    assert "Threeflywheelaxes" in text       # the good file is listed with its description
 
 
 @pytest.mark.parametrize("text, where, reason", [
