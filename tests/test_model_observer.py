@@ -18,7 +18,7 @@ from igen_cli.control import model_observer as mo_mod
 from igen_cli.control.model_observer import (MO_BETA, MO_DOM, MO_FWD, MO_LINE, MO_OM, fresh, gyro_delay_ticks,
                                              observer_step)
 from igen_cli.device import drive_torque_constants as torque_per_amp
-from igen_cli.control.rate_loop import closed_loop, modes, rendering_error
+from igen_cli.control.rate_loop import closed_loop, modes, noise_rms, rendering_error, torque_spectrum
 from igen_cli.device import load_device
 from igen_cli.errors import IgenError
 from igen_cli.model import dynamics
@@ -116,6 +116,11 @@ def test_the_estimate_follows_the_frames_true_motion_far_closer_than_the_rate_fi
     assert err["model"][0] < 0.03 and err["model"][1] < 0.01
 
 
+def _spectrum(inertia_a, f_hz=0.4, duration_s=30.0):
+    """Eq. (7)'s torque spectrum along an eq. 9 motion (the paper's at 0.4 Hz by default)."""
+    return torque_spectrum(inertia_a, AxisSine(frequency_hz=f_hz), duration_s, 1000.0)
+
+
 def _point(name, rpm, ratio):
     dev = load_device(name)
     sc = Scenario().with_(wheel_speed_rpm=rpm, inertia_ratio=ratio)
@@ -141,7 +146,7 @@ def test_the_models_nyquist_mode_is_the_benchs(tmp_path, monkeypatch):
     assert worst[200.0].growth_per_s < 0.05
     run = Scenario().with_(wheel_speed_rpm=2000.0, inertia_ratio=1.5, duration_s=4.0)
     with monkeypatch.context() as m:       # the design would refuse it: forced, as a user's file could not
-        m.setattr(mo_mod, "design", lambda *a, **k: (mo_mod.Design(10.0, None, D, 0, 0, 0, 0, 0, 0, 0), []))
+        m.setattr(mo_mod, "design", lambda *a, **k: (mo_mod.Design(10.0, None, D, *[0.0] * 9), []))
         bad = run_session(dev, run, tmp_path / "none", config=_cfg(dev, "model"), csv=False).summary
     good = run_session(dev, run, tmp_path / "lp", config=_cfg(dev, "model", bw=10.0, lp=200.0), csv=False).summary
     assert bad["status"] != "ok"
@@ -184,7 +189,7 @@ def test_auto_takes_the_observer_where_it_renders_better_and_the_lead_goes():
     c = BenchController(dev, sc.inertia(dev), _cfg(dev, "auto"), wheel_speed_rad_s=0.0)
     d = c.observer_design
     assert c.model_observer_on and d is not None
-    assert d.in_band_error < d.filter_in_band_error and d.growth_per_s <= max(d.filter_growth_per_s, 0) + 0.01
+    assert d.score < d.filter_score and d.growth_per_s <= max(d.filter_growth_per_s, 0) + 0.01
     assert c.omega_lead_s == 0.0
 
 
@@ -195,14 +200,15 @@ def test_where_there_is_no_observer():
                           ("auto", "netft", "real F/T")):
         cfg = _cfg(dev, kind)
         cfg["ft"] = {**cfg["ft"], "backend": ft}
-        state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0)
+        state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
         assert state[0] == 0.0 and design is None and why in note
-    state, note, _ = mo_mod.for_run(dev, Ia, _cfg(dev), np.zeros(4), np.zeros((5, 4)), 0.0, mode="trajectory")
+    state, note, _ = mo_mod.for_run(dev, Ia, _cfg(dev), np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia),
+                                   mode="trajectory")
     assert state[0] == 0.0 and "model check" in note
     cfg = _cfg(dev, "model")
     cfg["ft"] = {**cfg["ft"], "backend": "none"}
     with pytest.raises(IgenError, match="needs the F/T"):
-        mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0)
+        mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
     with pytest.raises(IgenError, match="does not fit"):
         fresh(4, None, 5.0, mo_mod.MAX_DELAY_TICKS, 1e-3)
 
@@ -226,7 +232,7 @@ def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_se
     Ia = Scenario().with_(inertia_ratio=0.5).inertia(dev)
     cfg = _cfg(dev, "auto")
     cfg["sensing_delay_ms"] = 300.0
-    state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0)
+    state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
     assert state[0] == 0.0 and design is None and "ticks late" in note
     p = tmp_path / "late.yaml"
     from pathlib import Path
@@ -234,12 +240,12 @@ def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_se
                                               "  estimator: {kind: model}\n")
     late = load_device(str(p))
     with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: .*ticks late"):
-        mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0)
+        mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
 
 
 def test_a_design_is_cached_by_everything_it_reads():
     dev, sc, ctrl = _point("prototype", 0.0, 0.5)
-    args = (dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, 0.0)
+    args = (dev, sc.inertia(dev), ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, 0.0, _spectrum(sc.inertia(dev)))
     mo_mod._DESIGNS.clear()
     first, tried = mo_mod.design(*args)
     assert len(mo_mod._DESIGNS) == 1
@@ -247,7 +253,8 @@ def test_a_design_is_cached_by_everything_it_reads():
     assert again == first == mo_mod._design(*args, mo_mod.BANDWIDTH_CHOICES_HZ, mo_mod.LOW_PASS_CHOICES_HZ)[0]
     mo_mod.design(dev, sc.inertia(dev) * 1.01, *args[2:])                       # another point: designed anew
     mo_mod.design(*args[:2], {**ctrl.cfg, "sensing_delay_ms": 2.0}, *args[3:])  # another sensor chain
-    assert len(mo_mod._DESIGNS) == 3
+    mo_mod.design(*args[:6], _spectrum(sc.inertia(dev), 1.0))                   # another motion
+    assert len(mo_mod._DESIGNS) == 4
 
 
 def test_the_estimator_option(tmp_path):
@@ -268,3 +275,53 @@ def test_the_estimator_option(tmp_path):
     assert res.exit_code == 1 and "--estimator: model: none of" in res.output and "Traceback" not in res.output
     res = run.invoke(cli, ["run", "dgg", "--estimator", "kalman", "--duration", "0.5"])
     assert res.exit_code == 2 and "--estimator" in res.output
+
+
+def test_the_noise_the_linearised_loop_passes_is_the_benchs_full_band(tmp_path, monkeypatch):
+    """:func:`noise_rms` with the sensors' datasheet noise (``control.sensors``) predicts the bench's
+    full-band error where noise makes it (the prototype at 0 rpm x0.5 along eq. 9, 10 s, no low-pass:
+    the 5 Hz observer ~2.3 %, the 20 Hz one ~7.5 %, measured 2.3 / 7.5 % at 30 s); within 25 %."""
+    from igen_cli.control.rate_loop import predicted_errors
+    from igen_cli.control.sensors import measurement_noise
+    dev, sc, ctrl = _point("prototype", 0.0, 0.5)
+    Ia = sc.inertia(dev)
+    D = gyro_delay_ticks(ctrl.cfg)
+    run = Scenario().with_(wheel_speed_rpm=0.0, inertia_ratio=0.5, duration_s=10.0)
+    spectrum = _spectrum(Ia, duration_s=10.0)
+    got = {}
+    for bw in (5.0, 20.0):
+        model = closed_loop(dev, Ia, ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, lead_s=0.0,
+                            mo=fresh(dev.tree.n_motors, torque_per_amp(dev), bw, D, ctrl.dt, None))
+        noise = noise_rms(model, measurement_noise(dev, ctrl.cfg, True))
+        predicted = predicted_errors(model, Ia, spectrum, measurement_noise(dev, ctrl.cfg, True))[1]
+        with monkeypatch.context() as m:     # this observer, as no file can ask (no low-pass; the 20 Hz
+            # one is predicted to render worse than the rate filter, which kind: model refuses)
+            m.setattr(mo_mod, "design", lambda *a, bw=bw, **k: (mo_mod.Design(bw, None, D, *[0.0] * 9), []))
+            s = run_session(dev, run, tmp_path / f"bw{bw:g}", config=_cfg(dev, "model"), csv=False).summary
+        got[bw] = (predicted, s["rendering"]["judges"]["true_torque"]["full_band_error"], noise)
+    for bw, (predicted, measured, noise) in got.items():
+        assert predicted == pytest.approx(measured, rel=0.25), (bw, got)
+    assert got[20.0][2] > 2.5 * got[5.0][2]          # the wider observer passes more of the F/T's count
+
+
+def test_a_jerky_motion_gets_the_observer_its_prediction_ranks_first(tmp_path):
+    """The flywheels at 500 rpm x0.5 along a synthetic hand motion (``tests/_motions``, 8 s): the
+    design's choice scores below the 10 Hz observer with a 50 Hz low-pass (whose lag a jerky motion's
+    full band pays), and the bench agrees: the choice renders with less error in band and over the
+    whole band."""
+    from _motions import vigorous_hand, write_igen_csv
+
+    from igen_cli.sim.motion import SampledMotion
+    dev, sc, ctrl = _point("flywheels", 500.0, 0.5)
+    t, w = vigorous_hand(duration_s=8.5, rate_hz=200.0, seed=3, rms_rad_s=0.6)
+    motion = SampledMotion.from_csv(write_igen_csv(tmp_path / "hand.csv", t, w))
+    run = Scenario().with_(wheel_speed_rpm=500.0, inertia_ratio=0.5, duration_s=8.0, motion=motion)
+    auto = run_session(dev, run, tmp_path / "auto", config=_cfg(dev, "auto"), csv=False)
+    lagged = run_session(dev, run, tmp_path / "lp50", config=_cfg(dev, "model", bw=10.0, lp=50.0), csv=False)
+    a, b = (r.summary["rendering"]["judges"]["true_torque"] for r in (auto, lagged))
+    chosen = auto.summary["estimator"]["model_observer"]
+    assert auto.summary["estimator"]["kind"] == "model" and chosen["low_pass_hz"] != 50.0, auto.summary["estimator"]
+    assert a["in_band_error"] < b["in_band_error"] and a["full_band_error"] < b["full_band_error"], (a, b)
+    other = lagged.summary["estimator"]["model_observer"]
+    assert max(chosen["predicted_in_band_error"] / 0.10, chosen["predicted_full_band_error"] / 0.25) < \
+        max(other["predicted_in_band_error"] / 0.10, other["predicted_full_band_error"] / 0.25)

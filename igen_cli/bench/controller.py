@@ -63,7 +63,7 @@ from ..control import joint_observer, model_observer, nutation, torque_loop
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.rate_loop import choose_cutoff
+from ..control.rate_loop import choose_cutoff, torque_spectrum
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -75,6 +75,7 @@ from ..errors import IgenError, SingularityError
 from ..model.dynamics import mass_matrix
 from ..model.fast import FastRenderer
 from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
+from ..sim.motion import AxisSine
 from .interfaces import LimitHit, MotorCommand
 
 DEFAULT_BANDWIDTH_HZ = 10.0
@@ -209,7 +210,7 @@ class BenchController:
     """
 
     def __init__(self, device, inertia_a, config, *, wheel_speed_rad_s=0.0, mode="render",
-                 trajectory=None, singularity_threshold=None):
+                 trajectory=None, singularity_threshold=None, motion=None, duration_s=None):
         self.device, self.tree, self.cfg = device, device.tree, config
         tree = self.tree
         n = self.n = tree.n_motors
@@ -289,9 +290,13 @@ class BenchController:
         self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
         # the model observer (bench.estimator, igen_cli.control.model_observer): where it is on, its
         # estimate is current, and the law takes no lead
+        # (designed for the run's motion, ``motion``: its eq. 7 torque spectrum; the paper's eq. 9
+        # motion where none is given)
+        spectrum = torque_spectrum(inertia_a, AxisSine() if motion is None else motion,
+                                   30.0 if duration_s is None else duration_s, config["loop_rate_hz"])
         self._mo, self.estimator_note, self.observer_design = model_observer.for_run(
             device, inertia_a, {**config, "omega_filter_hz": cutoff}, self.wheel_target, self.pid.params,
-            self.omega_lead_s, mode)
+            self.omega_lead_s, spectrum, mode)
         self.model_observer_on = bool(self._mo[MO_ON])
         if self.model_observer_on and config.get("omega_lead_ms") is None:
             self.omega_lead_s, self.lead_design = 0.0, {"lead": "none: the model observer's estimate is current"}

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..control.sensors import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS  # noqa: F401 (the MPU6050's datasheet figures)
 from ..errors import IgenValueError
 
 SYNC = b"\xa5\x5a"
@@ -36,9 +37,6 @@ GYRO_ONLY_LEN = HEADER.size + 6 + 2  # 17
 WITH_ACCEL_LEN = HEADER.size + 12 + 2  # 23
 MAX_FRAME_LEN = WITH_ACCEL_LEN
 
-GYRO_LSB_PER_DPS = (131.0, 65.5, 32.8, 16.4)
-"""MPU6050 gyro sensitivity for FS_SEL 0..3 (+-250, 500, 1000, 2000 deg/s), datasheet table 6.1."""
-GYRO_RANGES_DPS = (250, 500, 1000, 2000)
 ACCEL_LSB_PER_G = (16384.0, 8192.0, 4096.0, 2048.0)
 """MPU6050 accelerometer sensitivity for AFS_SEL 0..3 (+-2, 4, 8, 16 g), datasheet table 6.2."""
 STANDARD_GRAVITY = 9.80665

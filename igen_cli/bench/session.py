@@ -252,7 +252,8 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
         imu, motors, ft = make_backends(device, bench, sim_bench=sim, config=cfg)
         inertia_a = scenario.inertia(device)
         ctrl = BenchController(device, inertia_a, cfg, wheel_speed_rad_s=wheel_rad_s, mode=mode,
-                               trajectory=trajectory, singularity_threshold=scenario.singularity_threshold)
+                               trajectory=trajectory, singularity_threshold=scenario.singularity_threshold,
+                               motion=scenario.motion, duration_s=scenario.duration_s)
         looped = _Looped(ctrl, sim)
     columns = looped.columns + [c for c, _ in TIMING_COLUMNS]
     units = {**looped.units, **dict(TIMING_COLUMNS)}

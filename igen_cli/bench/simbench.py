@@ -61,15 +61,12 @@ from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
 from ..sim.imperfections import Imperfections
-from .imu_protocol import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
+from ..control.sensors import (GYRO_LSB_PER_DPS, GYRO_NOISE_DENSITY, GYRO_RANGES_DPS, MINI40_FORCE_COUNT,  # noqa: F401
+                               MINI40_TORQUE_COUNT, VELOCITY_OBSERVER_HZ, gyro_sigma_deg_s)
 from ..sim.precheck import FADE_IN_S  # the hand's fade-in: the pre-check integrates the same motion
 from .plant import Plant, _rk4
 
-GYRO_NOISE_DENSITY = 0.005          # deg/s/sqrt(Hz), MPU6050 datasheet
-GYRO_BIAS_SIGMA_DEG_S = 1.0
-MINI40_TORQUE_COUNT = 1.0 / 4000    # N m
-MINI40_FORCE_COUNT = 1.0 / 100      # N
-VELOCITY_OBSERVER_HZ = 200.0
+GYRO_BIAS_SIGMA_DEG_S = 1.0         # the sensors' other figures: igen_cli.control.sensors
 
 WREF_BLOCK = 256                    # plant steps whose Omega_ref is evaluated in one motion call
 NORMAL_BLOCK = 4096                 # standard normals drawn at a time
@@ -290,7 +287,7 @@ class SimBench:
         self.lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(self.gyro_range))]
         self.imu_rate = float(imu["sample_rate_hz"])
         self.dlpf_alpha, self.dlpf_ramp, self.dlpf_m, self.dlpf_frac, size = dlpf_coefficients(imu["dlpf_hz"], self.h)
-        self.gyro_sigma = GYRO_NOISE_DENSITY * np.sqrt(self.imu_rate / 2)
+        self.gyro_sigma = gyro_sigma_deg_s(self.imu_rate)
         self.gyro_bias = self.rng.normal(0.0, GYRO_BIAS_SIGMA_DEG_S, 3)
         self.normals = _Normals(self.rng)
         self.gyro_lp = np.zeros(size)         # DLPF output, last input, history (_dlpf)

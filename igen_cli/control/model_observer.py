@@ -157,13 +157,8 @@ LOW_PASS_CHOICES_HZ = (50.0, 100.0, None)
 needed where the drives' torque reaches the model's acceleration within the tick with a gain above
 one: the law's torque of the tick is the next tick's input, and the loop alternates at Nyquist
 (the prototype at 2000 rpm and 1.5 I_t: +282/s at 500 Hz without it, stable at 200 Hz); and the
-model's acceleration carries the F/T's count and the currents' ripple, which the linearised loop
-does not (:data:`NOISE_TOLERANCE`)."""
-NOISE_TOLERANCE = 1.25
-""":func:`design` takes the most filtering candidate whose modelled in-band error is within this
-factor of the best one's: the model has no noise, and the bench's full band pays for the least
-filtered (the prototype at 0 rpm x0.5, 30 s: 7.5 % full band without a low-pass, 3.2 % at 100 Hz,
-in band 0.45 / 0.50 %; the flywheels at 500 rpm x0.5: 8.9 / 4.8 %)."""
+model's acceleration carries the F/T's count, which the loop passes the more the less it filters
+(:func:`~igen_cli.control.rate_loop.predicted_errors` weighs it)."""
 GROWTH_TOLERANCE_PER_S = 0.01
 """An observer may leave the loop's least damped modes (above and below :data:`SLOW_HZ`) this much
 less damped than the rate filter leaves them (1/s)."""
@@ -174,9 +169,10 @@ integrators) are there with either estimate, the observer's own integrators join
 
 class Design(NamedTuple):
     """An observer's design on the linearised loop: bandwidth and low-pass (Hz, None: none), the
-    gyro's delay (ticks), the loop's least damped mode (growth 1/s, frequency Hz) and in-band error
-    (:func:`~igen_cli.control.rate_loop.in_band_error`), and the rate filter's, against which it
-    was chosen."""
+    gyro's delay (ticks), the loop's least damped mode (growth 1/s, frequency Hz), the verdict's
+    figures the loop predicts for the run's motion (in band and full band,
+    :func:`~igen_cli.control.rate_loop.predicted_errors`), and the rate filter's, against which it
+    was chosen; ``tolerance`` the run's verdict (in band, full band) the prediction is scored on."""
 
     bandwidth_hz: float
     low_pass_hz: float | None
@@ -185,9 +181,12 @@ class Design(NamedTuple):
     mode_hz: float
     slow_growth_per_s: float
     in_band_error: float
+    full_band_error: float
     filter_growth_per_s: float
     filter_slow_growth_per_s: float
     filter_in_band_error: float
+    filter_full_band_error: float
+    tolerance: tuple = (0.10, 0.25)
 
     @property
     def holds(self) -> bool:
@@ -195,15 +194,27 @@ class Design(NamedTuple):
         return (self.growth_per_s <= self.filter_growth_per_s + GROWTH_TOLERANCE_PER_S
                 and self.slow_growth_per_s <= self.filter_slow_growth_per_s + GROWTH_TOLERANCE_PER_S)
 
+    @property
+    def score(self) -> float:
+        """The predicted verdict: the larger of the two predicted errors over their tolerances (< 1:
+        the prediction is inside the tolerance)."""
+        return max(self.in_band_error / self.tolerance[0], self.full_band_error / self.tolerance[1])
+
+    @property
+    def filter_score(self) -> float:
+        """The rate filter's :attr:`score`."""
+        return max(self.filter_in_band_error / self.tolerance[0], self.filter_full_band_error / self.tolerance[1])
+
     def describe(self) -> dict:
         return {"bandwidth_hz": self.bandwidth_hz, "low_pass_hz": self.low_pass_hz,
                 "gyro_delay_ticks": self.delay_ticks,
                 "least_damped_mode": {"growth_per_s": self.growth_per_s, "frequency_hz": self.mode_hz},
                 "slow_modes_growth_per_s": self.slow_growth_per_s,
-                "model_in_band_error": self.in_band_error,
+                "predicted_in_band_error": self.in_band_error, "predicted_full_band_error": self.full_band_error,
                 "rate_filter": {"least_damped_growth_per_s": self.filter_growth_per_s,
                                 "slow_modes_growth_per_s": self.filter_slow_growth_per_s,
-                                "model_in_band_error": self.filter_in_band_error}}
+                                "predicted_in_band_error": self.filter_in_band_error,
+                                "predicted_full_band_error": self.filter_full_band_error}}
 
 
 def _growths(model):
@@ -222,75 +233,92 @@ _DESIGNS: dict = {}
 design is ten linearised loops, ~0.3 s; the test suite's bench runs repeat a few points many times)."""
 
 
-def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes):
+def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum):
     """Everything :func:`design` reads, as bytes: the device's tree, drive trains and hand (its
-    reference inertia), the run's point and gains, and the ``bench:`` keys the loop model takes."""
+    reference inertia), the run's point, gains and motion (its torque spectrum), and the ``bench:``
+    keys the loop model, the sensors' noise and the verdict take."""
     from ..model.compiled.layout import pack
     ti, tf = pack(device.tree, np.asarray(inertia_a, float))
     arrays = (ti, tf, reflected_inertia(device), drive_torque_constants(device), np.asarray(device.reference_inertia, float),
-              np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float))
+              np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float), *(np.asarray(a) for a in spectrum))
     keys = (config["loop_rate_hz"], config["sensing_delay_ms"], config["imu"]["dlpf_hz"],
-            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())))
+            config["imu"]["sample_rate_hz"], config["imu"]["gyro_range_deg_s"], config["motors"]["encoder_counts_per_rev"],
+            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())), _tolerance(config),
+            (config.get("verdict") or {}).get("in_band_hz"))
     return b"".join(np.ascontiguousarray(a).tobytes() + bytes(str(a.shape), "ascii") for a in arrays) + \
         repr((keys, float(lead_s), tuple(bandwidths), tuple(low_passes))).encode()
 
 
-def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths=BANDWIDTH_CHOICES_HZ,
+def _tolerance(config) -> tuple:
+    """The run's verdict tolerances ``(in band, full band)`` as fractions (``bench.verdict``)."""
+    v = config.get("verdict") or {}
+    return (float(v.get("in_band_error_pct", 10.0)) / 100.0, float(v.get("full_band_error_pct", 25.0)) / 100.0)
+
+
+def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bandwidths=BANDWIDTH_CHOICES_HZ,
            low_passes=LOW_PASS_CHOICES_HZ) -> tuple:
     """``(best Design or None, every Design tried)``: the observer for a run, on the linearised loop
     (:func:`~igen_cli.control.rate_loop.closed_loop` with the observer in the tick and the F/T among
     the measurements). A candidate qualifies when its least damped modes (0.5 Hz and up, and
     below) grow no faster than the rate filter's (with its ``lead_s``) plus
-    :data:`GROWTH_TOLERANCE_PER_S` (:attr:`Design.holds`); of those whose in-band rendering error is
-    below the rate filter's, the one taken is the most filtering within :data:`NOISE_TOLERANCE` of the
-    lowest; None if there is none: the estimate is one the model says renders better, never one it
-    says grows."""
-    key = _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes)
+    :data:`GROWTH_TOLERANCE_PER_S` (:attr:`Design.holds`). Each one's verdict is predicted for the
+    run's motion (``spectrum``, :func:`~igen_cli.control.rate_loop.torque_spectrum`): its rendering
+    error weighed by the motion's torque spectrum and the sensors' noise it passes
+    (:func:`~igen_cli.control.rate_loop.predicted_errors`), scored against the run's tolerances
+    (:attr:`Design.score`): the qualifying candidate of lowest score, None where none qualifies (an
+    observer the model says grows is never taken). Whether it beats the rate filter
+    (:attr:`Design.filter_score`) is :func:`for_run`'s question (``auto`` asks it, ``model`` does not)."""
+    key = _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum)
     if key not in _DESIGNS:
         if len(_DESIGNS) >= 256:
             _DESIGNS.clear()
-        _DESIGNS[key] = _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes)
+        _DESIGNS[key] = _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bandwidths,
+                                low_passes)
     best, tried = _DESIGNS[key]
     return best, list(tried)
 
 
-def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes) -> tuple:
+def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bandwidths, low_passes) -> tuple:
     """:func:`design` itself (uncached)."""
-    from .rate_loop import closed_loop, in_band_error
+    from .rate_loop import closed_loop, predicted_errors
+    from .sensors import measurement_noise
 
     n = device.tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
     delay = gyro_delay_ticks(config)
     kt = drive_torque_constants(device)
+    tol = _tolerance(config)
+    hz = float((config.get("verdict") or {}).get("in_band_hz", 5.0))
     ref = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
     g_ref, _, s_ref = _growths(ref)
-    e_ref = in_band_error(ref, inertia_a)
+    e_ref = predicted_errors(ref, inertia_a, spectrum, measurement_noise(device, config, False), hz)
+    sig = measurement_noise(device, config, True)
     tried = []
     for bw in bandwidths:
         for lp in low_passes:
             model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=0.0,
                                 mo=fresh(n, kt, bw, delay, dt, lp))
             g, f, slow = _growths(model)
-            tried.append(Design(float(bw), lp, delay, g, f, slow, in_band_error(model, inertia_a), g_ref, s_ref, e_ref))
-    ok = [d for d in tried if d.holds and d.in_band_error < e_ref]
+            e = predicted_errors(model, inertia_a, spectrum, sig, hz)
+            tried.append(Design(float(bw), lp, delay, g, f, slow, *e, g_ref, s_ref, *e_ref, tol))
+    ok = [d for d in tried if d.holds]
     if not ok:
         return None, tried
-    # the most filtering within NOISE_TOLERANCE of the best (lowest low-pass, then bandwidth)
-    best = min(d.in_band_error for d in ok)
-    rank = {lp: i for i, lp in enumerate(low_passes)}
-    near = [d for d in ok if d.in_band_error <= NOISE_TOLERANCE * best]
-    return min(near, key=lambda d: (rank[d.low_pass_hz], d.bandwidth_hz)), tried
+    return min(ok, key=lambda d: d.score), tried
 
 
-def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode="render") -> tuple:
+def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, mode="render") -> tuple:
     """``(state array, how chosen, Design or None)`` of the estimate a bench run of ``device`` with
     ``config`` (its ``bench:`` section, the run's rate-filter cut-off) takes: ``bench.estimator.kind``
     ``model`` or ``auto`` on the simulated F/T: the observer :func:`design` finds (for ``auto``, the
-    rate filter where it finds none; for ``model``, an error); a ``bandwidth_hz`` or
+    rate filter where it finds none or where the filter is predicted to render no worse; for
+    ``model``, an error where it finds none); a ``bandwidth_hz`` or
     ``low_pass_hz`` set in the file narrows its search to that value. The rate filter with
     ``rate-filter``, without an F/T, with ``auto`` on a real one (whose frame the ``bench:`` section
     does not calibrate into the frame's axes), and outside rendering (the video's model check
-    compares the F/T with eq. 5 at the estimated motion, which must not come from the F/T)."""
+    compares the F/T with eq. 5 at the estimated motion, which must not come from the F/T).
+    ``spectrum``: eq. (7)'s torque spectrum along the run's motion
+    (:func:`~igen_cli.control.rate_loop.torque_spectrum`), which the design predicts the verdict for."""
     n = device.tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
     est = config.get("estimator") or {}
@@ -318,25 +346,24 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, mode=
         return off, f"rate filter (auto: {why})", None
     bws = BANDWIDTH_CHOICES_HZ if est.get("bandwidth_hz") is None else (float(est["bandwidth_hz"]),)
     lps = LOW_PASS_CHOICES_HZ if est.get("low_pass_hz") is None else (float(est["low_pass_hz"]),)
-    d, tried = design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bws, lps)
+    d, tried = design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bws, lps)
     if d is None:
-        held = [t for t in tried if t.holds]
-        if held:
-            c = min(held, key=lambda t: t.in_band_error)
-            why = (f"the {len(held)} of {len(tried)} observers its linearised loop holds render no better than the rate "
-                   f"filter (in band {c.in_band_error:.1%} at best, {c.bandwidth_hz:g} Hz, against "
-                   f"{c.filter_in_band_error:.1%})")
-        else:
-            c = min(tried, key=lambda t: t.growth_per_s)
-            why = (f"none of {len(tried)} observers leaves its linearised loop as damped as the rate filter (the least "
-                   f"growing, {c.bandwidth_hz:g} Hz: {c.growth_per_s:+.2f}/s at {c.mode_hz:.1f} Hz, slow modes "
-                   f"{c.slow_growth_per_s:+.2f}/s, against the filter's {c.filter_growth_per_s:+.2f}/s and "
-                   f"{c.filter_slow_growth_per_s:+.2f}/s)")
+        c = min(tried, key=lambda t: t.growth_per_s)
+        why = (f"none of {len(tried)} observers leaves its linearised loop as damped as the rate filter (the least "
+               f"growing, {c.bandwidth_hz:g} Hz: {c.growth_per_s:+.2f}/s at {c.mode_hz:.1f} Hz, slow modes "
+               f"{c.slow_growth_per_s:+.2f}/s, against the filter's {c.filter_growth_per_s:+.2f}/s and "
+               f"{c.filter_slow_growth_per_s:+.2f}/s)")
         if kind == "model":
             raise located(device, where, ESTIMATOR_KEY, f"model: {why}")
         return off, f"rate filter (auto: {why})", None
+    if kind == "auto" and not d.score < d.filter_score:
+        return off, (f"rate filter (auto: the observers its linearised loop holds are predicted to render no better "
+                     f"along this motion: at best {d.bandwidth_hz:g} Hz, {d.in_band_error:.1%} in band and "
+                     f"{d.full_band_error:.1%} full band, against the filter's {d.filter_in_band_error:.1%} and "
+                     f"{d.filter_full_band_error:.1%})"), None
     return (fresh(n, drive_torque_constants(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),
             f"model observer ({kind}): forward dynamics from the F/T and the drives' currents, the gyro "
             f"{d.delay_ticks} ticks late correcting it at {d.bandwidth_hz:g} Hz"
             + (f", Omega_dot low-passed at {d.low_pass_hz:g} Hz" if d.low_pass_hz else "")
-            + f"; the linearised loop's in-band error {d.in_band_error:.1%} (rate filter {d.filter_in_band_error:.1%})", d)
+            + f"; predicted along this motion {d.in_band_error:.1%} in band, {d.full_band_error:.1%} full band (rate "
+              f"filter {d.filter_in_band_error:.1%}, {d.filter_full_band_error:.1%})", d)

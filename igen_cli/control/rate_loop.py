@@ -55,13 +55,12 @@ from .estimator import cutoff_hz as default_cutoff
 from .gyro_dlpf import dlpf_setting
 from .hand import HAND_DAMPING, HAND_FREQUENCY_HZ
 from .pid import pid_step
+from .sensors import VELOCITY_OBSERVER_HZ, measurement_noise
 from .reference import advance_reference
 from ..model.compiled.forward import FastDynamics
 from ..model.compiled.renderer import FastRenderer
 from ..model.dynamics import mass_matrix
 
-VELOCITY_OBSERVER_HZ = 200.0
-"""The drives' velocity observer (the simulated bench's, :mod:`igen_cli.bench.simbench`)."""
 PATHS = ("omega", "omega_dot", "lead")
 
 
@@ -97,6 +96,8 @@ class LoopModel(NamedTuple):
     torque_in: np.ndarray = None
     torque_des: np.ndarray = None
     torque_hand: np.ndarray = None
+    noise_in: np.ndarray = None
+    noise_out: np.ndarray = None
 
 
 def _jacobian(f, x0, eps):
@@ -342,7 +343,12 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     # tau_des - tau_hand is read from the tick's tau_des rows and the hand's torque
     torque_in = np.vstack([B @ Du, Bu])
     torque_des = np.hstack([Jd[:, ncx:ncx + nm] @ Cm, Jd[:, :ncx]])
-    return LoopModel(plant, ctrl, Acl, dt, hand + (sampled,), Ccl, Dcl, torque_in, torque_des, Ccl[0:3])
+    # noise added to the measurements (gyro, encoders, drive speeds, F/T): the tick's torque takes it
+    # through Dc, the controller's state through Bc; the hand feels the torque's part at once
+    noise_in = np.vstack([B @ Dc, Bc])
+    noise_out = C_hand[0:3, npz:npz + n] @ Dc
+    return LoopModel(plant, ctrl, Acl, dt, hand + (sampled,), Ccl, Dcl, torque_in, torque_des, Ccl[0:3],
+                     noise_in, noise_out)
 
 
 def hand_input(model: LoopModel, f_hz) -> np.ndarray:
@@ -362,29 +368,138 @@ def hand_input(model: LoopModel, f_hz) -> np.ndarray:
     return G
 
 
-def rendering_error(model: LoopModel, inertia_a, f_hz, axis=None) -> np.ndarray:
-    """The relative rendering error of the linearised loop at each of ``f_hz``: ``R = E T^-1``,
-    ``E`` the hand's torque less eq. (7)'s ``I_a Omega_dot``, ``T`` eq. (7)'s, both per unit of the
-    hand's rate ``Omega_p`` at ``f`` (attitude ``Omega_p / (j 2 pi f)``), as the bench's judge
-    weighs it (against the frame's true motion). ``axis`` None: ``R``'s largest singular value (the
-    worst direction); a 3-vector: ``|E u| / |T u|`` for the hand turning about ``u`` (an eq. 9
+def _error_and_torque(model: LoopModel, inertia_a, f_hz) -> tuple:
+    """``(E, T)``, each ``(F, 3, 3)``: at each of ``f_hz``, the hand's torque less eq. (7)'s
+    ``I_a Omega_dot``, and eq. (7)'s, both per unit of the hand's rate ``Omega_p`` at ``f``
+    (attitude ``Omega_p / (j 2 pi f)``), as the bench's judge weighs them (against the frame's true
     motion). At rest eq. (7) is ``I_a Omega_dot`` (``Omega x I_a Omega`` is second order)."""
     Ia = np.asarray(inertia_a, float)
     n = model.A.shape[0]
-    out = []
+    E, T = [], []
     for f in np.atleast_1d(np.asarray(f_hz, float)):
         s = 2j * np.pi * f
         z = np.exp(s * model.dt)
         W = np.vstack([np.eye(3) / s, np.eye(3)])            # theta_p, Omega_p per unit Omega_p
         Y = model.C @ np.linalg.solve(z * np.eye(n) - model.A, hand_input(model, f) @ W) + model.D @ W
-        T = Ia @ Y[3:6]
-        E = Y[0:3] - T
-        if axis is None:
-            out.append(np.linalg.svd(E @ np.linalg.inv(T), compute_uv=False)[0])
-        else:
-            u = np.asarray(axis, float) / np.linalg.norm(axis)
-            out.append(np.linalg.norm(E @ u) / np.linalg.norm(T @ u))
-    return np.array(out)
+        T.append(Ia @ Y[3:6])
+        E.append(Y[0:3] - T[-1])
+    return np.array(E).reshape(-1, 3, 3), np.array(T).reshape(-1, 3, 3)
+
+
+def error_matrices(model: LoopModel, inertia_a, f_hz) -> np.ndarray:
+    """``R = E T^-1 (F, 3, 3)`` (:func:`_error_and_torque`): eq. (7)'s torque ``tau`` at ``f`` is
+    rendered as ``(I + R) tau``."""
+    E, T = _error_and_torque(model, inertia_a, f_hz)
+    return E @ np.linalg.inv(T)
+
+
+def rendering_error(model: LoopModel, inertia_a, f_hz, axis=None) -> np.ndarray:
+    """The relative rendering error of the linearised loop at each of ``f_hz``: ``axis`` None: the
+    largest singular value of :func:`error_matrices`' ``R`` (the worst direction); a 3-vector:
+    ``|E u| / |T u|`` (:func:`_error_and_torque`) for the hand turning about ``u`` (an eq. 9
+    motion)."""
+    if axis is None:
+        return np.array([np.linalg.svd(r, compute_uv=False)[0] for r in error_matrices(model, inertia_a, f_hz)])
+    E, T = _error_and_torque(model, inertia_a, f_hz)
+    u = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.array([np.linalg.norm(e @ u) / np.linalg.norm(t @ u) for e, t in zip(E, T)])
+
+
+class TorqueSpectrum(NamedTuple):
+    """Eq. (7)'s torque along a run's motion as one-sided cross-spectral densities between its axes
+    (``csd (F, 3, 3)`` in N^2 m^2 / Hz at ``f_hz``): what :func:`predicted_errors` weighs the loop's
+    rendering error by, and the reference its noise is relative to."""
+
+    f_hz: np.ndarray
+    csd: np.ndarray
+
+
+SPECTRUM_S = 60.0
+""":func:`torque_spectrum` reads at most this much of the motion (its spectrum, not its length)."""
+
+
+def torque_spectrum(inertia_a, motion, duration_s, rate_hz) -> TorqueSpectrum:
+    """Eq. (7) at ``rate_hz`` along the first ``min(duration_s, SPECTRUM_S)`` of ``motion``
+    (``motion(t) -> (Omega, Omega_dot)``, a scenario's), and its cross-spectral densities (Welch,
+    segments of 4096 samples, ~4 s at 1 kHz; the whole stretch when shorter)."""
+    from scipy.signal import csd
+
+    from ..model.rendering import desired_torque
+    t = np.arange(0.0, max(min(float(duration_s), SPECTRUM_S), 64.0 / rate_hz), 1.0 / rate_hz)
+    om, dom = (np.asarray(v, float) for v in motion(t))
+    tau = desired_torque(np.asarray(inertia_a, float), om, dom)
+    seg = min(4096, t.size)
+    f = None
+    S = None
+    for i in range(3):
+        for j in range(i, 3):
+            f, p = csd(tau[:, i], tau[:, j], fs=rate_hz, nperseg=seg)
+            if S is None:
+                S = np.zeros((f.size, 3, 3), complex)
+            S[:, i, j] = p
+            S[:, j, i] = np.conj(p)
+    return TorqueSpectrum(f, S)
+
+
+NOISE_GRID_HZ = np.unique(np.concatenate([np.linspace(0.0, 5.0, 21)[1:], np.geomspace(5.0, 100.0, 40),
+                                          np.linspace(100.0, 500.0, 81)]))
+"""The frequencies :func:`noise_rms` integrates over (1 kHz loop: up to Nyquist; scaled with the
+loop's rate): dense where the loops' modes are, 5 Hz apart near Nyquist."""
+
+
+def _response(model, G, D, f_hz, C=None):
+    """``C (z I - A)^-1 G + D`` at each of ``f_hz`` (``z = exp(j 2 pi f dt)``): ``(F, rows, cols)``,
+    in one batched solve."""
+    A = model.A
+    C = model.C[0:3] if C is None else C
+    z = np.exp(2j * np.pi * np.asarray(f_hz, float) * model.dt)
+    M = z[:, None, None] * np.eye(A.shape[0]) - A
+    return C @ np.linalg.solve(M, np.broadcast_to(G, (z.size,) + G.shape)) + D
+
+
+def noise_rms(model: LoopModel, sigmas, band_hz=None) -> float:
+    """The rms (per axis) of the hand's torque that white noise of ``sigmas`` a tick on the
+    measurements (:func:`igen_cli.control.sensors.measurement_noise`) makes, over ``band_hz``
+    (default: up to Nyquist): ``sqrt(int 2 dt |H(f) diag(sigma)|_F^2 / 3 df)``, ``H`` the closed
+    loop from the measurements' noise to the hand's torque (:attr:`LoopModel.noise_in`,
+    ``noise_out``). Checked against the bench's full-band error (``tests/test_model_observer.py``)."""
+    sig = np.asarray(sigmas, float)
+    nyq = 0.5 / model.dt
+    f = NOISE_GRID_HZ * (nyq / 500.0)
+    lo, hi = (0.0, nyq) if band_hz is None else band_hz
+    f = np.unique(np.clip(f, lo, min(hi, nyq * 0.999)))
+    H = _response(model, model.noise_in * sig, model.noise_out * sig, f)
+    p = 2.0 * model.dt * np.sum(np.abs(H) ** 2, axis=(1, 2)) / 3.0
+    return float(np.sqrt(max(np.trapezoid(p, f), 0.0)))
+
+
+def predicted_errors(model: LoopModel, inertia_a, spectrum: TorqueSpectrum, sigmas, in_band_hz=5.0) -> tuple:
+    """``(in band, full band)``: the bench's verdict figures (rms of the torque error over rms of eq.
+    (7), below ``in_band_hz`` and over every frequency) as the linearised loop predicts them for a
+    motion of ``spectrum``: its rendering error (:func:`error_matrices`: error power ``tr(R S R^H)``
+    with ``S`` the motion's torque cross-spectrum) and the sensor noise it passes (:func:`noise_rms`),
+    added in power. What it leaves out: the motion's own effect on the loop (it is linearised at
+    rest), the drives' limits, the torque loop."""
+    f, S = spectrum
+    df = float(f[1] - f[0]) if f.size > 1 else 1.0
+    keep = f > 0
+    fk, Sk = f[keep], S[keep]
+    fg = np.geomspace(max(fk[0], 0.05), 0.499 / model.dt, 48)
+    Rg = error_matrices(model, inertia_a, fg)
+    # R varies slowly in f: interpolated entry by entry onto the spectrum's bins
+    R = np.empty((fk.size, 3, 3), complex)
+    for a in range(3):
+        for b in range(3):
+            R[:, a, b] = np.interp(fk, fg, Rg[:, a, b].real) + 1j * np.interp(fk, fg, Rg[:, a, b].imag)
+    err = np.real(np.einsum("fab,fbc,fdc->f", R, Sk, np.conj(R))) / 3.0     # per axis, tr(R S R^H) / 3
+    ref = np.real(np.trace(Sk, axis1=1, axis2=2)) / 3.0
+    inb = fk <= in_band_hz
+    out = []
+    for sel, band in ((inb, (0.0, in_band_hz)), (np.ones_like(inb), None)):
+        ref2 = max(float(np.sum(ref[sel]) * df), 1e-30)
+        signal2 = float(np.sum(err[sel]) * df)
+        out.append(math.sqrt((signal2 + noise_rms(model, sigmas, band) ** 2) / ref2))
+    return tuple(out)
 
 
 def modes(model: LoopModel) -> list:
