@@ -275,6 +275,30 @@ def test_the_estimator_option(tmp_path):
     assert res.exit_code == 1 and "--estimator: model: none of" in res.output and "Traceback" not in res.output
     res = run.invoke(cli, ["run", "dgg", "--estimator", "kalman", "--duration", "0.5"])
     assert res.exit_code == 2 and "--estimator" in res.output
+    res = run.invoke(cli, ["run", "prototype", "--wheel-rpm", "0", "--inertia-ratio", "0.5", "--duration", "0.5",
+                           "--estimator", "model", "--tolerance", "4,12", "--json", "--out", str(tmp_path / "tol")])
+    scored = json.loads(res.stdout)["estimator"]["model_observer"]["scored_on_tolerance"]
+    assert scored == {"in_band_error": pytest.approx(0.04), "full_band_error": pytest.approx(0.12)}   # the run's
+
+
+def test_the_motions_spectrum_is_its_power_and_a_still_one_is_floored():
+    """:func:`torque_spectrum` integrates to eq. (7)'s mean square (Welch alone leaves out 15 % of a
+    0.4 Hz sine's), reads at least 10 s of a short run's motion, and a still motion's prediction is
+    floored like the judge's reference (no division by zero)."""
+    from igen_cli.control.rate_loop import predicted_errors
+    from igen_cli.control.sensors import measurement_noise
+    from igen_cli.model.rendering import desired_torque
+    dev, sc, ctrl = _point("prototype", 0.0, 0.5)
+    Ia = sc.inertia(dev)
+    f, S = _spectrum(Ia, duration_s=20.0)
+    t = np.arange(0.0, 20.0, 1e-3)
+    tau = desired_torque(Ia, *AxisSine()(t))
+    assert np.real(np.trace(S, axis1=1, axis2=2)).sum() * (f[1] - f[0]) == pytest.approx(np.mean(np.sum(tau ** 2, 1)))
+    assert _spectrum(Ia, duration_s=0.1).f_hz[1] <= 1 / 8.0          # >= 8 s segments, not 0.1 s
+    still = torque_spectrum(Ia, lambda t: (np.zeros((np.size(t), 3)),) * 2, 2.0, 1000.0)
+    model = closed_loop(dev, Ia, ctrl.cfg, ctrl.wheel_target, ctrl.pid.params, lead_s=ctrl.omega_lead_s)
+    e = predicted_errors(model, Ia, still, measurement_noise(dev, ctrl.cfg, False))
+    assert all(np.isfinite(e)) and max(e) < 1.0      # the noise over the 1 mN m floor
 
 
 def test_the_noise_the_linearised_loop_passes_is_the_benchs_full_band(tmp_path, monkeypatch):
@@ -301,7 +325,7 @@ def test_the_noise_the_linearised_loop_passes_is_the_benchs_full_band(tmp_path, 
         got[bw] = (predicted, s["rendering"]["judges"]["true_torque"]["full_band_error"], noise)
     for bw, (predicted, measured, noise) in got.items():
         assert predicted == pytest.approx(measured, rel=0.25), (bw, got)
-    assert got[20.0][2] > 2.5 * got[5.0][2]          # the wider observer passes more of the F/T's count
+    assert got[20.0][2] > 2.5 * got[5.0][2]          # the wider observer passes more of the gyro's noise
 
 
 def test_a_jerky_motion_gets_the_observer_its_prediction_ranks_first(tmp_path):

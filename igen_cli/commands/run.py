@@ -159,7 +159,10 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
         limits.check("samples", cfg["loop_rate_hz"] * (cfg["calibration_s"] + spin + sc.duration_s),
                      "the bench log's length in samples (loop rate x (calibration + spin-up + --duration))",
                      hint="lower --duration or bench.loop_rate_hz")
-    tol = tolerance_from(cfg["verdict"], *(tolerance or (None, None)))
+    if tolerance:           # the run's verdict, which the estimator's design scores its prediction on too
+        cfg["verdict"] = {**cfg["verdict"], **{k: v for k, v in zip(("in_band_error_pct", "full_band_error_pct"),
+                                                                    tolerance) if v is not None}}
+    tol = tolerance_from(cfg["verdict"])
     checks = {}
     for name, sc, extra in runs:
         if extra.get("mode", "render") != "render":

@@ -156,9 +156,10 @@ LOW_PASS_CHOICES_HZ = (50.0, 100.0, None)
 """The low-passes it tries on ``Omega_dot_hat`` (None: none), the most filtering first. One is
 needed where the drives' torque reaches the model's acceleration within the tick with a gain above
 one: the law's torque of the tick is the next tick's input, and the loop alternates at Nyquist
-(the prototype at 2000 rpm and 1.5 I_t: +282/s at 500 Hz without it, stable at 200 Hz); and the
-model's acceleration carries the F/T's count, which the loop passes the more the less it filters
-(:func:`~igen_cli.control.rate_loop.predicted_errors` weighs it)."""
+(the prototype at 2000 rpm and 1.5 I_t: +282/s at 500 Hz without it, stable at 200 Hz). Filtering
+costs lag, which a jerky motion pays; a wider observer passes more of the gyro's noise through its
+correction, and the model's acceleration carries the F/T's count: which balance renders a run best
+is :func:`~igen_cli.control.rate_loop.predicted_errors`' question."""
 GROWTH_TOLERANCE_PER_S = 0.01
 """An observer may leave the loop's least damped modes (above and below :data:`SLOW_HZ`) this much
 less damped than the rate filter leaves them (1/s)."""
@@ -211,6 +212,7 @@ class Design(NamedTuple):
                 "least_damped_mode": {"growth_per_s": self.growth_per_s, "frequency_hz": self.mode_hz},
                 "slow_modes_growth_per_s": self.slow_growth_per_s,
                 "predicted_in_band_error": self.in_band_error, "predicted_full_band_error": self.full_band_error,
+                "scored_on_tolerance": {"in_band_error": self.tolerance[0], "full_band_error": self.tolerance[1]},
                 "rate_filter": {"least_damped_growth_per_s": self.filter_growth_per_s,
                                 "slow_modes_growth_per_s": self.filter_slow_growth_per_s,
                                 "predicted_in_band_error": self.filter_in_band_error,
@@ -230,29 +232,37 @@ def _growths(model):
 
 _DESIGNS: dict = {}
 """:func:`design`'s results by their inputs, so that a process's runs of one point design once (a
-design is ten linearised loops, ~0.3 s; the test suite's bench runs repeat a few points many times)."""
+design is ten linearised loops with their noise and rendering-error sweeps, ~0.5 s; the test suite's bench
+runs repeat a few points many times)."""
 
 
 def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum):
     """Everything :func:`design` reads, as bytes: the device's tree, drive trains and hand (its
-    reference inertia), the run's point, gains and motion (its torque spectrum), and the ``bench:``
-    keys the loop model, the sensors' noise and the verdict take."""
+    reference inertia), the sensors' noise on its measurements, the run's point, gains and motion
+    (a digest of its torque spectrum), and the ``bench:`` keys the loop model and the verdict take."""
+    import hashlib
+
     from ..model.compiled.layout import pack
+    from .sensors import measurement_noise
     ti, tf = pack(device.tree, np.asarray(inertia_a, float))
+    motion = hashlib.sha256(b"".join(np.ascontiguousarray(a).tobytes() for a in spectrum)).digest()
     arrays = (ti, tf, reflected_inertia(device), drive_torque_constants(device), np.asarray(device.reference_inertia, float),
-              np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float), *(np.asarray(a) for a in spectrum))
+              measurement_noise(device, config, True), np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float))
     keys = (config["loop_rate_hz"], config["sensing_delay_ms"], config["imu"]["dlpf_hz"],
-            config["imu"]["sample_rate_hz"], config["imu"]["gyro_range_deg_s"], config["motors"]["encoder_counts_per_rev"],
-            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())), _tolerance(config),
-            (config.get("verdict") or {}).get("in_band_hz"))
-    return b"".join(np.ascontiguousarray(a).tobytes() + bytes(str(a.shape), "ascii") for a in arrays) + \
+            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())), _verdict(config),
+            config["ft"]["backend"])
+    return b"".join(np.ascontiguousarray(a).tobytes() + bytes(str(a.shape), "ascii") for a in arrays) + motion + \
         repr((keys, float(lead_s), tuple(bandwidths), tuple(low_passes))).encode()
 
 
-def _tolerance(config) -> tuple:
-    """The run's verdict tolerances ``(in band, full band)`` as fractions (``bench.verdict``)."""
-    v = config.get("verdict") or {}
-    return (float(v.get("in_band_error_pct", 10.0)) / 100.0, float(v.get("full_band_error_pct", 25.0)) / 100.0)
+def _verdict(config) -> tuple:
+    """``(in band, full band, in_band_hz, min_prescribed_Nm)`` of the run's verdict (``bench.verdict``,
+    its schema's defaults for what it leaves out; tolerances as fractions)."""
+    from ..config.bench import VERDICT_SCHEMA
+    v = {**VERDICT_SCHEMA.validate({}, ("verdict",)), **{k: x for k, x in (config.get("verdict") or {}).items()
+                                                          if x is not None}}
+    return (float(v["in_band_error_pct"]) / 100.0, float(v["full_band_error_pct"]) / 100.0, float(v["in_band_hz"]),
+            float(v["min_prescribed_Nm"]))
 
 
 def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bandwidths=BANDWIDTH_CHOICES_HZ,
@@ -281,17 +291,19 @@ def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectr
 def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bandwidths, low_passes) -> tuple:
     """:func:`design` itself (uncached)."""
     from .rate_loop import closed_loop, predicted_errors
-    from .sensors import measurement_noise
+    from .sensors import FT_TORQUE_SIGMA_NM, measurement_noise
 
     n = device.tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
     delay = gyro_delay_ticks(config)
     kt = drive_torque_constants(device)
-    tol = _tolerance(config)
-    hz = float((config.get("verdict") or {}).get("in_band_hz", 5.0))
+    tol_in, tol_full, hz, floor = _verdict(config)
+    tol = (tol_in, tol_full)
+    # the worse judge counts: where an F/T reads the hand, its own count is in that judge's error
+    reading = FT_TORQUE_SIGMA_NM if config["ft"]["backend"] != "none" else 0.0
     ref = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=lead_s)
     g_ref, _, s_ref = _growths(ref)
-    e_ref = predicted_errors(ref, inertia_a, spectrum, measurement_noise(device, config, False), hz)
+    e_ref = predicted_errors(ref, inertia_a, spectrum, measurement_noise(device, config, False), hz, floor, reading)
     sig = measurement_noise(device, config, True)
     tried = []
     for bw in bandwidths:
@@ -299,7 +311,7 @@ def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spect
             model = closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s=0.0,
                                 mo=fresh(n, kt, bw, delay, dt, lp))
             g, f, slow = _growths(model)
-            e = predicted_errors(model, inertia_a, spectrum, sig, hz)
+            e = predicted_errors(model, inertia_a, spectrum, sig, hz, floor, reading)
             tried.append(Design(float(bw), lp, delay, g, f, slow, *e, g_ref, s_ref, *e_ref, tol))
     ok = [d for d in tried if d.holds]
     if not ok:
@@ -357,8 +369,9 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spect
             raise located(device, where, ESTIMATOR_KEY, f"model: {why}")
         return off, f"rate filter (auto: {why})", None
     if kind == "auto" and not d.score < d.filter_score:
+        lp = f" with a {d.low_pass_hz:g} Hz low-pass" if d.low_pass_hz else ""
         return off, (f"rate filter (auto: the observers its linearised loop holds are predicted to render no better "
-                     f"along this motion: at best {d.bandwidth_hz:g} Hz, {d.in_band_error:.1%} in band and "
+                     f"along this motion: at best {d.bandwidth_hz:g} Hz{lp}, {d.in_band_error:.1%} in band and "
                      f"{d.full_band_error:.1%} full band, against the filter's {d.filter_in_band_error:.1%} and "
                      f"{d.filter_full_band_error:.1%})"), None
     return (fresh(n, drive_torque_constants(device), d.bandwidth_hz, d.delay_ticks, dt, d.low_pass_hz),

@@ -414,21 +414,27 @@ class TorqueSpectrum(NamedTuple):
     csd: np.ndarray
 
 
-SPECTRUM_S = 60.0
-""":func:`torque_spectrum` reads at most this much of the motion (its spectrum, not its length)."""
+SPECTRUM_S = (10.0, 60.0)
+""":func:`torque_spectrum` reads the run's duration of the motion, but at least the first (a short
+run's few periods would give a coarse spectrum; a motion log shorter than that: all of it) and at
+most the second (its spectrum, not its length)."""
 
 
 def torque_spectrum(inertia_a, motion, duration_s, rate_hz) -> TorqueSpectrum:
-    """Eq. (7) at ``rate_hz`` along the first ``min(duration_s, SPECTRUM_S)`` of ``motion``
-    (``motion(t) -> (Omega, Omega_dot)``, a scenario's), and its cross-spectral densities (Welch,
-    segments of 4096 samples, ~4 s at 1 kHz; the whole stretch when shorter)."""
+    """Eq. (7) at ``rate_hz`` along the first :data:`SPECTRUM_S`-bounded ``duration_s`` of
+    ``motion`` (``motion(t) -> (Omega, Omega_dot)``, a scenario's), and its cross-spectral densities
+    (Welch, segments of 8192 samples, ~8 s at 1 kHz; the whole stretch when shorter), scaled so that
+    their integral is the torque's mean square (Welch's segments leave out part of a slow motion's
+    power: a 0.4 Hz sine's 15 % in 4 s segments; the judge's reference is the rms itself)."""
     from scipy.signal import csd
 
     from ..model.rendering import desired_torque
-    t = np.arange(0.0, max(min(float(duration_s), SPECTRUM_S), 64.0 / rate_hz), 1.0 / rate_hz)
+    span = float(getattr(motion, "t1", math.inf)) - float(getattr(motion, "t0", 0.0))
+    length = min(max(float(duration_s), SPECTRUM_S[0]), SPECTRUM_S[1], span)
+    t = np.arange(0.0, max(length, 64.0 / rate_hz), 1.0 / rate_hz)
     om, dom = (np.asarray(v, float) for v in motion(t))
     tau = desired_torque(np.asarray(inertia_a, float), om, dom)
-    seg = min(4096, t.size)
+    seg = min(8192, t.size)
     f = None
     S = None
     for i in range(3):
@@ -438,6 +444,9 @@ def torque_spectrum(inertia_a, motion, duration_s, rate_hz) -> TorqueSpectrum:
                 S = np.zeros((f.size, 3, 3), complex)
             S[:, i, j] = p
             S[:, j, i] = np.conj(p)
+    power = float(np.real(np.trace(S, axis1=1, axis2=2)).sum() * (f[1] - f[0]))
+    if power > 0:
+        S *= float(np.sum(tau * tau)) / tau.shape[0] / power
     return TorqueSpectrum(f, S)
 
 
@@ -473,13 +482,16 @@ def noise_rms(model: LoopModel, sigmas, band_hz=None) -> float:
     return float(np.sqrt(max(np.trapezoid(p, f), 0.0)))
 
 
-def predicted_errors(model: LoopModel, inertia_a, spectrum: TorqueSpectrum, sigmas, in_band_hz=5.0) -> tuple:
+def predicted_errors(model: LoopModel, inertia_a, spectrum: TorqueSpectrum, sigmas, in_band_hz=5.0,
+                     floor_Nm=1e-3, reading_sigma_Nm=0.0) -> tuple:
     """``(in band, full band)``: the bench's verdict figures (rms of the torque error over rms of eq.
     (7), below ``in_band_hz`` and over every frequency) as the linearised loop predicts them for a
     motion of ``spectrum``: its rendering error (:func:`error_matrices`: error power ``tr(R S R^H)``
     with ``S`` the motion's torque cross-spectrum) and the sensor noise it passes (:func:`noise_rms`),
-    added in power. What it leaves out: the motion's own effect on the loop (it is linearised at
-    rest), the drives' limits, the torque loop."""
+    added in power, with ``reading_sigma_Nm`` a tick of white noise on the judge's own reading (the
+    F/T's count, where the F/T judges: the worse judge counts), over eq. (7)'s rms in the band
+    (floored at ``floor_Nm``, as the judge floors it). What it leaves out: the motion's own effect on
+    the loop (it is linearised at rest), the drives' limits, the torque loop."""
     f, S = spectrum
     df = float(f[1] - f[0]) if f.size > 1 else 1.0
     keep = f > 0
@@ -495,10 +507,12 @@ def predicted_errors(model: LoopModel, inertia_a, spectrum: TorqueSpectrum, sigm
     ref = np.real(np.trace(Sk, axis1=1, axis2=2)) / 3.0
     inb = fk <= in_band_hz
     out = []
+    nyq = 0.5 / model.dt
     for sel, band in ((inb, (0.0, in_band_hz)), (np.ones_like(inb), None)):
-        ref2 = max(float(np.sum(ref[sel]) * df), 1e-30)
+        ref2 = max(float(np.sum(ref[sel]) * df), floor_Nm ** 2)
         signal2 = float(np.sum(err[sel]) * df)
-        out.append(math.sqrt((signal2 + noise_rms(model, sigmas, band) ** 2) / ref2))
+        reading2 = reading_sigma_Nm ** 2 * (min(in_band_hz, nyq) / nyq if band else 1.0)
+        out.append(math.sqrt((signal2 + noise_rms(model, sigmas, band) ** 2 + reading2) / ref2))
     return tuple(out)
 
 

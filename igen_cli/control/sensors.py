@@ -21,6 +21,8 @@ MINI40_TORQUE_COUNT = 1.0 / 4000
 """ATI Mini40 SI-40-2 torque resolution, N m a count (the simulated pair: one count of noise)."""
 MINI40_FORCE_COUNT = 1.0 / 100
 """Its force resolution, N a count."""
+FT_TORQUE_SIGMA_NM = MINI40_TORQUE_COUNT * math.sqrt(1 + 1 / 12)
+"""The F/T torque reading's noise a sample (N m, each axis): one count of noise and its quantization."""
 VELOCITY_OBSERVER_HZ = 200.0
 """The drives' velocity observer: the difference of quantized positions over the period, low-passed."""
 
@@ -48,5 +50,5 @@ def measurement_noise(device, config, with_ft) -> np.ndarray:
     a_v = 1.0 - math.exp(-2 * math.pi * VELOCITY_OBSERVER_HZ * dt)
     parts = [np.full(3, gyro), enc, a_v / dt * math.sqrt(2) * enc]
     if with_ft:
-        parts.append(np.full(3, MINI40_TORQUE_COUNT * math.sqrt(1 + 1 / 12)))
+        parts.append(np.full(3, FT_TORQUE_SIGMA_NM))
     return np.concatenate(parts)
