@@ -280,12 +280,16 @@ def test_forward_dynamics_with_motor_inertia(case):
 
 
 def test_inverse_dynamics_one_matches_batch(case):
+    """One state and a batch agree to rounding. Not bit for bit: the two entries are separately
+    compiled callers of the one kernel, and a CI run on a cold cache under pytest-xdist (workers
+    compiling and loading each other's cache entries) once gave the geared tree 2 of 6 entries a few
+    ulps apart (3.8e-15 relative); warm, they are equal."""
     _, tree, fr = case
     q, omega, q_dot, domega, q_ddot = _states(tree, 3, seed=9)
     batch = fr.inverse_dynamics_batch(q, omega, q_dot, domega, q_ddot)
     for k in range(3):
-        np.testing.assert_array_equal(fr.inverse_dynamics_one(q[k], omega[k], q_dot[k], domega[k], q_ddot[k]),
-                                      batch[k])
+        np.testing.assert_allclose(fr.inverse_dynamics_one(q[k], omega[k], q_dot[k], domega[k], q_ddot[k]),
+                                   batch[k], rtol=1e-13, atol=1e-13 * np.abs(batch[k]).max())
 
 
 def test_forward_dynamics_bad_input_raises():
