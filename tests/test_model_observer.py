@@ -116,6 +116,10 @@ def test_the_estimate_follows_the_frames_true_motion_far_closer_than_the_rate_fi
     assert err["model"][0] < 0.03 and err["model"][1] < 0.01
 
 
+EQ9 = (AxisSine(), 30.0)
+"""The paper's eq. 9 motion and a run's length, as ``for_run`` takes them."""
+
+
 def _spectrum(inertia_a, f_hz=0.4, duration_s=30.0):
     """Eq. (7)'s torque spectrum along an eq. 9 motion (the paper's at 0.4 Hz by default)."""
     return torque_spectrum(inertia_a, AxisSine(frequency_hz=f_hz), duration_s, 1000.0)
@@ -200,15 +204,15 @@ def test_where_there_is_no_observer():
                           ("auto", "netft", "real F/T")):
         cfg = _cfg(dev, kind)
         cfg["ft"] = {**cfg["ft"], "backend": ft}
-        state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
+        state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, *EQ9)
         assert state[0] == 0.0 and design is None and why in note
-    state, note, _ = mo_mod.for_run(dev, Ia, _cfg(dev), np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia),
+    state, note, _ = mo_mod.for_run(dev, Ia, _cfg(dev), np.zeros(4), np.zeros((5, 4)), 0.0, *EQ9,
                                    mode="trajectory")
     assert state[0] == 0.0 and "model check" in note
     cfg = _cfg(dev, "model")
     cfg["ft"] = {**cfg["ft"], "backend": "none"}
     with pytest.raises(IgenError, match="needs the F/T"):
-        mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
+        mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, *EQ9)
     with pytest.raises(IgenError, match="does not fit"):
         fresh(4, None, 5.0, mo_mod.MAX_DELAY_TICKS, 1e-3)
 
@@ -232,7 +236,7 @@ def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_se
     Ia = Scenario().with_(inertia_ratio=0.5).inertia(dev)
     cfg = _cfg(dev, "auto")
     cfg["sensing_delay_ms"] = 300.0
-    state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
+    state, note, design = mo_mod.for_run(dev, Ia, cfg, np.zeros(4), np.zeros((5, 4)), 0.0, *EQ9)
     assert state[0] == 0.0 and design is None and "ticks late" in note
     p = tmp_path / "late.yaml"
     from pathlib import Path
@@ -240,7 +244,7 @@ def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_se
                                               "  estimator: {kind: model}\n")
     late = load_device(str(p))
     with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: .*ticks late"):
-        mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0, _spectrum(Ia))
+        mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0, *EQ9)
 
 
 def test_a_design_is_cached_by_everything_it_reads():

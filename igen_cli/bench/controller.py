@@ -63,7 +63,7 @@ from ..control import joint_observer, model_observer, nutation, torque_loop
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
-from ..control.rate_loop import choose_cutoff, torque_spectrum
+from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
@@ -290,13 +290,11 @@ class BenchController:
         self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
         # the model observer (bench.estimator, igen_cli.control.model_observer): where it is on, its
         # estimate is current, and the law takes no lead
-        # (designed for the run's motion, ``motion``: its eq. 7 torque spectrum; the paper's eq. 9
-        # motion where none is given)
-        spectrum = torque_spectrum(inertia_a, AxisSine() if motion is None else motion,
-                                   30.0 if duration_s is None else duration_s, config["loop_rate_hz"])
+        # (designed for the run's ``motion``; the paper's eq. 9 motion where none is given)
         self._mo, self.estimator_note, self.observer_design = model_observer.for_run(
             device, inertia_a, {**config, "omega_filter_hz": cutoff}, self.wheel_target, self.pid.params,
-            self.omega_lead_s, spectrum, mode)
+            self.omega_lead_s, AxisSine() if motion is None else motion, 30.0 if duration_s is None else duration_s,
+            mode)
         self.model_observer_on = bool(self._mo[MO_ON])
         if self.model_observer_on and config.get("omega_lead_ms") is None:
             self.omega_lead_s, self.lead_design = 0.0, {"lead": "none: the model observer's estimate is current"}

@@ -62,7 +62,8 @@ from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, He
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
 from ..sim.imperfections import Imperfections
 from ..control.sensors import (GYRO_LSB_PER_DPS, GYRO_NOISE_DENSITY, GYRO_RANGES_DPS, MINI40_FORCE_COUNT,  # noqa: F401
-                               MINI40_TORQUE_COUNT, VELOCITY_OBSERVER_HZ, gyro_sigma_deg_s)
+                               MINI40_TORQUE_COUNT, VELOCITY_OBSERVER_HZ, encoder_resolution_rad, gyro_sigma_deg_s)
+from ..device import drive_torque_constants, reflected_inertia
 from ..sim.precheck import FADE_IN_S  # the hand's fade-in: the pre-check integrates the same motion
 from .plant import Plant, _rk4
 
@@ -264,13 +265,11 @@ class SimBench:
             raise IgenError(f"unknown fault kind(s) {bad}; kinds are {', '.join(FAULT_KINDS)}")
         self.faults = dict(faults or {})
         acts = [device.actuators.get(m) for m in tree.motors]
-        self.kt = np.array([a.motor["torque_constant_Nm_per_A"] * a.ratio * a.efficiency if a else 1.0
-                            for a in acts])
+        self.kt = drive_torque_constants(device)
         self.i_max = np.array([a.current_limit_A if a else np.inf for a in acts])
         self.range = np.array([a.range_rad if a and a.range_rad else np.inf for a in acts])
-        refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
-        cpr = float(config["motors"]["encoder_counts_per_rev"])
-        self.enc_res = np.array([2 * np.pi / (cpr * (a.ratio if a else 1.0)) for a in acts])
+        refl = reflected_inertia(device)
+        self.enc_res = encoder_resolution_rad(device, config)
         I_ref = float(np.trace(device.reference_inertia)) / 3
         w = 2 * np.pi * HAND_FREQUENCY_HZ
         q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)

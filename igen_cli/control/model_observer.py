@@ -319,7 +319,8 @@ def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spect
     return min(ok, key=lambda d: d.score), tried
 
 
-def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, mode="render") -> tuple:
+def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, motion, duration_s,
+            mode="render") -> tuple:
     """``(state array, how chosen, Design or None)`` of the estimate a bench run of ``device`` with
     ``config`` (its ``bench:`` section, the run's rate-filter cut-off) takes: ``bench.estimator.kind``
     ``model`` or ``auto`` on the simulated F/T: the observer :func:`design` finds (for ``auto``, the
@@ -329,8 +330,9 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spect
     ``rate-filter``, without an F/T, with ``auto`` on a real one (whose frame the ``bench:`` section
     does not calibrate into the frame's axes), and outside rendering (the video's model check
     compares the F/T with eq. 5 at the estimated motion, which must not come from the F/T).
-    ``spectrum``: eq. (7)'s torque spectrum along the run's motion
-    (:func:`~igen_cli.control.rate_loop.torque_spectrum`), which the design predicts the verdict for."""
+    ``motion`` (``motion(t) -> (Omega, Omega_dot)``) and ``duration_s``: the run's, along which the
+    design predicts the verdict (eq. (7)'s torque spectrum, :func:`~igen_cli.control.rate_loop.torque_spectrum`,
+    computed only where a design is made)."""
     n = device.tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
     est = config.get("estimator") or {}
@@ -358,6 +360,8 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spect
         return off, f"rate filter (auto: {why})", None
     bws = BANDWIDTH_CHOICES_HZ if est.get("bandwidth_hz") is None else (float(est["bandwidth_hz"]),)
     lps = LOW_PASS_CHOICES_HZ if est.get("low_pass_hz") is None else (float(est["low_pass_hz"]),)
+    from .rate_loop import torque_spectrum
+    spectrum = torque_spectrum(inertia_a, motion, duration_s, config["loop_rate_hz"])
     d, tried = design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectrum, bws, lps)
     if d is None:
         c = min(tried, key=lambda t: t.growth_per_s)

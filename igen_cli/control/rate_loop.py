@@ -60,6 +60,7 @@ from .reference import advance_reference
 from ..model.compiled.forward import FastDynamics
 from ..model.compiled.renderer import FastRenderer
 from ..model.dynamics import mass_matrix
+from ..device import reflected_inertia
 
 PATHS = ("omega", "omega_dot", "lead")
 
@@ -243,8 +244,7 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
     tree = device.tree
     n = tree.n_motors
     dt = 1.0 / float(config["loop_rate_hz"])
-    acts = [device.actuators.get(m) for m in tree.motors]
-    refl = np.array([a.reflected_inertia_kg_m2 if a else 0.0 for a in acts])
+    refl = reflected_inertia(device)
     q0 = np.zeros(n) if q0 is None else np.asarray(q0, float)
     qd0 = np.asarray(wheel_speeds_rad_s, float)
     omega0, domega0 = np.zeros(3), np.zeros(3)
@@ -452,7 +452,7 @@ def torque_spectrum(inertia_a, motion, duration_s, rate_hz) -> TorqueSpectrum:
 
 NOISE_GRID_HZ = np.unique(np.concatenate([np.linspace(0.0, 5.0, 21)[1:], np.geomspace(5.0, 100.0, 40),
                                           np.linspace(100.0, 500.0, 81)]))
-"""The frequencies :func:`noise_rms` integrates over (1 kHz loop: up to Nyquist; scaled with the
+"""The frequencies :func:`noise_psd` evaluates and :func:`noise_rms` integrates over (1 kHz loop: up to Nyquist; scaled with the
 loop's rate): dense where the loops' modes are, 5 Hz apart near Nyquist."""
 
 
@@ -466,19 +466,29 @@ def _response(model, G, D, f_hz, C=None):
     return C @ np.linalg.solve(M, np.broadcast_to(G, (z.size,) + G.shape)) + D
 
 
-def noise_rms(model: LoopModel, sigmas, band_hz=None) -> float:
-    """The rms (per axis) of the hand's torque that white noise of ``sigmas`` a tick on the
-    measurements (:func:`igen_cli.control.sensors.measurement_noise`) makes, over ``band_hz``
-    (default: up to Nyquist): ``sqrt(int 2 dt |H(f) diag(sigma)|_F^2 / 3 df)``, ``H`` the closed
-    loop from the measurements' noise to the hand's torque (:attr:`LoopModel.noise_in`,
-    ``noise_out``). Checked against the bench's full-band error (``tests/test_model_observer.py``)."""
+def noise_psd(model: LoopModel, sigmas) -> tuple:
+    """``(f, p)``: the one-sided power spectral density per axis (N^2 m^2 / Hz) of the hand's torque
+    that white noise of ``sigmas`` a tick on the measurements
+    (:func:`igen_cli.control.sensors.measurement_noise`) makes, on :data:`NOISE_GRID_HZ` scaled to
+    the loop's Nyquist: ``2 dt |H(f) diag(sigma)|_F^2 / 3``, ``H`` the closed loop from the
+    measurements' noise to the hand's torque (:attr:`LoopModel.noise_in`, ``noise_out``)."""
     sig = np.asarray(sigmas, float)
     nyq = 0.5 / model.dt
-    f = NOISE_GRID_HZ * (nyq / 500.0)
-    lo, hi = (0.0, nyq) if band_hz is None else band_hz
-    f = np.unique(np.clip(f, lo, min(hi, nyq * 0.999)))
+    f = np.minimum(NOISE_GRID_HZ * (nyq / 500.0), nyq * 0.999)
     H = _response(model, model.noise_in * sig, model.noise_out * sig, f)
-    p = 2.0 * model.dt * np.sum(np.abs(H) ** 2, axis=(1, 2)) / 3.0
+    return f, 2.0 * model.dt * np.sum(np.abs(H) ** 2, axis=(1, 2)) / 3.0
+
+
+def noise_rms(model: LoopModel, sigmas, band_hz=None, psd=None) -> float:
+    """The rms (per axis) of the hand's torque noise (:func:`noise_psd`, or ``psd`` already
+    computed) over ``band_hz`` (default: up to Nyquist), the band's edges interpolated. Checked
+    against the bench's full-band error (``tests/test_model_observer.py``)."""
+    f, p = noise_psd(model, sigmas) if psd is None else psd
+    if band_hz is not None:
+        lo, hi = max(band_hz[0], f[0]), min(band_hz[1], f[-1])
+        inside = (f > lo) & (f < hi)
+        f, p = np.concatenate([[lo], f[inside], [hi]]), np.concatenate([[np.interp(lo, f, p)], p[inside],
+                                                                         [np.interp(hi, f, p)]])
     return float(np.sqrt(max(np.trapezoid(p, f), 0.0)))
 
 
@@ -508,11 +518,12 @@ def predicted_errors(model: LoopModel, inertia_a, spectrum: TorqueSpectrum, sigm
     inb = fk <= in_band_hz
     out = []
     nyq = 0.5 / model.dt
+    psd = noise_psd(model, sigmas)                     # one solve for both bands
     for sel, band in ((inb, (0.0, in_band_hz)), (np.ones_like(inb), None)):
         ref2 = max(float(np.sum(ref[sel]) * df), floor_Nm ** 2)
         signal2 = float(np.sum(err[sel]) * df)
         reading2 = reading_sigma_Nm ** 2 * (min(in_band_hz, nyq) / nyq if band else 1.0)
-        out.append(math.sqrt((signal2 + noise_rms(model, sigmas, band) ** 2 + reading2) / ref2))
+        out.append(math.sqrt((signal2 + noise_rms(model, sigmas, band, psd) ** 2 + reading2) / ref2))
     return tuple(out)
 
 

@@ -32,6 +32,14 @@ def gyro_sigma_deg_s(sample_rate_hz) -> float:
     return GYRO_NOISE_DENSITY * math.sqrt(float(sample_rate_hz) / 2)
 
 
+def encoder_resolution_rad(device, config) -> np.ndarray:
+    """A count of each motor's encoder at the joint, ``2 pi / (cpr ratio)`` rad
+    (``bench.motors.encoder_counts_per_rev`` on the motor side; ratio 1 without a ``motors:`` entry)."""
+    cpr = float(config["motors"]["encoder_counts_per_rev"])
+    acts = [device.actuators.get(m) for m in device.tree.motors]
+    return np.array([2 * math.pi / (cpr * (a.ratio if a else 1.0)) for a in acts])
+
+
 def measurement_noise(device, config, with_ft) -> np.ndarray:
     """Standard deviations of the noise on one tick's measurements, in the linearised loop's order
     (:func:`igen_cli.control.rate_loop.closed_loop`): the gyro (3, rad/s: white noise and the int16
@@ -43,9 +51,7 @@ def measurement_noise(device, config, with_ft) -> np.ndarray:
     imu = config["imu"]
     lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(imu["gyro_range_deg_s"]))]
     gyro = math.radians(math.hypot(gyro_sigma_deg_s(imu["sample_rate_hz"]), 1.0 / lsb / math.sqrt(12)))
-    acts = [device.actuators.get(m) for m in device.tree.motors]
-    cpr = float(config["motors"]["encoder_counts_per_rev"])
-    enc = np.array([2 * math.pi / (cpr * (a.ratio if a else 1.0)) / math.sqrt(12) for a in acts])
+    enc = encoder_resolution_rad(device, config) / math.sqrt(12)
     dt = 1.0 / float(config["loop_rate_hz"])
     a_v = 1.0 - math.exp(-2 * math.pi * VELOCITY_OBSERVER_HZ * dt)
     parts = [np.full(3, gyro), enc, a_v / dt * math.sqrt(2) * enc]

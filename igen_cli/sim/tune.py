@@ -171,7 +171,7 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     if any(lp.plant.drive != "current" for lp in loops.values()):
         return cfg, None
     from ..config.units import rpm_to_rad_s
-    from ..control.rate_loop import choose_cutoff, torque_spectrum
+    from ..control.rate_loop import choose_cutoff
     tree = device.tree
     params = np.array([[lp.gains.kp * g, lp.gains.ki * g, lp.gains.kd * g, lp.gains.Tf, lp.gains.output_limit * g]
                        for lp in (loops[m] for m in tree.motors) for g in [lp.plant.torque_gain]]).T
@@ -184,9 +184,8 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     from ..control.torque_loop import for_run
     run_cfg = {**cfg, "omega_filter_hz": cut}
     try:
-        spectrum = torque_spectrum(scenario.inertia(device), scenario.motion, scenario.duration_s, rate_hz)
         mo, est_how, est = model_observer.for_run(device, scenario.inertia(device), run_cfg, speeds, params, lead,
-                                                  spectrum)
+                                                  scenario.motion, scenario.duration_s)
     except IgenError as exc:          # kind: model that these loops leave without an observer
         mo, est_how, est = None, f"NOT met with these loops: {exc}", None
     observer = mo is not None and bool(mo[model_observer.MO_ON])
