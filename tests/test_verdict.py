@@ -95,6 +95,26 @@ def test_flywheels_at_2000_rpm_and_2_5_It_is_not_ok(tmp_path):
     assert s["precheck"]["forced"] and not s["precheck"]["ok"]
 
 
+def test_a_forced_run_that_held_is_not_ok(tmp_path):
+    """Where the motors are short along the motion, never ok: the phone log on the flywheels at 0 rpm
+    x0.5 (wheel_y's peak-torque margin 0.92) rendered within the tolerance on every seed of the
+    map, its peaks clipped on 0.3 % of the ticks, and was reported ok. The same here on eq. 9, the
+    drives' current limit cut to 0.40 A (margins 0.94): within tolerance, clipped, motors-short."""
+    from igen_cli.sim.precheck import MOTORS_SHORT, MOTORS_SHORT_CODE
+    dev = tmp_path / "weak.yaml"
+    dev.write_text(open(load_device("flywheels").path).read().replace("current_limit_A: 6.0", "current_limit_A: 0.40"))
+    args = [str(dev), "--wheel-rpm", "0", "--inertia-ratio", "0.5", "--duration", "3"]
+    res, _ = _run(args, tmp_path / "refused")
+    assert res.exit_code == REFUSED_CODE, res.output
+    res, s = _run(args + ["--force"], tmp_path / "forced")
+    assert (res.exit_code, s["status"]) == (MOTORS_SHORT_CODE, MOTORS_SHORT), res.output
+    assert s["rendering"]["ok"], s["rendering"]          # the rendering held: only the pre-check fails it
+    assert s["rendering"]["limits"]["saturated_ticks_fraction"] > 0
+    assert s["precheck"]["forced"] and s["precheck"]["shortfalls"][0]["margin_kind"] == "peak_torque_margin"
+    assert "wheel_x peak_torque_margin 0.94" in s["message"]
+    assert json.loads((tmp_path / "forced" / "summary.json").read_text())["status"] == MOTORS_SHORT
+
+
 def test_a_good_run_stays_ok(tmp_path):
     res, s = _run(["flywheels", "--wheel-rpm", "500", "--inertia-ratio", "1.5", "--duration", "5"], tmp_path)
     assert res.exit_code == 0, res.output

@@ -36,6 +36,7 @@ from .trajectory import SineTrajectory
 from .loop import TIMING_COLUMNS, RealClock, VirtualClock, Watchdog, run_loop
 from .monitor import DivergenceMonitor
 from .spinup import spinup_seconds
+from ..sim.precheck import judge_forced
 from ..sim.verdict import MEASURED_MOTION_CUTOFF_HZ as MEASURED_CUTOFF_HZ, RENDERING_ERROR_CODE, eq7_along, judge, tolerance_from
 
 RENDERING_ERROR = "rendering-error"
@@ -200,7 +201,8 @@ def _lowpass(x, rate, cutoff_hz=5.0):
 
 def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0, faults=None,
                 mode="render", trajectory=None, experiment=None, on_tick=None, config=None,
-                plant=None, tolerance=None, monitor=True, loop=None, on_block=None, csv=True) -> RunResult:
+                plant=None, tolerance=None, monitor=True, loop=None, on_block=None, csv=True,
+                precheck=None) -> RunResult:
     """Run the bench for ``calibration_s + spinup_s + scenario.duration_s`` and summarize it.
 
     ``plant``: another :class:`~igen_cli.device.Device` the simulated bench is built from (its
@@ -217,7 +219,9 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     ``(row index, BenchFault)``, e.g. an online monitor: called at the compiled loop's block ends,
     and tick by tick (one-row blocks) by the Python loop; the run stops after that row's tick.
     ``csv=False`` skips ``log.csv`` (the binary log has the same rows): for long runs in sweeps,
-    where writing the CSV (``numpy.savetxt``, ~55 us a row) costs twice the compiled loop."""
+    where writing the CSV (``numpy.savetxt``, ~55 us a row) costs twice the compiled loop.
+    ``precheck``: the run's pre-check (:func:`igen_cli.sim.precheck.precheck`), folded into the
+    verdict (:func:`~igen_cli.sim.precheck.judge_forced`: a run its motors cannot do is never ``ok``)."""
     scenario.check()                 # a motion log is never extrapolated
     cfg = dict(config or bench_config(device, bench))
     wheel_rad_s = rpm_to_rad_s(scenario.wheel_speed_rpm)
@@ -288,6 +292,7 @@ def run_session(device, scenario, out_dir, *, bench=None, realtime=False, seed=0
     result.summary["timing"]["loop_note"] = loop_note
     if watch is not None and watch.fired:
         result.summary["divergence"] = watch.fired
+    judge_forced(result.summary, precheck)
     if csv:
         cols, data = read_log(out_dir / "log")
         write_csv(out_dir / "log.csv", cols, data)

@@ -47,7 +47,7 @@ def run_bench_task(task) -> list:
 
 def run_bench_point(point, seed) -> dict:
     """One row of the map; never raises (an unexpected error is a row with status ``error``)."""
-    from ..sim.precheck import requirement, shortfalls
+    from ..sim.precheck import precheck
     from .session import run_session
     start = time.perf_counter()
     sc = point.scenario
@@ -58,17 +58,17 @@ def run_bench_point(point, seed) -> dict:
     dev = point.device
     try:
         row["inertia"] = float(np.trace(sc.inertia(dev))) / 3
-        req = requirement(dev, sc)
-        margins = [v for m in req.motors.values() for k, v in m.items()
+        chk = precheck(dev, sc)
+        margins = [v for m in chk.get("motors", {}).values() for k, v in m.items()
                    if k in ("peak_torque_margin", "speed_margin", "range_margin") and v is not None]
-        short = shortfalls(req)
-        row["requirement_status"] = req.status
+        short = chk["shortfalls"]
+        row["requirement_status"] = chk["status"]
         row["min_margin"] = min(margins) if margins else None
-        lim = short[0] if short else _smallest(req)
+        lim = short[0] if short else _smallest(chk.get("motors", {}))
         row["limiting_margin"] = f"{lim['motor']}:{lim['margin_kind']}" if lim else None
-        row["motors_sufficient"] = (req.status == "ok" and not short) if dev.actuators else None
+        row["motors_sufficient"] = chk["ok"] if chk["checked"] else None
         with tempfile.TemporaryDirectory(prefix="igen-map-") as tmp:
-            res = run_session(dev, sc, tmp, seed=int(seed))
+            res = run_session(dev, sc, tmp, seed=int(seed), precheck=chk if chk["checked"] else None)
         s = res.summary
         r = s.get("rendering") or {}
         lim_use = s.get("limits") or {}
@@ -97,9 +97,9 @@ def _worst(r, key):
     return max(vals) if vals else None
 
 
-def _smallest(req):
+def _smallest(motors):
     best = None
-    for m, vals in req.motors.items():
+    for m, vals in motors.items():
         for k in ("peak_torque_margin", "speed_margin", "range_margin"):
             v = vals.get(k)
             if v is not None and math.isfinite(v) and (best is None or v < best["margin"]):

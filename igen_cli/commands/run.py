@@ -106,7 +106,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     clock, faster than real time. The run is: gyro bias calibration at rest, flywheel spin-up, then
     --duration seconds of rendering. Before it, a pre-check along the bench's own motion refuses a
     run the declared motors cannot do (exit 22, unless --force); after it, the verdict: exit 0 only
-    when the rendered torque stayed within --tolerance of eq. 7 (else rendering-error, exit 21). A
+    when the rendered torque stayed within --tolerance of eq. 7 (else rendering-error, exit 21) and
+    the pre-check passed (a forced run that held is motors-short, exit 23). A
     fault ends the run in the safe state with its code (a divergence seen online: 20; see README).
 
     \b
@@ -124,7 +125,7 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     from ..bench.spinup import spinup_seconds
     from ..bench.session import FIG7_MOTION, FIG7_RATIOS, VIDEO_WHEEL_RPM, run_session, video_trajectory
     from ..sim.motion import AxisSine
-    from ..sim.precheck import REFUSED_CODE, precheck
+    from ..sim.precheck import MOTORS_SHORT, REFUSED_CODE, precheck
     from ..sim.verdict import tolerance_from
 
     options = pop_scenario_options(kw)
@@ -183,11 +184,9 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
             with _run_log(sub), _Live(live, dev) as panel:
                 result = run_session(dev, sc, sub, bench=bench, realtime=realtime, seed=seed, faults=faults,
                                      experiment=experiment, on_tick=panel.on_tick if live else None,
-                                     plant=plant_dev, tolerance=tol, loop=loop, config=cfg, **extra)
+                                     plant=plant_dev, tolerance=tol, loop=loop, config=cfg,
+                                     precheck=checks.get(name), **extra)
             s = result.summary
-            if name in checks:
-                s["precheck"] = {**checks[name], "forced": bool(force and not checks[name]["ok"])}
-                write_json(sub / "summary.json", s)
             summaries.append(s)
             if not as_json:
                 _print_summary(s, sub)
@@ -202,7 +201,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     if as_json:
         print_json(summaries[0] if len(summaries) == 1 else {"experiment": experiment, "runs": summaries})
     if worst is not None:
-        what = "not rendered" if worst.loop.status == "ok" else "fault"
+        what = ("fault" if worst.loop.status != "ok" else "not ok" if worst.status == MOTORS_SHORT
+                else "not rendered")
         message(worst.message, label=f"{what} ({worst.status})")
         raise SystemExit(worst.code)
     if guard.presses:

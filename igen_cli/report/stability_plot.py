@@ -1,7 +1,7 @@
 """Heat map of a stability map, one PNG per device (matplotlib object API, no pyplot state).
 
 Rows: the ``--param`` combinations (e.g. the wheel speeds), columns: the inertia ratios. A cell's
-colour is the worst status over the seeds (ok < rendering-error < rendering-diverged < limit-hit <
+colour is the worst status over the seeds (ok < motors-short < rendering-error < rendering-diverged < limit-hit <
 any other fault < error), its text the worst in-band error (percent) and, when a run stopped early,
 the time it survived. Cells whose declared motors are insufficient along the bench's motion (the
 sweep's margins < 1) are hatched.
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-STATUS_ORDER = ("ok", "rendering-error", "rendering-diverged", "limit-hit", "fault", "error")
-STATUS_COLORS = ("#3a9e4f", "#f0a030", "#d62728", "#7b2d8e", "#777777", "#111111")
+STATUS_ORDER = ("ok", "motors-short", "rendering-error", "rendering-diverged", "limit-hit", "fault", "error")
+STATUS_COLORS = ("#3a9e4f", "#b5c944", "#f0a030", "#d62728", "#7b2d8e", "#777777", "#111111")
 
 
 def _rank(status):

@@ -26,6 +26,10 @@ FADE_IN_S = 0.3
 bench imports it)."""
 REFUSED_CODE = 22
 """Exit code of ``igen run`` refusing a run its motors cannot do (without ``--force``)."""
+MOTORS_SHORT = "motors-short"
+"""Status of a run forced past a failed pre-check whose rendering otherwise held (:func:`judge_forced`)."""
+MOTORS_SHORT_CODE = 23
+"""Exit code of :data:`MOTORS_SHORT`."""
 
 
 class MotorsInsufficient(IgenError):
@@ -134,6 +138,27 @@ def precheck(device, scenario) -> dict:
                                            "range_margin") if k in v} for m, v in res.motors.items()}
     return {"checked": True, "ok": ok, "shortfalls": short, "status": res.status, "message": msg,
             "motors": margins}
+
+
+def judge_forced(summary, check) -> dict:
+    """``summary`` with the pre-check ``check`` (:func:`precheck`) folded into its verdict.
+
+    A run the declared motors cannot do along its motion is never ``ok``, even where its rendering
+    stayed inside the tolerance: the motors' peaks were clipped (``limits.saturated_ticks_fraction``)
+    or the range was crossed only at instants this seed's noise and this run's length did not
+    reach, and another seed, a longer run or the real hand may (the phone log on the flywheels at
+    0 rpm x0.5: wheel_y's peak-torque margin 0.92, 0.34 % of ticks saturated, 2.3 / 6.4 % rendered:
+    ``ok`` before this). Such a run ends :data:`MOTORS_SHORT` (exit :data:`MOTORS_SHORT_CODE`), its
+    figures unchanged; a run whose rendering failed keeps its own status."""
+    if check is None:
+        return summary
+    summary["precheck"] = {**check, "forced": not check["ok"]}
+    if check["ok"] or summary.get("status") != "ok":
+        return summary
+    summary.update(status=MOTORS_SHORT, exit_code=MOTORS_SHORT_CODE,
+                   message=("rendered within its tolerance, but forced past the pre-check: the declared motors "
+                            f"are short along the bench's motion ({check['message']}); not ok"))
+    return summary
 
 
 # --------------------------------------------------------------------------------------------------
