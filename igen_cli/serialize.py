@@ -60,10 +60,12 @@ def write_csv(path, columns, rows):
         out = csv.writer(fh, lineterminator="\n")
         out.writerow(columns)
         if isinstance(rows, np.ndarray) and rows.dtype.kind in "fiub":
-            # numbers need no quoting: the same text as csv.writer's (str(float) is repr), ~1.4x
-            # faster for a bench log of minutes, about np.savetxt's speed
+            # numbers need no quoting: the same text as csv.writer's (str(float) is repr), one
+            # "%r,%r,...\n" % row a line (1.4x csv.writer's speed with ",".join(map(repr)); the
+            # format string another 1.4x: 0.24 s against 0.34 s for 10k rows of 40 floats)
             matrix = rows.reshape(-1, 1) if rows.ndim == 1 else rows
-            fh.writelines(",".join(map(repr, row)) + "\n" for row in matrix.tolist())
+            line = ",".join(["%r"] * matrix.shape[1]) + "\n"
+            fh.writelines(line % tuple(row) for row in matrix.tolist())
         else:
             out.writerows(rows.tolist() if isinstance(rows, np.ndarray) else rows)
     tmp.replace(path)

@@ -464,7 +464,8 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
 
 def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
     """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; and
-    the law's own prediction of the user's torque at the samples ``idx``: ``tau_des + M12
+    the law's own prediction of the user's torque at the samples ``idx`` (None: no prediction, a
+    trial nothing is checked on): ``tau_des + M12
     restoring`` (eq. 5), with the damped law ``M11 Omega_dot + M12 q_ddot + b`` (what it renders).
 
     The outputs at every sample come from the compiled kernels (``tau_m``'s washout part through
@@ -474,12 +475,14 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
     if washout is None and law.steering is None:
-        return r, r.tau_des[idx]
+        return r, None if idx is None else r.tau_des[idx]
     mv = lambda A, v: np.einsum("...ij,...j->...i", A, v)  # noqa: E731
     if washout is not None:
         extra = washout.restoring(q, dq, t)
         M = law.mass_matrix(q)
         r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
+    if idx is None:          # no residual asked for (a washout design's trial): no reference prediction
+        return r, None
     Mr = dynamics.mass_matrix(tree, q[idx])
     if law.steering is None:
         return r, r.tau_des[idx] + mv(Mr[..., :3, 3:], extra[idx])
@@ -503,7 +506,7 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
     idx = (slice(0, 1) if unchecked else
            np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
            if spot else slice(None))
-    r, tau_law = _law(law, q, omega, dq, domega, t, washout, idx)
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx)
     if spot:
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
         ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
