@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-SHORT = {"ok": "ok", "rendering-error": "REND", "rendering-diverged": "DIV", "limit-hit": "LIM"}
+SHORT = {"ok": "ok", "motors-short": "SHORT", "rendering-error": "REND", "rendering-diverged": "DIV", "limit-hit": "LIM"}
 
 
 def main(argv=None):

@@ -49,8 +49,11 @@ def test_specialised_sizes_equal_the_generic_loop(name):
 @pytest.mark.parametrize("name", RENDERERS)
 def test_packed_rows_is_the_law_then_the_measures(name):
     """``_packed_rows`` (``render_one``'s, ``render_batch``'s and the compiled bench's entry) = the
-    generic loop + ``_packed_measures``, bit for bit (the compiled integrator calls them apart, the
-    loop specialised by size, and asks for the measure at the steps' last stages only)."""
+    generic loop + ``_packed_measures`` (the compiled integrator calls them apart, the loop
+    specialised by size, and asks for the measure at the steps' last stages only). To rounding, not
+    bit for bit: the kernels are compiled with fastmath's reassociation, so the same loop inlined
+    into two callers may sum in two orders (a cold-cache run under pytest-xdist found the geared
+    tree 2 of 18 values apart in the last bits; warm, equal)."""
     tree = ALL_TREES[name]()      # every tree that can render (lopsided has 2 motors: M12 of rank 2)
     fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None)
     n = tree.n_motors
@@ -66,8 +69,8 @@ def test_packed_rows_is_the_law_then_the_measures(name):
     measure2 = np.full(B, np.nan)
     kernels._packed_measures(apart[3], measure2)
     for a, b in zip(whole, apart):
-        np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(measure, measure2)
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.abs(b).max())
+    np.testing.assert_allclose(measure, measure2, rtol=1e-13)
     assert np.all((measure > 0) & (measure <= 1))
 
 

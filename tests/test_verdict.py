@@ -112,6 +112,17 @@ def test_a_forced_run_that_held_is_not_ok(tmp_path):
     assert s["rendering"]["limits"]["saturated_ticks_fraction"] > 0
     assert s["precheck"]["forced"] and s["precheck"]["shortfalls"][0]["margin_kind"] == "peak_torque_margin"
     assert "wheel_x peak_torque_margin 0.94" in s["message"]
+    # the stability map's row of the same point: motors-short, counted as held
+    from igen_cli.bench.stability import StabilityMap, run_bench_point
+    from igen_cli.sim.sweep import make_points
+    from igen_cli.device import load_device as load
+    weak = load(str(dev))
+    pts = make_points([weak], Scenario(wheel_speed_rpm=0.0, duration_s=3.0), [0.5])
+    row = run_bench_point(pts[0], 0)
+    assert (row["status"], row["motors_sufficient"]) == (MOTORS_SHORT, False), row
+    assert row["limiting_margin"].endswith(":peak_torque_margin") and row["min_margin"] < 1
+    smap = StabilityMap(pts, (0,), [row], [weak], (), {})
+    assert smap.summary()["motors_vs_verdict"]["insufficient_held"] == 1
     assert json.loads((tmp_path / "forced" / "summary.json").read_text())["status"] == MOTORS_SHORT
 
 

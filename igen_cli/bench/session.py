@@ -83,7 +83,8 @@ class RunResult:
 
     @property
     def status(self):
-        """The loop's fault kind, else the verdict's (``ok`` or ``rendering-error``)."""
+        """The loop's fault kind, else the verdict's (``ok``, ``rendering-error``, or ``motors-short``
+        for a forced run that held: :func:`~igen_cli.sim.precheck.judge_forced`)."""
         return self.summary.get("status", self.loop.status)
 
     @property

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import IgenError
+from ..sim.precheck import MOTORS_SHORT
 
 COLUMNS = ("device", "ratio", "inertia", "params", "seed", "status", "exit_code", "survived_s", "duration_s",
            "in_band_error", "full_band_error", "worst_window_in_band_error", "worst_window_full_band_error",
@@ -47,7 +48,7 @@ def run_bench_task(task) -> list:
 
 def run_bench_point(point, seed) -> dict:
     """One row of the map; never raises (an unexpected error is a row with status ``error``)."""
-    from ..sim.precheck import precheck
+    from ..sim.precheck import precheck, requirement
     from .session import run_session
     start = time.perf_counter()
     sc = point.scenario
@@ -62,7 +63,7 @@ def run_bench_point(point, seed) -> dict:
         margins = [v for m in chk.get("motors", {}).values() for k, v in m.items()
                    if k in ("peak_torque_margin", "speed_margin", "range_margin") and v is not None]
         short = chk["shortfalls"]
-        row["requirement_status"] = chk["status"]
+        row["requirement_status"] = chk["status"] if chk["checked"] else requirement(dev, sc).status
         row["min_margin"] = min(margins) if margins else None
         lim = short[0] if short else _smallest(chk.get("motors", {}))
         row["limiting_margin"] = f"{lim['motor']}:{lim['margin_kind']}" if lim else None
@@ -143,12 +144,16 @@ class StabilityMap:
         counts = {}
         for r in self.rows:
             counts[r["status"]] = counts.get(r["status"], 0) + 1
-        both = {"sufficient_ok": 0, "sufficient_not_ok": 0, "insufficient_ok": 0, "insufficient_not_ok": 0}
+        # insufficient_held: of the insufficient_not_ok, the runs whose rendering held all the same
+        # (motors-short: within tolerance, forced past the pre-check), so the map still shows them
+        both = {"sufficient_ok": 0, "sufficient_not_ok": 0, "insufficient_ok": 0, "insufficient_not_ok": 0,
+                "insufficient_held": 0}
         for r in self.rows:
             if r.get("motors_sufficient") is None:
                 continue
             key = ("sufficient" if r["motors_sufficient"] else "insufficient") + ("_ok" if r["status"] == "ok" else "_not_ok")
             both[key] += 1
+            both["insufficient_held"] += r["status"] == MOTORS_SHORT
         return {"igen_version": __version__, "kind": "stability-map", "devices": [d.name for d in self.devices],
                 "seeds": list(self.seeds), "params": [{"key": p.key, "values": list(p.values)} for p in self.params],
                 "ratios": sorted({p.ratio for p in self.points}), "rows": len(self.rows),

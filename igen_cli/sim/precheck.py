@@ -143,7 +143,8 @@ def precheck(device, scenario) -> dict:
 def judge_forced(summary, check) -> dict:
     """``summary`` with the pre-check ``check`` (:func:`precheck`) folded into its verdict.
 
-    A run the declared motors cannot do along its motion is never ``ok``, even where its rendering
+    A run the declared motors cannot do along its motion (a margin < 1, or eq. 8 not completing
+    along it: :func:`precheck`) is never ``ok``, even where its rendering
     stayed inside the tolerance: the motors' peaks were clipped (``limits.saturated_ticks_fraction``)
     or the range was crossed only at instants this seed's noise and this run's length did not
     reach, and another seed, a longer run or the real hand may (the phone log on the flywheels at
@@ -156,8 +157,8 @@ def judge_forced(summary, check) -> dict:
     if check["ok"] or summary.get("status") != "ok":
         return summary
     summary.update(status=MOTORS_SHORT, exit_code=MOTORS_SHORT_CODE,
-                   message=("rendered within its tolerance, but forced past the pre-check: the declared motors "
-                            f"are short along the bench's motion ({check['message']}); not ok"))
+                   message=("rendered within its tolerance, but forced past a failed pre-check along the bench's "
+                            f"motion ({check['message']}): not ok"))
     return summary
 
 
