@@ -33,7 +33,7 @@ def test_bench_map_has_its_columns_statuses_and_both_kinds_of_point(tmp_path):
     assert float(bad["saturated_fraction"]) > 0.1 and bad["judged_on"] == "true_torque+ft"
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["motors_vs_verdict"] == {"sufficient_ok": 1, "sufficient_not_ok": 0, "insufficient_ok": 0,
-                                      "insufficient_not_ok": 1}
+                                      "insufficient_not_ok": 1, "insufficient_held": 0}
     assert (tmp_path / "stability-flywheels.png").stat().st_size > 1000
 
 
