@@ -87,3 +87,47 @@ def test_the_bench_reports_the_lead_it_used(tmp_path, rpm, lead_ms):
     expect = (estimate_lag_s(RateFilter(s["estimator"]["cutoff_hz"], 1e-3), cfg) * 1e3 if lead_ms is None
               else lead_ms)
     assert s["estimator"]["omega_lead_ms"] == pytest.approx(expect)
+
+
+def _extents_deg(eps, phase_deg, duration_s):
+    """The gimbals' (min, max) over the first and the last 10 s of the exact law (eq. 8, the compiled
+    integrator) along eq. (9) plus ``eps`` of its amplitude about a perpendicular axis at
+    ``phase_deg``, faded in from rest as on the bench (momentum deficit zero); None if it stopped."""
+    from igen_cli.sim.motion import SineSum
+    from igen_cli.sim.precheck import FadedMotion
+    from igen_cli.sim.simulate import simulate
+    base = AxisSine()
+    u = np.array(base.axis, float) / np.linalg.norm(base.axis)
+    v = np.cross(u, [0.0, 0.0, 1.0])
+    v /= np.linalg.norm(v)
+    motion = SineSum((base, AxisSine(axis=tuple(v), amplitude_rad=eps * base.amplitude_rad,
+                                     phase_rad=np.radians(phase_deg))))
+    sc = Scenario(motion=FadedMotion(motion), inertia_ratio=0.5, wheel_speed_rpm=0.0, duration_s=duration_s,
+                  rate_hz=100.0)
+    r = simulate(load_device("prototype"), sc, reference_samples=0)
+    if r.status != "ok":
+        return None, r.t[-1]
+    q = np.degrees(r.q[:, :2])
+    first, last = q[r.t < 10.0], q[r.t > duration_s - 10.0]
+    return (np.r_[first.min(0), first.max(0)], np.r_[last.min(0), last.max(0)]), r.t[-1]
+
+
+def test_the_orbit_walk_is_the_motions_enclosed_area():
+    """Why a 0-rpm orbit walks on the bench although eq. (9) alone keeps it periodic: with no wheel
+    momentum eq. (8) holds the momentum deficit ``M11 Omega + M12 q_dot - I_a Omega`` at zero, a
+    velocity-level constraint, so the gimbals follow ``g_dot = B(g) Omega``, a driftless system.
+    Along a rotation about one fixed axis (eq. 9, or eq. 9 plus an in-phase component: another
+    fixed axis) they go back and forth along one curve, periodic; a motion that encloses area (an
+    off-axis component in quadrature) moves them across curves by the Lie bracket every period.
+    2 % in quadrature stops the law singular within seconds; 0.05 %, the bench's size (the hand's
+    spring-damper never moves the frame exactly about one axis), reproduces the bench's walk (gimbal
+    1 from -14..57 to -29..78 deg in 400 s; the bench, seed 0: -31..77 deg at 432 s)."""
+    (start, end), t_end = _extents_deg(0.0, 0.0, 120.0)
+    np.testing.assert_allclose(end, start, atol=0.01)            # one fixed axis: periodic (1e-5 deg measured)
+    (start, end), t_end = _extents_deg(0.02, 0.0, 120.0)
+    np.testing.assert_allclose(end, start, atol=0.05)            # in phase: still one fixed axis
+    extents, t_end = _extents_deg(0.02, 90.0, 120.0)
+    assert extents is None and t_end < 30.0                      # in quadrature: singular within seconds
+    (start, end), _ = _extents_deg(0.0005, -90.0, 120.0)
+    # 0.05 %: gimbal 1's orbit spreads (+3.9 deg at its top, -3.6 at its bottom, in 110 s), gimbal 2's top too
+    assert end[2] - start[2] > 2.0 and start[0] - end[0] > 2.0 and end[3] - start[3] > 2.0
