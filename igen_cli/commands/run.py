@@ -190,8 +190,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
             summaries.append(s)
             if not as_json:
                 _print_summary(s, sub)
-            if not result.success and worst is None:
-                worst = result
+            if not result.success and (worst is None or _severity(result) > _severity(worst)):
+                worst = result          # the exit code is the most serious run's (a fault over a verdict)
             if result.loop.status != "ok" and (result.config["hardware"] or result.loop.status != "limit-hit"):
                 break       # a fault other than a limit (or any fault on hardware): no further run
             if guard.presses:
@@ -208,6 +208,15 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     if guard.presses:
         message("stopped by the user (Ctrl-C) after the run; its summary is complete", label="user-abort")
         raise SystemExit(EXIT_USER_ABORT)
+
+
+def _severity(result):
+    """How serious a run's outcome is, for the exit code of several runs (``--experiment``): a fault
+    (the motors stopped) over a rendering outside its tolerance over a forced run that held."""
+    from ..sim.precheck import MOTORS_SHORT
+    if result.loop.status != "ok":
+        return 3
+    return 1 if result.status == MOTORS_SHORT else 2
 
 
 class _run_log:
