@@ -435,7 +435,7 @@ class BenchController:
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:
-                self._raise_singular(measure)
+                self._raise_singular(measure, pos)
         out = np.empty((5, n))
         pid = self.pid
         code, saturated = _feedback(self.ref, ddq, tau_ff, pos, vel, self.observer, self.observer_gain,
@@ -451,10 +451,12 @@ class BenchController:
                               self.force_ft, (measure,), self._tl[TL_U:TL_U + 3]])
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
 
-    def _raise_singular(self, measure):
-        """The :class:`LimitHit` of a rendering law below its singularity threshold (``measure``)."""
+    def _raise_singular(self, measure, q):
+        """The :class:`LimitHit` of a rendering law below its singularity threshold (``measure``), at
+        the motors' measured angles ``q`` (not ``q_ref``: the tick's reference was advanced through
+        the singular law, and its angles are then meaningless, 1e31 deg once)."""
         try:
-            check_measure(measure, self.renderer.threshold, self.q_ref)
+            check_measure(measure, self.renderer.threshold, q)
         except SingularityError as exc:
             raise LimitHit(f"rendering law near its singularity: {exc}") from None
         raise LimitHit(f"rendering law near its singularity: measure {measure:g}")

@@ -251,7 +251,7 @@ class CompiledStep:
             bias.bias = c.bias
         if code:
             if code == SINGULAR:
-                c._raise_singular(measure)
+                c._raise_singular(measure, pos)
             c._raise_feedback(code, t, state)
         pid.started = True
         c.saturated_ticks += saturated

@@ -656,7 +656,7 @@ class FastBench:
                                    current_A=self.drive_current.copy())
                 c._raise_feedback(code, t, state)
             elif code == EV_SINGULAR:
-                c._raise_singular(float(ev[5]))
+                c._raise_singular(float(ev[5]), self.pos.copy())
             elif code == EV_IMU_TIMEOUT:
                 self.wd.imu(float(ev[1]), None)
             elif code == EV_IMU_GAP:

@@ -25,6 +25,8 @@ from .hints import with_hint
 EXIT_USER_ERROR = 1
 EXIT_STOPPED = 3
 """A computation that stopped: singular configuration, solver failure, non-finite values."""
+EXIT_USER_ABORT = 130
+"""Ctrl-C (128 + SIGINT), every command."""
 
 
 class IgenGroup(click.Group):
@@ -55,6 +57,9 @@ class IgenGroup(click.Group):
             where = f"{exc.filename}: " if exc.filename else ""
             _report(f"{where}{exc.strerror or exc}")
             ctx.exit(EXIT_USER_ERROR)
+        except KeyboardInterrupt:   # Ctrl-C: the shell's 130, as igen run's (click would say "Aborted!", exit 1)
+            message("stopped by the user (Ctrl-C); files already written are kept", label="user-abort")
+            ctx.exit(EXIT_USER_ABORT)
 
 
 def _report(text):

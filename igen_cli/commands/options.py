@@ -194,3 +194,19 @@ def with_scenario(f):
     def wrapper(**kw):
         return f(scenario=scenario_from_options(pop_scenario_options(kw)), **kw)
     return wrapper
+
+
+def require_positive_inertia(scenario, device, command, ratios=()):
+    """``igen run`` and ``igen tune`` design loops whose rendering error is relative to eq. 7's
+    torque (``rate_loop.error_matrices``: ``E (I_a Y)^-1``), which is zero for ``I_a = 0``: refuse a
+    rendered inertia that is not positive definite (exit 2, naming the option) instead of a
+    singular-matrix traceback. ``igen simulate`` renders it (the law needs no such design)."""
+    for sc in (scenario, *(scenario.with_(inertia_ratio=k) for k in ratios)):
+        Ia = np.asarray(sc.inertia(device), float)
+        if not np.all(np.linalg.eigvalsh(0.5 * (Ia + Ia.T)) > 0):
+            hint = "--inertia-ratio" if sc.inertia_ratio is not None else "--inertia"
+            raise click.BadParameter(
+                f"{command} needs a positive rendered inertia (got principal moments "
+                f"{np.round(np.linalg.eigvalsh(0.5 * (Ia + Ia.T)), 9).tolist()} kg m^2): its loop design scores "
+                "the rendering error relative to eq. 7's torque, which is zero there; igen simulate renders it",
+                param_hint=hint)

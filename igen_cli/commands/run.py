@@ -16,7 +16,7 @@ from ..report.console import console, escape, fmt, message, print_json, table
 from ..report.outputs import write_json
 from .main import cli
 from .types import OutDir
-from .options import pop_scenario_options, scenario_from_options, scenario_options
+from .options import pop_scenario_options, require_positive_inertia, scenario_from_options, scenario_options
 
 EXPERIMENT_DEVICE = "prototype"
 NOT_FOR_RUN = ("rate", "method", "rtol", "atol")
@@ -146,6 +146,15 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
                  {"mode": "trajectory", "trajectory": video_trajectory})]
     else:
         runs = [(None, scenario, {})]
+    for _, sc, extra in runs:
+        sc.check()              # a motion log shorter than the run: bad input (exit 1), before the pre-check
+        if extra.get("mode", "render") == "render":
+            require_positive_inertia(sc, dev, "igen run")
+            if sc.duration_s < MIN_JUDGED_S:
+                raise click.BadParameter(
+                    f"{sc.duration_s:g} s of rendering cannot be judged: the verdict separates the band below "
+                    f"its 5 Hz edge, which needs at least {MIN_JUDGED_S:g} s (shorter runs gave 20-190 % "
+                    "errors that were the start's transient, not the rendering)", param_hint="--duration")
     cfg = bench_config(dev, bench)
     if torque_loop_hz is not None:
         setting = _torque_loop_setting(torque_loop_hz, 0.5 * cfg["loop_rate_hz"])
@@ -175,6 +184,10 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
                     label=f"warning{label}", style="yellow")
     if any(not c["ok"] for c in checks.values()) and not force:
         message("a margin < 1 (see above); --force runs it anyway", label="refused")
+        if as_json:         # the refusal as the run's JSON would say it (no bench ran: no summary.json)
+            print_json({"status": "refused", "exit_code": REFUSED_CODE,
+                        "message": "the pre-check found a declared motor short; --force runs it anyway",
+                        "precheck": {name or "run": c for name, c in checks.items()}})
         raise SystemExit(REFUSED_CODE)
     live = not as_json and sys.stdout.isatty()
     summaries, worst = [], None
@@ -208,6 +221,11 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     if guard.presses:
         message("stopped by the user (Ctrl-C) after the run; its summary is complete", label="user-abort")
         raise SystemExit(EXIT_USER_ABORT)
+
+
+MIN_JUDGED_S = 0.5
+"""The shortest rendering ``igen run`` accepts (``--duration``): 2.5 periods of the verdict's 5 Hz band
+edge, the least its zero-phase in-band filter can separate."""
 
 
 def _severity(result):
@@ -327,7 +345,8 @@ def _print_summary(s, out_dir):
                        "ok" if judged["ok"] else "OUTSIDE TOLERANCE"))
         for j, v in judged["judges"].items():
             checks.append((f"  {j}: in band < {tol['in_band_hz']:g} Hz / full band (tol {tol['in_band_error']:.0%} / "
-                           f"{tol['full_band_error']:.0%})", f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}"))
+                           f"{tol['full_band_error']:.0%})", f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}"
+                           if "in_band_error" in v else "; ".join(v.get("failed", ["not judged"]))))
             checks.append((f"  {j}: worst {tol['window_s']:g}-s window, in band / full band",
                            f"{v['worst_window_in_band_error']:.1%} / {v['worst_window_full_band_error']:.1%}"))
         checks.append(("  error above 10 Hz, rms (mN m)", judged["vibration_rms_Nm"] * 1e3))

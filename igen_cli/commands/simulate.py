@@ -173,7 +173,7 @@ def _print_motion(m):
         rows = [(f"{it['t_s']:.4f}", it["kind"], escape(describe_issue(it))) for it in shown]
         if len(issues) > len(shown):
             rows.append(("...", "", f"{len(issues) - len(shown)} more in summary.json motion.issues"))
-        console.print(table("[yellow]Motion log warnings[/yellow]", ["t (s)", "kind", "what"], rows))
+        console.print(table("Motion log warnings", ["t (s)", "kind", "what"], rows))
 
 
 def _print_summary(s, out_dir):

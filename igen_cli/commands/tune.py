@@ -16,8 +16,8 @@ from ..report.tuning_yaml import write_section
 from ..sim.tune import TORQUE_ERROR_TOLERANCE, schedule, tune, tuning_section
 from .hints import builtin_name
 from .main import cli
-from .options import _floats, with_scenario
-from .types import FiniteRange
+from .options import _floats, require_positive_inertia, with_scenario
+from .types import FiniteRange, OutFile
 
 EXIT_NOT_MET = 4
 """Exit code of a design that does not meet its targets (2 is click's usage error, 1 an IgenError)."""
@@ -58,7 +58,7 @@ EXIT_NOT_MET = 4
 @click.option("--use-washout", is_flag=True, help="Keep the washout already in the device's tuning: section.")
 @click.option("--write", is_flag=True, help="Put the tuning: section into the device file (rest of the file kept; a built-in device only "
                    "when given by its file path).")
-@click.option("--out", "out_file", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("--out", "out_file", type=OutFile(),
               help="Write the device file with the new tuning: section here instead.")
 @click.option("--plot", is_flag=True, help="Write bode.png, step.png and inertia.png into --plot-dir.")
 @click.option("--plot-dir", type=click.Path(file_okay=False, path_type=Path), default=Path("igen-out"),
@@ -102,6 +102,7 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
                                    f"file's path to overwrite it on purpose")
         err_console.print(f"[yellow]warning:[/yellow] overwriting the tuning: section of the built-in device file "
                           f"{dev.path}", soft_wrap=True)
+    require_positive_inertia(scenario, dev, "igen tune", check_ratios)
     extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     washout = Washout.from_device(dev) if use_washout else None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn

@@ -38,5 +38,36 @@ class OutDir(click.Path):
             with tempfile.TemporaryFile(dir=path):
                 pass
         except OSError as exc:      # an unwritable path is input igen rejects: exit 1, like any I/O error
-            raise IgenError(f"--out {value}: cannot write there: {exc.strerror or exc}") from None
+            raise IgenError(f"--out {value}: cannot write there: {_why(path, exc)}") from None
         return path
+
+
+class OutFile(click.Path):
+    """An output file, checked when the command line is parsed (as :class:`OutDir`): its folder is
+    created and probed with a temporary file, and a directory in its place is refused, so
+    ``igen tune --out a-file/x.yaml`` fails at once, not after the design (exit 1)."""
+
+    def __init__(self):
+        super().__init__(dir_okay=False, path_type=Path)
+
+    def convert(self, value, param, ctx):
+        import tempfile
+        if isinstance(value, str) and not value.strip():
+            self.fail("an empty path is not an output file", param, ctx)
+        path = super().convert(value, param, ctx)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=path.parent):
+                pass
+        except OSError as exc:
+            raise IgenError(f"--out {value}: cannot write there: {_why(path.parent, exc)}") from None
+        return path
+
+
+def _why(folder, exc):
+    """The reason an output folder cannot be made: a file in the way said as such ("File exists"
+    is what mkdir says)."""
+    for p in (folder, *folder.parents):
+        if p.exists() and not p.is_dir():
+            return f"{p} is a file, not a folder"
+    return exc.strerror or str(exc)

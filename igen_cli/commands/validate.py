@@ -11,6 +11,7 @@ from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, fmt, print_json, table
 from .main import cli
+from .types import OutFile
 
 
 def _imperfections(device):
@@ -21,7 +22,13 @@ def _imperfections(device):
 
 def _device_for(run, summary, spec):
     if spec:
-        return load_device(spec)
+        dev = load_device(spec)
+        logged = (summary or {}).get("device", {}).get("motors")
+        if logged is not None and list(logged) != list(dev.tree.motors):
+            raise IgenError(f"{run}: the log is of {summary['device'].get('name')} (motors {', '.join(logged)}), "
+                            f"{dev.name} has {', '.join(dev.tree.motors)}: its columns would be read as the wrong "
+                            "motors; give a model of the same motors (an identified copy keeps them)")
+        return dev
     path = (summary or {}).get("device", {}).get("path")
     if not path:
         raise IgenError(f"{run}: no summary.json naming the device; give --device DEVICE")
@@ -35,7 +42,7 @@ def _device_for(run, summary, spec):
 @click.option("--cutoff-hz", type=click.FloatRange(0.5, 500.0), default=20.0, show_default=True,
               help="Zero-phase low-pass of both torques before comparing (the states are reconstructed at 80 Hz).")
 @click.option("--identify", is_flag=True, help="Least-squares identification of the device from the log.")
-@click.option("--out", "out_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+@click.option("--out", "out_path", type=OutFile(), default=None,
               help="With --identify: write the identified device file here [identified.yaml].")
 @click.option("--plot", is_flag=True, help="Write validate.png (Fig. 7 style) beside the log.")
 @click.option("--json", "as_json", is_flag=True, help="Print every figure as JSON.")
@@ -93,9 +100,17 @@ def _identify(cols, dev, cutoff_hz, out_path, plot, run):
     ident = identify(dev, m, imp)
     data = identified_device_data(dev, ident, imp.dlpf_delay_s)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text("# written by igen validate --identify from " + str(run) + "\n"
-                        + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
-    new = load_device(str(out_path))            # the file must load (igen devices show)
+    tmp = out_path.with_name(out_path.name + ".tmp.yaml")     # in place only once it loads: no bad file left
+    tmp.write_text("# written by igen validate --identify from " + str(run) + "\n"
+                   + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+    try:
+        load_device(str(tmp))                   # the file must load (igen devices show)
+    except IgenError as exc:
+        tmp.unlink()
+        raise IgenError(f"the identified device does not load, not written to {out_path}: "
+                        + str(exc).replace(str(tmp), str(out_path))) from None
+    tmp.replace(out_path)
+    new = load_device(str(out_path))
     after = validate(cols, new, _imperfections(new), cutoff_hz=cutoff_hz)
     out = {"identification": report(ident), "identified_device": str(out_path), "validation_after": after.summary}
     if plot:

@@ -63,6 +63,13 @@ ERROR_EXPONENT = -1.0 / (DOP853.error_estimator_order + 1)
 INITIAL_EXPONENT = 1.0 / (DOP853.error_estimator_order + 1)
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0                    # scipy.integrate._ivp.rk's
 
+MIN_STEP_OF_DURATION = 1e-12
+"""Both integrators (this one and scipy's, ``simulate.integrate``) give up, ``solver_failed``, when the
+step size they ask for falls below this fraction of the run's duration: nothing in these dynamics is
+that fast (the fastest modes are some 100 Hz), so it means the law is (near) singular, e.g. at gimbal
+lock with ``--singularity-threshold 0``, where DOP853 otherwise crawls on with accepted steps of
+~1e-300 s and never returns (issue 12's rule: never unbounded time)."""
+
 # status codes (the ``status`` of SimResult, by index)
 RUNNING, FINISHED, SINGULAR, NON_FINITE, SOLVER_FAILED, CROSSED = 0, 1, 2, 3, 4, 5
 STATUS = {SINGULAR: "singular", NON_FINITE: "non_finite", SOLVER_FAILED: "solver_failed", CROSSED: "singular"}
@@ -284,8 +291,13 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
         if t == t_end:
             ist[2] = FINISHED
             break
-        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        min_step = max(10.0 * abs(np.nextafter(t, np.inf) - t), MIN_STEP_OF_DURATION * t_end)
         h_abs = fs[1]
+        if h_abs < min_step and t_end - t > min_step:
+            ist[2] = SOLVER_FAILED
+            fs[2] = t
+            _copy(y, y_stop)
+            return kept
         if h_abs < min_step:
             h_abs = min_step
         rejected = False

@@ -387,6 +387,25 @@ def identify(device, m: Measured, imperfections: Imperfections, *, iterations=4,
                           search, advice, it + 1)
 
 
+ROUNDING_INERTIA = 1e-9
+"""kg m^2: principal moments of an identified body between ``-ROUNDING_INERTIA`` and 0 are rounding
+(the DGG's massless gimbals came out at -4e-11, and the file igen wrote was refused as not positive
+semi-definite); they are written as 0. A more negative one is kept and the file refused: a real misfit."""
+
+
+def _psd_at_rounding(inertia):
+    """``inertia (3, 3)`` symmetrised, its principal moments in ``[-ROUNDING_INERTIA, 0)`` set to 0,
+    and all of it zero when every moment is within rounding (a massless body: noise at 1e-10 kg m^2
+    also breaks the triangle inequality the device loader checks)."""
+    J = 0.5 * (np.asarray(inertia, float) + np.asarray(inertia, float).T)
+    lam, V = np.linalg.eigh(J)
+    if np.all(np.abs(lam) <= ROUNDING_INERTIA):
+        return np.zeros((3, 3))
+    if np.all(lam >= 0) or np.any(lam < -ROUNDING_INERTIA):
+        return J
+    return (V * np.maximum(lam, 0.0)) @ V.T
+
+
 def identified_device_data(device, ident: Identification, dlpf_delay_s) -> dict:
     """The device file (a mapping for YAML) with the identified values: the tree written out body by
     body (concept ``tree``, so any concept's identified bodies can be expressed), the original's
@@ -398,7 +417,7 @@ def identified_device_data(device, ident: Identification, dlpf_delay_s) -> dict:
     bodies = []
     for b in tree.bodies:
         entry = {"name": b.name, "mass_kg": float(b.mass), "com_m": [float(c) for c in b.com],
-                 "inertia_kg_m2": [[float(x) for x in row] for row in np.asarray(b.inertia, float)]}
+                 "inertia_kg_m2": [[float(x) for x in row] for row in _psd_at_rounding(b.inertia)]}
         if b.parent is not None:
             entry.update(parent=b.parent, axis=[float(a) for a in b.axis], origin_m=[float(o) for o in b.origin],
                          motor=b.motor, ratio=float(b.ratio))

@@ -191,6 +191,11 @@ def _solver(method, fun, y0, t_end, rtol, atol):
     return SCIPY_METHODS[method](fun, 0.0, y0, t_end, rtol=rtol, atol=atol)
 
 
+_TOO_SMALL = ("integrator {method} failed: the step it needs fell below "
+              f"{compiled_ode.MIN_STEP_OF_DURATION:g} x the duration (the law near a singular configuration, e.g. gimbal "
+              "lock with --singularity-threshold 0, or tolerances too tight for float64)")
+
+
 def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
     """Step a scipy solver to ``t_end``; return ``(OdeSolution or None, t_reached, stop or None, nfev)``.
 
@@ -213,6 +218,10 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
             break
         if solver.status == "failed":
             stop = _Stop("solver_failed", solver.t, solver.y, f"integrator {method} failed: {message}")
+            break
+        if (solver.status == "running" and solver.step_size is not None
+                and solver.step_size < compiled_ode.MIN_STEP_OF_DURATION * t_end):     # the compiled loop's rule too
+            stop = _Stop("solver_failed", solver.t, solver.y, _TOO_SMALL.format(method=method))
             break
         interp = solver.dense_output()
         interpolants.append(interp)
@@ -382,8 +391,7 @@ def _compiled_stop(run):
     if run.crossed:
         return _Stop("singular", run.t_stop, run.y_stop, "near a singular configuration", run.measure)
     if run.status == "solver_failed":
-        return _Stop("solver_failed", run.t_stop, run.y_stop,
-                     "integrator DOP853 failed: Required step size is less than spacing between numbers.")
+        return _Stop("solver_failed", run.t_stop, run.y_stop, _TOO_SMALL.format(method="DOP853"))
     return _Stop(run.status, run.t_stop, run.y_stop, "non-finite motor accelerations", run.measure)
 
 

@@ -1,0 +1,94 @@
+"""Defects a new user's trial found (2026-12-24): each ended in a traceback, a hang, a wrong exit
+code or a misleading figure. One test each."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from igen_cli.commands.main import cli
+
+SHORT_LOG = "t,wx,wy,wz\n" + "".join(f"{k * 0.01:.2f},0.1,0.2,0.3\n" for k in range(201))   # 2 s
+
+
+def invoke(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+@pytest.mark.parametrize("method", [None, "RK45"])
+def test_gimbal_lock_without_a_threshold_stops_instead_of_hanging(tmp_path, method):
+    """--singularity-threshold 0 at gimbal lock: DOP853 crawled on with accepted steps of ~1e-300 s
+    and never returned (scipy's RK45 too); both now give up below 1e-12 x the duration."""
+    args = ["simulate", "--initial-deg", "gimbal2=90", "--singularity-threshold", "0", "--duration", "1",
+            "--out", tmp_path]
+    res = invoke(*args, *(["--method", method] if method else []))
+    assert res.exit_code == 3, res.output
+    assert "fell below 1e-12 x the duration" in res.output and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("command", ["run", "tune"])
+def test_zero_rendered_inertia_is_a_usage_error_for_the_loop_commands(tmp_path, command):
+    res = invoke(command, "prototype", "--inertia-ratio", "0", "--wheel-rpm", "0",
+                 *(["--duration", "1"] if command == "run" else []), "--out", tmp_path / "o.yaml" if command == "tune"
+                 else tmp_path)
+    assert res.exit_code == 2 and "positive rendered inertia" in res.output and "Traceback" not in res.output
+
+
+def test_a_run_too_short_to_judge_is_refused(tmp_path):
+    res = invoke("run", "--duration", "0.001", "--out", tmp_path)
+    assert res.exit_code == 2 and "cannot be judged" in res.output, res.output
+
+
+def test_a_run_longer_than_its_log_is_bad_input_not_a_motor_shortfall(tmp_path):
+    log = tmp_path / "short.csv"
+    log.write_text(SHORT_LOG)
+    res = invoke("run", "dgg", "--motion-csv", log, "--duration", "5", "--out", tmp_path / "o")
+    assert res.exit_code == 1 and "would extrapolate" in res.output, res.output
+
+
+def test_a_refused_run_still_prints_its_json(tmp_path):
+    res = invoke("run", "flywheels", "--wheel-rpm", "2000", "--inertia-ratio", "2.5", "--duration", "3",
+                 "--json", "--out", tmp_path)
+    assert res.exit_code == 22
+    data = json.loads(res.stdout)
+    assert data["status"] == "refused" and not data["precheck"]["run"]["ok"]
+
+
+def test_ctrl_c_exits_130_with_a_message(tmp_path, monkeypatch):
+    import igen_cli.commands.simulate as simulate_cmd
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(simulate_cmd, "simulate", interrupted)
+    res = invoke("simulate", "--duration", "1", "--out", tmp_path)
+    assert res.exit_code == 130 and "user-abort" in res.output and "Aborted!" not in res.output, res.output
+
+
+def test_an_output_file_behind_a_file_is_refused_before_the_work(tmp_path):
+    (tmp_path / "afile").write_text("")
+    res = invoke("tune", "prototype", "--out", tmp_path / "afile" / "x.yaml")
+    assert res.exit_code == 1 and "afile is a file, not a folder" in res.output, res.output
+
+
+def test_the_singular_stop_names_the_measured_angles_and_validate_checks_the_model(tmp_path):
+    """The fault said q = [-1.8e31, ...] deg (the reference advanced through the singular law); it
+    now gives the encoders' angles. And igen validate read a DGG log as the flywheels, by position."""
+    res = invoke("run", "--initial-deg", "gimbal2=90", "--duration", "1", "--force", "--json", "--out", tmp_path / "r")
+    s = json.loads(res.stdout)
+    assert s["status"] == "limit-hit" and "near a singular configuration at q = [" in s["message"]
+    angles = [float(x) for x in s["message"].split("q = [")[1].split("]")[0].split(",")]
+    assert abs(angles[1] - 90.0) < 1.0 and all(abs(a) < 1e4 for a in angles), s["message"]
+    res = invoke("validate", tmp_path / "r", "--device", "flywheels")
+    assert res.exit_code == 1 and "its columns would be read as the wrong motors" in res.output, res.output
+
+
+def test_identify_writes_a_file_igen_loads(tmp_path):
+    """The DGG's massless gimbals came out at -4e-11 kg m^2: the file igen wrote was refused."""
+    from igen_cli.device import load_device
+    assert invoke("run", "dgg", "--duration", "2", "--out", tmp_path / "r").exit_code == 0
+    res = invoke("validate", tmp_path / "r", "--identify", "--out", tmp_path / "ident.yaml")
+    assert res.exit_code == 0, res.output
+    dev = load_device(str(tmp_path / "ident.yaml"))
+    assert dev.tree.motors == load_device("dgg").tree.motors
