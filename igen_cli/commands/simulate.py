@@ -102,6 +102,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             summary["message"] = "rendered torque outside its tolerance: " + ", ".join(verdict["failed"])
             if design is not None and design.message:    # why: what the band alone asks beyond a limit
                 summary["message"] += "; washout auto: " + design.message
+            elif washout is not None and use_washout == "tuning":
+                summary["message"] += _tuning_band_hint(dev, scenario.motion)
     if design is not None and not design.feasible and result.success:
         summary["status"] = "rendering-error"
         summary["message"] = "washout auto: " + design.message
@@ -132,6 +134,24 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if summary.get("status") == "rendering-error":
         err_console.print(f"[red]not rendered:[/red] {summary['message']}", soft_wrap=True)
         raise SystemExit(RENDERING_ERROR_CODE)
+
+
+def _tuning_band_hint(dev, motion):
+    """Why the tuning's washout misses: the band ``igen tune`` wrote it for (``inertia_band_hz``)
+    against the motion's frequency where it is one (a sine, a sum of sines: their lowest)."""
+    from ..control.tuning import validate_tuning
+    from ..sim.motion import AxisSine, SineSum
+    band = (validate_tuning(dev) or {}).get("inertia_band_hz")
+    if not band:
+        return ""
+    lo, hi = float(band[0]), float(band[1])
+    terms = motion.terms if isinstance(motion, SineSum) else (motion,) if isinstance(motion, AxisSine) else ()
+    f = min((t.frequency_hz for t in terms), default=None)
+    said = f"; the tuning's washout renders I_a within 10 % over {lo:.2g}-{hi:.3g} Hz"
+    if f is not None and f < lo:
+        said += (f", and the motion is at {f:g} Hz, below it: that content is given up to keep the motors in "
+                 "their limits (--washout auto designs for this motion and says whether any washout can)")
+    return said
 
 
 def _timing(result, start, designed, simulated, with_design, start_cpu=None):
