@@ -287,7 +287,7 @@ def test_cli_loop_option(tmp_path):
     res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "3", "--out", str(tmp_path), "--json"])
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["timing"]["loop"] == "compiled"
-    res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "0.1", "--loop", "compiled", "--realtime",
+    res = CliRunner().invoke(cli, ["run", "dgg", "--duration", "0.2", "--loop", "compiled", "--realtime",
                                    "--out", str(tmp_path)])
     assert res.exit_code == 1 and "cannot run this session: the real-time clock" in res.output
     assert "Traceback" not in res.output

@@ -199,7 +199,7 @@ def test_plant_keys_are_validated_with_locations(tmp_path):
 
 
 def test_plant_with_other_motors_is_refused(tmp_path):
-    res = CliRunner().invoke(cli, ["run", "prototype", "--plant", "dgg", "--duration", "0.1", "--out", str(tmp_path)])
+    res = CliRunner().invoke(cli, ["run", "prototype", "--plant", "dgg", "--duration", "0.2", "--out", str(tmp_path)])
     assert res.exit_code == 1 and "motors" in res.output and "Traceback" not in res.output
 
 

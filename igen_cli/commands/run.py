@@ -223,9 +223,9 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
         raise SystemExit(EXIT_USER_ABORT)
 
 
-MIN_JUDGED_S = 0.5
-"""The shortest rendering ``igen run`` accepts (``--duration``): 2.5 periods of the verdict's 5 Hz band
-edge, the least its zero-phase in-band filter can separate."""
+MIN_JUDGED_S = 0.2
+"""The shortest rendering ``igen run`` accepts (``--duration``): one period of the verdict's 5 Hz band
+edge (0.001 s ended in a KeyError, 0.01-0.1 s in 20-190 % errors that were the start's transient)."""
 
 
 def _severity(result):
