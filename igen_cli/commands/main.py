@@ -96,6 +96,12 @@ def _load(name):
             raise
 
 
+GROUP_NAMES = {"render": "rendering-law", "forward": "forward-dynamics", "integrator": "integrator",
+               "bench": "bench-loop"}
+"""The compile notice's name of each kernel group (:data:`igen_cli.model.jitcache.COMPILE_ESTIMATE_S`):
+a command that compiles two groups says two different things, not "once" twice."""
+
+
 @contextlib.contextmanager
 def _compile_notice(group, estimate_s):
     """The one-time message while numba compiles igen's kernels (:mod:`igen_cli.model.jitcache`):
@@ -104,8 +110,8 @@ def _compile_notice(group, estimate_s):
     if os.environ.get("IGEN_QUIET_COMPILE"):
         yield
         return
-    _stderr(f"compiling igen's kernels, once: ~{estimate_s:g} s (more on a busy machine; later runs load them "
-            "from the cache)...")
+    _stderr(f"compiling igen's {GROUP_NAMES.get(group, group)} kernels, once: ~{estimate_s:g} s (more on a busy "
+            "machine; later runs load them from the cache)...")
     start = time.perf_counter()
     try:
         yield
