@@ -92,3 +92,18 @@ def test_identify_writes_a_file_igen_loads(tmp_path):
     assert res.exit_code == 0, res.output
     dev = load_device(str(tmp_path / "ident.yaml"))
     assert dev.tree.motors == load_device("dgg").tree.motors
+
+
+def test_an_absurd_inertia_is_refused_as_input(tmp_path):
+    """--inertia 1e300 reached the integrator (exit 3); --inertia-ratio is capped, --inertia was not."""
+    res = invoke("simulate", "--inertia", "1e300", "--out", tmp_path)
+    assert res.exit_code == 2 and "within 1000 kg m^2" in res.output, res.output
+
+
+def test_a_lowered_motion_cutoff_is_said(tmp_path):
+    log = tmp_path / "log.csv"
+    log.write_text(SHORT_LOG)                   # 100 Hz: at most 30 Hz
+    res = CliRunner().invoke(cli, ["simulate", "--motion-csv", str(log), "--motion-cutoff", "1000", "--duration", "1",
+                                   "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    assert "smoothed at 30 Hz" in res.stderr

@@ -151,6 +151,11 @@ def scenario_from_options(kw) -> Scenario:
                                         range_rad_s=None if kw.get("motion_range_dps") is None
                                         else np.radians(kw["motion_range_dps"]),
                                         max_gap_s=kw.get("motion_max_gap_s"), strict=bool(kw.get("motion_strict")))
+        if kw.get("motion_cutoff_hz") is not None and motion.cutoff_hz < motion.requested_cutoff_hz:
+            from ..report.console import message
+            message(f"--motion-cutoff {motion.requested_cutoff_hz:g} Hz is above 0.3 x the log's sample rate "
+                    f"({motion.grid_rate_hz:g} Hz): the log is smoothed at {motion.cutoff_hz:.3g} Hz",
+                    label="warning", style="yellow")
     elif any(kw.get(k) for k in MOTION_LOG_KEYS):
         if isinstance(motion, SampledMotion):
             raise click.UsageError("the --motion-* log options need --motion-csv here (the scenario file's "

@@ -244,6 +244,11 @@ def builtin_scenarios() -> dict:
     return loader.builtin_files("igen_scenarios")
 
 
+MAX_INERTIA_KG_M2 = 1e3
+"""The largest I_a entry accepted (kg m^2): a million times a hand-held device's; 1e300 reached the
+integrator and stopped there (exit 3) instead of being refused as input."""
+
+
 def inertia_matrix(value) -> np.ndarray:
     """An inertia I_a as a 3x3 matrix.
 
@@ -278,6 +283,9 @@ def inertia_matrix(value) -> np.ndarray:
         raise IgenValueError("inertia must be symmetric")
     if np.linalg.eigvalsh(I)[0] < -1e-12:
         raise IgenValueError(f"inertia must be positive semi-definite; eigenvalues {np.linalg.eigvalsh(I).tolist()}")
+    if np.abs(I).max() > MAX_INERTIA_KG_M2:
+        raise IgenValueError(f"inertia must be within {MAX_INERTIA_KG_M2:g} kg m^2 per entry (a hand-held device's is "
+                             f"about 1e-3; the largest here is {np.abs(I).max():g}: a unit slip?)")
     return I
 
 
