@@ -107,3 +107,9 @@ def test_a_lowered_motion_cutoff_is_said(tmp_path):
                                    "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
     assert "smoothed at 30 Hz" in res.stderr
+
+
+def test_one_output_sample_is_refused(tmp_path):
+    """--rate 1 --duration 0.5 reported '0.000 s, 1 samples, status ok'."""
+    res = invoke("simulate", "--rate", "1", "--duration", "0.5", "--out", tmp_path)
+    assert res.exit_code == 2 and "one output sample" in res.output, res.output

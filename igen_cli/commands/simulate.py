@@ -52,6 +52,9 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     """
     limits.check("samples", scenario.rate_hz * scenario.duration_s + 1,
                  "the output's length in samples (--rate x --duration)")
+    if scenario.rate_hz * scenario.duration_s < 1.0 - 1e-9:
+        raise click.BadParameter(f"{scenario.rate_hz:g} Hz over {scenario.duration_s:g} s is one output sample (t = 0): "
+                                 "nothing to judge; raise --rate to at least 1 / --duration", param_hint="--rate")
     start, start_cpu = time.perf_counter(), time.process_time()
     dev = load_device(device)
     washout, design, steering = None, None, None
