@@ -27,19 +27,20 @@ def devices_group(ctx, directory):
     """
     if ctx.invoked_subcommand is not None:
         return
-    specs = [str(p) for p in builtin_devices().values()]
-    if directory:
-        specs += [str(p) for p in sorted(directory.glob("*.y*ml"))]
+    specs = [(name, str(p)) for name, p in builtin_devices().items()]
+    if directory:       # a file is given by its path (its name: may repeat a built-in's)
+        specs += [(str(p), str(p)) for p in sorted(directory.glob("*.y*ml"))]
     rows = []
-    for spec in specs:
+    for use_as, spec in specs:
         try:
             d = load_device(spec)
-            rows.append((d.name, d.concept, ", ".join(d.motors), d.tree.total_mass, d.description))
+            rows.append((d.name, use_as, d.concept, ", ".join(d.motors), d.tree.total_mass, d.description))
         except IgenError as exc:
-            rows.append((Path(spec).stem, "-", "-", None, f"INVALID: {exc}"))
+            rows.append((Path(spec).stem, use_as, "-", "-", None, f"INVALID: {exc}"))
         except Exception as exc:  # noqa: BLE001 - one file must never take the listing down
-            rows.append((Path(spec).stem, "-", "-", None, f"INVALID (internal error): {type(exc).__name__}: {exc}"))
-    console.print(table("Devices", ["name", "concept", "motors", "mass kg", "description"], rows))
+            rows.append((Path(spec).stem, use_as, "-", "-", None,
+                         f"INVALID (internal error): {type(exc).__name__}: {exc}"))
+    console.print(table("Devices", ["name", "use as DEVICE", "concept", "motors", "mass kg", "description"], rows))
 
 
 def device_summary(device):
