@@ -347,8 +347,9 @@ def _print_summary(s, out_dir):
             checks.append((f"  {j}: in band < {tol['in_band_hz']:g} Hz / full band (tol {tol['in_band_error']:.0%} / "
                            f"{tol['full_band_error']:.0%})", f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}"
                            if "in_band_error" in v else "; ".join(v.get("failed", ["not judged"]))))
-            checks.append((f"  {j}: worst {tol['window_s']:g}-s window, in band / full band",
-                           f"{v['worst_window_in_band_error']:.1%} / {v['worst_window_full_band_error']:.1%}"))
+            if "worst_window_in_band_error" in v:     # not where there were no samples to judge
+                checks.append((f"  {j}: worst {tol['window_s']:g}-s window, in band / full band",
+                               f"{v['worst_window_in_band_error']:.1%} / {v['worst_window_full_band_error']:.1%}"))
         checks.append(("  error above 10 Hz, rms (mN m)", judged["vibration_rms_Nm"] * 1e3))
         lim = judged["limits"]
         checks.append(("  saturated ticks", f"{lim['saturated_ticks_fraction']:.1%}"))
