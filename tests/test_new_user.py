@@ -20,12 +20,13 @@ def invoke(*args):
 @pytest.mark.parametrize("method", [None, "RK45"])
 def test_gimbal_lock_without_a_threshold_stops_instead_of_hanging(tmp_path, method):
     """--singularity-threshold 0 at gimbal lock: DOP853 crawled on with accepted steps of ~1e-300 s
-    and never returned (scipy's RK45 too); both now give up below 1e-12 x the duration."""
+    and never returned (scipy's RK45 too); both now give up after 1000 steps in a row below 1e-12 x
+    the duration."""
     args = ["simulate", "--initial-deg", "gimbal2=90", "--singularity-threshold", "0", "--duration", "1",
             "--out", tmp_path]
     res = invoke(*args, *(["--method", method] if method else []))
     assert res.exit_code == 3, res.output
-    assert "fell below 1e-12 x the duration" in res.output and "Traceback" not in res.output
+    assert "steps in a row below 1e-12 x the duration" in res.output and "Traceback" not in res.output
 
 
 @pytest.mark.parametrize("command", ["run", "tune"])
@@ -113,3 +114,19 @@ def test_one_output_sample_is_refused(tmp_path):
     """--rate 1 --duration 0.5 reported '0.000 s, 1 samples, status ok'."""
     res = invoke("simulate", "--rate", "1", "--duration", "0.5", "--out", tmp_path)
     assert res.exit_code == 2 and "one output sample" in res.output, res.output
+
+
+def test_the_give_up_rule_spares_short_start_up_steps(tmp_path):
+    """The rule is steps in a row, not one: a loose rtol against a tight atol starts DOP853 below the
+    floor (the first version stopped `--rtol 1e-3 --duration 10` at t = 0), and LSODA and BDF start
+    at ~1e-9 s; both then grow their steps."""
+    import numpy as np
+    from igen_cli.sim.simulate import integrate
+    res = invoke("simulate", "--rtol", "1e-3", "--duration", "10", "--out", tmp_path)
+    assert res.exit_code == 0, res.output
+
+    def oscillator(t, y):
+        return np.array([y[1], -y[0]])
+    for method, rtol, atol in (("DOP853", 1e-3, 1e-12), ("LSODA", 1e-6, 1e-9), ("BDF", 1e-6, 1e-9)):
+        sol, t_reached, stop, _ = integrate(oscillator, [1.0, 0.0], 600.0, method, rtol, atol)
+        assert stop is None and t_reached == 600.0, (method, stop)

@@ -206,10 +206,10 @@ def require_positive_inertia(scenario, device, command, ratios=()):
     torque (``rate_loop.error_matrices``: ``E (I_a Y)^-1``), which is zero for ``I_a = 0``: refuse a
     rendered inertia that is not positive definite (exit 2, naming the option) instead of a
     singular-matrix traceback. ``igen simulate`` renders it (the law needs no such design)."""
-    for sc in (scenario, *(scenario.with_(inertia_ratio=k) for k in ratios)):
+    own = "--inertia-ratio" if scenario.inertia_ratio is not None else "--inertia"
+    for sc, hint in ((scenario, own), *((scenario.with_(inertia_ratio=k), "--check-ratio") for k in ratios)):
         Ia = np.asarray(sc.inertia(device), float)
         if not np.all(np.linalg.eigvalsh(0.5 * (Ia + Ia.T)) > 0):
-            hint = "--inertia-ratio" if sc.inertia_ratio is not None else "--inertia"
             raise click.BadParameter(
                 f"{command} needs a positive rendered inertia (got principal moments "
                 f"{np.round(np.linalg.eigvalsh(0.5 * (Ia + Ia.T)), 9).tolist()} kg m^2): its loop design scores "

@@ -147,10 +147,13 @@ def _tuning_band_hint(dev, motion):
     band = (validate_tuning(dev) or {}).get("inertia_band_hz")
     if not band:
         return ""
-    lo, hi = float(band[0]), float(band[1])
+    try:
+        lo, hi = float(band[0]), float(band[1])
+    except (TypeError, ValueError, IndexError):     # informative key, hand-edited: no hint rather than a traceback
+        return ""
     terms = motion.terms if isinstance(motion, SineSum) else (motion,) if isinstance(motion, AxisSine) else ()
     f = min((t.frequency_hz for t in terms), default=None)
-    said = f"; the tuning's washout renders I_a within 10 % over {lo:.2g}-{hi:.3g} Hz"
+    said = f"; the tuning's washout renders I_a within 10 % over {lo:.3g}-{hi:.3g} Hz"
     if f is not None and f < lo:
         said += (f", and the motion is at {f:g} Hz, below it: that content is given up to keep the motors in "
                  "their limits (--washout auto designs for this motion and says whether any washout can)")

@@ -64,11 +64,14 @@ INITIAL_EXPONENT = 1.0 / (DOP853.error_estimator_order + 1)
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0                    # scipy.integrate._ivp.rk's
 
 MIN_STEP_OF_DURATION = 1e-12
-"""Both integrators (this one and scipy's, ``simulate.integrate``) give up, ``solver_failed``, when the
-step size they ask for falls below this fraction of the run's duration: nothing in these dynamics is
-that fast (the fastest modes are some 100 Hz), so it means the law is (near) singular, e.g. at gimbal
-lock with ``--singularity-threshold 0``, where DOP853 otherwise crawls on with accepted steps of
-~1e-300 s and never returns (issue 12's rule: never unbounded time)."""
+SMALL_STEPS_IN_A_ROW = 1000
+"""Both integrators (this one and scipy's, ``simulate.integrate``) give up, ``solver_failed``, after
+``SMALL_STEPS_IN_A_ROW`` accepted steps in a row each shorter than ``MIN_STEP_OF_DURATION`` x the
+run's duration: nothing in these dynamics stays that fast (the fastest modes are some 100 Hz), so it
+means the law is (near) singular, e.g. at gimbal lock with ``--singularity-threshold 0``, where
+DOP853 otherwise crawls on with accepted steps of ~1e-300 s and never returns (never unbounded
+time). In a row, not once: a start-up step can be that short (a loose rtol against a tight atol,
+LSODA's and BDF's first steps at ~1e-9 s) and then grows tenfold a step."""
 
 # status codes (the ``status`` of SimResult, by index)
 RUNNING, FINISHED, SINGULAR, NON_FINITE, SOLVER_FAILED, CROSSED = 0, 1, 2, 3, 4, 5
@@ -252,7 +255,7 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
     caller's arrays so that the next call continues where this one stopped.
 
     ``y, f (m,)``: the state and its derivative at ``fs[0]``; ``fs = [t, h_abs, t_stop, measure]``;
-    ``ist = [nfev, next grid row, status, accepted, rejected, started]``; ``law = (ti, tf, buf, gram,
+    ``ist = [nfev, next grid row, status, accepted, rejected, started, small steps in a row]``; ``law = (ti, tf, buf, gram,
     grad, sized)`` the packed tree, the kernel's scratch and ``kernels.sized_for``'s; ``motion``
     from :func:`pack_motion`; ``wash = (active, gains (5, n))``; ``event``: stop where M12's conditioning crosses ``threshold``; ``grid
     (T,)`` output times and ``Y (T, m)`` the rows sampled so far; with ``keep_dense`` the chunk's
@@ -291,13 +294,8 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
         if t == t_end:
             ist[2] = FINISHED
             break
-        min_step = max(10.0 * abs(np.nextafter(t, np.inf) - t), MIN_STEP_OF_DURATION * t_end)
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
         h_abs = fs[1]
-        if h_abs < min_step and t_end - t > min_step:
-            ist[2] = SOLVER_FAILED
-            fs[2] = t
-            _copy(y, y_stop)
-            return kept
         if h_abs < min_step:
             h_abs = min_step
         rejected = False
@@ -423,6 +421,15 @@ def run(y, f, fs, ist, law, motion, wash, threshold, event, t_end, rtol, atol, g
         fs[1] = h_abs
         if t_new - t_end >= 0.0:
             ist[2] = FINISHED
+        elif h < MIN_STEP_OF_DURATION * t_end:        # MIN_STEP_OF_DURATION's rule: so many small steps in a row
+            ist[6] += 1
+            if ist[6] >= SMALL_STEPS_IN_A_ROW:
+                ist[2] = SOLVER_FAILED
+                fs[2] = t_new
+                _copy(y, y_stop)
+                return kept
+        else:
+            ist[6] = 0
     return kept
 
 
@@ -601,7 +608,7 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
     m = y.size
     f = np.empty(m)
     fs = np.array([0.0, 0.0, 0.0, np.nan])
-    ist = np.zeros(6, dtype=np.int64)
+    ist = np.zeros(7, dtype=np.int64)          # [.., started, accepted steps in a row below the floor]
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     Y = np.empty((grid.size, m))
     y_stop = np.empty(m)

@@ -191,9 +191,9 @@ def _solver(method, fun, y0, t_end, rtol, atol):
     return SCIPY_METHODS[method](fun, 0.0, y0, t_end, rtol=rtol, atol=atol)
 
 
-_TOO_SMALL = ("integrator {method} failed: the step it needs fell below "
+_TOO_SMALL = ("integrator {method} failed: " f"{compiled_ode.SMALL_STEPS_IN_A_ROW} steps in a row below "
               f"{compiled_ode.MIN_STEP_OF_DURATION:g} x the duration (the law near a singular configuration, e.g. gimbal "
-              "lock with --singularity-threshold 0, or tolerances too tight for float64)")
+              "lock with --singularity-threshold 0)")
 
 
 def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
@@ -210,6 +210,7 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
     except _Stop as exc:   # the solver evaluates fun while it chooses its first step
         return None, 0.0, exc, 1
     ts, interpolants, stop = [0.0], [], None
+    small = 0
     while solver.status == "running":
         try:
             message = solver.step()
@@ -218,10 +219,6 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
             break
         if solver.status == "failed":
             stop = _Stop("solver_failed", solver.t, solver.y, f"integrator {method} failed: {message}")
-            break
-        if (solver.status == "running" and solver.step_size is not None
-                and solver.step_size < compiled_ode.MIN_STEP_OF_DURATION * t_end):     # the compiled loop's rule too
-            stop = _Stop("solver_failed", solver.t, solver.y, _TOO_SMALL.format(method=method))
             break
         interp = solver.dense_output()
         interpolants.append(interp)
@@ -240,6 +237,11 @@ def integrate(fun, y0, t_end, method, rtol, atol, progress=None, event=None):
         ts.append(solver.t)
         if progress:
             progress(solver.t)
+        # the compiled loop's give-up rule (compiled_ode.MIN_STEP_OF_DURATION): small steps in a row
+        small = small + 1 if solver.step_size < compiled_ode.MIN_STEP_OF_DURATION * t_end else 0
+        if small >= compiled_ode.SMALL_STEPS_IN_A_ROW and solver.status == "running":
+            stop = _Stop("solver_failed", solver.t, solver.y, _TOO_SMALL.format(method=method))
+            break
     sol = OdeSolution(ts, interpolants) if interpolants else None
     return sol, ts[-1], stop, solver.nfev
 
