@@ -29,16 +29,10 @@ class OutDir(click.Path):
         super().__init__(file_okay=False, path_type=Path)
 
     def convert(self, value, param, ctx):
-        import tempfile
         if isinstance(value, str) and not value.strip():
             self.fail("an empty path is not an output directory (give e.g. --out .)", param, ctx)
         path = super().convert(value, param, ctx)
-        try:
-            path.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=path):
-                pass
-        except OSError as exc:      # an unwritable path is input igen rejects: exit 1, like any I/O error
-            raise IgenError(f"--out {value}: cannot write there: {_why(path, exc)}") from None
+        _probe(path, value)
         return path
 
 
@@ -51,17 +45,23 @@ class OutFile(click.Path):
         super().__init__(dir_okay=False, path_type=Path)
 
     def convert(self, value, param, ctx):
-        import tempfile
         if isinstance(value, str) and not value.strip():
             self.fail("an empty path is not an output file", param, ctx)
         path = super().convert(value, param, ctx)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=path.parent):
-                pass
-        except OSError as exc:
-            raise IgenError(f"--out {value}: cannot write there: {_why(path.parent, exc)}") from None
+        _probe(path.parent, value)
         return path
+
+
+def _probe(folder, value):
+    """Make ``folder`` and write a temporary file in it; an unwritable place is input igen rejects
+    (exit 1, like any I/O error), said with :func:`_why`."""
+    import tempfile
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise IgenError(f"--out {value}: cannot write there: {_why(folder, exc)}") from None
 
 
 def _why(folder, exc):

@@ -553,9 +553,12 @@ class CompiledRun:
     grid's first times), ``t_reached``, ``status`` (``ok`` or a :data:`STATUS` value), ``crossed``
     (stopped by the singularity event, not by a non-finite right-hand side), where it stopped
     (``t_stop``, ``y_stop``, ``measure``), ``nfev``, accepted ``steps``, ``rejected`` steps and,
-    with ``keep_dense``, ``sol``."""
+    with ``keep_dense``, ``sol``; ``crawled``: a ``solver_failed`` by :data:`SMALL_STEPS_IN_A_ROW`
+    (not by a rejected step at the float spacing)."""
 
-    def __init__(self, Y, rows, t_reached, status, crossed, t_stop, y_stop, measure, nfev, steps, rejected, sol):
+    def __init__(self, Y, rows, t_reached, status, crossed, t_stop, y_stop, measure, nfev, steps, rejected, sol,
+                 crawled=False):
+        self.crawled = crawled
         self.Y, self.rows, self.t_reached, self.status, self.crossed = Y, rows, t_reached, status, crossed
         self.t_stop, self.y_stop, self.measure = t_stop, y_stop, measure
         self.nfev, self.steps, self.rejected, self.sol = nfev, steps, rejected, sol
@@ -635,4 +638,4 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
     if keep_dense and parts:
         sol = DenseSolution(*(np.concatenate(p) for p in zip(*parts)))
     return CompiledRun(Y, int(ist[1]), t_reached, status, crossed, float(fs[2]), y_stop.copy(), float(fs[3]),
-                       int(ist[0]), int(ist[3]), int(ist[4]), sol)
+                       int(ist[0]), int(ist[3]), int(ist[4]), sol, bool(ist[6] >= SMALL_STEPS_IN_A_ROW))

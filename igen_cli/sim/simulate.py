@@ -191,7 +191,7 @@ def _solver(method, fun, y0, t_end, rtol, atol):
     return SCIPY_METHODS[method](fun, 0.0, y0, t_end, rtol=rtol, atol=atol)
 
 
-_TOO_SMALL = ("integrator {method} failed: " f"{compiled_ode.SMALL_STEPS_IN_A_ROW} steps in a row below "
+_TOO_SMALL = (f"integrator {{method}} failed: {compiled_ode.SMALL_STEPS_IN_A_ROW} steps in a row below "
               f"{compiled_ode.MIN_STEP_OF_DURATION:g} x the duration (the law near a singular configuration, e.g. gimbal "
               "lock with --singularity-threshold 0)")
 
@@ -393,7 +393,8 @@ def _compiled_stop(run):
     if run.crossed:
         return _Stop("singular", run.t_stop, run.y_stop, "near a singular configuration", run.measure)
     if run.status == "solver_failed":
-        return _Stop("solver_failed", run.t_stop, run.y_stop, _TOO_SMALL.format(method="DOP853"))
+        return _Stop("solver_failed", run.t_stop, run.y_stop, _TOO_SMALL.format(method="DOP853") if run.crawled else
+                     "integrator DOP853 failed: Required step size is less than spacing between numbers.")
     return _Stop(run.status, run.t_stop, run.y_stop, "non-finite motor accelerations", run.measure)
 
 
