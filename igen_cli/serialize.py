@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 
 def to_jsonable(obj):
@@ -47,11 +48,13 @@ def write_csv(path, columns, rows):
 
     Notes
     -----
-    Floats are written with ``repr``: the shortest text that reads back to the same float64
-    (round-trip exact), ``nan`` and ``inf`` as such. Lines end in ``\n``. The file is written beside
-    the target and renamed over it, so an interrupted write never leaves half a file. One writer, one format:
-    the timeseries and the bench log were ``%.17g`` and the sweep ``repr`` before they shared
-    this one; the values read back are bit-identical either way.
+    Every float is written as the shortest text that reads back to the same float64 (round-trip
+    exact), ``nan`` and ``inf`` as such; lines end in ``\n``. A float matrix is formatted by orjson's
+    compiled shortest-digits writer (``7.9e-6``, ``1e+22``), ten times Python's ``repr`` (0.02 s
+    against 0.2 s for the 10k rows x 29 columns of a 10-s log's ``timeseries.csv``: at 1 kHz output
+    ``repr`` alone capped ``igen simulate`` at ~35x real time); its rows holding a non-finite value,
+    which JSON has no word for, are written with ``repr``, as the rows of cells are. The file is
+    written beside the target and renamed over it, so an interrupted write never leaves half a file.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -59,16 +62,30 @@ def write_csv(path, columns, rows):
     with tmp.open("w", newline="", encoding="utf-8") as fh:
         out = csv.writer(fh, lineterminator="\n")
         out.writerow(columns)
-        if isinstance(rows, np.ndarray) and rows.dtype.kind in "fiub":
-            # numbers need no quoting: the same text as csv.writer's (str(float) is repr), one
-            # "%r,%r,...\n" % row a line (1.4x csv.writer's speed with ",".join(map(repr)); the
-            # format string another 1.4x: 0.24 s against 0.34 s for 10k rows of 40 floats)
-            matrix = rows.reshape(-1, 1) if rows.ndim == 1 else rows
-            line = ",".join(["%r"] * matrix.shape[1]) + "\n"
-            fh.writelines(line % tuple(row) for row in matrix.tolist())
-        else:
+        if isinstance(rows, np.ndarray) and rows.dtype.kind == "f" and rows.size:
+            fh.flush()
+            fh.buffer.write(_float_lines(rows.reshape(-1, 1) if rows.ndim == 1 else rows))
+        elif isinstance(rows, np.ndarray) and rows.dtype.kind in "iub":
+            out.writerows(rows.reshape(-1, 1).tolist() if rows.ndim == 1 else rows.tolist())
+        elif not isinstance(rows, np.ndarray) or rows.size:
             out.writerows(rows.tolist() if isinstance(rows, np.ndarray) else rows)
     tmp.replace(path)
+
+
+def _float_lines(matrix):
+    """``matrix``'s rows as CSV lines (bytes), shortest round-trip digits: orjson's numpy writer
+    (``[[a,b],[c,d]]`` -> ``a,b\\nc,d\\n``), with the rows that hold a nan or an inf, which it writes as
+    ``null``, written again by ``repr``."""
+    matrix = np.ascontiguousarray(matrix, dtype=np.float64)
+    text = orjson.dumps(matrix, option=orjson.OPT_SERIALIZE_NUMPY)[2:-2].replace(b"],[", b"\n") + b"\n"
+    bad = np.flatnonzero(~np.isfinite(matrix).all(axis=1))
+    if bad.size:
+        lines = text.split(b"\n")
+        line = ",".join(["%r"] * matrix.shape[1])
+        for i in bad.tolist():
+            lines[i] = (line % tuple(matrix[i].tolist())).encode()
+        text = b"\n".join(lines)
+    return text
 
 
 def write_json(path, data):

@@ -99,7 +99,9 @@ def kinematics(tree: RigidBodyTree, q) -> Kinematics:
         axis[..., i, :] = _mv(Rp, a0)
         origin[..., i, :] = _mv(Rp, o0) + t[..., p, :]
     com = np.einsum("...bij,bj->...bi", R, tree.com0) + t
-    inertia = np.einsum("...bij,bjk,...blk->...bil", R, tree.inertia0, R)
+    # two-operand contractions throughout: numpy's einsum runs a three-operand one as one nested
+    # loop (7x slower at 2500 states) and optimize= costs a path search per call
+    inertia = np.einsum("...bij,bjk->...bik", R, tree.inertia0) @ np.swapaxes(R, -1, -2)
     return Kinematics(R, com, axis, origin, inertia)
 
 
@@ -111,11 +113,11 @@ def jacobians(tree: RigidBodyTree, kin: Kinematics):
     Jw = np.zeros(batch + (nb, 3, 3 + n))
     Jv = np.zeros(batch + (nb, 3, 3 + n))
     Jw[..., :3] = np.eye(3)
-    Jw[..., 3:] = np.einsum("ij,...jx,jm->...ixm", tree.ancestors, kin.axis, tree.coupling)
+    Jw[..., 3:] = np.einsum("ij,...jxm->...ixm", tree.ancestors, kin.axis[..., None] * tree.coupling[:, None, :])
     Jv[..., :3] = -hat(kin.com)
     lever = kin.com[..., :, None, :] - kin.origin[..., None, :, :]
     swept = np.cross(kin.axis[..., None, :, :], lever)
-    Jv[..., 3:] = np.einsum("ij,...ijx,jm->...ixm", tree.ancestors, swept, tree.coupling)
+    Jv[..., 3:] = np.einsum("...ijx,jm->...ixm", tree.ancestors[..., None] * swept, tree.coupling)
     return Jw, Jv
 
 
@@ -139,8 +141,8 @@ def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None):
     """
     kin = kinematics(tree, q) if kin is None else kin
     Jw, Jv = jacobians(tree, kin)
-    rot = np.einsum("...bxi,...bxy,...byj->...ij", Jw, kin.inertia, Jw)
-    trans = np.einsum("b,...bxi,...bxj->...ij", tree.mass, Jv, Jv)
+    rot = np.einsum("...bxi,...bxj->...ij", Jw, kin.inertia @ Jw)
+    trans = np.einsum("...bxi,...bxj->...ij", tree.mass[:, None, None] * Jv, Jv)
     P = np.einsum("b,...bxi->...xi", tree.mass, Jv)
     return rot + trans - np.einsum("...xi,...xj->...ij", P, P) / tree.total_mass
 

@@ -148,10 +148,10 @@ class RenderingLaw:
         """Eq. (8), (6), (5) at many states (rows): a :class:`~igen_cli.model.rendering.Rendering`."""
         return rendering.Rendering(*self.fast.render_batch(q, omega_B, q_dot, domega_B))
 
-    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot):
+    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot, kin=None):
         """Eq. (5)-(6) by the numpy reference's Newton-Euler recursion (``dynamics.inverse_dynamics``):
         the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
-        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot)
+        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot, kin)
 
     def mass_matrix(self, q):
         """Eq. (2)'s ``M (T, N, N)`` at many states by the compiled kernel (``kernels._mass_matrix_rows``,
@@ -473,7 +473,7 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     return out
 
 
-def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
+def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
     """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; and
     the law's own prediction of the user's torque at the samples ``idx`` (None: no prediction, a
     trial nothing is checked on): ``tau_des + M12
@@ -482,7 +482,8 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
     The outputs at every sample come from the compiled kernels (``tau_m``'s washout part through
     the kernel's mass matrix, ``kernels._mass_matrix_rows``); the prediction at ``idx`` uses the
     numpy reference's M and velocity terms, so the residual (reference Newton-Euler against the
-    prediction) compares the kernel's law with an independent route."""
+    prediction) compares the kernel's law with an independent route; ``kin``: the reference's
+    kinematics at ``q[idx]`` when the caller has them (one pose computation for its three uses)."""
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
     if washout is None and law.steering is None:
@@ -494,12 +495,13 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None)):
         r = r._replace(q_ddot=r.q_ddot + extra, tau_m=r.tau_m + mv(M[..., 3:, 3:], extra))
     if idx is None:          # no residual asked for (a washout design's trial): no reference prediction
         return r, None
-    Mr = dynamics.mass_matrix(tree, q[idx])
+    kin = dynamics.kinematics(tree, q[idx]) if kin is None else kin
+    Mr = dynamics.mass_matrix(tree, q[idx], kin)
     if law.steering is None:
         return r, r.tau_des[idx] + mv(Mr[..., :3, 3:], extra[idx])
     # the damped law leaves part of eq. 7 unrendered: its own prediction is eq. 5 with the
     # reference's M and velocity terms (the residual compares it with Newton-Euler)
-    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx])
+    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx], kin)
     return r, mv(Mr[..., :3, :3], domega[idx]) + mv(Mr[..., :3, 3:], r.q_ddot[idx]) + b[..., :3]
 
 
@@ -517,12 +519,13 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
     idx = (slice(0, 1) if unchecked else
            np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
            if spot else slice(None))
-    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx)
+    kin = None if unchecked else dynamics.kinematics(law.tree, q[idx])   # the reference's poses, once
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx, kin)
     if spot:
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
-        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx])
+        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx], kin)
     else:
-        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot)
+        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot, kin)
     ref_tau_m = r.tau_m[idx]
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
