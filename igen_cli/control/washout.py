@@ -42,7 +42,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit, vectorize
+from numba import njit
 
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError, MissingTuningError
@@ -59,9 +59,10 @@ def _restoring(q, q_dot, t, kq, kv, q0, v0, ramp):
 
 restoring_term = njit(cache=True, error_model="numpy", nogil=True)(_restoring)
 """:func:`_restoring` compiled for scalars (the bench's per-tick kernel)."""
-restoring_ufunc = vectorize(["float64(float64, float64, float64, float64, float64, float64, float64, float64)"],
-                            cache=True)(_restoring)
-""":func:`_restoring` compiled as a ufunc (broadcasting; :meth:`Washout.restoring`)."""
+restoring_ufunc = _restoring
+""":func:`_restoring` itself on arrays (numpy broadcasts it; :meth:`Washout.restoring`): a numba
+``vectorize`` of it cost 0.2 s at every import, cached or not, for no measurable gain (five array
+operations on a 10k x 4 grid take ~0.1 ms)."""
 
 
 @dataclass(frozen=True)
