@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -130,3 +131,27 @@ def test_the_give_up_rule_spares_short_start_up_steps(tmp_path):
     for method, rtol, atol in (("DOP853", 1e-3, 1e-12), ("LSODA", 1e-6, 1e-9), ("BDF", 1e-6, 1e-9)):
         sol, t_reached, stop, _ = integrate(oscillator, [1.0, 0.0], 600.0, method, rtol, atol)
         assert stop is None and t_reached == 600.0, (method, stop)
+
+
+def test_a_sweep_cannot_ask_an_inertia_one_simulation_may_not(tmp_path):
+    """``igen sweep dgg --ratios 1e9`` crawled at microsecond steps for hours: the ratios share
+    --inertia-ratio's range, and basis x ratio faces the I_a limit, before any point runs."""
+    res = invoke("sweep", "dgg", "--ratios", "1e9", "--out", tmp_path)
+    assert res.exit_code == 2 and "within 0..1000" in res.output
+    res = invoke("sweep", "dgg", "--ratios", "1000", "--basis", "5", "--out", tmp_path)
+    assert res.exit_code == 1 and "5000 kg m^2, above 1000" in res.output and "Traceback" not in res.output
+    (tmp_path / "s.yaml").write_text('name: big\nsweep:\n  ratios: "0,5e9"\n')
+    res = invoke("sweep", "dgg", "--scenario", tmp_path / "s.yaml", "--out", tmp_path)
+    assert res.exit_code == 1 and "s.yaml:3:3: sweep.ratios" in res.output and "within 0..1000" in res.output
+    assert not (tmp_path / "sweep.csv").exists()
+
+
+def test_a_ratio_times_the_reference_faces_the_inertia_checks():
+    from types import SimpleNamespace
+
+    from igen_cli.errors import IgenError
+    from igen_cli.sim.scenario import Scenario
+    heavy = SimpleNamespace(reference_inertia=10.0 * np.eye(3))
+    assert np.allclose(Scenario(inertia_ratio=2.0).inertia(heavy), 20.0 * np.eye(3))
+    with pytest.raises(IgenError, match="within 1000 kg m"):
+        Scenario(inertia_ratio=200.0).inertia(heavy)

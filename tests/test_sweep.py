@@ -215,7 +215,7 @@ def test_cli_json_and_failed_points_exit_code(tmp_path):
     (["dgg", "--param", "params.nope=1"], "no such key"),
     (["dgg", "--param", "bogus=1"], "unknown parameter"),
     (["dgg", "--ratios", "0:1"], "START:STOP:STEP"),
-    (["dgg", "--ratios", "-1:1:1"], "inertia ratios must be >= 0"),
+    (["dgg", "--ratios", "-1:1:1"], "inertia ratios must be within 0..1000"),
     (["dgg", "--inertia-ratio", "2"], "--ratios"),
     (["dgg", "--executor", "dask"], "--scheduler"),
     (["dgg", "--basis", "-1"], "basis"),

@@ -15,6 +15,7 @@ from ..report.console import console, err_console, escape, message, print_json, 
 from ..report.outputs import write_csv, write_json, write_stability, write_sweep
 from ..sim.sweep import (EXECUTORS, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
                          run_sweep)
+from ..sim.scenario import ratios_problem
 from .main import cli
 from .types import FiniteRange, OutDir
 from .options import pop_scenario_options, scenario_from_options, scenario_options
@@ -58,8 +59,9 @@ def _ratios(ctx, param, value):
         ratios = parse_values(value)
     except IgenError as exc:
         raise click.BadParameter(str(exc)) from None
-    if min(ratios) < 0:
-        raise click.BadParameter(f"inertia ratios must be >= 0 (I_a = k x basis), got {min(ratios):g}")
+    why = ratios_problem(ratios)
+    if why:
+        raise click.BadParameter(why)
     return ratios
 
 

@@ -35,6 +35,17 @@ OPEN_BELOW = ("frequency_hz", "duration_s")
 """Keys whose lower bound is excluded."""
 
 
+def ratios_problem(ratios):
+    """Why a sweep's inertia ratios are refused (None: they are not): the range of
+    ``--inertia-ratio`` (:data:`LIMITS`), so a sweep cannot ask what one simulation may not (a
+    ratio of 1e9 made the integrator crawl for hours at microsecond steps)."""
+    lo, hi = LIMITS["inertia_ratio"]
+    bad = [k for k in ratios if not lo <= k <= hi]
+    if bad:
+        return f"inertia ratios must be within {lo:g}..{hi:g} (I_a = k x basis), got {bad[0]:g}"
+    return None
+
+
 def limited(key, doc):
     """A scenario-file number field with the shared range of ``key``."""
     lo, hi = LIMITS[key]
@@ -114,8 +125,8 @@ class Scenario:
         numpy.ndarray, shape (3, 3)
             I_a [kg m^2].
         """
-        if self.inertia_ratio is not None:
-            return self.inertia_ratio * np.asarray(device.reference_inertia, dtype=float)
+        if self.inertia_ratio is not None:       # the product faces the same checks as a given I_a
+            return inertia_matrix(self.inertia_ratio * np.asarray(device.reference_inertia, dtype=float))
         return inertia_matrix(self.inertia_kg_m2)
 
     def initial_state(self, tree):
@@ -324,7 +335,7 @@ SCENARIO_SCHEMA = Mapping({
     }, default={}, doc="scipy integrator"),
     "singularity_threshold": limited("singularity_threshold", "stop when sigma_min/sigma_max of M12 falls below"),
     "sweep": Mapping({
-        "ratios": String(default=None, doc="START:STOP:STEP or K1,K2,... (igen sweep --ratios)"),
+        "ratios": String(default=None, doc="START:STOP:STEP or K1,K2,... (igen sweep --ratios), each within 0..1000"),
         "basis_kg_m2": Number(default=None, positive=True, doc="basis of the ratios (igen sweep --basis)"),
     }, default={}, doc="defaults for igen sweep"),
 })
@@ -415,8 +426,9 @@ def load_scenario(path) -> Scenario:
             ratios = parse_values(data["sweep"]["ratios"])
         except IgenError as exc:
             raise doc.error(("sweep", "ratios"), str(exc)) from None
-        if min(ratios) < 0:
-            raise doc.error(("sweep", "ratios"), f"inertia ratios must be >= 0 (I_a = k x basis), got {min(ratios):g}")
+        why = ratios_problem(ratios)
+        if why:
+            raise doc.error(("sweep", "ratios"), why)
     base = Scenario()
     return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
                       inertia_ratio=data["inertia_ratio"], wheel_speed_rpm=data["wheel_speed_rpm"],

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import IgenError
-from .scenario import LIMITS, OPEN_BELOW, Scenario, frange, parse_values  # noqa: F401 (re-exported)
+from .scenario import LIMITS, MAX_INERTIA_KG_M2, OPEN_BELOW, Scenario, frange, parse_values  # noqa: F401 (re-exported)
 
 MOTOR_METRICS = ("max_speed_rpm", "max_torque_Nm", "max_accel_rad_s2", "max_power_W")
 # sweep.csv's names for the metrics (the public interface; units in the README and summary.json)
@@ -280,6 +280,10 @@ def make_points(devices, scenario: Scenario, ratios, basis=None, params=(), regi
             group += 1
             R = None if built is None else (basis * np.eye(3) if basis is not None
                                             else np.asarray(built.reference_inertia, float))
+            if R is not None and max(ratios, default=0.0) * np.abs(R).max() > MAX_INERTIA_KG_M2:
+                raise IgenError(f"--ratios up to {max(ratios):g} x {'--basis' if basis is not None else dev.name + chr(39) + 's reference inertia'} "
+                                f"({np.abs(R).max():g} kg m^2) is an I_a of {max(ratios) * np.abs(R).max():g} kg m^2, above "
+                                f"{MAX_INERTIA_KG_M2:g} (a hand-held device's is about 1e-3: a unit slip?)")
             for r in ratios:
                 point_sc = None
                 if sc is not None:
