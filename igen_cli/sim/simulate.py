@@ -326,7 +326,7 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         compiled_ode.warmup(law.fast)                # compile (or load) before timing
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
-    measure0 = float(rendering.singularity_measure(tree, q0))
+    measure0 = float(law.one(q0, zeros3, zeros_n, zeros3)[1])   # the kernel's M12 conditioning (numpy's: 0.9 ms a point)
     grid = output_grid(scenario.duration_s, scenario.rate_hz)
     integrator = "compiled DOP853" if packed is not None else f"scipy {scenario.method}"
     sol = None
