@@ -226,3 +226,21 @@ def test_cli_bad_input_is_a_message(tmp_path, args, message):
     assert result.exit_code != 0
     assert message in result.output
     assert "Traceback" not in result.output
+
+
+def test_a_design_sweep_integrates_at_its_own_tolerance_unless_asked(tmp_path):
+    """SWEEP_RTOL by default; --rtol, or the scenario file's integrator.rtol, wins (summary.json says which)."""
+    from igen_cli.sim.sweep import SWEEP_RTOL
+
+    def rtol_of(*args):
+        out = tmp_path / str(len(list(tmp_path.iterdir())))
+        res = CliRunner().invoke(cli, ["sweep", "dgg", "--ratios", "1", "--duration", "0.2", "--out", str(out),
+                                       *map(str, args)])
+        assert res.exit_code == 0, res.output
+        return json.loads((out / "summary.json").read_text())["scenario"]["integrator"]["rtol"]
+
+    assert rtol_of() == SWEEP_RTOL
+    assert rtol_of("--rtol", "1e-10") == 1e-10
+    (tmp_path / "s.yaml").write_text("name: tight\nintegrator:\n  rtol: 1.0e-11\n")
+    assert rtol_of("--scenario", tmp_path / "s.yaml") == 1e-11
+    assert rtol_of("--rtol", "1e-6") == 1e-6

@@ -323,6 +323,21 @@ class PointResult:
         return all(flags) if flags else None   # motors without a catalogue entry are not judged
 
 
+SWEEP_RTOL = 1e-8
+"""A design sweep's relative tolerance when neither ``--rtol`` nor the scenario file's
+``integrator.rtol`` gives one (``igen simulate``'s 1e-10 serves its residual proofs; a sweep
+reports peaks and margins). Measured on the 1000-point grid ``igen sweep dgg --ratios 0:9.9:0.1
+--param wheel_speed_rpm=300:2200:200``: every figure of sweep.csv within 3.4e-7 relative of the same
+sweep at 1e-10 (1e-7: 4.4e-6), the residuals unchanged (rendering 8.6e-13, energy 2.1e-8), 0.59 of
+the function evaluations and 0.63 of the wall time."""
+
+
+def sweep_tolerance(scenario, rtol_given):
+    """``scenario`` at :data:`SWEEP_RTOL` unless the user chose its tolerance (``rtol_given``) or
+    it is already looser."""
+    return scenario if rtol_given else scenario.with_(rtol=max(scenario.rtol, SWEEP_RTOL))
+
+
 REFERENCE_SAMPLES = 100
 """Output samples of a checked sweep point at which the rendering residual is checked against the
 numpy reference (``simulate(..., reference_samples=)``): at all 2500 samples of a Fig. 4 point the
