@@ -50,8 +50,8 @@ def write_csv(path, columns, rows):
     -----
     Every float is written as the shortest text that reads back to the same float64 (round-trip
     exact), ``nan`` and ``inf`` as such; lines end in ``\n``. A float matrix is formatted by orjson's
-    compiled shortest-digits writer (``7.9e-6``, ``1e+22``), ten times Python's ``repr`` (0.02 s
-    against 0.2 s for the 10k rows x 29 columns of a 10-s log's ``timeseries.csv``: at 1 kHz output
+    compiled shortest-digits writer (``7.9e-6`` where ``repr`` writes ``7.9e-06``), 6-10 times
+    Python's ``repr`` (0.02-0.05 s against 0.2-0.3 s for the 10k rows x 29 columns of a 10-s log's ``timeseries.csv``: at 1 kHz output
     ``repr`` alone capped ``igen simulate`` at ~35x real time); its rows holding a non-finite value,
     which JSON has no word for, are written with ``repr``, as the rows of cells are. The file is
     written beside the target and renamed over it, so an interrupted write never leaves half a file.

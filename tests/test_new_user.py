@@ -3,6 +3,7 @@ code or a misleading figure. One test each."""
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -135,11 +136,14 @@ def test_the_give_up_rule_spares_short_start_up_steps(tmp_path):
 
 def test_a_sweep_cannot_ask_an_inertia_one_simulation_may_not(tmp_path):
     """``igen sweep dgg --ratios 1e9`` crawled at microsecond steps for hours: the ratios share
-    --inertia-ratio's range, and basis x ratio faces the I_a limit, before any point runs."""
+    --inertia-ratio's range, and a point whose basis x ratio is beyond the I_a limit is invalid (the
+    others run, as for a --param value the device rejects)."""
     res = invoke("sweep", "dgg", "--ratios", "1e9", "--out", tmp_path)
     assert res.exit_code == 2 and "within 0..1000" in res.output
-    res = invoke("sweep", "dgg", "--ratios", "1000", "--basis", "5", "--out", tmp_path)
-    assert res.exit_code == 1 and "5000 kg m^2, above 1000" in res.output and "Traceback" not in res.output
+    res = invoke("sweep", "dgg", "--ratios", "1,1000", "--basis", "5", "--duration", "0.2", "--out", tmp_path / "b")
+    assert res.exit_code == 3 and "Traceback" not in res.output     # that point invalid, the other run
+    rows = list(csv.DictReader((tmp_path / "b" / "sweep.csv").open()))
+    assert [r["status"] for r in rows] == ["ok", "invalid"]
     (tmp_path / "s.yaml").write_text('name: big\nsweep:\n  ratios: "0,5e9"\n')
     res = invoke("sweep", "dgg", "--scenario", tmp_path / "s.yaml", "--out", tmp_path)
     assert res.exit_code == 1 and "s.yaml:3:3: sweep.ratios" in res.output and "within 0..1000" in res.output

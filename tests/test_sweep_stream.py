@@ -87,3 +87,17 @@ def test_on_result_streams_every_point_once(dgg=None):
                    params=params, jobs=1, on_result=lambda p, r: seen.append((p.index, r.status)))
     assert sorted(seen) == sorted((i, r.status) for i, r in enumerate(res.results))
     assert {s for _, s in seen} == {"invalid", "ok"}
+
+
+def test_resume_refuses_rows_of_other_scenario_options(tmp_path):
+    """sweep-scenario.json, written at the start, holds the scenario the rows were computed with: a
+    resume at another tolerance (or duration, motion, ...) is refused instead of mixing them."""
+    res = CliRunner().invoke(cli, ["sweep", "dgg", "--ratios", "1", *OPTS, "--out", str(tmp_path)])
+    assert res.exit_code == 0 and (tmp_path / "sweep-scenario.json").exists()
+    other = [o if o != "1e-8" else "1e-9" for o in OPTS]
+    res = CliRunner().invoke(cli, ["sweep", "dgg", "--ratios", "1,2", *other, "--out", str(tmp_path), "--resume"])
+    said = " ".join(res.output.split())
+    assert res.exit_code == 2 and "other scenario options (integrator:" in said and "'rtol': 1e-08" in said
+    assert len(_csv(tmp_path / "sweep.csv")) == 2                      # untouched
+    res = CliRunner().invoke(cli, ["sweep", "dgg", "--ratios", "1,2", *OPTS, "--out", str(tmp_path), "--resume"])
+    assert res.exit_code == 0 and len(_csv(tmp_path / "sweep.csv")) == 3

@@ -85,10 +85,11 @@ def _angles(ctx, param, values):
     return out or None
 
 
-def scenario_options(f=None, *, without=()):
-    """Attach the scenario options to a click command (all but the ``without`` parameter names)."""
+def scenario_options(f=None, *, without=(), rtol_default="1e-10"):
+    """Attach the scenario options to a click command (all but the ``without`` parameter names);
+    ``rtol_default``: the ``--rtol`` default its help states (a design sweep's differs)."""
     if f is None:
-        return functools.partial(scenario_options, without=without)
+        return functools.partial(scenario_options, without=without, rtol_default=rtol_default)
     opts = [
         click.option("--scenario", "scenario_file", callback=_scenario, metavar="NAME|FILE",
                      help="Built-in scenario (paper-fig3, paper-fig4) or a scenario YAML; options below override it."),
@@ -120,7 +121,7 @@ def scenario_options(f=None, *, without=()):
         click.option("--duration", type=_range("duration_s"), help="Simulated time in s [2.5]."),
         click.option("--rate", type=_range("rate_hz"), help="Output samples per second [1000]."),
         click.option("--method", type=click.Choice(METHODS), help="scipy integrator [DOP853]."),
-        click.option("--rtol", type=_range("rtol"), help="Relative tolerance [1e-10]."),
+        click.option("--rtol", type=_range("rtol"), help=f"Relative tolerance [{rtol_default}]."),
         click.option("--atol", type=_range("atol"), help="Absolute tolerance [1e-12]."),
         click.option("--singularity-threshold", type=_range("singularity_threshold"),
                      help="Stop when sigma_min/sigma_max of M12 falls below this [0.01]."),

@@ -13,10 +13,9 @@ from ..device import load_device
 from ..errors import IgenError
 from ..report.console import console, err_console, escape, message, print_json, table
 from ..report.outputs import write_csv, write_json, write_stability, write_sweep
-from ..sim.sweep import (EXECUTORS, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
-                         run_sweep)
 from ..sim.scenario import ratios_problem
-from ..sim.sweep import sweep_tolerance
+from ..sim.sweep import (EXECUTORS, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
+                         run_sweep, sweep_tolerance)
 from .main import cli
 from .types import FiniteRange, OutDir
 from .options import pop_scenario_options, scenario_from_options, scenario_options
@@ -87,7 +86,8 @@ def _params(ctx, param, values):
 
 @cli.command("sweep")
 @click.argument("devices", nargs=-1, required=True)
-@scenario_options(without=("inertia", "inertia_ratio", "wheel_rpm"))
+@scenario_options(without=("inertia", "inertia_ratio", "wheel_rpm"),
+                  rtol_default="1e-8 for a design sweep, the scenario file's integrator.rtol if it has one")
 @click.option("--wheel-rpm", "wheel_rpm", callback=_wheel_rpm, metavar="RPM|R1,R2|START:STOP:STEP",
               help="Initial flywheel speed [500]; several values sweep it (as --param wheel_speed_rpm=...).")
 @click.option("--ratios", callback=_ratios, metavar="START:STOP:STEP|K1,K2",
@@ -180,6 +180,7 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
     devs = [load_device(d) for d in devices]
     plan = prepare_sweep(devs, scenario, ratios, basis, params)
     out_dir = Path(out_dir)
+    _same_scenario(out_dir, scenario, resume)
     done = _resume(plan, out_dir / "sweep.csv") if resume else {}
     with Progress(TextColumn("sweeping"), BarColumn(), MofNCompleteColumn(), TextColumn("points"),
                   TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), console=err_console,
@@ -228,6 +229,36 @@ class _CsvStream:
     def __exit__(self, *exc):
         self.fh.close()
         return False
+
+
+PLAN_FILE = "sweep-scenario.json"
+"""Written at a design sweep's start: the scenario its points share (as ``summary.json``'s
+``scenario``), so that ``--resume`` can refuse to mix rows computed with other options."""
+
+
+def _same_scenario(out_dir, scenario, resume):
+    """Write ``OUT/sweep-scenario.json``; with ``--resume``, first refuse a ``sweep.csv`` whose
+    sweep had another scenario (motion, duration, rate, integrator, ...: a kept row would sit beside
+    rows of another computation), and warn when a sweep from before this file cannot be checked."""
+    import json
+    from ..serialize import to_jsonable
+    path, now = out_dir / PLAN_FILE, json.loads(json.dumps(to_jsonable(scenario.describe())))
+    if resume and path.exists():
+        try:
+            before = json.loads(path.read_text())
+        except (OSError, ValueError):
+            before = None
+        if not isinstance(before, dict):
+            raise click.UsageError(f"--resume: {path} is not the JSON igen wrote; drop --resume or choose another --out")
+        differ = [k for k in sorted(set(now) | set(before)) if now.get(k) != before.get(k)]
+        if differ:
+            said = "; ".join(f"{k}: {before.get(k)!r} then, {now.get(k)!r} now" for k in differ)
+            raise click.UsageError(f"--resume: the rows in {out_dir / 'sweep.csv'} were computed with other scenario "
+                                   f"options ({said}); give the same options, or drop --resume")
+    elif resume and (out_dir / "sweep.csv").exists():
+        message(f"--resume: {out_dir / 'sweep.csv'} has no {PLAN_FILE} beside it (a sweep from before igen wrote "
+                "one): the options of the rows kept cannot be checked", label="warning", style="yellow")
+    write_json(path, now)
 
 
 def _resume(plan, path) -> dict:

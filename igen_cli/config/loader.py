@@ -93,7 +93,7 @@ def _prescan(text, path):
         line, col = text.count("\n", 0, deep) + 1, deep - (text.rfind("\n", 0, deep) + 1) + 1
         raise DeviceFileError(f"nested deeper than {max_depth} levels (limit yaml_depth)", path, line, col)
     depth = aliases = 0
-    for event in yaml.parse(text, Loader=_LOADER):
+    for event in yaml.parse(text, Loader=yaml.SafeLoader):
         if isinstance(event, yaml.CollectionStartEvent):
             depth += 1
             if depth > max_depth:
@@ -173,9 +173,9 @@ def _build_collection(node, path, marks, doc_path):
 
 
 _SCALAR_LOADER = yaml.SafeLoader("")
-# libyaml's parser where PyYAML was built with it (the wheels are): the same events, nodes, marks and
-# errors, 5x faster (a device file and its motors: 70 ms of a 0.5-s simulate in pure Python)
-_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+# Not libyaml's CSafeLoader, though 5x faster (70 ms of a 0.5-s simulate): it accepts tabs as
+# separators that PyYAML rejects, so a file would load or not by how PyYAML was built, and its
+# messages drop the character at fault ("found character that cannot start any token").
 
 
 def parse(text: str, path="<string>") -> Document:
@@ -189,15 +189,13 @@ def parse(text: str, path="<string>") -> Document:
         raise DeviceFileError(f"larger than {cap} characters (limit yaml_bytes)", path)
     try:
         _prescan(text, path)
-        node = yaml.compose(text, Loader=_LOADER)
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         raise DeviceFileError(f"invalid YAML: {exc.problem}", path,
                               mark.line + 1 if mark else None, mark.column + 1 if mark else None) from None
     except yaml.reader.ReaderError as exc:   # a control character, invalid text: locate its position
         pos = exc.position
-        if _LOADER is not yaml.SafeLoader:      # libyaml counts bytes of the UTF-8 text, not characters
-            pos = len(text.encode("utf-8")[:pos].decode("utf-8", errors="ignore"))
         line, col = text.count("\n", 0, pos) + 1, pos - (text.rfind("\n", 0, pos) + 1) + 1
         char = f" {chr(exc.character)!r}" if isinstance(exc.character, int) else ""
         raise DeviceFileError(f"invalid YAML: {exc.reason}{char}", path, line, col) from None

@@ -31,9 +31,9 @@ the device's own (locked) inertia ``M11`` below the cutoffs and ``I_a`` above th
 The cutoff choice and the rendered inertia's frequency response are in
 :mod:`igen_cli.control.washout_design`; the ``tuning:`` section's reader in :mod:`igen_cli.control.tuning`.
 
-The restoring term exists once, :func:`restoring_term` (one line, compiled twice from the same
-Python function: a numba scalar function the bench's per-tick kernel calls, and a numba ufunc
-:meth:`Washout.restoring` broadcasts over a trajectory for ``simulate``).
+The restoring term exists once, :func:`_restoring` (one line): compiled by numba as the scalar
+:func:`restoring_term` the bench's per-tick kernel calls, and run as it is on arrays by
+:meth:`Washout.restoring`, numpy broadcasting it over a trajectory for ``simulate``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError, MissingTuningError
 from .tuning import BUTTERWORTH, tuning_entries, validate_tuning
 
-__all__ = ["BUTTERWORTH", "MotorWashout", "Washout", "default_washout", "restoring_term", "restoring_ufunc"]
+__all__ = ["BUTTERWORTH", "MotorWashout", "Washout", "default_washout", "restoring_term"]
 
 
 def _restoring(q, q_dot, t, kq, kv, q0, v0, ramp):
@@ -59,10 +59,6 @@ def _restoring(q, q_dot, t, kq, kv, q0, v0, ramp):
 
 restoring_term = njit(cache=True, error_model="numpy", nogil=True)(_restoring)
 """:func:`_restoring` compiled for scalars (the bench's per-tick kernel)."""
-restoring_ufunc = _restoring
-""":func:`_restoring` itself on arrays (numpy broadcasts it; :meth:`Washout.restoring`): a numba
-``vectorize`` of it cost 0.2 s at every import, cached or not, for no measurable gain (five array
-operations on a 10k x 4 grid take ~0.1 ms)."""
 
 
 @dataclass(frozen=True)
@@ -217,7 +213,9 @@ class Washout:
             t = np.asarray(t, float)[..., None]
         else:
             t = 0.0
-        return restoring_ufunc(q, q_dot, t, self._kq, self._kv, self._q0, self._v0, self._ramp)
+        # _restoring on arrays: a numba vectorize of it cost 0.2 s at every import, cached or not, for
+        # ~10 us on a 2k x 4 grid
+        return _restoring(q, q_dot, t, self._kq, self._kv, self._q0, self._v0, self._ramp)
 
     @property
     def active(self) -> bool:

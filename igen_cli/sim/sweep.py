@@ -280,16 +280,20 @@ def make_points(devices, scenario: Scenario, ratios, basis=None, params=(), regi
             group += 1
             R = None if built is None else (basis * np.eye(3) if basis is not None
                                             else np.asarray(built.reference_inertia, float))
-            if R is not None and max(ratios, default=0.0) * np.abs(R).max() > MAX_INERTIA_KG_M2:
-                raise IgenError(f"--ratios up to {max(ratios):g} x {'--basis' if basis is not None else dev.name + chr(39) + 's reference inertia'} "
-                                f"({np.abs(R).max():g} kg m^2) is an I_a of {max(ratios) * np.abs(R).max():g} kg m^2, above "
-                                f"{MAX_INERTIA_KG_M2:g} (a hand-held device's is about 1e-3: a unit slip?)")
+            said = ", ".join(f"{k}={v:g}" for k, v in values.items())
             for r in ratios:
-                point_sc = None
+                point_sc, point_error = None, error
                 if sc is not None:
                     point_sc = (replace(sc, inertia_kg_m2=r * basis, inertia_ratio=None) if basis is not None
                                 else replace(sc, inertia_ratio=r))
-                points.append(SweepPoint(len(points), di, dev.name, r, values, built, point_sc, error, group, R))
+                top = None if R is None else r * float(np.abs(R).max())
+                if top is not None and top > MAX_INERTIA_KG_M2:     # this point invalid, the others run
+                    point_sc, point_error = None, (
+                        f"{said + ': ' if said else ''}ratio {r:g} x {'the basis' if basis is not None else 'the reference inertia'}"
+                        f" ({float(np.abs(R).max()):g} kg m^2) is an I_a of {top:g} kg m^2, above "
+                        f"{MAX_INERTIA_KG_M2:g} (a hand-held device's is about 1e-3: a unit slip?)")
+                points.append(SweepPoint(len(points), di, dev.name, r, values, built if point_sc is not None else None,
+                                         point_sc, point_error, group, R))
     return points
 
 
@@ -333,9 +337,9 @@ the function evaluations and 0.63 of the wall time."""
 
 
 def sweep_tolerance(scenario, rtol_given):
-    """``scenario`` at :data:`SWEEP_RTOL` unless the user chose its tolerance (``rtol_given``) or
-    it is already looser."""
-    return scenario if rtol_given else scenario.with_(rtol=max(scenario.rtol, SWEEP_RTOL))
+    """``scenario`` at :data:`SWEEP_RTOL` unless the user chose its tolerance (``rtol_given``):
+    what ``igen sweep`` applies (the functions here take the scenario as given)."""
+    return scenario if rtol_given else scenario.with_(rtol=SWEEP_RTOL)
 
 
 REFERENCE_SAMPLES = 100
