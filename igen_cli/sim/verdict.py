@@ -122,13 +122,15 @@ def eq7_along(inertia_a, t, omega_B, cutoff_hz=None, delay_s=0.0):
     return desired_torque(inertia_a, om, dom)
 
 
-def judge(t, rendered, prescribed, tolerance=None) -> dict:
+def judge(t, rendered, prescribed, tolerance=None, vibration=True) -> dict:
     """The verdict on ``rendered (N, 3)`` against ``prescribed (N, 3)`` (eq. 7), sampled at ``t``.
 
     Returns a dict: ``ok``, the four judged ratios (``in_band_error``, ``full_band_error``,
     ``worst_window_in_band_error``, ``worst_window_full_band_error`` with ``worst_window_t_s``), the
-    tolerance, ``vibration_rms_Nm`` / ``vibration_relative`` (error above 10 Hz), ``rms_error_Nm``,
-    ``rms_prescribed_Nm``, and ``failed`` (which checks failed)."""
+    tolerance, ``vibration_rms_Nm`` / ``vibration_relative`` (error above 10 Hz; not computed, and
+    None, with ``vibration=False``: a washout design's trials, judged on the four ratios alone),
+    ``rms_error_Nm``, ``rms_prescribed_Nm``, and ``failed`` (which checks failed). The band content
+    of ``prescribed`` is kept for the next call with the same one (:func:`_prescribed_band`)."""
     tol = default_tolerance() if tolerance is None else tolerance
     t = np.asarray(t, float)
     r, p = np.asarray(rendered, float), np.asarray(prescribed, float)
@@ -144,16 +146,19 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     ref = max(_rms(p), floor)
     low = tol.get("in_band_low_hz")
     if low:     # a washout's run: judged over [low, in_band_hz] (it removes what is below, by design)
-        lp_e, lp_p = (band_content(x, rate, (low, tol["in_band_hz"])) for x in (e, p))
+        lp_e = band_content(e, rate, (low, tol["in_band_hz"]))
     else:
-        lp_e, lp_p = _filter(e, rate, tol["in_band_hz"]), _filter(p, rate, tol["in_band_hz"])
+        lp_e = _filter(e, rate, tol["in_band_hz"])
+    lp_p = _prescribed_band(p, rate, low, tol["in_band_hz"])
     if lp_e is None:        # too short to separate the band: judge everything as in band
         lp_e, lp_p = e, p
     ref_band = max(_rms(lp_p), floor)
-    hp = _filter(e, rate, VIBRATION_HZ, "high")
-    vib = _rms(hp) if hp is not None else 0.0
+    vib = None
+    if vibration:
+        hp = _filter(e, rate, VIBRATION_HZ, "high")
+        vib = _rms(hp) if hp is not None else 0.0
     out.update(rms_error_Nm=_rms(e), rms_prescribed_Nm=_rms(p), in_band_error=_rms(lp_e) / ref_band,
-               full_band_error=_rms(e) / ref, vibration_rms_Nm=vib, vibration_relative=vib / ref)
+               full_band_error=_rms(e) / ref, vibration_rms_Nm=vib, vibration_relative=None if vib is None else vib / ref)
     w = max(2, int(round(tol["window_s"] * rate)))
     step = max(1, w // 4)
     worst_in, worst_full, worst_t = out["in_band_error"], out["full_band_error"], float(t[0])
@@ -177,6 +182,20 @@ def judge(t, rendered, prescribed, tolerance=None) -> dict:
     out["ok"] = not failed
     out["failed"] = failed
     return out
+
+
+_BAND_MEMO = {}
+
+
+def _prescribed_band(p, rate, low, high):
+    """``p``'s in-band content as :func:`judge` filters it, kept for one ``p`` (by its bytes): a
+    washout design judges a dozen trials against the same eq. 7 on the same grid (two of a trial's
+    five zero-phase filters)."""
+    key = (p.tobytes(), p.shape, float(rate), low, high)       # exact: equal bytes, not a hash alone
+    if key not in _BAND_MEMO:
+        _BAND_MEMO.clear()
+        _BAND_MEMO[key] = band_content(p, rate, (low, high)) if low else _filter(p, rate, high)
+    return _BAND_MEMO[key]
 
 
 WASHOUT_BAND_HZ = (0.5, 5.0)
@@ -216,7 +235,7 @@ def device_tolerance(device, in_band_pct=None, full_band_pct=None) -> dict:
     return tolerance_from(section, in_band_pct, full_band_pct)
 
 
-def judge_simulation(result, tolerance) -> dict:
+def judge_simulation(result, tolerance, vibration=True) -> dict:
     """The verdict on a :class:`~igen_cli.sim.simulate.SimResult`: the user's torque the law
     produces (``tau_a``, eq. 5; with a washout, the washout-modified law's) against eq. 7
     (``tau_des``) along the prescribed motion. Without a washout it is met by construction (up to
@@ -226,7 +245,7 @@ def judge_simulation(result, tolerance) -> dict:
     if result.washout is not None:
         tolerance = {**(default_tolerance() if tolerance is None else tolerance),
                      "in_band_low_hz": WASHOUT_BAND_HZ[0]}
-    out = judge(result.t, result.tau_a, result.tau_des, tolerance)
+    out = judge(result.t, result.tau_a, result.tau_des, tolerance, vibration)
     out["judged_on"] = ["model"]
     out["reference"] = "eq. 7 along the prescribed motion"
     return out

@@ -47,7 +47,7 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
 
     def score(r):
         """The verdict's worst ratio to its tolerance (<= 1: ok), in band over 0.5-5 Hz."""
-        v = judge_simulation(r, tol)
+        v = judge_simulation(r, tol, vibration=False)
         ti, tf = v["tolerance"]["in_band_error"], v["tolerance"]["full_band_error"]
         return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
                    v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
