@@ -100,6 +100,11 @@ def _views(buf, nb, N):
 def _kinematics(ti, tf, Q, row, buf, nb):
     """``dynamics.kinematics`` at the state ``Q[row]``.
 
+    A balanced rotor (``ti[4]``, :func:`igen_cli.model.compiled.layout.rotor_kinds`) takes its centre
+    of mass and inertia through its parent's pose (its own angle does not change them), copies them
+    on the frame and forms no pose of its own without children: the flywheels' six rings cost
+    copies, a gimbal's wheel one rotation product instead of two.
+
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
     costs an NRT reference-count pair (~15 ns) per call."""
@@ -120,46 +125,60 @@ def _kinematics(ti, tf, Q, row, buf, nb):
         buf[oC + a] = tf[tC0 + a]
     for i in range(1, nb):
         p = ti[0, i]
+        kind = ti[4, i]                 # layout.rotor_kinds: 0 generic, 1 rotor, 2 rotor without children
         i3, i9, p3, p9 = 3 * i, 9 * i, 3 * p, 9 * p
-        s = tf[i] * Q[row, ti[1, i]]
-        sn = np.sin(s)
-        cc = 1.0 - np.cos(s)
         x, y, z = tf[tA0 + i3], tf[tA0 + i3 + 1], tf[tA0 + i3 + 2]
-        n2 = x * x + y * y + z * z
-        # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, with K K = a a^T - |a|^2 I
-        e00 = 1.0 + cc * (x * x - n2)
-        e11 = 1.0 + cc * (y * y - n2)
-        e22 = 1.0 + cc * (z * z - n2)
-        e01 = -sn * z + cc * x * y
-        e10 = sn * z + cc * x * y
-        e02 = sn * y + cc * x * z
-        e20 = -sn * y + cc * x * z
-        e12 = -sn * x + cc * y * z
-        e21 = sn * x + cc * y * z
         o0, o1, o2 = tf[tO0 + i3], tf[tO0 + i3 + 1], tf[tO0 + i3 + 2]
-        d0 = o0 - (e00 * o0 + e01 * o1 + e02 * o2)
-        d1 = o1 - (e10 * o0 + e11 * o1 + e12 * o2)
-        d2 = o2 - (e20 * o0 + e21 * o1 + e22 * o2)
+        if kind != 2:                   # the body's pose R, t (a leaf rotor's is read by nobody)
+            s = tf[i] * Q[row, ti[1, i]]
+            sn = np.sin(s)
+            cc = 1.0 - np.cos(s)
+            n2 = x * x + y * y + z * z
+            # Rodrigues as the reference writes it: I + sin K + (1 - cos) K K, with K K = a a^T - |a|^2 I
+            e00 = 1.0 + cc * (x * x - n2)
+            e11 = 1.0 + cc * (y * y - n2)
+            e22 = 1.0 + cc * (z * z - n2)
+            e01 = -sn * z + cc * x * y
+            e10 = sn * z + cc * x * y
+            e02 = sn * y + cc * x * z
+            e20 = -sn * y + cc * x * z
+            e12 = -sn * x + cc * y * z
+            e21 = sn * x + cc * y * z
+            d0 = o0 - (e00 * o0 + e01 * o1 + e02 * o2)
+            d1 = o1 - (e10 * o0 + e11 * o1 + e12 * o2)
+            d2 = o2 - (e20 * o0 + e21 * o1 + e22 * o2)
+            for a in range(3):
+                r0, r1, r2 = buf[oR + p9 + 3 * a], buf[oR + p9 + 3 * a + 1], buf[oR + p9 + 3 * a + 2]
+                buf[oR + i9 + 3 * a] = r0 * e00 + r1 * e10 + r2 * e20
+                buf[oR + i9 + 3 * a + 1] = r0 * e01 + r1 * e11 + r2 * e21
+                buf[oR + i9 + 3 * a + 2] = r0 * e02 + r1 * e12 + r2 * e22
+                buf[oT + i3 + a] = r0 * d0 + r1 * d1 + r2 * d2 + buf[oT + p3 + a]
+        if kind != 0 and p == 0:        # a rotor on the frame (pose 1, 0): its packed data as they are
+            for a in range(3):
+                buf[oA + i3 + a] = tf[tA0 + i3 + a]
+                buf[oO + i3 + a] = tf[tO0 + i3 + a]
+                buf[oC + i3 + a] = tf[tC0 + i3 + a]
+            for a in range(9):
+                buf[oIn + i9 + a] = tf[tI0 + i9 + a] if ti[3, i] else 0.0
+            continue
         for a in range(3):
             r0, r1, r2 = buf[oR + p9 + 3 * a], buf[oR + p9 + 3 * a + 1], buf[oR + p9 + 3 * a + 2]
-            buf[oR + i9 + 3 * a] = r0 * e00 + r1 * e10 + r2 * e20
-            buf[oR + i9 + 3 * a + 1] = r0 * e01 + r1 * e11 + r2 * e21
-            buf[oR + i9 + 3 * a + 2] = r0 * e02 + r1 * e12 + r2 * e22
-            buf[oT + i3 + a] = r0 * d0 + r1 * d1 + r2 * d2 + buf[oT + p3 + a]
             buf[oA + i3 + a] = r0 * x + r1 * y + r2 * z
             buf[oO + i3 + a] = r0 * o0 + r1 * o1 + r2 * o2 + buf[oT + p3 + a]
+        # centre of mass and inertia through the body's pose, a rotor's through its parent's
+        b9, b3 = (i9, i3) if kind == 0 else (p9, p3)
         c0, c1, c2 = tf[tC0 + i3], tf[tC0 + i3 + 1], tf[tC0 + i3 + 2]
         for a in range(3):
-            buf[oC + i3 + a] = (buf[oR + i9 + 3 * a] * c0 + buf[oR + i9 + 3 * a + 1] * c1
-                                + buf[oR + i9 + 3 * a + 2] * c2 + buf[oT + i3 + a])
+            buf[oC + i3 + a] = (buf[oR + b9 + 3 * a] * c0 + buf[oR + b9 + 3 * a + 1] * c1
+                                + buf[oR + b9 + 3 * a + 2] * c2 + buf[oT + b3 + a])
         if ti[3, i]:
             for a in range(3):       # inertia = R I0 R^T
-                r0, r1, r2 = buf[oR + i9 + 3 * a], buf[oR + i9 + 3 * a + 1], buf[oR + i9 + 3 * a + 2]
+                r0, r1, r2 = buf[oR + b9 + 3 * a], buf[oR + b9 + 3 * a + 1], buf[oR + b9 + 3 * a + 2]
                 q0 = r0 * tf[tI0 + i9] + r1 * tf[tI0 + i9 + 3] + r2 * tf[tI0 + i9 + 6]
                 q1 = r0 * tf[tI0 + i9 + 1] + r1 * tf[tI0 + i9 + 4] + r2 * tf[tI0 + i9 + 7]
                 q2 = r0 * tf[tI0 + i9 + 2] + r1 * tf[tI0 + i9 + 5] + r2 * tf[tI0 + i9 + 8]
                 for c in range(a, 3):
-                    v = q0 * buf[oR + i9 + 3 * c] + q1 * buf[oR + i9 + 3 * c + 1] + q2 * buf[oR + i9 + 3 * c + 2]
+                    v = q0 * buf[oR + b9 + 3 * c] + q1 * buf[oR + b9 + 3 * c + 1] + q2 * buf[oR + b9 + 3 * c + 2]
                     buf[oIn + i9 + 3 * a + c] = v
                     buf[oIn + i9 + 3 * c + a] = v
         else:
@@ -587,10 +606,11 @@ def _repack(parent, motor, ratio, mass, mtot, active, has_inertia, com0, inertia
     """The packed ``(ti, tf)`` of tree args (the inverse of :func:`_unpack`, with ``sr``): what the
     entry points taking tree args hand to the kernels."""
     nb = parent.shape[0]
-    ti = np.empty((4, nb), dtype=np.int64)
+    ti = np.empty((5, nb), dtype=np.int64)
     tf = np.empty(20 * nb + 14)
     for i in range(nb):
         ti[0, i], ti[1, i], ti[2, i], ti[3, i] = parent[i], motor[i], active[i], has_inertia[i]
+        ti[4, i] = 0                           # every body generic (layout.rotor_kinds is the Python side's)
         tf[i], tf[nb + i] = ratio[i], mass[i]
     for a in range(3 * nb):
         tf[2 * nb + a], tf[14 * nb + a], tf[17 * nb + a] = com0[a], axis0[a], origin0[a]

@@ -22,7 +22,7 @@ from ..tree import RigidBodyTree
 
 
 def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
-    """The packed tree ``(ti (4, nb) int64, tf float64)`` with ``inertia_a``, the total mass and the
+    """The packed tree ``(ti (5, nb) int64, tf float64)`` with ``inertia_a``, the total mass and the
     steering's ``sr = (sr_threshold, sr_damping[, ns_gain, ns_damping])`` (zeros: the exact eq. 8).
 
     Parameters
@@ -34,9 +34,9 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
 
     Returns
     -------
-    ti : ndarray, shape (4, nb), int64
+    ti : ndarray, shape (5, nb), int64
         ``parent``, ``motor_index`` (the frame's -1 as 0, never read), ``active`` (mass or inertia),
-        ``has_inertia``.
+        ``has_inertia``, the body's kind (:func:`rotor_kinds`; all :data:`GENERIC` is always valid).
     tf : ndarray, float64
         ``ratio, mass, com0, inertia0, axis0, origin0, inertia_a`` flattened, then the total mass,
         then ``sr_threshold, sr_damping, ns_gain, ns_damping`` (``kernels._sr``).
@@ -44,12 +44,55 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
     nb = len(tree.bodies)
     has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
     ti = np.array([tree.parent, np.maximum(tree.motor_index, 0),   # the frame's -1 is never read
-                   (tree.mass != 0.0) | has_inertia, has_inertia], dtype=np.int64)
+                   (tree.mass != 0.0) | has_inertia, has_inertia, rotor_kinds(tree)], dtype=np.int64)
     tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
                                                      tree.axis0, tree.origin0, inertia_a)]
                         + [[float(np.sum(tree.mass))], [float(x) for x in (tuple(sr) + (0.0, 0.0))[:4]]]
                         ).astype(np.float64)
     return ti, tf
+
+
+GENERIC, ROTOR, LEAF_ROTOR = 0, 1, 2
+"""Kinds of body in the packed tree's last row (``ti[4]``), read by ``kernels._kinematics``."""
+
+ROTOR_TOL = 1e-12
+"""Relative tolerance of :func:`rotor_kinds`' tests (a balanced rotor's data is usually exact)."""
+
+
+def rotor_kinds(tree: RigidBodyTree):
+    """``(nb,)`` int64: :data:`ROTOR` for a body whose joint turns it about an axis of symmetry of its
+    inertia with its centre of mass on that axis (a balanced flywheel), :data:`LEAF_ROTOR` for such a
+    body without children, :data:`GENERIC` otherwise (the frame too).
+
+    Why: such a body's inertia and centre of mass in its parent's frame do not depend on its own
+    angle (``E I0 E^T = I0`` and ``E (c0 - o0) = c0 - o0`` for the joint's rotation ``E``), so the
+    kinematics take them from the parent's pose and skip the rotation products; a leaf rotor's own
+    pose is read by nobody, so its rotation is not even formed. The same results to rounding (the
+    flywheels are six such rotors on a frame; the DGG's and the prototype's wheels are leaf rotors
+    of a gimbal). The tests are relative, ``ROTOR_TOL``: the axis unit, ``I0 = alpha 1 + beta a
+    a^T`` and the centre of mass's distance from the joint's axis line."""
+    nb = len(tree.bodies)
+    kinds = np.zeros(nb, dtype=np.int64)
+    has_child = np.zeros(nb, dtype=bool)
+    has_child[np.asarray(tree.parent[1:], dtype=np.int64)] = True
+    I0 = np.reshape(tree.inertia0, (nb, 3, 3))
+    for i in range(1, nb):
+        a = np.asarray(tree.axis0[i], dtype=float)
+        if abs(float(a @ a) - 1.0) > ROTOR_TOL:           # the kinematics' Rodrigues uses |a|^2
+            continue
+        u = a / np.sqrt(a @ a)
+        ia = float(u @ I0[i] @ u)
+        alpha = 0.5 * (np.trace(I0[i]) - ia)
+        sym = alpha * np.eye(3) + (ia - alpha) * np.outer(u, u)
+        if np.max(np.abs(I0[i] - sym)) > ROTOR_TOL * np.max(np.abs(I0[i])):
+            continue
+        r = np.asarray(tree.com0[i], dtype=float) - np.asarray(tree.origin0[i], dtype=float)
+        off = r - (r @ u) * u
+        scale = max(np.max(np.abs(tree.com0[i])), np.max(np.abs(tree.origin0[i])))
+        if np.max(np.abs(off)) > ROTOR_TOL * scale:
+            continue
+        kinds[i] = ROTOR if has_child[i] else LEAF_ROTOR
+    return kinds
 
 
 def as_f64(x):
