@@ -14,7 +14,7 @@ from _trees import ALL_TREES, RENDERERS, bodies_of
 
 from igen_cli.model import dynamics
 from igen_cli.model.compiled import kernels
-from igen_cli.model.compiled.layout import GENERIC, LEAF_ROTOR, ROTOR, rotor_kinds
+from igen_cli.model.compiled.layout import CONSTANT_M, GENERIC, LEAF_ROTOR, ROTOR, pack, rotor_kinds
 from igen_cli.model.fast import FastDynamics, FastRenderer
 from igen_cli.model.tree import Body, RigidBodyTree
 
@@ -84,6 +84,19 @@ def test_the_built_in_wheels_are_rotors():
     assert list(rotor_kinds(ALL_TREES["offset_mass"]())[3:]) == [GENERIC, GENERIC]
 
 
+@pytest.mark.parametrize("name", sorted(ALL_TREES))
+def test_only_rotors_on_the_frame_have_a_constant_mass_matrix(name):
+    """``CONSTANT_M`` (the packed matrix copied instead of computed) for the flywheels only, and that
+    matrix is the numpy reference's at any ``q`` (the generic path's is compared above)."""
+    tree = ALL_TREES[name]()
+    ti, tf = pack(tree, np.zeros((3, 3)))
+    assert (ti[4, 0] == CONSTANT_M) == name.endswith("flywheels")
+    if ti[4, 0] == CONSTANT_M:
+        n = tree.n_motors
+        ref = dynamics.mass_matrix(tree, np.random.default_rng(5).uniform(-3, 3, n))
+        np.testing.assert_allclose(tf[-(n + 3) ** 2:].reshape(n + 3, n + 3), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+
+
 def _flywheels_with(index, **change):
     tree = ALL_TREES["device-flywheels"]()
     bodies = bodies_of(tree)
@@ -122,6 +135,7 @@ def test_near_rotors_are_detected_and_match_the_reference(name):
     fd = FastDynamics(tree)
     changed = {"com_off_axis": 1, "asymmetric": 3, "tilted": 5, "rotor_with_a_child": 1}[name]
     assert fd._ti[4, changed] == kind
+    assert fd._ti[4, 0] == GENERIC              # one body not a rotor on the frame: M is computed
     ti, tf = fd._ti, fd._tf
     for a, b in zip(_outputs(tree, ti, tf, True), _outputs(tree, _generic(ti), tf, True)):
         _close(a, b)

@@ -187,7 +187,8 @@ def _kinematics(ti, tf, Q, row, buf, nb):
 
 
 def _mass_matrix(ti, tf, buf, N, nb):
-    """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree.
+    """``dynamics.mass_matrix`` for one state: the Jacobian sum grouped by subtree (or the packed
+    constant matrix of a tree of rotors on the frame, ``layout.CONSTANT_M``).
 
     From the packed tree ``ti, tf`` (:func:`igen_cli.model.compiled.layout.pack`) into the scratch
     ``buf`` (the layout of :func:`_views`), both read by offsets: no array views, each of which
@@ -196,6 +197,11 @@ def _mass_matrix(ti, tf, buf, N, nb):
     oHs, oV0, oL, oH, oW, oDw, oAo = 39 * nb, 42 * nb, 45 * nb, 48 * nb, 51 * nb, 54 * nb, 57 * nb
     oAc, oF, oNm, oMs, oM = 60 * nb, 63 * nb, 66 * nb, 69 * nb, 70 * nb
     oP = oM + N * N
+    if ti[4, 0]:                  # layout.CONSTANT_M: every body a rotor on the frame, M packed once
+        o = 20 * nb + 14
+        for a in range(N * N):
+            buf[oM + a] = tf[o + a]
+        return
     # own mass, first moment and inertia about the frame origin of every body ...
     for i in range(nb):
         i3, i9 = 3 * i, 9 * i

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import dynamics
 from ..tree import RigidBodyTree
 
 
@@ -36,24 +37,35 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
     -------
     ti : ndarray, shape (5, nb), int64
         ``parent``, ``motor_index`` (the frame's -1 as 0, never read), ``active`` (mass or inertia),
-        ``has_inertia``, the body's kind (:func:`rotor_kinds`; all :data:`GENERIC` is always valid).
+        ``has_inertia``, the body's kind (:func:`rotor_kinds`; all :data:`GENERIC` is always valid),
+        the frame's :data:`CONSTANT_M` when every other body is a rotor on the frame.
     tf : ndarray, float64
         ``ratio, mass, com0, inertia0, axis0, origin0, inertia_a`` flattened, then the total mass,
-        then ``sr_threshold, sr_damping, ns_gain, ns_damping`` (``kernels._sr``).
+        then ``sr_threshold, sr_damping, ns_gain, ns_damping`` (``kernels._sr``), then with
+        :data:`CONSTANT_M` that mass matrix (N x N row-major, the numpy reference's at q = 0).
     """
     nb = len(tree.bodies)
     has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
+    kinds = rotor_kinds(tree)
+    constant = nb > 1 and bool(np.all(kinds[1:] != GENERIC) and np.all(np.asarray(tree.parent[1:]) == 0))
+    kinds[0] = CONSTANT_M if constant else GENERIC
     ti = np.array([tree.parent, np.maximum(tree.motor_index, 0),   # the frame's -1 is never read
-                   (tree.mass != 0.0) | has_inertia, has_inertia, rotor_kinds(tree)], dtype=np.int64)
+                   (tree.mass != 0.0) | has_inertia, has_inertia, kinds], dtype=np.int64)
     tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
                                                      tree.axis0, tree.origin0, inertia_a)]
                         + [[float(np.sum(tree.mass))], [float(x) for x in (tuple(sr) + (0.0, 0.0))[:4]]]
+                        + ([np.reshape(dynamics.mass_matrix(tree, np.zeros(tree.n_motors)), -1)] if constant else [])
                         ).astype(np.float64)
     return ti, tf
 
 
 GENERIC, ROTOR, LEAF_ROTOR = 0, 1, 2
 """Kinds of body in the packed tree's last row (``ti[4]``), read by ``kernels._kinematics``."""
+CONSTANT_M = 1
+"""``ti[4, 0]`` (the frame's kind) when every other body is a balanced rotor on the frame (the
+flywheels concept): no body's inertia or centre of mass in frame coordinates depends on ``q``, so
+neither does the mass matrix, packed once at the end of ``tf`` and copied by ``kernels._mass_matrix``
+(the law and the plant's four forward-dynamics stages skip its ~0.27 us each)."""
 
 ROTOR_TOL = 1e-12
 """Relative tolerance of :func:`rotor_kinds`' tests (a balanced rotor's data is usually exact)."""
