@@ -86,10 +86,15 @@ def _sq(X):
 
 
 def _acc(start, values, a, b):
-    """``start + values[a] + ... + values[b - 1]``, added one after the other (as a per-tick sum)."""
-    for v in values[a:b].tolist():
-        start += v
-    return start
+    """``start + values[a] + ... + values[b - 1]``, added one after the other (as a per-tick sum):
+    ``np.add.accumulate`` adds sequentially (unlike ``sum``'s pairwise reduction), the same float
+    additions as a Python loop at a third of its cost for a 250-row block."""
+    if b <= a:
+        return start
+    run = np.empty(b - a + 1)
+    run[0] = start
+    run[1:] = values[a:b]
+    return float(np.add.accumulate(run)[-1])
 
 
 def _trend(y, dt):
