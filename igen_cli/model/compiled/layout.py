@@ -16,6 +16,8 @@ per-state code free of stride arithmetic (about 20 % faster than 2-D/3-D views, 
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from .. import dynamics
@@ -46,17 +48,32 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
     """
     nb = len(tree.bodies)
     has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
-    kinds = rotor_kinds(tree)
-    constant = nb > 1 and bool(np.all(kinds[1:] != GENERIC) and np.all(np.asarray(tree.parent[1:]) == 0))
-    kinds[0] = CONSTANT_M if constant else GENERIC
+    kinds, constant_m = _kinds_of(tree)
     ti = np.array([tree.parent, np.maximum(tree.motor_index, 0),   # the frame's -1 is never read
                    (tree.mass != 0.0) | has_inertia, has_inertia, kinds], dtype=np.int64)
     tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
                                                      tree.axis0, tree.origin0, inertia_a)]
                         + [[float(np.sum(tree.mass))], [float(x) for x in (tuple(sr) + (0.0, 0.0))[:4]]]
-                        + ([np.reshape(dynamics.mass_matrix(tree, np.zeros(tree.n_motors)), -1)] if constant else [])
+                        + ([constant_m] if constant_m is not None else [])
                         ).astype(np.float64)
     return ti, tf
+
+
+_KINDS = weakref.WeakKeyDictionary()
+
+
+def _kinds_of(tree):
+    """``(ti[4], the constant mass matrix flattened or None)`` of ``tree``, once per tree (the tree
+    is immutable): ~0.1 ms of numpy for the kinds, ~0.4 ms for the flywheels' matrix, against
+    ~20 us for the rest of :func:`pack`, which a sweep calls for every point."""
+    hit = _KINDS.get(tree)
+    if hit is None:
+        kinds = rotor_kinds(tree)
+        constant = len(kinds) > 1 and bool(np.all(kinds[1:] != GENERIC) and np.all(np.asarray(tree.parent[1:]) == 0))
+        kinds[0] = CONSTANT_M if constant else GENERIC
+        m = np.reshape(dynamics.mass_matrix(tree, np.zeros(tree.n_motors)), -1) if constant else None
+        hit = _KINDS[tree] = (kinds, m)
+    return hit
 
 
 GENERIC, ROTOR, LEAF_ROTOR = 0, 1, 2
