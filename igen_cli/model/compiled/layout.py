@@ -20,11 +20,10 @@ import weakref
 
 import numpy as np
 
-from .. import dynamics
 from ..tree import RigidBodyTree
 
 
-def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
+def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0), generic=False):
     """The packed tree ``(ti (5, nb) int64, tf float64)`` with ``inertia_a``, the total mass and the
     steering's ``sr = (sr_threshold, sr_damping[, ns_gain, ns_damping])`` (zeros: the exact eq. 8).
 
@@ -34,6 +33,9 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
         The device.
     inertia_a : array_like, shape (3, 3)
         The inertia to render (eq. 7), baked in; zeros when only the dynamics are wanted.
+    generic : bool
+        Every body :data:`GENERIC` and no constant mass matrix (the reference layout the rotor
+        paths are tested against, and the constant matrix's own computation).
 
     Returns
     -------
@@ -44,11 +46,11 @@ def pack(tree: RigidBodyTree, inertia_a, sr=(0.0, 0.0, 0.0, 0.0)):
     tf : ndarray, float64
         ``ratio, mass, com0, inertia0, axis0, origin0, inertia_a`` flattened, then the total mass,
         then ``sr_threshold, sr_damping, ns_gain, ns_damping`` (``kernels._sr``), then with
-        :data:`CONSTANT_M` that mass matrix (N x N row-major, the numpy reference's at q = 0).
+        :data:`CONSTANT_M` that mass matrix (N x N row-major, the generic kernel's at q = 0).
     """
     nb = len(tree.bodies)
     has_inertia = np.any(np.reshape(tree.inertia0, (nb, 9)) != 0.0, axis=1)
-    kinds, constant_m = _kinds_of(tree)
+    kinds, constant_m = (np.zeros(nb, dtype=np.int64), None) if generic else _kinds_of(tree)
     ti = np.array([tree.parent, np.maximum(tree.motor_index, 0),   # the frame's -1 is never read
                    (tree.mass != 0.0) | has_inertia, has_inertia, kinds], dtype=np.int64)
     tf = np.concatenate([np.reshape(x, -1) for x in (tree.ratio, tree.mass, tree.com0, tree.inertia0,
@@ -71,9 +73,21 @@ def _kinds_of(tree):
         kinds = rotor_kinds(tree)
         constant = len(kinds) > 1 and bool(np.all(kinds[1:] != GENERIC) and np.all(np.asarray(tree.parent[1:]) == 0))
         kinds[0] = CONSTANT_M if constant else GENERIC
-        m = np.reshape(dynamics.mass_matrix(tree, np.zeros(tree.n_motors)), -1) if constant else None
+        m = _generic_mass_matrix_at_home(tree) if constant else None
         hit = _KINDS[tree] = (kinds, m)
     return hit
+
+
+def _generic_mass_matrix_at_home(tree):
+    """``M`` at ``q = 0`` (flattened) by the compiled kernel's generic path (every kind
+    :data:`GENERIC`): the constant matrix stays the compiled route's own, so the tests that hold
+    the kernels to the numpy reference still compare two computations."""
+    from .kernels import _mass_matrix_rows, _scratch_size
+    nb, N = len(tree.bodies), tree.n_motors + 3
+    ti, tf = pack(tree, np.zeros((3, 3)), generic=True)
+    out = np.empty((1, N * N))
+    _mass_matrix_rows(ti, tf, np.zeros((1, tree.n_motors)), np.zeros(_scratch_size(nb, N)), out)
+    return out[0]
 
 
 GENERIC, ROTOR, LEAF_ROTOR = 0, 1, 2
