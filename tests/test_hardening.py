@@ -263,7 +263,7 @@ def test_negative_sweep_ratios_in_a_scenario_file_are_located(tmp_path):
     sc.write_text("name: s\nsweep:\n  ratios: \"-1,0.5\"\n")
     out = invoke("sweep", "dgg", "--scenario", sc, "--out", tmp_path / "o")
     assert out.exit_code == 1
-    assert "must be >= 0" in one_line_error(out, f"{sc}:3:3: sweep.ratios:")
+    assert "must be within 0..1000" in one_line_error(out, f"{sc}:3:3: sweep.ratios:")
 
 
 # --- Ctrl-C during the shutdown --------------------------------------------------------------------
