@@ -189,6 +189,29 @@ def test_motion_twins_match_the_python_motions():
         np.testing.assert_allclose(dw, dw_ref[k], rtol=1e-12, atol=1e-9)
 
 
+def test_faded_motion_twin_and_run_agree_with_scipy(devices):
+    """The bench's motion (faded in from rest, what every pre-check integrates) has a compiled twin:
+    ``_motion_at`` on the packed motion is ``FadedMotion`` sample for sample (through the fade, at
+    its end and after), and the run agrees with scipy's stepper along it."""
+    from igen_cli.sim.compiled_ode import _motion_at
+    from igen_cli.sim.precheck import FadedMotion
+    tt, ww = vigorous_hand(duration_s=3.0, seed=2)
+    for inner in (AxisSine((0.3, -1, 2), 0.7, 2.3, 0.9), SampledMotion(tt, ww)):
+        faded = FadedMotion(inner, 0.4)
+        packed = compiled_ode.pack_motion(faded)
+        assert packed is not None and packed[-1] == 0.4
+        ts = np.r_[np.linspace(0.0, 0.6, 61), 0.4, 2.5]
+        w_ref, dw_ref = faded(ts)
+        for k, tk in enumerate(ts):
+            w, dw = np.empty(3), np.empty(3)
+            _motion_at(float(tk), packed, w, dw)
+            np.testing.assert_allclose(w, w_ref[k], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(dw, dw_ref[k], rtol=1e-12, atol=1e-9)
+    sc = Scenario().with_(motion=FadedMotion(AxisSine()), duration_s=1.0, inertia_ratio=1.5, wheel_speed_rpm=1000.0)
+    a, b = both(devices["prototype"], sc)
+    agree(a, b)
+
+
 def test_sweep_point_is_the_simulate_run(devices):
     """A sweep point integrates alone with the compiled DOP853: its peaks are simulate's, exactly;
     the first point of the batch carries the proofs (the others none), in the sweep's stats."""

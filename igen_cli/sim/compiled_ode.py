@@ -89,12 +89,22 @@ _JIT_NO_NRT = dict(_JIT, _nrt=False)
 
 
 def _motion_at(t, motion, w, dw):
-    """``Omega_B(t), dOmega_B/dt(t)`` into ``w, dw`` for the packed motion (see :func:`pack_motion`)."""
-    kind, U, amp, freq, phase, breaks, c, dc, t0 = motion
+    """``Omega_B(t), dOmega_B/dt(t)`` into ``w, dw`` for the packed motion (see :func:`pack_motion`);
+    with ``fade > 0`` faded in from rest as the bench's hand does
+    (:class:`~igen_cli.sim.precheck.FadedMotion`: ``s Omega``, ``s' Omega + s Omega_dot``, the
+    smoothstep ``s = u^2 (3 - 2u)``, ``u = t / fade`` clipped to [0, 1])."""
+    kind, U, amp, freq, phase, breaks, c, dc, t0, fade = motion
     if kind == SINES:
         _sines_into(t, U, amp, freq, phase, w, dw)
     else:
         _pp_into(t + t0, breaks, c, dc, w, dw)
+    if fade > 0.0 and t < fade:
+        u = max(t / fade, 0.0)
+        s = u * u * (3 - 2 * u)
+        ds = 6 * u * (1 - u) / fade
+        for i in range(3):
+            dw[i] = ds * w[i] + s * dw[i]
+            w[i] = s * w[i]
 
 
 def _law_rows(law, rows):
@@ -491,18 +501,24 @@ _flush_stale_cache((_motion_at, _law_rows, _law_measure, _rhs, _measure_at, _cop
 def pack_motion(motion):
     """The tuple :func:`run` takes for ``motion``, or None when the motion has no compiled twin
     (then ``simulate`` uses scipy's stepper): an :class:`~igen_cli.sim.motion.AxisSine` (eq. 9), a
-    :class:`~igen_cli.sim.motion.SineSum` of them, a :class:`~igen_cli.sim.motion.SampledMotion`."""
+    :class:`~igen_cli.sim.motion.SineSum` of them, a :class:`~igen_cli.sim.motion.SampledMotion`,
+    or one of these faded in from rest (:class:`~igen_cli.sim.precheck.FadedMotion`: the bench's
+    motion, which the pre-check of every ``igen run`` and stability-map point integrates)."""
     from .motion import SampledMotion, sine_terms
+    from .precheck import FadedMotion
 
+    fade = 0.0
+    if isinstance(motion, FadedMotion):      # fade_s <= 0: no fade, as FadedMotion's smoothstep
+        motion, fade = motion.motion, max(float(motion.fade_s), 0.0)
     none1, none2, none3 = np.zeros(1), np.zeros((1, 3)), np.zeros((1, 1, 3))
     terms = sine_terms(motion)
     if terms is not None:
         U, amp, freq, phase = terms
-        return (SINES, U, amp, freq, phase, np.zeros(2), none3, none3, 0.0)
+        return (SINES, U, amp, freq, phase, np.zeros(2), none3, none3, 0.0, fade)
     if isinstance(motion, SampledMotion):
         return (PPOLY, none2, none1, none1, none1, np.ascontiguousarray(motion._breaks, dtype=np.float64),
                 np.ascontiguousarray(motion._c, dtype=np.float64), np.ascontiguousarray(motion._dc, dtype=np.float64),
-                float(motion.t0))
+                float(motion.t0), fade)
     return None
 
 

@@ -281,7 +281,9 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         energy residual then come from the compiled Newton-Euler recursion. None: every sample; 0:
         no residuals at all (``residuals`` holds only the deviations of a washout or steering), the
         outputs alone (most of a sweep's points, :data:`igen_cli.sim.sweep.REFERENCE_SAMPLES`, and a
-        washout search's trial runs, whose kept candidate is rendered again with every proof).
+        washout search's trial runs, whose kept candidate is rendered again with every proof); with
+        neither a washout nor steering, ``tau_a`` is then the law's eq. (7) (``tau_des``), not
+        recomputed.
 
     Returns
     -------
@@ -521,7 +523,12 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
            if spot else slice(None))
     kin = None if unchecked else dynamics.kinematics(law.tree, q[idx])   # the reference's poses, once
     r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx, kin)
-    if spot:
+    if unchecked and washout is None and law.steering is None:
+        # exact eq. 8, nothing checked: the user's torque is eq. 7 itself (the point's checked
+        # neighbour proves the law to rounding), so the Newton-Euler pass (~1 ms a 2500-sample point,
+        # 5 % of a sweep) is not paid for a column no sweep output reads
+        tau, ref = np.hstack([r.tau_des, r.tau_m]), None
+    elif spot:
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
         ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx], kin)
     else:

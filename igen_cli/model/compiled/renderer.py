@@ -61,6 +61,10 @@ _ROWS = [lambda *args: _strict(_ROWS, _render_rows_out, args, 2)]
 """The kernel :meth:`FastRenderer.render_batch` calls: :func:`.kernels._render_rows_out` (see :func:`_strict`)."""
 
 
+_WARMED = False
+"""Whether :meth:`FastRenderer.warmup` has run in this process (every kernel loaded or compiled)."""
+
+
 class FastRenderer:
     """The rendering law (eq. 7-8, then 6) of one device and one rendered inertia, compiled.
 
@@ -230,7 +234,12 @@ class FastRenderer:
         return tau.reshape(lead + (n + 3,))
 
     def warmup(self):
-        """Compile (or load from the cache) every kernel now; returns ``self``."""
+        """Compile (or load from the cache) every kernel now; returns ``self``. The kernels are the
+        process's, not the instance's: after the first warm-up this returns at once (a sweep builds
+        a renderer per point)."""
+        global _WARMED
+        if _WARMED:
+            return self
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
@@ -241,4 +250,5 @@ class FastRenderer:
                 self.inverse_dynamics_one(z, z3, z, z3, z)
         finally:
             self.threshold = thr
+        _WARMED = True
         return self
