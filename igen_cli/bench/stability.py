@@ -69,7 +69,7 @@ def run_bench_point(point, seed) -> dict:
         row["limiting_margin"] = f"{lim['motor']}:{lim['margin_kind']}" if lim else None
         row["motors_sufficient"] = chk["ok"] if chk["checked"] else None
         with tempfile.TemporaryDirectory(prefix="igen-map-") as tmp:
-            res = run_session(dev, sc, tmp, seed=int(seed), precheck=chk if chk["checked"] else None)
+            res = run_session(dev, sc, tmp, seed=int(seed), precheck=chk if chk["checked"] else None, csv=False)
         s = res.summary
         r = s.get("rendering") or {}
         lim_use = s.get("limits") or {}
