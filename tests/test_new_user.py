@@ -124,7 +124,7 @@ def test_the_give_up_rule_spares_short_start_up_steps(tmp_path):
     at ~1e-9 s; both then grow their steps."""
     import numpy as np
     from igen_cli.sim.simulate import integrate
-    res = invoke("simulate", "--rtol", "1e-3", "--duration", "10", "--out", tmp_path)
+    res = invoke("simulate", "--rtol", "1e-4", "--duration", "10", "--out", tmp_path)
     assert res.exit_code == 0, res.output
 
     def oscillator(t, y):
@@ -159,3 +159,53 @@ def test_a_ratio_times_the_reference_faces_the_inertia_checks():
     assert np.allclose(Scenario(inertia_ratio=2.0).inertia(heavy), 20.0 * np.eye(3))
     with pytest.raises(IgenError, match="within 1000 kg m"):
         Scenario(inertia_ratio=200.0).inertia(heavy)
+
+
+# --- the trial of 2026-12-25 -----------------------------------------------------------------------
+
+def test_a_log_whose_every_sample_is_out_of_range_is_refused_not_a_traceback(tmp_path):
+    log = tmp_path / "m.csv"
+    log.write_text(SHORT_LOG)
+    res = invoke("simulate", "flywheels", "--motion-csv", log, "--motion-range-dps", "0.001", "--out", tmp_path / "o")
+    assert res.exit_code != 0 and "Traceback" not in res.output and "201 of 201 samples are bad" in res.output, res.output
+
+
+def test_resume_refuses_a_damaged_sweep_csv(tmp_path):
+    out = tmp_path / "sw"
+    args = ["sweep", "dgg", "--ratios", "0.5,1", "--duration", "0.3", "--rate", "200", "--out", out]
+    assert invoke(*args).exit_code == 0
+    path = out / "sweep.csv"
+    good = path.read_text()
+    header, first, *rest = good.splitlines()
+    col = header.split(",").index("max_speed_rpm_1")
+    for cell, why in (("abc", "column max_speed_rpm_1: 'abc' is not a finite number"),
+                      ("nan", "column max_speed_rpm_1: 'nan' is not a finite number")):
+        cells = first.split(",")
+        cells[col] = cell
+        path.write_text("\n".join([header, ",".join(cells), *rest]) + "\n")
+        res = invoke(*args, "--resume")
+        assert res.exit_code != 0 and why in res.output and "Traceback" not in res.output, res.output
+    cells = first.split(",")
+    cells[header.split(",").index("status")] = "bogus"
+    path.write_text("\n".join([header, ",".join(cells), *rest]) + "\n")
+    res = invoke(*args, "--resume")
+    assert res.exit_code != 0 and "status 'bogus' is none of" in res.output, res.output
+    path.write_text(good)
+    assert invoke(*args, "--resume").exit_code == 0
+
+
+def test_a_run_a_fault_stopped_is_not_a_verdict_ok(tmp_path):
+    """Rendered within tolerance until a fault stopped it (the fig7 experiment's 2.5 I_t run at its
+    gimbal range): ``rendering.ok`` is False, ``within_tolerance`` says how the part went."""
+    res = invoke("run", "prototype", "--duration", "1", "--inject-fault", "drive-fault@1.9", "--json", "--out", tmp_path)
+    s = json.loads(res.stdout)
+    assert s["status"] != "ok" and res.exit_code != 0
+    r = s["rendering"]
+    assert r["complete"] is False and r["ok"] is False and "within_tolerance" in r
+
+
+@pytest.mark.parametrize("option, value", [("--rtol", "1e-3"), ("--atol", "1e-4")])
+def test_tolerances_that_give_wrong_peaks_are_refused(tmp_path, option, value):
+    """RK45 at rtol 1e-2 put Fig. 3's gimbal 1 at 114 rpm (44.3 converged) with every residual passing."""
+    res = invoke("simulate", option, value, "--out", tmp_path)
+    assert res.exit_code == 2 and "is not in the range" in res.output, res.output

@@ -385,6 +385,11 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
     status, message, code = loop.status, loop.message, loop.code
     if judged is not None:
         judged["limits"] = limits
+        # a run a fault stopped rendered only part of its motion: within tolerance up to there is
+        # not a verdict of the run (``ok`` needs both)
+        judged["complete"] = status == "ok"
+        judged["within_tolerance"] = judged["ok"]
+        judged["ok"] = judged["ok"] and judged["complete"]
         if ctrl.mode == "render":
             rendering = {**(rendering or {}), **judged}
         else:

@@ -342,7 +342,8 @@ def _print_summary(s, out_dir):
     if judged.get("judges"):
         tol = judged["tolerance"]
         checks.append((f"verdict (judged on {' and '.join(judged['judged_on'])}, vs {judged['reference']})",
-                       "ok" if judged["ok"] else "OUTSIDE TOLERANCE"))
+                       "ok" if judged["ok"] else "OUTSIDE TOLERANCE" if not judged.get("within_tolerance", False)
+                       else f"NOT OK: stopped at {s['t_end_s']:.3f} s ({s['status']}); within tolerance until then"))
         for j, v in judged["judges"].items():
             checks.append((f"  {j}: in band < {tol['in_band_hz']:g} Hz / full band (tol {tol['in_band_error']:.0%} / "
                            f"{tol['full_band_error']:.0%})", f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}"

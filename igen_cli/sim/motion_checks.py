@@ -103,7 +103,7 @@ def find_outliers(t, omega, range_rad_s=None):
             issues.append({"kind": "outlier", "test": "range", "t_s": float(t[i]), "index": int(i),
                            "axis": "xyz"[k], "value_rad_s": float(omega[i, k]), "limit_rad_s": float(range_rad_s)})
         bad |= over.any(1)
-    if n >= 2 * SCALE_WINDOW + 1:
+    if n >= 2 * SCALE_WINDOW + 1 and not bad.all():     # all beyond range: nothing to test against
         x = omega.copy()
         if bad.any():        # out-of-range samples: replaced by their neighbours before the robust test
             good = np.flatnonzero(~bad)

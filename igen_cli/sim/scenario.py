@@ -27,10 +27,17 @@ METHODS = ("DOP853", "RK45", "Radau", "BDF", "LSODA")
 
 LIMITS = {
     "amplitude_deg": (0.0, 3600.0), "frequency_hz": (0.0, 100.0), "wheel_speed_rpm": (-1e5, 1e5),
-    "duration_s": (0.0, 3600.0), "rate_hz": (1.0, 1e6), "rtol": (1e-14, 1e-2), "atol": (1e-16, 1e-2),
+    "duration_s": (0.0, 3600.0), "rate_hz": (1.0, 1e6), "rtol": (1e-14, 1e-4), "atol": (1e-16, 1e-5),
     "singularity_threshold": (0.0, 1.0), "inertia_ratio": (0.0, 1000.0),
 }
-"""Valid ranges of the scenario values, shared by the scenario file and the command-line options."""
+"""Valid ranges of the scenario values, shared by the scenario file and the command-line options.
+
+The tolerances stop at rtol 1e-4 / atol 1e-5: the gimbals' rates carry eq. (8)'s undamped nutation,
+whose error accumulates over the run, so a looser tolerance gives peaks that are wrong, not rough,
+while every residual passes (measured on Fig. 3's DGG: gimbal 1 at 114 rpm with RK45 at rtol 1e-2,
+40 rpm with DOP853, against 44.3 converged; Fig. 4's 10 I_t point 1165 against 261 rpm). At the
+bounds every built-in device's Fig. 3 peaks are within 0.4 % of the converged ones and Fig. 4's
+10 I_t within 1.2 %, with DOP853, RK45 and LSODA."""
 OPEN_BELOW = ("frequency_hz", "duration_s")
 """Keys whose lower bound is excluded."""
 

@@ -835,6 +835,10 @@ def sweep(devices, scenario: Scenario = Scenario(), ratios=frange(0, 10, 0.5), b
 # the CSV, streamed, and --resume
 
 
+POINT_STATUSES = ("ok", "singular", "solver_failed", "non_finite", "error", "invalid")
+"""Every status a sweep point can have (``sweep.csv``'s ``status``; ``--resume`` refuses others)."""
+
+
 def _key(device_name, ratio, params: dict):
     """What identifies a point in sweep.csv: device, ratio and the --param values (floats compared
     after a round trip through the CSV's ``repr``)."""
@@ -866,20 +870,36 @@ def resume_results(plan: SweepResult, rows, columns) -> dict:
             raise IgenError(f"the CSV to resume, line {n}: not a point of this sweep's grid "
                             f"(device {row.get('device')!r}, ratio {row.get('ratio')!r}); drop --resume or "
                             "choose another --out")
-        num = lambda v: None if v in ("", None) else float(v)  # noqa: E731
+        status = row.get("status")
+        if status not in POINT_STATUSES:
+            raise IgenError(f"the CSV to resume, line {n}: status {status!r} is none of {', '.join(POINT_STATUSES)} "
+                            "(a damaged file); drop --resume or choose another --out")
+
+        def num(v, column):
+            if v in ("", None):
+                return None
+            try:
+                x = float(v)
+            except ValueError:
+                x = math.nan
+            if not (math.isfinite(x) or (x == math.inf and column.rsplit("_", 1)[0] in MARGINS)):   # no need: inf
+                raise IgenError(f"the CSV to resume, line {n}, column {column}: {v!r} is not a finite number "
+                                "(a damaged file); drop --resume or choose another --out")
+            return x
+
         motors = {}
         for i, m in enumerate(plan.motors_of(p.device_index), start=1):
-            vals = {key: num(row.get(f"{CSV_METRICS.get(key, key)}_{i}")) for key in metrics}
+            vals = {key: num(row.get(col), col) for key in metrics for col in (f"{CSV_METRICS.get(key, key)}_{i}",)}
             if any(v is not None for v in vals.values()):
                 margins = [vals[k] for k in MARGINS if vals.get(k) is not None]
                 if p.device is not None and m in p.device.actuators:
                     vals["within_limits"] = all(v >= 1.0 for v in margins)
                 motors[m] = vals
-        inertia = num(row.get("inertia"))
-        measure = num(row.get("min_measure"))
+        inertia = num(row.get("inertia"), "inertia")
+        measure = num(row.get("min_measure"), "min_measure")
         out[p.index] = PointResult(
             row["status"], "resumed from the CSV" if row["status"] != "ok" else "",
             motors=motors, inertia_kg_m2=None if inertia is None else (inertia * np.eye(3)).tolist(),
             closest_singularity=None if measure is None else {"measure": measure},
-            t_end_s=num(row.get("t_end_s")) or 0.0, inertia_mean_kg_m2=inertia)
+            t_end_s=num(row.get("t_end_s"), "t_end_s") or 0.0, inertia_mean_kg_m2=inertia)
     return out
