@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import loader
+from .config.bench import bench_config
+from .config.tuning import validate_tuning
 from .config.schema import Anything, Inertia, Mapping, SchemaError, String
 from .errors import DeviceFileError, IgenError, ModelError, PluginError
 from .model.dynamics import locked_inertia
@@ -125,5 +127,10 @@ def _build_device(doc, registry: Registry | None = None) -> Device:
     name, concept_name, description = head.pop("name"), head.pop("concept"), head.pop("description")
     section = head.pop("motors")
     acts = actuators(section, tree.motors, doc) if section is not None else {}
-    return Device(name=name or path.stem, concept=concept_name, description=description, tree=tree,
-                  params=params, path=str(path), reference_inertia=ref, actuators=acts, sections=head, doc=doc)
+    device = Device(name=name or path.stem, concept=concept_name, description=description, tree=tree,
+                    params=params, path=str(path), reference_inertia=ref, actuators=acts, sections=head, doc=doc)
+    # the bench: and tuning: sections are checked here, by their one readers, so that every command
+    # refuses a misspelt key in them (not only those that use the section)
+    bench_config(device)
+    validate_tuning(device)
+    return device

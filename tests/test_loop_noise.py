@@ -149,7 +149,7 @@ def test_built_in_devices_ship_igen_tunes_design(name, tmp_path):
     re-run `igen tune devices/NAME.yaml --write`)."""
     from _devices import untuned_device
 
-    from igen_cli.control.tuning import validate_tuning
+    from igen_cli.config.tuning import validate_tuning
     from igen_cli.sim.scenario import Scenario
     from igen_cli.sim.tune import schedule, tune
     dev = load_device(name)

@@ -209,3 +209,18 @@ def test_tolerances_that_give_wrong_peaks_are_refused(tmp_path, option, value):
     """RK45 at rtol 1e-2 put Fig. 3's gimbal 1 at 114 rpm (44.3 converged) with every residual passing."""
     res = invoke("simulate", option, value, "--out", tmp_path)
     assert res.exit_code == 2 and "is not in the range" in res.output, res.output
+
+
+@pytest.mark.parametrize("section, key", [("bench", {"loop_rat_hz": 1000}), ("tuning", {"motorz": {}})])
+@pytest.mark.parametrize("command", [["devices", "show"], ["simulate", "--duration", "0.1"], ["sweep", "--ratios", "1"]])
+def test_a_misspelt_bench_or_tuning_key_fails_every_command(tmp_path, section, key, command):
+    """Loading the device validates both sections (their readers moved to the base ring), so a typo
+    there no longer passes the commands that do not use the section."""
+    import yaml
+    from igen_cli.device import resolve
+    data = yaml.safe_load(resolve("dgg").read_text())
+    path = tmp_path / "d.yaml"
+    path.write_text(yaml.safe_dump({"concept": data["concept"], "params": data["params"], section: key}))
+    res = invoke(*command[:1 if command[0] != "devices" else 2], path, *command[1 if command[0] != "devices" else 2:],
+                 *(["--out", tmp_path / "o"] if command[0] != "devices" else []))
+    assert res.exit_code != 0 and f"{section}.{next(iter(key))}: unknown key" in res.output, res.output

@@ -234,7 +234,7 @@ def test_realclock_spin_margin_adapts_and_stays_bounded():
 def test_tuned_current_gains_become_torque_gains():
     """igen tune writes current-drive gains (A/rad); the bench commands torque (N m/rad)."""
     from igen_cli.bench.controller import _tuning_gains
-    from igen_cli.control.tuning import CONTROLLER_SCHEMA
+    from igen_cli.config.tuning import CONTROLLER_SCHEMA
     act = load_device("prototype").actuators["gimbal1"]
     kt_chain = act.motor["torque_constant_Nm_per_A"] * act.ratio * act.efficiency
     raw = {"kp": 10.0, "ki": 2.0, "kd": 0.5, "derivative_filter_s": 1e-3, "sample_time_s": 1e-3,

@@ -5,7 +5,7 @@ import pytest
 
 from _devices import untuned_text
 from igen_cli.bench.session import run_session
-from igen_cli.control.tuning import loops_at_wheel_speed, validate_tuning
+from igen_cli.config.tuning import loops_at_wheel_speed, validate_tuning
 from igen_cli.device import load_device
 from igen_cli.errors import DeviceFileError
 from igen_cli.sim.scenario import Scenario

@@ -6,7 +6,7 @@
 Sources, so a page cannot drift from what igen validates or writes:
 
 * device files: ``igen_cli.device.ENVELOPE_FIELDS``, every registered concept's ``schema``,
-  ``igen_cli.motors.MOTORS_SECTION_ENTRY``, ``igen_cli.control.tuning.TUNING_SCHEMA``,
+  ``igen_cli.motors.MOTORS_SECTION_ENTRY``, ``igen_cli.config.tuning.TUNING_SCHEMA``,
   ``igen_cli.config.bench.BENCH_SCHEMA``; scenario files: ``igen_cli.sim.scenario.SCENARIO_SCHEMA``;
 * the firmware page: ``firmware/README.md``;
 * outputs: ``igen_cli.report.outputs.timeseries_columns``, the bench controller's log layout
@@ -99,7 +99,7 @@ def schema_table(field, prefix: str = "") -> str:
 def files_page() -> str:
     from igen_cli.config.bench import BENCH_SCHEMA
     from igen_cli.config.schema import Mapping
-    from igen_cli.control.tuning import TUNING_SCHEMA
+    from igen_cli.config.tuning import TUNING_SCHEMA
     from igen_cli.device import ENVELOPE_FIELDS
     from igen_cli.motors import MOTORS_SECTION_ENTRY
     from igen_cli.registry import default_registry
@@ -126,7 +126,7 @@ def files_page() -> str:
     out += ["## `motors:` (one entry per motor name)\n", schema_table(MOTORS_SECTION_ENTRY, "motors.NAME"),
             "## `tuning:` (written by `igen tune`)\n",
             "The per-motor entries under `tuning.motors.NAME` are validated by "
-            "`igen_cli.control.tuning.MOTOR_TUNING_SCHEMA`:\n",
+            "`igen_cli.config.tuning.MOTOR_TUNING_SCHEMA`:\n",
             schema_table(TUNING_SCHEMA, "tuning"),
             "### `tuning.motors.NAME`\n", _motor_tuning_table(),
             "## `bench:` (`igen run`, `igen tune`, `igen validate`)\n", schema_table(BENCH_SCHEMA, "bench"),
@@ -135,7 +135,7 @@ def files_page() -> str:
 
 
 def _motor_tuning_table() -> str:
-    from igen_cli.control.tuning import MOTOR_TUNING_SCHEMA
+    from igen_cli.config.tuning import MOTOR_TUNING_SCHEMA
     return schema_table(MOTOR_TUNING_SCHEMA, "tuning.motors.NAME")
 
 

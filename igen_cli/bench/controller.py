@@ -64,7 +64,7 @@ from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_l
 from ..control.joint_observer import observe, predict_input
 from ..control.pid import Pid, pid_step
 from ..control.rate_loop import choose_cutoff
-from ..control.tuning import loops_at_wheel_speed, validate_tuning
+from ..config.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
 from ..control.steering import Steering
 from ..control.model_observer import MO_ON, observer_step
@@ -171,7 +171,7 @@ def trajectory_reference(qg, qdg, qddg, gimbals, wheel_target, ref, dt, qdd):
 
 def _tuning_gains(controller, name, actuator, dt, error=None):
     """``(kp, ki, kd, Tf, limit)`` of motor ``name`` in N m per rad (the bench commands torque) from its
-    validated ``tuning.motors.NAME.controller`` entry (:data:`~igen_cli.control.tuning.CONTROLLER_SCHEMA`,
+    validated ``tuning.motors.NAME.controller`` entry (:data:`~igen_cli.config.tuning.CONTROLLER_SCHEMA`,
     as ``igen tune --write`` writes it), or None without one. ``igen tune`` designs current-drive
     loops (``output_unit: A``): kp, ki, kd and ``output_limit`` are scaled by the drive train's torque
     per amp (``torque_per_output_Nm``, else Kt x ratio x efficiency of the catalogue motor); a

@@ -142,7 +142,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
 def _tuning_band_hint(dev, motion):
     """Why the tuning's washout misses: the band ``igen tune`` wrote it for (``inertia_band_hz``)
     against the motion's frequency where it is one (a sine, a sum of sines: their lowest)."""
-    from ..control.tuning import validate_tuning
+    from ..config.tuning import validate_tuning
     from ..sim.motion import AxisSine, SineSum
     band = (validate_tuning(dev) or {}).get("inertia_band_hz")
     if not band:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from ..config.bench import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
-from ..control.tuning import validate_tuning
+from ..config.tuning import validate_tuning
 from ..control.washout import BUTTERWORTH, Washout
 from ..device import load_device
 from ..errors import DeviceFileError

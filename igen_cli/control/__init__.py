@@ -5,7 +5,6 @@ One module per concern (``docs/architecture.md``):
 * :mod:`.pid` -- the discrete PID (gains, transfer function, the one compiled step);
 * :mod:`.washout` -- the washout high-pass and its restoring term (paper, section V);
 * :mod:`.washout_design` -- cutoff search and the rendered inertia's frequency response;
-* :mod:`.tuning` -- the ``tuning:`` section's schema and its one reader;
 * :mod:`.estimator` -- gyro bias and the Omega / dOmega/dt estimator;
 * :mod:`.plant` -- motor position plants;
 * :mod:`.loop_design` -- plant discretization, margins, loop simulation, optimiser.

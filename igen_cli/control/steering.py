@@ -120,7 +120,7 @@ class Steering:
     @classmethod
     def from_device(cls, device):
         """The device's ``tuning.steering`` entry (validated, errors located in the file), or None."""
-        from .tuning import validate_tuning
+        from ..config.tuning import validate_tuning
         tuning = validate_tuning(device)
         entry = None if tuning is None else tuning.get("steering")
         return None if entry is None else cls(*(float(entry.get(k) or 0.0) for k in KEYS))

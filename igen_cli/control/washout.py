@@ -29,7 +29,7 @@ the device's own (locked) inertia ``M11`` below the cutoffs and ``I_a`` above th
 ``T_k``, which bounds the band from above (``igen_cli.sim.tune``).
 
 The cutoff choice and the rendered inertia's frequency response are in
-:mod:`igen_cli.control.washout_design`; the ``tuning:`` section's reader in :mod:`igen_cli.control.tuning`.
+:mod:`igen_cli.control.washout_design`; the ``tuning:`` section's reader in :mod:`igen_cli.config.tuning`.
 
 The restoring term exists once, :func:`_restoring` (one line): compiled by numba as the scalar
 :func:`restoring_term` the bench's per-tick kernel calls, and run as it is on arrays by
@@ -46,7 +46,7 @@ from numba import njit
 
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError, MissingTuningError
-from .tuning import BUTTERWORTH, tuning_entries, validate_tuning
+from ..config.tuning import BUTTERWORTH, tuning_entries, validate_tuning
 
 __all__ = ["BUTTERWORTH", "MotorWashout", "Washout", "default_washout", "restoring_term"]
 

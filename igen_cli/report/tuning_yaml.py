@@ -7,7 +7,7 @@ what was meant: floats to 10 significant digits with a dot or an exponent (``1.0
 ``null``, strings double-quoted (a bare ``2024``, ``yes``, ``1e3`` or ``null`` would read back as a
 number, a bool or None), mappings in block style, lists in flow style.
 
-Read back by :func:`igen_cli.control.tuning.tuning_entries` (the caller validates the written file).
+Read back by :func:`igen_cli.config.tuning.tuning_entries` (the caller validates the written file).
 """
 
 from __future__ import annotations

@@ -85,7 +85,7 @@ def requirement(device, scenario):
     """The sweep's :class:`~igen_cli.sim.sweep.PointResult` for ``scenario`` along the bench's motion,
     with the washout the bench applies (the device's ``tuning:`` section, as the bench controller
     reads it): without it a tuned device's gimbal travel would be predicted unwashed."""
-    from ..control.tuning import validate_tuning
+    from ..config.tuning import validate_tuning
     from ..control.washout import Washout
     from .motion import AxisSine, SineSum
     from .sweep import run_point

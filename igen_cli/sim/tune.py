@@ -296,7 +296,7 @@ def schedule(result: TuneResult, speeds_rpm, progress=None, **options) -> TuneRe
     """``result`` with its loops re-designed at each wheel speed of ``speeds_rpm`` (its own skipped):
     the same scenario at that speed, ``result``'s washout kept, the other ``options`` of :func:`tune`.
     The bench runs the design nearest its wheel speed
-    (:func:`igen_cli.control.tuning.loops_at_wheel_speed`): the wheels' momentum couples the gimbal
+    (:func:`igen_cli.config.tuning.loops_at_wheel_speed`): the wheels' momentum couples the gimbal
     loops gyroscopically, so one design does not hold from rest to 2000 rpm."""
     say = progress or (lambda text, done=None, total=None: None)
     own = float(result.scenario.wheel_speed_rpm)

@@ -1,6 +1,6 @@
 """The washout (paper, section V), moved to :mod:`igen_cli.control` (re-exported here for existing
 imports): the filters and restoring term in :mod:`igen_cli.control.washout`, the ``tuning:`` reader
-in :mod:`igen_cli.control.tuning`, the cutoff search and rendered inertia in
+in :mod:`igen_cli.config.tuning`, the cutoff search and rendered inertia in
 :mod:`igen_cli.control.washout_design`.
 
 :func:`select_cutoffs` here is the design's search with the full nonlinear simulation
@@ -9,7 +9,7 @@ in :mod:`igen_cli.control.tuning`, the cutoff search and rendered inertia in
 
 from __future__ import annotations
 
-from ..control.tuning import (CONTROLLER_SCHEMA, MOTOR_TUNING_SCHEMA, TUNING_SCHEMA,  # noqa: F401
+from ..config.tuning import (CONTROLLER_SCHEMA, MOTOR_TUNING_SCHEMA, TUNING_SCHEMA,  # noqa: F401
                               WASHOUT_SCHEMA, tuning_entries, validate_tuning)
 from ..control.washout import BUTTERWORTH, MotorWashout, Washout, default_washout  # noqa: F401
 from ..control.washout_design import (CutoffSelection, InertiaResponse, MotionDesign, limits,  # noqa: F401

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from ..config.schema import Anything, Mapping, Number, SchemaError, String, format_path
+from .schema import Anything, Mapping, Number, SchemaError, String, format_path
 from ..errors import IgenError
 
 BUTTERWORTH = 1 / math.sqrt(2)
