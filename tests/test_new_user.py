@@ -224,3 +224,19 @@ def test_a_misspelt_bench_or_tuning_key_fails_every_command(tmp_path, section, k
     res = invoke(*command[:1 if command[0] != "devices" else 2], path, *command[1 if command[0] != "devices" else 2:],
                  *(["--out", tmp_path / "o"] if command[0] != "devices" else []))
     assert res.exit_code != 0 and f"{section}.{next(iter(key))}: unknown key" in res.output, res.output
+
+
+@pytest.mark.parametrize("keys, why", [(("axial_inertia_kg_m2", "transverse_inertia_kg_m2"),
+                                          "inertia 1e+308 kg m^2 is beyond 1000"),
+                                         (("mass_kg",), "mass 1e+308 kg is beyond 10000")])
+def test_an_overflowing_body_is_refused_at_load(tmp_path, keys, why):
+    """A finite 1e308 passed every check and made the mass matrix inf: 'initial configuration is
+    singular ... measure nan' (an inertia), 'total mass inf kg' and a simulate 'ok' (a mass)."""
+    import yaml
+    from igen_cli.device import resolve
+    data = yaml.safe_load(resolve("flywheels").read_text())
+    data["params"]["ring"].update({k: 1e308 for k in keys})
+    path = tmp_path / "d.yaml"
+    path.write_text(yaml.safe_dump({"concept": data["concept"], "params": data["params"]}))
+    res = invoke("simulate", path, "--out", tmp_path / "o")
+    assert res.exit_code != 0 and why in res.output and "a unit slip?" in res.output, res.output

@@ -123,6 +123,22 @@ class RigidBodyTree:
         raise KeyError(name)
 
 
+MAX_BODY_MASS_KG = 1e4
+MAX_BODY_INERTIA_KG_M2 = 1e3
+MAX_LENGTH_M = 1e2
+"""Bounds on one body's mass, inertia entries and positions. A hand-held device weighs about a
+kilogram, has about 1e-3 kg m^2 and is a few centimetres across: a value past these bounds is a
+unit slip or an overflow (``1e308`` passed as finite, then made the mass matrix ``inf``), not a
+device. The rendered inertia's bound is the same (:data:`igen_cli.sim.scenario.MAX_INERTIA_KG_M2`)."""
+
+
+def _check_size(body, what, value, bound, unit):
+    largest = float(np.abs(np.asarray(value, dtype=float)).max(initial=0.0))
+    if not largest <= bound:
+        raise ModelError(f"body {body.name!r}: {what} {largest:g} {unit} is beyond {bound:g} {unit} (a hand-held "
+                         "device's bodies are ~1 kg, ~1e-3 kg m^2, centimetres: a unit slip?)")
+
+
 def _validate(bodies, motors):
     if not bodies:
         raise ModelError("a device needs at least the frame body")
@@ -140,6 +156,10 @@ def _validate(bodies, motors):
         inertia = np.asarray(b.inertia, dtype=float)
         if inertia.shape != (3, 3) or not np.allclose(inertia, inertia.T, rtol=1e-9, atol=1e-15):
             raise ModelError(f"body {b.name!r}: inertia must be a symmetric 3x3 matrix")
+        _check_size(b, "mass", b.mass, MAX_BODY_MASS_KG, "kg")
+        _check_size(b, "inertia", inertia, MAX_BODY_INERTIA_KG_M2, "kg m^2")
+        _check_size(b, "com", b.com, MAX_LENGTH_M, "m")
+        _check_size(b, "origin", b.origin, MAX_LENGTH_M, "m")
         if k > 0:
             if b.parent is None or b.parent not in seen:
                 raise ModelError(f"body {b.name!r}: parent {b.parent!r} must be a body listed before it")
