@@ -240,3 +240,19 @@ def test_an_overflowing_body_is_refused_at_load(tmp_path, keys, why):
     path.write_text(yaml.safe_dump({"concept": data["concept"], "params": data["params"]}))
     res = invoke("simulate", path, "--out", tmp_path / "o")
     assert res.exit_code != 0 and why in res.output and "a unit slip?" in res.output, res.output
+
+
+def test_a_cutoff_that_erases_the_motion_is_refused_and_one_inside_the_band_is_said(tmp_path):
+    """--motion-cutoff 0.001 filtered a 1 Hz motion away (max tau_des 3.8e-15 N m) and said ok."""
+    t = np.arange(0, 4.0, 0.005)
+    log = tmp_path / "m.csv"
+    log.write_text("t,wx,wy,wz\n" + "".join(f"{a:.3f},{np.sin(2 * np.pi * a):.6f},0.1,0.0\n" for a in t))
+    res = invoke("simulate", "flywheels", "--motion-csv", log, "--motion-cutoff", "0.001", "--out", tmp_path / "a")
+    assert res.exit_code == 2 and "0.5<=x" in res.output, res.output
+    res = invoke("simulate", "flywheels", "--motion-csv", log, "--motion-cutoff", "3", "--duration", "1",
+                 "--out", tmp_path / "b")
+    assert res.exit_code == 0 and "inside the 0.5-5 Hz band a hand feels as inertia" in res.output, res.output
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text(f"motion: {{type: csv, path: {log}, cutoff_hz: 0.1}}\n")
+    res = invoke("simulate", "flywheels", "--scenario", scenario, "--out", tmp_path / "c")
+    assert res.exit_code != 0 and "cutoff_hz" in res.output and "must be >= 0.5" in res.output, res.output

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..sim.motion import AxisSine, SampledMotion
+from ..sim.motion import MIN_CUTOFF_HZ, AxisSine, SampledMotion
 from ..sim.scenario import LIMITS, METHODS, OPEN_BELOW, Scenario, builtin_scenarios, inertia_matrix, load_scenario
 from .types import FiniteRange
 
@@ -104,7 +104,7 @@ def scenario_options(f=None, *, without=(), rtol_default="1e-10"):
         click.option("--motion-rotation", metavar="-y,x,z|9 VALUES|W,X,Y,Z",
                      help="Sensor-to-frame rotation: signed permutation (x=-y,y=x,z=z or -y,x,z), a "
                           "row-major 3x3 matrix or a unit quaternion w,x,y,z."),
-        click.option("--motion-cutoff", "motion_cutoff_hz", type=FiniteRange(0.0, 1e4, min_open=True),
+        click.option("--motion-cutoff", "motion_cutoff_hz", type=FiniteRange(MIN_CUTOFF_HZ, 1e4),
                      metavar="HZ", help="Low-pass cut-off of the log [15, at most 0.3 x its sample rate]."),
         click.option("--motion-range-dps", type=FiniteRange(0.0, 1e6, min_open=True), metavar="DEG/S",
                      help="The gyro's full scale: samples beyond it are outliers [known for EuRoC]."),
@@ -183,6 +183,9 @@ def scenario_from_options(kw) -> Scenario:
     elif motion is not base.motion or any(kw.get(k) is not None for k in ("inertia", "inertia_ratio", "wheel_rpm",
                                                                              "initial_deg")):
         name = base.name + " (modified)"
+    if isinstance(motion, SampledMotion) and motion.smoothing_warning():    # a log of the options or the file
+        from ..report.console import message
+        message(motion.smoothing_warning(), label="warning", style="yellow")
     return base.with_(name=name, motion=motion, inertia_ratio=inertia_ratio, wheel_speed_rpm=kw.get("wheel_rpm"),
                       initial_angles_rad=kw.get("initial_deg"), duration_s=duration, rate_hz=kw.get("rate"),
                       method=kw.get("method"), rtol=kw.get("rtol"), atol=kw.get("atol"),

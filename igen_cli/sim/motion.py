@@ -115,6 +115,12 @@ class SineSum:
 DEFAULT_CUTOFF_HZ = 15.0
 """Low-pass cut-off of a sampled motion (Hz): above the 0.5-5 Hz band a hand-held device renders and
 the 8-12 Hz of physiological tremor's bulk, below the band where MEMS gyro noise dominates."""
+MIN_CUTOFF_HZ = 0.5
+"""The lowest cut-off a log may be smoothed at: the lower edge of the band a hand feels as inertia
+(0.5-5 Hz). Below it the low-pass removes the whole motion (0.001 Hz left 3.8e-15 N m of eq. 7 and
+an ``ok``), and a Butterworth that slow is mostly its own start-up transient."""
+HAND_BAND_HZ = (0.5, 5.0)
+"""The band a hand feels as inertia (the verdict's washout band): smoothing inside it is said."""
 FILTER_ORDER = 4
 """Butterworth order; applied forward and backward (zero phase), so the magnitude is
 ``1 / (1 + (f / f_c)^8)``: 0.99985 at f_c / 3, 0.96 at 2 f_c / 3, 0.5 at f_c."""
@@ -260,8 +266,10 @@ class SampledMotion:
         else:
             uniform = make_interp_spline(t, omega, k=3)(grid)
         fc = DEFAULT_CUTOFF_HZ if cutoff_hz is None else float(cutoff_hz)
-        if not (fc > 0 and math.isfinite(fc)):
-            raise IgenValueError(f"{source}: the motion's cut-off must be a positive frequency, got {cutoff_hz!r}")
+        if not (fc >= MIN_CUTOFF_HZ and math.isfinite(fc)):
+            raise IgenValueError(f"{source}: the motion's cut-off must be at least {MIN_CUTOFF_HZ:g} Hz (the lower edge "
+                                 f"of the band a hand feels; below it the low-pass removes the whole motion), "
+                                 f"got {cutoff_hz!r}")
         self.requested_cutoff_hz = fc
         self.cutoff_hz = min(fc, 0.3 * rate)
         sos = butter(FILTER_ORDER, self.cutoff_hz, fs=rate, output="sos")
@@ -278,6 +286,9 @@ class SampledMotion:
         # to it, so this is an upper bound on the sensor's noise (rad/s rms per axis)
         d2 = uniform[1:-1] - 0.5 * (uniform[:-2] + uniform[2:])
         self.noise_rad_s = (1.4826 * np.median(np.abs(d2), axis=0) / math.sqrt(1.5)).tolist()
+        # what the low-pass kept of the log's motion (a cut-off below the hand's band removes most of it)
+        raw_rms = float(np.sqrt(np.mean(uniform ** 2)))
+        self.rms_kept = float(np.sqrt(np.mean(filtered ** 2))) / raw_rms if raw_rms > 0 else 1.0
         self.samples = int(t.size)
 
     @classmethod
@@ -335,6 +346,15 @@ class SampledMotion:
     def duration(self):
         return self.t1 - self.t0
 
+    def smoothing_warning(self):
+        """What the smoothing costs when its cut-off lies inside :data:`HAND_BAND_HZ` (None above it)."""
+        lo, hi = HAND_BAND_HZ
+        if self.cutoff_hz >= hi:
+            return None
+        return (f"{self.source}: low-passed at {self.cutoff_hz:.3g} Hz, inside the {lo:g}-{hi:g} Hz band a hand "
+                f"feels as inertia: the run renders the smoothed motion ({self.rms_kept:.0%} of the log's rms "
+                "rate), not all of this log")
+
     @property
     def issues(self):
         return self.info.get("issues", [])
@@ -354,7 +374,7 @@ class SampledMotion:
             "method": f"uniform grid at {self.grid_rate_hz:.6g} Hz, zero-phase Butterworth low-pass "
                       f"(order {FILTER_ORDER}, forward-backward), interpolating quintic spline",
             "cutoff_hz": self.cutoff_hz, "requested_cutoff_hz": self.requested_cutoff_hz, "band_kept_99pct_hz": band_kept_hz(self.cutoff_hz, 0.99),
-            "band_kept_999pct_hz": band_kept_hz(self.cutoff_hz, 0.999),
+            "band_kept_999pct_hz": band_kept_hz(self.cutoff_hz, 0.999), "rms_kept": self.rms_kept,
             "noise_upper_bound_rad_s": self.noise_rad_s}
         out["issues"] = list(self.issues)
         return out

@@ -324,7 +324,7 @@ SCENARIO_SCHEMA = Mapping({
                                               "or a mapping with those keys"),
         "rotation": Anything(default=None, doc="for type csv: sensor-to-frame rotation (-y,x,z; 3x3; "
                                                "quaternion w,x,y,z)"),
-        "cutoff_hz": Number(default=None, positive=True, maximum=1e4, doc="for type csv: low-pass cut-off [15]"),
+        "cutoff_hz": Number(default=None, minimum=0.5, maximum=1e4, doc="for type csv: low-pass cut-off [15]"),
         "range_deg_s": Number(default=None, positive=True, doc="for type csv: the gyro's full scale"),
         "max_gap_s": Number(default=None, minimum=0.0, maximum=3600.0, doc="for type csv: longest gap bridged [0.05]"),
         "strict": Anything(default=None, doc="for type csv: true refuses a log with any bad sample"),
