@@ -111,7 +111,7 @@ def test_simulate_output_size_refused_up_front(tmp_path, monkeypatch):
     out = invoke("simulate", "--rate", "1e6", "--duration", "20", "--out", tmp_path)
     assert out.exit_code == 1
     line = one_line_error(out, "")
-    assert "2e+07" in line and "limit of 1e+06" in line and "IGEN_LIMIT_SAMPLES" in line and "--rate" in line
+    assert "20,000,001" in line and "limit of 1,000,000" in line and "IGEN_LIMIT_SAMPLES" in line and "--rate" in line
 
 
 def test_sample_limit_overridable(tmp_path, monkeypatch):

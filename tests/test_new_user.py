@@ -256,3 +256,14 @@ def test_a_cutoff_that_erases_the_motion_is_refused_and_one_inside_the_band_is_s
     scenario.write_text(f"motion: {{type: csv, path: {log}, cutoff_hz: 0.1}}\n")
     res = invoke("simulate", "flywheels", "--scenario", scenario, "--out", tmp_path / "c")
     assert res.exit_code != 0 and "cutoff_hz" in res.output and "must be >= 0.5" in res.output, res.output
+
+
+def test_one_column_for_two_axes_an_empty_value_and_a_limit_at_its_edge(tmp_path):
+    log = tmp_path / "m.csv"
+    log.write_text(SHORT_LOG)
+    res = invoke("simulate", "--motion-csv", log, "--motion-columns", "t=t,x=wx,y=wx,z=wz", "--out", tmp_path / "a")
+    assert res.exit_code != 0 and "column 'wx' is given for x and y" in res.output, res.output
+    res = invoke("sweep", "dgg", "--ratios", "1,,2", "--out", tmp_path / "b")
+    assert res.exit_code == 2 and "item 2 is empty" in res.output, res.output
+    res = invoke("simulate", "--rate", "1e6", "--duration", "1", "--out", tmp_path / "c")
+    assert "is 1,000,001, above the limit of 1,000,000" in res.output, res.output      # was "1e+06 ... of 1e+06"

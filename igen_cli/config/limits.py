@@ -65,7 +65,8 @@ def check(name: str, value, what: str, hint: str | None = None):
     cap = limit(name)
     if value > cap:
         hint = hint or _HINTS.get(name)
-        raise LimitError(f"{what} is {value:.4g}, above the limit of {cap:.4g}"
+        shown = f"{int(value):,}" if float(value).is_integer() and abs(value) < 1e15 else f"{value:.6g}"
+        raise LimitError(f"{what} is {shown}, above the limit of {cap:,}"
                          f" ({hint + ', or ' if hint else ''}raise it with IGEN_LIMIT_{name.upper()})")
 
 

@@ -155,6 +155,12 @@ def parse_columns(text) -> dict:
     missing = [k for k in "txyz" if k not in items]
     if missing:
         raise MotionLogError(f"motion columns: missing {', '.join(missing)}; {COLUMNS_HELP}")
+    named = [items[k] for k in "txyz"]
+    twice = sorted({c for c in named if named.count(c) > 1})
+    if twice:
+        raise MotionLogError(f"motion columns: column {twice[0]!r} is given for "
+                             f"{' and '.join(k for k in 'txyz' if items[k] == twice[0])}: each of t, x, y, z "
+                             "needs its own column")
     if items.get("t_unit", "s") not in TIME_UNITS:
         raise MotionLogError(f"motion columns: t_unit must be one of {', '.join(TIME_UNITS)}, got {items['t_unit']!r}")
     if items.get("unit", "rad/s") not in RATE_UNITS:

@@ -245,11 +245,15 @@ def parse_values(text: str) -> tuple:
             if len(parts) != 3:
                 raise ValueError
         else:
-            values = tuple(float(v) for v in text.split(",") if v != "")
+            items = text.split(",")
+            values = tuple(float(v) for v in items if v != "")
     except ValueError:
         raise IgenValueError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}") from None
     if ":" in text:
         return frange(*parts)     # outside the try: its own messages (a ValueError too) stay
+    if values and "" in items:    # "1,,2": a value left out, not a list of two
+        raise IgenValueError(f"expected V1,V2,... or START:STOP:STEP, got {text!r}: item {items.index('') + 1} "
+                             "is empty")
     if not values:
         raise IgenValueError("no values given")
     if not all(map(math.isfinite, values)):
