@@ -267,3 +267,14 @@ def test_one_column_for_two_axes_an_empty_value_and_a_limit_at_its_edge(tmp_path
     assert res.exit_code == 2 and "item 2 is empty" in res.output, res.output
     res = invoke("simulate", "--rate", "1e6", "--duration", "1", "--out", tmp_path / "c")
     assert "is 1,000,001, above the limit of 1,000,000" in res.output, res.output      # was "1e+06 ... of 1e+06"
+
+
+def test_simulate_says_when_the_declared_motors_cannot_do_it(tmp_path):
+    """The DGG at 0 rpm: eq. 8 asks gimbal 1 for 6665 rpm (its motor: ~207), and simulate said only ok."""
+    res = invoke("simulate", "dgg", "--wheel-rpm", "0", "--json", "--out", tmp_path)
+    assert res.exit_code == 0
+    short = json.loads(res.stdout)["motor_shortfalls"]
+    assert any(s["motor"] == "gimbal1" and s["margin_kind"] == "speed_margin" and s["margin"] < 0.05 for s in short)
+    assert "asks more than the declared motors" in res.output
+    res = invoke("simulate", "dgg", "--json", "--out", tmp_path / "b")        # Fig. 3 at 500 rpm: within them
+    assert json.loads(res.stdout)["motor_shortfalls"] == []

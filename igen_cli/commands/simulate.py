@@ -122,6 +122,18 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             summary["status"] = "rendering-error"
             summary["message"] = said + "washout auto: the final render takes " + \
                 ", ".join(f"{m} to {u:.3g} x its limit" for m, u in over.items())
+    elif design is None and result.success and dev.actuators:
+        # the simulation of eq. 8 is exact either way; whether the declared motors can do it is said
+        # (the margins of igen sweep, the refusal of igen run): an ok here is not a feasible device
+        from ..sim.precheck import shortfalls
+        from ..sim.sweep import point_result
+        short = shortfalls(point_result(dev, result, result.inertia_a))
+        summary["motor_shortfalls"] = short
+        if short:
+            err_console.print("[yellow]warning:[/yellow] eq. 8 along this motion asks more than the declared motors: "
+                              + ", ".join(f"{s['motor']} {s['margin_kind']} {s['margin']:.3g}" for s in short[:4])
+                              + " (limit / requirement; the simulation itself is exact: igen sweep gives every margin, "
+                              "igen run refuses such a run)", soft_wrap=True)
     summary["timing"] = _timing(result, start, designed, simulated, design is not None, start_cpu)
     write_json(out_dir / "summary.json", summary)
     if plot:

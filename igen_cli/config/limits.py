@@ -28,7 +28,7 @@ DEFAULTS = {
     "motion_samples": 100_000,
     # rows of a motion log: the smoothing-spline fit (GCV) costs ~ 1-4 ms per row on our machine
     "samples": 1_000_000,
-    # time samples of one simulate output, sweep point or bench log (~0.6 kB of memory and of CSV each)
+    # time samples of one simulate output, sweep point or bench log (~1.5 kB of memory, ~0.5 kB of CSV each)
     "grid_points": 100_000,
     # points of one sweep (devices x ratios x params)
 }
