@@ -125,6 +125,23 @@ def test_the_model_observer_agrees_tick_for_tick(tmp_path, name, rpm):
         assert out[loop][0].summary["estimator"]["kind"] == "model"
 
 
+def test_the_orbit_hold_agrees_tick_for_tick(tmp_path):
+    """The orbit hold's attitude, its slow mean (captured within the run: short constants), the
+    error against the attitude's configuration and the deficit-keeping shifts advance alike in both
+    loops (prototype at rest, where auto turns it on; igen_cli.control.orbit_hold)."""
+    dev = load_device("prototype")
+    cfg = bench_config(dev, "sim")
+    cfg["orbit_hold"] = {"mode": "on", "time_constant_s": 2.0, "attitude_mean_s": 0.02, "evaluate_every_s": 0.01,
+                         "shift_every_s": 0.003, "geodesic_steps": 3}
+    out = _both(tmp_path, dev, SHORT.with_(wheel_speed_rpm=0.0, inertia_ratio=0.5), seed=4, config=cfg)
+    _assert_same(out)
+    for loop in ("python", "compiled"):
+        hold = out[loop][0].summary["bench"]["orbit_hold"]
+        assert hold["on"] and hold["evaluate_every_ticks"] == 10 and hold["shift_every_ticks"] == 3
+        assert abs(hold["gimbals"]["gimbal2"]["last_correction_deg_s"]) > 0.0
+    assert out["python"][0].summary["bench"]["orbit_hold"] == out["compiled"][0].summary["bench"]["orbit_hold"]
+
+
 def test_the_torque_loop_agrees_tick_for_tick(tmp_path):
     """The F/T torque loop's tare, delay line and integrator advance alike in both loops, on a plant
     that is not the model (a frame 20 % heavier: the loop has something to correct)."""

@@ -66,6 +66,8 @@ from ..control.pid import Pid, pid_step
 from ..control.rate_loop import choose_cutoff
 from ..control.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
+from ..control import orbit_hold
+from ..control.orbit_hold import orbit_hold_step
 from ..control.steering import Steering
 from ..control.model_observer import MO_ON, observer_step
 from ..control.torque_loop import TL_TARE, TL_U, torque_loop_step
@@ -312,6 +314,12 @@ class BenchController:
         d = self.torque_loop
         self._tl = (torque_loop.fresh() if d is None else
                     torque_loop.fresh(d.ki_per_s, d.limit_Nm, d.delay_ticks, d.crossover_hz, self.dt))
+        # the orbit hold (bench.orbit_hold, igen_cli.control.orbit_hold): without wheel momentum, the
+        # gimbals held on the configuration of the frame's attitude against the walk of an enclosed area
+        self._oh, self.orbit_hold_note = (orbit_hold.for_run(config.get("orbit_hold"), self.wheel_target,
+                                                             self.gimbals, n, self.dt)
+                                          if mode == "render" else (orbit_hold.fresh(n), {"on": False,
+                                                                    "reason": "off (not rendering)"}))
         self.t_cal = float(config["calibration_s"])
         self.t_spin, _ = spinup_seconds(device, wheel_speed_rad_s, config.get("spinup_s"))   # None: automatic
         self.t_render = self.t_cal + self.t_spin
@@ -325,6 +333,18 @@ class BenchController:
         self.saturated_ticks = 0
         self.columns, self.units = self._columns()
         self._warmup()
+
+    def orbit_hold_summary(self):
+        """``bench.orbit_hold`` of the run's summary: the design, and per held gimbal the last error
+        against the attitude's configuration and the last correction."""
+        out = dict(self.orbit_hold_note)
+        if out.get("on"):
+            oh, names = self._oh, self.tree.motors
+            b, n = orbit_hold.OH_BASE, self.n
+            out["gimbals"] = {names[k]: {"last_error_deg": float(np.degrees(oh[b + 3 * n + k])),
+                                         "last_correction_deg_s": float(np.degrees(oh[b + 2 * n + k]))}
+                              for k in range(n) if oh[b + k] != 0.0}
+        return out
 
     @property
     def torque_correction(self):
@@ -351,6 +371,8 @@ class BenchController:
                           np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy(),
                           self._tl[TL_U:TL_U + 3].copy())   # the tick's signature
         torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3))
+        orbit_hold_step(self._oh.copy(), r._ti, r._tf, np.zeros_like(r._buf), np.zeros((2, n)), np.zeros(3), np.zeros(3),
+                        self.dt)
         observer_step(self._mo.copy(), r._ti, r._tf, self.refl, np.zeros_like(r._buf), 1, np.zeros(3), z, z, z,
                       np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
 
@@ -432,6 +454,7 @@ class BenchController:
             r, law = self.renderer, self._law
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
                               self.omega_lead_s, self._nut, self._tl[TL_U:TL_U + 3])
+            orbit_hold_step(self._oh, r._ti, r._tf, r._buf, self.ref, om, dom, dt)   # after eq. 8's step
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:

@@ -42,6 +42,7 @@ from ..control.estimator import svf_step
 from ..control.reference import advance_reference_into, reference_work_size
 from ..control.model_observer import MO_ON, observer_step
 from ..control.torque_loop import TL_TARE, TL_U, torque_loop_step
+from ..control.orbit_hold import orbit_hold_step
 from ..model.compiled.kernels import _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import MotorCommand
@@ -56,7 +57,7 @@ OK, LIMIT, NONFINITE, SINGULAR = 0, 1, 2, 3
 def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, vel, cur,
                     gyro, bias, bsum, bias_n, tau_ft, force_ft, x1, x2, coef,
                     traj, qg, qdg, qddg, t_cal, t_spin, t_render, wheel, wheel_target, q_home, gimbals,
-                    r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, lead, thr_on, threshold,
+                    r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, oh, lead, thr_on, threshold,
                     pid_params, pid_state, pid_first, limits, obs, obs_gain,
                     fb_out, tau2, work, seq, row):
     """One tick of :meth:`BenchController.update` (module docstring), in place on the state arrays.
@@ -122,6 +123,7 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     else:
         advance_reference_into(r_ti, r_tf, ref, om, dom, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
                                tl[TL_U:TL_U + 3])
+        orbit_hold_step(oh, r_ti, r_tf, r_buf, ref, om, dom, dt)     # after eq. 8's step (control/orbit_hold.py)
         for k in range(n):
             ddq[k] = law[k]
         tau_ff = law[n:2 * n]
@@ -203,6 +205,7 @@ class CompiledStep:
                         z3.copy(), z3.copy(), z3.copy(), z3.copy(), self._coef, False, *self._traj,
                         1.0, 1.0, 2.0, c.wheel, zn, zn, c.gimbals, r._ti, r._tf, r._buf.copy(),
                         np.zeros_like(c._law), np.zeros((2, n)), c._wash.copy(), c._nut.copy(), c._tl.copy(), c._mo.copy(),
+                        c._oh.copy(),
                         c.omega_lead_s, False, 0.0,
                         c.pid.params, c.pid.state.copy(), True, c._limits.copy(), c.observer.copy(),
                         c.observer_gain, np.zeros((5, n)), np.zeros((2, n + 3)), np.zeros_like(self._work), 0,
@@ -244,7 +247,7 @@ class CompiledStep:
             t, dt, phase, imu is not None, s_gyro, ft is not None, s_tau, s_force, pos, vel, cur,
             c.gyro, c.bias, bias._sum, bias._n, c.tau_ft, c.force_ft, f.x1, f.x2, self._coef,
             traj, qg, qdg, qddg, c.t_cal, c.t_spin, c.t_render, c.wheel, c.wheel_target, c.q_home, c.gimbals,
-            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c._mo, c.omega_lead_s, self._thr_on, self._thr,
+            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c._mo, c._oh, c.omega_lead_s, self._thr_on, self._thr,
             pid.params, pid.state, not pid.started, c._limits, c.observer, c.observer_gain,
             self._fb, self._tau2, self._work, c.seq, self.buffer)
         if phase == 0 and imu is not None:

@@ -142,7 +142,7 @@ def _run_block(nt, rows, ev,
                y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
                qseq, qt, qg, enc_res, vel, prev_pos, kt, i_max, current, drive_current, tau_m, ft_offset,
                # controller
-               r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, wheel_anchor, wheel, wheel_target, q_home, gimbals,
+               r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, oh, wheel_anchor, wheel, wheel_target, q_home, gimbals,
                traj_amp, traj_freq, pid_params, pid_state, limits, obs, obs_gain, est, est_coef, c_gyro, c_bias,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
@@ -262,7 +262,7 @@ def _run_block(nt, rows, ev,
             t, dt, phase, has_s, s_gyro, pi[PI_FT] != 0, torque, force, pos, vel, drive_current,
             c_gyro, c_bias, c_bsum, si[SI_BIAS_N], c_tau_ft, c_force_ft, est[0], est[1], est_coef,
             traj, qg_t, qdg_t, qddg_t, pf[PF_T_CAL], pf[PF_T_SPIN], pf[PF_T_RENDER], wheel, wheel_target, q_home,
-            gimbals, r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, pf[PF_LEAD], pi[PI_THR] != 0, pf[PF_THRESHOLD],
+            gimbals, r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, oh, pf[PF_LEAD], pi[PI_THR] != 0, pf[PF_THRESHOLD],
             pid_params, pid_state, not si[SI_PID_STARTED], limits, obs, obs_gain,
             fb_out, tau2, c_work, si[SI_SEQ], row)
         if code:
@@ -523,7 +523,7 @@ class FastBench:
                           self.vel, self.prev_pos, b.kt, b.i_max, self.current, self.drive_current, self.tau_m,
                           self.ft_offset,
                           r._ti, r._tf, r._buf, c._law, c.ref if c.ref is not None else np.zeros((2, self.n)),
-                          c._wash, c._nut, c._tl, c._mo, c._wheel_anchor, c.wheel, c.wheel_target,
+                          c._wash, c._nut, c._tl, c._mo, c._oh, c._wheel_anchor, c.wheel, c.wheel_target,
                           c.q_home if c.q_home is not None else np.zeros(self.n), c.gimbals,
                           self.traj_amp, self.traj_freq, c.pid.params, c.pid.state, c._limits, c.observer,
                           c.observer_gain, self.est, self.est_coef, self.c_gyro, self.c_bias, self.c_bsum,
@@ -635,7 +635,7 @@ class FastBench:
     def _snapshot(self):
         """Copies of the arrays the compiled block changes in place (the rest is packed anew)."""
         b, c = self.sim, self.ctrl
-        arrays = (b.plant.y, b.plant.tau_hand, b.gyro_lp, c.ref, c._wash, c._nut, c._tl, c._mo, c.pid.state, c._law,
+        arrays = (b.plant.y, b.plant.tau_hand, b.gyro_lp, c.ref, c._wash, c._nut, c._tl, c._mo, c._oh, c.pid.state, c._law,
                   c.observer)
         return [(a, a.copy()) for a in arrays]
 

@@ -415,6 +415,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                   "loop_rate_hz": cfg["loop_rate_hz"], "calibration_s": cfg["calibration_s"],
                   "spinup_s": cfg["spinup_s"], "spinup": cfg.get("spinup_note"), "sensing_delay_ms": cfg["sensing_delay_ms"],
                   "nutation": ctrl.nutation.note(),
+                  "orbit_hold": ctrl.orbit_hold_summary(),
                   "torque_loop": ({"on": False, "chosen_by": ctrl.torque_loop_note} if ctrl.torque_loop is None else
                                   {"on": True, "chosen_by": ctrl.torque_loop_note, **ctrl.torque_loop.describe(),
                                    "correction_rms_Nm": _rms(corr), "correction_max_Nm": float(np.abs(corr).max(initial=0)),

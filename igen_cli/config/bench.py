@@ -46,6 +46,15 @@ class _PerMotor(Field):
 NUTATION_MODES = ("auto", "off")
 
 
+class _OnOffAuto(String):
+    """``auto``, ``on`` or ``off``; YAML's bare ``on``/``off`` (booleans) are taken as written."""
+
+    def validate(self, value, path):
+        if isinstance(value, bool):
+            value = "on" if value else "off"
+        return super().validate(value, path)
+
+
 class _NutationDamping(Field):
     """``bench.nutation_damping``: ``auto`` (default: designed from the model per wheel speed,
     :mod:`igen_cli.control.nutation`), ``off`` (YAML's bare ``off``/``false`` too), or a mapping
@@ -136,6 +145,25 @@ BENCH_SCHEMA = Mapping({
                             "the model at the run's wheel speed; weak, its in-band cost capped at 1 %, where its "
                             "corner lies in the rendering band), off, or {zeta: damping ratio, default 0.02, "
                             "corner_ratio: mode / high-pass corner, default 3} (auto with those)"),
+    "orbit_hold": Mapping({
+        "mode": _OnOffAuto(default="auto", choices=("auto", "on", "off"),
+                           doc="auto (on where no flywheel spins: the gimbals' orbit is eq. 8's neutral one), on, off"),
+        "time_constant_s": Number(default=20.0, minimum=1.0, maximum=10000.0,
+                                  doc="T: the gimbals' error against the attitude's configuration decays at 1/T"),
+        "attitude_mean_s": Number(default=10.0, minimum=0.0, maximum=10000.0,
+                                  doc="the attitude estimate's slow mean (two low-pass stages of this time constant) "
+                                      "held where it settled, from 8 times it on, against the gyro's residual bias "
+                                      "(0: not held)"),
+        "evaluate_every_s": Number(default=0.25, positive=True, maximum=10.0,
+                                   doc="period of the error's evaluation (the correction is held in between)"),
+        "shift_every_s": Number(default=0.05, positive=True, maximum=10.0,
+                                doc="period of the correction's shifts of the gimbal references (each with the "
+                                    "velocity that keeps the momentum deficit)"),
+        "geodesic_steps": Number(default=8, minimum=1, maximum=1000,
+                                 doc="RK4 steps of the attitude's configuration along the geodesic"),
+    }, default={}, doc="orbit hold of the gimbals without wheel momentum (igen_cli.control.orbit_hold): the "
+                       "gimbal references pulled, on the walk's time scale, to eq. 8's configuration of the frame's "
+                       "attitude, against the walk of a motion that encloses area"),
     "torque_loop": Mapping({
         "crossover_hz": _TorqueLoopCrossover(
             default="auto", doc="crossover of the F/T torque loop (igen_cli.control.torque_loop: the measured user "
