@@ -1,4 +1,4 @@
-"""The orbit hold (issue 15, igen_cli/control/orbit_hold.py, docs/explanation/estimation.md).
+"""The orbit hold (issue 9, igen_cli/control/orbit_hold.py, docs/explanation/estimation.md).
 
 Without wheel momentum eq. (8) leaves the gimbals on a neutral orbit which a motion enclosing area
 in attitude walks across orbits (tests/test_orbit_drift.py). The hold pulls the gimbal references

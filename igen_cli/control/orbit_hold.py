@@ -1,4 +1,4 @@
-"""The orbit hold: keep a 0-rpm device's gimbals on the configuration of the frame's attitude (issue 15).
+"""The orbit hold: keep a 0-rpm device's gimbals on the configuration of the frame's attitude (issue 9).
 
 Without wheel momentum eq. (8) rendering ``I_a`` exactly holds the momentum deficit at zero, a
 velocity-level constraint ``g_dot = B(g) Omega`` (the gimbals; the flywheels' difference is the
