@@ -14,6 +14,7 @@ The tree (what each one says):
     ``file:line:col: key.path: reason``) and :class:`ModelError` (a tree that is not physical)
     are value errors.
   * :class:`SingularityError` (``ArithmeticError``): eq. (8) has no solution there.
+  * :class:`DesignNotMetError` (``RuntimeError``): no design of the searched family meets its targets.
   * :class:`PluginError` (``RuntimeError``): a plugin that cannot be found or loaded.
   * :class:`MissingTuningError` (``LookupError``): a device without its ``tuning:`` section.
 """
@@ -51,6 +52,11 @@ class SingularityError(IgenError, ArithmeticError):
     def __init__(self, message, measure=None, index=None):
         self.measure, self.index = measure, index
         super().__init__(message)
+
+
+class DesignNotMetError(IgenError, RuntimeError):
+    """A design (``igen tune``) that cannot meet its targets: no candidate of the searched family
+    does. The CLI edge reports it with the 'target missed' exit code (4), not as bad input."""
 
 
 class PluginError(IgenError, RuntimeError):

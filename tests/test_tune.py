@@ -423,3 +423,59 @@ def test_washout_ramp_flag_is_computed_once():
     assert ramp._has_ramp is True and flat._has_ramp is False
     assert flat.restoring([0.0], [10.0])[0] == 0.0                        # order 1: no time needed
     assert_allclose(ramp.gains, [[(2 * np.pi * 0.2) ** 2], [2 * BUTTER * 2 * np.pi * 0.2], [0.0], [10.0], [10.0]])
+
+
+# ------------------------------------------------------------------- fast loops (tune15 defect 1)
+
+
+def _dgg_gimbal(drive="current"):
+    from igen_cli.control.plant import plants
+    return plants(load_device("dgg"), drive)["gimbal1"]
+
+
+def test_nyquist_stability_agrees_with_the_roots_where_the_roots_are_accurate():
+    from igen_cli.control import loop_design as ld
+    for drive in ("current", "voltage"):
+        p = _dgg_gimbal(drive)
+        Ts = 1e-3
+        dnom = ld.discretize(p, p.joint_inertia(), Ts, 1e-3)
+        w = ld._grid(Ts)
+        for alpha in (2.0, 9.0):
+            for fc in np.geomspace(1, 200, 8):
+                g = ld._gains_at(2 * np.pi * fc, alpha, 16.0, Ts, p.output_limit, dnom)
+                num, den = ld.loop_polynomials(g, dnom)
+                r = np.abs(np.roots(np.polyadd(den, num))).max()
+                if abs(r - 1) > 1e-3:
+                    assert ld.nyquist_stable(g, dnom, w) == (r < 1), (drive, alpha, fc, r)
+
+
+@pytest.mark.parametrize("rate, delay_ms", [(5000, 1.0), (10000, 1.0), (20000, 1.0), (5000, 0.2)])
+def test_a_faster_loop_never_makes_the_design_infeasible(rate, delay_ms):
+    """At 5 kHz the expanded polynomials of L(z) have four roots within 1e-4 of z = 1: their roots
+    and values were noise, the lowest crossover searched looked unstable and every PID shape was
+    skipped ("no PID ... meets PM >= 45"). The factored loop and the Nyquist test design it."""
+    from igen_cli.control.loop_design import design_loop
+    p = _dgg_gimbal()
+    slow = design_loop(p, 1 / 2000, delay_ms * 1e-3)
+    fast = design_loop(p, 1 / rate, delay_ms * 1e-3)
+    assert fast.meets_margins and fast.worst.stable
+    assert fast.worst.phase_margin_deg >= 45 - 1e-6 and abs(fast.worst.gain_margin_db) >= 6 - 1e-6
+    assert fast.shape["crossover_design_hz"] >= 0.95 * slow.shape["crossover_design_hz"]
+
+
+def test_a_design_no_pid_meets_exits_4_with_possible_advice(monkeypatch, tmp_path):
+    import igen_cli.sim.tune as sim_tune
+    from igen_cli.control.loop_design import design_loop
+    from igen_cli.errors import DesignNotMetError
+    p = _dgg_gimbal()
+    with pytest.raises(DesignNotMetError) as exc:
+        design_loop(p, 1 / 20000, 1e-3, pm_min=89.0)
+    assert "raise the loop rate" not in str(exc.value) and "lower the delay" in str(exc.value)
+    with pytest.raises(DesignNotMetError) as exc:
+        design_loop(p, 1 / 1000, 1e-3, pm_min=89.0)
+    assert "raise the loop rate" in str(exc.value)
+    monkeypatch.setattr(sim_tune, "design_loop", lambda *a, **k: design_loop(*a, **{**k, "pm_min": 89.0}))
+    out = tmp_path / "t.yaml"
+    res = CliRunner().invoke(cli, ["tune", "dgg", "--duration", "0.5", "--out", str(out)])
+    assert res.exit_code == 4, res.output
+    assert "no PID of the searched family" in res.output and not out.exists()

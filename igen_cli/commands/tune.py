@@ -10,7 +10,7 @@ from ..config.bench import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
 from ..control.tuning import validate_tuning
 from ..control.washout import BUTTERWORTH, Washout
 from ..device import load_device
-from ..errors import DeviceFileError
+from ..errors import DesignNotMetError, DeviceFileError
 from ..report.console import console, err_console, print_json, table
 from ..report.tuning_yaml import write_section
 from ..sim.tune import TORQUE_ERROR_TOLERANCE, schedule, tune, tuning_section
@@ -109,18 +109,27 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     with Progress(TextColumn("tuning: {task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("start", total=None)
+        missed = None
 
         def progress(text, done=None, total=None):
             bar.update(task, description=text, **({} if done is None else {"completed": done, "total": total}))
 
         loop_options = dict(drive=drive, loop_rate_hz=loop_rate_hz, delay_s=None if delay_ms is None else delay_ms * 1e-3,
                             torque_tolerance=max_torque_error, max_crossover_hz=max_crossover_hz)
-        result = tune(dev, scenario, extra, washout=washout, margin=margin,
-                      min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
-                      wheel_order=wheel_order, damping=damping, washout_on=washout_on,
-                      progress=None if as_json else progress, **loop_options)
-        if speeds:
-            schedule(result, speeds, progress=None if as_json else progress, **loop_options)
+        try:
+            result = tune(dev, scenario, extra, washout=washout, margin=margin,
+                          min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
+                          wheel_order=wheel_order, damping=damping, washout_on=washout_on,
+                          progress=None if as_json else progress, **loop_options)
+            if speeds:
+                schedule(result, speeds, progress=None if as_json else progress, **loop_options)
+        except DesignNotMetError as exc:   # no design at all: the target missed (4), nothing written
+            missed = exc
+    if missed is not None:
+        if as_json:
+            print_json({"success": False, "failures": [str(missed)], "warnings": [str(missed)]})
+        err_console.print(f"[red]error:[/red] {missed} (nothing written)", soft_wrap=True)
+        raise SystemExit(EXIT_NOT_MET)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))

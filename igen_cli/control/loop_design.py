@@ -7,7 +7,10 @@ loop simulation and the optimiser that ``igen tune`` (:mod:`igen_cli.sim.tune`) 
   the bench runs.
 * **Loop**: ``L(z) = C(z) P_zoh(z) z^-m`` with the plant (:mod:`igen_cli.control.plant`) discretized
   by ``control.c2d(..., 'zoh')`` at the loop rate and the sensing delay as ``m`` whole samples (a
-  fractional rest by a 2nd-order Pade before the ZOH).
+  fractional rest by a 2nd-order Pade before the ZOH). It is evaluated factored
+  (:func:`loop_response`: the PID, the plant's delta-form state space, ``exp(-j m w Ts)``) and its
+  stability judged by the Nyquist criterion (:func:`nyquist_stable`): the expanded polynomials'
+  roots crowd ``z = 1`` at a fast loop and lose every digit.
 * **Optimiser** (:func:`design_loop`): the PID's shape is set by a crossover ``wc``: derivative zero at
   ``wc/alpha``, filter pole ``1/Tf = alpha wc``, integral zero at ``wc/beta``, gain so ``|L(wc)| = 1``
   at the home configuration. It searches ``(alpha, beta)`` on a grid and bisects ``wc`` for the
@@ -15,20 +18,21 @@ loop simulation and the optimiser that ``igen tune`` (:mod:`igen_cli.sim.tune`) 
   sampled load inertia, a stable loop with phase margin >= 45 deg and gain margin >= 6 dB (both
   the upper and, for this conditionally stable loop, the lower gain margin), and keeps the drive
   command within its limit when following the reference trajectory.
-* **Report**: margins (``control.stability_margins``), closed-loop bandwidth, step overshoot and
-  settling (``control.step_info``), the tracking error on the reference from :func:`simulate_loop`
+* **Report**: margins (``control.stability_margins`` on the loop's frequency response), closed-loop
+  bandwidth, step overshoot and settling (``control.step_info`` on the sampled step response), the tracking error on the reference from :func:`simulate_loop`
   (saturation, anti-windup, delay, and the coupling torques of eq. 6 as a disturbance).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
 
-from ..errors import IgenError
+from ..config.bench import LOOP_RATE_RANGE_HZ
+from ..errors import DesignNotMetError
 from .pid import PIDGains, pid_update, shaped_gains
 from .plant import MotorPlant
 
@@ -45,22 +49,67 @@ efficiency are known to about 10 %, and that error is what the PID must correct.
 
 @dataclass(frozen=True)
 class DiscretePlant:
-    """ZOH discretization of a plant at one joint inertia, with the sensing delay."""
+    """ZOH discretization of a plant at one joint inertia, with the sensing delay.
+
+    ``num``/``den`` (python-control's form, for plots) expand ``P_zoh(z) z^-m`` into polynomials in
+    ``z``: at a fast loop their roots crowd ``z = 1`` (the PID's integrator and the plant's two at
+    0.2 Hz are within 1e-4 of it at 5 kHz) and evaluating or root-finding them loses every digit.
+    The design therefore evaluates the loop factored (:func:`loop_response`): the plant from its
+    state space in the delta form ``E = Ad - I`` (accurate near ``z = 1``), the delay as
+    ``z^-m = exp(-j m w Ts)`` (its cost independent of ``m``)."""
 
     J: float
     Ts: float
     delay_s: float
     num: np.ndarray          # P_zoh(z) z^-m (pade rest included), descending powers of z
     den: np.ndarray
+    m: int = 0               # whole samples of delay
+    E: np.ndarray = None     # Ad - I of P_zoh (pade rest included), drive command -> angle
+    Bd: np.ndarray = None
+    Cd: np.ndarray = None
+    Dd: float = 0.0
+    sim: tuple = None        # (Ad, Bd) of plant.state_space(J) (inputs [u, d]) for the step response
+    frac: float = 0.0        # the fractional rest of the delay, in samples
+    _cache: dict = field(default_factory=dict, compare=False, repr=False)
 
     def transfer_function(self):
         import control
         return control.tf(self.num, self.den, self.Ts)
 
+    def response(self, zm1, key=None):
+        """``P_zoh(z)`` (no delay) at ``z = 1 + zm1``; cached under ``key``."""
+        if key is not None and key in self._cache:
+            return self._cache[key]
+        n = self.E.shape[0]
+        M = zm1[:, None, None] * np.eye(n) - self.E
+        x = np.linalg.solve(M, np.broadcast_to(self.Bd.astype(complex), (zm1.size, n, 1)))[..., 0]
+        out = x @ self.Cd[:, 0].astype(complex) + self.Dd
+        if key is not None:
+            self._cache[key] = out
+        return out
+
+    def unstable_poles(self) -> int:
+        """Open-loop poles of ``P_zoh`` outside the unit circle (none on it: ``z = 1`` is indented)."""
+        lam = np.linalg.eigvals(self.E)
+        return int(np.sum(np.abs(1.0 + lam) > 1.0 + 1e-12))
+
+
+def _delta_ss(A, B, Ts):
+    """``(Ad - I, Bd)`` of the ZOH discretization, accurately: ``Phi = int_0^Ts e^(A t) dt`` from
+    one matrix exponential, ``Ad - I = A Phi``, ``Bd = Phi B`` (no ``I + small`` rounding)."""
+    from scipy.linalg import expm
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = A * Ts
+    M[:n, n:] = np.eye(n) * Ts
+    Phi = expm(M)[:n, n:]
+    return A @ Phi, Phi @ B
+
 
 def discretize(plant: MotorPlant, J, Ts, delay_s) -> DiscretePlant:
     """``P(s)`` at inertia ``J``, ZOH at ``Ts``, sensing delay as whole samples (+ Pade rest)."""
     import control
+    from scipy.signal import cont2discrete
 
     P = plant.transfer_function(J)
     m = int(math.floor(delay_s / Ts + 1e-9))
@@ -70,7 +119,59 @@ def discretize(plant: MotorPlant, J, Ts, delay_s) -> DiscretePlant:
     Pd = control.c2d(P, Ts, "zoh")
     num, den = np.atleast_1d(Pd.num[0][0]), np.atleast_1d(Pd.den[0][0])
     den = np.r_[den, np.zeros(m)]                       # times z^m
-    return DiscretePlant(float(J), Ts, delay_s, num, den)
+    S = control.ss(P)
+    E, Bd = _delta_ss(np.asarray(S.A, float), np.asarray(S.B, float), Ts)
+    A2, B2, C2, D2 = plant.state_space(J)
+    Ad2, Bd2, *_ = cont2discrete((A2, B2, C2, D2), Ts, method="zoh")
+    return DiscretePlant(float(J), Ts, delay_s, num, den, m, E, Bd, np.asarray(S.C, float).T,
+                         float(np.asarray(S.D).ravel()[0]), (np.ascontiguousarray(Ad2), np.ascontiguousarray(Bd2)),
+                         float(delay_s / Ts - m))
+
+
+def _zm1(theta):
+    """``exp(j theta) - 1`` without cancellation."""
+    return 2j * np.sin(0.5 * theta) * np.exp(0.5j * theta)
+
+
+def pid_response(gains: PIDGains, zm1):
+    """``C(z)`` at ``z = 1 + zm1``: ``kp + ki Ts z/(z-1) + kd (z-1)/((Tf+Ts)(z-1) + Ts)``."""
+    Ts = gains.Ts
+    return gains.kp + gains.ki * Ts * (1.0 + zm1) / zm1 + gains.kd * zm1 / ((gains.Tf + Ts) * zm1 + Ts)
+
+
+def loop_response(gains: PIDGains, dp: DiscretePlant, w, key=None):
+    """``L(e^(j w Ts)) = C P_zoh z^-m`` on the frequencies ``w`` [rad/s], factored (see
+    :class:`DiscretePlant`): accurate at any loop rate, its cost independent of the delay."""
+    theta = np.asarray(w, float) * gains.Ts
+    zm1 = _zm1(theta)
+    return pid_response(gains, zm1) * dp.response(zm1, key) * np.exp(-1j * dp.m * theta)
+
+
+def _contour(Ts, w):
+    """The Nyquist contour's upper half as ``(z - 1, log z)``: a small arc outside ``z = 1`` (the
+    integrators there counted inside), then the unit circle up to ``z = -1``."""
+    t0 = float(w[0]) * Ts * 1e-3
+    arc = t0 * np.exp(1j * np.linspace(0.0, 0.5 * np.pi, 48))
+    th = np.r_[np.geomspace(t0, float(w[0]) * Ts, 120)[1:-1], np.asarray(w) * Ts, np.pi]
+    return np.r_[arc, _zm1(th)], np.r_[np.log1p(arc), 1j * th]
+
+
+def nyquist_stable(gains: PIDGains, dp: DiscretePlant, w) -> bool:
+    """Closed-loop stability of ``1 + L`` by the Nyquist criterion on ``L``'s frequency response
+    (the encirclements of -1 equal the open loop's poles outside the unit circle), not by the roots
+    of the expanded characteristic polynomial (meaningless at a fast loop, see
+    :class:`DiscretePlant`; and of degree ``m + 4`` with the delay). A contour too coarse for the
+    phase of ``1 + L`` (a step over 90 deg) counts as unstable."""
+    key = ("contour", float(w[0]), float(w[-1]), len(w))
+    zm1, logz = dp._cache.get(key + ("z",)) or _contour(gains.Ts, w)
+    dp._cache[key + ("z",)] = (zm1, logz)
+    F = 1.0 + pid_response(gains, zm1) * dp.response(zm1, key) * np.exp(-dp.m * logz)
+    if not np.all(np.isfinite(F)) or np.any(F == 0):
+        return False
+    steps = np.angle(F[1:] / F[:-1])
+    if np.max(np.abs(steps)) > 0.5 * np.pi:
+        return False
+    return int(round(float(np.sum(steps)) / np.pi)) == dp.unstable_poles()
 
 
 def loop_polynomials(gains: PIDGains, dp: DiscretePlant):
@@ -89,14 +190,14 @@ def _grid(Ts, points=1500):
     return np.geomspace(2 * np.pi * 1e-2, np.pi / Ts * 0.999, points)
 
 
-def quick_margins(num, den, Ts, w):
+def quick_margins(gains: PIDGains, dp: DiscretePlant, w):
     """Fast margins on a frequency grid (for the optimizer): ``(stable, pm_deg, gm_db_min_abs,
     wc, bandwidth_rad_s)``. ``gm_db_min_abs`` is the smaller of the upper and lower gain margins in
-    |dB| (this loop is conditionally stable: the phase is below -180 deg at low frequency)."""
-    char = np.polyadd(den, num)
-    stable = bool(np.all(np.abs(np.roots(char)) < 1.0))
-    z = np.exp(1j * w * Ts)
-    L = np.polyval(num, z) / np.polyval(den, z)
+    |dB| (this loop is conditionally stable: the phase is below -180 deg at low frequency). The
+    loop is evaluated factored (:func:`loop_response`), stability by :func:`nyquist_stable`."""
+    Ts = gains.Ts
+    stable = nyquist_stable(gains, dp, w)
+    L = loop_response(gains, dp, w, key=("grid", float(w[0]), float(w[-1]), len(w)))
     mag = np.abs(L)
     lm = np.log(mag)
     ic = np.flatnonzero(np.diff(np.sign(lm)) != 0)
@@ -104,7 +205,7 @@ def quick_margins(num, den, Ts, w):
     for i in ic:
         f = lm[i] / (lm[i] - lm[i + 1])
         wx = w[i] * (w[i + 1] / w[i]) ** f
-        Lx = np.polyval(num, np.exp(1j * wx * Ts)) / np.polyval(den, np.exp(1j * wx * Ts))
+        Lx = loop_response(gains, dp, np.array([wx]))[0]
         p = np.remainder(np.degrees(np.angle(Lx)), 360.0) - 180.0
         if abs(p) < abs(pm):
             pm, wc = p, wx
@@ -123,7 +224,15 @@ def quick_margins(num, den, Ts, w):
 
 @dataclass
 class Margins:
-    """Margins of one loop at one joint inertia (python-control's ``stability_margins``)."""
+    """Margins of one loop at one joint inertia (python-control's ``stability_margins`` on the
+    loop's frequency response, :func:`loop_response`).
+
+    This loop is conditionally stable (PID integrator and the plant's double integrator: the phase
+    is below -180 deg at low frequency), so it has two gain margins: the *upper*, how much the gain
+    may rise (phase crossover above the gain crossover; positive dB), and the *lower*, how much it
+    may fall (phase crossover below it; negative dB). ``gain_margin_db`` is the one nearer 0 dB
+    (python-control's choice, signed): -32 dB means the gain may drop 32 dB before the loop goes
+    unstable, not a margin below the 6 dB rule (the rule is on ``|GM|``)."""
 
     J: float
     gain_margin_db: float
@@ -135,35 +244,72 @@ class Margins:
     stable: bool
     overshoot_pct: float
     settling_time_s: float
+    upper_gain_margin_db: float = math.inf
+    lower_gain_margin_db: float = -math.inf
 
     def describe(self):
         return {"joint_inertia_kg_m2": self.J, "gain_margin_db": self.gain_margin_db,
+                "upper_gain_margin_db": self.upper_gain_margin_db, "lower_gain_margin_db": self.lower_gain_margin_db,
                 "phase_margin_deg": self.phase_margin_deg, "crossover_hz": self.crossover_hz,
                 "phase_crossover_hz": self.phase_crossover_hz, "stability_margin": self.stability_margin,
                 "bandwidth_hz": self.bandwidth_hz, "stable": self.stable,
                 "step_overshoot_pct": self.overshoot_pct, "step_settling_time_s": self.settling_time_s}
 
 
-def margins(gains: PIDGains, dp: DiscretePlant) -> Margins:
-    """Margins, closed-loop bandwidth and step response of ``L = C P z^-m`` with python-control."""
+def step_response(gains: PIDGains, dp: DiscretePlant, duration_s):
+    """The loop's unit step response (PID only, no saturation) as the bench runs it, sample by
+    sample (:func:`_loop_kernel`; the delay a ring of ``m`` samples, its cost independent of ``m``)."""
+    Ad, Bd = dp.sim
+    n = max(int(round(duration_s / gains.Ts)), 2)
+    out = np.zeros((n, 5))
+    z = np.zeros(n)
+    _loop_kernel(Ad, Bd, np.zeros(Ad.shape[0]), np.zeros(dp.m + 2), 0.0, np.ones(n), z, z, dp.m, dp.frac,
+                 gains.kp, gains.ki, gains.kd, gains.Tf, gains.Ts, math.inf, True, out)
+    return np.arange(n) * gains.Ts, out[:, 0]
+
+
+def margins(gains: PIDGains, dp: DiscretePlant, points=6000) -> Margins:
+    """Margins, closed-loop bandwidth and step response of ``L = C P z^-m``: python-control's
+    ``stability_margins`` and ``step_info`` on the loop's accurate frequency response and sampled
+    step (not on the expanded transfer function, whose polynomials lose every digit at a fast
+    loop: :class:`DiscretePlant`). The step is followed long enough for the integral zero
+    (``wc / beta``) to settle; ``settling_time_s`` is NaN only when the loop is unstable."""
     import warnings
 
     import control
 
-    L = loop_transfer_function(gains, dp)
+    w = _grid(gains.Ts, points)
+    L = loop_response(gains, dp, w)
+    stable = nyquist_stable(gains, dp, w)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        gm, pm, sm, wpc, wc, _ = control.stability_margins(L)
-    T = control.feedback(L, 1)
-    stable = bool(np.all(np.abs(T.poles()) < 1.0))
-    w = _grid(gains.Ts, 3000)
-    Tw = np.abs(T(np.exp(1j * w * gains.Ts)))
-    below = np.flatnonzero(Tw < 1 / math.sqrt(2))
+        gms, pms, sms, wpcs, wcs, _ = control.stability_margins(control.frd(L, w), returnall=True)
+    gms, pms, wpcs, wcs = (np.atleast_1d(np.asarray(x, float)) for x in (gms, pms, wpcs, wcs))
+    ok = np.isfinite(gms) & (gms > 0)
+    gdb = 20 * np.log10(gms[ok]) if ok.any() else np.array([])
+    up = float(gdb[gdb > 0].min()) if (gdb > 0).any() else math.inf
+    lo = float(gdb[gdb < 0].max()) if (gdb < 0).any() else -math.inf
+    if gdb.size:
+        i = int(np.argmin(np.abs(gdb)))
+        gm_db, wpc = float(gdb[i]), float(wpcs[ok][i])
+    else:
+        gm_db, wpc = math.inf, math.nan
+    if pms.size:
+        j = int(np.argmin(np.abs(pms)))
+        pm, wc = float(pms[j]), float(wcs[j])
+    else:
+        pm, wc = math.inf, math.nan
+    sm = float(np.min(np.abs(1 + L)))
+    T = np.abs(L / (1 + L))
+    below = np.flatnonzero(T < 1 / math.sqrt(2))
     bw = float(w[below[0]]) if below.size else float(w[-1])
-    info = control.step_info(T, T=np.arange(0, 2.0, gains.Ts)) if stable else {}
-    return Margins(dp.J, float(20 * np.log10(gm)) if np.isfinite(gm) else math.inf, float(pm),
-                   float(wc / 2 / np.pi), float(wpc / 2 / np.pi), float(sm), bw / 2 / np.pi, stable,
-                   float(info.get("Overshoot", math.nan)), float(info.get("SettlingTime", math.nan)))
+    info = {}
+    if stable and np.isfinite(wc):
+        beta_zero = max(gains.ki / gains.kp, 1e-3) if gains.kp > 0 else wc   # rad/s: the slowest mode
+        t, y = step_response(gains, dp, min(max(2.0, 10.0 / beta_zero), 120.0))
+        info = control.step_info(y, T=t)
+    return Margins(dp.J, gm_db, pm, wc / 2 / np.pi, wpc / 2 / np.pi, sm, bw / 2 / np.pi, stable,
+                   float(info.get("Overshoot", math.nan)), float(info.get("SettlingTime", math.nan)), up, lo)
 
 
 def encoder_noise_torque(gains: PIDGains, dp: DiscretePlant, resolution_rad: float, torque_per_output: float,
@@ -188,11 +334,8 @@ def encoder_noise_torque(gains: PIDGains, dp: DiscretePlant, resolution_rad: flo
 
     Ts = gains.Ts
     f = np.linspace(0.5 / Ts / points, 0.5 / Ts, points)      # z = 1 (the integrators) left out: C S -> 0
-    z = np.exp(2j * np.pi * f * Ts)
-    cn, cd = gains.polynomials()
-    ln, ld = loop_polynomials(gains, dp)
-    C = np.polyval(cn, z) / np.polyval(cd, z)
-    L = np.polyval(ln, z) / np.polyval(ld, z)
+    C = pid_response(gains, _zm1(2 * np.pi * f * Ts))
+    L = loop_response(gains, dp, 2 * np.pi * f)
     psd = 2.0 * (resolution_rad ** 2 / 12.0) * Ts
     seen = 1.0 if observer_hz is None else np.abs(noise_response(observer_hz, Ts, f)) ** 2
     integrand = np.abs(torque_per_output * C / (1.0 + L)) ** 2 * transmission(f) ** 2 * psd * seen
@@ -212,15 +355,18 @@ def _loop_kernel(Ad, Bd, x0, hist0, integral0, r, d, ff, m, frac, kp, ki, kd, Tf
     initial value (the error and the derivative filter start at zero: see :func:`initial_state`)."""
     nx = Ad.shape[0]
     x = x0.copy()
-    hist = hist0.copy()
+    size = m + 2
+    ring = np.empty(size)                 # ring[(head + j) % size]: the angle j samples ago
+    for j in range(size - 1):
+        ring[(j + 1) % size] = hist0[j]
+    head = 0
     integral = integral0
     deriv = 0.0
     last = 0.0
     for k in range(r.shape[0]):
-        for j in range(m + 1, 0, -1):
-            hist[j] = hist[j - 1]
-        hist[0] = x[0]
-        y = (1.0 - frac) * hist[m] + frac * hist[m + 1]
+        ring[head] = x[0]
+        y = (1.0 - frac) * ring[(head + m) % size] + frac * ring[(head + m + 1) % size]
+        head = (head - 1) % size
         e = r[k] - y
         ua, u, integral, deriv = pid_update(e, last, integral, deriv, kp, ki, kd, Tf, Ts, lim)
         last = e
@@ -365,18 +511,15 @@ class LoopDesign:
         feed-forward's shortfall ``eps`` (:data:`FEEDFORWARD_SHORTFALL`). Without a delay it is
         ``1 - eps S``: the PID only corrects what the model misses; with one, the PID also pushes the
         joint ahead of the reference by about the delay (it sees the joint late)."""
-        num, den = loop_polynomials(self.gains, self.discrete)
-        z = np.exp(2j * np.pi * np.asarray(f_hz) * self.gains.Ts)
-        L = np.polyval(num, z) / np.polyval(den, z)
-        m = int(math.floor(self.discrete.delay_s / self.gains.Ts + 1e-9))
-        return (1.0 - FEEDFORWARD_SHORTFALL + L * z ** m) / (1 + L)
+        w = 2 * np.pi * np.asarray(f_hz, float)
+        L = loop_response(self.gains, self.discrete, w)
+        return (1.0 - FEEDFORWARD_SHORTFALL + L * np.exp(1j * self.discrete.m * w * self.gains.Ts)) / (1 + L)
 
 
 def _feasible_margins(gains, dps, w, pm_min, gm_min):
     bws = []
     for dp in dps:
-        num, den = loop_polynomials(gains, dp)
-        stable, pm, gm, wc, bw = quick_margins(num, den, gains.Ts, w)
+        stable, pm, gm, wc, bw = quick_margins(gains, dp, w)
         if not (stable and pm >= pm_min and gm >= gm_min):
             return None
         bws.append(bw)
@@ -386,9 +529,7 @@ def _feasible_margins(gains, dps, w, pm_min, gm_min):
 def _gains_at(wc, alpha, beta, Ts, limit, dnom):
     """The PID of shape ``(alpha, beta)`` with crossover ``wc`` [rad/s]: ``|L(wc)| = 1`` on ``dnom``."""
     g1 = shaped_gains(wc, alpha, beta, 1.0, Ts, limit)
-    num, den = loop_polynomials(g1, dnom)
-    z = np.exp(1j * wc * Ts)
-    K = 1.0 / abs(np.polyval(num, z) / np.polyval(den, z))
+    K = 1.0 / abs(loop_response(g1, dnom, np.array([wc]))[0])
     return shaped_gains(wc, alpha, beta, K, Ts, limit)
 
 
@@ -448,9 +589,21 @@ def design_loop(plant: MotorPlant, Ts, delay_s, ref: Reference | None = None, k:
             if best is None or score > best[0]:
                 best = (score, g, dict(crossover_design_hz=wc / 2 / np.pi, alpha=alpha, beta=beta))
     if best is None:
-        raise IgenError(f"motor {plant.motor}: no PID of the searched family meets PM >= {pm_min} deg and "
-                        f"GM >= {gm_min} dB at every configuration with a {delay_s * 1e3:g} ms delay at "
-                        f"{1 / Ts:g} Hz; lower the delay or raise the loop rate")
+        # the least bad shape at the lowest crossover searched, for the message
+        worst = []
+        for alpha in alphas:
+            for beta in betas:
+                g = gains_at(w_lo, alpha, beta)
+                ms = [quick_margins(g, dp, w) for dp in dps]
+                worst.append((all(x[0] for x in ms), min(x[1] for x in ms), min(x[2] for x in ms)))
+        st, pm, gm = max(worst, key=lambda x: (x[0], min(x[1] - pm_min, x[2] - gm_min)))
+        reached = (f"the best reaches PM {pm:.0f} deg, |GM| {gm:.1f} dB" if st
+                   else "none of them is even stable")
+        rate = 1 / Ts
+        advice = "lower the delay" + (" or raise the loop rate" if rate < LOOP_RATE_RANGE_HZ[1] * (1 - 1e-9) else "")
+        raise DesignNotMetError(f"motor {plant.motor}: no PID of the searched family meets PM >= {pm_min:g} deg "
+                                f"and |GM| >= {gm_min:g} dB at every configuration with a {delay_s * 1e3:g} ms "
+                                f"delay at {rate:g} Hz ({reached}, crossover {w_lo / 2 / np.pi:g} Hz); {advice}")
     _, g, shape = best
     return _finish(plant, g, shape, dps, dnom, ref, k, delay_s, pm_min, gm_min)
 
