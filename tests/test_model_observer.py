@@ -240,8 +240,10 @@ def test_a_gyro_later_than_the_line_keeps_the_rate_filter_or_is_refused_where_se
     assert state[0] == 0.0 and design is None and "ticks late" in note
     p = tmp_path / "late.yaml"
     from pathlib import Path
-    p.write_text(Path(dev.path).read_text() + "\nbench:\n  sensing_delay_ms: 100\n  loop_rate_hz: 4000\n"
-                                              "  estimator: {kind: model}\n")
+    # late through the DLPF (18.6 ms at 5 Hz: 372 ticks at 20 kHz); the line itself is bounded
+    # (bench.sensing_delay_ms <= 10 ms and 50 ticks)
+    p.write_text(Path(dev.path).read_text() + "\nbench:\n  sensing_delay_ms: 1\n  loop_rate_hz: 20000\n"
+                                              "  imu: {dlpf_hz: 5}\n  estimator: {kind: model}\n")
     late = load_device(str(p))
     with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: .*ticks late"):
         mo_mod.for_run(late, Ia, bench_config(late, "sim"), np.zeros(4), np.zeros((5, 4)), 0.0, *EQ9)

@@ -479,3 +479,33 @@ def test_a_design_no_pid_meets_exits_4_with_possible_advice(monkeypatch, tmp_pat
     res = CliRunner().invoke(cli, ["tune", "dgg", "--duration", "0.5", "--out", str(out)])
     assert res.exit_code == 4, res.output
     assert "no PID of the searched family" in res.output and not out.exists()
+
+
+# ------------------------------------------------- the sensing delay's range (tune15 defect 2)
+
+
+def test_the_sensing_delay_is_bounded_in_ms_and_in_ticks(tmp_path):
+    """--delay-ms 100 took 175 s and 2.3 GB (the rate loop's model carries the line as states):
+    refused with the range, and so is a delay of more than 50 ticks at a fast loop."""
+    from igen_cli.config.bench import bench_config
+    from igen_cli.errors import IgenError
+    for args in (["--delay-ms", "100"], ["--delay-ms", "10.5"]):
+        r = CliRunner().invoke(cli, ["tune", "dgg", *args, "--duration", "0.5"])
+        assert r.exit_code == 2 and "0.0<=x<=10.0" in r.output, r.output
+    r = CliRunner().invoke(cli, ["tune", "dgg", "--delay-ms", "10", "--loop-rate-hz", "20000", "--duration", "0.5"])
+    assert r.exit_code == 2 and "200 ticks" in r.output and "at most 2.5 ms" in r.output, r.output
+    p = tmp_path / "late.yaml"
+    p.write_text(open(load_device("dgg").path).read() + "\nbench:\n  sensing_delay_ms: 5\n  loop_rate_hz: 20000\n")
+    with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: bench\.sensing_delay_ms: .*100 ticks"):
+        bench_config(load_device(str(p)))
+
+
+def test_the_loop_design_never_expands_the_delay_into_polynomials(monkeypatch):
+    """The position loop's margins and stability cost the same at any delay: the delay is
+    exp(-j m w Ts) on the frequency response, stability is Nyquist's; no polynomial root finding."""
+    from igen_cli.control import loop_design as ld
+    p = _dgg_gimbal()
+    monkeypatch.setattr(np, "roots", lambda *a: (_ for _ in ()).throw(AssertionError("np.roots called")))
+    d = ld.design_loop(p, 1 / 5000, 10e-3)
+    assert d.discrete.m == 50 and d.meets_margins and d.worst.stable
+    assert d.shape["crossover_design_hz"] < 10      # a 10 ms delay holds the crossover low

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ..config.bench import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
+from ..config.bench import LOOP_RATE_RANGE_HZ, MAX_SENSING_DELAY_TICKS, SENSING_DELAY_RANGE_MS, delay_ticks_error
 from ..control.tuning import validate_tuning
 from ..control.washout import BUTTERWORTH, Washout
 from ..device import load_device
@@ -31,7 +31,11 @@ EXIT_NOT_MET = 4
 @click.option("--loop-rate-hz", type=FiniteRange(*LOOP_RATE_RANGE_HZ),
               help="Loop rate, the bench's range [bench.loop_rate_hz, 1000].")
 @click.option("--delay-ms", type=FiniteRange(*SENSING_DELAY_RANGE_MS),
-              help="Sensing delay, the bench's range [bench.sensing_delay_ms, 1.0].")
+              help=f"Sensing delay in ms, the bench's range, and at most {MAX_SENSING_DELAY_TICKS} loop ticks "
+                   f"[bench.sensing_delay_ms, 1.0]. Up to {SENSING_DELAY_RANGE_MS[1]:g} ms: beyond, the delay alone "
+                   "shifts the rendered torque by over 18 deg at the 5 Hz band edge and holds the loops' crossover "
+                   "below ~7 Hz, so nothing in band is rendered; the tick bound keeps the linearised loop's cost "
+                   "(the cube of the ticks) to about a minute.")
 @click.option("--drive", type=click.Choice(["current", "voltage"]), default="current", show_default=True,
               help="Drive type: current source (the paper's bench) or voltage.")
 @click.option("--margin", type=FiniteRange(0, 0.9), default=0.1, show_default=True,
@@ -95,6 +99,11 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     if any(not (0 <= r <= 1e5) for r in speeds):
         raise click.BadParameter(f"wheel speeds must lie in 0..100000 rpm, got {schedule_rpm}", param_hint="--schedule-rpm")
     dev = load_device(device)
+    from ..sim.tune import loop_settings
+    own_rate, own_delay = loop_settings(dev)
+    why = delay_ticks_error(loop_rate_hz or own_rate, own_delay * 1e3 if delay_ms is None else delay_ms)
+    if why:
+        raise click.BadParameter(why, param_hint="--delay-ms / --loop-rate-hz")
     if write and builtin_name(dev) is not None:
         if Path(device).suffix not in (".yaml", ".yml"):
             raise click.UsageError(f"{device} is a built-in device ({dev.path}); --write would change the file "

@@ -16,8 +16,32 @@ ENCODER_OBSERVER_MOTORS = ("wheels", "all", "none")
 
 LOOP_RATE_RANGE_HZ = (10.0, 20000.0)
 """Loop rates the bench (``bench.loop_rate_hz``) and ``igen tune --loop-rate-hz`` accept."""
-SENSING_DELAY_RANGE_MS = (0.0, 100.0)
-"""Sensing delays the bench (``bench.sensing_delay_ms``) and ``igen tune --delay-ms`` accept."""
+SENSING_DELAY_RANGE_MS = (0.0, 10.0)
+"""Sensing delays the bench (``bench.sensing_delay_ms``) and ``igen tune --delay-ms`` accept.
+
+10 ms is what a 1 kHz-class haptic loop rendering inertia up to the 5 Hz edge of the band felt as
+inertia can be designed for: the delay alone shifts the rendered torque by 18 deg there (a 31 %
+error before the Omega lead) and holds the position loops' crossover below about 7 Hz (the PID's
+phase lead beyond the 45 deg margin, ~25 deg, over ``360 f delay``). Beyond it nothing in band is
+rendered, and the bench's linearised loop (``control.rate_loop.closed_loop``), which carries the
+line as states, costs as the cube of the delay in ticks (100 ms at 1 kHz: 175 s and 2.3 GB in
+``igen tune``); see also :data:`MAX_SENSING_DELAY_TICKS`."""
+MAX_SENSING_DELAY_TICKS = 50
+"""Longest sensing delay in loop ticks (``sensing_delay_ms x loop_rate_hz / 1000``) the bench and
+``igen tune`` accept: 10 ms at 5 kHz, 2.5 ms at 20 kHz. A loop that runs more ticks than that on
+one stale sample gains nothing from its rate (run it slower); the linearised loop's cost grows as
+the cube of the ticks (50: about a minute and 1 GB in ``igen tune``)."""
+
+
+def delay_ticks_error(loop_rate_hz: float, sensing_delay_ms: float) -> str | None:
+    """Why this rate and delay are refused (:data:`MAX_SENSING_DELAY_TICKS`), or None."""
+    ticks = float(sensing_delay_ms) * 1e-3 * float(loop_rate_hz)
+    if ticks <= MAX_SENSING_DELAY_TICKS + 1e-9:
+        return None
+    return (f"a {sensing_delay_ms:g} ms sensing delay is {ticks:.0f} ticks of a {loop_rate_hz:g} Hz loop, more "
+            f"than the {MAX_SENSING_DELAY_TICKS} accepted: lower the delay to at most "
+            f"{MAX_SENSING_DELAY_TICKS / float(loop_rate_hz) * 1e3:.3g} ms or the loop rate to at most "
+            f"{MAX_SENSING_DELAY_TICKS / (float(sensing_delay_ms) * 1e-3):.4g} Hz")
 
 FRICTION = Mapping({
     "coulomb_Nm": Number(default=0.0, minimum=0.0, doc="Coulomb friction torque at the joint"),
@@ -111,7 +135,8 @@ BENCH_SCHEMA = Mapping({
     "loop_rate_hz": Number(default=1000.0, minimum=LOOP_RATE_RANGE_HZ[0], maximum=LOOP_RATE_RANGE_HZ[1],
                            doc="control loop rate"),
     "sensing_delay_ms": Number(default=1.0, minimum=SENSING_DELAY_RANGE_MS[0], maximum=SENSING_DELAY_RANGE_MS[1],
-                               doc="IMU sample-to-loop latency (sim: serial line and Arduino)"),
+                               doc="IMU sample-to-loop latency (sim: serial line and Arduino); at most 50 loop ticks "
+                                   "(10 ms at 5 kHz, 2.5 ms at 20 kHz): igen_cli.config.bench.SENSING_DELAY_RANGE_MS says why"),
     "calibration_s": Number(default=0.5, minimum=0.0, maximum=60.0, doc="gyro bias calibration at rest"),
     "spinup_s": Number(default=None, minimum=0.0, maximum=60.0,
                        doc="flywheel spin-up after calibration (default: the shortest in which the wheel motors "
@@ -212,6 +237,11 @@ def bench_config(device, bench_option: str | None = None) -> dict:
             cfg = BENCH_SCHEMA.validate(raw or {}, ("bench",))
         except SchemaError as exc:
             raise IgenValueError(str(exc)) from None
+    why = delay_ticks_error(cfg["loop_rate_hz"], cfg["sensing_delay_ms"])
+    if why:
+        if device.doc is not None:
+            raise device.doc.error(("bench", "sensing_delay_ms"), why)
+        raise IgenValueError(why)
     if cfg["imu"]["gyro_range_deg_s"] not in (250, 500, 1000, 2000):
         msg = "MPU6050 full scale must be 250, 500, 1000 or 2000 deg/s"
         if device.doc is not None:

@@ -18,7 +18,7 @@ loop simulation and the optimiser that ``igen tune`` (:mod:`igen_cli.sim.tune`) 
   sampled load inertia, a stable loop with phase margin >= 45 deg and gain margin >= 6 dB (both
   the upper and, for this conditionally stable loop, the lower gain margin), and keeps the drive
   command within its limit when following the reference trajectory.
-* **Report**: margins (``control.stability_margins`` on the loop's frequency response), closed-loop
+* **Report**: margins (python-control's definitions, on the loop's exact frequency response), closed-loop
   bandwidth, step overshoot and settling (``control.step_info`` on the sampled step response), the tracking error on the reference from :func:`simulate_loop`
   (saturation, anti-windup, delay, and the coupling torques of eq. 6 as a disturbance).
 """
@@ -224,8 +224,8 @@ def quick_margins(gains: PIDGains, dp: DiscretePlant, w):
 
 @dataclass
 class Margins:
-    """Margins of one loop at one joint inertia (python-control's ``stability_margins`` on the
-    loop's frequency response, :func:`loop_response`).
+    """Margins of one loop at one joint inertia (:func:`margins`: python-control's definitions on
+    the loop's exact frequency response, :func:`loop_response`).
 
     This loop is conditionally stable (PID integrator and the plant's double integrator: the phase
     is below -180 deg at low frequency), so it has two gain margins: the *upper*, how much the gain
@@ -268,35 +268,45 @@ def step_response(gains: PIDGains, dp: DiscretePlant, duration_s):
     return np.arange(n) * gains.Ts, out[:, 0]
 
 
-def margins(gains: PIDGains, dp: DiscretePlant, points=6000) -> Margins:
-    """Margins, closed-loop bandwidth and step response of ``L = C P z^-m``: python-control's
-    ``stability_margins`` and ``step_info`` on the loop's accurate frequency response and sampled
-    step (not on the expanded transfer function, whose polynomials lose every digit at a fast
-    loop: :class:`DiscretePlant`). The step is followed long enough for the integral zero
-    (``wc / beta``) to settle; ``settling_time_s`` is NaN only when the loop is unstable."""
-    import warnings
+def _crossings(fun, w):
+    """Roots of ``fun`` (vectorised) between the sign changes of ``fun(w)``, refined by brentq."""
+    from scipy.optimize import brentq
+    v = fun(w)
+    idx = np.flatnonzero(np.sign(v[:-1]) * np.sign(v[1:]) < 0)
+    return np.array([brentq(lambda x: float(fun(np.array([x]))[0]), w[i], w[i + 1], xtol=1e-12 * w[i],
+                            rtol=1e-12) for i in idx])
 
+
+def margins(gains: PIDGains, dp: DiscretePlant, points=3000) -> Margins:
+    """Margins, closed-loop bandwidth and step response of ``L = C P z^-m``, as python-control's
+    ``stability_margins`` defines them (gain margin: the one nearest 0 dB, signed; phase margin: at
+    the gain crossover where it is smallest in magnitude) but on the loop's exact frequency response
+    (:func:`loop_response`, crossings refined by brentq), not on the expanded transfer function,
+    whose polynomials lose every digit at a fast loop (:class:`DiscretePlant`). Stability is
+    :func:`nyquist_stable`. The step (``control.step_info`` on the loop simulated sample by sample)
+    is followed long enough for the integral zero (``wc / beta``) to settle, so ``settling_time_s``
+    is NaN only for an unstable loop."""
     import control
 
     w = _grid(gains.Ts, points)
     L = loop_response(gains, dp, w)
     stable = nyquist_stable(gains, dp, w)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        gms, pms, sms, wpcs, wcs, _ = control.stability_margins(control.frd(L, w), returnall=True)
-    gms, pms, wpcs, wcs = (np.atleast_1d(np.asarray(x, float)) for x in (gms, pms, wpcs, wcs))
-    ok = np.isfinite(gms) & (gms > 0)
-    gdb = 20 * np.log10(gms[ok]) if ok.any() else np.array([])
+    Lf = lambda x: loop_response(gains, dp, x)                              # noqa: E731
+    wpc = _crossings(lambda x: Lf(x).imag, w)
+    wpc = wpc[Lf(wpc).real < 0] if wpc.size else wpc
+    wgc = _crossings(lambda x: np.log(np.abs(Lf(x))), w)
+    gdb = -20 * np.log10(np.abs(Lf(wpc))) if wpc.size else np.array([])
     up = float(gdb[gdb > 0].min()) if (gdb > 0).any() else math.inf
     lo = float(gdb[gdb < 0].max()) if (gdb < 0).any() else -math.inf
     if gdb.size:
         i = int(np.argmin(np.abs(gdb)))
-        gm_db, wpc = float(gdb[i]), float(wpcs[ok][i])
+        gm_db, wp = float(gdb[i]), float(wpc[i])
     else:
-        gm_db, wpc = math.inf, math.nan
-    if pms.size:
+        gm_db, wp = math.inf, math.nan
+    if wgc.size:
+        pms = np.remainder(np.degrees(np.angle(Lf(wgc))), 360.0) - 180.0
         j = int(np.argmin(np.abs(pms)))
-        pm, wc = float(pms[j]), float(wcs[j])
+        pm, wc = float(pms[j]), float(wgc[j])
     else:
         pm, wc = math.inf, math.nan
     sm = float(np.min(np.abs(1 + L)))
@@ -304,11 +314,11 @@ def margins(gains: PIDGains, dp: DiscretePlant, points=6000) -> Margins:
     below = np.flatnonzero(T < 1 / math.sqrt(2))
     bw = float(w[below[0]]) if below.size else float(w[-1])
     info = {}
-    if stable and np.isfinite(wc):
-        beta_zero = max(gains.ki / gains.kp, 1e-3) if gains.kp > 0 else wc   # rad/s: the slowest mode
-        t, y = step_response(gains, dp, min(max(2.0, 10.0 / beta_zero), 120.0))
+    if stable:
+        zero = gains.ki / gains.kp if gains.kp > 0 and gains.ki > 0 else (wc if np.isfinite(wc) else 1.0)
+        t, y = step_response(gains, dp, min(max(2.0, 10.0 / zero), 120.0))
         info = control.step_info(y, T=t)
-    return Margins(dp.J, gm_db, pm, wc / 2 / np.pi, wpc / 2 / np.pi, sm, bw / 2 / np.pi, stable,
+    return Margins(dp.J, gm_db, pm, wc / 2 / np.pi, wp / 2 / np.pi, sm, bw / 2 / np.pi, stable,
                    float(info.get("Overshoot", math.nan)), float(info.get("SettlingTime", math.nan)), up, lo)
 
 

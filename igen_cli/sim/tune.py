@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config.bench import bench_config
+from ..config.bench import bench_config, delay_ticks_error
 from ..control.estimator import sensing_response
 from ..control.loop_design import (ALPHAS, BETAS, GAIN_MARGIN_DB, PHASE_MARGIN_DEG,  # noqa: F401 (re-exported)
                                    DiscretePlant, LoopDesign, Margins, Reference, at_crossover, design_loop,
@@ -54,7 +54,7 @@ from ..control.pid import DiscretePID, PIDGains, shaped_gains  # noqa: F401 (re-
 from ..control.plant import MotorPlant, plants
 from ..control.washout import BUTTERWORTH, Washout
 from ..control.washout_design import CutoffSelection, rendered_inertia, select_cutoffs
-from ..errors import IgenError
+from ..errors import IgenError, IgenValueError
 from ..model import dynamics
 from .simulate import simulate
 
@@ -65,7 +65,7 @@ TORQUE_ERROR_TOLERANCE = 0.10
 def loop_settings(device):
     """``(loop_rate_hz, sensing_delay_s)`` from the device's ``bench:`` section, read and validated
     by :func:`igen_cli.config.bench.bench_config` (one schema for tune and run: 10-20000 Hz,
-    0-100 ms, defaults 1000 Hz and 1 ms; errors located in the file). The gains are designed for
+    0-10 ms and at most 50 ticks, defaults 1000 Hz and 1 ms; errors located in the file). The gains are designed for
     the rate the bench will run at."""
     cfg = bench_config(device)
     return float(cfg["loop_rate_hz"]), float(cfg["sensing_delay_ms"]) * 1e-3
@@ -230,6 +230,9 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     rate, delay = loop_settings(device)
     rate = loop_rate_hz or rate
     delay = delay if delay_s is None else delay_s
+    why = delay_ticks_error(rate, delay * 1e3)
+    if why:
+        raise IgenValueError(why)
     Ts = 1.0 / rate
     say = progress or (lambda text, done=None, total=None: None)
     ps = plants(device, drive)
