@@ -363,7 +363,7 @@ def test_written_values_read_back_as_written(text):
 def _fake_result(scenario_name="fig3"):
     import types
     sc = types.SimpleNamespace(name=scenario_name, inertia_ratio=1.0, wheel_speed_rpm=0.0)
-    return types.SimpleNamespace(scenario=sc, summary=lambda: {"igen_version": "test"})
+    return types.SimpleNamespace(scenario=sc, summary=lambda: {"igen_version": "test"}, failures=[])
 
 
 def test_write_checks_a_temporary_file_before_replacing_the_target(tmp_path, monkeypatch):
@@ -509,3 +509,50 @@ def test_the_loop_design_never_expands_the_delay_into_polynomials(monkeypatch):
     d = ld.design_loop(p, 1 / 5000, 10e-3)
     assert d.discrete.m == 50 and d.meets_margins and d.worst.stable
     assert d.shape["crossover_design_hz"] < 10      # a 10 ms delay holds the crossover low
+
+
+# ------------------------------------------- gain margins of a conditionally stable loop (defect 3)
+
+
+def test_margins_report_the_upper_and_lower_gain_margins_and_a_settling_time():
+    """A 1.2 Hz loop with a slow integral zero (prototype on a hand log: kp 0.069, ki 0.0126) wrote
+    gain_margin_db -32.1 and settling 'nan': -32.1 dB is the *lower* gain margin of this
+    conditionally stable loop (python-control's nearest to 0 dB; the gain may fall 32 dB), the
+    loop is stable and settles, only later than the 2 s the step was followed for."""
+    import warnings as _w
+    from igen_cli.control import loop_design as ld
+    p = _dgg_gimbal()
+    Ts = 1e-3
+    dp = ld.discretize(p, p.joint_inertia(), Ts, 1e-3)
+    g = ld._gains_at(2 * np.pi * 1.18, 9.0, 32.0, Ts, p.output_limit, dp)
+    m = ld.margins(g, dp)
+    assert m.stable and m.lower_gain_margin_db < -6 < 6 < m.upper_gain_margin_db
+    assert m.gain_margin_db in (m.lower_gain_margin_db, m.upper_gain_margin_db)
+    assert math.isfinite(m.settling_time_s) and m.settling_time_s > 2.0
+    with _w.catch_warnings():
+        _w.simplefilter("ignore")
+        gms = control.stability_margins(ld.loop_transfer_function(g, dp), returnall=True)[0]
+    gdb = 20 * np.log10(np.asarray(gms))
+    assert m.lower_gain_margin_db == pytest.approx(gdb[gdb < 0].max(), abs=0.05)
+    assert m.upper_gain_margin_db == pytest.approx(gdb[gdb > 0].min(), abs=0.05)
+
+
+def test_a_design_that_violates_its_margins_says_which_and_exits_4(monkeypatch, tmp_path):
+    import igen_cli.sim.tune as sim_tune
+    from igen_cli.control import loop_design as ld
+
+    def too_wide(plant, Ts, delay_s, ref=None, k=0, **kw):      # a crossover the margins do not allow
+        d = ld.design_loop(plant, Ts, delay_s, ref, k, **kw)
+        wc = 2 * np.pi * 2.5 * d.shape["crossover_design_hz"]
+        g = ld._gains_at(wc, d.shape["alpha"], d.shape["beta"], Ts, plant.output_limit, d.discrete)
+        return ld._finish(plant, g, d.shape, d.sampled, d.discrete, ref, k, delay_s, 45.0, 6.0)
+
+    monkeypatch.setattr(sim_tune, "design_loop", too_wide)
+    monkeypatch.setattr(sim_tune, "choose_crossover", lambda device, loops, ref, delay: (loops, None))
+    out = tmp_path / "t.yaml"
+    res = CliRunner().invoke(cli, ["tune", "dgg", "--duration", "0.5", "--out", str(out)])
+    assert res.exit_code == 4, res.output
+    assert "gimbal1: margins not met at joint inertia" in res.output
+    assert any(w in res.output for w in ("phase margin", "upper gain margin", "unstable"))
+    text = out.read_text()
+    assert "TARGET MISSED (igen tune exit 4): gimbal1: margins not met" in text and "meets: false" in text

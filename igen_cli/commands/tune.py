@@ -164,6 +164,7 @@ def _write(dev, result, out_file):
     header = [f"written by igen tune {result.summary()['igen_version']}: scenario {sc.name}, "
               f"inertia {'%g x reference' % sc.inertia_ratio if sc.inertia_ratio is not None else 'explicit'}, "
               f"wheels {sc.wheel_speed_rpm:g} rpm; see README, igen tune"]
+    header += [f"TARGET MISSED (igen tune exit {EXIT_NOT_MET}): {f}" for f in result.failures]
     new = write_section(text, "tuning", tuning_section(result), header)
     target = (Path(out_file) if out_file else path).resolve()   # through a symlink: update its target
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -198,15 +199,22 @@ def _print(result, s):
         J = r["plant"]["joint_inertia_kg_m2"]
         gains.append((m, J["min"] * 1e3, J["max"] * 1e3, c["kp"], c["ki"], c["kd"], c["derivative_filter_s"] * 1e3,
                       t.get("max_error_deg"), t.get("max_command"), c["output_limit"]))
-        loops.append((m, w["crossover_hz"], w["phase_margin_deg"], w["gain_margin_db"], n["phase_margin_deg"],
-                      n["gain_margin_db"], w["bandwidth_hz"], w["step_overshoot_pct"], w["step_settling_time_s"] * 1e3))
+        loops.append((m, w["crossover_hz"], w["phase_margin_deg"], w["upper_gain_margin_db"],
+                      w["lower_gain_margin_db"], n["phase_margin_deg"], n["upper_gain_margin_db"],
+                      n["lower_gain_margin_db"], w["bandwidth_hz"], w["step_overshoot_pct"],
+                      w["step_settling_time_s"] * 1e3 if w["stable"] else "unstable",
+                      "yes" if r["margins"]["meets"] else "NO"))
     unit = next(iter(result.plants.values())).output_unit
     console.print(f"[bold]{result.device.name}[/bold]: loops at {result.loop_rate_hz:g} Hz, sensing delay "
                   f"{result.delay_s * 1e3:g} ms, drive {next(iter(result.plants.values())).drive}")
     console.print(table(f"PID gains (output in {unit}) and tracking of the reference",
                         ["motor", "J min g m2", "J max", "kp", "ki", "kd", "Tf ms", "err deg", "cmd", "limit"], gains))
     console.print(table("Margins: worst configuration, nominal (home)",
-                        ["motor", "fc Hz", "PM", "GM dB", "PM nom", "GM nom", "BW Hz", "OS %", "ts ms"], loops))
+                        ["motor", "fc Hz", "PM", "GM+ dB", "GM- dB", "PM nom", "GM+ nom", "GM- nom", "BW Hz", "OS %",
+                         "ts ms", "met"], loops))
+    console.print("GM+: how far the loop gain may rise, GM-: how far it may fall before the loop goes unstable "
+                  "(conditionally stable: integrators in the loop); both must be at least 6 dB in size, PM 45 deg",
+                  soft_wrap=True)
     wrows = []
     for m, f in result.washout.filters.items():
         wrows.append((m, f.kind, f.order, f.cutoff_hz, f.damping if f.order == 2 else None,

@@ -98,8 +98,7 @@ class TuneResult:
     def failures(self) -> list:
         """Why the design is not good enough (empty when it is): margins, washout, the drive command
         at its limit on the reference, the rendered-torque error above :attr:`torque_tolerance`."""
-        out = [f"{m}: margins not met at every configuration (PM >= {PHASE_MARGIN_DEG:g} deg, "
-               f"|GM| >= {GAIN_MARGIN_DB:g} dB)" for m, lp in self.loops.items() if not lp.meets_margins]
+        out = [margin_violation(m, lp) for m, lp in self.loops.items() if not lp.meets_margins]
         for rpm, r in self.schedule.items():
             out += [f"at {rpm:g} rpm: {f}" for f in r.failures]
         if self.selection is not None and not self.selection.feasible:
@@ -291,6 +290,28 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                       crossover_choice=choice, rate_filter=rate_filter)
 
 
+def margin_violation(motor, lp: LoopDesign) -> str:
+    """Which of ``lp``'s margins is not met, where, and by how much (one line for ``failures``)."""
+    def why(s):
+        if not s.stable:
+            return "the closed loop is unstable (Nyquist: -1 encircled)"
+        out = []
+        if s.phase_margin_deg < PHASE_MARGIN_DEG - 1e-6:
+            out.append(f"phase margin {s.phase_margin_deg:.1f} deg < {PHASE_MARGIN_DEG:g}")
+        if s.upper_gain_margin_db < GAIN_MARGIN_DB - 1e-6:
+            out.append(f"upper gain margin {s.upper_gain_margin_db:.1f} dB < {GAIN_MARGIN_DB:g} (the gain may rise "
+                       f"only that much)")
+        if s.lower_gain_margin_db > -GAIN_MARGIN_DB + 1e-6:
+            out.append(f"lower gain margin {s.lower_gain_margin_db:.1f} dB > -{GAIN_MARGIN_DB:g} (the conditionally "
+                       f"stable loop goes unstable if its gain falls that much)")
+        return "; ".join(out)
+    bad = [(s, why(s)) for s in (lp.samples or [lp.worst]) if why(s)]
+    s, text = bad[0] if bad else (lp.worst, "")
+    return (f"{motor}: margins not met at joint inertia {s.J * 1e3:.4g} g m2 ({len(bad)} of "
+            f"{len(lp.samples or [lp.worst])} configurations): {text or 'see margins'}; the design is not valid "
+            f"(required PM >= {PHASE_MARGIN_DEG:g} deg, |GM| >= {GAIN_MARGIN_DB:g} dB both ways)")
+
+
 MIN_CROSSOVER_HZ = 1.0
 """Lowest common loop crossover :func:`choose_crossover` considers."""
 
@@ -421,5 +442,9 @@ def _loop_entry(lp) -> dict:
                            "sample_time_s": g.Ts, "output_limit": g.output_limit,
                            "output_unit": lp.plant.output_unit,
                            **({"torque_per_output_Nm": tpo} if tpo is not None else {})},
-            "margins": {"gain_margin_db": lp.worst.gain_margin_db, "phase_margin_deg": lp.worst.phase_margin_deg,
-                        "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz}}
+            "margins": {"gain_margin_db": lp.worst.gain_margin_db,
+                        "upper_gain_margin_db": lp.worst.upper_gain_margin_db,
+                        "lower_gain_margin_db": lp.worst.lower_gain_margin_db,
+                        "phase_margin_deg": lp.worst.phase_margin_deg,
+                        "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz,
+                        "stable": lp.worst.stable, "meets": lp.meets_margins}}
