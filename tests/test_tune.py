@@ -556,3 +556,41 @@ def test_a_design_that_violates_its_margins_says_which_and_exits_4(monkeypatch, 
     assert any(w in res.output for w in ("phase margin", "upper gain margin", "unstable"))
     text = out.read_text()
     assert "TARGET MISSED (igen tune exit 4): gimbal1: margins not met" in text and "meets: false" in text
+
+
+# ------------------------------------------------- the rate filter at a slow loop (tune15 defect 4)
+
+
+def test_rate_filter_cutoffs_stay_below_nyquist_and_no_mode_is_not_a_decay():
+    """--loop-rate-hz 10 printed 'rate filter: 50 Hz' (ten times Nyquist) and 'decays at inf/s
+    (0 Hz)': the loop's modes were looked for from a fixed 20 Hz, above the 5 Hz Nyquist, and none
+    found read as an infinite decay."""
+    from igen_cli.commands.tune import _gyro_loop
+    from igen_cli.control.rate_loop import CUTOFF_CHOICES_HZ, cutoff_choices, loop_mode_min_hz
+    assert cutoff_choices(1000) == CUTOFF_CHOICES_HZ == cutoff_choices(500)
+    for rate in (100, 200, 300):
+        c = cutoff_choices(rate)
+        assert max(c) <= 0.1 * rate + 1e-9 and min(c) > 0 and max(c) < 0.5 * rate
+        assert loop_mode_min_hz(1 / rate) == pytest.approx(0.4 * max(c))
+    assert loop_mode_min_hz(1e-3) == 20.0
+    none = {"growth_per_s": -math.inf, "frequency_hz": math.nan, "modes_from_hz": 4.0, "met": True,
+            "margin_per_s": 20.0}
+    text = _gyro_loop(none)
+    assert "inf" not in text and "no oscillatory mode" in text and "4 Hz" in text
+    assert "GROWS at +61.7/s" in _gyro_loop({**none, "growth_per_s": 61.7, "frequency_hz": 1.2, "met": False})
+
+
+def test_a_loop_slower_than_100_hz_is_refused_with_the_reason(tmp_path):
+    r = CliRunner().invoke(cli, ["tune", "dgg", "--loop-rate-hz", "10"])
+    assert r.exit_code == 2 and "100.0<=x<=20000.0" in r.output, r.output
+    h = CliRunner().invoke(cli, ["tune", "--help"])
+    assert "renders nothing in band" in " ".join(h.output.split())
+
+
+def test_a_100_hz_design_takes_a_rate_filter_below_nyquist():
+    from igen_cli.sim.tune import tune
+    dev = load_device("dgg")
+    res = tune(dev, Scenario().with_(duration_s=0.5), loop_rate_hz=100.0)
+    rf = res.rate_filter
+    assert rf["cutoff_hz"] <= 10.0 + 1e-9 and all(t["cutoff_hz"] <= 10.0 + 1e-9 for t in rf["tried"])
+    assert rf["modes_from_hz"] == pytest.approx(4.0)

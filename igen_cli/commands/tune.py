@@ -5,6 +5,7 @@ import tempfile
 from pathlib import Path
 
 import click
+import numpy as np
 
 from ..config.bench import LOOP_RATE_RANGE_HZ, MAX_SENSING_DELAY_TICKS, SENSING_DELAY_RANGE_MS, delay_ticks_error
 from ..control.tuning import validate_tuning
@@ -29,7 +30,10 @@ EXIT_NOT_MET = 4
 @click.option("--check-ratio", "check_ratios", multiple=True, type=FiniteRange(0, 1000), metavar="K",
               help="Also keep the limits when rendering K x the reference inertia (repeatable).")
 @click.option("--loop-rate-hz", type=FiniteRange(*LOOP_RATE_RANGE_HZ),
-              help="Loop rate, the bench's range [bench.loop_rate_hz, 1000].")
+              help=f"Loop rate in Hz, the bench's range [bench.loop_rate_hz, 1000]. At least "
+                   f"{LOOP_RATE_RANGE_HZ[0]:g} Hz: the band felt as inertia reaches 5 Hz and a sampled loop needs "
+                   "~10 samples per period of its crossover and of its rate filter (at most a tenth of the loop "
+                   "rate); a slower loop renders nothing in band.")
 @click.option("--delay-ms", type=FiniteRange(*SENSING_DELAY_RANGE_MS),
               help=f"Sensing delay in ms, the bench's range, and at most {MAX_SENSING_DELAY_TICKS} loop ticks "
                    f"[bench.sensing_delay_ms, 1.0]. Up to {SENSING_DELAY_RANGE_MS[1]:g} ms: beyond, the delay alone "
@@ -192,6 +196,18 @@ def _write(dev, result, out_file):
     return target
 
 
+def _gyro_loop(rf) -> str:
+    """The rate-filter line's verdict on the loop through the gyro: its least damped mode's decay
+    or growth, or that it makes none (never 'decays at inf/s (0 Hz)')."""
+    g, f, lo = rf["growth_per_s"], rf["frequency_hz"], rf.get("modes_from_hz")
+    met = "" if rf["met"] else ", NOT met"
+    if not np.isfinite(g):
+        return (f"the loop through the gyro makes no oscillatory mode of its own"
+                f"{f' at {lo:.3g} Hz and up' if lo else ''} (nothing for the filter to damp)")
+    how = f"decays at {-g:.3g}/s" if g <= 0 else f"GROWS at {g:+.3g}/s"
+    return f"the loop through the gyro {how} ({f:.3g} Hz; margin {rf['margin_per_s']:g}/s{met})"
+
+
 def _print(result, s):
     gains, loops = [], []
     for m, r in s["motors"].items():
@@ -237,10 +253,8 @@ def _print(result, s):
             est = rf.get("estimator") or {}
             lead_why = ("none: the model observer's estimate is current" if est.get("kind") == "model"
                         and rf["omega_lead_ms"] == 0.0 else rf["lead"]["lead"])
-            console.print(f"rate filter{label}: {rf['cutoff_hz']:g} Hz, Omega lead {rf['omega_lead_ms']:.2f} ms "
-                          f"({lead_why}); the loop through the gyro decays at "
-                          f"{-rf['growth_per_s']:.3g}/s ({rf['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
-                          f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
+            console.print(f"rate filter{label}: {rf['cutoff_hz']:.3g} Hz, Omega lead {rf['omega_lead_ms']:.2f} ms "
+                          f"({lead_why}); {_gyro_loop(rf)}; a run with these loops chooses the same")
             if est:
                 console.print(f"estimator{label}: {est['chosen_by']}"
                               + ("; igen tune's band models the rate filter's lag" if est.get("kind") == "model" else ""),

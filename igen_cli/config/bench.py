@@ -14,8 +14,14 @@ FT_BACKENDS = ("sim", "netft", "none")
 ENCODER_OBSERVER_MOTORS = ("wheels", "all", "none")
 """Which motors ``bench.encoder_observer.motors`` observes (:mod:`igen_cli.control.joint_observer`)."""
 
-LOOP_RATE_RANGE_HZ = (10.0, 20000.0)
-"""Loop rates the bench (``bench.loop_rate_hz``) and ``igen tune --loop-rate-hz`` accept."""
+LOOP_RATE_RANGE_HZ = (100.0, 20000.0)
+"""Loop rates the bench (``bench.loop_rate_hz``) and ``igen tune --loop-rate-hz`` accept.
+
+100 Hz at least: the band felt as inertia reaches 5 Hz, the position loops need their crossover
+about there or above, and a sampled loop needs ~10 samples per period of its crossover and its
+rate filter (at most a tenth of the loop rate: ``control.rate_loop.cutoff_choices``). A 10 Hz loop
+(igen up to tune15 accepted it) has its Nyquist frequency at the band's edge and renders nothing
+in 0.5-5 Hz."""
 SENSING_DELAY_RANGE_MS = (0.0, 10.0)
 """Sensing delays the bench (``bench.sensing_delay_ms``) and ``igen tune --delay-ms`` accept.
 
@@ -144,7 +150,8 @@ BENCH_SCHEMA = Mapping({
     "omega_filter_hz": Number(default=None, positive=True,
                               doc="cut-off of the Omega / Omega_dot filter (default: chosen per run from the linearised "
                                   "loop through the gyro, igen_cli.control.rate_loop.choose_cutoff: the highest of "
-                                  "50 .. 25 Hz whose loop decays at 20/s or faster with its lead)"),
+                                  "50 .. 25 Hz (scaled to at most a tenth of the loop rate) whose loop decays at 20/s "
+                                  "or faster with its lead)"),
     "omega_lead_ms": Number(default=None, minimum=0.0, maximum=100.0,
                             doc="the Omega fed to eq. 8 predicted this far ahead with the estimated Omega_dot "
                                 "(default, for a run that spins its flywheels: designed per run on the linearised "

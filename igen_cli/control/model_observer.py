@@ -367,8 +367,9 @@ def for_run(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, motio
         c = min(tried, key=lambda t: t.growth_per_s)
         why = (f"none of {len(tried)} observers leaves its linearised loop as damped as the rate filter (the least "
                f"growing, {c.bandwidth_hz:g} Hz: {c.growth_per_s:+.2f}/s at {c.mode_hz:.1f} Hz, slow modes "
-               f"{c.slow_growth_per_s:+.2f}/s, against the filter's {c.filter_growth_per_s:+.2f}/s and "
-               f"{c.filter_slow_growth_per_s:+.2f}/s)")
+               f"{c.slow_growth_per_s:+.2f}/s, against the rate filter's {c.filter_growth_per_s:+.2f}/s and "
+               f"{c.filter_slow_growth_per_s:+.2f}/s; every closed-loop mode from {SLOW_HZ:g} Hz and below it, "
+               f"the controller's own included)")
         if kind == "model":
             raise located(device, where, ESTIMATOR_KEY, f"model: {why}")
         return off, f"rate filter (auto: {why})", None

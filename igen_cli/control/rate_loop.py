@@ -566,7 +566,29 @@ LEAD_MIN_GAIN = 0.10
 fraction or more: where the lead barely matters to the model (the prototype at rest, whose in-band
 error is its nutation mode near 5 Hz) its flat minimum says nothing."""
 CUTOFF_CHOICES_HZ = (50.0, 47.5, 45.0, 42.5, 40.0, 37.5, 35.0, 32.5, 30.0, 27.5, 25.0)
-"""The cut-offs :func:`choose_cutoff` tries, the default's (50 Hz: the least lag) first."""
+"""The cut-offs :func:`choose_cutoff` tries at 500 Hz and faster, the default's (50 Hz: the least
+lag) first; a slower loop tries them scaled by :func:`cutoff_choices`."""
+MAX_CUTOFF_FRACTION = 0.1
+"""Highest rate-filter cut-off as a fraction of the loop rate (a fifth of Nyquist): 50 Hz up to
+500 Hz loops; at a 10 Hz loop the fixed 50 Hz was ten times Nyquist (the filter passed everything
+the sampling folds)."""
+LOOP_MODE_MIN_FRACTION = 0.4
+""":func:`loop_modes`' lower edge as a fraction of the highest cut-off tried (20 Hz at 50 Hz): the
+gyro loop's modes sit near the cut-off; below, the rigid-body modes at rest (integrators, a
+wheel's angle) are not the filter's to damp."""
+
+
+def cutoff_choices(loop_rate_hz) -> tuple:
+    """:data:`CUTOFF_CHOICES_HZ`, scaled down so that the highest is at most
+    :data:`MAX_CUTOFF_FRACTION` of ``loop_rate_hz`` (unchanged from 500 Hz up)."""
+    scale = min(1.0, MAX_CUTOFF_FRACTION * float(loop_rate_hz) / CUTOFF_CHOICES_HZ[0])
+    return tuple(c * scale for c in CUTOFF_CHOICES_HZ)
+
+
+def loop_mode_min_hz(dt) -> float:
+    """The lower edge of the modes the rate filter is judged by at loop period ``dt``: 20 Hz from
+    500 Hz up, scaled with :func:`cutoff_choices` below."""
+    return LOOP_MODE_MIN_FRACTION * cutoff_choices(1.0 / dt)[0]
 
 
 def in_band_error(model: LoopModel, inertia_a, band_hz=LEAD_BAND_HZ, points=LEAD_POINTS) -> float:
@@ -631,9 +653,10 @@ def design_lead(device, inertia_a, config, wheel_speeds_rad_s, params, cutoff_hz
 
 
 def least_damped(model: LoopModel) -> Mode:
-    """The least damped of :func:`loop_modes` (growth ``-inf`` where the loop makes none)."""
-    ms = loop_modes(model)
-    return ms[0] if ms else Mode(-np.inf, 0.0, 0j)
+    """The least damped of :func:`loop_modes` at :func:`loop_mode_min_hz` and up (growth ``-inf``
+    and frequency NaN where the loop makes none: reported as such, never as a decay rate)."""
+    ms = loop_modes(model, min_hz=loop_mode_min_hz(model.dt))
+    return ms[0] if ms else Mode(-np.inf, math.nan, 0j)
 
 
 def choose_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=None, margin=DECAY_MARGIN_PER_S,
@@ -642,13 +665,13 @@ def choose_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=N
     at rest, with the lead :func:`design_lead` gives it) decays at ``margin`` per second or faster;
     the most damped one when none does (the report says so; ties go to the higher cut-off).
     ``choices`` default: the one set in ``bench.omega_filter_hz`` (its margin reported the same
-    way), else :data:`CUTOFF_CHOICES_HZ`. ``report``: who chose (``chosen by``), per cut-off tried
+    way), else :func:`cutoff_choices` (:data:`CUTOFF_CHOICES_HZ`, below a tenth of the loop rate). ``report``: who chose (``chosen by``), per cut-off tried
     its lead and the least damped loop mode's growth (1/s) and frequency; the chosen one's, with
     ``lead_s`` and ``lead`` (the design's report)."""
     fixed = config.get("omega_filter_hz")
     by = "igen_cli.control.rate_loop.choose_cutoff"
     if choices is None:
-        choices, by = ((CUTOFF_CHOICES_HZ, by) if fixed is None
+        choices, by = ((cutoff_choices(config["loop_rate_hz"]), by) if fixed is None
                        else ((float(fixed),), "bench.omega_filter_hz (its margin checked)"))
     tried = []
     for c in choices:

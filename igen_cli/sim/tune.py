@@ -64,7 +64,7 @@ TORQUE_ERROR_TOLERANCE = 0.10
 
 def loop_settings(device):
     """``(loop_rate_hz, sensing_delay_s)`` from the device's ``bench:`` section, read and validated
-    by :func:`igen_cli.config.bench.bench_config` (one schema for tune and run: 10-20000 Hz,
+    by :func:`igen_cli.config.bench.bench_config` (one schema for tune and run: 100-20000 Hz,
     0-10 ms and at most 50 ticks, defaults 1000 Hz and 1 ms; errors located in the file). The gains are designed for
     the rate the bench will run at."""
     cfg = bench_config(device)
@@ -200,8 +200,10 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     torque = {"on": design is not None, "chosen_by": how, **(design.describe() if design is not None else {})}
     # the returned section keeps the rate filter's lead: the band's sensing response
     # (estimator.sensing_response) models the rate filter, the observer's estimate has less lag
+    from ..control.rate_loop import loop_mode_min_hz
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
-            {"cutoff_hz": cut, "omega_lead_ms": run_lead * 1e3, **choice, "estimator": estimator, "torque_loop": torque})
+            {"cutoff_hz": cut, "omega_lead_ms": run_lead * 1e3, **choice, "modes_from_hz": loop_mode_min_hz(1.0 / rate_hz),
+             "estimator": estimator, "torque_loop": torque})
 
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
