@@ -363,7 +363,7 @@ def test_written_values_read_back_as_written(text):
 def _fake_result(scenario_name="fig3"):
     import types
     sc = types.SimpleNamespace(name=scenario_name, inertia_ratio=1.0, wheel_speed_rpm=0.0)
-    return types.SimpleNamespace(scenario=sc, summary=lambda: {"igen_version": "test"})
+    return types.SimpleNamespace(scenario=sc, summary=lambda: {"igen_version": "test"}, failures=[])
 
 
 def test_write_checks_a_temporary_file_before_replacing_the_target(tmp_path, monkeypatch):
@@ -423,3 +423,174 @@ def test_washout_ramp_flag_is_computed_once():
     assert ramp._has_ramp is True and flat._has_ramp is False
     assert flat.restoring([0.0], [10.0])[0] == 0.0                        # order 1: no time needed
     assert_allclose(ramp.gains, [[(2 * np.pi * 0.2) ** 2], [2 * BUTTER * 2 * np.pi * 0.2], [0.0], [10.0], [10.0]])
+
+
+# ------------------------------------------------------------------- fast loops (tune15 defect 1)
+
+
+def _dgg_gimbal(drive="current"):
+    from igen_cli.control.plant import plants
+    return plants(load_device("dgg"), drive)["gimbal1"]
+
+
+def test_nyquist_stability_agrees_with_the_roots_where_the_roots_are_accurate():
+    from igen_cli.control import loop_design as ld
+    for drive in ("current", "voltage"):
+        p = _dgg_gimbal(drive)
+        Ts = 1e-3
+        dnom = ld.discretize(p, p.joint_inertia(), Ts, 1e-3)
+        w = ld._grid(Ts)
+        for alpha in (2.0, 9.0):
+            for fc in np.geomspace(1, 200, 8):
+                g = ld._gains_at(2 * np.pi * fc, alpha, 16.0, Ts, p.output_limit, dnom)
+                num, den = ld.loop_polynomials(g, dnom)
+                r = np.abs(np.roots(np.polyadd(den, num))).max()
+                if abs(r - 1) > 1e-3:
+                    assert ld.nyquist_stable(g, dnom, w) == (r < 1), (drive, alpha, fc, r)
+
+
+@pytest.mark.parametrize("rate, delay_ms", [(5000, 1.0), (10000, 1.0), (20000, 1.0), (5000, 0.2)])
+def test_a_faster_loop_never_makes_the_design_infeasible(rate, delay_ms):
+    """At 5 kHz the expanded polynomials of L(z) have four roots within 1e-4 of z = 1: their roots
+    and values were noise, the lowest crossover searched looked unstable and every PID shape was
+    skipped ("no PID ... meets PM >= 45"). The factored loop and the Nyquist test design it."""
+    from igen_cli.control.loop_design import design_loop
+    p = _dgg_gimbal()
+    slow = design_loop(p, 1 / 2000, delay_ms * 1e-3)
+    fast = design_loop(p, 1 / rate, delay_ms * 1e-3)
+    assert fast.meets_margins and fast.worst.stable
+    assert fast.worst.phase_margin_deg >= 45 - 1e-6 and abs(fast.worst.gain_margin_db) >= 6 - 1e-6
+    assert fast.shape["crossover_design_hz"] >= 0.95 * slow.shape["crossover_design_hz"]
+
+
+def test_a_design_no_pid_meets_exits_4_with_possible_advice(monkeypatch, tmp_path):
+    import igen_cli.sim.tune as sim_tune
+    from igen_cli.control.loop_design import design_loop
+    from igen_cli.errors import DesignNotMetError
+    p = _dgg_gimbal()
+    with pytest.raises(DesignNotMetError) as exc:
+        design_loop(p, 1 / 20000, 1e-3, pm_min=89.0)
+    assert "raise the loop rate" not in str(exc.value) and "lower the delay" in str(exc.value)
+    with pytest.raises(DesignNotMetError) as exc:
+        design_loop(p, 1 / 1000, 1e-3, pm_min=89.0)
+    assert "raise the loop rate" in str(exc.value)
+    monkeypatch.setattr(sim_tune, "design_loop", lambda *a, **k: design_loop(*a, **{**k, "pm_min": 89.0}))
+    out = tmp_path / "t.yaml"
+    res = CliRunner().invoke(cli, ["tune", "dgg", "--duration", "0.5", "--out", str(out)])
+    assert res.exit_code == 4, res.output
+    assert "no PID of the searched family" in res.output and not out.exists()
+
+
+# ------------------------------------------------- the sensing delay's range (tune15 defect 2)
+
+
+def test_the_sensing_delay_is_bounded_in_ms_and_in_ticks(tmp_path):
+    """--delay-ms 100 took 175 s and 2.3 GB (the rate loop's model carries the line as states):
+    refused with the range, and so is a delay of more than 50 ticks at a fast loop."""
+    from igen_cli.config.bench import bench_config
+    from igen_cli.errors import IgenError
+    for args in (["--delay-ms", "100"], ["--delay-ms", "10.5"]):
+        r = CliRunner().invoke(cli, ["tune", "dgg", *args, "--duration", "0.5"])
+        assert r.exit_code == 2 and "0.0<=x<=10.0" in r.output, r.output
+    r = CliRunner().invoke(cli, ["tune", "dgg", "--delay-ms", "10", "--loop-rate-hz", "20000", "--duration", "0.5"])
+    assert r.exit_code == 2 and "200 ticks" in r.output and "at most 2.5 ms" in r.output, r.output
+    p = tmp_path / "late.yaml"
+    p.write_text(open(load_device("dgg").path).read() + "\nbench:\n  sensing_delay_ms: 5\n  loop_rate_hz: 20000\n")
+    with pytest.raises(IgenError, match=r"late.yaml:\d+:\d+: bench\.sensing_delay_ms: .*100 ticks"):
+        bench_config(load_device(str(p)))
+
+
+def test_the_loop_design_never_expands_the_delay_into_polynomials(monkeypatch):
+    """The position loop's margins and stability cost the same at any delay: the delay is
+    exp(-j m w Ts) on the frequency response, stability is Nyquist's; no polynomial root finding."""
+    from igen_cli.control import loop_design as ld
+    p = _dgg_gimbal()
+    monkeypatch.setattr(np, "roots", lambda *a: (_ for _ in ()).throw(AssertionError("np.roots called")))
+    d = ld.design_loop(p, 1 / 5000, 10e-3)
+    assert d.discrete.m == 50 and d.meets_margins and d.worst.stable
+    assert d.shape["crossover_design_hz"] < 10      # a 10 ms delay holds the crossover low
+
+
+# ------------------------------------------- gain margins of a conditionally stable loop (defect 3)
+
+
+def test_margins_report_the_upper_and_lower_gain_margins_and_a_settling_time():
+    """A 1.2 Hz loop with a slow integral zero (prototype on a hand log: kp 0.069, ki 0.0126) wrote
+    gain_margin_db -32.1 and settling 'nan': -32.1 dB is the *lower* gain margin of this
+    conditionally stable loop (python-control's nearest to 0 dB; the gain may fall 32 dB), the
+    loop is stable and settles, only later than the 2 s the step was followed for."""
+    import warnings as _w
+    from igen_cli.control import loop_design as ld
+    p = _dgg_gimbal()
+    Ts = 1e-3
+    dp = ld.discretize(p, p.joint_inertia(), Ts, 1e-3)
+    g = ld._gains_at(2 * np.pi * 1.18, 9.0, 32.0, Ts, p.output_limit, dp)
+    m = ld.margins(g, dp)
+    assert m.stable and m.lower_gain_margin_db < -6 < 6 < m.upper_gain_margin_db
+    assert m.gain_margin_db in (m.lower_gain_margin_db, m.upper_gain_margin_db)
+    assert math.isfinite(m.settling_time_s) and m.settling_time_s > 2.0
+    with _w.catch_warnings():
+        _w.simplefilter("ignore")
+        gms = control.stability_margins(ld.loop_transfer_function(g, dp), returnall=True)[0]
+    gdb = 20 * np.log10(np.asarray(gms))
+    assert m.lower_gain_margin_db == pytest.approx(gdb[gdb < 0].max(), abs=0.05)
+    assert m.upper_gain_margin_db == pytest.approx(gdb[gdb > 0].min(), abs=0.05)
+
+
+def test_a_design_that_violates_its_margins_says_which_and_exits_4(monkeypatch, tmp_path):
+    import igen_cli.sim.tune as sim_tune
+    from igen_cli.control import loop_design as ld
+
+    def too_wide(plant, Ts, delay_s, ref=None, k=0, **kw):      # a crossover the margins do not allow
+        d = ld.design_loop(plant, Ts, delay_s, ref, k, **kw)
+        wc = 2 * np.pi * 2.5 * d.shape["crossover_design_hz"]
+        g = ld._gains_at(wc, d.shape["alpha"], d.shape["beta"], Ts, plant.output_limit, d.discrete)
+        return ld._finish(plant, g, d.shape, d.sampled, d.discrete, ref, k, delay_s, 45.0, 6.0)
+
+    monkeypatch.setattr(sim_tune, "design_loop", too_wide)
+    monkeypatch.setattr(sim_tune, "choose_crossover", lambda device, loops, ref, delay: (loops, None))
+    out = tmp_path / "t.yaml"
+    res = CliRunner().invoke(cli, ["tune", "dgg", "--duration", "0.5", "--out", str(out)])
+    assert res.exit_code == 4, res.output
+    assert "gimbal1: margins not met at joint inertia" in res.output
+    assert any(w in res.output for w in ("phase margin", "upper gain margin", "unstable"))
+    text = out.read_text()
+    assert "TARGET MISSED (igen tune exit 4): gimbal1: margins not met" in text and "meets: false" in text
+
+
+# ------------------------------------------------- the rate filter at a slow loop (tune15 defect 4)
+
+
+def test_rate_filter_cutoffs_stay_below_nyquist_and_no_mode_is_not_a_decay():
+    """--loop-rate-hz 10 printed 'rate filter: 50 Hz' (ten times Nyquist) and 'decays at inf/s
+    (0 Hz)': the loop's modes were looked for from a fixed 20 Hz, above the 5 Hz Nyquist, and none
+    found read as an infinite decay."""
+    from igen_cli.commands.tune import _gyro_loop
+    from igen_cli.control.rate_loop import CUTOFF_CHOICES_HZ, cutoff_choices, loop_mode_min_hz
+    assert cutoff_choices(1000) == CUTOFF_CHOICES_HZ == cutoff_choices(500)
+    for rate in (100, 200, 300):
+        c = cutoff_choices(rate)
+        assert max(c) <= 0.1 * rate + 1e-9 and min(c) > 0 and max(c) < 0.5 * rate
+        assert loop_mode_min_hz(1 / rate) == pytest.approx(0.4 * max(c))
+    assert loop_mode_min_hz(1e-3) == 20.0
+    none = {"growth_per_s": -math.inf, "frequency_hz": math.nan, "modes_from_hz": 4.0, "met": True,
+            "margin_per_s": 20.0}
+    text = _gyro_loop(none)
+    assert "inf" not in text and "no oscillatory mode" in text and "4 Hz" in text
+    assert "GROWS at +61.7/s" in _gyro_loop({**none, "growth_per_s": 61.7, "frequency_hz": 1.2, "met": False})
+
+
+def test_a_loop_slower_than_100_hz_is_refused_with_the_reason(tmp_path):
+    r = CliRunner().invoke(cli, ["tune", "dgg", "--loop-rate-hz", "10"])
+    assert r.exit_code == 2 and "100.0<=x<=20000.0" in r.output, r.output
+    h = CliRunner().invoke(cli, ["tune", "--help"])
+    assert "renders nothing in band" in " ".join(h.output.split())
+
+
+def test_a_100_hz_design_takes_a_rate_filter_below_nyquist():
+    from igen_cli.sim.tune import tune
+    dev = load_device("dgg")
+    res = tune(dev, Scenario().with_(duration_s=0.5), loop_rate_hz=100.0)
+    rf = res.rate_filter
+    assert rf["cutoff_hz"] <= 10.0 + 1e-9 and all(t["cutoff_hz"] <= 10.0 + 1e-9 for t in rf["tried"])
+    assert rf["modes_from_hz"] == pytest.approx(4.0)

@@ -5,12 +5,13 @@ import tempfile
 from pathlib import Path
 
 import click
+import numpy as np
 
-from ..config.bench import LOOP_RATE_RANGE_HZ, SENSING_DELAY_RANGE_MS
+from ..config.bench import LOOP_RATE_RANGE_HZ, MAX_SENSING_DELAY_TICKS, SENSING_DELAY_RANGE_MS, delay_ticks_error
 from ..config.tuning import validate_tuning
 from ..control.washout import BUTTERWORTH, Washout
 from ..device import load_device
-from ..errors import DeviceFileError
+from ..errors import DesignNotMetError, DeviceFileError
 from ..report.console import console, err_console, print_json, table
 from ..report.tuning_yaml import write_section
 from ..sim.tune import TORQUE_ERROR_TOLERANCE, schedule, tune, tuning_section
@@ -29,9 +30,16 @@ EXIT_NOT_MET = 4
 @click.option("--check-ratio", "check_ratios", multiple=True, type=FiniteRange(0, 1000), metavar="K",
               help="Also keep the limits when rendering K x the reference inertia (repeatable).")
 @click.option("--loop-rate-hz", type=FiniteRange(*LOOP_RATE_RANGE_HZ),
-              help="Loop rate, the bench's range [bench.loop_rate_hz, 1000].")
+              help=f"Loop rate in Hz, the bench's range [bench.loop_rate_hz, 1000]. At least "
+                   f"{LOOP_RATE_RANGE_HZ[0]:g} Hz: the band felt as inertia reaches 5 Hz and a sampled loop needs "
+                   "~10 samples per period of its crossover and of its rate filter (at most a tenth of the loop "
+                   "rate); a slower loop renders nothing in band.")
 @click.option("--delay-ms", type=FiniteRange(*SENSING_DELAY_RANGE_MS),
-              help="Sensing delay, the bench's range [bench.sensing_delay_ms, 1.0].")
+              help=f"Sensing delay in ms, the bench's range, and at most {MAX_SENSING_DELAY_TICKS} loop ticks "
+                   f"[bench.sensing_delay_ms, 1.0]. Up to {SENSING_DELAY_RANGE_MS[1]:g} ms: beyond, the delay alone "
+                   "shifts the rendered torque by over 18 deg at the 5 Hz band edge and holds the loops' crossover "
+                   "below ~7 Hz, so nothing in band is rendered; the tick bound keeps the linearised loop's cost "
+                   "(the cube of the ticks) to about a minute.")
 @click.option("--drive", type=click.Choice(["current", "voltage"]), default="current", show_default=True,
               help="Drive type: current source (the paper's bench) or voltage.")
 @click.option("--margin", type=FiniteRange(0, 0.9), default=0.1, show_default=True,
@@ -95,6 +103,11 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     if any(not (0 <= r <= 1e5) for r in speeds):
         raise click.BadParameter(f"wheel speeds must lie in 0..100000 rpm, got {schedule_rpm}", param_hint="--schedule-rpm")
     dev = load_device(device)
+    from ..sim.tune import loop_settings
+    own_rate, own_delay = loop_settings(dev)
+    why = delay_ticks_error(loop_rate_hz or own_rate, own_delay * 1e3 if delay_ms is None else delay_ms)
+    if why:
+        raise click.BadParameter(why, param_hint="--delay-ms / --loop-rate-hz")
     if write and builtin_name(dev) is not None:
         if Path(device).suffix not in (".yaml", ".yml"):
             raise click.UsageError(f"{device} is a built-in device ({dev.path}); --write would change the file "
@@ -109,18 +122,27 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     with Progress(TextColumn("tuning: {task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
         task = bar.add_task("start", total=None)
+        missed = None
 
         def progress(text, done=None, total=None):
             bar.update(task, description=text, **({} if done is None else {"completed": done, "total": total}))
 
         loop_options = dict(drive=drive, loop_rate_hz=loop_rate_hz, delay_s=None if delay_ms is None else delay_ms * 1e-3,
                             torque_tolerance=max_torque_error, max_crossover_hz=max_crossover_hz)
-        result = tune(dev, scenario, extra, washout=washout, margin=margin,
-                      min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
-                      wheel_order=wheel_order, damping=damping, washout_on=washout_on,
-                      progress=None if as_json else progress, **loop_options)
-        if speeds:
-            schedule(result, speeds, progress=None if as_json else progress, **loop_options)
+        try:
+            result = tune(dev, scenario, extra, washout=washout, margin=margin,
+                          min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
+                          wheel_order=wheel_order, damping=damping, washout_on=washout_on,
+                          progress=None if as_json else progress, **loop_options)
+            if speeds:
+                schedule(result, speeds, progress=None if as_json else progress, **loop_options)
+        except DesignNotMetError as exc:   # no design at all: the target missed (4), nothing written
+            missed = exc
+    if missed is not None:
+        if as_json:
+            print_json({"success": False, "failures": [str(missed)], "warnings": [str(missed)]})
+        err_console.print(f"[red]error:[/red] {missed} (nothing written)", soft_wrap=True)
+        raise SystemExit(EXIT_NOT_MET)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))
@@ -146,6 +168,7 @@ def _write(dev, result, out_file):
     header = [f"written by igen tune {result.summary()['igen_version']}: scenario {sc.name}, "
               f"inertia {'%g x reference' % sc.inertia_ratio if sc.inertia_ratio is not None else 'explicit'}, "
               f"wheels {sc.wheel_speed_rpm:g} rpm; see README, igen tune"]
+    header += [f"TARGET MISSED (igen tune exit {EXIT_NOT_MET}): {f}" for f in result.failures]
     new = write_section(text, "tuning", tuning_section(result), header)
     target = (Path(out_file) if out_file else path).resolve()   # through a symlink: update its target
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -173,6 +196,18 @@ def _write(dev, result, out_file):
     return target
 
 
+def _gyro_loop(rf) -> str:
+    """The rate-filter line's verdict on the loop through the gyro: its least damped mode's decay
+    or growth, or that it makes none (never 'decays at inf/s (0 Hz)')."""
+    g, f, lo = rf["growth_per_s"], rf["frequency_hz"], rf.get("modes_from_hz")
+    met = "" if rf["met"] else ", NOT met"
+    if not np.isfinite(g):
+        return (f"the loop through the gyro makes no oscillatory mode of its own"
+                f"{f' at {lo:.3g} Hz and up' if lo else ''} (nothing for the filter to damp)")
+    how = f"decays at {-g:.3g}/s" if g <= 0 else f"GROWS at {g:+.3g}/s"
+    return f"the loop through the gyro {how} ({f:.3g} Hz; margin {rf['margin_per_s']:g}/s{met})"
+
+
 def _print(result, s):
     gains, loops = [], []
     for m, r in s["motors"].items():
@@ -180,15 +215,22 @@ def _print(result, s):
         J = r["plant"]["joint_inertia_kg_m2"]
         gains.append((m, J["min"] * 1e3, J["max"] * 1e3, c["kp"], c["ki"], c["kd"], c["derivative_filter_s"] * 1e3,
                       t.get("max_error_deg"), t.get("max_command"), c["output_limit"]))
-        loops.append((m, w["crossover_hz"], w["phase_margin_deg"], w["gain_margin_db"], n["phase_margin_deg"],
-                      n["gain_margin_db"], w["bandwidth_hz"], w["step_overshoot_pct"], w["step_settling_time_s"] * 1e3))
+        loops.append((m, w["crossover_hz"], w["phase_margin_deg"], w["upper_gain_margin_db"],
+                      w["lower_gain_margin_db"], n["phase_margin_deg"], n["upper_gain_margin_db"],
+                      n["lower_gain_margin_db"], w["bandwidth_hz"], w["step_overshoot_pct"],
+                      w["step_settling_time_s"] * 1e3 if w["stable"] else "unstable",
+                      "yes" if r["margins"]["meets"] else "NO"))
     unit = next(iter(result.plants.values())).output_unit
     console.print(f"[bold]{result.device.name}[/bold]: loops at {result.loop_rate_hz:g} Hz, sensing delay "
                   f"{result.delay_s * 1e3:g} ms, drive {next(iter(result.plants.values())).drive}")
     console.print(table(f"PID gains (output in {unit}) and tracking of the reference",
                         ["motor", "J min g m2", "J max", "kp", "ki", "kd", "Tf ms", "err deg", "cmd", "limit"], gains))
     console.print(table("Margins: worst configuration, nominal (home)",
-                        ["motor", "fc Hz", "PM", "GM dB", "PM nom", "GM nom", "BW Hz", "OS %", "ts ms"], loops))
+                        ["motor", "fc Hz", "PM", "GM+ dB", "GM- dB", "PM nom", "GM+ nom", "GM- nom", "BW Hz", "OS %",
+                         "ts ms", "met"], loops))
+    console.print("GM+: how far the loop gain may rise, GM-: how far it may fall before the loop goes unstable "
+                  "(conditionally stable: integrators in the loop); both must be at least 6 dB in size, PM 45 deg",
+                  soft_wrap=True)
     wrows = []
     for m, f in result.washout.filters.items():
         wrows.append((m, f.kind, f.order, f.cutoff_hz, f.damping if f.order == 2 else None,
@@ -211,10 +253,8 @@ def _print(result, s):
             est = rf.get("estimator") or {}
             lead_why = ("none: the model observer's estimate is current" if est.get("kind") == "model"
                         and rf["omega_lead_ms"] == 0.0 else rf["lead"]["lead"])
-            console.print(f"rate filter{label}: {rf['cutoff_hz']:g} Hz, Omega lead {rf['omega_lead_ms']:.2f} ms "
-                          f"({lead_why}); the loop through the gyro decays at "
-                          f"{-rf['growth_per_s']:.3g}/s ({rf['frequency_hz']:.3g} Hz; margin {rf['margin_per_s']:g}/s"
-                          f"{'' if rf['met'] else ', NOT met'}); a run with these loops chooses the same")
+            console.print(f"rate filter{label}: {rf['cutoff_hz']:.3g} Hz, Omega lead {rf['omega_lead_ms']:.2f} ms "
+                          f"({lead_why}); {_gyro_loop(rf)}; a run with these loops chooses the same")
             if est:
                 console.print(f"estimator{label}: {est['chosen_by']}"
                               + ("; igen tune's band models the rate filter's lag" if est.get("kind") == "model" else ""),

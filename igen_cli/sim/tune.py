@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config.bench import bench_config
+from ..config.bench import bench_config, delay_ticks_error
 from ..control.estimator import sensing_response
 from ..control.loop_design import (ALPHAS, BETAS, GAIN_MARGIN_DB, PHASE_MARGIN_DEG,  # noqa: F401 (re-exported)
                                    DiscretePlant, LoopDesign, Margins, Reference, at_crossover, design_loop,
@@ -54,7 +54,7 @@ from ..control.pid import DiscretePID, PIDGains, shaped_gains  # noqa: F401 (re-
 from ..control.plant import MotorPlant, plants
 from ..control.washout import BUTTERWORTH, Washout
 from ..control.washout_design import CutoffSelection, rendered_inertia, select_cutoffs
-from ..errors import IgenError
+from ..errors import IgenError, IgenValueError
 from ..model import dynamics
 from .simulate import simulate
 
@@ -64,8 +64,8 @@ TORQUE_ERROR_TOLERANCE = 0.10
 
 def loop_settings(device):
     """``(loop_rate_hz, sensing_delay_s)`` from the device's ``bench:`` section, read and validated
-    by :func:`igen_cli.config.bench.bench_config` (one schema for tune and run: 10-20000 Hz,
-    0-100 ms, defaults 1000 Hz and 1 ms; errors located in the file). The gains are designed for
+    by :func:`igen_cli.config.bench.bench_config` (one schema for tune and run: 100-20000 Hz,
+    0-10 ms and at most 50 ticks, defaults 1000 Hz and 1 ms; errors located in the file). The gains are designed for
     the rate the bench will run at."""
     cfg = bench_config(device)
     return float(cfg["loop_rate_hz"]), float(cfg["sensing_delay_ms"]) * 1e-3
@@ -98,8 +98,7 @@ class TuneResult:
     def failures(self) -> list:
         """Why the design is not good enough (empty when it is): margins, washout, the drive command
         at its limit on the reference, the rendered-torque error above :attr:`torque_tolerance`."""
-        out = [f"{m}: margins not met at every configuration (PM >= {PHASE_MARGIN_DEG:g} deg, "
-               f"|GM| >= {GAIN_MARGIN_DB:g} dB)" for m, lp in self.loops.items() if not lp.meets_margins]
+        out = [margin_violation(m, lp) for m, lp in self.loops.items() if not lp.meets_margins]
         for rpm, r in self.schedule.items():
             out += [f"at {rpm:g} rpm: {f}" for f in r.failures]
         if self.selection is not None and not self.selection.feasible:
@@ -201,8 +200,10 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     torque = {"on": design is not None, "chosen_by": how, **(design.describe() if design is not None else {})}
     # the returned section keeps the rate filter's lead: the band's sensing response
     # (estimator.sensing_response) models the rate filter, the observer's estimate has less lag
+    from ..control.rate_loop import loop_mode_min_hz
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
-            {"cutoff_hz": cut, "omega_lead_ms": run_lead * 1e3, **choice, "estimator": estimator, "torque_loop": torque})
+            {"cutoff_hz": cut, "omega_lead_ms": run_lead * 1e3, **choice, "modes_from_hz": loop_mode_min_hz(1.0 / rate_hz),
+             "estimator": estimator, "torque_loop": torque})
 
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
@@ -230,6 +231,9 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     rate, delay = loop_settings(device)
     rate = loop_rate_hz or rate
     delay = delay if delay_s is None else delay_s
+    why = delay_ticks_error(rate, delay * 1e3)
+    if why:
+        raise IgenValueError(why)
     Ts = 1.0 / rate
     say = progress or (lambda text, done=None, total=None: None)
     ps = plants(device, drive)
@@ -286,6 +290,28 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     return TuneResult(device, scenario, rate, delay, ps, loops, washout, selection, ref, response, torque_err,
                       inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance,
                       crossover_choice=choice, rate_filter=rate_filter)
+
+
+def margin_violation(motor, lp: LoopDesign) -> str:
+    """Which of ``lp``'s margins is not met, where, and by how much (one line for ``failures``)."""
+    def why(s):
+        if not s.stable:
+            return "the closed loop is unstable (Nyquist: -1 encircled)"
+        out = []
+        if s.phase_margin_deg < PHASE_MARGIN_DEG - 1e-6:
+            out.append(f"phase margin {s.phase_margin_deg:.1f} deg < {PHASE_MARGIN_DEG:g}")
+        if s.upper_gain_margin_db < GAIN_MARGIN_DB - 1e-6:
+            out.append(f"upper gain margin {s.upper_gain_margin_db:.1f} dB < {GAIN_MARGIN_DB:g} (the gain may rise "
+                       f"only that much)")
+        if s.lower_gain_margin_db > -GAIN_MARGIN_DB + 1e-6:
+            out.append(f"lower gain margin {s.lower_gain_margin_db:.1f} dB > -{GAIN_MARGIN_DB:g} (the conditionally "
+                       f"stable loop goes unstable if its gain falls that much)")
+        return "; ".join(out)
+    bad = [(s, why(s)) for s in (lp.samples or [lp.worst]) if why(s)]
+    s, text = bad[0] if bad else (lp.worst, "")
+    return (f"{motor}: margins not met at joint inertia {s.J * 1e3:.4g} g m2 ({len(bad)} of "
+            f"{len(lp.samples or [lp.worst])} configurations): {text or 'see margins'}; the design is not valid "
+            f"(required PM >= {PHASE_MARGIN_DEG:g} deg, |GM| >= {GAIN_MARGIN_DB:g} dB both ways)")
 
 
 MIN_CROSSOVER_HZ = 1.0
@@ -418,5 +444,9 @@ def _loop_entry(lp) -> dict:
                            "sample_time_s": g.Ts, "output_limit": g.output_limit,
                            "output_unit": lp.plant.output_unit,
                            **({"torque_per_output_Nm": tpo} if tpo is not None else {})},
-            "margins": {"gain_margin_db": lp.worst.gain_margin_db, "phase_margin_deg": lp.worst.phase_margin_deg,
-                        "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz}}
+            "margins": {"gain_margin_db": lp.worst.gain_margin_db,
+                        "upper_gain_margin_db": lp.worst.upper_gain_margin_db,
+                        "lower_gain_margin_db": lp.worst.lower_gain_margin_db,
+                        "phase_margin_deg": lp.worst.phase_margin_deg,
+                        "crossover_hz": lp.worst.crossover_hz, "bandwidth_hz": lp.worst.bandwidth_hz,
+                        "stable": lp.worst.stable, "meets": lp.meets_margins}}
