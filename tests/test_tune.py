@@ -386,18 +386,14 @@ def test_write_checks_a_temporary_file_before_replacing_the_target(tmp_path, mon
 
 
 def test_tune_reads_loop_rate_and_delay_like_the_bench(tmp_path):
-    from igen_cli.config.bench import bench_config
     from igen_cli.errors import IgenError
     from igen_cli.sim.tune import loop_settings
     src = open(load_device("prototype").path).read()
     for key, value in (("loop_rate_hz", 30000), ("sensing_delay_ms", 200), ("loop_rate_hz", 5)):
         p = tmp_path / "dev.yaml"
         p.write_text(src + f"\nbench:\n  {key}: {value}\n")
-        dev = load_device(str(p))
         with pytest.raises(IgenError, match=rf"dev.yaml:\d+:\d+: bench\.{key}: must be"):
-            loop_settings(dev)
-        with pytest.raises(IgenError, match=rf"bench\.{key}: must be"):
-            bench_config(dev)
+            load_device(str(p))        # the section is validated at load (by bench_config, as loop_settings reads it)
     p.write_text(src + "\nbench:\n  loop_rate_hz: 2000\n  sensing_delay_ms: 2.5\n")
     assert loop_settings(load_device(str(p))) == (2000.0, 2.5e-3)
     for option, bad in (("--loop-rate-hz", "30000"), ("--loop-rate-hz", "5"), ("--delay-ms", "200")):
