@@ -194,7 +194,7 @@ def test_scenario_file_values_have_the_option_ranges(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text("integrator:\n  rtol: 1\n")
     out = CliRunner().invoke(cli, ["simulate", "--scenario", str(path), "--out", str(tmp_path)])
-    assert out.exit_code == 1 and "s.yaml:2:3: integrator.rtol: must be <= 0.01, got 1" in out.output
+    assert out.exit_code == 1 and "s.yaml:2:3: integrator.rtol: must be <= 0.0001, got 1" in out.output
     path.write_text("initial_angles_deg:\n  gimbal9: 3\n")
     out = CliRunner().invoke(cli, ["simulate", "--scenario", str(path), "--out", str(tmp_path)])
     assert out.exit_code == 1 and "s.yaml:2:3: initial_angles_deg.gimbal9: initial angle for unknown motor" in \

@@ -254,12 +254,11 @@ def test_the_device_file_key(tmp_path, text, expected):
     ("  nutation_damping: {corner_ratio: 1}\n", "bench.nutation_damping.corner_ratio", "must be >= 1.5"),
 ])
 def test_the_device_file_key_is_validated_with_its_line(tmp_path, text, where, says):
-    dev = _device_with(tmp_path, text)
     if says is None:
-        assert bench_config(dev, "sim")["nutation_damping"]["mode"] == "auto"
+        assert bench_config(_device_with(tmp_path, text), "sim")["nutation_damping"]["mode"] == "auto"
         return
-    with pytest.raises(DeviceFileError) as e:
-        bench_config(dev, "sim")
+    with pytest.raises(DeviceFileError) as e:      # at load: the bench: section is validated there
+        bench_config(_device_with(tmp_path, text), "sim")
     msg = str(e.value)
     assert where in msg and says in msg
     line = untuned_text("dgg").count("\n") + 2      # "bench:" then the key's line

@@ -119,9 +119,8 @@ def test_bench_section_errors_are_located(tmp_path):
     p = tmp_path / "dev.yaml"
     src = (load_device("dgg").path)
     p.write_text(open(src).read() + "\nbench:\n  imu: {backend: usb}\n")
-    dev = load_device(str(p))
     with pytest.raises(IgenError, match=r"dev.yaml:\d+:\d+: bench.imu.backend"):
-        bench_config(dev)
+        load_device(str(p))          # the bench: section is validated at load, by bench_config
 
 
 def test_missing_real_backend_module_is_a_clear_error(tmp_path, monkeypatch):
@@ -281,9 +280,8 @@ def _controller(cfg, device, **kw):
      "tuning.motors.gimbal9: not a motor of this device"),
 ])
 def test_bench_refuses_a_bad_tuning_section_with_its_location(tmp_path, tuning, where):
-    dev = _device_with(tmp_path, tuning)
     with pytest.raises(IgenError, match=r"dev.yaml:\d+:\d+: " + where.replace(".", r"\.")):
-        _controller(short_config(dev), dev)
+        _device_with(tmp_path, tuning)       # the tuning: section is validated at load
     res = CliRunner().invoke(cli, ["run", str(tmp_path / "dev.yaml"), "--out", str(tmp_path / "o"), "--json"])
     assert res.exit_code == 1 and "Traceback" not in res.output and where.split(":")[0] in res.output
 
@@ -437,10 +435,9 @@ def test_fig7_carries_on_after_a_limit_hit_only_on_the_sim_bench(tmp_path, monke
     ("bench.max_overruns_in_a_row", "bench:\n  max_overruns_in_a_row: 1.5\n"),
 ])
 def test_whole_number_bench_keys_refuse_fractions(tmp_path, key, section):
-    dev = _device_with(tmp_path, section)
     with pytest.raises(IgenError, match=key.replace(".", r"\.").replace("[", r"\[").replace("]", r"\]")
                        + ": expected an integer"):
-        bench_config(dev)
+        _device_with(tmp_path, section)      # validated at load, by bench_config
 
 
 def test_one_gyro_sensitivity_table():
