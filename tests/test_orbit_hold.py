@@ -99,6 +99,21 @@ def test_auto_holds_only_without_wheel_momentum(rpm, on):
     assert note["on"] is on and bool(oh[oh_mod.OH_ON] != 0.0) is on
     oh, note = oh_mod.for_run({"mode": "off"}, np.zeros(4), np.array([0, 1]), 4, 1e-3)
     assert not note["on"] and not oh.any()
+    oh, note = oh_mod.for_run(bench_config(dev, "sim")["orbit_hold"], np.zeros(4), np.array([0, 1]), 4, 1e-3,
+                              periodic=False)
+    assert not note["on"] and "not periodic" in note["reason"] and not oh.any()
+
+
+def test_auto_leaves_a_hand_log_alone(tmp_path):
+    """Along a hand's own motion the attitude's configuration is no orbit the gimbals are near:
+    the hold pulled the DGG at 0 rpm x1.5 on the phone log into a divergence at 6.0 s (ok without)."""
+    from _motions import vigorous_hand
+    from igen_cli.sim.motion import SampledMotion
+    t, w = vigorous_hand(duration_s=3.0, seed=1)
+    sc = Scenario().with_(motion=SampledMotion(t, w, source="hand"), wheel_speed_rpm=0.0, inertia_ratio=1.0,
+                          duration_s=1.0)
+    s = run_session(load_device("dgg"), sc, tmp_path / "r", seed=0, csv=False).summary
+    assert not s["bench"]["orbit_hold"]["on"] and "not periodic" in s["bench"]["orbit_hold"]["reason"]
 
 
 def test_the_prototype_at_rest_holds_600_s_on_the_bench(tmp_path):

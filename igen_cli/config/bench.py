@@ -179,7 +179,7 @@ BENCH_SCHEMA = Mapping({
                             "corner_ratio: mode / high-pass corner, default 3} (auto with those)"),
     "orbit_hold": Mapping({
         "mode": _OnOffAuto(default="auto", choices=("auto", "on", "off"),
-                           doc="auto (on where no flywheel spins: the gimbals' orbit is eq. 8's neutral one), on, off"),
+                           doc="auto (on where no flywheel spins and the motion is periodic, eq. 9 or sines on the simulated bench: the gimbals' orbit is eq. 8's neutral one and walks slowly), on, off"),
         "time_constant_s": Number(default=20.0, minimum=1.0, maximum=10000.0,
                                   doc="T: the gimbals' error against the attitude's configuration decays at 1/T"),
         "attitude_mean_s": Number(default=10.0, minimum=0.0, maximum=10000.0,

@@ -37,7 +37,7 @@ The motors then move ``c`` faster than the law's deficit-free rate: a deficit ``
 axes, torque deliberately not rendered, of the walk's size (at most 0.12 deg/s on the bench against
 gimbal rates of ~200 deg/s) and at its frequencies (``1 / T`` and below).
 
-Auto (``bench.orbit_hold``) where no flywheel spins; off with wheel momentum (the gyroscopic terms
+Auto (``bench.orbit_hold``) where no flywheel spins and the motion is periodic (:func:`for_run`); off with wheel momentum (the gyroscopic terms
 hold that orbit, and its nutation mode is not this neutral one). The state is one flat array
 ``oh`` per run (:func:`fresh`, its tail the step's scratch), advanced in place by the one compiled
 definition :func:`orbit_hold_step`, which both bench loops call after eq. (8)'s step
@@ -247,16 +247,24 @@ def fresh(n, gimbals=(), time_constant_s=None, every=DEFAULT_EVERY, steps=DEFAUL
     return oh
 
 
-def for_run(setting, wheel_speed_rad_s, gimbals, n, dt):
+def for_run(setting, wheel_speed_rad_s, gimbals, n, dt, periodic=True):
     """``(oh, note)`` of a bench run (loop period ``dt``) from the validated ``bench.orbit_hold``
-    (:data:`igen_cli.config.bench.BENCH_SCHEMA`): auto holds where no wheel spins."""
+    (:data:`igen_cli.config.bench.BENCH_SCHEMA`): auto holds where no wheel spins and the motion is
+    ``periodic`` (eq. 9 or a sum of sines, on the simulated bench). Why only there: the walk the
+    hold stops is a small holonomy per period that accumulates over minutes; along a hand's own
+    motion (a log, the real hand) the enclosed area is the motion itself, the attitude's
+    configuration along the geodesic is no orbit the gimbals are near, and pulling toward it fights
+    the rendering (the phone log on the DGG at 0 rpm x1.5: `ok` 0.9 / 2.9 % without the hold,
+    `rendering-diverged` at 6.0 s with it)."""
     d = dict(DEFAULTS)
     d.update(setting or {})
     mode = d["mode"]
     spinning = bool(np.any(np.asarray(wheel_speed_rad_s, float) != 0.0))
-    if mode == "off" or (mode == "auto" and spinning) or len(gimbals) == 0:
+    if mode == "off" or (mode == "auto" and (spinning or not periodic)) or len(gimbals) == 0:
         why = ("off (bench.orbit_hold)" if mode == "off" else "no gimbals" if len(gimbals) == 0 else
-               "auto: off; the flywheels spin (the gyroscopic terms hold that orbit: not eq. 8's neutral one)")
+               "auto: off; the flywheels spin (the gyroscopic terms hold that orbit: not eq. 8's neutral one)"
+               if spinning else "auto: off; the motion is not periodic (a log or the real hand: no slow walk "
+                                "to hold, the hand's own motion encloses the area)")
         return fresh(n), {"on": False, "reason": why}
     every = max(1, int(round(float(d["evaluate_every_s"]) / dt)))
     jump = max(1, int(round(float(d["shift_every_s"]) / dt)))
