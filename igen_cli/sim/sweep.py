@@ -875,31 +875,33 @@ def resume_results(plan: SweepResult, rows, columns) -> dict:
             raise IgenError(f"the CSV to resume, line {n}: status {status!r} is none of {', '.join(POINT_STATUSES)} "
                             "(a damaged file); drop --resume or choose another --out")
 
-        def num(v, column):
+        def num(column):
+            """The cell as a float (None when empty); a margin may be inf (nothing required)."""
+            v = row.get(column)
             if v in ("", None):
                 return None
             try:
                 x = float(v)
             except ValueError:
                 x = math.nan
-            if not (math.isfinite(x) or (x == math.inf and column.rsplit("_", 1)[0] in MARGINS)):   # no need: inf
+            if not (math.isfinite(x) or (x == math.inf and column.rsplit("_", 1)[0] in MARGINS)):
                 raise IgenError(f"the CSV to resume, line {n}, column {column}: {v!r} is not a finite number "
                                 "(a damaged file); drop --resume or choose another --out")
             return x
 
         motors = {}
         for i, m in enumerate(plan.motors_of(p.device_index), start=1):
-            vals = {key: num(row.get(col), col) for key in metrics for col in (f"{CSV_METRICS.get(key, key)}_{i}",)}
+            vals = {key: num(f"{CSV_METRICS.get(key, key)}_{i}") for key in metrics}
             if any(v is not None for v in vals.values()):
                 margins = [vals[k] for k in MARGINS if vals.get(k) is not None]
                 if p.device is not None and m in p.device.actuators:
                     vals["within_limits"] = all(v >= 1.0 for v in margins)
                 motors[m] = vals
-        inertia = num(row.get("inertia"), "inertia")
-        measure = num(row.get("min_measure"), "min_measure")
+        inertia = num("inertia")
+        measure = num("min_measure")
         out[p.index] = PointResult(
             row["status"], "resumed from the CSV" if row["status"] != "ok" else "",
             motors=motors, inertia_kg_m2=None if inertia is None else (inertia * np.eye(3)).tolist(),
             closest_singularity=None if measure is None else {"measure": measure},
-            t_end_s=num(row.get("t_end_s"), "t_end_s") or 0.0, inertia_mean_kg_m2=inertia)
+            t_end_s=num("t_end_s") or 0.0, inertia_mean_kg_m2=inertia)
     return out
