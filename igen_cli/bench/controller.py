@@ -77,7 +77,7 @@ from ..errors import IgenError, SingularityError
 from ..model.dynamics import mass_matrix
 from ..model.fast import FastRenderer
 from ..model.rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
-from ..sim.motion import AxisSine, SineSum
+from ..sim.motion import AxisSine, sine_terms
 from .interfaces import LimitHit, MotorCommand
 
 DEFAULT_BANDWIDTH_HZ = 10.0
@@ -316,8 +316,7 @@ class BenchController:
                     torque_loop.fresh(d.ki_per_s, d.limit_Nm, d.delay_ticks, d.crossover_hz, self.dt))
         # the orbit hold (bench.orbit_hold, igen_cli.control.orbit_hold): without wheel momentum, the
         # gimbals held on the configuration of the frame's attitude against the walk of an enclosed area
-        periodic = not config.get("hardware") and isinstance(AxisSine() if motion is None else motion,
-                                                               (AxisSine, SineSum))
+        periodic = not config.get("hardware") and (motion is None or sine_terms(motion) is not None)
         self._oh, self.orbit_hold_note = (orbit_hold.for_run(config.get("orbit_hold"), self.wheel_target,
                                                              self.gimbals, n, self.dt, periodic)
                                           if mode == "render" else (orbit_hold.fresh(n), {"on": False,

@@ -183,9 +183,10 @@ def scenario_from_options(kw) -> Scenario:
     elif motion is not base.motion or any(kw.get(k) is not None for k in ("inertia", "inertia_ratio", "wheel_rpm",
                                                                              "initial_deg")):
         name = base.name + " (modified)"
-    if isinstance(motion, SampledMotion) and motion.smoothing_warning():    # a log of the options or the file
+    said = motion.smoothing_warning() if isinstance(motion, SampledMotion) else None  # a log of the options or the file
+    if said:
         from ..report.console import message
-        message(motion.smoothing_warning(), label="warning", style="yellow")
+        message(said, label="warning", style="yellow")
     return base.with_(name=name, motion=motion, inertia_ratio=inertia_ratio, wheel_speed_rpm=kw.get("wheel_rpm"),
                       initial_angles_rad=kw.get("initial_deg"), duration_s=duration, rate_hz=kw.get("rate"),
                       method=kw.get("method"), rtol=kw.get("rtol"), atol=kw.get("atol"),
