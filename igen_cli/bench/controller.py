@@ -267,7 +267,6 @@ class BenchController:
         observed = {"wheels": self.wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[obs_cfg["motors"]]
         self.observer = joint_observer.state(observed, joint_observer.free_inverse_inertia(
             mass_matrix(tree, np.zeros(n)), self.refl))
-        self.observer_gain = joint_observer.gains(obs_cfg["cutoff_hz"], self.dt)
         self.washout = Washout.from_entries(entries, tree) if tuning else None
         if self.washout is not None and not self.washout.active:
             self.washout = None
@@ -290,13 +289,22 @@ class BenchController:
         # (a cut-off set in bench.omega_filter_hz is the one choice: its margin is reported the same way)
         cutoff, choice = choose_cutoff(device, inertia_a, config, self.wheel_target, self.pid.params)
         self.omega_lead_s, self.lead_design = choice.pop("lead_s"), choice.pop("lead")
+        # the encoder observer's cut-off: bench.encoder_observer.cutoff_hz, else designed for this
+        # run's loops, wheel speed, motion, rate filter and lead (which were chosen with the
+        # observer at its nominal cut-off); the estimator's and the torque loop's designs see it
+        motion_or_paper = AxisSine() if motion is None else motion
+        obs_cut, self.observer_choice = joint_observer.cutoff_for_run(
+            device, inertia_a, {**config, "omega_filter_hz": cutoff}, self.wheel_target, self.pid.params,
+            self.observer[3] != 0, motion_or_paper, 30.0 if duration_s is None else duration_s,
+            mode == "render", self.omega_lead_s)
+        config = {**config, "encoder_observer": {**config["encoder_observer"], "cutoff_hz": obs_cut}}
+        self.observer_gain = joint_observer.gains(obs_cut, self.dt)
         # the model observer (bench.estimator, igen_cli.control.model_observer): where it is on, its
         # estimate is current, and the law takes no lead
         # (designed for the run's ``motion``; the paper's eq. 9 motion where none is given)
         self._mo, self.estimator_note, self.observer_design = model_observer.for_run(
             device, inertia_a, {**config, "omega_filter_hz": cutoff}, self.wheel_target, self.pid.params,
-            self.omega_lead_s, AxisSine() if motion is None else motion, 30.0 if duration_s is None else duration_s,
-            mode)
+            self.omega_lead_s, motion_or_paper, 30.0 if duration_s is None else duration_s, mode)
         self.model_observer_on = bool(self._mo[MO_ON])
         if self.model_observer_on and config.get("omega_lead_ms") is None:
             self.omega_lead_s, self.lead_design = 0.0, {"lead": "none: the model observer's estimate is current"}

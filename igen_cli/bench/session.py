@@ -433,8 +433,8 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
                       "cutoff": ctrl.rate_filter_choice, "delay_ms": ctrl.filter.delay_s * 1e3,
                       "omega_lead_ms": ctrl.omega_lead_s * 1e3, "lead": ctrl.lead_design,
                       "gyro_bias_rad_s": ctrl.bias,
-                      "encoder_observer": {**cfg["encoder_observer"], "observed": [
-                          m for m, on in zip(dev.tree.motors, ctrl.observer[3]) if on]}},
+                      "encoder_observer": {**ctrl.cfg["encoder_observer"], "observed": [
+                          m for m, on in zip(dev.tree.motors, ctrl.observer[3]) if on], "cutoff": ctrl.observer_choice}},
         "washout": ctrl.washout_note,
         "steering": ctrl.steering.describe() if ctrl.steering is not None else None,
         "status": status, "message": message, "exit_code": code, "loop_status": loop.status,

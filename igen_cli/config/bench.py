@@ -169,8 +169,11 @@ BENCH_SCHEMA = Mapping({
     "encoder_observer": Mapping({
         "motors": String(default="wheels", choices=ENCODER_OBSERVER_MOTORS,
                          doc="motors whose PID sees the observer's position instead of the encoder's"),
-        "cutoff_hz": Number(default=4.0, positive=True, maximum=1000.0,
-                            doc="bandwidth of the estimation error (both poles)"),
+        "cutoff_hz": Number(default=None, positive=True, maximum=1000.0,
+                            doc="bandwidth of the estimation error (both poles) (default: designed per run on "
+                                "the linearised loop, igen_cli.control.joint_observer.design_cutoff: 1, 2 or 4 Hz, "
+                                "the counts' quantization against the drives' torque error; 4 Hz where no "
+                                "observed motor spins)"),
     }, default={}, doc="encoder observer (igen_cli.control.joint_observer)"),
     "nutation_damping": _NutationDamping(
         default="auto", doc="damper of the references' nutation mode (igen_cli.control.nutation): auto (designed from "

@@ -236,7 +236,7 @@ design is ten linearised loops with their noise and rendering-error sweeps, ~0.5
 runs repeat a few points many times)."""
 
 
-def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum):
+def design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum):
     """Everything :func:`design` reads, as bytes: the device's tree, drive trains and hand (its
     reference inertia), the sensors' noise on its measurements, the run's point, gains and motion
     (a digest of its torque spectrum), and the ``bench:`` keys the loop model and the verdict take."""
@@ -249,13 +249,13 @@ def _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, b
     arrays = (ti, tf, reflected_inertia(device), drive_torque_constants(device), np.asarray(device.reference_inertia, float),
               measurement_noise(device, config, True), np.asarray(wheel_speeds_rad_s, float), np.asarray(params, float))
     keys = (config["loop_rate_hz"], config["sensing_delay_ms"], config["imu"]["dlpf_hz"],
-            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())), _verdict(config),
+            config.get("omega_filter_hz"), tuple(sorted(config["encoder_observer"].items())), verdict_tolerances(config),
             config["ft"]["backend"])
     return b"".join(np.ascontiguousarray(a).tobytes() + bytes(str(a.shape), "ascii") for a in arrays) + motion + \
         repr((keys, float(lead_s), tuple(bandwidths), tuple(low_passes))).encode()
 
 
-def _verdict(config) -> tuple:
+def verdict_tolerances(config) -> tuple:
     """``(in band, full band, in_band_hz, min_prescribed_Nm)`` of the run's verdict (``bench.verdict``,
     its schema's defaults for what it leaves out; tolerances as fractions)."""
     from ..config.bench import VERDICT_SCHEMA
@@ -278,7 +278,7 @@ def design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spectr
     (:attr:`Design.score`): the qualifying candidate of lowest score, None where none qualifies (an
     observer the model says grows is never taken). Whether it beats the rate filter
     (:attr:`Design.filter_score`) is :func:`for_run`'s question (``auto`` asks it, ``model`` does not)."""
-    key = _design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum)
+    key = design_key(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, bandwidths, low_passes, spectrum)
     if key not in _DESIGNS:
         if len(_DESIGNS) >= 256:
             _DESIGNS.clear()
@@ -297,7 +297,7 @@ def _design(device, inertia_a, config, wheel_speeds_rad_s, params, lead_s, spect
     dt = 1.0 / float(config["loop_rate_hz"])
     delay = gyro_delay_ticks(config)
     kt = drive_torque_constants(device)
-    tol_in, tol_full, hz, floor = _verdict(config)
+    tol_in, tol_full, hz, floor = verdict_tolerances(config)
     tol = (tol_in, tol_full)
     # the worse judge counts: where an F/T reads the hand, its own count is in that judge's error
     reading = FT_TORQUE_SIGMA_NM if config["ft"]["backend"] != "none" else 0.0

@@ -255,7 +255,7 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
         sel = config["encoder_observer"]["motors"]
         observed = {"wheels": wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[sel]
     inv_inertia = joint_observer.free_inverse_inertia(mass_matrix(tree, np.zeros(n)), refl)
-    obs_gain = joint_observer.gains(config["encoder_observer"]["cutoff_hz"], dt)
+    obs_gain = joint_observer.gains(joint_observer.resolved_cutoff_hz(config["encoder_observer"]["cutoff_hz"]), dt)
     filt = RateFilter(default_cutoff(config) if cutoff_hz is None else cutoff_hz, dt)
     cfg = dict(config)
     if cutoff_hz is not None:
@@ -420,6 +420,17 @@ run's few periods would give a coarse spectrum; a motion log shorter than that: 
 most the second (its spectrum, not its length)."""
 
 
+def spectrum_samples(motion, duration_s, rate_hz) -> tuple:
+    """``(t, Omega, Omega_dot)`` at ``rate_hz`` over the stretch of ``motion`` a run's spectra read:
+    its first ``duration_s``, bounded by :data:`SPECTRUM_S` and the motion's own span (64 samples at
+    least)."""
+    span = float(getattr(motion, "t1", math.inf)) - float(getattr(motion, "t0", 0.0))
+    length = min(max(float(duration_s), SPECTRUM_S[0]), SPECTRUM_S[1], span)
+    t = np.arange(0.0, max(length, 64.0 / rate_hz), 1.0 / rate_hz)
+    om, dom = (np.asarray(v, float) for v in motion(t))
+    return t, om, dom
+
+
 def torque_spectrum(inertia_a, motion, duration_s, rate_hz) -> TorqueSpectrum:
     """Eq. (7) at ``rate_hz`` along the first :data:`SPECTRUM_S`-bounded ``duration_s`` of
     ``motion`` (``motion(t) -> (Omega, Omega_dot)``, a scenario's), and its cross-spectral densities
@@ -429,10 +440,7 @@ def torque_spectrum(inertia_a, motion, duration_s, rate_hz) -> TorqueSpectrum:
     from scipy.signal import csd
 
     from ..model.rendering import desired_torque
-    span = float(getattr(motion, "t1", math.inf)) - float(getattr(motion, "t0", 0.0))
-    length = min(max(float(duration_s), SPECTRUM_S[0]), SPECTRUM_S[1], span)
-    t = np.arange(0.0, max(length, 64.0 / rate_hz), 1.0 / rate_hz)
-    om, dom = (np.asarray(v, float) for v in motion(t))
+    t, om, dom = spectrum_samples(motion, duration_s, rate_hz)
     tau = desired_torque(np.asarray(inertia_a, float), om, dom)
     seg = min(8192, t.size)
     f = None

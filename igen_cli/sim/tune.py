@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config.bench import bench_config, delay_ticks_error
+from ..control import joint_observer
 from ..control.estimator import sensing_response
 from ..control.loop_design import (ALPHAS, BETAS, GAIN_MARGIN_DB, PHASE_MARGIN_DEG,  # noqa: F401 (re-exported)
                                    DiscretePlant, LoopDesign, Margins, Reference, at_crossover, design_loop,
@@ -336,13 +337,16 @@ def schedule(result: TuneResult, speeds_rpm, progress=None, **options) -> TuneRe
 def encoder_noise_sources(device, plants_by_motor) -> dict:
     """Motor -> ``(resolution_rad, observer_hz or None)``: the angle resolution of its encoder,
     ``2 pi / (encoder_counts_per_rev N)`` on the joint side as the bench reads it, and the cut-off of
-    the ``bench.encoder_observer`` its PID sees the counts through (None: the raw counts)."""
+    the ``bench.encoder_observer`` its PID sees the counts through (None: the raw counts; unset in
+    the section: :data:`~igen_cli.control.joint_observer.NOMINAL_CUTOFF_HZ`, the most a run designs,
+    so the loops are designed for the most noise the bench lets through)."""
     cfg = bench_config(device)
     cpr = float(cfg["motors"]["encoder_counts_per_rev"])
     obs = cfg["encoder_observer"]
     wheels = device.tree.wheels
     observed = {m: obs["motors"] == "all" or (obs["motors"] == "wheels" and m in wheels) for m in plants_by_motor}
-    return {m: (2 * np.pi / (cpr * p.ratio), float(obs["cutoff_hz"]) if observed[m] else None)
+    cut = joint_observer.resolved_cutoff_hz(obs["cutoff_hz"])
+    return {m: (2 * np.pi / (cpr * p.ratio), cut if observed[m] else None)
             for m, p in plants_by_motor.items()}
 
 
