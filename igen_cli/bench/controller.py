@@ -264,7 +264,7 @@ class BenchController:
         self.pid = Pid(kp, ki, kd, tf, self.dt, lim)
         self._limits = np.array([self.refl, self.range, self.max_speed, self.peak, np.zeros(n)])
         obs_cfg = config["encoder_observer"]
-        observed = {"wheels": self.wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[obs_cfg["motors"]]
+        observed = joint_observer.observed_motors(tree, obs_cfg["motors"])
         self.observer = joint_observer.state(observed, joint_observer.free_inverse_inertia(
             mass_matrix(tree, np.zeros(n)), self.refl))
         self.washout = Washout.from_entries(entries, tree) if tuning else None

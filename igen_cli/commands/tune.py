@@ -266,6 +266,12 @@ def _print(result, s):
                               f"({tl['chosen_by']})", soft_wrap=True)
             elif tl:
                 console.print(f"F/T torque loop{label}: {tl['chosen_by']}", soft_wrap=True)
+            eo = rf.get("encoder_observer") or {}
+            if eo:
+                tried = ", ".join(f"{r['cutoff_hz']:g} Hz {r['predicted_full_band_error']:.1%}"
+                                  for r in eo.get("tried", []))
+                console.print(f"encoder observer{label}: {eo['cutoff_hz']:g} Hz ({eo['chosen_by']}"
+                              + (f"; predicted full band {tried}" if tried else "") + ")", soft_wrap=True)
     for rpm, r in (s.get("schedule") or {}).items():
         c = r.get("crossover_choice") or {}
         console.print(f"schedule: loops at {rpm} rpm: crossover at most {c.get('crossover_cap_hz', float('nan')):.3g} Hz, "

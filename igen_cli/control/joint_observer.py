@@ -42,6 +42,12 @@ ROWS = 5
 """Rows of the observer's state array: ``q_hat, v_hat, a_pred, active (1/0), 1 / J_free``."""
 
 
+def observed_motors(tree, setting) -> np.ndarray:
+    """Per motor, whether ``bench.encoder_observer.motors`` (``wheels``, ``all``, ``none``) observes it."""
+    wheel = np.array([m in tree.wheels for m in tree.motors], bool)
+    return {"wheels": wheel, "all": np.ones(wheel.size, bool), "none": np.zeros(wheel.size, bool)}[setting]
+
+
 def gains(cutoff_hz: float, dt: float) -> np.ndarray:
     """``[l1, l2]``: both poles of the estimation error at ``exp(-2 pi cutoff_hz dt)`` (see module)."""
     p = math.exp(-2 * math.pi * cutoff_hz * dt)

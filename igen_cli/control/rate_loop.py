@@ -252,8 +252,7 @@ def closed_loop(device, inertia_a, config, wheel_speeds_rad_s, params, *, q0=Non
         qd0, omega0, domega0 = (np.asarray(v, float) for v in motion)
     wheel = np.array([m in tree.wheels for m in tree.motors])
     if observed is None:
-        sel = config["encoder_observer"]["motors"]
-        observed = {"wheels": wheel, "all": np.ones(n, bool), "none": np.zeros(n, bool)}[sel]
+        observed = joint_observer.observed_motors(tree, config["encoder_observer"]["motors"])
     inv_inertia = joint_observer.free_inverse_inertia(mass_matrix(tree, np.zeros(n)), refl)
     obs_gain = joint_observer.gains(joint_observer.resolved_cutoff_hz(config["encoder_observer"]["cutoff_hz"]), dt)
     filt = RateFilter(default_cutoff(config) if cutoff_hz is None else cutoff_hz, dt)

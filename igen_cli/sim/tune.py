@@ -183,6 +183,12 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     from ..control import model_observer
     from ..control.torque_loop import for_run
     run_cfg = {**cfg, "omega_filter_hz": cut}
+    # the encoder observer's cut-off such a run designs (igen_cli.control.joint_observer.cutoff_for_run)
+    obs_cut, obs_choice = joint_observer.cutoff_for_run(
+        device, scenario.inertia(device), run_cfg, speeds, params,
+        joint_observer.observed_motors(tree, cfg["encoder_observer"]["motors"]), scenario.motion,
+        scenario.duration_s, True, lead)
+    run_cfg = {**run_cfg, "encoder_observer": {**cfg["encoder_observer"], "cutoff_hz": obs_cut}}
     try:
         mo, est_how, est = model_observer.for_run(device, scenario.inertia(device), run_cfg, speeds, params, lead,
                                                   scenario.motion, scenario.duration_s)
@@ -204,7 +210,8 @@ def rate_filter_for(device, scenario, loops, rate_hz, delay_s):
     from ..control.rate_loop import loop_mode_min_hz
     return ({**cfg, "omega_filter_hz": cut, "omega_lead_ms": lead * 1e3},
             {"cutoff_hz": cut, "omega_lead_ms": run_lead * 1e3, **choice, "modes_from_hz": loop_mode_min_hz(1.0 / rate_hz),
-             "estimator": estimator, "torque_loop": torque})
+             "estimator": estimator, "torque_loop": torque,
+             "encoder_observer": {"cutoff_hz": obs_cut, **obs_choice}})
 
 
 def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=None, delay_s=None,
@@ -343,8 +350,7 @@ def encoder_noise_sources(device, plants_by_motor) -> dict:
     cfg = bench_config(device)
     cpr = float(cfg["motors"]["encoder_counts_per_rev"])
     obs = cfg["encoder_observer"]
-    wheels = device.tree.wheels
-    observed = {m: obs["motors"] == "all" or (obs["motors"] == "wheels" and m in wheels) for m in plants_by_motor}
+    observed = dict(zip(device.tree.motors, joint_observer.observed_motors(device.tree, obs["motors"])))
     cut = joint_observer.resolved_cutoff_hz(obs["cutoff_hz"])
     return {m: (2 * np.pi / (cpr * p.ratio), cut if observed[m] else None)
             for m, p in plants_by_motor.items()}
