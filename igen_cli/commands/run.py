@@ -371,7 +371,9 @@ def _print_summary(s, out_dir):
                ("overruns", tm["overruns"]), ("speed (x real time)", tm["speed_x_realtime"]),
                ("estimator", s["estimator"].get("chosen_by", "rate filter")),
                ("Omega filter cut-off (Hz) / delay (ms)", f"{s['estimator']['cutoff_hz']:g} / {s['estimator']['delay_ms']:.3g}"),
-               ("Omega lead (ms)", _lead_line(s["estimator"])), ("washout", s["washout"]),
+               ("Omega lead (ms)", _lead_line(s["estimator"])),
+               ("encoder observer", _encoder_observer_line(s["estimator"].get("encoder_observer"))),
+               ("washout", s["washout"]),
                ("nutation damper", _nutation_line(s["bench"].get("nutation"))),
                ("F/T torque loop", _torque_loop_line(s["bench"].get("torque_loop")))]
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
@@ -385,6 +387,18 @@ def _lead_line(est):
     if why.startswith("designed"):
         return f"{lead}, designed (the estimate's lag {est['lead']['estimate_lag_ms']:.2f})"
     return f"{lead}, {why}" if why else lead
+
+
+def _encoder_observer_line(eo):
+    """The observed motors, the cut-off and where it came from (``estimator.encoder_observer``:
+    :func:`~igen_cli.control.joint_observer.cutoff_for_run`)."""
+    if not eo:
+        return None
+    if not eo["observed"]:
+        return "none observed"
+    why = (eo.get("cutoff") or {}).get("chosen_by", "")
+    how = "designed (1, 2 or 4 Hz)" if why.startswith("designed") else why
+    return f"{', '.join(eo['observed'])} at {eo['cutoff_hz']:g} Hz, {how}"
 
 
 def _torque_loop_setting(text, nyquist_hz):
