@@ -7,8 +7,9 @@ repeated ``time.perf_counter`` runs, in microseconds:
 
 * igen's numpy reference (``rendering.render``: M from Jacobians, Newton-Euler bias, eq. 8 and 6),
   one state and batched;
-* igen's numba kernel (``FastRenderer``): one state from Python (call overhead included) and
-  batches of 1, 100 and 1000 states;
+* igen's numba kernel (``FastRenderer``, through the kernel generated for the tree,
+  ``compiled.specialise``): one state from Python (call overhead included) and batches of 1, 100
+  and 1000 states; the row loops alone in a compiled loop (generated, generic, by size);
 * the offset-mass prototype (``devices/prototype.yaml``: 4 motors, offset centres of mass, the
   pseudo-inverse) through the same two paths;
 * peers on this machine, written lean, computing the same q_ddot: Pinocchio's Python bindings
@@ -88,6 +89,7 @@ def kernel_loop_ns(fr, q, w, qd, dw, reps=20):
     specialisation by size gives, and would give ``render_batch``."""
     from numba import njit
 
+    from igen_cli.model.compiled import specialise
     from igen_cli.model.compiled.kernels import _packed_law_rows, _packed_measures, _packed_rows, sized_for
 
     @njit(_nrt=False)
@@ -100,17 +102,30 @@ def kernel_loop_ns(fr, q, w, qd, dw, reps=20):
                 _packed_rows(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
         return ME[0]
 
+    @njit(_nrt=False)
+    def loop_tree(rows_kernel, ti, tf, buf, reps, Q, W, QD, DW, QDD, TM, TD, ME, gram, grad):
+        for _ in range(reps):
+            rows_kernel(ti, tf, Q, W, QD, DW, buf, QDD, TM, TD, ME, gram, grad)
+        return ME[0]
+
     B, n = q.shape
     rows = (q.copy(), w.copy(), qd.copy(), dw.copy(), np.empty((B, n)), np.empty((B, n)), np.empty((B, 3)),
             np.empty(B), np.empty((B, 6)), np.empty(n))
     out = []
-    for special in (False, True):
-        args = (special, sized_for(fr._ti, n), fr._ti, fr._tf, np.zeros_like(fr._buf))
-        loop(*args, 1, *rows)
+    spec = specialise.specialised(fr._ti, fr._tf, n)
+    for special in (False, True, "tree"):
+        if special == "tree":
+            if spec is None:
+                out.append(float("nan"))
+                continue
+            fn, args = loop_tree, (spec.packed_rows, fr._ti, fr._tf, np.zeros_like(fr._buf))
+        else:
+            fn, args = loop, (special, sized_for(fr._ti, n), fr._ti, fr._tf, np.zeros_like(fr._buf))
+        fn(*args, 1, *rows)
         best = float("inf")
         for _ in range(5):
             c = time.thread_time()
-            loop(*args, reps, *rows)
+            fn(*args, reps, *rows)
             best = min(best, time.thread_time() - c)
         out.append(1e6 * best / (reps * B))
     return tuple(out)
@@ -188,11 +203,14 @@ def bench_device(label, tree, quick, targets=False):
         results[f"numba batch {B}"] = timed(lambda: fr.render_batch(*args), B, repeat=repeat)
         row(f"numba FastRenderer.render_batch, B = {B}", results[f"numba batch {B}"],
             f"target <= {TARGETS['batch1000']:g}" if targets and B == 1000 else "")
-    results["kernel loop"], results["kernel loop sized"] = kernel_loop_ns(fr, q, w, qd, dw)
+    results["kernel loop"], results["kernel loop sized"], results["kernel loop tree"] = kernel_loop_ns(fr, q, w, qd, dw)
     row("  kernels._packed_rows alone, B = 1000, in a compiled loop", (results["kernel loop"],) * 3,
-        "(CPU: render_batch's floor, the generic loop)")
+        "(CPU: the generic loop, for trees the generator does not handle)")
     row("  the same loop specialised by size (+ the measure)", (results["kernel loop sized"],) * 3,
         "(CPU: the integrator's _packed_law_rows; for kernels.SPECIALISED_SIZES only)")
+    row("  the loop generated for this tree (+ the measure)", (results["kernel loop tree"],) * 3,
+        "(CPU: render_batch's floor, compiled.specialise)")
+    results["tree kernel"] = "generated" if fr.specialised is not None else "generic"
     qdd = np.zeros_like(q)
     results["numba id 1000"] = timed(lambda: fr.inverse_dynamics_batch(q, w, qd, dw, qdd), 1000, repeat=repeat)
     row("numba FastRenderer.inverse_dynamics_batch, B = 1000", results["numba id 1000"], "(eq. 5-6 only)")
@@ -263,8 +281,9 @@ def main():
             print(f"  DGG one state through {name}: {r[name][0]:.1f} us "
                   f"({r[name][0] / r['numba one'][0]:.1f}x igen's render_one; CPU {r[name][2]:.1f} us, "
                   f"{r[name][2] / r['numba one'][2]:.1f}x)")
-    print(f"  DGG B = 1000, the row kernel alone in a compiled loop (CPU): {r['kernel loop']:.3f} us a state "
-          f"(render_batch's generic loop), {r['kernel loop sized']:.3f} us (specialised by size, the integrator's)")
+    print(f"  DGG B = 1000, the row kernel alone in a compiled loop (CPU): {r['kernel loop tree']:.3f} us a state "
+          f"(render_batch's, generated for the tree), {r['kernel loop']:.3f} us (the generic loop), "
+          f"{r['kernel loop sized']:.3f} us (specialised by size, the integrator's)")
     print(f"  prototype:      numba one {p['numba one'][0]:.2f} us, B = 1000 {p['numba batch 1000'][0]:.3f} us "
           f"(CPU {p['numba one'][2]:.2f}, {p['numba batch 1000'][2]:.3f} us)")
     print("  " + machine().splitlines()[1].strip())

@@ -39,3 +39,13 @@ def backend(request):
     from igen_cli.model.backend import BACKENDS, get_backend
     assert request.param in BACKENDS
     return get_backend(request.param)
+
+
+@pytest.fixture(scope="session", params=["numpy", "compiled", "compiled-generic"])
+def law_backend(request):
+    """Each implementation of the rendering law in turn: the reference, the compiled production path
+    (the kernel generated for the tree, ``compiled.specialise``) and the compiled generic kernel
+    (trees the generator does not handle, the compiled integrator's and bench's loop)."""
+    from igen_cli.model.backend import LAW_BACKENDS, get_backend
+    assert request.param in LAW_BACKENDS
+    return get_backend(request.param)

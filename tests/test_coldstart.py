@@ -17,8 +17,28 @@ RENDER = _RENDER_KERNELS
 
 
 def test_loaded_kernels_need_no_compile():
-    FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3, threshold=None).warmup()
-    assert not jitcache.needs_compile(RENDER)
+    fr = FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3, threshold=None).warmup()
+    assert fr.specialised is not None                   # the DGG renders through its generated kernel
+    assert not jitcache.needs_compile(fr.kernels())
+    assert set(fr.kernels()) >= set(fr.specialised.dispatchers)
+
+
+def test_the_tree_kernel_says_it_compiles_and_is_cached_on_disk(tmp_path):
+    """The kernel generated for a tree structure (``compiled.specialise``) is its own group of the
+    notice ("tree"): with an empty numba cache it needs compiling; once one process has used it,
+    the next loads it (the generated source and numba's index under ``NUMBA_CACHE_DIR``)."""
+    assert "tree" in jitcache.COMPILE_ESTIMATE_S and "tree" in main.GROUP_NAMES
+    code = ("import sys, numpy as np; from igen_cli.model import jitcache; "
+            "from igen_cli.device import load_device; from igen_cli.model.fast import FastRenderer; "
+            "fr = FastRenderer(load_device('flywheels').tree, np.eye(3) * 5e-3, threshold=None); "
+            "z = np.zeros((2, 3)); fr._resolve(); print(jitcache.needs_compile((fr.specialised.rows,))); "
+            "fr.render_batch(z, z, z, z); print(fr.specialised.path)")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert first.stdout.split()[0] == "True" and second.stdout.split()[0] == "False"
+    path = first.stdout.split()[1]
+    assert path == second.stdout.split()[1] and path.startswith(str(tmp_path / "cache"))
 
 
 def test_an_empty_cache_needs_compile(tmp_path):

@@ -86,8 +86,14 @@ def _assert_close(got, ref, scale, what):
         f"({err[worst] / scale[worst]:.3g} relative)")
 
 
-def test_render_agrees_with_reference(case):
+@pytest.mark.parametrize("specialise", [True, False], ids=["generated", "generic"])
+def test_render_agrees_with_reference(case, specialise):
+    """Both kernels of the law: the one generated for the tree (``compiled.specialise``,
+    ``render_batch``'s) and the generic one (trees the generator does not handle; the compiled
+    integrator's and bench's loop)."""
     name, tree, fr = case
+    if not specialise:
+        fr = FastRenderer(tree, IA, threshold=None, specialise=False)
     if tree.n_motors < 3:
         pytest.skip("M12 has rank < 3: not a renderer")
     q, omega, q_dot, domega, _ = _states(tree, 300, seed=1)
@@ -102,6 +108,7 @@ def test_render_agrees_with_reference(case):
     _assert_close(got[1], ref.tau_m, _per_state_max(ref.tau_m, M21_dw, M22_qdd, b[:, 3:]), f"{name} tau_m")
     _assert_close(got[2], ref.tau_des, _per_state_max(ref.tau_des), f"{name} tau_des")
     _assert_close(got[3][:, None], ref.measure[:, None], ref.measure, f"{name} measure")
+    assert (fr.specialised is not None) == specialise     # every tree of this file is generated
 
 
 def test_inverse_dynamics_agrees_with_reference(case):

@@ -137,47 +137,47 @@ def test_forward_dynamics_inverts_inverse_dynamics(multibody, backend):
 
 # --- (c), (d) the rendering law ---------------------------------------------------------------------
 
-def test_render_produces_eq7_torque(tree, backend):
+def test_render_produces_eq7_torque(tree, law_backend):
     n = tree.n_motors
     q, om, qd, dom, _ = random_states(n, 24)
     rng = np.random.default_rng(25)
     for k, Ia in enumerate(random_spd(rng, len(q))):
-        r = backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)
+        r = law_backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)
         want = tau_eq7(Ia, om[k], dom[k])
         close(r.tau_des, want)
         close(desired_torque(Ia, om[k], dom[k]), want)
-        tau = backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot)
+        tau = law_backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot)
         close(tau[:3], want)          # the user feels I_a
         close(tau[3:], r.tau_m)       # the control law's torques are the ones that move the motors
 
 
-def test_render_with_redundant_motors_is_minimum_norm(prototype_like, backend):
+def test_render_with_redundant_motors_is_minimum_norm(prototype_like, law_backend):
     """4 motors: q_ddot has no component in the null space of M12 (any other solution would)."""
     tree = prototype_like
     assert tree.n_motors == 4
     q, om, qd, dom, _ = random_states(4, 26)
     rng = np.random.default_rng(27)
     for k, Ia in enumerate(random_spd(rng, len(q))):
-        r = backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)
-        M12 = backend.mass_matrix(tree, q[k])[:3, 3:]
+        r = law_backend.render(tree, q[k], om[k], qd[k], dom[k], Ia)
+        M12 = law_backend.mass_matrix(tree, q[k])[:3, 3:]
         _, s, Vt = np.linalg.svd(M12)
         null = Vt[3]
         assert s[2] > 1e-3 * s[0]
         assert abs(null @ r.q_ddot) < 1e-9 * np.linalg.norm(r.q_ddot)
         # and adding a null-space motion changes the motor effort, not the user's torque
-        tau = backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot + 10.0 * null)
+        tau = law_backend.inverse_dynamics(tree, q[k], om[k], qd[k], dom[k], r.q_ddot + 10.0 * null)
         close(tau[:3], tau_eq7(Ia, om[k], dom[k]))
 
 
-def test_rendering_own_inertia_at_rest_needs_no_motor_motion(tree, backend):
+def test_rendering_own_inertia_at_rest_needs_no_motor_motion(tree, law_backend):
     n = tree.n_motors
     q, om, _, dom, _ = random_states(n, 28)
     for k in range(len(q)):
-        Ia = backend.locked_inertia(tree, q[k])
-        r = backend.render(tree, q[k], om[k], np.zeros(n), dom[k], Ia)
+        Ia = law_backend.locked_inertia(tree, q[k])
+        r = law_backend.render(tree, q[k], om[k], np.zeros(n), dom[k], Ia)
         assert np.max(np.abs(r.q_ddot)) < 1e-9
     # the check can fail: another inertia needs motor accelerations
-    r = backend.render(tree, q[0], om[0], np.zeros(n), dom[0], 1.5 * backend.locked_inertia(tree, q[0]))
+    r = law_backend.render(tree, q[0], om[0], np.zeros(n), dom[0], 1.5 * law_backend.locked_inertia(tree, q[0]))
     assert np.max(np.abs(r.q_ddot)) > 1e-3
 
 
@@ -247,37 +247,37 @@ def test_paper_dgg_mass(paper_dgg, paper_flywheels):
 
 # --- (g) the DGG's gimbal lock ---------------------------------------------------------------------------
 
-def test_dgg_singularity_raises(paper_dgg, backend):
+def test_dgg_singularity_raises(paper_dgg, law_backend):
     om, qd, dom, Ia = np.array([0.3, -0.2, 0.5]), np.array([0.1, 0.2, 52.0]), np.ones(3), 6.62e-3 * np.eye(3)
-    backend.render(paper_dgg, np.array([0.4, np.radians(45), 0.7]), om, qd, dom, Ia)  # fine away from it
+    law_backend.render(paper_dgg, np.array([0.4, np.radians(45), 0.7]), om, qd, dom, Ia)  # fine away from it
     with pytest.raises(SingularityError):
-        backend.render(paper_dgg, np.array([0.4, np.pi / 2 - 1e-6, 0.7]), om, qd, dom, Ia)
+        law_backend.render(paper_dgg, np.array([0.4, np.pi / 2 - 1e-6, 0.7]), om, qd, dom, Ia)
     with pytest.raises(SingularityError):
-        backend.render(paper_dgg, np.array([-1.0, -np.pi / 2 + 1e-6, 2.0]), om, qd, dom, Ia)
+        law_backend.render(paper_dgg, np.array([-1.0, -np.pi / 2 + 1e-6, 2.0]), om, qd, dom, Ia)
     # the threshold is inclusive: a state exactly at it renders, just above it does not
     q = np.array([[0.4, 1.2, 0.7], [0.1, 0.3, 0.2]])
-    m = backend.singularity_measure(paper_dgg, q)
-    backend.render(paper_dgg, q, np.tile(om, (2, 1)), np.tile(qd, (2, 1)), np.tile(dom, (2, 1)), Ia,
+    m = law_backend.singularity_measure(paper_dgg, q)
+    law_backend.render(paper_dgg, q, np.tile(om, (2, 1)), np.tile(qd, (2, 1)), np.tile(dom, (2, 1)), Ia,
                    threshold=float(m.min()))
     with pytest.raises(SingularityError) as info:
-        backend.render(paper_dgg, q, np.tile(om, (2, 1)), np.tile(qd, (2, 1)), np.tile(dom, (2, 1)), Ia,
+        law_backend.render(paper_dgg, q, np.tile(om, (2, 1)), np.tile(qd, (2, 1)), np.tile(dom, (2, 1)), Ia,
                        threshold=float(m.min()) * (1 + 1e-9))
     assert info.value.index == int(np.argmin(m))
 
 
-def test_dgg_singularity_measure_falls_to_zero(paper_dgg, backend):
+def test_dgg_singularity_measure_falls_to_zero(paper_dgg, law_backend):
     rng = np.random.default_rng(32)
     theta = np.linspace(0.0, np.pi / 2 - 1e-6, 60)
     for _ in range(3):
         phi, psi = rng.uniform(-np.pi, np.pi, 2)
         q = np.stack([np.full_like(theta, phi), theta, np.full_like(theta, psi)], -1)
-        m = backend.singularity_measure(paper_dgg, q)
+        m = law_backend.singularity_measure(paper_dgg, q)
         assert np.all(np.diff(m) < 0)
         assert m[0] > 0.4
         assert m[-1] < 1e-5
         # the same on the way to -90 deg
         q[:, 1] = -theta
-        assert np.all(np.diff(backend.singularity_measure(paper_dgg, q)) < 0)
+        assert np.all(np.diff(law_backend.singularity_measure(paper_dgg, q)) < 0)
 
 
 # --- (h) conservation with no torque --------------------------------------------------------------------

@@ -278,3 +278,27 @@ def test_centre_of_mass_matches_pinocchio(device):
         c_world = pin.centerOfMass(dev.model, dev.data, qpin)
         theirs = poses[k].rotation.T @ (c_world - poses[k].translation)
         assert_allclose(ours[k], theirs, rtol=0, atol=1e-12)
+
+
+def test_rendering_law_gives_the_user_the_rendered_couple(device, law_backend):
+    """Eq. (7)-(8), (6) of every implementation of the law (the kernel generated for the tree too)
+    through Pinocchio's RNEA: with the law's q_ddot the base wrench is the pure couple tau_des =
+    I_a Omega_dot + Omega x I_a Omega (zero force: the COM holds) and the joint torques are the
+    law's tau_m. Trees whose M12 has rank < 3 do not render."""
+    name, tree, dev = device
+    if tree.n_motors < 3:
+        pytest.skip("M12 has rank < 3: not a renderer")
+    poses, q, omega, qd, domega, _ = random_states(tree.n_motors, 16)
+    q = np.clip(q, -1.2, 1.2)                 # away from the gimbal lock of the DGG-like trees
+    Ia = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
+    r = law_backend.render(tree, q, omega, qd, domega, Ia, threshold=None)
+    for k in range(len(q)):
+        qpin = dev.configuration(poses[k], q[k])
+        v = dev.velocity(qpin, omega[k], qd[k])
+        a = dev.acceleration(qpin, v, domega[k], r.q_ddot[k])
+        force, tau_a, tau_m = dev.torques(qpin, v, a)
+        want = Ia @ domega[k] + np.cross(omega[k], Ia @ omega[k])
+        assert np.linalg.norm(force) < 1e-9 * (1 + np.abs(tau_a).max())
+        close(r.tau_des[k], want)
+        close(tau_a, want)
+        close(r.tau_m[k], tau_m)

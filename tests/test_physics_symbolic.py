@@ -355,6 +355,29 @@ def test_inverse_dynamics_velocity_terms_alone(concept, backend):
         close(ours[k], theirs)
 
 
+def test_rendering_law_solves_the_symbolic_eq5_and_eq6(concept, law_backend):
+    """Every implementation of the law (the kernel generated for the tree too) against the sympy
+    derivation: with its q_ddot the symbolic eq. (5) gives tau_des = I_a Omega_dot + Omega x I_a
+    Omega (eq. 7), the symbolic eq. (6) its tau_m, and q_ddot is the minimum-norm solution (in the
+    row space of the symbolic M12, eq. 8)."""
+    name, tree, sym = concept
+    if sym.n < 3:
+        pytest.skip("M12 has rank < 3: not a renderer")
+    q, omega, qd, domega, _ = random_states(sym.n, 7)
+    q = np.clip(q, -1.2, 1.2)                 # away from the gimbal lock of the DGG-like trees
+    Ia = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
+    r = law_backend.render(tree, q, omega, qd, domega, Ia, threshold=None)
+    for k in range(len(q)):
+        theirs = np.array(sym.tau(q[k], omega[k], qd[k], domega[k], r.q_ddot[k]), float)
+        want = Ia @ domega[k] + np.cross(omega[k], Ia @ omega[k])
+        close(r.tau_des[k], want)
+        close(theirs[:3], want)
+        close(r.tau_m[k], theirs[3:])
+        M12 = np.array(sym.M(q[k]), float)[:3, 3:]
+        y = np.linalg.lstsq(M12.T, r.q_ddot[k], rcond=None)[0]
+        close(M12.T @ y, r.q_ddot[k])
+
+
 def test_offset_mass_really_moves_its_centre_of_mass():
     """Guard on the fixture: the prototype-like device's COM must move in the frame as the gimbals
     and wheels turn (otherwise section IV-B's d/dt r terms would not be exercised)."""

@@ -62,18 +62,24 @@ def test_wrong_shapes_are_refused_not_read_past(fr):
 
 from _trees import ALL_TREES  # noqa: E402
 from igen_cli.errors import SingularityError  # noqa: E402
-from igen_cli.model.compiled import kernels  # noqa: E402
+from igen_cli.model.compiled import kernels, specialise  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
 from igen_cli.model.compiled import renderer as renderer_module  # noqa: E402
 
 
+@pytest.mark.parametrize("specialise", [False, True])
 @pytest.mark.parametrize("name", sorted(ALL_TREES))
-def test_render_one_equals_the_shared_kernel_to_the_last_bits(name):
+def test_render_one_equals_the_shared_kernel_to_the_last_bits(name, specialise):
     """The Python-facing entry and the entry the compiled bench and the ODE use (``_render_one``,
-    through ``_render_one_into``) agree to a few ulp: one copy of the maths."""
+    through ``_render_one_into``) agree to a few ulp: one copy of the maths. Through the kernel
+    generated for the tree (``specialise``, the default) to rounding: the same maths unrolled, which
+    fastmath may sum in another order (seen: 1.5e-14 of a motor torque that is a difference of
+    terms 200 times larger)."""
     tree = ALL_TREES[name]()
     if tree.n_motors < 3:
         pytest.skip("the rendering law needs a rank-3 M12")
-    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None, sr_threshold=0.05, sr_damping=0.1)
+    fr = FastRenderer(tree, np.diag([5e-3, 6e-3, 7e-3]), threshold=None, sr_threshold=0.05, sr_damping=0.1,
+                      specialise=specialise)
     Q, W, QD, DW = _states(tree.n_motors, B=4, seed=11)
     for k in range(len(Q)):
         got = fr.render_one(Q[k], W[k], QD[k], DW[k])
@@ -82,7 +88,12 @@ def test_render_one_equals_the_shared_kernel_to_the_last_bits(name):
         n = tree.n_motors
         # the same maths compiled into two callers: LLVM may contract a multiply-add differently at
         # each (seen: 1 ulp on one CPU), so equal to a few ulp, not bit for bit
-        np.testing.assert_allclose(np.concatenate(got[:3]), ref[:2 * n + 3], rtol=1e-14, atol=1e-300)
+        if specialise:
+            assert fr.specialised is not None
+            for a, b in zip(got[:3], (ref[:n], ref[n:2 * n], ref[2 * n:2 * n + 3])):
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.max(np.abs(b)))
+        else:
+            np.testing.assert_allclose(np.concatenate(got[:3]), ref[:2 * n + 3], rtol=1e-14, atol=1e-300)
         assert got[3] == pytest.approx(ref[2 * n + 3], rel=1e-14) and type(got[3]) is float
 
 
@@ -108,8 +119,10 @@ def test_render_one_every_input_type_gives_the_same_result(fr):
     # the dispatcher holds exactly one signature: no input type compiled another
     if not hasattr(kernels._render_one_out, "signatures"):
         return                                          # NUMBA_DISABLE_JIT: plain Python
-    assert len(kernels._render_one_out.signatures) == 1
-    assert renderer_module._ONE[0] is kernels._render_one_out
+    kernel = fr.specialised.one if fr.specialised is not None else kernels._render_one_out
+    assert len(kernel.signatures) == 1
+    assert fr._one[0] is kernel
+    assert renderer_module._slots(fr.specialised)[0] is fr._one
 
 
 def test_render_one_returns_fresh_arrays(fr):
@@ -167,8 +180,9 @@ def test_render_batch_fast_path_refuses_other_types_without_compiling(fr):
     empty = fr.render_batch(np.zeros((0, fr.n)), np.zeros((0, 3)), np.zeros((0, fr.n)), np.zeros((0, 3)))
     assert empty[0].shape == (0, fr.n) and empty[3].shape == (0,)
     if hasattr(kernels._render_rows_out, "signatures"):
-        assert len(kernels._render_rows_out.signatures) == 1
-        assert renderer_module._ROWS[0] is kernels._render_rows_out
+        kernel = fr.specialised.rows if fr.specialised is not None else kernels._render_rows_out
+        assert len(kernel.signatures) == 1
+        assert fr._rows[0] is kernel
 
 
 def test_render_batch_names_the_first_state_below_the_threshold():
@@ -195,9 +209,16 @@ def test_render_batch_names_the_first_state_below_the_threshold():
     assert e.value.index == 5
 
 
-def test_the_python_facing_kernels_refuse_shapes_not_the_trees(fr):
+@pytest.mark.parametrize("which", ["generic", "specialised"])
+def test_the_python_facing_kernels_refuse_shapes_not_the_trees(fr, which):
     """Checked in the kernels themselves (compiled, an index past the end is not caught): every
-    array of the wrong length or row count gives the sentinel, and nothing is written."""
+    array of the wrong length or row count gives the sentinel, and nothing is written. The generic
+    entries and the tree's generated ones (the same source, calling the generated rows)."""
+    if which == "specialised":
+        spec = specialise.specialised(fr._ti, fr._tf, fr.n)
+        kernels = SimpleNamespace(_render_rows_out=spec.rows, _render_one_out=spec.one)
+    else:
+        from igen_cli.model.compiled import kernels
     n, B = fr.n, 3
     good = [np.zeros((B, n)), np.zeros((B, 3)), np.zeros((B, n)), np.zeros((B, 3))]
     outs = [np.zeros(n), np.zeros((B, 6)), np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, 3)), np.zeros(B)]

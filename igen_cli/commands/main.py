@@ -97,7 +97,7 @@ def _load(name):
 
 
 GROUP_NAMES = {"render": "rendering-law", "forward": "forward-dynamics", "integrator": "integrator",
-               "bench": "bench-loop"}
+               "bench": "bench-loop", "tree": "device-specialised rendering-law"}
 """The compile notice's name of each kernel group (:data:`igen_cli.model.jitcache.COMPILE_ESTIMATE_S`):
 a command that compiles two groups says two different things, not "once" twice."""
 

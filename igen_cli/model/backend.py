@@ -267,7 +267,31 @@ class CompiledBackend(Backend):
                                                                                zeros3)[3]
 
 
-_BACKENDS = {"numpy": NumpyBackend(), "compiled": CompiledBackend()}
+class GenericCompiledBackend(CompiledBackend):
+    """The compiled backend with the rendering law on the generic kernel (``FastRenderer(...,
+    specialise=False)``): what a tree the generator of :mod:`.compiled.specialise` does not handle
+    gets, and the loop the compiled integrator and bench share. ``"compiled"`` renders through the
+    kernel generated for the tree; the physics oracles of the law run on both."""
+
+    name = "compiled-generic"
+
+    def render(self, tree, q, omega_B, q_dot, domega_B, inertia_a, threshold=DEFAULT_SINGULARITY_THRESHOLD,
+               sr_threshold=0.0, sr_damping=0.0, ns_gain=0.0, ns_damping=0.0):
+        return Rendering(*FastRenderer(tree, inertia_a, threshold, sr_threshold, sr_damping, ns_gain, ns_damping,
+                                       specialise=False).render_batch(q, omega_B, q_dot, domega_B))
+
+    def singularity_measure(self, tree, q):
+        q = np.asarray(q, dtype=float)
+        zeros3 = np.zeros(q.shape[:-1] + (3,))
+        return FastRenderer(tree, np.zeros((3, 3)), threshold=None, specialise=False).render_batch(
+            q, zeros3, np.zeros_like(q), zeros3)[3]
+
+
+LAW_BACKENDS = BACKENDS + ("compiled-generic",)
+"""Every implementation of the rendering law: :data:`BACKENDS` and the compiled one on its generic
+kernel (:class:`GenericCompiledBackend`), for the physics oracles of the law."""
+
+_BACKENDS = {"numpy": NumpyBackend(), "compiled": CompiledBackend(), "compiled-generic": GenericCompiledBackend()}
 
 
 def get_backend(name: str = "compiled") -> Backend:
@@ -275,8 +299,9 @@ def get_backend(name: str = "compiled") -> Backend:
 
     Parameters
     ----------
-    name : {"numpy", "compiled"}
-        ``"numpy"``, the reference, or ``"compiled"``, production (the default).
+    name : {"numpy", "compiled", "compiled-generic"}
+        ``"numpy"``, the reference, or ``"compiled"``, production (the default); ``"compiled-generic"``
+        renders on the generic kernel instead of the tree's specialised one.
 
     Returns
     -------
@@ -290,4 +315,4 @@ def get_backend(name: str = "compiled") -> Backend:
     try:
         return _BACKENDS[name]
     except KeyError:
-        raise ModelError(f"unknown model backend {name!r}; expected one of {list(BACKENDS)}") from None
+        raise ModelError(f"unknown model backend {name!r}; expected one of {list(LAW_BACKENDS)}") from None

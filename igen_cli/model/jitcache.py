@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager, nullcontext
 
-COMPILE_ESTIMATE_S = {"render": 10, "forward": 3, "integrator": 14, "bench": 25}
+COMPILE_ESTIMATE_S = {"render": 10, "forward": 3, "integrator": 14, "bench": 25, "tree": 3}
 """Seconds to compile each group of kernels from a cold cache, measured with
 ``benchmarks/bench_coldstart.py`` on the project's 2-vCPU VM, idle: the renderer's group 8.1 s alone,
 10.3 s inside a cold ``igen simulate``; the forward group 3.1 s; the sweep's and simulate's compiled

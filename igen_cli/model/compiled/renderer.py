@@ -13,6 +13,7 @@ import numpy as np
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
 from ..jitcache import compiling
+from . import specialise as _specialise
 from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _render_one_out, _render_rows_out,
                       _scratch_size, _sr, _unpack)
 from .layout import as_f64 as _f64
@@ -33,7 +34,7 @@ def _f64_c(a, ndim):
     return f.c_contiguous and f.writeable
 
 
-def _strict(slot, kernel, args, ndim):
+def _strict(slot, kernel, args, ndim, group="render"):
     """Call ``kernel(*args)`` behind the checks numba's dispatcher makes (``TypeError`` unless the
     four state arrays ``args[2:6]`` pass :func:`_f64_c`): the first call, which then compiles (or
     loads from the cache) exactly this one signature, disables any other and puts the dispatcher
@@ -42,14 +43,17 @@ def _strict(slot, kernel, args, ndim):
     if not all(_f64_c(a, ndim) for a in args[2:6]):
         raise TypeError(f"{getattr(kernel, '__name__', 'kernel')}: C-contiguous writeable float64 arrays only")
     if hasattr(kernel, "disable_compile"):
-        with compiling((kernel,), "render"):
+        with compiling((kernel,), group):
             kernel.compile(tuple(numba.typeof(a) for a in args))
         kernel.disable_compile()    # from now on the dispatcher refuses other types: FastRenderer converts
         slot[0] = kernel
     return kernel(*args)
 
 
-_RENDER_KERNELS = (_render_one_out, _render_rows_out, _inverse_dynamics_rows, _inverse_dynamics_one)
+_LAW_KERNELS = (_render_one_out, _render_rows_out)
+"""The generic law's entries (``render_one``, ``render_batch`` of a tree without a specialised kernel)."""
+_ID_KERNELS = (_inverse_dynamics_rows, _inverse_dynamics_one)
+_RENDER_KERNELS = _LAW_KERNELS + _ID_KERNELS
 """The kernels :meth:`FastRenderer.warmup` compiles (or loads): the compile notice's "render" group.
 Not ``kernels._render_one`` (the NRT entry returning one array): no command calls it (the ODE calls
 ``_packed_law_rows``, the compiled bench ``_render_one_into``), and each entry point inlining the law
@@ -61,8 +65,26 @@ _ROWS = [lambda *args: _strict(_ROWS, _render_rows_out, args, 2)]
 """The kernel :meth:`FastRenderer.render_batch` calls: :func:`.kernels._render_rows_out` (see :func:`_strict`)."""
 
 
+def _slots(spec):
+    """``(one, rows)``: the slots :meth:`FastRenderer.render_one` and ``render_batch`` call, the
+    generic kernels' (:data:`_ONE`, :data:`_ROWS`) or those of a :class:`.specialise.Specialised`
+    tree (made once per specialisation, each a :func:`_strict` slot of its own)."""
+    if spec is None:
+        return _ONE, _ROWS
+    slots = getattr(spec, "slots", None)
+    if slots is None:
+        one, rows = [None], [None]
+        one[0] = lambda *args: _strict(one, spec.one, args, 1, "tree")
+        rows[0] = lambda *args: _strict(rows, spec.rows, args, 2, "tree")
+        slots = spec.slots = (one, rows)
+    return slots
+
+
 _WARMED = False
-"""Whether :meth:`FastRenderer.warmup` has run in this process (every kernel loaded or compiled)."""
+"""Whether :meth:`FastRenderer.warmup` has run in this process (the inverse-dynamics kernels loaded
+or compiled, and the law's of that renderer)."""
+_LAW_WARMED = False
+"""Whether the generic law entries (:data:`_LAW_KERNELS`) have been warmed in this process."""
 
 
 class FastRenderer:
@@ -86,6 +108,12 @@ class FastRenderer:
     ns_gain, ns_damping : float
         The null-space motion of a redundant device (:mod:`igen_cli.model.rendering`), packed after
         them; ``0`` (default): off.
+    specialise : bool
+        :meth:`render_one` and :meth:`render_batch` through the kernel generated for this tree's
+        structure (:mod:`.specialise`: the generic law unrolled, ~5x faster a state in a batch), or,
+        ``False`` or for a tree the generator does not handle, the generic kernel. Resolved on the
+        first call (or :meth:`warmup`); the generated kernel compiles once per tree structure and
+        is cached on disk. :attr:`specialised` tells which (``None``: generic).
 
     Raises
     ------
@@ -95,7 +123,8 @@ class FastRenderer:
 
     def __init__(self, tree: RigidBodyTree, inertia_a,
                  threshold: float | None = DEFAULT_SINGULARITY_THRESHOLD, sr_threshold: float = 0.0,
-                 sr_damping: float = 0.0, ns_gain: float = 0.0, ns_damping: float = 0.0):
+                 sr_damping: float = 0.0, ns_gain: float = 0.0, ns_damping: float = 0.0,
+                 specialise: bool = True):
         Ia = np.array(inertia_a, dtype=np.float64)
         if Ia.shape != (3, 3):
             raise ValueError(f"inertia_a: expected a 3x3 matrix, got shape {Ia.shape}")
@@ -116,6 +145,24 @@ class FastRenderer:
         self._tree_args = tuple(self._tree_args)
         self._buf = np.zeros(_scratch_size(self.nb, self.n + 3))
         self._lane = np.zeros(7 + self.n)      # render_one's measure, Gram entries and gradient
+        self._specialise = bool(specialise)
+        self.specialised = None                # the .specialise.Specialised kernels once resolved (None: generic)
+        self._one = [self._resolve_one]        # render_one's and render_batch's slots, resolved on first use
+        self._rows = [self._resolve_rows]
+
+    def _resolve(self):
+        """Choose this instance's kernels: the tree's specialised ones, else the generic."""
+        spec = _specialise.specialised(self._ti, self._tf, self.n) if self._specialise else None
+        self.specialised = spec
+        self._one, self._rows = _slots(spec)
+
+    def _resolve_one(self, *args):
+        self._resolve()
+        return self._one[0](*args)
+
+    def _resolve_rows(self, *args):
+        self._resolve()
+        return self._rows[0](*args)
 
     @property
     def threshold(self):
@@ -153,12 +200,12 @@ class FastRenderer:
         re-entrant: the instance's scratch buffer is shared (use one instance per thread)."""
         try:        # the fast path: numba's dispatcher checks the types (no other signature compiles)
             q_ddot, tau_m, tau_des = _empty(self.n), _empty(self.n), _empty(3)
-            measure = _ONE[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, self._lane,
-                              q_ddot, tau_m, tau_des)
+            measure = self._one[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, self._lane,
+                                   q_ddot, tau_m, tau_des)
         except TypeError:   # not C-contiguous writeable float64 1-D arrays: convert, then the same kernel
             q, omega_B, q_dot, domega_B = _f64(q), _f64(omega_B), _f64(q_dot), _f64(domega_B)
-            measure = _ONE[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, self._lane,
-                              q_ddot, tau_m, tau_des) if q.ndim == q_dot.ndim == omega_B.ndim == domega_B.ndim == 1 else -1.0
+            measure = self._one[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, self._lane,
+                                   q_ddot, tau_m, tau_des) if q.ndim == q_dot.ndim == omega_B.ndim == domega_B.ndim == 1 else -1.0
         if not measure >= self._thr:        # one comparison on the common path
             if measure == -1.0:
                 n = self.n
@@ -180,7 +227,7 @@ class FastRenderer:
             B = q.shape[0]
             outs = (_empty(n), _empty((B, 6)), _empty((B, n)), _empty((B, n)), _empty((B, 3)), _empty(B))
             Q, W, QD, DW = q, omega_B, q_dot, domega_B
-            bad = _ROWS[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, *outs, self._thr)
+            bad = self._rows[0](self._ti, self._tf, q, omega_B, q_dot, domega_B, self._buf, *outs, self._thr)
         except (TypeError, AttributeError, IndexError):
             bad = -2
         if bad == -2:   # any other layout or leading shape: checked, converted to rows (copies), the same kernel
@@ -188,7 +235,7 @@ class FastRenderer:
                                           (q_dot, n, "q_dot"), (domega_B, 3, "domega_B"))
             B = Q.shape[0]
             outs = (_empty(n), _empty((B, 6)), _empty((B, n)), _empty((B, n)), _empty((B, 3)), _empty(B))
-            bad = _ROWS[0](self._ti, self._tf, Q, W, QD, DW, self._buf, *outs, self._thr) if B else -1
+            bad = self._rows[0](self._ti, self._tf, Q, W, QD, DW, self._buf, *outs, self._thr) if B else -1
         q_ddot, tau_m, tau_des, measure = outs[2:]
         if bad >= 0 and self.threshold is not None:
             check_measure(measure, self.threshold, Q)      # names the first state below it (row bad)
@@ -234,21 +281,44 @@ class FastRenderer:
         return tau.reshape(lead + (n + 3,))
 
     def warmup(self):
-        """Compile (or load from the cache) every kernel now; returns ``self``. The kernels are the
-        process's, not the instance's: after the first warm-up this returns at once (a sweep builds
-        a renderer per point)."""
-        global _WARMED
-        if _WARMED:
+        """Compile (or load from the cache) every kernel this instance calls now; returns ``self``.
+        The kernels are the process's (a specialised one its tree structure's), not the instance's:
+        once warmed this returns at once (a sweep builds a renderer per point)."""
+        global _WARMED, _LAW_WARMED
+        if self._rows[0] == self._resolve_rows:
+            self._resolve()
+        spec = self.specialised
+        law = not (_LAW_WARMED if spec is None else getattr(spec, "warm", False))
+        if _WARMED and not law:
             return self
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
-            with compiling(_RENDER_KERNELS, "render"):
-                self.render_one(z, z3, z, z3)
-                self.render_batch(z[None], z3[None], z[None], z3[None])
-                self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
-                self.inverse_dynamics_one(z, z3, z, z3, z)
+            generic = (() if _WARMED else _ID_KERNELS) + (_LAW_KERNELS if spec is None and law else ())
+            if generic:
+                with compiling(generic, "render"):
+                    if not _WARMED:
+                        self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
+                        self.inverse_dynamics_one(z, z3, z, z3, z)
+                    if spec is None and law:
+                        self.render_one(z, z3, z, z3)
+                        self.render_batch(z[None], z3[None], z[None], z3[None])
+            if spec is not None and law:
+                with compiling(spec.dispatchers, "tree"):
+                    self.render_one(z, z3, z, z3)
+                    self.render_batch(z[None], z3[None], z[None], z3[None])
         finally:
             self.threshold = thr
         _WARMED = True
+        if spec is None:
+            _LAW_WARMED = True
+        else:
+            spec.warm = True
         return self
+
+    def kernels(self):
+        """The compiled dispatchers this instance calls (what :meth:`warmup` makes ready; the
+        compile notice's question, :func:`igen_cli.model.jitcache.needs_compile`)."""
+        if self._rows[0] == self._resolve_rows:
+            self._resolve()
+        return _ID_KERNELS + (_LAW_KERNELS if self.specialised is None else self.specialised.dispatchers)

@@ -1,0 +1,760 @@
+"""Kernels specialised per device tree (issue 14, part 3): the generic rendering law, unrolled.
+
+Why: the generic row loop (:func:`.kernels._law_loop`) reads the tree's structure (parents, motors,
+kinds of body) from ``ti`` at run time and keeps every intermediate in the scratch ``buf``: about
+0.6-0.9 us a DGG state in a compiled loop, where straight-line code with the quantities in registers
+does ~0.06 us. This module makes that straight-line code *from the generic kernels themselves*:
+
+* :func:`trace` runs the generic per-state Python source (``_law_loop`` with ``_kinematics``,
+  ``_mass_matrix``, ``_newton_euler``, ``_law``: their ``py_func``, unchanged) on symbolic values.
+  The tree's structure (``ti``: parents, motors, body kinds; sizes) is concrete, so every loop over
+  bodies or speeds unrolls and every branch on structure is taken at trace time. The numbers of
+  ``tf`` (masses, inertias, axes, ...) stay run-time reads, except the exact zeros (and the +-1 of
+  the joint axes and gear ratios): those are constants, folded (``0 * x``, ``1 * x``, ``x + 0``).
+  The scratch buffer becomes a set of local values (a register each); what the per-state code
+  does not read back (dead stores) is not emitted.
+* Branches of the generic code on a number (a body's mass ``!= 0``, the steering's ``sr > 0``) are
+  decided by its sign, which is part of the specialisation's key (:func:`structure_key`). Any other
+  decision on a value (a state-dependent branch) makes the trace fail: the tree keeps the generic
+  kernel. The few per-state helpers with state-dependent branches (``_ldl3_solve``, ``_measure``,
+  ``_sr_lambda2``) are called as they are (compiled), not traced.
+* :func:`source` prints the trace as a numba function with the signature of
+  :func:`.kernels._packed_rows` (``ti`` and ``buf`` unused), followed by the *source text* of the
+  generic entry points ``_render_rows_out`` and ``_render_one_out``, which then call the specialised
+  row function: the same checks, the same outputs, the same renderer code path.
+
+Only validated numbers go into the source: integer indices of ``ti``/``tf`` and ``repr`` of floats
+(the folded constants of ``tf`` and the literals of the kernels' own code). No name of a device,
+body or motor (user input) is ever pasted; the source is compiled from the in-memory string, and
+the file written next to it exists only for numba's on-disk cache (its index is keyed on the file's
+stamp; its name is the SHA-256 of the source, which carries a hash of ``kernels.py`` and of this
+module, so that an edit to either makes new files instead of stale machine code).
+
+One copy of each algorithm: change the math in ``kernels.py`` (and the numpy reference first); the
+specialised kernels follow on the next trace.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import math
+import os
+import sys
+import textwrap
+import threading
+import types
+
+import numpy as np
+
+from . import kernels
+
+GENERATOR_VERSION = 1
+"""Bumped on a change of the emitted code's shape (also covered by this module's hash)."""
+
+MAX_BODIES = 16
+"""Trees with more bodies keep the generic kernel (the unrolled code grows with bodies x depth)."""
+
+
+class TraceError(Exception):
+    """The generic code took a decision the structure does not fix (the tree keeps the generic kernel)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# symbolic values
+
+
+class _Sym:
+    """A value of the trace: a constant (``const`` a float), a leaf (an input read) or an operation."""
+
+    __slots__ = ("t", "id", "op", "args", "const", "leaf", "known")
+
+    def __init__(self, t, op, args=(), const=None, leaf=None, known=None):
+        self.t, self.op, self.args, self.const, self.leaf, self.known = t, op, args, const, leaf, known
+        self.id = len(t.nodes)
+        t.nodes.append(self)
+
+    # arithmetic, folded where exact
+    def __add__(self, o):
+        return self.t.binop("+", self, o)
+
+    def __radd__(self, o):
+        return self.t.binop("+", o, self)
+
+    def __sub__(self, o):
+        return self.t.binop("-", self, o)
+
+    def __rsub__(self, o):
+        return self.t.binop("-", o, self)
+
+    def __mul__(self, o):
+        return self.t.binop("*", self, o)
+
+    def __rmul__(self, o):
+        return self.t.binop("*", o, self)
+
+    def __truediv__(self, o):
+        return self.t.binop("/", self, o)
+
+    def __rtruediv__(self, o):
+        return self.t.binop("/", o, self)
+
+    def __neg__(self):
+        return self.t.neg(self)
+
+    def __pos__(self):
+        return self
+
+    # decisions: only on a leaf of tf against zero (its sign is part of the key)
+    def _decide(self, o, cmp):
+        if isinstance(o, _Sym):
+            if o.const is None:
+                raise TraceError("a comparison of two values")
+            o = o.const
+        v = self.const if self.const is not None else self.known
+        if v is None or o != 0.0:
+            raise TraceError("a branch on a value of the state")
+        return cmp(v, o)
+
+    def __gt__(self, o):
+        return self._decide(o, lambda a, b: a > b)
+
+    def __ge__(self, o):
+        return self._decide(o, lambda a, b: a >= b)
+
+    def __lt__(self, o):
+        return self._decide(o, lambda a, b: a < b)
+
+    def __le__(self, o):
+        return self._decide(o, lambda a, b: a <= b)
+
+    def __ne__(self, o):
+        return self._decide(o, lambda a, b: a != b)
+
+    def __eq__(self, o):
+        return self._decide(o, lambda a, b: a == b)
+
+    __hash__ = object.__hash__
+
+    def __bool__(self):
+        if self.const is not None:
+            return bool(self.const)
+        if self.known is not None:
+            return bool(self.known)
+        raise TraceError("a branch on a value of the state")
+
+    # numpy's ufuncs on an object call the method of the same name
+    def sin(self):
+        return self.t.func("np.sin", self)
+
+    def cos(self):
+        return self.t.func("np.cos", self)
+
+    def sqrt(self):
+        return self.t.func("np.sqrt", self)
+
+
+class _Trace:
+    def __init__(self):
+        self.nodes = []
+        self.memo = {}
+        self.consts = {}
+
+    def c(self, v):
+        v = float(v)
+        key = (v, math.copysign(1.0, v)) if v == v else ("nan",)
+        s = self.consts.get(key)
+        if s is None:
+            s = self.consts[key] = _Sym(self, "const", const=v)
+        return s
+
+    def leaf(self, name, known=None):
+        return _Sym(self, "leaf", leaf=name, known=known)
+
+    def wrap(self, x):
+        if isinstance(x, _Sym):
+            return x
+        if isinstance(x, (bool, int, float, np.floating, np.integer)):
+            return self.c(x)
+        raise TraceError(f"an operand of type {type(x).__name__}")
+
+    def _node(self, op, *args):
+        key = (op,) + tuple(a.id for a in args)
+        s = self.memo.get(key)
+        if s is None:
+            s = self.memo[key] = _Sym(self, op, args)
+        return s
+
+    def neg(self, a):
+        a = self.wrap(a)
+        if a.const is not None:
+            return self.c(-a.const)
+        if a.op == "neg":
+            return a.args[0]
+        return self._node("neg", a)
+
+    def binop(self, op, a, b):
+        a, b = self.wrap(a), self.wrap(b)
+        ca, cb = a.const, b.const
+        if ca is not None and cb is not None:
+            if op == "/" and cb == 0.0:
+                raise TraceError("a constant division by zero")
+            return self.c({"+": ca + cb, "-": ca - cb, "*": ca * cb, "/": ca / cb if cb else 0.0}[op])
+        # exact identities only (the generic code's result to the last bit, but for a non-finite
+        # operand times a structural zero)
+        if op == "+":
+            if ca == 0.0:
+                return b
+            if cb == 0.0:
+                return a
+            if b.op == "neg":
+                return self.binop("-", a, b.args[0])
+            if a.op == "neg":
+                return self.binop("-", b, a.args[0])
+        elif op == "-":
+            if cb == 0.0:
+                return a
+            if ca == 0.0:
+                return self.neg(b)
+            if b.op == "neg":
+                return self.binop("+", a, b.args[0])
+        elif op == "*":
+            if ca == 0.0 or cb == 0.0:
+                return self.c(0.0)
+            if ca == 1.0:
+                return b
+            if cb == 1.0:
+                return a
+            if ca == -1.0:
+                return self.neg(b)
+            if cb == -1.0:
+                return self.neg(a)
+        elif op == "/":
+            if cb == 1.0:
+                return a
+            if ca == 0.0 and b.known:       # 0 / (a non-zero number of tf)
+                return self.c(0.0)
+        return self._node(op, a, b)
+
+    def func(self, name, *args):
+        args = tuple(self.wrap(a) for a in args)
+        if all(a.const is not None for a in args) and name in _PY_FUNCS:
+            return self.c(_PY_FUNCS[name](*(a.const for a in args)))
+        return self._node(("call", name), *args)
+
+    def call_tuple(self, name, n, args):
+        call = self._node(("call", name), *(self.wrap(a) for a in args))
+        return tuple(self._node(("item", i), call) for i in range(n))
+
+
+_PY_FUNCS = {"np.sin": math.sin, "np.cos": math.cos, "np.sqrt": math.sqrt}
+
+
+# --------------------------------------------------------------------------------------------------
+# symbolic arrays: flat storage, C-order views
+
+
+class _Store:
+    """The flat storage behind a fake array: ``read(i)``/``write(i, v)``."""
+
+    def __init__(self, t, name, size, kind, cols=None, reader=None):
+        self.t, self.name, self.size, self.kind, self.cols, self.reader = t, name, size, kind, cols, reader
+        self.vals = {}
+
+    def read(self, i):
+        if not 0 <= i < self.size:
+            raise TraceError(f"{self.name}[{i}] out of bounds")
+        v = self.vals.get(i)
+        if v is None:
+            if self.kind != "in":
+                raise TraceError(f"{self.name}[{i}] read before written")
+            v = self.vals[i] = self.reader(i)
+        return v
+
+    def write(self, i, v):
+        if self.kind == "const":
+            raise TraceError(f"{self.name} written")
+        if not 0 <= i < self.size:
+            raise TraceError(f"{self.name}[{i}] out of bounds")
+        self.vals[i] = self.t.wrap(v)
+
+
+class _Arr:
+    """A C-contiguous view ``(store, offset, shape)`` with the indexing the kernels use."""
+
+    def __init__(self, store, off, shape):
+        self.store, self.off, self.shape = store, off, tuple(shape)
+
+    @property
+    def ndim(self):
+        return len(self.shape)
+
+    def _flat(self, idx):
+        if not isinstance(idx, tuple):
+            idx = (idx,)
+        if len(idx) != len(self.shape):
+            raise TraceError("partial indexing")
+        o, stride = 0, 1
+        for i, n in zip(reversed(idx), reversed(self.shape)):
+            i = int(i)
+            if not 0 <= i < n:
+                raise TraceError("index out of bounds")
+            o += i * stride
+            stride *= n
+        return self.off + o
+
+    def _view(self, idx):
+        if isinstance(idx, slice) and self.ndim == 1:
+            start, stop, step = idx.indices(self.shape[0])
+            if step != 1:
+                raise TraceError("strided view")
+            return _Arr(self.store, self.off + start, (max(0, stop - start),))
+        if (isinstance(idx, tuple) and len(idx) == 2 and idx[0] is None and idx[1] == slice(None)
+                and self.ndim == 1):
+            return _Arr(self.store, self.off, (1, self.shape[0]))
+        if isinstance(idx, (int, np.integer)) and self.ndim == 2:
+            return _Arr(self.store, self.off + int(idx) * self.shape[1], (self.shape[1],))
+        return None
+
+    def __getitem__(self, idx):
+        v = self._view(idx)
+        if v is not None:
+            return v
+        return self.store.read(self._flat(idx))
+
+    def __setitem__(self, idx, value):
+        self.store.write(self._flat(idx), value)
+
+    def reshape(self, shape):
+        if int(np.prod(shape)) != int(np.prod(self.shape)):
+            raise TraceError("reshape to another size")
+        return _Arr(self.store, self.off, shape)
+
+
+class _FakeNumpy:
+    """``np`` inside the traced functions."""
+
+    nan = float("nan")
+    pi = math.pi
+
+    @staticmethod
+    def sin(x):
+        return x.sin() if isinstance(x, _Sym) else math.sin(x)
+
+    @staticmethod
+    def cos(x):
+        return x.cos() if isinstance(x, _Sym) else math.cos(x)
+
+    @staticmethod
+    def sqrt(x):
+        return x.sqrt() if isinstance(x, _Sym) else math.sqrt(x)
+
+
+# --------------------------------------------------------------------------------------------------
+# the trace of the generic row loop's body
+
+
+TRACED = ("_law_loop", "_kinematics", "_mass_matrix", "_newton_euler", "_law", "_gram", "_measure_of")
+"""The generic kernels run symbolically (their ``py_func``): the per-state law of ``_packed_rows``."""
+OPAQUE = {"_ldl3_solve": 3, "_measure": 1, "_sr_lambda2": 1}
+"""Per-state helpers with branches on the state, called compiled from the generated code (name:
+number of results)."""
+
+
+def _traced_functions(t):
+    """The generic kernels as plain Python functions whose globals see the fake ``np`` and the
+    opaque helpers as call recorders."""
+    g = dict(vars(kernels))
+    g["np"] = _FakeNumpy
+
+    def recorder(name, n):
+        def rec(*args):
+            flat = []
+            for a in args:
+                if isinstance(a, _Arr):        # an array argument (``sr``): a view of the packed tf
+                    if a.store.name != "tf" or a.ndim != 1:
+                        raise TraceError(f"{name}: an array argument other than a view of tf")
+                    flat.append(("tfview", a.off, a.shape[0]))
+                else:
+                    flat.append(t.wrap(a))
+            if any(isinstance(a, tuple) for a in flat):
+                call = t._node(("call", name, tuple(a if isinstance(a, tuple) else None for a in flat)),
+                               *(a for a in flat if not isinstance(a, tuple)))
+                out = tuple(t._node(("item", i), call) for i in range(n)) if n > 1 else (call,)
+            else:
+                out = t.call_tuple(name, n, flat) if n > 1 else (t.func(name, *flat),)
+            return out if n > 1 else out[0]
+        return rec
+
+    for name, n in OPAQUE.items():
+        g[name] = recorder(name, n)
+    for name in TRACED:
+        f = getattr(kernels, name)
+        f = getattr(f, "py_func", f)
+        g[name] = types.FunctionType(f.__code__, g, name, f.__defaults__, f.__closure__)
+    return g
+
+
+FOLD_ONES = ("ratio", "axis0")
+"""Blocks of the packed ``tf`` whose +-1 entries are folded as constants (besides every exact zero)."""
+DECIDED = ("mass", "steering")
+"""Blocks of the packed ``tf`` on whose signs the generic code branches (a body's mass ``!= 0``, the
+steering's gains ``> 0``): their signs are part of the key; a branch on any other number fails the
+trace (the tree keeps the generic kernel)."""
+
+
+def _blocks(nb):
+    """``{block: slice}`` of the packed ``tf`` (``layout.pack``: ratio, mass, com0, inertia0, axis0,
+    origin0, inertia_a, total mass, steering, [constant M])."""
+    return {"ratio": slice(0, nb), "mass": slice(nb, 2 * nb), "axis0": slice(14 * nb, 17 * nb),
+            "inertia_a": slice(20 * nb, 20 * nb + 9), "steering": slice(20 * nb + 10, 20 * nb + 14)}
+
+
+KEPT = ("inertia_a",)
+"""Blocks of the packed ``tf`` never folded, zeros included: the rendered inertia changes per use
+(a sweep over it, ``singularity_measure``'s zero ``I_a``) and costs 9 reads a state; folding it
+would compile a kernel per pattern and give two kernels of one tree measures apart in the last bits."""
+
+
+def _folded(ti, tf):
+    """``{index: value}`` of the constants of ``tf``: its exact zeros, the +-1 of the gear ratios
+    and joint axes."""
+    nb = ti.shape[1]
+    kept = np.zeros(tf.shape[0], dtype=bool)
+    for name in KEPT:
+        kept[_blocks(nb)[name]] = True
+    const = {int(i): 0.0 for i in np.flatnonzero((tf == 0.0) & ~kept)}
+    for name in FOLD_ONES:
+        sl = _blocks(nb)[name]
+        seg = tf[sl]
+        for i in np.flatnonzero(np.abs(seg) == 1.0):
+            const[sl.start + int(i)] = float(seg[i])
+    return const
+
+
+def _decided(nb):
+    """The indices of ``tf`` whose signs a trace may decide on (:data:`DECIDED`)."""
+    blocks = _blocks(nb)
+    return set(i for name in DECIDED for i in range(blocks[name].start, blocks[name].stop))
+
+
+def structure_key(ti, tf):
+    """What the specialised source depends on (bytes; cheap: asked once per renderer): ``ti``, the
+    sizes, where ``tf`` is zero or (:data:`FOLD_ONES`) +-1, and the signs of :data:`DECIDED`."""
+    nb = ti.shape[1]
+    blocks = _blocks(nb)
+    pattern = np.where(tf == 0.0, 0, 3).astype(np.int8)
+    for name in FOLD_ONES:
+        sl = blocks[name]
+        pattern[sl] = np.where(tf[sl] == 1.0, 1, np.where(tf[sl] == -1.0, 2, pattern[sl]))
+    for name in DECIDED:
+        sl = blocks[name]
+        pattern[sl] = np.where(pattern[sl] == 3, np.where(tf[sl] > 0.0, 4, 5), pattern[sl])
+    for name in KEPT:
+        pattern[blocks[name]] = 3
+    return (ti.shape, np.ascontiguousarray(ti).tobytes(), pattern.tobytes())
+
+
+def trace(ti, tf, n):
+    """The symbolic outputs of one row of the generic loop ``_law_loop`` for the packed tree
+    ``ti, tf`` with ``n`` motors: ``(trace, {(output, flat index): value})``.
+
+    Raises :class:`TraceError` when the generic code decides on something the structure does not fix."""
+    ti = np.asarray(ti, dtype=np.int64)
+    tf = np.asarray(tf, dtype=np.float64)
+    nb, N = ti.shape[1], n + 3
+    if ti.shape[0] != 5 or nb < 1 or n < 1 or nb > MAX_BODIES:
+        raise TraceError("not a tree the generator handles")
+    if not np.all(np.isfinite(tf)):
+        raise TraceError("non-finite numbers in the packed tree")
+    t = _Trace()
+    const = _folded(ti, tf)
+    decided = _decided(nb)
+
+    def tf_leaf(i):
+        if i in const:
+            return t.c(const[i])
+        return t.leaf(("tf", i), known=float(np.sign(tf[i])) if i in decided else None)
+
+    stores = {}
+
+    def arr(name, shape, kind, reader=None):
+        size = int(np.prod(shape))
+        s = stores[name] = _Store(t, name, size, kind, cols=shape[-1], reader=reader)
+        return _Arr(s, 0, shape)
+
+    def in_reader(name, cols):
+        return lambda i: t.leaf((name, i % cols))
+
+    tfa = arr("tf", (tf.shape[0],), "in", tf_leaf)
+    Q = arr("Q", (1, n), "in", in_reader("Q", n))
+    W = arr("OMEGA", (1, 3), "in", in_reader("OMEGA", 3))
+    QD = arr("QDOT", (1, n), "in", in_reader("QDOT", n))
+    DW = arr("DOMEGA", (1, 3), "in", in_reader("DOMEGA", 3))
+    buf = arr("buf", (getattr(kernels._scratch_size, "py_func", kernels._scratch_size)(nb, N),), "scratch")
+    QDD = arr("Q_DDOT", (1, n), "out")
+    TM = arr("TAU_M", (1, n), "out")
+    TD = arr("TAU_DES", (1, 3), "out")
+    GRAM = arr("GRAM", (1, 6), "out")
+    GRAD = arr("GRAD", (n,), "out")
+    g = _traced_functions(t)
+    g["_law_loop"](ti, tfa, Q, W, QD, DW, buf, QDD, TM, TD, GRAM, GRAD, N, nb)
+    outs = {}
+    for name in ("Q_DDOT", "TAU_M", "TAU_DES", "GRAM"):
+        s = stores[name]
+        if len(s.vals) != s.size:
+            raise TraceError(f"{name} not fully written")
+        for i, v in s.vals.items():
+            outs[(name, i)] = v
+    for name in ("Q", "QDOT", "OMEGA", "DOMEGA"):      # inputs must end as they were read
+        for i, v in stores[name].vals.items():
+            if v.op != "leaf":
+                raise TraceError(f"{name} left modified")
+    return t, outs
+
+
+# --------------------------------------------------------------------------------------------------
+# the source
+
+
+def _fmt_const(v):
+    if v != v:
+        return "np.nan"
+    if math.isinf(v):
+        return "np.inf" if v > 0 else "-np.inf"
+    r = repr(float(v))
+    return f"({r})" if v < 0 or r.startswith("-") else r
+
+
+def _emit(t, outs, n):
+    """Lines of the per-row body and of the preamble (the tf reads, hoisted out of the row loop)."""
+    live = set()
+    stack = [v for v in outs.values()]
+    while stack:
+        s = stack.pop()
+        if s.id in live:
+            continue
+        live.add(s.id)
+        stack.extend(s.args)
+    names = {}
+    pre, body = [], []
+    uses = {}
+    for s in t.nodes:
+        if s.id in live:
+            for a in s.args:
+                uses[a.id] = uses.get(a.id, 0) + 1
+
+    def ref(s):
+        if s.const is not None:
+            return _fmt_const(s.const)
+        return names[s.id]
+
+    for s in t.nodes:
+        if s.id not in live or s.const is not None:
+            continue
+        if s.op == "leaf":
+            arr, i = s.leaf
+            if arr == "tf":
+                names[s.id] = f"f{int(i)}"
+                pre.append(f"f{int(i)} = tf[{int(i)}]")
+            else:
+                nm = {"Q": "q", "OMEGA": "w", "QDOT": "qd", "DOMEGA": "dw"}[arr]
+                names[s.id] = f"{nm}{int(i)}"
+                body.append(f"{nm}{int(i)} = {arr}[k, {int(i)}]")
+            continue
+        nm = f"t{s.id}"
+        names[s.id] = nm
+        op = s.op
+        if op in ("+", "-", "*", "/"):
+            expr = f"{ref(s.args[0])} {op} {ref(s.args[1])}"
+        elif op == "neg":
+            expr = f"-{ref(s.args[0])}"
+        elif isinstance(op, tuple) and op[0] == "call":
+            fname = op[1]
+            if fname not in ("np.sin", "np.cos", "np.sqrt") and fname not in OPAQUE:
+                raise TraceError("an unknown call")
+            if len(op) == 3:            # with tf views among the arguments
+                it = iter(s.args)
+                parts = []
+                for spec in op[2]:
+                    if spec is None:
+                        parts.append(ref(next(it)))
+                    else:
+                        _, off, ln = spec
+                        parts.append(f"tf[{int(off)}:{int(off) + int(ln)}]")
+                expr = f"{fname}({', '.join(parts)})"
+            else:
+                expr = f"{fname}({', '.join(ref(a) for a in s.args)})"
+        elif isinstance(op, tuple) and op[0] == "item":
+            expr = f"{ref(s.args[0])}[{int(op[1])}]"
+        else:
+            raise TraceError(f"an unknown operation {op!r}")
+        body.append(f"{nm} = {expr}")
+    for (name, i), v in sorted(outs.items(), key=lambda kv: kv[0]):
+        body.append(f"{name}[k, {int(i)}] = {ref(v)}")
+        if name == "GRAM":          # and as a column of the block's Gram entries (kernels._measures_of_columns)
+            body.append(f"buf[{int(i)} * blk + k - k0] = {ref(v)}")
+    return pre, body
+
+
+_ROWS_SIGNATURE = "ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, MEASURE, GRAM, GRAD"
+ENTRIES = ("_render_rows_out", "_render_one_out")
+"""The generic entry points whose source is repeated in a specialised module, calling its rows."""
+
+
+def _fingerprint():
+    h = hashlib.sha256()
+    for mod in (kernels, sys.modules[__name__]):
+        with open(mod.__file__, "rb") as f:
+            h.update(f.read())
+    h.update(str(GENERATOR_VERSION).encode())
+    import numba
+    h.update(numba.__version__.encode())
+    return h.hexdigest()[:16]
+
+
+_FINGERPRINT = None
+
+
+def source(ti, tf, n):
+    """The specialised module's source for the packed tree ``ti, tf`` (``n`` motors): the row
+    function ``_packed_rows`` (the generic one's signature and outputs; ``ti`` unused, ``buf``
+    holding each block of states' Gram entries as columns for the vectorised measure,
+    :func:`.kernels._measures_of_columns`) and the entries :data:`ENTRIES`."""
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        _FINGERPRINT = _fingerprint()
+    t, outs = trace(ti, tf, n)
+    pre, body = _emit(t, outs, n)
+    nb = ti.shape[1]
+    lines = [
+        f'"""igen: the rendering law specialised for one tree structure (nb = {int(nb)}, n = {int(n)}).',
+        "",
+        "Generated by igen_cli.model.compiled.specialise from the generic kernels (kernels.py); do not edit.",
+        f'generator {_FINGERPRINT}"""',
+        "",
+        "import numpy as np",
+        "from numba import njit",
+        "",
+        "from igen_cli.model.compiled.kernels import _JIT_NO_NRT, _ldl3_solve, _measure, _measures_of_columns, "
+        "_sr_lambda2",
+        "",
+        "",
+        f"def _packed_rows({_ROWS_SIGNATURE}):",
+    ]
+    lines += ["    B = Q.shape[0]",
+              "    blk = buf.shape[0] // 6            # states a block: their Gram entries as columns in buf",
+              "    if blk < 1:                        # not the renderer's scratch: refuse, as _packed_law_rows",
+              "        for k in range(B):",
+              "            MEASURE[k] = np.nan",
+              "            for i in range(Q.shape[1]):",
+              "                Q_DDOT[k, i] = np.nan",
+              "                TAU_M[k, i] = np.nan",
+              "        return"]
+    lines += ["    " + s for s in pre]
+    lines += ["    for k0 in range(0, B, blk):",
+              "        k1 = min(B, k0 + blk)",
+              "        for k in range(k0, k1):"]
+    lines += ["            " + s for s in body]
+    lines += ["        _measures_of_columns(buf, blk, k1 - k0, MEASURE, k0)", "", ""]
+    for name in ENTRIES:
+        f = getattr(kernels, name)
+        src = textwrap.dedent(inspect.getsource(getattr(f, "py_func", f)))
+        lines += src.rstrip("\n").splitlines() + ["", ""]
+    lines += ["_packed_rows = njit(**_JIT_NO_NRT)(_packed_rows)"]
+    lines += [f"{name} = njit(**_JIT_NO_NRT)({name})" for name in ENTRIES]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------------
+# compile, load, cache
+
+
+def source_dir():
+    """Where the generated sources are written (numba's cache index sits next to them or under
+    ``NUMBA_CACHE_DIR``): ``$NUMBA_CACHE_DIR/igen_trees``, else this package's
+    ``__pycache__/igen_trees`` when writable, else the user's cache directory."""
+    from numba.core import config
+    if config.CACHE_DIR:
+        return os.path.join(config.CACHE_DIR, "igen_trees")
+    here = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__", "igen_trees")
+    try:
+        os.makedirs(here, exist_ok=True)
+        if os.access(here, os.W_OK):
+            return here
+    except OSError:
+        pass
+    from numba.misc.appdirs import AppDirs
+    return os.path.join(AppDirs(appname="igen", appauthor=False).user_cache_dir, "igen_trees")
+
+
+class Specialised:
+    """A specialised module's entries (``rows``: ``_render_rows_out``, ``one``: ``_render_one_out``,
+    ``packed_rows``) and its ``path``."""
+
+    def __init__(self, path, namespace):
+        self.path = path
+        self.rows = namespace["_render_rows_out"]
+        self.one = namespace["_render_one_out"]
+        self.packed_rows = namespace["_packed_rows"]
+        self.dispatchers = (self.rows, self.one)
+
+
+_BY_KEY = {}
+_BY_SOURCE = {}
+_LOCK = threading.Lock()
+ENABLED = os.environ.get("IGEN_SPECIALISE", "1") != "0"
+"""``IGEN_SPECIALISE=0`` in the environment: every tree on the generic kernel."""
+
+
+def _write(path, text):
+    try:
+        with open(path, encoding="utf-8") as f:
+            if f.read() == text:
+                return
+    except OSError:
+        pass
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _load(text):
+    digest = hashlib.sha256(text.encode()).hexdigest()[:24]
+    hit = _BY_SOURCE.get(digest)
+    if hit is not None:
+        return hit
+    path = os.path.join(source_dir(), f"igen_tree_{digest}.py")
+    _write(path, text)
+    modname = f"igen_cli.model.compiled._trees.t{digest}"
+    mod = types.ModuleType(modname)
+    mod.__file__ = path
+    sys.modules[modname] = mod          # numba's cache locator imports nothing, but pickling wants it
+    exec(compile(text, path, "exec"), mod.__dict__)     # our own text, not the file's
+    hit = _BY_SOURCE[digest] = Specialised(path, mod.__dict__)
+    return hit
+
+
+def specialised(ti, tf, n):
+    """The :class:`Specialised` kernels of the packed tree ``ti, tf`` (``n`` motors), or ``None``
+    when the generator does not handle it (or :data:`ENABLED` is false). Compiles nothing: the
+    dispatchers compile (or load from numba's cache) on their first call."""
+    if not ENABLED:
+        return None
+    key = structure_key(ti, tf) + (int(n),)
+    hit = _BY_KEY.get(key, False)
+    if hit is not False:
+        return hit
+    with _LOCK:
+        hit = _BY_KEY.get(key, False)
+        if hit is not False:
+            return hit
+        try:
+            text = source(ti, tf, n)
+        except TraceError:
+            text = None
+        hit = None if text is None else _load(text)
+        _BY_KEY[key] = hit
+    return hit
