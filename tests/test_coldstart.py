@@ -78,7 +78,7 @@ def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):
             pass
     out = capsys.readouterr()
     assert out.out == ""
-    assert out.err.count("compiling igen's rendering-law kernels, once: ~10 s") == 1
+    assert out.err.count("compiling igen's rendering-law kernels, once: ~5 s") == 1
     assert "done in" in out.err
 
 

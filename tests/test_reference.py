@@ -34,7 +34,10 @@ def test_advance_reference_is_textbook_rk4_with_the_washout(name):
     advance_reference(r._ti, r._tf, got, om, dom, wo.gains, t, dt, r._buf, out)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(out[:n], mean_acc, rtol=1e-12, atol=1e-12)
-    q_ddot, tau_m, tau_des, measure = r.render_one(ref[0], om, ref[1], dom)      # the tick's start
+    # the tick's start, by the generic kernel the reference step runs (FastRenderer's default, the
+    # kernel generated for the tree, agrees to rounding, not to the last bit the measure's min needs)
+    generic = FastRenderer(dev.tree, r.inertia_a, threshold=None, specialise=False)
+    q_ddot, tau_m, tau_des, measure = generic.render_one(ref[0], om, ref[1], dom)
     np.testing.assert_allclose(out[n:2 * n], tau_m, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(out[2 * n:2 * n + 3], tau_des, rtol=1e-12, atol=1e-14)
     assert out[2 * n + 3] <= measure

@@ -59,7 +59,12 @@ def test_sr_inverse_is_exact_away_from_the_singularity(backend):
     exact = backend.render(tree, q, w, qd, dw, Ia, None)
     assert exact.measure.min() > SR["sr_threshold"]
     damped = backend.render(tree, q, w, qd, dw, Ia, None, **SR)
-    np.testing.assert_array_equal(damped.q_ddot, exact.q_ddot)
+    if backend.name == "compiled":
+        # two kernels: the steering's sign is part of the structure the compiled backend generates a
+        # kernel for (compiled.specialise), and fastmath may sum the two in other orders
+        np.testing.assert_allclose(damped.q_ddot, exact.q_ddot, rtol=1e-14, atol=1e-14 * np.abs(exact.q_ddot).max())
+    else:
+        np.testing.assert_array_equal(damped.q_ddot, exact.q_ddot)
 
 
 def test_sr_inverse_is_bounded_at_the_singularity(backend):

@@ -3,11 +3,12 @@
 Why it exists: the numpy path (``dynamics.py``, ``rendering.py``) is batched and readable but pays
 numpy's per-call overhead on tiny arrays: one state of the DGG costs ~780 us, ~19 us per state in
 a batch of 1000. That is too slow for a control loop or a simulation that evaluates the law at
-every step. This module evaluates the same law in one numba kernel: ~1.5 us of CPU for one state
+every step. This module evaluates the same law in one numba kernel: ~1.2 us of CPU for one state
 called from Python (call overhead included: numba's own type check, three fresh outputs; the
-arithmetic is ~0.5 us) and ~0.6 us per state in a batch of 1000 (``benchmarks/bench_render.py``
-on the project's 2-CPU Xeon VM, numba 0.68, ``docs/performance.md``; the offset-mass prototype,
-4 motors: ~1.8 us and ~0.8 us). The same law through
+arithmetic is ~0.07 us in the kernel generated for the tree, ~0.5 us in the generic one) and
+~0.07 us per state in a batch of 1000 (~0.65 us on the generic kernel; ``benchmarks/bench_render.py``
+on the project's 2-CPU EPYC VM, numba 0.68, ``docs/performance.md``; the offset-mass prototype,
+4 motors: ~1.3 us and ~0.14 us). The same law through
 Pinocchio's or MuJoCo's Python bindings, written lean, costs ~21-25 us a state on that machine.
 
 The numpy path is the *reference*: ``tests/test_fast_kernel.py`` holds this kernel to it at 1e-12
@@ -16,9 +17,19 @@ Pinocchio, energy and momentum laws, rendering law, singularity) runs on both ba
 :mod:`igen_cli.model.backend`. Change the math there first, then here.
 
 Modules, one concern each: :mod:`.layout` (packing the tree, shaping the state rows),
-:mod:`.kernels` (every compiled function, in one file for numba's cache), :mod:`.renderer`
+:mod:`.kernels` (every compiled function, in one file for numba's cache), :mod:`.specialise` (the
+law's row loop generated per tree structure from those kernels), :mod:`.renderer`
 (:class:`FastRenderer`) and :mod:`.forward` (:class:`FastDynamics`, :class:`ForwardKernel`).
 ``igen_cli.model.fast`` re-exports the public names.
+
+``FastRenderer.render_one`` and ``render_batch`` run, for every tree the generator handles (all the
+built-in ones), a kernel generated for the tree's structure (issue 14 part 3): the generic row loop
+``kernels._law_loop`` executed on symbolic values with the structure (parents, motors, kinds of
+body, sizes, exact zeros and unit axes) concrete, printed as straight-line numba source, compiled
+once per structure and cached on disk. DGG, B = 1000: ~0.07 us a state (the generic loop ~0.65);
+``render_one`` ~1.2 us from Python. The generic loop stays: the compiled integrator (by size, below),
+the compiled bench and trees the generator does not handle run it, and the tests hold the generated
+kernels to it and to every oracle.
 
 Same math, no per-concept code. Everything is in frame coordinates B, as in ``dynamics``:
 

@@ -680,11 +680,14 @@ def _packed_rows(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, ME
     NRT, see ``_JIT_NO_NRT``): the row loop :func:`_law_loop` with the sizes at run time, then
     :func:`_packed_measures`.
 
-    The entry of ``render_one``, ``render_batch`` and the compiled bench, all on the generic loop
-    so that they agree bit for bit. The compiled integrator calls :func:`_packed_law_rows` (the
-    same loop, specialised by size for the DGG) instead: specialising these entries too (each one
-    inlines the loop, twice then) made ``render_batch`` B = 1000 0.59 -> 0.36 us a DGG state but the
-    renderer group's cold compile 12.1 -> 15.4 s CPU (``docs/performance.md``)."""
+    The entry of the compiled bench (``_render_one_into``) and, for a tree the generator of
+    :mod:`.specialise` does not handle (or ``FastRenderer(..., specialise=False)``), of
+    ``render_one`` and ``render_batch``; for the others, those two run the kernel generated from this
+    loop for the tree (the same maths unrolled: to rounding, not bit for bit). The compiled
+    integrator calls :func:`_packed_law_rows` (the same loop, specialised by size for the DGG)
+    instead: specialising these entries by size too (each one inlines the loop, twice then) made
+    ``render_batch`` B = 1000 0.59 -> 0.36 us a DGG state but the renderer group's cold compile
+    12.1 -> 15.4 s CPU (``docs/performance.md``)."""
     _law_loop(ti, tf, Q, OMEGA, QDOT, DOMEGA, buf, Q_DDOT, TAU_M, TAU_DES, GRAM, GRAD, Q.shape[1] + 3, ti.shape[1])
     _packed_measures(GRAM, MEASURE)
 
