@@ -261,3 +261,19 @@ def test_the_cubic_root_of_the_measure_is_cos_arccos_over_three():
         c = c - (4.0 * c ** 3 - 3.0 * c - s) / (12.0 * c * c - 3.0)
     ref = np.cos(np.arccos(s) / 3.0)
     assert np.max(np.abs(c - ref) / np.spacing(ref)) <= 4
+
+
+def test_a_renderer_pickles_and_copies_without_its_kernels():
+    """A generated module's dispatchers live in one process: a pickled or copied renderer resolves
+    its own on first use, with the same results."""
+    import copy
+    import pickle
+    fr = FastRenderer(load_device("dgg").tree, IA, threshold=None)
+    Q, W, QD, DW = _states(3, 4)
+    ref = fr.render_batch(Q, W, QD, DW)
+    for other in (pickle.loads(pickle.dumps(fr)), copy.deepcopy(fr)):
+        assert other.specialised is None
+        got = other.render_batch(Q, W, QD, DW)
+        assert other.specialised is fr.specialised
+        for a, b in zip(got, ref):
+            np.testing.assert_array_equal(a, b)

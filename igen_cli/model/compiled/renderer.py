@@ -156,6 +156,20 @@ class FastRenderer:
         self.specialised = spec
         self._one, self._rows = _slots(spec)
 
+    def __getstate__(self):
+        """Pickled (or copied) without its resolved kernels: a generated module's dispatchers live in
+        this process only; the copy resolves its own on first use."""
+        state = dict(self.__dict__)
+        for key in ("specialised", "_one", "_rows"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self.specialised = None
+        self._one = [self._resolve_one]
+        self._rows = [self._resolve_rows]
+
     def _resolve_one(self, *args):
         self._resolve()
         return self._one[0](*args)
