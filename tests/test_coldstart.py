@@ -83,8 +83,9 @@ def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):
 
 
 def test_no_message_when_cached_or_quiet(fresh, monkeypatch, capsys):
-    with jitcache.compiling(RENDER, "render"):      # loaded above: nothing to compile
-        FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3).warmup()
+    fr = FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3)
+    with jitcache.compiling(fr.kernels(), "render"):      # loaded above: nothing to compile
+        fr.warmup()
     monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
     monkeypatch.setenv("IGEN_QUIET_COMPILE", "1")
     with jitcache.compiling(RENDER, "forward"):

@@ -60,6 +60,7 @@ def test_builtin_residual_is_independent_of_the_kernel():
     assert good.residuals["rendering"] < 1e-9
     law = RenderingLaw(dev.tree, Ia)
     law.fast._tf[3] = 2.0                   # the wheel's ratio in the kernel's packed tree (tf[:nb])
+    law.fast._resolve()                     # the kernel generated for the tree baked the ratio 1: choose again
     bad = _evaluate(dev, scenario, law, t, q, dq)
     assert bad.residuals["rendering"] > 1e-2
     # the kernel against itself would not have seen it

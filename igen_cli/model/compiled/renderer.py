@@ -151,7 +151,10 @@ class FastRenderer:
         self._rows = [self._resolve_rows]
 
     def _resolve(self):
-        """Choose this instance's kernels: the tree's specialised ones, else the generic."""
+        """Choose this instance's kernels: the tree's specialised ones, else the generic. The
+        generated kernel bakes the packed tree's structure (zeros, unit axes and ratios, signs):
+        whoever changes ``_tf`` in place afterwards (a test corrupting the model on purpose) must
+        call this again."""
         spec = _specialise.specialised(self._ti, self._tf, self.n) if self._specialise else None
         self.specialised = spec
         self._one, self._rows = _slots(spec)

@@ -708,17 +708,37 @@ ENABLED = os.environ.get("IGEN_SPECIALISE", "1") != "0"
 
 
 def _write(path, text):
+    """``text`` at ``path`` unless already there. Never rewrites a file of the right content: its
+    stamp keys numba's index, and processes starting together (pytest-xdist's workers, a sweep's
+    pool) would otherwise make each other's cache stale. A new file appears whole (a temporary
+    linked into place; a file of the same name is the same text: its name is the text's hash)."""
+    exists = True
     try:
         with open(path, encoding="utf-8") as f:
             if f.read() == text:
                 return
-    except OSError:
+    except FileNotFoundError:
+        exists = False
+    except (OSError, UnicodeDecodeError):
         pass
     os.makedirs(os.path.dirname(path), exist_ok=True)
     tmp = f"{path}.{os.getpid()}.{threading.get_ident()}.tmp"
     with open(tmp, "w", encoding="utf-8") as f:
         f.write(text)
-    os.replace(tmp, path)
+    try:
+        if exists:                      # there but not this text: a damaged file
+            os.replace(tmp, path)
+            return
+        try:
+            os.link(tmp, path)
+        except FileExistsError:         # another process was first: the same text
+            pass
+        except OSError:                 # no hard links here
+            os.replace(tmp, path)
+            return
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
 
 
 def _load(text):
