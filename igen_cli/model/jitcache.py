@@ -19,14 +19,14 @@ from __future__ import annotations
 
 from contextlib import contextmanager, nullcontext
 
-COMPILE_ESTIMATE_S = {"render": 5, "forward": 3, "integrator": 14, "bench": 25, "tree": 3}
+COMPILE_ESTIMATE_S = {"render": 5, "forward": 3, "integrator": 14, "bench": 25, "tree": 4}
 """Seconds to compile each group of kernels from a cold cache, measured with
 ``benchmarks/bench_coldstart.py`` on the project's 2-vCPU VM, idle: the renderer's group 8.1 s alone,
 10.3 s inside a cold ``igen simulate`` when it held the generic law's entries; since ``render_one``
-and ``render_batch`` run the kernel generated for the tree (group ``tree``, per tree structure,
+and ``render_batch`` run the kernel generated for the tree (group ``tree``, once per tree structure,
 ``compiled.specialise``), the renderer's group is the inverse dynamics (and the generic law's entries
-only for a tree the generator does not handle): at load average 15, 6.0 s CPU for it and 4.3 s for the
-DGG's tree kernel, against 11.2 s for the former group (8.1 s idle), so ~4.5 and ~3 s idle; the forward group 3.1 s; the sweep's and simulate's compiled
+only for a tree the generator does not handle): ``FastRenderer(dgg).warmup()`` cold, load 1.7, 7.0 s
+CPU of which the DGG's generated kernel 3.8 s (main's 9.1 s; a second tree's kernel 2.3 s); the forward group 3.1 s; the sweep's and simulate's compiled
 integrator 14 s CPU since its law is specialised to the DGG's sizes (7.4 s before; docs/performance.md);
 the bench's (the simulated bench, the controller's kernels, the compiled tick and loop) 28 s in a
 cold ``igen run`` after a cold ``igen simulate``. Two to three times that under load."""
