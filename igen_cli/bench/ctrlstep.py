@@ -43,7 +43,7 @@ from ..control.reference import advance_reference_into, reference_work_size
 from ..control.model_observer import MO_ON, observer_step
 from ..control.torque_loop import TL_TARE, TL_U, torque_loop_step
 from ..control.orbit_hold import orbit_hold_step
-from ..model.compiled.kernels import _packed_inverse_rows
+from ..model.compiled.kernels import _newton_euler, _packed_inverse_rows
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import MotorCommand
 
@@ -69,16 +69,29 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     ``row`` gets the log row (:meth:`BenchController._columns`), ``fb_out[1]`` the torque to write.
     Returns ``(code, saturated, measure)``: code :data:`OK`, ``_feedback``'s :data:`LIMIT` /
     :data:`NONFINITE` (state as ``_feedback`` leaves it), or :data:`SINGULAR` (before the
-    feedback). ``work``: scratch of ``12 + n + reference_work_size(n)`` floats; ``nut``: the nutation
+    feedback). ``work``: scratch of ``12 + n + reference_work_size(n) + r_buf.size`` floats (the last
+    ``r_buf.size``: the model observer's tree scratch, see below); ``nut``: the nutation
     damper's parameters and state (:mod:`igen_cli.control.nutation`); ``tl``: the torque loop's
     (:mod:`igen_cli.control.torque_loop`); ``mo``: the model observer's
     (:mod:`igen_cli.control.model_observer`; when on, its estimate replaces the rate filter's).
-    Compiled without NRT: nothing allocated."""
+    Compiled without NRT: nothing allocated.
+
+    The model observer's forward dynamics runs at the encoder angles ``pos`` on a scratch of its own
+    (``work``'s last ``r_buf.size`` floats), so that its kinematics (the bodies' poses at ``pos``) are
+    still there for eq. (5)'s model torque at the end of the tick, at the same ``pos``: that torque
+    is then Newton-Euler alone (one kinematics less a tick, the same numbers). With a shorter
+    ``work`` (or the observer off, or in the calibration, where it runs no forward dynamics) the
+    model torque computes its own kinematics."""
     n = ref.shape[1]
     ycorr, zeros3 = work[0:3], work[3:6]
     om, dom = work[6:9], work[9:12]             # the estimate the tick uses: the filter's or the observer's
     ddq = work[12:12 + n]
-    ref_work = work[12 + n:]                    # advance_reference_into's reference_work_size(n)
+    o = 12 + n + reference_work_size(n)
+    ref_work = work[12 + n:o]                   # advance_reference_into's reference_work_size(n)
+    nbuf = r_buf.shape[0]
+    own = work.shape[0] >= o + nbuf             # room for the observer's own tree scratch
+    obs_buf = work[o:o + nbuf] if own else r_buf
+    kin_at_pos = False                          # obs_buf holds the kinematics at pos
     for a in range(3):
         zeros3[a] = 0.0
     if has_imu:
@@ -103,8 +116,9 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     if mo[MO_ON] != 0.0:                        # the model observer (as BenchController.update)
         for a in range(3):
             ycorr[a] = gyro[a] - bias[a]
-        observer_step(mo, r_ti, r_tf, limits[0], r_buf, phase, ycorr, pos, vel, cur, tau_ft,
+        observer_step(mo, r_ti, r_tf, limits[0], obs_buf, phase, ycorr, pos, vel, cur, tau_ft,
                       tl[TL_TARE:TL_TARE + 3], om, dom)
+        kin_at_pos = own and phase != 0         # its forward dynamics ran (not in the calibration)
     else:
         for a in range(3):
             om[a] = x1[a]
@@ -136,8 +150,12 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
                                 pid_first, fb_out)
     if code:
         return code, False, measure
-    _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
-                         tau2[1:2])
+    if kin_at_pos:                              # eq. (5) at pos on the observer's kinematics
+        _newton_euler(r_ti, r_tf, obs_buf, om[None, :], vel[None, :], dom[None, :], ddq[None, :], True, 0, tau2[1:2],
+                      0, r_ti.shape[1])
+    else:
+        _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
+                             tau2[1:2])
     row[0], row[1], row[2] = t, phase, seq
     c = 3
     for a in range(3):
@@ -186,7 +204,7 @@ class CompiledStep:
         self.row = self.buffer[:len(c.columns)]
         self._fb = np.zeros((5, n))
         self._tau2 = np.zeros((2, n + 3))
-        self._work = np.zeros(12 + n + reference_work_size(n))
+        self._work = np.zeros(12 + n + reference_work_size(n) + c.renderer._buf.size)
         self._none3 = np.zeros(3)
         self._coef = np.array(c.filter._a + c.filter._b, dtype=float)
         m = max(1, c.gimbals.size)

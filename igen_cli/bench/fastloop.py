@@ -147,7 +147,8 @@ def _run_block(nt, rows, ev,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
                sf, si, pf, pi, pos, fb_out,
-               # scratch (30 + 3 m + n + reference_work_size(n) floats, m = max(gimbals, trajectory amplitudes); (2, n); (2, n + 3))
+               # scratch (30 + 3 m + n + reference_work_size(n) + r_buf.size floats, m = max(gimbals, trajectory
+               # amplitudes); (2, n); (2, n + 3))
                work, out2, tau2):
     """Up to ``nt`` ticks of the loop (see the module docstring) into ``rows (nt, width)`` (every
     column but the timing ones). Returns ``(ticks done, event code)``; at an event ``ev`` holds
@@ -162,7 +163,7 @@ def _run_block(nt, rows, ev,
     torque, force, tau_src = work[9:12], work[12:15], work[15:18]
     m = max(m, traj_amp.shape[0])          # sine_trajectory writes one entry per amplitude
     qg_t, qdg_t, qddg_t = work[18:18 + m], work[18 + m:18 + 2 * m], work[18 + 2 * m:18 + 3 * m]
-    c_work = work[18 + 3 * m:30 + 3 * m + n + reference_work_size(n)]      # controller_step's scratch
+    c_work = work[18 + 3 * m:30 + 3 * m + n + reference_work_size(n) + r_buf.shape[0]]     # controller_step's
     for i in range(nt):
         deadline = sf[SF_DEADLINE]
         if deadline >= pf[PF_STOP_T]:
@@ -356,7 +357,8 @@ class FastBench:
         traj = c.trajectory if c.mode == "trajectory" else None
         self.traj_amp = traj.amp if traj is not None else np.zeros(len(c.gimbals))
         self.traj_freq = traj.freq if traj is not None else np.zeros(len(c.gimbals))
-        self.work = np.zeros(30 + 3 * max(len(c.gimbals), self.traj_amp.size) + n + reference_work_size(n))
+        self.work = np.zeros(30 + 3 * max(len(c.gimbals), self.traj_amp.size) + n + reference_work_size(n)
+                             + c.renderer._buf.size)
         f = c.filter
         self.est_coef = np.array(f._a + f._b, dtype=float)
         im = b.imperfect
