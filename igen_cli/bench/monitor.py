@@ -86,15 +86,30 @@ def _sq(X):
 
 
 def _acc(start, values, a, b):
-    """``start + values[a] + ... + values[b - 1]``, added one after the other (as a per-tick sum):
-    ``np.add.accumulate`` adds sequentially (unlike ``sum``'s pairwise reduction), the same float
-    additions as a Python loop at a third of its cost for a 250-row block."""
+    """``start + values[a] + ... + values[b - 1]`` per column of ``values (m, k)`` from ``start (k,)``,
+    added one after the other (as a per-tick sum): ``np.add.accumulate`` adds sequentially along the
+    rows (unlike ``sum``'s pairwise reduction), each column the same float additions as a Python
+    loop, all the monitor's sums in one call (a fifth of the cost of one call each)."""
     if b <= a:
         return start
-    run = np.empty(b - a + 1)
+    run = np.empty((b - a + 1, values.shape[1]))
     run[0] = start
     run[1:] = values[a:b]
-    return float(np.add.accumulate(run)[-1])
+    return np.add.accumulate(run, axis=0)[-1]
+
+
+def _columns(rows, live, idx):
+    """``rows[live][:, idx]``: a view of the rows' columns where the live rows are one run and the
+    columns consecutive (a compiled block while rendering), else a copy (fancy indexing, ~15 us a
+    1000-row block)."""
+    lo, hi = int(live[0]), int(live[-1]) + 1
+    if hi - lo == live.size:
+        r = rows[lo:hi]
+        c0 = idx[0]
+        if list(idx) == list(range(c0, c0 + len(idx))):
+            return r[:, c0:c0 + len(idx)]
+        return r[:, idx]
+    return rows[live[:, None], idx]
 
 
 def _trend(y, dt):
@@ -168,24 +183,36 @@ class DivergenceMonitor:
         live = np.flatnonzero(rows[:, self.i_phase] >= 2)
         if live.size == 0:
             return None
-        at = live[:, None]                                     # the live rows' needed columns only
-        des = rows[at, self.i_des]
-        des2 = _sq(des)
-        e2 = _sq(rows[at, self.i_meas] - des) if self.i_meas is not None else None
-        g2 = _sq(rows[at, self.i_gim]) if self.i_gim else None
-        w2 = _sq(rows[at, self.i_w]) if self.i_gim else None
+        des = _columns(rows, live, self.i_des)                # the live rows' needed columns only
+        # the per-row squares, one column per running sum: des2 (twice: the total and the block's),
+        # then e2, then g2 and w2 where there are those
+        sq = [_sq(des)]
+        if self.i_meas is not None:
+            sq.append(_sq(_columns(rows, live, self.i_meas) - des))
+        if self.i_gim:
+            sq.append(_sq(_columns(rows, live, self.i_gim)))
+            sq.append(_sq(_columns(rows, live, self.i_w)))
+        sq = np.column_stack([sq[0]] + sq)
+        has_e, has_g = self.i_meas is not None, bool(self.i_gim)
         m = live.size
         a = 0
         while a < m:
             b = min(m, a + self.block_n - self._k)          # the rows up to the next block end
-            self._des2_total = _acc(self._des2_total, des2, a, b)
-            self._d2 = _acc(self._d2, des2, a, b)
+            start = [self._des2_total, self._d2]
+            if has_e:
+                start.append(self._e2)
+            if has_g:
+                start += [self._g2, self._w2]
+            sums = _acc(np.array(start), sq, a, b)
+            if b > a:
+                self._des2_total, self._d2 = float(sums[0]), float(sums[1])
+                j = 2
+                if has_e:
+                    self._e2 = float(sums[j])
+                    j += 1
+                if has_g:
+                    self._g2, self._w2 = float(sums[j]), float(sums[j + 1])
             self._n_total += b - a
-            if e2 is not None:
-                self._e2 = _acc(self._e2, e2, a, b)
-            if g2 is not None:
-                self._g2 = _acc(self._g2, g2, a, b)
-                self._w2 = _acc(self._w2, w2, a, b)
             self._k += b - a
             if self._k < self.block_n:
                 return None
