@@ -67,7 +67,7 @@ class BenchLog:
         self._buf = self._new_chunk()
         self._k = 0
         self.samples = 0
-        self._q = queue.SimpleQueue()           # (buffer, rows) to write; None = stop
+        self._q = queue.SimpleQueue()           # lists of (buffer, rows) to write; None = stop
         self._error = None
         self._thread = threading.Thread(target=self._writer, name="igen-bench-log", daemon=True)
         self._thread.start()
@@ -79,18 +79,21 @@ class BenchLog:
         """Write and fsync the chunks handed over, every chunk waiting in the queue at one fsync:
         the compiled virtual-clock loop hands over chunks far faster than a disk fsyncs (60 x real
         time: 600 a second; one fsync each made the run wait ~1.6 ms a chunk at close), while a
-        real-time loop's chunks (10 a second) still get one fsync each. Each buffer goes back to
-        the pool once written."""
+        real-time loop's chunks (10 a second) still get one fsync each. A queue item is a list of
+        chunks: :meth:`extend` hands a compiled block's chunks over as one (one fsync a block at
+        most; handed one by one, the writer woke at the first and fsynced about twice a block).
+        Each buffer goes back to the pool once written."""
         while True:
-            blocks = [self._q.get()]
-            while blocks[-1] is not None:
+            items = [self._q.get()]
+            while items[-1] is not None:
                 try:
-                    blocks.append(self._q.get_nowait())
+                    items.append(self._q.get_nowait())
                 except queue.Empty:
                     break
-            stop = blocks[-1] is None
+            stop = items[-1] is None
             if stop:
-                blocks.pop()
+                items.pop()
+            blocks = [chunk for item in items for chunk in item]
             if blocks:
                 try:
                     for buf, rows in blocks:
@@ -105,9 +108,13 @@ class BenchLog:
             if stop:
                 return
 
-    def _hand_over(self, rows):
-        """Queue the current chunk buffer (its first ``rows`` rows) and take a free one."""
-        self._q.put((self._buf, rows))
+    def _hand_over(self, rows, batch=None):
+        """Queue the current chunk buffer (its first ``rows`` rows) and take a free one; with a list
+        ``batch``, append it there instead (the caller queues the list)."""
+        if batch is None:
+            self._q.put([(self._buf, rows)])
+        else:
+            batch.append((self._buf, rows))
         try:
             self._buf = self._free.get_nowait()
         except queue.Empty:                     # the disk is behind by the whole pool
@@ -131,9 +138,11 @@ class BenchLog:
 
     def extend(self, rows):
         """Append a block of samples ``rows (m, width)`` (the compiled loop's log block): slice
-        copies into the chunk buffer, each full chunk handed to the writer as :meth:`append` does."""
+        copies into the chunk buffer, the full chunks handed to the writer together (one queue item,
+        one fsync)."""
         rows = np.asarray(rows)
         i, m = 0, rows.shape[0]
+        batch = []
         while i < m:
             take = min(self.chunk - self._k, m - i)
             self._buf[self._k:self._k + take] = rows[i:i + take]
@@ -141,7 +150,9 @@ class BenchLog:
             i += take
             self.samples += take
             if self._k == self.chunk:
-                self._hand_over(self.chunk)
+                self._hand_over(self.chunk, batch)
+        if batch:
+            self._q.put(batch)
 
     def close(self):
         """Write the partial chunk, wait for the writer, close the file. Idempotent."""
