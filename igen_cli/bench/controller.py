@@ -56,8 +56,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from .spinup import spinup_seconds
 from ..control import joint_observer, model_observer, nutation, torque_loop
 from ..control.estimator import FILTER_DAMPING, GyroBias, RateFilter, estimate_lag_s, omega_lead_s  # noqa: F401 (re-exported)

@@ -36,8 +36,8 @@ controller's attributes (``ref``, ``filter.x1``/``x2``, ``gyro``, ``bias``, ``pi
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..control.estimator import svf_step
 from ..control.reference import advance_reference_into, reference_work_size
 from ..control.model_observer import MO_ON, observer_step

@@ -21,9 +21,8 @@ bench's ``_dlpf``, ``_gyro_counts``, ``_encoders``, ``_velocity_observer``, ``_f
 ``controller_step``; :meth:`BenchController.update <igen_cli.bench.controller.BenchController.update>`
 stays the Python reference both are tested against: ``tests/test_fastloop.py`` runs the loops on
 the same seed and compares every logged column bit for bit, ``tests/test_ctrlstep.py`` the
-reference against ``controller_step``. (Numba caches ``_run_block`` keyed on this file only: after
-editing ``ctrlstep.py`` or a kernel it calls, touch this file or delete the ``.nbi`` / ``.nbc``
-caches.)
+reference against ``controller_step``. (Its cached machine code follows every kernel it calls:
+:mod:`igen_cli.model.jitcache` keys igen's kernels on all kernel sources.)
 
 How it plugs into the loop: ``run_loop(..., fast=FastBench(...))`` asks :meth:`FastBench.advance`
 at the top of every tick to run as many ticks as it can; the lifecycle (configure, activate, start,
@@ -58,8 +57,8 @@ import time
 from collections import deque
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..control.reference import reference_work_size
 from .ctrlstep import controller_step
 from .interfaces import ImuSample, MotorState

@@ -28,8 +28,8 @@ is far below the sensors' resolution (checked against scipy in the tests).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..model import dynamics
 from ..model.fast import FastDynamics, forward_rows
 

@@ -52,8 +52,8 @@ import time
 from collections import deque
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..config.units import deg_to_rad, rad_to_deg
 from ..control.gyro_dlpf import dlpf_setting
 from ..control.hand import HAND_DAMPING, HAND_FREQUENCY_HZ   # the one hand: the loops are designed for it

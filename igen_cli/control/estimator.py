@@ -25,9 +25,9 @@ from __future__ import annotations
 import abc
 
 import numpy as np
-from numba import njit
 from scipy.signal import cont2discrete
 
+from ..model.jitcache import njit
 from .gyro_dlpf import dlpf_setting
 
 FILTER_DAMPING = 0.7071

@@ -34,7 +34,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from ..model.jitcache import njit
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 

@@ -29,8 +29,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..config.bench import LOOP_RATE_RANGE_HZ
 from ..errors import DesignNotMetError
 from .pid import PIDGains, pid_update, shaped_gains

@@ -51,8 +51,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..device import drive_torque_constants, reflected_inertia
 from ..errors import IgenError
 from ..model.compiled.kernels import forward_rows

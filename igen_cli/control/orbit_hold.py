@@ -52,8 +52,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..model.compiled.kernels import _render_one_into
 
 DEFAULT_TIME_CONSTANT_S = 20.0

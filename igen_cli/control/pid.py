@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from ..model.jitcache import njit
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 

@@ -39,8 +39,7 @@ Within the tick the frame's rate is extrapolated with the estimated acceleration
 ``Omega(t + s) = Omega + s Omega_dot``, the washout's restoring term
 (:func:`igen_cli.control.washout.restoring_term`) is added at every stage, and the four stages are
 four calls of the compiled rendering law, inside one compiled call (compiled without numba's
-reference counting, which cost as much as the four laws: issue 14). Numba's cache keys a kernel on
-its own file only: after editing ``model/compiled/kernels.py``, touch this file (as ``bench/plant.py``).
+reference counting, which cost as much as the four laws: issue 14).
 
 The law is the renderer's: with the singularity-robust inverse packed into ``tf``
 (``FastRenderer(..., sr_threshold=, sr_damping=)``, issue 10, docs/real-motions.md) every stage
@@ -50,8 +49,8 @@ uses it (last edited with the kernels' ``_sr`` parameters: this file's cache mus
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..model.compiled.kernels import _add_frame_torque, _render_one_into
 from .washout import restoring_term
 

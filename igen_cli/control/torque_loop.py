@@ -45,8 +45,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..errors import IgenError
 from .estimator import RateFilter, svf_step
 

@@ -42,8 +42,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
+from ..model.jitcache import njit
 from ..config.units import rad_s_to_rpm, rpm_to_rad_s
 from ..errors import IgenError, MissingTuningError
 from ..config.tuning import BUTTERWORTH, tuning_entries, validate_tuning

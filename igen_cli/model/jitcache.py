@@ -71,3 +71,87 @@ def compiling(dispatchers, group: str):
     _announced.add(group)
     with _reporter(group, COMPILE_ESTIMATE_S.get(group, 10)) or nullcontext():
         yield
+
+
+# --------------------------------------------------------------------------------------------------
+# the on-disk cache, keyed on every kernel source
+
+import hashlib
+import os
+
+PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+"""``igen_cli/``: the sources whose kernels :class:`_KernelSources` caches."""
+
+_roots = [PACKAGE_DIR]
+_digests = {}
+_installed = False
+
+
+def sources_digest(root) -> str:
+    """SHA-256 over every ``.py`` file under ``root`` (``__pycache__`` left out) that defines or
+    generates a kernel (mentions ``njit``): its path relative to ``root`` and its bytes. Once per
+    process and root."""
+    if root not in _digests:
+        h = hashlib.sha256()
+        for d, dirs, files in os.walk(root):
+            dirs[:] = sorted(x for x in dirs if x != "__pycache__")
+            for name in sorted(files):
+                if name.endswith(".py"):
+                    path = os.path.join(d, name)
+                    with open(path, "rb") as f:
+                        data = f.read()
+                    if b"njit" in data:
+                        h.update(os.path.relpath(path, root).encode() + b"\0" + data + b"\0")
+        _digests[root] = h.hexdigest()
+    return _digests[root]
+
+
+def _root_of(py_file):
+    path = os.path.abspath(py_file)
+    return next((r for r in _roots if path.startswith(r + os.sep)), None)
+
+
+class _KernelSources:
+    """Mixin for numba's source-file cache locators: for a kernel under one of igen's roots, the
+    cache's source stamp is numba's (the defining file's time and size) *and* the digest of every
+    kernel source of that root (:func:`sources_digest`).
+
+    Why: numba invalidates a cached kernel when its own file changes, not when a kernel it calls
+    (and compiles into itself) changes in another file. The bench's compiled block calls the
+    controller's tick, the reference step, the observers, the plant, the tree kernels: after an edit
+    to ``orbit_hold.py`` a source checkout kept running the old hold inside the cached block, with
+    nothing said. With this stamp an edit to any kernel source recompiles every igen kernel once
+    (the compile notice says so); an installed release is the same for all."""
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if _root_of(py_file) is None:
+            return None
+        return super().from_function(py_func, py_file)
+
+    def get_source_stamp(self):
+        return super().get_source_stamp(), sources_digest(_root_of(self._py_file))
+
+
+def install_locator(root=None):
+    """Put :class:`_KernelSources` ahead of numba's own locators (once), and add ``root`` (a
+    directory) to the sources it keys (igen's package always). Kernels decorated *after* this
+    call use it: igen's modules decorate through :func:`njit`."""
+    global _installed
+    if root is not None:
+        root = os.path.abspath(root)
+        if root not in _roots:
+            _roots.append(root)
+    if _installed:
+        return
+    from numba.core import caching
+    bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+    caching.CacheImpl._locator_classes[:0] = [type("Igen" + b.__name__, (_KernelSources, b), {}) for b in bases]
+    _installed = True
+
+
+def njit(*args, **kwargs):
+    """numba's ``njit``, after :func:`install_locator`: every igen kernel is decorated by this."""
+    install_locator()
+    from numba import njit as numba_njit
+    return numba_njit(*args, **kwargs)

@@ -42,9 +42,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 from scipy.integrate import DOP853
 
+from ..model.jitcache import njit
 from ..control.washout import restoring_term
 from ..model.compiled.kernels import _measure, _packed_law_rows, sized_for
 from .motion import _pp_into, _sines_into

@@ -146,7 +146,7 @@ def band_kept_hz(cutoff_hz, gain=0.99):
 
 
 try:
-    from numba import njit
+    from ..model.jitcache import njit
 except ImportError:  # pragma: no cover - numba missing: scipy's PPoly evaluates instead
     njit = None
 

@@ -7,9 +7,9 @@ described in :mod:`igen_cli.model.compiled`; the numpy reference it is held to i
 :mod:`igen_cli.model.dynamics` and :mod:`igen_cli.model.rendering`.
 
 Why one module: numba's on-disk cache (``cache=True``) is invalidated only when the *defining*
-file changes, and a cached caller embeds its callees' machine code. With the row loops in one file
-and the per-state kernels in another, an edit to a kernel would leave the row loops' stale machine
-code in use. Every compiled function therefore lives here; the Python-side packing is
+file changes, and a cached caller embeds its callees' machine code, so the row loops and the
+per-state kernels were kept in one file. (:mod:`igen_cli.model.jitcache` now keys every igen kernel
+on all kernel sources, which covers the callers in other rings too.) Every compiled function lives here; the Python-side packing is
 :mod:`.layout`, the classes :mod:`.renderer` and :mod:`.forward`.
 
 The functions are written undecorated and compiled at the end of the module
@@ -21,9 +21,11 @@ skips decorated functions (mutmut) can then mutate them, running them as Python 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
+from numba import types
 from numba.core import config as _numba_config
 from numba.core.extending import intrinsic
+
+from ..jitcache import njit
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True, fastmath={"contract", "reassoc", "nsz", "arcp"})
 # fastmath without "nnan"/"ninf": non-finite results at a singularity must stay non-finite.
