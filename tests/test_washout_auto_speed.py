@@ -74,7 +74,7 @@ def test_per_motor_stages_stop_where_a_cutoff_no_longer_helps(monkeypatch):
     monkeypatch.setattr(wd, "matched_start", lambda device, scenario: {m: 0.0 for m in device.tree.motors})
     best = {"g1": 0.8, "g2": 0.8, "w": 0.3}
 
-    def sim(device, scenario, washout):
+    def sim(device, scenario, washout, give_up=None):      # never gives up: every candidate is inside its limits
         return SimpleNamespace(device=device, success=True, status="ok", t=np.arange(5.0),
                                q=np.full((5, 3), 0.5), dq=np.zeros((5, 3)), cut=washout.cut)
 

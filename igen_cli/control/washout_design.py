@@ -51,14 +51,39 @@ def utilisation(result, lim, home, margin):
     allowed value is ``(1 - margin)`` times the limit. A run that stopped early (singular) counts as
     infinitely over.
     """
+    peaks = _excursions(result.q, result.dq, result.device.tree.motors, lim, home, margin)
+    return {m: u if result.success else math.inf for m, u in peaks.items()}
+
+
+def _excursions(q, dq, motors, lim, home, margin):
+    """:func:`utilisation`'s per motor peaks over the samples ``q, dq (T, n)``, whatever the run's status."""
     out = {}
-    for k, m in enumerate(result.device.tree.motors):
+    for k, m in enumerate(motors):
         rng, vmax = lim[m]
-        u = float(np.abs(result.dq[:, k]).max(initial=0.0)) / vmax
+        u = float(np.abs(dq[:, k]).max(initial=0.0)) / vmax
         if rng is not None:
-            u = max(u, float(np.abs(result.q[:, k] - home[k]).max(initial=0.0)) / rng)
-        out[m] = u / (1.0 - margin) if result.success else math.inf
+            u = max(u, float(np.abs(q[:, k] - home[k]).max(initial=0.0)) / rng)
+        out[m] = u / (1.0 - margin)
     return out
+
+
+class _GiveUp:
+    """A trial's ``give_up(t, q, q_dot)`` (``simulate_fn``'s keyword): True once some motor's peak so
+    far exceeds its ``over`` (>= 1: beyond its limit). What the search decides from such a trial is
+    then known: it breaks a limit (peaks only grow), and when ``over`` is ``2 - u_ok`` of the last
+    feasible neighbour's utilisation, the refinement between them is predicted infeasible too
+    (``worth_refining``). Keeps the peaks of the rows seen (``peaks``)."""
+
+    def __init__(self, motors, lim, home, margin, over):
+        self.motors, self.lim, self.home, self.margin, self.over = motors, lim, home, margin, over
+        self.seen = 0
+        self.peaks = {m: 0.0 for m in motors}
+
+    def __call__(self, t, q, dq):
+        new = _excursions(q[self.seen:], dq[self.seen:], self.motors, self.lim, self.home, self.margin)
+        self.seen = t.size
+        self.peaks = {m: max(self.peaks[m], u) for m, u in new.items()}
+        return any(self.peaks[m] > self.over[m] for m in self.motors)
 
 
 @dataclass
@@ -248,6 +273,15 @@ cutoff, at the price of a resonant peak ``1 / (2 zeta)`` near the cutoff (where 
 little content) that the candidate's simulation checks against the range."""
 
 
+def _score(result, used, score_fn):
+    """``score_fn(result)`` of a trial inside every limit, else ``inf`` (not scored): no decision of the
+    search reads the score of a candidate that breaks a limit, and scoring is most of a trial's
+    evaluation (the user's torque along the grid, then the verdict's filters)."""
+    if not (result.success and result.t.size > 2 and max(used.values(), default=0.0) <= 1.0):
+        return math.inf
+    return float(score_fn(result))
+
+
 @dataclass
 class MotionDesign:
     """What :func:`design_for_motion` chose, and every candidate it simulated."""
@@ -343,19 +377,39 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     def remaining(*stages):
         return sum(bound[s] for s in stages)
 
-    def evaluate(wo, stage, left, **label):
+    def trial(wo, sc, over):
+        """One candidate's simulation and verdict; ``over`` (None: the whole run): the per-motor
+        peaks at which the trial is given up (:class:`_GiveUp`), its peaks then those up to there."""
+        watch = None if over is None else _GiveUp(motors, lim, home, margin, over)
+        r = simulate_fn(device, sc, washout=wo, **({} if watch is None else {"give_up": watch}))
+        given_up = r.status == "stopped" and watch is not None
+        u = _excursions(r.q, r.dq, motors, lim, home, margin) if given_up else utilisation(r, lim, home, margin)
+        err = _score(r, u, score_fn)
+        ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
+        c = {"status": r.status, "utilisation": u, "score": err, "feasible": ok}
+        if given_up:
+            c["given_up_at_s"] = float(r.t[-1]) if r.t.size else 0.0
+        return c
+
+    def limit(c_ok=None):
+        """``over`` for a trial whose only use, when it breaks a limit, is that it does: 1 (beyond
+        the limit); with ``c_ok``, the feasible neighbour it may be refined against: ``2 - u_ok`` per
+        motor, past which ``worth_refining`` says no whatever the rest of the run."""
+        if c_ok is None:
+            return {m: 1.0 for m in motors}
+        return {m: max(1.0, 2.0 - c_ok["utilisation"][m]) + 1e-12 for m in motors}
+
+    def evaluate(wo, stage, left, over=None, **label):
         key = tuple((m, round(f.cutoff_hz, 12), round(f.damping, 12)) for m, f in sorted(wo.filters.items()))
         if key in cache:
-            return cache[key]
-        r = simulate_fn(device, search, washout=wo)
-        u = utilisation(r, lim, home, margin)
-        err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
-        ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
-        c = {"stage": stage, **label, "status": r.status, "utilisation": u, "score": err, "feasible": ok}
+            wo_c, c = cache[key]      # a trial given up earlier serves when its peaks say enough
+            if c["status"] != "stopped" or (over is not None and any(c["utilisation"][m] > over[m] for m in motors)):
+                return wo_c, c
+        c = {"stage": stage, **label, **trial(wo, search, over)}
         candidates.append(c)
         cache[key] = (wo, c)
         report(left)
-        return cache[key]
+        return wo, c
 
     best = None
 
@@ -369,21 +423,25 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     #    one of six synthetic ones; a motion that drifts into a singular configuration stops there,
     #    so the trial is cheap when it fails)
     if try_none:
-        wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals"))
+        wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals"),
+                         limit())
         if c["feasible"]:
             report()
             return MotionDesign(wo, True, c["score"], candidates, "no washout needed: eq. 8 exactly keeps every "
                                 "motor inside its limits along this motion", time.perf_counter() - start, {})
     # 1. the common cutoff, from the top down
     for i, f in enumerate(reversed(cutoffs)):
+        # the top one run whole: when it breaks a limit its peaks are the message's
         wo, c = evaluate(default_washout(device, scenario, f, gimbal_order, wheel_order, damping), "common",
-                         nf - 1 - i + remaining("damping", "wheels", "gimbals"), cutoff_hz=f)
+                         nf - 1 - i + remaining("damping", "wheels", "gimbals"), None if i == 0 else limit(),
+                         cutoff_hz=f)
         consider(wo, c)
         if not c["feasible"]:
             break
     if best is None:
         wo = default_washout(device, scenario, cutoffs[-1], gimbal_order, wheel_order, damping)
-        worst = max(candidates[0]["utilisation"].items(), key=lambda kv: kv[1]) if candidates else (None, 0)
+        top = [c for c in candidates if c["stage"] == "common"]
+        worst = max(top[0]["utilisation"].items(), key=lambda kv: kv[1]) if top else (None, 0)
         report()
         return MotionDesign(wo, False, math.inf, candidates,
                             f"no washout cutoff in {cutoffs[0]:g}-{cutoffs[-1]:g} Hz keeps every motor inside its "
@@ -402,13 +460,14 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         last_ok, last_c = damping, best[1]
         for j, z in enumerate(d for d in dampings if abs(d - damping) > 1e-12):
             wo, c = evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                             bound["damping"] - j + remaining("wheels", "gimbals"), damping=z, motors=gimbals)
+                             bound["damping"] - j + remaining("wheels", "gimbals"), limit(last_c), damping=z,
+                             motors=gimbals)
             consider(wo, c)
             if not c["feasible"]:       # once between the last feasible ratio and this one
                 if worth_refining(last_c, c):
                     z = math.sqrt(last_ok * z)
                     consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                                       remaining("wheels", "gimbals"), damping=z, motors=gimbals))
+                                       remaining("wheels", "gimbals"), limit(), damping=z, motors=gimbals))
                 break
             last_ok, last_c = z, c
     # 3. the wheels' own cutoff, then each gimbal's own
@@ -426,14 +485,15 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
             while 0 <= i < nf:
                 wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
                 done += 1
-                wo, c = evaluate(wo, stage, max(nf - done, 0) + later, cutoff_hz=cutoffs[i], motors=group)
+                wo, c = evaluate(wo, stage, max(nf - done, 0) + later, limit(last_c if direction < 0 else None),
+                                 cutoff_hz=cutoffs[i], motors=group)
                 consider(wo, c)
                 if not c["feasible"] and direction < 0 and worth_refining(last_c, c):
                     # once between the last feasible cutoff and this one
                     f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
                     done += 1
                     consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
-                                       max(nf - done, 0) + later, cutoff_hz=f, motors=group))
+                                       max(nf - done, 0) + later, limit(), cutoff_hz=f, motors=group))
                 if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
                     break
                 last, last_c = c["score"], c
@@ -442,13 +502,9 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     rates = {}
     matched = matched_start(device, scenario)
     if any(abs(v) > 0 for v in matched.values()):
-        r = simulate_fn(device, search.with_(initial_rates_rad_s=matched), washout=best[0])
-        u = utilisation(r, lim, home, margin)
-        err = float(score_fn(r)) if r.success and r.t.size > 2 else math.inf
-        ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
-        candidates.append({"stage": "matched_start", "status": r.status, "utilisation": u, "score": err,
-                           "feasible": ok})
-        if ok and err < best[1]["score"]:
+        candidates.append({"stage": "matched_start", **trial(best[0], search.with_(initial_rates_rad_s=matched),
+                                                             limit())})
+        if candidates[-1]["feasible"] and candidates[-1]["score"] < best[1]["score"]:
             best, rates = (best[0], candidates[-1]), matched
     report()
     return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start, rates)

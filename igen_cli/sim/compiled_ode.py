@@ -596,7 +596,7 @@ def warmup(fast):
 
 
 def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, progress=None,
-              keep_dense=False, chunk=4096) -> CompiledRun:
+              keep_dense=False, chunk=4096, stop=None) -> CompiledRun:
     """Integrate eq. (8) from ``y0`` at ``t = 0`` to ``t_end`` with the compiled DOP853 (:func:`run`).
 
     Parameters
@@ -622,6 +622,10 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
         ``progress(t)`` after each chunk of ``chunk`` steps.
     keep_dense : bool
         Keep every step's dense output (``CompiledRun.sol``).
+    stop : callable, optional
+        ``stop(rows, Y) -> bool`` after each chunk of ``chunk`` steps, with the ``rows`` output rows
+        sampled so far in ``Y[:rows]``: True ends the run there, status ``stopped`` (the states up to
+        that chunk's last step are kept; a washout design gives up a trial that broke a limit).
     """
     y = np.array(y0, dtype=np.float64)
     m = y.size
@@ -647,8 +651,13 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
             progress(float(fs[0]))
         if ist[2] != RUNNING:
             break
-    status = "ok" if ist[2] == FINISHED else STATUS[int(ist[2])]
+        if stop is not None and stop(int(ist[1]), Y):
+            break
+    status = "ok" if ist[2] == FINISHED else "stopped" if ist[2] == RUNNING else STATUS[int(ist[2])]
     crossed = ist[2] == CROSSED
+    if status == "stopped":
+        fs[2] = fs[0]
+        y_stop[:] = y
     t_reached = float(fs[2]) if crossed else float(fs[0])
     sol = None
     if keep_dense and parts:

@@ -298,11 +298,164 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
     scenario.check()
     tree = device.tree
     n = tree.n_motors
-    Ia = scenario.inertia(device)
+    law = RenderingLaw(tree, scenario.inertia(device), steering)
+    run = _integrate(device, scenario, law, washout, progress, replay, engine)
+    result = _evaluate(device, scenario, law, run.t, run.y[:, :n], run.y[:, n:], washout, reference_samples)
+    result.stats.update(compute_s=run.compute_s, nfev=run.nfev, kernel=law.backend, integrator=run.integrator)
+    if law.steering is not None:
+        result.steering = law.steering.describe()
+    if run.stop is not None:
+        _describe_stop(result, run.stop, tree)
+    if replay and result.t.size > 1:
+        result.replay = replay_check(device, scenario, law, run.sol, result.t[-1], washout)
+    return result
+
+
+class TrialRun:
+    """A washout design's trial run (:func:`simulate_trial`): the motor states on the output grid and,
+    computed on first use, the user's torque ``tau_a`` (eq. 5) and eq. 7's ``tau_des`` there: what a
+    candidate is judged on (its motors' peaks, :func:`igen_cli.control.washout_design.utilisation`;
+    its rendering, :func:`igen_cli.sim.verdict.judge_simulation`), nothing else (no motor torques, no
+    residuals). A candidate that breaks a limit is never scored, so its torque is never computed.
+
+    ``tau_a`` equals :func:`simulate`'s with ``reference_samples=0`` (the compiled Newton-Euler at the
+    law's accelerations) to rounding, by eq. 5 itself: wherever the law is exact (always without
+    steering; with the singularity-robust inverse, wherever M12's conditioning is at or above its
+    ``sr_threshold``) eq. 8 renders eq. 7 exactly, ``M11 dOmega + M12 q_ddot_8 + b = tau_7`` (the
+    null-space motion of a redundant device is in M12's null space), so the washout's restoring
+    accelerations ``r`` give ``tau_a = tau_7 + M12 r``: one compiled mass matrix a sample instead of
+    the law and Newton-Euler (~4x cheaper). Where the robust inverse damps the law (conditioning below
+    its threshold, by a bound that never misses such a sample) the torque is computed as
+    :func:`simulate` computes it: the law, then Newton-Euler, at those samples."""
+
+    def __init__(self, device, scenario, law, washout, t, q, dq, stats):
+        self.device, self.scenario, self.inertia_a = device, scenario, law.inertia_a
+        self.t, self.q, self.dq = t, q, dq
+        self.status, self.message, self.failure = "ok", "", {}
+        self.stats = stats
+        self.washout = None if washout is None else washout.describe()
+        self.steering = None if law.steering is None else law.steering.describe()
+        self._law, self._wash = law, washout
+        self._torque = None
+
+    @property
+    def success(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def tau_a(self):
+        return self._torques()[0]
+
+    @property
+    def tau_des(self):
+        return self._torques()[1]
+
+    @property
+    def damped_samples(self) -> int:
+        """Samples where the torque came from the law and Newton-Euler (the robust inverse's region)."""
+        return self._torques()[2]
+
+    def _torques(self):
+        if self._torque is None:
+            self._torque = _trial_torque(self._law, self.scenario.motion, self.t, self.q, self.dq, self._wash)
+        return self._torque
+
+
+def _trial_torque(law, motion, t, q, dq, washout):
+    """``(tau_a, tau_des, damped)`` along a trial (see :class:`TrialRun`)."""
+    omega, domega = motion(t)
+    tau_des = rendering.desired_torque(law.inertia_a, omega, domega)
+    if washout is None and law.steering is None:
+        return tau_des, tau_des, 0
+    M12 = law.mass_matrix(q)[:, :3, 3:]
+    extra = washout.restoring(q, dq, t) if washout is not None else np.zeros_like(q)
+    tau_a = tau_des + np.einsum("tij,tj->ti", M12, extra)
+    damped = 0
+    if law.steering is not None:
+        rows = np.flatnonzero(_maybe_damped(M12, law.steering.renderer_args()["sr_threshold"]))
+        if rows.size:
+            Q, W, QD, DW = (np.ascontiguousarray(a[rows]) for a in (q, omega, dq, domega))
+            r = law.batch(Q, W, QD, DW)
+            qdd = np.ascontiguousarray(r.q_ddot + extra[rows])
+            tau_a[rows] = law.fast.inverse_dynamics_batch(Q, W, QD, DW, qdd)[:, :3]
+            damped = int(rows.size)
+    return tau_a, tau_des, damped
+
+
+def _maybe_damped(M12, sr_threshold):
+    """Samples where the robust inverse may damp the law: M12's conditioning ``sqrt(l_min / l_max)``
+    (eigenvalues of the Gram matrix ``G = M12 M12^T``, the kernel's ``_measure``) possibly below
+    ``sr_threshold``. By the same trigonometric closed form, vectorized, with a margin that covers
+    its rounding (``1e-9`` of ``l_max``, against errors of ~1e-14 measured): a sample it misses
+    would be judged on the exact law's torque where the law damps it; one too many costs the law
+    and Newton-Euler at that sample, nothing else."""
+    if not sr_threshold > 0:
+        return np.zeros(M12.shape[0], bool)
+    G = M12 @ M12.transpose(0, 2, 1)
+    g00, g11, g22 = G[:, 0, 0], G[:, 1, 1], G[:, 2, 2]
+    g01, g02, g12 = G[:, 0, 1], G[:, 0, 2], G[:, 1, 2]
+    q = (g00 + g11 + g22) / 3.0
+    b00, b11, b22 = g00 - q, g11 - q, g22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (g01 * g01 + g02 * g02 + g12 * g12)) / 6.0)
+    det = b00 * (b11 * b22 - g12 * g12) - g01 * (g01 * b22 - g12 * g02) + g02 * (g01 * g12 - b11 * g02)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(p > 0.0, np.clip(0.5 * det / (p * p * p), -1.0, 1.0), 1.0)
+    phi = np.arccos(r) / 3.0
+    l_max = q + 2.0 * p * np.cos(phi)
+    l_min = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return ~(l_min >= (sr_threshold * sr_threshold + 1e-9) * l_max)
+
+
+def simulate_trial(device, scenario: Scenario, washout=None, steering=None, engine="auto", give_up=None) -> TrialRun:
+    """A washout design's trial (:func:`igen_cli.sim.washout.design_for_motion`): the integration of
+    :func:`simulate`, step for step (the same states on the same grid), without its evaluation; the
+    user's torque is computed when first asked for (:class:`TrialRun`). ``give_up(t, q, q_dot) ->
+    bool``: asked along the run (every :data:`WATCH_CHUNK` accepted steps of the compiled integrator)
+    with the output rows so far; True ends the trial there, status ``stopped``. The chosen washout's
+    final render is a :func:`simulate` with every check."""
+    scenario.check()
+    tree = device.tree
+    n = tree.n_motors
+    law = RenderingLaw(tree, scenario.inertia(device), steering)
+    run = _integrate(device, scenario, law, washout, engine=engine, watch=give_up)
+    trial = TrialRun(device, scenario, law, washout, run.t, run.y[:, :n], run.y[:, n:],
+                     {"compute_s": run.compute_s, "nfev": run.nfev, "integrator": run.integrator})
+    if run.stop is not None:
+        _describe_stop(trial, run.stop, tree)
+    return trial
+
+
+@dataclass
+class _Run:
+    """What :func:`_integrate` returns: the output grid's first ``t`` and the states ``y`` there, the stop
+    (None: the run reached the end), right-hand sides, the dense solution (``replay``), the time spent."""
+
+    t: np.ndarray
+    y: np.ndarray
+    stop: object
+    nfev: int
+    sol: object
+    compute_s: float
+    integrator: str
+
+
+WATCH_CHUNK = 48
+"""Accepted steps between two calls of :func:`simulate_trial`'s ``give_up`` (about 0.9 s of the DGG
+along a hand motion at the design's tolerances, 2.6 s of the prototype: a call from the compiled
+loop back to Python costs ~20 us)."""
+
+
+def _integrate(device, scenario, law, washout, progress=None, replay=False, engine="auto", watch=None) -> _Run:
+    """Integrate the rendering law (eq. 8, plus the washout's restoring accelerations) along the
+    scenario's motion and sample it on the output grid (:func:`simulate`'s integration, shared with
+    :func:`simulate_trial`). ``watch(t, q, q_dot) -> bool`` (the compiled integrator only): called
+    with the output rows sampled so far every :data:`WATCH_CHUNK` accepted steps; True stops the
+    run there (status ``stopped``)."""
+    tree = device.tree
+    n = tree.n_motors
     threshold = scenario.singularity_threshold
     q0, dq0 = scenario.initial_state(tree)
     motion = scenario.motion
-    law = RenderingLaw(tree, Ia, steering)
     robust = law.steering is not None
 
     def rhs(t, y):
@@ -336,8 +489,12 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
         t_reached, stop, nfev = 0.0, _Stop("singular", 0.0, y0, "initially singular", measure0), 0
         t, y = grid[:1], y0[None, :]
     elif packed is not None:
+        stop, chunk = None, 4096
+        if watch is not None:
+            stop, chunk = (lambda rows, Y: watch(grid[:rows], Y[:rows, :n], Y[:rows, n:])), WATCH_CHUNK
         run = compiled_ode.integrate(law.fast, packed, washout, y0, scenario.duration_s, scenario.rtol,
-                                     scenario.atol, threshold, not robust, grid, progress, keep_dense=replay)
+                                     scenario.atol, threshold, not robust, grid, progress, keep_dense=replay,
+                                     chunk=chunk, stop=stop)
         t_reached, nfev, sol, stop = run.t_reached, run.nfev, run.sol, _compiled_stop(run)
         t, y = (grid[:run.rows], run.Y[:run.rows]) if run.rows else (grid[:1], y0[None, :])
     else:
@@ -345,16 +502,7 @@ def simulate(device, scenario: Scenario = Scenario(), replay=False, progress=Non
                                                scenario.atol, progress, event=None if robust else singular)
         t = grid[grid <= t_reached]
         y = sol(t).T if sol is not None else y0[None, :]
-    compute_s = time.perf_counter() - start
-    result = _evaluate(device, scenario, law, t, y[:, :n], y[:, n:], washout, reference_samples)
-    result.stats.update(compute_s=compute_s, nfev=nfev, kernel=law.backend, integrator=integrator)
-    if robust:
-        result.steering = law.steering.describe()
-    if stop is not None:
-        _describe_stop(result, stop, tree)
-    if replay and result.t.size > 1:
-        result.replay = replay_check(device, scenario, law, sol, result.t[-1], washout)
-    return result
+    return _Run(t, y, stop, nfev, sol, time.perf_counter() - start, integrator)
 
 
 ENGINES = ("auto", "compiled", "scipy")
@@ -392,6 +540,9 @@ def _compiled_stop(run):
     """The compiled run's stop as ``integrate``'s :class:`_Stop` (same statuses and messages)."""
     if run.status == "ok":
         return None
+    if run.status == "stopped":
+        return _Stop("stopped", run.t_stop, run.y_stop, "given up by the caller (a washout design's trial outside "
+                     "the limits it judges)")
     if run.crossed:
         return _Stop("singular", run.t_stop, run.y_stop, "near a singular configuration", run.measure)
     if run.status == "solver_failed":
@@ -576,6 +727,8 @@ def _describe_stop(result, stop, tree):
                           "+-90 deg); try a faster wheel speed, a smaller inertia change or other initial angles.")
     elif stop.status == "non_finite":
         result.message = f"stopped at t = {stop.t:.4f} s: non-finite motor accelerations ({where})"
+    elif stop.status == "stopped":
+        result.message = f"given up at t = {stop.t:.4f} s: {stop}"
     else:
         result.message = f"stopped at t = {stop.t:.4f} s: {stop}"
 

@@ -16,7 +16,7 @@ from ..control.washout_design import (CutoffSelection, InertiaResponse, MotionDe
                                       rendered_inertia, utilisation)
 from ..control.washout_design import design_for_motion as _design_for_motion
 from ..control.washout_design import select_cutoffs as _select_cutoffs
-from .simulate import simulate
+from .simulate import simulate, simulate_trial
 
 
 def select_cutoffs(device, scenarios, *args, simulate_fn=None, **kwargs) -> CutoffSelection:
@@ -32,7 +32,7 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
     (:func:`igen_cli.sim.verdict.judge_simulation`; <= 1 is ``ok``)."""
     from .verdict import device_tolerance, judge_simulation
 
-    def sim(dev, sc, washout):
+    def sim(dev, sc, washout, give_up=None):
         # the candidates are scored on the user's torque and the motors' excursions alone (no
         # reference check: reference_samples=0); the chosen washout's own run checks it all. The
         # no-washout candidate runs the exact law (no robust inverse): it stops where it would need
@@ -40,8 +40,8 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
         # 30 s of the DGG), and where it completes the robust inverse is bit for bit the same law
         # above its threshold (the final render, with steering, is judged again)
         if not washout.active:
-            return simulate(dev, sc, reference_samples=0)
-        return simulate(dev, sc, washout=washout, steering=steering, reference_samples=0)
+            return simulate_trial(dev, sc, give_up=give_up)
+        return simulate_trial(dev, sc, washout=washout, steering=steering, give_up=give_up)
 
     tol = device_tolerance(device)
 
