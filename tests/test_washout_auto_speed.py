@@ -130,3 +130,128 @@ def test_ok_needs_the_final_render_inside_the_motor_limits(tmp_path, monkeypatch
     s = json.loads(res.stdout)
     assert res.exit_code == 21 and s["status"] == "rendering-error"
     assert "wheel_x to 1.2 x its limit" in s["message"]
+
+
+def _trial_scenario(device, seconds=6.0, seed=1, rms=0.3):
+    t, w = vigorous_hand(seconds, seed=seed, rms_rad_s=rms)
+    m = SampledMotion(t, w)
+    return Scenario().with_(motion=m, duration_s=m.duration, inertia_ratio=1.5)
+
+
+@pytest.mark.parametrize("name, cutoff_hz", [("prototype", 0.3), ("prototype", 0.02), ("dgg", 0.3), ("dgg", 0.02),
+                                             ("flywheels", 0.1)])
+def test_a_trial_judges_the_torque_simulate_computes(name, cutoff_hz):
+    """``simulate_trial`` (the design's candidates): the same states as ``simulate`` on the same grid,
+    and the user's torque ``tau_7 + M12 r`` where eq. 8 is exact, the law and Newton-Euler where the
+    robust inverse damps it, equal to ``simulate(..., reference_samples=0)``'s to rounding (and with
+    it the verdict the candidates are ranked by); the damped samples are exercised (the prototype at
+    0.02 Hz drifts into them)."""
+    from igen_cli.sim.simulate import simulate_trial
+    from igen_cli.sim.washout import rendering_score
+    from igen_cli.sim.verdict import device_tolerance
+    dev = load_device(name)
+    sc = _trial_scenario(dev).with_(rtol=1e-3, atol=1e-5, rate_hz=200.0)
+    wo = default_washout(dev, sc, cutoff_hz)
+    steer = Steering.designed(dev)
+    ref = simulate(dev, sc, washout=wo, steering=steer, reference_samples=0)
+    trial = simulate_trial(dev, sc, washout=wo, steering=steer)
+    assert trial.status == ref.status and np.array_equal(trial.t, ref.t)
+    np.testing.assert_array_equal(trial.q, ref.q)
+    np.testing.assert_array_equal(trial.dq, ref.dq)
+    np.testing.assert_allclose(trial.tau_a, ref.tau_a, rtol=0, atol=1e-12 * np.abs(ref.tau_a).max())
+    np.testing.assert_allclose(trial.tau_des, ref.tau_des, rtol=0, atol=1e-12 * np.abs(ref.tau_des).max())
+    damped = int((~(ref.measure >= steer.describe()["singularity_robust_inverse"]["sr_threshold"])).sum())
+    assert trial.damped_samples >= damped           # never misses one (a few more only cost time)
+    if (name, cutoff_hz) == ("prototype", 0.02):
+        assert damped > 0
+    score = rendering_score(device_tolerance(dev))
+    assert score(trial) == pytest.approx(score(ref), rel=1e-9)
+
+
+def test_a_trial_given_up_keeps_its_peaks_so_far():
+    """``give_up`` ends a trial (status ``stopped``) where it says so, with the rows up to there."""
+    from igen_cli.sim.simulate import simulate_trial
+    dev = load_device("prototype")
+    sc = _trial_scenario(dev).with_(rtol=1e-3, atol=1e-5, rate_hz=200.0)
+    wo = default_washout(dev, sc, 0.3)
+    whole = simulate_trial(dev, sc, washout=wo, steering=Steering.designed(dev))
+    seen = []
+    part = simulate_trial(dev, sc, washout=wo, steering=Steering.designed(dev),
+                          give_up=lambda t, q, dq: seen.append(t[-1]) or t[-1] > 2.0)
+    assert whole.success and part.status == "stopped" and not part.success and "given up" in part.message
+    assert 2.0 < part.t[-1] < sc.duration_s and part.t[-1] == seen[-1]
+    np.testing.assert_array_equal(part.q, whole.q[:part.t.size])
+
+
+def _whole(steer):
+    """The trial the design ran before ``simulate_trial``: ``simulate(..., reference_samples=0)``, whole."""
+    def sim(d, s, washout):
+        if not washout.active:
+            return simulate(d, s, reference_samples=0)
+        return simulate(d, s, washout=washout, steering=steer, reference_samples=0)
+    return sim
+
+
+def _common_scan(dev, sc, sim, score):
+    """Every common cutoff of ``AUTO_CUTOFFS_HZ`` (none skipped), at the design's search tolerances:
+    ``{cutoff: score}`` of those inside every limit."""
+    import igen_cli.control.washout_design as wd
+    search = sc.with_(rtol=1e-3, atol=1e-5, rate_hz=200.0)
+    lim, home = wd.limits(dev), search.initial_state(dev.tree)[0]
+    out = {}
+    for f in wd.AUTO_CUTOFFS_HZ:
+        r = sim(dev, search, default_washout(dev, sc, f))
+        if r.success and max(wd.utilisation(r, lim, home, 0.0).values()) <= 1.0:
+            out[f] = score(r)
+    return out
+
+
+@pytest.mark.parametrize("name, seconds, seed, rms", [("prototype", 6.0, 1, 0.3), ("dgg", 30.0, 1, 1.0)])
+def test_the_faster_search_picks_what_an_exhaustive_one_does(name, seconds, seed, rms):
+    """The design as ``--washout auto`` runs it (trials given up once their outcome is known, a
+    candidate outside the limits never scored, the torque by ``simulate_trial``) against the same
+    search with every trial run whole, evaluated and scored by ``simulate(..., reference_samples=0)``
+    (the evaluation the design used before): the same washout, start and score, and never worse than
+    the best feasible candidate either search saw. On the prototype's motion also against an
+    exhaustive scan of every common cutoff (see the next test for the DGG's)."""
+    import igen_cli.control.washout_design as wd
+    from igen_cli.sim.washout import design_for_motion as fast_design
+    from igen_cli.sim.washout import rendering_score
+    from igen_cli.sim.verdict import device_tolerance
+    dev = load_device(name)
+    sc = _trial_scenario(dev, seconds, seed, rms)
+    steer = Steering.designed(dev)
+    fast = fast_design(dev, sc, steer)
+    score = rendering_score(device_tolerance(dev))
+    ref = wd.design_for_motion(dev, sc, _whole(steer), score, give_up=False)
+    assert fast.feasible and ref.feasible and len(ref.candidates) >= 10
+    assert [c["status"] for c in fast.candidates].count("stopped") >= 1     # the shortcut was taken
+    assert fast.describe()["cutoffs_hz"] == ref.describe()["cutoffs_hz"]
+    assert fast.describe()["damping"] == ref.describe()["damping"]
+    assert fast.initial_rates_rad_s == ref.initial_rates_rad_s
+    assert fast.score == pytest.approx(ref.score, rel=1e-9)
+    for d in (fast, ref):
+        assert fast.score <= min(c["score"] for c in d.candidates if c["feasible"]) * (1 + 1e-9)
+    if name == "prototype":
+        scan = _common_scan(dev, sc, _whole(steer), score)
+        assert scan and fast.score <= min(scan.values()) * (1 + 1e-9)
+
+
+@pytest.mark.xfail(strict=True, reason="the common stage stops at the first cutoff that breaks a limit, assuming "
+                                       "feasibility monotonic in the cutoff: along this motion 0.3 Hz breaks "
+                                       "gimbal 1's speed, 0.17 and 0.1 Hz do not and render far better")
+def test_the_common_stage_finds_the_best_common_cutoff_along_a_brisk_motion():
+    """A limitation of the search found by the exhaustive comparison (not of its speed): the DGG along
+    ``vigorous_hand(30, seed=1, rms=1.0)`` at 1.5 x: the design keeps 0.63-0.8 Hz (score 1.2,
+    rendering-error) where a common 0.1 Hz washout stays inside every limit at the search's
+    tolerances and at the final render's (gimbal 1 at 0.76 x its speed, in band 1.4 %, worst window
+    1.9 %)."""
+    from igen_cli.sim.washout import design_for_motion as fast_design
+    from igen_cli.sim.washout import rendering_score
+    from igen_cli.sim.verdict import device_tolerance
+    dev = load_device("dgg")
+    sc = _trial_scenario(dev, 30.0, 1, 1.0)
+    steer = Steering.designed(dev)
+    fast = fast_design(dev, sc, steer)
+    scan = _common_scan(dev, sc, _whole(steer), rendering_score(device_tolerance(dev)))
+    assert fast.score <= min(scan.values()) * (1 + 1e-9)

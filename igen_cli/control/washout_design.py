@@ -317,7 +317,8 @@ class MotionDesign:
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
                       dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
-                      search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0, try_none=True) -> MotionDesign:
+                      search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0, try_none=True,
+                      give_up=True) -> MotionDesign:
     """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
     along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
     candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
@@ -351,7 +352,14 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     grid (``search_rate_hz``), without the reference checks (``simulate_fn`` is expected to run
     trials that way: :func:`igen_cli.sim.washout.design_for_motion` passes ``reference_samples=0``),
     and the stages stop early; the caller renders the chosen one at the scenario's own tolerances
-    with every check.
+    with every check. A candidate outside the limits is not scored (no decision reads its score:
+    ``score`` inf), and with ``give_up`` (default) its trial ends as soon as what the search decides
+    from it is known (``simulate_fn``'s ``give_up(t, q, q_dot)`` keyword, :class:`_GiveUp`: a motor
+    beyond its limit, or beyond ``2 - u_ok`` where a refinement against the feasible neighbour
+    ``u_ok`` would be considered; status ``stopped``, ``given_up_at_s``, the peaks up to there): the
+    same decisions, hence the same design, as every trial run whole (``give_up=False``,
+    ``tests/test_washout_auto_speed.py``). The top common cutoff is always run whole (its peaks are
+    the message when nothing is feasible).
     ``progress(done, expected)`` after each candidate (``expected`` is an upper bound, lowered as
     stages end early; equal to ``done`` at the end)."""
     import time
@@ -380,7 +388,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     def trial(wo, sc, over):
         """One candidate's simulation and verdict; ``over`` (None: the whole run): the per-motor
         peaks at which the trial is given up (:class:`_GiveUp`), its peaks then those up to there."""
-        watch = None if over is None else _GiveUp(motors, lim, home, margin, over)
+        watch = None if over is None or not give_up else _GiveUp(motors, lim, home, margin, over)
         r = simulate_fn(device, sc, washout=wo, **({} if watch is None else {"give_up": watch}))
         given_up = r.status == "stopped" and watch is not None
         u = _excursions(r.q, r.dq, motors, lim, home, margin) if given_up else utilisation(r, lim, home, margin)

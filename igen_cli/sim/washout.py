@@ -30,11 +30,12 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
     (with ``steering``, the singularity-robust inverse) and the rendering verdict as its score: the
     worst of the verdict's ratios (in band 0.5-5 Hz, full band, worst windows) to their tolerances
     (:func:`igen_cli.sim.verdict.judge_simulation`; <= 1 is ``ok``)."""
-    from .verdict import device_tolerance, judge_simulation
+    from .verdict import device_tolerance
 
     def sim(dev, sc, washout, give_up=None):
-        # the candidates are scored on the user's torque and the motors' excursions alone (no
-        # reference check: reference_samples=0); the chosen washout's own run checks it all. The
+        # the candidates are scored on the user's torque and the motors' excursions alone
+        # (simulate_trial: simulate's integration, no reference check, the torque only for a
+        # candidate inside its limits); the chosen washout's own run checks it all. The
         # no-washout candidate runs the exact law (no robust inverse): it stops where it would need
         # one, cheaply (a drift into gimbal lock with the robust inverse on crawls: 31 s of CPU for
         # 30 s of the DGG), and where it completes the robust inverse is bit for bit the same law
@@ -44,18 +45,24 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
         return simulate_trial(dev, sc, washout=washout, steering=steering, give_up=give_up)
 
     tol = device_tolerance(device)
-
-    def score(r):
-        """The verdict's worst ratio to its tolerance (<= 1: ok), in band over 0.5-5 Hz."""
-        v = judge_simulation(r, tol, vibration=False)
-        ti, tf = v["tolerance"]["in_band_error"], v["tolerance"]["full_band_error"]
-        return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
-                   v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
-
-    design = _design_for_motion(device, scenario, sim, score, progress=progress, **kwargs)
+    design = _design_for_motion(device, scenario, sim, rendering_score(tol), progress=progress, **kwargs)
     if not design.feasible or design.score > 1.0:
         explain_with_band_need(design, device, scenario, tol)
     return design
+
+
+def rendering_score(tolerance):
+    """``score(result)``: the rendering verdict's worst ratio to its tolerance (<= 1: ok), in band over
+    0.5-5 Hz (:func:`igen_cli.sim.verdict.judge_simulation`): what :func:`design_for_motion` ranks
+    its candidates by."""
+    from .verdict import judge_simulation
+
+    def score(r):
+        v = judge_simulation(r, tolerance, vibration=False)
+        ti, tf = v["tolerance"]["in_band_error"], v["tolerance"]["full_band_error"]
+        return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
+                   v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
+    return score
 
 
 def explain_with_band_need(design, device, scenario, tolerance):
