@@ -361,15 +361,33 @@ class TrialRun:
         return self._torque
 
 
+_MOTION_MEMO = {}
+
+
+def _motion_along(motion, t, inertia_a):
+    """``(Omega, dOmega/dt, tau_7)`` at the times ``t``, kept for one motion, grid and ``I_a``: a washout
+    design scores a dozen trials along the same ones (read-only arrays)."""
+    key = (id(motion), t.size, float(t[0]) if t.size else 0.0, float(t[-1]) if t.size else 0.0,
+           np.asarray(inertia_a, float).tobytes())
+    hit = _MOTION_MEMO.get(key)
+    if hit is None or hit[0] is not motion or not np.array_equal(hit[1], t):
+        omega, domega = motion(t)
+        tau_des = rendering.desired_torque(inertia_a, omega, domega)
+        for a in (omega, domega, tau_des):
+            a.setflags(write=False)
+        _MOTION_MEMO.clear()
+        _MOTION_MEMO[key] = hit = (motion, t.copy(), omega, domega, tau_des)
+    return hit[2:]
+
+
 def _trial_torque(law, motion, t, q, dq, washout):
     """``(tau_a, tau_des, damped)`` along a trial (see :class:`TrialRun`)."""
-    omega, domega = motion(t)
-    tau_des = rendering.desired_torque(law.inertia_a, omega, domega)
+    omega, domega, tau_des = _motion_along(motion, t, law.inertia_a)
     if washout is None and law.steering is None:
         return tau_des, tau_des, 0
     M12 = law.mass_matrix(q)[:, :3, 3:]
     extra = washout.restoring(q, dq, t) if washout is not None else np.zeros_like(q)
-    tau_a = tau_des + np.einsum("tij,tj->ti", M12, extra)
+    tau_a = tau_des + np.einsum("tij,tj->ti", M12, extra)     # a fresh array (tau_des is the memo's)
     damped = 0
     if law.steering is not None:
         rows = np.flatnonzero(_maybe_damped(M12, law.steering.renderer_args()["sr_threshold"]))
