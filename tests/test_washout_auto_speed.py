@@ -255,3 +255,41 @@ def test_the_common_stage_finds_the_best_common_cutoff_along_a_brisk_motion():
     fast = fast_design(dev, sc, steer)
     scan = _common_scan(dev, sc, _whole(steer), rendering_score(device_tolerance(dev)))
     assert fast.score <= min(scan.values()) * (1 + 1e-9)
+
+
+def test_the_integrator_gives_the_same_bits_wherever_its_inputs_start_in_memory():
+    """The compiled loop's arithmetic does not depend on where numpy put the arrays it is given (the
+    initial state, the motion's spline, the washout's gains, the packed tree) or its own scratch: it
+    computes in cache-line-aligned arrays (``compiled_ode._aligned``). Before, the same trial came
+    out with other last bits now and then (in about one process of three, a run in eight, with the
+    allocator's state), which the robust inverse near a singular configuration grew into scores
+    1e-10 to 6e-5 apart between two processes. A weak guard: the old code passed this test too in
+    the process tried (the allocator's state is not under a test's control); the A/B of the design
+    over processes is in docs/performance.md."""
+    import igen_cli.sim.compiled_ode as C
+    from igen_cli.sim.simulate import RenderingLaw, output_grid
+
+    def shifted(a, by=8):                 # the same values starting ``by`` bytes past a 64-byte boundary
+        a = np.ascontiguousarray(a)
+        raw = np.zeros(a.nbytes + 128, np.uint8)
+        off = (-raw.ctypes.data) % 64 + by
+        out = raw[off:off + a.nbytes].view(a.dtype).reshape(a.shape)
+        out[...] = a
+        return out
+
+    dev = load_device("prototype")
+    sc = _trial_scenario(dev).with_(rtol=1e-3, atol=1e-5, rate_hz=200.0)
+    wo = default_washout(dev, sc, 0.3)
+    law = RenderingLaw(dev.tree, sc.inertia(dev), Steering.designed(dev))
+    q0, dq0 = sc.initial_state(dev.tree)
+    y0 = np.concatenate([q0, dq0])
+    grid = output_grid(sc.duration_s, sc.rate_hz)
+    runs, junk = [], []
+    for by in (0, 8, 16, 24, 40, 0, 8, 16, 24, 40, 0, 8):
+        junk.append(np.empty(3 * len(junk) + 1))        # the allocator's state moves between runs
+        packed = tuple(shifted(x, by) if isinstance(x, np.ndarray) else x for x in C.pack_motion(sc.motion))
+        r = C.integrate(law.fast, packed, wo, shifted(y0, by), sc.duration_s, sc.rtol, sc.atol, 0.0, False,
+                        shifted(grid, by))
+        runs.append(r.Y[:r.rows].copy())
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r, runs[0])

@@ -529,15 +529,59 @@ def pack_washout(washout, n):
     return (True, np.ascontiguousarray(washout.gains, dtype=np.float64))
 
 
+ALIGN_BYTES = 64
+
+
+def _aligned(shape, dtype=np.float64):
+    """Zeros of ``shape`` starting on a :data:`ALIGN_BYTES` boundary (a cache line, an AVX-512
+    vector). Why: LLVM vectorizes the kernels' loops with a peel that depends on where an array
+    starts, so the same run summed in another order at the last bit depending on where numpy's
+    allocator put the scratch; near a singular configuration (the robust inverse on) that bit grew
+    into a different trajectory: a washout design's scores differed by 1e-10 to 6e-5 between two
+    processes (the shared log, the prototype), never within one allocation pattern. Aligned, every
+    run of the same inputs gives the same bits."""
+    dtype = np.dtype(dtype)
+    shape = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
+    n = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    raw = np.zeros(n + ALIGN_BYTES, np.uint8)
+    off = (-raw.ctypes.data) % ALIGN_BYTES
+    return raw[off:off + n].view(dtype).reshape(shape)
+
+
+def _aligned_copy(a, dtype=np.float64):
+    """``a`` itself when C-contiguous and on an :data:`ALIGN_BYTES` boundary, else copied into an
+    :func:`_aligned` array (of its own dtype when it has one)."""
+    a = np.asarray(a)
+    if a.flags.c_contiguous and a.ctypes.data % ALIGN_BYTES == 0:
+        return a
+    out = _aligned(a.shape, a.dtype if a.dtype.kind in "iuf" else dtype)
+    out[...] = a
+    return out
+
+
+_PACKED = []
+
+
+def _packed_aligned(packed):
+    """``packed`` (:func:`pack_motion`'s tuple) with its arrays :func:`_aligned`, kept for the last
+    tuple of the same arrays (a washout design integrates a dozen trials along one log, whose
+    spline's coefficients, 4 MB for 120 s, are then copied once)."""
+    if _PACKED and len(_PACKED[0]) == len(packed) and all(a is b for a, b in zip(_PACKED[0], packed)):
+        return _PACKED[1]
+    out = tuple(_aligned_copy(x) if isinstance(x, np.ndarray) else x for x in packed)
+    _PACKED[:] = [packed, out]
+    return out
+
+
 def scratch(m):
     """The scratch of :func:`run` for a state of ``m = 2 n`` floats: the kernel's state rows ``(Q,
     OMEGA, QDOT, DOMEGA, Q_DDOT, TAU_M, TAU_DES, MEASURE)`` (one row each), ``ytmp``, the stages
     ``K (16, m)``, the dense output ``F (7, m)``, ``y_new``, ``f_new``, ``scale``, ``f1``."""
     n = m // 2
-    rows = (np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)), np.empty((1, 3)), np.empty((1, n)),
-            np.empty((1, n)), np.empty((1, 3)), np.empty(1))
-    return (rows, np.empty(m), np.empty((N_STAGES + 4, m)), np.empty((7, m)), np.empty(m), np.empty(m),
-            np.empty(m), np.empty(m))
+    rows = (_aligned((1, n)), _aligned((1, 3)), _aligned((1, n)), _aligned((1, 3)), _aligned((1, n)),
+            _aligned((1, n)), _aligned((1, 3)), _aligned(1))
+    return (rows, _aligned(m), _aligned((N_STAGES + 4, m)), _aligned((7, m)), _aligned(m), _aligned(m),
+            _aligned(m), _aligned(m))
 
 
 class DenseSolution:
@@ -627,20 +671,24 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
         sampled so far in ``Y[:rows]``: True ends the run there, status ``stopped`` (the states up to
         that chunk's last step are kept; a washout design gives up a trial that broke a limit).
     """
-    y = np.array(y0, dtype=np.float64)
+    y = _aligned(np.shape(y0))          # every array the loop computes in starts on a cache line (_aligned)
+    y[:] = np.asarray(y0, dtype=np.float64)
+    motion = _packed_aligned(motion)
     m = y.size
-    f = np.empty(m)
+    f = _aligned(m)
     fs = np.array([0.0, 0.0, 0.0, np.nan])
     ist = np.zeros(7, dtype=np.int64)          # [.., started, accepted steps in a row below the floor]
     grid = np.ascontiguousarray(grid, dtype=np.float64)
-    Y = np.empty((grid.size, m))
-    y_stop = np.empty(m)
-    law = (fast._ti, fast._tf, np.zeros_like(fast._buf), np.empty((1, 6)), np.empty(m // 2),
+    Y = _aligned((grid.size, m))
+    y_stop = _aligned(m)
+    law = (_aligned_copy(fast._ti), _aligned_copy(fast._tf), _aligned(fast._buf.shape), _aligned((1, 6)),
+           _aligned(m // 2),
            sized_for(fast._ti, m // 2))      # the DGG's sizes as constants (one compiled version of run each)
     work = scratch(m)
-    wash = pack_washout(washout, m // 2)
+    active, gains = pack_washout(washout, m // 2)
+    wash = (active, _aligned_copy(gains))
     cap = chunk if keep_dense else 1
-    dt, dF, dy = np.empty((cap, 2)), np.empty((cap, 7, m)), np.empty((cap, m))
+    dt, dF, dy = _aligned((cap, 2)), _aligned((cap, 7, m)), _aligned((cap, m))
     parts = []
     while True:
         kept = run(y, f, fs, ist, law, motion, wash, float(threshold), bool(event), float(t_end), float(rtol),
