@@ -566,7 +566,11 @@ def _packed_aligned(packed):
     """``packed`` (:func:`pack_motion`'s tuple) with its arrays :func:`_aligned`, kept for the last
     tuple of the same arrays (a washout design integrates a dozen trials along one log, whose
     spline's coefficients, 4 MB for 120 s, are then copied once)."""
-    if _PACKED and len(_PACKED[0]) == len(packed) and all(a is b for a, b in zip(_PACKED[0], packed)):
+    def same(a, b):      # the spline's arrays by identity; the scalars and pack_motion's small fresh arrays by value
+        if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
+            return a is b or (a.size <= 64 and a.shape == b.shape and np.array_equal(a, b))
+        return type(a) is type(b) and a == b
+    if _PACKED and len(_PACKED[0]) == len(packed) and all(same(a, b) for a, b in zip(_PACKED[0], packed)):
         return _PACKED[1]
     out = tuple(_aligned_copy(x) if isinstance(x, np.ndarray) else x for x in packed)
     _PACKED[:] = [packed, out]
