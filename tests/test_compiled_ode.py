@@ -293,33 +293,3 @@ def test_washout_and_steering_together_along_a_log(devices):
     a, b = both(dev, sc, washout=default_washout(dev, sc, cutoff_hz=0.5), steering=Steering())
     assert b.success and b.stats["reference_samples"] == 2500
     agree(a, b, rel=1e-5)
-
-
-def test_stale_cache_is_flushed(tmp_path):
-    """run() embeds the kernels' machine code; numba keys its cache on compiled_ode.py alone."""
-    import os
-
-    index, source = tmp_path / "run.nbi", tmp_path / "kernels.py"
-    index.write_text("")
-    source.write_text("")
-    os.utime(index, (1000.0, 1000.0))
-    os.utime(source, (2000.0, 2000.0))
-
-    class Cache:
-        flushed = 0
-
-        class _cache_file:
-            _index_path = str(index)
-
-        def flush(self):
-            Cache.flushed += 1
-
-    class Dispatcher:
-        _cache = Cache()
-
-    compiled_ode._flush_stale_cache([Dispatcher()], [str(source)])
-    assert Cache.flushed == 1
-    os.utime(index, (3000.0, 3000.0))         # cached after the last edit: kept
-    compiled_ode._flush_stale_cache([Dispatcher()], [str(source)])
-    assert Cache.flushed == 1
-    compiled_ode._flush_stale_cache([object()], [str(source)])     # NUMBA_DISABLE_JIT: plain functions

@@ -463,37 +463,6 @@ _first = njit(**_JIT_NO_NRT)(_first)
 run = njit(**_JIT_NO_NRT)(run)
 
 
-def _flush_stale_cache(dispatchers, sources):
-    """Drop the on-disk machine code of ``dispatchers`` when a file they call into changed after it
-    was cached. numba keys a cache on the defining file only, but :func:`run` embeds the machine
-    code of the kernels it calls (``kernels._packed_rows``, the motion's twins, the washout's
-    ``restoring_term``): after an edit of one of those, a stale ``run`` would keep the old kernels
-    (or crash on a changed signature). Cheap (a few ``stat`` calls at import)."""
-    import os
-    try:
-        newest = max(os.path.getmtime(p) for p in sources)
-    except OSError:
-        return
-    for d in dispatchers:
-        cache = getattr(d, "_cache", None)
-        path = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
-        try:
-            if path and os.path.getmtime(path) < newest:
-                cache.flush()
-        except OSError:
-            pass
-
-
-def _sources():
-    from ..control import washout
-    from ..model.compiled import kernels
-    from . import motion
-    return [kernels.__file__, motion.__file__, washout.__file__]
-
-
-_flush_stale_cache((_motion_at, _law_rows, _law_measure, _rhs, _measure_at, _copy, _rms, _dense, _dense_eval, _first, run), _sources())
-
-
 # --------------------------------------------------------------------------------------------------
 # the Python side: packing the motion and the washout, the chunked driver, the dense solution
 
