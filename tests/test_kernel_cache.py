@@ -56,18 +56,24 @@ def test_a_callee_edited_in_another_file_recompiles_its_cached_caller(tmp_path):
     assert _run(tmp_path, True)[0] == "2"
 
 
-def test_igens_kernels_use_the_keyed_locator_and_the_digest_follows_kernel_sources(tmp_path):
+def test_igens_kernels_use_the_keyed_locator_and_the_digest_follows_every_source(tmp_path):
+    from igen_cli.bench import fastloop
+    from igen_cli.control import orbit_hold
     from igen_cli.model.compiled import kernels
+    from igen_cli.sim import compiled_ode
+    for d in (kernels._packed_rows, fastloop._run_block, orbit_hold.orbit_hold_step, compiled_ode.run):
+        assert type(d._cache._impl._locator).__name__.startswith("Igen"), d
     loc = kernels._packed_rows._cache._impl._locator
-    assert type(loc).__name__.startswith("Igen")
     assert loc.get_source_stamp()[1] == jitcache.sources_digest(jitcache.PACKAGE_DIR)
     (tmp_path / "a.py").write_text("from numba import njit\n")
     (tmp_path / "notes.py").write_text("x = 1\n")
     d0 = jitcache.sources_digest(str(tmp_path))
     jitcache._digests.clear()
-    (tmp_path / "notes.py").write_text("x = 2\n")                          # no kernel in it
-    assert jitcache.sources_digest(str(tmp_path)) == d0
+    (tmp_path / "notes.py").write_text("x = 2\n")               # a constant a kernel may have frozen in
+    d1 = jitcache.sources_digest(str(tmp_path))
+    assert d1 != d0
     jitcache._digests.clear()
-    (tmp_path / "a.py").write_text("from numba import njit\nY = 2\n")
-    assert jitcache.sources_digest(str(tmp_path)) != d0
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "gen.py").write_text("y = 1\n")  # caches are not sources
+    assert jitcache.sources_digest(str(tmp_path)) == d1
     jitcache._digests.clear()

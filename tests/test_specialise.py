@@ -277,3 +277,46 @@ def test_a_renderer_pickles_and_copies_without_its_kernels():
         assert other.specialised is fr.specialised
         for a, b in zip(got, ref):
             np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("where", ["generator", "cache directory", "numba"])
+def test_a_failure_to_make_the_specialised_kernel_falls_back_to_the_generic_one(monkeypatch, tmp_path, where):
+    """A tracer that meets something it does not know, a cache directory it cannot write, numba
+    refusing the generated code: the renderer renders with the generic kernel (the same numbers),
+    and says so once; it never fails the user's command."""
+    monkeypatch.setattr(specialise, "_BY_KEY", {})
+    monkeypatch.setattr(specialise, "_BY_SOURCE", {})
+    monkeypatch.setattr(specialise, "_FAILED", [])
+    if where == "generator":
+        def broken(*a, **k):
+            raise ValueError("a construct the tracer does not know")
+        monkeypatch.setattr(specialise, "trace", broken)
+    elif where == "cache directory":
+        def unwritable():
+            raise PermissionError(13, "read-only", str(tmp_path))
+        monkeypatch.setattr(specialise, "source_dir", unwritable)
+    else:
+        real = specialise._load
+
+        class Refuses:
+            def compile(self, sig):
+                raise RuntimeError("numba refused the generated code")
+
+            def disable_compile(self):
+                pass
+
+        def refused(text):
+            spec = real(text)
+            fake = specialise.Specialised.__new__(specialise.Specialised)
+            fake.path, fake.packed_rows = spec.path, spec.packed_rows
+            fake.rows = fake.one = Refuses()
+            fake.dispatchers = (fake.rows, fake.one)
+            return fake
+        monkeypatch.setattr(specialise, "_load", refused)
+    tree = load_device("dgg").tree
+    Q, W, QD, DW = _states(3, 5)
+    with pytest.warns(RuntimeWarning, match="generic"):
+        got = FastRenderer(tree, IA, threshold=None).render_batch(Q, W, QD, DW)
+    ref = FastRenderer(tree, IA, threshold=None, specialise=False).render_batch(Q, W, QD, DW)
+    for a, b in zip(got, ref):
+        np.testing.assert_array_equal(a, b)

@@ -237,15 +237,12 @@ def test_the_faster_search_picks_what_an_exhaustive_one_does(name, seconds, seed
         assert scan and fast.score <= min(scan.values()) * (1 + 1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="the common stage stops at the first cutoff that breaks a limit, assuming "
-                                       "feasibility monotonic in the cutoff: along this motion 0.3 Hz breaks "
-                                       "gimbal 1's speed, 0.17 and 0.1 Hz do not and render far better")
 def test_the_common_stage_finds_the_best_common_cutoff_along_a_brisk_motion():
-    """A limitation of the search found by the exhaustive comparison (not of its speed): the DGG along
-    ``vigorous_hand(30, seed=1, rms=1.0)`` at 1.5 x: the design keeps 0.63-0.8 Hz (score 1.2,
-    rendering-error) where a common 0.1 Hz washout stays inside every limit at the search's
-    tolerances and at the final render's (gimbal 1 at 0.76 x its speed, in band 1.4 %, worst window
-    1.9 %)."""
+    """Feasibility is not monotonic in the cutoff: the DGG along ``vigorous_hand(30, seed=1,
+    rms=1.0)`` at 1.5 x breaks gimbal 1's speed at 0.3 Hz, not at 0.17 and 0.1 Hz, and a common
+    0.1 Hz washout renders 1.4 % in band (worst window 1.9 %). The common stage stopped at the first
+    infeasible cutoff and kept 0.63-0.8 Hz (score 1.2, rendering-error); it now tries every cutoff
+    (those that break a limit given up early), and the design is no worse than the best of them."""
     from igen_cli.sim.washout import design_for_motion as fast_design
     from igen_cli.sim.washout import rendering_score
     from igen_cli.sim.verdict import device_tolerance

@@ -64,6 +64,7 @@ class BenchLog:
         for _ in range(max(0, int(spare_chunks))):
             self._free.put(self._new_chunk())
         self.allocated_chunks = 0
+        self._batch_chunks = max(1, int(spare_chunks) // 2)
         self._buf = self._new_chunk()
         self._k = 0
         self.samples = 0
@@ -138,21 +139,28 @@ class BenchLog:
 
     def extend(self, rows):
         """Append a block of samples ``rows (m, width)`` (the compiled loop's log block): slice
-        copies into the chunk buffer, the full chunks handed to the writer together (one queue item,
-        one fsync)."""
+        copies into the chunk buffer, the full chunks handed to the writer a few together (one
+        queue item, one fsync; at most half the spare pool a batch, so that the writer can hand
+        buffers back while the block is copied). Every full chunk is queued, even if the copy is
+        interrupted (a fault keeps every logged sample)."""
         rows = np.asarray(rows)
         i, m = 0, rows.shape[0]
         batch = []
-        while i < m:
-            take = min(self.chunk - self._k, m - i)
-            self._buf[self._k:self._k + take] = rows[i:i + take]
-            self._k += take
-            i += take
-            self.samples += take
-            if self._k == self.chunk:
-                self._hand_over(self.chunk, batch)
-        if batch:
-            self._q.put(batch)
+        try:
+            while i < m:
+                take = min(self.chunk - self._k, m - i)
+                self._buf[self._k:self._k + take] = rows[i:i + take]
+                self._k += take
+                i += take
+                self.samples += take
+                if self._k == self.chunk:
+                    self._hand_over(self.chunk, batch)
+                    if len(batch) >= self._batch_chunks:
+                        self._q.put(batch)
+                        batch = []
+        finally:
+            if batch:
+                self._q.put(batch)
 
     def close(self):
         """Write the partial chunk, wait for the writer, close the file. Idempotent."""

@@ -203,21 +203,29 @@ def design_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, motion,
 
     Score: ``hypot(in band / tolerance, full band / tolerance)``; the lowest wins, and of scores
     within :data:`SCORE_TIE` of it the highest cut-off (it corrects more of what neither model knows).
+    A cut-off whose loop grows (its least damped mode, faster than the nominal cut-off's) is no
+    candidate; none finite: the nominal. The loop is the rate filter's: where the run then takes
+    the model observer (``bench.estimator``), the cut-off was designed with the filter's estimate,
+    an approximation (the observer only changes how Omega is estimated, not the motors' loops).
     Measured on the simulated bench (20 s, seed 0, in band / full band): the DGG at 2000 rpm x0.5
     4 Hz 1.8 / 20.5 %, 1 Hz 1.6 / 11.0 % (designed: 1 Hz); the flywheel concept at 500 rpm x0.5
     4 Hz 0.9 / 6.1 %, 1 Hz 1.1 / 5.2 % but 11.9 % in band with the drives 15 % short (designed: 4 Hz)."""
+    import copy
+
     from .loop_design import FEEDFORWARD_SHORTFALL
-    from .model_observer import design_key, verdict_tolerances
-    from .rate_loop import closed_loop, predicted_errors, torque_spectrum
+    from .model_observer import GROWTH_TOLERANCE_PER_S, design_key, verdict_tolerances
+    from .rate_loop import closed_loop, least_damped, predicted_errors, spectrum_samples, torque_spectrum
     from .sensors import measurement_noise
 
-    spectrum = torque_spectrum(inertia_a, motion, duration_s, float(config["loop_rate_hz"]))
+    rate = float(config["loop_rate_hz"])
+    spectrum = torque_spectrum(inertia_a, motion, duration_s, rate)
     observed = np.asarray(observed, bool)
+    # the key: what the loop model reads, and the motion itself (model_error_cost reads Omega)
+    samples = spectrum_samples(motion, duration_s, MODEL_ERROR_RATE_HZ)
     key = design_key(device, inertia_a, config, wheel_speeds_rad_s, params, -1.0 if lead_s is None else lead_s,
-                     CUTOFF_CHOICES_HZ, tuple(observed.tolist()), spectrum)
+                     CUTOFF_CHOICES_HZ, tuple(observed.tolist()), tuple(spectrum) + samples)
     if key in _DESIGNS:
-        cut, report = _DESIGNS[key]
-        return cut, {**report, "tried": list(report["tried"])}
+        return copy.deepcopy(_DESIGNS[key])
     tol_in, tol_full, band_hz, floor = verdict_tolerances(config)
     sigmas = measurement_noise(device, config, False)
     dt = 1.0 / float(config["loop_rate_hz"])
@@ -229,18 +237,27 @@ def design_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, motion,
         model = closed_loop(device, inertia_a, cfg, wheel_speeds_rad_s, params, observed=observed, lead_s=lead_s)
         e_in, e_full = predicted_errors(model, inertia_a, spectrum, sigmas, band_hz, floor)
         e_in, e_full = math.hypot(e_in, e_model), math.hypot(e_full, e_model)
-        tried.append({"cutoff_hz": c, "score": math.hypot(e_in / tol_in, e_full / tol_full),
+        score = math.hypot(e_in / tol_in, e_full / tol_full)
+        tried.append({"cutoff_hz": c, "score": score if math.isfinite(score) else math.inf,
                       "predicted_in_band_error": e_in, "predicted_full_band_error": e_full,
-                      "of_which_model_error": float(e_model)})
+                      "of_which_model_error": float(e_model),
+                      "least_damped_growth_per_s": float(least_damped(model).growth_per_s)})
+    # a cut-off whose loop grows (faster than the nominal's, the loop the rate filter was chosen
+    # on) is no candidate: the verdict figures of a frequency response say nothing of growth
+    nominal = next(r for r in tried if r["cutoff_hz"] == NOMINAL_CUTOFF_HZ)
+    allowed = max(nominal["least_damped_growth_per_s"], 0.0) + GROWTH_TOLERANCE_PER_S
+    for r in tried:
+        if not r["least_damped_growth_per_s"] <= allowed:
+            r["score"] = math.inf
     low = min(r["score"] for r in tried)
-    best = [r for r in tried if r["score"] <= low * (1.0 + SCORE_TIE)][-1]
+    best = ([r for r in tried if r["score"] <= low * (1.0 + SCORE_TIE)][-1] if math.isfinite(low) else nominal)
     if len(_DESIGNS) >= 256:
         _DESIGNS.clear()
     _DESIGNS[key] = best["cutoff_hz"], {
         "chosen_by": "designed: the lowest predicted verdict score, ties to the higher cut-off "
                      "(igen_cli.control.joint_observer.design_cutoff)",
         "model_error": f"the drives' torque {FEEDFORWARD_SHORTFALL:.0%} off", "tried": tried}
-    return _DESIGNS[key]
+    return copy.deepcopy(_DESIGNS[key])
 
 
 def cutoff_for_run(device, inertia_a, config, wheel_speeds_rad_s, params, observed, motion, duration_s,

@@ -330,11 +330,13 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     0. no washout (``try_none``; ``simulate_fn`` gets an inactive :class:`Washout`): chosen, and
        the search ends, when eq. 8 alone keeps every motor inside its limits along the whole motion
        (it renders eq. 7 exactly: no washout can do better);
-    1. a cutoff shared by every motor, from the highest of ``cutoffs_hz`` down, stopping at the
-       first that breaks a limit (a lower cutoff lets every motor move more: the candidates below
-       it break it too and are the slowest to simulate, near gimbal lock); none feasible: said
-       after one simulation (:func:`igen_cli.sim.washout.design_for_motion` then says whether the
-       motion's band alone is beyond the motors);
+    1. a cutoff shared by every motor, every one of ``cutoffs_hz`` from the highest down (not
+       stopping at the first that breaks a limit: feasibility is not monotonic in the cutoff; the
+       DGG along a brisk 30-s hand motion breaks gimbal 1's speed at 0.3 Hz and not at 0.17 or
+       0.1 Hz, which renders 1.4 % in band against the 8.6 % of the 0.8 Hz kept when the scan
+       stopped there; a trial that breaks a limit is given up early, about a quarter of a trial on
+       the shared log); none feasible: said after one simulation (:func:`igen_cli.sim.washout.design_for_motion`
+       then says whether the motion's band alone is beyond the motors);
     2. the gimbals' damping ratio among ``dampings`` (:data:`AUTO_DAMPINGS`: the in-band cost of
        the washout scales with it), once refined between the last feasible ratio and the first not
        (when the motors' utilisations interpolated halfway predict a feasible midpoint);
@@ -444,8 +446,6 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
                          nf - 1 - i + remaining("damping", "wheels", "gimbals"), None if i == 0 else limit(),
                          cutoff_hz=f)
         consider(wo, c)
-        if not c["feasible"]:
-            break
     if best is None:
         wo = default_washout(device, scenario, cutoffs[-1], gimbal_order, wheel_order, damping)
         top = [c for c in candidates if c["stage"] == "common"]

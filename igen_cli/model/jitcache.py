@@ -88,9 +88,11 @@ _installed = False
 
 
 def sources_digest(root) -> str:
-    """SHA-256 over every ``.py`` file under ``root`` (``__pycache__`` left out) that defines or
-    generates a kernel (mentions ``njit``): its path relative to ``root`` and its bytes. Once per
-    process and root."""
+    """SHA-256 over every ``.py`` file under ``root`` (``__pycache__`` left out): its path relative
+    to ``root`` and its bytes. Every file, not only those that define kernels: numba freezes the
+    module-level constants a kernel reads into its machine code (the bench's block reads
+    ``control/sensors.py``'s F/T counts and velocity-observer cut-off, a file without a kernel).
+    Once per process and root (~5 ms for igen's package)."""
     if root not in _digests:
         h = hashlib.sha256()
         for d, dirs, files in os.walk(root):
@@ -99,9 +101,7 @@ def sources_digest(root) -> str:
                 if name.endswith(".py"):
                     path = os.path.join(d, name)
                     with open(path, "rb") as f:
-                        data = f.read()
-                    if b"njit" in data:
-                        h.update(os.path.relpath(path, root).encode() + b"\0" + data + b"\0")
+                        h.update(os.path.relpath(path, root).encode() + b"\0" + f.read() + b"\0")
         _digests[root] = h.hexdigest()
     return _digests[root]
 
@@ -113,14 +113,14 @@ def _root_of(py_file):
 
 class _KernelSources:
     """Mixin for numba's source-file cache locators: for a kernel under one of igen's roots, the
-    cache's source stamp is numba's (the defining file's time and size) *and* the digest of every
-    kernel source of that root (:func:`sources_digest`).
+    cache's source stamp is numba's (a hash of the defining file) *and* the digest of every source
+    of that root (:func:`sources_digest`).
 
     Why: numba invalidates a cached kernel when its own file changes, not when a kernel it calls
     (and compiles into itself) changes in another file. The bench's compiled block calls the
     controller's tick, the reference step, the observers, the plant, the tree kernels: after an edit
     to ``orbit_hold.py`` a source checkout kept running the old hold inside the cached block, with
-    nothing said. With this stamp an edit to any kernel source recompiles every igen kernel once
+    nothing said. With this stamp an edit to any igen source recompiles every igen kernel once
     (the compile notice says so); an installed release is the same for all."""
 
     @classmethod
@@ -144,10 +144,17 @@ def install_locator(root=None):
             _roots.append(root)
     if _installed:
         return
-    from numba.core import caching
-    bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
-    caching.CacheImpl._locator_classes[:0] = [type("Igen" + b.__name__, (_KernelSources, b), {}) for b in bases]
     _installed = True
+    from numba.core import caching
+    try:        # numba's private API (0.59-0.68): without it, numba's own keys, and a warning
+        bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+        caching.CacheImpl._locator_classes[:0] = [type("Igen" + b.__name__, (_KernelSources, b), {})
+                                                  for b in bases]
+    except AttributeError as exc:
+        import warnings
+        warnings.warn(f"igen: numba's cache locators have changed ({exc}); cached kernels are keyed on their "
+                      "own file only: after editing igen's sources, delete its __pycache__ *.nbi files",
+                      RuntimeWarning, stacklevel=2)
 
 
 def njit(*args, **kwargs):

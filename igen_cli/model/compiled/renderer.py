@@ -74,10 +74,27 @@ def _slots(spec):
     slots = getattr(spec, "slots", None)
     if slots is None:
         one, rows = [None], [None]
-        one[0] = lambda *args: _strict(one, spec.one, args, 1, "tree")
-        rows[0] = lambda *args: _strict(rows, spec.rows, args, 2, "tree")
+        one[0] = _tree_call(one, spec.one, _ONE, 1)
+        rows[0] = _tree_call(rows, spec.rows, _ROWS, 2)
         slots = spec.slots = (one, rows)
     return slots
+
+
+def _tree_call(slot, kernel, generic, ndim):
+    """A specialised kernel's first call (:func:`_strict`); should numba refuse the generated code,
+    the slot falls back to the generic kernel (``generic``), said once
+    (:func:`.specialise.failed`). ``TypeError`` (a layout the kernels do not take) passes through,
+    as for the generic kernel."""
+    def call(*args):
+        try:
+            return _strict(slot, kernel, args, ndim, "tree")
+        except TypeError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the generated code's, not the caller's
+            _specialise.failed(exc)
+            slot[0] = generic[0]
+            return slot[0](*args)
+    return call
 
 
 _WARMED = False

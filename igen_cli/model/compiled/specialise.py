@@ -634,7 +634,7 @@ def source(ti, tf, n):
         f'generator {_FINGERPRINT}"""',
         "",
         "import numpy as np",
-        "from numba import njit",
+        "from igen_cli.model.jitcache import njit",
         "",
         "from igen_cli.model.compiled.kernels import _JIT_NO_NRT, _ldl3_solve, _measure, _measures_of_columns, "
         "_sr_lambda2",
@@ -772,9 +772,26 @@ def specialised(ti, tf, n):
         if hit is not False:
             return hit
         try:
-            text = source(ti, tf, n)
+            hit = _load(source(ti, tf, n))
         except TraceError:
-            text = None
-        hit = None if text is None else _load(text)
+            hit = None
+        except Exception as exc:  # noqa: BLE001 - a generator's failure is no user's: the generic kernel
+            failed(exc)
+            hit = None
         _BY_KEY[key] = hit
     return hit
+
+
+_FAILED = []
+
+
+def failed(exc):
+    """Say once a process that a specialised kernel could not be made (a cache directory not
+    writable, a frozen install without ``kernels.py``'s source, a construct the tracer does not
+    know, numba refusing the generated code): the tree keeps the generic kernel, the same results
+    a few times slower."""
+    if not _FAILED:
+        import warnings
+        warnings.warn(f"igen: no specialised rendering kernel ({type(exc).__name__}: {exc}); using the generic one",
+                      RuntimeWarning, stacklevel=3)
+    _FAILED.append(repr(exc))
