@@ -80,7 +80,7 @@ def test_washout_auto_explains_only_a_design_that_fails(monkeypatch):
     gentle = _scenario(4.0, seed=2, rms=0.15).with_(rate_hz=200.0)
     d = washout.design_for_motion(dev, gentle, Steering())
     assert d.score <= 1.0 and d.band_need is None and not calls and d.describe()["band_need"] is None
-    hard = _scenario(6.0, seed=1, rms=1.5).with_(rate_hz=200.0)
+    hard = _scenario(6.0, seed=1, rms=3.0).with_(rate_hz=200.0)
     d = washout.design_for_motion(dev, hard, Steering())
     assert d.score > 1.0 and calls and d.band_need is not None
     assert "fits the motors" in d.message and "the washout, not the device's size" in d.message

@@ -172,23 +172,27 @@ def test_matched_start_gives_the_rendered_bodys_momentum():
 
 
 def test_washout_auto_says_a_motion_too_large_for_the_device_after_one_simulation():
-    """The scan runs from the highest cutoff down: when even that one breaks a limit, no other is tried
+    """The scan tries every common cutoff from the highest down (feasibility is not monotonic: at
+    3 rad/s rms this motion breaks a limit at 0.3 Hz and above and at 0.06 Hz and below, not at
+    0.17 or 0.1 Hz, score 0.13, where the scan stopped at the first and said it could not be done);
+    at 5 rad/s rms every one breaks a limit, each given up where it does, and the design says so
     (after the no-washout trial, which drifts into gimbal lock here)."""
     from igen_cli.sim.washout import design_for_motion
     from igen_cli.sim.motion import SampledMotion
     from igen_cli.sim.scenario import Scenario
     import os
     import tempfile
-    t, w = vigorous_hand(4.0, seed=1, rms_rad_s=3.0)
+    t, w = vigorous_hand(4.0, seed=1, rms_rad_s=5.0)
     with tempfile.TemporaryDirectory() as d:
         motion = SampledMotion.from_csv(write_igen_csv(os.path.join(d, "h.csv"), t, w))
     dev = load_device("dgg")
     sc = Scenario().with_(motion=motion, duration_s=motion.duration, inertia_ratio=1.5, rate_hz=200)
     calls = []
     d = design_for_motion(dev, sc, Steering(), progress=lambda done, total: calls.append((done, total)))
-    assert not d.feasible and [c["stage"] for c in d.candidates] == ["none", "common"]
+    assert not d.feasible and [c["stage"] for c in d.candidates] == ["none"] + ["common"] * 9
+    assert all(c["status"] == "stopped" for c in d.candidates[2:])      # given up early, all but the top
     assert "keeps every motor inside its limits" in d.message
-    assert calls[-1] == (2, 2)
+    assert calls[-1] == (10, 10)
     # and why: what the motion's band alone asks of the motors (the full model, no washout)
     assert d.band_need is not None and d.band_need["windows"] >= 2
     assert ("asks beyond the motors" in d.message) == bool([s for s in d.band_need["shortfalls"]

@@ -94,8 +94,8 @@ def test_the_generated_loop_equals_the_generic_loop(name, steer):
 @pytest.mark.parametrize("name", RENDERERS)
 def test_the_renderer_runs_the_generated_kernel(name):
     """``render_one`` and ``render_batch`` go through the tree's generated kernel and agree with
-    each other bit for bit (one kernel), and with the generic renderer and the numpy reference to
-    rounding."""
+    each other to rounding (one row function in two compiled entries: a clean install's compile
+    gave 1 ulp apart on two trees), and with the generic renderer and the numpy reference."""
     tree = ALL_TREES[name]()
     n = tree.n_motors
     fr = FastRenderer(tree, IA, threshold=None)
@@ -107,8 +107,8 @@ def test_the_renderer_runs_the_generated_kernel(name):
         assert fr._rows[0] is fr.specialised.rows
     for k in range(len(Q)):
         one = fr.render_one(Q[k], W[k], QD[k], DW[k])
-        for a, b in zip(one, got):
-            np.testing.assert_array_equal(a, b[k])
+        for a, b in zip(one, got):      # two entry points of one row function: fastmath may contract each its own way
+            np.testing.assert_allclose(a, b[k], rtol=1e-13, atol=1e-13 * float(np.abs(b).max(initial=1.0)))
     if JIT:
         assert fr._one[0] is fr.specialised.one
     ref = rendering.render(tree, Q, W, QD, DW, IA, threshold=None)
