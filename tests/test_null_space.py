@@ -171,7 +171,7 @@ def test_matched_start_gives_the_rendered_bodys_momentum():
     assert max(abs(v) for v in matched_start(dev, Scenario().with_(motion=at_rest)).values()) < 1e-12
 
 
-def test_washout_auto_says_a_motion_too_large_for_the_device_after_one_simulation():
+def test_washout_auto_says_a_motion_too_large_for_the_device_after_every_common_cutoff():
     """The scan tries every common cutoff from the highest down (feasibility is not monotonic: at
     3 rad/s rms this motion breaks a limit at 0.3 Hz and above and at 0.06 Hz and below, not at
     0.17 or 0.1 Hz, score 0.13, where the scan stopped at the first and said it could not be done);

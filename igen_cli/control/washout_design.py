@@ -335,7 +335,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
        DGG along a brisk 30-s hand motion breaks gimbal 1's speed at 0.3 Hz and not at 0.17 or
        0.1 Hz, which renders 1.4 % in band against the 8.6 % of the 0.8 Hz kept when the scan
        stopped there; a trial that breaks a limit is given up early, about a quarter of a trial on
-       the shared log); none feasible: said after one simulation (:func:`igen_cli.sim.washout.design_for_motion`
+       the shared log); none feasible: said after the scan (:func:`igen_cli.sim.washout.design_for_motion`
        then says whether the motion's band alone is beyond the motors);
     2. the gimbals' damping ratio among ``dampings`` (:data:`AUTO_DAMPINGS`: the in-band cost of
        the washout scales with it), once refined between the last feasible ratio and the first not
