@@ -91,7 +91,9 @@ def test_model_error_cost_weighs_the_observed_motors_torque_from_eq_6():
     n = dev.tree.n_motors
     w = np.full(n, 500 * np.pi / 30)
     motion = AxisSine()
-    got = joint_observer.model_error_cost(dev, Ia, w, np.ones(n, bool), motion, 30.0, (1.0, 4.0), 1e-3, 5.0, 1e-6)
+    from igen_cli.control.rate_loop import spectrum_samples
+    got = joint_observer.model_error_cost(dev, Ia, w, np.ones(n, bool), spectrum_samples(motion, 30.0, 200.0),
+                                          (1.0, 4.0), 1e-3, 5.0, 1e-6)
     t = np.arange(0, 30.0, 1 / 200.0)
     om, dom = motion(t)
     tau_m = FastRenderer(dev.tree, Ia, threshold=None).render_one

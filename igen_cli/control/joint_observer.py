@@ -133,7 +133,7 @@ choice depends on)."""
 
 
 MODEL_ERROR_RATE_HZ = 200.0
-"""The rate :func:`model_error_cost` samples the motion at (its band ends at 5 Hz)."""
+"""The rate :func:`model_error_cost`'s motion is sampled at (its band ends at 5 Hz)."""
 SCORE_TIE = 0.05
 """Scores this close (relative) to the lowest are a tie, which the higher cut-off wins."""
 
@@ -149,10 +149,12 @@ def resolved_cutoff_hz(setting) -> float:
     return NOMINAL_CUTOFF_HZ if setting is None else float(setting)
 
 
-def model_error_cost(device, inertia_a, wheel_speeds_rad_s, observed, motion, duration_s, cutoffs_hz, dt,
-                     band_hz, floor_Nm, rate_hz=MODEL_ERROR_RATE_HZ) -> np.ndarray:
+def model_error_cost(device, inertia_a, wheel_speeds_rad_s, observed, samples, cutoffs_hz, dt, band_hz,
+                     floor_Nm) -> np.ndarray:
     """Per cut-off: the in-band torque error a relative error of one in the observed drives' torque
-    leaves uncorrected, over eq. (7)'s in-band rms (floored at ``floor_Nm``, as the verdict floors it).
+    leaves uncorrected, over eq. (7)'s in-band rms (floored at ``floor_Nm``, as the verdict floors it),
+    along ``samples``: ``(t, Omega, Omega_dot)`` of the run's motion on a uniform grid
+    (:func:`~igen_cli.control.rate_loop.spectrum_samples` at :data:`MODEL_ERROR_RATE_HZ`).
 
     An observed motor's PID sees the model's prediction above the cut-off, so an error ``eps`` in
     the torque its drive delivers is corrected only by the observer's correction ``O`` and passes
@@ -164,16 +166,15 @@ def model_error_cost(device, inertia_a, wheel_speeds_rad_s, observed, motion, du
     torque to cancel the device's own inertia and ``Omega x h``, rendered 11.9 % in band at 1 Hz
     and 3.8 % at 4 Hz with the drives 15 % short (0.9 / 1.1 % nominal); this cost is 1.09 and 0.08
     per unit ``eps``."""
-    from .rate_loop import spectrum_samples
     from ..model.compiled.renderer import FastRenderer
     from ..model.rendering import desired_torque
 
-    t, om, dom = spectrum_samples(motion, duration_s, rate_hz)
+    t, om, dom = samples
     n = device.tree.n_motors
     q = np.zeros((t.size, n))
     qd = np.tile(np.asarray(wheel_speeds_rad_s, float), (t.size, 1))
     tau_m = FastRenderer(device.tree, inertia_a, threshold=None).render_batch(q, om, qd, dom)[1]
-    f = np.fft.rfftfreq(t.size, 1.0 / rate_hz)
+    f = np.fft.rfftfreq(t.size, t[1] - t[0])
     band = (f > 0) & (f <= band_hz)
     ref = max(float(np.sqrt(2 * np.sum(np.abs(np.fft.rfft(desired_torque(inertia_a, om, dom), axis=0)[band]) ** 2))
                     / t.size), floor_Nm)
@@ -217,8 +218,8 @@ def design_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, motion,
     from .rate_loop import closed_loop, least_damped, predicted_errors, spectrum_samples, torque_spectrum
     from .sensors import measurement_noise
 
-    rate = float(config["loop_rate_hz"])
-    spectrum = torque_spectrum(inertia_a, motion, duration_s, rate)
+    dt = 1.0 / float(config["loop_rate_hz"])
+    spectrum = torque_spectrum(inertia_a, motion, duration_s, 1.0 / dt)
     observed = np.asarray(observed, bool)
     # the key: what the loop model reads, and the motion itself (model_error_cost reads Omega)
     samples = spectrum_samples(motion, duration_s, MODEL_ERROR_RATE_HZ)
@@ -228,9 +229,8 @@ def design_cutoff(device, inertia_a, config, wheel_speeds_rad_s, params, motion,
         return copy.deepcopy(_DESIGNS[key])
     tol_in, tol_full, band_hz, floor = verdict_tolerances(config)
     sigmas = measurement_noise(device, config, False)
-    dt = 1.0 / float(config["loop_rate_hz"])
-    model_error = FEEDFORWARD_SHORTFALL * model_error_cost(device, inertia_a, wheel_speeds_rad_s, observed, motion,
-                                                           duration_s, CUTOFF_CHOICES_HZ, dt, band_hz, floor)
+    model_error = FEEDFORWARD_SHORTFALL * model_error_cost(device, inertia_a, wheel_speeds_rad_s, observed, samples,
+                                                           CUTOFF_CHOICES_HZ, dt, band_hz, floor)
     tried = []
     for c, e_model in zip(CUTOFF_CHOICES_HZ, model_error):
         cfg = {**config, "encoder_observer": {**config["encoder_observer"], "cutoff_hz": c}}
