@@ -381,7 +381,7 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
         if lp_ft is not None:
             model["relative_rms_error_5hz"] = _rms(lp_ft - lp_mod) / max(_rms(lp_ft), 1e-12)
     judged = verdict(d, run, ctrl, cfg, result.inertia_a, tolerance, ft_present=ft_present(cfg))
-    limits = limit_use(d, run, ctrl, loop.ticks)
+    limits = limit_use(d, run, ctrl, loop.ticks, cfg["imu"]["gyro_range_deg_s"])
     status, message, code = loop.status, loop.message, loop.code
     if judged is not None:
         judged["limits"] = limits
@@ -498,11 +498,13 @@ def verdict(d, run, ctrl, cfg, inertia_a, tolerance, ft_present=True):
             "tolerance": first["tolerance"], "judges": judges}
 
 
-def limit_use(d, run, ctrl, ticks):
+def limit_use(d, run, ctrl, ticks, gyro_range_deg_s):
     """How close the run came to its limits: saturated ticks, gimbal travel over range, wheel speed
-    over limit (peaks over the whole run), the closest singularity (min sigma ratio of M12)."""
+    over limit (peaks over the whole run), the closest singularity (min sigma ratio of M12), and the
+    gyro's readings at its full scale (:func:`gyro_clipped`)."""
     out = {"saturated_ticks_fraction": ctrl.saturated_ticks / max(1, ticks), "gimbal_travel_over_range": {},
-           "wheel_speed_over_limit": {}, "min_singularity_measure": None}
+           "wheel_speed_over_limit": {}, "min_singularity_measure": None,
+           "gyro_clipped": gyro_clipped(d, run, gyro_range_deg_s)}
     if not d["t"].size:
         return out
     for k, m in enumerate(ctrl.tree.motors):
@@ -515,3 +517,21 @@ def limit_use(d, run, ctrl, ticks):
     meas = meas[np.isfinite(meas)]
     out["min_singularity_measure"] = float(meas.min()) if meas.size else None
     return out
+
+
+def gyro_clipped(d, run, range_deg_s):
+    """The logged gyro readings at the rails of its int16 counts while rendering:
+    ``{"samples", "fraction", "first_t_s", "axes"}``. A clipped reading is a wrong Omega fed to the
+    estimator where the frame turns fastest (the pre-check, :func:`igen_cli.sim.precheck.
+    gyro_range_check`, says so before the run when the motion predicts it); read off the log, so the
+    real IMU's readings are counted the same way."""
+    from ..control.sensors import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
+    lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(range_deg_s))]
+    rail = np.radians((32767 - 0.5) / lsb)          # 32767 counts up, -32768 down: both past this
+    g = np.column_stack([d[f"gyro_{a}"][run] for a in "xyz"]) if run.any() else np.zeros((0, 3))
+    at = np.abs(g) >= rail
+    rows = at.any(axis=1)
+    t = d["t"][run]
+    return {"samples": int(rows.sum()), "fraction": float(rows.mean()) if rows.size else 0.0,
+            "first_t_s": float(t[rows][0]) if rows.any() else None,
+            "axes": ["xyz"[k] for k in range(3) if at[:, k].any()]}

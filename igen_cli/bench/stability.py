@@ -62,10 +62,11 @@ def run_bench_point(point, seed) -> dict:
         chk = precheck(dev, sc)
         margins = [v for m in chk.get("motors", {}).values() for k, v in m.items()
                    if k in ("peak_torque_margin", "speed_margin", "range_margin") and v is not None]
+        margins.append(chk["gyro"]["margin"])
         short = chk["shortfalls"]
         row["requirement_status"] = chk["status"] if chk["checked"] else requirement(dev, sc).status
         row["min_margin"] = min(margins) if margins else None
-        lim = short[0] if short else _smallest(chk.get("motors", {}))
+        lim = short[0] if short else _smallest(chk.get("motors", {}), chk["gyro"])
         row["limiting_margin"] = f"{lim['motor']}:{lim['margin_kind']}" if lim else None
         row["motors_sufficient"] = chk["ok"] if chk["checked"] else None
         with tempfile.TemporaryDirectory(prefix="igen-map-") as tmp:
@@ -98,8 +99,8 @@ def _worst(r, key):
     return max(vals) if vals else None
 
 
-def _smallest(motors):
-    best = None
+def _smallest(motors, gyro):
+    best = {"motor": "gyro", "margin_kind": "gyro_range_margin", "margin": gyro["margin"]}
     for m, vals in motors.items():
         for k in ("peak_torque_margin", "speed_margin", "range_margin"):
             v = vals.get(k)
@@ -164,7 +165,8 @@ class StabilityMap:
                           "gimbal_travel_over_range": "max |q - home| / range_deg (worst gimbal)",
                           "wheel_speed_over_limit": "max |dq| / max speed (worst wheel)",
                           "min_singularity_measure": "sigma_min/sigma_max of M12",
-                          "min_margin": "smallest peak-torque, speed or range margin along the bench's motion"}}
+                          "min_margin": "smallest peak-torque, speed or range margin of the motors, or the gyro's "
+                                        "range margin, along the bench's motion"}}
 
 
 def stability_map(devices, scenario, ratios, params=(), seeds=(0,), jobs=None, executor="local", scheduler=None,

@@ -80,8 +80,8 @@ def _tolerance(ctx, param, value):
               help="The verdict's tolerated relative rms error of the rendered torque against eq. 7, in "
                    "percent: in band (< 5 Hz) and full band [bench.verdict: of the device file, else 10,25].")
 @click.option("--force", is_flag=True,
-              help="Run even when the pre-check finds a declared motor short (a margin < 1 along the "
-                   "bench's motion); the warning is still printed.")
+              help="Run even when the pre-check finds a declared motor, or the gyro's full scale, short "
+                   "(a margin < 1 along the bench's motion); the warning is still printed.")
 @click.option("--loop", "loop", type=click.Choice(["auto", "compiled", "python"]), default=None,
               help="Virtual clock, simulated bench: auto (default; env IGEN_BENCH_LOOP) runs the ticks in "
                    "compiled blocks when it can (the same ticks as the Python loop, faster), python forces "
@@ -105,7 +105,7 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     simulated hand along the scenario motion, MPU6050/encoder/drive/Mini40 models) on a virtual
     clock, faster than real time. The run is: gyro bias calibration at rest, flywheel spin-up, then
     --duration seconds of rendering. Before it, a pre-check along the bench's own motion refuses a
-    run the declared motors cannot do (exit 22, unless --force); after it, the verdict: exit 0 only
+    run the declared motors (or the gyro's range) cannot do (exit 22, unless --force); after it, the verdict: exit 0 only
     when the rendered torque stayed within --tolerance of eq. 7 (else rendering-error, exit 21) and
     the pre-check passed (a forced run that held is motors-short, exit 23). A
     fault ends the run in the safe state with its code (a divergence seen online: 20; see README).
@@ -177,16 +177,16 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     for name, sc, extra in runs:
         if extra.get("mode", "render") != "render":
             continue
-        chk = checks[name] = precheck(dev, sc)
+        chk = checks[name] = precheck(dev, sc, cfg)
         if not chk["ok"]:
             label = f" ({name})" if name else ""
-            message(f"the declared motors cannot do this run along the bench's motion: {chk['message']}",
+            message(f"the declared motors or gyro cannot do this run along the bench's motion: {chk['message']}",
                     label=f"warning{label}", style="yellow")
     if any(not c["ok"] for c in checks.values()) and not force:
         message("a margin < 1 (see above); --force runs it anyway", label="refused")
         if as_json:         # the refusal as the run's JSON would say it (no bench ran: no summary.json)
             print_json({"status": "refused", "exit_code": REFUSED_CODE,
-                        "message": "the pre-check found a declared motor short; --force runs it anyway",
+                        "message": "the pre-check found a declared motor or the gyro short; --force runs it anyway",
                         "precheck": {name or "run": c for name, c in checks.items()}})
         raise SystemExit(REFUSED_CODE)
     live = not as_json and sys.stdout.isatty()
@@ -358,6 +358,10 @@ def _print_summary(s, out_dir):
         if use:
             checks.append(("  peak travel / range, speed / limit", ", ".join(f"{m} {v:.2f}" for m, v in use.items())))
         checks.append(("  closest singularity (sigma_min/sigma_max)", lim["min_singularity_measure"]))
+        clip = lim.get("gyro_clipped") or {}
+        if clip.get("samples"):
+            checks.append(("  gyro at its full scale", f"{clip['samples']} samples ({clip['fraction']:.2%}), axes "
+                                                      f"{', '.join(clip['axes'])}, first at t = {clip['first_t_s']:.3f} s"))
     if s.get("precheck", {}).get("checked"):
         pc = s["precheck"]
         checks.append(("pre-check along the bench's motion", "ok" if pc["ok"] else

@@ -11,6 +11,13 @@ motion the bench's hand follows.
 
 A margin < 1 means the motors cannot render the inertia along that motion: ``igen run`` warns,
 naming the motor and its margin, and refuses unless ``--force`` (exit :data:`REFUSED_CODE`).
+
+The gyro is checked the same way (:func:`gyro_range_check`): its full scale (``bench.imu.
+gyro_range_deg_s``) against the frame's peak rate per axis along that motion. A gyro that clips
+feeds the estimator a wrong Omega exactly where the torque is largest (a 120-s hand motion, peak
+4.9 rad/s, on the flywheel concept at 0 rpm x0.5: the 250 deg/s gyro read 4.37 rad/s while the
+frame turned at 4.66, and that 2-s window rendered 34.6 % full band against the true torque; at
+500 deg/s the same run rendered 3.6 %, worst window 4.4 %). Its margin refuses a run like a motor's.
 """
 
 from __future__ import annotations
@@ -114,16 +121,65 @@ def shortfalls(point) -> list:
     return sorted(out, key=lambda e: e["margin"])
 
 
-def precheck(device, scenario) -> dict:
-    """The pre-run check: ``{"checked", "ok", "shortfalls", "status", "message", "motors"}``.
-    ``checked`` is False when the device declares no motors (nothing to compare with). A run that
-    does not complete in the simulation (singular, solver failure) is reported by its status, and
-    is not ``ok`` either: the rendering law itself fails along that motion."""
+GYRO_CHECK_RATE_HZ = 1000.0
+"""The bench's motion is sampled at this rate for its peak rate (hand motions have no content near
+500 Hz; the peak of a 25 Hz sine is then read within 0.2 %)."""
+
+
+def gyro_range_check(device, scenario, config=None) -> dict:
+    """The gyro's full scale against the frame's peak rate along the bench's motion (the scenario's,
+    faded in: :func:`bench_scenario`): ``{"range_deg_s", "peak_deg_s" (per axis), "margin",
+    "shortfalls"}``, the margin ``range / peak`` of the worst axis. ``config`` is the run's bench
+    configuration (:func:`igen_cli.config.bench.bench_config`; the device's own by default).
+
+    The frame's true rate is compared, in the frame's axes (the sensor frame is the body frame,
+    :class:`igen_cli.bench.interfaces.ImuSample`); the reading adds the bias (1 deg/s) and noise
+    (0.16 deg/s rms at 1 kHz), which at a margin just above 1 may clip a few samples: the run counts
+    those (``limits.gyro_clipped``)."""
+    from ..config.bench import bench_config
+    from ..control.sensors import GYRO_RANGES_DPS
+    imu = (config or bench_config(device))["imu"]
+    rng = float(imu["gyro_range_deg_s"])
+    sc = bench_scenario(scenario)
+    n = max(2, int(math.ceil(sc.duration_s * GYRO_CHECK_RATE_HZ)) + 1)
+    peak = np.zeros(3)
+    for t in np.array_split(np.linspace(0.0, sc.duration_s, n), max(1, n // 100_000)):
+        peak = np.maximum(peak, np.abs(np.asarray(sc.motion(t)[0], float)).max(axis=0))
+    peak_dps = np.degrees(peak)
+    margins = np.divide(rng, peak_dps, out=np.full(3, np.inf), where=peak_dps > 0)
+    short = []
+    k = int(np.argmin(margins))
+    if margins[k] < 1.0:
+        fits = [r for r in GYRO_RANGES_DPS if r >= peak_dps.max()]
+        fix = (f"set bench.imu.gyro_range_deg_s: {fits[0]}" if fits else
+               f"beyond the MPU6050's largest full scale, {GYRO_RANGES_DPS[-1]} deg/s")
+        short.append({"motor": "gyro", "margin_kind": "gyro_range_margin", "margin": float(margins[k]),
+                      "detail": f"axis {'xyz'[k]} peaks at {peak_dps[k]:.0f} deg/s, its full scale is "
+                                f"{rng:g} deg/s: {fix}"})
+    return {"range_deg_s": rng, "peak_deg_s": [float(v) for v in peak_dps], "margin": float(margins[k]),
+            "shortfalls": short}
+
+
+def _describe(s) -> str:
+    return f"{s['motor']} {s['margin_kind']} {s['margin']:.2f}" + (f" ({s['detail']})" if s.get("detail") else "")
+
+
+def precheck(device, scenario, config=None) -> dict:
+    """The pre-run check: ``{"checked", "ok", "shortfalls", "status", "message", "motors", "gyro"}``.
+    ``checked`` is False when the device declares no motors and the gyro's range covers the motion
+    (nothing to compare with). A run that does not complete in the simulation (singular, solver
+    failure) is reported by its status, and is not ``ok`` either: the rendering law itself fails
+    along that motion. ``config``: the run's bench configuration, for the gyro's full scale
+    (:func:`gyro_range_check`)."""
+    gyro = gyro_range_check(device, scenario, config)
     if not device.actuators:
-        return {"checked": False, "ok": True, "shortfalls": [], "status": None,
-                "message": "no motors: section, nothing to check"}
+        if not gyro["shortfalls"]:
+            return {"checked": False, "ok": True, "shortfalls": [], "status": None, "gyro": gyro,
+                    "message": "no motors: section, nothing to check"}
+        return {"checked": True, "ok": False, "shortfalls": gyro["shortfalls"], "status": "ok", "gyro": gyro,
+                "motors": {}, "message": "; ".join(_describe(s) for s in gyro["shortfalls"])}
     res = requirement(device, scenario)
-    short = shortfalls(res)
+    short = sorted(shortfalls(res) + gyro["shortfalls"], key=lambda e: e["margin"])
     ok = res.status == "ok" and not short
     if res.status != "ok":
         msg = (f"the rendering law does not complete along the bench's motion ({res.status}: {res.message})"
@@ -131,13 +187,13 @@ def precheck(device, scenario) -> dict:
     else:
         msg = ""
     if short:
-        msg += "; ".join(f"{s['motor']} {s['margin_kind']} {s['margin']:.2f}" for s in short)
+        msg += "; ".join(_describe(s) for s in short)
     elif ok:
         msg = "every margin >= 1 along the bench's motion"
     margins = {m: {k: v.get(k) for k in ("speed_margin", "peak_torque_margin", "continuous_torque_margin",
                                            "range_margin") if k in v} for m, v in res.motors.items()}
     return {"checked": True, "ok": ok, "shortfalls": short, "status": res.status, "message": msg,
-            "motors": margins}
+            "motors": margins, "gyro": gyro}
 
 
 def judge_forced(summary, check) -> dict:
