@@ -86,14 +86,17 @@ _OPEN, _CLOSE = np.frombuffer(b"[{", dtype=np.uint8), np.frombuffer(b"]}", dtype
 def _prescan(text, path):
     """Walk the event stream (iterative, cheap) and refuse a document nested deeper than
     ``yaml_depth`` or using more than ``yaml_aliases`` aliases, before PyYAML's recursive composer
-    and our :func:`_build` could hit a ``RecursionError`` or expand aliases without end."""
+    and our :func:`_build` could hit a ``RecursionError`` or expand aliases without end. Returns the
+    events, which :func:`_compose` builds the node graph from (the text scanned and parsed once)."""
     max_depth, max_aliases = limits.limit("yaml_depth"), limits.limit("yaml_aliases")
     deep = _flow_too_deep(text, max_depth)
     if deep is not None:
         line, col = text.count("\n", 0, deep) + 1, deep - (text.rfind("\n", 0, deep) + 1) + 1
         raise DeviceFileError(f"nested deeper than {max_depth} levels (limit yaml_depth)", path, line, col)
     depth = aliases = 0
+    events = []
     for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        events.append(event)
         if isinstance(event, yaml.CollectionStartEvent):
             depth += 1
             if depth > max_depth:
@@ -106,6 +109,36 @@ def _prescan(text, path):
             if aliases > max_aliases:
                 raise DeviceFileError(f"more than {max_aliases} YAML aliases (limit yaml_aliases)", path,
                                       *_where(event.start_mark))
+    return events
+
+
+class _Replay(yaml.composer.Composer, yaml.resolver.Resolver):
+    """PyYAML's composer (and ``SafeLoader``'s resolver) fed the events :func:`_prescan` kept, in
+    place of its parser: ``yaml.compose(text, Loader=yaml.SafeLoader)``'s node graph without
+    scanning and parsing the text a second time (half of a device file's load)."""
+
+    def __init__(self, events):
+        self._events, self._next = events, 0
+        yaml.composer.Composer.__init__(self)
+        yaml.resolver.Resolver.__init__(self)
+
+    def check_event(self, *choices):
+        if self._next < len(self._events):
+            return not choices or isinstance(self._events[self._next], choices)
+        return False
+
+    def peek_event(self):
+        return self._events[self._next] if self._next < len(self._events) else None
+
+    def get_event(self):
+        event = self._events[self._next]
+        self._next += 1
+        return event
+
+
+def _compose(events):
+    """The node graph of the document whose events these are (as ``yaml.compose``)."""
+    return _Replay(events).get_single_node()
 
 
 def _expanded_size(node, path, doc_path, sizes, open_, cap):
@@ -188,8 +221,7 @@ def parse(text: str, path="<string>") -> Document:
     if len(text) > cap:
         raise DeviceFileError(f"larger than {cap} characters (limit yaml_bytes)", path)
     try:
-        _prescan(text, path)
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        node = _compose(_prescan(text, path))
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         raise DeviceFileError(f"invalid YAML: {exc.problem}", path,

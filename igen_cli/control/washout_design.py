@@ -67,16 +67,6 @@ def _excursions(q, dq, motors, lim, home, margin):
     return out
 
 
-class _Cancelled:
-    """A trial's ``give_up`` that only stops it once ``cancel`` (a ``threading.Event``) is set."""
-
-    def __init__(self, cancel):
-        self.cancel = cancel
-
-    def __call__(self, t, q, dq):
-        return self.cancel.is_set()
-
-
 class _GiveUp:
     """A trial's ``give_up(t, q, q_dot)`` (``simulate_fn``'s keyword): True once some motor's peak so
     far exceeds its ``over`` (>= 1: beyond its limit). What the search decides from such a trial is
@@ -84,189 +74,16 @@ class _GiveUp:
     feasible neighbour's utilisation, the refinement between them is predicted infeasible too
     (``worth_refining``). Keeps the peaks of the rows seen (``peaks``)."""
 
-    def __init__(self, motors, lim, home, margin, over, cancel=None):
+    def __init__(self, motors, lim, home, margin, over):
         self.motors, self.lim, self.home, self.margin, self.over = motors, lim, home, margin, over
-        self.cancel = cancel          # a threading.Event: set, the trial is no longer wanted (:class:`_Trials`)
         self.seen = 0
         self.peaks = {m: 0.0 for m in motors}
 
     def __call__(self, t, q, dq):
-        if self.cancel is not None and self.cancel.is_set():
-            return True               # its result is discarded unread
         new = _excursions(q[self.seen:], dq[self.seen:], self.motors, self.lim, self.home, self.margin)
         self.seen = t.size
         self.peaks = {m: max(self.peaks[m], u) for m, u in new.items()}
         return any(self.peaks[m] > self.over[m] for m in self.motors)
-
-
-DESIGN_WORKERS_ENV = "IGEN_DESIGN_WORKERS"
-"""Environment variable: how many threads :func:`design_for_motion` runs its trials on (``1``: in
-the calling thread alone, as before; default :func:`design_workers`)."""
-
-
-def design_workers() -> int:
-    """Threads for :func:`design_for_motion`'s trials: :data:`DESIGN_WORKERS_ENV` when set (an
-    integer >= 1), else the cores this process may run on (``os.sched_getaffinity``, else
-    ``os.cpu_count()``), at most 8 (no stage has more than nine independent trials, and the
-    scoring between integrations holds the GIL)."""
-    import os
-
-    raw = os.environ.get(DESIGN_WORKERS_ENV, "").strip()
-    if raw:
-        try:
-            n = int(raw)
-        except ValueError:
-            raise IgenError(f"{DESIGN_WORKERS_ENV}={raw!r}: expected an integer >= 1") from None
-        if n < 1:
-            raise IgenError(f"{DESIGN_WORKERS_ENV}={raw!r}: expected an integer >= 1")
-        return n
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, 8))
-
-
-class _Phases:
-    """Integrations may run together; scoring runs alone (no integration meanwhile, none started).
-
-    Why: measured, the compiled integrator's result along the shared log changed in its last bits
-    (then, near gimbal lock, by up to 4e-4 rad) in about 2 % of the runs while another thread ran
-    scipy's ``sosfiltfilt`` (the verdict's filters), never beside another integration, plain numpy,
-    ``sosfilt`` or LAPACK alone (``tests/test_washout_parallel.py``; the cause is not found). Kept
-    apart, the trials run ahead give the serial search's results bit for bit."""
-
-    def __init__(self):
-        import threading
-
-        self._cond = threading.Condition()
-        self._integrating, self._scoring, self._waiting = 0, False, 0
-
-    def integrate(self):
-        with self._cond:
-            while self._scoring or self._waiting:
-                self._cond.wait()
-            self._integrating += 1
-
-    def integrated(self):
-        with self._cond:
-            self._integrating -= 1
-            self._cond.notify_all()
-
-    def score(self):
-        with self._cond:
-            self._waiting += 1
-            while self._integrating or self._scoring:
-                self._cond.wait()
-            self._waiting -= 1
-            self._scoring = True
-
-    def scored(self):
-        with self._cond:
-            self._scoring = False
-            self._cond.notify_all()
-
-
-class _Trials:
-    """The design's trials, run ahead on up to ``workers - 1`` threads besides the caller's.
-
-    The search itself stays serial and decides exactly as with one thread: :meth:`get` returns a
-    trial's result, computed ahead (:meth:`prefetch`) or now. What runs ahead is only a trial whose
-    inputs are already known (its washout, scenario and give-up peaks ``over``, all in its key), so
-    its result is the one the serial search would compute: a trial is a pure function of them (the
-    compiled integrator's arrays are the trial's own, aligned, and ``nogil``). Nothing is decided
-    by completion order. While the caller waits for a trial another thread runs, it runs pending
-    ones itself. :meth:`close` drops what was not asked for: pending trials are not started, a
-    running one with a give-up watcher stops at its next check (its result unread).
-    """
-
-    def __init__(self, run, workers):
-        import threading
-
-        self._run, self._workers = run, max(1, int(workers))
-        self.phases = _Phases()
-        self._cond = threading.Condition()
-        self._cancel = threading.Event()
-        self._jobs, self._queue, self._threads = {}, [], []
-
-    def prefetch(self, key, *args):
-        """Start the trial ``run(*args, cancel=..., phases=...)`` of ``key`` on a free thread (nothing with one
-        worker)."""
-        if self._workers < 2:
-            return
-        with self._cond:
-            if key in self._jobs:
-                return
-            self._jobs[key] = job = {"args": args, "state": "pending", "result": None, "error": None}
-            self._queue.append(key)
-            if len(self._threads) < self._workers - 1:
-                import threading
-                th = threading.Thread(target=self._worker, name=f"igen-design-{len(self._threads) + 1}", daemon=True)
-                self._threads.append(th)
-                th.start()
-            self._cond.notify()
-        return job
-
-    def get(self, key, *args):
-        """The trial of ``key``: its prefetched result, else run now in this thread."""
-        while True:
-            with self._cond:
-                job = self._jobs.pop(key, None)
-                if job is not None and job["state"] == "pending":
-                    self._queue.remove(key)
-                    job = None                      # not started: run here
-                elif job is not None and job["state"] == "running":
-                    other = self._take()            # help while it runs
-                    if other is None:
-                        while job["state"] == "running":
-                            self._cond.wait()
-                    else:
-                        self._jobs[key] = job
-                if job is not None and job["state"] == "done":
-                    if job["error"] is not None:
-                        raise job["error"]
-                    return job["result"]
-            if job is None:
-                return self._run(*args, cancel=None, phases=self.phases)
-            self._execute(*other)
-
-    def _take(self):
-        """The oldest pending job, marked running (under the lock), or None."""
-        if not self._queue:
-            return None
-        key = self._queue.pop(0)
-        job = self._jobs[key]
-        job["state"] = "running"
-        return key, job
-
-    def _execute(self, key, job):
-        try:
-            job["result"] = self._run(*job["args"], cancel=self._cancel, phases=self.phases)
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the thread that asks for it
-            job["error"] = exc
-        with self._cond:
-            job["state"] = "done"
-            self._cond.notify_all()
-
-    def _worker(self):
-        while True:
-            with self._cond:
-                while not self._queue and not self._cancel.is_set():
-                    self._cond.wait()
-                if self._cancel.is_set():
-                    return
-                taken = self._take()
-            self._execute(*taken)
-
-    def close(self):
-        """Drop the trials nobody asked for and wait for the threads (at most one running trial each)."""
-        with self._cond:
-            self._cancel.set()
-            self._queue.clear()
-            self._cond.notify_all()
-        for th in self._threads:
-            th.join()
-        self._threads = []
 
 
 @dataclass
@@ -438,7 +255,7 @@ def matched_start(device, scenario) -> dict:
     the first seconds). A motion starting at rest gets zeros."""
     tree = device.tree
     q0, _ = scenario.with_(initial_rates_rad_s={}).initial_state(tree)
-    w0 = np.asarray(scenario.motion(np.zeros(1))[0], float)[0]   # an array: numpy's evaluation, no compiled
+    w0 = np.asarray(scenario.motion(np.zeros(1))[0], float)[0]   # numpy's evaluation at an array: no compiled
     #                                                                 kernel loaded for one sample (the same value)
     M = dynamics.mass_matrix(tree, q0)
     M11, M12 = M[:3, :3], M[:3, 3:]
@@ -502,7 +319,7 @@ class MotionDesign:
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
                       dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
                       search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0, try_none=True,
-                      give_up=True, workers=None) -> MotionDesign:
+                      give_up=True) -> MotionDesign:
     """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
     along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
     candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
@@ -547,18 +364,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     ``tests/test_washout_auto_speed.py``). The top common cutoff is always run whole (its peaks are
     the message when nothing is feasible).
     ``progress(done, expected)`` after each candidate (``expected`` is an upper bound, lowered as
-    stages end early; equal to ``done`` at the end).
-
-    ``workers`` (default :func:`design_workers`: the cores, or ``IGEN_DESIGN_WORKERS``): trials run
-    ahead on that many threads (:class:`_Trials`) wherever the serial search's next trials are known
-    before it needs them: the common stage's cutoffs (from the start, beside the no-washout trial),
-    and at each per-motor group's start the first cutoff down and the first up. The search still
-    decides in its own order from the same results, so the design (chosen washout, every candidate,
-    its score and peaks) is the one ``workers=1`` gives, bit for bit
-    (``tests/test_washout_parallel.py``); ``simulate_fn`` and ``score_fn`` must then be safe to
-    call from several threads at once (the compiled integrator releases the GIL). A trial started
-    ahead that the search turns out not to need (the common stage's when no washout is needed) is
-    given up at its next check and its result dropped."""
+    stages end early; equal to ``done`` at the end)."""
     import time
 
     start = time.perf_counter()
@@ -582,33 +388,14 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     def remaining(*stages):
         return sum(bound[s] for s in stages)
 
-    def trial(wo, sc, over, cancel=None, phases=None):
+    def trial(wo, sc, over):
         """One candidate's simulation and verdict; ``over`` (None: the whole run): the per-motor
-        peaks at which the trial is given up (:class:`_GiveUp`), its peaks then those up to there.
-        ``cancel``: a trial run ahead that may turn out unwanted; ``phases``: :class:`_Phases`
-        (:class:`_Trials`)."""
-        watch = None if over is None or not give_up else _GiveUp(motors, lim, home, margin, over, cancel)
-        if watch is None and cancel is not None:    # run ahead: stoppable if unwanted (the chunked compiled
-            watch = _Cancelled(cancel)              # run integrates step for step the same)
-        if phases is not None:
-            phases.integrate()
-        try:
-            r = simulate_fn(device, sc, washout=wo, **({} if watch is None else {"give_up": watch}))
-        finally:
-            if phases is not None:
-                phases.integrated()
-        if cancel is not None and cancel.is_set():
-            return {"status": "cancelled"}          # unwanted: dropped unread by _Trials.close
-        watch = watch if isinstance(watch, _GiveUp) else None
+        peaks at which the trial is given up (:class:`_GiveUp`), its peaks then those up to there."""
+        watch = None if over is None or not give_up else _GiveUp(motors, lim, home, margin, over)
+        r = simulate_fn(device, sc, washout=wo, **({} if watch is None else {"give_up": watch}))
         given_up = r.status == "stopped" and watch is not None
         u = _excursions(r.q, r.dq, motors, lim, home, margin) if given_up else utilisation(r, lim, home, margin)
-        if phases is not None:
-            phases.score()
-        try:
-            err = _score(r, u, score_fn)
-        finally:
-            if phases is not None:
-                phases.scored()
+        err = _score(r, u, score_fn)
         ok = r.success and max(u.values()) <= 1.0 and math.isfinite(err)
         c = {"status": r.status, "utilisation": u, "score": err, "feasible": ok}
         if given_up:
@@ -623,37 +410,13 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
             return {m: 1.0 for m in motors}
         return {m: max(1.0, 2.0 - c_ok["utilisation"][m]) + 1e-12 for m in motors}
 
-    def washout_key(wo):
-        return tuple((m, round(f.cutoff_hz, 12), round(f.damping, 12)) for m, f in sorted(wo.filters.items()))
-
-    def cached(key, over):
-        """The candidate the cache serves for ``key`` at ``over`` (a trial given up earlier serves when
-        its peaks say enough), else None."""
+    def evaluate(wo, stage, left, over=None, **label):
+        key = tuple((m, round(f.cutoff_hz, 12), round(f.damping, 12)) for m, f in sorted(wo.filters.items()))
         if key in cache:
-            wo_c, c = cache[key]
+            wo_c, c = cache[key]      # a trial given up earlier serves when its peaks say enough
             if c["status"] != "stopped" or (over is not None and any(c["utilisation"][m] > over[m] for m in motors)):
                 return wo_c, c
-        return None
-
-    def job(key, sc, over):
-        return (key, id(sc), None if over is None else tuple(sorted(over.items())))
-
-    def ahead(wo, over, sc=None):
-        """Run ``evaluate(wo, ..., over)``'s trial ahead when it will not be served by the cache."""
-        sc = search if sc is None else sc
-        key = washout_key(wo)
-        if sc is not search or cached(key, over) is None:
-            trials.prefetch(job(key, sc, over), wo, sc, over)
-
-    def run_trial(wo, sc, over):
-        return trials.get(job(washout_key(wo), sc, over), wo, sc, over)
-
-    def evaluate(wo, stage, left, over=None, **label):
-        key = washout_key(wo)
-        hit = cached(key, over)
-        if hit is not None:
-            return hit
-        c = {"stage": stage, **label, **run_trial(wo, search, over)}
+        c = {"stage": stage, **label, **trial(wo, search, over)}
         candidates.append(c)
         cache[key] = (wo, c)
         report(left)
@@ -666,103 +429,91 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         if c["feasible"] and (best is None or c["score"] < best[1]["score"]):
             best = (wo, c)
 
-    trials = _Trials(trial, design_workers() if workers is None else workers)
-    # the common stage's trials are known from the start: run ahead, beside the no-washout one
-    common = [(f, default_washout(device, scenario, f, gimbal_order, wheel_order, damping)) for f in reversed(cutoffs)]
-    try:
-        for i, (f, wo) in enumerate(common):
-            ahead(wo, None if i == 0 else limit())
-        # 0. no washout at all: eq. 8 exactly, if it keeps every motor inside its limits along the whole
-        #    motion nothing renders better (the flywheels along every hand motion measured, the DGG along
-        #    one of six synthetic ones; a motion that drifts into a singular configuration stops there,
-        #    so the trial is cheap when it fails)
-        if try_none:
-            wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals"),
-                             limit())
-            if c["feasible"]:
-                report()
-                return MotionDesign(wo, True, c["score"], candidates, "no washout needed: eq. 8 exactly keeps every "
-                                    "motor inside its limits along this motion", time.perf_counter() - start, {})
-        # 1. the common cutoff, from the top down
-        for i, (f, wo) in enumerate(common):
-            # the top one run whole: when it breaks a limit its peaks are the message's
-            wo, c = evaluate(wo, "common", nf - 1 - i + remaining("damping", "wheels", "gimbals"),
-                             None if i == 0 else limit(), cutoff_hz=f)
-            consider(wo, c)
-        if best is None:
-            wo = default_washout(device, scenario, cutoffs[-1], gimbal_order, wheel_order, damping)
-            top = [c for c in candidates if c["stage"] == "common"]
-            worst = max(top[0]["utilisation"].items(), key=lambda kv: kv[1]) if top else (None, 0)
+    # 0. no washout at all: eq. 8 exactly, if it keeps every motor inside its limits along the whole
+    #    motion nothing renders better (the flywheels along every hand motion measured, the DGG along
+    #    one of six synthetic ones; a motion that drifts into a singular configuration stops there,
+    #    so the trial is cheap when it fails)
+    if try_none:
+        wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals"),
+                         limit())
+        if c["feasible"]:
             report()
-            return MotionDesign(wo, False, math.inf, candidates,
-                                f"no washout cutoff in {cutoffs[0]:g}-{cutoffs[-1]:g} Hz keeps every motor inside its "
-                                f"limits along this motion (margin {margin:.0%}; at {cutoffs[-1]:g} Hz {worst[0]} uses "
-                                f"{worst[1]:.2g} x its limit)", time.perf_counter() - start, {})
-        def worth_refining(c_ok, c_bad):
-            """The midpoint between a feasible and an infeasible neighbour, predicted by each motor's
-            utilisation interpolated halfway (linear in the log of the cutoff or damping), can be feasible.
-            Why: a refinement is a full simulation; on the shared log the DGG's three refinements all
-            predicted 1.02-1.2 x a limit and all came out infeasible (1.02-1.41)."""
-            return max(0.5 * (c_ok["utilisation"][m] + u) for m, u in c_bad["utilisation"].items()) <= 1.0
-
-        # 2. the gimbals' damping ratio at the chosen cutoffs
-        if bound["damping"]:
-            chosen = best[0]
-            last_ok, last_c = damping, best[1]
-            for j, z in enumerate(d for d in dampings if abs(d - damping) > 1e-12):
-                wo, c = evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                                 bound["damping"] - j + remaining("wheels", "gimbals"), limit(last_c), damping=z,
-                                 motors=gimbals)
-                consider(wo, c)
-                if not c["feasible"]:       # once between the last feasible ratio and this one
-                    if worth_refining(last_c, c):
-                        z = math.sqrt(last_ok * z)
-                        consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                                           remaining("wheels", "gimbals"), limit(), damping=z, motors=gimbals))
-                    break
-                last_ok, last_c = z, c
-        # 3. the wheels' own cutoff, then each gimbal's own
-        groups = ([("wheels", wheels)] if bound["wheels"] else []) + \
-                 ([("gimbals", [m]) for m in gimbals] if bound["gimbals"] else [])
-        for k, (stage, group) in enumerate(groups):
-            later = nf * (len(groups) - k - 1)
-            chosen = best[0]
-            f0 = chosen.filters[group[0]].cutoff_hz
-            i0 = min(range(nf), key=lambda i: abs(math.log(cutoffs[i] / f0)))
-            done = 0
-            # the first cutoff down and the first up are tried whatever the others give: run ahead
-            if i0 > 0:
-                ahead(chosen.with_cutoffs({m: cutoffs[i0 - 1] for m in group}), limit(best[1]))
-            if i0 + 1 < nf:
-                ahead(chosen.with_cutoffs({m: cutoffs[i0 + 1] for m in group}), limit())
-            for direction in (-1, +1):        # down while feasible, then up while better
-                i = i0 + direction
-                last, last_c = best[1]["score"], best[1]
-                while 0 <= i < nf:
-                    wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
-                    done += 1
-                    wo, c = evaluate(wo, stage, max(nf - done, 0) + later, limit(last_c if direction < 0 else None),
-                                     cutoff_hz=cutoffs[i], motors=group)
-                    consider(wo, c)
-                    if not c["feasible"] and direction < 0 and worth_refining(last_c, c):
-                        # once between the last feasible cutoff and this one
-                        f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
-                        done += 1
-                        consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
-                                           max(nf - done, 0) + later, limit(), cutoff_hz=f, motors=group))
-                    if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
-                        break
-                    last, last_c = c["score"], c
-                    i += direction
-        # 4. the momentum-matched start (matched_start) with the chosen washout: kept if it renders better
-        rates = {}
-        matched = matched_start(device, scenario)
-        if any(abs(v) > 0 for v in matched.values()):
-            candidates.append({"stage": "matched_start", **trial(best[0], search.with_(initial_rates_rad_s=matched),
-                                                                 limit(), phases=trials.phases)})
-            if candidates[-1]["feasible"] and candidates[-1]["score"] < best[1]["score"]:
-                best, rates = (best[0], candidates[-1]), matched
+            return MotionDesign(wo, True, c["score"], candidates, "no washout needed: eq. 8 exactly keeps every "
+                                "motor inside its limits along this motion", time.perf_counter() - start, {})
+    # 1. the common cutoff, from the top down
+    for i, f in enumerate(reversed(cutoffs)):
+        # the top one run whole: when it breaks a limit its peaks are the message's
+        wo, c = evaluate(default_washout(device, scenario, f, gimbal_order, wheel_order, damping), "common",
+                         nf - 1 - i + remaining("damping", "wheels", "gimbals"), None if i == 0 else limit(),
+                         cutoff_hz=f)
+        consider(wo, c)
+    if best is None:
+        wo = default_washout(device, scenario, cutoffs[-1], gimbal_order, wheel_order, damping)
+        top = [c for c in candidates if c["stage"] == "common"]
+        worst = max(top[0]["utilisation"].items(), key=lambda kv: kv[1]) if top else (None, 0)
         report()
-        return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start, rates)
-    finally:
-        trials.close()      # what ran ahead unasked is dropped
+        return MotionDesign(wo, False, math.inf, candidates,
+                            f"no washout cutoff in {cutoffs[0]:g}-{cutoffs[-1]:g} Hz keeps every motor inside its "
+                            f"limits along this motion (margin {margin:.0%}; at {cutoffs[-1]:g} Hz {worst[0]} uses "
+                            f"{worst[1]:.2g} x its limit)", time.perf_counter() - start, {})
+    def worth_refining(c_ok, c_bad):
+        """The midpoint between a feasible and an infeasible neighbour, predicted by each motor's
+        utilisation interpolated halfway (linear in the log of the cutoff or damping), can be feasible.
+        Why: a refinement is a full simulation; on the shared log the DGG's three refinements all
+        predicted 1.02-1.2 x a limit and all came out infeasible (1.02-1.41)."""
+        return max(0.5 * (c_ok["utilisation"][m] + u) for m, u in c_bad["utilisation"].items()) <= 1.0
+
+    # 2. the gimbals' damping ratio at the chosen cutoffs
+    if bound["damping"]:
+        chosen = best[0]
+        last_ok, last_c = damping, best[1]
+        for j, z in enumerate(d for d in dampings if abs(d - damping) > 1e-12):
+            wo, c = evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
+                             bound["damping"] - j + remaining("wheels", "gimbals"), limit(last_c), damping=z,
+                             motors=gimbals)
+            consider(wo, c)
+            if not c["feasible"]:       # once between the last feasible ratio and this one
+                if worth_refining(last_c, c):
+                    z = math.sqrt(last_ok * z)
+                    consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
+                                       remaining("wheels", "gimbals"), limit(), damping=z, motors=gimbals))
+                break
+            last_ok, last_c = z, c
+    # 3. the wheels' own cutoff, then each gimbal's own
+    groups = ([("wheels", wheels)] if bound["wheels"] else []) + \
+             ([("gimbals", [m]) for m in gimbals] if bound["gimbals"] else [])
+    for k, (stage, group) in enumerate(groups):
+        later = nf * (len(groups) - k - 1)
+        chosen = best[0]
+        f0 = chosen.filters[group[0]].cutoff_hz
+        i0 = min(range(nf), key=lambda i: abs(math.log(cutoffs[i] / f0)))
+        done = 0
+        for direction in (-1, +1):        # down while feasible, then up while better
+            i = i0 + direction
+            last, last_c = best[1]["score"], best[1]
+            while 0 <= i < nf:
+                wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
+                done += 1
+                wo, c = evaluate(wo, stage, max(nf - done, 0) + later, limit(last_c if direction < 0 else None),
+                                 cutoff_hz=cutoffs[i], motors=group)
+                consider(wo, c)
+                if not c["feasible"] and direction < 0 and worth_refining(last_c, c):
+                    # once between the last feasible cutoff and this one
+                    f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
+                    done += 1
+                    consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
+                                       max(nf - done, 0) + later, limit(), cutoff_hz=f, motors=group))
+                if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
+                    break
+                last, last_c = c["score"], c
+                i += direction
+    # 4. the momentum-matched start (matched_start) with the chosen washout: kept if it renders better
+    rates = {}
+    matched = matched_start(device, scenario)
+    if any(abs(v) > 0 for v in matched.values()):
+        candidates.append({"stage": "matched_start", **trial(best[0], search.with_(initial_rates_rad_s=matched),
+                                                             limit())})
+        if candidates[-1]["feasible"] and candidates[-1]["score"] < best[1]["score"]:
+            best, rates = (best[0], candidates[-1]), matched
+    report()
+    return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start, rates)

@@ -121,7 +121,7 @@ def jacobians(tree: RigidBodyTree, kin: Kinematics):
     return Jw, Jv
 
 
-def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None):
+def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None, jac=None):
     """Generalized inertia matrix of eq. (2), translational part about the system's centre of mass
     (section IV-B), from the body Jacobians.
 
@@ -133,6 +133,8 @@ def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None):
         Motor coordinates, rad.
     kin : Kinematics, optional
         ``kinematics(tree, q)`` when already computed.
+    jac : tuple, optional
+        ``jacobians(tree, kin)`` when already computed (the same arrays either way).
 
     Returns
     -------
@@ -140,7 +142,7 @@ def mass_matrix(tree: RigidBodyTree, q, kin: Kinematics | None = None):
         ``M``, symmetric positive definite, kg m^2: ``T = 1/2 Theta_dot^T M Theta_dot``.
     """
     kin = kinematics(tree, q) if kin is None else kin
-    Jw, Jv = jacobians(tree, kin)
+    Jw, Jv = jacobians(tree, kin) if jac is None else jac
     rot = np.einsum("...bxi,...bxj->...ij", Jw, kin.inertia @ Jw)
     trans = np.einsum("...bxi,...bxj->...ij", tree.mass[:, None, None] * Jv, Jv)
     P = np.einsum("b,...bxi->...xi", tree.mass, Jv)
@@ -152,7 +154,7 @@ def partition(M):
     return M[..., :3, :3], M[..., :3, 3:], M[..., 3:, :3], M[..., 3:, 3:]
 
 
-def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, kin=None):
+def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, kin=None, jac=None):
     """Generalized forces of a motion: eq. (5) and eq. (6), by a Newton-Euler recursion,
     independently of ``mass_matrix``.
 
@@ -166,6 +168,8 @@ def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, k
         The frame's angular velocity and acceleration, frame coordinates (rad/s, rad/s^2).
     kin : Kinematics, optional
         ``kinematics(tree, q)`` when already computed.
+    jac : tuple, optional
+        ``jacobians(tree, kin)`` when already computed (the same arrays either way).
 
     Returns
     -------
@@ -204,11 +208,11 @@ def inverse_dynamics(tree: RigidBodyTree, q, omega_B, q_dot, domega_B, q_ddot, k
     force = tree.mass[:, None] * (a_com + a_frame_origin[..., None, :])
     Iw = _mv(kin.inertia, w)
     moment = _mv(kin.inertia, dw) + np.cross(w, Iw)
-    Jw, Jv = jacobians(tree, kin)
+    Jw, Jv = jacobians(tree, kin) if jac is None else jac
     return np.einsum("...bxi,...bx->...i", Jw, moment) + np.einsum("...bxi,...bx->...i", Jv, force)
 
 
-def bias(tree: RigidBodyTree, q, omega_B, q_dot, kin=None):
+def bias(tree: RigidBodyTree, q, omega_B, q_dot, kin=None, jac=None):
     """Velocity terms of eq. (5)-(6): ``Omega x h + dM/dt Theta_dot - dT/dq`` (accelerations zero).
 
     Parameters
@@ -221,6 +225,8 @@ def bias(tree: RigidBodyTree, q, omega_B, q_dot, kin=None):
         The frame's angular velocity, frame coordinates, rad/s.
     kin : Kinematics, optional
         ``kinematics(tree, q)`` when already computed.
+    jac : tuple, optional
+        ``jacobians(tree, kin)`` when already computed (the same arrays either way).
 
     Returns
     -------
@@ -228,7 +234,7 @@ def bias(tree: RigidBodyTree, q, omega_B, q_dot, kin=None):
         ``b``, N m.
     """
     zeros3 = np.zeros(np.shape(omega_B))
-    return inverse_dynamics(tree, q, omega_B, q_dot, zeros3, np.zeros(np.shape(q_dot)), kin)
+    return inverse_dynamics(tree, q, omega_B, q_dot, zeros3, np.zeros(np.shape(q_dot)), kin, jac)
 
 
 def speeds(omega_B, q_dot):

@@ -148,10 +148,10 @@ class RenderingLaw:
         """Eq. (8), (6), (5) at many states (rows): a :class:`~igen_cli.model.rendering.Rendering`."""
         return rendering.Rendering(*self.fast.render_batch(q, omega_B, q_dot, domega_B))
 
-    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot, kin=None):
+    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot, kin=None, jac=None):
         """Eq. (5)-(6) by the numpy reference's Newton-Euler recursion (``dynamics.inverse_dynamics``):
         the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
-        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot, kin)
+        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot, kin, jac)
 
     def mass_matrix(self, q):
         """Eq. (2)'s ``M (T, N, N)`` at many states by the compiled kernel (``kernels._mass_matrix_rows``,
@@ -644,7 +644,7 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     return out
 
 
-def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
+def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None, jac=None):
     """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; and
     the law's own prediction of the user's torque at the samples ``idx`` (None: no prediction, a
     trial nothing is checked on): ``tau_des + M12
@@ -654,7 +654,8 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
     the kernel's mass matrix, ``kernels._mass_matrix_rows``); the prediction at ``idx`` uses the
     numpy reference's M and velocity terms, so the residual (reference Newton-Euler against the
     prediction) compares the kernel's law with an independent route; ``kin``: the reference's
-    kinematics at ``q[idx]`` when the caller has them (one pose computation for its three uses)."""
+    kinematics at ``q[idx]`` when the caller has them (one pose computation for its three uses), ``jac``
+    the reference's body Jacobians there (``dynamics.jacobians``: one computation for its three uses)."""
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
     if washout is None and law.steering is None:
@@ -667,12 +668,12 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
     if idx is None:          # no residual asked for (a washout design's trial): no reference prediction
         return r, None
     kin = dynamics.kinematics(tree, q[idx]) if kin is None else kin
-    Mr = dynamics.mass_matrix(tree, q[idx], kin)
+    Mr = dynamics.mass_matrix(tree, q[idx], kin, jac)
     if law.steering is None:
         return r, r.tau_des[idx] + mv(Mr[..., :3, 3:], extra[idx])
     # the damped law leaves part of eq. 7 unrendered: its own prediction is eq. 5 with the
     # reference's M and velocity terms (the residual compares it with Newton-Euler)
-    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx], kin)
+    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx], kin, jac)
     return r, mv(Mr[..., :3, :3], domega[idx]) + mv(Mr[..., :3, 3:], r.q_ddot[idx]) + b[..., :3]
 
 
@@ -691,7 +692,8 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
            np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
            if spot else slice(None))
     kin = None if unchecked else dynamics.kinematics(law.tree, q[idx])   # the reference's poses, once
-    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx, kin)
+    jac = None if unchecked else dynamics.jacobians(law.tree, kin)      # and its Jacobians (M, bias, Newton-Euler)
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx, kin, jac)
     if unchecked and washout is None and law.steering is None:
         # exact eq. 8, nothing checked: the user's torque is eq. 7 itself (the point's checked
         # neighbour proves the law to rounding), so the Newton-Euler pass (~1 ms a 2500-sample point,
@@ -699,9 +701,10 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
         tau, ref = np.hstack([r.tau_des, r.tau_m]), None
     elif spot:
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
-        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx], kin)
+        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx], kin,
+                                                          jac)
     else:
-        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot, kin)
+        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot, kin, jac)
     ref_tau_m = r.tau_m[idx]
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
