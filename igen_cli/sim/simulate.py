@@ -132,12 +132,37 @@ class RenderingLaw:
     (5)-(6) by the numpy reference's Newton-Euler recursion for the residuals: the built-in proof
     compares the kernel with an independent route, never with itself."""
 
-    def __init__(self, tree, inertia_a, steering=None):
+    def __init__(self, tree, inertia_a, steering=None, warm=True):
         self.tree, self.inertia_a = tree, np.asarray(inertia_a, float)
         self.steering = steering if steering is not None and steering.active else None
         sr = self.steering.renderer_args() if self.steering is not None else {}
-        self.fast = FastRenderer(tree, inertia_a, threshold=None, **sr).warmup()  # compile before timing
+        self._fast = FastRenderer(tree, inertia_a, threshold=None, **sr)
+        self.warmed = False
+        if warm:
+            self.warmup()                       # compile (or load) before timing
         self.backend = "numba"
+
+    def warmup(self):
+        """Compile (or load from the cache) the renderer's kernels now (``FastRenderer.warmup``, with
+        the CLI's compile notice); returns ``self``. ``warm=False`` defers it to the first use of
+        :attr:`fast`: a washout design's trial (:func:`simulate_trial`) integrates with the packed
+        tree alone (:attr:`packed`), and its no-washout trial never calls the exact law's rendering
+        kernels (loading them cost ~30 ms of a cold ``--washout auto``)."""
+        if not self.warmed:
+            self._fast.warmup()
+            self.warmed = True
+        return self
+
+    @property
+    def fast(self) -> FastRenderer:
+        """The compiled renderer, its kernels compiled or loaded (:meth:`warmup`) before first use."""
+        return self.warmup()._fast
+
+    @property
+    def packed(self) -> FastRenderer:
+        """The compiled renderer as the integrator reads it (its packed tree, ``_ti, _tf``), whether
+        its own kernels are loaded or not."""
+        return self._fast
 
     def one(self, q, omega_B, q_dot, domega_B):
         """``(q_ddot, measure)`` at one state: the integrator's right-hand side."""
@@ -160,7 +185,8 @@ class RenderingLaw:
         Q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.tree.n_motors)
         N = self.tree.n_motors + 3
         out = np.empty((Q.shape[0], N * N))
-        _mass_matrix_rows(self.fast._ti, self.fast._tf, Q, self.fast._buf, out)
+        fast = self._fast           # the packed tree: this kernel is not one of the renderer's own
+        _mass_matrix_rows(fast._ti, fast._tf, Q, fast._buf, out)
         return out.reshape(np.shape(q)[:-1] + (N, N))
 
     def kinetic_energy(self, q, omega_B, q_dot):
@@ -434,7 +460,7 @@ def simulate_trial(device, scenario: Scenario, washout=None, steering=None, engi
     scenario.check()
     tree = device.tree
     n = tree.n_motors
-    law = RenderingLaw(tree, scenario.inertia(device), steering)
+    law = RenderingLaw(tree, scenario.inertia(device), steering, warm=False)   # the kernels when the torque needs them
     run = _integrate(device, scenario, law, washout, engine=engine, watch=give_up)
     trial = TrialRun(device, scenario, law, washout, run.t, run.y[:, :n], run.y[:, n:],
                      {"compute_s": run.compute_s, "nfev": run.nfev, "integrator": run.integrator})
@@ -496,10 +522,13 @@ def _integrate(device, scenario, law, washout, progress=None, replay=False, engi
 
     packed = _compiled_motion(scenario, engine)
     if packed is not None:
-        compiled_ode.warmup(law.fast)                # compile (or load) before timing
+        compiled_ode.warmup(law.packed)              # compile (or load) before timing
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
-    measure0 = float(law.one(q0, zeros3, zeros_n, zeros3)[1])   # the kernel's M12 conditioning (numpy's: 0.9 ms a point)
+    # M12's conditioning at the start, read only by the exact law (the robust inverse integrates through):
+    # the kernel's (numpy's: 0.9 ms a point), or numpy's for a trial whose rendering kernels are not loaded
+    measure0 = (math.inf if robust else float(law.one(q0, zeros3, zeros_n, zeros3)[1]) if law.warmed or packed is None
+                else float(rendering.singularity_measure(tree, q0)))
     grid = output_grid(scenario.duration_s, scenario.rate_hz)
     integrator = "compiled DOP853" if packed is not None else f"scipy {scenario.method}"
     sol = None
@@ -510,7 +539,7 @@ def _integrate(device, scenario, law, washout, progress=None, replay=False, engi
         stop, chunk = None, 4096
         if watch is not None:
             stop, chunk = (lambda rows, Y: watch(grid[:rows], Y[:rows, :n], Y[:rows, n:])), WATCH_CHUNK
-        run = compiled_ode.integrate(law.fast, packed, washout, y0, scenario.duration_s, scenario.rtol,
+        run = compiled_ode.integrate(law.packed, packed, washout, y0, scenario.duration_s, scenario.rtol,
                                      scenario.atol, threshold, not robust, grid, progress, keep_dense=replay,
                                      chunk=chunk, stop=stop)
         t_reached, nfev, sol, stop = run.t_reached, run.nfev, run.sol, _compiled_stop(run)
