@@ -255,7 +255,8 @@ def matched_start(device, scenario) -> dict:
     the first seconds). A motion starting at rest gets zeros."""
     tree = device.tree
     q0, _ = scenario.with_(initial_rates_rad_s={}).initial_state(tree)
-    w0 = np.asarray(scenario.motion(0.0)[0], float)
+    w0 = np.asarray(scenario.motion(np.zeros(1))[0], float)[0]   # numpy's evaluation at an array: no compiled
+    #                                                                 kernel loaded for one sample (the same value)
     M = dynamics.mass_matrix(tree, q0)
     M11, M12 = M[:3, :3], M[:3, 3:]
     dq = np.linalg.pinv(M12) @ ((np.asarray(scenario.inertia(device), float) - M11) @ w0)

@@ -132,12 +132,37 @@ class RenderingLaw:
     (5)-(6) by the numpy reference's Newton-Euler recursion for the residuals: the built-in proof
     compares the kernel with an independent route, never with itself."""
 
-    def __init__(self, tree, inertia_a, steering=None):
+    def __init__(self, tree, inertia_a, steering=None, warm=True):
         self.tree, self.inertia_a = tree, np.asarray(inertia_a, float)
         self.steering = steering if steering is not None and steering.active else None
         sr = self.steering.renderer_args() if self.steering is not None else {}
-        self.fast = FastRenderer(tree, inertia_a, threshold=None, **sr).warmup()  # compile before timing
+        self._fast = FastRenderer(tree, inertia_a, threshold=None, **sr)
+        self.warmed = False
+        if warm:
+            self.warmup()                       # compile (or load) before timing
         self.backend = "numba"
+
+    def warmup(self):
+        """Compile (or load from the cache) the renderer's kernels now (``FastRenderer.warmup``, with
+        the CLI's compile notice); returns ``self``. ``warm=False`` defers it to the first use of
+        :attr:`fast`: a washout design's trial (:func:`simulate_trial`) integrates with the packed
+        tree alone (:attr:`packed`), and its no-washout trial never calls the exact law's rendering
+        kernels (loading them cost ~30 ms of a cold ``--washout auto``)."""
+        if not self.warmed:
+            self._fast.warmup()
+            self.warmed = True
+        return self
+
+    @property
+    def fast(self) -> FastRenderer:
+        """The compiled renderer, its kernels compiled or loaded (:meth:`warmup`) before first use."""
+        return self.warmup()._fast
+
+    @property
+    def packed(self) -> FastRenderer:
+        """The compiled renderer as the integrator reads it (its packed tree, ``_ti, _tf``), whether
+        its own kernels are loaded or not."""
+        return self._fast
 
     def one(self, q, omega_B, q_dot, domega_B):
         """``(q_ddot, measure)`` at one state: the integrator's right-hand side."""
@@ -148,10 +173,10 @@ class RenderingLaw:
         """Eq. (8), (6), (5) at many states (rows): a :class:`~igen_cli.model.rendering.Rendering`."""
         return rendering.Rendering(*self.fast.render_batch(q, omega_B, q_dot, domega_B))
 
-    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot, kin=None):
+    def inverse_dynamics(self, q, omega_B, q_dot, domega_B, q_ddot, kin=None, jac=None):
         """Eq. (5)-(6) by the numpy reference's Newton-Euler recursion (``dynamics.inverse_dynamics``):
         the independent route the residuals use (the kernel's eq. 8 uses its own M and bias)."""
-        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot, kin)
+        return dynamics.inverse_dynamics(self.tree, q, omega_B, q_dot, domega_B, q_ddot, kin, jac)
 
     def mass_matrix(self, q):
         """Eq. (2)'s ``M (T, N, N)`` at many states by the compiled kernel (``kernels._mass_matrix_rows``,
@@ -160,7 +185,8 @@ class RenderingLaw:
         Q = np.ascontiguousarray(q, dtype=float).reshape(-1, self.tree.n_motors)
         N = self.tree.n_motors + 3
         out = np.empty((Q.shape[0], N * N))
-        _mass_matrix_rows(self.fast._ti, self.fast._tf, Q, self.fast._buf, out)
+        fast = self._fast           # the packed tree: this kernel is not one of the renderer's own
+        _mass_matrix_rows(fast._ti, fast._tf, Q, fast._buf, out)
         return out.reshape(np.shape(q)[:-1] + (N, N))
 
     def kinetic_energy(self, q, omega_B, q_dot):
@@ -434,7 +460,7 @@ def simulate_trial(device, scenario: Scenario, washout=None, steering=None, engi
     scenario.check()
     tree = device.tree
     n = tree.n_motors
-    law = RenderingLaw(tree, scenario.inertia(device), steering)
+    law = RenderingLaw(tree, scenario.inertia(device), steering, warm=False)   # the kernels when the torque needs them
     run = _integrate(device, scenario, law, washout, engine=engine, watch=give_up)
     trial = TrialRun(device, scenario, law, washout, run.t, run.y[:, :n], run.y[:, n:],
                      {"compute_s": run.compute_s, "nfev": run.nfev, "integrator": run.integrator})
@@ -496,10 +522,13 @@ def _integrate(device, scenario, law, washout, progress=None, replay=False, engi
 
     packed = _compiled_motion(scenario, engine)
     if packed is not None:
-        compiled_ode.warmup(law.fast)                # compile (or load) before timing
+        compiled_ode.warmup(law.packed)              # compile (or load) before timing
     start = time.perf_counter()
     y0 = np.concatenate([q0, dq0])
-    measure0 = float(law.one(q0, zeros3, zeros_n, zeros3)[1])   # the kernel's M12 conditioning (numpy's: 0.9 ms a point)
+    # M12's conditioning at the start, read only by the exact law (the robust inverse integrates through):
+    # the kernel's (numpy's: 0.9 ms a point), or numpy's for a trial whose rendering kernels are not loaded
+    measure0 = (math.inf if robust else float(law.one(q0, zeros3, zeros_n, zeros3)[1]) if law.warmed or packed is None
+                else float(rendering.singularity_measure(tree, q0)))
     grid = output_grid(scenario.duration_s, scenario.rate_hz)
     integrator = "compiled DOP853" if packed is not None else f"scipy {scenario.method}"
     sol = None
@@ -510,7 +539,7 @@ def _integrate(device, scenario, law, washout, progress=None, replay=False, engi
         stop, chunk = None, 4096
         if watch is not None:
             stop, chunk = (lambda rows, Y: watch(grid[:rows], Y[:rows, :n], Y[:rows, n:])), WATCH_CHUNK
-        run = compiled_ode.integrate(law.fast, packed, washout, y0, scenario.duration_s, scenario.rtol,
+        run = compiled_ode.integrate(law.packed, packed, washout, y0, scenario.duration_s, scenario.rtol,
                                      scenario.atol, threshold, not robust, grid, progress, keep_dense=replay,
                                      chunk=chunk, stop=stop)
         t_reached, nfev, sol, stop = run.t_reached, run.nfev, run.sol, _compiled_stop(run)
@@ -644,7 +673,7 @@ def simulate_batch(device, scenario: Scenario, ratios, basis_inertia):
     return out
 
 
-def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
+def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None, jac=None):
     """Eq. (7)-(8), (6) batched, with the washout's restoring accelerations added when given; and
     the law's own prediction of the user's torque at the samples ``idx`` (None: no prediction, a
     trial nothing is checked on): ``tau_des + M12
@@ -654,7 +683,8 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
     the kernel's mass matrix, ``kernels._mass_matrix_rows``); the prediction at ``idx`` uses the
     numpy reference's M and velocity terms, so the residual (reference Newton-Euler against the
     prediction) compares the kernel's law with an independent route; ``kin``: the reference's
-    kinematics at ``q[idx]`` when the caller has them (one pose computation for its three uses)."""
+    kinematics at ``q[idx]`` when the caller has them (one pose computation for its three uses), ``jac``
+    the reference's body Jacobians there (``dynamics.jacobians``: one computation for its three uses)."""
     tree = law.tree
     r = law.batch(q, omega, dq, domega)
     if washout is None and law.steering is None:
@@ -667,12 +697,12 @@ def _law(law, q, omega, dq, domega, t, washout, idx=slice(None), kin=None):
     if idx is None:          # no residual asked for (a washout design's trial): no reference prediction
         return r, None
     kin = dynamics.kinematics(tree, q[idx]) if kin is None else kin
-    Mr = dynamics.mass_matrix(tree, q[idx], kin)
+    Mr = dynamics.mass_matrix(tree, q[idx], kin, jac)
     if law.steering is None:
         return r, r.tau_des[idx] + mv(Mr[..., :3, 3:], extra[idx])
     # the damped law leaves part of eq. 7 unrendered: its own prediction is eq. 5 with the
     # reference's M and velocity terms (the residual compares it with Newton-Euler)
-    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx], kin)
+    b = dynamics.bias(tree, q[idx], omega[idx], dq[idx], kin, jac)
     return r, mv(Mr[..., :3, :3], domega[idx]) + mv(Mr[..., :3, 3:], r.q_ddot[idx]) + b[..., :3]
 
 
@@ -691,7 +721,8 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
            np.unique(np.linspace(0, t.size - 1, max(int(reference_samples), 2)).round().astype(int))
            if spot else slice(None))
     kin = None if unchecked else dynamics.kinematics(law.tree, q[idx])   # the reference's poses, once
-    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx, kin)
+    jac = None if unchecked else dynamics.jacobians(law.tree, kin)      # and its Jacobians (M, bias, Newton-Euler)
+    r, tau_law = _law(law, q, omega, dq, domega, t, washout, None if unchecked else idx, kin, jac)
     if unchecked and washout is None and law.steering is None:
         # exact eq. 8, nothing checked: the user's torque is eq. 7 itself (the point's checked
         # neighbour proves the law to rounding), so the Newton-Euler pass (~1 ms a 2500-sample point,
@@ -699,9 +730,10 @@ def _evaluate(device, scenario, law, t, q, dq, washout=None, reference_samples=R
         tau, ref = np.hstack([r.tau_des, r.tau_m]), None
     elif spot:
         tau = law.fast.inverse_dynamics_batch(q, omega, dq, domega, r.q_ddot)
-        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx], kin)
+        ref = None if unchecked else law.inverse_dynamics(q[idx], omega[idx], dq[idx], domega[idx], r.q_ddot[idx], kin,
+                                                          jac)
     else:
-        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot, kin)
+        tau = ref = law.inverse_dynamics(q, omega, dq, domega, r.q_ddot, kin, jac)
     ref_tau_m = r.tau_m[idx]
     res = SimResult(device, scenario, law.inertia_a, t, omega, domega, q, dq, r.q_ddot, r.tau_m, tau[:, :3],
                     r.tau_des, r.measure, washout=None if washout is None else washout.describe())
