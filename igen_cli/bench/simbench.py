@@ -64,7 +64,7 @@ from ..sim.imperfections import Imperfections
 from ..control.sensors import (GYRO_LSB_PER_DPS, GYRO_NOISE_DENSITY, GYRO_RANGES_DPS, MINI40_FORCE_COUNT,  # noqa: F401
                                MINI40_TORQUE_COUNT, VELOCITY_OBSERVER_HZ, encoder_resolution_rad, gyro_sigma_deg_s)
 from ..device import drive_torque_constants, reflected_inertia
-from ..sim.precheck import FADE_IN_S  # the hand's fade-in: the pre-check integrates the same motion
+from ..sim.precheck import FADE_IN_S, fade_in  # the hand's fade-in: the pre-check integrates the same motion
 from .plant import Plant, _rk4
 
 GYRO_BIAS_SIGMA_DEG_S = 1.0         # the sensors' other figures: igen_cli.control.sensors
@@ -341,9 +341,8 @@ class SimBench:
         ts = t - self.motion_start_s
         if ts[-1] < 0:
             return np.zeros((t.size, 3))
-        s = np.clip(ts / FADE_IN_S, 0.0, 1.0)
         w = np.asarray(self.motion(np.maximum(ts, 0.0))[0], dtype=float)
-        return (s * s * (3 - 2 * s) * (ts >= 0))[:, None] * w
+        return fade_in(ts, FADE_IN_S)[0][:, None] * w        # zero before the start (u clipped at 0)
 
     def _wrefs(self, k):
         """``Omega_ref`` at the start, middle and end of plant step ``k`` (a (3, 3) view), from a

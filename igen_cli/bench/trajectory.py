@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from ..model.jitcache import njit
+from ..sim.motion import smoothstep_jit
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 
@@ -21,11 +22,11 @@ _JIT = dict(cache=True, error_model="numpy", nogil=True)
 @njit(**_JIT)
 def sine_trajectory(t, amp, freq, fade_s, q, qd, qdd):
     """``q, q_dot, q_ddot`` (in place, one entry per gimbal) of ``s(t) A sin(2 pi f t)`` with the
-    smoothstep fade-in ``s = u^2 (3 - 2u)``, ``u = clip(t / fade_s, 0, 1)``."""
+    smoothstep fade-in (:func:`igen_cli.sim.motion.smoothstep`) of ``u = clip(t / fade_s, 0, 1)``."""
     u = min(max(t / fade_s, 0.0), 1.0)
-    s = u * u * (3 - 2 * u)
-    ds = 6 * u * (1 - u) / fade_s if u < 1 else 0.0
-    dds = (6 - 12 * u) / fade_s ** 2 if u < 1 else 0.0
+    s, ds, dds = smoothstep_jit(u)
+    ds = ds / fade_s if u < 1 else 0.0
+    dds = dds / fade_s ** 2 if u < 1 else 0.0
     for k in range(amp.shape[0]):
         a = amp[k]
         w = 2 * math.pi * freq[k]

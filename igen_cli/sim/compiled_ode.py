@@ -47,7 +47,7 @@ from scipy.integrate import DOP853
 from ..model.jitcache import njit
 from ..control.washout import restoring_term
 from ..model.compiled.kernels import _measure, _packed_law_rows, sized_for
-from .motion import _pp_into, _sines_into
+from .motion import _pp_into, _sines_into, smoothstep_jit
 
 # scipy's DOP853 tableau (public class attributes): n_stages = 12, 16 with the dense output's stages
 _A = np.ascontiguousarray(DOP853.A, dtype=np.float64)              # (12, 12)
@@ -92,16 +92,15 @@ def _motion_at(t, motion, w, dw):
     """``Omega_B(t), dOmega_B/dt(t)`` into ``w, dw`` for the packed motion (see :func:`pack_motion`);
     with ``fade > 0`` faded in from rest as the bench's hand does
     (:class:`~igen_cli.sim.precheck.FadedMotion`: ``s Omega``, ``s' Omega + s Omega_dot``, the
-    smoothstep ``s = u^2 (3 - 2u)``, ``u = t / fade`` clipped to [0, 1])."""
+    smoothstep :func:`~igen_cli.sim.motion.smoothstep` of ``u = t / fade`` clipped to [0, 1])."""
     kind, U, amp, freq, phase, breaks, c, dc, t0, fade = motion
     if kind == SINES:
         _sines_into(t, U, amp, freq, phase, w, dw)
     else:
         _pp_into(t + t0, breaks, c, dc, w, dw)
     if fade > 0.0 and t < fade:
-        u = max(t / fade, 0.0)
-        s = u * u * (3 - 2 * u)
-        ds = 6 * u * (1 - u) / fade
+        s, ds, _ = smoothstep_jit(max(t / fade, 0.0))
+        ds /= fade
         for i in range(3):
             dw[i] = ds * w[i] + s * dw[i]
             w[i] = s * w[i]

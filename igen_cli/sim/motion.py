@@ -201,7 +201,18 @@ def _sines_into(t, U, amp, freq, phase, w, dw):
             dw[a] += d * U[k, a]
 
 
+def smoothstep(u):
+    """The fade-in from rest of every motion igen starts (the bench's hand, the pre-check, the
+    integrator's faded motion, the video's gimbal trajectories): ``s = u^2 (3 - 2u)`` and its
+    derivatives ``ds/du = 6u (1 - u)``, ``d2s/du2 = 6 - 12u``, for ``u`` in [0, 1] (the caller
+    clips). Zero slope at both ends: no velocity step at the start, none where the motion takes
+    over. Plain arithmetic, so one definition serves numpy arrays (here) and compiled callers
+    (compiled below)."""
+    return u * u * (3 - 2 * u), 6 * u * (1 - u), 6 - 12 * u
+
+
 if njit is not None:
+    smoothstep_jit = njit(cache=True, nogil=True)(smoothstep)
     _pp_into = njit(cache=True, nogil=True)(_pp_into)
     _pp_eval = njit(cache=True, nogil=True)(_pp_eval)
     _sines_into = njit(cache=True, nogil=True)(_sines_into)

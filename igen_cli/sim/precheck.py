@@ -50,9 +50,12 @@ class MotorsInsufficient(IgenError):
 
 
 def fade_in(t, fade_s):
-    """The smoothstep ``s = u^2 (3 - 2u)``, ``u = t / fade_s`` clipped to [0, 1], and ``ds/dt``."""
+    """The smoothstep (:func:`igen_cli.sim.motion.smoothstep`) of ``u = t / fade_s`` clipped to
+    [0, 1], and ``ds/dt``."""
+    from .motion import smoothstep
     u = np.clip(np.asarray(t, float) / fade_s, 0.0, 1.0) if fade_s > 0 else np.ones_like(t, float)
-    return u * u * (3 - 2 * u), np.where(u < 1, 6 * u * (1 - u) / max(fade_s, 1e-12), 0.0)
+    s, ds, _ = smoothstep(u)
+    return s, np.where(u < 1, ds / max(fade_s, 1e-12), 0.0)
 
 
 class FadedMotion:
