@@ -12,7 +12,7 @@ import numpy as np
 
 from ..rendering import DEFAULT_SINGULARITY_THRESHOLD, check_measure
 from ..tree import RigidBodyTree
-from ..jitcache import compiling
+from ..jitcache import compiling, needs_compile
 from . import specialise as _specialise
 from .kernels import (_inverse_dynamics_one, _inverse_dynamics_rows, _render_one_out, _render_rows_out,
                       _scratch_size, _sr, _unpack)
@@ -315,9 +315,12 @@ class FastRenderer:
         return tau.reshape(lead + (n + 3,))
 
     def warmup(self):
-        """Compile (or load from the cache) every kernel this instance calls now; returns ``self``.
-        The kernels are the process's (a specialised one its tree structure's), not the instance's:
-        once warmed this returns at once (a sweep builds a renderer per point)."""
+        """Compile every kernel this instance calls that is not in numba's cache yet, now (under the
+        compile notice, before any timing); returns ``self``. A kernel already cached is left to
+        load on its first call: a command that never calls it (``--washout auto`` calls neither
+        ``render_one`` nor ``inverse_dynamics_one``) does not pay its ~8 ms load. The kernels are
+        the process's (a specialised one its tree structure's), not the instance's: once warmed
+        this returns at once (a sweep builds a renderer per point)."""
         global _WARMED, _LAW_WARMED
         if self._rows[0] == self._resolve_rows:
             self._resolve()
@@ -328,19 +331,24 @@ class FastRenderer:
         z, z3 = np.zeros(self.n), np.zeros(3)
         thr, self.threshold = self.threshold, None
         try:
+            one = lambda: self.render_one(z, z3, z, z3)                           # noqa: E731
+            rows = lambda: self.render_batch(z[None], z3[None], z[None], z3[None])  # noqa: E731
+            calls = {_inverse_dynamics_rows: lambda: self.inverse_dynamics_batch(z[None], z3[None], z[None],
+                                                                                 z3[None], z[None]),
+                     _inverse_dynamics_one: lambda: self.inverse_dynamics_one(z, z3, z, z3, z),
+                     _render_one_out: one, _render_rows_out: rows}
             generic = (() if _WARMED else _ID_KERNELS) + (_LAW_KERNELS if spec is None and law else ())
-            if generic:
-                with compiling(generic, "render"):
-                    if not _WARMED:
-                        self.inverse_dynamics_batch(z[None], z3[None], z[None], z3[None], z[None])
-                        self.inverse_dynamics_one(z, z3, z, z3, z)
-                    if spec is None and law:
-                        self.render_one(z, z3, z, z3)
-                        self.render_batch(z[None], z3[None], z[None], z3[None])
+            due = [d for d in generic if needs_compile((d,))]
+            if due:
+                with compiling(due, "render"):
+                    for d in due:
+                        calls[d]()
             if spec is not None and law:
-                with compiling(spec.dispatchers, "tree"):
-                    self.render_one(z, z3, z, z3)
-                    self.render_batch(z[None], z3[None], z[None], z3[None])
+                due = [(d, call) for d, call in zip(spec.dispatchers, (rows, one)) if needs_compile((d,))]
+                if due:
+                    with compiling([d for d, _ in due], "tree"):
+                        for _, call in due:
+                            call()
         finally:
             self.threshold = thr
         _WARMED = True
