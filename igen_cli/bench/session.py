@@ -400,6 +400,11 @@ def summarize(result, ctrl, sim=None, tolerance=None) -> dict:
             message = (f"{what} outside its tolerance, judged on {' and '.join(judged['judged_on'])}: "
                        + "; ".join(f"{j}: {', '.join(v['failed'])}" for j, v in judged["judges"].items()
                                    if v["failed"]))
+    clip = limits["gyro_clipped"]
+    if clip["samples"]:             # within tolerance all the same: said, so an ok is not read as a clean one
+        message = ((message + "; ") if message else "") + (
+            f"the gyro read its full scale on {clip['samples']} samples ({clip['fraction']:.2%}, axes "
+            f"{', '.join(clip['axes'])}, first at t = {clip['first_t_s']:.3f} s)")
     motors = {}
     for k, m in enumerate(dev.tree.motors):
         i = k + 1
@@ -525,8 +530,8 @@ def gyro_clipped(d, run, range_deg_s):
     estimator where the frame turns fastest (the pre-check, :func:`igen_cli.sim.precheck.
     gyro_range_check`, says so before the run when the motion predicts it); read off the log, so the
     real IMU's readings are counted the same way."""
-    from ..control.sensors import GYRO_LSB_PER_DPS, GYRO_RANGES_DPS
-    lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(range_deg_s))]
+    from ..control.sensors import gyro_lsb
+    lsb = gyro_lsb(range_deg_s)
     rail = np.radians((32767 - 0.5) / lsb)          # 32767 counts up, -32768 down: both past this
     g = np.column_stack([d[f"gyro_{a}"][run] for a in "xyz"]) if run.any() else np.zeros((0, 3))
     at = np.abs(g) >= rail

@@ -61,13 +61,13 @@ from ..errors import IgenError
 from .interfaces import (FAULTS, ForceTorqueBackend, FtSample, FtStatusError, HeartbeatLost, ImuBackend,
                          ImuCrcError, ImuSample, MotorBackend, MotorCommand, MotorState)
 from ..sim.imperfections import Imperfections
-from ..control.sensors import (GYRO_LSB_PER_DPS, GYRO_NOISE_DENSITY, GYRO_RANGES_DPS, MINI40_FORCE_COUNT,  # noqa: F401
-                               MINI40_TORQUE_COUNT, VELOCITY_OBSERVER_HZ, encoder_resolution_rad, gyro_sigma_deg_s)
+from ..control.sensors import (GYRO_BIAS_SIGMA_DEG_S, GYRO_LSB_PER_DPS, GYRO_NOISE_DENSITY,  # noqa: F401
+                               GYRO_RANGES_DPS, MINI40_FORCE_COUNT, MINI40_TORQUE_COUNT, VELOCITY_OBSERVER_HZ,
+                               encoder_resolution_rad, gyro_lsb, gyro_sigma_deg_s)
 from ..device import drive_torque_constants, reflected_inertia
 from ..sim.precheck import FADE_IN_S, fade_in  # the hand's fade-in: the pre-check integrates the same motion
 from .plant import Plant, _rk4
 
-GYRO_BIAS_SIGMA_DEG_S = 1.0         # the sensors' other figures: igen_cli.control.sensors
 
 WREF_BLOCK = 256                    # plant steps whose Omega_ref is evaluated in one motion call
 NORMAL_BLOCK = 4096                 # standard normals drawn at a time
@@ -283,7 +283,7 @@ class SimBench:
         self.t = 0.0                        # plant time
         imu = config["imu"]
         self.gyro_range = float(imu["gyro_range_deg_s"])
-        self.lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(self.gyro_range))]
+        self.lsb = gyro_lsb(self.gyro_range)
         self.imu_rate = float(imu["sample_rate_hz"])
         self.dlpf_alpha, self.dlpf_ramp, self.dlpf_m, self.dlpf_frac, size = dlpf_coefficients(imu["dlpf_hz"], self.h)
         self.gyro_sigma = gyro_sigma_deg_s(self.imu_rate)

@@ -28,7 +28,7 @@ from ..sim.precheck import MOTORS_SHORT
 COLUMNS = ("device", "ratio", "inertia", "params", "seed", "status", "exit_code", "survived_s", "duration_s",
            "in_band_error", "full_band_error", "worst_window_in_band_error", "worst_window_full_band_error",
            "vibration_rms_Nm", "judged_on", "saturated_fraction", "gimbal_travel_over_range",
-           "wheel_speed_over_limit", "min_singularity_measure", "motors_sufficient", "min_margin",
+           "wheel_speed_over_limit", "min_singularity_measure", "motors_sufficient", "min_margin", "gyro_margin",
            "limiting_margin", "requirement_status", "message", "compute_s")
 """``stability.csv`` columns, in order (``params`` expands to one column per ``--param`` key)."""
 
@@ -62,11 +62,11 @@ def run_bench_point(point, seed) -> dict:
         chk = precheck(dev, sc)
         margins = [v for m in chk.get("motors", {}).values() for k, v in m.items()
                    if k in ("peak_torque_margin", "speed_margin", "range_margin") and v is not None]
-        margins.append(chk["gyro"]["margin"])
         short = chk["shortfalls"]
-        row["requirement_status"] = chk["status"] if chk["checked"] else requirement(dev, sc).status
+        row["requirement_status"] = chk["status"] if chk["status"] is not None else requirement(dev, sc).status
         row["min_margin"] = min(margins) if margins else None
-        lim = short[0] if short else _smallest(chk.get("motors", {}), chk["gyro"])
+        row["gyro_margin"] = chk["gyro"]["margin"] if math.isfinite(chk["gyro"]["margin"]) else None
+        lim = short[0] if short else _smallest(chk.get("motors", {}))
         row["limiting_margin"] = f"{lim['motor']}:{lim['margin_kind']}" if lim else None
         row["motors_sufficient"] = chk["ok"] if chk["checked"] else None
         with tempfile.TemporaryDirectory(prefix="igen-map-") as tmp:
@@ -99,8 +99,8 @@ def _worst(r, key):
     return max(vals) if vals else None
 
 
-def _smallest(motors, gyro):
-    best = {"motor": "gyro", "margin_kind": "gyro_range_margin", "margin": gyro["margin"]}
+def _smallest(motors):
+    best = None
     for m, vals in motors.items():
         for k in ("peak_torque_margin", "speed_margin", "range_margin"):
             v = vals.get(k)
@@ -165,8 +165,8 @@ class StabilityMap:
                           "gimbal_travel_over_range": "max |q - home| / range_deg (worst gimbal)",
                           "wheel_speed_over_limit": "max |dq| / max speed (worst wheel)",
                           "min_singularity_measure": "sigma_min/sigma_max of M12",
-                          "min_margin": "smallest peak-torque, speed or range margin of the motors, or the gyro's "
-                                        "range margin, along the bench's motion"}}
+                          "min_margin": "smallest peak-torque, speed or range margin along the bench's motion",
+                          "gyro_margin": "the gyro's full scale / its need along the bench's motion"}}
 
 
 def stability_map(devices, scenario, ratios, params=(), seeds=(0,), jobs=None, executor="local", scheduler=None,

@@ -174,10 +174,8 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
                                                                     tolerance) if v is not None}}
     tol = tolerance_from(cfg["verdict"])
     checks = {}
-    for name, sc, extra in runs:
-        if extra.get("mode", "render") != "render":
-            continue
-        chk = checks[name] = precheck(dev, sc, cfg)
+    for name, sc, extra in runs:      # a run that renders nothing still reads the hand's motion: its gyro
+        chk = checks[name] = precheck(dev, sc, cfg, motors=extra.get("mode", "render") == "render")
         if not chk["ok"]:
             label = f" ({name})" if name else ""
             message(f"the declared motors or gyro cannot do this run along the bench's motion: {chk['message']}",

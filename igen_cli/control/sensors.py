@@ -17,6 +17,9 @@ GYRO_NOISE_DENSITY = 0.005
 GYRO_LSB_PER_DPS = (131.0, 65.5, 32.8, 16.4)
 """MPU6050 gyro sensitivity for FS_SEL 0..3 (+-250, 500, 1000, 2000 deg/s), datasheet table 6.1."""
 GYRO_RANGES_DPS = (250, 500, 1000, 2000)
+GYRO_BIAS_SIGMA_DEG_S = 1.0
+"""The simulated gyro's zero-rate offset, sigma per axis (deg/s; the datasheet allows +-20; the
+bench calibrates it out of Omega at rest, but the counts carry it, so it eats into the full scale)."""
 MINI40_TORQUE_COUNT = 1.0 / 4000
 """ATI Mini40 SI-40-2 torque resolution, N m a count (the simulated pair: one count of noise)."""
 MINI40_FORCE_COUNT = 1.0 / 100
@@ -25,6 +28,11 @@ FT_TORQUE_SIGMA_NM = MINI40_TORQUE_COUNT * math.sqrt(1 + 1 / 12)
 """The F/T torque reading's noise a sample (N m, each axis): one count of noise and its quantization."""
 VELOCITY_OBSERVER_HZ = 200.0
 """The drives' velocity observer: the difference of quantized positions over the period, low-passed."""
+
+
+def gyro_lsb(range_deg_s) -> float:
+    """The MPU6050's counts per deg/s at the full scale ``range_deg_s`` (250, 500, 1000, 2000)."""
+    return GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(range_deg_s))]
 
 
 def gyro_sigma_deg_s(sample_rate_hz) -> float:
@@ -49,7 +57,7 @@ def measurement_noise(device, config, with_ft) -> np.ndarray:
     count of noise and its quantization). Quantization as white noise of a count / sqrt(12): the
     samples move by many counts a tick while the device moves."""
     imu = config["imu"]
-    lsb = GYRO_LSB_PER_DPS[GYRO_RANGES_DPS.index(int(imu["gyro_range_deg_s"]))]
+    lsb = gyro_lsb(imu["gyro_range_deg_s"])
     gyro = math.radians(math.hypot(gyro_sigma_deg_s(imu["sample_rate_hz"]), 1.0 / lsb / math.sqrt(12)))
     enc = encoder_resolution_rad(device, config) / math.sqrt(12)
     dt = 1.0 / float(config["loop_rate_hz"])

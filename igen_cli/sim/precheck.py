@@ -125,62 +125,96 @@ def shortfalls(point) -> list:
 
 
 GYRO_CHECK_RATE_HZ = 1000.0
-"""The bench's motion is sampled at this rate for its peak rate (hand motions have no content near
-500 Hz; the peak of a 25 Hz sine is then read within 0.2 %)."""
+"""A motion log is sampled at this rate for its peak rate (logs are low-passed at <= 15 Hz: the
+peak is then read within 0.1 %); a sum of sines at 50 samples a period of its fastest term (0.2 %)."""
+GYRO_OVERSHOOT = 1.05
+"""The frame's rate may pass the prescribed peak: the hand is compliant and the device pushes back.
+On a 120-s hand motion the simulated frame peaked 2.1 % above the prescription (4.92 / 4.82 rad/s)."""
+
+
+def _frame_rate_peaks(scenario, R):
+    """Peak ``|R Omega|`` per axis along the bench's motion (faded in), rad/s: eq. (9) exactly
+    (``2 pi f A |R u|``, the fade only scales it down), other motions sampled."""
+    from .motion import AxisSine, SineSum
+    m = scenario.motion
+    if isinstance(m, AxisSine):
+        u = np.asarray(m.axis, float) / np.linalg.norm(m.axis)
+        return 2 * math.pi * m.frequency_hz * abs(m.amplitude_rad) * np.abs(R @ u)
+    sc = bench_scenario(scenario)
+    rate = GYRO_CHECK_RATE_HZ
+    if isinstance(m, SineSum):
+        rate = max(rate, 50.0 * max(t.frequency_hz for t in m.terms))
+    n = min(max(2, int(math.ceil(sc.duration_s * rate)) + 1), 20_000_000)
+    peak = np.zeros(3)
+    for t in np.array_split(np.linspace(0.0, sc.duration_s, n), max(1, n // 100_000)):
+        peak = np.maximum(peak, np.abs(np.asarray(sc.motion(t)[0], float) @ R.T).max(axis=0))
+    return peak
 
 
 def gyro_range_check(device, scenario, config=None) -> dict:
     """The gyro's full scale against the frame's peak rate along the bench's motion (the scenario's,
-    faded in: :func:`bench_scenario`): ``{"range_deg_s", "peak_deg_s" (per axis), "margin",
-    "shortfalls"}``, the margin ``range / peak`` of the worst axis. ``config`` is the run's bench
-    configuration (:func:`igen_cli.config.bench.bench_config`; the device's own by default).
+    faded in: :func:`bench_scenario`): ``{"range_deg_s", "peak_deg_s" (per axis), "need_deg_s",
+    "margin", "shortfalls"}``, the margin ``range / need`` of the worst axis. ``config`` is the
+    run's bench configuration (:func:`igen_cli.config.bench.bench_config`; the device's own by
+    default).
 
-    The frame's true rate is compared, in the frame's axes (the sensor frame is the body frame,
-    :class:`igen_cli.bench.interfaces.ImuSample`); the reading adds the bias (1 deg/s) and noise
-    (0.16 deg/s rms at 1 kHz), which at a margin just above 1 may clip a few samples: the run counts
-    those (``limits.gyro_clipped``)."""
+    The counts clip, not the bias-corrected Omega, so the need is the peak in the sensor's axes
+    (``R_imu Omega``, with the configured misalignment), times :data:`GYRO_OVERSHOOT`, plus the
+    zero-rate offset (3 sigma of the simulated gyro's 1 deg/s) and the noise (4 sigma a sample,
+    0.11 deg/s at 1 kHz). What still clips is counted after the run (``limits.gyro_clipped``)."""
     from ..config.bench import bench_config
-    from ..control.sensors import GYRO_RANGES_DPS
-    imu = (config or bench_config(device))["imu"]
+    from ..control.sensors import GYRO_BIAS_SIGMA_DEG_S, GYRO_RANGES_DPS, gyro_sigma_deg_s
+    from .imperfections import Imperfections
+    config = config or bench_config(device)
+    imu = config["imu"]
     rng = float(imu["gyro_range_deg_s"])
-    sc = bench_scenario(scenario)
-    n = max(2, int(math.ceil(sc.duration_s * GYRO_CHECK_RATE_HZ)) + 1)
-    peak = np.zeros(3)
-    for t in np.array_split(np.linspace(0.0, sc.duration_s, n), max(1, n // 100_000)):
-        peak = np.maximum(peak, np.abs(np.asarray(sc.motion(t)[0], float)).max(axis=0))
-    peak_dps = np.degrees(peak)
-    margins = np.divide(rng, peak_dps, out=np.full(3, np.inf), where=peak_dps > 0)
+    R = Imperfections.from_config(config, device.tree.motors).R_imu
+    peak_dps = np.degrees(_frame_rate_peaks(scenario, R))
+    allowance = 3 * GYRO_BIAS_SIGMA_DEG_S + 4 * gyro_sigma_deg_s(imu["sample_rate_hz"])
+    need = np.where(peak_dps > 0, GYRO_OVERSHOOT * peak_dps + allowance, 0.0)
+    margins = np.divide(rng, need, out=np.full(3, np.inf), where=need > 0)
     short = []
     k = int(np.argmin(margins))
     if margins[k] < 1.0:
-        fits = [r for r in GYRO_RANGES_DPS if r >= peak_dps.max()]
+        fits = [r for r in GYRO_RANGES_DPS if r >= need.max()]
         fix = (f"set bench.imu.gyro_range_deg_s: {fits[0]}" if fits else
                f"beyond the MPU6050's largest full scale, {GYRO_RANGES_DPS[-1]} deg/s")
-        short.append({"motor": "gyro", "margin_kind": "gyro_range_margin", "margin": float(margins[k]),
-                      "detail": f"axis {'xyz'[k]} peaks at {peak_dps[k]:.0f} deg/s, its full scale is "
-                                f"{rng:g} deg/s: {fix}"})
-    return {"range_deg_s": rng, "peak_deg_s": [float(v) for v in peak_dps], "margin": float(margins[k]),
-            "shortfalls": short}
+        short.append({"motor": GYRO, "margin_kind": "gyro_range_margin", "margin": float(margins[k]),
+                      "detail": f"axis {'xyz'[k]} peaks at {peak_dps[k]:.0f} deg/s, {need[k]:.0f} with the frame's "
+                                f"overshoot, bias and noise; its full scale is {rng:g} deg/s: {fix}"})
+    return {"range_deg_s": rng, "peak_deg_s": [float(v) for v in peak_dps], "need_deg_s": [float(v) for v in need],
+            "margin": float(margins[k]), "shortfalls": short}
+
+
+GYRO = "bench.imu"
+"""The name a gyro shortfall goes by where a motor's name would be: its section in the device file
+(a motor named so would be confused with it)."""
 
 
 def _describe(s) -> str:
     return f"{s['motor']} {s['margin_kind']} {s['margin']:.2f}" + (f" ({s['detail']})" if s.get("detail") else "")
 
 
-def precheck(device, scenario, config=None) -> dict:
+def precheck(device, scenario, config=None, motors=True) -> dict:
     """The pre-run check: ``{"checked", "ok", "shortfalls", "status", "message", "motors", "gyro"}``.
     ``checked`` is False when the device declares no motors and the gyro's range covers the motion
     (nothing to compare with). A run that does not complete in the simulation (singular, solver
     failure) is reported by its status, and is not ``ok`` either: the rendering law itself fails
     along that motion. ``config``: the run's bench configuration, for the gyro's full scale
-    (:func:`gyro_range_check`)."""
+    (:func:`gyro_range_check`). ``motors=False`` checks the gyro alone (a run that renders
+    nothing, ``--experiment video``: its gyro still reads the hand's motion); ``status`` is then
+    None, as it is without motors (eq. 8 was not integrated)."""
     gyro = gyro_range_check(device, scenario, config)
-    if not device.actuators:
-        if not gyro["shortfalls"]:
+    if not (motors and device.actuators):
+        short = gyro["shortfalls"]
+        if not short and not motors:
+            return {"checked": True, "ok": True, "shortfalls": [], "status": None, "gyro": gyro, "motors": {},
+                    "message": "the gyro's full scale covers the motion (no rendering: no motor to check)"}
+        if not short:
             return {"checked": False, "ok": True, "shortfalls": [], "status": None, "gyro": gyro,
                     "message": "no motors: section, nothing to check"}
-        return {"checked": True, "ok": False, "shortfalls": gyro["shortfalls"], "status": "ok", "gyro": gyro,
-                "motors": {}, "message": "; ".join(_describe(s) for s in gyro["shortfalls"])}
+        return {"checked": True, "ok": False, "shortfalls": short, "status": None, "gyro": gyro,
+                "motors": {}, "message": "; ".join(_describe(s) for s in short)}
     res = requirement(device, scenario)
     short = sorted(shortfalls(res) + gyro["shortfalls"], key=lambda e: e["margin"])
     ok = res.status == "ok" and not short
