@@ -904,21 +904,31 @@ def _inverse_dynamics_one(ti, tf, q, omega, q_dot, domega, q_ddot, buf):
     return out[0]
 
 
+def _pick(c, a, b):
+    """``a`` where ``c > 0`` else ``b`` (NaN ``c``: ``b``): a decision on a value of the state as a
+    select, which the generator of :mod:`.specialise` emits as it is (a branch on the state would
+    make its trace fail)."""
+    return a if c > 0.0 else b
+
+
 def _cholesky_solve(M, N, TAU, b, row, OUT):
     """``OUT[row] = M^-1 (TAU[row] - b[0])`` for the symmetric positive definite ``M`` (flat N x N,
     row-major), by Cholesky ``M = L L^T`` in place (lower triangle, its diagonal stored as the
     reciprocals ``1 / L_jj``: one division a column instead of one an entry on the solve's critical
     path, 0.22 -> 0.19 us at N = 6 in a compiled loop; the upper triangle is left as is).
     NaN when a pivot is not positive (M is positive definite for any physical tree: it is the
-    kinetic energy's Hessian; a non-positive pivot means a massless, inertia-free subtree)."""
+    kinetic energy's Hessian; a non-positive pivot means a massless, inertia-free subtree).
+
+    The pivots' check is a select (:func:`_pick`), not a branch: the solve runs to its end (a
+    non-positive pivot's ``1 / sqrt`` is NaN or inf) and the row is NaN at the end, the same
+    results as returning at the first bad pivot. So the code has no branch on the state, and the
+    generator of :mod:`.specialise` unrolls it with the forward dynamics (the plant's step)."""
+    ok = 1.0
     for j in range(N):
         s = M[j * N + j]
         for c in range(j):
             s -= M[j * N + c] * M[j * N + c]
-        if not s > 0.0:
-            for i in range(N):
-                OUT[row, i] = np.nan
-            return
+        ok = _pick(s, ok, 0.0)              # stays 1 while every pivot is positive
         r = 1.0 / np.sqrt(s)
         M[j * N + j] = r
         for i in range(j + 1, N):
@@ -936,6 +946,8 @@ def _cholesky_solve(M, N, TAU, b, row, OUT):
         for c in range(i + 1, N):
             s -= M[c * N + i] * OUT[row, c]
         OUT[row, i] = s * M[i * N + i]
+    for i in range(N):
+        OUT[row, i] = _pick(ok, OUT[row, i], np.nan)
 
 
 def forward_rows(ti, tf, motor_inertia, Q, OMEGA, QDOT, TAU, buf, OUT):
@@ -1021,6 +1033,7 @@ _render_one_out = njit(**_JIT_NO_NRT)(_render_one_out)
 _add_frame_torque = njit(**_JIT_NO_NRT)(_add_frame_torque)
 _render_rows_out = njit(**_JIT_NO_NRT)(_render_rows_out)
 _inverse_dynamics_one = njit(**_JIT)(_inverse_dynamics_one)
+_pick = njit(inline="always", **_JIT)(_pick)
 _cholesky_solve = njit(**_JIT_NO_NRT)(_cholesky_solve)
 forward_rows = njit(**_JIT_NO_NRT)(forward_rows)
 _forward_one = njit(**_JIT)(_forward_one)

@@ -242,6 +242,17 @@ class _Trace:
             return self.c(_PY_FUNCS[name](*(a.const for a in args)))
         return self._node(("call", name), *args)
 
+    def pick(self, c, a, b):
+        """:func:`.kernels._pick`: ``a`` where ``c > 0`` else ``b``, a select (decided here when the
+        sign of ``c`` is known: a constant, or a number of ``tf`` whose sign is in the key)."""
+        c, a, b = self.wrap(c), self.wrap(a), self.wrap(b)
+        v = c.const if c.const is not None else c.known
+        if v is not None:
+            return a if v > 0.0 else b
+        if a is b:
+            return a
+        return self._node("pick", c, a, b)
+
     def call_tuple(self, name, n, args):
         call = self._node(("call", name), *(self.wrap(a) for a in args))
         return tuple(self._node(("item", i), call) for i in range(n))
@@ -354,8 +365,11 @@ class _FakeNumpy:
 # the trace of the generic row loop's body
 
 
-TRACED = ("_law_loop", "_kinematics", "_mass_matrix", "_newton_euler", "_law", "_gram", "_measure_of")
-"""The generic kernels run symbolically (their ``py_func``): the per-state law of ``_packed_rows``."""
+TRACED = ("_law_loop", "_kinematics", "_mass_matrix", "_newton_euler", "_law", "_gram", "_measure_of",
+          "forward_rows", "_cholesky_solve", "_packed_inverse_rows", "_render_one_into", "_packed_rows",
+          "_packed_measures")
+"""The generic kernels run symbolically (their ``py_func``): the per-state law of ``_packed_rows``, and
+the bench's entries (:data:`BENCH_ENTRIES`)."""
 OPAQUE = {"_ldl3_solve": 3, "_measure": 1, "_sr_lambda2": 1}
 """Per-state helpers with branches on the state, called compiled from the generated code (name:
 number of results)."""
@@ -388,6 +402,7 @@ def _traced_functions(t):
 
     for name, n in OPAQUE.items():
         g[name] = recorder(name, n)
+    g["_pick"] = t.pick
     for name in TRACED:
         f = getattr(kernels, name)
         f = getattr(f, "py_func", f)
@@ -526,6 +541,35 @@ def _fmt_const(v):
     return f"({r})" if v < 0 or r.startswith("-") else r
 
 
+def _expr(s, ref):
+    """The right-hand side of the operation node ``s`` (its operands named by ``ref``)."""
+    op = s.op
+    if op in ("+", "-", "*", "/"):
+        return f"{ref(s.args[0])} {op} {ref(s.args[1])}"
+    if op == "neg":
+        return f"-{ref(s.args[0])}"
+    if op == "pick":                    # kernels._pick: a select
+        return f"({ref(s.args[1])} if {ref(s.args[0])} > 0.0 else {ref(s.args[2])})"
+    if isinstance(op, tuple) and op[0] == "call":
+        fname = op[1]
+        if fname not in ("np.sin", "np.cos", "np.sqrt") and fname not in OPAQUE:
+            raise TraceError("an unknown call")
+        if len(op) == 3:            # with tf views among the arguments
+            it = iter(s.args)
+            parts = []
+            for spec in op[2]:
+                if spec is None:
+                    parts.append(ref(next(it)))
+                else:
+                    _, off, ln = spec
+                    parts.append(f"tf[{int(off)}:{int(off) + int(ln)}]")
+            return f"{fname}({', '.join(parts)})"
+        return f"{fname}({', '.join(ref(a) for a in s.args)})"
+    if isinstance(op, tuple) and op[0] == "item":
+        return f"{ref(s.args[0])}[{int(op[1])}]"
+    raise TraceError(f"an unknown operation {op!r}")
+
+
 def _emit(t, outs, n):
     """Lines of the per-row body and of the preamble (the tf reads, hoisted out of the row loop)."""
     live = set()
@@ -564,32 +608,7 @@ def _emit(t, outs, n):
             continue
         nm = f"t{s.id}"
         names[s.id] = nm
-        op = s.op
-        if op in ("+", "-", "*", "/"):
-            expr = f"{ref(s.args[0])} {op} {ref(s.args[1])}"
-        elif op == "neg":
-            expr = f"-{ref(s.args[0])}"
-        elif isinstance(op, tuple) and op[0] == "call":
-            fname = op[1]
-            if fname not in ("np.sin", "np.cos", "np.sqrt") and fname not in OPAQUE:
-                raise TraceError("an unknown call")
-            if len(op) == 3:            # with tf views among the arguments
-                it = iter(s.args)
-                parts = []
-                for spec in op[2]:
-                    if spec is None:
-                        parts.append(ref(next(it)))
-                    else:
-                        _, off, ln = spec
-                        parts.append(f"tf[{int(off)}:{int(off) + int(ln)}]")
-                expr = f"{fname}({', '.join(parts)})"
-            else:
-                expr = f"{fname}({', '.join(ref(a) for a in s.args)})"
-        elif isinstance(op, tuple) and op[0] == "item":
-            expr = f"{ref(s.args[0])}[{int(op[1])}]"
-        else:
-            raise TraceError(f"an unknown operation {op!r}")
-        body.append(f"{nm} = {expr}")
+        body.append(f"{nm} = {_expr(s, ref)}")
     for (name, i), v in sorted(outs.items(), key=lambda kv: kv[0]):
         body.append(f"{name}[k, {int(i)}] = {ref(v)}")
         if name == "GRAM":          # and as a column of the block's Gram entries (kernels._measures_of_columns)
@@ -741,7 +760,9 @@ def _write(path, text):
             os.remove(tmp)
 
 
-def _load(text):
+def _load_namespace(text):
+    """The namespace of the generated module ``text`` (executed once a process per text), its file
+    written for numba's cache (:func:`_write`)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:24]
     hit = _BY_SOURCE.get(digest)
     if hit is not None:
@@ -753,8 +774,16 @@ def _load(text):
     mod.__file__ = path
     sys.modules[modname] = mod          # numba's cache locator imports nothing, but pickling wants it
     exec(compile(text, path, "exec"), mod.__dict__)     # our own text, not the file's
-    hit = _BY_SOURCE[digest] = Specialised(path, mod.__dict__)
+    hit = _BY_SOURCE[digest] = mod.__dict__
     return hit
+
+
+def _load(text):
+    ns = _load_namespace(text)
+    spec = ns.get("_igen_specialised")
+    if spec is None:
+        spec = ns["_igen_specialised"] = Specialised(ns["__file__"], ns)
+    return spec
 
 
 def specialised(ti, tf, n):
@@ -773,6 +802,201 @@ def specialised(ti, tf, n):
             return hit
         try:
             hit = _load(source(ti, tf, n))
+        except TraceError:
+            hit = None
+        except Exception as exc:  # noqa: BLE001 - a generator's failure is no user's: the generic kernel
+            failed(exc)
+            hit = None
+        _BY_KEY[key] = hit
+    return hit
+
+
+# --------------------------------------------------------------------------------------------------
+# the bench's entries: forward dynamics, inverse dynamics, the one-state law
+
+
+BENCH_ENTRIES = ("forward", "inverse", "law")
+"""The generic entries the compiled bench calls per tick (:mod:`.entries`), each generated per tree
+from its own source: ``forward`` is :func:`.kernels.forward_rows` (the plant's RK4 stages, the model
+observer), ``inverse`` :func:`.kernels._packed_inverse_rows` (eq. 5-6: the feed-forward and eq. 5's
+model torque), ``law`` :func:`.kernels._render_one_into` (eq. 7, 8, 6 and the measure: the reference
+step's four stages, the orbit hold) which also leaves the state's mass matrix in the scratch, as the
+generic does, for :func:`.kernels._add_frame_torque`."""
+
+
+def _entry_specs(entry, nb, n):
+    """``(generic function, [(argument, shape, kind)], kept)`` of a bench entry: its array arguments
+    after ``ti, tf`` in order, each ``in`` (read), ``out`` (written) or ``scratch``, with the
+    one-state shapes it is traced on (a ``(1, m)`` argument is a row of a batch: the generated code
+    loops over the rows, which the generic code computes independently), and ``kept``: the
+    ``(argument, indices)`` of scratch its callers read afterwards."""
+    N = n + 3
+    S = getattr(kernels._scratch_size, "py_func", kernels._scratch_size)(nb, N)
+    if entry == "forward":
+        return "forward_rows", [("motor_inertia", (n,), "in"), ("Q", (1, n), "in"), ("OMEGA", (1, 3), "in"),
+                                ("QDOT", (1, n), "in"), ("TAU", (1, N), "in"), ("buf", (S,), "scratch"),
+                                ("OUT", (1, N), "out")], ()
+    if entry == "inverse":
+        return "_packed_inverse_rows", [("Q", (1, n), "in"), ("OMEGA", (1, 3), "in"), ("QDOT", (1, n), "in"),
+                                        ("DOMEGA", (1, 3), "in"), ("QDDOT", (1, n), "in"), ("buf", (S,), "scratch"),
+                                        ("TAU", (1, N), "out")], ()
+    if entry == "law":
+        oM = 70 * nb                      # the mass matrix in the scratch (kernels._views)
+        return "_render_one_into", [("q", (n,), "in"), ("omega", (3,), "in"), ("q_dot", (n,), "in"),
+                                    ("domega", (3,), "in"), ("buf", (S,), "scratch"), ("out", (3 * n + 10,), "out")], \
+            (("buf", range(oM, oM + N * N)),)
+    raise ValueError(f"no bench entry {entry!r}")
+
+
+def trace_entry(entry, ti, tf, n):
+    """The symbolic run of the generic bench entry ``entry`` (:data:`BENCH_ENTRIES`) for the packed
+    tree ``ti, tf`` with ``n`` motors: ``(trace, specs, {(argument, flat index): value})``, the
+    values every output (and kept scratch) holds at its end. Raises :class:`TraceError` as
+    :func:`trace`."""
+    ti = np.asarray(ti, dtype=np.int64)
+    tf = np.asarray(tf, dtype=np.float64)
+    nb = ti.shape[1]
+    if ti.shape[0] != 5 or nb < 1 or n < 1 or nb > MAX_BODIES:
+        raise TraceError("not a tree the generator handles")
+    if not np.all(np.isfinite(tf)):
+        raise TraceError("non-finite numbers in the packed tree")
+    fname, specs, kept = _entry_specs(entry, nb, n)
+    t = _Trace()
+    const = _folded(ti, tf)
+    decided = _decided(nb)
+
+    def tf_leaf(i):
+        if i in const:
+            return t.c(const[i])
+        return t.leaf(("tf", i), known=float(np.sign(tf[i])) if i in decided else None)
+
+    def reader(name):
+        return lambda i: t.leaf((name, i))
+
+    stores, args = {}, []
+    tfa = _Arr(_Store(t, "tf", tf.shape[0], "in", reader=tf_leaf), 0, (tf.shape[0],))
+    for name, shape, kind in specs:
+        size = int(np.prod(shape))
+        st = stores[name] = _Store(t, name, size, kind, cols=shape[-1], reader=reader(name) if kind == "in" else None)
+        args.append(_Arr(st, 0, shape))
+    g = _traced_functions(t)
+    g[fname](ti, tfa, *args)
+    outs = {}
+    for name, shape, kind in specs:
+        st = stores[name]
+        if kind == "out":
+            for i, v in st.vals.items():
+                outs[(name, i)] = v
+        elif kind == "in":
+            for i, v in st.vals.items():
+                if v.op != "leaf" or v.leaf != (name, i):
+                    raise TraceError(f"{name} left modified")
+    for name, idx in kept:
+        st = stores[name]
+        for i in idx:
+            if i not in st.vals:
+                raise TraceError(f"{name}[{i}] kept but not written")
+            outs[(name, i)] = st.vals[i]
+    return t, specs, outs
+
+
+def _emit_entry(t, specs, outs):
+    """Lines of a bench entry's body (the tf reads first, then a loop over the rows when its
+    arguments are rows of a batch)."""
+    shapes = {name: shape for name, shape, _ in specs}
+    rows = next((name for name, shape, kind in specs if len(shape) == 2), None)
+    live = set()
+    stack = list(outs.values())
+    while stack:
+        s = stack.pop()
+        if s.id in live:
+            continue
+        live.add(s.id)
+        stack.extend(s.args)
+    names, pre, body = {}, [], []
+
+    def ref(s):
+        if s.const is not None:
+            return _fmt_const(s.const)
+        return names[s.id]
+
+    def at(name, i):
+        if name not in shapes:
+            raise TraceError(f"an unknown array {name!r}")
+        return f"{name}[k, {int(i)}]" if len(shapes[name]) == 2 else f"{name}[{int(i)}]"
+
+    for s in t.nodes:
+        if s.id not in live or s.const is not None:
+            continue
+        if s.op == "leaf":
+            arr, i = s.leaf
+            nm = names[s.id] = f"f{int(i)}" if arr == "tf" else f"x{s.id}"
+            if arr == "tf":
+                pre.append(f"{nm} = tf[{int(i)}]")
+            elif len(shapes[arr]) == 1:        # not a row: read once
+                pre.append(f"{nm} = {at(arr, i)}")
+            else:
+                body.append(f"{nm} = {at(arr, i)}")
+            continue
+        nm = names[s.id] = f"t{s.id}"
+        body.append(f"{nm} = {_expr(s, ref)}")
+    for (name, i), v in sorted(outs.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        body.append(f"{at(name, i)} = {ref(v)}")
+    lines = ["    " + x for x in pre]
+    if rows is None:
+        lines += ["    " + x for x in body]
+    else:
+        lines += [f"    for k in range({rows}.shape[0]):"] + ["        " + x for x in body]
+    return lines
+
+
+def entry_source(entry, ti, tf, n):
+    """The source of a module holding the bench entry ``entry`` (:data:`BENCH_ENTRIES`) generated for
+    the packed tree ``ti, tf`` (``n`` motors): one function ``_entry`` with the generic entry's
+    signature and outputs (the maths unrolled: to rounding, not bit for bit), compiled lazily."""
+    global _FINGERPRINT
+    if _FINGERPRINT is None:
+        _FINGERPRINT = _fingerprint()
+    t, specs, outs = trace_entry(entry, ti, tf, n)
+    body = _emit_entry(t, specs, outs)
+    nb = ti.shape[1]
+    fname = _entry_specs(entry, nb, n)[0]
+    lines = [
+        f'"""igen: the bench\'s {entry} entry ({fname}) specialised for one tree structure '
+        f'(nb = {int(nb)}, n = {int(n)}).',
+        "",
+        "Generated by igen_cli.model.compiled.specialise from the generic kernels (kernels.py); do not edit.",
+        f'generator {_FINGERPRINT}"""',
+        "",
+        "import numpy as np",
+        "from igen_cli.model.jitcache import njit",
+        "",
+        "from igen_cli.model.compiled.kernels import _JIT_NO_NRT, _ldl3_solve, _measure, _sr_lambda2",
+        "",
+        "",
+        f"def _entry(ti, tf, {', '.join(name for name, _, _ in specs)}):",
+    ]
+    lines += body + ["", "", "_entry = njit(**_JIT_NO_NRT)(_entry)"]
+    return "\n".join(lines) + "\n"
+
+
+def specialised_entry(entry, ti, tf, n):
+    """The lazily compiled dispatcher of the bench entry ``entry`` generated for the packed tree
+    ``ti, tf`` (``n`` motors), or ``None`` when the generator does not handle it (or
+    :data:`ENABLED` is false; a generator's failure other than a :class:`TraceError` is said once,
+    :func:`failed`)."""
+    if not ENABLED:
+        return None
+    key = structure_key(ti, tf) + (int(n), entry)
+    hit = _BY_KEY.get(key, False)
+    if hit is not False:
+        return hit
+    with _LOCK:
+        hit = _BY_KEY.get(key, False)
+        if hit is not False:
+            return hit
+        try:
+            hit = _load_namespace(entry_source(entry, ti, tf, n))["_entry"]
         except TraceError:
             hit = None
         except Exception as exc:  # noqa: BLE001 - a generator's failure is no user's: the generic kernel
