@@ -66,6 +66,7 @@ from ..control.pid import Pid, pid_step
 from ..control.rate_loop import choose_cutoff
 from ..config.tuning import loops_at_wheel_speed, validate_tuning
 from ..control.reference import advance_reference
+from ..model.compiled.entries import tree_kernels, which
 from ..control import orbit_hold
 from ..control.orbit_hold import orbit_hold_step
 from ..control.steering import Steering
@@ -226,6 +227,11 @@ class BenchController:
         st = self.steering if self.steering is not None and self.steering.active else None
         self.renderer = FastRenderer(tree, inertia_a, threshold=None if st else thr,
                                      **(st.renderer_args() if st else {})).warmup()
+        r = self.renderer
+        self.tree_kernels = tree_kernels(r._ti, r._tf, n)
+        """The renderer tree's ``[forward, inverse, law]`` as address pairs, the kernels
+        generated for its structure where there are (:mod:`igen_cli.model.compiled.entries`): both
+        bench loops' ticks and this reference run the same kernels."""
         self.inertia_a = np.asarray(inertia_a, float)
         self.wheel = np.array([m in tree.wheels for m in tree.motors])
         self.gimbals = np.array([k for k, m in enumerate(tree.motors) if m not in tree.wheels], dtype=np.int64)
@@ -376,14 +382,15 @@ class BenchController:
         trajectory_reference(np.zeros(self.gimbals.size), np.zeros(self.gimbals.size), np.zeros(self.gimbals.size),
                              self.gimbals, z, np.zeros((2, n)), self.dt, np.zeros(n))
         r = self.renderer
+        tk = self.tree_kernels
         advance_reference(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), self._wash, 0.0, self.dt,
                           np.zeros_like(r._buf), np.empty(2 * n + 4), self.omega_lead_s, self._nut.copy(),
-                          self._tl[TL_U:TL_U + 3].copy())   # the tick's signature
+                          self._tl[TL_U:TL_U + 3].copy(), law=tk[4:6])   # the tick's signature
         torque_loop_step(self._tl.copy(), 2, True, np.zeros(3), np.zeros(3))
-        orbit_hold_step(self._oh.copy(), r._ti, r._tf, np.zeros_like(r._buf), np.zeros((2, n)), np.zeros(3), np.zeros(3),
-                        self.dt)
-        observer_step(self._mo.copy(), r._ti, r._tf, self.refl, np.zeros_like(r._buf), 1, np.zeros(3), z, z, z,
-                      np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+        orbit_hold_step(self._oh.copy(), r._ti, r._tf, tk[4:6], np.zeros_like(r._buf), np.zeros((2, n)), np.zeros(3),
+                        np.zeros(3), self.dt)
+        observer_step(self._mo.copy(), r._ti, r._tf, tk[0:2], self.refl, np.zeros_like(r._buf), 1, np.zeros(3),
+                      z, z, z, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
 
     # ---------------------------------------------------------------- log layout
     def _columns(self):
@@ -436,7 +443,8 @@ class BenchController:
         vel = np.ascontiguousarray(state.velocity_rad_s, dtype=float)
         if self.model_observer_on:
             r = self.renderer
-            observer_step(self._mo, r._ti, r._tf, self.refl, r._buf, phase, self.gyro - self.bias, pos, vel,
+            observer_step(self._mo, r._ti, r._tf, self.tree_kernels[0:2], self.refl, r._buf, phase,
+                          np.ascontiguousarray(self.gyro - self.bias, dtype=float), pos, vel,
                           np.ascontiguousarray(state.current_A, dtype=float), self.tau_ft,
                           self._tl[TL_TARE:TL_TARE + 3], self._om, self._dom)
             om, dom = self._om, self._dom
@@ -454,7 +462,7 @@ class BenchController:
                 trajectory_reference(np.ascontiguousarray(qg, dtype=float), np.ascontiguousarray(qdg, dtype=float),
                                      np.ascontiguousarray(qddg, dtype=float), self.gimbals, self.wheel_target,
                                      self.ref, dt, ddq)
-            tau_ff = self.renderer.inverse_dynamics_one(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
+            tau_ff = self._inverse(self.q_ref, om, self.qd_ref, dom, ddq)[3:]
             torque_loop_step(self._tl, min(phase, 1), ft is not None, self.tau_ft, tau_des)   # tare, delay line
         else:
             if not self._anchored:          # first rendering tick: anchor order-2 wheel angle references
@@ -462,8 +470,8 @@ class BenchController:
                 self._anchored = True
             r, law = self.renderer, self._law
             advance_reference(r._ti, r._tf, self.ref, om, dom, self._wash, t - self.t_render, dt, r._buf, law,
-                              self.omega_lead_s, self._nut, self._tl[TL_U:TL_U + 3])
-            orbit_hold_step(self._oh, r._ti, r._tf, r._buf, self.ref, om, dom, dt)   # after eq. 8's step
+                              self.omega_lead_s, self._nut, self._tl[TL_U:TL_U + 3], law=self.tree_kernels[4:6])
+            orbit_hold_step(self._oh, r._ti, r._tf, self.tree_kernels[4:6], r._buf, self.ref, om, dom, dt)
             ddq, tau_ff, tau_des, measure = law[:n], law[n:2 * n], law[2 * n:2 * n + 3], law[2 * n + 3]
             torque_loop_step(self._tl, 2, ft is not None, self.tau_ft, tau_des)    # u for the next tick
             if r.threshold is not None and not measure >= r.threshold:
@@ -477,11 +485,22 @@ class BenchController:
         pid.started = True
         self.saturated_ticks += saturated
         tau_ff_total, clipped = out[0], out[1]
-        tau_model = self.renderer.inverse_dynamics_one(pos, om, vel, dom, ddq)[:3]
+        tau_model = self._inverse(pos, om, vel, dom, ddq)[:3]
         row = np.concatenate([(t, phase, self.seq), self.gyro, om, dom, pos, vel, state.current_A, self.q_ref,
                               self.qd_ref, ddq, tau_ff_total, clipped, tau_des, tau_model, self.tau_ft,
                               self.force_ft, (measure,), self._tl[TL_U:TL_U + 3]])
         return MotorCommand(position_rad=self.q_ref.copy(), torque_Nm=clipped), row
+
+    def _inverse(self, q, omega, q_dot, domega, q_ddot):
+        """Eq. (5)-(6) at one state, ``[tau_a (3), tau_m (n)]``, by the tree's inverse-dynamics kernel
+        (:attr:`tree_kernels`: the one the compiled ticks call)."""
+        r, out = self.renderer, np.empty((1, self.n + 3))
+
+        def row(x):
+            return np.ascontiguousarray(x, dtype=float)[None, :]
+        which(self.tree_kernels[2:4])(r._ti, r._tf, row(q), row(omega), row(q_dot), row(domega), row(q_ddot),
+                                      r._buf, out)
+        return out[0]
 
     def _raise_singular(self, measure, q):
         """The :class:`LimitHit` of a rendering law below its singularity threshold (``measure``), at

@@ -43,7 +43,7 @@ from ..control.reference import advance_reference_into, reference_work_size
 from ..control.model_observer import MO_ON, observer_step
 from ..control.torque_loop import TL_TARE, TL_U, torque_loop_step
 from ..control.orbit_hold import orbit_hold_step
-from ..model.compiled.kernels import _newton_euler, _packed_inverse_rows
+from ..model.compiled.entries import inverse_of
 from .controller import _feedback, spinup_reference, trajectory_reference
 from .interfaces import MotorCommand
 
@@ -57,7 +57,7 @@ OK, LIMIT, NONFINITE, SINGULAR = 0, 1, 2, 3
 def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, vel, cur,
                     gyro, bias, bsum, bias_n, tau_ft, force_ft, x1, x2, coef,
                     traj, qg, qdg, qddg, t_cal, t_spin, t_render, wheel, wheel_target, q_home, gimbals,
-                    r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, oh, lead, thr_on, threshold,
+                    r_ti, r_tf, tk, r_buf, law, ref, wash, nut, tl, mo, oh, lead, thr_on, threshold,
                     pid_params, pid_state, pid_first, limits, obs, obs_gain,
                     fb_out, tau2, work, seq, row):
     """One tick of :meth:`BenchController.update` (module docstring), in place on the state arrays.
@@ -76,12 +76,16 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     (:mod:`igen_cli.control.model_observer`; when on, its estimate replaces the rate filter's).
     Compiled without NRT: nothing allocated.
 
-    The model observer's forward dynamics runs at the encoder angles ``pos`` on a scratch of its own
-    (``work``'s last ``r_buf.size`` floats), so that its kinematics (the bodies' poses at ``pos``) are
-    still there for eq. (5)'s model torque at the end of the tick, at the same ``pos``: that torque
-    is then Newton-Euler alone (one kinematics less a tick, the same numbers). With a shorter
-    ``work`` (or the observer off, or in the calibration, where it runs no forward dynamics) the
-    model torque computes its own kinematics."""
+    ``tk``: the renderer tree's kernels ``[forward, inverse, law]`` as address pairs
+    (:func:`igen_cli.model.compiled.entries.tree_kernels`: the ones generated for the tree's
+    structure, or the generic ones), for the model observer's forward dynamics, eq. (5)-(6) (the
+    feed-forward, eq. 5's model torque) and eq. (8)'s stages (the reference step, the orbit hold).
+    The model observer's forward dynamics runs on a scratch of its own (``work``'s last
+    ``r_buf.size`` floats; with a shorter ``work``, on ``r_buf``). Eq. (5)'s model torque at the
+    end of the tick computes its own kinematics at ``pos`` (it reused the observer's, at the same
+    ``pos``, when they were the generic kernels' scratch; a generated forward dynamics keeps its
+    kinematics in registers, and a generated inverse dynamics costs less than the generic
+    Newton-Euler alone)."""
     n = ref.shape[1]
     ycorr, zeros3 = work[0:3], work[3:6]
     om, dom = work[6:9], work[9:12]             # the estimate the tick uses: the filter's or the observer's
@@ -91,7 +95,6 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     nbuf = r_buf.shape[0]
     own = work.shape[0] >= o + nbuf             # room for the observer's own tree scratch
     obs_buf = work[o:o + nbuf] if own else r_buf
-    kin_at_pos = False                          # obs_buf holds the kinematics at pos
     for a in range(3):
         zeros3[a] = 0.0
     if has_imu:
@@ -116,9 +119,8 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
     if mo[MO_ON] != 0.0:                        # the model observer (as BenchController.update)
         for a in range(3):
             ycorr[a] = gyro[a] - bias[a]
-        observer_step(mo, r_ti, r_tf, limits[0], obs_buf, phase, ycorr, pos, vel, cur, tau_ft,
+        observer_step(mo, r_ti, r_tf, tk[0:2], limits[0], obs_buf, phase, ycorr, pos, vel, cur, tau_ft,
                       tl[TL_TARE:TL_TARE + 3], om, dom)
-        kin_at_pos = own and phase != 0         # its forward dynamics ran (not in the calibration)
     else:
         for a in range(3):
             om[a] = x1[a]
@@ -130,14 +132,14 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
             spinup_reference(t, t_cal, t_spin, phase, wheel, wheel_target, q_home, ref, dt, ddq)
         else:
             trajectory_reference(qg, qdg, qddg, gimbals, wheel_target, ref, dt, ddq)
-        _packed_inverse_rows(r_ti, r_tf, ref[0][None, :], om[None, :], ref[1][None, :], dom[None, :],
-                             ddq[None, :], r_buf, tau2[0:1])
+        inverse_of(tk[2], tk[3])(r_ti, r_tf, ref[0][None, :], om[None, :], ref[1][None, :], dom[None, :],
+                                 ddq[None, :], r_buf, tau2[0:1])
         tau_ff = tau2[0, 3:]
         torque_loop_step(tl, min(phase, 1), has_ft, tau_ft, zeros3)     # the F/T's tare, its delay line
     else:
-        advance_reference_into(r_ti, r_tf, ref, om, dom, wash, t - t_render, dt, r_buf, law, ref_work, lead, nut,
-                               tl[TL_U:TL_U + 3])
-        orbit_hold_step(oh, r_ti, r_tf, r_buf, ref, om, dom, dt)     # after eq. 8's step (control/orbit_hold.py)
+        advance_reference_into(r_ti, r_tf, tk[4:6], ref, om, dom, wash, t - t_render, dt, r_buf, law, ref_work,
+                               lead, nut, tl[TL_U:TL_U + 3])
+        orbit_hold_step(oh, r_ti, r_tf, tk[4:6], r_buf, ref, om, dom, dt)     # after eq. 8's step (control/orbit_hold.py)
         for k in range(n):
             ddq[k] = law[k]
         tau_ff = law[n:2 * n]
@@ -150,12 +152,8 @@ def controller_step(t, dt, phase, has_imu, s_gyro, has_ft, s_tau, s_force, pos, 
                                 pid_first, fb_out)
     if code:
         return code, False, measure
-    if kin_at_pos:                              # eq. (5) at pos on the observer's kinematics
-        _newton_euler(r_ti, r_tf, obs_buf, om[None, :], vel[None, :], dom[None, :], ddq[None, :], True, 0, tau2[1:2],
-                      0, r_ti.shape[1])
-    else:
-        _packed_inverse_rows(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :], r_buf,
-                             tau2[1:2])
+    inverse_of(tk[2], tk[3])(r_ti, r_tf, pos[None, :], om[None, :], vel[None, :], dom[None, :], ddq[None, :],
+                             r_buf, tau2[1:2])                # eq. (5)-(6) at pos: tau2[1, :3] is the model torque
     row[0], row[1], row[2] = t, phase, seq
     c = 3
     for a in range(3):
@@ -221,7 +219,7 @@ class CompiledStep:
         r = c.renderer
         controller_step(0.0, c.dt, 2, True, z3, True, z3, z3, zn, zn, zn, z3.copy(), z3.copy(), z3.copy(), 1,
                         z3.copy(), z3.copy(), z3.copy(), z3.copy(), self._coef, False, *self._traj,
-                        1.0, 1.0, 2.0, c.wheel, zn, zn, c.gimbals, r._ti, r._tf, r._buf.copy(),
+                        1.0, 1.0, 2.0, c.wheel, zn, zn, c.gimbals, r._ti, r._tf, c.tree_kernels, r._buf.copy(),
                         np.zeros_like(c._law), np.zeros((2, n)), c._wash.copy(), c._nut.copy(), c._tl.copy(), c._mo.copy(),
                         c._oh.copy(),
                         c.omega_lead_s, False, 0.0,
@@ -265,7 +263,8 @@ class CompiledStep:
             t, dt, phase, imu is not None, s_gyro, ft is not None, s_tau, s_force, pos, vel, cur,
             c.gyro, c.bias, bias._sum, bias._n, c.tau_ft, c.force_ft, f.x1, f.x2, self._coef,
             traj, qg, qdg, qddg, c.t_cal, c.t_spin, c.t_render, c.wheel, c.wheel_target, c.q_home, c.gimbals,
-            r._ti, r._tf, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c._mo, c._oh, c.omega_lead_s, self._thr_on, self._thr,
+            r._ti, r._tf, c.tree_kernels, r._buf, c._law, c.ref, c._wash, c._nut, c._tl, c._mo, c._oh, c.omega_lead_s,
+            self._thr_on, self._thr,
             pid.params, pid.state, not pid.started, c._limits, c.observer, c.observer_gain,
             self._fb, self._tau2, self._work, c.seq, self.buffer)
         if phase == 0 and imu is not None:

@@ -98,7 +98,7 @@ PI_FT, PI_FT_EXACT, PI_WD, PI_WD_FT, PI_MAX_GAP, PI_THR, PI_TRAJ = range(7)
 
 
 @njit(**_JIT_NO_NRT)
-def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
+def _sync(y, tau_hand, ti, tf, refl, fwd, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R, qseq, qt, qg,
           sf, si, pf, target, gyro_tmp, lp_tmp):
     """``SimBench.sync``: plant RK4 steps up to ``target`` (the clock), DLPF every step, a gyro
     sample into the delay queue at the IMU's rate. Returns False when the queue is full."""
@@ -108,7 +108,7 @@ def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro
         i = k - kb0
         b = i // WREF_BLOCK
         r = 2 * (i - b * WREF_BLOCK)
-        _rk4(ti, tf, refl, buf, y, tau_m, wb[b, r:r + 3], pf[PF_K], pf[PF_D], h, tau_hand, rk_work)
+        _rk4(ti, tf, refl, fwd, buf, y, tau_m, wb[b, r:r + 3], pf[PF_K], pf[PF_D], h, tau_hand, rk_work)
         sf[SF_PT] += h
         si[SI_STEPS] = k + 1
         sf[SF_T] += h
@@ -138,10 +138,10 @@ def _sync(y, tau_hand, ti, tf, refl, buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro
 @njit(**_JIT_NO_NRT)
 def _run_block(nt, rows, ev,
                # plant and sim bench
-               y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
+               y, tau_hand, p_ti, p_tf, p_refl, p_fwd, p_buf, rk_work, wb, kb0, gyro_lp, gyro_bias, normals, R, use_R,
                qseq, qt, qg, enc_res, vel, prev_pos, kt, i_max, current, drive_current, tau_m, ft_offset,
                # controller
-               r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, oh, wheel_anchor, wheel, wheel_target, q_home, gimbals,
+               r_ti, r_tf, tk, r_buf, law, ref, wash, nut, tl, mo, oh, wheel_anchor, wheel, wheel_target, q_home, gimbals,
                traj_amp, traj_freq, pid_params, pid_state, limits, obs, obs_gain, est, est_coef, c_gyro, c_bias,
                c_bsum, c_tau_ft, c_force_ft, truth,
                # scalars
@@ -154,7 +154,13 @@ def _run_block(nt, rows, ev,
     ``[t, now, has sample, seq, sample t, measure]`` of the failing tick, ``pos``/``vel`` its motor
     state. The deadline advances as in ``run_loop`` (``deadline += period``). Compiled without NRT
     reference counts (every array it uses is an argument or a view of one: nothing is allocated;
-    the NRT kernels it calls return no array)."""
+    the NRT kernels it calls return no array).
+
+    The tree kernels are arguments, first-class functions (:mod:`igen_cli.model.compiled.entries`):
+    ``p_fwd`` the plant's forward dynamics, ``tk`` the renderer tree's ``(forward, inverse, law)``,
+    each the kernel generated for its tree's structure or the generic one. So this block compiles
+    once for every device (its cache keyed on the functions' signatures), and calls each tree's
+    straight-line kernels."""
     n = ref.shape[1]
     m = gimbals.shape[0]
     period, start = pf[PF_PERIOD], pf[PF_START]
@@ -170,7 +176,7 @@ def _run_block(nt, rows, ev,
         t = deadline - start
         now = deadline
         # ---- imu.read (SimImu): sync, then the newest delivered sample
-        if not _sync(y, tau_hand, p_ti, p_tf, p_refl, p_buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R,
+        if not _sync(y, tau_hand, p_ti, p_tf, p_refl, p_fwd, p_buf, rk_work, tau_m, wb, kb0, gyro_lp, gyro_bias, normals, R,
                      use_R, qseq, qt, qg, sf, si, pf, now + 1e-12, gyro_tmp, lp_tmp):
             return i, EV_OVERFLOW
         has_s = False
@@ -262,7 +268,7 @@ def _run_block(nt, rows, ev,
             t, dt, phase, has_s, s_gyro, pi[PI_FT] != 0, torque, force, pos, vel, drive_current,
             c_gyro, c_bias, c_bsum, si[SI_BIAS_N], c_tau_ft, c_force_ft, est[0], est[1], est_coef,
             traj, qg_t, qdg_t, qddg_t, pf[PF_T_CAL], pf[PF_T_SPIN], pf[PF_T_RENDER], wheel, wheel_target, q_home,
-            gimbals, r_ti, r_tf, r_buf, law, ref, wash, nut, tl, mo, oh, pf[PF_LEAD], pi[PI_THR] != 0, pf[PF_THRESHOLD],
+            gimbals, r_ti, r_tf, tk, r_buf, law, ref, wash, nut, tl, mo, oh, pf[PF_LEAD], pi[PI_THR] != 0, pf[PF_THRESHOLD],
             pid_params, pid_state, not si[SI_PID_STARTED], limits, obs, obs_gain,
             fb_out, tau2, c_work, si[SI_SEQ], row)
         if code:
@@ -519,11 +525,11 @@ class FastBench:
         r, pl = c.renderer, b.plant
         ti, tf, refl = pl._kargs
         return _run_block(nt, self.rows[:, :self.width], self.ev,
-                          pl.y, pl.tau_hand, ti, tf, refl, pl._buf, pl.work, self.wb, self.kb0, b.gyro_lp, b.gyro_bias,
+                          pl.y, pl.tau_hand, ti, tf, refl, pl.forward, pl._buf, pl.work, self.wb, self.kb0, b.gyro_lp, b.gyro_bias,
                           b.normals.z, self.R, b._R_imu is not None, self.qseq, self.qt, self.qg, b.enc_res,
                           self.vel, self.prev_pos, b.kt, b.i_max, self.current, self.drive_current, self.tau_m,
                           self.ft_offset,
-                          r._ti, r._tf, r._buf, c._law, c.ref if c.ref is not None else np.zeros((2, self.n)),
+                          r._ti, r._tf, c.tree_kernels, r._buf, c._law, c.ref if c.ref is not None else np.zeros((2, self.n)),
                           c._wash, c._nut, c._tl, c._mo, c._oh, c._wheel_anchor, c.wheel, c.wheel_target,
                           c.q_home if c.q_home is not None else np.zeros(self.n), c.gimbals,
                           self.traj_amp, self.traj_freq, c.pid.params, c.pid.state, c._limits, c.observer,

@@ -31,7 +31,9 @@ import numpy as np
 
 from ..model.jitcache import njit
 from ..model import dynamics
-from ..model.fast import FastDynamics, forward_rows
+from ..model.compiled.entries import forward_of
+from ..model.compiled.entries import kernel as tree_kernel
+from ..model.fast import FastDynamics
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
 _JIT_NO_NRT = dict(_JIT, _nrt=False)
@@ -63,8 +65,10 @@ def _hand(y, n, wref, K, D, tau):
 
 
 @njit(**_JIT_NO_NRT)
-def _deriv(ti, tf, refl, buf, y, tau_m, wref, K, D, Q, W, QD, TAU, ACC, dy, tmp4, tmp4b):
-    """``dy = dy/dt`` at ``y`` under the held ``tau_m`` and the hand toward ``wref``."""
+def _deriv(ti, tf, refl, fwd, buf, y, tau_m, wref, K, D, Q, W, QD, TAU, ACC, dy, tmp4, tmp4b):
+    """``dy = dy/dt`` at ``y`` under the held ``tau_m`` and the hand toward ``wref``; ``fwd`` the
+    tree's forward dynamics (``forward_rows`` or the one generated for the tree) as an address pair
+    (:mod:`igen_cli.model.compiled.entries`)."""
     n = tau_m.shape[0]
     _hand(y, n, wref, K, D, TAU[0])
     for i in range(n):
@@ -73,7 +77,7 @@ def _deriv(ti, tf, refl, buf, y, tau_m, wref, K, D, Q, W, QD, TAU, ACC, dy, tmp4
         QD[0, i] = y[7 + n + i]
     for a in range(3):
         W[0, a] = y[4 + a]
-    forward_rows(ti, tf, refl, Q, W, QD, TAU, buf, ACC)
+    forward_of(fwd[0], fwd[1])(ti, tf, refl, Q, W, QD, TAU, buf, ACC)
     # quat_dot = 0.5 quat * (0, Omega)
     tmp4[0] = 0.0
     tmp4[1] = y[4]
@@ -103,8 +107,9 @@ def rk4_work_size(n):
 
 
 @njit(**_JIT_NO_NRT)
-def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out, work):
-    """One RK4 step of ``y`` in place; ``wrefs (3, 3)``: Omega_ref at t, t + h/2, t + h.
+def _rk4(ti, tf, refl, fwd, buf, y, tau_m, wrefs, K, D, h, tau_out, work):
+    """One RK4 step of ``y`` in place; ``wrefs (3, 3)``: Omega_ref at t, t + h/2, t + h; ``fwd`` the
+    tree's forward dynamics as an address pair (:attr:`Plant.forward`).
     ``tau_out`` receives the hand torque at the end of the step. ``work``: scratch of
     :func:`rk4_work_size` floats, carved into the stages' arrays (no allocation per step: the
     compiled bench loop calls this every tick; one-row views by ``x[None, :]``: a reshape
@@ -135,16 +140,16 @@ def _rk4(ti, tf, refl, buf, y, tau_m, wrefs, K, D, h, tau_out, work):
     o += L
     t4 = work[o:o + 4]
     t4b = work[o + 4:o + 8]
-    _deriv(ti, tf, refl, buf, y, tau_m, wrefs[0], K, D, Q, W, QD, TAU, ACC, k1, t4, t4b)
+    _deriv(ti, tf, refl, fwd, buf, y, tau_m, wrefs[0], K, D, Q, W, QD, TAU, ACC, k1, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + 0.5 * h * k1[i]
-    _deriv(ti, tf, refl, buf, yt, tau_m, wrefs[1], K, D, Q, W, QD, TAU, ACC, k2, t4, t4b)
+    _deriv(ti, tf, refl, fwd, buf, yt, tau_m, wrefs[1], K, D, Q, W, QD, TAU, ACC, k2, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + 0.5 * h * k2[i]
-    _deriv(ti, tf, refl, buf, yt, tau_m, wrefs[1], K, D, Q, W, QD, TAU, ACC, k3, t4, t4b)
+    _deriv(ti, tf, refl, fwd, buf, yt, tau_m, wrefs[1], K, D, Q, W, QD, TAU, ACC, k3, t4, t4b)
     for i in range(L):
         yt[i] = y[i] + h * k3[i]
-    _deriv(ti, tf, refl, buf, yt, tau_m, wrefs[2], K, D, Q, W, QD, TAU, ACC, k4, t4, t4b)
+    _deriv(ti, tf, refl, fwd, buf, yt, tau_m, wrefs[2], K, D, Q, W, QD, TAU, ACC, k4, t4, t4b)
     for i in range(L):
         y[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     # renormalise both quaternions
@@ -178,9 +183,13 @@ class Plant:
         self.work = np.zeros(rk4_work_size(n))
         self.t = 0.0
         self.compiled = bool(compiled)
+        self.forward = None
+        """The tree's forward dynamics for :func:`_rk4` as an address pair: the kernel generated for
+        the tree's structure where there is one (:mod:`igen_cli.model.compiled.entries`)."""
         if self.compiled:       # load the kernel now (not in the loop's first tick): a step on a copy
             ti, tf, refl = self._kargs
-            _rk4(ti, tf, refl, self._buf, self.y.copy(), np.zeros(n), np.zeros((3, 3)), self.K, self.D, 1e-3,
+            self.forward = tree_kernel("forward", ti, tf, n)
+            _rk4(ti, tf, refl, self.forward, self._buf, self.y.copy(), np.zeros(n), np.zeros((3, 3)), self.K, self.D, 1e-3,
                  np.zeros(3), self.work)
 
     @property
@@ -207,7 +216,7 @@ class Plant:
         if not self.compiled:
             return self._step_py(np.asarray(tau_m, float), np.asarray(wrefs, float), float(h))
         ti, tf, refl = self._kargs
-        _rk4(ti, tf, refl, self._buf, self.y, np.ascontiguousarray(tau_m, dtype=np.float64),
+        _rk4(ti, tf, refl, self.forward, self._buf, self.y, np.ascontiguousarray(tau_m, dtype=np.float64),
              np.ascontiguousarray(wrefs, dtype=np.float64), self.K, self.D, float(h), self.tau_hand, self.work)
         self.t += h
 

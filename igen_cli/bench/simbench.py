@@ -172,20 +172,21 @@ SYNC_STEPS = 16
 
 
 @njit(**_JIT_NO_NRT)
-def _sync_steps(ti, tf, refl, buf, y, tau_m, wblock, i0, max_steps, t, pt, target, h, K, D, tau_hand, work,
+def _sync_steps(ti, tf, refl, fwd, buf, y, tau_m, wblock, i0, max_steps, t, pt, target, h, K, D, tau_hand, work,
                 gyro_lp, dlpf, imu_next, imu_dt, R, use_R, bias, normals, nk, sigma, lsb, delay, lp_tmp,
                 out_t, out_g):
     """``SimBench.sync``'s steps in one call: up to ``max_steps`` plant RK4 steps while ``t + h <=
     target`` (``wblock[2 i : 2 i + 3]`` the hand's Omega_ref of the ``i``-th, ``i`` from ``i0``),
     the DLPF after each, a gyro reading (``R`` applied when ``use_R``, the normals from ``nk``) into
     ``out_t`` (delivery time) / ``out_g`` whenever the sample time ``imu_next`` is reached. Returns
-    ``(steps, t, plant t, imu_next, samples, nk)``. The same kernels, in the same order, as the
-    compiled bench loop's ``fastloop._sync``."""
+    ``(steps, t, plant t, imu_next, samples, nk)``; ``fwd`` the plant's forward dynamics
+    (:attr:`Plant.forward <igen_cli.bench.plant.Plant.forward>`). The same kernels, in the same
+    order, as the compiled bench loop's ``fastloop._sync``."""
     steps = 0
     m = 0
     while steps < max_steps and t + h <= target:
         i = 2 * (i0 + steps)
-        _rk4(ti, tf, refl, buf, y, tau_m, wblock[i:i + 3], K, D, h, tau_hand, work)
+        _rk4(ti, tf, refl, fwd, buf, y, tau_m, wblock[i:i + 3], K, D, h, tau_hand, work)
         pt += h
         t += h
         steps += 1
@@ -318,7 +319,7 @@ class SimBench:
         """Load :func:`_sync_steps` from numba's cache now (one step on copies: the state is untouched)."""
         p = self.plant
         ti, tf, refl = p._kargs
-        _sync_steps(ti, tf, refl, p._buf.copy(), p.y.copy(), np.zeros(self.n), np.zeros((3, 3)), 0, 1, 0.0, 0.0,
+        _sync_steps(ti, tf, refl, p.forward, p._buf.copy(), p.y.copy(), np.zeros(self.n), np.zeros((3, 3)), 0, 1, 0.0, 0.0,
                     1.0, 1e-3, p.K, p.D, np.zeros(3), np.zeros_like(p.work), np.zeros_like(self.gyro_lp), self._dlpf_coef, 0.0, 1e-3,
                     self._eye, False, np.zeros(3), np.zeros(3), 0, 1.0, 131.0, 0.0, np.zeros(3),
                     np.zeros(SYNC_STEPS), np.zeros((SYNC_STEPS, 3)))
@@ -386,7 +387,7 @@ class SimBench:
                 tau = self.tau_m
             z, nk = self.normals.reserve(3 * left)
             steps, self.t, plant.t, self._imu_next, m, self.normals.k = _sync_steps(
-                ti, tf, refl, plant._buf, plant.y, tau, self._wblock, k - self._wblock_k0, left, self.t,
+                ti, tf, refl, plant.forward, plant._buf, plant.y, tau, self._wblock, k - self._wblock_k0, left, self.t,
                 plant.t, target, h, plant.K, plant.D, plant.tau_hand, plant.work, self.gyro_lp, self._dlpf_coef,
                 self._imu_next, self._imu_dt, self._R if R is not None else self._eye, R is not None,
                 self.gyro_bias, z, nk, self.gyro_sigma, self.lsb, self.delay, self._lp_tmp, self._out_t, self._out_g)

@@ -9,7 +9,8 @@ off the true one over the whole band, 2 % once shifted 7 ticks).
 
 The bench knows more than the gyro. The two F/T sensors measure the torque the hand puts on the
 frame, the drives the currents they apply, the encoders the motors' state: eq. (5)-(6) solved for
-the accelerations (the forward dynamics, :func:`~igen_cli.model.compiled.kernels.forward_rows`,
+the accelerations (the forward dynamics, :func:`~igen_cli.model.compiled.kernels.forward_rows` or the
+kernel generated from it for the tree, :mod:`igen_cli.model.compiled.entries`,
 with the drive trains' reflected inertia),
 
     [Omega_dot_m; q_ddot_m] = (M(q) + diag(0, J_refl))^-1 ([tau_ft - tau_0; K_t i] - b(q, q_dot, Omega_hat)),
@@ -55,7 +56,7 @@ import numpy as np
 from ..model.jitcache import njit
 from ..device import drive_torque_constants, reflected_inertia
 from ..errors import IgenError
-from ..model.compiled.kernels import forward_rows
+from ..model.compiled.entries import forward_of
 from .torque_loop import located
 
 _JIT_NO_NRT = dict(cache=True, error_model="numpy", nogil=True, _nrt=False)
@@ -75,12 +76,14 @@ def size(n) -> int:
 
 
 @njit(**_JIT_NO_NRT)
-def observer_step(mo, ti, tf, refl, buf, phase, y, pos, vel, cur, tau_ft, tare, om, dom):
+def observer_step(mo, ti, tf, fwd, refl, buf, phase, y, pos, vel, cur, tau_ft, tare, om, dom):
     """One tick of the observer (module docstring) on ``mo`` in place; ``om``, ``dom`` get this
     tick's ``Omega_hat``, ``Omega_dot_hat``. ``y`` the bias-corrected gyro, ``pos``, ``vel`` the
     motors' state, ``cur`` the drives' currents (held since the last tick), ``tau_ft`` the F/T's
     reading and ``tare`` its tare; ``ti, tf, buf`` the renderer's packed tree and scratch (the law's
-    model), ``refl`` the drive trains' reflected inertia. ``phase`` 0 (calibration at rest): held at
+    model), ``fwd`` its forward dynamics (an address pair, :mod:`igen_cli.model.compiled.entries`:
+    ``forward_rows`` or the kernel generated for the tree), ``refl`` the drive trains' reflected
+    inertia. ``phase`` 0 (calibration at rest): held at
     the gyro, ``Omega_dot_hat = 0``, the line filled. Compiled without NRT: nothing allocated."""
     n = pos.shape[0]
     N = 3 + n
@@ -105,7 +108,7 @@ def observer_step(mo, ti, tf, refl, buf, phase, y, pos, vel, cur, tau_ft, tare, 
         tau[a] = tau_ft[a] - tare[a]
     for k in range(n):
         tau[3 + k] = kt[k] * cur[k]
-    forward_rows(ti, tf, refl, pos[None, :], w_hat[None, :], vel[None, :], tau[None, :], buf, acc[None, :])
+    forward_of(fwd[0], fwd[1])(ti, tf, refl, pos[None, :], w_hat[None, :], vel[None, :], tau[None, :], buf, acc[None, :])
     old = (head - int(mo[MO_DELAY])) % size_
     l1, l2, T = mo[MO_L1], mo[MO_L2], mo[MO_PERIOD]
     for a in range(3):

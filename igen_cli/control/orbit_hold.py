@@ -53,8 +53,8 @@ import math
 
 import numpy as np
 
+from ..model.compiled.entries import law_of
 from ..model.jitcache import njit
-from ..model.compiled.kernels import _render_one_into
 
 DEFAULT_TIME_CONSTANT_S = 20.0
 DEFAULT_EVERY = 250
@@ -110,16 +110,18 @@ def _log(R, phi):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, _nrt=False)
-def _rate(ti, tf, buf, g, phi, zero3, zeron, out, k_out):
-    """``B(g) phi``: eq. (8)'s ``q_ddot`` at rest for ``Omega_dot = phi`` into ``k_out``."""
+def _rate(ti, tf, law, buf, g, phi, zero3, zeron, out, k_out):
+    """``B(g) phi``: eq. (8)'s ``q_ddot`` at rest for ``Omega_dot = phi`` into ``k_out``; ``law`` the
+    tree's one-state rendering law as an address pair (``_render_one_into`` or the kernel generated
+    for the tree, :mod:`igen_cli.model.compiled.entries`)."""
     n = g.shape[0]
-    _render_one_into(ti, tf, g, zero3, zeron, phi, buf, out)
+    law_of(law[0], law[1])(ti, tf, g, zero3, zeron, phi, buf, out)
     for k in range(n):
         k_out[k] = out[k]
 
 
 @njit(cache=True, error_model="numpy", nogil=True, _nrt=False)
-def attitude_configuration(ti, tf, buf, g0, phi, steps, g, work):
+def attitude_configuration(ti, tf, law, buf, g0, phi, steps, g, work):
     """``G``: eq. (8)'s deficit-free configuration from ``g0`` along ``exp(s phi)``, s = 0..1, by
     ``steps`` RK4 steps, into ``g (n,)``; ``work``: ``8 n + 13`` floats (module docstring)."""
     n = g0.shape[0]
@@ -134,16 +136,16 @@ def attitude_configuration(ti, tf, buf, g0, phi, steps, g, work):
         zeron[k] = 0.0
     h = 1.0 / steps
     for _ in range(steps):
-        _rate(ti, tf, buf, g, phi, zero3, zeron, out, k1)
+        _rate(ti, tf, law, buf, g, phi, zero3, zeron, out, k1)
         for k in range(n):
             x[k] = g[k] + 0.5 * h * k1[k]
-        _rate(ti, tf, buf, x, phi, zero3, zeron, out, k2)
+        _rate(ti, tf, law, buf, x, phi, zero3, zeron, out, k2)
         for k in range(n):
             x[k] = g[k] + 0.5 * h * k2[k]
-        _rate(ti, tf, buf, x, phi, zero3, zeron, out, k3)
+        _rate(ti, tf, law, buf, x, phi, zero3, zeron, out, k3)
         for k in range(n):
             x[k] = g[k] + h * k3[k]
-        _rate(ti, tf, buf, x, phi, zero3, zeron, out, k4)
+        _rate(ti, tf, law, buf, x, phi, zero3, zeron, out, k4)
         for k in range(n):
             g[k] += h * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k]) / 6.0
 
@@ -154,7 +156,7 @@ def work_size(n):
 
 
 @njit(cache=True, error_model="numpy", nogil=True, _nrt=False)
-def orbit_hold_step(oh, ti, tf, buf, ref, omega, domega, dt):
+def orbit_hold_step(oh, ti, tf, law, buf, ref, omega, domega, dt):
     """One tick of the hold after eq. (8)'s step (module docstring), in place on ``oh`` and
     ``ref``: the attitude advanced by ``omega dt``; every ``oh[OH_EVERY]`` ticks the error ``e``
     against the attitude's configuration and the correction ``c = -e / T``; every ``oh[OH_JUMP]``
@@ -203,7 +205,7 @@ def orbit_hold_step(oh, ti, tf, buf, ref, omega, domega, dt):
             if oh[OH_ATT_STAGE] == 2.0:
                 for a in range(3):
                     phi[a] -= a2[a] - aset[a]
-        attitude_configuration(ti, tf, buf, g0, phi, int(oh[OH_STEPS]), g, rest)
+        attitude_configuration(ti, tf, law, buf, g0, phi, int(oh[OH_STEPS]), g, rest)
         for k in range(n):
             if held[k] != 0.0:
                 err[k] = ref[0, k] - g[k]
@@ -222,10 +224,10 @@ def orbit_hold_step(oh, ti, tf, buf, ref, omega, domega, dt):
     for k in range(n):
         zeron[k] = 0.0
         g[k] = ref[0, k]
-    _rate(ti, tf, buf, g, phi, zero3, zeron, out, b0)          # B(q) Omega
+    _rate(ti, tf, law, buf, g, phi, zero3, zeron, out, b0)          # B(q) Omega
     for k in range(n):
         g[k] = ref[0, k] + b1[k]
-    _rate(ti, tf, buf, g, phi, zero3, zeron, out, g)           # B(q + dq) Omega (into g: read first)
+    _rate(ti, tf, law, buf, g, phi, zero3, zeron, out, g)           # B(q + dq) Omega (into g: read first)
     for k in range(n):
         ref[0, k] += b1[k]
         ref[1, k] += g[k] - b0[k]

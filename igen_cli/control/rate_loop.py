@@ -57,6 +57,7 @@ from .hand import HAND_DAMPING, HAND_FREQUENCY_HZ
 from .pid import pid_step
 from .sensors import VELOCITY_OBSERVER_HZ, measurement_noise
 from .reference import advance_reference
+from ..model.compiled.entries import kernel as tree_kernel
 from ..model.compiled.forward import FastDynamics
 from ..model.compiled.renderer import FastRenderer
 from ..model.dynamics import mass_matrix
@@ -162,6 +163,8 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
     tree = device.tree
     n = tree.n_motors
     r = FastRenderer(tree, inertia_a, threshold=None)
+    fwd = tree_kernel("forward", r._ti, r._tf, n) if mo is not None else None    # the bench's kernels
+    law_k = tree_kernel("law", r._ti, r._tf, n)
     wash = np.zeros((5, n))
     a, b = filt._a, filt._b
     use_om, use_dom, use_lead = (p in paths for p in PATHS)
@@ -195,7 +198,7 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
                 i = (-j) % M.MAX_DELAY_TICKS
                 m[M.MO_LINE + 3 * i:M.MO_LINE + 3 * i + 3] = xo[9 + 3 * (j - 1):12 + 3 * (j - 1)]
             x1n, x2n = np.empty(3), np.empty(3)
-            M.observer_step(m, r._ti, r._tf, refl, np.zeros_like(r._buf), 2, gyro.copy(), pos.copy(), vel.copy(),
+            M.observer_step(m, r._ti, r._tf, fwd, refl, np.zeros_like(r._buf), 2, gyro.copy(), pos.copy(), vel.copy(),
                             tau_prev / kt, tau_ft.copy(), np.zeros(3), x1n, x2n)
             hist = ([xo[0:3]] + [xo[9 + 3 * (j - 1):12 + 3 * (j - 1)] for j in range(1, D)])[:D]
             xo_new = np.concatenate([m[M.MO_OM:M.MO_OM + 3], m[M.MO_DOM:M.MO_DOM + 3], m[M.MO_BETA:M.MO_BETA + 3],
@@ -205,7 +208,7 @@ def _controller_tick(device, inertia_a, params, observed, inv_inertia, obs_gain,
         # the lead enters as Omega + lead Omega_dot: cut separately from the other Omega_dot terms
         om = om + (lead * x2n if use_lead else 0.0)
         law = np.empty(2 * n + 4)
-        advance_reference(r._ti, r._tf, ref, om, dom, wash, 0.0, dt, np.zeros_like(r._buf), law, 0.0, None, u)
+        advance_reference(r._ti, r._tf, ref, om, dom, wash, 0.0, dt, np.zeros_like(r._buf), law, 0.0, None, u, law=law_k)
         ddq, tau_ff = law[:n], law[n:2 * n]
         seen, seen_v = np.empty(n), np.empty(n)
         joint_observer.observe(obs, obs_gain, pos, vel, dt, False, seen, seen_v)

@@ -51,7 +51,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.jitcache import njit
-from ..model.compiled.kernels import _add_frame_torque, _render_one_into
+from ..model.compiled.entries import generic as generic_kernel
+from ..model.compiled.entries import law_of
+from ..model.compiled.kernels import _add_frame_torque
 from .washout import restoring_term
 
 _JIT = dict(cache=True, error_model="numpy", nogil=True)
@@ -61,15 +63,17 @@ _JIT_NO_NRT = dict(_JIT, _nrt=False)
 
 
 @njit(**_JIT_NO_NRT)
-def _stage(ti, tf, q, v, omega, domega, s, lead, wash, t_wash, buf, acc, w, out, tau_x, extra):
+def _stage(ti, tf, law, q, v, omega, domega, s, lead, wash, t_wash, buf, acc, w, out, tau_x, extra):
     """Eq. (8) plus the washout at ``(q, v)`` and ``(Omega + lead Omega_dot) + s Omega_dot``: the accelerations into
     ``acc``; the render output ``[q_ddot, tau_m, tau_des, measure]`` (and 6 floats of scratch) into
     ``out (3 n + 10,)``; ``w (3,)`` scratch. ``extra``: the law also asks for ``tau_x`` more torque on
-    the frame (the torque loop's correction, :func:`~igen_cli.model.compiled.kernels._add_frame_torque`)."""
+    the frame (the torque loop's correction, :func:`~igen_cli.model.compiled.kernels._add_frame_torque`,
+    on the mass matrix ``law`` left in ``buf``). ``law``: the tree's one-state rendering law as an
+    address pair (:mod:`igen_cli.model.compiled.entries`)."""
     n = q.shape[0]
     for a in range(3):
         w[a] = (omega[a] + lead * domega[a]) + s * domega[a]
-    _render_one_into(ti, tf, q, w, v, domega, buf, out)
+    law_of(law[0], law[1])(ti, tf, q, w, v, domega, buf, out)
     if extra:
         _add_frame_torque(ti, tf, buf, tau_x, out)
     for k in range(n):
@@ -85,10 +89,12 @@ def _euler(q0, v0, rate, acc, h, q, v):
         v[k] = v0[k] + h * acc[k]
 
 
-@njit(**_JIT_NO_NRT)
-def reference_work_size(n):
+def _work_size(n):
     """Floats of :func:`advance_reference_into`'s scratch for ``n`` motors."""
     return 25 * n + 13
+
+
+reference_work_size = njit(**_JIT_NO_NRT)(_work_size)
 
 
 @njit(**_JIT_NO_NRT)
@@ -109,8 +115,8 @@ def _damp(nut, v, x1, x2, k1, k2, acc):
             k2[k] = 0.0
 
 
-@njit(**_JIT)
-def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0, nut=None, tau_x=None):
+def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, lead=0.0, nut=None, tau_x=None,
+                      law=None):
     """Advance ``ref (2, n) = [q_ref, q_dot_ref]`` in place by one classical RK4 step of eq. (8)
     plus the washout's restoring term (see the module docstring) and the nutation damper.
 
@@ -128,22 +134,20 @@ def advance_reference(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, le
     tau_des (3), measure]``: the step's mean acceleration ``(k1 + 2 k2 + 2 k3 + k4) / 6`` (the one that
     moves ``q_dot_ref`` over the tick, the feed-forward's), eq. (6)'s motor torques and eq. (7)'s
     torque at the tick's start, and the smallest singularity measure of the four stages (the
-    caller checks it against the threshold). ``buf`` is the renderer's scratch buffer."""
+    caller checks it against the threshold). ``buf`` is the renderer's scratch buffer. ``law``: the
+    tree's one-state law as an address pair (:func:`igen_cli.model.compiled.entries.kernel`;
+    None: the generic kernel). From Python (the compiled ticks call :func:`advance_reference_into`)."""
     n = ref.shape[1]
-    if nut is None:
-        d = np.zeros((5, n))
-    else:
-        d = nut
-    if tau_x is None:
-        x = np.zeros(3)
-    else:
-        x = tau_x
-    advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out,
-                           np.empty(reference_work_size(n)), lead, d, x)
+    d = np.zeros((5, n)) if nut is None else nut
+    x = np.zeros(3) if tau_x is None else tau_x
+    if law is None:
+        law = generic_kernel("law")
+    advance_reference_into(ti, tf, law, ref, omega, domega, wash, t_wash, dt, buf, out,
+                           np.empty(_work_size(n)), lead, d, x)
 
 
 @njit(**_JIT_NO_NRT)
-def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead, nut, tau_x):
+def advance_reference_into(ti, tf, law, ref, omega, domega, wash, t_wash, dt, buf, out, work, lead, nut, tau_x):
     """:func:`advance_reference` with its arrays carved from ``work`` (:func:`reference_work_size`
     floats): no allocation (what the compiled bench's block, itself compiled without NRT, calls).
 
@@ -169,7 +173,7 @@ def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, ou
         x10[k] = nut[3, k]
         x20[k] = nut[4, k]
         damped = damped or nut[0, k] != 0.0
-    _stage(ti, tf, q0, v0, omega, domega, 0.0, lead, wash, t_wash, buf, a1, w, stage, tau_x, extra)
+    _stage(ti, tf, law, q0, v0, omega, domega, 0.0, lead, wash, t_wash, buf, a1, w, stage, tau_x, extra)
     if damped:
         _damp(nut, v0, x10, x20, kx[0:n], kx[n:2 * n], a1)
     for k in range(2 * n + 3):
@@ -177,19 +181,19 @@ def advance_reference_into(ti, tf, ref, omega, domega, wash, t_wash, dt, buf, ou
     measure = stage[2 * n + 3]
     h = 0.5 * dt
     _euler(q0, v0, v0, a1, h, q, v2)             # stage 2 at q0 + h k1q, v0 + h k1v (k1q = v0)
-    _stage(ti, tf, q, v2, omega, domega, h, lead, wash, t_wash, buf, a2, w, stage, tau_x, extra)
+    _stage(ti, tf, law, q, v2, omega, domega, h, lead, wash, t_wash, buf, a2, w, stage, tau_x, extra)
     if damped:
         _euler(x10, x20, kx[0:n], kx[n:2 * n], h, x1, x2)
         _damp(nut, v2, x1, x2, kx[2 * n:3 * n], kx[3 * n:4 * n], a2)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v2, a2, h, q, v3)             # stage 3: k2q = v2
-    _stage(ti, tf, q, v3, omega, domega, h, lead, wash, t_wash, buf, a3, w, stage, tau_x, extra)
+    _stage(ti, tf, law, q, v3, omega, domega, h, lead, wash, t_wash, buf, a3, w, stage, tau_x, extra)
     if damped:
         _euler(x10, x20, kx[2 * n:3 * n], kx[3 * n:4 * n], h, x1, x2)
         _damp(nut, v3, x1, x2, kx[4 * n:5 * n], kx[5 * n:6 * n], a3)
     measure = min(measure, stage[2 * n + 3])
     _euler(q0, v0, v3, a3, dt, q, v)             # stage 4: k3q = v3
-    _stage(ti, tf, q, v, omega, domega, dt, lead, wash, t_wash, buf, a4, w, stage, tau_x, extra)
+    _stage(ti, tf, law, q, v, omega, domega, dt, lead, wash, t_wash, buf, a4, w, stage, tau_x, extra)
     if damped:
         _euler(x10, x20, kx[4 * n:5 * n], kx[5 * n:6 * n], dt, x1, x2)
         _damp(nut, v, x1, x2, kx[6 * n:7 * n], kx[7 * n:8 * n], a4)
