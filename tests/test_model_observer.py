@@ -17,6 +17,7 @@ from igen_cli.bench.session import run_session
 from igen_cli.control import model_observer as mo_mod
 from igen_cli.control.model_observer import (MO_BETA, MO_DOM, MO_FWD, MO_LINE, MO_OM, fresh, gyro_delay_ticks,
                                              observer_step)
+from igen_cli.model.compiled.entries import kernel as tree_kernel
 from igen_cli.device import drive_torque_constants as torque_per_amp
 from igen_cli.control.rate_loop import closed_loop, modes, noise_rms, rendering_error, torque_spectrum
 from igen_cli.device import load_device
@@ -51,7 +52,8 @@ def test_the_ticks_acceleration_is_eq5_solved_and_its_update_the_recursion(name)
     mo[MO_LINE:MO_LINE + 3 * mo_mod.MAX_DELAY_TICKS] = hist.ravel()
     y, tau_ft, tare, cur = rng.normal(0, 1, 3), rng.normal(0, 0.05, 3), rng.normal(0, 0.01, 3), rng.normal(0, 0.5, n)
     om, dom = np.empty(3), np.empty(3)
-    observer_step(mo, r._ti, r._tf, refl, r._buf, 2, y, q, qd, cur, tau_ft, tare, om, dom)
+    observer_step(mo, r._ti, r._tf, tree_kernel("forward", r._ti, r._tf, n), refl, r._buf, 2, y, q, qd, cur, tau_ft,
+                  tare, om, dom)
     # eq. (5)-(6) solved by the numpy reference, the drive trains' inertia on M22
     M = dynamics.mass_matrix(tree, q) + np.diag(np.concatenate([np.zeros(3), refl]))
     b = dynamics.bias(tree, q, om0, qd)
@@ -74,13 +76,14 @@ def test_a_low_pass_filters_the_derivative_and_calibration_holds_at_the_gyro():
     mo = fresh(n, torque_per_amp(dev), 5.0, 3, 1e-3, low_pass_hz=100.0)
     om, dom = np.empty(3), np.empty(3)
     y = np.array([0.1, -0.2, 0.3])
-    observer_step(mo, r._ti, r._tf, np.zeros(n), r._buf, 0, y, np.zeros(n), np.zeros(n), np.zeros(n),
+    fwd = tree_kernel("forward", r._ti, r._tf, n)
+    observer_step(mo, r._ti, r._tf, fwd, np.zeros(n), r._buf, 0, y, np.zeros(n), np.zeros(n), np.zeros(n),
                   np.zeros(3), np.zeros(3), om, dom)
     np.testing.assert_array_equal(om, y)
     np.testing.assert_array_equal(dom, 0.0)
     assert np.all(mo[MO_LINE:MO_LINE + 3 * mo_mod.MAX_DELAY_TICKS].reshape(-1, 3) == y)
     tau = np.array([0.01, 0.0, 0.0])           # a torque step: the derivative rises by alpha a tick
-    observer_step(mo, r._ti, r._tf, np.zeros(n), r._buf, 1, y, np.zeros(n), np.zeros(n), np.zeros(n), tau,
+    observer_step(mo, r._ti, r._tf, fwd, np.zeros(n), r._buf, 1, y, np.zeros(n), np.zeros(n), np.zeros(n), tau,
                   np.zeros(3), om, dom)
     acc = dynamics.forward_dynamics(dev.tree, np.zeros(n), y, np.zeros(n), tau, np.zeros(n))[0]
     alpha = 1 - np.exp(-2 * np.pi * 100.0 * 1e-3)

@@ -74,7 +74,8 @@ def test_the_bench_blocks_callees_allocate_nothing():
     r = FastRenderer(dev.tree, 6.62e-3 * np.eye(3)).warmup()
     n = dev.tree.n_motors
     adv = njit(_nrt=False, cache=False)(advance_reference_into.py_func)
-    adv(r._ti, r._tf, np.zeros((2, n)), np.zeros(3), np.zeros(3), np.zeros((5, n)), 0.0, 1e-3,
+    from igen_cli.model.compiled.entries import generic
+    adv(r._ti, r._tf, generic("law"), np.zeros((2, n)), np.zeros(3), np.zeros(3), np.zeros((5, n)), 0.0, 1e-3,
         np.zeros_like(r._buf), np.empty(2 * n + 4), np.empty(reference_work_size(n)), 6e-3,
         nutation.params(dev.tree, 5.0, 12.0), np.array([1e-3, 0.0, 0.0]))   # the damper on, an extra frame torque
     from igen_cli.control import torque_loop

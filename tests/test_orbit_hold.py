@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from igen_cli.model.compiled.entries import kernel as tree_kernel
 from igen_cli.bench.session import run_session
 from igen_cli.config.bench import bench_config
 from igen_cli.control import orbit_hold as oh_mod
@@ -61,9 +62,10 @@ def _reduced(duration_s, eps, hold_T):
     ref, out, wash = np.zeros((2, n)), np.empty(2 * n + 4), np.zeros((5, n))
     oh = oh_mod.fresh(n, [0, 1], hold_T, every=250, steps=8, jump=50)
     q = np.empty((t.size, 2))
+    law = tree_kernel("law", r._ti, r._tf, n)
     for k in range(t.size):
-        advance_reference(r._ti, r._tf, ref, w[k], dw[k], wash, t[k], dt, r._buf, out, 0.0)
-        oh_mod.orbit_hold_step(oh, r._ti, r._tf, r._buf, ref, w[k], dw[k], dt)
+        advance_reference(r._ti, r._tf, ref, w[k], dw[k], wash, t[k], dt, r._buf, out, 0.0, law=law)
+        oh_mod.orbit_hold_step(oh, r._ti, r._tf, law, r._buf, ref, w[k], dw[k], dt)
         q[k] = ref[0, :2]
     x = np.degrees(q)
     first, last = x[t < 10.0], x[t > duration_s - 10.0]

@@ -97,7 +97,8 @@ def _load(name):
 
 
 GROUP_NAMES = {"render": "rendering-law", "forward": "forward-dynamics", "integrator": "integrator",
-               "bench": "bench-loop", "tree": "device-specialised rendering-law"}
+               "bench": "bench-loop", "tree": "device-specialised rendering-law",
+               "bench-tree": "device-specialised bench"}
 """The compile notice's name of each kernel group (:data:`igen_cli.model.jitcache.COMPILE_ESTIMATE_S`):
 a command that compiles two groups says two different things, not "once" twice."""
 

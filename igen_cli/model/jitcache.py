@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager, nullcontext
 
-COMPILE_ESTIMATE_S = {"render": 5, "forward": 3, "integrator": 14, "bench": 25, "tree": 4}
+COMPILE_ESTIMATE_S = {"render": 5, "forward": 3, "integrator": 14, "bench": 25, "tree": 4, "bench-tree": 5}
 """Seconds to compile each group of kernels from a cold cache, measured with
 ``benchmarks/bench_coldstart.py`` on the project's 2-vCPU VM, idle: the renderer's group 8.1 s alone,
 10.3 s inside a cold ``igen simulate`` when it held the generic law's entries; since ``render_one``
@@ -29,7 +29,10 @@ only for a tree the generator does not handle): ``FastRenderer(dgg).warmup()`` c
 CPU of which the DGG's generated kernel 3.8 s (main's 9.1 s; a second tree's kernel 2.3 s); the forward group 3.1 s; the sweep's and simulate's compiled
 integrator 14 s CPU since its law is specialised to the DGG's sizes (7.4 s before; docs/performance.md);
 the bench's (the simulated bench, the controller's kernels, the compiled tick and loop) 28 s in a
-cold ``igen run`` after a cold ``igen simulate``. Two to three times that under load."""
+cold ``igen run`` after a cold ``igen simulate``; the bench's tree kernels generated for a device
+(group ``bench-tree``: its forward and inverse dynamics and one-state law,
+:mod:`igen_cli.model.compiled.entries`) 3.2 s CPU for the DGG, 5.1 s the prototype, 3.6 s the
+flywheels, at load 4-5. Two to three times that under load."""
 
 _announced = set()
 _reporter = None

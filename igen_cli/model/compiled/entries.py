@@ -86,6 +86,8 @@ _KEPT = {}
 """``{address pair: dispatcher}``: every kernel an address array points into, alive for the process
 (and, under ``NUMBA_DISABLE_JIT``, the table the "addresses" are keys of)."""
 _JIT = not _numba_config.DISABLE_JIT
+_REFUSED = set()
+"""Generated dispatchers numba refused to compile (tried once a process: the generic kernel after)."""
 
 
 def _ready(dispatcher, entry, group):
@@ -125,12 +127,14 @@ def dispatcher(entry, ti, tf, n, specialise=True):
     """``entry``'s compiled kernel for the packed tree ``ti, tf`` (``n`` motors): the one generated
     for the tree's structure, else (the generator does not handle it, ``specialise`` false,
     ``IGEN_SPECIALISE=0``, or compiling the generated code failed: said once) the generic one.
-    Compiles (or loads) it now, inside the compile notice (group ``tree``)."""
+    Compiles (or loads) it now, inside the compile notice (group ``bench-tree``; the generic ones
+    group ``bench``)."""
     spec = _specialise.specialised_entry(entry, ti, tf, n) if specialise and _JIT else None
-    if spec is not None:
+    if spec is not None and spec not in _REFUSED:
         try:
-            return _ready(spec, entry, "tree")
+            return _ready(spec, entry, "bench-tree")
         except Exception as exc:  # noqa: BLE001 - the generated code's failure, not the caller's
+            _REFUSED.add(spec)
             _specialise.failed(exc)
     return generic_dispatcher(entry)
 

@@ -52,6 +52,14 @@ from . import kernels
 GENERATOR_VERSION = 1
 """Bumped on a change of the emitted code's shape (also covered by this module's hash)."""
 
+KEEP_NAN = False
+"""True: ``0 * x`` is folded to 0 only where ``x`` is a number of the tree (finite: checked at trace
+time), kept where ``x`` depends on the state, so that a non-finite state gives the NaN the generic
+kernel gives (``0 * inf``, ``0 * nan``). Measured (compiled loop, CPU): a forward dynamics 25-90 %
+dearer (DGG 0.144 -> 0.287 us, prototype 0.234 -> 0.297, flywheels 0.064 -> 0.119), a law 12-75 %.
+So off: the bench's entries instead hand a call with a non-finite input to the generic kernel
+(:func:`entry_source`), the same NaN for the price of one sum over the inputs."""
+
 MAX_BODIES = 16
 """Trees with more bodies keep the generic kernel (the unrolled code grows with bodies x depth)."""
 
@@ -67,10 +75,12 @@ class TraceError(Exception):
 class _Sym:
     """A value of the trace: a constant (``const`` a float), a leaf (an input read) or an operation."""
 
-    __slots__ = ("t", "id", "op", "args", "const", "leaf", "known")
+    __slots__ = ("t", "id", "op", "args", "const", "leaf", "known", "state")
 
     def __init__(self, t, op, args=(), const=None, leaf=None, known=None):
         self.t, self.op, self.args, self.const, self.leaf, self.known = t, op, args, const, leaf, known
+        # depends on the state (an input other than tf): may be non-finite at run time
+        self.state = (leaf is not None and leaf[0] != "tf") or any(a.state for a in args)
         self.id = len(t.nodes)
         t.nodes.append(self)
 
@@ -219,7 +229,7 @@ class _Trace:
             if b.op == "neg":
                 return self.binop("+", a, b.args[0])
         elif op == "*":
-            if ca == 0.0 or cb == 0.0:
+            if (ca == 0.0 and not (KEEP_NAN and b.state)) or (cb == 0.0 and not (KEEP_NAN and a.state)):
                 return self.c(0.0)
             if ca == 1.0:
                 return b
@@ -760,14 +770,70 @@ def _write(path, text):
             os.remove(tmp)
 
 
+PRUNE_AGE_S = 600.0
+"""A generated file of another generator (:func:`prune`) is removed once this old (s): a process of
+another igen version sharing the directory (one ``NUMBA_CACHE_DIR``) writes its file and numba stats
+it within seconds, never ten minutes later."""
+_PRUNED = set()
+
+
+def prune(directory, keep, now=None):
+    """Remove the generated sources in ``directory`` that another generator wrote (their docstring's
+    ``generator`` line is not ``keep``, :func:`_fingerprint`: an edit of ``kernels.py`` or of this
+    module, or another numba), and numba's cache files beside them (``__pycache__/<name>.*``),
+    when older than :data:`PRUNE_AGE_S`. Without it every edit left a file per tree and entry
+    behind, never read again. Returns the names removed. Errors (a file gone meanwhile, a directory
+    not ours to write) are skipped: pruning is housekeeping."""
+    import time
+    now = time.time() if now is None else now
+    removed = []
+    try:
+        names = sorted(os.listdir(directory))
+    except OSError:
+        return removed
+    mark = f"generator {keep}"
+    for name in names:
+        if not (name.startswith("igen_tree_") and name.endswith(".py")):
+            continue
+        path = os.path.join(directory, name)
+        try:
+            if now - os.stat(path).st_mtime < PRUNE_AGE_S:
+                continue
+            with open(path, encoding="utf-8", errors="replace") as f:
+                head = f.read(1024)
+            if mark in head:
+                continue
+            os.remove(path)
+        except OSError:
+            continue
+        removed.append(name)
+        stem = name[:-3]
+        cache = os.path.join(directory, "__pycache__")
+        try:
+            for c in os.listdir(cache):
+                if c.startswith(stem + "."):
+                    try:
+                        os.remove(os.path.join(cache, c))
+                    except OSError:
+                        pass
+        except OSError:
+            pass
+    return removed
+
+
 def _load_namespace(text):
     """The namespace of the generated module ``text`` (executed once a process per text), its file
-    written for numba's cache (:func:`_write`)."""
+    written for numba's cache (:func:`_write`); the directory pruned of other generators' files
+    once a process (:func:`prune`)."""
     digest = hashlib.sha256(text.encode()).hexdigest()[:24]
     hit = _BY_SOURCE.get(digest)
     if hit is not None:
         return hit
-    path = os.path.join(source_dir(), f"igen_tree_{digest}.py")
+    directory = source_dir()
+    if directory not in _PRUNED:
+        _PRUNED.add(directory)
+        prune(directory, _fingerprint())
+    path = os.path.join(directory, f"igen_tree_{digest}.py")
     _write(path, text)
     modname = f"igen_cli.model.compiled._trees.t{digest}"
     mod = types.ModuleType(modname)
@@ -953,7 +1019,13 @@ def _emit_entry(t, specs, outs):
 def entry_source(entry, ti, tf, n):
     """The source of a module holding the bench entry ``entry`` (:data:`BENCH_ENTRIES`) generated for
     the packed tree ``ti, tf`` (``n`` motors): one function ``_entry`` with the generic entry's
-    signature and outputs (the maths unrolled: to rounding, not bit for bit), compiled lazily."""
+    signature and outputs (the maths unrolled: to rounding, not bit for bit), compiled lazily.
+
+    The trace folds ``0 * x`` to 0 (:data:`KEEP_NAN`), which the generic code computes: with a
+    non-finite ``x`` (a diverged state) the generic result is NaN where the folded one may not be.
+    So the entry first sums ``x * 0`` over its inputs and hands a call with any non-finite input to
+    the generic kernel itself: a diverged run stops at the same tick, with the same values, as on
+    the generic kernels."""
     global _FINGERPRINT
     if _FINGERPRINT is None:
         _FINGERPRINT = _fingerprint()
@@ -974,8 +1046,23 @@ def entry_source(entry, ti, tf, n):
         "from igen_cli.model.compiled.kernels import _JIT_NO_NRT, _ldl3_solve, _measure, _sr_lambda2",
         "",
         "",
+        f"from igen_cli.model.compiled.kernels import {fname} as _generic",
+        "",
+        "",
         f"def _entry(ti, tf, {', '.join(name for name, _, _ in specs)}):",
+        "    z = 0.0                            # NaN when an input is not finite (x * 0: NaN for inf, nan)",
     ]
+    for name, shape, kind in specs:
+        if kind != "in":
+            continue
+        if len(shape) == 2:
+            lines += [f"    for r in range({name}.shape[0]):", f"        for c in range({name}.shape[1]):",
+                      f"            z += {name}[r, c] * 0.0"]
+        else:
+            lines += [f"    for c in range({name}.shape[0]):", f"        z += {name}[c] * 0.0"]
+    lines += ["    if z != 0.0:                       # the generic kernel's NaN and inf, exactly (folded 0 * x would drop them)",
+              f"        _generic(ti, tf, {', '.join(name for name, _, _ in specs)})",
+              "        return"]
     lines += body + ["", "", "_entry = njit(**_JIT_NO_NRT)(_entry)"]
     return "\n".join(lines) + "\n"
 
