@@ -233,7 +233,9 @@ def test_a_failing_generator_falls_back_to_the_generic_kernels_said_once(tmp_pat
     assert seen and all(d in entries.GENERIC.values() for d in _dispatchers(seen))
     assert len(specialise._FAILED) > said               # the run's kernels failed too ...
     assert not [w for w in caught if "no specialised" in str(w.message)]      # ... and nothing more was said
-    monkeypatch.setattr(specialise, "ENABLED", False)
+    # the reference: the same session with the bench's entries generic by choice (the renderer's own
+    # generated kernel, which the loop designs call, as in the fallback run)
+    monkeypatch.setattr(entries, "dispatcher", lambda entry, *a, **kw: entries.generic_dispatcher(entry))
     r2, _, b = _run(tmp_path, "prototype", "generic", duration_s=0.3)
     assert (r1.loop.status, r1.loop.ticks) == (r2.loop.status, r2.loop.ticks)
     for k, c in enumerate(cols):
@@ -246,11 +248,13 @@ def test_a_failing_generator_falls_back_to_the_generic_kernels_said_once(tmp_pat
 def test_a_non_finite_input_gives_the_generic_kernels_nan(name):
     """The generated code folds ``0 * x`` to 0 (``specialise.KEEP_NAN``): a call with a non-finite
     input (a diverged state) goes to the generic kernel, so its outputs are the generic's bit for bit
-    (NaN where the generic's are NaN), for each entry and each kind of non-finite value."""
+    (NaN where the generic's are NaN, finite where they are: a flywheel's angle reaches nothing),
+    for each entry and each kind of non-finite value."""
     tree = load_device(name).tree
     n = tree.n_motors
     fr = FastRenderer(tree, IA, threshold=None)
     Q, W, QD, DW, QDD = _states(n, 1, seed=2)
+    nonfinite = [False, False, False]
     for bad in (np.nan, np.inf, -np.inf):
         for where in range(3):
             q, w, qd = Q.copy(), W.copy(), QD.copy()
@@ -268,9 +272,10 @@ def test_a_non_finite_input_gives_the_generic_kernels_nan(name):
                 out = np.full((1, n + 3), 7.0)
                 inv(fr._ti, fr._tf, q, w, qd, DW, QDD, np.zeros_like(fr._buf), out)
                 outs.append(out.ravel())
-            for a, b in zip(outs[0::2], outs[1::2]):
-                assert not np.all(np.isfinite(b))
+            for j, (a, b) in enumerate(zip(outs[0::2], outs[1::2])):
+                nonfinite[j] |= not np.all(np.isfinite(b))
                 np.testing.assert_array_equal(a, b)
+    assert all(nonfinite), "each entry met a state whose generic result is not finite"
 
 
 def test_stale_generated_files_are_pruned_and_current_ones_kept(tmp_path):
@@ -311,6 +316,7 @@ def test_a_generated_bench_kernel_compiles_inside_the_compile_notice(tmp_path, m
     monkeypatch.setattr(jitcache, "_announced", set())
     monkeypatch.setattr(jitcache, "_reporter", reporter)
     monkeypatch.setattr(specialise, "_BY_KEY", {})
+    monkeypatch.setattr(specialise, "_BY_SOURCE", {})
     monkeypatch.setattr(specialise, "source_dir", lambda: str(tmp_path))     # new files: numba's index empty
     tree = load_device("flywheels").tree
     fr = FastRenderer(tree, IA)
