@@ -324,3 +324,22 @@ def test_a_generated_bench_kernel_compiles_inside_the_compile_notice(tmp_path, m
     assert entries.which(k) is not entries.GENERIC["inverse"]
     assert groups == ["bench-tree"]
     assert any(p.name.startswith("igen_tree_") for p in tmp_path.iterdir())
+
+
+def test_a_pickled_plant_resolves_its_own_kernel():
+    """Kernel addresses are a process's own: a pickled plant carries none and resolves the same
+    kernel again when unpickled (a copy in another process would otherwise call into memory it does
+    not have; ``BenchController`` drops and resolves its ``tree_kernels`` the same way)."""
+    import pickle
+
+    from igen_cli.bench.plant import Plant
+    tree = load_device("dgg").tree
+    n = tree.n_motors
+    p = Plant(tree, np.full(n, 1e-5), 50.0, 0.5, np.zeros(n), np.zeros(n))
+    state = p.__getstate__()
+    assert state["forward"] is None
+    q = pickle.loads(pickle.dumps(p))
+    assert entries.which(q.forward) is entries.which(p.forward)
+    q.step(np.zeros(n), np.zeros((3, 3)), 1e-3)
+    p.step(np.zeros(n), np.zeros((3, 3)), 1e-3)
+    np.testing.assert_array_equal(q.y, p.y)

@@ -371,6 +371,18 @@ class BenchController:
         """The F/T reading at rest the torque loop subtracts (N m; the calibration's mean)."""
         return self._tl[torque_loop.TL_TARE:torque_loop.TL_TARE + 3]
 
+    def __getstate__(self):
+        """Pickled (or copied to another process) without :attr:`tree_kernels`: kernel addresses are
+        this process's; the copy resolves its own."""
+        state = dict(self.__dict__)
+        state.pop("tree_kernels", None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        r = self.renderer
+        self.tree_kernels = tree_kernels(r._ti, r._tf, self.n)
+
     def _warmup(self):
         """Load the compiled kernels now (numba loads each from its cache on its first call, tens of
         ms: not in the loop's first ticks); on scratch copies, the state is untouched."""

@@ -192,6 +192,19 @@ class Plant:
             _rk4(ti, tf, refl, self.forward, self._buf, self.y.copy(), np.zeros(n), np.zeros((3, 3)), self.K, self.D, 1e-3,
                  np.zeros(3), self.work)
 
+    def __getstate__(self):
+        """Pickled (or copied to another process) without :attr:`forward`: kernel addresses are this
+        process's; the copy resolves its own."""
+        state = dict(self.__dict__)
+        state["forward"] = None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        if self.compiled:
+            ti, tf, _ = self._kargs
+            self.forward = tree_kernel("forward", ti, tf, self.n)
+
     @property
     def omega(self):
         return self.y[4:7]

@@ -21,8 +21,9 @@ controller's tick every millisecond); an int64 array costs what any array argume
 :func:`tree_kernels` hands out the kernels generated for a tree, or, where the generator does not
 handle it, its trace or numba fails (said once, :func:`.specialise.failed`), or ``IGEN_SPECIALISE=0``,
 the generic ones (the same signatures: one code path). The addresses are this process's: the
-dispatchers they point into are kept alive here for the process's life (:data:`_KEPT`); an address
-array is never pickled (the objects holding one make theirs anew).
+dispatchers they point into are kept alive here for the process's life (:data:`_KEPT`); the objects
+holding an address array (the plant, the bench controller) drop it when pickled and resolve their
+own on unpickling.
 
 Entries (the generic function each one is, :data:`.specialise.BENCH_ENTRIES`):
 

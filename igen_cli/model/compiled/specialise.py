@@ -30,6 +30,15 @@ the file written next to it exists only for numba's on-disk cache (its index is 
 stamp; its name is the SHA-256 of the source, which carries a hash of ``kernels.py`` and of this
 module, so that an edit to either makes new files instead of stale machine code).
 
+The bench's entries (:data:`BENCH_ENTRIES`: forward dynamics, inverse dynamics, the one-state law;
+:func:`entry_source`) are traced the same way from their generic functions (``forward_rows``,
+``_packed_inverse_rows``, ``_render_one_into``), one module each, and handed to the compiled bench as
+function pointers (:mod:`.entries`). The Cholesky solve's pivot check is a select
+(:func:`.kernels._pick`), which the trace emits as one: the forward dynamics has no other decision
+on the state. A call with a non-finite input goes to the generic kernel (the folded ``0 * x`` would
+drop its NaN; :data:`KEEP_NAN` says why that is not kept instead). Files of other generators are
+pruned (:func:`prune`).
+
 One copy of each algorithm: change the math in ``kernels.py`` (and the numpy reference first); the
 specialised kernels follow on the next trace.
 """
