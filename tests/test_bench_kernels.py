@@ -343,3 +343,37 @@ def test_a_pickled_plant_resolves_its_own_kernel():
     q.step(np.zeros(n), np.zeros((3, 3)), 1e-3)
     p.step(np.zeros(n), np.zeros((3, 3)), 1e-3)
     np.testing.assert_array_equal(q.y, p.y)
+
+
+def test_no_device_text_reaches_the_bench_entries_source():
+    """As the law's generated source (``test_specialise.py``): a tree whose every name is Python code
+    generates bench entries in which none appears, and whose function uses only the generator's own
+    identifiers (temporaries, indexed reads of the arguments, the generic fallback)."""
+    import ast
+    import re
+
+    from _trees import LOPSIDED, LOPSIDED_MOTORS
+    from igen_cli.model.tree import Body, RigidBodyTree
+    evil = ["__import__('os').system('echo hacked')", "x\nimport os", "tf[0]; raise SystemExit", "'''; import sys",
+            "OUT[k, 0] = 1 + EVIL", "EVIL_q0 = Q"]
+    names = dict(zip(("frame", "arm", "rotor", "side"), evil))
+    motors = dict(zip(LOPSIDED_MOTORS, evil[4:]))
+    bodies = [Body(**{**b, "name": names[b["name"]],
+                      **({"parent": names[b["parent"]], "motor": motors[b["motor"]]} if "parent" in b else {})})
+              for b in LOPSIDED]
+    tree = RigidBodyTree(bodies, tuple(motors[m] for m in LOPSIDED_MOTORS))
+    fr = FastRenderer(tree, IA)
+    for entry in entries.ENTRIES:
+        text = specialise.entry_source(entry, fr._ti, fr._tf, tree.n_motors)
+        for name in evil:
+            assert name not in text
+        fn = next(node for node in ast.parse(text).body if isinstance(node, ast.FunctionDef))
+        args = {a.arg for a in fn.args.args}
+        allowed = args | {"k", "r", "c", "z", "range", "np", "_generic", "_ldl3_solve", "_measure", "_sr_lambda2"}
+        for node in ast.walk(fn):
+            if isinstance(node, ast.Name):
+                assert node.id in allowed or re.fullmatch(r"[tfx]\d+", node.id), (entry, node.id)
+            if isinstance(node, ast.Constant):
+                assert isinstance(node.value, (int, float)) or node.value is None, node.value
+            if isinstance(node, ast.Attribute):
+                assert node.attr in {"shape", "nan", "sin", "cos", "sqrt"}, node.attr
