@@ -135,7 +135,8 @@ def test_a_non_positive_pivot_gives_a_row_of_nan_in_both_kernels():
     for f in (kernels._cholesky_solve, solve):
         bad = np.array([[4.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]).ravel()    # second pivot 0
         out = np.zeros((1, 3))
-        f(bad.copy(), 3, np.ones((1, 3)), np.zeros((1, 3)), 0, out)
+        with np.errstate(divide="ignore", invalid="ignore"):     # the Python form's numpy scalars say so
+            f(bad.copy(), 3, np.ones((1, 3)), np.zeros((1, 3)), 0, out)
         assert np.all(np.isnan(out))
         good = np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 0.5], [0.0, 0.5, 2.0]])
         out = np.zeros((1, 3))

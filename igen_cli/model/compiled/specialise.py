@@ -792,12 +792,18 @@ def prune(directory, keep, now=None):
     module, or another numba), and numba's cache files beside them (``__pycache__/<name>.*``),
     when older than :data:`PRUNE_AGE_S`. Without it every edit left a file per tree and entry
     behind, never read again. Returns the names removed. Errors (a file gone meanwhile, a directory
-    not ours to write) are skipped: pruning is housekeeping."""
-    import time
-    now = time.time() if now is None else now
+    not ours to write) are skipped: pruning is housekeeping.
+
+    ``now`` (s, the files' clock): by default the modification time of a stamp file written here
+    first (``.igen_prune``), the file system's own now: the model ring reads no clock."""
     removed = []
     try:
         names = sorted(os.listdir(directory))
+        if now is None:
+            stamp = os.path.join(directory, ".igen_prune")
+            with open(stamp, "w", encoding="utf-8") as f:
+                f.write("the last prune of generated kernels (igen_cli.model.compiled.specialise.prune)\n")
+            now = os.stat(stamp).st_mtime
     except OSError:
         return removed
     mark = f"generator {keep}"
