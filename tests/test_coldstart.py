@@ -82,6 +82,20 @@ def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):
     assert "done in" in out.err
 
 
+def test_a_group_compiled_inside_another_says_so_on_a_line_of_its_own(fresh, monkeypatch, capsys):
+    """The bench's tree kernels compile inside the bench loop's notice (the plant is built in the
+    bench's warm-ups): the inner notice on its own indented line, each "done" after its own."""
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    with jitcache.compiling(RENDER, "bench"):
+        with jitcache.compiling(RENDER, "bench-tree"):
+            pass
+    err = capsys.readouterr().err
+    lines = err.split("\n")
+    assert lines[0].startswith("compiling igen's bench-loop kernels") and lines[0].endswith("...")
+    assert lines[1].startswith("  compiling igen's device-specialised bench kernels") and "done in" in lines[1]
+    assert lines[2].startswith("  bench-loop kernels done in") and lines[3] == "" and len(lines) == 4
+
+
 def test_no_message_when_cached_or_quiet(fresh, monkeypatch, capsys):
     fr = FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3)
     with jitcache.compiling(fr.kernels(), "render"):      # loaded above: nothing to compile

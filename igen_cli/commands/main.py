@@ -111,13 +111,24 @@ def _compile_notice(group, estimate_s):
     if os.environ.get("IGEN_QUIET_COMPILE"):
         yield
         return
-    _stderr(f"compiling igen's {GROUP_NAMES.get(group, group)} kernels, once: ~{estimate_s:g} s (more on a busy "
+    name = GROUP_NAMES.get(group, group)
+    nested = bool(_OPEN)                 # a group compiled inside another's notice (the bench's tree
+    if nested:                           # kernels inside the bench loop's): on a line of its own
+        _OPEN[-1][1] = True
+    _stderr(("\n  " if nested else "") + f"compiling igen's {name} kernels, once: ~{estimate_s:g} s (more on a busy "
             "machine; later runs load them from the cache)...")
     start = time.perf_counter()
+    _OPEN.append([group, False])
     try:
         yield
     finally:
-        _stderr(f" done in {time.perf_counter() - start:.1f} s\n")
+        _, had_nested = _OPEN.pop()
+        took = f"done in {time.perf_counter() - start:.1f} s\n"
+        _stderr(f"  {name} kernels {took}" if had_nested else f" {took}")
+
+
+_OPEN = []
+"""The compile notices open now, ``[group, a notice opened inside it]`` (:func:`_compile_notice`)."""
 
 
 def _stderr(text):
