@@ -98,7 +98,10 @@ def test_a_group_compiled_inside_another_says_so_on_a_line_of_its_own(fresh, mon
 
 def test_no_message_when_cached_or_quiet(fresh, monkeypatch, capsys):
     fr = FastRenderer(load_device("dgg").tree, np.eye(3) * 5e-3)
-    with jitcache.compiling(fr.kernels(), "render"):      # loaded above: nothing to compile
+    with monkeypatch.context() as m:        # compiled (a cold cache) or loaded, silently, first
+        m.setattr(jitcache, "_reporter", None)
+        fr.warmup()
+    with jitcache.compiling(fr.kernels(), "render"):      # loaded: nothing to compile, nothing said
         fr.warmup()
     monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
     monkeypatch.setenv("IGEN_QUIET_COMPILE", "1")
