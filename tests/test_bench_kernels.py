@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 import pytest
 
+from _kernel_inputs import IA, JIT, STEERING, states
 from _trees import ALL_TREES, RENDERERS
 from igen_cli.bench.log import read_log
 from igen_cli.bench.session import run_session
@@ -25,19 +26,6 @@ from igen_cli.model import dynamics
 from igen_cli.model.compiled import entries, kernels, specialise
 from igen_cli.model.fast import FastDynamics, FastRenderer
 from igen_cli.sim.scenario import Scenario
-
-IA = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
-STEERING = {"exact": {}, "robust": dict(sr_threshold=0.3, sr_damping=0.1),
-            "null-space": dict(ns_gain=0.5, ns_damping=0.2)}
-JIT = hasattr(kernels._packed_rows, "signatures")      # False under NUMBA_DISABLE_JIT
-
-
-def _states(n, B, seed=5):
-    rng = np.random.default_rng(seed)
-    Q = rng.uniform(-1.2, 1.2, (B, n))
-    QD = rng.normal(0.0, 20.0, (B, n)) + rng.choice([0.0, 300.0], (B, n))
-    return Q, rng.normal(0.0, 3.0, (B, 3)), QD, rng.normal(0.0, 10.0, (B, 3)), rng.normal(0.0, 50.0, (B, n))
-
 
 def _close(got, ref, what, scale, rtol=1e-12):
     """Per state, to ``rtol`` of ``scale`` (one number a state)."""
@@ -61,7 +49,7 @@ def test_the_generated_forward_dynamics_equals_the_generic(name):
     refl = np.linspace(1e-5, 4e-5, n)
     fd = FastDynamics(tree, motor_inertia=refl)
     ti, tf, _ = fd.kernel.args
-    Q, W, QD, _, _ = _states(n, 7)
+    Q, W, QD, _, _ = states(n, 7)
     TAU = np.random.default_rng(3).normal(0.0, 0.05, (7, n + 3))
     got, ref = np.full((7, n + 3), 7.0), np.full((7, n + 3), 7.0)
     _generated("forward", ti, tf, n)(ti, tf, refl, Q, W, QD, TAU, fd.scratch(), got)
@@ -83,7 +71,7 @@ def test_the_generated_inverse_dynamics_equals_the_generic(name):
     tree = ALL_TREES[name]()
     n = tree.n_motors
     fr = FastRenderer(tree, IA, threshold=None)
-    Q, W, QD, DW, QDD = _states(n, 6)
+    Q, W, QD, DW, QDD = states(n, 6)
     got, ref = np.full((6, n + 3), 7.0), np.full((6, n + 3), 7.0)
     _generated("inverse", fr._ti, fr._tf, n)(fr._ti, fr._tf, Q, W, QD, DW, QDD, np.zeros_like(fr._buf), got)
     entries.generic_dispatcher("inverse")(fr._ti, fr._tf, Q, W, QD, DW, QDD, np.zeros_like(fr._buf), ref)
@@ -107,7 +95,7 @@ def test_the_generated_law_equals_the_generic_and_leaves_the_mass_matrix(name, s
     fr = FastRenderer(tree, IA, threshold=None, **STEERING[steer])
     law = _generated("law", fr._ti, fr._tf, n)
     generic = entries.generic_dispatcher("law")
-    Q, W, QD, DW, _ = _states(n, 8, seed=11)
+    Q, W, QD, DW, _ = states(n, 8, seed=11)
     Q[::3, 1] = 1.45                          # near the DGG's gimbal lock: the robust inverse acts
     oM = 70 * fr.nb
     rtol = 1e-9 if steer == "null-space" and n > 3 else 1e-12    # a forward difference of the measure
@@ -254,7 +242,7 @@ def test_a_non_finite_input_gives_the_generic_kernels_nan(name):
     tree = load_device(name).tree
     n = tree.n_motors
     fr = FastRenderer(tree, IA, threshold=None)
-    Q, W, QD, DW, QDD = _states(n, 1, seed=2)
+    Q, W, QD, DW, QDD = states(n, 1, seed=2)
     nonfinite = [False, False, False]
     for bad in (np.nan, np.inf, -np.inf):
         for where in range(3):

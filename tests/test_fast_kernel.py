@@ -15,6 +15,7 @@ measure the cancellation, not the kernel).
 import numpy as np
 import pytest
 
+from _kernel_inputs import IA
 from _trees import ALL_TREES, LOPSIDED, LOPSIDED_MOTORS
 from igen_cli.errors import SingularityError
 from igen_cli.model import dynamics, rendering
@@ -53,7 +54,6 @@ TREES = {
         LOPSIDED_MOTORS),
 }
 
-IA = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
 
 
 @pytest.fixture(scope="module", params=sorted(TREES))

@@ -19,25 +19,13 @@ import re
 import numpy as np
 import pytest
 
+from _kernel_inputs import IA, JIT, STEERING, states
 from _trees import ALL_TREES, LOPSIDED, LOPSIDED_MOTORS, RENDERERS
 from igen_cli.device import load_device
 from igen_cli.model import dynamics, rendering
 from igen_cli.model.compiled import kernels, specialise
 from igen_cli.model.fast import FastRenderer
 from igen_cli.model.tree import Body, RigidBodyTree
-
-IA = np.array([[6.0e-3, 0.3e-3, -0.2e-3], [0.3e-3, 5.0e-3, 0.1e-3], [-0.2e-3, 0.1e-3, 7.0e-3]])
-STEERING = {"exact": {}, "robust": dict(sr_threshold=0.3, sr_damping=0.1),
-            "null-space": dict(ns_gain=0.5, ns_damping=0.2)}
-JIT = hasattr(kernels._packed_rows, "signatures")      # False under NUMBA_DISABLE_JIT
-
-
-def _states(n, B, seed=5):
-    rng = np.random.default_rng(seed)
-    Q = rng.uniform(-1.2, 1.2, (B, n))
-    QD = rng.normal(0.0, 20.0, (B, n)) + rng.choice([0.0, 300.0], (B, n))
-    return Q, rng.normal(0.0, 3.0, (B, 3)), QD, rng.normal(0.0, 10.0, (B, 3))
-
 
 def _torque_scale(tree, Q, W, QD, DW, QDD):
     """Per state, the size of the terms a motor torque (eq. 6) is the difference of: ``M21 Omega_dot``,
@@ -76,7 +64,7 @@ def test_the_generated_loop_equals_the_generic_loop(name, steer):
     spec = specialise.specialised(fr._ti, fr._tf, n)
     assert spec is not None, "the generator handles every built-in tree"
     blk = fr._buf.shape[0] // 6
-    Q, W, QD, DW = _states(n, 2 * blk + 3)
+    Q, W, QD, DW = states(n, 2 * blk + 3)[:4]
     Q[::7, 1] = 1.45                          # near the DGG's gimbal lock: the robust inverse acts
     got = _rows(spec.packed_rows, fr, Q.copy(), W.copy(), QD.copy(), DW.copy())
     ref = _rows(kernels._packed_rows, fr, Q.copy(), W.copy(), QD.copy(), DW.copy())
@@ -100,7 +88,7 @@ def test_the_renderer_runs_the_generated_kernel(name):
     n = tree.n_motors
     fr = FastRenderer(tree, IA, threshold=None)
     generic = FastRenderer(tree, IA, threshold=None, specialise=False)
-    Q, W, QD, DW = _states(n, 9, seed=8)
+    Q, W, QD, DW = states(n, 9, seed=8)[:4]
     got = fr.render_batch(Q, W, QD, DW)
     assert fr.specialised is not None and generic.specialised is None
     if JIT:
@@ -192,7 +180,7 @@ def test_trees_the_generator_does_not_handle_keep_the_generic_kernel(monkeypatch
     tree = load_device("dgg").tree
     assert len(tree.bodies) > 3
     fr = FastRenderer(tree, IA, threshold=None)
-    Q, W, QD, DW = _states(3, 5)
+    Q, W, QD, DW = states(3, 5)[:4]
     got = fr.render_batch(Q, W, QD, DW)
     assert fr.specialised is None
     ref = FastRenderer(tree, IA, threshold=None, specialise=False).render_batch(Q, W, QD, DW)
@@ -221,7 +209,7 @@ def test_the_generated_kernel_refuses_a_scratch_too_small():
     """Less than one state's Gram column block in ``buf``: NaN rows, nothing read past it."""
     fr = FastRenderer(load_device("dgg").tree, IA, threshold=None)
     spec = specialise.specialised(fr._ti, fr._tf, 3)
-    Q, W, QD, DW = _states(3, 4)
+    Q, W, QD, DW = states(3, 4)[:4]
     out = (np.zeros((4, 3)), np.zeros((4, 3)), np.zeros((4, 3)), np.zeros(4), np.zeros((4, 6)))
     spec.packed_rows(fr._ti, fr._tf, Q, W, QD, DW, np.zeros(5), *out, np.zeros(3))
     assert np.isnan(out[0]).all() and np.isnan(out[3]).all()
@@ -269,7 +257,7 @@ def test_a_renderer_pickles_and_copies_without_its_kernels():
     import copy
     import pickle
     fr = FastRenderer(load_device("dgg").tree, IA, threshold=None)
-    Q, W, QD, DW = _states(3, 4)
+    Q, W, QD, DW = states(3, 4)[:4]
     ref = fr.render_batch(Q, W, QD, DW)
     for other in (pickle.loads(pickle.dumps(fr)), copy.deepcopy(fr)):
         assert other.specialised is None
@@ -314,7 +302,7 @@ def test_a_failure_to_make_the_specialised_kernel_falls_back_to_the_generic_one(
             return fake
         monkeypatch.setattr(specialise, "_load", refused)
     tree = load_device("dgg").tree
-    Q, W, QD, DW = _states(3, 5)
+    Q, W, QD, DW = states(3, 5)[:4]
     with pytest.warns(RuntimeWarning, match="generic"):
         got = FastRenderer(tree, IA, threshold=None).render_batch(Q, W, QD, DW)
     ref = FastRenderer(tree, IA, threshold=None, specialise=False).render_batch(Q, W, QD, DW)

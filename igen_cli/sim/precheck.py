@@ -124,6 +124,11 @@ def shortfalls(point) -> list:
     return sorted(out, key=lambda e: e["margin"])
 
 
+GYRO = "bench.imu"
+"""The name a gyro shortfall goes by where a motor's name would be: its section in the device file
+(a motor named so would be confused with it)."""
+
+
 GYRO_CHECK_RATE_HZ = 1000.0
 """A motion log is sampled at this rate for its peak rate (logs are low-passed at <= 15 Hz: the
 peak is then read within 0.1 %); a sum of sines at 50 samples a period of its fastest term (0.2 %)."""
@@ -186,11 +191,6 @@ def gyro_range_check(device, scenario, config=None) -> dict:
             "margin": float(margins[k]), "shortfalls": short}
 
 
-GYRO = "bench.imu"
-"""The name a gyro shortfall goes by where a motor's name would be: its section in the device file
-(a motor named so would be confused with it)."""
-
-
 def _describe(s) -> str:
     return f"{s['motor']} {s['margin_kind']} {s['margin']:.2f}" + (f" ({s['detail']})" if s.get("detail") else "")
 
@@ -205,16 +205,13 @@ def precheck(device, scenario, config=None, motors=True) -> dict:
     nothing, ``--experiment video``: its gyro still reads the hand's motion); ``status`` is then
     None, as it is without motors (eq. 8 was not integrated)."""
     gyro = gyro_range_check(device, scenario, config)
-    if not (motors and device.actuators):
+    if not (motors and device.actuators):      # the gyro alone: eq. 8 not integrated, no status
         short = gyro["shortfalls"]
-        if not short and not motors:
-            return {"checked": True, "ok": True, "shortfalls": [], "status": None, "gyro": gyro, "motors": {},
-                    "message": "the gyro's full scale covers the motion (no rendering: no motor to check)"}
-        if not short:
-            return {"checked": False, "ok": True, "shortfalls": [], "status": None, "gyro": gyro,
-                    "message": "no motors: section, nothing to check"}
-        return {"checked": True, "ok": False, "shortfalls": short, "status": None, "gyro": gyro,
-                "motors": {}, "message": "; ".join(_describe(s) for s in short)}
+        msg = ("; ".join(_describe(s) for s in short) if short else
+               "no motors: section, nothing to check" if motors else
+               "the gyro's full scale covers the motion (no rendering: no motor to check)")
+        return {"checked": bool(short) or not motors, "ok": not short, "shortfalls": short, "status": None,
+                "gyro": gyro, "motors": {}, "message": msg}
     res = requirement(device, scenario)
     short = sorted(shortfalls(res) + gyro["shortfalls"], key=lambda e: e["margin"])
     ok = res.status == "ok" and not short
