@@ -29,7 +29,7 @@ def test_help_and_version(run):
 
 def test_plugins_lists_builtins(run):
     out = run("plugins", "--json")
-    entries = {e["name"]: e for e in json.loads(out.output)}
+    entries = {e["name"]: e for e in json.loads(out.stdout)}
     assert {"dgg", "flywheels", "offset_mass"} <= set(entries)
     assert all(entries[n]["loaded"] for n in ("dgg", "flywheels", "offset_mass"))
     assert "mass_kg" in run("plugins", "--schema").output
@@ -50,7 +50,7 @@ def test_devices_list(run):
 def test_devices_show_json(run, name, mass, inertia):
     out = run("devices", "show", name, "--json")
     assert out.exit_code == 0
-    data = json.loads(out.output)
+    data = json.loads(out.stdout)
     assert data["mass_kg"] == pytest.approx(mass, rel=1e-9)
     I = np.array(data["inertia_kg_m2"])
     assert I.shape == (3, 3)
@@ -92,7 +92,7 @@ def test_simulate_json_and_options(run, tmp_path):
     out = run("simulate", "flywheels", "--out", tmp_path, "--json", "--inertia", "5e-3,6e-3,7e-3",
               "--axis", "0,1,0", "--amplitude-deg", "30", "--duration", "0.5", "--rate", "200")
     assert out.exit_code == 0
-    s = json.loads(out.output)
+    s = json.loads(out.stdout)
     assert s["samples"] == 101
     np.testing.assert_allclose(np.diag(s["scenario"]["inertia_kg_m2"]), [5e-3, 6e-3, 7e-3])
     assert s["scenario"]["motion"]["axis"] == [0.0, 1.0, 0.0]
@@ -101,7 +101,7 @@ def test_simulate_json_and_options(run, tmp_path):
 def test_simulate_scenario_file(run, tmp_path):
     out = run("simulate", "--scenario", "scenarios/paper-fig3.yaml", "--out", tmp_path, "--json", "--duration", "0.2")
     assert out.exit_code == 0
-    s = json.loads(out.output)
+    s = json.loads(out.stdout)
     assert s["scenario"]["name"] == "paper-fig3" and s["t_end_s"] == pytest.approx(0.2)
 
 
@@ -161,7 +161,7 @@ def test_unwritable_output_is_a_message(tmp_path):
 def test_builtin_scenario_by_name(tmp_path):
     out = CliRunner().invoke(cli, ["simulate", "--scenario", "paper-fig3", "--duration", "0.05", "--out",
                                    str(tmp_path), "--json"])
-    assert out.exit_code == 0 and json.loads(out.output)["scenario"]["name"] == "paper-fig3"
+    assert out.exit_code == 0 and json.loads(out.stdout)["scenario"]["name"] == "paper-fig3"
 
 
 @pytest.mark.parametrize("rows,message", [
@@ -187,7 +187,7 @@ def test_motion_csv_is_not_extrapolated(tmp_path):
     out = CliRunner().invoke(cli, ["simulate", "--motion-csv", str(path), "--duration", "2", "--out", str(tmp_path)])
     assert out.exit_code == 1 and "covers 1 s" in out.output
     out = CliRunner().invoke(cli, ["simulate", "--motion-csv", str(path), "--out", str(tmp_path), "--json"])
-    assert out.exit_code == 0 and json.loads(out.output)["t_end_s"] == pytest.approx(1.0)
+    assert out.exit_code == 0 and json.loads(out.stdout)["t_end_s"] == pytest.approx(1.0)
 
 
 def test_scenario_file_values_have_the_option_ranges(tmp_path):

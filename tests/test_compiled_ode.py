@@ -271,7 +271,7 @@ def test_cli_summary_says_which_integrator_ran_and_where_the_time_went(tmp_path)
     out = CliRunner().invoke(cli, ["simulate", "flywheels", "--out", str(tmp_path), "--json", "--duration", "0.5"],
                              catch_exceptions=False)
     assert out.exit_code == 0
-    s = json.loads(out.output)
+    s = json.loads(out.stdout)
     assert s["stats"]["integrator"] == "compiled DOP853"
     t = s["timing"]
     assert t["simulated_s"] == pytest.approx(0.5) and t["integrator"] == "compiled DOP853"

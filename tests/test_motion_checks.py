@@ -121,7 +121,7 @@ def test_cli_warns_refuses_strict_and_never_renders_garbage(tmp_path):
     assert out.exit_code == 1 and "gap of 2.02 s after t = 0.99 s" in out.output
     out = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(path), "--motion-max-gap", "3",
                                    "--duration", "0.5", "--json", "--out", str(tmp_path)])
-    assert out.exit_code == 0 and json.loads(out.output)["motion"]["issues"][-1]["kind"] == "gap"
+    assert out.exit_code == 0 and json.loads(out.stdout)["motion"]["issues"][-1]["kind"] == "gap"
 
 
 def test_log_options_need_a_log(tmp_path):

@@ -140,7 +140,7 @@ def test_cli_reads_every_layout_and_reports_the_format(tmp_path):
         out = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(DATA / name), "--json",
                                        "--out", str(tmp_path)] + extra)
         assert out.exit_code == 0, out.output
-        s = json.loads(out.output)
+        s = json.loads(out.stdout)
         assert s["motion"]["format"] == name.split("-")[0].replace("generic", "columns")
         assert s["motion"]["issues"] == [] and s["status"] == "ok"
 
@@ -152,7 +152,7 @@ def test_scenario_file_motion_keys(tmp_path):
     out = CliRunner().invoke(cli, ["simulate", "flywheels", "--scenario", str(tmp_path / "s.yaml"), "--json",
                                    "--out", str(tmp_path)])
     assert out.exit_code == 0, out.output
-    m = json.loads(out.output)["motion"]
+    m = json.loads(out.stdout)["motion"]
     assert m["format"] == "columns" and m["smoothing"]["cutoff_hz"] == 10 and m["rotation"][0] == [0, -1, 0]
     (tmp_path / "s.yaml").write_text(f"motion:\n  type: csv\n  path: {DATA / 'euroc-imu0-data.csv'}\n"
                                      "  rotation: -x,y,z\n")

@@ -188,6 +188,7 @@ def scenario_from_options(kw) -> Scenario:
         from ..report.console import message
         message(said, label="warning", style="yellow")
     return base.with_(name=name, motion=motion, inertia_ratio=inertia_ratio, wheel_speed_rpm=kw.get("wheel_rpm"),
+                      wheel_speed_set=True if kw.get("wheel_rpm") is not None else None,
                       initial_angles_rad=kw.get("initial_deg"), duration_s=duration, rate_hz=kw.get("rate"),
                       method=kw.get("method"), rtol=kw.get("rtol"), atol=kw.get("atol"),
                       singularity_threshold=kw.get("singularity_threshold"))

@@ -78,10 +78,18 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
             task = bar.add_task("design", total=1)
-            design = design_for_motion(dev, scenario, steering,
+            # a wheel speed the user did not set may be the design's: the wheels at rest when they
+            # render this motion better than the default speed (docs/real-motions.md, "The wheel speed")
+            design = design_for_motion(dev, scenario, steering, wheel_speeds_rpm=AUTO_WHEEL_SPEEDS_RPM
+                                       if not scenario.wheel_speed_set else (),
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
         washout = design.washout if design.washout.active else None    # none needed along this motion
-        scenario = design.scenario(scenario)    # at rest, or the momentum-matched start if it rendered better
+        if design.wheel_speed_rpm is not None and not as_json:
+            message(f"washout auto: wheels at {design.wheel_speed_rpm:g} rpm, not {scenario.wheel_speed_rpm:g}: "
+                    + "; ".join(f"{w['wheel_speed_rpm']:g} rpm: " + _said_speed(w) for w in design.wheel_speeds)
+                    + f" (--wheel-rpm {scenario.wheel_speed_rpm:g} keeps the wheels at that speed)",
+                    label="note", style="cyan")
+        scenario = design.scenario(scenario)    # the start (and wheel speed) that rendered best
     designed = time.perf_counter()
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
                   TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
@@ -149,6 +157,18 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if summary.get("status") == "rendering-error":
         err_console.print(f"[red]not rendered:[/red] {summary['message']}", soft_wrap=True)
         raise SystemExit(RENDERING_ERROR_CODE)
+
+
+AUTO_WHEEL_SPEEDS_RPM = (0.0,)
+"""The wheel speeds ``--washout auto`` also designs for when the run's speed is the default and its
+design does not render within tolerance: the wheels at rest (the paper's bench, section IV-C)."""
+
+
+def _said_speed(w):
+    """One designed wheel speed's outcome (``washout_design.wheel_speeds`` entry) in a few words."""
+    if not w["feasible"]:
+        return "no washout inside the motors' limits"
+    return f"{w['score']:.2f} x the verdict's tolerance" + (" (ok)" if w["score"] <= 1.0 else "")
 
 
 def _tuning_band_hint(dev, motion):
@@ -244,6 +264,10 @@ def _print_summary(s, out_dir):
         cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items()) or "none needed (eq. 8 exactly)"
         checks.append((f"washout auto ({len(wd['candidates'])} candidates, {wd['compute_s']:.1f} s): cutoffs",
                        cut + ("" if wd["feasible"] else " (NOT feasible)")))
+        if wd.get("wheel_speeds"):
+            checks.append(("washout auto: wheel speeds designed for (worst verdict ratio to its tolerance)",
+                           ", ".join(f"{w['wheel_speed_rpm']:g} rpm: " + _said_speed(w) for w in wd["wheel_speeds"])
+                           + f"; rendered at {s['scenario']['wheel_speed_rpm']:g} rpm"))
     if s.get("steering"):
         sr = s["steering"]["singularity_robust_inverse"]
         checks.append(("steering: singularity-robust inverse below sigma ratio / damping",

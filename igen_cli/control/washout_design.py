@@ -296,10 +296,14 @@ class MotionDesign:
     initial_rates_rad_s: dict = None  # the momentum-matched start when it rendered better, else {} (at rest)
     band_need: dict = None            # igen_cli.sim.precheck.band_capacity, when the design did not render within
                                       # tolerance (what the motion's band alone asks of the motors), else None
+    wheel_speed_rpm: float = None     # the wheel speed the design chose when not the scenario's, else None
+    wheel_speeds: list = None         # each speed designed for: [{wheel_speed_rpm, feasible, score, simulations,
+                                      # compute_s}] (igen_cli.sim.washout.design_for_motion), else None
 
     def scenario(self, scenario):
-        """``scenario`` with the start the design chose (the caller's final render)."""
-        return scenario.with_(initial_rates_rad_s=dict(self.initial_rates_rad_s or {}))
+        """``scenario`` with the start (and the wheel speed) the design chose (the caller's final render)."""
+        return scenario.with_(initial_rates_rad_s=dict(self.initial_rates_rad_s or {}),
+                              wheel_speed_rpm=self.wheel_speed_rpm)
 
     def describe(self) -> dict:
         """JSON-ready (an infinite score, a run that stopped, is None)."""
@@ -313,7 +317,9 @@ class MotionDesign:
                                 "utilisation": {m: fin(u) for m, u in c["utilisation"].items()}}
                                for c in self.candidates],
                 "simulations": len(self.candidates), "compute_s": self.compute_s,
-                "band_need": self.band_need}
+                "band_need": self.band_need, "wheel_speed_rpm": self.wheel_speed_rpm,
+                "wheel_speeds": None if self.wheel_speeds is None else
+                [{**w, "score": fin(w["score"])} for w in self.wheel_speeds]}
 
 
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,

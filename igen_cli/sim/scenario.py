@@ -79,6 +79,9 @@ class Scenario:
         I_a as this multiple of the device's reference inertia.
     wheel_speed_rpm : float
         Initial speed of every wheel [rpm] (the YAML key's unit; converted by :meth:`initial_state`).
+    wheel_speed_set : bool
+        The wheel speed was given (``--wheel-rpm`` or the scenario file's ``wheel_speed_rpm``), not
+        the default: ``--washout auto`` keeps it (otherwise it may choose the wheels at rest).
     initial_angles_rad : dict of str to float
         Initial motor angles by motor name [rad] (others start at 0).
     initial_rates_rad_s : dict of str to float
@@ -102,6 +105,7 @@ class Scenario:
     inertia_kg_m2: object = PAPER_INERTIA       # number, [a, b, c] or 3x3; ignored if inertia_ratio set
     inertia_ratio: float | None = None          # times the device's reference inertia
     wheel_speed_rpm: float = 500.0
+    wheel_speed_set: bool = False               # given by the user or the file, not the default
     initial_angles_rad: dict = field(default_factory=dict)   # motor name -> angle
     initial_rates_rad_s: dict = field(default_factory=dict)  # motor name -> rate added at t = 0
     duration_s: float = 2.5
@@ -443,6 +447,7 @@ def load_scenario(path) -> Scenario:
     base = Scenario()
     return base.with_(name=data["name"] or path.stem, motion=motion, inertia_kg_m2=inertia,
                       inertia_ratio=data["inertia_ratio"], wheel_speed_rpm=data["wheel_speed_rpm"],
+                      wheel_speed_set=data["wheel_speed_rpm"] is not None,
                       initial_angles_rad={k: float(np.radians(v)) for k, v in angles.items()},
                       duration_s=data["duration_s"] or (motion.duration if isinstance(motion, SampledMotion)
                                                         else None),

@@ -25,11 +25,20 @@ def select_cutoffs(device, scenarios, *args, simulate_fn=None, **kwargs) -> Cuto
     return _select_cutoffs(device, scenarios, *args, simulate_fn=simulate_fn or simulate, **kwargs)
 
 
-def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) -> MotionDesign:
+def design_for_motion(device, scenario, steering=None, progress=None, wheel_speeds_rpm=(), **kwargs) -> MotionDesign:
     """:func:`igen_cli.control.washout_design.design_for_motion` with the full nonlinear simulation
     (with ``steering``, the singularity-robust inverse) and the rendering verdict as its score: the
     worst of the verdict's ratios (in band 0.5-5 Hz, full band, worst windows) to their tolerances
-    (:func:`igen_cli.sim.verdict.judge_simulation`; <= 1 is ``ok``)."""
+    (:func:`igen_cli.sim.verdict.judge_simulation`; <= 1 is ``ok``).
+
+    ``wheel_speeds_rpm``: other wheel speeds to design for, in turn, when the design at the
+    scenario's speed does not render within tolerance (``igen simulate --washout auto`` passes
+    ``(0,)`` unless the user set the speed); the best is kept (feasible first, then the score) and
+    said (``wheel_speed_rpm``, ``wheel_speeds``). Why the wheel speed: spinning wheels make the
+    gimbals carry the wheels' momentum against every turn of the hand (``Omega x h``), which the wheels
+    at rest do not ask; which renders better depends on the device and the motion, measured both
+    ways (docs/real-motions.md, "The wheel speed"): the prototype along moderate unseen hand motions
+    renders within tolerance only at rest, the DGG only at 500 rpm."""
     from .verdict import device_tolerance
 
     def sim(dev, sc, washout, give_up=None):
@@ -45,10 +54,45 @@ def design_for_motion(device, scenario, steering=None, progress=None, **kwargs) 
         return simulate_trial(dev, sc, washout=washout, steering=steering, give_up=give_up)
 
     tol = device_tolerance(device)
-    design = _design_for_motion(device, scenario, sim, rendering_score(tol), progress=progress, **kwargs)
-    if not design.feasible or design.score > 1.0:
-        explain_with_band_need(design, device, scenario, tol)
+    score = rendering_score(tol)
+    renders = lambda d: d.feasible and d.score <= 1.0      # noqa: E731
+    done = [0]
+
+    def design_at(rpm):
+        sc = scenario if rpm is None else scenario.with_(wheel_speed_rpm=rpm, initial_rates_rad_s={})
+        offset = done[0]
+        step = None if progress is None else (lambda n, total: progress(offset + n, offset + total))
+        d = _design_for_motion(device, sc, sim, score, progress=step, **kwargs)
+        done[0] += len(d.candidates)
+        return d
+
+    design = design_at(None)
+    tried = [(scenario.wheel_speed_rpm, design)]
+    for rpm in (wheel_speeds_rpm if device.tree.wheels else ()):
+        if renders(tried[-1][1]) or any(abs(float(rpm) - r) < 1e-9 for r, _ in tried):
+            continue
+        tried.append((float(rpm), design_at(float(rpm))))
+    if len(tried) > 1:
+        rpm, design = min(tried, key=lambda rd: (not rd[1].feasible, rd[1].score))
+        design.wheel_speed_rpm = None if rpm == scenario.wheel_speed_rpm else rpm
+        design.wheel_speeds = [{"wheel_speed_rpm": r, "feasible": d.feasible, "score": d.score,
+                                "simulations": len(d.candidates), "compute_s": d.compute_s,
+                                **({"message": d.message} if d.message else {})} for r, d in tried]
+        design.candidates = [{**c, "wheel_speed_rpm": r} for r, d in tried for c in d.candidates]
+        design.compute_s = sum(d.compute_s for _, d in tried)
+    if not renders(design):
+        explain_with_band_need(design, device, design.scenario(scenario), tol)
+        if len(tried) > 1:
+            design.message += "; " + ", ".join(
+                f"at {r:g} rpm the best washout {_said(d)}" for r, d in tried if d is not design)
     return design
+
+
+def _said(design):
+    """A design's outcome in a few words (the message of a wheel speed not kept)."""
+    if not design.feasible:
+        return "found none inside the motors' limits"
+    return f"renders at {design.score:.2f} x the verdict's tolerance (its worst ratio)"
 
 
 def rendering_score(tolerance):
