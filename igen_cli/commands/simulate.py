@@ -28,7 +28,8 @@ from .options import with_scenario
               type=click.Choice(["tuning", "auto"]), metavar="[auto]",
               help="Add a washout to the rendering law: alone, the device's tuning: section (igen tune --write); "
                    "'--washout auto' designs one for this device and motion first (seconds) and renders with the "
-                   "singularity-robust inverse on (docs/real-motions.md).")
+                   "singularity-robust inverse on; without --wheel-rpm it also tries the wheels at rest when the "
+                   "default speed does not render (docs/real-motions.md).")
 @click.option("--steering/--no-steering", "use_steering", default=None,
               help="The singularity-robust inverse near gimbal lock (default: on with --washout auto; with --washout, "
                    "the tuning: section's steering entry; else off).")
