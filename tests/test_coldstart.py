@@ -51,6 +51,23 @@ def test_an_empty_cache_needs_compile(tmp_path):
     assert out.stdout.strip() == "True"
 
 
+def test_a_call_whose_signature_is_not_cached_needs_compile(tmp_path):
+    """The question asked of one call: a dispatcher with one signature cached on disk (the
+    integrator's generic version) still compiles another (the DGG's sized one). In a second process
+    the cached signature needs no compile and the other does; in the first, the one just compiled
+    needs none (a tiny cached kernel in its own module: cheap)."""
+    (tmp_path / "tiny.py").write_text("from numba import njit\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import tiny; from igen_cli.model import jitcache as j; "
+            "before = j.needs_compile((tiny.twice,), (1,)); tiny.twice(1) if sys.argv[2] == 'call' else None; "
+            "print(before, j.needs_compile((tiny.twice,), (1,)), j.needs_compile((tiny.twice,), (1.5,)), "
+            "j.needs_compile((tiny.twice,)))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    run = lambda what: subprocess.run([sys.executable, "-c", code, str(tmp_path), what], capture_output=True,  # noqa: E731
+                                      text=True, check=True, env=env).stdout.split()
+    assert run("call") == ["True", "False", "True", "False"]       # compiled here: int cached, float not
+    assert run("ask") == ["False", "False", "True", "False"]        # a new process: int on disk, float not
+
+
 @pytest.fixture
 def fresh(monkeypatch):
     monkeypatch.setattr(jitcache, "_announced", set())

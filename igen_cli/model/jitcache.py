@@ -46,9 +46,30 @@ def set_reporter(reporter):
     return old
 
 
-def needs_compile(dispatchers) -> bool:
+def needs_compile(dispatchers, args=None) -> bool:
     """True when calling any of ``dispatchers`` will compile: no overload in this process and no
-    usable entry in numba's on-disk index (missing, or written for another source stamp)."""
+    usable entry in numba's on-disk index (missing, or written for another source stamp).
+
+    With ``args`` (the call's arguments, one dispatcher): whether *that call* compiles, by its own
+    signature. Why: a dispatcher compiles a version per signature, and an index holding another one
+    (the integrator's generic version, cached by a prototype run) said "cached" while the DGG's
+    sized version compiled for 18 s unannounced."""
+    if args is not None:
+        (d,) = dispatchers
+        try:
+            sig = tuple(d.typeof_pyval(a) for a in args)
+        except Exception:  # noqa: BLE001 - an argument numba cannot type: asked without it
+            return needs_compile(dispatchers)
+        if sig in d.overloads:
+            return False
+        cache_file = getattr(getattr(d, "_cache", None), "_cache_file", None)
+        if cache_file is None:
+            return False
+        try:
+            index = cache_file._load_index()
+        except Exception:  # noqa: BLE001
+            index = {}
+        return not any(key[0] == sig for key in index)
     for d in dispatchers:
         if getattr(d, "signatures", None):      # compiled or loaded in this process already
             continue
@@ -66,9 +87,10 @@ def needs_compile(dispatchers) -> bool:
 
 
 @contextmanager
-def compiling(dispatchers, group: str):
-    """Around a warm-up of ``dispatchers``: the reporter, once per group, when they will compile."""
-    if _reporter is None or group in _announced or not needs_compile(dispatchers):
+def compiling(dispatchers, group: str, args=None):
+    """Around a warm-up of ``dispatchers`` (with ``args``, one call of one dispatcher): the reporter,
+    once per group, when they will compile (:func:`needs_compile`)."""
+    if _reporter is None or group in _announced or not needs_compile(dispatchers, args):
         yield
         return
     _announced.add(group)

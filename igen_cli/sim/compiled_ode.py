@@ -599,16 +599,41 @@ class CompiledRun:
 def warmup(fast):
     """Compile (or load from numba's cache) the integrator now, inside
     :func:`igen_cli.model.jitcache.compiling` (the CLI's "compiling igen's kernels, once" notice):
-    a run of zero length compiles every path of :func:`run`. Returns ``fast``."""
+    a run of zero length compiles every path of :func:`run` (and costs microseconds once it is).
+    Returns ``fast``."""
     from ..model.jitcache import compiling
     from .motion import AxisSine
 
-    if not getattr(run, "signatures", None):
-        with compiling((run,), "integrator"):
-            n = fast.n
-            integrate(fast, pack_motion(AxisSine()), None, np.zeros(2 * n), 0.0, 1e-6, 1e-9, 0.0, True,
-                      np.zeros(1))
+    call = (fast, pack_motion(AxisSine()), None, np.zeros(2 * fast.n), 0.0, 1e-6, 1e-9, 0.0, True, np.zeros(1))
+    # asked of this call's own signature: the DGG's sized version compiles beside a cached generic one
+    with compiling((run,), "integrator", args=_run_args(*call, chunk=4096, keep_dense=False)):
+        integrate(*call)
     return fast
+
+
+def _run_args(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, chunk, keep_dense):
+    """:func:`run`'s arguments for :func:`integrate` (its types pick the compiled version: the
+    DGG's sizes are one, :func:`warmup` asks whether it is compiled)."""
+    y = _aligned(np.shape(y0))          # every array the loop computes in starts on a cache line (_aligned)
+    y[:] = np.asarray(y0, dtype=np.float64)
+    motion = _packed_aligned(motion)
+    m = y.size
+    f = _aligned(m)
+    fs = np.array([0.0, 0.0, 0.0, np.nan])
+    ist = np.zeros(7, dtype=np.int64)          # [.., started, accepted steps in a row below the floor]
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    Y = _aligned((grid.size, m))
+    y_stop = _aligned(m)
+    law = (_aligned_copy(fast._ti), _aligned_copy(fast._tf), _aligned(fast._buf.shape), _aligned((1, 6)),
+           _aligned(m // 2),
+           sized_for(fast._ti, m // 2))      # the DGG's sizes as constants (one compiled version of run each)
+    work = scratch(m)
+    active, gains = pack_washout(washout, m // 2)
+    wash = (active, _aligned_copy(gains))
+    cap = chunk if keep_dense else 1
+    dt, dF, dy = _aligned((cap, 2)), _aligned((cap, 7, m)), _aligned((cap, m))
+    return (y, f, fs, ist, law, motion, wash, float(threshold), bool(event), float(t_end), float(rtol), float(atol),
+            grid, Y, chunk, bool(keep_dense), dt, dF, dy, y_stop, work)
 
 
 def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, progress=None,
@@ -643,28 +668,12 @@ def integrate(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, gr
         sampled so far in ``Y[:rows]``: True ends the run there, status ``stopped`` (the states up to
         that chunk's last step are kept; a washout design gives up a trial that broke a limit).
     """
-    y = _aligned(np.shape(y0))          # every array the loop computes in starts on a cache line (_aligned)
-    y[:] = np.asarray(y0, dtype=np.float64)
-    motion = _packed_aligned(motion)
-    m = y.size
-    f = _aligned(m)
-    fs = np.array([0.0, 0.0, 0.0, np.nan])
-    ist = np.zeros(7, dtype=np.int64)          # [.., started, accepted steps in a row below the floor]
-    grid = np.ascontiguousarray(grid, dtype=np.float64)
-    Y = _aligned((grid.size, m))
-    y_stop = _aligned(m)
-    law = (_aligned_copy(fast._ti), _aligned_copy(fast._tf), _aligned(fast._buf.shape), _aligned((1, 6)),
-           _aligned(m // 2),
-           sized_for(fast._ti, m // 2))      # the DGG's sizes as constants (one compiled version of run each)
-    work = scratch(m)
-    active, gains = pack_washout(washout, m // 2)
-    wash = (active, _aligned_copy(gains))
-    cap = chunk if keep_dense else 1
-    dt, dF, dy = _aligned((cap, 2)), _aligned((cap, 7, m)), _aligned((cap, m))
+    args = _run_args(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, chunk, keep_dense)
+    y, _, fs, ist = args[:4]                      # the loop's state and output, read between its chunks
+    Y, dt, dF, dy, y_stop = args[13], *args[16:20]
     parts = []
     while True:
-        kept = run(y, f, fs, ist, law, motion, wash, float(threshold), bool(event), float(t_end), float(rtol),
-                   float(atol), grid, Y, chunk, bool(keep_dense), dt, dF, dy, y_stop, work)
+        kept = run(*args)
         if keep_dense and kept:
             parts.append((dt[:kept].copy(), dF[:kept].copy(), dy[:kept].copy()))
         if progress is not None and ist[3]:
