@@ -82,14 +82,14 @@ def test_the_cli_installs_the_message():
 def test_no_reporter_no_message(monkeypatch, capsys):
     monkeypatch.setattr(jitcache, "_announced", set())
     monkeypatch.setattr(jitcache, "_reporter", None)
-    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d, args=None: True)
     with jitcache.compiling(RENDER, "render"):
         pass
     assert capsys.readouterr().err == ""
 
 
 def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):
-    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d, args=None: True)
     for _ in range(3):
         with jitcache.compiling(RENDER, "render"):
             pass
@@ -102,7 +102,7 @@ def test_message_once_on_stderr_when_compiling(fresh, monkeypatch, capsys):
 def test_a_group_compiled_inside_another_says_so_on_a_line_of_its_own(fresh, monkeypatch, capsys):
     """The bench's tree kernels compile inside the bench loop's notice (the plant is built in the
     bench's warm-ups): the inner notice on its own indented line, each "done" after its own."""
-    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d, args=None: True)
     with jitcache.compiling(RENDER, "bench"):
         with jitcache.compiling(RENDER, "bench-tree"):
             pass
@@ -120,7 +120,7 @@ def test_no_message_when_cached_or_quiet(fresh, monkeypatch, capsys):
         fr.warmup()
     with jitcache.compiling(fr.kernels(), "render"):      # loaded: nothing to compile, nothing said
         fr.warmup()
-    monkeypatch.setattr(jitcache, "needs_compile", lambda d: True)
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d, args=None: True)
     monkeypatch.setenv("IGEN_QUIET_COMPILE", "1")
     with jitcache.compiling(RENDER, "forward"):
         pass

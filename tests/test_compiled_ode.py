@@ -282,7 +282,7 @@ def test_cli_summary_says_which_integrator_ran_and_where_the_time_went(tmp_path)
     assert on_disk["timing"] == t
     radau = CliRunner().invoke(cli, ["simulate", "flywheels", "--out", str(tmp_path), "--json", "--duration", "0.2",
                                      "--method", "Radau"], catch_exceptions=False)
-    assert json.loads(radau.output)["stats"]["integrator"] == "scipy Radau"
+    assert json.loads(radau.stdout)["stats"]["integrator"] == "scipy Radau"
 
 
 def test_washout_and_steering_together_along_a_log(devices):

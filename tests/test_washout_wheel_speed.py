@@ -56,7 +56,29 @@ def test_the_wheels_at_rest_are_chosen_where_they_render_and_the_default_speed_d
     assert np.allclose(dq0[wheels], [chosen.initial_rates_rad_s.get(prototype.tree.motors[k], 0.0) for k in wheels])
     out = chosen.describe()
     assert out["wheel_speed_rpm"] == 0.0 and [w["wheel_speed_rpm"] for w in out["wheel_speeds"]] == [500.0, 0.0]
-    json.dumps(out)
+    json.dumps(out, allow_nan=False)
+
+
+def test_where_neither_speed_renders_the_better_is_kept_and_the_message_says_which(prototype):
+    """A brisker motion (1 rad/s rms): neither speed renders; the kept one is the lower score, the
+    message names the speed it explains and both speeds' figures, and the band need is computed at
+    the kept speed (wheels at rest: no 'wheels_at_rest' second need, a matched start is not a spin).
+    A speed whose design found no washout inside the limits is JSON-safe (score null)."""
+    t, w = vigorous_hand(SECONDS, seed=SEED, rms_rad_s=1.0)
+    m = SampledMotion(t, w)
+    sc = Scenario(name="brisk", motion=m, inertia_ratio=1.5, duration_s=m.duration, rate_hz=200.0)
+    d = design_for_motion(prototype, sc, Steering.designed(prototype), wheel_speeds_rpm=(0.0,))
+    scores = {w["wheel_speed_rpm"]: w["score"] for w in d.wheel_speeds}
+    assert min(scores.values()) > 1.0 and d.score == min(scores.values())
+    kept = min(scores, key=scores.get)
+    assert (d.wheel_speed_rpm if d.wheel_speed_rpm is not None else 500.0) == kept
+    assert d.message.startswith(f"with the wheels at {kept:g} rpm (the better of the speeds designed for: 500 rpm ")
+    assert f"{scores[500.0]:.2f} x the verdict's tolerance" in d.message
+    assert d.band_need is not None and ("wheels_at_rest" in d.band_need) == (kept != 0.0)
+    d.wheel_speeds[0] = {**d.wheel_speeds[0], "feasible": False, "score": float("inf")}
+    out = d.describe()
+    assert out["wheel_speeds"][0]["score"] is None
+    json.dumps(out, allow_nan=False)
 
 
 def test_the_chosen_design_is_the_design_made_at_that_speed(prototype, chosen):
@@ -93,13 +115,24 @@ def test_a_wheel_speed_given_is_kept(tmp_path):
     s = json.loads((tmp_path / "free" / "summary.json").read_text())
     assert s["status"] == "ok" and s["scenario"]["wheel_speed_rpm"] == 0.0
     assert [w["wheel_speed_rpm"] for w in s["washout_design"]["wheel_speeds"]] == [500.0, 0.0]
-    assert "wheels at 0 rpm, not 500" in free.output and "--wheel-rpm 500 keeps" in free.output
-    assert "rendered at 0 rpm" in free.output
+    assert "nominal speed 0 rpm, not 500" in free.stderr and "--wheel-rpm 500 keeps" in free.stderr
     held = CliRunner().invoke(cli, args + ["--wheel-rpm", "500", "--out", str(tmp_path / "held")])
     assert held.exit_code == 21, held.output
     s = json.loads((tmp_path / "held" / "summary.json").read_text())
     assert s["status"] == "rendering-error" and s["scenario"]["wheel_speed_rpm"] == 500.0
     assert s["washout_design"]["wheel_speeds"] is None
+
+
+def test_a_scenario_files_wheel_speed_is_kept_by_the_command(tmp_path):
+    """--scenario FILE with wheel_speed_rpm and no --wheel-rpm: the file's speed is the user's."""
+    t, w = vigorous_hand(SECONDS, seed=SEED, rms_rad_s=RMS)
+    log = write_igen_csv(tmp_path / "hand.csv", t, w)
+    (tmp_path / "sc.yaml").write_text("wheel_speed_rpm: 500\ninertia_ratio: 1.5\n")
+    res = CliRunner().invoke(cli, ["simulate", "prototype", "--scenario", str(tmp_path / "sc.yaml"), "--motion-csv",
+                                   str(log), "--washout", "auto", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 21, res.output
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["scenario"]["wheel_speed_rpm"] == 500.0 and s["washout_design"]["wheel_speeds"] is None
 
 
 def test_the_scenario_file_says_whether_it_sets_the_wheel_speed(tmp_path):

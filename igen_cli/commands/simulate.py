@@ -28,8 +28,8 @@ from .options import with_scenario
               type=click.Choice(["tuning", "auto"]), metavar="[auto]",
               help="Add a washout to the rendering law: alone, the device's tuning: section (igen tune --write); "
                    "'--washout auto' designs one for this device and motion first (seconds) and renders with the "
-                   "singularity-robust inverse on; without --wheel-rpm it also tries the wheels at rest when the "
-                   "default speed does not render (docs/real-motions.md).")
+                   "singularity-robust inverse on; unless --wheel-rpm (or the scenario file) sets the speed, it also "
+                   "designs for the wheels at rest when the default speed does not render (docs/real-motions.md).")
 @click.option("--steering/--no-steering", "use_steering", default=None,
               help="The singularity-robust inverse near gimbal lock (default: on with --washout auto; with --washout, "
                    "the tuning: section's steering entry; else off).")
@@ -86,10 +86,10 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
         washout = design.washout if design.washout.active else None    # none needed along this motion
         if design.wheel_speed_rpm is not None and not as_json:
-            message(f"washout auto: wheels at {design.wheel_speed_rpm:g} rpm, not {scenario.wheel_speed_rpm:g}: "
-                    + "; ".join(f"{w['wheel_speed_rpm']:g} rpm: " + _said_speed(w) for w in design.wheel_speeds)
-                    + f" (--wheel-rpm {scenario.wheel_speed_rpm:g} keeps the wheels at that speed)",
-                    label="note", style="cyan")
+            from ..sim.washout import wheel_speeds_said
+            message(f"washout auto: the wheels' nominal speed {design.wheel_speed_rpm:g} rpm, not "
+                    f"{scenario.wheel_speed_rpm:g}, by the design's trials ({wheel_speeds_said(design.wheel_speeds)}); "
+                    f"--wheel-rpm {scenario.wheel_speed_rpm:g} keeps the wheels at that speed", label="note", style="cyan")
         scenario = design.scenario(scenario)    # the start (and wheel speed) that rendered best
     designed = time.perf_counter()
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
@@ -162,14 +162,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
 
 AUTO_WHEEL_SPEEDS_RPM = (0.0,)
 """The wheel speeds ``--washout auto`` also designs for when the run's speed is the default and its
-design does not render within tolerance: the wheels at rest (the paper's bench, section IV-C)."""
-
-
-def _said_speed(w):
-    """One designed wheel speed's outcome (``washout_design.wheel_speeds`` entry) in a few words."""
-    if not w["feasible"]:
-        return "no washout inside the motors' limits"
-    return f"{w['score']:.2f} x the verdict's tolerance" + (" (ok)" if w["score"] <= 1.0 else "")
+design does not render within tolerance: the wheels at rest (docs/real-motions.md, "The wheel speed")."""
 
 
 def _tuning_band_hint(dev, motion):
@@ -266,9 +259,9 @@ def _print_summary(s, out_dir):
         checks.append((f"washout auto ({len(wd['candidates'])} candidates, {wd['compute_s']:.1f} s): cutoffs",
                        cut + ("" if wd["feasible"] else " (NOT feasible)")))
         if wd.get("wheel_speeds"):
+            from ..sim.washout import wheel_speeds_said
             checks.append(("washout auto: wheel speeds designed for (worst verdict ratio to its tolerance)",
-                           ", ".join(f"{w['wheel_speed_rpm']:g} rpm: " + _said_speed(w) for w in wd["wheel_speeds"])
-                           + f"; rendered at {s['scenario']['wheel_speed_rpm']:g} rpm"))
+                           wheel_speeds_said(wd["wheel_speeds"]) + f"; rendered at {s['scenario']['wheel_speed_rpm']:g} rpm"))
     if s.get("steering"):
         sr = s["steering"]["singularity_robust_inverse"]
         checks.append(("steering: singularity-robust inverse below sigma ratio / damping",

@@ -298,7 +298,7 @@ class MotionDesign:
                                       # tolerance (what the motion's band alone asks of the motors), else None
     wheel_speed_rpm: float = None     # the wheel speed the design chose when not the scenario's, else None
     wheel_speeds: list = None         # each speed designed for: [{wheel_speed_rpm, feasible, score, simulations,
-                                      # compute_s}] (igen_cli.sim.washout.design_for_motion), else None
+                                      # compute_s, message?}] (igen_cli.sim.washout.design_for_motion), else None
 
     def scenario(self, scenario):
         """``scenario`` with the start (and the wheel speed) the design chose (the caller's final render)."""

@@ -83,16 +83,24 @@ def design_for_motion(device, scenario, steering=None, progress=None, wheel_spee
     if not renders(design):
         explain_with_band_need(design, device, design.scenario(scenario), tol)
         if len(tried) > 1:
-            design.message += "; " + ", ".join(
-                f"at {r:g} rpm the best washout {_said(d)}" for r, d in tried if d is not design)
+            kept = scenario.wheel_speed_rpm if design.wheel_speed_rpm is None else design.wheel_speed_rpm
+            design.message = (f"with the wheels at {kept:g} rpm (the better of the speeds designed for: "
+                              + wheel_speeds_said(design.wheel_speeds) + "): " + design.message)
     return design
 
 
-def _said(design):
-    """A design's outcome in a few words (the message of a wheel speed not kept)."""
-    if not design.feasible:
-        return "found none inside the motors' limits"
-    return f"renders at {design.score:.2f} x the verdict's tolerance (its worst ratio)"
+def wheel_speed_said(entry) -> str:
+    """One ``wheel_speeds`` entry's outcome in a few words (the design's trials: the final render's
+    verdict is the run's)."""
+    said = f"{entry['wheel_speed_rpm']:g} rpm "
+    if not entry["feasible"]:
+        return said + "no washout inside the motors' limits"
+    return said + f"{entry['score']:.2f} x the verdict's tolerance" + (" (ok)" if entry["score"] <= 1.0 else "")
+
+
+def wheel_speeds_said(entries) -> str:
+    """Every speed designed for, in a few words (the message, the CLI's note and table row)."""
+    return ", ".join(wheel_speed_said(w) for w in entries)
 
 
 def rendering_score(tolerance):
@@ -130,8 +138,10 @@ def explain_with_band_need(design, device, scenario, tolerance):
     if short:
         said = ("the motion's in-band content alone, rendered exactly (full model, no washout), asks beyond the "
                 "motors: " + "; ".join(describe_shortfall(s, band) for s in short))
+        nominal = scenario.with_(initial_rates_rad_s={})     # a matched start's rates are not a spin
         spinning = device.tree.wheels and any(abs(v) > 0 for m, v in zip(
-            device.tree.motors, scenario.initial_state(device.tree)[1]) if m in device.tree.wheels)
+            device.tree.motors, nominal.initial_state(device.tree)[1])
+            if m in device.tree.wheels)
         if spinning:    # the wheels' momentum couples the gimbals gyroscopically: the same band at rest
             rest = band_capacity(device, scenario.with_(wheel_speed_rpm=0.0, initial_rates_rad_s={}), tolerance)
             need["wheels_at_rest"] = rest
