@@ -34,3 +34,23 @@ def vigorous_hand(duration_s=60.0, rate_hz=200.0, seed=0, rms_rad_s=1.5, noise_r
 def write_igen_csv(path, t, omega):
     np.savetxt(path, np.column_stack([t, omega]), delimiter=",", header="t,wx,wy,wz", comments="", fmt="%.17g")
     return path
+
+
+def hand_with_turns(duration_s=240.0, rate_hz=100.0, seed=123, rms_rad_s=0.9, turn_every_s=20.0):
+    """``(t, omega)``: another generator than :func:`vigorous_hand` (so a design is tried on motions
+    of another shape): 0.3-4 Hz band-limited noise scaled to ``rms_rad_s`` per axis, plus a 90 deg
+    turn about a random axis (a raised-cosine rate pulse over 0.8-1.4 s) every ``turn_every_s``
+    (net rotations the washout must bring the gimbals back from), white noise and a constant bias."""
+    from scipy.signal import butter, sosfiltfilt
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration_s, 1.0 / rate_hz)
+    sos = butter(4, [0.3, 4.0], btype="band", fs=rate_hz, output="sos")
+    omega = sosfiltfilt(sos, rng.normal(size=(t.size, 3)), axis=0)
+    omega *= rms_rad_s / omega.std(axis=0)
+    for tc in np.arange(turn_every_s / 2, duration_s - turn_every_s / 2, turn_every_s):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        span = rng.uniform(0.8, 1.4)
+        pulse = (np.pi / 2) / span * np.where(np.abs(t - tc) < span / 2, 1 + np.cos(2 * np.pi * (t - tc) / span), 0.0)
+        omega += pulse[:, None] * axis * rng.choice([-1, 1])
+    return t, omega + rng.normal(scale=0.003, size=omega.shape) + 0.005
