@@ -604,11 +604,19 @@ def warmup(fast):
     from ..model.jitcache import compiling
     from .motion import AxisSine
 
+    version = sized_for(fast._ti, fast.n) is not None     # the generic or the DGG-sized run
+    if version in _warmed:          # once per version and process (a design warms up per trial: 0.7 ms each)
+        return fast
     call = (fast, pack_motion(AxisSine()), None, np.zeros(2 * fast.n), 0.0, 1e-6, 1e-9, 0.0, True, np.zeros(1))
     # asked of this call's own signature: the DGG's sized version compiles beside a cached generic one
     with compiling((run,), "integrator", args=_run_args(*call, chunk=4096, keep_dense=False)):
         integrate(*call)
+    _warmed.add(version)
     return fast
+
+
+_warmed = set()
+"""The versions of :func:`run` :func:`warmup` has compiled or loaded in this process."""
 
 
 def _run_args(fast, motion, washout, y0, t_end, rtol, atol, threshold, event, grid, chunk, keep_dense):
