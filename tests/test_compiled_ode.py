@@ -278,6 +278,7 @@ def test_cli_summary_says_which_integrator_ran_and_where_the_time_went(tmp_path)
     parts = t["washout_design_s"] + t["integrate_s"] + t["evaluate_s"] + t["replay_s"] + t["verdict_and_output_s"]
     assert 0 < parts <= t["total_s"] * (1 + 1e-9)
     assert t["x_realtime"] == pytest.approx(t["simulated_s"] / t["total_s"])
+    assert t["process_s"] >= t["total_s"] and t["x_realtime_process"] == pytest.approx(t["simulated_s"] / t["process_s"])
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk["timing"] == t
     radau = CliRunner().invoke(cli, ["simulate", "flywheels", "--out", str(tmp_path), "--json", "--duration", "0.2",

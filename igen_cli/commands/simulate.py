@@ -196,7 +196,11 @@ def _timing(result, start, designed, simulated, with_design, start_cpu=None):
     replay_s = float((result.replay or {}).get("compute_s", 0.0))
     total = end - start
     simulated_s = float(result.t[-1]) if result.t.size else 0.0
+    from .. import STARTED
+    process = end - STARTED
     return {"simulated_s": simulated_s, "total_s": total,
+            # from igen's first import: what `time igen simulate` sees, but Python's own start-up
+            "process_s": process, "x_realtime_process": simulated_s / process if process > 0 else None,
             "washout_design_s": (designed - start) if with_design else 0.0,
             "integrate_s": integrate_s, "integrator": result.stats.get("integrator"),
             "evaluate_s": max(simulated - designed - integrate_s - replay_s, 0.0), "replay_s": replay_s,
@@ -279,7 +283,8 @@ def _print_summary(s, out_dir):
         checks.append(("replay: max|q - q_rendered| (rad)", rp["q_error_rad"]))
     checks.append(("compute time (s)", s["stats"]["compute_s"]))
     if s.get("timing", {}).get("x_realtime"):
-        checks.append(("speed (x real time, whole command)", s["timing"]["x_realtime"]))
+        checks.append(("speed (x real time): from loading the device / from igen's start (imports, the log)",
+                       f"{fmt(s['timing']['x_realtime'])} / {fmt(s['timing']['x_realtime_process'])}"))
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
     console.print(escape(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
                          + (f", {s['plot']}" if s.get("plot") else "")))
