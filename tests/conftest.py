@@ -1,6 +1,20 @@
 """Shared fixtures: the paper's two concepts and a prototype-like offset-mass device (see _trees)."""
 
 import os
+import sys
+
+# One BLAS thread a process: the suite runs one pytest-xdist worker per core already, and OpenBLAS's
+# own threads (one per core by default) spin-wait between calls, so each worker's idle BLAS threads
+# took the other worker's core. Measured on the 2-core VM, the suite on a cold kernel cache:
+# 632 -> 470 s wall, 1234 -> 911 s CPU (on a warm one 611 -> 410 s CPU); test_fastloop.py alone in one
+# process 100 -> 55 s CPU for the same 55-60 s wall. Set here, in the controller's first import of
+# this file, the workers (and any subprocess a test starts) inherit it before they import numpy; a
+# value set by the caller is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+if "numpy" in sys.modules:      # too late for this process's BLAS (a plugin imported numpy first)
+    import warnings
+    warnings.warn("tests/conftest.py: numpy was imported before OPENBLAS_NUM_THREADS=1 was set", stacklevel=1)
 
 import pytest
 
