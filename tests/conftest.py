@@ -63,3 +63,18 @@ def law_backend(request):
     from igen_cli.model.backend import LAW_BACKENDS, get_backend
     assert request.param in LAW_BACKENDS
     return get_backend(request.param)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _frozen_heap():
+    """The objects alive when a test file starts (modules, collected tests, earlier fixtures) moved to
+    the collector's permanent generation, so that ``gc.collect()`` scans only what came after. The
+    bench loop collects once before each run (``bench/loop.py``): in a test process that has imported
+    numba, scipy, sympy and the tests that took ~150 ms a run (test_fastloop.py alone in one process:
+    93 runs, 13.6 s of its 55 s; 44 s with this). The loop's own collector handling (off while
+    ticking, restored after) is unchanged. Cycles that are garbage when a file starts are collected
+    first; one frozen earlier that becomes garbage later stays until the worker exits (memory only)."""
+    import gc
+    gc.collect()
+    gc.freeze()
+    yield
