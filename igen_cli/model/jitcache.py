@@ -62,28 +62,27 @@ def needs_compile(dispatchers, args=None) -> bool:
             return needs_compile(dispatchers)
         if sig in d.overloads:
             return False
-        cache_file = getattr(getattr(d, "_cache", None), "_cache_file", None)
-        if cache_file is None:
-            return False
-        try:
-            index = cache_file._load_index()
-        except Exception:  # noqa: BLE001
-            index = {}
-        return not any(key[0] == sig for key in index)
+        index = _cache_index(d)
+        return index is not None and not any(key[0] == sig for key in index)
     for d in dispatchers:
         if getattr(d, "signatures", None):      # compiled or loaded in this process already
             continue
-        cache = getattr(d, "_cache", None)
-        cache_file = getattr(cache, "_cache_file", None)
-        if cache_file is None:                  # NUMBA_DISABLE_JIT, or a dispatcher without cache
-            continue
-        try:
-            index = cache_file._load_index()   # {} when missing or stale (numba checks the stamp)
-        except Exception:  # noqa: BLE001 - an unreadable index means numba will compile
-            index = {}
-        if not index:
+        index = _cache_index(d)
+        if index is not None and not index:
             return True
     return False
+
+
+def _cache_index(dispatcher):
+    """numba's on-disk index of ``dispatcher`` (``{}`` when missing, stale or unreadable), or None
+    when it has no cache (NUMBA_DISABLE_JIT, a dispatcher without ``cache=True``)."""
+    cache_file = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    if cache_file is None:
+        return None
+    try:
+        return cache_file._load_index()   # {} when missing or stale (numba checks the stamp)
+    except Exception:  # noqa: BLE001 - an unreadable index means numba will compile
+        return {}
 
 
 @contextmanager

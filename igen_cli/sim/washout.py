@@ -72,9 +72,10 @@ def design_for_motion(device, scenario, steering=None, progress=None, wheel_spee
         if renders(tried[-1][1]) or any(abs(float(rpm) - r) < 1e-9 for r, _ in tried):
             continue
         tried.append((float(rpm), design_at(float(rpm))))
+    kept = scenario.wheel_speed_rpm
     if len(tried) > 1:
-        rpm, design = min(tried, key=lambda rd: (not rd[1].feasible, rd[1].score))
-        design.wheel_speed_rpm = None if rpm == scenario.wheel_speed_rpm else rpm
+        kept, design = min(tried, key=lambda rd: (not rd[1].feasible, rd[1].score))
+        design.wheel_speed_rpm = None if kept == scenario.wheel_speed_rpm else kept
         design.wheel_speeds = [{"wheel_speed_rpm": r, "feasible": d.feasible, "score": d.score,
                                 "simulations": len(d.candidates), "compute_s": d.compute_s,
                                 **({"message": d.message} if d.message else {})} for r, d in tried]
@@ -83,7 +84,6 @@ def design_for_motion(device, scenario, steering=None, progress=None, wheel_spee
     if not renders(design):
         explain_with_band_need(design, device, design.scenario(scenario), tol)
         if len(tried) > 1:
-            kept = scenario.wheel_speed_rpm if design.wheel_speed_rpm is None else design.wheel_speed_rpm
             design.message = (f"with the wheels at {kept:g} rpm (the better of the speeds designed for: "
                               + wheel_speeds_said(design.wheel_speeds) + "): " + design.message)
     return design
