@@ -27,6 +27,11 @@ from igen_cli.model.compiled import entries, kernels, specialise
 from igen_cli.model.fast import FastDynamics, FastRenderer
 from igen_cli.sim.scenario import Scenario
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): the bench
+# entries generated for each tree and steering (2-7 s each to compile on a cold cache) are compiled
+# once, not by both workers at once when two tests of one tree go to different workers.
+pytestmark = pytest.mark.xdist_group("bench_kernels")
+
 def _close(got, ref, what, scale, rtol=1e-12):
     """Per state, to ``rtol`` of ``scale`` (one number a state)."""
     err = np.max(np.abs(got - ref).reshape(ref.shape[0], -1), axis=1, initial=0.0)

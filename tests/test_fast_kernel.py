@@ -23,6 +23,11 @@ from igen_cli.model.fast import FastDynamics, FastRenderer
 from igen_cli.model.tree import Body, RigidBodyTree
 from igen_plugins.offset_mass import OffsetMassPrototype
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): the kernel
+# generated for each tree (4-10 s of compiling on a cold cache) is compiled once, not by both workers
+# at once when consecutive tests of one tree (the ``case`` fixture) go to different workers.
+pytestmark = pytest.mark.xdist_group("fast_kernel")
+
 RTOL = 1e-12
 
 

@@ -20,6 +20,11 @@ from igen_cli.model import dynamics, rendering
 from igen_cli.model.compiled import FastRenderer
 from igen_cli.model.compiled.kernels import _render_one
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): the kernels
+# generated for each tree and steering (3-9 s each to compile on a cold cache) are compiled once, not
+# by both workers at once when two tests of one tree go to different workers.
+pytestmark = pytest.mark.xdist_group("null_space")
+
 NS = dict(ns_gain=2.0e3, ns_damping=6.0)
 
 

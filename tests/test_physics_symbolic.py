@@ -32,6 +32,11 @@ from numpy.testing import assert_allclose
 
 from _trees import ALL_TREES, PARAMS, TREE_BODIES, TREES, bodies_of
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): each tree's
+# Lagrangian (``derived``, 1-6 s of sympy, cached per process) is derived once, not once in each worker
+# that gets some of its tests.
+pytestmark = pytest.mark.xdist_group("physics_symbolic")
+
 N_STATES = 12
 
 

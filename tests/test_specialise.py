@@ -27,6 +27,11 @@ from igen_cli.model.compiled import kernels, specialise
 from igen_cli.model.fast import FastRenderer
 from igen_cli.model.tree import Body, RigidBodyTree
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): the kernels
+# generated for each tree and steering are compiled once, not by both workers at once when two tests
+# of one tree go to different workers.
+pytestmark = pytest.mark.xdist_group("specialise")
+
 def _torque_scale(tree, Q, W, QD, DW, QDD):
     """Per state, the size of the terms a motor torque (eq. 6) is the difference of: ``M21 Omega_dot``,
     ``M22 q_ddot``, ``b_m`` (the numpy reference's), as ``test_fast_kernel``."""

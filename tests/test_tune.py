@@ -24,6 +24,11 @@ from igen_cli.control.washout import MotorWashout, Washout, default_washout
 from igen_cli.control.washout_design import rendered_inertia
 from igen_cli.report.tuning_yaml import write_section
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): the module-
+# scoped ``igen tune`` designs (``tuned``, ``spinning``) are made once, not once in each worker that
+# gets some of its tests.
+pytestmark = pytest.mark.xdist_group("tune")
+
 
 def inertia_plant(J=2e-3, b=0.5, drive="current"):
     """A pure inertia: joint torque b * u, no load variation."""

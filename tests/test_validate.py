@@ -21,6 +21,11 @@ from igen_cli.errors import IgenError
 from igen_cli.control.gyro_dlpf import dlpf_setting
 from igen_cli.sim.imperfections import Imperfections, friction_torque, rotation
 
+# One pytest-xdist worker runs this whole file (``--dist loadgroup``, pyproject.toml): the two bench
+# runs of the ``runs`` fixture (module scope) are made once, not once in each worker that gets some of
+# its tests.
+pytestmark = pytest.mark.xdist_group("validate")
+
 DURATION = "2.5"
 TRUE_DELAY_MS = 3.0                      # the prototype's 1 ms + 2 ms
 TRUE_ALIGNMENT_DEG = (0.0, 2.0, 0.0)
