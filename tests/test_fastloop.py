@@ -30,10 +30,11 @@ WASHOUT = ("tuning:\n  motors:\n    flywheel1:\n      washout: {order: 2, cutoff
 
 
 def _both(tmp_path, device, scenario, **kw):
-    """Run the Python and the compiled loop; returns their results and logs."""
+    """Run the Python and the compiled loop; returns their results and logs (the binary logs, which
+    ``log.csv`` is written from after the loop: no CSV is written, test_run_loop checks it)."""
     out = {}
     for loop in ("python", "compiled"):
-        r = run_session(device, scenario, tmp_path / loop, loop=loop, **kw)
+        r = run_session(device, scenario, tmp_path / loop, loop=loop, csv=False, **kw)
         cols, data = read_log(tmp_path / loop / "log")
         out[loop] = (r, cols, data)
     return out
@@ -243,7 +244,7 @@ def test_a_block_check_stops_at_the_exact_tick(tmp_path):
         return on_block
     out = {}
     for loop in ("python", "compiled"):
-        r = run_session(dev, SHORT, tmp_path / loop, loop=loop, on_block=checker(loop))
+        r = run_session(dev, SHORT, tmp_path / loop, loop=loop, on_block=checker(loop), csv=False)
         out[loop] = (r, *read_log(tmp_path / loop / "log"))
     _assert_same(out)
     assert calls["compiled"] <= 2 < calls["python"]          # block ends vs every tick
