@@ -325,7 +325,7 @@ class MotionDesign:
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
                       dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
                       search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0, try_none=True,
-                      give_up=True) -> MotionDesign:
+                      give_up=True, good_enough=1.0) -> MotionDesign:
     """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
     along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
     candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
@@ -350,7 +350,15 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     3. the wheels' own cutoff (a wheel's speed washout and a gimbal's angle washout cost the band
        differently), then each gimbal's own cutoff, the others fixed: down from the current one
        while feasible and the score improves, then up while it improves (the DGG on the shared log
-       scanned its wheel's cutoff down to 0.02 Hz, six candidates each worse than the last).
+       scanned its wheel's cutoff down to 0.02 Hz, six candidates each worse than the last);
+    3b. when the best so far still scores above ``good_enough`` (the verdict's tolerance: 1) and the
+       device has two gimbals, their cutoffs jointly: every pair of ``cutoffs_hz`` not yet tried,
+       at the chosen damping and wheel cutoff, then stage 3's scans again from the best pair (the
+       wheels' cutoff that suits it may differ). Why: one cutoff at a time misses a pair that only
+       works together; the DGG along an unseen 120 s hand motion (0.7 rad/s rms a axis) renders
+       within tolerance with gimbal 1 at 0.06-0.17 Hz and gimbal 2 at 0.3-0.8 Hz (5 of the 49
+       pairs of 0.06-1.3 Hz, 5.1-6.9 % in band), where each of those cutoffs alone, from the shared
+       0.8 Hz, breaks gimbal 1's speed near gimbal lock (docs/real-motions.md, stage 3b).
 
     Why a scan and not :func:`select_cutoffs`' lowest feasible cutoff: with the singularity-robust
     inverse on, a low cutoff that drifts near gimbal lock stays inside the limits but renders badly
@@ -384,7 +392,9 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     cutoffs = sorted(float(f) for f in cutoffs_hz)
     nf = len(cutoffs)
     bound = {"none": 1 if try_none else 0, "common": nf, "damping": len(dampings) if gimbals and gimbal_order == 2 else 0,
-             "wheels": nf if wheels and gimbals else 0, "gimbals": nf * len(gimbals) if len(gimbals) > 1 else 0}
+             "wheels": nf if wheels and gimbals else 0, "gimbals": nf * len(gimbals) if len(gimbals) > 1 else 0,
+             "pairs": nf * nf if len(gimbals) == 2 else 0}
+    bound["pairs"] += bound["wheels"] + bound["gimbals"] if bound["pairs"] else 0   # stage 3 again after it
     candidates, cache = [], {}
 
     def report(stage_left=0):
@@ -440,7 +450,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     #    one of six synthetic ones; a motion that drifts into a singular configuration stops there,
     #    so the trial is cheap when it fails)
     if try_none:
-        wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals"),
+        wo, c = evaluate(Washout(motors, {}), "none", remaining("common", "damping", "wheels", "gimbals", "pairs"),
                          limit())
         if c["feasible"]:
             report()
@@ -450,7 +460,7 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     for i, f in enumerate(reversed(cutoffs)):
         # the top one run whole: when it breaks a limit its peaks are the message's
         wo, c = evaluate(default_washout(device, scenario, f, gimbal_order, wheel_order, damping), "common",
-                         nf - 1 - i + remaining("damping", "wheels", "gimbals"), None if i == 0 else limit(),
+                         nf - 1 - i + remaining("damping", "wheels", "gimbals", "pairs"), None if i == 0 else limit(),
                          cutoff_hz=f)
         consider(wo, c)
     if best is None:
@@ -475,44 +485,61 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
         last_ok, last_c = damping, best[1]
         for j, z in enumerate(d for d in dampings if abs(d - damping) > 1e-12):
             wo, c = evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                             bound["damping"] - j + remaining("wheels", "gimbals"), limit(last_c), damping=z,
+                             bound["damping"] - j + remaining("wheels", "gimbals", "pairs"), limit(last_c), damping=z,
                              motors=gimbals)
             consider(wo, c)
             if not c["feasible"]:       # once between the last feasible ratio and this one
                 if worth_refining(last_c, c):
                     z = math.sqrt(last_ok * z)
                     consider(*evaluate(chosen.with_dampings({m: z for m in gimbals}), "damping",
-                                       remaining("wheels", "gimbals"), limit(), damping=z, motors=gimbals))
+                                       remaining("wheels", "gimbals", "pairs"), limit(), damping=z, motors=gimbals))
                 break
             last_ok, last_c = z, c
     # 3. the wheels' own cutoff, then each gimbal's own
     groups = ([("wheels", wheels)] if bound["wheels"] else []) + \
              ([("gimbals", [m]) for m in gimbals] if bound["gimbals"] else [])
-    for k, (stage, group) in enumerate(groups):
-        later = nf * (len(groups) - k - 1)
-        chosen = best[0]
-        f0 = chosen.filters[group[0]].cutoff_hz
-        i0 = min(range(nf), key=lambda i: abs(math.log(cutoffs[i] / f0)))
-        done = 0
-        for direction in (-1, +1):        # down while feasible, then up while better
-            i = i0 + direction
-            last, last_c = best[1]["score"], best[1]
-            while 0 <= i < nf:
-                wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
-                done += 1
-                wo, c = evaluate(wo, stage, max(nf - done, 0) + later, limit(last_c if direction < 0 else None),
-                                 cutoff_hz=cutoffs[i], motors=group)
-                consider(wo, c)
-                if not c["feasible"] and direction < 0 and worth_refining(last_c, c):
-                    # once between the last feasible cutoff and this one
-                    f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
+
+    def one_motor_group_at_a_time(after):
+        """Stage 3's scans from the best so far (``after``: the stages still to come, for progress)."""
+        for k, (stage, group) in enumerate(groups):
+            later = nf * (len(groups) - k - 1) + after
+            chosen = best[0]
+            f0 = chosen.filters[group[0]].cutoff_hz
+            i0 = min(range(nf), key=lambda i: abs(math.log(cutoffs[i] / f0)))
+            done = 0
+            for direction in (-1, +1):        # down while feasible, then up while better
+                i = i0 + direction
+                last, last_c = best[1]["score"], best[1]
+                while 0 <= i < nf:
+                    wo = chosen.with_cutoffs({m: cutoffs[i] for m in group})
                     done += 1
-                    consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
-                                       max(nf - done, 0) + later, limit(), cutoff_hz=f, motors=group))
-                if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
-                    break
-                last, last_c = c["score"], c
-                i += direction
+                    wo, c = evaluate(wo, stage, max(nf - done, 0) + later, limit(last_c if direction < 0 else None),
+                                     cutoff_hz=cutoffs[i], motors=group)
+                    consider(wo, c)
+                    if not c["feasible"] and direction < 0 and worth_refining(last_c, c):
+                        # once between the last feasible cutoff and this one
+                        f = math.sqrt(cutoffs[i] * cutoffs[i + 1])
+                        done += 1
+                        consider(*evaluate(chosen.with_cutoffs({m: f for m in group}), stage,
+                                           max(nf - done, 0) + later, limit(), cutoff_hz=f, motors=group))
+                    if not c["feasible"] or c["score"] >= last:     # stop where it no longer helps
+                        break
+                    last, last_c = c["score"], c
+                    i += direction
+
+    one_motor_group_at_a_time(bound["pairs"])
+    # 3b. both gimbals' cutoffs together, when one at a time did not reach the tolerance; then stage
+    #     3's scans again from the best pair (the wheels' cutoff that suits it may differ)
+    if bound["pairs"] and not best[1]["score"] <= good_enough:
+        chosen, before = best[0], best
+        pairs = [(fa, fb) for fa in cutoffs for fb in cutoffs]
+        for j, (fa, fb) in enumerate(pairs):
+            wo, c = evaluate(chosen.with_cutoffs({gimbals[0]: fa, gimbals[1]: fb}), "pairs",
+                             len(pairs) - 1 - j + remaining("wheels", "gimbals"), limit(),
+                             cutoffs_hz={gimbals[0]: fa, gimbals[1]: fb})
+            consider(wo, c)
+        if best is not before:
+            one_motor_group_at_a_time(0)
     # 4. the momentum-matched start (matched_start) with the chosen washout: kept if it renders better
     rates = {}
     matched = matched_start(device, scenario)
