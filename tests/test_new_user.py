@@ -278,3 +278,27 @@ def test_simulate_says_when_the_declared_motors_cannot_do_it(tmp_path):
     assert "asks more than the declared motors" in res.output
     res = invoke("simulate", "dgg", "--json", "--out", tmp_path / "b")        # Fig. 3 at 500 rpm: within them
     assert json.loads(res.stdout)["motor_shortfalls"] == []
+
+
+def test_washout_auto_says_when_the_declared_motors_cannot_do_it(tmp_path):
+    """``--washout auto`` keeps range and speed in its design, not the peak torque: the flywheels at
+    1.5 x along a brisk hand motion need more than their motors' catalogue peak, and the run said
+    only ``ok`` (the shortfall check ran only without a design). The margin is the catalogue peak
+    over the torque the joint needs, ``tau_m + J_rotor q_ddot``, recomputed from ``timeseries.csv``."""
+    from _motions import vigorous_hand, write_igen_csv
+    from igen_cli.device import load_device
+    t, w = vigorous_hand(10.0, seed=2, rms_rad_s=1.5)
+    log = write_igen_csv(tmp_path / "hand.csv", t, w)
+    res = invoke("simulate", "flywheels", "--motion-csv", log, "--inertia-ratio", "1.5", "--washout", "auto",
+                 "--json", "--out", tmp_path / "out")
+    s = json.loads(res.stdout)
+    assert res.exit_code == 0 and s["status"] == "ok", s["message"]
+    torque = [e for e in s["motor_shortfalls"] if e["margin_kind"] == "peak_torque_margin"]
+    assert torque and "asks more than the declared motors" in res.output
+    acts = load_device("flywheels").actuators
+    data = np.genfromtxt(tmp_path / "out" / "timeseries.csv", delimiter=",", names=True)
+    for e in torque:
+        k = s["motor_index"][e["motor"]]          # 1-based, the CSV columns' numbering
+        a = acts[e["motor"]]
+        need = np.abs(data[f"tau_m{k}"] + a.reflected_inertia_kg_m2 * data[f"ddq{k}"]).max()
+        assert e["margin"] == pytest.approx(a.peak_torque_Nm / need, rel=1e-6)

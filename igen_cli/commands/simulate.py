@@ -131,9 +131,13 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             summary["status"] = "rendering-error"
             summary["message"] = said + "washout auto: the final render takes " + \
                 ", ".join(f"{m} to {u:.3g} x its limit" for m, u in over.items())
-    elif design is None and result.success and dev.actuators:
+    if result.success and dev.actuators:
         # the simulation of eq. 8 is exact either way; whether the declared motors can do it is said
-        # (the margins of igen sweep, the refusal of igen run): an ok here is not a feasible device
+        # (the margins of igen sweep, the refusal of igen run): an ok here is not a feasible device.
+        # With --washout auto too: its design keeps the gimbals' range and every motor's speed (a
+        # final render beyond them is rendering-error, above), not the peak torque, which the
+        # motion's own content and I_a set (the flywheels along the shared log: wheel_y at 0.42 N m
+        # of its 0.22)
         from ..sim.precheck import shortfalls
         from ..sim.sweep import point_result
         short = shortfalls(point_result(dev, result, result.inertia_a))
@@ -260,12 +264,19 @@ def _print_summary(s, out_dir):
     wd = s.get("washout_design")
     if wd:
         cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items()) or "none needed (eq. 8 exactly)"
-        checks.append((f"washout auto ({len(wd['candidates'])} candidates, {wd['compute_s']:.1f} s): cutoffs",
+        n = len(wd["candidates"])
+        checks.append((f"washout auto ({n} candidate{'s' if n != 1 else ''}, {wd['compute_s']:.1f} s): cutoffs",
                        cut + ("" if wd["feasible"] else " (NOT feasible)")))
         if wd.get("wheel_speeds"):
             from ..sim.washout import wheel_speeds_said
             checks.append(("washout auto: wheel speeds designed for (worst verdict ratio to its tolerance)",
                            wheel_speeds_said(wd["wheel_speeds"]) + f"; rendered at {s['scenario']['wheel_speed_rpm']:g} rpm"))
+    if s.get("motor_shortfalls") is not None:
+        short = s["motor_shortfalls"]
+        checks.append(("declared motors: limit / requirement (peak torque, speed, range)",
+                       ", ".join(f"{e['motor']} {e['margin_kind'].removesuffix('_margin').replace('_', ' ')} "
+                                 f"{e['margin']:.2f}" for e in short) + " (SHORT: igen run refuses this)"
+                       if short else "within them"))
     if s.get("steering"):
         sr = s["steering"]["singularity_robust_inverse"]
         checks.append(("steering: singularity-robust inverse below sigma ratio / damping",
