@@ -45,6 +45,33 @@ def test_a_spike_is_dropped_with_its_time(size):
     assert t2.size == t.size - 1 and t[1234] not in t2
 
 
+@pytest.mark.parametrize("where, size", [(0, 20.0), (-1, -25.0), (0, 3.0), ("head2", 9.0), ("tail3", -9.0)])
+def test_a_spike_that_starts_or_ends_the_log_is_dropped(where, size):
+    """The first or last 1-3 samples have a neighbour on one side only: the interior test never saw
+    them (a 20 rad/s first sample passed, even with --strict). A spike next to the end is still the
+    spike alone: a line through it is no reference for the end sample."""
+    t, w = _clean()
+    w = w.copy()
+    rows = {0: [0], -1: [t.size - 1], "head2": [0, 1], "tail3": [t.size - 3, t.size - 2, t.size - 1]}[where]
+    w[rows, 0] = size
+    t2, w2, issues = check_samples(t, w)
+    assert _kinds(issues) == [("outlier", round(t[k], 6)) for k in rows]
+    assert t2.size == t.size - len(rows)
+    w = _clean()[1].copy()
+    w[1, 2] += 20.0                      # the second sample: only it
+    assert _kinds(check_samples(t, w)[2]) == [("outlier", round(t[1], 6))]
+
+
+def test_a_spike_at_the_end_refuses_the_log_with_strict(tmp_path):
+    t, w = _clean()
+    w = w.copy()
+    w[0, 0] = 20.0
+    log = write_igen_csv(tmp_path / "m.csv", t, w)
+    res = CliRunner().invoke(cli, ["simulate", "flywheels", "--motion-csv", str(log), "--strict", "--out",
+                                   str(tmp_path / "o")])
+    assert res.exit_code == 1 and "outlier at t = 0.0000 s: x = 20 rad/s" in res.output, res.output
+
+
 def test_a_three_sample_block_and_the_sensor_range():
     t, w = _clean()
     w = w.copy()
@@ -67,6 +94,8 @@ def test_gaps_bridged_short_and_refused_long():
     keep[2000:3000] = False                                 # 5 s: refused, located
     with pytest.raises(MotionLogError, match=r"gap of 5\.005 s after t = 9.995 s"):
         check_samples(t[keep], w[keep], source="log.csv")
+    with pytest.raises(MotionLogError, match=r"gap of 5\.005 s after t = 9.995 s.*will not invent"):
+        check_samples(t[keep], w[keep], source="log.csv", strict=True)     # not "bridged": it is refused
 
 
 def test_duplicate_and_backward_times():

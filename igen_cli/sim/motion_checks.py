@@ -12,7 +12,10 @@
                     if larger: the local scale of motion + noise, so a burst of real vibration sets
                     its own scale), (b) by more than that line rises or falls (a spike goes and comes
                     back; a hand stopping dead is a step, not an outlier) and (c) by more than 0.1 rad/s.
-                    Dropped; the smooth interpolant bridges it.
+                    The 1-3 samples that start or end the log, with a neighbour on one side only, are
+                    tested against the line through the next two samples, extrapolated.
+                    Dropped; the smooth interpolant bridges it (at an end, the log starts or ends
+                    at the next sample).
 ``gap``             two samples further apart than 3 median sample periods. Bridged (with a warning)
                     up to ``max_gap_s`` (default 0.05 s: shorter than half the period of the 5 Hz top of
                     the hand-motion band); a longer gap refuses the log, since bridging it would invent
@@ -91,6 +94,39 @@ def _block_scores(x, scale):
     return score, dep
 
 
+def _end_scores(x, scale, suspect):
+    """:func:`_block_scores` for the blocks of 1 to 3 samples that start or end the log, which have
+    a neighbour on one side only: how far every sample of the block departs (same sign) from the line
+    through the two samples after it (before it, at the end), extrapolated, in robust deviations of
+    the interior test scaled by the extrapolation's reach (``m + 1`` samples: the residual of a line
+    extrapolated one sample is twice the second difference the scale measures), when it departs by
+    more than the line rises over the block. Why: a corrupt first or last sample has no sample beyond
+    it to come back to, and the interior test never looked at it (a 20 rad/s first sample of a
+    0.5 rad/s hand log passed, even with ``--strict``). ``suspect`` (per sample): already an outlier
+    by the interior test; a line through such a sample is no reference (a spike at the second
+    sample would make the first look bad). Returns ``(score, departure)``."""
+    n = x.shape[0]
+    score = np.zeros_like(x)
+    dep = np.zeros_like(x)
+    for flip in (False, True):
+        y, sc, sus = (x[::-1], scale[::-1], suspect[::-1]) if flip else (x, scale, suspect)
+        sco, de = (score[::-1], dep[::-1]) if flip else (score, dep)      # views: written through
+        for m in (1, 2, 3):
+            if n < m + 2 or sus[m] or sus[m + 1]:
+                continue
+            a, b = y[m], y[m + 1]
+            r = [y[j] - (a - (b - a) * (m - j)) for j in range(m)]
+            same = np.all([np.sign(rj) == np.sign(r[0]) for rj in r], axis=0)
+            least = np.min(np.abs(r), axis=0)
+            rise = np.abs(b - a) * m
+            z = np.where(same & (least > rise) & (least > HAMPEL_FLOOR_RAD_S), least / ((m + 1) * sc[m]), 0.0)
+            for j in range(m):
+                take = z > sco[j]
+                sco[j] = np.where(take, z, sco[j])
+                de[j] = np.where(take, r[j], de[j])
+    return score, dep
+
+
 def find_outliers(t, omega, range_rad_s=None):
     """``(mask, issues)``: samples beyond the sensor's range or failing the Hampel test (module doc)."""
     n = t.size
@@ -114,6 +150,9 @@ def find_outliers(t, omega, range_rad_s=None):
         scale = np.maximum(_robust_scale(d2, SCALE_WINDOW), 1.4826 * np.median(np.abs(d2), axis=0))
         scale = np.maximum(scale, 1e-12)
         score, dep = _block_scores(x, scale)
+        end, end_dep = _end_scores(x, scale, (score > HAMPEL_K).any(1))
+        take = end > score
+        score, dep = np.where(take, end, score), np.where(take, end_dep, dep)
         hit = score > HAMPEL_K
         for i in np.flatnonzero(hit.any(1) & ~bad):
             k = int(np.argmax(score[i]))
@@ -227,10 +266,7 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
         item["line"] = int(lines[item["index"]])
     issues.sort(key=lambda it: (it["t_s"], it["kind"]))
     dropped = n - idx.size
-    if strict and issues:
-        first = issues[0]
-        raise MotionLogError(f"{_where(source, first['line'])}: {len(issues)} bad-sample issue(s) and --strict; "
-                             f"first: {describe_issue(first)}")
+    # a gap too long to bridge first: refused whatever --strict says (its message then is not "bridged")
     too_long = [g for g in gaps if g["duration_s"] > max_gap_s]
     if too_long:
         g = too_long[0]
@@ -238,6 +274,10 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
                              f"({g['periods']:.0f} sample periods); igen bridges gaps up to {max_gap_s:g} s and "
                              "will not invent the motion of a longer one: cut the log there, or raise "
                              "--motion-max-gap (scenario key motion.max_gap_s)")
+    if strict and issues:
+        first = issues[0]
+        raise MotionLogError(f"{_where(source, first['line'])}: {len(issues)} bad-sample issue(s) and --strict; "
+                             f"first: {describe_issue(first)}")
     if dropped > max_drop_fraction * n:
         first = next(it for it in issues if it["kind"] in ("outlier", "duplicate_time", "non_monotonic"))
         if first["kind"] == "non_monotonic":
