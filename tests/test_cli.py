@@ -167,8 +167,9 @@ def test_builtin_scenario_by_name(tmp_path):
 @pytest.mark.parametrize("rows,message", [
     (["t,wx,wy,wz"], "need at least 8 samples"),
     (["t,wx,wy,wz", "0,0,0,0", "0.1,a,0,0"], "m.csv:3: non-numeric value"),
-    (["t,wx,wy,wz", "0,0,0,0", "0.1,0,0"], "m.csv:3: expected 4 values t,wx,wy,wz, got 3"),
-    (["t,wx,wy,wz", "0,0,0,0", "0.1,nan,0,0"], "m.csv:3: non-finite value"),
+    (["t,wx,wy,wz", "0,0,0,0", "0.1,0,0", "0.2,0,0,0"], "m.csv:3: expected 4 values t,wx,wy,wz, got 3"),
+    (["t,wx,wy,wz", "0,0,0,0", "0.1,nan,0,0"], "m.csv:3: missing or non-finite rate (x) at t = 0.1 s"),
+    (["t,wx,wy,wz", "0,0,0,0", "inf,0,0,0"], "m.csv:3: non-finite time"),
     (["t,wx,wy,wz"] + [f"{k * 0.1},0,0,0" for k in range(6)] + ["0.2,0,0,0"], "m.csv:8: time must increase"),
     (["time,x,y,z", "0,0,0,0"], "m.csv:1: unknown motion log layout"),
 ])

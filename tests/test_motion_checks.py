@@ -72,6 +72,32 @@ def test_a_spike_at_the_end_refuses_the_log_with_strict(tmp_path):
     assert res.exit_code == 1 and "outlier at t = 0.0000 s: x = 20 rad/s" in res.output, res.output
 
 
+def test_missing_and_non_finite_rates_are_dropped_with_their_line(tmp_path):
+    """A nan, an empty cell, a last row cut short (a log stopped mid-write): each a bad sample,
+    dropped and said with its line and time, refused by --strict; a short row inside the log is a
+    broken file, refused."""
+    from igen_cli.sim.motion_io import read_log
+    t, w = _clean(duration=5.0)
+    rows = open(write_igen_csv(tmp_path / "m.csv", t, w)).read().splitlines()
+    cells = lambda k: rows[k].split(",")                                    # noqa: E731
+    rows[101] = ",".join(cells(101)[:1] + ["nan"] + cells(101)[2:])
+    rows[201] = ",".join(cells(201)[:2] + [""] + cells(201)[3:])
+    rows[-1] = ",".join(cells(-1)[:2])
+    (tmp_path / "bad.csv").write_text("\n".join(rows) + "\n")
+    log = read_log(tmp_path / "bad.csv")
+    t2, w2, issues = check_samples(log.t, log.omega, log.lines, log.source)
+    assert [(it["kind"], it["line"], it["axes"]) for it in issues] == [
+        ("non_finite", 102, "x"), ("non_finite", 202, "y"), ("non_finite", len(rows), "yz")]
+    assert [it["t_s"] for it in issues] == pytest.approx([t[100], t[200], t[-1]])
+    assert t2.size == t.size - 3 and np.all(np.isfinite(w2))
+    with pytest.raises(MotionLogError, match=r"bad\.csv:102: 3 bad-sample issue\(s\) and --strict"):
+        check_samples(log.t, log.omega, log.lines, log.source, strict=True)
+    rows[301] = "1.5,0.1"
+    (tmp_path / "broken.csv").write_text("\n".join(rows) + "\n")
+    with pytest.raises(MotionLogError, match=r"broken\.csv:302: expected 4 values"):
+        read_log(tmp_path / "broken.csv")
+
+
 def test_a_three_sample_block_and_the_sensor_range():
     t, w = _clean()
     w = w.copy()

@@ -3,6 +3,8 @@
 :func:`check_samples` returns the samples to use and a list of issues (``{kind, t_s, ...}``, the
 ``motion.issues`` of ``summary.json``). What each kind is and what igen does with it by default:
 
+``non_finite``      a rate that is missing (an empty cell, a last row cut short) or not finite (nan,
+                    inf): the sample is dropped (a longer run of them leaves a gap, below).
 ``duplicate_time``  a time stamp equal to the previous one: the repeated sample is dropped.
 ``non_monotonic``   a time stamp before the previous one (a clock step, a merged file): dropped.
 ``outlier``         a rate beyond the sensor's full scale (when known; else beyond 4000 deg/s), or a Hampel-type test: a block
@@ -230,10 +232,17 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
     n = t.size
     lines = np.arange(2, n + 2) if lines is None else np.asarray(lines)
     issues = []
+    # 0. missing or non-finite rates: dropped
+    finite = np.isfinite(omega).all(1) if n else np.ones(0, bool)
+    for i in np.flatnonzero(~finite):
+        issues.append({"kind": "non_finite", "t_s": float(t[i]), "index": int(i),
+                       "axes": "".join(a for a, ok in zip("xyz", np.isfinite(omega[i])) if not ok)})
     # 1. time stamps: keep a strictly increasing sequence, drop repeats and steps back
-    keep = np.ones(n, bool)
+    keep = finite.copy()
     last = -np.inf
     for i in range(n):
+        if not finite[i]:
+            continue
         if t[i] > last:
             last = t[i]
             continue
@@ -279,7 +288,7 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
         raise MotionLogError(f"{_where(source, first['line'])}: {len(issues)} bad-sample issue(s) and --strict; "
                              f"first: {describe_issue(first)}")
     if dropped > max_drop_fraction * n:
-        first = next(it for it in issues if it["kind"] in ("outlier", "duplicate_time", "non_monotonic"))
+        first = next(it for it in issues if it["kind"] in ("outlier", "duplicate_time", "non_monotonic", "non_finite"))
         if first["kind"] == "non_monotonic":
             what = f"time must increase strictly (t = {first['t_s']:g} s after {first['t_s'] + first['back_s']:g} s)"
         else:
@@ -302,6 +311,8 @@ def describe_issue(item) -> str:
                 f"~{item['expected_rad_s']:.4g} ({item['deviations']:.0f} robust deviations; dropped)")
     if k == "gap":
         return f"gap at t = {item['t_s']:.4f} s: {item['duration_s']:.4g} s ({item['periods']:.1f} periods; bridged)"
+    if k == "non_finite":
+        return f"missing or non-finite rate ({item['axes']}) at t = {item['t_s']:.6g} s (sample dropped)"
     if k == "duplicate_time":
         return f"duplicate time t = {item['t_s']:.6g} s (sample dropped)"
     if k == "non_monotonic":

@@ -246,7 +246,7 @@ def read_log(path, columns=None) -> MotionLog:
 def _fast_columns(lines, delim, idx):
     """numpy's C parser on the whole file (~5x faster than row by row, for logs of minutes); None
     when anything is unusual (a short row, a non-numeric cell, a non-finite value): the row-by-row
-    path then finds and locates it."""
+    path then finds and locates it (a missing or non-finite rate it keeps, as NaN, for the checks)."""
     where = [k for k, line in enumerate(lines[1:], start=2) if line.strip()]
     if not where:
         return None
@@ -269,22 +269,30 @@ def _fast_columns(lines, delim, idx):
     return rel, rates, where
 
 
+def _rate(cell):
+    """A rate cell: its value, NaN for a missing one (empty, ``nan``, ``inf``: a bad sample that
+    :func:`igen_cli.sim.motion_checks.check_samples` reports and drops); ValueError for text."""
+    return float(cell) if cell else math.nan
+
+
 def _slow_columns(body, idx, need, header, decimal_comma, path):
     times, rates, where = [], [], []
-    for line, row in body:
+    for k, (line, row) in enumerate(body):
         if len(row) < need:
-            raise MotionLogError(f"{path}:{line}: expected {need} values "
-                                 f"{','.join(h.strip() for h in header[:need])}, got {len(row)}")
+            if k < len(body) - 1 or len(row) <= idx[0]:
+                raise MotionLogError(f"{path}:{line}: expected {need} values "
+                                     f"{','.join(h.strip() for h in header[:need])}, got {len(row)}")
+            row = row + [""] * (need - len(row))     # the last row cut short (a log stopped mid-write)
         cells = [row[i].strip().strip('"') for i in idx]
         if decimal_comma:
             cells = [c.replace(",", ".") for c in cells]
         try:
             stamp = int(cells[0]) if re.fullmatch(r"[+-]?\d+", cells[0]) else float(cells[0])
-            values = [float(c) for c in cells[1:]]
+            values = [_rate(c) for c in cells[1:]]
         except ValueError:
             raise MotionLogError(f"{path}:{line}: non-numeric value in {','.join(cells)!r}") from None
-        if not (math.isfinite(stamp) and all(map(math.isfinite, values))):
-            raise MotionLogError(f"{path}:{line}: non-finite value in {','.join(cells)!r}")
+        if not math.isfinite(stamp):
+            raise MotionLogError(f"{path}:{line}: non-finite time in {','.join(cells)!r}")
         times.append(stamp)
         rates.append(values)
         where.append(line)
