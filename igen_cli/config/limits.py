@@ -25,8 +25,9 @@ DEFAULTS = {
     # nodes once aliases are expanded (the billion-laughs bound)
     "motion_bytes": 20_000_000,
     # a motion log (CSV), before reading it: ~ 500 k rows; read into memory as a whole
-    "motion_samples": 100_000,
-    # rows of a motion log: the smoothing-spline fit (GCV) costs ~ 1-4 ms per row on our machine
+    "motion_samples": 500_000,
+    # rows of a motion log: reading, the bad-sample checks and the smoothing (uniform grid,
+    # Butterworth, quintic spline) are linear, ~10 us a row (3.6 s for 360 000 rows: 1 h at 100 Hz)
     "samples": 1_000_000,
     # time samples of one simulate output, sweep point or bench log (~1.5 kB of memory, ~0.5 kB of CSV each)
     "grid_points": 100_000,
