@@ -313,3 +313,6 @@ def test_verdict_does_not_depend_on_the_sampling_rate():
     for key in ("in_band_error", "worst_window_in_band_error"):
         assert coarse[key] == pytest.approx(fine[key], rel=0.01), key
     assert band_error(t[::5], (ref + err)[::5], ref[::5]) == pytest.approx(band_error(t, ref + err, ref), rel=0.01)
+    # one band filter: a washout run's in-band ratio over 0.5-5 Hz is band_error's (they differed by
+    # ~1 % relative when band_error used scipy's band-pass design, not the verdict's cascade)
+    assert band_error(t, ref + err, ref) == pytest.approx(fine["in_band_error"], rel=1e-12)

@@ -257,7 +257,9 @@ def _print_summary(s, out_dir):
         checks.append((f"verdict: tau_a vs eq. 7, in band {band} / full band "
                        f"(tol {v['tolerance']['in_band_error']:.0%} / {v['tolerance']['full_band_error']:.0%})",
                        f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}" + ("" if v["ok"] else " OUTSIDE")))
-    if v and v.get("band_0p5_5hz_error") is not None:
+    if v and v.get("band_0p5_5hz_error") is not None and (v["tolerance"].get("in_band_low_hz"),
+                                                           v["tolerance"]["in_band_hz"]) != (0.5, 5.0):
+        # a washout's run is judged over 0.5-5 Hz already (the same figure, the row above)
         checks.append(("user's torque vs eq. 7, rms error in 0.5-5 Hz", f"{v['band_0p5_5hz_error']:.1%}"))
     if s.get("washout") or s.get("steering"):
         checks.append(("washout/steering: max|tau_a - tau_des (eq. 7)| / max|tau_des|", r.get("torque_deviation")))

@@ -203,20 +203,20 @@ WASHOUT_BAND_HZ = (0.5, 5.0)
 
 
 def band_error(t, rendered, prescribed, band_hz=WASHOUT_BAND_HZ, floor_Nm=1e-3):
-    """``rms(BP(e)) / rms(BP(tau_7))`` with ``BP`` a zero-phase 4th-order Butterworth band-pass over
-    ``band_hz``: the rendering error where the hand feels inertia and a washout does not reach
-    (NaN when the run is too short to filter)."""
-    from scipy.signal import sosfiltfilt
+    """``rms(BP(e)) / rms(BP(tau_7))`` with ``BP`` :func:`band_content` over ``band_hz`` (the verdict's
+    own band filter: a washout run's ``in_band_error`` over 0.5-5 Hz is this figure): the rendering
+    error where the hand feels inertia and a washout does not reach (NaN when the run is too short
+    to filter)."""
     t = np.asarray(t, float)
     if t.size < 30:
         return float("nan")
     rate = (t.size - 1) / max(t[-1] - t[0], 1e-12)
-    lo, hi = band_hz[0], min(band_hz[1], 0.45 * rate)
-    sos = _sos((float(lo), float(hi)), "band", float(rate))
+    band = (float(band_hz[0]), float(min(band_hz[1], 0.45 * rate)))
     p = np.asarray(prescribed, float)
-    pad = _padlen(t.size, rate, lo)
-    e = sosfiltfilt(sos, np.asarray(rendered, float) - p, axis=0, padlen=pad)
-    return _rms(e) / max(_rms(sosfiltfilt(sos, p, axis=0, padlen=pad)), floor_Nm)
+    e = band_content(np.asarray(rendered, float) - p, rate, band)
+    if e is None:
+        return float("nan")
+    return _rms(e) / max(_rms(band_content(p, rate, band)), floor_Nm)
 
 
 RENDERING_ERROR_CODE = 21
