@@ -237,6 +237,8 @@ def test_igen_tune_designs_the_loop_a_run_takes(tmp_path):
     res = CliRunner().invoke(cli, ["tune", "dgg", "--use-washout", "--out", str(tmp_path / "d.yaml")])
     assert res.exit_code == 0, res.output
     assert "F/T torque loop: crossover 3 Hz" in res.output
+    # off a terminal (CliRunner) the progress is each stage once, as a line
+    assert "tuning: reference trajectory\n" in res.stderr and res.stderr.count("tuning: loop gimbal1\n") == 1
     dev = load_device("prototype")
     c = BenchController(dev, dev.reference_inertia, bench_config(dev, "sim"), wheel_speed_rad_s=500 * np.pi / 30)
     assert c.torque_loop is None and "1.27 Hz is only weakly damped" in c.torque_loop_note

@@ -8,7 +8,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from ..config import limits
 from ..device import DEFAULT_DEVICE, load_device
-from ..report.console import console, err_console, escape, fmt, message, print_json, table
+from ..report.console import console, err_console, escape, fmt, live_progress, message, print_json, table
 from ..report.outputs import write_json, write_simulation
 from ..sim.simulate import simulate
 from .main import EXIT_STOPPED, cli
@@ -77,7 +77,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     elif use_washout == "auto":
         from ..sim.washout import design_for_motion
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                      TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+                      TimeElapsedColumn(), console=err_console, transient=True, disable=not live_progress(as_json)) as bar:
             task = bar.add_task("design", total=1)
             # a wheel speed the user did not set may be the design's: the wheels at rest when they
             # render this motion better than the default speed (docs/real-motions.md, "The wheel speed")
@@ -93,7 +93,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
         scenario = design.scenario(scenario)    # the start (and wheel speed) that rendered best
     designed = time.perf_counter()
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.2f}/{task.total:.2f} s"),
-                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=not live_progress(as_json)) as bar:
         task = bar.add_task("sim", total=scenario.duration_s)
         result = simulate(dev, scenario, replay=replay, progress=lambda t: bar.update(task, completed=t),
                           washout=washout, steering=steering)

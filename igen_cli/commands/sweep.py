@@ -11,7 +11,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from ..config import limits
 from ..device import load_device
 from ..errors import IgenError
-from ..report.console import console, err_console, escape, message, print_json, table
+from ..report.console import console, err_console, escape, live_progress, message, print_json, table
 from ..report.outputs import write_csv, write_json, write_stability, write_sweep
 from ..sim.scenario import ratios_problem
 from ..sim.sweep import (EXECUTORS, default_jobs, parse_param, parse_values, prepare_sweep, resume_results,
@@ -184,7 +184,7 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
     done = _resume(plan, out_dir / "sweep.csv") if resume else {}
     with Progress(TextColumn("sweeping"), BarColumn(), MofNCompleteColumn(), TextColumn("points"),
                   TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn(), console=err_console,
-                  transient=True, disable=as_json) as bar, \
+                  transient=True, disable=not live_progress(as_json)) as bar, \
             _CsvStream(out_dir / "sweep.csv", plan, append=bool(resume)) as stream:
         task = bar.add_task("sweep", total=None)
         result = run_sweep(plan, jobs=jobs, executor=executor, scheduler=scheduler, on_result=stream.write,
@@ -318,7 +318,7 @@ def _bench_map(devices, scenario, ratios, params, seeds, jobs, executor, schedul
     from ..report.stability_plot import plot_stability
     devs = [load_device(d) for d in devices]
     with Progress(TextColumn("bench map"), BarColumn(), MofNCompleteColumn(), TextColumn("runs"),
-                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=not live_progress(as_json)) as bar:
         task = bar.add_task("map", total=None)
         smap = stability_map(devs, scenario, ratios, params, seeds, jobs=jobs, executor=executor,
                              scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done,

@@ -119,13 +119,24 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     washout = Washout.from_device(dev) if use_washout else None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-    with Progress(TextColumn("tuning: {task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TimeElapsedColumn(), console=err_console, transient=True, disable=as_json) as bar:
-        task = bar.add_task("start", total=None)
+    from ..report.console import live_progress
+    live = live_progress(as_json)
+    with Progress(TextColumn("tuning: {task.description}"), BarColumn(), TextColumn("{task.fields[count]}"),
+                  TimeElapsedColumn(), console=err_console, transient=True, disable=not live) as bar:
+        task = bar.add_task("start", total=None, count="")
         missed = None
+        said = [None]
 
         def progress(text, done=None, total=None):
-            bar.update(task, description=text, **({} if done is None else {"completed": done, "total": total}))
+            # a stage without a count shows no count (the last stage's "2/42" stayed on the bar for
+            # the 22 s of the next one); off a terminal, each stage once as a line (a CI log)
+            if done is None:
+                bar.update(task, description=text, completed=0, total=None, count="")
+            else:
+                bar.update(task, description=text, completed=done, total=total, count=f"{done}/{total}")
+            if not live and not as_json and text != said[0]:
+                err_console.print(f"tuning: {text}", soft_wrap=True, highlight=False)
+                said[0] = text
 
         loop_options = dict(drive=drive, loop_rate_hz=loop_rate_hz, delay_s=None if delay_ms is None else delay_ms * 1e-3,
                             torque_tolerance=max_torque_error, max_crossover_hz=max_crossover_hz)

@@ -26,6 +26,12 @@ console = Console(highlight=False, width=_width(sys.stdout))
 err_console = Console(stderr=True, highlight=False, width=_width(sys.stderr))
 
 
+def live_progress(as_json=False) -> bool:
+    """Whether a command shows rich progress bars: on a terminal, and not with ``--json`` (off a
+    terminal a transient bar draws nothing but leaves a blank line on stderr)."""
+    return err_console.is_terminal and not as_json
+
+
 def escape(value) -> str:
     """``value`` as text that rich prints literally: every user-supplied string (a file name such as
     ``neg[bold]mass.yaml``, a CSV header ``[ns]``, an error message quoting either) goes through
