@@ -160,3 +160,30 @@ def test_a_bench_run_says_when_its_kernels_compile(tmp_path):
     assert "bench" in jitcache.COMPILE_ESTIMATE_S
     run_session(load_device("dgg"), Scenario().with_(duration_s=0.2), tmp_path / "run", csv=False)
     assert not jitcache.needs_compile(_bench_kernels())
+
+
+def test_compile_time_is_counted_once_and_kept_out_of_the_stages(fresh, monkeypatch, capsys):
+    """A first run's compiling (announced by ``compiling``) is ``timing.compile_s``, not the washout
+    design's or the evaluation's time (the design of a first run said 24.5 s, 0.4 s of it designing);
+    a group compiled inside another is counted once."""
+    import time
+    from types import SimpleNamespace
+
+    from igen_cli.commands.simulate import _timing
+    monkeypatch.setattr(jitcache, "needs_compile", lambda d, args=None: True)
+    monkeypatch.setattr(jitcache, "_compiles", [])
+    start = time.perf_counter()
+    with jitcache.compiling(RENDER, "bench"):
+        with jitcache.compiling(RENDER, "bench-tree"):
+            time.sleep(0.2)
+    designed = time.perf_counter()
+    time.sleep(0.05)
+    simulated = time.perf_counter()
+    assert jitcache.compile_seconds(start, designed) == pytest.approx(0.2, abs=0.05)
+    assert jitcache.compile_seconds(designed, simulated) == 0.0
+    result = SimpleNamespace(stats={"compute_s": 0.01}, replay=None, t=np.linspace(0.0, 1.0, 11))
+    tm = _timing(result, start, designed, simulated, True, None)
+    assert tm["compile_s"] == pytest.approx(0.2, abs=0.05)
+    assert tm["washout_design_s"] == pytest.approx(designed - start - tm["compile_s"], abs=1e-9)
+    assert tm["washout_design_s"] < 0.05 and tm["evaluate_s"] == pytest.approx(0.04, abs=0.03)
+    capsys.readouterr()

@@ -194,9 +194,13 @@ def _timing(result, start, designed, simulated, with_design, start_cpu=None):
     """``summary.timing``: where the command's wall time went and the speed in x real time (the
     device load and washout design, the integration, the evaluation of the output grid with its
     proofs, the verdict and the files; reading the motion log comes before, with the options)."""
+    from ..model.jitcache import compile_seconds
     end = time.perf_counter()
     cpu = None if start_cpu is None else time.process_time() - start_cpu
-    integrate_s = float(result.stats.get("compute_s", 0.0))
+    integrate_s = float(result.stats.get("compute_s", 0.0))     # timed after its kernels' warm-up
+    # the kernels compiled during a stage (a first run, a changed igen) are said apart, not as its cost
+    compiled = {"design": compile_seconds(start, designed), "evaluate": compile_seconds(designed, simulated),
+                "output": compile_seconds(simulated, end)}
     replay_s = float((result.replay or {}).get("compute_s", 0.0))
     total = end - start
     simulated_s = float(result.t[-1]) if result.t.size else 0.0
@@ -205,10 +209,11 @@ def _timing(result, start, designed, simulated, with_design, start_cpu=None):
     return {"simulated_s": simulated_s, "total_s": total,
             # from igen's first import: what `time igen simulate` sees, but Python's own start-up
             "process_s": process, "x_realtime_process": simulated_s / process if process > 0 else None,
-            "washout_design_s": (designed - start) if with_design else 0.0,
+            "compile_s": sum(compiled.values()),
+            "washout_design_s": (designed - start - compiled["design"]) if with_design else 0.0,
             "integrate_s": integrate_s, "integrator": result.stats.get("integrator"),
-            "evaluate_s": max(simulated - designed - integrate_s - replay_s, 0.0), "replay_s": replay_s,
-            "verdict_and_output_s": end - simulated,
+            "evaluate_s": max(simulated - designed - integrate_s - replay_s - compiled["evaluate"], 0.0),
+            "replay_s": replay_s, "verdict_and_output_s": end - simulated - compiled["output"],
             "x_realtime": simulated_s / total if total > 0 else None,
             "x_realtime_integration": simulated_s / integrate_s if integrate_s > 0 else None,
             # the process's CPU over the same span: the speed on a machine it has to itself (on a
@@ -267,7 +272,8 @@ def _print_summary(s, out_dir):
     if wd:
         cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items()) or "none needed (eq. 8 exactly)"
         n = len(wd["candidates"])
-        checks.append((f"washout auto ({n} candidate{'s' if n != 1 else ''}, {wd['compute_s']:.1f} s): cutoffs",
+        design_s = s.get("timing", {}).get("washout_design_s", wd["compute_s"])     # without compiling
+        checks.append((f"washout auto ({n} candidate{'s' if n != 1 else ''}, {design_s:.1f} s): cutoffs",
                        cut + ("" if wd["feasible"] else " (NOT feasible)")))
         if wd.get("wheel_speeds"):
             from ..sim.washout import wheel_speeds_said
@@ -296,8 +302,10 @@ def _print_summary(s, out_dir):
         checks.append(("replay: max|q - q_rendered| (rad)", rp["q_error_rad"]))
     checks.append(("compute time (s)", s["stats"]["compute_s"]))
     if s.get("timing", {}).get("x_realtime"):
+        tm = s["timing"]
         checks.append(("speed (x real time): from loading the device / from igen's start (imports, the log)",
-                       f"{fmt(s['timing']['x_realtime'])} / {fmt(s['timing']['x_realtime_process'])}"))
+                       f"{fmt(tm['x_realtime'])} / {fmt(tm['x_realtime_process'])}"
+                       + (f" ({tm['compile_s']:.1f} s of it compiling, once)" if tm.get("compile_s", 0) >= 0.05 else "")))
     console.print(table("Checks", ["quantity", "value"], [(k, fmt(v, 3)) for k, v in checks]))
     console.print(escape(f"wrote {out_dir / 'timeseries.csv'}, {out_dir / 'summary.json'}"
                          + (f", {s['plot']}" if s.get("plot") else "")))
