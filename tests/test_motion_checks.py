@@ -45,7 +45,7 @@ def test_a_spike_is_dropped_with_its_time(size):
     assert t2.size == t.size - 1 and t[1234] not in t2
 
 
-@pytest.mark.parametrize("where, size", [(0, 20.0), (-1, -25.0), (0, 3.0), ("head2", 9.0), ("tail3", -9.0)])
+@pytest.mark.parametrize("where, size", [(0, 20.0), (-1, -25.0), (0, 8.0), ("head2", 9.0), ("tail3", -9.0)])
 def test_a_spike_that_starts_or_ends_the_log_is_dropped(where, size):
     """The first or last 1-3 samples have a neighbour on one side only: the interior test never saw
     them (a 20 rad/s first sample passed, even with --strict). A spike next to the end is still the
@@ -60,6 +60,32 @@ def test_a_spike_that_starts_or_ends_the_log_is_dropped(where, size):
     w = _clean()[1].copy()
     w[1, 2] += 20.0                      # the second sample: only it
     assert _kinds(check_samples(t, w)[2]) == [("outlier", round(t[1], 6))]
+
+
+def test_a_hand_starting_or_stopping_hard_at_an_end_is_kept():
+    """At the ends a spike cannot be told from a hard start or stop by its coming back: the end test
+    counts only departures above 1 rad/s in a sample. A quiet log whose last three samples stop at
+    30 rad/s^2 from 1 rad/s, and one that starts with a 0.5 rad/s step, raise no issue."""
+    rng = np.random.default_rng(4)
+    t = np.arange(300) / 100.0
+    w = np.zeros((300, 3)) + rng.normal(scale=1e-3, size=(300, 3))
+    w[:, 0] += 1.0
+    w[-3:, 0] -= 0.3 * np.arange(1, 4)          # 30 rad/s^2 over the last 30 ms
+    w[0, 1] += 0.5                              # the log starts on a step
+    assert check_samples(t, w)[2] == []
+
+
+def test_one_bad_sample_is_dropped_even_in_a_short_log():
+    """The 1 % rule lets one bad sample be dropped in any log: a 60-row log whose last row was cut
+    short was refused (1 of 60)."""
+    t, w = _clean(duration=0.3)
+    w = w.copy()
+    w[-1, 1:] = np.nan
+    t2, _, issues = check_samples(t, w)
+    assert [it["kind"] for it in issues] == ["non_finite"] and t2.size == t.size - 1
+    w[-2, 0] = np.nan
+    with pytest.raises(MotionLogError, match="2 of 60 samples are bad"):
+        check_samples(t, w)
 
 
 def test_a_spike_at_the_end_refuses_the_log_with_strict(tmp_path):
@@ -92,6 +118,10 @@ def test_missing_and_non_finite_rates_are_dropped_with_their_line(tmp_path):
     assert t2.size == t.size - 3 and np.all(np.isfinite(w2))
     with pytest.raises(MotionLogError, match=r"bad\.csv:102: 3 bad-sample issue\(s\) and --strict"):
         check_samples(log.t, log.omega, log.lines, log.source, strict=True)
+    w = w.copy()
+    w[400:412, 2] = np.nan                  # 12 rows without a rate: a 65 ms hole, said as such
+    with pytest.raises(MotionLogError, match=r"gap of 0\.065 s .*; 12 rows there have missing or non-finite"):
+        check_samples(t, w)
     rows[301] = "1.5,0.1"
     (tmp_path / "broken.csv").write_text("\n".join(rows) + "\n")
     with pytest.raises(MotionLogError, match=r"broken\.csv:302: expected 4 values"):

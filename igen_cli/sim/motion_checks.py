@@ -15,7 +15,8 @@
                     its own scale), (b) by more than that line rises or falls (a spike goes and comes
                     back; a hand stopping dead is a step, not an outlier) and (c) by more than 0.1 rad/s.
                     The 1-3 samples that start or end the log, with a neighbour on one side only, are
-                    tested against the line through the next two samples, extrapolated.
+                    tested against the line through the next two samples, extrapolated, with a
+                    floor of 1 rad/s for (c) (a hand starting or stopping hard is not a spike).
                     Dropped; the smooth interpolant bridges it (at an end, the log starts or ends
                     at the next sample).
 ``gap``             two samples further apart than 3 median sample periods. Bridged (with a warning)
@@ -48,6 +49,11 @@ quantized log whose robust scale is ~0)."""
 SCALE_WINDOW = 5
 """Half-width (samples) of the running robust scale: short, so that a burst of real vibration (a
 knock on the device) sets its own scale; long enough that a 3-sample spike cannot move its median."""
+END_FLOOR_RAD_S = 1.0
+"""At the log's first or last 1-3 samples, departures below this are never outliers: with a
+neighbour on one side only, a spike cannot be told from a hand starting or stopping hard by its
+coming back, so only a departure no hand makes in one sample period (100 rad/s^2 over 10 ms) counts
+(the corrupt end samples seen: 20 rad/s and more)."""
 CLIP_RUN = 3
 """Consecutive equal samples at an axis's extreme that make a clipped stretch."""
 PLAUSIBLE_RAD_S = float(np.radians(4000.0))
@@ -121,7 +127,7 @@ def _end_scores(x, scale, suspect):
             same = np.all([np.sign(rj) == np.sign(r[0]) for rj in r], axis=0)
             least = np.min(np.abs(r), axis=0)
             rise = np.abs(b - a) * m
-            z = np.where(same & (least > rise) & (least > HAMPEL_FLOOR_RAD_S), least / ((m + 1) * sc[m]), 0.0)
+            z = np.where(same & (least > rise) & (least > END_FLOOR_RAD_S), least / ((m + 1) * sc[m]), 0.0)
             for j in range(m):
                 take = z > sco[j]
                 sco[j] = np.where(take, z, sco[j])
@@ -279,25 +285,38 @@ def check_samples(t, omega, lines=None, source="<array>", range_rad_s=None, max_
     too_long = [g for g in gaps if g["duration_s"] > max_gap_s]
     if too_long:
         g = too_long[0]
+        inside = [it for it in issues if it["kind"] == "non_finite"
+                  and g["t_s"] < it["t_s"] < g["t_s"] + g["duration_s"]]
         raise MotionLogError(f"{_where(source, g['line'])}: gap of {g['duration_s']:.4g} s after t = {g['t_s']:.4g} s "
-                             f"({g['periods']:.0f} sample periods); igen bridges gaps up to {max_gap_s:g} s and "
+                             f"({g['periods']:.0f} sample periods"
+                             + (f"; {len(inside)} rows there have missing or non-finite rates" if inside else "")
+                             + f"); igen bridges gaps up to {max_gap_s:g} s and "
                              "will not invent the motion of a longer one: cut the log there, or raise "
                              "--motion-max-gap (scenario key motion.max_gap_s)")
     if strict and issues:
         first = issues[0]
         raise MotionLogError(f"{_where(source, first['line'])}: {len(issues)} bad-sample issue(s) and --strict; "
                              f"first: {describe_issue(first)}")
-    if dropped > max_drop_fraction * n:
-        first = next(it for it in issues if it["kind"] in ("outlier", "duplicate_time", "non_monotonic", "non_finite"))
-        if first["kind"] == "non_monotonic":
-            what = f"time must increase strictly (t = {first['t_s']:g} s after {first['t_s'] + first['back_s']:g} s)"
-        else:
-            what = describe_issue(first)
-        raise MotionLogError(f"{_where(source, first['line'])}: {what}; {dropped} of {n} samples are bad "
-                             f"(more than {100 * max_drop_fraction:g} %): the log is refused, fix or cut it")
+    drops = [it for it in issues if it["kind"] in DROPPED_KINDS]
+    if dropped > max(1.0, max_drop_fraction * n):      # one bad sample is dropped in any log (a 60-row
+        #                                                  log whose last row was cut short was refused)
+        raise MotionLogError(f"{_where(source, drops[0]['line'])}: {_refusal(drops[0])}; {dropped} of {n} samples are "
+                             f"bad (more than {100 * max_drop_fraction:g} %): the log is refused, fix or cut it")
     if idx.size < 8:
-        raise MotionLogError(f"{source}: need at least 8 usable samples of the rates, got {idx.size}")
+        raise MotionLogError((f"{_where(source, drops[0]['line'])}: {_refusal(drops[0])}; " if drops else f"{source}: ")
+                             + f"need at least 8 usable samples of the rates, got {idx.size}")
     return t[idx], omega[idx], issues
+
+
+DROPPED_KINDS = ("outlier", "duplicate_time", "non_monotonic", "non_finite")
+"""The issues whose sample is dropped (a gap is bridged, a clipped stretch kept)."""
+
+
+def _refusal(item) -> str:
+    """A dropped sample's issue as the reason a log is refused."""
+    if item["kind"] == "non_monotonic":
+        return f"time must increase strictly (t = {item['t_s']:g} s after {item['t_s'] + item['back_s']:g} s)"
+    return describe_issue(item)
 
 
 def describe_issue(item) -> str:
