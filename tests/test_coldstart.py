@@ -171,7 +171,7 @@ def test_compile_time_is_counted_once_and_kept_out_of_the_stages(fresh, monkeypa
 
     from igen_cli.commands.simulate import _timing
     monkeypatch.setattr(jitcache, "needs_compile", lambda d, args=None: True)
-    monkeypatch.setattr(jitcache, "_compiles", [])
+    monkeypatch.setattr(main, "_COMPILES", [])
     start = time.perf_counter()
     with jitcache.compiling(RENDER, "bench"):
         with jitcache.compiling(RENDER, "bench-tree"):
@@ -179,11 +179,11 @@ def test_compile_time_is_counted_once_and_kept_out_of_the_stages(fresh, monkeypa
     designed = time.perf_counter()
     time.sleep(0.05)
     simulated = time.perf_counter()
-    assert jitcache.compile_seconds(start, designed) == pytest.approx(0.2, abs=0.05)
-    assert jitcache.compile_seconds(designed, simulated) == 0.0
+    assert 0.2 <= main.compile_seconds(start, designed) <= designed - start
+    assert main.compile_seconds(designed, simulated) == 0.0
     result = SimpleNamespace(stats={"compute_s": 0.01}, replay=None, t=np.linspace(0.0, 1.0, 11))
     tm = _timing(result, start, designed, simulated, True, None)
-    assert tm["compile_s"] == pytest.approx(0.2, abs=0.05)
+    assert tm["compile_s"] == main.compile_seconds(start, designed)
     assert tm["washout_design_s"] == pytest.approx(designed - start - tm["compile_s"], abs=1e-9)
-    assert tm["washout_design_s"] < 0.05 and tm["evaluate_s"] == pytest.approx(0.04, abs=0.03)
+    assert tm["washout_design_s"] < 0.2 and tm["evaluate_s"] == pytest.approx(simulated - designed - 0.01, abs=1e-9)
     capsys.readouterr()

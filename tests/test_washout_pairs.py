@@ -17,7 +17,9 @@ def _landscape(monkeypatch, good):
     """A design over the fake device whose candidates are feasible only at a common cutoff of 0.8 Hz
     or above, or with gimbal g1 at <= 0.17 Hz and g2 at >= 0.3 Hz together; the score is 2 at the
     common cutoffs, ``good`` plus the distance (in log cutoff) from g1 0.1 Hz, g2 0.5 Hz in the pair
-    region, and its wheel term is least at 0.3 Hz."""
+    region; its wheel term is least at 0.3 Hz at the common cutoffs and at 0.17 Hz in the pair region
+    (so stage 3 run again from the pair has something to find). The simulation honours ``give_up``:
+    an infeasible trial asked about stops at its first rows, status ``stopped``."""
     monkeypatch.setattr(wd, "default_washout", lambda device, scenario, f, *a: _FakeWashout({m: f for m in
                                                                                              device.tree.motors}))
     monkeypatch.setattr(wd, "matched_start", lambda device, scenario: {m: 0.0 for m in device.tree.motors})
@@ -27,35 +29,45 @@ def _landscape(monkeypatch, good):
 
     def sim(device, scenario, washout, give_up=None):
         u = 0.5 if feasible(washout.cut) else 1.5
-        return SimpleNamespace(device=device, success=True, status="ok", t=np.arange(5.0),
-                               q=np.full((5, 3), u), dq=np.zeros((5, 3)), cut=washout.cut)
+        t, q, dq = np.arange(5.0), np.full((5, 3), u), np.zeros((5, 3))
+        if give_up is not None and give_up(t[:2], q[:2], dq[:2]):
+            return SimpleNamespace(device=device, success=False, status="stopped", t=t[:2], q=q[:2], dq=dq[:2],
+                                   cut=washout.cut)
+        return SimpleNamespace(device=device, success=True, status="ok", t=t, q=q, dq=dq, cut=washout.cut)
 
     def score(r):
         c = r.cut
-        wheel = 0.01 * abs(math.log(c["w"] / 0.3))
         if c["g1"] >= 0.8 and c["g2"] >= 0.8:
-            return 2.0 + wheel
-        return good + 0.1 * (abs(math.log(c["g1"] / 0.1)) + abs(math.log(c["g2"] / 0.5))) + wheel
+            return 2.0 + 0.01 * abs(math.log(c["w"] / 0.3))
+        return (good + 0.1 * (abs(math.log(c["g1"] / 0.1)) + abs(math.log(c["g2"] / 0.5)))
+                + 0.01 * abs(math.log(c["w"] / 0.17)))
 
     return sim, score
 
 
 def test_the_pair_stage_finds_what_one_cutoff_at_a_time_cannot(monkeypatch):
     """From the common 0.8 Hz (score 2) every single gimbal move is infeasible; the joint scan of the
-    two gimbals' cutoffs finds g1 0.1 Hz, g2 0.5 Hz (score 0.5), and stage 3 run again from it moves
-    the wheel to its own best, 0.3 Hz."""
+    two gimbals' cutoffs finds g1 0.1 Hz, g2 0.5 Hz, and stage 3 run again from it moves the wheel
+    from the common region's 0.3 Hz to the pair's own best, 0.17 Hz (score 0.5). The same design
+    with every trial run whole (``give_up=False``): the shortcut changes no decision."""
     sim, score = _landscape(monkeypatch, good=0.5)
     d = wd.design_for_motion(_fake_device(), _FakeScenario(), sim, score, dampings=(wd.BUTTERWORTH,), try_none=False)
     cut = {m: round(f.cutoff_hz, 3) for m, f in d.washout.filters.items()}
-    assert d.feasible and cut == {"g1": 0.1, "g2": 0.5, "w": 0.3}, cut
+    assert d.feasible and cut == {"g1": 0.1, "g2": 0.5, "w": 0.17}, cut
     assert d.score == pytest.approx(0.5)
+    assert any(c["status"] == "stopped" for c in d.candidates)              # the shortcut was taken
+    whole = wd.design_for_motion(_fake_device(), _FakeScenario(), sim, score, dampings=(wd.BUTTERWORTH,),
+                                 try_none=False, give_up=False)
+    assert {m: f.cutoff_hz for m, f in whole.washout.filters.items()} == {m: f.cutoff_hz for m, f in
+                                                                          d.washout.filters.items()}
+    assert whole.score == d.score
     stages = [c["stage"] for c in d.candidates]
     first_pair = stages.index("pairs")
     assert "wheels" in stages[first_pair:]                  # stage 3 again after the pairs
     pairs = [c for c in d.candidates if c["stage"] == "pairs"]
     assert all(set(c["cutoffs_hz"]) == {"g1", "g2"} for c in pairs)
     n = len(wd.AUTO_CUTOFFS_HZ)
-    assert len(pairs) <= n * n
+    assert n * n - 2 * n <= len(pairs) <= n * n            # every pair not tried before (a few were)
 
 
 def test_no_pair_stage_when_one_at_a_time_is_good_enough(monkeypatch):

@@ -108,9 +108,39 @@ def _compile_notice(group, estimate_s):
     """The one-time message while numba compiles igen's kernels (:mod:`igen_cli.model.jitcache`):
     on stderr, also when piped (stdout and ``--json`` stay clean); ``IGEN_QUIET_COMPILE=1``
     silences it."""
-    if os.environ.get("IGEN_QUIET_COMPILE"):
-        yield
-        return
+    begin = time.perf_counter()
+    try:
+        if os.environ.get("IGEN_QUIET_COMPILE"):
+            yield
+            return
+        with _notice(group, estimate_s):
+            yield
+    finally:
+        _COMPILES.append((begin, time.perf_counter()))
+
+
+_COMPILES = []
+"""``(start, end)`` (``time.perf_counter``) of every compile announced in this process (:func:`_compile_notice`)."""
+
+
+def compile_seconds(since=float("-inf"), until=float("inf")) -> float:
+    """Seconds of announced compiling between ``since`` and ``until`` (``time.perf_counter`` times):
+    what a command's timing leaves out of the stage it happened in (a first run's 20-40 s of compile
+    is not the washout design's or the evaluation's cost). The union of the intervals: a group
+    compiled inside another counts once."""
+    total, reach = 0.0, float("-inf")
+    for a, b in sorted(_COMPILES):
+        a = max(a, reach, since)
+        b = min(b, until)
+        if b > a:
+            total += b - a
+        reach = max(reach, a, b)
+    return total
+
+
+@contextlib.contextmanager
+def _notice(group, estimate_s):
+    """The notice's two halves on stderr (``compiling ...`` then ``done in``)."""
     name = GROUP_NAMES.get(group, group)
     nested = bool(_OPEN)                 # a group compiled inside another's notice (the bench's tree
     if nested:                           # kernels inside the bench loop's): on a line of its own

@@ -81,9 +81,12 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             task = bar.add_task("design", total=1)
             # a wheel speed the user did not set may be the design's: the wheels at rest when they
             # render this motion better than the default speed (docs/real-motions.md, "The wheel speed")
+            began = time.perf_counter()
             design = design_for_motion(dev, scenario, steering, wheel_speeds_rpm=AUTO_WHEEL_SPEEDS_RPM
                                        if not scenario.wheel_speed_set else (),
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
+            from .main import compile_seconds      # a first run's compiling is timing.compile_s, not the design's
+            design.compute_s = max(design.compute_s - compile_seconds(began, time.perf_counter()), 0.0)
         washout = design.washout if design.washout.active else None    # none needed along this motion
         if design.wheel_speed_rpm is not None and not as_json:
             from ..sim.washout import wheel_speeds_said
@@ -107,7 +110,8 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     verdict = judge_simulation(result, device_tolerance(dev)) if result.t.size >= 2 else None
     if verdict is not None:
         from ..sim.verdict import band_error
-        verdict["band_0p5_5hz_error"] = band_error(result.t, result.tau_a, result.tau_des)
+        verdict["band_0p5_5hz_error"] = band_error(result.t, result.tau_a, result.tau_des,
+                                                   floor_Nm=device_tolerance(dev)["min_prescribed_Nm"])
         summary["verdict"] = verdict
         if result.success and not verdict["ok"]:
             summary["status"] = "rendering-error"
@@ -194,7 +198,7 @@ def _timing(result, start, designed, simulated, with_design, start_cpu=None):
     """``summary.timing``: where the command's wall time went and the speed in x real time (the
     device load and washout design, the integration, the evaluation of the output grid with its
     proofs, the verdict and the files; reading the motion log comes before, with the options)."""
-    from ..model.jitcache import compile_seconds
+    from .main import compile_seconds
     end = time.perf_counter()
     cpu = None if start_cpu is None else time.process_time() - start_cpu
     integrate_s = float(result.stats.get("compute_s", 0.0))     # timed after its kernels' warm-up
@@ -272,8 +276,7 @@ def _print_summary(s, out_dir):
     if wd:
         cut = ", ".join(f"{m} {f:.3g} Hz" for m, f in wd["cutoffs_hz"].items()) or "none needed (eq. 8 exactly)"
         n = len(wd["candidates"])
-        design_s = s.get("timing", {}).get("washout_design_s", wd["compute_s"])     # without compiling
-        checks.append((f"washout auto ({n} candidate{'s' if n != 1 else ''}, {design_s:.1f} s): cutoffs",
+        checks.append((f"washout auto ({n} candidate{'s' if n != 1 else ''}, {wd['compute_s']:.1f} s): cutoffs",
                        cut + ("" if wd["feasible"] else " (NOT feasible)")))
         if wd.get("wheel_speeds"):
             from ..sim.washout import wheel_speeds_said

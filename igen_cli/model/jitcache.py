@@ -93,31 +93,8 @@ def compiling(dispatchers, group: str, args=None):
         yield
         return
     _announced.add(group)
-    import time
-    begin = time.perf_counter()
-    try:
-        with _reporter(group, COMPILE_ESTIMATE_S.get(group, 10)) or nullcontext():
-            yield
-    finally:
-        _compiles.append((begin, time.perf_counter()))
-
-
-_compiles = []
-"""``(start, end)`` (``time.perf_counter``) of every compile :func:`compiling` announced in this process."""
-
-
-def compile_seconds(since=float("-inf"), until=float("inf")) -> float:
-    """Seconds of announced compiling (:func:`compiling`) between ``since`` and ``until``
-    (``time.perf_counter`` times): what a command's timing leaves out of the stage it happened in (a
-    first run's 20-40 s of compile is not the washout design's or the evaluation's cost)."""
-    total, reach = 0.0, float("-inf")
-    for a, b in sorted(_compiles):          # their union: a group compiled inside another counts once
-        a = max(a, reach, since)
-        b = min(b, until)
-        if b > a:
-            total += b - a
-        reach = max(reach, a, b)
-    return total
+    with _reporter(group, COMPILE_ESTIMATE_S.get(group, 10)) or nullcontext():
+        yield
 
 
 # --------------------------------------------------------------------------------------------------
