@@ -246,7 +246,8 @@ def read_log(path, columns=None) -> MotionLog:
 def _fast_columns(lines, delim, idx):
     """numpy's C parser on the whole file (~5x faster than row by row, for logs of minutes); None
     when anything is unusual (a short row, a non-numeric cell, a non-finite value): the row-by-row
-    path then finds and locates it (a missing or non-finite rate it keeps, as NaN, for the checks)."""
+    path then finds and locates it (a missing rate it keeps as NaN for the checks; a ``nan`` or
+    ``inf`` rate is kept here too, so one such cell does not send a long log row by row)."""
     where = [k for k, line in enumerate(lines[1:], start=2) if line.strip()]
     if not where:
         return None
@@ -264,9 +265,9 @@ def _fast_columns(lines, delim, idx):
         return None
     if rel.size != len(where) or rates.shape[0] != len(where):
         return None
-    if not (np.all(np.isfinite(rel)) and np.all(np.isfinite(rates))):
-        return None
-    return rel, rates, where
+    if not np.all(np.isfinite(rel)):
+        return None                      # a non-finite time: refused, located, by the row-by-row path
+    return rel, rates, where             # a non-finite rate is a bad sample for the checks, as there
 
 
 def _rate(cell):
