@@ -302,3 +302,8 @@ def test_washout_auto_says_when_the_declared_motors_cannot_do_it(tmp_path):
         a = acts[e["motor"]]
         need = np.abs(data[f"tau_m{k}"] + a.reflected_inertia_kg_m2 * data[f"ddq{k}"]).max()
         assert e["margin"] == pytest.approx(a.peak_torque_Nm / need, rel=1e-6)
+    table = invoke("simulate", "flywheels", "--motion-csv", log, "--inertia-ratio", "1.5", "--washout", "auto",
+                   "--out", tmp_path / "table").output
+    assert "declared motors" in table and "SHORT" in table
+    plain = invoke("simulate", "flywheels", "--duration", "0.5", "--out", tmp_path / "plain").output
+    assert "declared motors" in plain and "within them" in plain

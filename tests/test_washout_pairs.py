@@ -80,7 +80,7 @@ def test_no_pair_stage_when_one_at_a_time_is_good_enough(monkeypatch):
     assert {m: round(f.cutoff_hz, 3) for m, f in d.washout.filters.items()}["g1"] >= 0.8
 
 
-def test_the_dgg_renders_an_unseen_brisk_hand_motion_with_a_pair(tmp_path):
+def test_the_dgg_renders_an_unseen_brisk_hand_motion_with_a_pair(tmp_path, capsys):
     """``igen simulate dgg --motion-csv LOG --inertia-ratio 1.5 --washout auto`` along
     ``vigorous_hand(120, seed=1, rms=0.7)``: one cutoff at a time kept a common 0.8 Hz (score 2.6 at
     500 rpm, 1.9 at rest: rendering-error, 13.5 % in band); with the pair stage it renders within
@@ -106,3 +106,11 @@ def test_the_dgg_renders_an_unseen_brisk_hand_motion_with_a_pair(tmp_path):
     cut = s["washout"]
     assert cut["gimbal1"]["cutoff_hz"] < cut["gimbal2"]["cutoff_hz"]     # no common cutoff did it
     assert max(wd_["final_utilisation"].values()) <= 1.0
+    # the table: a washout's verdict is over 0.5-5 Hz already, so the separate 0.5-5 Hz row (the same
+    # figure, band_0p5_5hz_error == in_band_error) is not repeated
+    assert v["band_0p5_5hz_error"] == pytest.approx(v["in_band_error"], rel=1e-12)
+    from igen_cli.commands.simulate import _print_summary
+    capsys.readouterr()
+    _print_summary(s, out)
+    table = capsys.readouterr().out
+    assert "in band 0.5-5 Hz" in table and "rms error in 0.5-5 Hz" not in table

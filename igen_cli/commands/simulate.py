@@ -107,11 +107,12 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if design is not None:
         summary["washout_design"] = design.describe()
     from ..sim.verdict import RENDERING_ERROR_CODE, device_tolerance, judge_simulation
-    verdict = judge_simulation(result, device_tolerance(dev)) if result.t.size >= 2 else None
+    tol = device_tolerance(dev)
+    verdict = judge_simulation(result, tol) if result.t.size >= 2 else None
     if verdict is not None:
         from ..sim.verdict import band_error
         verdict["band_0p5_5hz_error"] = band_error(result.t, result.tau_a, result.tau_des,
-                                                   floor_Nm=device_tolerance(dev)["min_prescribed_Nm"])
+                                                   floor_Nm=tol["min_prescribed_Nm"])
         summary["verdict"] = verdict
         if result.success and not verdict["ok"]:
             summary["status"] = "rendering-error"
@@ -266,8 +267,9 @@ def _print_summary(s, out_dir):
         checks.append((f"verdict: tau_a vs eq. 7, in band {band} / full band "
                        f"(tol {v['tolerance']['in_band_error']:.0%} / {v['tolerance']['full_band_error']:.0%})",
                        f"{v['in_band_error']:.1%} / {v['full_band_error']:.1%}" + ("" if v["ok"] else " OUTSIDE")))
+    from ..sim.verdict import WASHOUT_BAND_HZ
     if v and v.get("band_0p5_5hz_error") is not None and (v["tolerance"].get("in_band_low_hz"),
-                                                           v["tolerance"]["in_band_hz"]) != (0.5, 5.0):
+                                                           v["tolerance"]["in_band_hz"]) != tuple(WASHOUT_BAND_HZ):
         # a washout's run is judged over 0.5-5 Hz already (the same figure, the row above)
         checks.append(("user's torque vs eq. 7, rms error in 0.5-5 Hz", f"{v['band_0p5_5hz_error']:.1%}"))
     if s.get("washout") or s.get("steering"):

@@ -95,10 +95,7 @@ def _block_scores(x, scale):
         s = scale[1:n - m]
         z = np.where(same & (least > rise) & (least > HAMPEL_FLOOR_RAD_S), least / s, 0.0)
         for j in range(m):
-            sl = slice(1 + j, n - m + j)
-            take = z > score[sl]
-            score[sl] = np.where(take, z, score[sl])
-            dep[sl] = np.where(take, r[j], dep[sl])
+            _keep_larger(score, dep, slice(1 + j, n - m + j), z, r[j])
     return score, dep
 
 
@@ -129,10 +126,16 @@ def _end_scores(x, scale, suspect):
             rise = np.abs(b - a) * m
             z = np.where(same & (least > rise) & (least > END_FLOOR_RAD_S), least / ((m + 1) * sc[m]), 0.0)
             for j in range(m):
-                take = z > sco[j]
-                sco[j] = np.where(take, z, sco[j])
-                de[j] = np.where(take, r[j], de[j])
+                _keep_larger(sco, de, j, z, r[j])
     return score, dep
+
+
+def _keep_larger(score, dep, rows, z, r):
+    """Where ``z`` beats ``score[rows]``, take it and its departure ``r`` (in place; the largest
+    score over the blocks holding a sample is its score)."""
+    take = z > score[rows]
+    score[rows] = np.where(take, z, score[rows])
+    dep[rows] = np.where(take, r, dep[rows])
 
 
 def find_outliers(t, omega, range_rad_s=None):

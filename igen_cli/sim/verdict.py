@@ -76,8 +76,8 @@ def _sos_design(cutoff_hz, kind, rate_hz):
 
 
 def _sos(cutoff_hz, kind, rate_hz):
-    """The 4th-order Butterworth's second-order sections (``cutoff_hz`` a float, or a tuple for a
-    band), designed once per (cutoff, kind, rate): scipy's design costs ~1.4 ms, and ``--washout
+    """The 4th-order Butterworth's second-order sections (a low- or high-pass: a band is the two
+    in cascade, :func:`band_content`), designed once per (cutoff, kind, rate): scipy's design costs ~1.4 ms, and ``--washout
     auto`` judges every trial with five filters at the same rate (0.1 s of its 0.3 s on a 10 s log).
     A copy of the cached design (scipy's filter needs a writable array)."""
     return _sos_design(cutoff_hz, kind, rate_hz).copy()
