@@ -75,7 +75,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             from ..control.steering import Steering
             steering = Steering.from_device(dev)
     elif use_washout == "auto":
-        from ..sim.washout import design_for_motion
+        from ..sim.washout import AUTO_WHEEL_SPEEDS_RPM, design_for_motion
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err_console, transient=True, disable=not live_progress(as_json)) as bar:
             task = bar.add_task("design", total=1)
@@ -167,11 +167,6 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if summary.get("status") == "rendering-error":
         err_console.print(f"[red]not rendered:[/red] {summary['message']}", soft_wrap=True)
         raise SystemExit(RENDERING_ERROR_CODE)
-
-
-AUTO_WHEEL_SPEEDS_RPM = (0.0,)
-"""The wheel speeds ``--washout auto`` also designs for when the run's speed is the default and its
-design does not render within tolerance: the wheels at rest (docs/real-motions.md, "The wheel speed")."""
 
 
 def _tuning_band_hint(dev, motion):

@@ -2,6 +2,7 @@
 
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import click
@@ -57,6 +58,11 @@ EXIT_NOT_MET = 4
                    "(above it, or with a drive command at its limit, the design fails: exit 4).")
 @click.option("--max-crossover-hz", type=FiniteRange(0.5, 10000), default=None,
               help="Highest loop crossover searched [none: the widest the margins allow].")
+@click.option("--washout-by", type=click.Choice(["auto", "render", "limits"]), default="auto", show_default=True,
+              help="How the washout is designed: 'render' as igen simulate --washout auto does (the washout and "
+                   "wheel speed that render this motion best, inside the limits with --margin), 'limits' the lowest "
+                   "cutoffs inside the limits (the rendered inertia's band reaching lowest); auto: render for a "
+                   "motion log, limits for a prescribed motion or with --check-ratio.")
 @click.option("--washout-on", type=click.Choice(["limited", "all"]), default="limited", show_default=True,
               help="Motors that get a washout: those whose limits set a cutoff (a washout no limit asks for "
                    "only costs rendering), or all (at --min-cutoff-hz where no limit binds).")
@@ -73,7 +79,8 @@ EXIT_NOT_MET = 4
               show_default=True, help="Directory for the plots.")
 @click.option("--json", "as_json", is_flag=True, help="Print the full report as JSON.")
 def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, margin, gimbal_order, wheel_order,
-                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, washout_on, schedule_rpm, use_washout, write, out_file, plot, plot_dir, as_json):
+                 damping, min_cutoff_hz, max_cutoff_hz, max_torque_error, max_crossover_hz, washout_by, washout_on,
+                 schedule_rpm, use_washout, write, out_file, plot, plot_dir, as_json):
     """Design DEVICE's motor position PIDs and its washout (default device: prototype).
 
     The scenario options give the motion the washout must keep inside the limits and the
@@ -94,6 +101,18 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         raise click.UsageError("give --write or --out, not both")
     if min_cutoff_hz >= max_cutoff_hz:
         raise click.UsageError("--min-cutoff-hz must be below --max-cutoff-hz")
+    if washout_by == "render" and check_ratios:
+        raise click.UsageError("--washout-by render designs the washout for the one motion rendered: --check-ratio "
+                               "needs --washout-by limits")
+    if washout_by == "auto":     # a recorded motion is judged by its own rendering, a prescribed one by its band
+        from ..sim.motion import SampledMotion
+        washout_by = "render" if isinstance(scenario.motion, SampledMotion) and not check_ratios else "limits"
+    if washout_by == "render":
+        from ..control.washout_design import AUTO_CUTOFFS_HZ
+        if not any(min_cutoff_hz <= f <= max_cutoff_hz for f in AUTO_CUTOFFS_HZ):
+            raise click.BadParameter(f"--washout-by render tries the cutoffs {', '.join(f'{f:g}' for f in AUTO_CUTOFFS_HZ)}"
+                                     f" Hz: none lies in {min_cutoff_hz:g}-{max_cutoff_hz:g} Hz",
+                                     param_hint="--min-cutoff-hz / --max-cutoff-hz")
     try:
         speeds = _floats(schedule_rpm) if schedule_rpm is not None else []
     except click.BadParameter as exc:
@@ -118,6 +137,11 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     require_positive_inertia(scenario, dev, "igen tune", check_ratios)
     extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     washout = Washout.from_device(dev) if use_washout else None
+    if use_washout:     # and the robust inverse the file's washout was designed with, if any
+        from ..control.steering import Steering
+        steering = Steering.from_device(dev)
+    else:
+        steering = None
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from ..report.console import live_progress
     live = live_progress(as_json)
@@ -127,7 +151,13 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         missed = None
         said = [None]
 
+        design_clock = {}     # when the washout design began and ended: its compiling is not its time
+
         def progress(text, done=None, total=None):
+            if text.startswith("washout:"):
+                design_clock.setdefault("began", time.perf_counter())
+            elif "began" in design_clock:
+                design_clock.setdefault("ended", time.perf_counter())
             # a stage without a count shows no count (the last stage's "2/42" stayed on the bar for
             # the 22 s of the next one); off a terminal, each stage once as a line (a CI log)
             if done is None:
@@ -143,10 +173,11 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         try:
             result = tune(dev, scenario, extra, washout=washout, margin=margin,
                           min_cutoff_hz=min_cutoff_hz, max_cutoff_hz=max_cutoff_hz, gimbal_order=gimbal_order,
-                          wheel_order=wheel_order, damping=damping, washout_on=washout_on,
-                          progress=None if as_json else progress, **loop_options)
+                          wheel_order=wheel_order, damping=damping, washout_on=washout_on, washout_by=washout_by,
+                          steering=steering,
+                          progress=progress, **loop_options)
             if speeds:
-                schedule(result, speeds, progress=None if as_json else progress, **loop_options)
+                schedule(result, speeds, progress=progress, **loop_options)
         except DesignNotMetError as exc:   # no design at all: the target missed (4), nothing written
             missed = exc
     if missed is not None:
@@ -154,6 +185,10 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
             print_json({"success": False, "failures": [str(missed)], "warnings": [str(missed)]})
         err_console.print(f"[red]error:[/red] {missed} (nothing written)", soft_wrap=True)
         raise SystemExit(EXIT_NOT_MET)
+    if result.design is not None and "ended" in design_clock:   # a first run's compiling: not the design's
+        from .main import compile_seconds
+        result.design.compute_s = max(result.design.compute_s - compile_seconds(design_clock["began"],
+                                                                                design_clock["ended"]), 0.0)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))
@@ -219,6 +254,26 @@ def _gyro_loop(rf) -> str:
     return f"the loop through the gyro {how} ({f:.3g} Hz; margin {rf['margin_per_s']:g}/s{met})"
 
 
+def _print_design(result, wd):
+    """The washout designed by the rendering (``--washout-by render``): what it scored, the wheel speed."""
+    from ..sim.washout import wheel_speeds_said
+    score = wd["score"]
+    said = ("none inside the motors' limits" if not wd["feasible"] else
+            f"renders this motion at {score:.3g} x the rendering verdict's tolerance"
+            + (" (ok)" if score <= 1.0 else " (NOT within it)"))
+    console.print(f"washout: designed by the rendering, as igen simulate --washout auto ({wd['simulations']} "
+                  f"simulations, {wd['compute_s']:.1f} s): {said}", soft_wrap=True)
+    if wd["wheel_speed_rpm"] is not None:
+        rpm = f"{wd['wheel_speed_rpm']:g}"
+        console.print(f"wheels: designed at {rpm} rpm, not the nominal speed ({wheel_speeds_said(wd['wheel_speeds'])});"
+                      f" the loops are designed there: run it at --wheel-rpm {rpm} (igen simulate FILE --washout "
+                      f"--wheel-rpm {rpm}, igen run --wheel-rpm {rpm})", soft_wrap=True)
+    if result.steering is not None:
+        sr = result.steering
+        console.print(f"steering: the singularity-robust inverse (threshold {sr.sr_threshold:g}, damping "
+                      f"{sr.sr_damping:g}) is part of the design and written with it", soft_wrap=True)
+
+
 def _print(result, s):
     gains, loops = [], []
     for m, r in s["motors"].items():
@@ -243,11 +298,16 @@ def _print(result, s):
                   "(conditionally stable: integrators in the loop); both must be at least 6 dB in size, PM 45 deg",
                   soft_wrap=True)
     wrows = []
+    wd = s.get("washout_design")
     for m, f in result.washout.filters.items():
         wrows.append((m, f.kind, f.order, f.cutoff_hz, f.damping if f.order == 2 else None,
-                      "yes" if s.get("washout_selection", {}).get("binding", {}).get(m) else "no"))
+                      "-" if wd else "yes" if s.get("washout_selection", {}).get("binding", {}).get(m) else "no"))
+    if wd:
+        _print_design(result, wd)
     if wrows:
         console.print(table("Washout", ["motor", "returns", "order", "cutoff Hz", "damping", "limited"], wrows))
+    elif wd:
+        console.print("washout: none needed (eq. 8 exactly keeps every motor inside its limits along this motion)")
     else:
         console.print("washout: none needed (no motor's limit binds on this motion; --washout-on all adds one at "
                       "--min-cutoff-hz)")

@@ -125,6 +125,10 @@ class Steering:
         entry = None if tuning is None else tuning.get("steering")
         return None if entry is None else cls(*(float(entry.get(k) or 0.0) for k in KEYS))
 
+    def section(self) -> dict:
+        """The ``steering:`` mapping of a ``tuning:``/``bench:`` section (:meth:`from_section`'s inverse)."""
+        return dict(zip(KEYS, (self.sr_threshold, self.sr_damping, self.ns_gain, self.ns_damping)))
+
     @classmethod
     def from_section(cls, section):
         """From a ``steering:`` mapping ``{sr_threshold, sr_damping, ns_gain_rad2_per_s2,

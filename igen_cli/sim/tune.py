@@ -6,9 +6,14 @@ one loop per motor and the washout, and says why they are good:
 
 1. **Plants** (:mod:`igen_cli.control.plant`): ``P_k(s)`` from the drive command to the joint angle, with the
    load inertia ``M22[k,k]`` sampled over the reachable configurations.
-2. **Washout** (:func:`igen_cli.control.washout_design.select_cutoffs`): lowest cutoffs that keep every motor inside
-   its limits on the scenario(s), full nonlinear model. The washed-out trajectory from
-   ``simulate()`` is the loops' *reference*.
+2. **Washout**, by one of two designs (``washout_by``), each simulating the full nonlinear model:
+   ``"limits"`` (:func:`igen_cli.control.washout_design.select_cutoffs`), the lowest cutoffs that keep
+   every motor inside its limits on the scenario(s), for a prescribed motion whose requirement is a
+   band (the rendered inertia within 10 % down to the lowest frequency it can); ``"render"``
+   (:func:`igen_cli.sim.washout.design_for_motion`, the design of ``igen simulate --washout auto``),
+   the washout (and wheel speed) that renders this motion best by the rendering verdict, inside the
+   limits with the same margin, for a recorded motion, which is judged by its own rendering.
+   The washed-out trajectory from ``simulate()`` is the loops' *reference*.
 3. **PID** per motor (:mod:`igen_cli.control.pid`, designed by :func:`igen_cli.control.loop_design.design_loop`): ``C(z) = kp + ki Ts z/(z-1) + kd (z-1)/((Tf+Ts) z - Tf)`` -- the backward-Euler
    form of ``kp + ki/s + kd s/(Tf s + 1)``, which is exactly what :func:`~igen_cli.control.pid.pid_update` computes each
    sample (with clamping anti-windup at the drive's limit). The loop is
@@ -83,7 +88,7 @@ class TuneResult:
     plants: dict
     loops: dict                         # motor -> LoopDesign
     washout: Washout
-    selection: CutoffSelection | None
+    selection: CutoffSelection | None   # washout_by "limits": the cutoff search
     reference: Reference | None
     inertia_response: object | None
     rendered_torque_error: float | None
@@ -94,6 +99,8 @@ class TuneResult:
     crossover_choice: dict | None = None   # choose_crossover's report: the cap and the predicted errors
     schedule: dict = field(default_factory=dict)   # wheel speed (rpm) -> TuneResult of the loops at it
     rate_filter: dict | None = None     # the rate filter's cut-off for these loops (rate_filter_for)
+    design: object | None = None        # washout_by "render": the MotionDesign (igen_cli.sim.washout)
+    steering: object | None = None      # the singularity-robust inverse the design rendered with (written)
 
     @property
     def failures(self) -> list:
@@ -104,6 +111,8 @@ class TuneResult:
             out += [f"at {rpm:g} rpm: {f}" for f in r.failures]
         if self.selection is not None and not self.selection.feasible:
             out.append(f"washout: {self.selection.message or 'no cutoff keeps the motors inside their limits'}")
+        if self.design is not None and not (self.design.feasible and self.design.score <= 1.0):
+            out.append(f"washout: {design_said(self.design)}")
         for m, lp in self.loops.items():
             t = lp.tracking
             if t and not lp.current_ok:
@@ -155,6 +164,10 @@ class TuneResult:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
                                         "binding": self.selection.binding, "message": self.selection.message,
                                         "simulations": self.selection.simulations, "peaks": self.selection.peaks}
+        if self.design is not None:
+            out["washout_design"] = self.design.describe()
+        if self.steering is not None:
+            out["steering"] = self.steering.describe()
         if self.inertia_response is not None:
             out["rendered_inertia"] = {**self.inertia_response.describe(), "scenarios": self.inertia_bands}
         return out
@@ -218,13 +231,24 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
          washout=None, margin=0.1, min_cutoff_hz=0.02, max_cutoff_hz=5.0, gimbal_order=2, wheel_order=1,
          damping=BUTTERWORTH, washout_iterations=8, torque_tolerance=TORQUE_ERROR_TOLERANCE,
          progress=None, search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0,
-         max_crossover_hz=None, washout_on="limited") -> TuneResult:
+         max_crossover_hz=None, washout_on="limited", washout_by="limits", steering=None) -> TuneResult:
     """Design the washout and the position loops of every motor of ``device`` for ``scenario``
     (the washout also keeps the limits in ``extra_scenarios``); see the module docstring.
     ``torque_tolerance``: the largest rendered-torque error (fraction of max|tau_des|) that still
     counts as success.
 
-    ``washout``: a ready :class:`Washout` to use instead of selecting the cutoffs.
+    ``washout``: a ready :class:`Washout` to use instead of designing one; ``steering`` (a
+    :class:`~igen_cli.control.steering.Steering`) the robust inverse its reference renders with.
+    ``washout_by``: ``"limits"`` (the lowest cutoffs inside the limits, on ``scenario`` and
+    ``extra_scenarios``) or ``"render"`` (the design of ``igen simulate --washout auto`` along
+    ``scenario`` alone, with ``margin`` on the limits, the candidates' cutoffs those of
+    :data:`~igen_cli.control.washout_design.AUTO_CUTOFFS_HZ` in ``[min_cutoff_hz, max_cutoff_hz]``:
+    its wheel speed, when it chose another, becomes the loops' and the file's, and its
+    singularity-robust inverse the reference's and the file's ``steering``). Why two: a prescribed
+    motion's requirement is a band, a recorded motion is judged by its rendering, and on a recorded
+    hand motion the lowest feasible cutoffs render worse than the design that scores the rendering
+    (the prototype along a 20 s hand motion at 1.5 x, margin 10 %: ``rendering-error``, 9.5 % in band,
+    by ``"limits"``; ``ok``, 4.5 %, by ``"render"``, its wheels at rest; docs/guide/tune.md).
     ``washout_on``: ``"limited"`` keeps the selected washout only on the motors whose limits set
     their cutoff (a washout no limit asks for only costs rendering: on the simulated bench the
     flywheel concept at 500 rpm and I_t rendered 15.5 % in band with 0.02 Hz wheel washouts and
@@ -244,9 +268,32 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
         raise IgenValueError(why)
     Ts = 1.0 / rate
     say = progress or (lambda text, done=None, total=None: None)
+    if washout_by not in ("limits", "render"):
+        raise IgenValueError(f"washout_by must be 'limits' or 'render', got {washout_by!r}")
+    if washout is None and washout_by == "render" and extra_scenarios:
+        raise IgenValueError("the washout designed by the rendering is for one motion: the check ratios need "
+                             "the design by the limits (--washout-by limits)")
     ps = plants(device, drive)
-    selection = None
-    if washout is None:
+    selection = design = None
+    if washout is None and washout_by == "render":
+        from ..control.steering import Steering
+        from ..control.washout_design import AUTO_CUTOFFS_HZ
+        from .washout import AUTO_WHEEL_SPEEDS_RPM, design_for_motion
+        cutoffs = [f for f in AUTO_CUTOFFS_HZ if min_cutoff_hz <= f <= max_cutoff_hz]
+        if not cutoffs:
+            raise IgenValueError(f"no washout cutoff of the design's ({', '.join(f'{f:g}' for f in AUTO_CUTOFFS_HZ)} "
+                                 f"Hz) lies in {min_cutoff_hz:g}-{max_cutoff_hz:g} Hz")
+        say("washout: designing it for this motion by its rendering (nonlinear simulations)")
+        steering = Steering.designed(device)
+        design = design_for_motion(device, scenario, steering, margin=margin, cutoffs_hz=cutoffs,
+                                   gimbal_order=gimbal_order, wheel_order=wheel_order, damping=damping,
+                                   wheel_speeds_rpm=() if scenario.wheel_speed_set else AUTO_WHEEL_SPEEDS_RPM,
+                                   search_rtol=search_rtol, search_atol=search_atol, search_rate_hz=search_rate_hz,
+                                   progress=lambda done, total: say("washout: simulations", done, total))
+        washout = design.washout
+        if design.wheel_speed_rpm is not None:     # the loops are designed at the speed the washout renders at
+            scenario = scenario.with_(wheel_speed_rpm=design.wheel_speed_rpm)
+    elif washout is None:
         say("washout: selecting cutoffs (nonlinear simulations)")
         loose = [sc.with_(rtol=max(sc.rtol, search_rtol), atol=max(sc.atol, search_atol),
                           rate_hz=min(sc.rate_hz, search_rate_hz))
@@ -262,7 +309,7 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     # hand moves (sim.precheck); the analysed motion's step start rings the gimbals' nutation mode
     # (DGG, paper motion: 600 rad/s^2 of gimbal acceleration against 32 rad/s^2 faded in)
     from .precheck import bench_scenario
-    sim = simulate(device, bench_scenario(scenario), washout=washout if washout.active else None)
+    sim = simulate(device, bench_scenario(scenario), washout=washout if washout.active else None, steering=steering)
     warnings = []
     if not sim.success:
         warnings.append(f"reference simulation stopped early: {sim.message}")
@@ -297,7 +344,17 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                       "band_hz": with_loops.describe()["band_hz"], "washout_only_band_hz": alone.describe()["band_hz"]})
     return TuneResult(device, scenario, rate, delay, ps, loops, washout, selection, ref, response, torque_err,
                       inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance,
-                      crossover_choice=choice, rate_filter=rate_filter)
+                      crossover_choice=choice, rate_filter=rate_filter, design=design, steering=steering)
+
+
+def design_said(design) -> str:
+    """Why a washout designed by the rendering (:func:`igen_cli.sim.washout.design_for_motion`) is not
+    good enough: none inside the limits, or the best renders beyond the verdict's tolerance."""
+    if not design.feasible:
+        return design.message or "no washout keeps every motor inside its limits along this motion"
+    return (f"the best washout found renders this motion at {design.score:.3g} x the rendering verdict's "
+            "tolerance (its worst ratio: in band 0.5-5 Hz, full band, worst windows)"
+            + (f"; {design.message}" if design.message else ""))
 
 
 def margin_violation(motor, lp: LoopDesign) -> str:
@@ -337,7 +394,7 @@ def schedule(result: TuneResult, speeds_rpm, progress=None, **options) -> TuneRe
     for rpm in sorted({float(r) for r in speeds_rpm} - {own}):
         say(f"schedule: loops at {rpm:g} rpm")
         result.schedule[rpm] = tune(result.device, result.scenario.with_(wheel_speed_rpm=rpm),
-                                    washout=result.washout, **options)
+                                    washout=result.washout, steering=result.steering, **options)
     return result
 
 
@@ -440,6 +497,8 @@ def tuning_section(result: TuneResult) -> dict:
            "inertia_band_hz": None if band is None else [band[0], band[1]],
            "wheel_speed_rpm": float(result.scenario.wheel_speed_rpm),
            "motors": motors}
+    if result.steering is not None:     # the robust inverse the washout was designed with (simulate, the bench)
+        out["steering"] = result.steering.section()
     if result.schedule:
         out["schedule"] = {f"{rpm:g}": {m: {"drive": lp.plant.drive, **_loop_entry(lp)} for m, lp in r.loops.items()}
                            for rpm, r in result.schedule.items()}

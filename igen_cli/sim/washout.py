@@ -25,6 +25,12 @@ def select_cutoffs(device, scenarios, *args, simulate_fn=None, **kwargs) -> Cuto
     return _select_cutoffs(device, scenarios, *args, simulate_fn=simulate_fn or simulate, **kwargs)
 
 
+AUTO_WHEEL_SPEEDS_RPM = (0.0,)
+"""The wheel speeds ``igen simulate --washout auto`` (and ``igen tune``'s design by the rendering) also
+design for when the run's speed is the default and its design does not render within tolerance: the
+wheels at rest (docs/real-motions.md, "The wheel speed")."""
+
+
 def design_for_motion(device, scenario, steering=None, progress=None, wheel_speeds_rpm=(), **kwargs) -> MotionDesign:
     """:func:`igen_cli.control.washout_design.design_for_motion` with the full nonlinear simulation
     (with ``steering``, the singularity-robust inverse) and the rendering verdict as its score: the
