@@ -41,6 +41,14 @@ def test_judge_accepts_a_small_error_and_refuses_a_gain_error():
     assert not bad["ok"] and any("in_band_error" in f for f in bad["failed"])
 
 
+def test_a_failure_just_above_the_tolerance_reads_as_one():
+    """A 10.04 % error is said so, not "10.0% > 10%" (a bench run's worst window, issue 10)."""
+    t, ref = _signal()
+    bad = judge(t, 1.1004 * ref, ref)
+    said = next(f for f in bad["failed"] if f.startswith("in_band_error"))
+    assert said == "in_band_error 10.04% > 10%", said
+
+
 def test_judge_windows_catch_ten_bad_seconds_in_sixty():
     """50 s rendered within 2 %, 10 s 40 % off: the whole-run ratios stay under a 20 % tolerance,
     the 2-s windows over the bad seconds do not."""
