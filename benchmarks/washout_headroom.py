@@ -9,10 +9,12 @@ to the gimbal's own (its *share* of the verdict's in-band error, not the verdict
 washouts, each the best that keeps ``max |x_w|`` inside the gimbal's range:
 
 * ``order 2``: the family igen designs, ``s^2 / (s^2 + 2 zeta w_c s + w_c^2)``, over 40 cutoffs
-  (0.02-2 Hz) and 5 damping ratios (0.2-1), chosen for the motion itself;
+  (0.02-2 Hz) and 7 damping ratios (0.2-2), chosen for the motion itself;
 * ``FIR in-sample``: the causal FIR ``g`` of ``--memory`` seconds that minimises
-  ``|in-band shortfall|^2 + lambda |x_w|^2`` on the motion itself, lambda scanned: the best causal
-  linear filter of that memory for *this* recording (an optimistic bound: it fits the realisation);
+  ``|in-band shortfall|^2 + lambda |x_w|^2`` on the motion itself, lambda scanned, the best of those
+  inside the range: a filter of 400 free taps fitted to *this* recording (it fits the realisation;
+  an rms penalty, so not the exact optimum under the peak constraint: on seed 1 it is worse than the
+  second-order filter);
 * ``FIR fitted on seed j``: the same filter fitted on another motion of the same generator, applied
   to this one (what such a filter keeps on a motion it was not fitted to).
 
@@ -78,7 +80,7 @@ class Motion:
 def order2(mo, rng):
     best = (np.inf, None)
     for fc in np.geomspace(0.02, 2.0, 40):
-        for z in (0.2, 0.35, 0.5, 0.707, 1.0):
+        for z in (0.2, 0.35, 0.5, 0.707, 1.0, 1.4, 2.0):
             wc = 2 * np.pi * fc
             b, a = bilinear([1.0, 0.0, 0.0], [1.0, 2 * z * wc, wc * wc], FS)
             xw = lfilter(b, a, mo.x)

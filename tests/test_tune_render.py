@@ -23,18 +23,27 @@ def hand_log(tmp_path_factory):
     return path
 
 
-def test_tune_on_a_log_writes_the_washout_that_auto_designs(hand_log, tmp_path):
+@pytest.fixture(scope="module")
+def tuned(hand_log, tmp_path_factory):
+    """``igen tune prototype --motion-csv LOG --inertia-ratio 1.5 --margin 0 --out FILE --json``."""
+    tuned = tmp_path_factory.mktemp("tuned") / "tuned.yaml"
+    t = CliRunner().invoke(cli, ["tune", "prototype", "--motion-csv", str(hand_log), "--inertia-ratio", "1.5",
+                                 "--margin", "0", "--out", str(tuned), "--json"])
+    assert t.exit_code == 0, t.output
+    return tuned, _json(t)
+
+
+def test_tune_on_a_log_writes_the_washout_that_auto_designs(hand_log, tuned, tmp_path):
     """With the same margin (0), ``igen tune prototype --motion-csv LOG`` chooses the cutoffs, the
     damping and the wheel speed of ``--washout auto``; the file it writes carries them with the
     robust inverse, and ``igen simulate FILE --washout`` at the design's wheel speed renders the log
-    exactly as the automatic design's final render."""
+    exactly as the automatic design's final render (which started from rest: tune's design does)."""
     run = CliRunner()
     common = ["--motion-csv", str(hand_log), "--inertia-ratio", "1.5"]
-    tuned = tmp_path / "tuned.yaml"
-    t = run.invoke(cli, ["tune", "prototype", *common, "--margin", "0", "--out", str(tuned), "--json"])
-    assert t.exit_code == 0, t.output
-    ts = _json(t)
-    assert "washout_selection" not in ts and ts["steering"]["singularity_robust_inverse"]["sr_threshold"] > 0
+    tuned, ts = tuned
+    assert ts["washout_by"] == "render" and "washout_selection" not in ts and ts["washout_design"]["margin"] == 0
+    assert ts["steering"]["singularity_robust_inverse"]["sr_threshold"] > 0
+    assert not ts["washout_design"]["matched_start"]
     a = run.invoke(cli, ["simulate", "prototype", *common, "--washout", "auto", "--json", "--out",
                          str(tmp_path / "auto")])
     assert a.exit_code == 0, a.output
@@ -55,6 +64,35 @@ def test_tune_on_a_log_writes_the_washout_that_auto_designs(hand_log, tmp_path):
     assert again["status"] == auto["status"] == "ok"
     for k in ("in_band_error", "worst_window_in_band_error", "full_band_error"):
         assert again["verdict"][k] == pytest.approx(auto["verdict"][k], rel=1e-6), k
+
+
+def test_retuning_the_file_keeps_its_wheel_speed_and_steering(hand_log, tuned, tmp_path):
+    """``igen tune FILE --use-washout`` re-designs the loops at the speed the file's washout was
+    designed at (0 rpm here, not the default 500), with its robust inverse; at another speed
+    (``--wheel-rpm``, a ``--schedule-rpm`` entry) the washout holds the wheels at that speed."""
+    import yaml
+
+    from igen_cli.control.washout import Washout
+    from igen_cli.device import load_device
+    from igen_cli.sim.scenario import Scenario
+    from igen_cli.sim.tune import tune
+    path, ts = tuned
+    assert yaml.safe_load(path.read_text())["tuning"]["wheel_speed_rpm"] == 0.0   # the design's choice here
+    again = tmp_path / "again.yaml"
+    r = CliRunner().invoke(cli, ["tune", str(path), "--motion-csv", str(hand_log), "--inertia-ratio", "1.5",
+                                 "--use-washout", "--out", str(again), "--json"])
+    assert r.exit_code == 0, r.output
+    s = _json(r)
+    assert s["washout_by"] == "given" and s["scenario"]["wheel_speed_rpm"] == 0.0
+    for part in ("singularity_robust_inverse", "null_space"):    # the file keeps 10 digits
+        assert s["steering"][part] == pytest.approx(ts["steering"][part], rel=1e-9)
+    section = yaml.safe_load(again.read_text())["tuning"]
+    assert section["wheel_speed_rpm"] == 0.0 and section["steering"] == yaml.safe_load(path.read_text())["tuning"]["steering"]
+    dev = load_device(str(path))
+    spinning = Scenario(duration_s=1.0, wheel_speed_rpm=500.0, wheel_speed_set=True)   # eq. 9, the wheels spinning
+    r500 = tune(dev, spinning, washout=Washout.from_device(dev))
+    wheels = [m for m in dev.tree.motors if m in dev.tree.wheels]
+    assert [r500.washout.filters[m].nominal_rad_s for m in wheels] == pytest.approx([500 * 3.141592653589793 / 30] * 2)
 
 
 def test_a_washout_that_does_not_render_fails_the_tuning():
@@ -81,8 +119,9 @@ def test_a_washout_that_does_not_render_fails_the_tuning():
 
 
 @pytest.mark.parametrize("options, said", [
-    (["--washout-by", "render", "--check-ratio", "2"], "--check-ratio needs --washout-by limits"),
+    (["--washout-by", "render", "--check-ratio", "2"], "the check ratios need the design by the limits"),
     (["--washout-by", "render", "--min-cutoff-hz", "2", "--max-cutoff-hz", "5"], "none lies in 2-5 Hz"),
+    (["--washout-by", "render", "--use-washout"], "give one of them"),
 ])
 def test_render_refuses_what_it_cannot_design(hand_log, options, said):
     r = CliRunner().invoke(cli, ["tune", "prototype", "--motion-csv", str(hand_log), *options])

@@ -75,15 +75,14 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
             from ..control.steering import Steering
             steering = Steering.from_device(dev)
     elif use_washout == "auto":
-        from ..sim.washout import AUTO_WHEEL_SPEEDS_RPM, design_for_motion
+        from ..sim.washout import auto_wheel_speeds, design_for_motion
         with Progress(TextColumn("designing the washout"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TimeElapsedColumn(), console=err_console, transient=True, disable=not live_progress(as_json)) as bar:
             task = bar.add_task("design", total=1)
             # a wheel speed the user did not set may be the design's: the wheels at rest when they
             # render this motion better than the default speed (docs/real-motions.md, "The wheel speed")
             began = time.perf_counter()
-            design = design_for_motion(dev, scenario, steering, wheel_speeds_rpm=AUTO_WHEEL_SPEEDS_RPM
-                                       if not scenario.wheel_speed_set else (),
+            design = design_for_motion(dev, scenario, steering, wheel_speeds_rpm=auto_wheel_speeds(scenario),
                                        progress=lambda done, total: bar.update(task, completed=done, total=total))
             from .main import compile_seconds      # a first run's compiling is timing.compile_s, not the design's
             design.compute_s = max(design.compute_s - compile_seconds(began, time.perf_counter()), 0.0)

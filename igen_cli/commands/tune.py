@@ -2,7 +2,6 @@
 
 import os
 import tempfile
-import time
 from pathlib import Path
 
 import click
@@ -64,8 +63,8 @@ EXIT_NOT_MET = 4
                    "cutoffs inside the limits (the rendered inertia's band reaching lowest); auto: render for a "
                    "motion log, limits for a prescribed motion or with --check-ratio.")
 @click.option("--washout-on", type=click.Choice(["limited", "all"]), default="limited", show_default=True,
-              help="Motors that get a washout: those whose limits set a cutoff (a washout no limit asks for "
-                   "only costs rendering), or all (at --min-cutoff-hz where no limit binds).")
+              help="With --washout-by limits, the motors that get a washout: those whose limits set a cutoff (a "
+                   "washout no limit asks for only costs rendering), or all (at --min-cutoff-hz where no limit binds).")
 @click.option("--schedule-rpm", default=None, metavar="RPM,...",
               help="Also design the loops at these wheel speeds (written as tuning.schedule; the bench runs the "
                    "design nearest its --wheel-rpm): the wheels' momentum couples the gimbal loops.")
@@ -101,18 +100,21 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         raise click.UsageError("give --write or --out, not both")
     if min_cutoff_hz >= max_cutoff_hz:
         raise click.UsageError("--min-cutoff-hz must be below --max-cutoff-hz")
-    if washout_by == "render" and check_ratios:
-        raise click.UsageError("--washout-by render designs the washout for the one motion rendered: --check-ratio "
-                               "needs --washout-by limits")
+    source = click.get_current_context().get_parameter_source
+    given = lambda name: source(name) is not click.core.ParameterSource.DEFAULT   # noqa: E731
+    if use_washout and given("washout_by"):
+        raise click.UsageError("--use-washout keeps the file's washout: --washout-by designs a new one, give one of them")
     if washout_by == "auto":     # a recorded motion is judged by its own rendering, a prescribed one by its band
         from ..sim.motion import SampledMotion
         washout_by = "render" if isinstance(scenario.motion, SampledMotion) and not check_ratios else "limits"
-    if washout_by == "render":
-        from ..control.washout_design import AUTO_CUTOFFS_HZ
-        if not any(min_cutoff_hz <= f <= max_cutoff_hz for f in AUTO_CUTOFFS_HZ):
-            raise click.BadParameter(f"--washout-by render tries the cutoffs {', '.join(f'{f:g}' for f in AUTO_CUTOFFS_HZ)}"
-                                     f" Hz: none lies in {min_cutoff_hz:g}-{max_cutoff_hz:g} Hz",
-                                     param_hint="--min-cutoff-hz / --max-cutoff-hz")
+    if washout_by == "render" and not use_washout:
+        from ..sim.tune import render_design_error
+        why = render_design_error(check_ratios, min_cutoff_hz, max_cutoff_hz)
+        if why:
+            raise click.UsageError(f"--washout-by render: {why}")
+        if given("washout_on"):
+            err_console.print("[yellow]warning:[/yellow] --washout-on applies to --washout-by limits: the design by the "
+                              "rendering chooses every motor's washout", soft_wrap=True)
     try:
         speeds = _floats(schedule_rpm) if schedule_rpm is not None else []
     except click.BadParameter as exc:
@@ -135,13 +137,17 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         err_console.print(f"[yellow]warning:[/yellow] overwriting the tuning: section of the built-in device file "
                           f"{dev.path}", soft_wrap=True)
     require_positive_inertia(scenario, dev, "igen tune", check_ratios)
-    extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     washout = Washout.from_device(dev) if use_washout else None
-    if use_washout:     # and the robust inverse the file's washout was designed with, if any
+    steering = None
+    if use_washout:     # the robust inverse the file's washout was designed with, and its wheel speed
         from ..control.steering import Steering
         steering = Steering.from_device(dev)
-    else:
-        steering = None
+        designed_rpm = (validate_tuning(dev) or {}).get("wheel_speed_rpm")
+        if designed_rpm is not None and not scenario.wheel_speed_set and designed_rpm != scenario.wheel_speed_rpm:
+            scenario = scenario.with_(wheel_speed_rpm=float(designed_rpm))
+            err_console.print(f"[cyan]note:[/cyan] the wheels at {designed_rpm:g} rpm, the speed the file's tuning was "
+                              f"designed at (tuning.wheel_speed_rpm); --wheel-rpm sets another", soft_wrap=True)
+    extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from ..report.console import live_progress
     live = live_progress(as_json)
@@ -151,13 +157,7 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
         missed = None
         said = [None]
 
-        design_clock = {}     # when the washout design began and ended: its compiling is not its time
-
         def progress(text, done=None, total=None):
-            if text.startswith("washout:"):
-                design_clock.setdefault("began", time.perf_counter())
-            elif "began" in design_clock:
-                design_clock.setdefault("ended", time.perf_counter())
             # a stage without a count shows no count (the last stage's "2/42" stayed on the bar for
             # the 22 s of the next one); off a terminal, each stage once as a line (a CI log)
             if done is None:
@@ -185,10 +185,9 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
             print_json({"success": False, "failures": [str(missed)], "warnings": [str(missed)]})
         err_console.print(f"[red]error:[/red] {missed} (nothing written)", soft_wrap=True)
         raise SystemExit(EXIT_NOT_MET)
-    if result.design is not None and "ended" in design_clock:   # a first run's compiling: not the design's
+    if result.design_window is not None:   # a first run's compiling is not the design's time
         from .main import compile_seconds
-        result.design.compute_s = max(result.design.compute_s - compile_seconds(design_clock["began"],
-                                                                                design_clock["ended"]), 0.0)
+        result.design.compute_s = max(result.design.compute_s - compile_seconds(*result.design_window), 0.0)
     summary = result.summary()
     if write or out_file:
         summary["written"] = str(_write(dev, result, out_file))
@@ -261,8 +260,9 @@ def _print_design(result, wd):
     said = ("none inside the motors' limits" if not wd["feasible"] else
             f"renders this motion at {score:.3g} x the rendering verdict's tolerance"
             + (" (ok)" if score <= 1.0 else " (NOT within it)"))
-    console.print(f"washout: designed by the rendering, as igen simulate --washout auto ({wd['simulations']} "
-                  f"simulations, {wd['compute_s']:.1f} s): {said}", soft_wrap=True)
+    n = wd["simulations"]
+    console.print(f"washout: designed by the rendering, as igen simulate --washout auto, margin {wd['margin']:.0%} "
+                  f"({n} simulation{'s' if n != 1 else ''}, {wd['compute_s']:.1f} s): {said}", soft_wrap=True)
     if wd["wheel_speed_rpm"] is not None:
         rpm = f"{wd['wheel_speed_rpm']:g}"
         console.print(f"wheels: designed at {rpm} rpm, not the nominal speed ({wheel_speeds_said(wd['wheel_speeds'])});"

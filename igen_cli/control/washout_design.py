@@ -325,7 +325,7 @@ class MotionDesign:
 def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutoffs_hz=AUTO_CUTOFFS_HZ,
                       dampings=AUTO_DAMPINGS, gimbal_order=2, wheel_order=1, damping=BUTTERWORTH, progress=None,
                       search_rtol=1e-3, search_atol=1e-5, search_rate_hz=200.0, try_none=True,
-                      give_up=True, good_enough=1.0) -> MotionDesign:
+                      give_up=True, good_enough=1.0, matched=True) -> MotionDesign:
     """The washout for one motion, by simulating the full nonlinear model (eq. 8 plus the washout)
     along it: every motor inside its limits (with ``margin``) over the whole motion, and among such
     candidates the one that renders eq. (7) best by ``score_fn(result)`` (lower is better;
@@ -377,6 +377,8 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
     same decisions, hence the same design, as every trial run whole (``give_up=False``,
     ``tests/test_washout_auto_speed.py``). The top common cutoff is always run whole (its peaks are
     the message when nothing is feasible).
+    Stage 4, the momentum-matched start, only with ``matched`` (``igen tune`` designs from rest:
+    the bench's run starts there).
     ``progress(done, expected)`` after each candidate (``expected`` is an upper bound, lowered as
     stages end early; equal to ``done`` at the end)."""
     import time
@@ -542,11 +544,11 @@ def design_for_motion(device, scenario, simulate_fn, score_fn, margin=0.0, cutof
             one_motor_group_at_a_time(0)
     # 4. the momentum-matched start (matched_start) with the chosen washout: kept if it renders better
     rates = {}
-    matched = matched_start(device, scenario)
-    if any(abs(v) > 0 for v in matched.values()):
-        candidates.append({"stage": "matched_start", **trial(best[0], search.with_(initial_rates_rad_s=matched),
+    matched_rates = matched_start(device, scenario) if matched else {}
+    if any(abs(v) > 0 for v in matched_rates.values()):
+        candidates.append({"stage": "matched_start", **trial(best[0], search.with_(initial_rates_rad_s=matched_rates),
                                                              limit())})
         if candidates[-1]["feasible"] and candidates[-1]["score"] < best[1]["score"]:
-            best, rates = (best[0], candidates[-1]), matched
+            best, rates = (best[0], candidates[-1]), matched_rates
     report()
     return MotionDesign(best[0], True, best[1]["score"], candidates, "", time.perf_counter() - start, rates)

@@ -101,6 +101,9 @@ class TuneResult:
     rate_filter: dict | None = None     # the rate filter's cut-off for these loops (rate_filter_for)
     design: object | None = None        # washout_by "render": the MotionDesign (igen_cli.sim.washout)
     steering: object | None = None      # the singularity-robust inverse the design rendered with (written)
+    washout_by: str = "limits"          # how the washout was designed: limits, render, or given (--use-washout)
+    margin: float | None = None         # the washout's margin on the limits
+    design_window: tuple | None = None  # perf_counter (start, end) of the render design (its compiling excluded)
 
     @property
     def failures(self) -> list:
@@ -164,8 +167,9 @@ class TuneResult:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
                                         "binding": self.selection.binding, "message": self.selection.message,
                                         "simulations": self.selection.simulations, "peaks": self.selection.peaks}
+        out["washout_by"] = self.washout_by
         if self.design is not None:
-            out["washout_design"] = self.design.describe()
+            out["washout_design"] = {**self.design.describe(), "margin": self.margin}
         if self.steering is not None:
             out["steering"] = self.steering.describe()
         if self.inertia_response is not None:
@@ -270,30 +274,35 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     say = progress or (lambda text, done=None, total=None: None)
     if washout_by not in ("limits", "render"):
         raise IgenValueError(f"washout_by must be 'limits' or 'render', got {washout_by!r}")
-    if washout is None and washout_by == "render" and extra_scenarios:
-        raise IgenValueError("the washout designed by the rendering is for one motion: the check ratios need "
-                             "the design by the limits (--washout-by limits)")
+    why = render_design_error(extra_scenarios, min_cutoff_hz, max_cutoff_hz) \
+        if washout is None and washout_by == "render" else None
+    if why:
+        raise IgenValueError(why)
     ps = plants(device, drive)
-    selection = design = None
-    if washout is None and washout_by == "render":
+    selection = design = design_window = None
+    if washout is not None:     # the run's wheel speed, not the one the washout was designed at (as the bench)
+        washout = washout.at_wheel_speeds(scenario.initial_state(device.tree)[1])
+    elif washout_by == "render":
+        import time
+
         from ..control.steering import Steering
         from ..control.washout_design import AUTO_CUTOFFS_HZ
-        from .washout import AUTO_WHEEL_SPEEDS_RPM, design_for_motion
-        cutoffs = [f for f in AUTO_CUTOFFS_HZ if min_cutoff_hz <= f <= max_cutoff_hz]
-        if not cutoffs:
-            raise IgenValueError(f"no washout cutoff of the design's ({', '.join(f'{f:g}' for f in AUTO_CUTOFFS_HZ)} "
-                                 f"Hz) lies in {min_cutoff_hz:g}-{max_cutoff_hz:g} Hz")
+        from .washout import auto_wheel_speeds, design_for_motion
         say("washout: designing it for this motion by its rendering (nonlinear simulations)")
         steering = Steering.designed(device)
-        design = design_for_motion(device, scenario, steering, margin=margin, cutoffs_hz=cutoffs,
+        began = time.perf_counter()
+        # from rest, as the bench starts (no momentum-matched start: the loops' reference is faded in)
+        design = design_for_motion(device, scenario, steering, margin=margin,
+                                   cutoffs_hz=[f for f in AUTO_CUTOFFS_HZ if min_cutoff_hz <= f <= max_cutoff_hz],
                                    gimbal_order=gimbal_order, wheel_order=wheel_order, damping=damping,
-                                   wheel_speeds_rpm=() if scenario.wheel_speed_set else AUTO_WHEEL_SPEEDS_RPM,
+                                   wheel_speeds_rpm=auto_wheel_speeds(scenario), matched=False,
                                    search_rtol=search_rtol, search_atol=search_atol, search_rate_hz=search_rate_hz,
                                    progress=lambda done, total: say("washout: simulations", done, total))
+        design_window = (began, time.perf_counter())
         washout = design.washout
         if design.wheel_speed_rpm is not None:     # the loops are designed at the speed the washout renders at
             scenario = scenario.with_(wheel_speed_rpm=design.wheel_speed_rpm)
-    elif washout is None:
+    else:
         say("washout: selecting cutoffs (nonlinear simulations)")
         loose = [sc.with_(rtol=max(sc.rtol, search_rtol), atol=max(sc.atol, search_atol),
                           rate_hz=min(sc.rate_hz, search_rate_hz))
@@ -344,7 +353,22 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                       "band_hz": with_loops.describe()["band_hz"], "washout_only_band_hz": alone.describe()["band_hz"]})
     return TuneResult(device, scenario, rate, delay, ps, loops, washout, selection, ref, response, torque_err,
                       inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance,
-                      crossover_choice=choice, rate_filter=rate_filter, design=design, steering=steering)
+                      crossover_choice=choice, rate_filter=rate_filter, design=design, steering=steering,
+                      washout_by=washout_by if selection is not None or design is not None else "given",
+                      margin=margin, design_window=design_window)
+
+
+def render_design_error(extra_scenarios, min_cutoff_hz, max_cutoff_hz):
+    """Why ``washout_by="render"`` cannot design for these settings, or None (one copy: ``tune`` and
+    the CLI, which says it as a usage error before any simulation)."""
+    from ..control.washout_design import AUTO_CUTOFFS_HZ
+    if extra_scenarios:
+        return ("the washout designed by the rendering is for the one motion rendered: the check ratios need "
+                "the design by the limits (--washout-by limits)")
+    if not any(min_cutoff_hz <= f <= max_cutoff_hz for f in AUTO_CUTOFFS_HZ):
+        return (f"the design by the rendering tries the cutoffs {', '.join(f'{f:g}' for f in AUTO_CUTOFFS_HZ)} Hz: "
+                f"none lies in {min_cutoff_hz:g}-{max_cutoff_hz:g} Hz")
+    return None
 
 
 def design_said(design) -> str:
@@ -393,6 +417,7 @@ def schedule(result: TuneResult, speeds_rpm, progress=None, **options) -> TuneRe
     own = float(result.scenario.wheel_speed_rpm)
     for rpm in sorted({float(r) for r in speeds_rpm} - {own}):
         say(f"schedule: loops at {rpm:g} rpm")
+        # tune holds the washout's wheels at this speed (Washout.at_wheel_speeds), as the bench does
         result.schedule[rpm] = tune(result.device, result.scenario.with_(wheel_speed_rpm=rpm),
                                     washout=result.washout, steering=result.steering, **options)
     return result

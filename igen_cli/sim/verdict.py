@@ -178,7 +178,7 @@ def judge(t, rendered, prescribed, tolerance=None, vibration=True) -> dict:
                                ("worst_window_in_band_error", worst_in, tol["in_band_error"]),
                                ("worst_window_full_band_error", worst_full, tol["full_band_error"])):
         if not value <= limit:
-            failed.append(f"{name} {_above(value, limit)} > {limit:.0%}")
+            failed.append(f"{name} {_above(value, limit)} > {limit * 100:g}%")
     out["ok"] = not failed
     out["failed"] = failed
     return out
@@ -202,7 +202,6 @@ WASHOUT_BAND_HZ = (0.5, 5.0)
 """The band a washout protects (issue 10): it removes, by design, what lies below its cutoffs."""
 
 
-
 def _above(value, limit) -> str:
     """``value`` as a percentage with the digits that show it above ``limit`` (10.04 %, not "10.0 % >
     10 %": a failure must read as one)."""
@@ -211,6 +210,7 @@ def _above(value, limit) -> str:
         if float(said[:-1]) / 100.0 > limit:
             return said
     return f"{value:.6%}"
+
 
 def band_error(t, rendered, prescribed, band_hz=WASHOUT_BAND_HZ, floor_Nm=1e-3):
     """``rms(BP(e)) / rms(BP(tau_7))`` with ``BP`` :func:`band_content` over ``band_hz`` (the verdict's

@@ -31,6 +31,12 @@ design for when the run's speed is the default and its design does not render wi
 wheels at rest (docs/real-motions.md, "The wheel speed")."""
 
 
+def auto_wheel_speeds(scenario):
+    """The other wheel speeds the design tries for ``scenario``: :data:`AUTO_WHEEL_SPEEDS_RPM`, none
+    when the user set the speed (``--wheel-rpm``, a scenario file's key)."""
+    return () if scenario.wheel_speed_set else AUTO_WHEEL_SPEEDS_RPM
+
+
 def design_for_motion(device, scenario, steering=None, progress=None, wheel_speeds_rpm=(), **kwargs) -> MotionDesign:
     """:func:`igen_cli.control.washout_design.design_for_motion` with the full nonlinear simulation
     (with ``steering``, the singularity-robust inverse) and the rendering verdict as its score: the
