@@ -57,13 +57,15 @@ def test_tune_on_a_log_writes_the_washout_that_auto_designs(hand_log, tuned, tmp
     section = yaml.safe_load(tuned.read_text())["tuning"]
     assert section["wheel_speed_rpm"] == rpm and section["steering"]["sr_threshold"] > 0
     assert {m: e["washout"]["cutoff_hz"] for m, e in section["motors"].items()} == pytest.approx(mine["cutoffs_hz"])
-    s = run.invoke(cli, ["simulate", str(tuned), *common, "--washout", "--wheel-rpm", f"{rpm:g}", "--json", "--out",
-                         str(tmp_path / "file")])
+    s = run.invoke(cli, ["simulate", str(tuned), *common, "--washout", "--json", "--out", str(tmp_path / "file")])
     assert s.exit_code == 0, s.output
-    again = _json(s)
-    assert again["status"] == auto["status"] == "ok"
+    again = _json(s)       # at the file's wheel speed, not the default (no --wheel-rpm given)
+    assert again["scenario"]["wheel_speed_rpm"] == rpm and again["status"] == auto["status"] == "ok"
     for k in ("in_band_error", "worst_window_in_band_error", "full_band_error"):
         assert again["verdict"][k] == pytest.approx(auto["verdict"][k], rel=1e-6), k
+    spun = run.invoke(cli, ["simulate", str(tuned), *common, "--washout", "--wheel-rpm", "500", "--duration", "3",
+                            "--json", "--out", str(tmp_path / "spun")])
+    assert _json(spun)["scenario"]["wheel_speed_rpm"] == 500.0      # a speed the user sets is kept
 
 
 def test_retuning_the_file_keeps_its_wheel_speed_and_steering(hand_log, tuned, tmp_path):

@@ -142,11 +142,10 @@ def tune_command(device, scenario, check_ratios, loop_rate_hz, delay_ms, drive, 
     if use_washout:     # the robust inverse the file's washout was designed with, and its wheel speed
         from ..control.steering import Steering
         steering = Steering.from_device(dev)
-        designed_rpm = (validate_tuning(dev) or {}).get("wheel_speed_rpm")
-        if designed_rpm is not None and not scenario.wheel_speed_set and designed_rpm != scenario.wheel_speed_rpm:
-            scenario = scenario.with_(wheel_speed_rpm=float(designed_rpm))
-            err_console.print(f"[cyan]note:[/cyan] the wheels at {designed_rpm:g} rpm, the speed the file's tuning was "
-                              f"designed at (tuning.wheel_speed_rpm); --wheel-rpm sets another", soft_wrap=True)
+        from ..sim.washout import at_tuned_wheel_speed
+        scenario, note = at_tuned_wheel_speed(dev, scenario)
+        if note:
+            err_console.print(f"[cyan]note:[/cyan] {note}", soft_wrap=True)
     extra = [scenario.with_(inertia_ratio=k, name=f"{scenario.name}@{k:g}") for k in check_ratios]
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from ..report.console import live_progress
@@ -266,8 +265,8 @@ def _print_design(result, wd):
     if wd["wheel_speed_rpm"] is not None:
         rpm = f"{wd['wheel_speed_rpm']:g}"
         console.print(f"wheels: designed at {rpm} rpm, not the nominal speed ({wheel_speeds_said(wd['wheel_speeds'])});"
-                      f" the loops are designed there: run it at --wheel-rpm {rpm} (igen simulate FILE --washout "
-                      f"--wheel-rpm {rpm}, igen run --wheel-rpm {rpm})", soft_wrap=True)
+                      f" the loops are designed there, and the file says so (tuning.wheel_speed_rpm: igen simulate "
+                      f"FILE --washout and igen run FILE take that speed unless --wheel-rpm sets another)", soft_wrap=True)
     if result.steering is not None:
         sr = result.steering
         console.print(f"steering: the singularity-robust inverse (threshold {sr.sr_threshold:g}, damping "

@@ -31,6 +31,22 @@ design for when the run's speed is the default and its design does not render wi
 wheels at rest (docs/real-motions.md, "The wheel speed")."""
 
 
+def at_tuned_wheel_speed(device, scenario):
+    """``(scenario, note)``: the scenario at the wheel speed the device's ``tuning:`` section was
+    designed at (``tuning.wheel_speed_rpm``) when the user did not set one (``--wheel-rpm``, a
+    scenario file's key), with a note saying so, else ``(scenario, None)``. Why: ``igen tune`` on a
+    motion log may design the washout and the loops with the wheels at rest (the prototype renders
+    moderate hand motions only there); a run of that tuning at the default 500 rpm is another design.
+    The built-in devices' sections are at 500 rpm, the default, so nothing changes for them."""
+    from ..config.tuning import validate_tuning
+    rpm = (validate_tuning(device) or {}).get("wheel_speed_rpm")
+    if rpm is None or scenario.wheel_speed_set or float(rpm) == float(scenario.wheel_speed_rpm):
+        return scenario, None
+    return (scenario.with_(wheel_speed_rpm=float(rpm)),
+            f"the wheels at {float(rpm):g} rpm, the speed {device.name}'s tuning: section was designed at "
+            f"(tuning.wheel_speed_rpm); --wheel-rpm sets another")
+
+
 def auto_wheel_speeds(scenario):
     """The other wheel speeds the design tries for ``scenario``: :data:`AUTO_WHEEL_SPEEDS_RPM`, none
     when the user set the speed (``--wheel-rpm``, a scenario file's key)."""
