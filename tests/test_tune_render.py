@@ -128,3 +128,15 @@ def test_a_washout_that_does_not_render_fails_the_tuning():
 def test_render_refuses_what_it_cannot_design(hand_log, options, said):
     r = CliRunner().invoke(cli, ["tune", "prototype", "--motion-csv", str(hand_log), *options])
     assert r.exit_code == 2 and said in r.output, r.output
+
+
+def test_the_bench_runs_a_tuning_at_the_speed_it_was_designed_at(hand_log, tuned, tmp_path):
+    """``igen run FILE`` without ``--wheel-rpm`` spins the wheels to ``tuning.wheel_speed_rpm`` (0 here:
+    the design's), as ``igen simulate FILE --washout`` does, and says so."""
+    path, _ = tuned
+    r = CliRunner().invoke(cli, ["run", str(path), "--motion-csv", str(hand_log), "--inertia-ratio", "1.5",
+                                 "--duration", "3", "--out", str(tmp_path / "run")])
+    assert r.exit_code in (0, 21), r.output          # rendered or not: the speed is the question here
+    assert "the wheels at 0 rpm" in r.output
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["scenario"]["wheel_speed_rpm"] == 0.0

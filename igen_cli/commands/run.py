@@ -137,7 +137,6 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     dev = load_device(device or (EXPERIMENT_DEVICE if experiment else DEFAULT_DEVICE))
     plant_dev = load_device(plant) if plant else None
     if not experiment:      # the bench runs the tuning's loops and washout: at the speed they were designed at
-        from ..report.console import message
         from ..sim.washout import at_tuned_wheel_speed
         scenario, note = at_tuned_wheel_speed(dev, scenario)
         if note and not as_json:
