@@ -140,3 +140,21 @@ def test_the_bench_runs_a_tuning_at_the_speed_it_was_designed_at(hand_log, tuned
     assert "the wheels at 0 rpm" in r.output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["scenario"]["wheel_speed_rpm"] == 0.0
+
+
+def test_tune_says_when_the_bench_will_not_render_its_washout(tmp_path):
+    """The bench judges in band below 5 Hz, ``igen simulate --washout`` over 0.5-5 Hz: ``igen tune``
+    predicts the bench's verdict on the model along the bench's motion and warns when it fails. The
+    README's tuning (the prototype at 1.5 x, wheels at rest, the paper's 0.4 Hz motion, washouts at
+    ~0.43 Hz) is one: the prediction and the simulated bench's true-torque verdict agree within 2
+    points, both outside the 10 % tolerance."""
+    path = tmp_path / "p.yaml"
+    scenario = ["--inertia-ratio", "1.5", "--duration", "3"]
+    t = CliRunner().invoke(cli, ["tune", "prototype", *scenario, "--wheel-rpm", "0", "--out", str(path), "--json"])
+    assert t.exit_code == 0, t.output
+    predicted = _json(t)["bench_verdict_predicted"]
+    assert not predicted["ok"] and any("igen run would report rendering-error" in w for w in _json(t)["warnings"])
+    r = CliRunner().invoke(cli, ["run", str(path), *scenario, "--out", str(tmp_path / "run")])
+    assert r.exit_code == 21, r.output       # rendering-error, as predicted
+    bench = json.loads((tmp_path / "run" / "summary.json").read_text())["rendering"]["judges"]["true_torque"]
+    assert predicted["in_band_error"] > 0.1 and abs(bench["in_band_error"] - predicted["in_band_error"]) < 0.02

@@ -104,6 +104,7 @@ class TuneResult:
     washout_by: str = "limits"          # how the washout was designed: limits, render, or given (--use-washout)
     margin: float | None = None         # the washout's margin on the limits
     design_window: tuple | None = None  # perf_counter (start, end) of the render design (its compiling excluded)
+    bench_band: dict | None = None      # bench_band_verdict: the bench's verdict on the model along its motion
 
     @property
     def failures(self) -> list:
@@ -168,6 +169,8 @@ class TuneResult:
                                         "binding": self.selection.binding, "message": self.selection.message,
                                         "simulations": self.selection.simulations, "peaks": self.selection.peaks}
         out["washout_by"] = self.washout_by
+        if self.bench_band is not None:
+            out["bench_verdict_predicted"] = self.bench_band
         if self.design is not None:
             out["washout_design"] = {**self.design.describe(), "margin": self.margin}
         if self.steering is not None:
@@ -322,6 +325,9 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     warnings = []
     if not sim.success:
         warnings.append(f"reference simulation stopped early: {sim.message}")
+    bench_band = bench_band_verdict(device, sim) if washout.active else None
+    if bench_band is not None and not bench_band["ok"]:
+        warnings.append(bench_band["said"])
     ref = reference(sim, Ts) if sim.t.size > 2 else None
     loops = {}
     for k, m in enumerate(device.tree.motors):
@@ -355,7 +361,30 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
                       inertia_bands=bands, warnings=warnings, torque_tolerance=torque_tolerance,
                       crossover_choice=choice, rate_filter=rate_filter, design=design, steering=steering,
                       washout_by=washout_by if selection is not None or design is not None else "given",
-                      margin=margin, design_window=design_window)
+                      margin=margin, design_window=design_window, bench_band=bench_band)
+
+
+def bench_band_verdict(device, sim):
+    """The bench's verdict (``igen run``: in band *below* 5 Hz, where what a washout gives up below
+    0.5 Hz counts; :func:`igen_cli.sim.verdict.judge` with the device's tolerance) on the model's
+    torque along the bench's motion (``sim``: the reference, faded in, ideal sensing), or None when
+    there is nothing to judge. Why: ``igen simulate --washout`` and the design by the rendering judge
+    a washout in band over 0.5-5 Hz, the bench below 5 Hz (eq. 9's 0.4 Hz lies there): a tuning can be
+    ``ok`` by the first and ``rendering-error`` on the bench (the prototype tuned on a 20 s hand log:
+    4.5 % over 0.5-5 Hz; 7.6 % below 5 Hz and a worst window of 10.08 % in the model, 7.6 % and
+    10.002 % on the simulated bench), and tune says so before the bench does."""
+    from .verdict import device_tolerance, judge
+    if not sim.success or sim.t.size < 3:
+        return None
+    v = judge(sim.t, sim.tau_a, sim.tau_des, device_tolerance(device), vibration=False)
+    out = {k: v[k] for k in ("in_band_error", "full_band_error", "worst_window_in_band_error",
+                             "worst_window_full_band_error", "worst_window_t_s", "ok", "failed")}
+    if not v["ok"]:
+        out["said"] = (f"igen run would report rendering-error: the bench judges in band below "
+                       f"{v['tolerance']['in_band_hz']:g} Hz (what the washout gives up there counts, below 0.5 Hz "
+                       f"too), and along the bench's motion the model renders this tuning outside that tolerance "
+                       f"({', '.join(v['failed'])})")
+    return out
 
 
 def render_design_error(extra_scenarios, min_cutoff_hz, max_cutoff_hz):
