@@ -53,6 +53,7 @@ def test_tune_on_a_log_writes_the_washout_that_auto_designs(hand_log, tuned, tmp
     assert mine["wheel_speed_rpm"] == theirs["wheel_speed_rpm"] and mine["score"] == pytest.approx(theirs["score"])
     assert not theirs["matched_start"]     # else the final render starts elsewhere than the bench's
     rpm = auto["scenario"]["wheel_speed_rpm"]
+    assert rpm == 0.0       # the design's: so the run below tests that the file's speed is taken
     import yaml
     section = yaml.safe_load(tuned.read_text())["tuning"]
     assert section["wheel_speed_rpm"] == rpm and section["steering"]["sr_threshold"] > 0
@@ -153,8 +154,23 @@ def test_tune_says_when_the_bench_will_not_render_its_washout(tmp_path):
     t = CliRunner().invoke(cli, ["tune", "prototype", *scenario, "--wheel-rpm", "0", "--out", str(path), "--json"])
     assert t.exit_code == 0, t.output
     predicted = _json(t)["bench_verdict_predicted"]
-    assert not predicted["ok"] and any("igen run would report rendering-error" in w for w in _json(t)["warnings"])
+    assert not predicted["ok"] and any("igen run is predicted to report rendering-error" in w for w in _json(t)["warnings"])
     r = CliRunner().invoke(cli, ["run", str(path), *scenario, "--out", str(tmp_path / "run")])
     assert r.exit_code == 21, r.output       # rendering-error, as predicted
     bench = json.loads((tmp_path / "run" / "summary.json").read_text())["rendering"]["judges"]["true_torque"]
     assert predicted["in_band_error"] > 0.1 and abs(bench["in_band_error"] - predicted["in_band_error"]) < 0.02
+    # the same file with a tolerance of 30 % in band (bench.verdict): predicted ok, no warning, and the
+    # bench agrees; the prediction reads the tolerance the bench reads
+    loose = tmp_path / "loose.yaml"
+    loose.write_text(path.read_text() + "\nbench:\n  verdict: {in_band_error_pct: 30, full_band_error_pct: 40}\n")
+    t2 = CliRunner().invoke(cli, ["tune", str(loose), *scenario, "--use-washout", "--json"])
+    assert t2.exit_code == 0, t2.output
+    p2 = _json(t2)["bench_verdict_predicted"]
+    assert p2["ok"] and "said" not in p2 and p2["tolerance"]["in_band_error"] == 0.3
+    assert not any("igen run" in w for w in _json(t2)["warnings"])
+    r2 = CliRunner().invoke(cli, ["run", str(loose), *scenario, "--out", str(tmp_path / "run2")])
+    assert r2.exit_code == 0, r2.output
+    # a scenario file that sets another speed keeps it, and the note says the tuning was designed at 0 rpm
+    r3 = CliRunner().invoke(cli, ["simulate", str(path), "--scenario", "paper-fig3", "--washout", "--duration", "0.5",
+                                  "--out", str(tmp_path / "sim3")])
+    assert "designed with the wheels at 0 rpm" in r3.output and "spins them to 500 rpm" in r3.output, r3.output

@@ -57,6 +57,9 @@ def run_bench_point(point, seed) -> dict:
     if point.device is None:
         return {**row, "status": "invalid", "message": point.error, "compute_s": 0.0}
     dev = point.device
+    if "wheel_speed_rpm" not in dict(point.params):    # a tuning runs at the speed it was designed at, as igen run
+        from ..sim.washout import at_tuned_wheel_speed
+        sc = at_tuned_wheel_speed(dev, sc)[0]
     try:
         row["inertia"] = float(np.trace(sc.inertia(dev))) / 3
         chk = precheck(dev, sc)

@@ -116,7 +116,8 @@ def scenario_options(f=None, *, without=(), rtol_default="1e-10"):
                      help="Prescribed inertia I_a in kg m^2: one value, a diagonal A,B,C, or 9 values [6.62e-3]."),
         click.option("--inertia-ratio", type=_range("inertia_ratio"), help="I_a = K x the device's reference inertia."),
         click.option("--wheel-rpm", type=_range("wheel_speed_rpm"), help="Initial flywheel speed [500, or the tuning: section's wheel_speed_rpm where its washout and loops run "
-                                                                   "(simulate --washout, run); --washout auto may design for 0 when it is not given]."),
+                                                                   "(simulate --washout, run, sweep --bench, tune --use-washout) and no scenario file "
+                                                                   "sets one; --washout auto may design for 0 when it is not given]."),
         click.option("--initial-deg", multiple=True, callback=_angles, metavar="MOTOR=DEG",
                      help="Initial angle of a motor (repeatable), e.g. gimbal2=30."),
         click.option("--duration", type=_range("duration_s"), help="Simulated time in s [2.5]."),

@@ -139,7 +139,7 @@ def run_command(device, bench, experiment, out_dir, realtime, seed, faults, plan
     if not experiment:      # the bench runs the tuning's loops and washout: at the speed they were designed at
         from ..sim.washout import at_tuned_wheel_speed
         scenario, note = at_tuned_wheel_speed(dev, scenario)
-        if note and not as_json:
+        if note:                # stderr: said with --json too
             message(note, label="note", style="cyan")
     runs = []
     if experiment == "fig7":

@@ -65,7 +65,7 @@ def simulate_command(device, scenario, out_dir, plot, replay, use_washout, use_s
     if use_washout == "tuning":
         from ..sim.washout import Washout, at_tuned_wheel_speed
         scenario, note = at_tuned_wheel_speed(dev, scenario)
-        if note and not as_json:
+        if note:                # stderr: said with --json too
             message(note, label="note", style="cyan")
         # wheels held at the run's wheel speed, not the tuning's design speed (as the bench does)
         washout = Washout.from_device(dev).at_wheel_speeds(scenario.initial_state(dev.tree)[1])

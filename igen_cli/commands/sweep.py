@@ -153,7 +153,7 @@ def sweep_command(devices, ratios, basis, params, jobs, executor, scheduler, out
         if any(p.key == "wheel_speed_rpm" for p in params):
             raise click.UsageError("give the wheel speeds with --wheel-rpm or --param wheel_speed_rpm, not both")
         if len(wheel_rpm) == 1:
-            scenario = scenario.with_(wheel_speed_rpm=wheel_rpm[0])
+            scenario = scenario.with_(wheel_speed_rpm=wheel_rpm[0], wheel_speed_set=True)
         else:
             params = tuple(params) + (parse_param("wheel_speed_rpm=" + ",".join(repr(v) for v in wheel_rpm)),)
     if seeds is not None and not bench:

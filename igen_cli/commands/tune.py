@@ -265,8 +265,9 @@ def _print_design(result, wd):
     if wd["wheel_speed_rpm"] is not None:
         rpm = f"{wd['wheel_speed_rpm']:g}"
         console.print(f"wheels: designed at {rpm} rpm, not the nominal speed ({wheel_speeds_said(wd['wheel_speeds'])});"
-                      f" the loops are designed there, and the file says so (tuning.wheel_speed_rpm: igen simulate "
-                      f"FILE --washout and igen run FILE take that speed unless --wheel-rpm sets another)", soft_wrap=True)
+                      f" the loops are designed there, and a file written (--write, --out) records it (tuning.wheel_speed_rpm: "
+                      f"igen simulate FILE --washout and igen run FILE run there unless --wheel-rpm or a scenario file "
+                      f"sets a speed)", soft_wrap=True)
     if result.steering is not None:
         sr = result.steering
         console.print(f"steering: the singularity-robust inverse (threshold {sr.sr_threshold:g}, damping "

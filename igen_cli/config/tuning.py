@@ -59,8 +59,10 @@ TUNING_SCHEMA = Mapping({
     "scenario": String(default=None, doc="informative: the scenario of the design"),
     "inertia_band_hz": Anything(default=None, doc="informative: band where I(jw) is within 10% of I_a"),
     "motors": Anything(doc="motor name -> {drive, controller, margins, washout}"),
-    "wheel_speed_rpm": Number(default=None, minimum=0.0,
-                              doc="wheel speed the motors' loops were designed at (igen tune's --wheel-rpm)"),
+    "wheel_speed_rpm": Number(default=None, minimum=0.0, maximum=1e5,
+                              doc="wheel speed the motors' loops and washout were designed at (igen tune's --wheel-rpm "
+                                  "or its design); igen simulate --washout, igen run and igen sweep --bench run there "
+                                  "unless a speed is set"),
     "schedule": Anything(default=None,
                          doc="loops designed at other wheel speeds (igen tune --schedule-rpm): {rpm: {motor: "
                              "{controller, margins}}}; the bench runs the design nearest its wheel speed"),

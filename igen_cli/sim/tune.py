@@ -163,6 +163,8 @@ class TuneResult:
                                             "crossover_choice": r.crossover_choice,
                                             "rendered_torque_error": r.rendered_torque_error,
                                             "rate_filter": r.rate_filter,
+                                            "bench_verdict_predicted": r.bench_band,
+                                            "warnings": r.warnings,
                                             "failures": r.failures} for rpm, r in self.schedule.items()}
         if self.selection is not None:
             out["washout_selection"] = {"margin": self.selection.margin, "feasible": self.selection.feasible,
@@ -326,7 +328,7 @@ def tune(device, scenario, extra_scenarios=(), drive="current", loop_rate_hz=Non
     if not sim.success:
         warnings.append(f"reference simulation stopped early: {sim.message}")
     bench_band = bench_band_verdict(device, sim) if washout.active else None
-    if bench_band is not None and not bench_band["ok"]:
+    if bench_band is not None and bench_band.get("said"):
         warnings.append(bench_band["said"])
     ref = reference(sim, Ts) if sim.t.size > 2 else None
     loops = {}
@@ -371,20 +373,37 @@ def bench_band_verdict(device, sim):
     there is nothing to judge. Why: ``igen simulate --washout`` and the design by the rendering judge
     a washout in band over 0.5-5 Hz, the bench below 5 Hz (eq. 9's 0.4 Hz lies there): a tuning can be
     ``ok`` by the first and ``rendering-error`` on the bench (the prototype tuned on a 20 s hand log:
-    4.5 % over 0.5-5 Hz; 7.6 % below 5 Hz and a worst window of 10.08 % in the model, 7.6 % and
-    10.002 % on the simulated bench), and tune says so before the bench does."""
+    4.5 % over 0.5-5 Hz; along the bench's motion 7.45 % below 5 Hz and a worst window of 10.13 % in
+    the model, 7.62 % and 10.002 % on the simulated bench), and tune says so before the bench does.
+    A prediction, not the bench: the reference is eq. 7 along the prescribed motion (the bench's is
+    the frame's, moved by a compliant hand), no sensing, loops or F/T; ``worst_window_t_s`` is motion time."""
     from .verdict import device_tolerance, judge
     if not sim.success or sim.t.size < 3:
         return None
     v = judge(sim.t, sim.tau_a, sim.tau_des, device_tolerance(device), vibration=False)
+    tol = v["tolerance"]
+    ratio = max(v["in_band_error"] / tol["in_band_error"], v["worst_window_in_band_error"] / tol["in_band_error"],
+                v["full_band_error"] / tol["full_band_error"],
+                v["worst_window_full_band_error"] / tol["full_band_error"])
     out = {k: v[k] for k in ("in_band_error", "full_band_error", "worst_window_in_band_error",
                              "worst_window_full_band_error", "worst_window_t_s", "ok", "failed")}
+    out.update(score=ratio, tolerance={k: tol[k] for k in ("in_band_error", "full_band_error", "in_band_hz")})
+    band = (f"the bench judges in band below {tol['in_band_hz']:g} Hz (what the washout gives up there counts, "
+            f"below 0.5 Hz too; tolerance {tol['in_band_error'] * 100:g} % in band, {tol['full_band_error'] * 100:g} % "
+            "full band, bench.verdict)")
     if not v["ok"]:
-        out["said"] = (f"igen run would report rendering-error: the bench judges in band below "
-                       f"{v['tolerance']['in_band_hz']:g} Hz (what the washout gives up there counts, below 0.5 Hz "
-                       f"too), and along the bench's motion the model renders this tuning outside that tolerance "
-                       f"({', '.join(v['failed'])})")
+        out["said"] = (f"igen run is predicted to report rendering-error: {band}, and along the bench's motion the "
+                       f"model renders this tuning outside it ({', '.join(v['failed'])})")
+    elif ratio > NEAR_TOLERANCE:
+        out["said"] = (f"igen run may report rendering-error: {band}, and along the bench's motion the model "
+                       f"renders this tuning at {ratio:.2f} x that tolerance; the bench's sensing and loops added "
+                       "0.2-0.6 points where measured")
     return out
+
+
+NEAR_TOLERANCE = 0.9
+"""A predicted bench verdict above this fraction of its tolerance is warned about too: the simulated
+bench rendered 0.2-0.6 points worse than the model along its motion (7.45 -> 7.62 %, 19.3 -> 19.9 %)."""
 
 
 def render_design_error(extra_scenarios, min_cutoff_hz, max_cutoff_hz):

@@ -37,11 +37,26 @@ def at_tuned_wheel_speed(device, scenario):
     scenario file's key), with a note saying so, else ``(scenario, None)``. Why: ``igen tune`` on a
     motion log may design the washout and the loops with the wheels at rest (the prototype renders
     moderate hand motions only there); a run of that tuning at the default 500 rpm is another design.
-    The built-in devices' sections are at 500 rpm, the default, so nothing changes for them."""
+    The built-in devices' sections are at 500 rpm, the default, so nothing changes for them. A speed
+    the user did set and that differs from the section's is kept, and the note says the tuning was
+    designed at another speed (the built-in scenario files set 500 rpm)."""
     from ..config.tuning import validate_tuning
-    rpm = (validate_tuning(device) or {}).get("wheel_speed_rpm")
-    if rpm is None or scenario.wheel_speed_set or float(rpm) == float(scenario.wheel_speed_rpm):
+    tuning = validate_tuning(device) or {}
+    rpm = tuning.get("wheel_speed_rpm")
+    if rpm is None or float(rpm) == float(scenario.wheel_speed_rpm):
         return scenario, None
+    if scenario.wheel_speed_set:
+        scheduled = []
+        for key in (tuning.get("schedule") or {}):      # loops designed at other speeds: the bench's choice
+            try:
+                scheduled.append(float(key))
+            except (TypeError, ValueError):
+                pass
+        if any(abs(r - float(scenario.wheel_speed_rpm)) < 1e-9 for r in scheduled):
+            return scenario, None
+        return scenario, (f"{device.name}'s tuning: section was designed with the wheels at {float(rpm):g} rpm "
+                          f"(tuning.wheel_speed_rpm); this run spins them to {scenario.wheel_speed_rpm:g} rpm, as "
+                          "--wheel-rpm or the scenario file sets")
     return (scenario.with_(wheel_speed_rpm=float(rpm)),
             f"the wheels at {float(rpm):g} rpm, the speed {device.name}'s tuning: section was designed at "
             f"(tuning.wheel_speed_rpm); --wheel-rpm sets another")
