@@ -39,15 +39,19 @@ class BenchTask:
 
     point: object
     seed: int
+    tuned_speed: bool = False     # run at the device's tuning.wheel_speed_rpm (at_tuned_wheel_speed)
 
 
 def run_bench_task(task) -> list:
     """:func:`run_bench_point` as an executor worker: ``[(key, row)]``."""
-    return [((task.point.index, task.seed), run_bench_point(task.point, task.seed))]
+    return [((task.point.index, task.seed), run_bench_point(task.point, task.seed, task.tuned_speed))]
 
 
-def run_bench_point(point, seed) -> dict:
-    """One row of the map; never raises (an unexpected error is a row with status ``error``)."""
+def run_bench_point(point, seed, tuned_speed=False) -> dict:
+    """One row of the map; never raises (an unexpected error is a row with status ``error``).
+    ``tuned_speed``: the wheels at the device's ``tuning.wheel_speed_rpm``
+    (:func:`igen_cli.sim.washout.at_tuned_wheel_speed`, as ``igen run`` without ``--wheel-rpm``)
+    unless the point's parameters set the speed."""
     from ..sim.precheck import precheck, requirement
     from .session import run_session
     start = time.perf_counter()
@@ -57,7 +61,7 @@ def run_bench_point(point, seed) -> dict:
     if point.device is None:
         return {**row, "status": "invalid", "message": point.error, "compute_s": 0.0}
     dev = point.device
-    if "wheel_speed_rpm" not in dict(point.params):    # a tuning runs at the speed it was designed at, as igen run
+    if tuned_speed and "wheel_speed_rpm" not in dict(point.params):   # as igen run: where the tuning was designed
         from ..sim.washout import at_tuned_wheel_speed
         sc = at_tuned_wheel_speed(dev, sc)[0]
     try:
@@ -173,8 +177,9 @@ class StabilityMap:
 
 
 def stability_map(devices, scenario, ratios, params=(), seeds=(0,), jobs=None, executor="local", scheduler=None,
-                  progress=None, registry=None) -> StabilityMap:
-    """Build the grid (the sweep's), run every (point, seed) on the bench, return the map."""
+                  progress=None, registry=None, tuned_speed=False) -> StabilityMap:
+    """Build the grid (the sweep's), run every (point, seed) on the bench, return the map;
+    ``tuned_speed``: see :func:`run_bench_point` (``igen sweep --bench`` passes it when no speed is set)."""
     from ..sim.sweep import make_points, run_tasks
     start = time.perf_counter()
     scenario.check()
@@ -183,7 +188,7 @@ def stability_map(devices, scenario, ratios, params=(), seeds=(0,), jobs=None, e
         raise IgenError("no devices to map")
     seeds = tuple(int(s) for s in seeds) or (0,)
     points = make_points(devices, scenario, ratios, None, params, registry)
-    tasks = [BenchTask(p, s) for p in points for s in seeds]
+    tasks = [BenchTask(p, s, tuned_speed) for p in points for s in seeds]
     out = {}
     for key, row in run_tasks([[t] for t in tasks], _run_tasks, jobs=jobs, executor=executor, scheduler=scheduler,
                               progress=progress, total=len(tasks), warm=points):

@@ -322,7 +322,8 @@ def _bench_map(devices, scenario, ratios, params, seeds, jobs, executor, schedul
         task = bar.add_task("map", total=None)
         smap = stability_map(devs, scenario, ratios, params, seeds, jobs=jobs, executor=executor,
                              scheduler=scheduler, progress=lambda done, total: bar.update(task, completed=done,
-                                                                                          total=total))
+                                                                                          total=total),
+                             tuned_speed=not scenario.wheel_speed_set)    # as igen run: the tuning's speed
     summary = write_stability(smap, out_dir)
     summary["plots"] = [str(p) for p in plot_stability(smap, out_dir)]
     write_json(Path(out_dir) / "summary.json", summary)
