@@ -62,6 +62,7 @@ def test_tune_on_a_log_writes_the_washout_that_auto_designs(hand_log, tuned, tmp
     assert s.exit_code == 0, s.output
     again = _json(s)       # at the file's wheel speed, not the default (no --wheel-rpm given)
     assert again["scenario"]["wheel_speed_rpm"] == rpm and again["status"] == auto["status"] == "ok"
+    assert again["scenario"]["wheel_speed_from"] == "tuning.wheel_speed_rpm" and "wheel_speed_from" not in auto["scenario"]
     for k in ("in_band_error", "worst_window_in_band_error", "full_band_error"):
         assert again["verdict"][k] == pytest.approx(auto["verdict"][k], rel=1e-6), k
     spun = run.invoke(cli, ["simulate", str(tuned), *common, "--washout", "--wheel-rpm", "500", "--duration", "3",
@@ -141,6 +142,7 @@ def test_the_bench_runs_a_tuning_at_the_speed_it_was_designed_at(hand_log, tuned
     assert "the wheels at 0 rpm" in r.output
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["scenario"]["wheel_speed_rpm"] == 0.0
+    assert summary["scenario"]["wheel_speed_from"] == "tuning.wheel_speed_rpm"
 
 
 def test_tune_says_when_the_bench_will_not_render_its_washout(tmp_path):

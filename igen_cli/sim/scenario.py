@@ -82,6 +82,10 @@ class Scenario:
     wheel_speed_set : bool
         The wheel speed was given (``--wheel-rpm`` or the scenario file's ``wheel_speed_rpm``), not
         the default: ``--washout auto`` keeps it (otherwise it may choose the wheels at rest).
+    wheel_speed_from : str or None
+        Where a speed that was not given came from: ``"tuning.wheel_speed_rpm"`` when a run takes
+        its tuning's design speed (:func:`igen_cli.sim.washout.at_tuned_wheel_speed`); in the
+        summary's ``scenario`` only then.
     initial_angles_rad : dict of str to float
         Initial motor angles by motor name [rad] (others start at 0).
     initial_rates_rad_s : dict of str to float
@@ -106,6 +110,7 @@ class Scenario:
     inertia_ratio: float | None = None          # times the device's reference inertia
     wheel_speed_rpm: float = 500.0
     wheel_speed_set: bool = False               # given by the user or the file, not the default
+    wheel_speed_from: str | None = None         # where a speed not given came from ("tuning.wheel_speed_rpm")
     initial_angles_rad: dict = field(default_factory=dict)   # motor name -> angle
     initial_rates_rad_s: dict = field(default_factory=dict)  # motor name -> rate added at t = 0
     duration_s: float = 2.5
@@ -181,6 +186,7 @@ class Scenario:
     def describe(self, device=None):
         out = {"name": self.name, "motion": self.motion.describe(),
                "wheel_speed_rpm": self.wheel_speed_rpm,
+               **({"wheel_speed_from": self.wheel_speed_from} if self.wheel_speed_from else {}),
                "initial_angles_deg": {k: float(np.degrees(v)) for k, v in self.initial_angles_rad.items()},
                **({"initial_rates_rpm": {k: float(v * 30.0 / np.pi) for k, v in self.initial_rates_rad_s.items()}}
                   if self.initial_rates_rad_s else {}),

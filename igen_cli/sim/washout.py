@@ -57,7 +57,7 @@ def at_tuned_wheel_speed(device, scenario):
         return scenario, (f"{device.name}'s tuning: section was designed with the wheels at {float(rpm):g} rpm "
                           f"(tuning.wheel_speed_rpm); this run spins them to {scenario.wheel_speed_rpm:g} rpm, as "
                           "--wheel-rpm or the scenario file sets")
-    return (scenario.with_(wheel_speed_rpm=float(rpm)),
+    return (scenario.with_(wheel_speed_rpm=float(rpm), wheel_speed_from="tuning.wheel_speed_rpm"),
             f"the wheels at {float(rpm):g} rpm, the speed {device.name}'s tuning: section was designed at "
             f"(tuning.wheel_speed_rpm); --wheel-rpm sets another")
 
