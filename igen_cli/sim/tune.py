@@ -377,14 +377,12 @@ def bench_band_verdict(device, sim):
     the model, 7.62 % and 10.002 % on the simulated bench), and tune says so before the bench does.
     A prediction, not the bench: the reference is eq. 7 along the prescribed motion (the bench's is
     the frame's, moved by a compliant hand), no sensing, loops or F/T; ``worst_window_t_s`` is motion time."""
-    from .verdict import device_tolerance, judge
+    from .verdict import device_tolerance, judge, worst_ratio
     if not sim.success or sim.t.size < 3:
         return None
     v = judge(sim.t, sim.tau_a, sim.tau_des, device_tolerance(device), vibration=False)
     tol = v["tolerance"]
-    ratio = max(v["in_band_error"] / tol["in_band_error"], v["worst_window_in_band_error"] / tol["in_band_error"],
-                v["full_band_error"] / tol["full_band_error"],
-                v["worst_window_full_band_error"] / tol["full_band_error"])
+    ratio = worst_ratio(v)
     out = {k: v[k] for k in ("in_band_error", "full_band_error", "worst_window_in_band_error",
                              "worst_window_full_band_error", "worst_window_t_s", "ok", "failed")}
     out.update(score=ratio, tolerance={k: tol[k] for k in ("in_band_error", "full_band_error", "in_band_hz")})

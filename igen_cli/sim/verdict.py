@@ -202,6 +202,14 @@ WASHOUT_BAND_HZ = (0.5, 5.0)
 """The band a washout protects (issue 10): it removes, by design, what lies below its cutoffs."""
 
 
+def worst_ratio(v) -> float:
+    """A verdict's (:func:`judge`) worst ratio of its four figures to their tolerances (<= 1: ok):
+    in band and full band, whole run and worst window."""
+    ti, tf = v["tolerance"]["in_band_error"], v["tolerance"]["full_band_error"]
+    return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
+               v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
+
+
 def _above(value, limit) -> str:
     """``value`` as a percentage with the digits that show it above ``limit`` (10.04 %, not "10.0 % >
     10 %": a failure must read as one)."""

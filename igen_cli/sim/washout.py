@@ -40,19 +40,14 @@ def at_tuned_wheel_speed(device, scenario):
     The built-in devices' sections are at 500 rpm, the default, so nothing changes for them. A speed
     the user did set and that differs from the section's is kept, and the note says the tuning was
     designed at another speed (the built-in scenario files set 500 rpm)."""
-    from ..config.tuning import validate_tuning
+    from ..config.tuning import loops_at_wheel_speed, validate_tuning
     tuning = validate_tuning(device) or {}
     rpm = tuning.get("wheel_speed_rpm")
     if rpm is None or float(rpm) == float(scenario.wheel_speed_rpm):
         return scenario, None
     if scenario.wheel_speed_set:
-        scheduled = []
-        for key in (tuning.get("schedule") or {}):      # loops designed at other speeds: the bench's choice
-            try:
-                scheduled.append(float(key))
-            except (TypeError, ValueError):
-                pass
-        if any(abs(r - float(scenario.wheel_speed_rpm)) < 1e-9 for r in scheduled):
+        designed = loops_at_wheel_speed(tuning, scenario.wheel_speed_rpm)[1]   # a schedule entry's speed, if one
+        if abs(designed - abs(float(scenario.wheel_speed_rpm))) < 1e-9:
             return scenario, None
         return scenario, (f"{device.name}'s tuning: section was designed with the wheels at {float(rpm):g} rpm "
                           f"(tuning.wheel_speed_rpm); this run spins them to {scenario.wheel_speed_rpm:g} rpm, as "
@@ -150,13 +145,10 @@ def rendering_score(tolerance):
     """``score(result)``: the rendering verdict's worst ratio to its tolerance (<= 1: ok), in band over
     0.5-5 Hz (:func:`igen_cli.sim.verdict.judge_simulation`): what :func:`design_for_motion` ranks
     its candidates by."""
-    from .verdict import judge_simulation
+    from .verdict import judge_simulation, worst_ratio
 
     def score(r):
-        v = judge_simulation(r, tolerance, vibration=False)
-        ti, tf = v["tolerance"]["in_band_error"], v["tolerance"]["full_band_error"]
-        return max(v["in_band_error"] / ti, v["worst_window_in_band_error"] / ti,
-                   v["full_band_error"] / tf, v["worst_window_full_band_error"] / tf)
+        return worst_ratio(judge_simulation(r, tolerance, vibration=False))
     return score
 
 
